@@ -1,0 +1,15 @@
+"""Regenerate ``generated/``: ``python -m derive [--check] [--out DIR] [--report]``."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+if __name__ == "__main__":
+    # SymPy's CSE and set iteration depend on str hashing: fix it so output is byte-identical.
+    if os.environ.get("PYTHONHASHSEED") != "0":
+        os.environ["PYTHONHASHSEED"] = "0"
+        os.execv(sys.executable, [sys.executable, "-m", "derive", *sys.argv[1:]])
+    from derive.main import main
+
+    sys.exit(main())

@@ -1,0 +1,500 @@
+"""The comparison machinery: what the paper prints against what the toolkit derives.
+
+Every verdict comes from two independent opinions that must agree:
+
+* symbolic: the residual simplifies to zero (or a sign is proven by SymPy's assumptions);
+* numeric: the residual evaluated at seeded random points (or, for a sign, the quantity
+  sampled for a counterexample).
+
+When the printed form is not an identity, the checker searches, mechanically, for
+(a) a *correction*: one typesetting confusion from a fixed, equation-independent table
+(a dropped tilde or dot, one Greek letter for another, swapped left/right labels, ...),
+applied to the printed form; and (b) a *condition*: a symbol of the residual set to zero
+(for signs, a symbol restricted to be non-negative). Nothing here knows which equation
+has which misprint: the verdict is whatever the search finds.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+import sympy as sp
+
+from derive import symbols as s
+
+STATUSES = ("holds", "corrected", "conditional", "fails", "undecided")
+NUMERIC_POINTS = 24
+REL_TOL = 1e-9
+
+
+# --------------------------------------------------------------------------------------
+# Records
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Printed:
+    """One claim as the paper prints it.
+
+    ``build`` turns an environment of named objects (the paper's own definitions such as
+    ``Mbar``, ``Cbar``, ``S``) into a SymPy matrix meant to equal the derived object.
+    """
+
+    id: str
+    statement: str
+    build: Callable[[Mapping[str, Any]], sp.Matrix]
+
+
+@dataclass
+class Claim:
+    """One entry of the claims report."""
+
+    id: str
+    statement: str
+    derived: str
+    status: str
+    condition: str = ""
+    note: str = ""
+    counterexample: dict[str, float] | None = field(default=None, repr=False)
+
+    def as_dict(self) -> dict[str, Any]:
+        out = {
+            "id": self.id,
+            "statement": self.statement,
+            "derived": self.derived,
+            "status": self.status,
+            "condition": self.condition,
+            "note": self.note,
+        }
+        if self.counterexample is not None:
+            out["counterexample"] = self.counterexample
+        return out
+
+
+@dataclass(frozen=True)
+class Opinion:
+    """Symbolic and numeric opinions on whether a residual is identically zero."""
+
+    symbolic: bool | None  # True: proven zero; False: proven nonzero; None: not decided
+    numeric: bool  # True: zero at every sample point within tolerance
+    max_residual: float
+    counterexample: dict[str, float] | None
+
+    @property
+    def zero(self) -> bool | None:
+        """True/False when both opinions agree, None when they do not."""
+        if self.symbolic is True and self.numeric:
+            return True
+        if self.symbolic is not True and not self.numeric:
+            return False
+        return None
+
+
+# --------------------------------------------------------------------------------------
+# Numeric sampling
+# --------------------------------------------------------------------------------------
+def _rng(seed: int, tag: str) -> np.random.Generator:
+    return np.random.default_rng([seed, zlib.crc32(tag.encode())])
+
+
+def sample_value(sym: sp.Symbol, rng: np.random.Generator, n: int) -> np.ndarray:
+    """Random values for one symbol, respecting its assumptions.
+
+    Positive symbols (parameters, gains) lie in [0.2, 2]; angles in [-pi, pi]; other reals
+    in [-1.5, 1.5].
+    """
+    if sym.is_positive:
+        return rng.uniform(0.2, 2.0, n)
+    if "phi" in sym.name or "theta" in sym.name:
+        return rng.uniform(-math.pi, math.pi, n)
+    return rng.uniform(-1.5, 1.5, n)
+
+
+def evaluate(exprs: sp.Matrix, points: Mapping[sp.Symbol, np.ndarray], n: int) -> np.ndarray:
+    """Evaluate every entry of a matrix at n points; returns an (entries, n) array."""
+    syms = sorted(points, key=lambda t: t.name)
+    f = sp.lambdify(syms, list(exprs), modules="numpy")
+    with np.errstate(all="ignore"):
+        vals = f(*[points[t] for t in syms])
+    return np.array([np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in vals])
+
+
+def sample_points(exprs: Iterable[sp.Basic], seed: int, tag: str, n: int = NUMERIC_POINTS):
+    """Seeded random points covering the free symbols of ``exprs``."""
+    syms = sorted(set().union(*[e.free_symbols for e in exprs]), key=lambda t: t.name)
+    rng = _rng(seed, tag)
+    return {t: sample_value(t, rng, n) for t in syms}
+
+
+def _point(points: Mapping[sp.Symbol, np.ndarray], i: int) -> dict[str, float]:
+    return {t.name: round(float(v[i]), 6) for t, v in sorted(points.items(), key=lambda kv: kv[0].name)}
+
+
+# --------------------------------------------------------------------------------------
+# Zero tests
+# --------------------------------------------------------------------------------------
+def symbolic_zero(expr: sp.Expr) -> bool | None:
+    """True if SymPy reduces ``expr`` to 0, False if it proves it nonzero, else None."""
+    for step in (sp.expand, lambda t: sp.trigsimp(sp.expand(t)), sp.simplify):
+        reduced = step(expr)
+        if reduced == 0:
+            return True
+    if reduced.is_zero is False:
+        return False
+    return None
+
+
+def zero_opinion(
+    residual: sp.Matrix, scale: sp.Matrix, seed: int, tag: str
+) -> Opinion:
+    """Is ``residual`` identically zero? ``scale`` sets the numeric tolerance (|P| + |D|)."""
+    residual = sp.Matrix(residual)
+    n = NUMERIC_POINTS
+    pts = sample_points([*residual, *scale], seed, tag, n)
+    res = np.abs(evaluate(residual, pts, n))
+    mag = np.abs(evaluate(sp.Matrix(scale), pts, n)) if len(scale) else np.zeros_like(res)
+    tol = REL_TOL * (1.0 + mag.max(axis=0))
+    bad = ~(res <= tol)  # NaN counts as bad
+    numeric_zero = not bad.any()
+    cex = None
+    if not numeric_zero:
+        cex = _point(pts, int(np.argwhere(bad)[0][1]))
+    if not numeric_zero:
+        symbolic: bool | None = None  # nonzero at a point: no need to simplify
+    else:
+        verdicts = [symbolic_zero(r) for r in residual]
+        symbolic = True if all(v is True for v in verdicts) else None
+    return Opinion(symbolic, numeric_zero, float(np.nan_to_num(res.max(), nan=np.inf)), cex)
+
+
+# --------------------------------------------------------------------------------------
+# Corrections: an equation-independent table of typesetting confusions
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Correction:
+    """One mechanical change to a printed form: rename a glyph, or swap two."""
+
+    description: str
+    symbol_map: tuple[tuple[sp.Symbol, sp.Basic], ...] = ()
+    env_map: tuple[tuple[str, str], ...] = ()
+    entry: int | None = None  # apply to one matrix entry only (None: everywhere)
+    simultaneous: bool = False
+
+    def apply(self, printed: Printed, env: Mapping[str, Any]) -> sp.Matrix:
+        if self.env_map:
+            env = {**env, **{a: env[b] for a, b in self.env_map}}
+        mat = sp.Matrix(printed.build(env))
+        if not self.symbol_map:
+            return mat
+        sub = dict(self.symbol_map)
+
+        def fix(ei: sp.Expr) -> sp.Expr:
+            return ei.subs(sub, simultaneous=self.simultaneous)
+
+        if self.entry is None:
+            return mat.applyfunc(fix)
+        flat = list(mat)
+        flat[self.entry] = fix(flat[self.entry])
+        return sp.Matrix(mat.rows, mat.cols, flat)
+
+
+#: Glyph confusions a typesetter or OCR makes, as (printed, meant, why). Symmetric pairs
+#: are listed once per direction that is plausible in print.
+SYMBOL_CONFUSIONS: tuple[tuple[sp.Symbol, sp.Symbol, str], ...] = (
+    (s.theta, s.phi, "theta printed for phi"),
+    (s.thetadot, s.phidot, "theta-dot printed for phi-dot"),
+    (s.theta, s.ephi, "theta printed for phi~"),
+    (s.phi, s.ephi, "tilde dropped: phi printed for phi~"),
+    (s.ephi, s.phi, "spurious tilde: phi~ printed for phi"),
+    (s.xdot, s.ydot, "x-dot printed for y-dot"),
+    (s.xdot, s.phidot, "x-dot printed for phi-dot"),
+    (s.ydot, s.xdot, "y-dot printed for x-dot"),
+    (s.ydot, s.phidot, "y-dot printed for phi-dot"),
+    (s.phidot, s.ydot, "phi-dot printed for y-dot"),
+)
+#: Pairs of glyphs whose labels a printed form may have swapped.
+SWAPS: tuple[tuple[sp.Symbol, sp.Symbol, str], ...] = (
+    (s.omega_l_w, s.omega_r_w, "left/right wheel labels swapped: W is [omega_r, omega_l]"),
+)
+#: Confusions between named objects of the environment: (printed, meant, why).
+ENV_CONFUSIONS: tuple[tuple[str, str, str], ...] = (
+    ("Mbar", "Mbardot", "dot dropped: Mbar printed for dMbar/dt"),
+    ("Mbar11", "Mbar", "spurious subscript: Mbar_11 printed for Mbar"),
+    ("Mbardot11", "Mbardot", "spurious subscript: dMbar_11/dt printed for dMbar/dt"),
+    ("Cbar", "Cbar_T", "transpose dropped: Cbar printed for Cbar^T"),
+)
+
+
+def candidate_corrections(printed: Printed, env: Mapping[str, Any]) -> list[Correction]:
+    """Every single correction from the tables that touches the printed form."""
+    base = sp.Matrix(printed.build(env))
+    syms = set().union(*[ei.free_symbols for ei in base])
+    out: list[Correction] = []
+    for a, b, why in SYMBOL_CONFUSIONS:
+        hits = [i for i, ei in enumerate(base) if ei.has(a)]
+        if not hits:
+            continue
+        out.append(Correction(why, ((a, b),)))
+        if len(hits) > 1:
+            out += [Correction(f"{why} (entry {i + 1})", ((a, b),), entry=i) for i in hits]
+    for a, b, why in SWAPS:
+        if a in syms or b in syms:
+            out.append(Correction(why, ((a, b), (b, a)), simultaneous=True))
+    for a, b, why in ENV_CONFUSIONS:
+        if a in env and b in env and _uses(printed, env, a):
+            out.append(Correction(why, env_map=((a, b),)))
+    return out
+
+
+def _uses(printed: Printed, env: Mapping[str, Any], name: str) -> bool:
+    """Does the printed form depend on env[name]? (probe by replacing it with a marker)."""
+    obj = env[name]
+    marker = (
+        sp.Matrix(obj.rows, obj.cols, lambda i, j: sp.Symbol(f"_probe{i}{j}"))
+        if isinstance(obj, sp.MatrixBase)
+        else sp.Symbol("_probe")
+    )
+    built = sp.Matrix(printed.build({**env, name: marker}))
+    return any(str(t).startswith("_probe") for ei in built for t in ei.free_symbols)
+
+
+# --------------------------------------------------------------------------------------
+# The check of one printed equality
+# --------------------------------------------------------------------------------------
+def _substitute(mat: sp.Matrix, facts: Sequence[Mapping[sp.Symbol, sp.Expr]]) -> sp.Matrix:
+    for f in facts:
+        mat = mat.subs(f)
+    return mat
+
+
+def _condition_candidates(residual: sp.Matrix, preferred: Sequence[sp.Symbol]) -> list[sp.Symbol]:
+    free = set().union(*[ei.free_symbols for ei in residual])
+    return [t for t in preferred if t in free]
+
+
+def fmt(obj: Any) -> str:
+    """Compact one-line text of a SymPy object for the report."""
+    if isinstance(obj, sp.MatrixBase):
+        if obj.cols == 1:
+            return "[" + ", ".join(fmt(ei) for ei in obj) + "]^T"
+        return "[" + "; ".join(", ".join(fmt(ei) for ei in obj.row(i)) for i in range(obj.rows)) + "]"
+    return sp.sstr(obj)
+
+
+def check_equal(
+    printed: Printed,
+    derived: sp.Matrix,
+    env: Mapping[str, Any],
+    *,
+    facts: Sequence[Mapping[sp.Symbol, sp.Expr]] = (),
+    conditions: Sequence[sp.Symbol] = (),
+    seed: int = 0,
+    derived_text: str | None = None,
+) -> Claim:
+    """Compare a printed form with the derived object; find a correction or condition.
+
+    ``facts`` are substitutions applied to both sides (e.g. the kinematics qdot = S V);
+    ``conditions`` are symbols that may be set to zero to make the claim hold.
+    """
+    derived = sp.Matrix(derived)
+    text = derived_text or fmt(derived)
+    raw = sp.Matrix(printed.build(env))
+    if raw.shape != derived.shape:
+        return _shape_claim(printed, raw, derived, text)
+    first = _judge(raw, derived, facts, seed, printed.id)
+    if first.zero is True:
+        return Claim(printed.id, printed.statement, text, "holds", note=_agree_note(first))
+    if first.zero is None:
+        return _undecided(printed, text, first)
+    corrected = _search_corrections(printed, env, derived, facts, seed)
+    if corrected is not None:
+        corr, op = corrected
+        if op.zero is True:
+            return Claim(printed.id, printed.statement, text, "corrected", note=f"correction: {corr.description}")
+        return _undecided(printed, text, op, f"after '{corr.description}': ")
+    forms = [("", raw)] + [
+        (c.description, c.apply(printed, env)) for c in candidate_corrections(printed, env)
+    ]
+    for desc, form in forms:
+        found = _search_conditions(form, derived, facts, conditions, seed, printed.id)
+        if found is not None:
+            cond, op = found
+            note = f"holds only if {cond}" + (f", after correction: {desc}" if desc else "")
+            if op.zero is True:
+                return Claim(printed.id, printed.statement, text, "conditional", condition=cond, note=note)
+    res = _substitute(raw - derived, facts)
+    return Claim(
+        printed.id,
+        printed.statement,
+        text,
+        "fails",
+        note=f"residual printed - derived = {fmt(res.applyfunc(sp.simplify))}",
+        counterexample=first.counterexample,
+    )
+
+
+def _judge(form, derived, facts, seed, tag) -> Opinion:
+    residual = _substitute(form - derived, facts)
+    scale = _substitute(form, facts).applyfunc(abs) + _substitute(derived, facts).applyfunc(abs)
+    return zero_opinion(residual, scale, seed, tag)
+
+
+def _search_corrections(printed, env, derived, facts, seed):
+    for corr in candidate_corrections(printed, env):
+        form = corr.apply(printed, env)
+        if form.shape != derived.shape:
+            continue
+        op = _judge(form, derived, facts, seed, printed.id + corr.description)
+        if op.numeric:
+            return corr, op
+    return None
+
+
+def _search_conditions(form, derived, facts, conditions, seed, tag):
+    residual = _substitute(form - derived, facts)
+    for sym in _condition_candidates(residual, conditions):
+        sub = {sym: 0}
+        op = _judge(form.subs(sub), derived.subs(sub), [{k: v.subs(sub) for k, v in f.items()} for f in facts], seed, tag + sym.name)
+        if op.numeric:
+            return f"{sym.name} = 0", op
+    return None
+
+
+def _shape_claim(printed, raw, derived, text) -> Claim:
+    if raw.is_zero_matrix and derived.is_zero_matrix:
+        note = f"correction: printed with shape {raw.shape}, the object has shape {derived.shape}"
+        return Claim(printed.id, printed.statement, text, "corrected", note=note)
+    note = f"shape mismatch: printed {raw.shape}, derived {derived.shape}"
+    return Claim(printed.id, printed.statement, text, "fails", note=note)
+
+
+def _agree_note(op: Opinion) -> str:
+    return f"symbolic residual 0; numeric max residual {op.max_residual:.1e} at {NUMERIC_POINTS} seeded points"
+
+
+def _undecided(printed, text, op: Opinion, prefix: str = "") -> Claim:
+    why = (
+        "numerically zero but SymPy found no proof"
+        if op.numeric
+        else "SymPy reduced it to zero but the numeric check disagrees"
+    )
+    return Claim(
+        printed.id, printed.statement, text, "undecided", note=f"{prefix}{why} (max residual {op.max_residual:.1e})"
+    )
+
+
+# --------------------------------------------------------------------------------------
+# Sign checks (Lyapunov derivatives, definiteness)
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SignOpinion:
+    symbolic: bool | None
+    numeric: bool
+    counterexample: dict[str, float] | None
+
+    @property
+    def holds(self) -> bool | None:
+        if self.symbolic is True and self.numeric:
+            return True
+        if not self.numeric:
+            return False
+        return None
+
+
+def nonnegative_opinion(expr: sp.Expr, seed: int, tag: str) -> SignOpinion:
+    """Is ``expr`` >= 0 for every value of its symbols allowed by their assumptions?"""
+    expr = sp.expand(expr)
+    n = 4 * NUMERIC_POINTS
+    pts = sample_points([expr], seed, tag, n)
+    vals = evaluate(sp.Matrix([expr]), pts, n)[0]
+    bad = ~(vals >= -REL_TOL * (1 + np.abs(vals)))
+    cex = _point(pts, int(np.argmax(bad))) if bad.any() else None
+    symbolic = None
+    if not bad.any():
+        sym = sp.factor(expr).is_nonnegative
+        if sym is None:
+            sym = sp.expand(expr).is_nonnegative
+        symbolic = sym
+    return SignOpinion(symbolic, not bad.any(), cex)
+
+
+def as_nonnegative(sym: sp.Symbol) -> sp.Symbol:
+    """A stand-in for ``sym`` restricted to non-negative values."""
+    return sp.Symbol(sym.name, nonnegative=True)
+
+
+def check_sign(
+    claim_id: str,
+    statement: str,
+    quantity: sp.Expr,
+    *,
+    sign: int = -1,
+    conditions: Sequence[sp.Symbol] = (),
+    seed: int = 0,
+) -> Claim:
+    """Check ``sign * quantity >= 0`` (sign=-1: negative semi-definite) for all admissible values.
+
+    Conditions tried in turn: one symbol of ``conditions`` set to zero, then one restricted
+    to be non-negative.
+    """
+    expr = -quantity if sign < 0 else quantity
+    text = fmt(sp.factor(quantity))
+    op = nonnegative_opinion(expr, seed, claim_id)
+    if op.holds is True:
+        return Claim(claim_id, statement, text, "holds", note="sign proven by SymPy's assumptions; no counterexample at seeded points")
+    for make, label in ((lambda t: sp.S.Zero, "{} = 0"), (as_nonnegative, "{} >= 0")):
+        for sym in conditions:
+            if not expr.has(sym):
+                continue
+            sub = expr.subs(sym, make(sym))
+            cop = nonnegative_opinion(sub, seed, claim_id + label.format(sym.name))
+            if cop.holds is True:
+                cond = label.format(sym.name)
+                return Claim(
+                    claim_id, statement, text, "conditional", condition=cond,
+                    note=f"sign-definite only if {cond}; without it, counterexample {op.counterexample}"
+                    if op.counterexample else f"sign-definite only if {cond}",
+                    counterexample=op.counterexample,
+                )
+    if op.holds is None:
+        return Claim(claim_id, statement, text, "undecided", note="no counterexample found, no proof found")
+    return Claim(claim_id, statement, text, "fails", note=f"sign violated at {op.counterexample}", counterexample=op.counterexample)
+
+
+def with_status(claim: Claim, **changes: Any) -> Claim:
+    """A copy of a claim with some fields changed (used to assemble propositions)."""
+    return replace(claim, **changes)
+
+
+def check_positive_definite(
+    claim_id: str, statement: str, matrices: Mapping[str, sp.Matrix], *, seed: int = 0
+) -> Claim:
+    """Symmetric positive definite for every admissible parameter value?
+
+    Symbolic: symmetry, and every leading principal minor positive by SymPy's assumptions
+    (Sylvester's criterion). Numeric: the smallest eigenvalue at seeded random points.
+    """
+    parts = []
+    for name, mat in matrices.items():
+        if not (mat - mat.T).applyfunc(sp.simplify).is_zero_matrix:
+            return Claim(claim_id, statement, name, "fails", note=f"{name} is not symmetric")
+        minors = [sp.factor(sp.simplify(mat[:i, :i].det())) for i in range(1, mat.rows + 1)]
+        symbolic = [mi.is_positive for mi in minors]
+        n = NUMERIC_POINTS
+        pts = sample_points(list(mat), seed, claim_id + name, n)
+        vals = evaluate(mat, pts, n)
+        low = min(
+            np.linalg.eigvalsh(vals[:, i].reshape(mat.rows, mat.cols)).min() for i in range(n)
+        )
+        if low <= 0:
+            return Claim(claim_id, statement, name, "fails", note=f"{name} has eigenvalue {low:.3g}")
+        if not all(v is True for v in symbolic):
+            return Claim(claim_id, statement, name, "undecided", note=f"minors of {name}: {minors}")
+        parts.append(f"{name}: leading minors {', '.join(fmt(mi) for mi in minors)}")
+    return Claim(
+        claim_id, statement, "; ".join(parts), "holds",
+        note="Sylvester's criterion with positive parameters; smallest eigenvalue > 0 at seeded points",
+    )

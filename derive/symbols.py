@@ -1,0 +1,78 @@
+"""SymPy symbols shared by the derivation, named after the paper's notation.
+
+Time-dependent quantities are plain symbols; their time derivatives are separate
+symbols (``xdot`` for x') and :func:`time_derivative` applies the chain rule with an
+explicit table of rates. This keeps every expression free of ``Derivative`` and
+``Function`` nodes, so the CasADi translator never meets them.
+"""
+
+from __future__ import annotations
+
+import sympy as sp
+
+# Physical parameters p = [m_c, m_w, L, r, d, I_c, I_m] (Table I's order), all positive.
+m_c, m_w, L, r, d, I_c, I_m = sp.symbols("m_c m_w L r d I_c I_m", positive=True)
+p = sp.Matrix([m_c, m_w, L, r, d, I_c, I_m])
+PARAM_NAMES: tuple[str, ...] = ("m_c", "m_w", "L", "r", "d", "I_c", "I_m")
+
+# Generalized coordinates q = [x, y, phi]: pose of the centre of mass C_c (Section II).
+x, y, phi = sp.symbols("x y phi", real=True)
+xdot, ydot, phidot = sp.symbols("xdot ydot phidot", real=True)
+xddot, yddot, phiddot = sp.symbols("xddot yddot phiddot", real=True)
+q = sp.Matrix([x, y, phi])
+qdot = sp.Matrix([xdot, ydot, phidot])
+qddot = sp.Matrix([xddot, yddot, phiddot])
+
+# Body velocities V = [v, omega] (eq. 7) and their rates.
+v, omega = sp.symbols("v omega", real=True)
+vdot, omegadot = sp.symbols("vdot omegadot", real=True)
+V = sp.Matrix([v, omega])
+Vdot = sp.Matrix([vdot, omegadot])
+
+# Wheel angular rates, right wheel first as in tau = [tau_r, tau_l].
+omega_r_w, omega_l_w = sp.symbols("omega_R omega_L", real=True)
+tau_r, tau_l = sp.symbols("tau_r tau_l", real=True)
+tau = sp.Matrix([tau_r, tau_l])
+
+# Reference (the paper's q_d, V_d): unicycle pose and velocity, possibly time-varying.
+x_r, y_r, phi_r = sp.symbols("x_r y_r phi_r", real=True)
+q_r = sp.Matrix([x_r, y_r, phi_r])
+xdot_r, ydot_r, phidot_r = sp.symbols("xdot_r ydot_r phidot_r", real=True)
+qdot_r = sp.Matrix([xdot_r, ydot_r, phidot_r])
+v_r, omega_r = sp.symbols("v_r omega_r", real=True)
+vdot_r, omegadot_r = sp.symbols("vdot_r omegadot_r", real=True)
+V_r = sp.Matrix([v_r, omega_r])
+Vdot_r = sp.Matrix([vdot_r, omegadot_r])
+
+# Tracking error e = [x~, y~, phi~] (eq. 12) and its rates.
+ex, ey, ephi = sp.symbols("e_x e_y e_phi", real=True)
+e = sp.Matrix([ex, ey, ephi])
+exdot, eydot, ephidot = sp.symbols("exdot eydot ephidot", real=True)
+edot = sp.Matrix([exdot, eydot, ephidot])
+
+# Gains: kinematic k = [k_x, k_y, k_phi]; the paper's k_1 of (14); dynamic K = diag(K_1, K_2).
+k_x, k_y, k_phi, k_1 = sp.symbols("k_x k_y k_phi k_1", positive=True)
+k = sp.Matrix([k_x, k_y, k_phi])
+K_1, K_2 = sp.symbols("K_1 K_2", positive=True)
+K = sp.Matrix([K_1, K_2])
+
+# Velocity tracking error z = V - V_d (eq. 17).
+z_v, z_omega = sp.symbols("z_v z_omega", real=True)
+z = sp.Matrix([z_v, z_omega])
+
+# Glyphs that the paper prints but the model does not have (kept to compare as printed).
+theta, thetadot = sp.symbols("theta thetadot", real=True)
+
+
+def time_derivative(expr: sp.Expr | sp.Matrix, rates: dict[sp.Symbol, sp.Expr]) -> sp.Expr:
+    """Total time derivative of ``expr`` by the chain rule, d/dt = sum_s (d/ds) * rates[s].
+
+    Symbols absent from ``rates`` are constant in time.
+    """
+    if isinstance(expr, sp.MatrixBase):
+        return expr.applyfunc(lambda ei: time_derivative(ei, rates))
+    return sp.Add(*[sp.diff(expr, s) * rate for s, rate in rates.items() if expr.has(s)])
+
+
+#: Rates of the generalized coordinates and body velocities.
+Q_RATES: dict[sp.Symbol, sp.Symbol] = {x: xdot, y: ydot, phi: phidot, v: vdot, omega: omegadot}

@@ -1,0 +1,24 @@
+"""wmr-sym runtime: the generated CasADi functions of the Fareh et al. robot, and a simulator.
+
+``import wmr_sym``, :func:`load` and :func:`simulate` need casadi and numpy only; the
+symbolic derivation lives in the separate ``derive`` package.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from wmr_sym._load import GeneratedFileError, load, manifest, names
+
+__all__ = ["GeneratedFileError", "load", "manifest", "names", "simulate", "PARAM_NAMES"]
+__version__ = "0.1.0"
+
+#: Order of the parameter vector p (Table I).
+PARAM_NAMES = ("m_c", "m_w", "L", "r", "d", "I_c", "I_m")
+
+
+def simulate(scenario: Any = "paper", **kwargs: Any):
+    """Run one closed-loop simulation; see :func:`wmr_sym.sim.simulate`."""
+    from wmr_sym.sim import simulate as _simulate
+
+    return _simulate(scenario, **kwargs)
