@@ -27,6 +27,7 @@ def model_env(model: Model) -> dict[str, Any]:
         "Mbar": model.Mbar,
         "Mbardot": sp.Matrix(Mbardot),
         "Mbar11": model.Mbar[0, 0],
+        "Mbardot11": sp.Matrix(Mbardot)[0, 0],
         "Cbar": model.Cbar,
         "Cbar_T": model.Cbar.T,
     }
@@ -47,34 +48,57 @@ def model_claims(model: Model, seed: int = 0) -> list[Claim]:
         check_equal(P["eq1.G"], model.G, **common),
         check_equal(P["eq1.A"], model.A, **common),
         check_equal(P["eq1.B"], model.B, **common),
-        check_equal(P["eq3"], model.A * s.qdot, derived_text=f"A(q) qdot = {fmt(model.A * s.qdot)}", **common),
+        check_equal(
+            P["eq3"],
+            model.A * s.qdot,
+            derived_text=f"A(q) qdot = {fmt(model.A * s.qdot)}",
+            **common,
+        ),
         check_equal(P["eq4"], zero(1, 2), derived_text=f"A S = {fmt(model.A * model.S)}", **common),
-        check_equal(P["eq4.S5"], zero(1, 2), derived_text=f"A S_W = {fmt(model.A * model.S_W)}", **common),
         check_equal(
-            P["eq5"], zero(3, 1), facts=[kin, model.wheel_rates],
-            derived_text=f"qdot = S_W [omega_R, omega_L]^T, S_W = {fmt(model.S_W)}", **common,
+            P["eq4.S5"], zero(1, 2), derived_text=f"A S_W = {fmt(model.A * model.S_W)}", **common
         ),
         check_equal(
-            P["eq6"], zero(2, 1), facts=[model.wheel_rates],
-            derived_text=f"[omega_R, omega_L]^T = H V, H = {fmt(model.H)}", **common,
+            P["eq5"],
+            zero(3, 1),
+            facts=[kin, model.wheel_rates],
+            derived_text=f"qdot = S_W [omega_R, omega_L]^T, S_W = {fmt(model.S_W)}",
+            **common,
         ),
         check_equal(
-            P["eq7"], zero(3, 1), facts=[kin],
-            derived_text=f"qdot = S V, S = {fmt(model.S)}", **common,
+            P["eq6"],
+            zero(2, 1),
+            facts=[model.wheel_rates],
+            derived_text=f"[omega_R, omega_L]^T = H V, H = {fmt(model.H)}",
+            **common,
+        ),
+        check_equal(
+            P["eq7"],
+            zero(3, 1),
+            facts=[kin],
+            derived_text=f"qdot = S V, S = {fmt(model.S)}",
+            **common,
         ),
         check_equal(P["eq8"], qddot, **common),
         check_equal(
-            P["eq10"], eq9, facts=[kin], derived_text=(
+            P["eq10"],
+            eq9,
+            facts=[kin],
+            derived_text=(
                 f"S^T (M qddot + C qdot - B tau) along qdot = S V; Mbar = {fmt(model.Mbar)}, "
                 f"Cbar = {fmt(model.Cbar)}, Bbar = {fmt(model.Bbar)}"
-            ), **common,
+            ),
+            **common,
         ),
         check_positive_definite(
-            "P1", "M(q) and Mbar(q) are symmetric positive definite",
-            {"M": model.M, "Mbar": model.Mbar}, seed=seed,
+            "P1",
+            "M(q) and Mbar(q) are symmetric positive definite",
+            {"M": model.M, "Mbar": model.Mbar},
+            seed=seed,
         ),
         check_equal(
-            P["eq11"], zero(1, 1),
+            P["eq11"],
+            zero(1, 1),
             derived_text=f"dMbar/dt = {fmt(env['Mbardot'])}, Cbar + Cbar^T = {fmt(model.Cbar + model.Cbar.T)}",
             **common,
         ),

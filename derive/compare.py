@@ -108,6 +108,8 @@ def sample_value(sym: sp.Symbol, rng: np.random.Generator, n: int) -> np.ndarray
     """
     if sym.is_positive:
         return rng.uniform(0.2, 2.0, n)
+    if sym.is_nonnegative:
+        return rng.uniform(0.0, 2.0, n)
     if "phi" in sym.name or "theta" in sym.name:
         return rng.uniform(-math.pi, math.pi, n)
     return rng.uniform(-1.5, 1.5, n)
@@ -130,7 +132,9 @@ def sample_points(exprs: Iterable[sp.Basic], seed: int, tag: str, n: int = NUMER
 
 
 def _point(points: Mapping[sp.Symbol, np.ndarray], i: int) -> dict[str, float]:
-    return {t.name: round(float(v[i]), 6) for t, v in sorted(points.items(), key=lambda kv: kv[0].name)}
+    return {
+        t.name: round(float(v[i]), 6) for t, v in sorted(points.items(), key=lambda kv: kv[0].name)
+    }
 
 
 # --------------------------------------------------------------------------------------
@@ -147,9 +151,7 @@ def symbolic_zero(expr: sp.Expr) -> bool | None:
     return None
 
 
-def zero_opinion(
-    residual: sp.Matrix, scale: sp.Matrix, seed: int, tag: str
-) -> Opinion:
+def zero_opinion(residual: sp.Matrix, scale: sp.Matrix, seed: int, tag: str) -> Opinion:
     """Is ``residual`` identically zero? ``scale`` sets the numeric tolerance (|P| + |D|)."""
     residual = sp.Matrix(residual)
     n = NUMERIC_POINTS
@@ -220,11 +222,13 @@ SWAPS: tuple[tuple[sp.Symbol, sp.Symbol, str], ...] = (
     (s.omega_l_w, s.omega_r_w, "left/right wheel labels swapped: W is [omega_r, omega_l]"),
 )
 #: Confusions between named objects of the environment: (printed, meant, why).
-ENV_CONFUSIONS: tuple[tuple[str, str, str], ...] = (
-    ("Mbar", "Mbardot", "dot dropped: Mbar printed for dMbar/dt"),
-    ("Mbar11", "Mbar", "spurious subscript: Mbar_11 printed for Mbar"),
-    ("Mbardot11", "Mbardot", "spurious subscript: dMbar_11/dt printed for dMbar/dt"),
-    ("Cbar", "Cbar_T", "transpose dropped: Cbar printed for Cbar^T"),
+ENV_CONFUSIONS: tuple[tuple[tuple[tuple[str, str], ...], str], ...] = (
+    ((("Mbar", "Mbardot"),), "dot dropped: Mbar printed for dMbar/dt"),
+    (
+        (("Mbar11", "Mbar"), ("Mbardot11", "Mbardot")),
+        "spurious subscript: Mbar_11 printed for Mbar (and its rate)",
+    ),
+    ((("Cbar", "Cbar_T"),), "transpose dropped: Cbar printed for Cbar^T"),
 )
 
 
@@ -243,9 +247,10 @@ def candidate_corrections(printed: Printed, env: Mapping[str, Any]) -> list[Corr
     for a, b, why in SWAPS:
         if a in syms or b in syms:
             out.append(Correction(why, ((a, b), (b, a)), simultaneous=True))
-    for a, b, why in ENV_CONFUSIONS:
-        if a in env and b in env and _uses(printed, env, a):
-            out.append(Correction(why, env_map=((a, b),)))
+    for pairs, why in ENV_CONFUSIONS:
+        used = tuple((a, b) for a, b in pairs if a in env and b in env and _uses(printed, env, a))
+        if used:
+            out.append(Correction(why, env_map=used))
     return out
 
 
@@ -280,7 +285,9 @@ def fmt(obj: Any) -> str:
     if isinstance(obj, sp.MatrixBase):
         if obj.cols == 1:
             return "[" + ", ".join(fmt(ei) for ei in obj) + "]^T"
-        return "[" + "; ".join(", ".join(fmt(ei) for ei in obj.row(i)) for i in range(obj.rows)) + "]"
+        return (
+            "[" + "; ".join(", ".join(fmt(ei) for ei in obj.row(i)) for i in range(obj.rows)) + "]"
+        )
     return sp.sstr(obj)
 
 
@@ -313,7 +320,13 @@ def check_equal(
     if corrected is not None:
         corr, op = corrected
         if op.zero is True:
-            return Claim(printed.id, printed.statement, text, "corrected", note=f"correction: {corr.description}")
+            return Claim(
+                printed.id,
+                printed.statement,
+                text,
+                "corrected",
+                note=f"correction: {corr.description}",
+            )
         return _undecided(printed, text, op, f"after '{corr.description}': ")
     forms = [("", raw)] + [
         (c.description, c.apply(printed, env)) for c in candidate_corrections(printed, env)
@@ -324,7 +337,9 @@ def check_equal(
             cond, op = found
             note = f"holds only if {cond}" + (f", after correction: {desc}" if desc else "")
             if op.zero is True:
-                return Claim(printed.id, printed.statement, text, "conditional", condition=cond, note=note)
+                return Claim(
+                    printed.id, printed.statement, text, "conditional", condition=cond, note=note
+                )
     res = _substitute(raw - derived, facts)
     return Claim(
         printed.id,
@@ -357,7 +372,13 @@ def _search_conditions(form, derived, facts, conditions, seed, tag):
     residual = _substitute(form - derived, facts)
     for sym in _condition_candidates(residual, conditions):
         sub = {sym: 0}
-        op = _judge(form.subs(sub), derived.subs(sub), [{k: v.subs(sub) for k, v in f.items()} for f in facts], seed, tag + sym.name)
+        op = _judge(
+            form.subs(sub),
+            derived.subs(sub),
+            [{k: v.subs(sub) for k, v in f.items()} for f in facts],
+            seed,
+            tag + sym.name,
+        )
         if op.numeric:
             return f"{sym.name} = 0", op
     return None
@@ -382,7 +403,11 @@ def _undecided(printed, text, op: Opinion, prefix: str = "") -> Claim:
         else "SymPy reduced it to zero but the numeric check disagrees"
     )
     return Claim(
-        printed.id, printed.statement, text, "undecided", note=f"{prefix}{why} (max residual {op.max_residual:.1e})"
+        printed.id,
+        printed.statement,
+        text,
+        "undecided",
+        note=f"{prefix}{why} (max residual {op.max_residual:.1e})",
     )
 
 
@@ -414,10 +439,11 @@ def nonnegative_opinion(expr: sp.Expr, seed: int, tag: str) -> SignOpinion:
     cex = _point(pts, int(np.argmax(bad))) if bad.any() else None
     symbolic = None
     if not bad.any():
-        sym = sp.factor(expr).is_nonnegative
-        if sym is None:
-            sym = sp.expand(expr).is_nonnegative
-        symbolic = sym
+        half_angle = sp.expand(expr.replace(sp.cos, lambda u: 1 - 2 * sp.sin(u / 2) ** 2))
+        for form in (expr, sp.factor(expr), half_angle, sp.factor(half_angle)):
+            symbolic = form.is_nonnegative
+            if symbolic is not None:
+                break
     return SignOpinion(symbolic, not bad.any(), cex)
 
 
@@ -444,24 +470,59 @@ def check_sign(
     text = fmt(sp.factor(quantity))
     op = nonnegative_opinion(expr, seed, claim_id)
     if op.holds is True:
-        return Claim(claim_id, statement, text, "holds", note="sign proven by SymPy's assumptions; no counterexample at seeded points")
-    for make, label in ((lambda t: sp.S.Zero, "{} = 0"), (as_nonnegative, "{} >= 0")):
-        for sym in conditions:
-            if not expr.has(sym):
-                continue
-            sub = expr.subs(sym, make(sym))
-            cop = nonnegative_opinion(sub, seed, claim_id + label.format(sym.name))
-            if cop.holds is True:
-                cond = label.format(sym.name)
-                return Claim(
-                    claim_id, statement, text, "conditional", condition=cond,
-                    note=f"sign-definite only if {cond}; without it, counterexample {op.counterexample}"
-                    if op.counterexample else f"sign-definite only if {cond}",
-                    counterexample=op.counterexample,
-                )
+        return Claim(
+            claim_id,
+            statement,
+            text,
+            "holds",
+            note="sign proven by SymPy's assumptions; no counterexample at seeded points",
+        )
+    for combo in _sign_conditions(expr, conditions):
+        sub = expr.subs({sym: make(sym) for sym, make, _ in combo})
+        cond = " and ".join(label.format(sym.name) for sym, _, label in combo)
+        cop = nonnegative_opinion(sub, seed, claim_id + cond)
+        if cop.holds is True:
+            note = f"sign-definite only if {cond}"
+            if op.counterexample:
+                note += f"; without it, violated at {op.counterexample}"
+            return Claim(
+                claim_id,
+                statement,
+                text,
+                "conditional",
+                condition=cond,
+                note=note,
+                counterexample=op.counterexample,
+            )
     if op.holds is None:
-        return Claim(claim_id, statement, text, "undecided", note="no counterexample found, no proof found")
-    return Claim(claim_id, statement, text, "fails", note=f"sign violated at {op.counterexample}", counterexample=op.counterexample)
+        return Claim(
+            claim_id, statement, text, "undecided", note="no counterexample found, no proof found"
+        )
+    return Claim(
+        claim_id,
+        statement,
+        text,
+        "fails",
+        note=f"sign violated at {op.counterexample}",
+        counterexample=op.counterexample,
+    )
+
+
+def _sign_conditions(expr: sp.Expr, conditions: Sequence[sp.Symbol]):
+    """Single conditions, then pairs: a symbol set to zero, or restricted to be non-negative."""
+    weaker = (as_nonnegative, "{} >= 0")  # tried first: a weaker assumption is a better verdict
+    zero = (lambda t: sp.S.Zero, "{} = 0")
+    singles = [
+        (sym, make, label)
+        for sym in conditions
+        if expr.has(sym)
+        for make, label in ((zero,) if sym.is_nonnegative else (weaker, zero))
+    ]
+    yield from ([c] for c in singles)
+    for i, c1 in enumerate(singles):
+        for c2 in singles[i + 1 :]:
+            if c1[0] != c2[0]:
+                yield [c1, c2]
 
 
 def with_status(claim: Claim, **changes: Any) -> Claim:
@@ -490,11 +551,16 @@ def check_positive_definite(
             np.linalg.eigvalsh(vals[:, i].reshape(mat.rows, mat.cols)).min() for i in range(n)
         )
         if low <= 0:
-            return Claim(claim_id, statement, name, "fails", note=f"{name} has eigenvalue {low:.3g}")
+            return Claim(
+                claim_id, statement, name, "fails", note=f"{name} has eigenvalue {low:.3g}"
+            )
         if not all(v is True for v in symbolic):
             return Claim(claim_id, statement, name, "undecided", note=f"minors of {name}: {minors}")
         parts.append(f"{name}: leading minors {', '.join(fmt(mi) for mi in minors)}")
     return Claim(
-        claim_id, statement, "; ".join(parts), "holds",
+        claim_id,
+        statement,
+        "; ".join(parts),
+        "holds",
         note="Sylvester's criterion with positive parameters; smallest eigenvalue > 0 at seeded points",
     )

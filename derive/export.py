@@ -101,7 +101,9 @@ class Translator:
         if e.func in (sp.Min, sp.Max):
             op = ca.fmin if e.func is sp.Min else ca.fmax
             return _reduce(op, [self(a) for a in e.args])
-        raise UnsupportedNode(f"SymPy node {e.func.__name__} ({sp.sstr(e)[:80]}) has no CasADi translation")
+        raise UnsupportedNode(
+            f"SymPy node {e.func.__name__} ({sp.sstr(e)[:80]}) has no CasADi translation"
+        )
 
 
 def _reduce(op, items):

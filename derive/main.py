@@ -55,8 +55,12 @@ def diff_tree(expected: dict[str, str], root: Path) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m derive", description=__doc__)
-    ap.add_argument("--check", action="store_true", help="fail if generated/ is stale; write nothing")
-    ap.add_argument("--out", type=Path, default=GENERATED, help="output folder (default: generated/)")
+    ap.add_argument(
+        "--check", action="store_true", help="fail if generated/ is stale; write nothing"
+    )
+    ap.add_argument(
+        "--out", type=Path, default=GENERATED, help="output folder (default: generated/)"
+    )
     ap.add_argument("--report", action="store_true", help="print the claims report table")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
@@ -69,7 +73,10 @@ def main(argv: list[str] | None = None) -> int:
             }
         problems = diff_tree(regenerated, args.out)
         if problems:
-            print(f"generated/ is stale ({len(problems)} files); run: python -m derive", file=sys.stderr)
+            print(
+                f"generated/ is stale ({len(problems)} files); run: python -m derive",
+                file=sys.stderr,
+            )
             print("\n".join("  " + p for p in problems), file=sys.stderr)
             return 1
         print(f"generated/ is up to date ({len(files)} files, {time.perf_counter() - t0:.1f} s)")

@@ -113,13 +113,164 @@ MODEL = _entries(
         "eq10",
         "Mbar Vdot + Cbar V = taubar with Mbar = S^T M S, Cbar = S^T M Sdot + S^T C S, "
         "taubar = S^T B tau",
-        lambda env: (env["S"].T * env["M"] * env["S"]) * s.Vdot
-        + (env["S"].T * env["M"] * env["Sdot"] + env["S"].T * env["C"] * env["S"]) * s.V
-        - env["S"].T * env["B"] * s.tau,
+        lambda env: (
+            (env["S"].T * env["M"] * env["S"]) * s.Vdot
+            + (env["S"].T * env["M"] * env["Sdot"] + env["S"].T * env["C"] * env["S"]) * s.V
+            - env["S"].T * env["B"] * s.tau
+        ),
     ),
     Printed(
         "eq11",
         "X^T (Mbar - 2 Cbar) X = 0 for all X (P2, skew-symmetry)",
         lambda env: X.T * (env["Mbar"] - 2 * env["Cbar"]) * X,
     ),
+)
+
+
+# --------------------------------------------------------------------------------------
+# Section IV and the appendix
+# --------------------------------------------------------------------------------------
+ex, ey, ephi, v, w = s.ex, s.ey, s.ephi, s.v, s.omega
+v_d, w_d = s.v_r, s.omega_r  # the paper's v_d, omega_d
+xd_dot, yd_dot, phi_d = s.xdot_r, s.ydot_r, s.phi_r
+th = s.theta
+
+
+def _quad(vec: sp.Matrix, mat, other: sp.Matrix | None = None) -> sp.Matrix:
+    return vec.T * mat * (vec if other is None else other)
+
+
+CONTROL = _entries(
+    Printed(
+        "eq13",
+        "x~' = omega y~ - v + v_d cos(phi); y~' = -omega x~ + v_d sin(phi); phi~' = omega_d - omega",
+        lambda env: sp.Matrix([w * ey - v + v_d * cos(phi), -w * ex + v_d * sin(phi), w_d - w]),
+    ),
+    Printed(
+        "eq14",
+        "V = [k_x x~ + v_d cos(phi~), omega_d + k_1 v_d y~]^T, k_1 > 0, k_x > 0",
+        lambda env: sp.Matrix([s.k_x * ex + v_d * cos(ephi), w_d + s.k_1 * v_d * ey]),
+    ),
+    Printed(
+        "eq15",
+        "W = x~^2/2 + y~^2/2 + (1 - cos(phi~))/k_1 is a positive Lyapunov function",
+        lambda env: sp.Matrix([ex**2 / 2 + ey**2 / 2 + (1 - cos(ephi)) / s.k_1]),
+    ),
+    Printed(
+        "eq16.line2",
+        "W' = x~ (omega y~ - v + v_d cos(theta)) + y~ (-omega x~ + v_d sin(theta)) "
+        "+ (omega_d - omega) sin(phi~)/k_1",
+        lambda env: sp.Matrix(
+            [
+                ex * (w * ey - v + v_d * cos(th))
+                + ey * (-w * ex + v_d * sin(th))
+                + (w_d - w) * sin(ephi) / s.k_1
+            ]
+        ),
+    ),
+    Printed(
+        "eq16.line3",
+        "W' = -v x~ - omega sin(phi~)/k_1 + x~ v_d cos(theta) + y~ v_d sin(theta) "
+        "+ omega_d sin(phi~)/k_1",
+        lambda env: sp.Matrix(
+            [
+                -v * ex
+                - w * sin(ephi) / s.k_1
+                + ex * v_d * cos(th)
+                + ey * v_d * sin(th)
+                + w_d * sin(ephi) / s.k_1
+            ]
+        ),
+    ),
+    Printed(
+        "eq16", "W'(t) = -k_x x~^2 under the law (14)", lambda env: sp.Matrix([-s.k_x * ex**2])
+    ),
+    Printed(
+        "eq19",
+        "Mbar z' + Cbar z + K z = 0 (law (18) inserted in (10))",
+        lambda env: env["Mbar"] * s.zdot + env["Cbar"] * s.z + env["K"] * s.z,
+    ),
+    Printed(
+        "eq21",
+        "V' = z^T Mbar_11 z' + (1/2) z^T Mbar_11' z",
+        lambda env: _quad(s.z, env["Mbar11"], s.zdot) + _quad(s.z, env["Mbardot11"]) / 2,
+    ),
+    Printed(
+        "eq22",
+        "V' = z^T [-Cbar z - K z] + (1/2) z^T Mbar_11' z",
+        lambda env: (
+            s.z.T * (-env["Cbar"] * s.z - env["K"] * s.z) + _quad(s.z, env["Mbardot11"]) / 2
+        ),
+    ),
+    Printed("eq23", "V' = -z^T K z (using P2)", lambda env: -_quad(s.z, env["K"])),
+)
+
+#: The appendix (proof of Proposition 1), step by step; d = 0 is assumed in its text.
+APPENDIX = _entries(
+    Printed(
+        "A.24",
+        "x' sin(phi) - y' cos(phi) = 0 => x_d' sin(phi_d) - y_d' cos(phi_d) = 0",
+        lambda env: sp.Matrix(
+            [s.xdot * sin(phi) - s.ydot * cos(phi), xd_dot * sin(phi_d) - yd_dot * cos(phi_d)]
+        ),
+    ),
+    Printed(
+        "A.25",
+        "[cos(phi), 0; sin(phi), 0; 0, 1]^T qdot = [v, omega]^T",
+        lambda env: sp.Matrix([[cos(phi), 0], [sin(phi), 0], [0, 1]]).T * s.qdot - s.V,
+    ),
+    Printed(
+        "A.27",
+        "v = x' cos(phi) + y' sin(phi); v_d = x_d' cos(phi_d) + y_d' sin(phi_d)",
+        lambda env: sp.Matrix(
+            [
+                v - (s.xdot * cos(phi) + s.ydot * sin(phi)),
+                v_d - (xd_dot * cos(phi_d) + yd_dot * sin(phi_d)),
+            ]
+        ),
+    ),
+)
+
+_XD, _YD = s.x_r - s.x, s.y_r - s.y
+#: The printed chain of equalities for x~' (ending in (28)) and y~' (ending in (29)).
+XDOT_STEPS = (
+    (xd_dot - s.xdot) * cos(phi)
+    + (yd_dot - s.ydot) * sin(phi)
+    - s.phidot * _XD * sin(phi)
+    + s.phidot * _YD * cos(phi),
+    ey * w - v + xd_dot * cos(phi) + yd_dot * sin(phi),
+    ey * w - v + xd_dot * cos(phi_d - ephi) + yd_dot * sin(phi_d - ephi),
+    ey * w
+    - v
+    + xd_dot * (cos(phi_d) * cos(ephi) + sin(phi_d) * sin(ephi))
+    + yd_dot * (sin(phi_d) * cos(ephi) - cos(phi_d) * sin(ephi)),
+    ey * w
+    - v
+    + (xd_dot * cos(phi_d) + yd_dot * sin(phi_d)) * cos(ephi)
+    + (xd_dot * sin(phi_d) - yd_dot * cos(phi_d)) * sin(ephi),
+    ey * w - v + v_d * cos(ephi),
+)
+YDOT_STEPS = (
+    -(xd_dot - s.xdot) * sin(phi)
+    + (yd_dot - s.ydot) * cos(phi)
+    - s.phidot * _XD * cos(phi)
+    - s.phidot * _YD * sin(phi),
+    -ex * w + s.xdot * sin(phi) - s.ydot * cos(phi) - xd_dot * sin(phi) + yd_dot * cos(phi),
+    -ex * w - xd_dot * sin(phi_d - ephi) + yd_dot * cos(phi_d - ephi),
+    -ex * w
+    - xd_dot * (sin(phi_d) * cos(ephi) - cos(phi_d) * sin(ephi))
+    + yd_dot * (cos(phi_d) * cos(ephi) + sin(phi_d) * sin(ephi)),
+    -ex * w
+    - (xd_dot * sin(phi_d) - yd_dot * cos(phi_d)) * cos(ephi)
+    + (xd_dot * cos(phi_d) + yd_dot * sin(phi_d)) * sin(ephi),
+    -ex * w + v_d * sin(ephi),
+)
+for _n, (_steps, _name, _eq) in enumerate(((XDOT_STEPS, "x~'", "28"), (YDOT_STEPS, "y~'", "29"))):
+    for _i, _expr in enumerate(_steps, start=1):
+        _id = f"A.{_eq}" if _i == len(_steps) else f"A.{_eq}.step{_i}"
+        APPENDIX[_id] = Printed(
+            _id, f"{_name} = {sp.sstr(_expr)}", lambda env, _e=_expr: sp.Matrix([_e])
+        )
+APPENDIX["A.30"] = Printed(
+    "A.30", "phi~' = phi_d' - phi' = omega_d - omega", lambda env: sp.Matrix([w_d - w])
 )

@@ -6,8 +6,10 @@ from dataclasses import dataclass, field
 
 from derive.claims import model_claims
 from derive.compare import Claim
+from derive.control import derive_control
+from derive.control_claims import control_claims
 from derive.export import FunctionSpec
-from derive.functions import model_functions
+from derive.functions import control_functions, model_functions
 from derive.model import derive_model
 
 
@@ -19,6 +21,9 @@ class Derivation:
 
 
 def derive_all(seed: int) -> Derivation:
-    """Derive the model and its claims; the specs to export; extra generated files."""
+    """Derive model and control laws, check every claim, and list what to export."""
     model = derive_model()
-    return Derivation(specs=model_functions(model), claims=model_claims(model, seed))
+    ctrl = derive_control()
+    claims = model_claims(model, seed) + control_claims(model, ctrl, seed)
+    specs = model_functions(model) + control_functions(model, ctrl)
+    return Derivation(specs=specs, claims=claims)

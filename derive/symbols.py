@@ -76,3 +76,9 @@ def time_derivative(expr: sp.Expr | sp.Matrix, rates: dict[sp.Symbol, sp.Expr]) 
 
 #: Rates of the generalized coordinates and body velocities.
 Q_RATES: dict[sp.Symbol, sp.Symbol] = {x: xdot, y: ydot, phi: phidot, v: vdot, omega: omegadot}
+
+# Rate of the velocity error z (eq. 19) and the tracked point's offset ahead of C_c.
+zdot_v, zdot_omega = sp.symbols("zdot_v zdot_omega", real=True)
+zdot = sp.Matrix([zdot_v, zdot_omega])
+#: Distance of the tracked point ahead of C_c along the heading: 0 tracks C_c, d tracks C_0.
+a = sp.Symbol("a", real=True)

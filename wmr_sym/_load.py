@@ -79,4 +79,6 @@ def load(name: str) -> ca.Function:
         return ca.Function.deserialize(payload)
     except Exception as exc:  # CasADi raises RuntimeError with a C++ trace
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise GeneratedFileError(f"CasADi {ca.__version__} cannot read {path} ({first}); {REGENERATE}") from None
+        raise GeneratedFileError(
+            f"CasADi {ca.__version__} cannot read {path} ({first}); {REGENERATE}"
+        ) from None
