@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import zlib
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -88,7 +88,7 @@ class Opinion:
         """True/False when both opinions agree, None when they do not."""
         if self.symbolic is True and self.numeric:
             return True
-        if self.symbolic is not True and not self.numeric:
+        if self.symbolic is False and not self.numeric:
             return False
         return None
 
@@ -151,6 +151,29 @@ def symbolic_zero(expr: sp.Expr) -> bool | None:
     return None
 
 
+def exact_point(point: Mapping[str, float]) -> dict[sp.Symbol, sp.Rational]:
+    """A sample point as exact rationals, for evaluating SymPy expressions to high precision."""
+    return {sp.Symbol(k): sp.Rational(str(v)) for k, v in point.items()}
+
+
+def _at_point(expr: sp.Expr, point: Mapping[str, float]) -> sp.Expr:
+    # match by name: the point's keys name symbols whatever their assumptions
+    by_name = {str(k): v for k, v in exact_point(point).items()}
+    return expr.subs({t: by_name[t.name] for t in expr.free_symbols if t.name in by_name})
+
+
+def exact_nonzero(residual: sp.Matrix, point: Mapping[str, float] | None) -> bool:
+    """Symbolic confirmation of a numeric counterexample: some entry, evaluated exactly at the
+    (rational) point to 30 digits, is clearly nonzero."""
+    if point is None:
+        return False
+    for ri in residual:
+        val = _at_point(ri, point).evalf(30)
+        if val.is_number and val.is_finite and abs(val) > 1e-20:
+            return True
+    return False
+
+
 def zero_opinion(residual: sp.Matrix, scale: sp.Matrix, seed: int, tag: str) -> Opinion:
     """Is ``residual`` identically zero? ``scale`` sets the numeric tolerance (|P| + |D|)."""
     residual = sp.Matrix(residual)
@@ -165,7 +188,7 @@ def zero_opinion(residual: sp.Matrix, scale: sp.Matrix, seed: int, tag: str) -> 
     if not numeric_zero:
         cex = _point(pts, int(np.argwhere(bad)[0][1]))
     if not numeric_zero:
-        symbolic: bool | None = None  # nonzero at a point: no need to simplify
+        symbolic: bool | None = False if exact_nonzero(residual, cex) else None
     else:
         verdicts = [symbolic_zero(r) for r in residual]
         symbolic = True if all(v is True for v in verdicts) else None
@@ -422,9 +445,10 @@ class SignOpinion:
 
     @property
     def holds(self) -> bool | None:
+        """True/False when both opinions agree, None when they do not."""
         if self.symbolic is True and self.numeric:
             return True
-        if not self.numeric:
+        if self.symbolic is False and not self.numeric:
             return False
         return None
 
@@ -438,6 +462,9 @@ def nonnegative_opinion(expr: sp.Expr, seed: int, tag: str) -> SignOpinion:
     bad = ~(vals >= -REL_TOL * (1 + np.abs(vals)))
     cex = _point(pts, int(np.argmax(bad))) if bad.any() else None
     symbolic = None
+    if cex is not None:  # confirm the counterexample exactly (the point is rational)
+        val = _at_point(expr, cex).evalf(30)
+        symbolic = False if (val.is_number and val < -1e-20) else None
     if not bad.any():
         half_angle = sp.expand(expr.replace(sp.cos, lambda u: 1 - 2 * sp.sin(u / 2) ** 2))
         for form in (expr, sp.factor(expr), half_angle, sp.factor(half_angle)):
@@ -524,10 +551,6 @@ def _sign_conditions(expr: sp.Expr, conditions: Sequence[sp.Symbol]):
             if c1[0] != c2[0]:
                 yield [c1, c2]
 
-
-def with_status(claim: Claim, **changes: Any) -> Claim:
-    """A copy of a claim with some fields changed (used to assemble propositions)."""
-    return replace(claim, **changes)
 
 
 def check_positive_definite(

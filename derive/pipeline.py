@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from derive.claims import model_claims
+from derive.codegen_c import controller_c_files
 from derive.compare import Claim
 from derive.control import derive_control
 from derive.control_claims import control_claims
@@ -26,4 +27,4 @@ def derive_all(seed: int) -> Derivation:
     ctrl = derive_control()
     claims = model_claims(model, seed) + control_claims(model, ctrl, seed)
     specs = model_functions(model) + control_functions(model, ctrl)
-    return Derivation(specs=specs, claims=claims)
+    return Derivation(specs=specs, claims=claims, extra_files=controller_c_files(specs))
