@@ -1,0 +1,340 @@
+"""The ``wmr-sym`` command line: ``paper``, ``simulate``, ``verify``.
+
+Subcommands live in a registry: to add one (say ``sweep``), write a builder and decorate it::
+
+    @subcommand("sweep")
+    def _sweep(sub):
+        p = sub.add_parser("sweep", help="...")
+        add_scenario_arguments(p)           # SCENARIO, --variant, --point, --set
+        p.set_defaults(func=run_sweep)      # run_sweep(args) -> int exit code
+
+(in this module, or in a module listed in :data:`PLUGIN_MODULES`). User mistakes are
+raised as exceptions listed in :data:`EXIT_CODES` and reported by :func:`main` as one line
+``wmr-sym: error: ...`` on stderr, never as a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, NoReturn
+
+from wmr_sym._load import GeneratedFileError
+from wmr_sym.scenario import POINTS, VARIANTS, ScenarioError, builtin_names, parse_set
+from wmr_sym.sim import DivergenceError
+
+PROG = "wmr-sym"
+CONVERGED_TOL = 1e-3  # a run "converges" when |e(t_final)| < this, componentwise
+
+
+class UsageError(Exception):
+    """Bad command line (argparse's complaints, bad --set syntax, unwritable output)."""
+
+
+#: exception class -> exit code; checked in order, the first match wins.
+EXIT_CODES: list[tuple[type[BaseException], int]] = [
+    (UsageError, 2),
+    (ScenarioError, 2),
+    (DivergenceError, 3),
+    (GeneratedFileError, 1),
+]
+
+#: name -> builder(subparsers); filled by :func:`subcommand`.
+SUBCOMMANDS: dict[str, Callable[[Any], None]] = {}
+#: modules imported (if present) before the parser is built, so they can register commands.
+PLUGIN_MODULES: list[str] = []
+
+
+def subcommand(name: str):
+    """Register ``builder(subparsers)`` as the builder of subcommand ``name``."""
+
+    def deco(builder: Callable[[Any], None]) -> Callable[[Any], None]:
+        SUBCOMMANDS[name] = builder
+        return builder
+
+    return deco
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that raises instead of printing usage and exiting."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(f"{message} (see: {self.prog} --help)")
+
+
+# --------------------------------------------------------------------------------------
+# Shared arguments
+# --------------------------------------------------------------------------------------
+def add_scenario_arguments(p: argparse.ArgumentParser, positional: bool = True) -> None:
+    """SCENARIO (built-in name or TOML path), --variant, --point, --set NAME=VALUE."""
+    if positional:
+        p.add_argument(
+            "scenario",
+            metavar="SCENARIO",
+            help=f"built-in scenario ({', '.join(builtin_names())}) or path to a TOML file",
+        )
+    p.add_argument("--variant", choices=VARIANTS, help="control law (default: the scenario's)")
+    p.add_argument("--point", choices=POINTS, help="tracked point (default: the scenario's)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        metavar="NAME=VALUE",
+        action="append",
+        default=[],
+        help="override a field: m_c m_w L r d I_c I_m, k_x k_y k_phi K_1 K_2, t_final dt "
+        "tau_max, x0 y0 phi0_deg v0 omega0 (robot's initial state), or SECTION.FIELD "
+        "(e.g. plant.m_c, reference.v_r); repeatable",
+    )
+
+
+def scenario_from_args(args: argparse.Namespace, scenario: str | None = None):
+    """The validated Scenario that ``args`` (see :func:`add_scenario_arguments`) describe."""
+    from wmr_sym.sim import prepare
+
+    overrides = parse_set(args.overrides)
+    return prepare(scenario or args.scenario, args.variant, args.point, overrides, origin="--set")
+
+
+def _fmt(values, digits: int = 4) -> str:
+    return "[" + ", ".join(f"{v: .{digits}g}" for v in values) + "]"
+
+
+def _write(path: Path, text: str) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    except OSError as exc:
+        raise UsageError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
+# --------------------------------------------------------------------------------------
+# simulate
+# --------------------------------------------------------------------------------------
+@subcommand("simulate")
+def _simulate_parser(sub) -> None:
+    p = sub.add_parser(
+        "simulate",
+        help="run one scenario",
+        description="Integrate the closed loop of one scenario and print its final figures.",
+    )
+    add_scenario_arguments(p)
+    p.add_argument("--json", type=Path, metavar="FILE", help="write the summary as JSON")
+    p.add_argument("--csv", type=Path, metavar="FILE", help="write the trajectory as CSV")
+    p.add_argument("--backend", choices=("vm", "jit"), default="vm", help="CasADi evaluation")
+    p.set_defaults(func=run_simulate)
+
+
+def run_simulate(args: argparse.Namespace) -> int:
+    from wmr_sym.sim import simulate
+
+    sc = scenario_from_args(args)
+    t0 = time.perf_counter()
+    res = simulate(sc, backend=args.backend)
+    elapsed = time.perf_counter() - t0
+    summary = res.summary(CONVERGED_TOL)
+    s = res.settings
+    print(
+        f"scenario {s['scenario']}: variant {s['variant']}, point {s['point']}, "
+        f"t_final {s['t_final']:g} s ({elapsed:.3f} s)"
+    )
+    print(f"  final state [x, y, phi, v, omega] = {_fmt(summary['final_state'])}")
+    print(f"  final error [x~, y~, phi~]        = {_fmt(summary['final_error'])}")
+    print(f"  rms error   [x~, y~, phi~]        = {_fmt(summary['rms_error'])}")
+    print(f"  peak torque [right, left] (N m)  = {_fmt(summary['peak_torque'])}")
+    print(
+        f"  converged (|e| < {CONVERGED_TOL:g})         : {'yes' if summary['converged'] else 'no'}"
+    )
+    if args.json:
+        _write(args.json, json.dumps(summary, indent=2) + "\n")
+    if args.csv:
+        _write(args.csv, res.to_csv())
+    return 0
+
+
+# --------------------------------------------------------------------------------------
+# paper
+# --------------------------------------------------------------------------------------
+@subcommand("paper")
+def _paper_parser(sub) -> None:
+    p = sub.add_parser(
+        "paper",
+        help="reproduce Section V for every variant and tracked point",
+        description="Run the paper scenario for each variant (printed, kanayama, composite) "
+        "and tracked point (com, axle); write Figs. 3-9, extra figures and summary.json.",
+    )
+    p.add_argument("--out", type=Path, default=Path("out/paper"), help="output folder")
+    p.add_argument("--scenario", default="paper", help="scenario to run (default: paper)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        metavar="NAME=VALUE",
+        action="append",
+        default=[],
+        help="override a scenario field (as for simulate)",
+    )
+    p.set_defaults(func=run_paper)
+
+
+def run_paper(args: argparse.Namespace) -> int:
+    from wmr_sym import plots
+    from wmr_sym.sim import prepare, simulate
+
+    out: Path = args.out
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot create {out}: {exc.strerror or exc}") from None
+    base = prepare(args.scenario, overrides=parse_set(args.overrides), origin="--set")
+    t_all = time.perf_counter()
+    results, rows = {}, []
+    for variant in VARIANTS:
+        for point in POINTS:
+            t0 = time.perf_counter()
+            res = simulate(base, variant=variant, point=point)
+            elapsed = time.perf_counter() - t0
+            results[(variant, point)] = res
+            row = {"variant": variant, "point": point, **res.summary(CONVERGED_TOL)}
+            row["elapsed_s"] = elapsed
+            del row["settings"]
+            rows.append(row)
+    t_runs = time.perf_counter() - t_all
+    t0 = time.perf_counter()
+    main_key = (base.sim["variant"], base.sim["point"])
+    figures = plots.paper_figures(results[main_key], out)
+    figures += plots.extra_figures(results[main_key], out)
+    figures += plots.variant_figures(results, out)
+    t_plots = time.perf_counter() - t0
+    summary = {
+        "scenario": base.name,
+        "figures_of": {"variant": main_key[0], "point": main_key[1]},
+        "converged_tol": CONVERGED_TOL,
+        "runs": rows,
+        "figures": [str(p.relative_to(out)) for p in figures],
+        "settings": {f"{v}/{p}": r.settings for (v, p), r in results.items()},
+        "timing_s": {"runs": t_runs, "figures": t_plots},
+    }
+    _write(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    print(_table(rows))
+    print(
+        f"\n{len(rows)} runs in {t_runs:.2f} s, {len(figures)} figures in {t_plots:.2f} s -> {out}"
+    )
+    return 0
+
+
+def _table(rows: list[dict]) -> str:
+    head = (
+        "variant",
+        "point",
+        "final [x, y, phi, v, omega]",
+        "final e [x~, y~, phi~]",
+        "rms e [x~, y~, phi~]",
+        "peak |tau| (N m)",
+        "converges",
+    )
+    body = [
+        (
+            r["variant"],
+            r["point"],
+            _fmt(r["final_state"], 4),
+            _fmt(r["final_error"], 2),
+            _fmt(r["rms_error"], 3),
+            _fmt(r["peak_torque"], 4),
+            "yes" if r["converged"] else "no",
+        )
+        for r in rows
+    ]
+    widths = [max(len(str(x)) for x in col) for col in zip(head, *body, strict=True)]
+    lines = [
+        "  ".join(f"{c:<{w}}" for c, w in zip(row, widths, strict=True)) for row in [head, *body]
+    ]
+    lines.insert(1, "-" * len(lines[0]))
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------
+# verify
+# --------------------------------------------------------------------------------------
+@subcommand("verify")
+def _verify_parser(sub) -> None:
+    p = sub.add_parser(
+        "verify",
+        help="print the claims report (needs SymPy)",
+        description="Re-derive the model and check the paper's printed equations.",
+    )
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument("--seed", type=int, default=None, help="seed of the numeric second opinions")
+    p.set_defaults(func=run_verify)
+
+
+def run_verify(args: argparse.Namespace) -> int:
+    try:
+        from derive.main import SEED
+        from derive.pipeline import derive_all
+    except ImportError as exc:
+        raise UsageError(f"verify needs the derive package and SymPy ({exc})") from None
+
+    seed = SEED if args.seed is None else args.seed
+    claims = [c.as_dict() for c in derive_all(seed).claims]
+    if args.json:
+        print(json.dumps({"claims": claims}, indent=2))
+    else:
+        from derive.report import table
+
+        print(table(claims))
+    return 0
+
+
+# --------------------------------------------------------------------------------------
+# main
+# --------------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    for mod in PLUGIN_MODULES:
+        try:
+            importlib.import_module(mod)
+        except ModuleNotFoundError as exc:
+            if exc.name != mod:  # the plugin exists but is broken: show it
+                raise
+    parser = _Parser(
+        prog=PROG,
+        description="Fareh et al.'s two-wheeled robot: simulate, reproduce the paper, verify.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    for builder in SUBCOMMANDS.values():
+        builder(sub)
+    return parser
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``wmr-sym``; returns the exit code."""
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        return int(args.func(args) or 0)
+    except SystemExit as exc:  # --help, --version
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        for cls, code in EXIT_CODES:
+            if isinstance(exc, cls):
+                source = getattr(exc, "source", "")
+                where = f"{source}: " if source and source not in str(exc) else ""
+                print(f"{PROG}: error: {where}{_one_line(exc)}", file=sys.stderr)
+                return code
+        raise
+
+
+if __name__ == "__main__":
+    sys.exit(main())

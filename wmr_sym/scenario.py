@@ -1,0 +1,538 @@
+"""Scenarios: a closed-loop run described in TOML, validated before anything is integrated.
+
+A scenario file has the sections below; every field is optional except ``[reference]``
+``kind`` (and the fields that kind requires). Missing fields take the values of the
+paper's Section V (Table I, the printed gains, a 20 s run). Units are SI throughout;
+angles in files and in ``--set`` are in **degrees** and say so in their name
+(``phi0_deg``); everything the simulator returns is in radians.
+
+.. code-block:: toml
+
+    name = "my-run"                  # optional; defaults to the file's stem
+    description = "free text"
+
+    [params]   # the controller's model of the robot, Table I order and units
+    m_c = 2.3      # kg, platform mass without the driving wheels      (> 0)
+    m_w = 0.28     # kg, one driving wheel plus its motor rotor        (> 0)
+    L = 0.1        # m, half the wheel track                            (> 0)
+    r = 0.04       # m, wheel radius                                    (> 0)
+    d = 0.02       # m, axle midpoint C_0 ahead of the centre of mass   (>= 0)
+    I_c = 0.01     # kg m^2, platform inertia about C_c                 (> 0)
+    I_m = 0.0021   # kg m^2, wheel + rotor inertia about a diameter     (> 0)
+
+    [plant]    # optional: the simulated robot differs from [params] (model mismatch)
+    m_c = 2.6
+
+    [gains]
+    k_x = 8.0      # 1/s     (> 0)
+    k_y = 10.0     # 1/m^2   (> 0; the paper's k_1)
+    k_phi = 12.0   # 1/m     (>= 0; 0 is the paper's printed law (14))
+    K_1 = 25.0     # N s/m   (> 0; K = diag(K_1, K_2))
+    K_2 = 25.0     # N m s   (> 0)
+
+    [reference]
+    kind = "unicycle"    # "unicycle" | "line" | "figure8" | "csv"
+    v_r = 1.0            # m/s
+    omega_r = 0.3        # rad/s
+    x0 = 2.0             # m
+    y0 = 2.0             # m
+    phi0_deg = 45.0      # degrees
+
+    [initial]  # the robot's initial pose (of C_c) and body velocity
+    x0 = 0.0         # m
+    y0 = 0.0         # m
+    phi0_deg = 0.0   # degrees
+    v0 = 0.0         # m/s
+    omega0 = 0.0     # rad/s
+
+    [sim]
+    t_final = 20.0       # s (> 0)
+    dt = 0.01            # s, spacing of the output grid (> 0)
+    variant = "kanayama" # "printed" | "kanayama" | "composite"
+    point = "com"        # "com" (C_c, the paper) | "axle" (C_0)
+    tau_max = 0.0        # N m per wheel; 0 means no saturation
+    bound = 1.0e4        # divergence bound on |x|, |y|, |phi|, |v|, |omega|
+    integrator = "cvodes"  # "cvodes" | "idas"
+    abstol = 1e-10
+    reltol = 1e-10
+
+Reference kinds (all fields in SI, angles in degrees):
+
+* ``unicycle``: constant ``v_r``, ``omega_r`` from the pose ``x0``, ``y0``, ``phi0_deg``
+  (Section V);
+* ``line``: constant ``v_r`` along a straight line from ``x0``, ``y0``, heading ``phi0_deg``;
+* ``figure8``: the lemniscate of Gerono ``x = x_c + a_x sin(2 pi t / period)``,
+  ``y = y_c + a_y sin(2 pi t / period) cos(2 pi t / period)``;
+* ``csv``: a path sampled in ``file`` (columns ``t,x,y``, a header line, t starting at 0
+  and strictly increasing; a relative path is relative to the TOML file's folder).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from wmr_sym import PARAM_NAMES
+
+VARIANTS = ("printed", "kanayama", "composite")
+POINTS = ("com", "axle")
+REFERENCE_KINDS = ("unicycle", "line", "figure8", "csv")
+INTEGRATORS = ("cvodes", "idas")
+MAX_POINTS = 1_000_000  # largest output grid a scenario may ask for
+
+#: Table I of the paper.
+TABLE_I = {"m_c": 2.3, "m_w": 0.28, "L": 0.1, "r": 0.04, "d": 0.02, "I_c": 0.01, "I_m": 0.0021}
+
+
+class ScenarioError(ValueError):
+    """A scenario is malformed or non-physical; the message is one line naming the field."""
+
+    def __init__(self, message: str, source: str = ""):
+        super().__init__(" ".join(str(message).split()))  # always one line
+        self.source = source
+
+
+# --------------------------------------------------------------------------------------
+# Schema: section -> field -> rule
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Rule:
+    kind: str = "number"  # "number" | "string"
+    check: str = ""  # "", ">0", ">=0"
+    what: str = ""  # noun used in the message ("a mass")
+    choices: tuple[str, ...] = ()
+
+    def problem(self, value: Any) -> str | None:
+        """Why ``value`` is not acceptable (None when it is)."""
+        if self.kind == "string":
+            if not isinstance(value, str):
+                return "must be a string"
+            if self.choices and value not in self.choices:
+                return f"unknown {self.what}; expected one of {', '.join(self.choices)}"
+            return None
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            return "must be a number"
+        if not math.isfinite(value):
+            return "must be a finite number"
+        what = self.what or "it"
+        if self.check == ">0" and not value > 0:
+            return f"{what} must be > 0"
+        if self.check == ">=0" and not value >= 0:
+            return f"{what} must be >= 0"
+        return None
+
+
+NUMBER = Rule()
+_PARAM_RULES = {
+    "m_c": Rule(check=">0", what="a mass"),
+    "m_w": Rule(check=">0", what="a mass"),
+    "L": Rule(check=">0", what="a length"),
+    "r": Rule(check=">0", what="a radius"),
+    "d": Rule(check=">=0", what="the offset d of the axle ahead of the centre of mass"),
+    "I_c": Rule(check=">0", what="an inertia"),
+    "I_m": Rule(check=">0", what="an inertia"),
+}
+assert tuple(_PARAM_RULES) == PARAM_NAMES
+
+SCHEMA: dict[str, dict[str, Rule]] = {
+    "params": _PARAM_RULES,
+    "plant": _PARAM_RULES,
+    "gains": {
+        "k_x": Rule(check=">0", what="a gain"),
+        "k_y": Rule(check=">0", what="a gain"),
+        "k_phi": Rule(check=">=0", what="a gain"),
+        "K_1": Rule(check=">0", what="a gain"),
+        "K_2": Rule(check=">0", what="a gain"),
+    },
+    "initial": {name: NUMBER for name in ("x0", "y0", "phi0_deg", "v0", "omega0")},
+    "sim": {
+        "t_final": Rule(check=">0", what="the duration"),
+        "dt": Rule(check=">0", what="the output step"),
+        "variant": Rule("string", what="variant", choices=VARIANTS),
+        "point": Rule("string", what="point", choices=POINTS),
+        "tau_max": Rule(check=">=0", what="the torque limit (0 = none)"),
+        "bound": Rule(check=">0", what="the divergence bound"),
+        "integrator": Rule("string", what="integrator", choices=INTEGRATORS),
+        "abstol": Rule(check=">0", what="a tolerance"),
+        "reltol": Rule(check=">0", what="a tolerance"),
+    },
+}
+
+#: Reference fields per kind: name -> (rule, default or None when required).
+REFERENCE_SCHEMA: dict[str, dict[str, tuple[Rule, Any]]] = {
+    "unicycle": {
+        "v_r": (NUMBER, None),
+        "omega_r": (NUMBER, None),
+        "x0": (NUMBER, 0.0),
+        "y0": (NUMBER, 0.0),
+        "phi0_deg": (NUMBER, 0.0),
+    },
+    "line": {
+        "v_r": (NUMBER, None),
+        "x0": (NUMBER, 0.0),
+        "y0": (NUMBER, 0.0),
+        "phi0_deg": (NUMBER, 0.0),
+    },
+    "figure8": {
+        "a_x": (Rule(check=">0", what="an amplitude"), None),
+        "a_y": (Rule(check=">0", what="an amplitude"), None),
+        "period": (Rule(check=">0", what="the period"), None),
+        "x_c": (NUMBER, 0.0),
+        "y_c": (NUMBER, 0.0),
+    },
+    "csv": {"file": (Rule("string", what="file"), None)},
+}
+_REFERENCE_FIELDS = sorted({f for spec in REFERENCE_SCHEMA.values() for f in spec} | {"kind"})
+
+DEFAULTS: dict[str, dict[str, Any]] = {
+    "params": dict(TABLE_I),
+    "gains": {"k_x": 8.0, "k_y": 10.0, "k_phi": 12.0, "K_1": 25.0, "K_2": 25.0},
+    "initial": {"x0": 0.0, "y0": 0.0, "phi0_deg": 0.0, "v0": 0.0, "omega0": 0.0},
+    "sim": {
+        "t_final": 20.0,
+        "dt": 0.01,
+        "variant": "kanayama",
+        "point": "com",
+        "tau_max": 0.0,
+        "bound": 1.0e4,
+        "integrator": "cvodes",
+        "abstol": 1e-10,
+        "reltol": 1e-10,
+    },
+}
+SECTIONS = ("params", "plant", "gains", "reference", "initial", "sim")
+TOP_LEVEL = ("name", "description")
+
+#: Bare names accepted by ``--set`` and ``simulate(**overrides)``, and their section.
+#: ``SECTION.FIELD`` (e.g. ``plant.m_c``, ``reference.x0``) reaches every field.
+_BARE_ORDER = ("params", "gains", "sim", "initial")
+
+
+def _show(value: Any) -> str:
+    return repr(value) if isinstance(value, str) else str(value)
+
+
+def _fail(section: str, name: str, value: Any, why: str, source: str = "") -> ScenarioError:
+    return ScenarioError(f"{section}.{name} = {_show(value)}: {why}", source)
+
+
+# --------------------------------------------------------------------------------------
+# The scenario
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Scenario:
+    """One closed-loop run: model, plant, gains, reference, initial state, settings.
+
+    Build it with :func:`load_scenario` (validated) or directly (then call
+    :meth:`validate`; :func:`wmr_sym.sim.simulate` validates unless told not to).
+    """
+
+    name: str
+    params: dict[str, float]
+    gains: dict[str, float]
+    reference: dict[str, Any]
+    initial: dict[str, float]
+    sim: dict[str, Any]
+    plant: dict[str, float] = field(default_factory=dict)
+    description: str = ""
+    source: str = ""  # the file it came from ("" if built in code)
+    base_dir: str = ""  # folder that a relative reference.file is relative to
+
+    # -- numbers the simulator needs ---------------------------------------------------
+    @property
+    def p(self) -> list[float]:
+        """The controller's parameter vector p = [m_c, m_w, L, r, d, I_c, I_m]."""
+        return [float(self.params[n]) for n in PARAM_NAMES]
+
+    @property
+    def p_plant(self) -> list[float]:
+        """The simulated robot's parameters: [params] overridden by [plant]."""
+        return [float(self.plant.get(n, self.params[n])) for n in PARAM_NAMES]
+
+    @property
+    def k(self) -> list[float]:
+        return [float(self.gains[n]) for n in ("k_x", "k_y", "k_phi")]
+
+    @property
+    def K(self) -> list[float]:
+        return [float(self.gains[n]) for n in ("K_1", "K_2")]
+
+    @property
+    def q0(self) -> list[float]:
+        """Initial pose of C_c [x, y, phi] in m, m, rad."""
+        i = self.initial
+        return [float(i["x0"]), float(i["y0"]), math.radians(float(i["phi0_deg"]))]
+
+    @property
+    def V0(self) -> list[float]:
+        return [float(self.initial["v0"]), float(self.initial["omega0"])]
+
+    def reference_file(self) -> Path:
+        """The CSV path of a ``csv`` reference, resolved against the scenario's folder."""
+        path = Path(str(self.reference["file"])).expanduser()
+        if not path.is_absolute() and self.base_dir:
+            path = Path(self.base_dir) / path
+        return path
+
+    # -- validation and overrides --------------------------------------------------------
+    def validate(self) -> Scenario:
+        """Raise :class:`ScenarioError` on the first bad field; return self when all is well."""
+        src = self.source
+        for section in ("params", "plant", "gains", "initial", "sim"):
+            values = getattr(self, section)
+            rules = SCHEMA[section]
+            for name, value in values.items():
+                if name not in rules:
+                    why = f"unknown field in [{section}]; expected one of {', '.join(rules)}"
+                    raise _fail(section, name, value, why, src)
+                why = rules[name].problem(value)
+                if why:
+                    raise _fail(section, name, value, why, src)
+            if section != "plant":
+                for name in rules:
+                    if name not in values:
+                        raise ScenarioError(f"{section}.{name}: missing", src)
+        self._validate_reference()
+        sim = self.sim
+        if sim["dt"] > sim["t_final"]:
+            why = f"the output step must not exceed sim.t_final = {sim['t_final']}"
+            raise _fail("sim", "dt", sim["dt"], why, src)
+        if sim["t_final"] / sim["dt"] > MAX_POINTS:
+            why = f"gives more than {MAX_POINTS} output points for sim.t_final = {sim['t_final']}"
+            raise _fail("sim", "dt", sim["dt"], why, src)
+        if self.reference.get("kind") == "csv":
+            from wmr_sym.reference import load_csv
+
+            data = load_csv(self.reference_file(), self.reference["file"], src)
+            t_end = float(data[0][-1])
+            if sim["t_final"] > t_end + 1e-12:
+                why = f"beyond the end of reference.file (its last t = {t_end} s)"
+                raise _fail("sim", "t_final", sim["t_final"], why, src)
+        if not isinstance(self.name, str) or not isinstance(self.description, str):
+            raise ScenarioError("name and description must be strings", src)
+        return self
+
+    def _validate_reference(self) -> None:
+        ref, src = self.reference, self.source
+        kind = ref.get("kind")
+        if kind is None:
+            raise ScenarioError(
+                "reference.kind: missing; expected one of " + ", ".join(REFERENCE_KINDS), src
+            )
+        if kind not in REFERENCE_KINDS:
+            why = f"unknown reference kind; expected one of {', '.join(REFERENCE_KINDS)}"
+            raise _fail("reference", "kind", kind, why, src)
+        spec = REFERENCE_SCHEMA[kind]
+        for name, value in ref.items():
+            if name == "kind":
+                continue
+            if name not in spec:
+                why = (
+                    f"unknown field for reference kind {kind!r}; expected one of {', '.join(spec)}"
+                )
+                raise _fail("reference", name, value, why, src)
+            why = spec[name][0].problem(value)
+            if why:
+                raise _fail("reference", name, value, why, src)
+        for name, (_, default) in spec.items():
+            if default is None and name not in ref:
+                raise ScenarioError(f"reference.{name}: missing (required by kind {kind!r})", src)
+
+    def with_overrides(self, overrides: Mapping[str, Any], origin: str = "override") -> Scenario:
+        """A validated copy with fields replaced by name (see :func:`resolve_name`).
+
+        String values (from ``--set``) are converted to the field's type.
+        """
+        sections = {s: dict(getattr(self, s)) for s in SECTIONS}
+        for raw_name, raw_value in overrides.items():
+            section, name = resolve_name(raw_name, origin, self.source)
+            rule = _rule_for(section, name, sections["reference"].get("kind"))
+            value = _coerce(raw_value, rule, f"{origin} {raw_name}={_show(raw_value)}", self.source)
+            if section == "reference" and name == "kind":
+                # a new kind keeps only the fields it knows (v_r, x0, ... carry over)
+                spec = REFERENCE_SCHEMA.get(value, {})
+                kept = {k: v for k, v in sections["reference"].items() if k in spec}
+                sections["reference"] = _reference_with_defaults({**kept, "kind": value})
+            else:
+                sections[section][name] = value
+        try:
+            return replace(self, **sections).validate()
+        except ScenarioError as exc:
+            exc.source = ""  # the culprit is the override, not the file
+            raise
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (JSON-serialisable), as recorded in a result's settings."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "source": self.source,
+            **{s: dict(getattr(self, s)) for s in SECTIONS},
+        }
+
+
+def _rule_for(section: str, name: str, kind: str | None) -> Rule:
+    if section == "reference":
+        if name == "kind":
+            return Rule("string", what="reference kind", choices=REFERENCE_KINDS)
+        for spec in ([REFERENCE_SCHEMA[kind]] if kind in REFERENCE_SCHEMA else []) + list(
+            REFERENCE_SCHEMA.values()
+        ):
+            if name in spec:
+                return spec[name][0]
+    return SCHEMA[section][name]
+
+
+def _coerce(value: Any, rule: Rule, where: str, source: str) -> Any:
+    if rule.kind == "string" or not isinstance(value, str):
+        return value
+    try:
+        return float(value)
+    except ValueError:
+        raise ScenarioError(f"{where}: must be a number", source) from None
+
+
+def resolve_name(name: str, origin: str = "override", source: str = "") -> tuple[str, str]:
+    """``'m_c'`` -> ``('params', 'm_c')``; ``'plant.m_c'`` -> ``('plant', 'm_c')``.
+
+    Bare names are looked up in [params], [gains], [sim], [initial] (so ``x0`` is the
+    robot's initial x), then among the reference fields (``v_r``, ``omega_r``, ...).
+    """
+    if "." in name:
+        section, fld = name.split(".", 1)
+        if section not in SECTIONS:
+            raise ScenarioError(
+                f"{origin} {name}: unknown section {section!r}; expected one of {', '.join(SECTIONS)}",
+                source,
+            )
+        known = _REFERENCE_FIELDS if section == "reference" else list(SCHEMA[section])
+        if fld not in known:
+            raise ScenarioError(
+                f"{origin} {name}: unknown field of [{section}]; expected one of {', '.join(known)}",
+                source,
+            )
+        return section, fld
+    for section in _BARE_ORDER:
+        if name in SCHEMA[section]:
+            return section, name
+    if name in _REFERENCE_FIELDS and name not in ("x0", "y0", "phi0_deg"):
+        return "reference", name
+    hint = ""
+    if name in ("phi0", "phi_0"):
+        hint = " (angles are in degrees: use phi0_deg, or reference.phi0_deg)"
+    bare = [n for s in _BARE_ORDER for n in SCHEMA[s]]
+    raise ScenarioError(
+        f"{origin} {name}: unknown name{hint}; expected one of {', '.join(bare)}, "
+        "a reference field, or SECTION.FIELD (e.g. plant.m_c)",
+        source,
+    )
+
+
+def parse_set(items: list[str] | tuple[str, ...]) -> dict[str, str]:
+    """``['k_x=3', 'plant.m_c=2.5']`` -> ``{'k_x': '3', 'plant.m_c': '2.5'}`` (names checked)."""
+    out: dict[str, str] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name, value = name.strip(), value.strip()
+        if not sep or not name or not value:
+            raise ScenarioError(f"--set {item!r}: expected NAME=VALUE (e.g. --set k_x=4)")
+        resolve_name(name, "--set")
+        out[name] = value
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# Loading
+# --------------------------------------------------------------------------------------
+def _reference_with_defaults(ref: dict[str, Any]) -> dict[str, Any]:
+    spec = REFERENCE_SCHEMA.get(ref.get("kind"), {})  # type: ignore[arg-type]
+    defaults = {n: d for n, (_, d) in spec.items() if d is not None}
+    return {**defaults, **ref}
+
+
+def from_dict(doc: Mapping[str, Any], name: str, source: str = "", base_dir: str = "") -> Scenario:
+    """A validated scenario from parsed TOML (``doc``); missing fields take paper values."""
+    for key, value in doc.items():
+        if key in TOP_LEVEL:
+            continue
+        if key not in SECTIONS:
+            what = "section" if isinstance(value, dict) else "top-level field"
+            expected = ", ".join(f"[{s}]" for s in SECTIONS) + ", name, description"
+            raise ScenarioError(
+                f"{key} = {_show(value) if not isinstance(value, dict) else '[...]'}: "
+                f"unknown {what}; expected one of {expected}",
+                source,
+            )
+        if not isinstance(value, dict):
+            raise ScenarioError(f"{key} = {_show(value)}: must be a [{key}] table", source)
+    if "reference" not in doc:
+        raise ScenarioError(
+            "[reference]: missing section (give at least kind = "
+            + " | ".join(f'"{k}"' for k in REFERENCE_KINDS)
+            + ")",
+            source,
+        )
+    sections = {s: {**DEFAULTS.get(s, {}), **doc.get(s, {})} for s in SECTIONS}
+    sections["reference"] = _reference_with_defaults(dict(doc["reference"]))
+    for s in ("params", "plant", "gains", "initial", "sim"):
+        for k, v in sections[s].items():  # TOML integers become floats
+            if isinstance(v, int) and not isinstance(v, bool):
+                sections[s][k] = float(v)
+    for k, v in sections["reference"].items():
+        if isinstance(v, int) and not isinstance(v, bool):
+            sections["reference"][k] = float(v)
+    sc = Scenario(
+        name=doc.get("name", name),
+        description=doc.get("description", ""),
+        source=source,
+        base_dir=base_dir,
+        **sections,
+    )
+    return sc.validate()
+
+
+def builtin_dir() -> Path:
+    """Folder of the built-in scenarios (installed package or checkout)."""
+    return Path(str(resources.files("wmr_sym.scenarios")))
+
+
+def builtin_names() -> list[str]:
+    """Names of the built-in scenarios (``paper``, ``line``, ...)."""
+    return sorted(p.stem for p in builtin_dir().glob("*.toml"))
+
+
+def load_toml(path: str | Path, source: str = "") -> Scenario:
+    """Read and validate a scenario file (``source``: how messages name it)."""
+    path = Path(path)
+    source = source or str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such scenario file", source) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{path}: cannot read ({exc})", source) from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path.name}: malformed TOML: {exc}", source) from None
+    return from_dict(doc, name=path.stem, source=source, base_dir=str(path.resolve().parent))
+
+
+def load_scenario(spec: str | Path | Scenario) -> Scenario:
+    """A validated :class:`Scenario` from a built-in name, a TOML path, or a Scenario."""
+    if isinstance(spec, Scenario):
+        return spec.validate()
+    text = str(spec)
+    path = Path(text).expanduser()
+    if isinstance(spec, Path) or text.endswith(".toml") or path.is_file():
+        return load_toml(path)
+    if text in builtin_names():
+        return load_toml(builtin_dir() / f"{text}.toml", f"built-in scenario {text}")
+    raise ScenarioError(
+        f"unknown scenario {text!r}: not a built-in ({', '.join(builtin_names())}) and not a file"
+    )
