@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import sympy as sp
 
 from derive import paper
@@ -141,6 +142,14 @@ def kinematic_claims(model: Model, ctrl: Control, seed: int) -> list[Claim]:
     return out
 
 
+def slowest_mode(J: sp.Matrix, values: dict) -> str:
+    """Slowest eigenvalue of a Jacobian at numeric values, and its time constant."""
+    lam = np.linalg.eigvals(np.array(J.subs(values), dtype=float))
+    slow = lam[np.argmax(lam.real)]
+    tc = f", time constant {-1 / slow.real:.3g} s" if slow.real < 0 else " (not decaying)"
+    return f"Re(lambda) = {slow.real:.3g} 1/s{tc}"
+
+
 def gain_claim(ctrl: Control, seed: int) -> Claim:
     """How (14)'s gains (k_x, k_1) relate to Section V's (k_x, k_y, k_phi)."""
     printed = paper.CONTROL["eq14"]
@@ -194,6 +203,13 @@ def prop2_claim(ctrl: Control, claims: dict[str, Claim], seed: int) -> Claim:
         parts.append(f"other equilibria with x~ = y~ = 0: {vals}, so not global")
     parts.append(
         "Kanayama's law: Hurwitz iff " + ", ".join(f"{fmt(c)} > 0" for c in lin_kan.conditions)
+    )
+    gains = {**paper.SECTION_V, s.k_1: paper.SECTION_V[s.k_y]}  # k_1 = k_y (claim eq14)
+    parts.append(
+        "at Section V's values: slowest mode of (14) "
+        + slowest_mode(lin.jacobian, gains)
+        + ", of Kanayama's law "
+        + slowest_mode(lin_kan.jacobian, gains)
     )
     status = "conditional" if lin.numeric_agrees else "undecided"
     return Claim(

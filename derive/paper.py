@@ -274,3 +274,21 @@ for _n, (_steps, _name, _eq) in enumerate(((XDOT_STEPS, "x~'", "28"), (YDOT_STEP
 APPENDIX["A.30"] = Printed(
     "A.30", "phi~' = phi_d' - phi' = omega_d - omega", lambda env: sp.Matrix([w_d - w])
 )
+
+#: Section V as printed: Table I, the reference velocities and the gains (SI units).
+SECTION_V = {
+    s.m_c: 2.3,
+    s.m_w: 0.28,
+    s.L: 0.1,
+    s.r: 0.04,
+    s.d: 0.02,
+    s.I_c: 0.01,
+    s.I_m: 0.0021,
+    s.v_r: 1.0,
+    s.omega_r: 0.3,
+    s.k_x: 8.0,
+    s.k_y: 10.0,
+    s.k_phi: 12.0,
+    s.K_1: 25.0,
+    s.K_2: 25.0,
+}
