@@ -19,7 +19,9 @@ def model_env(model: Model) -> dict[str, Any]:
     """The paper's named objects, bound to what the toolkit derived."""
     Mbardot = s.time_derivative(model.Mbar, s.Q_RATES).subs(model.kinematics)
     return {
+        "A": model.A,
         "S": model.S,
+        "S_W": model.S_W,
         "Sdot": model.Sdot,
         "M": model.M,
         "C": model.C,

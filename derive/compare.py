@@ -117,6 +117,9 @@ def sample_value(sym: sp.Symbol, rng: np.random.Generator, n: int) -> np.ndarray
 
 def evaluate(exprs: sp.Matrix, points: Mapping[sp.Symbol, np.ndarray], n: int) -> np.ndarray:
     """Evaluate every entry of a matrix at n points; returns an (entries, n) array."""
+    if any(ei.has(sp.zoo, sp.nan, sp.oo, -sp.oo) for ei in exprs):
+        # e.g. a condition that zeroes a denominator: undefined, so never "zero"
+        return np.full((len(exprs), n), np.nan)
     syms = sorted(points, key=lambda t: t.name)
     f = sp.lambdify(syms, list(exprs), modules="numpy")
     with np.errstate(all="ignore"):
@@ -550,7 +553,6 @@ def _sign_conditions(expr: sp.Expr, conditions: Sequence[sp.Symbol]):
         for c2 in singles[i + 1 :]:
             if c1[0] != c2[0]:
                 yield [c1, c2]
-
 
 
 def check_positive_definite(

@@ -86,8 +86,8 @@ MODEL = _entries(
         "x' sin(phi) - y' cos(phi) = 0 (the constraint A(q) qdot = 0 written out)",
         lambda env: sp.Matrix([s.xdot * sin(phi) - s.ydot * cos(phi)]),
     ),
-    Printed("eq4", "A(q) S(q) = 0 (S of eq. 7)", lambda env: A1 * S7),
-    Printed("eq4.S5", "A(q) S(q) = 0 (S of eq. 5)", lambda env: A1 * S5),
+    Printed("eq4", "A(q) S(q) = 0 (S of eq. 7)", lambda env: env["A"] * env["S"]),
+    Printed("eq4.S5", "A(q) S(q) = 0 (S of eq. 5)", lambda env: env["A"] * env["S_W"]),
     Printed(
         "eq5",
         "qdot = S W, S = (r/2L)[L cos(phi) + d sin(phi), L cos(phi) - d sin(phi); "

@@ -9,6 +9,7 @@ from derive.codegen_c import controller_c_files
 from derive.compare import Claim
 from derive.control import derive_control
 from derive.control_claims import control_claims
+from derive.docgen import derivation_markdown
 from derive.export import FunctionSpec
 from derive.functions import control_functions, model_functions
 from derive.model import derive_model
@@ -27,4 +28,8 @@ def derive_all(seed: int) -> Derivation:
     ctrl = derive_control()
     claims = model_claims(model, seed) + control_claims(model, ctrl, seed)
     specs = model_functions(model) + control_functions(model, ctrl)
-    return Derivation(specs=specs, claims=claims, extra_files=controller_c_files(specs))
+    extra_files = {
+        **controller_c_files(specs),
+        "derivation.md": derivation_markdown(model, ctrl, claims),
+    }
+    return Derivation(specs=specs, claims=claims, extra_files=extra_files)

@@ -1,0 +1,194 @@
+"""generated/derivation.md: every derived object in LaTeX, and the claims that do not hold.
+
+The document is a pure function of the derivation and the claims report (no timestamps,
+no dependence on set or dict iteration order beyond the fixed lists below), so
+``python -m derive --check`` can compare it byte for byte.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
+from typing import Any
+
+import sympy as sp
+
+from derive import paper
+from derive import symbols as s
+from derive.compare import Claim
+from derive.control import Control, along, lyapunov_derivative_combined, lyapunov_W
+from derive.control_claims import control_env
+from derive.export import HEADER
+from derive.model import Model
+
+#: The paper writes the tracking error with tildes.
+SYMBOL_NAMES = {s.ex: r"\tilde{x}", s.ey: r"\tilde{y}", s.ephi: r"\tilde{\phi}"}
+
+#: Every printed form of derive.paper, by claim id.
+PRINTED = {**paper.MODEL, **paper.CONTROL, **paper.APPENDIX}
+
+
+def tex(obj: Any) -> str:
+    return sp.latex(obj, symbol_names=SYMBOL_NAMES)
+
+
+def _eq(lhs: str, obj: Any) -> str:
+    return f"$$\n{lhs} = {tex(obj)}\n$$\n"
+
+
+def _objects(model: Model, ctrl: Control) -> dict[str, Any]:
+    """Section -> [(lhs in LaTeX, one-line description, object)], in the paper's order, and
+    "claims" -> {claim id: (lhs, derived object)} for the claims shown beside their printed form."""
+    a0 = {s.a: 0}
+    Mbardot = s.time_derivative(model.Mbar, s.Q_RATES).subs(model.kinematics)
+    W_of = sp.Matrix([s.omega_r_w, s.omega_l_w])
+    model_objs = [
+        ("T", "kinetic energy of platform and wheels", model.T),
+        ("M(q)", "inertia matrix of (1): the Hessian of T in qdot", model.M),
+        ("C(q, \\dot q)", "Coriolis/centripetal matrix by Christoffel symbols", model.C),
+        ("C(q, \\dot q)\\,\\dot q", "", model.Cqdot),
+        ("G", "gravity (flat terrain)", model.G),
+        ("A(q)", "no side slip of the axle midpoint C_0, A(q) qdot = 0 (2)", model.A),
+        ("B(q)", "input matrix from the virtual work of the wheel torques", model.B),
+        ("S(q)", "qdot = S V, V = [v, omega] (7)", model.S),
+        ("S_W(q)", "qdot = S_W [omega_R, omega_L] (5), S_W = S H^-1", model.S_W),
+        ("S_W(q) \\begin{bmatrix}\\omega_R \\\\ \\omega_L\\end{bmatrix}", "", model.S_W * W_of),
+        ("H", "[omega_R, omega_L] = H V (6), right wheel first", model.H),
+        ("\\bar M", "S^T M S (10)", model.Mbar),
+        ("\\dot{\\bar M}", "along qdot = S V", sp.Matrix(Mbardot)),
+        ("\\bar C", "S^T M Sdot + S^T C S (10)", model.Cbar),
+        ("\\bar B", "S^T B (10)", model.Bbar),
+        ("\\dot V", "Mbar^-1 (Bbar tau - Cbar V), the reduced dynamics (10)", model.Vdot),
+    ]
+    W1 = lyapunov_W(s.e, s.k_1)
+    V14 = dict(zip(s.V, ctrl.V_14, strict=True))
+    Wdot_free = sp.expand(along(W1, ctrl.edot))
+    comp = {}
+    for label, tau_bar in (("18", ctrl.tau_bar_at), ("c", ctrl.tau_bar_comp_at)):
+        for point, a in (("C_c", 0), ("C_0", s.d)):
+            rate = lyapunov_derivative_combined(ctrl, tau_bar.subs(s.a, a), model).subs(s.a, a)
+            comp[label, point] = sp.factor(sp.expand(rate))
+    control_objs = [
+        ("\\dot e", "error dynamics of C_c (a = 0), d kept symbolic (13)", ctrl.edot),
+        ("\\dot e_a", "error dynamics of the point a ahead of C_c", ctrl.edot_at),
+        ("V_c", "Kanayama's law; k_phi = 0 gives (14) with k_1 = k_y", ctrl.V_c),
+        ("V_{14}", "law (14) as printed, gains k_x, k_1", ctrl.V_14),
+        ("\\dot V_c", "exact rate of V_c along the loop (actual V), point a", ctrl.Vdot_c_at),
+        ("W", "Lyapunov function (15) with k_y in place of k_1", ctrl.W),
+        ("\\dot W_1", "W of (15) with k_1, along (13) before a law is chosen", Wdot_free),
+        ("\\dot W_1|_{(14)}", "the same under law (14)", sp.expand(Wdot_free.subs(V14))),
+        ("\\dot W|_{V = V_c}", "along the kinematic loop of point a (z = 0)", ctrl.Wdot_at),
+        ("\\dot W|_{V = V_c,\\,a = 0}", "", ctrl.Wdot_at.subs(a0)),
+        ("G_a", "d(edot)/dV: how z enters the error dynamics", ctrl.G_at),
+        ("\\bar\\tau_{18}", "law (18): Mbar Vdot_c + Cbar V_c - K z", ctrl.tau_bar_at),
+        ("\\bar\\tau_{c}", "composite law: (18) minus G^T grad W", ctrl.tau_bar_comp_at),
+        ("V_z", "(20): z^T Mbar z / 2", ctrl.Vz),
+    ]
+    for (label, point), rate in comp.items():
+        law = "(18)" if label == "18" else "the composite law"
+        where = "C_c (a = 0)" if point == "C_c" else "the axle midpoint C_0 (a = d)"
+        control_objs.append(
+            (
+                f"\\frac{{d}}{{dt}}(W + V_z)|_{{{label},\\,{point}}}",
+                f"along the real loop V = V_c + z under {law}, tracking {where}",
+                rate,
+            )
+        )
+    Wdot_14 = sp.expand(Wdot_free.subs(V14))
+    Vz_rate = (s.z.T * model.Mbar * s.zdot)[0] + (s.z.T * Mbardot * s.z)[0] / 2
+    beside = {
+        "eq1.Cqdot": ("C(q, \\dot q)\\,\\dot q", model.Cqdot),
+        "eq1.G": ("G", model.G),
+        "eq3": ("A(q)\\,\\dot q", model.A * s.qdot),
+        "eq11": ("\\dot{\\bar M} - 2 \\bar C", sp.Matrix(Mbardot) - 2 * model.Cbar),
+        "eq13": ("\\dot e", ctrl.edot),
+        "prop1": ("\\dot e", ctrl.edot),
+        "eq14": ("V_c", ctrl.V_c),
+        "sec5.gains": ("V_c", ctrl.V_c),
+        "eq16.line2": ("\\dot W_1", Wdot_free),
+        "eq16.line3": ("\\dot W_1", Wdot_free),
+        "eq16": ("\\dot W_1|_{(14)}", Wdot_14),
+        "eq16.sign": ("\\dot W_1|_{(14)}", sp.factor(Wdot_14)),
+        "eq16.kanayama": ("\\dot W|_{V = V_c,\\,a = 0}", sp.factor(ctrl.Wdot_at.subs(a0))),
+        "eq21": ("\\dot V_z", Vz_rate),
+        "prop3.composite_fn.com": ("\\frac{d}{dt}(W + V_z)", comp["18", "C_c"]),
+        "prop3.composite_fn.axle": ("\\frac{d}{dt}(W + V_z)", comp["18", "C_0"]),
+        "composite.com": ("\\frac{d}{dt}(W + V_z)", comp["c", "C_c"]),
+        "composite.axle": ("\\frac{d}{dt}(W + V_z)", comp["c", "C_0"]),
+    }
+    for step in ("A.29.step3", "A.29.step4", "A.29.step5", "A.29"):
+        beside[step] = ("\\dot{\\tilde y}", ctrl.edot[1])
+    return {"model": model_objs, "control": control_objs, "claims": beside}
+
+
+def _section(title: str, intro: str, items: Sequence[tuple[str, str, Any]]) -> list[str]:
+    out = [f"## {title}\n", intro + "\n"]
+    for lhs, what, obj in items:
+        if what:
+            out.append(f"{what}:\n")
+        out.append(_eq(lhs, obj))
+    return out
+
+
+def _claim_block(
+    claim: Claim, env: dict[str, Any], beside: dict[str, tuple[str, Any]]
+) -> list[str]:
+    printed = PRINTED.get(claim.id)
+    out = [f"### `{claim.id}`: {claim.status}\n"]
+    out.append(f"{'Paper' if printed is not None else 'Claim'}: {claim.statement}\n")
+    if printed is not None:
+        out.append(
+            "Printed, as transcribed in `derive/paper.py` (named objects such as S, Mbar, Cbar "
+            "bound to the derived ones; an identity lhs = rhs is written lhs - rhs):\n"
+        )
+        out.append(_eq("P", sp.Matrix(printed.build(env))))
+    if claim.id in beside:
+        out.append("Derived:\n")
+        out.append(_eq(*beside[claim.id]))
+    out.append(f"Derived, as the report states it:\n\n```\n{claim.derived}\n```\n")
+    if claim.condition:
+        out.append(f"Condition: `{claim.condition}`\n")
+    if claim.note:
+        out.append(f"Note: {claim.note}\n")
+    return out
+
+
+def derivation_markdown(model: Model, ctrl: Control, claims: Sequence[Claim]) -> str:
+    """The derivation document written to generated/derivation.md."""
+    objs = _objects(model, ctrl)
+    counts = Counter(c.status for c in claims)
+    lines = [
+        f"<!-- {HEADER} -->\n",
+        "# Derivation of the two-wheeled robot model and controllers\n",
+        f"{paper.PAPER}: every object below is derived by `derive` from first principles and "
+        "checked against the paper's printed forms (see `claims.json`). Notation: "
+        "q = [x, y, phi] is the pose of the centre of mass C_c; the axle midpoint C_0 lies d "
+        "ahead of it; V = [v, omega]; e = [x~, y~, phi~] is the tracking error (12) of the "
+        "point a ahead of C_c; z = V - V_c; the reference is [x_r, y_r, phi_r] with "
+        "velocities [v_r, omega_r] (the paper's v_d, omega_d).\n",
+        "Claims: " + ", ".join(f"{n} {st}" for st, n in sorted(counts.items())) + ".\n",
+    ]
+    lines += _section(
+        "Model (Sections II-III, eqs. 1-10)", "Derived from the kinetic energy.", objs["model"]
+    )
+    lines += _section(
+        "Error dynamics and controllers (Section IV, eqs. 12-23)",
+        "Derived with d kept symbolic; a is the tracked point's distance ahead of C_c.",
+        objs["control"],
+    )
+    lines.append("## Claims that do not hold as printed\n")
+    lines.append(
+        "Every claim whose status is not `holds`, in the order of the report: the paper's "
+        "printed form beside the derived object, the status, condition and note.\n"
+    )
+    env = control_env(model)
+    for claim in claims:
+        if claim.status != "holds":
+            lines += _claim_block(claim, env, objs["claims"])
+    lines.append("## All claims\n")
+    lines.append("| claim | status | condition |\n|---|---|---|")
+    lines += [
+        f"| `{c.id}` | {c.status} | {('`' + c.condition + '`') if c.condition else ''} |"
+        for c in claims
+    ]
+    return "\n".join(lines) + "\n"

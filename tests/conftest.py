@@ -1,0 +1,96 @@
+"""Shared fixtures: the derived model, seeded samplers, a scratch copy of generated/."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+GENERATED = ROOT / "generated"
+
+#: Table I of the paper, in the order of p = [m_c, m_w, L, r, d, I_c, I_m].
+TABLE_I = np.array([2.3, 0.28, 0.1, 0.04, 0.02, 0.01, 0.0021])
+
+
+@pytest.fixture(scope="session")
+def model():
+    """The SymPy model, derived once for the whole session."""
+    from derive.model import derive_model
+
+    return derive_model()
+
+
+class Sampler:
+    """Seeded random states, inputs and physical parameters."""
+
+    def __init__(self, seed: int):
+        self.rng = np.random.default_rng(seed)
+
+    def q(self) -> np.ndarray:
+        return np.array([*self.rng.uniform(-5, 5, 2), self.rng.uniform(-2 * np.pi, 2 * np.pi)])
+
+    def V(self) -> np.ndarray:
+        return self.rng.uniform(-2, 2, 2)
+
+    def qdot(self) -> np.ndarray:
+        return self.rng.uniform(-2, 2, 3)
+
+    def tau(self) -> np.ndarray:
+        return self.rng.uniform(-1, 1, 2)
+
+    def p(self) -> np.ndarray:
+        """Half the draws scale Table I entry-wise, half are O(1) values."""
+        if self.rng.random() < 0.5:
+            return TABLE_I * self.rng.uniform(0.3, 3.0, 7)
+        return self.rng.uniform(0.1, 3.0, 7)
+
+
+@pytest.fixture
+def sampler(request) -> Sampler:
+    """A sampler seeded from the test's name, so every test sees its own fixed points."""
+    return Sampler(zlib.crc32(request.node.nodeid.encode()))
+
+
+@pytest.fixture
+def generated_copy(tmp_path: Path) -> Path:
+    """A scratch copy of generated/ (without caches)."""
+    dst = tmp_path / "generated"
+    shutil.copytree(GENERATED, dst, ignore=shutil.ignore_patterns("__pycache__"))
+    return dst
+
+
+@pytest.fixture
+def fresh_load_caches():
+    """Clear wmr_sym's caches before and after a test that points the loader elsewhere."""
+    from wmr_sym import _load
+
+    _load.load.cache_clear()
+    _load.manifest.cache_clear()
+    yield _load
+    _load.load.cache_clear()
+    _load.manifest.cache_clear()
+
+
+def run_python(*args: str, cwd: Path = ROOT, env: dict | None = None, timeout: float = 300):
+    """Run the venv's interpreter in a subprocess; returns the CompletedProcess."""
+    full_env = {**os.environ, **(env or {})}
+    return subprocess.run(
+        [sys.executable, *args],
+        cwd=cwd,
+        env=full_env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+@pytest.fixture
+def python():
+    return run_python

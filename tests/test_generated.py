@@ -1,0 +1,303 @@
+"""generated/: deterministic, headed, checked for staleness, and refused when edited."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from derive.export import HEADER
+
+ROOT = Path(__file__).resolve().parent.parent
+GENERATED = ROOT / "generated"
+FUNCTIONS = (
+    "kinematics",
+    "wheel_speeds",
+    "mass_matrix",
+    "reduced_dynamics",
+    "forward_dynamics",
+    "constraint",
+)
+
+
+def _digest(files: dict[str, str]) -> str:
+    return hashlib.sha256(json.dumps(files, sort_keys=True).encode()).hexdigest()
+
+
+# --------------------------------------------------------------------------------------
+# Determinism
+# --------------------------------------------------------------------------------------
+DIGEST_CODE = (
+    "import hashlib, json; from derive.main import build_tree; "
+    "print(hashlib.sha256(json.dumps(build_tree(), sort_keys=True).encode()).hexdigest())"
+)
+EDITED, STRAY, REMOVED = "mass_matrix.casadi", "stray.casadi", "wheel_speeds.casadi"
+
+
+def _edit_copy(folder: Path) -> None:
+    """One edited, one extra and one missing file."""
+    target = folder / EDITED
+    target.write_text(target.read_text().replace("instructions", "instruction", 1))
+    (folder / STRAY).write_text("# not generated\n")
+    (folder / REMOVED).unlink()
+
+
+@pytest.fixture(scope="module")
+def builds(tmp_path_factory) -> SimpleNamespace:
+    """Three builds at once, as one build takes seconds: build_tree() in this process;
+    build_tree() in another process with another str-hash seed; and
+    `python -m derive --check --out COPY` on an edited copy of generated/."""
+    from derive.main import build_tree
+
+    edited = tmp_path_factory.mktemp("edited") / "generated"
+    shutil.copytree(GENERATED, edited, ignore=shutil.ignore_patterns("__pycache__"))
+    _edit_copy(edited)
+    before = {str(p.relative_to(edited)): p.read_bytes() for p in edited.rglob("*") if p.is_file()}
+    seed = "4242" if os.environ.get("PYTHONHASHSEED") != "4242" else "17"
+    pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True, "cwd": ROOT}
+    other = subprocess.Popen(
+        [sys.executable, "-c", DIGEST_CODE], env={**os.environ, "PYTHONHASHSEED": seed}, **pipes
+    )
+    check = subprocess.Popen(
+        [sys.executable, "-m", "derive", "--check", "--out", str(edited)], **pipes
+    )
+    try:
+        tree = build_tree()
+        other_out, other_err = other.communicate(timeout=300)
+        check_out, check_err = check.communicate(timeout=300)
+    finally:
+        other.kill()
+        check.kill()
+    assert other.returncode == 0, other_err
+    return SimpleNamespace(
+        tree=tree,
+        other_digest=other_out.strip(),
+        check_rc=check.returncode,
+        check_out=check_out,
+        check_err=check_err,
+        edited=edited,
+        edited_before=before,
+    )
+
+
+@pytest.mark.slow
+def test_build_tree_is_deterministic(builds):
+    """Two builds (two processes, two hash seeds, no shared caches) give the same files."""
+    assert builds.other_digest == _digest(builds.tree)
+    assert set(FUNCTIONS) <= {Path(k).stem for k in builds.tree if k.endswith(".casadi")}
+    assert {"manifest.json", "claims.json", "__init__.py"} <= set(builds.tree)
+
+
+# --------------------------------------------------------------------------------------
+# Headers
+# --------------------------------------------------------------------------------------
+def _generated_files() -> list[Path]:
+    return sorted(p for p in GENERATED.rglob("*") if p.is_file() and "__pycache__" not in p.parts)
+
+
+def _check_header(name: str, text: str) -> None:
+    if name.endswith((".py", ".casadi")):
+        assert text.startswith(f"# {HEADER}\n"), name
+    elif name.endswith(".json"):
+        assert json.loads(text)["header"] == HEADER, name
+    elif name.endswith((".md", ".c", ".h")):
+        assert HEADER in "\n".join(text.splitlines()[:3]), name
+    else:
+        pytest.fail(f"unexpected generated file type: {name}")
+
+
+def test_every_generated_file_has_the_header():
+    files = _generated_files()
+    man = json.loads((GENERATED / "manifest.json").read_text())
+    listed = {e["file"] for e in man["functions"].values()} | set(man["files"]) | {"manifest.json"}
+    assert {str(p.relative_to(GENERATED)) for p in files} == listed
+    for path in files:
+        _check_header(path.name, path.read_text())
+    assert "do not edit" in HEADER and "python -m derive" in HEADER
+
+
+def test_header_check_can_fail():
+    with pytest.raises(AssertionError):
+        _check_header("x.casadi", "jhpnnag...\n")
+    with pytest.raises(AssertionError):
+        _check_header("x.c", "int main;\n" * 5 + f"/* {HEADER} */\n")
+    with pytest.raises(KeyError):
+        _check_header("x.json", "{}")
+
+
+@pytest.mark.slow
+def test_header_of_in_memory_tree(builds):
+    """The files build_tree() would write carry the header too (not only the checked-in ones)."""
+    for rel, text in builds.tree.items():
+        _check_header(rel, text)
+
+
+# --------------------------------------------------------------------------------------
+# Staleness check
+# --------------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_check_fails_on_edited_copy(builds):
+    assert builds.check_rc != 0
+    problems = [ln.strip() for ln in builds.check_err.splitlines() if ln.startswith("  ")]
+    # exactly the three edits: every other file of that build is byte-identical to generated/
+    assert sorted(problems) == sorted(
+        [f"stale:   {EDITED}", f"extra:   {STRAY}", f"missing: {REMOVED}"]
+    ), builds.check_err
+    assert "python -m derive" in builds.check_err
+    # --check writes nothing
+    after = {
+        str(p.relative_to(builds.edited)): p.read_bytes()
+        for p in builds.edited.rglob("*")
+        if p.is_file()
+    }
+    assert after == builds.edited_before
+
+
+@pytest.mark.slow
+def test_check_passes_on_unedited_copy(builds, generated_copy, monkeypatch, capsys):
+    """main --check on an unedited copy exits 0 (the build reused from the fixture)."""
+    import derive.main
+
+    monkeypatch.setattr(derive.main, "build_tree", lambda seed=derive.main.SEED: builds.tree)
+    before = {p: p.read_bytes() for p in generated_copy.rglob("*") if p.is_file()}
+    assert derive.main.main(["--check", "--out", str(generated_copy)]) == 0
+    assert "up to date" in capsys.readouterr().out
+    _edit_copy(generated_copy)
+    assert derive.main.main(["--check", "--out", str(generated_copy)]) == 1
+    assert f"stale:   {EDITED}" in capsys.readouterr().err
+    assert {p: p.read_bytes() for p in before if p.exists()} != before
+
+
+def test_diff_tree_detects_one_byte(tmp_path):
+    from derive.export import write_tree
+    from derive.main import diff_tree
+
+    files = {str(p.relative_to(GENERATED)): p.read_text() for p in _generated_files()}
+    write_tree(tmp_path, files)
+    assert diff_tree(files, tmp_path) == []
+    path = tmp_path / "claims.json"
+    path.write_bytes(path.read_bytes() + b" ")
+    assert diff_tree(files, tmp_path) == ["stale:   claims.json"]
+    (tmp_path / "__pycache__").mkdir()
+    (tmp_path / "__pycache__" / "x.pyc").write_bytes(b"")
+    assert diff_tree(files, tmp_path) == [
+        "stale:   claims.json"
+    ]  # caches are not files of the tree
+
+
+# --------------------------------------------------------------------------------------
+# The loader refuses edited files
+# --------------------------------------------------------------------------------------
+@pytest.fixture
+def loader(generated_copy, fresh_load_caches, monkeypatch):
+    monkeypatch.setattr(fresh_load_caches, "generated_dir", lambda: generated_copy)
+    return fresh_load_caches
+
+
+def _rewrite_manifest(folder: Path, change) -> None:
+    path = folder / "manifest.json"
+    doc = json.loads(path.read_text())
+    change(doc)
+    path.write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
+
+
+def test_load_from_copy_works(loader, generated_copy):
+    fn = loader.load("forward_dynamics")
+    assert fn.name() == "forward_dynamics"
+    assert loader.generated_dir() == generated_copy
+
+
+def test_load_refuses_edited_file(loader, generated_copy):
+    path = generated_copy / "forward_dynamics.casadi"
+    lines = path.read_text().splitlines(keepends=True)
+    payload = lines[-1]
+    lines[-1] = payload[:100] + ("a" if payload[100] != "a" else "b") + payload[101:]
+    path.write_text("".join(lines))
+    with pytest.raises(loader.GeneratedFileError) as info:
+        loader.load("forward_dynamics")
+    msg = str(info.value)
+    assert "forward_dynamics.casadi" in msg and "python -m derive" in msg
+    # only the edited file is refused
+    assert loader.load("kinematics").name() == "kinematics"
+
+
+def test_load_refuses_other_casadi_version(loader, generated_copy):
+    import casadi as ca
+
+    major, minor = (int(t) for t in ca.__version__.split(".")[:2])
+    other = f"{major}.{minor + 1}.0"
+    _rewrite_manifest(generated_copy, lambda doc: doc.update(casadi=other))
+    with pytest.raises(loader.GeneratedFileError) as info:
+        loader.load("mass_matrix")
+    assert other in str(info.value) and "python -m derive" in str(info.value)
+
+
+def test_load_accepts_other_patch_version(loader, generated_copy):
+    import casadi as ca
+
+    major, minor = ca.__version__.split(".")[:2]
+    _rewrite_manifest(generated_copy, lambda doc: doc.update(casadi=f"{major}.{minor}.99"))
+    assert loader.load("mass_matrix").n_in() == 2
+
+
+def test_load_refuses_missing_and_unreadable(loader, generated_copy):
+    (generated_copy / "constraint.casadi").unlink()
+    with pytest.raises(loader.GeneratedFileError, match="constraint.casadi"):
+        loader.load("constraint")
+    # a corrupt payload whose hash was updated too: CasADi cannot read it
+    path = generated_copy / "wheel_speeds.casadi"
+    header = "".join(ln for ln in path.read_text().splitlines(keepends=True) if ln.startswith("#"))
+    text = header + "notacasadiserialization\n"
+    path.write_text(text)
+    sha = hashlib.sha256(text.encode()).hexdigest()
+    _rewrite_manifest(
+        generated_copy, lambda doc: doc["functions"]["wheel_speeds"].update(sha256=sha)
+    )
+    loader.manifest.cache_clear()  # the manifest is read once per process
+    with pytest.raises(loader.GeneratedFileError, match="cannot read .*wheel_speeds.casadi"):
+        loader.load("wheel_speeds")
+    with pytest.raises(KeyError, match="no generated function"):
+        loader.load("no_such_function")
+
+
+def test_load_refuses_missing_manifest(loader, generated_copy):
+    (generated_copy / "manifest.json").unlink()
+    with pytest.raises(loader.GeneratedFileError, match="manifest.json"):
+        loader.load("kinematics")
+
+
+def test_manifest_hashes_match_files():
+    import wmr_sym
+
+    man = wmr_sym.manifest()
+    assert set(FUNCTIONS) <= set(man["functions"])
+    for entry in man["functions"].values():
+        text = (GENERATED / entry["file"]).read_text()
+        assert hashlib.sha256(text.encode()).hexdigest() == entry["sha256"]
+    for rel, sha in man["files"].items():
+        assert hashlib.sha256((GENERATED / rel).read_text().encode()).hexdigest() == sha
+
+
+# --------------------------------------------------------------------------------------
+# The runtime does not need SymPy
+# --------------------------------------------------------------------------------------
+def test_runtime_does_not_import_sympy(python, tmp_path):
+    code = (
+        "import sys, wmr_sym\n"
+        "for n in wmr_sym.names(): wmr_sym.load(n)\n"
+        "print(wmr_sym.load('forward_dynamics')([0, 0, 0.3], [1, 0.2], [0.1, 0.1], "
+        "[2.3, 0.28, 0.1, 0.04, 0.02, 0.01, 0.0021]))\n"
+        "print('SYMPY' if 'sympy' in sys.modules else 'NOSYMPY')\n"
+        "print('DERIVE' if 'derive' in sys.modules else 'NODERIVE')\n"
+    )
+    out = python("-c", code, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.split()
+    assert "NOSYMPY" in lines and "NODERIVE" in lines

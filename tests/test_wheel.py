@@ -1,0 +1,95 @@
+"""The generated files ship in a non-editable install and load from there."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import wmr_sym
+
+ROOT = Path(__file__).resolve().parent.parent
+#: Not part of the source tree: the venv, VCS data, build and cache by-products.
+IGNORE = shutil.ignore_patterns(
+    ".venv",
+    ".git",
+    "*.egg-info",
+    "__pycache__",
+    "build",
+    "dist",
+    ".pytest_cache",
+    ".ruff_cache",
+    "out",
+    "jit_tmp*",
+    "tmp_casadi_compiler_*",
+)
+P_TABLE_I = [2.3, 0.28, 0.1, 0.04, 0.02, 0.01, 0.0021]
+
+
+def _pip_install(src: Path, target: Path) -> subprocess.CompletedProcess:
+    base = [sys.executable, "-m", "pip", "install", "--no-deps", "--target", str(target), str(src)]
+    run = subprocess.run(
+        [*base[:4], "--no-build-isolation", *base[4:]], capture_output=True, text=True, timeout=600
+    )
+    if run.returncode != 0:  # setuptools/wheel missing from the venv: let pip build in isolation
+        shutil.rmtree(target, ignore_errors=True)
+        run = subprocess.run(base, capture_output=True, text=True, timeout=600)
+    return run
+
+
+@pytest.mark.slow
+def test_generated_files_ship_in_a_plain_install(tmp_path):
+    # Build from a copy of the checkout: pip builds in-tree, and the checkout is shared.
+    src, target = tmp_path / "src", tmp_path / "target"
+    shutil.copytree(ROOT, src, ignore=IGNORE)
+    run = _pip_install(src, target)
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+
+    code = (
+        "import json, sys, wmr_sym\n"
+        "from wmr_sym._load import generated_dir\n"
+        "f = wmr_sym.load('forward_dynamics')\n"
+        "print(f)\n"
+        f"vdot = f([0.0, 0.0, 0.3], [1.0, 0.2], [0.1, -0.05], {P_TABLE_I})\n"
+        "print(json.dumps({'file': wmr_sym.__file__, 'dir': str(generated_dir()),"
+        " 'vdot': [float(v) for v in vdot.full().ravel()],"
+        " 'names': wmr_sym.names(), 'sympy': 'sympy' in sys.modules}))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=tmp_path,
+        env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    first, info = out.stdout.splitlines()[0], json.loads(out.stdout.splitlines()[-1])
+    assert first.startswith("forward_dynamics:(q[3],V[2],tau[2],p[7])->(Vdot[2])")
+    assert Path(info["file"]).resolve().is_relative_to(target.resolve())
+    gen = Path(info["dir"]).resolve()
+    assert gen.is_relative_to(target.resolve())
+    assert not info["sympy"]
+    # the installed functions are the checked-in ones
+    assert info["names"] == wmr_sym.names()
+    here = wmr_sym.load("forward_dynamics")([0.0, 0.0, 0.3], [1.0, 0.2], [0.1, -0.05], P_TABLE_I)
+    np.testing.assert_allclose(info["vdot"], np.array(here).ravel(), rtol=1e-15)
+    # every generated file is in the install, byte for byte
+    shipped = {
+        str(p.relative_to(gen))
+        for p in gen.rglob("*")
+        if p.is_file() and "__pycache__" not in p.parts
+    }
+    source = {
+        str(p.relative_to(ROOT / "generated"))
+        for p in (ROOT / "generated").rglob("*")
+        if p.is_file() and "__pycache__" not in p.parts
+    }
+    assert source <= shipped
+    for rel in source:
+        assert (gen / rel).read_bytes() == (ROOT / "generated" / rel).read_bytes(), rel
