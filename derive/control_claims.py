@@ -211,6 +211,13 @@ def prop2_claim(ctrl: Control, claims: dict[str, Claim], seed: int) -> Claim:
         + ", of Kanayama's law "
         + slowest_mode(lin_kan.jacobian, gains)
     )
+    lin_d = linearize(loop, s.e, seed, "prop2.d")  # tracking C_c, d kept
+    parts.append(
+        "with d kept (tracking C_c, Jacobian at e = 0): Hurwitz iff "
+        + ", ".join(f"{fmt(c)} > 0" for c in lin_d.conditions)
+        + "; at Section V's values (14) has "
+        + slowest_mode(lin_d.jacobian, gains)
+    )
     status = "conditional" if lin.numeric_agrees else "undecided"
     return Claim(
         "prop2",
