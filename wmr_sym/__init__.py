@@ -10,7 +10,16 @@ from typing import Any
 
 from wmr_sym._load import GeneratedFileError, load, manifest, names
 
-__all__ = ["GeneratedFileError", "load", "manifest", "names", "simulate", "PARAM_NAMES"]
+__all__ = [
+    "GeneratedFileError",
+    "DivergenceError",
+    "ScenarioError",
+    "load",
+    "manifest",
+    "names",
+    "simulate",
+    "PARAM_NAMES",
+]
 __version__ = "0.1.0"
 
 #: Order of the parameter vector p (Table I).
@@ -22,3 +31,16 @@ def simulate(scenario: Any = "paper", **kwargs: Any):
     from wmr_sym.sim import simulate as _simulate
 
     return _simulate(scenario, **kwargs)
+
+
+def __getattr__(name: str) -> Any:
+    """Error types of the simulator, imported on first use (keeps ``import wmr_sym`` light)."""
+    if name == "DivergenceError":
+        from wmr_sym.sim import DivergenceError
+
+        return DivergenceError
+    if name == "ScenarioError":
+        from wmr_sym.scenario import ScenarioError
+
+        return ScenarioError
+    raise AttributeError(f"module 'wmr_sym' has no attribute {name!r}")
