@@ -488,13 +488,14 @@ def check_sign(
     quantity: sp.Expr,
     *,
     sign: int = -1,
-    conditions: Sequence[sp.Symbol] = (),
+    conditions: Sequence[sp.Symbol | tuple[sp.Symbol, str]] = (),
     seed: int = 0,
 ) -> Claim:
     """Check ``sign * quantity >= 0`` (sign=-1: negative semi-definite) for all admissible values.
 
-    Conditions tried in turn: one symbol of ``conditions`` set to zero, then one restricted
-    to be non-negative.
+    Only a claim with a confirmed counterexample is searched for a condition: one symbol, then
+    two, of ``conditions`` restricted to be non-negative (tried first) or set to zero. An entry
+    ``(symbol, "zero")`` or ``(symbol, "nonneg")`` allows only that restriction.
     """
     expr = -quantity if sign < 0 else quantity
     text = fmt(sp.factor(quantity))
@@ -506,6 +507,10 @@ def check_sign(
             text,
             "holds",
             note="sign proven by SymPy's assumptions; no counterexample at seeded points",
+        )
+    if op.holds is None:  # no counterexample, no proof: never rescued by a condition
+        return Claim(
+            claim_id, statement, text, "undecided", note="no counterexample found, no proof found"
         )
     for combo in _sign_conditions(expr, conditions):
         sub = expr.subs({sym: make(sym) for sym, make, _ in combo})
@@ -538,15 +543,21 @@ def check_sign(
     )
 
 
-def _sign_conditions(expr: sp.Expr, conditions: Sequence[sp.Symbol]):
+def _sign_conditions(expr: sp.Expr, conditions: Sequence[sp.Symbol | tuple[sp.Symbol, str]]):
     """Single conditions, then pairs: a symbol set to zero, or restricted to be non-negative."""
     weaker = (as_nonnegative, "{} >= 0")  # tried first: a weaker assumption is a better verdict
     zero = (lambda t: sp.S.Zero, "{} = 0")
+
+    def kinds(entry):
+        sym, only = entry if isinstance(entry, tuple) else (entry, None)
+        allowed = {"nonneg": (weaker,), "zero": (zero,)}.get(only, (weaker, zero))
+        return sym, [k for k in allowed if not (k is weaker and sym.is_nonnegative)]
+
     singles = [
         (sym, make, label)
-        for sym in conditions
+        for sym, ks in map(kinds, conditions)
         if expr.has(sym)
-        for make, label in ((zero,) if sym.is_nonnegative else (weaker, zero))
+        for make, label in ks
     ]
     yield from ([c] for c in singles)
     for i, c1 in enumerate(singles):

@@ -10,7 +10,14 @@ import sympy as sp
 from derive import paper
 from derive import symbols as s
 from derive.claims import PARAMETER_CONDITIONS, model_env
-from derive.compare import Claim, check_equal, check_sign, fmt, zero_opinion
+from derive.compare import (
+    Claim,
+    check_equal,
+    check_positive_definite,
+    check_sign,
+    fmt,
+    zero_opinion,
+)
 from derive.control import (
     Control,
     along,
@@ -25,10 +32,12 @@ from derive.stability import (
     equilibria_on_axis,
     linearize,
     origin_residual,
+    unstable_point,
 )
 
 #: Symbols a sign claim may need restricted (zero, or non-negative).
-SIGN_CONDITIONS = (s.d, s.v_r, s.omega_r, s.k_phi)
+#: v_r = 0 (no reference motion) and omega_r restrictions would be degenerate rescues.
+SIGN_CONDITIONS = ((s.d, "zero"), (s.v_r, "nonneg"), (s.k_phi, "zero"))
 
 
 def control_env(model: Model) -> dict[str, Any]:
@@ -114,7 +123,7 @@ def kinematic_claims(model: Model, ctrl: Control, seed: int) -> list[Claim]:
     common = {"env": env, "conditions": PARAMETER_CONDITIONS, "seed": seed}
     out = [gain_claim(ctrl, seed)]
     W1 = lyapunov_W(s.e, s.k_1)
-    out.append(check_sign("eq15", paper.CONTROL["eq15"].statement, W1, sign=+1, seed=seed))
+    out.append(lyapunov_candidate_claim(paper.CONTROL["eq15"], seed))
     Wdot_free = sp.expand(along(W1, ctrl.edot))  # along (13) before a law is chosen
     for pid in ("eq16.line2", "eq16.line3"):
         out.append(check_equal(paper.CONTROL[pid], sp.Matrix([Wdot_free]), **common))
@@ -140,6 +149,28 @@ def kinematic_claims(model: Model, ctrl: Control, seed: int) -> list[Claim]:
         )
     )
     return out
+
+
+def lyapunov_candidate_claim(printed, seed: int) -> Claim:
+    """(15) as printed is a Lyapunov candidate: W >= 0, and positive definite at e = 0."""
+    W = printed.build({})[0]
+    sign = check_sign(printed.id, printed.statement, W, sign=+1, seed=seed)
+    hess = sp.hessian(W, s.e).subs({xi: 0 for xi in s.e})
+    pd = check_positive_definite(
+        printed.id, printed.statement, {"Hessian of W at e = 0": hess}, seed=seed
+    )
+    if sign.status != "holds":
+        return sign
+    if pd.status != "holds":
+        pd.note = f"W >= 0 but not positive definite at e = 0: {pd.note}"
+        return pd
+    return Claim(
+        printed.id,
+        printed.statement,
+        f"W = {fmt(W)}; {pd.derived}",
+        "holds",
+        note=f"W >= 0: {sign.note}; {pd.note}",
+    )
 
 
 def slowest_mode(J: sp.Matrix, values: dict) -> str:
@@ -218,15 +249,28 @@ def prop2_claim(ctrl: Control, claims: dict[str, Claim], seed: int) -> Claim:
         + "; at Section V's values (14) has "
         + slowest_mode(lin_d.jacobian, gains)
     )
-    status = "conditional" if lin.numeric_agrees else "undecided"
+    status, cex = stability_status(lin, origin_conds, seed, "prop2")
     return Claim(
         "prop2",
         "The error dynamics (13) are asymptotically stable under (14) (Barbalat on W' = -k_x x~^2)",
         f"closed loop e' = {fmt(loop)}",
         status,
-        condition=cond + " (local)",
+        condition=cond + " (local)" if status == "conditional" else "",
         note="; ".join(parts),
+        counterexample=cex,
     )
+
+
+def stability_status(lin, origin_conds: list[str], seed: int, tag: str):
+    """Local verdict from the linearization: a Hurwitz condition that can never hold fails."""
+    if not lin.numeric_agrees:
+        return "undecided", None
+    impossible = [c for c in lin.conditions if c.is_nonpositive]
+    if impossible:
+        return "fails", unstable_point(lin.jacobian, seed, tag)
+    if not origin_conds and not lin.open_conditions:
+        return "holds", None
+    return "conditional", None
 
 
 # --------------------------------------------------------------------------------------
@@ -327,16 +371,20 @@ def prop3_claim(model: Model, ctrl: Control, claims: dict[str, Claim], seed: int
         "z-loop Hurwitz iff "
         + ", ".join(f"{fmt(c)} > 0" for c in lin_z.conditions)
         + (" (always, for positive parameters)" if not lin_z.open_conditions else ""),
-        "local asymptotic stability then follows from Proposition 2's linearization",
+        f"so the local verdict is Proposition 2's: {kin.status}",
     ]
-    ok = triangular and lin_z.numeric_agrees and kin.status == "conditional"
+    if not (triangular and lin_z.numeric_agrees and not lin_z.open_conditions):
+        status = "undecided"
+    else:
+        status = kin.status  # a cascade is as stable as its kinematic loop
     return Claim(
         "prop3",
         "The closed loop with (14) and (18) is asymptotically stable (from V' = -z^T K z)",
         f"closed loop (e, z)' = {fmt(loop)}",
-        "conditional" if ok else "undecided",
-        condition=cond + " (local, by cascade)",
+        status,
+        condition=cond + " (local, by cascade)" if status == "conditional" else "",
         note="; ".join(parts),
+        counterexample=kin.counterexample,
     )
 
 

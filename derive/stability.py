@@ -94,3 +94,18 @@ def equilibria_on_axis(closed_loop: sp.Matrix, seed: int, tag: str) -> list[sp.E
         if res.is_zero_matrix and numeric_zero:
             out.append(c)
     return out
+
+
+def unstable_point(J: sp.Matrix, seed: int, tag: str) -> dict[str, float] | None:
+    """A seeded parameter point where the Jacobian has an eigenvalue with Re >= 0."""
+    n = 32
+    pts = sample_points(list(J), seed, tag, n)
+    vals = evaluate(J, pts, n)
+    for i in range(n):
+        eig = np.linalg.eigvals(vals[:, i].reshape(J.rows, J.cols))
+        if eig.real.max() >= 0:
+            return {
+                t.name: round(float(v[i]), 6)
+                for t, v in sorted(pts.items(), key=lambda kv: kv[0].name)
+            }
+    return None

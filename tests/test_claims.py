@@ -266,9 +266,11 @@ def test_flipped_law_14_changes_eq16_and_prop2(base_kin, flipped_14):
     before, after = verdicts(base), verdicts(kin)
     assert after["eq16"][0] == "fails" and before["eq16"][0] == "conditional"
     assert after["eq16.sign"] != before["eq16.sign"]
-    assert after["eq16.sign"] == ("conditional", "d = 0 and v_r = 0")  # only with no reference
+    assert after["eq16.sign"] == ("fails", "")  # v_r = 0 (no reference motion) is no rescue
     assert p2.condition != base_p2.condition
-    assert "-k_1*k_x*v_r**2 > 0" in p2.condition
+    # the flipped law's linearization can never be Hurwitz (-k_1 k_x v_r^2 > 0 is impossible)
+    assert p2.status == "fails" and p2.counterexample is not None
+    assert "-k_1*k_x*v_r**2 > 0" in p2.note
     # what does not use (14) does not move
     for cid in ("eq14", "eq15", "eq16.line2", "eq16.line3", "eq16.kanayama"):
         assert after[cid] == before[cid], cid
@@ -283,12 +285,6 @@ def test_flipped_law_14_changes_eq16_and_prop2(base_kin, flipped_14):
     )
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="control_claims.prop2_claim: status is 'conditional' whenever the numeric eigenvalues "
-    "agree, even when a Hurwitz condition is unsatisfiable (-k_1 k_x v_r^2 > 0 with positive gains)",
-)
 def test_prop2_with_a_destabilising_law_fails(flipped_14):
     assert flipped_14[2].status == "fails"
 
@@ -317,7 +313,7 @@ def test_flipped_kanayama_law_changes_eq14_and_eq16_kanayama(model, base_kin, fl
     before, after = verdicts(base_kin[0]), verdicts(kin)
     assert after["eq14"][0] == "fails"  # no k_1 > 0 maps (14) to it
     assert after["eq16.kanayama"] != before["eq16.kanayama"]
-    assert after["eq16.kanayama"] == ("conditional", "d = 0 and v_r = 0")
+    assert after["eq16.kanayama"] == ("fails", "")
     for cid in ("eq15", "eq16", "eq16.sign"):  # built on (14), not on V_c
         assert after[cid] == before[cid], cid
 
@@ -325,7 +321,7 @@ def test_flipped_kanayama_law_changes_eq14_and_eq16_kanayama(model, base_kin, fl
 @pytest.mark.slow
 def test_flipped_kanayama_law_changes_the_composite_verdicts(model, flipped_kanayama):
     after = verdicts(composite_claims(model, flipped_kanayama, SEED)[0])
-    assert after["composite.axle"] == ("conditional", "v_r = 0")
+    assert after["composite.axle"] == ("fails", "")
     assert after["composite.axle"] != EXPECTED["composite.axle"][:2]
     assert after["composite.com"] != EXPECTED["composite.com"][:2]
 
@@ -397,24 +393,12 @@ def test_misprinted_error_dynamics_fail(model, ctrl, monkeypatch):
     assert c.counterexample["v"] != 0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="control_claims.kinematic_claims: eq15 checks lyapunov_W(e, k_1), never the printed "
-    "form paper.CONTROL['eq15'], so no misprint of (15) can change its verdict",
-)
 def test_wrong_printed_eq15_changes_the_verdict(model, ctrl, monkeypatch):
     wrong = lambda env: sp.Matrix([s.ex**2 / 2 - s.ey**2 / 2])  # noqa: E731  indefinite
     monkeypatch.setitem(paper.CONTROL, "eq15", Printed("eq15", "W indefinite", wrong))
     assert by_id(kinematic_claims(model, ctrl, SEED))["eq15"].status != "holds"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="compare.check_sign: when the unconditioned sign is true but unproven (op.holds is "
-    "None, no counterexample), a provable special case is reported as 'conditional'",
-)
 def test_true_but_unproven_sign_is_not_conditional():
     # x^2 + v^2 - 2 x v cos(phi) >= (|x| - |v|)^2 >= 0 for all values: -(...) <= 0 always
     q = -(s.ex**2 + s.v_r**2 - 2 * s.ex * s.v_r * sp.cos(s.ephi))
