@@ -80,15 +80,20 @@ def add_scenario_arguments(p: argparse.ArgumentParser, positional: bool = True) 
         )
     p.add_argument("--variant", choices=VARIANTS, help="control law (default: the scenario's)")
     p.add_argument("--point", choices=POINTS, help="tracked point (default: the scenario's)")
+    add_set_argument(p)
+
+
+SET_HELP = (
+    "override a field: m_c m_w L r d I_c I_m, k_x k_y k_phi K_1 K_2, t_final dt "
+    "tau_max, x0 y0 phi0_deg v0 omega0 (robot's initial state), or SECTION.FIELD "
+    "(e.g. plant.m_c, reference.v_r); repeatable"
+)
+
+
+def add_set_argument(p: argparse.ArgumentParser, help: str = SET_HELP) -> None:
+    """--set NAME=VALUE, repeatable, collected in ``args.overrides``."""
     p.add_argument(
-        "--set",
-        dest="overrides",
-        metavar="NAME=VALUE",
-        action="append",
-        default=[],
-        help="override a field: m_c m_w L r d I_c I_m, k_x k_y k_phi K_1 K_2, t_final dt "
-        "tau_max, x0 y0 phi0_deg v0 omega0 (robot's initial state), or SECTION.FIELD "
-        "(e.g. plant.m_c, reference.v_r); repeatable",
+        "--set", dest="overrides", metavar="NAME=VALUE", action="append", default=[], help=help
     )
 
 
@@ -169,14 +174,7 @@ def _paper_parser(sub) -> None:
     )
     p.add_argument("--out", type=Path, default=Path("out/paper"), help="output folder")
     p.add_argument("--scenario", default="paper", help="scenario to run (default: paper)")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        metavar="NAME=VALUE",
-        action="append",
-        default=[],
-        help="override a scenario field (as for simulate)",
-    )
+    add_set_argument(p, help="override a scenario field (as for simulate)")
     p.set_defaults(func=run_paper)
 
 
