@@ -187,39 +187,39 @@ def variant_figures(results: Mapping[tuple[str, str], SimResult], out: str | Pat
     fig.suptitle("Variants side by side: paths (Fig. 9 of the paper)", fontsize=11)
     paths.append(_save(fig, out / "variants_xy.png"))
 
-    fig = Figure(figsize=(6.0 * len(points), 4.2), layout="constrained")
-    for c, pt in enumerate(points):
-        ax = fig.add_subplot(1, len(points), c + 1)
-        for v in variants:
-            res = results.get((v, pt))
-            if res is None:
-                continue
-            ax.semilogy(res.t, np.maximum(res.W, 1e-300), color=colors[v], label=f"W, {v}")
-            ax.semilogy(
-                res.t, np.maximum(res.Wc, 1e-300), color=colors[v], linestyle="-.", label=f"Wc, {v}"
-            )
+    def lyapunov(ax, res, color, v):
+        ax.semilogy(res.t, np.maximum(res.W, 1e-300), color=color, label=f"W, {v}")
+        ax.semilogy(
+            res.t, np.maximum(res.Wc, 1e-300), color=color, linestyle="-.", label=f"Wc, {v}"
+        )
         ax.set_ylim(bottom=1e-20)
-        ax.set_title(f"Lyapunov functions, tracking the {POINT_LABEL[pt]}", fontsize=9)
-        ax.set_xlabel("t (s)")
-        ax.set_ylabel("W (m²), Wc = W + Vz")
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize=7)
-    paths.append(_save(fig, out / "variants_lyapunov.png"))
 
+    def torques(ax, res, color, v):
+        ax.plot(res.t, res.tau[:, 0], color=color, label=f"τ_r, {v}")
+        ax.plot(res.t, res.tau[:, 1], color=color, linestyle=":", label=f"τ_l, {v}")
+        ax.set_yscale("symlog", linthresh=1e-3)
+
+    for draw, title, ylabel, name in (
+        (lyapunov, "Lyapunov functions", "W (m²), Wc = W + Vz", "variants_lyapunov.png"),
+        (torques, "Wheel torques", "τ (N m)", "variants_torques.png"),
+    ):
+        fig = _per_point_panels(results, points, variants, colors, draw, title, ylabel)
+        paths.append(_save(fig, out / name))
+    return paths
+
+
+def _per_point_panels(results, points, variants, colors, draw, title: str, ylabel: str) -> Figure:
+    """One panel per tracked point, every variant drawn on it by ``draw(ax, res, color, v)``."""
     fig = Figure(figsize=(6.0 * len(points), 4.2), layout="constrained")
     for c, pt in enumerate(points):
         ax = fig.add_subplot(1, len(points), c + 1)
         for v in variants:
             res = results.get((v, pt))
-            if res is None:
-                continue
-            ax.plot(res.t, res.tau[:, 0], color=colors[v], label=f"τ_r, {v}")
-            ax.plot(res.t, res.tau[:, 1], color=colors[v], linestyle=":", label=f"τ_l, {v}")
-        ax.set_yscale("symlog", linthresh=1e-3)
-        ax.set_title(f"Wheel torques, tracking the {POINT_LABEL[pt]}", fontsize=9)
+            if res is not None:
+                draw(ax, res, colors[v], v)
+        ax.set_title(f"{title}, tracking the {POINT_LABEL[pt]}", fontsize=9)
         ax.set_xlabel("t (s)")
-        ax.set_ylabel("τ (N m)")
+        ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=7)
-    paths.append(_save(fig, out / "variants_torques.png"))
-    return paths
+    return fig
