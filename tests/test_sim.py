@@ -403,10 +403,11 @@ def test_validation_happens_before_integrating():
 
 
 @pytest.mark.slow
-def test_jit_backend_agrees_with_vm(paper_runs):
-    res = sim.simulate("paper", backend="jit")
-    np.testing.assert_allclose(res.state, paper_runs[("kanayama", "com")].state, atol=1e-9)
-    assert res.settings["integrator"]["backend"] == "jit"
+@pytest.mark.parametrize("variant", ["printed", "kanayama", "composite"])
+def test_compiled_backend_agrees_with_vm(paper_runs, variant):
+    res = sim.simulate("paper", variant=variant, backend="compiled")
+    np.testing.assert_allclose(res.state, paper_runs[(variant, "com")].state, atol=1e-9)
+    assert res.settings["integrator"]["backend"] == "compiled"
 
 
 def test_simulate_does_not_import_sympy():

@@ -26,7 +26,8 @@ from typing import Any, NoReturn
 
 from wmr_sym._load import GeneratedFileError
 from wmr_sym.scenario import POINTS, VARIANTS, ScenarioError, builtin_names, parse_set
-from wmr_sym.sim import DivergenceError
+from wmr_sym.sim import BACKENDS, DivergenceError
+from wmr_sym.sweep import add_bench_parser, add_sweep_parser
 
 PROG = "wmr-sym"
 CONVERGED_TOL = 1e-3  # a run "converges" when |e(t_final)| < this, componentwise
@@ -130,7 +131,12 @@ def _simulate_parser(sub) -> None:
     add_scenario_arguments(p)
     p.add_argument("--json", type=Path, metavar="FILE", help="write the summary as JSON")
     p.add_argument("--csv", type=Path, metavar="FILE", help="write the trajectory as CSV")
-    p.add_argument("--backend", choices=("vm", "jit"), default="vm", help="CasADi evaluation")
+    p.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="vm",
+        help="vm: CasADi's virtual machine; compiled: generated C, compiled once and cached",
+    )
     p.set_defaults(func=run_simulate)
 
 
@@ -257,6 +263,10 @@ def _table(rows: list[dict]) -> str:
 # --------------------------------------------------------------------------------------
 # verify
 # --------------------------------------------------------------------------------------
+subcommand("sweep")(add_sweep_parser)
+subcommand("bench")(add_bench_parser)
+
+
 @subcommand("verify")
 def _verify_parser(sub) -> None:
     p = sub.add_parser(

@@ -502,8 +502,8 @@ def builtin_dir() -> Path:
 
 
 def builtin_names() -> list[str]:
-    """Names of the built-in scenarios (``paper``, ``line``, ...)."""
-    return sorted(p.stem for p in builtin_dir().glob("*.toml"))
+    """Names of the built-in scenarios (``paper``, ``line``, ...); ``sweep_*`` files are sweep specs."""
+    return sorted(p.stem for p in builtin_dir().glob("*.toml") if not p.stem.startswith("sweep_"))
 
 
 def load_toml(path: str | Path, source: str = "") -> Scenario:

@@ -36,7 +36,7 @@ from wmr_sym._load import GeneratedFileError
 from wmr_sym.reference import Reference, make_reference
 from wmr_sym.scenario import POINTS, VARIANTS, Scenario, ScenarioError, load_scenario
 
-BACKENDS = ("vm", "jit")
+BACKENDS = ("vm", "compiled")
 STATE_NAMES = ("x", "y", "phi", "v", "omega")
 MAX_NUM_STEPS = 10_000  # CVODES/IDAS steps per output interval (the SUNDIALS default)
 
@@ -198,7 +198,7 @@ class _Loop:
     n_p: int
     integrators: dict[tuple, ca.Function] = field(default_factory=dict)
     maps: dict[int, ca.Function] = field(default_factory=dict)
-    rhs_jit: ca.Function | None = None
+    rhs_compiled: ca.Function | None = None
     build_s: float = 0.0
 
 
@@ -304,13 +304,13 @@ def _integrator_options(sim: Mapping[str, Any], backend: str) -> dict[str, Any]:
 
 def _dae(loop: _Loop, backend: str) -> dict:
     """The DAE dict of the integrator: SX (inlined, VM) or MX calling the compiled loop."""
-    if backend == "jit":
-        if loop.rhs_jit is None:
-            jit = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}}
-            t, X, P = ca.SX.sym("t"), ca.SX.sym("x", 8), ca.SX.sym("p", loop.n_p)
-            loop.rhs_jit = ca.Function("closed_loop_jit", [t, X, P], [loop.rhs(t, X, P)], jit)
+    if backend == "compiled":
+        if loop.rhs_compiled is None:  # C, cached on disk by content hash (wmr_sym.compiled)
+            from wmr_sym.compiled import compile_function
+
+            loop.rhs_compiled = compile_function(loop.rhs, derivatives=True)
         t, X, P = ca.MX.sym("t"), ca.MX.sym("x", 8), ca.MX.sym("p", loop.n_p)
-        return {"t": t, "x": X, "p": P, "ode": loop.rhs_jit(t, X, P)}
+        return {"t": t, "x": X, "p": P, "ode": loop.rhs_compiled(t, X, P)}
     t, X, P = ca.SX.sym("t"), ca.SX.sym("x", 8), ca.SX.sym("p", loop.n_p)
     return {"t": t, "x": X, "p": P, "ode": loop.rhs(t, X, P)}
 
@@ -387,7 +387,8 @@ def simulate(
     ``kanayama`` | ``composite``) and ``point`` (``com`` | ``axle``) override the
     scenario's. Other fields are overridden by name, e.g. ``simulate('paper', k_x=4,
     t_final=5)`` or ``simulate('paper', **{'plant.m_c': 2.6})``. ``backend``: ``'vm'``
-    (CasADi's virtual machine) or ``'jit'`` (C code compiled by the system compiler).
+    (CasADi's virtual machine) or ``'compiled'`` (the closed loop and its Jacobian compiled to C
+    by the system compiler, cached; falls back to the VM with one warning if there is none).
     ``validate=False`` skips the checks (for deliberately non-physical experiments).
 
     Raises :class:`~wmr_sym.scenario.ScenarioError` before integrating when the scenario is

@@ -1,0 +1,207 @@
+"""wmr_sym.compiled (C compilation, cache, fallback) and wmr_sym.batch (compiled RK4 runs)."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from wmr_sym import compiled
+from wmr_sym.compiled import CompilerNotFoundWarning, compile_function, compiled_closed_loop
+
+needs_cc = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler")
+
+
+def _toy() -> ca.Function:
+    x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 2)
+    y = ca.vertcat(ca.sin(x[0]) * p[0], x[1] * x[2] + p[1], ca.atan2(x[2], x[0]))
+    return ca.Function("toy", [x, p], [y], ["x", "p"], ["y"])
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    """A private, empty compile cache; counts the compiler invocations."""
+    monkeypatch.setenv("WMR_SYM_CACHE", str(tmp_path / "cache"))
+    calls = []
+    real = compiled._build
+    monkeypatch.setattr(compiled, "_build", lambda *a, **k: (calls.append(a[1]), real(*a, **k)))
+    return tmp_path / "cache", calls
+
+
+@needs_cc
+def test_compiled_function_equals_the_vm(cache):
+    f = _toy()
+    g = compile_function(f)
+    assert g.class_name() == "External" or "External" in str(g)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        x, p = rng.normal(size=3), rng.normal(size=2)
+        np.testing.assert_allclose(np.array(g(x, p)), np.array(f(x, p)), rtol=1e-14, atol=1e-15)
+
+
+@needs_cc
+def test_only_the_first_use_compiles(cache):
+    folder, calls = cache
+    compile_function(_toy())
+    assert len(calls) == 1 and len(list(folder.glob("toy-*.so"))) == 1
+    compiled._loaded.clear()  # as a new process would: only the disk cache is left
+    compile_function(_toy())
+    assert len(calls) == 1
+    compile_function(_toy(), flags=("-O1",))  # other flags: another library
+    assert len(calls) == 2 and len(list(folder.glob("toy-*.so"))) == 2
+
+
+@needs_cc
+def test_jacobian_is_compiled_too(cache):
+    g = compile_function(_toy(), derivatives=True)
+    x, p = ca.MX.sym("x", 3), ca.MX.sym("p", 2)
+    jac = ca.Function("j", [x, p], [ca.jacobian(g(x, p), x)])
+    ref = ca.Function("r", [x, p], [ca.jacobian(_toy()(x, p), x)])
+    np.testing.assert_allclose(
+        np.array(jac([0.3, 1.2, -0.4], [2, 3])), np.array(ref([0.3, 1.2, -0.4], [2, 3])), rtol=1e-13
+    )
+
+
+def test_no_compiler_falls_back_with_one_warning(cache, monkeypatch):
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    monkeypatch.setattr(compiled, "_warned", False)
+    f = _toy()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert compile_function(f) is f
+        assert compile_function(f) is f
+    ours = [w for w in caught if issubclass(w.category, CompilerNotFoundWarning)]
+    assert len(ours) == 1
+    assert "CC='/nonexistent/cc'" in str(ours[0].message) and "virtual machine" in str(
+        ours[0].message
+    )
+
+
+# --------------------------------------------------------------------------------------
+# The closed loop
+# --------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def paper():
+    from wmr_sym.reference import make_reference
+    from wmr_sym.sim import closed_loop, output_grid, prepare
+
+    sc = prepare("paper")
+    ref = make_reference(sc)
+    loop = closed_loop("kanayama", "com", ref)
+    grid = output_grid(20.0, 0.01)
+    P = np.concatenate([sc.p, sc.p_plant, sc.k, sc.K, [math.inf, 1e4], ref.values])
+    X0 = np.concatenate([sc.q0, sc.V0, ref.pose0])
+    t, x, p = ca.SX.sym("t"), ca.SX.sym("x", 8), ca.SX.sym("p", loop.n_p)
+    dae = {"t": t, "x": x, "p": p, "ode": loop.rhs(t, x, p)}
+    tight = ca.integrator(
+        "ref", "cvodes", dae, 0.0, grid.tolist(), {"abstol": 1e-12, "reltol": 1e-12}
+    )
+    xref = np.array(tight(x0=X0, p=P)["xf"])
+    return loop, grid, X0, P, xref
+
+
+@needs_cc
+@pytest.mark.parametrize("method, tol", [("cvodes", 1e-7), ("rk4", 1e-7)])
+def test_compiled_closed_loop_reaches_the_reference(paper, method, tol):
+    loop, grid, X0, P, xref = paper
+    F = compiled_closed_loop(loop.rhs, grid, method, abstol=1e-9, reltol=1e-9)
+    xf = np.array(F(x0=X0, p=P)["xf"])
+    assert xf.shape == xref.shape
+    np.testing.assert_array_equal(xf[:, 0], X0)
+    assert np.max(np.abs(xf[:5, -1] - xref[:5, -1])) < tol
+
+
+def test_compiled_closed_loop_checks_its_arguments(paper):
+    loop, grid, *_ = paper
+    with pytest.raises(ValueError, match="method"):
+        compiled_closed_loop(loop.rhs, grid, "euler")
+    with pytest.raises(ValueError, match="grid"):
+        compiled_closed_loop(loop.rhs, [0.0])
+
+
+# --------------------------------------------------------------------------------------
+# Batch
+# --------------------------------------------------------------------------------------
+RUNS = [  # (initial [x, y, phi_deg], overrides for simulate, plant factors, gains)
+    ([0.0, 0.0, 0.0], {}),
+    ([0.4, -0.3, 20.0], {"plant.m_c": 2.3 * 1.1, "plant.I_m": 0.0021 * 0.9, "k_x": 6.0}),
+    ([-0.5, 0.2, -30.0], {"plant.I_c": 0.01 * 0.85, "K_1": 35.0, "K_2": 30.0, "k_phi": 0.0}),
+]
+
+
+@pytest.fixture(scope="module")
+def batch():
+    from wmr_sym.batch import Batch
+
+    return Batch("paper")
+
+
+def _batch_inputs(b, runs):
+    from wmr_sym import PARAM_NAMES
+    from wmr_sym.sim import prepare
+
+    initial, plant, gains = [], [], []
+    for (x, y, ph), over in runs:
+        sc = prepare("paper", overrides=over)
+        initial.append([x, y, math.radians(ph), 0.0, 0.0])
+        plant.append([sc.p_plant[i] for i in range(len(PARAM_NAMES))])
+        gains.append([*sc.k, *sc.K])
+    return np.array(initial), np.array(plant), np.array(gains)
+
+
+@needs_cc
+def test_batch_agrees_with_cvodes(batch):
+    """RK4 at h = 2 ms (0.1 ms for the first 0.05 s) vs simulate (CVODES, tol 1e-12)."""
+    from wmr_sym import simulate
+
+    initial, plant, gains = _batch_inputs(batch, RUNS)
+    res = batch.run(initial=initial, plant=plant, gains=gains)
+    for i, ((x, y, ph), over) in enumerate(RUNS):
+        s = simulate("paper", x0=x, y0=y, phi0_deg=ph, abstol=1e-12, reltol=1e-12, **over)
+        assert np.max(np.abs(res["final_state"][i] - s.final_state())) < 5e-8
+        assert np.max(np.abs(res["final_error"][i] - s.final_error())) < 5e-8
+        assert np.max(np.abs(res["rms_error"][i] - s.rms_error())) < 5e-8
+        np.testing.assert_allclose(res["peak_torque"][i], s.peak_torque(), rtol=1e-6)
+        assert bool(res["converged"][i]) == s.converged(1e-3)
+        for tol in (1e-2, 1e-1):
+            assert bool(
+                batch.run(initial=initial[i], plant=plant[i], gains=gains[i], tol=tol)["converged"][
+                    0
+                ]
+            ) == s.converged(tol)
+    assert not res["diverged"].any()
+
+
+@needs_cc
+def test_batch_is_independent_of_chunks_and_threads():
+    from wmr_sym.batch import Batch
+    from wmr_sym.bench import monte_carlo_inputs
+
+    inputs = monte_carlo_inputs(11, seed=5)
+    a = Batch("paper", chunk=3, n_threads=2, overrides={"t_final": 2.0}).run(**inputs)
+    b = Batch("paper", chunk=256, n_threads=1, overrides={"t_final": 2.0}).run(**inputs)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+@needs_cc
+def test_stiffer_runs_take_more_steps(batch):
+    """A smaller wheel inertia speeds up the velocity mode: the run gets more RK4 steps."""
+    initial, plant, gains = _batch_inputs(
+        batch, [([0, 0, 0], {}), ([0, 0, 0], {"plant.I_m": 0.0021 * 0.5})]
+    )
+    X0, P = batch.inputs(initial, plant, gains)
+    rho = batch.spectral_radius(X0, P)
+    m = batch.substeps_for(X0, P)
+    assert m[0] == 5 and m[1] > 5
+    assert np.all(rho * batch.dt / m <= batch.stability)
+
+
+def test_batch_rejects_bad_inputs(batch):
+    with pytest.raises(ValueError, match="initial: expected 5 columns"):
+        batch.run(initial=np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="disagree"):
+        batch.run(initial=np.zeros((2, 5)), gains=np.ones((3, 5)))
