@@ -59,6 +59,7 @@ class Claim:
     condition: str = ""
     note: str = ""
     counterexample: dict[str, float] | None = field(default=None, repr=False)
+    data: dict[str, float] | None = field(default=None, repr=False)  # figures the note quotes
 
     def as_dict(self) -> dict[str, Any]:
         out = {
@@ -71,6 +72,8 @@ class Claim:
         }
         if self.counterexample is not None:
             out["counterexample"] = self.counterexample
+        if self.data is not None:
+            out["data"] = self.data
         return out
 
 

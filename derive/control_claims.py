@@ -173,12 +173,15 @@ def lyapunov_candidate_claim(printed, seed: int) -> Claim:
     )
 
 
-def slowest_mode(J: sp.Matrix, values: dict) -> str:
-    """Slowest eigenvalue of a Jacobian at numeric values, and its time constant."""
+def slowest_mode(J: sp.Matrix, values: dict) -> float:
+    """Largest real part of the eigenvalues of a Jacobian at numeric values (1/s)."""
     lam = np.linalg.eigvals(np.array(J.subs(values), dtype=float))
-    slow = lam[np.argmax(lam.real)]
-    tc = f", time constant {-1 / slow.real:.3g} s" if slow.real < 0 else " (not decaying)"
-    return f"Re(lambda) = {slow.real:.3g} 1/s{tc}"
+    return float(lam.real.max())
+
+
+def mode_text(re_lambda: float) -> str:
+    tc = f", time constant {-1 / re_lambda:.3g} s" if re_lambda < 0 else " (not decaying)"
+    return f"Re(lambda) = {re_lambda:.3g} 1/s{tc}"
 
 
 def gain_claim(ctrl: Control, seed: int) -> Claim:
@@ -236,18 +239,23 @@ def prop2_claim(ctrl: Control, claims: dict[str, Claim], seed: int) -> Claim:
         "Kanayama's law: Hurwitz iff " + ", ".join(f"{fmt(c)} > 0" for c in lin_kan.conditions)
     )
     gains = {**paper.SECTION_V, s.k_1: paper.SECTION_V[s.k_y]}  # k_1 = k_y (claim eq14)
+    lin_d = linearize(loop, s.e, seed, "prop2.d")  # tracking C_c, d kept
+    data = {
+        "section_v_slowest_mode_printed_d0": slowest_mode(lin.jacobian, gains),
+        "section_v_slowest_mode_kanayama_d0": slowest_mode(lin_kan.jacobian, gains),
+        "section_v_slowest_mode_printed_com": slowest_mode(lin_d.jacobian, gains),
+    }
     parts.append(
         "at Section V's values: slowest mode of (14) "
-        + slowest_mode(lin.jacobian, gains)
+        + mode_text(data["section_v_slowest_mode_printed_d0"])
         + ", of Kanayama's law "
-        + slowest_mode(lin_kan.jacobian, gains)
+        + mode_text(data["section_v_slowest_mode_kanayama_d0"])
     )
-    lin_d = linearize(loop, s.e, seed, "prop2.d")  # tracking C_c, d kept
     parts.append(
         "with d kept (tracking C_c, Jacobian at e = 0): Hurwitz iff "
         + ", ".join(f"{fmt(c)} > 0" for c in lin_d.conditions)
         + "; at Section V's values (14) has "
-        + slowest_mode(lin_d.jacobian, gains)
+        + mode_text(data["section_v_slowest_mode_printed_com"])
     )
     status, cex = stability_status(lin, origin_conds, seed, "prop2")
     return Claim(
@@ -258,6 +266,7 @@ def prop2_claim(ctrl: Control, claims: dict[str, Claim], seed: int) -> Claim:
         condition=cond + " (local)" if status == "conditional" else "",
         note="; ".join(parts),
         counterexample=cex,
+        data=data,
     )
 
 
