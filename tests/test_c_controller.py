@@ -9,6 +9,7 @@ import subprocess
 import numpy as np
 import pytest
 
+from derive.codegen_c import CONTROLLER_FUNCTIONS
 from tests.conftest import GENERATED, TABLE_I
 
 C_DIR = GENERATED / "c"
@@ -17,17 +18,7 @@ CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter", "-
 
 pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler (gcc/cc or $CC)")
 
-FUNCTIONS = (
-    "tracking_error",
-    "tracked_point",
-    "kinematic_control",
-    "kinematic_control_rate",
-    "kinematic_control_rate_at",
-    "dynamic_control",
-    "dynamic_control_at",
-    "composite_control",
-    "composite_control_at",
-)
+FUNCTIONS = CONTROLLER_FUNCTIONS  # what derive compiles into the C file
 
 # A driver as a user would write it: sizes from NAME_work, one input vector per argument in
 # the documented order. Reads "NAME N" and then N sets of inputs from stdin, prints outputs.

@@ -17,6 +17,7 @@ import sympy as sp
 
 import wmr_sym
 from derive import symbols as s
+from derive.codegen_c import CONTROLLER_FUNCTIONS
 
 N_POINTS = 30
 
@@ -127,18 +128,7 @@ def _references(model, ctrl):
     return out
 
 
-CONTROLLERS = (
-    "tracking_error",
-    "tracked_point",
-    "kinematic_control",
-    "kinematic_control_rate",
-    "kinematic_control_rate_at",
-    "dynamic_control",
-    "dynamic_control_at",
-    "composite_control",
-    "composite_control_at",
-    "lyapunov",
-)
+CONTROLLERS = (*CONTROLLER_FUNCTIONS, "lyapunov")
 
 
 @pytest.fixture(scope="module")

@@ -506,20 +506,27 @@ def builtin_names() -> list[str]:
     return sorted(p.stem for p in builtin_dir().glob("*.toml") if not p.stem.startswith("sweep_"))
 
 
+def read_toml(
+    path: Path, source: str, what: str = "scenario file", error: type[ScenarioError] = ScenarioError
+) -> dict:
+    """Parse a TOML file; a missing, unreadable or malformed file is one-line ``error``."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise error(f"{path}: no such {what}", source) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"{path}: cannot read ({exc})", source) from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path.name}: malformed TOML: {exc}", source) from None
+
+
 def load_toml(path: str | Path, source: str = "") -> Scenario:
     """Read and validate a scenario file (``source``: how messages name it)."""
     path = Path(path)
     source = source or str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such scenario file", source) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{path}: cannot read ({exc})", source) from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path.name}: malformed TOML: {exc}", source) from None
+    doc = read_toml(path, source)
     return from_dict(doc, name=path.stem, source=source, base_dir=str(path.resolve().parent))
 
 

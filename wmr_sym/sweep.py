@@ -40,7 +40,6 @@ import json
 import math
 import sys
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -48,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from wmr_sym import PARAM_NAMES
-from wmr_sym.scenario import ScenarioError
+from wmr_sym.scenario import ScenarioError, read_toml
 
 SECTION_FIELDS: dict[str, tuple[str, ...]] = {
     "initial": ("x0", "y0", "phi0_deg", "v0", "omega0"),
@@ -282,16 +281,7 @@ def load_spec(path: str | Path) -> SweepSpec:
         if cand.is_file():
             p = cand
     source = str(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SweepSpecError(f"{path}: no such sweep spec", source) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SweepSpecError(f"{path}: cannot read ({exc})", source) from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepSpecError(f"{p.name}: malformed TOML: {exc}", source) from None
+    doc = read_toml(p, source, "sweep spec", SweepSpecError)
     spec = parse_spec(doc, source, name=p.stem)
     base = Path(spec.base).expanduser()
     if spec.base.endswith(".toml") and not base.is_absolute():  # relative to the spec file
