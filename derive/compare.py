@@ -532,10 +532,24 @@ def check_sign(
                 note=note,
                 counterexample=op.counterexample,
             )
-    if op.holds is None:
-        return Claim(
-            claim_id, statement, text, "undecided", note="no counterexample found, no proof found"
-        )
+    # No condition rescues it: show it fails even under all of them at once, when it does.
+    firsts = (next(_sign_conditions(expr, [c]), None) for c in conditions)
+    combo = [single[0] for single in firsts if single]  # each condition's weakest restriction
+    if combo:
+        sub = expr.subs({sym: make(sym) for sym, make, _ in combo})
+        cond = " and ".join(label.format(sym.name) for sym, _, label in combo)
+        strict = nonnegative_opinion(sub, seed, claim_id + "all:" + cond)
+        if strict.holds is False:
+            zeros = {sym.name: 0.0 for sym, _, label in combo if label.endswith("= 0")}
+            cex = dict(sorted({**strict.counterexample, **zeros}.items()))
+            return Claim(
+                claim_id,
+                statement,
+                text,
+                "fails",
+                note=f"sign violated even with {cond}, at {cex}",
+                counterexample=cex,
+            )
     return Claim(
         claim_id,
         statement,

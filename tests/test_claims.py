@@ -93,8 +93,8 @@ EXPECTED: dict[str, tuple[str, str, str]] = {
     "eq22": _HOLDS,
     "eq23": _HOLDS,
     "eq23.sign": _SIGN,
-    "prop3.composite_fn.com": ("fails", "", "sign violated at"),
-    "prop3.composite_fn.axle": ("fails", "", "sign violated at"),
+    "prop3.composite_fn.com": ("fails", "", "sign violated even with d = 0 and v_r >= 0"),
+    "prop3.composite_fn.axle": ("fails", "", "sign violated even with v_r >= 0"),
     "composite.com": ("conditional", "d = 0 and v_r >= 0", "sign-definite only if"),
     "composite.axle": ("conditional", "v_r >= 0", "sign-definite only if v_r >= 0"),
     "prop3": ("conditional", _PROP + " (local, by cascade)", "cross terms left out"),
@@ -210,14 +210,13 @@ def test_counterexample_really_violates(report, cid):
         assert loop_rate(controller, point, **_loop_args(inside, gains)) <= 1e-10
 
 
-def test_axle_counterexample_does_not_separate_the_laws(report):
-    """The counterexample of (18) at the axle has v_r < 0, where the composite law fails too;
-    with v_r >= 0 at that point the composite law holds (test_control finds a v_r >= 0 point
-    where (18) does not)."""
+def test_axle_counterexample_separates_the_laws(report):
+    """The counterexample of (18) at the axle lies inside the composite law's condition
+    (v_r >= 0), and there the composite law's rate is <= 0: it tells the two laws apart."""
     c = by_id(report)["prop3.composite_fn.axle"]
-    assert c.counterexample["v_r"] < 0
-    pt = {**c.counterexample, "v_r": abs(c.counterexample["v_r"])}
-    args = _loop_args(pt, SIGN_LOOPS["composite.axle"][2])
+    assert c.counterexample.get("v_r", 0.0) >= 0
+    args = _loop_args(c.counterexample, SIGN_LOOPS["composite.axle"][2])
+    assert loop_rate("dynamic_control", "at", **args) > 1e-6
     assert loop_rate("composite_control", "at", **args) <= 1e-10
 
 

@@ -432,8 +432,9 @@ def _compute_dask(pl: Plan, X0, P, scheduler: str, progress: bool) -> dict[str, 
     try:
         from distributed import Client, LocalCluster, as_completed
     except ImportError as exc:  # pragma: no cover - dask is an optional dependency
-        raise RuntimeError(
-            f"--scheduler needs dask.distributed ({exc}); pip install 'wmr-sym[sweep]'"
+        raise SweepSpecError(
+            f"--scheduler = {scheduler!r}: needs dask.distributed ({exc}); "
+            "pip install 'wmr-sym[sweep]'"
         ) from None
     spec = pl.spec
     n, step = X0.shape[0], spec.chunk
