@@ -170,3 +170,21 @@ def lyapunov_derivative_combined(ctrl: Control, tau_bar: sp.Matrix, model: Model
     Wdot = along(ctrl.W, edot)
     Vzdot = (s.z.T * Mbar_zdot)[0] + (s.z.T * Mbardot * s.z)[0] / 2
     return sp.expand(Wdot + Vzdot)
+
+
+#: The laws whose composite function is studied, and the tracked points (offset a ahead of C_c).
+COMPOSITE_LAWS = ("eq18", "composite")
+POINTS = (("com", 0), ("axle", s.d))
+
+
+def combined_rates(ctrl: Control, model: Model) -> dict[tuple[str, str], sp.Expr]:
+    """d/dt (W + Vz) along the real loop, per (law, point): (18) and the composite law, each
+    tracking C_c (a = 0) and C_0 (a = d)."""
+    laws = dict(zip(COMPOSITE_LAWS, (ctrl.tau_bar_at, ctrl.tau_bar_comp_at), strict=True))
+    return {
+        (law, point): sp.expand(
+            lyapunov_derivative_combined(ctrl, laws[law].subs(s.a, a), model).subs(s.a, a)
+        )
+        for law in COMPOSITE_LAWS
+        for point, a in POINTS
+    }

@@ -21,7 +21,7 @@ from derive.compare import (
 from derive.control import (
     Control,
     along,
-    lyapunov_derivative_combined,
+    combined_rates,
     lyapunov_W,
     raw_error_rate,
     tracking_error,
@@ -320,27 +320,28 @@ def dynamic_claims(model: Model, ctrl: Control, seed: int) -> list[Claim]:
     return out
 
 
-def composite_claims(model: Model, ctrl: Control, seed: int) -> tuple[list[Claim], dict]:
-    """Beyond the paper: W + Vz along the real loop (V = V_c + z), for (18) and the composite law."""
-    out, found = [], {}
-    for label, tau_bar in (("eq18", ctrl.tau_bar_at), ("composite", ctrl.tau_bar_comp_at)):
-        for point, a in (("com", 0), ("axle", s.d)):
-            Wc_dot = lyapunov_derivative_combined(ctrl, tau_bar.subs(s.a, a), model).subs(s.a, a)
-            Wc_dot = sp.expand(Wc_dot)
-            found[(label, point)] = Wc_dot
-            cid = f"{'prop3.composite_fn' if label == 'eq18' else 'composite'}.{point}"
-            what = "(14)/(18)" if label == "eq18" else "the composite law"
-            out.append(
-                check_sign(
-                    cid,
-                    f"d/dt (W + 1/2 z^T Mbar z) <= 0 along the real loop under {what}, "
-                    f"tracking {'C_c' if point == 'com' else 'C_0'}",
-                    Wc_dot,
-                    conditions=SIGN_CONDITIONS,
-                    seed=seed,
-                )
+def composite_claims(
+    model: Model, ctrl: Control, seed: int, rates: dict | None = None
+) -> tuple[list[Claim], dict]:
+    """Beyond the paper: W + Vz along the real loop (V = V_c + z), for (18) and the composite law.
+
+    ``rates`` are :func:`derive.control.combined_rates` when the caller already has them."""
+    rates = combined_rates(ctrl, model) if rates is None else rates
+    out = []
+    for (label, point), Wc_dot in rates.items():
+        cid = f"{'prop3.composite_fn' if label == 'eq18' else 'composite'}.{point}"
+        what = "(14)/(18)" if label == "eq18" else "the composite law"
+        out.append(
+            check_sign(
+                cid,
+                f"d/dt (W + 1/2 z^T Mbar z) <= 0 along the real loop under {what}, "
+                f"tracking {'C_c' if point == 'com' else 'C_0'}",
+                Wc_dot,
+                conditions=SIGN_CONDITIONS,
+                seed=seed,
             )
-    return out, found
+        )
+    return out, rates
 
 
 def cross_terms(ctrl: Control) -> sp.Expr:
@@ -411,7 +412,9 @@ def section_v_claim(claims: dict[str, Claim]) -> Claim:
     )
 
 
-def control_claims(model: Model, ctrl: Control, seed: int) -> list[Claim]:
+def control_claims(
+    model: Model, ctrl: Control, seed: int, rates: dict | None = None
+) -> list[Claim]:
     """All of Section IV's claims, with the propositions assembled from them."""
     out: list[Claim] = []
     out += error_claims(model, ctrl, seed)
@@ -424,7 +427,7 @@ def control_claims(model: Model, ctrl: Control, seed: int) -> list[Claim]:
     out.append(section_v_claim(by_id))
     dyn = dynamic_claims(model, ctrl, seed)
     out += dyn
-    comp, _ = composite_claims(model, ctrl, seed)
+    comp, _ = composite_claims(model, ctrl, seed, rates)
     out += comp
     by_id.update({c.id: c for c in out})
     out.append(prop3_claim(model, ctrl, by_id, seed))

@@ -16,10 +16,14 @@ import sympy as sp
 from derive import paper
 from derive import symbols as s
 from derive.compare import Claim
-from derive.control import Control, along, lyapunov_derivative_combined, lyapunov_W
+from derive.control import Control, along, combined_rates, lyapunov_W
 from derive.control_claims import control_env
 from derive.export import HEADER
 from derive.model import Model
+
+#: Subscripts of the composite-function rates: the law and the tracked point.
+LAW_TEX = {"eq18": "18", "composite": "c"}
+POINT_TEX = {"com": "C_c", "axle": "C_0"}
 
 #: The paper writes the tracking error with tildes.
 SYMBOL_NAMES = {s.ex: r"\tilde{x}", s.ey: r"\tilde{y}", s.ephi: r"\tilde{\phi}"}
@@ -36,7 +40,7 @@ def _eq(lhs: str, obj: Any) -> str:
     return f"$$\n{lhs} = {tex(obj)}\n$$\n"
 
 
-def _objects(model: Model, ctrl: Control) -> dict[str, Any]:
+def _objects(model: Model, ctrl: Control, rates: dict) -> dict[str, Any]:
     """Section -> [(lhs in LaTeX, one-line description, object)], in the paper's order, and
     "claims" -> {claim id: (lhs, derived object)} for the claims shown beside their printed form."""
     a0 = {s.a: 0}
@@ -63,11 +67,7 @@ def _objects(model: Model, ctrl: Control) -> dict[str, Any]:
     W1 = lyapunov_W(s.e, s.k_1)
     V14 = dict(zip(s.V, ctrl.V_14, strict=True))
     Wdot_free = sp.expand(along(W1, ctrl.edot))
-    comp = {}
-    for label, tau_bar in (("18", ctrl.tau_bar_at), ("c", ctrl.tau_bar_comp_at)):
-        for point, a in (("C_c", 0), ("C_0", s.d)):
-            rate = lyapunov_derivative_combined(ctrl, tau_bar.subs(s.a, a), model).subs(s.a, a)
-            comp[label, point] = sp.factor(sp.expand(rate))
+    comp = {key: sp.factor(rate) for key, rate in rates.items()}
     control_objs = [
         ("\\dot e", "error dynamics of C_c (a = 0), d kept symbolic (13)", ctrl.edot),
         ("\\dot e_a", "error dynamics of the point a ahead of C_c", ctrl.edot_at),
@@ -85,11 +85,11 @@ def _objects(model: Model, ctrl: Control) -> dict[str, Any]:
         ("V_z", "(20): z^T Mbar z / 2", ctrl.Vz),
     ]
     for (label, point), rate in comp.items():
-        law = "(18)" if label == "18" else "the composite law"
-        where = "C_c (a = 0)" if point == "C_c" else "the axle midpoint C_0 (a = d)"
+        law = "(18)" if label == "eq18" else "the composite law"
+        where = "C_c (a = 0)" if point == "com" else "the axle midpoint C_0 (a = d)"
         control_objs.append(
             (
-                f"\\frac{{d}}{{dt}}(W + V_z)|_{{{label},\\,{point}}}",
+                f"\\frac{{d}}{{dt}}(W + V_z)|_{{{LAW_TEX[label]},\\,{POINT_TEX[point]}}}",
                 f"along the real loop V = V_c + z under {law}, tracking {where}",
                 rate,
             )
@@ -111,10 +111,10 @@ def _objects(model: Model, ctrl: Control) -> dict[str, Any]:
         "eq16.sign": ("\\dot W_1|_{(14)}", sp.factor(Wdot_14)),
         "eq16.kanayama": ("\\dot W|_{V = V_c,\\,a = 0}", sp.factor(ctrl.Wdot_at.subs(a0))),
         "eq21": ("\\dot V_z", Vz_rate),
-        "prop3.composite_fn.com": ("\\frac{d}{dt}(W + V_z)", comp["18", "C_c"]),
-        "prop3.composite_fn.axle": ("\\frac{d}{dt}(W + V_z)", comp["18", "C_0"]),
-        "composite.com": ("\\frac{d}{dt}(W + V_z)", comp["c", "C_c"]),
-        "composite.axle": ("\\frac{d}{dt}(W + V_z)", comp["c", "C_0"]),
+        "prop3.composite_fn.com": ("\\frac{d}{dt}(W + V_z)", comp["eq18", "com"]),
+        "prop3.composite_fn.axle": ("\\frac{d}{dt}(W + V_z)", comp["eq18", "axle"]),
+        "composite.com": ("\\frac{d}{dt}(W + V_z)", comp["composite", "com"]),
+        "composite.axle": ("\\frac{d}{dt}(W + V_z)", comp["composite", "axle"]),
     }
     for step in ("A.29.step3", "A.29.step4", "A.29.step5", "A.29"):
         beside[step] = ("\\dot{\\tilde y}", ctrl.edot[1])
@@ -153,9 +153,12 @@ def _claim_block(
     return out
 
 
-def derivation_markdown(model: Model, ctrl: Control, claims: Sequence[Claim]) -> str:
-    """The derivation document written to generated/derivation.md."""
-    objs = _objects(model, ctrl)
+def derivation_markdown(
+    model: Model, ctrl: Control, claims: Sequence[Claim], rates: dict | None = None
+) -> str:
+    """The derivation document written to generated/derivation.md (``rates``: see
+    :func:`derive.control.combined_rates`, computed here when not given)."""
+    objs = _objects(model, ctrl, combined_rates(ctrl, model) if rates is None else rates)
     counts = Counter(c.status for c in claims)
     lines = [
         f"<!-- {HEADER} -->\n",

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from derive.claims import model_claims
 from derive.codegen_c import controller_c_files
 from derive.compare import Claim
-from derive.control import derive_control
+from derive.control import combined_rates, derive_control
 from derive.control_claims import control_claims
 from derive.docgen import derivation_markdown
 from derive.export import FunctionSpec
@@ -26,10 +26,11 @@ def derive_all(seed: int) -> Derivation:
     """Derive model and control laws, check every claim, and list what to export."""
     model = derive_model()
     ctrl = derive_control()
-    claims = model_claims(model, seed) + control_claims(model, ctrl, seed)
+    rates = combined_rates(ctrl, model)  # shared by the claims and the document
+    claims = model_claims(model, seed) + control_claims(model, ctrl, seed, rates)
     specs = model_functions(model) + control_functions(model, ctrl)
     extra_files = {
         **controller_c_files(specs),
-        "derivation.md": derivation_markdown(model, ctrl, claims),
+        "derivation.md": derivation_markdown(model, ctrl, claims, rates),
     }
     return Derivation(specs=specs, claims=claims, extra_files=extra_files)

@@ -537,11 +537,12 @@ def test_derivation_document_lists_every_claim_not_holding(document, report):
 
 def test_derivation_document_derived_forms_are_the_report(model, ctrl, report):
     """The objects docgen shows beside the printed forms are those the checker judged."""
+    from derive.control import combined_rates
     from derive.docgen import _objects
 
     names = {t.name: t for t in vars(s).values() if isinstance(t, sp.Symbol)}
     claims = by_id(report)
-    for cid, (_, obj) in _objects(model, ctrl)["claims"].items():
+    for cid, (_, obj) in _objects(model, ctrl, combined_rates(ctrl, model))["claims"].items():
         if cid == "eq11" or cid.startswith("A."):  # stated in words / as two objects
             continue
         text = claims[cid].derived.rsplit(" = ", 1)[-1].removesuffix("^T")
