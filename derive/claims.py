@@ -17,7 +17,6 @@ PARAMETER_CONDITIONS = (s.d, s.L, s.m_w, s.m_c, s.I_m, s.I_c)
 
 def model_env(model: Model) -> dict[str, Any]:
     """The paper's named objects, bound to what the toolkit derived."""
-    Mbardot = s.time_derivative(model.Mbar, s.Q_RATES).subs(model.kinematics)
     return {
         "A": model.A,
         "S": model.S,
@@ -27,9 +26,9 @@ def model_env(model: Model) -> dict[str, Any]:
         "C": model.C,
         "B": model.B,
         "Mbar": model.Mbar,
-        "Mbardot": sp.Matrix(Mbardot),
+        "Mbardot": model.Mbardot,
         "Mbar11": model.Mbar[0, 0],
-        "Mbardot11": sp.Matrix(Mbardot)[0, 0],
+        "Mbardot11": model.Mbardot[0, 0],
         "Cbar": model.Cbar,
         "Cbar_T": model.Cbar.T,
     }

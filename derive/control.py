@@ -166,10 +166,14 @@ def lyapunov_derivative_combined(ctrl: Control, tau_bar: sp.Matrix, model: Model
     edot = ctrl.edot_at.subs(V_of)
     # Mbar zdot = Mbar (Vdot - Vdot_c) = taubar - Cbar V - Mbar Vdot_c, by (10): no inverse needed
     Mbar_zdot = (tau_bar - model.Cbar * s.V - model.Mbar * ctrl.Vdot_c_at).subs(V_of)
-    Mbardot = s.time_derivative(model.Mbar, s.Q_RATES).subs(model.kinematics).subs(V_of)
     Wdot = along(ctrl.W, edot)
-    Vzdot = (s.z.T * Mbar_zdot)[0] + (s.z.T * Mbardot * s.z)[0] / 2
+    Vzdot = (s.z.T * Mbar_zdot)[0] + (s.z.T * model.Mbardot.subs(V_of) * s.z)[0] / 2
     return sp.expand(Wdot + Vzdot)
+
+
+def vz_rate(model: Model) -> sp.Expr:
+    """d/dt of Vz = z^T Mbar z / 2 (20) for a velocity error z moving at zdot: eq. (21)."""
+    return (s.z.T * model.Mbar * s.zdot)[0] + (s.z.T * model.Mbardot * s.z)[0] / 2
 
 
 #: The laws whose composite function is studied, and the tracked points (offset a ahead of C_c).

@@ -25,6 +25,7 @@ from derive.control import (
     lyapunov_W,
     raw_error_rate,
     tracking_error,
+    vz_rate,
 )
 from derive.model import Model
 from derive.stability import (
@@ -289,7 +290,6 @@ def dynamic_claims(model: Model, ctrl: Control, seed: int) -> list[Claim]:
     common = {"env": env, "conditions": PARAMETER_CONDITIONS, "seed": seed}
     tau_bar = at_com(ctrl.tau_bar_at)
     Vdot = model.Mbar.inv() * (tau_bar - model.Cbar * s.V)
-    zdot_loop = {s.zdot_v: 0, s.zdot_omega: 0}
     zdot_loop = dict(zip(s.zdot, Vdot - at_com(ctrl.Vdot_c_at), strict=True))
     z_of = ctrl.z_of
     out = [
@@ -301,8 +301,7 @@ def dynamic_claims(model: Model, ctrl: Control, seed: int) -> list[Claim]:
             **common,
         )
     ]
-    Mbardot = env["Mbardot"]
-    Vz_rate = (s.z.T * model.Mbar * s.zdot)[0] + (s.z.T * Mbardot * s.z)[0] / 2
+    Vz_rate = vz_rate(model)
     out.append(check_equal(paper.CONTROL["eq21"], sp.Matrix([Vz_rate]), **common))
     zdot_19 = -model.Mbar.inv() * (model.Cbar + sp.diag(*s.K)) * s.z
     Vz_19 = sp.expand(Vz_rate.subs(dict(zip(s.zdot, zdot_19, strict=True))))

@@ -16,7 +16,7 @@ import sympy as sp
 from derive import paper
 from derive import symbols as s
 from derive.compare import Claim
-from derive.control import Control, along, combined_rates, lyapunov_W
+from derive.control import Control, along, combined_rates, lyapunov_W, vz_rate
 from derive.control_claims import control_env
 from derive.export import HEADER
 from derive.model import Model
@@ -44,7 +44,6 @@ def _objects(model: Model, ctrl: Control, rates: dict) -> dict[str, Any]:
     """Section -> [(lhs in LaTeX, one-line description, object)], in the paper's order, and
     "claims" -> {claim id: (lhs, derived object)} for the claims shown beside their printed form."""
     a0 = {s.a: 0}
-    Mbardot = s.time_derivative(model.Mbar, s.Q_RATES).subs(model.kinematics)
     W_of = sp.Matrix([s.omega_r_w, s.omega_l_w])
     model_objs = [
         ("T", "kinetic energy of platform and wheels", model.T),
@@ -59,7 +58,7 @@ def _objects(model: Model, ctrl: Control, rates: dict) -> dict[str, Any]:
         ("S_W(q) \\begin{bmatrix}\\omega_R \\\\ \\omega_L\\end{bmatrix}", "", model.S_W * W_of),
         ("H", "[omega_R, omega_L] = H V (6), right wheel first", model.H),
         ("\\bar M", "S^T M S (10)", model.Mbar),
-        ("\\dot{\\bar M}", "along qdot = S V", sp.Matrix(Mbardot)),
+        ("\\dot{\\bar M}", "along qdot = S V", model.Mbardot),
         ("\\bar C", "S^T M Sdot + S^T C S (10)", model.Cbar),
         ("\\bar B", "S^T B (10)", model.Bbar),
         ("\\dot V", "Mbar^-1 (Bbar tau - Cbar V), the reduced dynamics (10)", model.Vdot),
@@ -95,12 +94,12 @@ def _objects(model: Model, ctrl: Control, rates: dict) -> dict[str, Any]:
             )
         )
     Wdot_14 = sp.expand(Wdot_free.subs(V14))
-    Vz_rate = (s.z.T * model.Mbar * s.zdot)[0] + (s.z.T * Mbardot * s.z)[0] / 2
+    Vz_rate = vz_rate(model)
     beside = {
         "eq1.Cqdot": ("C(q, \\dot q)\\,\\dot q", model.Cqdot),
         "eq1.G": ("G", model.G),
         "eq3": ("A(q)\\,\\dot q", model.A * s.qdot),
-        "eq11": ("\\dot{\\bar M} - 2 \\bar C", sp.Matrix(Mbardot) - 2 * model.Cbar),
+        "eq11": ("\\dot{\\bar M} - 2 \\bar C", model.Mbardot - 2 * model.Cbar),
         "eq13": ("\\dot e", ctrl.edot),
         "prop1": ("\\dot e", ctrl.edot),
         "eq14": ("V_c", ctrl.V_c),

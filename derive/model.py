@@ -144,6 +144,11 @@ class Model:
         return dict(zip(s.qdot, self.S * s.V, strict=True))
 
     @property
+    def Mbardot(self) -> sp.Matrix:
+        """dMbar/dt along the motion qdot = S V (the rate P2, eq. 11, and (21) need)."""
+        return sp.Matrix(s.time_derivative(self.Mbar, s.Q_RATES)).subs(self.kinematics)
+
+    @property
     def wheel_rates(self) -> dict[sp.Symbol, sp.Expr]:
         """Substitution of the wheel rates [omega_R, omega_L] by H V (eq. 6)."""
         return dict(zip((s.omega_r_w, s.omega_l_w), self.H * s.V, strict=True))

@@ -94,3 +94,12 @@ def run_python(*args: str, cwd: Path = ROOT, env: dict | None = None, timeout: f
 @pytest.fixture
 def python():
     return run_python
+
+
+def rk4_step(f, t: float, x: np.ndarray, dt: float) -> np.ndarray:
+    """One classical Runge-Kutta step of x' = f(t, x), for the tests' own integrations."""
+    k1 = f(t, x)
+    k2 = f(t + dt / 2, x + dt / 2 * k1)
+    k3 = f(t + dt / 2, x + dt / 2 * k2)
+    k4 = f(t + dt, x + dt * k3)
+    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)

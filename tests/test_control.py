@@ -18,6 +18,7 @@ import sympy as sp
 import wmr_sym
 from derive import symbols as s
 from derive.codegen_c import CONTROLLER_FUNCTIONS
+from tests.conftest import rk4_step
 
 N_POINTS = 30
 
@@ -178,11 +179,7 @@ def _trajectory(q0, qr0, Vr0, Vdot_r, V0, Vdot, p, dt, steps):
     xs, ts = [x], [0.0]
     for i in range(steps):
         t = i * dt
-        k1 = f(t, x)
-        k2 = f(t + dt / 2, x + dt / 2 * k1)
-        k3 = f(t + dt / 2, x + dt / 2 * k2)
-        k4 = f(t + dt, x + dt * k3)
-        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = rk4_step(f, t, x, dt)
         xs.append(x)
         ts.append(t + dt)
     ts = np.array(ts)

@@ -14,6 +14,7 @@ import sympy as sp
 
 import wmr_sym
 from derive import symbols as s
+from tests.conftest import rk4_step
 
 N_POINTS = 50
 EPS = 1e-30  # complex-step size
@@ -348,11 +349,7 @@ def test_energy_balance_numeric(sampler):
     e0, dt = energy(x), 2e-3
     for i in range(1000):
         t = i * dt
-        k1 = rhs(t, x)
-        k2 = rhs(t + dt / 2, x + dt / 2 * k1)
-        k3 = rhs(t + dt / 2, x + dt / 2 * k2)
-        k4 = rhs(t + dt, x + dt * k3)
-        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = rk4_step(rhs, t, x, dt)
     assert abs(x[5]) > 1e-3  # the torques did work: the check below is not 0 = 0
     assert energy(x) - e0 == pytest.approx(x[5], rel=1e-8, abs=1e-10)
 
