@@ -60,6 +60,11 @@ class Claim:
     note: str = ""
     counterexample: dict[str, float] | None = field(default=None, repr=False)
     data: dict[str, float] | None = field(default=None, repr=False)  # figures the note quotes
+    # not serialized: the printed and derived SymPy objects (for the derivation document) and
+    # structured results other claims cite (e.g. a gain map)
+    printed_expr: Any = field(default=None, repr=False, compare=False)
+    derived_expr: Any = field(default=None, repr=False, compare=False)
+    detail: dict[str, Any] | None = field(default=None, repr=False, compare=False)
 
     def as_dict(self) -> dict[str, Any]:
         out = {
@@ -513,11 +518,19 @@ def check_sign(
         )
     if op.holds is None:  # no counterexample, no proof: never rescued by a condition
         return Claim(
-            claim_id, statement, text, "undecided", note="no counterexample found, no proof found"
+            claim_id,
+            statement,
+            text,
+            "undecided",
+            note=(
+                f"no counterexample at {4 * NUMERIC_POINTS} seeded points; SymPy's assumptions "
+                "prove the sign of neither the expression, its factored form, nor its "
+                "half-angle form"
+            ),
         )
     for combo in _sign_conditions(expr, conditions):
-        sub = expr.subs({sym: make(sym) for sym, make, _ in combo})
-        cond = " and ".join(label.format(sym.name) for sym, _, label in combo)
+        sub = expr.subs({sym: make(sym) for sym, make, _, _ in combo})
+        cond = " and ".join(label.format(sym.name) for sym, _, label, _ in combo)
         cop = nonnegative_opinion(sub, seed, claim_id + cond)
         if cop.holds is True:
             note = f"sign-definite only if {cond}"
@@ -536,11 +549,12 @@ def check_sign(
     firsts = (next(_sign_conditions(expr, [c]), None) for c in conditions)
     combo = [single[0] for single in firsts if single]  # each condition's weakest restriction
     if combo:
-        sub = expr.subs({sym: make(sym) for sym, make, _ in combo})
-        cond = " and ".join(label.format(sym.name) for sym, _, label in combo)
+        sub = expr.subs({sym: make(sym) for sym, make, _, _ in combo})
+        cond = " and ".join(label.format(sym.name) for sym, _, label, _ in combo)
         strict = nonnegative_opinion(sub, seed, claim_id + "all:" + cond)
         if strict.holds is False:
-            zeros = {sym.name: 0.0 for sym, _, label in combo if label.endswith("= 0")}
+            # a symbol set to zero is absent from the sampled point: record its value 0
+            zeros = {sym.name: 0.0 for sym, _, _, is_zero in combo if is_zero}
             cex = dict(sorted({**strict.counterexample, **zeros}.items()))
             return Claim(
                 claim_id,
@@ -562,8 +576,8 @@ def check_sign(
 
 def _sign_conditions(expr: sp.Expr, conditions: Sequence[sp.Symbol | tuple[sp.Symbol, str]]):
     """Single conditions, then pairs: a symbol set to zero, or restricted to be non-negative."""
-    weaker = (as_nonnegative, "{} >= 0")  # tried first: a weaker assumption is a better verdict
-    zero = (lambda t: sp.S.Zero, "{} = 0")
+    weaker = (as_nonnegative, "{} >= 0", False)  # tried first: a weaker assumption is better
+    zero = (lambda t: sp.S.Zero, "{} = 0", True)
 
     def kinds(entry):
         sym, only = entry if isinstance(entry, tuple) else (entry, None)
@@ -571,10 +585,10 @@ def _sign_conditions(expr: sp.Expr, conditions: Sequence[sp.Symbol | tuple[sp.Sy
         return sym, [k for k in allowed if not (k is weaker and sym.is_nonnegative)]
 
     singles = [
-        (sym, make, label)
+        (sym, make, label, is_zero)
         for sym, ks in map(kinds, conditions)
         if expr.has(sym)
-        for make, label in ks
+        for make, label, is_zero in ks
     ]
     yield from ([c] for c in singles)
     for i, c1 in enumerate(singles):
@@ -617,3 +631,104 @@ def check_positive_definite(
         "holds",
         note="Sylvester's criterion with positive parameters; smallest eigenvalue > 0 at seeded points",
     )
+
+
+def _vanishing_point(
+    W: sp.Expr, variables: Sequence[sp.Symbol], hess: sp.Matrix, seed: int, tag: str
+):
+    """A point x != 0 with W(x) <= 0 (a witness that W is not positive definite), or None.
+
+    Tried: each variable's axis and each null direction of the Hessian at 0 (at seeded
+    parameter values), at radii 1e-3 ... 1, then seeded random points near 0."""
+    params = sample_points([W], seed, tag + ":pd", 8)
+    params = {k: v for k, v in params.items() if k not in set(variables)}
+    f = sp.lambdify([list(variables), *params], W, modules="numpy")
+    hf = sp.lambdify(list(params), hess, modules="numpy")
+    rng = _rng(seed, tag + ":pdpts")
+    n = len(variables)
+    for i in range(8):
+        pv = [params[k][i] for k in params]
+        with np.errstate(all="ignore"):
+            Hn = np.array(hf(*pv), dtype=float)
+        dirs = list(np.eye(n))
+        if np.all(np.isfinite(Hn)):
+            lam, vec = np.linalg.eigh(Hn)
+            dirs += [vec[:, j] for j in range(n) if lam[j] <= 1e-9 * max(1.0, abs(lam).max())]
+        dirs += list(rng.normal(size=(16, n)))
+        for direction in dirs:
+            for radius in (1e-3, 1e-2, 1e-1, 0.5, 1.0):
+                for sign in (1.0, -1.0):
+                    x = sign * radius * np.asarray(direction) / np.linalg.norm(direction)
+                    with np.errstate(all="ignore"):
+                        val = float(f(list(x), *pv))
+                    if np.isfinite(val) and val <= 1e-14 * radius**2:
+                        point = {t.name: float(v) for t, v in zip(variables, x, strict=True)}
+                        point.update({k.name: float(params[k][i]) for k in params})
+                        point = {k: round(v, 6) for k, v in sorted(point.items())}
+                        exact = _at_point(W, point).evalf(30)
+                        if (
+                            any(point[t.name] != 0 for t in variables)
+                            and exact.is_number
+                            and exact <= 1e-20
+                        ):
+                            return point
+    return None
+
+
+def check_positive_function(
+    claim_id: str,
+    statement: str,
+    W: sp.Expr,
+    variables: Sequence[sp.Symbol],
+    *,
+    seed: int = 0,
+) -> Claim:
+    """Is W a Lyapunov candidate in ``variables``: W(0) = 0, W >= 0, and W > 0 near 0 (x != 0)?
+
+    Positive definiteness near 0 is shown by a positive definite Hessian at 0; it is refuted
+    by a point x != 0 with W(x) <= 0, confirmed exactly at a rational point."""
+    origin = {v: 0 for v in variables}
+    text = f"W = {fmt(W)}"
+    at0 = sp.simplify(W.subs(origin))
+    if at0 != 0:
+        return Claim(claim_id, statement, text, "fails", note=f"W(0) = {fmt(at0)}, not 0")
+    sign = nonnegative_opinion(W, seed, claim_id)
+    if sign.holds is False:
+        return Claim(
+            claim_id,
+            statement,
+            text,
+            "fails",
+            note=f"W < 0 at {sign.counterexample}",
+            counterexample=sign.counterexample,
+        )
+    hess = sp.hessian(W, list(variables)).subs(origin).applyfunc(sp.simplify)
+    pd = check_positive_definite(claim_id, statement, {"Hessian of W at 0": hess}, seed=seed)
+    if pd.status == "holds" and sign.holds is True:
+        return Claim(
+            claim_id,
+            statement,
+            f"{text}; {pd.derived}",
+            "holds",
+            note=(
+                "W(0) = 0; W >= 0 proven by SymPy's assumptions, no counterexample at seeded "
+                f"points; {pd.note}, so W > 0 near 0 (x != 0)"
+            ),
+        )
+    witness = _vanishing_point(W, variables, hess, seed, claim_id)
+    if witness is not None:
+        return Claim(
+            claim_id,
+            statement,
+            text,
+            "fails",
+            note=f"not positive definite: W = 0 or less at x != 0, at {witness}",
+            counterexample=witness,
+        )
+    tried = []
+    if sign.holds is None:
+        tried.append("no proof that W >= 0 and no counterexample")
+    if pd.status != "holds":
+        tried.append(f"Hessian at 0 not shown positive definite ({pd.note})")
+    tried.append("no x != 0 with W(x) <= 0 along the axes, the Hessian's null directions or near 0")
+    return Claim(claim_id, statement, text, "undecided", note="; ".join(tried))

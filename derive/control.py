@@ -102,7 +102,6 @@ class Control:
     edot: sp.Matrix  # error dynamics of C_c (a = 0), d symbolic
     edot_at: sp.Matrix  # error dynamics of the point a ahead of C_c
     V_c: sp.Matrix  # Kanayama law (k_phi = 0: law (14) with k_1 = k_y)
-    V_14: sp.Matrix  # law (14) as the paper writes it, gains k_x, k_1
     Vdot_c_at: sp.Matrix  # exact rate of V_c along the loop, actual V
     W: sp.Expr  # (15) with k_y
     Wdot_at: sp.Expr  # along the kinematic loop with V = V_c (z = 0)
@@ -119,7 +118,6 @@ def derive_control() -> Control:
     model = derive_model()
     edot_at = error_dynamics(model, s.a)
     V_c = kanayama_law(s.e, s.V_r, s.k)
-    V_14 = sp.Matrix([s.k_x * s.ex + s.v_r * sp.cos(s.ephi), s.omega_r + s.k_1 * s.v_r * s.ey])
     W = lyapunov_W(s.e, s.k_y)
     G_at = input_gain(edot_at)
     Vdot_c_at = law_rate(V_c, edot_at).applyfunc(sp.expand)
@@ -133,7 +131,6 @@ def derive_control() -> Control:
         edot=edot_at.subs(s.a, 0),
         edot_at=edot_at,
         V_c=V_c,
-        V_14=V_14,
         Vdot_c_at=Vdot_c_at,
         W=W,
         Wdot_at=Wdot_at,

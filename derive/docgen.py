@@ -13,11 +13,9 @@ from typing import Any
 
 import sympy as sp
 
-from derive import paper
 from derive import symbols as s
 from derive.compare import Claim
-from derive.control import Control, along, combined_rates, lyapunov_W, vz_rate
-from derive.control_claims import control_env
+from derive.control import Control, combined_rates
 from derive.export import HEADER
 from derive.model import Model
 
@@ -27,9 +25,6 @@ POINT_TEX = {"com": "C_c", "axle": "C_0"}
 
 #: The paper writes the tracking error with tildes.
 SYMBOL_NAMES = {s.ex: r"\tilde{x}", s.ey: r"\tilde{y}", s.ephi: r"\tilde{\phi}"}
-
-#: Every printed form of derive.paper, by claim id.
-PRINTED = {**paper.MODEL, **paper.CONTROL, **paper.APPENDIX}
 
 
 def tex(obj: Any) -> str:
@@ -41,8 +36,7 @@ def _eq(lhs: str, obj: Any) -> str:
 
 
 def _objects(model: Model, ctrl: Control, rates: dict) -> dict[str, Any]:
-    """Section -> [(lhs in LaTeX, one-line description, object)], in the paper's order, and
-    "claims" -> {claim id: (lhs, derived object)} for the claims shown beside their printed form."""
+    """Section -> [(lhs in LaTeX, one-line description, object)], in the paper's order."""
     a0 = {s.a: 0}
     W_of = sp.Matrix([s.omega_r_w, s.omega_l_w])
     model_objs = [
@@ -63,19 +57,13 @@ def _objects(model: Model, ctrl: Control, rates: dict) -> dict[str, Any]:
         ("\\bar B", "S^T B (10)", model.Bbar),
         ("\\dot V", "Mbar^-1 (Bbar tau - Cbar V), the reduced dynamics (10)", model.Vdot),
     ]
-    W1 = lyapunov_W(s.e, s.k_1)
-    V14 = dict(zip(s.V, ctrl.V_14, strict=True))
-    Wdot_free = sp.expand(along(W1, ctrl.edot))
     comp = {key: sp.factor(rate) for key, rate in rates.items()}
     control_objs = [
         ("\\dot e", "error dynamics of C_c (a = 0), d kept symbolic (13)", ctrl.edot),
         ("\\dot e_a", "error dynamics of the point a ahead of C_c", ctrl.edot_at),
         ("V_c", "Kanayama's law; k_phi = 0 gives (14) with k_1 = k_y", ctrl.V_c),
-        ("V_{14}", "law (14) as printed, gains k_x, k_1", ctrl.V_14),
         ("\\dot V_c", "exact rate of V_c along the loop (actual V), point a", ctrl.Vdot_c_at),
         ("W", "Lyapunov function (15) with k_y in place of k_1", ctrl.W),
-        ("\\dot W_1", "W of (15) with k_1, along (13) before a law is chosen", Wdot_free),
-        ("\\dot W_1|_{(14)}", "the same under law (14)", sp.expand(Wdot_free.subs(V14))),
         ("\\dot W|_{V = V_c}", "along the kinematic loop of point a (z = 0)", ctrl.Wdot_at),
         ("\\dot W|_{V = V_c,\\,a = 0}", "", ctrl.Wdot_at.subs(a0)),
         ("G_a", "d(edot)/dV: how z enters the error dynamics", ctrl.G_at),
@@ -93,31 +81,7 @@ def _objects(model: Model, ctrl: Control, rates: dict) -> dict[str, Any]:
                 rate,
             )
         )
-    Wdot_14 = sp.expand(Wdot_free.subs(V14))
-    Vz_rate = vz_rate(model)
-    beside = {
-        "eq1.Cqdot": ("C(q, \\dot q)\\,\\dot q", model.Cqdot),
-        "eq1.G": ("G", model.G),
-        "eq3": ("A(q)\\,\\dot q", model.A * s.qdot),
-        "eq11": ("\\dot{\\bar M} - 2 \\bar C", model.Mbardot - 2 * model.Cbar),
-        "eq13": ("\\dot e", ctrl.edot),
-        "prop1": ("\\dot e", ctrl.edot),
-        "eq14": ("V_c", ctrl.V_c),
-        "sec5.gains": ("V_c", ctrl.V_c),
-        "eq16.line2": ("\\dot W_1", Wdot_free),
-        "eq16.line3": ("\\dot W_1", Wdot_free),
-        "eq16": ("\\dot W_1|_{(14)}", Wdot_14),
-        "eq16.sign": ("\\dot W_1|_{(14)}", sp.factor(Wdot_14)),
-        "eq16.kanayama": ("\\dot W|_{V = V_c,\\,a = 0}", sp.factor(ctrl.Wdot_at.subs(a0))),
-        "eq21": ("\\dot V_z", Vz_rate),
-        "prop3.composite_fn.com": ("\\frac{d}{dt}(W + V_z)", comp["eq18", "com"]),
-        "prop3.composite_fn.axle": ("\\frac{d}{dt}(W + V_z)", comp["eq18", "axle"]),
-        "composite.com": ("\\frac{d}{dt}(W + V_z)", comp["composite", "com"]),
-        "composite.axle": ("\\frac{d}{dt}(W + V_z)", comp["composite", "axle"]),
-    }
-    for step in ("A.29.step3", "A.29.step4", "A.29.step5", "A.29"):
-        beside[step] = ("\\dot{\\tilde y}", ctrl.edot[1])
-    return {"model": model_objs, "control": control_objs, "claims": beside}
+    return {"model": model_objs, "control": control_objs}
 
 
 def _section(title: str, intro: str, items: Sequence[tuple[str, str, Any]]) -> list[str]:
@@ -129,21 +93,18 @@ def _section(title: str, intro: str, items: Sequence[tuple[str, str, Any]]) -> l
     return out
 
 
-def _claim_block(
-    claim: Claim, env: dict[str, Any], beside: dict[str, tuple[str, Any]]
-) -> list[str]:
-    printed = PRINTED.get(claim.id)
+def _claim_block(claim: Claim) -> list[str]:
     out = [f"### `{claim.id}`: {claim.status}\n"]
-    out.append(f"{'Paper' if printed is not None else 'Claim'}: {claim.statement}\n")
-    if printed is not None:
+    out.append(f"Paper: {claim.statement}\n")
+    if claim.printed_expr is not None:
         out.append(
-            "Printed, as transcribed in `derive/paper.py` (named objects such as S, Mbar, Cbar "
-            "bound to the derived ones; an identity lhs = rhs is written lhs - rhs):\n"
+            "Printed, as read from `derive/claims/fareh.toml` (named objects such as Mbar, "
+            "Cbar bound to the derived ones; an identity lhs = rhs is written lhs - rhs):\n"
         )
-        out.append(_eq("P", sp.Matrix(printed.build(env))))
-    if claim.id in beside:
+        out.append(_eq("P", claim.printed_expr))
+    if claim.derived_expr is not None:
         out.append("Derived:\n")
-        out.append(_eq(*beside[claim.id]))
+        out.append(_eq("D", claim.derived_expr))
     out.append(f"Derived, as the report states it:\n\n```\n{claim.derived}\n```\n")
     if claim.condition:
         out.append(f"Condition: `{claim.condition}`\n")
@@ -153,7 +114,11 @@ def _claim_block(
 
 
 def derivation_markdown(
-    model: Model, ctrl: Control, claims: Sequence[Claim], rates: dict | None = None
+    model: Model,
+    ctrl: Control,
+    claims: Sequence[Claim],
+    rates: dict | None = None,
+    title: str = "",
 ) -> str:
     """The derivation document written to generated/derivation.md (``rates``: see
     :func:`derive.control.combined_rates`, computed here when not given)."""
@@ -162,7 +127,7 @@ def derivation_markdown(
     lines = [
         f"<!-- {HEADER} -->\n",
         "# Derivation of the two-wheeled robot model and controllers\n",
-        f"{paper.PAPER}: every object below is derived by `derive` from first principles and "
+        f"{title}: every object below is derived by `derive` from first principles and "
         "checked against the paper's printed forms (see `claims.json`). Notation: "
         "q = [x, y, phi] is the pose of the centre of mass C_c; the axle midpoint C_0 lies d "
         "ahead of it; V = [v, omega]; e = [x~, y~, phi~] is the tracking error (12) of the "
@@ -183,10 +148,9 @@ def derivation_markdown(
         "Every claim whose status is not `holds`, in the order of the report: the paper's "
         "printed form beside the derived object, the status, condition and note.\n"
     )
-    env = control_env(model)
     for claim in claims:
         if claim.status != "holds":
-            lines += _claim_block(claim, env, objs["claims"])
+            lines += _claim_block(claim)
     lines.append("## All claims\n")
     lines.append("| claim | status | condition |\n|---|---|---|")
     lines += [

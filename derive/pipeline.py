@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from derive.claims import model_claims
+from derive.checker import check_files
+from derive.claimfile import paper_claims
 from derive.codegen_c import controller_c_files
 from derive.compare import Claim
 from derive.control import combined_rates, derive_control
-from derive.control_claims import control_claims
 from derive.docgen import derivation_markdown
 from derive.export import FunctionSpec
 from derive.functions import control_functions, model_functions
@@ -27,10 +27,11 @@ def derive_all(seed: int) -> Derivation:
     model = derive_model()
     ctrl = derive_control()
     rates = combined_rates(ctrl, model)  # shared by the claims and the document
-    claims = model_claims(model, seed) + control_claims(model, ctrl, seed, rates)
+    paper = paper_claims()
+    claims = check_files(model, ctrl, [paper], seed)
     specs = model_functions(model) + control_functions(model, ctrl)
     extra_files = {
         **controller_c_files(specs),
-        "derivation.md": derivation_markdown(model, ctrl, claims, rates),
+        "derivation.md": derivation_markdown(model, ctrl, claims, rates, paper.title),
     }
     return Derivation(specs=specs, claims=claims, extra_files=extra_files)

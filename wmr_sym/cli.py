@@ -271,29 +271,88 @@ subcommand("bench")(add_bench_parser)
 def _verify_parser(sub) -> None:
     p = sub.add_parser(
         "verify",
-        help="print the claims report (needs SymPy)",
-        description="Re-derive the model and check the paper's printed equations.",
+        help="check the paper's claims, or your own claims file (needs SymPy)",
+        description=(
+            "Re-derive the model and check claims against it: the paper's by default, a "
+            "claims file of your own with --claims (format: README, 'Writing your own claims')."
+        ),
     )
     p.add_argument("--json", action="store_true", help="print the report as JSON")
-    p.add_argument("--seed", type=int, default=None, help="seed of the numeric second opinions")
+    p.add_argument(
+        "--seed", type=_seed, default=None, help="seed of the numeric second opinions (>= 0)"
+    )
+    p.add_argument(
+        "--claims",
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="a claims file (TOML) to check instead of the paper's; repeat for several",
+    )
+    p.add_argument("--with-paper", action="store_true", help="check the paper's claims too, first")
+    what = p.add_mutually_exclusive_group()
+    what.add_argument(
+        "--objects", action="store_true", help="list the derived objects a claim may name"
+    )
+    what.add_argument(
+        "--symbols", action="store_true", help="list the symbol names a claim may use"
+    )
+    what.add_argument(
+        "--mutations",
+        action="store_true",
+        help="mutate the paper's printed forms and print the checker's score (a few minutes)",
+    )
     p.set_defaults(func=run_verify)
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}")
+    return value
 
 
 def run_verify(args: argparse.Namespace) -> int:
     try:
-        from derive.main import SEED
-        from derive.pipeline import derive_all
+        from derive import verify
+        from derive.checker import ClaimCheckError
+        from derive.claimfile import ClaimFileError
+        from derive.reader import ExpressionError
     except ImportError as exc:
         raise UsageError(f"verify needs the derive package and SymPy ({exc})") from None
 
-    seed = SEED if args.seed is None else args.seed
-    claims = [c.as_dict() for c in derive_all(seed).claims]
+    seed = verify.SEED if args.seed is None else args.seed
+    if args.objects or args.symbols:
+        rows = verify.objects() if args.objects else verify.symbols()
+        cols = (
+            ("name", "shape", "needs", "meaning")
+            if args.objects
+            else ("name", "kind", "unit", "meaning")
+        )
+        print(json.dumps(rows, indent=2) if args.json else verify.table(rows, cols))
+        return 0
+    if args.mutations:
+        result = verify.mutation_report(seed)
+        if args.json:
+            keys = ("mutants", "wrong", "equivalent", "caught", "caught_fraction")
+            keys += ("category_scored", "category_right", "category_fraction")
+            print(json.dumps({k: result[k] for k in keys}, indent=2))
+        else:
+            print(verify.mutation_text(result))
+        return 0
+    try:
+        claims = verify.report(args.claims, args.with_paper, seed)
+    except (ClaimFileError, ExpressionError, ClaimCheckError) as exc:
+        raise UsageError(str(exc)) from None
+    rows = [c.as_dict() for c in claims]
     if args.json:
-        print(json.dumps({"claims": claims}, indent=2))
+        print(json.dumps({"claims": rows}, indent=2))
     else:
         from derive.report import table
 
-        print(table(claims))
+        print(table(rows))
     return 0
 
 

@@ -1,0 +1,609 @@
+"""Check a claims file against the derivation: one verdict per ``[[claim]]``.
+
+Each claim's printed strings are read by :mod:`derive.reader` into SymPy in a namespace of
+the fixed vocabulary, the derived objects, the claim's closed loop and the file's
+``[define]`` entries; the comparison is :mod:`derive.compare`. The same rules hold for every
+claim (:func:`admissible_zero`): a condition may set only ``d`` or ``k_phi`` to zero, and
+never one that the printed form itself contains; a sign may be restricted only for ``v_r``.
+Notes are computed from the results, and a note that cites a claim cites its verdict.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import sympy as sp
+
+from derive import symbols as s
+from derive.claimfile import (
+    DERIVED_DYNAMIC_LAWS,
+    DERIVED_LAWS,
+    ClaimEntry,
+    ClaimFile,
+    ClaimFileError,
+)
+from derive.compare import (
+    Claim,
+    Printed,
+    check_equal,
+    check_positive_definite,
+    check_positive_function,
+    check_sign,
+    fmt,
+    zero_opinion,
+)
+from derive.control import Control
+from derive.model import Model
+from derive.objects import LOOP_OBJECTS, Loop, Obj, model_objects
+from derive.reader import ExpressionError, parse_matrix
+from derive.vocabulary import MAY_BE_NONNEGATIVE, MAY_VANISH, VOCABULARY, is_state
+
+#: Verdicts from best to worst (an ``all_of`` claim takes the worst of what it cites).
+ORDER = ("holds", "corrected", "conditional", "undecided", "fails")
+
+
+class ClaimCheckError(ValueError):
+    """A claim that names something the checker does not have (one line)."""
+
+
+# --------------------------------------------------------------------------------------
+# Namespaces
+# --------------------------------------------------------------------------------------
+class Namespace(Mapping):
+    """Names for the reader: layers searched in order; callables are evaluated on first use."""
+
+    def __init__(self, *layers: Mapping[str, Any]):
+        self.layers = layers
+        self.cache: dict[str, Any] = {}
+
+    def __getitem__(self, key: str) -> Any:
+        if key in self.cache:
+            return self.cache[key]
+        for layer in self.layers:
+            if key in layer:
+                value = layer[key]
+                value = value() if callable(value) and not isinstance(value, sp.Basic) else value
+                self.cache[key] = value
+                return value
+        raise KeyError(key)
+
+    def __contains__(self, key: object) -> bool:
+        return any(key in layer for layer in self.layers)
+
+    def __iter__(self) -> Iterator[str]:
+        seen: set[str] = set()
+        for layer in self.layers:
+            for k in layer:
+                if k not in seen:
+                    seen.add(k)
+                    yield k
+
+    def __len__(self) -> int:
+        return len(set().union(*[set(layer) for layer in self.layers]))
+
+
+def ddt(expr: Any) -> Any:
+    """d/dt along the model's coordinates and velocities (x' = xdot, ..., v' = vdot)."""
+    return s.time_derivative(sp.Matrix(expr) if isinstance(expr, list) else expr, s.Q_RATES)
+
+
+FUNCTIONS = {"ddt": ddt}
+VOCAB_VALUES = {k: v.value for k, v in VOCABULARY.items()}
+
+
+class Definitions(Mapping):
+    """A file's ``[define]`` entries, parsed on first use in a given namespace."""
+
+    def __init__(self, define: Mapping[str, Any], source: str):
+        self.define = define
+        self.source = source
+        self.outer: Mapping[str, Any] = {}
+        self.active: set[str] = set()
+
+    def bind(self, outer: Mapping[str, Any]) -> Definitions:
+        d = Definitions(self.define, self.source)
+        d.outer = outer
+        return d
+
+    def __getitem__(self, key: str) -> Any:
+        if key not in self.define:
+            raise KeyError(key)
+        if key in self.active:
+            raise ExpressionError(f"{self.source}: [define] '{key}' refers to itself")
+        self.active.add(key)
+        try:
+            value = parse_matrix(
+                self.define[key], self.outer, f"{self.source}: [define] '{key}'", FUNCTIONS
+            )
+        finally:
+            self.active.discard(key)
+        return value[0, 0] if value.shape == (1, 1) else value
+
+    def __contains__(self, key: object) -> bool:
+        return key in self.define
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.define)
+
+    def __len__(self) -> int:
+        return len(self.define)
+
+
+def printed_namespace(env: Mapping[str, Any], defs: Definitions) -> Namespace:
+    """Symbols, then derived and loop objects (``env``), then the file's definitions."""
+    ns = Namespace(VOCAB_VALUES, env, {})
+    bound = defs.bind(ns)
+    ns.layers = (VOCAB_VALUES, env, bound)
+    return ns
+
+
+# --------------------------------------------------------------------------------------
+# The checker
+# --------------------------------------------------------------------------------------
+@dataclass
+class Checker:
+    """Checks the claims of one or more files against one derivation."""
+
+    model: Model
+    ctrl: Control
+    seed: int
+    objects: dict[str, Obj] = field(init=False)
+    _loops: dict = field(init=False, default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.objects = model_objects(self.model, self.ctrl)
+
+    # ---------------------------------------------------------------- context
+    def _defs(self, cf: ClaimFile) -> Definitions:
+        clash = sorted(set(cf.define) & (set(VOCABULARY) | set(self.objects) | set(LOOP_OBJECTS)))
+        if clash:
+            raise ClaimFileError(
+                f"{cf.source}: [define] '{clash[0]}' shadows a symbol or derived object; "
+                "pick another name"
+            )
+        return Definitions(cf.define, cf.source)
+
+    def _form(self, entry: ClaimEntry, key: str, defs: Definitions, env: Mapping) -> Any:
+        """A field that is a printed form: a [define] name or an inline form."""
+        value = entry.get(key)
+        ns = printed_namespace(env, defs)
+        out = parse_matrix(value, ns, f"{entry.where}: field '{key}'", FUNCTIONS)
+        return out
+
+    def loop(self, entry: ClaimEntry, defs: Definitions) -> Loop:
+        """The closed loop named by a claim's point, law, lyapunov and dynamic_law (cached on
+        the printed forms they read, so claims about one loop share its derivation)."""
+        fields = tuple(repr(entry.get(k)) for k in ("point", "law", "lyapunov", "dynamic_law"))
+        used = written_names(
+            [entry.get(k) for k in ("law", "lyapunov", "dynamic_law") if entry.get(k)], defs.define
+        )
+        key = (fields, tuple(sorted((n, repr(defs.define[n])) for n in used if n in defs.define)))
+        if key not in self._loops:
+            self._loops[key] = self._new_loop(entry, defs)
+        return self._loops[key]
+
+    def _new_loop(self, entry: ClaimEntry, defs: Definitions) -> Loop:
+        base_env = {k: o.value for k, o in self.objects.items()}
+        loop = Loop(
+            self.model,
+            self.ctrl,
+            point=entry.get("point", "com"),
+            with_z=entry.get("dynamic_law") is not None,
+        )
+        law = entry.get("law")
+        if law is not None:
+            loop.law = (
+                self.objects[law].value
+                if law in DERIVED_LAWS
+                else self._form(entry, "law", defs, base_env)
+            )
+            if loop.law.shape != (2, 1):
+                raise ClaimCheckError(
+                    f"{entry.where}: field 'law' must give [v, omega], got shape {loop.law.shape}"
+                )
+        W = entry.get("lyapunov")
+        if W is not None:
+            Wm = self._form(entry, "lyapunov", defs, base_env)
+            if Wm.shape != (1, 1):
+                raise ClaimCheckError(f"{entry.where}: field 'lyapunov' must be a scalar")
+            loop.W = Wm[0, 0]
+        dyn = entry.get("dynamic_law")
+        if dyn is not None:
+            if law is None:
+                raise ClaimCheckError(f"{entry.where}: a dynamic_law needs a law (V_d)")
+            if dyn in DERIVED_DYNAMIC_LAWS:
+                if loop.W is None:
+                    raise ClaimCheckError(f"{entry.where}: the composite law needs a lyapunov W")
+                loop.dynamic = dyn
+            else:
+                env = {**base_env, "V_d": loop.law, "Vdot_d": lambda: loop.Vdot_d}
+                tau = self._form(entry, "dynamic_law", defs, env)
+                if tau.shape != (2, 1):
+                    raise ClaimCheckError(
+                        f"{entry.where}: field 'dynamic_law' must give 2x1 taubar"
+                    )
+                loop.dynamic = tau
+        return loop
+
+    def env(self, loop: Loop) -> dict[str, Any]:
+        return {**{k: o.value for k, o in self.objects.items()}, **loop.objects()}
+
+    def derived(self, entry: ClaimEntry, loop: Loop, shape: tuple[int, int] | None) -> Any:
+        """The claim's ``object``: an expression over derived objects and symbols."""
+        text = entry.get("object")
+        if text.strip() == "0":
+            if shape is None:
+                raise ClaimCheckError(
+                    f"{entry.where}: object '0' needs a printed form for its shape"
+                )
+            return sp.zeros(*shape)
+        ns = Namespace(VOCAB_VALUES, self.env(loop))
+        for name in _names_in(text):
+            if name in LOOP_OBJECTS and name not in ns:
+                need = LOOP_OBJECTS[name][1]
+                raise ClaimCheckError(f"{entry.where}: object '{name}' needs the field '{need}'")
+        out = parse_matrix(text, ns, f"{entry.where}: field 'object'", FUNCTIONS)
+        row = entry.get("entry")
+        if row is not None:
+            if row > out.rows:
+                raise ClaimCheckError(f"{entry.where}: field 'entry' {row} exceeds {out.rows} rows")
+            out = out[row - 1 : row, :]
+        return out
+
+    def read_forms(self, entry: ClaimEntry, defs: Definitions, loop: Loop) -> set[sp.Symbol]:
+        """Symbols that the printed forms a claim reads contain as written: its own strings, and
+        its law, W and dynamic law, through [define] entries (not through derived objects)."""
+        keys = ("printed", "lhs", "rhs", "expression", "matrices", "law", "lyapunov", "dynamic_law")
+        names: set[str] = set()
+        for key in keys:
+            value = entry.get(key)
+            if (
+                value is not None
+                and not (key == "law" and value in DERIVED_LAWS)
+                and not (key == "dynamic_law" and value in DERIVED_DYNAMIC_LAWS)
+            ):
+                names |= written_names(value, cf_define=defs.define)
+        return {VOCAB_VALUES[n] for n in names if isinstance(VOCAB_VALUES.get(n), sp.Symbol)} | {
+            t
+            for n in names
+            if isinstance(VOCAB_VALUES.get(n), sp.MatrixBase)
+            for t in VOCAB_VALUES[n].free_symbols
+        }
+
+    def _printed_parts(self, entry, key, defs, env) -> list[sp.Matrix]:
+        value = entry.get(key)
+        ns = printed_namespace(env, defs)
+        if key == "matrices":
+            return [
+                parse_matrix(v, ns, f"{entry.where}: field 'matrices'", FUNCTIONS) for v in value
+            ]
+        return [parse_matrix(value, ns, f"{entry.where}: field '{key}'", FUNCTIONS)]
+
+    # ---------------------------------------------------------------- kinds
+    def check(self, entry: ClaimEntry, cf: ClaimFile, done: Mapping[str, Claim]) -> Claim:
+        defs = self._defs(cf)
+        handler = {
+            "equals": self.check_equals,
+            "nonnegative": self.check_sign_kind,
+            "nonpositive": self.check_sign_kind,
+            "positive_definite": self.check_pd,
+            "gain_map": self.check_gain_map,
+            "stability": self.check_stability,
+            "all_of": self.check_all_of,
+            "gains": self.check_gains,
+        }[entry.kind]
+        return handler(entry, cf, defs, done)
+
+    def check_equals(self, entry, cf, defs, done) -> Claim:
+        loop = self.loop(entry, defs)
+        env = self.env(loop)
+
+        def build(e: Mapping[str, Any]) -> sp.Matrix:
+            ns = printed_namespace(e, defs)
+            where = entry.where
+            if entry.get("printed") is not None:
+                return parse_matrix(
+                    entry.get("printed"), ns, f"{where}: field 'printed'", FUNCTIONS
+                )
+            lhs = parse_matrix(entry.get("lhs"), ns, f"{where}: field 'lhs'", FUNCTIONS)
+            rhs = parse_matrix(entry.get("rhs"), ns, f"{where}: field 'rhs'", FUNCTIONS)
+            if lhs.shape != rhs.shape:
+                raise ClaimCheckError(f"{where}: lhs has shape {lhs.shape}, rhs {rhs.shape}")
+            return lhs - rhs
+
+        raw = build(env)
+        derived = self.derived(entry, loop, raw.shape)
+        facts = [loop.fact(f) for f in entry.get("facts", [])]
+        conditions = admissible_zero(self.read_forms(entry, defs, loop))
+        claim = check_equal(
+            Printed(entry.id, entry.text, build),
+            derived,
+            env,
+            facts=facts,
+            conditions=conditions,
+            seed=self.seed,
+            derived_text=_derived_text(entry, derived),
+        )
+        claim.printed_expr, claim.derived_expr = raw, derived
+        return claim
+
+    def check_sign_kind(self, entry, cf, defs, done) -> Claim:
+        loop = self.loop(entry, defs)
+        if entry.get("expression") is not None:
+            q = self._printed_parts(entry, "expression", defs, self.env(loop))[0]
+        else:
+            q = self.derived(entry, loop, None)
+        if q.shape != (1, 1):
+            raise ClaimCheckError(
+                f"{entry.where}: a sign claim needs a scalar, got shape {q.shape}"
+            )
+        read = self.read_forms(entry, defs, loop)
+        conds: list = [(sym, "zero") for sym in admissible_zero(read)]
+        conds += [(sym, "nonneg") for sym in MAY_BE_NONNEGATIVE]
+        conds.sort(key=lambda c: _CONDITION_ORDER.index(c[0]))
+        claim = check_sign(
+            entry.id,
+            entry.text,
+            q[0, 0],
+            sign=-1 if entry.kind == "nonpositive" else +1,
+            conditions=conds,
+            seed=self.seed,
+        )
+        claim.derived_expr = sp.factor(q[0, 0])
+        return claim
+
+    def check_pd(self, entry, cf, defs, done) -> Claim:
+        loop = self.loop(entry, defs)
+        env = self.env(loop)
+        if entry.get("expression") is not None:
+            W = self._printed_parts(entry, "expression", defs, env)[0]
+            if W.shape != (1, 1):
+                raise ClaimCheckError(f"{entry.where}: field 'expression' must be a scalar")
+            variables = [_symbol(entry, "variables", v) for v in entry.get("variables")]
+            claim = check_positive_function(
+                entry.id, entry.text, W[0, 0], variables, seed=self.seed
+            )
+            claim.printed_expr = W
+            return claim
+        if entry.get("matrices") is not None:
+            mats = self._printed_parts(entry, "matrices", defs, env)
+            named = {f"{entry.get('matrices')[i]}": m for i, m in enumerate(mats)}
+        else:
+            named = {entry.get("object"): self.derived(entry, loop, None)}
+        for name, m in named.items():
+            if m.rows != m.cols:
+                raise ClaimCheckError(f"{entry.where}: '{name}' is not square ({m.shape})")
+        return check_positive_definite(entry.id, entry.text, named, seed=self.seed)
+
+    def check_gain_map(self, entry, cf, defs, done) -> Claim:
+        env = {k: o.value for k, o in self.objects.items()}
+        printed = self._printed_parts(entry, "printed", defs, env)[0]
+        target = self.derived(entry, Loop(self.model, self.ctrl), printed.shape)
+        unknowns = [_symbol(entry, "unknowns", u) for u in entry.get("unknowns")]
+        return gain_map_claim(entry, printed, target, unknowns, self.seed)
+
+    def check_stability(self, entry, cf, defs, done) -> Claim:
+        from derive.stability_claims import stability_claim
+
+        loop = self.loop(entry, defs)
+        values = entry.get("values")
+        if isinstance(values, str):
+            values = cf.values[values]
+        return stability_claim(entry, loop, values or {}, done, self.seed)
+
+    def check_all_of(self, entry, cf, defs, done) -> Claim:
+        cited = _cited(entry, done)
+        worst = max(cited, key=lambda c: ORDER.index(c.status))
+        conds = sorted({c.condition for c in cited if c.condition})
+        counts: dict[str, list[str]] = {}
+        for c in cited:
+            counts.setdefault(c.status, []).append(c.id)
+        parts = [f"{st}: {', '.join(ids)}" for st in ORDER if (ids := counts.get(st))]
+        head = cited[0]
+        note = f"cites {len(cited)} claims, the weakest {worst.id}: {worst.status}"
+        if worst.note:
+            note += f" ({worst.note})"
+        note += "; " + "; ".join(parts)
+        return Claim(
+            entry.id,
+            entry.text,
+            head.derived,
+            worst.status,
+            condition=" and ".join(conds) if worst.status == "conditional" else "",
+            note=note,
+            derived_expr=head.derived_expr,
+        )
+
+    def check_gains(self, entry, cf, defs, done) -> Claim:
+        env = {k: o.value for k, o in self.objects.items()}
+        law = self._form(entry, "law", defs, env)
+        mapping = done.get(entry.get("map"))
+        if mapping is None or mapping.detail is None or "map" not in mapping.detail:
+            raise ClaimCheckError(
+                f"{entry.where}: field 'map' must name an earlier gain_map claim, got {entry.get('map')!r}"
+            )
+        values = entry.get("values")
+        gains_in_law = sorted(
+            t.name
+            for t in law.free_symbols
+            if VOCABULARY.get(t.name) and VOCABULARY[t.name].kind == "gain"
+        )
+        detail = mapping.detail
+        fixed = detail["conditions"]  # gains the map sets to zero
+        sol = detail["map"]  # unknown -> expression in the derived law's gains
+        lines, contradicts = [], []
+        for name, val in values.items():
+            if name in fixed and val != fixed[name]:
+                contradicts.append(f"{name} = {val:g}")
+        at = {VOCAB_VALUES[n]: x for n, x in values.items() if n in VOCAB_VALUES}
+        mapped = ", ".join(f"{k} = {fmt(v)} = {_number(v.subs(at))}" for k, v in sol.items())
+        lines.append(f"the printed law has gains {', '.join(gains_in_law)}")
+        lines.append("listed: " + ", ".join(f"{k} = {v:g}" for k, v in values.items()))
+        lines.append(f"by {mapping.id} ({mapping.status}: {mapping.condition}) {mapped}")
+        if contradicts:
+            lines.append(
+                f"{', '.join(contradicts)} contradicts {mapping.id}'s condition "
+                + ", ".join(f"{k} = {v:g}" for k, v in fixed.items())
+                + ", so it has no place in the law"
+            )
+        return Claim(
+            entry.id,
+            entry.text,
+            mapping.derived,
+            mapping.status,
+            condition=mapping.condition,
+            note="; ".join(lines),
+        )
+
+    # ---------------------------------------------------------------- files
+    def check_file(self, cf: ClaimFile, prior: Mapping[str, Claim] | None = None) -> list[Claim]:
+        """Every claim of a file, in order; ``prior`` are claims already checked (citable)."""
+        done: dict[str, Claim] = dict(prior or {})
+        # claims that cite others are checked after them, and reported in the file's order
+        for citing in (False, True):
+            for entry in cf.claims:
+                if (entry.kind in CITING) == citing:
+                    done[entry.id] = self.check(entry, cf, done)
+        return [done[entry.id] for entry in cf.claims]
+
+
+_CONDITION_ORDER = [s.d, s.v_r, s.k_phi]
+#: Kinds whose verdict is computed from other claims' verdicts.
+CITING = ("all_of", "gains")
+
+
+def admissible_zero(read: set[sp.Symbol]) -> list[sp.Symbol]:
+    """Symbols a verdict may set to zero: of :data:`MAY_VANISH`, those the printed forms the
+    claim reads do not contain (a wrong d term is a wrong form, not an assumption d = 0)."""
+    return [t for t in MAY_VANISH if t not in read]
+
+
+def _number(value: sp.Expr) -> str:
+    return f"{float(value):g}" if value.is_number else fmt(value)
+
+
+def written_names(value, cf_define: Mapping[str, Any], _seen: frozenset = frozenset()) -> set[str]:
+    """Names written in a printed form, following [define] entries (transitively)."""
+    if isinstance(value, list):
+        out: set[str] = set()
+        for v in value:
+            out |= written_names(v, cf_define, _seen)
+        return out
+    names = _names_in(value) if isinstance(value, str) else set()
+    out = set(names)
+    for n in names:
+        if n in cf_define and n not in _seen:
+            out |= written_names(cf_define[n], cf_define, _seen | {n})
+    return out
+
+
+def _names_in(text: str) -> set[str]:
+    import ast
+
+    try:
+        return {n.id for n in ast.walk(ast.parse(text, mode="eval")) if isinstance(n, ast.Name)}
+    except SyntaxError:
+        return set()
+
+
+def _symbol(entry: ClaimEntry, key: str, name: str) -> sp.Symbol:
+    value = VOCABULARY.get(name)
+    if value is None or not isinstance(value.value, sp.Symbol):
+        raise ClaimCheckError(f"{entry.where}: field '{key}': unknown symbol {name!r}")
+    return value.value
+
+
+def _derived_text(entry: ClaimEntry, derived: sp.Matrix) -> str:
+    obj = entry.get("object")
+    return f"{obj} = {fmt(derived)}" if obj.strip() != "0" else "0"
+
+
+def _cited(entry: ClaimEntry, done: Mapping[str, Claim]) -> list[Claim]:
+    out = []
+    for pattern in entry.get("of"):
+        hits = [c for k, c in done.items() if fnmatch.fnmatchcase(k, pattern)]
+        if not hits:
+            raise ClaimCheckError(
+                f"{entry.where}: field 'of': no earlier claim matches {pattern!r}"
+            )
+        out += [c for c in hits if c not in out]
+    return out
+
+
+def gain_map_claim(
+    entry: ClaimEntry,
+    printed: sp.Matrix,
+    target: sp.Matrix,
+    unknowns: Sequence[sp.Symbol],
+    seed: int,
+) -> Claim:
+    """Is the printed law the derived law for constant values of ``unknowns``, possibly with
+    gains of :data:`MAY_VANISH` set to zero? A map that depends on the state is no map."""
+    text = f"{entry.get('object')} = {fmt(target)}"
+    rejected: list[str] = []
+    read = printed.free_symbols
+    zeros = [t for t in admissible_zero(read) if t in target.free_symbols and not is_state(t)]
+    for cond in ([], *([z] for z in zeros)):
+        sub = {t: 0 for t in cond}
+        residual = (printed - target.subs(sub)).applyfunc(sp.expand)
+        for sol in sp.solve(list(residual), list(unknowns), dict=True):
+            if any(is_state(t) for v in sol.values() for t in v.free_symbols):
+                rejected.append(", ".join(f"{k} = {fmt(v)}" for k, v in sol.items()))
+                continue
+            check = zero_opinion(residual.subs(sol), sp.Matrix([1]), seed, entry.id)
+            if check.zero is not True:
+                continue
+            mapping = ", ".join(f"{k} = {fmt(v)}" for k, v in sol.items())
+            condition = " and ".join([f"{t} = 0" for t in cond] + [mapping])
+            note = f"the printed law is {entry.get('object')} with {condition}"
+            if rejected:
+                note += f" (without that, only {'; '.join(rejected)}, which depends on the state)"
+            status = "conditional" if cond else "holds"
+            return Claim(
+                entry.id,
+                entry.text,
+                text,
+                status,
+                condition=condition if cond else "",
+                note=note,
+                printed_expr=printed,
+                derived_expr=target,
+                detail={"map": sol, "conditions": {t.name: 0.0 for t in cond}},
+            )
+    residual = (printed - target).applyfunc(sp.expand)
+    op = zero_opinion(residual.subs({u: 1 for u in unknowns}), sp.Matrix([1]), seed, entry.id)
+    why = (
+        f"solving for {', '.join(u.name for u in unknowns)} gives only {'; '.join(rejected)}, "
+        "which depends on the state"
+        if rejected
+        else f"no value of {', '.join(u.name for u in unknowns)} makes it {entry.get('object')}"
+    )
+    return Claim(
+        entry.id,
+        entry.text,
+        text,
+        "fails",
+        note=f"no constant gain map: {why}",
+        counterexample=op.counterexample,
+        printed_expr=printed,
+        derived_expr=target,
+    )
+
+
+def check_files(model: Model, ctrl: Control, files: Sequence[ClaimFile], seed: int) -> list[Claim]:
+    """Check several files in order; later files may cite earlier files' claims."""
+    checker = Checker(model, ctrl, seed)
+    out: list[Claim] = []
+    for cf in files:
+        ids = {c.id for c in out}
+        dup = [c.id for c in cf.claims if c.id in ids]
+        if dup:
+            raise ClaimFileError(f"{cf.source}: claim id '{dup[0]}' is also in an earlier file")
+        out += checker.check_file(cf, {c.id: c for c in out})
+    return out
+
+
+__all__ = ["Checker", "ClaimCheckError", "admissible_zero", "check_files"]

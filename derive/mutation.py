@@ -1,0 +1,461 @@
+"""Mutation testing of the checker: wrong printed forms, made mechanically, must be caught.
+
+For every claim, the strings it owns (its own fields, and the ``[define]`` entries it is the
+first to read) are mutated one change at a time: each term's sign flipped, each term doubled,
+each term dropped, each symbol swapped for the next of its kind (:func:`derive.vocabulary.same_kind`).
+Each mutant is judged twice:
+
+* by an *oracle* independent of the checker's search (plain numeric evaluation at seeded
+  points: is the mutated claim still true?), which separates wrong mutants from equivalent ones;
+* by the checker, whose verdict must not be ``holds`` for a wrong mutant (caught), and must
+  be the category the operator calls for (flip and double: ``fails``; drop: ``fails``, or
+  ``conditional`` on a symbol of the dropped term; swap: ``fails``, or a correction naming
+  one of the swapped glyphs).
+
+Claims that only *read* forms others own (through ``law``, ``lyapunov`` or a definition) are
+shown to read them: flipping the first term of each such form must change their result.
+"""
+
+from __future__ import annotations
+
+import ast
+import copy
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+import sympy as sp
+
+from derive.checker import CITING, Checker, written_names
+from derive.claimfile import DERIVED_DYNAMIC_LAWS, DERIVED_LAWS, ClaimEntry, ClaimFile
+from derive.compare import Claim, _judge, evaluate, sample_points
+from derive.vocabulary import VOCABULARY, same_kind
+
+#: Fields whose strings are printed forms a claim owns.
+OWN_FIELDS = ("printed", "lhs", "rhs", "expression", "matrices", "law", "lyapunov", "dynamic_law")
+
+
+@dataclass(frozen=True)
+class Site:
+    """One string of a claims file: a claim field or a [define] entry, and its index path."""
+
+    kind: str  # "claim" or "define"
+    name: str  # the field or define name
+    path: tuple[int, ...]  # index into nested lists ((): the value is a string)
+    text: str
+
+
+@dataclass(frozen=True)
+class Mutant:
+    claim_id: str
+    site: Site
+    operator: str  # flip | double | drop | swap
+    text: str  # the mutated string
+    change: str  # what was changed, for the report
+    swapped: tuple[str, str] | None = None
+    dropped_names: frozenset[str] = frozenset()
+
+
+@dataclass
+class Outcome:
+    mutant: Mutant
+    wrong: bool | None  # oracle: the mutated claim is false (None: no oracle for this kind)
+    status: str
+    condition: str
+    note: str
+    caught: bool
+    category_right: bool | None
+
+
+# --------------------------------------------------------------------------------------
+# Sites
+# --------------------------------------------------------------------------------------
+def _strings(value: Any, path: tuple[int, ...] = ()) -> Iterator[tuple[tuple[int, ...], str]]:
+    if isinstance(value, str):
+        yield path, value
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            yield from _strings(v, (*path, i))
+
+
+def owners(cf: ClaimFile) -> dict[str, str]:
+    """Each [define] entry's owner: the first claim (in file order) that reads it."""
+    out: dict[str, str] = {}
+    for entry in cf.claims:
+        for name in sorted(
+            written_names([entry.get(k) for k in OWN_FIELDS if entry.get(k)], cf.define)
+        ):
+            if name in cf.define and name not in out:
+                out[name] = entry.id
+    return out
+
+
+def own_sites(entry: ClaimEntry, cf: ClaimFile, owner: Mapping[str, str]) -> list[Site]:
+    """The strings a claim owns: its inline fields that are not bare [define] names or derived
+    law names, and the [define] entries it owns."""
+    sites = []
+    for key in OWN_FIELDS:
+        value = entry.get(key)
+        if value is None or value in DERIVED_LAWS or value in DERIVED_DYNAMIC_LAWS:
+            continue
+        if isinstance(value, str) and value.strip() in cf.define:
+            continue
+        sites += [Site("claim", key, p, t) for p, t in _strings(value)]
+    for name in cf.define:
+        if owner.get(name) == entry.id:
+            sites += [Site("define", name, p, t) for p, t in _strings(cf.define[name])]
+    return sites
+
+
+def read_defines(entry: ClaimEntry, cf: ClaimFile) -> list[str]:
+    """[define] entries a claim reads, in file order."""
+    names = written_names([entry.get(k) for k in OWN_FIELDS if entry.get(k)], cf.define)
+    return [n for n in cf.define if n in names]
+
+
+# --------------------------------------------------------------------------------------
+# Operators on one string
+# --------------------------------------------------------------------------------------
+def _is_addsub(node: ast.AST) -> bool:
+    return isinstance(node, ast.BinOp) and isinstance(node.op, (ast.Add, ast.Sub))
+
+
+def _is_zero(node: ast.AST) -> bool:
+    return isinstance(node, ast.Constant) and node.value == 0
+
+
+def _names(node: ast.AST) -> frozenset[str]:
+    return frozenset(n.id for n in ast.walk(node) if isinstance(n, ast.Name))
+
+
+def _mutate(tree: ast.Expression, index: int, action) -> str:
+    """Apply ``action(node, parent_info)`` to the index-th node of a fresh copy of ``tree``."""
+    t = copy.deepcopy(tree)
+    nodes = list(ast.walk(t))
+    action(t, nodes[index])
+    return ast.unparse(ast.fix_missing_locations(t))
+
+
+def term_mutants(text: str) -> list[tuple[str, str, str, frozenset[str]]]:
+    """(operator, mutated text, change, names of the changed term) for every term of ``text``."""
+    tree = ast.parse(text, mode="eval")
+    nodes = list(ast.walk(tree))
+    parent: dict[int, tuple[ast.AST, str]] = {}
+    for node in nodes:
+        for fld, child in ast.iter_fields(node):
+            if isinstance(child, ast.AST):
+                parent[id(child)] = (node, fld)
+    out: list[tuple[str, str, str, frozenset[str]]] = []
+
+    def replace_node(t: ast.Expression, old: ast.AST, new: ast.AST) -> None:
+        for node in ast.walk(t):
+            for fld, child in ast.iter_fields(node):
+                if child is old:
+                    setattr(node, fld, new)
+                    return
+
+    terms: list[tuple[int, str]] = []  # (index of the term node, "left" | "right" | "root")
+    for node in nodes:
+        if _is_addsub(node):
+            terms.append((nodes.index(node.right), "right"))
+            if not _is_addsub(node.left):
+                terms.append((nodes.index(node.left), "left"))
+    if not _is_addsub(tree.body):
+        terms.append((nodes.index(tree.body), "root"))
+    for idx, side in terms:
+        term = nodes[idx]
+        if _is_zero(term):
+            continue
+        shown = ast.unparse(term)
+        names = _names(term)
+
+        def flip(t, n, side=side):
+            if side == "right":
+                par = next(p for p in ast.walk(t) if _is_addsub(p) and p.right is n)
+                par.op = ast.Sub() if isinstance(par.op, ast.Add) else ast.Add()
+            else:
+                replace_node(t, n, ast.UnaryOp(ast.USub(), n))
+
+        def double(t, n):
+            replace_node(t, n, ast.BinOp(ast.Constant(2), ast.Mult(), n))
+
+        def drop(t, n, side=side):
+            if side == "root":
+                replace_node(t, n, ast.Constant(0))
+                return
+            par = next(p for p in ast.walk(t) if _is_addsub(p) and (p.right is n or p.left is n))
+            if side == "right":
+                keep: ast.AST = par.left
+            else:
+                keep = (
+                    par.right if isinstance(par.op, ast.Add) else ast.UnaryOp(ast.USub(), par.right)
+                )
+            if t.body is par:
+                t.body = keep
+            else:
+                replace_node(t, par, keep)
+
+        for op, act in (("flip", flip), ("double", double), ("drop", drop)):
+            out.append((op, _mutate(tree, idx, act), f"{op} term '{shown}'", names))
+    return [m for m in out if m[1] != ast.unparse(tree)]
+
+
+def swap_mutants(
+    text: str, vocabulary: Mapping[str, Any]
+) -> list[tuple[str, str, tuple[str, str]]]:
+    """(mutated text, change, (old, new)) for every occurrence of a vocabulary name."""
+    tree = ast.parse(text, mode="eval")
+    nodes = list(ast.walk(tree))
+    out = []
+    for idx, node in enumerate(nodes):
+        if isinstance(node, ast.Name) and node.id in vocabulary:
+            peers = same_kind(node.id)
+            if not peers:
+                continue
+            new = peers[0]
+
+            def act(t, n, new=new):
+                n.id = new
+
+            out.append((_mutate(tree, idx, act), f"swap '{node.id}' -> '{new}'", (node.id, new)))
+    return out
+
+
+def mutants_of(entry: ClaimEntry, cf: ClaimFile, owner: Mapping[str, str]) -> list[Mutant]:
+    out = []
+    for site in own_sites(entry, cf, owner):
+        for op, text, change, names in term_mutants(site.text):
+            out.append(Mutant(entry.id, site, op, text, change, dropped_names=names))
+        for text, change, pair in swap_mutants(site.text, VOCABULARY):
+            out.append(Mutant(entry.id, site, "swap", text, change, swapped=pair))
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# Applying a mutant
+# --------------------------------------------------------------------------------------
+def _set(value: Any, path: tuple[int, ...], text: str) -> Any:
+    if not path:
+        return text
+    out = list(value)
+    out[path[0]] = _set(value[path[0]], path[1:], text)
+    return out
+
+
+def apply(cf: ClaimFile, mutant: Mutant) -> tuple[ClaimFile, ClaimEntry]:
+    """The claims file with one string changed, and the mutated claim."""
+    site = mutant.site
+    define = dict(cf.define)
+    claims = list(cf.claims)
+    idx = next(i for i, c in enumerate(claims) if c.id == mutant.claim_id)
+    if site.kind == "define":
+        define[site.name] = _set(define[site.name], site.path, mutant.text)
+    else:
+        entry = claims[idx]
+        fields = {**entry.fields, site.name: _set(entry.fields[site.name], site.path, mutant.text)}
+        claims[idx] = replace(entry, fields=fields)
+    new = replace(cf, define=define, claims=tuple(claims))
+    return new, claims[idx]
+
+
+# --------------------------------------------------------------------------------------
+# The oracle: is the mutated claim still true? (numeric only, no search)
+# --------------------------------------------------------------------------------------
+def oracle_wrong(checker: Checker, entry: ClaimEntry, cf: ClaimFile, seed: int) -> bool | None:
+    """True when the (mutated) claim is false by plain numeric evaluation at seeded points."""
+    defs = checker._defs(cf)
+    if entry.kind == "equals":
+        loop = checker.loop(entry, defs)
+        env = checker.env(loop)
+        from derive.checker import FUNCTIONS, printed_namespace
+        from derive.reader import parse_matrix
+
+        ns = printed_namespace(env, defs)
+        if entry.get("printed") is not None:
+            raw = parse_matrix(entry.get("printed"), ns, entry.where, FUNCTIONS)
+        else:
+            raw = parse_matrix(entry.get("lhs"), ns, entry.where, FUNCTIONS) - parse_matrix(
+                entry.get("rhs"), ns, entry.where, FUNCTIONS
+            )
+        derived = checker.derived(entry, loop, raw.shape)
+        if raw.shape != derived.shape:
+            return True
+        facts = [loop.fact(f) for f in entry.get("facts", [])]
+        return not _judge(raw, derived, facts, seed + 1, "oracle:" + entry.id).numeric
+    if entry.kind == "positive_definite" and entry.get("expression") is not None:
+        W = checker._printed_parts(
+            entry, "expression", defs, checker.env(checker.loop(entry, defs))
+        )[0][0, 0]
+        variables = [VOCABULARY[v].value for v in entry.get("variables")]
+        return not _numerically_pd(W, variables, seed)
+    if entry.kind == "positive_definite" and entry.get("matrices") is not None:
+        mats = checker._printed_parts(
+            entry, "matrices", defs, checker.env(checker.loop(entry, defs))
+        )
+        return not all(_numerically_spd(m, seed) for m in mats)
+    if entry.kind in ("nonnegative", "nonpositive"):
+        return None  # the truth of a sign claim under a mutated law is what the checker decides
+    return None
+
+
+def _numerically_pd(W: sp.Expr, variables: Sequence[sp.Symbol], seed: int) -> bool:
+    rng = np.random.default_rng(seed)
+    params = sample_points([W], seed, "oracle-pd", 16)
+    params = {k: v for k, v in params.items() if k not in set(variables)}
+    f = sp.lambdify([list(variables), *params], W, modules="numpy")
+    for i in range(16):
+        pv = [params[k][i] for k in params]
+        if abs(float(f([0.0] * len(variables), *pv))) > 1e-12:
+            return False
+        for _ in range(64):
+            u = rng.normal(size=len(variables))
+            u /= np.linalg.norm(u)
+            for eps in (1e-3, 0.3):
+                if float(f(list(eps * u), *pv)) <= 1e-3 * eps**2:
+                    return False
+    return True
+
+
+def _numerically_spd(M: sp.Matrix, seed: int) -> bool:
+    pts = sample_points(list(M), seed, "oracle-spd", 32)
+    vals = evaluate(M, pts, 32)
+    for i in range(32):
+        A = vals[:, i].reshape(M.rows, M.cols)
+        if not np.allclose(A, A.T, atol=1e-12) or np.linalg.eigvalsh((A + A.T) / 2).min() <= 0:
+            return False
+    return True
+
+
+# --------------------------------------------------------------------------------------
+# Scoring
+# --------------------------------------------------------------------------------------
+def _category_right(m: Mutant, claim: Claim, wrong: bool | None, kind: str) -> bool | None:
+    if wrong is None:
+        return None
+    if not wrong:
+        return claim.status == "holds"
+    if m.operator in ("flip", "double"):
+        return claim.status == "fails"
+    if m.operator == "drop":
+        if claim.status == "fails":
+            return True
+        return claim.status == "conditional" and any(
+            f"{n} = 0" in claim.condition for n in m.dropped_names
+        )
+    if m.operator == "swap":
+        if claim.status == "fails":
+            return True
+        if claim.status in ("corrected", "conditional") and m.swapped:
+            glyphs = {_glyph(n) for n in m.swapped}
+            return any(g in claim.note for g in glyphs)
+        return False
+    return None
+
+
+def _glyph(name: str) -> str:
+    """How a correction note names a symbol ('phi~' for e_phi, 'theta-dot' for thetadot ...)."""
+    return {
+        "e_phi": "phi~",
+        "thetadot": "theta-dot",
+        "phidot": "phi-dot",
+        "xdot": "x-dot",
+        "ydot": "y-dot",
+        "omega_L": "left/right",
+        "omega_R": "left/right",
+    }.get(name, name)
+
+
+def run_mutants(
+    checker: Checker,
+    cf: ClaimFile,
+    baseline: Mapping[str, Claim],
+    seed: int,
+    only: Sequence[str] | None = None,
+) -> list[Outcome]:
+    """Every mutant of every (non-citing) claim of ``cf``, judged by the oracle and the checker."""
+    owner = owners(cf)
+    out = []
+    for entry in cf.claims:
+        if entry.kind in CITING or (only is not None and entry.id not in only):
+            continue
+        base = baseline[entry.id]
+        for m in mutants_of(entry, cf, owner):
+            mcf, mentry = apply(cf, m)
+            try:
+                claim = checker.check(mentry, mcf, baseline)
+            except ValueError as exc:  # a mutant the reader refuses (e.g. a shape error)
+                claim = Claim(entry.id, entry.text, "", "fails", note=f"refused: {exc}")
+            wrong = (
+                oracle_wrong(checker, mentry, mcf, seed) if claim.note[:8] != "refused:" else True
+            )
+            changed = (claim.status, claim.condition, claim.derived) != (
+                base.status,
+                base.condition,
+                base.derived,
+            )
+            caught = claim.status != "holds" and (changed or claim.status == "fails")
+            out.append(
+                Outcome(
+                    m,
+                    wrong,
+                    claim.status,
+                    claim.condition,
+                    claim.note,
+                    caught,
+                    _category_right(m, claim, wrong, entry.kind),
+                )
+            )
+    return out
+
+
+def reads(
+    checker: Checker, cf: ClaimFile, baseline: Mapping[str, Claim]
+) -> list[tuple[str, str, bool]]:
+    """For each claim and each [define] entry it reads but does not own: does flipping that
+    entry's first term change the claim's result? (claim id, define name, changed)"""
+    owner = owners(cf)
+    out = []
+    for entry in cf.claims:
+        if entry.kind in CITING:
+            continue
+        for name in read_defines(entry, cf):
+            if owner.get(name) == entry.id:
+                continue
+            path, text = next(_strings(cf.define[name]))
+            flips = [t for op, t, _, _ in term_mutants(text) if op == "flip"]
+            if not flips:
+                continue
+            site = Site("define", name, path, text)
+            m = Mutant(entry.id, site, "flip", flips[0], f"flip first term of {name}")
+            mcf, mentry = apply(cf, m)
+            claim = checker.check(mentry, mcf, baseline)
+            base = baseline[entry.id]
+            changed = (claim.status, claim.condition, claim.derived) != (
+                base.status,
+                base.condition,
+                base.derived,
+            )
+            out.append((entry.id, name, changed))
+    return out
+
+
+def score(outcomes: Sequence[Outcome]) -> dict[str, Any]:
+    """Caught and category-right fractions over the wrong mutants (oracle), and the exceptions."""
+    wrong = [o for o in outcomes if o.wrong is not False]
+    equivalent = [o for o in outcomes if o.wrong is False]
+    caught = [o for o in wrong if o.caught]
+    scored = [o for o in outcomes if o.category_right is not None]
+    right = [o for o in scored if o.category_right]
+    return {
+        "mutants": len(outcomes),
+        "wrong": len(wrong),
+        "equivalent": len(equivalent),
+        "caught": len(caught),
+        "caught_fraction": len(caught) / len(wrong) if wrong else 1.0,
+        "category_scored": len(scored),
+        "category_right": len(right),
+        "category_fraction": len(right) / len(scored) if scored else 1.0,
+        "missed": [o for o in wrong if not o.caught],
+        "wrong_category": [o for o in scored if not o.category_right],
+    }

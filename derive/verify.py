@@ -1,0 +1,112 @@
+"""What `wmr-sym verify` computes: claims reports, the vocabulary, and the mutation score.
+
+This is the tool layer that needs SymPy at run time; the command line (``wmr_sym.cli``)
+parses arguments and calls these functions, which return data or text.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from derive.checker import LOOP_OBJECTS, Checker, check_files
+from derive.claimfile import ClaimFile, paper_claims, read_claims_file
+from derive.compare import Claim
+from derive.control import derive_control
+from derive.main import SEED
+from derive.model import derive_model
+from derive.vocabulary import SYMBOLS, VECTORS
+
+
+def claim_files(paths: Sequence[str | Path], with_paper: bool) -> list[ClaimFile]:
+    """The files a report checks: the user's (alone), the paper's first with ``with_paper``,
+    and the paper's alone when no file is given."""
+    files = [read_claims_file(p) for p in paths]
+    if with_paper or not files:
+        files.insert(0, paper_claims())
+    return files
+
+
+def report(
+    paths: Sequence[str | Path] = (), with_paper: bool = False, seed: int = SEED
+) -> list[Claim]:
+    """Check the claims of ``paths`` (and/or the paper's) against the derivation."""
+    files = claim_files(paths, with_paper)
+    return check_files(derive_model(), derive_control(), files, seed)
+
+
+def objects() -> list[dict[str, str]]:
+    """The derived objects a claim's ``object`` may name, with shapes and meaning."""
+    model, ctrl = derive_model(), derive_control()
+    checker = Checker(model, ctrl, SEED)
+    rows = []
+    for name, obj in checker.objects.items():
+        v = obj.value
+        shape = "x".join(map(str, v.shape)) if hasattr(v, "shape") else "scalar"
+        rows.append({"name": name, "shape": shape, "meaning": obj.meaning, "needs": ""})
+    for name, (meaning, needs) in LOOP_OBJECTS.items():
+        rows.append({"name": name, "shape": "", "meaning": meaning, "needs": needs})
+    return rows
+
+
+def symbols() -> list[dict[str, str]]:
+    """The symbol and vector names a claim's strings may use."""
+    rows = [{"name": n.name, "kind": n.kind, "meaning": n.meaning, "unit": n.unit} for n in SYMBOLS]
+    rows += [{"name": n.name, "kind": n.kind, "meaning": n.meaning, "unit": ""} for n in VECTORS]
+    return rows
+
+
+def table(rows: list[dict[str, str]], columns: Sequence[str]) -> str:
+    """Rows as an aligned text table (no column is cut)."""
+    widths = [max(len(c), *(len(str(r[c])) for r in rows)) for c in columns]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(columns, widths, strict=True)).rstrip()]
+    lines.append("  ".join("-" * w for w in widths))
+    for r in rows:
+        lines.append(
+            "  ".join(str(r[c]).ljust(w) for c, w in zip(columns, widths, strict=True)).rstrip()
+        )
+    return "\n".join(lines)
+
+
+def mutation_report(seed: int = SEED, only: Sequence[str] | None = None) -> dict[str, Any]:
+    """Mutants of the paper's claims file: the score, the exceptions, and what reads what."""
+    from derive.mutation import reads, run_mutants, score
+
+    model, ctrl = derive_model(), derive_control()
+    cf = paper_claims()
+    baseline = {c.id: c for c in check_files(model, ctrl, [cf], seed)}
+    checker = Checker(model, ctrl, seed)
+    outcomes = run_mutants(checker, cf, baseline, seed, only=only)
+    result = score(outcomes)
+    result["reads"] = reads(checker, cf, baseline) if only is None else []
+    result["outcomes"] = outcomes
+    return result
+
+
+def mutation_text(result: dict[str, Any]) -> str:
+    """The mutation score as a few lines, with every exception listed."""
+    lines = [
+        f"mutants: {result['mutants']} ({result['wrong']} wrong by the oracle, "
+        f"{result['equivalent']} equivalent: still true)",
+        f"caught: {result['caught']}/{result['wrong']} = {100 * result['caught_fraction']:.1f} %",
+        f"category right: {result['category_right']}/{result['category_scored']} = "
+        f"{100 * result['category_fraction']:.1f} %",
+    ]
+    for o in result["missed"]:
+        lines.append(f"  missed  {o.mutant.claim_id}: {o.mutant.change} -> {o.status}")
+    for o in result["wrong_category"]:
+        where = f"{o.mutant.site.kind} {o.mutant.site.name}"
+        lines.append(
+            f"  category {o.mutant.claim_id} ({where}): {o.mutant.change} -> {o.status}"
+            + (f" ({o.condition})" if o.condition else "")
+        )
+    if result["reads"]:
+        n = sum(1 for *_, changed in result["reads"] if changed)
+        lines.append(
+            f"reads: {n}/{len(result['reads'])} (claim, definition) pairs change when the definition is mutated"
+        )
+        for cid, name, changed in result["reads"]:
+            if not changed:
+                lines.append(f"  unchanged {cid} when {name} is mutated")
+    return "\n".join(lines)
