@@ -1,0 +1,267 @@
+"""derive.stability: equilibria off the origin, Hurwitz conditions there, LaSalle on the
+boundary, each cross-checked by a simulation of the closed loop (scipy solve_ivp)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import sympy as sp
+from scipy.integrate import solve_ivp
+
+from derive import stability as st
+from derive import symbols as s
+from derive.control import derive_control, lyapunov_W
+from derive.paper import SECTION_V
+
+SEED = 20261214
+#: Section V's values for (14) tracking C_c: k_1 = k_y = 10, k_phi = 0 (claim eq14).
+SECTION_V_14 = {k: v for k, v in SECTION_V.items() if k != s.k_phi}
+#: The issue's admissible point where linearizing at e = 0 says unstable.
+EXAMPLE = {
+    s.k_x: sp.Rational("0.427"),
+    s.k_y: sp.Rational("1.81"),
+    s.v_r: sp.Rational("0.416"),
+    s.omega_r: sp.Rational("0.898"),
+    s.d: sp.Rational("0.45"),
+}
+
+
+@pytest.fixture(scope="module")
+def ctrl():
+    return derive_control()
+
+
+@pytest.fixture(scope="module")
+def kanayama(ctrl) -> sp.Matrix:
+    """e' = edot(e, V = V_c(e)) of C_c (d kept), constant reference, k_phi free."""
+    return ctrl.edot.subs(dict(zip(s.V, ctrl.V_c, strict=True))).subs(st.CONSTANT_REFERENCE)
+
+
+@pytest.fixture(scope="module")
+def loop14(kanayama) -> sp.Matrix:
+    """(14) tracking C_c: Kanayama's law with k_phi = 0 and k_1 = k_y."""
+    return kanayama.subs(s.k_phi, 0)
+
+
+@pytest.fixture(scope="module")
+def analysed14(loop14):
+    eq = st.equilibrium(loop14, s.e, seed=SEED, tag="14")
+    return eq, st.linearize_at(loop14, s.e, eq, SEED, "14")
+
+
+def rhs(f: sp.Matrix, state: sp.Matrix, values: dict):
+    fn = sp.lambdify([list(state)], list(f.subs(values)), modules="numpy")
+    return lambda t, x: np.asarray(fn(x), float)
+
+
+def simulate(f, state, values, x0, t_end, n=4001):
+    t = np.linspace(0, t_end, n)
+    sol = solve_ivp(
+        rhs(f, state, values), (0, t_end), x0, t_eval=t, method="DOP853", rtol=1e-11, atol=1e-14
+    )
+    assert sol.success
+    return sol.t, sol.y.T
+
+
+def envelope_rate(t, dev, early, late) -> float:
+    """Growth rate (1/s) of max |x - x*| between two time windows."""
+
+    def peak(w):
+        return dev[(t >= w[0]) & (t < w[1])].max()
+
+    return float(np.log(peak(late) / peak(early)) / (late[0] - early[0]))
+
+
+# --------------------------------------------------------------------------------------
+def test_equilibrium_of_14_at_com_is_off_the_origin(analysed14):
+    eq, _ = analysed14
+    assert sp.simplify(eq.point - sp.Matrix([0, 0, -sp.asin(s.d * s.omega_r / s.v_r)])) == sp.zeros(
+        3, 1
+    )
+    inside = {s.d: 0.5, s.omega_r: -1.0, s.v_r: 1.0}
+    outside = {s.d: 1.5, s.omega_r: -1.0, s.v_r: 1.0}  # |d omega_r / v_r| > 1: no e*
+    assert all(bool(c.subs(inside)) for c in eq.existence)
+    assert not all(bool(c.subs(outside)) for c in eq.existence)
+    assert eq.residual < 1e-12 and eq.points_checked >= 10
+    assert not eq.at_origin
+
+
+def test_kanayama_equilibrium_with_k_phi(kanayama):
+    eq = st.equilibrium(kanayama, s.e, seed=SEED, tag="kan")
+    sin_star = -s.d * s.k_x * s.k_y * s.omega_r / (s.k_x * s.k_y * s.v_r + s.k_phi * s.omega_r**2)
+    ey = -s.k_phi * sin_star / s.k_y
+    expected = sp.Matrix([s.omega_r * ey / s.k_x, ey, sp.asin(sin_star)])
+    assert sp.simplify(eq.point - expected) == sp.zeros(3, 1)
+    assert sp.simplify(eq.point.subs(s.k_phi, 0)[2] + sp.asin(s.d * s.omega_r / s.v_r)) == 0
+    assert eq.residual < 1e-12
+
+
+def test_linearization_at_the_equilibrium_carries_cos_phi_star(analysed14):
+    eq, lin = analysed14
+    c = sp.sqrt(1 - (s.d * s.omega_r / s.v_r) ** 2)
+    expected = sp.Matrix(
+        [
+            [-s.k_x, s.omega_r, 0],
+            [-s.omega_r, s.d * s.k_y * s.v_r, s.v_r * c],
+            [0, -s.k_y * s.v_r, 0],
+        ]
+    )
+    assert sp.simplify(lin.jacobian - expected) == sp.zeros(3, 3)
+    assert len(lin.conditions) == 3
+    assert sp.simplify(lin.conditions[0] - (s.k_x - s.d * s.k_y * s.v_r)) == 0
+    assert lin.numeric["hurwitz_agrees"] and lin.numeric["eigenvalue_diff_max"] < 1e-6
+    assert lin.numeric["residual_max"] < 1e-12
+
+
+def test_hurwitz_conditions_of_degree_five_match_roots():
+    rng = np.random.default_rng(SEED)
+    agree = 0
+    for _ in range(60):
+        roots = rng.uniform(-2, 0.4, 5) + 1j * np.array([0, 0, 0, 0, 0])
+        pair = rng.uniform(-1, 0.3) + 1j * rng.uniform(0.2, 2)
+        roots = np.array([roots[0], roots[1], roots[2], pair, np.conj(pair)])
+        coeffs = np.real(np.poly(roots))
+        p = sp.Poly(sum(sp.Float(c) * st.lam ** (5 - i) for i, c in enumerate(coeffs)), st.lam)
+        conds = [float(c) for c in st.hurwitz_conditions(p)]
+        assert (min(conds) > 0) == bool(np.all(roots.real < 0))
+        agree += 1
+    assert agree == 60
+
+
+def test_cascade_blocks_order_upstream_first():
+    a, b, c = sp.symbols("a b c", real=True)
+    J = sp.Matrix([[-1, 0, 0], [1, -2, 3], [0, 1, -1]])  # a drives (b, c); (b, c) coupled
+    assert st.cascade_blocks(J, [a, b, c]) == [[a], [b, c]]
+
+
+# --------------------------------------------------------------------------------------
+def test_a_section_v_slowest_mode_at_e_star_matches_simulated_growth(loop14, analysed14):
+    eq, lin = analysed14
+    predicted = st.slowest_mode(lin.jacobian, SECTION_V_14)
+    J0 = loop14.jacobian(s.e).subs({xi: 0 for xi in s.e})
+    at_origin = st.slowest_mode(J0, SECTION_V_14)
+    assert 0.09 < predicted < 0.10  # unstable: the printed law tracking C_c
+    assert abs(predicted - at_origin) < 1e-6  # d omega_r / v_r = 0.006: tiny difference here
+    x_star = np.array(eq.point.subs(SECTION_V_14).evalf(), float).ravel()
+    t, x = simulate(loop14, s.e, SECTION_V_14, x_star + 1e-6, 80.0)
+    dev = np.abs(x - x_star).max(axis=1)
+    measured = envelope_rate(t, dev, (20.0, 30.0), (60.0, 70.0))
+    assert abs(measured - predicted) < 0.03 * predicted
+
+
+def test_b_example_point_is_exponentially_stable_about_e_star(loop14, analysed14):
+    eq, lin = analysed14
+    J0 = loop14.jacobian(s.e).subs({xi: 0 for xi in s.e})
+    assert st.slowest_mode(J0, EXAMPLE) > 0  # the linearization at e = 0 says unstable
+    predicted = st.slowest_mode(lin.jacobian, EXAMPLE)
+    assert predicted < 0
+    f, eq_x = st.equilibrium_at(loop14, eq, EXAMPLE, seed=SEED, tag="ex")
+    assert eq_x.residual < 1e-12
+    lin_x = st.linearize_at(f, s.e, eq_x, SEED, "ex")
+    v = st.verdict(f, s.e, eq_x, lin_x, seed=SEED, tag="ex")
+    assert v.status == "exponential" and v.exponential["proven"] and v.unstable is None
+    x_star = np.array(eq_x.point.evalf(), float).ravel()
+    t, x = simulate(loop14, s.e, EXAMPLE, x_star + 0.05, 400.0)
+    dev = np.abs(x - x_star).max(axis=1)
+    assert dev[-1] < 1e-3 * dev[0]  # converges to e* (exp(-0.0225 * 400) = 1.2e-4), not to 0
+    assert np.abs(x[-1]).max() > 1.0  # e_phi* = -1.33 rad
+    measured = envelope_rate(t, dev, (150.0, 200.0), (300.0, 350.0))
+    assert abs(measured - predicted) < 0.1 * abs(predicted)
+
+
+def test_c_boundary_is_asymptotic_by_lasalle_with_w_like_one_over_t(loop14):
+    f = loop14.subs({s.d: 0, s.omega_r: 0})
+    W = lyapunov_W(s.e, s.k_y)
+    eq = st.equilibrium(f, s.e, seed=SEED, tag="c")
+    lin = st.linearize_at(f, s.e, eq, SEED, "c")
+    v = st.verdict(f, s.e, eq, lin, W=W, seed=SEED, tag="c")
+    assert v.status == "asymptotic"
+    assert any(c == 0 for c in v.exponential["conditions"])  # not exponential
+    (b,) = v.boundary
+    assert b["lasalle"]["status"] == "asymptotic" and b["lasalle"]["free"] == []
+    assert sp.simplify(b["lasalle"]["Wdot"] + s.k_x * s.ex**2) == 0
+    # without W, the boundary is undecided
+    assert st.verdict(f, s.e, eq, lin, seed=SEED, tag="c").status == "undecided"
+    # simulation: W decays like 1/t
+    vals = {s.k_x: 8.0, s.k_y: 10.0, s.v_r: 1.0}
+    t, x = simulate(f, s.e, vals, np.array([0.2, 0.2, 0.2]), 1000.0, n=20001)
+    Wn = sp.lambdify([list(s.e)], W.subs(vals), modules="numpy")(x.T)
+    late = t >= 100.0
+    slope = np.polyfit(np.log(t[late]), np.log(Wn[late]), 1)[0]
+    assert -1.3 < slope < -0.7
+    rate = np.polyfit(t[late], np.log(Wn[late]), 1)[0]
+    assert abs(rate) < 0.01  # no exponential decay at any rate above 0.01 1/s
+
+
+def test_c_verdict_of_d0_loop_splits_exponential_and_boundary(loop14):
+    f = loop14.subs(s.d, 0)
+    eq = st.equilibrium(f, s.e, seed=SEED, tag="c0")
+    lin = st.linearize_at(f, s.e, eq, SEED, "c0")
+    v = st.verdict(f, s.e, eq, lin, W=lyapunov_W(s.e, s.k_y), seed=SEED, tag="c0")
+    assert v.status == "conditional" and v.unstable is None
+    assert [sp.factor(c) for c in v.exponential["open"]] == [s.k_x * s.omega_r**2]
+    assert [(b["at"], b["status"]) for b in v.boundary] == [({s.omega_r: 0}, "asymptotic")]
+
+
+def test_d_destabilising_law_reads_unstable_with_counterexample(loop14):
+    f = loop14.subs(s.k_x, -s.k_x)
+    eq = st.equilibrium(f, s.e, seed=SEED, tag="d")
+    lin = st.linearize_at(f, s.e, eq, SEED, "d")
+    v = st.verdict(f, s.e, eq, lin, seed=SEED, tag="d")
+    assert v.status == "unstable" and v.exponential["witness"] is None
+    point = {sp.Symbol(k, **_assumptions(k)): val for k, val in v.unstable["point"].items()}
+    assert v.unstable["eigenvalue"][0] > 0
+    # independent opinion: finite-difference Jacobian at the numeric e*
+    x_star = np.array(eq.point.subs(point).evalf(), float).ravel()
+    fn = rhs(f, s.e, point)
+    ev = np.linalg.eigvals(st.fd_jacobian(lambda y: fn(0, y), x_star))
+    assert ev.real.max() > 0
+    assert abs(ev.real.max() - v.unstable["eigenvalue"][0]) < 1e-3
+
+
+def _assumptions(name: str) -> dict:
+    sym = getattr(s, {"omega_r": "omega_r", "v_r": "v_r"}.get(name, name))
+    return sym.assumptions0
+
+
+# --------------------------------------------------------------------------------------
+def test_e_prop3_loop_equilibrium_and_cascade(ctrl):
+    from derive.model import derive_model
+
+    model = derive_model()
+    V_of = dict(zip(s.V, ctrl.V_c + s.z, strict=True))
+    edot = ctrl.edot_at.subs(s.a, 0).subs(V_of)
+    tau_bar = ctrl.tau_bar_at.subs(s.a, 0)
+    Vdot = model.Mbar.inv() * (tau_bar - model.Cbar * s.V)
+    zdot = (Vdot - ctrl.Vdot_c_at.subs(s.a, 0)).subs(V_of)
+    state = sp.Matrix([*s.e, *s.z])
+    loop = sp.Matrix([*edot, *zdot]).subs(st.CONSTANT_REFERENCE).subs(s.k_phi, 0)
+    eq = st.equilibrium(loop, state, seed=SEED, tag="prop3")
+    expected = sp.Matrix([0, 0, -sp.asin(s.d * s.omega_r / s.v_r), 0, 0])
+    assert sp.simplify(eq.point - expected) == sp.zeros(5, 1)
+    lin = st.linearize_at(loop, state, eq, SEED, "prop3")
+    assert lin.blocks == [[s.z_v, s.z_omega], [s.ex, s.ey, s.ephi]]  # z drives e, not back
+    assert lin.block_triangular
+    z_conds = lin.conditions[:2]
+    assert all(st.provably_positive(c) for c in z_conds)  # the z-loop is always Hurwitz
+    assert lin.numeric["hurwitz_agrees"] and lin.numeric["eigenvalue_diff_max"] < 1e-6
+    # numeric opinion on the structure: d zdot / d e = 0 at e* (finite differences)
+    vals = {**SECTION_V_14}
+    x_star = np.array(eq.point.subs(vals).evalf(), float).ravel()
+    fn = rhs(loop, state, vals)
+    J = st.fd_jacobian(lambda y: fn(0, y), x_star)
+    assert np.abs(J[3:, :3]).max() < 1e-8 and np.abs(J[:3, 3:]).max() > 0.1
+
+
+def test_lasalle_undecided_without_damping_and_refuses_indefinite_w():
+    x, y = sp.symbols("x y", real=True)
+    state = sp.Matrix([x, y])
+    f = sp.Matrix([y, -x])  # a centre: W' = 0 everywhere
+    eq = st.equilibrium(f, state, offsets=(), seed=SEED, tag="osc")
+    res = st.lasalle(f, state, eq, (x**2 + y**2) / 2, seed=SEED, tag="osc")
+    assert res["status"] == "undecided" and set(res["free"]) == {x, y}
+    res = st.lasalle(f, state, eq, (x**2 - y**2) / 2, seed=SEED, tag="osc")
+    assert res["status"] == "undecided" and "Hessian" in res["reason"]
+    damped = sp.Matrix([y, -x - y**3])
+    res = st.lasalle(damped, state, eq, (x**2 + y**2) / 2, seed=SEED, tag="damped")
+    assert res["status"] == "asymptotic"
