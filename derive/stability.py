@@ -130,6 +130,8 @@ class Equilibrium:
     nonzero: list[sp.Expr]  # state-free factors divided out while solving (assumed != 0)
     residual: float  # max |f(x*)| at the seeded admissible points
     points_checked: int
+    #: (variable, solution) in the order solved, each in the variables solved after it
+    order: tuple = ()
 
     @property
     def subs(self) -> dict[sp.Symbol, sp.Expr]:
@@ -250,6 +252,7 @@ def equilibrium(
     if not all(_vanishes(fi.subs(zero0), seed, tag + ".f0", domains) for fi in f):
         raise ValueError("the origin is not an equilibrium when the offsets vanish")
     solved: dict[sp.Symbol, sp.Expr] = {}
+    order: list[tuple[sp.Symbol, sp.Expr]] = []
     nonzero: list[sp.Expr] = []
     free = list(state_l)
     for _ in range(len(state_l)):
@@ -276,13 +279,14 @@ def equilibrium(
         nonzero += [t for t in eqs[i][1] if t not in nonzero]
         solved = {k: sp.simplify(e.subs(v, sol)) for k, e in solved.items()}
         solved[v] = sp.simplify(sol)
+        order.append((v, solved[v]))
         free.remove(v)
     point = sp.Matrix([solved.get(xi, xi) for xi in state_l])
     if point.free_symbols & set(free):
         raise ValueError(f"a continuum of equilibria in {free}")
     exist = existence_conditions(list(point))
     residual, n = equilibrium_residual(f, state, point, exist, seed, tag, domains)
-    return Equilibrium(state, point, exist, nonzero, residual, n)
+    return Equilibrium(state, point, exist, nonzero, residual, n, tuple(order))
 
 
 def equilibrium_at(
@@ -309,7 +313,8 @@ def equilibrium_at(
     point = eq.point.subs(values).applyfunc(sp.simplify)
     residual, n = equilibrium_residual(fv, eq.state, point, exist, seed, tag, domains)
     nonzero = [t.subs(values) for t in eq.nonzero]
-    return fv, Equilibrium(eq.state, point, exist, nonzero, residual, n)
+    order = tuple((v, h.subs(values)) for v, h in eq.order)
+    return fv, Equilibrium(eq.state, point, exist, nonzero, residual, n, order)
 
 
 def equilibrium_residual(
@@ -389,6 +394,8 @@ class LinearizationAt:
     conditions: list[sp.Expr]  # each > 0 for a Hurwitz Jacobian
     open_conditions: list[sp.Expr]  # those not shown positive (under x*'s existence)
     numeric: dict = field(default_factory=dict)  # second opinion, see numeric_opinion
+    #: the same in sin/cos of the last-solved angle x* (see compact_form), or {}
+    compact: dict = field(default_factory=dict)
 
     @property
     def block_triangular(self) -> bool:
@@ -434,7 +441,37 @@ def linearize_at(
     open_ = [c for c in conds if not provably_positive(c, domains)]
     lin = LinearizationAt(J, blocks, polys, sp.Mul(*polys), conds, open_)
     opinion = numeric_opinion(f, state, eq, lin, seed, tag, domains=domains)
-    return LinearizationAt(J, blocks, polys, sp.Mul(*polys), conds, open_, opinion)
+    compact = compact_form(f, state, eq, blocks)
+    return LinearizationAt(J, blocks, polys, sp.Mul(*polys), conds, open_, opinion, compact)
+
+
+def compact_form(f: sp.Matrix, state: sp.Matrix, eq: Equilibrium, blocks) -> dict:
+    """Jacobian and Hurwitz conditions written with S = sin(x*), C = cos(x*) of the angle
+    solved last (when its x* is an asin or acos), the other coordinates of x* expressed by S.
+
+    Returns {} when there is no such angle; else 'S', 'C' (symbols), 'values' {S: ..., C: ...}
+    (on the branch through 0, C = sqrt(1 - S^2) > 0 for an asin), 'jacobian', 'conditions'."""
+    if not eq.order:
+        return {}
+    last, value = eq.order[-1]
+    if not value.has(sp.asin, sp.acos):
+        return {}
+    S, C = sp.Symbol(f"sin_{last.name}_star", real=True), sp.Symbol(f"cos_{last.name}_star")
+    back: dict[sp.Symbol, sp.Expr] = {}
+    for v, h in reversed(eq.order[:-1]):
+        back[v] = h.subs(back)
+    J = f.jacobian(state).subs(back)
+    J = J.subs({sp.sin(last): S, sp.cos(last): C}).applyfunc(sp.simplify)
+    if J.has(last):
+        return {}
+    index = {xi: i for i, xi in enumerate(state)}
+    conds = []
+    for b in blocks:
+        ids = [index[xi] for xi in b]
+        p = sp.Poly(sp.expand(J.extract(ids, ids).charpoly(lam).as_expr()), lam)
+        conds += [c for c in hurwitz_conditions(p) if c != 1]
+    values = {S: sp.simplify(sp.sin(value)), C: sp.simplify(sp.cos(value))}
+    return {"S": S, "C": C, "values": values, "jacobian": J, "conditions": conds}
 
 
 def fd_jacobian(fn, x: np.ndarray, h: float = 1e-6) -> np.ndarray:

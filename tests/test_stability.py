@@ -265,3 +265,15 @@ def test_lasalle_undecided_without_damping_and_refuses_indefinite_w():
     damped = sp.Matrix([y, -x - y**3])
     res = st.lasalle(damped, state, eq, (x**2 + y**2) / 2, seed=SEED, tag="damped")
     assert res["status"] == "asymptotic"
+
+
+def test_compact_form_in_sin_cos_of_phi_star_matches_the_full_conditions(kanayama):
+    eq = st.equilibrium(kanayama, s.e, seed=SEED, tag="kan.compact")
+    lin = st.linearize_at(kanayama, s.e, eq, SEED, "kan.compact")
+    c = lin.compact
+    assert c and len(c["conditions"]) == len(lin.conditions) == 3
+    assert not any(x.has(sp.asin) for x in c["conditions"])
+    full = [x.subs(c["values"]) for x in c["conditions"]]
+    pts = st.admissible_points(full + lin.conditions, SEED, "compact", conditions=eq.existence)
+    assert len(next(iter(pts.values()))) >= 10
+    assert np.allclose(st.evaluate(full, pts), st.evaluate(lin.conditions, pts), atol=1e-9)
