@@ -34,9 +34,9 @@ CONSTANT_REFERENCE = {s.vdot_r: 0, s.omegadot_r: 0}
 lam = sp.Symbol("lambda")
 
 #: Sampling ranges of the admissible set: physical parameters and gains > 0 (their SymPy
-#: assumptions), d >= 0 where d is only nonnegative, a forward reference v_r > 0, angles in
-#: (-pi, pi], other reals in [-1.5, 1.5].
-DEFAULT_DOMAINS: dict[sp.Symbol, tuple[float, float]] = {s.v_r: (0.2, 2.0)}
+#: assumptions), except d >= 0 (d = 0 is the axle point, a boundary value), a forward
+#: reference v_r > 0, angles in (-pi, pi], other reals in [-1.5, 1.5].
+DEFAULT_DOMAINS: dict[sp.Symbol, tuple[float, float]] = {s.v_r: (0.2, 2.0), s.d: (0.0, 2.0)}
 
 NUMERIC_POINTS = 24
 

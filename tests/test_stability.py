@@ -277,3 +277,16 @@ def test_compact_form_in_sin_cos_of_phi_star_matches_the_full_conditions(kanayam
     pts = st.admissible_points(full + lin.conditions, SEED, "compact", conditions=eq.existence)
     assert len(next(iter(pts.values()))) >= 10
     assert np.allclose(st.evaluate(full, pts), st.evaluate(lin.conditions, pts), atol=1e-9)
+
+
+def test_boundary_of_14_at_com_is_the_axle_without_turning(loop14, analysed14, kanayama):
+    eq, lin = analysed14
+    W = lyapunov_W(s.e, s.k_y)
+    v = st.verdict(loop14, s.e, eq, lin, W=W, seed=SEED, tag="14.verdict")
+    assert v.status == "conditional" and v.unstable["eigenvalue"][0] > 0
+    assert v.exponential["witness"] is not None
+    assert [(b["at"], b["status"]) for b in v.boundary] == [({s.d: 0, s.omega_r: 0}, "asymptotic")]
+    # with k_phi > 0, omega_r = 0 is not a boundary: the heading term damps the centre
+    eqk = st.equilibrium(kanayama, s.e, seed=SEED, tag="kan.v")
+    link = st.linearize_at(kanayama, s.e, eqk, SEED, "kan.v")
+    assert st.verdict(kanayama, s.e, eqk, link, W=W, seed=SEED, tag="kan.v").boundary == []
