@@ -115,17 +115,17 @@ def test_linearization_at_the_equilibrium_carries_cos_phi_star(analysed14):
 
 def test_hurwitz_conditions_of_degree_five_match_roots():
     rng = np.random.default_rng(SEED)
-    agree = 0
+    outcomes = []
     for _ in range(60):
-        roots = rng.uniform(-2, 0.4, 5) + 1j * np.array([0, 0, 0, 0, 0])
         pair = rng.uniform(-1, 0.3) + 1j * rng.uniform(0.2, 2)
-        roots = np.array([roots[0], roots[1], roots[2], pair, np.conj(pair)])
+        roots = np.array([*rng.uniform(-2, 0.4, 3), pair, np.conj(pair)])
         coeffs = np.real(np.poly(roots))
         p = sp.Poly(sum(sp.Float(c) * st.lam ** (5 - i) for i, c in enumerate(coeffs)), st.lam)
         conds = [float(c) for c in st.hurwitz_conditions(p)]
-        assert (min(conds) > 0) == bool(np.all(roots.real < 0))
-        agree += 1
-    assert agree == 60
+        stable = bool(np.all(roots.real < 0))
+        assert (min(conds) > 0) == stable
+        outcomes.append(stable)
+    assert 5 < sum(outcomes) < 55  # both kinds were drawn
 
 
 def test_cascade_blocks_order_upstream_first():
@@ -209,7 +209,7 @@ def test_d_destabilising_law_reads_unstable_with_counterexample(loop14):
     lin = st.linearize_at(f, s.e, eq, SEED, "d")
     v = st.verdict(f, s.e, eq, lin, seed=SEED, tag="d")
     assert v.status == "unstable" and v.exponential["witness"] is None
-    point = {sp.Symbol(k, **_assumptions(k)): val for k, val in v.unstable["point"].items()}
+    point = {getattr(s, k): val for k, val in v.unstable["point"].items()}
     assert v.unstable["eigenvalue"][0] > 0
     # independent opinion: finite-difference Jacobian at the numeric e*
     x_star = np.array(eq.point.subs(point).evalf(), float).ravel()
@@ -217,11 +217,6 @@ def test_d_destabilising_law_reads_unstable_with_counterexample(loop14):
     ev = np.linalg.eigvals(st.fd_jacobian(lambda y: fn(0, y), x_star))
     assert ev.real.max() > 0
     assert abs(ev.real.max() - v.unstable["eigenvalue"][0]) < 1e-3
-
-
-def _assumptions(name: str) -> dict:
-    sym = getattr(s, {"omega_r": "omega_r", "v_r": "v_r"}.get(name, name))
-    return sym.assumptions0
 
 
 # --------------------------------------------------------------------------------------
