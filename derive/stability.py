@@ -685,13 +685,18 @@ class Verdict:
     status: 'exponential' (all Hurwitz conditions proven > 0), 'conditional' (exponential
     exactly where the conditions hold; unstable or boundary elsewhere), 'unstable' (no
     admissible point satisfies them, a counterexample exists), 'asymptotic' (eigenvalues on
-    the imaginary axis for all admissible values, LaSalle decides), 'undecided'."""
+    the imaginary axis for all admissible values, LaSalle decides), 'undecided'.
+
+    ``surfaces`` are the conditions that change sign inside the admissible set: on the
+    hypersurface where one vanishes, eigenvalues cross the imaginary axis (a Hopf or fold
+    point); what decides stability there is a centre-manifold reduction, not attempted."""
 
     status: str
     exponential: dict  # conditions (> 0), proven, witness point where all hold (or None)
     unstable: dict | None  # point, eigenvalue [re, im] with re > 0, violated condition
     boundary: list[dict]  # per zero set: at, eigenvalues, status, lasalle result
     numeric: dict
+    surfaces: list[dict] = field(default_factory=list)  # condition, positive/negative point
 
 
 def _zero_sets(
@@ -768,6 +773,19 @@ def verdict(
         zero_sets += [z for z in zs if z not in zero_sets]
     for z in zero_sets:
         boundary.append(_boundary(f, state, eq, W, z, seed, tag, domains))
+    surfaces = []
+    for j, c in enumerate(conds):
+        pos, neg = np.flatnonzero(C[j] > 1e-9), np.flatnonzero(C[j] < -1e-9)
+        if len(pos) and len(neg):
+            surfaces.append(
+                {
+                    "condition": c,
+                    "positive_at": named(point_at(pts, int(pos[0]))),
+                    "negative_at": named(point_at(pts, int(neg[0]))),
+                    "status": "undecided",
+                    "tried": ["centre manifold: not attempted"],
+                }
+            )
     if identically_zero:
         status = boundary[0]["status"]
     elif proven:
@@ -784,7 +802,24 @@ def verdict(
         unstable,
         boundary,
         lin.numeric,
+        surfaces,
     )
+
+
+def analyse(
+    f: sp.Matrix,
+    state: sp.Matrix,
+    *,
+    W: sp.Expr | None = None,
+    offsets: Sequence[sp.Symbol] = (s.d,),
+    seed: int,
+    tag: str,
+    domains: Mapping | None = None,
+) -> tuple[Equilibrium, LinearizationAt, Verdict]:
+    """equilibrium, linearize_at and verdict in one call."""
+    eq = equilibrium(f, state, offsets=offsets, seed=seed, tag=tag, domains=domains)
+    lin = linearize_at(f, state, eq, seed, tag, domains=domains)
+    return eq, lin, verdict(f, state, eq, lin, W=W, seed=seed, tag=tag, domains=domains)
 
 
 def _boundary(f, state, eq, W, z, seed, tag, domains) -> dict:

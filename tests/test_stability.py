@@ -285,3 +285,19 @@ def test_boundary_of_14_at_com_is_the_axle_without_turning(loop14, analysed14, k
     eqk = st.equilibrium(kanayama, s.e, seed=SEED, tag="kan.v")
     link = st.linearize_at(kanayama, s.e, eqk, SEED, "kan.v")
     assert st.verdict(kanayama, s.e, eqk, link, W=W, seed=SEED, tag="kan.v").boundary == []
+
+
+def test_printed_14_with_k_1_through_analyse(ctrl):
+    """The printed law (14) with its own gain k_1 and W of (15) with k_1, as the claims use it."""
+    loop = ctrl.edot.subs(dict(zip(s.V, ctrl.V_14, strict=True))).subs(st.CONSTANT_REFERENCE)
+    W1 = lyapunov_W(s.e, s.k_1)
+    eq, lin, v = st.analyse(loop, s.e, W=W1, seed=SEED, tag="printed14")
+    assert sp.simplify(eq.point[2] + sp.asin(s.d * s.omega_r / s.v_r)) == 0
+    assert v.status == "conditional"
+    assert [(b["at"], b["status"]) for b in v.boundary] == [({s.d: 0, s.omega_r: 0}, "asymptotic")]
+    surfaces = [sp.expand(x["condition"]) for x in v.surfaces]
+    assert sp.expand(s.k_x - s.d * s.k_1 * s.v_r) in surfaces  # a1 changes sign: d k_1 v_r = k_x
+    for x in v.surfaces:
+        pos = {getattr(s, k): val for k, val in x["positive_at"].items()}
+        neg = {getattr(s, k): val for k, val in x["negative_at"].items()}
+        assert float(x["condition"].subs(pos)) > 0 > float(x["condition"].subs(neg))
