@@ -246,6 +246,10 @@ def test_e_prop3_loop_equilibrium_and_cascade(ctrl):
     fn = rhs(loop, state, vals)
     J = st.fd_jacobian(lambda y: fn(0, y), x_star)
     assert np.abs(J[3:, :3]).max() < 1e-8 and np.abs(J[:3, 3:]).max() > 0.1
+    # the verdict of the cascade is the kinematic block's: conditional, same open conditions
+    v = st.verdict(loop, state, eq, lin, seed=SEED, tag="prop3")
+    assert v.status == "conditional" and v.unstable["eigenvalue"][0] > 0
+    assert not any(c.has(s.K_1) for c in v.exponential["open"])
 
 
 def test_lasalle_undecided_without_damping_and_refuses_indefinite_w():
