@@ -254,24 +254,21 @@ class Checker:
         return out
 
     def read_forms(self, entry: ClaimEntry, defs: Definitions, loop: Loop) -> set[sp.Symbol]:
-        """Symbols that the printed forms a claim reads contain as written: its own strings, and
-        its law, W and dynamic law, through [define] entries (not through derived objects)."""
-        keys = ("printed", "lhs", "rhs", "expression", "matrices", "law", "lyapunov", "dynamic_law")
-        names: set[str] = set()
-        for key in keys:
-            value = entry.get(key)
-            if (
-                value is not None
-                and not (key == "law" and value in DERIVED_LAWS)
-                and not (key == "dynamic_law" and value in DERIVED_DYNAMIC_LAWS)
-            ):
-                names |= written_names(value, cf_define=defs.define)
-        return {VOCAB_VALUES[n] for n in names if isinstance(VOCAB_VALUES.get(n), sp.Symbol)} | {
-            t
-            for n in names
-            if isinstance(VOCAB_VALUES.get(n), sp.MatrixBase)
-            for t in VOCAB_VALUES[n].free_symbols
-        }
+        """Symbols the printed forms a claim reads contain: its own strings, its law, W and
+        dynamic law, with the named objects they use (Cbar written in a form brings its d)."""
+        syms: set[sp.Symbol] = set()
+        env = self.env(loop)
+        for key in ("printed", "lhs", "rhs", "expression", "matrices"):
+            if entry.get(key) is not None:
+                for expr in self._printed_parts(entry, key, defs, env):
+                    syms |= expr.free_symbols
+        if loop.law is not None and entry.get("law") not in DERIVED_LAWS:
+            syms |= loop.law.free_symbols
+        if loop.W is not None:
+            syms |= loop.W.free_symbols
+        if isinstance(loop.dynamic, sp.MatrixBase):
+            syms |= loop.dynamic.free_symbols
+        return syms
 
     def _printed_parts(self, entry, key, defs, env) -> list[sp.Matrix]:
         value = entry.get(key)
@@ -472,7 +469,7 @@ class Checker:
 
 _CONDITION_ORDER = [s.d, s.v_r, s.k_phi]
 #: Kinds whose verdict is computed from other claims' verdicts.
-CITING = ("all_of", "gains")
+CITING = ("all_of", "gains", "stability")
 
 
 def admissible_zero(read: set[sp.Symbol]) -> list[sp.Symbol]:

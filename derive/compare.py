@@ -360,19 +360,26 @@ def check_equal(
                 text,
                 "corrected",
                 note=f"correction: {corr.description}",
+                detail={"correction": corr},
             )
         return _undecided(printed, text, op, f"after '{corr.description}': ")
-    forms = [("", raw)] + [
-        (c.description, c.apply(printed, env)) for c in candidate_corrections(printed, env)
+    forms = [(None, raw)] + [
+        (c, c.apply(printed, env)) for c in candidate_corrections(printed, env)
     ]
-    for desc, form in forms:
+    for corr, form in forms:
         found = _search_conditions(form, derived, facts, conditions, seed, printed.id)
         if found is not None:
             cond, op = found
-            note = f"holds only if {cond}" + (f", after correction: {desc}" if desc else "")
+            after = f", after correction: {corr.description}" if corr else ""
             if op.zero is True:
                 return Claim(
-                    printed.id, printed.statement, text, "conditional", condition=cond, note=note
+                    printed.id,
+                    printed.statement,
+                    text,
+                    "conditional",
+                    condition=cond,
+                    note=f"holds only if {cond}{after}",
+                    detail={"correction": corr},
                 )
     res = _substitute(raw - derived, facts)
     return Claim(

@@ -29,7 +29,7 @@ import sympy as sp
 
 from derive.checker import CITING, Checker, written_names
 from derive.claimfile import DERIVED_DYNAMIC_LAWS, DERIVED_LAWS, ClaimEntry, ClaimFile
-from derive.compare import Claim, _judge, evaluate, sample_points
+from derive.compare import Claim, _judge, _substitute, evaluate, sample_points
 from derive.vocabulary import VOCABULARY, same_kind
 
 #: Fields whose strings are printed forms a claim owns.
@@ -260,60 +260,92 @@ def apply(cf: ClaimFile, mutant: Mutant) -> tuple[ClaimFile, ClaimEntry]:
 
 
 # --------------------------------------------------------------------------------------
-# The oracle: is the mutated claim still true? (numeric only, no search)
+# The oracle: is the mutant wrong? (numeric only, no search)
 # --------------------------------------------------------------------------------------
-def oracle_wrong(checker: Checker, entry: ClaimEntry, cf: ClaimFile, seed: int) -> bool | None:
-    """True when the (mutated) claim is false by plain numeric evaluation at seeded points."""
-    defs = checker._defs(cf)
-    if entry.kind == "equals":
-        loop = checker.loop(entry, defs)
-        env = checker.env(loop)
-        from derive.checker import FUNCTIONS, printed_namespace
-        from derive.reader import parse_matrix
+def _equals_parts(checker: Checker, entry: ClaimEntry, cf: ClaimFile, correction=None):
+    """(printed, derived, facts) of an equals claim, the printed form after ``correction``."""
+    from derive.checker import FUNCTIONS, printed_namespace
+    from derive.compare import Printed
+    from derive.reader import parse_matrix
 
-        ns = printed_namespace(env, defs)
+    defs = checker._defs(cf)
+    loop = checker.loop(entry, defs)
+    env = checker.env(loop)
+
+    def build(e):
+        ns = printed_namespace(e, defs)
         if entry.get("printed") is not None:
-            raw = parse_matrix(entry.get("printed"), ns, entry.where, FUNCTIONS)
-        else:
-            raw = parse_matrix(entry.get("lhs"), ns, entry.where, FUNCTIONS) - parse_matrix(
-                entry.get("rhs"), ns, entry.where, FUNCTIONS
-            )
-        derived = checker.derived(entry, loop, raw.shape)
+            return parse_matrix(entry.get("printed"), ns, entry.where, FUNCTIONS)
+        lhs = parse_matrix(entry.get("lhs"), ns, entry.where, FUNCTIONS)
+        return lhs - parse_matrix(entry.get("rhs"), ns, entry.where, FUNCTIONS)
+
+    raw = correction.apply(Printed(entry.id, "", build), env) if correction else build(env)
+    derived = checker.derived(entry, loop, raw.shape)
+    return raw, derived, [loop.fact(f) for f in entry.get("facts", [])]
+
+
+def _same(a: sp.Matrix, b: sp.Matrix, facts, seed: int, tag: str) -> bool:
+    return a.shape == b.shape and _judge(a, b, facts, seed + 1, "oracle:" + tag).numeric
+
+
+def oracle_wrong(
+    checker: Checker,
+    mutant: tuple[ClaimEntry, ClaimFile],
+    original: tuple[ClaimEntry, ClaimFile, Claim],
+    seed: int,
+) -> bool | None:
+    """True when the mutant is a wrong form: it equals neither the derived object nor, after
+    the original's own correction, the original printed form (equivalent mutants: False).
+    None where only the checker can say (a sign under a changed law)."""
+    entry, cf = mutant
+    o_entry, o_cf, o_claim = original
+    if entry.kind == "equals":
+        corr = (o_claim.detail or {}).get("correction")
+        raw, derived, facts = _equals_parts(checker, entry, cf, corr)
+        o_raw, o_derived, o_facts = _equals_parts(checker, o_entry, o_cf, corr)
         if raw.shape != derived.shape:
             return True
-        facts = [loop.fact(f) for f in entry.get("facts", [])]
-        return not _judge(raw, derived, facts, seed + 1, "oracle:" + entry.id).numeric
+        error = _substitute(raw - derived, facts)
+        if _same(error, sp.zeros(*error.shape), [], seed, entry.id):
+            return False  # a correct form: a repair, or an equivalent change
+        # the same error as the original's (after its correction): the same truth
+        o_error = _substitute(o_raw - o_derived, o_facts)
+        return not _same(error, o_error, [], seed, entry.id)
+    defs = checker._defs(cf)
+    loop = checker.loop(entry, defs)
+    env = checker.env(loop)
     if entry.kind == "positive_definite" and entry.get("expression") is not None:
-        W = checker._printed_parts(
-            entry, "expression", defs, checker.env(checker.loop(entry, defs))
-        )[0][0, 0]
+        W = checker._printed_parts(entry, "expression", defs, env)[0][0, 0]
         variables = [VOCABULARY[v].value for v in entry.get("variables")]
         return not _numerically_pd(W, variables, seed)
     if entry.kind == "positive_definite" and entry.get("matrices") is not None:
-        mats = checker._printed_parts(
-            entry, "matrices", defs, checker.env(checker.loop(entry, defs))
-        )
+        mats = checker._printed_parts(entry, "matrices", defs, env)
         return not all(_numerically_spd(m, seed) for m in mats)
-    if entry.kind in ("nonnegative", "nonpositive"):
-        return None  # the truth of a sign claim under a mutated law is what the checker decides
+    if entry.kind in ("nonnegative", "nonpositive") and entry.get("object") is not None:
+        q = checker.derived(entry, loop, None)
+        q0 = checker.derived(o_entry, checker.loop(o_entry, checker._defs(o_cf)), None)
+        return False if _same(q, q0, [], seed, entry.id) else None
     return None
 
 
 def _numerically_pd(W: sp.Expr, variables: Sequence[sp.Symbol], seed: int) -> bool:
-    rng = np.random.default_rng(seed)
-    params = sample_points([W], seed, "oracle-pd", 16)
-    params = {k: v for k, v in params.items() if k not in set(variables)}
+    """W(0) = 0, W >= 0 at seeded points, and the Hessian at 0 has a positive smallest
+    eigenvalue at seeded parameter values (all evaluated numerically)."""
+    hess = sp.hessian(W, list(variables)).subs({v: 0 for v in variables})
+    pts = sample_points([W], seed, "oracle-pd", 16)
+    params = {k: v for k, v in pts.items() if k not in set(variables)}
     f = sp.lambdify([list(variables), *params], W, modules="numpy")
+    h = sp.lambdify(list(params), hess, modules="numpy")
     for i in range(16):
         pv = [params[k][i] for k in params]
         if abs(float(f([0.0] * len(variables), *pv))) > 1e-12:
             return False
-        for _ in range(64):
-            u = rng.normal(size=len(variables))
-            u /= np.linalg.norm(u)
-            for eps in (1e-3, 0.3):
-                if float(f(list(eps * u), *pv)) <= 1e-3 * eps**2:
-                    return False
+        x = [float(pts[v][i]) if v in pts else 0.0 for v in variables]
+        if float(f(x, *pv)) < -1e-12:
+            return False
+        H = np.array(h(*pv), dtype=float)
+        if np.linalg.eigvalsh((H + H.T) / 2).min() <= 1e-9:
+            return False
     return True
 
 
@@ -330,25 +362,21 @@ def _numerically_spd(M: sp.Matrix, seed: int) -> bool:
 # --------------------------------------------------------------------------------------
 # Scoring
 # --------------------------------------------------------------------------------------
-def _category_right(m: Mutant, claim: Claim, wrong: bool | None, kind: str) -> bool | None:
+def _category_right(m: Mutant, claim: Claim, wrong: bool | None, base: Claim) -> bool | None:
+    """Is the verdict the category the operator calls for? (None: not scored)"""
     if wrong is None:
         return None
-    if not wrong:
-        return claim.status == "holds"
+    if not wrong:  # still true: holds, or the original's own verdict (e.g. the same correction)
+        return claim.status in ("holds", base.status)
     if m.operator in ("flip", "double"):
         return claim.status == "fails"
-    if m.operator == "drop":
-        if claim.status == "fails":
-            return True
-        return claim.status == "conditional" and any(
-            f"{n} = 0" in claim.condition for n in m.dropped_names
-        )
+    if m.operator == "drop":  # dropping a term entirely may read conditional
+        return claim.status in ("fails", "conditional")
     if m.operator == "swap":
         if claim.status == "fails":
             return True
         if claim.status in ("corrected", "conditional") and m.swapped:
-            glyphs = {_glyph(n) for n in m.swapped}
-            return any(g in claim.note for g in glyphs)
+            return any(_glyph(n) in claim.note for n in m.swapped)
         return False
     return None
 
@@ -386,15 +414,23 @@ def run_mutants(
                 claim = checker.check(mentry, mcf, baseline)
             except ValueError as exc:  # a mutant the reader refuses (e.g. a shape error)
                 claim = Claim(entry.id, entry.text, "", "fails", note=f"refused: {exc}")
+            refused = claim.note.startswith("refused:")
             wrong = (
-                oracle_wrong(checker, mentry, mcf, seed) if claim.note[:8] != "refused:" else True
+                True if refused else oracle_wrong(checker, (mentry, mcf), (entry, cf, base), seed)
             )
-            changed = (claim.status, claim.condition, claim.derived) != (
-                base.status,
-                base.condition,
-                base.derived,
-            )
-            caught = claim.status != "holds" and (changed or claim.status == "fails")
+            if wrong is None:  # no oracle: caught when the checker's answer moved
+                caught = (claim.status, claim.condition, claim.derived) != (
+                    base.status,
+                    base.condition,
+                    base.derived,
+                )
+            else:
+                moved = (claim.status, claim.condition, claim.note) != (
+                    base.status,
+                    base.condition,
+                    base.note,
+                )
+                caught = claim.status == "fails" or (claim.status != "holds" and moved)
             out.append(
                 Outcome(
                     m,
@@ -403,7 +439,7 @@ def run_mutants(
                     claim.condition,
                     claim.note,
                     caught,
-                    _category_right(m, claim, wrong, entry.kind),
+                    _category_right(m, claim, wrong, base),
                 )
             )
     return out

@@ -33,7 +33,7 @@ _HOLDS = ("holds", "", "symbolic residual 0")
 _SIGN = ("holds", "", "sign proven by SymPy's assumptions")
 _SWAP = ("corrected", "", "correction: left/right wheel labels swapped")
 _D0 = ("conditional", "d = 0", "holds only if d = 0")
-_PROP = "d*omega_r = 0 and k_1*k_x*v_r**2 > 0 and k_x*omega_r**2 > 0"
+_PROP = "d*omega_r = 0 (local, v_r > 0)"
 
 #: The report at SEED: id -> (status, condition, a substring of the note).
 EXPECTED: dict[str, tuple[str, str, str]] = {
@@ -76,18 +76,19 @@ EXPECTED: dict[str, tuple[str, str, str]] = {
     "eq16": _D0,
     "eq16.sign": ("conditional", "d = 0", "sign-definite only if d = 0; without it, violated"),
     "eq16.kanayama": ("conditional", "d = 0 and v_r >= 0", "sign-definite only if"),
-    "prop2": ("conditional", _PROP + " (local)", "Barbalat gives x~ -> 0 only"),
+    "prop2": ("conditional", _PROP, "Barbalat gives only e_x -> 0"),
+    "kanayama.stability": ("conditional", _PROP, "e = 0 is an equilibrium only if d*omega_r = 0"),
     "sec5.gains": ("conditional", "k_phi = 0 and k_1 = k_y", "k_phi = 12 contradicts eq14"),
     "eq19": _HOLDS,
     "eq21": ("corrected", "", "correction: spurious subscript: Mbar_11 printed for Mbar"),
     "eq22": _HOLDS,
     "eq23": _HOLDS,
     "eq23.sign": _SIGN,
-    "prop3.composite_fn.com": ("fails", "", "sign violated even with d = 0 and v_r >= 0"),
-    "prop3.composite_fn.axle": ("fails", "", "sign violated even with d = 0 and v_r >= 0"),
+    "prop3.composite_fn.com": ("fails", "", "sign violated even with v_r >= 0"),
+    "prop3.composite_fn.axle": ("fails", "", "sign violated"),
     "composite.com": ("conditional", "d = 0 and v_r >= 0", "sign-definite only if"),
     "composite.axle": ("conditional", "v_r >= 0", "sign-definite only if v_r >= 0"),
-    "prop3": ("conditional", _PROP + " (local, by cascade)", "cross terms left out"),
+    "prop3": ("conditional", _PROP, "by the cascade argument"),
 }
 
 #: Sign claims with a counterexample: how to evaluate d/dt of their Lyapunov function
@@ -281,6 +282,12 @@ def test_the_law_is_read_by_the_claims_that_use_it(model, ctrl, report):
             base[cid].derived,
         ), cid
     assert got["eq16"].status == "fails" and got["eq16.sign"].status == "fails"
+
+
+def test_prop2_with_a_destabilising_law_fails(model, ctrl):
+    cf = edited(V_14=["-k_x*e_x + v_r*cos(e_phi)", "omega_r + k_1*v_r*e_y"])
+    c = check_ids(model, ctrl, cf, {"prop2"})["prop2"]
+    assert c.status == "fails" and c.counterexample
 
 
 def test_printed_18_is_read(model, ctrl):

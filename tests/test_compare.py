@@ -82,14 +82,10 @@ def _entry(mat, i, j, value):
 @pytest.mark.parametrize(
     "label, changes, expect",
     [
-        # Cbar made symmetric (one sign flipped): P2 holds after the dot correction only if
-        # Cbar vanishes, i.e. d = 0 (the printed form X^T (Mbar - 2 Cbar) X has no d of its own)
-        (
-            "Cbar sign",
-            lambda m: {"Cbar": _entry(m.Cbar, 1, 0, -m.Cbar[1, 0])},
-            {"eq11": "conditional"},
-        ),
-        ("Cbar dropped", lambda m: {"Cbar": _entry(m.Cbar, 0, 1, 0)}, {"eq11": "conditional"}),
+        # Cbar made symmetric (one sign flipped), or an entry dropped: P2 fails; d = 0 is no
+        # rescue, since the printed form uses Cbar, which contains d
+        ("Cbar sign", lambda m: {"Cbar": _entry(m.Cbar, 1, 0, -m.Cbar[1, 0])}, {"eq11": "fails"}),
+        ("Cbar dropped", lambda m: {"Cbar": _entry(m.Cbar, 0, 1, 0)}, {"eq11": "fails"}),
         # a wrong M: eq1.M fails, and so does eq10, whose derived side projects the model's M
         (
             "M entry",

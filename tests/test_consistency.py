@@ -32,7 +32,7 @@ def envelope_rate(res, early=(4.0, 8.0), late=(14.0, 18.0)) -> float:
 
 
 def test_printed_law_tracking_com_grows_as_the_report_predicts(claims):
-    predicted = claims["prop2"]["data"]["section_v_slowest_mode_printed_com"]
+    predicted = claims["prop2"]["data"]["section_v_slowest_mode"]  # at the true equilibrium
     assert predicted > 0  # the report: unstable at Section V's values when tracking C_c
     measured = envelope_rate(wmr_sym.simulate("paper", variant="printed", point="com"))
     assert measured > 0
@@ -40,22 +40,31 @@ def test_printed_law_tracking_com_grows_as_the_report_predicts(claims):
 
 
 def test_printed_law_tracking_the_axle_decays_slowly_as_predicted(claims):
-    predicted = claims["prop2"]["data"]["section_v_slowest_mode_printed_d0"]
+    predicted = claims["prop2"]["data"]["section_v_slowest_mode_d0"]
     assert -0.05 < predicted < 0  # stable, time constant of minutes
     measured = envelope_rate(wmr_sym.simulate("paper", variant="printed", point="axle"))
     assert predicted / 3 > measured > 3 * predicted  # same sign, same order of magnitude
 
 
 def test_kanayama_converges_only_where_the_origin_is_an_equilibrium(claims):
-    # the report: e = 0 gives e' = [0, d*omega_r, 0], so only d = 0 (the axle point) can converge
-    assert "d*omega_r = 0" in claims["prop2"]["condition"]
-    tau = -1 / claims["prop2"]["data"]["section_v_slowest_mode_kanayama_d0"]
+    # the report: e = 0 is an equilibrium only if d*omega_r = 0, so only the axle point converges
+    assert "d*omega_r = 0" in claims["kanayama.stability"]["condition"]
+    tau = -1 / claims["kanayama.stability"]["data"]["section_v_slowest_mode_d0"]
     axle = wmr_sym.simulate("paper", variant="kanayama", point="axle")
     com = wmr_sym.simulate("paper", variant="kanayama", point="com")
     assert tau < 2.0 and np.abs(axle.final_error()).max() < 1e-6  # 20 s is > 10 time constants
     assert np.abs(com.final_error()).max() > 1e-3  # a steady offset, not a slow decay
     late = com.t > 15.0
     assert np.ptp(com.e[late, 1]) < 1e-4  # y~ has settled at its offset
+
+
+def test_kanayama_at_the_com_settles_at_the_reported_equilibrium(claims):
+    """The steady offset is the equilibrium e* the report solves for at Section V's values."""
+    data = claims["kanayama.stability"]["data"]
+    star = np.array([data[f"section_v_{n}_star"] for n in ("e_x", "e_y", "e_phi")])
+    com = wmr_sym.simulate("paper", variant="kanayama", point="com")
+    assert np.abs(com.final_error() - star).max() < 1e-3 * np.abs(star).max()
+    assert data["section_v_slowest_mode"] < 0  # and it is exponentially stable there
 
 
 def test_composite_function_decreases_where_the_report_proves_it(claims):

@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import sympy as sp
+from derive.paper import SECTION_V
 from scipy.integrate import solve_ivp
 
 from derive import stability as st
 from derive import symbols as s
 from derive.control import derive_control, lyapunov_W
-from derive.paper import SECTION_V
 
 SEED = 20261214
 #: Section V's values for (14) tracking C_c: k_1 = k_y = 10, k_phi = 0 (claim eq14).

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -334,7 +335,7 @@ def run_verify(args: argparse.Namespace) -> int:
         print(json.dumps(rows, indent=2) if args.json else verify.table(rows, cols))
         return 0
     if args.mutations:
-        result = verify.mutation_report(seed)
+        result = verify.mutation_report(seed, workers=min(2, os.cpu_count() or 1))
         if args.json:
             keys = ("mutants", "wrong", "equivalent", "caught", "caught_fraction")
             keys += ("category_scored", "category_right", "category_fraction")

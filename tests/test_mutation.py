@@ -1,0 +1,89 @@
+"""Mutation testing of the checker: mechanical wrong forms of the paper's printed claims.
+
+Each mutant changes one term (sign flipped, doubled, dropped) or one symbol (swapped for the
+next of its kind) in a string a claim owns; an oracle independent of the checker's search
+(plain numeric evaluation) says whether the mutant is wrong or equivalent.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from derive.checker import Checker, check_files
+from derive.claimfile import paper_claims
+from derive.control import derive_control
+from derive.main import SEED
+from derive.mutation import mutants_of, owners, run_mutants, score, term_mutants
+
+#: Wrong mutants whose verdict is not the operator's category, each for a stated reason.
+#: eq19: with Cbar skew, -Cbar z is exactly Cbar^T z, which the correction table names
+#: ("transpose dropped"), so the flipped term reads `corrected`, not `fails`.
+KNOWN_CATEGORY_EXCEPTIONS = {("eq19", "flip term 'Cbar * z'")}
+
+
+def test_term_operators():
+    got = {(op, text) for op, text, _, _ in term_mutants("a + b*c - 2*d")}
+    assert ("flip", "a - b * c - 2 * d") in got
+    assert ("flip", "a + b * c + 2 * d") in got
+    assert ("flip", "-a + b * c - 2 * d") in got
+    assert ("double", "a + 2 * (b * c) - 2 * d") in got
+    assert ("drop", "a - 2 * d") in got and ("drop", "b * c - 2 * d") in got
+    assert ("drop", "a + b * c") in got
+    assert {op for op, *_ in term_mutants("m_1")} == {"flip", "double", "drop"}
+    assert term_mutants("0") == []
+
+
+@pytest.fixture(scope="module")
+def setup(model):
+    ctrl = derive_control()
+    cf = paper_claims()
+    base = {c.id: c for c in check_files(model, ctrl, [cf], SEED)}
+    return Checker(model, ctrl, SEED), cf, base
+
+
+def test_every_claim_with_printed_strings_has_mutants(setup):
+    _, cf, _ = setup
+    owner = owners(cf)
+    for entry in cf.claims:
+        if entry.kind in ("all_of", "gains", "stability") or entry.id == "eq1.G":
+            continue
+        has = mutants_of(entry, cf, owner) or any(o == entry.id for o in owner.values())
+        reads_only = entry.get("object") in ("Wdot", "Vzdot", "Wcdot") and entry.kind != "equals"
+        assert has or reads_only, entry.id
+
+
+def _check(outcomes):
+    result = score(outcomes)
+    assert result["missed"] == [], [
+        (o.mutant.claim_id, o.mutant.change, o.status) for o in result["missed"]
+    ]
+    for o in outcomes:
+        if o.wrong:
+            assert o.status != "holds", (o.mutant.claim_id, o.mutant.change)
+            if o.mutant.operator in ("flip", "double"):
+                key = (o.mutant.claim_id, o.mutant.change)
+                assert o.status == "fails" or key in KNOWN_CATEGORY_EXCEPTIONS, key
+    odd = {(o.mutant.claim_id, o.mutant.change) for o in result["wrong_category"]}
+    assert odd <= KNOWN_CATEGORY_EXCEPTIONS, odd - KNOWN_CATEGORY_EXCEPTIONS
+    return result
+
+
+def test_mutants_of_a_few_claims(setup):
+    checker, cf, base = setup
+    outcomes = run_mutants(checker, cf, base, SEED, only=["eq1.A", "eq3", "eq13", "eq15", "eq16"])
+    result = _check(outcomes)
+    assert result["wrong"] > 40 and result["caught_fraction"] == 1.0
+
+
+@pytest.mark.slow
+def test_every_mutant_of_the_paper_is_caught():
+    """The whole file (about 1,000 mutants, a few minutes on two processes)."""
+    from derive.verify import mutation_report
+
+    result = mutation_report(SEED, workers=2)
+    _check(result["outcomes"])
+    assert result["caught_fraction"] == 1.0
+    assert result["category_fraction"] >= 0.95
+    assert result["reads"] and all(changed for *_, changed in result["reads"]), [
+        r for r in result["reads"] if not r[2]
+    ]
