@@ -138,7 +138,7 @@ def test_cross_validation_against_independent_loop(paper_runs, variant, point):
 
 def test_settings_record_integrator(paper_runs):
     s = paper_runs[("kanayama", "com")].settings
-    assert s["integrator"]["plugin"] == "cvodes"
+    assert s["integrator"]["plugin"] == "cvodes"  # "auto" on the VM
     assert s["integrator"]["abstol"] == 1e-10 and s["integrator"]["reltol"] == 1e-10
     assert s["variant"] == "kanayama" and s["point"] == "com"
     assert s["gains_used"]["k"] == [8.0, 10.0, 12.0]
@@ -288,15 +288,33 @@ def test_never_returns_nan(paper_runs):
 # Caching, result API, other references
 # --------------------------------------------------------------------------------------
 def test_closed_loop_is_built_once(paper_runs):
-    loops = dict(sim._LOOPS)
+    from wmr_sym import loop as loop_mod
+
+    loops = dict(loop_mod._LOOPS)
     res = sim.simulate("paper", k_x=4.0, t_final=20.0)
-    assert sim._LOOPS == loops  # another scenario of the same structure: no rebuild
+    assert loop_mod._LOOPS == loops  # another scenario of the same structure: no rebuild
     key = ("kanayama", "com", ("unicycle",))
-    assert key in sim._LOOPS and len(sim._LOOPS[key].integrators) >= 1
-    n_int = len(sim._LOOPS[key].integrators)
+
+    def integrators():
+        return [
+            k for k in loop_mod._LOOPS[key].cache if isinstance(k, tuple) and k[0] == "sundials"
+        ]
+
+    assert key in loop_mod._LOOPS and len(integrators()) >= 1
+    n_int = len(integrators())
     sim.simulate("paper", K_1=30.0)
-    assert len(sim._LOOPS[key].integrators) == n_int
+    assert len(integrators()) == n_int
     assert res.settings["gains"]["k_x"] == 4.0
+
+
+def test_builtin_scenario_is_parsed_once(monkeypatch):
+    calls = []
+    real = sim.load_scenario
+    monkeypatch.setattr(sim, "_BASES", {})
+    monkeypatch.setattr(sim, "load_scenario", lambda s: (calls.append(s), real(s))[1])
+    a = sim.prepare("paper")
+    b = sim.prepare("paper", overrides={"k_x": 3.0})
+    assert calls == ["paper"] and a.gains["k_x"] == 8.0 and b.gains["k_x"] == 3.0
 
 
 def test_com_variants_equal_the_plain_generated_laws(sampler):
@@ -405,9 +423,34 @@ def test_validation_happens_before_integrating():
 @pytest.mark.slow
 @pytest.mark.parametrize("variant", ["printed", "kanayama", "composite"])
 def test_compiled_backend_agrees_with_vm(paper_runs, variant):
-    res = sim.simulate("paper", variant=variant, backend="compiled")
-    np.testing.assert_allclose(res.state, paper_runs[(variant, "com")].state, atol=1e-9)
+    """Compiled CVODES is the VM's CVODES; the default compiled rodas4 meets its accuracy."""
+    vm = paper_runs[(variant, "com")]
+    res = sim.simulate("paper", variant=variant, backend="compiled", integrator="cvodes")
+    np.testing.assert_allclose(res.state, vm.state, atol=1e-9)
     assert res.settings["integrator"]["backend"] == "compiled"
+    fast = sim.simulate("paper", variant=variant, backend="compiled")
+    info = fast.settings["integrator"]
+    assert info["plugin"] == "rodas4" and info["error_estimate"] <= 1e-6
+    assert np.abs(fast.final_state() - vm.final_state()).max() <= 1e-6
+    # the trajectory: dense output of order 3 through the fast start-up transient
+    assert np.abs(fast.state - vm.state).max() < 2e-3
+    np.testing.assert_allclose(fast.Wc, fast.W + fast.Vz, rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.slow
+def test_rodas4_refines_until_the_estimate_meets_the_accuracy():
+    coarse = sim.simulate("paper", backend="compiled", t_final=5.0)
+    fine = sim.simulate("paper", backend="compiled", t_final=5.0, accuracy=1e-9)
+    a, b = coarse.settings["integrator"], fine.settings["integrator"]
+    assert a["refinements"] == 0 and b["refinements"] >= 1 and b["step"] < a["step"]
+    assert b["error_estimate"] <= 1e-9 or b["refinements"] == sim.MAX_REFINE
+    tight = sim.simulate("paper", t_final=5.0, abstol=1e-12, reltol=1e-12)
+    for r in (coarse, fine):
+        est = r.settings["integrator"]["error_estimate"]
+        err = np.abs(r.final_state() - tight.final_state()).max()
+        assert err <= max(est, 1e-10), (err, est)  # the estimate bounds the error here
+    with pytest.raises(ScenarioError, match="accuracy"):
+        sim.simulate("paper", accuracy=-1.0)
 
 
 def test_simulate_does_not_import_sympy():

@@ -3,10 +3,13 @@
 :func:`compile_function` turns any ``casadi.Function`` into an equivalent one that runs
 compiled C: CasADi writes the C source, the system compiler (``$CC``, else ``gcc`` or
 ``cc`` on ``PATH``) builds a shared library, and :func:`casadi.external` loads it. The
-library is cached in :func:`cache_dir` under the sha256 of (C source, compiler path and
-version, flags), so only the first use compiles; later processes load it in
-milliseconds. Without a compiler the VM function is returned unchanged, after one
-warning per process.
+library is cached in :func:`cache_dir` under the sha256 of (the serialized function,
+compiler path and version, flags, CasADi version), so only the first use compiles; later
+processes load it in milliseconds without generating any C. :func:`compile_library`
+does the same for several functions in one library, keyed by a caller's *recipe* (the
+serialized ingredients), so a warm cache is loaded without even building the functions.
+Without a compiler the VM functions are returned unchanged, after one warning per
+process.
 
 :func:`compiled_closed_loop` builds the integrator of a closed-loop ODE
 ``rhs(t, x, p) -> ode`` on an output grid, either CVODES calling the compiled
@@ -23,7 +26,7 @@ import subprocess
 import tempfile
 import threading
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from functools import cache
 from pathlib import Path
 
@@ -34,6 +37,7 @@ __all__ = [
     "CompilerNotFoundWarning",
     "cache_dir",
     "compile_function",
+    "compile_library",
     "compiled_closed_loop",
     "compiler",
     "rk4_steps",
@@ -47,7 +51,7 @@ class CompilerNotFoundWarning(RuntimeWarning):
 
 
 _lock = threading.Lock()
-_loaded: dict[str, ca.Function] = {}  # library path -> loaded external
+_loaded: dict[str, list[ca.Function]] = {}  # library path -> its loaded externals
 _warned = False
 
 
@@ -110,18 +114,20 @@ def _warn_no_compiler() -> None:
     )
 
 
-def c_source(f: ca.Function, derivatives: bool = False) -> str:
-    """The C source CasADi generates for ``f`` (and its Jacobian when ``derivatives``)."""
-    cg = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False})
-    cg.add(f)
-    if derivatives:
-        cg.add(f.jacobian())  # named jac_<name>: casadi.external finds it by that name
+def c_source(fns: ca.Function | Sequence[ca.Function], derivatives: bool = False) -> str:
+    """The C source CasADi generates for ``fns`` (and their Jacobians when ``derivatives``)."""
+    fns = [fns] if isinstance(fns, ca.Function) else list(fns)
+    cg = ca.CodeGenerator(f"{fns[0].name()}.c", {"with_header": False})
+    for f in fns:
+        cg.add(f)
+        if derivatives:
+            cg.add(f.jacobian())  # named jac_<name>: casadi.external finds it by that name
     return cg.dump()
 
 
-def _key(source: str, cc: tuple[str, str], flags: Sequence[str]) -> str:
+def _key(recipe: str, cc: tuple[str, str], flags: Sequence[str]) -> str:
     h = hashlib.sha256()
-    for part in (source, cc[0], cc[1], "\0".join(flags), ca.__version__):
+    for part in (recipe, cc[0], cc[1], "\0".join(flags), ca.__version__):
         h.update(part.encode())
         h.update(b"\0\0")
     return h.hexdigest()
@@ -139,27 +145,55 @@ def compile_function(
     ``flags`` go to the compiler (``-fPIC -shared`` and ``-lm`` are always added).
     ``derivatives=True`` also compiles ``f.jacobian()``, which CVODES/IDAS need when
     they integrate an ODE calling the result. The shared library is cached in
-    :func:`cache_dir` keyed by the sha256 of (source, compiler path + version, flags);
-    the first call compiles, every later one (in any process) loads the cached file.
+    :func:`cache_dir` keyed by the sha256 of (serialized ``f``, ``derivatives``, compiler
+    path + version, flags); the first call compiles, every later one (in any process)
+    loads the cached file.
+    """
+    recipe = f"function derivatives={derivatives}\0{f.serialize()}"
+    return compile_library(
+        f.name(), recipe, lambda: [f], flags, derivatives=derivatives, verbose=verbose
+    )[0]
+
+
+def compile_library(
+    name: str,
+    recipe: str,
+    build: Callable[[], Sequence[ca.Function]],
+    flags: Sequence[str] = ("-O2",),
+    *,
+    derivatives: bool = False,
+    verbose: bool = False,
+    names: Sequence[str] | None = None,
+) -> list[ca.Function]:
+    """The functions ``build()`` returns, compiled into one cached library.
+
+    ``recipe`` identifies them (e.g. the serialized right-hand side they are made from
+    plus the method): it is hashed with the compiler and flags into the cache key, and
+    ``build`` is called only when the library is not cached yet. ``names`` are the
+    functions' names (needed to load a cached library without calling ``build``).
+    Without a compiler, ``build()`` itself is returned (one warning per process).
     """
     cc = compiler()
     if cc is None:
         _warn_no_compiler()
-        return f
+        return list(build())
     flags = tuple(str(x) for x in flags)
-    source = c_source(f, derivatives)
-    key = _key(source, cc, flags)
-    folder = cache_dir()
-    lib = folder / f"{f.name()}-{key[:24]}.so"
+    key = _key(recipe, cc, flags)
+    lib = cache_dir() / f"{name}-{key[:24]}.so"
     with _lock:
         loaded = _loaded.get(str(lib))
         if loaded is not None:
-            return loaded
+            return list(loaded)
+        fns: Sequence[ca.Function] | None = None
+        if names is None or not lib.is_file():
+            fns = list(build())
+            names = [f.name() for f in fns]
         if not lib.is_file():
-            _build(source, lib, cc[0], flags, verbose)
-        fn = ca.external(f.name(), str(lib))
-        _loaded[str(lib)] = fn
-        return fn
+            assert fns is not None
+            _build(c_source(fns, derivatives), lib, cc[0], flags, verbose)
+        out = [ca.external(n, str(lib)) for n in names]
+        _loaded[str(lib)] = out
+        return list(out)
 
 
 def _build(source: str, lib: Path, cc: str, flags: Sequence[str], verbose: bool) -> None:
@@ -184,16 +218,13 @@ def _build(source: str, lib: Path, cc: str, flags: Sequence[str], verbose: bool)
 # --------------------------------------------------------------------------------------
 def rk4_steps(rhs: ca.Function, m: int) -> ca.Function:
     """``step(x, t, h, p) -> x(t + m h)``: m classical RK4 steps of size h, inlined in SX."""
+    from wmr_sym.loop import rk4_step
+
     nx, n_p = rhs.size1_in(1), rhs.size1_in(2)
     x, t, h, p = ca.SX.sym("x", nx), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("p", n_p)
-    xx, tt = x, t
-    for _ in range(m):
-        k1 = rhs(tt, xx, p)
-        k2 = rhs(tt + h / 2, xx + h / 2 * k1, p)
-        k3 = rhs(tt + h / 2, xx + h / 2 * k2, p)
-        k4 = rhs(tt + h, xx + h * k3, p)
-        xx = xx + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        tt = tt + h
+    xx = x
+    for i in range(m):
+        xx = rk4_step(rhs, t + i * h, xx, h, p)
     return ca.Function("rk4_steps", [x, t, h, p], [ca.cse(xx)], ["x", "t", "h", "p"], ["xf"])
 
 
@@ -244,14 +275,9 @@ def compiled_closed_loop(
         crhs = compile_function(rhs, flags, derivatives=True)
         t, x, p = ca.MX.sym("t"), ca.MX.sym("x", nx), ca.MX.sym("p", n_p)
         dae = {"t": t, "x": x, "p": p, "ode": crhs(t, x, p)}
-        opts = {
-            "abstol": float(abstol),
-            "reltol": float(reltol),
-            "max_num_steps": int(max_num_steps),
-            "show_eval_warnings": False,
-            "disable_internal_warnings": True,
-            **(options or {}),
-        }
+        from wmr_sym.loop import cvodes_options
+
+        opts = cvodes_options(abstol, reltol, max_num_steps, **(options or {}))
         return ca.integrator(f"closed_loop_{method}", method, dae, grid[0], grid.tolist(), opts)
     if method == "rk4":
         m = _substeps(grid, max_step)

@@ -52,7 +52,7 @@ angles in files and in ``--set`` are in **degrees** and say so in their name
     point = "com"        # "com" (C_c, the paper) | "axle" (C_0)
     tau_max = 0.0        # N m per wheel; 0 means no saturation
     bound = 1.0e4        # divergence bound on |x|, |y|, |phi|, |v|, |omega|
-    integrator = "cvodes"  # "cvodes" | "idas"
+    integrator = "auto"  # "auto" (rodas4 compiled, else cvodes) | "cvodes" | "idas" | "rodas4"
     abstol = 1e-10
     reltol = 1e-10
 
@@ -82,7 +82,7 @@ from wmr_sym import PARAM_NAMES
 VARIANTS = ("printed", "kanayama", "composite")
 POINTS = ("com", "axle")
 REFERENCE_KINDS = ("unicycle", "line", "figure8", "csv")
-INTEGRATORS = ("cvodes", "idas")
+INTEGRATORS = ("auto", "cvodes", "idas", "rodas4")  # see wmr_sym.sim.simulate
 MAX_POINTS = 1_000_000  # largest output grid a scenario may ask for
 
 #: Table I of the paper.
@@ -200,7 +200,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "point": "com",
         "tau_max": 0.0,
         "bound": 1.0e4,
-        "integrator": "cvodes",
+        "integrator": "auto",
         "abstol": 1e-10,
         "reltol": 1e-10,
     },

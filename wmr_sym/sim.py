@@ -1,18 +1,18 @@
 """Closed-loop simulation of the robot with the generated CasADi functions (no SymPy).
 
-The state is ``X = [x, y, phi, v, omega, x_r, y_r, phi_r]``: the pose of the centre of
-mass C_c and the body velocity (the plant), then the reference pose, integrated from
-its unicycle kinematics. The right-hand side is assembled once per (variant, point,
-reference structure, backend) from the generated functions called on SX symbols:
+The closed loop itself (state, right-hand side, outputs, the parameter vector P) is
+:mod:`wmr_sym.loop`, built once per structure. :func:`simulate` integrates it with
 
-* plant: ``kinematics`` and ``forward_dynamics`` with the *plant* parameters;
-* controller: ``dynamic_control_at`` (variants ``printed``, with k_phi = 0, and
-  ``kanayama``) or ``composite_control_at`` (``composite``) with the *controller's*
-  parameters, tracking the point a = 0 (``com``, C_c) or a = d (``axle``, C_0) ahead of
-  C_c; the torque is saturated per wheel with ``fmin``/``fmax``.
+* ``rodas4`` (the default with ``backend="compiled"``): the L-stable Rosenbrock method of
+  :mod:`wmr_sym.rosenbrock` compiled to C with the loop, fixed steps (a geometric
+  start-up, then equal steps of at most 40 ms), its accuracy checked on every call by the
+  same run at twice the steps: the final-state difference is the run's error estimate,
+  and a run whose estimate exceeds ``accuracy`` (default 1e-6) is redone with half the
+  steps;
+* ``cvodes`` / ``idas`` (the default on the VM): SUNDIALS at ``sim.abstol``/``reltol``.
 
-Every scenario number (parameters, gains, limits, reference constants) enters as the
-integrator's parameter vector, so repeated runs reuse the compiled loop and integrator.
+Every series of the result (states and derived outputs on the output grid) comes from
+one stacked compiled function evaluated straight into a numpy array, on first access.
 """
 
 from __future__ import annotations
@@ -31,14 +31,22 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from wmr_sym import PARAM_NAMES, load
-from wmr_sym._load import GeneratedFileError
-from wmr_sym.reference import Reference, make_reference
+from wmr_sym import PARAM_NAMES
+from wmr_sym.loop import (
+    STATE_NAMES,
+    ClosedLoop,
+    closed_loop,
+    cvodes_options,
+    gains_used,
+    law_name,
+)
+from wmr_sym.reference import make_reference
 from wmr_sym.scenario import POINTS, VARIANTS, Scenario, ScenarioError, load_scenario
 
 BACKENDS = ("vm", "compiled")
-STATE_NAMES = ("x", "y", "phi", "v", "omega")
-MAX_NUM_STEPS = 10_000  # CVODES/IDAS steps per output interval (the SUNDIALS default)
+DEFAULT_ACCURACY = 1e-6  # rodas4: largest accepted final-state error estimate
+MAX_REFINE = 6  # rodas4: at most this many halvings of the step
+__all__ = ["BACKENDS", "DivergenceError", "SimResult", "output_grid", "prepare", "simulate"]
 
 
 class DivergenceError(RuntimeError):
@@ -47,16 +55,6 @@ class DivergenceError(RuntimeError):
     def __init__(self, message: str, t: float = math.nan):
         super().__init__(message)
         self.t = t
-
-
-def _fn(name: str) -> ca.Function:
-    """The generated CasADi function ``name`` (GeneratedFileError when it is not generated)."""
-    try:
-        return load(name)
-    except KeyError:
-        raise GeneratedFileError(
-            f"the generated function {name!r} does not exist yet; regenerate with: python -m derive"
-        ) from None
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
@@ -99,6 +97,26 @@ class SimResult:
     settings: dict[str, Any] = field(default_factory=dict)
     #: wall-clock seconds of the run's phases (not part of summary/to_dict: not reproducible)
     timing: dict[str, float] = field(default_factory=dict, repr=False)
+
+    @classmethod
+    def lazy(cls, t: np.ndarray, fill, settings: dict, timing: dict) -> SimResult:
+        """A result whose series are computed together by ``fill()`` on first access."""
+        res = object.__new__(cls)
+        res.__dict__.update(t=t, settings=settings, timing=timing, _fill=fill)
+        return res
+
+    def __getattr__(self, name: str) -> Any:
+        fill = self.__dict__.get("_fill")
+        if fill is None or name not in _SERIES_FIELDS:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        self.__dict__.update(fill())
+        self.__dict__["_fill"] = None
+        return self.__dict__[name]
+
+    def __getstate__(self) -> dict[str, Any]:
+        for name in _SERIES_FIELDS:
+            getattr(self, name)
+        return {k: v for k, v in self.__dict__.items() if k != "_fill"}
 
     def final_state(self) -> np.ndarray:
         """[x, y, phi, v, omega] at t_final."""
@@ -188,151 +206,108 @@ class SimResult:
         return text
 
 
-# --------------------------------------------------------------------------------------
-# The closed loop, built once per structure
-# --------------------------------------------------------------------------------------
-@dataclass
-class _Loop:
-    rhs: ca.Function  # (t, x, p) -> ode
-    outputs: ca.Function  # (t, x, p) -> named outputs
-    n_p: int
-    integrators: dict[tuple, ca.Function] = field(default_factory=dict)
-    maps: dict[int, ca.Function] = field(default_factory=dict)
-    rhs_compiled: ca.Function | None = None
-    build_s: float = 0.0
-
-
-_LOOPS: dict[tuple, _Loop] = {}
-_OUTPUT_NAMES = (
-    "q_p",
-    "e",
-    "V_c",
-    "z",
-    "tau",
-    "tau_cmd",
-    "wheel_speeds",
-    "W",
-    "Vz",
-    "Wc",
-    "constraint",
-    "V_r",
-    "Vdot_r",
+_SERIES_FIELDS = frozenset(
+    f for f in SimResult.__dataclass_fields__ if f not in ("t", "settings", "timing")
 )
 
 
-def _law_name(variant: str) -> str:
-    return "composite_control_at" if variant == "composite" else "dynamic_control_at"
-
-
-def _build_loop(variant: str, point: str, ref: Reference) -> _Loop:
-    t0 = time.perf_counter()
-    t = ca.SX.sym("t")
-    X = ca.SX.sym("x", 8)
-    p_c, p_pl = ca.SX.sym("p_c", 7), ca.SX.sym("p_plant", 7)
-    k, K = ca.SX.sym("k", 3), ca.SX.sym("K", 2)
-    tau_max, bound = ca.SX.sym("tau_max"), ca.SX.sym("bound")
-    rp = ca.SX.sym("rp", ref.n)
-    P = ca.vertcat(p_c, p_pl, k, K, tau_max, bound, rp)
-    q, V, q_r = X[0:3], X[3:5], X[5:8]
-
-    V_r, Vdot_r = ref.build(t, rp)
-    a = ca.SX(0.0) if point == "com" else p_c[PARAM_NAMES.index("d")]
-    k_eff = ca.vertcat(k[0], k[1], 0.0) if variant == "printed" else k
-
-    law = _fn(_law_name(variant))
-    tau_cmd = law(q=q, V=V, q_r=q_r, V_r=V_r, Vdot_r=Vdot_r, k=k_eff, K=K, p=p_c, a=a)["tau"]
-    tau = ca.fmin(ca.fmax(tau_cmd, -tau_max), tau_max)
-    qdot = _fn("kinematics")(q=q, V=V, p=p_pl)["qdot"]
-    Vdot = _fn("forward_dynamics")(q=q, V=V, tau=tau, p=p_pl)["Vdot"]
-    qrdot = ca.vertcat(V_r[0] * ca.cos(q_r[2]), V_r[0] * ca.sin(q_r[2]), V_r[1])
-    ode = ca.vertcat(qdot, Vdot, qrdot)
-    # Beyond the divergence bound the state freezes: the run is reported as diverged at
-    # the first output time past the bound, and the integrator never chases a blow-up.
-    ode = ca.if_else(ca.mmax(ca.fabs(X[0:5])) > bound, ca.SX.zeros(8), ode)
-
-    q_p = _fn("tracked_point")(q=q, a=a)["q_P"]
-    e = _fn("tracking_error")(q=q_p, q_r=q_r)["e"]
-    V_c = _fn("kinematic_control")(e=e, V_r=V_r, k=k_eff)["V_c"]
-    z = V - V_c
-    lyap = _fn("lyapunov")(e=e, z=z, q=q, k=k_eff, p=p_pl)
-    outs = {
-        "q_p": q_p,
-        "e": e,
-        "V_c": V_c,
-        "z": z,
-        "tau": tau,
-        "tau_cmd": tau_cmd,
-        "wheel_speeds": _fn("wheel_speeds")(V=V, p=p_pl)["W"],
-        "W": lyap["W"],
-        "Vz": lyap["Vz"],
-        "Wc": lyap["Wc"],
-        "constraint": _fn("constraint")(q=q, qdot=qdot, p=p_pl)["residual"],
-        "V_r": V_r,
-        "Vdot_r": Vdot_r,
-    }
-    rhs = ca.Function("closed_loop", [t, X, P], [ode], ["t", "x", "p"], ["ode"])
-    outputs = ca.Function(
-        "closed_loop_outputs",
-        [t, X, P],
-        [outs[n] for n in _OUTPUT_NAMES],
-        ["t", "x", "p"],
-        list(_OUTPUT_NAMES),
-    )
-    return _Loop(rhs, outputs, int(P.numel()), build_s=time.perf_counter() - t0)
-
-
-def closed_loop(variant: str, point: str, ref: Reference) -> _Loop:
-    """The cached closed loop of this structure (built on first use)."""
-    key = (variant, point, ref.key)
-    loop = _LOOPS.get(key)
-    if loop is None:
-        loop = _LOOPS[key] = _build_loop(variant, point, ref)
-    return loop
-
-
-def _integrator_options(sim: Mapping[str, Any], backend: str) -> dict[str, Any]:
-    opts: dict[str, Any] = {
-        "abstol": float(sim["abstol"]),
-        "reltol": float(sim["reltol"]),
-        "max_num_steps": MAX_NUM_STEPS,
-        "show_eval_warnings": False,
-        "disable_internal_warnings": True,
-    }
-    del backend
-    return opts
-
-
-def _dae(loop: _Loop, backend: str) -> dict:
+# --------------------------------------------------------------------------------------
+# Integrators of the closed loop (cached on the loop)
+# --------------------------------------------------------------------------------------
+def _dae(loop: ClosedLoop, backend: str) -> dict:
     """The DAE dict of the integrator: SX (inlined, VM) or MX calling the compiled loop."""
+    n_p = loop.n_p
     if backend == "compiled":
-        if loop.rhs_compiled is None:  # C, cached on disk by content hash (wmr_sym.compiled)
+        crhs = loop.cache.get("rhs_compiled")
+        if crhs is None:  # C, cached on disk by the serialized function (wmr_sym.compiled)
             from wmr_sym.compiled import compile_function
 
-            loop.rhs_compiled = compile_function(loop.rhs, derivatives=True)
-        t, X, P = ca.MX.sym("t"), ca.MX.sym("x", 8), ca.MX.sym("p", loop.n_p)
-        return {"t": t, "x": X, "p": P, "ode": loop.rhs_compiled(t, X, P)}
-    t, X, P = ca.SX.sym("t"), ca.SX.sym("x", 8), ca.SX.sym("p", loop.n_p)
+            crhs = loop.cache["rhs_compiled"] = compile_function(loop.rhs, derivatives=True)
+        t, X, P = ca.MX.sym("t"), ca.MX.sym("x", 8), ca.MX.sym("p", n_p)
+        return {"t": t, "x": X, "p": P, "ode": crhs(t, X, P)}
+    t, X, P = ca.SX.sym("t"), ca.SX.sym("x", 8), ca.SX.sym("p", n_p)
     return {"t": t, "x": X, "p": P, "ode": loop.rhs(t, X, P)}
 
 
-def _integrator(loop: _Loop, plugin: str, grid: np.ndarray, opts: dict, backend: str):
-    key = (plugin, backend, json.dumps(opts, sort_keys=True), grid.size, float(grid[-1]))
-    integ = loop.integrators.get(key)
+def _integrator(loop: ClosedLoop, plugin: str, grid: np.ndarray, opts: dict, backend: str):
+    key = (
+        "sundials",
+        plugin,
+        backend,
+        json.dumps(opts, sort_keys=True),
+        grid.size,
+        float(grid[-1]),
+    )
+    integ = loop.cache.get(key)
     if integ is None:
         integ = ca.integrator("closed_loop", plugin, _dae(loop, backend), 0.0, grid.tolist(), opts)
-        loop.integrators[key] = integ
+        loop.cache[key] = integ
     return integ
 
 
-def output_grid(t_final: float, dt: float) -> np.ndarray:
-    """The output times: ``linspace(0, t_final, ceil(t_final / dt) + 1)`` (spacing <= dt)."""
-    n = max(1, int(math.ceil(t_final / dt - 1e-9)))
-    return np.linspace(0.0, t_final, n + 1)
+def _outputs_vm(loop: ClosedLoop, grid: np.ndarray, X: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """[x; outputs] (rows: grid times) on the VM, one stacked map into one numpy array."""
+    n = grid.size
+    key = ("stacked_vm", n)
+    entry = loop.cache.get(key)
+    if entry is None:
+        T, Xs, Pm = ca.MX.sym("t", 1, n), ca.MX.sym("x", 8, n), ca.MX.sym("p", loop.n_p)
+        col = ca.vertcat(Xs, loop.stacked.map(n)(T, Xs, Pm))
+        f = ca.Function(f"stacked_vm_{n}", [T, Xs, Pm], [col])
+        entry = loop.cache[key] = (f, *f.buffer())
+    _, buf, run = entry
+    out = np.empty((n, 8 + loop.stacked.size1_out(0)))
+    args = (np.ascontiguousarray(grid), np.ascontiguousarray(X), np.ascontiguousarray(P))
+    with loop.lock:
+        for i, a in enumerate(args):
+            buf.set_arg(i, memoryview(a))
+        buf.set_res(0, memoryview(out))
+        run()
+    return out
+
+
+def _series(loop: ClosedLoop, cols: np.ndarray, grid: np.ndarray) -> dict[str, np.ndarray]:
+    """SimResult's series from the stacked [x; outputs] rows (checked finite)."""
+    X = cols[:, :8]
+    out = {name: cols[:, 8 + sl.start : 8 + sl.stop] for name, sl in loop.slices.items()}
+    for name in ("W", "Vz", "Wc", "constraint"):
+        out[name] = out[name].ravel()
+    bad = [k for k, v in out.items() if not np.all(np.isfinite(v))]
+    if bad:  # the states were checked: only a derived series can be non-finite here
+        j = int(np.argmax(~np.all(np.isfinite(out[bad[0]].reshape(grid.size, -1)), axis=1)))
+        raise DivergenceError(
+            f"diverged at t = {grid[j]:.4g} s: state = {_fmt(X[j, :5])} ({bad[0]} not finite)",
+            float(grid[j]),
+        )
+    out.update(state=X[:, :5], q=X[:, 0:3], V=X[:, 3:5], q_r=X[:, 5:8])
+    return out
 
 
 # --------------------------------------------------------------------------------------
 # simulate
 # --------------------------------------------------------------------------------------
+_BASES: dict[tuple, Scenario] = {}  # built-in scenarios and files, parsed and validated once
+
+
+def _base(scenario: str | Path) -> Scenario:
+    """The validated scenario of a built-in name or file, cached (files by path and mtime)."""
+    text = str(scenario)
+    path = Path(text).expanduser()
+    try:
+        stamp = path.stat().st_mtime_ns if path.is_file() else None
+    except OSError:
+        stamp = None
+    key = (text, stamp)
+    sc = _BASES.get(key)
+    if sc is None:
+        sc = load_scenario(scenario)
+        if sc.reference.get("kind") != "csv":  # a CSV reference may change on disk
+            if len(_BASES) > 64:
+                _BASES.clear()
+            _BASES[key] = sc
+    return sc
+
+
 def prepare(
     scenario: str | Path | Scenario = "paper",
     variant: str | None = None,
@@ -341,14 +316,14 @@ def prepare(
     validate: bool = True,
     origin: str = "override",
 ) -> Scenario:
-    """The scenario a run would use: loaded, overridden, validated.
+    """The scenario a run would use: loaded, overridden, validated (each once).
 
     ``origin`` names where the overrides came from in error messages (``--set``).
     """
-    if isinstance(scenario, Scenario) and not validate:
-        sc = scenario
+    if isinstance(scenario, Scenario):
+        sc = scenario.validate() if validate else scenario
     else:
-        sc = load_scenario(scenario)
+        sc = _base(scenario)
     extra = dict(overrides or {})
     if variant is not None:
         extra["sim.variant"] = variant
@@ -371,6 +346,33 @@ def _unchecked(sc: Scenario, extra: Mapping[str, Any]) -> Scenario:
     return replace(sc, **sections)
 
 
+def output_grid(t_final: float, dt: float) -> np.ndarray:
+    """The output times: ``linspace(0, t_final, ceil(t_final / dt) + 1)`` (spacing <= dt)."""
+    n = max(1, int(math.ceil(t_final / dt - 1e-9)))
+    return np.linspace(0.0, t_final, n + 1)
+
+
+_GRIDS: dict[tuple[float, float], np.ndarray] = {}
+
+
+def _grid(t_final: float, dt: float) -> np.ndarray:
+    grid = _GRIDS.get((t_final, dt))
+    if grid is None:
+        if len(_GRIDS) > 64:
+            _GRIDS.clear()
+        grid = _GRIDS[(t_final, dt)] = output_grid(t_final, dt)
+        grid.flags.writeable = False
+    return grid
+
+
+def _plugin(sim: Mapping[str, Any], backend: str) -> str:
+    """The integrator that runs: ``auto`` is rodas4 when compiled, cvodes on the VM."""
+    plugin = sim["integrator"]
+    if plugin == "auto":
+        return "rodas4" if backend == "compiled" else "cvodes"
+    return plugin
+
+
 def simulate(
     scenario: str | Path | Scenario = "paper",
     variant: str | None = None,
@@ -378,6 +380,7 @@ def simulate(
     backend: str = "vm",
     *,
     validate: bool = True,
+    accuracy: float = DEFAULT_ACCURACY,
     **overrides: Any,
 ) -> SimResult:
     """Integrate the closed loop of a scenario; returns a :class:`SimResult`.
@@ -387,17 +390,28 @@ def simulate(
     ``kanayama`` | ``composite``) and ``point`` (``com`` | ``axle``) override the
     scenario's. Other fields are overridden by name, e.g. ``simulate('paper', k_x=4,
     t_final=5)`` or ``simulate('paper', **{'plant.m_c': 2.6})``. ``backend``: ``'vm'``
-    (CasADi's virtual machine) or ``'compiled'`` (the closed loop and its Jacobian compiled to C
-    by the system compiler, cached; falls back to the VM with one warning if there is none).
+    (CasADi's virtual machine) or ``'compiled'`` (C by the system compiler, cached; falls
+    back to the VM with one warning if there is none).
+
+    The integrator is ``sim.integrator`` (``integrator='rodas4'`` overrides it): ``auto``
+    (the default) is ``rodas4`` when compiled and ``cvodes`` on the VM. The accuracy of
+    ``cvodes``/``idas`` is ``sim.abstol``/``reltol``; that of ``rodas4`` is ``accuracy``
+    (default 1e-6): the largest accepted estimate of the final-state error
+    ``max |[x, y, phi, v, omega](t_final) - exact|``, estimated on every call by the same
+    run at twice the step (the run is redone with half the step while the estimate is
+    larger; the estimate is in ``settings['integrator']``).
     ``validate=False`` skips the checks (for deliberately non-physical experiments).
 
     Raises :class:`~wmr_sym.scenario.ScenarioError` before integrating when the scenario is
     invalid, and :class:`DivergenceError` when the loop diverges.
     """
+    t_begin = time.perf_counter()
     if backend not in BACKENDS:
         raise ScenarioError(
             f"backend = {backend!r}: unknown backend; expected one of {', '.join(BACKENDS)}"
         )
+    if isinstance(accuracy, bool) or not isinstance(accuracy, int | float) or not accuracy > 0:
+        raise ScenarioError(f"accuracy = {accuracy!r}: must be a number > 0")
     sc = prepare(scenario, variant, point, overrides, validate)
     sim = sc.sim
     if sim["variant"] not in VARIANTS:
@@ -406,39 +420,123 @@ def simulate(
         raise ScenarioError(f"sim.point = {sim['point']!r}: unknown point")
     ref = make_reference(sc)
     loop = closed_loop(sim["variant"], sim["point"], ref)
-    grid = output_grid(float(sim["t_final"]), float(sim["dt"]))
-    opts = _integrator_options(sim, backend)
-    plugin = sim["integrator"]
+    grid = _grid(float(sim["t_final"]), float(sim["dt"]))
+    X0, P = loop.pack(sc, ref)
+    plugin = _plugin(sim, backend)
     t_setup = time.perf_counter()
+    if plugin == "rodas4":
+        fill, info, t_done = _run_rodas4(loop, sc, grid, X0, P, backend, float(accuracy))
+    else:
+        fill, info, t_done = _run_sundials(loop, sim, plugin, grid, X0, P, backend)
+    settings = _settings(sc, loop, grid, plugin, backend, info)
+    timing = {
+        "prepare_s": t_setup - t_begin,
+        "integrate_s": t_done - t_setup,
+        "result_s": time.perf_counter() - t_done,
+    }
+    return SimResult.lazy(grid, fill, settings, timing)
+
+
+def _run_sundials(loop, sim, plugin, grid, X0, P, backend):
+    opts = cvodes_options(sim["abstol"], sim["reltol"])
     integ = _integrator(loop, plugin, grid, opts, backend)
-    t_start = time.perf_counter()
-    tau_max = float(sim["tau_max"]) or math.inf
-    bound = float(sim["bound"])
-    P = np.concatenate([sc.p, sc.p_plant, sc.k, sc.K, [tau_max, bound], ref.values])
-    X0 = np.concatenate([sc.q0, sc.V0, ref.pose0])
     try:
         xf = np.array(integ(x0=X0, p=P)["xf"])
     except RuntimeError as exc:
         _raise_failure(integ, exc, loop, plugin, grid, opts, backend, X0, P)
     t_done = time.perf_counter()
+    bound = float(sim["bound"])
     _check_divergence(grid, xf, bound)
-
-    n = grid.size
-    fmap = loop.maps.get(n)
-    if fmap is None:
-        fmap = loop.maps[n] = loop.outputs.map(n)
-    out = {k: np.array(v).T for k, v in fmap(t=grid.reshape(1, -1), x=xf, p=P).items()}
-    for name in ("W", "Vz", "Wc", "constraint"):
-        out[name] = out[name].ravel()
-    bad = [k for k, v in out.items() if not np.all(np.isfinite(v))]
-    if bad:
-        j = int(np.argmax(~np.all(np.isfinite(out[bad[0]].reshape(n, -1)), axis=1)))
-        raise DivergenceError(
-            f"diverged at t = {grid[j]:.4g} s: state = {_fmt(xf[:5, j])} ({bad[0]} not finite)",
-            float(grid[j]),
-        )
+    X = np.ascontiguousarray(xf.T)
     stats = integ.stats()
-    settings = {
+    info = {
+        "abstol": opts["abstol"],
+        "reltol": opts["reltol"],
+        "max_num_steps": opts["max_num_steps"],
+        "nsteps": int(stats.get("nsteps", -1)),
+        "nfevals": int(stats.get("nfevals", -1)),
+    }
+    if backend == "compiled":
+        from wmr_sym import rosenbrock as ros
+
+        fn = ros.loop_functions(loop)[1]
+        traj = ros.Trajectory.of_states(grid, X)
+
+        def fill():
+            return _series(loop, ros.grid_outputs(loop, traj, grid, P, fn), grid)
+    else:
+
+        def fill():
+            return _series(loop, _outputs_vm(loop, grid, X, P), grid)
+
+    return fill, info, t_done
+
+
+def _run_rodas4(loop, sc, grid, X0, P, backend, accuracy):
+    from wmr_sym import rosenbrock as ros
+
+    if backend == "compiled":
+        step, fn = ros.loop_functions(loop)
+    else:  # the same functions on the VM (slow; for comparison)
+        step, fn = ros.vm_functions(loop)
+    t_final, bound = float(grid[-1]), float(sc.sim["bound"])
+    H = ros.DEFAULT_STEP
+    for refine in range(MAX_REFINE + 1):
+        steps = ros.cached_schedule(t_final, H)
+        traj = ros.integrate(loop, X0, P, steps, step)
+        coarse = ros.integrate(loop, X0, P, ros.cached_schedule(t_final, 2 * H), step)
+        with np.errstate(invalid="ignore"):
+            estimate = float(np.max(np.abs(traj.final[:5] - coarse.final[:5])))
+        _check_steps(loop, traj, grid, P, bound, fn)
+        if estimate <= accuracy:
+            break
+        if refine < MAX_REFINE:
+            H /= 2
+    t_done = time.perf_counter()
+    if not estimate <= accuracy:
+        import warnings
+
+        warnings.warn(
+            f"rodas4: final-state error estimate {estimate:.2g} > accuracy {accuracy:g} "
+            f"at the smallest step tried ({H:g} s)",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+    info = {
+        "accuracy": accuracy,
+        "error_estimate": estimate,
+        "step": float(H),
+        "h0": ros.DEFAULT_H0 * H / ros.DEFAULT_STEP,  # the start-up scales with the step
+        "growth": ros.DEFAULT_GROWTH,
+        "nsteps": int(traj.steps.size),
+        "refinements": refine,
+    }
+
+    def fill():
+        return _series(loop, ros.grid_outputs(loop, traj, grid, P, fn), grid)
+
+    return fill, info, t_done
+
+
+def _check_steps(loop, traj, grid, P, bound, fn) -> None:
+    """DivergenceError at the first output time past the bound (or non-finite)."""
+    plant = traj.x1[:, :5]
+    with np.errstate(invalid="ignore"):
+        ok = np.all(np.isfinite(traj.x1), axis=1) & np.all(np.abs(plant) <= bound, axis=1)
+    if np.all(ok):
+        return
+    from wmr_sym import rosenbrock as ros
+
+    cols = ros.grid_outputs(loop, traj, grid, P, fn)
+    _check_divergence(grid, cols[:, :8].T, bound)
+    j = int(np.argmax(~ok))  # between output times: report the step's end
+    t = float(traj.starts[j] + traj.steps[j])
+    raise DivergenceError(f"diverged at t = {t:.4g} s: state = {_fmt(plant[j])}", t)
+
+
+def _settings(sc, loop, grid, plugin, backend, info) -> dict[str, Any]:
+    sim = sc.sim
+    return {
         "scenario": sc.name,
         "source": sc.source,
         "variant": sim["variant"],
@@ -448,55 +546,21 @@ def simulate(
         "params": dict(sc.params),
         "plant": dict(zip(PARAM_NAMES, sc.p_plant, strict=True)),
         "gains": dict(sc.gains),
-        "gains_used": {
-            "k": [sc.k[0], sc.k[1], 0.0 if sim["variant"] == "printed" else sc.k[2]],
-            "K": sc.K,
-        },
+        "gains_used": {"k": gains_used(sim["variant"], sc.k), "K": sc.K},
         "initial": dict(sc.initial),
         "t_final": float(sim["t_final"]),
         "dt": float(grid[1] - grid[0]),
-        "n_points": int(n),
+        "n_points": int(grid.size),
         "tau_max": float(sim["tau_max"]),
-        "bound": bound,
+        "bound": float(sim["bound"]),
         "integrator": {
             "plugin": plugin,
-            "abstol": opts["abstol"],
-            "reltol": opts["reltol"],
-            "max_num_steps": opts["max_num_steps"],
+            **info,
             "backend": backend,
             "casadi": ca.__version__,
-            "nsteps": int(stats.get("nsteps", -1)),
-            "nfevals": int(stats.get("nfevals", -1)),
         },
-        "law": _law_name(sim["variant"]),
+        "law": law_name(sim["variant"]),
     }
-    timing = {
-        "integrator_setup_s": t_start - t_setup,
-        "integrate_s": t_done - t_start,
-        "outputs_s": time.perf_counter() - t_done,
-    }
-    return SimResult(
-        t=grid,
-        state=xf[:5].T.copy(),
-        q=xf[0:3].T.copy(),
-        V=xf[3:5].T.copy(),
-        q_p=out["q_p"],
-        q_r=xf[5:8].T.copy(),
-        V_r=out["V_r"],
-        Vdot_r=out["Vdot_r"],
-        e=out["e"],
-        V_c=out["V_c"],
-        z=out["z"],
-        tau=out["tau"],
-        tau_cmd=out["tau_cmd"],
-        wheel_speeds=out["wheel_speeds"],
-        W=out["W"],
-        Vz=out["Vz"],
-        Wc=out["Wc"],
-        constraint=out["constraint"],
-        settings=settings,
-        timing=timing,
-    )
 
 
 def _check_divergence(grid: np.ndarray, xf: np.ndarray, bound: float) -> None:

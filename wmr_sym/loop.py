@@ -1,0 +1,327 @@
+"""The closed loop of a scenario: the one place that packs its numbers and builds its functions.
+
+The state is ``X = [x, y, phi, v, omega, x_r, y_r, phi_r]``: the pose of the centre of
+mass C_c and the body velocity (the plant), then the reference pose, integrated from
+its unicycle kinematics. :class:`ClosedLoop` is built once per structure (variant,
+tracked point, reference kind) from the generated functions called on SX symbols:
+
+* plant: ``kinematics`` (7) and ``forward_dynamics`` (10) with the *plant* parameters;
+* controller: ``dynamic_control_at`` (variants ``printed``, with k_phi = 0, and
+  ``kanayama``) or ``composite_control_at`` (``composite``) with the *controller's*
+  parameters, tracking the point a = 0 (``com``, C_c) or a = d (``axle``, C_0) ahead of
+  C_c; the torque is saturated per wheel with ``fmin``/``fmax``.
+
+Every scenario number enters through the parameter vector ``P`` (layout
+:data:`P_LAYOUT`, block sizes read from generated/manifest.json), so one built loop (and
+one compiled integrator) serves every scenario of the same structure. :meth:`ClosedLoop.pack`
+is the only code that fills ``P`` and ``X0``; simulate, the batch, the sweeps, the bench
+and the tests all call it. :func:`rk4_step` and :func:`cvodes_options` are the runtime's
+one RK4 step and one SUNDIALS options builder.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from wmr_sym import PARAM_NAMES, load, manifest
+from wmr_sym._load import GeneratedFileError
+
+STATE_NAMES = ("x", "y", "phi", "v", "omega")  # the plant part of X
+X_NAMES = (*STATE_NAMES, "x_r", "y_r", "phi_r")
+N_X = len(X_NAMES)
+GAIN_NAMES = ("k_x", "k_y", "k_phi", "K_1", "K_2")
+INITIAL_NAMES = ("x", "y", "phi", "v", "omega")  # phi in rad
+MAX_NUM_STEPS = 10_000  # CVODES/IDAS steps per output interval (the SUNDIALS default)
+
+#: The outputs of :meth:`ClosedLoop.outputs`, in the order of the stacked column.
+OUTPUT_NAMES = (
+    "q_p",
+    "e",
+    "V_c",
+    "z",
+    "tau",
+    "tau_cmd",
+    "wheel_speeds",
+    "W",
+    "Vz",
+    "Wc",
+    "constraint",
+    "V_r",
+    "Vdot_r",
+)
+
+
+def law_name(variant: str) -> str:
+    """The generated control law a variant uses (both take the tracked-point offset a)."""
+    return "composite_control_at" if variant == "composite" else "dynamic_control_at"
+
+
+def gains_used(variant: str, k: Sequence[float]) -> list[float]:
+    """[k_x, k_y, k_phi] as the law sees them: the printed law (14) has k_phi = 0."""
+    return [float(k[0]), float(k[1]), 0.0 if variant == "printed" else float(k[2])]
+
+
+def _input_size(fn: str, name: str) -> int:
+    entry = manifest()["functions"].get(fn)
+    if entry is None:
+        raise GeneratedFileError(
+            f"the generated function {fn!r} does not exist yet; regenerate with: python -m derive"
+        )
+    rows, cols = entry["inputs"][name]
+    return int(rows) * int(cols)
+
+
+def p_layout(n_ref: int) -> tuple[tuple[str, int], ...]:
+    """Blocks of P: (name, size); the sizes of p, k, K are the generated functions' inputs."""
+    law = law_name("kanayama")
+    return (
+        ("p_c", _input_size(law, "p")),  # the controller's model (Table I order)
+        ("p_plant", _input_size("forward_dynamics", "p")),  # the simulated robot
+        ("k", _input_size(law, "k")),
+        ("K", _input_size(law, "K")),
+        ("tau_max", 1),  # inf: no saturation
+        ("bound", 1),  # divergence bound on |x|, |y|, |phi|, |v|, |omega|
+        ("rp", n_ref),  # the reference's numbers
+    )
+
+
+def _fn(name: str) -> ca.Function:
+    try:
+        return load(name)
+    except KeyError:
+        raise GeneratedFileError(
+            f"the generated function {name!r} does not exist yet; regenerate with: python -m derive"
+        ) from None
+
+
+def rk4_step(f: Callable, t, x, h, *args):
+    """One classical RK4 step of ``x' = f(t, x, *args)`` (numbers, numpy, SX or MX)."""
+    k1 = f(t, x, *args)
+    k2 = f(t + h / 2, x + h / 2 * k1, *args)
+    k3 = f(t + h / 2, x + h / 2 * k2, *args)
+    k4 = f(t + h, x + h * k3, *args)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def cvodes_options(
+    abstol: float, reltol: float, max_num_steps: int = MAX_NUM_STEPS, **extra: Any
+) -> dict[str, Any]:
+    """The options every CVODES/IDAS integrator of the runtime gets."""
+    return {
+        "abstol": float(abstol),
+        "reltol": float(reltol),
+        "max_num_steps": int(max_num_steps),
+        "show_eval_warnings": False,
+        "disable_internal_warnings": True,
+        **extra,
+    }
+
+
+@dataclass
+class ClosedLoop:
+    """The closed loop of one structure: right-hand side, outputs, and the P/X0 packing."""
+
+    variant: str
+    point: str
+    ref_key: tuple
+    n_ref: int
+    rhs: ca.Function  # (t, x, p) -> ode
+    outputs: ca.Function  # (t, x, p) -> the named outputs of OUTPUT_NAMES
+    stacked: ca.Function  # (t, x, p) -> every output in one column
+    slices: dict[str, slice]  # name -> rows of the stacked column
+    layout: tuple[tuple[str, int], ...]
+    build_s: float = 0.0
+    cache: dict[Any, Any] = field(default_factory=dict, repr=False)  # integrators, maps, ...
+    lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    @property
+    def n_p(self) -> int:
+        return sum(n for _, n in self.layout)
+
+    @property
+    def law(self) -> str:
+        return law_name(self.variant)
+
+    # -- the numbers of a run ---------------------------------------------------------
+    def pack(
+        self,
+        sc: Any,
+        ref: Any,
+        *,
+        initial: Sequence[float] | None = None,
+        plant: Sequence[float] | None = None,
+        gains: Sequence[float] | None = None,
+        params: Sequence[float] | None = None,
+        tau_max: float | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(X0, P) of one run of scenario ``sc`` (reference ``ref``); arguments replace
+        the scenario's initial state [x, y, phi (rad), v, omega], plant and controller
+        parameters (PARAM_NAMES order) and gains [k_x, k_y, k_phi, K_1, K_2]."""
+        x0 = [*sc.q0, *sc.V0] if initial is None else initial
+        X0 = np.concatenate([np.asarray(x0, dtype=float), ref.pose0])
+        g = [*sc.k, *sc.K] if gains is None else gains
+        tmax = float(sc.sim["tau_max"]) if tau_max is None else float(tau_max)
+        blocks = {
+            "p_c": sc.p if params is None else params,
+            "p_plant": sc.p_plant if plant is None else plant,
+            "k": g[:3],
+            "K": g[3:],
+            "tau_max": [tmax or math.inf],
+            "bound": [float(sc.sim["bound"])],
+            "rp": ref.values,
+        }
+        P = np.concatenate(
+            [np.asarray(blocks[name], dtype=float).ravel() for name, _ in self.layout]
+        )
+        if X0.size != N_X or P.size != self.n_p:
+            raise ValueError(f"X0 has {X0.size} entries, P {P.size}; expected {N_X}, {self.n_p}")
+        return X0, P
+
+    def pack_many(
+        self,
+        sc: Any,
+        ref: Any,
+        initial: np.ndarray | None = None,
+        plant: np.ndarray | None = None,
+        gains: np.ndarray | None = None,
+        params: np.ndarray | None = None,
+        n: int | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(X0, P) with one row per run, from per-run arrays (None: the scenario's value)."""
+        given = {"initial": initial, "plant": plant, "gains": gains, "params": params}
+        widths = {"initial": 5, "plant": len(PARAM_NAMES), "gains": 5, "params": len(PARAM_NAMES)}
+        arrays = {
+            k: np.atleast_2d(np.asarray(v, dtype=float)) for k, v in given.items() if v is not None
+        }
+        sizes = {a.shape[0] for a in arrays.values()}
+        if n is not None:
+            sizes.add(int(n))
+        if len(sizes) > 1:
+            raise ValueError(f"inputs disagree on the number of runs: {sorted(sizes)}")
+        for k, a in arrays.items():
+            if a.shape[1] != widths[k]:
+                raise ValueError(f"{k}: expected {widths[k]} columns, got {a.shape[1]}")
+        n = sizes.pop() if sizes else 1
+        X1, P1 = self.pack(sc, ref)
+        X0, P = np.tile(X1, (n, 1)), np.tile(P1, (n, 1))
+        off = self.offsets()
+        if "initial" in arrays:
+            X0[:, :5] = arrays["initial"]
+        if "params" in arrays:
+            P[:, off["p_c"]] = arrays["params"]
+        if "plant" in arrays:
+            P[:, off["p_plant"]] = arrays["plant"]
+        if "gains" in arrays:
+            P[:, off["k"]] = arrays["gains"][:, :3]
+            P[:, off["K"]] = arrays["gains"][:, 3:]
+        return X0, P
+
+    def offsets(self) -> dict[str, slice]:
+        """Rows of P holding each block of :attr:`layout`."""
+        out, i = {}, 0
+        for name, size in self.layout:
+            out[name] = slice(i, i + size)
+            i += size
+        return out
+
+
+_LOOPS: dict[tuple, ClosedLoop] = {}
+_LOOPS_LOCK = threading.Lock()
+
+
+def closed_loop(variant: str, point: str, ref: Any) -> ClosedLoop:
+    """The cached :class:`ClosedLoop` of this structure (built on first use)."""
+    key = (variant, point, ref.key)
+    with _LOOPS_LOCK:
+        loop = _LOOPS.get(key)
+        if loop is None:
+            loop = _LOOPS[key] = _build(variant, point, ref)
+    return loop
+
+
+def _build(variant: str, point: str, ref: Any) -> ClosedLoop:
+    import time
+
+    t0 = time.perf_counter()
+    layout = p_layout(ref.n)
+    t, X = ca.SX.sym("t"), ca.SX.sym("x", N_X)
+    blocks = {name: ca.SX.sym(name, size) for name, size in layout}
+    P = ca.vertcat(*(blocks[name] for name, _ in layout))
+    p_c, p_pl, k, K = blocks["p_c"], blocks["p_plant"], blocks["k"], blocks["K"]
+    tau_max, bound = blocks["tau_max"], blocks["bound"]
+    q, V, q_r = X[0:3], X[3:5], X[5:8]
+
+    V_r, Vdot_r = ref.build(t, blocks["rp"])
+    a = ca.SX(0.0) if point == "com" else p_c[PARAM_NAMES.index("d")]
+    k_eff = ca.vertcat(k[0], k[1], 0.0) if variant == "printed" else k
+
+    law = _fn(law_name(variant))
+    tau_cmd = law(q=q, V=V, q_r=q_r, V_r=V_r, Vdot_r=Vdot_r, k=k_eff, K=K, p=p_c, a=a)["tau"]
+    tau = ca.fmin(ca.fmax(tau_cmd, -tau_max), tau_max)
+    qdot = _fn("kinematics")(q=q, V=V, p=p_pl)["qdot"]
+    Vdot = _fn("forward_dynamics")(q=q, V=V, tau=tau, p=p_pl)["Vdot"]
+    qrdot = ca.vertcat(V_r[0] * ca.cos(q_r[2]), V_r[0] * ca.sin(q_r[2]), V_r[1])
+    ode = ca.vertcat(qdot, Vdot, qrdot)
+    # Beyond the divergence bound the state freezes: the run is reported as diverged at
+    # the first output time past the bound, and the integrator never chases a blow-up.
+    ode = ca.if_else(ca.mmax(ca.fabs(X[0:5])) > bound, ca.SX.zeros(N_X), ode)
+
+    q_p = _fn("tracked_point")(q=q, a=a)["q_P"]
+    e = _fn("tracking_error")(q=q_p, q_r=q_r)["e"]
+    V_c = _fn("kinematic_control")(e=e, V_r=V_r, k=k_eff)["V_c"]
+    z = V - V_c
+    lyap = _fn("lyapunov")(e=e, z=z, q=q, k=k_eff, p=p_pl)
+    outs = {
+        "q_p": q_p,
+        "e": e,
+        "V_c": V_c,
+        "z": z,
+        "tau": tau,
+        "tau_cmd": tau_cmd,
+        "wheel_speeds": _fn("wheel_speeds")(V=V, p=p_pl)["W"],
+        "W": lyap["W"],
+        "Vz": lyap["Vz"],
+        "Wc": lyap["Wc"],
+        "constraint": _fn("constraint")(q=q, qdot=qdot, p=p_pl)["residual"],
+        "V_r": V_r,
+        "Vdot_r": Vdot_r,
+    }
+    names = ["t", "x", "p"]
+    rhs = ca.Function("closed_loop", [t, X, P], [ode], names, ["ode"])
+    outputs = ca.Function(
+        "closed_loop_outputs", [t, X, P], [outs[n] for n in OUTPUT_NAMES], names, list(OUTPUT_NAMES)
+    )
+    slices, i = {}, 0
+    for n in OUTPUT_NAMES:
+        size = int(outs[n].numel())
+        slices[n] = slice(i, i + size)
+        i += size
+    col = ca.cse(ca.vertcat(*(outs[n] for n in OUTPUT_NAMES)))
+    stacked = ca.Function("closed_loop_stacked", [t, X, P], [col], names, ["out"])
+    return ClosedLoop(
+        variant,
+        point,
+        tuple(ref.key),
+        ref.n,
+        rhs,
+        outputs,
+        stacked,
+        slices,
+        layout,
+        build_s=time.perf_counter() - t0,
+    )
+
+
+def scenario_loop(sc: Any) -> tuple[ClosedLoop, Any]:
+    """(closed loop, reference) of a validated scenario."""
+    from wmr_sym.reference import make_reference
+
+    ref = make_reference(sc)
+    return closed_loop(sc.sim["variant"], sc.sim["point"], ref), ref

@@ -1,0 +1,398 @@
+"""RODAS4: an L-stable, stiffly accurate Rosenbrock method of order 4, written in CasADi SX.
+
+Hairer & Wanner, *Solving Ordinary Differential Equations II* (2nd ed., 1996), Sec. IV.7,
+method RODAS (coefficients of their ``rodas.f``, METH = 1): six stages, each a linear
+solve with the one matrix ``E = I / (gamma h) - J``, ``J = d(ode)/dx`` at the step's start;
+order 4, an embedded order-3 solution (the error estimate is the last stage), and a
+dense output of order 3 inside the step::
+
+    x(t0 + s h) = (1 - s) x0 + s (x1 + (1 - s) (d1 + s d2)),   0 <= s <= 1.
+
+:func:`step_function` returns one step as an SX function ``(x, t, h, p) -> (x1, d1, d2,
+err)`` with the right-hand side, its Jacobian and the linear solves inlined, so it
+compiles to straight-line C and maps over threads. ``h`` is an input: the step size,
+the final time and the output grid never enter the compiled code.
+
+The linear solves exploit the structure of the closed loop: the states whose rows of J
+have a structurally zero diagonal and depend on one another acyclically (the poses: q'
+depends on phi and V, q_r' on phi_r) are eliminated first with the exact pivot
+1 / (gamma h); the remaining block (the velocities V) is solved by Gaussian elimination
+on its Schur complement. :func:`schedule` gives the step sizes of a run: a geometric
+start-up from ``h0`` (the fast velocity mode, lambda ~ -1207 1/s on the paper loop, is
+resolved in its first milliseconds) and then equal steps of at most ``H``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import casadi as ca
+import numpy as np
+
+GAMMA = 0.25
+ALPHA = (0.0, 0.386, 0.21, 0.63, 1.0, 1.0)  # stage times c_i
+GAMMA_I = (0.25, -0.1043, 0.1035, -0.0362)  # d_i (the f_t terms), rodas.f D1..D4
+A = (
+    (),
+    (1.544,),
+    (0.9466785280815826, 0.2557011698983284),
+    (3.314825187068521, 2.896124015972201, 0.9986419139977817),
+    (1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950),
+)
+C = (
+    (),
+    (-5.6688,),
+    (-2.430093356833875, -0.2063599157091915),
+    (-0.1073529058151375, -9.594562251023355, -20.47028614809616),
+    (7.496443313967647, -10.24680431464352, -33.99990352819905, 11.70890893206160),
+    (
+        8.083246795921522,
+        -7.981132988064893,
+        -31.52159432874371,
+        16.31930543123136,
+        -6.058818238834054,
+    ),
+)
+D_DENSE = (
+    (10.12623508344586, -7.487995877610167, -34.80091861555747, -7.992771707568823, 1.025137723295662),
+    (-0.6762803392801253, 6.087714651680015, 16.43084320892478, 24.76722511418386, -6.594389125716872),
+)  # fmt: skip
+ORDER = 4
+
+
+def _elimination_order(sp: ca.Sparsity) -> tuple[list[int], list[int]]:
+    """(eliminated first, the rest): rows with zero diagonal in J whose couplings are acyclic."""
+    n = sp.size1()
+    deps = {i: set() for i in range(n)}
+    for i, j in zip(*sp.get_triplet(), strict=True):
+        deps[i].add(j)
+    cand = {i for i in range(n) if i not in deps[i]}
+    order: list[int] = []
+    placed: set[int] = set()
+    changed = True
+    while changed:  # topological order inside cand: dependencies first
+        changed = False
+        for i in sorted(cand - placed):
+            if all(j in placed or j not in cand for j in deps[i]):
+                order.append(i)
+                placed.add(i)
+                changed = True
+    rest = [i for i in range(n) if i not in placed]
+    return order, rest
+
+
+class _Solver:
+    """Solves (c I - J) k = b for many b, the factorisation built once in SX."""
+
+    def __init__(self, J: ca.SX, c: ca.SX):
+        n = J.size1()
+        self.n = n
+        first, rest = _elimination_order(J.sparsity())
+        self.perm = first + rest
+        self.n_first = len(first)
+        E = [[None] * n for _ in range(n)]
+        for a, i in enumerate(self.perm):
+            for b, j in enumerate(self.perm):
+                v = -J[i, j] if J.sparsity().has_nz(i, j) else None
+                if i == j:
+                    v = c if v is None else c + v
+                E[a][b] = v
+        # LU without pivoting in the permuted order (pivots of the first block are c exactly)
+        self.L = [[None] * n for _ in range(n)]
+        for k in range(n):
+            piv = E[k][k]
+            if piv is None:
+                raise ValueError("structurally singular Rosenbrock matrix")
+            inv = 1 / piv
+            E[k][k] = inv
+            for i in range(k + 1, n):
+                if E[i][k] is None:
+                    continue
+                m = E[i][k] * inv
+                self.L[i][k] = m
+                for j in range(k + 1, n):
+                    if E[k][j] is None:
+                        continue
+                    E[i][j] = -m * E[k][j] if E[i][j] is None else E[i][j] - m * E[k][j]
+        self.U = E  # diagonal holds 1 / pivot
+
+    def solve(self, b: ca.SX) -> ca.SX:
+        n, U, L = self.n, self.U, self.L
+        y = [b[i] for i in self.perm]
+        for i in range(n):
+            for k in range(i):
+                if L[i][k] is not None:
+                    y[i] = y[i] - L[i][k] * y[k]
+        for i in reversed(range(n)):
+            for j in range(i + 1, n):
+                if U[i][j] is not None:
+                    y[i] = y[i] - U[i][j] * y[j]
+            y[i] = y[i] * U[i][i]
+        out = [None] * n
+        for a, i in enumerate(self.perm):
+            out[i] = y[a]
+        return ca.vertcat(*out)
+
+
+def step_function(rhs: ca.Function, name: str = "rodas4_step") -> ca.Function:
+    """One RODAS4 step of ``x' = rhs(t, x, p)``: ``(x, t, h, p) -> (x1, coef, err)``.
+
+    ``x1`` is the order-4 solution at t + h, ``coef = [x, x1, d1, d2]`` the dense output
+    (module docstring; :func:`dense_weights`) and ``err`` the difference to the embedded
+    order-3 solution.
+    """
+    nx, n_p = rhs.size1_in(1), rhs.size1_in(2)
+    x, t, h, p = ca.SX.sym("x", nx), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("p", n_p)
+    f0 = rhs(t, x, p)
+    J = ca.jacobian(f0, x)
+    ft = ca.jacobian(f0, t)
+    has_ft = ft.nnz() > 0 and not all(ft[i].is_zero() for i in range(nx))
+    solver = _Solver(J, 1 / (GAMMA * h))
+    k: list[ca.SX] = []
+    y = x
+    for i in range(6):
+        if i == 0:
+            fi = f0
+        else:
+            y = x + sum((A[min(i, 4)][j] * k[j] for j in range(min(i, 4))), ca.SX.zeros(nx))
+            if i == 5:
+                y = y + k[4]
+            fi = rhs(t + ALPHA[i] * h, y, p)
+        r = fi + sum((C[i][j] / h * k[j] for j in range(i)), ca.SX.zeros(nx))
+        if has_ft and i < 4:
+            r = r + GAMMA_I[i] * h * ft
+        k.append(solver.solve(r))
+    x1 = y + k[5]
+    d1 = sum(D_DENSE[0][j] * k[j] for j in range(5))
+    d2 = sum(D_DENSE[1][j] * k[j] for j in range(5))
+    x1, d1, d2, err = ca.vertsplit(ca.cse(ca.vertcat(x1, d1, d2, k[5])), nx)
+    return ca.Function(
+        name,
+        [x, t, h, p],
+        [x1, ca.vertcat(x, x1, d1, d2), err],
+        ["x", "t", "h", "p"],
+        ["x1", "coef", "err"],
+    )
+
+
+def dense_weights(s: np.ndarray) -> np.ndarray:
+    """Rows [1 - s, s, s (1 - s), s^2 (1 - s)]: x(t0 + s h) = weights . [x0, x1, d1, d2]."""
+    s = np.asarray(s, dtype=float)
+    return np.column_stack([1.0 - s, s, s * (1.0 - s), s * s * (1.0 - s)])
+
+
+def dense_state(w: ca.SX, coef: ca.SX, nx: int) -> ca.SX:
+    """The dense output in SX from the weights ``w`` (4) and ``coef = [x0, x1, d1, d2]``."""
+    return sum((w[j] * coef[j * nx : (j + 1) * nx] for j in range(4)), ca.SX.zeros(nx))
+
+
+# --------------------------------------------------------------------------------------
+# Step sizes
+# --------------------------------------------------------------------------------------
+DEFAULT_STEP = 0.04  # s, the largest step H
+DEFAULT_H0 = 1e-6  # s, the first step of the geometric start-up (scaled with H)
+DEFAULT_GROWTH = 1.2  # ratio of consecutive start-up steps
+
+
+def schedule(
+    t_final: float, H: float = DEFAULT_STEP, h0: float = DEFAULT_H0, growth: float = DEFAULT_GROWTH
+) -> np.ndarray:
+    """Step sizes from 0 to ``t_final``: h0, h0 g, h0 g^2, ... below H, then equal steps <= H.
+
+    The steps sum to ``t_final`` (the last time is exact up to rounding).
+    """
+    if not (t_final > 0 and H > 0 and h0 > 0 and growth >= 1):
+        raise ValueError(f"schedule: t_final={t_final}, H={H}, h0={h0}, growth={growth}")
+    start: list[float] = []
+    h, total = min(h0, H), 0.0
+    while h < H and total + h < t_final and growth > 1:
+        start.append(h)
+        total += h
+        h *= growth
+    rest = t_final - total
+    n = max(1, int(math.ceil(rest / H - 1e-9)))
+    return np.array([*start, *([rest / n] * n)])
+
+
+_SCHEDULES: dict[tuple[float, float], np.ndarray] = {}
+
+
+def cached_schedule(t_final: float, H: float = DEFAULT_STEP) -> np.ndarray:
+    """:func:`schedule` with the start-up scaled with H (h0 = DEFAULT_H0 H / DEFAULT_STEP), cached."""
+    key = (float(t_final), float(H))
+    steps = _SCHEDULES.get(key)
+    if steps is None:
+        if len(_SCHEDULES) > 128:
+            _SCHEDULES.clear()
+        steps = _SCHEDULES[key] = schedule(t_final, H, DEFAULT_H0 * H / DEFAULT_STEP)
+        steps.flags.writeable = False
+    return steps
+
+
+def step_times(steps: Sequence[float] | np.ndarray) -> np.ndarray:
+    """Start time of every step (0, h_0, h_0 + h_1, ...)."""
+    steps = np.asarray(steps, dtype=float)
+    return np.concatenate([[0.0], np.cumsum(steps)[:-1]])
+
+
+def locate(
+    grid: np.ndarray, starts: np.ndarray, steps: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """For each grid time: the index of the step it lies in and its fraction s of that step."""
+    idx = np.clip(np.searchsorted(starts, grid, side="right") - 1, 0, starts.size - 1)
+    s = np.clip((grid - starts[idx]) / steps[idx], 0.0, 1.0)
+    return idx, s
+
+
+# --------------------------------------------------------------------------------------
+# Compiled integration of a closed loop
+# --------------------------------------------------------------------------------------
+def _recipe(*fns: ca.Function, extra: str = "") -> str:
+    """What a compiled library is made of: the serialized ingredients and this module."""
+    import hashlib
+    from pathlib import Path
+
+    src = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+    return "\0".join([src, extra, *(f.serialize() for f in fns)])
+
+
+def loop_functions(loop, flags: Sequence[str] = ("-O2",)) -> tuple[ca.Function, ca.Function]:
+    """(RODAS4 step, stacked outputs) of a :class:`~wmr_sym.loop.ClosedLoop`, compiled and cached.
+
+    One library per loop structure; the cache key is the serialized right-hand side and
+    outputs (and this module's source), so a warm cache loads without building the step.
+    """
+    key = ("rodas4", tuple(flags))
+    fns = loop.cache.get(key)
+    if fns is None:
+        from wmr_sym.compiled import compile_library
+
+        tag = f"{loop.variant}_{loop.point}_{loop.ref_key[0]}"
+        names = [f"rodas4_step_{tag}", f"outputs_{tag}"]
+
+        fns = loop.cache[key] = tuple(
+            compile_library(
+                f"wmr_{tag}",
+                _recipe(loop.rhs, loop.stacked),
+                lambda: _loop_builders(loop, names),
+                flags,
+                names=names,
+            )
+        )
+    return fns
+
+
+def vm_functions(loop) -> tuple[ca.Function, ca.Function]:
+    """(RODAS4 step, grid outputs) on the CasADi VM (no compiler; same answers, slower)."""
+    fns = loop.cache.get("rodas4_vm")
+    if fns is None:
+        fns = loop.cache["rodas4_vm"] = tuple(
+            _loop_builders(loop, ["rodas4_step_vm", "outputs_vm"])
+        )
+    return fns
+
+
+def _loop_builders(loop, names: list[str]) -> list[ca.Function]:
+    step = step_function(loop.rhs, names[0])
+    nx, n_p = loop.rhs.size1_in(1), loop.rhs.size1_in(2)
+    w, coef = ca.SX.sym("w", 4), ca.SX.sym("coef", 4 * nx)
+    t, p = ca.SX.sym("t"), ca.SX.sym("p", n_p)
+    x = dense_state(w, coef, nx)
+    col = ca.cse(ca.vertcat(x, loop.stacked(t, x, p)))
+    grid_out = ca.Function(names[1], [w, coef, t, p], [col], ["w", "coef", "t", "p"], ["out"])
+    return [step, grid_out]
+
+
+class Trajectory:
+    """A RODAS4 run: the state at every step end and each step's dense output."""
+
+    def __init__(self, steps: np.ndarray, x1: np.ndarray, coef: np.ndarray, err: np.ndarray):
+        self.steps = steps
+        self.starts = step_times(steps)
+        self.x1, self.coef, self.err = x1, coef, err  # (N, nx), (N, 4 nx), (N, nx)
+
+    @property
+    def final(self) -> np.ndarray:
+        return self.x1[-1]
+
+    @classmethod
+    def of_states(cls, grid: np.ndarray, X: np.ndarray) -> Trajectory:
+        """States known on a grid (rows of X): each interval's 'dense output' is its start."""
+        nx = X.shape[1]
+        coef = np.zeros((grid.size - 1, 4 * nx))
+        coef[:, :nx], coef[:, nx : 2 * nx] = X[:-1], X[1:]
+        return cls(np.diff(grid), X[1:], coef, np.zeros_like(X[1:]))
+
+
+def _cached_buffer(loop, key, make: Callable[[], ca.Function]):
+    entry = loop.cache.get(key)
+    if entry is None:
+        f = make()
+        entry = loop.cache[key] = (f, *f.buffer())
+    return entry
+
+
+def _run(buf, run, args, res) -> None:
+    for i, a in enumerate(args):
+        buf.set_arg(i, memoryview(a))
+    for i, r in enumerate(res):
+        buf.set_res(i, memoryview(r))
+    run()
+
+
+def integrate(loop, X0: np.ndarray, P: np.ndarray, steps: np.ndarray, step=None) -> Trajectory:
+    """Integrate the closed loop over ``steps`` (sizes, from t = 0) with compiled RODAS4.
+
+    One call of the compiled step chained ``len(steps)`` times (``mapaccum``), its
+    results written straight into preallocated numpy arrays.
+    """
+    if step is None:
+        step = loop_functions(loop)[0]
+    n, nx = steps.size, X0.size
+
+    def make() -> ca.Function:
+        x, p = ca.MX.sym("x", nx), ca.MX.sym("p", step.size1_in(3))
+        t, h = ca.MX.sym("t", 1, n), ca.MX.sym("h", 1, n)
+        outs = step.mapaccum(f"{step.name()}_x{n}", n)(x, t, h, p)  # p is not repeated
+        return ca.Function(f"{step.name()}_run{n}", [x, t, h, p], list(outs))
+
+    args = (
+        np.ascontiguousarray(X0, dtype=float),
+        np.ascontiguousarray(step_times(steps)),
+        np.ascontiguousarray(steps, dtype=float),
+        np.ascontiguousarray(P, dtype=float),
+    )
+    res = (np.empty((n, nx)), np.empty((n, 4 * nx)), np.empty((n, nx)))  # column-major
+    with loop.lock:  # one buffer per (loop, n): its evaluations must not overlap
+        _, buf, run = _cached_buffer(loop, ("rodas4_run", step.name(), n), make)
+        _run(buf, run, args, res)
+    return Trajectory(args[2], *res)
+
+
+def grid_outputs(loop, traj: Trajectory, grid: np.ndarray, P: np.ndarray, fn=None) -> np.ndarray:
+    """``[x; outputs]`` (rows: grid times) from the dense output, in one compiled call."""
+    if fn is None:
+        fn = loop_functions(loop)[1]
+    n = grid.size
+    key = ("grid_weights", traj.steps.tobytes(), grid.tobytes())
+    located = loop.cache.get(key)
+    if located is None:
+        idx, s = locate(grid, traj.starts, traj.steps)
+        located = loop.cache[key] = (idx, np.ascontiguousarray(dense_weights(s)))
+        if len(loop.cache) > 256:  # schedules are few; never let this grow without bound
+            loop.cache.pop(next(k for k in loop.cache if k[0] == "grid_weights"))
+    idx, w = located
+
+    def make() -> ca.Function:
+        W, G = ca.MX.sym("w", 4, n), ca.MX.sym("coef", fn.size1_in(1), n)
+        T, p = ca.MX.sym("t", 1, n), ca.MX.sym("p", fn.size1_in(3))
+        return ca.Function(f"{fn.name()}_map{n}", [W, G, T, p], [fn.map(n)(W, G, T, p)])
+
+    coef = np.take(traj.coef, idx, axis=0)
+    out = np.empty((n, fn.size1_out(0)))
+    args = (w, coef, np.ascontiguousarray(grid, dtype=float), np.ascontiguousarray(P, dtype=float))
+    with loop.lock:
+        _, buf, run = _cached_buffer(loop, ("grid_outputs", fn.name(), n), make)
+        _run(buf, run, args, (out,))
+    return out
