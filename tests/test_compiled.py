@@ -85,22 +85,31 @@ def test_no_compiler_falls_back_with_one_warning(cache, monkeypatch):
 # --------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def paper():
-    from wmr_sym.reference import make_reference
-    from wmr_sym.sim import closed_loop, output_grid, prepare
+    from wmr_sym.loop import cvodes_options, scenario_loop
+    from wmr_sym.sim import output_grid, prepare
 
     sc = prepare("paper")
-    ref = make_reference(sc)
-    loop = closed_loop("kanayama", "com", ref)
+    loop, ref = scenario_loop(sc)
     grid = output_grid(20.0, 0.01)
-    P = np.concatenate([sc.p, sc.p_plant, sc.k, sc.K, [math.inf, 1e4], ref.values])
-    X0 = np.concatenate([sc.q0, sc.V0, ref.pose0])
+    X0, P = loop.pack(sc, ref)  # the one packing of P and X0
     t, x, p = ca.SX.sym("t"), ca.SX.sym("x", 8), ca.SX.sym("p", loop.n_p)
     dae = {"t": t, "x": x, "p": p, "ode": loop.rhs(t, x, p)}
-    tight = ca.integrator(
-        "ref", "cvodes", dae, 0.0, grid.tolist(), {"abstol": 1e-12, "reltol": 1e-12}
-    )
+    opts = cvodes_options(1e-12, 1e-12)
+    tight = ca.integrator("ref", "cvodes", dae, 0.0, grid.tolist(), opts)
     xref = np.array(tight(x0=X0, p=P)["xf"])
     return loop, grid, X0, P, xref
+
+
+def test_parameter_layout_comes_from_the_manifest(paper):
+    from wmr_sym import manifest
+
+    loop, _, X0, P, _ = paper
+    law = manifest()["functions"][loop.law]["inputs"]
+    sizes = dict(loop.layout)
+    assert sizes["p_c"] == law["p"][0] and sizes["k"] == law["k"][0] and sizes["K"] == law["K"][0]
+    off = loop.offsets()
+    assert P[off["k"]].tolist() == [8.0, 10.0, 12.0] and P[off["K"]].tolist() == [25.0, 25.0]
+    assert P[off["tau_max"]][0] == math.inf and X0[5:].tolist() == [2.0, 2.0, math.pi / 4]
 
 
 @needs_cc
@@ -154,24 +163,26 @@ def _batch_inputs(b, runs):
 
 @needs_cc
 def test_batch_agrees_with_cvodes(batch):
-    """RK4 at h = 2 ms (0.1 ms for the first 0.05 s) vs simulate (CVODES, tol 1e-12)."""
+    """RODAS4 at H = 40 ms (refined when the estimate says so) vs CVODES at tol 1e-12."""
     from wmr_sym import simulate
+    from wmr_sym.batch import MAX_REFINE
 
     initial, plant, gains = _batch_inputs(batch, RUNS)
     res = batch.run(initial=initial, plant=plant, gains=gains)
     for i, ((x, y, ph), over) in enumerate(RUNS):
         s = simulate("paper", x0=x, y0=y, phi0_deg=ph, abstol=1e-12, reltol=1e-12, **over)
-        assert np.max(np.abs(res["final_state"][i] - s.final_state())) < 5e-8
-        assert np.max(np.abs(res["final_error"][i] - s.final_error())) < 5e-8
-        assert np.max(np.abs(res["rms_error"][i] - s.rms_error())) < 5e-8
+        err = np.max(np.abs(res["final_state"][i] - s.final_state()))
+        assert err < 1e-6 and err <= res["error_estimate"][i] + 1e-8
+        # over the tolerance only after every refinement, and then flagged
+        assert res["accurate"][i] == (res["error_estimate"][i] <= 1e-6)
+        assert res["accurate"][i] or res["step"][i] < 0.04 / 2**MAX_REFINE * 1.01
+        assert np.max(np.abs(res["final_error"][i] - s.final_error())) < 1e-6
+        assert np.max(np.abs(res["rms_error"][i] - s.rms_error())) < 1e-4
         np.testing.assert_allclose(res["peak_torque"][i], s.peak_torque(), rtol=1e-6)
         assert bool(res["converged"][i]) == s.converged(1e-3)
         for tol in (1e-2, 1e-1):
-            assert bool(
-                batch.run(initial=initial[i], plant=plant[i], gains=gains[i], tol=tol)["converged"][
-                    0
-                ]
-            ) == s.converged(tol)
+            one = batch.run(initial=initial[i], plant=plant[i], gains=gains[i], tol=tol)
+            assert bool(one["converged"][0]) == s.converged(tol)
     assert not res["diverged"].any()
 
 
@@ -188,16 +199,25 @@ def test_batch_is_independent_of_chunks_and_threads():
 
 
 @needs_cc
-def test_stiffer_runs_take_more_steps(batch):
-    """A smaller wheel inertia speeds up the velocity mode: the run gets more RK4 steps."""
-    initial, plant, gains = _batch_inputs(
-        batch, [([0, 0, 0], {}), ([0, 0, 0], {"plant.I_m": 0.0021 * 0.5})]
-    )
-    X0, P = batch.inputs(initial, plant, gains)
-    rho = batch.spectral_radius(X0, P)
-    m = batch.substeps_for(X0, P)
-    assert m[0] == 5 and m[1] > 5
-    assert np.all(rho * batch.dt / m <= batch.stability)
+def test_runs_over_the_tolerance_are_redone_with_a_smaller_step():
+    from wmr_sym.batch import Batch
+
+    loose = Batch("paper", overrides={"t_final": 3.0}).run(n=2)
+    strict = Batch("paper", tol_error=1e-12, overrides={"t_final": 3.0}).run(n=2)
+    assert np.all(loose["step"] == pytest.approx(0.04, rel=1e-5))
+    assert np.all(strict["step"] < loose["step"])
+    assert np.all(strict["error_estimate"] < loose["error_estimate"])
+
+
+@needs_cc
+def test_new_t_final_does_not_recompile(cache):
+    from wmr_sym.batch import Batch
+
+    _, calls = cache
+    Batch("paper", overrides={"t_final": 1.0}).run(n=1)
+    n = len(calls)
+    Batch("paper", overrides={"t_final": 1.7, "dt": 0.02}).run(n=1)
+    assert len(calls) == n
 
 
 def test_batch_rejects_bad_inputs(batch):

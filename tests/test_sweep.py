@@ -58,19 +58,27 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def _read(path: Path):
+    import pyarrow.parquet as pq
+
+    return pq.read_table(path)
+
+
 @pytest.fixture(scope="module")
 def local_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("sweep")
     spec = _spec(tmp)
     out = tmp / "local.parquet"
-    return spec, out, run_sweep(spec, out, progress=False)
+    assert run_sweep(spec, out, progress=False) == out
+    return spec, out, _read(out)
 
 
 @needs_cc
 def test_local_and_dask_cluster_agree(local_run, tmp_path):
     spec, _, local = local_run
     out = tmp_path / "dask.parquet"
-    remote = run_sweep(spec, out, scheduler="local", progress=False)
+    run_sweep(spec, out, scheduler="local", progress=False)
+    remote = _read(out)
     assert remote.num_rows == 40
     assert remote.equals(local)  # every input and metric, bit for bit
     assert remote.schema.metadata == local.schema.metadata
@@ -108,9 +116,10 @@ def test_rows_match_single_simulations(local_run):
         assert math.isclose(row["plant_m_c"], 2.3 * row["mismatch_m_c"], rel_tol=1e-15)
         s = simulate("paper", abstol=1e-12, reltol=1e-12, **over)
         got = [row[k] for k in ("x_f", "y_f", "phi_f", "v_f", "omega_f")]
-        assert np.max(np.abs(np.array(got) - s.final_state())) < 1e-7
-        rms = [row[k] for k in ("rms_e_x", "rms_e_y", "rms_e_phi")]
-        assert np.max(np.abs(np.array(rms) - s.rms_error())) < 1e-7
+        err = np.max(np.abs(np.array(got) - s.final_state()))
+        assert err < 1e-6 and err <= row["error_estimate"] + 1e-9  # the estimate bounds it
+        rms = [row[k] for k in ("rms_e_x", "rms_e_y", "rms_e_phi")]  # dense output, order 3
+        assert np.max(np.abs(np.array(rms) - s.rms_error())) < 1e-6
         assert row["converged"] == s.converged(1e-2)
 
 
@@ -195,6 +204,68 @@ def test_builtin_specs_parse():
         assert spec.n_runs > 50
         pl = plan(spec)
         assert pl.initial.shape == (spec.n_runs, 5)
+
+
+@needs_cc
+def test_streamed_file_is_the_whole_table_in_chunks(local_run):
+    import pyarrow.parquet as pq
+
+    spec, out, table = local_run
+    assert pq.ParquetFile(out).num_row_groups == 5  # chunk = 9: one row group per chunk
+    whole = run_sweep(spec, None, progress=False)  # in memory, the same runs
+    assert whole.equals(table)
+    assert not out.with_name(out.name + ".parts").exists()
+    assert table.column("run").to_pylist() == list(range(40))
+    assert all(table.column("accurate").to_pylist())
+    assert max(table.column("error_estimate").to_pylist()) <= 1e-6
+
+
+@needs_cc
+@pytest.mark.parametrize("ext", [".parquet", ".csv"])
+def test_resume_gives_the_same_file(local_run, tmp_path, monkeypatch, ext):
+    from wmr_sym import sweep
+
+    spec = local_run[0]
+    whole, part = tmp_path / f"whole{ext}", tmp_path / f"part{ext}"
+    run_sweep(spec, whole, progress=False)
+    real, calls = sweep.compute_chunk, []
+
+    def interrupted(pl, lo, hi, n_threads=None):
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        calls.append(lo)
+        return real(pl, lo, hi, n_threads)
+
+    monkeypatch.setattr(sweep, "compute_chunk", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, part, progress=False)
+    assert (
+        not part.exists() and len(list(part.with_name(part.name + ".parts").glob("chunk-*"))) == 3
+    )
+    calls.clear()
+    monkeypatch.setattr(
+        sweep, "compute_chunk", lambda *a, **k: (calls.append(a[1]), real(*a, **k))[1]
+    )
+    run_sweep(spec, part, progress=False, resume=True)
+    assert calls == [27, 36]  # only the two unfinished chunks ran
+    assert part.read_bytes() == whole.read_bytes()
+
+
+def test_resume_refuses_chunks_of_another_spec(local_run, tmp_path):
+    spec = local_run[0]
+    parts = tmp_path / "x.parquet.parts"
+    parts.mkdir()
+    (parts / "spec.json").write_text("{}")
+    with pytest.raises(SweepSpecError, match="another spec"):
+        run_sweep(spec, tmp_path / "x.parquet", progress=False, resume=True)
+
+
+def test_draws_do_not_depend_on_the_chunking(tmp_path):
+    a = plan(load_spec(_spec(tmp_path)))
+    whole = a.chunk(0, 40).columns
+    pieces = [a.chunk(lo, min(40, lo + 7)).columns for lo in range(0, 40, 7)]
+    for k in whole:
+        np.testing.assert_array_equal(whole[k], np.concatenate([p[k] for p in pieces]), err_msg=k)
 
 
 def test_output_extension_is_checked(local_run, tmp_path):

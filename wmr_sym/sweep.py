@@ -7,7 +7,7 @@ A sweep spec names a base scenario and says how the runs differ from it::
     seed = 1              # same seed, same runs, byte-identical output file
     tol = 1e-3            # converged: every |final error| < tol (phi~ wrapped)
     # optional: variant = "kanayama", point = "com", chunk = 250 (runs per Dask task),
-    #           max_step = 2e-3 (largest RK4 step, s), description = "..."
+    #           max_step = 0.04 (largest RODAS4 step, s), description = "..."
 
     [overrides]           # scenario fields, as for `wmr-sym simulate --set`
     t_final = 20.0
@@ -28,9 +28,11 @@ high), or a grid axis (``values`` or ``linspace = [first, last, count]``). Field
 out keep the base scenario's value. Draws are made in a fixed field order from
 ``numpy.random.default_rng(seed)``, whatever the order in the file.
 
-Every run is recorded (inputs and metrics) in a Parquet (``.parquet``/``.pq``) or CSV
-file; the runs are computed by :mod:`wmr_sym.batch` (compiled RK4, all cores), or on a
-Dask cluster in chunks of many runs per task. The results are the same either way.
+Every run is recorded (inputs, metrics, the run's error estimate and step) in a Parquet
+(``.parquet``/``.pq``) or CSV file; the runs are computed by :mod:`wmr_sym.batch`
+(compiled RODAS4, all cores), or on a Dask cluster, in chunks of ``chunk`` runs that are
+drawn, computed and written one at a time (memory does not grow with ``runs``); an
+interrupted sweep continues with ``--resume``. The results are the same either way.
 """
 
 from __future__ import annotations
@@ -38,6 +40,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -66,7 +70,7 @@ TOP_LEVEL = {
     "description": str,
     "name": str,
 }
-DEFAULT_CHUNK = 250  # runs per Dask task
+DEFAULT_CHUNK = 1000  # runs per chunk (one Dask task, one row group of the output)
 CONNECT_TIMEOUT = "10s"  # to reach a --scheduler address
 METRIC_COLUMNS = (
     "x_f", "y_f", "phi_f", "v_f", "omega_f",
@@ -296,47 +300,97 @@ def _replace(spec: SweepSpec, **kw: Any) -> SweepSpec:
 
 
 # --------------------------------------------------------------------------------------
-# The runs
+# The runs, drawn and computed chunk by chunk
 # --------------------------------------------------------------------------------------
-@dataclass
-class Plan:
-    """Every run's inputs: the scenario-level arrays batch.py takes, and the table columns."""
+DRAW_BLOCK = 1024  # runs [j B, (j + 1) B) are drawn from default_rng([seed, j]): chunking-free
 
-    spec: SweepSpec
-    scenario: Any  # the validated base Scenario (with overrides, variant, point)
+
+@dataclass
+class Inputs:
+    """The inputs of runs lo..hi: the scenario-level arrays batch.py takes, and the table columns."""
+
     initial: np.ndarray  # n x 5, phi in rad
     plant: np.ndarray  # n x 7
     gains: np.ndarray  # n x 5
     columns: dict[str, np.ndarray]
 
 
+@dataclass
+class Plan:
+    """Every run of a spec, drawn on demand (:meth:`chunk`): memory does not grow with runs."""
+
+    spec: SweepSpec
+    scenario: Any  # the validated base Scenario (with overrides, variant, point)
+
+    @property
+    def n(self) -> int:
+        return self.spec.n_runs
+
+    def chunk(self, lo: int, hi: int) -> Inputs:
+        """Inputs of runs lo <= run < hi (the same whatever the chunking)."""
+        return _inputs(self, lo, hi)
+
+    # the whole plan at once (small sweeps, tests)
+    @property
+    def columns(self) -> dict[str, np.ndarray]:
+        return self.chunk(0, self.n).columns
+
+    @property
+    def initial(self) -> np.ndarray:
+        return self.chunk(0, self.n).initial
+
+
 def plan(spec: SweepSpec) -> Plan:
-    """Draw (or enumerate) every run's inputs; checks that each lies in the physical range."""
+    """The plan of a spec; checks the base scenario and the first runs' physical ranges."""
     from wmr_sym.sim import prepare
 
     try:
         sc = prepare(spec.base, spec.variant, spec.point, spec.overrides, origin="[overrides]")
     except ScenarioError as exc:
         raise SweepSpecError(f"base = {spec.base!r}: {exc}", spec.source) from None
-    n = spec.n_runs
+    pl = Plan(spec, sc)
+    pl.chunk(0, min(pl.n, DRAW_BLOCK))  # most bad distributions show in the first block
+    return pl
+
+
+def _draws(spec: SweepSpec, lo: int, hi: int) -> dict[str, np.ndarray]:
+    """The random and grid values of runs lo..hi, field by field in the spec's fixed order."""
     grids = spec.grid_fields
-    # grid points: the product, the last grid field fastest; random repetitions innermost
-    axes = [np.asarray(f.args) for f in grids]
-    mesh = np.meshgrid(*axes, indexing="ij") if axes else []
-    grid_values = {
-        f.label: np.repeat(m.ravel(), spec.runs) for f, m in zip(grids, mesh, strict=True)
-    }
-    rng = np.random.default_rng(spec.seed)
+    sizes = [len(f.args) for f in grids]
+    runs = np.arange(lo, hi, dtype=np.int64)
+    point = runs // spec.runs  # grid points: the last grid field fastest, repetitions innermost
+    index = np.unravel_index(point, sizes) if grids else ()
+    grid_values = {f.label: np.asarray(f.args)[i] for f, i in zip(grids, index, strict=True)}
+    randoms = [f for f in spec.fields if f.kind in ("normal", "uniform")]
+    rand: dict[str, list[np.ndarray]] = {f.label: [] for f in randoms}
+    for j in range(lo // DRAW_BLOCK, -(-hi // DRAW_BLOCK)):
+        rng = np.random.default_rng([spec.seed, j])
+        a, b = (
+            max(lo, j * DRAW_BLOCK) - j * DRAW_BLOCK,
+            min(hi, (j + 1) * DRAW_BLOCK) - j * DRAW_BLOCK,
+        )
+        for f in randoms:
+            if f.kind == "normal":
+                v = rng.normal(f.args[0], f.args[1], DRAW_BLOCK)
+            else:
+                v = rng.uniform(f.args[0], f.args[1], DRAW_BLOCK)
+            rand[f.label].append(v[a:b])
+    n = hi - lo
     values: dict[str, np.ndarray] = {}
     for f in spec.fields:
         if f.kind == "fixed":
             values[f.label] = np.full(n, f.args[0])
-        elif f.kind == "normal":
-            values[f.label] = rng.normal(f.args[0], f.args[1], n)
-        elif f.kind == "uniform":
-            values[f.label] = rng.uniform(f.args[0], f.args[1], n)
-        else:
+        elif f.kind == "grid":
             values[f.label] = grid_values[f.label]
+        else:
+            values[f.label] = np.concatenate(rand[f.label]) if rand[f.label] else np.zeros(0)
+    return values
+
+
+def _inputs(pl: Plan, lo: int, hi: int) -> Inputs:
+    spec, sc = pl.spec, pl.scenario
+    n = hi - lo
+    values = _draws(spec, lo, hi)
 
     def col(section: str, name: str, default: float) -> np.ndarray:
         return values.get(f"{section}.{name}", np.full(n, float(default)))
@@ -346,9 +400,9 @@ def plan(spec: SweepSpec) -> Plan:
     base_plant = dict(zip(PARAM_NAMES, sc.p_plant, strict=True))
     plant = {k: base_plant[k] * factor[k] for k in PARAM_NAMES}
     gains = {k: col("gains", k, sc.gains[k]) for k in SECTION_FIELDS["gains"]}
-    _check_range(spec, "mismatch", plant, lambda k: k == "d")
-    _check_range(spec, "gains", gains, lambda k: k in _NONNEG)
-    columns: dict[str, np.ndarray] = {"run": np.arange(n, dtype=np.int64)}
+    _check_range(spec, "mismatch", plant, lambda k: k == "d", lo)
+    _check_range(spec, "gains", gains, lambda k: k in _NONNEG, lo)
+    columns: dict[str, np.ndarray] = {"run": np.arange(lo, hi, dtype=np.int64)}
     columns.update(init)
     columns.update(gains)
     columns.update({f"mismatch_{k}": v for k, v in factor.items()})
@@ -356,9 +410,7 @@ def plan(spec: SweepSpec) -> Plan:
     initial = np.column_stack(
         [init["x0"], init["y0"], np.radians(init["phi0_deg"]), init["v0"], init["omega0"]]
     )
-    return Plan(
-        spec=spec,
-        scenario=sc,
+    return Inputs(
         initial=initial,
         plant=np.column_stack([plant[k] for k in PARAM_NAMES]),
         gains=np.column_stack([gains[k] for k in SECTION_FIELDS["gains"]]),
@@ -366,7 +418,7 @@ def plan(spec: SweepSpec) -> Plan:
     )
 
 
-def _check_range(spec: SweepSpec, section: str, vals: dict[str, np.ndarray], nonneg) -> None:
+def _check_range(spec: SweepSpec, section: str, vals, nonneg, lo: int = 0) -> None:
     for k, v in vals.items():
         bad = ~(v >= 0) if nonneg(k) else ~(v > 0)
         bad |= ~np.isfinite(v)
@@ -375,21 +427,14 @@ def _check_range(spec: SweepSpec, section: str, vals: dict[str, np.ndarray], non
             what = "plant parameter" if section == "mismatch" else "gain"
             rel = ">= 0" if nonneg(k) else "> 0"
             raise SweepSpecError(
-                f"{section}.{k}: run {i} gives {what} {k} = {v[i]:.6g}, which must be {rel} "
+                f"{section}.{k}: run {lo + i} gives {what} {k} = {v[i]:.6g}, which must be {rel} "
                 f"(narrow the distribution)",
                 spec.source,
             )
 
 
 def _batch_kwargs(spec: SweepSpec) -> dict[str, Any]:
-    return {} if spec.max_step is None else {"max_step": float(spec.max_step)}
-
-
-def _chunk_task(scenario, batch_kwargs: dict, X0: np.ndarray, P: np.ndarray, tol: float):
-    """One Dask task: many runs on one worker thread (compiled once per worker process)."""
-    from wmr_sym.batch import batch_for
-
-    return batch_for(scenario, n_threads=1, **batch_kwargs).run_raw(X0, P, tol)
+    return {} if spec.max_step is None else {"step": float(spec.max_step)}
 
 
 def _metrics_columns(res: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -399,116 +444,82 @@ def _metrics_columns(res: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     cols = {name: stacked[:, i] for i, name in enumerate(METRIC_COLUMNS)}
     cols["converged"] = res["converged"].astype(bool)
     cols["diverged"] = res["diverged"].astype(bool)
-    cols["substeps"] = res["substeps"].astype(np.int64)
+    cols["error_estimate"] = res["error_estimate"].astype(float)
+    cols["accurate"] = res["accurate"].astype(bool)
+    cols["step"] = res["step"].astype(float)
     return cols
 
 
-def _progress(total: int, enabled: bool):
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, unit="run", desc="sweep", disable=not enabled, file=sys.stderr)
-
-
-def compute(pl: Plan, scheduler: str | None = None, progress: bool = True) -> dict[str, np.ndarray]:
-    """Run every run of the plan: here on all cores, or on a Dask cluster."""
-    from wmr_sym.batch import batch_for
-
-    spec = pl.spec
-    b = batch_for(pl.scenario, **_batch_kwargs(spec))
-    X0, P = b.inputs(pl.initial, pl.plant, pl.gains)
-    n = X0.shape[0]
-    if scheduler is None:
-        parts = []
-        step = max(b.chunk * b.n_threads, 1)
-        with _progress(n, progress) as bar:
-            for lo in range(0, n, step):
-                parts.append(b.run_raw(X0[lo : lo + step], P[lo : lo + step], spec.tol))
-                bar.update(min(step, n - lo))
-        return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    return _compute_dask(pl, X0, P, scheduler, progress)
-
-
-def _compute_dask(pl: Plan, X0, P, scheduler: str, progress: bool) -> dict[str, np.ndarray]:
-    try:
-        from distributed import Client, LocalCluster, as_completed
-    except ImportError as exc:  # pragma: no cover - dask is an optional dependency
-        raise SweepSpecError(
-            f"--scheduler = {scheduler!r}: needs dask.distributed ({exc}); "
-            "pip install 'wmr-sym[sweep]'"
-        ) from None
-    spec = pl.spec
-    n, step = X0.shape[0], spec.chunk
-    bounds = [(lo, min(n, lo + step)) for lo in range(0, n, step)]
-    cluster = None
-    if scheduler == "local":
-        cluster = LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
-        )
-        client = Client(cluster)
-    else:
-        client = Client(scheduler, timeout=CONNECT_TIMEOUT)
-    try:
-        kw = _batch_kwargs(spec)
-        sc = client.scatter(pl.scenario, broadcast=True)
-        futures = {
-            client.submit(_chunk_task, sc, kw, X0[lo:hi], P[lo:hi], spec.tol, pure=False): (lo, hi)
-            for lo, hi in bounds
-        }
-        parts: dict[int, dict] = {}
-        with _progress(n, progress) as bar:
-            for fut in as_completed(futures):
-                lo, hi = futures[fut]
-                parts[lo] = fut.result()
-                bar.update(hi - lo)
-        ordered = [parts[lo] for lo, _ in bounds]
-        return {k: np.concatenate([p[k] for p in ordered]) for k in ordered[0]}
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-
-
-def _table(pl: Plan, res: dict[str, np.ndarray], meta: dict[str, Any]):
+def compute_chunk(pl: Plan, lo: int, hi: int, n_threads: int | None = None):
+    """The table (``pyarrow.Table``) of runs lo..hi: inputs and metrics."""
     import pyarrow as pa
 
-    cols = {**pl.columns, **_metrics_columns(res)}
-    table = pa.table(cols)
-    return table.replace_schema_metadata({"wmr_sym.sweep": json.dumps(meta, sort_keys=True)})
+    from wmr_sym.batch import batch_for
+
+    kw = _batch_kwargs(pl.spec)
+    if n_threads is not None:
+        kw["n_threads"] = n_threads
+    b = batch_for(pl.scenario, **kw)
+    inp = pl.chunk(lo, hi)
+    X0, P = b.inputs(inp.initial, inp.plant, inp.gains)
+    res = b.run_raw(X0, P, pl.spec.tol)
+    return pa.table({**inp.columns, **_metrics_columns(res)})
+
+
+def _chunk_task(pl: Plan, lo: int, hi: int):
+    """One Dask task: one chunk on one worker thread (compiled once per worker process)."""
+    return compute_chunk(pl, lo, hi, n_threads=1)
+
+
+def _progress(total: int, enabled: bool, initial: int = 0):
+    from tqdm.auto import tqdm
+
+    return tqdm(
+        total=total, initial=initial, unit="run", desc="sweep", disable=not enabled, file=sys.stderr
+    )
 
 
 def _meta(pl: Plan) -> dict[str, Any]:
     import casadi as ca
 
     from wmr_sym import __version__
-    from wmr_sym.batch import batch_for
+    from wmr_sym.batch import BLOCK, MAX_REFINE, SLOTS, batch_for
 
     b = batch_for(pl.scenario, **_batch_kwargs(pl.spec))
     return {
         "spec": pl.spec.canonical(),
         "scenario": pl.scenario.to_dict(),
         "integrator": {
-            "method": "rk4",
+            "method": "rodas4",
             "dt_output": b.dt,
-            "substeps_min": b.substeps,
-            "startup_s": b.startup,
-            "startup_step": b.startup_step,
-            "stability": b.stability,
+            "step": b.max_step,
+            "tol_error": b.tol_error,
+            "max_refine": MAX_REFINE,
+            "slots": SLOTS,
+            "block": BLOCK,
+            "error_estimate": "max |x_f(h) - x_f(2h)| over [x, y, phi, v, omega]",
         },
+        "chunk": pl.spec.chunk,
         "wmr_sym": __version__,
         "casadi": ca.__version__,
     }
 
 
-def write_table(table, out_path: str | Path) -> Path:
-    """Write Parquet (``.parquet``/``.pq``) or CSV (``.csv``), chosen by extension."""
+def _format(out_path: str | Path) -> tuple[Path, str]:
     out = Path(out_path)
     ext = out.suffix.lower()
     if ext not in (".parquet", ".pq", ".csv"):
         raise ValueError(
             f"--out {out}: unknown extension {ext or '(none)'}; use .parquet, .pq or .csv"
         )
+    return out, ("csv" if ext == ".csv" else "parquet")
+
+
+def write_table(table, out_path: str | Path) -> Path:
+    """Write Parquet (``.parquet``/``.pq``) or CSV (``.csv``), chosen by extension."""
+    out, fmt = _format(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    if ext == ".csv":
+    if fmt == "csv":
         import pyarrow.csv as pacsv
 
         pacsv.write_csv(table, str(out))
@@ -519,13 +530,91 @@ def write_table(table, out_path: str | Path) -> Path:
     return out
 
 
+class _Parts:
+    """Finished chunks as files in ``<out>.parts/`` (written atomically), joined at the end."""
+
+    def __init__(self, out: Path, fmt: str, meta: dict[str, Any], resume: bool):
+        self.out, self.fmt = out, fmt
+        self.dir = out.with_name(out.name + ".parts")
+        self.meta = json.dumps(meta, sort_keys=True)
+        stamp = self.dir / "spec.json"
+        if self.dir.exists() and resume:
+            if not stamp.is_file() or stamp.read_text() != self.meta:
+                raise SweepSpecError(
+                    f"--resume: {self.dir} holds chunks of another spec or version; remove it"
+                )
+        else:
+            if self.dir.exists():
+                shutil.rmtree(self.dir)
+            self.dir.mkdir(parents=True)
+            stamp.write_text(self.meta)
+
+    def path(self, lo: int) -> Path:
+        return self.dir / f"chunk-{lo:015d}.arrow"
+
+    def done(self, lo: int) -> bool:
+        return self.path(lo).is_file()
+
+    def write(self, lo: int, table) -> None:
+        import pyarrow as pa
+
+        tmp = self.path(lo).with_suffix(".tmp")
+        with pa.OSFile(str(tmp), "wb") as sink, pa.ipc.new_file(sink, table.schema) as w:
+            w.write_table(table)
+        os.replace(tmp, self.path(lo))
+
+    def read(self, lo: int):
+        import pyarrow as pa
+
+        with pa.memory_map(str(self.path(lo))) as src:
+            return pa.ipc.open_file(src).read_all()
+
+    def join(self, bounds: list[tuple[int, int]]) -> None:
+        """Stream the chunks into the output file (one Parquet row group / CSV block each)."""
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.out.with_name(self.out.name + ".tmp")
+        writer = None
+        try:
+            for lo, _ in bounds:
+                table = self.read(lo)
+                table = table.replace_schema_metadata({"wmr_sym.sweep": self.meta})
+                if writer is None:
+                    writer = self._writer(tmp, table.schema)
+                writer.write_table(table)
+        finally:
+            if writer is not None:
+                writer.close()
+        os.replace(tmp, self.out)
+        shutil.rmtree(self.dir)
+
+    def _writer(self, path: Path, schema):
+        if self.fmt == "csv":
+            import pyarrow.csv as pacsv
+
+            return pacsv.CSVWriter(str(path), schema)
+        import pyarrow.parquet as pq
+
+        return pq.ParquetWriter(str(path), schema, compression="zstd")
+
+
+def _bounds(n: int, chunk: int) -> list[tuple[int, int]]:
+    return [(lo, min(n, lo + chunk)) for lo in range(0, n, chunk)]
+
+
 def run_sweep(
-    spec_path: str | Path,
+    spec_path: str | Path | SweepSpec,
     out_path: str | Path | None = None,
     scheduler: str | None = None,
     progress: bool = True,
+    resume: bool = False,
 ):
-    """Run a sweep spec; returns a ``pyarrow.Table`` (one row per run), written to ``out_path``.
+    """Run a sweep spec, chunk by chunk.
+
+    With ``out_path`` every finished chunk is written to ``<out>.parts/`` and the chunks
+    are streamed into the output file at the end (memory does not grow with the number
+    of runs); the file is returned as a path. ``resume=True`` keeps the chunks an
+    interrupted run finished (same spec), giving the same file as an uninterrupted run.
+    Without ``out_path`` the whole ``pyarrow.Table`` is returned (small sweeps).
 
     ``scheduler``: None runs here on all cores (:mod:`wmr_sym.batch`); ``"local"`` starts a
     two-worker Dask LocalCluster; any other string is a Dask scheduler address
@@ -533,11 +622,76 @@ def run_sweep(
     """
     spec = load_spec(spec_path) if not isinstance(spec_path, SweepSpec) else spec_path
     pl = plan(spec)
-    res = compute(pl, scheduler, progress)
-    table = _table(pl, res, _meta(pl))
-    if out_path is not None:
-        write_table(table, out_path)
-    return table
+    meta = _meta(pl)
+    bounds = _bounds(pl.n, max(1, spec.chunk))
+    if out_path is None:
+        import pyarrow as pa
+
+        tables: dict[int, Any] = {}
+        _compute(pl, bounds, scheduler, progress, lambda lo, t: tables.__setitem__(lo, t))
+        table = pa.concat_tables([tables[lo] for lo, _ in bounds])
+        return table.replace_schema_metadata({"wmr_sym.sweep": json.dumps(meta, sort_keys=True)})
+    out, fmt = _format(out_path)
+    parts = _Parts(out, fmt, meta, resume)
+    todo = [(lo, hi) for lo, hi in bounds if not parts.done(lo)]
+    _compute(pl, todo, scheduler, progress, parts.write, done=pl.n - sum(h - l for l, h in todo))
+    parts.join(bounds)
+    return out
+
+
+def _compute(pl: Plan, bounds, scheduler, progress: bool, sink, done: int = 0) -> None:
+    """Compute the chunks ``bounds`` and hand each finished table to ``sink(lo, table)``."""
+    with _progress(pl.n, progress, done) as bar:
+        if scheduler is None:
+            for lo, hi in bounds:
+                sink(lo, compute_chunk(pl, lo, hi))
+                bar.update(hi - lo)
+            return
+        _compute_dask(pl, bounds, scheduler, sink, bar)
+
+
+def _compute_dask(pl: Plan, bounds, scheduler: str, sink, bar) -> None:
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError as exc:  # pragma: no cover - dask is an optional dependency
+        raise SweepSpecError(
+            f"--scheduler = {scheduler!r}: needs dask.distributed ({exc}); "
+            "pip install 'wmr-sym[sweep]'"
+        ) from None
+    cluster = None
+    if scheduler == "local":
+        cluster = LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        )
+        client = Client(cluster)
+    else:
+        client = Client(scheduler, timeout=CONNECT_TIMEOUT)
+    try:
+        plan_f = client.scatter(pl, broadcast=True)
+        window = 4 * max(2, len(client.scheduler_info().get("workers", {})))
+        futures: dict[Any, tuple[int, int]] = {}
+        queue = list(bounds)
+        submitted = 0
+
+        def submit():
+            nonlocal submitted
+            lo, hi = queue[submitted]
+            submitted += 1
+            fut = client.submit(_chunk_task, plan_f, lo, hi, pure=False)
+            futures[fut] = (lo, hi)
+            return fut
+
+        ac = as_completed([submit() for _ in range(min(window, len(queue)))])
+        for fut in ac:  # a bounded window of tasks in flight: memory stays flat
+            lo, hi = futures.pop(fut)
+            sink(lo, fut.result())
+            bar.update(hi - lo)
+            if submitted < len(queue):
+                ac.add(submit())
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
 
 
 # --------------------------------------------------------------------------------------
@@ -566,6 +720,11 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
         help="run on a Dask cluster: a scheduler address, or 'local' for a 2-worker LocalCluster",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the chunks an interrupted run of the same spec finished (FILE.parts/)",
+    )
     p.set_defaults(func=sweep_command)
     return p
 
@@ -575,20 +734,38 @@ def sweep_command(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix.lower() not in (".parquet", ".pq", ".csv"):
         raise SweepSpecError(f"--out {out}: unknown extension; use .parquet, .pq or .csv")
+    resume = bool(getattr(args, "resume", False))
     try:
-        table = run_sweep(args.spec, None, args.scheduler, progress=not args.no_progress)
-    except OSError as exc:  # a scheduler that cannot be reached
-        raise SweepSpecError(f"--scheduler {args.scheduler}: {exc}") from None
-    try:
-        write_table(table, out)
-    except OSError as exc:
-        raise SweepSpecError(f"cannot write {out}: {exc.strerror or exc}") from None
-    n = table.num_rows
-    conv = int(np.sum(table.column("converged").to_numpy(zero_copy_only=False)))
-    div = int(np.sum(table.column("diverged").to_numpy(zero_copy_only=False)))
+        run_sweep(args.spec, out, args.scheduler, progress=not args.no_progress, resume=resume)
+    except OSError as exc:  # a scheduler that cannot be reached, or an unwritable file
+        raise SweepSpecError(f"sweep -> {out}: {exc.strerror or exc}") from None
+    n = conv = div = over = 0
+    for batch in _read_batches(out, ("converged", "diverged", "accurate")):
+        n += batch.num_rows
+        conv += int(np.sum(batch.column(0).to_numpy(zero_copy_only=False)))
+        div += int(np.sum(batch.column(1).to_numpy(zero_copy_only=False)))
+        over += int(np.sum(~batch.column(2).to_numpy(zero_copy_only=False)))
     dt = time.perf_counter() - t0
-    print(f"{n} runs ({conv} converged, {div} diverged) in {dt:.1f} s -> {out}")
+    print(
+        f"{n} runs ({conv} converged, {div} diverged, {over} over the error tolerance) "
+        f"in {dt:.1f} s -> {out}"
+    )
     return 0
+
+
+def _read_batches(path: Path, columns: tuple[str, ...]):
+    """The output file's columns, one record batch at a time (memory stays flat)."""
+    if path.suffix.lower() == ".csv":
+        import pyarrow.csv as pacsv
+
+        opts = pacsv.ConvertOptions(include_columns=list(columns))
+        reader = pacsv.open_csv(str(path), convert_options=opts)
+        for b in reader:
+            yield b.select(list(columns))
+        return
+    import pyarrow.parquet as pq
+
+    yield from pq.ParquetFile(str(path)).iter_batches(columns=list(columns))
 
 
 def add_bench_parser(subparsers) -> argparse.ArgumentParser:
