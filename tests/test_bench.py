@@ -1,15 +1,34 @@
-"""wmr_sym.bench at a small size: every path's answer agrees with the reference (no timing asserts)."""
+"""wmr_sym.bench: the user's loop is right, the figures are all there (no timing asserts)."""
 
 from __future__ import annotations
 
 import json
+import math
 
+import numpy as np
 import pytest
 
 from wmr_sym.compiled import compiler
 
-pytest.importorskip("scipy")
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
+
+
+def test_user_loop_is_the_closed_loop():
+    """Path A's hand-written RHS equals the generated closed loop at random states."""
+    from wmr_sym.bench import user_rhs
+    from wmr_sym.loop import scenario_loop
+    from wmr_sym.sim import prepare
+
+    sc = prepare("paper")
+    loop, ref = scenario_loop(sc)
+    _, P = loop.pack(sc, ref)
+    f = user_rhs(sc.p, sc.k, sc.K, 1.0, 0.3)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        X = rng.normal(size=8)
+        np.testing.assert_allclose(
+            f(0.0, X), np.array(loop.rhs(0.0, X, P)).ravel(), rtol=1e-12, atol=1e-12
+        )
 
 
 @pytest.fixture(scope="module")
@@ -19,36 +38,34 @@ def small():
     return run_bench(small=True)
 
 
-def test_every_path_reaches_the_accuracy(small):
-    assert small["accuracy_target"] == 1e-6
-    for path, err in small["errors"].items():
-        assert err <= 1e-6, path
-    from wmr_sym.bench import TOLERANCES
+@pytest.mark.slow
+def test_small_bench_has_every_figure_and_checks_the_answers(small):
+    from wmr_sym.bench import TARGETS, format_table
 
-    p = small["paths"]
-    for key in ("A_rk45", "A_lsoda"):
-        assert p[key]["rtol"] in TOLERANCES
-    assert p["C"]["best"] in (p["C"]["cvodes"], p["C"]["rk4"])
-
-
-def test_result_has_the_figures_and_is_json(small):
-    for key in ("ratio_vm", "ratio_compiled", "batch_runs_per_s", "import_s", "derive_s"):
-        assert key in small
-    for key in ("ratio_vm", "ratio_compiled", "batch_runs_per_s", "import_s"):
-        assert small[key] > 0
-    assert small["derive_s"] is None  # not measured at the small size
+    assert set(TARGETS) <= set(small["targets"])
+    for key, t in small["targets"].items():
+        assert t["met"] == (
+            t["value"] <= float(t["target"].split()[1])
+            if t["target"].startswith("<=")
+            else t["value"] >= float(t["target"].split()[1])
+        ), key
+    assert small["errors"]["headline"] <= 1e-6 and small["errors"]["vm"] <= 1e-6
+    assert small["errors"]["A_lsoda"] < 1e-5  # the user's loop at rtol 1e-9 is right too
+    assert small["headline_error_estimate"] <= 1e-6
+    assert all(e <= 1e-6 for e in small["batch"]["sample_errors"])
     assert small["batch"]["diverged"] == 0
+    assert all(math.isfinite(v) and v > 0 for v in small["times_ms"].values())
     json.dumps(small)
-    from wmr_sym.bench import format_table
-
     text = format_table(small)
-    assert "ratio_compiled" in text and "runs/s" in text
+    assert "LSODA" in text and "runs/s" in text and "targets" in text
 
 
-def test_runtime_never_imports_sympy(python):
+def test_runtime_never_imports_sympy_or_scipy_to_simulate(python):
     code = (
         "import sys, wmr_sym, wmr_sym.compiled, wmr_sym.batch, wmr_sym.sweep, wmr_sym.bench; "
-        "assert 'sympy' not in sys.modules, 'sympy imported'"
+        "wmr_sym.simulate('paper', t_final=1.0); "
+        "assert 'sympy' not in sys.modules, 'sympy imported'; "
+        "assert 'scipy' not in sys.modules, 'scipy imported'"
     )
     out = python("-c", code)
     assert out.returncode == 0, out.stderr

@@ -1,24 +1,24 @@
-"""Benchmark: time-to-solution of the paper run at final-state accuracy 1e-6, and throughput.
+"""Benchmark: the public ``simulate()`` against the loop a user would write, and batch throughput.
 
-Paths, all on the paper scenario (variant kanayama, point com, 2001-point output grid),
-all against the same tight reference (CVODES, rtol = atol = 1e-12, on the VM):
+Everything is measured in one run, the paths interleaved (A, headline, A, headline, ...),
+at tolerances fixed here in advance, on the paper scenario (Section V: variant kanayama,
+point com, 20 s, 2001 output points), every answer checked against one reference
+(CVODES on the VM at rtol = atol = 1e-12):
 
-* **A**, what one writes without this toolkit: the closed loop lambdified from derive's
-  SymPy expressions (one fused ``sympy.lambdify(..., modules="math", cse=True)``) and
-  ``scipy.integrate.solve_ivp`` with ``t_eval`` on the grid. Measured for the default
-  method (RK45) and for LSODA (the fastest scipy method here: the loop is stiff), each at
-  the loosest rtol (= atol) of :data:`TOLERANCES` that reaches the accuracy.
-* **B**, the generated functions on the CasADi VM: CVODES on the SX closed loop of
-  :mod:`wmr_sym.sim`, at the loosest tolerance that reaches the accuracy.
-* **C**, compiled (:func:`wmr_sym.compiled.compiled_closed_loop`): CVODES calling the
-  compiled right-hand side and Jacobian, and the fully compiled fixed-step RK4; the
-  faster of the two is C.
+* **A**, what a user writes without this toolkit: the closed loop as a scalar numpy/math
+  right-hand side typed from the paper's equations (reduced dynamics (10), kinematics (7),
+  Kanayama's law and (18)) and ``scipy.integrate.solve_ivp`` with ``t_eval`` on the grid:
+  LSODA (the loop is stiff) and, second line, the default RK45, both at rtol = atol = 1e-9.
+* **headline**: ``wmr_sym.simulate('paper', variant='kanayama', point='com',
+  backend='compiled')``, the whole public call (scenario, compiled RODAS4, its error
+  estimate), and the same followed by ``summary()`` (all derived series computed).
+* **VM**: ``simulate('paper')`` (CVODES on the CasADi VM, tol 1e-10), the whole call.
+* first call in a fresh process with a warm compile cache, and ``import wmr_sym``.
+* **batch**: Monte-Carlo runs per second of :mod:`wmr_sym.batch` (RODAS4 with its per-run
+  error estimate) at 1 and 2 threads on the 20 s paper run, and the final-state error of
+  a sample of its rows against CVODES at 1e-12.
 
-``ratio_vm = A / B`` and ``ratio_compiled = A / C`` use A = solve_ivp's default method
-(RK45); the ``*_lsoda`` ratios use A = LSODA. Times are the best of several
-repetitions after a warm-up run. Also: Monte-Carlo runs per second of
-:mod:`wmr_sym.batch` on all cores, ``import wmr_sym`` and ``python -m derive`` wall
-times in subprocesses.
+Targets (issue 10) are printed with the figures; nothing here asserts them.
 """
 
 from __future__ import annotations
@@ -27,201 +27,150 @@ import math
 import os
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 ACCURACY = 1e-6  # max |x_f - x_ref| over [x, y, phi, v, omega] at t_final
-TOLERANCES = (
-    1e-3,
-    3e-4,
-    1e-4,
-    3e-5,
-    1e-5,
-    3e-6,
-    1e-6,
-    3e-7,
-    1e-7,
-    3e-8,
-    1e-8,
-    3e-9,
-    1e-9,
-    1e-10,
-    1e-11,
-    1e-12,
-)
-RK4_STEPS = (2e-3, 1e-3, 5e-4, 2.5e-4)
+TOL_A = 1e-9  # rtol = atol of the user's solve_ivp loop, fixed in advance
+HEADLINE = {"variant": "kanayama", "point": "com", "backend": "compiled"}
 TARGETS = {
-    "ratio_compiled": (">=", 100.0),
-    "ratio_vm": (">=", 10.0),
-    "batch_runs_per_s": (">=", 500.0),
-    "import_s": ("<", 0.5),
-    "derive_s": ("<", 30.0),
+    "headline_ms": ("<=", 1.0),
+    "ratio_lsoda": (">=", 60.0),
+    "headline_error": ("<=", ACCURACY),
+    "first_call_ms": ("<=", 50.0),
+    "batch_runs_per_s_2threads": (">=", 2500.0),
+    "batch_max_error": ("<=", ACCURACY),
 }
 
 
-def _best(fn: Callable[[], Any], reps: int) -> tuple[float, Any]:
-    """Best wall time of ``reps`` calls after one warm-up call, and the last result."""
-    out = fn()
-    best = math.inf
-    for _ in range(max(1, reps)):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
-
-
-class _Problem:
-    """The paper run: closed loop, grid, initial state, parameters, reference answer."""
-
-    def __init__(self, t_final: float | None):
-        from wmr_sym.reference import make_reference
-        from wmr_sym.sim import closed_loop, output_grid, prepare
-
-        over = {} if t_final is None else {"t_final": t_final}
-        self.sc = sc = prepare("paper", "kanayama", "com", over)
-        self.ref = make_reference(sc)
-        self.loop = closed_loop("kanayama", "com", self.ref)
-        self.grid = output_grid(float(sc.sim["t_final"]), float(sc.sim["dt"]))
-        tau_max = float(sc.sim["tau_max"]) or math.inf
-        bound = float(sc.sim["bound"])
-        self.P = np.concatenate([sc.p, sc.p_plant, sc.k, sc.K, [tau_max, bound], self.ref.values])
-        self.X0 = np.concatenate([sc.q0, sc.V0, self.ref.pose0])
-        self.x_ref = self.final(self.vm_integrator(1e-12))
-
-    def vm_integrator(self, tol: float) -> ca.Function:
-        t, x, p = ca.SX.sym("t"), ca.SX.sym("x", 8), ca.SX.sym("p", self.loop.n_p)
-        dae = {"t": t, "x": x, "p": p, "ode": self.loop.rhs(t, x, p)}
-        opts = {"abstol": tol, "reltol": tol, "max_num_steps": 100_000}
-        return ca.integrator("bench_vm", "cvodes", dae, 0.0, self.grid.tolist(), opts)
-
-    def final(self, integ: ca.Function) -> np.ndarray:
-        return np.array(integ(x0=self.X0, p=self.P)["xf"])[:5, -1]
-
-    def error(self, x_final: np.ndarray) -> float:
-        return float(np.max(np.abs(np.asarray(x_final)[:5] - self.x_ref)))
-
-
 # --------------------------------------------------------------------------------------
-# Path A: SymPy lambdify + scipy solve_ivp
+# Path A: the scalar loop a user would write (paper values, reference with constant speeds)
 # --------------------------------------------------------------------------------------
-def sympy_rhs() -> tuple[Callable, float]:
-    """The closed loop as one lambdified function ``f(*X, *V_r, *k, *K, *p)`` (and its build time).
+def user_rhs(p, k, K, v_r, w_r) -> Callable[[float, np.ndarray], list[float]]:
+    """x' of the closed loop [x, y, phi, v, w, x_r, y_r, phi_r], typed from the paper.
 
-    Built from derive's SymPy expressions (the same specs that are exported): tau from
-    ``dynamic_control`` (Vdot_r = 0) substituted into ``forward_dynamics``, with
-    ``kinematics`` and the unicycle reference. SymPy is imported here only.
+    Reduced dynamics (10) Mbar V' = Bbar tau - Cbar V with Mbar = diag(m, I), m = m_c + 2 m_w,
+    I = I_c + 2 I_m + 2 L^2 m_w + m_c d^2, Cbar = [[0, m_c d w], [-m_c d w, 0]],
+    Bbar = (1/r) [[1, 1], [L, -L]]; kinematics (7) of C_c; Kanayama's V_c of the error (12)
+    of C_c and the torque (18) taubar = Mbar V_c' + Cbar V_c - K (V - V_c).
     """
-    t0 = time.perf_counter()
-    import sympy as sp
+    m_c, m_w, L, r, d, I_c, I_m = p
+    kx, ky, kph = k
+    m = m_c + 2 * m_w
+    inertia = I_c + 2 * I_m + 2 * L**2 * m_w + m_c * d**2
+    cos, sin = math.cos, math.sin
 
-    from derive.control import derive_control
-    from derive.functions import control_functions, model_functions
-    from derive.model import derive_model
+    def f(t, X):
+        x, y, ph, v, w, xr, yr, phr = X
+        c, s = cos(ph), sin(ph)
+        dx, dy = xr - x, yr - y
+        ex, ey, eph = c * dx + s * dy, -s * dx + c * dy, phr - ph
+        ce, se = cos(eph), sin(eph)
+        vc = kx * ex + v_r * ce
+        wc = w_r + v_r * (ky * ey + kph * se)
+        exd = w * ey - v + v_r * ce
+        eyd = -w * ex + v_r * se + d * w
+        ephd = w_r - w
+        vcd = kx * exd - v_r * se * ephd
+        wcd = v_r * (ky * eyd + kph * ce * ephd)
+        cc = m_c * d * w
+        tb1 = m * vcd + cc * wc - K[0] * (v - vc)
+        tb2 = inertia * wcd - cc * vc - K[1] * (w - wc)
+        # tau = Bbar^-1 taubar, then Bbar tau = taubar: the plant sees taubar directly
+        return [
+            v * c + d * w * s,
+            v * s - d * w * c,
+            w,
+            (tb1 - cc * w) / m,
+            (tb2 + cc * v) / inertia,
+            v_r * cos(phr),
+            v_r * sin(phr),
+            w_r,
+        ]
 
-    model = derive_model()
-    specs = {s.name: s for s in model_functions(model) + control_functions(model, derive_control())}
-    kin, fd, dc = specs["kinematics"], specs["forward_dynamics"], specs["dynamic_control"]
-    ins = dict(dc.inputs)
-    q, V, q_r, V_r, Vdot_r, k, K, p = (
-        ins[n] for n in ("q", "V", "q_r", "V_r", "Vdot_r", "k", "K", "p")
-    )
-    tau = dc.outputs[0][1].xreplace({Vdot_r[0]: 0, Vdot_r[1]: 0})
-    tau_sym = dict(fd.inputs)["tau"]
-    Vdot = fd.outputs[0][1].xreplace(dict(zip(list(tau_sym), list(tau), strict=True)))
-    ref = [V_r[0] * sp.cos(q_r[2]), V_r[0] * sp.sin(q_r[2]), V_r[1]]
-    exprs = [*kin.outputs[0][1], *Vdot, *ref]
-    args = [*q, *V, *q_r, *V_r, *k, *K, *p]
-    f = sp.lambdify(args, exprs, modules="math", cse=True)
-    return f, time.perf_counter() - t0
+    return f
 
 
-def _path_a(pb: _Problem, f: Callable, method: str, reps: int) -> dict[str, Any]:
+def _user_problem():
+    from wmr_sym.sim import output_grid, prepare
+
+    sc = prepare("paper", "kanayama", "com")
+    ref = sc.reference
+    f = user_rhs(sc.p, sc.k, sc.K, float(ref["v_r"]), float(ref["omega_r"]))
+    X0 = [*sc.q0, *sc.V0, float(ref["x0"]), float(ref["y0"]), math.radians(ref["phi0_deg"])]
+    return f, np.array(X0), output_grid(float(sc.sim["t_final"]), float(sc.sim["dt"]))
+
+
+def path_a(method: str) -> Callable[[], np.ndarray]:
+    """A user's run: solve_ivp(method) of :func:`user_rhs` on the grid; returns x_f."""
     from scipy.integrate import solve_ivp
 
-    sc = pb.sc
-    consts = [*pb.ref.values, *sc.k, *sc.K, *sc.p]  # controller and plant are equal here
+    f, X0, grid = _user_problem()
 
-    def fun(t, y):
-        return f(*y, *consts)
-
-    def solve(tol):
-        sol = solve_ivp(
-            fun, (pb.grid[0], pb.grid[-1]), pb.X0, method=method, t_eval=pb.grid, rtol=tol, atol=tol
-        )
+    def run() -> np.ndarray:
+        sol = solve_ivp(f, (0.0, grid[-1]), X0, method=method, t_eval=grid, rtol=TOL_A, atol=TOL_A)
         if sol.status != 0:
-            raise RuntimeError(f"solve_ivp {method} failed: {sol.message}")
-        return sol
+            raise RuntimeError(f"solve_ivp {method}: {sol.message}")
+        return sol.y[:5, -1]
 
-    for tol in TOLERANCES:
-        sol = solve(tol)
-        err = pb.error(sol.y[:5, -1])
-        if err <= ACCURACY:
-            t, sol = _best(lambda tol=tol: solve(tol), reps)
-            return {
-                "method": f"scipy solve_ivp {method}",
-                "rtol": tol,
-                "atol": tol,
-                "time_s": t,
-                "error": pb.error(sol.y[:5, -1]),
-                "nfev": int(sol.nfev),
-            }
-    raise RuntimeError(
-        f"solve_ivp {method}: no tolerance down to {TOLERANCES[-1]} reaches {ACCURACY}"
-    )
+    return run
 
 
 # --------------------------------------------------------------------------------------
-# Paths B and C
+# Measurements
 # --------------------------------------------------------------------------------------
-def _scan(
-    pb: _Problem, make: Callable[[float], ca.Function], values, reps: int, label: str, key: str
-):
-    for v in values:
-        integ = make(v)
-        err = pb.error(pb.final(integ))
-        if err <= ACCURACY:
-            t, xf = _best(lambda integ=integ: pb.final(integ), reps)
-            stats = {}
-            try:
-                if "nsteps" in integ.stats():
-                    stats = {"nsteps": int(integ.stats()["nsteps"])}
-            except RuntimeError:  # externals have no integrator statistics
-                pass
-            return {"method": label, key: v, "time_s": t, "error": pb.error(xf), **stats}
-    raise RuntimeError(f"{label}: nothing in {values} reaches {ACCURACY}")
+def _timed(fn: Callable[[], Any]) -> tuple[float, Any]:
+    t0 = time.perf_counter()
+    out = fn()
+    return time.perf_counter() - t0, out
 
 
-def _path_b(pb: _Problem, reps: int) -> dict[str, Any]:
-    return _scan(
-        pb, pb.vm_integrator, TOLERANCES, reps, "CasADi VM, cvodes (SX closed loop)", "tol"
-    )
+def interleaved(paths: dict[str, tuple[Callable[[], Any], int]], rounds: int) -> dict[str, dict]:
+    """Best time of each path, the paths taking turns; each gets ``reps`` calls per round."""
+    best = {k: math.inf for k in paths}
+    last: dict[str, Any] = {}
+    for name, (fn, _) in paths.items():  # warm-up (compiles, loads, caches)
+        last[name] = fn()
+    for _ in range(rounds):
+        for name, (fn, reps) in paths.items():
+            for _ in range(reps):
+                dt, last[name] = _timed(fn)
+                best[name] = min(best[name], dt)
+    return {k: {"time_s": best[k], "result": last[k]} for k in paths}
 
 
-def _path_c(pb: _Problem, reps: int) -> dict[str, Any]:
-    from wmr_sym.compiled import compiled_closed_loop
-
-    def cvodes(tol):
-        return compiled_closed_loop(
-            pb.loop.rhs, pb.grid, "cvodes", abstol=tol, reltol=tol, max_num_steps=100_000
+def _subprocess_time(code: str, reps: int) -> float:
+    """Best of ``reps``: the figure a fresh interpreter prints after running ``code``."""
+    best = math.inf
+    for _ in range(max(1, reps)):
+        out = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, timeout=600
         )
-
-    def rk4(h):
-        return compiled_closed_loop(pb.loop.rhs, pb.grid, "rk4", max_step=h)
-
-    c_cv = _scan(pb, cvodes, TOLERANCES, reps, "compiled rhs + Jacobian, cvodes", "tol")
-    c_rk = _scan(pb, rk4, RK4_STEPS, reps, "compiled fixed-step RK4 (mapaccum)", "max_step")
-    best = c_cv if c_cv["time_s"] <= c_rk["time_s"] else c_rk
-    return {"best": best, "cvodes": c_cv, "rk4": c_rk}
+        if out.returncode != 0:
+            raise RuntimeError(f"{code!r} failed:\n{out.stderr[-2000:]}")
+        best = min(best, float(out.stdout.strip().splitlines()[-1]))
+    return best
 
 
-# --------------------------------------------------------------------------------------
-# Batch, import, derive
-# --------------------------------------------------------------------------------------
+def import_time(reps: int = 3) -> float:
+    """``import wmr_sym`` in a fresh interpreter, seconds."""
+    code = "import time; t = time.perf_counter(); import wmr_sym; print(time.perf_counter() - t)"
+    return _subprocess_time(code, reps)
+
+
+def first_call_time(reps: int = 3) -> float:
+    """The first headline call in a fresh interpreter after ``import wmr_sym`` (warm cache), s."""
+    args = ", ".join(f"{k}={v!r}" for k, v in HEADLINE.items())
+    code = (
+        "import time, wmr_sym; t = time.perf_counter(); "
+        f"wmr_sym.simulate('paper', {args}); print(time.perf_counter() - t)"
+    )
+    return _subprocess_time(code, reps)
+
+
 def monte_carlo_inputs(n: int, seed: int = 2024) -> dict[str, np.ndarray]:
     """Perturbed paper runs: initial pose ~ N(0, 0.5 m), U(+-30 deg); m_c, I_c within +-10 %."""
     from wmr_sym.scenario import TABLE_I
@@ -242,126 +191,138 @@ def monte_carlo_inputs(n: int, seed: int = 2024) -> dict[str, np.ndarray]:
     return {"initial": initial, "plant": plant}
 
 
-def _batch(pb: _Problem, n: int, reps: int) -> dict[str, Any]:
+def batch_figures(n: int, rounds: int, sample: int) -> dict[str, Any]:
+    """Runs/s at 1 and 2 threads (interleaved) and a sample's error against CVODES 1e-12."""
     from wmr_sym.batch import Batch
+    from wmr_sym.sim import simulate
 
-    b = Batch(pb.sc)
-    one = b.run()  # compiles (or loads from the cache)
     inputs = monte_carlo_inputs(n)
-    b.run(**{k: v[: min(n, 2 * b.chunk * b.n_threads)] for k, v in inputs.items()})  # warm-up
-    t, res = _best(lambda: b.run(**inputs), reps)
-    # the same runs on the VM (uncompiled), a few, for scale
-    n_vm = min(n, 8)
-    X0, P = b.inputs(**{k: v[:n_vm] for k, v in inputs.items()})
-    vm = b._build_run(b.substeps).map(n_vm, "thread", b.n_threads)
-    t_vm, _ = _best(lambda: vm(X0.T, P.T), 1)
+    b1, b2 = Batch("paper", n_threads=1), Batch("paper", n_threads=2)
+    t = interleaved(
+        {"1": (lambda: b1.run(**inputs), 1), "2": (lambda: b2.run(**inputs), 1)}, rounds
+    )
+    res = t["2"]["result"]
+    errors = []
+    for i in np.linspace(0, n - 1, sample).astype(int):
+        x, y, phi = inputs["initial"][i, :3]
+        plant = dict(
+            zip(("m_c", "m_w", "L", "r", "d", "I_c", "I_m"), inputs["plant"][i], strict=True)
+        )
+        ref = simulate(
+            "paper", integrator="cvodes", abstol=1e-12, reltol=1e-12, x0=x, y0=y,
+            phi0_deg=math.degrees(phi), **{f"plant.{k}": v for k, v in plant.items()},
+        )  # fmt: skip
+        errors.append(float(np.max(np.abs(res["final_state"][i] - ref.final_state()))))
     return {
         "runs": n,
-        "threads": b.n_threads,
-        "time_s": t,
-        "runs_per_s": n / t,
-        "vm_runs_per_s": n_vm / t_vm,
-        "error_paper_run": pb.error(one["final_state"][0]),
-        "substeps": {
-            str(int(m)): int(c)
-            for m, c in zip(*np.unique(res["substeps"], return_counts=True), strict=True)
-        },
-        "converged": int(np.sum(res["converged"])),
+        "runs_per_s_1thread": n / t["1"]["time_s"],
+        "runs_per_s_2threads": n / t["2"]["time_s"],
+        "sample_errors": errors,
+        "sample_estimates": [
+            float(res["error_estimate"][i]) for i in np.linspace(0, n - 1, sample).astype(int)
+        ],
+        "max_error_estimate": float(np.max(res["error_estimate"])),
+        "over_tolerance": int(np.sum(~res["accurate"])),
+        "redone": int(np.sum(res["step"] < b2.max_step * 0.99)),
         "diverged": int(np.sum(res["diverged"])),
     }
 
 
-def _subprocess_time(args: list[str], reps: int, cwd: str | None = None) -> float:
-    best = math.inf
-    env = {**os.environ}
-    for _ in range(max(1, reps)):
-        t0 = time.perf_counter()
-        out = subprocess.run(args, capture_output=True, text=True, cwd=cwd, env=env, timeout=600)
-        dt = time.perf_counter() - t0
-        if out.returncode != 0:
-            raise RuntimeError(f"{' '.join(args)} failed:\n{out.stderr[-2000:]}")
-        best = min(best, dt)
-    return best
-
-
-def import_time(reps: int = 5) -> float:
-    """Best wall time of ``python -c "import wmr_sym"`` in a fresh interpreter."""
-    return _subprocess_time([sys.executable, "-c", "import wmr_sym"], reps)
-
-
-def derive_time() -> float:
-    """Wall time of ``python -m derive --out <tmpdir>`` (one run)."""
-    with tempfile.TemporaryDirectory() as tmp:
-        return _subprocess_time([sys.executable, "-m", "derive", "--out", tmp], 1)
-
-
-# --------------------------------------------------------------------------------------
-# The benchmark
-# --------------------------------------------------------------------------------------
 def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
-    """Measure every figure; returns a JSON-serialisable dict (see the module docstring).
+    """Every figure in one run; returns a JSON-serialisable dict (see the module docstring).
 
-    ``small``: a 5 s paper run, few repetitions, 200 batch runs, no derive timing; for
-    tests (the answers are checked, the times mean little).
+    ``small``: fewer repetitions and 512 batch runs (about 15 s on 2 cores); the full run
+    (2000 batch runs, more repetitions) takes about a minute.
     """
+    import wmr_sym
+    from wmr_sym.compiled import compiler
+
     say = (lambda *a: print(*a, file=sys.stderr, flush=True)) if progress else (lambda *a: None)
-    reps = 2 if small else 5
     load0 = os.getloadavg()
-    pb = _Problem(5.0 if small else None)
-    say("A: sympy.lambdify + scipy solve_ivp ...")
-    f, a_setup = sympy_rhs()
-    a_rk45 = _path_a(pb, f, "RK45", 1 if small else 3)
-    a_lsoda = _path_a(pb, f, "LSODA", reps)
-    say("B: CasADi VM ...")
-    b = _path_b(pb, reps)
-    say("C: compiled ...")
-    c = _path_c(pb, reps)
+    say("reference: CVODES at 1e-12 ...")
+    x_ref = wmr_sym.simulate(
+        "paper", integrator="cvodes", abstol=1e-12, reltol=1e-12, variant="kanayama", point="com"
+    ).final_state()
+
+    def headline():
+        return wmr_sym.simulate("paper", **HEADLINE)
+
+    paths = {
+        "A_lsoda": (path_a("LSODA"), 1),
+        "headline": (lambda: headline().final_state(), 20),
+        "headline_summary": (lambda: headline().summary(), 10),
+        "vm": (lambda: wmr_sym.simulate("paper").final_state(), 3),
+    }
+    say("A (LSODA) vs simulate(), interleaved ...")
+    t = interleaved(paths, 2 if small else 5)
+    say("A (RK45) ...")
+    rk45 = interleaved({"A_rk45": (path_a("RK45"), 1)}, 1)["A_rk45"]
+    say("fresh processes ...")
+    first = first_call_time(2 if small else 3)
+    imp = import_time(2 if small else 3)
     say("batch ...")
-    batch = _batch(pb, 200 if small else 10_000, 1 if small else 2)
-    say("import, derive ...")
-    imp = import_time(2 if small else 5)
-    der = None if small else derive_time()
-    tA, tL, tB, tC = a_rk45["time_s"], a_lsoda["time_s"], b["time_s"], c["best"]["time_s"]
+    batch = batch_figures(512 if small else 2000, 1 if small else 2, 2 if small else 4)
+    head = headline()
+
+    def err(x) -> float:
+        return float(np.max(np.abs(np.asarray(x)[:5] - x_ref)))
+
+    tA, tH = t["A_lsoda"]["time_s"], t["headline"]["time_s"]
     res: dict[str, Any] = {
-        "ratio_vm": tA / tB,
-        "ratio_compiled": tA / tC,
-        "ratio_vm_lsoda": tL / tB,
-        "ratio_compiled_lsoda": tL / tC,
-        "batch_runs_per_s": batch["runs_per_s"],
-        "import_s": imp,
-        "derive_s": der,
-        "times_s": {"A_rk45": tA, "A_lsoda": tL, "B_vm": tB, "C_compiled": tC},
-        "errors": {
-            "A_rk45": a_rk45["error"],
-            "A_lsoda": a_lsoda["error"],
-            "B_vm": b["error"],
-            "C_cvodes": c["cvodes"]["error"],
-            "C_rk4": c["rk4"]["error"],
-            "batch_paper_run": batch["error_paper_run"],
+        "headline_ms": tH * 1e3,
+        "headline_summary_ms": t["headline_summary"]["time_s"] * 1e3,
+        "ratio_lsoda": tA / tH,
+        "ratio_rk45": rk45["time_s"] / tH,
+        "headline_error": err(head.final_state()),
+        "headline_error_estimate": head.settings["integrator"]["error_estimate"],
+        "headline_timing_ms": {k: v * 1e3 for k, v in head.timing.items()},
+        "first_call_ms": first * 1e3,
+        "import_ms": imp * 1e3,
+        "batch_runs_per_s_1thread": batch["runs_per_s_1thread"],
+        "batch_runs_per_s_2threads": batch["runs_per_s_2threads"],
+        "batch_max_error": max(batch["sample_errors"]),
+        "times_ms": {
+            "A_lsoda": tA * 1e3,
+            "A_rk45": rk45["time_s"] * 1e3,
+            "headline": tH * 1e3,
+            "vm": t["vm"]["time_s"] * 1e3,
         },
-        "paths": {"A_rk45": a_rk45, "A_lsoda": a_lsoda, "B_vm": b, "C": c},
+        "errors": {
+            "A_lsoda": err(t["A_lsoda"]["result"]),
+            "A_rk45": err(rk45["result"]),
+            "headline": err(head.final_state()),
+            "vm": err(t["vm"]["result"]),
+        },
         "batch": batch,
-        "setup_s": {"A_sympy_lambdify": a_setup},
-        "accuracy_target": ACCURACY,
-        "reference": "CasADi cvodes on the VM, abstol = reltol = 1e-12",
-        "scenario": {"name": "paper", "variant": "kanayama", "point": "com",
-                     "t_final": float(pb.grid[-1]), "n_points": int(pb.grid.size)},
+        "settings": {
+            "A": f"scalar numpy RHS, scipy solve_ivp, rtol = atol = {TOL_A:g}, t_eval = grid",
+            "headline": f"simulate('paper', {', '.join(f'{k}={v!r}' for k, v in HEADLINE.items())})",
+            "headline_integrator": head.settings["integrator"],
+            "reference": "CVODES on the VM, abstol = reltol = 1e-12",
+            "accuracy": ACCURACY,
+        },
         "small": small,
-        "machine": {"cores": os.cpu_count(), "loadavg_start": list(load0), "loadavg_end": list(os.getloadavg())},
+        "compiler": None if compiler() is None else compiler()[0],
+        "machine": {
+            "cores": os.cpu_count(),
+            "loadavg_start": list(load0),
+            "loadavg_end": list(os.getloadavg()),
+        },
         "versions": _versions(),
-    }  # fmt: skip
+    }
     res["targets"] = {
-        k: {"target": f"{op} {v:g}", "met": None if res[k] is None else _meets(res[k], op, v)}
+        k: {"target": f"{op} {v:g}", "value": res[k], "met": _meets(res[k], op, v)}
         for k, (op, v) in TARGETS.items()
     }
     return res
 
 
 def _meets(x: float, op: str, v: float) -> bool:
-    return x >= v if op == ">=" else x < v
+    return x >= v if op == ">=" else x <= v
 
 
 def _versions() -> dict[str, str]:
+    import casadi as ca
     import scipy
 
     return {
@@ -373,41 +334,36 @@ def _versions() -> dict[str, str]:
 
 
 def format_table(res: dict[str, Any]) -> str:
-    """The results as a plain-text table."""
-    p = res["paths"]
-    c = p["C"]
-    rows = [
-        ("A  sympy.lambdify + solve_ivp RK45 (default)", p["A_rk45"]["time_s"], p["A_rk45"]["error"], f"rtol=atol={p['A_rk45']['rtol']:g}"),
-        ("A' sympy.lambdify + solve_ivp LSODA", p["A_lsoda"]["time_s"], p["A_lsoda"]["error"], f"rtol=atol={p['A_lsoda']['rtol']:g}"),
-        ("B  CasADi VM, cvodes", p["B_vm"]["time_s"], p["B_vm"]["error"], f"tol={p['B_vm']['tol']:g}"),
-        ("C1 compiled rhs, cvodes", c["cvodes"]["time_s"], c["cvodes"]["error"], f"tol={c['cvodes']['tol']:g}"),
-        ("C2 compiled RK4", c["rk4"]["time_s"], c["rk4"]["error"], f"h<={c['rk4']['max_step']:g} s"),
-    ]  # fmt: skip
-    sc = res["scenario"]
+    """The results as plain text: the figures, then the targets."""
+    tm, er, b = res["times_ms"], res["errors"], res["batch"]
     lines = [
-        f"paper run ({sc['variant']}, {sc['point']}, {sc['t_final']:g} s, {sc['n_points']} output points), "
-        f"final-state accuracy {res['accuracy_target']:g} vs {res['reference']}",
-        f"{'path':<46} {'time':>10} {'error':>9}  setting",
-    ]
-    lines += [f"{n:<46} {t * 1e3:>7.2f} ms {e:>9.2e}  {s}" for n, t, e, s in rows]
-    bt = res["batch"]
-    der = "skipped" if res["derive_s"] is None else f"{res['derive_s']:.2f} s"
-    lines += [
+        "paper run (kanayama, com, 20 s, 2001 output points); errors: max |x_f - x_ref| over "
+        f"[x, y, phi, v, omega] vs {res['settings']['reference']}",
+        f"{'path':<58} {'time':>10} {'error':>9}",
+        f"{'A  scalar numpy + solve_ivp LSODA (rtol=atol=1e-9)':<58} {tm['A_lsoda']:>7.2f} ms {er['A_lsoda']:>9.2e}",
+        f"{'A2 scalar numpy + solve_ivp RK45 (rtol=atol=1e-9)':<58} {tm['A_rk45']:>7.1f} ms {er['A_rk45']:>9.2e}",
+        f"{'simulate(..., backend=compiled)  [rodas4]':<58} {tm['headline']:>7.3f} ms {er['headline']:>9.2e}",
+        f"{'  + summary() (every derived series)':<58} {res['headline_summary_ms']:>7.3f} ms",
+        f"{'simulate(paper)  [VM, cvodes tol 1e-10]':<58} {tm['vm']:>7.2f} ms {er['vm']:>9.2e}",
         "",
-        f"ratio_vm       = A/B  = {res['ratio_vm']:8.1f}   (vs LSODA: {res['ratio_vm_lsoda']:.1f})",
-        f"ratio_compiled = A/C  = {res['ratio_compiled']:8.1f}   (vs LSODA: {res['ratio_compiled_lsoda']:.1f})",
-        f"batch          = {bt['runs_per_s']:.0f} runs/s ({bt['runs']} Monte-Carlo runs, {bt['threads']} threads; "
-        f"uncompiled VM: {bt['vm_runs_per_s']:.1f} runs/s)",
-        f"import wmr_sym = {res['import_s']:.3f} s",
-        f"python -m derive = {der}",
+        f"headline: {res['ratio_lsoda']:.0f}x the LSODA loop ({res['ratio_rk45']:.0f}x RK45); "
+        f"error estimate {res['headline_error_estimate']:.1e}; phases (ms): "
+        + ", ".join(f"{k} {v:.3f}" for k, v in res["headline_timing_ms"].items()),
+        f"first call in a fresh process (warm cache): {res['first_call_ms']:.1f} ms after "
+        f"import wmr_sym ({res['import_ms']:.0f} ms)",
+        f"batch (RODAS4 + error estimate, {b['runs']} Monte-Carlo runs of 20 s): "
+        f"{b['runs_per_s_1thread']:.0f} runs/s on 1 thread, {b['runs_per_s_2threads']:.0f} on 2; "
+        f"sample errors vs CVODES 1e-12: max {max(b['sample_errors']):.1e} "
+        f"(estimates max {max(b['sample_estimates']):.1e}); {b['redone']} runs redone with a "
+        f"smaller step, {b['over_tolerance']} over the tolerance, {b['diverged']} diverged",
         "",
-        "targets: "
-        + ", ".join(
-            f"{k} {t['target']}: {'n/a' if t['met'] is None else ('met' if t['met'] else 'MISSED')}"
+        "targets (issue 10): "
+        + "; ".join(
+            f"{k} {t['target']}: {t['value']:.3g} {'met' if t['met'] else 'MISSED'}"
             for k, t in res["targets"].items()
         ),
-        f"load average at start/end: {res['machine']['loadavg_start'][0]:.2f} / {res['machine']['loadavg_end'][0]:.2f} "
-        f"on {res['machine']['cores']} cores",
+        f"load average at start/end: {res['machine']['loadavg_start'][0]:.2f} / "
+        f"{res['machine']['loadavg_end'][0]:.2f} on {res['machine']['cores']} cores",
     ]
     return "\n".join(lines)
 
@@ -415,6 +371,5 @@ def format_table(res: dict[str, Any]) -> str:
 if __name__ == "__main__":  # python -m wmr_sym.bench [--small] [--json]
     import json
 
-    small = "--small" in sys.argv
-    out = run_bench(small=small, progress=True)
+    out = run_bench(small="--small" in sys.argv, progress=True)
     print(json.dumps(out, indent=2) if "--json" in sys.argv else format_table(out))

@@ -70,13 +70,36 @@ def cache_dir() -> Path:
 
 @cache
 def _compiler_version(path: str) -> str | None:
+    """``path --version``, remembered on disk per (path, size, mtime): no subprocess per process."""
+    import json
+
+    try:
+        st = os.stat(path)
+        stamp = f"{path}:{st.st_size}:{st.st_mtime_ns}"
+    except OSError:
+        return None
+    memo = cache_dir() / "compilers.json"
+    try:
+        known = json.loads(memo.read_text())
+    except (OSError, ValueError):
+        known = {}
+    if isinstance(known, dict) and isinstance(known.get(stamp), str):
+        return known[stamp]
     try:
         out = subprocess.run([path, "--version"], capture_output=True, text=True, timeout=30)
     except (OSError, subprocess.SubprocessError):
         return None
     if out.returncode != 0:
         return None
-    return out.stdout.strip()
+    version = out.stdout.strip()
+    try:
+        memo.parent.mkdir(parents=True, exist_ok=True)
+        tmp = memo.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps({**known, stamp: version}) if isinstance(known, dict) else "{}")
+        os.replace(tmp, memo)
+    except OSError:
+        pass  # an unwritable cache only costs the subprocess next time
+    return version
 
 
 def compiler() -> tuple[str, str] | None:
@@ -261,9 +284,8 @@ def compiled_closed_loop(
       Tolerances are ignored. At h = 2 ms the paper run ends 9e-9 off, but the first
       0.05 s of the trajectory (the fast transient) are off by up to 3 rad/s in omega.
 
-    Measured on the paper run (2001 output points, final-state accuracy 1e-6): cvodes at
-    tol 1e-7 takes 1.7 ms, RK4 at 2 ms 3.2 ms, cvodes on the VM 1.8 ms: the SUNDIALS
-    bookkeeping, not the right-hand side, dominates a single run (see wmr_sym.bench).
+    :func:`wmr_sym.simulate` and :mod:`wmr_sym.batch` use the compiled RODAS4 of
+    :mod:`wmr_sym.rosenbrock` instead; these two remain for comparison (see wmr_sym.bench).
 
     Without a C compiler both run on the CasADi VM (one warning).
     """

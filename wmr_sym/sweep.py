@@ -772,11 +772,14 @@ def add_bench_parser(subparsers) -> argparse.ArgumentParser:
     """``wmr-sym bench [--json] [--small]``."""
     p = subparsers.add_parser(
         "bench",
-        help="time-to-solution: sympy+scipy vs CasADi VM vs compiled, batch throughput",
-        description="Benchmark the paper run at final-state accuracy 1e-6 (see wmr_sym.bench).",
+        help="simulate() vs a scalar numpy + scipy LSODA loop, batch runs/s (targets shown)",
+        description="Time the public simulate() of the paper run against the numpy + "
+        "solve_ivp loop a user would write, interleaved, at tolerances fixed in advance, and "
+        "the batch's Monte-Carlo runs/s at 1 and 2 threads (see wmr_sym.bench). About a "
+        "minute; --small about 15 s.",
     )
     p.add_argument("--json", action="store_true", help="print the results as JSON")
-    p.add_argument("--small", action="store_true", help="a quick, small benchmark")
+    p.add_argument("--small", action="store_true", help="fewer repetitions, 512 batch runs")
     p.set_defaults(func=bench_command)
     return p
 
