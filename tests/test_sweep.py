@@ -298,3 +298,13 @@ def test_parse_spec_directly():
     spec = parse_spec({"runs": 3, "gains": {"k_phi": 0.0}}, "inline")
     assert spec.n_runs == 3 and spec.base == "paper"
     assert plan(spec).columns["k_phi"].tolist() == [0.0, 0.0, 0.0]
+
+
+def test_a_billion_point_grid_is_never_materialised():
+    spec = parse_spec({"runs": 2, "gains": {"k_x": {"linspace": [1.0, 9.0, 10**9]}}}, "inline")
+    assert spec.n_runs == 2 * 10**9
+    tail = plan(spec).chunk(spec.n_runs - 4, spec.n_runs).columns  # instant, a few rows
+    assert tail["run"].tolist() == list(range(spec.n_runs - 4, spec.n_runs))
+    assert tail["k_x"][-1] == 9.0 and tail["k_x"][-3] == tail["k_x"][-4] < 9.0
+    small = parse_spec({"runs": 1, "gains": {"k_x": {"linspace": [1.0, 3.3, 7]}}}, "inline")
+    np.testing.assert_array_equal(plan(small).columns["k_x"], np.linspace(1.0, 3.3, 7))

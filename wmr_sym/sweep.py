@@ -93,11 +93,29 @@ class Field:
     section: str
     name: str
     kind: str  # "fixed" | "normal" | "uniform" | "grid"
-    args: tuple[float, ...]
+    args: tuple[float, ...]  # grid: the values, or (first, last, count) when ``linspace``
+    linspace: bool = False
 
     @property
     def label(self) -> str:
         return f"{self.section}.{self.name}"
+
+    @property
+    def size(self) -> int:
+        """Grid points of a grid field (a linspace is never materialised)."""
+        return int(self.args[2]) if self.linspace else len(self.args)
+
+    def values_at(self, index: np.ndarray) -> np.ndarray:
+        """The grid values at the given indices."""
+        if not self.linspace:
+            return np.asarray(self.args)[index]
+        lo, hi, count = self.args
+        if count == 1:
+            return np.full(np.shape(index), lo)
+        # numpy.linspace's own formula, so the values equal linspace(lo, hi, count)[index]
+        step = (hi - lo) / (count - 1)
+        out = lo + np.asarray(index, dtype=float) * step
+        return np.where(np.asarray(index) == count - 1, hi, out)
 
 
 @dataclass(frozen=True)
@@ -122,7 +140,7 @@ class SweepSpec:
 
     @property
     def n_runs(self) -> int:
-        return self.runs * math.prod(len(f.args) for f in self.grid_fields)
+        return self.runs * math.prod(f.size for f in self.grid_fields)
 
     def canonical(self) -> dict[str, Any]:
         """The spec as plain data (recorded in the output file)."""
@@ -136,7 +154,10 @@ class SweepSpec:
             "point": self.point,
             "max_step": self.max_step,
             "overrides": self.overrides,
-            "fields": {f.label: {"kind": f.kind, "args": list(f.args)} for f in self.fields},
+            "fields": {
+                f.label: {"kind": "linspace" if f.linspace else f.kind, "args": list(f.args)}
+                for f in self.fields
+            },
         }
 
 
@@ -195,7 +216,7 @@ def _parse_field(section: str, name: str, value: Any, source: str) -> Field:
         count = ls[2]
         if isinstance(count, bool) or not isinstance(count, int) or count < 1:
             raise _fail(source, f"{where}.linspace", f"count {count!r} must be an integer >= 1")
-        return Field(section, name, "grid", tuple(np.linspace(lo, hi, count).tolist()))
+        return Field(section, name, "grid", (lo, hi, float(count)), linspace=True)
     raise _fail(
         source,
         where,
@@ -356,11 +377,11 @@ def plan(spec: SweepSpec) -> Plan:
 def _draws(spec: SweepSpec, lo: int, hi: int) -> dict[str, np.ndarray]:
     """The random and grid values of runs lo..hi, field by field in the spec's fixed order."""
     grids = spec.grid_fields
-    sizes = [len(f.args) for f in grids]
+    sizes = [f.size for f in grids]
     runs = np.arange(lo, hi, dtype=np.int64)
     point = runs // spec.runs  # grid points: the last grid field fastest, repetitions innermost
     index = np.unravel_index(point, sizes) if grids else ()
-    grid_values = {f.label: np.asarray(f.args)[i] for f, i in zip(grids, index, strict=True)}
+    grid_values = {f.label: f.values_at(i) for f, i in zip(grids, index, strict=True)}
     randoms = [f for f in spec.fields if f.kind in ("normal", "uniform")]
     rand: dict[str, list[np.ndarray]] = {f.label: [] for f in randoms}
     for j in range(lo // DRAW_BLOCK, -(-hi // DRAW_BLOCK)):
@@ -569,7 +590,7 @@ class _Parts:
         with pa.memory_map(str(self.path(lo))) as src:
             return pa.ipc.open_file(src).read_all()
 
-    def join(self, bounds: list[tuple[int, int]]) -> None:
+    def join(self, bounds) -> None:
         """Stream the chunks into the output file (one Parquet row group / CSV block each)."""
         self.out.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.out.with_name(self.out.name + ".tmp")
@@ -597,8 +618,9 @@ class _Parts:
         return pq.ParquetWriter(str(path), schema, compression="zstd")
 
 
-def _bounds(n: int, chunk: int) -> list[tuple[int, int]]:
-    return [(lo, min(n, lo + chunk)) for lo in range(0, n, chunk)]
+def _bounds(n: int, chunk: int):
+    """The chunks (lo, hi), generated (a billion runs need no list of them)."""
+    return ((lo, min(n, lo + chunk)) for lo in range(0, n, chunk))
 
 
 def run_sweep(
@@ -623,19 +645,21 @@ def run_sweep(
     spec = load_spec(spec_path) if not isinstance(spec_path, SweepSpec) else spec_path
     pl = plan(spec)
     meta = _meta(pl)
-    bounds = _bounds(pl.n, max(1, spec.chunk))
+    chunk = max(1, spec.chunk)
     if out_path is None:
         import pyarrow as pa
 
         tables: dict[int, Any] = {}
+        bounds = list(_bounds(pl.n, chunk))
         _compute(pl, bounds, scheduler, progress, lambda lo, t: tables.__setitem__(lo, t))
         table = pa.concat_tables([tables[lo] for lo, _ in bounds])
         return table.replace_schema_metadata({"wmr_sym.sweep": json.dumps(meta, sort_keys=True)})
     out, fmt = _format(out_path)
     parts = _Parts(out, fmt, meta, resume)
-    todo = [(lo, hi) for lo, hi in bounds if not parts.done(lo)]
-    _compute(pl, todo, scheduler, progress, parts.write, done=pl.n - sum(h - l for l, h in todo))
-    parts.join(bounds)
+    done = sum(hi - lo for lo, hi in _bounds(pl.n, chunk) if parts.done(lo))
+    todo = ((lo, hi) for lo, hi in _bounds(pl.n, chunk) if not parts.done(lo))
+    _compute(pl, todo, scheduler, progress, parts.write, done=done)
+    parts.join(_bounds(pl.n, chunk))
     return out
 
 
@@ -670,24 +694,26 @@ def _compute_dask(pl: Plan, bounds, scheduler: str, sink, bar) -> None:
         plan_f = client.scatter(pl, broadcast=True)
         window = 4 * max(2, len(client.scheduler_info().get("workers", {})))
         futures: dict[Any, tuple[int, int]] = {}
-        queue = list(bounds)
-        submitted = 0
+        queue = iter(bounds)
 
-        def submit():
-            nonlocal submitted
-            lo, hi = queue[submitted]
-            submitted += 1
-            fut = client.submit(_chunk_task, plan_f, lo, hi, pure=False)
-            futures[fut] = (lo, hi)
-            return fut
+        def submit() -> bool:
+            nxt = next(queue, None)
+            if nxt is None:
+                return False
+            fut = client.submit(_chunk_task, plan_f, nxt[0], nxt[1], pure=False)
+            futures[fut] = nxt
+            ac.add(fut)
+            return True
 
-        ac = as_completed([submit() for _ in range(min(window, len(queue)))])
+        ac = as_completed()
+        for _ in range(window):
+            if not submit():
+                break
         for fut in ac:  # a bounded window of tasks in flight: memory stays flat
             lo, hi = futures.pop(fut)
             sink(lo, fut.result())
             bar.update(hi - lo)
-            if submitted < len(queue):
-                ac.add(submit())
+            submit()
     finally:
         client.close()
         if cluster is not None:
