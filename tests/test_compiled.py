@@ -163,7 +163,7 @@ def _batch_inputs(b, runs):
 
 @needs_cc
 def test_batch_agrees_with_cvodes(batch):
-    """RODAS4 at H = 40 ms (refined when the estimate says so) vs CVODES at tol 1e-12."""
+    """RODAS4 at H = 80 ms (refined when the estimate says so) vs CVODES at tol 1e-12."""
     from wmr_sym import simulate
     from wmr_sym.batch import MAX_REFINE
 
@@ -175,7 +175,7 @@ def test_batch_agrees_with_cvodes(batch):
         assert err < 1e-6 and err <= res["error_estimate"][i] + 1e-8
         # over the tolerance only after every refinement, and then flagged
         assert res["accurate"][i] == (res["error_estimate"][i] <= 1e-6)
-        assert res["accurate"][i] or res["step"][i] < 0.04 / 2**MAX_REFINE * 1.01
+        assert res["accurate"][i] or res["step"][i] < 0.08 / 2**MAX_REFINE * 1.01
         assert np.max(np.abs(res["final_error"][i] - s.final_error())) < 1e-6
         assert np.max(np.abs(res["rms_error"][i] - s.rms_error())) < 1e-4
         np.testing.assert_allclose(res["peak_torque"][i], s.peak_torque(), rtol=1e-6)
@@ -202,9 +202,10 @@ def test_batch_is_independent_of_chunks_and_threads():
 def test_runs_over_the_tolerance_are_redone_with_a_smaller_step():
     from wmr_sym.batch import Batch
 
-    loose = Batch("paper", overrides={"t_final": 3.0}).run(n=2)
+    loose = Batch("paper", tol_error=1e-3, overrides={"t_final": 3.0}).run(n=2)
     strict = Batch("paper", tol_error=1e-12, overrides={"t_final": 3.0}).run(n=2)
-    assert np.all(loose["step"] == pytest.approx(0.04, rel=1e-5))
+    assert np.all(loose["step"] == pytest.approx(0.08, rel=1e-5))
+    assert np.all(loose["accurate"]) and not np.any(strict["accurate"])  # 1e-12: unreachable
     assert np.all(strict["step"] < loose["step"])
     assert np.all(strict["error_estimate"] < loose["error_estimate"])
 

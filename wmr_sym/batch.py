@@ -4,7 +4,7 @@ One run is the simulator's closed loop (:class:`wmr_sym.loop.ClosedLoop`, the sa
 parameter layout as :func:`wmr_sym.simulate`) integrated by the L-stable Rosenbrock
 method of :mod:`wmr_sym.rosenbrock` on the fixed step schedule of
 :func:`wmr_sym.rosenbrock.schedule` (geometric start-up, then equal steps of at most
-``step``, default 40 ms, and always shorter than ``SLOTS`` output intervals).
+``step``, default 80 ms, and always shorter than ``SLOTS`` output intervals).
 Each step evaluates its dense output at the output times it contains, where the
 tracking error (phi~ wrapped) and the applied torque update a running sum of squares and
 a running peak. The step is compiled to C once per structure
@@ -13,10 +13,10 @@ runs (``map(n, "thread", n_threads)``) are built around it at run time, and the 
 sizes, output times and weights are inputs: a new ``t_final`` or output grid never
 recompiles.
 
-Error estimate. Every run is integrated a second time on the schedule with twice the
-steps; ``error_estimate = max |x_f - x_f(2 h)|`` over [x, y, phi, v, omega]. A run whose
-estimate exceeds ``tol_error`` (default 1e-6) is redone with half the step (up to
-``MAX_REFINE`` times); ``step`` records the step it ended with. The metrics follow
+Error estimate (step doubling). Every run is integrated a second time with every step
+doubled; ``error_estimate = max |x_f - x_f(2 h)|`` over [x, y, phi, v, omega]. A run whose
+estimate exceeds ``tol_error`` (default 1e-6) is redone with every step halved (the
+start-up too; up to ``MAX_REFINE`` times); ``step`` records its largest step. The metrics follow
 :class:`wmr_sym.sim.SimResult`: sampled on the output grid, phi~ wrapped into
 (-pi, pi], converged = every |final error| < tol.
 """
@@ -49,7 +49,7 @@ METRICS = (
 DEFAULT_TOL_ERROR = 1e-6  # largest accepted final-state error estimate per run
 DEFAULT_CHUNK = 256  # runs per call of the compiled, threaded map
 MAX_REFINE = 4  # halvings of the step for runs over the tolerance
-SLOTS = 4  # output times evaluated per step (a step is shorter than SLOTS output intervals)
+SLOTS = 8  # output times evaluated per step (a step is shorter than SLOTS output intervals)
 BLOCK = 32  # steps per call of a compiled block (the time loop runs over blocks)
 _NACC = N_X + 5  # x (8), sum of e^2 (3), peak |tau| (2)
 _NOUT = N_X + 3 + 3 + 2 + 1  # x_f, e_f, sum e^2, peak |tau|, error estimate
@@ -221,13 +221,15 @@ class Batch:
             fns = self._runs[n] = tuple(f.map(n, "thread", threads) for f in self.functions())
         return fns
 
-    def _schedule(self, H: float) -> tuple[list[tuple], list[tuple]]:
-        """Per block, the inputs of the fine (metric) and the coarse run at step H."""
-        key = ("schedule", H)
+    def _schedule(self, level: int) -> tuple[list[tuple], list[tuple]]:
+        """Per block, the inputs of the fine (metric) run at refinement ``level`` and of the
+        coarse run (every step doubled)."""
+        key = ("schedule", level)
         entry = self._runs.get(key)
         if entry is None:
-            t_final = float(self.grid[-1])
-            fine, coarse = ros.cached_schedule(t_final, H), ros.cached_schedule(t_final, 2 * H)
+            t_final, H = float(self.grid[-1]), self.max_step
+            fine = ros.cached_schedule(t_final, H, level)
+            coarse = ros.cached_schedule(t_final, H, level - 1)
             W, M, TG = _slots(self.grid, fine)
             entry = self._runs[key] = (
                 _split([ros.step_times(fine)[None, :], fine[None, :], W, M, TG]),
@@ -236,9 +238,9 @@ class Batch:
         return entry
 
     # -- running ------------------------------------------------------------------------
-    def _raw(self, X0: np.ndarray, P: np.ndarray, H: float) -> np.ndarray:
+    def _raw(self, X0: np.ndarray, P: np.ndarray, level: int) -> np.ndarray:
         out = np.full((X0.shape[0], _NOUT), np.nan)
-        fine, coarse = self._schedule(H)
+        fine, coarse = self._schedule(level)
         t_final = float(self.grid[-1])
         for lo in range(0, X0.shape[0], self.chunk):
             rows = slice(lo, min(lo + self.chunk, X0.shape[0]))
@@ -277,16 +279,14 @@ class Batch:
             raise ValueError(
                 f"X0 is {X0.shape}, P is {P.shape}; expected (n, {N_X}), (n, {self.n_p})"
             )
-        H = self.max_step
-        out = self._raw(X0, P, H)
-        step = np.full(X0.shape[0], H)
-        for _ in range(MAX_REFINE):
+        out = self._raw(X0, P, 0)
+        step = np.full(X0.shape[0], self.max_step)
+        for level in range(1, MAX_REFINE + 1):  # every step halved, the start-up included
             redo = np.flatnonzero(~(out[:, -1] <= self.tol_error) & self._finite(out))
             if redo.size == 0:
                 break
-            H /= 2
-            out[redo] = self._raw(X0[redo], P[redo], H)
-            step[redo] = H
+            out[redo] = self._raw(X0[redo], P[redo], level)
+            step[redo] = self.max_step / 2**level
         res = self._metrics(out, tol)
         res["step"] = step
         return res

@@ -190,8 +190,8 @@ def dense_state(w: ca.SX, coef: ca.SX, nx: int) -> ca.SX:
 # --------------------------------------------------------------------------------------
 # Step sizes
 # --------------------------------------------------------------------------------------
-DEFAULT_STEP = 0.04  # s, the largest step H
-DEFAULT_H0 = 1e-6  # s, the first step of the geometric start-up (scaled with H)
+DEFAULT_STEP = 0.08  # s, the largest step H
+DEFAULT_H0 = 2e-6  # s, the first step of the geometric start-up (scaled with H)
 DEFAULT_GROWTH = 1.2  # ratio of consecutive start-up steps
 
 
@@ -215,17 +215,31 @@ def schedule(
     return np.array([*start, *([rest / n] * n)])
 
 
-_SCHEDULES: dict[tuple[float, float], np.ndarray] = {}
+_SCHEDULES: dict[tuple[float, float, int], np.ndarray] = {}
 
 
-def cached_schedule(t_final: float, H: float = DEFAULT_STEP) -> np.ndarray:
-    """:func:`schedule` with the start-up scaled with H (h0 = DEFAULT_H0 H / DEFAULT_STEP), cached."""
-    key = (float(t_final), float(H))
+def cached_schedule(t_final: float, H: float = DEFAULT_STEP, level: int = 0) -> np.ndarray:
+    """The steps of a run at refinement ``level``, cached.
+
+    Level 0 is :func:`schedule` (``t_final``, H, h0 = DEFAULT_H0 H / DEFAULT_STEP); level
+    k > 0 splits every one of its steps into 2^k equal steps, level -1 merges its steps in
+    pairs. Consecutive levels are a true step doubling (every step halved, the start-up
+    included), which is what the error estimate compares.
+    """
+    key = (float(t_final), float(H), int(level))
     steps = _SCHEDULES.get(key)
     if steps is None:
         if len(_SCHEDULES) > 128:
             _SCHEDULES.clear()
-        steps = _SCHEDULES[key] = schedule(t_final, H, DEFAULT_H0 * H / DEFAULT_STEP)
+        base = schedule(t_final, H, DEFAULT_H0 * H / DEFAULT_STEP)
+        if level > 0:
+            steps = np.repeat(base / 2**level, 2**level)
+        elif level < 0:
+            pairs = base[: base.size // 2 * 2].reshape(-1, 2).sum(axis=1)
+            steps = np.concatenate([pairs, base[base.size // 2 * 2 :]])
+        else:
+            steps = base
+        steps = _SCHEDULES[key] = np.ascontiguousarray(steps)
         steps.flags.writeable = False
     return steps
 

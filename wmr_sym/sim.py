@@ -5,10 +5,10 @@ The closed loop itself (state, right-hand side, outputs, the parameter vector P)
 
 * ``rodas4`` (the default with ``backend="compiled"``): the L-stable Rosenbrock method of
   :mod:`wmr_sym.rosenbrock` compiled to C with the loop, fixed steps (a geometric
-  start-up, then equal steps of at most 40 ms), its accuracy checked on every call by the
-  same run at twice the steps: the final-state difference is the run's error estimate,
-  and a run whose estimate exceeds ``accuracy`` (default 1e-6) is redone with half the
-  steps;
+  start-up, then equal steps of at most 80 ms), its accuracy checked on every call by the
+  same run with every step doubled: the final-state difference is the run's error
+  estimate, and a run whose estimate exceeds ``accuracy`` (default 1e-6) is redone with
+  every step halved;
 * ``cvodes`` / ``idas`` (the default on the VM): SUNDIALS at ``sim.abstol``/``reltol``.
 
 Every series of the result (states and derived outputs on the output grid) comes from
@@ -398,8 +398,8 @@ def simulate(
     ``cvodes``/``idas`` is ``sim.abstol``/``reltol``; that of ``rodas4`` is ``accuracy``
     (default 1e-6): the largest accepted estimate of the final-state error
     ``max |[x, y, phi, v, omega](t_final) - exact|``, estimated on every call by the same
-    run at twice the step (the run is redone with half the step while the estimate is
-    larger; the estimate is in ``settings['integrator']``).
+    run with every step doubled (the run is redone with every step halved while the
+    estimate is larger; the estimate is in ``settings['integrator']``).
     ``validate=False`` skips the checks (for deliberately non-physical experiments).
 
     Raises :class:`~wmr_sym.scenario.ScenarioError` before integrating when the scenario is
@@ -481,35 +481,33 @@ def _run_rodas4(loop, sc, grid, X0, P, backend, accuracy):
         step, fn = ros.vm_functions(loop)
     t_final, bound = float(grid[-1]), float(sc.sim["bound"])
     H = ros.DEFAULT_STEP
-    for refine in range(MAX_REFINE + 1):
-        steps = ros.cached_schedule(t_final, H)
-        traj = ros.integrate(loop, X0, P, steps, step)
-        coarse = ros.integrate(loop, X0, P, ros.cached_schedule(t_final, 2 * H), step)
+    coarse = ros.integrate(loop, X0, P, ros.cached_schedule(t_final, H, -1), step)
+    for level in range(MAX_REFINE + 1):  # each level halves every step of the one before
+        traj = ros.integrate(loop, X0, P, ros.cached_schedule(t_final, H, level), step)
         with np.errstate(invalid="ignore"):
             estimate = float(np.max(np.abs(traj.final[:5] - coarse.final[:5])))
         _check_steps(loop, traj, grid, P, bound, fn)
         if estimate <= accuracy:
             break
-        if refine < MAX_REFINE:
-            H /= 2
+        coarse = traj
     t_done = time.perf_counter()
     if not estimate <= accuracy:
         import warnings
 
         warnings.warn(
             f"rodas4: final-state error estimate {estimate:.2g} > accuracy {accuracy:g} "
-            f"at the smallest step tried ({H:g} s)",
+            f"at the smallest step tried ({H / 2**level:g} s)",
             RuntimeWarning,
             stacklevel=3,
         )
     info = {
         "accuracy": accuracy,
         "error_estimate": estimate,
-        "step": float(H),
-        "h0": ros.DEFAULT_H0 * H / ros.DEFAULT_STEP,  # the start-up scales with the step
+        "step": float(H / 2**level),
+        "h0": ros.DEFAULT_H0 / 2**level,  # the start-up is refined with the step
         "growth": ros.DEFAULT_GROWTH,
         "nsteps": int(traj.steps.size),
-        "refinements": refine,
+        "refinements": level,
     }
 
     def fill():

@@ -7,7 +7,7 @@ A sweep spec names a base scenario and says how the runs differ from it::
     seed = 1              # same seed, same runs, byte-identical output file
     tol = 1e-3            # converged: every |final error| < tol (phi~ wrapped)
     # optional: variant = "kanayama", point = "com", chunk = 250 (runs per Dask task),
-    #           max_step = 0.04 (largest RODAS4 step, s), description = "..."
+    #           max_step = 0.08 (largest RODAS4 step, s), description = "..."
 
     [overrides]           # scenario fields, as for `wmr-sym simulate --set`
     t_final = 20.0
