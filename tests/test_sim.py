@@ -463,3 +463,15 @@ def test_simulate_does_not_import_sympy():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+def test_final_state_without_the_series_equals_the_series():
+    lazy = sim.simulate("paper", t_final=2.0)
+    early = lazy.final_state()
+    assert lazy.__dict__.get("_fill") is not None  # the series are not computed yet
+    np.testing.assert_array_equal(early, lazy.state[-1])
+    assert lazy.__dict__.get("_fill") is None
+    import pickle
+
+    back = pickle.loads(pickle.dumps(sim.simulate("paper", t_final=2.0)))
+    np.testing.assert_array_equal(back.e, lazy.e)

@@ -99,10 +99,15 @@ class SimResult:
     timing: dict[str, float] = field(default_factory=dict, repr=False)
 
     @classmethod
-    def lazy(cls, t: np.ndarray, fill, settings: dict, timing: dict) -> SimResult:
-        """A result whose series are computed together by ``fill()`` on first access."""
+    def lazy(
+        cls, t: np.ndarray, fill, settings: dict, timing: dict, final: np.ndarray | None = None
+    ) -> SimResult:
+        """A result whose series are computed together by ``fill()`` on first access
+        (``final``: the state at t_final, when known without them)."""
         res = object.__new__(cls)
         res.__dict__.update(t=t, settings=settings, timing=timing, _fill=fill)
+        if final is not None:
+            res.__dict__["_final"] = np.asarray(final, dtype=float)
         return res
 
     def __getattr__(self, name: str) -> Any:
@@ -116,10 +121,12 @@ class SimResult:
     def __getstate__(self) -> dict[str, Any]:
         for name in _SERIES_FIELDS:
             getattr(self, name)
-        return {k: v for k, v in self.__dict__.items() if k != "_fill"}
+        return {k: v for k, v in self.__dict__.items() if k not in ("_fill", "_final")}
 
     def final_state(self) -> np.ndarray:
         """[x, y, phi, v, omega] at t_final."""
+        if self.__dict__.get("_fill") is not None and "_final" in self.__dict__:
+            return self.__dict__["_final"][:5].copy()  # known without the series
         return self.state[-1].copy()
 
     def final_error(self) -> np.ndarray:
@@ -425,16 +432,16 @@ def simulate(
     plugin = _plugin(sim, backend)
     t_setup = time.perf_counter()
     if plugin == "rodas4":
-        fill, info, t_done = _run_rodas4(loop, sc, grid, X0, P, backend, float(accuracy))
+        fill, info, t_done, final = _run_rodas4(loop, sc, grid, X0, P, backend, float(accuracy))
     else:
-        fill, info, t_done = _run_sundials(loop, sim, plugin, grid, X0, P, backend)
+        fill, info, t_done, final = _run_sundials(loop, sim, plugin, grid, X0, P, backend)
     settings = _settings(sc, loop, grid, plugin, backend, info)
     timing = {
         "prepare_s": t_setup - t_begin,
         "integrate_s": t_done - t_setup,
         "result_s": time.perf_counter() - t_done,
     }
-    return SimResult.lazy(grid, fill, settings, timing)
+    return SimResult.lazy(grid, fill, settings, timing, final)
 
 
 def _run_sundials(loop, sim, plugin, grid, X0, P, backend):
@@ -469,7 +476,7 @@ def _run_sundials(loop, sim, plugin, grid, X0, P, backend):
         def fill():
             return _series(loop, _outputs_vm(loop, grid, X, P), grid)
 
-    return fill, info, t_done
+    return fill, info, t_done, X[-1]
 
 
 def _run_rodas4(loop, sc, grid, X0, P, backend, accuracy):
@@ -513,7 +520,7 @@ def _run_rodas4(loop, sc, grid, X0, P, backend, accuracy):
     def fill():
         return _series(loop, ros.grid_outputs(loop, traj, grid, P, fn), grid)
 
-    return fill, info, t_done
+    return fill, info, t_done, traj.final
 
 
 def _check_steps(loop, traj, grid, P, bound, fn) -> None:
