@@ -263,6 +263,8 @@ def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
     say("batch ...")
     batch = batch_figures(512 if small else 2000, 1 if small else 2, 2 if small else 4)
     head = headline()
+    runs = [headline().timing for _ in range(20)]
+    phases = {k: min(r[k] for r in runs) * 1e3 for k in runs[0]}  # best of 20, per phase
 
     def err(x) -> float:
         return float(np.max(np.abs(np.asarray(x)[:5] - x_ref)))
@@ -275,7 +277,7 @@ def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
         "ratio_rk45": rk45["time_s"] / tH,
         "headline_error": err(head.final_state()),
         "headline_error_estimate": head.settings["integrator"]["error_estimate"],
-        "headline_timing_ms": {k: v * 1e3 for k, v in head.timing.items()},
+        "headline_timing_ms": phases,
         "first_call_ms": first * 1e3,
         "import_ms": imp * 1e3,
         "batch_runs_per_s_1thread": batch["runs_per_s_1thread"],
@@ -347,7 +349,7 @@ def format_table(res: dict[str, Any]) -> str:
         f"{'simulate(paper)  [VM, cvodes tol 1e-10]':<58} {tm['vm']:>7.2f} ms {er['vm']:>9.2e}",
         "",
         f"headline: {res['ratio_lsoda']:.0f}x the LSODA loop ({res['ratio_rk45']:.0f}x RK45); "
-        f"error estimate {res['headline_error_estimate']:.1e}; phases (ms): "
+        f"error estimate {res['headline_error_estimate']:.1e}; phases (ms, best of 20): "
         + ", ".join(f"{k} {v:.3f}" for k, v in res["headline_timing_ms"].items()),
         f"first call in a fresh process (warm cache): {res['first_call_ms']:.1f} ms after "
         f"import wmr_sym ({res['import_ms']:.0f} ms)",

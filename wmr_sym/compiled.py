@@ -262,7 +262,7 @@ def compiled_closed_loop(
     *,
     abstol: float = 1e-10,
     reltol: float = 1e-10,
-    max_num_steps: int = 10_000,
+    max_num_steps: int = 10_000,  # = wmr_sym.loop.MAX_NUM_STEPS, the SUNDIALS default
     max_step: float = 2e-3,
     options: dict | None = None,
     flags: Sequence[str] = ("-O2",),
