@@ -231,8 +231,8 @@ def batch_figures(n: int, rounds: int, sample: int) -> dict[str, Any]:
 def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
     """Every figure in one run; returns a JSON-serialisable dict (see the module docstring).
 
-    ``small``: fewer repetitions and 512 batch runs (about 15 s on 2 cores); the full run
-    (2000 batch runs, more repetitions) takes about a minute.
+    ``small``: fewer repetitions and 512 batch runs (about 10 s on 2 cores); the full run
+    (2000 batch runs, more repetitions) about 20 s (both measured at load average 2-4).
     """
     import wmr_sym
     from wmr_sym.compiled import compiler

@@ -801,8 +801,8 @@ def add_bench_parser(subparsers) -> argparse.ArgumentParser:
         help="simulate() vs a scalar numpy + scipy LSODA loop, batch runs/s (targets shown)",
         description="Time the public simulate() of the paper run against the numpy + "
         "solve_ivp loop a user would write, interleaved, at tolerances fixed in advance, and "
-        "the batch's Monte-Carlo runs/s at 1 and 2 threads (see wmr_sym.bench). About a "
-        "minute; --small about 15 s.",
+        "the batch's Monte-Carlo runs/s at 1 and 2 threads (see wmr_sym.bench). About "
+        "20 s; --small about 10 s.",
     )
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--small", action="store_true", help="fewer repetitions, 512 batch runs")
