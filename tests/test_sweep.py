@@ -251,6 +251,29 @@ def test_resume_gives_the_same_file(local_run, tmp_path, monkeypatch, ext):
     assert part.read_bytes() == whole.read_bytes()
 
 
+@needs_cc
+def test_resume_on_dask_gives_the_same_file(local_run, tmp_path, monkeypatch):
+    from wmr_sym import sweep
+
+    spec, whole, _ = local_run
+    part = tmp_path / "part.parquet"
+    real = sweep.compute_chunk
+    calls = []
+
+    def interrupted(pl, lo, hi, n_threads=None):
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        calls.append(lo)
+        return real(pl, lo, hi, n_threads)
+
+    monkeypatch.setattr(sweep, "compute_chunk", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, part, progress=False)
+    monkeypatch.setattr(sweep, "compute_chunk", real)
+    run_sweep(spec, part, scheduler="local", progress=False, resume=True)
+    assert part.read_bytes() == whole.read_bytes()
+
+
 def test_resume_refuses_chunks_of_another_spec(local_run, tmp_path):
     spec = local_run[0]
     parts = tmp_path / "x.parquet.parts"
