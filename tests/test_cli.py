@@ -135,7 +135,8 @@ def test_main_in_process(capsys, tmp_path):
         == 2
     )
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("wmr-sym: error: cannot write")
+    assert len(err) == 1 and err[0].startswith("wmr-sym: error: --json ")
+    assert err[0].endswith("file is a file, not a folder")
     assert cli.main(["--help"]) == 0
 
 

@@ -24,8 +24,18 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
 
+from wmr_sym import checks
 from wmr_sym._load import GeneratedFileError
-from wmr_sym.scenario import POINTS, VARIANTS, ScenarioError, builtin_names, parse_set
+from wmr_sym.checks import InputError
+from wmr_sym.scenario import (
+    POINTS,
+    SCHEMA,
+    VARIANTS,
+    ScenarioError,
+    bare_names,
+    builtin_names,
+    parse_set,
+)
 from wmr_sym.sim import BACKENDS, DivergenceError
 from wmr_sym.sweep import add_bench_parser, add_sweep_parser
 
@@ -41,6 +51,7 @@ class UsageError(Exception):
 EXIT_CODES: list[tuple[type[BaseException], int]] = [
     (UsageError, 2),
     (ScenarioError, 2),
+    (InputError, 2),
     (DivergenceError, 3),
     (GeneratedFileError, 1),
 ]
@@ -84,11 +95,28 @@ def add_scenario_arguments(p: argparse.ArgumentParser, positional: bool = True) 
     add_set_argument(p)
 
 
-SET_HELP = (
-    "override a field: m_c m_w L r d I_c I_m, k_x k_y k_phi K_1 K_2, t_final dt "
-    "tau_max, x0 y0 phi0_deg v0 omega0 (robot's initial state), or SECTION.FIELD "
-    "(e.g. plant.m_c, reference.v_r); repeatable"
-)
+def _set_help() -> str:
+    """The --set help, listing every bare name the scenario schema accepts."""
+    groups = {
+        "params": "controller's model, Table I",
+        "gains": "gains",
+        "sim": "run settings",
+        "initial": "robot's initial state",
+    }
+    names = bare_names()
+    parts = [
+        f"{' '.join(n for n in SCHEMA[sec] if names.get(n) == sec)} ({what})"
+        for sec, what in groups.items()
+    ]
+    ref = sorted(n for n, sec in names.items() if sec == "reference")
+    return (
+        "override a field: " + "; ".join(parts) + f"; {' '.join(ref)} (reference); or "
+        "SECTION.FIELD (e.g. plant.m_c, reference.x0); angles in degrees (phi0_deg); "
+        "repeatable. Every field: docs/scenario-format.md"
+    )
+
+
+SET_HELP = _set_help()
 
 
 def add_set_argument(p: argparse.ArgumentParser, help: str = SET_HELP) -> None:
@@ -111,6 +139,11 @@ def _fmt(values, digits: int = 4) -> str:
 
 
 def _write(path: Path, text: str) -> None:
+    """Write ``text`` to ``path``; ``-`` is standard output."""
+    if str(path) == checks.STDOUT:
+        sys.stdout.write(text)
+        sys.stdout.flush()
+        return
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(text)
@@ -129,8 +162,12 @@ def _simulate_parser(sub) -> None:
         description="Integrate the closed loop of one scenario and print its final figures.",
     )
     add_scenario_arguments(p)
-    p.add_argument("--json", type=Path, metavar="FILE", help="write the summary as JSON")
-    p.add_argument("--csv", type=Path, metavar="FILE", help="write the trajectory as CSV")
+    p.add_argument(
+        "--json", type=Path, metavar="FILE", help="write the summary as JSON (- : standard output)"
+    )
+    p.add_argument(
+        "--csv", type=Path, metavar="FILE", help="write the trajectory as CSV (- : standard output)"
+    )
     p.add_argument(
         "--backend",
         choices=BACKENDS,
@@ -143,23 +180,29 @@ def _simulate_parser(sub) -> None:
 def run_simulate(args: argparse.Namespace) -> int:
     from wmr_sym.sim import simulate
 
+    outputs = [(flag, path) for flag, path in (("--json", args.json), ("--csv", args.csv)) if path]
+    if sum(str(path) == checks.STDOUT for _, path in outputs) > 1:
+        raise UsageError("--json - and --csv -: only one output can go to standard output")
+    for flag, path in outputs:  # before the run, not after it
+        checks.writable_file(path, flag)
     sc = scenario_from_args(args)
     t0 = time.perf_counter()
     res = simulate(sc, backend=args.backend)
     elapsed = time.perf_counter() - t0
     summary = res.summary(CONVERGED_TOL)
     s = res.settings
-    print(
+    # with an output on standard output, the human-readable lines go to stderr
+    info = sys.stderr if any(str(p) == checks.STDOUT for _, p in outputs) else sys.stdout
+    lines = [
         f"scenario {s['scenario']}: variant {s['variant']}, point {s['point']}, "
-        f"t_final {s['t_final']:g} s ({elapsed:.3f} s)"
-    )
-    print(f"  final state [x, y, phi, v, omega] = {_fmt(summary['final_state'])}")
-    print(f"  final error [x~, y~, phi~]        = {_fmt(summary['final_error'])}")
-    print(f"  rms error   [x~, y~, phi~]        = {_fmt(summary['rms_error'])}")
-    print(f"  peak torque [right, left] (N m)  = {_fmt(summary['peak_torque'])}")
-    print(
-        f"  converged (|e| < {CONVERGED_TOL:g})         : {'yes' if summary['converged'] else 'no'}"
-    )
+        f"t_final {s['t_final']:g} s ({elapsed:.3f} s)",
+        f"  final state [x, y, phi, v, omega] = {_fmt(summary['final_state'])}",
+        f"  final error [x~, y~, phi~]        = {_fmt(summary['final_error'])}",
+        f"  rms error   [x~, y~, phi~]        = {_fmt(summary['rms_error'])}",
+        f"  peak torque [right, left] (N m)  = {_fmt(summary['peak_torque'])}",
+        f"  converged (|e| < {CONVERGED_TOL:g})         : {'yes' if summary['converged'] else 'no'}",
+    ]
+    print("\n".join(lines), file=info)
     if args.json:
         _write(args.json, json.dumps(summary, indent=2) + "\n")
     if args.csv:
@@ -178,7 +221,9 @@ def _paper_parser(sub) -> None:
         description="Run the paper scenario for each variant (printed, kanayama, composite) "
         "and tracked point (com, axle); write Figs. 3-9, extra figures and summary.json.",
     )
-    p.add_argument("--out", type=Path, default=Path("out/paper"), help="output folder")
+    p.add_argument(
+        "--out", type=Path, default=Path("out/paper"), help="output folder (default: out/paper)"
+    )
     p.add_argument("--scenario", default="paper", help="scenario to run (default: paper)")
     add_set_argument(p, help="override a scenario field (as for simulate)")
     p.set_defaults(func=run_paper)
@@ -188,11 +233,7 @@ def run_paper(args: argparse.Namespace) -> int:
     from wmr_sym import plots
     from wmr_sym.sim import prepare, simulate
 
-    out: Path = args.out
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"cannot create {out}: {exc.strerror or exc}") from None
+    out: Path = checks.writable_folder(args.out, "--out")
     base = prepare(args.scenario, overrides=parse_set(args.overrides), origin="--set")
     t_all = time.perf_counter()
     results, rows = {}, []
@@ -286,15 +327,22 @@ def run_verify(args: argparse.Namespace) -> int:
     except ImportError as exc:
         raise UsageError(f"verify needs the derive package and SymPy ({exc})") from None
 
-    seed = SEED if args.seed is None else args.seed
+    seed = SEED if args.seed is None else checks.seed(args.seed, "--seed")
     claims = [c.as_dict() for c in derive_all(seed).claims]
     if args.json:
         print(json.dumps({"claims": claims}, indent=2))
     else:
         from derive.report import table
 
-        print(table(claims))
+        print(table(claims, width=report_width()))
     return 0
+
+
+def report_width() -> int:
+    """Width of the claims table: the terminal's, or unlimited when stdout is not one."""
+    import shutil
+
+    return shutil.get_terminal_size((10_000, 24)).columns
 
 
 # --------------------------------------------------------------------------------------

@@ -149,7 +149,9 @@ def compile_function(
     flags = tuple(str(x) for x in flags)
     source = c_source(f, derivatives)
     key = _key(source, cc, flags)
-    folder = cache_dir()
+    from wmr_sym.checks import cache_folder  # a file or unwritable place: one line naming it
+
+    folder = cache_folder(cache_dir())
     lib = folder / f"{f.name()}-{key[:24]}.so"
     with _lock:
         loaded = _loaded.get(str(lib))

@@ -28,6 +28,8 @@ import numpy as np
 from wmr_sym.scenario import Scenario, ScenarioError
 
 MIN_SPEED = 1e-6  # m/s: a sampled path slower than this somewhere has no defined heading
+#: samples closer than this fraction of the median spacing are refused (degenerate spline)
+MIN_SPACING = 1e-3
 CSV_DEGREE = 5  # B-spline degree: p''' (in omega_r') stays continuous
 
 
@@ -98,7 +100,8 @@ def _figure8(t: ca.SX, rp: ca.SX) -> ca.SX:
 def _read_csv(path: str, mtime: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     del mtime  # part of the cache key only
     rows: list[tuple[float, float, float]] = []
-    with open(path, newline="", encoding="utf-8") as fh:
+    lines: list[int] = []  # file line of each sample (for messages)
+    with open(path, newline="", encoding="utf-8-sig") as fh:  # a byte-order mark is fine
         reader = csv.reader(fh)
         header = [h.strip() for h in next(reader, [])]
         if header[:3] != ["t", "x", "y"] or len(header) != 3:
@@ -115,6 +118,7 @@ def _read_csv(path: str, mtime: float) -> tuple[np.ndarray, np.ndarray, np.ndarr
             if not all(math.isfinite(v) for v in vals):
                 raise ValueError(f"line {lineno}: non-finite value in {','.join(row)!r}")
             rows.append(vals)  # type: ignore[arg-type]
+            lines.append(lineno)
     if len(rows) < CSV_DEGREE + 1:
         raise ValueError(
             f"{len(rows)} samples; a degree-{CSV_DEGREE} spline needs at least {CSV_DEGREE + 1}"
@@ -126,7 +130,18 @@ def _read_csv(path: str, mtime: float) -> tuple[np.ndarray, np.ndarray, np.ndarr
     steps = np.diff(t)
     if np.any(steps <= 0):
         i = int(np.argmax(steps <= 0))
-        raise ValueError(f"t is not strictly increasing (t = {t[i]} then {t[i + 1]})")
+        raise ValueError(
+            f"t is not strictly increasing (line {lines[i]}: t = {t[i]}, "
+            f"line {lines[i + 1]}: t = {t[i + 1]})"
+        )
+    typical = float(np.median(steps))
+    if np.any(steps < MIN_SPACING * typical):
+        i = int(np.argmin(steps))
+        raise ValueError(
+            f"lines {lines[i]} and {lines[i + 1]} are {steps[i]:.3g} s apart (t = {t[i]} and "
+            f"{t[i + 1]}), less than {MIN_SPACING:g} of the median spacing {typical:.3g} s: "
+            "a spline through them has no usable velocity; drop one of them"
+        )
     return t, data[:, 1], data[:, 2]
 
 

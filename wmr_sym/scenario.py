@@ -106,6 +106,8 @@ class Rule:
     check: str = ""  # "", ">0", ">=0"
     what: str = ""  # noun used in the message ("a mass")
     choices: tuple[str, ...] = ()
+    unit: str = ""  # shown in the format reference (docs/scenario-format.md)
+    doc: str = ""  # one line for the format reference
 
     def problem(self, value: Any) -> str | None:
         """Why ``value`` is not acceptable (None when it is)."""
@@ -128,14 +130,25 @@ class Rule:
 
 
 NUMBER = Rule()
+
+
+def _num(unit: str, doc: str, check: str = "", what: str = "") -> Rule:
+    return Rule(check=check, what=what, unit=unit, doc=doc)
+
+
 _PARAM_RULES = {
-    "m_c": Rule(check=">0", what="a mass"),
-    "m_w": Rule(check=">0", what="a mass"),
-    "L": Rule(check=">0", what="a length"),
-    "r": Rule(check=">0", what="a radius"),
-    "d": Rule(check=">=0", what="the offset d of the axle ahead of the centre of mass"),
-    "I_c": Rule(check=">0", what="an inertia"),
-    "I_m": Rule(check=">0", what="an inertia"),
+    "m_c": _num("kg", "platform mass without the driving wheels", ">0", "a mass"),
+    "m_w": _num("kg", "one driving wheel plus its motor rotor", ">0", "a mass"),
+    "L": _num("m", "half the wheel track", ">0", "a length"),
+    "r": _num("m", "wheel radius", ">0", "a radius"),
+    "d": _num(
+        "m",
+        "axle midpoint C_0 ahead of the centre of mass C_c",
+        ">=0",
+        "the offset d of the axle ahead of the centre of mass",
+    ),
+    "I_c": _num("kg m^2", "platform inertia about C_c", ">0", "an inertia"),
+    "I_m": _num("kg m^2", "wheel + rotor inertia about a diameter", ">0", "an inertia"),
 }
 assert tuple(_PARAM_RULES) == PARAM_NAMES
 
@@ -143,49 +156,101 @@ SCHEMA: dict[str, dict[str, Rule]] = {
     "params": _PARAM_RULES,
     "plant": _PARAM_RULES,
     "gains": {
-        "k_x": Rule(check=">0", what="a gain"),
-        "k_y": Rule(check=">0", what="a gain"),
-        "k_phi": Rule(check=">=0", what="a gain"),
-        "K_1": Rule(check=">0", what="a gain"),
-        "K_2": Rule(check=">0", what="a gain"),
+        "k_x": _num("1/s", "kinematic gain on x~", ">0", "a gain"),
+        "k_y": _num("1/m^2", "kinematic gain on y~ (the paper's k_1)", ">0", "a gain"),
+        "k_phi": _num(
+            "1/m", "Kanayama's gain on sin(phi~); 0 is the printed law (14)", ">=0", "a gain"
+        ),
+        "K_1": _num("N s/m", "dynamic gain on z_v, K = diag(K_1, K_2)", ">0", "a gain"),
+        "K_2": _num("N m s", "dynamic gain on z_omega", ">0", "a gain"),
     },
-    "initial": {name: NUMBER for name in ("x0", "y0", "phi0_deg", "v0", "omega0")},
+    "initial": {
+        "x0": _num("m", "initial x of the centre of mass C_c"),
+        "y0": _num("m", "initial y of C_c"),
+        "phi0_deg": _num("deg", "initial heading"),
+        "v0": _num("m/s", "initial forward speed"),
+        "omega0": _num("rad/s", "initial turning rate"),
+    },
     "sim": {
-        "t_final": Rule(check=">0", what="the duration"),
-        "dt": Rule(check=">0", what="the output step"),
-        "variant": Rule("string", what="variant", choices=VARIANTS),
-        "point": Rule("string", what="point", choices=POINTS),
-        "tau_max": Rule(check=">=0", what="the torque limit (0 = none)"),
-        "bound": Rule(check=">0", what="the divergence bound"),
-        "integrator": Rule("string", what="integrator", choices=INTEGRATORS),
-        "abstol": Rule(check=">0", what="a tolerance"),
-        "reltol": Rule(check=">0", what="a tolerance"),
+        "t_final": _num("s", "duration of the run", ">0", "the duration"),
+        "dt": _num("s", "spacing of the output grid; must divide t_final", ">0", "the output step"),
+        "variant": Rule(
+            "string",
+            what="variant",
+            choices=VARIANTS,
+            doc="control law: printed = (14) with k_1 = k_y and (18); kanayama = (14) "
+            "plus k_phi sin(phi~), with (18); composite = the backstepping law",
+        ),
+        "point": Rule(
+            "string",
+            what="point",
+            choices=POINTS,
+            doc="tracked point: com = the centre of mass C_c (the paper), axle = C_0",
+        ),
+        "tau_max": _num(
+            "N m", "per-wheel torque saturation; 0 means none", ">=0", "the torque limit (0 = none)"
+        ),
+        "bound": _num(
+            "",
+            "a run stops as diverged when |x|, |y|, |phi|, |v| or |omega| exceeds it "
+            "(SI units, phi in rad); the initial state must lie inside it",
+            ">0",
+            "the divergence bound",
+        ),
+        "integrator": Rule(
+            "string", what="integrator", choices=INTEGRATORS, doc="SUNDIALS integrator"
+        ),
+        "abstol": _num("", "absolute tolerance of the integrator", ">0", "a tolerance"),
+        "reltol": _num("", "relative tolerance of the integrator", ">0", "a tolerance"),
     },
 }
+
+
+def _ref(unit: str, doc: str, check: str = "", what: str = "") -> Rule:
+    return Rule(check=check, what=what, unit=unit, doc=doc)
+
 
 #: Reference fields per kind: name -> (rule, default or None when required).
 REFERENCE_SCHEMA: dict[str, dict[str, tuple[Rule, Any]]] = {
     "unicycle": {
-        "v_r": (NUMBER, None),
-        "omega_r": (NUMBER, None),
-        "x0": (NUMBER, 0.0),
-        "y0": (NUMBER, 0.0),
-        "phi0_deg": (NUMBER, 0.0),
+        "v_r": (_ref("m/s", "constant forward speed"), None),
+        "omega_r": (_ref("rad/s", "constant turning rate"), None),
+        "x0": (_ref("m", "initial x of the reference"), 0.0),
+        "y0": (_ref("m", "initial y of the reference"), 0.0),
+        "phi0_deg": (_ref("deg", "initial heading of the reference"), 0.0),
     },
     "line": {
-        "v_r": (NUMBER, None),
-        "x0": (NUMBER, 0.0),
-        "y0": (NUMBER, 0.0),
-        "phi0_deg": (NUMBER, 0.0),
+        "v_r": (_ref("m/s", "constant forward speed"), None),
+        "x0": (_ref("m", "start x"), 0.0),
+        "y0": (_ref("m", "start y"), 0.0),
+        "phi0_deg": (_ref("deg", "heading of the line"), 0.0),
     },
     "figure8": {
-        "a_x": (Rule(check=">0", what="an amplitude"), None),
-        "a_y": (Rule(check=">0", what="an amplitude"), None),
-        "period": (Rule(check=">0", what="the period"), None),
-        "x_c": (NUMBER, 0.0),
-        "y_c": (NUMBER, 0.0),
+        "a_x": (_ref("m", "half-width: x = x_c + a_x sin(s)", ">0", "an amplitude"), None),
+        "a_y": (_ref("m", "y = y_c + a_y sin(s) cos(s)", ">0", "an amplitude"), None),
+        "period": (_ref("s", "one lap; s = 2 pi t / period", ">0", "the period"), None),
+        "x_c": (_ref("m", "centre x"), 0.0),
+        "y_c": (_ref("m", "centre y"), 0.0),
     },
-    "csv": {"file": (Rule("string", what="file"), None)},
+    "csv": {
+        "file": (
+            Rule(
+                "string",
+                what="file",
+                doc="CSV of samples t,x,y (header line; t from 0, strictly increasing; "
+                "relative to the scenario file's folder)",
+            ),
+            None,
+        )
+    },
+}
+#: One line per reference kind, for the format reference.
+REFERENCE_KIND_DOCS = {
+    "unicycle": "constant v_r, omega_r from a pose (Section V)",
+    "line": "constant v_r along a straight line",
+    "figure8": "lemniscate of Gerono: x = x_c + a_x sin(s), y = y_c + a_y sin(s) cos(s), "
+    "s = 2 pi t / period",
+    "csv": "a sampled path t,x,y, fitted by a degree-5 B-spline",
 }
 _REFERENCE_FIELDS = sorted({f for spec in REFERENCE_SCHEMA.values() for f in spec} | {"kind"})
 
@@ -299,12 +364,8 @@ class Scenario:
                         raise ScenarioError(f"{section}.{name}: missing", src)
         self._validate_reference()
         sim = self.sim
-        if sim["dt"] > sim["t_final"]:
-            why = f"the output step must not exceed sim.t_final = {sim['t_final']}"
-            raise _fail("sim", "dt", sim["dt"], why, src)
-        if sim["t_final"] / sim["dt"] > MAX_POINTS:
-            why = f"gives more than {MAX_POINTS} output points for sim.t_final = {sim['t_final']}"
-            raise _fail("sim", "dt", sim["dt"], why, src)
+        check_grid(sim["t_final"], sim["dt"], src)
+        self._validate_initial_bound()
         if self.reference.get("kind") == "csv":
             from wmr_sym.reference import load_csv
 
@@ -316,6 +377,19 @@ class Scenario:
         if not isinstance(self.name, str) or not isinstance(self.description, str):
             raise ScenarioError("name and description must be strings", src)
         return self
+
+    def _validate_initial_bound(self) -> None:
+        """The initial state must lie inside sim.bound, or the run "diverges" at t = 0."""
+        bound = self.sim["bound"]
+        state = dict(zip(("x0", "y0", "phi0_deg", "v0", "omega0"), self.q0 + self.V0, strict=True))
+        for name, value in state.items():
+            if abs(value) > bound:
+                shown = f"{value:g} rad" if name == "phi0_deg" else f"{value:g}"
+                why = (
+                    f"the initial state ({shown}) lies outside sim.bound = {bound:g}, the "
+                    "divergence bound on |x|, |y|, |phi| (rad), |v|, |omega|; raise sim.bound"
+                )
+                raise _fail("initial", name, self.initial[name], why, self.source)
 
     def _validate_reference(self) -> None:
         ref, src = self.reference, self.source
@@ -376,6 +450,35 @@ class Scenario:
         }
 
 
+def check_grid(t_final: Any, dt: Any, source: str = "", strict: bool = True) -> None:
+    """The output grid 0, dt, ..., t_final must exist and fit: ScenarioError otherwise.
+
+    ``strict`` (scenario validation) also asks that dt divide t_final, so the grid
+    spacing is the dt the user wrote; without it (``validate=False``) only the
+    arithmetic is checked.
+    """
+    for name, value in (("t_final", t_final), ("dt", dt)):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise _fail("sim", name, value, "must be a number", source)
+        if not (math.isfinite(value) and value > 0):
+            raise _fail("sim", name, value, "must be a finite number > 0", source)
+    if dt > t_final:
+        why = f"the output step must not exceed sim.t_final = {t_final}"
+        raise _fail("sim", "dt", dt, why, source)
+    steps = t_final / dt
+    if steps > MAX_POINTS:
+        why = f"gives more than {MAX_POINTS} output points for sim.t_final = {t_final}"
+        raise _fail("sim", "dt", dt, why, source)
+    n = round(steps)
+    if strict and abs(steps - n) > 1e-9 * max(n, 1):
+        lo, hi = t_final / math.ceil(steps), t_final / math.floor(steps)
+        why = (
+            f"does not divide sim.t_final = {t_final:g} ({steps:.6g} steps); the output "
+            f"grid needs a whole number of steps: use e.g. dt = {lo:.6g} or {hi:.6g}"
+        )
+        raise _fail("sim", "dt", dt, why, source)
+
+
 def _rule_for(section: str, name: str, kind: str | None) -> Rule:
     if section == "reference":
         if name == "kind":
@@ -431,6 +534,18 @@ def resolve_name(name: str, origin: str = "override", source: str = "") -> tuple
         "a reference field, or SECTION.FIELD (e.g. plant.m_c)",
         source,
     )
+
+
+def bare_names() -> dict[str, str]:
+    """Every name ``--set`` accepts without a section, and the section it resolves to."""
+    out: dict[str, str] = {}
+    for section in _BARE_ORDER:
+        for name in SCHEMA[section]:
+            out.setdefault(name, section)
+    for name in _REFERENCE_FIELDS:
+        if name not in out:
+            out[name] = "reference"
+    return out
 
 
 def parse_set(items: list[str] | tuple[str, ...]) -> dict[str, str]:
@@ -511,7 +626,7 @@ def read_toml(
 ) -> dict:
     """Parse a TOML file; a missing, unreadable or malformed file is one-line ``error``."""
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a UTF-8 byte-order mark is accepted
     except FileNotFoundError:
         raise error(f"{path}: no such {what}", source) from None
     except (OSError, UnicodeDecodeError) as exc:

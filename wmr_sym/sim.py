@@ -326,6 +326,9 @@ def _integrator(loop: _Loop, plugin: str, grid: np.ndarray, opts: dict, backend:
 
 def output_grid(t_final: float, dt: float) -> np.ndarray:
     """The output times: ``linspace(0, t_final, ceil(t_final / dt) + 1)`` (spacing <= dt)."""
+    from wmr_sym.scenario import check_grid  # also when validation is off (dt = 0, ...)
+
+    check_grid(t_final, dt, strict=False)
     n = max(1, int(math.ceil(t_final / dt - 1e-9)))
     return np.linspace(0.0, t_final, n + 1)
 
@@ -416,10 +419,13 @@ def simulate(
     bound = float(sim["bound"])
     P = np.concatenate([sc.p, sc.p_plant, sc.k, sc.K, [tau_max, bound], ref.values])
     X0 = np.concatenate([sc.q0, sc.V0, ref.pose0])
+    from wmr_sym.diagnose import check_start  # names the setting that makes t = 0 non-finite
+
+    check_start(loop, X0, P, sc)
     try:
         xf = np.array(integ(x0=X0, p=P)["xf"])
     except RuntimeError as exc:
-        _raise_failure(integ, exc, loop, plugin, grid, opts, backend, X0, P)
+        _raise_failure(integ, exc, loop, plugin, grid, opts, backend, X0, P, sc)
     t_done = time.perf_counter()
     _check_divergence(grid, xf, bound)
 
@@ -514,23 +520,23 @@ def _check_divergence(grid: np.ndarray, xf: np.ndarray, bound: float) -> None:
         )
 
 
-def _raise_failure(integ, exc, loop, plugin, grid, opts, backend, X0, P):
-    """Turn an integrator failure into a DivergenceError naming the time and last state."""
+def _raise_failure(integ, exc, loop, plugin, grid, opts, backend, X0, P, sc=None):
+    """Turn an integrator failure into a DivergenceError naming the time and last state
+    (an IntegratorError when the state was finite and inside the bound: not divergence)."""
+    from wmr_sym.diagnose import integrator_failure
+
     t_fail = float(integ.stats().get("tcur", math.nan))
     flag = re.search(r'"((?:CV|IDA)_[A-Z_]+)"', str(exc))
     lines = [ln for ln in str(exc).splitlines() if ln.strip()]
     reason = flag.group(1) if flag else (lines[-1] if lines else type(exc).__name__)
     before = grid[grid < t_fail] if math.isfinite(t_fail) else grid[:1]
-    state = f"{_fmt(X0[:5])} at t = 0 s"
+    state, t_state = X0[:5], 0.0
     if before.size >= 2:  # re-run to the last output time before the failure
         try:
             dae = _dae(loop, backend)
             short = ca.integrator("closed_loop_part", plugin, dae, 0.0, before.tolist(), opts)
-            xs = np.array(short(x0=X0, p=P)["xf"])
-            state = f"{_fmt(xs[:5, -1])} at t = {before[-1]:.4g} s"
+            state, t_state = np.array(short(x0=X0, p=P)["xf"])[:5, -1], float(before[-1])
         except RuntimeError:
-            state = "unavailable"
-    raise DivergenceError(
-        f"diverged at t = {t_fail:.4g} s: state = {state} (integrator {plugin} failed: {reason})",
-        t_fail,
-    ) from None
+            state = None
+    bound = float(sc.sim["bound"]) if sc is not None else math.inf
+    raise integrator_failure(sc, plugin, reason, t_fail, state, t_state, bound) from None

@@ -46,7 +46,8 @@ from typing import Any
 
 import numpy as np
 
-from wmr_sym import PARAM_NAMES
+from wmr_sym import PARAM_NAMES, checks
+from wmr_sym.checks import fits_in_memory
 from wmr_sym.scenario import ScenarioError, read_toml
 
 SECTION_FIELDS: dict[str, tuple[str, ...]] = {
@@ -75,6 +76,7 @@ METRIC_COLUMNS = (
     "peak_tau_r", "peak_tau_l",
 )  # fmt: skip
 _NONNEG = {"k_phi"}  # may be 0 (the printed law)
+RUN_BYTES = 2048  # memory one run takes (inputs, metrics, table), refused beyond half of RAM
 
 
 class SweepSpecError(ScenarioError):
@@ -191,6 +193,7 @@ def _parse_field(section: str, name: str, value: Any, source: str) -> Field:
         count = ls[2]
         if isinstance(count, bool) or not isinstance(count, int) or count < 1:
             raise _fail(source, f"{where}.linspace", f"count {count!r} must be an integer >= 1")
+        fits_in_memory(count, RUN_BYTES, f"{where}.linspace", SweepSpecError, source)
         return Field(section, name, "grid", tuple(np.linspace(lo, hi, count).tolist()))
     raise _fail(
         source,
@@ -244,6 +247,10 @@ def parse_spec(doc: dict[str, Any], source: str = "", name: str = "") -> SweepSp
     runs = top.get("runs", 1)
     if runs < 1:
         raise _fail(source, "runs", f"{runs} must be >= 1")
+    if top.get("seed", 0) < 0:
+        raise _fail(source, "seed", f"{top['seed']} must be an integer >= 0")
+    n_grid = math.prod(len(f.args) for f in fields if f.kind == "grid")
+    fits_in_memory(runs * n_grid, RUN_BYTES, "runs", SweepSpecError, source)
     for key in ("chunk",):
         if key in top and top[key] < 1:
             raise _fail(source, key, f"{top[key]} must be >= 1")
@@ -575,10 +582,13 @@ def sweep_command(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix.lower() not in (".parquet", ".pq", ".csv"):
         raise SweepSpecError(f"--out {out}: unknown extension; use .parquet, .pq or .csv")
+    checks.scheduler_address(args.scheduler)  # before the run: a malformed address,
+    checks.writable_file(out, "--out")  # an unwritable output
     try:
         table = run_sweep(args.spec, None, args.scheduler, progress=not args.no_progress)
     except OSError as exc:  # a scheduler that cannot be reached
-        raise SweepSpecError(f"--scheduler {args.scheduler}: {exc}") from None
+        where = f"--scheduler {args.scheduler}" if args.scheduler else "sweep"
+        raise SweepSpecError(f"{where}: {exc}") from None
     try:
         write_table(table, out)
     except OSError as exc:

@@ -1,0 +1,154 @@
+"""Checks of what a user hands in before any work starts: output paths, seeds, scheduler
+addresses, the cache folder, and whether a requested number of runs fits in memory.
+
+Each check raises an exception whose message is one line naming the setting and its
+value; the CLI turns it into ``wmr-sym: error: ...`` and exit code 2.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+STDOUT = "-"  # an output path of "-" means standard output, as for Unix tools
+
+
+class InputError(ValueError):
+    """A setting (path, environment variable, address, size) the run cannot use."""
+
+    def __init__(self, message: str, source: str = ""):
+        super().__init__(" ".join(str(message).split()))
+        self.source = source
+
+
+def _first_existing(path: Path) -> Path:
+    p = path
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def writable_file(path: str | Path, what: str = "--out") -> Path | None:
+    """Check, before running, that a file can be written at ``path``; None for ``-`` (stdout).
+
+    Refuses a path that is a folder, lies under a regular file, or where the first existing
+    folder on the way (or the existing file) is not writable.
+    """
+    if str(path) == STDOUT:
+        return None
+    p = Path(path).expanduser()
+    if p.is_dir():
+        raise InputError(f"{what} {path}: is a folder; give a file name")
+    if p.exists():
+        if not os.access(p, os.W_OK):
+            raise InputError(f"{what} {path}: the file exists and is not writable")
+        return p
+    anc = _first_existing(p.parent if str(p.parent) else Path("."))
+    if not anc.is_dir():
+        raise InputError(f"{what} {path}: {anc} is a file, not a folder")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise InputError(f"{what} {path}: cannot create files in {anc} (permission denied)")
+    return p
+
+
+def writable_folder(path: str | Path, what: str = "--out") -> Path:
+    """Check that ``path`` is (or can be created as) a writable folder; create it."""
+    p = Path(path).expanduser()
+    if p.exists() and not p.is_dir():
+        raise InputError(f"{what} {path}: is a file, not a folder")
+    anc = _first_existing(p)
+    if not anc.is_dir():
+        raise InputError(f"{what} {path}: {anc} is a file, not a folder")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise InputError(f"{what} {path}: cannot write in {anc} (permission denied)")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{what} {path}: cannot create it ({exc.strerror or exc})") from None
+    return p
+
+
+def cache_folder(path: Path, variable: str = "WMR_SYM_CACHE") -> Path:
+    """The compiled-library cache folder, created if needed; one line naming ``variable``."""
+    shown = f"{variable} = {os.environ[variable]}" if os.environ.get(variable) else str(path)
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{shown}: is a file, not a folder (the cache of compiled libraries)")
+    anc = _first_existing(path)
+    if not anc.is_dir():
+        raise InputError(f"{shown}: {anc} is a file, not a folder")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise InputError(f"{shown}: cannot write in {anc} (permission denied); set {variable}")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{shown}: cannot create it ({exc.strerror or exc})") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise InputError(f"{shown}: the folder is not writable; set {variable}")
+    return path
+
+
+def seed(value: object, where: str = "seed") -> int:
+    """A seed for ``numpy.random.default_rng``: an integer >= 0."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise InputError(f"{where} = {value!r}: must be an integer >= 0")
+    if value < 0:
+        raise InputError(f"{where} = {value}: must be an integer >= 0")
+    return value
+
+
+_ADDRESS = re.compile(r"^(?:(?P<proto>[a-z][a-z0-9+.-]*)://)?(?P<host>[^:/\s]+):(?P<port>\d+)$")
+
+
+def scheduler_address(value: str | None) -> str | None:
+    """``None``, ``'local'``, or a Dask scheduler address ``[proto://]host:port``."""
+    if value is None or value == "local":
+        return value
+    m = _ADDRESS.match(value)
+    if not m or not 0 < int(m["port"]) < 65536:
+        raise InputError(
+            f"--scheduler {value}: expected 'local' or a scheduler address "
+            "[tcp://]host:port (e.g. tcp://10.0.0.5:8786)"
+        )
+    return value
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (MemAvailable), or None if unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _gib(n: float) -> str:
+    return f"{n / 2**30:,.1f} GiB"
+
+
+def fits_in_memory(
+    count: int,
+    bytes_each: int,
+    where: str,
+    error: type[ValueError] = InputError,
+    source: str = "",
+    available: int | None = None,
+    noun: str = "runs",
+) -> None:
+    """Refuse ``count`` items of ``bytes_each`` bytes that need more than half the available memory."""
+    need = int(count) * int(bytes_each)
+    have = available_memory() if available is None else available
+    if have is None or need <= have // 2:
+        return
+    raise error(
+        f"{where}: {count:,} {noun} need about {_gib(need)} of memory "
+        f"({bytes_each} bytes each) and {_gib(have)} is available; ask for fewer "
+        f"(at most about {have // 2 // bytes_each:,})",
+        source,
+    )
