@@ -274,13 +274,3 @@ def test_override_reference_kind():
         {"reference.kind": "figure8", "a_x": 1.0, "a_y": 1.0, "reference.period": 20.0}
     )
     assert fig8.reference["x_c"] == 0.0
-
-
-def test_documented_example_is_a_valid_scenario(tmp_path):
-    """The TOML block of wmr_sym.scenario's docstring parses and validates."""
-    import wmr_sym.scenario as mod
-
-    doc = mod.__doc__
-    block = doc.split(".. code-block:: toml", 1)[1].split("\nReference kinds", 1)[0]
-    sc = load_toml(_write(tmp_path, block, "doc.toml"))
-    assert sc.name == "my-run" and sc.p_plant[0] == 2.6 and sc.p[0] == 2.3

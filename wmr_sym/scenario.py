@@ -1,70 +1,11 @@
 """Scenarios: a closed-loop run described in TOML, validated before anything is integrated.
 
-A scenario file has the sections below; every field is optional except ``[reference]``
-``kind`` (and the fields that kind requires). Missing fields take the values of the
-paper's Section V (Table I, the printed gains, a 20 s run). Units are SI throughout;
+Every field, its unit, rule and default is listed in ``docs/scenario-format.md``, which
+``python -m wmr_sym.formats`` renders from :data:`SCHEMA`, :data:`REFERENCE_SCHEMA` and
+:data:`DEFAULTS` below (the rules this module validates with). Missing fields take the
+values of the paper's Section V (Table I, the printed gains, a 20 s run). Units are SI;
 angles in files and in ``--set`` are in **degrees** and say so in their name
 (``phi0_deg``); everything the simulator returns is in radians.
-
-.. code-block:: toml
-
-    name = "my-run"                  # optional; defaults to the file's stem
-    description = "free text"
-
-    [params]   # the controller's model of the robot, Table I order and units
-    m_c = 2.3      # kg, platform mass without the driving wheels      (> 0)
-    m_w = 0.28     # kg, one driving wheel plus its motor rotor        (> 0)
-    L = 0.1        # m, half the wheel track                            (> 0)
-    r = 0.04       # m, wheel radius                                    (> 0)
-    d = 0.02       # m, axle midpoint C_0 ahead of the centre of mass   (>= 0)
-    I_c = 0.01     # kg m^2, platform inertia about C_c                 (> 0)
-    I_m = 0.0021   # kg m^2, wheel + rotor inertia about a diameter     (> 0)
-
-    [plant]    # optional: the simulated robot differs from [params] (model mismatch)
-    m_c = 2.6
-
-    [gains]
-    k_x = 8.0      # 1/s     (> 0)
-    k_y = 10.0     # 1/m^2   (> 0; the paper's k_1)
-    k_phi = 12.0   # 1/m     (>= 0; 0 is the paper's printed law (14))
-    K_1 = 25.0     # N s/m   (> 0; K = diag(K_1, K_2))
-    K_2 = 25.0     # N m s   (> 0)
-
-    [reference]
-    kind = "unicycle"    # "unicycle" | "line" | "figure8" | "csv"
-    v_r = 1.0            # m/s
-    omega_r = 0.3        # rad/s
-    x0 = 2.0             # m
-    y0 = 2.0             # m
-    phi0_deg = 45.0      # degrees
-
-    [initial]  # the robot's initial pose (of C_c) and body velocity
-    x0 = 0.0         # m
-    y0 = 0.0         # m
-    phi0_deg = 0.0   # degrees
-    v0 = 0.0         # m/s
-    omega0 = 0.0     # rad/s
-
-    [sim]
-    t_final = 20.0       # s (> 0)
-    dt = 0.01            # s, spacing of the output grid (> 0)
-    variant = "kanayama" # "printed" | "kanayama" | "composite"
-    point = "com"        # "com" (C_c, the paper) | "axle" (C_0)
-    tau_max = 0.0        # N m per wheel; 0 means no saturation
-    bound = 1.0e4        # divergence bound on |x|, |y|, |phi|, |v|, |omega|
-    integrator = "cvodes"  # "cvodes" | "idas"
-    abstol = 1e-10
-    reltol = 1e-10
-
-Reference kinds (all fields in SI, angles in degrees):
-
-* ``unicycle``: constant ``v_r``, ``omega_r`` from the pose ``x0``, ``y0``, ``phi0_deg``
-  (Section V);
-* ``line``: constant ``v_r`` along a straight line from ``x0``, ``y0``, heading ``phi0_deg``;
-* ``figure8``: the lemniscate of Gerono ``x = x_c + a_x sin(2 pi t / period)``,
-  ``y = y_c + a_y sin(2 pi t / period) cos(2 pi t / period)``;
-* ``csv``: a path sampled in ``file`` (columns ``t,x,y``, a header line, t starting at 0
-  and strictly increasing; a relative path is relative to the TOML file's folder).
 """
 
 from __future__ import annotations
