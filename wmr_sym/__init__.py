@@ -8,13 +8,14 @@ from __future__ import annotations
 
 from typing import Any
 
-from wmr_sym._load import GeneratedFileError, load, manifest, names
+from wmr_sym._load import GeneratedFileError, load, load_numpy, manifest, names
 
 __all__ = [
     "GeneratedFileError",
     "DivergenceError",
     "ScenarioError",
     "load",
+    "load_numpy",
     "manifest",
     "names",
     "simulate",
@@ -26,15 +27,14 @@ __version__ = "0.1.0"
 PARAM_NAMES = ("m_c", "m_w", "L", "r", "d", "I_c", "I_m")
 
 
-def simulate(scenario: Any = "paper", **kwargs: Any):
-    """Run one closed-loop simulation; see :func:`wmr_sym.sim.simulate`."""
-    from wmr_sym.sim import simulate as _simulate
-
-    return _simulate(scenario, **kwargs)
-
-
 def __getattr__(name: str) -> Any:
-    """Error types of the simulator, imported on first use (keeps ``import wmr_sym`` light)."""
+    """The simulator and its error types, imported on first use (keeps ``import wmr_sym``
+    light); ``wmr_sym.simulate`` is :func:`wmr_sym.sim.simulate` itself, so ``help()``
+    shows its real signature and docstring."""
+    if name == "simulate":
+        from wmr_sym.sim import simulate
+
+        return simulate
     if name == "DivergenceError":
         from wmr_sym.sim import DivergenceError
 

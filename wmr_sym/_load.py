@@ -82,3 +82,43 @@ def load(name: str) -> ca.Function:
         raise GeneratedFileError(
             f"CasADi {ca.__version__} cannot read {path} ({first}); {REGENERATE}"
         ) from None
+
+
+def load_numpy(name: str):
+    """The generated function ``name`` with numpy in and numpy out (no CasADi types).
+
+    ``load(name)`` returns a ``casadi.Function``, whose outputs are ``casadi.DM``
+    matrices (``np.asarray(dm)`` converts one). This wrapper takes the same inputs
+    (positional in the order of the table in the README, or by name) as anything
+    ``numpy.asarray`` accepts, and returns a numpy array: a vector output as 1-D
+    (``Vdot.shape == (2,)``), a matrix as 2-D, a 1 x 1 output as a float; several
+    outputs as a tuple.
+    """
+    import numpy as np
+
+    f = load(name)
+    outputs = f.name_out()
+
+    def call(*args, **kwargs):
+        if len(args) > f.n_in():
+            raise TypeError(f"{name} takes {f.n_in()} inputs ({', '.join(f.name_in())})")
+        named = dict(zip(f.name_in(), args, strict=False))
+        for key in kwargs:
+            if key not in f.name_in():
+                raise TypeError(f"{name} has no input {key!r}; inputs: {', '.join(f.name_in())}")
+            if key in named:
+                raise TypeError(f"{name}: input {key!r} given twice")
+        named.update(kwargs)
+        missing = [n for n in f.name_in() if n not in named]
+        if missing:
+            raise TypeError(f"{name}: missing input(s) {', '.join(missing)}")
+        res = f(**{k: np.asarray(v, dtype=float) for k, v in named.items()})
+        arrays = []
+        for out in outputs:
+            a = np.array(res[out], dtype=float)
+            arrays.append(float(a[0, 0]) if a.size == 1 else a.ravel() if 1 in a.shape else a)
+        return arrays[0] if len(arrays) == 1 else tuple(arrays)
+
+    call.__name__ = name
+    call.__doc__ = f"{name}({', '.join(f.name_in())}) -> {', '.join(outputs)} (numpy)"
+    return call

@@ -211,6 +211,41 @@ def run_simulate(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------------------
+# animate
+# --------------------------------------------------------------------------------------
+@subcommand("animate")
+def _animate_parser(sub) -> None:
+    p = sub.add_parser(
+        "animate",
+        help="animate one scenario as a GIF or MP4",
+        description="Run one scenario and draw the robot (body, wheels, C_c, C_0), the "
+        "reference and the trail, frame by frame (GIF by Pillow; MP4 needs ffmpeg).",
+    )
+    add_scenario_arguments(p)
+    p.add_argument("--out", type=Path, required=True, metavar="FILE", help="robot.gif or robot.mp4")
+    p.add_argument("--fps", type=int, default=20, help="frames per second (default: 20)")
+    p.add_argument(
+        "--frames", type=int, default=150, help="frames, evenly spaced in time (default: 150)"
+    )
+    p.set_defaults(func=run_animate)
+
+
+def run_animate(args: argparse.Namespace) -> int:
+    from wmr_sym.animate import FORMATS, animate
+    from wmr_sym.sim import simulate
+
+    if args.out.suffix.lower() not in FORMATS:
+        raise UsageError(f"--out {args.out}: unknown extension; use .gif or .mp4")
+    checks.writable_file(args.out, "--out")
+    sc = scenario_from_args(args)
+    t0 = time.perf_counter()
+    res = simulate(sc)
+    path = animate(res, args.out, fps=args.fps, frames=args.frames)
+    print(f"{path} ({args.frames} frames at {args.fps} fps, {time.perf_counter() - t0:.1f} s)")
+    return 0
+
+
+# --------------------------------------------------------------------------------------
 # paper
 # --------------------------------------------------------------------------------------
 @subcommand("paper")
@@ -227,6 +262,9 @@ def _paper_parser(sub) -> None:
     p.add_argument("--scenario", default="paper", help="scenario to run (default: paper)")
     add_set_argument(p, help="override a scenario field (as for simulate)")
     p.set_defaults(func=run_paper)
+
+
+PRINTED_DIR = "printed_law"  # paper --out subfolder: Figs. 3-9 with (14) as printed
 
 
 def run_paper(args: argparse.Namespace) -> int:
@@ -250,13 +288,25 @@ def run_paper(args: argparse.Namespace) -> int:
     t_runs = time.perf_counter() - t_all
     t0 = time.perf_counter()
     main_key = (base.sim["variant"], base.sim["point"])
+    printed_key = ("printed", base.sim["point"])
     figures = plots.paper_figures(results[main_key], out)
     figures += plots.extra_figures(results[main_key], out)
+    if printed_key != main_key:  # Figs. 3-9 once more with the law as the paper prints it
+        figures += plots.paper_figures(results[printed_key], out / PRINTED_DIR)
     figures += plots.variant_figures(results, out)
     t_plots = time.perf_counter() - t0
+    laws = {
+        ".": plots.law_label(results[main_key]),
+        PRINTED_DIR: plots.law_label(results[printed_key]),
+    }
     summary = {
         "scenario": base.name,
-        "figures_of": {"variant": main_key[0], "point": main_key[1]},
+        "figures_of": {"variant": main_key[0], "point": main_key[1], "law": laws["."]},
+        "printed_law_figures_of": {
+            "variant": "printed",
+            "point": printed_key[1],
+            "law": laws[PRINTED_DIR],
+        },
         "converged_tol": CONVERGED_TOL,
         "runs": rows,
         "figures": [str(p.relative_to(out)) for p in figures],
@@ -268,6 +318,9 @@ def run_paper(args: argparse.Namespace) -> int:
     print(
         f"\n{len(rows)} runs in {t_runs:.2f} s, {len(figures)} figures in {t_plots:.2f} s -> {out}"
     )
+    print(f"Figs. 3-9 ({out}/fig*.png): {laws['.']}, {main_key[0]}/{main_key[1]}")
+    if printed_key != main_key:
+        print(f"Figs. 3-9 ({out / PRINTED_DIR}/fig*.png): {laws[PRINTED_DIR]}")
     return 0
 
 

@@ -187,6 +187,25 @@ class SimResult:
             Path(path).write_text(text)
         return text
 
+    # conveniences, in wmr_sym.results: a one-line repr, pandas, the standard panels
+    def __repr__(self) -> str:
+        from wmr_sym.results import summary_repr
+
+        return summary_repr(self)
+
+    def to_dataframe(self):
+        """Every series as a ``pandas.DataFrame`` indexed by t (needs the pandas extra)."""
+        from wmr_sym.results import to_dataframe
+
+        return to_dataframe(self)
+
+    def plot(self, path: str | Path | None = None):
+        """The standard panels (path, errors linear and log, V, torques, Lyapunov) as a
+        matplotlib Figure; saved as PNG to ``path`` when given."""
+        from wmr_sym.results import plot
+
+        return plot(self, path)
+
 
 # --------------------------------------------------------------------------------------
 # The closed loop, built once per structure

@@ -1,0 +1,148 @@
+"""An animation of one run: the robot (body, wheels, C_c and C_0), the reference, the trail.
+
+``wmr-sym animate SCENARIO --out robot.gif`` (or ``.mp4``) and :func:`animate`. GIFs are
+written by matplotlib's Pillow writer (Pillow ships with matplotlib); MP4 needs ``ffmpeg``
+on PATH. The robot is drawn to scale, enlarged by the factor the title states when it
+would be too small to see next to the path.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
+from matplotlib.figure import Figure
+from matplotlib.patches import Polygon
+
+from wmr_sym import PARAM_NAMES
+from wmr_sym.checks import InputError
+from wmr_sym.plots import POINT_LABEL, REF_STYLE, law_label
+from wmr_sym.sim import SimResult
+
+FORMATS = (".gif", ".mp4")
+MAX_FRAMES = 2000
+
+
+def _rot(phi: float) -> np.ndarray:
+    c, s = math.cos(phi), math.sin(phi)
+    return np.array([[c, -s], [s, c]])
+
+
+def robot_outline(q: np.ndarray, p: dict[str, float], scale: float = 1.0) -> dict[str, np.ndarray]:
+    """World coordinates of the body polygon, the two wheels, C_c and C_0 at pose ``q``
+    (of C_c: x, y, phi), with Table I parameters ``p`` (C_0 is d ahead of C_c, the wheels
+    L either side of C_0, radius r); lengths multiplied by ``scale`` about C_c."""
+    L, r, d = (p[k] * scale for k in ("L", "r", "d"))
+    R, c = _rot(float(q[2])), np.asarray(q[:2], dtype=float)
+
+    def world(pts) -> np.ndarray:
+        return c + np.asarray(pts, dtype=float) @ R.T
+
+    back = -max(1.2 * L, d + r)  # the platform reaches behind C_c like a caster base
+    body = world(
+        [[d + 0.6 * L, -0.8 * L], [d + 0.6 * L, 0.8 * L], [back, 0.8 * L], [back, -0.8 * L]]
+    )
+    wheels = [
+        world(
+            [
+                [d + r, y - 0.12 * L],
+                [d + r, y + 0.12 * L],
+                [d - r, y + 0.12 * L],
+                [d - r, y - 0.12 * L],
+            ]
+        )
+        for y in (L, -L)
+    ]
+    return {
+        "body": body,
+        "left": wheels[0],
+        "right": wheels[1],
+        "C_c": c,
+        "C_0": world([[d, 0.0]])[0],
+    }
+
+
+def _frames(n: int, frames: int) -> np.ndarray:
+    return np.unique(np.linspace(0, n - 1, max(2, min(frames, n))).round().astype(int))
+
+
+def animate(
+    res: SimResult,
+    out: str | Path,
+    fps: int = 20,
+    frames: int = 150,
+    scale: float | None = None,
+) -> Path:
+    """Write the animation of ``res`` to ``out`` (``.gif`` or ``.mp4``); returns the path.
+
+    ``frames`` samples of the output grid are shown (evenly spaced in time) at ``fps``
+    frames per second. ``scale`` enlarges the robot (default: so that it spans about 8 %
+    of the view, never less than true size).
+    """
+    out = Path(out)
+    ext = out.suffix.lower()
+    if ext not in FORMATS:
+        raise InputError(f"--out {out}: unknown extension {ext or '(none)'}; use .gif or .mp4")
+    if ext == ".mp4" and not FFMpegWriter.isAvailable():
+        raise InputError(f"--out {out}: writing .mp4 needs ffmpeg on PATH; use .gif instead")
+    if not (1 <= fps <= 100):
+        raise InputError(f"--fps {fps}: must be between 1 and 100")
+    if not (2 <= frames <= MAX_FRAMES):
+        raise InputError(f"--frames {frames}: must be between 2 and {MAX_FRAMES}")
+    s = res.settings
+    p = s.get("plant") or dict(
+        zip(PARAM_NAMES, (2.3, 0.28, 0.1, 0.04, 0.02, 0.01, 0.0021), strict=True)
+    )
+    pts = np.vstack([res.q[:, :2], res.q_r[:, :2]])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    span = float(max(hi - lo)) or 1.0
+    size = 2.4 * p["L"] + p["d"]
+    if scale is None:
+        scale = max(1.0, 0.08 * span / size)
+    pad = 0.08 * span + size * scale
+
+    fig = Figure(figsize=(6.4, 6.0), layout="constrained")
+    ax = fig.add_subplot(1, 1, 1)
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal", adjustable="box")
+    ax.grid(True, alpha=0.3)
+    ax.set_xlabel("X (m)")
+    ax.set_ylabel("Y (m)")
+    enlarged = f", robot drawn ×{scale:.3g}" if scale > 1.0 else ""
+    ax.set_title(
+        f"{s.get('scenario', '')}: tracking the {POINT_LABEL.get(s.get('point'), '')}{enlarged}\n"
+        f"{law_label(res)}",
+        fontsize=9,
+    )
+    ax.plot(res.q_r[:, 0], res.q_r[:, 1], **{**REF_STYLE, "linewidth": 0.9})
+    (trail,) = ax.plot([], [], color="C0", linewidth=1.4, label="trail of the tracked point")
+    (ref_dot,) = ax.plot([], [], "s", color="k", mfc="none", label="reference now")
+    body = ax.add_patch(Polygon(np.zeros((4, 2)), closed=True, fc="C0", ec="k", alpha=0.35))
+    wheels = [ax.add_patch(Polygon(np.zeros((4, 2)), closed=True, fc="k")) for _ in range(2)]
+    (cc,) = ax.plot([], [], "o", color="C3", ms=4, label="C_c (centre of mass)")
+    (c0,) = ax.plot([], [], "x", color="C2", ms=6, label="C_0 (axle midpoint)")
+    clock = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=9)
+    ax.legend(loc="lower right", fontsize=7)
+    idx = _frames(len(res.t), frames)
+
+    def draw(j: int):
+        k = int(idx[j])
+        shape = robot_outline(res.q[k], p, scale)
+        body.set_xy(shape["body"])
+        wheels[0].set_xy(shape["left"])
+        wheels[1].set_xy(shape["right"])
+        cc.set_data([shape["C_c"][0]], [shape["C_c"][1]])
+        c0.set_data([shape["C_0"][0]], [shape["C_0"][1]])
+        trail.set_data(res.q_p[: k + 1, 0], res.q_p[: k + 1, 1])
+        ref_dot.set_data([res.q_r[k, 0]], [res.q_r[k, 1]])
+        clock.set_text(f"t = {res.t[k]:.2f} s")
+        return body, *wheels, cc, c0, trail, ref_dot, clock
+
+    anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
+    writer = PillowWriter(fps=fps) if ext == ".gif" else FFMpegWriter(fps=fps)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    anim.save(str(out), writer=writer, dpi=80)
+    return out
