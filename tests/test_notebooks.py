@@ -2,37 +2,30 @@
 
 Each notebook is executed in a fresh ``python3`` kernel, which jupyter_client resolves to
 this interpreter's ipykernel (checked by ``test_kernel_is_this_interpreter``), so the
-notebooks see the installed ``wmr_sym`` and ``derive`` packages, editable or not.
+notebooks see the installed ``wmr_sym`` and ``derive`` packages, editable or not. They are
+committed executed (a code host shows their outputs), by ``notebooks/execute.py``, and
+their outputs are deterministic: a re-execution must reproduce the committed ones.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import json
+import re
 import sys
-import time
 from pathlib import Path
 
 import nbformat
 import pytest
-from nbclient import NotebookClient
 
 ROOT = Path(__file__).resolve().parent.parent
 NOTEBOOKS = ROOT / "notebooks"
-NAMES = ("01_derivation.ipynb", "02_section_v.ipynb", "03_beyond_the_paper.ipynb")
-TIMEOUT = 300  # s per cell
-
-
-def execute(nb: nbformat.NotebookNode) -> float:
-    """Run ``nb`` in place on a fresh python3 kernel; returns the wall time in seconds.
-
-    Raises nbclient's CellExecutionError when a cell fails.
-    """
-    client = NotebookClient(
-        nb, timeout=TIMEOUT, kernel_name="python3", resources={"metadata": {"path": str(ROOT)}}
-    )
-    t0 = time.perf_counter()
-    client.execute()
-    return time.perf_counter() - t0
+_spec = importlib.util.spec_from_file_location("nb_execute", NOTEBOOKS / "execute.py")
+nb_execute = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(nb_execute)
+NAMES = nb_execute.NAMES
+execute = nb_execute.execute
+MIN_IMAGES = {"01_derivation.ipynb": 0, "02_section_v.ipynb": 12, "03_beyond_the_paper.ipynb": 4}
 
 
 def outputs(nb: nbformat.NotebookNode) -> list[dict]:
@@ -71,39 +64,51 @@ def test_kernel_is_this_interpreter():
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_committed_notebook_is_clean(name):
-    """Committed notebooks are valid nbformat 4, outputs stripped, on the python3 kernel."""
+def test_committed_notebook_is_executed_and_clean(name):
+    """Committed notebooks are valid nbformat 4 on the python3 kernel, executed top to
+    bottom without errors, and carry nothing that varies between runs."""
     path = NOTEBOOKS / name
     nb = nbformat.read(path, as_version=4)
     nbformat.validate(nb)
     assert nb.nbformat == 4
     assert nb.metadata["kernelspec"]["name"] == "python3"
-    for cell in nb.cells:
-        if cell.cell_type == "code":
-            assert cell.outputs == [] and cell.execution_count is None, (
-                f"{name}: outputs not stripped"
-            )
-            # nothing read from the checkout: the notebooks use the installed packages only
-            assert "generated/" not in cell.source and "../" not in cell.source
+    code = [cell for cell in nb.cells if cell.cell_type == "code"]
+    assert [c.execution_count for c in code] == list(range(1, len(code) + 1)), (
+        f"{name}: not executed top to bottom; run python notebooks/execute.py"
+    )
+    assert sum(bool(c.outputs) for c in code) >= len(code) // 2
+    assert n_images(nb) >= MIN_IMAGES[name]
+    text = output_text(nb)
+    assert not [o for o in outputs(nb) if o.get("output_type") == "error"]
+    assert "/tmp" not in text and str(ROOT) not in text  # no machine paths
+    assert not re.search(r" in \d+(\.\d+)? s\b", text)  # no timings ("... in 1.2 s")
+    for cell in code:
+        assert "execution" not in cell.metadata  # no timing metadata
+        # nothing read from the checkout: the notebooks use the installed packages only
+        assert "generated/" not in cell.source and "../" not in cell.source
 
 
 def run_notebook(name: str) -> tuple[nbformat.NotebookNode, str]:
     nb = nbformat.read(NOTEBOOKS / name, as_version=4)
+    committed = nb_execute.outputs_of(nb)
     seconds = execute(nb)
     errors = [out for out in outputs(nb) if out.get("output_type") == "error"]
     assert not errors, f"{name}: {errors[0].get('ename')}: {errors[0].get('evalue')}"
     print(f"{name}: executed in {seconds:.1f} s")
+    assert nb_execute.outputs_of(nb) == committed, (
+        f"{name}: outputs differ from the committed ones; rerun python notebooks/execute.py"
+    )
     return nb, output_text(nb)
 
 
-@pytest.mark.slow  # about 20-25 s: derive_all re-checks every claim of the paper
+@pytest.mark.slow  # about 15-25 s: derive_all re-checks every claim of the paper
 def test_01_derivation():
     nb, text = run_notebook("01_derivation.ipynb")
     # the derived objects are shown as LaTeX
     for obj in (r"M(q) =", r"\bar M", r"\bar C", r"\bar B", r"S_W = S H^{-1}", r"\dot e\,(a)"):
         assert obj in text, obj
     # the claims report is rendered, by derive.report.table and as a Markdown table
-    assert "claims checked in" in text
+    assert "claims checked (seed" in text
     for claim in ("eq13", "eq14", "eq16", "prop2", "prop3"):
         assert claim in text, claim
     assert "| `eq13` |" in text
@@ -111,6 +116,7 @@ def test_01_derivation():
     assert "shipped claims.json identical to this recomputation:" in text
 
 
+@pytest.mark.slow
 def test_02_section_v():
     nb, text = run_notebook("02_section_v.ipynb")
     # Figs. 3-9, then V vs V_c, torques and the Lyapunov functions, then the variants
@@ -122,6 +128,7 @@ def test_02_section_v():
     assert "`converged()` =" in text  # the generated commentary
 
 
+@pytest.mark.slow
 def test_03_beyond_the_paper():
     nb, text = run_notebook("03_beyond_the_paper.ipynb")
     assert n_images(nb) >= 4, n_images(nb)
@@ -133,4 +140,4 @@ def test_03_beyond_the_paper():
         "v_r in [",  # figure eight
     ):
         assert heading in text, heading
-    assert "notebook computed in" in text
+    assert "notebook computed" in text
