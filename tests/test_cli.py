@@ -179,7 +179,12 @@ def test_paper_writes_figures_and_summary(tmp_path):
         assert list(out.glob(f"fig{n}_*.png")), n
     for name in ("velocities", "torques", "lyapunov", "variants_errors", "variants_xy"):
         assert (out / f"{name}.png").stat().st_size > 10_000
+    for n in (3, 4, 5, 6, 7, 8, 9):  # the same figures with (14) as printed
+        assert list((out / "printed_law").glob(f"fig{n}_*.png")), n
     doc = json.loads((out / "summary.json").read_text())
+    assert doc["figures_of"]["law"].startswith("Kanayama's law, k_φ = 12")
+    assert doc["printed_law_figures_of"]["variant"] == "printed"
+    assert "Figs. 3-9" in proc.stdout and "(14) as printed" in proc.stdout
     runs = {(r["variant"], r["point"]): r for r in doc["runs"]}
     assert set(runs) == {
         (v, p) for v in ("printed", "kanayama", "composite") for p in ("com", "axle")
