@@ -141,6 +141,9 @@ def animate(
         clock.set_text(f"t = {res.t[k]:.2f} s")
         return body, *wheels, cc, c0, trail, ref_dot, clock
 
+    draw(len(idx) - 1)
+    fig.canvas.draw()  # lay the figure out once, with the widest clock text ...
+    fig.set_layout_engine("none")  # ... then keep it: a layout per frame triples the time
     anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
     writer = PillowWriter(fps=fps) if ext == ".gif" else FFMpegWriter(fps=fps)
     out.parent.mkdir(parents=True, exist_ok=True)
