@@ -274,3 +274,9 @@ def test_report_width_follows_the_terminal(monkeypatch):
     monkeypatch.delenv("COLUMNS")
     # not a terminal under pytest's capture: no cut at all
     assert cli.report_width() >= 10_000 or os.isatty(sys.__stdout__.fileno())
+
+
+def test_claims_table_rule_fits_its_lines():
+    text = "a  b  why\n" + "-" * 10_000 + "\nx  y  a long reason here\n"
+    lines = cli._fit_rule(text).splitlines()
+    assert lines[1] == "-" * len("x  y  a long reason here")

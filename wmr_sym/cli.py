@@ -387,8 +387,15 @@ def run_verify(args: argparse.Namespace) -> int:
     else:
         from derive.report import table
 
-        print(table(claims, width=report_width()))
+        print(_fit_rule(table(claims, width=report_width())))
     return 0
+
+
+def _fit_rule(text: str) -> str:
+    """Shorten the table's horizontal rule to its longest line (it spans the whole width)."""
+    lines = text.splitlines()
+    longest = max((len(ln) for ln in lines if set(ln) != {"-"}), default=0)
+    return "\n".join("-" * min(len(ln), longest) if ln and set(ln) == {"-"} else ln for ln in lines)
 
 
 def report_width() -> int:
