@@ -52,16 +52,18 @@ _warned = False
 
 
 def cache_dir() -> Path:
-    """Where compiled libraries live: ``$WMR_SYM_CACHE``, else ``~/.cache/wmr-sym``.
+    """Where compiled libraries live (created): ``$WMR_SYM_CACHE``, else ``~/.cache/wmr-sym``.
 
     (``$XDG_CACHE_HOME/wmr-sym`` when XDG_CACHE_HOME is set.)
     """
+    from wmr_sym.checks import cache_folder  # created; a file or unwritable place: one line
+
     env = os.environ.get("WMR_SYM_CACHE")
     if env:
-        return Path(env).expanduser()
+        return cache_folder(Path(env).expanduser())
     xdg = os.environ.get("XDG_CACHE_HOME")
     base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
-    return base / "wmr-sym"
+    return cache_folder(base / "wmr-sym")
 
 
 @cache
@@ -149,9 +151,7 @@ def compile_function(
     flags = tuple(str(x) for x in flags)
     source = c_source(f, derivatives)
     key = _key(source, cc, flags)
-    from wmr_sym.checks import cache_folder  # a file or unwritable place: one line naming it
-
-    folder = cache_folder(cache_dir())
+    folder = cache_dir()
     lib = folder / f"{f.name()}-{key[:24]}.so"
     with _lock:
         loaded = _loaded.get(str(lib))
