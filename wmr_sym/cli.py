@@ -25,8 +25,18 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
 
+from wmr_sym import checks
 from wmr_sym._load import GeneratedFileError
-from wmr_sym.scenario import POINTS, VARIANTS, ScenarioError, builtin_names, parse_set
+from wmr_sym.checks import InputError
+from wmr_sym.scenario import (
+    POINTS,
+    SCHEMA,
+    VARIANTS,
+    ScenarioError,
+    bare_names,
+    builtin_names,
+    parse_set,
+)
 from wmr_sym.sim import BACKENDS, DivergenceError
 from wmr_sym.sweep import add_bench_parser, add_sweep_parser
 
@@ -42,6 +52,7 @@ class UsageError(Exception):
 EXIT_CODES: list[tuple[type[BaseException], int]] = [
     (UsageError, 2),
     (ScenarioError, 2),
+    (InputError, 2),
     (DivergenceError, 3),
     (GeneratedFileError, 1),
 ]
@@ -85,11 +96,28 @@ def add_scenario_arguments(p: argparse.ArgumentParser, positional: bool = True) 
     add_set_argument(p)
 
 
-SET_HELP = (
-    "override a field: m_c m_w L r d I_c I_m, k_x k_y k_phi K_1 K_2, t_final dt "
-    "tau_max, x0 y0 phi0_deg v0 omega0 (robot's initial state), or SECTION.FIELD "
-    "(e.g. plant.m_c, reference.v_r); repeatable"
-)
+def _set_help() -> str:
+    """The --set help, listing every bare name the scenario schema accepts."""
+    groups = {
+        "params": "controller's model, Table I",
+        "gains": "gains",
+        "sim": "run settings",
+        "initial": "robot's initial state",
+    }
+    names = bare_names()
+    parts = [
+        f"{' '.join(n for n in SCHEMA[sec] if names.get(n) == sec)} ({what})"
+        for sec, what in groups.items()
+    ]
+    ref = sorted(n for n, sec in names.items() if sec == "reference")
+    return (
+        "override a field: " + "; ".join(parts) + f"; {' '.join(ref)} (reference); or "
+        "SECTION.FIELD (e.g. plant.m_c, reference.x0); angles in degrees (phi0_deg); "
+        "repeatable. Every field: docs/scenario-format.md"
+    )
+
+
+SET_HELP = _set_help()
 
 
 def add_set_argument(p: argparse.ArgumentParser, help: str = SET_HELP) -> None:
@@ -112,6 +140,11 @@ def _fmt(values, digits: int = 4) -> str:
 
 
 def _write(path: Path, text: str) -> None:
+    """Write ``text`` to ``path``; ``-`` is standard output."""
+    if str(path) == checks.STDOUT:
+        sys.stdout.write(text)
+        sys.stdout.flush()
+        return
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(text)
@@ -130,8 +163,12 @@ def _simulate_parser(sub) -> None:
         description="Integrate the closed loop of one scenario and print its final figures.",
     )
     add_scenario_arguments(p)
-    p.add_argument("--json", type=Path, metavar="FILE", help="write the summary as JSON")
-    p.add_argument("--csv", type=Path, metavar="FILE", help="write the trajectory as CSV")
+    p.add_argument(
+        "--json", type=Path, metavar="FILE", help="write the summary as JSON (- : standard output)"
+    )
+    p.add_argument(
+        "--csv", type=Path, metavar="FILE", help="write the trajectory as CSV (- : standard output)"
+    )
     p.add_argument(
         "--backend",
         choices=BACKENDS,
@@ -144,27 +181,68 @@ def _simulate_parser(sub) -> None:
 def run_simulate(args: argparse.Namespace) -> int:
     from wmr_sym.sim import simulate
 
+    outputs = [(flag, path) for flag, path in (("--json", args.json), ("--csv", args.csv)) if path]
+    if sum(str(path) == checks.STDOUT for _, path in outputs) > 1:
+        raise UsageError("--json - and --csv -: only one output can go to standard output")
+    for flag, path in outputs:  # before the run, not after it
+        checks.writable_file(path, flag)
     sc = scenario_from_args(args)
     t0 = time.perf_counter()
     res = simulate(sc, backend=args.backend)
     elapsed = time.perf_counter() - t0
     summary = res.summary(CONVERGED_TOL)
     s = res.settings
-    print(
+    # with an output on standard output, the human-readable lines go to stderr
+    info = sys.stderr if any(str(p) == checks.STDOUT for _, p in outputs) else sys.stdout
+    lines = [
         f"scenario {s['scenario']}: variant {s['variant']}, point {s['point']}, "
-        f"t_final {s['t_final']:g} s ({elapsed:.3f} s)"
-    )
-    print(f"  final state [x, y, phi, v, omega] = {_fmt(summary['final_state'])}")
-    print(f"  final error [x~, y~, phi~]        = {_fmt(summary['final_error'])}")
-    print(f"  rms error   [x~, y~, phi~]        = {_fmt(summary['rms_error'])}")
-    print(f"  peak torque [right, left] (N m)  = {_fmt(summary['peak_torque'])}")
-    print(
-        f"  converged (|e| < {CONVERGED_TOL:g})         : {'yes' if summary['converged'] else 'no'}"
-    )
+        f"t_final {s['t_final']:g} s ({elapsed:.3f} s)",
+        f"  final state [x, y, phi, v, omega] = {_fmt(summary['final_state'])}",
+        f"  final error [x~, y~, phi~]        = {_fmt(summary['final_error'])}",
+        f"  rms error   [x~, y~, phi~]        = {_fmt(summary['rms_error'])}",
+        f"  peak torque [right, left] (N m)  = {_fmt(summary['peak_torque'])}",
+        f"  converged (|e| < {CONVERGED_TOL:g})         : {'yes' if summary['converged'] else 'no'}",
+    ]
+    print("\n".join(lines), file=info)
     if args.json:
         _write(args.json, json.dumps(summary, indent=2) + "\n")
     if args.csv:
         _write(args.csv, res.to_csv())
+    return 0
+
+
+# --------------------------------------------------------------------------------------
+# animate
+# --------------------------------------------------------------------------------------
+@subcommand("animate")
+def _animate_parser(sub) -> None:
+    p = sub.add_parser(
+        "animate",
+        help="animate one scenario as a GIF or MP4",
+        description="Run one scenario and draw the robot (body, wheels, C_c, C_0), the "
+        "reference and the trail, frame by frame (GIF by Pillow; MP4 needs ffmpeg).",
+    )
+    add_scenario_arguments(p)
+    p.add_argument("--out", type=Path, required=True, metavar="FILE", help="robot.gif or robot.mp4")
+    p.add_argument("--fps", type=int, default=20, help="frames per second (default: 20)")
+    p.add_argument(
+        "--frames", type=int, default=150, help="frames, evenly spaced in time (default: 150)"
+    )
+    p.set_defaults(func=run_animate)
+
+
+def run_animate(args: argparse.Namespace) -> int:
+    from wmr_sym.animate import FORMATS, animate
+    from wmr_sym.sim import simulate
+
+    if args.out.suffix.lower() not in FORMATS:
+        raise UsageError(f"--out {args.out}: unknown extension; use .gif or .mp4")
+    checks.writable_file(args.out, "--out")
+    sc = scenario_from_args(args)
+    t0 = time.perf_counter()
+    res = simulate(sc)
+    path = animate(res, args.out, fps=args.fps, frames=args.frames)
+    print(f"{path} ({args.frames} frames at {args.fps} fps, {time.perf_counter() - t0:.1f} s)")
     return 0
 
 
@@ -179,21 +257,22 @@ def _paper_parser(sub) -> None:
         description="Run the paper scenario for each variant (printed, kanayama, composite) "
         "and tracked point (com, axle); write Figs. 3-9, extra figures and summary.json.",
     )
-    p.add_argument("--out", type=Path, default=Path("out/paper"), help="output folder")
+    p.add_argument(
+        "--out", type=Path, default=Path("out/paper"), help="output folder (default: out/paper)"
+    )
     p.add_argument("--scenario", default="paper", help="scenario to run (default: paper)")
     add_set_argument(p, help="override a scenario field (as for simulate)")
     p.set_defaults(func=run_paper)
+
+
+PRINTED_DIR = "printed_law"  # paper --out subfolder: Figs. 3-9 with (14) as printed
 
 
 def run_paper(args: argparse.Namespace) -> int:
     from wmr_sym import plots
     from wmr_sym.sim import prepare, simulate
 
-    out: Path = args.out
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"cannot create {out}: {exc.strerror or exc}") from None
+    out: Path = checks.writable_folder(args.out, "--out")
     base = prepare(args.scenario, overrides=parse_set(args.overrides), origin="--set")
     t_all = time.perf_counter()
     results, rows = {}, []
@@ -210,13 +289,25 @@ def run_paper(args: argparse.Namespace) -> int:
     t_runs = time.perf_counter() - t_all
     t0 = time.perf_counter()
     main_key = (base.sim["variant"], base.sim["point"])
+    printed_key = ("printed", base.sim["point"])
     figures = plots.paper_figures(results[main_key], out)
     figures += plots.extra_figures(results[main_key], out)
+    if printed_key != main_key:  # Figs. 3-9 once more with the law as the paper prints it
+        figures += plots.paper_figures(results[printed_key], out / PRINTED_DIR)
     figures += plots.variant_figures(results, out)
     t_plots = time.perf_counter() - t0
+    laws = {
+        ".": plots.law_label(results[main_key]),
+        PRINTED_DIR: plots.law_label(results[printed_key]),
+    }
     summary = {
         "scenario": base.name,
-        "figures_of": {"variant": main_key[0], "point": main_key[1]},
+        "figures_of": {"variant": main_key[0], "point": main_key[1], "law": laws["."]},
+        "printed_law_figures_of": {
+            "variant": "printed",
+            "point": printed_key[1],
+            "law": laws[PRINTED_DIR],
+        },
         "converged_tol": CONVERGED_TOL,
         "runs": rows,
         "figures": [str(p.relative_to(out)) for p in figures],
@@ -228,6 +319,9 @@ def run_paper(args: argparse.Namespace) -> int:
     print(
         f"\n{len(rows)} runs in {t_runs:.2f} s, {len(figures)} figures in {t_plots:.2f} s -> {out}"
     )
+    print(f"Figs. 3-9 ({out}/fig*.png): {laws['.']}, {main_key[0]}/{main_key[1]}")
+    if printed_key != main_key:
+        print(f"Figs. 3-9 ({out / PRINTED_DIR}/fig*.png): {laws[PRINTED_DIR]}")
     return 0
 
 
@@ -353,8 +447,22 @@ def run_verify(args: argparse.Namespace) -> int:
     else:
         from derive.report import table
 
-        print(table(rows))
+        print(_fit_rule(table(rows, width=report_width())))
     return 0
+
+
+def _fit_rule(text: str) -> str:
+    """Shorten the table's horizontal rule to its longest line (it spans the whole width)."""
+    lines = text.splitlines()
+    longest = max((len(ln) for ln in lines if set(ln) != {"-"}), default=0)
+    return "\n".join("-" * min(len(ln), longest) if ln and set(ln) == {"-"} else ln for ln in lines)
+
+
+def report_width() -> int:
+    """Width of the claims table: the terminal's, or unlimited when stdout is not one."""
+    import shutil
+
+    return shutil.get_terminal_size((10_000, 24)).columns
 
 
 # --------------------------------------------------------------------------------------

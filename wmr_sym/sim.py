@@ -212,6 +212,25 @@ class SimResult:
             Path(path).write_text(text)
         return text
 
+    # conveniences, in wmr_sym.results: a one-line repr, pandas, the standard panels
+    def __repr__(self) -> str:
+        from wmr_sym.results import summary_repr
+
+        return summary_repr(self)
+
+    def to_dataframe(self):
+        """Every series as a ``pandas.DataFrame`` indexed by t (needs the pandas extra)."""
+        from wmr_sym.results import to_dataframe
+
+        return to_dataframe(self)
+
+    def plot(self, path: str | Path | None = None):
+        """The standard panels (path, errors linear and log, V, torques, Lyapunov) as a
+        matplotlib Figure; saved as PNG to ``path`` when given."""
+        from wmr_sym.results import plot
+
+        return plot(self, path)
+
 
 _SERIES_FIELDS = frozenset(
     f for f in SimResult.__dataclass_fields__ if f not in ("t", "settings", "timing")
@@ -355,6 +374,9 @@ def _unchecked(sc: Scenario, extra: Mapping[str, Any]) -> Scenario:
 
 def output_grid(t_final: float, dt: float) -> np.ndarray:
     """The output times: ``linspace(0, t_final, ceil(t_final / dt) + 1)`` (spacing <= dt)."""
+    from wmr_sym.scenario import check_grid  # also when validation is off (dt = 0, ...)
+
+    check_grid(t_final, dt, strict=False)
     n = max(1, int(math.ceil(t_final / dt - 1e-9)))
     return np.linspace(0.0, t_final, n + 1)
 
@@ -431,10 +453,17 @@ def simulate(
     X0, P = loop.pack(sc, ref)
     plugin = _plugin(sim, backend)
     t_setup = time.perf_counter()
-    if plugin == "rodas4":
-        fill, info, t_done, final = _run_rodas4(loop, sc, grid, X0, P, backend, float(accuracy))
-    else:
-        fill, info, t_done, final = _run_sundials(loop, sim, plugin, grid, X0, P, backend)
+    try:
+        if plugin == "rodas4":
+            run = _run_rodas4(loop, sc, grid, X0, P, backend, float(accuracy))
+        else:
+            run = _run_sundials(loop, sim, plugin, grid, X0, P, backend, sc)
+    except (DivergenceError, RuntimeError):
+        from wmr_sym.diagnose import check_start  # (imports this module)
+
+        check_start(loop, X0, P, sc)  # a non-finite start names its setting, else re-raise
+        raise
+    fill, info, t_done, final = run
     settings = _settings(sc, loop, grid, plugin, backend, info)
     timing = {
         "prepare_s": t_setup - t_begin,
@@ -444,13 +473,13 @@ def simulate(
     return SimResult.lazy(grid, fill, settings, timing, final)
 
 
-def _run_sundials(loop, sim, plugin, grid, X0, P, backend):
+def _run_sundials(loop, sim, plugin, grid, X0, P, backend, sc=None):
     opts = cvodes_options(sim["abstol"], sim["reltol"])
     integ = _integrator(loop, plugin, grid, opts, backend)
     try:
         xf = np.array(integ(x0=X0, p=P)["xf"])
     except RuntimeError as exc:
-        _raise_failure(integ, exc, loop, plugin, grid, opts, backend, X0, P)
+        _raise_failure(integ, exc, loop, plugin, grid, opts, backend, X0, P, sc)
     t_done = time.perf_counter()
     bound = float(sim["bound"])
     _check_divergence(grid, xf, bound)
@@ -583,23 +612,23 @@ def _check_divergence(grid: np.ndarray, xf: np.ndarray, bound: float) -> None:
         )
 
 
-def _raise_failure(integ, exc, loop, plugin, grid, opts, backend, X0, P):
-    """Turn an integrator failure into a DivergenceError naming the time and last state."""
+def _raise_failure(integ, exc, loop, plugin, grid, opts, backend, X0, P, sc=None):
+    """Turn an integrator failure into a DivergenceError naming the time and last state
+    (an IntegratorError when the state was finite and inside the bound: not divergence)."""
+    from wmr_sym.diagnose import integrator_failure
+
     t_fail = float(integ.stats().get("tcur", math.nan))
     flag = re.search(r'"((?:CV|IDA)_[A-Z_]+)"', str(exc))
     lines = [ln for ln in str(exc).splitlines() if ln.strip()]
     reason = flag.group(1) if flag else (lines[-1] if lines else type(exc).__name__)
     before = grid[grid < t_fail] if math.isfinite(t_fail) else grid[:1]
-    state = f"{_fmt(X0[:5])} at t = 0 s"
+    state, t_state = X0[:5], 0.0
     if before.size >= 2:  # re-run to the last output time before the failure
         try:
             dae = _dae(loop, backend)
             short = ca.integrator("closed_loop_part", plugin, dae, 0.0, before.tolist(), opts)
-            xs = np.array(short(x0=X0, p=P)["xf"])
-            state = f"{_fmt(xs[:5, -1])} at t = {before[-1]:.4g} s"
+            state, t_state = np.array(short(x0=X0, p=P)["xf"])[:5, -1], float(before[-1])
         except RuntimeError:
-            state = "unavailable"
-    raise DivergenceError(
-        f"diverged at t = {t_fail:.4g} s: state = {state} (integrator {plugin} failed: {reason})",
-        t_fail,
-    ) from None
+            state = None
+    bound = float(sc.sim["bound"]) if sc is not None else math.inf
+    raise integrator_failure(sc, plugin, reason, t_fail, state, t_state, bound) from None

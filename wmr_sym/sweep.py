@@ -50,7 +50,8 @@ from typing import Any
 
 import numpy as np
 
-from wmr_sym import PARAM_NAMES
+from wmr_sym import PARAM_NAMES, checks
+from wmr_sym.checks import fits_in_memory
 from wmr_sym.scenario import ScenarioError, read_toml
 
 SECTION_FIELDS: dict[str, tuple[str, ...]] = {
@@ -79,6 +80,7 @@ METRIC_COLUMNS = (
     "peak_tau_r", "peak_tau_l",
 )  # fmt: skip
 _NONNEG = {"k_phi"}  # may be 0 (the printed law)
+RUN_BYTES = 2048  # memory one run takes (inputs, metrics, table), refused beyond half of RAM
 
 
 class SweepSpecError(ScenarioError):
@@ -269,6 +271,10 @@ def parse_spec(doc: dict[str, Any], source: str = "", name: str = "") -> SweepSp
     runs = top.get("runs", 1)
     if runs < 1:
         raise _fail(source, "runs", f"{runs} must be >= 1")
+    if top.get("seed", 0) < 0:
+        raise _fail(source, "seed", f"{top['seed']} must be an integer >= 0")
+    n_grid = math.prod(len(f.args) for f in fields if f.kind == "grid")
+    fits_in_memory(runs * n_grid, RUN_BYTES, "runs", SweepSpecError, source)
     for key in ("chunk",):
         if key in top and top[key] < 1:
             raise _fail(source, key, f"{top[key]} must be >= 1")
@@ -760,11 +766,14 @@ def sweep_command(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix.lower() not in (".parquet", ".pq", ".csv"):
         raise SweepSpecError(f"--out {out}: unknown extension; use .parquet, .pq or .csv")
+    checks.scheduler_address(args.scheduler)  # before the run: a malformed address,
+    checks.writable_file(out, "--out")  # an unwritable output
     resume = bool(getattr(args, "resume", False))
     try:
         run_sweep(args.spec, out, args.scheduler, progress=not args.no_progress, resume=resume)
     except OSError as exc:  # a scheduler that cannot be reached, or an unwritable file
-        raise SweepSpecError(f"sweep -> {out}: {exc.strerror or exc}") from None
+        where = f"--scheduler {args.scheduler}" if args.scheduler else f"sweep -> {out}"
+        raise SweepSpecError(f"{where}: {exc.strerror or exc}") from None
     n = conv = div = over = 0
     for batch in _read_batches(out, ("converged", "diverged", "accurate")):
         n += batch.num_rows
