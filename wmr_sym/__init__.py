@@ -1,7 +1,11 @@
 """wmr-sym runtime: the generated CasADi functions of the Fareh et al. robot, and a simulator.
 
-``import wmr_sym``, :func:`load` and :func:`simulate` need casadi and numpy only; the
-symbolic derivation lives in the separate ``derive`` package.
+``load(name)`` gives a generated ``casadi.Function`` (outputs are ``casadi.DM``);
+``load_numpy(name)`` the same with numpy in and out; ``simulate(...)`` runs a closed loop
+and returns a :class:`~wmr_sym.sim.SimResult` (``.plot()``, ``.to_dataframe()``, ...);
+:mod:`wmr_sym.plots` draws the paper's figures. ``import wmr_sym``, :func:`load` and
+:func:`simulate` need casadi and numpy only; the symbolic derivation lives in the separate
+``derive`` package.
 """
 
 from __future__ import annotations
