@@ -95,7 +95,7 @@ def _capture(monkeypatch) -> dict[str, Figure]:
 
 def test_paper_figures_say_which_law(monkeypatch, tmp_path):
     saved = _capture(monkeypatch)
-    res = wmr_sym.simulate("paper", t_final=2.0)
+    res = wmr_sym.simulate("paper")
     plots.paper_figures(res, tmp_path)
     title = saved["fig9_xy.png"].axes[0].get_title()
     assert title.startswith("Fig. 9 (paper): ") and "Kanayama's law, k_φ = 12" in title
@@ -103,7 +103,7 @@ def test_paper_figures_say_which_law(monkeypatch, tmp_path):
     fig6 = saved["fig6_x_error.png"]
     assert len(fig6.axes) == 2 and fig6.axes[1].get_yscale() == "log"
     assert "robot frame" in fig6.axes[0].get_legend().get_texts()[0].get_text()
-    printed = wmr_sym.simulate("paper", variant="printed", t_final=2.0)
+    printed = wmr_sym.simulate("paper", variant="printed")
     plots.paper_figures(printed, tmp_path)
     assert "(14) as printed (k_φ = 0" in saved["fig9_xy.png"].axes[0].get_title()
 
@@ -113,6 +113,9 @@ def test_user_scenarios_are_not_titled_as_the_paper(monkeypatch, tmp_path, line)
     plots.paper_figures(line, tmp_path)
     assert all("(paper)" not in f.axes[0].get_title() for f in saved.values())
     assert saved["fig9_xy.png"].axes[0].get_title().startswith("Tracking in the (X, Y) plane")
+    assert plots.is_paper_run(wmr_sym.simulate("paper", point="axle"))
+    changed = wmr_sym.simulate("paper", k_x=4.0, t_final=2.0)  # the paper, with --set
+    assert not plots.is_paper_run(changed)
 
 
 def test_every_curve_stays_inside_its_axis(fig8):

@@ -53,9 +53,24 @@ def _subtitle(res: SimResult) -> str:
     return f"{s.get('scenario', '')}, tracking the {point}\n{law_label(res)}"
 
 
+def is_paper_run(res: SimResult) -> bool:
+    """Whether ``res`` is Section V's run (the built-in paper scenario, no field changed
+    but the variant and the tracked point)."""
+    from wmr_sym.scenario import load_scenario
+
+    s = res.settings
+    if s.get("source") != _PAPER_SOURCE:
+        return False
+    paper = load_scenario("paper")
+    same = [s.get(k) == getattr(paper, k) for k in ("params", "gains", "reference", "initial")]
+    same.append(s.get("plant") == dict(zip(paper.params, paper.p_plant, strict=True)))
+    same += [s.get(k) == paper.sim[k] for k in ("t_final", "dt", "tau_max", "bound")]
+    return all(same)
+
+
 def _fig_title(res: SimResult, num: int, what: str) -> str:
-    """ "Fig. 3 (paper): x tracking" for the paper scenario; just "x tracking" otherwise."""
-    if res.settings.get("source") == _PAPER_SOURCE:
+    """'Fig. 3 (paper): x tracking' for Section V's run; 'X tracking' otherwise."""
+    if is_paper_run(res):
         return f"Fig. {num} (paper): {what}"
     return what[0].upper() + what[1:]
 
