@@ -17,15 +17,15 @@ from typing import Any
 
 import sympy as sp
 
-from derive import symbols as s
-from derive.claimfile import (
+from . import symbols as s
+from .claimfile import (
     DERIVED_DYNAMIC_LAWS,
     DERIVED_LAWS,
     ClaimEntry,
     ClaimFile,
     ClaimFileError,
 )
-from derive.compare import (
+from .compare import (
     Claim,
     Printed,
     check_equal,
@@ -35,11 +35,11 @@ from derive.compare import (
     fmt,
     zero_opinion,
 )
-from derive.control import Control
-from derive.model import Model
-from derive.objects import LOOP_OBJECTS, Loop, Obj, model_objects
-from derive.reader import ExpressionError, parse_matrix
-from derive.vocabulary import MAY_BE_NONNEGATIVE, MAY_VANISH, VOCABULARY, is_state
+from .control import Control
+from .model import Model
+from .objects import LOOP_OBJECTS, Loop, Obj, model_objects
+from .reader import ExpressionError, parse_matrix
+from .vocabulary import MAY_BE_NONNEGATIVE, MAY_VANISH, VOCABULARY, is_state
 
 #: Verdicts from best to worst (an ``all_of`` claim takes the worst of what it cites).
 ORDER = ("holds", "corrected", "conditional", "undecided", "fails")
@@ -383,7 +383,7 @@ class Checker:
         return gain_map_claim(entry, printed, target, unknowns, self.seed)
 
     def check_stability(self, entry, cf, defs, done) -> Claim:
-        from derive.stability_claims import stability_claim
+        from .stability_claims import stability_claim
 
         loop = self.loop(entry, defs)
         values = entry.get("values")

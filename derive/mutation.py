@@ -27,10 +27,10 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from derive.checker import CITING, Checker, written_names
-from derive.claimfile import DERIVED_DYNAMIC_LAWS, DERIVED_LAWS, ClaimEntry, ClaimFile
-from derive.compare import Claim, _judge, _substitute, evaluate, sample_points
-from derive.vocabulary import VOCABULARY, same_kind
+from .checker import CITING, Checker, written_names
+from .claimfile import DERIVED_DYNAMIC_LAWS, DERIVED_LAWS, ClaimEntry, ClaimFile
+from .compare import Claim, _judge, _substitute, evaluate, sample_points
+from .vocabulary import VOCABULARY, same_kind
 
 #: Fields whose strings are printed forms a claim owns.
 OWN_FIELDS = ("printed", "lhs", "rhs", "expression", "matrices", "law", "lyapunov", "dynamic_law")
@@ -264,9 +264,9 @@ def apply(cf: ClaimFile, mutant: Mutant) -> tuple[ClaimFile, ClaimEntry]:
 # --------------------------------------------------------------------------------------
 def _equals_parts(checker: Checker, entry: ClaimEntry, cf: ClaimFile, correction=None):
     """(printed, derived, facts) of an equals claim, the printed form after ``correction``."""
-    from derive.checker import FUNCTIONS, printed_namespace
-    from derive.compare import Printed
-    from derive.reader import parse_matrix
+    from .checker import FUNCTIONS, printed_namespace
+    from .compare import Printed
+    from .reader import parse_matrix
 
     defs = checker._defs(cf)
     loop = checker.loop(entry, defs)

@@ -13,8 +13,8 @@ from functools import cached_property
 
 import sympy as sp
 
-from derive import symbols as s
-from derive.control import (
+from . import symbols as s
+from .control import (
     Control,
     along,
     error_dynamics,
@@ -25,7 +25,7 @@ from derive.control import (
     tracking_error,
     unicycle_rates,
 )
-from derive.model import Model
+from .model import Model
 
 
 @dataclass(frozen=True)

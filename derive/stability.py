@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import sympy as sp
 
-from derive import symbols as s
+from . import symbols as s
 
 #: A reference with constant velocities (Section V): no acceleration terms.
 CONSTANT_REFERENCE = {s.vdot_r: 0, s.omegadot_r: 0}
@@ -875,8 +875,8 @@ def linearize(closed_loop: sp.Matrix, state: sp.Matrix, seed: int, tag: str) -> 
 
 def _numeric_hurwitz(f: sp.Matrix, state: sp.Matrix, conds, seed: int, tag: str) -> bool:
     """At seeded points: finite-difference Jacobian eigenvalues vs the symbolic conditions."""
-    from derive.compare import evaluate as c_evaluate
-    from derive.compare import sample_points
+    from .compare import evaluate as c_evaluate
+    from .compare import sample_points
 
     n = 16
     params = sample_points([*f, *conds], seed, tag, n)
@@ -895,8 +895,8 @@ def _numeric_hurwitz(f: sp.Matrix, state: sp.Matrix, conds, seed: int, tag: str)
 
 def equilibria_on_axis(closed_loop: sp.Matrix, seed: int, tag: str) -> list[sp.Expr]:
     """Headings phi~ in (-pi, pi] with x~ = y~ = 0 that are equilibria, checked numerically."""
-    from derive.compare import evaluate as c_evaluate
-    from derive.compare import sample_points
+    from .compare import evaluate as c_evaluate
+    from .compare import sample_points
 
     f = closed_loop.subs({s.ex: 0, s.ey: 0})
     candidates = set()
@@ -918,8 +918,8 @@ def equilibria_on_axis(closed_loop: sp.Matrix, seed: int, tag: str) -> list[sp.E
 
 def unstable_point(J: sp.Matrix, seed: int, tag: str) -> dict[str, float] | None:
     """A seeded parameter point where the Jacobian has an eigenvalue with Re >= 0."""
-    from derive.compare import evaluate as c_evaluate
-    from derive.compare import sample_points
+    from .compare import evaluate as c_evaluate
+    from .compare import sample_points
 
     n = 32
     pts = sample_points(list(J), seed, tag, n)

@@ -15,11 +15,11 @@ from typing import Any
 
 import sympy as sp
 
-from derive import symbols as s
-from derive.claimfile import ClaimEntry
-from derive.compare import Claim, fmt
-from derive.objects import Loop
-from derive.stability import (
+from . import symbols as s
+from .claimfile import ClaimEntry
+from .compare import Claim, fmt
+from .objects import Loop
+from .stability import (
     CONSTANT_REFERENCE,
     DEFAULT_DOMAINS,
     analyse,
@@ -27,7 +27,7 @@ from derive.stability import (
     origin_residual,
     slowest_mode,
 )
-from derive.vocabulary import VOCABULARY
+from .vocabulary import VOCABULARY
 
 
 def _conds(exprs) -> str:
@@ -223,7 +223,7 @@ def _hurwitz_text(lin) -> str:
 def _upstream_proven(lin, state) -> bool:
     """Are the blocks upstream of the error e exactly the velocity error z, each with proven
     Hurwitz conditions (z decays exponentially whatever e does)?"""
-    from derive.stability import hurwitz_conditions, provably_positive
+    from .stability import hurwitz_conditions, provably_positive
 
     upstream = [b for b in lin.blocks if not set(b) & set(s.e)]
     if set().union(*map(set, upstream)) != set(s.z) or lin.blocks[-1] in upstream:

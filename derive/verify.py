@@ -10,13 +10,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from derive.checker import LOOP_OBJECTS, Checker, check_files
-from derive.claimfile import ClaimFile, paper_claims, read_claims_file
-from derive.compare import Claim
-from derive.control import derive_control
-from derive.main import SEED
-from derive.model import derive_model
-from derive.vocabulary import SYMBOLS, VECTORS
+from .checker import LOOP_OBJECTS, Checker, check_files
+from .claimfile import ClaimFile, paper_claims, read_claims_file
+from .compare import Claim
+from .control import derive_control
+from .main import SEED
+from .model import derive_model
+from .vocabulary import SYMBOLS, VECTORS
 
 
 def claim_files(paths: Sequence[str | Path], with_paper: bool) -> list[ClaimFile]:
@@ -71,7 +71,7 @@ def table(rows: list[dict[str, str]], columns: Sequence[str]) -> str:
 
 def _mutation_subset(ids: Sequence[str] | None, seed: int) -> tuple[list, list]:
     """Outcomes of the mutants of the claims ``ids`` (all when None) and, for all, the reads."""
-    from derive.mutation import reads, run_mutants
+    from .mutation import reads, run_mutants
 
     model, ctrl = derive_model(), derive_control()
     cf = paper_claims()
@@ -86,7 +86,7 @@ def mutation_report(seed: int = SEED, workers: int = 1) -> dict[str, Any]:
     """Mutants of the paper's claims file: the score, the exceptions, and what reads what.
 
     ``workers`` > 1 splits the claims over that many processes (the result is the same)."""
-    from derive.mutation import mutants_of, owners, score
+    from .mutation import mutants_of, owners, score
 
     if workers <= 1:
         outcomes, pairs = _mutation_subset(None, seed)

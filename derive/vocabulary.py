@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from derive import symbols as s
+from . import symbols as s
 
 
 @dataclass(frozen=True)

@@ -198,23 +198,6 @@ def test_output_folder_given_as_file(capsys, tmp_path):
     assert code == 2 and err.endswith("is a folder; give a file name")
 
 
-def test_huge_sweeps_refused_before_starting(capsys, tmp_path):
-    spec = _sweep_spec(tmp_path, "runs = 100000000\nseed = 1\n")
-    code, _, err = _main(capsys, "sweep", str(spec), "--out", str(tmp_path / "o.csv"))
-    assert code == 2 and "runs: 100,000,000 runs need about 190.7 GiB of memory" in err
-    spec = _sweep_spec(
-        tmp_path, "runs = 1\n[gains]\nk_x = { linspace = [1.0, 10.0, 1000000000] }\n"
-    )
-    code, _, err = _main(capsys, "sweep", str(spec), "--out", str(tmp_path / "o.csv"))
-    assert code == 2 and "gains.k_x.linspace: 1,000,000,000 runs need about" in err
-
-
-def test_memory_estimate_threshold():
-    checks.fits_in_memory(1000, 2048, "runs", available=10 * 2**20)  # 2 MiB of 10: fine
-    with pytest.raises(checks.InputError, match=r"^runs: 10,000 runs need about 0\.0 GiB"):
-        checks.fits_in_memory(10_000, 2048, "runs", available=10 * 2**20)
-
-
 # --------------------------------------------------------------------------------------
 # files handed in
 # --------------------------------------------------------------------------------------

@@ -6,15 +6,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import sympy as sp
-from derive.paper import SECTION_V
 from scipy.integrate import solve_ivp
 
 from derive import stability as st
 from derive import symbols as s
+from derive.claimfile import paper_claims
 from derive.control import derive_control, lyapunov_W
+from derive.vocabulary import VOCABULARY
 
 SEED = 20261214
 #: Section V's values for (14) tracking C_c: k_1 = k_y = 10, k_phi = 0 (claim eq14).
+SECTION_V = {VOCABULARY[k].value: v for k, v in paper_claims().values["section_v"].items()}
 SECTION_V_14 = {k: v for k, v in SECTION_V.items() if k != s.k_phi}
 #: The issue's admissible point where linearizing at e = 0 says unstable.
 EXAMPLE = {

@@ -1,5 +1,5 @@
 """Checks of what a user hands in before any work starts: output paths, seeds, scheduler
-addresses, the cache folder, and whether a requested number of runs fits in memory.
+addresses and the cache folder.
 
 Each check raises an exception whose message is one line naming the setting and its
 value; the CLI turns it into ``wmr-sym: error: ...`` and exit code 2.
@@ -111,44 +111,3 @@ def scheduler_address(value: str | None) -> str | None:
             "[tcp://]host:port (e.g. tcp://10.0.0.5:8786)"
         )
     return value
-
-
-def available_memory() -> int | None:
-    """Bytes of memory available to a new allocation (MemAvailable), or None if unknown."""
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return None
-
-
-def _gib(n: float) -> str:
-    return f"{n / 2**30:,.1f} GiB"
-
-
-def fits_in_memory(
-    count: int,
-    bytes_each: int,
-    where: str,
-    error: type[ValueError] = InputError,
-    source: str = "",
-    available: int | None = None,
-    noun: str = "runs",
-) -> None:
-    """Refuse ``count`` items of ``bytes_each`` bytes that need more than half the available memory."""
-    need = int(count) * int(bytes_each)
-    have = available_memory() if available is None else available
-    if have is None or need <= have // 2:
-        return
-    raise error(
-        f"{where}: {count:,} {noun} need about {_gib(need)} of memory "
-        f"({bytes_each} bytes each) and {_gib(have)} is available; ask for fewer "
-        f"(at most about {have // 2 // bytes_each:,})",
-        source,
-    )

@@ -28,8 +28,9 @@ SWEEP_KEY_DOCS = {
     "tol": "a run converged when every final tracking error is below tol in absolute value (phi~ wrapped)",
     "variant": "control law of every run (printed, kanayama, composite); default: the base's",
     "point": "tracked point of every run (com, axle); default: the base's",
-    "chunk": "runs per Dask task with --scheduler (>= 1)",
-    "max_step": "largest RK4 step in s (> 0); default: chosen from the loop's stiffness",
+    "chunk": "runs drawn, integrated and written together (one Parquet row group; one "
+    "Dask task with --scheduler); >= 1",
+    "max_step": "largest RODAS4 step in s (> 0); default: the batch's",
     "description": "free text",
     "name": "name recorded in the output; default: the file's stem",
 }
@@ -204,7 +205,7 @@ def sweep_reference() -> str:
         "and gains; one output row per run (inputs and metrics). The built-ins",
         "`sweep_paper_mc` and `sweep_gains_grid` (`wmr_sym/scenarios/sweep_*.toml`) are examples.",
         "A bad field stops before any run with one line naming it (exit code 2); so does a",
-        "sweep too large for the memory available (the estimate is in the message).",
+        "spec that cannot be run. Runs are streamed chunk by chunk, so memory does not grow with `runs`.",
         "",
         "## Top-level keys",
         "",

@@ -139,7 +139,11 @@ SCHEMA: dict[str, dict[str, Rule]] = {
             "the divergence bound",
         ),
         "integrator": Rule(
-            "string", what="integrator", choices=INTEGRATORS, doc="SUNDIALS integrator"
+            "string",
+            what="integrator",
+            choices=INTEGRATORS,
+            doc="auto: rodas4 when compiled, else cvodes; cvodes and idas (SUNDIALS) use "
+            "abstol/reltol, rodas4 the accuracy argument of simulate",
         ),
         "abstol": _num("", "absolute tolerance of the integrator", ">0", "a tolerance"),
         "reltol": _num("", "relative tolerance of the integrator", ">0", "a tolerance"),

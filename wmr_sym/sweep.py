@@ -51,7 +51,6 @@ from typing import Any
 import numpy as np
 
 from wmr_sym import PARAM_NAMES, checks
-from wmr_sym.checks import fits_in_memory
 from wmr_sym.scenario import ScenarioError, read_toml
 
 SECTION_FIELDS: dict[str, tuple[str, ...]] = {
@@ -80,7 +79,6 @@ METRIC_COLUMNS = (
     "peak_tau_r", "peak_tau_l",
 )  # fmt: skip
 _NONNEG = {"k_phi"}  # may be 0 (the printed law)
-RUN_BYTES = 2048  # memory one run takes (inputs, metrics, table), refused beyond half of RAM
 
 
 class SweepSpecError(ScenarioError):
@@ -273,8 +271,6 @@ def parse_spec(doc: dict[str, Any], source: str = "", name: str = "") -> SweepSp
         raise _fail(source, "runs", f"{runs} must be >= 1")
     if top.get("seed", 0) < 0:
         raise _fail(source, "seed", f"{top['seed']} must be an integer >= 0")
-    n_grid = math.prod(len(f.args) for f in fields if f.kind == "grid")
-    fits_in_memory(runs * n_grid, RUN_BYTES, "runs", SweepSpecError, source)
     for key in ("chunk",):
         if key in top and top[key] < 1:
             raise _fail(source, key, f"{top[key]} must be >= 1")
