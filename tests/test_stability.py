@@ -295,8 +295,14 @@ def test_boundary_of_14_at_com_is_the_axle_without_turning(loop14, analysed14, k
 
 def test_printed_14_with_k_1_through_analyse(ctrl):
     """The printed law (14) with its own gain k_1 and W of (15) with k_1, as the claims use it."""
-    loop = ctrl.edot.subs(dict(zip(s.V, ctrl.V_14, strict=True))).subs(st.CONSTANT_REFERENCE)
-    W1 = lyapunov_W(s.e, s.k_1)
+    from derive.reader import parse_matrix
+    from derive.vocabulary import VOCABULARY
+
+    names = {k: v.value for k, v in VOCABULARY.items()}
+    cf = paper_claims()
+    V_14 = parse_matrix(cf.define["V_14"], names, "V_14")  # the printed law, from the file
+    W1 = parse_matrix(cf.define["W_15"], names, "W_15")[0, 0]
+    loop = ctrl.edot.subs(dict(zip(s.V, V_14, strict=True))).subs(st.CONSTANT_REFERENCE)
     eq, lin, v = st.analyse(loop, s.e, W=W1, seed=SEED, tag="printed14")
     assert sp.simplify(eq.point[2] + sp.asin(s.d * s.omega_r / s.v_r)) == 0
     assert v.status == "conditional"

@@ -374,7 +374,7 @@ def _verify_parser(sub) -> None:
     )
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument(
-        "--seed", type=_seed, default=None, help="seed of the numeric second opinions (>= 0)"
+        "--seed", type=int, default=None, help="seed of the numeric second opinions (>= 0)"
     )
     p.add_argument(
         "--claims",
@@ -399,16 +399,6 @@ def _verify_parser(sub) -> None:
     p.set_defaults(func=run_verify)
 
 
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}")
-    return value
-
-
 def run_verify(args: argparse.Namespace) -> int:
     try:
         from derive import verify
@@ -418,7 +408,7 @@ def run_verify(args: argparse.Namespace) -> int:
     except ImportError as exc:
         raise UsageError(f"verify needs the derive package and SymPy ({exc})") from None
 
-    seed = verify.SEED if args.seed is None else args.seed
+    seed = verify.SEED if args.seed is None else checks.seed(args.seed, "--seed")
     if args.objects or args.symbols:
         rows = verify.objects() if args.objects else verify.symbols()
         cols = (
