@@ -447,9 +447,11 @@ def run_mutants(
 
 def reads(
     checker: Checker, cf: ClaimFile, baseline: Mapping[str, Claim]
-) -> list[tuple[str, str, bool]]:
+) -> list[tuple[str, str, bool, bool]]:
     """For each claim and each [define] entry it reads but does not own: does flipping that
-    entry's first term change the claim's result? (claim id, define name, changed)"""
+    entry's first term change the claim's result, and if not, is the claim invariant under it
+    (still true by the oracle, e.g. (19) holds for any kinematic law)?
+    Returns (claim id, define name, changed, invariant)."""
     owner = owners(cf)
     out = []
     for entry in cf.claims:
@@ -472,7 +474,11 @@ def reads(
                 base.condition,
                 base.derived,
             )
-            out.append((entry.id, name, changed))
+            invariant = False
+            if not changed:
+                wrong = oracle_wrong(checker, (mentry, mcf), (entry, cf, base), checker.seed)
+                invariant = wrong is False and claim.status == base.status
+            out.append((entry.id, name, changed, invariant))
     return out
 
 

@@ -136,11 +136,13 @@ def mutation_text(result: dict[str, Any]) -> str:
             + (f" ({o.condition})" if o.condition else "")
         )
     if result["reads"]:
-        n = sum(1 for *_, changed in result["reads"] if changed)
+        n = sum(1 for _, _, changed, _ in result["reads"] if changed)
         lines.append(
-            f"reads: {n}/{len(result['reads'])} (claim, definition) pairs change when the definition is mutated"
+            f"reads: {n}/{len(result['reads'])} (claim, definition) pairs change when the "
+            "definition's first term is flipped"
         )
-        for cid, name, changed in result["reads"]:
+        for cid, name, changed, invariant in result["reads"]:
             if not changed:
-                lines.append(f"  unchanged {cid} when {name} is mutated")
+                why = "still true: the claim holds whatever that term" if invariant else "NOT READ"
+                lines.append(f"  unchanged {cid} when {name} is flipped ({why})")
     return "\n".join(lines)

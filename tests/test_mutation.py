@@ -84,6 +84,8 @@ def test_every_mutant_of_the_paper_is_caught():
     _check(result["outcomes"])
     assert result["caught_fraction"] == 1.0
     assert result["category_fraction"] >= 0.95
-    assert result["reads"] and all(changed for *_, changed in result["reads"]), [
-        r for r in result["reads"] if not r[2]
-    ]
+    # every claim reads the definitions it names: flipping one changes its result, or the
+    # oracle shows the claim true whatever that term (e.g. (19) holds for any law V_d)
+    assert result["reads"]
+    assert all(changed or invariant for _, _, changed, invariant in result["reads"])
+    assert sum(changed for _, _, changed, _ in result["reads"]) > 0.8 * len(result["reads"])
