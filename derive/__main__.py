@@ -1,4 +1,7 @@
-"""Regenerate ``generated/``: ``python -m derive [--check] [--out DIR] [--report]``."""
+"""Regenerate ``generated/``: ``python -m derive [--check] [--robot FILE] [--out DIR] [--report]``.
+
+Installed from the wheel, the package is ``wmr_sym._derive``: ``python -m wmr_sym._derive``.
+"""
 
 from __future__ import annotations
 
@@ -10,7 +13,7 @@ if __name__ == "__main__":
     # against set-order dependence creeping in with a future SymPy.
     if os.environ.get("PYTHONHASHSEED") != "0":
         os.environ["PYTHONHASHSEED"] = "0"
-        os.execv(sys.executable, [sys.executable, "-m", "derive", *sys.argv[1:]])
-    from derive.main import main
+        os.execv(sys.executable, [sys.executable, "-m", __package__, *sys.argv[1:]])
+    from .main import main
 
     sys.exit(main())

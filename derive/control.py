@@ -11,8 +11,8 @@ from functools import cache
 
 import sympy as sp
 
-from derive import symbols as s
-from derive.model import Model, derive_model
+from . import symbols as s
+from .model import Model, derive_model
 
 
 def rotation(phi: sp.Expr) -> sp.Matrix:
@@ -115,8 +115,12 @@ class Control:
 
 @cache
 def derive_control() -> Control:
-    """Run the Section IV derivation once (cached)."""
-    model = derive_model()
+    """Run the Section IV derivation once (cached), for the paper's robot."""
+    return control_for(derive_model())
+
+
+def control_for(model: Model) -> Control:
+    """The Section IV derivation on ``model`` (any robot: only Mbar and Cbar differ)."""
     edot_at = error_dynamics(model, s.a)
     V_c = kanayama_law(s.e, s.V_r, s.k)
     V_14 = sp.Matrix([s.k_x * s.ex + s.v_r * sp.cos(s.ephi), s.omega_r + s.k_1 * s.v_r * s.ey])

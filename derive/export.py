@@ -172,29 +172,44 @@ def write_tree(out: Path, files: dict[str, str]) -> None:
         path.write_bytes(text.encode())
 
 
-def build_functions(specs: Sequence[FunctionSpec]) -> tuple[dict[str, str], dict]:
-    """Files and manifest entries for the exported functions."""
+def build_functions(
+    specs: Sequence[FunctionSpec], io: Callable[[FunctionSpec], tuple[list, list]] | None = None
+) -> tuple[dict[str, str], dict]:
+    """Files and manifest entries for the exported functions.
+
+    ``io(spec)``: the manifest's ``inputs`` and ``outputs`` lists of a function, in calling
+    order with element names and units; without it, only the shapes in calling order.
+    """
     files, entries = {}, {}
     for spec in specs:
         fn = to_casadi(spec)
         text = function_file(fn, spec)
         rel = f"{spec.name}.casadi"
         files[rel] = text
+        if io is None:
+            ins = [{"name": n, "shape": [m.rows, m.cols]} for n, m in spec.inputs]
+            outs = [{"name": n, "shape": [m.rows, m.cols]} for n, m in spec.outputs]
+        else:
+            ins, outs = io(spec)
         entries[spec.name] = {
             "file": rel,
             "sha256": sha256(text),
             "doc": spec.doc,
-            "inputs": {n: [m.rows, m.cols] for n, m in spec.inputs},
-            "outputs": {n: [m.rows, m.cols] for n, m in spec.outputs},
+            "inputs": ins,
+            "outputs": outs,
             "n_instructions": int(fn.n_instructions()),
         }
     return files, entries
 
 
-def manifest_text(entries: dict, hashed: dict[str, str]) -> str:
-    """The manifest: versions, per-function entries, and hashes of the other files."""
+def manifest_text(entries: dict, hashed: dict[str, str], robot: dict | None = None) -> str:
+    """The manifest: versions, the robot, per-function entries, and hashes of the other files.
+
+    ``inputs`` and ``outputs`` are lists in calling order (the keys are sorted, lists are not).
+    """
     doc = {
         "header": HEADER,
+        **({"robot": robot} if robot is not None else {}),
         "sympy": sp.__version__,
         "casadi": ca.__version__,
         "functions": entries,

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import sympy as sp
 
-from derive import symbols as s
-from derive.export import FunctionSpec
-from derive.model import Model
+from . import symbols as s
+from .export import FunctionSpec
+from .model import Model
 
 
 def model_functions(model: Model) -> list[FunctionSpec]:
     """The model's public functions (issue: model and export)."""
-    q, V, p, tau, qdot = ("q", s.q), ("V", s.V), ("p", s.p), ("tau", s.tau), ("qdot", s.qdot)
+    q, V, p, tau, qdot = ("q", s.q), ("V", s.V), ("p", model.p), ("tau", s.tau), ("qdot", s.qdot)
     W = model.H * s.V
     return [
         FunctionSpec("kinematics", "qdot = S(q) V, eq. (7)", [q, V, p], [("qdot", model.S * s.V)]),
@@ -43,7 +43,7 @@ def model_functions(model: Model) -> list[FunctionSpec]:
     ]
 
 
-def _controller_inputs(with_a: bool):
+def _controller_inputs(with_a: bool, p: sp.Matrix):
     ins = [
         ("q", s.q),
         ("V", s.V),
@@ -52,16 +52,16 @@ def _controller_inputs(with_a: bool):
         ("Vdot_r", s.Vdot_r),
         ("k", s.k),
         ("K", s.K),
-        ("p", s.p),
+        ("p", p),
     ]
     return ins + [("a", sp.Matrix([s.a]))] if with_a else ins
 
 
 def control_functions(model, ctrl) -> list[FunctionSpec]:
     """The controllers of Section IV (issue: control laws), each also for a tracked point a."""
-    from derive.control import torques, tracked_point, tracking_error, with_error
+    from .control import torques, tracked_point, tracking_error, with_error
 
-    e_in, V_r, k, p = ("e", s.e), ("V_r", s.V_r), ("k", s.k), ("p", s.p)
+    e_in, V_r, k, p = ("e", s.e), ("V_r", s.V_r), ("k", s.k), ("p", model.p)
     a_in = ("a", sp.Matrix([s.a]))
     specs = [
         FunctionSpec(
@@ -108,7 +108,7 @@ def control_functions(model, ctrl) -> list[FunctionSpec]:
                 FunctionSpec(
                     f"{name}{suffix}",
                     f"tau = [tau_r, tau_l] = Bbar^-1 taubar, {doc}, {where}",
-                    _controller_inputs(bool(suffix)),
+                    _controller_inputs(bool(suffix), model.p),
                     [("tau", tau)],
                 )
             )
@@ -125,3 +125,84 @@ def control_functions(model, ctrl) -> list[FunctionSpec]:
         )
     )
     return specs
+
+
+# --------------------------------------------------------------------------------------
+# Element names and units of every input and output, for the manifest
+# --------------------------------------------------------------------------------------
+#: SI unit of each input element, by symbol name (the robot's parameters carry their own).
+UNITS: dict[str, str] = {
+    **dict.fromkeys(("x", "y", "x_r", "y_r", "e_x", "e_y", "a"), "m"),
+    **dict.fromkeys(("phi", "phi_r", "e_phi"), "rad"),
+    **dict.fromkeys(("v", "v_r", "xdot", "ydot", "z_v"), "m/s"),
+    **dict.fromkeys(("omega", "omega_r", "phidot", "z_omega"), "rad/s"),
+    "vdot_r": "m/s^2",
+    "omegadot_r": "rad/s^2",
+    **dict.fromkeys(("tau_r", "tau_l"), "N m"),
+    "k_x": "1/s",
+    "k_y": "1/m^2",
+    "k_phi": "1/m",
+    "K_1": "N s/m",
+    "K_2": "N m s",
+}
+#: Element names and units of the vector outputs, by output name.
+OUTPUT_ELEMENTS: dict[str, tuple[tuple[str, str], ...]] = {
+    "qdot": (("xdot", "m/s"), ("ydot", "m/s"), ("phidot", "rad/s")),
+    "W": (("omega_R", "rad/s"), ("omega_L", "rad/s")),
+    "Vdot": (("vdot", "m/s^2"), ("omegadot", "rad/s^2")),
+    "residual": (("A_qdot", "m/s"),),
+    "e": (("e_x", "m"), ("e_y", "m"), ("e_phi", "rad")),
+    "q_P": (("x_P", "m"), ("y_P", "m"), ("phi_P", "rad")),
+    "V_c": (("v_c", "m/s"), ("omega_c", "rad/s")),
+    "Vdot_c": (("vdot_c", "m/s^2"), ("omegadot_c", "rad/s^2")),
+    "tau": (("tau_r", "N m"), ("tau_l", "N m")),
+}
+#: Lyapunov values (15), (20): W is in m^2 (k_y in 1/m^2), Vz an energy.
+_SCALAR_UNITS = {"Vz": "J", "Wc": "m^2 + J (a sum of the two, as printed)"}
+
+
+def _power(base: str, n: int) -> str:
+    return "1" if n == 0 else base if n == 1 else f"{base}^{n}"
+
+
+def _matrix_units(name: str, rows: int, cols: int) -> list[str]:
+    """Units of M (on q = [x, y, phi]), Mbar, Cbar (on V = [v, omega]) and Bbar, column-major.
+
+    Entry (i, j) of an inertia matrix is kg m^(a_i + a_j), a = 1 for an angle, 0 for a length.
+    """
+    ang = [0, 0, 1] if name == "M" else [0, 1]
+    out = []
+    for j in range(cols):
+        for i in range(rows):
+            if name == "Bbar":  # row 0 is a force per wheel torque (1/m), row 1 a torque (1)
+                out.append("1/m" if ang[i] == 0 else "1")
+                continue
+            unit = "kg" + ("" if ang[i] + ang[j] == 0 else " " + _power("m", ang[i] + ang[j]))
+            out.append(unit + ("/s" if name == "Cbar" else ""))
+    return out
+
+
+def io_entries(spec: FunctionSpec, param_units: dict[str, str]) -> tuple[list, list]:
+    """The manifest's ``inputs`` and ``outputs`` of a function: in calling order, each with
+    its shape, its element names (column-major) and their SI units."""
+    units = {**UNITS, **param_units}
+    ins = [
+        {
+            "name": n,
+            "shape": [m.rows, m.cols],
+            "elements": [str(e) for e in m.T],
+            "units": [units[str(e)] for e in m.T],
+        }
+        for n, m in spec.inputs
+    ]
+    outs = []
+    for n, m in spec.outputs:
+        if n in OUTPUT_ELEMENTS:
+            names, us = (list(col) for col in zip(*OUTPUT_ELEMENTS[n], strict=True))
+        elif m.rows * m.cols == 1:
+            names, us = [n], [_SCALAR_UNITS.get(n, "m^2")]
+        else:
+            names = [f"{n}[{i},{j}]" for j in range(m.cols) for i in range(m.rows)]
+            us = _matrix_units(n, m.rows, m.cols)
+        outs.append({"name": n, "shape": [m.rows, m.cols], "elements": names, "units": us})
+    return ins, outs

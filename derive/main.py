@@ -9,9 +9,13 @@ import tempfile
 import time
 from pathlib import Path
 
-from derive.export import HEADER, build_functions, header, manifest_text, write_tree
+from .export import HEADER, build_functions, header, manifest_text, write_tree
+from .robot import RobotFileError, builtin_robots
 
+#: Where derive writes: ``generated/`` beside ``derive/`` in a checkout; installed from the
+#: wheel (package ``wmr_sym._derive``), the ``wmr_sym/generated`` folder the runtime reads.
 GENERATED = Path(__file__).resolve().parent.parent / "generated"
+ROBOTS = "robots"  # built-in robots other than the paper's: generated/robots/NAME/
 SEED = 20240513  # seeds every numeric second opinion of the claims report
 
 
@@ -21,17 +25,51 @@ def claims_text(claims: list) -> str:
     return json.dumps(doc, indent=2) + "\n"
 
 
-def build_tree(seed: int = SEED) -> dict[str, str]:
-    """Every file of ``generated/`` (relative path -> text), computed in memory."""
-    from derive.pipeline import derive_all
+def robot_manifest(model) -> dict:
+    """The manifest's ``robot`` entry: name, description, and the parameters in calling order."""
+    rb = model.robot
+    return {
+        "name": rb.name,
+        "description": rb.description,
+        "wheel_spin": rb.spin is not None,
+        "payloads": len(rb.payloads),
+        "parameters": [
+            {
+                "name": q.name,
+                "default": q.default,
+                "unit": q.unit,
+                "field": q.field,
+                "doc": q.doc,
+                "check": q.check,
+            }
+            for q in rb.params
+        ],
+    }
 
-    result = derive_all(seed)
-    files, entries = build_functions(result.specs)
+
+def robot_tree(robot_file: str | None = None, seed: int = SEED) -> dict[str, str]:
+    """Every file derive writes for one robot (relative path -> text), computed in memory."""
+    from .functions import io_entries
+    from .pipeline import derive_all
+
+    result = derive_all(seed, robot_file)
+    units = {q.name: q.unit for q in result.model.robot.params}
+    files, entries = build_functions(result.specs, lambda spec: io_entries(spec, units))
     files["__init__.py"] = header("#", ["Package marker so the generated files ship in the wheel."])
     files["claims.json"] = claims_text(result.claims)
     files.update(result.extra_files)
     hashed = {k: v for k, v in files.items() if not k.endswith(".casadi")}
-    files["manifest.json"] = manifest_text(entries, hashed)
+    files["manifest.json"] = manifest_text(entries, hashed, robot_manifest(result.model))
+    return files
+
+
+def build_tree(seed: int = SEED) -> dict[str, str]:
+    """Every file of ``generated/``: the paper's robot at the top, each other built-in robot
+    in ``robots/NAME/``."""
+    files = robot_tree(None, seed)
+    for name in builtin_robots()[1:]:
+        sub = robot_tree(name, seed)
+        files.update({f"{ROBOTS}/{name}/{rel}": text for rel, text in sub.items()})
     return files
 
 
@@ -53,41 +91,67 @@ def diff_tree(expected: dict[str, str], root: Path) -> list[str]:
     return out
 
 
+def _command() -> str:
+    return f"python -m {__package__}"
+
+
+def _is_generated(path: Path) -> bool:
+    """Only files derive wrote (its header near the top) are ever deleted."""
+    try:
+        return HEADER in path.read_bytes()[:400].decode(errors="replace")
+    except OSError:
+        return False
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m derive", description=__doc__)
+    ap = argparse.ArgumentParser(prog=_command(), description=__doc__)
     ap.add_argument(
-        "--check", action="store_true", help="fail if generated/ is stale; write nothing"
+        "--check", action="store_true", help="fail if the output folder is stale; write nothing"
     )
     ap.add_argument(
-        "--out", type=Path, default=GENERATED, help="output folder (default: generated/)"
+        "--robot",
+        metavar="FILE",
+        help="derive this robot file (TOML) or built-in robot only; needs --out",
     )
+    ap.add_argument("--out", type=Path, default=None, help="output folder (default: generated/)")
     ap.add_argument("--report", action="store_true", help="print the claims report table")
     args = ap.parse_args(argv)
+    if args.robot is not None and args.out is None:
+        print(f"{_command()}: --robot {args.robot} needs --out DIR", file=sys.stderr)
+        return 2
+    out = GENERATED if args.out is None else args.out
     t0 = time.perf_counter()
-    files = build_tree()
+    try:
+        files = build_tree() if args.robot is None else robot_tree(args.robot)
+    except RobotFileError as exc:
+        print(f"{_command()}: {exc}", file=sys.stderr)
+        return 2
     if args.check:
         with tempfile.TemporaryDirectory() as tmp:
             write_tree(Path(tmp), files)  # regenerate into a temporary folder, then compare
             regenerated = {
                 str(p.relative_to(tmp)): p.read_text() for p in Path(tmp).rglob("*") if p.is_file()
             }
-        problems = diff_tree(regenerated, args.out)
+        problems = diff_tree(regenerated, out)
         if problems:
-            print(
-                f"generated/ is stale ({len(problems)} files); run: python -m derive",
-                file=sys.stderr,
-            )
+            again = _command() + ("" if args.out is None else f" --out {args.out}")
+            again += "" if args.robot is None else f" --robot {args.robot}"
+            print(f"{out} is stale ({len(problems)} files); run: {again}", file=sys.stderr)
             print("\n".join("  " + p for p in problems), file=sys.stderr)
             return 1
-        print(f"generated/ is up to date ({len(files)} files, {time.perf_counter() - t0:.1f} s)")
+        print(f"{out} is up to date ({len(files)} files, {time.perf_counter() - t0:.1f} s)")
         return 0
-    for rel in diff_tree(files, args.out):
-        if rel.startswith("extra:"):
-            (args.out / rel.split(None, 1)[1]).unlink()
-    write_tree(args.out, files)
-    print(f"wrote {len(files)} files to {args.out} in {time.perf_counter() - t0:.1f} s")
+    if out.exists() and not out.is_dir():
+        print(f"{_command()}: --out {out}: not a folder", file=sys.stderr)
+        return 2
+    if out.is_dir():
+        for rel in diff_tree(files, out):
+            if rel.startswith("extra:") and _is_generated(out / rel.split(None, 1)[1]):
+                (out / rel.split(None, 1)[1]).unlink()
+    write_tree(out, files)
+    print(f"wrote {len(files)} files to {out} in {time.perf_counter() - t0:.1f} s")
     if args.report:
-        from derive.report import table
+        from .report import table
 
         print(table(json.loads(files["claims.json"])["claims"]))
     return 0

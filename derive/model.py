@@ -6,16 +6,25 @@ the driving wheels sit at C_0 -/+ L n, n = [-sin phi, cos phi] pointing left, so
 right wheel is at C_0 - L n. Each wheel (mass m_w, inertia I_m about a diameter) and
 the platform (mass m_c, inertia I_c about C_c) contribute kinetic energy; the spin of
 the wheels about their axles is not modelled, as in the paper.
+
+Other robots are described by a robot file (:mod:`derive.robot`): rigid payloads fixed to
+the platform add their kinetic energy to T(q, qdot). A wheel spin inertia I_w about the axle
+needs the wheel angles as coordinates: the model is then derived on
+q_f = [x, y, phi, theta_R, theta_L] with the three constraints (no side slip, two rolling
+constraints), the wheel torques acting on the wheel angles, and projected on the admissible
+motions qdot_f = S_f V, S_f = [S; H] (d'Alembert's principle for nonholonomic constraints:
+substituting the rolling constraints into the Lagrangian would be wrong).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cache
 
 import sympy as sp
 
-from derive import symbols as s
+from . import symbols as s
+from .robot import Payload, Robot, robot
 
 heading = sp.Matrix([sp.cos(s.phi), sp.sin(s.phi)])
 normal = sp.Matrix([-sp.sin(s.phi), sp.cos(s.phi)])
@@ -37,39 +46,44 @@ def wheel_centres() -> tuple[sp.Matrix, sp.Matrix]:
     return c0 - s.L * normal, c0 + s.L * normal
 
 
-def kinetic_energy() -> sp.Expr:
-    """Kinetic energy T(q, qdot) of platform and two driving wheels."""
+def payload_centre(body: Payload) -> sp.Matrix:
+    """Position of a payload's centre: ``ahead`` along the heading, ``left`` along n, from C_c."""
+    return sp.Matrix([s.x, s.y]) + body.ahead * heading + body.left * normal
+
+
+def kinetic_energy(payloads: tuple[Payload, ...] = ()) -> sp.Expr:
+    """Kinetic energy T(q, qdot) of platform, two driving wheels and any payloads."""
     vc = point_velocity(sp.Matrix([s.x, s.y]))
     t = sp.Rational(1, 2) * s.m_c * (vc.T * vc)[0] + sp.Rational(1, 2) * s.I_c * s.phidot**2
     for centre in wheel_centres():
         vw = point_velocity(centre)
         t += sp.Rational(1, 2) * s.m_w * (vw.T * vw)[0] + sp.Rational(1, 2) * s.I_m * s.phidot**2
+    for body in payloads:
+        vb = point_velocity(payload_centre(body))
+        t += sp.Rational(1, 2) * body.m * (vb.T * vb)[0]
+        t += sp.Rational(1, 2) * body.inertia * s.phidot**2
     return sp.expand(sp.trigsimp(sp.expand(t)))
 
 
-def mass_matrix(t: sp.Expr) -> sp.Matrix:
+def mass_matrix(t: sp.Expr, qdot: sp.Matrix = s.qdot) -> sp.Matrix:
     """Inertia matrix M(q) of eq. (1): the Hessian of T in qdot."""
-    return sp.hessian(t, s.qdot).applyfunc(sp.simplify)
+    return sp.hessian(t, qdot).applyfunc(sp.simplify)
 
 
-def christoffel_matrix(M: sp.Matrix) -> sp.Matrix:
+def christoffel_matrix(M: sp.Matrix, q: sp.Matrix = s.q, qdot: sp.Matrix = s.qdot) -> sp.Matrix:
     """Coriolis/centripetal matrix C(q, qdot) of eq. (1) by Christoffel symbols of the first kind.
 
     C[k, j] = sum_i 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) qdot_i, the choice that makes
     Mdot - 2C skew-symmetric.
     """
-    n = len(s.q)
+    n = len(q)
     C = sp.zeros(n, n)
     for kk in range(n):
         for j in range(n):
             C[kk, j] = sum(
                 sp.Rational(1, 2)
-                * (
-                    sp.diff(M[kk, j], s.q[i])
-                    + sp.diff(M[kk, i], s.q[j])
-                    - sp.diff(M[i, j], s.q[kk])
-                )
-                * s.qdot[i]
+                * (sp.diff(M[kk, j], q[i]) + sp.diff(M[kk, i], q[j]) - sp.diff(M[i, j], q[kk]))
+                * qdot[i]
                 for i in range(n)
             )
     return C.applyfunc(sp.simplify)
@@ -119,6 +133,21 @@ def wheel_rate_basis(S: sp.Matrix, H: sp.Matrix) -> sp.Matrix:
 
 
 @dataclass(frozen=True)
+class FullModel:
+    """The model on q_f = [x, y, phi, theta_R, theta_L], wheel angles as coordinates."""
+
+    q: sp.Matrix
+    qdot: sp.Matrix
+    T: sp.Expr
+    M: sp.Matrix
+    C: sp.Matrix
+    A: sp.Matrix  # 3 x 5: no side slip of C_0, rolling of each wheel
+    B: sp.Matrix  # 5 x 2: the wheel torques act on the wheel angles
+    S: sp.Matrix  # 5 x 2: qdot_f = S_f V
+    Sdot: sp.Matrix
+
+
+@dataclass(frozen=True)
 class Model:
     """Every object of Sections III-IV that the toolkit derives, keyed by the paper's names."""
 
@@ -137,6 +166,12 @@ class Model:
     Cbar: sp.Matrix
     Bbar: sp.Matrix
     Vdot: sp.Matrix
+    #: the robot it was derived for, and its parameter vector p in calling order
+    robot: Robot | None = None
+    p: sp.Matrix = field(default_factory=lambda: s.p)
+    #: with wheel spin inertia: the full coordinates [x, y, phi, theta_R, theta_L] and
+    #: M_f, A_f (no side slip + rolling), S_f = [S; H], B_f of the model on them
+    full: FullModel | None = None
 
     @property
     def kinematics(self) -> dict[sp.Symbol, sp.Expr]:
@@ -163,16 +198,59 @@ def reduced(S: sp.Matrix, M: sp.Matrix, C: sp.Matrix, B: sp.Matrix, kin: dict):
     return Sdot.applyfunc(sp.simplify), Mbar, Cbar, Bbar
 
 
+def full_model(T: sp.Expr, S: sp.Matrix, H: sp.Matrix, spin: sp.Symbol) -> FullModel:
+    """The model with the wheel angles as coordinates (robots with wheel spin inertia).
+
+    T_f = T + I_w (thetadot_R^2 + thetadot_L^2) / 2: a wheel's angular velocity is phidot
+    about the vertical plus thetadot about its axle, principal axes of the wheel, so the spin
+    adds no cross term. Constraints A_f qdot_f = 0: no side slip of C_0 (2), and each
+    wheel's contact point at rest, r thetadot = (velocity of its centre) . heading.
+    """
+    qf = sp.Matrix([*s.q, s.theta_R, s.theta_L])
+    qfdot = sp.Matrix([*s.qdot, s.thetadot_R, s.thetadot_L])
+    Tf = T + spin * (s.thetadot_R**2 + s.thetadot_L**2) / 2
+    Mf = mass_matrix(Tf, qfdot)
+    Cf = christoffel_matrix(Mf, qf, qfdot)
+    rows = [list(constraint_matrix()) + [0, 0]]
+    for i, centre in enumerate(wheel_centres()):
+        ahead = (point_velocity(centre).T * heading)[0]
+        rolling = ahead - s.r * qfdot[3 + i]
+        rows.append([sp.simplify(sp.diff(rolling, qd)) for qd in qfdot])
+    Af = sp.Matrix(rows)
+    Bf = sp.Matrix([[0, 0], [0, 0], [0, 0], [1, 0], [0, 1]])
+    Sf = sp.Matrix.vstack(S, H)
+    kin = dict(zip(s.qdot, S * s.V, strict=True))
+    Sfdot = sp.Matrix(s.time_derivative(Sf, {s.phi: s.phidot})).subs(kin)
+    return FullModel(qf, qfdot, Tf, Mf, Cf, Af, Bf, Sf, Sfdot.applyfunc(sp.simplify))
+
+
+def reduced_full(f: FullModel) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
+    """Mbar, Cbar, Bbar of eq. (10) projected from the full model: S_f^T M_f S_f, ..."""
+    kin = dict(zip(f.qdot, f.S * s.V, strict=True))
+    Mbar = (f.S.T * f.M * f.S).applyfunc(sp.simplify)
+    Cbar = (f.S.T * f.M * f.Sdot + f.S.T * f.C.subs(kin) * f.S).applyfunc(sp.simplify)
+    Bbar = (f.S.T * f.B).applyfunc(sp.simplify)
+    return Mbar, Cbar, Bbar
+
+
 @cache
-def derive_model() -> Model:
-    """Run the whole model derivation once (cached)."""
-    T = kinetic_energy()
+def derive_model(robot_file: str | None = None) -> Model:
+    """Run the whole model derivation once per robot (cached); default: the paper's robot.
+
+    ``robot_file``: a built-in robot's name or a robot file's path (see :mod:`derive.robot`).
+    """
+    rb = robot() if robot_file is None else robot(robot_file)
+    T = kinetic_energy(rb.payloads)
     M = mass_matrix(T)
     C = christoffel_matrix(M)
     S = body_velocity_basis()
     H = wheel_speed_matrix()
     kin = dict(zip(s.qdot, S * s.V, strict=True))
     Sdot, Mbar, Cbar, Bbar = reduced(S, M, C, input_matrix(), kin)
+    full = None
+    if rb.spin is not None:
+        full = full_model(T, S, H, rb.spin)
+        Mbar, Cbar, Bbar = reduced_full(full)
     tau_bar = Bbar * s.tau
     Vdot = (Mbar.LUsolve(tau_bar - Cbar * s.V)).applyfunc(sp.simplify)
     return Model(
@@ -191,4 +269,7 @@ def derive_model() -> Model:
         Cbar=Cbar,
         Bbar=Bbar,
         Vdot=Vdot,
+        robot=rb,
+        p=rb.p,
+        full=full,
     )

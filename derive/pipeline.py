@@ -4,15 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from derive.claims import model_claims
-from derive.codegen_c import controller_c_files
-from derive.compare import Claim
-from derive.control import combined_rates, derive_control
-from derive.control_claims import control_claims
-from derive.docgen import derivation_markdown
-from derive.export import FunctionSpec
-from derive.functions import control_functions, model_functions
-from derive.model import derive_model
+from .codegen_c import controller_c_files
+from .compare import Claim
+from .export import FunctionSpec
+from .functions import control_functions, model_functions
+from .model import Model, derive_model
 
 
 @dataclass
@@ -20,17 +16,39 @@ class Derivation:
     specs: list[FunctionSpec]
     claims: list[Claim]
     extra_files: dict[str, str] = field(default_factory=dict)
+    model: Model | None = None
 
 
-def derive_all(seed: int) -> Derivation:
-    """Derive model and control laws, check every claim, and list what to export."""
-    model = derive_model()
+def derive_all(seed: int, robot_file: str | None = None) -> Derivation:
+    """Derive model and control laws, check every claim, and list what to export.
+
+    ``robot_file``: a built-in robot's name or a robot file (default: the paper's robot).
+    A robot with the paper's parameters gets the paper's whole claims report and the
+    derivation document; any other robot the model claims P1, P2 and the energy balance.
+    """
+    model = derive_model(robot_file)
+    if model.robot is not None and model.robot.is_paper_form:
+        return _paper(model, seed)
+    from .control import control_for
+    from .robot_claims import robot_claims
+
+    ctrl = control_for(model)
+    specs = model_functions(model) + control_functions(model, ctrl)
+    return Derivation(specs, robot_claims(model, seed), controller_c_files(specs, model), model)
+
+
+def _paper(model: Model, seed: int) -> Derivation:
+    from .claims import model_claims
+    from .control import combined_rates, derive_control
+    from .control_claims import control_claims
+    from .docgen import derivation_markdown
+
     ctrl = derive_control()
     rates = combined_rates(ctrl, model)  # shared by the claims and the document
     claims = model_claims(model, seed) + control_claims(model, ctrl, seed, rates)
     specs = model_functions(model) + control_functions(model, ctrl)
     extra_files = {
-        **controller_c_files(specs),
+        **controller_c_files(specs, model),
         "derivation.md": derivation_markdown(model, ctrl, claims, rates),
     }
-    return Derivation(specs=specs, claims=claims, extra_files=extra_files)
+    return Derivation(specs=specs, claims=claims, extra_files=extra_files, model=model)

@@ -82,3 +82,10 @@ zdot_v, zdot_omega = sp.symbols("zdot_v zdot_omega", real=True)
 zdot = sp.Matrix([zdot_v, zdot_omega])
 #: Distance of the tracked point ahead of C_c along the heading: 0 tracks C_c, d tracks C_0.
 a = sp.Symbol("a", real=True)
+
+# Wheel spin (robot files with wheels.inertia_spin): the wheels' inertia about their axles
+# and the wheel angles, coordinates of the full system whose rolling constraints are
+# r thetadot_R = v + L omega, r thetadot_L = v - L omega.
+I_w = sp.Symbol("I_w", positive=True)
+theta_R, theta_L = sp.symbols("theta_R theta_L", real=True)
+thetadot_R, thetadot_L = sp.symbols("thetadot_R thetadot_L", real=True)

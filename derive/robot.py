@@ -1,0 +1,254 @@
+"""Robot descriptions: one TOML file per robot, read as data (``tomllib``, never code).
+
+A file names the platform (the body whose pose q = [x, y, phi] is tracked, centre of mass
+C_c), the two driven wheels, and optional rigid payloads fixed to the platform. Every number
+becomes a named symbolic parameter of the model (the file gives its default), in this order:
+the paper's p = [m_c, m_w, L, r, d, I_c, I_m], then the wheels' spin inertia I_w about the
+axle when the file gives it, then per payload i (from 1) m_p{i}, I_p{i}, x_p{i} (ahead of
+C_c), y_p{i} (left of C_c). The paper's robot is ``derive/robots/fareh.toml``: Table I lives
+there and nowhere else on the derive side.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import sympy as sp
+
+from . import symbols as s
+
+ROBOTS_DIR = Path(__file__).resolve().parent / "robots"
+PAPER_ROBOT = "fareh"
+
+
+class RobotFileError(ValueError):
+    """A robot file is unreadable or malformed; the message is one line naming the field."""
+
+    def __init__(self, message: str):
+        super().__init__(" ".join(str(message).split()))
+
+
+@dataclass(frozen=True)
+class Param:
+    """One model parameter: its symbol, default, unit, where the file sets it, and its sign."""
+
+    symbol: sp.Symbol
+    default: float
+    unit: str
+    field: str  # e.g. "wheels.radius", "payload[1].mass"
+    doc: str
+    check: str  # ">0", ">=0" or "" (any finite number)
+
+    @property
+    def name(self) -> str:
+        return self.symbol.name
+
+
+@dataclass(frozen=True)
+class Payload:
+    """A rigid body fixed to the platform: mass, inertia about its centre, and its offsets."""
+
+    m: sp.Symbol
+    inertia: sp.Symbol
+    ahead: sp.Symbol
+    left: sp.Symbol
+
+
+@dataclass(frozen=True)
+class Robot:
+    """A validated robot description: its name, its parameters in calling order, its parts."""
+
+    name: str
+    description: str
+    params: tuple[Param, ...]
+    spin: sp.Symbol | None  # I_w, or None when the file leaves the wheel spin out
+    payloads: tuple[Payload, ...]
+    source: str = ""
+
+    @property
+    def p(self) -> sp.Matrix:
+        """The parameter vector p, in calling order."""
+        return sp.Matrix([q.symbol for q in self.params])
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(q.name for q in self.params)
+
+    @property
+    def defaults(self) -> dict[str, float]:
+        return {q.name: q.default for q in self.params}
+
+    @property
+    def is_paper_form(self) -> bool:
+        """True when the model has exactly the paper's parameters p = [m_c, ..., I_m]."""
+        return self.spin is None and not self.payloads
+
+
+# section -> field -> (symbol name, unit, meaning, sign rule); required unless marked optional
+_PLATFORM = {
+    "mass": ("m_c", "kg", "platform mass without the driving wheels", ">0"),
+    "inertia": ("I_c", "kg m^2", "platform inertia about C_c", ">0"),
+    "axle_ahead": ("d", "m", "axle midpoint C_0 ahead of C_c along the heading", ">=0"),
+}
+_WHEELS = {
+    "radius": ("r", "m", "wheel radius", ">0"),
+    "half_track": ("L", "m", "half the distance between the wheels", ">0"),
+    "mass": ("m_w", "kg", "one wheel with its motor rotor", ">0"),
+    "inertia_diameter": ("I_m", "kg m^2", "wheel inertia about a diameter", ">0"),
+    "inertia_spin": ("I_w", "kg m^2", "wheel inertia about its axle (optional)", ">=0"),
+}
+_PAYLOAD = {
+    "mass": ("m_p", "kg", "payload mass", ">0"),
+    "inertia": ("I_p", "kg m^2", "payload inertia about its own centre", ">=0"),
+    "ahead": ("x_p", "m", "payload centre ahead of C_c", ""),
+    "left": ("y_p", "m", "payload centre left of C_c", ""),
+}
+#: The paper's symbols, by name (their order is the paper's p).
+_PAPER_SYMBOLS = dict(zip(s.PARAM_NAMES, s.p, strict=True))
+TOP_LEVEL = ("name", "description", "platform", "wheels", "payload")
+
+
+def _number(where: str, value: Any, rule: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise RobotFileError(f"{where} = {value!r}: must be a number")
+    if not math.isfinite(value):
+        raise RobotFileError(f"{where} = {value}: must be a finite number")
+    if rule == ">0" and not value > 0:
+        raise RobotFileError(f"{where} = {value}: must be > 0")
+    if rule == ">=0" and not value >= 0:
+        raise RobotFileError(f"{where} = {value}: must be >= 0")
+    return float(value)
+
+
+def _table(doc: dict, key: str, fields: dict, optional: tuple[str, ...], prefix: str) -> dict:
+    table = doc.get(key)
+    if table is None:
+        raise RobotFileError(f"{prefix}[{key}]: missing section")
+    if not isinstance(table, dict):
+        raise RobotFileError(f"{prefix}{key} = {table!r}: must be a [{key}] table")
+    for name in table:
+        if name not in fields:
+            raise RobotFileError(
+                f"{prefix}{key}.{name} = {table[name]!r}: unknown field; "
+                f"expected one of {', '.join(fields)}"
+            )
+    for name in fields:
+        if name not in table and name not in optional:
+            raise RobotFileError(f"{prefix}{key}.{name}: missing")
+    return table
+
+
+def _symbol(name: str, rule: str) -> sp.Symbol:
+    if name in _PAPER_SYMBOLS:
+        return _PAPER_SYMBOLS[name]
+    if name == "I_w":
+        return s.I_w
+    if rule == ">0":
+        return sp.Symbol(name, positive=True)
+    return sp.Symbol(name, nonnegative=True) if rule == ">=0" else sp.Symbol(name, real=True)
+
+
+def _param(table: dict, key: str, section: str, spec: tuple, where: str, suffix: str = "") -> Param:
+    sym_name, unit, doc, rule = spec
+    value = _number(f"{where}.{key}", table[key], rule)
+    return Param(_symbol(sym_name + suffix, rule), value, unit, f"{section}.{key}", doc, rule)
+
+
+def from_dict(doc: dict, name: str, source: str = "") -> Robot:
+    """A validated :class:`Robot` from a parsed TOML document."""
+    pre = f"{source}: " if source else ""
+    for key, value in doc.items():
+        if key not in TOP_LEVEL:
+            raise RobotFileError(
+                f"{pre}{key} = {value!r}: unknown top-level field; expected one of {', '.join(TOP_LEVEL)}"
+            )
+    for key in ("name", "description"):
+        if key in doc and not isinstance(doc[key], str):
+            raise RobotFileError(f"{pre}{key} = {doc[key]!r}: must be a string")
+    robot_name = doc.get("name", name)
+    if not robot_name or not all(c.isalnum() or c in "_-" for c in robot_name):
+        raise RobotFileError(f"{pre}name = {robot_name!r}: use letters, digits, _ and - only")
+    plat = _table(doc, "platform", _PLATFORM, (), pre)
+    wheels = _table(doc, "wheels", _WHEELS, ("inertia_spin",), pre)
+    order = ["platform.mass", "wheels.mass", "wheels.half_track", "wheels.radius"]
+    order += ["platform.axle_ahead", "platform.inertia", "wheels.inertia_diameter"]
+    params = [_param_at(plat, wheels, f, pre) for f in order]
+    spin = None
+    if "inertia_spin" in wheels:
+        spec = _WHEELS["inertia_spin"]
+        params.append(_param(wheels, "inertia_spin", "wheels", spec, pre + "wheels"))
+        spin = s.I_w
+    payloads = _payloads(doc.get("payload", []), pre, params)
+    return Robot(robot_name, doc.get("description", ""), tuple(params), spin, payloads, source)
+
+
+def _param_at(plat: dict, wheels: dict, where: str, pre: str) -> Param:
+    section, key = where.split(".")
+    table, fields = (plat, _PLATFORM) if section == "platform" else (wheels, _WHEELS)
+    return _param(table, key, section, fields[key], pre + section)
+
+
+def _payloads(items: Any, pre: str, params: list[Param]) -> tuple[Payload, ...]:
+    if not isinstance(items, list):
+        raise RobotFileError(f"{pre}payload = {items!r}: must be an array of [[payload]] tables")
+    out = []
+    for i, item in enumerate(items, start=1):
+        where = f"{pre}payload[{i}]"
+        if not isinstance(item, dict):
+            raise RobotFileError(f"{where} = {item!r}: must be a [[payload]] table")
+        for key in item:
+            if key not in _PAYLOAD:
+                raise RobotFileError(
+                    f"{where}.{key} = {item[key]!r}: unknown field; expected one of {', '.join(_PAYLOAD)}"
+                )
+        for key in _PAYLOAD:
+            if key not in item:
+                raise RobotFileError(f"{where}.{key}: missing")
+        made = {}
+        for key, spec in _PAYLOAD.items():
+            sym_name, unit, doc, rule = spec
+            value = _number(f"{where}.{key}", item[key], rule)
+            sym = _symbol(f"{sym_name}{i}", rule)
+            params.append(Param(sym, value, unit, f"payload[{i}].{key}", doc, rule))
+            made[key] = sym
+        out.append(Payload(made["mass"], made["inertia"], made["ahead"], made["left"]))
+    return tuple(out)
+
+
+def read_robot(path: str | Path) -> Robot:
+    """Read and validate a robot file; any problem is a one-line :class:`RobotFileError`."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise RobotFileError(f"{path}: no such robot file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RobotFileError(f"{path}: cannot read ({exc})") from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise RobotFileError(f"{path}: malformed TOML: {exc}") from None
+    return from_dict(doc, path.stem, str(path))
+
+
+def builtin_robots() -> list[str]:
+    """Names of the built-in robot files in ``derive/robots/`` (the paper's first)."""
+    names = sorted(p.stem for p in ROBOTS_DIR.glob("*.toml"))
+    return [PAPER_ROBOT] + [n for n in names if n != PAPER_ROBOT]
+
+
+def robot(name_or_path: str | Path = PAPER_ROBOT) -> Robot:
+    """A built-in robot by name, or a robot file by path."""
+    text = str(name_or_path)
+    if (ROBOTS_DIR / f"{text}.toml").is_file() and not text.endswith(".toml"):
+        return read_robot(ROBOTS_DIR / f"{text}.toml")
+    path = Path(text).expanduser()
+    if path.suffix == ".toml" or path.is_file():
+        return read_robot(path)
+    raise RobotFileError(
+        f"robot {text!r}: not a built-in ({', '.join(builtin_robots())}) and not a file"
+    )
