@@ -47,15 +47,23 @@ def robot_manifest(model) -> dict:
     }
 
 
-def robot_tree(robot_file: str | None = None, seed: int = SEED) -> dict[str, str]:
-    """Every file derive writes for one robot (relative path -> text), computed in memory."""
+def robot_tree(
+    robot_file: str | None = None, seed: int = SEED, package: bool = False
+) -> dict[str, str]:
+    """Every file derive writes for one robot (relative path -> text), computed in memory.
+
+    ``package``: add the ``__init__.py`` that makes generated/ the package wmr_sym.generated.
+    """
     from .functions import io_entries
     from .pipeline import derive_all
 
     result = derive_all(seed, robot_file)
     units = {q.name: q.unit for q in result.model.robot.params}
     files, entries = build_functions(result.specs, lambda spec: io_entries(spec, units))
-    files["__init__.py"] = header("#", ["Package marker so the generated files ship in the wheel."])
+    if package:
+        files["__init__.py"] = header(
+            "#", ["Package marker so the generated files ship in the wheel."]
+        )
     files["claims.json"] = claims_text(result.claims)
     files.update(result.extra_files)
     hashed = {k: v for k, v in files.items() if not k.endswith(".casadi")}
@@ -66,7 +74,7 @@ def robot_tree(robot_file: str | None = None, seed: int = SEED) -> dict[str, str
 def build_tree(seed: int = SEED) -> dict[str, str]:
     """Every file of ``generated/``: the paper's robot at the top, each other built-in robot
     in ``robots/NAME/``."""
-    files = robot_tree(None, seed)
+    files = robot_tree(None, seed, package=True)
     for name in builtin_robots()[1:]:
         sub = robot_tree(name, seed)
         files.update({f"{ROBOTS}/{name}/{rel}": text for rel, text in sub.items()})

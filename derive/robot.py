@@ -109,7 +109,7 @@ _PAYLOAD = {
 }
 #: The paper's symbols, by name (their order is the paper's p).
 _PAPER_SYMBOLS = dict(zip(s.PARAM_NAMES, s.p, strict=True))
-TOP_LEVEL = ("name", "description", "platform", "wheels", "payload")
+TOP_LEVEL = ("name", "description", "base", "platform", "wheels", "payload")
 
 
 def _number(where: str, value: Any, rule: str) -> float:
@@ -166,7 +166,7 @@ def from_dict(doc: dict, name: str, source: str = "") -> Robot:
             raise RobotFileError(
                 f"{pre}{key} = {value!r}: unknown top-level field; expected one of {', '.join(TOP_LEVEL)}"
             )
-    for key in ("name", "description"):
+    for key in ("name", "description", "base"):
         if key in doc and not isinstance(doc[key], str):
             raise RobotFileError(f"{pre}{key} = {doc[key]!r}: must be a string")
     robot_name = doc.get("name", name)
@@ -219,9 +219,7 @@ def _payloads(items: Any, pre: str, params: list[Param]) -> tuple[Payload, ...]:
     return tuple(out)
 
 
-def read_robot(path: str | Path) -> Robot:
-    """Read and validate a robot file; any problem is a one-line :class:`RobotFileError`."""
-    path = Path(path)
+def _parse(path: Path) -> dict:
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -229,9 +227,43 @@ def read_robot(path: str | Path) -> Robot:
     except (OSError, UnicodeDecodeError) as exc:
         raise RobotFileError(f"{path}: cannot read ({exc})") from None
     try:
-        doc = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise RobotFileError(f"{path}: malformed TOML: {exc}") from None
+
+
+def _with_base(doc: dict, path: Path, seen: tuple[Path, ...] = ()) -> dict:
+    """``base = "fareh"`` (a built-in) or ``base = "other.toml"`` (beside this file): start
+    from that robot's tables; this file's fields replace the base's, field by field
+    (``payload`` as a whole). ``name`` and ``description`` are not inherited."""
+    base = doc.get("base")
+    if base is None:
+        return doc
+    if not isinstance(base, str):
+        raise RobotFileError(f"{path}: base = {base!r}: must be a string")
+    builtin = ROBOTS_DIR / f"{base}.toml"
+    target = builtin if builtin.is_file() and not base.endswith(".toml") else path.parent / base
+    target = target.resolve()
+    if target in seen:
+        raise RobotFileError(f"{path}: base = {base!r}: robot files inherit in a circle")
+    if not target.is_file():
+        raise RobotFileError(f"{path}: base = {base!r}: no such built-in robot or file")
+    parent = _with_base(_parse(target), target, (*seen, target))
+    merged = {k: v for k, v in parent.items() if k not in ("name", "description", "base")}
+    for key, value in doc.items():
+        if key == "base":
+            continue
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = {**merged[key], **value}
+        else:
+            merged[key] = value
+    return merged
+
+
+def read_robot(path: str | Path) -> Robot:
+    """Read and validate a robot file; any problem is a one-line :class:`RobotFileError`."""
+    path = Path(path)
+    doc = _with_base(_parse(path), path.resolve(), (path.resolve(),))
     return from_dict(doc, path.stem, str(path))
 
 

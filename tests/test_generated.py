@@ -113,10 +113,21 @@ def _check_header(name: str, text: str) -> None:
         pytest.fail(f"unexpected generated file type: {name}")
 
 
+def _robot_folders() -> list[Path]:
+    """generated/ (the paper's robot) and generated/robots/NAME/ (the other built-ins)."""
+    return [GENERATED, *sorted(p.parent for p in GENERATED.glob("robots/*/manifest.json"))]
+
+
 def test_every_generated_file_has_the_header():
     files = _generated_files()
-    man = json.loads((GENERATED / "manifest.json").read_text())
-    listed = {e["file"] for e in man["functions"].values()} | set(man["files"]) | {"manifest.json"}
+    listed = set()
+    folders = _robot_folders()
+    assert len(folders) >= 2  # the paper's robot and at least one other built-in
+    for folder in folders:
+        man = json.loads((folder / "manifest.json").read_text())
+        rel = set(map(str, {e["file"] for e in man["functions"].values()} | set(man["files"])))
+        prefix = "" if folder == GENERATED else str(folder.relative_to(GENERATED)) + "/"
+        listed |= {prefix + r for r in rel | {"manifest.json"}}
     assert {str(p.relative_to(GENERATED)) for p in files} == listed
     for path in files:
         _check_header(path.name, path.read_text())
@@ -223,7 +234,8 @@ def test_load_refuses_edited_file(loader, generated_copy):
     with pytest.raises(loader.GeneratedFileError) as info:
         loader.load("forward_dynamics")
     msg = str(info.value)
-    assert "forward_dynamics.casadi" in msg and "python -m derive" in msg
+    # the copy is no checkout (no derive/ beside it): the installed wheel's command
+    assert "forward_dynamics.casadi" in msg and "python -m wmr_sym._derive" in msg
     # only the edited file is refused
     assert loader.load("kinematics").name() == "kinematics"
 
@@ -236,7 +248,30 @@ def test_load_refuses_other_casadi_version(loader, generated_copy):
     _rewrite_manifest(generated_copy, lambda doc: doc.update(casadi=other))
     with pytest.raises(loader.GeneratedFileError) as info:
         loader.load("mass_matrix")
-    assert other in str(info.value) and "python -m derive" in str(info.value)
+    assert other in str(info.value) and "python -m wmr_sym._derive" in str(info.value)
+
+
+def test_remedy_in_a_checkout_says_python_m_derive(loader, generated_copy):
+    """Beside a derive/ package (a checkout), the remedy is the checkout's command."""
+    (generated_copy.parent / "derive").mkdir()
+    (generated_copy.parent / "derive" / "__main__.py").write_text("")
+    (generated_copy / "kinematics.casadi").write_text("# edited\n")
+    with pytest.raises(loader.GeneratedFileError) as info:
+        loader.load("kinematics")
+    assert "regenerate with: python -m derive (from the checkout" in str(info.value)
+
+
+def test_the_installed_command_writes_where_load_reads():
+    """Installed, derive is wmr_sym._derive and writes to wmr_sym/generated: the folder the
+    runtime reads (the package-dir mapping puts derive/ and generated/ side by side)."""
+    import tomllib
+
+    import derive.main
+
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    assert cfg["package-dir"] == {"wmr_sym.generated": "generated", "wmr_sym._derive": "derive"}
+    assert "derive" not in cfg["packages"] and "wmr_sym._derive" in cfg["packages"]
+    assert derive.main.GENERATED == Path(derive.main.__file__).resolve().parent.parent / "generated"
 
 
 def test_load_accepts_other_patch_version(loader, generated_copy):
@@ -273,16 +308,15 @@ def test_load_refuses_missing_manifest(loader, generated_copy):
         loader.load("kinematics")
 
 
-def test_manifest_hashes_match_files():
-    import wmr_sym
-
-    man = wmr_sym.manifest()
+@pytest.mark.parametrize("folder", _robot_folders(), ids=lambda p: p.name)
+def test_manifest_hashes_match_files(folder):
+    man = json.loads((folder / "manifest.json").read_text())
     assert set(FUNCTIONS) <= set(man["functions"])
     for entry in man["functions"].values():
-        text = (GENERATED / entry["file"]).read_text()
+        text = (folder / entry["file"]).read_text()
         assert hashlib.sha256(text.encode()).hexdigest() == entry["sha256"]
     for rel, sha in man["files"].items():
-        assert hashlib.sha256((GENERATED / rel).read_text().encode()).hexdigest() == sha
+        assert hashlib.sha256((folder / rel).read_text().encode()).hexdigest() == sha
 
 
 # --------------------------------------------------------------------------------------

@@ -1,29 +1,44 @@
 """wmr-sym runtime: the generated CasADi functions of the Fareh et al. robot, and a simulator.
 
 ``import wmr_sym``, :func:`load` and :func:`simulate` need casadi and numpy only; the
-symbolic derivation lives in the separate ``derive`` package.
+symbolic derivation lives in the separate ``derive`` package (shipped in the wheel as
+``wmr_sym._derive``, which the runtime never imports). ``robot=`` selects a robot:
+:func:`robots` lists the built-ins, :func:`parameters` gives a robot's p with defaults.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from wmr_sym._load import GeneratedFileError, load, manifest, names
+from wmr_sym._load import (
+    GeneratedFileError,
+    RobotError,
+    load,
+    manifest,
+    names,
+    parameters,
+    robots,
+    signature,
+)
 
 __all__ = [
     "GeneratedFileError",
+    "RobotError",
     "DivergenceError",
     "ScenarioError",
     "load",
     "manifest",
     "names",
+    "parameters",
+    "robots",
+    "signature",
     "simulate",
     "PARAM_NAMES",
 ]
 __version__ = "0.1.0"
 
-#: Order of the parameter vector p (Table I).
-PARAM_NAMES = ("m_c", "m_w", "L", "r", "d", "I_c", "I_m")
+#: Order of the paper robot's parameter vector p (Table I), as its manifest records it.
+PARAM_NAMES: tuple[str, ...] = tuple(parameters())
 
 
 def simulate(scenario: Any = "paper", **kwargs: Any):

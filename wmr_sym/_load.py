@@ -1,4 +1,12 @@
-"""Load the generated CasADi functions (runtime side: casadi only, never SymPy)."""
+"""Load the generated CasADi functions (runtime side: casadi only, never SymPy).
+
+Each robot's functions live in one folder with its ``manifest.json``: the paper's robot
+(``fareh``) in the package's ``generated/``, the other built-in robots in
+``generated/robots/NAME/``, and a robot a user derived with
+``python -m derive --robot FILE --out DIR`` in ``DIR``. The manifest records the robot's
+parameters in calling order with their defaults, and per function the inputs and outputs
+in calling order with element names and units.
+"""
 
 from __future__ import annotations
 
@@ -10,11 +18,16 @@ from pathlib import Path
 
 import casadi as ca
 
-REGENERATE = "regenerate with: python -m derive"
+PAPER_ROBOT = "fareh"
+ROBOTS = "robots"  # generated/robots/NAME/: the built-in robots other than the paper's
 
 
 class GeneratedFileError(RuntimeError):
     """A generated file is missing, edited, or unreadable by the installed CasADi."""
+
+
+class RobotError(ValueError):
+    """An unknown robot name or a folder without generated functions (one-line message)."""
 
 
 def generated_dir() -> Path:
@@ -25,31 +38,95 @@ def generated_dir() -> Path:
         return Path(__file__).resolve().parent.parent / "generated"
 
 
+def _remedy(folder: Path) -> str:
+    """How to regenerate ``folder``: in a checkout (derive/ beside generated/), installed
+    from the wheel (derive ships as wmr_sym._derive), or a user's robot folder."""
+    folder = folder.resolve()
+    root = generated_dir().resolve()
+    if folder != root and root not in folder.parents:
+        return f"regenerate with: python -m wmr_sym._derive --robot ROBOT_FILE --out {folder}"
+    if (root.parent / "derive" / "__main__.py").is_file():
+        return f"regenerate with: python -m derive (from the checkout {root.parent})"
+    return "regenerate with: python -m wmr_sym._derive (or reinstall wmr-sym)"
+
+
+def robots() -> list[str]:
+    """Names of the built-in robots, the paper's first."""
+    sub = generated_dir() / ROBOTS
+    others = sorted(p.name for p in sub.iterdir() if (p / "manifest.json").is_file()) if sub.is_dir() else []
+    return [PAPER_ROBOT, *others]
+
+
+def robot_dir(robot: str | Path | None = None) -> Path:
+    """The folder of a robot's generated functions: a built-in name or a folder path."""
+    if robot is None or str(robot) == PAPER_ROBOT:
+        return generated_dir()
+    text = str(robot)
+    if isinstance(robot, str) and (generated_dir() / ROBOTS / text / "manifest.json").is_file():
+        return generated_dir() / ROBOTS / text
+    path = Path(text).expanduser()
+    if (path / "manifest.json").is_file():
+        return path
+    raise RobotError(
+        f"robot = {text!r}: not a built-in robot ({', '.join(robots())}) and not a folder "
+        "with a manifest.json (write one with: python -m derive --robot FILE --out DIR)"
+    )
+
+
 @cache
-def manifest() -> dict:
-    """The manifest written by derive: versions and per-file hashes."""
-    path = generated_dir() / "manifest.json"
+def manifest(robot: str | Path | None = None) -> dict:
+    """The manifest written by derive for ``robot``: versions, robot, functions, hashes."""
+    folder = robot_dir(robot)
+    path = folder / "manifest.json"
     if not path.is_file():
-        raise GeneratedFileError(f"{path} not found; {REGENERATE}")
-    return json.loads(path.read_text())
+        raise GeneratedFileError(f"{path} not found; {_remedy(folder)}")
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise GeneratedFileError(f"{path} is unreadable ({exc}); {_remedy(folder)}") from None
 
 
-def names() -> list[str]:
-    """Names of every generated function."""
-    return sorted(manifest()["functions"])
+def names(robot: str | Path | None = None) -> list[str]:
+    """Names of every generated function of ``robot``."""
+    return sorted(manifest(robot)["functions"])
 
 
-def _payload(path: Path, expected_sha: str) -> str:
+def parameters(robot: str | Path | None = None) -> dict[str, float]:
+    """The robot's parameters ``{name: default}`` in the order the functions take them in p
+    (SI units; the paper's robot: Table I, p = [m_c, m_w, L, r, d, I_c, I_m])."""
+    return {q["name"]: float(q["default"]) for q in manifest(robot)["robot"]["parameters"]}
+
+
+def parameter_info(robot: str | Path | None = None) -> list[dict]:
+    """Per parameter: name, default, unit, the robot-file field, meaning, sign rule."""
+    return [dict(q) for q in manifest(robot)["robot"]["parameters"]]
+
+
+def signature(name: str, robot: str | Path | None = None) -> dict[str, list[dict]]:
+    """``{"inputs": [...], "outputs": [...]}`` of a function, in calling order; each entry has
+    ``name``, ``shape``, ``elements`` (column-major) and ``units``."""
+    entry = _entry(name, robot)
+    return {"inputs": entry["inputs"], "outputs": entry["outputs"]}
+
+
+def _entry(name: str, robot: str | Path | None) -> dict:
+    entry = manifest(robot)["functions"].get(name)
+    if entry is None:
+        raise KeyError(f"no generated function {name!r}; available: {', '.join(names(robot))}")
+    return entry
+
+
+def _payload(path: Path, expected_sha: str, remedy: str) -> str:
     if not path.is_file():
-        raise GeneratedFileError(f"{path} not found; {REGENERATE}")
+        raise GeneratedFileError(f"{path} not found; {remedy}")
     text = path.read_text()
     if hashlib.sha256(text.encode()).hexdigest() != expected_sha:
         raise GeneratedFileError(
-            f"{path} does not match the hash in manifest.json (edited by hand?); {REGENERATE}"
+            f"{path} does not match the hash in manifest.json (edited by hand?); {remedy}"
         )
     lines = [ln for ln in text.splitlines() if ln and not ln.startswith("#")]
     if len(lines) != 1:
-        raise GeneratedFileError(f"{path} is malformed; {REGENERATE}")
+        raise GeneratedFileError(f"{path} is malformed; {remedy}")
     return lines[0]
 
 
@@ -58,27 +135,29 @@ def _version_ok(made_with: str) -> bool:
 
 
 @cache
-def load(name: str) -> ca.Function:
+def load(name: str, robot: str | Path | None = None) -> ca.Function:
     """The generated ``casadi.Function`` called ``name`` (e.g. ``'forward_dynamics'``).
 
-    Raises :class:`GeneratedFileError` naming the file and how to regenerate when the file
-    is missing, does not match its manifest hash, or the installed CasADi cannot read it.
+    ``robot``: a built-in robot's name (:func:`robots`; default the paper's, ``fareh``) or a
+    folder written by ``python -m derive --robot FILE --out DIR``. Raises
+    :class:`GeneratedFileError` naming the file and how to regenerate when the file is
+    missing, does not match its manifest hash, or the installed CasADi cannot read it.
     """
-    man = manifest()
-    entry = man["functions"].get(name)
-    if entry is None:
-        raise KeyError(f"no generated function {name!r}; available: {', '.join(names())}")
-    path = generated_dir() / entry["file"]
-    payload = _payload(path, entry["sha256"])
+    man = manifest(robot)
+    entry = _entry(name, robot)
+    folder = robot_dir(robot)
+    remedy = _remedy(folder)
+    path = folder / entry["file"]
+    payload = _payload(path, entry["sha256"], remedy)
     if not _version_ok(man["casadi"]):
         raise GeneratedFileError(
             f"{path} was written by CasADi {man['casadi']}, installed is {ca.__version__}; "
-            f"install casadi {man['casadi']} or {REGENERATE}"
+            f"install casadi {man['casadi']} or {remedy}"
         )
     try:
         return ca.Function.deserialize(payload)
     except Exception as exc:  # CasADi raises RuntimeError with a C++ trace
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise GeneratedFileError(
-            f"CasADi {ca.__version__} cannot read {path} ({first}); {REGENERATE}"
+            f"CasADi {ca.__version__} cannot read {path} ({first}); {remedy}"
         ) from None
