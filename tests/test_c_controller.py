@@ -1,24 +1,42 @@
-"""generated/c/wmr_controller.c: compiles warning-free as C99 and matches the Python functions."""
+"""generated/c/wmr_controller.c: compiles warning-free as strict C99 and matches the Python
+functions, for every built-in robot; the README's example compiles and prints what it says."""
 
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from derive.codegen_c import CONTROLLER_FUNCTIONS
-from tests.conftest import GENERATED, TABLE_I
+import wmr_sym
+from derive.codegen_c import C_FUNCTIONS
+from tests.conftest import GENERATED, ROOT
 
-C_DIR = GENERATED / "c"
 CC = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
-CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter", "-pedantic", "-O2"]
+# strict: no warning switched off; -Wmissing-prototypes checks the file against its header
+CFLAGS = [
+    "-std=c99",
+    "-Wall",
+    "-Wextra",
+    "-Werror",
+    "-pedantic",
+    "-Wmissing-prototypes",
+    "-O2",
+]
 
 pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler (gcc/cc or $CC)")
 
-FUNCTIONS = CONTROLLER_FUNCTIONS  # what derive compiles into the C file
+FUNCTIONS = C_FUNCTIONS  # what derive compiles into the C file: controller and plant
+ROBOTS = wmr_sym.robots()
+
+
+def c_dir(robot: str) -> Path:
+    return (GENERATED if robot == "fareh" else GENERATED / "robots" / robot) / "c"
+
 
 # A driver as a user would write it: sizes from NAME_work, one input vector per argument in
 # the documented order. Reads "NAME N" and then N sets of inputs from stdin, prints outputs.
@@ -37,7 +55,7 @@ typedef struct { const char* name; eval_t f; work_t work; sp_t sp_in, sp_out; n_
 static const entry table[] = {
   E(tracking_error), E(tracked_point), E(kinematic_control), E(kinematic_control_rate),
   E(kinematic_control_rate_at), E(dynamic_control), E(dynamic_control_at),
-  E(composite_control), E(composite_control_at)
+  E(composite_control), E(composite_control_at), E(kinematics), E(forward_dynamics)
 };
 
 static casadi_int numel(const casadi_int* sp) { return sp[0] * sp[1]; }
@@ -85,20 +103,25 @@ int main(void) {
 """
 
 
-@pytest.fixture(scope="module")
-def driver(tmp_path_factory) -> str:
-    d = tmp_path_factory.mktemp("c_controller")
+@pytest.fixture(scope="module", params=ROBOTS)
+def driver(request, tmp_path_factory) -> tuple[str, str]:
+    """The driver compiled with one robot's C file: (robot, executable)."""
+    robot = request.param
+    d = tmp_path_factory.mktemp(f"c_{robot}")
     (d / "driver.c").write_text(DRIVER)
     exe = d / "driver"
-    cmd = [CC, *CFLAGS, f"-I{C_DIR}", str(d / "driver.c"), str(C_DIR / "wmr_controller.c")]
+    src = c_dir(robot)
+    cmd = [CC, *CFLAGS, f"-I{src}", str(d / "driver.c"), str(src / "wmr_controller.c")]
     out = subprocess.run([*cmd, "-o", str(exe), "-lm"], capture_output=True, text=True)
     assert out.returncode == 0, f"{' '.join(cmd)} failed:\n{out.stderr}"
-    return str(exe)
+    assert out.stderr == ""  # not a single warning
+    return robot, str(exe)
 
 
-def _inputs(fn, rng: np.random.Generator) -> list[np.ndarray]:
-    """Seeded inputs, physical where it matters (p near Table I, positive gains)."""
+def _inputs(fn, rng: np.random.Generator, p0: np.ndarray) -> list[np.ndarray]:
+    """Seeded inputs, physical where it matters (p near the robot's defaults, positive gains)."""
     draw = {
+        "tau": lambda: rng.uniform(-1, 1, 2),
         "q": lambda: np.array([*rng.uniform(-5, 5, 2), rng.uniform(-2 * np.pi, 2 * np.pi)]),
         "q_r": lambda: np.array([*rng.uniform(-5, 5, 2), rng.uniform(-2 * np.pi, 2 * np.pi)]),
         "e": lambda: np.array([*rng.uniform(-2, 2, 2), rng.uniform(-np.pi, np.pi)]),
@@ -107,7 +130,7 @@ def _inputs(fn, rng: np.random.Generator) -> list[np.ndarray]:
         "Vdot_r": lambda: rng.uniform(-1, 1, 2),
         "k": lambda: rng.uniform(0.5, 20, 3),
         "K": lambda: rng.uniform(1, 50, 2),
-        "p": lambda: TABLE_I * rng.uniform(0.5, 2.0, 7),
+        "p": lambda: p0 * rng.uniform(0.5, 2.0, p0.size),
         "a": lambda: rng.uniform(0.0, 0.05, 1),
     }
     return [draw[fn.name_in(i)]() for i in range(fn.n_in())]
@@ -117,15 +140,15 @@ def _inputs(fn, rng: np.random.Generator) -> list[np.ndarray]:
 def test_c_matches_python(driver, name):
     import zlib
 
-    from wmr_sym import load
-
-    fn = load(name)
+    robot, exe = driver
+    fn = wmr_sym.load(name, robot=robot)
+    p0 = np.array(list(wmr_sym.parameters(robot).values()))
     rng = np.random.default_rng(zlib.crc32(name.encode()))
-    sets = [_inputs(fn, rng) for _ in range(50)]
+    sets = [_inputs(fn, rng, p0) for _ in range(50)]
     text = f"{name} {len(sets)}\n" + "\n".join(
         " ".join(repr(float(v)) for x in s for v in x) for s in sets
     )
-    out = subprocess.run([driver], input=text, capture_output=True, text=True, timeout=60)
+    out = subprocess.run([exe], input=text, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     got = np.array([float(v) for v in out.stdout.split()]).reshape(len(sets), -1)
     want = np.array(
@@ -136,10 +159,16 @@ def test_c_matches_python(driver, name):
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * scale)
 
 
-def test_files_have_the_header_and_match_generated():
+@pytest.mark.slow
+def test_files_have_the_header_and_match_the_build():
+    """The C files on disk are what derive builds from its specs now (no runtime involved)."""
     from derive.codegen_c import controller_c_files
+    from derive.control import derive_control
+    from derive.functions import control_functions, model_functions
+    from derive.model import derive_model
 
-    files = controller_c_files()  # from wmr_sym.load: the functions on disk
+    model = derive_model()
+    files = controller_c_files(model_functions(model) + control_functions(model, derive_control()))
     for rel, text in files.items():
         on_disk = (GENERATED / rel).read_text()
         assert on_disk.startswith("/* generated by derive, do not edit"), rel
@@ -148,3 +177,49 @@ def test_files_have_the_header_and_match_generated():
     for name in FUNCTIONS:
         assert f"int {name}(const casadi_real** arg" in header
         assert f"{name}_work(" in header
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_source_includes_its_own_header(robot):
+    text = (c_dir(robot) / "wmr_controller.c").read_text()
+    assert '#include "wmr_controller.h"' in text
+    assert (
+        "-Wno" not in (ROOT / "README.md").read_text().split("## Calling the controller from C")[1]
+    )
+
+
+def test_the_strict_flags_can_fail(tmp_path):
+    """The flags really reject an unused parameter and a function without a prototype."""
+    src = tmp_path / "bad.c"
+    src.write_text("int f(int x) { return 0; }\n")
+    out = subprocess.run(
+        [CC, *CFLAGS, "-c", str(src), "-o", str(tmp_path / "bad.o")], capture_output=True, text=True
+    )
+    assert out.returncode != 0
+    assert "unused parameter" in out.stderr and "no previous prototype" in out.stderr
+
+
+def _readme_c_example() -> tuple[str, str, str]:
+    """The README's C example, its build command and the output its comment promises."""
+    section = (ROOT / "README.md").read_text().split("## Calling the controller from C")[1]
+    c_code = re.search(r"```c\n(.*?)```", section, re.S).group(1)
+    bash = re.search(r"```bash\n(.*?)```", section, re.S).group(1)
+    build = bash.split("./example")[0].replace("\\\n", " ")
+    promised = bash.split("./example", 1)[1].split("#", 1)[1].strip()
+    return c_code, build, promised
+
+
+def test_readme_c_example_compiles_and_runs_as_printed(tmp_path):
+    c_code, build, promised = _readme_c_example()
+    assert "-Wno" not in build and "-Wextra" in build and "-pedantic" in build
+    (tmp_path / "example.c").write_text(c_code)
+    args = build.split()
+    args = [a.replace("generated/", str(GENERATED) + "/") for a in args]
+    args = [str(tmp_path / a) if a in ("example.c", "example") else a for a in args]
+    if CC != shutil.which("gcc"):
+        args[0] = CC
+    out = subprocess.run(args, capture_output=True, text=True, cwd=tmp_path)
+    assert out.returncode == 0 and out.stderr == "", out.stderr
+    run = subprocess.run([str(tmp_path / "example")], capture_output=True, text=True)
+    assert run.returncode == 0
+    assert run.stdout.strip() == promised
