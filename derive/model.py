@@ -18,13 +18,13 @@ substituting the rolling constraints into the Lagrangian would be wrong).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cache
 
 import sympy as sp
 
 from . import symbols as s
-from .robot import Payload, Robot, robot
+from .robot import Payload, robot
 
 heading = sp.Matrix([sp.cos(s.phi), sp.sin(s.phi)])
 normal = sp.Matrix([-sp.sin(s.phi), sp.cos(s.phi)])
@@ -166,12 +166,17 @@ class Model:
     Cbar: sp.Matrix
     Bbar: sp.Matrix
     Vdot: sp.Matrix
-    #: the robot it was derived for, and its parameter vector p in calling order
-    robot: Robot | None = None
-    p: sp.Matrix = field(default_factory=lambda: s.p)
-    #: with wheel spin inertia: the full coordinates [x, y, phi, theta_R, theta_L] and
-    #: M_f, A_f (no side slip + rolling), S_f = [S; H], B_f of the model on them
-    full: FullModel | None = None
+
+    # Not dataclass fields, so that field-wise copies (dataclasses.replace) stay what they
+    # were: the robot it was derived for, and with wheel spin inertia the full model on
+    # [x, y, phi, theta_R, theta_L] (set by derive_model).
+    robot = None
+    full = None
+
+    @property
+    def p(self) -> sp.Matrix:
+        """The parameter vector p in calling order (the paper's [m_c, m_w, L, r, d, I_c, I_m])."""
+        return self.robot.p if self.robot is not None else s.p
 
     @property
     def kinematics(self) -> dict[sp.Symbol, sp.Expr]:
@@ -253,7 +258,7 @@ def derive_model(robot_file: str | None = None) -> Model:
         Mbar, Cbar, Bbar = reduced_full(full)
     tau_bar = Bbar * s.tau
     Vdot = (Mbar.LUsolve(tau_bar - Cbar * s.V)).applyfunc(sp.simplify)
-    return Model(
+    model = Model(
         T=T,
         M=M,
         C=C,
@@ -269,7 +274,7 @@ def derive_model(robot_file: str | None = None) -> Model:
         Cbar=Cbar,
         Bbar=Bbar,
         Vdot=Vdot,
-        robot=rb,
-        p=rb.p,
-        full=full,
     )
+    object.__setattr__(model, "robot", rb)  # frozen: set once, here
+    object.__setattr__(model, "full", full)
+    return model

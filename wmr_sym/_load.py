@@ -53,7 +53,11 @@ def _remedy(folder: Path) -> str:
 def robots() -> list[str]:
     """Names of the built-in robots, the paper's first."""
     sub = generated_dir() / ROBOTS
-    others = sorted(p.name for p in sub.iterdir() if (p / "manifest.json").is_file()) if sub.is_dir() else []
+    others = (
+        sorted(p.name for p in sub.iterdir() if (p / "manifest.json").is_file())
+        if sub.is_dir()
+        else []
+    )
     return [PAPER_ROBOT, *others]
 
 

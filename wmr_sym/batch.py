@@ -109,7 +109,9 @@ class Batch:
         self.sc = prepare(self.scenario, self.variant, self.point, dict(self.overrides))
         sim = self.sc.sim
         self.ref = make_reference(self.sc)
-        self.loop = closed_loop(sim["variant"], sim["point"], self.ref)
+        self.loop = closed_loop(
+            sim["variant"], sim["point"], self.ref, self.sc.robot, self.sc.plant_robot
+        )
         self.n_p = int(self.loop.n_p)
         self.grid = output_grid(float(sim["t_final"]), float(sim["dt"]))
         self.dt = float(self.grid[1] - self.grid[0])
@@ -291,8 +293,8 @@ class Batch:
                 raise ValueError(f"{name}: expected {width} columns, got {a.shape[1]}")
             return list(a)
 
-        ini, pl = rows(initial, 5, "initial"), rows(plant, 7, "plant")
-        ga, pc = rows(gains, 5, "gains"), rows(params, 7, "params")
+        ini, pl = rows(initial, 5, "initial"), rows(plant, len(self.sc.plant_names), "plant")
+        ga, pc = rows(gains, 5, "gains"), rows(params, len(self.sc.param_names), "params")
         X0 = np.array([self.initial_state(ini[i]) for i in range(n)])
         P = np.array([self.parameters(pl[i], ga[i], pc[i]) for i in range(n)])
         return X0, P

@@ -65,6 +65,12 @@ Reference kinds (all fields in SI, angles in degrees):
   ``y = y_c + a_y sin(2 pi t / period) cos(2 pi t / period)``;
 * ``csv``: a path sampled in ``file`` (columns ``t,x,y``, a header line, t starting at 0
   and strictly increasing; a relative path is relative to the TOML file's folder).
+
+A different robot (``wmr_sym.robots()``, or a folder written by ``python -m derive
+--robot FILE --out DIR``) is named by ``robot = "NAME"`` in [params] (the controller's
+model; its parameters replace Table I's) or in [plant] (the simulated robot: the built-in
+scenario ``paper_loaded`` runs the paper's controller on ``fareh_loaded``, which has wheel
+spin inertia and a payload; [plant]'s numbers override that robot's defaults).
 """
 
 from __future__ import annotations
@@ -78,6 +84,7 @@ from pathlib import Path
 from typing import Any
 
 from wmr_sym import PARAM_NAMES
+from wmr_sym._load import PAPER_ROBOT, RobotError, parameter_info, parameters, robots
 
 VARIANTS = ("printed", "kanayama", "composite")
 POINTS = ("com", "axle")
@@ -85,8 +92,8 @@ REFERENCE_KINDS = ("unicycle", "line", "figure8", "csv")
 INTEGRATORS = ("cvodes", "idas")
 MAX_POINTS = 1_000_000  # largest output grid a scenario may ask for
 
-#: Table I of the paper.
-TABLE_I = {"m_c": 2.3, "m_w": 0.28, "L": 0.1, "r": 0.04, "d": 0.02, "I_c": 0.01, "I_m": 0.0021}
+#: Table I of the paper, as the paper robot's manifest records it (from derive/robots/fareh.toml).
+TABLE_I = parameters()
 
 
 class ScenarioError(ValueError):
@@ -242,17 +249,35 @@ class Scenario:
     description: str = ""
     source: str = ""  # the file it came from ("" if built in code)
     base_dir: str = ""  # folder that a relative reference.file is relative to
+    robot: str = PAPER_ROBOT  # the controller's robot ([params] robot = ...)
+    plant_robot: str = ""  # the simulated robot ([plant] robot = ...); "" = the same
 
     # -- numbers the simulator needs ---------------------------------------------------
     @property
+    def param_names(self) -> tuple[str, ...]:
+        """Names of the controller robot's p (the paper's: m_c, m_w, L, r, d, I_c, I_m)."""
+        return PARAM_NAMES if self.robot == PAPER_ROBOT else tuple(parameters(self.robot))
+
+    @property
+    def plant_names(self) -> tuple[str, ...]:
+        """Names of the simulated robot's p."""
+        same = self.plant_robot in ("", self.robot)
+        return self.param_names if same else tuple(parameters(self.plant_robot))
+
+    @property
     def p(self) -> list[float]:
         """The controller's parameter vector p = [m_c, m_w, L, r, d, I_c, I_m]."""
-        return [float(self.params[n]) for n in PARAM_NAMES]
+        return [float(self.params[n]) for n in self.param_names]
 
     @property
     def p_plant(self) -> list[float]:
-        """The simulated robot's parameters: [params] overridden by [plant]."""
-        return [float(self.plant.get(n, self.params[n])) for n in PARAM_NAMES]
+        """The simulated robot's parameters: [params] (or, for another plant robot, its
+        defaults) overridden by [plant]."""
+        if self.plant_robot in ("", self.robot):
+            base = self.params
+        else:
+            base = parameters(self.plant_robot)
+        return [float(self.plant.get(n, base[n])) for n in self.plant_names]
 
     @property
     def k(self) -> list[float]:
@@ -285,7 +310,9 @@ class Scenario:
         src = self.source
         for section in ("params", "plant", "gains", "initial", "sim"):
             values = getattr(self, section)
-            rules = SCHEMA[section]
+            rules = (
+                self._param_rules(section) if section in ("params", "plant") else SCHEMA[section]
+            )
             for name, value in values.items():
                 if name not in rules:
                     why = f"unknown field in [{section}]; expected one of {', '.join(rules)}"
@@ -316,6 +343,17 @@ class Scenario:
         if not isinstance(self.name, str) or not isinstance(self.description, str):
             raise ScenarioError("name and description must be strings", src)
         return self
+
+    def _param_rules(self, section: str) -> dict[str, Rule]:
+        """The rules of [params] or [plant]: the paper's, or the robot's from its manifest."""
+        robot = self.robot if section == "params" else (self.plant_robot or self.robot)
+        if robot == PAPER_ROBOT:
+            return _PARAM_RULES
+        try:
+            info = parameter_info(robot)
+        except RobotError as exc:
+            raise ScenarioError(f"{section}.robot: {exc}", self.source) from None
+        return {q["name"]: Rule(check=q["check"], what=q["doc"]) for q in info}
 
     def _validate_reference(self) -> None:
         ref, src = self.reference, self.source
@@ -373,6 +411,8 @@ class Scenario:
             "description": self.description,
             "source": self.source,
             **{s: dict(getattr(self, s)) for s in SECTIONS},
+            "robot": self.robot,
+            "plant_robot": self.plant_robot or self.robot,
         }
 
 
@@ -477,7 +517,12 @@ def from_dict(doc: Mapping[str, Any], name: str, source: str = "", base_dir: str
             + ")",
             source,
         )
+    robot, plant_robot = _robots(doc, source, base_dir)
     sections = {s: {**DEFAULTS.get(s, {}), **doc.get(s, {})} for s in SECTIONS}
+    if robot != PAPER_ROBOT:  # the robot's own parameters replace Table I
+        sections["params"] = {**parameters(robot), **doc.get("params", {})}
+    for s in ("params", "plant"):
+        sections[s].pop("robot", None)
     sections["reference"] = _reference_with_defaults(dict(doc["reference"]))
     for s in ("params", "plant", "gains", "initial", "sim"):
         for k, v in sections[s].items():  # TOML integers become floats
@@ -491,9 +536,37 @@ def from_dict(doc: Mapping[str, Any], name: str, source: str = "", base_dir: str
         description=doc.get("description", ""),
         source=source,
         base_dir=base_dir,
+        robot=robot,
+        plant_robot=plant_robot,
         **sections,
     )
     return sc.validate()
+
+
+def _robots(doc: Mapping[str, Any], source: str, base_dir: str) -> tuple[str, str]:
+    """``[params] robot`` and ``[plant] robot``: a built-in name, or a folder of generated
+    functions (relative to the scenario's folder)."""
+    found = []
+    for section in ("params", "plant"):
+        value = doc.get(section, {}).get("robot", PAPER_ROBOT if section == "params" else "")
+        if value == "":
+            found.append(value)
+            continue
+        if not isinstance(value, str):
+            raise _fail(section, "robot", value, "must be a string (a robot's name)", source)
+        if value not in robots():
+            path = Path(value).expanduser()
+            if not path.is_absolute() and base_dir:
+                path = Path(base_dir) / path
+            if not (path / "manifest.json").is_file():
+                why = (
+                    f"unknown robot; expected one of {', '.join(robots())} or a folder "
+                    "written by python -m derive --robot FILE --out DIR"
+                )
+                raise _fail(section, "robot", value, why, source)
+            value = str(path)
+        found.append(value)
+    return found[0], found[1]
 
 
 def builtin_dir() -> Path:

@@ -31,7 +31,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from wmr_sym import PARAM_NAMES, load
+from wmr_sym import load, parameters
 from wmr_sym._load import GeneratedFileError
 from wmr_sym.reference import Reference, make_reference
 from wmr_sym.scenario import POINTS, VARIANTS, Scenario, ScenarioError, load_scenario
@@ -49,10 +49,10 @@ class DivergenceError(RuntimeError):
         self.t = t
 
 
-def _fn(name: str) -> ca.Function:
+def _fn(name: str, robot: str | None = None) -> ca.Function:
     """The generated CasADi function ``name`` (GeneratedFileError when it is not generated)."""
     try:
-        return load(name)
+        return load(name, robot=robot)
     except KeyError:
         raise GeneratedFileError(
             f"the generated function {name!r} does not exist yet; regenerate with: python -m derive"
@@ -224,11 +224,15 @@ def _law_name(variant: str) -> str:
     return "composite_control_at" if variant == "composite" else "dynamic_control_at"
 
 
-def _build_loop(variant: str, point: str, ref: Reference) -> _Loop:
+def _build_loop(
+    variant: str, point: str, ref: Reference, robot: str = "fareh", plant: str = "fareh"
+) -> _Loop:
+    """``robot``: the controller's robot (its model in the law); ``plant``: the simulated one."""
     t0 = time.perf_counter()
     t = ca.SX.sym("t")
     X = ca.SX.sym("x", 8)
-    p_c, p_pl = ca.SX.sym("p_c", 7), ca.SX.sym("p_plant", 7)
+    names_c = list(parameters(robot))
+    p_c, p_pl = ca.SX.sym("p_c", len(names_c)), ca.SX.sym("p_plant", len(parameters(plant)))
     k, K = ca.SX.sym("k", 3), ca.SX.sym("K", 2)
     tau_max, bound = ca.SX.sym("tau_max"), ca.SX.sym("bound")
     rp = ca.SX.sym("rp", ref.n)
@@ -236,14 +240,14 @@ def _build_loop(variant: str, point: str, ref: Reference) -> _Loop:
     q, V, q_r = X[0:3], X[3:5], X[5:8]
 
     V_r, Vdot_r = ref.build(t, rp)
-    a = ca.SX(0.0) if point == "com" else p_c[PARAM_NAMES.index("d")]
+    a = ca.SX(0.0) if point == "com" else p_c[names_c.index("d")]
     k_eff = ca.vertcat(k[0], k[1], 0.0) if variant == "printed" else k
 
-    law = _fn(_law_name(variant))
+    law = _fn(_law_name(variant), robot)
     tau_cmd = law(q=q, V=V, q_r=q_r, V_r=V_r, Vdot_r=Vdot_r, k=k_eff, K=K, p=p_c, a=a)["tau"]
     tau = ca.fmin(ca.fmax(tau_cmd, -tau_max), tau_max)
-    qdot = _fn("kinematics")(q=q, V=V, p=p_pl)["qdot"]
-    Vdot = _fn("forward_dynamics")(q=q, V=V, tau=tau, p=p_pl)["Vdot"]
+    qdot = _fn("kinematics", plant)(q=q, V=V, p=p_pl)["qdot"]
+    Vdot = _fn("forward_dynamics", plant)(q=q, V=V, tau=tau, p=p_pl)["Vdot"]
     qrdot = ca.vertcat(V_r[0] * ca.cos(q_r[2]), V_r[0] * ca.sin(q_r[2]), V_r[1])
     ode = ca.vertcat(qdot, Vdot, qrdot)
     # Beyond the divergence bound the state freezes: the run is reported as diverged at
@@ -254,7 +258,7 @@ def _build_loop(variant: str, point: str, ref: Reference) -> _Loop:
     e = _fn("tracking_error")(q=q_p, q_r=q_r)["e"]
     V_c = _fn("kinematic_control")(e=e, V_r=V_r, k=k_eff)["V_c"]
     z = V - V_c
-    lyap = _fn("lyapunov")(e=e, z=z, q=q, k=k_eff, p=p_pl)
+    lyap = _fn("lyapunov", plant)(e=e, z=z, q=q, k=k_eff, p=p_pl)
     outs = {
         "q_p": q_p,
         "e": e,
@@ -262,11 +266,11 @@ def _build_loop(variant: str, point: str, ref: Reference) -> _Loop:
         "z": z,
         "tau": tau,
         "tau_cmd": tau_cmd,
-        "wheel_speeds": _fn("wheel_speeds")(V=V, p=p_pl)["W"],
+        "wheel_speeds": _fn("wheel_speeds", plant)(V=V, p=p_pl)["W"],
         "W": lyap["W"],
         "Vz": lyap["Vz"],
         "Wc": lyap["Wc"],
-        "constraint": _fn("constraint")(q=q, qdot=qdot, p=p_pl)["residual"],
+        "constraint": _fn("constraint", plant)(q=q, qdot=qdot, p=p_pl)["residual"],
         "V_r": V_r,
         "Vdot_r": Vdot_r,
     }
@@ -281,12 +285,18 @@ def _build_loop(variant: str, point: str, ref: Reference) -> _Loop:
     return _Loop(rhs, outputs, int(P.numel()), build_s=time.perf_counter() - t0)
 
 
-def closed_loop(variant: str, point: str, ref: Reference) -> _Loop:
-    """The cached closed loop of this structure (built on first use)."""
+def closed_loop(
+    variant: str, point: str, ref: Reference, robot: str = "fareh", plant: str = ""
+) -> _Loop:
+    """The cached closed loop of this structure (built on first use); ``robot``: the
+    controller's robot, ``plant``: the simulated robot ("" = the same)."""
+    plant = plant or robot
     key = (variant, point, ref.key)
+    if (robot, plant) != ("fareh", "fareh"):
+        key += (robot, plant)
     loop = _LOOPS.get(key)
     if loop is None:
-        loop = _LOOPS[key] = _build_loop(variant, point, ref)
+        loop = _LOOPS[key] = _build_loop(variant, point, ref, robot, plant)
     return loop
 
 
@@ -405,7 +415,7 @@ def simulate(
     if sim["point"] not in POINTS:
         raise ScenarioError(f"sim.point = {sim['point']!r}: unknown point")
     ref = make_reference(sc)
-    loop = closed_loop(sim["variant"], sim["point"], ref)
+    loop = closed_loop(sim["variant"], sim["point"], ref, sc.robot, sc.plant_robot)
     grid = output_grid(float(sim["t_final"]), float(sim["dt"]))
     opts = _integrator_options(sim, backend)
     plugin = sim["integrator"]
@@ -446,7 +456,9 @@ def simulate(
         "tracked_point_offset_a": 0.0 if sim["point"] == "com" else float(sc.params["d"]),
         "reference": dict(sc.reference),
         "params": dict(sc.params),
-        "plant": dict(zip(PARAM_NAMES, sc.p_plant, strict=True)),
+        "plant": dict(zip(sc.plant_names, sc.p_plant, strict=True)),
+        "robot": sc.robot,
+        "plant_robot": sc.plant_robot or sc.robot,
         "gains": dict(sc.gains),
         "gains_used": {
             "k": [sc.k[0], sc.k[1], 0.0 if sim["variant"] == "printed" else sc.k[2]],

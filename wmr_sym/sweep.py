@@ -342,9 +342,9 @@ def plan(spec: SweepSpec) -> Plan:
         return values.get(f"{section}.{name}", np.full(n, float(default)))
 
     init = {k: col("initial", k, sc.initial[k]) for k in SECTION_FIELDS["initial"]}
-    factor = {k: col("mismatch", k, 1.0) for k in PARAM_NAMES}
-    base_plant = dict(zip(PARAM_NAMES, sc.p_plant, strict=True))
-    plant = {k: base_plant[k] * factor[k] for k in PARAM_NAMES}
+    factor = {k: col("mismatch", k, 1.0) for k in sc.plant_names}
+    base_plant = dict(zip(sc.plant_names, sc.p_plant, strict=True))
+    plant = {k: base_plant[k] * factor[k] for k in sc.plant_names}
     gains = {k: col("gains", k, sc.gains[k]) for k in SECTION_FIELDS["gains"]}
     _check_range(spec, "mismatch", plant, lambda k: k == "d")
     _check_range(spec, "gains", gains, lambda k: k in _NONNEG)
@@ -360,7 +360,7 @@ def plan(spec: SweepSpec) -> Plan:
         spec=spec,
         scenario=sc,
         initial=initial,
-        plant=np.column_stack([plant[k] for k in PARAM_NAMES]),
+        plant=np.column_stack([plant[k] for k in sc.plant_names]),
         gains=np.column_stack([gains[k] for k in SECTION_FIELDS["gains"]]),
         columns=columns,
     )
