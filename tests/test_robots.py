@@ -431,3 +431,28 @@ def test_user_robot_one_command_then_load(tmp_path):
         timeout=300,
     )
     assert check.returncode == 0, check.stderr
+
+
+def test_readme_robot_example_is_a_valid_robot_file(tmp_path):
+    import re
+
+    section = (ROOT / "README.md").read_text().split("## Robots", 1)[1].split("\n## ", 1)[0]
+    block = re.search(r"```toml\n(.*?)```", section, re.S).group(1)
+    path = tmp_path / "myrobot.toml"
+    path.write_text(block)
+    rb = read_robot(path)
+    assert rb.name == "myrobot" and rb.spin is not None and len(rb.payloads) == 1
+    assert rb.names == (
+        "m_c",
+        "m_w",
+        "L",
+        "r",
+        "d",
+        "I_c",
+        "I_m",
+        "I_w",
+        "m_p1",
+        "I_p1",
+        "x_p1",
+        "y_p1",
+    )

@@ -93,3 +93,43 @@ def test_generated_files_ship_in_a_plain_install(tmp_path):
     assert source <= shipped
     for rel in source:
         assert (gen / rel).read_bytes() == (ROOT / "generated" / rel).read_bytes(), rel
+
+
+@pytest.mark.slow
+def test_wheel_ships_derive_inside_wmr_sym_and_regenerates_in_place(tmp_path):
+    """No top-level `derive` is installed; derive ships as wmr_sym._derive with its robot
+    files, `python -m wmr_sym._derive --check` finds the installed generated/ current, and
+    the refusal of an edited file names that command (the one that works installed)."""
+    src, target = tmp_path / "src", tmp_path / "target"
+    shutil.copytree(ROOT, src, ignore=IGNORE)
+    run = _pip_install(src, target)
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    assert not (target / "derive").exists()
+    assert (target / "wmr_sym" / "_derive" / "robots" / "fareh.toml").is_file()
+    env = {"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"}
+
+    def py(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, *args],
+            cwd=tmp_path,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
+
+    out = py(
+        "-c",
+        "import importlib.util as u, wmr_sym; print(u.find_spec('derive'), "
+        "wmr_sym.robots(), wmr_sym.load('forward_dynamics', robot='fareh_loaded'))",
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("None ['fareh', 'fareh_loaded'] forward_dynamics:")
+    check = py("-m", "wmr_sym._derive", "--check")
+    assert check.returncode == 0, check.stderr
+    assert str(target / "wmr_sym" / "generated") in check.stdout
+    edited = target / "wmr_sym" / "generated" / "kinematics.casadi"
+    edited.write_text(edited.read_text().replace("instructions", "instruction", 1))
+    refused = py("-c", "import wmr_sym; wmr_sym.load('kinematics')")
+    assert refused.returncode != 0
+    assert "regenerate with: python -m wmr_sym._derive" in refused.stderr.splitlines()[-1]

@@ -119,10 +119,12 @@ def sympy_rhs() -> tuple[Callable, float]:
     t0 = time.perf_counter()
     import sympy as sp
 
-    from derive.control import derive_control
-    from derive.functions import control_functions, model_functions
-    from derive.model import derive_model
+    from wmr_sym.tools import derive_module
 
+    derive_control = derive_module("control").derive_control
+    functions = derive_module("functions")
+    control_functions, model_functions = functions.control_functions, functions.model_functions
+    derive_model = derive_module("model").derive_model
     model = derive_model()
     specs = {s.name: s for s in model_functions(model) + control_functions(model, derive_control())}
     kin, fd, dc = specs["kinematics"], specs["forward_dynamics"], specs["dynamic_control"]
@@ -292,7 +294,9 @@ def import_time(reps: int = 5) -> float:
 def derive_time() -> float:
     """Wall time of ``python -m derive --out <tmpdir>`` (one run)."""
     with tempfile.TemporaryDirectory() as tmp:
-        return _subprocess_time([sys.executable, "-m", "derive", "--out", tmp], 1)
+        from wmr_sym.tools import derive_command
+
+        return _subprocess_time([*derive_command(), "--out", tmp], 1)
 
 
 # --------------------------------------------------------------------------------------

@@ -280,9 +280,11 @@ def _verify_parser(sub) -> None:
 
 
 def run_verify(args: argparse.Namespace) -> int:
+    from wmr_sym.tools import derive_module
+
     try:
-        from derive.main import SEED
-        from derive.pipeline import derive_all
+        SEED = derive_module("main").SEED
+        derive_all = derive_module("pipeline").derive_all
     except ImportError as exc:
         raise UsageError(f"verify needs the derive package and SymPy ({exc})") from None
 
@@ -291,9 +293,7 @@ def run_verify(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({"claims": claims}, indent=2))
     else:
-        from derive.report import table
-
-        print(table(claims))
+        print(derive_module("report").table(claims))
     return 0
 
 
