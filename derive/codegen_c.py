@@ -61,17 +61,26 @@ def _functions(specs: Sequence[FunctionSpec]) -> list[ca.Function]:
     return [to_casadi(by_name[n]) for n in C_FUNCTIONS]
 
 
-def _header_lines(fns: Sequence[ca.Function], what: str, p_names: Sequence[str]) -> list[str]:
+def _header_lines(
+    fns: Sequence[ca.Function], what: str, vectors: dict[str, list[str]]
+) -> list[str]:
+    layout = "; ".join(f"{n} = [{', '.join(els)}]" for n, els in vectors.items())
     return [
         f"{what} of the Fareh et al. tracking controller, CasADi {ca.__version__} code generation.",
         "Every function: int NAME(const casadi_real** arg, casadi_real** res, casadi_int* iw,",
         "casadi_real* w, int mem), returns 0 on success; arg[i] points at input i (column-major,",
         "inputs in the order below), res[j] at output j; NAME_work() gives the lengths of",
         "arg, res, iw and w (also the macros NAME_SZ_ARG, NAME_SZ_RES, NAME_SZ_IW, NAME_SZ_W).",
-        f"p = [{', '.join(p_names)}]; k = [k_x, k_y, k_phi]; K = [K_1, K_2]; SI units.",
+        f"{layout}; SI units.",
         "Functions (inputs in calling order):",
         *(_signature(f) for f in fns),
     ]
+
+
+def _vectors(specs: Sequence[FunctionSpec]) -> dict[str, list[str]]:
+    """Element names of the parameter and gain vectors, as the dynamic law takes them."""
+    ins = dict(next(s for s in specs if s.name == "dynamic_control").inputs)
+    return {n: [str(e) for e in ins[n]] for n in ("p", "k", "K")}
 
 
 _DEFINITION = re.compile(r"^(?:CASADI_SYMBOL_EXPORT |static )[^;{}\n]*?\(([^)]*)\)\s*\{", re.M)
@@ -113,15 +122,15 @@ def _config_prototypes() -> str:
     )
 
 
-def controller_c_files(specs: Sequence[FunctionSpec], model=None) -> dict[str, str]:
+def controller_c_files(specs: Sequence[FunctionSpec]) -> dict[str, str]:
     """``{"c/wmr_controller.c": text, "c/wmr_controller.h": text}``.
 
     ``specs``: derive's function specs (the C functions are picked by name and translated
-    with :func:`derive.export.to_casadi`, exactly as they are exported); ``model``: the
-    robot's model, whose parameter names the header lists (default: the paper's p).
+    with :func:`derive.export.to_casadi`, exactly as they are exported; the header lists the
+    elements of p, k and K as the dynamic law takes them).
     """
     fns = _functions(specs)
-    p_names = [str(x) for x in model.p] if model is not None else list(PAPER_P)
+    vectors = _vectors(specs)
     cg = ca.CodeGenerator(f"{BASENAME}.c", {"with_header": True})
     for fn in fns:
         cg.add(fn)
@@ -134,12 +143,9 @@ def controller_c_files(specs: Sequence[FunctionSpec], model=None) -> dict[str, s
             raise RuntimeError("CasADi wrote the temporary folder into the generated C code")
     h_body = h_text.replace("\nint ", "\n" + _config_prototypes() + "int ", 1)
     return {
-        C_FILE: header("/*", _header_lines(fns, "Source", p_names)) + _strict_c(c_text),
-        H_FILE: header("/*", _header_lines(fns, "Header", p_names))
+        C_FILE: header("/*", _header_lines(fns, "Source", vectors)) + _strict_c(c_text),
+        H_FILE: header("/*", _header_lines(fns, "Header", vectors))
         + f"#ifndef {GUARD}\n#define {GUARD}\n"
         + h_body
         + f"#endif /* {GUARD} */\n",
     }
-
-
-PAPER_P = ("m_c", "m_w", "L", "r", "d", "I_c", "I_m")

@@ -34,7 +34,7 @@ def derive_all(seed: int, robot_file: str | None = None) -> Derivation:
 
     ctrl = control_for(model)
     specs = model_functions(model) + control_functions(model, ctrl)
-    return Derivation(specs, robot_claims(model, seed), controller_c_files(specs, model), model)
+    return Derivation(specs, robot_claims(model, seed), controller_c_files(specs), model)
 
 
 def _paper(model: Model, seed: int) -> Derivation:
@@ -48,7 +48,7 @@ def _paper(model: Model, seed: int) -> Derivation:
     claims = model_claims(model, seed) + control_claims(model, ctrl, seed, rates)
     specs = model_functions(model) + control_functions(model, ctrl)
     extra_files = {
-        **controller_c_files(specs, model),
+        **controller_c_files(specs),
         "derivation.md": derivation_markdown(model, ctrl, claims, rates),
     }
     return Derivation(specs=specs, claims=claims, extra_files=extra_files, model=model)

@@ -368,3 +368,34 @@ def test_energy_balance_symbolic(model):
     # P2 in its correct form: dMbar/dt = Cbar + Cbar^T along the motion
     Mbar_dot = s.time_derivative(model.Mbar, rates).subs(model.kinematics)
     assert (Mbar_dot - model.Cbar - model.Cbar.T).applyfunc(sp.simplify).is_zero_matrix
+
+
+# --------------------------------------------------------------------------------------
+# The robot route: the paper's interface, and the wheel-angle route with zero spin
+# --------------------------------------------------------------------------------------
+def test_paper_model_keeps_its_fields_and_parameters(model):
+    """derive_model() is the paper's robot: the same fields as always, p of Table I's order."""
+    import dataclasses
+
+    names = [f.name for f in dataclasses.fields(model)]
+    assert names == [
+        "T", "M", "C", "Cqdot", "G", "A", "B", "S", "Sdot", "H", "S_W",
+        "Mbar", "Cbar", "Bbar", "Vdot",
+    ]  # fmt: skip
+    assert model.p == s.p and model.full is None and model.robot.name == "fareh"
+
+
+def test_wheel_angle_route_with_zero_spin_is_the_paper_model(model):
+    """The full model (wheel angles as coordinates, torques on the wheel angles) projected
+    on S_f = [S; H] gives the paper's Mbar, Cbar, Bbar when I_w = 0: the two routes agree."""
+    from derive.model import full_model, reduced_full
+
+    full = full_model(model.T, model.S, model.H, s.I_w)
+    Mbar, Cbar, Bbar = reduced_full(full)
+    spin = {s.I_w: 0}
+    for got, want in ((Mbar, model.Mbar), (Cbar, model.Cbar), (Bbar, model.Bbar)):
+        assert (got.subs(spin) - want).applyfunc(sp.simplify) == sp.zeros(2, 2)
+    # and the spin adds H^T diag(I_w, I_w) H to Mbar: 2 I_w / r^2 and 2 I_w L^2 / r^2
+    extra = (Mbar - model.Mbar).applyfunc(sp.simplify)
+    assert extra == sp.diag(2 * s.I_w / s.r**2, 2 * s.I_w * s.L**2 / s.r**2)
+    assert (full.A * full.S).applyfunc(sp.simplify) == sp.zeros(3, 2)
