@@ -62,3 +62,17 @@ def test_paper_controller_on_the_loaded_plant():
     assert np.all(np.abs(b.final_error()) < 0.01)  # and the loop still converges
     late = b.t > 1.0
     assert np.abs(b.z[late]).max() > np.abs(a.z[late]).max()  # a larger velocity error
+
+
+def test_sweep_plan_packs_the_plant_robots_parameters():
+    """A sweep on paper_loaded varies the loaded plant: its columns are that robot's p."""
+    from wmr_sym.sweep import parse_spec, plan
+
+    doc = {"base": "paper_loaded", "runs": 4, "seed": 1}
+    doc["mismatch"] = {"m_c": {"dist": "uniform", "low": 0.9, "high": 1.1}}
+    pl = plan(parse_spec(doc, "t"))
+    loaded = wmr_sym.parameters("fareh_loaded")
+    assert pl.plant.shape == (4, len(loaded))
+    assert np.all(pl.plant[:, list(loaded).index("I_w")] == loaded["I_w"])
+    ratio = pl.plant[:, 0] / loaded["m_c"]
+    assert np.all((ratio >= 0.9) & (ratio <= 1.1)) and np.ptp(ratio) > 0
