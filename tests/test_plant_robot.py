@@ -76,3 +76,14 @@ def test_sweep_plan_packs_the_plant_robots_parameters():
     assert np.all(pl.plant[:, list(loaded).index("I_w")] == loaded["I_w"])
     ratio = pl.plant[:, 0] / loaded["m_c"]
     assert np.all((ratio >= 0.9) & (ratio <= 1.1)) and np.ptp(ratio) > 0
+
+
+def test_controller_designed_on_the_loaded_robot():
+    """[params] robot: the controller's model is the loaded robot (its p, its d for the axle)."""
+    doc = {"reference": REF, "params": {"robot": "fareh_loaded"}, "sim": {"point": "axle"}}
+    sc = from_dict(doc, "t")
+    assert sc.robot == "fareh_loaded" and len(sc.p) == len(wmr_sym.parameters("fareh_loaded"))
+    assert sc.p_plant == sc.p  # the plant defaults to the controller's robot
+    res = wmr_sym.simulate(sc)
+    assert np.all(np.abs(res.final_error()) < 0.01)
+    assert res.settings["robot"] == res.settings["plant_robot"] == "fareh_loaded"

@@ -456,3 +456,19 @@ def test_readme_robot_example_is_a_valid_robot_file(tmp_path):
         "x_p1",
         "y_p1",
     )
+
+
+@pytest.mark.parametrize("name", builtin_robots())
+def test_manifest_matches_every_functions_calling_convention(name):
+    """For every function of every robot, the manifest's inputs and outputs are the
+    function's own, in its calling order and with its shapes."""
+    man = wmr_sym.manifest(name)
+    for fname, entry in man["functions"].items():
+        fn = wmr_sym.load(fname, robot=name)
+        assert [i["name"] for i in entry["inputs"]] == [fn.name_in(i) for i in range(fn.n_in())]
+        assert [o["name"] for o in entry["outputs"]] == [fn.name_out(i) for i in range(fn.n_out())]
+        for i, io in enumerate(entry["inputs"]):
+            assert tuple(io["shape"]) == fn.size_in(i)
+        for i, io in enumerate(entry["outputs"]):
+            assert tuple(io["shape"]) == fn.size_out(i)
+    assert [q["name"] for q in man["robot"]["parameters"]] == list(wmr_sym.parameters(name))
