@@ -87,3 +87,12 @@ def test_controller_designed_on_the_loaded_robot():
     res = wmr_sym.simulate(sc)
     assert np.all(np.abs(res.final_error()) < 0.01)
     assert res.settings["robot"] == res.settings["plant_robot"] == "fareh_loaded"
+
+
+def test_set_reaches_the_plant_robots_own_parameters():
+    sc = load_scenario("paper_loaded").with_overrides({"plant.I_w": "0.001"}, "--set")
+    assert dict(zip(sc.plant_names, sc.p_plant, strict=True))["I_w"] == 0.001
+    with pytest.raises(ScenarioError, match=r"plant.I_w = -1.0"):
+        load_scenario("paper_loaded").with_overrides({"plant.I_w": "-1"}, "--set")
+    with pytest.raises(ScenarioError, match="plant.I_w = 0.001: unknown field"):
+        load_scenario("paper").with_overrides({"plant.I_w": "0.001"}, "--set")

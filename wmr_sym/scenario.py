@@ -425,7 +425,14 @@ def _rule_for(section: str, name: str, kind: str | None) -> Rule:
         ):
             if name in spec:
                 return spec[name][0]
+    if section in ("params", "plant") and name not in SCHEMA[section]:
+        return NUMBER  # another robot's parameter: validate() applies that robot's rule
     return SCHEMA[section][name]
+
+
+def _robot_param_names() -> list[str]:
+    """Parameter names of every built-in robot (the paper's first)."""
+    return list(dict.fromkeys(n for r in robots() for n in parameters(r)))
 
 
 def _coerce(value: Any, rule: Rule, where: str, source: str) -> Any:
@@ -451,6 +458,8 @@ def resolve_name(name: str, origin: str = "override", source: str = "") -> tuple
                 source,
             )
         known = _REFERENCE_FIELDS if section == "reference" else list(SCHEMA[section])
+        if section in ("params", "plant"):  # the other built-in robots' parameters too
+            known += [n for n in _robot_param_names() if n not in known]
         if fld not in known:
             raise ScenarioError(
                 f"{origin} {name}: unknown field of [{section}]; expected one of {', '.join(known)}",
