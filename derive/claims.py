@@ -6,10 +6,10 @@ from typing import Any
 
 import sympy as sp
 
-from . import paper
-from . import symbols as s
-from .compare import Claim, check_equal, check_positive_definite, fmt
-from .model import Model
+from derive import paper
+from derive import symbols as s
+from derive.compare import Claim, check_equal, check_positive_definite, fmt
+from derive.model import Model
 
 #: Symbols a claim may silently assume to be zero (the search tries them in this order).
 PARAMETER_CONDITIONS = (s.d, s.L, s.m_w, s.m_c, s.I_m, s.I_c)

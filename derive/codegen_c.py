@@ -22,7 +22,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from .export import FunctionSpec, header, to_casadi
+from derive.export import FunctionSpec, header, to_casadi
 
 #: The functions compiled into the C controller, in the order they appear in the file.
 CONTROLLER_FUNCTIONS = (

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from . import symbols as s
+from derive import symbols as s
 
 STATUSES = ("holds", "corrected", "conditional", "fails", "undecided")
 NUMERIC_POINTS = 24

@@ -11,8 +11,8 @@ from functools import cache
 
 import sympy as sp
 
-from . import symbols as s
-from .model import Model, derive_model
+from derive import symbols as s
+from derive.model import Model, derive_model
 
 
 def rotation(phi: sp.Expr) -> sp.Matrix:

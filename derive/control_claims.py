@@ -7,10 +7,10 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
-from . import paper
-from . import symbols as s
-from .claims import PARAMETER_CONDITIONS, model_env
-from .compare import (
+from derive import paper
+from derive import symbols as s
+from derive.claims import PARAMETER_CONDITIONS, model_env
+from derive.compare import (
     Claim,
     check_equal,
     check_positive_definite,
@@ -18,7 +18,7 @@ from .compare import (
     fmt,
     zero_opinion,
 )
-from .control import (
+from derive.control import (
     Control,
     along,
     combined_rates,
@@ -27,8 +27,8 @@ from .control import (
     tracking_error,
     vz_rate,
 )
-from .model import Model
-from .stability import (
+from derive.model import Model
+from derive.stability import (
     CONSTANT_REFERENCE,
     equilibria_on_axis,
     linearize,
@@ -56,7 +56,7 @@ def law_14_as_V(ctrl: Control) -> dict:
 
 def error_facts(a: sp.Expr = 0) -> dict:
     """e written in q and q_r (eq. 12), to compare the appendix's raw-coordinate steps."""
-    from .control import tracked_point
+    from derive.control import tracked_point
 
     return dict(zip(s.e, tracking_error(tracked_point(s.q, a), s.q_r), strict=True))
 

@@ -13,13 +13,13 @@ from typing import Any
 
 import sympy as sp
 
-from . import paper
-from . import symbols as s
-from .compare import Claim
-from .control import Control, along, combined_rates, lyapunov_W, vz_rate
-from .control_claims import control_env
-from .export import HEADER
-from .model import Model
+from derive import paper
+from derive import symbols as s
+from derive.compare import Claim
+from derive.control import Control, along, combined_rates, lyapunov_W, vz_rate
+from derive.control_claims import control_env
+from derive.export import HEADER
+from derive.model import Model
 
 #: Subscripts of the composite-function rates: the law and the tracked point.
 LAW_TEX = {"eq18": "18", "composite": "c"}

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import sympy as sp
 
-from . import symbols as s
-from .export import FunctionSpec
-from .model import Model
+from derive import symbols as s
+from derive.export import FunctionSpec
+from derive.model import Model
 
 
 def model_functions(model: Model) -> list[FunctionSpec]:
@@ -59,7 +59,7 @@ def _controller_inputs(with_a: bool, p: sp.Matrix):
 
 def control_functions(model, ctrl) -> list[FunctionSpec]:
     """The controllers of Section IV (issue: control laws), each also for a tracked point a."""
-    from .control import torques, tracked_point, tracking_error, with_error
+    from derive.control import torques, tracked_point, tracking_error, with_error
 
     e_in, V_r, k, p = ("e", s.e), ("V_r", s.V_r), ("k", s.k), ("p", model.p)
     a_in = ("a", sp.Matrix([s.a]))

@@ -9,8 +9,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from .export import HEADER, build_functions, header, manifest_text, write_tree
-from .robot import RobotFileError, builtin_robots
+from derive.export import HEADER, build_functions, header, manifest_text, write_tree
+from derive.robot import RobotFileError, builtin_robots
 
 #: Where derive writes: ``generated/`` beside ``derive/`` in a checkout; installed from the
 #: wheel (package ``wmr_sym._derive``), the ``wmr_sym/generated`` folder the runtime reads.
@@ -54,8 +54,8 @@ def robot_tree(
 
     ``package``: add the ``__init__.py`` that makes generated/ the package wmr_sym.generated.
     """
-    from .functions import io_entries
-    from .pipeline import derive_all
+    from derive.functions import io_entries
+    from derive.pipeline import derive_all
 
     result = derive_all(seed, robot_file)
     units = {q.name: q.unit for q in result.model.robot.params}
@@ -100,7 +100,9 @@ def diff_tree(expected: dict[str, str], root: Path) -> list[str]:
 
 
 def _command() -> str:
-    return f"python -m {__package__}"
+    from derive import COMMAND
+
+    return COMMAND
 
 
 def _is_generated(path: Path) -> bool:
@@ -159,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     write_tree(out, files)
     print(f"wrote {len(files)} files to {out} in {time.perf_counter() - t0:.1f} s")
     if args.report:
-        from .report import table
+        from derive.report import table
 
         print(table(json.loads(files["claims.json"])["claims"]))
     return 0

@@ -23,8 +23,8 @@ from functools import cache
 
 import sympy as sp
 
-from . import symbols as s
-from .robot import Payload, robot
+from derive import symbols as s
+from derive.robot import Payload, robot
 
 heading = sp.Matrix([sp.cos(s.phi), sp.sin(s.phi)])
 normal = sp.Matrix([-sp.sin(s.phi), sp.cos(s.phi)])

@@ -11,8 +11,8 @@ from __future__ import annotations
 import sympy as sp
 from sympy import cos, sin
 
-from . import symbols as s
-from .compare import Printed
+from derive import symbols as s
+from derive.compare import Printed
 
 PAPER = (
     'R. Fareh, M. Saad, S. Khadraoui, T. Rabie, "Lyapunov-Based Tracking Control for '

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .codegen_c import controller_c_files
-from .compare import Claim
-from .export import FunctionSpec
-from .functions import control_functions, model_functions
-from .model import Model, derive_model
+from derive.codegen_c import controller_c_files
+from derive.compare import Claim
+from derive.export import FunctionSpec
+from derive.functions import control_functions, model_functions
+from derive.model import Model, derive_model
 
 
 @dataclass
@@ -29,8 +29,8 @@ def derive_all(seed: int, robot_file: str | None = None) -> Derivation:
     model = derive_model(robot_file)
     if model.robot is not None and model.robot.is_paper_form:
         return _paper(model, seed)
-    from .control import control_for
-    from .robot_claims import robot_claims
+    from derive.control import control_for
+    from derive.robot_claims import robot_claims
 
     ctrl = control_for(model)
     specs = model_functions(model) + control_functions(model, ctrl)
@@ -38,10 +38,10 @@ def derive_all(seed: int, robot_file: str | None = None) -> Derivation:
 
 
 def _paper(model: Model, seed: int) -> Derivation:
-    from .claims import model_claims
-    from .control import combined_rates, derive_control
-    from .control_claims import control_claims
-    from .docgen import derivation_markdown
+    from derive.claims import model_claims
+    from derive.control import combined_rates, derive_control
+    from derive.control_claims import control_claims
+    from derive.docgen import derivation_markdown
 
     ctrl = derive_control()
     rates = combined_rates(ctrl, model)  # shared by the claims and the document

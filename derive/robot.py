@@ -19,7 +19,7 @@ from typing import Any
 
 import sympy as sp
 
-from . import symbols as s
+from derive import symbols as s
 
 ROBOTS_DIR = Path(__file__).resolve().parent / "robots"
 PAPER_ROBOT = "fareh"

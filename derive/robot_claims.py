@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import sympy as sp
 
-from . import symbols as s
-from .compare import Claim, Printed, check_equal, check_positive_definite
-from .model import Model
+from derive import symbols as s
+from derive.compare import Claim, Printed, check_equal, check_positive_definite
+from derive.model import Model
 
 #: An arbitrary vector X of P2.
 X = sp.Matrix(sp.symbols("X_1 X_2", real=True))

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
-from . import symbols as s
-from .compare import evaluate, sample_points
+from derive import symbols as s
+from derive.compare import evaluate, sample_points
 
 #: A reference with constant velocities (Section V): no acceleration terms.
 CONSTANT_REFERENCE = {s.vdot_r: 0, s.omegadot_r: 0}

@@ -12,23 +12,25 @@ import importlib
 import sys
 from types import ModuleType
 
-_PACKAGES = ("wmr_sym._derive", "derive")
-
 
 def derive_package() -> str:
-    """The importable name of the derive package (ImportError when neither is there)."""
-    for name in _PACKAGES:
-        try:
-            importlib.import_module(name)
-        except ImportError:
-            continue
-        return name
-    raise ImportError("neither wmr_sym._derive (installed) nor derive (a checkout) is importable")
+    """The name to run derive by: ``wmr_sym._derive`` (installed) or ``derive`` (a checkout).
+
+    Importing either makes ``derive`` importable in this process (the installed package
+    registers itself under that name). ImportError when neither is there.
+    """
+    try:
+        importlib.import_module("wmr_sym._derive")
+        return "wmr_sym._derive"
+    except ImportError:
+        importlib.import_module("derive")
+        return "derive"
 
 
 def derive_module(name: str) -> ModuleType:
     """A module of the derive package, e.g. ``derive_module("pipeline")``."""
-    return importlib.import_module(f"{derive_package()}.{name}")
+    derive_package()
+    return importlib.import_module(f"derive.{name}")
 
 
 def derive_command() -> list[str]:
