@@ -6,7 +6,8 @@ becomes a named symbolic parameter of the model (the file gives its default), in
 the paper's p = [m_c, m_w, L, r, d, I_c, I_m], then the wheels' spin inertia I_w about the
 axle when the file gives it, then per payload i (from 1) m_p{i}, I_p{i}, x_p{i} (ahead of
 C_c), y_p{i} (left of C_c). The paper's robot is ``derive/robots/fareh.toml``: Table I lives
-there and nowhere else on the derive side.
+there and nowhere else on the derive side (``fareh_loaded.toml`` starts from it with
+``base = "fareh"``).
 """
 
 from __future__ import annotations

@@ -472,3 +472,16 @@ def test_manifest_matches_every_functions_calling_convention(name):
         for i, io in enumerate(entry["outputs"]):
             assert tuple(io["shape"]) == fn.size_out(i)
     assert [q["name"] for q in man["robot"]["parameters"]] == list(wmr_sym.parameters(name))
+
+
+def test_base_inherits_field_by_field_and_refuses_circles(tmp_path):
+    (tmp_path / "a.toml").write_text('base = "fareh"\n[wheels]\nradius = 0.05\n')
+    rb = read_robot(tmp_path / "a.toml")
+    assert rb.name == "a" and rb.defaults["r"] == 0.05 and rb.defaults["L"] == 0.1
+    (tmp_path / "b.toml").write_text('base = "c.toml"\n')
+    (tmp_path / "c.toml").write_text('base = "b.toml"\n')
+    with pytest.raises(RobotFileError, match="inherit in a circle"):
+        read_robot(tmp_path / "b.toml")
+    (tmp_path / "d.toml").write_text('base = "nope"\n')
+    with pytest.raises(RobotFileError, match="base = 'nope': no such built-in robot or file"):
+        read_robot(tmp_path / "d.toml")
