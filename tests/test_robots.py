@@ -485,3 +485,9 @@ def test_base_inherits_field_by_field_and_refuses_circles(tmp_path):
     (tmp_path / "d.toml").write_text('base = "nope"\n')
     with pytest.raises(RobotFileError, match="base = 'nope': no such built-in robot or file"):
         read_robot(tmp_path / "d.toml")
+
+
+def test_paper_layout_constant_is_the_manifests():
+    from wmr_sym.scenario import TABLE_I
+
+    assert wmr_sym.PARAM_NAMES == tuple(wmr_sym.parameters()) == tuple(TABLE_I)

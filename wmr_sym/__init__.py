@@ -37,8 +37,9 @@ __all__ = [
 ]
 __version__ = "0.1.0"
 
-#: Order of the paper robot's parameter vector p (Table I), as its manifest records it.
-PARAM_NAMES: tuple[str, ...] = tuple(parameters())
+#: Order of the paper robot's parameter vector p (Table I): its fixed interface, which
+#: its manifest records too (a test checks the two agree; ``import wmr_sym`` reads no file).
+PARAM_NAMES = ("m_c", "m_w", "L", "r", "d", "I_c", "I_m")
 
 
 def simulate(scenario: Any = "paper", **kwargs: Any):

@@ -92,8 +92,13 @@ REFERENCE_KINDS = ("unicycle", "line", "figure8", "csv")
 INTEGRATORS = ("cvodes", "idas")
 MAX_POINTS = 1_000_000  # largest output grid a scenario may ask for
 
-#: Table I of the paper, as the paper robot's manifest records it (from derive/robots/fareh.toml).
-TABLE_I = parameters()
+
+def __getattr__(name: str) -> Any:
+    """``TABLE_I``: Table I of the paper as the paper robot's manifest records it (from
+    derive/robots/fareh.toml), read on first use (importing this module reads no file)."""
+    if name == "TABLE_I":
+        return parameters()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class ScenarioError(ValueError):
@@ -196,8 +201,9 @@ REFERENCE_SCHEMA: dict[str, dict[str, tuple[Rule, Any]]] = {
 }
 _REFERENCE_FIELDS = sorted({f for spec in REFERENCE_SCHEMA.values() for f in spec} | {"kind"})
 
+#: Defaults of the sections; [params] defaults to the robot's parameters (Table I for the
+#: paper's robot), read from its manifest when a scenario is built.
 DEFAULTS: dict[str, dict[str, Any]] = {
-    "params": dict(TABLE_I),
     "gains": {"k_x": 8.0, "k_y": 10.0, "k_phi": 12.0, "K_1": 25.0, "K_2": 25.0},
     "initial": {"x0": 0.0, "y0": 0.0, "phi0_deg": 0.0, "v0": 0.0, "omega0": 0.0},
     "sim": {
@@ -528,8 +534,7 @@ def from_dict(doc: Mapping[str, Any], name: str, source: str = "", base_dir: str
         )
     robot, plant_robot = _robots(doc, source, base_dir)
     sections = {s: {**DEFAULTS.get(s, {}), **doc.get(s, {})} for s in SECTIONS}
-    if robot != PAPER_ROBOT:  # the robot's own parameters replace Table I
-        sections["params"] = {**parameters(robot), **doc.get("params", {})}
+    sections["params"] = {**parameters(robot), **doc.get("params", {})}  # Table I or the robot's
     for s in ("params", "plant"):
         sections[s].pop("robot", None)
     sections["reference"] = _reference_with_defaults(dict(doc["reference"]))
