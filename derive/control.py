@@ -114,8 +114,12 @@ class Control:
 
 @cache
 def derive_control() -> Control:
-    """Run the Section IV derivation once (cached)."""
-    model = derive_model()
+    """Run the Section IV derivation once (cached), for the paper's robot."""
+    return control_for(derive_model())
+
+
+def control_for(model: Model) -> Control:
+    """The Section IV derivation on ``model`` (any robot: only Mbar and Cbar differ)."""
     edot_at = error_dynamics(model, s.a)
     V_c = kanayama_law(s.e, s.V_r, s.k)
     W = lyapunov_W(s.e, s.k_y)

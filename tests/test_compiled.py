@@ -104,7 +104,7 @@ def test_parameter_layout_comes_from_the_manifest(paper):
     from wmr_sym import manifest
 
     loop, _, X0, P, _ = paper
-    law = manifest()["functions"][loop.law]["inputs"]
+    law = {i["name"]: i["shape"] for i in manifest()["functions"][loop.law]["inputs"]}
     sizes = dict(loop.layout)
     assert sizes["p_c"] == law["p"][0] and sizes["k"] == law["k"][0] and sizes["K"] == law["K"][0]
     off = loop.offsets()

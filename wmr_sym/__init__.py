@@ -3,31 +3,49 @@
 ``load(name)`` gives a generated ``casadi.Function`` (outputs are ``casadi.DM``);
 ``load_numpy(name)`` the same with numpy in and out; ``simulate(...)`` runs a closed loop
 and returns a :class:`~wmr_sym.sim.SimResult` (``.plot()``, ``.to_dataframe()``, ...);
-:mod:`wmr_sym.plots` draws the paper's figures. ``import wmr_sym``, :func:`load` and
-:func:`simulate` need casadi and numpy only; the symbolic derivation lives in the separate
-``derive`` package.
+:mod:`wmr_sym.plots` draws the paper's figures. ``robot=`` selects a robot: :func:`robots`
+lists the built-ins, :func:`parameters` gives a robot's p with defaults, :func:`signature`
+a function's ordered inputs and outputs with names and units. ``import wmr_sym``,
+:func:`load` and :func:`simulate` need casadi and numpy only; the symbolic derivation lives
+in the separate ``derive`` package (shipped in the wheel as ``wmr_sym._derive``, which the
+runtime never imports).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from wmr_sym._load import GeneratedFileError, load, load_numpy, manifest, names
+from wmr_sym._load import (
+    GeneratedFileError,
+    RobotError,
+    load,
+    load_numpy,
+    manifest,
+    names,
+    parameters,
+    robots,
+    signature,
+)
 
 __all__ = [
     "GeneratedFileError",
+    "RobotError",
     "DivergenceError",
     "ScenarioError",
     "load",
     "load_numpy",
     "manifest",
     "names",
+    "parameters",
+    "robots",
+    "signature",
     "simulate",
     "PARAM_NAMES",
 ]
 __version__ = "0.1.0"
 
-#: Order of the parameter vector p (Table I).
+#: Order of the paper robot's parameter vector p (Table I): its fixed interface, which
+#: its manifest records too (a test checks the two agree; ``import wmr_sym`` reads no file).
 PARAM_NAMES = ("m_c", "m_w", "L", "r", "d", "I_c", "I_m")
 
 

@@ -16,7 +16,7 @@ from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
-from wmr_sym import PARAM_NAMES
+from wmr_sym import parameters
 from wmr_sym.checks import InputError
 from wmr_sym.plots import POINT_LABEL, REF_STYLE, law_label
 from wmr_sym.sim import SimResult
@@ -92,9 +92,7 @@ def animate(
     if not (2 <= frames <= MAX_FRAMES):
         raise InputError(f"--frames {frames}: must be between 2 and {MAX_FRAMES}")
     s = res.settings
-    p = s.get("plant") or dict(
-        zip(PARAM_NAMES, (2.3, 0.28, 0.1, 0.04, 0.02, 0.01, 0.0021), strict=True)
-    )
+    p = s.get("plant") or parameters()  # Table I, from the paper robot's manifest
     pts = np.vstack([res.q[:, :2], res.q_r[:, :2]])
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     span = float(max(hi - lo)) or 1.0

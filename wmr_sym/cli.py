@@ -374,7 +374,7 @@ def _verify_parser(sub) -> None:
     )
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument(
-        "--seed", type=_seed, default=None, help="seed of the numeric second opinions (>= 0)"
+        "--seed", type=int, default=None, help="seed of the numeric second opinions (>= 0)"
     )
     p.add_argument(
         "--claims",
@@ -399,26 +399,18 @@ def _verify_parser(sub) -> None:
     p.set_defaults(func=run_verify)
 
 
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}")
-    return value
-
-
 def run_verify(args: argparse.Namespace) -> int:
+    from wmr_sym.tools import derive_module
+
     try:
-        from derive import verify
-        from derive.checker import ClaimCheckError
-        from derive.claimfile import ClaimFileError
-        from derive.reader import ExpressionError
+        verify = derive_module("verify")
+        ClaimCheckError = derive_module("checker").ClaimCheckError  # noqa: N806
+        ClaimFileError = derive_module("claimfile").ClaimFileError  # noqa: N806
+        ExpressionError = derive_module("reader").ExpressionError  # noqa: N806
     except ImportError as exc:
         raise UsageError(f"verify needs the derive package and SymPy ({exc})") from None
 
-    seed = verify.SEED if args.seed is None else args.seed
+    seed = verify.SEED if args.seed is None else checks.seed(args.seed, "--seed")
     if args.objects or args.symbols:
         rows = verify.objects() if args.objects else verify.symbols()
         cols = (
@@ -445,7 +437,7 @@ def run_verify(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({"claims": rows}, indent=2))
     else:
-        from derive.report import table
+        table = derive_module("report").table
 
         print(_fit_rule(table(rows, width=report_width())))
     return 0

@@ -3,16 +3,19 @@
 The state is ``X = [x, y, phi, v, omega, x_r, y_r, phi_r]``: the pose of the centre of
 mass C_c and the body velocity (the plant), then the reference pose, integrated from
 its unicycle kinematics. :class:`ClosedLoop` is built once per structure (variant,
-tracked point, reference kind) from the generated functions called on SX symbols:
+tracked point, reference kind, controller robot, plant robot) from the generated functions
+called on SX symbols:
 
-* plant: ``kinematics`` (7) and ``forward_dynamics`` (10) with the *plant* parameters;
+* plant: ``kinematics`` (7) and ``forward_dynamics`` (10) of the *plant robot* with the
+  plant parameters;
 * controller: ``dynamic_control_at`` (variants ``printed``, with k_phi = 0, and
-  ``kanayama``) or ``composite_control_at`` (``composite``) with the *controller's*
-  parameters, tracking the point a = 0 (``com``, C_c) or a = d (``axle``, C_0) ahead of
-  C_c; the torque is saturated per wheel with ``fmin``/``fmax``.
+  ``kanayama``) or ``composite_control_at`` (``composite``) of the *controller's robot*
+  with the controller's parameters, tracking the point a = 0 (``com``, C_c) or a = d
+  (``axle``, C_0; d is the controller robot's parameter of that name) ahead of C_c; the
+  torque is saturated per wheel with ``fmin``/``fmax``.
 
-Every scenario number enters through the parameter vector ``P`` (layout
-:data:`P_LAYOUT`, block sizes read from generated/manifest.json), so one built loop (and
+Every scenario number enters through the parameter vector ``P`` (layout :func:`p_layout`,
+block sizes read from each robot's manifest), so one built loop (and
 one compiled integrator) serves every scenario of the same structure. :meth:`ClosedLoop.pack`
 is the only code that fills ``P`` and ``X0``; simulate, the batch, the sweeps, the bench
 and the tests all call it. :func:`rk4_step` and :func:`cvodes_options` are the runtime's
@@ -30,8 +33,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from wmr_sym import PARAM_NAMES, load, manifest
-from wmr_sym._load import GeneratedFileError
+from wmr_sym._load import PAPER_ROBOT, GeneratedFileError, load, parameters, signature
 
 STATE_NAMES = ("x", "y", "phi", "v", "omega")  # the plant part of X
 X_NAMES = (*STATE_NAMES, "x_r", "y_r", "phi_r")
@@ -68,33 +70,37 @@ def gains_used(variant: str, k: Sequence[float]) -> list[float]:
     return [float(k[0]), float(k[1]), 0.0 if variant == "printed" else float(k[2])]
 
 
-def _input_size(fn: str, name: str) -> int:
-    entry = manifest()["functions"].get(fn)
-    if entry is None:
+def _input_size(fn: str, name: str, robot: str = PAPER_ROBOT) -> int:
+    """Number of entries of input ``name`` of ``fn``, as ``robot``'s manifest records it."""
+    try:
+        inputs = signature(fn, robot=robot)["inputs"]
+    except KeyError:
         raise GeneratedFileError(
             f"the generated function {fn!r} does not exist yet; regenerate with: python -m derive"
-        )
-    rows, cols = entry["inputs"][name]
+        ) from None
+    rows, cols = next(i["shape"] for i in inputs if i["name"] == name)
     return int(rows) * int(cols)
 
 
-def p_layout(n_ref: int) -> tuple[tuple[str, int], ...]:
-    """Blocks of P: (name, size); the sizes of p, k, K are the generated functions' inputs."""
+def p_layout(n_ref: int, robot: str = PAPER_ROBOT, plant: str = "") -> tuple[tuple[str, int], ...]:
+    """Blocks of P: (name, size); the sizes of p, k, K are the generated functions' inputs
+    (p of the controller's ``robot``, p_plant of the ``plant`` robot, "" = the same)."""
     law = law_name("kanayama")
     return (
-        ("p_c", _input_size(law, "p")),  # the controller's model (Table I order)
-        ("p_plant", _input_size("forward_dynamics", "p")),  # the simulated robot
-        ("k", _input_size(law, "k")),
-        ("K", _input_size(law, "K")),
+        ("p_c", _input_size(law, "p", robot)),  # the controller's model (its robot's order)
+        ("p_plant", _input_size("forward_dynamics", "p", plant or robot)),  # the simulated robot
+        ("k", _input_size(law, "k", robot)),
+        ("K", _input_size(law, "K", robot)),
         ("tau_max", 1),  # inf: no saturation
         ("bound", 1),  # divergence bound on |x|, |y|, |phi|, |v|, |omega|
         ("rp", n_ref),  # the reference's numbers
     )
 
 
-def _fn(name: str) -> ca.Function:
+def _fn(name: str, robot: str = PAPER_ROBOT) -> ca.Function:
+    """The generated CasADi function ``name`` of ``robot`` (GeneratedFileError when absent)."""
     try:
-        return load(name)
+        return load(name, robot=robot)
     except KeyError:
         raise GeneratedFileError(
             f"the generated function {name!r} does not exist yet; regenerate with: python -m derive"
@@ -138,6 +144,8 @@ class ClosedLoop:
     slices: dict[str, slice]  # name -> rows of the stacked column
     layout: tuple[tuple[str, int], ...]
     build_s: float = 0.0
+    robot: str = PAPER_ROBOT  # the controller's robot
+    plant: str = PAPER_ROBOT  # the simulated robot
     cache: dict[Any, Any] = field(default_factory=dict, repr=False)  # integrators, maps, ...
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
@@ -163,7 +171,8 @@ class ClosedLoop:
     ) -> tuple[np.ndarray, np.ndarray]:
         """(X0, P) of one run of scenario ``sc`` (reference ``ref``); arguments replace
         the scenario's initial state [x, y, phi (rad), v, omega], plant and controller
-        parameters (PARAM_NAMES order) and gains [k_x, k_y, k_phi, K_1, K_2]."""
+        parameters (each robot's order, ``sc.param_names`` / ``sc.plant_names``) and gains
+        [k_x, k_y, k_phi, K_1, K_2]."""
         x0 = [*sc.q0, *sc.V0] if initial is None else initial
         X0 = np.concatenate([np.asarray(x0, dtype=float), ref.pose0])
         g = [*sc.k, *sc.K] if gains is None else gains
@@ -196,7 +205,9 @@ class ClosedLoop:
     ) -> tuple[np.ndarray, np.ndarray]:
         """(X0, P) with one row per run, from per-run arrays (None: the scenario's value)."""
         given = {"initial": initial, "plant": plant, "gains": gains, "params": params}
-        widths = {"initial": 5, "plant": len(PARAM_NAMES), "gains": 5, "params": len(PARAM_NAMES)}
+        off = self.offsets()
+        n_c, n_pl = off["p_c"].stop - off["p_c"].start, off["p_plant"].stop - off["p_plant"].start
+        widths = {"initial": 5, "plant": n_pl, "gains": 5, "params": n_c}
         arrays = {
             k: np.atleast_2d(np.asarray(v, dtype=float)) for k, v in given.items() if v is not None
         }
@@ -211,7 +222,6 @@ class ClosedLoop:
         n = sizes.pop() if sizes else 1
         X1, P1 = self.pack(sc, ref)
         X0, P = np.tile(X1, (n, 1)), np.tile(P1, (n, 1))
-        off = self.offsets()
         if "initial" in arrays:
             X0[:, :5] = arrays["initial"]
         if "params" in arrays:
@@ -236,21 +246,27 @@ _LOOPS: dict[tuple, ClosedLoop] = {}
 _LOOPS_LOCK = threading.Lock()
 
 
-def closed_loop(variant: str, point: str, ref: Any) -> ClosedLoop:
-    """The cached :class:`ClosedLoop` of this structure (built on first use)."""
+def closed_loop(
+    variant: str, point: str, ref: Any, robot: str = PAPER_ROBOT, plant: str = ""
+) -> ClosedLoop:
+    """The cached :class:`ClosedLoop` of this structure (built on first use); ``robot``:
+    the controller's robot, ``plant``: the simulated robot ("" = the same)."""
+    plant = plant or robot
     key = (variant, point, ref.key)
+    if (robot, plant) != (PAPER_ROBOT, PAPER_ROBOT):
+        key += (robot, plant)
     with _LOOPS_LOCK:
         loop = _LOOPS.get(key)
         if loop is None:
-            loop = _LOOPS[key] = _build(variant, point, ref)
+            loop = _LOOPS[key] = _build(variant, point, ref, robot, plant)
     return loop
 
 
-def _build(variant: str, point: str, ref: Any) -> ClosedLoop:
+def _build(variant: str, point: str, ref: Any, robot: str, plant: str) -> ClosedLoop:
     import time
 
     t0 = time.perf_counter()
-    layout = p_layout(ref.n)
+    layout = p_layout(ref.n, robot, plant)
     t, X = ca.SX.sym("t"), ca.SX.sym("x", N_X)
     blocks = {name: ca.SX.sym(name, size) for name, size in layout}
     P = ca.vertcat(*(blocks[name] for name, _ in layout))
@@ -259,14 +275,14 @@ def _build(variant: str, point: str, ref: Any) -> ClosedLoop:
     q, V, q_r = X[0:3], X[3:5], X[5:8]
 
     V_r, Vdot_r = ref.build(t, blocks["rp"])
-    a = ca.SX(0.0) if point == "com" else p_c[PARAM_NAMES.index("d")]
+    a = ca.SX(0.0) if point == "com" else p_c[list(parameters(robot)).index("d")]
     k_eff = ca.vertcat(k[0], k[1], 0.0) if variant == "printed" else k
 
-    law = _fn(law_name(variant))
+    law = _fn(law_name(variant), robot)
     tau_cmd = law(q=q, V=V, q_r=q_r, V_r=V_r, Vdot_r=Vdot_r, k=k_eff, K=K, p=p_c, a=a)["tau"]
     tau = ca.fmin(ca.fmax(tau_cmd, -tau_max), tau_max)
-    qdot = _fn("kinematics")(q=q, V=V, p=p_pl)["qdot"]
-    Vdot = _fn("forward_dynamics")(q=q, V=V, tau=tau, p=p_pl)["Vdot"]
+    qdot = _fn("kinematics", plant)(q=q, V=V, p=p_pl)["qdot"]
+    Vdot = _fn("forward_dynamics", plant)(q=q, V=V, tau=tau, p=p_pl)["Vdot"]
     qrdot = ca.vertcat(V_r[0] * ca.cos(q_r[2]), V_r[0] * ca.sin(q_r[2]), V_r[1])
     ode = ca.vertcat(qdot, Vdot, qrdot)
     # Beyond the divergence bound the state freezes: the run is reported as diverged at
@@ -277,7 +293,7 @@ def _build(variant: str, point: str, ref: Any) -> ClosedLoop:
     e = _fn("tracking_error")(q=q_p, q_r=q_r)["e"]
     V_c = _fn("kinematic_control")(e=e, V_r=V_r, k=k_eff)["V_c"]
     z = V - V_c
-    lyap = _fn("lyapunov")(e=e, z=z, q=q, k=k_eff, p=p_pl)
+    lyap = _fn("lyapunov", plant)(e=e, z=z, q=q, k=k_eff, p=p_pl)
     outs = {
         "q_p": q_p,
         "e": e,
@@ -285,11 +301,11 @@ def _build(variant: str, point: str, ref: Any) -> ClosedLoop:
         "z": z,
         "tau": tau,
         "tau_cmd": tau_cmd,
-        "wheel_speeds": _fn("wheel_speeds")(V=V, p=p_pl)["W"],
+        "wheel_speeds": _fn("wheel_speeds", plant)(V=V, p=p_pl)["W"],
         "W": lyap["W"],
         "Vz": lyap["Vz"],
         "Wc": lyap["Wc"],
-        "constraint": _fn("constraint")(q=q, qdot=qdot, p=p_pl)["residual"],
+        "constraint": _fn("constraint", plant)(q=q, qdot=qdot, p=p_pl)["residual"],
         "V_r": V_r,
         "Vdot_r": Vdot_r,
     }
@@ -316,6 +332,8 @@ def _build(variant: str, point: str, ref: Any) -> ClosedLoop:
         slices,
         layout,
         build_s=time.perf_counter() - t0,
+        robot=robot,
+        plant=plant,
     )
 
 
@@ -324,4 +342,5 @@ def scenario_loop(sc: Any) -> tuple[ClosedLoop, Any]:
     from wmr_sym.reference import make_reference
 
     ref = make_reference(sc)
-    return closed_loop(sc.sim["variant"], sc.sim["point"], ref), ref
+    loop = closed_loop(sc.sim["variant"], sc.sim["point"], ref, sc.robot, sc.plant_robot)
+    return loop, ref

@@ -31,7 +31,6 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from wmr_sym import PARAM_NAMES
 from wmr_sym.loop import (
     STATE_NAMES,
     ClosedLoop,
@@ -448,7 +447,7 @@ def simulate(
     if sim["point"] not in POINTS:
         raise ScenarioError(f"sim.point = {sim['point']!r}: unknown point")
     ref = make_reference(sc)
-    loop = closed_loop(sim["variant"], sim["point"], ref)
+    loop = closed_loop(sim["variant"], sim["point"], ref, sc.robot, sc.plant_robot)
     grid = _grid(float(sim["t_final"]), float(sim["dt"]))
     X0, P = loop.pack(sc, ref)
     plugin = _plugin(sim, backend)
@@ -578,7 +577,9 @@ def _settings(sc, loop, grid, plugin, backend, info) -> dict[str, Any]:
         "tracked_point_offset_a": 0.0 if sim["point"] == "com" else float(sc.params["d"]),
         "reference": dict(sc.reference),
         "params": dict(sc.params),
-        "plant": dict(zip(PARAM_NAMES, sc.p_plant, strict=True)),
+        "plant": dict(zip(sc.plant_names, sc.p_plant, strict=True)),
+        "robot": sc.robot,
+        "plant_robot": sc.plant_robot or sc.robot,
         "gains": dict(sc.gains),
         "gains_used": {"k": gains_used(sim["variant"], sc.k), "K": sc.K},
         "initial": dict(sc.initial),

@@ -1,0 +1,38 @@
+"""The tool layer: the only place wmr_sym reaches for the derive package (and SymPy).
+
+``wmr-sym verify`` and the benchmark's path A need the symbolic derivation at run time.
+Installed from the wheel, derive is the package ``wmr_sym._derive``; in a source checkout
+that is not installed, it is the top-level ``derive``. ``import wmr_sym``, ``load`` and
+``simulate`` never come here.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from types import ModuleType
+
+
+def derive_package() -> str:
+    """The name to run derive by: ``wmr_sym._derive`` (installed) or ``derive`` (a checkout).
+
+    Importing either makes ``derive`` importable in this process (the installed package
+    registers itself under that name). ImportError when neither is there.
+    """
+    try:
+        importlib.import_module("wmr_sym._derive")
+        return "wmr_sym._derive"
+    except ImportError:
+        importlib.import_module("derive")
+        return "derive"
+
+
+def derive_module(name: str) -> ModuleType:
+    """A module of the derive package, e.g. ``derive_module("pipeline")``."""
+    derive_package()
+    return importlib.import_module(f"derive.{name}")
+
+
+def derive_command() -> list[str]:
+    """The command that regenerates the functions: ``python -m <derive package>``."""
+    return [sys.executable, "-m", derive_package()]
