@@ -1,8 +1,9 @@
 """The tool layer: the only place wmr_sym reaches for the derive package (and SymPy).
 
-``wmr-sym verify`` and the benchmark's path A need the symbolic derivation at run time.
-Installed from the wheel, derive is the package ``wmr_sym._derive``; in a source checkout
-that is not installed, it is the top-level ``derive``. ``import wmr_sym``, ``load`` and
+``wmr-sym verify`` (the claims report, --claims, --objects, --symbols, --mutations) needs
+the symbolic derivation at run time. Installed from the wheel, derive is the package
+``wmr_sym._derive``; in a source checkout that is not installed, it is the top-level
+``derive``. ``import wmr_sym``, ``load`` and
 ``simulate`` never come here.
 """
 
