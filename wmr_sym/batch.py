@@ -325,9 +325,10 @@ class Batch:
     ) -> dict[str, np.ndarray]:
         """Metrics of n runs; every input is one row per run (None: the scenario's value).
 
-        ``initial``: n x 5 ``[x, y, phi (rad), v, omega]`` of C_c; ``plant``: n x 7 plant
-        parameters in the order of :data:`wmr_sym.PARAM_NAMES`; ``gains``: n x 5
-        ``[k_x, k_y, k_phi, K_1, K_2]``; ``params``: n x 7, the controller's model.
+        ``initial``: n x 5 ``[x, y, phi (rad), v, omega]`` of C_c; ``plant``: the plant
+        robot's parameters in the order of ``sc.plant_names`` (n x 7 in the order of
+        :data:`wmr_sym.PARAM_NAMES` for the paper's robot); ``gains``: n x 5
+        ``[k_x, k_y, k_phi, K_1, K_2]``; ``params``: the controller's model (``sc.param_names``).
         Returns arrays with n rows: final_state (5), final_error (3, phi~ wrapped),
         rms_error (3), peak_torque (2, N m), converged and diverged (bool),
         error_estimate (final state), accurate (estimate <= tol_error) and step (s).

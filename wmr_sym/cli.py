@@ -400,11 +400,13 @@ def _verify_parser(sub) -> None:
 
 
 def run_verify(args: argparse.Namespace) -> int:
+    from wmr_sym.tools import derive_module
+
     try:
-        from derive import verify
-        from derive.checker import ClaimCheckError
-        from derive.claimfile import ClaimFileError
-        from derive.reader import ExpressionError
+        verify = derive_module("verify")
+        ClaimCheckError = derive_module("checker").ClaimCheckError  # noqa: N806
+        ClaimFileError = derive_module("claimfile").ClaimFileError  # noqa: N806
+        ExpressionError = derive_module("reader").ExpressionError  # noqa: N806
     except ImportError as exc:
         raise UsageError(f"verify needs the derive package and SymPy ({exc})") from None
 
@@ -435,7 +437,7 @@ def run_verify(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({"claims": rows}, indent=2))
     else:
-        from derive.report import table
+        table = derive_module("report").table
 
         print(_fit_rule(table(rows, width=report_width())))
     return 0

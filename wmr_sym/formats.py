@@ -45,9 +45,11 @@ SWEEP_VALUE_FORMS = (
 )
 
 SECTION_DOCS = {
-    "params": "the controller's model of the robot (Table I order and units)",
+    "params": "the controller's model of the robot (Table I order and units for the paper's "
+    "robot; another robot's parameters, names and rules with robot = NAME)",
     "plant": "optional: the simulated robot, where it differs from [params] (model mismatch); "
-    "same fields and rules as [params], each defaulting to the [params] value",
+    "same fields and rules as [params], each defaulting to the [params] value (with "
+    "robot = NAME: that robot's fields, rules and defaults)",
     "gains": "control gains",
     "initial": "the robot's initial pose (of the centre of mass C_c) and body velocity",
     "sim": "run settings",
@@ -134,10 +136,16 @@ def scenario_reference() -> str:
             continue
         doc = SECTION_DOCS[section]
         lines += [f"## [{section}]", "", doc[0].upper() + doc[1:] + ".", ""]
+        robot_row = []
+        if section in S.ROBOT_FIELDS:
+            rule = S.ROBOT_FIELDS[section]
+            default = f'`"{S.PAPER_ROBOT}"`' if section == "params" else "the [params] robot"
+            robot_row = [("`robot`", "", "string", default, rule.doc)]
         if section == "plant":
+            lines += _table(robot_row, ("field", "unit", "accepted", "default", "meaning")) + [""]
             continue
-        defaults = S.DEFAULTS[section]
-        rows = [
+        defaults = S.TABLE_I if section == "params" else S.DEFAULTS[section]
+        rows = robot_row + [
             (f"`{name}`", rule.unit or "", _rule_text(rule), _show(defaults.get(name)), rule.doc)
             for name, rule in S.SCHEMA[section].items()
         ]

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from wmr_sym import PARAM_NAMES
+from wmr_sym._load import PAPER_ROBOT, RobotError, parameter_info, parameters, robots
 
 VARIANTS = ("printed", "kanayama", "composite")
 POINTS = ("com", "axle")
@@ -26,8 +27,13 @@ REFERENCE_KINDS = ("unicycle", "line", "figure8", "csv")
 INTEGRATORS = ("auto", "cvodes", "idas", "rodas4")  # see wmr_sym.sim.simulate
 MAX_POINTS = 1_000_000  # largest output grid a scenario may ask for
 
-#: Table I of the paper.
-TABLE_I = {"m_c": 2.3, "m_w": 0.28, "L": 0.1, "r": 0.04, "d": 0.02, "I_c": 0.01, "I_m": 0.0021}
+
+def __getattr__(name: str) -> Any:
+    """``TABLE_I``: Table I of the paper as the paper robot's manifest records it (from
+    derive/robots/fareh.toml), read on first use (importing this module reads no file)."""
+    if name == "TABLE_I":
+        return parameters()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class ScenarioError(ValueError):
@@ -151,6 +157,27 @@ SCHEMA: dict[str, dict[str, Rule]] = {
 }
 
 
+#: ``robot = "NAME"`` in [params] / [plant] (not a parameter: it picks which robot's
+#: parameters the section holds). A built-in name (``wmr_sym.robots()``) or a folder written
+#: by ``python -m derive --robot FILE --out DIR`` (relative to the scenario's folder).
+ROBOT_FIELDS: dict[str, Rule] = {
+    "params": Rule(
+        "string",
+        what="robot",
+        doc="the controller's robot (a built-in name from wmr_sym.robots(), or a folder "
+        "written by python -m derive --robot FILE --out DIR); its parameters replace Table I's "
+        "as the defaults and rules of [params]",
+    ),
+    "plant": Rule(
+        "string",
+        what="robot",
+        doc="the simulated robot, when it is another robot than [params]' (the built-in "
+        "scenario paper_loaded runs the paper's controller on fareh_loaded); [plant]'s numbers "
+        "then override that robot's defaults, under its rules",
+    ),
+}
+
+
 def _ref(unit: str, doc: str, check: str = "", what: str = "") -> Rule:
     return Rule(check=check, what=what, unit=unit, doc=doc)
 
@@ -199,8 +226,9 @@ REFERENCE_KIND_DOCS = {
 }
 _REFERENCE_FIELDS = sorted({f for spec in REFERENCE_SCHEMA.values() for f in spec} | {"kind"})
 
+#: Defaults of the sections; [params] defaults to the robot's parameters (Table I for the
+#: paper's robot), read from its manifest when a scenario is built.
 DEFAULTS: dict[str, dict[str, Any]] = {
-    "params": dict(TABLE_I),
     "gains": {"k_x": 8.0, "k_y": 10.0, "k_phi": 12.0, "K_1": 25.0, "K_2": 25.0},
     "initial": {"x0": 0.0, "y0": 0.0, "phi0_deg": 0.0, "v0": 0.0, "omega0": 0.0},
     "sim": {
@@ -252,17 +280,35 @@ class Scenario:
     description: str = ""
     source: str = ""  # the file it came from ("" if built in code)
     base_dir: str = ""  # folder that a relative reference.file is relative to
+    robot: str = PAPER_ROBOT  # the controller's robot ([params] robot = ...)
+    plant_robot: str = ""  # the simulated robot ([plant] robot = ...); "" = the same
 
     # -- numbers the simulator needs ---------------------------------------------------
     @property
+    def param_names(self) -> tuple[str, ...]:
+        """Names of the controller robot's p (the paper's: m_c, m_w, L, r, d, I_c, I_m)."""
+        return PARAM_NAMES if self.robot == PAPER_ROBOT else tuple(parameters(self.robot))
+
+    @property
+    def plant_names(self) -> tuple[str, ...]:
+        """Names of the simulated robot's p."""
+        same = self.plant_robot in ("", self.robot)
+        return self.param_names if same else tuple(parameters(self.plant_robot))
+
+    @property
     def p(self) -> list[float]:
         """The controller's parameter vector p = [m_c, m_w, L, r, d, I_c, I_m]."""
-        return [float(self.params[n]) for n in PARAM_NAMES]
+        return [float(self.params[n]) for n in self.param_names]
 
     @property
     def p_plant(self) -> list[float]:
-        """The simulated robot's parameters: [params] overridden by [plant]."""
-        return [float(self.plant.get(n, self.params[n])) for n in PARAM_NAMES]
+        """The simulated robot's parameters: [params] (or, for another plant robot, its
+        defaults) overridden by [plant]."""
+        if self.plant_robot in ("", self.robot):
+            base = self.params
+        else:
+            base = parameters(self.plant_robot)
+        return [float(self.plant.get(n, base[n])) for n in self.plant_names]
 
     @property
     def k(self) -> list[float]:
@@ -295,7 +341,9 @@ class Scenario:
         src = self.source
         for section in ("params", "plant", "gains", "initial", "sim"):
             values = getattr(self, section)
-            rules = SCHEMA[section]
+            rules = (
+                self._param_rules(section) if section in ("params", "plant") else SCHEMA[section]
+            )
             for name, value in values.items():
                 if name not in rules:
                     why = f"unknown field in [{section}]; expected one of {', '.join(rules)}"
@@ -335,6 +383,17 @@ class Scenario:
                     "divergence bound on |x|, |y|, |phi| (rad), |v|, |omega|; raise sim.bound"
                 )
                 raise _fail("initial", name, self.initial[name], why, self.source)
+
+    def _param_rules(self, section: str) -> dict[str, Rule]:
+        """The rules of [params] or [plant]: the paper's, or the robot's from its manifest."""
+        robot = self.robot if section == "params" else (self.plant_robot or self.robot)
+        if robot == PAPER_ROBOT:
+            return _PARAM_RULES
+        try:
+            info = parameter_info(robot)
+        except RobotError as exc:
+            raise ScenarioError(f"{section}.robot: {exc}", self.source) from None
+        return {q["name"]: Rule(check=q["check"], what=q["doc"]) for q in info}
 
     def _validate_reference(self) -> None:
         ref, src = self.reference, self.source
@@ -392,6 +451,8 @@ class Scenario:
             "description": self.description,
             "source": self.source,
             **{s: dict(getattr(self, s)) for s in SECTIONS},
+            "robot": self.robot,
+            "plant_robot": self.plant_robot or self.robot,
         }
 
 
@@ -433,7 +494,14 @@ def _rule_for(section: str, name: str, kind: str | None) -> Rule:
         ):
             if name in spec:
                 return spec[name][0]
+    if section in ("params", "plant") and name not in SCHEMA[section]:
+        return NUMBER  # another robot's parameter: validate() applies that robot's rule
     return SCHEMA[section][name]
+
+
+def _robot_param_names() -> list[str]:
+    """Parameter names of every built-in robot (the paper's first)."""
+    return list(dict.fromkeys(n for r in robots() for n in parameters(r)))
 
 
 def _coerce(value: Any, rule: Rule, where: str, source: str) -> Any:
@@ -459,6 +527,8 @@ def resolve_name(name: str, origin: str = "override", source: str = "") -> tuple
                 source,
             )
         known = _REFERENCE_FIELDS if section == "reference" else list(SCHEMA[section])
+        if section in ("params", "plant"):  # the other built-in robots' parameters too
+            known += [n for n in _robot_param_names() if n not in known]
         if fld not in known:
             raise ScenarioError(
                 f"{origin} {name}: unknown field of [{section}]; expected one of {', '.join(known)}",
@@ -537,7 +607,11 @@ def from_dict(doc: Mapping[str, Any], name: str, source: str = "", base_dir: str
             + ")",
             source,
         )
+    robot, plant_robot = _robots(doc, source, base_dir)
     sections = {s: {**DEFAULTS.get(s, {}), **doc.get(s, {})} for s in SECTIONS}
+    sections["params"] = {**parameters(robot), **doc.get("params", {})}  # Table I or the robot's
+    for s in ("params", "plant"):
+        sections[s].pop("robot", None)
     sections["reference"] = _reference_with_defaults(dict(doc["reference"]))
     for s in ("params", "plant", "gains", "initial", "sim"):
         for k, v in sections[s].items():  # TOML integers become floats
@@ -551,9 +625,37 @@ def from_dict(doc: Mapping[str, Any], name: str, source: str = "", base_dir: str
         description=doc.get("description", ""),
         source=source,
         base_dir=base_dir,
+        robot=robot,
+        plant_robot=plant_robot,
         **sections,
     )
     return sc.validate()
+
+
+def _robots(doc: Mapping[str, Any], source: str, base_dir: str) -> tuple[str, str]:
+    """``[params] robot`` and ``[plant] robot``: a built-in name, or a folder of generated
+    functions (relative to the scenario's folder)."""
+    found = []
+    for section in ("params", "plant"):
+        value = doc.get(section, {}).get("robot", PAPER_ROBOT if section == "params" else "")
+        if value == "":
+            found.append(value)
+            continue
+        if not isinstance(value, str):
+            raise _fail(section, "robot", value, "must be a string (a robot's name)", source)
+        if value not in robots():
+            path = Path(value).expanduser()
+            if not path.is_absolute() and base_dir:
+                path = Path(base_dir) / path
+            if not (path / "manifest.json").is_file():
+                why = (
+                    f"unknown robot; expected one of {', '.join(robots())} or a folder "
+                    "written by python -m derive --robot FILE --out DIR"
+                )
+                raise _fail(section, "robot", value, why, source)
+            value = str(path)
+        found.append(value)
+    return found[0], found[1]
 
 
 def builtin_dir() -> Path:
