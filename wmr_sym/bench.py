@@ -18,7 +18,7 @@ point com, 20 s, 2001 output points), every answer checked against one reference
   error estimate) at 1 and 2 threads on the 20 s paper run, and the final-state error of
   a sample of its rows against CVODES at 1e-12.
 
-Targets (issue 10) are printed with the figures; nothing here asserts them.
+The speed targets are printed with the figures; nothing here asserts them.
 """
 
 from __future__ import annotations
@@ -359,7 +359,7 @@ def format_table(res: dict[str, Any]) -> str:
         f"(estimates max {max(b['sample_estimates']):.1e}); {b['redone']} runs redone with a "
         f"smaller step, {b['over_tolerance']} over the tolerance, {b['diverged']} diverged",
         "",
-        "targets (issue 10): "
+        "targets: "
         + "; ".join(
             f"{k} {t['target']}: {t['value']:.3g} {'met' if t['met'] else 'MISSED'}"
             for k, t in res["targets"].items()
