@@ -47,7 +47,9 @@ METRICS = (
     "step",
 )
 DEFAULT_TOL_ERROR = 1e-6  # largest accepted final-state error estimate per run
-DEFAULT_CHUNK = 256  # runs per call of the compiled, threaded map
+DEFAULT_CHUNK = (
+    64  # runs per call of the compiled, threaded map (64: 1,580 runs/s on 2 threads, 256: 1,348)
+)
 MAX_REFINE = 4  # halvings of the step for runs over the tolerance
 SLOTS = 8  # output times evaluated per step (a step is shorter than SLOTS output intervals)
 BLOCK = 32  # steps per call of a compiled block (the time loop runs over blocks)
