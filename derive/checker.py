@@ -10,6 +10,7 @@ Notes are computed from the results, and a note that cites a claim cites its ver
 
 from __future__ import annotations
 
+import ast
 import fnmatch
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -39,6 +40,7 @@ from derive.control import Control
 from derive.model import Model
 from derive.objects import LOOP_OBJECTS, Loop, Obj, model_objects
 from derive.reader import ExpressionError, parse_matrix
+from derive.stability_claims import stability_claim
 from derive.vocabulary import MAY_BE_NONNEGATIVE, MAY_VANISH, VOCABULARY, is_state
 
 #: Verdicts from best to worst (an ``all_of`` claim takes the worst of what it cites).
@@ -135,8 +137,7 @@ class Definitions(Mapping):
 def printed_namespace(env: Mapping[str, Any], defs: Definitions) -> Namespace:
     """Symbols, then derived and loop objects (``env``), then the file's definitions."""
     ns = Namespace(VOCAB_VALUES, env, {})
-    bound = defs.bind(ns)
-    ns.layers = (VOCAB_VALUES, env, bound)
+    ns.layers = (VOCAB_VALUES, env, defs.bind(ns))  # definitions read names through ns itself
     return ns
 
 
@@ -168,10 +169,8 @@ class Checker:
 
     def _form(self, entry: ClaimEntry, key: str, defs: Definitions, env: Mapping) -> Any:
         """A field that is a printed form: a [define] name or an inline form."""
-        value = entry.get(key)
         ns = printed_namespace(env, defs)
-        out = parse_matrix(value, ns, f"{entry.where}: field '{key}'", FUNCTIONS)
-        return out
+        return parse_matrix(entry.get(key), ns, f"{entry.where}: field '{key}'", FUNCTIONS)
 
     def loop(self, entry: ClaimEntry, defs: Definitions) -> Loop:
         """The closed loop named by a claim's point, law, lyapunov and dynamic_law (cached on
@@ -271,13 +270,12 @@ class Checker:
         return syms
 
     def _printed_parts(self, entry, key, defs, env) -> list[sp.Matrix]:
-        value = entry.get(key)
+        """The printed forms of a field: one, or each of ``matrices``."""
+        if key != "matrices":
+            return [self._form(entry, key, defs, env)]
         ns = printed_namespace(env, defs)
-        if key == "matrices":
-            return [
-                parse_matrix(v, ns, f"{entry.where}: field 'matrices'", FUNCTIONS) for v in value
-            ]
-        return [parse_matrix(value, ns, f"{entry.where}: field '{key}'", FUNCTIONS)]
+        where = f"{entry.where}: field 'matrices'"
+        return [parse_matrix(v, ns, where, FUNCTIONS) for v in entry.get(key)]
 
     # ---------------------------------------------------------------- kinds
     def check(self, entry: ClaimEntry, cf: ClaimFile, done: Mapping[str, Claim]) -> Claim:
@@ -294,9 +292,10 @@ class Checker:
         }[entry.kind]
         return handler(entry, cf, defs, done)
 
-    def check_equals(self, entry, cf, defs, done) -> Claim:
-        loop = self.loop(entry, defs)
-        env = self.env(loop)
+    @staticmethod
+    def equals_builder(entry: ClaimEntry, defs: Definitions):
+        """The printed side of an ``equals`` claim as a function of the objects' environment
+        (so corrections can rebind objects): ``printed``, or ``lhs - rhs``."""
 
         def build(e: Mapping[str, Any]) -> sp.Matrix:
             ns = printed_namespace(e, defs)
@@ -311,6 +310,12 @@ class Checker:
                 raise ClaimCheckError(f"{where}: lhs has shape {lhs.shape}, rhs {rhs.shape}")
             return lhs - rhs
 
+        return build
+
+    def check_equals(self, entry, cf, defs, done) -> Claim:
+        loop = self.loop(entry, defs)
+        env = self.env(loop)
+        build = self.equals_builder(entry, defs)
         raw = build(env)
         derived = self.derived(entry, loop, raw.shape)
         facts = [loop.fact(f) for f in entry.get("facts", [])]
@@ -383,8 +388,6 @@ class Checker:
         return gain_map_claim(entry, printed, target, unknowns, self.seed)
 
     def check_stability(self, entry, cf, defs, done) -> Claim:
-        from derive.stability_claims import stability_claim
-
         loop = self.loop(entry, defs)
         values = entry.get("values")
         if isinstance(values, str):
@@ -498,8 +501,6 @@ def written_names(value, cf_define: Mapping[str, Any], _seen: frozenset = frozen
 
 
 def _names_in(text: str) -> set[str]:
-    import ast
-
     try:
         return {n.id for n in ast.walk(ast.parse(text, mode="eval")) if isinstance(n, ast.Name)}
     except SyntaxError:

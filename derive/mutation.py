@@ -29,7 +29,7 @@ import sympy as sp
 
 from derive.checker import CITING, Checker, written_names
 from derive.claimfile import DERIVED_DYNAMIC_LAWS, DERIVED_LAWS, ClaimEntry, ClaimFile
-from derive.compare import Claim, _judge, _substitute, evaluate, sample_points
+from derive.compare import Claim, Printed, _judge, _substitute, evaluate, sample_points
 from derive.vocabulary import VOCABULARY, same_kind
 
 #: Fields whose strings are printed forms a claim owns.
@@ -264,21 +264,10 @@ def apply(cf: ClaimFile, mutant: Mutant) -> tuple[ClaimFile, ClaimEntry]:
 # --------------------------------------------------------------------------------------
 def _equals_parts(checker: Checker, entry: ClaimEntry, cf: ClaimFile, correction=None):
     """(printed, derived, facts) of an equals claim, the printed form after ``correction``."""
-    from derive.checker import FUNCTIONS, printed_namespace
-    from derive.compare import Printed
-    from derive.reader import parse_matrix
-
     defs = checker._defs(cf)
     loop = checker.loop(entry, defs)
     env = checker.env(loop)
-
-    def build(e):
-        ns = printed_namespace(e, defs)
-        if entry.get("printed") is not None:
-            return parse_matrix(entry.get("printed"), ns, entry.where, FUNCTIONS)
-        lhs = parse_matrix(entry.get("lhs"), ns, entry.where, FUNCTIONS)
-        return lhs - parse_matrix(entry.get("rhs"), ns, entry.where, FUNCTIONS)
-
+    build = checker.equals_builder(entry, defs)
     raw = correction.apply(Printed(entry.id, "", build), env) if correction else build(env)
     derived = checker.derived(entry, loop, raw.shape)
     return raw, derived, [loop.fact(f) for f in entry.get("facts", [])]

@@ -24,7 +24,9 @@ from derive.stability import (
     DEFAULT_DOMAINS,
     analyse,
     equilibria_on_axis,
+    hurwitz_conditions,
     origin_residual,
+    provably_positive,
     slowest_mode,
 )
 from derive.vocabulary import VOCABULARY
@@ -223,8 +225,6 @@ def _hurwitz_text(lin) -> str:
 def _upstream_proven(lin, state) -> bool:
     """Are the blocks upstream of the error e exactly the velocity error z, each with proven
     Hurwitz conditions (z decays exponentially whatever e does)?"""
-    from derive.stability import hurwitz_conditions, provably_positive
-
     upstream = [b for b in lin.blocks if not set(b) & set(s.e)]
     if set().union(*map(set, upstream)) != set(s.z) or lin.blocks[-1] in upstream:
         return False
