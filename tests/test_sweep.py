@@ -220,6 +220,24 @@ def test_streamed_file_is_the_whole_table_in_chunks(local_run):
     assert max(table.column("error_estimate").to_pylist()) <= 1e-6
 
 
+def _interrupt_after(n_chunks: int, calls: list, spec, out, monkeypatch) -> None:
+    """Run the sweep of ``spec`` into ``out``, stopping it (KeyboardInterrupt) after
+    ``n_chunks`` chunks; the start of each finished chunk is appended to ``calls``."""
+    from wmr_sym import sweep
+
+    real = sweep.compute_chunk
+
+    def interrupted(pl, lo, hi, n_threads=None):
+        if len(calls) == n_chunks:
+            raise KeyboardInterrupt
+        calls.append(lo)
+        return real(pl, lo, hi, n_threads)
+
+    monkeypatch.setattr(sweep, "compute_chunk", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, out, progress=False)
+
+
 @needs_cc
 @pytest.mark.parametrize("ext", [".parquet", ".csv"])
 def test_resume_gives_the_same_file(local_run, tmp_path, monkeypatch, ext):
@@ -229,16 +247,7 @@ def test_resume_gives_the_same_file(local_run, tmp_path, monkeypatch, ext):
     whole, part = tmp_path / f"whole{ext}", tmp_path / f"part{ext}"
     run_sweep(spec, whole, progress=False)
     real, calls = sweep.compute_chunk, []
-
-    def interrupted(pl, lo, hi, n_threads=None):
-        if len(calls) == 3:
-            raise KeyboardInterrupt
-        calls.append(lo)
-        return real(pl, lo, hi, n_threads)
-
-    monkeypatch.setattr(sweep, "compute_chunk", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        run_sweep(spec, part, progress=False)
+    _interrupt_after(3, calls, spec, part, monkeypatch)
     assert (
         not part.exists() and len(list(part.with_name(part.name + ".parts").glob("chunk-*"))) == 3
     )
@@ -258,17 +267,7 @@ def test_resume_on_dask_gives_the_same_file(local_run, tmp_path, monkeypatch):
     spec, whole, _ = local_run
     part = tmp_path / "part.parquet"
     real = sweep.compute_chunk
-    calls = []
-
-    def interrupted(pl, lo, hi, n_threads=None):
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        calls.append(lo)
-        return real(pl, lo, hi, n_threads)
-
-    monkeypatch.setattr(sweep, "compute_chunk", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        run_sweep(spec, part, progress=False)
+    _interrupt_after(2, [], spec, part, monkeypatch)
     monkeypatch.setattr(sweep, "compute_chunk", real)
     run_sweep(spec, part, scheduler="local", progress=False, resume=True)
     assert part.read_bytes() == whole.read_bytes()

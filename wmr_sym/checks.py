@@ -52,37 +52,32 @@ def writable_file(path: str | Path, what: str = "--out") -> Path | None:
     return p
 
 
+def _make_folder(path: Path, shown: str, what_it_is: str = "", remedy: str = "") -> Path:
+    """Create ``path`` as a folder unless something in the way is a file or not writable;
+    every message starts with ``shown``."""
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{shown}: is a file, not a folder{what_it_is}")
+    anc = _first_existing(path)
+    if not anc.is_dir():
+        raise InputError(f"{shown}: {anc} is a file, not a folder")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise InputError(f"{shown}: cannot write in {anc} (permission denied){remedy}")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{shown}: cannot create it ({exc.strerror or exc})") from None
+    return path
+
+
 def writable_folder(path: str | Path, what: str = "--out") -> Path:
     """Check that ``path`` is (or can be created as) a writable folder; create it."""
-    p = Path(path).expanduser()
-    if p.exists() and not p.is_dir():
-        raise InputError(f"{what} {path}: is a file, not a folder")
-    anc = _first_existing(p)
-    if not anc.is_dir():
-        raise InputError(f"{what} {path}: {anc} is a file, not a folder")
-    if not os.access(anc, os.W_OK | os.X_OK):
-        raise InputError(f"{what} {path}: cannot write in {anc} (permission denied)")
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"{what} {path}: cannot create it ({exc.strerror or exc})") from None
-    return p
+    return _make_folder(Path(path).expanduser(), f"{what} {path}")
 
 
 def cache_folder(path: Path, variable: str = "WMR_SYM_CACHE") -> Path:
     """The compiled-library cache folder, created if needed; one line naming ``variable``."""
     shown = f"{variable} = {os.environ[variable]}" if os.environ.get(variable) else str(path)
-    if path.exists() and not path.is_dir():
-        raise InputError(f"{shown}: is a file, not a folder (the cache of compiled libraries)")
-    anc = _first_existing(path)
-    if not anc.is_dir():
-        raise InputError(f"{shown}: {anc} is a file, not a folder")
-    if not os.access(anc, os.W_OK | os.X_OK):
-        raise InputError(f"{shown}: cannot write in {anc} (permission denied); set {variable}")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"{shown}: cannot create it ({exc.strerror or exc})") from None
+    _make_folder(path, shown, " (the cache of compiled libraries)", f"; set {variable}")
     if not os.access(path, os.W_OK | os.X_OK):
         raise InputError(f"{shown}: the folder is not writable; set {variable}")
     return path
