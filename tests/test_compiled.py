@@ -172,7 +172,7 @@ def test_batch_agrees_with_cvodes(batch):
     for i, ((x, y, ph), over) in enumerate(RUNS):
         s = simulate("paper", x0=x, y0=y, phi0_deg=ph, abstol=1e-12, reltol=1e-12, **over)
         err = np.max(np.abs(res["final_state"][i] - s.final_state()))
-        assert err < 1e-6 and err <= res["error_estimate"][i] + 1e-8
+        assert err < 1e-6 and err <= res["error_estimate"][i]  # the estimate bounds it
         # over the tolerance only after every refinement, and then flagged
         assert res["accurate"][i] == (res["error_estimate"][i] <= 1e-6)
         assert res["accurate"][i] or res["step"][i] < 0.08 / 2**MAX_REFINE * 1.01
@@ -196,6 +196,38 @@ def test_batch_is_independent_of_chunks_and_threads():
     b = Batch("paper", chunk=256, n_threads=1, overrides={"t_final": 2.0}).run(**inputs)
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+@needs_cc
+def test_batch_without_openmp_runs_the_same_code_on_one_thread(monkeypatch):
+    """A compiler that refuses -fopenmp: one warning, then the same blocks built serial."""
+    from wmr_sym import batch as bm
+    from wmr_sym import compiled
+
+    real = compiled.compile_library
+
+    def no_openmp(name, recipe, build, flags=("-O2",), **kw):
+        if "-fopenmp" in flags:
+            raise RuntimeError("compiling x failed (cc -fopenmp): unsupported option")
+        return real(name, recipe, build, flags, **kw)
+
+    monkeypatch.setattr(compiled, "compile_library", no_openmp)
+    inputs = {"initial": np.array([[0.1, -0.2, 0.3, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]])}
+    with pytest.warns(RuntimeWarning, match="-fopenmp failed, running on one thread"):
+        serial = bm.Batch("paper", chunk=4, overrides={"t_final": 1.0}).run(**inputs)
+    monkeypatch.setattr(compiled, "compile_library", real)
+    omp = bm.Batch("paper", chunk=4, overrides={"t_final": 1.0}).run(**inputs)
+    for k in serial:
+        np.testing.assert_array_equal(serial[k], omp[k], err_msg=k)
+
+
+def test_openmp_schedule_patch_finds_its_two_loops():
+    from wmr_sym.batch import OMP_SCHEDULE, _omp_schedule
+
+    src = "a\n#pragma omp parallel for private(i)\nb\n#pragma omp parallel for private(j)\n"
+    assert _omp_schedule(src).count(f"#pragma omp parallel for {OMP_SCHEDULE} private") == 2
+    with pytest.raises(ValueError, match="expected two"):
+        _omp_schedule("#pragma omp parallel for\n")
 
 
 @needs_cc

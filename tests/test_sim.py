@@ -448,7 +448,7 @@ def test_rodas4_refines_until_the_estimate_meets_the_accuracy():
     for r in (coarse, fine):
         est = r.settings["integrator"]["error_estimate"]
         err = np.abs(r.final_state() - tight.final_state()).max()
-        assert err <= max(est, 1e-10), (err, est)  # the estimate bounds the error here
+        assert err <= est, (err, est)  # the estimate bounds the error (the landing, see schedule)
     with pytest.raises(ScenarioError, match="accuracy"):
         sim.simulate("paper", accuracy=-1.0)
 

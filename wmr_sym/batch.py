@@ -7,11 +7,15 @@ method of :mod:`wmr_sym.rosenbrock` on the fixed step schedule of
 ``step``, default 80 ms, and always shorter than ``SLOTS`` output intervals).
 Each step evaluates its dense output at the output times it contains, where the
 tracking error (phi~ wrapped) and the applied torque update a running sum of squares and
-a running peak. The step is compiled to C once per structure
-(:func:`wmr_sym.compiled.compile_library`); the time loop (``mapaccum``) and the map over
-runs (``map(n, "thread", n_threads)``) are built around it at run time, and the step
-sizes, output times and weights are inputs: a new ``t_final`` or output grid never
-recompiles.
+a running peak. A block of BLOCK chained steps, mapped over a chunk of ``chunk`` runs with OpenMP
+(``#pragma omp parallel for`` in the generated C, compiled with ``-fopenmp``), is compiled
+once per structure (:func:`wmr_sym.compiled.compile_library`) and called through
+preallocated buffers; the time loop over blocks runs in Python. The step sizes, output
+times and weights are inputs shared by the runs of a chunk: a new ``t_final`` or output
+grid never recompiles. (OpenMP, not CasADi's ``map(n, "thread")``: that one starts new
+threads on every call, and the page faults of their fresh stacks cost as much as the
+second core gains; measured 1.3x on 2 cores against 1.95x.) Without OpenMP in the
+compiler the same blocks run in one thread.
 
 Error estimate (step doubling). Every run is integrated a second time with every step
 doubled; ``error_estimate = max |x_f - x_f(2 h)|`` over [x, y, phi, v, omega]. A run whose
@@ -23,7 +27,11 @@ start-up too; up to ``MAX_REFINE`` times); ``step`` records its largest step. Th
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import os
+import threading
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -47,9 +55,7 @@ METRICS = (
     "step",
 )
 DEFAULT_TOL_ERROR = 1e-6  # largest accepted final-state error estimate per run
-DEFAULT_CHUNK = (
-    64  # runs per call of the compiled, threaded map (64: 1,580 runs/s on 2 threads, 256: 1,348)
-)
+DEFAULT_CHUNK = 64  # runs per call of the compiled OpenMP map (the last chunk is padded)
 MAX_REFINE = 4  # halvings of the step for runs over the tolerance
 SLOTS = 8  # output times evaluated per step (a step is shorter than SLOTS output intervals)
 BLOCK = 32  # steps per call of a compiled block (the time loop runs over blocks)
@@ -118,6 +124,77 @@ def _blocks(loop, tag: str) -> list[ca.Function]:
         ca.Function(f"batch_block_{tag}", [acc, T, Hs, W, M, TG, p], [a_end]),
         ca.Function(f"batch_coarse_{tag}", [x, T, Hs, p], [x_end]),
     ]
+
+
+def _chunk_blocks(loop, tag: str, chunk: int) -> list[ca.Function]:
+    """The two blocks mapped over ``chunk`` runs with OpenMP; the schedule inputs (times,
+    steps, weights, masks, output times) are shared by the runs, x/acc and p are per run."""
+    block, coarse = _blocks(loop, tag)
+    with _quiet_stderr():  # CasADi's own VM has no OpenMP and says so; the generated C has
+        return [
+            block.map(f"{block.name()}_omp{chunk}", "openmp", chunk, [1, 2, 3, 4, 5], []),
+            coarse.map(f"{coarse.name()}_omp{chunk}", "openmp", chunk, [1, 2], []),
+        ]
+
+
+@contextlib.contextmanager
+def _quiet_stderr():
+    """Silence file descriptor 2 (C++ warnings) for the duration."""
+    try:
+        saved = os.dup(2)
+    except OSError:  # no stderr to silence
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
+OMP_SCHEDULE = "schedule(dynamic, 1)"  # runs handed out one by one: a core that another
+# process slows down takes fewer runs instead of holding up the chunk
+
+
+def _omp_schedule(source: str) -> str:
+    """The generated C with the OpenMP loop over runs scheduled by OMP_SCHEDULE."""
+    pragma = "#pragma omp parallel for"
+    if source.count(pragma) != 2:
+        raise ValueError(f"batch: expected two '{pragma}' loops in the generated C")
+    return source.replace(pragma, f"{pragma} {OMP_SCHEDULE}")
+
+
+_GOMP: list[Any] = []
+
+
+def _set_threads(n: int) -> None:
+    """OpenMP threads of this OS thread's next parallel regions (GNU libgomp)."""
+    if not _GOMP:
+        try:
+            _GOMP.append(ctypes.CDLL("libgomp.so.1").omp_set_num_threads)
+        except (OSError, AttributeError):
+            _GOMP.append(None)
+    if _GOMP[0] is not None:
+        _GOMP[0](int(n))
+
+
+class _Call:
+    """A compiled function called through preallocated buffers (no DM round trips)."""
+
+    def __init__(self, f: ca.Function):
+        self.f = f
+        self.buf, self.run = f.buffer()
+        self.out = [np.empty(f.nnz_out(i)) for i in range(f.n_out())]
+        for i, r in enumerate(self.out):
+            self.buf.set_res(i, memoryview(r))
+
+    def __call__(self, *args: np.ndarray) -> np.ndarray:
+        for i, a in enumerate(args):
+            self.buf.set_arg(i, memoryview(a))
+        self.run()
+        return self.out[0]
 
 
 def _slots(grid: np.ndarray, steps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -189,6 +266,7 @@ class Batch:
         self.max_step = min(float(self.step), SLOTS * self.dt * (1 - 1e-6))
         self._fns: tuple[ca.Function, ca.Function] | None = None
         self._runs: dict[Any, Any] = {}
+        self._lock = threading.Lock()
 
     # -- the numbers of runs (the one packing of wmr_sym.loop) ----------------------------
     def inputs(self, initial=None, plant=None, gains=None, params=None, n=None):
@@ -197,35 +275,58 @@ class Batch:
 
     # -- compiled functions -----------------------------------------------------------------
     def functions(self) -> tuple[ca.Function, ca.Function]:
-        """(metric block, coarse block), compiled once per structure and cached on disk."""
+        """(metric block, coarse block) mapped over ``chunk`` runs, compiled once per
+        structure and chunk size and cached on disk (OpenMP where the compiler has it)."""
         if self._fns is None:
             import hashlib
             from pathlib import Path
 
             from wmr_sym.compiled import compile_library
 
-            loop = self.loop
+            loop, chunk = self.loop, int(self.chunk)
             tag = f"{loop.variant}_{loop.point}_{loop.ref_key[0]}"
-            names = [f"batch_block_{tag}", f"batch_coarse_{tag}"]
+            names = [f"batch_block_{tag}_omp{chunk}", f"batch_coarse_{tag}_omp{chunk}"]
             this = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()  # this module's code
-            recipe = ros._recipe(loop.rhs, loop.outputs, extra=f"batch {this} {SLOTS} {BLOCK}")
-            self._fns = tuple(
-                compile_library(
-                    f"wmr_batch_{tag}", recipe, lambda: _blocks(loop, tag), self.flags, names=names
+            extra = f"batch {this} {SLOTS} {BLOCK} {chunk} {OMP_SCHEDULE}"
+            recipe = ros._recipe(loop.rhs, loop.outputs, extra=extra)
+
+            def build(flags):
+                return tuple(
+                    compile_library(
+                        f"wmr_batch_{tag}",
+                        recipe,
+                        lambda: _chunk_blocks(loop, tag, chunk),
+                        flags,
+                        names=names,
+                        patch=_omp_schedule,
+                    )
                 )
-            )
+
+            # idle OpenMP threads sleep instead of spinning: between two blocks the main
+            # thread runs Python, and on a loaded machine a spinning worker takes its core
+            # (measured at load 2.4 on 2 cores: 2 threads 350-400 runs/s spinning, 800-1100
+            # sleeping). Read by libgomp when the library below first loads it.
+            os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+            try:
+                self._fns = build((*self.flags, "-fopenmp"))
+            except RuntimeError as err:  # a compiler without OpenMP: the same code, serial
+                warnings.warn(
+                    f"batch: compiling with -fopenmp failed, running on one thread ({err})"[:300],
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
+                self._fns = build(tuple(self.flags))
         return self._fns
 
-    def _maps(self, n: int) -> tuple[ca.Function, ca.Function]:
-        fns = self._runs.get(n)
-        if fns is None:
-            threads = max(1, min(self.n_threads, n))
-            fns = self._runs[n] = tuple(f.map(n, "thread", threads) for f in self.functions())
-        return fns
+    def _calls(self) -> tuple[_Call, _Call]:
+        calls = self._runs.get("calls")
+        if calls is None:
+            calls = self._runs["calls"] = tuple(_Call(f) for f in self.functions())
+        return calls
 
     def _schedule(self, level: int) -> tuple[list[tuple], list[tuple]]:
         """Per block, the inputs of the fine (metric) run at refinement ``level`` and of the
-        coarse run (every step doubled)."""
+        coarse run (every step doubled), flat in CasADi's column-major order."""
         key = ("schedule", level)
         entry = self._runs.get(key)
         if entry is None:
@@ -233,9 +334,13 @@ class Batch:
             fine = ros.cached_schedule(t_final, H, level)
             coarse = ros.cached_schedule(t_final, H, level - 1)
             W, M, TG = _slots(self.grid, fine)
+
+            def flat(blocks):
+                return [tuple(np.ravel(a, order="F").copy() for a in blk) for blk in blocks]
+
             entry = self._runs[key] = (
-                _split([ros.step_times(fine)[None, :], fine[None, :], W, M, TG]),
-                _split([ros.step_times(coarse)[None, :], coarse[None, :]]),
+                flat(_split([ros.step_times(fine)[None, :], fine[None, :], W, M, TG])),
+                flat(_split([ros.step_times(coarse)[None, :], coarse[None, :]])),
             )
         return entry
 
@@ -243,23 +348,30 @@ class Batch:
     def _raw(self, X0: np.ndarray, P: np.ndarray, level: int) -> np.ndarray:
         out = np.full((X0.shape[0], _NOUT), np.nan)
         fine, coarse = self._schedule(level)
-        t_final = float(self.grid[-1])
-        for lo in range(0, X0.shape[0], self.chunk):
-            rows = slice(lo, min(lo + self.chunk, X0.shape[0]))
-            n = rows.stop - rows.start
-            block, cblock = self._maps(n)
-            x0, p = np.ascontiguousarray(X0[rows].T), np.ascontiguousarray(P[rows].T)
-            with np.errstate(all="ignore"):
-                e0, tau0 = self._e_tau0(x0, p)
-                acc = np.vstack([x0, e0**2, np.abs(tau0)])
-                for args in fine:
-                    acc = np.array(block(acc, *args, p))
-                x2 = x0
-                for args in coarse:
-                    x2 = np.array(cblock(x2, *args, p))
-                ef, _ = self._e_tau0(np.ascontiguousarray(acc[:N_X]), p, t_final)
-                est = np.max(np.abs(acc[:5] - x2[:5]), axis=0)
-            out[rows] = np.vstack([acc[:N_X], ef, acc[N_X:], est[None, :]]).T
+        t_final, chunk = float(self.grid[-1]), int(self.chunk)
+        with self._lock:  # one set of buffers per batch
+            block, cblock = self._calls()
+            _set_threads(self.n_threads)
+            for lo in range(0, X0.shape[0], chunk):
+                rows = np.arange(lo, min(lo + chunk, X0.shape[0]))
+                n = rows.size
+                take = np.concatenate([rows, np.full(chunk - n, rows[-1])])  # pad the last
+                x0, p = np.ascontiguousarray(X0[take].T), np.ascontiguousarray(P[take].T)
+                pf = np.ravel(p, order="F").copy()
+                with np.errstate(all="ignore"):
+                    e0, tau0 = self._e_tau0(x0, p)
+                    acc = np.ravel(np.vstack([x0, e0**2, np.abs(tau0)]), order="F").copy()
+                    for args in fine:
+                        acc = block(acc, *args, pf).copy()
+                    x2 = np.ravel(x0, order="F").copy()
+                    for args in coarse:
+                        x2 = cblock(x2, *args, pf).copy()
+                    acc = acc.reshape(chunk, _NACC).T
+                    x2 = x2.reshape(chunk, N_X).T
+                    ef, _ = self._e_tau0(np.ascontiguousarray(acc[:N_X]), p, t_final)
+                    est = np.max(np.abs(acc[:5] - x2[:5]), axis=0)
+                res = np.vstack([acc[:N_X], ef, acc[N_X:], est[None, :]]).T
+                out[rows] = res[:n]
         return out
 
     def _e_tau0(self, x: np.ndarray, p: np.ndarray, t: float = 0.0):

@@ -155,6 +155,17 @@ def _subprocess_time(code: str, reps: int) -> float:
     return best
 
 
+def _bytecode_cached() -> bool:
+    """Whether the modules a first call imports have their compiled bytecode on disk (not
+    so in a checkout run with PYTHONDONTWRITEBYTECODE set: then they are compiled from
+    source in every fresh process, some 30 ms of the first call)."""
+    import importlib.util
+
+    import wmr_sym.sim
+
+    return os.path.exists(importlib.util.cache_from_source(wmr_sym.sim.__file__))
+
+
 def import_time(reps: int = 3) -> float:
     """``import wmr_sym`` in a fresh interpreter, seconds."""
     code = "import time; t = time.perf_counter(); import wmr_sym; print(time.perf_counter() - t)"
@@ -309,6 +320,7 @@ def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
             "cores": os.cpu_count(),
             "loadavg_start": list(load0),
             "loadavg_end": list(os.getloadavg()),
+            "bytecode_cached": _bytecode_cached(),
         },
         "versions": _versions(),
     }
@@ -352,7 +364,12 @@ def format_table(res: dict[str, Any]) -> str:
         f"error estimate {res['headline_error_estimate']:.1e}; phases (ms, best of 20): "
         + ", ".join(f"{k} {v:.3f}" for k, v in res["headline_timing_ms"].items()),
         f"first call in a fresh process (warm cache): {res['first_call_ms']:.1f} ms after "
-        f"import wmr_sym ({res['import_ms']:.0f} ms)",
+        f"import wmr_sym ({res['import_ms']:.0f} ms)"
+        + (
+            ""
+            if res["machine"]["bytecode_cached"]
+            else "; no bytecode cache (PYTHONDONTWRITEBYTECODE): modules compiled from source"
+        ),
         f"batch (RODAS4 + error estimate, {b['runs']} Monte-Carlo runs of 20 s): "
         f"{b['runs_per_s_1thread']:.0f} runs/s on 1 thread, {b['runs_per_s_2threads']:.0f} on 2; "
         f"sample errors vs CVODES 1e-12: max {max(b['sample_errors']):.1e} "

@@ -189,6 +189,7 @@ def compile_library(
     derivatives: bool = False,
     verbose: bool = False,
     names: Sequence[str] | None = None,
+    patch: Callable[[str], str] | None = None,
 ) -> list[ca.Function]:
     """The functions ``build()`` returns, compiled into one cached library.
 
@@ -196,6 +197,8 @@ def compile_library(
     plus the method): it is hashed with the compiler and flags into the cache key, and
     ``build`` is called only when the library is not cached yet. ``names`` are the
     functions' names (needed to load a cached library without calling ``build``).
+    ``patch`` rewrites the generated C before it is compiled (its effect belongs in
+    ``recipe``).
     Without a compiler, ``build()`` itself is returned (one warning per process).
     """
     cc = compiler()
@@ -215,7 +218,8 @@ def compile_library(
             names = [f.name() for f in fns]
         if not lib.is_file():
             assert fns is not None
-            _build(c_source(fns, derivatives), lib, cc[0], flags, verbose)
+            source = c_source(fns, derivatives)
+            _build(patch(source) if patch else source, lib, cc[0], flags, verbose)
         out = [ca.external(n, str(lib)) for n in names]
         _loaded[str(lib)] = out
         return list(out)

@@ -19,7 +19,8 @@ depends on phi and V, q_r' on phi_r) are eliminated first with the exact pivot
 1 / (gamma h); the remaining block (the velocities V) is solved by Gaussian elimination
 on its Schur complement. :func:`schedule` gives the step sizes of a run: a geometric
 start-up from ``h0`` (the fast velocity mode, lambda ~ -1207 1/s on the paper loop, is
-resolved in its first milliseconds) and then equal steps of at most ``H``.
+resolved in its first milliseconds), then equal steps of at most ``H``, and a landing of
+halving steps at the end (see :func:`schedule`).
 """
 
 from __future__ import annotations
@@ -193,17 +194,31 @@ def dense_state(w: ca.SX, coef: ca.SX, nx: int) -> ca.SX:
 DEFAULT_STEP = 0.08  # s, the largest step H
 DEFAULT_H0 = 2e-6  # s, the first step of the geometric start-up (scaled with H)
 DEFAULT_GROWTH = 1.2  # ratio of consecutive start-up steps
+DEFAULT_LANDING = 1e-4  # s, the last run of the landing (scaled with H)
 
 
 def schedule(
-    t_final: float, H: float = DEFAULT_STEP, h0: float = DEFAULT_H0, growth: float = DEFAULT_GROWTH
+    t_final: float,
+    H: float = DEFAULT_STEP,
+    h0: float = DEFAULT_H0,
+    growth: float = DEFAULT_GROWTH,
+    landing: float = DEFAULT_LANDING,
 ) -> np.ndarray:
-    """Step sizes from 0 to ``t_final``: h0, h0 g, h0 g^2, ... below H, then equal steps <= H.
+    """Step sizes from 0 to ``t_final``: h0, h0 g, h0 g^2, ... below H, then equal steps <= H,
+    the last of them replaced by a landing: halves of it down to ``landing`` (0: none).
 
-    The steps sum to ``t_final`` (the last time is exact up to rounding).
+    The landing is for the final state. On this stiff loop the fast velocity mode sits on
+    its slow manifold with an offset that grows with the step (order ~1 in h, not 4: the
+    Rosenbrock order reduction in the stiff component); it is the largest part of the
+    final-state error at equal steps and, as it hardly changes when every step is doubled,
+    step doubling cannot see it. Ending with steps that resolve the fast mode removes it:
+    on the paper run the final-state error falls from 6.6e-9 to 3.9e-10, and the
+    doubling estimate (1.4e-9) bounds it again. The steps sum to ``t_final``.
     """
-    if not (t_final > 0 and H > 0 and h0 > 0 and growth >= 1):
-        raise ValueError(f"schedule: t_final={t_final}, H={H}, h0={h0}, growth={growth}")
+    if not (t_final > 0 and H > 0 and h0 > 0 and growth >= 1 and landing >= 0):
+        raise ValueError(
+            f"schedule: t_final={t_final}, H={H}, h0={h0}, growth={growth}, landing={landing}"
+        )
     start: list[float] = []
     h, total = min(h0, H), 0.0
     while h < H and total + h < t_final and growth > 1:
@@ -212,7 +227,15 @@ def schedule(
         h *= growth
     rest = t_final - total
     n = max(1, int(math.ceil(rest / H - 1e-9)))
-    return np.array([*start, *([rest / n] * n)])
+    last, land = rest / n, []
+    if landing > 0:
+        h, left = last / 2, last
+        while h > landing:
+            land.append(h)
+            left -= h
+            h /= 2
+        land.append(left)
+    return np.array([*start, *([last] * (n - 1)), *(land or [last])])
 
 
 _SCHEDULES: dict[tuple[float, float, int], np.ndarray] = {}
@@ -231,7 +254,8 @@ def cached_schedule(t_final: float, H: float = DEFAULT_STEP, level: int = 0) -> 
     if steps is None:
         if len(_SCHEDULES) > 128:
             _SCHEDULES.clear()
-        base = schedule(t_final, H, DEFAULT_H0 * H / DEFAULT_STEP)
+        scale = H / DEFAULT_STEP
+        base = schedule(t_final, H, DEFAULT_H0 * scale, landing=DEFAULT_LANDING * scale)
         if level > 0:
             steps = np.repeat(base / 2**level, 2**level)
         elif level < 0:

@@ -541,6 +541,7 @@ def _run_rodas4(loop, sc, grid, X0, P, backend, accuracy):
         "step": float(H / 2**level),
         "h0": ros.DEFAULT_H0 / 2**level,  # the start-up is refined with the step
         "growth": ros.DEFAULT_GROWTH,
+        "landing": ros.DEFAULT_LANDING / 2**level,  # the last step of the landing (s)
         "nsteps": int(traj.steps.size),
         "refinements": level,
     }
