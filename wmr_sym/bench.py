@@ -43,6 +43,7 @@ TARGETS = {
     "first_call_ms": ("<=", 50.0),
     "batch_runs_per_s_2threads": (">=", 2500.0),
     "batch_max_error": ("<=", ACCURACY),
+    "batch_tfinal_scaling": (">=", 1.0),  # runs/s x t_final at 40 s over that at 10 s
 }
 
 
@@ -213,6 +214,12 @@ def batch_figures(n: int, rounds: int, sample: int) -> dict[str, Any]:
         {"1": (lambda: b1.run(**inputs), 1), "2": (lambda: b2.run(**inputs), 1)}, rounds
     )
     res = t["2"]["result"]
+    horizon = {  # throughput against t_final: (runs/s) x t_final should not fall
+        T: Batch("paper", n_threads=2, overrides={"t_final": T}) for T in (10.0, 40.0)
+    }
+    short = {k: v[: max(64, n // 8)] for k, v in inputs.items()}
+    th = interleaved({str(T): (lambda b=b: b.run(**short), 1) for T, b in horizon.items()}, 2)
+    per_horizon = {T: len(short["initial"]) / th[str(T)]["time_s"] for T in horizon}
     errors = []
     for i in np.linspace(0, n - 1, sample).astype(int):
         x, y, phi = inputs["initial"][i, :3]
@@ -228,6 +235,8 @@ def batch_figures(n: int, rounds: int, sample: int) -> dict[str, Any]:
         "runs": n,
         "runs_per_s_1thread": n / t["1"]["time_s"],
         "runs_per_s_2threads": n / t["2"]["time_s"],
+        "runs_per_s_by_t_final": {f"{T:g}": v for T, v in per_horizon.items()},
+        "t_final_scaling": per_horizon[40.0] * 40.0 / (per_horizon[10.0] * 10.0),
         "sample_errors": errors,
         "sample_estimates": [
             float(res["error_estimate"][i]) for i in np.linspace(0, n - 1, sample).astype(int)
@@ -294,6 +303,7 @@ def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
         "batch_runs_per_s_1thread": batch["runs_per_s_1thread"],
         "batch_runs_per_s_2threads": batch["runs_per_s_2threads"],
         "batch_max_error": max(batch["sample_errors"]),
+        "batch_tfinal_scaling": batch["t_final_scaling"],
         "times_ms": {
             "A_lsoda": tA * 1e3,
             "A_rk45": rk45["time_s"] * 1e3,
@@ -375,6 +385,9 @@ def format_table(res: dict[str, Any]) -> str:
         f"sample errors vs CVODES 1e-12: max {max(b['sample_errors']):.1e} "
         f"(estimates max {max(b['sample_estimates']):.1e}); {b['redone']} runs redone with a "
         f"smaller step, {b['over_tolerance']} over the tolerance, {b['diverged']} diverged",
+        "batch against t_final (2 threads): "
+        + ", ".join(f"{v:.0f} runs/s at {T} s" for T, v in b["runs_per_s_by_t_final"].items())
+        + f"; (runs/s x t_final) at 40 s / at 10 s = {b['t_final_scaling']:.2f}",
         "",
         "targets: "
         + "; ".join(
