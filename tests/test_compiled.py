@@ -193,7 +193,7 @@ def test_batch_is_independent_of_chunks_and_threads():
 
     inputs = monte_carlo_inputs(11, seed=5)
     a = Batch("paper", chunk=3, n_threads=2, overrides={"t_final": 2.0}).run(**inputs)
-    b = Batch("paper", chunk=256, n_threads=1, overrides={"t_final": 2.0}).run(**inputs)
+    b = Batch("paper", n_threads=1, overrides={"t_final": 2.0}).run(**inputs)  # one padded chunk
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
@@ -214,9 +214,9 @@ def test_batch_without_openmp_runs_the_same_code_on_one_thread(monkeypatch):
     monkeypatch.setattr(compiled, "compile_library", no_openmp)
     inputs = {"initial": np.array([[0.1, -0.2, 0.3, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]])}
     with pytest.warns(RuntimeWarning, match="-fopenmp failed, running on one thread"):
-        serial = bm.Batch("paper", chunk=4, overrides={"t_final": 1.0}).run(**inputs)
+        serial = bm.Batch("paper", overrides={"t_final": 1.0}).run(**inputs)
     monkeypatch.setattr(compiled, "compile_library", real)
-    omp = bm.Batch("paper", chunk=4, overrides={"t_final": 1.0}).run(**inputs)
+    omp = bm.Batch("paper", overrides={"t_final": 1.0}).run(**inputs)
     for k in serial:
         np.testing.assert_array_equal(serial[k], omp[k], err_msg=k)
 
