@@ -258,3 +258,30 @@ def test_batch_rejects_bad_inputs(batch):
         batch.run(initial=np.zeros((2, 3)))
     with pytest.raises(ValueError, match="disagree"):
         batch.run(initial=np.zeros((2, 5)), gains=np.ones((3, 5)))
+
+
+@needs_cc
+def test_runs_past_the_bound_freeze_there_and_are_flagged():
+    """The per-step freeze of RODAS4: the heading of the paper run (omega_r = 0.3 rad/s)
+    passes a bound of 30 near t = 97 s (omega peaks at 25.6 rad/s at t = 3 ms); the state
+    stops just past it, finite, the run is diverged, and simulate reports the crossing
+    where CVODES (frozen inside the right-hand side) does."""
+    import re
+
+    from wmr_sym import simulate
+    from wmr_sym.batch import Batch
+    from wmr_sym.sim import DivergenceError
+
+    over = {"bound": 30.0, "t_final": 100.0}
+    res = Batch("paper", overrides=over).run(n=2)
+    assert res["diverged"].all() and not res["converged"].any()
+    phi = res["final_state"][:, 2]
+    assert np.all((phi > 30.0) & (phi < 30.1)), phi
+    for key in ("final_state", "rms_error", "peak_torque", "error_estimate"):
+        assert np.all(np.isfinite(res[key])), key
+    times = []
+    for backend in ("compiled", "vm"):
+        with pytest.raises(DivergenceError, match=r"diverged at t = 9\d\.\d+ s") as info:
+            simulate("paper", backend=backend, **over)
+        times.append(float(re.search(r"t = ([\d.]+) s", str(info.value)).group(1)))
+    assert abs(times[0] - times[1]) <= 0.011, times

@@ -85,7 +85,7 @@ def metric_step(loop, name: str) -> ca.Function:
     """``(acc, t, h, w[4 SLOTS], m[SLOTS], tg[SLOTS], p) -> acc``: one RODAS4 step, then the
     metrics at the step's output times (slot j: dense weights w[4j:4j+4], mask m[j], time tg[j]).
     A step with h = 0 leaves acc unchanged (the padding of the last block)."""
-    step = ros.step_function(loop.rhs, f"{name}_rodas4")
+    step = ros.step_function(loop.flow, f"{name}_rodas4", loop.beyond)
     acc, t, h = ca.SX.sym("acc", _NACC), ca.SX.sym("t"), ca.SX.sym("h")
     w, m, tg = ca.SX.sym("w", 4 * SLOTS), ca.SX.sym("m", SLOTS), ca.SX.sym("tg", SLOTS)
     p = ca.SX.sym("p", loop.n_p)
@@ -103,7 +103,7 @@ def metric_step(loop, name: str) -> ca.Function:
 
 def plain_step(loop, name: str) -> ca.Function:
     """``(x, t, h, p) -> x(t + h)``: one RODAS4 step (h = 0: x unchanged)."""
-    step = ros.step_function(loop.rhs, f"{name}_rodas4")
+    step = ros.step_function(loop.flow, f"{name}_rodas4", loop.beyond)
     x, t, h, p = ca.SX.sym("x", N_X), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("p", loop.n_p)
     x1 = step(x, t, ca.if_else(h > 0, h, 1.0), p)[0]
     return ca.Function(
@@ -288,7 +288,7 @@ class Batch:
             names = [f"batch_block_{tag}_omp{chunk}", f"batch_coarse_{tag}_omp{chunk}"]
             this = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()  # this module's code
             extra = f"batch {this} {SLOTS} {BLOCK} {chunk} {OMP_SCHEDULE}"
-            recipe = ros._recipe(loop.rhs, loop.outputs, extra=extra)
+            recipe = ros._recipe(loop.flow, loop.outputs, extra=extra)
 
             def build(flags):
                 return tuple(

@@ -143,6 +143,7 @@ class ClosedLoop:
     stacked: ca.Function  # (t, x, p) -> every output in one column
     slices: dict[str, slice]  # name -> rows of the stacked column
     layout: tuple[tuple[str, int], ...]
+    flow: ca.Function | None = None  # (t, x, p) -> ode without the freeze at the bound
     build_s: float = 0.0
     robot: str = PAPER_ROBOT  # the controller's robot
     plant: str = PAPER_ROBOT  # the simulated robot
@@ -156,6 +157,16 @@ class ClosedLoop:
     @property
     def law(self) -> str:
         return law_name(self.variant)
+
+    def beyond(self, x: ca.SX, p: ca.SX) -> ca.SX:
+        """1 where the state lies outside the divergence bound (or is not a number): the
+        freeze of ``rhs``, for integrators that apply it per step to ``flow``."""
+        row = 0
+        for name, size in self.layout:
+            if name == "bound":
+                break
+            row += size
+        return ca.logic_not(ca.mmax(ca.fabs(x[0:5])) <= p[row])
 
     # -- the numbers of a run ---------------------------------------------------------
     def pack(
@@ -284,10 +295,11 @@ def _build(variant: str, point: str, ref: Any, robot: str, plant: str) -> Closed
     qdot = _fn("kinematics", plant)(q=q, V=V, p=p_pl)["qdot"]
     Vdot = _fn("forward_dynamics", plant)(q=q, V=V, tau=tau, p=p_pl)["Vdot"]
     qrdot = ca.vertcat(V_r[0] * ca.cos(q_r[2]), V_r[0] * ca.sin(q_r[2]), V_r[1])
-    ode = ca.vertcat(qdot, Vdot, qrdot)
+    flow = ca.vertcat(qdot, Vdot, qrdot)
     # Beyond the divergence bound the state freezes: the run is reported as diverged at
     # the first output time past the bound, and the integrator never chases a blow-up.
-    ode = ca.if_else(ca.mmax(ca.fabs(X[0:5])) > bound, ca.SX.zeros(N_X), ode)
+    # (The fixed-step RODAS4 freezes per step instead, on ``flow``: see ``beyond``.)
+    ode = ca.if_else(ca.mmax(ca.fabs(X[0:5])) > bound, ca.SX.zeros(N_X), flow)
 
     q_p = _fn("tracked_point")(q=q, a=a)["q_P"]
     e = _fn("tracking_error")(q=q_p, q_r=q_r)["e"]
@@ -311,6 +323,7 @@ def _build(variant: str, point: str, ref: Any, robot: str, plant: str) -> Closed
     }
     names = ["t", "x", "p"]
     rhs = ca.Function("closed_loop", [t, X, P], [ode], names, ["ode"])
+    flow_fn = ca.Function("closed_loop_flow", [t, X, P], [flow], names, ["ode"])
     outputs = ca.Function(
         "closed_loop_outputs", [t, X, P], [outs[n] for n in OUTPUT_NAMES], names, list(OUTPUT_NAMES)
     )
@@ -331,6 +344,7 @@ def _build(variant: str, point: str, ref: Any, robot: str, plant: str) -> Closed
         stacked,
         slices,
         layout,
+        flow=flow_fn,
         build_s=time.perf_counter() - t0,
         robot=robot,
         plant=plant,

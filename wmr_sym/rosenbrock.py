@@ -136,12 +136,20 @@ class _Solver:
         return ca.vertcat(*out)
 
 
-def step_function(rhs: ca.Function, name: str = "rodas4_step") -> ca.Function:
+def step_function(
+    rhs: ca.Function,
+    name: str = "rodas4_step",
+    frozen: Callable[[ca.SX, ca.SX], ca.SX] | None = None,
+) -> ca.Function:
     """One RODAS4 step of ``x' = rhs(t, x, p)``: ``(x, t, h, p) -> (x1, coef, err)``.
 
     ``x1`` is the order-4 solution at t + h, ``coef = [x, x1, d1, d2]`` the dense output
     (module docstring; :func:`dense_weights`) and ``err`` the difference to the embedded
-    order-3 solution.
+    order-3 solution. ``frozen(x, p)`` (optional, an SX condition): where it holds at the
+    step's start the step leaves x unchanged (x1 = x, a constant dense output, err = 0).
+    One test per step costs less than the same test inside every evaluation of the
+    right-hand side and of its Jacobian (the paper loop's step: 1,946 operations against
+    2,219).
     """
     nx, n_p = rhs.size1_in(1), rhs.size1_in(2)
     x, t, h, p = ca.SX.sym("x", nx), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("p", n_p)
@@ -167,7 +175,13 @@ def step_function(rhs: ca.Function, name: str = "rodas4_step") -> ca.Function:
     x1 = y + k[5]
     d1 = sum(D_DENSE[0][j] * k[j] for j in range(5))
     d2 = sum(D_DENSE[1][j] * k[j] for j in range(5))
-    x1, d1, d2, err = ca.vertsplit(ca.cse(ca.vertcat(x1, d1, d2, k[5])), nx)
+    err = k[5]
+    if frozen is not None:
+        stop, zero = frozen(x, p), ca.SX.zeros(nx)
+        x1, d1, d2, err = (
+            ca.if_else(stop, v, w) for v, w in ((x, x1), (zero, d1), (zero, d2), (zero, err))
+        )
+    x1, d1, d2, err = ca.vertsplit(ca.cse(ca.vertcat(x1, d1, d2, err)), nx)
     return ca.Function(
         name,
         [x, t, h, p],
@@ -312,7 +326,7 @@ def loop_functions(loop, flags: Sequence[str] = ("-O2",)) -> tuple[ca.Function, 
         fns = loop.cache[key] = tuple(
             compile_library(
                 f"wmr_{tag}",
-                _recipe(loop.rhs, loop.stacked),
+                _recipe(loop.flow, loop.stacked),
                 lambda: _loop_builders(loop, names),
                 flags,
                 names=names,
@@ -332,7 +346,7 @@ def vm_functions(loop) -> tuple[ca.Function, ca.Function]:
 
 
 def _loop_builders(loop, names: list[str]) -> list[ca.Function]:
-    step = step_function(loop.rhs, names[0])
+    step = step_function(loop.flow, names[0], loop.beyond)
     nx, n_p = loop.rhs.size1_in(1), loop.rhs.size1_in(2)
     w, coef = ca.SX.sym("w", 4), ca.SX.sym("coef", 4 * nx)
     t, p = ca.SX.sym("t"), ca.SX.sym("p", n_p)
