@@ -75,10 +75,16 @@ def _wrap(a):
     return ca.atan2(ca.sin(a), ca.cos(a))
 
 
-def _e_tau(loop, t, x, p):
+def _wrap_floor(a):
+    """a wrapped into [-pi, pi) with one floor: the same square as :func:`_wrap` (whose
+    range is (-pi, pi]) without the atan2, sin and cos, for the sums of squares."""
+    return a - 2 * np.pi * ca.floor((a + np.pi) / (2 * np.pi))
+
+
+def _e_tau(loop, t, x, p, wrap=_wrap):
     out = loop.outputs(t=t, x=x, p=p)
     e = out["e"]
-    return ca.vertcat(e[0], e[1], _wrap(e[2])), out["tau"]
+    return ca.vertcat(e[0], e[1], wrap(e[2])), out["tau"]
 
 
 def metric_step(loop, name: str) -> ca.Function:
@@ -93,7 +99,8 @@ def metric_step(loop, name: str) -> ca.Function:
     x1, coef, _ = step(acc[:N_X], t, ca.if_else(active, h, 1.0), p)
     sq, peak = acc[N_X : N_X + 3], acc[N_X + 3 :]
     for j in range(SLOTS):
-        e, tau = _e_tau(loop, tg[j], ros.dense_state(w[4 * j : 4 * j + 4], coef, N_X), p)
+        x_j = ros.dense_state(w[4 * j : 4 * j + 4], coef, N_X)
+        e, tau = _e_tau(loop, tg[j], x_j, p, _wrap_floor)
         sq = sq + ca.if_else(m[j] > 0, e**2, 0)
         peak = ca.if_else(m[j] > 0, ca.fmax(peak, ca.fabs(tau)), peak)
     nxt = ca.if_else(active, ca.vertcat(x1, sq, peak), acc)
