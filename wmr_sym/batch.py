@@ -246,6 +246,10 @@ class Batch:
     ``Batch("paper").run(initial=..., plant=..., gains=...)`` returns the metrics of every
     run, one row per run; inputs left out take the scenario's values. ``overrides`` are
     scenario fields by name, as for :func:`wmr_sym.simulate` (e.g. ``{"t_final": 5}``).
+    ``n_threads``: OpenMP threads (default: the cores this process may use); ``chunk``:
+    runs per call of the compiled loop over runs (each chunk size is compiled once, then
+    cached); ``step``: the largest RODAS4 step (s); ``tol_error``: the largest accepted
+    error estimate per run; ``flags``: the C compiler's flags.
     """
 
     scenario: Any = "paper"
