@@ -251,6 +251,13 @@ def closed_loop(
 ) -> ClosedLoop:
     """The cached :class:`ClosedLoop` of this structure (built on first use); ``robot``:
     the controller's robot, ``plant``: the simulated robot ("" = the same)."""
+    if variant == "nmpc":  # not a law: wmr_sym.nmpc runs it, one simulate() at a time
+        from wmr_sym.scenario import ScenarioError
+
+        raise ScenarioError(
+            "sim.variant = 'nmpc': NMPC has no closed-form law, so the batch and sweeps "
+            "cannot run it; run it with simulate(..., variant='nmpc')"
+        )
     plant = plant or robot
     key = (variant, point, ref.key)
     if (robot, plant) != (PAPER_ROBOT, PAPER_ROBOT):

@@ -21,7 +21,9 @@ from typing import Any
 from wmr_sym import PARAM_NAMES
 from wmr_sym._load import PAPER_ROBOT, RobotError, parameter_info, parameters, robots
 
-VARIANTS = ("printed", "kanayama", "composite")
+VARIANTS = ("printed", "kanayama", "composite", "nmpc")
+#: the variants that are a closed-form control law (the batch and sweeps run these only)
+LAW_VARIANTS = ("printed", "kanayama", "composite")
 POINTS = ("com", "axle")
 REFERENCE_KINDS = ("unicycle", "line", "figure8", "csv")
 INTEGRATORS = ("auto", "cvodes", "idas", "rodas4")  # see wmr_sym.sim.simulate
@@ -73,6 +75,8 @@ class Rule:
             return f"{what} must be > 0"
         if self.check == ">=0" and not value >= 0:
             return f"{what} must be >= 0"
+        if self.check == "int>=1" and not (value == int(value) and value >= 1):
+            return f"{what} must be a whole number >= 1"
         return None
 
 
@@ -126,7 +130,8 @@ SCHEMA: dict[str, dict[str, Rule]] = {
             what="variant",
             choices=VARIANTS,
             doc="control law: printed = (14) with k_1 = k_y and (18); kanayama = (14) "
-            "plus k_phi sin(phi~), with (18); composite = the backstepping law",
+            "plus k_phi sin(phi~), with (18); composite = the backstepping law; nmpc = "
+            "nonlinear MPC on the same model (settings in [nmpc])",
         ),
         "point": Rule(
             "string",
@@ -135,7 +140,11 @@ SCHEMA: dict[str, dict[str, Rule]] = {
             doc="tracked point: com = the centre of mass C_c (the paper), axle = C_0",
         ),
         "tau_max": _num(
-            "N m", "per-wheel torque saturation; 0 means none", ">=0", "the torque limit (0 = none)"
+            "N m",
+            "per-wheel torque saturation; 0 means none (nmpc: the hard bound |tau| <= tau_max "
+            "of its inputs)",
+            ">=0",
+            "the torque limit (0 = none)",
         ),
         "bound": _num(
             "",
@@ -153,6 +162,37 @@ SCHEMA: dict[str, dict[str, Rule]] = {
         ),
         "abstol": _num("", "absolute tolerance of the integrator", ">0", "a tolerance"),
         "reltol": _num("", "relative tolerance of the integrator", ">0", "a tolerance"),
+    },
+    # variant = "nmpc" only (wmr_sym.nmpc); the torque bound is sim.tau_max
+    "nmpc": {
+        "horizon": _num(
+            "s", "prediction horizon; a whole number of sampling periods", ">0", "the horizon"
+        ),
+        "sampling": _num(
+            "s",
+            "sampling period h: one NLP solve per period, its first torque held (zero-order "
+            "hold) until the next",
+            ">0",
+            "the sampling period",
+        ),
+        "q_x": _num(
+            "1/(m^2 s)", "stage weight on x~^2 (cost: sum of h x stage cost)", ">=0", "a weight"
+        ),
+        "q_y": _num("1/(m^2 s)", "stage weight on y~^2", ">=0", "a weight"),
+        "q_phi": _num("1/(rad^2 s)", "stage weight on phi~^2", ">=0", "a weight"),
+        "qf_x": _num(
+            "1/m^2", "terminal weight on x~^2 at the end of the horizon", ">=0", "a weight"
+        ),
+        "qf_y": _num("1/m^2", "terminal weight on y~^2", ">=0", "a weight"),
+        "qf_phi": _num("1/rad^2", "terminal weight on phi~^2", ">=0", "a weight"),
+        "r_tau": _num("1/(N^2 m^2 s)", "stage weight on tau_r^2 + tau_l^2", ">=0", "a weight"),
+        "r_v": _num("s/m^2", "stage weight on (v - v_r)^2", ">=0", "a weight"),
+        "r_omega": _num("s/rad^2", "stage weight on (omega - omega_r)^2", ">=0", "a weight"),
+        "rk4_steps": _num(
+            "", "RK4 steps per sampling period in the prediction", "int>=1", "the step count"
+        ),
+        "max_iter": _num("", "IPOPT iterations per solve at most", "int>=1", "the iteration limit"),
+        "tol": _num("", "IPOPT convergence tolerance", ">0", "a tolerance"),
     },
 }
 
@@ -242,8 +282,24 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "abstol": 1e-10,
         "reltol": 1e-10,
     },
+    "nmpc": {
+        "horizon": 1.0,
+        "sampling": 0.02,
+        "q_x": 100.0,
+        "q_y": 100.0,
+        "q_phi": 10.0,
+        "qf_x": 100.0,
+        "qf_y": 100.0,
+        "qf_phi": 10.0,
+        "r_tau": 1e-4,
+        "r_v": 1e-2,
+        "r_omega": 1e-2,
+        "rk4_steps": 1.0,
+        "max_iter": 100.0,
+        "tol": 1e-8,
+    },
 }
-SECTIONS = ("params", "plant", "gains", "reference", "initial", "sim")
+SECTIONS = ("params", "plant", "gains", "reference", "initial", "sim", "nmpc")
 TOP_LEVEL = ("name", "description")
 
 #: Bare names accepted by ``--set`` and ``simulate(**overrides)``, and their section.
@@ -282,6 +338,8 @@ class Scenario:
     base_dir: str = ""  # folder that a relative reference.file is relative to
     robot: str = PAPER_ROBOT  # the controller's robot ([params] robot = ...)
     plant_robot: str = ""  # the simulated robot ([plant] robot = ...); "" = the same
+    #: the NMPC settings (variant "nmpc"; wmr_sym.nmpc), defaults filled in
+    nmpc: dict[str, Any] = field(default_factory=lambda: dict(DEFAULTS["nmpc"]))
 
     # -- numbers the simulator needs ---------------------------------------------------
     @property
@@ -339,7 +397,7 @@ class Scenario:
     def validate(self) -> Scenario:
         """Raise :class:`ScenarioError` on the first bad field; return self when all is well."""
         src = self.source
-        for section in ("params", "plant", "gains", "initial", "sim"):
+        for section in ("params", "plant", "gains", "initial", "sim", "nmpc"):
             values = getattr(self, section)
             rules = (
                 self._param_rules(section) if section in ("params", "plant") else SCHEMA[section]
@@ -358,6 +416,7 @@ class Scenario:
         self._validate_reference()
         sim = self.sim
         check_grid(sim["t_final"], sim["dt"], src)
+        self._validate_nmpc()
         self._validate_initial_bound()
         if self.reference.get("kind") == "csv":
             from wmr_sym.reference import load_csv
@@ -370,6 +429,17 @@ class Scenario:
         if not isinstance(self.name, str) or not isinstance(self.description, str):
             raise ScenarioError("name and description must be strings", src)
         return self
+
+    def _validate_nmpc(self) -> None:
+        """The horizon must be a whole number (>= 1) of sampling periods."""
+        horizon, h = self.nmpc["horizon"], self.nmpc["sampling"]
+        steps = horizon / h
+        if round(steps) < 1 or abs(steps - round(steps)) > 1e-9 * max(steps, 1):
+            why = (
+                f"must be a whole number (>= 1) of sampling periods nmpc.sampling = {h:g} "
+                f"({steps:.6g} periods)"
+            )
+            raise _fail("nmpc", "horizon", horizon, why, self.source)
 
     def _validate_initial_bound(self) -> None:
         """The initial state must lie inside sim.bound, or the run "diverges" at t = 0."""
@@ -613,7 +683,7 @@ def from_dict(doc: Mapping[str, Any], name: str, source: str = "", base_dir: str
     for s in ("params", "plant"):
         sections[s].pop("robot", None)
     sections["reference"] = _reference_with_defaults(dict(doc["reference"]))
-    for s in ("params", "plant", "gains", "initial", "sim"):
+    for s in ("params", "plant", "gains", "initial", "sim", "nmpc"):
         for k, v in sections[s].items():  # TOML integers become floats
             if isinstance(v, int) and not isinstance(v, bool):
                 sections[s][k] = float(v)

@@ -415,7 +415,7 @@ def simulate(
 
     ``scenario`` is a built-in name (``'paper'``, ``'line'``, ``'figure8'``, ``'csv_path'``),
     a TOML path or a :class:`~wmr_sym.scenario.Scenario`. ``variant`` (``printed`` |
-    ``kanayama`` | ``composite``) and ``point`` (``com`` | ``axle``) override the
+    ``kanayama`` | ``composite`` | ``nmpc``) and ``point`` (``com`` | ``axle``) override the
     scenario's. Other fields are overridden by name, e.g. ``simulate('paper', k_x=4,
     t_final=5)`` or ``simulate('paper', **{'plant.m_c': 2.6})``. ``backend``: ``'vm'``
     (CasADi's virtual machine) or ``'compiled'`` (C by the system compiler, cached; falls
@@ -429,6 +429,11 @@ def simulate(
     run with every step doubled (the run is redone with every step halved while the
     estimate is larger; the estimate is in ``settings['integrator']``).
     ``validate=False`` skips the checks (for deliberately non-physical experiments).
+
+    ``variant='nmpc'`` runs the nonlinear MPC of :mod:`wmr_sym.nmpc` (settings in the
+    scenario's ``[nmpc]``, torque bound ``sim.tau_max``; CVODES plant on the VM whatever
+    ``backend``/``integrator``); its solve statistics (solves, failures, solve time median,
+    p95, max in ms) are in ``settings['nmpc']``.
 
     Raises :class:`~wmr_sym.scenario.ScenarioError` before integrating when the scenario is
     invalid, and :class:`DivergenceError` when the loop diverges.
@@ -446,6 +451,10 @@ def simulate(
         raise ScenarioError(f"sim.variant = {sim['variant']!r}: unknown variant")
     if sim["point"] not in POINTS:
         raise ScenarioError(f"sim.point = {sim['point']!r}: unknown point")
+    if sim["variant"] == "nmpc":  # a solver in the loop, not a law: wmr_sym.nmpc
+        from wmr_sym.nmpc import simulate_nmpc
+
+        return simulate_nmpc(sc, t_begin=t_begin)
     ref = make_reference(sc)
     loop = closed_loop(sim["variant"], sim["point"], ref, sc.robot, sc.plant_robot)
     grid = _grid(float(sim["t_final"]), float(sim["dt"]))

@@ -1,0 +1,464 @@
+"""Nonlinear model predictive control (``variant = "nmpc"``) on the generated robot model.
+
+The controller predicts with the same generated functions the Lyapunov laws are built on:
+``kinematics`` (7) and ``forward_dynamics`` (10) of the *controller's robot* with the
+controller's parameters ``[params]``, the tracked point ``tracked_point`` (a = 0 for
+``com``, a = d for ``axle``) and the Kanayama error ``tracking_error`` (12). Each sampling
+period h (``nmpc.sampling``) it solves, with IPOPT through CasADi's ``nlpsol``,
+
+    min  sum_{j<N} h [e_j' Q e_j + r_tau |tau_j|^2 + (V_j - V_r,j)' R_V (V_j - V_r,j)]
+         + e_N' Q_f e_N
+    s.t. X_0 = measured state, X_{j+1} = RK4(X_j, tau_j) (``nmpc.rk4_steps`` steps of h),
+         |tau_j| <= tau_max per wheel (``sim.tau_max``; 0 = unbounded),
+
+over N = horizon / h intervals (multiple shooting: the states X_j are decision variables
+tied by the equality constraints). e_j is the error of the tracked point against the
+reference pose at t + j h, V_r,j the reference velocities there. The NLP is built once per
+structure (robot, N, h, RK4 steps, solver options) with every number (state, reference
+samples, model parameters, weights) as its parameter vector, and reused at every sample;
+each solve is warm-started from the previous solution shifted by one interval (primal and
+dual). A solve whose IPOPT status is neither ``Solve_Succeeded`` nor
+``Solved_To_Acceptable_Level`` (or whose solution is not finite) counts as a failure, and
+the controller applies the previous plan shifted by one interval instead (zero torque when
+there is none yet).
+
+Between samples the *plant* (the scenario's plant robot with ``[plant]``'s parameters, the
+one the simulator integrates, with the reference pose in the state as there) runs open loop
+under the zero-order-hold torque, integrated from sample to sample and output time to output
+time by classical RK4 in steps of at most :data:`PLANT_STEP` (1 ms; the plant is not stiff):
+restarting CVODES at every segment accumulated ~1e-6 m of error over 10 s, this is ~1e-12.
+Each segment is also run in steps twice as long; the sum of the differences (an upper
+estimate of the error) is ``settings["integrator"]["error_estimate"]``.
+The result is a normal :class:`~wmr_sym.sim.SimResult` on the scenario's output grid; its
+``settings["nmpc"]`` holds the NMPC settings and solve statistics (see :func:`simulate_nmpc`).
+The series the Lyapunov laws define (``V_c``, ``z``, ``W``, ``Vz``, ``Wc``) are evaluated
+with the scenario's gains as diagnostics, as for the other variants; ``tau`` and ``tau_cmd``
+are both the applied NMPC torque.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from wmr_sym._load import load, parameters
+from wmr_sym.loop import closed_loop, rk4_step
+
+#: IPOPT return statuses that count as a successful solve.
+SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+N_STATE, N_U = 5, 2  # [x, y, phi, v, omega] of C_c; [tau_r, tau_l]
+__all__ = ["SUCCESS", "NmpcSolver", "shift", "simulate_nmpc", "solve_statistics"]
+
+
+# --------------------------------------------------------------------------------------
+# The NLP, built once per structure
+# --------------------------------------------------------------------------------------
+@dataclass
+class NmpcSolver:
+    """The parametric multiple-shooting NLP of one structure and its IPOPT solver.
+
+    ``n``: intervals of the horizon; ``h``: sampling period (s); ``rk4_steps``: RK4 steps
+    per interval in the prediction. The parameter vector is
+    ``[x0 (5), q_r (3 x (n+1)), V_r (2 x (n+1)), p (robot), a, Q (3), Q_f (3), r_tau, R_V (2)]``
+    (column-major blocks, SI units: m, rad, m/s, rad/s; weights as in the module docstring).
+    """
+
+    robot: str
+    n: int
+    h: float
+    rk4_steps: int
+    max_iter: int
+    tol: float
+    n_p: int = 0
+    solver: ca.Function | None = field(default=None, repr=False)
+    step: ca.Function | None = field(default=None, repr=False)  # (x, tau, p) -> x after h
+    build_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        t0 = time.perf_counter()
+        self.n_p = len(parameters(self.robot))
+        kin, dyn = load("kinematics", robot=self.robot), load("forward_dynamics", robot=self.robot)
+        point, error = load("tracked_point"), load("tracking_error")
+        n, h = self.n, self.h
+
+        x, u, p = ca.SX.sym("x", N_STATE), ca.SX.sym("tau", N_U), ca.SX.sym("p", self.n_p)
+        qdot = kin(q=x[0:3], V=x[3:5], p=p)["qdot"]
+        vdot = dyn(q=x[0:3], V=x[3:5], tau=u, p=p)["Vdot"]
+        f = ca.Function("model", [x, u, p], [ca.vertcat(qdot, vdot)])
+        xs, hs = x, h / self.rk4_steps
+        for _ in range(self.rk4_steps):
+            xs = rk4_step(lambda _t, z, uu, pp: f(z, uu, pp), 0.0, xs, hs, u, p)
+        self.step = ca.Function("rk4_interval", [x, u, p], [xs], ["x", "tau", "p"], ["xf"])
+
+        sizes = {"x0": N_STATE, "q_r": 3 * (n + 1), "V_r": 2 * (n + 1), "p": self.n_p}
+        sizes.update({"a": 1, "Q": 3, "Qf": 3, "r_tau": 1, "R_V": 2})
+        par = {k: ca.SX.sym(k, s) for k, s in sizes.items()}
+        P = ca.vertcat(*par.values())
+        q_r, V_r = ca.reshape(par["q_r"], 3, n + 1), ca.reshape(par["V_r"], 2, n + 1)
+        X, U = ca.SX.sym("X", N_STATE, n + 1), ca.SX.sym("U", N_U, n)
+
+        def err(j: int) -> ca.SX:
+            q_p = point(q=X[0:3, j], a=par["a"])["q_P"]
+            return error(q=q_p, q_r=q_r[:, j])["e"]
+
+        cost, g = 0, [X[:, 0] - par["x0"]]
+        for j in range(n):
+            e, dv = err(j), X[3:5, j] - V_r[:, j]
+            cost += h * (
+                ca.dot(par["Q"] * e, e)
+                + par["r_tau"] * ca.dot(U[:, j], U[:, j])
+                + ca.dot(par["R_V"] * dv, dv)
+            )
+            g.append(X[:, j + 1] - self.step(X[:, j], U[:, j], par["p"]))
+        e = err(n)
+        cost += ca.dot(par["Qf"] * e, e)
+        # w interleaves [X_0, U_0, X_1, U_1, ..., X_N]: a banded KKT system
+        w = ca.vertcat(*(ca.vertcat(X[:, j], U[:, j]) for j in range(n)), X[:, n])
+        nlp = {"x": w, "p": P, "f": cost, "g": ca.vertcat(*g)}
+        opts = {
+            "print_time": False,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.max_iter": int(self.max_iter),
+            "ipopt.tol": float(self.tol),
+            # warm start from the shifted previous solution, primal and dual
+            "ipopt.warm_start_init_point": "yes",
+            "ipopt.warm_start_bound_push": 1e-9,
+            "ipopt.warm_start_mult_bound_push": 1e-9,
+            "ipopt.mu_init": 1e-3,
+        }
+        self.solver = ca.nlpsol("nmpc", "ipopt", nlp, opts)
+        cold = {k: v for k, v in opts.items() if "warm_start" not in k and "mu_init" not in k}
+        self._cold_opts = cold
+        self._cold: ca.Function | None = None
+        self._nlp = nlp
+        self.build_s = time.perf_counter() - t0
+
+    @property
+    def n_w(self) -> int:
+        return (N_STATE + N_U) * self.n + N_STATE
+
+    def cold_solver(self) -> ca.Function:
+        """The same NLP with IPOPT's default (cold) initialisation, for comparison."""
+        if self._cold is None:
+            self._cold = ca.nlpsol("nmpc_cold", "ipopt", self._nlp, self._cold_opts)
+        return self._cold
+
+    def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(X (5, n+1), U (2, n)) of a decision vector."""
+        w = np.asarray(w, dtype=float).ravel()
+        body = w[: (N_STATE + N_U) * self.n].reshape(self.n, N_STATE + N_U)
+        X = np.vstack([body[:, :N_STATE], w[-N_STATE:]]).T
+        return X, body[:, N_STATE:].T
+
+    def pack_w(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        body = np.hstack([X[:, : self.n].T, U.T]).ravel()
+        return np.concatenate([body, X[:, self.n]])
+
+
+_SOLVERS: dict[tuple, NmpcSolver] = {}
+_SOLVERS_LOCK = threading.Lock()
+
+
+def nmpc_solver(robot: str, n: int, h: float, rk4_steps: int, max_iter: int, tol: float):
+    """The cached :class:`NmpcSolver` of this structure (built on first use, ~0.1-1 s)."""
+    key = (robot, int(n), float(h), int(rk4_steps), int(max_iter), float(tol))
+    with _SOLVERS_LOCK:
+        s = _SOLVERS.get(key)
+        if s is None:
+            s = _SOLVERS[key] = NmpcSolver(robot, *key[1:])
+    return s
+
+
+def shift(s: NmpcSolver, w: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The plan ``w`` moved one interval on: X_1..X_N, U_1..U_{N-1}, the last control held
+    and the last state predicted one more interval with it (model parameters ``p``)."""
+    X, U = s.unpack(w)
+    x_last = np.array(s.step(X[:, -1], U[:, -1], p)).ravel()
+    X2 = np.hstack([X[:, 1:], x_last[:, None]])
+    return s.pack_w(X2, np.hstack([U[:, 1:], U[:, -1:]]))
+
+
+def _shift_multipliers(s: NmpcSolver, lam_x: np.ndarray, lam_g: np.ndarray):
+    """The multipliers of a plan moved one interval on (the last one repeated)."""
+    X, U = s.unpack(lam_x)
+    lx = s.pack_w(np.hstack([X[:, 1:], X[:, -1:]]), np.hstack([U[:, 1:], U[:, -1:]]))
+    G = np.asarray(lam_g, dtype=float).reshape(s.n + 1, N_STATE)
+    return lx, np.vstack([G[1:], G[-1:]]).ravel()
+
+
+def solve_statistics(times_ms: Sequence[float], iterations: Sequence[int], failures: int) -> dict:
+    """Median, 95th percentile and max of the solve times (ms) and iteration counts."""
+    t = np.asarray(times_ms, dtype=float)
+    it = np.asarray(iterations, dtype=float)
+    if t.size == 0:
+        nan = math.nan
+        return {
+            "solves": 0,
+            "failures": int(failures),
+            "solve_ms": {"median": nan, "p95": nan, "max": nan},
+        }
+    return {
+        "solves": int(t.size),
+        "failures": int(failures),
+        "solve_ms": {
+            "median": float(np.median(t)),
+            "p95": float(np.percentile(t, 95)),
+            "max": float(np.max(t)),
+            "total": float(np.sum(t)),
+        },
+        "iterations": {
+            "median": float(np.median(it)),
+            "max": int(np.max(it)),
+            "total": int(np.sum(it)),
+        },
+    }
+
+
+# --------------------------------------------------------------------------------------
+# The closed loop: plant between samples, the controller at each sample
+# --------------------------------------------------------------------------------------
+#: largest step (s) of the plant's RK4 between two output or sampling times
+PLANT_STEP = 1e-3
+
+
+def _plant_step(loop: Any, ref: Any, m: int) -> ca.Function:
+    """The plant over one segment of zero-order-hold torque: ``m`` classical RK4 steps
+    (``m`` even) of ``X`` (8: plant and reference pose, as the simulator's state), and the
+    same segment in ``m / 2`` steps of twice the length (the local error estimate).
+    Inputs ``(x, t0, dur, tau, p)``, ``p`` = [p_plant, rp, bound]; outputs (fine, coarse)."""
+    key = ("nmpc_plant_rk4", int(m))
+    fn = loop.cache.get(key)
+    if fn is not None:
+        return fn
+    n_pl = _p_size(loop)
+    X, t = ca.SX.sym("x", 8), ca.SX.sym("t")
+    tau, p = ca.SX.sym("tau", 2), ca.SX.sym("p", n_pl + ref.n + 1)
+    p_pl, rp, bound = p[:n_pl], p[n_pl : n_pl + ref.n], p[n_pl + ref.n]
+    q, V, q_r = X[0:3], X[3:5], X[5:8]
+    V_r, _ = ref.build(t, rp)
+    qdot = load("kinematics", robot=loop.plant)(q=q, V=V, p=p_pl)["qdot"]
+    Vdot = load("forward_dynamics", robot=loop.plant)(q=q, V=V, tau=tau, p=p_pl)["Vdot"]
+    qrdot = ca.vertcat(V_r[0] * ca.cos(q_r[2]), V_r[0] * ca.sin(q_r[2]), V_r[1])
+    ode = ca.vertcat(qdot, Vdot, qrdot)
+    ode = ca.if_else(ca.mmax(ca.fabs(X[0:5])) > bound, ca.SX.zeros(8), ode)  # as the loop
+    f = ca.Function("plant_ode", [t, X, tau, p], [ode])
+    x0, t0, dur = ca.SX.sym("x0", 8), ca.SX.sym("t0"), ca.SX.sym("dur")
+
+    def steps(count: int) -> ca.SX:
+        x, hh = x0, dur / count
+        for i in range(count):
+            x = rk4_step(f, t0 + i * hh, x, hh, tau, p)
+        return x
+
+    fn = ca.Function(
+        "nmpc_plant",
+        [x0, t0, dur, tau, p],
+        [steps(m), steps(m // 2)],
+        ["x", "t0", "dur", "tau", "p"],
+        ["xf", "xf_coarse"],
+    )
+    loop.cache[key] = fn
+    return fn
+
+
+def _p_size(loop: Any) -> int:
+    off = loop.offsets()["p_plant"]
+    return off.stop - off.start
+
+
+def _reference_table(ref: Any, sc: Any, h: float, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Reference pose (3, count) and velocities (2, count) at the times 0, h, 2h, ...: the
+    reference kinematics integrated by the plant's RK4 (steps of at most
+    :data:`PLANT_STEP`), as the simulated state integrates them. A csv path ends at its
+    last sample: past sim.t_final the reference keeps its final velocities."""
+    t, qr, rp = ca.SX.sym("t"), ca.SX.sym("q_r", 3), ca.SX.sym("rp", ref.n)
+    t_end = float(sc.sim["t_final"])
+    t_eff = ca.fmin(t, t_end) if ref.kind == "csv" else t
+    V_r, _ = ref.build(t_eff, rp)
+    f = ca.Function(
+        "reference_ode",
+        [t, qr, rp],
+        [ca.vertcat(V_r[0] * ca.cos(qr[2]), V_r[0] * ca.sin(qr[2]), V_r[1])],
+    )
+    m = 2 * max(1, math.ceil(h / (2 * PLANT_STEP) - 1e-9))
+    z = ca.SX.sym("z", 4)  # [q_r; t]
+    x, hh = z[:3], h / m
+    for i in range(m):
+        x = rk4_step(f, z[3] + i * hh, x, hh, rp)
+    step = ca.Function("reference_step", [z, rp], [ca.vertcat(x, z[3] + h)])
+    traj = np.array(step.mapaccum(count - 1)(np.concatenate([ref.pose0, [0.0]]), ref.values))
+    pose = np.hstack([ref.pose0[:, None], traj[:3]])
+    vel = ca.Function("V_r", [t, rp], [V_r]).map(count)
+    return pose, np.array(vel(h * np.arange(count).reshape(1, -1), ref.values))
+
+
+@dataclass
+class _Run:
+    """The receding-horizon state of one run: the last plan and its multipliers."""
+
+    solver: NmpcSolver
+    warm: bool
+    w: np.ndarray | None = None
+    lam_x: np.ndarray | None = None
+    lam_g: np.ndarray | None = None
+    times_ms: list[float] = field(default_factory=list)
+    iterations: list[int] = field(default_factory=list)
+    statuses: dict[str, int] = field(default_factory=dict)
+    failures: int = 0
+
+    def control(self, par: np.ndarray, x0: np.ndarray, p: np.ndarray, bounds) -> np.ndarray:
+        """The torque to hold over the next sampling period (one NLP solve)."""
+        s = self.solver
+        lbx, ubx = bounds
+        warm = self.warm and self.w is not None
+        if self.w is not None:
+            w0 = shift(s, self.w, p)
+            lx, lg = _shift_multipliers(s, self.lam_x, self.lam_g)
+        else:
+            X = np.tile(np.asarray(x0, dtype=float)[:, None], (1, s.n + 1))
+            w0 = s.pack_w(X, np.zeros((N_U, s.n)))
+            lx, lg = np.zeros(s.n_w), np.zeros(N_STATE * (s.n + 1))
+        if self.w is not None and not self.warm:  # cold: the state repeated, zero torque
+            X = np.tile(np.asarray(x0, dtype=float)[:, None], (1, s.n + 1))
+            w0 = s.pack_w(X, np.zeros((N_U, s.n)))
+        fn = s.solver if warm else s.cold_solver()
+        args = {"x0": w0, "p": par, "lbx": lbx, "ubx": ubx, "lbg": 0.0, "ubg": 0.0}
+        if warm:
+            args.update(lam_x0=lx, lam_g0=lg)
+        t0 = time.perf_counter()
+        sol = fn(**args)
+        self.times_ms.append(1e3 * (time.perf_counter() - t0))
+        st = fn.stats()
+        status = str(st.get("return_status", "unknown"))
+        self.statuses[status] = self.statuses.get(status, 0) + 1
+        self.iterations.append(int(st.get("iter_count", -1)))
+        w = np.array(sol["x"]).ravel()
+        if status in SUCCESS and np.all(np.isfinite(w)):
+            self.w = w
+            self.lam_x = np.array(sol["lam_x"]).ravel()
+            self.lam_g = np.array(sol["lam_g"]).ravel()
+        else:  # keep the previous plan, moved on (zero torque when there is none)
+            self.failures += 1
+            if self.w is None:
+                return np.zeros(N_U)
+            self.w, self.lam_x, self.lam_g = w0, lx, lg
+        return s.unpack(self.w)[1][:, 0]
+
+
+def simulate_nmpc(sc: Any, *, warm: bool = True, t_begin: float | None = None) -> Any:
+    """Run the NMPC closed loop of a validated scenario (``sim.variant = "nmpc"``).
+
+    Returns a :class:`~wmr_sym.sim.SimResult` on the output grid. ``settings["nmpc"]``
+    holds the settings used (horizon and sampling in s, intervals N, weights, tau_max in
+    N m) and the solve statistics: ``solves``, ``failures`` (IPOPT status not in
+    :data:`SUCCESS`, the previous plan was applied instead), ``statuses`` (count per IPOPT
+    status), ``solve_ms`` (``median``, ``p95``, ``max``, ``total``: wall-clock ms per
+    solve) and ``iterations`` (IPOPT iterations per solve). ``warm=False`` starts every
+    solve cold (the measured state repeated, zero torque; for comparison).
+    """
+    from wmr_sym.reference import make_reference
+    from wmr_sym.sim import DivergenceError, SimResult, _fmt, _grid, _outputs_vm, _series, _settings
+
+    t_begin = time.perf_counter() if t_begin is None else t_begin
+    sim, nm = sc.sim, sc.nmpc
+    ref = make_reference(sc)
+    loop = closed_loop("kanayama", sim["point"], ref, sc.robot, sc.plant_robot)
+    grid = _grid(float(sim["t_final"]), float(sim["dt"]))
+    X0, P = loop.pack(sc, ref)
+    h, t_final = float(nm["sampling"]), float(sim["t_final"])
+    n = int(round(float(nm["horizon"]) / h))
+    solver = nmpc_solver(sc.robot, n, h, int(nm["rk4_steps"]), int(nm["max_iter"]), nm["tol"])
+    n_samples = max(1, int(math.ceil(t_final / h - 1e-9)))
+    q_r, V_r = _reference_table(ref, sc, h, n_samples + n)
+    p_c = np.asarray(sc.p, dtype=float)
+    a = 0.0 if sim["point"] == "com" else float(sc.params["d"])
+    weights = np.array(
+        [nm["q_x"], nm["q_y"], nm["q_phi"], nm["qf_x"], nm["qf_y"], nm["qf_phi"]]
+        + [nm["r_tau"], nm["r_v"], nm["r_omega"]],
+        dtype=float,
+    )
+    tau_max = float(sim["tau_max"]) or math.inf
+    lbx, ubx = np.full(solver.n_w, -math.inf), np.full(solver.n_w, math.inf)
+    for j in range(n):
+        i = j * (N_STATE + N_U) + N_STATE
+        lbx[i : i + N_U], ubx[i : i + N_U] = -tau_max, tau_max
+    p_plant = np.concatenate([sc.p_plant, ref.values, [float(sim["bound"])]])
+    bound = float(sim["bound"])
+    run = _Run(solver, warm)
+    t_setup = time.perf_counter()
+
+    X_grid = np.empty((grid.size, 8))
+    U_grid = np.empty((grid.size, 2))
+    X_grid[0] = X0
+    x, gi = np.asarray(X0, dtype=float), 1
+    steps: dict[int, ca.Function] = {}
+    estimate = 0.0  # sum over segments of |fine - coarse| (the coarse local errors)
+    for k in range(n_samples):
+        t_k, t_next = k * h, min((k + 1) * h, t_final)
+        par = np.concatenate(
+            [x[:5], q_r[:, k : k + n + 1].T.ravel(), V_r[:, k : k + n + 1].T.ravel()]
+            + [p_c, [a], weights]
+        )
+        u = np.clip(run.control(par, x[:5], p_c, (lbx, ubx)), -tau_max, tau_max)
+        # integrate through the output times in (t_k, t_next], then to t_next
+        t_cur = t_k
+        stops = [g for g in grid[gi:] if g <= t_next + 1e-12] if gi < grid.size else []
+        targets = stops if stops and abs(stops[-1] - t_next) <= 1e-12 else [*stops, t_next]
+        for t_stop in targets:
+            if t_stop - t_cur > 1e-15:
+                m = 2 * max(1, math.ceil((t_stop - t_cur) / (2 * PLANT_STEP) - 1e-9))
+                step = steps.get(m) or steps.setdefault(m, _plant_step(loop, ref, m))
+                fine, coarse = step(x, t_cur, t_stop - t_cur, u, p_plant)
+                x = np.array(fine).ravel()
+                local = float(np.max(np.abs(x[:5] - np.array(coarse).ravel()[:5])))
+                estimate += local if math.isfinite(local) else math.inf
+            t_cur = t_stop
+            if gi < grid.size and abs(grid[gi] - t_stop) <= 1e-12:
+                X_grid[gi] = x
+                gi += 1
+        if not (np.all(np.isfinite(x)) and np.all(np.abs(x[:5]) <= bound)):
+            raise DivergenceError(f"diverged at t = {t_next:.4g} s: state = {_fmt(x[:5])}", t_next)
+        U_grid[(grid >= t_k - 1e-12) & (grid < t_next - 1e-12)] = u
+    U_grid[-1] = u
+    t_done = time.perf_counter()
+
+    stats = solve_statistics(run.times_ms, run.iterations, run.failures)
+    stats["statuses"] = dict(sorted(run.statuses.items()))
+    info = {
+        "step": PLANT_STEP,
+        "error_estimate": estimate,
+        "zero_order_hold": h,
+    }
+    settings = _settings(sc, loop, grid, "rk4", "vm", info)
+    settings["law"] = "nmpc"
+    settings["gains_used"] = {"k": [*sc.k], "K": sc.K, "note": "diagnostic series only"}
+    settings["nmpc"] = {
+        **{k: (int(v) if k in ("max_iter", "rk4_steps") else float(v)) for k, v in nm.items()},
+        "intervals": n,
+        "tau_max": float(sim["tau_max"]),
+        "warm_start": bool(warm),
+        "solver": "ipopt",
+        "build_s": solver.build_s,
+        **stats,
+    }
+    X_out = np.ascontiguousarray(X_grid)  # (n, 8): the layout _outputs_vm reads
+
+    def fill() -> dict[str, np.ndarray]:
+        out = _series(loop, _outputs_vm(loop, grid, X_out, P), grid)
+        out["tau"], out["tau_cmd"] = U_grid.copy(), U_grid.copy()
+        return out
+
+    timing = {
+        "prepare_s": t_setup - t_begin,
+        "integrate_s": t_done - t_setup,
+        "solve_s": stats["solve_ms"]["total"] / 1e3 if run.times_ms else 0.0,
+    }
+    return SimResult.lazy(grid, fill, settings, timing, X_grid[-1])
