@@ -187,8 +187,10 @@ def test_paper_writes_figures_and_summary(tmp_path):
     assert "Figs. 3-9" in proc.stdout and "(14) as printed" in proc.stdout
     runs = {(r["variant"], r["point"]): r for r in doc["runs"]}
     assert set(runs) == {
-        (v, p) for v in ("printed", "kanayama", "composite") for p in ("com", "axle")
+        (v, p) for v in ("printed", "kanayama", "composite", "nmpc") for p in ("com", "axle")
     }
+    assert (out / "variants_error_norm.png").stat().st_size > 10_000
+    assert "nmpc/axle: nmpc: 1000 solves, 0 failed" in proc.stdout
     assert runs[("kanayama", "axle")]["converged"] and runs[("composite", "axle")]["converged"]
     assert not runs[("kanayama", "com")]["converged"]
     assert "kanayama" in proc.stdout and "converges" in proc.stdout

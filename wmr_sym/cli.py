@@ -203,12 +203,23 @@ def run_simulate(args: argparse.Namespace) -> int:
         f"  peak torque [right, left] (N m)  = {_fmt(summary['peak_torque'])}",
         f"  converged (|e| < {CONVERGED_TOL:g})         : {'yes' if summary['converged'] else 'no'}",
     ]
+    if "nmpc" in s:  # variant nmpc: its solver's figures
+        lines.append(_nmpc_line(s["nmpc"]))
     print("\n".join(lines), file=info)
     if args.json:
         _write(args.json, json.dumps(summary, indent=2) + "\n")
     if args.csv:
         _write(args.csv, res.to_csv())
     return 0
+
+
+def _nmpc_line(n: dict) -> str:
+    ms = n["solve_ms"]
+    return (
+        f"  nmpc: {n['solves']} solves, {n['failures']} failed; solve time median "
+        f"{ms['median']:.2f} ms, p95 {ms['p95']:.2f} ms, max {ms['max']:.2f} ms; IPOPT "
+        f"iterations median {n['iterations']['median']:g}, max {n['iterations']['max']}"
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -254,14 +265,19 @@ def _paper_parser(sub) -> None:
     p = sub.add_parser(
         "paper",
         help="reproduce Section V for every variant and tracked point",
-        description="Run the paper scenario for each variant (printed, kanayama, composite) "
-        "and tracked point (com, axle); write Figs. 3-9, extra figures and summary.json.",
+        description="Run the paper scenario for each variant (printed, kanayama, composite, "
+        "nmpc) and tracked point (com, axle); write Figs. 3-9, extra figures and summary.json.",
     )
     p.add_argument(
         "--out", type=Path, default=Path("out/paper"), help="output folder (default: out/paper)"
     )
     p.add_argument("--scenario", default="paper", help="scenario to run (default: paper)")
     add_set_argument(p, help="override a scenario field (as for simulate)")
+    p.add_argument(
+        "--no-nmpc",
+        action="store_true",
+        help="leave out the NMPC variant (its two runs take ~15 s of the total on 2 cores)",
+    )
     p.set_defaults(func=run_paper)
 
 
@@ -276,7 +292,9 @@ def run_paper(args: argparse.Namespace) -> int:
     base = prepare(args.scenario, overrides=parse_set(args.overrides), origin="--set")
     t_all = time.perf_counter()
     results, rows = {}, []
-    for variant in VARIANTS:
+    skip = args.no_nmpc and base.sim["variant"] != "nmpc"
+    variants = [v for v in VARIANTS if not (v == "nmpc" and skip)]
+    for variant in variants:
         for point in POINTS:
             t0 = time.perf_counter()
             res = simulate(base, variant=variant, point=point)
@@ -319,6 +337,9 @@ def run_paper(args: argparse.Namespace) -> int:
     print(
         f"\n{len(rows)} runs in {t_runs:.2f} s, {len(figures)} figures in {t_plots:.2f} s -> {out}"
     )
+    for (variant, point), res in results.items():
+        if "nmpc" in res.settings:
+            print(f"{variant}/{point}:{_nmpc_line(res.settings['nmpc'])[1:]}")
     print(f"Figs. 3-9 ({out}/fig*.png): {laws['.']}, {main_key[0]}/{main_key[1]}")
     if printed_key != main_key:
         print(f"Figs. 3-9 ({out / PRINTED_DIR}/fig*.png): {laws[PRINTED_DIR]}")

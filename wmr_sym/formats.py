@@ -53,6 +53,12 @@ SECTION_DOCS = {
     "gains": "control gains",
     "initial": "the robot's initial pose (of the centre of mass C_c) and body velocity",
     "sim": "run settings",
+    "nmpc": 'settings of the nonlinear MPC, used when `sim.variant = "nmpc"` (wmr_sym.nmpc): '
+    "one IPOPT solve per sampling period of a multiple-shooting problem on the controller's "
+    "model, warm-started from the previous solution; its per-wheel torque bound is "
+    "`sim.tau_max` (0 = none). Stage cost h (e' Q e + r_tau |tau|^2 + r_v (v - v_r)^2 + "
+    "r_omega (omega - omega_r)^2) summed over the horizon, plus e' Q_f e at its end, e = "
+    "[x~, y~, phi~] of the tracked point",
 }
 
 SWEEP_SECTION_DOCS = {
@@ -96,7 +102,9 @@ k_x = { values = [4.0, 8.0] }
 def _rule_text(rule: S.Rule) -> str:
     if rule.kind == "string":
         return " \\| ".join(f"`{c}`" for c in rule.choices) if rule.choices else "string"
-    return {"": "number", ">0": "number > 0", ">=0": "number >= 0"}[rule.check]
+    return {"": "number", ">0": "number > 0", ">=0": "number >= 0", "int>=1": "integer >= 1"}[
+        rule.check
+    ]
 
 
 def _show(value: Any) -> str:

@@ -25,10 +25,12 @@ there is none yet).
 Between samples the *plant* (the scenario's plant robot with ``[plant]``'s parameters, the
 one the simulator integrates, with the reference pose in the state as there) runs open loop
 under the zero-order-hold torque, integrated from sample to sample and output time to output
-time by classical RK4 in steps of at most :data:`PLANT_STEP` (1 ms; the plant is not stiff):
-restarting CVODES at every segment accumulated ~1e-6 m of error over 10 s, this is ~1e-12.
-Each segment is also run in steps twice as long; the sum of the differences (an upper
-estimate of the error) is ``settings["integrator"]["error_estimate"]``.
+time by classical RK4 in steps of at most :data:`PLANT_STEP` (1 ms; the plant is not stiff),
+each segment also run in steps twice as long and redone with the steps halved while the two
+differ by more than :data:`PLANT_TOL` (restarting CVODES at every segment accumulated
+~1e-6 m of error over 10 s). The sum of the accepted differences, an upper estimate of the
+error (each is ~31x the error of the finer run), is
+``settings["integrator"]["error_estimate"]``.
 The result is a normal :class:`~wmr_sym.sim.SimResult` on the scenario's output grid; its
 ``settings["nmpc"]`` holds the NMPC settings and solve statistics (see :func:`simulate_nmpc`).
 The series the Lyapunov laws define (``V_c``, ``z``, ``W``, ``Vz``, ``Wc``) are evaluated
@@ -227,6 +229,10 @@ def solve_statistics(times_ms: Sequence[float], iterations: Sequence[int], failu
 # --------------------------------------------------------------------------------------
 #: largest step (s) of the plant's RK4 between two output or sampling times
 PLANT_STEP = 1e-3
+#: largest accepted |fine - coarse| of a segment, relative to 1 + |state| (SI units);
+#: beyond, the steps are halved (down to PLANT_STEP / 2**MAX_HALVINGS)
+PLANT_TOL = 1e-12
+MAX_HALVINGS = 8
 
 
 def _plant_step(loop: Any, ref: Any, m: int) -> ca.Function:
@@ -250,17 +256,22 @@ def _plant_step(loop: Any, ref: Any, m: int) -> ca.Function:
     ode = ca.vertcat(qdot, Vdot, qrdot)
     ode = ca.if_else(ca.mmax(ca.fabs(X[0:5])) > bound, ca.SX.zeros(8), ode)  # as the loop
     f = ca.Function("plant_ode", [t, X, tau, p], [ode])
-    x0, t0, dur = ca.SX.sym("x0", 8), ca.SX.sym("t0"), ca.SX.sym("dur")
+    hh = ca.SX.sym("h")
+    one = ca.Function(  # one RK4 step of z = [X; t] by hh (not unrolled: folded m times)
+        "plant_rk4",
+        [ca.vertcat(X, t), ca.vertcat(hh, tau, p)],
+        [ca.vertcat(rk4_step(f, t, X, hh, tau, p), t + hh)],
+    )
+    x0, t0, dur = ca.MX.sym("x0", 8), ca.MX.sym("t0"), ca.MX.sym("dur")
+    tau_m, p_m = ca.MX.sym("tau", 2), ca.MX.sym("p", n_pl + ref.n + 1)
 
-    def steps(count: int) -> ca.SX:
-        x, hh = x0, dur / count
-        for i in range(count):
-            x = rk4_step(f, t0 + i * hh, x, hh, tau, p)
-        return x
+    def steps(count: int) -> ca.MX:
+        args = ca.repmat(ca.vertcat(dur / count, tau_m, p_m), 1, count)
+        return one.fold(count)(ca.vertcat(x0, t0), args)[:8]
 
     fn = ca.Function(
         "nmpc_plant",
-        [x0, t0, dur, tau, p],
+        [x0, t0, dur, tau_m, p_m],
         [steps(m), steps(m // 2)],
         ["x", "t0", "dur", "tau", "p"],
         ["xf", "xf_coarse"],
@@ -400,7 +411,7 @@ def simulate_nmpc(sc: Any, *, warm: bool = True, t_begin: float | None = None) -
     X_grid[0] = X0
     x, gi = np.asarray(X0, dtype=float), 1
     steps: dict[int, ca.Function] = {}
-    estimate = 0.0  # sum over segments of |fine - coarse| (the coarse local errors)
+    estimate, largest = 0.0, 0  # sum over segments of |fine - coarse|; most RK4 steps
     for k in range(n_samples):
         t_k, t_next = k * h, min((k + 1) * h, t_final)
         par = np.concatenate(
@@ -415,10 +426,15 @@ def simulate_nmpc(sc: Any, *, warm: bool = True, t_begin: float | None = None) -
         for t_stop in targets:
             if t_stop - t_cur > 1e-15:
                 m = 2 * max(1, math.ceil((t_stop - t_cur) / (2 * PLANT_STEP) - 1e-9))
-                step = steps.get(m) or steps.setdefault(m, _plant_step(loop, ref, m))
-                fine, coarse = step(x, t_cur, t_stop - t_cur, u, p_plant)
-                x = np.array(fine).ravel()
-                local = float(np.max(np.abs(x[:5] - np.array(coarse).ravel()[:5])))
+                for _ in range(MAX_HALVINGS + 1):
+                    step = steps.get(m) or steps.setdefault(m, _plant_step(loop, ref, m))
+                    fine, coarse = step(x, t_cur, t_stop - t_cur, u, p_plant)
+                    fine = np.array(fine).ravel()
+                    local = float(np.max(np.abs(fine[:5] - np.array(coarse).ravel()[:5])))
+                    if local <= PLANT_TOL * (1.0 + float(np.max(np.abs(fine[:5])))):
+                        break
+                    m *= 2
+                x, largest = fine, max(largest, m)
                 estimate += local if math.isfinite(local) else math.inf
             t_cur = t_stop
             if gi < grid.size and abs(grid[gi] - t_stop) <= 1e-12:
@@ -434,6 +450,8 @@ def simulate_nmpc(sc: Any, *, warm: bool = True, t_begin: float | None = None) -
     stats["statuses"] = dict(sorted(run.statuses.items()))
     info = {
         "step": PLANT_STEP,
+        "segment_tol": PLANT_TOL,
+        "max_steps_per_segment": largest,
         "error_estimate": estimate,
         "zero_order_hold": h,
     }

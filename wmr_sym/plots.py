@@ -27,7 +27,9 @@ VARIANT_STYLE = {
     "printed": {"color": "C0", "linestyle": "-", "linewidth": 3.2, "alpha": 0.55},
     "kanayama": {"color": "C1", "linestyle": "--", "linewidth": 2.0},
     "composite": {"color": "C2", "linestyle": ":", "linewidth": 1.6},
+    "nmpc": {"color": "C3", "linestyle": "-", "linewidth": 1.0},
 }
+VARIANT_ORDER = ("printed", "kanayama", "composite", "nmpc")
 LOG_FLOOR = 1e-16  # log panels: values below are drawn at the floor (said in the legend)
 _PAPER_SOURCE = "built-in scenario paper"
 
@@ -44,6 +46,12 @@ def law_label(res: SimResult) -> str:
         return f"Kanayama's law, k_φ{kp}: (14) plus k_φ sin φ̃, not (14) as printed; with (18)"
     if variant == "composite":
         return "composite (backstepping) law"
+    if variant == "nmpc":
+        n = s.get("nmpc", {})
+        horizon, h = n.get("horizon"), n.get("sampling")
+        if isinstance(horizon, int | float) and isinstance(h, int | float):
+            return f"NMPC (IPOPT, horizon {horizon:g} s, sampling {h:g} s)"
+        return "NMPC (IPOPT)"
     return f"{variant} law"
 
 
@@ -297,10 +305,11 @@ def overview(res: SimResult) -> Figure:
 
 
 def variant_figures(results: Mapping[tuple[str, str], SimResult], out: str | Path) -> list[Path]:
-    """The variants side by side: errors per tracked point, XY paths, Lyapunov functions."""
+    """The variants side by side: errors per tracked point, XY paths, |e_xy| on a log
+    scale, Lyapunov functions (W only for nmpc: Wc is a law's), torques."""
     out = Path(out)
     points = sorted({p for _, p in results}, key=["com", "axle"].index)
-    variants = sorted({v for v, _ in results}, key=["printed", "kanayama", "composite"].index)
+    variants = sorted({v for v, _ in results}, key=VARIANT_ORDER.index)
     style = {v: VARIANT_STYLE.get(v, {"color": f"C{i}"}) for i, v in enumerate(variants)}
     name = next(iter(results.values())).settings.get("scenario", "") if results else ""
     paths = []
@@ -346,9 +355,17 @@ def variant_figures(results: Mapping[tuple[str, str], SimResult], out: str | Pat
     fig.suptitle(f"{name}: the variants side by side, paths (cf. Fig. 9)", fontsize=11)
     paths.append(_save(fig, out / "variants_xy.png"))
 
+    def error_norm(ax, res, v):
+        norm = np.hypot(res.e[:, 0], res.e[:, 1])
+        ax.semilogy(res.t, np.maximum(norm, LOG_FLOOR), label=v, **style[v])
+        ax.set_ylim(bottom=LOG_FLOOR / 3)
+
     def lyapunov(ax, res, v):
         st = style[v]
         ax.semilogy(res.t, np.maximum(res.W, LOG_FLOOR), label=f"W, {v}", **st)
+        if v == "nmpc":  # z and Wc measure against a law's velocity command
+            ax.set_ylim(bottom=LOG_FLOOR / 3)
+            return
         ax.semilogy(
             res.t,
             np.maximum(res.Wc, LOG_FLOOR),
@@ -364,6 +381,7 @@ def variant_figures(results: Mapping[tuple[str, str], SimResult], out: str | Pat
         ax.set_yscale("symlog", linthresh=1e-3)
 
     for draw, title, ylabel, stem in (
+        (error_norm, "Position error", "|(x̃, ỹ)| (m)", "variants_error_norm.png"),
         (lyapunov, "Lyapunov functions", "W (m²), Wc = W + Vz", "variants_lyapunov.png"),
         (torques, "Wheel torques", "τ (N m)", "variants_torques.png"),
     ):

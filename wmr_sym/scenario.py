@@ -28,6 +28,7 @@ POINTS = ("com", "axle")
 REFERENCE_KINDS = ("unicycle", "line", "figure8", "csv")
 INTEGRATORS = ("auto", "cvodes", "idas", "rodas4")  # see wmr_sym.sim.simulate
 MAX_POINTS = 1_000_000  # largest output grid a scenario may ask for
+MAX_INTERVALS = 1000  # longest NMPC horizon, in sampling periods
 
 
 def __getattr__(name: str) -> Any:
@@ -141,7 +142,7 @@ SCHEMA: dict[str, dict[str, Rule]] = {
         ),
         "tau_max": _num(
             "N m",
-            "per-wheel torque saturation; 0 means none (nmpc: the hard bound |tau| <= tau_max "
+            "per-wheel torque saturation; 0 means none (nmpc: the hard bound -tau_max <= tau <= tau_max "
             "of its inputs)",
             ">=0",
             "the torque limit (0 = none)",
@@ -291,7 +292,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "qf_x": 100.0,
         "qf_y": 100.0,
         "qf_phi": 10.0,
-        "r_tau": 1e-4,
+        "r_tau": 1e-6,
         "r_v": 1e-2,
         "r_omega": 1e-2,
         "rk4_steps": 1.0,
@@ -438,6 +439,11 @@ class Scenario:
             why = (
                 f"must be a whole number (>= 1) of sampling periods nmpc.sampling = {h:g} "
                 f"({steps:.6g} periods)"
+            )
+            raise _fail("nmpc", "horizon", horizon, why, self.source)
+        if round(steps) > MAX_INTERVALS:
+            why = (
+                f"gives {round(steps)} intervals of nmpc.sampling = {h:g}; at most {MAX_INTERVALS}"
             )
             raise _fail("nmpc", "horizon", horizon, why, self.source)
 
