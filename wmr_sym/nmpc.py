@@ -45,7 +45,7 @@ import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
@@ -53,10 +53,14 @@ import numpy as np
 from wmr_sym._load import load, parameters
 from wmr_sym.loop import closed_loop, rk4_step
 
+if TYPE_CHECKING:
+    from wmr_sym.scenario import Scenario
+    from wmr_sym.sim import SimResult
+
 #: IPOPT return statuses that count as a successful solve.
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 N_STATE, N_U = 5, 2  # [x, y, phi, v, omega] of C_c; [tau_r, tau_l]
-__all__ = ["SUCCESS", "NmpcSolver", "shift", "simulate_nmpc", "solve_statistics"]
+__all__ = ["SUCCESS", "NmpcSolver", "nmpc_solver", "shift", "simulate_nmpc", "solve_statistics"]
 
 
 # --------------------------------------------------------------------------------------
@@ -82,6 +86,7 @@ class NmpcSolver:
     solver: ca.Function | None = field(default=None, repr=False)
     step: ca.Function | None = field(default=None, repr=False)  # (x, tau, p) -> x after h
     build_s: float = 0.0
+    lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def __post_init__(self) -> None:
         t0 = time.perf_counter()
@@ -145,6 +150,7 @@ class NmpcSolver:
 
     @property
     def n_w(self) -> int:
+        """Number of decision variables, 7 n + 5."""
         return (N_STATE + N_U) * self.n + N_STATE
 
     def cold_solver(self) -> ca.Function:
@@ -161,6 +167,7 @@ class NmpcSolver:
         return X, body[:, N_STATE:].T
 
     def pack_w(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """The decision vector of (X (5, n+1), U (2, n)), interleaved as the NLP orders it."""
         body = np.hstack([X[:, : self.n].T, U.T]).ravel()
         return np.concatenate([body, X[:, self.n]])
 
@@ -169,7 +176,9 @@ _SOLVERS: dict[tuple, NmpcSolver] = {}
 _SOLVERS_LOCK = threading.Lock()
 
 
-def nmpc_solver(robot: str, n: int, h: float, rk4_steps: int, max_iter: int, tol: float):
+def nmpc_solver(
+    robot: str, n: int, h: float, rk4_steps: int, max_iter: int, tol: float
+) -> NmpcSolver:
     """The cached :class:`NmpcSolver` of this structure (built on first use, ~0.1-1 s)."""
     key = (robot, int(n), float(h), int(rk4_steps), int(max_iter), float(tol))
     with _SOLVERS_LOCK:
@@ -188,7 +197,9 @@ def shift(s: NmpcSolver, w: np.ndarray, p: np.ndarray) -> np.ndarray:
     return s.pack_w(X2, np.hstack([U[:, 1:], U[:, -1:]]))
 
 
-def _shift_multipliers(s: NmpcSolver, lam_x: np.ndarray, lam_g: np.ndarray):
+def _shift_multipliers(
+    s: NmpcSolver, lam_x: np.ndarray, lam_g: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """The multipliers of a plan moved one interval on (the last one repeated)."""
     X, U = s.unpack(lam_x)
     lx = s.pack_w(np.hstack([X[:, 1:], X[:, -1:]]), np.hstack([U[:, 1:], U[:, -1:]]))
@@ -326,28 +337,27 @@ class _Run:
     failures: int = 0
 
     def control(self, par: np.ndarray, x0: np.ndarray, p: np.ndarray, bounds) -> np.ndarray:
-        """The torque to hold over the next sampling period (one NLP solve)."""
+        """The torque [tau_r, tau_l] (N m) to hold over the next sampling period: one NLP
+        solve from the measured state ``x0`` (parameter vector ``par``, model ``p``)."""
         s = self.solver
         lbx, ubx = bounds
-        warm = self.warm and self.w is not None
-        if self.w is not None:
-            w0 = shift(s, self.w, p)
-            lx, lg = _shift_multipliers(s, self.lam_x, self.lam_g)
-        else:
-            X = np.tile(np.asarray(x0, dtype=float)[:, None], (1, s.n + 1))
-            w0 = s.pack_w(X, np.zeros((N_U, s.n)))
-            lx, lg = np.zeros(s.n_w), np.zeros(N_STATE * (s.n + 1))
-        if self.w is not None and not self.warm:  # cold: the state repeated, zero torque
-            X = np.tile(np.asarray(x0, dtype=float)[:, None], (1, s.n + 1))
-            w0 = s.pack_w(X, np.zeros((N_U, s.n)))
-        fn = s.solver if warm else s.cold_solver()
-        args = {"x0": w0, "p": par, "lbx": lbx, "ubx": ubx, "lbg": 0.0, "ubg": 0.0}
+        shifted = None
+        if self.w is not None:  # the previous plan moved on: the warm start and the fallback
+            shifted = (shift(s, self.w, p), *_shift_multipliers(s, self.lam_x, self.lam_g))
+        warm = self.warm and shifted is not None
+        args = {"p": par, "lbx": lbx, "ubx": ubx, "lbg": 0.0, "ubg": 0.0}
         if warm:
-            args.update(lam_x0=lx, lam_g0=lg)
-        t0 = time.perf_counter()
-        sol = fn(**args)
-        self.times_ms.append(1e3 * (time.perf_counter() - t0))
-        st = fn.stats()
+            args.update(x0=shifted[0], lam_x0=shifted[1], lam_g0=shifted[2])
+            fn = s.solver
+        else:  # cold: the measured state held over the horizon, zero torque
+            X = np.tile(np.asarray(x0, dtype=float)[:, None], (1, s.n + 1))
+            args["x0"] = s.pack_w(X, np.zeros((N_U, s.n)))
+            fn = s.cold_solver()
+        with s.lock:  # one solve at a time per solver (its stats are per call)
+            t0 = time.perf_counter()
+            sol = fn(**args)
+            self.times_ms.append(1e3 * (time.perf_counter() - t0))
+            st = fn.stats()
         status = str(st.get("return_status", "unknown"))
         self.statuses[status] = self.statuses.get(status, 0) + 1
         self.iterations.append(int(st.get("iter_count", -1)))
@@ -358,13 +368,13 @@ class _Run:
             self.lam_g = np.array(sol["lam_g"]).ravel()
         else:  # keep the previous plan, moved on (zero torque when there is none)
             self.failures += 1
-            if self.w is None:
+            if shifted is None:
                 return np.zeros(N_U)
-            self.w, self.lam_x, self.lam_g = w0, lx, lg
+            self.w, self.lam_x, self.lam_g = shifted
         return s.unpack(self.w)[1][:, 0]
 
 
-def simulate_nmpc(sc: Any, *, warm: bool = True, t_begin: float | None = None) -> Any:
+def simulate_nmpc(sc: Scenario, *, warm: bool = True, t_begin: float | None = None) -> SimResult:
     """Run the NMPC closed loop of a validated scenario (``sim.variant = "nmpc"``).
 
     Returns a :class:`~wmr_sym.sim.SimResult` on the output grid. ``settings["nmpc"]``
@@ -421,7 +431,7 @@ def simulate_nmpc(sc: Any, *, warm: bool = True, t_begin: float | None = None) -
         u = np.clip(run.control(par, x[:5], p_c, (lbx, ubx)), -tau_max, tau_max)
         # integrate through the output times in (t_k, t_next], then to t_next
         t_cur = t_k
-        stops = [g for g in grid[gi:] if g <= t_next + 1e-12] if gi < grid.size else []
+        stops = grid[gi : int(np.searchsorted(grid, t_next + 1e-12, side="right"))].tolist()
         targets = stops if stops and abs(stops[-1] - t_next) <= 1e-12 else [*stops, t_next]
         for t_stop in targets:
             if t_stop - t_cur > 1e-15:
