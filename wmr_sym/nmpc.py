@@ -303,8 +303,8 @@ def _reference_table(ref: Any, sc: Any, h: float, count: int) -> tuple[np.ndarra
     last sample: past sim.t_final the reference keeps its final velocities."""
     t, qr, rp = ca.SX.sym("t"), ca.SX.sym("q_r", 3), ca.SX.sym("rp", ref.n)
     t_end = float(sc.sim["t_final"])
-    t_eff = ca.fmin(t, t_end) if ref.kind == "csv" else t
-    V_r, _ = ref.build(t_eff, rp)
+    vel = ca.Function("V_r", [t, rp], [ref.build(t, rp)[0]])
+    V_r = vel(ca.fmin(t, t_end), rp) if ref.kind == "csv" else vel(t, rp)
     f = ca.Function(
         "reference_ode",
         [t, qr, rp],
@@ -318,8 +318,8 @@ def _reference_table(ref: Any, sc: Any, h: float, count: int) -> tuple[np.ndarra
     step = ca.Function("reference_step", [z, rp], [ca.vertcat(x, z[3] + h)])
     traj = np.array(step.mapaccum(count - 1)(np.concatenate([ref.pose0, [0.0]]), ref.values))
     pose = np.hstack([ref.pose0[:, None], traj[:3]])
-    vel = ca.Function("V_r", [t, rp], [V_r]).map(count)
-    return pose, np.array(vel(h * np.arange(count).reshape(1, -1), ref.values))
+    vel_m = ca.Function("V_r_held", [t, rp], [V_r]).map(count)
+    return pose, np.array(vel_m(h * np.arange(count).reshape(1, -1), ref.values))
 
 
 @dataclass
