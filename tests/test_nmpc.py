@@ -180,3 +180,13 @@ def test_cli_summary_prints_the_solve_statistics(capsys):
     assert "variant nmpc" in out
     line = next(ln for ln in out.splitlines() if ln.strip().startswith("nmpc:"))
     assert "10 solves, 0 failed" in line and "median" in line and "p95" in line and "max" in line
+
+
+@pytest.mark.parametrize("scenario", ["csv_path", "figure8", "paper_loaded"])
+def test_other_references_and_a_plant_robot(scenario):
+    """A sampled path (held past its end in the horizon), a closed-form path, and a plant
+    robot other than the controller's."""
+    res = simulate(scenario, variant="nmpc", t_final=0.4, tau_max=20.0)
+    n = res.settings["nmpc"]
+    assert n["failures"] == 0 and n["solves"] == 20
+    assert np.all(np.isfinite(res.e)) and np.max(np.abs(res.tau)) <= 20.0 + 1e-9
