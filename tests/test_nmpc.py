@@ -5,7 +5,9 @@ deterministic (no random draws); timings are reported, never asserted."""
 
 from __future__ import annotations
 
+import copy
 import math
+import threading
 import tomllib
 
 import numpy as np
@@ -113,8 +115,51 @@ def test_torque_bound(tau_max):
         assert peak > 20.0
 
 
+class _Flaky:
+    """An NLP solver whose every third call returns a non-finite solution."""
+
+    def __init__(self, fn):
+        self.fn, self.calls, self.good, self.expected = fn, 0, None, {}
+
+    def __call__(self, **kw):
+        self.calls += 1
+        sol = self.fn(**kw)
+        if self.calls % 3 == 0:  # the previous plan's second torque is what must be applied
+            self.expected[self.calls] = self.good[1][:, 1]
+            return {**sol, "x": sol["x"] * np.nan}
+        self.good = self.solver.unpack(np.array(sol["x"]))
+        return sol
+
+    def stats(self):
+        return self.fn.stats()
+
+
+def test_a_failed_solve_applies_the_previous_plan_shifted(monkeypatch):
+    real, made = nmpc.nmpc_solver, {}
+
+    def flaky_solver(*args):
+        s = copy.copy(real(*args))
+        s.lock, s.solver = threading.Lock(), _Flaky(s.solver)
+        s.solver.solver = s
+        made["flaky"] = s.solver
+        return s
+
+    monkeypatch.setattr(nmpc, "nmpc_solver", flaky_solver)
+    res = simulate("paper", variant="nmpc", point="axle", t_final=0.4, tau_max=20.0)
+    flaky, n = made["flaky"], res.settings["nmpc"]
+    # call c of the warm solver is sample c (sample 0 is the cold start), at t = 0.02 c
+    assert n["failures"] == len(flaky.expected) == 6 and n["solves"] == 20
+    for c, tau in flaky.expected.items():
+        assert np.array_equal(res.tau[2 * c], np.clip(tau, -20.0, 20.0)), (
+            c
+        )  # IPOPT relaxes bounds by ~1e-8
+    assert np.all(np.isfinite(res.tau)) and np.all(np.isfinite(res.state))
+    assert np.max(np.abs(res.tau)) <= 20.0 + 1e-9
+
+
 def test_failed_solves_fall_back_to_the_shifted_plan():
-    """IPOPT stopped after 3 iterations mostly fails: counted, and never NaN."""
+    """IPOPT stopped after 3 iterations fails (every solve here, the first one too: zero
+    torque then): counted per status, and never NaN."""
     res = simulate(
         "paper", variant="nmpc", point="axle", t_final=0.4, tau_max=20.0, **{"nmpc.max_iter": 3}
     )

@@ -20,7 +20,8 @@ each solve is warm-started from the previous solution shifted by one interval (p
 dual). A solve whose IPOPT status is neither ``Solve_Succeeded`` nor
 ``Solved_To_Acceptable_Level`` (or whose solution is not finite) counts as a failure, and
 the controller applies the previous plan shifted by one interval instead (zero torque when
-there is none yet).
+there is none yet). The applied torque is clipped to +-tau_max (IPOPT may relax a bound by
+~1e-8 relative), so |tau| <= tau_max holds exactly.
 
 Between samples the *plant* (the scenario's plant robot with ``[plant]``'s parameters, the
 one the simulator integrates, with the reference pose in the state as there) runs open loop
