@@ -277,11 +277,34 @@ def test_runs_past_the_bound_freeze_there_and_are_flagged():
     assert res["diverged"].all() and not res["converged"].any()
     phi = res["final_state"][:, 2]
     assert np.all((phi > 30.0) & (phi < 30.1)), phi
-    for key in ("final_state", "rms_error", "peak_torque", "error_estimate"):
+    for key in ("final_state", "rms_error", "peak_torque"):
         assert np.all(np.isfinite(res[key])), key
+    assert np.all(res["error_estimate"] == np.inf)  # no final state to estimate
+    assert res["accurate"].all() and np.all(res["step"] < 0.08)  # confirmed one level down
     times = []
     for backend in ("compiled", "vm"):
         with pytest.raises(DivergenceError, match=r"diverged at t = 9\d\.\d+ s") as info:
             simulate("paper", backend=backend, **over)
         times.append(float(re.search(r"t = ([\d.]+) s", str(info.value)).group(1)))
     assert abs(times[0] - times[1]) <= 0.011, times
+
+
+@needs_cc
+def test_a_blow_up_of_the_fixed_step_is_redone_not_called_a_divergence():
+    """Under a 20 N m limit the 80 ms step blows up where the torque leaves saturation
+    (the Jacobian there misses the stiff mode); CVODES converges. The batch and the
+    compiled simulate redo it with smaller steps instead of reporting a divergence."""
+    from wmr_sym import simulate
+    from wmr_sym.batch import Batch
+
+    phi = math.radians(-130.0)
+    x0, y0 = math.cos(phi + 1), math.sin(phi + 1)
+    over = {"variant": "kanayama", "point": "axle", "tau_max": 20.0}
+    ref = simulate("paper", x0=x0, y0=y0, phi0_deg=-130.0, abstol=1e-12, reltol=1e-12, **over)
+    b = Batch("paper", variant="kanayama", point="axle", overrides={"tau_max": 20.0})
+    one = b.run(initial=np.array([[x0, y0, phi, 0.0, 0.0]]))
+    assert not one["diverged"][0] and one["accurate"][0] and one["step"][0] < 0.08
+    assert np.abs(one["final_state"][0] - ref.final_state()).max() < 1e-6
+    fast = simulate("paper", x0=x0, y0=y0, phi0_deg=-130.0, backend="compiled", **over)
+    assert fast.settings["integrator"]["refinements"] >= 1
+    assert np.abs(fast.final_state() - ref.final_state()).max() < 1e-6

@@ -20,7 +20,10 @@ compiler the same blocks run in one thread.
 Error estimate (step doubling). Every run is integrated a second time with every step
 doubled; ``error_estimate = max |x_f - x_f(2 h)|`` over [x, y, phi, v, omega]. A run whose
 estimate exceeds ``tol_error`` (default 1e-6) is redone with every step halved (the
-start-up too; up to ``MAX_REFINE`` times); ``step`` records its largest step. The metrics follow
+start-up too; up to ``MAX_REFINE`` times); ``step`` records its largest step. A run
+that leaves ``sim.bound`` is redone the same way until two step sizes agree on when it
+left (then it is ``diverged`` and ``accurate``; its estimate is inf): a blow-up of the
+fixed step is not a divergence of the loop. The metrics follow
 :class:`wmr_sym.sim.SimResult`: sampled on the output grid, phi~ wrapped into
 (-pi, pi], converged = every |final error| < tol.
 """
@@ -59,8 +62,9 @@ DEFAULT_CHUNK = 64  # runs per call of the compiled OpenMP map (the last chunk i
 MAX_REFINE = 4  # halvings of the step for runs over the tolerance
 SLOTS = 8  # output times evaluated per step (a step is shorter than SLOTS output intervals)
 BLOCK = 32  # steps per call of a compiled block (the time loop runs over blocks)
-_NACC = N_X + 5  # x (8), sum of e^2 (3), peak |tau| (2)
-_NOUT = N_X + 3 + 3 + 2 + 1  # x_f, e_f, sum e^2, peak |tau|, error estimate
+_NACC = N_X + 6  # x (8), sum of e^2 (3), peak |tau| (2), time the bound was left (1)
+_NOUT = N_X + 3 + 3 + 2 + 1 + 1  # x_f, e_f, sum e^2, peak |tau|, that time, error estimate
+_TC = N_X + 8  # column of the time the bound was left (inf: never) in the raw output
 
 
 def n_cores() -> int:
@@ -97,13 +101,14 @@ def metric_step(loop, name: str) -> ca.Function:
     p = ca.SX.sym("p", loop.n_p)
     active = h > 0
     x1, coef, _ = step(acc[:N_X], t, ca.if_else(active, h, 1.0), p)
-    sq, peak = acc[N_X : N_X + 3], acc[N_X + 3 :]
+    sq, peak, left = acc[N_X : N_X + 3], acc[N_X + 3 : N_X + 5], acc[N_X + 5]
+    left = ca.if_else(loop.beyond(acc[:N_X], p), ca.fmin(left, t), left)
     for j in range(SLOTS):
         x_j = ros.dense_state(w[4 * j : 4 * j + 4], coef, N_X)
         e, tau = _e_tau(loop, tg[j], x_j, p, _wrap_floor)
         sq = sq + ca.if_else(m[j] > 0, e**2, 0)
         peak = ca.if_else(m[j] > 0, ca.fmax(peak, ca.fabs(tau)), peak)
-    nxt = ca.if_else(active, ca.vertcat(x1, sq, peak), acc)
+    nxt = ca.if_else(active, ca.vertcat(x1, sq, peak, left), acc)
     names = ["acc", "t", "h", "w", "m", "tg", "p"]
     return ca.Function(name, [acc, t, h, w, m, tg, p], [ca.cse(nxt)], names, ["acc_next"])
 
@@ -371,7 +376,9 @@ class Batch:
                 pf = np.ravel(p, order="F").copy()
                 with np.errstate(all="ignore"):
                     e0, tau0 = self._e_tau0(x0, p)
-                    acc = np.ravel(np.vstack([x0, e0**2, np.abs(tau0)]), order="F").copy()
+                    never = np.full((1, chunk), np.inf)  # the time the bound was left
+                    acc = np.vstack([x0, e0**2, np.abs(tau0), never])
+                    acc = np.ravel(acc, order="F").copy()
                     for args in fine:
                         acc = block(acc, *args, pf).copy()
                     x2 = np.ravel(x0, order="F").copy()
@@ -405,15 +412,33 @@ class Batch:
                 f"X0 is {X0.shape}, P is {P.shape}; expected (n, {N_X}), (n, {self.n_p})"
             )
         out = self._raw(X0, P, 0)
-        step = np.full(X0.shape[0], self.max_step)
-        for level in range(1, MAX_REFINE + 1):  # every step halved, the start-up included
-            redo = np.flatnonzero(~(out[:, -1] <= self.tol_error) & self._finite(out))
+        level = np.zeros(X0.shape[0], dtype=int)
+        left_before = np.full(X0.shape[0], np.nan)  # the bound left one level coarser
+        confirmed = np.zeros(X0.shape[0], dtype=bool)
+        for lv in range(1, MAX_REFINE + 1):  # every step halved, the start-up included
+            diverged = ~self._finite(out)
+            # A divergence is the loop's when the run leaves the bound at the same time at
+            # two step sizes (within two of the coarser steps and one output interval); a
+            # blow-up of the fixed step (where the torque saturates, say, and the Jacobian
+            # misses the stiff mode) moves, and is redone like an inaccurate run.
+            h = self.max_step / 2.0**level
+            with np.errstate(invalid="ignore"):
+                confirmed = diverged & (np.abs(out[:, _TC] - left_before) <= 4 * h + self.dt)
+            redo = np.flatnonzero(
+                (diverged & ~confirmed) | (~diverged & ~(out[:, -1] <= self.tol_error))
+            )
             if redo.size == 0:
                 break
-            out[redo] = self._raw(X0[redo], P[redo], level)
-            step[redo] = self.max_step / 2**level
-        res = self._metrics(out, tol)
-        res["step"] = step
+            left_before[redo] = np.where(diverged[redo], out[redo, _TC], np.nan)
+            out[redo] = self._raw(X0[redo], P[redo], lv)
+            level[redo] = lv
+        else:  # the finest level's verdicts
+            diverged = ~self._finite(out)
+            h = self.max_step / 2.0**level
+            with np.errstate(invalid="ignore"):
+                confirmed = diverged & (np.abs(out[:, _TC] - left_before) <= 4 * h + self.dt)
+        res = self._metrics(out, tol, confirmed)
+        res["step"] = self.max_step / 2.0**level
         return res
 
     def _finite(self, out: np.ndarray) -> np.ndarray:
@@ -422,9 +447,10 @@ class Batch:
                 np.abs(out[:, :5]) <= self.bound, axis=1
             )
 
-    def _metrics(self, out: np.ndarray, tol: float) -> dict[str, np.ndarray]:
+    def _metrics(self, out: np.ndarray, tol: float, confirmed: np.ndarray) -> dict[str, np.ndarray]:
         xf, ef = out[:, :5], out[:, N_X : N_X + 3]
         diverged = ~self._finite(out)
+        estimate = np.where(diverged, np.inf, out[:, -1])  # no final state to estimate
         with np.errstate(invalid="ignore"):
             converged = np.all(np.abs(ef) < tol, axis=1) & ~diverged
         return {
@@ -434,9 +460,9 @@ class Batch:
             "peak_torque": out[:, N_X + 6 : N_X + 8],
             "converged": converged,
             "diverged": diverged,
-            "error_estimate": out[:, -1],
-            "accurate": out[:, -1]
-            <= self.tol_error,  # False: over the tolerance at the finest step
+            "error_estimate": estimate,
+            # False: over the tolerance at the finest step, or a divergence not confirmed
+            "accurate": np.where(diverged, confirmed, estimate <= self.tol_error),
         }
 
     def run(
@@ -456,7 +482,8 @@ class Batch:
         ``[k_x, k_y, k_phi, K_1, K_2]``; ``params``: the controller's model (``sc.param_names``).
         Returns arrays with n rows: final_state (5), final_error (3, phi~ wrapped),
         rms_error (3), peak_torque (2, N m), converged and diverged (bool),
-        error_estimate (final state), accurate (estimate <= tol_error) and step (s).
+        error_estimate (final state; inf for a diverged run), accurate (estimate <=
+        tol_error; for a diverged run: confirmed at two step sizes) and step (s).
         """
         X0, P = self.inputs(initial, plant, gains, params, n)
         return self.run_raw(X0, P, tol)

@@ -526,11 +526,24 @@ def _run_rodas4(loop, sc, grid, X0, P, backend, accuracy):
     t_final, bound = float(grid[-1]), float(sc.sim["bound"])
     H = ros.DEFAULT_STEP
     coarse = ros.integrate(loop, X0, P, ros.cached_schedule(t_final, H, -1), step)
+    crossed: DivergenceError | None = None  # the previous level left the bound
     for level in range(MAX_REFINE + 1):  # each level halves every step of the one before
         traj = ros.integrate(loop, X0, P, ros.cached_schedule(t_final, H, level), step)
+        try:
+            _check_steps(loop, traj, grid, P, bound, fn)
+        except DivergenceError as err:
+            # A blow-up of the fixed step (e.g. where the torque saturates and the
+            # Jacobian misses the stiff mode) moves when the step is halved; a divergence
+            # of the loop crosses the bound at the same time at both steps.
+            if level == MAX_REFINE or (
+                crossed is not None and _same_crossing(err, crossed, H, level, grid)
+            ):
+                raise
+            crossed, coarse = err, traj
+            continue
+        crossed = None
         with np.errstate(invalid="ignore"):
             estimate = float(np.max(np.abs(traj.final[:5] - coarse.final[:5])))
-        _check_steps(loop, traj, grid, P, bound, fn)
         if estimate <= accuracy:
             break
         coarse = traj
@@ -559,6 +572,12 @@ def _run_rodas4(loop, sc, grid, X0, P, backend, accuracy):
         return _series(loop, ros.grid_outputs(loop, traj, grid, P, fn), grid)
 
     return fill, info, t_done, traj.final
+
+
+def _same_crossing(a: DivergenceError, b: DivergenceError, H: float, level: int, grid) -> bool:
+    """Whether two runs (steps H / 2^level and twice that) left the bound at the same time:
+    within two of the coarser steps plus one output interval."""
+    return abs(a.t - b.t) <= 4 * H / 2**level + float(grid[1] - grid[0])
 
 
 def _check_steps(loop, traj, grid, P, bound, fn) -> None:
