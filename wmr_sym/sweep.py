@@ -520,7 +520,8 @@ def _meta(pl: Plan) -> dict[str, Any]:
             "max_refine": MAX_REFINE,
             "slots": SLOTS,
             "block": BLOCK,
-            "error_estimate": "max |x_f(h) - x_f(2h)| over [x, y, phi, v, omega]",
+            "error_estimate": "max |x_f(h) - x_f(2h)| over [x, y, phi, v, omega]; "
+            "inf for a diverged run (accurate: the divergence confirmed at two steps)",
         },
         "chunk": pl.spec.chunk,
         "wmr_sym": __version__,
