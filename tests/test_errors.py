@@ -72,8 +72,19 @@ def test_good_scheduler_addresses_pass(address):
 needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 
 
+@pytest.fixture
+def fresh_process_caches(monkeypatch):
+    """No closed loop, compiled library or batch loaded yet, as in a new process (where
+    WMR_SYM_CACHE is read on the first compile)."""
+    from wmr_sym import batch, compiled, loop
+
+    monkeypatch.setattr(loop, "_LOOPS", {})
+    monkeypatch.setattr(compiled, "_loaded", {})
+    monkeypatch.setattr(batch, "_BATCHES", {})
+
+
 @needs_cc
-def test_cache_variable_pointing_at_a_file(capsys, tmp_path, monkeypatch):
+def test_cache_variable_pointing_at_a_file(capsys, tmp_path, monkeypatch, fresh_process_caches):
     (tmp_path / "cachefile").write_text("")
     monkeypatch.setenv("WMR_SYM_CACHE", str(tmp_path / "cachefile"))
     spec = _sweep_spec(tmp_path, FAST_SPEC)
@@ -88,7 +99,7 @@ def test_cache_variable_pointing_at_a_file(capsys, tmp_path, monkeypatch):
 
 
 @needs_cc
-def test_cache_variable_unwritable(capsys, tmp_path, monkeypatch):
+def test_cache_variable_unwritable(capsys, tmp_path, monkeypatch, fresh_process_caches):
     target = tmp_path / "ro"
     target.mkdir()
     real = os.access
