@@ -1,4 +1,4 @@
-"""The ``wmr-sym`` command line: ``paper``, ``simulate``, ``verify``.
+"""The ``wmr-sym`` command line: ``paper``, ``simulate``, ``verify``, ``sweep``, ``study``, ...
 
 Subcommands live in a registry: to add one (say ``sweep``), write a builder and decorate it::
 
@@ -360,6 +360,58 @@ def _table(rows: list[dict]) -> str:
 # --------------------------------------------------------------------------------------
 subcommand("sweep")(add_sweep_parser)
 subcommand("bench")(add_bench_parser)
+
+
+# --------------------------------------------------------------------------------------
+# study (issue 12; the studies themselves: wmr_sym.study, wmr_sym/studies/*.toml)
+# --------------------------------------------------------------------------------------
+STUDY_HELP = {  # measured on 2 shared cores from a fresh cache (README, "Studies")
+    "roa": "region of attraction: outcome over the initial heading error x along-track "
+    "offset, per law x point, with and without a 20 N m limit (full ~2 min, --small ~25 s)",
+    "torque": "error and peak torque against the torque limit and the gains, and the laws x "
+    "criteria table (full ~1 min, --small ~20 s)",
+    "mismatch": "the controller on the paper robot, fareh_loaded and +-10/20 % parameter "
+    "error: final and RMS error per law (full ~30 s, --small ~15 s)",
+}
+
+
+@subcommand("study")
+def _study_parser(sub) -> None:
+    p = sub.add_parser(
+        "study",
+        help="built-in studies (roa, torque, mismatch) -> Parquet table, PNG figures, summary.md",
+        description="Run a built-in study (a sweep spec per structure in wmr_sym/studies/NAME.toml "
+        "plus its figures) and write into DIR its table NAME.parquet, figures (PNG), CSV tables "
+        "and summary.md with the headline numbers and the wall time. Studies: "
+        + "; ".join(f"{k}: {v}" for k, v in STUDY_HELP.items()),
+    )
+    p.add_argument("name", metavar="NAME", help=f"the study: {', '.join(STUDY_HELP)}")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    p.add_argument("--small", action="store_true", help="a coarse grid: a quick look (tests)")
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS|local",
+        help="run on a Dask cluster: a scheduler address, or 'local' for a 2-worker LocalCluster",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
+    p.set_defaults(func=run_study_command)
+
+
+def run_study_command(args: argparse.Namespace) -> int:
+    from wmr_sym.study import check_name, run_study
+
+    check_name(args.name)  # bad input first: one line naming it, exit 2
+    checks.scheduler_address(args.scheduler)
+    checks.writable_folder(args.out, "--out")
+    progress = not args.quiet and sys.stderr.isatty()
+    try:
+        res = run_study(args.name, args.out, args.small, args.scheduler, progress=progress)
+    except OSError as exc:  # a scheduler that cannot be reached, a full disk
+        where = f"--scheduler {args.scheduler}" if args.scheduler else f"--out {args.out}"
+        raise InputError(f"{where}: {exc.strerror or exc}") from None
+    if not args.quiet:
+        print(f"{res.n_runs} runs in {res.total_s:.1f} s -> {res.summary}")
+    return 0
 
 
 @subcommand("verify")

@@ -31,6 +31,8 @@ SWEEP_KEY_DOCS = {
     "chunk": "runs drawn, integrated and written together (one Parquet row group; one "
     "Dask task with --scheduler); >= 1",
     "max_step": "largest RODAS4 step in s (> 0); default: the batch's",
+    "accuracy": "largest accepted estimate of a run's final-state error (> 0; a run over it "
+    "is redone with every step halved, up to 4 times); default 1e-6",
     "description": "free text",
     "name": "name recorded in the output; default: the file's stem",
 }

@@ -7,7 +7,8 @@ A sweep spec names a base scenario and says how the runs differ from it::
     seed = 1              # same seed, same runs, byte-identical output file
     tol = 1e-3            # converged: every |final error| < tol (phi~ wrapped)
     # optional: variant = "kanayama", point = "com", chunk = 250 (runs per Dask task),
-    #           max_step = 0.08 (largest RODAS4 step, s), description = "..."
+    #           max_step = 0.08 (largest RODAS4 step, s), accuracy = 1e-4 (largest accepted
+    #           final-state error estimate; default 1e-6), description = "..."
 
     [overrides]           # scenario fields, as for `wmr-sym simulate --set`
     t_final = 20.0
@@ -67,6 +68,7 @@ TOP_LEVEL = {
     "point": str,
     "chunk": int,
     "max_step": float,
+    "accuracy": float,
     "description": str,
     "name": str,
 }
@@ -130,6 +132,7 @@ class SweepSpec:
     point: str | None = None
     chunk: int = DEFAULT_CHUNK
     max_step: float | None = None
+    accuracy: float | None = None  # the batch's tol_error (None: its default)
     name: str = ""
     description: str = ""
     source: str = ""
@@ -153,6 +156,7 @@ class SweepSpec:
             "variant": self.variant,
             "point": self.point,
             "max_step": self.max_step,
+            **({} if self.accuracy is None else {"accuracy": self.accuracy}),
             "overrides": self.overrides,
             "fields": {
                 f.label: {"kind": "linspace" if f.linspace else f.kind, "args": list(f.args)}
@@ -274,7 +278,7 @@ def parse_spec(doc: dict[str, Any], source: str = "", name: str = "") -> SweepSp
     for key in ("chunk",):
         if key in top and top[key] < 1:
             raise _fail(source, key, f"{top[key]} must be >= 1")
-    for key in ("tol", "max_step"):
+    for key in ("tol", "max_step", "accuracy"):
         if key in top and not top[key] > 0:
             raise _fail(source, key, f"{top[key]} must be > 0")
     return SweepSpec(
@@ -288,6 +292,7 @@ def parse_spec(doc: dict[str, Any], source: str = "", name: str = "") -> SweepSp
         point=top.get("point"),
         chunk=int(top.get("chunk", DEFAULT_CHUNK)),
         max_step=top.get("max_step"),
+        accuracy=top.get("accuracy"),
         name=top.get("name", name),
         description=top.get("description", ""),
         source=source,
@@ -457,7 +462,10 @@ def _check_range(spec: SweepSpec, section: str, vals, nonneg, lo: int = 0) -> No
 
 
 def _batch_kwargs(spec: SweepSpec) -> dict[str, Any]:
-    return {} if spec.max_step is None else {"step": float(spec.max_step)}
+    kw = {} if spec.max_step is None else {"step": float(spec.max_step)}
+    if spec.accuracy is not None:
+        kw["tol_error"] = float(spec.accuracy)
+    return kw
 
 
 def _metrics_columns(res: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -668,15 +676,35 @@ def run_sweep(
 def _compute(pl: Plan, bounds, scheduler, progress: bool, sink, done: int = 0) -> None:
     """Compute the chunks ``bounds`` and hand each finished table to ``sink(lo, table)``."""
     with _progress(pl.n, progress, done) as bar:
-        if scheduler is None:
-            for lo, hi in bounds:
-                sink(lo, compute_chunk(pl, lo, hi))
-                bar.update(hi - lo)
-            return
-        _compute_dask(pl, bounds, scheduler, sink, bar)
+        jobs = ((pl, lo, hi) for lo, hi in bounds)
+        _compute_jobs(jobs, scheduler, lambda _pl, lo, table: sink(lo, table), bar)
 
 
-def _compute_dask(pl: Plan, bounds, scheduler: str, sink, bar) -> None:
+def run_plans(
+    plans, scheduler: str | None, sink, progress: bool = True, desc: str = "sweep"
+) -> None:
+    """Every chunk of several plans (e.g. one per structure: variant x point x tau_max) through
+    one scheduler connection and one progress bar; ``sink(i, lo, table)`` gets each finished
+    chunk of ``plans[i]`` (in order when local, as they finish on Dask)."""
+    plans = list(plans)
+    index = {id(pl): i for i, pl in enumerate(plans)}
+    jobs = ((pl, lo, hi) for pl in plans for lo, hi in _bounds(pl.n, max(1, pl.spec.chunk)))
+    with _progress(sum(pl.n for pl in plans), progress) as bar:
+        bar.set_description(desc)
+        _compute_jobs(jobs, scheduler, lambda pl, lo, table: sink(index[id(pl)], lo, table), bar)
+
+
+def _compute_jobs(jobs, scheduler, sink, bar) -> None:
+    """Compute the chunks ``jobs`` ((plan, lo, hi), ...): here, or on Dask; ``sink(pl, lo, table)``."""
+    if scheduler is None:
+        for pl, lo, hi in jobs:
+            sink(pl, lo, compute_chunk(pl, lo, hi))
+            bar.update(hi - lo)
+        return
+    _compute_dask(jobs, scheduler, sink, bar)
+
+
+def _compute_dask(jobs, scheduler: str, sink, bar) -> None:
     try:
         from distributed import Client, LocalCluster, as_completed
     except ImportError as exc:  # pragma: no cover - dask is an optional dependency
@@ -693,16 +721,19 @@ def _compute_dask(pl: Plan, bounds, scheduler: str, sink, bar) -> None:
     else:
         client = Client(scheduler, timeout=CONNECT_TIMEOUT)
     try:
-        plan_f = client.scatter(pl, broadcast=True)
+        scattered: dict[int, Any] = {}  # each plan sent to the workers once
         window = 4 * max(2, len(client.scheduler_info().get("workers", {})))
-        futures: dict[Any, tuple[int, int]] = {}
-        queue = iter(bounds)
+        futures: dict[Any, tuple[Plan, int, int]] = {}
+        queue = iter(jobs)
 
         def submit() -> bool:
             nxt = next(queue, None)
             if nxt is None:
                 return False
-            fut = client.submit(_chunk_task, plan_f, nxt[0], nxt[1], pure=False)
+            pl, lo, hi = nxt
+            if id(pl) not in scattered:
+                scattered[id(pl)] = client.scatter(pl, broadcast=True)
+            fut = client.submit(_chunk_task, scattered[id(pl)], lo, hi, pure=False)
             futures[fut] = nxt
             ac.add(fut)
             return True
@@ -712,8 +743,8 @@ def _compute_dask(pl: Plan, bounds, scheduler: str, sink, bar) -> None:
             if not submit():
                 break
         for fut in ac:  # a bounded window of tasks in flight: memory stays flat
-            lo, hi = futures.pop(fut)
-            sink(lo, fut.result())
+            pl, lo, hi = futures.pop(fut)
+            sink(pl, lo, fut.result())
             bar.update(hi - lo)
             submit()
     finally:

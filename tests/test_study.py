@@ -1,0 +1,245 @@
+"""The built-in studies (issue 12): `wmr-sym study NAME --small` end to end, the one
+classification of converged / offset / diverged, and that the summary reads its table."""
+
+from __future__ import annotations
+
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from wmr_sym.cli import main
+from wmr_sym.study import (
+    OUTCOMES,
+    STUDY_NAMES,
+    classify,
+    load_study,
+    read_table,
+    settling_time,
+    tau_label,
+    write_report,
+)
+
+needs_cc = pytest.mark.skipif(
+    shutil.which("cc") is None and shutil.which("gcc") is None, reason="needs a C compiler"
+)
+
+
+@pytest.fixture(scope="module")
+def small_runs(tmp_path_factory):
+    """Each study's --small, once, through the CLI (a folder per study)."""
+    out = {}
+    for name in STUDY_NAMES:
+        d = tmp_path_factory.mktemp(f"study_{name}")
+        assert main(["study", name, "--small", "--quiet", "--out", str(d)]) == 0
+        out[name] = d
+    return out
+
+
+def _rows(md: str, heading: str) -> list[list[str]]:
+    """The body cells of the first Markdown table after ``heading``."""
+    lines = md.split(heading, 1)[1].splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith("|"))
+    end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))
+    return [[c.strip() for c in ln.strip("|").split("|")] for ln in lines[start + 2 : end]]
+
+
+def _law(v: str) -> str:
+    from wmr_sym.study_plots import _law as law
+
+    return law(v)
+
+
+# --------------------------------------------------------------------------------------
+# classification on constructed cases
+# --------------------------------------------------------------------------------------
+def test_classify_constructed_final_errors():
+    e_x = np.array([1e-5, 0.02, 0.0, np.nan, 30.0, 1e-4])
+    e_y = np.array([-2e-4, 0.0, 0.0, 0.0, 0.0, 1e-4])
+    e_phi = np.array([1e-4, 0.0, 0.0, 0.0, 0.0, 5e-3])
+    flag = np.array([False, False, True, False, False, False])
+    got = classify(e_x, e_y, e_phi, flag, tol=1e-3, diverged_error=10.0)
+    assert got.tolist() == [
+        "converged",  # every |e| < tol
+        "offset",  # bounded, x~ = 2 cm
+        "diverged",  # the batch hit sim.bound
+        "diverged",  # non-finite
+        "diverged",  # 30 m away
+        "offset",  # position fine, heading 5 mrad off
+    ]
+
+
+def test_settling_time():
+    t = np.linspace(0, 10, 11)
+    err = np.array([5, 4, 3, 0.5, 0.005, 0.02, 0.004, 0.003, 0.002, 0.001, 0.0])
+    assert settling_time(t, err, 0.01) == 6.0
+    assert np.isnan(settling_time(t, err + 1, 0.01))
+
+
+@needs_cc
+def test_classify_real_runs_through_the_sweep(tmp_path):
+    """A converging run (Kanayama, axle), one with a steady offset (Kanayama at C_c: ~d w_r/v_r)
+    and one that diverges (the printed law under 20 N m, starting backwards 4.5 m behind)."""
+    from dataclasses import replace
+
+    from wmr_sym.study import Structure, study_columns
+    from wmr_sym.sweep import compute_chunk, parse_spec, plan
+
+    study = load_study("roa", small=True)
+    cases = {
+        "converged": ("kanayama", "axle", 0.0, {}),
+        "offset": ("kanayama", "com", 0.0, {}),
+        "diverged": (
+            "printed",
+            "com",
+            20.0,
+            {"reference.x0": 0.0, "reference.y0": 0.0, "reference.phi0_deg": 0.0,
+             "x0": -4.5, "phi0_deg": 180.0},
+        ),
+    }  # fmt: skip
+    for want, (variant, point, tau, extra) in cases.items():
+        spec = parse_spec(
+            {"base": "paper", "runs": 1, "tol": study.tol, "overrides": {"t_final": 30.0, **extra}}
+        )
+        spec = replace(
+            spec, variant=variant, point=point, overrides={**spec.overrides, "tau_max": tau}
+        )
+        pl = plan(spec)
+        t = compute_chunk(pl, 0, 1)
+        cols = {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}
+        st = Structure("x", "x", variant, point, tau, spec)
+        got = study_columns(cols, st, pl.scenario, study)["outcome"][0]
+        assert got == want, (want, cols["e_x"], cols["e_y"], cols["e_phi"], cols["diverged"])
+
+
+# --------------------------------------------------------------------------------------
+# the studies end to end
+# --------------------------------------------------------------------------------------
+@needs_cc
+@pytest.mark.slow
+@pytest.mark.parametrize("name", STUDY_NAMES)
+def test_small_study_writes_table_figures_summary(small_runs, name):
+    d = small_runs[name]
+    table = d / f"{name}.parquet"
+    assert table.is_file() and (d / "summary.md").is_file()
+    pngs = list(d.glob("*.png"))
+    assert pngs and all(p.stat().st_size > 10_000 for p in pngs)
+    data = read_table(table)
+    assert set(data["outcome"]) <= set(OUTCOMES) and len(data["outcome"]) > 0
+    md = (d / "summary.md").read_text()
+    assert re.search(r"Wall time: \d+\.\d s", md)
+
+
+@needs_cc
+@pytest.mark.slow
+def test_roa_summary_matches_table(small_runs):
+    d = small_runs["roa"]
+    data = read_table(d / "roa.parquet")
+    md = (d / "summary.md").read_text()
+    taus = sorted(set(data["tau_max"].tolist()))
+    rows = {(r[0], r[1]): r for r in _rows(md, "## Fraction")}
+    assert len(rows) == 6
+    for v in ("printed", "kanayama", "composite"):
+        for p in ("com", "axle"):
+            for j, tau in enumerate(taus):
+                m = (data["variant"] == v) & (data["point"] == p) & (data["tau_max"] == tau)
+                frac = np.mean(data["outcome"][m] == "converged")
+                assert rows[(_law(v), p)][2 + j] == f"{frac:.1%}"
+
+
+@needs_cc
+@pytest.mark.slow
+def test_torque_summary_matches_table(small_runs):
+    d = small_runs["torque"]
+    data = read_table(d / "torque.parquet")
+    md = (d / "summary.md").read_text()
+    rows = _rows(md, "## At the torque limit")
+    assert rows
+    for law, p, tau, ef, er, pk, oc in rows:
+        v = {_law(x): x for x in ("printed", "kanayama", "composite")}[law]
+        m = (data["case"] == "limit") & (data["variant"] == v) & (data["point"] == p)
+        m &= np.array([tau_label(t) == tau for t in data["tau_max"]])
+        assert m.sum() == 1
+        assert ef == f"{data['error_final'][m][0]:.4g}"
+        assert er == f"{data['error_rms'][m][0]:.4g}"
+        assert pk == f"{data['peak_tau'][m][0]:.4g}"
+        assert oc == data["outcome"][m][0]
+    paper = [r for r in rows if r[0] == _law("kanayama") and r[1] == "com" and r[2] == "none"]
+    assert abs(float(paper[0][5]) - 152.6) < 0.1  # Section V's peak torque at t = 0
+    assert "## Laws × criteria" in md and (d / "laws.csv").is_file()
+
+
+@needs_cc
+@pytest.mark.slow
+def test_mismatch_summary_matches_table(small_runs):
+    d = small_runs["mismatch"]
+    data = read_table(d / "mismatch.parquet")
+    md = (d / "summary.md").read_text()
+    header = [ln for ln in md.splitlines() if ln.startswith("| law | point")][0]
+    cases = [c.split(":")[0] for c in header.strip("|").split("|")[2:]]
+    assert {"nominal", "loaded"} <= {c.strip() for c in cases}
+    for r in _rows(md, "## Final and RMS"):
+        v = {_law(x): x for x in ("printed", "kanayama", "composite", "nmpc")}[r[0]]
+        for c, cell in zip(cases, r[2:], strict=True):
+            m = (data["case"] == c.strip()) & (data["variant"] == v) & (data["point"] == r[1])
+            assert cell == f"{data['error_final'][m].max():.3g} / {data['error_rms'][m].max():.3g}"
+
+
+@needs_cc
+@pytest.mark.slow
+def test_summary_reads_the_table(small_runs, tmp_path):
+    """Mutation check: alter the table and the summary's number follows."""
+    d = tmp_path / "roa"
+    shutil.copytree(small_runs["roa"], d)
+    path = d / "roa.parquet"
+    t = pq.read_table(path)
+    outcome = t.column("outcome").to_numpy(zero_copy_only=False).copy()
+    m = (t.column("variant").to_numpy(zero_copy_only=False) == "kanayama") & (
+        t.column("point").to_numpy(zero_copy_only=False) == "axle"
+    )
+    before = _rows((d / "summary.md").read_text(), "## Fraction")
+    outcome[m] = "diverged"
+    t = t.set_column(t.column_names.index("outcome"), "outcome", pa.array(list(outcome)))
+    pq.write_table(t, path)
+    write_report(d)
+    after = _rows((d / "summary.md").read_text(), "## Fraction")
+    changed = [(b, a) for b, a in zip(before, after, strict=True) if b != a]
+    assert len(changed) == 1 and changed[0][1][0] == _law("kanayama") and changed[0][1][1] == "axle"
+    assert changed[0][1][2] == "0.0%" and changed[0][0][2] != "0.0%"
+
+
+# --------------------------------------------------------------------------------------
+# bad input
+# --------------------------------------------------------------------------------------
+def test_unknown_study_is_one_line_exit_2(tmp_path, capsys):
+    assert main(["study", "nope", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "study = 'nope'" in err and "roa" in err
+
+
+def test_unwritable_out_is_one_line_exit_2(tmp_path, capsys):
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    assert main(["study", "roa", "--small", "--out", str(f)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and f"--out {f}" in err
+
+
+def test_study_files_parse():
+    for name in STUDY_NAMES:
+        for small in (False, True):
+            st = load_study(name, small)
+            assert st.structures and all(s.spec.n_runs >= 1 for s in st.structures)
+    roa = load_study("roa")
+    assert {s.tau_max for s in roa.structures} == {0.0, 20.0}
+    assert len({(s.variant, s.point) for s in roa.structures}) == 6
+
+
+def test_studies_ship_with_the_package():
+    from wmr_sym.study import study_dir
+
+    assert sorted(p.stem for p in Path(study_dir()).glob("*.toml")) == sorted(STUDY_NAMES)

@@ -1,0 +1,629 @@
+"""Built-in studies: where each control law works (issue 12).
+
+A study is data, a TOML file in ``wmr_sym/studies/`` (``roa``, ``torque``, ``mismatch``):
+a sweep spec (``[sweep]``, the format of docs/sweep-format.md), the structures it runs
+over (``variants`` x ``points`` x ``tau_max``) and named cases (``[case.NAME]``, each a
+partial sweep spec merged onto ``[sweep]``, which may narrow the structures); ``[small]``
+is merged onto the whole file by ``--small`` (a coarse grid). The sweep machinery
+(:mod:`wmr_sym.sweep`) sweeps initial state, plant mismatch and gains per run; the variant,
+the tracked point, the torque limit and the plant robot are per sweep, so a study runs one
+sweep per (case, variant, point, tau_max) through one scheduler connection
+(:func:`wmr_sym.sweep.run_plans`) and streams every finished chunk, with columns naming its
+structure, into one Parquet file. :func:`write_report` then reads that file back and draws
+the figures and the Markdown summary (every number in it is computed from the table).
+
+Outputs in ``DIR``: ``NAME.parquet`` (one row per run), ``run.json`` (what ran, wall time),
+PNG figures, CSV tables, ``summary.md``. Units: m, rad (deg where named ``_deg``), s, N m.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wmr_sym import PARAM_NAMES, checks
+from wmr_sym.sweep import METRIC_COLUMNS, SECTION_FIELDS, SweepSpec, parse_spec, plan, run_plans
+
+STUDY_NAMES = ("roa", "torque", "mismatch")
+OUTCOMES = ("converged", "offset", "diverged")
+#: what the study-level keys mean (a case may set the first four for itself)
+STUDY_KEYS = {
+    "label": "the case's name in figures and tables",
+    "variants": "control laws",
+    "points": "tracked points",
+    "tau_max": "per-wheel torque limits, N m (0 = none)",
+    "title": "the study's title",
+    "diverged_error": "m: a final position error above it is diverged",
+    "limit": "N m: the torque limit of the laws x criteria table",
+    "settle_band": "m: settled once the position error stays below it",
+    "only": "the cases to run (default: all)",
+}
+DEFAULT_DIVERGED_ERROR = 10.0  # m
+#: the sweep's columns every study table keeps (others differ between plant robots)
+_INPUT_COLUMNS = (
+    "run",
+    *SECTION_FIELDS["initial"],
+    *SECTION_FIELDS["gains"],
+    *(f"mismatch_{k}" for k in PARAM_NAMES),
+)
+_FLAG_COLUMNS = ("converged", "diverged", "accurate")
+_FLOAT_TAIL = ("error_estimate", "step")
+
+
+class StudyError(checks.InputError):
+    """A study name, file or output the study cannot use; one line naming it (exit 2)."""
+
+
+# --------------------------------------------------------------------------------------
+# Classification: the one place that says converged / offset / diverged
+# --------------------------------------------------------------------------------------
+def classify(
+    e_x: np.ndarray,
+    e_y: np.ndarray,
+    e_phi: np.ndarray,
+    diverged: np.ndarray,
+    tol: float,
+    diverged_error: float = DEFAULT_DIVERGED_ERROR,
+) -> np.ndarray:
+    """Outcome of runs from their final tracking errors (m, m, rad wrapped) and the batch's
+    divergence flag: ``diverged`` (flag set, non-finite error, or position error above
+    ``diverged_error`` m), ``converged`` (every ``|e| < tol``), else ``offset`` (bounded,
+    but a final error at or above tol)."""
+    e = np.column_stack([np.asarray(e_x, float), np.asarray(e_y, float), np.asarray(e_phi, float)])
+    with np.errstate(invalid="ignore"):
+        bad = np.asarray(diverged, bool) | ~np.all(np.isfinite(e), axis=1)
+        bad |= np.hypot(e[:, 0], e[:, 1]) > diverged_error
+        conv = np.all(np.abs(e) < tol, axis=1) & ~bad
+    out = np.full(e.shape[0], "offset", dtype=object)
+    out[conv] = "converged"
+    out[bad] = "diverged"
+    return out
+
+
+def settling_time(t: np.ndarray, position_error: np.ndarray, band: float) -> float:
+    """First time (s) after which the position error (m) stays within ``band`` (m); NaN
+    when it is outside at the end."""
+    above = ~(np.asarray(position_error) <= band)
+    if above[-1]:
+        return math.nan
+    idx = np.flatnonzero(above)
+    return float(t[0] if idx.size == 0 else t[idx[-1] + 1])
+
+
+# --------------------------------------------------------------------------------------
+# The study files
+# --------------------------------------------------------------------------------------
+def study_dir() -> Path:
+    """Folder of the built-in study files."""
+    from importlib import resources
+
+    return Path(str(resources.files("wmr_sym"))) / "studies"
+
+
+@dataclass(frozen=True)
+class Structure:
+    """One sweep of a study: a case at one variant, tracked point and torque limit."""
+
+    case: str
+    label: str
+    variant: str
+    point: str
+    tau_max: float  # N m, 0 = none
+    spec: SweepSpec
+
+
+@dataclass(frozen=True)
+class Study:
+    """A parsed study file (after ``--small`` when ``small``)."""
+
+    name: str
+    small: bool
+    doc: dict[str, Any]
+    structures: tuple[Structure, ...]
+    source: str
+
+    @property
+    def title(self) -> str:
+        return str(self.doc.get("title", self.name))
+
+    @property
+    def tol(self) -> float:
+        return float(self.doc["sweep"].get("tol", 1e-3))
+
+    @property
+    def diverged_error(self) -> float:
+        return float(self.doc.get("diverged_error", DEFAULT_DIVERGED_ERROR))
+
+    def get(self, key: str, default: Any = None) -> Any:
+        return self.doc.get(key, default)
+
+
+def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    """``a`` with ``b`` merged in, tables recursively (b wins)."""
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def check_name(name: str) -> str:
+    """The study name, or StudyError naming it."""
+    if name not in STUDY_NAMES:
+        raise StudyError(
+            f"study = {name!r}: unknown study; expected one of {', '.join(STUDY_NAMES)}"
+        )
+    return name
+
+
+def load_study(name: str, small: bool = False) -> Study:
+    """The built-in study ``name`` (``roa``, ``torque``, ``mismatch``), ``--small`` applied."""
+    from wmr_sym.scenario import read_toml
+
+    path = study_dir() / f"{check_name(name)}.toml"
+    source = f"built-in study {name}"
+    doc = read_toml(path, source, "study file")
+    if small:
+        doc = _merge(doc, doc.get("small", {}))
+    doc.pop("small", None)
+    unknown = set(doc) - set(STUDY_KEYS) - {"sweep", "case"}
+    if unknown:
+        raise StudyError(f"{source}: {sorted(unknown)[0]}: unknown key", source)
+    cases = doc.get("case", {})
+    only = doc.get("only", list(cases))
+    structures = []
+    for cname in only:
+        case = dict(cases[cname])
+        sweep_doc = _merge(doc["sweep"], {k: v for k, v in case.items() if k not in STUDY_KEYS})
+        spec = parse_spec(sweep_doc, f"{source}: case.{cname}", name=f"{name}-{cname}")
+        for variant in case.get("variants", doc.get("variants", ["kanayama"])):
+            for point in case.get("points", doc.get("points", ["com"])):
+                for tau in case.get("tau_max", doc.get("tau_max", [0.0])):
+                    overrides = {**spec.overrides, "tau_max": float(tau)}
+                    s = replace(spec, variant=variant, point=point, overrides=overrides)
+                    label = str(case.get("label", cname))
+                    structures.append(Structure(cname, label, variant, point, float(tau), s))
+    return Study(name, small, doc, tuple(structures), source)
+
+
+# --------------------------------------------------------------------------------------
+# Running: one sweep per structure, streamed into one Parquet file
+# --------------------------------------------------------------------------------------
+def _f64(values: Any, n: int) -> np.ndarray:
+    return np.full(n, np.nan) if values is None else np.asarray(values, dtype=float)
+
+
+def study_columns(
+    cols: dict[str, np.ndarray], st: Structure, sc: Any, study: Study
+) -> dict[str, np.ndarray]:
+    """The study table's columns of one chunk: the sweep's inputs and metrics (the same
+    columns for every plant robot), the structure, the initial error in the reference's
+    frame and the derived errors and outcome."""
+    n = len(cols["run"])
+    out: dict[str, Any] = {
+        "study": np.full(n, study.name, dtype=object),
+        "case": np.full(n, st.case, dtype=object),
+        "variant": np.full(n, st.variant, dtype=object),
+        "point": np.full(n, st.point, dtype=object),
+        "plant": np.full(n, sc.plant_robot or sc.robot, dtype=object),
+        "tau_max": np.full(n, st.tau_max),
+    }
+    out["run"] = np.asarray(cols["run"], dtype=np.int64)
+    for k in _INPUT_COLUMNS[1:]:
+        out[k] = _f64(cols.get(k), n)
+    ref = sc.reference  # the initial error of C_c, in the reference's frame at t = 0
+    ph = math.radians(float(ref["phi0_deg"]))
+    dx, dy = out["x0"] - float(ref["x0"]), out["y0"] - float(ref["y0"])
+    out["e0_along"] = math.cos(ph) * dx + math.sin(ph) * dy
+    out["e0_lateral"] = -math.sin(ph) * dx + math.cos(ph) * dy
+    out["phi_err0_deg"] = np.degrees(
+        np.angle(np.exp(1j * np.radians(ref["phi0_deg"] - out["phi0_deg"])))
+    )
+    out["phi_err0_deg"] = np.where(out["phi_err0_deg"] <= -180.0 + 1e-9, 180.0, out["phi_err0_deg"])
+    for k in METRIC_COLUMNS + _FLOAT_TAIL:
+        out[k] = _f64(cols.get(k), n)
+    for k in _FLAG_COLUMNS:
+        out[k] = np.asarray(cols.get(k, np.zeros(n, bool)), dtype=bool)
+    out["error_final"] = np.hypot(out["e_x"], out["e_y"])
+    out["error_rms"] = np.hypot(out["rms_e_x"], out["rms_e_y"])
+    out["peak_tau"] = np.fmax(out["peak_tau_r"], out["peak_tau_l"])
+    out["outcome"] = classify(
+        out["e_x"], out["e_y"], out["e_phi"], out["diverged"], study.tol, study.diverged_error
+    )
+    return out
+
+
+def _arrow(cols: dict[str, np.ndarray]):
+    import pyarrow as pa
+
+    return pa.table(
+        {
+            k: pa.array(list(v), pa.string()) if v.dtype == object else pa.array(v)
+            for k, v in cols.items()
+        }
+    )
+
+
+@dataclass
+class StudyRun:
+    """What :func:`run_study` wrote."""
+
+    out: Path
+    table: Path
+    summary: Path
+    figures: list[Path]
+    n_runs: int
+    runs_s: float  # wall time of the runs, s
+    total_s: float  # wall time of the whole study (runs, extra simulations, report), s
+
+
+def run_study(
+    name: str,
+    out: str | Path,
+    small: bool = False,
+    scheduler: str | None = None,
+    progress: bool = True,
+) -> StudyRun:
+    """Run the built-in study ``name`` into folder ``out`` and write its report.
+
+    ``scheduler``: None runs on this machine's cores (compiled batch), ``"local"`` a
+    two-worker Dask LocalCluster, else a Dask scheduler address. ``progress``: a tqdm bar
+    on stderr.
+    """
+    import pyarrow.parquet as pq
+
+    t0 = time.perf_counter()
+    study = load_study(name, small)
+    out_dir = checks.writable_folder(out, "--out")
+    checks.scheduler_address(scheduler)
+    plans = [plan(st.spec) for st in study.structures]
+    table_path = out_dir / f"{name}.parquet"
+    tmp = table_path.with_name(table_path.name + ".tmp")
+    writer = None
+    n_runs = 0
+
+    def sink(i: int, lo: int, table) -> None:
+        nonlocal writer, n_runs
+        cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}
+        t = _arrow(study_columns(cols, study.structures[i], plans[i].scenario, study))
+        if writer is None:
+            writer = pq.ParquetWriter(str(tmp), t.schema, compression="zstd")
+        writer.write_table(t.cast(writer.schema))
+        n_runs += t.num_rows
+
+    try:
+        run_plans(plans, scheduler, sink, progress=progress, desc=f"study {name}")
+        extra = _extra_rows(study)  # runs the batch does not do (NMPC), one process each
+        if extra is not None:
+            t = _arrow(extra)
+            if writer is None:
+                writer = pq.ParquetWriter(str(tmp), t.schema, compression="zstd")
+            writer.write_table(t.select(writer.schema.names).cast(writer.schema))
+            n_runs += t.num_rows
+    finally:
+        if writer is not None:
+            writer.close()
+    os.replace(tmp, table_path)
+    runs_s = time.perf_counter() - t0
+    laws_s = 0.0
+    if name == "torque":
+        t1 = time.perf_counter()
+        write_laws_table(study, out_dir)
+        laws_s = time.perf_counter() - t1
+    info = {
+        "study": name,
+        "small": small,
+        "scheduler": scheduler or "local batch",
+        "cores": _cores(),
+        "n_runs": n_runs,
+        "n_sweeps": len(plans),
+        "runs_s": runs_s,
+        "laws_s": laws_s,
+        "tol": study.tol,
+        "diverged_error": study.diverged_error,
+    }
+    (out_dir / "run.json").write_text(json.dumps(info, indent=2) + "\n")
+    summary, figures = write_report(out_dir, t_start=t0)
+    return StudyRun(out_dir, table_path, summary, figures, n_runs, runs_s, time.perf_counter() - t0)
+
+
+def _cores() -> int:
+    from wmr_sym.batch import n_cores
+
+    return n_cores()
+
+
+# --------------------------------------------------------------------------------------
+# Single simulations (laws x criteria, NMPC): SimResult -> one row
+# --------------------------------------------------------------------------------------
+def nmpc_available() -> bool:
+    """Whether the scenario schema accepts ``variant = "nmpc"`` (the NMPC branch merged)."""
+    from wmr_sym.scenario import SCHEMA
+
+    return "nmpc" in (SCHEMA["sim"]["variant"].choices or ())
+
+
+def _law_call_s(variant: str, sc: Any) -> float:
+    """Median wall time (s) of one call of the generated control law (CasADi VM)."""
+    from wmr_sym import load
+    from wmr_sym.loop import gains_used, law_name
+
+    f = load(law_name(variant))
+    args = {
+        "q": [0.0, 0.0, 0.0],
+        "V": [0.0, 0.0],
+        "q_r": [2.0, 2.0, 0.785],
+        "V_r": [1.0, 0.3],
+        "Vdot_r": [0.0, 0.0],
+        "k": gains_used(variant, sc.k),
+        "K": list(sc.K),
+        "p": list(sc.p),
+        "a": 0.0,
+    }
+    import casadi as ca
+
+    dm = [ca.DM(args[n]) for n in f.name_in()]  # positional DMs: the call, not the conversion
+    times = []
+    for _ in range(5):
+        t = time.perf_counter()
+        for _ in range(400):
+            f.call(dm)
+        times.append((time.perf_counter() - t) / 400)
+    return float(np.median(times))
+
+
+def _solve_median_s(settings: dict[str, Any]) -> float:
+    """The NMPC's median solve time (s) from ``res.settings['nmpc']`` (a key naming a median)."""
+    stats = settings.get("nmpc", {})
+    stack = [stats]
+    while stack:
+        d = stack.pop()
+        for k, v in d.items() if isinstance(d, dict) else ():
+            if isinstance(v, dict):
+                stack.append(v)
+            elif "median" in str(k).lower() and isinstance(v, int | float):
+                return float(v) / (1000.0 if str(k).lower().endswith("ms") else 1.0)
+    return math.nan
+
+
+def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
+    """One :func:`wmr_sym.simulate` run (``scenario``, ``variant``, ``point``, ``tau_max``,
+    ``band``): its metrics under the batch's column names, its settling time (s) and its
+    compute per control step (s). Runs in a worker process for the NMPC."""
+    from wmr_sym import simulate
+
+    kw = {"tau_max": float(case["tau_max"])}
+    kw.update(case.get("overrides", {}))
+    t0 = time.perf_counter()
+    try:
+        res = simulate(case["scenario"], variant=case["variant"], point=case["point"], **kw)
+        e = res.e.copy()
+        e[:, 2] = np.angle(np.exp(1j * e[:, 2]))
+        fe, rms, peak = e[-1], np.sqrt(np.mean(e**2, axis=0)), np.max(np.abs(res.tau), axis=0)
+        diverged = False
+        settle = settling_time(res.t, np.hypot(e[:, 0], e[:, 1]), float(case.get("band", 0.01)))
+        settings = res.settings
+    except Exception as exc:  # a diverged run (DivergenceError) or a failed solve
+        fe = rms = np.full(3, np.nan)
+        peak = np.full(2, np.nan)
+        diverged, settle, settings = True, math.nan, {"error": str(exc)}
+    wall = time.perf_counter() - t0
+    if case["variant"] == "nmpc":
+        per_step = _solve_median_s(settings)
+    else:
+        from wmr_sym.sim import prepare
+
+        per_step = _law_call_s(case["variant"], prepare(case["scenario"]))
+    return {
+        "variant": case["variant"],
+        "point": case["point"],
+        "tau_max": float(case["tau_max"]),
+        "scenario": str(case["scenario"]),
+        "e_x": fe[0],
+        "e_y": fe[1],
+        "e_phi": fe[2],
+        "rms_e_x": rms[0],
+        "rms_e_y": rms[1],
+        "rms_e_phi": rms[2],
+        "peak_tau_r": peak[0],
+        "peak_tau_l": peak[1],
+        "diverged": diverged,
+        "settling_s": settle,
+        "step_compute_s": per_step,
+        "wall_s": wall,
+    }
+
+
+def simulate_cases(cases: list[dict[str, Any]], processes: bool = False) -> list[dict[str, Any]]:
+    """:func:`simulate_case` of every case: here, or one process per run (two at a time)."""
+    if not processes or len(cases) <= 1:
+        return [simulate_case(c) for c in cases]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(
+        max_workers=min(2, _cores()), mp_context=mp.get_context("spawn")
+    ) as ex:
+        return list(ex.map(simulate_case, cases))
+
+
+def _nmpc_cases(study: Study, scenarios: list[str], tau_max: float) -> list[dict[str, Any]]:
+    """The NMPC runs of a study (none before the NMPC variant exists)."""
+    if not nmpc_available():
+        return []
+    return [
+        {"scenario": s, "variant": "nmpc", "point": p, "tau_max": tau_max}
+        for s in scenarios
+        for p in study.get("points", ["com", "axle"])
+    ]
+
+
+def _extra_rows(study: Study) -> dict[str, np.ndarray] | None:
+    """Rows the batch cannot compute (the NMPC), as study columns; None when there are none."""
+    if study.name != "mismatch":
+        return None
+    cases = _nmpc_cases(study, ["paper", "paper_loaded"], float(study.get("limit", 20.0)))
+    if not cases:
+        return None
+    from wmr_sym.sim import prepare
+
+    rows = simulate_cases(cases, processes=True)
+    parts = []
+    for c, r in zip(cases, rows, strict=True):
+        sc = prepare(c["scenario"])
+        st = Structure(
+            "nominal" if c["scenario"] == "paper" else "loaded",
+            c["scenario"],
+            "nmpc",
+            c["point"],
+            c["tau_max"],
+            study.structures[0].spec,
+        )
+        cols = {k: np.atleast_1d(v) for k, v in r.items() if k in METRIC_COLUMNS}
+        cols.update(run=np.array([0]), diverged=np.array([r["diverged"]]))
+        cols.update({k: np.array([sc.initial[k]]) for k in SECTION_FIELDS["initial"]})
+        cols.update({k: np.array([sc.gains[k]]) for k in SECTION_FIELDS["gains"]})
+        parts.append(study_columns(cols, st, sc, study))
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+LAWS_COLUMNS = (
+    "variant",
+    "point",
+    "tau_max",
+    "outcome",
+    "error_final",
+    "e_phi",
+    "peak_tau",
+    "settling_s",
+    "step_compute_s",
+)
+
+
+def write_laws_table(study: Study, out_dir: Path) -> Path:
+    """The laws x criteria table on the paper scenario (``laws.csv``): each variant at
+    each point, without and with the study's ``limit``; the NMPC too when it exists."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    limit = float(study.get("limit", 20.0))
+    band = float(study.get("settle_band", 0.01))
+    cases = [
+        {"scenario": "paper", "variant": v, "point": p, "tau_max": tau, "band": band}
+        for v in study.get("variants")
+        for p in study.get("points")
+        for tau in (0.0, limit)
+    ]
+    rows = simulate_cases(cases)
+    nmpc = [dict(c, band=band) for c in _nmpc_cases(study, ["paper"], limit)]
+    rows += simulate_cases(nmpc, processes=True)
+    cols: dict[str, Any] = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+    cols["outcome"] = classify(
+        cols["e_x"], cols["e_y"], cols["e_phi"], cols["diverged"], study.tol, study.diverged_error
+    )
+    cols["error_final"] = np.hypot(cols["e_x"], cols["e_y"])
+    cols["peak_tau"] = np.fmax(cols["peak_tau_r"], cols["peak_tau_l"])
+    path = out_dir / "laws.csv"
+    table = pa.table({k: list(cols[k]) for k in (*LAWS_COLUMNS, "wall_s")})
+    pacsv.write_csv(table, str(path))
+    return path
+
+
+# --------------------------------------------------------------------------------------
+# Reading the table back; the report
+# --------------------------------------------------------------------------------------
+def read_table(path: str | Path) -> dict[str, np.ndarray]:
+    """A study table (Parquet or CSV) as numpy columns."""
+    p = Path(path)
+    if p.suffix == ".csv":
+        import pyarrow.csv as pacsv
+
+        t = pacsv.read_csv(str(p))
+    else:
+        import pyarrow.parquet as pq
+
+        t = pq.read_table(str(p))
+    return {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}
+
+
+def groups(data: dict[str, np.ndarray], keys: tuple[str, ...]):
+    """``(values, mask)`` per distinct combination of the ``keys`` columns, in first-seen order."""
+    combos = list(dict.fromkeys(zip(*(data[k].tolist() for k in keys), strict=True)))
+    for combo in combos:
+        mask = np.ones(len(data[keys[0]]), bool)
+        for k, v in zip(keys, combo, strict=True):
+            mask &= data[k] == v
+        yield combo, mask
+
+
+def md_table(header: list[str], rows: list[list[Any]]) -> str:
+    """A Markdown table; floats in 4 significant digits."""
+
+    def cell(v: Any) -> str:
+        if isinstance(v, float | np.floating):
+            return "—" if not np.isfinite(v) else f"{v:.4g}"
+        return str(v)
+
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(cell(v) for v in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def tau_label(tau: float) -> str:
+    """A torque limit as text: ``20 N·m`` or ``none``."""
+    return "none" if not tau else f"{tau:g} N·m"
+
+
+def write_report(out_dir: str | Path, t_start: float | None = None) -> tuple[Path, list[Path]]:
+    """Read ``NAME.parquet`` and ``run.json`` in ``out_dir``; write the figures, CSV tables
+    and ``summary.md``. Every number of the summary comes from the files."""
+    from wmr_sym import study_plots
+
+    t0 = time.perf_counter()
+    out = Path(out_dir)
+    info = json.loads((out / "run.json").read_text())
+    name = info["study"]
+    study = load_study(name, bool(info["small"]))
+    data = read_table(out / f"{name}.parquet")
+    body, figures = study_plots.REPORTS[name](data, study, out, info)
+    report_s = time.perf_counter() - t0
+    total = (time.perf_counter() - t_start) if t_start is not None else info["runs_s"] + report_s
+    head = [
+        f"# Study `{name}`{' (--small)' if info['small'] else ''}: {study.title}",
+        "",
+        f"{info['n_runs']} runs in {info['n_sweeps']} sweeps on {info['scheduler']} "
+        f"({info['cores']} cores); converged = every |final error| < {info['tol']:g} "
+        f"(m, m, rad), diverged = sim.bound hit or final position error > "
+        f"{info['diverged_error']:g} m, else offset.",
+        "",
+        f"Wall time: {total:.1f} s (runs {info['runs_s']:.1f} s"
+        + (f", single simulations {info['laws_s']:.1f} s" if info.get("laws_s") else "")
+        + f", report {report_s:.1f} s).",
+        "",
+    ]
+    files = [f"{name}.parquet", *(p.name for p in figures)]
+    files += sorted(p.name for p in out.glob("*.csv"))
+    tail = ["", "Files: " + ", ".join(f"`{f}`" for f in dict.fromkeys(files)), ""]
+    summary = out / "summary.md"
+    summary.write_text("\n".join(head) + body + "\n".join(tail))
+    return summary, figures
+
+
+__all__ = [
+    "OUTCOMES",
+    "STUDY_NAMES",
+    "StudyError",
+    "StudyRun",
+    "classify",
+    "load_study",
+    "read_table",
+    "run_study",
+    "settling_time",
+    "write_report",
+]

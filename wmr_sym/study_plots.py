@@ -1,0 +1,508 @@
+"""Figures, CSV tables and summary text of the built-in studies (:mod:`wmr_sym.study`).
+
+One place for the studies' figure style (:func:`figure`, :func:`save`, :data:`LAW_COLOR`,
+:data:`OUTCOME_COLOR`, :func:`mark_paper`); one report function per study in
+:data:`REPORTS`, each ``(data, study, out_dir, info) -> (markdown, [png paths])`` computing
+every number it prints from the table ``data``. Matplotlib's Agg canvas, no display.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from wmr_sym.plots import DPI, POINT_LABEL, VARIANT_STYLE
+from wmr_sym.study import OUTCOMES, groups, md_table, read_table, tau_label
+
+LAW_COLOR = {v: s["color"] for v, s in VARIANT_STYLE.items()} | {"nmpc": "C3"}
+LAW_MARKER = {"printed": "o", "kanayama": "s", "composite": "^", "nmpc": "D"}
+OUTCOME_COLOR = {"converged": "#4daf4a", "offset": "#ffbf00", "diverged": "#e41a1c"}
+PAPER_STYLE = {"marker": "*", "s": 220, "color": "k", "zorder": 5}
+
+
+def figure(
+    nrows: int, ncols: int, title: str, size: tuple[float, float]
+) -> tuple[Figure, np.ndarray]:
+    """A constrained-layout figure with a grid of axes (always 2-D) and a title."""
+    fig = Figure(figsize=size, layout="constrained")
+    axes = np.atleast_2d(fig.subplots(nrows, ncols, squeeze=False))
+    fig.suptitle(title, fontsize=11)
+    for ax in axes.flat:
+        ax.grid(True, alpha=0.3)
+    return fig, axes
+
+
+def save(fig: Figure, path: Path) -> Path:
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def mark_paper(ax, x: float, y: float, label: str = "paper (Section V)") -> None:
+    """The paper's operating point: a black star."""
+    ax.scatter([x], [y], label=label, **PAPER_STYLE)
+
+
+def _law(v: str) -> str:
+    return {"printed": "printed (14)", "kanayama": "Kanayama", "composite": "composite"}.get(v, v)
+
+
+def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> Path:
+    import csv
+
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        w.writerows(rows)
+    return path
+
+
+def paper_start() -> tuple[float, float, float]:
+    """Section V's initial error of C_c in the reference's frame: (along m, lateral m, phi~ deg)."""
+    from wmr_sym.sim import prepare
+
+    sc = prepare("paper")
+    ref, ini = sc.reference, sc.initial
+    ph = math.radians(ref["phi0_deg"])
+    dx, dy = ini["x0"] - ref["x0"], ini["y0"] - ref["y0"]
+    along = math.cos(ph) * dx + math.sin(ph) * dy
+    lateral = -math.sin(ph) * dx + math.cos(ph) * dy
+    return along, lateral, ref["phi0_deg"] - ini["phi0_deg"]
+
+
+# --------------------------------------------------------------------------------------
+# roa
+# --------------------------------------------------------------------------------------
+def roa_fractions(data: dict[str, np.ndarray]) -> list[list[Any]]:
+    """Per (variant, point, tau_max): runs and the fraction of each outcome."""
+    rows = []
+    for (v, p, tau), m in groups(data, ("variant", "point", "tau_max")):
+        n = int(m.sum())
+        rows.append([v, p, tau, n, *(float(np.mean(data["outcome"][m] == o)) for o in OUTCOMES)])
+    return rows
+
+
+def roa_report(data, study, out: Path, info) -> tuple[str, list[Path]]:
+    from matplotlib.colors import ListedColormap
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    rows = roa_fractions(data)
+    _write_csv(out / "roa_fractions.csv", ["variant", "point", "tau_max", "runs", *OUTCOMES], rows)
+    variants = list(dict.fromkeys(data["variant"].tolist()))
+    cols = list(dict.fromkeys(zip(data["point"].tolist(), data["tau_max"].tolist(), strict=True)))
+    fig, axes = figure(
+        len(variants),
+        len(cols),
+        "Region of attraction: outcome over the initial error "
+        f"(t_final = {study.doc['sweep']['overrides']['t_final']:g} s, tol {study.tol:g})",
+        (3.3 * len(cols), 2.9 * len(variants) + 0.6),
+    )
+    cmap = ListedColormap([OUTCOME_COLOR[o] for o in OUTCOMES])
+    code = {o: i for i, o in enumerate(OUTCOMES)}
+    along0, _, phi0 = paper_start()
+    for i, v in enumerate(variants):
+        for j, (p, tau) in enumerate(cols):
+            ax = axes[i, j]
+            m = (data["variant"] == v) & (data["point"] == p) & (data["tau_max"] == tau)
+            xs, ys = np.unique(data["phi_err0_deg"][m]), np.unique(data["e0_along"][m])
+            grid = np.full((ys.size, xs.size), np.nan)
+            ix = np.searchsorted(xs, data["phi_err0_deg"][m])
+            iy = np.searchsorted(ys, data["e0_along"][m])
+            grid[iy, ix] = [code[o] for o in data["outcome"][m]]
+            ax.pcolormesh(xs, ys, grid, cmap=cmap, vmin=-0.5, vmax=2.5, shading="nearest")
+            for inside, style in ((grid == 0, "-"), (grid < 2, "--")):  # converged; bounded
+                if xs.size > 1 and ys.size > 1 and inside.any() and (~inside).any():
+                    ax.contour(
+                        xs,
+                        ys,
+                        inside.astype(float),
+                        levels=[0.5],
+                        colors="k",
+                        linewidths=1.2,
+                        linestyles=style,
+                    )
+            mark_paper(ax, phi0, along0, "Section V start")
+            frac = float(np.mean(data["outcome"][m] == "converged"))
+            ax.set_title(f"{_law(v)}, {p}, τ_max {tau_label(tau)}: {frac:.0%} conv.", fontsize=9)
+            ax.set_xlabel("initial heading error φ̃₀ (deg)")
+            ax.set_ylabel("initial along-track offset (m)")
+    handles = [Patch(color=OUTCOME_COLOR[o], label=o) for o in OUTCOMES]
+    handles.append(axes[0, 0].collections[-1])
+    handles.append(Line2D([], [], color="k", label="converged boundary"))
+    handles.append(Line2D([], [], color="k", linestyle="--", label="diverged boundary"))
+    fig.legend(
+        handles=handles,
+        loc="lower center",
+        ncol=len(handles),
+        fontsize=8,
+        bbox_to_anchor=(0.5, -0.01),
+    )
+    fig.get_layout_engine().set(rect=(0, 0.04, 1, 0.96))
+    png = save(fig, out / "roa_map.png")
+    # headline: fraction converged per law x point, without / with the limit
+    taus = sorted(set(data["tau_max"].tolist()))
+    lookup = {(r[0], r[1], r[2]): r for r in rows}
+    head = ["law", "point", *(f"converged, τ_max {tau_label(t)}" for t in taus)]
+    head += [f"offset / diverged, τ_max {tau_label(t)}" for t in taus]
+    table = []
+    for v in variants:
+        for p in dict.fromkeys(data["point"].tolist()):
+            r = [lookup.get((v, p, t)) for t in taus]
+            table.append(
+                [_law(v), p, *(f"{x[4]:.1%}" for x in r), *(f"{x[5]:.1%} / {x[6]:.1%}" for x in r)]
+            )
+    n_grid = rows[0][3] if rows else 0
+    body = [
+        "## Fraction of the initial-error grid that converges",
+        "",
+        f"Grid: {n_grid} initial errors per panel (φ̃₀ ∈ (−180°, 180°] × along-track offset of "
+        f"C_c from the reference's start, the reference starting along +x). "
+        f"Section V's start is φ̃₀ = {phi0:g}°, {abs(along0):.2f} m behind.",
+        "",
+        md_table(head, table),
+        "",
+        "![ROA maps](roa_map.png)",
+        "",
+    ]
+    return "\n".join(body), [png]
+
+
+# --------------------------------------------------------------------------------------
+# torque
+# --------------------------------------------------------------------------------------
+def _is_paper_gains(data, m) -> np.ndarray:
+    from wmr_sym.sim import prepare
+
+    g = prepare("paper").gains
+    ok = m.copy()
+    for k, v in g.items():
+        ok &= np.isclose(data[k], v)
+    return ok
+
+
+def torque_report(data, study, out: Path, info) -> tuple[str, list[Path]]:
+    figures = []
+    lim = data["case"] == "limit"
+    points = list(dict.fromkeys(data["point"][lim].tolist()))
+    variants = list(dict.fromkeys(data["variant"].tolist()))
+    fig, axes = figure(
+        3,
+        len(points),
+        "Tracking error and peak torque against the torque limit (paper gains)",
+        (5.2 * len(points), 9.0),
+    )
+    what = (
+        ("error_final", "final position error |e_xy|(t_f) (m)"),
+        ("error_rms", "RMS position error (m)"),
+        ("peak_tau", "peak wheel torque (N·m)"),
+    )
+    curve_rows = []
+    for j, p in enumerate(points):
+        for v in variants:
+            m = lim & (data["point"] == p) & (data["variant"] == v)
+            if not m.any():
+                continue
+            tau, order = data["tau_max"][m], np.argsort(data["tau_max"][m])
+            limited = tau[order] > 0
+            none = ~limited
+            for i, (col, ylabel) in enumerate(what):
+                y = data[col][m][order]
+                ax = axes[i, j]
+                ax.plot(
+                    tau[order][limited],
+                    y[limited],
+                    marker=LAW_MARKER[v],
+                    color=LAW_COLOR[v],
+                    label=_law(v),
+                )
+                if none.any():  # no limit: drawn at its own peak torque (the paper's point)
+                    x0 = data["peak_tau"][m][order][none][0]
+                    ax.scatter(
+                        [x0],
+                        [y[none][0]],
+                        marker="*",
+                        s=160,
+                        color=LAW_COLOR[v],
+                        edgecolor="k",
+                        zorder=5,
+                    )
+                ax.set_xscale("log")
+                ax.set_yscale("log" if col != "peak_tau" else "linear")
+                ax.set_ylabel(ylabel)
+                ax.set_xlabel("torque limit τ_max (N·m); ★ no limit, at its peak torque")
+                ax.set_title(f"tracking {POINT_LABEL.get(p, p)}", fontsize=9)
+            for t_, ef, er, pk, oc in zip(
+                tau[order],
+                data["error_final"][m][order],
+                data["error_rms"][m][order],
+                data["peak_tau"][m][order],
+                data["outcome"][m][order],
+                strict=True,
+            ):
+                curve_rows.append([v, p, t_, ef, er, pk, oc])
+    for ax in axes[:, 0]:
+        ax.legend(fontsize=8)
+    p0 = [r for r in curve_rows if r[2] == 0 and r[0] == "kanayama" and r[1] == "com"]
+    if p0:
+        axes[2, 0].annotate(
+            f"paper: {p0[0][5]:.1f} N·m at t = 0",
+            (p0[0][5], p0[0][5]),
+            textcoords="offset points",
+            xytext=(-120, -10),
+            fontsize=8,
+            arrowprops={"arrowstyle": "->"},
+        )
+    figures.append(save(fig, out / "torque_limit.png"))
+    _write_csv(
+        out / "torque_limit.csv",
+        ["variant", "point", "tau_max", "error_final", "error_rms", "peak_tau", "outcome"],
+        curve_rows,
+    )
+    # gains trade-off
+    gm = data["case"] == "gains"
+    fig, axes = figure(
+        1,
+        1,
+        "Gains trade-off: peak torque against RMS position error "
+        "(paper gains × {1/4 … 4}, no limit)",
+        (7.5, 5.2),
+    )
+    ax = axes[0, 0]
+    gain_rows = []
+    for v in variants:
+        m = gm & (data["variant"] == v) & (data["outcome"] != "diverged")
+        if not m.any():
+            continue
+        x, y = data["peak_tau"][m], data["error_rms"][m]
+        ax.scatter(
+            x, y, s=8, alpha=0.35, color=LAW_COLOR[v], label=f"{_law(v)} ({int(m.sum())} gain sets)"
+        )
+        order = np.argsort(x)
+        front = np.minimum.accumulate(y[order])
+        keep = np.r_[True, front[1:] < front[:-1]]
+        ax.step(x[order][keep], front[keep], where="post", color=LAW_COLOR[v], linewidth=1.5)
+        pg = _is_paper_gains(data, m)
+        if pg.any():
+            px, py = float(data["peak_tau"][pg][0]), float(data["error_rms"][pg][0])
+            ax.scatter([px], [py], marker="*", s=260, color=LAW_COLOR[v], edgecolor="k", zorder=6)
+            better = int(np.sum((x < px) & (y < py)))
+            within = y[x <= float(study.get("limit", 20.0))]
+            gain_rows.append(
+                [v, px, py, better, int(m.sum()), float(within.min()) if within.size else math.nan]
+            )
+    ax.scatter([], [], marker="*", s=200, color="w", edgecolor="k", label="paper gains (Section V)")
+    ax.axvline(
+        float(study.get("limit", 20.0)),
+        color="gray",
+        linestyle="-.",
+        linewidth=0.8,
+        label=f"{study.get('limit', 20.0):g} N·m",
+    )
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("peak wheel torque (N·m)")
+    ax.set_ylabel("RMS position error over the run (m)")
+    ax.legend(fontsize=8)
+    figures.append(save(fig, out / "torque_gains.png"))
+    # summary
+    lim_v = float(study.get("limit", 20.0))
+    head = [
+        "law",
+        "point",
+        "τ_max",
+        "final |e_xy| (m)",
+        "RMS |e_xy| (m)",
+        "peak τ (N·m)",
+        "outcome",
+    ]
+    rows = [
+        [_law(r[0]), r[1], tau_label(r[2]), r[3], r[4], r[5], r[6]]
+        for r in curve_rows
+        if r[2] in (0.0, lim_v)
+    ]
+    body = [
+        f"## At the torque limit {lim_v:g} N·m and without one (paper gains, Section V start)",
+        "",
+        md_table(head, rows),
+        "",
+        "![error against the torque limit](torque_limit.png)",
+        "",
+        "## Gains trade-off",
+        "",
+        md_table(
+            [
+                "law",
+                "paper gains: peak τ (N·m)",
+                "paper gains: RMS |e_xy| (m)",
+                "gain sets better on both",
+                "gain sets (not diverged)",
+                f"best RMS |e_xy| with peak τ ≤ {lim_v:g} N·m (m)",
+            ],
+            [[_law(r[0]), *r[1:]] for r in gain_rows],
+        ),
+        "",
+        "![gains trade-off](torque_gains.png)",
+        "",
+    ]
+    laws = out / "laws.csv"
+    if laws.is_file():
+        body += laws_markdown(laws, study)
+    return "\n".join(body), figures
+
+
+def laws_markdown(path: Path, study) -> list[str]:
+    """The laws x criteria table (``laws.csv``) as Markdown lines."""
+    d = read_table(path)
+    rows = [
+        [
+            _law(str(v)),
+            p,
+            tau_label(float(t)),
+            "yes" if o == "converged" else "no",
+            float(ef),
+            float(ep),
+            float(pk),
+            float(ts),
+            float(cs) * 1e6,
+        ]
+        for v, p, t, o, ef, ep, pk, ts, cs in zip(
+            d["variant"],
+            d["point"],
+            d["tau_max"],
+            d["outcome"],
+            d["error_final"],
+            d["e_phi"],
+            d["peak_tau"],
+            d["settling_s"],
+            d["step_compute_s"],
+            strict=True,
+        )
+    ]
+    band = float(study.get("settle_band", 0.01))
+    return [
+        "## Laws × criteria (paper scenario, Section V start, t_final 20 s)",
+        "",
+        md_table(
+            [
+                "law",
+                "point",
+                "τ_max",
+                f"converges (tol {study.tol:g})",
+                "steady offset |e_xy| (m)",
+                "final φ̃ (rad)",
+                "peak τ (N·m)",
+                f"settling time to {band:g} m (s)",
+                "compute per step (µs)",
+            ],
+            rows,
+        ),
+        "",
+        "Compute per step: one call of the generated control law on CasADi's VM (median); "
+        "for the NMPC, its median solve time. Also in `laws.csv`.",
+        "",
+    ]
+
+
+# --------------------------------------------------------------------------------------
+# mismatch
+# --------------------------------------------------------------------------------------
+def mismatch_report(data, study, out: Path, info) -> tuple[str, list[Path]]:
+    cases = list(dict.fromkeys(data["case"].tolist()))
+    points = list(dict.fromkeys(data["point"].tolist()))
+    variants = list(dict.fromkeys(data["variant"].tolist()))
+    fig, axes = figure(
+        2,
+        len(points),
+        "Model mismatch: the controller (Table I model) on other plants",
+        (6.5 * len(points), 7.5),
+    )
+    csv_rows = []
+    for j, p in enumerate(points):
+        for k, v in enumerate(variants):
+            for c_i, c in enumerate(cases):
+                m = (data["case"] == c) & (data["point"] == p) & (data["variant"] == v)
+                if not m.any():
+                    continue
+                x = c_i + (k - (len(variants) - 1) / 2) * 0.18
+                for i, col in enumerate(("error_final", "error_rms")):
+                    axes[i, j].scatter(
+                        np.full(int(m.sum()), x),
+                        data[col][m],
+                        s=14,
+                        marker=LAW_MARKER.get(v, "o"),
+                        color=LAW_COLOR.get(v, "C4"),
+                        label=_law(v) if c_i == 0 else None,
+                        alpha=0.7,
+                    )
+                csv_rows.append(
+                    [
+                        v,
+                        p,
+                        c,
+                        int(m.sum()),
+                        float(np.nanmax(data["error_final"][m])),
+                        float(np.nanmedian(data["error_final"][m])),
+                        float(np.nanmax(data["error_rms"][m])),
+                        int(np.sum(data["outcome"][m] == "converged")),
+                        float(data["tau_max"][m][0]),
+                    ]
+                )
+        for i, ylabel in enumerate(
+            ("final position error |e_xy|(t_f) (m)", "RMS position error (m)")
+        ):
+            ax = axes[i, j]
+            ax.set_yscale("log")
+            ax.set_xticks(range(len(cases)), cases, rotation=45, ha="right", fontsize=8)
+            ax.set_xlabel("plant (case)")
+            ax.set_ylabel(ylabel)
+            ax.set_title(f"tracking {POINT_LABEL.get(p, p)}", fontsize=9)
+            ax.legend(fontsize=8)
+    png = save(fig, out / "mismatch.png")
+    _write_csv(
+        out / "mismatch_cases.csv",
+        [
+            "variant",
+            "point",
+            "case",
+            "runs",
+            "error_final_max",
+            "error_final_median",
+            "error_rms_max",
+            "converged",
+            "tau_max",
+        ],
+        csv_rows,
+    )
+    head = ["law", "point", *(f"{c}: final / RMS (m)" for c in cases)]
+    look = {(r[0], r[1], r[2]): r for r in csv_rows}
+    rows = []
+    for v in variants:
+        for p in points:
+            cells = []
+            for c in cases:
+                r = look.get((v, p, c))
+                cells.append("—" if r is None else f"{r[4]:.3g} / {r[6]:.3g}")
+            rows.append([_law(v), p, *cells])
+    body = [
+        "## Final and RMS position error per law and plant (worst run of each case)",
+        "",
+        "Cases: "
+        + "; ".join(
+            f"`{c}` {study.doc['case'][c].get('label', c)}" for c in cases if c in study.doc["case"]
+        )
+        + ". The NMPC rows (when present) run with its torque limit "
+        f"{study.get('limit', 20.0):g} N·m.",
+        "",
+        md_table(head, rows),
+        "",
+        "![mismatch](mismatch.png)",
+        "",
+    ]
+    return "\n".join(body), [png]
+
+
+REPORTS = {"roa": roa_report, "torque": torque_report, "mismatch": mismatch_report}
