@@ -379,17 +379,12 @@ def _law_call_s(variant: str, sc: Any) -> float:
 
 
 def _solve_median_s(settings: dict[str, Any]) -> float:
-    """The NMPC's median solve time (s) from ``res.settings['nmpc']`` (a key naming a median)."""
-    stats = settings.get("nmpc", {})
-    stack = [stats]
-    while stack:
-        d = stack.pop()
-        for k, v in d.items() if isinstance(d, dict) else ():
-            if isinstance(v, dict):
-                stack.append(v)
-            elif "median" in str(k).lower() and isinstance(v, int | float):
-                return float(v) / (1000.0 if str(k).lower().endswith("ms") else 1.0)
-    return math.nan
+    """The NMPC's median solve time (s): ``res.settings["nmpc"]["solve_ms"]["median"]`` (ms);
+    NaN when the result holds none."""
+    try:
+        return float(settings["nmpc"]["solve_ms"]["median"]) / 1e3
+    except (KeyError, TypeError, ValueError):
+        return math.nan
 
 
 def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
