@@ -31,13 +31,17 @@ needs_cc = pytest.mark.skipif(
 
 @pytest.fixture(scope="module")
 def small_runs(tmp_path_factory):
-    """Each study's --small, once, through the CLI (a folder per study)."""
-    out = {}
-    for name in STUDY_NAMES:
-        d = tmp_path_factory.mktemp(f"study_{name}")
-        assert main(["study", name, "--small", "--quiet", "--out", str(d)]) == 0
-        out[name] = d
-    return out
+    """``small_runs(name)``: the folder of study ``name`` run once with --small through the CLI."""
+    done: dict[str, Path] = {}
+
+    def get(name: str) -> Path:
+        if name not in done:
+            d = tmp_path_factory.mktemp(f"study_{name}")
+            assert main(["study", name, "--small", "--quiet", "--out", str(d)]) == 0
+            done[name] = d
+        return done[name]
+
+    return get
 
 
 def _rows(md: str, heading: str) -> list[list[str]]:
@@ -120,10 +124,9 @@ def test_classify_real_runs_through_the_sweep(tmp_path):
 # the studies end to end
 # --------------------------------------------------------------------------------------
 @needs_cc
-@pytest.mark.slow
 @pytest.mark.parametrize("name", STUDY_NAMES)
 def test_small_study_writes_table_figures_summary(small_runs, name):
-    d = small_runs[name]
+    d = small_runs(name)
     table = d / f"{name}.parquet"
     assert table.is_file() and (d / "summary.md").is_file()
     pngs = list(d.glob("*.png"))
@@ -135,9 +138,8 @@ def test_small_study_writes_table_figures_summary(small_runs, name):
 
 
 @needs_cc
-@pytest.mark.slow
 def test_roa_summary_matches_table(small_runs):
-    d = small_runs["roa"]
+    d = small_runs("roa")
     data = read_table(d / "roa.parquet")
     md = (d / "summary.md").read_text()
     taus = sorted(set(data["tau_max"].tolist()))
@@ -152,9 +154,8 @@ def test_roa_summary_matches_table(small_runs):
 
 
 @needs_cc
-@pytest.mark.slow
 def test_torque_summary_matches_table(small_runs):
-    d = small_runs["torque"]
+    d = small_runs("torque")
     data = read_table(d / "torque.parquet")
     md = (d / "summary.md").read_text()
     rows = _rows(md, "## At the torque limit")
@@ -174,9 +175,8 @@ def test_torque_summary_matches_table(small_runs):
 
 
 @needs_cc
-@pytest.mark.slow
 def test_mismatch_summary_matches_table(small_runs):
-    d = small_runs["mismatch"]
+    d = small_runs("mismatch")
     data = read_table(d / "mismatch.parquet")
     md = (d / "summary.md").read_text()
     header = [ln for ln in md.splitlines() if ln.startswith("| law | point")][0]
@@ -190,11 +190,10 @@ def test_mismatch_summary_matches_table(small_runs):
 
 
 @needs_cc
-@pytest.mark.slow
 def test_summary_reads_the_table(small_runs, tmp_path):
     """Mutation check: alter the table and the summary's number follows."""
     d = tmp_path / "roa"
-    shutil.copytree(small_runs["roa"], d)
+    shutil.copytree(small_runs("roa"), d)
     path = d / "roa.parquet"
     t = pq.read_table(path)
     outcome = t.column("outcome").to_numpy(zero_copy_only=False).copy()
@@ -243,3 +242,64 @@ def test_studies_ship_with_the_package():
     from wmr_sym.study import study_dir
 
     assert sorted(p.stem for p in Path(study_dir()).glob("*.toml")) == sorted(STUDY_NAMES)
+
+
+# --------------------------------------------------------------------------------------
+# NMPC rows (the variant lives in another branch: detected from the scenario schema)
+# --------------------------------------------------------------------------------------
+def test_nmpc_rows_follow_the_schema(monkeypatch, tmp_path):
+    """Without "nmpc" among the schema's variants there are no NMPC runs; with it, the laws
+    table and the mismatch table get NMPC rows through simulate (faked here: a Kanayama run
+    under the NMPC's name, with a solve-time median in its settings)."""
+    from wmr_sym import study
+    from wmr_sym.scenario import SCHEMA
+
+    assert study.nmpc_available() == ("nmpc" in SCHEMA["sim"]["variant"].choices)
+    monkeypatch.setattr(study, "nmpc_available", lambda: False)
+    st = load_study("torque", small=True)
+    assert study._nmpc_cases(st, ["paper"], 20.0) == []
+
+    monkeypatch.setattr(study, "nmpc_available", lambda: True)
+    assert [c["point"] for c in study._nmpc_cases(st, ["paper"], 20.0)] == ["com", "axle"]
+    real = study.simulate_case
+
+    def fake(case):
+        if case["variant"] != "nmpc":
+            return real(case)
+        row = real({**case, "variant": "kanayama"})
+        return {**row, "variant": "nmpc", "step_compute_s": 0.01}
+
+    monkeypatch.setattr(study, "simulate_case", fake)
+    monkeypatch.setattr(
+        study, "simulate_cases", lambda cases, processes=False: [fake(c) for c in cases]
+    )
+    laws = read_table(study.write_laws_table(st, tmp_path))
+    nm = laws["variant"] == "nmpc"
+    assert nm.sum() == 2 and set(laws["tau_max"][nm]) == {20.0}
+    assert np.allclose(laws["step_compute_s"][nm], 0.01)
+    extra = study._extra_rows(load_study("mismatch", small=True))
+    assert sorted(set(extra["case"])) == ["loaded", "nominal"] and set(extra["variant"]) == {"nmpc"}
+    assert set(extra["outcome"]) <= set(OUTCOMES)
+
+
+def test_solve_median_reads_the_nmpc_settings():
+    from wmr_sym.study import _solve_median_s
+
+    s = {"nmpc": {"iterations": {"median": 9.0}, "solve_ms": {"median": 10.0, "p95": 12.0}}}
+    assert _solve_median_s(s) == pytest.approx(0.010)
+    assert np.isnan(_solve_median_s({}))
+
+
+@needs_cc
+def test_study_on_dask_gives_the_same_table(small_runs, tmp_path):
+    d = tmp_path / "dask"
+    assert (
+        main(["study", "torque", "--small", "--quiet", "--scheduler", "local", "--out", str(d)])
+        == 0
+    )
+    a, b = read_table(small_runs("torque") / "torque.parquet"), read_table(d / "torque.parquet")
+    key = lambda t: np.lexsort([t["run"], t["tau_max"], t["point"], t["variant"], t["case"]])  # noqa: E731
+    ia, ib = key(a), key(b)
+    for col in ("error_final", "error_rms", "peak_tau"):
+        assert np.array_equal(a[col][ia], b[col][ib])
+    assert (a["outcome"][ia] == b["outcome"][ib]).all()
