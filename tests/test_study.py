@@ -84,40 +84,46 @@ def test_settling_time():
     assert np.isnan(settling_time(t, err + 1, 0.01))
 
 
-@needs_cc
-def test_classify_real_runs_through_the_sweep(tmp_path):
-    """A converging run (Kanayama, axle), one with a steady offset (Kanayama at C_c: ~d w_r/v_r)
-    and one that diverges (the printed law under 20 N m, starting backwards 4.5 m behind)."""
+def _one_run(study, variant, point, tau, overrides):
+    """One run through the sweep machinery and the study's columns (with the CVODES check)."""
     from dataclasses import replace
 
-    from wmr_sym.study import Structure, study_columns
+    from wmr_sym.study import Structure, confirm_runs, study_columns
     from wmr_sym.sweep import compute_chunk, parse_spec, plan
 
+    doc = {"base": "paper", "runs": 1, "tol": study.tol, "overrides": overrides}
+    spec = parse_spec(doc)
+    spec = replace(spec, variant=variant, point=point, overrides={**overrides, "tau_max": tau})
+    pl = plan(spec)
+    t = compute_chunk(pl, 0, 1)
+    cols = {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}
+    st = Structure("x", "x", variant, point, tau, spec)
+    out = study_columns(confirm_runs(cols, st, pl.scenario, study), st, pl.scenario, study)
+    return {k: v[0] for k, v in out.items()}
+
+
+@needs_cc
+def test_classify_real_runs_through_the_sweep():
+    """A converging run (Kanayama, axle), one with a steady offset (Kanayama at C_c: about
+    d w_r / v_r), and one that diverges (leaves a 5 m sim.bound; CVODES agrees)."""
     study = load_study("roa", small=True)
-    cases = {
-        "converged": ("kanayama", "axle", 0.0, {}),
-        "offset": ("kanayama", "com", 0.0, {}),
-        "diverged": (
-            "printed",
-            "com",
-            20.0,
-            {"reference.x0": 0.0, "reference.y0": 0.0, "reference.phi0_deg": 0.0,
-             "x0": -4.5, "phi0_deg": 180.0},
-        ),
-    }  # fmt: skip
-    for want, (variant, point, tau, extra) in cases.items():
-        spec = parse_spec(
-            {"base": "paper", "runs": 1, "tol": study.tol, "overrides": {"t_final": 30.0, **extra}}
-        )
-        spec = replace(
-            spec, variant=variant, point=point, overrides={**spec.overrides, "tau_max": tau}
-        )
-        pl = plan(spec)
-        t = compute_chunk(pl, 0, 1)
-        cols = {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}
-        st = Structure("x", "x", variant, point, tau, spec)
-        got = study_columns(cols, st, pl.scenario, study)["outcome"][0]
-        assert got == want, (want, cols["e_x"], cols["e_y"], cols["e_phi"], cols["diverged"])
+    conv = _one_run(study, "kanayama", "axle", 0.0, {"t_final": 30.0})
+    assert conv["outcome"] == "converged" and not conv["checked"]
+    off = _one_run(study, "kanayama", "com", 0.0, {"t_final": 30.0})
+    assert off["outcome"] == "offset" and 0.005 < off["error_final"] < 0.01
+    div = _one_run(study, "kanayama", "com", 0.0, {"t_final": 30.0, "bound": 5.0})
+    assert div["outcome"] == div["batch_outcome"] == "diverged" and div["checked"]
+
+
+@needs_cc
+def test_a_fixed_step_divergence_is_checked_with_cvodes():
+    """The batch (fixed 80 ms RODAS4 step, no retry past sim.bound) loses this run under a
+    20 N m limit; CVODES keeps it bounded, and the study records both."""
+    study = load_study("roa", small=True)
+    over = {"t_final": 30.0, "reference.x0": 0.0, "reference.y0": 0.0, "reference.phi0_deg": 0.0}
+    row = _one_run(study, "printed", "com", 20.0, {**over, "x0": -4.5, "phi0_deg": 180.0})
+    assert row["batch_outcome"] == "diverged" and row["checked"]
+    assert row["outcome"] == "offset" and row["error_final"] < 1.0
 
 
 # --------------------------------------------------------------------------------------

@@ -179,6 +179,8 @@ def load_study(name: str, small: bool = False) -> Study:
     only = doc.get("only", list(cases))
     structures = []
     for cname in only:
+        if cname not in cases:
+            raise StudyError(f"{source}: only = {cname!r}: no [case.{cname}]", source)
         case = dict(cases[cname])
         sweep_doc = _merge(doc["sweep"], {k: v for k, v in case.items() if k not in STUDY_KEYS})
         spec = parse_spec(sweep_doc, f"{source}: case.{cname}", name=f"{name}-{cname}")
@@ -236,6 +238,44 @@ def study_columns(
     out["outcome"] = classify(
         out["e_x"], out["e_y"], out["e_phi"], out["diverged"], study.tol, study.diverged_error
     )
+    out["checked"] = np.asarray(cols.get("checked", np.zeros(n, bool)), dtype=bool)
+    out["batch_outcome"] = np.asarray(cols.get("batch_outcome", out["outcome"]), dtype=object)
+    return out
+
+
+def confirm_runs(
+    cols: dict[str, np.ndarray], st: Structure, sc: Any, study: Study
+) -> dict[str, np.ndarray]:
+    """The batch's runs, with every run it flags diverged or over its error tolerance run
+    again by :func:`wmr_sym.simulate` (CVODES, adaptive step) and its metrics replaced
+    (``checked`` = True; ``batch_outcome`` keeps what the batch's numbers said). The batch
+    integrates at a fixed step and never retries a run that leaves sim.bound, and under a
+    torque limit (a non-smooth right-hand side) such runs are often not divergent at all."""
+    n = len(cols["run"])
+    out = dict(cols)
+    out["batch_outcome"] = classify(
+        cols["e_x"], cols["e_y"], cols["e_phi"], cols["diverged"], study.tol, study.diverged_error
+    )
+    out["checked"] = np.zeros(n, bool)
+    redo = np.flatnonzero(np.asarray(cols["diverged"], bool) | ~np.asarray(cols["accurate"], bool))
+    if redo.size == 0:
+        return out
+    out = {k: (np.array(v, copy=True) if isinstance(v, np.ndarray) else v) for k, v in out.items()}
+    mismatch = {f.name for f in st.spec.fields if f.section == "mismatch"}
+    for i in redo:
+        over = dict(st.spec.overrides)
+        over.update({f"initial.{k}": float(cols[k][i]) for k in SECTION_FIELDS["initial"]})
+        over.update({f"gains.{k}": float(cols[k][i]) for k in SECTION_FIELDS["gains"]})
+        over.update({f"plant.{k}": float(cols[f"plant_{k}"][i]) for k in mismatch})
+        case = {"scenario": st.spec.base, "variant": st.variant, "point": st.point,
+                "tau_max": st.tau_max, "overrides": over, "time_law": False}  # fmt: skip
+        row = simulate_case(case)
+        for k in METRIC_COLUMNS:
+            if k in row:
+                out[k][i] = row[k]
+        out["diverged"][i] = row["diverged"]
+        out["accurate"][i] = not row["diverged"]
+        out["checked"][i] = True
     return out
 
 
@@ -291,6 +331,7 @@ def run_study(
     def sink(i: int, lo: int, table) -> None:
         nonlocal writer, n_runs
         cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}
+        cols = confirm_runs(cols, study.structures[i], plans[i].scenario, study)
         t = _arrow(study_columns(cols, study.structures[i], plans[i].scenario, study))
         if writer is None:
             writer = pq.ParquetWriter(str(tmp), t.schema, compression="zstd")
@@ -411,6 +452,8 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
     wall = time.perf_counter() - t0
     if case["variant"] == "nmpc":
         per_step = _solve_median_s(settings)
+    elif not case.get("time_law", True):
+        per_step = math.nan
     else:
         from wmr_sym.sim import prepare
 
@@ -575,6 +618,20 @@ def tau_label(tau: float) -> str:
     return "none" if not tau else f"{tau:g} N·m"
 
 
+def _checked_line(data: dict[str, np.ndarray]) -> str:
+    """How many runs the batch flagged (diverged or over its error tolerance) were re-run by
+    CVODES, and how many of its divergences that overturned."""
+    checked = data["checked"]
+    was = checked & (data["batch_outcome"] == "diverged")
+    kept = was & (data["outcome"] == "diverged")
+    return (
+        f"Checked with CVODES (adaptive step): {int(checked.sum())} runs the batch flagged "
+        f"diverged or over its error tolerance; {int(was.sum())} batch divergences, of which "
+        f"{int(kept.sum())} confirmed and {int(was.sum() - kept.sum())} overturned (a fixed-step "
+        "artefact of the batch's RODAS4 under the torque limit)."
+    )
+
+
 def write_report(out_dir: str | Path, t_start: float | None = None) -> tuple[Path, list[Path]]:
     """Read ``NAME.parquet`` and ``run.json`` in ``out_dir``; write the figures, CSV tables
     and ``summary.md``. Every number of the summary comes from the files."""
@@ -596,6 +653,8 @@ def write_report(out_dir: str | Path, t_start: float | None = None) -> tuple[Pat
         f"({info['cores']} cores); converged = every |final error| < {info['tol']:g} "
         f"(m, m, rad), diverged = sim.bound hit or final position error > "
         f"{info['diverged_error']:g} m, else offset.",
+        "",
+        _checked_line(data),
         "",
         f"Wall time: {total:.1f} s (runs {info['runs_s']:.1f} s"
         + (f", single simulations {info['laws_s']:.1f} s" if info.get("laws_s") else "")

@@ -244,8 +244,10 @@ def torque_report(data, study, out: Path, info) -> tuple[str, list[Path]]:
                 strict=True,
             ):
                 curve_rows.append([v, p, t_, ef, er, pk, oc])
-    for ax in axes[:, 0]:
-        ax.legend(fontsize=8)
+    for ax in axes.flat:
+        ax.scatter([], [], marker="*", s=120, color="w", edgecolor="k",
+                   label="no limit (Kanayama at C_c: Section V)")  # fmt: skip
+        ax.legend(fontsize=7)
     p0 = [r for r in curve_rows if r[2] == 0 and r[0] == "kanayama" and r[1] == "com"]
     if p0:
         axes[2, 0].annotate(
@@ -324,7 +326,19 @@ def torque_report(data, study, out: Path, info) -> tuple[str, list[Path]]:
         for r in curve_rows
         if r[2] in (0.0, lim_v)
     ]
+    taus = sorted({r[2] for r in curve_rows}, key=lambda t: (t == 0, t))
+    look = {(r[0], r[1], r[2]): r for r in curve_rows}
+    pivot = [
+        [_law(v), p, *(look[(v, p, t)][3] if (v, p, t) in look else math.nan for t in taus)]
+        for p in points
+        for v in variants
+    ]
     body = [
+        "## Final position error |e_xy|(t_f) (m) against the torque limit τ_max "
+        "(paper gains, Section V start)",
+        "",
+        md_table(["law", "point", *(tau_label(t) for t in taus)], pivot),
+        "",
         f"## At the torque limit {lim_v:g} N·m and without one (paper gains, Section V start)",
         "",
         md_table(head, rows),
@@ -455,7 +469,7 @@ def mismatch_report(data, study, out: Path, info) -> tuple[str, list[Path]]:
             ("final position error |e_xy|(t_f) (m)", "RMS position error (m)")
         ):
             ax = axes[i, j]
-            ax.set_yscale("log")
+            ax.set_yscale("log" if i == 0 else "linear")  # RMS: the transient, a narrow range
             ax.set_xticks(range(len(cases)), cases, rotation=45, ha="right", fontsize=8)
             ax.set_xlabel("plant (case)")
             ax.set_ylabel(ylabel)
