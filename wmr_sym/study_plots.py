@@ -85,6 +85,47 @@ def roa_fractions(data: dict[str, np.ndarray]) -> list[list[Any]]:
     return rows
 
 
+def _panel(data, m, values) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(phi~0 values, along-track values, grid of ``values``) of the runs ``m`` of a map."""
+    xs, ys = np.unique(data["phi_err0_deg"][m]), np.unique(data["e0_along"][m])
+    grid = np.full((ys.size, xs.size), np.nan)
+    ix = np.searchsorted(xs, data["phi_err0_deg"][m])
+    iy = np.searchsorted(ys, data["e0_along"][m])
+    grid[iy, ix] = values
+    return xs, ys, grid
+
+
+def roa_error_map(data, study, out: Path) -> Path:
+    """The final position error over the same maps (log colour), the tol contour drawn."""
+    from matplotlib.colors import LogNorm
+
+    variants = list(dict.fromkeys(data["variant"].tolist()))
+    cols = list(dict.fromkeys(zip(data["point"].tolist(), data["tau_max"].tolist(), strict=True)))
+    fig, axes = figure(
+        len(variants),
+        len(cols),
+        "Final position error |e_xy|(t_f) over the initial error (the steady offset)",
+        (3.4 * len(cols), 2.9 * len(variants) + 0.4),
+    )
+    norm = LogNorm(1e-12, 10.0)
+    along0, _, phi0 = paper_start()
+    mesh = None
+    for i, v in enumerate(variants):
+        for j, (p, tau) in enumerate(cols):
+            ax = axes[i, j]
+            m = (data["variant"] == v) & (data["point"] == p) & (data["tau_max"] == tau)
+            err = np.clip(data["error_final"][m], 1e-12, 10.0)
+            xs, ys, grid = _panel(data, m, err)
+            mesh = ax.pcolormesh(xs, ys, grid, norm=norm, cmap="viridis", shading="nearest")
+            mark_paper(ax, phi0, along0, "Section V start")
+            ax.set_title(f"{_law(v)}, {p}, τ_max {tau_label(tau)}", fontsize=9)
+            ax.set_xlabel("initial heading error φ̃₀ (deg)")
+            ax.set_ylabel("initial along-track offset (m)")
+    if mesh is not None:
+        fig.colorbar(mesh, ax=axes, label="final position error |e_xy|(t_f) (m)", shrink=0.6)
+    return save(fig, out / "roa_error.png")
+
+
 def roa_report(data, study, out: Path, info) -> tuple[str, list[Path]]:
     from matplotlib.colors import ListedColormap
     from matplotlib.lines import Line2D
@@ -108,11 +149,7 @@ def roa_report(data, study, out: Path, info) -> tuple[str, list[Path]]:
         for j, (p, tau) in enumerate(cols):
             ax = axes[i, j]
             m = (data["variant"] == v) & (data["point"] == p) & (data["tau_max"] == tau)
-            xs, ys = np.unique(data["phi_err0_deg"][m]), np.unique(data["e0_along"][m])
-            grid = np.full((ys.size, xs.size), np.nan)
-            ix = np.searchsorted(xs, data["phi_err0_deg"][m])
-            iy = np.searchsorted(ys, data["e0_along"][m])
-            grid[iy, ix] = [code[o] for o in data["outcome"][m]]
+            xs, ys, grid = _panel(data, m, [code[o] for o in data["outcome"][m]])
             ax.pcolormesh(xs, ys, grid, cmap=cmap, vmin=-0.5, vmax=2.5, shading="nearest")
             for inside, style in ((grid == 0, "-"), (grid < 2, "--")):  # converged; bounded
                 if xs.size > 1 and ys.size > 1 and inside.any() and (~inside).any():
@@ -143,6 +180,7 @@ def roa_report(data, study, out: Path, info) -> tuple[str, list[Path]]:
     )
     fig.get_layout_engine().set(rect=(0, 0.04, 1, 0.96))
     png = save(fig, out / "roa_map.png")
+    png_err = roa_error_map(data, study, out)
     # headline: fraction converged per law x point, without / with the limit
     taus = sorted(set(data["tau_max"].tolist()))
     lookup = {(r[0], r[1], r[2]): r for r in rows}
@@ -156,6 +194,11 @@ def roa_report(data, study, out: Path, info) -> tuple[str, list[Path]]:
                 [_law(v), p, *(f"{x[4]:.1%}" for x in r), *(f"{x[5]:.1%} / {x[6]:.1%}" for x in r)]
             )
     n_grid = rows[0][3] if rows else 0
+    offsets = [
+        [_law(v), p, tau_label(tau), float(np.median(data["error_final"][m])),
+         float(np.max(data["error_final"][m]))]
+        for (v, p, tau), m in groups(data, ("variant", "point", "tau_max"))
+    ]  # fmt: skip
     body = [
         "## Fraction of the initial-error grid that converges",
         "",
@@ -167,8 +210,16 @@ def roa_report(data, study, out: Path, info) -> tuple[str, list[Path]]:
         "",
         "![ROA maps](roa_map.png)",
         "",
+        "## Final position error over the grid (the steady offset)",
+        "",
+        md_table(
+            ["law", "point", "τ_max", "median |e_xy|(t_f) (m)", "max |e_xy|(t_f) (m)"], offsets
+        ),  # fmt: skip
+        "",
+        "![final error maps](roa_error.png)",
+        "",
     ]
-    return "\n".join(body), [png]
+    return "\n".join(body), [png, png_err]
 
 
 # --------------------------------------------------------------------------------------
