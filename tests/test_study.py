@@ -192,6 +192,9 @@ def test_mismatch_summary_matches_table(small_runs):
         v = {_law(x): x for x in ("printed", "kanayama", "composite", "nmpc")}[r[0]]
         for c, cell in zip(cases, r[2:], strict=True):
             m = (data["case"] == c.strip()) & (data["variant"] == v) & (data["point"] == r[1])
+            if cell == "—":  # the NMPC runs only some cases
+                assert not m.any()
+                continue
             assert cell == f"{data['error_final'][m].max():.3g} / {data['error_rms'][m].max():.3g}"
 
 
@@ -299,11 +302,9 @@ def test_solve_median_reads_the_nmpc_settings():
 @needs_cc
 def test_study_on_dask_gives_the_same_table(small_runs, tmp_path):
     d = tmp_path / "dask"
-    assert (
-        main(["study", "torque", "--small", "--quiet", "--scheduler", "local", "--out", str(d)])
-        == 0
-    )
-    a, b = read_table(small_runs("torque") / "torque.parquet"), read_table(d / "torque.parquet")
+    args = ["study", "roa", "--small", "--quiet", "--scheduler", "local", "--out", str(d)]
+    assert main(args) == 0
+    a, b = read_table(small_runs("roa") / "roa.parquet"), read_table(d / "roa.parquet")
     key = lambda t: np.lexsort([t["run"], t["tau_max"], t["point"], t["variant"], t["case"]])  # noqa: E731
     ia, ib = key(a), key(b)
     for col in ("error_final", "error_rms", "peak_tau"):

@@ -47,7 +47,8 @@ def mark_paper(ax, x: float, y: float, label: str = "paper (Section V)") -> None
 
 
 def _law(v: str) -> str:
-    return {"printed": "printed (14)", "kanayama": "Kanayama", "composite": "composite"}.get(v, v)
+    names = {"printed": "printed (14)", "kanayama": "Kanayama", "composite": "composite"}
+    return {**names, "nmpc": "NMPC"}.get(v, v)
 
 
 def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> Path:
