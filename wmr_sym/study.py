@@ -22,6 +22,7 @@ import json
 import math
 import os
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -590,7 +591,9 @@ def read_table(path: str | Path) -> dict[str, np.ndarray]:
     return {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}
 
 
-def groups(data: dict[str, np.ndarray], keys: tuple[str, ...]):
+def groups(
+    data: dict[str, np.ndarray], keys: tuple[str, ...]
+) -> Iterator[tuple[tuple, np.ndarray]]:
     """``(values, mask)`` per distinct combination of the ``keys`` columns, in first-seen order."""
     combos = list(dict.fromkeys(zip(*(data[k].tolist() for k in keys), strict=True)))
     for combo in combos:

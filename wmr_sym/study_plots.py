@@ -16,7 +16,9 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from wmr_sym.plots import DPI, POINT_LABEL, VARIANT_STYLE
-from wmr_sym.study import OUTCOMES, groups, md_table, read_table, tau_label
+from wmr_sym.study import OUTCOMES, Study, groups, md_table, read_table, tau_label
+
+Data = dict[str, np.ndarray]  # a study table's columns (wmr_sym.study.read_table)
 
 LAW_COLOR = {v: s["color"] for v, s in VARIANT_STYLE.items()} | {"nmpc": "C3"}
 LAW_MARKER = {"printed": "o", "kanayama": "s", "composite": "^", "nmpc": "D"}
@@ -41,7 +43,7 @@ def save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def mark_paper(ax, x: float, y: float, label: str = "paper (Section V)") -> None:
+def mark_paper(ax: Any, x: float, y: float, label: str = "paper (Section V)") -> None:
     """The paper's operating point: a black star."""
     ax.scatter([x], [y], label=label, **PAPER_STYLE)
 
@@ -96,7 +98,7 @@ def _panel(data, m, values) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return xs, ys, grid
 
 
-def roa_error_map(data, study, out: Path) -> Path:
+def roa_error_map(data: Data, study: Study, out: Path) -> Path:
     """The final position error over the same maps (log colour), the tol contour drawn."""
     from matplotlib.colors import LogNorm
 
@@ -124,10 +126,12 @@ def roa_error_map(data, study, out: Path) -> Path:
             ax.set_ylabel("initial along-track offset (m)")
     if mesh is not None:
         fig.colorbar(mesh, ax=axes, label="final position error |e_xy|(t_f) (m)", shrink=0.6)
+        axes[0, 0].legend(fontsize=7, loc="upper right")
     return save(fig, out / "roa_error.png")
 
 
-def roa_report(data, study, out: Path, info) -> tuple[str, list[Path]]:
+def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tuple[str, list[Path]]:
+    """Outcome and final-error maps, the fractions per law x point x limit (roa_fractions.csv)."""
     from matplotlib.colors import ListedColormap
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
@@ -236,7 +240,10 @@ def _is_paper_gains(data, m) -> np.ndarray:
     return ok
 
 
-def torque_report(data, study, out: Path, info) -> tuple[str, list[Path]]:
+def torque_report(
+    data: Data, study: Study, out: Path, info: dict[str, Any]
+) -> tuple[str, list[Path]]:
+    """Error (m) and peak torque (N m) against the limit and the gains; the laws table."""
     figures = []
     lim = data["case"] == "limit"
     points = list(dict.fromkeys(data["point"][lim].tolist()))
@@ -420,7 +427,7 @@ def torque_report(data, study, out: Path, info) -> tuple[str, list[Path]]:
     return "\n".join(body), figures
 
 
-def laws_markdown(path: Path, study) -> list[str]:
+def laws_markdown(path: Path, study: Study) -> list[str]:
     """The laws x criteria table (``laws.csv``) as Markdown lines."""
     d = read_table(path)
     rows = [
@@ -476,7 +483,10 @@ def laws_markdown(path: Path, study) -> list[str]:
 # --------------------------------------------------------------------------------------
 # mismatch
 # --------------------------------------------------------------------------------------
-def mismatch_report(data, study, out: Path, info) -> tuple[str, list[Path]]:
+def mismatch_report(
+    data: Data, study: Study, out: Path, info: dict[str, Any]
+) -> tuple[str, list[Path]]:
+    """Final and RMS position error (m) per law, tracked point and plant case."""
     cases = list(dict.fromkeys(data["case"].tolist()))
     points = list(dict.fromkeys(data["point"].tolist()))
     variants = list(dict.fromkeys(data["variant"].tolist()))
