@@ -45,6 +45,9 @@ STUDY_KEYS = {
     "limit": "N m: the torque limit of the laws x criteria table",
     "settle_band": "m: settled once the position error stays below it",
     "only": "the cases to run (default: all)",
+    "laws_table": "true: write the laws x criteria table (laws.csv) on the paper scenario",
+    "nmpc_cases": "table case = scenario: NMPC runs added to those cases (when the schema has "
+    "the variant), at tau_max = limit",
 }
 DEFAULT_DIVERGED_ERROR = 10.0  # m
 #: the sweep's columns every study table keeps (others differ between plant robots)
@@ -354,7 +357,7 @@ def run_study(
     os.replace(tmp, table_path)
     runs_s = time.perf_counter() - t0
     laws_s = 0.0
-    if name == "torque":
+    if study.get("laws_table", False):
         t1 = time.perf_counter()
         write_laws_table(study, out_dir)
         laws_s = time.perf_counter() - t1
@@ -505,19 +508,19 @@ def _nmpc_cases(study: Study, scenarios: list[str], tau_max: float) -> list[dict
 
 def _extra_rows(study: Study) -> dict[str, np.ndarray] | None:
     """Rows the batch cannot compute (the NMPC), as study columns; None when there are none."""
-    if study.name != "mismatch":
-        return None
-    cases = _nmpc_cases(study, ["paper", "paper_loaded"], float(study.get("limit", 20.0)))
+    named = dict(study.get("nmpc_cases", {}))  # case -> scenario
+    cases = _nmpc_cases(study, list(named.values()), float(study.get("limit", 20.0)))
     if not cases:
         return None
     from wmr_sym.sim import prepare
 
+    case_of = {scenario: case for case, scenario in named.items()}
     rows = simulate_cases(cases, processes=True)
     parts = []
     for c, r in zip(cases, rows, strict=True):
         sc = prepare(c["scenario"])
         st = Structure(
-            "nominal" if c["scenario"] == "paper" else "loaded",
+            case_of[c["scenario"]],
             c["scenario"],
             "nmpc",
             c["point"],
