@@ -148,15 +148,24 @@ def test_roa_summary_matches_table(small_runs):
     d = small_runs("roa")
     data = read_table(d / "roa.parquet")
     md = (d / "summary.md").read_text()
-    taus = sorted(set(data["tau_max"].tolist()))
-    rows = {(r[0], r[1]): r for r in _rows(md, "## Fraction")}
-    assert len(rows) == 6
-    for v in ("printed", "kanayama", "composite"):
-        for p in ("com", "axle"):
-            for j, tau in enumerate(taus):
-                m = (data["variant"] == v) & (data["point"] == p) & (data["tau_max"] == tau)
-                frac = np.mean(data["outcome"][m] == "converged")
-                assert rows[(_law(v), p)][2 + j] == f"{frac:.1%}"
+    study = load_study("roa", small=True)
+    assert set(data["case"]) == {"along", "lateral"}
+    for case in ("along", "lateral"):
+        label = study.doc["case"][case]["label"]
+        rows = {
+            (r[0], r[1]): r
+            for r in _rows(md, f"## Fraction of the initial-error grid that converges: {label}")
+        }
+        assert len(rows) == 6
+        taus = sorted(set(data["tau_max"].tolist()))
+        for v in ("printed", "kanayama", "composite"):
+            for p in ("com", "axle"):
+                for j, tau in enumerate(taus):
+                    m = (data["case"] == case) & (data["variant"] == v) & (data["point"] == p)
+                    m &= data["tau_max"] == tau
+                    frac = np.mean(data["outcome"][m] == "converged")
+                    assert rows[(_law(v), p)][2 + j] == f"{frac:.1%}"
+    assert (d / "roa_map_along.png").is_file() and (d / "roa_error_lateral.png").is_file()
 
 
 @needs_cc

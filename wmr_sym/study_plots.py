@@ -9,6 +9,7 @@ every number it prints from the table ``data``. Matplotlib's Agg canvas, no disp
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -80,151 +81,183 @@ def paper_start() -> tuple[float, float, float]:
 # roa
 # --------------------------------------------------------------------------------------
 def roa_fractions(data: dict[str, np.ndarray]) -> list[list[Any]]:
-    """Per (variant, point, tau_max): runs and the fraction of each outcome."""
+    """Per (case, variant, point, tau_max): runs and the fraction of each outcome."""
     rows = []
-    for (v, p, tau), m in groups(data, ("variant", "point", "tau_max")):
+    for (c, v, p, tau), m in groups(data, ("case", "variant", "point", "tau_max")):
         n = int(m.sum())
-        rows.append([v, p, tau, n, *(float(np.mean(data["outcome"][m] == o)) for o in OUTCOMES)])
+        fr = [float(np.mean(data["outcome"][m] == o)) for o in OUTCOMES]
+        rows.append([c, v, p, tau, n, *fr])
     return rows
 
 
-def _panel(data, m, values) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(phi~0 values, along-track values, grid of ``values``) of the runs ``m`` of a map."""
-    xs, ys = np.unique(data["phi_err0_deg"][m]), np.unique(data["e0_along"][m])
+def _panel(data, m, values, y: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(phi~0 values, ``y`` column values, grid of ``values``) of the runs ``m`` of a map."""
+    xs, ys = np.unique(data["phi_err0_deg"][m]), np.unique(data[y][m])
     grid = np.full((ys.size, xs.size), np.nan)
     ix = np.searchsorted(xs, data["phi_err0_deg"][m])
-    iy = np.searchsorted(ys, data["e0_along"][m])
+    iy = np.searchsorted(ys, data[y][m])
     grid[iy, ix] = values
     return xs, ys, grid
 
 
-def roa_error_map(data: Data, study: Study, out: Path) -> Path:
-    """The final position error over the same maps (log colour), the tol contour drawn."""
-    from matplotlib.colors import LogNorm
+def _subset(data: Data, m: np.ndarray) -> Data:
+    return {k: v[m] for k, v in data.items()}
 
-    variants = list(dict.fromkeys(data["variant"].tolist()))
-    cols = list(dict.fromkeys(zip(data["point"].tolist(), data["tau_max"].tolist(), strict=True)))
-    fig, axes = figure(
-        len(variants),
-        len(cols),
-        "Final position error |e_xy|(t_f) over the initial error (the steady offset)",
-        (3.4 * len(cols), 2.9 * len(variants) + 0.4),
+
+@dataclass
+class _MapCase:
+    """One ROA case: its rows and the map's vertical axis (a study table column)."""
+
+    name: str
+    label: str
+    data: Data
+    y: str  # e0_along or e0_lateral
+    y_label: str
+    paper: tuple[float, float] | None  # (phi~0 deg, y) of Section V's start, if on this map
+
+
+def _map_cases(data: Data, study: Study) -> list[_MapCase]:
+    along0, lateral0, phi0 = paper_start()
+    out = []
+    for (name,), m in groups(data, ("case",)):
+        case = study.doc["case"].get(name, {})
+        y = str(case.get("map_y", "e0_along"))
+        paper = (
+            (phi0, along0 if y == "e0_along" else lateral0) if case.get("paper_on_map") else None
+        )
+        label = str(case.get("label", name))
+        y_label = {"e0_along": "initial along-track offset (m)"}.get(
+            y, "initial lateral offset (m)"
+        )
+        out.append(_MapCase(name, label, _subset(data, m), y, y_label, paper))
+    return out
+
+
+def _grid_of_panels(c: _MapCase, title: str, width: float):
+    """(figure, axes, [(ax, variant, point, tau_max, rows)]): one panel per law (rows) x
+    point and torque limit (columns), axes labelled."""
+    variants = list(dict.fromkeys(c.data["variant"].tolist()))
+    cols = list(
+        dict.fromkeys(zip(c.data["point"].tolist(), c.data["tau_max"].tolist(), strict=True))
     )
-    norm = LogNorm(1e-12, 10.0)
-    along0, _, phi0 = paper_start()
-    mesh = None
+    size = (width * len(cols), 2.9 * len(variants) + 0.6)
+    fig, axes = figure(len(variants), len(cols), f"{title}: {c.label}", size)
+    panels = []
     for i, v in enumerate(variants):
         for j, (p, tau) in enumerate(cols):
+            m = (c.data["variant"] == v) & (c.data["point"] == p) & (c.data["tau_max"] == tau)
             ax = axes[i, j]
-            m = (data["variant"] == v) & (data["point"] == p) & (data["tau_max"] == tau)
-            err = np.clip(data["error_final"][m], 1e-12, 10.0)
-            xs, ys, grid = _panel(data, m, err)
-            mesh = ax.pcolormesh(xs, ys, grid, norm=norm, cmap="viridis", shading="nearest")
-            mark_paper(ax, phi0, along0, "Section V start")
-            ax.set_title(f"{_law(v)}, {p}, τ_max {tau_label(tau)}", fontsize=9)
             ax.set_xlabel("initial heading error φ̃₀ (deg)")
-            ax.set_ylabel("initial along-track offset (m)")
-    if mesh is not None:
-        fig.colorbar(mesh, ax=axes, label="final position error |e_xy|(t_f) (m)", shrink=0.6)
+            ax.set_ylabel(c.y_label)
+            panels.append((ax, v, p, tau, m))
+    return fig, axes, panels
+
+
+def roa_error_map(c: _MapCase, out: Path) -> Path:
+    """The final position error (m, log colour) over one case's maps."""
+    from matplotlib.colors import LogNorm
+
+    norm, mesh = LogNorm(1e-12, 10.0), None
+    title = "Final position error |e_xy|(t_f) over the initial error"
+    fig, axes, panels = _grid_of_panels(c, title, 3.4)
+    for ax, v, p, tau, m in panels:
+        err = np.clip(c.data["error_final"][m], 1e-12, 10.0)
+        xs, ys, grid = _panel(c.data, m, err, c.y)
+        mesh = ax.pcolormesh(xs, ys, grid, norm=norm, cmap="viridis", shading="nearest")
+        if c.paper is not None:
+            mark_paper(ax, *c.paper, "Section V start")
+        ax.set_title(f"{_law(v)}, {p}, τ_max {tau_label(tau)}", fontsize=9)
+    fig.colorbar(mesh, ax=axes, label="final position error |e_xy|(t_f) (m)", shrink=0.6)
+    if c.paper is not None:
         axes[0, 0].legend(fontsize=7, loc="upper right")
-    return save(fig, out / "roa_error.png")
+    return save(fig, out / f"roa_error_{c.name}.png")
 
 
-def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tuple[str, list[Path]]:
-    """Outcome and final-error maps, the fractions per law x point x limit (roa_fractions.csv)."""
+def roa_outcome_map(c: _MapCase, study: Study, out: Path) -> Path:
+    """Converged / offset / diverged over one case's maps, with the boundaries drawn."""
     from matplotlib.colors import ListedColormap
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    rows = roa_fractions(data)
-    _write_csv(out / "roa_fractions.csv", ["variant", "point", "tau_max", "runs", *OUTCOMES], rows)
-    variants = list(dict.fromkeys(data["variant"].tolist()))
-    cols = list(dict.fromkeys(zip(data["point"].tolist(), data["tau_max"].tolist(), strict=True)))
-    fig, axes = figure(
-        len(variants),
-        len(cols),
-        "Region of attraction: outcome over the initial error "
-        f"(t_final = {study.doc['sweep']['overrides']['t_final']:g} s, tol {study.tol:g})",
-        (3.3 * len(cols), 2.9 * len(variants) + 0.6),
-    )
     cmap = ListedColormap([OUTCOME_COLOR[o] for o in OUTCOMES])
     code = {o: i for i, o in enumerate(OUTCOMES)}
-    along0, _, phi0 = paper_start()
-    for i, v in enumerate(variants):
-        for j, (p, tau) in enumerate(cols):
-            ax = axes[i, j]
-            m = (data["variant"] == v) & (data["point"] == p) & (data["tau_max"] == tau)
-            xs, ys, grid = _panel(data, m, [code[o] for o in data["outcome"][m]])
-            ax.pcolormesh(xs, ys, grid, cmap=cmap, vmin=-0.5, vmax=2.5, shading="nearest")
-            for inside, style in ((grid == 0, "-"), (grid < 2, "--")):  # converged; bounded
-                if xs.size > 1 and ys.size > 1 and inside.any() and (~inside).any():
-                    ax.contour(
-                        xs,
-                        ys,
-                        inside.astype(float),
-                        levels=[0.5],
-                        colors="k",
-                        linewidths=1.2,
-                        linestyles=style,
-                    )
-            mark_paper(ax, phi0, along0, "Section V start")
-            frac = float(np.mean(data["outcome"][m] == "converged"))
-            ax.set_title(f"{_law(v)}, {p}, τ_max {tau_label(tau)}: {frac:.0%} conv.", fontsize=9)
-            ax.set_xlabel("initial heading error φ̃₀ (deg)")
-            ax.set_ylabel("initial along-track offset (m)")
+    t_f = study.doc["sweep"]["overrides"]["t_final"]
+    title = f"Region of attraction (t_final = {t_f:g} s, tol {study.tol:g})"
+    fig, axes, panels = _grid_of_panels(c, title, 3.3)
+    for ax, v, p, tau, m in panels:
+        xs, ys, grid = _panel(c.data, m, [code[o] for o in c.data["outcome"][m]], c.y)
+        ax.pcolormesh(xs, ys, grid, cmap=cmap, vmin=-0.5, vmax=2.5, shading="nearest")
+        for inside, style in ((grid == 0, "-"), (grid < 2, "--")):  # converged; bounded
+            if xs.size > 1 and ys.size > 1 and inside.any() and (~inside).any():
+                ax.contour(xs, ys, inside.astype(float), levels=[0.5], colors="k",
+                           linewidths=1.2, linestyles=style)  # fmt: skip
+        if c.paper is not None:
+            mark_paper(ax, *c.paper, "Section V start")
+        frac = float(np.mean(c.data["outcome"][m] == "converged"))
+        ax.set_title(f"{_law(v)}, {p}, τ_max {tau_label(tau)}: {frac:.0%} conv.", fontsize=9)
     handles = [Patch(color=OUTCOME_COLOR[o], label=o) for o in OUTCOMES]
-    handles.append(axes[0, 0].collections[-1])
+    if c.paper is not None:
+        handles.append(axes[0, 0].collections[-1])
     handles.append(Line2D([], [], color="k", label="converged boundary"))
     handles.append(Line2D([], [], color="k", linestyle="--", label="diverged boundary"))
-    fig.legend(
-        handles=handles,
-        loc="lower center",
-        ncol=len(handles),
-        fontsize=8,
-        bbox_to_anchor=(0.5, -0.01),
-    )
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8,
+               bbox_to_anchor=(0.5, -0.01))  # fmt: skip
     fig.get_layout_engine().set(rect=(0, 0.04, 1, 0.96))
-    png = save(fig, out / "roa_map.png")
-    png_err = roa_error_map(data, study, out)
-    # headline: fraction converged per law x point, without / with the limit
-    taus = sorted(set(data["tau_max"].tolist()))
-    lookup = {(r[0], r[1], r[2]): r for r in rows}
-    head = ["law", "point", *(f"converged, τ_max {tau_label(t)}" for t in taus)]
-    head += [f"offset / diverged, τ_max {tau_label(t)}" for t in taus]
-    table = []
-    for v in variants:
-        for p in dict.fromkeys(data["point"].tolist()):
-            r = [lookup.get((v, p, t)) for t in taus]
-            table.append(
-                [_law(v), p, *(f"{x[4]:.1%}" for x in r), *(f"{x[5]:.1%} / {x[6]:.1%}" for x in r)]
-            )
-    n_grid = rows[0][3] if rows else 0
-    offsets = [
-        [_law(v), p, tau_label(tau), float(np.median(data["error_final"][m])),
-         float(np.max(data["error_final"][m]))]
-        for (v, p, tau), m in groups(data, ("variant", "point", "tau_max"))
-    ]  # fmt: skip
-    body = [
-        "## Fraction of the initial-error grid that converges",
-        "",
-        f"Grid: {n_grid} initial errors per panel (φ̃₀ ∈ (−180°, 180°] × along-track offset of "
-        f"C_c from the reference's start, the reference starting along +x). "
-        f"Section V's start is φ̃₀ = {phi0:g}°, {abs(along0):.2f} m behind.",
-        "",
-        md_table(head, table),
-        "",
-        "![ROA maps](roa_map.png)",
-        "",
-        "## Final position error over the grid (the steady offset)",
-        "",
-        md_table(
-            ["law", "point", "τ_max", "median |e_xy|(t_f) (m)", "max |e_xy|(t_f) (m)"], offsets
-        ),  # fmt: skip
-        "",
-        "![final error maps](roa_error.png)",
-        "",
-    ]
-    return "\n".join(body), [png, png_err]
+    return save(fig, out / f"roa_map_{c.name}.png")
+
+
+def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tuple[str, list[Path]]:
+    """Per case: outcome and final-error maps, the fraction converged per law x point x
+    limit (all in roa_fractions.csv) and the steady offset."""
+    rows = roa_fractions(data)
+    _write_csv(
+        out / "roa_fractions.csv", ["case", "variant", "point", "tau_max", "runs", *OUTCOMES], rows
+    )
+    along0, _, phi0 = paper_start()
+    body, figures = [], []
+    for c in _map_cases(data, study):
+        figures += [roa_outcome_map(c, study, out), roa_error_map(c, out)]
+        taus = sorted(set(c.data["tau_max"].tolist()))
+        lookup = {(r[1], r[2], r[3]): r for r in rows if r[0] == c.name}
+        head = ["law", "point", *(f"converged, τ_max {tau_label(t)}" for t in taus)]
+        head += [f"offset / diverged, τ_max {tau_label(t)}" for t in taus]
+        table = []
+        for v in dict.fromkeys(c.data["variant"].tolist()):
+            for p in dict.fromkeys(c.data["point"].tolist()):
+                r = [lookup[(v, p, t)] for t in taus]
+                table.append(
+                    [_law(v), p, *(f"{x[5]:.1%}" for x in r)]
+                    + [f"{x[6]:.1%} / {x[7]:.1%}" for x in r]
+                )
+        offsets = [
+            [_law(v), p, tau_label(tau), float(np.median(c.data["error_final"][m])),
+             float(np.max(c.data["error_final"][m]))]
+            for (v, p, tau), m in groups(c.data, ("variant", "point", "tau_max"))
+        ]  # fmt: skip
+        n_grid = next(iter(lookup.values()))[4]
+        body += [
+            f"## Fraction of the initial-error grid that converges: {c.label}",
+            "",
+            f"{n_grid} initial errors per panel: φ̃₀ ∈ (−180°, 180°] × {c.y_label[8:-4]} of "
+            "C_c from the reference's start (the reference starting at the origin along +x).",
+            "",
+            md_table(head, table),
+            "",
+            f"![ROA maps](roa_map_{c.name}.png)",
+            "",
+            f"Final position error over the grid (the steady offset), {c.label}:",
+            "",
+            md_table(
+                ["law", "point", "τ_max", "median |e_xy|(t_f) (m)", "max |e_xy|(t_f) (m)"],
+                offsets,
+            ),
+            "",
+            f"![final error maps](roa_error_{c.name}.png)",
+            "",
+        ]
+    body.insert(0, f"Section V's start is φ̃₀ = {phi0:g}°, C_c {abs(along0):.2f} m behind the "
+                "reference (★ on the along-track maps).\n")  # fmt: skip
+    return "\n".join(body), figures
 
 
 # --------------------------------------------------------------------------------------
