@@ -309,6 +309,7 @@ def test_solve_median_reads_the_nmpc_settings():
 
 
 @needs_cc
+@pytest.mark.slow  # ~20 s: a LocalCluster and the roa --small again
 def test_study_on_dask_gives_the_same_table(small_runs, tmp_path):
     d = tmp_path / "dask"
     args = ["study", "roa", "--small", "--quiet", "--scheduler", "local", "--out", str(d)]
