@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import io
 import os
 import threading
 import warnings
@@ -151,19 +152,21 @@ def _chunk_blocks(loop, tag: str, chunk: int) -> list[ca.Function]:
 
 @contextlib.contextmanager
 def _quiet_stderr():
-    """Silence file descriptor 2 (C++ warnings) for the duration."""
-    try:
-        saved = os.dup(2)
-    except OSError:  # no stderr to silence
-        yield
-        return
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 2)
+    """Silence standard error for the duration: CasADi's Python module prints its C++
+    warnings through ``sys.stderr``, other builds straight to file descriptor 2."""
+    with contextlib.redirect_stderr(io.StringIO()):
+        try:
+            saved = os.dup(2)
+        except OSError:  # no stderr to silence
             yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
+            return
+        try:
+            with open(os.devnull, "w") as null:
+                os.dup2(null.fileno(), 2)
+                yield
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
 
 
 OMP_SCHEDULE = "schedule(dynamic, 1)"  # runs handed out one by one: a core that another
