@@ -144,27 +144,24 @@ def interleaved(paths: dict[str, tuple[Callable[[], Any], int]], rounds: int) ->
 
 
 def _subprocess_time(code: str, reps: int) -> float:
-    """Best of ``reps``: the figure a fresh interpreter prints after running ``code``."""
+    """Best of ``reps``: the figure a fresh interpreter prints after running ``code``.
+
+    The interpreters run as Python does by default, writing the bytecode of the modules
+    they import (``PYTHONDONTWRITEBYTECODE`` is dropped from their environment), and one
+    untimed run goes first: a checkout's stale or missing bytecode is not what a first
+    call of an installed package costs (that would add some 20-30 ms of compiling).
+    """
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     best = math.inf
-    for _ in range(max(1, reps)):
+    for rep in range(max(1, reps) + 1):
         out = subprocess.run(
-            [sys.executable, "-c", code], capture_output=True, text=True, timeout=600
+            [sys.executable, "-c", code], capture_output=True, text=True, timeout=600, env=env
         )
         if out.returncode != 0:
             raise RuntimeError(f"{code!r} failed:\n{out.stderr[-2000:]}")
-        best = min(best, float(out.stdout.strip().splitlines()[-1]))
+        if rep:
+            best = min(best, float(out.stdout.strip().splitlines()[-1]))
     return best
-
-
-def _bytecode_cached() -> bool:
-    """Whether the modules a first call imports have their compiled bytecode on disk (not
-    so in a checkout run with PYTHONDONTWRITEBYTECODE set: then they are compiled from
-    source in every fresh process, some 30 ms of the first call)."""
-    import importlib.util
-
-    import wmr_sym.sim
-
-    return os.path.exists(importlib.util.cache_from_source(wmr_sym.sim.__file__))
 
 
 def import_time(reps: int = 3) -> float:
@@ -330,7 +327,6 @@ def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
             "cores": os.cpu_count(),
             "loadavg_start": list(load0),
             "loadavg_end": list(os.getloadavg()),
-            "bytecode_cached": _bytecode_cached(),
         },
         "versions": _versions(),
     }
@@ -374,12 +370,7 @@ def format_table(res: dict[str, Any]) -> str:
         f"error estimate {res['headline_error_estimate']:.1e}; phases (ms, best of 20): "
         + ", ".join(f"{k} {v:.3f}" for k, v in res["headline_timing_ms"].items()),
         f"first call in a fresh process (warm cache): {res['first_call_ms']:.1f} ms after "
-        f"import wmr_sym ({res['import_ms']:.0f} ms)"
-        + (
-            ""
-            if res["machine"]["bytecode_cached"]
-            else "; no bytecode cache (PYTHONDONTWRITEBYTECODE): modules compiled from source"
-        ),
+        f"import wmr_sym ({res['import_ms']:.0f} ms; bytecode cached, as Python does by default)",
         f"batch (RODAS4 + error estimate, {b['runs']} Monte-Carlo runs of 20 s): "
         f"{b['runs_per_s_1thread']:.0f} runs/s on 1 thread, {b['runs_per_s_2threads']:.0f} on 2; "
         f"sample errors vs CVODES 1e-12: max {max(b['sample_errors']):.1e} "
