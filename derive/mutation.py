@@ -222,13 +222,26 @@ def swap_mutants(
     return out
 
 
-def mutants_of(entry: ClaimEntry, cf: ClaimFile, owner: Mapping[str, str]) -> list[Mutant]:
+def mutants_of(
+    entry: ClaimEntry, cf: ClaimFile, owner: Mapping[str, str], every: int = 1
+) -> list[Mutant]:
+    """The mutants of the strings ``entry`` owns; ``every`` = k keeps, per string and
+    operator, the 1st, (k+1)th, (2k+1)th ... (a deterministic sample in which every
+    claim, string and operator keeps at least one mutant)."""
     out = []
     for site in own_sites(entry, cf, owner):
-        for op, text, change, names in term_mutants(site.text):
-            out.append(Mutant(entry.id, site, op, text, change, dropped_names=names))
-        for text, change, pair in swap_mutants(site.text, VOCABULARY):
-            out.append(Mutant(entry.id, site, "swap", text, change, swapped=pair))
+        per_site = [
+            Mutant(entry.id, site, op, text, change, dropped_names=names)
+            for op, text, change, names in term_mutants(site.text)
+        ] + [
+            Mutant(entry.id, site, "swap", text, change, swapped=pair)
+            for text, change, pair in swap_mutants(site.text, VOCABULARY)
+        ]
+        seen: dict[str, int] = {}
+        for m in per_site:
+            k = seen[m.operator] = seen.get(m.operator, -1) + 1
+            if k % every == 0:
+                out.append(m)
     return out
 
 
@@ -389,15 +402,17 @@ def run_mutants(
     baseline: Mapping[str, Claim],
     seed: int,
     only: Sequence[str] | None = None,
+    every: int = 1,
 ) -> list[Outcome]:
-    """Every mutant of every (non-citing) claim of ``cf``, judged by the oracle and the checker."""
+    """Every mutant (``every`` > 1: the sample of :func:`mutants_of`) of every (non-citing)
+    claim of ``cf``, judged by the oracle and the checker."""
     owner = owners(cf)
     out = []
     for entry in cf.claims:
         if entry.kind in CITING or (only is not None and entry.id not in only):
             continue
         base = baseline[entry.id]
-        for m in mutants_of(entry, cf, owner):
+        for m in mutants_of(entry, cf, owner, every):
             mcf, mentry = apply(cf, m)
             try:
                 claim = checker.check(mentry, mcf, baseline)

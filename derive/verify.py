@@ -69,7 +69,7 @@ def table(rows: list[dict[str, str]], columns: Sequence[str]) -> str:
     return "\n".join(lines)
 
 
-def _mutation_subset(ids: Sequence[str] | None, seed: int) -> tuple[list, list]:
+def _mutation_subset(ids: Sequence[str] | None, seed: int, every: int = 1) -> tuple[list, list]:
     """Outcomes of the mutants of the claims ``ids`` (all when None) and, for all, the reads."""
     from derive.mutation import reads, run_mutants
 
@@ -77,26 +77,30 @@ def _mutation_subset(ids: Sequence[str] | None, seed: int) -> tuple[list, list]:
     cf = paper_claims()
     baseline = {c.id: c for c in check_files(model, ctrl, [cf], seed)}
     checker = Checker(model, ctrl, seed)
-    outcomes = run_mutants(checker, cf, baseline, seed, only=ids)
+    outcomes = run_mutants(checker, cf, baseline, seed, only=ids, every=every)
     pairs = reads(checker, cf, baseline) if ids is None or "reads" in ids else []
     return outcomes, pairs
 
 
-def mutation_report(seed: int = SEED, workers: int = 1) -> dict[str, Any]:
+def mutation_report(seed: int = SEED, workers: int = 1, every: int = 1) -> dict[str, Any]:
     """Mutants of the paper's claims file: the score, the exceptions, and what reads what.
 
-    ``workers`` > 1 splits the claims over that many processes (the result is the same)."""
+    ``workers`` > 1 splits the claims over that many processes (the result is the same);
+    ``every`` = k > 1 judges a deterministic sample (every k-th mutant per string and
+    operator, at least one each; see :func:`derive.mutation.mutants_of`)."""
     from derive.mutation import mutants_of, owners, score
 
     if workers <= 1:
-        outcomes, pairs = _mutation_subset(None, seed)
+        outcomes, pairs = _mutation_subset(None, seed, every)
     else:
         import concurrent.futures as cfut
         import multiprocessing as mp
 
         cf = paper_claims()
         owner = owners(cf)
-        cost = sorted(((len(mutants_of(c, cf, owner)), c.id) for c in cf.claims), reverse=True)
+        cost = sorted(
+            ((len(mutants_of(c, cf, owner, every)), c.id) for c in cf.claims), reverse=True
+        )
         shares: list[list[str]] = [[] for _ in range(workers)]
         loads = [0] * workers
         for n, cid in cost:  # greedy: the largest claim to the least loaded worker
@@ -106,7 +110,7 @@ def mutation_report(seed: int = SEED, workers: int = 1) -> dict[str, Any]:
         shares[0].append("reads")
         ctx = mp.get_context("fork")
         with cfut.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            parts = list(pool.map(_mutation_subset, shares, [seed] * workers))
+            parts = list(pool.map(_mutation_subset, shares, [seed] * workers, [every] * workers))
         order = {c.id: i for i, c in enumerate(cf.claims)}
         outcomes = sorted(
             (o for part, _ in parts for o in part), key=lambda o: order[o.mutant.claim_id]

@@ -13,7 +13,7 @@ from derive.checker import Checker, check_files
 from derive.claimfile import paper_claims
 from derive.control import derive_control
 from derive.main import SEED
-from derive.mutation import mutants_of, owners, run_mutants, score, term_mutants
+from derive.mutation import CITING, mutants_of, owners, run_mutants, score, term_mutants
 
 #: Wrong mutants whose verdict is not the operator's category, each for a stated reason.
 #: eq19: with Cbar skew, -Cbar z is exactly Cbar^T z, which the correction table names
@@ -76,11 +76,16 @@ def test_mutants_of_a_few_claims(setup):
 
 
 @pytest.mark.slow
-def test_every_mutant_of_the_paper_is_caught():
-    """The whole file (about 1,000 mutants, a few minutes on two processes)."""
+def test_mutants_of_every_claim_are_caught():
+    """Every sixth mutant per string and operator of the whole file, so at least one of
+    each operator on every string: 402 of the 996 that ``wmr-sym verify --mutations``
+    judges (some five minutes on two processes), keeping the suite in its CI budget."""
     from derive.verify import mutation_report
 
-    result = mutation_report(SEED, workers=2)
+    result = mutation_report(SEED, workers=2, every=6)
+    cf, owner = paper_claims(), owners(paper_claims())
+    full = sum(len(mutants_of(c, cf, owner)) for c in cf.claims if c.kind not in CITING)
+    assert 0.3 * full < result["mutants"] < 0.5 * full
     _check(result["outcomes"])
     assert result["caught_fraction"] == 1.0
     assert result["category_fraction"] >= 0.95
