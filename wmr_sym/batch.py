@@ -21,7 +21,8 @@ Error estimate (step doubling). Every run is integrated a second time with every
 doubled; ``error_estimate = max |x_f - x_f(2 h)|`` over [x, y, phi, v, omega]. A run whose
 estimate exceeds ``tol_error`` (default 1e-6) is redone with every step halved (the
 start-up too; up to ``MAX_REFINE`` times); ``step`` records its largest step. A run
-that leaves ``sim.bound`` is redone the same way until two step sizes agree on when it
+that leaves ``sim.bound`` is redone the same way until two step sizes of at most 10 ms
+(``rosenbrock.CONFIRM_STEP``) agree on when it
 left (then it is ``diverged`` and ``accurate``; its estimate is inf): a blow-up of the
 fixed step is not a divergence of the loop. The metrics follow
 :class:`wmr_sym.sim.SimResult`: sampled on the output grid, phi~ wrapped into
@@ -421,12 +422,10 @@ class Batch:
         for lv in range(1, MAX_REFINE + 1):  # every step halved, the start-up included
             diverged = ~self._finite(out)
             # A divergence is the loop's when the run leaves the bound at the same time at
-            # two step sizes (within two of the coarser steps and one output interval); a
-            # blow-up of the fixed step (where the torque saturates, say, and the Jacobian
-            # misses the stiff mode) moves, and is redone like an inaccurate run.
+            # two step sizes, the finer at most ros.CONFIRM_STEP; until then it may be a
+            # blow-up of the fixed step, and is redone like an inaccurate run.
             h = self.max_step / 2.0**level
-            with np.errstate(invalid="ignore"):
-                confirmed = diverged & (np.abs(out[:, _TC] - left_before) <= 4 * h + self.dt)
+            confirmed = diverged & ros.same_crossing(out[:, _TC], left_before, h, self.dt)
             redo = np.flatnonzero(
                 (diverged & ~confirmed) | (~diverged & ~(out[:, -1] <= self.tol_error))
             )
@@ -438,8 +437,7 @@ class Batch:
         else:  # the finest level's verdicts
             diverged = ~self._finite(out)
             h = self.max_step / 2.0**level
-            with np.errstate(invalid="ignore"):
-                confirmed = diverged & (np.abs(out[:, _TC] - left_before) <= 4 * h + self.dt)
+            confirmed = diverged & ros.same_crossing(out[:, _TC], left_before, h, self.dt)
         res = self._metrics(out, tol, confirmed)
         res["step"] = self.max_step / 2.0**level
         return res

@@ -252,6 +252,21 @@ def schedule(
     return np.array([*start, *([last] * (n - 1)), *(land or [last])])
 
 
+CONFIRM_STEP = 0.01  # s: a divergence counts once two step sizes this small agree on it
+
+
+def same_crossing(t_fine, t_coarse, h, dt: float):
+    """Whether runs at steps h and 2 h left the divergence bound at the same time (within
+    two of the coarser steps and one output interval ``dt``) at a step h <= CONFIRM_STEP;
+    works on arrays. A blow-up of the fixed step where the torque leaves saturation (the
+    Jacobian there misses the stiff mode) happens at the same instant at 80 and 40 ms, so
+    agreement alone does not make a divergence: seen on 35 runs of the ROA study, which
+    CVODES and 10 ms steps keep bounded."""
+    with np.errstate(invalid="ignore"):
+        near = np.abs(np.asarray(t_fine) - np.asarray(t_coarse)) <= 4 * np.asarray(h) + dt
+        return near & (np.asarray(h) <= CONFIRM_STEP * (1 + 1e-9))
+
+
 _SCHEDULES: dict[tuple[float, float, int], np.ndarray] = {}
 
 

@@ -532,9 +532,9 @@ def _run_rodas4(loop, sc, grid, X0, P, backend, accuracy):
         try:
             _check_steps(loop, traj, grid, P, bound, fn)
         except DivergenceError as err:
-            # A blow-up of the fixed step (e.g. where the torque saturates and the
-            # Jacobian misses the stiff mode) moves when the step is halved; a divergence
-            # of the loop crosses the bound at the same time at both steps.
+            # A divergence of the loop leaves the bound at the same time at two small
+            # steps; a blow-up of the fixed step (where the torque leaves saturation and
+            # the Jacobian misses the stiff mode) does not survive them.
             if level == MAX_REFINE or (
                 crossed is not None and _same_crossing(err, crossed, H, level, grid)
             ):
@@ -575,9 +575,11 @@ def _run_rodas4(loop, sc, grid, X0, P, backend, accuracy):
 
 
 def _same_crossing(a: DivergenceError, b: DivergenceError, H: float, level: int, grid) -> bool:
-    """Whether two runs (steps H / 2^level and twice that) left the bound at the same time:
-    within two of the coarser steps plus one output interval."""
-    return abs(a.t - b.t) <= 4 * H / 2**level + float(grid[1] - grid[0])
+    """Whether runs at steps H / 2^level and twice that left the bound at the same time
+    (see :func:`wmr_sym.rosenbrock.same_crossing`)."""
+    from wmr_sym import rosenbrock as ros
+
+    return bool(ros.same_crossing(a.t, b.t, H / 2**level, float(grid[1] - grid[0])))
 
 
 def _check_steps(loop, traj, grid, P, bound, fn) -> None:

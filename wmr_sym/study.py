@@ -256,7 +256,7 @@ def confirm_runs(
     again by :func:`wmr_sym.simulate` (CVODES, adaptive step) and its metrics replaced
     (``checked`` = True; ``batch_outcome`` keeps what the batch's numbers said): a second
     opinion from an adaptive integrator on the runs where the batch's fixed steps had to
-    be refined most (the batch already redoes a run that leaves sim.bound until two step
+    be refined most (the batch already redoes a run that leaves sim.bound until two small step
     sizes agree on when it left, and one over its tolerance until it is within it)."""
     n = len(cols["run"])
     out = dict(cols)
