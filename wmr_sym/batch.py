@@ -418,14 +418,8 @@ class Batch:
         out = self._raw(X0, P, 0)
         level = np.zeros(X0.shape[0], dtype=int)
         left_before = np.full(X0.shape[0], np.nan)  # the bound left one level coarser
-        confirmed = np.zeros(X0.shape[0], dtype=bool)
         for lv in range(1, MAX_REFINE + 1):  # every step halved, the start-up included
-            diverged = ~self._finite(out)
-            # A divergence is the loop's when the run leaves the bound at the same time at
-            # two step sizes, the finer at most ros.CONFIRM_STEP; until then it may be a
-            # blow-up of the fixed step, and is redone like an inaccurate run.
-            h = self.max_step / 2.0**level
-            confirmed = diverged & ros.same_crossing(out[:, _TC], left_before, h, self.dt)
+            diverged, confirmed = self._divergence(out, level, left_before)
             redo = np.flatnonzero(
                 (diverged & ~confirmed) | (~diverged & ~(out[:, -1] <= self.tol_error))
             )
@@ -435,12 +429,20 @@ class Batch:
             out[redo] = self._raw(X0[redo], P[redo], lv)
             level[redo] = lv
         else:  # the finest level's verdicts
-            diverged = ~self._finite(out)
-            h = self.max_step / 2.0**level
-            confirmed = diverged & ros.same_crossing(out[:, _TC], left_before, h, self.dt)
+            diverged, confirmed = self._divergence(out, level, left_before)
         res = self._metrics(out, tol, confirmed)
         res["step"] = self.max_step / 2.0**level
         return res
+
+    def _divergence(
+        self, out: np.ndarray, level: np.ndarray, left_before: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(diverged, confirmed) per row. A divergence is the loop's when the run leaves the
+        bound at the same time at two step sizes, the finer at most ros.CONFIRM_STEP; until
+        then it may be a blow-up of the fixed step, and is redone like an inaccurate run."""
+        diverged = ~self._finite(out)
+        h = self.max_step / 2.0**level
+        return diverged, diverged & ros.same_crossing(out[:, _TC], left_before, h, self.dt)
 
     def _finite(self, out: np.ndarray) -> np.ndarray:
         with np.errstate(invalid="ignore"):

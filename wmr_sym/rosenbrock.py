@@ -227,7 +227,7 @@ def schedule(
     final-state error at equal steps and, as it hardly changes when every step is doubled,
     step doubling cannot see it. Ending with steps that resolve the fast mode removes it:
     on the paper run the final-state error falls from 6.6e-9 to 3.9e-10, and the
-    doubling estimate (1.4e-9) bounds it again. The steps sum to ``t_final``.
+    doubling estimate (2.9e-9) bounds it again. The steps sum to ``t_final``.
     """
     if not (t_final > 0 and H > 0 and h0 > 0 and growth >= 1 and landing >= 0):
         raise ValueError(
