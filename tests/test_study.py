@@ -269,21 +269,14 @@ def test_studies_ship_with_the_package():
 
 
 # --------------------------------------------------------------------------------------
-# NMPC rows (the variant lives in another branch: detected from the scenario schema)
+# NMPC rows
 # --------------------------------------------------------------------------------------
-def test_nmpc_rows_follow_the_schema(monkeypatch, tmp_path):
-    """Without "nmpc" among the schema's variants there are no NMPC runs; with it, the laws
-    table and the mismatch table get NMPC rows through simulate (faked here: a Kanayama run
-    under the NMPC's name, with a solve-time median in its settings)."""
+def test_nmpc_rows_in_the_laws_table(monkeypatch, tmp_path):
+    """The laws table and the mismatch table get NMPC rows through simulate (faked here
+    for speed: a Kanayama run under the NMPC's name, with a solve-time median)."""
     from wmr_sym import study
-    from wmr_sym.scenario import SCHEMA
 
-    assert study.nmpc_available() == ("nmpc" in SCHEMA["sim"]["variant"].choices)
-    monkeypatch.setattr(study, "nmpc_available", lambda: False)
     st = load_study("torque", small=True)
-    assert study._nmpc_cases(st, ["paper"], 20.0) == []
-
-    monkeypatch.setattr(study, "nmpc_available", lambda: True)
     assert [c["point"] for c in study._nmpc_cases(st, ["paper"], 20.0)] == ["com", "axle"]
     real = study.simulate_case
 

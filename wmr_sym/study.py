@@ -390,13 +390,6 @@ def _cores() -> int:
 # --------------------------------------------------------------------------------------
 # Single simulations (laws x criteria, NMPC): SimResult -> one row
 # --------------------------------------------------------------------------------------
-def nmpc_available() -> bool:
-    """Whether the scenario schema accepts ``variant = "nmpc"`` (the NMPC branch merged)."""
-    from wmr_sym.scenario import SCHEMA
-
-    return "nmpc" in (SCHEMA["sim"]["variant"].choices or ())
-
-
 def _law_call_s(variant: str, sc: Any) -> float:
     """Median wall time (s) of one call of the generated control law (CasADi VM)."""
     from wmr_sym import load
@@ -499,9 +492,7 @@ def simulate_cases(cases: list[dict[str, Any]], processes: bool = False) -> list
 
 
 def _nmpc_cases(study: Study, scenarios: list[str], tau_max: float) -> list[dict[str, Any]]:
-    """The NMPC runs of a study (none before the NMPC variant exists)."""
-    if not nmpc_available():
-        return []
+    """The NMPC runs of a study (one per scenario and tracked point)."""
     return [
         {"scenario": s, "variant": "nmpc", "point": p, "tau_max": tau_max}
         for s in scenarios
