@@ -11,6 +11,8 @@ import pytest
 
 from wmr_sym import rosenbrock as ros
 
+SEED = 20261217
+
 
 def _run(rhs: ca.Function, x0, t_final: float, steps: np.ndarray, p=()):
     """Chained steps on the VM: (final state, per-step (start, h, coef))."""
@@ -99,14 +101,14 @@ def test_landing_removes_the_stiff_offset_that_step_doubling_cannot_see():
     sc = prepare("paper", "kanayama", "com", {})
     loop, ref = scenario_loop(sc)
     X0, P = loop.pack(sc, ref)
-    step = ros.vm_functions(loop)[0]
+    block = ros.vm_functions(loop)[0]
     exact = _loop_reference(loop, X0, P, 20.0)
     out = {}
     for landing in (0.0, ros.DEFAULT_LANDING):
         fine = ros.schedule(20.0, 0.08, ros.DEFAULT_H0, ros.DEFAULT_GROWTH, landing)
         coarse = ros.schedule(20.0, 0.16, 2 * ros.DEFAULT_H0, ros.DEFAULT_GROWTH, 2 * landing)
-        xf = ros.integrate(loop, X0, P, fine, step).final[:5]
-        x2 = ros.integrate(loop, X0, P, coarse, step).final[:5]
+        xf = ros.integrate(loop, X0, P, fine, block).final[:5]
+        x2 = ros.integrate(loop, X0, P, coarse, block).final[:5]
         out[landing] = (np.abs(xf - exact).max(), np.abs(xf - x2).max())
     (err0, est0), (err1, est1) = out[0.0], out[ros.DEFAULT_LANDING]
     assert est0 < err0  # the blind spot
@@ -118,3 +120,44 @@ def _loop_reference(loop, X0, P, T) -> np.ndarray:
     dae = {"t": t, "x": x, "p": p, "ode": loop.rhs(t, x, p)}
     opts = {"abstol": 1e-14, "reltol": 1e-14, "max_num_steps": 10**7}
     return np.array(ca.integrator("ref", "cvodes", dae, 0.0, T, opts)(x0=X0, p=P)["xf"]).ravel()[:5]
+
+
+def test_compiled_runner_chains_the_same_steps_as_the_vm_and_single_steps():
+    """The compiled loop over the steps (C, through ctypes) gives the single steps' results
+    chained one by one, on the paper loop, for two step counts (no recompilation)."""
+    from wmr_sym.loop import scenario_loop
+    from wmr_sym.sim import prepare
+
+    sc = prepare("paper", "kanayama", "com", {})
+    loop, ref = scenario_loop(sc)
+    X0, P = loop.pack(sc, ref)
+    compiled, vm = ros.loop_functions(loop)[0], ros.vm_functions(loop)[0]
+    if not isinstance(compiled, ros.CompiledRunner):
+        pytest.skip("no C compiler")
+    rng = np.random.default_rng(SEED)
+    for n in (7, 40):
+        steps = rng.uniform(0.001, 0.08, n)
+        a, b = compiled(X0, P, steps), vm(X0, P, steps)
+        for got, want in ((a.x1, b.x1), (a.coef, b.coef), (a.err, b.err)):
+            assert got.shape == want.shape
+            np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13)
+        np.testing.assert_array_equal(a.starts, ros.step_times(steps))
+    step = vm.step  # and the VM chain is the single step applied n times
+    x = X0
+    for k, h in enumerate(steps):
+        x1, coef, _ = (np.array(v).ravel() for v in step(x, a.starts[k], h, P))
+        np.testing.assert_allclose(a.x1[k], x1, rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(a.coef[k], coef, rtol=1e-13, atol=1e-13)
+        x = x1
+    with pytest.raises(ValueError, match="x0 has 3 entries"):
+        compiled(X0[:3], P, steps)
+
+
+def test_a_step_of_size_zero_changes_nothing():
+    """h = 0 (the padding of the batch's last block) leaves the state and its dense output."""
+    step = ros.step_function(_oscillator(), "test_step")
+    x1, coef, err = (np.array(v).ravel() for v in step([1.0, -0.5], 0.3, 0.0, []))
+    assert list(x1) == list(coef[:2]) == list(coef[2:4]) == [1.0, -0.5]
+    assert not coef[4:].any() and not err.any()
+    x1, _, _ = (np.array(v).ravel() for v in step([1.0, -0.5], 0.3, 0.1, []))
+    assert np.abs(x1 - [1.0, -0.5]).max() > 1e-3  # a real step moves

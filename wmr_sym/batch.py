@@ -102,7 +102,7 @@ def metric_step(loop, name: str) -> ca.Function:
     w, m, tg = ca.SX.sym("w", 4 * SLOTS), ca.SX.sym("m", SLOTS), ca.SX.sym("tg", SLOTS)
     p = ca.SX.sym("p", loop.n_p)
     active = h > 0
-    x1, coef, _ = step(acc[:N_X], t, ca.if_else(active, h, 1.0), p)
+    x1, coef, _ = step(acc[:N_X], t, h, p)  # (h = 0: x1 = x)
     sq, peak, left = acc[N_X : N_X + 3], acc[N_X + 3 : N_X + 5], acc[N_X + 5]
     left = ca.if_else(loop.beyond(acc[:N_X], p), ca.fmin(left, t), left)
     for j in range(SLOTS):
@@ -119,10 +119,7 @@ def plain_step(loop, name: str) -> ca.Function:
     """``(x, t, h, p) -> x(t + h)``: one RODAS4 step (h = 0: x unchanged)."""
     step = ros.step_function(loop.flow, f"{name}_rodas4", loop.beyond)
     x, t, h, p = ca.SX.sym("x", N_X), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("p", loop.n_p)
-    x1 = step(x, t, ca.if_else(h > 0, h, 1.0), p)[0]
-    return ca.Function(
-        name, [x, t, h, p], [ca.cse(ca.if_else(h > 0, x1, x))], ["x", "t", "h", "p"], ["x1"]
-    )
+    return ca.Function(name, [x, t, h, p], [step(x, t, h, p)[0]], ["x", "t", "h", "p"], ["x1"])
 
 
 def _blocks(loop, tag: str) -> list[ca.Function]:

@@ -38,6 +38,7 @@ __all__ = [
     "cache_dir",
     "compile_function",
     "compile_library",
+    "library_path",
     "compiled_closed_loop",
     "compiler",
     "rk4_steps",
@@ -180,6 +181,15 @@ def compile_function(
     )[0]
 
 
+def library_path(name: str, recipe: str, flags: Sequence[str] = ("-O2",)) -> Path | None:
+    """Where :func:`compile_library` keeps the library of ``recipe`` (None: no compiler)."""
+    cc = compiler()
+    if cc is None:
+        return None
+    key = _key(recipe, cc, tuple(str(x) for x in flags))
+    return cache_dir() / f"{name}-{key[:24]}.so"
+
+
 def compile_library(
     name: str,
     recipe: str,
@@ -201,13 +211,12 @@ def compile_library(
     ``recipe``).
     Without a compiler, ``build()`` itself is returned (one warning per process).
     """
-    cc = compiler()
-    if cc is None:
+    lib = library_path(name, recipe, flags)
+    if lib is None:
         _warn_no_compiler()
         return list(build())
-    flags = tuple(str(x) for x in flags)
-    key = _key(recipe, cc, flags)
-    lib = cache_dir() / f"{name}-{key[:24]}.so"
+    cc, flags = compiler(), tuple(str(x) for x in flags)
+    assert cc is not None
     with _lock:
         loaded = _loaded.get(str(lib))
         if loaded is not None:

@@ -520,15 +520,15 @@ def _run_rodas4(loop, sc, grid, X0, P, backend, accuracy):
     from wmr_sym import rosenbrock as ros
 
     if backend == "compiled":
-        step, fn = ros.loop_functions(loop)
+        run, fn = ros.loop_functions(loop)
     else:  # the same functions on the VM (slow; for comparison)
-        step, fn = ros.vm_functions(loop)
+        run, fn = ros.vm_functions(loop)
     t_final, bound = float(grid[-1]), float(sc.sim["bound"])
     H = ros.DEFAULT_STEP
-    coarse = ros.integrate(loop, X0, P, ros.cached_schedule(t_final, H, -1), step)
+    coarse = ros.integrate(loop, X0, P, ros.cached_schedule(t_final, H, -1), run)
     crossed: DivergenceError | None = None  # the previous level left the bound
     for level in range(MAX_REFINE + 1):  # each level halves every step of the one before
-        traj = ros.integrate(loop, X0, P, ros.cached_schedule(t_final, H, level), step)
+        traj = ros.integrate(loop, X0, P, ros.cached_schedule(t_final, H, level), run)
         try:
             _check_steps(loop, traj, grid, P, bound, fn)
         except DivergenceError as err:
