@@ -193,7 +193,7 @@ def test_batch_is_independent_of_chunks_and_threads():
 
     inputs = monte_carlo_inputs(11, seed=5)
     a = Batch("paper", chunk=3, n_threads=2, overrides={"t_final": 2.0}).run(**inputs)
-    b = Batch("paper", n_threads=1, overrides={"t_final": 2.0}).run(**inputs)  # one padded chunk
+    b = Batch("paper", n_threads=1, overrides={"t_final": 2.0}).run(**inputs)  # one chunk
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
@@ -221,13 +221,38 @@ def test_batch_without_openmp_runs_the_same_code_on_one_thread(monkeypatch):
         np.testing.assert_array_equal(serial[k], omp[k], err_msg=k)
 
 
-def test_openmp_schedule_patch_finds_its_two_loops():
-    from wmr_sym.batch import OMP_SCHEDULE, _omp_schedule
+def test_batch_driver_source_loops_over_runs_with_the_openmp_schedule():
+    from wmr_sym.batch import OMP_SCHEDULE, driver_source, metric_step, plain_step
+    from wmr_sym.loop import scenario_loop
+    from wmr_sym.sim import prepare
 
-    src = "a\n#pragma omp parallel for private(i)\nb\n#pragma omp parallel for private(j)\n"
-    assert _omp_schedule(src).count(f"#pragma omp parallel for {OMP_SCHEDULE} private") == 2
-    with pytest.raises(ValueError, match="expected two"):
-        _omp_schedule("#pragma omp parallel for\n")
+    loop, _ = scenario_loop(prepare("paper"))
+    src = driver_source(metric_step(loop, "m_step"), plain_step(loop, "p_step"), "drv")
+    assert src.count(f"#pragma omp parallel for {OMP_SCHEDULE}") == 1
+    assert "int drv(" in src and "m_step(arg, res, iw, work, 0)" in src
+    assert "p_step(arg, res, iw, work, 0)" in src
+
+
+def test_batch_without_a_compiler_runs_the_same_steps_on_the_vm(monkeypatch):
+    """No compiler: one CompilerNotFoundWarning, the steps chained on CasADi's VM, and the
+    answers of the compiled driver."""
+    from wmr_sym import batch as bm
+    from wmr_sym import compiled
+
+    inputs = {"initial": np.array([[0.1, -0.2, 0.3, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]])}
+    over = {"t_final": 0.5}
+    monkeypatch.setenv("CC", "none")
+    monkeypatch.setattr(compiled, "_warned", False)
+    with pytest.warns(compiled.CompilerNotFoundWarning):
+        vm = bm.Batch("paper", overrides=over)
+        res_vm = vm.run(**inputs)
+    assert isinstance(vm.functions(), bm._VMDriver)
+    monkeypatch.delenv("CC")
+    if compiled.compiler() is None:
+        return
+    res_c = bm.Batch("paper", overrides=over).run(**inputs)
+    for k in res_c:
+        np.testing.assert_allclose(res_vm[k], res_c[k], rtol=1e-12, atol=1e-14, err_msg=k)
 
 
 @needs_cc

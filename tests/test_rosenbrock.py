@@ -151,13 +151,3 @@ def test_compiled_runner_chains_the_same_steps_as_the_vm_and_single_steps():
         x = x1
     with pytest.raises(ValueError, match="x0 has 3 entries"):
         compiled(X0[:3], P, steps)
-
-
-def test_a_step_of_size_zero_changes_nothing():
-    """h = 0 (the padding of the batch's last block) leaves the state and its dense output."""
-    step = ros.step_function(_oscillator(), "test_step")
-    x1, coef, err = (np.array(v).ravel() for v in step([1.0, -0.5], 0.3, 0.0, []))
-    assert list(x1) == list(coef[:2]) == list(coef[2:4]) == [1.0, -0.5]
-    assert not coef[4:].any() and not err.any()
-    x1, _, _ = (np.array(v).ravel() for v in step([1.0, -0.5], 0.3, 0.1, []))
-    assert np.abs(x1 - [1.0, -0.5]).max() > 1e-3  # a real step moves

@@ -7,15 +7,16 @@ method of :mod:`wmr_sym.rosenbrock` on the fixed step schedule of
 ``step``, default 80 ms, and always shorter than ``SLOTS`` output intervals).
 Each step evaluates its dense output at the output times it contains, where the
 tracking error (phi~ wrapped) and the applied torque update a running sum of squares and
-a running peak. A block of BLOCK chained steps, mapped over a chunk of ``chunk`` runs with OpenMP
-(``#pragma omp parallel for`` in the generated C, compiled with ``-fopenmp``), is compiled
-once per structure (:func:`wmr_sym.compiled.compile_library`) and called through
-preallocated buffers; the time loop over blocks runs in Python. The step sizes, output
-times and weights are inputs shared by the runs of a chunk: a new ``t_final`` or output
-grid never recompiles. (OpenMP, not CasADi's ``map(n, "thread")``: that one starts new
-threads on every call, and the page faults of their fresh stacks cost as much as the
-second core gains; measured 1.3x on 2 cores against 1.95x.) Without OpenMP in the
-compiler the same blocks run in one thread.
+a running peak. A small C driver (``_DRIVER``), compiled with the two SX steps into one
+library per structure (:func:`wmr_sym.compiled.compile_library`, ``-fopenmp``) and called
+through ctypes, loops over the runs with ``#pragma omp parallel for`` and, in each run,
+over the steps, each step reading and writing two local buffers in turn: no copies and no
+calls back into CasADi per step. The step sizes, output times and weights are inputs
+shared by the runs: a new ``t_final`` or output grid never recompiles. (OpenMP, not
+CasADi's ``map(n, "thread")``: that one starts new threads on every call, and the page
+faults of their fresh stacks cost as much as the second core gains; measured 1.3x on 2
+cores against 1.95x.) Without OpenMP in the compiler the same driver runs in one thread;
+without a compiler the same steps run on CasADi's VM.
 
 Error estimate (step doubling). Every run is integrated a second time with every step
 doubled; ``error_estimate = max |x_f - x_f(2 h)|`` over [x, y, phi, v, omega]. A run whose
@@ -31,9 +32,7 @@ fixed step is not a divergence of the loop. The metrics follow
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
-import io
 import os
 import threading
 import warnings
@@ -60,10 +59,9 @@ METRICS = (
     "step",
 )
 DEFAULT_TOL_ERROR = 1e-6  # largest accepted final-state error estimate per run
-DEFAULT_CHUNK = 64  # runs per call of the compiled OpenMP map (the last chunk is padded)
+DEFAULT_CHUNK = 1024  # runs per call of the compiled driver (bounds its working memory)
 MAX_REFINE = 4  # halvings of the step for runs over the tolerance
 SLOTS = 8  # output times evaluated per step (a step is shorter than SLOTS output intervals)
-BLOCK = 32  # steps per call of a compiled block (the time loop runs over blocks)
 _NACC = N_X + 6  # x (8), sum of e^2 (3), peak |tau| (2), time the bound was left (1)
 _NOUT = N_X + 3 + 3 + 2 + 1 + 1  # x_f, e_f, sum e^2, peak |tau|, that time, error estimate
 _TC = N_X + 8  # column of the time the bound was left (inf: never) in the raw output
@@ -95,14 +93,12 @@ def _e_tau(loop, t, x, p, wrap=_wrap):
 
 def metric_step(loop, name: str) -> ca.Function:
     """``(acc, t, h, w[4 SLOTS], m[SLOTS], tg[SLOTS], p) -> acc``: one RODAS4 step, then the
-    metrics at the step's output times (slot j: dense weights w[4j:4j+4], mask m[j], time tg[j]).
-    A step with h = 0 leaves acc unchanged (the padding of the last block)."""
+    metrics at the step's output times (slot j: dense weights w[4j:4j+4], mask m[j], time tg[j])."""
     step = ros.step_function(loop.flow, f"{name}_rodas4", loop.beyond)
     acc, t, h = ca.SX.sym("acc", _NACC), ca.SX.sym("t"), ca.SX.sym("h")
     w, m, tg = ca.SX.sym("w", 4 * SLOTS), ca.SX.sym("m", SLOTS), ca.SX.sym("tg", SLOTS)
     p = ca.SX.sym("p", loop.n_p)
-    active = h > 0
-    x1, coef, _ = step(acc[:N_X], t, h, p)  # (h = 0: x1 = x)
+    x1, coef, _ = step(acc[:N_X], t, h, p)
     sq, peak, left = acc[N_X : N_X + 3], acc[N_X + 3 : N_X + 5], acc[N_X + 5]
     left = ca.if_else(loop.beyond(acc[:N_X], p), ca.fmin(left, t), left)
     for j in range(SLOTS):
@@ -110,73 +106,79 @@ def metric_step(loop, name: str) -> ca.Function:
         e, tau = _e_tau(loop, tg[j], x_j, p, _wrap_floor)
         sq = sq + ca.if_else(m[j] > 0, e**2, 0)
         peak = ca.if_else(m[j] > 0, ca.fmax(peak, ca.fabs(tau)), peak)
-    nxt = ca.if_else(active, ca.vertcat(x1, sq, peak, left), acc)
+    nxt = ca.vertcat(x1, sq, peak, left)
     names = ["acc", "t", "h", "w", "m", "tg", "p"]
     return ca.Function(name, [acc, t, h, w, m, tg, p], [ca.cse(nxt)], names, ["acc_next"])
 
 
 def plain_step(loop, name: str) -> ca.Function:
-    """``(x, t, h, p) -> x(t + h)``: one RODAS4 step (h = 0: x unchanged)."""
+    """``(x, t, h, p) -> x(t + h)``: one RODAS4 step."""
     step = ros.step_function(loop.flow, f"{name}_rodas4", loop.beyond)
     x, t, h, p = ca.SX.sym("x", N_X), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("p", loop.n_p)
     return ca.Function(name, [x, t, h, p], [step(x, t, h, p)[0]], ["x", "t", "h", "p"], ["x1"])
 
 
-def _blocks(loop, tag: str) -> list[ca.Function]:
-    """The two compiled block functions: BLOCK chained steps each (metrics; plain)."""
-    ms, ps = metric_step(loop, f"batch_step_{tag}"), plain_step(loop, f"batch_plain_{tag}")
-    B = BLOCK
-    acc, x, p = ca.MX.sym("acc", _NACC), ca.MX.sym("x", N_X), ca.MX.sym("p", loop.n_p)
-    T, Hs = ca.MX.sym("t", 1, B), ca.MX.sym("h", 1, B)
-    W, M, TG = ca.MX.sym("w", 4 * SLOTS, B), ca.MX.sym("m", SLOTS, B), ca.MX.sym("tg", SLOTS, B)
-    a_end = ms.mapaccum(f"{ms.name()}_acc", B)(acc, T, Hs, W, M, TG, p)[:, -1]
-    x_end = ps.mapaccum(f"{ps.name()}_acc", B)(x, T, Hs, p)[:, -1]
-    return [
-        ca.Function(f"batch_block_{tag}", [acc, T, Hs, W, M, TG, p], [a_end]),
-        ca.Function(f"batch_coarse_{tag}", [x, T, Hs, p], [x_end]),
-    ]
-
-
-def _chunk_blocks(loop, tag: str, chunk: int) -> list[ca.Function]:
-    """The two blocks mapped over ``chunk`` runs with OpenMP; the schedule inputs (times,
-    steps, weights, masks, output times) are shared by the runs, x/acc and p are per run."""
-    block, coarse = _blocks(loop, tag)
-    with _quiet_stderr():  # CasADi's own VM has no OpenMP and says so; the generated C has
-        return [
-            block.map(f"{block.name()}_omp{chunk}", "openmp", chunk, [1, 2, 3, 4, 5], []),
-            coarse.map(f"{coarse.name()}_omp{chunk}", "openmp", chunk, [1, 2], []),
-        ]
-
-
-@contextlib.contextmanager
-def _quiet_stderr():
-    """Silence standard error for the duration: CasADi's Python module prints its C++
-    warnings through ``sys.stderr``, other builds straight to file descriptor 2."""
-    with contextlib.redirect_stderr(io.StringIO()):
-        try:
-            saved = os.dup(2)
-        except OSError:  # no stderr to silence
-            yield
-            return
-        try:
-            with open(os.devnull, "w") as null:
-                os.dup2(null.fileno(), 2)
-                yield
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-
-
 OMP_SCHEDULE = "schedule(dynamic, 1)"  # runs handed out one by one: a core that another
-# process slows down takes fewer runs instead of holding up the chunk
+# process slows down takes fewer runs instead of holding up the others
+
+_DRIVER = """
+/* generated by wmr_sym.batch: n_runs runs (OpenMP threads over runs), each n_fine steps of
+   {metric} (the metrics run) and n_coarse steps of {plain} (every step doubled, the error
+   estimate's run). Row r of acc0, p, acc and x2 belongs to run r; row k of t, h, w, m, tg
+   (tc, hc) to step k. Each run ping-pongs between two local buffers: no copies per step. */
+CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int n_coarse,
+    const casadi_real* acc0, const casadi_real* p, const casadi_real* t,
+    const casadi_real* h, const casadi_real* w, const casadi_real* m,
+    const casadi_real* tg, const casadi_real* tc, const casadi_real* hc,
+    casadi_real* acc, casadi_real* x2) {{
+  casadi_int r, failed = 0;
+#pragma omp parallel for {schedule} reduction(|:failed)
+  for (r = 0; r < n_runs; ++r) {{
+    const casadi_real* arg[{sz_arg}];
+    casadi_real* res[{sz_res}];
+    casadi_int iw[{sz_iw}];
+    casadi_real work[{sz_w}], buf[2 * {nacc}], *a = buf, *b = buf + {nacc}, *swap;
+    const casadi_real* pr = p + r * {np};
+    casadi_int i, k;
+    for (i = 0; i < {nacc}; ++i) a[i] = acc0[r * {nacc} + i];
+    for (k = 0; k < n_fine; ++k) {{
+      arg[0] = a; arg[1] = t + k; arg[2] = h + k; arg[3] = w + k * {nw};
+      arg[4] = m + k * {slots}; arg[5] = tg + k * {slots}; arg[6] = pr; res[0] = b;
+      if ({metric}(arg, res, iw, work, 0)) failed |= 1;
+      swap = a; a = b; b = swap;
+    }}
+    for (i = 0; i < {nacc}; ++i) acc[r * {nacc} + i] = a[i];
+    for (i = 0; i < {nx}; ++i) a[i] = acc0[r * {nacc} + i];
+    for (k = 0; k < n_coarse; ++k) {{
+      arg[0] = a; arg[1] = tc + k; arg[2] = hc + k; arg[3] = pr; res[0] = b;
+      if ({plain}(arg, res, iw, work, 0)) failed |= 1;
+      swap = a; a = b; b = swap;
+    }}
+    for (i = 0; i < {nx}; ++i) x2[r * {nx} + i] = a[i];
+  }}
+  return (int) failed;
+}}
+"""
 
 
-def _omp_schedule(source: str) -> str:
-    """The generated C with the OpenMP loop over runs scheduled by OMP_SCHEDULE."""
-    pragma = "#pragma omp parallel for"
-    if source.count(pragma) != 2:
-        raise ValueError(f"batch: expected two '{pragma}' loops in the generated C")
-    return source.replace(pragma, f"{pragma} {OMP_SCHEDULE}")
+def driver_source(metric: ca.Function, plain: ca.Function, name: str) -> str:
+    """The C of the batch driver ``name`` (``_DRIVER``) calling the two compiled steps."""
+    fns = (metric, plain)
+    return _DRIVER.format(
+        name=name,
+        metric=metric.name(),
+        plain=plain.name(),
+        schedule=OMP_SCHEDULE,
+        nacc=_NACC,
+        nx=N_X,
+        np=metric.size1_in(6),
+        nw=4 * SLOTS,
+        slots=SLOTS,
+        sz_arg=max(max(f.sz_arg() for f in fns), 1),
+        sz_res=max(max(f.sz_res() for f in fns), 1),
+        sz_iw=max(max(f.sz_iw() for f in fns), 1),
+        sz_w=max(max(f.sz_w() for f in fns), 1),
+    )
 
 
 _GOMP: list[Any] = []
@@ -193,25 +195,57 @@ def _set_threads(n: int) -> None:
         _GOMP[0](int(n))
 
 
-class _Call:
-    """A compiled function called through preallocated buffers (no DM round trips)."""
+class _Driver:
+    """The compiled batch driver through ctypes (releases the GIL while it runs)."""
 
-    def __init__(self, f: ca.Function):
-        self.f = f
-        self.buf, self.run = f.buffer()
-        self.out = [np.empty(f.nnz_out(i)) for i in range(f.n_out())]
-        for i, r in enumerate(self.out):
-            self.buf.set_res(i, memoryview(r))
+    def __init__(self, lib, name: str):
+        self._lib = ctypes.CDLL(str(lib))  # kept: the library stays loaded with the driver
+        fn = getattr(self._lib, name)
+        ll, ptr = ctypes.c_longlong, ctypes.c_void_p
+        fn.argtypes = [ll, ll, ll] + [ptr] * 11
+        fn.restype = ctypes.c_int
+        self._fn = fn
 
-    def __call__(self, *args: np.ndarray) -> np.ndarray:
-        for i, a in enumerate(args):
-            self.buf.set_arg(i, memoryview(a))
-        self.run()
-        return self.out[0]
+    def __call__(
+        self, acc0: np.ndarray, p: np.ndarray, fine, coarse
+    ) -> tuple[np.ndarray, np.ndarray]:
+        n = acc0.shape[0]
+        acc, x2 = np.empty((n, _NACC)), np.empty((n, N_X))
+        arrays = (acc0, p, *fine, *coarse, acc, x2)
+        assert all(a.flags.c_contiguous and a.dtype == np.float64 for a in arrays)
+        rc = self._fn(n, fine[0].size, coarse[0].size, *(a.ctypes.data for a in arrays))
+        if rc:
+            raise RuntimeError(f"batch: the compiled step failed (code {rc})")
+        return acc, x2
+
+
+class _VMDriver:
+    """The driver's work on CasADi's VM (no compiler; same answers, slower): per run, the
+    steps chained with ``mapaccum``."""
+
+    def __init__(self, metric: ca.Function, plain: ca.Function):
+        self.metric, self.plain = metric, plain
+        self._chains: dict[tuple[int, int], tuple[ca.Function, ca.Function]] = {}
+
+    def __call__(
+        self, acc0: np.ndarray, p: np.ndarray, fine, coarse
+    ) -> tuple[np.ndarray, np.ndarray]:
+        (t, h, w, m, tg), (tc, hc) = fine, coarse
+        key = (t.size, tc.size)
+        if key not in self._chains:
+            self._chains[key] = (self.metric.mapaccum(t.size), self.plain.mapaccum(tc.size))
+        fm, fc = self._chains[key]
+        acc, x2 = np.empty((acc0.shape[0], _NACC)), np.empty((acc0.shape[0], N_X))
+        for r in range(acc0.shape[0]):
+            pr = np.tile(p[r][:, None], t.size)
+            acc[r] = np.array(fm(acc0[r], t[None, :], h[None, :], w.T, m.T, tg.T, pr))[:, -1]
+            pr = np.tile(p[r][:, None], tc.size)
+            x2[r] = np.array(fc(acc0[r, :N_X], tc[None, :], hc[None, :], pr))[:, -1]
+        return acc, x2
 
 
 def _slots(grid: np.ndarray, steps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per step, its output times in (start, end]: weights (4 SLOTS x N), mask, times."""
+    """Per step (rows), its output times in (start, end]: weights (N x 4 SLOTS), mask, times."""
     starts = ros.step_times(steps)
     ends = starts + steps
     n = steps.size
@@ -226,23 +260,7 @@ def _slots(grid: np.ndarray, steps: np.ndarray) -> tuple[np.ndarray, np.ndarray,
         W[kk, j] = ros.dense_weights(np.array([s]))[0]
         M[kk, j], T[kk, j] = 1.0, grid[i + 1]
         fill[kk] += 1
-    return W.reshape(n, 4 * SLOTS).T.copy(), M.T.copy(), T.T.copy()
-
-
-def _split(arrays: list[np.ndarray]) -> list[tuple[np.ndarray, ...]]:
-    """Columns (steps) cut into blocks of BLOCK, the last padded with h = 0 (no-op steps)."""
-    n = arrays[0].shape[1]
-    padded = -(-n // BLOCK) * BLOCK
-    out = []
-    for lo in range(0, padded, BLOCK):
-        part = []
-        for a in arrays:
-            blk = np.zeros((a.shape[0], BLOCK))
-            take = a[:, lo : min(n, lo + BLOCK)]
-            blk[:, : take.shape[1]] = take
-            part.append(blk)
-        out.append(tuple(part))
-    return out
+    return W.reshape(n, 4 * SLOTS), M, T
 
 
 @dataclass
@@ -253,8 +271,7 @@ class Batch:
     run, one row per run; inputs left out take the scenario's values. ``overrides`` are
     scenario fields by name, as for :func:`wmr_sym.simulate` (e.g. ``{"t_final": 5}``).
     ``n_threads``: OpenMP threads (default: the cores this process may use); ``chunk``:
-    runs per call of the compiled loop over runs (each chunk size is compiled once, then
-    cached); ``step``: the largest RODAS4 step (s); ``tol_error``: the largest accepted
+    runs per call of the compiled driver (any size; nothing is compiled per size); ``step``: the largest RODAS4 step (s); ``tol_error``: the largest accepted
     error estimate per run; ``flags``: the C compiler's flags.
     """
 
@@ -281,7 +298,7 @@ class Batch:
         self.bound = float(sim["bound"])
         self.n_threads = int(self.n_threads or n_cores())
         self.max_step = min(float(self.step), SLOTS * self.dt * (1 - 1e-6))
-        self._fns: tuple[ca.Function, ca.Function] | None = None
+        self._fns: _Driver | _VMDriver | None = None
         self._runs: dict[Any, Any] = {}
         self._lock = threading.Lock()
 
@@ -291,35 +308,40 @@ class Batch:
         return self.loop.pack_many(self.sc, self.ref, initial, plant, gains, params, n)
 
     # -- compiled functions -----------------------------------------------------------------
-    def functions(self) -> tuple[ca.Function, ca.Function]:
-        """(metric block, coarse block) mapped over ``chunk`` runs, compiled once per
-        structure and chunk size and cached on disk (OpenMP where the compiler has it)."""
+    def functions(self) -> _Driver | _VMDriver:
+        """The compiled driver (``_DRIVER``) with its two steps, compiled once per structure
+        and cached on disk (OpenMP where the compiler has it)."""
         if self._fns is None:
             import hashlib
             from pathlib import Path
 
-            from wmr_sym.compiled import compile_library
+            from wmr_sym.compiled import compile_library, library_path
 
-            loop, chunk = self.loop, int(self.chunk)
+            loop = self.loop
             tag = f"{loop.variant}_{loop.point}_{loop.ref_key[0]}"
-            names = [f"batch_block_{tag}_omp{chunk}", f"batch_coarse_{tag}_omp{chunk}"]
+            names = [f"batch_step_{tag}", f"batch_plain_{tag}"]
+            driver = f"batch_run_{tag}"
             this = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()  # this module's code
-            extra = f"batch {this} {SLOTS} {BLOCK} {chunk} {OMP_SCHEDULE}"
-            recipe = ros._recipe(loop.flow, loop.outputs, extra=extra)
+            recipe = ros._recipe(loop.flow, loop.outputs, extra=f"batch {this} {SLOTS}")
+            built: list[ca.Function] = []
+
+            def steps() -> list[ca.Function]:
+                built.extend([metric_step(loop, names[0]), plain_step(loop, names[1])])
+                return built
 
             def build(flags):
-                return tuple(
-                    compile_library(
-                        f"wmr_batch_{tag}",
-                        recipe,
-                        lambda: _chunk_blocks(loop, tag, chunk),
-                        flags,
-                        names=names,
-                        patch=_omp_schedule,
-                    )
+                fns = compile_library(
+                    f"wmr_batch_{tag}",
+                    recipe,
+                    steps,
+                    flags,
+                    names=names,
+                    patch=lambda source: source + driver_source(*built, driver),
                 )
+                lib = library_path(f"wmr_batch_{tag}", recipe, flags)
+                return _VMDriver(*fns) if lib is None else _Driver(lib, driver)
 
-            # idle OpenMP threads sleep instead of spinning: between two blocks the main
+            # idle OpenMP threads sleep instead of spinning: between two calls the main
             # thread runs Python, and on a loaded machine a spinning worker takes its core
             # (measured at load 2.4 on 2 cores: 2 threads 350-400 runs/s spinning, 800-1100
             # sleeping). Read by libgomp when the library below first loads it.
@@ -335,29 +357,23 @@ class Batch:
                 self._fns = build(tuple(self.flags))
         return self._fns
 
-    def _calls(self) -> tuple[_Call, _Call]:
-        calls = self._runs.get("calls")
-        if calls is None:
-            calls = self._runs["calls"] = tuple(_Call(f) for f in self.functions())
-        return calls
-
-    def _schedule(self, level: int) -> tuple[list[tuple], list[tuple]]:
-        """Per block, the inputs of the fine (metric) run at refinement ``level`` and of the
-        coarse run (every step doubled), flat in CasADi's column-major order."""
+    def _schedule(self, level: int) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+        """The driver's step inputs at refinement ``level``: (t, h, w, m, tg) of the fine
+        (metric) run and (t, h) of the coarse one (every step doubled), rows per step."""
         key = ("schedule", level)
         entry = self._runs.get(key)
         if entry is None:
             t_final, H = float(self.grid[-1]), self.max_step
             fine = ros.cached_schedule(t_final, H, level)
             coarse = ros.cached_schedule(t_final, H, level - 1)
-            W, M, TG = _slots(self.grid, fine)
-
-            def flat(blocks):
-                return [tuple(np.ravel(a, order="F").copy() for a in blk) for blk in blocks]
-
             entry = self._runs[key] = (
-                flat(_split([ros.step_times(fine)[None, :], fine[None, :], W, M, TG])),
-                flat(_split([ros.step_times(coarse)[None, :], coarse[None, :]])),
+                tuple(
+                    np.ascontiguousarray(a, dtype=float)
+                    for a in (ros.step_times(fine), fine, *_slots(self.grid, fine))
+                ),
+                tuple(
+                    np.ascontiguousarray(a, dtype=float) for a in (ros.step_times(coarse), coarse)
+                ),
             )
         return entry
 
@@ -365,32 +381,22 @@ class Batch:
     def _raw(self, X0: np.ndarray, P: np.ndarray, level: int) -> np.ndarray:
         out = np.full((X0.shape[0], _NOUT), np.nan)
         fine, coarse = self._schedule(level)
-        t_final, chunk = float(self.grid[-1]), int(self.chunk)
-        with self._lock:  # one set of buffers per batch
-            block, cblock = self._calls()
+        t_final, chunk = float(self.grid[-1]), max(1, int(self.chunk))
+        with self._lock:  # one thread count per batch
+            driver = self.functions()
             _set_threads(self.n_threads)
             for lo in range(0, X0.shape[0], chunk):
-                rows = np.arange(lo, min(lo + chunk, X0.shape[0]))
-                n = rows.size
-                take = np.concatenate([rows, np.full(chunk - n, rows[-1])])  # pad the last
-                x0, p = np.ascontiguousarray(X0[take].T), np.ascontiguousarray(P[take].T)
-                pf = np.ravel(p, order="F").copy()
+                rows = slice(lo, min(lo + chunk, X0.shape[0]))
+                x0, p = X0[rows], np.ascontiguousarray(P[rows], dtype=float)
                 with np.errstate(all="ignore"):
-                    e0, tau0 = self._e_tau0(x0, p)
-                    never = np.full((1, chunk), np.inf)  # the time the bound was left
-                    acc = np.vstack([x0, e0**2, np.abs(tau0), never])
-                    acc = np.ravel(acc, order="F").copy()
-                    for args in fine:
-                        acc = block(acc, *args, pf).copy()
-                    x2 = np.ravel(x0, order="F").copy()
-                    for args in coarse:
-                        x2 = cblock(x2, *args, pf).copy()
-                    acc = acc.reshape(chunk, _NACC).T
-                    x2 = x2.reshape(chunk, N_X).T
-                    ef, _ = self._e_tau0(np.ascontiguousarray(acc[:N_X]), p, t_final)
-                    est = np.max(np.abs(acc[:5] - x2[:5]), axis=0)
-                res = np.vstack([acc[:N_X], ef, acc[N_X:], est[None, :]]).T
-                out[rows] = res[:n]
+                    e0, tau0 = self._e_tau0(np.ascontiguousarray(x0.T), np.ascontiguousarray(p.T))
+                    never = np.full((x0.shape[0], 1), np.inf)  # the time the bound was left
+                    acc0 = np.hstack([x0, (e0**2).T, np.abs(tau0).T, never])
+                    acc, x2 = driver(np.ascontiguousarray(acc0), p, fine, coarse)
+                    xf = np.ascontiguousarray(acc[:, :N_X].T)
+                    ef, _ = self._e_tau0(xf, np.ascontiguousarray(p.T), t_final)
+                    est = np.max(np.abs(acc[:, :5] - x2[:, :5]), axis=1)
+                out[rows] = np.hstack([acc[:, :N_X], ef.T, acc[:, N_X:], est[:, None]])
         return out
 
     def _e_tau0(self, x: np.ndarray, p: np.ndarray, t: float = 0.0):

@@ -150,12 +150,10 @@ def step_function(
     step's start the step leaves x unchanged (x1 = x, a constant dense output, err = 0).
     One test per step costs less than the same test inside every evaluation of the
     right-hand side and of its Jacobian (the paper loop's step: 1,946 operations against
-    2,219). A step with ``h <= 0`` leaves x unchanged the same way: the padding of the
-    last block of :func:`block_function`.
+    2,219).
     """
     nx, n_p = rhs.size1_in(1), rhs.size1_in(2)
-    x, t, h_in, p = ca.SX.sym("x", nx), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("p", n_p)
-    h = ca.if_else(h_in > 0, h_in, 1.0)  # padding: any finite step, its result discarded
+    x, t, h, p = ca.SX.sym("x", nx), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("p", n_p)
     f0 = rhs(t, x, p)
     J = ca.jacobian(f0, x)
     ft = ca.jacobian(f0, t)
@@ -179,16 +177,15 @@ def step_function(
     d1 = sum(D_DENSE[0][j] * k[j] for j in range(5))
     d2 = sum(D_DENSE[1][j] * k[j] for j in range(5))
     err = k[5]
-    stop, zero = h_in <= 0, ca.SX.zeros(nx)
     if frozen is not None:
-        stop = ca.logic_or(stop, frozen(x, p))
-    x1, d1, d2, err = (
-        ca.if_else(stop, v, w) for v, w in ((x, x1), (zero, d1), (zero, d2), (zero, err))
-    )
+        stop, zero = frozen(x, p), ca.SX.zeros(nx)
+        x1, d1, d2, err = (
+            ca.if_else(stop, v, w) for v, w in ((x, x1), (zero, d1), (zero, d2), (zero, err))
+        )
     x1, d1, d2, err = ca.vertsplit(ca.cse(ca.vertcat(x1, d1, d2, err)), nx)
     return ca.Function(
         name,
-        [x, t, h_in, p],
+        [x, t, h, p],
         [x1, ca.vertcat(x, x1, d1, d2), err],
         ["x", "t", "h", "p"],
         ["x1", "coef", "err"],
