@@ -222,15 +222,15 @@ def test_batch_without_openmp_runs_the_same_code_on_one_thread(monkeypatch):
 
 
 def test_batch_driver_source_loops_over_runs_with_the_openmp_schedule():
-    from wmr_sym.batch import OMP_SCHEDULE, driver_source, metric_step, plain_step
+    from wmr_sym.batch import OMP_SCHEDULE, driver_source, output_metrics, run_step
     from wmr_sym.loop import scenario_loop
     from wmr_sym.sim import prepare
 
     loop, _ = scenario_loop(prepare("paper"))
-    src = driver_source(metric_step(loop, "m_step"), plain_step(loop, "p_step"), "drv")
+    src = driver_source(run_step(loop, "s_step"), output_metrics(loop, "m_out"), "drv")
     assert src.count(f"#pragma omp parallel for {OMP_SCHEDULE}") == 1
-    assert "int drv(" in src and "m_step(arg, res, iw, work, 0)" in src
-    assert "p_step(arg, res, iw, work, 0)" in src
+    assert "int drv(" in src and "s_step(arg, res, iw, work, 0)" in src
+    assert "m_out(arg, res, iw, work, 0)" in src
 
 
 def test_batch_without_a_compiler_runs_the_same_steps_on_the_vm(monkeypatch):

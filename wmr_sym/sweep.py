@@ -514,7 +514,7 @@ def _meta(pl: Plan) -> dict[str, Any]:
     import casadi as ca
 
     from wmr_sym import __version__
-    from wmr_sym.batch import MAX_REFINE, SLOTS, batch_for
+    from wmr_sym.batch import MAX_REFINE, batch_for
 
     b = batch_for(pl.scenario, **_batch_kwargs(pl.spec))
     return {
@@ -526,7 +526,6 @@ def _meta(pl: Plan) -> dict[str, Any]:
             "step": b.max_step,
             "tol_error": b.tol_error,
             "max_refine": MAX_REFINE,
-            "slots": SLOTS,
             "error_estimate": "max |x_f(h) - x_f(2h)| over [x, y, phi, v, omega]; "
             "inf for a diverged run (accurate: the divergence confirmed at two steps)",
         },
