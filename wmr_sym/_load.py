@@ -11,9 +11,9 @@ in calling order with element names and units.
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
 from functools import cache
-from importlib import resources
 from pathlib import Path
 
 import casadi as ca
@@ -30,12 +30,24 @@ class RobotError(ValueError):
     """An unknown robot name or a folder without generated functions (one-line message)."""
 
 
+def package_dir(name: str) -> Path | None:
+    """The folder of package ``name`` (None: not importable). Read off its import spec, not
+    with ``importlib.resources``, whose readers import zipfile (3.7 ms of a first call)."""
+    try:
+        spec = importlib.util.find_spec(name)
+    except ModuleNotFoundError:
+        return None
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    return Path(next(iter(spec.submodule_search_locations)))
+
+
 def generated_dir() -> Path:
     """Folder holding the generated files (inside the installed package or the checkout)."""
-    try:
-        return Path(str(resources.files("wmr_sym.generated")))
-    except ModuleNotFoundError:  # imported from a source checkout that is not installed
+    found = package_dir("wmr_sym.generated")
+    if found is None:  # imported from a source checkout that is not installed
         return Path(__file__).resolve().parent.parent / "generated"
+    return found
 
 
 def _remedy(folder: Path) -> str:

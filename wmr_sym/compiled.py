@@ -21,9 +21,6 @@ from __future__ import annotations
 import hashlib
 import math
 import os
-import shutil
-import subprocess
-import tempfile
 import threading
 import warnings
 from collections.abc import Callable, Sequence
@@ -89,6 +86,8 @@ def _compiler_version(path: str) -> str | None:
     if isinstance(known, dict) and isinstance(known.get(stamp), str):
         return known[stamp]
     try:
+        import subprocess  # here: its import is a tenth of a first simulate() call
+
         out = subprocess.run([path, "--version"], capture_output=True, text=True, timeout=30)
     except (OSError, subprocess.SubprocessError):
         return None
@@ -105,6 +104,22 @@ def _compiler_version(path: str) -> str | None:
     return version
 
 
+def _which(cmd: str) -> str | None:
+    """``shutil.which`` without importing shutil on POSIX (it pulls in bz2, lzma and zlib:
+    a tenth of a first simulate() call)."""
+    if os.name != "posix":
+        import shutil
+
+        return shutil.which(cmd)
+    if os.sep in cmd:
+        return cmd if os.path.isfile(cmd) and os.access(cmd, os.X_OK) else None
+    for folder in os.environ.get("PATH", os.defpath).split(os.pathsep):
+        path = os.path.join(folder or os.curdir, cmd)
+        if os.path.isfile(path) and os.access(path, os.X_OK):
+            return path
+    return None
+
+
 def compiler() -> tuple[str, str] | None:
     """``(path, version text)`` of the C compiler used, or None when there is none.
 
@@ -116,7 +131,7 @@ def compiler() -> tuple[str, str] | None:
     for cand in candidates:
         if cand.lower() == "none":
             return None
-        path = shutil.which(cand)
+        path = _which(cand)
         if path is None:
             continue
         version = _compiler_version(path)
@@ -236,6 +251,9 @@ def compile_library(
 
 def _build(source: str, lib: Path, cc: str, flags: Sequence[str], verbose: bool) -> None:
     lib.parent.mkdir(parents=True, exist_ok=True)
+    import subprocess
+    import tempfile
+
     with tempfile.TemporaryDirectory(prefix="build-", dir=lib.parent) as tmp:
         src = Path(tmp) / (lib.stem + ".c")
         src.write_text(source)

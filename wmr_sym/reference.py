@@ -14,7 +14,6 @@ algorithmic differentiation of the closed form with respect to t:
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import math
 from collections.abc import Callable
@@ -102,6 +101,8 @@ def _read_csv(path: str, mtime: float) -> tuple[np.ndarray, np.ndarray, np.ndarr
     rows: list[tuple[float, float, float]] = []
     lines: list[int] = []  # file line of each sample (for messages)
     with open(path, newline="", encoding="utf-8-sig") as fh:  # a byte-order mark is fine
+        import csv
+
         reader = csv.reader(fh)
         header = [h.strip() for h in next(reader, [])]
         if header[:3] != ["t", "x", "y"] or len(header) != 3:

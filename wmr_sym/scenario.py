@@ -14,7 +14,6 @@ import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -736,7 +735,7 @@ def _robots(doc: Mapping[str, Any], source: str, base_dir: str) -> tuple[str, st
 
 def builtin_dir() -> Path:
     """Folder of the built-in scenarios (installed package or checkout)."""
-    return Path(str(resources.files("wmr_sym.scenarios")))
+    return Path(__file__).resolve().parent / "scenarios"
 
 
 def builtin_names() -> list[str]:

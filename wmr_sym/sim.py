@@ -17,7 +17,6 @@ one stacked compiled function evaluated straight into a numpy array, on first ac
 
 from __future__ import annotations
 
-import csv
 import io
 import json
 import math
@@ -202,6 +201,8 @@ class SimResult:
         """The trajectory as CSV (header line, full double precision); written if ``path``."""
         cols = self.columns()
         buf = io.StringIO()
+        import csv
+
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(cols)
         for row in zip(*cols.values(), strict=True):
