@@ -46,6 +46,7 @@ import numpy as np
 from wmr_sym import PARAM_NAMES
 from wmr_sym import rosenbrock as ros
 from wmr_sym.loop import GAIN_NAMES, INITIAL_NAMES, N_X
+from wmr_sym.trig import share_angle_differences
 
 METRICS = (
     "final_state",
@@ -109,9 +110,10 @@ def output_metrics(loop, name: str) -> ca.Function:
     t, p = ca.SX.sym("t"), ca.SX.sym("p", loop.n_p)
     e, tau = _e_tau(loop, t, ros.dense_state(w, coef, N_X), p, _wrap_floor)
     e2, abs_tau = ca.vertsplit(ca.cse(ca.vertcat(e**2, ca.fabs(tau))), [0, 3, 5])
-    return ca.Function(
+    f = ca.Function(
         name, [coef, w, t, p], [e2, abs_tau], ["coef", "w", "t", "p"], ["e2", "abs_tau"]
     )
+    return share_angle_differences(f)
 
 
 OMP_SCHEDULE = "schedule(dynamic, 1)"  # runs handed out one by one: a core that another

@@ -32,6 +32,8 @@ from typing import Protocol
 import casadi as ca
 import numpy as np
 
+from wmr_sym.trig import share_angle_differences
+
 GAMMA = 0.25
 ALPHA = (0.0, 0.386, 0.21, 0.63, 1.0, 1.0)  # stage times c_i
 GAMMA_I = (0.25, -0.1043, 0.1035, -0.0362)  # d_i (the f_t terms), rodas.f D1..D4
@@ -141,6 +143,7 @@ def step_function(
     rhs: ca.Function,
     name: str = "rodas4_step",
     frozen: Callable[[ca.SX, ca.SX], ca.SX] | None = None,
+    share_trig: bool = True,
 ) -> ca.Function:
     """One RODAS4 step of ``x' = rhs(t, x, p)``: ``(x, t, h, p) -> (x1, coef, err)``.
 
@@ -150,7 +153,9 @@ def step_function(
     step's start the step leaves x unchanged (x1 = x, a constant dense output, err = 0).
     One test per step costs less than the same test inside every evaluation of the
     right-hand side and of its Jacobian (the paper loop's step: 1,946 operations against
-    2,219).
+    2,219). ``share_trig``: sines and cosines of angle differences from those of the
+    angles (:func:`wmr_sym.trig.share_angle_differences`; the paper loop's step: 12 sin
+    and 12 cos instead of 18 and 18).
     """
     nx, n_p = rhs.size1_in(1), rhs.size1_in(2)
     x, t, h, p = ca.SX.sym("x", nx), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("p", n_p)
@@ -183,13 +188,14 @@ def step_function(
             ca.if_else(stop, v, w) for v, w in ((x, x1), (zero, d1), (zero, d2), (zero, err))
         )
     x1, d1, d2, err = ca.vertsplit(ca.cse(ca.vertcat(x1, d1, d2, err)), nx)
-    return ca.Function(
+    step = ca.Function(
         name,
         [x, t, h, p],
         [x1, ca.vertcat(x, x1, d1, d2), err],
         ["x", "t", "h", "p"],
         ["x1", "coef", "err"],
     )
+    return share_angle_differences(step) if share_trig else step
 
 
 def dense_weights(s: np.ndarray) -> np.ndarray:
