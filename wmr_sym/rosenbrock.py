@@ -494,35 +494,39 @@ class CompiledRunner:
         fn.argtypes = [ptr, ptr, ptr, ptr, ctypes.c_longlong, ptr, ptr, ptr]
         fn.restype = ctypes.c_int
         self._fn = fn
-        self._starts: tuple[np.ndarray, np.ndarray] | None = None  # (steps, their starts)
+        # id -> (steps, starts, their addresses): cached_schedule's arrays are read-only
+        self._schedules: dict[int, tuple[np.ndarray, np.ndarray, int, int]] = {}
 
-    def _times(self, steps: np.ndarray) -> np.ndarray:
-        cached = self._starts
-        if cached is not None and cached[0] is steps:  # the cached schedules are read-only
-            return cached[1]
+    def _schedule(self, steps: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, int]:
+        cached = self._schedules.get(id(steps))
+        if cached is not None and cached[0] is steps:
+            return cached
         starts = np.ascontiguousarray(step_times(steps))
-        if not steps.flags.writeable:
-            self._starts = (steps, starts)
-        return starts
+        entry = (steps, starts, steps.ctypes.data, starts.ctypes.data)
+        if not steps.flags.writeable:  # one of cached_schedule's: the fine and coarse runs
+            if len(self._schedules) >= 16:
+                self._schedules.clear()
+            self._schedules[id(steps)] = entry
+        return entry
 
     def __call__(self, X0: np.ndarray, P: np.ndarray, steps: np.ndarray) -> Trajectory:
         steps = np.ascontiguousarray(steps, dtype=float)
-        x0 = np.ascontiguousarray(X0, dtype=float)
-        p = np.ascontiguousarray(P, dtype=float)
         n, nx = steps.size, self.nx
-        if x0.size != nx or p.size != self.n_p:
+        if np.size(X0) != nx or np.size(P) != self.n_p:
             raise ValueError(
-                f"rodas4: x0 has {x0.size} entries (expected {nx}), p {p.size} ({self.n_p})"
+                f"rodas4: x0 has {np.size(X0)} entries (expected {nx}), p {np.size(P)} ({self.n_p})"
             )
-        starts = self._times(steps)
-        res = (np.empty((n, nx)), np.empty((n, 4 * nx)), np.empty((n, nx)))
-        rc = self._fn(
-            x0.ctypes.data, starts.ctypes.data, steps.ctypes.data, p.ctypes.data, n,
-            *(r.ctypes.data for r in res),
-        )  # fmt: skip
+        steps, starts, h_at, t_at = self._schedule(steps)
+        xp = np.concatenate([np.ravel(X0), np.ravel(P)]).astype(float, copy=False)
+        out = np.empty(6 * n * nx)  # x1, coef, err: one block, one address (each costs ~2 us)
+        xp_at, at = xp.ctypes.data, out.ctypes.data
+        rc = self._fn(xp_at, t_at, h_at, xp_at + 8 * nx, n, at, at + 8 * n * nx, at + 40 * n * nx)
         if rc:
             raise RuntimeError(f"rodas4: the compiled step failed (code {rc})")
-        return Trajectory(steps, *res, starts=starts)
+        x1 = out[: n * nx].reshape(n, nx)
+        coef = out[n * nx : 5 * n * nx].reshape(n, 4 * nx)
+        err = out[5 * n * nx :].reshape(n, nx)
+        return Trajectory(steps, x1, coef, err, starts=starts)
 
 
 class VMRunner:

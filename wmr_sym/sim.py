@@ -351,9 +351,9 @@ def prepare(
     else:
         sc = _base(scenario)
     extra = dict(overrides or {})
-    if variant is not None:
+    if variant is not None and variant != sc.sim.get("variant"):  # (the same: validated)
         extra["sim.variant"] = variant
-    if point is not None:
+    if point is not None and point != sc.sim.get("point"):
         extra["sim.point"] = point
     if extra:
         sc = sc.with_overrides(extra, origin) if validate else _unchecked(sc, extra)
@@ -587,9 +587,9 @@ def _check_steps(loop, traj, grid, P, bound, fn) -> None:
     """DivergenceError at the first output time past the bound (or non-finite)."""
     plant = traj.x1[:, :5]
     with np.errstate(invalid="ignore"):
+        if np.abs(plant).max() <= bound and np.isfinite(traj.x1).all():  # (NaN: not <=)
+            return
         ok = np.all(np.isfinite(traj.x1), axis=1) & np.all(np.abs(plant) <= bound, axis=1)
-    if np.all(ok):
-        return
     from wmr_sym import rosenbrock as ros
 
     cols = ros.grid_outputs(loop, traj, grid, P, fn)
