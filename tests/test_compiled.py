@@ -54,6 +54,44 @@ def test_only_the_first_use_compiles(cache):
     assert len(calls) == 2 and len(list(folder.glob("toy-*.so"))) == 2
 
 
+def test_native_builds_are_keyed_on_the_cpu(monkeypatch):
+    """-march=native code runs only where it was built: the CPU is part of the cache key
+    (and only for native flags)."""
+    cc = ("/usr/bin/cc", "cc 1.0")
+    native = compiled.DEFAULT_FLAGS
+    assert "-march=native" in native and "-ffp-contract=off" in native
+    here = compiled._key("r", cc, native)
+    assert compiled._key("r", cc, ("-O2",)) != here
+    monkeypatch.setattr(compiled, "_host_cpu", lambda: "another cpu")
+    assert compiled._key("r", cc, native) != here
+    assert compiled._key("r", cc, ("-O2",)) == compiled._key("r", cc, ("-O2",))
+
+
+@needs_cc
+def test_a_compiler_without_march_native_builds_without_it(cache, tmp_path, monkeypatch):
+    """A compiler that rejects -march=native (some cross or old compilers) gets the same
+    build without it, and the result equals the VM's."""
+    real = compiled.compiler()[0]
+    fake = tmp_path / "picky-cc"
+    log = tmp_path / "calls.log"
+    fake.write_text(
+        "#!/bin/sh\n"
+        f'echo "$*" >> {log}\n'
+        'for a in "$@"; do [ "$a" = "-march=native" ] && echo "unknown: $a" >&2 && exit 1; done\n'
+        f'exec {real} "$@"\n'
+    )
+    fake.chmod(0o755)
+    monkeypatch.setenv("CC", str(fake))
+    f = _toy()
+    g = compile_function(f)
+    assert "External" in str(g)
+    x, p = [0.3, -1.2, 0.7], [2.0, 0.5]
+    np.testing.assert_array_equal(np.array(g(x, p)), np.array(f(x, p)))
+    builds = [line for line in log.read_text().splitlines() if "-shared" in line]
+    assert len(builds) == 2 and "-march=native" in builds[0]
+    assert "-march=native" not in builds[1] and "-ffp-contract=off" in builds[1]
+
+
 @needs_cc
 def test_jacobian_is_compiled_too(cache):
     g = compile_function(_toy(), derivatives=True)

@@ -45,6 +45,7 @@ import numpy as np
 
 from wmr_sym import PARAM_NAMES
 from wmr_sym import rosenbrock as ros
+from wmr_sym.compiled import DEFAULT_FLAGS
 from wmr_sym.loop import GAIN_NAMES, INITIAL_NAMES, N_X
 from wmr_sym.trig import share_angle_differences
 
@@ -302,7 +303,7 @@ class Batch:
     tol_error: float = DEFAULT_TOL_ERROR
     n_threads: int | None = None
     chunk: int = DEFAULT_CHUNK
-    flags: tuple[str, ...] = ("-O2",)
+    flags: tuple[str, ...] = DEFAULT_FLAGS
     overrides: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:

@@ -331,7 +331,7 @@ def _recipe(*fns: ca.Function, extra: str = "") -> str:
     return "\0".join([src, extra, *(f.serialize() for f in fns)])
 
 
-def loop_functions(loop, flags: Sequence[str] = ("-O2",)) -> tuple[Runner, ca.Function]:
+def loop_functions(loop, flags: Sequence[str] | None = None) -> tuple[Runner, ca.Function]:
     """(RODAS4 runner, stacked outputs) of a :class:`~wmr_sym.loop.ClosedLoop`, compiled and
     cached (:class:`CompiledRunner`; :func:`grid_outputs`).
 
@@ -339,11 +339,12 @@ def loop_functions(loop, flags: Sequence[str] = ("-O2",)) -> tuple[Runner, ca.Fu
     outputs (and this module's source), so a warm cache loads without building the step.
     Without a compiler: the VM's (:func:`vm_functions`).
     """
-    key = ("rodas4", tuple(flags))
+    from wmr_sym.compiled import DEFAULT_FLAGS, compile_library, library_path
+
+    flags = DEFAULT_FLAGS if flags is None else tuple(flags)
+    key = ("rodas4", flags)
     fns = loop.cache.get(key)
     if fns is None:
-        from wmr_sym.compiled import compile_library, library_path
-
         tag = f"{loop.variant}_{loop.point}_{loop.ref_key[0]}"
         names = [f"rodas4_step_{tag}", f"outputs_{tag}"]
         recipe = _recipe(loop.flow, loop.stacked, extra="driver")
