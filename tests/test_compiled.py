@@ -67,21 +67,28 @@ def test_native_builds_are_keyed_on_the_cpu(monkeypatch):
     assert compiled._key("r", cc, ("-O2",)) == compiled._key("r", cc, ("-O2",))
 
 
-@needs_cc
-def test_a_compiler_without_march_native_builds_without_it(cache, tmp_path, monkeypatch):
-    """A compiler that rejects -march=native (some cross or old compilers) gets the same
-    build without it, and the result equals the VM's."""
+def _picky_compiler(tmp_path, monkeypatch, refused: str):
+    """CC set to the real compiler behind a script that fails on ``refused``; returns the
+    file where the script logs its command lines."""
     real = compiled.compiler()[0]
     fake = tmp_path / "picky-cc"
     log = tmp_path / "calls.log"
     fake.write_text(
         "#!/bin/sh\n"
         f'echo "$*" >> {log}\n'
-        'for a in "$@"; do [ "$a" = "-march=native" ] && echo "unknown: $a" >&2 && exit 1; done\n'
+        f'for a in "$@"; do [ "$a" = "{refused}" ] && echo "unknown: $a" >&2 && exit 1; done\n'
         f'exec {real} "$@"\n'
     )
     fake.chmod(0o755)
     monkeypatch.setenv("CC", str(fake))
+    return log
+
+
+@needs_cc
+def test_a_compiler_without_march_native_builds_without_it(cache, tmp_path, monkeypatch):
+    """A compiler that rejects -march=native (some cross or old compilers) gets the same
+    build without it, and the result equals the VM's."""
+    log = _picky_compiler(tmp_path, monkeypatch, "-march=native")
     f = _toy()
     g = compile_function(f)
     assert "External" in str(g)
@@ -242,19 +249,39 @@ def test_batch_without_openmp_runs_the_same_code_on_one_thread(monkeypatch):
     from wmr_sym import batch as bm
     from wmr_sym import compiled
 
-    real = compiled.compile_library
+    real = compiled.build_library
 
     def no_openmp(name, recipe, build, flags=("-O2",), **kw):
         if "-fopenmp" in flags:
             raise RuntimeError("compiling x failed (cc -fopenmp): unsupported option")
         return real(name, recipe, build, flags, **kw)
 
-    monkeypatch.setattr(compiled, "compile_library", no_openmp)
+    monkeypatch.setattr(compiled, "build_library", no_openmp)
     inputs = {"initial": np.array([[0.1, -0.2, 0.3, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]])}
     with pytest.warns(RuntimeWarning, match="-fopenmp failed, running on one thread"):
         serial = bm.Batch("paper", overrides={"t_final": 1.0}).run(**inputs)
-    monkeypatch.setattr(compiled, "compile_library", real)
+    monkeypatch.setattr(compiled, "build_library", real)
     omp = bm.Batch("paper", overrides={"t_final": 1.0}).run(**inputs)
+    for k in serial:
+        np.testing.assert_array_equal(serial[k], omp[k], err_msg=k)
+
+
+@needs_cc
+def test_batch_with_a_compiler_that_refuses_openmp(cache, tmp_path, monkeypatch):
+    """The real retry: a compiler that fails on -fopenmp, one warning, the steps built a
+    second time for the serial library, and the answers of the OpenMP build."""
+    from wmr_sym import batch as bm
+
+    inputs = {"initial": np.array([[0.1, -0.2, 0.3, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]])}
+    over = {"t_final": 0.5}
+    omp = bm.Batch("paper", overrides=over).run(**inputs)
+    log = _picky_compiler(tmp_path, monkeypatch, "-fopenmp")
+    with pytest.warns(RuntimeWarning, match="-fopenmp failed, running on one thread"):
+        serial = bm.Batch("paper", overrides=over).run(**inputs)
+    builds = [line for line in log.read_text().splitlines() if "-shared" in line]
+    # with -fopenmp (and again without -march=native), then the serial build
+    assert len(builds) == 3 and all("-fopenmp" in b for b in builds[:2])
+    assert "-fopenmp" not in builds[2] and "-march=native" in builds[2]
     for k in serial:
         np.testing.assert_array_equal(serial[k], omp[k], err_msg=k)
 

@@ -8,7 +8,7 @@ method of :mod:`wmr_sym.rosenbrock` on the fixed step schedule of
 Each step evaluates its dense output at the output times it contains, where the
 tracking error (phi~ wrapped) and the applied torque update a running sum of squares and
 a running peak. A small C driver (``_DRIVER``), compiled with the two SX steps into one
-library per structure (:func:`wmr_sym.compiled.compile_library`, ``-fopenmp``) and called
+library per structure (:func:`wmr_sym.compiled.build_library`, ``-fopenmp``) and called
 through ctypes, loops over the runs with ``#pragma omp parallel for`` and, in each run,
 over the steps, each step reading and writing two local buffers in turn: no copies and no
 calls back into CasADi per step. The step sizes, output times and weights are inputs
@@ -45,7 +45,7 @@ import numpy as np
 
 from wmr_sym import PARAM_NAMES
 from wmr_sym import rosenbrock as ros
-from wmr_sym.compiled import DEFAULT_FLAGS
+from wmr_sym.compiled import DEFAULT_FLAGS, c_function, work_sizes
 from wmr_sym.loop import GAIN_NAMES, INITIAL_NAMES, N_X
 from wmr_sym.trig import share_angle_differences
 
@@ -182,7 +182,6 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
 
 def driver_source(step: ca.Function, metric: ca.Function, name: str) -> str:
     """The C of the batch driver ``name`` (``_DRIVER``) calling the two compiled functions."""
-    fns = (step, metric)
     return _DRIVER.format(
         name=name,
         step=step.name(),
@@ -192,10 +191,7 @@ def driver_source(step: ca.Function, metric: ca.Function, name: str) -> str:
         nx=N_X,
         ncoef=4 * N_X,
         np=step.size1_in(3),
-        sz_arg=max(max(f.sz_arg() for f in fns), 1),
-        sz_res=max(max(f.sz_res() for f in fns), 1),
-        sz_iw=max(max(f.sz_iw() for f in fns), 1),
-        sz_w=max(max(f.sz_w() for f in fns), 1),
+        **work_sizes(step, metric),
     )
 
 
@@ -217,12 +213,8 @@ class _Driver:
     """The compiled batch driver through ctypes (releases the GIL while it runs)."""
 
     def __init__(self, lib, name: str):
-        self._lib = ctypes.CDLL(str(lib))  # kept: the library stays loaded with the driver
-        fn = getattr(self._lib, name)
         ll, ptr = ctypes.c_longlong, ctypes.c_void_p
-        fn.argtypes = [ll, ll, ll] + [ptr] * 11
-        fn.restype = ctypes.c_int
-        self._fn = fn
+        self._lib, self._fn = c_function(lib, name, [ll, ll, ll] + [ptr] * 11)  # library kept
 
     def __call__(
         self, acc0: np.ndarray, p: np.ndarray, fine, coarse
@@ -292,8 +284,9 @@ class Batch:
     run, one row per run; inputs left out take the scenario's values. ``overrides`` are
     scenario fields by name, as for :func:`wmr_sym.simulate` (e.g. ``{"t_final": 5}``).
     ``n_threads``: OpenMP threads (default: the cores this process may use); ``chunk``:
-    runs per call of the compiled driver (any size; nothing is compiled per size); ``step``: the largest RODAS4 step (s); ``tol_error``: the largest accepted
-    error estimate per run; ``flags``: the C compiler's flags.
+    runs per call of the compiled driver (any size; nothing is compiled per size);
+    ``step``: the largest RODAS4 step (s); ``tol_error``: the largest accepted error
+    estimate per run; ``flags``: the C compiler's flags.
     """
 
     scenario: Any = "paper"
@@ -336,7 +329,7 @@ class Batch:
             import hashlib
             from pathlib import Path
 
-            from wmr_sym.compiled import compile_library, library_path
+            from wmr_sym.compiled import build_library
 
             loop = self.loop
             tag = f"{loop.variant}_{loop.point}_{loop.ref_key[0]}"
@@ -344,22 +337,19 @@ class Batch:
             driver = f"batch_run_{tag}"
             this = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()  # this module's code
             recipe = ros._recipe(loop.flow, loop.outputs, extra=f"batch {this}")
-            built: list[ca.Function] = []
 
             def steps() -> list[ca.Function]:
-                built.extend([run_step(loop, names[0]), output_metrics(loop, names[1])])
-                return built
+                return [run_step(loop, names[0]), output_metrics(loop, names[1])]
 
             def build(flags):
-                fns = compile_library(
+                fns, lib = build_library(
                     f"wmr_batch_{tag}",
                     recipe,
                     steps,
                     flags,
                     names=names,
-                    patch=lambda source: source + driver_source(*built, driver),
+                    patch=lambda source, built: source + driver_source(*built, driver),
                 )
-                lib = library_path(f"wmr_batch_{tag}", recipe, flags)
                 return _VMDriver(*fns) if lib is None else _Driver(lib, driver)
 
             # idle OpenMP threads sleep instead of spinning: between two calls the main

@@ -26,6 +26,7 @@ import warnings
 from collections.abc import Callable, Sequence
 from functools import cache
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -35,8 +36,10 @@ __all__ = [
     "cache_dir",
     "compile_function",
     "DEFAULT_FLAGS",
+    "build_library",
+    "c_function",
     "compile_library",
-    "library_path",
+    "work_sizes",
     "compiled_closed_loop",
     "compiler",
     "rk4_steps",
@@ -231,15 +234,6 @@ def compile_function(
     )[0]
 
 
-def library_path(name: str, recipe: str, flags: Sequence[str] = DEFAULT_FLAGS) -> Path | None:
-    """Where :func:`compile_library` keeps the library of ``recipe`` (None: no compiler)."""
-    cc = compiler()
-    if cc is None:
-        return None
-    key = _key(recipe, cc, tuple(str(x) for x in flags))
-    return cache_dir() / f"{name}-{key[:24]}.so"
-
-
 def compile_library(
     name: str,
     recipe: str,
@@ -249,7 +243,7 @@ def compile_library(
     derivatives: bool = False,
     verbose: bool = False,
     names: Sequence[str] | None = None,
-    patch: Callable[[str], str] | None = None,
+    patch: Callable[[str, Sequence[ca.Function]], str] | None = None,
 ) -> list[ca.Function]:
     """The functions ``build()`` returns, compiled into one cached library.
 
@@ -257,20 +251,47 @@ def compile_library(
     plus the method): it is hashed with the compiler and flags into the cache key, and
     ``build`` is called only when the library is not cached yet. ``names`` are the
     functions' names (needed to load a cached library without calling ``build``).
-    ``patch`` rewrites the generated C before it is compiled (its effect belongs in
-    ``recipe``).
+    ``patch(source, functions)`` rewrites or extends the generated C of the built
+    functions before it is compiled (its effect belongs in ``recipe``).
     Without a compiler, ``build()`` itself is returned (one warning per process).
+    :func:`build_library` also returns the library's file.
     """
-    lib = library_path(name, recipe, flags)
-    if lib is None:
+    return build_library(
+        name,
+        recipe,
+        build,
+        flags,
+        derivatives=derivatives,
+        verbose=verbose,
+        names=names,
+        patch=patch,
+    )[0]
+
+
+def build_library(
+    name: str,
+    recipe: str,
+    build: Callable[[], Sequence[ca.Function]],
+    flags: Sequence[str] = DEFAULT_FLAGS,
+    *,
+    derivatives: bool = False,
+    verbose: bool = False,
+    names: Sequence[str] | None = None,
+    patch: Callable[[str, Sequence[ca.Function]], str] | None = None,
+) -> tuple[list[ca.Function], Path | None]:
+    """:func:`compile_library`, and the library's file (None without a compiler: then the
+    functions are ``build()``'s, on the VM). For callers that load more of the library
+    than CasADi functions (e.g. a C driver appended by ``patch``)."""
+    cc = compiler()
+    if cc is None:
         _warn_no_compiler()
-        return list(build())
-    cc, flags = compiler(), tuple(str(x) for x in flags)
-    assert cc is not None
+        return list(build()), None
+    flags = tuple(str(x) for x in flags)
+    lib = cache_dir() / f"{name}-{_key(recipe, cc, flags)[:24]}.so"
     with _lock:
         loaded = _loaded.get(str(lib))
         if loaded is not None:
-            return list(loaded)
+            return list(loaded), lib
         fns: Sequence[ca.Function] | None = None
         if names is None or not lib.is_file():
             fns = list(build())
@@ -278,10 +299,33 @@ def compile_library(
         if not lib.is_file():
             assert fns is not None
             source = c_source(fns, derivatives)
-            _build(patch(source) if patch else source, lib, cc[0], flags, verbose)
+            _build(patch(source, fns) if patch else source, lib, cc[0], flags, verbose)
         out = [ca.external(n, str(lib)) for n in names]
         _loaded[str(lib)] = out
-        return list(out)
+        return list(out), lib
+
+
+def work_sizes(*fns: ca.Function) -> dict[str, int]:
+    """The largest work vectors of ``fns`` (each at least 1, a valid C array length), for
+    hand-written C that calls their generated code: sz_arg, sz_res, sz_iw, sz_w."""
+    return {
+        "sz_arg": max(1, *(f.sz_arg() for f in fns)),
+        "sz_res": max(1, *(f.sz_res() for f in fns)),
+        "sz_iw": max(1, *(f.sz_iw() for f in fns)),
+        "sz_w": max(1, *(f.sz_w() for f in fns)),
+    }
+
+
+def c_function(lib: Path, name: str, argtypes: Sequence[Any]) -> tuple[Any, Any]:
+    """``(library, function)``: the C function ``name`` of a built library through ctypes,
+    returning int (keep the library object alive as long as the function is used)."""
+    import ctypes
+
+    loaded = ctypes.CDLL(str(lib))
+    fn = getattr(loaded, name)
+    fn.argtypes = list(argtypes)
+    fn.restype = ctypes.c_int
+    return loaded, fn
 
 
 def _build(source: str, lib: Path, cc: str, flags: Sequence[str], verbose: bool) -> None:

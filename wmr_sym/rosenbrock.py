@@ -339,7 +339,7 @@ def loop_functions(loop, flags: Sequence[str] | None = None) -> tuple[Runner, ca
     outputs (and this module's source), so a warm cache loads without building the step.
     Without a compiler: the VM's (:func:`vm_functions`).
     """
-    from wmr_sym.compiled import DEFAULT_FLAGS, compile_library, library_path
+    from wmr_sym.compiled import DEFAULT_FLAGS, build_library
 
     flags = DEFAULT_FLAGS if flags is None else tuple(flags)
     key = ("rodas4", flags)
@@ -347,22 +347,14 @@ def loop_functions(loop, flags: Sequence[str] | None = None) -> tuple[Runner, ca
     if fns is None:
         tag = f"{loop.variant}_{loop.point}_{loop.ref_key[0]}"
         names = [f"rodas4_step_{tag}", f"outputs_{tag}"]
-        recipe = _recipe(loop.flow, loop.stacked, extra="driver")
-        built: list[ca.Function] = []  # the step, when the library is built (not cached)
-
-        def build() -> list[ca.Function]:
-            built.extend(_loop_builders(loop, names))
-            return built
-
-        step, outputs = compile_library(
+        (step, outputs), lib = build_library(
             f"wmr_{tag}",
-            recipe,
-            build,
+            _recipe(loop.flow, loop.stacked, extra="driver"),
+            lambda: _loop_builders(loop, names),
             flags,
             names=names,
-            patch=lambda source: source + _driver_source(built[0]),
+            patch=lambda source, built: source + _driver_source(built[0]),
         )
-        lib = library_path(f"wmr_{tag}", recipe, flags)
         run = VMRunner(loop, step) if lib is None else CompiledRunner(lib, names[0], step)
         fns = loop.cache[key] = (run, outputs)
     return fns
@@ -416,16 +408,10 @@ CASADI_SYMBOL_EXPORT int {step}_run(const casadi_real* x0, const casadi_real* t,
 
 def _driver_source(step: ca.Function) -> str:
     """The C of ``<step>_run`` (see ``_DRIVER``), appended to the library of the step."""
+    from wmr_sym.compiled import work_sizes
+
     nx = step.size1_in(0)
-    return _DRIVER.format(
-        step=step.name(),
-        nx=nx,
-        ncoef=4 * nx,
-        sz_arg=max(1, step.sz_arg()),
-        sz_res=max(1, step.sz_res()),
-        sz_iw=max(1, step.sz_iw()),
-        sz_w=max(1, step.sz_w()),
-    )
+    return _DRIVER.format(step=step.name(), nx=nx, ncoef=4 * nx, **work_sizes(step))
 
 
 class Trajectory:
@@ -488,13 +474,12 @@ class CompiledRunner:
     def __init__(self, lib, step_name: str, step: ca.Function):
         import ctypes
 
+        from wmr_sym.compiled import c_function
+
         self.nx, self.n_p = step.size1_in(0), step.size1_in(3)
-        self._keep = ctypes.CDLL(str(lib))  # the library stays loaded with the runner
-        fn = getattr(self._keep, f"{step_name}_run")
         ptr = ctypes.c_void_p
-        fn.argtypes = [ptr, ptr, ptr, ptr, ctypes.c_longlong, ptr, ptr, ptr]
-        fn.restype = ctypes.c_int
-        self._fn = fn
+        argtypes = [ptr, ptr, ptr, ptr, ctypes.c_longlong, ptr, ptr, ptr]
+        self._keep, self._fn = c_function(lib, f"{step_name}_run", argtypes)  # library kept
         # id -> (steps, starts, their addresses): cached_schedule's arrays are read-only
         self._schedules: dict[int, tuple[np.ndarray, np.ndarray, int, int]] = {}
 
