@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+from derive import SEED
 from derive.export import HEADER, build_functions, header, manifest_text, write_tree
 from derive.robot import RobotFileError, builtin_robots
 
@@ -16,7 +18,6 @@ from derive.robot import RobotFileError, builtin_robots
 #: wheel (package ``wmr_sym._derive``), the ``wmr_sym/generated`` folder the runtime reads.
 GENERATED = Path(__file__).resolve().parent.parent / "generated"
 ROBOTS = "robots"  # built-in robots other than the paper's: generated/robots/NAME/
-SEED = 20240513  # seeds every numeric second opinion of the claims report
 
 
 def claims_text(claims: list) -> str:
@@ -71,12 +72,50 @@ def robot_tree(
     return files
 
 
-def build_tree(seed: int = SEED) -> dict[str, str]:
+def robot_key(robot_file: str | None, seed: int, package: bool) -> str:
+    """The cache entry of one robot's tree: the robot's document after ``base`` (a built-in
+    robot's file is part of the source digest already), its path, the seed, ``package``."""
+    from derive.cache import key
+    from derive.robot import robot_document
+
+    doc = "" if robot_file is None else json.dumps(robot_document(robot_file), sort_keys=True)
+    return key("robot", str(robot_file), doc, str(seed), str(package))
+
+
+def cached_robot_tree(
+    robot_file: str | None = None, seed: int = SEED, package: bool = False, use_cache: bool = True
+) -> dict[str, str]:
+    """:func:`robot_tree`, from the content-addressed cache (:mod:`derive.cache`) when
+    ``use_cache`` and an entry exists."""
+    from derive.cache import cached
+
+    if not use_cache:
+        return robot_tree(robot_file, seed, package)
+    name = robot_key(robot_file, seed, package)
+    return cached(name, lambda: robot_tree(robot_file, seed, package))
+
+
+def _robot_tree_job(job: tuple[str | None, int, bool, bool]) -> dict[str, str]:
+    return cached_robot_tree(*job)
+
+
+def build_tree(seed: int = SEED, jobs: int = 1, use_cache: bool = False) -> dict[str, str]:
     """Every file of ``generated/``: the paper's robot at the top, each other built-in robot
-    in ``robots/NAME/``."""
-    files = robot_tree(None, seed, package=True)
-    for name in builtin_robots()[1:]:
-        sub = robot_tree(name, seed)
+    in ``robots/NAME/``. ``jobs`` > 1 derives the robots in that many processes (each robot's
+    files do not depend on the others'); ``use_cache`` reads and fills the derive cache."""
+    others = builtin_robots()[1:]
+    jobs_list = [(None, seed, True, use_cache)] + [(n, seed, False, use_cache) for n in others]
+    if jobs > 1 and len(jobs_list) > 1:
+        import concurrent.futures as cfut
+        import multiprocessing as mp
+
+        workers = min(jobs, len(jobs_list))
+        with cfut.ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
+            trees = list(pool.map(_robot_tree_job, jobs_list))
+    else:
+        trees = [_robot_tree_job(j) for j in jobs_list]
+    files = dict(trees[0])
+    for name, sub in zip(others, trees[1:], strict=True):
         files.update({f"{ROBOTS}/{name}/{rel}": text for rel, text in sub.items()})
     return files
 
@@ -113,8 +152,35 @@ def _is_generated(path: Path) -> bool:
         return False
 
 
-def main(argv: list[str] | None = None) -> int:
+def _check_out(out: Path) -> str | None:
+    """Why ``out`` cannot receive the files (checked before any derivation), or None."""
+    if out.exists() and not out.is_dir():
+        return f"--out {out}: exists and is not a folder"
+    parent = out if out.is_dir() else out.parent
+    if not parent.is_dir():
+        return f"--out {out}: the folder {parent} does not exist"
+    if not os.access(parent, os.W_OK | os.X_OK):
+        return f"--out {out}: {parent} is not writable"
+    return None
+
+
+def default_jobs() -> int:
+    """Processes for the built-in robots: the cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def parser() -> argparse.ArgumentParser:
+    """The arguments of ``wmr-sym derive`` and ``python -m derive`` (one definition)."""
     ap = argparse.ArgumentParser(prog=_command(), description=__doc__)
+    add_arguments(ap)
+    return ap
+
+
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    """Add derive's flags to ``ap``."""
     ap.add_argument(
         "--check", action="store_true", help="fail if the output folder is stale; write nothing"
     )
@@ -125,14 +191,50 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--out", type=Path, default=None, help="output folder (default: generated/)")
     ap.add_argument("--report", action="store_true", help="print the claims report table")
-    args = ap.parse_args(argv)
+    ap.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="derive everything afresh: neither read nor fill the derive cache "
+        "($XDG_CACHE_HOME/wmr-sym/derive)",
+    )
+    ap.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        metavar="N",
+        help="processes for the built-in robots (default: the number of cores)",
+    )
+    ap.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(parser().parse_args(argv))
+
+
+def run(args: argparse.Namespace) -> int:
+    """Derive, then write or check (``args`` as :func:`add_arguments` defines them)."""
+    say = (lambda *a: None) if args.quiet else print
     if args.robot is not None and args.out is None:
         print(f"{_command()}: --robot {args.robot} needs --out DIR", file=sys.stderr)
         return 2
+    jobs = default_jobs() if args.jobs is None else args.jobs
+    if jobs < 1:
+        print(f"{_command()}: --jobs {args.jobs}: must be at least 1", file=sys.stderr)
+        return 2
     out = GENERATED if args.out is None else args.out
+    problem = None if args.check else _check_out(out)
+    if problem is None and args.check and not out.is_dir():
+        problem = f"--out {out}: no such folder to check"
+    if problem:
+        print(f"{_command()}: {problem}", file=sys.stderr)
+        return 2
+    use_cache = not args.no_cache
     t0 = time.perf_counter()
     try:
-        files = build_tree() if args.robot is None else robot_tree(args.robot)
+        if args.robot is None:
+            files = build_tree(jobs=jobs, use_cache=use_cache)
+        else:
+            files = cached_robot_tree(args.robot, use_cache=use_cache)
     except RobotFileError as exc:
         print(f"{_command()}: {exc}", file=sys.stderr)
         return 2
@@ -149,17 +251,14 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{out} is stale ({len(problems)} files); run: {again}", file=sys.stderr)
             print("\n".join("  " + p for p in problems), file=sys.stderr)
             return 1
-        print(f"{out} is up to date ({len(files)} files, {time.perf_counter() - t0:.1f} s)")
+        say(f"{out} is up to date ({len(files)} files, {time.perf_counter() - t0:.1f} s)")
         return 0
-    if out.exists() and not out.is_dir():
-        print(f"{_command()}: --out {out}: not a folder", file=sys.stderr)
-        return 2
     if out.is_dir():
         for rel in diff_tree(files, out):
             if rel.startswith("extra:") and _is_generated(out / rel.split(None, 1)[1]):
                 (out / rel.split(None, 1)[1]).unlink()
     write_tree(out, files)
-    print(f"wrote {len(files)} files to {out} in {time.perf_counter() - t0:.1f} s")
+    say(f"wrote {len(files)} files to {out} in {time.perf_counter() - t0:.1f} s")
     if args.report:
         from derive.report import table
 

@@ -261,6 +261,17 @@ def _with_base(doc: dict, path: Path, seen: tuple[Path, ...] = ()) -> dict:
     return merged
 
 
+def robot_document(name_or_path: str | Path) -> dict:
+    """A robot's document as read, after ``base`` (what its model depends on besides the
+    derive sources): for a cache key."""
+    text = str(name_or_path)
+    if (ROBOTS_DIR / f"{text}.toml").is_file() and not text.endswith(".toml"):
+        path = ROBOTS_DIR / f"{text}.toml"
+    else:
+        path = Path(text).expanduser()
+    return _with_base(_parse(path), path.resolve(), (path.resolve(),))
+
+
 def read_robot(path: str | Path) -> Robot:
     """Read and validate a robot file; any problem is a one-line :class:`RobotFileError`."""
     path = Path(path)

@@ -8,20 +8,23 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from derive.checker import LOOP_OBJECTS, Checker, check_files
-from derive.claimfile import ClaimFile, paper_claims, read_claims_file
-from derive.compare import Claim
-from derive.control import derive_control
-from derive.main import SEED
-from derive.model import derive_model
-from derive.vocabulary import SYMBOLS, VECTORS
+from derive import SEED
+
+if TYPE_CHECKING:
+    from derive.claimfile import ClaimFile
+    from derive.compare import Claim
+
+# The derivation's modules (and SymPy) are imported by the functions that need them, so a
+# warm report (read from the derive cache) imports none of them.
 
 
 def claim_files(paths: Sequence[str | Path], with_paper: bool) -> list[ClaimFile]:
     """The files a report checks: the user's (alone), the paper's first with ``with_paper``,
     and the paper's alone when no file is given."""
+    from derive.claimfile import paper_claims, read_claims_file
+
     files = [read_claims_file(p) for p in paths]
     if with_paper or not files:
         files.insert(0, paper_claims())
@@ -32,12 +35,48 @@ def report(
     paths: Sequence[str | Path] = (), with_paper: bool = False, seed: int = SEED
 ) -> list[Claim]:
     """Check the claims of ``paths`` (and/or the paper's) against the derivation."""
+    from derive.checker import check_files
+    from derive.control import derive_control
+    from derive.model import derive_model
+
     files = claim_files(paths, with_paper)
     return check_files(derive_model(), derive_control(), files, seed)
 
 
-def objects() -> list[dict[str, str]]:
-    """The derived objects a claim's ``object`` may name, with shapes and meaning."""
+def report_rows(
+    paths: Sequence[str | Path] = (),
+    with_paper: bool = False,
+    seed: int = SEED,
+    use_cache: bool = True,
+) -> list[dict[str, Any]]:
+    """:func:`report` as rows (``Claim.as_dict``), from the derive cache (:mod:`derive.cache`)
+    when the derive sources, the claims files' bytes and the seed are those of an earlier run."""
+    from derive.cache import cached, key
+
+    def compute() -> list[dict[str, Any]]:
+        return [c.as_dict() for c in report(paths, with_paper, seed)]
+
+    try:
+        contents = [part for p in paths for part in (str(p), Path(p).read_bytes())]
+    except OSError:  # report() names the unreadable file in one line
+        return compute()
+    name = key("verify", str(with_paper), str(seed), *contents)
+    return cached(name, compute, enabled=use_cache)
+
+
+def objects(use_cache: bool = False) -> list[dict[str, str]]:
+    """The derived objects a claim's ``object`` may name, with shapes and meaning (from the
+    derive cache with ``use_cache``: they depend on the derive sources only)."""
+    from derive.cache import cached, key
+
+    return cached(key("objects"), _objects, enabled=use_cache)
+
+
+def _objects() -> list[dict[str, str]]:
+    from derive.checker import LOOP_OBJECTS, Checker
+    from derive.control import derive_control
+    from derive.model import derive_model
+
     model, ctrl = derive_model(), derive_control()
     checker = Checker(model, ctrl, SEED)
     rows = []
@@ -52,6 +91,8 @@ def objects() -> list[dict[str, str]]:
 
 def symbols() -> list[dict[str, str]]:
     """The symbol and vector names a claim's strings may use."""
+    from derive.vocabulary import SYMBOLS, VECTORS
+
     rows = [{"name": n.name, "kind": n.kind, "meaning": n.meaning, "unit": n.unit} for n in SYMBOLS]
     rows += [{"name": n.name, "kind": n.kind, "meaning": n.meaning, "unit": ""} for n in VECTORS]
     return rows
@@ -71,6 +112,10 @@ def table(rows: list[dict[str, str]], columns: Sequence[str]) -> str:
 
 def _mutation_subset(ids: Sequence[str] | None, seed: int, every: int = 1) -> tuple[list, list]:
     """Outcomes of the mutants of the claims ``ids`` (all when None) and, for all, the reads."""
+    from derive.checker import Checker, check_files
+    from derive.claimfile import paper_claims
+    from derive.control import derive_control
+    from derive.model import derive_model
     from derive.mutation import reads, run_mutants
 
     model, ctrl = derive_model(), derive_control()
@@ -88,6 +133,7 @@ def mutation_report(seed: int = SEED, workers: int = 1, every: int = 1) -> dict[
     ``workers`` > 1 splits the claims over that many processes (the result is the same);
     ``every`` = k > 1 judges a deterministic sample (every k-th mutant per string and
     operator, at least one each; see :func:`derive.mutation.mutants_of`)."""
+    from derive.claimfile import paper_claims
     from derive.mutation import mutants_of, owners, score
 
     if workers <= 1:

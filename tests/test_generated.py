@@ -176,7 +176,7 @@ def test_check_passes_on_unedited_copy(builds, generated_copy, monkeypatch, caps
     """main --check on an unedited copy exits 0 (the build reused from the fixture)."""
     import derive.main
 
-    monkeypatch.setattr(derive.main, "build_tree", lambda seed=derive.main.SEED: builds.tree)
+    monkeypatch.setattr(derive.main, "build_tree", lambda **kwargs: builds.tree)
     before = {p: p.read_bytes() for p in generated_copy.rglob("*") if p.is_file()}
     assert derive.main.main(["--check", "--out", str(generated_copy)]) == 0
     assert "up to date" in capsys.readouterr().out
