@@ -72,9 +72,7 @@ def test_key_depends_on_request_and_sources(tmp_path, monkeypatch):
     assert cache.key("verify", "a") != cache.key("verify", "b")
     assert cache.key("verify", "a") != cache.key("robot", "a")
     package = tmp_path / "pkg"
-    shutil.copytree(
-        ROOT / "derive", package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc")
-    )
+    shutil.copytree(ROOT / "derive", package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     monkeypatch.setattr(cache, "PACKAGE", package)
     cache.source_digest.cache_clear()
     try:
