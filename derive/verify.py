@@ -1,6 +1,6 @@
 """What `wmr-sym verify` computes: claims reports, the vocabulary, and the mutation score.
 
-This is the tool layer that needs SymPy at run time; the command line (``wmr_sym.cli``)
+This is the tool layer that needs SymPy at run time; the command line (``wmr_sym.app.cli``)
 parses arguments and calls these functions, which return data or text.
 """
 

@@ -69,7 +69,7 @@ def generated_copy(tmp_path: Path) -> Path:
 @pytest.fixture
 def fresh_load_caches():
     """Clear wmr_sym's caches before and after a test that points the loader elsewhere."""
-    from wmr_sym import _load
+    from wmr_sym.model import loader as _load
 
     _load.load.cache_clear()
     _load.manifest.cache_clear()

@@ -11,7 +11,8 @@ import pytest
 from matplotlib.figure import Figure
 
 import wmr_sym
-from wmr_sym import cli, plots
+from wmr_sym.app import cli
+from wmr_sym.run import plots
 
 P = [2.3, 0.28, 0.1, 0.04, 0.02, 0.01, 0.0021]
 
@@ -57,7 +58,7 @@ def test_help_shows_the_real_signature_and_docstring():
     assert list(sig.parameters)[:4] == ["scenario", "variant", "point", "backend"]
     assert "validate" in sig.parameters
     assert "Integrate the closed loop" in (wmr_sym.simulate.__doc__ or "")
-    from wmr_sym.sim import simulate
+    from wmr_sym.run.sim import simulate
 
     assert wmr_sym.simulate is simulate
 
@@ -161,7 +162,7 @@ def test_animate_writes_a_gif(tmp_path, capsys):
 
 
 def test_robot_outline_geometry():
-    from wmr_sym.animate import robot_outline
+    from wmr_sym.app.animate import robot_outline
 
     p = dict(zip(wmr_sym.PARAM_NAMES, P, strict=True))
     shape = robot_outline(np.array([1.0, 2.0, np.pi / 2]), p)

@@ -1,4 +1,4 @@
-"""wmr_sym.bench: the user's loop is right, the figures are all there (no timing asserts)."""
+"""wmr_sym.app.bench: the user's loop is right, the figures are all there (no timing asserts)."""
 
 from __future__ import annotations
 
@@ -8,16 +8,16 @@ import math
 import numpy as np
 import pytest
 
-from wmr_sym.compiled import compiler
+from wmr_sym.integrate.compiled import compiler
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 
 
 def test_user_loop_is_the_closed_loop():
     """Path A's hand-written RHS equals the generated closed loop at random states."""
-    from wmr_sym.bench import user_rhs
-    from wmr_sym.loop import scenario_loop
-    from wmr_sym.sim import prepare
+    from wmr_sym.app.bench import user_rhs
+    from wmr_sym.loop.closed_loop import scenario_loop
+    from wmr_sym.run.sim import prepare
 
     sc = prepare("paper")
     loop, ref = scenario_loop(sc)
@@ -33,14 +33,14 @@ def test_user_loop_is_the_closed_loop():
 
 @pytest.fixture(scope="module")
 def small():
-    from wmr_sym.bench import run_bench
+    from wmr_sym.app.bench import run_bench
 
     return run_bench(small=True)
 
 
 @pytest.mark.slow
 def test_small_bench_has_every_figure_and_checks_the_answers(small):
-    from wmr_sym.bench import TARGETS, format_table
+    from wmr_sym.app.bench import TARGETS, format_table
 
     assert set(TARGETS) <= set(small["targets"])
     for key, t in small["targets"].items():
@@ -62,7 +62,7 @@ def test_small_bench_has_every_figure_and_checks_the_answers(small):
 
 def test_runtime_never_imports_sympy_or_scipy_to_simulate(python):
     code = (
-        "import sys, wmr_sym, wmr_sym.compiled, wmr_sym.batch, wmr_sym.sweep, wmr_sym.bench; "
+        "import sys, wmr_sym, wmr_sym.integrate.compiled, wmr_sym.run.batch, wmr_sym.run.sweep, wmr_sym.app.bench; "
         "wmr_sym.simulate('paper', t_final=1.0); "
         "assert 'sympy' not in sys.modules, 'sympy imported'; "
         "assert 'scipy' not in sys.modules, 'scipy imported'"

@@ -11,14 +11,14 @@ from pathlib import Path
 
 import pytest
 
-from wmr_sym import cli
+from wmr_sym.app import cli
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def _command() -> list[str]:
     script = shutil.which("wmr-sym", path=str(Path(sys.executable).parent))
-    return [script] if script else [sys.executable, "-m", "wmr_sym.cli"]
+    return [script] if script else [sys.executable, "-m", "wmr_sym.app.cli"]
 
 
 def run(*args: str, cwd: Path | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
@@ -158,7 +158,7 @@ def test_subcommand_registry(capsys):
 
 def test_cli_simulate_does_not_import_sympy():
     code = (
-        "import sys\nfrom wmr_sym.cli import main\n"
+        "import sys\nfrom wmr_sym.app.cli import main\n"
         "assert main(['simulate', 'paper', '--set', 't_final=1']) == 0\n"
         "print('sympy' in sys.modules)\n"
     )

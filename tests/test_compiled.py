@@ -1,4 +1,4 @@
-"""wmr_sym.compiled (C compilation, cache, fallback) and wmr_sym.batch (compiled RK4 runs)."""
+"""wmr_sym.integrate.compiled (C compilation, cache, fallback) and wmr_sym.run.batch (compiled RK4 runs)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from wmr_sym import compiled
-from wmr_sym.compiled import CompilerNotFoundWarning, compile_function, compiled_closed_loop
+from wmr_sym.integrate import compiled
+from wmr_sym.integrate.compiled import (
+    CompilerNotFoundWarning,
+    compile_function,
+    compiled_closed_loop,
+)
 
 needs_cc = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler")
 
@@ -130,8 +134,8 @@ def test_no_compiler_falls_back_with_one_warning(cache, monkeypatch):
 # --------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def paper():
-    from wmr_sym.loop import cvodes_options, scenario_loop
-    from wmr_sym.sim import output_grid, prepare
+    from wmr_sym.loop.closed_loop import cvodes_options, scenario_loop
+    from wmr_sym.run.sim import output_grid, prepare
 
     sc = prepare("paper")
     loop, ref = scenario_loop(sc)
@@ -188,14 +192,14 @@ RUNS = [  # (initial [x, y, phi_deg], overrides for simulate, plant factors, gai
 
 @pytest.fixture(scope="module")
 def batch():
-    from wmr_sym.batch import Batch
+    from wmr_sym.run.batch import Batch
 
     return Batch("paper")
 
 
 def _batch_inputs(b, runs):
     from wmr_sym import PARAM_NAMES
-    from wmr_sym.sim import prepare
+    from wmr_sym.run.sim import prepare
 
     initial, plant, gains = [], [], []
     for (x, y, ph), over in runs:
@@ -210,7 +214,7 @@ def _batch_inputs(b, runs):
 def test_batch_agrees_with_cvodes(batch):
     """RODAS4 at H = 80 ms (refined when the estimate says so) vs CVODES at tol 1e-12."""
     from wmr_sym import simulate
-    from wmr_sym.batch import MAX_REFINE
+    from wmr_sym.run.batch import MAX_REFINE
 
     initial, plant, gains = _batch_inputs(batch, RUNS)
     res = batch.run(initial=initial, plant=plant, gains=gains)
@@ -233,8 +237,8 @@ def test_batch_agrees_with_cvodes(batch):
 
 @needs_cc
 def test_batch_is_independent_of_chunks_and_threads():
-    from wmr_sym.batch import Batch
-    from wmr_sym.bench import monte_carlo_inputs
+    from wmr_sym.app.bench import monte_carlo_inputs
+    from wmr_sym.run.batch import Batch
 
     inputs = monte_carlo_inputs(11, seed=5)
     a = Batch("paper", chunk=3, n_threads=2, overrides={"t_final": 2.0}).run(**inputs)
@@ -246,8 +250,8 @@ def test_batch_is_independent_of_chunks_and_threads():
 @needs_cc
 def test_batch_without_openmp_runs_the_same_code_on_one_thread(monkeypatch):
     """A compiler that refuses -fopenmp: one warning, then the same blocks built serial."""
-    from wmr_sym import batch as bm
-    from wmr_sym import compiled
+    from wmr_sym.integrate import compiled
+    from wmr_sym.run import batch as bm
 
     real = compiled.build_library
 
@@ -270,7 +274,7 @@ def test_batch_without_openmp_runs_the_same_code_on_one_thread(monkeypatch):
 def test_batch_with_a_compiler_that_refuses_openmp(cache, tmp_path, monkeypatch):
     """The real retry: a compiler that fails on -fopenmp, one warning, the steps built a
     second time for the serial library, and the answers of the OpenMP build."""
-    from wmr_sym import batch as bm
+    from wmr_sym.run import batch as bm
 
     inputs = {"initial": np.array([[0.1, -0.2, 0.3, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]])}
     over = {"t_final": 0.5}
@@ -287,9 +291,9 @@ def test_batch_with_a_compiler_that_refuses_openmp(cache, tmp_path, monkeypatch)
 
 
 def test_batch_driver_source_loops_over_runs_with_the_openmp_schedule():
-    from wmr_sym.batch import OMP_SCHEDULE, driver_source, output_metrics, run_step
-    from wmr_sym.loop import scenario_loop
-    from wmr_sym.sim import prepare
+    from wmr_sym.loop.closed_loop import scenario_loop
+    from wmr_sym.run.batch import OMP_SCHEDULE, driver_source, output_metrics, run_step
+    from wmr_sym.run.sim import prepare
 
     loop, _ = scenario_loop(prepare("paper"))
     src = driver_source(run_step(loop, "s_step"), output_metrics(loop, "m_out"), "drv")
@@ -301,8 +305,8 @@ def test_batch_driver_source_loops_over_runs_with_the_openmp_schedule():
 def test_batch_without_a_compiler_runs_the_same_steps_on_the_vm(monkeypatch):
     """No compiler: one CompilerNotFoundWarning, the steps chained on CasADi's VM, and the
     answers of the compiled driver."""
-    from wmr_sym import batch as bm
-    from wmr_sym import compiled
+    from wmr_sym.integrate import compiled
+    from wmr_sym.run import batch as bm
 
     inputs = {"initial": np.array([[0.1, -0.2, 0.3, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]])}
     over = {"t_final": 0.5}
@@ -322,7 +326,7 @@ def test_batch_without_a_compiler_runs_the_same_steps_on_the_vm(monkeypatch):
 
 @needs_cc
 def test_runs_over_the_tolerance_are_redone_with_a_smaller_step():
-    from wmr_sym.batch import Batch
+    from wmr_sym.run.batch import Batch
 
     loose = Batch("paper", tol_error=1e-3, overrides={"t_final": 3.0}).run(n=2)
     strict = Batch("paper", tol_error=1e-12, overrides={"t_final": 3.0}).run(n=2)
@@ -334,7 +338,7 @@ def test_runs_over_the_tolerance_are_redone_with_a_smaller_step():
 
 @needs_cc
 def test_new_t_final_does_not_recompile(cache):
-    from wmr_sym.batch import Batch
+    from wmr_sym.run.batch import Batch
 
     _, calls = cache
     Batch("paper", overrides={"t_final": 1.0}).run(n=1)
@@ -359,8 +363,8 @@ def test_runs_past_the_bound_freeze_there_and_are_flagged():
     import re
 
     from wmr_sym import simulate
-    from wmr_sym.batch import Batch
-    from wmr_sym.sim import DivergenceError
+    from wmr_sym.run.batch import Batch
+    from wmr_sym.run.sim import DivergenceError
 
     over = {"bound": 30.0, "t_final": 100.0}
     res = Batch("paper", overrides=over).run(n=2)
@@ -385,7 +389,7 @@ def test_a_blow_up_of_the_fixed_step_is_redone_not_called_a_divergence():
     (the Jacobian there misses the stiff mode); CVODES converges. The batch and the
     compiled simulate redo it with smaller steps instead of reporting a divergence."""
     from wmr_sym import simulate
-    from wmr_sym.batch import Batch
+    from wmr_sym.run.batch import Batch
 
     phi = math.radians(-130.0)
     x0, y0 = math.cos(phi + 1), math.sin(phi + 1)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import wmr_sym
-from wmr_sym._load import generated_dir
+from wmr_sym.model.loader import generated_dir
 
 
 @pytest.fixture(scope="module")

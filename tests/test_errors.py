@@ -14,8 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from wmr_sym import checks, cli
-from wmr_sym.compiled import compiler
+from wmr_sym.app import cli
+from wmr_sym.integrate.compiled import compiler
+from wmr_sym.model import checks
 
 ROOT = Path(__file__).resolve().parent.parent
 CSV = ROOT / "wmr_sym" / "scenarios" / "csv_path.csv"
@@ -76,7 +77,9 @@ needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 def fresh_process_caches(monkeypatch):
     """No closed loop, compiled library or batch loaded yet, as in a new process (where
     WMR_SYM_CACHE is read on the first compile)."""
-    from wmr_sym import batch, compiled, loop
+    from wmr_sym.integrate import compiled
+    from wmr_sym.loop import closed_loop as loop
+    from wmr_sym.run import batch
 
     monkeypatch.setattr(loop, "_LOOPS", {})
     monkeypatch.setattr(compiled, "_loaded", {})
@@ -166,7 +169,7 @@ def test_dt_that_does_not_divide_t_final(capsys):
 # --------------------------------------------------------------------------------------
 def test_json_dash_is_standard_output():
     proc = subprocess.run(
-        [sys.executable, "-m", "wmr_sym.cli", "simulate", "line", "--set", "t_final=1"]
+        [sys.executable, "-m", "wmr_sym.app.cli", "simulate", "line", "--set", "t_final=1"]
         + ["--json", "-"],
         capture_output=True,
         text=True,
@@ -246,7 +249,7 @@ def test_csv_samples_too_close_are_refused_with_line_numbers(capsys, tmp_path):
 # help
 # --------------------------------------------------------------------------------------
 def test_set_help_lists_every_bare_name(capsys):
-    from wmr_sym.scenario import bare_names, resolve_name
+    from wmr_sym.loop.scenario import bare_names, resolve_name
 
     names = bare_names()
     for name, section in names.items():

@@ -9,8 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from wmr_sym import formats, sweep
-from wmr_sym import scenario as S
+from wmr_sym.app import formats
+from wmr_sym.loop import scenario as S
+from wmr_sym.run import sweep
 
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 
@@ -26,7 +27,7 @@ def _documented(text: str) -> set[str]:
 
 @pytest.mark.parametrize("name", sorted(formats.PAGES))
 def test_committed_page_is_what_the_schema_gives(name):
-    assert _page(name) == formats.PAGES[name](), "stale: run python -m wmr_sym.formats"
+    assert _page(name) == formats.PAGES[name](), "stale: run python -m wmr_sym.app.formats"
 
 
 def test_check_mode_detects_a_stale_page(tmp_path):

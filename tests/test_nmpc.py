@@ -1,4 +1,4 @@
-"""The NMPC variant (wmr_sym.nmpc): the issue's done criterion (it tracks the paper's circle
+"""The NMPC variant (wmr_sym.loop.controllers.nmpc): the issue's done criterion (it tracks the paper's circle
 under |tau| <= 20 N m at the axle better than the Lyapunov laws), its statistics, warm
 start, torque bound, failure fallback and the [nmpc] validation. Everything here is
 deterministic (no random draws); timings are reported, never asserted."""
@@ -13,11 +13,12 @@ import tomllib
 import numpy as np
 import pytest
 
-from wmr_sym import cli, nmpc
-from wmr_sym.loop import closed_loop
-from wmr_sym.reference import make_reference
-from wmr_sym.scenario import DEFAULTS, SCHEMA, ScenarioError, from_dict
-from wmr_sym.sim import prepare, simulate
+from wmr_sym.app import cli
+from wmr_sym.loop.closed_loop import closed_loop
+from wmr_sym.loop.controllers import nmpc
+from wmr_sym.loop.reference import make_reference
+from wmr_sym.loop.scenario import DEFAULTS, SCHEMA, ScenarioError, from_dict
+from wmr_sym.run.sim import output_grid, prepare, simulate
 
 CIRCLE = {"t_final": 10.0, "tau_max": 20.0}  # the issue's test case: 10 s, |tau| <= 20 N m
 SHORT = {"t_final": 0.6, "tau_max": 20.0}
@@ -89,10 +90,18 @@ def test_reference_is_the_circle_integrated_exactly(short_run):
     assert np.max(np.abs(short_run.q_r[:, 1] - y)) < 1e-10
 
 
+def _nmpc_settings(sc, warm: bool) -> dict:
+    """settings["nmpc"] of the controller's own loop, warm- or cold-started."""
+    ref = make_reference(sc)
+    loop = closed_loop("kanayama", sc.sim["point"], ref, sc.robot, sc.plant_robot)
+    grid = output_grid(float(sc.sim["t_final"]), float(sc.sim["dt"]))
+    X0, _ = loop.pack(sc, ref)
+    return nmpc.run_nmpc(sc, loop, ref, grid, X0, warm=warm).settings["nmpc"]
+
+
 def test_warm_start_needs_fewer_iterations_than_cold():
     sc = prepare("paper", "nmpc", "axle", SHORT)
-    warm = nmpc.simulate_nmpc(sc, warm=True).settings["nmpc"]
-    cold = nmpc.simulate_nmpc(sc, warm=False).settings["nmpc"]
+    warm, cold = _nmpc_settings(sc, warm=True), _nmpc_settings(sc, warm=False)
     assert warm["warm_start"] and not cold["warm_start"]
     assert warm["failures"] == cold["failures"] == 0
     assert warm["iterations"]["total"] < 0.8 * cold["iterations"]["total"], (warm, cold)

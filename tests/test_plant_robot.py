@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import wmr_sym
-from wmr_sym.scenario import ScenarioError, from_dict, load_scenario
+from wmr_sym.loop.scenario import ScenarioError, from_dict, load_scenario
 
 REF = {"kind": "unicycle", "v_r": 1.0, "omega_r": 0.3, "x0": 2.0, "y0": 2.0, "phi0_deg": 45.0}
 
@@ -66,7 +66,7 @@ def test_paper_controller_on_the_loaded_plant():
 
 def test_sweep_plan_packs_the_plant_robots_parameters():
     """A sweep on paper_loaded varies the loaded plant: its columns are that robot's p."""
-    from wmr_sym.sweep import parse_spec, plan
+    from wmr_sym.run.sweep import parse_spec, plan
 
     doc = {"base": "paper_loaded", "runs": 4, "seed": 1}
     doc["mismatch"] = {"m_c": {"dist": "uniform", "low": 0.9, "high": 1.1}}

@@ -488,6 +488,6 @@ def test_base_inherits_field_by_field_and_refuses_circles(tmp_path):
 
 
 def test_paper_layout_constant_is_the_manifests():
-    from wmr_sym.scenario import TABLE_I
+    from wmr_sym.loop.scenario import TABLE_I
 
     assert wmr_sym.PARAM_NAMES == tuple(wmr_sym.parameters()) == tuple(TABLE_I)

@@ -1,4 +1,4 @@
-"""RODAS4 (wmr_sym.rosenbrock): its order, stiff behaviour, dense output and step schedule,
+"""RODAS4 (wmr_sym.integrate.rosenbrock): its order, stiff behaviour, dense output and step schedule,
 each checked against a closed-form solution or CVODES."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from wmr_sym import rosenbrock as ros
+from wmr_sym.integrate import rosenbrock as ros
 
 SEED = 20261217
 
@@ -95,8 +95,8 @@ def test_cached_levels_halve_every_step():
 def test_landing_removes_the_stiff_offset_that_step_doubling_cannot_see():
     """The paper loop: without the landing the final omega is off by an O(h) offset that the
     doubled run shares, so the estimate is low; with it the estimate bounds the error."""
-    from wmr_sym.loop import scenario_loop
-    from wmr_sym.sim import prepare
+    from wmr_sym.loop.closed_loop import scenario_loop
+    from wmr_sym.run.sim import prepare
 
     sc = prepare("paper", "kanayama", "com", {})
     loop, ref = scenario_loop(sc)
@@ -125,8 +125,8 @@ def _loop_reference(loop, X0, P, T) -> np.ndarray:
 def test_compiled_runner_chains_the_same_steps_as_the_vm_and_single_steps():
     """The compiled loop over the steps (C, through ctypes) gives the single steps' results
     chained one by one, on the paper loop, for two step counts (no recompilation)."""
-    from wmr_sym.loop import scenario_loop
-    from wmr_sym.sim import prepare
+    from wmr_sym.loop.closed_loop import scenario_loop
+    from wmr_sym.run.sim import prepare
 
     sc = prepare("paper", "kanayama", "com", {})
     loop, ref = scenario_loop(sc)

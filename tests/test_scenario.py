@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from wmr_sym.scenario import (
+from wmr_sym.loop.scenario import (
     Scenario,
     ScenarioError,
     builtin_names,

@@ -26,8 +26,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import wmr_sym
-from wmr_sym import sim
-from wmr_sym.scenario import ScenarioError, load_scenario
+from wmr_sym.loop.scenario import ScenarioError, load_scenario
+from wmr_sym.run import sim
 
 TABLE_I = np.array([2.3, 0.28, 0.1, 0.04, 0.02, 0.01, 0.0021])
 CASES = [(v, p) for v in ("printed", "kanayama", "composite") for p in ("com", "axle")]
@@ -288,7 +288,7 @@ def test_never_returns_nan(paper_runs):
 # Caching, result API, other references
 # --------------------------------------------------------------------------------------
 def test_closed_loop_is_built_once(paper_runs):
-    from wmr_sym import loop as loop_mod
+    from wmr_sym.loop import closed_loop as loop_mod
 
     loops = dict(loop_mod._LOOPS)
     res = sim.simulate("paper", k_x=4.0, t_final=20.0)

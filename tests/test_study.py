@@ -12,8 +12,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from wmr_sym.cli import main
-from wmr_sym.study import (
+from wmr_sym.app.cli import main
+from wmr_sym.studies.report import write_report
+from wmr_sym.studies.spec import (
     OUTCOMES,
     STUDY_NAMES,
     classify,
@@ -21,7 +22,6 @@ from wmr_sym.study import (
     read_table,
     settling_time,
     tau_label,
-    write_report,
 )
 
 needs_cc = pytest.mark.skipif(
@@ -53,7 +53,7 @@ def _rows(md: str, heading: str) -> list[list[str]]:
 
 
 def _law(v: str) -> str:
-    from wmr_sym.study_plots import _law as law
+    from wmr_sym.studies.figures import _law as law
 
     return law(v)
 
@@ -88,8 +88,9 @@ def _one_run(study, variant, point, tau, overrides):
     """One run through the sweep machinery and the study's columns (with the CVODES check)."""
     from dataclasses import replace
 
-    from wmr_sym.study import Structure, confirm_runs, study_columns
-    from wmr_sym.sweep import compute_chunk, parse_spec, plan
+    from wmr_sym.run.sweep import compute_chunk, parse_spec, plan
+    from wmr_sym.studies.spec import Structure
+    from wmr_sym.studies.study import confirm_runs, study_columns
 
     doc = {"base": "paper", "runs": 1, "tol": study.tol, "overrides": overrides}
     spec = parse_spec(doc)
@@ -263,7 +264,7 @@ def test_study_files_parse():
 
 
 def test_studies_ship_with_the_package():
-    from wmr_sym.study import study_dir
+    from wmr_sym.studies.spec import study_dir
 
     assert sorted(p.stem for p in Path(study_dir()).glob("*.toml")) == sorted(STUDY_NAMES)
 
@@ -274,7 +275,7 @@ def test_studies_ship_with_the_package():
 def test_nmpc_rows_in_the_laws_table(monkeypatch, tmp_path):
     """The laws table and the mismatch table get NMPC rows through simulate (faked here
     for speed: a Kanayama run under the NMPC's name, with a solve-time median)."""
-    from wmr_sym import study
+    from wmr_sym.studies import study
 
     st = load_study("torque", small=True)
     assert [c["point"] for c in study._nmpc_cases(st, ["paper"], 20.0)] == ["com", "axle"]
@@ -300,7 +301,7 @@ def test_nmpc_rows_in_the_laws_table(monkeypatch, tmp_path):
 
 
 def test_solve_median_reads_the_nmpc_settings():
-    from wmr_sym.study import _solve_median_s
+    from wmr_sym.studies.study import _solve_median_s
 
     s = {"nmpc": {"iterations": {"median": 9.0}, "solve_ms": {"median": 10.0, "p95": 12.0}}}
     assert _solve_median_s(s) == pytest.approx(0.010)

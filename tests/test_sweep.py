@@ -1,4 +1,4 @@
-"""wmr_sym.sweep: spec validation, local vs Dask cluster, byte-identical reruns."""
+"""wmr_sym.run.sweep: spec validation, local vs Dask cluster, byte-identical reruns."""
 
 from __future__ import annotations
 
@@ -11,11 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wmr_sym.compiled import compiler
-from wmr_sym.sweep import (
+from wmr_sym.app.cli import add_bench_parser, add_sweep_parser
+from wmr_sym.integrate.compiled import compiler
+from wmr_sym.run.sweep import (
     SweepSpecError,
-    add_bench_parser,
-    add_sweep_parser,
     load_spec,
     parse_spec,
     plan,
@@ -223,7 +222,7 @@ def test_streamed_file_is_the_whole_table_in_chunks(local_run):
 def _interrupt_after(n_chunks: int, calls: list, spec, out, monkeypatch) -> None:
     """Run the sweep of ``spec`` into ``out``, stopping it (KeyboardInterrupt) after
     ``n_chunks`` chunks; the start of each finished chunk is appended to ``calls``."""
-    from wmr_sym import sweep
+    from wmr_sym.run import sweep
 
     real = sweep.compute_chunk
 
@@ -241,7 +240,7 @@ def _interrupt_after(n_chunks: int, calls: list, spec, out, monkeypatch) -> None
 @needs_cc
 @pytest.mark.parametrize("ext", [".parquet", ".csv"])
 def test_resume_gives_the_same_file(local_run, tmp_path, monkeypatch, ext):
-    from wmr_sym import sweep
+    from wmr_sym.run import sweep
 
     spec = local_run[0]
     whole, part = tmp_path / f"whole{ext}", tmp_path / f"part{ext}"
@@ -262,7 +261,7 @@ def test_resume_gives_the_same_file(local_run, tmp_path, monkeypatch, ext):
 
 @needs_cc
 def test_resume_on_dask_gives_the_same_file(local_run, tmp_path, monkeypatch):
-    from wmr_sym import sweep
+    from wmr_sym.run import sweep
 
     spec, whole, _ = local_run
     part = tmp_path / "part.parquet"
@@ -291,7 +290,7 @@ def test_draws_do_not_depend_on_the_chunking(tmp_path):
 
 
 def test_output_extension_is_checked(local_run, tmp_path):
-    from wmr_sym.sweep import write_table
+    from wmr_sym.run.sweep import write_table
 
     with pytest.raises(ValueError, match=r"\.xlsx"):
         write_table(local_run[2], tmp_path / "out.xlsx")

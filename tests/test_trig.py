@@ -1,4 +1,4 @@
-"""wmr_sym.trig: sin/cos of angle differences rebuilt from those of the angles."""
+"""wmr_sym.model.trig: sin/cos of angle differences rebuilt from those of the angles."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from wmr_sym import rosenbrock as ros
-from wmr_sym.trig import share_angle_differences
+from wmr_sym.integrate import rosenbrock as ros
+from wmr_sym.model.trig import share_angle_differences
 
 SEED = 20261217
 
@@ -56,8 +56,8 @@ def test_nothing_to_share_returns_the_function_itself():
 def test_paper_step_takes_a_third_fewer_sincos_and_agrees_along_the_run():
     """The RODAS4 step of the paper loop: 12 sin + 12 cos instead of 18 + 18, and the same
     step (to 1e-13) at the states of the paper run."""
-    from wmr_sym.loop import scenario_loop
-    from wmr_sym.sim import prepare
+    from wmr_sym.loop.closed_loop import scenario_loop
+    from wmr_sym.run.sim import prepare
 
     sc = prepare("paper", "kanayama", "com", {})
     loop, ref = scenario_loop(sc)

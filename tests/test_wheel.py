@@ -52,7 +52,7 @@ def test_generated_files_ship_in_a_plain_install(tmp_path):
 
     code = (
         "import json, sys, wmr_sym\n"
-        "from wmr_sym._load import generated_dir\n"
+        "from wmr_sym.model.loader import generated_dir\n"
         "f = wmr_sym.load('forward_dynamics')\n"
         "print(f)\n"
         f"vdot = f([0.0, 0.0, 0.3], [1.0, 0.2], [0.1, -0.05], {P_TABLE_I})\n"

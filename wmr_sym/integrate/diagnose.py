@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from wmr_sym.scenario import DEFAULTS, TABLE_I, Scenario, ScenarioError
-from wmr_sym.sim import DivergenceError
+from wmr_sym.loop.errors import DivergenceError, fmt_values
+from wmr_sym.loop.scenario import DEFAULTS, TABLE_I, Scenario, ScenarioError
 
 #: a setting this many times larger (or smaller) than the paper's is named as a suspect
 SUSPECT_RATIO = 1e4
@@ -38,10 +38,6 @@ _FLAG_MEANING = {
 
 class IntegratorError(DivergenceError):
     """The integrator gave up on a state that was still finite and inside the bound."""
-
-
-def _fmt(values) -> str:
-    return "[" + ", ".join(f"{float(v):.6g}" for v in np.ravel(values)) + "]"
 
 
 def suspects(sc: Scenario, limit: int = 2) -> list[str]:
@@ -80,7 +76,7 @@ def _blame(sc: Scenario | None) -> str:
 
 
 def check_start(loop: Any, X0: np.ndarray, P: np.ndarray, sc: Scenario) -> None:
-    """ScenarioError when the closed loop (:class:`wmr_sym.sim._Loop`) is not finite at
+    """ScenarioError when the closed loop (:class:`wmr_sym.loop.closed_loop.ClosedLoop`) is not finite at
     t = 0 with initial state ``X0`` and parameter vector ``P`` (before integrating)."""
     outs = loop.outputs(t=0.0, x=X0, p=P)
     outputs = {k: np.array(v, dtype=float) for k, v in outs.items()}
@@ -97,7 +93,7 @@ def check_start(loop: Any, X0: np.ndarray, P: np.ndarray, sc: Scenario) -> None:
         ("the closed loop's right-hand side", ode),
     )
     raise ScenarioError(
-        f"{what} = {_fmt(value)} is not finite at t = 0 s, so the run cannot start{_blame(sc)}"
+        f"{what} = {fmt_values(value)} is not finite at t = 0 s, so the run cannot start{_blame(sc)}"
     )
 
 
@@ -123,7 +119,7 @@ def integrator_failure(
         )
     plant = np.asarray(state, dtype=float)[:5]
     same = math.isfinite(t_fail) and abs(t_fail - t_state) <= 1e-3 * max(1.0, abs(t_fail))
-    shown = f"state = {_fmt(plant)}" + ("" if same else f" at t = {t_state:.4g} s")
+    shown = f"state = {fmt_values(plant)}" + ("" if same else f" at t = {t_state:.4g} s")
     if not np.all(np.isfinite(plant)) or np.max(np.abs(plant)) > min(bound, PLAUSIBLE):
         return DivergenceError(
             f"diverged at t = {at}: {shown} (integrator {plugin} failed: {why})", t_fail

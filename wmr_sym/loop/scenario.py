@@ -1,7 +1,7 @@
 """Scenarios: a closed-loop run described in TOML, validated before anything is integrated.
 
 Every field, its unit, rule and default is listed in ``docs/scenario-format.md``, which
-``python -m wmr_sym.formats`` renders from :data:`SCHEMA`, :data:`REFERENCE_SCHEMA` and
+``python -m wmr_sym.app.formats`` renders from :data:`SCHEMA`, :data:`REFERENCE_SCHEMA` and
 :data:`DEFAULTS` below (the rules this module validates with). Missing fields take the
 values of the paper's Section V (Table I, the printed gains, a 20 s run). Units are SI;
 angles in files and in ``--set`` are in **degrees** and say so in their name
@@ -17,15 +17,25 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from wmr_sym import PARAM_NAMES
-from wmr_sym._load import PAPER_ROBOT, RobotError, parameter_info, parameters, robots
+from wmr_sym.loop.controllers import LAWS, NAMES, REGISTRY
+from wmr_sym.loop.errors import ScenarioError
+from wmr_sym.loop.sampled_path import load_csv
+from wmr_sym.model.loader import (
+    PAPER_ROBOT,
+    PARAM_NAMES,
+    RobotError,
+    parameter_info,
+    parameters,
+    robots,
+)
 
-VARIANTS = ("printed", "kanayama", "composite", "nmpc")
+#: the registered controllers (:mod:`wmr_sym.loop.controllers`)
+VARIANTS = NAMES
 #: the variants that are a closed-form control law (the batch and sweeps run these only)
-LAW_VARIANTS = ("printed", "kanayama", "composite")
+LAW_VARIANTS = LAWS
 POINTS = ("com", "axle")
 REFERENCE_KINDS = ("unicycle", "line", "figure8", "csv")
-INTEGRATORS = ("auto", "cvodes", "idas", "rodas4")  # see wmr_sym.sim.simulate
+INTEGRATORS = ("auto", "cvodes", "idas", "rodas4")  # see wmr_sym.run.sim.simulate
 MAX_POINTS = 1_000_000  # largest output grid a scenario may ask for
 MAX_INTERVALS = 1000  # longest NMPC horizon, in sampling periods
 
@@ -36,14 +46,6 @@ def __getattr__(name: str) -> Any:
     if name == "TABLE_I":
         return parameters()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-class ScenarioError(ValueError):
-    """A scenario is malformed or non-physical; the message is one line naming the field."""
-
-    def __init__(self, message: str, source: str = ""):
-        super().__init__(" ".join(str(message).split()))  # always one line
-        self.source = source
 
 
 # --------------------------------------------------------------------------------------
@@ -129,9 +131,7 @@ SCHEMA: dict[str, dict[str, Rule]] = {
             "string",
             what="variant",
             choices=VARIANTS,
-            doc="control law: printed = (14) with k_1 = k_y and (18); kanayama = (14) "
-            "plus k_phi sin(phi~), with (18); composite = the backstepping law; nmpc = "
-            "nonlinear MPC on the same model (settings in [nmpc])",
+            doc="control law: " + "; ".join(f"{n} = {e.doc}" for n, e in REGISTRY.items()),
         ),
         "point": Rule(
             "string",
@@ -163,7 +163,7 @@ SCHEMA: dict[str, dict[str, Rule]] = {
         "abstol": _num("", "absolute tolerance of the integrator", ">0", "a tolerance"),
         "reltol": _num("", "relative tolerance of the integrator", ">0", "a tolerance"),
     },
-    # variant = "nmpc" only (wmr_sym.nmpc); the torque bound is sim.tau_max
+    # variant = "nmpc" only (wmr_sym.loop.controllers.nmpc); the torque bound is sim.tau_max
     "nmpc": {
         "horizon": _num(
             "s", "prediction horizon; a whole number of sampling periods", ">0", "the horizon"
@@ -323,7 +323,7 @@ class Scenario:
     """One closed-loop run: model, plant, gains, reference, initial state, settings.
 
     Build it with :func:`load_scenario` (validated) or directly (then call
-    :meth:`validate`; :func:`wmr_sym.sim.simulate` validates unless told not to).
+    :meth:`validate`; :func:`wmr_sym.run.sim.simulate` validates unless told not to).
     """
 
     name: str
@@ -338,7 +338,7 @@ class Scenario:
     base_dir: str = ""  # folder that a relative reference.file is relative to
     robot: str = PAPER_ROBOT  # the controller's robot ([params] robot = ...)
     plant_robot: str = ""  # the simulated robot ([plant] robot = ...); "" = the same
-    #: the NMPC settings (variant "nmpc"; wmr_sym.nmpc), defaults filled in
+    #: the NMPC settings (variant "nmpc"; wmr_sym.loop.controllers.nmpc), defaults filled in
     nmpc: dict[str, Any] = field(default_factory=lambda: dict(DEFAULTS["nmpc"]))
 
     # -- numbers the simulator needs ---------------------------------------------------
@@ -419,8 +419,6 @@ class Scenario:
         self._validate_nmpc()
         self._validate_initial_bound()
         if self.reference.get("kind") == "csv":
-            from wmr_sym.reference import load_csv
-
             data = load_csv(self.reference_file(), self.reference["file"], src)
             t_end = float(data[0][-1])
             if sim["t_final"] > t_end + 1e-12:
@@ -735,7 +733,7 @@ def _robots(doc: Mapping[str, Any], source: str, base_dir: str) -> tuple[str, st
 
 def builtin_dir() -> Path:
     """Folder of the built-in scenarios (installed package or checkout)."""
-    return Path(__file__).resolve().parent / "scenarios"
+    return Path(__file__).resolve().parents[1] / "scenarios"
 
 
 def builtin_names() -> list[str]:

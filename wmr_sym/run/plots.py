@@ -12,11 +12,15 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from wmr_sym.sim import SimResult
+from wmr_sym.loop.controllers import NAMES
+
+if TYPE_CHECKING:  # annotations only: SimResult.plot() imports this module
+    from wmr_sym.run.results import SimResult
 
 DPI = 110
 REF_STYLE = {"color": "k", "linestyle": "--", "linewidth": 1.2, "label": "reference"}
@@ -29,7 +33,7 @@ VARIANT_STYLE = {
     "composite": {"color": "C2", "linestyle": ":", "linewidth": 1.6},
     "nmpc": {"color": "C3", "linestyle": "-", "linewidth": 1.0},
 }
-VARIANT_ORDER = ("printed", "kanayama", "composite", "nmpc")
+VARIANT_ORDER = NAMES  # the registered controllers, in the registry's order
 LOG_FLOOR = 1e-16  # log panels: values below are drawn at the floor (said in the legend)
 _PAPER_SOURCE = "built-in scenario paper"
 
@@ -64,7 +68,7 @@ def _subtitle(res: SimResult) -> str:
 def is_paper_run(res: SimResult) -> bool:
     """Whether ``res`` is Section V's run (the built-in paper scenario, no field changed
     but the variant and the tracked point)."""
-    from wmr_sym.scenario import load_scenario
+    from wmr_sym.loop.scenario import load_scenario
 
     s = res.settings
     if s.get("source") != _PAPER_SOURCE:

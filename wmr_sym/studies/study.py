@@ -1,15 +1,12 @@
-"""Built-in studies: where each control law works (issue 12).
+"""The study runner: where each control law works (issue 12).
 
-A study is data, a TOML file in ``wmr_sym/studies/`` (``roa``, ``torque``, ``mismatch``):
-a sweep spec (``[sweep]``, the format of docs/sweep-format.md), the structures it runs
-over (``variants`` x ``points`` x ``tau_max``) and named cases (``[case.NAME]``, each a
-partial sweep spec merged onto ``[sweep]``, which may narrow the structures); ``[small]``
-is merged onto the whole file by ``--small`` (a coarse grid). The sweep machinery
-(:mod:`wmr_sym.sweep`) sweeps initial state, plant mismatch and gains per run; the variant,
+A study is data, a TOML file in ``wmr_sym/studies/`` read by :mod:`wmr_sym.studies.spec`
+(``roa``, ``torque``, ``mismatch``). The sweep machinery
+(:mod:`wmr_sym.run.sweep`) sweeps initial state, plant mismatch and gains per run; the variant,
 the tracked point, the torque limit and the plant robot are per sweep, so a study runs one
 sweep per (case, variant, point, tau_max) through one scheduler connection
-(:func:`wmr_sym.sweep.run_plans`) and streams every finished chunk, with columns naming its
-structure, into one Parquet file. :func:`write_report` then reads that file back and draws
+(:func:`wmr_sym.run.sweep.run_plans`) and streams every finished chunk, with columns naming its
+structure, into one Parquet file. :func:`~wmr_sym.studies.report.write_report` then reads that file back and draws
 the figures and the Markdown summary (every number in it is computed from the table).
 
 Outputs in ``DIR``: ``NAME.parquet`` (one row per run), ``run.json`` (what ran, wall time),
@@ -22,36 +19,24 @@ import json
 import math
 import os
 import time
-from collections.abc import Iterator
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from wmr_sym import PARAM_NAMES, checks
-from wmr_sym.sweep import METRIC_COLUMNS, SECTION_FIELDS, SweepSpec, parse_spec, plan, run_plans
+from wmr_sym.model import checks
+from wmr_sym.model.loader import PARAM_NAMES
+from wmr_sym.run.sweep import METRIC_COLUMNS, SECTION_FIELDS, plan, run_plans
+from wmr_sym.studies.report import write_report
+from wmr_sym.studies.spec import (
+    Structure,
+    Study,
+    classify,
+    load_study,
+    settling_time,
+)
 
-STUDY_NAMES = ("roa", "torque", "mismatch")
-OUTCOMES = ("converged", "offset", "diverged")
-#: what the study-level keys mean (a case may set the first four for itself)
-STUDY_KEYS = {
-    "label": "the case's name in figures and tables",
-    "variants": "control laws",
-    "points": "tracked points",
-    "tau_max": "per-wheel torque limits, N m (0 = none)",
-    "title": "the study's title",
-    "diverged_error": "m: a final position error above it is diverged",
-    "limit": "N m: the torque limit of the laws x criteria table",
-    "settle_band": "m: settled once the position error stays below it",
-    "only": "the cases to run (default: all)",
-    "map_y": "roa: the column of a case's maps' vertical axis (e0_along, e0_lateral)",
-    "paper_on_map": "roa: true when Section V's start lies on the case's maps (marked)",
-    "laws_table": "true: write the laws x criteria table (laws.csv) on the paper scenario",
-    "nmpc_cases": "table case = scenario: NMPC runs added to those cases (when the schema has "
-    "the variant), at tau_max = limit",
-}
-DEFAULT_DIVERGED_ERROR = 10.0  # m
 #: the sweep's columns every study table keeps (others differ between plant robots)
 _INPUT_COLUMNS = (
     "run",
@@ -61,143 +46,6 @@ _INPUT_COLUMNS = (
 )
 _FLAG_COLUMNS = ("converged", "diverged", "accurate")
 _FLOAT_TAIL = ("error_estimate", "step")
-
-
-class StudyError(checks.InputError):
-    """A study name, file or output the study cannot use; one line naming it (exit 2)."""
-
-
-# --------------------------------------------------------------------------------------
-# Classification: the one place that says converged / offset / diverged
-# --------------------------------------------------------------------------------------
-def classify(
-    e_x: np.ndarray,
-    e_y: np.ndarray,
-    e_phi: np.ndarray,
-    diverged: np.ndarray,
-    tol: float,
-    diverged_error: float = DEFAULT_DIVERGED_ERROR,
-) -> np.ndarray:
-    """Outcome of runs from their final tracking errors (m, m, rad wrapped) and the batch's
-    divergence flag: ``diverged`` (flag set, non-finite error, or position error above
-    ``diverged_error`` m), ``converged`` (every ``|e| < tol``), else ``offset`` (bounded,
-    but a final error at or above tol)."""
-    e = np.column_stack([np.asarray(e_x, float), np.asarray(e_y, float), np.asarray(e_phi, float)])
-    with np.errstate(invalid="ignore"):
-        bad = np.asarray(diverged, bool) | ~np.all(np.isfinite(e), axis=1)
-        bad |= np.hypot(e[:, 0], e[:, 1]) > diverged_error
-        conv = np.all(np.abs(e) < tol, axis=1) & ~bad
-    out = np.full(e.shape[0], "offset", dtype=object)
-    out[conv] = "converged"
-    out[bad] = "diverged"
-    return out
-
-
-def settling_time(t: np.ndarray, position_error: np.ndarray, band: float) -> float:
-    """First time (s) after which the position error (m) stays within ``band`` (m); NaN
-    when it is outside at the end."""
-    above = ~(np.asarray(position_error) <= band)
-    if above[-1]:
-        return math.nan
-    idx = np.flatnonzero(above)
-    return float(t[0] if idx.size == 0 else t[idx[-1] + 1])
-
-
-# --------------------------------------------------------------------------------------
-# The study files
-# --------------------------------------------------------------------------------------
-def study_dir() -> Path:
-    """Folder of the built-in study files."""
-    from importlib import resources
-
-    return Path(str(resources.files("wmr_sym"))) / "studies"
-
-
-@dataclass(frozen=True)
-class Structure:
-    """One sweep of a study: a case at one variant, tracked point and torque limit."""
-
-    case: str
-    label: str
-    variant: str
-    point: str
-    tau_max: float  # N m, 0 = none
-    spec: SweepSpec
-
-
-@dataclass(frozen=True)
-class Study:
-    """A parsed study file (after ``--small`` when ``small``)."""
-
-    name: str
-    small: bool
-    doc: dict[str, Any]
-    structures: tuple[Structure, ...]
-    source: str
-
-    @property
-    def title(self) -> str:
-        return str(self.doc.get("title", self.name))
-
-    @property
-    def tol(self) -> float:
-        return float(self.doc["sweep"].get("tol", 1e-3))
-
-    @property
-    def diverged_error(self) -> float:
-        return float(self.doc.get("diverged_error", DEFAULT_DIVERGED_ERROR))
-
-    def get(self, key: str, default: Any = None) -> Any:
-        return self.doc.get(key, default)
-
-
-def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
-    """``a`` with ``b`` merged in, tables recursively (b wins)."""
-    out = dict(a)
-    for k, v in b.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
-def check_name(name: str) -> str:
-    """The study name, or StudyError naming it."""
-    if name not in STUDY_NAMES:
-        raise StudyError(
-            f"study = {name!r}: unknown study; expected one of {', '.join(STUDY_NAMES)}"
-        )
-    return name
-
-
-def load_study(name: str, small: bool = False) -> Study:
-    """The built-in study ``name`` (``roa``, ``torque``, ``mismatch``), ``--small`` applied."""
-    from wmr_sym.scenario import read_toml
-
-    path = study_dir() / f"{check_name(name)}.toml"
-    source = f"built-in study {name}"
-    doc = read_toml(path, source, "study file")
-    if small:
-        doc = _merge(doc, doc.get("small", {}))
-    doc.pop("small", None)
-    unknown = set(doc) - set(STUDY_KEYS) - {"sweep", "case"}
-    if unknown:
-        raise StudyError(f"{source}: {sorted(unknown)[0]}: unknown key", source)
-    cases = doc.get("case", {})
-    only = doc.get("only", list(cases))
-    structures = []
-    for cname in only:
-        if cname not in cases:
-            raise StudyError(f"{source}: only = {cname!r}: no [case.{cname}]", source)
-        case = dict(cases[cname])
-        sweep_doc = _merge(doc["sweep"], {k: v for k, v in case.items() if k not in STUDY_KEYS})
-        spec = parse_spec(sweep_doc, f"{source}: case.{cname}", name=f"{name}-{cname}")
-        for variant in case.get("variants", doc.get("variants", ["kanayama"])):
-            for point in case.get("points", doc.get("points", ["com"])):
-                for tau in case.get("tau_max", doc.get("tau_max", [0.0])):
-                    overrides = {**spec.overrides, "tau_max": float(tau)}
-                    s = replace(spec, variant=variant, point=point, overrides=overrides)
-                    label = str(case.get("label", cname))
-                    structures.append(Structure(cname, label, variant, point, float(tau), s))
-    return Study(name, small, doc, tuple(structures), source)
 
 
 # --------------------------------------------------------------------------------------
@@ -382,7 +230,7 @@ def run_study(
 
 
 def _cores() -> int:
-    from wmr_sym.batch import n_cores
+    from wmr_sym.run.batch import n_cores
 
     return n_cores()
 
@@ -392,17 +240,18 @@ def _cores() -> int:
 # --------------------------------------------------------------------------------------
 def _law_call_s(variant: str, sc: Any) -> float:
     """Median wall time (s) of one call of the generated control law (CasADi VM)."""
-    from wmr_sym import load
-    from wmr_sym.loop import gains_used, law_name
+    from wmr_sym.loop.controllers import controller
+    from wmr_sym.model.loader import load
 
-    f = load(law_name(variant))
+    law = controller(variant)
+    f = load(law.law)
     args = {
         "q": [0.0, 0.0, 0.0],
         "V": [0.0, 0.0],
         "q_r": [2.0, 2.0, 0.785],
         "V_r": [1.0, 0.3],
         "Vdot_r": [0.0, 0.0],
-        "k": gains_used(variant, sc.k),
+        "k": law.gains_used(sc.k),
         "K": list(sc.K),
         "p": list(sc.p),
         "a": 0.0,
@@ -432,7 +281,7 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
     """One :func:`wmr_sym.simulate` run (``scenario``, ``variant``, ``point``, ``tau_max``,
     ``band``): its metrics under the batch's column names, its settling time (s) and its
     compute per control step (s). Runs in a worker process for the NMPC."""
-    from wmr_sym import simulate
+    from wmr_sym.run.sim import simulate
 
     kw = {"tau_max": float(case["tau_max"])}
     kw.update(case.get("overrides", {}))
@@ -455,7 +304,7 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
     elif not case.get("time_law", True):
         per_step = math.nan
     else:
-        from wmr_sym.sim import prepare
+        from wmr_sym.run.sim import prepare
 
         per_step = _law_call_s(case["variant"], prepare(case["scenario"]))
     return {
@@ -506,7 +355,7 @@ def _extra_rows(study: Study) -> dict[str, np.ndarray] | None:
     cases = _nmpc_cases(study, list(named.values()), float(study.get("limit", 20.0)))
     if not cases:
         return None
-    from wmr_sym.sim import prepare
+    from wmr_sym.run.sim import prepare
 
     case_of = {scenario: case for case, scenario in named.items()}
     rows = simulate_cases(cases, processes=True)
@@ -571,112 +420,13 @@ def write_laws_table(study: Study, out_dir: Path) -> Path:
     return path
 
 
-# --------------------------------------------------------------------------------------
-# Reading the table back; the report
-# --------------------------------------------------------------------------------------
-def read_table(path: str | Path) -> dict[str, np.ndarray]:
-    """A study table (Parquet or CSV) as numpy columns."""
-    p = Path(path)
-    if p.suffix == ".csv":
-        import pyarrow.csv as pacsv
-
-        t = pacsv.read_csv(str(p))
-    else:
-        import pyarrow.parquet as pq
-
-        t = pq.read_table(str(p))
-    return {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}
-
-
-def groups(
-    data: dict[str, np.ndarray], keys: tuple[str, ...]
-) -> Iterator[tuple[tuple, np.ndarray]]:
-    """``(values, mask)`` per distinct combination of the ``keys`` columns, in first-seen order."""
-    combos = list(dict.fromkeys(zip(*(data[k].tolist() for k in keys), strict=True)))
-    for combo in combos:
-        mask = np.ones(len(data[keys[0]]), bool)
-        for k, v in zip(keys, combo, strict=True):
-            mask &= data[k] == v
-        yield combo, mask
-
-
-def md_table(header: list[str], rows: list[list[Any]]) -> str:
-    """A Markdown table; floats in 4 significant digits."""
-
-    def cell(v: Any) -> str:
-        if isinstance(v, float | np.floating):
-            return "—" if not np.isfinite(v) else f"{v:.4g}"
-        return str(v)
-
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(cell(v) for v in r) + " |" for r in rows]
-    return "\n".join(lines)
-
-
-def tau_label(tau: float) -> str:
-    """A torque limit as text: ``20 N·m`` or ``none``."""
-    return "none" if not tau else f"{tau:g} N·m"
-
-
-def _checked_line(data: dict[str, np.ndarray]) -> str:
-    """How many runs the batch flagged (diverged or over its error tolerance) were re-run by
-    CVODES, and how many of its divergences that overturned."""
-    checked = data["checked"]
-    was = checked & (data["batch_outcome"] == "diverged")
-    kept = was & (data["outcome"] == "diverged")
-    return (
-        f"Checked with CVODES (adaptive step): {int(checked.sum())} runs the batch flagged "
-        f"diverged or over its error tolerance; {int(was.sum())} batch divergences, of which "
-        f"{int(kept.sum())} confirmed and {int(was.sum() - kept.sum())} overturned."
-    )
-
-
-def write_report(out_dir: str | Path, t_start: float | None = None) -> tuple[Path, list[Path]]:
-    """Read ``NAME.parquet`` and ``run.json`` in ``out_dir``; write the figures, CSV tables
-    and ``summary.md``. Every number of the summary comes from the files."""
-    from wmr_sym import study_plots
-
-    t0 = time.perf_counter()
-    out = Path(out_dir)
-    info = json.loads((out / "run.json").read_text())
-    name = info["study"]
-    study = load_study(name, bool(info["small"]))
-    data = read_table(out / f"{name}.parquet")
-    body, figures = study_plots.REPORTS[name](data, study, out, info)
-    report_s = time.perf_counter() - t0
-    total = (time.perf_counter() - t_start) if t_start is not None else info["runs_s"] + report_s
-    head = [
-        f"# Study `{name}`{' (--small)' if info['small'] else ''}: {study.title}",
-        "",
-        f"{info['n_runs']} runs in {info['n_sweeps']} sweeps on {info['scheduler']} "
-        f"({info['cores']} cores); converged = every |final error| < {info['tol']:g} "
-        f"(m, m, rad), diverged = sim.bound hit or final position error > "
-        f"{info['diverged_error']:g} m, else offset.",
-        "",
-        _checked_line(data),
-        "",
-        f"Wall time: {total:.1f} s (runs {info['runs_s']:.1f} s"
-        + (f", single simulations {info['laws_s']:.1f} s" if info.get("laws_s") else "")
-        + f", report {report_s:.1f} s).",
-        "",
-    ]
-    files = [f"{name}.parquet", *(p.name for p in figures)]
-    files += sorted(p.name for p in out.glob("*.csv"))
-    tail = ["", "Files: " + ", ".join(f"`{f}`" for f in dict.fromkeys(files)), ""]
-    summary = out / "summary.md"
-    summary.write_text("\n".join(head) + body + "\n".join(tail))
-    return summary, figures
-
-
 __all__ = [
-    "OUTCOMES",
-    "STUDY_NAMES",
-    "StudyError",
+    "LAWS_COLUMNS",
     "StudyRun",
-    "classify",
-    "load_study",
-    "read_table",
+    "confirm_runs",
     "run_study",
-    "settling_time",
-    "write_report",
+    "simulate_case",
+    "simulate_cases",
+    "study_columns",
+    "write_laws_table",
 ]

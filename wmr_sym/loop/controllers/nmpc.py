@@ -32,8 +32,10 @@ differ by more than :data:`PLANT_TOL` (restarting CVODES at every segment accumu
 ~1e-6 m of error over 10 s). The sum of the accepted differences, an upper estimate of the
 error (each is ~31x the error of the finer run), is
 ``settings["integrator"]["error_estimate"]``.
-The result is a normal :class:`~wmr_sym.sim.SimResult` on the scenario's output grid; its
-``settings["nmpc"]`` holds the NMPC settings and solve statistics (see :func:`simulate_nmpc`).
+``simulate`` makes of it a normal :class:`~wmr_sym.run.results.SimResult` on the scenario's
+output grid; its ``settings["nmpc"]`` holds the NMPC settings and solve statistics (see
+:func:`run_nmpc`). The controller plugs in through the registry
+(:mod:`wmr_sym.loop.controllers`) as :data:`CONTROLLERS`.
 The series the Lyapunov laws define (``V_c``, ``z``, ``W``, ``Vz``, ``Wc``) are evaluated
 with the scenario's gains as diagnostics, as for the other variants; ``tau`` and ``tau_cmd``
 are both the applied NMPC torque.
@@ -51,17 +53,26 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
-from wmr_sym._load import load, parameters
-from wmr_sym.loop import closed_loop, rk4_step
+from wmr_sym.loop.closed_loop import ClosedLoop, rk4_step
+from wmr_sym.loop.controllers.base import Controller, SampledRun
+from wmr_sym.loop.errors import DivergenceError, fmt_values
+from wmr_sym.model.loader import load, parameters
 
 if TYPE_CHECKING:
-    from wmr_sym.scenario import Scenario
-    from wmr_sym.sim import SimResult
+    from wmr_sym.loop.scenario import Scenario
 
 #: IPOPT return statuses that count as a successful solve.
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 N_STATE, N_U = 5, 2  # [x, y, phi, v, omega] of C_c; [tau_r, tau_l]
-__all__ = ["SUCCESS", "NmpcSolver", "nmpc_solver", "shift", "simulate_nmpc", "solve_statistics"]
+__all__ = [
+    "CONTROLLERS",
+    "SUCCESS",
+    "NmpcSolver",
+    "nmpc_solver",
+    "run_nmpc",
+    "shift",
+    "solve_statistics",
+]
 
 
 # --------------------------------------------------------------------------------------
@@ -375,26 +386,23 @@ class _Run:
         return s.unpack(self.w)[1][:, 0]
 
 
-def simulate_nmpc(sc: Scenario, *, warm: bool = True, t_begin: float | None = None) -> SimResult:
-    """Run the NMPC closed loop of a validated scenario (``sim.variant = "nmpc"``).
+def run_nmpc(
+    sc: Scenario, loop: ClosedLoop, ref: Any, grid: np.ndarray, X0: np.ndarray, *, warm: bool = True
+) -> SampledRun:
+    """Run the NMPC closed loop of a validated scenario (``sim.variant = "nmpc"``) on the
+    output ``grid`` from the state ``X0``; ``loop`` is the Kanayama loop of the structure
+    (its cache holds the plant's RK4 segments; its outputs are the diagnostic series).
 
-    Returns a :class:`~wmr_sym.sim.SimResult` on the output grid. ``settings["nmpc"]``
-    holds the settings used (horizon and sampling in s, intervals N, weights, tau_max in
-    N m) and the solve statistics: ``solves``, ``failures`` (IPOPT status not in
-    :data:`SUCCESS`, the previous plan was applied instead), ``statuses`` (count per IPOPT
-    status), ``solve_ms`` (``median``, ``p95``, ``max``, ``total``: wall-clock ms per
-    solve) and ``iterations`` (IPOPT iterations per solve). ``warm=False`` starts every
-    solve cold (the measured state repeated, zero torque; for comparison).
+    ``simulate`` turns the :class:`~wmr_sym.loop.controllers.base.SampledRun` into a
+    :class:`~wmr_sym.run.results.SimResult`, whose ``settings["nmpc"]`` holds the settings
+    used (horizon and sampling in s, intervals N, weights, tau_max in N m) and the solve
+    statistics: ``solves``, ``failures`` (IPOPT status not in :data:`SUCCESS`, the previous
+    plan was applied instead), ``statuses`` (count per IPOPT status), ``solve_ms``
+    (``median``, ``p95``, ``max``, ``total``: wall-clock ms per solve) and ``iterations``
+    (IPOPT iterations per solve). ``warm=False`` starts every solve cold (the measured
+    state repeated, zero torque; for comparison).
     """
-    from wmr_sym.reference import make_reference
-    from wmr_sym.sim import DivergenceError, SimResult, _fmt, _grid, _outputs_vm, _series, _settings
-
-    t_begin = time.perf_counter() if t_begin is None else t_begin
     sim, nm = sc.sim, sc.nmpc
-    ref = make_reference(sc)
-    loop = closed_loop("kanayama", sim["point"], ref, sc.robot, sc.plant_robot)
-    grid = _grid(float(sim["t_final"]), float(sim["dt"]))
-    X0, P = loop.pack(sc, ref)
     h, t_final = float(nm["sampling"]), float(sim["t_final"])
     n = int(round(float(nm["horizon"]) / h))
     solver = nmpc_solver(sc.robot, n, h, int(nm["rk4_steps"]), int(nm["max_iter"]), nm["tol"])
@@ -452,7 +460,9 @@ def simulate_nmpc(sc: Scenario, *, warm: bool = True, t_begin: float | None = No
                 X_grid[gi] = x
                 gi += 1
         if not (np.all(np.isfinite(x)) and np.all(np.abs(x[:5]) <= bound)):
-            raise DivergenceError(f"diverged at t = {t_next:.4g} s: state = {_fmt(x[:5])}", t_next)
+            raise DivergenceError(
+                f"diverged at t = {t_next:.4g} s: state = {fmt_values(x[:5])}", t_next
+            )
         U_grid[(grid >= t_k - 1e-12) & (grid < t_next - 1e-12)] = u
     U_grid[-1] = u
     t_done = time.perf_counter()
@@ -466,28 +476,32 @@ def simulate_nmpc(sc: Scenario, *, warm: bool = True, t_begin: float | None = No
         "error_estimate": estimate,
         "zero_order_hold": h,
     }
-    settings = _settings(sc, loop, grid, "rk4", "vm", info)
-    settings["law"] = "nmpc"
-    settings["gains_used"] = {"k": [*sc.k], "K": sc.K, "note": "diagnostic series only"}
-    settings["nmpc"] = {
-        **{k: (int(v) if k in ("max_iter", "rk4_steps") else float(v)) for k, v in nm.items()},
-        "intervals": n,
-        "tau_max": float(sim["tau_max"]),
-        "warm_start": bool(warm),
-        "solver": "ipopt",
-        "build_s": solver.build_s,
-        **stats,
+    settings = {
+        "law": "nmpc",
+        "gains_used": {"k": [*sc.k], "K": sc.K, "note": "diagnostic series only"},
+        "nmpc": {
+            **{k: (int(v) if k in ("max_iter", "rk4_steps") else float(v)) for k, v in nm.items()},
+            "intervals": n,
+            "tau_max": float(sim["tau_max"]),
+            "warm_start": bool(warm),
+            "solver": "ipopt",
+            "build_s": solver.build_s,
+            **stats,
+        },
     }
-    X_out = np.ascontiguousarray(X_grid)  # (n, 8): the layout _outputs_vm reads
+    solve_s = stats["solve_ms"]["total"] / 1e3 if run.times_ms else 0.0
+    return SampledRun(
+        np.ascontiguousarray(X_grid),  # (n, 8): the layout of the closed loop's state
+        U_grid,
+        "rk4",
+        info,
+        settings,
+        {"solve_s": solve_s},
+        t_setup,
+        t_done,
+    )
 
-    def fill() -> dict[str, np.ndarray]:
-        out = _series(loop, _outputs_vm(loop, grid, X_out, P), grid)
-        out["tau"], out["tau_cmd"] = U_grid.copy(), U_grid.copy()
-        return out
 
-    timing = {
-        "prepare_s": t_setup - t_begin,
-        "integrate_s": t_done - t_setup,
-        "solve_s": stats["solve_ms"]["total"] / 1e3 if run.times_ms else 0.0,
-    }
-    return SimResult.lazy(grid, fill, settings, timing, X_grid[-1])
+#: the registry's entry point (:mod:`wmr_sym.loop.controllers`): the NMPC runs its own
+#: loop; its diagnostic series come from the Kanayama loop of the same structure
+CONTROLLERS = {"nmpc": Controller("nmpc", run=run_nmpc, series_from="kanayama")}

@@ -14,7 +14,7 @@ point com, 20 s, 2001 output points), every answer checked against one reference
   estimate), and the same followed by ``summary()`` (all derived series computed).
 * **VM**: ``simulate('paper')`` (CVODES on the CasADi VM, tol 1e-10), the whole call.
 * first call in a fresh process with a warm compile cache, and ``import wmr_sym``.
-* **batch**: Monte-Carlo runs per second of :mod:`wmr_sym.batch` (RODAS4 with its per-run
+* **batch**: Monte-Carlo runs per second of :mod:`wmr_sym.run.batch` (RODAS4 with its per-run
   error estimate) at 1 and 2 threads on the 20 s paper run, and the final-state error of
   a sample of its rows against CVODES at 1e-12.
 
@@ -96,7 +96,7 @@ def user_rhs(p, k, K, v_r, w_r) -> Callable[[float, np.ndarray], list[float]]:
 
 
 def _user_problem():
-    from wmr_sym.sim import output_grid, prepare
+    from wmr_sym.run.sim import output_grid, prepare
 
     sc = prepare("paper", "kanayama", "com")
     ref = sc.reference
@@ -182,7 +182,7 @@ def first_call_time(reps: int = 3) -> float:
 
 def monte_carlo_inputs(n: int, seed: int = 2024) -> dict[str, np.ndarray]:
     """Perturbed paper runs: initial pose ~ N(0, 0.5 m), U(+-30 deg); m_c, I_c within +-10 %."""
-    from wmr_sym.scenario import TABLE_I
+    from wmr_sym.loop.scenario import TABLE_I
 
     rng = np.random.default_rng(seed)
     initial = np.column_stack(
@@ -202,8 +202,8 @@ def monte_carlo_inputs(n: int, seed: int = 2024) -> dict[str, np.ndarray]:
 
 def batch_figures(n: int, rounds: int, sample: int) -> dict[str, Any]:
     """Runs/s at 1 and 2 threads (interleaved) and a sample's error against CVODES 1e-12."""
-    from wmr_sym.batch import Batch
-    from wmr_sym.sim import simulate
+    from wmr_sym.run.batch import Batch
+    from wmr_sym.run.sim import simulate
 
     inputs = monte_carlo_inputs(n)
     b1, b2 = Batch("paper", n_threads=1), Batch("paper", n_threads=2)
@@ -251,24 +251,24 @@ def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
     ``small``: fewer repetitions and 512 batch runs (about 10 s on 2 cores); the full run
     (2000 batch runs, more repetitions) about 20 s (both measured at load average 2-4).
     """
-    import wmr_sym
-    from wmr_sym.compiled import compiler
+    from wmr_sym.integrate.compiled import compiler
+    from wmr_sym.run.sim import simulate  # wmr_sym.simulate, the public call
 
     say = (lambda *a: print(*a, file=sys.stderr, flush=True)) if progress else (lambda *a: None)
     load0 = os.getloadavg()
     say("reference: CVODES at 1e-12 ...")
-    x_ref = wmr_sym.simulate(
+    x_ref = simulate(
         "paper", integrator="cvodes", abstol=1e-12, reltol=1e-12, variant="kanayama", point="com"
     ).final_state()
 
     def headline():
-        return wmr_sym.simulate("paper", **HEADLINE)
+        return simulate("paper", **HEADLINE)
 
     paths = {
         "A_lsoda": (path_a("LSODA"), 1),
         "headline": (lambda: headline().final_state(), 20),
         "headline_summary": (lambda: headline().summary(), 10),
-        "vm": (lambda: wmr_sym.simulate("paper").final_state(), 3),
+        "vm": (lambda: simulate("paper").final_state(), 3),
     }
     say("A (LSODA) vs simulate(), interleaved ...")
     t = interleaved(paths, 2 if small else 5)
@@ -391,7 +391,7 @@ def format_table(res: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-if __name__ == "__main__":  # python -m wmr_sym.bench [--small] [--json]
+if __name__ == "__main__":  # python -m wmr_sym.app.bench [--small] [--json]
     import json
 
     out = run_bench(small="--small" in sys.argv, progress=True)

@@ -8,8 +8,9 @@ called on SX symbols:
 
 * plant: ``kinematics`` (7) and ``forward_dynamics`` (10) of the *plant robot* with the
   plant parameters;
-* controller: ``dynamic_control_at`` (variants ``printed``, with k_phi = 0, and
-  ``kanayama``) or ``composite_control_at`` (``composite``) of the *controller's robot*
+* controller: the torque of the variant's registered law (:mod:`wmr_sym.loop.controllers`:
+  ``dynamic_control_at`` for ``printed``, with k_phi = 0, and ``kanayama``;
+  ``composite_control_at`` for ``composite``) on the *controller's robot*
   with the controller's parameters, tracking the point a = 0 (``com``, C_c) or a = d
   (``axle``, C_0; d is the controller robot's parameter of that name) ahead of C_c; the
   torque is saturated per wheel with ``fmin``/``fmax``.
@@ -33,7 +34,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from wmr_sym._load import PAPER_ROBOT, GeneratedFileError, load, parameters, signature
+from wmr_sym.loop.controllers import Controller, controller
+from wmr_sym.loop.controllers.base import generated
+from wmr_sym.loop.errors import ScenarioError
+from wmr_sym.model.loader import PAPER_ROBOT, GeneratedFileError, parameters, signature
 
 STATE_NAMES = ("x", "y", "phi", "v", "omega")  # the plant part of X
 X_NAMES = (*STATE_NAMES, "x_r", "y_r", "phi_r")
@@ -60,16 +64,6 @@ OUTPUT_NAMES = (
 )
 
 
-def law_name(variant: str) -> str:
-    """The generated control law a variant uses (both take the tracked-point offset a)."""
-    return "composite_control_at" if variant == "composite" else "dynamic_control_at"
-
-
-def gains_used(variant: str, k: Sequence[float]) -> list[float]:
-    """[k_x, k_y, k_phi] as the law sees them: the printed law (14) has k_phi = 0."""
-    return [float(k[0]), float(k[1]), 0.0 if variant == "printed" else float(k[2])]
-
-
 def _input_size(fn: str, name: str, robot: str = PAPER_ROBOT) -> int:
     """Number of entries of input ``name`` of ``fn``, as ``robot``'s manifest records it."""
     try:
@@ -85,7 +79,7 @@ def _input_size(fn: str, name: str, robot: str = PAPER_ROBOT) -> int:
 def p_layout(n_ref: int, robot: str = PAPER_ROBOT, plant: str = "") -> tuple[tuple[str, int], ...]:
     """Blocks of P: (name, size); the sizes of p, k, K are the generated functions' inputs
     (p of the controller's ``robot``, p_plant of the ``plant`` robot, "" = the same)."""
-    law = law_name("kanayama")
+    law = controller("kanayama").law  # every law has the inputs of dynamic_control_at
     return (
         ("p_c", _input_size(law, "p", robot)),  # the controller's model (its robot's order)
         ("p_plant", _input_size("forward_dynamics", "p", plant or robot)),  # the simulated robot
@@ -95,16 +89,6 @@ def p_layout(n_ref: int, robot: str = PAPER_ROBOT, plant: str = "") -> tuple[tup
         ("bound", 1),  # divergence bound on |x|, |y|, |phi|, |v|, |omega|
         ("rp", n_ref),  # the reference's numbers
     )
-
-
-def _fn(name: str, robot: str = PAPER_ROBOT) -> ca.Function:
-    """The generated CasADi function ``name`` of ``robot`` (GeneratedFileError when absent)."""
-    try:
-        return load(name, robot=robot)
-    except KeyError:
-        raise GeneratedFileError(
-            f"the generated function {name!r} does not exist yet; regenerate with: python -m derive"
-        ) from None
 
 
 def rk4_step(f: Callable, t, x, h, *args):
@@ -155,8 +139,13 @@ class ClosedLoop:
         return sum(n for _, n in self.layout)
 
     @property
+    def controller(self) -> Controller:
+        """The registered controller of :attr:`variant`."""
+        return controller(self.variant)
+
+    @property
     def law(self) -> str:
-        return law_name(self.variant)
+        return self.controller.law
 
     def beyond(self, x: ca.SX, p: ca.SX) -> ca.SX:
         """1 where the state lies outside the divergence bound (or is not a number): the
@@ -262,12 +251,10 @@ def closed_loop(
 ) -> ClosedLoop:
     """The cached :class:`ClosedLoop` of this structure (built on first use); ``robot``:
     the controller's robot, ``plant``: the simulated robot ("" = the same)."""
-    if variant == "nmpc":  # not a law: wmr_sym.nmpc runs it, one simulate() at a time
-        from wmr_sym.scenario import ScenarioError
-
+    if controller(variant).run is not None:  # not a law: it runs its own loop in simulate()
         raise ScenarioError(
-            "sim.variant = 'nmpc': NMPC has no closed-form law, so the batch and sweeps "
-            "cannot run it; run it with simulate(..., variant='nmpc')"
+            f"sim.variant = {variant!r}: {variant.upper()} has no closed-form law, so the batch "
+            f"and sweeps cannot run it; run it with simulate(..., variant={variant!r})"
         )
     plant = plant or robot
     key = (variant, point, ref.key)
@@ -281,6 +268,7 @@ def closed_loop(
 
 
 def _build(variant: str, point: str, ref: Any, robot: str, plant: str) -> ClosedLoop:
+    ctrl = controller(variant)
     import time
 
     t0 = time.perf_counter()
@@ -294,13 +282,14 @@ def _build(variant: str, point: str, ref: Any, robot: str, plant: str) -> Closed
 
     V_r, Vdot_r = ref.build(t, blocks["rp"])
     a = ca.SX(0.0) if point == "com" else p_c[list(parameters(robot)).index("d")]
-    k_eff = ca.vertcat(k[0], k[1], 0.0) if variant == "printed" else k
+    k_eff = ctrl.gains_symbolic(k)
 
-    law = _fn(law_name(variant), robot)
-    tau_cmd = law(q=q, V=V, q_r=q_r, V_r=V_r, Vdot_r=Vdot_r, k=k_eff, K=K, p=p_c, a=a)["tau"]
+    tau_cmd = ctrl.torque(
+        robot, q=q, V=V, q_r=q_r, V_r=V_r, Vdot_r=Vdot_r, k=k_eff, K=K, p=p_c, a=a
+    )
     tau = ca.fmin(ca.fmax(tau_cmd, -tau_max), tau_max)
-    qdot = _fn("kinematics", plant)(q=q, V=V, p=p_pl)["qdot"]
-    Vdot = _fn("forward_dynamics", plant)(q=q, V=V, tau=tau, p=p_pl)["Vdot"]
+    qdot = generated("kinematics", plant)(q=q, V=V, p=p_pl)["qdot"]
+    Vdot = generated("forward_dynamics", plant)(q=q, V=V, tau=tau, p=p_pl)["Vdot"]
     qrdot = ca.vertcat(V_r[0] * ca.cos(q_r[2]), V_r[0] * ca.sin(q_r[2]), V_r[1])
     flow = ca.vertcat(qdot, Vdot, qrdot)
     # Beyond the divergence bound the state freezes: the run is reported as diverged at
@@ -308,11 +297,11 @@ def _build(variant: str, point: str, ref: Any, robot: str, plant: str) -> Closed
     # (The fixed-step RODAS4 freezes per step instead, on ``flow``: see ``beyond``.)
     ode = ca.if_else(ca.mmax(ca.fabs(X[0:5])) > bound, ca.SX.zeros(N_X), flow)
 
-    q_p = _fn("tracked_point")(q=q, a=a)["q_P"]
-    e = _fn("tracking_error")(q=q_p, q_r=q_r)["e"]
-    V_c = _fn("kinematic_control")(e=e, V_r=V_r, k=k_eff)["V_c"]
+    q_p = generated("tracked_point")(q=q, a=a)["q_P"]
+    e = generated("tracking_error")(q=q_p, q_r=q_r)["e"]
+    V_c = generated("kinematic_control")(e=e, V_r=V_r, k=k_eff)["V_c"]
     z = V - V_c
-    lyap = _fn("lyapunov", plant)(e=e, z=z, q=q, k=k_eff, p=p_pl)
+    lyap = generated("lyapunov", plant)(e=e, z=z, q=q, k=k_eff, p=p_pl)
     outs = {
         "q_p": q_p,
         "e": e,
@@ -320,11 +309,11 @@ def _build(variant: str, point: str, ref: Any, robot: str, plant: str) -> Closed
         "z": z,
         "tau": tau,
         "tau_cmd": tau_cmd,
-        "wheel_speeds": _fn("wheel_speeds", plant)(V=V, p=p_pl)["W"],
+        "wheel_speeds": generated("wheel_speeds", plant)(V=V, p=p_pl)["W"],
         "W": lyap["W"],
         "Vz": lyap["Vz"],
         "Wc": lyap["Wc"],
-        "constraint": _fn("constraint", plant)(q=q, qdot=qdot, p=p_pl)["residual"],
+        "constraint": generated("constraint", plant)(q=q, qdot=qdot, p=p_pl)["residual"],
         "V_r": V_r,
         "Vdot_r": Vdot_r,
     }
@@ -360,7 +349,7 @@ def _build(variant: str, point: str, ref: Any, robot: str, plant: str) -> Closed
 
 def scenario_loop(sc: Any) -> tuple[ClosedLoop, Any]:
     """(closed loop, reference) of a validated scenario."""
-    from wmr_sym.reference import make_reference
+    from wmr_sym.loop.reference import make_reference
 
     ref = make_reference(sc)
     loop = closed_loop(sc.sim["variant"], sc.sim["point"], ref, sc.robot, sc.plant_robot)

@@ -30,7 +30,7 @@ out keep the base scenario's value. Draws are made in a fixed field order from
 ``numpy.random.default_rng(seed)``, whatever the order in the file.
 
 Every run is recorded (inputs, metrics, the run's error estimate and step) in a Parquet
-(``.parquet``/``.pq``) or CSV file; the runs are computed by :mod:`wmr_sym.batch`
+(``.parquet``/``.pq``) or CSV file; the runs are computed by :mod:`wmr_sym.run.batch`
 (compiled RODAS4, all cores), or on a Dask cluster, in chunks of ``chunk`` runs that are
 drawn, computed and written one at a time (memory does not grow with ``runs``); an
 interrupted sweep continues with ``--resume``. The results are the same either way.
@@ -38,21 +38,19 @@ interrupted sweep continues with ``--resume``. The results are the same either w
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
 import shutil
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from wmr_sym import PARAM_NAMES, checks
-from wmr_sym.scenario import ScenarioError, read_toml
+from wmr_sym.loop.scenario import ScenarioError, read_toml
+from wmr_sym.model.loader import PARAM_NAMES
 
 SECTION_FIELDS: dict[str, tuple[str, ...]] = {
     "initial": ("x0", "y0", "phi0_deg", "v0", "omega0"),
@@ -300,7 +298,7 @@ def parse_spec(doc: dict[str, Any], source: str = "", name: str = "") -> SweepSp
 
 
 def builtin_spec_dir() -> Path:
-    from wmr_sym.scenario import builtin_dir
+    from wmr_sym.loop.scenario import builtin_dir
 
     return builtin_dir()
 
@@ -370,7 +368,7 @@ class Plan:
 
 def plan(spec: SweepSpec) -> Plan:
     """The plan of a spec; checks the base scenario and the first runs' physical ranges."""
-    from wmr_sym.sim import prepare
+    from wmr_sym.run.sim import prepare
 
     try:
         sc = prepare(spec.base, spec.variant, spec.point, spec.overrides, origin="[overrides]")
@@ -485,7 +483,7 @@ def compute_chunk(pl: Plan, lo: int, hi: int, n_threads: int | None = None):
     """The table (``pyarrow.Table``) of runs lo..hi: inputs and metrics."""
     import pyarrow as pa
 
-    from wmr_sym.batch import batch_for
+    from wmr_sym.run.batch import batch_for
 
     kw = _batch_kwargs(pl.spec)
     if n_threads is not None:
@@ -513,8 +511,8 @@ def _progress(total: int, enabled: bool, initial: int = 0):
 def _meta(pl: Plan) -> dict[str, Any]:
     import casadi as ca
 
-    from wmr_sym import __version__
-    from wmr_sym.batch import MAX_REFINE, batch_for
+    from wmr_sym.model.loader import VERSION
+    from wmr_sym.run.batch import MAX_REFINE, batch_for
 
     b = batch_for(pl.scenario, **_batch_kwargs(pl.spec))
     return {
@@ -530,7 +528,7 @@ def _meta(pl: Plan) -> dict[str, Any]:
             "inf for a diverged run (accurate: the divergence confirmed at two steps)",
         },
         "chunk": pl.spec.chunk,
-        "wmr_sym": __version__,
+        "wmr_sym": VERSION,
         "casadi": ca.__version__,
     }
 
@@ -607,7 +605,7 @@ class _Parts:
         try:
             for lo, _ in bounds:
                 table = self.read(lo)
-                table = table.replace_schema_metadata({"wmr_sym.sweep": self.meta})
+                table = table.replace_schema_metadata({"wmr_sym.run.sweep": self.meta})
                 if writer is None:
                     writer = self._writer(tmp, table.schema)
                 writer.write_table(table)
@@ -647,7 +645,7 @@ def run_sweep(
     interrupted run finished (same spec), giving the same file as an uninterrupted run.
     Without ``out_path`` the whole ``pyarrow.Table`` is returned (small sweeps).
 
-    ``scheduler``: None runs here on all cores (:mod:`wmr_sym.batch`); ``"local"`` starts a
+    ``scheduler``: None runs here on all cores (:mod:`wmr_sym.run.batch`); ``"local"`` starts a
     two-worker Dask LocalCluster; any other string is a Dask scheduler address
     (``tcp://host:8786``). Same spec and seed give the same table and the same file bytes.
     """
@@ -662,7 +660,9 @@ def run_sweep(
         bounds = list(_bounds(pl.n, chunk))
         _compute(pl, bounds, scheduler, progress, lambda lo, t: tables.__setitem__(lo, t))
         table = pa.concat_tables([tables[lo] for lo, _ in bounds])
-        return table.replace_schema_metadata({"wmr_sym.sweep": json.dumps(meta, sort_keys=True)})
+        return table.replace_schema_metadata(
+            {"wmr_sym.run.sweep": json.dumps(meta, sort_keys=True)}
+        )
     out, fmt = _format(out_path)
     parts = _Parts(out, fmt, meta, resume)
     done = sum(hi - lo for lo, hi in _bounds(pl.n, chunk) if parts.done(lo))
@@ -750,107 +750,3 @@ def _compute_dask(jobs, scheduler: str, sink, bar) -> None:
         client.close()
         if cluster is not None:
             cluster.close()
-
-
-# --------------------------------------------------------------------------------------
-# Command line (registered by wmr_sym.cli)
-# --------------------------------------------------------------------------------------
-def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
-    """``wmr-sym sweep SPEC --out FILE [--scheduler ADDRESS|local] [--no-progress]``."""
-    p = subparsers.add_parser(
-        "sweep",
-        help="many runs from a sweep spec (Monte Carlo or grid) -> Parquet/CSV",
-        description="Run every closed loop of a sweep spec (TOML: base scenario, runs, seed, "
-        "distributions or grids of initial state, plant mismatch and gains) and write one row "
-        "per run (inputs and metrics).",
-    )
-    p.add_argument(
-        "spec",
-        metavar="SPEC",
-        help="sweep spec TOML (or a built-in: sweep_paper_mc, sweep_gains_grid)",
-    )
-    p.add_argument(
-        "--out", type=Path, required=True, metavar="FILE", help="output .parquet/.pq or .csv"
-    )
-    p.add_argument(
-        "--scheduler",
-        metavar="ADDRESS|local",
-        help="run on a Dask cluster: a scheduler address, or 'local' for a 2-worker LocalCluster",
-    )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="keep the chunks an interrupted run of the same spec finished (FILE.parts/)",
-    )
-    p.set_defaults(func=sweep_command)
-    return p
-
-
-def sweep_command(args: argparse.Namespace) -> int:
-    t0 = time.perf_counter()
-    out = Path(args.out)
-    if out.suffix.lower() not in (".parquet", ".pq", ".csv"):
-        raise SweepSpecError(f"--out {out}: unknown extension; use .parquet, .pq or .csv")
-    checks.scheduler_address(args.scheduler)  # before the run: a malformed address,
-    checks.writable_file(out, "--out")  # an unwritable output
-    resume = bool(getattr(args, "resume", False))
-    try:
-        run_sweep(args.spec, out, args.scheduler, progress=not args.no_progress, resume=resume)
-    except OSError as exc:  # a scheduler that cannot be reached, or an unwritable file
-        where = f"--scheduler {args.scheduler}" if args.scheduler else f"sweep -> {out}"
-        raise SweepSpecError(f"{where}: {exc.strerror or exc}") from None
-    n = conv = div = over = 0
-    for batch in _read_batches(out, ("converged", "diverged", "accurate")):
-        n += batch.num_rows
-        conv += int(np.sum(batch.column(0).to_numpy(zero_copy_only=False)))
-        div += int(np.sum(batch.column(1).to_numpy(zero_copy_only=False)))
-        over += int(np.sum(~batch.column(2).to_numpy(zero_copy_only=False)))
-    dt = time.perf_counter() - t0
-    print(
-        f"{n} runs ({conv} converged, {div} diverged, {over} over the error tolerance) "
-        f"in {dt:.1f} s -> {out}"
-    )
-    return 0
-
-
-def _read_batches(path: Path, columns: tuple[str, ...]):
-    """The output file's columns, one record batch at a time (memory stays flat)."""
-    if path.suffix.lower() == ".csv":
-        import pyarrow.csv as pacsv
-
-        opts = pacsv.ConvertOptions(include_columns=list(columns))
-        reader = pacsv.open_csv(str(path), convert_options=opts)
-        for b in reader:
-            yield b.select(list(columns))
-        return
-    import pyarrow.parquet as pq
-
-    yield from pq.ParquetFile(str(path)).iter_batches(columns=list(columns))
-
-
-def add_bench_parser(subparsers) -> argparse.ArgumentParser:
-    """``wmr-sym bench [--json] [--small]``."""
-    p = subparsers.add_parser(
-        "bench",
-        help="simulate() vs a scalar numpy + scipy LSODA loop, batch runs/s (targets shown)",
-        description="Time the public simulate() of the paper run against the numpy + "
-        "solve_ivp loop a user would write, interleaved, at tolerances fixed in advance, and "
-        "the batch's Monte-Carlo runs/s at 1 and 2 threads (see wmr_sym.bench). About "
-        "20 s; --small about 10 s.",
-    )
-    p.add_argument("--json", action="store_true", help="print the results as JSON")
-    p.add_argument("--small", action="store_true", help="fewer repetitions, 512 batch runs")
-    p.set_defaults(func=bench_command)
-    return p
-
-
-def bench_command(args: argparse.Namespace) -> int:
-    from wmr_sym.bench import format_table, run_bench
-
-    res = run_bench(small=args.small, progress=not args.json)
-    if args.json:
-        print(json.dumps(res, indent=2))
-    else:
-        print(format_table(res))
-    return 0

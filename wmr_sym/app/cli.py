@@ -25,10 +25,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
 
-from wmr_sym import checks
-from wmr_sym._load import GeneratedFileError
-from wmr_sym.checks import InputError
-from wmr_sym.scenario import (
+import numpy as np
+
+from wmr_sym.loop.scenario import (
     POINTS,
     SCHEMA,
     VARIANTS,
@@ -37,8 +36,11 @@ from wmr_sym.scenario import (
     builtin_names,
     parse_set,
 )
-from wmr_sym.sim import BACKENDS, DivergenceError
-from wmr_sym.sweep import add_bench_parser, add_sweep_parser
+from wmr_sym.model import checks
+from wmr_sym.model.checks import InputError
+from wmr_sym.model.loader import GeneratedFileError
+from wmr_sym.run.sim import BACKENDS, DivergenceError
+from wmr_sym.run.sweep import SweepSpecError, run_sweep
 
 PROG = "wmr-sym"
 CONVERGED_TOL = 1e-3  # a run "converges" when |e(t_final)| < this, componentwise
@@ -129,7 +131,7 @@ def add_set_argument(p: argparse.ArgumentParser, help: str = SET_HELP) -> None:
 
 def scenario_from_args(args: argparse.Namespace, scenario: str | None = None):
     """The validated Scenario that ``args`` (see :func:`add_scenario_arguments`) describe."""
-    from wmr_sym.sim import prepare
+    from wmr_sym.run.sim import prepare
 
     overrides = parse_set(args.overrides)
     return prepare(scenario or args.scenario, args.variant, args.point, overrides, origin="--set")
@@ -179,7 +181,7 @@ def _simulate_parser(sub) -> None:
 
 
 def run_simulate(args: argparse.Namespace) -> int:
-    from wmr_sym.sim import simulate
+    from wmr_sym.run.sim import simulate
 
     outputs = [(flag, path) for flag, path in (("--json", args.json), ("--csv", args.csv)) if path]
     if sum(str(path) == checks.STDOUT for _, path in outputs) > 1:
@@ -243,8 +245,8 @@ def _animate_parser(sub) -> None:
 
 
 def run_animate(args: argparse.Namespace) -> int:
-    from wmr_sym.animate import FORMATS, animate
-    from wmr_sym.sim import simulate
+    from wmr_sym.app.animate import FORMATS, animate
+    from wmr_sym.run.sim import simulate
 
     if args.out.suffix.lower() not in FORMATS:
         raise UsageError(f"--out {args.out}: unknown extension; use .gif or .mp4")
@@ -285,8 +287,8 @@ PRINTED_DIR = "printed_law"  # paper --out subfolder: Figs. 3-9 with (14) as pri
 
 
 def run_paper(args: argparse.Namespace) -> int:
-    from wmr_sym import plots
-    from wmr_sym.sim import prepare, simulate
+    from wmr_sym.run import plots
+    from wmr_sym.run.sim import prepare, simulate
 
     out: Path = checks.writable_folder(args.out, "--out")
     base = prepare(args.scenario, overrides=parse_set(args.overrides), origin="--set")
@@ -377,14 +379,113 @@ def _table(rows: list[dict]) -> str:
 
 
 # --------------------------------------------------------------------------------------
-# verify
+# sweep and bench (the sweeps: wmr_sym.run.sweep; the benchmark: wmr_sym.app.bench)
 # --------------------------------------------------------------------------------------
-subcommand("sweep")(add_sweep_parser)
-subcommand("bench")(add_bench_parser)
+@subcommand("sweep")
+def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
+    """``wmr-sym sweep SPEC --out FILE [--scheduler ADDRESS|local] [--no-progress]``."""
+    p = subparsers.add_parser(
+        "sweep",
+        help="many runs from a sweep spec (Monte Carlo or grid) -> Parquet/CSV",
+        description="Run every closed loop of a sweep spec (TOML: base scenario, runs, seed, "
+        "distributions or grids of initial state, plant mismatch and gains) and write one row "
+        "per run (inputs and metrics).",
+    )
+    p.add_argument(
+        "spec",
+        metavar="SPEC",
+        help="sweep spec TOML (or a built-in: sweep_paper_mc, sweep_gains_grid)",
+    )
+    p.add_argument(
+        "--out", type=Path, required=True, metavar="FILE", help="output .parquet/.pq or .csv"
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS|local",
+        help="run on a Dask cluster: a scheduler address, or 'local' for a 2-worker LocalCluster",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the chunks an interrupted run of the same spec finished (FILE.parts/)",
+    )
+    p.set_defaults(func=sweep_command)
+    return p
+
+
+def sweep_command(args: argparse.Namespace) -> int:
+    t0 = time.perf_counter()
+    out = Path(args.out)
+    if out.suffix.lower() not in (".parquet", ".pq", ".csv"):
+        raise SweepSpecError(f"--out {out}: unknown extension; use .parquet, .pq or .csv")
+    checks.scheduler_address(args.scheduler)  # before the run: a malformed address,
+    checks.writable_file(out, "--out")  # an unwritable output
+    resume = bool(getattr(args, "resume", False))
+    try:
+        run_sweep(args.spec, out, args.scheduler, progress=not args.no_progress, resume=resume)
+    except OSError as exc:  # a scheduler that cannot be reached, or an unwritable file
+        where = f"--scheduler {args.scheduler}" if args.scheduler else f"sweep -> {out}"
+        raise SweepSpecError(f"{where}: {exc.strerror or exc}") from None
+    n = conv = div = over = 0
+    for batch in _read_batches(out, ("converged", "diverged", "accurate")):
+        n += batch.num_rows
+        conv += int(np.sum(batch.column(0).to_numpy(zero_copy_only=False)))
+        div += int(np.sum(batch.column(1).to_numpy(zero_copy_only=False)))
+        over += int(np.sum(~batch.column(2).to_numpy(zero_copy_only=False)))
+    dt = time.perf_counter() - t0
+    print(
+        f"{n} runs ({conv} converged, {div} diverged, {over} over the error tolerance) "
+        f"in {dt:.1f} s -> {out}"
+    )
+    return 0
+
+
+def _read_batches(path: Path, columns: tuple[str, ...]):
+    """The output file's columns, one record batch at a time (memory stays flat)."""
+    if path.suffix.lower() == ".csv":
+        import pyarrow.csv as pacsv
+
+        opts = pacsv.ConvertOptions(include_columns=list(columns))
+        reader = pacsv.open_csv(str(path), convert_options=opts)
+        for b in reader:
+            yield b.select(list(columns))
+        return
+    import pyarrow.parquet as pq
+
+    yield from pq.ParquetFile(str(path)).iter_batches(columns=list(columns))
+
+
+@subcommand("bench")
+def add_bench_parser(subparsers) -> argparse.ArgumentParser:
+    """``wmr-sym bench [--json] [--small]``."""
+    p = subparsers.add_parser(
+        "bench",
+        help="simulate() vs a scalar numpy + scipy LSODA loop, batch runs/s (targets shown)",
+        description="Time the public simulate() of the paper run against the numpy + "
+        "solve_ivp loop a user would write, interleaved, at tolerances fixed in advance, and "
+        "the batch's Monte-Carlo runs/s at 1 and 2 threads (see wmr_sym.app.bench). About "
+        "20 s; --small about 10 s.",
+    )
+    p.add_argument("--json", action="store_true", help="print the results as JSON")
+    p.add_argument("--small", action="store_true", help="fewer repetitions, 512 batch runs")
+    p.set_defaults(func=bench_command)
+    return p
+
+
+def bench_command(args: argparse.Namespace) -> int:
+    from wmr_sym.app.bench import format_table, run_bench
+
+    res = run_bench(small=args.small, progress=not args.json)
+    if args.json:
+        print(json.dumps(res, indent=2))
+    else:
+        print(format_table(res))
+    return 0
 
 
 # --------------------------------------------------------------------------------------
-# study (issue 12; the studies themselves: wmr_sym.study, wmr_sym/studies/*.toml)
+# study (issue 12; the studies themselves: wmr_sym.studies.study, wmr_sym/studies/*.toml)
 # --------------------------------------------------------------------------------------
 STUDY_HELP = {  # measured on 2 cores, empty compiled-library cache (README, "Studies")
     "roa": "region of attraction: outcome over the initial heading error x along-track and x "
@@ -420,7 +521,8 @@ def _study_parser(sub) -> None:
 
 
 def run_study_command(args: argparse.Namespace) -> int:
-    from wmr_sym.study import check_name, run_study
+    from wmr_sym.studies.spec import check_name
+    from wmr_sym.studies.study import run_study
 
     check_name(args.name)  # bad input first: one line naming it, exit 2
     checks.scheduler_address(args.scheduler)
@@ -474,7 +576,7 @@ def _verify_parser(sub) -> None:
 
 
 def run_verify(args: argparse.Namespace) -> int:
-    from wmr_sym.tools import derive_module
+    from wmr_sym.app.tools import derive_module
 
     try:
         verify = derive_module("verify")

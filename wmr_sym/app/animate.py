@@ -16,10 +16,10 @@ from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
-from wmr_sym import parameters
-from wmr_sym.checks import InputError
-from wmr_sym.plots import POINT_LABEL, REF_STYLE, law_label
-from wmr_sym.sim import SimResult
+from wmr_sym.model.checks import InputError
+from wmr_sym.model.loader import parameters
+from wmr_sym.run.plots import POINT_LABEL, REF_STYLE, law_label
+from wmr_sym.run.results import SimResult
 
 FORMATS = (".gif", ".mp4")
 MAX_FRAMES = 2000

@@ -19,6 +19,11 @@ from pathlib import Path
 import casadi as ca
 
 PAPER_ROBOT = "fareh"
+#: Order of the paper robot's parameter vector p (Table I): its fixed interface, which
+#: its manifest records too (a test checks the two agree; ``import wmr_sym`` reads no file).
+PARAM_NAMES = ("m_c", "m_w", "L", "r", "d", "I_c", "I_m")
+#: the package version (``wmr_sym.__version__``), recorded in the tables the sweeps write
+VERSION = "0.1.0"
 ROBOTS = "robots"  # generated/robots/NAME/: the built-in robots other than the paper's
 
 
@@ -46,7 +51,7 @@ def generated_dir() -> Path:
     """Folder holding the generated files (inside the installed package or the checkout)."""
     found = package_dir("wmr_sym.generated")
     if found is None:  # imported from a source checkout that is not installed
-        return Path(__file__).resolve().parent.parent / "generated"
+        return Path(__file__).resolve().parents[2] / "generated"
     return found
 
 

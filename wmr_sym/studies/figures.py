@@ -1,4 +1,4 @@
-"""Figures, CSV tables and summary text of the built-in studies (:mod:`wmr_sym.study`).
+"""Figures, CSV tables and summary text of the built-in studies (:mod:`wmr_sym.studies.study`).
 
 One place for the studies' figure style (:func:`figure`, :func:`save`, :data:`LAW_COLOR`,
 :data:`OUTCOME_COLOR`, :func:`mark_paper`); one report function per study in
@@ -16,10 +16,10 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from wmr_sym.plots import DPI, POINT_LABEL, VARIANT_STYLE
-from wmr_sym.study import OUTCOMES, Study, groups, md_table, read_table, tau_label
+from wmr_sym.run.plots import DPI, POINT_LABEL, VARIANT_STYLE
+from wmr_sym.studies.spec import OUTCOMES, Study, groups, md_table, read_table, tau_label
 
-Data = dict[str, np.ndarray]  # a study table's columns (wmr_sym.study.read_table)
+Data = dict[str, np.ndarray]  # a study table's columns (wmr_sym.studies.spec.read_table)
 
 LAW_COLOR = {v: s["color"] for v, s in VARIANT_STYLE.items()} | {"nmpc": "C3"}
 LAW_MARKER = {"printed": "o", "kanayama": "s", "composite": "^", "nmpc": "D"}
@@ -66,7 +66,7 @@ def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> Path:
 
 def paper_start() -> tuple[float, float, float]:
     """Section V's initial error of C_c in the reference's frame: (along m, lateral m, phi~ deg)."""
-    from wmr_sym.sim import prepare
+    from wmr_sym.run.sim import prepare
 
     sc = prepare("paper")
     ref, ini = sc.reference, sc.initial
@@ -264,7 +264,7 @@ def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tup
 # torque
 # --------------------------------------------------------------------------------------
 def _is_paper_gains(data, m) -> np.ndarray:
-    from wmr_sym.sim import prepare
+    from wmr_sym.run.sim import prepare
 
     g = prepare("paper").gains
     ok = m.copy()

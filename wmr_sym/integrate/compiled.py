@@ -62,7 +62,7 @@ def cache_dir() -> Path:
 
     (``$XDG_CACHE_HOME/wmr-sym`` when XDG_CACHE_HOME is set.)
     """
-    from wmr_sym.checks import cache_folder  # created; a file or unwritable place: one line
+    from wmr_sym.model.checks import cache_folder  # created; a file or unwritable place: one line
 
     env = os.environ.get("WMR_SYM_CACHE")
     if env:
@@ -152,7 +152,7 @@ def _warn_no_compiler() -> None:
     cc = os.environ.get("CC", "").strip()
     why = f"CC={cc!r} is not a working compiler" if cc else "no gcc or cc on PATH"
     warnings.warn(
-        f"wmr_sym.compiled: {why}; running on the CasADi virtual machine instead "
+        f"wmr_sym.integrate.compiled: {why}; running on the CasADi virtual machine instead "
         "(same results, slower). Install a C compiler or set CC to compile.",
         CompilerNotFoundWarning,
         stacklevel=3,
@@ -356,7 +356,7 @@ def _build(source: str, lib: Path, cc: str, flags: Sequence[str], verbose: bool)
 # --------------------------------------------------------------------------------------
 def rk4_steps(rhs: ca.Function, m: int) -> ca.Function:
     """``step(x, t, h, p) -> x(t + m h)``: m classical RK4 steps of size h, inlined in SX."""
-    from wmr_sym.loop import rk4_step
+    from wmr_sym.loop.closed_loop import rk4_step
 
     nx, n_p = rhs.size1_in(1), rhs.size1_in(2)
     x, t, h, p = ca.SX.sym("x", nx), ca.SX.sym("t"), ca.SX.sym("h"), ca.SX.sym("p", n_p)
@@ -377,7 +377,7 @@ def compiled_closed_loop(
     *,
     abstol: float = 1e-10,
     reltol: float = 1e-10,
-    max_num_steps: int = 10_000,  # = wmr_sym.loop.MAX_NUM_STEPS, the SUNDIALS default
+    max_num_steps: int = 10_000,  # = wmr_sym.loop.closed_loop.MAX_NUM_STEPS, the SUNDIALS default
     max_step: float = 2e-3,
     options: dict | None = None,
     flags: Sequence[str] = DEFAULT_FLAGS,
@@ -399,8 +399,8 @@ def compiled_closed_loop(
       Tolerances are ignored. At h = 2 ms the paper run ends 9e-9 off, but the first
       0.05 s of the trajectory (the fast transient) are off by up to 3 rad/s in omega.
 
-    :func:`wmr_sym.simulate` and :mod:`wmr_sym.batch` use the compiled RODAS4 of
-    :mod:`wmr_sym.rosenbrock` instead; these two remain for comparison (see wmr_sym.bench).
+    :func:`wmr_sym.simulate` and :mod:`wmr_sym.run.batch` use the compiled RODAS4 of
+    :mod:`wmr_sym.integrate.rosenbrock` instead; these two remain for comparison (see wmr_sym.app.bench).
 
     Without a C compiler both run on the CasADi VM (one warning).
     """
@@ -412,7 +412,7 @@ def compiled_closed_loop(
         crhs = compile_function(rhs, flags, derivatives=True)
         t, x, p = ca.MX.sym("t"), ca.MX.sym("x", nx), ca.MX.sym("p", n_p)
         dae = {"t": t, "x": x, "p": p, "ode": crhs(t, x, p)}
-        from wmr_sym.loop import cvodes_options
+        from wmr_sym.loop.closed_loop import cvodes_options
 
         opts = cvodes_options(abstol, reltol, max_num_steps, **(options or {}))
         return ca.integrator(f"closed_loop_{method}", method, dae, grid[0], grid.tolist(), opts)

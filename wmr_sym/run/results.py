@@ -1,0 +1,234 @@
+"""The result of a run, :class:`SimResult`: the trajectory on the output grid, its summary
+metrics, and its conveniences (a one-line repr, CSV and JSON, a pandas DataFrame, the
+standard panels as a figure by :mod:`wmr_sym.run.plots`)."""
+
+from __future__ import annotations
+
+import io
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from wmr_sym.loop.closed_loop import STATE_NAMES
+
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.figure import Figure
+
+__all__ = ["SimResult", "plot", "summary_repr", "to_dataframe"]
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+@dataclass
+class SimResult:
+    """A closed-loop trajectory on the output grid (time along the first axis).
+
+    Units: m, rad, m/s, rad/s, N m. ``e`` is the Kanayama error (12) of the tracked point
+    (raw phi~ = phi_r - phi, not wrapped); the summary metrics wrap phi~ into (-pi, pi].
+    """
+
+    t: np.ndarray  # (N,) s
+    state: np.ndarray  # (N, 5) [x, y, phi, v, omega] of C_c
+    q: np.ndarray  # (N, 3) pose of C_c
+    V: np.ndarray  # (N, 2) [v, omega]
+    q_p: np.ndarray  # (N, 3) pose of the tracked point (C_c or C_0)
+    q_r: np.ndarray  # (N, 3) reference pose
+    V_r: np.ndarray  # (N, 2) reference velocities
+    Vdot_r: np.ndarray  # (N, 2)
+    e: np.ndarray  # (N, 3) [x~, y~, phi~]
+    V_c: np.ndarray  # (N, 2) kinematic (velocity) command
+    z: np.ndarray  # (N, 2) V - V_c
+    tau: np.ndarray  # (N, 2) applied torques [tau_r, tau_l] (after saturation)
+    tau_cmd: np.ndarray  # (N, 2) commanded torques (before saturation)
+    wheel_speeds: np.ndarray  # (N, 2) [omega_R, omega_L], rad/s
+    W: np.ndarray  # (N,) eq. (15) with k_y
+    Vz: np.ndarray  # (N,) eq. (20), 1/2 z^T Mbar z with the plant's Mbar
+    Wc: np.ndarray  # (N,) W + Vz
+    constraint: np.ndarray  # (N,) A(q) qdot along the trajectory
+    settings: dict[str, Any] = field(default_factory=dict)
+    #: wall-clock seconds of the run's phases (not part of summary/to_dict: not reproducible)
+    timing: dict[str, float] = field(default_factory=dict, repr=False)
+
+    @classmethod
+    def lazy(
+        cls, t: np.ndarray, fill, settings: dict, timing: dict, final: np.ndarray | None = None
+    ) -> SimResult:
+        """A result whose series are computed together by ``fill()`` on first access
+        (``final``: the state at t_final, when known without them)."""
+        res = object.__new__(cls)
+        res.__dict__.update(t=t, settings=settings, timing=timing, _fill=fill)
+        if final is not None:
+            res.__dict__["_final"] = np.asarray(final, dtype=float)
+        return res
+
+    def __getattr__(self, name: str) -> Any:
+        fill = self.__dict__.get("_fill")
+        if fill is None or name not in _SERIES_FIELDS:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        self.__dict__.update(fill())
+        self.__dict__["_fill"] = None
+        return self.__dict__[name]
+
+    def __getstate__(self) -> dict[str, Any]:
+        for name in _SERIES_FIELDS:
+            getattr(self, name)
+        return {k: v for k, v in self.__dict__.items() if k not in ("_fill", "_final")}
+
+    def final_state(self) -> np.ndarray:
+        """[x, y, phi, v, omega] at t_final."""
+        if self.__dict__.get("_fill") is not None and "_final" in self.__dict__:
+            return self.__dict__["_final"][:5].copy()  # known without the series
+        return self.state[-1].copy()
+
+    def final_error(self) -> np.ndarray:
+        """[x~, y~, phi~] at t_final (phi~ wrapped into (-pi, pi])."""
+        e = self.e[-1].copy()
+        e[2] = _wrap(e[2])
+        return e
+
+    def rms_error(self) -> np.ndarray:
+        """Root mean square of [x~, y~, phi~] over the output grid (phi~ wrapped)."""
+        e = self.e.copy()
+        e[:, 2] = _wrap(e[:, 2])
+        return np.sqrt(np.mean(e**2, axis=0))
+
+    def peak_torque(self) -> np.ndarray:
+        """max |tau| per wheel [right, left] of the applied torque, N m."""
+        return np.max(np.abs(self.tau), axis=0)
+
+    def converged(self, tol: float = 1e-3) -> bool:
+        """Whether every component of the final tracking error is below ``tol``."""
+        return bool(np.all(np.abs(self.final_error()) < tol))
+
+    def summary(self, tol: float = 1e-3) -> dict[str, Any]:
+        """The figures `wmr-sym simulate --json` writes."""
+        return {
+            "final_state": self.final_state().tolist(),
+            "final_error": self.final_error().tolist(),
+            "rms_error": self.rms_error().tolist(),
+            "peak_torque": self.peak_torque().tolist(),
+            "converged": self.converged(tol),
+            "converged_tol": tol,
+            "settings": self.settings,
+        }
+
+    _SERIES = (
+        ("state", STATE_NAMES),
+        ("q_p", ("x_p", "y_p", "phi_p")),
+        ("q_r", ("x_r", "y_r", "phi_r")),
+        ("V_r", ("v_r", "omega_r")),
+        ("Vdot_r", ("vdot_r", "omegadot_r")),
+        ("e", ("e_x", "e_y", "e_phi")),
+        ("V_c", ("v_c", "omega_c")),
+        ("z", ("z_v", "z_omega")),
+        ("tau", ("tau_r", "tau_l")),
+        ("tau_cmd", ("tau_cmd_r", "tau_cmd_l")),
+        ("wheel_speeds", ("omega_R", "omega_L")),
+        ("W", ("W",)),
+        ("Vz", ("Vz",)),
+        ("Wc", ("Wc",)),
+        ("constraint", ("constraint",)),
+    )
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Every series as named 1-D columns (the CSV layout)."""
+        cols = {"t": self.t}
+        for attr, names in self._SERIES:
+            arr = np.asarray(getattr(self, attr)).reshape(len(self.t), -1)
+            cols.update({n: arr[:, i] for i, n in enumerate(names)})
+        return cols
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable: the summary plus every series as lists."""
+        out = self.summary()
+        out["series"] = {k: v.tolist() for k, v in self.columns().items()}
+        return out
+
+    def to_json(self, path: str | Path | None = None) -> str:
+        text = json.dumps(self.to_dict(), indent=2)
+        if path is not None:
+            Path(path).write_text(text + "\n")
+        return text
+
+    def to_csv(self, path: str | Path | None = None) -> str:
+        """The trajectory as CSV (header line, full double precision); written if ``path``."""
+        cols = self.columns()
+        buf = io.StringIO()
+        import csv
+
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(cols)
+        for row in zip(*cols.values(), strict=True):
+            w.writerow([repr(float(v)) for v in row])
+        text = buf.getvalue()
+        if path is not None:
+            Path(path).write_text(text)
+        return text
+
+    # conveniences: a one-line repr, pandas, the standard panels
+    def __repr__(self) -> str:
+        return summary_repr(self)
+
+    def to_dataframe(self):
+        """Every series as a ``pandas.DataFrame`` indexed by t (needs the pandas extra)."""
+        return to_dataframe(self)
+
+    def plot(self, path: str | Path | None = None):
+        """The standard panels (path, errors linear and log, V, torques, Lyapunov) as a
+        matplotlib Figure; saved as PNG to ``path`` when given."""
+        return plot(self, path)
+
+
+_SERIES_FIELDS = frozenset(
+    f for f in SimResult.__dataclass_fields__ if f not in ("t", "settings", "timing")
+)
+
+
+def _vec(values: Any, digits: int = 3) -> str:
+    return "[" + ", ".join(f"{float(v):.{digits}g}" for v in np.ravel(values)) + "]"
+
+
+def summary_repr(res: SimResult) -> str:
+    """``SimResult(paper: kanayama law at com, t = 0..20 s in 2001 points, ...)``, one line."""
+    s = res.settings
+    n = len(res.t)
+    span = f"t = {res.t[0]:g}..{res.t[-1]:g} s in {n} points" if n else "empty"
+    if not n:
+        return f"SimResult({span})"
+    return (
+        f"SimResult({s.get('scenario', '?')}: {s.get('variant', '?')} law at "
+        f"{s.get('point', '?')}, {span}; final e [x~, y~, phi~] = {_vec(res.final_error())}, "
+        f"peak |tau| = {_vec(res.peak_torque())} N m, converged(1e-3) = {res.converged()})"
+    )
+
+
+def to_dataframe(res: SimResult):
+    """Every series as a ``pandas.DataFrame`` indexed by t (the CSV columns); needs pandas."""
+    try:
+        import pandas as pd
+    except ImportError:
+        raise ImportError(
+            "SimResult.to_dataframe needs pandas: pip install 'wmr-sym[dataframe]' "
+            "(or use res.columns(), a dict of numpy arrays)"
+        ) from None
+    cols = res.columns()
+    t = cols.pop("t")
+    df = pd.DataFrame(cols, index=pd.Index(t, name="t"))
+    df.attrs["settings"] = res.settings
+    return df
+
+
+def plot(res: SimResult, path: str | Path | None = None) -> Figure:
+    """The standard panels of one run in one figure; saved as PNG when ``path`` is given."""
+    from wmr_sym.run.plots import overview
+
+    fig = overview(res)
+    if path is not None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110)
+    return fig

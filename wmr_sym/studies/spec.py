@@ -1,0 +1,226 @@
+"""Study specs: the built-in studies as data, and the classification of a run's outcome.
+
+A study is a TOML file in this folder (``roa``, ``torque``, ``mismatch``): a sweep spec
+(``[sweep]``, the format of docs/sweep-format.md), the structures it runs over
+(``variants`` x ``points`` x ``tau_max``) and named cases (``[case.NAME]``, each a partial
+sweep spec merged onto ``[sweep]``, which may narrow the structures); ``[small]`` is
+merged onto the whole file by ``--small`` (a coarse grid). :func:`load_study` reads and
+checks one; :func:`classify` is the one place that says converged / offset / diverged;
+:func:`read_table` and its helpers read a study's table back (the report and figures).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wmr_sym.model import checks
+from wmr_sym.run.sweep import SweepSpec, parse_spec
+
+STUDY_NAMES = ("roa", "torque", "mismatch")
+OUTCOMES = ("converged", "offset", "diverged")
+#: what the study-level keys mean (a case may set the first four for itself)
+STUDY_KEYS = {
+    "label": "the case's name in figures and tables",
+    "variants": "control laws",
+    "points": "tracked points",
+    "tau_max": "per-wheel torque limits, N m (0 = none)",
+    "title": "the study's title",
+    "diverged_error": "m: a final position error above it is diverged",
+    "limit": "N m: the torque limit of the laws x criteria table",
+    "settle_band": "m: settled once the position error stays below it",
+    "only": "the cases to run (default: all)",
+    "map_y": "roa: the column of a case's maps' vertical axis (e0_along, e0_lateral)",
+    "paper_on_map": "roa: true when Section V's start lies on the case's maps (marked)",
+    "laws_table": "true: write the laws x criteria table (laws.csv) on the paper scenario",
+    "nmpc_cases": "table case = scenario: NMPC runs added to those cases (when the schema has "
+    "the variant), at tau_max = limit",
+}
+DEFAULT_DIVERGED_ERROR = 10.0  # m
+
+
+class StudyError(checks.InputError):
+    """A study name, file or output the study cannot use; one line naming it (exit 2)."""
+
+
+# --------------------------------------------------------------------------------------
+# Classification: the one place that says converged / offset / diverged
+# --------------------------------------------------------------------------------------
+def classify(
+    e_x: np.ndarray,
+    e_y: np.ndarray,
+    e_phi: np.ndarray,
+    diverged: np.ndarray,
+    tol: float,
+    diverged_error: float = DEFAULT_DIVERGED_ERROR,
+) -> np.ndarray:
+    """Outcome of runs from their final tracking errors (m, m, rad wrapped) and the batch's
+    divergence flag: ``diverged`` (flag set, non-finite error, or position error above
+    ``diverged_error`` m), ``converged`` (every ``|e| < tol``), else ``offset`` (bounded,
+    but a final error at or above tol)."""
+    e = np.column_stack([np.asarray(e_x, float), np.asarray(e_y, float), np.asarray(e_phi, float)])
+    with np.errstate(invalid="ignore"):
+        bad = np.asarray(diverged, bool) | ~np.all(np.isfinite(e), axis=1)
+        bad |= np.hypot(e[:, 0], e[:, 1]) > diverged_error
+        conv = np.all(np.abs(e) < tol, axis=1) & ~bad
+    out = np.full(e.shape[0], "offset", dtype=object)
+    out[conv] = "converged"
+    out[bad] = "diverged"
+    return out
+
+
+def settling_time(t: np.ndarray, position_error: np.ndarray, band: float) -> float:
+    """First time (s) after which the position error (m) stays within ``band`` (m); NaN
+    when it is outside at the end."""
+    above = ~(np.asarray(position_error) <= band)
+    if above[-1]:
+        return math.nan
+    idx = np.flatnonzero(above)
+    return float(t[0] if idx.size == 0 else t[idx[-1] + 1])
+
+
+# --------------------------------------------------------------------------------------
+# The study files
+# --------------------------------------------------------------------------------------
+def study_dir() -> Path:
+    """Folder of the built-in study files (this module's own folder)."""
+    return Path(__file__).resolve().parent
+
+
+@dataclass(frozen=True)
+class Structure:
+    """One sweep of a study: a case at one variant, tracked point and torque limit."""
+
+    case: str
+    label: str
+    variant: str
+    point: str
+    tau_max: float  # N m, 0 = none
+    spec: SweepSpec
+
+
+@dataclass(frozen=True)
+class Study:
+    """A parsed study file (after ``--small`` when ``small``)."""
+
+    name: str
+    small: bool
+    doc: dict[str, Any]
+    structures: tuple[Structure, ...]
+    source: str
+
+    @property
+    def title(self) -> str:
+        return str(self.doc.get("title", self.name))
+
+    @property
+    def tol(self) -> float:
+        return float(self.doc["sweep"].get("tol", 1e-3))
+
+    @property
+    def diverged_error(self) -> float:
+        return float(self.doc.get("diverged_error", DEFAULT_DIVERGED_ERROR))
+
+    def get(self, key: str, default: Any = None) -> Any:
+        return self.doc.get(key, default)
+
+
+def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    """``a`` with ``b`` merged in, tables recursively (b wins)."""
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def check_name(name: str) -> str:
+    """The study name, or StudyError naming it."""
+    if name not in STUDY_NAMES:
+        raise StudyError(
+            f"study = {name!r}: unknown study; expected one of {', '.join(STUDY_NAMES)}"
+        )
+    return name
+
+
+def load_study(name: str, small: bool = False) -> Study:
+    """The built-in study ``name`` (``roa``, ``torque``, ``mismatch``), ``--small`` applied."""
+    from wmr_sym.loop.scenario import read_toml
+
+    path = study_dir() / f"{check_name(name)}.toml"
+    source = f"built-in study {name}"
+    doc = read_toml(path, source, "study file")
+    if small:
+        doc = _merge(doc, doc.get("small", {}))
+    doc.pop("small", None)
+    unknown = set(doc) - set(STUDY_KEYS) - {"sweep", "case"}
+    if unknown:
+        raise StudyError(f"{source}: {sorted(unknown)[0]}: unknown key", source)
+    cases = doc.get("case", {})
+    only = doc.get("only", list(cases))
+    structures = []
+    for cname in only:
+        if cname not in cases:
+            raise StudyError(f"{source}: only = {cname!r}: no [case.{cname}]", source)
+        case = dict(cases[cname])
+        sweep_doc = _merge(doc["sweep"], {k: v for k, v in case.items() if k not in STUDY_KEYS})
+        spec = parse_spec(sweep_doc, f"{source}: case.{cname}", name=f"{name}-{cname}")
+        for variant in case.get("variants", doc.get("variants", ["kanayama"])):
+            for point in case.get("points", doc.get("points", ["com"])):
+                for tau in case.get("tau_max", doc.get("tau_max", [0.0])):
+                    overrides = {**spec.overrides, "tau_max": float(tau)}
+                    s = replace(spec, variant=variant, point=point, overrides=overrides)
+                    label = str(case.get("label", cname))
+                    structures.append(Structure(cname, label, variant, point, float(tau), s))
+    return Study(name, small, doc, tuple(structures), source)
+
+
+# --------------------------------------------------------------------------------------
+# Reading the table back; the report
+# --------------------------------------------------------------------------------------
+def read_table(path: str | Path) -> dict[str, np.ndarray]:
+    """A study table (Parquet or CSV) as numpy columns."""
+    p = Path(path)
+    if p.suffix == ".csv":
+        import pyarrow.csv as pacsv
+
+        t = pacsv.read_csv(str(p))
+    else:
+        import pyarrow.parquet as pq
+
+        t = pq.read_table(str(p))
+    return {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}
+
+
+def groups(
+    data: dict[str, np.ndarray], keys: tuple[str, ...]
+) -> Iterator[tuple[tuple, np.ndarray]]:
+    """``(values, mask)`` per distinct combination of the ``keys`` columns, in first-seen order."""
+    combos = list(dict.fromkeys(zip(*(data[k].tolist() for k in keys), strict=True)))
+    for combo in combos:
+        mask = np.ones(len(data[keys[0]]), bool)
+        for k, v in zip(keys, combo, strict=True):
+            mask &= data[k] == v
+        yield combo, mask
+
+
+def md_table(header: list[str], rows: list[list[Any]]) -> str:
+    """A Markdown table; floats in 4 significant digits."""
+
+    def cell(v: Any) -> str:
+        if isinstance(v, float | np.floating):
+            return "—" if not np.isfinite(v) else f"{v:.4g}"
+        return str(v)
+
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(cell(v) for v in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def tau_label(tau: float) -> str:
+    """A torque limit as text: ``20 N·m`` or ``none``."""
+    return "none" if not tau else f"{tau:g} N·m"
