@@ -94,6 +94,33 @@ def test_generated_files_ship_in_a_plain_install(tmp_path):
     for rel in source:
         assert (gen / rel).read_bytes() == (ROOT / "generated" / rel).read_bytes(), rel
 
+    # every runtime module and data file of every layer ships (the packages list and the
+    # package-data globs of pyproject.toml), and the scenarios and studies load from there
+    runtime = {
+        str(p.relative_to(ROOT / "wmr_sym"))
+        for p in (ROOT / "wmr_sym").rglob("*")
+        if p.is_file() and p.suffix in (".py", ".toml", ".csv") and "__pycache__" not in p.parts
+    }
+    installed = {str(p.relative_to(target / "wmr_sym")) for p in (target / "wmr_sym").rglob("*")}
+    assert runtime - installed == set()
+    code = (
+        "from wmr_sym.loop.scenario import builtin_names, load_scenario\n"
+        "from wmr_sym.studies.spec import STUDY_NAMES, load_study\n"
+        "from wmr_sym.app.cli import build_parser\n"
+        "print([load_scenario(n).name for n in builtin_names()], "
+        "[load_study(n).name for n in STUDY_NAMES])\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=tmp_path,
+        env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    assert "csv_path" in out.stdout and "mismatch" in out.stdout, out.stdout
+
 
 @pytest.mark.slow
 def test_wheel_ships_derive_inside_wmr_sym_and_regenerates_in_place(tmp_path):

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wmr_sym.studies import figures as study_plots
+from wmr_sym.studies.figures import REPORTS
 from wmr_sym.studies.spec import load_study, read_table
 
 
@@ -36,7 +36,7 @@ def write_report(out_dir: str | Path, t_start: float | None = None) -> tuple[Pat
     name = info["study"]
     study = load_study(name, bool(info["small"]))
     data = read_table(out / f"{name}.parquet")
-    body, figures = study_plots.REPORTS[name](data, study, out, info)
+    body, figures = REPORTS[name](data, study, out, info)
     report_s = time.perf_counter() - t0
     total = (time.perf_counter() - t_start) if t_start is not None else info["runs_s"] + report_s
     head = [
