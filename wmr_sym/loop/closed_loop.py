@@ -37,12 +37,12 @@ import numpy as np
 from wmr_sym.loop.controllers import Controller, controller
 from wmr_sym.loop.controllers.base import generated
 from wmr_sym.loop.errors import ScenarioError
+from wmr_sym.loop.scenario import GAIN_BLOCKS, GAIN_NAMES
 from wmr_sym.model.loader import PAPER_ROBOT, GeneratedFileError, parameters, signature
 
 STATE_NAMES = ("x", "y", "phi", "v", "omega")  # the plant part of X
 X_NAMES = (*STATE_NAMES, "x_r", "y_r", "phi_r")
 N_X = len(X_NAMES)
-GAIN_NAMES = ("k_x", "k_y", "k_phi", "K_1", "K_2")
 INITIAL_NAMES = ("x", "y", "phi", "v", "omega")  # phi in rad
 MAX_NUM_STEPS = 10_000  # CVODES/IDAS steps per output interval (the SUNDIALS default)
 
@@ -180,8 +180,8 @@ class ClosedLoop:
         blocks = {
             "p_c": sc.p if params is None else params,
             "p_plant": sc.p_plant if plant is None else plant,
-            "k": g[:3],
-            "K": g[3:],
+            "k": g[: len(GAIN_BLOCKS["k"])],
+            "K": g[len(GAIN_BLOCKS["k"]) :],
             "tau_max": [tmax or math.inf],
             "bound": [float(sc.sim["bound"])],
             "rp": ref.values,
@@ -207,7 +207,7 @@ class ClosedLoop:
         given = {"initial": initial, "plant": plant, "gains": gains, "params": params}
         off = self.offsets()
         n_c, n_pl = off["p_c"].stop - off["p_c"].start, off["p_plant"].stop - off["p_plant"].start
-        widths = {"initial": 5, "plant": n_pl, "gains": 5, "params": n_c}
+        widths = {"initial": 5, "plant": n_pl, "gains": len(GAIN_NAMES), "params": n_c}
         arrays = {
             k: np.atleast_2d(np.asarray(v, dtype=float)) for k, v in given.items() if v is not None
         }
@@ -229,8 +229,9 @@ class ClosedLoop:
         if "plant" in arrays:
             P[:, off["p_plant"]] = arrays["plant"]
         if "gains" in arrays:
-            P[:, off["k"]] = arrays["gains"][:, :3]
-            P[:, off["K"]] = arrays["gains"][:, 3:]
+            n_k = len(GAIN_BLOCKS["k"])
+            P[:, off["k"]] = arrays["gains"][:, :n_k]
+            P[:, off["K"]] = arrays["gains"][:, n_k:]
         return X0, P
 
     def offsets(self) -> dict[str, slice]:

@@ -195,6 +195,12 @@ SCHEMA: dict[str, dict[str, Rule]] = {
         "tol": _num("", "IPOPT convergence tolerance", ">0", "a tolerance"),
     },
 }
+#: The gains as the laws take them: the kinematic block k and the dynamic block K (the
+#: inputs ``k``, ``K`` of ``dynamic_control_at``), each in calling order; every gain has a
+#: rule in SCHEMA["gains"] and a default in DEFAULTS["gains"].
+GAIN_BLOCKS: dict[str, tuple[str, ...]] = {"k": ("k_x", "k_y", "k_phi"), "K": ("K_1", "K_2")}
+GAIN_NAMES = (*GAIN_BLOCKS["k"], *GAIN_BLOCKS["K"])
+assert set(GAIN_NAMES) == set(SCHEMA["gains"])
 
 
 #: ``robot = "NAME"`` in [params] / [plant] (not a parameter: it picks which robot's
@@ -370,11 +376,11 @@ class Scenario:
 
     @property
     def k(self) -> list[float]:
-        return [float(self.gains[n]) for n in ("k_x", "k_y", "k_phi")]
+        return [float(self.gains[n]) for n in GAIN_BLOCKS["k"]]
 
     @property
     def K(self) -> list[float]:
-        return [float(self.gains[n]) for n in ("K_1", "K_2")]
+        return [float(self.gains[n]) for n in GAIN_BLOCKS["K"]]
 
     @property
     def q0(self) -> list[float]:

@@ -45,7 +45,8 @@ import numpy as np
 
 from wmr_sym.integrate import rosenbrock as ros
 from wmr_sym.integrate.compiled import DEFAULT_FLAGS, c_function, work_sizes
-from wmr_sym.loop.closed_loop import GAIN_NAMES, INITIAL_NAMES, N_X
+from wmr_sym.loop.closed_loop import INITIAL_NAMES, N_X
+from wmr_sym.loop.scenario import GAIN_NAMES
 from wmr_sym.model.loader import PARAM_NAMES
 from wmr_sym.model.trig import share_angle_differences
 

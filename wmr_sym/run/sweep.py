@@ -49,13 +49,13 @@ from typing import Any
 
 import numpy as np
 
-from wmr_sym.loop.scenario import ScenarioError, read_toml
+from wmr_sym.loop.scenario import GAIN_NAMES, ScenarioError, read_toml
 from wmr_sym.model.loader import PARAM_NAMES
 
 SECTION_FIELDS: dict[str, tuple[str, ...]] = {
     "initial": ("x0", "y0", "phi0_deg", "v0", "omega0"),
     "mismatch": PARAM_NAMES,
-    "gains": ("k_x", "k_y", "k_phi", "K_1", "K_2"),
+    "gains": GAIN_NAMES,
 }
 TOP_LEVEL = {
     "base": str,
