@@ -12,7 +12,8 @@
 ``wmr_sym/__init__.py`` is the public facade above them all; no module of a layer imports
 it. The checks: no import cycle between modules, no module importing another module's
 underscore names, SymPy and derive imported by the one tool module only, at most ten
-modules loose at the top of ``wmr_sym/``, no import upward between layers. Imports inside
+modules loose at the top of ``wmr_sym/``, no import upward between layers, no controller
+module imported from outside its folder (``simulate`` reaches them through the registry). Imports inside
 functions count (they run); imports under ``if TYPE_CHECKING:`` do not (they never run).
 """
 
@@ -35,6 +36,10 @@ LAYERS = ("model", "loop", "integrate", "run", "studies", "app")
 TOOL_MODULE = "wmr_sym.app.tools"
 FORBIDDEN = ("sympy", "derive", "wmr_sym._derive")
 MAX_LOOSE = 10
+#: the controllers' folder: the registry (its ``__init__``) and the interface (``base``)
+#: are for everyone; a controller module is reached through the registry only
+CONTROLLERS = "wmr_sym.loop.controllers"
+SHARED = (CONTROLLERS, f"{CONTROLLERS}.base")
 
 
 def modules(root: Path) -> dict[str, Path]:
@@ -153,6 +158,12 @@ def problems(root: Path) -> list[str]:
                 out.append(f"{where}: {name} takes private {', '.join(private)} from {target}")
             if target == PACKAGE and name != PACKAGE:
                 out.append(f"{where}: {name} imports the facade {PACKAGE}; import from its layer")
+            if (
+                target.startswith(CONTROLLERS + ".")
+                and target not in SHARED
+                and not name.startswith(CONTROLLERS)
+            ):
+                out.append(f"{where}: {name} imports the controller {target}; use the registry")
             lo, hi = layer(name), layer(target)
             if name != PACKAGE and hi and (not lo or LAYERS.index(hi) > LAYERS.index(lo)):
                 out.append(f"{where}: {name} ({lo or 'top'}) imports {target} ({hi}): upward")
@@ -198,7 +209,9 @@ def test_the_check_sees_each_breach(tmp_path):
         {
             "wmr_sym/model/m.py": "from wmr_sym.run.r import simulate\nimport sympy\n",
             "wmr_sym/run/r.py": "from wmr_sym.model.m import _helper\n"
-            "from wmr_sym import PARAM_NAMES\n",
+            "from wmr_sym import PARAM_NAMES\n"
+            "from wmr_sym.loop.controllers import nmpc, base\n",
+            "wmr_sym/loop/controllers/nmpc.py": "from wmr_sym.loop.controllers import base\n",
             "wmr_sym/app/cli.py": "from derive import pipeline\n"
             "from typing import TYPE_CHECKING\n"
             "if TYPE_CHECKING:\n    from wmr_sym.model import _m\n",
@@ -213,6 +226,7 @@ def test_the_check_sees_each_breach(tmp_path):
         "wmr_sym/model/m.py:2: wmr_sym.model.m imports sympy",
         "wmr_sym/run/r.py:1: wmr_sym.run.r takes private _helper from wmr_sym.model.m",
         "wmr_sym/run/r.py:2: wmr_sym.run.r imports the facade wmr_sym",
+        "wmr_sym/run/r.py:3: wmr_sym.run.r imports the controller wmr_sym.loop.controllers.nmpc",
         "wmr_sym/app/cli.py:1: wmr_sym.app.cli imports derive",
         "import cycle: wmr_sym.model.m <-> wmr_sym.run.r",
     ]
