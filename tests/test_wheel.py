@@ -52,7 +52,7 @@ def test_generated_files_ship_in_a_plain_install(tmp_path):
 
     code = (
         "import json, sys, wmr_sym\n"
-        "from wmr_sym._load import generated_dir\n"
+        "from wmr_sym.model.loader import generated_dir\n"
         "f = wmr_sym.load('forward_dynamics')\n"
         "print(f)\n"
         f"vdot = f([0.0, 0.0, 0.3], [1.0, 0.2], [0.1, -0.05], {P_TABLE_I})\n"
@@ -93,6 +93,33 @@ def test_generated_files_ship_in_a_plain_install(tmp_path):
     assert source <= shipped
     for rel in source:
         assert (gen / rel).read_bytes() == (ROOT / "generated" / rel).read_bytes(), rel
+
+    # every runtime module and data file of every layer ships (the packages list and the
+    # package-data globs of pyproject.toml), and the scenarios and studies load from there
+    runtime = {
+        str(p.relative_to(ROOT / "wmr_sym"))
+        for p in (ROOT / "wmr_sym").rglob("*")
+        if p.is_file() and p.suffix in (".py", ".toml", ".csv") and "__pycache__" not in p.parts
+    }
+    installed = {str(p.relative_to(target / "wmr_sym")) for p in (target / "wmr_sym").rglob("*")}
+    assert runtime - installed == set()
+    code = (
+        "from wmr_sym.loop.scenario import builtin_names, load_scenario\n"
+        "from wmr_sym.studies.spec import STUDY_NAMES, load_study\n"
+        "from wmr_sym.app.cli import build_parser\n"
+        "print([load_scenario(n).name for n in builtin_names()], "
+        "[load_study(n).name for n in STUDY_NAMES])\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=tmp_path,
+        env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    assert "csv_path" in out.stdout and "mismatch" in out.stdout, out.stdout
 
 
 @pytest.mark.slow
