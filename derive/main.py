@@ -11,8 +11,9 @@ import time
 from pathlib import Path
 
 from derive import SEED
-from derive.export import HEADER, build_functions, header, manifest_text, write_tree
-from derive.robot import RobotFileError, builtin_robots
+
+# derive.export and derive.robot import CasADi and SymPy: each function imports what it
+# needs, so that building the command line (``wmr-sym derive --help``) stays light.
 
 #: Where derive writes: ``generated/`` beside ``derive/`` in a checkout; installed from the
 #: wheel (package ``wmr_sym._derive``), the ``wmr_sym/generated`` folder the runtime reads.
@@ -22,6 +23,8 @@ ROBOTS = "robots"  # built-in robots other than the paper's: generated/robots/NA
 
 def claims_text(claims: list) -> str:
     """generated/claims.json: the report, as `wmr-sym verify --json` prints it."""
+    from derive.export import HEADER
+
     doc = {"header": HEADER, "seed": SEED, "claims": [c.as_dict() for c in claims]}
     return json.dumps(doc, indent=2) + "\n"
 
@@ -55,6 +58,7 @@ def robot_tree(
 
     ``package``: add the ``__init__.py`` that makes generated/ the package wmr_sym.generated.
     """
+    from derive.export import build_functions, header, manifest_text
     from derive.functions import io_entries
     from derive.pipeline import derive_all
 
@@ -103,6 +107,8 @@ def build_tree(seed: int = SEED, jobs: int = 1, use_cache: bool = False) -> dict
     """Every file of ``generated/``: the paper's robot at the top, each other built-in robot
     in ``robots/NAME/``. ``jobs`` > 1 derives the robots in that many processes (each robot's
     files do not depend on the others'); ``use_cache`` reads and fills the derive cache."""
+    from derive.robot import builtin_robots
+
     others = builtin_robots()[1:]
     jobs_list = [(None, seed, True, use_cache)] + [(n, seed, False, use_cache) for n in others]
     if jobs > 1 and len(jobs_list) > 1:
@@ -146,6 +152,8 @@ def _command() -> str:
 
 def _is_generated(path: Path) -> bool:
     """Only files derive wrote (its header near the top) are ever deleted."""
+    from derive.export import HEADER
+
     try:
         return HEADER in path.read_bytes()[:400].decode(errors="replace")
     except OSError:
@@ -205,6 +213,9 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
         help="processes for the built-in robots (default: the number of cores)",
     )
     ap.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    ap.set_defaults(
+        prog=ap.prog
+    )  # names the command in messages: python -m derive or wmr-sym derive
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -215,19 +226,22 @@ def run(args: argparse.Namespace) -> int:
     """Derive, then write or check (``args`` as :func:`add_arguments` defines them)."""
     say = (lambda *a: None) if args.quiet else print
     if args.robot is not None and args.out is None:
-        print(f"{_command()}: --robot {args.robot} needs --out DIR", file=sys.stderr)
+        print(f"{args.prog}: --robot {args.robot} needs --out DIR", file=sys.stderr)
         return 2
     jobs = default_jobs() if args.jobs is None else args.jobs
     if jobs < 1:
-        print(f"{_command()}: --jobs {args.jobs}: must be at least 1", file=sys.stderr)
+        print(f"{args.prog}: --jobs {args.jobs}: must be at least 1", file=sys.stderr)
         return 2
     out = GENERATED if args.out is None else args.out
     problem = None if args.check else _check_out(out)
     if problem is None and args.check and not out.is_dir():
         problem = f"--out {out}: no such folder to check"
     if problem:
-        print(f"{_command()}: {problem}", file=sys.stderr)
+        print(f"{args.prog}: {problem}", file=sys.stderr)
         return 2
+    from derive.export import write_tree
+    from derive.robot import RobotFileError
+
     use_cache = not args.no_cache
     t0 = time.perf_counter()
     try:
@@ -236,7 +250,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             files = cached_robot_tree(args.robot, use_cache=use_cache)
     except RobotFileError as exc:
-        print(f"{_command()}: {exc}", file=sys.stderr)
+        print(f"{args.prog}: {exc}", file=sys.stderr)
         return 2
     if args.check:
         with tempfile.TemporaryDirectory() as tmp:
@@ -246,7 +260,7 @@ def run(args: argparse.Namespace) -> int:
             }
         problems = diff_tree(regenerated, out)
         if problems:
-            again = _command() + ("" if args.out is None else f" --out {args.out}")
+            again = args.prog + ("" if args.out is None else f" --out {args.out}")
             again += "" if args.robot is None else f" --robot {args.robot}"
             print(f"{out} is stale ({len(problems)} files); run: {again}", file=sys.stderr)
             print("\n".join("  " + p for p in problems), file=sys.stderr)

@@ -64,6 +64,15 @@ def report_rows(
     return cached(name, compute, enabled=use_cache)
 
 
+def user_errors() -> tuple[type[Exception], ...]:
+    """The exceptions that mean a bad claims file or seed (one line each), not a bug."""
+    from derive.checker import ClaimCheckError
+    from derive.claimfile import ClaimFileError
+    from derive.reader import ExpressionError
+
+    return (ClaimFileError, ExpressionError, ClaimCheckError)
+
+
 def objects(use_cache: bool = False) -> list[dict[str, str]]:
     """The derived objects a claim's ``object`` may name, with shapes and meaning (from the
     derive cache with ``use_cache``: they depend on the derive sources only)."""
@@ -89,8 +98,15 @@ def _objects() -> list[dict[str, str]]:
     return rows
 
 
-def symbols() -> list[dict[str, str]]:
-    """The symbol and vector names a claim's strings may use."""
+def symbols(use_cache: bool = False) -> list[dict[str, str]]:
+    """The symbol and vector names a claim's strings may use (from the derive cache with
+    ``use_cache``)."""
+    from derive.cache import cached, key
+
+    return cached(key("symbols"), _symbols, enabled=use_cache)
+
+
+def _symbols() -> list[dict[str, str]]:
     from derive.vocabulary import SYMBOLS, VECTORS
 
     rows = [{"name": n.name, "kind": n.kind, "meaning": n.meaning, "unit": n.unit} for n in SYMBOLS]

@@ -268,7 +268,7 @@ PUBLIC = [
     "PARAM_NAMES",
     "SimResult",
 ]
-SUBCOMMANDS = ["simulate", "animate", "paper", "sweep", "bench", "study", "verify"]
+SUBCOMMANDS = ["simulate", "animate", "paper", "sweep", "bench", "study", "verify", "derive"]
 
 
 def test_the_public_api_is_pinned():

@@ -469,12 +469,22 @@ def add_bench_parser(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--small", action="store_true", help="fewer repetitions, 512 batch runs")
+    p.add_argument(
+        "--symbolic",
+        action="store_true",
+        help="time derive, verify and a new robot against the textbook derivation instead "
+        "(3 rounds, a few minutes; --small: 1 round)",
+    )
     p.set_defaults(func=bench_command)
     return p
 
 
 def bench_command(args: argparse.Namespace) -> int:
-    from wmr_sym.app.bench import format_table, run_bench
+    if args.symbolic:
+        from wmr_sym.app.bench_symbolic import format_symbolic as format_table
+        from wmr_sym.app.bench_symbolic import run_symbolic as run_bench
+    else:
+        from wmr_sym.app.bench import format_table, run_bench
 
     res = run_bench(small=args.small, progress=not args.json)
     if args.json:
@@ -560,6 +570,11 @@ def _verify_parser(sub) -> None:
         help="a claims file (TOML) to check instead of the paper's; repeat for several",
     )
     p.add_argument("--with-paper", action="store_true", help="check the paper's claims too, first")
+    p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="check afresh: neither read nor fill the derive cache ($XDG_CACHE_HOME/wmr-sym/derive)",
+    )
     what = p.add_mutually_exclusive_group()
     what.add_argument(
         "--objects", action="store_true", help="list the derived objects a claim may name"
@@ -575,20 +590,22 @@ def _verify_parser(sub) -> None:
     p.set_defaults(func=run_verify)
 
 
-def run_verify(args: argparse.Namespace) -> int:
+def _derive_tools():
+    """The derive package's ``verify`` module (SymPy is imported only when it derives)."""
     from wmr_sym.app.tools import derive_module
 
     try:
-        verify = derive_module("verify")
-        ClaimCheckError = derive_module("checker").ClaimCheckError  # noqa: N806
-        ClaimFileError = derive_module("claimfile").ClaimFileError  # noqa: N806
-        ExpressionError = derive_module("reader").ExpressionError  # noqa: N806
+        return derive_module("verify")
     except ImportError as exc:
         raise UsageError(f"verify needs the derive package and SymPy ({exc})") from None
 
+
+def run_verify(args: argparse.Namespace) -> int:
+    verify = _derive_tools()
     seed = verify.SEED if args.seed is None else checks.seed(args.seed, "--seed")
+    use_cache = not args.no_cache
     if args.objects or args.symbols:
-        rows = verify.objects() if args.objects else verify.symbols()
+        rows = verify.objects(use_cache) if args.objects else verify.symbols(use_cache)
         cols = (
             ("name", "shape", "needs", "meaning")
             if args.objects
@@ -606,17 +623,53 @@ def run_verify(args: argparse.Namespace) -> int:
             print(verify.mutation_text(result))
         return 0
     try:
-        claims = verify.report(args.claims, args.with_paper, seed)
-    except (ClaimFileError, ExpressionError, ClaimCheckError) as exc:
-        raise UsageError(str(exc)) from None
-    rows = [c.as_dict() for c in claims]
+        rows = verify.report_rows(args.claims, args.with_paper, seed, use_cache)
+    except Exception as exc:
+        if isinstance(exc, verify.user_errors()):
+            raise UsageError(str(exc)) from None
+        raise
     if args.json:
         print(json.dumps({"claims": rows}, indent=2))
     else:
-        table = derive_module("report").table
+        from wmr_sym.app.tools import derive_module
 
+        table = derive_module("report").table
         print(_fit_rule(table(rows, width=report_width())))
     return 0
+
+
+# --------------------------------------------------------------------------------------
+# derive: regenerate generated/ or a robot's folder (issue 18; the flags are derive's own)
+# --------------------------------------------------------------------------------------
+@subcommand("derive")
+def _derive_parser(sub) -> None:
+    p = sub.add_parser(
+        "derive",
+        help="regenerate the generated functions, or derive a robot file (needs SymPy)",
+        description=(
+            "Derive the model, the control laws and the claims report and write the CasADi "
+            "functions, manifest and C controller: generated/ (the built-in robots), or one "
+            "robot file's folder with --robot FILE --out DIR. Results are cached by content "
+            "(derive sources, robot file, library versions) in $XDG_CACHE_HOME/wmr-sym/derive."
+        ),
+    )
+    from wmr_sym.app.tools import derive_module
+
+    try:
+        derive_module("main").add_arguments(p)
+    except ImportError:  # no derive package: the command says so when run
+        pass
+    p.set_defaults(func=run_derive)
+
+
+def run_derive(args: argparse.Namespace) -> int:
+    from wmr_sym.app.tools import derive_module
+
+    try:
+        main_module = derive_module("main")
+    except ImportError as exc:
+        raise UsageError(f"derive needs the derive package and SymPy ({exc})") from None
+    return main_module.run(args)
 
 
 def _fit_rule(text: str) -> str:

@@ -1,0 +1,50 @@
+"""The symbolic bench: each task divided by the baseline of its own round, medians judged."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from wmr_sym.app import bench_symbolic
+
+
+def test_ratios_are_per_round_and_judged(monkeypatch):
+    """Round 1 runs everything at 1x speed, round 2 at 3x slower: the ratios are the same
+    in both rounds, so a machine that slows down between rounds does not move them."""
+    base = {"baseline": 2.0, "check": 6.0, "verify": 4.0, "robot": 5.0}
+    calls: list[tuple[str, Path]] = []
+
+    def fake_run(cmd, cache):
+        text = " ".join(cmd)
+        calls.append((text, cache))
+        slow = 3.0 if "r1-" in str(cache) else 1.0
+        if text.endswith(".textbook"):
+            return base["baseline"] * slow
+        if " derive --check" in text:
+            return base["check"] * slow
+        if "--robot" in text:
+            return base["robot"] * slow
+        if "--objects" in text or "--symbols" in text:
+            return 0.5 * slow
+        return base["verify"] * slow
+
+    monkeypatch.setattr(bench_symbolic, "_run", fake_run)
+    res = bench_symbolic.run_symbolic(small=False)
+    assert res["rounds"] == 3
+    assert res["ratios"]["derive_check"] == 3.0 and res["ratios"]["robot_cold"] == 2.5
+    assert res["ratios"]["verify_objects"] == 0.25
+    judged = {k: t["met"] for k, t in res["targets"].items()}
+    assert judged == {
+        "derive_check": True,  # 3 <= 4
+        "verify_cold": True,  # 2 <= 3
+        "verify_warm": False,  # 2 > 0.5
+        "verify_objects": True,  # 0.25 <= 0.3
+        "verify_symbols": True,
+        "robot_cold": False,  # 2.5 > 2
+    }
+    text = bench_symbolic.format_symbolic(res)
+    assert text.count("MISSED") == 2 and text.count(" met") == 4
+    # the warm verify reuses the cold run's cache folder; the cold tasks each get a new one
+    caches = {c for t, c in calls if "verify --json" in t}
+    assert len(caches) == 3  # one per round, shared by cold and warm
+    cold = [c for t, c in calls if " derive --check" in t or "--robot" in t]
+    assert len(set(cold)) == len(cold)

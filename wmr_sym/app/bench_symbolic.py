@@ -1,0 +1,126 @@
+"""The symbolic benchmark: derive, verify and a new robot, as ratios to the textbook derivation.
+
+``wmr-sym bench --symbolic`` times whole commands in fresh processes (what a user waits for
+after an edit): ``wmr-sym derive --check``, ``wmr-sym verify --json`` with an empty derive
+cache (cold) and again with the cache the cold run filled (warm), ``verify --objects`` and
+``verify --symbols``, and ``wmr-sym derive --robot fareh_loaded`` (wheel spin inertia and a
+payload) into a scratch folder, cold. Each round runs the **baseline** first, the textbook
+derivation a user would write without the toolkit (:mod:`derive.textbook`: Lagrange,
+Christoffel symbols, projection on S, for the paper's robot), then every task, so each task's
+time is divided by the baseline of its own round; the median ratio over the rounds is
+compared with the target. An empty cache is a new ``XDG_CACHE_HOME`` folder (the compiled
+libraries keep ``WMR_SYM_CACHE``, untouched). Nothing here imports SymPy: every figure is a
+subprocess, as the user runs it.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+#: task -> the target: at most this many times the baseline of the same round
+TARGETS: dict[str, float] = {
+    "derive_check": 4.0,
+    "verify_cold": 3.0,
+    "verify_warm": 0.5,
+    "verify_objects": 0.3,
+    "verify_symbols": 0.3,
+    "robot_cold": 2.0,
+}
+LABELS = {
+    "baseline": "textbook derivation (M, C, S, Mbar, Cbar by Lagrange + Christoffel)",
+    "derive_check": "wmr-sym derive --check (cold cache)",
+    "verify_cold": "wmr-sym verify --json, the paper's claims (cold cache)",
+    "verify_warm": "wmr-sym verify --json again (warm: nothing changed)",
+    "verify_objects": "wmr-sym verify --objects (warm)",
+    "verify_symbols": "wmr-sym verify --symbols (warm)",
+    "robot_cold": "wmr-sym derive --robot fareh_loaded --out DIR (cold cache)",
+}
+
+
+def _cli() -> list[str]:
+    """The ``wmr-sym`` command as this interpreter runs it (checkout or install)."""
+    return [sys.executable, "-m", "wmr_sym.app.cli"]
+
+
+def _run(cmd: list[str], cache: Path) -> float:
+    """Wall seconds of ``cmd`` in a fresh process with ``XDG_CACHE_HOME=cache``."""
+    env = {**os.environ, "XDG_CACHE_HOME": str(cache)}
+    t0 = time.perf_counter()
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1800)
+    dt = time.perf_counter() - t0
+    if out.returncode != 0:
+        tail = " ".join(out.stderr.split()[-30:])
+        raise RuntimeError(f"{' '.join(cmd[-4:])} failed (exit {out.returncode}): {tail}")
+    return dt
+
+
+def _round(scratch: Path, i: int) -> dict[str, float]:
+    """One round: the baseline, then every task, each cold task with a new empty cache."""
+    from wmr_sym.app.tools import derive_package
+
+    cli = _cli()
+    fresh = [scratch / f"r{i}-{n}" for n in ("check", "verify", "robot")]
+    t = {"baseline": _run([sys.executable, "-m", f"{derive_package()}.textbook"], fresh[0])}
+    t["derive_check"] = _run([*cli, "derive", "--check", "--quiet"], fresh[0])
+    t["verify_cold"] = _run([*cli, "verify", "--json"], fresh[1])
+    t["verify_warm"] = _run([*cli, "verify", "--json"], fresh[1])
+    _run([*cli, "verify", "--objects"], fresh[1])  # fills the objects entry (untimed)
+    t["verify_objects"] = _run([*cli, "verify", "--objects"], fresh[1])
+    _run([*cli, "verify", "--symbols"], fresh[1])  # fills the symbols entry (untimed)
+    t["verify_symbols"] = _run([*cli, "verify", "--symbols"], fresh[1])
+    out = scratch / f"r{i}-robot-out"
+    t["robot_cold"] = _run(
+        [*cli, "derive", "--robot", "fareh_loaded", "--out", str(out), "--quiet"], fresh[2]
+    )
+    return t
+
+
+def run_symbolic(small: bool = False, progress: bool = False) -> dict[str, Any]:
+    """Every figure (seconds and ratios to the baseline), ``rounds`` rounds interleaved."""
+    rounds = 1 if small else 3
+    load0 = os.getloadavg()
+    times: list[dict[str, float]] = []
+    with tempfile.TemporaryDirectory(prefix="wmr-sym-bench-") as tmp:
+        for i in range(rounds):
+            if progress:
+                print(f"symbolic round {i + 1}/{rounds} ...", file=sys.stderr, flush=True)
+            times.append(_round(Path(tmp), i))
+    ratios = {k: statistics.median(t[k] / t["baseline"] for t in times) for k in TARGETS}
+    return {
+        "rounds": rounds,
+        "seconds": {k: statistics.median(t[k] for t in times) for k in LABELS},
+        "ratios": ratios,
+        "targets": {
+            k: {"target": f"<= {v:g}x", "value": ratios[k], "met": ratios[k] <= v}
+            for k, v in TARGETS.items()
+        },
+        "loadavg_start": list(load0),
+        "loadavg_end": list(os.getloadavg()),
+        "cores": os.cpu_count(),
+    }
+
+
+def format_symbolic(res: dict[str, Any]) -> str:
+    """The figures as plain text: each task's median time, its ratio and its target."""
+    s, r = res["seconds"], res["ratios"]
+    lines = [
+        f"symbolic side: median of {res['rounds']} round(s), each task in a fresh process, "
+        "divided by the baseline of its round",
+        f"{'task':<64} {'time':>8} {'x base':>7}  target",
+        f"{LABELS['baseline']:<64} {s['baseline']:>6.2f} s {1:>7.2f}",
+    ]
+    for k, t in res["targets"].items():
+        verdict = "met" if t["met"] else "MISSED"
+        lines.append(f"{LABELS[k]:<64} {s[k]:>6.2f} s {r[k]:>7.2f}  {t['target']} {verdict}")
+    lines.append(
+        f"load average at start/end: {res['loadavg_start'][0]:.2f} / "
+        f"{res['loadavg_end'][0]:.2f} on {res['cores']} cores"
+    )
+    return "\n".join(lines)
