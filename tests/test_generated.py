@@ -235,7 +235,7 @@ def test_load_refuses_edited_file(loader, generated_copy):
         loader.load("forward_dynamics")
     msg = str(info.value)
     # the copy is no checkout (no derive/ beside it): the installed wheel's command
-    assert "forward_dynamics.casadi" in msg and "python -m wmr_sym._derive" in msg
+    assert "forward_dynamics.casadi" in msg and "regenerate with: wmr-sym derive (or reinstall" in msg
     # only the edited file is refused
     assert loader.load("kinematics").name() == "kinematics"
 
@@ -248,17 +248,17 @@ def test_load_refuses_other_casadi_version(loader, generated_copy):
     _rewrite_manifest(generated_copy, lambda doc: doc.update(casadi=other))
     with pytest.raises(loader.GeneratedFileError) as info:
         loader.load("mass_matrix")
-    assert other in str(info.value) and "python -m wmr_sym._derive" in str(info.value)
+    assert other in str(info.value) and "wmr-sym derive" in str(info.value)
 
 
-def test_remedy_in_a_checkout_says_python_m_derive(loader, generated_copy):
+def test_remedy_in_a_checkout_names_the_checkout(loader, generated_copy):
     """Beside a derive/ package (a checkout), the remedy is the checkout's command."""
     (generated_copy.parent / "derive").mkdir()
     (generated_copy.parent / "derive" / "__main__.py").write_text("")
     (generated_copy / "kinematics.casadi").write_text("# edited\n")
     with pytest.raises(loader.GeneratedFileError) as info:
         loader.load("kinematics")
-    assert "regenerate with: python -m derive (from the checkout" in str(info.value)
+    assert "regenerate with: wmr-sym derive (from the checkout" in str(info.value)
 
 
 def test_the_installed_command_writes_where_load_reads():

@@ -125,7 +125,8 @@ def test_generated_files_ship_in_a_plain_install(tmp_path):
 @pytest.mark.slow
 def test_wheel_ships_derive_inside_wmr_sym_and_regenerates_in_place(tmp_path):
     """No top-level `derive` is installed; derive ships as wmr_sym._derive with its robot
-    files, `python -m wmr_sym._derive --check` finds the installed generated/ current, and
+    files, `wmr-sym derive --check` and `python -m wmr_sym._derive --check` find the
+    installed generated/ current, and
     the refusal of an edited file names that command (the one that works installed)."""
     src, target = tmp_path / "src", tmp_path / "target"
     shutil.copytree(ROOT, src, ignore=IGNORE)
@@ -133,7 +134,7 @@ def test_wheel_ships_derive_inside_wmr_sym_and_regenerates_in_place(tmp_path):
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     assert not (target / "derive").exists()
     assert (target / "wmr_sym" / "_derive" / "robots" / "fareh.toml").is_file()
-    env = {"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"}
+    env = {"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin", "XDG_CACHE_HOME": str(tmp_path)}
 
     def py(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
         return subprocess.run(
@@ -152,11 +153,18 @@ def test_wheel_ships_derive_inside_wmr_sym_and_regenerates_in_place(tmp_path):
     )
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith("None ['fareh', 'fareh_loaded'] forward_dynamics:")
-    check = py("-m", "wmr_sym._derive", "--check")
-    assert check.returncode == 0, check.stderr
-    assert str(target / "wmr_sym" / "generated") in check.stdout
+    # `wmr-sym derive --check` from the install (an empty derive cache: a cold derivation),
+    # then the package's own entry point, which reads what the first filled
+    for cmd in (
+        ("-m", "wmr_sym.app.cli", "derive", "--check"),
+        ("-m", "wmr_sym._derive", "--check"),
+    ):
+        check = py(*cmd)
+        assert check.returncode == 0, check.stderr
+        assert str(target / "wmr_sym" / "generated") in check.stdout
+    assert list((tmp_path / "wmr-sym" / "derive").glob("robot-*.json"))
     edited = target / "wmr_sym" / "generated" / "kinematics.casadi"
     edited.write_text(edited.read_text().replace("instructions", "instruction", 1))
     refused = py("-c", "import wmr_sym; wmr_sym.load('kinematics')")
     assert refused.returncode != 0
-    assert "regenerate with: python -m wmr_sym._derive" in refused.stderr.splitlines()[-1]
+    assert "regenerate with: wmr-sym derive" in refused.stderr.splitlines()[-1]

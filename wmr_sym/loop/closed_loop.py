@@ -70,7 +70,7 @@ def _input_size(fn: str, name: str, robot: str = PAPER_ROBOT) -> int:
         inputs = signature(fn, robot=robot)["inputs"]
     except KeyError:
         raise GeneratedFileError(
-            f"the generated function {fn!r} does not exist yet; regenerate with: python -m derive"
+            f"the generated function {fn!r} does not exist yet; regenerate with: wmr-sym derive"
         ) from None
     rows, cols = next(i["shape"] for i in inputs if i["name"] == name)
     return int(rows) * int(cols)

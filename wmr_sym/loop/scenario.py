@@ -205,13 +205,13 @@ assert set(GAIN_NAMES) == set(SCHEMA["gains"])
 
 #: ``robot = "NAME"`` in [params] / [plant] (not a parameter: it picks which robot's
 #: parameters the section holds). A built-in name (``wmr_sym.robots()``) or a folder written
-#: by ``python -m derive --robot FILE --out DIR`` (relative to the scenario's folder).
+#: by ``wmr-sym derive --robot FILE --out DIR`` (relative to the scenario's folder).
 ROBOT_FIELDS: dict[str, Rule] = {
     "params": Rule(
         "string",
         what="robot",
         doc="the controller's robot (a built-in name from wmr_sym.robots(), or a folder "
-        "written by python -m derive --robot FILE --out DIR); its parameters replace Table I's "
+        "written by wmr-sym derive --robot FILE --out DIR); its parameters replace Table I's "
         "as the defaults and rules of [params]",
     ),
     "plant": Rule(
@@ -729,7 +729,7 @@ def _robots(doc: Mapping[str, Any], source: str, base_dir: str) -> tuple[str, st
             if not (path / "manifest.json").is_file():
                 why = (
                     f"unknown robot; expected one of {', '.join(robots())} or a folder "
-                    "written by python -m derive --robot FILE --out DIR"
+                    "written by wmr-sym derive --robot FILE --out DIR"
                 )
                 raise _fail(section, "robot", value, why, source)
             value = str(path)

@@ -3,7 +3,7 @@
 Each robot's functions live in one folder with its ``manifest.json``: the paper's robot
 (``fareh``) in the package's ``generated/``, the other built-in robots in
 ``generated/robots/NAME/``, and a robot a user derived with
-``python -m derive --robot FILE --out DIR`` in ``DIR``. The manifest records the robot's
+``wmr-sym derive --robot FILE --out DIR`` in ``DIR``. The manifest records the robot's
 parameters in calling order with their defaults, and per function the inputs and outputs
 in calling order with element names and units.
 """
@@ -61,10 +61,10 @@ def _remedy(folder: Path) -> str:
     folder = folder.resolve()
     root = generated_dir().resolve()
     if folder != root and root not in folder.parents:
-        return f"regenerate with: python -m wmr_sym._derive --robot ROBOT_FILE --out {folder}"
+        return f"regenerate with: wmr-sym derive --robot ROBOT_FILE --out {folder}"
     if (root.parent / "derive" / "__main__.py").is_file():
-        return f"regenerate with: python -m derive (from the checkout {root.parent})"
-    return "regenerate with: python -m wmr_sym._derive (or reinstall wmr-sym)"
+        return f"regenerate with: wmr-sym derive (from the checkout {root.parent})"
+    return "regenerate with: wmr-sym derive (or reinstall wmr-sym)"
 
 
 def robots() -> list[str]:
@@ -90,7 +90,7 @@ def robot_dir(robot: str | Path | None = None) -> Path:
         return path
     raise RobotError(
         f"robot = {text!r}: not a built-in robot ({', '.join(robots())}) and not a folder "
-        "with a manifest.json (write one with: python -m derive --robot FILE --out DIR)"
+        "with a manifest.json (write one with: wmr-sym derive --robot FILE --out DIR)"
     )
 
 
@@ -160,7 +160,7 @@ def load(name: str, robot: str | Path | None = None) -> ca.Function:
     """The generated ``casadi.Function`` called ``name`` (e.g. ``'forward_dynamics'``).
 
     ``robot``: a built-in robot's name (:func:`robots`; default the paper's, ``fareh``) or a
-    folder written by ``python -m derive --robot FILE --out DIR``. Raises
+    folder written by ``wmr-sym derive --robot FILE --out DIR``. Raises
     :class:`GeneratedFileError` naming the file and how to regenerate when the file is
     missing, does not match its manifest hash, or the installed CasADi cannot read it.
     """

@@ -27,7 +27,7 @@ def generated(name: str, robot: str = PAPER_ROBOT) -> ca.Function:
         return load(name, robot=robot)
     except KeyError:
         raise GeneratedFileError(
-            f"the generated function {name!r} does not exist yet; regenerate with: python -m derive"
+            f"the generated function {name!r} does not exist yet; regenerate with: wmr-sym derive"
         ) from None
 
 
