@@ -153,6 +153,13 @@ def test_wheel_ships_derive_inside_wmr_sym_and_regenerates_in_place(tmp_path):
     )
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith("None ['fareh', 'fareh_loaded'] forward_dynamics:")
+    # the notebooks' first cell: `derive` importable from the install, as wmr_sym._derive
+    nb = py(
+        "-c",
+        "from wmr_sym.app.tools import derive_package; derive_package(); "
+        "import derive.control, derive.checker; print(derive.__name__)",
+    )
+    assert nb.returncode == 0 and nb.stdout.strip() == "wmr_sym._derive", nb.stderr
     # `wmr-sym derive --check` from the install (an empty derive cache: a cold derivation),
     # then the package's own entry point, which reads what the first filled
     for cmd in (
