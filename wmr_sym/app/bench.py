@@ -10,8 +10,10 @@ point com, 20 s, 2001 output points), every answer checked against one reference
   Kanayama's law and (18)) and ``scipy.integrate.solve_ivp`` with ``t_eval`` on the grid:
   LSODA (the loop is stiff) and, second line, the default RK45, both at rtol = atol = 1e-9.
 * **headline**: ``wmr_sym.simulate('paper', variant='kanayama', point='com',
-  backend='compiled')``, the whole public call (scenario, compiled RODAS4, its error
-  estimate), and the same followed by ``summary()`` (all derived series computed).
+  backend='compiled').state``, the whole public call (scenario, compiled RODAS4, its error
+  estimate) plus the trajectory on the output grid, which the result computes on first
+  access and which path A produces too; the call alone (lazy) and the call followed by
+  ``summary()`` (all derived series computed) are reported beside it.
 * **VM**: ``simulate('paper')`` (CVODES on the CasADi VM, tol 1e-10), the whole call.
 * first call in a fresh process with a warm compile cache, and ``import wmr_sym``.
 * **batch**: Monte-Carlo runs per second of :mod:`wmr_sym.run.batch` (RODAS4 with its per-run
@@ -266,7 +268,8 @@ def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
 
     paths = {
         "A_lsoda": (path_a("LSODA"), 1),
-        "headline": (lambda: headline().final_state(), 20),
+        "headline": (lambda: headline().state, 20),
+        "headline_lazy": (lambda: headline().final_state(), 20),
         "headline_summary": (lambda: headline().summary(), 10),
         "vm": (lambda: simulate("paper").final_state(), 3),
     }
@@ -289,6 +292,7 @@ def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
     tA, tH = t["A_lsoda"]["time_s"], t["headline"]["time_s"]
     res: dict[str, Any] = {
         "headline_ms": tH * 1e3,
+        "headline_lazy_ms": t["headline_lazy"]["time_s"] * 1e3,
         "headline_summary_ms": t["headline_summary"]["time_s"] * 1e3,
         "ratio_lsoda": tA / tH,
         "ratio_rk45": rk45["time_s"] / tH,
@@ -362,8 +366,9 @@ def format_table(res: dict[str, Any]) -> str:
         f"{'path':<58} {'time':>10} {'error':>9}",
         f"{'A  scalar numpy + solve_ivp LSODA (rtol=atol=1e-9)':<58} {tm['A_lsoda']:>7.2f} ms {er['A_lsoda']:>9.2e}",
         f"{'A2 scalar numpy + solve_ivp RK45 (rtol=atol=1e-9)':<58} {tm['A_rk45']:>7.1f} ms {er['A_rk45']:>9.2e}",
-        f"{'simulate(..., backend=compiled)  [rodas4]':<58} {tm['headline']:>7.3f} ms {er['headline']:>9.2e}",
-        f"{'  + summary() (every derived series)':<58} {res['headline_summary_ms']:>7.3f} ms",
+        f"{'simulate(..., backend=compiled).state  [rodas4]':<58} {tm['headline']:>7.3f} ms {er['headline']:>9.2e}",
+        f"{'  the call alone (the trajectory not yet computed)':<58} {res['headline_lazy_ms']:>7.3f} ms",
+        f"{'  the call + summary() (every derived series)':<58} {res['headline_summary_ms']:>7.3f} ms",
         f"{'simulate(paper)  [VM, cvodes tol 1e-10]':<58} {tm['vm']:>7.2f} ms {er['vm']:>9.2e}",
         "",
         f"headline: {res['ratio_lsoda']:.0f}x the LSODA loop ({res['ratio_rk45']:.0f}x RK45); "

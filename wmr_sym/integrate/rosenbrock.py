@@ -554,11 +554,8 @@ def integrate(loop, X0: np.ndarray, P: np.ndarray, steps: np.ndarray, run=None) 
     return run(X0, P, steps)
 
 
-def grid_outputs(loop, traj: Trajectory, grid: np.ndarray, P: np.ndarray, fn=None) -> np.ndarray:
-    """``[x; outputs]`` (rows: grid times) from the dense output, in one compiled call."""
-    if fn is None:
-        fn = loop_functions(loop)[1]
-    n = grid.size
+def _located(loop, traj: Trajectory, grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each grid time's step index and dense-output weights (cached per schedule and grid)."""
     key = ("grid_weights", traj.steps.tobytes(), grid.tobytes())
     located = loop.cache.get(key)
     if located is None:
@@ -566,7 +563,27 @@ def grid_outputs(loop, traj: Trajectory, grid: np.ndarray, P: np.ndarray, fn=Non
         located = loop.cache[key] = (idx, np.ascontiguousarray(dense_weights(s)))
         if len(loop.cache) > 256:  # schedules are few; never let this grow without bound
             loop.cache.pop(next(k for k in loop.cache if k[0] == "grid_weights"))
-    idx, w = located
+    return located
+
+
+def grid_states(loop, traj: Trajectory, grid: np.ndarray) -> np.ndarray:
+    """The states alone on the grid (rows), from the dense output in numpy: the sum of
+    :func:`dense_state` in its order, so equal to the states :func:`grid_outputs` gives."""
+    idx, w = _located(loop, traj, grid)
+    nx = traj.x1.shape[1]
+    coef = np.take(traj.coef, idx, axis=0)
+    x = w[:, 0:1] * coef[:, 0:nx]
+    for j in range(1, 4):
+        x = x + w[:, j : j + 1] * coef[:, j * nx : (j + 1) * nx]
+    return x
+
+
+def grid_outputs(loop, traj: Trajectory, grid: np.ndarray, P: np.ndarray, fn=None) -> np.ndarray:
+    """``[x; outputs]`` (rows: grid times) from the dense output, in one compiled call."""
+    if fn is None:
+        fn = loop_functions(loop)[1]
+    n = grid.size
+    idx, w = _located(loop, traj, grid)
 
     def make() -> ca.Function:
         W, G = ca.MX.sym("w", 4, n), ca.MX.sym("coef", fn.size1_in(1), n)

@@ -56,12 +56,21 @@ class SimResult:
 
     @classmethod
     def lazy(
-        cls, t: np.ndarray, fill, settings: dict, timing: dict, final: np.ndarray | None = None
+        cls,
+        t: np.ndarray,
+        fill,
+        settings: dict,
+        timing: dict,
+        final: np.ndarray | None = None,
+        fill_states=None,
     ) -> SimResult:
         """A result whose series are computed together by ``fill()`` on first access
-        (``final``: the state at t_final, when known without them)."""
+        (``final``: the state at t_final, when known without them; ``fill_states``: the
+        state series alone, cheaper, for a first access to one of them)."""
         res = object.__new__(cls)
         res.__dict__.update(t=t, settings=settings, timing=timing, _fill=fill)
+        if fill_states is not None:
+            res.__dict__["_fill_states"] = fill_states
         if final is not None:
             res.__dict__["_final"] = np.asarray(final, dtype=float)
         return res
@@ -70,7 +79,12 @@ class SimResult:
         fill = self.__dict__.get("_fill")
         if fill is None or name not in _SERIES_FIELDS:
             raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
-        self.__dict__.update(fill())
+        fill_states = self.__dict__.pop("_fill_states", None)
+        if fill_states is not None and name in _STATE_FIELDS:
+            self.__dict__.update(fill_states())
+            return self.__dict__[name]
+        # every series; state series read before keep their arrays (the values are equal)
+        self.__dict__.update({k: v for k, v in fill().items() if k not in self.__dict__})
         self.__dict__["_fill"] = None
         return self.__dict__[name]
 
@@ -187,6 +201,14 @@ class SimResult:
 _SERIES_FIELDS = frozenset(
     f for f in SimResult.__dataclass_fields__ if f not in ("t", "settings", "timing")
 )
+
+
+def state_series(X: np.ndarray) -> dict[str, np.ndarray]:
+    """SimResult's state series from the closed loop's states on the grid (rows)."""
+    return {"state": X[:, :5], "q": X[:, 0:3], "V": X[:, 3:5], "q_r": X[:, 5:8]}
+
+
+_STATE_FIELDS = frozenset(state_series(np.zeros((1, 8))))
 
 
 def _vec(values: Any, digits: int = 3) -> str:

@@ -33,7 +33,7 @@ from wmr_sym.loop.controllers import Controller, SampledRun, controller
 from wmr_sym.loop.errors import DivergenceError, ScenarioError, check_divergence, fmt_values
 from wmr_sym.loop.reference import make_reference
 from wmr_sym.loop.scenario import POINTS, VARIANTS, Scenario, load_scenario
-from wmr_sym.run.results import SimResult
+from wmr_sym.run.results import SimResult, state_series
 
 BACKENDS = ("vm", "compiled")
 DEFAULT_ACCURACY = 1e-6  # rodas4: largest accepted final-state error estimate
@@ -109,7 +109,7 @@ def _series(loop: ClosedLoop, cols: np.ndarray, grid: np.ndarray) -> dict[str, n
             f"diverged at t = {grid[j]:.4g} s: state = {fmt_values(X[j, :5])} ({bad[0]} not finite)",
             float(grid[j]),
         )
-    out.update(state=X[:, :5], q=X[:, 0:3], V=X[:, 3:5], q_r=X[:, 5:8])
+    out.update(state_series(X))
     return out
 
 
@@ -283,7 +283,8 @@ def simulate(
         "integrate_s": t_done - t_setup,
         "result_s": time.perf_counter() - t_done,
     }
-    return SimResult.lazy(grid, fill, settings, timing, final)
+    fill, fill_states = fill if isinstance(fill, tuple) else (fill, None)
+    return SimResult.lazy(grid, fill, settings, timing, final, fill_states)
 
 
 def _sampled(
@@ -397,7 +398,10 @@ def _run_rodas4(loop, sc, grid, X0, P, backend, accuracy):
     def fill():
         return _series(loop, ros.grid_outputs(loop, traj, grid, P, fn), grid)
 
-    return fill, info, t_done, traj.final
+    def fill_states():  # the states alone: the dense output in numpy, no compiled call
+        return state_series(ros.grid_states(loop, traj, grid))
+
+    return (fill, fill_states), info, t_done, traj.final
 
 
 def _same_crossing(a: DivergenceError, b: DivergenceError, H: float, level: int, grid) -> bool:

@@ -1,0 +1,31 @@
+"""A compiled result computes its states alone on first access to one of them, equal to
+the states of the full computation, which later accesses of derived series add."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import wmr_sym
+
+KW = {"variant": "kanayama", "point": "com", "backend": "compiled"}
+
+
+def test_states_first_equal_the_full_computation():
+    states_first = wmr_sym.simulate("paper", **KW)
+    state = states_first.state
+    assert "e" not in states_first.__dict__, "reading the state must not compute every series"
+    everything_first = wmr_sym.simulate("paper", **KW)
+    e = everything_first.e
+    assert np.array_equal(state, everything_first.state)  # bit for bit, not only close
+    assert np.array_equal(states_first.q_r, everything_first.q_r)
+    assert np.array_equal(states_first.e, e)
+    assert states_first.state is state, "a state series read first keeps its array"
+    assert np.array_equal(state[-1], states_first.final_state())
+
+
+def test_summary_after_the_states_reads_every_series():
+    res = wmr_sym.simulate("paper", **KW)
+    _ = res.V
+    summary = res.summary()
+    again = wmr_sym.simulate("paper", **KW).summary()
+    assert summary == again
