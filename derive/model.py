@@ -24,7 +24,7 @@ from functools import cache
 import sympy as sp
 
 from derive import symbols as s
-from derive.robot import Payload, robot
+from derive.robot import Payload, Robot, robot
 
 heading = sp.Matrix([sp.cos(s.phi), sp.sin(s.phi)])
 normal = sp.Matrix([-sp.sin(s.phi), sp.cos(s.phi)])
@@ -51,16 +51,41 @@ def payload_centre(body: Payload) -> sp.Matrix:
     return sp.Matrix([s.x, s.y]) + body.ahead * heading + body.left * normal
 
 
+@dataclass(frozen=True)
+class Body:
+    """A rigid body of the planar model: its centre (a function of q), mass and yaw inertia."""
+
+    name: str
+    centre: sp.Matrix
+    mass: sp.Expr
+    inertia: sp.Expr  # about the vertical through the centre
+
+    def twist_jacobian(self) -> sp.Matrix:
+        """J with [v_x, v_y, phidot] of the body = J qdot (the centre's velocity, the yaw rate)."""
+        return sp.Matrix.vstack(self.centre.jacobian(s.q), sp.Matrix([[0, 0, 1]]))
+
+
+def bodies(payloads: tuple[Payload, ...] = ()) -> list[Body]:
+    """The platform, the right and left wheels, then the payloads: every body of T(q, qdot)."""
+    right, left = wheel_centres()
+    out = [
+        Body("platform", sp.Matrix([s.x, s.y]), s.m_c, s.I_c),
+        Body("right wheel", right, s.m_w, s.I_m),
+        Body("left wheel", left, s.m_w, s.I_m),
+    ]
+    out += [
+        Body(f"payload {i}", payload_centre(b), b.m, b.inertia)
+        for i, b in enumerate(payloads, start=1)
+    ]
+    return out
+
+
 def kinetic_energy(payloads: tuple[Payload, ...] = ()) -> sp.Expr:
-    """Kinetic energy T(q, qdot) of platform, two driving wheels and any payloads."""
-    vc = point_velocity(sp.Matrix([s.x, s.y]))
-    t = sp.Rational(1, 2) * s.m_c * (vc.T * vc)[0] + sp.Rational(1, 2) * s.I_c * s.phidot**2
-    for centre in wheel_centres():
-        vw = point_velocity(centre)
-        t += sp.Rational(1, 2) * s.m_w * (vw.T * vw)[0] + sp.Rational(1, 2) * s.I_m * s.phidot**2
-    for body in payloads:
-        vb = point_velocity(payload_centre(body))
-        t += sp.Rational(1, 2) * body.m * (vb.T * vb)[0]
+    """Kinetic energy T(q, qdot) = sum over :func:`bodies` of m |v|^2 / 2 + I phidot^2 / 2."""
+    t = sp.Integer(0)
+    for body in bodies(payloads):
+        vb = point_velocity(body.centre)
+        t += sp.Rational(1, 2) * body.mass * (vb.T * vb)[0]
         t += sp.Rational(1, 2) * body.inertia * s.phidot**2
     return sp.expand(sp.trigsimp(sp.expand(t)))
 
@@ -244,7 +269,11 @@ def derive_model(robot_file: str | None = None) -> Model:
 
     ``robot_file``: a built-in robot's name or a robot file's path (see :mod:`derive.robot`).
     """
-    rb = robot() if robot_file is None else robot(robot_file)
+    return model_of(robot() if robot_file is None else robot(robot_file))
+
+
+def model_of(rb: Robot) -> Model:
+    """The model derivation for a validated robot description (:func:`derive_model` reads it)."""
     T = kinetic_energy(rb.payloads)
     M = mass_matrix(T)
     C = christoffel_matrix(M)

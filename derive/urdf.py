@@ -1,0 +1,654 @@
+"""Import a URDF robot as a robot file of :mod:`derive.robot`'s schema (numpy only, no SymPy).
+
+``import_urdf(path)`` reads a URDF (with ROS's ``urdf_parser_py``; the file is data, nothing
+in it is run) and returns the robot file's TOML text and a :class:`Report` of every choice:
+
+- the **platform** is the link both wheel joints hang from (or ``platform``); its inertial
+  origin is C_c, and its inertia about the vertical through C_c is the zz entry of its tensor
+  rotated into the platform frame (the platform frame's z axis is taken as the vertical, its
+  x axis as the heading);
+- the **wheels** are two continuous (or revolute) joints whose axes point sideways (+-y) in
+  the platform frame: ``half_track`` is half their separation, ``axle_ahead`` how far their
+  midpoint lies ahead of C_c, the radius comes from the wheel link's collision cylinder,
+  else its visual cylinder, else ``wheel_radius``; the spin inertia I_w is the wheel's
+  inertia about the joint axis, I_m its inertia about the vertical (the tensor as written,
+  rotated into the platform frame by the joint's rpy exactly as written);
+- every other link with an ``<inertial>`` rigidly attached to the platform (fixed joints, at
+  any depth, in either direction of the tree) is a ``[[payload]]``.
+
+The schema's scalar inertias assume each wheel's spin axis exactly lateral and drop the
+products of inertia: :func:`wheel_left_out` bounds the terms left out (the spin-yaw product
+that an axis tilt creates, and the change of the wheel's yaw inertia with its angle), and
+:attr:`Report.mbar_bound` bounds what they change in Mbar (eq. 10). Anything the schema
+cannot hold is refused with a one-line :class:`UrdfError`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import textwrap
+import xml.etree.ElementTree as ET
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+#: A wheel axis tilted more than this from the lateral is refused unless allow_tilt.
+MAX_TILT_DEG = 1.0
+#: Lengths (m) that must agree for the wheels to be symmetric and on one axle.
+LENGTH_TOL = 1e-9
+#: Relative agreement of the two wheels' mass, radius and inertias (the schema has one wheel).
+SAME_TOL = 1e-9
+MOVABLE = ("continuous", "revolute")
+JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
+_XACRO = re.compile(r"\$\{|\$\(|<\s*/?\s*xacro:|xmlns:xacro")
+
+
+class UrdfError(ValueError):
+    """A URDF that cannot be imported; the message is one line naming the file and the field."""
+
+    def __init__(self, message: str):
+        super().__init__(" ".join(str(message).split()))
+
+
+@dataclass
+class Report:
+    """What :func:`import_urdf` found and chose; ``header`` is the robot file's comment."""
+
+    source: str
+    robot: str
+    platform: str
+    left: str  # the left wheel's joint
+    right: str
+    radius_from: str
+    values: dict[str, float]  # the robot file's numbers, by schema field
+    c_c: tuple[float, float, float]  # C_c in the platform frame
+    axis_sign: dict[str, float]  # +1 when a wheel joint's axis points left (+y)
+    tilt_deg: dict[str, float]  # each wheel axis's angle from the lateral, degrees
+    left_out: dict[str, float]  # terms the schema drops (kg m^2), by description
+    mbar_bound: tuple[tuple[float, float], tuple[float, float]]  # |Mbar change| <= this
+    payloads: list[str] = field(default_factory=list)
+    casters: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)  # links without inertia, with why
+    header: list[str] = field(default_factory=list)
+
+
+# ------------------------------------------------------------------------------------------
+# Geometry
+# ------------------------------------------------------------------------------------------
+def rotation(rpy) -> np.ndarray:
+    """URDF's fixed-axis roll-pitch-yaw: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    r, p, y = (float(v) for v in rpy)
+    cr, sr, cp, sp_, cy, sy = (
+        math.cos(r),
+        math.sin(r),
+        math.cos(p),
+        math.sin(p),
+        math.cos(y),
+        math.sin(y),
+    )
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    ry = np.array([[cp, 0, sp_], [0, 1, 0], [-sp_, 0, cp]])
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+def transform(origin) -> np.ndarray:
+    """The 4x4 transform of a URDF ``<origin>`` (identity when absent)."""
+    t = np.eye(4)
+    if origin is not None:
+        t[:3, :3] = rotation(origin.rpy or (0, 0, 0))
+        t[:3, 3] = [float(v) for v in (origin.xyz or (0, 0, 0))]
+    return t
+
+
+def tensor(inertia) -> np.ndarray:
+    """The symmetric 3x3 inertia tensor of a URDF ``<inertia>``."""
+    i = inertia
+    return np.array(
+        [[i.ixx, i.ixy, i.ixz], [i.ixy, i.iyy, i.iyz], [i.ixz, i.iyz, i.izz]], dtype=float
+    )
+
+
+def wheel_left_out(I0: np.ndarray, axis: np.ndarray) -> tuple[float, float]:
+    """Bounds of the two wheel terms the schema leaves out, over every wheel angle theta.
+
+    The wheel's angular velocity is phidot e_z + thetadot a; its tensor in the platform frame
+    is R_a(theta) I0 R_a(theta)^T. The schema keeps I_w = a^T I0 a (the same at every theta)
+    and I_m = e_z^T I0 e_z (theta = 0). Left out: the spin-yaw product c(theta) = u^T I0 a
+    with u = R_a(theta)^T e_z, and the change of the yaw inertia u^T I0 u - I_m. Writing
+    u = alpha a + beta (cos theta b1 + sin theta b2), c = alpha I_w + beta (p1 cos + p2 sin),
+    so max |c| = |alpha| I_w + beta |p|; u^T I0 u has a first and a second harmonic in theta,
+    so its change is at most 2 (2 |alpha| beta |p| + beta^2 R2). Returns (max |c|, max change).
+    """
+    ez = np.array([0.0, 0.0, 1.0])
+    alpha = float(ez @ axis)
+    perp = ez - alpha * axis
+    beta = float(np.linalg.norm(perp))
+    if beta < 1e-15:  # a vertical axis: the spin is the yaw (refused before we get here)
+        return abs(alpha) * float(axis @ I0 @ axis), 0.0
+    b1 = perp / beta
+    b2 = np.cross(axis, b1)
+    p = math.hypot(float(b1 @ I0 @ axis), float(b2 @ I0 @ axis))
+    r2 = math.hypot((float(b1 @ I0 @ b1) - float(b2 @ I0 @ b2)) / 2, float(b1 @ I0 @ b2))
+    spin = float(axis @ I0 @ axis)
+    return abs(alpha) * spin + beta * p, 2 * (2 * abs(alpha) * beta * p + beta**2 * r2)
+
+
+# ------------------------------------------------------------------------------------------
+# Reading
+# ------------------------------------------------------------------------------------------
+@contextmanager
+def _quiet_parser(messages: list[str]) -> Iterator[None]:
+    """urdf_parser_py writes warnings (unknown tags) to stderr: collect them instead."""
+    from urdf_parser_py import xml_reflection
+    from urdf_parser_py.xml_reflection import core
+
+    saved = core.on_error, xml_reflection.on_error
+    core.on_error = xml_reflection.on_error = messages.append
+    try:
+        yield
+    finally:
+        core.on_error, xml_reflection.on_error = saved
+
+
+def _read(path: Path):
+    """The parsed robot (urdf_parser_py), after the checks a parser does not make."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise UrdfError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UrdfError(f"{path}: cannot read ({exc})") from None
+    found = _XACRO.search(text)
+    if found:
+        line = text.count("\n", 0, found.start()) + 1
+        raise UrdfError(f"{path}: xacro left in (line {line}: {found.group(0)!r}): run xacro first")
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise UrdfError(f"{path}: not XML ({exc})") from None
+    if root.tag != "robot":
+        raise UrdfError(f"{path}: not a URDF: root element <{root.tag}>, expected <robot>")
+    from urdf_parser_py.urdf import URDF
+
+    warnings: list[str] = []
+    try:
+        with _quiet_parser(warnings):
+            robot = URDF.from_xml_string(text)
+    except Exception as exc:  # the parser raises bare Exception/AssertionError on bad values
+        raise UrdfError(f"{path}: malformed URDF: {exc}") from None
+    return robot
+
+
+def _check_tree(path: Path, robot) -> None:
+    names = [link.name for link in robot.links]
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise UrdfError(f"{path}: link {dup[0]!r} is defined twice")
+    children = []
+    for j in robot.joints:
+        if j.type not in JOINT_TYPES:
+            raise UrdfError(f"{path}: joint {j.name!r}: type {j.type!r} is not a URDF joint type")
+        for end in (j.parent, j.child):
+            if end not in robot.link_map:
+                raise UrdfError(f"{path}: joint {j.name!r}: no link named {end!r}")
+        children.append(j.child)
+    twice = sorted({c for c in children if children.count(c) > 1})
+    if twice:
+        raise UrdfError(f"{path}: link {twice[0]!r} is the child of two joints: not a tree")
+    roots = [n for n in names if n not in children]
+    if len(roots) != 1:
+        raise UrdfError(f"{path}: the links form {len(roots)} trees ({', '.join(roots)}), not one")
+
+
+def _axis(joint) -> np.ndarray:
+    """A joint's unit axis in its parent link's frame (URDF's default axis is x)."""
+    a = np.array([float(v) for v in (joint.axis or (1, 0, 0))])
+    n = float(np.linalg.norm(a))
+    if not n > 0:
+        raise UrdfError(f"joint {joint.name!r}: axis {tuple(a)} has zero length")
+    return transform(joint.origin)[:3, :3] @ (a / n)
+
+
+def _is_wheel_like(joint) -> bool:
+    """Continuous/revolute with an axis nearer the horizontal than the vertical."""
+    return joint.type in MOVABLE and abs(_axis(joint)[2]) < math.sqrt(0.5)
+
+
+def _steering(robot, joint) -> str | None:
+    """The movable joint with a vertical-ish axis above ``joint``, if any (a steered wheel)."""
+    link = joint.parent
+    while link in robot.parent_map:
+        name, link = robot.parent_map[link]
+        above = robot.joint_map[name]
+        if above.type in MOVABLE and not _is_wheel_like(above):
+            return above.name
+    return None
+
+
+def _rigid_group(robot, start: str) -> dict[str, np.ndarray]:
+    """Every link rigidly attached to ``start`` (fixed joints, both directions): its transform
+    from the link's frame to ``start``'s."""
+    out = {start: np.eye(4)}
+    todo = [start]
+    while todo:
+        link = todo.pop()
+        for j in robot.joints:
+            if j.type != "fixed":
+                continue
+            if j.parent == link and j.child not in out:
+                out[j.child] = out[link] @ transform(j.origin)
+                todo.append(j.child)
+            elif j.child == link and j.parent not in out:
+                out[j.parent] = out[link] @ np.linalg.inv(transform(j.origin))
+                todo.append(j.parent)
+    return out
+
+
+def _subtree(robot, joint) -> list[str]:
+    """The links below ``joint`` (its child and everything under it)."""
+    out, todo = [], [joint.child]
+    while todo:
+        link = todo.pop()
+        out.append(link)
+        todo += [child for _, child in robot.child_map.get(link, [])]
+    return out
+
+
+def _mass(robot, link: str) -> float:
+    inertial = robot.link_map[link].inertial
+    return float(inertial.mass) if inertial is not None and inertial.mass is not None else 0.0
+
+
+def _inertial(path: Path, robot, link: str, to_platform: np.ndarray):
+    """(mass, centre in the platform frame, tensor about the centre in the platform frame)."""
+    inertial = robot.link_map[link].inertial
+    mass = float(inertial.mass)
+    if not (math.isfinite(mass) and mass > 0):
+        raise UrdfError(f"{path}: link {link!r}: mass = {mass}: must be > 0")
+    if inertial.inertia is None:
+        raise UrdfError(f"{path}: link {link!r}: <inertial> has no <inertia>")
+    local = tensor(inertial.inertia)
+    if not np.all(np.isfinite(local)):
+        raise UrdfError(f"{path}: link {link!r}: <inertia> has a non-finite entry")
+    low = float(np.linalg.eigvalsh(local).min())
+    if low < -1e-12 * max(1.0, float(np.abs(local).max())):
+        raise UrdfError(
+            f"{path}: link {link!r}: <inertia> is not positive semidefinite "
+            f"(smallest eigenvalue {low:.3g})"
+        )
+    t = to_platform @ transform(inertial.origin)
+    rot = t[:3, :3]
+    return mass, t[:3, 3], rot @ local @ rot.T
+
+
+def _radius(robot, link: str, given: float | None) -> tuple[float, str]:
+    body = robot.link_map[link]
+    for kind, items in (("collision", body.collisions), ("visual", body.visuals)):
+        for item in items:
+            geometry = getattr(item, "geometry", None)
+            if type(geometry).__name__ == "Cylinder":
+                return float(geometry.radius), f"{link}'s {kind} cylinder"
+    if given is not None:
+        return float(given), "--wheel-radius"
+    raise UrdfError(
+        f"wheel link {link!r} has no cylinder in <collision> or <visual>: "
+        "--wheel-radius R gives the radius"
+    )
+
+
+# ------------------------------------------------------------------------------------------
+# The import
+# ------------------------------------------------------------------------------------------
+def _choose_wheels(path: Path, robot, wheels) -> list:
+    candidates = [j for j in robot.joints if _is_wheel_like(j)]
+    for j in candidates:
+        steer = _steering(robot, j)
+        if steer is not None:
+            raise UrdfError(
+                f"{path}: wheel joint {j.name!r} is steered by joint {steer!r} (a car-like robot "
+                "or a swivel caster): steered wheels are not supported yet (a caster on fixed "
+                "joints is imported as a payload)"
+            )
+    if wheels is None:
+        if len(candidates) != 2:
+            names = ", ".join(j.name for j in candidates) or "none"
+            raise UrdfError(
+                f"{path}: found {len(candidates)} drivable wheel joints ({names}), need exactly "
+                "two: --wheels LEFT,RIGHT picks two"
+            )
+        return candidates
+    if isinstance(wheels, str):
+        wheels = [w.strip() for w in wheels.split(",")]
+    wheels = list(wheels)
+    if len(wheels) != 2 or wheels[0] == wheels[1]:
+        raise UrdfError(f"--wheels {','.join(wheels)}: give two joints, LEFT,RIGHT")
+    picked = []
+    for name in wheels:
+        j = robot.joint_map.get(name)
+        if j is None or j.type not in MOVABLE:
+            found = ", ".join(c.name for c in candidates) or "none"
+            what = "no such joint" if j is None else f"a {j.type} joint"
+            raise UrdfError(f"--wheels {name}: {what}; drivable wheel joints: {found}")
+        picked.append(j)
+    return picked
+
+
+def _platform(path: Path, robot, joints, platform: str | None) -> str:
+    if platform is not None:
+        if platform not in robot.link_map:
+            raise UrdfError(f"--platform {platform}: no such link in {path}")
+        return platform
+    parents = sorted({j.parent for j in joints})
+    if len(parents) != 1:
+        raise UrdfError(
+            f"{path}: the wheel joints hang from different links ({', '.join(parents)}): "
+            "--platform LINK names the platform"
+        )
+    return parents[0]
+
+
+def _check_moving(path: Path, robot, group: dict, wheels) -> list[str]:
+    """Refuse a link with mass that moves relative to the platform other than the two wheels;
+    return the massless ones (listed as skipped)."""
+    skipped = []
+    wheel_names = {j.name for j in wheels}
+    for j in robot.joints:
+        if j.type == "fixed" or (j.parent not in group and j.child not in group):
+            continue
+        if j.name in wheel_names:
+            continue
+        if j.child in group:  # the platform hangs from a moving joint (e.g. world -> base)
+            moving = [n for n in robot.link_map if n not in group]
+            moving = [n for n in moving if n not in _all_below(robot, wheels)]
+        else:
+            moving = _subtree(robot, j)
+        heavy = [n for n in moving if _mass(robot, n) > 0]
+        if heavy:
+            raise UrdfError(
+                f"{path}: joint {j.name!r} ({j.type}) moves link {heavy[0]!r} "
+                f"({_mass(robot, heavy[0]):g} kg) relative to the platform: only the two wheel "
+                "joints may move; make it fixed to import it as a payload"
+            )
+        skipped += [f"{n} (no mass, moves with joint {j.name})" for n in moving]
+    for j in wheels:
+        riders = [n for n in _subtree(robot, j)[1:] if _mass(robot, n) > 0]
+        if riders:
+            raise UrdfError(
+                f"{path}: link {riders[0]!r} rides on wheel joint {j.name!r}: merge its "
+                "inertia into the wheel link"
+            )
+    return skipped
+
+
+def _all_below(robot, joints) -> set[str]:
+    return {n for j in joints for n in _subtree(robot, j)}
+
+
+@dataclass
+class _Wheel:
+    joint: str
+    link: str
+    origin: np.ndarray  # joint origin in the platform frame
+    axis: np.ndarray  # unit axis in the platform frame
+    mass: float
+    I_m: float
+    I_w: float
+    radius: float
+    radius_from: str
+    tilt_deg: float
+    spin_yaw: float
+    yaw_change: float
+
+
+def _wheel(path, robot, joint, group, wheel_radius, allow_tilt) -> _Wheel:
+    to_parent = group[joint.parent]
+    at_joint = to_parent @ transform(joint.origin)
+    axis = to_parent[:3, :3] @ _axis(joint)
+    tilt = math.degrees(math.acos(min(1.0, abs(float(axis[1])))))
+    if tilt > MAX_TILT_DEG and not allow_tilt:
+        shown = ", ".join(f"{v:.3g}" for v in axis)
+        raise UrdfError(
+            f"{path}: wheel joint {joint.name!r}: axis ({shown}) in the platform frame is "
+            f"{tilt:.3g} deg from the lateral (y) axis (limit {MAX_TILT_DEG:g} deg): "
+            "--allow-tilt imports it anyway"
+        )
+    if robot.link_map[joint.child].inertial is None:
+        raise UrdfError(f"{path}: wheel link {joint.child!r} has no <inertial>")
+    mass, centre, I0 = _inertial(path, robot, joint.child, at_joint)
+    off = float(np.linalg.norm(centre - at_joint[:3, 3]))
+    if off > 1e-6:
+        raise UrdfError(
+            f"{path}: wheel link {joint.child!r}: centre of mass {off * 1e3:.3g} mm from its "
+            "joint origin: the schema puts the wheel's mass on the axle at the joint origin"
+        )
+    try:
+        radius, source = _radius(robot, joint.child, wheel_radius)
+    except UrdfError as exc:
+        raise UrdfError(f"{path}: {exc}") from None
+    if not (math.isfinite(radius) and radius > 0):
+        raise UrdfError(f"{path}: wheel {joint.child!r}: radius = {radius}: must be > 0")
+    spin_yaw, yaw_change = wheel_left_out(I0, axis)
+    return _Wheel(
+        joint.name,
+        joint.child,
+        at_joint[:3, 3],
+        axis,
+        mass,
+        float(I0[2, 2]),
+        float(axis @ I0 @ axis),
+        radius,
+        source,
+        tilt,
+        spin_yaw,
+        yaw_change,
+    )
+
+
+def _same(path: Path, what: str, a: float, b: float, left: _Wheel, right: _Wheel) -> None:
+    if abs(a - b) > SAME_TOL * max(abs(a), abs(b)):
+        raise UrdfError(
+            f"{path}: wheel {what} differs: {left.joint} {a:.6g}, {right.joint} {b:.6g}: "
+            "the schema has one wheel, both alike"
+        )
+
+
+def _name(robot_name: str | None, path: Path) -> str:
+    raw = robot_name or path.stem
+    return re.sub(r"[^A-Za-z0-9_-]", "_", raw) or "imported"
+
+
+def _fmt(value: float) -> str:
+    """A TOML float, to 12 significant digits (rotations leave 1e-17 residues, e.g.
+    -0.04000000000000001)."""
+    text = repr(float(f"{float(value):.12g}"))
+    return text if ("." in text or "e" in text or "n" in text) else text + ".0"
+
+
+def import_urdf(
+    path: str | Path,
+    platform: str | None = None,
+    wheels: str | list[str] | None = None,
+    wheel_radius: float | None = None,
+    allow_tilt: bool = False,
+) -> tuple[str, Report]:
+    """A URDF robot as a robot file (TOML text) and the :class:`Report` of the import.
+
+    ``platform``: the platform link (default: the link both wheel joints hang from);
+    ``wheels``: the two wheel joints, left first ("LEFT,RIGHT" or a pair), when the file has
+    other drivable joints; ``wheel_radius``: used when a wheel link has no cylinder;
+    ``allow_tilt``: import wheel axes tilted more than 1 deg from the lateral. Any problem is
+    a one-line :class:`UrdfError`.
+    """
+    path = Path(path)
+    robot = _read(path)
+    _check_tree(path, robot)
+    joints = _choose_wheels(path, robot, wheels)
+    plat = _platform(path, robot, joints, platform)
+    group = _rigid_group(robot, plat)
+    for j in joints:
+        if j.parent not in group:
+            raise UrdfError(
+                f"{path}: wheel joint {j.name!r} hangs from {j.parent!r}, which is not rigidly "
+                f"attached to the platform {plat!r}"
+            )
+    skipped = _check_moving(path, robot, group, joints)
+    if robot.link_map[plat].inertial is None:
+        raise UrdfError(
+            f"{path}: platform link {plat!r} has no <inertial>: --platform LINK names the link "
+            "that carries the body's mass"
+        )
+    m_c, c_c, I_plat = _inertial(path, robot, plat, np.eye(4))
+    a, b = (_wheel(path, robot, j, group, wheel_radius, allow_tilt) for j in joints)
+    left, right = (a, b) if a.origin[1] >= b.origin[1] else (b, a)
+    if wheels is not None and left is not a:
+        raise UrdfError(
+            f"--wheels {a.joint},{b.joint}: {a.joint} lies right of {b.joint} "
+            f"(y = {a.origin[1]:.6g} vs {b.origin[1]:.6g} m): give the left wheel's joint first"
+        )
+    yl, yr = left.origin[1] - c_c[1], right.origin[1] - c_c[1]
+    xl, xr = left.origin[0] - c_c[0], right.origin[0] - c_c[0]
+    if abs(xl - xr) > LENGTH_TOL or abs(yl + yr) > LENGTH_TOL or not yl > 0 > yr:
+        raise UrdfError(
+            f"{path}: wheels not symmetric about the heading axis through C_c: "
+            f"{left.joint} at (ahead {xl:.6g}, left {yl:.6g}) m, {right.joint} at "
+            f"(ahead {xr:.6g}, left {yr:.6g}) m"
+        )
+    for what, key in (("mass", "mass"), ("radius", "radius"), ("I_m", "I_m"), ("I_w", "I_w")):
+        _same(path, what, getattr(left, key), getattr(right, key), left, right)
+    d = (xl + xr) / 2
+    if d < -LENGTH_TOL:
+        raise UrdfError(
+            f"{path}: the axle midpoint lies {-d:.6g} m behind C_c: the schema needs "
+            "axle_ahead >= 0"
+        )
+    I_c = float(I_plat[2, 2])
+    if not I_c > 0:
+        raise UrdfError(
+            f"{path}: platform {plat!r}: inertia about the vertical = {I_c}: must be > 0"
+        )
+    values = {
+        "platform.mass": m_c,
+        "platform.inertia": I_c,
+        "platform.axle_ahead": max(d, 0.0),
+        "wheels.radius": left.radius,
+        "wheels.half_track": (yl - yr) / 2,
+        "wheels.mass": left.mass,
+        "wheels.inertia_diameter": left.I_m,
+        "wheels.inertia_spin": left.I_w,
+    }
+    payloads, casters, rows = [], [], []
+    for link in (ln.name for ln in robot.links):
+        if link == plat or link not in group:
+            continue
+        inertial = robot.link_map[link].inertial
+        if inertial is None:
+            skipped.append(f"{link} (no <inertial>)")
+            continue
+        if _mass(robot, link) == 0:
+            skipped.append(f"{link} (mass 0)")
+            continue
+        m, centre, I = _inertial(path, robot, link, group[link])
+        payloads.append(link)
+        if "caster" in link.lower():
+            casters.append(link)
+        rows.append((link, m, float(I[2, 2]), centre[0] - c_c[0], centre[1] - c_c[1]))
+    r, L = left.radius, values["wheels.half_track"]
+    sy = (left.spin_yaw, right.spin_yaw)
+    yc = (left.yaw_change, right.yaw_change)
+    bound_01 = sum(sy) / r
+    bound_11 = sum(2 * c * L / r + dy for c, dy in zip(sy, yc, strict=True))
+    left_out = {
+        "spin-yaw product of inertia": max(sy),
+        "change of a wheel's yaw inertia with its angle": max(yc),
+    }
+    report = Report(
+        source=str(path),
+        robot=_name(robot.name, path),
+        platform=plat,
+        left=left.joint,
+        right=right.joint,
+        radius_from=left.radius_from,
+        values=values,
+        c_c=tuple(float(v) for v in c_c),
+        axis_sign={w.joint: math.copysign(1.0, float(w.axis[1])) for w in (left, right)},
+        tilt_deg={w.joint: w.tilt_deg for w in (left, right)},
+        left_out=left_out,
+        mbar_bound=((0.0, float(bound_01)), (float(bound_01), float(bound_11))),
+        payloads=payloads,
+        casters=casters,
+        skipped=skipped,
+    )
+    report.header = _header(report, left, right, rows)
+    return _toml(report, rows), report
+
+
+def _header(rep: Report, left: _Wheel, right: _Wheel, rows) -> list[str]:
+    cx, cy, cz = rep.c_c
+    lines = [
+        f"Imported from {Path(rep.source).name} by derive/urdf.py (wmr-sym robot import).",
+        f"platform: link {rep.platform}; C_c = its inertial origin ({cx:.6g}, {cy:.6g}, "
+        f"{cz:.6g}) m in its frame (x the heading, z the vertical); inertia = the zz entry "
+        "of its tensor rotated into that frame.",
+        f"wheels: left {left.joint} -> {left.link}, right {right.joint} -> {right.link} "
+        f"(joint rpy as written); radius from {left.radius_from}; inertia_spin = the tensor "
+        "about the joint axis, inertia_diameter = about the vertical at wheel angle 0.",
+    ]
+    for w in (left, right):
+        side = "+y" if w.axis[1] > 0 else "-y (its joint turns backwards when the robot drives)"
+        lines.append(f"  {w.joint}: axis {side}, tilted {w.tilt_deg:.3f} deg from the lateral.")
+    key = max(rep.left_out, key=rep.left_out.get)
+    if rep.left_out[key] > 0:
+        lines.append(
+            f"left out (the schema's wheel is a lateral disc with no products of inertia): the "
+            f"largest term is the {key}, up to {rep.left_out[key]:.3g} kg m^2; all terms change "
+            f"Mbar by at most {rep.mbar_bound[0][1]:.3g} kg m (v-omega) and "
+            f"{rep.mbar_bound[1][1]:.3g} kg m^2 (omega-omega)."
+        )
+    else:
+        lines.append("left out: nothing (lateral wheel axes, wheel tensors symmetric about them).")
+    for link, *_ in rows:
+        lines.append(f"payload: {link} (rigidly attached through fixed joints).")
+    for link in rep.casters:
+        lines.append(f"caster: {link} is a payload; its rolling resistance is left out.")
+    if rep.skipped:
+        lines.append(f"skipped (no inertia): {', '.join(rep.skipped)}.")
+    return lines
+
+
+def _toml(rep: Report, rows) -> str:
+    v = rep.values
+    out = []
+    for line in rep.header:
+        out += textwrap.wrap(line, 96, initial_indent="# ", subsequent_indent="#     ")
+    out += [
+        f"name = {json.dumps(rep.robot)}",
+        f"description = {json.dumps(f'imported from {Path(rep.source).name} (URDF)')}",
+        "",
+        "[platform]",
+        f"mass = {_fmt(v['platform.mass'])}",
+        f"inertia = {_fmt(v['platform.inertia'])}",
+        f"axle_ahead = {_fmt(v['platform.axle_ahead'])}",
+        "",
+        "[wheels]",
+        f"radius = {_fmt(v['wheels.radius'])}",
+        f"half_track = {_fmt(v['wheels.half_track'])}",
+        f"mass = {_fmt(v['wheels.mass'])}",
+        f"inertia_diameter = {_fmt(v['wheels.inertia_diameter'])}",
+        f"inertia_spin = {_fmt(v['wheels.inertia_spin'])}",
+    ]
+    for link, m, inertia, ahead, left in rows:
+        out += [
+            "",
+            f"[[payload]]  # {link}",
+            f"mass = {_fmt(m)}",
+            f"inertia = {_fmt(inertia)}",
+            f"ahead = {_fmt(ahead)}",
+            f"left = {_fmt(left)}",
+        ]
+    return "\n".join(out) + "\n"

@@ -1,0 +1,72 @@
+"""P1 (M and Mbar positive definite) for robots with payloads: the structural proof of
+derive/robot_claims.py holds where it should and does not where the mass matrix is wrong."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import sympy as sp
+
+from derive.model import model_of
+from derive.robot import Param, from_dict
+from derive.robot_claims import body_terms, p1_claim, sum_of_bodies
+
+SEED = 20240513
+PAPER = {
+    "platform": {"mass": 2.3, "inertia": 0.01, "axle_ahead": 0.02},
+    "wheels": {"radius": 0.04, "half_track": 0.1, "mass": 0.28, "inertia_diameter": 0.0021},
+}
+BATTERY = {"mass": 0.6, "inertia": 0.0015, "ahead": 0.05, "left": 0.03}
+
+
+@pytest.fixture(scope="module")
+def loaded():
+    """The paper's robot with one off-centre payload (no wheel spin: quick to derive)."""
+    return model_of(from_dict({**PAPER, "payload": [BATTERY]}, "one_payload"))
+
+
+def _with_robot(model, **fields):
+    """dataclasses.replace, keeping the robot and full model (not dataclass fields)."""
+    out = dataclasses.replace(model, **fields)
+    object.__setattr__(out, "robot", model.robot)
+    object.__setattr__(out, "full", model.full)
+    return out
+
+
+def test_payload_robot_p1_holds(loaded):
+    claim = p1_claim(loaded, SEED)
+    assert claim.status == "holds"
+    assert "definite by platform" in claim.derived
+
+
+def test_structure_check_rejects_a_mutated_mass_matrix(loaded):
+    """M with the platform's inertia taken away twice is no longer the bodies' sum: P1 must
+    not read holds (the numeric search may also find a negative eigenvalue)."""
+    M = loaded.M.copy()
+    M[2, 2] = M[2, 2] - 2 * sp.Symbol("I_c", positive=True)
+    terms = body_terms(loaded)
+    ok, why = sum_of_bodies("M", M, terms["M"])
+    assert not ok and "not the sum" in why
+    assert p1_claim(_with_robot(loaded, M=M), SEED).status != "holds"
+
+
+def test_negative_payload_inertia_does_not_hold():
+    """A payload inertia of unknown sign (default -0.05), through the internal API that the
+    file reader would refuse: the weights are not all >= 0, so no proof; and at that value
+    M is indefinite."""
+    rb = from_dict({**PAPER, "payload": [BATTERY]}, "negative")
+    neg = sp.Symbol("I_p1", real=True)
+    params = tuple(
+        dataclasses.replace(q, symbol=neg, default=-0.05, check="") if q.name == "I_p1" else q
+        for q in rb.params
+    )
+    assert any(isinstance(q, Param) and q.symbol is neg for q in params)
+    payload = dataclasses.replace(rb.payloads[0], inertia=neg)
+    model = model_of(dataclasses.replace(rb, params=params, payloads=(payload,)))
+    claim = p1_claim(model, SEED)
+    assert claim.status in ("fails", "undecided")
+    ok, why = sum_of_bodies("M", model.M, body_terms(model)["M"])
+    assert not ok and "I_p1" in why and "not provably >= 0" in why
+    values = {q.symbol: q.default for q in params}
+    assert min(model.M.subs(values).evalf().eigenvals()) < 0
