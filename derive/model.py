@@ -263,6 +263,19 @@ def reduced_full(f: FullModel) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
     return Mbar, Cbar, Bbar
 
 
+def reduced_acceleration(Mbar: sp.Matrix, rhs: sp.Matrix, payloads: bool) -> sp.Matrix:
+    """Vdot = Mbar^-1 (Bbar tau - Cbar V) of eq. (10).
+
+    Without payloads the solution is simplified. With payloads Mbar's entries are
+    polynomials in many parameters and simplify's polynomial gcds grow out of reach (four
+    payloads: more than 5 minutes), so Vdot = adj(Mbar) rhs / det(Mbar), each factor expanded.
+    """
+    if not payloads:
+        return Mbar.LUsolve(rhs).applyfunc(sp.simplify)
+    det = sp.expand(Mbar.det())
+    return (Mbar.adjugate() * rhs).applyfunc(lambda e: sp.expand(e) / det)
+
+
 @cache
 def derive_model(robot_file: str | None = None) -> Model:
     """Run the whole model derivation once per robot (cached); default: the paper's robot.
@@ -285,8 +298,7 @@ def model_of(rb: Robot) -> Model:
     if rb.spin is not None:
         full = full_model(T, S, H, rb.spin)
         Mbar, Cbar, Bbar = reduced_full(full)
-    tau_bar = Bbar * s.tau
-    Vdot = (Mbar.LUsolve(tau_bar - Cbar * s.V)).applyfunc(sp.simplify)
+    Vdot = reduced_acceleration(Mbar, Bbar * s.tau - Cbar * s.V, bool(rb.payloads))
     model = Model(
         T=T,
         M=M,

@@ -71,6 +71,13 @@ class Report:
     tilt_deg: dict[str, float]  # each wheel axis's angle from the lateral, degrees
     left_out: dict[str, float]  # terms the schema drops (kg m^2), by description
     mbar_bound: tuple[tuple[float, float], tuple[float, float]]  # |Mbar change| <= this
+    wheel_terms: tuple[LeftOut, LeftOut] = ()  # left wheel's, right wheel's
+
+    def cbar_v_bound(self, V) -> np.ndarray:
+        """|Cbar V change| at V from the terms left out (:func:`cbar_v_bound`)."""
+        v = self.values
+        return cbar_v_bound(self.wheel_terms, v["wheels.radius"], v["wheels.half_track"], V)
+
     payloads: list[str] = field(default_factory=list)
     casters: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)  # links without inertia, with why
@@ -114,29 +121,75 @@ def tensor(inertia) -> np.ndarray:
     )
 
 
-def wheel_left_out(I0: np.ndarray, axis: np.ndarray) -> tuple[float, float]:
-    """Bounds of the two wheel terms the schema leaves out, over every wheel angle theta.
+@dataclass(frozen=True)
+class LeftOut:
+    """Bounds, over every wheel angle theta, of one wheel's terms the schema leaves out (kg m^2).
+
+    ``spin_yaw``: |c(theta)|, the spin-yaw product; ``yaw_change``: |u^T I0 u - I_m|, how far
+    the yaw inertia moves from its value at theta = 0; ``*_rate``: their theta-derivatives.
+    """
+
+    spin_yaw: float
+    yaw_change: float
+    spin_yaw_rate: float
+    yaw_change_rate: float
+
+
+def wheel_left_out(I0: np.ndarray, axis: np.ndarray) -> LeftOut:
+    """Bounds of the wheel terms the schema leaves out, over every wheel angle theta.
 
     The wheel's angular velocity is phidot e_z + thetadot a; its tensor in the platform frame
     is R_a(theta) I0 R_a(theta)^T. The schema keeps I_w = a^T I0 a (the same at every theta)
     and I_m = e_z^T I0 e_z (theta = 0). Left out: the spin-yaw product c(theta) = u^T I0 a
     with u = R_a(theta)^T e_z, and the change of the yaw inertia u^T I0 u - I_m. Writing
-    u = alpha a + beta (cos theta b1 + sin theta b2), c = alpha I_w + beta (p1 cos + p2 sin),
-    so max |c| = |alpha| I_w + beta |p|; u^T I0 u has a first and a second harmonic in theta,
-    so its change is at most 2 (2 |alpha| beta |p| + beta^2 R2). Returns (max |c|, max change).
+    u = alpha a + beta (cos theta b1 + sin theta b2), c = alpha I_w + beta (p1 cos + p2 sin):
+    max |c| = |alpha| I_w + beta |p|, max |c'| = beta |p|; u^T I0 u = const
+    + 2 alpha beta |p| cos(theta - t1) + beta^2 R2 cos(2 theta - t2), so it moves by at most
+    2 (2 |alpha| beta |p| + beta^2 R2), at a rate of at most 2 |alpha| beta |p| + 2 beta^2 R2.
     """
     ez = np.array([0.0, 0.0, 1.0])
     alpha = float(ez @ axis)
     perp = ez - alpha * axis
     beta = float(np.linalg.norm(perp))
+    spin = float(axis @ I0 @ axis)
     if beta < 1e-15:  # a vertical axis: the spin is the yaw (refused before we get here)
-        return abs(alpha) * float(axis @ I0 @ axis), 0.0
+        return LeftOut(abs(alpha) * spin, 0.0, 0.0, 0.0)
     b1 = perp / beta
     b2 = np.cross(axis, b1)
     p = math.hypot(float(b1 @ I0 @ axis), float(b2 @ I0 @ axis))
     r2 = math.hypot((float(b1 @ I0 @ b1) - float(b2 @ I0 @ b2)) / 2, float(b1 @ I0 @ b2))
-    spin = float(axis @ I0 @ axis)
-    return abs(alpha) * spin + beta * p, 2 * (2 * abs(alpha) * beta * p + beta**2 * r2)
+    first, second = 2 * abs(alpha) * beta * p, beta**2 * r2
+    return LeftOut(abs(alpha) * spin + beta * p, 2 * (first + second), beta * p, first + 2 * second)
+
+
+def mbar_bound(terms: tuple[LeftOut, LeftOut], r: float, L: float) -> np.ndarray:
+    """|Mbar(URDF) - Mbar(schema)| entry-wise, from the wheels' left-out terms (eq. 10).
+
+    The terms add omega sum_i w_i c_i + omega^2/2 sum_i delta_i to T, with the wheel rates
+    w = [(v + L omega)/r, (v - L omega)/r] (signs by the axes): Mbar gains c_i / r in (v,
+    omega) and 2 (+-L/r) c_i + delta_i in (omega, omega)."""
+    b01 = sum(t.spin_yaw for t in terms) / r
+    b11 = sum(2 * t.spin_yaw * L / r + t.yaw_change for t in terms)
+    return np.array([[0.0, b01], [b01, b11]])
+
+
+def cbar_v_bound(terms: tuple[LeftOut, LeftOut], r: float, L: float, V) -> np.ndarray:
+    """|Cbar V (URDF) - Cbar V (schema)| at V = [v, omega], from the wheels' left-out terms.
+
+    With T_left = omega sum w_i c_i(theta_i) + omega^2/2 sum delta_i(theta_i) and thetadot_i =
+    w_i, the bias along V_k is sum_i [d(dT_left/dV_k)/dtheta_i w_i - dT_left/dtheta_i
+    dw_i/dV_k] = sum_i [e_k w_i^2 c_i' + e_k omega w_i delta_i' - omega^2/2 delta_i' dw_i/dV_k],
+    e = [0, 1] (T_left does not depend on x, y, phi, nor on xdot, ydot)."""
+    v, omega = (float(x) for x in V)
+    wheels = ((v + L * omega) / r, (v - L * omega) / r)
+    bv = sum(omega**2 / 2 * t.yaw_change_rate / r for t in terms)
+    bw = sum(
+        w**2 * t.spin_yaw_rate
+        + abs(omega * w) * t.yaw_change_rate
+        + omega**2 / 2 * t.yaw_change_rate * L / r
+        for t, w in zip(terms, wheels, strict=True)
+    )
+    return np.array([bv, bw])
 
 
 # ------------------------------------------------------------------------------------------
@@ -402,8 +455,7 @@ class _Wheel:
     radius: float
     radius_from: str
     tilt_deg: float
-    spin_yaw: float
-    yaw_change: float
+    left_out: LeftOut
 
 
 def _wheel(path, robot, joint, group, wheel_radius, allow_tilt) -> _Wheel:
@@ -433,7 +485,6 @@ def _wheel(path, robot, joint, group, wheel_radius, allow_tilt) -> _Wheel:
         raise UrdfError(f"{path}: {exc}") from None
     if not (math.isfinite(radius) and radius > 0):
         raise UrdfError(f"{path}: wheel {joint.child!r}: radius = {radius}: must be > 0")
-    spin_yaw, yaw_change = wheel_left_out(I0, axis)
     return _Wheel(
         joint.name,
         joint.child,
@@ -445,8 +496,7 @@ def _wheel(path, robot, joint, group, wheel_radius, allow_tilt) -> _Wheel:
         radius,
         source,
         tilt,
-        spin_yaw,
-        yaw_change,
+        wheel_left_out(I0, axis),
     )
 
 
@@ -559,13 +609,11 @@ def import_urdf(
             casters.append(link)
         rows.append((link, m, float(I[2, 2]), centre[0] - c_c[0], centre[1] - c_c[1]))
     r, L = left.radius, values["wheels.half_track"]
-    sy = (left.spin_yaw, right.spin_yaw)
-    yc = (left.yaw_change, right.yaw_change)
-    bound_01 = sum(sy) / r
-    bound_11 = sum(2 * c * L / r + dy for c, dy in zip(sy, yc, strict=True))
+    terms = (left.left_out, right.left_out)
+    bound = mbar_bound(terms, r, L)
     left_out = {
-        "spin-yaw product of inertia": max(sy),
-        "change of a wheel's yaw inertia with its angle": max(yc),
+        "spin-yaw product of inertia": max(t.spin_yaw for t in terms),
+        "change of a wheel's yaw inertia with its angle": max(t.yaw_change for t in terms),
     }
     report = Report(
         source=str(path),
@@ -579,7 +627,8 @@ def import_urdf(
         axis_sign={w.joint: math.copysign(1.0, float(w.axis[1])) for w in (left, right)},
         tilt_deg={w.joint: w.tilt_deg for w in (left, right)},
         left_out=left_out,
-        mbar_bound=((0.0, float(bound_01)), (float(bound_01), float(bound_11))),
+        mbar_bound=tuple(tuple(float(x) for x in row) for row in bound),
+        wheel_terms=terms,
         payloads=payloads,
         casters=casters,
         skipped=skipped,

@@ -100,7 +100,8 @@ def test_left_out_bound_is_tight():
     I0 = A @ A.T * 1e-3
     axis = np.array([0.05, 0.99, 0.08])
     axis /= np.linalg.norm(axis)
-    c_max, change = wheel_left_out(I0, axis)
+    terms = wheel_left_out(I0, axis)
+    c_max, change = terms.spin_yaw, terms.yaw_change
     ez = np.array([0.0, 0.0, 1.0])
     K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     cs, ds = [], []
