@@ -436,6 +436,77 @@ def run_study_command(args: argparse.Namespace) -> int:
     return 0
 
 
+@subcommand("robot")
+def _robot_parser(sub) -> None:
+    p = sub.add_parser("robot", help="robot files: import a URDF")
+    actions = p.add_subparsers(dest="robot_command", metavar="ACTION", parser_class=_Parser)
+    actions.required = True
+    imp = actions.add_parser(
+        "import",
+        help="write a robot file (TOML) from a URDF",
+        description=(
+            "Read a URDF (platform, two wheel joints, payloads on fixed joints) and write a "
+            "robot file of today's schema; its header names every choice (README, 'Your "
+            "robot from a URDF')."
+        ),
+    )
+    imp.add_argument("urdf", metavar="FILE.urdf", help="the URDF (run xacro first)")
+    imp.add_argument(
+        "--out", required=True, metavar="FILE.toml", help="the robot file to write ('-': stdout)"
+    )
+    imp.add_argument(
+        "--platform", metavar="LINK", help="platform link (default: the wheels' parent)"
+    )
+    imp.add_argument("--wheels", metavar="LEFT,RIGHT", help="the two wheel joints, left first")
+    imp.add_argument("--wheel-radius", metavar="R", help="radius (m) when a wheel has no cylinder")
+    imp.add_argument(
+        "--allow-tilt", action="store_true", help="accept wheel axes > 1 deg from the lateral"
+    )
+    imp.set_defaults(func=run_robot_import)
+
+
+def _wheel_radius(text: str | None) -> float | None:
+    if text is None:
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (value > 0 and value < float("inf")):
+        raise UsageError(f"--wheel-radius {text}: must be a number > 0 (m)")
+    return value
+
+
+def run_robot_import(args: argparse.Namespace) -> int:
+    from wmr_sym import tools
+
+    out = checks.writable_file(args.out, "--out")  # before any work; None: standard output
+    radius = _wheel_radius(args.wheel_radius)
+    t0 = time.perf_counter()
+    try:
+        text, report = tools.import_urdf(
+            args.urdf,
+            platform=args.platform,
+            wheels=args.wheels,
+            wheel_radius=radius,
+            allow_tilt=args.allow_tilt,
+        )
+    except tools.urdf_error() as exc:
+        raise UsageError(str(exc)) from None
+    if out is None:
+        sys.stdout.write(text)
+        return 0
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise UsageError(f"--out {args.out}: {exc.strerror or exc}") from None
+    print("\n".join(report.header))
+    ms = (time.perf_counter() - t0) * 1e3
+    print(f"wrote {out} (robot {report.robot}, {len(report.payloads)} payloads) in {ms:.0f} ms")
+    return 0
+
+
 @subcommand("verify")
 def _verify_parser(sub) -> None:
     p = sub.add_parser(

@@ -37,3 +37,14 @@ def derive_module(name: str) -> ModuleType:
 def derive_command() -> list[str]:
     """The command that regenerates the functions: ``python -m <derive package>``."""
     return [sys.executable, "-m", derive_package()]
+
+
+def import_urdf(path, **options):
+    """derive's URDF importer (:func:`derive.urdf.import_urdf`; numpy only, no SymPy):
+    (robot file TOML text, report). A bad URDF raises ``derive.urdf.UrdfError``."""
+    return derive_module("urdf").import_urdf(path, **options)
+
+
+def urdf_error() -> type[ValueError]:
+    """The importer's one-line error class, ``derive.urdf.UrdfError``."""
+    return derive_module("urdf").UrdfError

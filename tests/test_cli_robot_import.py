@@ -1,0 +1,67 @@
+"""``wmr-sym robot import``: the URDF importer from the command line (one line, exit 2, on
+a bad URDF or --out; the file it writes loads as a robot)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from derive.robot import read_robot
+from wmr_sym.cli import main
+
+DATA = Path(__file__).parent / "data" / "urdf"
+
+
+def _run(capsys, *argv) -> tuple[int, str, str]:
+    code = main(["robot", "import", *map(str, argv)])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_import_writes_a_loadable_robot_file(tmp_path, capsys):
+    out = tmp_path / "sub" / "burger.toml"
+    code, stdout, err = _run(capsys, DATA / "burger.urdf", "--out", out)
+    assert code == 0 and err == ""
+    assert "tilted 0.046 deg" in stdout and f"wrote {out}" in stdout
+    rb = read_robot(out)
+    assert rb.name == "turtlebot3_burger_like" and len(rb.payloads) == 2
+    assert out.read_text().startswith("# Imported from burger.urdf")
+
+
+def test_import_to_stdout(capsys):
+    code, stdout, _ = _run(capsys, DATA / "pioneer.urdf", "--out", "-")
+    assert code == 0 and 'name = "pioneer3dx_like"' in stdout
+
+
+@pytest.mark.parametrize(
+    ("urdf", "extra", "needle"),
+    [
+        ("four_wheels.urdf", [], "found 4 drivable wheel joints"),
+        ("carlike.urdf", [], "not supported yet"),
+        ("burger_xacro.urdf.xacro", [], "run xacro first"),
+        (
+            "burger.urdf",
+            ["--wheels", "wheel_right_joint,wheel_left_joint"],
+            "left wheel's joint first",
+        ),
+        ("burger.urdf", ["--platform", "nope"], "--platform nope: no such link"),
+        ("burger.urdf", ["--wheel-radius", "-1"], "--wheel-radius -1: must be a number > 0"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2(tmp_path, capsys, urdf, extra, needle):
+    out = tmp_path / "r.toml"
+    code, stdout, err = _run(capsys, DATA / urdf, "--out", out, *extra)
+    assert code == 2 and stdout == ""
+    assert err.count("\n") == 1 and err.startswith("wmr-sym: error: ") and needle in err
+    assert not out.exists()
+
+
+def test_out_is_checked_before_any_work(tmp_path, capsys):
+    """A folder, or a path under a file, is refused even when the URDF itself is bad."""
+    code, _, err = _run(capsys, DATA / "four_wheels.urdf", "--out", tmp_path)
+    assert code == 2 and "is a folder" in err
+    blocker = tmp_path / "file.txt"
+    blocker.write_text("x")
+    code, _, err = _run(capsys, DATA / "four_wheels.urdf", "--out", blocker / "r.toml")
+    assert code == 2 and "is a file, not a folder" in err
