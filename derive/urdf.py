@@ -81,6 +81,8 @@ class Report:
     payloads: list[str] = field(default_factory=list)
     casters: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)  # links without inertia, with why
+    options: list[str] = field(default_factory=list)  # the options given, as on the CLI
+    warnings: list[str] = field(default_factory=list)  # the parser's (e.g. unknown tags)
     header: list[str] = field(default_factory=list)
 
 
@@ -235,7 +237,7 @@ def _read(path: Path):
             robot = URDF.from_xml_string(text)
     except Exception as exc:  # the parser raises bare Exception/AssertionError on bad values
         raise UrdfError(f"{path}: malformed URDF: {exc}") from None
-    return robot
+    return robot, warnings
 
 
 def _check_tree(path: Path, robot) -> None:
@@ -536,7 +538,7 @@ def import_urdf(
     a one-line :class:`UrdfError`.
     """
     path = Path(path)
-    robot = _read(path)
+    robot, warnings = _read(path)
     _check_tree(path, robot)
     joints = _choose_wheels(path, robot, wheels)
     plat = _platform(path, robot, joints, platform)
@@ -633,6 +635,17 @@ def import_urdf(
         casters=casters,
         skipped=skipped,
     )
+    report.options = [
+        opt
+        for opt, given in (
+            (f"--platform {platform}", platform is not None),
+            (f"--wheels {left.joint},{right.joint}", wheels is not None),
+            (f"--wheel-radius {wheel_radius}", wheel_radius is not None),
+            ("--allow-tilt", allow_tilt),
+        )
+        if given
+    ]
+    report.warnings = warnings
     report.header = _header(report, left, right, rows)
     return _toml(report, rows), report
 
@@ -667,6 +680,9 @@ def _header(rep: Report, left: _Wheel, right: _Wheel, rows) -> list[str]:
         lines.append(f"caster: {link} is a payload; its rolling resistance is left out.")
     if rep.skipped:
         lines.append(f"skipped (no inertia): {', '.join(rep.skipped)}.")
+    lines.append(f"options: {' '.join(rep.options) if rep.options else 'none'}.")
+    if rep.warnings:
+        lines.append(f"parser warnings: {'; '.join(rep.warnings)}.")
     return lines
 
 

@@ -287,3 +287,15 @@ def test_refuses_missing_file(tmp_path):
 def test_refuses_a_negative_mass(tmp_path):
     src = _variant(tmp_path, BURGER, '<mass value="0.114"/>', '<mass value="-0.114"/>')
     assert "'base_scan': mass = -0.114: must be > 0" in _refused(src)
+
+
+def test_header_lists_options_and_parser_warnings(tmp_path, capsys):
+    src = _variant(
+        tmp_path, BURGER, '<link name="imu_link"/>', '<link name="imu_link"><sensor_x/></link>'
+    )
+    text, rep = import_urdf(src, wheel_radius=0.04, allow_tilt=True)
+    assert rep.options == ["--wheel-radius 0.04", "--allow-tilt"]
+    assert "# options: --wheel-radius 0.04 --allow-tilt." in text
+    assert any("sensor_x" in w for w in rep.warnings) and "parser warnings" in text
+    assert capsys.readouterr().err == ""  # collected, not written to stderr
+    assert rep.values["wheels.radius"] == 0.033  # the cylinder wins over --wheel-radius
