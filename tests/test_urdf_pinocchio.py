@@ -20,6 +20,7 @@ import sympy as sp
 
 from derive import symbols as s
 from derive.model import derive_model
+from derive.robot_claims import p1_claim
 from derive.urdf import import_urdf
 
 pin = pytest.importorskip("pinocchio", reason="Pinocchio (pip install pin, the test extra)")
@@ -43,6 +44,7 @@ class Pair:
         t0 = time.perf_counter()
         model = derive_model(str(path))
         self.derive_s = time.perf_counter() - t0
+        self.model = model
         p = list(model.robot.p)
         self.p = [model.robot.defaults[t.name] for t in p]
         self.Mbar = sp.lambdify([s.phi, p], model.Mbar, "numpy")
@@ -165,6 +167,14 @@ def test_burger_within_the_reported_terms(pairs):
     Md = res[0][3]
     assert Md[0, 0] == pytest.approx(1.04, abs=0.005)
     assert Md[1, 1] == pytest.approx(5.6e-3, rel=0.01)
+
+
+def test_imported_robots_p1_holds(pairs):
+    """P1 for the imported robots (two and four payloads, wheel spin): by the structure."""
+    for pair in pairs.values():
+        claim = p1_claim(pair.model, 20240513)
+        assert claim.status == "holds", claim.note
+        assert "definite by platform" in claim.derived
 
 
 def test_report_figures(pairs, capsys):
