@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from derive.robot import read_robot
-from wmr_sym.cli import main
+from wmr_sym.app.cli import main
 
 DATA = Path(__file__).parent / "data" / "urdf"
 

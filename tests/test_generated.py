@@ -235,7 +235,9 @@ def test_load_refuses_edited_file(loader, generated_copy):
         loader.load("forward_dynamics")
     msg = str(info.value)
     # the copy is no checkout (no derive/ beside it): the installed wheel's command
-    assert "forward_dynamics.casadi" in msg and "regenerate with: wmr-sym derive (or reinstall" in msg
+    assert (
+        "forward_dynamics.casadi" in msg and "regenerate with: wmr-sym derive (or reinstall" in msg
+    )
     # only the edited file is refused
     assert loader.load("kinematics").name() == "kinematics"
 

@@ -268,7 +268,17 @@ PUBLIC = [
     "PARAM_NAMES",
     "SimResult",
 ]
-SUBCOMMANDS = ["simulate", "animate", "paper", "sweep", "bench", "study", "verify", "derive"]
+SUBCOMMANDS = [
+    "simulate",
+    "animate",
+    "paper",
+    "sweep",
+    "bench",
+    "study",
+    "robot",
+    "verify",
+    "derive",
+]
 
 
 def test_the_public_api_is_pinned():

@@ -95,7 +95,56 @@ def add_scenario_arguments(p: argparse.ArgumentParser, positional: bool = True) 
         )
     p.add_argument("--variant", choices=VARIANTS, help="control law (default: the scenario's)")
     p.add_argument("--point", choices=POINTS, help="tracked point (default: the scenario's)")
+    add_robot_arguments(p)
     add_set_argument(p)
+
+
+def add_robot_arguments(p: argparse.ArgumentParser) -> None:
+    """--robot and --plant-robot: a built-in name, a derived folder, or a robot file."""
+    p.add_argument(
+        "--robot",
+        metavar="NAME|DIR|FILE",
+        help="run on this robot, as the controller's model and the plant: a built-in "
+        "(wmr_sym.robots()), a folder written by wmr-sym derive --robot, or a robot file "
+        "(.toml, derived on first use and cached)",
+    )
+    p.add_argument(
+        "--plant-robot",
+        metavar="NAME|DIR|FILE",
+        help="simulate this robot instead (model mismatch; the controller keeps its robot)",
+    )
+
+
+def robot_spec(value: str, flag: str) -> str:
+    """A robot name or folder for ``flag``'s value: a robot file (.toml) is derived (once,
+    into the derive cache) through the tool layer; names and folders pass through."""
+    if not value.endswith(".toml"):
+        return value
+    from wmr_sym.app import tools
+
+    try:
+        return tools.robot_folder(value)
+    except ImportError as exc:
+        raise UsageError(f"{flag} {value}: deriving a robot file needs SymPy ({exc})") from None
+    except Exception as exc:
+        if isinstance(exc, tools.robot_file_error()):
+            raise UsageError(f"{flag} {value}: {exc}") from None
+        raise
+
+
+def with_robot_args(sc, args: argparse.Namespace):
+    """The scenario ``sc`` on ``args.robot`` / ``args.plant_robot`` (when given)."""
+    robot, plant = getattr(args, "robot", None), getattr(args, "plant_robot", None)
+    if robot is None and plant is None:
+        return sc
+    names = {"--robot": robot, "--plant-robot": plant}
+    specs = {k: None if v is None else robot_spec(v, k) for k, v in names.items()}
+    try:
+        return sc.with_robots(specs["--robot"], specs["--plant-robot"])
+    except ScenarioError as exc:
+        flag = "--plant-robot" if "plant.robot" in str(exc) else "--robot"
+        why = str(exc).split(": ", 1)[-1]
+        raise UsageError(f"{flag} {names[flag]}: {why}") from None
 
 
 def _set_help() -> str:
@@ -130,11 +179,14 @@ def add_set_argument(p: argparse.ArgumentParser, help: str = SET_HELP) -> None:
 
 
 def scenario_from_args(args: argparse.Namespace, scenario: str | None = None):
-    """The validated Scenario that ``args`` (see :func:`add_scenario_arguments`) describe."""
+    """The validated Scenario that ``args`` (see :func:`add_scenario_arguments`) describe:
+    the scenario on ``--robot``/``--plant-robot``, then ``--set`` (a robot's parameters
+    may be named bare, e.g. ``m_p1``), ``--variant`` and ``--point``."""
     from wmr_sym.run.sim import prepare
 
-    overrides = parse_set(args.overrides)
-    return prepare(scenario or args.scenario, args.variant, args.point, overrides, origin="--set")
+    base = with_robot_args(prepare(scenario or args.scenario), args)
+    overrides = parse_set(args.overrides, base.robot_params)
+    return prepare(base, args.variant, args.point, overrides, origin="--set")
 
 
 def _fmt(values, digits: int = 4) -> str:
@@ -590,7 +642,7 @@ def _wheel_radius(text: str | None) -> float | None:
 
 
 def run_robot_import(args: argparse.Namespace) -> int:
-    from wmr_sym import tools
+    from wmr_sym.app import tools
 
     out = checks.writable_file(args.out, "--out")  # before any work; None: standard output
     radius = _wheel_radius(args.wheel_radius)

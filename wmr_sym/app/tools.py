@@ -48,3 +48,28 @@ def import_urdf(path, **options):
 def urdf_error() -> type[ValueError]:
     """The importer's one-line error class, ``derive.urdf.UrdfError``."""
     return derive_module("urdf").UrdfError
+
+
+def robot_folder(robot_file: str) -> str:
+    """The folder of a robot file's generated functions, derived on first use into the
+    derive cache (``$XDG_CACHE_HOME/wmr-sym/robots/KEY``, keyed by the robot's content and
+    the derive sources, as :mod:`derive.cache`): what ``--robot FILE.toml`` runs on.
+    A bad robot file raises ``derive.robot.RobotFileError`` (one line)."""
+    from pathlib import Path
+
+    cache, main = derive_module("cache"), derive_module("main")
+    name = main.robot_key(robot_file, main.SEED, False)
+    folder = cache.cache_dir().parent / "robots" / name
+    if (folder / "manifest.json").is_file():
+        return str(folder)
+    print(f"wmr-sym: deriving {robot_file} (cached for later runs) ...", file=sys.stderr)
+    files = main.cached_robot_tree(robot_file)
+    tmp = folder.with_name(f".{name}.{Path(robot_file).stem}.tmp")
+    derive_module("export").write_tree(tmp, files)
+    tmp.replace(folder)  # whole folders appear at once: a reader never sees half a robot
+    return str(folder)
+
+
+def robot_file_error() -> type[ValueError]:
+    """derive's one-line robot-file error class, ``derive.robot.RobotFileError``."""
+    return derive_module("robot").RobotFileError

@@ -354,6 +354,28 @@ class Scenario:
         return PARAM_NAMES if self.robot == PAPER_ROBOT else tuple(parameters(self.robot))
 
     @property
+    def robot_params(self) -> tuple[str, ...]:
+        """Every parameter name of the controller's and the plant's robots (bare in --set)."""
+        return tuple(dict.fromkeys((*self.param_names, *self.plant_names)))
+
+    def with_robots(self, robot: str | None = None, plant_robot: str | None = None) -> Scenario:
+        """A validated copy run on another robot: ``robot`` as the controller's model and
+        the plant (its parameters' defaults replace [params], and [plant] is emptied),
+        ``plant_robot`` as another plant ([plant] emptied). A built-in name, or a folder
+        written by ``wmr-sym derive --robot FILE --out DIR``; None keeps the scenario's."""
+        doc = {"params": {"robot": robot or self.robot}, "plant": {"robot": plant_robot or ""}}
+        if robot is None and plant_robot is None:
+            return self
+        new_robot, new_plant = _robots(doc, "", "")
+        changes: dict[str, Any] = {}
+        if robot is not None:
+            changes.update(robot=new_robot, params=dict(parameters(new_robot)), plant={})
+            changes["plant_robot"] = ""
+        if plant_robot is not None:
+            changes.update(plant_robot=new_plant, plant={})
+        return replace(self, **changes).validate()
+
+    @property
     def plant_names(self) -> tuple[str, ...]:
         """Names of the simulated robot's p."""
         same = self.plant_robot in ("", self.robot)
@@ -507,7 +529,7 @@ class Scenario:
         """
         sections = {s: dict(getattr(self, s)) for s in SECTIONS}
         for raw_name, raw_value in overrides.items():
-            section, name = resolve_name(raw_name, origin, self.source)
+            section, name = resolve_name(raw_name, origin, self.source, self.robot_params)
             rule = _rule_for(section, name, sections["reference"].get("kind"))
             value = _coerce(raw_value, rule, f"{origin} {raw_name}={_show(raw_value)}", self.source)
             if section == "reference" and name == "kind":
@@ -592,11 +614,14 @@ def _coerce(value: Any, rule: Rule, where: str, source: str) -> Any:
         raise ScenarioError(f"{where}: must be a number", source) from None
 
 
-def resolve_name(name: str, origin: str = "override", source: str = "") -> tuple[str, str]:
+def resolve_name(
+    name: str, origin: str = "override", source: str = "", robot_params: tuple[str, ...] = ()
+) -> tuple[str, str]:
     """``'m_c'`` -> ``('params', 'm_c')``; ``'plant.m_c'`` -> ``('plant', 'm_c')``.
 
     Bare names are looked up in [params], [gains], [sim], [initial] (so ``x0`` is the
-    robot's initial x), then among the reference fields (``v_r``, ``omega_r``, ...).
+    robot's initial x), then among the reference fields (``v_r``, ``omega_r``, ...), then
+    among ``robot_params``, the parameters of the scenario's robots (``m_p1``: [params]).
     """
     if "." in name:
         section, fld = name.split(".", 1)
@@ -619,10 +644,13 @@ def resolve_name(name: str, origin: str = "override", source: str = "") -> tuple
             return section, name
     if name in _REFERENCE_FIELDS and name not in ("x0", "y0", "phi0_deg"):
         return "reference", name
+    if name in robot_params:
+        return "params", name
     hint = ""
     if name in ("phi0", "phi_0"):
         hint = " (angles are in degrees: use phi0_deg, or reference.phi0_deg)"
     bare = [n for s in _BARE_ORDER for n in SCHEMA[s]]
+    bare += [n for n in robot_params if n not in bare]
     raise ScenarioError(
         f"{origin} {name}: unknown name{hint}; expected one of {', '.join(bare)}, "
         "a reference field, or SECTION.FIELD (e.g. plant.m_c)",
@@ -642,15 +670,18 @@ def bare_names() -> dict[str, str]:
     return out
 
 
-def parse_set(items: list[str] | tuple[str, ...]) -> dict[str, str]:
-    """``['k_x=3', 'plant.m_c=2.5']`` -> ``{'k_x': '3', 'plant.m_c': '2.5'}`` (names checked)."""
+def parse_set(
+    items: list[str] | tuple[str, ...], robot_params: tuple[str, ...] = ()
+) -> dict[str, str]:
+    """``['k_x=3', 'plant.m_c=2.5']`` -> ``{'k_x': '3', 'plant.m_c': '2.5'}`` (names checked;
+    ``robot_params``: the scenario's robot parameters, which may be given bare)."""
     out: dict[str, str] = {}
     for item in items:
         name, sep, value = item.partition("=")
         name, value = name.strip(), value.strip()
         if not sep or not name or not value:
             raise ScenarioError(f"--set {item!r}: expected NAME=VALUE (e.g. --set k_x=4)")
-        resolve_name(name, "--set")
+        resolve_name(name, "--set", robot_params=robot_params)
         out[name] = value
     return out
 
