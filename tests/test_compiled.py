@@ -257,7 +257,7 @@ def test_batch_without_openmp_runs_the_same_code_on_one_thread(monkeypatch):
 
     def no_openmp(name, recipe, build, flags=("-O2",), **kw):
         if "-fopenmp" in flags:
-            raise RuntimeError("compiling x failed (cc -fopenmp): unsupported option")
+            raise compiled.CompileError("compiling x failed (cc -fopenmp): unsupported option")
         return real(name, recipe, build, flags, **kw)
 
     monkeypatch.setattr(compiled, "build_library", no_openmp)

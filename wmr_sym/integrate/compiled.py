@@ -32,7 +32,9 @@ import casadi as ca
 import numpy as np
 
 __all__ = [
+    "CompileError",
     "CompilerNotFoundWarning",
+    "CorruptCacheWarning",
     "cache_dir",
     "compile_function",
     "DEFAULT_FLAGS",
@@ -50,6 +52,15 @@ METHODS = ("cvodes", "idas", "rk4")
 
 class CompilerNotFoundWarning(RuntimeWarning):
     """No C compiler: the CasADi virtual machine runs instead (correct, but slower)."""
+
+
+class CorruptCacheWarning(RuntimeWarning):
+    """A cached library did not match its recorded sha256 (truncated, emptied, damaged) or
+    did not load: it was deleted and built again."""
+
+
+class CompileError(RuntimeError):
+    """The system compiler refused the generated C (the message holds its stderr)."""
 
 
 _lock = threading.Lock()
@@ -292,17 +303,74 @@ def build_library(
         loaded = _loaded.get(str(lib))
         if loaded is not None:
             return list(loaded), lib
+        damage = _check_entry(lib)
         fns: Sequence[ca.Function] | None = None
-        if names is None or not lib.is_file():
-            fns = list(build())
-            names = [f.name() for f in fns]
-        if not lib.is_file():
-            assert fns is not None
-            source = c_source(fns, derivatives)
-            _build(patch(source, fns) if patch else source, lib, cc[0], flags, verbose)
-        out = [ca.external(n, str(lib)) for n in names]
+        for attempt in (0, 1):
+            if damage is not None:
+                _drop_entry(lib, damage)
+            if names is None or not lib.is_file():
+                fns = list(build()) if fns is None else fns
+                names = [f.name() for f in fns]
+            if not lib.is_file():
+                assert fns is not None
+                source = c_source(fns, derivatives)
+                _build(patch(source, fns) if patch else source, lib, cc[0], flags, verbose)
+            try:
+                out = [ca.external(n, str(lib)) for n in names]
+                break
+            except RuntimeError as err:  # matched its checksum yet does not load
+                if attempt:
+                    raise
+                damage = f"it does not load ({' '.join(str(err).split())[:200]})"
         _loaded[str(lib)] = out
         return list(out), lib
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _stamp(lib: Path) -> Path:
+    """The file beside a cached library holding its sha256 (written after it, atomically)."""
+    return lib.with_name(lib.name + ".sha256")
+
+
+def _check_entry(lib: Path) -> str | None:
+    """Why the cached library ``lib`` must not be loaded (None: absent, or it matches its
+    recorded sha256). A truncated library would crash the process in dlopen (SIGBUS), so
+    its bytes are checked before it is loaded. An entry without a record (written before
+    records existed, or by a build interrupted between library and record) is rebuilt
+    silently."""
+    if not lib.exists():
+        return None
+    try:
+        recorded = _stamp(lib).read_text().strip()
+    except OSError:
+        recorded = None
+    try:
+        actual, size = _digest(lib), lib.stat().st_size
+    except OSError as exc:
+        return f"it cannot be read ({exc.strerror or exc})"
+    if recorded is None:
+        return ""  # no record: rebuild, without a warning
+    if recorded != actual:
+        return f"its sha256 does not match the one recorded when it was built ({size} bytes)"
+    return None
+
+
+def _drop_entry(lib: Path, why: str) -> None:
+    """Delete a damaged cache entry (one warning naming it and why; none for a bare rebuild)."""
+    if why:
+        warnings.warn(
+            f"corrupt cache entry {lib}: {why}; deleted and rebuilt",
+            CorruptCacheWarning,
+            stacklevel=4,
+        )
+    for path in (lib, _stamp(lib)):
+        try:
+            path.unlink()
+        except FileNotFoundError:
+            pass
 
 
 def work_sizes(*fns: ca.Function) -> dict[str, int]:
@@ -345,10 +413,14 @@ def _build(source: str, lib: Path, cc: str, flags: Sequence[str], verbose: bool)
             cmd = [c for c in cmd if c != "-march=native"]
             res = subprocess.run(cmd, capture_output=True, text=True)
         if res.returncode != 0:
-            raise RuntimeError(
+            raise CompileError(
                 f"compiling {lib.stem} failed ({' '.join(cmd)}):\n{res.stderr.strip()[-4000:]}"
             )
-        os.replace(out, lib)  # atomic: concurrent processes never see a partial library
+        stamp = Path(tmp) / "stamp"
+        stamp.write_text(_digest(out) + "\n")
+        # atomic renames: concurrent processes never see a partial library or record
+        os.replace(out, lib)
+        os.replace(stamp, _stamp(lib))
 
 
 # --------------------------------------------------------------------------------------

@@ -44,7 +44,7 @@ import casadi as ca
 import numpy as np
 
 from wmr_sym.integrate import rosenbrock as ros
-from wmr_sym.integrate.compiled import DEFAULT_FLAGS, c_function, work_sizes
+from wmr_sym.integrate.compiled import DEFAULT_FLAGS, CompileError, c_function, work_sizes
 from wmr_sym.loop.closed_loop import INITIAL_NAMES, N_X
 from wmr_sym.loop.scenario import GAIN_NAMES
 from wmr_sym.model.loader import PARAM_NAMES
@@ -360,7 +360,7 @@ class Batch:
             os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
             try:
                 self._fns = build((*self.flags, "-fopenmp"))
-            except RuntimeError as err:  # a compiler without OpenMP: the same code, serial
+            except CompileError as err:  # a compiler without OpenMP: the same code, serial
                 warnings.warn(
                     f"batch: compiling with -fopenmp failed, running on one thread ({err})"[:300],
                     RuntimeWarning,
