@@ -253,10 +253,14 @@ def test_the_registered_controllers_exist():
 # The public surface: wmr_sym.__all__ and the CLI's subcommands
 # --------------------------------------------------------------------------------------
 PUBLIC = [
+    "Error",
     "GeneratedFileError",
     "RobotError",
     "DivergenceError",
     "ScenarioError",
+    "SweepSpecError",
+    "InputError",
+    "OutputError",
     "load",
     "load_numpy",
     "manifest",

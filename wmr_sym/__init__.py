@@ -20,6 +20,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from wmr_sym.model.checks import InputError, OutputError
+from wmr_sym.model.errors import Error
 from wmr_sym.model.loader import (
     PARAM_NAMES,
     VERSION,
@@ -35,10 +37,14 @@ from wmr_sym.model.loader import (
 )
 
 __all__ = [
+    "Error",
     "GeneratedFileError",
     "RobotError",
     "DivergenceError",
     "ScenarioError",
+    "SweepSpecError",
+    "InputError",
+    "OutputError",
     "load",
     "load_numpy",
     "manifest",
@@ -58,6 +64,7 @@ _LAZY = {
     "SimResult": "wmr_sym.run.results",
     "DivergenceError": "wmr_sym.loop.errors",
     "ScenarioError": "wmr_sym.loop.errors",
+    "SweepSpecError": "wmr_sym.run.sweep",
 }
 
 

@@ -38,6 +38,7 @@ from wmr_sym.loop.scenario import (
 )
 from wmr_sym.model import checks
 from wmr_sym.model.checks import InputError
+from wmr_sym.model.errors import Error
 from wmr_sym.model.loader import GeneratedFileError
 from wmr_sym.run.sim import BACKENDS, DivergenceError
 from wmr_sym.run.sweep import SweepSpecError, run_sweep
@@ -57,6 +58,7 @@ EXIT_CODES: list[tuple[type[BaseException], int]] = [
     (InputError, 2),
     (DivergenceError, 3),
     (GeneratedFileError, 1),
+    (Error, 2),  # the rest of the family (RobotError, ...): a user's mistake
 ]
 
 #: name -> builder(subparsers); filled by :func:`subcommand`.

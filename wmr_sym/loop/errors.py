@@ -8,16 +8,15 @@ import math
 
 import numpy as np
 
-
-class ScenarioError(ValueError):
-    """A scenario is malformed or non-physical; the message is one line naming the field."""
-
-    def __init__(self, message: str, source: str = ""):
-        super().__init__(" ".join(str(message).split()))  # always one line
-        self.source = source
+from wmr_sym.model.errors import Error
 
 
-class DivergenceError(RuntimeError):
+class ScenarioError(Error, ValueError):
+    """A scenario (or an argument of a public function) is malformed or non-physical; the
+    message is one line naming the field or argument and its value."""
+
+
+class DivergenceError(Error, RuntimeError):
     """The closed loop diverged: non-finite state, integrator failure, or the bound exceeded."""
 
     def __init__(self, message: str, t: float = math.nan):

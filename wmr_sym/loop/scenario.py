@@ -20,6 +20,7 @@ from typing import Any
 from wmr_sym.loop.controllers import LAWS, NAMES, REGISTRY
 from wmr_sym.loop.errors import ScenarioError
 from wmr_sym.loop.sampled_path import load_csv
+from wmr_sym.model.checks import is_number, plain
 from wmr_sym.model.loader import (
     PAPER_ROBOT,
     PARAM_NAMES,
@@ -68,7 +69,7 @@ class Rule:
             if self.choices and value not in self.choices:
                 return f"unknown {self.what}; expected one of {', '.join(self.choices)}"
             return None
-        if isinstance(value, bool) or not isinstance(value, int | float):
+        if not is_number(value):
             return "must be a number"
         if not math.isfinite(value):
             return "must be a finite number"
@@ -543,7 +544,7 @@ def check_grid(t_final: Any, dt: Any, source: str = "", strict: bool = True) -> 
     arithmetic is checked.
     """
     for name, value in (("t_final", t_final), ("dt", dt)):
-        if isinstance(value, bool) or not isinstance(value, int | float):
+        if not is_number(value):
             raise _fail("sim", name, value, "must be a number", source)
         if not (math.isfinite(value) and value > 0):
             raise _fail("sim", name, value, "must be a finite number > 0", source)
@@ -585,7 +586,7 @@ def _robot_param_names() -> list[str]:
 
 def _coerce(value: Any, rule: Rule, where: str, source: str) -> Any:
     if rule.kind == "string" or not isinstance(value, str):
-        return value
+        return plain(value)  # np.int64(4) -> 4: settings stay plain, JSON-ready data
     try:
         return float(value)
     except ValueError:

@@ -7,19 +7,24 @@ value; the CLI turns it into ``wmr-sym: error: ...`` and exit code 2.
 
 from __future__ import annotations
 
+import numbers
 import os
 import re
 from pathlib import Path
+from typing import Any
+
+from wmr_sym.model.errors import Error
 
 STDOUT = "-"  # an output path of "-" means standard output, as for Unix tools
 
 
-class InputError(ValueError):
+class InputError(Error, ValueError):
     """A setting (path, environment variable, address, size) the run cannot use."""
 
-    def __init__(self, message: str, source: str = ""):
-        super().__init__(" ".join(str(message).split()))
-        self.source = source
+
+class OutputError(InputError):
+    """An output path the run cannot write: a folder, a missing parent folder, no
+    permission, or an output another sweep or study holds."""
 
 
 def _first_existing(path: Path) -> Path:
@@ -83,13 +88,35 @@ def cache_folder(path: Path, variable: str = "WMR_SYM_CACHE") -> Path:
     return path
 
 
+def is_number(value: object) -> bool:
+    """The one test of "is this a number" for every field, override and argument: any
+    ``numbers.Real`` (int, float, ``np.int64(4)``, ``np.float32(4)``, ...), never a bool
+    (``True`` is an int to Python, not a gain to a user)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def is_integer(value: object) -> bool:
+    """:func:`is_number` for whole-number settings: ``numbers.Integral`` (np.int64 too), no bool."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def plain(value: Any) -> Any:
+    """A number as Python's own type (``np.int64(4)`` -> 4, ``np.float32(4)`` -> 4.0), so
+    settings stay JSON-ready; anything else unchanged."""
+    if is_integer(value):
+        return int(value)
+    if is_number(value):
+        return float(value)
+    return value
+
+
 def seed(value: object, where: str = "seed") -> int:
     """A seed for ``numpy.random.default_rng``: an integer >= 0."""
-    if isinstance(value, bool) or not isinstance(value, int):
+    if not is_integer(value):
         raise InputError(f"{where} = {value!r}: must be an integer >= 0")
-    if value < 0:
+    if value < 0:  # type: ignore[operator]
         raise InputError(f"{where} = {value}: must be an integer >= 0")
-    return value
+    return int(value)  # type: ignore[call-overload]
 
 
 _ADDRESS = re.compile(r"^(?:(?P<proto>[a-z][a-z0-9+.-]*)://)?(?P<host>[^:/\s]+):(?P<port>\d+)$")

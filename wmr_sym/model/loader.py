@@ -18,6 +18,8 @@ from pathlib import Path
 
 import casadi as ca
 
+from wmr_sym.model.errors import Error
+
 PAPER_ROBOT = "fareh"
 #: Order of the paper robot's parameter vector p (Table I): its fixed interface, which
 #: its manifest records too (a test checks the two agree; ``import wmr_sym`` reads no file).
@@ -27,11 +29,11 @@ VERSION = "0.1.0"
 ROBOTS = "robots"  # generated/robots/NAME/: the built-in robots other than the paper's
 
 
-class GeneratedFileError(RuntimeError):
+class GeneratedFileError(Error, RuntimeError):
     """A generated file is missing, edited, or unreadable by the installed CasADi."""
 
 
-class RobotError(ValueError):
+class RobotError(Error, ValueError):
     """An unknown robot name or a folder without generated functions (one-line message)."""
 
 

@@ -33,6 +33,7 @@ from wmr_sym.loop.controllers import Controller, SampledRun, controller
 from wmr_sym.loop.errors import DivergenceError, ScenarioError, check_divergence, fmt_values
 from wmr_sym.loop.reference import make_reference
 from wmr_sym.loop.scenario import POINTS, VARIANTS, Scenario, load_scenario
+from wmr_sym.model.checks import is_number
 from wmr_sym.run.results import SimResult
 
 BACKENDS = ("vm", "compiled")
@@ -249,7 +250,7 @@ def simulate(
         raise ScenarioError(
             f"backend = {backend!r}: unknown backend; expected one of {', '.join(BACKENDS)}"
         )
-    if isinstance(accuracy, bool) or not isinstance(accuracy, int | float) or not accuracy > 0:
+    if not is_number(accuracy) or not accuracy > 0:
         raise ScenarioError(f"accuracy = {accuracy!r}: must be a number > 0")
     sc = prepare(scenario, variant, point, overrides, validate)
     sim = sc.sim

@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from wmr_sym.loop.scenario import GAIN_NAMES, ScenarioError, read_toml
+from wmr_sym.model.checks import is_integer, is_number
 from wmr_sym.model.loader import PARAM_NAMES
 
 SECTION_FIELDS: dict[str, tuple[str, ...]] = {
@@ -168,7 +169,7 @@ def _fail(source: str, where: str, why: str) -> SweepSpecError:
 
 
 def _number(value: Any, where: str, source: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+    if not is_number(value) or not math.isfinite(value):
         raise _fail(source, where, f"{value!r} must be a finite number")
     return float(value)
 
@@ -216,7 +217,7 @@ def _parse_field(section: str, name: str, value: Any, source: str) -> Field:
             raise _fail(source, f"{where}.linspace", "must be [first, last, count]")
         lo, hi = (_number(v, f"{where}.linspace", source) for v in ls[:2])
         count = ls[2]
-        if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        if not is_integer(count) or count < 1:
             raise _fail(source, f"{where}.linspace", f"count {count!r} must be an integer >= 1")
         return Field(section, name, "grid", (lo, hi, float(count)), linspace=True)
     raise _fail(
@@ -245,9 +246,10 @@ def parse_spec(doc: dict[str, Any], source: str = "", name: str = "") -> SweepSp
             expected = ", ".join([*TOP_LEVEL, *(f"[{s}]" for s in SECTION_FIELDS), "[overrides]"])
             raise _fail(source, key, f"unknown field; expected one of {expected}")
         want = TOP_LEVEL[key]
-        ok = isinstance(value, want) and not isinstance(value, bool)
-        if want is float and isinstance(value, int) and not isinstance(value, bool):
-            value, ok = float(value), True
+        ok = is_integer(value) if want is int else is_number(value) if want is float else None
+        ok = isinstance(value, want) if ok is None else ok
+        if ok and want in (int, float):
+            value = want(value)  # np.int64(4) -> 4: the spec is plain data
         if not ok:
             raise _fail(
                 source,
