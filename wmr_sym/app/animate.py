@@ -16,7 +16,13 @@ from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
-from wmr_sym.model.checks import InputError
+from wmr_sym.model.checks import (
+    InputError,
+    atomic_output,
+    is_integer,
+    positive_number,
+    writable_file,
+)
 from wmr_sym.model.loader import parameters
 from wmr_sym.run.plots import POINT_LABEL, REF_STYLE, law_label
 from wmr_sym.run.results import SimResult
@@ -68,6 +74,13 @@ def _frames(n: int, frames: int) -> np.ndarray:
     return np.unique(np.linspace(0, n - 1, max(2, min(frames, n))).round().astype(int))
 
 
+def length(res: SimResult, fps: int = 20, frames: int = 150) -> dict[str, float]:
+    """What an animation of ``res`` shows: ``frames`` (drawn), ``fps``, ``seconds`` (its
+    playing length, frames / fps) and ``simulated_s`` (the span of the run it covers)."""
+    n = int(len(_frames(len(res.t), frames)))
+    return {"frames": n, "fps": fps, "seconds": n / fps, "simulated_s": float(res.t[-1] - res.t[0])}
+
+
 def animate(
     res: SimResult,
     out: str | Path,
@@ -87,10 +100,13 @@ def animate(
         raise InputError(f"--out {out}: unknown extension {ext or '(none)'}; use .gif or .mp4")
     if ext == ".mp4" and not FFMpegWriter.isAvailable():
         raise InputError(f"--out {out}: writing .mp4 needs ffmpeg on PATH; use .gif instead")
-    if not (1 <= fps <= 100):
-        raise InputError(f"--fps {fps}: must be between 1 and 100")
-    if not (2 <= frames <= MAX_FRAMES):
-        raise InputError(f"--frames {frames}: must be between 2 and {MAX_FRAMES}")
+    if not is_integer(fps) or not (1 <= fps <= 100):
+        raise InputError(f"--fps {fps!r}: must be a whole number between 1 and 100")
+    if not is_integer(frames) or not (2 <= frames <= MAX_FRAMES):
+        raise InputError(f"--frames {frames!r}: must be a whole number between 2 and {MAX_FRAMES}")
+    if scale is not None:
+        positive_number(scale, "scale")
+    writable_file(out, "--out")  # its folder exists: checked before anything is drawn
     s = res.settings
     p = s.get("plant") or parameters()  # Table I, from the paper robot's manifest
     pts = np.vstack([res.q[:, :2], res.q_r[:, :2]])
@@ -144,6 +160,6 @@ def animate(
     fig.set_layout_engine("none")  # ... then keep it: a layout per frame triples the time
     anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
     writer = PillowWriter(fps=fps) if ext == ".gif" else FFMpegWriter(fps=fps)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    anim.save(str(out), writer=writer, dpi=80)
+    with atomic_output(out, "out") as tmp:  # its folder must exist (checked before drawing)
+        anim.save(str(tmp), writer=writer, dpi=80)
     return out

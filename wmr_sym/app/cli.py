@@ -143,17 +143,14 @@ def _fmt(values, digits: int = 4) -> str:
     return "[" + ", ".join(f"{v: .{digits}g}" for v in values) + "]"
 
 
-def _write(path: Path, text: str) -> None:
-    """Write ``text`` to ``path``; ``-`` is standard output."""
+def _write(path: Path, text: str, what: str = "path") -> None:
+    """Write ``text`` to ``path`` atomically (nothing created above it); ``-`` is standard
+    output."""
     if str(path) == checks.STDOUT:
         sys.stdout.write(text)
         sys.stdout.flush()
         return
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text)
-    except OSError as exc:
-        raise UsageError(f"cannot write {path}: {exc.strerror or exc}") from None
+    checks.write_text(path, text, what)
 
 
 # --------------------------------------------------------------------------------------
@@ -211,9 +208,9 @@ def run_simulate(args: argparse.Namespace) -> int:
         lines.append(_nmpc_line(s["nmpc"]))
     print("\n".join(lines), file=info)
     if args.json:
-        _write(args.json, json.dumps(summary, indent=2) + "\n")
+        _write(args.json, json.dumps(summary, indent=2) + "\n", "--json")
     if args.csv:
-        _write(args.csv, res.to_csv())
+        _write(args.csv, res.to_csv(), "--csv")
     return 0
 
 
@@ -247,7 +244,7 @@ def _animate_parser(sub) -> None:
 
 
 def run_animate(args: argparse.Namespace) -> int:
-    from wmr_sym.app.animate import FORMATS, animate
+    from wmr_sym.app.animate import FORMATS, animate, length
     from wmr_sym.run.sim import simulate
 
     if args.out.suffix.lower() not in FORMATS:
@@ -257,7 +254,12 @@ def run_animate(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     res = simulate(sc)
     path = animate(res, args.out, fps=args.fps, frames=args.frames)
-    print(f"{path} ({args.frames} frames at {args.fps} fps, {time.perf_counter() - t0:.1f} s)")
+    n = length(res, args.fps, args.frames)
+    print(
+        f"{path}: {n['frames']} frames at {n['fps']} fps = {n['seconds']:.1f} s of animation "
+        f"showing t = 0..{n['simulated_s']:g} s of the run (simulated and drawn in "
+        f"{time.perf_counter() - t0:.1f} s of wall time)"
+    )
     return 0
 
 

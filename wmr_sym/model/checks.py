@@ -7,9 +7,13 @@ value; the CLI turns it into ``wmr-sym: error: ...`` and exit code 2.
 
 from __future__ import annotations
 
+import math
 import numbers
 import os
 import re
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +31,11 @@ class OutputError(InputError):
     permission, or an output another sweep or study holds."""
 
 
+class ArgumentError(InputError, TypeError):
+    """An argument of a public function of the wrong kind, count or shape (``res.converged('a')``,
+    a loaded function given a vector of the wrong length)."""
+
+
 def _first_existing(path: Path) -> Path:
     p = path
     while not p.exists() and p != p.parent:
@@ -37,24 +46,100 @@ def _first_existing(path: Path) -> Path:
 def writable_file(path: str | Path, what: str = "--out") -> Path | None:
     """Check, before running, that a file can be written at ``path``; None for ``-`` (stdout).
 
-    Refuses a path that is a folder, lies under a regular file, or where the first existing
-    folder on the way (or the existing file) is not writable.
+    Refuses a path that is a folder, lies under a regular file, whose parent folder does
+    not exist (nothing is created above an output file), or where the parent folder (or
+    the existing file) is not writable.
     """
-    if str(path) == STDOUT:
+    if isinstance(path, str | os.PathLike) and str(path) == STDOUT:
         return None
+    if not isinstance(path, str | os.PathLike) or not str(path):
+        raise ArgumentError(f"{what} = {path!r}: must be a file path (str or Path)")
     p = Path(path).expanduser()
     if p.is_dir():
-        raise InputError(f"{what} {path}: is a folder; give a file name")
+        raise OutputError(f"{what} {path}: is a folder; give a file name")
     if p.exists():
         if not os.access(p, os.W_OK):
-            raise InputError(f"{what} {path}: the file exists and is not writable")
+            raise OutputError(f"{what} {path}: the file exists and is not writable")
         return p
-    anc = _first_existing(p.parent if str(p.parent) else Path("."))
+    parent = p.parent if str(p.parent) else Path(".")
+    anc = _first_existing(parent)
     if not anc.is_dir():
-        raise InputError(f"{what} {path}: {anc} is a file, not a folder")
+        raise OutputError(f"{what} {path}: {anc} is a file, not a folder")
+    if anc != parent:
+        raise OutputError(f"{what} {path}: the folder {parent} does not exist; create it first")
     if not os.access(anc, os.W_OK | os.X_OK):
-        raise InputError(f"{what} {path}: cannot create files in {anc} (permission denied)")
+        raise OutputError(f"{what} {path}: cannot create files in {anc} (permission denied)")
     return p
+
+
+@contextmanager
+def atomic_output(path: str | Path, what: str = "path") -> Iterator[Path]:
+    """Write an output file atomically: yields a temporary path beside ``path`` (same
+    folder and suffix, so writers that go by the extension pick the right format), which
+    replaces ``path`` in one rename when the block ends without an error (a reader never
+    sees half a file; an interrupted write leaves the old file). Checked first by
+    :func:`writable_file`; an OSError on the way is one OutputError line."""
+    p = writable_file(path, what)
+    if p is None:
+        raise ArgumentError(f"{what} = {path!r}: standard output is not a file here")
+    tmp = p.with_name(f".{p.stem}.{os.getpid()}.{threading.get_ident()}.tmp{p.suffix}")
+    try:
+        yield tmp
+        os.replace(tmp, p)
+    except OSError as exc:
+        raise OutputError(f"{what} {path}: cannot write it ({exc.strerror or exc})") from None
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+@contextmanager
+def exclusive(out: Path, what: str = "--out", holder: str = "a sweep or study") -> Iterator[Path]:
+    """Hold an exclusive lock on the output ``out`` while the block runs: ``fcntl.flock`` on
+    ``OUT.lock`` beside it (the ``.parts`` folder and the temporary file of ``out`` are
+    covered by the same lock). A second holder on the same output is refused at once with
+    one OutputError line, so two runs never interleave their chunks. The lock file is
+    removed when the block ends."""
+    lock = out.with_name(out.name + ".lock")
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no locking, the rest works
+        yield lock
+        return
+    try:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise OutputError(f"{what} {out}: cannot create {lock} ({exc.strerror or exc})") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise OutputError(
+                f"{what} {out}: {holder} is already writing it (it holds {lock}); "
+                "wait for it to finish or choose another output"
+            ) from None
+        try:
+            yield lock
+        finally:
+            # removed while still held: a newcomer that opened the old file fails its
+            # non-blocking lock; one that opens after the removal finds the output done
+            lock.unlink(missing_ok=True)
+    finally:
+        os.close(fd)
+
+
+def write_text(path: str | Path, text: str, what: str = "path") -> Path:
+    """``text`` written to ``path`` atomically (:func:`atomic_output`); the path."""
+    with atomic_output(path, what) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return Path(path).expanduser()
+
+
+def positive_number(value: object, where: str) -> float:
+    """A finite number > 0 as float; ArgumentError ``where = value: ...`` otherwise."""
+    if not is_number(value) or not math.isfinite(value) or not value > 0:  # type: ignore[operator,arg-type]
+        raise ArgumentError(f"{where} = {value!r}: must be a finite number > 0")
+    return float(value)  # type: ignore[arg-type]
 
 
 def _make_folder(path: Path, shown: str, what_it_is: str = "", remedy: str = "") -> Path:

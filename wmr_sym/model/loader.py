@@ -18,6 +18,7 @@ from pathlib import Path
 
 import casadi as ca
 
+from wmr_sym.model.checks import ArgumentError
 from wmr_sym.model.errors import Error
 
 PAPER_ROBOT = "fareh"
@@ -186,6 +187,30 @@ def load(name: str, robot: str | Path | None = None) -> ca.Function:
         ) from None
 
 
+def _input(f: ca.Function, name: str, key: str, value: object):
+    """Input ``key`` of ``f`` as a float array of its shape: a vector of n entries may come
+    as (n,), (n, 1) or (1, n), a 1 x 1 input as a number; ArgumentError naming the input,
+    its shape and the expected one otherwise (CasADi's own message is a page)."""
+    import numpy as np
+
+    rows, cols = f.size_in(key)
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        shown = " ".join(repr(value).split())[:60]
+        raise ArgumentError(f"{name}: input {key} = {shown}: must be numbers") from None
+    vector = rows == 1 or cols == 1
+    ok = a.shape == (rows, cols) or (
+        vector and a.ndim <= 2 and a.size == rows * cols and max(a.shape, default=1) == a.size
+    )
+    if not ok:
+        want = f"({rows * cols},)" if vector else f"({rows}, {cols})"
+        raise ArgumentError(f"{name}: input {key} has shape {a.shape}; expected {want}")
+    if not np.all(np.isfinite(a)):
+        raise ArgumentError(f"{name}: input {key} = {a.ravel().tolist()}: must be finite")
+    return a.reshape(rows, cols) if vector else a
+
+
 def load_numpy(name: str, robot: str | Path | None = None):
     """The generated function ``name`` with numpy in and numpy out (no CasADi types).
 
@@ -203,18 +228,20 @@ def load_numpy(name: str, robot: str | Path | None = None):
 
     def call(*args, **kwargs):
         if len(args) > f.n_in():
-            raise TypeError(f"{name} takes {f.n_in()} inputs ({', '.join(f.name_in())})")
+            raise ArgumentError(f"{name} takes {f.n_in()} inputs ({', '.join(f.name_in())})")
         named = dict(zip(f.name_in(), args, strict=False))
         for key in kwargs:
             if key not in f.name_in():
-                raise TypeError(f"{name} has no input {key!r}; inputs: {', '.join(f.name_in())}")
+                raise ArgumentError(
+                    f"{name} has no input {key!r}; inputs: {', '.join(f.name_in())}"
+                )
             if key in named:
-                raise TypeError(f"{name}: input {key!r} given twice")
+                raise ArgumentError(f"{name}: input {key!r} given twice")
         named.update(kwargs)
         missing = [n for n in f.name_in() if n not in named]
         if missing:
-            raise TypeError(f"{name}: missing input(s) {', '.join(missing)}")
-        res = f(**{k: np.asarray(v, dtype=float) for k, v in named.items()})
+            raise ArgumentError(f"{name}: missing input(s) {', '.join(missing)}")
+        res = f(**{k: _input(f, name, k, v) for k, v in named.items()})
         arrays = []
         for out in outputs:
             a = np.array(res[out], dtype=float)

@@ -18,6 +18,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from wmr_sym.loop.controllers import NAMES
+from wmr_sym.model.checks import atomic_output, writable_folder
 
 if TYPE_CHECKING:  # annotations only: SimResult.plot() imports this module
     from wmr_sym.run.results import SimResult
@@ -88,9 +89,14 @@ def _fig_title(res: SimResult, num: int, what: str) -> str:
 
 
 def _save(fig: Figure, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
+    with atomic_output(path) as tmp:  # the folder was checked (and made) by _folder
+        fig.savefig(tmp, dpi=DPI)
     return path
+
+
+def _folder(out: str | Path) -> Path:
+    """The figures' folder, checked and created before anything is drawn (one line)."""
+    return writable_folder(out, "out")
 
 
 def _new(title: str, res: SimResult | None = None, size=(7.0, 4.2)) -> tuple[Figure, object]:
@@ -153,7 +159,7 @@ def _wrapped(values: np.ndarray, i: int) -> np.ndarray:
 
 def paper_figures(res: SimResult, out: str | Path) -> list[Path]:
     """Figs. 3-9 of the paper for one run; returns the PNG paths."""
-    out = Path(out)
+    out = _folder(out)
     paths = []
     which = "robot (tracked point)"
     for num, i, sym, unit, stem in _TRACKING:
@@ -241,7 +247,7 @@ def _lyapunov(ax, res: SimResult) -> None:
 
 def extra_figures(res: SimResult, out: str | Path) -> list[Path]:
     """V against V_c, the wheel torques, and W, Vz, Wc for one run."""
-    out = Path(out)
+    out = _folder(out)
     paths = []
     fig = Figure(figsize=(7.0, 5.6), layout="constrained")
     axes = fig.subplots(2, 1, sharex=True)
@@ -311,7 +317,7 @@ def overview(res: SimResult) -> Figure:
 def variant_figures(results: Mapping[tuple[str, str], SimResult], out: str | Path) -> list[Path]:
     """The variants side by side: errors per tracked point, XY paths, |e_xy| on a log
     scale, Lyapunov functions (W only for nmpc: Wc is a law's), torques."""
-    out = Path(out)
+    out = _folder(out)
     points = sorted({p for _, p in results}, key=["com", "axle"].index)
     variants = sorted({v for v, _ in results}, key=VARIANT_ORDER.index)
     style = {v: VARIANT_STYLE.get(v, {"color": f"C{i}"}) for i, v in enumerate(variants)}

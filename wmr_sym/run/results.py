@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from wmr_sym.loop.closed_loop import STATE_NAMES
+from wmr_sym.model.checks import atomic_output, positive_number, write_text
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
@@ -102,8 +103,8 @@ class SimResult:
         return np.max(np.abs(self.tau), axis=0)
 
     def converged(self, tol: float = 1e-3) -> bool:
-        """Whether every component of the final tracking error is below ``tol``."""
-        return bool(np.all(np.abs(self.final_error()) < tol))
+        """Whether every component of the final tracking error is below ``tol`` (> 0)."""
+        return bool(np.all(np.abs(self.final_error()) < positive_number(tol, "tol")))
 
     def summary(self, tol: float = 1e-3) -> dict[str, Any]:
         """The figures `wmr-sym simulate --json` writes."""
@@ -152,7 +153,7 @@ class SimResult:
     def to_json(self, path: str | Path | None = None) -> str:
         text = json.dumps(self.to_dict(), indent=2)
         if path is not None:
-            Path(path).write_text(text + "\n")
+            write_text(path, text + "\n")  # atomic; its folder must exist
         return text
 
     def to_csv(self, path: str | Path | None = None) -> str:
@@ -167,7 +168,7 @@ class SimResult:
             w.writerow([repr(float(v)) for v in row])
         text = buf.getvalue()
         if path is not None:
-            Path(path).write_text(text)
+            write_text(path, text)  # atomic; its folder must exist
         return text
 
     # conveniences: a one-line repr, pandas, the standard panels
@@ -229,6 +230,6 @@ def plot(res: SimResult, path: str | Path | None = None) -> Figure:
 
     fig = overview(res)
     if path is not None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=110)
+        with atomic_output(path) as tmp:
+            fig.savefig(tmp, dpi=110)
     return fig

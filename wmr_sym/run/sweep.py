@@ -50,7 +50,15 @@ from typing import Any
 import numpy as np
 
 from wmr_sym.loop.scenario import GAIN_NAMES, ScenarioError, read_toml
-from wmr_sym.model.checks import is_integer, is_number
+from wmr_sym.model.checks import (
+    OutputError,
+    atomic_output,
+    exclusive,
+    is_integer,
+    is_number,
+    writable_file,
+    write_text,
+)
 from wmr_sym.model.loader import PARAM_NAMES
 
 SECTION_FIELDS: dict[str, tuple[str, ...]] = {
@@ -539,24 +547,25 @@ def _format(out_path: str | Path) -> tuple[Path, str]:
     out = Path(out_path)
     ext = out.suffix.lower()
     if ext not in (".parquet", ".pq", ".csv"):
-        raise ValueError(
+        raise OutputError(
             f"--out {out}: unknown extension {ext or '(none)'}; use .parquet, .pq or .csv"
         )
+    writable_file(out, "--out")  # its folder exists; not a folder itself
     return out, ("csv" if ext == ".csv" else "parquet")
 
 
 def write_table(table, out_path: str | Path) -> Path:
     """Write Parquet (``.parquet``/``.pq``) or CSV (``.csv``), chosen by extension."""
     out, fmt = _format(out_path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if fmt == "csv":
-        import pyarrow.csv as pacsv
+    with atomic_output(out, "--out") as tmp:
+        if fmt == "csv":
+            import pyarrow.csv as pacsv
 
-        pacsv.write_csv(table, str(out))
-    else:
-        import pyarrow.parquet as pq
+            pacsv.write_csv(table, str(tmp))
+        else:
+            import pyarrow.parquet as pq
 
-        pq.write_table(table, str(out), compression="zstd")
+            pq.write_table(table, str(tmp), compression="zstd")
     return out
 
 
@@ -576,8 +585,8 @@ class _Parts:
         else:
             if self.dir.exists():
                 shutil.rmtree(self.dir)
-            self.dir.mkdir(parents=True)
-            stamp.write_text(self.meta)
+            self.dir.mkdir()
+            write_text(stamp, self.meta)
 
     def path(self, lo: int) -> Path:
         return self.dir / f"chunk-{lo:015d}.arrow"
@@ -601,7 +610,6 @@ class _Parts:
 
     def join(self, bounds) -> None:
         """Stream the chunks into the output file (one Parquet row group / CSV block each)."""
-        self.out.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.out.with_name(self.out.name + ".tmp")
         writer = None
         try:
@@ -666,11 +674,12 @@ def run_sweep(
             {"wmr_sym.run.sweep": json.dumps(meta, sort_keys=True)}
         )
     out, fmt = _format(out_path)
-    parts = _Parts(out, fmt, meta, resume)
-    done = sum(hi - lo for lo, hi in _bounds(pl.n, chunk) if parts.done(lo))
-    todo = ((lo, hi) for lo, hi in _bounds(pl.n, chunk) if not parts.done(lo))
-    _compute(pl, todo, scheduler, progress, parts.write, done=done)
-    parts.join(_bounds(pl.n, chunk))
+    with exclusive(out, "--out", "another sweep"):  # the file, its .parts and .tmp
+        parts = _Parts(out, fmt, meta, resume)
+        done = sum(hi - lo for lo, hi in _bounds(pl.n, chunk) if parts.done(lo))
+        todo = ((lo, hi) for lo, hi in _bounds(pl.n, chunk) if not parts.done(lo))
+        _compute(pl, todo, scheduler, progress, parts.write, done=done)
+        parts.join(_bounds(pl.n, chunk))
     return out
 
 

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
+from wmr_sym.model.checks import atomic_output
 from wmr_sym.run.plots import DPI, POINT_LABEL, VARIANT_STYLE
 from wmr_sym.studies.spec import OUTCOMES, Study, groups, md_table, read_table, tau_label
 
@@ -40,7 +41,8 @@ def figure(
 
 
 def save(fig: Figure, path: Path) -> Path:
-    fig.savefig(path, dpi=DPI)
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=DPI)
     return path
 
 
@@ -57,7 +59,7 @@ def _law(v: str) -> str:
 def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> Path:
     import csv
 
-    with path.open("w", newline="") as f:
+    with atomic_output(path) as tmp, tmp.open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(header)
         w.writerows(rows)

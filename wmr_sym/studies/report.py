@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from wmr_sym.model.checks import write_text
 from wmr_sym.studies.figures import REPORTS
 from wmr_sym.studies.spec import load_study, read_table
 
@@ -58,5 +59,5 @@ def write_report(out_dir: str | Path, t_start: float | None = None) -> tuple[Pat
     files += sorted(p.name for p in out.glob("*.csv"))
     tail = ["", "Files: " + ", ".join(f"`{f}`" for f in dict.fromkeys(files)), ""]
     summary = out / "summary.md"
-    summary.write_text("\n".join(head) + body + "\n".join(tail))
+    write_text(summary, "\n".join(head) + body + "\n".join(tail))  # atomic
     return summary, figures

@@ -179,54 +179,57 @@ def run_study(
     checks.scheduler_address(scheduler)
     plans = [plan(st.spec) for st in study.structures]
     table_path = out_dir / f"{name}.parquet"
-    tmp = table_path.with_name(table_path.name + ".tmp")
-    writer = None
-    n_runs = 0
+    with checks.exclusive(table_path, "--out", "another study"):  # one study per folder
+        tmp = table_path.with_name(table_path.name + ".tmp")
+        writer = None
+        n_runs = 0
 
-    def sink(i: int, lo: int, table) -> None:
-        nonlocal writer, n_runs
-        cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}
-        cols = confirm_runs(cols, study.structures[i], plans[i].scenario, study)
-        t = _arrow(study_columns(cols, study.structures[i], plans[i].scenario, study))
-        if writer is None:
-            writer = pq.ParquetWriter(str(tmp), t.schema, compression="zstd")
-        writer.write_table(t.cast(writer.schema))
-        n_runs += t.num_rows
-
-    try:
-        run_plans(plans, scheduler, sink, progress=progress, desc=f"study {name}")
-        extra = _extra_rows(study)  # runs the batch does not do (NMPC), one process each
-        if extra is not None:
-            t = _arrow(extra)
+        def sink(i: int, lo: int, table) -> None:
+            nonlocal writer, n_runs
+            cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}
+            cols = confirm_runs(cols, study.structures[i], plans[i].scenario, study)
+            t = _arrow(study_columns(cols, study.structures[i], plans[i].scenario, study))
             if writer is None:
                 writer = pq.ParquetWriter(str(tmp), t.schema, compression="zstd")
-            writer.write_table(t.select(writer.schema.names).cast(writer.schema))
+            writer.write_table(t.cast(writer.schema))
             n_runs += t.num_rows
-    finally:
-        if writer is not None:
-            writer.close()
-    os.replace(tmp, table_path)
-    runs_s = time.perf_counter() - t0
-    laws_s = 0.0
-    if study.get("laws_table", False):
-        t1 = time.perf_counter()
-        write_laws_table(study, out_dir)
-        laws_s = time.perf_counter() - t1
-    info = {
-        "study": name,
-        "small": small,
-        "scheduler": scheduler or "local batch",
-        "cores": _cores(),
-        "n_runs": n_runs,
-        "n_sweeps": len(plans),
-        "runs_s": runs_s,
-        "laws_s": laws_s,
-        "tol": study.tol,
-        "diverged_error": study.diverged_error,
-    }
-    (out_dir / "run.json").write_text(json.dumps(info, indent=2) + "\n")
-    summary, figures = write_report(out_dir, t_start=t0)
-    return StudyRun(out_dir, table_path, summary, figures, n_runs, runs_s, time.perf_counter() - t0)
+
+        try:
+            run_plans(plans, scheduler, sink, progress=progress, desc=f"study {name}")
+            extra = _extra_rows(study)  # runs the batch does not do (NMPC), one process each
+            if extra is not None:
+                t = _arrow(extra)
+                if writer is None:
+                    writer = pq.ParquetWriter(str(tmp), t.schema, compression="zstd")
+                writer.write_table(t.select(writer.schema.names).cast(writer.schema))
+                n_runs += t.num_rows
+        finally:
+            if writer is not None:
+                writer.close()
+        os.replace(tmp, table_path)
+        runs_s = time.perf_counter() - t0
+        laws_s = 0.0
+        if study.get("laws_table", False):
+            t1 = time.perf_counter()
+            write_laws_table(study, out_dir)
+            laws_s = time.perf_counter() - t1
+        info = {
+            "study": name,
+            "small": small,
+            "scheduler": scheduler or "local batch",
+            "cores": _cores(),
+            "n_runs": n_runs,
+            "n_sweeps": len(plans),
+            "runs_s": runs_s,
+            "laws_s": laws_s,
+            "tol": study.tol,
+            "diverged_error": study.diverged_error,
+        }
+        checks.write_text(out_dir / "run.json", json.dumps(info, indent=2) + "\n")
+        summary, figures = write_report(out_dir, t_start=t0)
+        return StudyRun(
+            out_dir, table_path, summary, figures, n_runs, runs_s, time.perf_counter() - t0
+        )
 
 
 def _cores() -> int:
