@@ -114,3 +114,222 @@ def test_numpy_scalars_are_numbers_in_sweep_specs():
 def test_booleans_are_not_numbers(call):
     with pytest.raises(wmr_sym.Error, match="must be"):
         call()
+
+
+# --------------------------------------------------------------------------------------
+# 3. one error family: what the new user got as raw Python/numpy/casadi exceptions
+# --------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def short_run():
+    return wmr_sym.simulate("paper", t_final=0.5)
+
+
+def _one_line(err: pytest.ExceptionInfo, *names: str) -> str:
+    text = str(err.value)
+    assert "\n" not in text and all(n in text for n in names), text
+    return text
+
+
+def test_the_family_has_one_base():
+    from wmr_sym.run.sweep import SweepSpecError
+    from wmr_sym.studies.spec import StudyError
+
+    family = [
+        wmr_sym.ScenarioError,
+        wmr_sym.RobotError,
+        wmr_sym.GeneratedFileError,
+        wmr_sym.DivergenceError,
+        wmr_sym.InputError,
+        wmr_sym.OutputError,
+        SweepSpecError,
+        StudyError,
+    ]
+    assert all(issubclass(cls, wmr_sym.Error) for cls in family)
+    assert issubclass(wmr_sym.ScenarioError, ValueError)  # old ``except ValueError`` still works
+
+
+def test_result_methods_name_the_bad_argument(short_run, tmp_path):
+    with pytest.raises(wmr_sym.Error) as err:
+        short_run.to_json(tmp_path)  # a folder: IsADirectoryError before
+    _one_line(err, str(tmp_path), "is a folder")
+    missing = tmp_path / "no" / "such" / "run.csv"
+    with pytest.raises(wmr_sym.OutputError) as err:
+        short_run.to_csv(missing)  # FileNotFoundError before
+    _one_line(err, str(missing), "does not exist")
+    assert not (tmp_path / "no").exists()
+    with pytest.raises(wmr_sym.Error) as err:
+        short_run.converged("a")  # numpy's TypeError before
+    _one_line(err, "tol", "'a'")
+    with pytest.raises(wmr_sym.Error):
+        short_run.summary(-1.0)
+
+
+def test_paper_figures_into_an_existing_file(short_run, tmp_path):
+    from wmr_sym.run import plots
+
+    f = tmp_path / "taken.txt"
+    f.write_text("mine\n")
+    with pytest.raises(wmr_sym.Error) as err:
+        plots.paper_figures(short_run, f)  # NotADirectoryError/FileExistsError before
+    _one_line(err, str(f), "is a file")
+    assert f.read_text() == "mine\n"
+
+
+P = [2.3, 0.28, 0.1, 0.04, 0.02, 0.01, 0.0021]
+
+
+@pytest.mark.parametrize(
+    "args, names",
+    [
+        (([0, 0], [1, 0.2], [0.1, 0.2], P), ["input q", "(2,)", "(3,)"]),
+        (([0, 0, 0], [1, 0.2], [0.1, 0.2], P[:5]), ["input p", "(5,)", "(7,)"]),
+        (([0, 0, 0], np.eye(2), [0.1, 0.2], P), ["input V", "(2, 2)"]),
+        (("abc", [1, 0.2], [0.1, 0.2], P), ["input q", "'abc'", "numbers"]),
+        (([0, 0, np.nan], [1, 0.2], [0.1, 0.2], P), ["input q", "nan", "finite"]),
+        (([0, 0, 0], [1, 0.2], [0.1, 0.2], P, 5), ["takes 4 inputs"]),
+    ],
+)
+def test_loaded_functions_check_their_inputs(args, names):
+    fd = wmr_sym.load_numpy("forward_dynamics")
+    with pytest.raises(wmr_sym.Error) as err:  # casadi's page-long RuntimeError before
+        fd(*args)
+    _one_line(err, *names)
+    assert fd(np.zeros((3, 1)), [1, 0.2], [0.1, 0.2], np.array([P])).shape == (2,)
+
+
+# --------------------------------------------------------------------------------------
+# 4. safe outputs: nothing created above an output; atomic files; one sweep per output
+# --------------------------------------------------------------------------------------
+def _cli(capsys, *argv: str) -> tuple[int, str, str]:
+    from wmr_sym.app import cli
+
+    code = cli.main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err.strip()
+
+
+def test_json_into_a_missing_folder_creates_nothing(capsys, tmp_path):
+    target = tmp_path / "nonexistent" / "dir" / "x.json"
+    code, _, err = _cli(capsys, "simulate", "paper", "--set", "t_final=0.5", "--json", str(target))
+    assert code == 2 and err.count("\n") == 0 and "does not exist" in err, err
+    assert not (tmp_path / "nonexistent").exists()  # the old code made the whole tree
+
+
+def test_outputs_are_written_atomically(short_run, tmp_path, monkeypatch):
+    """A write that fails half-way leaves the old file whole and no temporary behind."""
+    target = tmp_path / "run.json"
+    target.write_text("old\n")
+
+    def broken(self, text, *a, **k):
+        Path.write_bytes(self, text[:10].encode())
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(Path, "write_text", broken)
+    with pytest.raises(wmr_sym.OutputError, match="No space left"):
+        short_run.to_json(target)
+    monkeypatch.undo()
+    assert target.read_text() == "old\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.json"]
+
+
+SMALL_SWEEP = 'base = "paper"\nruns = 2\nseed = 1\n[overrides]\nt_final = 0.5\n'
+
+
+def test_a_second_sweep_on_the_same_output_is_refused(capsys, tmp_path):
+    """While one sweep holds OUT.lock a second is refused in one line, and the first's
+    output is untouched; once it is released the same command runs."""
+    from wmr_sym.model.checks import exclusive
+
+    spec = tmp_path / "s.toml"
+    spec.write_text(SMALL_SWEEP)
+    out = tmp_path / "o.parquet"
+    with exclusive(out, "--out", "another sweep"):  # the first sweep, mid-run
+        code, _, err = _cli(capsys, "sweep", str(spec), "--out", str(out), "--yes")
+        assert code == 2 and err.count("\n") == 0, err
+        assert "already writing it" in err and f"{out}.lock" in err
+        assert not out.exists() and not Path(f"{out}.parts").exists()
+    code, _, err = _cli(capsys, "sweep", str(spec), "--out", str(out))
+    assert code == 0 and out.is_file(), err
+    assert not Path(f"{out}.lock").exists()  # the lock file goes with the lock
+
+
+def test_the_lock_is_held_across_processes(tmp_path):
+    """flock, not a flag in memory: a lock held by another process refuses this one."""
+    from wmr_sym.model.checks import exclusive
+
+    out = tmp_path / "o.parquet"
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, pathlib; from wmr_sym.model.checks import exclusive\n"
+            f"with exclusive(pathlib.Path({str(out)!r})):\n"
+            "    print('held', flush=True); sys.stdin.readline()",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(wmr_sym.OutputError, match="already writing it"):
+            with exclusive(out):
+                pass
+    finally:
+        holder.communicate("\n", timeout=30)
+    with exclusive(out):  # released with the process
+        pass
+
+
+# --------------------------------------------------------------------------------------
+# 9. animate: the animation's length apart from the time it took
+# --------------------------------------------------------------------------------------
+def test_animate_reports_its_length_and_its_wall_time(capsys, tmp_path):
+    out = tmp_path / "r.gif"
+    code, text, err = _cli(
+        capsys, "animate", "line", "--set", "t_final=2", "--out", str(out), "--frames", "8",
+        "--fps", "4",
+    )  # fmt: skip
+    assert code == 0 and out.is_file(), err
+    assert "8 frames at 4 fps = 2.0 s of animation" in text
+    assert "t = 0..2 s of the run" in text and "s of wall time" in text
+
+
+# --------------------------------------------------------------------------------------
+# 5. guarded work: the estimate first, enormous work refused unless --yes
+# --------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "body",
+    [
+        "runs = 1000000000\n",  # 1e9 runs
+        "runs = 1\n[initial]\nx0 = {linspace = [0, 1, 100000]}\ny0 = {linspace = [0, 1, 1000000]}\n",
+    ],
+    ids=["1e9-runs", "1e11-grid"],
+)
+def test_enormous_sweeps_are_refused_without_yes(capsys, tmp_path, body):
+    spec = tmp_path / "big.toml"
+    spec.write_text('base = "paper"\nseed = 1\n' + body)
+    out = tmp_path / "big.parquet"
+    code, _, err = _cli(capsys, "sweep", str(spec), "--out", str(out), "--no-progress")
+    assert code == 2 and err.count("\n") == 0, err  # the old code started, silently
+    assert "runs, about" in err and "pass --yes" in err
+    assert not out.exists() and not Path(f"{out}.parts").exists()
+
+
+def test_the_estimate_is_printed_and_yes_lifts_the_guard(capsys, tmp_path):
+    from wmr_sym.run.sweep import MAX_RUNS, estimate, guard, plan
+
+    spec = tmp_path / "s.toml"
+    spec.write_text(SMALL_SWEEP)
+    code, _, err = _cli(capsys, "sweep", str(spec), "--out", str(tmp_path / "o.csv"))
+    assert code == 0
+    assert "sweep: 2 runs x " in err and "steps =" in err and "about" in err
+    big = estimate(plan(parse_spec({"base": "paper", "runs": MAX_RUNS + 1})))
+    assert big.runs == MAX_RUNS + 1 and big.run_steps > 300 * big.runs  # 20 s at <= 80 ms
+    with pytest.raises(wmr_sym.SweepSpecError, match="pass --yes"):
+        guard(big, yes=False)
+    guard(big, yes=True)  # let through
+    long = {"t_final": 1e7, "dt": 100.0}  # 1.25e8 steps per run
+    hour = estimate(plan(parse_spec({"base": "paper", "runs": 20, "overrides": long})))
+    with pytest.raises(wmr_sym.SweepSpecError, match="h\\) on"):  # 20 runs, hours of steps
+        guard(hour, yes=False)

@@ -124,6 +124,16 @@ def _set_help() -> str:
 SET_HELP = _set_help()
 
 
+def add_yes_argument(p: argparse.ArgumentParser, what: str) -> None:
+    """--yes: run a sweep or study above the work guard (1e7 runs or an estimated hour)."""
+    p.add_argument(
+        "--yes",
+        action="store_true",
+        help=f"run the {what} even above 1e7 runs or an estimated hour (the estimate is "
+        "printed first; without --yes such work is refused)",
+    )
+
+
 def add_set_argument(p: argparse.ArgumentParser, help: str = SET_HELP) -> None:
     """--set NAME=VALUE, repeatable, collected in ``args.overrides``."""
     p.add_argument(
@@ -414,6 +424,7 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
         action="store_true",
         help="keep the chunks an interrupted run of the same spec finished (FILE.parts/)",
     )
+    add_yes_argument(p, "sweep")
     p.set_defaults(func=sweep_command)
     return p
 
@@ -427,7 +438,14 @@ def sweep_command(args: argparse.Namespace) -> int:
     checks.writable_file(out, "--out")  # an unwritable output
     resume = bool(getattr(args, "resume", False))
     try:
-        run_sweep(args.spec, out, args.scheduler, progress=not args.no_progress, resume=resume)
+        run_sweep(
+            args.spec,
+            out,
+            args.scheduler,
+            progress=not args.no_progress,
+            resume=resume,
+            yes=args.yes,
+        )
     except OSError as exc:  # a scheduler that cannot be reached, or an unwritable file
         where = f"--scheduler {args.scheduler}" if args.scheduler else f"sweep -> {out}"
         raise SweepSpecError(f"{where}: {exc.strerror or exc}") from None
@@ -531,6 +549,7 @@ def _study_parser(sub) -> None:
         help="run on a Dask cluster: a scheduler address, or 'local' for a 2-worker LocalCluster",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
+    add_yes_argument(p, "study")
     p.set_defaults(func=run_study_command)
 
 
@@ -543,7 +562,15 @@ def run_study_command(args: argparse.Namespace) -> int:
     checks.writable_folder(args.out, "--out")
     progress = not args.quiet and sys.stderr.isatty()
     try:
-        res = run_study(args.name, args.out, args.small, args.scheduler, progress=progress)
+        res = run_study(
+            args.name,
+            args.out,
+            args.small,
+            args.scheduler,
+            progress=progress,
+            yes=args.yes,
+            quiet=args.quiet,
+        )
     except OSError as exc:  # a scheduler that cannot be reached, a full disk
         where = f"--scheduler {args.scheduler}" if args.scheduler else f"--out {args.out}"
         raise InputError(f"{where}: {exc.strerror or exc}") from None

@@ -635,6 +635,71 @@ class _Parts:
         return pq.ParquetWriter(str(path), schema, compression="zstd")
 
 
+# --------------------------------------------------------------------------------------
+# Guarded work: the estimate printed before a sweep or study, and the refusal above it
+# --------------------------------------------------------------------------------------
+MAX_RUNS = 10_000_000  # more runs than this need ``--yes`` (API: ``yes=True``)
+MAX_SECONDS = 3600.0  # so does an estimate above an hour
+#: core-seconds per run and RODAS4 step of the compiled batch (its doubled-step twin, the
+#: metrics and the bookkeeping included), measured on this project's 2-core machine at a
+#: load of 5-6: 2000 paper runs of 188 and 313 steps took 2.0e-6 s per run-step on 2
+#: cores. A constant, not a calibration: the estimate is an order of magnitude.
+RUN_STEP_CORE_S = 4e-6
+_SCHEDULE_SPAN = 100.0  # s: longer runs are counted by extrapolating the steps at H
+
+
+@dataclass(frozen=True)
+class Work:
+    """The size of a sweep or study before it starts: runs x RODAS4 steps, and seconds."""
+
+    runs: int
+    run_steps: int
+    seconds: float
+    cores: int
+
+    def line(self, what: str = "sweep") -> str:
+        hours = f", {self.seconds / 3600:.3g} h" if self.seconds >= 3600 else ""
+        return (
+            f"{what}: {self.runs:,} runs x {self.run_steps / max(self.runs, 1):,.0f} steps = "
+            f"{self.run_steps:.3g} run-steps, about {self.seconds:.3g} s{hours} on "
+            f"{self.cores} core(s) (compiling not included)"
+        )
+
+
+def _steps_per_run(pl: Plan) -> int:
+    from wmr_sym.integrate.rosenbrock import DEFAULT_STEP, cached_schedule
+
+    t_final = float(pl.scenario.sim["t_final"])
+    H = float(pl.spec.max_step or DEFAULT_STEP)
+    steps = len(cached_schedule(min(t_final, _SCHEDULE_SPAN), H))
+    return steps + max(0, math.ceil((t_final - _SCHEDULE_SPAN) / H))
+
+
+def estimate(plans: list[Plan] | Plan) -> Work:
+    """Runs x steps (from each plan's schedule) and the seconds they take at
+    :data:`RUN_STEP_CORE_S` on this machine's cores."""
+    from wmr_sym.run.batch import n_cores
+
+    plans = [plans] if isinstance(plans, Plan) else list(plans)
+    runs = sum(pl.n for pl in plans)
+    run_steps = sum(pl.n * _steps_per_run(pl) for pl in plans)
+    cores = n_cores()
+    return Work(runs, run_steps, run_steps * RUN_STEP_CORE_S / cores, cores)
+
+
+def guard(work: Work, yes: bool, what: str = "sweep", source: str = "") -> None:
+    """Refuse, in one line, work above :data:`MAX_RUNS` runs or :data:`MAX_SECONDS`
+    unless ``yes``."""
+    if yes or (work.runs <= MAX_RUNS and work.seconds <= MAX_SECONDS):
+        return
+    raise SweepSpecError(
+        f"{what}: {work.runs:,} runs, about {work.seconds:.3g} s ({work.seconds / 3600:.3g} h) "
+        f"on {work.cores} core(s): above the guard ({MAX_RUNS:.0e} runs or "
+        f"{MAX_SECONDS / 3600:g} h); pass --yes (API: yes=True) to run it",
+        source,
+    )
+
+
 def _bounds(n: int, chunk: int):
     """The chunks (lo, hi), generated (a billion runs need no list of them)."""
     return ((lo, min(n, lo + chunk)) for lo in range(0, n, chunk))
@@ -646,8 +711,13 @@ def run_sweep(
     scheduler: str | None = None,
     progress: bool = True,
     resume: bool = False,
+    yes: bool = False,
 ):
     """Run a sweep spec, chunk by chunk.
+
+    Before any run the work is estimated (:func:`estimate`: runs x steps, seconds; printed
+    on stderr with the progress bar or with an output file) and refused above :data:`MAX_RUNS` runs or an hour
+    unless ``yes`` (:func:`guard`).
 
     With ``out_path`` every finished chunk is written to ``<out>.parts/`` and the chunks
     are streamed into the output file at the end (memory does not grow with the number
@@ -660,27 +730,36 @@ def run_sweep(
     (``tcp://host:8786``). Same spec and seed give the same table and the same file bytes.
     """
     spec = load_spec(spec_path) if not isinstance(spec_path, SweepSpec) else spec_path
-    pl = plan(spec)
-    meta = _meta(pl)
-    chunk = max(1, spec.chunk)
     if out_path is None:
+        pl = _guarded_plan(spec, yes, progress)
         import pyarrow as pa
 
         tables: dict[int, Any] = {}
-        bounds = list(_bounds(pl.n, chunk))
+        bounds = list(_bounds(pl.n, max(1, spec.chunk)))
         _compute(pl, bounds, scheduler, progress, lambda lo, t: tables.__setitem__(lo, t))
         table = pa.concat_tables([tables[lo] for lo, _ in bounds])
-        return table.replace_schema_metadata(
-            {"wmr_sym.run.sweep": json.dumps(meta, sort_keys=True)}
-        )
-    out, fmt = _format(out_path)
+        meta = json.dumps(_meta(pl), sort_keys=True)
+        return table.replace_schema_metadata({"wmr_sym.run.sweep": meta})
+    out, fmt = _format(out_path)  # the output is checked, then locked, before any work
     with exclusive(out, "--out", "another sweep"):  # the file, its .parts and .tmp
-        parts = _Parts(out, fmt, meta, resume)
+        pl = _guarded_plan(spec, yes, True)
+        chunk = max(1, spec.chunk)
+        parts = _Parts(out, fmt, _meta(pl), resume)
         done = sum(hi - lo for lo, hi in _bounds(pl.n, chunk) if parts.done(lo))
         todo = ((lo, hi) for lo, hi in _bounds(pl.n, chunk) if not parts.done(lo))
         _compute(pl, todo, scheduler, progress, parts.write, done=done)
         parts.join(_bounds(pl.n, chunk))
     return out
+
+
+def _guarded_plan(spec: SweepSpec, yes: bool, show: bool) -> Plan:
+    """The spec's plan, its work estimated (printed on stderr when ``show``) and guarded."""
+    pl = plan(spec)
+    work = estimate(pl)
+    guard(work, yes, "sweep", spec.source)
+    if show:
+        print(work.line("sweep"), file=sys.stderr)
+    return pl
 
 
 def _compute(pl: Plan, bounds, scheduler, progress: bool, sink, done: int = 0) -> None:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +28,7 @@ import numpy as np
 
 from wmr_sym.model import checks
 from wmr_sym.model.loader import PARAM_NAMES
-from wmr_sym.run.sweep import METRIC_COLUMNS, SECTION_FIELDS, plan, run_plans
+from wmr_sym.run.sweep import METRIC_COLUMNS, SECTION_FIELDS, estimate, guard, plan, run_plans
 from wmr_sym.studies.report import write_report
 from wmr_sym.studies.spec import (
     Structure,
@@ -164,12 +165,16 @@ def run_study(
     small: bool = False,
     scheduler: str | None = None,
     progress: bool = True,
+    yes: bool = False,
+    quiet: bool = False,
 ) -> StudyRun:
     """Run the built-in study ``name`` into folder ``out`` and write its report.
 
     ``scheduler``: None runs on this machine's cores (compiled batch), ``"local"`` a
     two-worker Dask LocalCluster, else a Dask scheduler address. ``progress``: a tqdm bar
-    on stderr.
+    on stderr. The work is estimated first (runs x steps, seconds; printed on stderr unless
+    ``quiet``) and refused above 1e7 runs or an hour unless ``yes``
+    (:func:`wmr_sym.run.sweep.guard`).
     """
     import pyarrow.parquet as pq
 
@@ -178,6 +183,10 @@ def run_study(
     out_dir = checks.writable_folder(out, "--out")
     checks.scheduler_address(scheduler)
     plans = [plan(st.spec) for st in study.structures]
+    work = estimate(plans)
+    guard(work, yes, f"study {name}")
+    if not quiet:
+        print(work.line(f"study {name}"), file=sys.stderr)
     table_path = out_dir / f"{name}.parquet"
     with checks.exclusive(table_path, "--out", "another study"):  # one study per folder
         tmp = table_path.with_name(table_path.name + ".tmp")
