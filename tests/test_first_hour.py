@@ -17,7 +17,7 @@ import pytest
 
 import wmr_sym
 from wmr_sym.integrate.compiled import compiler
-from wmr_sym.run.sweep import parse_spec
+from wmr_sym.run.sweep import parse_spec, run_sweep
 
 needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 
@@ -333,3 +333,64 @@ def test_the_estimate_is_printed_and_yes_lifts_the_guard(capsys, tmp_path):
     hour = estimate(plan(parse_spec({"base": "paper", "runs": 20, "overrides": long})))
     with pytest.raises(wmr_sym.SweepSpecError, match="h\\) on"):  # 20 runs, hours of steps
         guard(hour, yes=False)
+
+
+# --------------------------------------------------------------------------------------
+# 6. meaningful tolerances
+# --------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "kw, name",
+    [
+        ({"reltol": 1, "abstol": 1}, "sim.abstol = 1"),
+        ({"reltol": 1e-2}, "sim.reltol = 0.01"),
+        ({"accuracy": 1e-2, "backend": "compiled"}, "accuracy = 0.01"),
+    ],
+)
+def test_tolerances_above_1e_3_are_refused(kw, name):
+    with pytest.raises(wmr_sym.ScenarioError) as err:  # centimetre errors without a word before
+        wmr_sym.simulate("paper", t_final=0.5, **kw)
+    _one_line(err, name, "at most 0.001", "validate=False")
+
+
+def test_validate_false_lets_loose_tolerances_through():
+    res = wmr_sym.simulate("paper", t_final=0.5, reltol=1, abstol=1, validate=False)
+    assert res.settings["integrator"]["reltol"] == res.settings["integrator"]["abstol"] == 1.0
+    assert res.settings["integrator"]["nsteps"] < 100  # it did run that loosely
+
+
+def test_a_sweep_refuses_a_loose_accuracy():
+    with pytest.raises(wmr_sym.SweepSpecError, match="accuracy: 0.01 must be at most 0.001"):
+        parse_spec({"base": "paper", "runs": 1, "accuracy": 1e-2})
+
+
+# --------------------------------------------------------------------------------------
+# 7. one rule for out-of-bound starts: simulate and sweep both refuse them, naming them
+# --------------------------------------------------------------------------------------
+def test_simulate_refuses_a_start_outside_the_bound():
+    with pytest.raises(wmr_sym.ScenarioError) as err:
+        wmr_sym.simulate("paper", x0=7, bound=5)
+    _one_line(err, "initial.x0 = 7", "sim.bound = 5")
+
+
+@pytest.mark.parametrize(
+    "initial, names",
+    [
+        ({"x0": {"values": [0.0, 1.0, 7.0]}}, ["initial.x0", "grid value 7", "sim.bound = 5"]),
+        ({"v0": {"linspace": [-6.0, 0.0, 4]}}, ["initial.v0", "grid value -6"]),
+        ({"y0": {"dist": "uniform", "low": 4.0, "high": 6.0}}, ["initial.y0: run ", "outside"]),
+    ],
+)
+def test_a_sweep_refuses_starts_outside_the_bound(initial, names):
+    """The old code recorded each as diverged with error_estimate = inf and accurate = true."""
+    spec = parse_spec(
+        {
+            "base": "paper",
+            "runs": 4,
+            "seed": 2,
+            "overrides": {"t_final": 0.5, "bound": 5.0},
+            "initial": initial,
+        }
+    )
+    with pytest.raises(wmr_sym.SweepSpecError) as err:
+        run_sweep(spec, None, progress=False)
+    _one_line(err, *names)

@@ -106,9 +106,13 @@ k_x = { values = [4.0, 8.0] }
 def _rule_text(rule: S.Rule) -> str:
     if rule.kind == "string":
         return " \\| ".join(f"`{c}`" for c in rule.choices) if rule.choices else "string"
-    return {"": "number", ">0": "number > 0", ">=0": "number >= 0", "int>=1": "integer >= 1"}[
-        rule.check
-    ]
+    return {
+        "": "number",
+        ">0": "number > 0",
+        ">=0": "number >= 0",
+        "int>=1": "integer >= 1",
+        "tolerance": f"0 < number <= {S.MAX_TOLERANCE:g}",
+    }[rule.check]
 
 
 def _show(value: Any) -> str:

@@ -39,6 +39,9 @@ REFERENCE_KINDS = ("unicycle", "line", "figure8", "csv")
 INTEGRATORS = ("auto", "cvodes", "idas", "rodas4")  # see wmr_sym.run.sim.simulate
 MAX_POINTS = 1_000_000  # largest output grid a scenario may ask for
 MAX_INTERVALS = 1000  # longest NMPC horizon, in sampling periods
+#: the loosest integrator tolerance a validated run accepts (abstol, reltol, simulate's
+#: accuracy, a sweep's accuracy): at reltol = abstol = 1 the paper run is off by 1-3 cm
+MAX_TOLERANCE = 1e-3
 
 
 def __getattr__(name: str) -> Any:
@@ -78,6 +81,11 @@ class Rule:
             return f"{what} must be > 0"
         if self.check == ">=0" and not value >= 0:
             return f"{what} must be >= 0"
+        if self.check == "tolerance" and not 0 < value <= MAX_TOLERANCE:
+            return (
+                f"{what} must be > 0 and at most {MAX_TOLERANCE:g} (looser tolerances give "
+                "centimetre errors; validate=False lets it through)"
+            )
         if self.check == "int>=1" and not (value == int(value) and value >= 1):
             return f"{what} must be a whole number >= 1"
         return None
@@ -161,8 +169,12 @@ SCHEMA: dict[str, dict[str, Rule]] = {
             doc="auto: rodas4 when compiled, else cvodes; cvodes and idas (SUNDIALS) use "
             "abstol/reltol, rodas4 the accuracy argument of simulate",
         ),
-        "abstol": _num("", "absolute tolerance of the integrator", ">0", "a tolerance"),
-        "reltol": _num("", "relative tolerance of the integrator", ">0", "a tolerance"),
+        "abstol": _num(
+            "", "absolute tolerance of the integrator, <= 1e-3", "tolerance", "a tolerance"
+        ),
+        "reltol": _num(
+            "", "relative tolerance of the integrator, <= 1e-3", "tolerance", "a tolerance"
+        ),
     },
     # variant = "nmpc" only (wmr_sym.loop.controllers.nmpc); the torque bound is sim.tau_max
     "nmpc": {
@@ -452,17 +464,19 @@ class Scenario:
             raise _fail("nmpc", "horizon", horizon, why, self.source)
 
     def _validate_initial_bound(self) -> None:
-        """The initial state must lie inside sim.bound, or the run "diverges" at t = 0."""
+        """The initial state must lie inside sim.bound, or the run "diverges" at t = 0
+        (:func:`outside_bound`, the rule sweeps apply to every run too)."""
         bound = self.sim["bound"]
-        state = dict(zip(("x0", "y0", "phi0_deg", "v0", "omega0"), self.q0 + self.V0, strict=True))
-        for name, value in state.items():
-            if abs(value) > bound:
-                shown = f"{value:g} rad" if name == "phi0_deg" else f"{value:g}"
-                why = (
-                    f"the initial state ({shown}) lies outside sim.bound = {bound:g}, the "
-                    "divergence bound on |x|, |y|, |phi| (rad), |v|, |omega|; raise sim.bound"
-                )
-                raise _fail("initial", name, self.initial[name], why, self.source)
+        hit = outside_bound([self.q0 + self.V0], bound)
+        if hit is not None:
+            name = INITIAL_NAMES[hit[1]]
+            value = (self.q0 + self.V0)[hit[1]]
+            shown = f"{value:g} rad" if name == "phi0_deg" else f"{value:g}"
+            why = (
+                f"the initial state ({shown}) lies outside sim.bound = {bound:g}, the "
+                "divergence bound on |x|, |y|, |phi| (rad), |v|, |omega|; raise sim.bound"
+            )
+            raise _fail("initial", name, self.initial[name], why, self.source)
 
     def _param_rules(self, section: str) -> dict[str, Rule]:
         """The rules of [params] or [plant]: the paper's, or the robot's from its manifest."""
@@ -534,6 +548,24 @@ class Scenario:
             "robot": self.robot,
             "plant_robot": self.plant_robot or self.robot,
         }
+
+
+#: the [initial] fields in the order of the state [x, y, phi, v, omega] (phi in degrees)
+INITIAL_NAMES = ("x0", "y0", "phi0_deg", "v0", "omega0")
+
+
+def outside_bound(X0: Any, bound: float) -> tuple[int, int] | None:
+    """The one rule for starts: (row, column) of the first initial state (rows [x, y,
+    phi (rad), v, omega]) with an entry outside ``sim.bound`` (or not finite), else None.
+    ``simulate`` refuses such a start; a sweep refuses a run drawn there (one line naming
+    the run), instead of recording a divergence at t = 0."""
+    import numpy as np
+
+    bad = ~(np.abs(np.atleast_2d(np.asarray(X0, dtype=float))) <= bound)
+    if not bad.any():
+        return None
+    i = int(np.argmax(bad.any(axis=1)))
+    return i, int(np.argmax(bad[i]))
 
 
 def check_grid(t_final: Any, dt: Any, source: str = "", strict: bool = True) -> None:

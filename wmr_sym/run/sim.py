@@ -32,7 +32,7 @@ from wmr_sym.loop.closed_loop import ClosedLoop, closed_loop, cvodes_options
 from wmr_sym.loop.controllers import Controller, SampledRun, controller
 from wmr_sym.loop.errors import DivergenceError, ScenarioError, check_divergence, fmt_values
 from wmr_sym.loop.reference import make_reference
-from wmr_sym.loop.scenario import POINTS, VARIANTS, Scenario, load_scenario
+from wmr_sym.loop.scenario import MAX_TOLERANCE, POINTS, VARIANTS, Scenario, load_scenario
 from wmr_sym.model.checks import is_number
 from wmr_sym.run.results import SimResult
 
@@ -252,6 +252,11 @@ def simulate(
         )
     if not is_number(accuracy) or not accuracy > 0:
         raise ScenarioError(f"accuracy = {accuracy!r}: must be a number > 0")
+    if validate and accuracy > MAX_TOLERANCE:
+        raise ScenarioError(
+            f"accuracy = {accuracy!r}: must be at most {MAX_TOLERANCE:g} (looser gives "
+            "centimetre errors; validate=False lets it through)"
+        )
     sc = prepare(scenario, variant, point, overrides, validate)
     sim = sc.sim
     if sim["variant"] not in VARIANTS:

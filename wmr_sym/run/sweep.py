@@ -49,7 +49,14 @@ from typing import Any
 
 import numpy as np
 
-from wmr_sym.loop.scenario import GAIN_NAMES, ScenarioError, read_toml
+from wmr_sym.loop.scenario import (
+    GAIN_NAMES,
+    INITIAL_NAMES,
+    MAX_TOLERANCE,
+    ScenarioError,
+    outside_bound,
+    read_toml,
+)
 from wmr_sym.model.checks import (
     OutputError,
     atomic_output,
@@ -289,6 +296,8 @@ def parse_spec(doc: dict[str, Any], source: str = "", name: str = "") -> SweepSp
     for key in ("tol", "max_step", "accuracy"):
         if key in top and not top[key] > 0:
             raise _fail(source, key, f"{top[key]} must be > 0")
+    if top.get("accuracy", 0) > MAX_TOLERANCE:
+        raise _fail(source, "accuracy", f"{top['accuracy']} must be at most {MAX_TOLERANCE:g}")
     return SweepSpec(
         base=top.get("base", "paper"),
         runs=int(runs),
@@ -385,6 +394,18 @@ def plan(spec: SweepSpec) -> Plan:
     except ScenarioError as exc:
         raise SweepSpecError(f"base = {spec.base!r}: {exc}", spec.source) from None
     pl = Plan(spec, sc)
+    bound = float(sc.sim["bound"])
+    for f in spec.grid_fields:  # every grid point of a start, not only the first block's
+        if f.section == "initial":
+            values = np.asarray(f.args[:2] if f.linspace else f.args)
+            rad = np.radians(values) if f.name == "phi0_deg" else values
+            bad = ~(np.abs(rad) <= bound)
+            if bad.any():
+                raise SweepSpecError(
+                    f"{f.label}: grid value {values[np.argmax(bad)]:.6g} starts outside "
+                    f"sim.bound = {bound:g}; narrow the grid or raise sim.bound in [overrides]",
+                    spec.source,
+                )
     pl.chunk(0, min(pl.n, DRAW_BLOCK))  # most bad distributions show in the first block
     return pl
 
@@ -446,11 +467,28 @@ def _inputs(pl: Plan, lo: int, hi: int) -> Inputs:
     initial = np.column_stack(
         [init["x0"], init["y0"], np.radians(init["phi0_deg"]), init["v0"], init["omega0"]]
     )
+    _check_bound(spec, initial, init, float(sc.sim["bound"]), lo)
     return Inputs(
         initial=initial,
         plant=np.column_stack([plant[k] for k in sc.plant_names]),
         gains=np.column_stack([gains[k] for k in SECTION_FIELDS["gains"]]),
         columns=columns,
+    )
+
+
+def _check_bound(spec: SweepSpec, initial: np.ndarray, init, bound: float, lo: int) -> None:
+    """Simulate's rule for starts, per run: a run drawn outside sim.bound is refused in one
+    line (it would "diverge" at t = 0, recorded with error_estimate = inf)."""
+    hit = outside_bound(initial, bound)
+    if hit is None:
+        return
+    i, j = hit
+    name = INITIAL_NAMES[j]
+    raise SweepSpecError(
+        f"initial.{name}: run {lo + i} starts at {name} = {init[name][i]:.6g}, outside "
+        f"sim.bound = {bound:g} (|x|, |y|, |phi| in rad, |v|, |omega|); narrow the "
+        "distribution or the grid, or raise sim.bound in [overrides]",
+        spec.source,
     )
 
 
