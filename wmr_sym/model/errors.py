@@ -8,7 +8,7 @@ install). ``except wmr_sym.Error`` catches them all.
 area                      class (where)                                       CLI exit
 ========================  ==================================================  ==========
 settings, paths, output   ``InputError``, ``OutputError`` (model.checks)      2
-robots                    ``RobotError`` (model.loader)                       2
+robots, function names    ``RobotError``, ``UnknownFunctionError`` (loader)   2
 generated files           ``GeneratedFileError`` (model.loader)               1
 scenarios, arguments      ``ScenarioError`` (loop.errors)                     2
 sweeps                    ``SweepSpecError`` (run.sweep)                      2
@@ -30,3 +30,6 @@ class Error(Exception):
     def __init__(self, message: object = "", source: str = ""):
         super().__init__(" ".join(str(message).split()))  # always one line
         self.source = source
+
+    def __str__(self) -> str:  # the message itself, also for the KeyError subclasses
+        return str(self.args[0]) if self.args else ""

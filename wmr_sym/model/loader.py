@@ -34,6 +34,10 @@ class GeneratedFileError(Error, RuntimeError):
     """A generated file is missing, edited, or unreadable by the installed CasADi."""
 
 
+class UnknownFunctionError(Error, KeyError):
+    """``load(name)`` of a name the manifest does not list (a KeyError, as before)."""
+
+
 class RobotError(Error, ValueError):
     """An unknown robot name or a folder without generated functions (one-line message)."""
 
@@ -136,7 +140,9 @@ def signature(name: str, robot: str | Path | None = None) -> dict[str, list[dict
 def _entry(name: str, robot: str | Path | None) -> dict:
     entry = manifest(robot)["functions"].get(name)
     if entry is None:
-        raise KeyError(f"no generated function {name!r}; available: {', '.join(names(robot))}")
+        raise UnknownFunctionError(
+            f"no generated function {name!r}; available: {', '.join(names(robot))}"
+        )
     return entry
 
 
