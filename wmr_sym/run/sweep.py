@@ -791,7 +791,11 @@ def run_sweep(
 
 
 def _guarded_plan(spec: SweepSpec, yes: bool, show: bool) -> Plan:
-    """The spec's plan, its work estimated (printed on stderr when ``show``) and guarded."""
+    """The spec's plan, its work estimated (printed on stderr when ``show``) and guarded;
+    the compiled-library cache folder is checked first (the batch compiles into it)."""
+    from wmr_sym.integrate.compiled import cache_dir
+
+    cache_dir()
     pl = plan(spec)
     work = estimate(pl)
     guard(work, yes, "sweep", spec.source)

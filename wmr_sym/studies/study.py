@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from wmr_sym.integrate.compiled import cache_dir
 from wmr_sym.model import checks
 from wmr_sym.model.loader import PARAM_NAMES
 from wmr_sym.run.sweep import METRIC_COLUMNS, SECTION_FIELDS, estimate, guard, plan, run_plans
@@ -182,6 +183,7 @@ def run_study(
     study = load_study(name, small)
     out_dir = checks.writable_folder(out, "--out")
     checks.scheduler_address(scheduler)
+    cache_dir()  # the compiled-library cache: checked before any work too
     plans = [plan(st.spec) for st in study.structures]
     work = estimate(plans)
     guard(work, yes, f"study {name}")
