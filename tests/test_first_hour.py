@@ -67,6 +67,17 @@ def test_a_corrupt_cache_entry_is_rebuilt_with_one_warning(tmp_path):
     assert "-fopenmp failed" not in err  # the old false diagnosis
     again, err = _probe(cache)
     assert again == clean and "corrupt" not in err  # healed for good
+    loop_lib = next(lib for lib in libs if "batch" not in lib.name)
+    loop_lib.write_bytes(b"")  # the CLI: one warning line, then the run
+    env = {**os.environ, "WMR_SYM_CACHE": str(cache)}
+    argv = ["simulate", "paper", "--backend", "compiled", "--set", "t_final=1"]
+    cli = [sys.executable, "-m", "wmr_sym.app.cli", *argv]
+    out = subprocess.run(cli, capture_output=True, text=True, env=env, timeout=600)
+    assert out.returncode == 0 and "final error" in out.stdout, out.stderr
+    assert out.stderr.splitlines() == [
+        f"wmr-sym: warning: corrupt cache entry {loop_lib}: its sha256 does not match the one "
+        "recorded when it was built (0 bytes); deleted and rebuilt"
+    ]
 
 
 # --------------------------------------------------------------------------------------
@@ -394,3 +405,31 @@ def test_a_sweep_refuses_starts_outside_the_bound(initial, names):
     with pytest.raises(wmr_sym.SweepSpecError) as err:
         run_sweep(spec, None, progress=False)
     _one_line(err, *names)
+
+
+# --------------------------------------------------------------------------------------
+# 8. outputs checked before the work: each refusal comes at once, with nothing written
+# --------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "argv, names",
+    [
+        (["paper", "--out", "{file}"], ["--out", "is a file"]),
+        (["study", "roa", "--small", "--out", "{file}"], ["--out", "is a file"]),
+        (["sweep", "{spec}", "--out", "{tmp}/no/x.parquet"], ["does not exist"]),
+        (["sweep", "{spec}", "--out", "{tmp}/x.txt"], ["unknown extension"]),
+        (["animate", "line", "--out", "{tmp}/no/x.gif"], ["does not exist"]),
+        (["simulate", "paper", "--csv", "{tmp}"], ["--csv", "is a folder"]),
+    ],
+)
+def test_outputs_are_checked_before_the_work(capsys, tmp_path, argv, names):
+    import time
+
+    (tmp_path / "taken").write_text("mine\n")
+    (tmp_path / "s.toml").write_text(SMALL_SWEEP)
+    fill = {"file": tmp_path / "taken", "spec": tmp_path / "s.toml", "tmp": tmp_path}
+    t0 = time.perf_counter()
+    code, out, err = _cli(capsys, *(a.format(**fill) for a in argv))
+    assert code == 2 and err.count("\n") == 0 and err.startswith("wmr-sym: error: "), err
+    assert all(n in err for n in names), err
+    assert time.perf_counter() - t0 < 5  # refused before any derivation, run or draw
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml", "taken"]

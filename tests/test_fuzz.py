@@ -22,8 +22,8 @@ from wmr_sym.loop.scenario import (
 from wmr_sym.run.sweep import SECTION_FIELDS, TOP_LEVEL, parse_spec, plan
 
 BUDGET = {"deadline": None, "derandomize": True, "database": None}
-FAST = settings(max_examples=100, suppress_health_check=[HealthCheck.too_slow], **BUDGET)
-RUNS = settings(max_examples=30, suppress_health_check=[HealthCheck.too_slow], **BUDGET)
+FAST = settings(max_examples=300, suppress_health_check=[HealthCheck.too_slow], **BUDGET)
+RUNS = settings(max_examples=60, suppress_health_check=[HealthCheck.too_slow], **BUDGET)
 
 #: what a user may type or compute: numbers of every kind and size, numpy scalars,
 #: booleans, strings, None, lists, tables

@@ -21,6 +21,7 @@ import json
 import os
 import sys
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
@@ -743,8 +744,23 @@ def _one_line(exc: BaseException) -> str:
     return text or type(exc).__name__
 
 
+def _warning_line(message, category, filename, lineno, line=None) -> str:
+    """A warning as the CLI prints it: one line, ``wmr-sym: warning: ...`` (no source line)."""
+    return f"{PROG}: warning: {' '.join(str(message).split())}\n"
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``wmr-sym``; returns the exit code."""
+    """Entry point of ``wmr-sym``; returns the exit code. Warnings (a corrupt cache entry
+    rebuilt, no compiler, ...) print as one line each while it runs."""
+    shown = warnings.formatwarning
+    warnings.formatwarning = _warning_line
+    try:
+        return _main(argv)
+    finally:
+        warnings.formatwarning = shown
+
+
+def _main(argv: list[str] | None) -> int:
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
