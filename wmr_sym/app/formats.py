@@ -33,8 +33,8 @@ SWEEP_KEY_DOCS = {
     "chunk": "runs drawn, integrated and written together (one Parquet row group; one "
     "Dask task with --scheduler); >= 1",
     "max_step": "largest RODAS4 step in s (> 0); default: the batch's",
-    "accuracy": "largest accepted estimate of a run's final-state error (> 0; a run over it "
-    "is redone with every step halved, up to 4 times); default 1e-6",
+    "accuracy": "largest accepted estimate of a run's final-state error (> 0 and at most "
+    "1e-3; a run over it is redone with every step halved, up to 4 times); default 1e-6",
     "description": "free text",
     "name": "name recorded in the output; default: the file's stem",
 }
@@ -66,7 +66,8 @@ SECTION_DOCS = {
 }
 
 SWEEP_SECTION_DOCS = {
-    "initial": "the robot's initial state (as the scenario's [initial]; phi0_deg in degrees)",
+    "initial": "the robot's initial state (as the scenario's [initial]; phi0_deg in degrees); "
+    "a grid value or a drawn start outside the base's `sim.bound` is refused, naming the run",
     "mismatch": "plant = base plant x factor, per Table I symbol; the controller keeps its model "
     "(a factor of 1 is no mismatch)",
     "gains": "gains (as the scenario's [gains])",
