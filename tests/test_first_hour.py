@@ -433,3 +433,27 @@ def test_outputs_are_checked_before_the_work(capsys, tmp_path, argv, names):
     assert all(n in err for n in names), err
     assert time.perf_counter() - t0 < 5  # refused before any derivation, run or draw
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml", "taken"]
+
+
+@pytest.mark.parametrize(
+    "call, names",
+    [
+        (lambda: run_sweep(3, None, progress=False), ["spec = 3"]),
+        (lambda: run_sweep("sweep_paper_mc", None, scheduler="foo"), ["--scheduler foo"]),
+        (lambda: parse_spec([]), ["spec", "list"]),
+        (lambda: wmr_sym.simulate("paper", validate="yes"), ["validate = 'yes'"]),
+        (lambda: wmr_sym.load("nosuch"), ["'nosuch'", "available"]),
+    ],
+)
+def test_more_api_arguments_are_named(call, names, tmp_path):
+    with pytest.raises(wmr_sym.Error) as err:  # TypeError, ValueError, AttributeError, KeyError
+        call()
+    _one_line(err, *names)
+
+
+def test_figures_of_something_else_than_a_result(tmp_path):
+    from wmr_sym.run import plots
+
+    with pytest.raises(wmr_sym.Error) as err:
+        plots.paper_figures(3, tmp_path / "figs")  # AttributeError before
+    _one_line(err, "res = int", "SimResult")

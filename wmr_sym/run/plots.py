@@ -18,7 +18,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from wmr_sym.loop.controllers import NAMES
-from wmr_sym.model.checks import atomic_output, writable_folder
+from wmr_sym.model.checks import ArgumentError, atomic_output, writable_folder
 
 if TYPE_CHECKING:  # annotations only: SimResult.plot() imports this module
     from wmr_sym.run.results import SimResult
@@ -94,8 +94,12 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def _folder(out: str | Path) -> Path:
-    """The figures' folder, checked and created before anything is drawn (one line)."""
+def _folder(out: str | Path, *results: object) -> Path:
+    """The figures' folder, checked and created before anything is drawn (one line); the
+    results checked to be results."""
+    for res in results:  # by its attributes: results.py imports this module
+        if not all(hasattr(res, a) for a in ("t", "q_p", "settings")):
+            raise ArgumentError(f"res = {type(res).__name__}: expected a SimResult (simulate's)")
     return writable_folder(out, "out")
 
 
@@ -159,7 +163,7 @@ def _wrapped(values: np.ndarray, i: int) -> np.ndarray:
 
 def paper_figures(res: SimResult, out: str | Path) -> list[Path]:
     """Figs. 3-9 of the paper for one run; returns the PNG paths."""
-    out = _folder(out)
+    out = _folder(out, res)
     paths = []
     which = "robot (tracked point)"
     for num, i, sym, unit, stem in _TRACKING:
@@ -247,7 +251,7 @@ def _lyapunov(ax, res: SimResult) -> None:
 
 def extra_figures(res: SimResult, out: str | Path) -> list[Path]:
     """V against V_c, the wheel torques, and W, Vz, Wc for one run."""
-    out = _folder(out)
+    out = _folder(out, res)
     paths = []
     fig = Figure(figsize=(7.0, 5.6), layout="constrained")
     axes = fig.subplots(2, 1, sharex=True)
@@ -317,7 +321,7 @@ def overview(res: SimResult) -> Figure:
 def variant_figures(results: Mapping[tuple[str, str], SimResult], out: str | Path) -> list[Path]:
     """The variants side by side: errors per tracked point, XY paths, |e_xy| on a log
     scale, Lyapunov functions (W only for nmpc: Wc is a law's), torques."""
-    out = _folder(out)
+    out = _folder(out, *results.values())
     points = sorted({p for _, p in results}, key=["com", "axle"].index)
     variants = sorted({v for v, _ in results}, key=VARIANT_ORDER.index)
     style = {v: VARIANT_STYLE.get(v, {"color": f"C{i}"}) for i, v in enumerate(variants)}

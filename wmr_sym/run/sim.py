@@ -250,6 +250,8 @@ def simulate(
         raise ScenarioError(
             f"backend = {backend!r}: unknown backend; expected one of {', '.join(BACKENDS)}"
         )
+    if not isinstance(validate, bool):
+        raise ScenarioError(f"validate = {validate!r}: must be True or False")
     if not is_number(accuracy) or not accuracy > 0:
         raise ScenarioError(f"accuracy = {accuracy!r}: must be a number > 0")
     if validate and accuracy > MAX_TOLERANCE:

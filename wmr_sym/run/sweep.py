@@ -63,6 +63,7 @@ from wmr_sym.model.checks import (
     exclusive,
     is_integer,
     is_number,
+    scheduler_address,
     writable_file,
     write_text,
 )
@@ -244,6 +245,8 @@ def _parse_field(section: str, name: str, value: Any, source: str) -> Field:
 
 def parse_spec(doc: dict[str, Any], source: str = "", name: str = "") -> SweepSpec:
     """A validated :class:`SweepSpec` from parsed TOML; SweepSpecError names the bad field."""
+    if not isinstance(doc, dict):
+        raise _fail(source, "spec", f"{type(doc).__name__} given; expected a table (dict)")
     top: dict[str, Any] = {}
     fields: list[Field] = []
     overrides: dict[str, Any] = {}
@@ -324,6 +327,8 @@ def builtin_spec_dir() -> Path:
 
 def load_spec(path: str | Path) -> SweepSpec:
     """Read a sweep spec: a TOML path, or the name of a built-in ``sweep_*.toml``."""
+    if not isinstance(path, str | os.PathLike):
+        raise SweepSpecError(f"spec = {path!r}: expected a TOML path or a built-in name")
     p = Path(path).expanduser()
     if not p.is_file() and not str(path).endswith(".toml"):
         cand = builtin_spec_dir() / f"{path}.toml"
@@ -767,6 +772,7 @@ def run_sweep(
     two-worker Dask LocalCluster; any other string is a Dask scheduler address
     (``tcp://host:8786``). Same spec and seed give the same table and the same file bytes.
     """
+    scheduler_address(scheduler)  # a malformed address: one line, before anything else
     spec = load_spec(spec_path) if not isinstance(spec_path, SweepSpec) else spec_path
     if out_path is None:
         pl = _guarded_plan(spec, yes, progress)
