@@ -457,3 +457,13 @@ def test_figures_of_something_else_than_a_result(tmp_path):
     with pytest.raises(wmr_sym.Error) as err:
         plots.paper_figures(3, tmp_path / "figs")  # AttributeError before
     _one_line(err, "res = int", "SimResult")
+
+
+def test_a_second_study_in_the_same_folder_is_refused(capsys, tmp_path):
+    from wmr_sym.model.checks import exclusive
+
+    with exclusive(tmp_path / "roa.parquet", "--out", "another study"):
+        code, _, err = _cli(capsys, "study", "roa", "--small", "--out", str(tmp_path))
+    assert code == 2 and err.count("\n") == 0, err
+    assert "another study is already writing it" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # nothing of the second study

@@ -184,13 +184,13 @@ def run_study(
     out_dir = checks.writable_folder(out, "--out")
     checks.scheduler_address(scheduler)
     cache_dir()  # the compiled-library cache: checked before any work too
-    plans = [plan(st.spec) for st in study.structures]
-    work = estimate(plans)
-    guard(work, yes, f"study {name}")
-    if not quiet:
-        print(work.line(f"study {name}"), file=sys.stderr)
     table_path = out_dir / f"{name}.parquet"
     with checks.exclusive(table_path, "--out", "another study"):  # one study per folder
+        plans = [plan(st.spec) for st in study.structures]
+        work = estimate(plans)
+        guard(work, yes, f"study {name}")
+        if not quiet:
+            print(work.line(f"study {name}"), file=sys.stderr)
         tmp = table_path.with_name(table_path.name + ".tmp")
         writer = None
         n_runs = 0
