@@ -21,6 +21,7 @@ import json
 import os
 import sys
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
@@ -38,6 +39,7 @@ from wmr_sym.loop.scenario import (
 )
 from wmr_sym.model import checks
 from wmr_sym.model.checks import InputError
+from wmr_sym.model.errors import Error
 from wmr_sym.model.loader import GeneratedFileError
 from wmr_sym.run.sim import BACKENDS, DivergenceError
 from wmr_sym.run.sweep import SweepSpecError, run_sweep
@@ -57,6 +59,7 @@ EXIT_CODES: list[tuple[type[BaseException], int]] = [
     (InputError, 2),
     (DivergenceError, 3),
     (GeneratedFileError, 1),
+    (Error, 2),  # the rest of the family (RobotError, ...): a user's mistake
 ]
 
 #: name -> builder(subparsers); filled by :func:`subcommand`.
@@ -171,6 +174,16 @@ def _set_help() -> str:
 SET_HELP = _set_help()
 
 
+def add_yes_argument(p: argparse.ArgumentParser, what: str) -> None:
+    """--yes: run a sweep or study above the work guard (1e7 runs or an estimated hour)."""
+    p.add_argument(
+        "--yes",
+        action="store_true",
+        help=f"run the {what} even above 1e7 runs or an estimated hour (the estimate is "
+        "printed first; without --yes such work is refused)",
+    )
+
+
 def add_set_argument(p: argparse.ArgumentParser, help: str = SET_HELP) -> None:
     """--set NAME=VALUE, repeatable, collected in ``args.overrides``."""
     p.add_argument(
@@ -193,17 +206,14 @@ def _fmt(values, digits: int = 4) -> str:
     return "[" + ", ".join(f"{v: .{digits}g}" for v in values) + "]"
 
 
-def _write(path: Path, text: str) -> None:
-    """Write ``text`` to ``path``; ``-`` is standard output."""
+def _write(path: Path, text: str, what: str = "path") -> None:
+    """Write ``text`` to ``path`` atomically (nothing created above it); ``-`` is standard
+    output."""
     if str(path) == checks.STDOUT:
         sys.stdout.write(text)
         sys.stdout.flush()
         return
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text)
-    except OSError as exc:
-        raise UsageError(f"cannot write {path}: {exc.strerror or exc}") from None
+    checks.write_text(path, text, what)
 
 
 # --------------------------------------------------------------------------------------
@@ -261,9 +271,9 @@ def run_simulate(args: argparse.Namespace) -> int:
         lines.append(_nmpc_line(s["nmpc"]))
     print("\n".join(lines), file=info)
     if args.json:
-        _write(args.json, json.dumps(summary, indent=2) + "\n")
+        _write(args.json, json.dumps(summary, indent=2) + "\n", "--json")
     if args.csv:
-        _write(args.csv, res.to_csv())
+        _write(args.csv, res.to_csv(), "--csv")
     return 0
 
 
@@ -297,7 +307,7 @@ def _animate_parser(sub) -> None:
 
 
 def run_animate(args: argparse.Namespace) -> int:
-    from wmr_sym.app.animate import FORMATS, animate
+    from wmr_sym.app.animate import FORMATS, animate, length
     from wmr_sym.run.sim import simulate
 
     if args.out.suffix.lower() not in FORMATS:
@@ -307,7 +317,12 @@ def run_animate(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     res = simulate(sc)
     path = animate(res, args.out, fps=args.fps, frames=args.frames)
-    print(f"{path} ({args.frames} frames at {args.fps} fps, {time.perf_counter() - t0:.1f} s)")
+    n = length(res, args.fps, args.frames)
+    print(
+        f"{path}: {n['frames']} frames at {n['fps']} fps = {n['seconds']:.1f} s of animation "
+        f"showing t = 0..{n['simulated_s']:g} s of the run (simulated and drawn in "
+        f"{time.perf_counter() - t0:.1f} s of wall time)"
+    )
     return 0
 
 
@@ -462,6 +477,7 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
         action="store_true",
         help="keep the chunks an interrupted run of the same spec finished (FILE.parts/)",
     )
+    add_yes_argument(p, "sweep")
     p.set_defaults(func=sweep_command)
     return p
 
@@ -475,7 +491,14 @@ def sweep_command(args: argparse.Namespace) -> int:
     checks.writable_file(out, "--out")  # an unwritable output
     resume = bool(getattr(args, "resume", False))
     try:
-        run_sweep(args.spec, out, args.scheduler, progress=not args.no_progress, resume=resume)
+        run_sweep(
+            args.spec,
+            out,
+            args.scheduler,
+            progress=not args.no_progress,
+            resume=resume,
+            yes=args.yes,
+        )
     except OSError as exc:  # a scheduler that cannot be reached, or an unwritable file
         where = f"--scheduler {args.scheduler}" if args.scheduler else f"sweep -> {out}"
         raise SweepSpecError(f"{where}: {exc.strerror or exc}") from None
@@ -579,6 +602,7 @@ def _study_parser(sub) -> None:
         help="run on a Dask cluster: a scheduler address, or 'local' for a 2-worker LocalCluster",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
+    add_yes_argument(p, "study")
     p.set_defaults(func=run_study_command)
 
 
@@ -591,7 +615,15 @@ def run_study_command(args: argparse.Namespace) -> int:
     checks.writable_folder(args.out, "--out")
     progress = not args.quiet and sys.stderr.isatty()
     try:
-        res = run_study(args.name, args.out, args.small, args.scheduler, progress=progress)
+        res = run_study(
+            args.name,
+            args.out,
+            args.small,
+            args.scheduler,
+            progress=progress,
+            yes=args.yes,
+            quiet=args.quiet,
+        )
     except OSError as exc:  # a scheduler that cannot be reached, a full disk
         where = f"--scheduler {args.scheduler}" if args.scheduler else f"--out {args.out}"
         raise InputError(f"{where}: {exc.strerror or exc}") from None
@@ -835,8 +867,23 @@ def _one_line(exc: BaseException) -> str:
     return text or type(exc).__name__
 
 
+def _warning_line(message, category, filename, lineno, line=None) -> str:
+    """A warning as the CLI prints it: one line, ``wmr-sym: warning: ...`` (no source line)."""
+    return f"{PROG}: warning: {' '.join(str(message).split())}\n"
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``wmr-sym``; returns the exit code."""
+    """Entry point of ``wmr-sym``; returns the exit code. Warnings (a corrupt cache entry
+    rebuilt, no compiler, ...) print as one line each while it runs."""
+    shown = warnings.formatwarning
+    warnings.formatwarning = _warning_line
+    try:
+        return _main(argv)
+    finally:
+        warnings.formatwarning = shown
+
+
+def _main(argv: list[str] | None) -> int:
     try:
         parser = build_parser()
         args = parser.parse_args(argv)

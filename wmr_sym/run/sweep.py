@@ -49,7 +49,24 @@ from typing import Any
 
 import numpy as np
 
-from wmr_sym.loop.scenario import GAIN_NAMES, ScenarioError, read_toml
+from wmr_sym.loop.scenario import (
+    GAIN_NAMES,
+    INITIAL_NAMES,
+    MAX_TOLERANCE,
+    ScenarioError,
+    outside_bound,
+    read_toml,
+)
+from wmr_sym.model.checks import (
+    OutputError,
+    atomic_output,
+    exclusive,
+    is_integer,
+    is_number,
+    scheduler_address,
+    writable_file,
+    write_text,
+)
 from wmr_sym.model.loader import PARAM_NAMES
 
 SECTION_FIELDS: dict[str, tuple[str, ...]] = {
@@ -168,7 +185,7 @@ def _fail(source: str, where: str, why: str) -> SweepSpecError:
 
 
 def _number(value: Any, where: str, source: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+    if not is_number(value) or not math.isfinite(value):
         raise _fail(source, where, f"{value!r} must be a finite number")
     return float(value)
 
@@ -216,7 +233,7 @@ def _parse_field(section: str, name: str, value: Any, source: str) -> Field:
             raise _fail(source, f"{where}.linspace", "must be [first, last, count]")
         lo, hi = (_number(v, f"{where}.linspace", source) for v in ls[:2])
         count = ls[2]
-        if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        if not is_integer(count) or count < 1:
             raise _fail(source, f"{where}.linspace", f"count {count!r} must be an integer >= 1")
         return Field(section, name, "grid", (lo, hi, float(count)), linspace=True)
     raise _fail(
@@ -228,6 +245,8 @@ def _parse_field(section: str, name: str, value: Any, source: str) -> Field:
 
 def parse_spec(doc: dict[str, Any], source: str = "", name: str = "") -> SweepSpec:
     """A validated :class:`SweepSpec` from parsed TOML; SweepSpecError names the bad field."""
+    if not isinstance(doc, dict):
+        raise _fail(source, "spec", f"{type(doc).__name__} given; expected a table (dict)")
     top: dict[str, Any] = {}
     fields: list[Field] = []
     overrides: dict[str, Any] = {}
@@ -245,9 +264,10 @@ def parse_spec(doc: dict[str, Any], source: str = "", name: str = "") -> SweepSp
             expected = ", ".join([*TOP_LEVEL, *(f"[{s}]" for s in SECTION_FIELDS), "[overrides]"])
             raise _fail(source, key, f"unknown field; expected one of {expected}")
         want = TOP_LEVEL[key]
-        ok = isinstance(value, want) and not isinstance(value, bool)
-        if want is float and isinstance(value, int) and not isinstance(value, bool):
-            value, ok = float(value), True
+        ok = is_integer(value) if want is int else is_number(value) if want is float else None
+        ok = isinstance(value, want) if ok is None else ok
+        if ok and want in (int, float):
+            value = want(value)  # np.int64(4) -> 4: the spec is plain data
         if not ok:
             raise _fail(
                 source,
@@ -279,6 +299,8 @@ def parse_spec(doc: dict[str, Any], source: str = "", name: str = "") -> SweepSp
     for key in ("tol", "max_step", "accuracy"):
         if key in top and not top[key] > 0:
             raise _fail(source, key, f"{top[key]} must be > 0")
+    if top.get("accuracy", 0) > MAX_TOLERANCE:
+        raise _fail(source, "accuracy", f"{top['accuracy']} must be at most {MAX_TOLERANCE:g}")
     return SweepSpec(
         base=top.get("base", "paper"),
         runs=int(runs),
@@ -305,6 +327,8 @@ def builtin_spec_dir() -> Path:
 
 def load_spec(path: str | Path) -> SweepSpec:
     """Read a sweep spec: a TOML path, or the name of a built-in ``sweep_*.toml``."""
+    if not isinstance(path, str | os.PathLike):
+        raise SweepSpecError(f"spec = {path!r}: expected a TOML path or a built-in name")
     p = Path(path).expanduser()
     if not p.is_file() and not str(path).endswith(".toml"):
         cand = builtin_spec_dir() / f"{path}.toml"
@@ -375,6 +399,18 @@ def plan(spec: SweepSpec) -> Plan:
     except ScenarioError as exc:
         raise SweepSpecError(f"base = {spec.base!r}: {exc}", spec.source) from None
     pl = Plan(spec, sc)
+    bound = float(sc.sim["bound"])
+    for f in spec.grid_fields:  # every grid point of a start, not only the first block's
+        if f.section == "initial":
+            values = np.asarray(f.args[:2] if f.linspace else f.args)
+            rad = np.radians(values) if f.name == "phi0_deg" else values
+            bad = ~(np.abs(rad) <= bound)
+            if bad.any():
+                raise SweepSpecError(
+                    f"{f.label}: grid value {values[np.argmax(bad)]:.6g} starts outside "
+                    f"sim.bound = {bound:g}; narrow the grid or raise sim.bound in [overrides]",
+                    spec.source,
+                )
     pl.chunk(0, min(pl.n, DRAW_BLOCK))  # most bad distributions show in the first block
     return pl
 
@@ -436,11 +472,28 @@ def _inputs(pl: Plan, lo: int, hi: int) -> Inputs:
     initial = np.column_stack(
         [init["x0"], init["y0"], np.radians(init["phi0_deg"]), init["v0"], init["omega0"]]
     )
+    _check_bound(spec, initial, init, float(sc.sim["bound"]), lo)
     return Inputs(
         initial=initial,
         plant=np.column_stack([plant[k] for k in sc.plant_names]),
         gains=np.column_stack([gains[k] for k in SECTION_FIELDS["gains"]]),
         columns=columns,
+    )
+
+
+def _check_bound(spec: SweepSpec, initial: np.ndarray, init, bound: float, lo: int) -> None:
+    """Simulate's rule for starts, per run: a run drawn outside sim.bound is refused in one
+    line (it would "diverge" at t = 0, recorded with error_estimate = inf)."""
+    hit = outside_bound(initial, bound)
+    if hit is None:
+        return
+    i, j = hit
+    name = INITIAL_NAMES[j]
+    raise SweepSpecError(
+        f"initial.{name}: run {lo + i} starts at {name} = {init[name][i]:.6g}, outside "
+        f"sim.bound = {bound:g} (|x|, |y|, |phi| in rad, |v|, |omega|); narrow the "
+        "distribution or the grid, or raise sim.bound in [overrides]",
+        spec.source,
     )
 
 
@@ -537,24 +590,25 @@ def _format(out_path: str | Path) -> tuple[Path, str]:
     out = Path(out_path)
     ext = out.suffix.lower()
     if ext not in (".parquet", ".pq", ".csv"):
-        raise ValueError(
+        raise OutputError(
             f"--out {out}: unknown extension {ext or '(none)'}; use .parquet, .pq or .csv"
         )
+    writable_file(out, "--out")  # its folder exists; not a folder itself
     return out, ("csv" if ext == ".csv" else "parquet")
 
 
 def write_table(table, out_path: str | Path) -> Path:
     """Write Parquet (``.parquet``/``.pq``) or CSV (``.csv``), chosen by extension."""
     out, fmt = _format(out_path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if fmt == "csv":
-        import pyarrow.csv as pacsv
+    with atomic_output(out, "--out") as tmp:
+        if fmt == "csv":
+            import pyarrow.csv as pacsv
 
-        pacsv.write_csv(table, str(out))
-    else:
-        import pyarrow.parquet as pq
+            pacsv.write_csv(table, str(tmp))
+        else:
+            import pyarrow.parquet as pq
 
-        pq.write_table(table, str(out), compression="zstd")
+            pq.write_table(table, str(tmp), compression="zstd")
     return out
 
 
@@ -574,8 +628,8 @@ class _Parts:
         else:
             if self.dir.exists():
                 shutil.rmtree(self.dir)
-            self.dir.mkdir(parents=True)
-            stamp.write_text(self.meta)
+            self.dir.mkdir()
+            write_text(stamp, self.meta)
 
     def path(self, lo: int) -> Path:
         return self.dir / f"chunk-{lo:015d}.arrow"
@@ -599,7 +653,6 @@ class _Parts:
 
     def join(self, bounds) -> None:
         """Stream the chunks into the output file (one Parquet row group / CSV block each)."""
-        self.out.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.out.with_name(self.out.name + ".tmp")
         writer = None
         try:
@@ -625,6 +678,71 @@ class _Parts:
         return pq.ParquetWriter(str(path), schema, compression="zstd")
 
 
+# --------------------------------------------------------------------------------------
+# Guarded work: the estimate printed before a sweep or study, and the refusal above it
+# --------------------------------------------------------------------------------------
+MAX_RUNS = 10_000_000  # more runs than this need ``--yes`` (API: ``yes=True``)
+MAX_SECONDS = 3600.0  # so does an estimate above an hour
+#: core-seconds per run and RODAS4 step of the compiled batch (its doubled-step twin, the
+#: metrics and the bookkeeping included), measured on this project's 2-core machine at a
+#: load of 5-6: 2000 paper runs of 188 and 313 steps took 2.0e-6 s per run-step on 2
+#: cores. A constant, not a calibration: the estimate is an order of magnitude.
+RUN_STEP_CORE_S = 4e-6
+_SCHEDULE_SPAN = 100.0  # s: longer runs are counted by extrapolating the steps at H
+
+
+@dataclass(frozen=True)
+class Work:
+    """The size of a sweep or study before it starts: runs x RODAS4 steps, and seconds."""
+
+    runs: int
+    run_steps: int
+    seconds: float
+    cores: int
+
+    def line(self, what: str = "sweep") -> str:
+        hours = f", {self.seconds / 3600:.3g} h" if self.seconds >= 3600 else ""
+        return (
+            f"{what}: {self.runs:,} runs x {self.run_steps / max(self.runs, 1):,.0f} steps = "
+            f"{self.run_steps:.3g} run-steps, about {self.seconds:.3g} s{hours} on "
+            f"{self.cores} core(s) (compiling not included)"
+        )
+
+
+def _steps_per_run(pl: Plan) -> int:
+    from wmr_sym.integrate.rosenbrock import DEFAULT_STEP, cached_schedule
+
+    t_final = float(pl.scenario.sim["t_final"])
+    H = float(pl.spec.max_step or DEFAULT_STEP)
+    steps = len(cached_schedule(min(t_final, _SCHEDULE_SPAN), H))
+    return steps + max(0, math.ceil((t_final - _SCHEDULE_SPAN) / H))
+
+
+def estimate(plans: list[Plan] | Plan) -> Work:
+    """Runs x steps (from each plan's schedule) and the seconds they take at
+    :data:`RUN_STEP_CORE_S` on this machine's cores."""
+    from wmr_sym.run.batch import n_cores
+
+    plans = [plans] if isinstance(plans, Plan) else list(plans)
+    runs = sum(pl.n for pl in plans)
+    run_steps = sum(pl.n * _steps_per_run(pl) for pl in plans)
+    cores = n_cores()
+    return Work(runs, run_steps, run_steps * RUN_STEP_CORE_S / cores, cores)
+
+
+def guard(work: Work, yes: bool, what: str = "sweep", source: str = "") -> None:
+    """Refuse, in one line, work above :data:`MAX_RUNS` runs or :data:`MAX_SECONDS`
+    unless ``yes``."""
+    if yes or (work.runs <= MAX_RUNS and work.seconds <= MAX_SECONDS):
+        return
+    raise SweepSpecError(
+        f"{what}: {work.runs:,} runs, about {work.seconds:.3g} s ({work.seconds / 3600:.3g} h) "
+        f"on {work.cores} core(s): above the guard ({MAX_RUNS:.0e} runs or "
+        f"{MAX_SECONDS / 3600:g} h); pass --yes (API: yes=True) to run it",
+        source,
+    )
+
+
 def _bounds(n: int, chunk: int):
     """The chunks (lo, hi), generated (a billion runs need no list of them)."""
     return ((lo, min(n, lo + chunk)) for lo in range(0, n, chunk))
@@ -636,8 +754,13 @@ def run_sweep(
     scheduler: str | None = None,
     progress: bool = True,
     resume: bool = False,
+    yes: bool = False,
 ):
     """Run a sweep spec, chunk by chunk.
+
+    Before any run the work is estimated (:func:`estimate`: runs x steps, seconds; printed
+    on stderr with the progress bar or with an output file) and refused above :data:`MAX_RUNS` runs or an hour
+    unless ``yes`` (:func:`guard`).
 
     With ``out_path`` every finished chunk is written to ``<out>.parts/`` and the chunks
     are streamed into the output file at the end (memory does not grow with the number
@@ -649,27 +772,42 @@ def run_sweep(
     two-worker Dask LocalCluster; any other string is a Dask scheduler address
     (``tcp://host:8786``). Same spec and seed give the same table and the same file bytes.
     """
+    scheduler_address(scheduler)  # a malformed address: one line, before anything else
     spec = load_spec(spec_path) if not isinstance(spec_path, SweepSpec) else spec_path
-    pl = plan(spec)
-    meta = _meta(pl)
-    chunk = max(1, spec.chunk)
     if out_path is None:
+        pl = _guarded_plan(spec, yes, progress)
         import pyarrow as pa
 
         tables: dict[int, Any] = {}
-        bounds = list(_bounds(pl.n, chunk))
+        bounds = list(_bounds(pl.n, max(1, spec.chunk)))
         _compute(pl, bounds, scheduler, progress, lambda lo, t: tables.__setitem__(lo, t))
         table = pa.concat_tables([tables[lo] for lo, _ in bounds])
-        return table.replace_schema_metadata(
-            {"wmr_sym.run.sweep": json.dumps(meta, sort_keys=True)}
-        )
-    out, fmt = _format(out_path)
-    parts = _Parts(out, fmt, meta, resume)
-    done = sum(hi - lo for lo, hi in _bounds(pl.n, chunk) if parts.done(lo))
-    todo = ((lo, hi) for lo, hi in _bounds(pl.n, chunk) if not parts.done(lo))
-    _compute(pl, todo, scheduler, progress, parts.write, done=done)
-    parts.join(_bounds(pl.n, chunk))
+        meta = json.dumps(_meta(pl), sort_keys=True)
+        return table.replace_schema_metadata({"wmr_sym.run.sweep": meta})
+    out, fmt = _format(out_path)  # the output is checked, then locked, before any work
+    with exclusive(out, "--out", "another sweep"):  # the file, its .parts and .tmp
+        pl = _guarded_plan(spec, yes, True)
+        chunk = max(1, spec.chunk)
+        parts = _Parts(out, fmt, _meta(pl), resume)
+        done = sum(hi - lo for lo, hi in _bounds(pl.n, chunk) if parts.done(lo))
+        todo = ((lo, hi) for lo, hi in _bounds(pl.n, chunk) if not parts.done(lo))
+        _compute(pl, todo, scheduler, progress, parts.write, done=done)
+        parts.join(_bounds(pl.n, chunk))
     return out
+
+
+def _guarded_plan(spec: SweepSpec, yes: bool, show: bool) -> Plan:
+    """The spec's plan, its work estimated (printed on stderr when ``show``) and guarded;
+    the compiled-library cache folder is checked first (the batch compiles into it)."""
+    from wmr_sym.integrate.compiled import cache_dir
+
+    cache_dir()
+    pl = plan(spec)
+    work = estimate(pl)
+    guard(work, yes, "sweep", spec.source)
+    if show:
+        print(work.line("sweep"), file=sys.stderr)
+    return pl
 
 
 def _compute(pl: Plan, bounds, scheduler, progress: bool, sink, done: int = 0) -> None:
