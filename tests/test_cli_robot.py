@@ -93,3 +93,30 @@ def test_robot_file_is_derived_once_and_its_c_compiles(tmp_path):
         text=True,
     )
     assert build.returncode == 0, build.stderr
+
+
+def test_sweep_runs_on_the_robot(tmp_path):
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(
+        'base = "paper"\nruns = 4\nseed = 3\ntol = 1e-2\n[overrides]\nt_final = 2.0\n'
+        '[initial]\nx0 = { dist = "uniform", low = -0.2, high = 0.2 }\n'
+    )
+    out = tmp_path / "tiny.csv"
+    proc = run("sweep", str(spec), "--out", str(out), "--robot", "fareh_loaded", "--no-progress")
+    assert proc.returncode == 0, proc.stderr
+    header = out.read_text().splitlines()[0].replace('"', "").split(",")
+    assert "plant_m_p1" in header and "plant_I_w" in header  # fareh_loaded's parameters
+    bad = run("sweep", str(spec), "--out", str(tmp_path / "x.csv"), "--robot", "nosuch")
+    assert bad.returncode == 2 and "unknown robot" in _one_error_line(bad)
+
+
+def test_study_cases_run_on_the_robot():
+    from wmr_sym.run.sweep import plan
+    from wmr_sym.studies.spec import load_study
+
+    study = load_study("mismatch", small=True).on_robots("fareh_loaded")
+    assert study.robot == "fareh_loaded"
+    for st in study.structures:
+        assert st.spec.robot == "fareh_loaded"
+    sc = plan(study.structures[0].spec).scenario
+    assert sc.robot == "fareh_loaded" and "m_p1" in sc.params

@@ -42,7 +42,7 @@ from wmr_sym.model.checks import InputError
 from wmr_sym.model.errors import Error
 from wmr_sym.model.loader import GeneratedFileError
 from wmr_sym.run.sim import BACKENDS, DivergenceError
-from wmr_sym.run.sweep import SweepSpecError, run_sweep
+from wmr_sym.run.sweep import SweepSpecError, load_spec, run_sweep
 
 PROG = "wmr-sym"
 CONVERGED_TOL = 1e-3  # a run "converges" when |e(t_final)| < this, componentwise
@@ -133,6 +133,14 @@ def robot_spec(value: str, flag: str) -> str:
         if isinstance(exc, tools.robot_file_error()):
             raise UsageError(f"{flag} {value}: {exc}") from None
         raise
+
+
+def robot_args(args: argparse.Namespace) -> dict[str, str | None]:
+    """``robot`` and ``plant_robot`` for a sweep or study, from ``--robot``/``--plant-robot``
+    (robot files derived into the cache; names and folders checked when the runs are planned)."""
+    names = {"robot": args.robot, "plant_robot": args.plant_robot}
+    flags = {"robot": "--robot", "plant_robot": "--plant-robot"}
+    return {k: None if v is None else robot_spec(v, flags[k]) for k, v in names.items()}
 
 
 def with_robot_args(sc, args: argparse.Namespace):
@@ -478,6 +486,7 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
         help="keep the chunks an interrupted run of the same spec finished (FILE.parts/)",
     )
     add_yes_argument(p, "sweep")
+    add_robot_arguments(p)
     p.set_defaults(func=sweep_command)
     return p
 
@@ -490,9 +499,14 @@ def sweep_command(args: argparse.Namespace) -> int:
     checks.scheduler_address(args.scheduler)  # before the run: a malformed address,
     checks.writable_file(out, "--out")  # an unwritable output
     resume = bool(getattr(args, "resume", False))
+    spec = args.spec
+    if args.robot is not None or args.plant_robot is not None:
+        from dataclasses import replace
+
+        spec = replace(load_spec(args.spec), **robot_args(args))
     try:
         run_sweep(
-            args.spec,
+            spec,
             out,
             args.scheduler,
             progress=not args.no_progress,
@@ -603,6 +617,7 @@ def _study_parser(sub) -> None:
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
     add_yes_argument(p, "study")
+    add_robot_arguments(p)
     p.set_defaults(func=run_study_command)
 
 
@@ -623,6 +638,7 @@ def run_study_command(args: argparse.Namespace) -> int:
             progress=progress,
             yes=args.yes,
             quiet=args.quiet,
+            **robot_args(args),
         )
     except OSError as exc:  # a scheduler that cannot be reached, a full disk
         where = f"--scheduler {args.scheduler}" if args.scheduler else f"--out {args.out}"

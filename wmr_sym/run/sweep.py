@@ -151,6 +151,10 @@ class SweepSpec:
     name: str = ""
     description: str = ""
     source: str = ""
+    #: the robot to run on, as ``simulate --robot`` (None: the base scenario's), and another
+    #: plant (model mismatch): a built-in name or a folder of generated functions
+    robot: str | None = None
+    plant_robot: str | None = None
 
     @property
     def grid_fields(self) -> tuple[Field, ...]:
@@ -172,6 +176,8 @@ class SweepSpec:
             "point": self.point,
             "max_step": self.max_step,
             **({} if self.accuracy is None else {"accuracy": self.accuracy}),
+            **({} if self.robot is None else {"robot": self.robot}),
+            **({} if self.plant_robot is None else {"plant_robot": self.plant_robot}),
             "overrides": self.overrides,
             "fields": {
                 f.label: {"kind": "linspace" if f.linspace else f.kind, "args": list(f.args)}
@@ -395,7 +401,8 @@ def plan(spec: SweepSpec) -> Plan:
     from wmr_sym.run.sim import prepare
 
     try:
-        sc = prepare(spec.base, spec.variant, spec.point, spec.overrides, origin="[overrides]")
+        base = prepare(spec.base).with_robots(spec.robot, spec.plant_robot)
+        sc = prepare(base, spec.variant, spec.point, spec.overrides, origin="[overrides]")
     except ScenarioError as exc:
         raise SweepSpecError(f"base = {spec.base!r}: {exc}", spec.source) from None
     pl = Plan(spec, sc)

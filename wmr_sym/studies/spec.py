@@ -113,6 +113,8 @@ class Study:
     doc: dict[str, Any]
     structures: tuple[Structure, ...]
     source: str
+    robot: str | None = None  # every case on this robot (Study.on_robots), None: the scenario's
+    plant_robot: str | None = None
 
     @property
     def title(self) -> str:
@@ -128,6 +130,15 @@ class Study:
 
     def get(self, key: str, default: Any = None) -> Any:
         return self.doc.get(key, default)
+
+    def on_robots(self, robot: str | None, plant_robot: str | None = None) -> Study:
+        """The study with every sweep run on ``robot`` (and ``plant_robot``): see
+        :meth:`wmr_sym.loop.scenario.Scenario.with_robots`."""
+        moved = tuple(
+            replace(st, spec=replace(st.spec, robot=robot, plant_robot=plant_robot))
+            for st in self.structures
+        )
+        return replace(self, structures=moved, robot=robot, plant_robot=plant_robot)
 
 
 def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:

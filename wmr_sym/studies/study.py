@@ -125,7 +125,8 @@ def confirm_runs(
         over.update({f"gains.{k}": float(cols[k][i]) for k in SECTION_FIELDS["gains"]})
         over.update({f"plant.{k}": float(cols[f"plant_{k}"][i]) for k in mismatch})
         case = {"scenario": st.spec.base, "variant": st.variant, "point": st.point,
-                "tau_max": st.tau_max, "overrides": over, "time_law": False}  # fmt: skip
+                "tau_max": st.tau_max, "overrides": over, "time_law": False,
+                "robot": st.spec.robot, "plant_robot": st.spec.plant_robot}  # fmt: skip
         row = simulate_case(case)
         for k in METRIC_COLUMNS:
             if k in row:
@@ -168,6 +169,8 @@ def run_study(
     progress: bool = True,
     yes: bool = False,
     quiet: bool = False,
+    robot: str | None = None,
+    plant_robot: str | None = None,
 ) -> StudyRun:
     """Run the built-in study ``name`` into folder ``out`` and write its report.
 
@@ -175,12 +178,15 @@ def run_study(
     two-worker Dask LocalCluster, else a Dask scheduler address. ``progress``: a tqdm bar
     on stderr. The work is estimated first (runs x steps, seconds; printed on stderr unless
     ``quiet``) and refused above 1e7 runs or an hour unless ``yes``
-    (:func:`wmr_sym.run.sweep.guard`).
+    (:func:`wmr_sym.run.sweep.guard`). ``robot`` / ``plant_robot``: run every case on
+    that robot / plant (as ``simulate --robot``; a built-in name or a derived folder).
     """
     import pyarrow.parquet as pq
 
     t0 = time.perf_counter()
     study = load_study(name, small)
+    if robot is not None or plant_robot is not None:
+        study = study.on_robots(robot, plant_robot)
     out_dir = checks.writable_folder(out, "--out")
     checks.scheduler_address(scheduler)
     cache_dir()  # the compiled-library cache: checked before any work too
@@ -300,8 +306,9 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
     kw = {"tau_max": float(case["tau_max"])}
     kw.update(case.get("overrides", {}))
     t0 = time.perf_counter()
+    scenario = case_scenario(case)
     try:
-        res = simulate(case["scenario"], variant=case["variant"], point=case["point"], **kw)
+        res = simulate(scenario, variant=case["variant"], point=case["point"], **kw)
         e = res.e.copy()
         e[:, 2] = np.angle(np.exp(1j * e[:, 2]))
         fe, rms, peak = e[-1], np.sqrt(np.mean(e**2, axis=0)), np.max(np.abs(res.tau), axis=0)
@@ -320,7 +327,7 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
     else:
         from wmr_sym.run.sim import prepare
 
-        per_step = _law_call_s(case["variant"], prepare(case["scenario"]))
+        per_step = _law_call_s(case["variant"], prepare(scenario))
     return {
         "variant": case["variant"],
         "point": case["point"],
@@ -341,6 +348,16 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def case_scenario(case: dict[str, Any]):
+    """A case's scenario: its name or file, on the case's ``robot``/``plant_robot`` if set."""
+    from wmr_sym.run.sim import prepare
+
+    robot, plant = case.get("robot"), case.get("plant_robot")
+    if robot is None and plant is None:
+        return case["scenario"]
+    return prepare(case["scenario"]).with_robots(robot, plant)
+
+
 def simulate_cases(cases: list[dict[str, Any]], processes: bool = False) -> list[dict[str, Any]]:
     """:func:`simulate_case` of every case: here, or one process per run (two at a time)."""
     if not processes or len(cases) <= 1:
@@ -358,6 +375,8 @@ def _nmpc_cases(study: Study, scenarios: list[str], tau_max: float) -> list[dict
     """The NMPC runs of a study (one per scenario and tracked point)."""
     return [
         {"scenario": s, "variant": "nmpc", "point": p, "tau_max": tau_max}
+        | ({} if study.robot is None else {"robot": study.robot})
+        | ({} if study.plant_robot is None else {"plant_robot": study.plant_robot})
         for s in scenarios
         for p in study.get("points", ["com", "axle"])
     ]
@@ -375,7 +394,7 @@ def _extra_rows(study: Study) -> dict[str, np.ndarray] | None:
     rows = simulate_cases(cases, processes=True)
     parts = []
     for c, r in zip(cases, rows, strict=True):
-        sc = prepare(c["scenario"])
+        sc = prepare(case_scenario(c))
         st = Structure(
             case_of[c["scenario"]],
             c["scenario"],
@@ -415,6 +434,7 @@ def write_laws_table(study: Study, out_dir: Path) -> Path:
     band = float(study.get("settle_band", 0.01))
     cases = [
         {"scenario": "paper", "variant": v, "point": p, "tau_max": tau, "band": band}
+        | {"robot": study.robot, "plant_robot": study.plant_robot}
         for v in study.get("variants")
         for p in study.get("points")
         for tau in (0.0, limit)
