@@ -20,7 +20,7 @@ def _run(capsys, *argv) -> tuple[int, str, str]:
 
 
 def test_import_writes_a_loadable_robot_file(tmp_path, capsys):
-    out = tmp_path / "sub" / "burger.toml"
+    out = tmp_path / "burger.toml"
     code, stdout, err = _run(capsys, DATA / "burger.urdf", "--out", out)
     assert code == 0 and err == ""
     assert "tilted 0.046 deg" in stdout and f"wrote {out}" in stdout
@@ -65,3 +65,11 @@ def test_out_is_checked_before_any_work(tmp_path, capsys):
     blocker.write_text("x")
     code, _, err = _run(capsys, DATA / "four_wheels.urdf", "--out", blocker / "r.toml")
     assert code == 2 and "is a file, not a folder" in err
+
+
+def test_import_into_a_missing_folder_is_refused_first(tmp_path, capsys):
+    """Nothing is created above an output file (issue 21): one line, exit 2."""
+    out = tmp_path / "missing" / "burger.toml"
+    code, _, err = _run(capsys, DATA / "burger.urdf", "--out", out)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "missing" in err
+    assert not (tmp_path / "missing").exists()

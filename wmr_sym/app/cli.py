@@ -708,11 +708,8 @@ def run_robot_import(args: argparse.Namespace) -> int:
     if out is None:
         sys.stdout.write(text)
         return 0
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(text, encoding="utf-8")
-    except OSError as exc:
-        raise UsageError(f"--out {args.out}: {exc.strerror or exc}") from None
+    with checks.atomic_output(out, "--out") as tmp:
+        tmp.write_text(text, encoding="utf-8")
     print("\n".join(report.header))
     ms = (time.perf_counter() - t0) * 1e3
     print(f"wrote {out} (robot {report.robot}, {len(report.payloads)} payloads) in {ms:.0f} ms")
