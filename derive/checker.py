@@ -29,6 +29,7 @@ from derive.claimfile import (
 from derive.compare import (
     Claim,
     Printed,
+    capped,
     check_equal,
     check_positive_definite,
     check_positive_function,
@@ -290,7 +291,12 @@ class Checker:
             "all_of": self.check_all_of,
             "gains": self.check_gains,
         }[entry.kind]
-        return handler(entry, cf, defs, done)
+        try:
+            return capped(handler(entry, cf, defs, done))
+        except USER_ERRORS:
+            raise  # a malformed claim: refused, one line naming the field
+        except Exception as exc:  # noqa: BLE001 - one claim's failure never loses the report
+            return stopped_claim(entry, exc)
 
     @staticmethod
     def equals_builder(entry: ClaimEntry, defs: Definitions):
@@ -392,7 +398,16 @@ class Checker:
         values = entry.get("values")
         if isinstance(values, str):
             values = cf.values[values]
-        return stability_claim(entry, loop, values or {}, done, self.seed)
+        # the printed law and W as written; of the dynamic law only the symbols written in it
+        # (its Mbar, Cbar are derived objects: their d is the tracked point's, not a term)
+        read = set().union(*[e.free_symbols for e in (loop.law, loop.W) if e is not None])
+        if entry.get("law") in DERIVED_LAWS:
+            read -= set(loop.law.free_symbols)
+        if isinstance(entry.get("dynamic_law"), (str, list)):
+            names = written_names(entry.get("dynamic_law"), defs.define)
+            read |= {VOCAB_VALUES[n] for n in names if isinstance(VOCAB_VALUES.get(n), sp.Symbol)}
+        zeroable = tuple(admissible_zero(read))
+        return stability_claim(entry, loop, values or {}, done, self.seed, zeroable)
 
     def check_all_of(self, entry, cf, defs, done) -> Claim:
         cited = _cited(entry, done)
@@ -421,9 +436,20 @@ class Checker:
         env = {k: o.value for k, o in self.objects.items()}
         law = self._form(entry, "law", defs, env)
         mapping = done.get(entry.get("map"))
-        if mapping is None or mapping.detail is None or "map" not in mapping.detail:
+        if mapping is None or _kind_of(cf, mapping.id) not in ("gain_map", None):
             raise ClaimCheckError(
                 f"{entry.where}: field 'map' must name an earlier gain_map claim, got {entry.get('map')!r}"
+            )
+        if mapping.results is None or "map" not in mapping.results:
+            # the cited map itself fails or is undecided: the listed gains have no place
+            return Claim(
+                entry.id,
+                entry.text,
+                mapping.derived,
+                mapping.status,
+                condition=mapping.condition,
+                note=f"by {mapping.id} ({mapping.status}) the printed law has no gain map, "
+                "so the listed gains cannot be placed in the derived law",
             )
         values = entry.get("values")
         gains_in_law = sorted(
@@ -431,7 +457,7 @@ class Checker:
             for t in law.free_symbols
             if VOCABULARY.get(t.name) and VOCABULARY[t.name].kind == "gain"
         )
-        detail = mapping.detail
+        detail = mapping.results
         fixed = detail["conditions"]  # gains the map sets to zero
         sol = detail["map"]  # unknown -> expression in the derived law's gains
         lines, contradicts = [], []
@@ -471,6 +497,34 @@ class Checker:
 
 
 _CONDITION_ORDER = [s.d, s.v_r, s.k_phi]
+#: Errors that mean the claims file is malformed (exit 2, one line), not that a check failed.
+USER_ERRORS = (ClaimFileError, ClaimCheckError, ExpressionError)
+#: Longest reason a stopped check quotes (the note stays one line).
+REASON_CHARS = 160
+
+
+def stopped_claim(entry: ClaimEntry, exc: BaseException) -> Claim:
+    """A claim whose check raised: ``undecided``, the reason in one line (never a traceback)."""
+    lines = str(exc).strip().splitlines()
+    reason = f"{type(exc).__name__}: {lines[0] if lines else ''}".rstrip(": ")
+    if len(reason) > REASON_CHARS:
+        reason = reason[: REASON_CHARS - 3] + "..."
+    full = str(exc).strip()
+    return Claim(
+        entry.id,
+        entry.text,
+        "",
+        "undecided",
+        note=f"the check stopped ({reason})",
+        detail=full if full != reason else "",
+    )
+
+
+def _kind_of(cf: ClaimFile, cid: str) -> str | None:
+    """The kind of claim ``cid`` in ``cf`` (None: in an earlier file)."""
+    return next((c.kind for c in cf.claims if c.id == cid), None)
+
+
 #: Kinds whose verdict is computed from other claims' verdicts.
 CITING = ("all_of", "gains", "stability")
 
@@ -569,7 +623,7 @@ def gain_map_claim(
                 note=note,
                 printed_expr=printed,
                 derived_expr=target,
-                detail={"map": sol, "conditions": {t.name: 0.0 for t in cond}},
+                results={"map": sol, "conditions": {t.name: 0.0 for t in cond}},
             )
     residual = (printed - target).applyfunc(sp.expand)
     op = zero_opinion(residual.subs({u: 1 for u in unknowns}), sp.Matrix([1]), seed, entry.id)

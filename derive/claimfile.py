@@ -244,6 +244,12 @@ def parse_claims_text(text: str, source: str) -> ClaimFile:
             raise ClaimFileError(f"{c.where}: field 'values' names no [values] table: {vals!r}")
         if isinstance(vals, dict):
             _numbers(source, f"claim '{c.id}': values", vals)
+        cited = next((e for e in claims if e.id == c.get("map")), None)
+        if c.kind == "gains" and cited is not None and cited.kind != "gain_map":
+            raise ClaimFileError(
+                f"{c.where}: field 'map' must name a gain_map claim, got {c.get('map')!r} "
+                f"(kind '{cited.kind}')"
+            )
     return ClaimFile(source, title, define, values, claims)
 
 

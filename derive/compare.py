@@ -60,11 +60,12 @@ class Claim:
     note: str = ""
     counterexample: dict[str, float] | None = field(default=None, repr=False)
     data: dict[str, float] | None = field(default=None, repr=False)  # figures the note quotes
+    detail: str = ""  # the full text (expressions) a short note leaves out
     # not serialized: the printed and derived SymPy objects (for the derivation document) and
     # structured results other claims cite (e.g. a gain map)
     printed_expr: Any = field(default=None, repr=False, compare=False)
     derived_expr: Any = field(default=None, repr=False, compare=False)
-    detail: dict[str, Any] | None = field(default=None, repr=False, compare=False)
+    results: dict[str, Any] | None = field(default=None, repr=False, compare=False)
 
     def as_dict(self) -> dict[str, Any]:
         out = {
@@ -79,7 +80,43 @@ class Claim:
             out["counterexample"] = self.counterexample
         if self.data is not None:
             out["data"] = self.data
+        if self.detail:
+            out["detail"] = self.detail
         return out
+
+
+#: Longest note of the report; what does not fit is in the claim's ``detail``.
+NOTE_CHARS = 300
+_MORE = " (more in detail)"
+
+
+def short_note(parts: Sequence[str], limit: int = NOTE_CHARS) -> tuple[str, str]:
+    """(note, detail): the parts joined by '; ' as far as they fit in ``limit`` characters
+    (whole parts, the first one cut at a word if it alone is too long), and the full text
+    as detail when something was left out (else '')."""
+    full = "; ".join(p for p in parts if p)
+    if len(full) <= limit:
+        return full, ""
+    room = limit - len(_MORE)
+    kept: list[str] = []
+    for p in (p for p in parts if p):
+        if len("; ".join([*kept, p])) > room:
+            break
+        kept.append(p)
+    note = "; ".join(kept)
+    if not kept:
+        note = full[:room].rsplit(" ", 1)[0].rstrip(",;:")
+    return note + _MORE, full
+
+
+def capped(claim: Claim) -> Claim:
+    """The claim with its note at most :data:`NOTE_CHARS` long, the full note in ``detail``."""
+    if len(claim.note) <= NOTE_CHARS:
+        return claim
+    note, full = short_note(claim.note.split("; "))
+    claim.note = note
+    claim.detail = claim.detail or full
+    return claim
 
 
 @dataclass(frozen=True)
@@ -360,7 +397,7 @@ def check_equal(
                 text,
                 "corrected",
                 note=f"correction: {corr.description}",
-                detail={"correction": corr},
+                results={"correction": corr},
             )
         return _undecided(printed, text, op, f"after '{corr.description}': ")
     forms = [(None, raw)] + [
@@ -379,7 +416,7 @@ def check_equal(
                     "conditional",
                     condition=cond,
                     note=f"holds only if {cond}{after}",
-                    detail={"correction": corr},
+                    results={"correction": corr},
                 )
     res = _substitute(raw - derived, facts)
     return Claim(

@@ -302,7 +302,7 @@ def oracle_wrong(
     entry, cf = mutant
     o_entry, o_cf, o_claim = original
     if entry.kind == "equals":
-        corr = (o_claim.detail or {}).get("correction")
+        corr = (o_claim.results or {}).get("correction")
         raw, derived, facts = _equals_parts(checker, entry, cf, corr)
         o_raw, o_derived, o_facts = _equals_parts(checker, o_entry, o_cf, corr)
         if raw.shape != derived.shape:

@@ -118,6 +118,86 @@ def named(point: Mapping[sp.Symbol, float]) -> dict[str, float]:
 
 
 # --------------------------------------------------------------------------------------
+# Removable singularities
+# --------------------------------------------------------------------------------------
+def _one_minus_cos(b: sp.Expr) -> sp.Expr | None:
+    """u if b is 1 - cos(u), else None."""
+    if not b.is_Add or len(b.args) != 2 or sp.S.One not in b.args:
+        return None
+    other = next(a for a in b.args if a != 1)
+    if other.is_Mul and len(other.args) == 2 and other.args[0] == -1:
+        c = other.args[1]
+        if isinstance(c, sp.cos):
+            return c.args[0]
+    return None
+
+
+def _ratio(c: sp.Expr, u: sp.Expr) -> sp.Expr | None:
+    """c / u if it is a nonzero number, else None."""
+    if not c.free_symbols or not u.free_symbols:
+        return None
+    r = sp.simplify(c / u)
+    return r if r.is_number and r != 0 else None
+
+
+def _smooth_mul(m: sp.Expr) -> sp.Expr:
+    """One product with sin(u)/(r u) -> sinc(u)/r, (r u)/sin(u) -> r/sinc(u) and
+    (1 - cos u)/(r u)^2 -> sinc(u/2)^2/(2 r^2) (1 - cos u = 2 sin^2(u/2))."""
+    factors = [list(f.as_base_exp()) for f in sp.Mul.make_args(m)]
+    for f in factors:  # 1 - cos(u) over a power of u: the half-angle form
+        u = _one_minus_cos(f[0])
+        if u is not None and f[1].is_Integer and f[1] > 0:
+            if any(g[1].is_negative and _ratio(g[0], u) for g in factors):
+                f[0] = 2 * sp.sin(u / 2) ** 2
+    flat: list[list] = []
+    for b, e in factors:
+        if b.is_Mul and e.is_Integer:
+            flat += [[bb, ee * e] for bb, ee in (g.as_base_exp() for g in b.args)]
+        else:
+            flat.append([b, e])
+    changed = False
+    for f in flat:
+        if not isinstance(f[0], sp.sin) or not f[1].is_Integer or f[1] == 0:
+            continue
+        u = f[0].args[0]
+        for g in flat:
+            if g is f or not g[1].is_Integer or (g[1] > 0) == (f[1] > 0):
+                continue
+            r = _ratio(g[0], u)
+            if r is None:
+                continue
+            n = min(abs(f[1]), abs(g[1]))
+            sign = 1 if f[1] > 0 else -1  # sin over u, or u over sin
+            f[1] -= sign * n
+            g[1] += sign * n
+            flat.append([sp.sinc(u) / r, sign * n])
+            changed = True
+            break
+    if not changed:
+        return m
+    return sp.Mul(*[b**e for b, e in flat])
+
+
+def removable(expr):
+    """``expr`` with its removable singularities at 0 written smoothly (sin x/x as sinc x, x/sin x
+    as 1/sinc x, (1 - cos x)/x^2 as sinc(x/2)^2/2), so the origin can be substituted."""
+    if isinstance(expr, sp.MatrixBase):
+        return expr.applyfunc(removable)
+    expr = sp.sympify(expr)
+    if not expr.has(sp.sin, sp.cos):
+        return expr
+    return expr.replace(lambda e: e.is_Mul, _smooth_mul)
+
+
+def at_point(expr, at: Mapping):
+    """``expr`` at ``at``; where plain substitution is undefined (0/0), the limit, one symbol
+    at a time (the expression is analytic there once removable singularities are smoothed)."""
+    if isinstance(expr, sp.MatrixBase):
+        return expr.applyfunc(lambda e: at_point(e, at))
+    return _value_at(sp.sympify(expr), at)
+
+
+# --------------------------------------------------------------------------------------
 # Equilibria
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
@@ -255,7 +335,10 @@ def equilibrium(
     order: list[tuple[sp.Symbol, sp.Expr]] = []
     nonzero: list[sp.Expr] = []
     free = list(state_l)
-    for _ in range(len(state_l)):
+    at0 = at_point(f, {xi: 0 for xi in state_l})
+    if all(sp.simplify(r) == 0 for r in at0):  # the origin itself, whatever the offsets
+        solved, free = {xi: sp.Integer(0) for xi in state_l}, []
+    for _ in range(len(state_l) if free else 0):
         eqs = []
         for fi in f:
             g, dropped = _core(fi.subs(solved), state_l)
@@ -428,7 +511,7 @@ def linearize_at(
 ) -> LinearizationAt:
     """Jacobian of f at x* (cos(asin u) = sqrt(1 - u^2) on the branch through 0), its cascade
     blocks, characteristic polynomials and Hurwitz conditions, with a numeric opinion."""
-    J = f.jacobian(state).subs(eq.subs).applyfunc(sp.simplify)
+    J = at_point(f.jacobian(state), eq.subs)
     blocks = cascade_blocks(J, list(state))
     index = {xi: i for i, xi in enumerate(state)}
     polys, conds = [], []
@@ -576,8 +659,8 @@ def lasalle(
     at = eq.subs
     Wdot = sp.expand(sum(sp.diff(W, xi) * fi for xi, fi in zip(xs, f, strict=True)))
     out: dict = {"status": "undecided", "Wdot": Wdot, "steps": [], "free": xs, "reason": ""}
-    hess = sp.hessian(W, xs).subs(at)
-    checks = [W.subs(at), *sp.Matrix([W]).jacobian(xs).subs(at)]
+    hess = at_point(sp.hessian(W, xs), at)
+    checks = [at_point(W, at), *at_point(sp.Matrix([W]).jacobian(xs), at)]
     if not all(_vanishes(c, seed, tag + ".W0", domains, eq.existence) for c in checks):
         out["reason"] = "W or grad W nonzero at the equilibrium"
         return out
@@ -829,7 +912,7 @@ def _boundary(f, state, eq, W, z, seed, tag, domains) -> dict:
         fz, eqz = equilibrium_at(f, eq, z, seed=seed, tag=tagz, domains=domains)
     except ValueError as err:
         return {"at": z, "status": "undecided", "tried": [f"equilibrium: {err}"]}
-    J = fz.jacobian(state).subs(eqz.subs).applyfunc(sp.simplify)
+    J = at_point(fz.jacobian(state), eqz.subs)
     pts = admissible_points(
         [*J, *eqz.point], seed, tagz, 8, domains=domains, conditions=eqz.existence
     )

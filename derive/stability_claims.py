@@ -10,24 +10,28 @@ itself, that e -> 0, needs e* = 0; every sentence of the note is built from thes
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Any
+from collections.abc import Mapping, Sequence
 
+import numpy as np
 import sympy as sp
 
 from derive import symbols as s
 from derive.claimfile import ClaimEntry
-from derive.compare import Claim, fmt
+from derive.compare import Claim, fmt, short_note
 from derive.objects import Loop
 from derive.stability import (
     CONSTANT_REFERENCE,
     DEFAULT_DOMAINS,
+    admissible_points,
     analyse,
-    equilibria_on_axis,
+    at_point,
+    domain,
+    equilibrium,
     hurwitz_conditions,
+    lasalle,
     origin_residual,
     provably_positive,
-    slowest_mode,
+    removable,
 )
 from derive.vocabulary import VOCABULARY
 
@@ -47,7 +51,7 @@ def _values(entry: ClaimEntry, values: Mapping[str, float], free: set, done: Map
     notes = []
     for sym in sorted(free - set(at), key=str):
         for c in done.values():
-            mapping = (c.detail or {}).get("map", {})
+            mapping = (c.results or {}).get("map", {})
             if sym in mapping:
                 value = mapping[sym].subs(at)
                 if value.is_number:
@@ -89,14 +93,9 @@ def _boundary_text(verdict) -> list[str]:
     return out
 
 
-def stability_claim(
-    entry: ClaimEntry,
-    loop: Loop,
-    values: Mapping[str, float],
-    done: Mapping[str, Claim],
-    seed: int,
-) -> Claim:
-    """Is the claim's loop asymptotically stable at e = 0? (see the module docstring)"""
+def _field(loop: Loop) -> tuple[sp.Matrix, sp.Matrix, sp.Expr | None, bool]:
+    """The claim's closed loop f (constant reference, removable singularities smoothed), its
+    state (e, or (e, z) with a dynamic law) and the Lyapunov function (W, or W + Vz)."""
     coupled = loop.dynamic is not None
     if coupled:
         f = sp.Matrix([*loop.edot, *loop.zdot_loop]).subs(CONSTANT_REFERENCE)
@@ -106,105 +105,358 @@ def stability_claim(
         f = loop.edot.subs(CONSTANT_REFERENCE)
         state = s.e
         W = loop.W
-    f = f.applyfunc(sp.expand)
-    eq, lin, verdict = analyse(f, state, W=W, seed=seed, tag=entry.id)
-    origin = [sp.factor(r) for r in origin_residual(f, state) if r != 0]
-    parts: list[str] = []
-    data: dict[str, float] = {}
+    return removable(f).applyfunc(sp.expand), state, None if W is None else removable(W), coupled
 
-    if loop.W is not None:
-        parts += _lyapunov_parts(loop, coupled)
-    star = fmt(eq.point)
-    exist = f" (exists iff {' and '.join(fmt(c) for c in eq.existence)})" if eq.existence else ""
-    parts.append(f"equilibrium {fmt(state)} = {star}{exist}")
-    if origin:
-        parts.append(
-            f"e = 0 is an equilibrium only if {' and '.join(f'{fmt(o)} = 0' for o in origin)}"
-        )
-    if lin.block_triangular:
-        blocks = " -> ".join("(" + ", ".join(t.name for t in b) + ")" for b in lin.blocks)
-        parts.append(f"the linearization is a cascade {blocks}")
-    parts.append(
-        f"at the equilibrium: exponentially stable iff {_hurwitz_text(lin)}"
-        + (" (proven)" if verdict.exponential.get("proven") else "")
-    )
-    if verdict.unstable:
-        u = verdict.unstable
-        parts.append(
-            f"unstable at {_point_text(u['point'])} (eigenvalue {u['eigenvalue'][0]:.3g} "
-            f"± {abs(u['eigenvalue'][1]):.3g}i)"
-        )
-    parts += _boundary_text(verdict)
 
-    # the claim is about e = 0: where e* = 0, i.e. at the offsets' zero set
-    sub0 = {s.d: 0} if origin else {}
-    f0 = f.subs(sub0)
-    eq0, lin0, verdict0 = (
-        (eq, lin, verdict)
-        if not origin
-        else analyse(
-            f0, state, W=None if W is None else W.subs(sub0), seed=seed, tag=entry.id + ".d0"
-        )
-    )
-    if origin:
-        parts.append(f"at d = 0 (e* = 0): exponentially stable iff {_conds(lin0.conditions)}")
-        parts += [f"at d = 0, {t}" for t in _boundary_text(verdict0)]
-        kinematic = f0[:3, :].subs({s.z_v: 0, s.z_omega: 0})
-        others = [c for c in equilibria_on_axis(kinematic, seed, entry.id) if c != 0]
-        if others and not coupled:
-            parts.append(
-                "other equilibria with e_x = e_y = 0: "
-                + ", ".join(f"e_phi = {fmt(c)}" for c in others)
-                + ", so not global"
-            )
+def stability_claim(
+    entry: ClaimEntry,
+    loop: Loop,
+    values: Mapping[str, float],
+    done: Mapping[str, Claim],
+    seed: int,
+    zeroable: tuple[sp.Symbol, ...] = (s.d,),
+) -> Claim:
+    """Is the claim's loop asymptotically stable at e = 0? (see the module docstring)
 
+    With ``values`` the numbers are substituted first and decide (exponential, asymptotic,
+    unstable, not asymptotic); without, the verdict is the condition on the parameters
+    under which e = 0 is an equilibrium *and* stable there. ``zeroable``: the symbols a
+    condition may set to 0 (those of d, k_phi the printed forms do not contain)."""
+    f, state, W, coupled = _field(loop)
+    off = origin_offset(f, state)
+    if off:
+        return _no_equilibrium_claim(entry, f, state, off, values, done, seed)
+    lyap = _lyapunov_parts(loop, coupled) if loop.W is not None else []
     if values:
-        free = set(lin.jacobian.free_symbols) | set(lin0.jacobian.free_symbols)
-        free |= set().union(*[p.free_symbols for p in eq.point])
+        free = set(f.free_symbols) - set(state)
         at, notes, missing = _values(entry, values, free, done)
         if at is not None:
-            data["section_v_slowest_mode"] = slowest_mode(lin.jacobian, at)
-            data["section_v_slowest_mode_d0"] = slowest_mode(lin0.jacobian, at)
-            for sym, expr in zip(state, eq.point, strict=True):
-                if expr != 0:
-                    data[f"section_v_{sym.name}_star"] = float(expr.subs(at))
-            parts.append(
-                "at the values of [values] ("
-                + "; ".join(notes or ["as given"])
-                + "): slowest mode at the equilibrium "
-                + _mode(data["section_v_slowest_mode"])
-                + (f", at d = 0 {_mode(data['section_v_slowest_mode_d0'])}" if origin else "")
-            )
-        else:
-            parts.append(f"no figures at [values]: no value for {', '.join(missing)}")
+            name = entry.get("values") if isinstance(entry.get("values"), str) else "values"
+            return _at_values(entry, f, state, W, at, notes, lyap, seed, name)
+        lyap.insert(0, f"no verdict at [values]: no value for {', '.join(missing)}")
+    return _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed)
 
-    if coupled and lin0.block_triangular and _upstream_proven(lin0, state):
-        # a cascade: z is driven by nothing of e and decays exponentially, so locally the
-        # loop is as stable as its kinematic block at z = 0 (the cascade argument)
-        kin = f0[:3, :].subs({s.z_v: 0, s.z_omega: 0})
-        _, lin_k, verdict_k = analyse(
-            kin,
-            s.e,
-            W=loop.W.subs(sub0) if loop.W is not None else None,
-            seed=seed,
-            tag=entry.id + ".kinematic",
+
+# ---------------------------------------------------------------- at named values
+def _eigen_text(ev: np.ndarray) -> str:
+    k = int(np.argmax(ev.real))
+    re, im = float(ev[k].real), abs(float(ev[k].imag))
+    return f"{re:.3g} ± {im:.3g}i" if im > 1e-9 else f"{re:.3g}"
+
+
+def _jacobian_at(f: sp.Matrix, state: sp.Matrix, x: Sequence[float]) -> np.ndarray:
+    """The numeric Jacobian of a loop with numeric parameters at the state x."""
+    J = at_point(f.jacobian(state), dict(zip(state, [sp.Float(v) for v in x], strict=True)))
+    return np.array(J.evalf(), dtype=complex).real
+
+
+def _continuum(f: sp.Matrix, state: sp.Matrix, J: np.ndarray) -> list[float] | None:
+    """A direction n of the kernel of J(0) along which f = 0 has solutions x with n.x = t for
+    t = 0.05 and 0.2 (a curve of equilibria through 0: no asymptotic stability), or None."""
+    from scipy.optimize import least_squares
+
+    u, sv, vt = np.linalg.svd(J)
+    kernel = vt[sv < 1e-9 * max(1.0, sv.max())] if len(sv) else vt
+    fn = sp.lambdify([list(state)], list(f), modules="numpy")
+    for n in kernel:
+        basis = np.linalg.svd(n.reshape(1, -1))[2][1:]  # the complement of n
+        ok = True
+        for t in (0.05, 0.2):
+
+            def res(y, t=t, n=n, basis=basis):
+                return np.asarray(fn(t * n + basis.T @ y), float)
+
+            with np.errstate(all="ignore"):
+                sol = least_squares(res, np.zeros(len(basis)), xtol=1e-14, ftol=1e-14)
+            ok &= bool(np.abs(res(sol.x)).max() < 1e-10)
+        if ok:
+            return [float(v) for v in n]
+    return None
+
+
+def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Claim:
+    """The verdict at numbers: e* there, the eigenvalues of J(e*), and on the imaginary axis
+    a curve of equilibria (not asymptotic) or LaSalle with W."""
+    fv = f.subs(at).applyfunc(sp.expand)
+    data: dict[str, float] = {}
+    where = "at the values (" + "; ".join(notes or ["as given"]) + ")"
+    zero = [0.0] * len(state)
+    r0 = np.array(at_point(fv, dict(zip(state, zero, strict=True))).evalf(), dtype=float)
+    star = np.array(zero) if np.abs(r0).max() < 1e-12 else numeric_equilibrium(fv, state, at={})
+    parts: list[str] = []
+    if star is None:
+        return _claim(
+            entry,
+            f,
+            state,
+            "fails",
+            "",
+            [*parts, f"{where} e = 0 is no equilibrium and none was found near it"],
+            cex=_named(at),
+        )
+    ev = np.linalg.eigvals(_jacobian_at(fv, state, star))
+    data[f"{name}_slowest_mode"] = float(ev.real.max())
+    if s.d in at and at[s.d] != 0:
+        f0 = f.subs({**at, s.d: 0})
+        data[f"{name}_slowest_mode_d0"] = float(
+            np.linalg.eigvals(_jacobian_at(f0, state, zero)).real.max()
+        )
+    if np.abs(star).max() > 1e-9:
+        for x, v in zip(state, star, strict=True):
+            if abs(v) > 1e-12:
+                data[f"{name}_{x.name}_star"] = float(v)
+        how = (
+            f"exponentially stable there, {_mode(float(ev.real.max()))}"
+            if ev.real.max() < -1e-9
+            else f"unstable there (lambda = {_eigen_text(ev)})"
+            if ev.real.max() > 1e-9
+            else "eigenvalues on the imaginary axis there"
         )
         parts.append(
-            "z decays exponentially whatever e does, so by the cascade argument the local "
-            f"verdict is that of the kinematic block at z = 0: {verdict_k.status}"
-            + (f" ({'; '.join(_boundary_text(verdict_k))})" if verdict_k.boundary else "")
+            f"{where} e = 0 is not an equilibrium: the loop's equilibrium is {fmt(state)} = "
+            + "["
+            + ", ".join(f"{v:.4g}" if abs(v) > 1e-12 else "0" for v in star)
+            + "]^T, "
+            + how
         )
-        lin0, verdict0 = lin_k, verdict_k
-    status, condition, cex = _status(origin, lin0, verdict0, verdict)
+        return _claim(entry, f, state, "fails", "", parts + lyap, cex=_named(at), data=data)
+    if ev.real.max() < -1e-9:
+        parts.append(f"{where} exponentially stable: {_mode(float(ev.real.max()))}")
+        return _claim(entry, f, state, "holds", "", parts + lyap, data=data)
+    if ev.real.max() > 1e-9:
+        parts.append(f"{where} unstable: lambda = {_eigen_text(ev)}")
+        return _claim(entry, f, state, "fails", "", parts + lyap, cex=_named(at), data=data)
+    J0 = _jacobian_at(fv, state, zero)
+    line = _continuum(fv, state, J0)
+    if line is not None:
+        direction = ", ".join(f"{v:.3g}" for v in line)
+        parts.append(
+            f"{where} not asymptotic: eigenvalues on the imaginary axis and a curve of "
+            f"equilibria through 0 along [{direction}]^T (that direction neither grows nor decays)"
+        )
+        return _claim(entry, f, state, "fails", "", parts + lyap, cex=_named(at), data=data)
+    if W is not None:
+        eq0 = equilibrium(fv, state, seed=seed, tag=entry.id + ".values")
+        res = lasalle(fv, state, eq0, W.subs(at), seed=seed, tag=entry.id + ".values")
+        if res["status"] == "asymptotic":
+            parts.append(
+                f"{where} eigenvalues reach the imaginary axis; LaSalle with W' = "
+                f"{_brief(res['Wdot'])} leaves only e = 0: asymptotically, not exponentially, stable"
+            )
+            return _claim(entry, f, state, "holds", "", parts + lyap, data=data)
+        parts.append(f"{where} eigenvalues on the imaginary axis; LaSalle: {res['reason']}")
+    else:
+        parts.append(f"{where} eigenvalues on the imaginary axis; no W for LaSalle")
+    return _claim(entry, f, state, "undecided", "", parts + lyap, data=data)
+
+
+# ---------------------------------------------------------------- for all admissible values
+def _branches(f: sp.Matrix, state: sp.Matrix, zeroable, seed: int, tag: str):
+    """Where e = 0 is an equilibrium: f(0) = 0 identically ([{}]), or the single symbols
+    whose zero makes it one (e.g. d = 0, omega_r = 0), split into those a condition may set
+    (``zeroable``) and the others (analysed, reported, never offered as the condition)."""
+    r = [e for e in origin_residual(f, state) if e != 0]
+    if not r:
+        return [{}], [], []
+    cands = sorted(set().union(*[e.free_symbols for e in r]), key=str)
+    admissible, other = [], []
+    for t in cands:
+        lo, hi = domain(t)
+        if lo <= 0 <= hi and all(sp.simplify(e.subs(t, 0)) == 0 for e in r):
+            (admissible if t in zeroable else other).append({t: sp.Integer(0)})
+    return admissible, other, r
+
+
+def _branch(f, state, W, z, coupled, loop, seed, tag):
+    """The loop at a zero set z (e* = 0 there): (status, conditions, text, unstable point).
+
+    status: 'stable' (exponential or asymptotic for all admissible values), 'conditional'
+    (exponential where ``conditions`` > 0), 'unstable', 'undecided'."""
+    fz = f.subs(z)
+    Wz = None if W is None else W.subs(z)
+    _, lin, ver = analyse(fz, state, W=Wz, seed=seed, tag=tag)
+    text = []
+    if coupled and lin.block_triangular and _upstream_proven(lin, state):
+        kin = fz[:3, :].subs({s.z_v: 0, s.z_omega: 0})
+        Wk = None if loop.W is None else removable(loop.W).subs(z)
+        _, lin, ver = analyse(kin, s.e, W=Wk, seed=seed, tag=tag + ".kinematic")
+        text.append("by the cascade argument (z decays whatever e does) as its kinematic block")
+    traces = _traces(lin)
+    if ver.status in ("exponential", "asymptotic"):
+        kind = (
+            "exponentially"
+            if ver.status == "exponential" and not ver.boundary
+            else "asymptotically"
+        )
+        text.append(f"{kind} stable" + _boundary_brief(ver))
+        return "stable", [], text, None
+    if ver.status == "unstable":
+        u = ver.unstable
+        text.append(
+            "unstable"
+            + (f" ({traces})" if traces else "")
+            + f", e.g. lambda = {u['eigenvalue'][0]:.3g} ± {abs(u['eigenvalue'][1]):.3g}i at "
+            + _point_text(u["point"])
+        )
+        return "unstable", [], text, u["point"]
+    if ver.status == "conditional":
+        conds = _asymptotic_conditions(lin, ver)
+        if not conds:  # exponential, except where LaSalle shows it asymptotic
+            text.append("exponentially stable" + _boundary_brief(ver))
+            return "stable", [], text, None
+        text.append(f"exponentially stable iff {_brief(_conds(conds), 160)}" + _boundary_brief(ver))
+        return "conditional", conds, text, (ver.unstable or {}).get("point")
+    text.append("undecided" + _boundary_brief(ver))
+    return "undecided", [], text, None
+
+
+def _traces(lin) -> str:
+    """Traces of the 2x2 cascade blocks whose Hurwitz conditions fail somewhere (the sum of
+    their eigenvalues: positive means unstable)."""
+    out = []
+    for b in lin.blocks:
+        if len(b) == 2:
+            ids = [list(s.e).index(x) for x in b if x in s.e]
+            if len(ids) == 2:
+                tr = sp.factor(lin.jacobian[ids[0], ids[0]] + lin.jacobian[ids[1], ids[1]])
+                if tr != 0 and not provably_positive(-tr):
+                    out.append(f"trace of the ({b[0]}, {b[1]}) block {fmt(tr)}")
+    return "; ".join(out)
+
+
+def _boundary_brief(ver) -> str:
+    lasalle_at = [
+        ", ".join(f"{k} = {v}" for k, v in b["at"].items())
+        for b in ver.boundary
+        if b.get("status") == "asymptotic"
+    ]
+    return (
+        f" (at {' / '.join(lasalle_at)} eigenvalues reach the imaginary axis: asymptotic by "
+        "LaSalle with W)"
+        if lasalle_at
+        else ""
+    )
+
+
+def _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed) -> Claim:
+    """The condition under which e = 0 is an equilibrium and (locally) stable."""
+    admissible, other, r = _branches(f, state, zeroable, seed, entry.id)
+    parts: list[str] = []
+    if r:
+        parts.append(
+            "e = 0 is an equilibrium only if " + " and ".join(f"{fmt(sp.factor(e))} = 0" for e in r)
+        )
+    results = []
+    for z in admissible:
+        tag = entry.id + ("" if not z else "." + "".join(k.name for k in z) + "0")
+        res = _branch(f, state, W, z, coupled, loop, seed, tag)
+        results.append((z, res))
+        at = " and ".join(f"{k} = {v}" for k, v in z.items())
+        parts.append((f"at {at}: " if at else "") + ", ".join(res[2]))
+    for z in other:
+        k = next(iter(z))
+        rest = [t for t in sorted(set().union(*[e.free_symbols for e in r]), key=str) if t != k]
+        res = _branch(f, state, W, z, coupled, loop, seed, entry.id + f".{k}0")
+        gt = ", ".join(f"{t} {'> 0' if domain(t)[0] >= 0 else '!= 0'}" for t in rest)
+        parts.append(f"at {k} = 0 ({gt}): " + ", ".join(res[2]))
+    if not r:
+        status, conds, _, cex = results[0][1]
+        return _verdict(entry, f, state, status, [], conds, cex, parts + lyap)
+    if not admissible:
+        parts.append("no admissible condition makes e = 0 an equilibrium")
+        return _claim(entry, f, state, "fails", "", parts + lyap)
+    z, (status, conds, _, cex) = results[0]
+    return _verdict(entry, f, state, status, [f"{k} = 0" for k in z], conds, cex, parts + lyap)
+
+
+def _verdict(entry, f, state, status, eqs, conds, cex, parts) -> Claim:
+    if status == "unstable":
+        return _claim(entry, f, state, "fails", "", parts, cex=cex)
+    if status == "undecided":
+        return _claim(entry, f, state, "undecided", "", parts)
+    cond = [*eqs, *(f"{fmt(c)} > 0" for c in conds)]
+    if not cond:
+        return _claim(entry, f, state, "holds", "", [f"local{_assumed()}", *parts])
+    condition = " and ".join(cond) + f" (local{_assumed()})"
+    return _claim(entry, f, state, "conditional", condition, parts, cex=cex)
+
+
+def _claim(entry, f, state, status, condition, parts, cex=None, data=None) -> Claim:
+    note, detail = short_note(parts)
+    return Claim(
+        entry.id,
+        entry.text,
+        f"closed loop {fmt(state)}' = {_brief(fmt(f), 200)}",
+        status,
+        condition=condition,
+        note=note,
+        detail=detail,
+        counterexample=cex,
+        data=data or None,
+        derived_expr=f,
+    )
+
+
+def _brief(expr, limit: int = 80) -> str:
+    text = expr if isinstance(expr, str) else fmt(expr)
+    return text if len(text) <= limit else text[: limit - 3].rsplit(" ", 1)[0] + " ..."
+
+
+def _named(at: Mapping) -> dict[str, float]:
+    return {k.name: round(float(v), 6) for k, v in sorted(at.items(), key=lambda kv: kv[0].name)}
+
+
+def origin_offset(f: sp.Matrix, state: sp.Matrix) -> list[sp.Expr]:
+    """Entries of f(0) that do not vanish even with the offsets (d) at 0: then e = 0 is no
+    equilibrium of the loop for any tracked point, and the law is wrong (empty: it is one)."""
+    f0 = at_point(f, {**{x: 0 for x in state}, s.d: 0})
+    return [sp.factor(r) for r in f0 if sp.simplify(r) != 0]
+
+
+def numeric_equilibrium(
+    f: sp.Matrix, state: sp.Matrix, at: Mapping[sp.Symbol, float]
+) -> np.ndarray | None:
+    """A root of f near e = 0 at numeric parameter values (scipy's hybrid method from 0), or
+    None when it does not converge to a residual below 1e-9."""
+    from scipy.optimize import root
+
+    fn = sp.lambdify([list(state)], list(f.subs(at)), modules="numpy")
+    with np.errstate(all="ignore"):
+        sol = root(lambda x: np.asarray(fn(x), float), np.zeros(len(state)), method="hybr")
+        res = np.abs(np.asarray(fn(sol.x), float)).max()
+    return sol.x if np.isfinite(res) and res < 1e-9 else None
+
+
+def _no_equilibrium_claim(entry, f, state, off, values, done, seed) -> Claim:
+    """A law whose loop has no equilibrium at e = 0 (even at d = 0): the claim fails; the note
+    gives f(0) and, at the claim's values (or seeded admissible ones), the equilibrium e*."""
+    free = set(f.free_symbols) - set(state)
+    at, _notes, missing = _values(entry, values, free, done)
+    where = "at the values of [values]"
+    if at is None:
+        pts = admissible_points(list(f), seed, entry.id + ".e_star", 1, exclude=list(state))
+        at = {t: float(v[0]) for t, v in pts.items()}
+        where = f"at {_point_text({k.name: v for k, v in at.items()})}"
+    star = numeric_equilibrium(f, state, at)
+    found = (
+        f"the loop's equilibrium near 0 is {fmt(state)} = "
+        + "["
+        + ", ".join(f"{x:.4g}" for x in star)
+        + "]^T"
+        if star is not None
+        else "no equilibrium found near 0"
+    )
+    note = (
+        f"e = 0 is not an equilibrium, even at d = 0: f(0) = [{', '.join(fmt(o) for o in off)}]; "
+        f"{where} {found}"
+    )
     return Claim(
         entry.id,
         entry.text,
         f"closed loop {fmt(state)}' = {fmt(f)}",
-        status,
-        condition=condition,
-        note="; ".join(parts),
-        counterexample=cex,
-        data=data or None,
+        "fails",
+        note=note,
+        counterexample={k.name: round(v, 6) for k, v in sorted(at.items(), key=str)},
         derived_expr=f,
     )
 
@@ -256,27 +508,12 @@ def _lyapunov_parts(loop: Loop, coupled: bool) -> list[str]:
         return out
     Wdot0 = sp.factor(loop.Wdot.subs(s.d, 0))
     vars_ = sorted((Wdot0.free_symbols & e_and_z), key=str)
+    at_d0 = f" (at d = 0: {fmt(Wdot0)})" if loop.Wdot.has(s.d) else ""
     out.append(
-        f"W' = {fmt(sp.factor(loop.Wdot))} (at d = 0: {fmt(Wdot0)}): Barbalat gives only "
+        f"W' = {fmt(sp.factor(loop.Wdot))}{at_d0}: Barbalat gives only "
         + ", ".join(f"{v} -> 0" for v in vars_)
     )
     return out
-
-
-def _status(origin, lin0, verdict0, verdict) -> tuple[str, str, Any]:
-    """The claim's verdict: e -> 0 needs e* = 0 and (asymptotic) stability there."""
-    if verdict0.status == "unstable" and not origin:
-        return "fails", "", verdict0.unstable["point"]
-    if verdict0.status == "undecided":
-        return "undecided", "", None
-    if not origin and verdict0.status in ("exponential", "asymptotic"):
-        return "holds", "", None
-    if verdict0.status == "unstable":
-        return "fails", "", verdict0.unstable["point"]
-    conds = [f"{fmt(o)} = 0" for o in origin]
-    conds += [f"{fmt(c)} > 0" for c in _asymptotic_conditions(lin0, verdict0)]
-    cex = verdict.unstable["point"] if verdict.unstable else None
-    return "conditional", " and ".join(conds) + f" (local{_assumed()})", cex
 
 
 def _assumed() -> str:

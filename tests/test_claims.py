@@ -33,7 +33,7 @@ _HOLDS = ("holds", "", "symbolic residual 0")
 _SIGN = ("holds", "", "sign proven by SymPy's assumptions")
 _SWAP = ("corrected", "", "correction: left/right wheel labels swapped")
 _D0 = ("conditional", "d = 0", "holds only if d = 0")
-_PROP = "d*omega_r = 0 (local, v_r > 0)"
+_PROP = "d = 0 (local, v_r > 0)"
 
 #: The report at SEED: id -> (status, condition, a substring of the note).
 EXPECTED: dict[str, tuple[str, str, str]] = {
@@ -76,8 +76,13 @@ EXPECTED: dict[str, tuple[str, str, str]] = {
     "eq16": _D0,
     "eq16.sign": ("conditional", "d = 0", "sign-definite only if d = 0; without it, violated"),
     "eq16.kanayama": ("conditional", "d = 0 and v_r >= 0", "sign-definite only if"),
-    "prop2": ("conditional", _PROP, "Barbalat gives only e_x -> 0"),
+    "prop2": ("conditional", _PROP, "e = 0 is an equilibrium only if d*omega_r = 0"),
+    # Section V's numbers decide: e* != 0 (d*omega_r = 0.006), unstable there (the simulation)
+    "prop2.section_v": ("fails", "", "unstable there (lambda = 0.0952 ± 3.16i)"),
+    # on a straight line e = 0 is an equilibrium, but trace v_r*d*k_1 > 0 of (e_y, e_phi)
+    "prop2.line": ("fails", "", "unstable: lambda = 0.1 ± 3.16i"),
     "kanayama.stability": ("conditional", _PROP, "e = 0 is an equilibrium only if d*omega_r = 0"),
+    "kanayama.section_v": ("fails", "", "exponentially stable there"),
     "sec5.gains": ("conditional", "k_phi = 0 and k_1 = k_y", "k_phi = 12 contradicts eq14"),
     "eq19": _HOLDS,
     "eq21": ("corrected", "", "correction: spurious subscript: Mbar_11 printed for Mbar"),
@@ -89,6 +94,7 @@ EXPECTED: dict[str, tuple[str, str, str]] = {
     "composite.com": ("conditional", "d = 0 and v_r >= 0", "sign-definite only if"),
     "composite.axle": ("conditional", "v_r >= 0", "sign-definite only if v_r >= 0"),
     "prop3": ("conditional", _PROP, "by the cascade argument"),
+    "prop3.section_v": ("fails", "", "unstable there (lambda = 0.0952 ± 3.16i)"),
 }
 
 #: Sign claims with a counterexample: how to evaluate d/dt of their Lyapunov function

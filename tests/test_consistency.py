@@ -32,7 +32,9 @@ def envelope_rate(res, early=(4.0, 8.0), late=(14.0, 18.0)) -> float:
 
 
 def test_printed_law_tracking_com_grows_as_the_report_predicts(claims):
-    predicted = claims["prop2"]["data"]["section_v_slowest_mode"]  # at the true equilibrium
+    predicted = claims["prop2.section_v"]["data"][
+        "section_v_slowest_mode"
+    ]  # at the true equilibrium
     assert predicted > 0  # the report: unstable at Section V's values when tracking C_c
     measured = envelope_rate(wmr_sym.simulate("paper", variant="printed", point="com"))
     assert measured > 0
@@ -40,7 +42,7 @@ def test_printed_law_tracking_com_grows_as_the_report_predicts(claims):
 
 
 def test_printed_law_tracking_the_axle_decays_slowly_as_predicted(claims):
-    predicted = claims["prop2"]["data"]["section_v_slowest_mode_d0"]
+    predicted = claims["prop2.section_v"]["data"]["section_v_slowest_mode_d0"]
     assert -0.05 < predicted < 0  # stable, time constant of minutes
     measured = envelope_rate(wmr_sym.simulate("paper", variant="printed", point="axle"))
     assert predicted / 3 > measured > 3 * predicted  # same sign, same order of magnitude
@@ -48,8 +50,10 @@ def test_printed_law_tracking_the_axle_decays_slowly_as_predicted(claims):
 
 def test_kanayama_converges_only_where_the_origin_is_an_equilibrium(claims):
     # the report: e = 0 is an equilibrium only if d*omega_r = 0, so only the axle point converges
-    assert "d*omega_r = 0" in claims["kanayama.stability"]["condition"]
-    tau = -1 / claims["kanayama.stability"]["data"]["section_v_slowest_mode_d0"]
+    assert claims["kanayama.stability"]["condition"].startswith("d = 0")
+    assert "only if d*omega_r = 0" in claims["kanayama.stability"]["note"]
+    assert claims["kanayama.section_v"]["status"] == "fails"
+    tau = -1 / claims["kanayama.section_v"]["data"]["section_v_slowest_mode_d0"]
     axle = wmr_sym.simulate("paper", variant="kanayama", point="axle")
     com = wmr_sym.simulate("paper", variant="kanayama", point="com")
     assert tau < 2.0 and np.abs(axle.final_error()).max() < 1e-6  # 20 s is > 10 time constants
@@ -60,7 +64,7 @@ def test_kanayama_converges_only_where_the_origin_is_an_equilibrium(claims):
 
 def test_kanayama_at_the_com_settles_at_the_reported_equilibrium(claims):
     """The steady offset is the equilibrium e* the report solves for at Section V's values."""
-    data = claims["kanayama.stability"]["data"]
+    data = claims["kanayama.section_v"]["data"]
     star = np.array([data[f"section_v_{n}_star"] for n in ("e_x", "e_y", "e_phi")])
     com = wmr_sym.simulate("paper", variant="kanayama", point="com")
     assert np.abs(com.final_error() - star).max() < 1e-3 * np.abs(star).max()

@@ -458,6 +458,12 @@ def _verify_parser(sub) -> None:
         help="a claims file (TOML) to check instead of the paper's; repeat for several",
     )
     p.add_argument("--with-paper", action="store_true", help="check the paper's claims too, first")
+    p.add_argument(
+        "--fail-on",
+        default="",
+        metavar="STATUSES",
+        help="exit 1 when a claim has one of these statuses, comma-separated (e.g. fails,undecided)",
+    )
     what = p.add_mutually_exclusive_group()
     what.add_argument(
         "--objects", action="store_true", help="list the derived objects a claim may name"
@@ -485,6 +491,7 @@ def run_verify(args: argparse.Namespace) -> int:
         raise UsageError(f"verify needs the derive package and SymPy ({exc})") from None
 
     seed = verify.SEED if args.seed is None else checks.seed(args.seed, "--seed")
+    fail_on = _statuses(args.fail_on, derive_module("checker").ORDER)
     if args.objects or args.symbols:
         rows = verify.objects() if args.objects else verify.symbols()
         cols = (
@@ -514,7 +521,16 @@ def run_verify(args: argparse.Namespace) -> int:
         table = derive_module("report").table
 
         print(_fit_rule(table(rows, width=report_width())))
-    return 0
+    return 1 if any(r["status"] in fail_on for r in rows) else 0
+
+
+def _statuses(text: str, known: tuple[str, ...]) -> set[str]:
+    """The statuses of ``--fail-on`` (comma-separated, each one of ``known``)."""
+    out = {t.strip() for t in text.split(",") if t.strip()}
+    bad = sorted(out - set(known))
+    if bad:
+        raise UsageError(f"--fail-on: unknown status {bad[0]!r} (one of {', '.join(known)})")
+    return out
 
 
 def _fit_rule(text: str) -> str:
@@ -525,10 +541,10 @@ def _fit_rule(text: str) -> str:
 
 
 def report_width() -> int:
-    """Width of the claims table: the terminal's, or unlimited when stdout is not one."""
+    """Width of the claims table: $COLUMNS, else the terminal's, else 100 (not a terminal)."""
     import shutil
 
-    return shutil.get_terminal_size((10_000, 24)).columns
+    return shutil.get_terminal_size((100, 24)).columns
 
 
 # --------------------------------------------------------------------------------------

@@ -1,0 +1,137 @@
+"""Second sources: published laws beyond the paper, as claims files, read as the literature says.
+
+Each file's verdicts are asserted, and each verdict is confirmed independently of the checker:
+the axle error dynamics (Kanayama et al. 1990, eq. 5) written out in numpy, eigenvalues of a
+finite-difference Jacobian at the reference, and scipy simulations of the closed loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from derive.checker import Checker
+from derive.claimfile import PAPER_CLAIMS, read_claims_file
+from derive.control import derive_control
+from derive.main import SEED
+
+CLAIMS = PAPER_CLAIMS.parent
+
+#: (status, condition, text in the note) per claim, as the literature says.
+EXPECTED = {
+    "kanayama1990.toml": {
+        "kanayama1990.V": ("holds", "", "W(0) = 0"),
+        "kanayama1990.Vdot": ("holds", "", "symbolic residual 0"),
+        "kanayama1990.Vdot.sign": ("conditional", "v_r >= 0", "sign-definite only if v_r >= 0"),
+        "kanayama1990.stability": ("holds", "", "exponentially stable"),
+        "kanayama1990.circle": ("holds", "", "Re(lambda) = -0.915 1/s"),
+        "kanayama1990.stop": ("fails", "", "not asymptotic"),
+    },
+    "samson.toml": {
+        "samson.V": ("holds", "", "W(0) = 0"),
+        "samson.Vdot": ("holds", "", "symbolic residual 0"),
+        "samson.Vdot.sign": ("holds", "", "sign proven"),
+        "samson.stability": ("holds", "", "exponentially stable"),
+        "samson.circle": ("holds", "", "exponentially stable"),
+        "samson.reverse": ("holds", "", "exponentially stable"),
+        "samson.stop": ("fails", "", "not asymptotic"),
+    },
+}
+
+
+@pytest.fixture(scope="module")
+def reports(model):
+    checker = Checker(model, derive_control(), SEED)
+    return {
+        name: {c.id: c for c in checker.check_file(read_claims_file(CLAIMS / name))}
+        for name in EXPECTED
+    }
+
+
+@pytest.mark.parametrize("name, cid", [(n, c) for n, claims in EXPECTED.items() for c in claims])
+def test_verdicts_read_as_the_literature_says(reports, name, cid):
+    c = reports[name][cid]
+    status, condition, note = EXPECTED[name][cid]
+    assert (c.status, c.condition) == (status, condition), c.note
+    assert note in c.note, c.note
+    assert len(c.note) <= 300
+
+
+# ---------------------------------------------------------------- independent numerics
+def kanayama(e, v_r, omega_r, k_x, k_y, k_phi):
+    return v_r * np.cos(e[2]) + k_x * e[0], omega_r + v_r * (k_y * e[1] + k_phi * np.sin(e[2]))
+
+
+def samson(e, v_r, omega_r, k_x, k_y, k_phi):
+    sinc = np.sinc(e[2] / np.pi)  # sin(x)/x, 1 at 0
+    return v_r * np.cos(e[2]) + k_x * e[0], omega_r + k_y * v_r * e[1] * sinc + k_phi * e[2]
+
+
+def error_rate(law, params):
+    """Kanayama et al.'s error dynamics of the axle point, written out (not derived)."""
+    v_r, omega_r = params[0], params[1]
+
+    def f(_t, e):
+        v, omega = law(e, *params)
+        return [
+            omega * e[1] - v + v_r * np.cos(e[2]),
+            -omega * e[0] + v_r * np.sin(e[2]),
+            omega_r - omega,
+        ]
+
+    return f
+
+
+def eigenvalues(law, params):
+    f = error_rate(law, params)
+    h = 1e-6
+    J = np.array([(np.array(f(0, h * u)) - np.array(f(0, -h * u))) / (2 * h) for u in np.eye(3)]).T
+    return np.linalg.eigvals(J)
+
+
+CIRCLE = (1.0, 0.3, 8.0, 10.0, 12.0)
+REVERSE = (-1.0, 0.3, 8.0, 10.0, 12.0)
+STOP = (0.0, 0.0, 8.0, 10.0, 12.0)
+E0 = np.array([0.1, -0.1, 0.2])
+
+
+def final_error(law, params, t_final=20.0):
+    sol = solve_ivp(error_rate(law, params), (0, t_final), E0, rtol=1e-10, atol=1e-12)
+    return sol.y[:, -1]
+
+
+@pytest.mark.parametrize("law, params", [(kanayama, CIRCLE), (samson, CIRCLE), (samson, REVERSE)])
+def test_holds_is_confirmed_by_eigenvalues_and_simulation(reports, law, params):
+    ev = eigenvalues(law, params)
+    assert ev.real.max() < -0.5
+    assert np.abs(final_error(law, params)).max() < 1e-6
+    if law is kanayama:  # the same slowest mode as the report quotes
+        data = reports["kanayama1990.toml"]["kanayama1990.circle"].data
+        assert abs(data["circle_slowest_mode"] - ev.real.max()) < 1e-4
+
+
+@pytest.mark.parametrize("law, frozen", [(kanayama, 2), (samson, 1)])
+def test_not_asymptotic_at_a_standing_reference(law, frozen):
+    """At v_r = omega_r = 0: an eigenvalue 0, and the loop settles at another equilibrium of
+    the curve through 0 (e_phi never moves under Kanayama's law; e_y stops under Samson's)."""
+    ev = eigenvalues(law, STOP)
+    assert abs(ev.real.max()) < 1e-6
+    e = final_error(law, STOP)
+    assert abs(e[frozen]) > 0.05
+    assert abs(e[0]) < 1e-6  # e_x is still corrected
+    if law is kanayama:
+        assert abs(e[frozen] - E0[frozen]) < 1e-12
+
+
+def test_kanayamas_vdot_needs_v_r_nonnegative_samsons_does_not():
+    rng = np.random.default_rng(SEED)
+    worst = {kanayama: -np.inf, samson: -np.inf}
+    for _ in range(400):
+        e = rng.uniform(-1, 1, 3)
+        params = (-rng.uniform(0.2, 2), rng.uniform(-1, 1), *rng.uniform(0.2, 2, 3))
+        k_y = params[3]
+        for law, dV in ((kanayama, np.sin(e[2]) / k_y), (samson, e[2] / k_y)):
+            f = error_rate(law, params)(0, e)
+            worst[law] = max(worst[law], e[0] * f[0] + e[1] * f[1] + dV * f[2])
+    assert worst[kanayama] > 1e-3 and worst[samson] <= 1e-12
