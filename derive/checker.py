@@ -19,6 +19,7 @@ from typing import Any
 import sympy as sp
 
 from derive import symbols as s
+from derive.assumptions import AssumptionError, back, read_assumptions, substitution
 from derive.claimfile import (
     DERIVED_DYNAMIC_LAWS,
     DERIVED_LAWS,
@@ -352,15 +353,53 @@ class Checker:
         conds: list = [(sym, "zero") for sym in admissible_zero(read)]
         conds += [(sym, "nonneg") for sym in MAY_BE_NONNEGATIVE]
         conds.sort(key=lambda c: _CONDITION_ORDER.index(c[0]))
-        claim = check_sign(
-            entry.id,
-            entry.text,
-            q[0, 0],
-            sign=-1 if entry.kind == "nonpositive" else +1,
-            conditions=conds,
-            seed=self.seed,
-        )
+
+        def run(subs: Mapping) -> Claim:
+            return check_sign(
+                entry.id,
+                entry.text,
+                q[0, 0].subs(subs),
+                sign=-1 if entry.kind == "nonpositive" else +1,
+                conditions=conds,
+                seed=self.seed,
+            )
+
+        claim = self.assumed(entry, defs, loop, q.free_symbols, run)
         claim.derived_expr = sp.factor(q[0, 0])
+        return claim
+
+    def assumed(self, entry, defs, loop, prefer, run) -> Claim:
+        """The claim decided under its ``assume`` entries (see :mod:`derive.assumptions`):
+        ``run(subs)`` checks it with the assumed set's parametrization substituted."""
+        texts = entry.get("assume")
+        if not texts:
+            return run({})
+        ns = printed_namespace(self.env(loop), defs)
+        prefer = sorted(prefer, key=str)
+        try:
+            asm = read_assumptions(texts, ns, entry.where, prefer)
+        except AssumptionError as exc:
+            raise ClaimCheckError(str(exc)) from None
+        subs = substitution(asm, prefer)
+        claim = run(subs)
+        names = ", ".join(a.text for a in asm)
+        if claim.status == "holds":
+            unneeded = [
+                a.text
+                for i, a in enumerate(asm)
+                if run(substitution([*asm[:i], *asm[i + 1 :]], prefer)).status == "holds"
+            ]
+            head = f"holds under {names}" + (
+                f"; not needed: {', '.join(unneeded)}" if unneeded else "; each is needed"
+            )
+        elif claim.status == "conditional":
+            head = f"under {names} it still needs {claim.condition}"
+        elif claim.status == "fails":
+            head = f"fails even under {names}"
+        else:
+            head = f"under {names}"
+        claim.note = f"{head}; {claim.note}" if claim.note else head
+        claim.counterexample = back(claim.counterexample, subs)
         return claim
 
     def check_pd(self, entry, cf, defs, done) -> Claim:
@@ -371,9 +410,13 @@ class Checker:
             if W.shape != (1, 1):
                 raise ClaimCheckError(f"{entry.where}: field 'expression' must be a scalar")
             variables = [_symbol(entry, "variables", v) for v in entry.get("variables")]
-            claim = check_positive_function(
-                entry.id, entry.text, W[0, 0], variables, seed=self.seed
-            )
+
+            def run(subs: Mapping) -> Claim:
+                return check_positive_function(
+                    entry.id, entry.text, W[0, 0].subs(subs), variables, seed=self.seed
+                )
+
+            claim = self.assumed(entry, defs, loop, W.free_symbols, run)
             claim.printed_expr = W
             return claim
         if entry.get("matrices") is not None:
@@ -407,7 +450,12 @@ class Checker:
             names = written_names(entry.get("dynamic_law"), defs.define)
             read |= {VOCAB_VALUES[n] for n in names if isinstance(VOCAB_VALUES.get(n), sp.Symbol)}
         zeroable = tuple(admissible_zero(read))
-        return stability_claim(entry, loop, values or {}, done, self.seed, zeroable)
+        prefer = set(loop.law.free_symbols) | (loop.W.free_symbols if loop.W is not None else set())
+
+        def run(subs: Mapping) -> Claim:
+            return stability_claim(entry, loop, values or {}, done, self.seed, zeroable, subs)
+
+        return self.assumed(entry, defs, loop, prefer, run)
 
     def check_all_of(self, entry, cf, defs, done) -> Claim:
         cited = _cited(entry, done)

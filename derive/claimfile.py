@@ -23,16 +23,16 @@ KINDS: dict[str, dict[str, tuple[str, ...]]] = {
         "required": ("object",),
         "optional": ("printed", "lhs", "rhs", "entry", *CONTEXT),
     },
-    "nonnegative": {"required": (), "optional": ("expression", "object", *CONTEXT)},
-    "nonpositive": {"required": (), "optional": ("expression", "object", *CONTEXT)},
+    "nonnegative": {"required": (), "optional": ("expression", "object", "assume", *CONTEXT)},
+    "nonpositive": {"required": (), "optional": ("expression", "object", "assume", *CONTEXT)},
     "positive_definite": {
         "required": (),
-        "optional": ("expression", "variables", "matrices", "object"),
+        "optional": ("expression", "variables", "matrices", "object", "assume"),
     },
     "gain_map": {"required": ("printed", "object", "unknowns"), "optional": ()},
     "stability": {
         "required": ("law",),
-        "optional": ("point", "lyapunov", "dynamic_law", "values"),
+        "optional": ("point", "lyapunov", "dynamic_law", "values", "assume"),
     },
     "all_of": {"required": ("of",), "optional": ()},
     "gains": {"required": ("law", "map", "values"), "optional": ()},
@@ -119,7 +119,7 @@ def _check_field(entry_where: str, key: str, value: Any, define: dict[str, Any])
     elif key == "entry":
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise bad("must be a row number >= 1")
-    elif key in ("variables", "unknowns", "matrices", "of"):
+    elif key in ("variables", "unknowns", "matrices", "of", "assume"):
         if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
             raise bad("must be a non-empty list of strings")
     elif key == "values":

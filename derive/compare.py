@@ -26,6 +26,7 @@ import numpy as np
 import sympy as sp
 
 from derive import symbols as s
+from derive.definite import checked_condition, quadratic_condition, quadratic_nonnegative
 
 STATUSES = ("holds", "corrected", "conditional", "fails", "undecided")
 NUMERIC_POINTS = 24
@@ -497,6 +498,7 @@ class SignOpinion:
     symbolic: bool | None
     numeric: bool
     counterexample: dict[str, float] | None
+    how: str = "SymPy's assumptions"  # what proved the sign
 
     @property
     def holds(self) -> bool | None:
@@ -526,6 +528,11 @@ def nonnegative_opinion(expr: sp.Expr, seed: int, tag: str) -> SignOpinion:
             symbolic = form.is_nonnegative
             if symbolic is not None:
                 break
+        if symbolic is None:  # a quadratic form in state terms: principal minors
+            symbolic = quadratic_nonnegative(expr)
+            if symbolic:
+                how = "the principal minors of its quadratic form in the state terms"
+                return SignOpinion(symbolic, not bad.any(), cex, how)
     return SignOpinion(symbolic, not bad.any(), cex)
 
 
@@ -558,7 +565,7 @@ def check_sign(
             statement,
             text,
             "holds",
-            note="sign proven by SymPy's assumptions; no counterexample at seeded points",
+            note=f"sign proven by {op.how}; no counterexample at seeded points",
         )
     if op.holds is None:  # no counterexample, no proof: never rescued by a condition
         return Claim(
@@ -589,6 +596,9 @@ def check_sign(
                 note=note,
                 counterexample=op.counterexample,
             )
+    derived = _derived_condition(claim_id, statement, text, expr, op, seed)
+    if derived is not None:
+        return derived
     # No condition rescues it: show it fails even under all of them at once, when it does.
     firsts = (next(_sign_conditions(expr, [c]), None) for c in conditions)
     combo = [single[0] for single in firsts if single]  # each condition's weakest restriction
@@ -614,6 +624,46 @@ def check_sign(
         text,
         "fails",
         note=f"sign violated at {op.counterexample}",
+        counterexample=op.counterexample,
+    )
+
+
+#: Agreement a derived condition needs with the sampled truth, and points per side.
+CONDITION_AGREEMENT = 0.99
+CONDITION_POINTS = 200
+
+
+def condition_text(conditions: Sequence[sp.Basic]) -> str:
+    return " and ".join(f"{fmt(c.lhs)} >= {fmt(c.rhs)}" for c in conditions)
+
+
+def _derived_condition(claim_id, statement, text, expr, op, seed) -> Claim | None:
+    """A sign claim refuted without conditions, as a quadratic form in state terms: the
+    condition on the gains from its open principal minors (sufficient by Sylvester's
+    criterion), checked numerically on both sides. None if that does not apply."""
+    conds = quadratic_condition(expr)
+    if not conds:
+        return None
+    cond = condition_text(conds)
+    n, agreement = checked_condition(expr, conds, sample_points, seed, claim_id, CONDITION_POINTS)
+    checked = f"checked at {n} points ({100 * agreement:.1f} % agree)"
+    if agreement < CONDITION_AGREEMENT:
+        return Claim(
+            claim_id,
+            statement,
+            text,
+            "undecided",
+            note=f"sufficient by principal minors: {cond}, but not necessary: {checked}",
+            counterexample=op.counterexample,
+        )
+    return Claim(
+        claim_id,
+        statement,
+        text,
+        "conditional",
+        condition=cond,
+        note=f"principal minors of the quadratic form in the state terms: {cond}; {checked}; "
+        f"without it, violated at {op.counterexample}",
         counterexample=op.counterexample,
     )
 

@@ -20,8 +20,9 @@ from __future__ import annotations
 
 import ast
 import copy
+import fnmatch
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -66,6 +67,10 @@ class Outcome:
     note: str
     caught: bool
     category_right: bool | None
+    #: the claims that read or cite the mutated form, checked again: id -> (status, condition)
+    dependents: dict[str, tuple[str, str]] = field(default_factory=dict)
+    #: checks that stopped on an exception (the mutant's own or a dependent's): id -> note
+    stopped: dict[str, str] = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------------------
@@ -396,6 +401,31 @@ def _glyph(name: str) -> str:
     }.get(name, name)
 
 
+def dependents(cf: ClaimFile, mutant: Mutant) -> list[ClaimEntry]:
+    """The claims besides the mutated one whose result may change, in file order: those that
+    read a mutated [define] entry, and, transitively, the claims citing any affected claim
+    (all_of by pattern, gains by map; stability claims use every gain map)."""
+    hit = {mutant.claim_id}
+    if mutant.site.kind == "define":
+        hit |= {c.id for c in cf.claims if mutant.site.name in read_defines(c, cf)}
+    for _ in range(len(cf.claims)):
+        before = len(hit)
+        maps = any(c.kind == "gain_map" and c.id in hit for c in cf.claims)
+        for c in cf.claims:
+            cites = [c.get("map")] if c.kind == "gains" else c.get("of") or []
+            if any(fnmatch.fnmatchcase(h, p) for h in hit for p in cites) or (
+                maps and c.kind == "stability" and c.get("values") is not None
+            ):
+                hit.add(c.id)
+        if len(hit) == before:
+            break
+    return [c for c in cf.claims if c.id in hit and c.id != mutant.claim_id]
+
+
+def _stopped(claim: Claim) -> bool:
+    return claim.status == "undecided" and claim.note.startswith("the check stopped")
+
+
 def run_mutants(
     checker: Checker,
     cf: ClaimFile,
@@ -403,9 +433,11 @@ def run_mutants(
     seed: int,
     only: Sequence[str] | None = None,
     every: int = 1,
+    with_dependents: bool = False,
 ) -> list[Outcome]:
     """Every mutant (``every`` > 1: the sample of :func:`mutants_of`) of every (non-citing)
-    claim of ``cf``, judged by the oracle and the checker."""
+    claim of ``cf``, judged by the oracle and the checker; ``with_dependents``: the claims
+    that read or cite the mutated form (:func:`dependents`) are checked again too."""
     owner = owners(cf)
     out = []
     for entry in cf.claims:
@@ -419,6 +451,18 @@ def run_mutants(
             except ValueError as exc:  # a mutant the reader refuses (e.g. a shape error)
                 claim = Claim(entry.id, entry.text, "", "fails", note=f"refused: {exc}")
             refused = claim.note.startswith("refused:")
+            stopped = {entry.id: claim.note} if _stopped(claim) else {}
+            deps: dict[str, tuple[str, str]] = {}
+            if with_dependents:
+                done = {**baseline, entry.id: claim}
+                for dep in dependents(mcf, m):
+                    try:
+                        done[dep.id] = checker.check(dep, mcf, done)
+                    except ValueError as exc:  # the reader refuses the mutated form
+                        done[dep.id] = Claim(dep.id, dep.text, "", "fails", note=f"refused: {exc}")
+                    deps[dep.id] = (done[dep.id].status, done[dep.id].condition)
+                    if _stopped(done[dep.id]):
+                        stopped[dep.id] = done[dep.id].note
             wrong = (
                 True if refused else oracle_wrong(checker, (mentry, mcf), (entry, cf, base), seed)
             )
@@ -429,10 +473,11 @@ def run_mutants(
                     base.derived,
                 )
             else:
-                moved = (claim.status, claim.condition, claim.note) != (
+                moved = (claim.status, claim.condition, claim.note, claim.detail) != (
                     base.status,
                     base.condition,
                     base.note,
+                    base.detail,
                 )
                 caught = claim.status == "fails" or (claim.status != "holds" and moved)
             out.append(
@@ -444,6 +489,8 @@ def run_mutants(
                     claim.note,
                     caught,
                     _category_right(m, claim, wrong, base),
+                    deps,
+                    stopped,
                 )
             )
     return out
@@ -503,5 +550,6 @@ def score(outcomes: Sequence[Outcome]) -> dict[str, Any]:
         "category_right": len(right),
         "category_fraction": len(right) / len(scored) if scored else 1.0,
         "missed": [o for o in wrong if not o.caught],
+        "stopped": [o for o in outcomes if o.stopped],
         "wrong_category": [o for o in scored if not o.category_right],
     }

@@ -213,6 +213,43 @@ def parse_matrix(
     return sp.Matrix([_scalar(parse(t, names, where, functions), where) for t in value])
 
 
+#: The comparisons an assumption may state, and their SymPy relationals.
+RELATIONS = {
+    ast.Lt: sp.StrictLessThan,
+    ast.LtE: sp.LessThan,
+    ast.Gt: sp.StrictGreaterThan,
+    ast.GtE: sp.GreaterThan,
+    ast.Eq: sp.Eq,
+}
+
+
+def parse_relation(text: str, names: Mapping[str, Any], where: str) -> sp.Basic:
+    """An assumption: one comparison ``<``, ``<=``, ``>``, ``>=`` or ``==`` between two scalar
+    expressions, each read by :func:`parse` (so the same tokens are admitted)."""
+    if not isinstance(text, str):
+        raise ExpressionError(f"{where}: expected a comparison string, got {text!r}")
+    try:
+        tree = ast.parse(text.strip(), mode="eval")
+    except SyntaxError as exc:
+        raise ExpressionError(f"{where}: cannot parse {text!r} ({exc.msg})") from None
+    except (RecursionError, MemoryError, ValueError):
+        raise ExpressionError(f"{where}: expression nested too deeply") from None
+    node = tree.body
+    if (
+        not isinstance(node, ast.Compare)
+        or len(node.ops) != 1
+        or type(node.ops[0]) not in RELATIONS
+    ):
+        raise ExpressionError(
+            f"{where}: {text!r} must be one comparison a < b, a <= b, a > b, a >= b or a == b"
+        )
+    sides = [
+        _scalar(parse(ast.unparse(side), names, where), where)
+        for side in (node.left, node.comparators[0])
+    ]
+    return RELATIONS[type(node.ops[0])](*sides, evaluate=False)
+
+
 def _scalar(value: Any, where: str) -> sp.Expr:
     if isinstance(value, sp.MatrixBase):
         if value.shape == (1, 1):

@@ -17,7 +17,7 @@ import sympy as sp
 
 from derive import symbols as s
 from derive.claimfile import ClaimEntry
-from derive.compare import Claim, fmt, short_note
+from derive.compare import CONDITION_AGREEMENT, CONDITION_POINTS, Claim, fmt, short_note
 from derive.objects import Loop
 from derive.stability import (
     CONSTANT_REFERENCE,
@@ -27,6 +27,7 @@ from derive.stability import (
     at_point,
     domain,
     equilibrium,
+    evaluate,
     hurwitz_conditions,
     lasalle,
     origin_residual,
@@ -37,7 +38,23 @@ from derive.vocabulary import VOCABULARY
 
 
 def _conds(exprs) -> str:
-    return " and ".join(f"{fmt(c)} > 0" for c in exprs)
+    return " and ".join(_positive_text(c) for c in exprs)
+
+
+def _positive_text(c: sp.Expr) -> str:
+    """``c > 0`` as a polynomial inequality: provably positive factors dropped (v_r, gains),
+    terms of either sign on their own side (k_phi > d*k_y)."""
+    try:
+        coeff, factors = sp.factor_list(sp.factor(c))
+    except sp.PolificationFailed:
+        return f"{fmt(c)} > 0"
+    kept = [b**e for b, e in factors if not provably_positive(b**e)]
+    g = sp.expand(sp.sign(coeff) * sp.Mul(*kept))
+    if g.is_number:
+        return f"{fmt(c)} > 0"
+    pos = [a for a in sp.Add.make_args(g) if not a.could_extract_minus_sign()]
+    neg = [-a for a in sp.Add.make_args(g) if a.could_extract_minus_sign()]
+    return f"{fmt(sp.Add(*pos))} > {fmt(sp.Add(*neg))}"
 
 
 def _point_text(point: Mapping) -> str:
@@ -115,14 +132,19 @@ def stability_claim(
     done: Mapping[str, Claim],
     seed: int,
     zeroable: tuple[sp.Symbol, ...] = (s.d,),
+    assumed: Mapping | None = None,
 ) -> Claim:
     """Is the claim's loop asymptotically stable at e = 0? (see the module docstring)
 
     With ``values`` the numbers are substituted first and decide (exponential, asymptotic,
     unstable, not asymptotic); without, the verdict is the condition on the parameters
     under which e = 0 is an equilibrium *and* stable there. ``zeroable``: the symbols a
-    condition may set to 0 (those of d, k_phi the printed forms do not contain)."""
+    condition may set to 0 (those of d, k_phi the printed forms do not contain); ``assumed``:
+    the parametrization of the claim's stated assumptions (:mod:`derive.assumptions`)."""
     f, state, W, coupled = _field(loop)
+    if assumed and not values:
+        f = f.subs(assumed).applyfunc(sp.expand)
+        W = None if W is None else W.subs(assumed)
     off = origin_offset(f, state)
     if off:
         return _no_equilibrium_claim(entry, f, state, off, values, done, seed)
@@ -304,10 +326,36 @@ def _branch(f, state, W, z, coupled, loop, seed, tag):
         if not conds:  # exponential, except where LaSalle shows it asymptotic
             text.append("exponentially stable" + _boundary_brief(ver))
             return "stable", [], text, None
-        text.append(f"exponentially stable iff {_brief(_conds(conds), 160)}" + _boundary_brief(ver))
+        n, agreement = hurwitz_checked(lin.jacobian, conds, seed, tag)
+        checked = f"checked at {n} points ({100 * agreement:.1f} % agree)"
+        text.append(
+            f"exponentially stable iff {_brief(_conds(conds), 160)}"
+            + _boundary_brief(ver)
+            + f", {checked}"
+        )
+        if agreement < CONDITION_AGREEMENT:
+            return "undecided", [], text, None
         return "conditional", conds, text, (ver.unstable or {}).get("point")
     text.append("undecided" + _boundary_brief(ver))
     return "undecided", [], text, None
+
+
+def hurwitz_checked(
+    J: sp.Matrix, conds: Sequence[sp.Expr], seed: int, tag: str, per_side: int = CONDITION_POINTS
+) -> tuple[int, float]:
+    """Agreement of 'every condition > 0' with 'every eigenvalue of J has Re < 0' at seeded
+    admissible points, up to ``per_side`` on each side of the conditions: (N, agreement)."""
+    draw = 40 * per_side
+    pts = admissible_points([*J, *conds], seed, tag + ".hurwitz", draw)
+    cvals = evaluate(list(conds), pts)
+    mask = np.all(cvals > 0, axis=0)
+    chosen = [*np.flatnonzero(mask)[:per_side], *np.flatnonzero(~mask)[:per_side]]
+    Js = evaluate(list(J), pts)
+    agree = 0
+    for i in chosen:
+        ev = np.linalg.eigvals(Js[:, i].reshape(J.shape))
+        agree += bool(np.all(ev.real < 0)) == bool(mask[i])
+    return len(chosen), agree / len(chosen) if chosen else 0.0
 
 
 def _traces(lin) -> str:

@@ -69,29 +69,38 @@ def table(rows: list[dict[str, str]], columns: Sequence[str]) -> str:
     return "\n".join(lines)
 
 
-def _mutation_subset(ids: Sequence[str] | None, seed: int, every: int = 1) -> tuple[list, list]:
-    """Outcomes of the mutants of the claims ``ids`` (all when None) and, for all, the reads."""
+def _mutation_subset(
+    ids: Sequence[str] | None, seed: int, every: int = 1, with_dependents: bool = True
+) -> tuple[list, list]:
+    """Outcomes of the mutants of the claims ``ids`` (all when None) and, for all, the reads;
+    ``with_dependents``: the claims reading or citing each mutated form are checked again."""
     from derive.mutation import reads, run_mutants
 
     model, ctrl = derive_model(), derive_control()
     cf = paper_claims()
     baseline = {c.id: c for c in check_files(model, ctrl, [cf], seed)}
     checker = Checker(model, ctrl, seed)
-    outcomes = run_mutants(checker, cf, baseline, seed, only=ids, every=every)
+    outcomes = run_mutants(
+        checker, cf, baseline, seed, only=ids, every=every, with_dependents=with_dependents
+    )
     pairs = reads(checker, cf, baseline) if ids is None or "reads" in ids else []
     return outcomes, pairs
 
 
-def mutation_report(seed: int = SEED, workers: int = 1, every: int = 1) -> dict[str, Any]:
+def mutation_report(
+    seed: int = SEED, workers: int = 1, every: int = 1, with_dependents: bool = True
+) -> dict[str, Any]:
     """Mutants of the paper's claims file: the score, the exceptions, and what reads what.
 
     ``workers`` > 1 splits the claims over that many processes (the result is the same);
     ``every`` = k > 1 judges a deterministic sample (every k-th mutant per string and
-    operator, at least one each; see :func:`derive.mutation.mutants_of`)."""
+    operator, at least one each; see :func:`derive.mutation.mutants_of`); with
+    ``with_dependents`` the claims that read or cite a mutated form are checked again too, and
+    any check that stopped on an exception is listed."""
     from derive.mutation import mutants_of, owners, score
 
     if workers <= 1:
-        outcomes, pairs = _mutation_subset(None, seed, every)
+        outcomes, pairs = _mutation_subset(None, seed, every, with_dependents)
     else:
         import concurrent.futures as cfut
         import multiprocessing as mp
@@ -110,7 +119,15 @@ def mutation_report(seed: int = SEED, workers: int = 1, every: int = 1) -> dict[
         shares[0].append("reads")
         ctx = mp.get_context("fork")
         with cfut.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            parts = list(pool.map(_mutation_subset, shares, [seed] * workers, [every] * workers))
+            parts = list(
+                pool.map(
+                    _mutation_subset,
+                    shares,
+                    [seed] * workers,
+                    [every] * workers,
+                    [with_dependents] * workers,
+                )
+            )
         order = {c.id: i for i, c in enumerate(cf.claims)}
         outcomes = sorted(
             (o for part, _ in parts for o in part), key=lambda o: order[o.mutant.claim_id]
@@ -131,6 +148,13 @@ def mutation_text(result: dict[str, Any]) -> str:
         f"category right: {result['category_right']}/{result['category_scored']} = "
         f"{100 * result['category_fraction']:.1f} %",
     ]
+    deps = sum(len(o.dependents) for o in result["outcomes"])
+    if deps:
+        lines.append(f"dependents checked again: {deps} (claims reading or citing a mutated form)")
+    lines.append(f"checks stopped on an exception: {len(result['stopped'])}")
+    for o in result["stopped"]:
+        for cid, note in o.stopped.items():
+            lines.append(f"  stopped {cid} under {o.mutant.claim_id}: {o.mutant.change}: {note}")
     for o in result["missed"]:
         lines.append(f"  missed  {o.mutant.claim_id}: {o.mutant.change} -> {o.status}")
     for o in result["wrong_category"]:

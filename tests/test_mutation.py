@@ -82,15 +82,36 @@ def test_mutants_of_every_claim_are_caught():
     judges (some five minutes on two processes), keeping the suite in its CI budget."""
     from derive.verify import mutation_report
 
-    result = mutation_report(SEED, workers=2, every=6)
+    result = mutation_report(SEED, workers=2, every=6, with_dependents=False)
     cf, owner = paper_claims(), owners(paper_claims())
     full = sum(len(mutants_of(c, cf, owner)) for c in cf.claims if c.kind not in CITING)
     assert 0.3 * full < result["mutants"] < 0.5 * full
     _check(result["outcomes"])
     assert result["caught_fraction"] == 1.0
     assert result["category_fraction"] >= 0.95
+    assert result["stopped"] == []  # no check stopped on an exception
     # every claim reads the definitions it names: flipping one changes its result, or the
     # oracle shows the claim true whatever that term (e.g. (19) holds for any law V_d)
     assert result["reads"]
     assert all(changed or invariant for _, _, changed, invariant in result["reads"])
     assert sum(changed for _, _, changed, _ in result["reads"]) > 0.8 * len(result["reads"])
+
+
+@pytest.mark.slow
+def test_claims_citing_a_mutated_form_never_stop(setup):
+    """The forms that the citing claims read (V_14 of eq14, W_15 of eq15, W_ky of
+    eq16.kanayama, tau_18 of eq19), a seeded sample of their mutants, with every claim that
+    reads or cites them (prop1-3, sec5.gains, the Section V claims ...) checked again: each
+    gets a verdict, none stops on an exception."""
+    checker, cf, base = setup
+    owned = ["eq14", "eq15", "eq16.kanayama", "eq19"]
+    outcomes = run_mutants(checker, cf, base, SEED, only=owned, every=6, with_dependents=True)
+    assert len(outcomes) >= 12
+    cited = set().union(*[o.dependents for o in outcomes])
+    assert {"prop2", "prop3", "sec5.gains", "prop2.section_v", "kanayama.stability"} <= cited
+    assert [o.stopped for o in outcomes if o.stopped] == []
+    for o in outcomes:
+        assert all(
+            st in ("holds", "corrected", "conditional", "undecided", "fails")
+            for st, _ in o.dependents.values()
+        )

@@ -28,6 +28,17 @@ EXPECTED = {
         "kanayama1990.circle": ("holds", "", "Re(lambda) = -0.915 1/s"),
         "kanayama1990.stop": ("fails", "", "not asymptotic"),
     },
+    "fierro_lewis1997.toml": {
+        "fierro.Wcdot": ("holds", "", "symbolic residual 0"),
+        "fierro.gains": ("holds", "", "not needed: v_r >= 0"),
+        "fierro.one_gain": ("conditional", "4*K_2*k_phi*k_y*v_r >= 1", "checked at 400 points"),
+        "fierro.derived": (
+            "conditional",
+            "4*K_1*k_x >= 1 and 4*K_2*k_phi*k_y*v_r >= 1",
+            "principal minors of the quadratic form",
+        ),
+        "fierro.circle": ("holds", "", "exponentially stable"),
+    },
     "samson.toml": {
         "samson.V": ("holds", "", "W(0) = 0"),
         "samson.Vdot": ("holds", "", "symbolic residual 0"),
@@ -135,3 +146,45 @@ def test_kanayamas_vdot_needs_v_r_nonnegative_samsons_does_not():
             f = error_rate(law, params)(0, e)
             worst[law] = max(worst[law], e[0] * f[0] + e[1] * f[1] + dV * f[2])
     assert worst[kanayama] > 1e-3 and worst[samson] <= 1e-12
+
+
+def fierro_rate(e, z, v_r, k_x, k_y, k_phi, K_1, K_2):
+    """d/dt (W + 1/2 z^T Mbar z) along Fierro & Lewis' loop at the axle, worked out by hand
+    (W' under V = V_d + z, plus -z^T K z by the skew-symmetry of Mbar' - 2 Cbar)."""
+    s = np.sin(e[2])
+    return (
+        -k_x * e[0] ** 2
+        - e[0] * z[0]
+        - K_1 * z[0] ** 2
+        - v_r * k_phi * s**2 / k_y
+        - s * z[1] / k_y
+        - K_2 * z[1] ** 2
+    )
+
+
+def test_fierro_lewis_gain_condition_is_the_sign_of_the_rate():
+    """At seeded gains on both sides of 4 k_x K_1 >= 1 and 4 v_r k_phi k_y K_2 >= 1, the
+    hand-written rate has a positive value somewhere exactly where a condition fails
+    (searched along its worst direction, which the 2x2 blocks give in closed form)."""
+    rng = np.random.default_rng(SEED)
+    agree = n = 0
+    for _ in range(400):
+        v_r, k_x, k_y, k_phi, K_1, K_2 = rng.uniform(0.1, 2.0, 6)
+        ok = 4 * k_x * K_1 >= 1 and 4 * v_r * k_phi * k_y * K_2 >= 1
+        worst = -np.inf
+        for _ in range(300):
+            e, z = rng.uniform(-0.3, 0.3, 3), rng.uniform(-0.3, 0.3, 2)
+            worst = max(worst, fierro_rate(e, z, v_r, k_x, k_y, k_phi, K_1, K_2))
+        # the direction of each block's smallest eigenvalue
+        for a, b, c, pick in (
+            (k_x, 0.5, K_1, lambda x, y: ([x, 0, 0], [y, 0])),
+            (v_r * k_phi / k_y, 0.5 / k_y, K_2, lambda x, y: ([0, 0, np.arcsin(x)], [0, y])),
+        ):
+            w, v = np.linalg.eigh([[a, b], [b, c]])
+            e, z = pick(*(0.1 * v[:, 0]))
+            worst = max(
+                worst, fierro_rate(np.array(e), np.array(z), v_r, k_x, k_y, k_phi, K_1, K_2)
+            )
+        agree += (worst <= 1e-12) == ok
+        n += 1
+    assert agree / n >= 0.99

@@ -1,0 +1,244 @@
+"""Sign proofs beyond SymPy's assumptions: quadratic forms in state terms (principal minors).
+
+A quantity such as d/dt(W + 1/2 z^T Mbar z) = -k_x e_x^2 - e_x z_v - K_1 z_v^2 - ... is a
+quadratic form m^T Q m in *state terms* m (the state symbols and sin of the state angles,
+each read as an independent real variable: the form is then checked on a superset, which
+is sound). It is >= 0 for all m iff Q is positive semi-definite, iff every principal minor of
+Q is >= 0; each minor is proven >= 0 by SymPy's sign assumptions (after a claim's stated
+assumptions are substituted, see :mod:`derive.assumptions`). Q splits into blocks (connected
+components of its nonzero pattern) so only the minors of each block are formed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from itertools import combinations
+
+import numpy as np
+import sympy as sp
+
+from derive.vocabulary import is_state
+
+
+def _is_state(t: sp.Symbol) -> bool:
+    return not isinstance(t, sp.Dummy) and is_state(t)
+
+
+def state_terms(expr: sp.Expr) -> tuple[sp.Expr, list[sp.Symbol]] | None:
+    """expr with each sin(x) of a state x replaced by a real variable, and the variables (the
+    state symbols left and those placeholders), or None if a state enters otherwise."""
+    expr = sp.expand(expr)
+    subs = {}
+    for node in expr.atoms(sp.sin):
+        (arg,) = node.args
+        if arg.free_symbols and all(_is_state(t) for t in arg.free_symbols):
+            subs[node] = sp.Dummy(f"sin({arg})", real=True)
+    out = expr.xreplace(subs)
+    states = sorted((t for t in out.free_symbols if _is_state(t)), key=str)
+    for node in sp.preorder_traversal(out):  # a state inside any other function: no form
+        if isinstance(node, sp.Function) and any(_is_state(t) for t in node.free_symbols):
+            return None
+    return out, [*states, *sorted(subs.values(), key=str)]
+
+
+def quadratic_form(expr: sp.Expr, variables: list[sp.Symbol]) -> sp.Matrix | None:
+    """Symmetric Q with expr = m^T Q m (m = variables), or None if expr is not such a form."""
+    if not variables:
+        return None
+    try:
+        poly = sp.Poly(expr, *variables)
+    except sp.PolynomialError:
+        return None
+    if any(sum(mon) != 2 for mon in poly.monoms()):
+        return None
+    if any(_is_state(t) for c in poly.coeffs() for t in sp.sympify(c).free_symbols):
+        return None
+    n = len(variables)
+    Q = sp.zeros(n, n)
+    for mon, c in zip(poly.monoms(), poly.coeffs(), strict=True):
+        idx = [i for i, k in enumerate(mon) for _ in range(k)]
+        i, j = idx
+        if i == j:
+            Q[i, i] += c
+        else:
+            Q[i, j] += c / 2
+            Q[j, i] += c / 2
+    return Q
+
+
+def _blocks(Q: sp.Matrix) -> list[list[int]]:
+    n = Q.rows
+    seen, out = set(), []
+    for i in range(n):
+        if i in seen:
+            continue
+        comp, stack = [], [i]
+        while stack:
+            k = stack.pop()
+            if k in seen:
+                continue
+            seen.add(k)
+            comp.append(k)
+            stack += [j for j in range(n) if j not in seen and Q[k, j] != 0]
+        out.append(sorted(comp))
+    return out
+
+
+def _nonnegative(m: sp.Expr) -> bool:
+    return any(form.is_nonnegative for form in (m, sp.factor(m), sp.expand(m)))
+
+
+def psd_proven(Q: sp.Matrix) -> bool:
+    """Every principal minor of every block of Q proven >= 0 (Q positive semi-definite)."""
+    for block in _blocks(Q):
+        if len(block) > 6:
+            return False
+        for k in range(1, len(block) + 1):
+            for ids in combinations(block, k):
+                if not _nonnegative(Q.extract(list(ids), list(ids)).det(method="berkowitz")):
+                    return False
+    return True
+
+
+def quadratic_nonnegative(expr: sp.Expr) -> bool | None:
+    """True if expr is a quadratic form in state terms with a proven positive semi-definite
+    matrix; None if that does not apply or cannot be proven (never False: no refutation)."""
+    terms = state_terms(expr)
+    if terms is None:
+        return None
+    Q = quadratic_form(*terms)
+    if Q is None:
+        return None
+    return True if psd_proven(Q) else None
+
+
+def inequality(minor: sp.Expr) -> sp.Basic:
+    """``minor >= 0`` written as a polynomial inequality: the numerator when the denominator
+    is provably positive, the constant moved to the right (4*k_x*K_1 >= 1)."""
+    num, den = sp.fraction(sp.factor(minor))
+    if den.is_positive:  # positive factors of the numerator do not change its sign
+        coeff, factors = sp.factor_list(num)
+        kept = [b**e for b, e in factors if not (b**e).is_positive]
+        g = sp.expand(sp.sign(coeff) * sp.Mul(*kept)) if kept else sp.expand(num)
+    else:
+        g = sp.expand(minor)
+    const, rest = g.as_coeff_Add()
+    if rest == 0:
+        return sp.GreaterThan(g, 0, evaluate=False)
+    return sp.GreaterThan(rest, -const, evaluate=False)
+
+
+def quadratic_condition(expr: sp.Expr) -> list[sp.Basic] | None:
+    """The principal minors of the form's matrix that are not proven >= 0, as inequalities on
+    the parameters and gains: with them (and the proven ones) the form is positive
+    semi-definite, so expr >= 0. None if expr is no quadratic form in state terms, if no minor
+    is open, or if an open minor is proven negative (no condition can help)."""
+    terms = state_terms(expr)
+    if terms is None:
+        return None
+    Q = quadratic_form(*terms)
+    if Q is None:
+        return None
+    open_: list[sp.Expr] = []
+    for block in _blocks(Q):
+        if len(block) > 6:
+            return None
+        for k in range(1, len(block) + 1):
+            for ids in combinations(block, k):
+                m = sp.factor(Q.extract(list(ids), list(ids)).det(method="berkowitz"))
+                if _nonnegative(m):
+                    continue
+                if m.is_negative or sp.factor(-m).is_positive:
+                    return None
+                if m.free_symbols and not any(sp.simplify(m / o).is_number for o in open_):
+                    open_.append(m)
+    return _pruned([inequality(m) for m in open_]) or None
+
+
+def _pruned(conditions: list[sp.Basic]) -> list[sp.Basic]:
+    """The conditions less those the others imply (by their parametrization, see
+    :mod:`derive.assumptions`): v_r >= 0 goes when 4*K_2*k_phi*k_y*v_r >= 1 is there."""
+    # imported here: derive.assumptions imports derive.compare, which imports this module
+    from derive.assumptions import Assumption, AssumptionError, implied, substitution
+
+    out = list(conditions)
+    for c in list(out):
+        others = [Assumption(str(o), o, k + 1) for k, o in enumerate(out) if o is not c]
+        try:
+            sub = substitution(others)
+        except AssumptionError:
+            continue
+        rel = c.subs(sub)
+        if rel is sp.true or (rel is not sp.false and implied(rel)):
+            out.remove(c)
+    return out
+
+
+class Truth:
+    """expr >= 0 at given parameter values? The minimum over seeded states (a box) and over
+    the directions of the form's smallest eigenvalue mapped back to states (sin x = y), all
+    evaluated on expr itself (compiled once, evaluated per parameter point)."""
+
+    def __init__(self, expr: sp.Expr, params: Sequence[sp.Symbol], seed: int, n: int = 256):
+        expr = sp.expand(expr)
+        self.params = list(params)
+        self.states = sorted((t for t in expr.free_symbols if _is_state(t)), key=str)
+        self.f = sp.lambdify([*self.params, *self.states], expr, modules="numpy")
+        rng = np.random.default_rng(seed)
+        self.box = rng.uniform(-1.5, 1.5, (len(self.states), n))
+        self.Q = self.vars = None
+        terms = state_terms(expr)
+        if terms is not None and (Q := quadratic_form(*terms)) is not None:
+            self.Q = sp.lambdify(self.params, Q, modules="numpy")
+            self.vars = terms[1]
+
+    def _directions(self, at: Sequence[float]) -> np.ndarray:
+        if self.Q is None:
+            return np.zeros((len(self.states), 0))
+        with np.errstate(all="ignore"):
+            Q = np.asarray(self.Q(*at), dtype=float)
+        if not np.all(np.isfinite(Q)):
+            return np.zeros((len(self.states), 0))
+        v = np.linalg.eigh((Q + Q.T) / 2)[1][:, 0]
+        cols = []
+        for scale in (0.05, 0.3, 0.9):
+            x = dict(zip([u.name for u in self.vars], v * scale, strict=True))
+            col = []
+            for t in self.states:
+                if f"sin({t.name})" in x:
+                    col.append(float(np.arcsin(np.clip(x[f"sin({t.name})"], -1, 1))))
+                else:
+                    col.append(float(x.get(t.name, 0.0)))
+            cols.append(col)
+        return np.array(cols).T
+
+    def __call__(self, at: Sequence[float]) -> bool:
+        states = np.concatenate([self.box, self._directions(at)], axis=1)
+        with np.errstate(all="ignore"):
+            vals = np.asarray(self.f(*at, *states), dtype=float)
+        vals = np.broadcast_to(vals, (states.shape[1],))
+        return bool(np.nanmin(vals) >= -1e-12 * (1 + np.nanmax(np.abs(vals))))
+
+
+def checked_condition(
+    expr: sp.Expr,
+    conditions: Sequence[sp.Basic],
+    sampler,
+    seed: int,
+    tag: str,
+    per_side: int = 200,
+) -> tuple[int, float]:
+    """Agreement of 'conditions hold' with 'expr >= 0' (:class:`Truth`) at seeded admissible
+    parameter points, up to ``per_side`` where the conditions hold and as many where they
+    fail. ``sampler(exprs, seed, tag, n)`` draws parameter points. Returns (N, agreement)."""
+    params = sorted(set().union(*[c.free_symbols for c in conditions], expr.free_symbols), key=str)
+    params = [t for t in params if not _is_state(t)]
+    draw = 40 * per_side
+    pts = sampler([sp.Mul(*params)], seed, tag + ".condition", draw)
+    cond_fn = sp.lambdify(params, sp.And(*conditions), modules="numpy")
+    with np.errstate(all="ignore"):
+        mask = np.broadcast_to(np.asarray(cond_fn(*[pts[t] for t in params]), bool), (draw,))
+    chosen = [*np.flatnonzero(mask)[:per_side], *np.flatnonzero(~mask)[:per_side]]
+    truth = Truth(expr, params, seed)
+    agree = sum(truth([float(pts[t][i]) for t in params]) == bool(mask[i]) for i in chosen)
+    return len(chosen), agree / len(chosen) if chosen else 0.0
