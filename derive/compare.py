@@ -510,9 +510,40 @@ class SignOpinion:
         return None
 
 
+def _is_half(h: sp.Expr) -> bool:
+    """Is the argument h = u/2 (a coefficient with an even denominator)?"""
+    c, rest = h.as_coeff_Mul()
+    return bool(rest.free_symbols) and c.is_Rational and c.q % 2 == 0
+
+
+def full_angles(expr: sp.Expr) -> sp.Expr:
+    """Even products of half-angle sines and cosines in full angles: sin(u/2)^2 =
+    (1 - cos u)/2, cos(u/2)^2 = (1 + cos u)/2, sin(u/2) cos(u/2) = sin(u)/2, so spellings
+    of one function get one form (odd products are left as they are)."""
+    expr = sp.expand(expr)
+    halves = {a.args[0] for a in expr.atoms(sp.sin, sp.cos) if _is_half(a.args[0])}
+    for h in sorted(halves, key=str):
+        u = sp.expand(2 * h)
+        sh, ch = sp.Dummy("sh"), sp.Dummy("ch")
+        try:
+            poly = sp.Poly(expr.xreplace({sp.sin(h): sh, sp.cos(h): ch}), sh, ch)
+        except sp.PolynomialError:
+            continue
+        if any((i + j) % 2 for i, j in poly.monoms()):
+            continue
+        out = sp.Integer(0)
+        for (i, j), c in zip(poly.monoms(), poly.coeffs(), strict=True):
+            term = c * (sp.sin(u) / 2) ** min(i, j)
+            i, j = i - min(i, j), j - min(i, j)
+            term *= ((1 - sp.cos(u)) / 2) ** (i // 2) * ((1 + sp.cos(u)) / 2) ** (j // 2)
+            out += term
+        expr = sp.expand(out)
+    return expr
+
+
 def nonnegative_opinion(expr: sp.Expr, seed: int, tag: str) -> SignOpinion:
     """Is ``expr`` >= 0 for every value of its symbols allowed by their assumptions?"""
-    expr = sp.expand(expr)
+    expr = full_angles(expr)
     n = 4 * NUMERIC_POINTS
     pts = sample_points([expr], seed, tag, n)
     vals = evaluate(sp.Matrix([expr]), pts, n)[0]
@@ -556,7 +587,7 @@ def check_sign(
     two, of ``conditions`` restricted to be non-negative (tried first) or set to zero. An entry
     ``(symbol, "zero")`` or ``(symbol, "nonneg")`` allows only that restriction.
     """
-    expr = -quantity if sign < 0 else quantity
+    expr = full_angles(-quantity if sign < 0 else quantity)
     text = fmt(sp.factor(quantity))
     op = nonnegative_opinion(expr, seed, claim_id)
     if op.holds is True:
@@ -579,10 +610,13 @@ def check_sign(
                 "half-angle form"
             ),
         )
+    unproven = None  # a condition under which no counterexample is found, but no proof
     for combo in _sign_conditions(expr, conditions):
         sub = expr.subs({sym: make(sym) for sym, make, _, _ in combo})
         cond = " and ".join(label.format(sym.name) for sym, _, label, _ in combo)
         cop = nonnegative_opinion(sub, seed, claim_id + cond)
+        if cop.holds is None and cop.numeric and unproven is None:
+            unproven = cond
         if cop.holds is True:
             note = f"sign-definite only if {cond}"
             if op.counterexample:
@@ -599,6 +633,16 @@ def check_sign(
     derived = _derived_condition(claim_id, statement, text, expr, op, seed)
     if derived is not None:
         return derived
+    if unproven is not None:  # true there, perhaps: never 'fails' for want of a proof
+        return Claim(
+            claim_id,
+            statement,
+            text,
+            "undecided",
+            note=f"violated without conditions, at {op.counterexample}; with {unproven} no "
+            f"counterexample at {4 * NUMERIC_POINTS} seeded points, but the proof does not close",
+            counterexample=op.counterexample,
+        )
     # No condition rescues it: show it fails even under all of them at once, when it does.
     firsts = (next(_sign_conditions(expr, [c]), None) for c in conditions)
     combo = [single[0] for single in firsts if single]  # each condition's weakest restriction
@@ -769,6 +813,38 @@ def _vanishing_point(
     return None
 
 
+def even_order_bound(W: sp.Expr, variables: Sequence[sp.Symbol]) -> str | None:
+    """Definiteness beyond the Hessian: W = sum of terms, each proven >= 0, and for every
+    variable x one term in x alone whose Taylor series at 0 starts with c x^(2k), c > 0
+    (so it vanishes near 0 only at x = 0); then W > 0 near 0 for x != 0. Returns those terms
+    as text, or None."""
+    terms = sp.Add.make_args(W)  # as written: (1 - cos x)^2 stays one term
+    grouped: dict[frozenset, sp.Expr] = {}
+    for term in terms:  # terms in the same variables taken together ((1 - cos x)^2 expanded)
+        key = frozenset(term.free_symbols & set(variables))
+        grouped[key] = grouped.get(key, 0) + term
+    if frozenset() in grouped:  # a constant apart from the terms: not this argument
+        return None
+    if not all(
+        any(f.is_nonnegative for f in (g, sp.factor(g), sp.factor(full_angles(g))))
+        for g in grouped.values()
+    ):
+        return None
+    witnesses = []
+    for x in variables:
+        g = grouped.get(frozenset({x}))
+        if g is None:
+            return None
+        lead = sp.series(g, x, 0, 9).removeO().as_poly(x)
+        if lead is None or lead.is_zero:
+            return None
+        k = min(m[0] for m in lead.monoms())
+        if k % 2 or not lead.coeff_monomial(x**k).is_positive:
+            return None
+        witnesses.append(fmt(sp.factor(g)))
+    return ", ".join(witnesses)
+
+
 def check_positive_function(
     claim_id: str,
     statement: str,
@@ -809,6 +885,20 @@ def check_positive_function(
                 f"points; {pd.note}, so W > 0 near 0 (x != 0)"
             ),
         )
+    if sign.holds is not False and pd.status != "holds":  # numeric: no counterexample
+        lower = even_order_bound(W, variables)
+        if lower is not None:
+            return Claim(
+                claim_id,
+                statement,
+                text,
+                "holds",
+                note=(
+                    "W(0) = 0; the Hessian at 0 is singular, but W is a sum of proven "
+                    f"terms >= 0 of which {lower} vanish near 0 only at 0 (each of even leading "
+                    "order with a positive coefficient), so W > 0 near 0 (x != 0)"
+                ),
+            )
     witness = _vanishing_point(W, variables, hess, seed, claim_id)
     if witness is not None:
         return Claim(
@@ -825,4 +915,5 @@ def check_positive_function(
     if pd.status != "holds":
         tried.append(f"Hessian at 0 not shown positive definite ({pd.note})")
     tried.append("no x != 0 with W(x) <= 0 along the axes, the Hessian's null directions or near 0")
+    tried.append("no lower bound by terms of even leading order in one variable each")
     return Claim(claim_id, statement, text, "undecided", note="; ".join(tried))

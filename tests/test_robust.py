@@ -129,3 +129,81 @@ def test_verify_fail_on_and_width(tmp_path):
     proc = run("verify", "--claims", str(mine), "--fail-on", "fials")
     assert proc.returncode == 2
     assert "--fail-on: unknown status 'fials'" in _one_error_line(proc)
+
+
+SPELLINGS = """\
+[define]
+Wa = "e_x**2/2 + e_y**2/2 + (1 - cos(e_phi))/k_y"
+Wb = "e_x**2/2 + e_y**2/2 + 2*sin(e_phi/2)**2/k_y"
+
+[[claim]]
+id = "a"
+kind = "nonpositive"
+object = "Wdot"
+lyapunov = "Wa"
+law = "kanayama"
+point = "com"
+
+[[claim]]
+id = "b"
+kind = "nonpositive"
+object = "Wdot"
+lyapunov = "Wb"
+law = "kanayama"
+point = "com"
+
+[[claim]]
+id = "sa"
+kind = "stability"
+lyapunov = "Wa"
+law = "kanayama"
+point = "com"
+
+[[claim]]
+id = "sb"
+kind = "stability"
+lyapunov = "Wb"
+law = "kanayama"
+point = "com"
+
+[[claim]]
+id = "singular"
+kind = "positive_definite"
+expression = "e_x**2/2 + e_y**2/2 + (1 - cos(e_phi))**2"
+variables = ["e_x", "e_y", "e_phi"]
+
+[[claim]]
+id = "quartic_only"
+kind = "positive_definite"
+expression = "e_x**2/2 + e_y**2/2 + e_phi**3"
+variables = ["e_x", "e_y", "e_phi"]
+"""
+
+
+def test_spelling_never_changes_a_verdict(model):
+    """2 sin^2(x/2)/k_y is (1 - cos x)/k_y: the same verdict and condition (it read 'fails')."""
+    got = check(model, SPELLINGS)
+    assert (got["a"].status, got["a"].condition) == ("conditional", "d = 0 and v_r >= 0")
+    assert (got["b"].status, got["b"].condition) == (got["a"].status, got["a"].condition)
+    assert (got["sb"].status, got["sb"].condition) == (got["sa"].status, got["sa"].condition)
+
+
+def test_definiteness_beyond_the_hessian(model):
+    got = check(model, SPELLINGS)
+    assert got["singular"].status == "holds", got["singular"].note
+    assert "Hessian at 0 is singular" in got["singular"].note
+    assert got["quartic_only"].status == "fails"  # e_phi^3 < 0 for e_phi < 0
+
+
+def test_a_condition_without_a_proof_reads_undecided_not_fails():
+    """Under v_r >= 0 the sign holds at every sampled point, but nothing proves it (a term
+    SymPy cannot bound): the verdict is undecided, never fails."""
+    import sympy as sp
+
+    from derive import symbols as s
+    from derive.compare import check_sign
+
+    q = -s.v_r * sp.sin(s.ephi) ** 2 * (2 + sp.cos(s.ex * s.ey)) - s.k_x * s.ex**2
+    c = check_sign("x", "", q, sign=-1, conditions=[(s.v_r, "nonneg")], seed=SEED)
+    assert c.status == "undecided", c.note
+    assert "the proof does not close" in c.note
