@@ -352,6 +352,13 @@ def _condition_candidates(residual: sp.Matrix, preferred: Sequence[sp.Symbol]) -
     return [t for t in preferred if t in free]
 
 
+def at_text(point: Mapping[str, float] | None) -> str:
+    """A point as plain text: (d = 1.82, e_x = 0.28, ...), values to 4 digits."""
+    if not point:
+        return "(no point)"
+    return "(" + ", ".join(f"{k} = {v:.4g}" for k, v in sorted(point.items())) + ")"
+
+
 def fmt(obj: Any) -> str:
     """Compact one-line text of a SymPy object for the report."""
     if isinstance(obj, sp.MatrixBase):
@@ -620,7 +627,7 @@ def check_sign(
         if cop.holds is True:
             note = f"sign-definite only if {cond}"
             if op.counterexample:
-                note += f"; without it, violated at {op.counterexample}"
+                note += f"; without it, violated at {at_text(op.counterexample)}"
             return Claim(
                 claim_id,
                 statement,
@@ -639,7 +646,7 @@ def check_sign(
             statement,
             text,
             "undecided",
-            note=f"violated without conditions, at {op.counterexample}; with {unproven} no "
+            note=f"violated without conditions, at {at_text(op.counterexample)}; with {unproven} no "
             f"counterexample at {4 * NUMERIC_POINTS} seeded points, but the proof does not close",
             counterexample=op.counterexample,
         )
@@ -659,7 +666,7 @@ def check_sign(
                 statement,
                 text,
                 "fails",
-                note=f"sign violated even with {cond}, at {cex}",
+                note=f"sign violated even with {cond}, at {at_text(cex)}",
                 counterexample=cex,
             )
     return Claim(
@@ -667,7 +674,7 @@ def check_sign(
         statement,
         text,
         "fails",
-        note=f"sign violated at {op.counterexample}",
+        note=f"sign violated at {at_text(op.counterexample)}",
         counterexample=op.counterexample,
     )
 
@@ -707,7 +714,7 @@ def _derived_condition(claim_id, statement, text, expr, op, seed) -> Claim | Non
         "conditional",
         condition=cond,
         note=f"principal minors of the quadratic form in the state terms: {cond}; {checked}; "
-        f"without it, violated at {op.counterexample}",
+        f"without it, violated at {at_text(op.counterexample)}",
         counterexample=op.counterexample,
     )
 
@@ -869,7 +876,7 @@ def check_positive_function(
             statement,
             text,
             "fails",
-            note=f"W < 0 at {sign.counterexample}",
+            note=f"W < 0 at {at_text(sign.counterexample)}",
             counterexample=sign.counterexample,
         )
     hess = sp.hessian(W, list(variables)).subs(origin).applyfunc(sp.simplify)
@@ -881,7 +888,7 @@ def check_positive_function(
             f"{text}; {pd.derived}",
             "holds",
             note=(
-                "W(0) = 0; W >= 0 proven by SymPy's assumptions, no counterexample at seeded "
+                f"W(0) = 0; W >= 0 proven by {sign.how}, no counterexample at seeded "
                 f"points; {pd.note}, so W > 0 near 0 (x != 0)"
             ),
         )
@@ -906,7 +913,7 @@ def check_positive_function(
             statement,
             text,
             "fails",
-            note=f"not positive definite: W = 0 or less at x != 0, at {witness}",
+            note=f"not positive definite: W = 0 or less at x != 0, at {at_text(witness)}",
             counterexample=witness,
         )
     tried = []

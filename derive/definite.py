@@ -27,7 +27,13 @@ def _is_state(t: sp.Symbol) -> bool:
 def state_terms(expr: sp.Expr) -> tuple[sp.Expr, list[sp.Symbol]] | None:
     """expr with each sin(x) of a state x replaced by a real variable, and the variables (the
     state symbols left and those placeholders), or None if a state enters otherwise."""
-    expr = sp.expand(expr)
+
+    def half(u):  # cos u = 1 - 2 sin^2(u/2): 1 - cos u is a square of a state term
+        return (
+            1 - 2 * sp.sin(u / 2) ** 2 if all(_is_state(t) for t in u.free_symbols) else sp.cos(u)
+        )
+
+    expr = sp.expand(sp.expand(expr).replace(sp.cos, half))
     subs = {}
     for node in expr.atoms(sp.sin):
         (arg,) = node.args

@@ -2,15 +2,18 @@
 
 For every claim, the strings it owns (its own fields, and the ``[define]`` entries it is the
 first to read) are mutated one change at a time: each term's sign flipped, each term doubled,
-each term dropped, each symbol swapped for the next of its kind (:func:`derive.vocabulary.same_kind`).
+each term dropped, each symbol swapped for the next of its kind (:func:`derive.vocabulary.same_kind`)
+or for one of another kind (:data:`OTHER_KIND`), sin <-> cos, a trig argument scaled, an
+exponent raised, a small cross term added (:func:`form_mutants`); printed matrices are
+transposed and have two entries swapped (:func:`matrix_mutants`).
 Each mutant is judged twice:
 
 * by an *oracle* independent of the checker's search (plain numeric evaluation at seeded
   points: is the mutated claim still true?), which separates wrong mutants from equivalent ones;
 * by the checker, whose verdict must not be ``holds`` for a wrong mutant (caught), and must
-  be the category the operator calls for (flip and double: ``fails``; drop: ``fails``, or
-  ``conditional`` on a symbol of the dropped term; swap: ``fails``, or a correction naming
-  one of the swapped glyphs).
+  be the category the operator calls for (flip, double, trig, scale, exponent, transpose,
+  entries: ``fails``; drop and cross: ``fails`` or ``conditional``; swap and other kind:
+  ``fails``, or a correction naming one of the swapped glyphs).
 
 Claims that only *read* forms others own (through ``law``, ``lyapunov`` or a definition) are
 shown to read them: flipping the first term of each such form must change their result.
@@ -31,7 +34,7 @@ import sympy as sp
 from derive.checker import CITING, Checker, written_names
 from derive.claimfile import DERIVED_DYNAMIC_LAWS, DERIVED_LAWS, ClaimEntry, ClaimFile
 from derive.compare import Claim, Printed, _judge, _substitute, evaluate, sample_points
-from derive.vocabulary import VOCABULARY, same_kind
+from derive.vocabulary import VOCABULARY, is_state, same_kind
 
 #: Fields whose strings are printed forms a claim owns.
 OWN_FIELDS = ("printed", "lhs", "rhs", "expression", "matrices", "law", "lyapunov", "dynamic_law")
@@ -227,27 +230,186 @@ def swap_mutants(
     return out
 
 
+#: A symbol for one of another kind (a velocity for its reference, ...): d*omega -> d*omega_r.
+OTHER_KIND = {"omega": "omega_r", "omega_r": "omega", "v": "v_r", "v_r": "v"}
+#: The operators beyond flip/double/drop/swap (issue 17), each with its expected category.
+FORM_OPERATORS = ("trig", "scale", "exponent", "kind", "cross")
+MATRIX_OPERATORS = ("transpose", "entries")
+
+
+def form_mutants(text: str) -> list[tuple[str, str, str, frozenset[str]]]:
+    """(operator, mutated text, change, names) of the form operators: sin <-> cos, a trig
+    argument scaled (x -> x/2, 2 x), a constant exponent n -> n + 1, a symbol for one of
+    another kind (:data:`OTHER_KIND`), a small cross term of the first two names added."""
+    tree = ast.parse(text, mode="eval")
+    nodes = list(ast.walk(tree))
+    out = []
+    for idx, node in enumerate(nodes):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
+            fn = node.func.id
+            if fn in ("sin", "cos"):
+                other = "cos" if fn == "sin" else "sin"
+
+                def trig(t, n, other=other):
+                    n.func.id = other
+
+                shown = ast.unparse(node)
+                out.append(
+                    (
+                        "trig",
+                        _mutate(tree, idx, trig),
+                        f"{fn} -> {other} in '{shown}'",
+                        _names(node),
+                    )
+                )
+                for how, scale in (("x/2", (ast.Div(), 2)), ("2x", (ast.Mult(), 2))):
+
+                    def act(t, n, scale=scale):
+                        op, k = scale
+                        arg = n.args[0]
+                        n.args[0] = (
+                            ast.BinOp(arg, op, ast.Constant(k))
+                            if isinstance(op, ast.Div)
+                            else ast.BinOp(ast.Constant(k), op, arg)
+                        )
+
+                    out.append(
+                        (
+                            "scale",
+                            _mutate(tree, idx, act),
+                            f"argument {how} in '{shown}'",
+                            _names(node),
+                        )
+                    )
+        if (
+            isinstance(node, ast.BinOp)
+            and isinstance(node.op, ast.Pow)
+            and isinstance(node.right, ast.Constant)
+            and isinstance(node.right.value, int)
+        ):
+
+            def power(t, n):
+                n.right = ast.Constant(n.right.value + 1)
+
+            out.append(
+                (
+                    "exponent",
+                    _mutate(tree, idx, power),
+                    f"exponent of '{ast.unparse(node)}' + 1",
+                    _names(node),
+                )
+            )
+        if isinstance(node, ast.Name) and node.id in OTHER_KIND:
+            new = OTHER_KIND[node.id]
+
+            def kind(t, n, new=new):
+                n.id = new
+
+            out.append(
+                (
+                    "kind",
+                    _mutate(tree, idx, kind),
+                    f"'{node.id}' -> '{new}' (other kind)",
+                    frozenset({node.id, new}),
+                )
+            )
+    found = sorted(
+        (n.col_offset, n.id)
+        for n in nodes
+        if isinstance(n, ast.Name)
+        and n.id in VOCABULARY
+        and isinstance(VOCABULARY[n.id].value, sp.Symbol)
+    )
+    names = list(dict.fromkeys(name for _, name in found))
+    states = [n for n in names if is_state(VOCABULARY[n].value)]
+    pair = (states if len(states) >= 2 else names)[:2]
+    if len(pair) == 2:
+        cross = f"({text}) + {pair[0]}*{pair[1]}/10"
+        out.append(
+            (
+                "cross",
+                ast.unparse(ast.parse(cross, mode="eval")),
+                f"cross term {pair[0]}*{pair[1]}/10 added",
+                frozenset(pair),
+            )
+        )
+    return [m for m in out if m[1] != ast.unparse(tree)]
+
+
+def matrix_mutants(site_value: Any) -> list[tuple[str, Any, str]]:
+    """(operator, mutated value, change) of a printed matrix (a list of lists of strings):
+    transposed (if not symmetric as written), and two different entries of a row or column
+    swapped (the first such pair of each row)."""
+    if not (isinstance(site_value, list) and site_value and isinstance(site_value[0], list)):
+        return []
+    rows = [list(r) for r in site_value]
+    out = []
+    if len(rows) == len(rows[0]):
+        tr = [list(c) for c in zip(*rows, strict=True)]
+        if tr != rows:
+            out.append(("transpose", tr, "matrix transposed"))
+    for i, row in enumerate(rows):
+        for j in range(len(row) - 1):
+            if row[j] != row[j + 1]:
+                sw = [list(r) for r in rows]
+                sw[i][j], sw[i][j + 1] = sw[i][j + 1], sw[i][j]
+                out.append(
+                    ("entries", sw, f"entries ({i + 1}, {j + 1}) and ({i + 1}, {j + 2}) swapped")
+                )
+                break
+    return out
+
+
 def mutants_of(
     entry: ClaimEntry, cf: ClaimFile, owner: Mapping[str, str], every: int = 1
 ) -> list[Mutant]:
-    """The mutants of the strings ``entry`` owns; ``every`` = k keeps, per string and
-    operator, the 1st, (k+1)th, (2k+1)th ... (a deterministic sample in which every
-    claim, string and operator keeps at least one mutant)."""
+    """The mutants of the strings ``entry`` owns; ``every`` = k keeps, per operator over the
+    claim's strings, the 1st, (k+1)th, (2k+1)th ... (a deterministic sample in which every
+    claim keeps at least one mutant of each operator it has); printed matrices are also
+    transposed and have two entries swapped (all kept)."""
     out = []
+    seen: dict[str, int] = {}  # per operator, across the claim's strings
     for site in own_sites(entry, cf, owner):
-        per_site = [
-            Mutant(entry.id, site, op, text, change, dropped_names=names)
-            for op, text, change, names in term_mutants(site.text)
-        ] + [
-            Mutant(entry.id, site, "swap", text, change, swapped=pair)
-            for text, change, pair in swap_mutants(site.text, VOCABULARY)
-        ]
-        seen: dict[str, int] = {}
+        per_site = (
+            [
+                Mutant(entry.id, site, op, text, change, dropped_names=names)
+                for op, text, change, names in term_mutants(site.text)
+            ]
+            + [
+                Mutant(entry.id, site, "swap", text, change, swapped=pair)
+                for text, change, pair in swap_mutants(site.text, VOCABULARY)
+            ]
+            + [
+                Mutant(entry.id, site, op, text, change, dropped_names=names)
+                for op, text, change, names in form_mutants(site.text)
+            ]
+        )
         for m in per_site:
             k = seen[m.operator] = seen.get(m.operator, -1) + 1
             if k % every == 0:
                 out.append(m)
+    for site in matrix_sites(entry, cf, owner):
+        for op, value, change in matrix_mutants(site_value(cf, entry, site)):
+            out.append(Mutant(entry.id, site, op, value, change))
     return out
+
+
+def matrix_sites(entry: ClaimEntry, cf: ClaimFile, owner: Mapping[str, str]) -> list[Site]:
+    """The printed matrices (lists of lists) a claim owns, as whole values (path ())."""
+    sites = []
+    for key in OWN_FIELDS:
+        value = entry.get(key)
+        if isinstance(value, list) and value and isinstance(value[0], list):
+            sites.append(Site("claim", key, (), ""))
+    for name in cf.define:
+        value = cf.define[name]
+        if owner.get(name) == entry.id and isinstance(value, list) and isinstance(value[0], list):
+            sites.append(Site("define", name, (), ""))
+    return sites
+
+
+def site_value(cf: ClaimFile, entry: ClaimEntry, site: Site) -> Any:
+    return cf.define[site.name] if site.kind == "define" else entry.get(site.name)
 
 
 # --------------------------------------------------------------------------------------
@@ -377,9 +539,13 @@ def _category_right(m: Mutant, claim: Claim, wrong: bool | None, base: Claim) ->
         return claim.status in ("holds", base.status)
     if m.operator in ("flip", "double"):
         return claim.status == "fails"
-    if m.operator == "drop":  # dropping a term entirely may read conditional
+    if m.operator in ("drop", "cross"):  # a term dropped or added may read conditional
         return claim.status in ("fails", "conditional")
-    if m.operator == "swap":
+    if m.operator in ("trig", "scale", "exponent", "transpose", "entries"):
+        return claim.status == "fails"
+    if m.operator == "kind":
+        m = replace(m, swapped=tuple(sorted(m.dropped_names)))
+    if m.operator in ("swap", "kind"):
         if claim.status == "fails":
             return True
         if claim.status in ("corrected", "conditional") and m.swapped:

@@ -266,8 +266,8 @@ def test_report_width_follows_the_terminal(monkeypatch):
     monkeypatch.setenv("COLUMNS", "400")
     assert cli.report_width() == 400
     monkeypatch.delenv("COLUMNS")
-    # not a terminal under pytest's capture: no cut at all
-    assert cli.report_width() >= 10_000 or os.isatty(sys.__stdout__.fileno())
+    # not a terminal under pytest's capture: 100 columns (the table wraps, issue 17)
+    assert cli.report_width() == 100 or os.isatty(sys.__stdout__.fileno())
 
 
 def test_claims_table_rule_fits_its_lines():

@@ -18,7 +18,14 @@ from derive.mutation import CITING, mutants_of, owners, run_mutants, score, term
 #: Wrong mutants whose verdict is not the operator's category, each for a stated reason.
 #: eq19: with Cbar skew, -Cbar z is exactly Cbar^T z, which the correction table names
 #: ("transpose dropped"), so the flipped term reads `corrected`, not `fails`.
-KNOWN_CATEGORY_EXCEPTIONS = {("eq19", "flip term 'Cbar * z'")}
+#: A.24 with sin <-> cos in its first term: x' cos(phi) - y' cos(phi) reads `corrected`
+#: ("x-dot printed for y-dot"), a correction that makes the form vanish identically, which the
+#: correction table accepts (a degenerate correction, not a verdict of the sign of anything).
+KNOWN_CATEGORY_EXCEPTIONS = {
+    ("eq19", "flip term 'Cbar * z'"),
+    ("A.24", "sin -> cos in 'sin(phi)'"),
+    ("A.24", "cos -> sin in 'cos(phi)'"),
+}
 
 
 def test_term_operators():
@@ -77,18 +84,20 @@ def test_mutants_of_a_few_claims(setup):
 
 @pytest.mark.slow
 def test_mutants_of_every_claim_are_caught():
-    """Every sixth mutant per string and operator of the whole file, so at least one of
-    each operator on every string: 402 of the 996 that ``wmr-sym verify --mutations``
-    judges (some five minutes on two processes), keeping the suite in its CI budget."""
+    """Every sixth mutant per claim and operator of the whole file (flip, double, drop, swap,
+    sin <-> cos, argument scaled, exponent, other kind, cross term; every transposed matrix
+    and entry swap), so at least one of each operator on every claim: 388 of the 1,409 that
+    ``wmr-sym verify --mutations`` judges (some five minutes on two processes; 402 mutants
+    before the new operators), keeping the suite in its CI budget."""
     from derive.verify import mutation_report
 
     result = mutation_report(SEED, workers=2, every=6, with_dependents=False)
     cf, owner = paper_claims(), owners(paper_claims())
     full = sum(len(mutants_of(c, cf, owner)) for c in cf.claims if c.kind not in CITING)
-    assert 0.3 * full < result["mutants"] < 0.5 * full
+    assert 0.2 * full < result["mutants"] < 0.4 * full
     _check(result["outcomes"])
     assert result["caught_fraction"] == 1.0
-    assert result["category_fraction"] >= 0.95
+    assert result["category_fraction"] >= 0.98
     assert result["stopped"] == []  # no check stopped on an exception
     # every claim reads the definitions it names: flipping one changes its result, or the
     # oracle shows the claim true whatever that term (e.g. (19) holds for any law V_d)
