@@ -1,11 +1,20 @@
-"""Stability claims (kind ``stability``): what the closed loop's true equilibrium says.
+"""Stability claims (kind ``stability``): does the claim's closed loop bring e to 0?
 
 The loop is the claim's kinematic law on the error dynamics of its tracked point (with a
-dynamic law: the (e, z) loop), with a constant reference and d kept. Its equilibrium e* is
-solved for (:func:`derive.stability.equilibrium`), the Jacobian is taken there, and the verdict
-separates exponential stability (Routh-Hurwitz), instability (a point and an eigenvalue) and
-the boundary, where LaSalle with the claim's W decides or the verdict is undecided. The claim
-itself, that e -> 0, needs e* = 0; every sentence of the note is built from these results.
+dynamic law: the (e, z) loop), with a constant reference and d kept; removable
+singularities (sin x/x, ...) are smoothed first (:func:`derive.stability.removable`).
+
+* A loop whose f(0) does not vanish even at d = 0 has no equilibrium at e = 0: ``fails``,
+  with the numeric e* it settles at.
+* With ``values`` the numbers decide: e* there, the eigenvalues of J(e*); on the imaginary
+  axis a curve of equilibria through 0 (not asymptotic) or LaSalle with W (asymptotic).
+* Without, the verdict is the condition under which e = 0 is an equilibrium *and* stable:
+  per zero set of f(0) (d = 0 when the printed forms allow it; others, such as
+  omega_r = 0, are analysed and reported), Routh-Hurwitz on the Jacobian at 0 with LaSalle
+  where eigenvalues reach the axis, each condition checked at seeded points on both sides.
+
+Every sentence of the note is built from these results; the note is short, the full text
+is the claim's ``detail``.
 """
 
 from __future__ import annotations
@@ -85,28 +94,6 @@ def _asymptotic_conditions(lin, verdict) -> list[sp.Expr]:
     for c in lin.conditions:
         if c in lin.open_conditions and not any(sp.simplify(c.subs(z)) == 0 for z in covered):
             out.append(c)
-    return out
-
-
-def _boundary_text(verdict) -> list[str]:
-    out = []
-    for b in verdict.boundary:
-        at = ", ".join(f"{k} = {v}" for k, v in b["at"].items())
-        if b.get("status") == "asymptotic":
-            las = b.get("lasalle", {})
-            steps = ", ".join(f"{k} = {fmt(v)}" for k, v in las.get("steps", []))
-            out.append(
-                f"at {at} eigenvalues reach the imaginary axis; LaSalle with W' = "
-                f"{fmt(las.get('Wdot'))} leaves only the equilibrium ({steps}): asymptotically, "
-                "not exponentially, stable"
-            )
-        else:
-            out.append(f"at {at}: {b.get('status')} ({'; '.join(b.get('tried', []))})")
-    for sf in verdict.surfaces:
-        out.append(
-            f"{fmt(sf['condition'])} changes sign inside the admissible set (eigenvalues cross "
-            "the imaginary axis there; a centre manifold would decide, not attempted)"
-        )
     return out
 
 
@@ -507,19 +494,6 @@ def _no_equilibrium_claim(entry, f, state, off, values, done, seed) -> Claim:
         counterexample={k.name: round(v, 6) for k, v in sorted(at.items(), key=str)},
         derived_expr=f,
     )
-
-
-def _hurwitz_text(lin) -> str:
-    """The Hurwitz conditions, in sin/cos of the equilibrium angle when that is shorter."""
-    full = _conds(lin.conditions)
-    compact = lin.compact
-    if compact and compact.get("conditions"):
-        S, C = compact["S"], compact["C"]
-        short = _conds(compact["conditions"])
-        where = f" with {S} = {fmt(compact['values'][S])}, {C} = {fmt(compact['values'][C])}"
-        if len(short) + len(where) < len(full):
-            return short + where
-    return full
 
 
 def _upstream_proven(lin, state) -> bool:
