@@ -35,6 +35,7 @@ from derive.stability import (
     analyse,
     at_point,
     domain,
+    equilibria_on_axis,
     equilibrium,
     evaluate,
     hurwitz_conditions,
@@ -284,12 +285,13 @@ def _branch(f, state, W, z, coupled, loop, seed, tag):
     fz = f.subs(z)
     Wz = None if W is None else W.subs(z)
     _, lin, ver = analyse(fz, state, W=Wz, seed=seed, tag=tag)
-    text = []
+    text: list[str] = []
+    pre = ""
     if coupled and lin.block_triangular and _upstream_proven(lin, state):
         kin = fz[:3, :].subs({s.z_v: 0, s.z_omega: 0})
         Wk = None if loop.W is None else removable(loop.W).subs(z)
         _, lin, ver = analyse(kin, s.e, W=Wk, seed=seed, tag=tag + ".kinematic")
-        text.append("by the cascade argument (z decays whatever e does) as its kinematic block")
+        pre = "z decays whatever e does, so by the cascade argument as e at z = 0: "
     traces = _traces(lin)
     if ver.status in ("exponential", "asymptotic"):
         kind = (
@@ -297,33 +299,32 @@ def _branch(f, state, W, z, coupled, loop, seed, tag):
             if ver.status == "exponential" and not ver.boundary
             else "asymptotically"
         )
-        text.append(f"{kind} stable" + _boundary_brief(ver))
+        text.append(f"{pre}{kind} stable" + _boundary_brief(ver))
         return "stable", [], text, None
     if ver.status == "unstable":
         u = ver.unstable
+        text.append(f"{pre}unstable" + (f" ({traces})" if traces else ""))
         text.append(
-            "unstable"
-            + (f" ({traces})" if traces else "")
-            + f", e.g. lambda = {u['eigenvalue'][0]:.3g} ± {abs(u['eigenvalue'][1]):.3g}i at "
+            f"e.g. lambda = {u['eigenvalue'][0]:.3g} ± {abs(u['eigenvalue'][1]):.3g}i at "
             + _point_text(u["point"])
         )
         return "unstable", [], text, u["point"]
     if ver.status == "conditional":
         conds = _asymptotic_conditions(lin, ver)
         if not conds:  # exponential, except where LaSalle shows it asymptotic
-            text.append("exponentially stable" + _boundary_brief(ver))
+            text.append(f"{pre}exponentially stable" + _boundary_brief(ver))
             return "stable", [], text, None
         n, agreement = hurwitz_checked(lin.jacobian, conds, seed, tag)
         checked = f"checked at {n} points ({100 * agreement:.1f} % agree)"
         text.append(
-            f"exponentially stable iff {_brief(_conds(conds), 160)}"
+            f"{pre}exponentially stable iff {_brief(_conds(conds), 160)}"
             + _boundary_brief(ver)
             + f", {checked}"
         )
         if agreement < CONDITION_AGREEMENT:
             return "undecided", [], text, None
         return "conditional", conds, text, (ver.unstable or {}).get("point")
-    text.append("undecided" + _boundary_brief(ver))
+    text.append(f"{pre}undecided" + _boundary_brief(ver))
     return "undecided", [], text, None
 
 
@@ -365,12 +366,15 @@ def _boundary_brief(ver) -> str:
         for b in ver.boundary
         if b.get("status") == "asymptotic"
     ]
-    return (
-        f" (at {' / '.join(lasalle_at)} eigenvalues reach the imaginary axis: asymptotic by "
-        "LaSalle with W)"
-        if lasalle_at
-        else ""
-    )
+    return f" (asymptotic by LaSalle with W at {' / '.join(lasalle_at)})" if lasalle_at else ""
+
+
+def _head(text: list[str]) -> list[str]:
+    return [x for x in text if not x.startswith("e.g. ")]
+
+
+def _examples(text: list[str]) -> list[str]:
+    return [x for x in text if x.startswith("e.g. ")]
 
 
 def _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed) -> Claim:
@@ -382,18 +386,30 @@ def _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed) -> Claim:
             "e = 0 is an equilibrium only if " + " and ".join(f"{fmt(sp.factor(e))} = 0" for e in r)
         )
     results = []
+    tail: list[str] = []  # reported after the other zero sets
     for z in admissible:
         tag = entry.id + ("" if not z else "." + "".join(k.name for k in z) + "0")
         res = _branch(f, state, W, z, coupled, loop, seed, tag)
         results.append((z, res))
         at = " and ".join(f"{k} = {v}" for k, v in z.items())
-        parts.append((f"at {at}: " if at else "") + ", ".join(res[2]))
+        parts.append((f"at {at}: " if at else "") + ", ".join(_head(res[2])))
+        tail += _examples(res[2])
+        if not coupled and res[0] != "unstable":
+            others = [c for c in equilibria_on_axis(f.subs(z), seed, tag) if c != 0]
+            if others:
+                tail.append(
+                    "other equilibria with e_x = e_y = 0: "
+                    + ", ".join(f"e_phi = {fmt(c)}" for c in others)
+                    + ", so not global"
+                )
     for z in other:
         k = next(iter(z))
         rest = [t for t in sorted(set().union(*[e.free_symbols for e in r]), key=str) if t != k]
         res = _branch(f, state, W, z, coupled, loop, seed, entry.id + f".{k}0")
         gt = ", ".join(f"{t} {'> 0' if domain(t)[0] >= 0 else '!= 0'}" for t in rest)
-        parts.append(f"at {k} = 0 ({gt}): " + ", ".join(res[2]))
+        parts.append(f"at {k} = 0 ({gt}): " + ", ".join(_head(res[2])))
+        tail += [f"at {k} = 0, {x}" for x in _examples(res[2])]
+    parts += tail
     if not r:
         status, conds, _, cex = results[0][1]
         return _verdict(entry, f, state, status, [], conds, cex, parts + lyap)
