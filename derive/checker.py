@@ -30,6 +30,7 @@ from derive.claimfile import (
 from derive.compare import (
     Claim,
     Printed,
+    at_text,
     capped,
     check_equal,
     check_positive_definite,
@@ -398,8 +399,12 @@ class Checker:
             head = f"fails even under {names}"
         else:
             head = f"under {names}"
-        claim.note = f"{head}; {claim.note}" if claim.note else head
-        claim.counterexample = back(claim.counterexample, subs)
+        cex = back(claim.counterexample, subs)
+        note = claim.note
+        if claim.counterexample and cex != claim.counterexample:  # the point in the symbols
+            note = note.replace(at_text(claim.counterexample), at_text(cex))
+        claim.note = f"{head}; {note}" if note else head
+        claim.counterexample = cex
         return claim
 
     def check_pd(self, entry, cf, defs, done) -> Claim:
