@@ -18,3 +18,7 @@ COMMAND = "python -m derive" if __name__ == "derive" else f"python -m {__name__}
 #: Seeds every numeric second opinion of the claims report (one definition: derive.main,
 #: derive.verify and the CLI read it here).
 SEED = 20240513
+
+#: Verdicts from best to worst (an ``all_of`` claim takes the worst of what it cites); the
+#: checker, the report and ``verify --fail-on`` read them here.
+STATUSES = ("holds", "corrected", "conditional", "undecided", "fails")

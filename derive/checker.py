@@ -18,7 +18,9 @@ from typing import Any
 
 import sympy as sp
 
+from derive import STATUSES
 from derive import symbols as s
+from derive.assumptions import AssumptionError, back, read_assumptions, substitution
 from derive.claimfile import (
     DERIVED_DYNAMIC_LAWS,
     DERIVED_LAWS,
@@ -29,6 +31,8 @@ from derive.claimfile import (
 from derive.compare import (
     Claim,
     Printed,
+    at_text,
+    capped,
     check_equal,
     check_positive_definite,
     check_positive_function,
@@ -41,10 +45,10 @@ from derive.model import Model
 from derive.objects import LOOP_OBJECTS, Loop, Obj, model_objects
 from derive.reader import ExpressionError, parse_matrix
 from derive.stability_claims import stability_claim
+from derive.timelimit import time_limit
 from derive.vocabulary import MAY_BE_NONNEGATIVE, MAY_VANISH, VOCABULARY, is_state
 
-#: Verdicts from best to worst (an ``all_of`` claim takes the worst of what it cites).
-ORDER = ("holds", "corrected", "conditional", "undecided", "fails")
+ORDER = STATUSES  # verdicts from best to worst (derive.STATUSES)
 
 
 class ClaimCheckError(ValueError):
@@ -151,6 +155,9 @@ class Checker:
     model: Model
     ctrl: Control
     seed: int
+    #: seconds one claim's check may take (None: no limit); past it the claim reads
+    #: ``undecided`` with "time limit" in its note (derive.timelimit)
+    claim_timeout: float | None = None
     objects: dict[str, Obj] = field(init=False)
     _loops: dict = field(init=False, default_factory=dict)
 
@@ -290,7 +297,13 @@ class Checker:
             "all_of": self.check_all_of,
             "gains": self.check_gains,
         }[entry.kind]
-        return handler(entry, cf, defs, done)
+        try:
+            with time_limit(self.claim_timeout):
+                return capped(handler(entry, cf, defs, done))
+        except USER_ERRORS:
+            raise  # a malformed claim: refused, one line naming the field
+        except Exception as exc:  # noqa: BLE001 - one claim's failure never loses the report
+            return stopped_claim(entry, exc)
 
     @staticmethod
     def equals_builder(entry: ClaimEntry, defs: Definitions):
@@ -346,15 +359,57 @@ class Checker:
         conds: list = [(sym, "zero") for sym in admissible_zero(read)]
         conds += [(sym, "nonneg") for sym in MAY_BE_NONNEGATIVE]
         conds.sort(key=lambda c: _CONDITION_ORDER.index(c[0]))
-        claim = check_sign(
-            entry.id,
-            entry.text,
-            q[0, 0],
-            sign=-1 if entry.kind == "nonpositive" else +1,
-            conditions=conds,
-            seed=self.seed,
-        )
+
+        def run(subs: Mapping) -> Claim:
+            return check_sign(
+                entry.id,
+                entry.text,
+                q[0, 0].subs(subs),
+                sign=-1 if entry.kind == "nonpositive" else +1,
+                conditions=conds,
+                seed=self.seed,
+            )
+
+        claim = self.assumed(entry, defs, loop, q.free_symbols, run)
         claim.derived_expr = sp.factor(q[0, 0])
+        return claim
+
+    def assumed(self, entry, defs, loop, prefer, run) -> Claim:
+        """The claim decided under its ``assume`` entries (see :mod:`derive.assumptions`):
+        ``run(subs)`` checks it with the assumed set's parametrization substituted."""
+        texts = entry.get("assume")
+        if not texts:
+            return run({})
+        ns = printed_namespace(self.env(loop), defs)
+        prefer = sorted(prefer, key=str)
+        try:
+            asm = read_assumptions(texts, ns, entry.where, prefer)
+        except AssumptionError as exc:
+            raise ClaimCheckError(str(exc)) from None
+        subs = substitution(asm, prefer)
+        claim = run(subs)
+        names = ", ".join(a.text for a in asm)
+        if claim.status == "holds":
+            unneeded = [
+                a.text
+                for i, a in enumerate(asm)
+                if run(substitution([*asm[:i], *asm[i + 1 :]], prefer)).status == "holds"
+            ]
+            head = f"holds under {names}" + (
+                f"; not needed: {', '.join(unneeded)}" if unneeded else "; each is needed"
+            )
+        elif claim.status == "conditional":
+            head = f"under {names} it still needs {claim.condition}"
+        elif claim.status == "fails":
+            head = f"fails even under {names}"
+        else:
+            head = f"under {names}"
+        cex = back(claim.counterexample, subs)
+        note = claim.note
+        if claim.counterexample and cex != claim.counterexample:  # the point in the symbols
+            note = note.replace(at_text(claim.counterexample), at_text(cex))
+        claim.note = f"{head}; {note}" if note else head
+        claim.counterexample = cex
         return claim
 
     def check_pd(self, entry, cf, defs, done) -> Claim:
@@ -365,9 +420,13 @@ class Checker:
             if W.shape != (1, 1):
                 raise ClaimCheckError(f"{entry.where}: field 'expression' must be a scalar")
             variables = [_symbol(entry, "variables", v) for v in entry.get("variables")]
-            claim = check_positive_function(
-                entry.id, entry.text, W[0, 0], variables, seed=self.seed
-            )
+
+            def run(subs: Mapping) -> Claim:
+                return check_positive_function(
+                    entry.id, entry.text, W[0, 0].subs(subs), variables, seed=self.seed
+                )
+
+            claim = self.assumed(entry, defs, loop, W.free_symbols, run)
             claim.printed_expr = W
             return claim
         if entry.get("matrices") is not None:
@@ -392,7 +451,21 @@ class Checker:
         values = entry.get("values")
         if isinstance(values, str):
             values = cf.values[values]
-        return stability_claim(entry, loop, values or {}, done, self.seed)
+        # the printed law and W as written; of the dynamic law only the symbols written in it
+        # (its Mbar, Cbar are derived objects: their d is the tracked point's, not a term)
+        read = set().union(*[e.free_symbols for e in (loop.law, loop.W) if e is not None])
+        if entry.get("law") in DERIVED_LAWS:
+            read -= set(loop.law.free_symbols)
+        if isinstance(entry.get("dynamic_law"), (str, list)):
+            names = written_names(entry.get("dynamic_law"), defs.define)
+            read |= {VOCAB_VALUES[n] for n in names if isinstance(VOCAB_VALUES.get(n), sp.Symbol)}
+        zeroable = tuple(admissible_zero(read))
+        prefer = set(loop.law.free_symbols) | (loop.W.free_symbols if loop.W is not None else set())
+
+        def run(subs: Mapping) -> Claim:
+            return stability_claim(entry, loop, values or {}, done, self.seed, zeroable, subs)
+
+        return self.assumed(entry, defs, loop, prefer, run)
 
     def check_all_of(self, entry, cf, defs, done) -> Claim:
         cited = _cited(entry, done)
@@ -421,9 +494,20 @@ class Checker:
         env = {k: o.value for k, o in self.objects.items()}
         law = self._form(entry, "law", defs, env)
         mapping = done.get(entry.get("map"))
-        if mapping is None or mapping.detail is None or "map" not in mapping.detail:
+        if mapping is None or _kind_of(cf, mapping.id) not in ("gain_map", None):
             raise ClaimCheckError(
                 f"{entry.where}: field 'map' must name an earlier gain_map claim, got {entry.get('map')!r}"
+            )
+        if mapping.results is None or "map" not in mapping.results:
+            # the cited map itself fails or is undecided: the listed gains have no place
+            return Claim(
+                entry.id,
+                entry.text,
+                mapping.derived,
+                mapping.status,
+                condition=mapping.condition,
+                note=f"by {mapping.id} ({mapping.status}) the printed law has no gain map, "
+                "so the listed gains cannot be placed in the derived law",
             )
         values = entry.get("values")
         gains_in_law = sorted(
@@ -431,7 +515,7 @@ class Checker:
             for t in law.free_symbols
             if VOCABULARY.get(t.name) and VOCABULARY[t.name].kind == "gain"
         )
-        detail = mapping.detail
+        detail = mapping.results
         fixed = detail["conditions"]  # gains the map sets to zero
         sol = detail["map"]  # unknown -> expression in the derived law's gains
         lines, contradicts = [], []
@@ -471,6 +555,34 @@ class Checker:
 
 
 _CONDITION_ORDER = [s.d, s.v_r, s.k_phi]
+#: Errors that mean the claims file is malformed (exit 2, one line), not that a check failed.
+USER_ERRORS = (ClaimFileError, ClaimCheckError, ExpressionError)
+#: Longest reason a stopped check quotes (the note stays one line).
+REASON_CHARS = 160
+
+
+def stopped_claim(entry: ClaimEntry, exc: BaseException) -> Claim:
+    """A claim whose check raised: ``undecided``, the reason in one line (never a traceback)."""
+    lines = str(exc).strip().splitlines()
+    reason = f"{type(exc).__name__}: {lines[0] if lines else ''}".rstrip(": ")
+    if len(reason) > REASON_CHARS:
+        reason = reason[: REASON_CHARS - 3] + "..."
+    full = str(exc).strip()
+    return Claim(
+        entry.id,
+        entry.text,
+        "",
+        "undecided",
+        note=f"the check stopped ({reason})",
+        detail=full if full != reason else "",
+    )
+
+
+def _kind_of(cf: ClaimFile, cid: str) -> str | None:
+    """The kind of claim ``cid`` in ``cf`` (None: in an earlier file)."""
+    return next((c.kind for c in cf.claims if c.id == cid), None)
+
+
 #: Kinds whose verdict is computed from other claims' verdicts.
 CITING = ("all_of", "gains", "stability")
 
@@ -569,7 +681,7 @@ def gain_map_claim(
                 note=note,
                 printed_expr=printed,
                 derived_expr=target,
-                detail={"map": sol, "conditions": {t.name: 0.0 for t in cond}},
+                results={"map": sol, "conditions": {t.name: 0.0 for t in cond}},
             )
     residual = (printed - target).applyfunc(sp.expand)
     op = zero_opinion(residual.subs({u: 1 for u in unknowns}), sp.Matrix([1]), seed, entry.id)
@@ -591,9 +703,16 @@ def gain_map_claim(
     )
 
 
-def check_files(model: Model, ctrl: Control, files: Sequence[ClaimFile], seed: int) -> list[Claim]:
-    """Check several files in order; later files may cite earlier files' claims."""
-    checker = Checker(model, ctrl, seed)
+def check_files(
+    model: Model,
+    ctrl: Control,
+    files: Sequence[ClaimFile],
+    seed: int,
+    claim_timeout: float | None = None,
+) -> list[Claim]:
+    """Check several files in order; later files may cite earlier files' claims
+    (``claim_timeout``: seconds per claim, see :class:`Checker`)."""
+    checker = Checker(model, ctrl, seed, claim_timeout)
     out: list[Claim] = []
     for cf in files:
         ids = {c.id for c in out}

@@ -23,16 +23,16 @@ KINDS: dict[str, dict[str, tuple[str, ...]]] = {
         "required": ("object",),
         "optional": ("printed", "lhs", "rhs", "entry", *CONTEXT),
     },
-    "nonnegative": {"required": (), "optional": ("expression", "object", *CONTEXT)},
-    "nonpositive": {"required": (), "optional": ("expression", "object", *CONTEXT)},
+    "nonnegative": {"required": (), "optional": ("expression", "object", "assume", *CONTEXT)},
+    "nonpositive": {"required": (), "optional": ("expression", "object", "assume", *CONTEXT)},
     "positive_definite": {
         "required": (),
-        "optional": ("expression", "variables", "matrices", "object"),
+        "optional": ("expression", "variables", "matrices", "object", "assume"),
     },
     "gain_map": {"required": ("printed", "object", "unknowns"), "optional": ()},
     "stability": {
         "required": ("law",),
-        "optional": ("point", "lyapunov", "dynamic_law", "values"),
+        "optional": ("point", "lyapunov", "dynamic_law", "values", "assume"),
     },
     "all_of": {"required": ("of",), "optional": ()},
     "gains": {"required": ("law", "map", "values"), "optional": ()},
@@ -119,7 +119,7 @@ def _check_field(entry_where: str, key: str, value: Any, define: dict[str, Any])
     elif key == "entry":
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise bad("must be a row number >= 1")
-    elif key in ("variables", "unknowns", "matrices", "of"):
+    elif key in ("variables", "unknowns", "matrices", "of", "assume"):
         if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
             raise bad("must be a non-empty list of strings")
     elif key == "values":
@@ -244,6 +244,12 @@ def parse_claims_text(text: str, source: str) -> ClaimFile:
             raise ClaimFileError(f"{c.where}: field 'values' names no [values] table: {vals!r}")
         if isinstance(vals, dict):
             _numbers(source, f"claim '{c.id}': values", vals)
+        cited = next((e for e in claims if e.id == c.get("map")), None)
+        if c.kind == "gains" and cited is not None and cited.kind != "gain_map":
+            raise ClaimFileError(
+                f"{c.where}: field 'map' must name a gain_map claim, got {c.get('map')!r} "
+                f"(kind '{cited.kind}')"
+            )
     return ClaimFile(source, title, define, values, claims)
 
 

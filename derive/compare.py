@@ -26,6 +26,7 @@ import numpy as np
 import sympy as sp
 
 from derive import symbols as s
+from derive.definite import checked_condition, quadratic_condition, quadratic_nonnegative
 
 STATUSES = ("holds", "corrected", "conditional", "fails", "undecided")
 NUMERIC_POINTS = 24
@@ -60,11 +61,12 @@ class Claim:
     note: str = ""
     counterexample: dict[str, float] | None = field(default=None, repr=False)
     data: dict[str, float] | None = field(default=None, repr=False)  # figures the note quotes
+    detail: str = ""  # the full text (expressions) a short note leaves out
     # not serialized: the printed and derived SymPy objects (for the derivation document) and
     # structured results other claims cite (e.g. a gain map)
     printed_expr: Any = field(default=None, repr=False, compare=False)
     derived_expr: Any = field(default=None, repr=False, compare=False)
-    detail: dict[str, Any] | None = field(default=None, repr=False, compare=False)
+    results: dict[str, Any] | None = field(default=None, repr=False, compare=False)
 
     def as_dict(self) -> dict[str, Any]:
         out = {
@@ -79,7 +81,43 @@ class Claim:
             out["counterexample"] = self.counterexample
         if self.data is not None:
             out["data"] = self.data
+        if self.detail:
+            out["detail"] = self.detail
         return out
+
+
+#: Longest note of the report; what does not fit is in the claim's ``detail``.
+NOTE_CHARS = 300
+_MORE = " (more in detail)"
+
+
+def short_note(parts: Sequence[str], limit: int = NOTE_CHARS) -> tuple[str, str]:
+    """(note, detail): the parts joined by '; ' as far as they fit in ``limit`` characters
+    (whole parts, the first one cut at a word if it alone is too long), and the full text
+    as detail when something was left out (else '')."""
+    full = "; ".join(p for p in parts if p)
+    if len(full) <= limit:
+        return full, ""
+    room = limit - len(_MORE)
+    kept: list[str] = []
+    for p in (p for p in parts if p):
+        if len("; ".join([*kept, p])) > room:
+            break
+        kept.append(p)
+    note = "; ".join(kept)
+    if not kept:
+        note = full[:room].rsplit(" ", 1)[0].rstrip(",;:")
+    return note + _MORE, full
+
+
+def capped(claim: Claim) -> Claim:
+    """The claim with its note at most :data:`NOTE_CHARS` long, the full note in ``detail``."""
+    if len(claim.note) <= NOTE_CHARS:
+        return claim
+    note, full = short_note(claim.note.split("; "))
+    claim.note = note
+    claim.detail = claim.detail or full
+    return claim
 
 
 @dataclass(frozen=True)
@@ -314,6 +352,13 @@ def _condition_candidates(residual: sp.Matrix, preferred: Sequence[sp.Symbol]) -
     return [t for t in preferred if t in free]
 
 
+def at_text(point: Mapping[str, float] | None) -> str:
+    """A point as plain text: (d = 1.82, e_x = 0.28, ...), values to 4 digits."""
+    if not point:
+        return "(no point)"
+    return "(" + ", ".join(f"{k} = {v:.4g}" for k, v in sorted(point.items())) + ")"
+
+
 def fmt(obj: Any) -> str:
     """Compact one-line text of a SymPy object for the report."""
     if isinstance(obj, sp.MatrixBase):
@@ -360,7 +405,7 @@ def check_equal(
                 text,
                 "corrected",
                 note=f"correction: {corr.description}",
-                detail={"correction": corr},
+                results={"correction": corr},
             )
         return _undecided(printed, text, op, f"after '{corr.description}': ")
     forms = [(None, raw)] + [
@@ -379,7 +424,7 @@ def check_equal(
                     "conditional",
                     condition=cond,
                     note=f"holds only if {cond}{after}",
-                    detail={"correction": corr},
+                    results={"correction": corr},
                 )
     res = _substitute(raw - derived, facts)
     return Claim(
@@ -460,6 +505,7 @@ class SignOpinion:
     symbolic: bool | None
     numeric: bool
     counterexample: dict[str, float] | None
+    how: str = "SymPy's assumptions"  # what proved the sign
 
     @property
     def holds(self) -> bool | None:
@@ -471,9 +517,40 @@ class SignOpinion:
         return None
 
 
+def _is_half(h: sp.Expr) -> bool:
+    """Is the argument h = u/2 (a coefficient with an even denominator)?"""
+    c, rest = h.as_coeff_Mul()
+    return bool(rest.free_symbols) and c.is_Rational and c.q % 2 == 0
+
+
+def full_angles(expr: sp.Expr) -> sp.Expr:
+    """Even products of half-angle sines and cosines in full angles: sin(u/2)^2 =
+    (1 - cos u)/2, cos(u/2)^2 = (1 + cos u)/2, sin(u/2) cos(u/2) = sin(u)/2, so spellings
+    of one function get one form (odd products are left as they are)."""
+    expr = sp.expand(expr)
+    halves = {a.args[0] for a in expr.atoms(sp.sin, sp.cos) if _is_half(a.args[0])}
+    for h in sorted(halves, key=str):
+        u = sp.expand(2 * h)
+        sh, ch = sp.Dummy("sh"), sp.Dummy("ch")
+        try:
+            poly = sp.Poly(expr.xreplace({sp.sin(h): sh, sp.cos(h): ch}), sh, ch)
+        except sp.PolynomialError:
+            continue
+        if any((i + j) % 2 for i, j in poly.monoms()):
+            continue
+        out = sp.Integer(0)
+        for (i, j), c in zip(poly.monoms(), poly.coeffs(), strict=True):
+            term = c * (sp.sin(u) / 2) ** min(i, j)
+            i, j = i - min(i, j), j - min(i, j)
+            term *= ((1 - sp.cos(u)) / 2) ** (i // 2) * ((1 + sp.cos(u)) / 2) ** (j // 2)
+            out += term
+        expr = sp.expand(out)
+    return expr
+
+
 def nonnegative_opinion(expr: sp.Expr, seed: int, tag: str) -> SignOpinion:
     """Is ``expr`` >= 0 for every value of its symbols allowed by their assumptions?"""
-    expr = sp.expand(expr)
+    expr = full_angles(expr)
     n = 4 * NUMERIC_POINTS
     pts = sample_points([expr], seed, tag, n)
     vals = evaluate(sp.Matrix([expr]), pts, n)[0]
@@ -489,6 +566,11 @@ def nonnegative_opinion(expr: sp.Expr, seed: int, tag: str) -> SignOpinion:
             symbolic = form.is_nonnegative
             if symbolic is not None:
                 break
+        if symbolic is None:  # a quadratic form in state terms: principal minors
+            symbolic = quadratic_nonnegative(expr)
+            if symbolic:
+                how = "the principal minors of its quadratic form in the state terms"
+                return SignOpinion(symbolic, not bad.any(), cex, how)
     return SignOpinion(symbolic, not bad.any(), cex)
 
 
@@ -512,7 +594,7 @@ def check_sign(
     two, of ``conditions`` restricted to be non-negative (tried first) or set to zero. An entry
     ``(symbol, "zero")`` or ``(symbol, "nonneg")`` allows only that restriction.
     """
-    expr = -quantity if sign < 0 else quantity
+    expr = full_angles(-quantity if sign < 0 else quantity)
     text = fmt(sp.factor(quantity))
     op = nonnegative_opinion(expr, seed, claim_id)
     if op.holds is True:
@@ -521,7 +603,7 @@ def check_sign(
             statement,
             text,
             "holds",
-            note="sign proven by SymPy's assumptions; no counterexample at seeded points",
+            note=f"sign proven by {op.how}; no counterexample at seeded points",
         )
     if op.holds is None:  # no counterexample, no proof: never rescued by a condition
         return Claim(
@@ -535,14 +617,17 @@ def check_sign(
                 "half-angle form"
             ),
         )
+    unproven = None  # a condition under which no counterexample is found, but no proof
     for combo in _sign_conditions(expr, conditions):
         sub = expr.subs({sym: make(sym) for sym, make, _, _ in combo})
         cond = " and ".join(label.format(sym.name) for sym, _, label, _ in combo)
         cop = nonnegative_opinion(sub, seed, claim_id + cond)
+        if cop.holds is None and cop.numeric and unproven is None:
+            unproven = cond
         if cop.holds is True:
             note = f"sign-definite only if {cond}"
             if op.counterexample:
-                note += f"; without it, violated at {op.counterexample}"
+                note += f"; without it, violated at {at_text(op.counterexample)}"
             return Claim(
                 claim_id,
                 statement,
@@ -552,6 +637,19 @@ def check_sign(
                 note=note,
                 counterexample=op.counterexample,
             )
+    derived = _derived_condition(claim_id, statement, text, expr, op, seed)
+    if derived is not None:
+        return derived
+    if unproven is not None:  # true there, perhaps: never 'fails' for want of a proof
+        return Claim(
+            claim_id,
+            statement,
+            text,
+            "undecided",
+            note=f"violated without conditions, at {at_text(op.counterexample)}; with {unproven} no "
+            f"counterexample at {4 * NUMERIC_POINTS} seeded points, but the proof does not close",
+            counterexample=op.counterexample,
+        )
     # No condition rescues it: show it fails even under all of them at once, when it does.
     firsts = (next(_sign_conditions(expr, [c]), None) for c in conditions)
     combo = [single[0] for single in firsts if single]  # each condition's weakest restriction
@@ -568,7 +666,7 @@ def check_sign(
                 statement,
                 text,
                 "fails",
-                note=f"sign violated even with {cond}, at {cex}",
+                note=f"sign violated even with {cond}, at {at_text(cex)}",
                 counterexample=cex,
             )
     return Claim(
@@ -576,7 +674,47 @@ def check_sign(
         statement,
         text,
         "fails",
-        note=f"sign violated at {op.counterexample}",
+        note=f"sign violated at {at_text(op.counterexample)}",
+        counterexample=op.counterexample,
+    )
+
+
+#: Agreement a derived condition needs with the sampled truth, and points per side.
+CONDITION_AGREEMENT = 0.99
+CONDITION_POINTS = 200
+
+
+def condition_text(conditions: Sequence[sp.Basic]) -> str:
+    return " and ".join(f"{fmt(c.lhs)} >= {fmt(c.rhs)}" for c in conditions)
+
+
+def _derived_condition(claim_id, statement, text, expr, op, seed) -> Claim | None:
+    """A sign claim refuted without conditions, as a quadratic form in state terms: the
+    condition on the gains from its open principal minors (sufficient by Sylvester's
+    criterion), checked numerically on both sides. None if that does not apply."""
+    conds = quadratic_condition(expr)
+    if not conds:
+        return None
+    cond = condition_text(conds)
+    n, agreement = checked_condition(expr, conds, sample_points, seed, claim_id, CONDITION_POINTS)
+    checked = f"checked at {n} points ({100 * agreement:.1f} % agree)"
+    if agreement < CONDITION_AGREEMENT:
+        return Claim(
+            claim_id,
+            statement,
+            text,
+            "undecided",
+            note=f"sufficient by principal minors: {cond}, but not necessary: {checked}",
+            counterexample=op.counterexample,
+        )
+    return Claim(
+        claim_id,
+        statement,
+        text,
+        "conditional",
+        condition=cond,
+        note=f"principal minors of the quadratic form in the state terms: {cond}; {checked}; "
+        f"without it, violated at {at_text(op.counterexample)}",
         counterexample=op.counterexample,
     )
 
@@ -682,6 +820,38 @@ def _vanishing_point(
     return None
 
 
+def even_order_bound(W: sp.Expr, variables: Sequence[sp.Symbol]) -> str | None:
+    """Definiteness beyond the Hessian: W = sum of terms, each proven >= 0, and for every
+    variable x one term in x alone whose Taylor series at 0 starts with c x^(2k), c > 0
+    (so it vanishes near 0 only at x = 0); then W > 0 near 0 for x != 0. Returns those terms
+    as text, or None."""
+    terms = sp.Add.make_args(W)  # as written: (1 - cos x)^2 stays one term
+    grouped: dict[frozenset, sp.Expr] = {}
+    for term in terms:  # terms in the same variables taken together ((1 - cos x)^2 expanded)
+        key = frozenset(term.free_symbols & set(variables))
+        grouped[key] = grouped.get(key, 0) + term
+    if frozenset() in grouped:  # a constant apart from the terms: not this argument
+        return None
+    if not all(
+        any(f.is_nonnegative for f in (g, sp.factor(g), sp.factor(full_angles(g))))
+        for g in grouped.values()
+    ):
+        return None
+    witnesses = []
+    for x in variables:
+        g = grouped.get(frozenset({x}))
+        if g is None:
+            return None
+        lead = sp.series(g, x, 0, 9).removeO().as_poly(x)
+        if lead is None or lead.is_zero:
+            return None
+        k = min(m[0] for m in lead.monoms())
+        if k % 2 or not lead.coeff_monomial(x**k).is_positive:
+            return None
+        witnesses.append(fmt(sp.factor(g)))
+    return ", ".join(witnesses)
+
+
 def check_positive_function(
     claim_id: str,
     statement: str,
@@ -706,7 +876,7 @@ def check_positive_function(
             statement,
             text,
             "fails",
-            note=f"W < 0 at {sign.counterexample}",
+            note=f"W < 0 at {at_text(sign.counterexample)}",
             counterexample=sign.counterexample,
         )
     hess = sp.hessian(W, list(variables)).subs(origin).applyfunc(sp.simplify)
@@ -718,10 +888,24 @@ def check_positive_function(
             f"{text}; {pd.derived}",
             "holds",
             note=(
-                "W(0) = 0; W >= 0 proven by SymPy's assumptions, no counterexample at seeded "
+                f"W(0) = 0; W >= 0 proven by {sign.how}, no counterexample at seeded "
                 f"points; {pd.note}, so W > 0 near 0 (x != 0)"
             ),
         )
+    if sign.holds is not False and pd.status != "holds":  # numeric: no counterexample
+        lower = even_order_bound(W, variables)
+        if lower is not None:
+            return Claim(
+                claim_id,
+                statement,
+                text,
+                "holds",
+                note=(
+                    "W(0) = 0; the Hessian at 0 is singular, but W is a sum of proven "
+                    f"terms >= 0 of which {lower} vanish near 0 only at 0 (each of even leading "
+                    "order with a positive coefficient), so W > 0 near 0 (x != 0)"
+                ),
+            )
     witness = _vanishing_point(W, variables, hess, seed, claim_id)
     if witness is not None:
         return Claim(
@@ -729,7 +913,7 @@ def check_positive_function(
             statement,
             text,
             "fails",
-            note=f"not positive definite: W = 0 or less at x != 0, at {witness}",
+            note=f"not positive definite: W = 0 or less at x != 0, at {at_text(witness)}",
             counterexample=witness,
         )
     tried = []
@@ -738,4 +922,5 @@ def check_positive_function(
     if pd.status != "holds":
         tried.append(f"Hessian at 0 not shown positive definite ({pd.note})")
     tried.append("no x != 0 with W(x) <= 0 along the axes, the Hessian's null directions or near 0")
+    tried.append("no lower bound by terms of even leading order in one variable each")
     return Claim(claim_id, statement, text, "undecided", note="; ".join(tried))

@@ -2,15 +2,18 @@
 
 For every claim, the strings it owns (its own fields, and the ``[define]`` entries it is the
 first to read) are mutated one change at a time: each term's sign flipped, each term doubled,
-each term dropped, each symbol swapped for the next of its kind (:func:`derive.vocabulary.same_kind`).
+each term dropped, each symbol swapped for the next of its kind (:func:`derive.vocabulary.same_kind`)
+or for one of another kind (:data:`OTHER_KIND`), sin <-> cos, a trig argument scaled, an
+exponent raised, a small cross term added (:func:`form_mutants`); printed matrices are
+transposed and have two entries swapped (:func:`matrix_mutants`).
 Each mutant is judged twice:
 
 * by an *oracle* independent of the checker's search (plain numeric evaluation at seeded
   points: is the mutated claim still true?), which separates wrong mutants from equivalent ones;
 * by the checker, whose verdict must not be ``holds`` for a wrong mutant (caught), and must
-  be the category the operator calls for (flip and double: ``fails``; drop: ``fails``, or
-  ``conditional`` on a symbol of the dropped term; swap: ``fails``, or a correction naming
-  one of the swapped glyphs).
+  be the category the operator calls for (flip, double, trig, scale, exponent, transpose,
+  entries: ``fails``; drop and cross: ``fails`` or ``conditional``; swap and other kind:
+  ``fails``, or a correction naming one of the swapped glyphs).
 
 Claims that only *read* forms others own (through ``law``, ``lyapunov`` or a definition) are
 shown to read them: flipping the first term of each such form must change their result.
@@ -20,8 +23,9 @@ from __future__ import annotations
 
 import ast
 import copy
+import fnmatch
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -30,7 +34,7 @@ import sympy as sp
 from derive.checker import CITING, Checker, written_names
 from derive.claimfile import DERIVED_DYNAMIC_LAWS, DERIVED_LAWS, ClaimEntry, ClaimFile
 from derive.compare import Claim, Printed, _judge, _substitute, evaluate, sample_points
-from derive.vocabulary import VOCABULARY, same_kind
+from derive.vocabulary import VOCABULARY, is_state, same_kind
 
 #: Fields whose strings are printed forms a claim owns.
 OWN_FIELDS = ("printed", "lhs", "rhs", "expression", "matrices", "law", "lyapunov", "dynamic_law")
@@ -66,6 +70,10 @@ class Outcome:
     note: str
     caught: bool
     category_right: bool | None
+    #: the claims that read or cite the mutated form, checked again: id -> (status, condition)
+    dependents: dict[str, tuple[str, str]] = field(default_factory=dict)
+    #: checks that stopped on an exception (the mutant's own or a dependent's): id -> note
+    stopped: dict[str, str] = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------------------
@@ -222,27 +230,186 @@ def swap_mutants(
     return out
 
 
+#: A symbol for one of another kind (a velocity for its reference, ...): d*omega -> d*omega_r.
+OTHER_KIND = {"omega": "omega_r", "omega_r": "omega", "v": "v_r", "v_r": "v"}
+#: The operators beyond flip/double/drop/swap (issue 17), each with its expected category.
+FORM_OPERATORS = ("trig", "scale", "exponent", "kind", "cross")
+MATRIX_OPERATORS = ("transpose", "entries")
+
+
+def form_mutants(text: str) -> list[tuple[str, str, str, frozenset[str]]]:
+    """(operator, mutated text, change, names) of the form operators: sin <-> cos, a trig
+    argument scaled (x -> x/2, 2 x), a constant exponent n -> n + 1, a symbol for one of
+    another kind (:data:`OTHER_KIND`), a small cross term of the first two names added."""
+    tree = ast.parse(text, mode="eval")
+    nodes = list(ast.walk(tree))
+    out = []
+    for idx, node in enumerate(nodes):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
+            fn = node.func.id
+            if fn in ("sin", "cos"):
+                other = "cos" if fn == "sin" else "sin"
+
+                def trig(t, n, other=other):
+                    n.func.id = other
+
+                shown = ast.unparse(node)
+                out.append(
+                    (
+                        "trig",
+                        _mutate(tree, idx, trig),
+                        f"{fn} -> {other} in '{shown}'",
+                        _names(node),
+                    )
+                )
+                for how, scale in (("x/2", (ast.Div(), 2)), ("2x", (ast.Mult(), 2))):
+
+                    def act(t, n, scale=scale):
+                        op, k = scale
+                        arg = n.args[0]
+                        n.args[0] = (
+                            ast.BinOp(arg, op, ast.Constant(k))
+                            if isinstance(op, ast.Div)
+                            else ast.BinOp(ast.Constant(k), op, arg)
+                        )
+
+                    out.append(
+                        (
+                            "scale",
+                            _mutate(tree, idx, act),
+                            f"argument {how} in '{shown}'",
+                            _names(node),
+                        )
+                    )
+        if (
+            isinstance(node, ast.BinOp)
+            and isinstance(node.op, ast.Pow)
+            and isinstance(node.right, ast.Constant)
+            and isinstance(node.right.value, int)
+        ):
+
+            def power(t, n):
+                n.right = ast.Constant(n.right.value + 1)
+
+            out.append(
+                (
+                    "exponent",
+                    _mutate(tree, idx, power),
+                    f"exponent of '{ast.unparse(node)}' + 1",
+                    _names(node),
+                )
+            )
+        if isinstance(node, ast.Name) and node.id in OTHER_KIND:
+            new = OTHER_KIND[node.id]
+
+            def kind(t, n, new=new):
+                n.id = new
+
+            out.append(
+                (
+                    "kind",
+                    _mutate(tree, idx, kind),
+                    f"'{node.id}' -> '{new}' (other kind)",
+                    frozenset({node.id, new}),
+                )
+            )
+    found = sorted(
+        (n.col_offset, n.id)
+        for n in nodes
+        if isinstance(n, ast.Name)
+        and n.id in VOCABULARY
+        and isinstance(VOCABULARY[n.id].value, sp.Symbol)
+    )
+    names = list(dict.fromkeys(name for _, name in found))
+    states = [n for n in names if is_state(VOCABULARY[n].value)]
+    pair = (states if len(states) >= 2 else names)[:2]
+    if len(pair) == 2:
+        cross = f"({text}) + {pair[0]}*{pair[1]}/10"
+        out.append(
+            (
+                "cross",
+                ast.unparse(ast.parse(cross, mode="eval")),
+                f"cross term {pair[0]}*{pair[1]}/10 added",
+                frozenset(pair),
+            )
+        )
+    return [m for m in out if m[1] != ast.unparse(tree)]
+
+
+def matrix_mutants(site_value: Any) -> list[tuple[str, Any, str]]:
+    """(operator, mutated value, change) of a printed matrix (a list of lists of strings):
+    transposed (if not symmetric as written), and two different entries of a row or column
+    swapped (the first such pair of each row)."""
+    if not (isinstance(site_value, list) and site_value and isinstance(site_value[0], list)):
+        return []
+    rows = [list(r) for r in site_value]
+    out = []
+    if len(rows) == len(rows[0]):
+        tr = [list(c) for c in zip(*rows, strict=True)]
+        if tr != rows:
+            out.append(("transpose", tr, "matrix transposed"))
+    for i, row in enumerate(rows):
+        for j in range(len(row) - 1):
+            if row[j] != row[j + 1]:
+                sw = [list(r) for r in rows]
+                sw[i][j], sw[i][j + 1] = sw[i][j + 1], sw[i][j]
+                out.append(
+                    ("entries", sw, f"entries ({i + 1}, {j + 1}) and ({i + 1}, {j + 2}) swapped")
+                )
+                break
+    return out
+
+
 def mutants_of(
     entry: ClaimEntry, cf: ClaimFile, owner: Mapping[str, str], every: int = 1
 ) -> list[Mutant]:
-    """The mutants of the strings ``entry`` owns; ``every`` = k keeps, per string and
-    operator, the 1st, (k+1)th, (2k+1)th ... (a deterministic sample in which every
-    claim, string and operator keeps at least one mutant)."""
+    """The mutants of the strings ``entry`` owns; ``every`` = k keeps, per operator over the
+    claim's strings, the 1st, (k+1)th, (2k+1)th ... (a deterministic sample in which every
+    claim keeps at least one mutant of each operator it has); printed matrices are also
+    transposed and have two entries swapped (all kept)."""
     out = []
+    seen: dict[str, int] = {}  # per operator, across the claim's strings
     for site in own_sites(entry, cf, owner):
-        per_site = [
-            Mutant(entry.id, site, op, text, change, dropped_names=names)
-            for op, text, change, names in term_mutants(site.text)
-        ] + [
-            Mutant(entry.id, site, "swap", text, change, swapped=pair)
-            for text, change, pair in swap_mutants(site.text, VOCABULARY)
-        ]
-        seen: dict[str, int] = {}
+        per_site = (
+            [
+                Mutant(entry.id, site, op, text, change, dropped_names=names)
+                for op, text, change, names in term_mutants(site.text)
+            ]
+            + [
+                Mutant(entry.id, site, "swap", text, change, swapped=pair)
+                for text, change, pair in swap_mutants(site.text, VOCABULARY)
+            ]
+            + [
+                Mutant(entry.id, site, op, text, change, dropped_names=names)
+                for op, text, change, names in form_mutants(site.text)
+            ]
+        )
         for m in per_site:
             k = seen[m.operator] = seen.get(m.operator, -1) + 1
             if k % every == 0:
                 out.append(m)
+    for site in matrix_sites(entry, cf, owner):
+        for op, value, change in matrix_mutants(site_value(cf, entry, site)):
+            out.append(Mutant(entry.id, site, op, value, change))
     return out
+
+
+def matrix_sites(entry: ClaimEntry, cf: ClaimFile, owner: Mapping[str, str]) -> list[Site]:
+    """The printed matrices (lists of lists) a claim owns, as whole values (path ())."""
+    sites = []
+    for key in OWN_FIELDS:
+        value = entry.get(key)
+        if isinstance(value, list) and value and isinstance(value[0], list):
+            sites.append(Site("claim", key, (), ""))
+    for name in cf.define:
+        value = cf.define[name]
+        if owner.get(name) == entry.id and isinstance(value, list) and isinstance(value[0], list):
+            sites.append(Site("define", name, (), ""))
+    return sites
+
+
+def site_value(cf: ClaimFile, entry: ClaimEntry, site: Site) -> Any:
+    return cf.define[site.name] if site.kind == "define" else entry.get(site.name)
 
 
 # --------------------------------------------------------------------------------------
@@ -302,7 +469,7 @@ def oracle_wrong(
     entry, cf = mutant
     o_entry, o_cf, o_claim = original
     if entry.kind == "equals":
-        corr = (o_claim.detail or {}).get("correction")
+        corr = (o_claim.results or {}).get("correction")
         raw, derived, facts = _equals_parts(checker, entry, cf, corr)
         o_raw, o_derived, o_facts = _equals_parts(checker, o_entry, o_cf, corr)
         if raw.shape != derived.shape:
@@ -372,9 +539,13 @@ def _category_right(m: Mutant, claim: Claim, wrong: bool | None, base: Claim) ->
         return claim.status in ("holds", base.status)
     if m.operator in ("flip", "double"):
         return claim.status == "fails"
-    if m.operator == "drop":  # dropping a term entirely may read conditional
+    if m.operator in ("drop", "cross"):  # a term dropped or added may read conditional
         return claim.status in ("fails", "conditional")
-    if m.operator == "swap":
+    if m.operator in ("trig", "scale", "exponent", "transpose", "entries"):
+        return claim.status == "fails"
+    if m.operator == "kind":
+        m = replace(m, swapped=tuple(sorted(m.dropped_names)))
+    if m.operator in ("swap", "kind"):
         if claim.status == "fails":
             return True
         if claim.status in ("corrected", "conditional") and m.swapped:
@@ -396,6 +567,31 @@ def _glyph(name: str) -> str:
     }.get(name, name)
 
 
+def dependents(cf: ClaimFile, mutant: Mutant) -> list[ClaimEntry]:
+    """The claims besides the mutated one whose result may change, in file order: those that
+    read a mutated [define] entry, and, transitively, the claims citing any affected claim
+    (all_of by pattern, gains by map; stability claims use every gain map)."""
+    hit = {mutant.claim_id}
+    if mutant.site.kind == "define":
+        hit |= {c.id for c in cf.claims if mutant.site.name in read_defines(c, cf)}
+    for _ in range(len(cf.claims)):
+        before = len(hit)
+        maps = any(c.kind == "gain_map" and c.id in hit for c in cf.claims)
+        for c in cf.claims:
+            cites = [c.get("map")] if c.kind == "gains" else c.get("of") or []
+            if any(fnmatch.fnmatchcase(h, p) for h in hit for p in cites) or (
+                maps and c.kind == "stability" and c.get("values") is not None
+            ):
+                hit.add(c.id)
+        if len(hit) == before:
+            break
+    return [c for c in cf.claims if c.id in hit and c.id != mutant.claim_id]
+
+
+def _stopped(claim: Claim) -> bool:
+    return claim.status == "undecided" and claim.note.startswith("the check stopped")
+
+
 def run_mutants(
     checker: Checker,
     cf: ClaimFile,
@@ -403,9 +599,11 @@ def run_mutants(
     seed: int,
     only: Sequence[str] | None = None,
     every: int = 1,
+    with_dependents: bool = False,
 ) -> list[Outcome]:
     """Every mutant (``every`` > 1: the sample of :func:`mutants_of`) of every (non-citing)
-    claim of ``cf``, judged by the oracle and the checker."""
+    claim of ``cf``, judged by the oracle and the checker; ``with_dependents``: the claims
+    that read or cite the mutated form (:func:`dependents`) are checked again too."""
     owner = owners(cf)
     out = []
     for entry in cf.claims:
@@ -419,6 +617,18 @@ def run_mutants(
             except ValueError as exc:  # a mutant the reader refuses (e.g. a shape error)
                 claim = Claim(entry.id, entry.text, "", "fails", note=f"refused: {exc}")
             refused = claim.note.startswith("refused:")
+            stopped = {entry.id: claim.note} if _stopped(claim) else {}
+            deps: dict[str, tuple[str, str]] = {}
+            if with_dependents:
+                done = {**baseline, entry.id: claim}
+                for dep in dependents(mcf, m):
+                    try:
+                        done[dep.id] = checker.check(dep, mcf, done)
+                    except ValueError as exc:  # the reader refuses the mutated form
+                        done[dep.id] = Claim(dep.id, dep.text, "", "fails", note=f"refused: {exc}")
+                    deps[dep.id] = (done[dep.id].status, done[dep.id].condition)
+                    if _stopped(done[dep.id]):
+                        stopped[dep.id] = done[dep.id].note
             wrong = (
                 True if refused else oracle_wrong(checker, (mentry, mcf), (entry, cf, base), seed)
             )
@@ -429,10 +639,11 @@ def run_mutants(
                     base.derived,
                 )
             else:
-                moved = (claim.status, claim.condition, claim.note) != (
+                moved = (claim.status, claim.condition, claim.note, claim.detail) != (
                     base.status,
                     base.condition,
                     base.note,
+                    base.detail,
                 )
                 caught = claim.status == "fails" or (claim.status != "holds" and moved)
             out.append(
@@ -444,6 +655,8 @@ def run_mutants(
                     claim.note,
                     caught,
                     _category_right(m, claim, wrong, base),
+                    deps,
+                    stopped,
                 )
             )
     return out
@@ -503,5 +716,6 @@ def score(outcomes: Sequence[Outcome]) -> dict[str, Any]:
         "category_right": len(right),
         "category_fraction": len(right) / len(scored) if scored else 1.0,
         "missed": [o for o in wrong if not o.caught],
+        "stopped": [o for o in outcomes if o.stopped],
         "wrong_category": [o for o in scored if not o.category_right],
     }

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from derive import SEED
+from derive import SEED, STATUSES  # noqa: F401 (STATUSES: the CLI's --fail-on reads it here)
 
 if TYPE_CHECKING:
     from derive.claimfile import ClaimFile
@@ -32,15 +32,19 @@ def claim_files(paths: Sequence[str | Path], with_paper: bool) -> list[ClaimFile
 
 
 def report(
-    paths: Sequence[str | Path] = (), with_paper: bool = False, seed: int = SEED
+    paths: Sequence[str | Path] = (),
+    with_paper: bool = False,
+    seed: int = SEED,
+    claim_timeout: float | None = None,
 ) -> list[Claim]:
-    """Check the claims of ``paths`` (and/or the paper's) against the derivation."""
+    """Check the claims of ``paths`` (and/or the paper's) against the derivation
+    (``claim_timeout``: seconds one claim may take; past it the claim reads undecided)."""
     from derive.checker import check_files
     from derive.control import derive_control
     from derive.model import derive_model
 
     files = claim_files(paths, with_paper)
-    return check_files(derive_model(), derive_control(), files, seed)
+    return check_files(derive_model(), derive_control(), files, seed, claim_timeout)
 
 
 def report_rows(
@@ -48,19 +52,20 @@ def report_rows(
     with_paper: bool = False,
     seed: int = SEED,
     use_cache: bool = True,
+    claim_timeout: float | None = None,
 ) -> list[dict[str, Any]]:
     """:func:`report` as rows (``Claim.as_dict``), from the derive cache (:mod:`derive.cache`)
     when the derive sources, the claims files' bytes and the seed are those of an earlier run."""
     from derive.cache import cached, key
 
     def compute() -> list[dict[str, Any]]:
-        return [c.as_dict() for c in report(paths, with_paper, seed)]
+        return [c.as_dict() for c in report(paths, with_paper, seed, claim_timeout)]
 
     try:
         contents = [part for p in paths for part in (str(p), Path(p).read_bytes())]
     except OSError:  # report() names the unreadable file in one line
         return compute()
-    name = key("verify", str(with_paper), str(seed), *contents)
+    name = key("verify", str(with_paper), str(seed), str(claim_timeout), *contents)
     return cached(name, compute, enabled=use_cache)
 
 
@@ -126,8 +131,11 @@ def table(rows: list[dict[str, str]], columns: Sequence[str]) -> str:
     return "\n".join(lines)
 
 
-def _mutation_subset(ids: Sequence[str] | None, seed: int, every: int = 1) -> tuple[list, list]:
-    """Outcomes of the mutants of the claims ``ids`` (all when None) and, for all, the reads."""
+def _mutation_subset(
+    ids: Sequence[str] | None, seed: int, every: int = 1, with_dependents: bool = True
+) -> tuple[list, list]:
+    """Outcomes of the mutants of the claims ``ids`` (all when None) and, for all, the reads;
+    ``with_dependents``: the claims reading or citing each mutated form are checked again."""
     from derive.checker import Checker, check_files
     from derive.claimfile import paper_claims
     from derive.control import derive_control
@@ -138,22 +146,28 @@ def _mutation_subset(ids: Sequence[str] | None, seed: int, every: int = 1) -> tu
     cf = paper_claims()
     baseline = {c.id: c for c in check_files(model, ctrl, [cf], seed)}
     checker = Checker(model, ctrl, seed)
-    outcomes = run_mutants(checker, cf, baseline, seed, only=ids, every=every)
+    outcomes = run_mutants(
+        checker, cf, baseline, seed, only=ids, every=every, with_dependents=with_dependents
+    )
     pairs = reads(checker, cf, baseline) if ids is None or "reads" in ids else []
     return outcomes, pairs
 
 
-def mutation_report(seed: int = SEED, workers: int = 1, every: int = 1) -> dict[str, Any]:
+def mutation_report(
+    seed: int = SEED, workers: int = 1, every: int = 1, with_dependents: bool = True
+) -> dict[str, Any]:
     """Mutants of the paper's claims file: the score, the exceptions, and what reads what.
 
     ``workers`` > 1 splits the claims over that many processes (the result is the same);
     ``every`` = k > 1 judges a deterministic sample (every k-th mutant per string and
-    operator, at least one each; see :func:`derive.mutation.mutants_of`)."""
+    operator, at least one each; see :func:`derive.mutation.mutants_of`); with
+    ``with_dependents`` the claims that read or cite a mutated form are checked again too, and
+    any check that stopped on an exception is listed."""
     from derive.claimfile import paper_claims
     from derive.mutation import mutants_of, owners, score
 
     if workers <= 1:
-        outcomes, pairs = _mutation_subset(None, seed, every)
+        outcomes, pairs = _mutation_subset(None, seed, every, with_dependents)
     else:
         import concurrent.futures as cfut
         import multiprocessing as mp
@@ -172,7 +186,15 @@ def mutation_report(seed: int = SEED, workers: int = 1, every: int = 1) -> dict[
         shares[0].append("reads")
         ctx = mp.get_context("fork")
         with cfut.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            parts = list(pool.map(_mutation_subset, shares, [seed] * workers, [every] * workers))
+            parts = list(
+                pool.map(
+                    _mutation_subset,
+                    shares,
+                    [seed] * workers,
+                    [every] * workers,
+                    [with_dependents] * workers,
+                )
+            )
         order = {c.id: i for i, c in enumerate(cf.claims)}
         outcomes = sorted(
             (o for part, _ in parts for o in part), key=lambda o: order[o.mutant.claim_id]
@@ -193,6 +215,13 @@ def mutation_text(result: dict[str, Any]) -> str:
         f"category right: {result['category_right']}/{result['category_scored']} = "
         f"{100 * result['category_fraction']:.1f} %",
     ]
+    deps = sum(len(o.dependents) for o in result["outcomes"])
+    if deps:
+        lines.append(f"dependents checked again: {deps} (claims reading or citing a mutated form)")
+    lines.append(f"checks stopped on an exception: {len(result['stopped'])}")
+    for o in result["stopped"]:
+        for cid, note in o.stopped.items():
+            lines.append(f"  stopped {cid} under {o.mutant.claim_id}: {o.mutant.change}: {note}")
     for o in result["missed"]:
         lines.append(f"  missed  {o.mutant.claim_id}: {o.mutant.change} -> {o.status}")
     for o in result["wrong_category"]:

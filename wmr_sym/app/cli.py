@@ -743,6 +743,20 @@ def _verify_parser(sub) -> None:
         action="store_true",
         help="check afresh: neither read nor fill the derive cache ($XDG_CACHE_HOME/wmr-sym/derive)",
     )
+    p.add_argument(
+        "--claim-timeout",
+        type=float,
+        default=60.0,
+        metavar="SECONDS",
+        help="time limit of one claim's check (default 60; 0: none); a claim that reaches it "
+        "reads undecided",
+    )
+    p.add_argument(
+        "--fail-on",
+        default="",
+        metavar="STATUSES",
+        help="exit 1 when a claim has one of these statuses, comma-separated (e.g. fails,undecided)",
+    )
     what = p.add_mutually_exclusive_group()
     what.add_argument(
         "--objects", action="store_true", help="list the derived objects a claim may name"
@@ -772,6 +786,7 @@ def run_verify(args: argparse.Namespace) -> int:
     verify = _derive_tools()
     seed = verify.SEED if args.seed is None else checks.seed(args.seed, "--seed")
     use_cache = not args.no_cache
+    fail_on = _statuses(args.fail_on, verify.STATUSES)
     if args.objects or args.symbols:
         rows = verify.objects(use_cache) if args.objects else verify.symbols(use_cache)
         cols = (
@@ -791,7 +806,10 @@ def run_verify(args: argparse.Namespace) -> int:
             print(verify.mutation_text(result))
         return 0
     try:
-        rows = verify.report_rows(args.claims, args.with_paper, seed, use_cache)
+        timeout = args.claim_timeout
+        if not timeout >= 0:  # NaN too
+            raise UsageError(f"--claim-timeout {timeout}: must be a number of seconds >= 0")
+        rows = verify.report_rows(args.claims, args.with_paper, seed, use_cache, timeout or None)
     except Exception as exc:
         if isinstance(exc, verify.user_errors()):
             raise UsageError(str(exc)) from None
@@ -803,7 +821,16 @@ def run_verify(args: argparse.Namespace) -> int:
 
         table = derive_module("report").table
         print(_fit_rule(table(rows, width=report_width())))
-    return 0
+    return 1 if any(r["status"] in fail_on for r in rows) else 0
+
+
+def _statuses(text: str, known: tuple[str, ...]) -> set[str]:
+    """The statuses of ``--fail-on`` (comma-separated, each one of ``known``)."""
+    out = {t.strip() for t in text.split(",") if t.strip()}
+    bad = sorted(out - set(known))
+    if bad:
+        raise UsageError(f"--fail-on: unknown status {bad[0]!r} (one of {', '.join(known)})")
+    return out
 
 
 # --------------------------------------------------------------------------------------
@@ -848,10 +875,10 @@ def _fit_rule(text: str) -> str:
 
 
 def report_width() -> int:
-    """Width of the claims table: the terminal's, or unlimited when stdout is not one."""
+    """Width of the claims table: $COLUMNS, else the terminal's, else 100 (not a terminal)."""
     import shutil
 
-    return shutil.get_terminal_size((10_000, 24)).columns
+    return shutil.get_terminal_size((100, 24)).columns
 
 
 # --------------------------------------------------------------------------------------

@@ -1,0 +1,39 @@
+"""verify --claim-timeout: a claim SymPy cannot finish reads undecided, the report survives."""
+
+from __future__ import annotations
+
+import json
+import time
+
+from tests.test_cli import _one_error_line, run
+
+ENDLESS = """
+[[claim]]
+id = "endless"
+kind = "nonnegative"
+expression = "(e_x + e_y + e_phi + v + omega + d)**40"
+
+[[claim]]
+id = "quick"
+kind = "nonnegative"
+expression = "e_x**2"
+"""
+
+
+def test_a_claim_past_its_time_limit_reads_undecided(tmp_path):
+    claims = tmp_path / "endless.toml"
+    claims.write_text(ENDLESS)
+    t0 = time.perf_counter()
+    proc = run("verify", "--claims", str(claims), "--claim-timeout", "2", "--no-cache", "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert time.perf_counter() - t0 < 60
+    rows = {c["id"]: c for c in json.loads(proc.stdout)["claims"]}
+    assert rows["endless"]["status"] == "undecided" and "time limit" in rows["endless"]["note"]
+    assert rows["quick"]["status"] == "holds"  # the next claim is checked as usual
+    gate = run("verify", "--claims", str(claims), "--claim-timeout", "2", "--fail-on", "undecided")
+    assert gate.returncode == 1
+
+
+def test_a_bad_time_limit_is_one_line():
+    proc = run("verify", "--claim-timeout", "-1")
+    assert proc.returncode == 2 and "--claim-timeout -1" in _one_error_line(proc)
