@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import ast
 import fnmatch
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -158,6 +158,8 @@ class Checker:
     #: seconds one claim's check may take (None: no limit); past it the claim reads
     #: ``undecided`` with "time limit" in its note (derive.timelimit)
     claim_timeout: float | None = None
+    #: called with each claim's id when its check is done (a progress bar), or None
+    progress: Callable[[str], None] | None = None
     objects: dict[str, Obj] = field(init=False)
     _loops: dict = field(init=False, default_factory=dict)
 
@@ -551,6 +553,8 @@ class Checker:
             for entry in cf.claims:
                 if (entry.kind in CITING) == citing:
                     done[entry.id] = self.check(entry, cf, done)
+                    if self.progress is not None:
+                        self.progress(entry.id)
         return [done[entry.id] for entry in cf.claims]
 
 
@@ -709,10 +713,12 @@ def check_files(
     files: Sequence[ClaimFile],
     seed: int,
     claim_timeout: float | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> list[Claim]:
     """Check several files in order; later files may cite earlier files' claims
-    (``claim_timeout``: seconds per claim, see :class:`Checker`)."""
-    checker = Checker(model, ctrl, seed, claim_timeout)
+    (``claim_timeout``: seconds per claim; ``progress``: called per claim; see
+    :class:`Checker`)."""
+    checker = Checker(model, ctrl, seed, claim_timeout, progress)
     out: list[Claim] = []
     for cf in files:
         ids = {c.id for c in out}

@@ -76,6 +76,15 @@ def robot_tree(
     return files
 
 
+def _bar(items, total: int, show: bool):
+    """``items``, with a progress bar on stderr when ``show`` (one step per robot)."""
+    if not show:
+        return items
+    from tqdm import tqdm
+
+    return tqdm(items, total=total, desc="derive", unit="robot", file=sys.stderr, leave=False)
+
+
 def robot_key(robot_file: str | None, seed: int, package: bool) -> str:
     """The cache entry of one robot's tree: the robot's document after ``base`` (a built-in
     robot's file is part of the source digest already), its path, the seed, ``package``."""
@@ -103,10 +112,13 @@ def _robot_tree_job(job: tuple[str | None, int, bool, bool]) -> dict[str, str]:
     return cached_robot_tree(*job)
 
 
-def build_tree(seed: int = SEED, jobs: int = 1, use_cache: bool = False) -> dict[str, str]:
+def build_tree(
+    seed: int = SEED, jobs: int = 1, use_cache: bool = False, progress: bool = False
+) -> dict[str, str]:
     """Every file of ``generated/``: the paper's robot at the top, each other built-in robot
     in ``robots/NAME/``. ``jobs`` > 1 derives the robots in that many processes (each robot's
-    files do not depend on the others'); ``use_cache`` reads and fills the derive cache."""
+    files do not depend on the others'); ``use_cache`` reads and fills the derive cache;
+    ``progress``: a bar on stderr, one step per robot."""
     from derive.robot import builtin_robots
 
     others = builtin_robots()[1:]
@@ -117,9 +129,9 @@ def build_tree(seed: int = SEED, jobs: int = 1, use_cache: bool = False) -> dict
 
         workers = min(jobs, len(jobs_list))
         with cfut.ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
-            trees = list(pool.map(_robot_tree_job, jobs_list))
+            trees = list(_bar(pool.map(_robot_tree_job, jobs_list), len(jobs_list), progress))
     else:
-        trees = [_robot_tree_job(j) for j in jobs_list]
+        trees = list(_bar(map(_robot_tree_job, jobs_list), len(jobs_list), progress))
     files = dict(trees[0])
     for name, sub in zip(others, trees[1:], strict=True):
         files.update({f"{ROBOTS}/{name}/{rel}": text for rel, text in sub.items()})
@@ -212,7 +224,9 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
         metavar="N",
         help="processes for the built-in robots (default: the number of cores)",
     )
-    ap.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    ap.add_argument(
+        "--quiet", action="store_true", help="print nothing but errors (no progress bar)"
+    )
     ap.set_defaults(
         prog=ap.prog
     )  # names the command in messages: python -m derive or wmr-sym derive
@@ -246,7 +260,8 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     try:
         if args.robot is None:
-            files = build_tree(jobs=jobs, use_cache=use_cache)
+            show = not args.quiet and sys.stderr.isatty()
+            files = build_tree(jobs=jobs, use_cache=use_cache, progress=show)
         else:
             files = cached_robot_tree(args.robot, use_cache=use_cache)
     except RobotFileError as exc:

@@ -6,6 +6,7 @@ parses arguments and calls these functions, which return data or text.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -36,15 +37,30 @@ def report(
     with_paper: bool = False,
     seed: int = SEED,
     claim_timeout: float | None = None,
+    progress: bool = False,
 ) -> list[Claim]:
     """Check the claims of ``paths`` (and/or the paper's) against the derivation
-    (``claim_timeout``: seconds one claim may take; past it the claim reads undecided)."""
+    (``claim_timeout``: seconds one claim may take; past it the claim reads undecided;
+    ``progress``: a bar on stderr, one step per claim)."""
     from derive.checker import check_files
     from derive.control import derive_control
     from derive.model import derive_model
 
     files = claim_files(paths, with_paper)
-    return check_files(derive_model(), derive_control(), files, seed, claim_timeout)
+    if not progress:
+        return check_files(derive_model(), derive_control(), files, seed, claim_timeout)
+    from tqdm import tqdm
+
+    total = sum(len(cf.claims) for cf in files)
+    with tqdm(total=total, unit="claim", desc="verify", file=sys.stderr, leave=False) as bar:
+        bar.set_postfix_str("deriving the model")
+        model, ctrl = derive_model(), derive_control()
+
+        def step(claim_id: str) -> None:
+            bar.set_postfix_str(claim_id)
+            bar.update()
+
+        return check_files(model, ctrl, files, seed, claim_timeout, step)
 
 
 def report_rows(
@@ -53,13 +69,14 @@ def report_rows(
     seed: int = SEED,
     use_cache: bool = True,
     claim_timeout: float | None = None,
+    progress: bool = False,
 ) -> list[dict[str, Any]]:
     """:func:`report` as rows (``Claim.as_dict``), from the derive cache (:mod:`derive.cache`)
     when the derive sources, the claims files' bytes and the seed are those of an earlier run."""
     from derive.cache import cached, key
 
     def compute() -> list[dict[str, Any]]:
-        return [c.as_dict() for c in report(paths, with_paper, seed, claim_timeout)]
+        return [c.as_dict() for c in report(paths, with_paper, seed, claim_timeout, progress)]
 
     try:
         contents = [part for p in paths for part in (str(p), Path(p).read_bytes())]

@@ -116,3 +116,16 @@ def test_derive_out_is_checked_before_deriving(python, tmp_path, where):
     assert not (tmp_path / "no").exists()
     if where == "file":
         assert out.read_text() == "a file a user keeps"
+
+
+def test_verify_progress_bar_counts_the_claims(tmp_path, capsys, model):
+    from derive import verify
+
+    mine = tmp_path / "mine.toml"
+    mine.write_text(MINE + MINE.replace("mine.13", "mine.13b"))
+    rows = verify.report_rows([mine], use_cache=False, progress=True)
+    err = capsys.readouterr().err
+    assert [r["status"] for r in rows] == ["holds", "holds"]
+    assert "verify" in err and "/2 [" in err and "mine.13b" in err  # a step per claim, stderr
+    quiet = verify.report_rows([mine], use_cache=False)
+    assert capsys.readouterr().err == "" and quiet == rows

@@ -752,6 +752,9 @@ def _verify_parser(sub) -> None:
         "reads undecided",
     )
     p.add_argument(
+        "--quiet", action="store_true", help="no progress bar (shown on a terminal otherwise)"
+    )
+    p.add_argument(
         "--fail-on",
         default="",
         metavar="STATUSES",
@@ -809,7 +812,10 @@ def run_verify(args: argparse.Namespace) -> int:
         timeout = args.claim_timeout
         if not timeout >= 0:  # NaN too
             raise UsageError(f"--claim-timeout {timeout}: must be a number of seconds >= 0")
-        rows = verify.report_rows(args.claims, args.with_paper, seed, use_cache, timeout or None)
+        show = not args.quiet and sys.stderr.isatty()
+        rows = verify.report_rows(
+            args.claims, args.with_paper, seed, use_cache, timeout or None, progress=show
+        )
     except Exception as exc:
         if isinstance(exc, verify.user_errors()):
             raise UsageError(str(exc)) from None
