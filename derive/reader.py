@@ -163,6 +163,21 @@ def _describe(node: ast.AST) -> str:
     return text
 
 
+def _syntax_tree(text: Any, where: str, what: str) -> ast.Expression:
+    """The syntax tree of one string of a claims file (checked to be a string of at most
+    :data:`MAX_LENGTH` characters before Python parses it); nothing is evaluated."""
+    if not isinstance(text, str):
+        raise ExpressionError(f"{where}: expected {what} string, got {text!r}")
+    if len(text) > MAX_LENGTH:
+        raise ExpressionError(f"{where}: expression longer than {MAX_LENGTH} characters")
+    try:
+        return ast.parse(text.strip(), mode="eval")
+    except SyntaxError as exc:
+        raise ExpressionError(f"{where}: cannot parse {text!r} ({exc.msg})") from None
+    except (RecursionError, MemoryError, ValueError):
+        raise ExpressionError(f"{where}: expression nested too deeply") from None
+
+
 def parse(
     text: str,
     names: Mapping[str, Any],
@@ -174,16 +189,7 @@ def parse(
     ``names`` binds every admitted name; ``where`` (e.g. ``"claim 'mine.13'"``) starts every
     error message; ``functions`` adds operators the caller defines (such as ``ddt``).
     """
-    if not isinstance(text, str):
-        raise ExpressionError(f"{where}: expected an expression string, got {text!r}")
-    if len(text) > MAX_LENGTH:
-        raise ExpressionError(f"{where}: expression longer than {MAX_LENGTH} characters")
-    try:
-        tree = ast.parse(text.strip(), mode="eval")
-    except SyntaxError as exc:
-        raise ExpressionError(f"{where}: cannot parse {text!r} ({exc.msg})") from None
-    except (RecursionError, MemoryError, ValueError):
-        raise ExpressionError(f"{where}: expression nested too deeply") from None
+    tree = _syntax_tree(text, where, "an expression")
     try:
         return _Reader(names, functions or {}, where).read(tree)
     except RecursionError:
@@ -226,15 +232,7 @@ RELATIONS = {
 def parse_relation(text: str, names: Mapping[str, Any], where: str) -> sp.Basic:
     """An assumption: one comparison ``<``, ``<=``, ``>``, ``>=`` or ``==`` between two scalar
     expressions, each read by :func:`parse` (so the same tokens are admitted)."""
-    if not isinstance(text, str):
-        raise ExpressionError(f"{where}: expected a comparison string, got {text!r}")
-    try:
-        tree = ast.parse(text.strip(), mode="eval")
-    except SyntaxError as exc:
-        raise ExpressionError(f"{where}: cannot parse {text!r} ({exc.msg})") from None
-    except (RecursionError, MemoryError, ValueError):
-        raise ExpressionError(f"{where}: expression nested too deeply") from None
-    node = tree.body
+    node = _syntax_tree(text, where, "a comparison").body
     if (
         not isinstance(node, ast.Compare)
         or len(node.ops) != 1

@@ -55,7 +55,8 @@ def robot_folder(robot_file: str) -> str:
     derive cache (``$XDG_CACHE_HOME/wmr-sym/robots/KEY``, keyed by the robot's content and
     the derive sources, as :mod:`derive.cache`): what ``--robot FILE.toml`` runs on.
     A bad robot file raises ``derive.robot.RobotFileError`` (one line)."""
-    from pathlib import Path
+    import os
+    import shutil
 
     cache, main = derive_module("cache"), derive_module("main")
     name = main.robot_key(robot_file, main.SEED, False)
@@ -64,9 +65,14 @@ def robot_folder(robot_file: str) -> str:
         return str(folder)
     print(f"wmr-sym: deriving {robot_file} (cached for later runs) ...", file=sys.stderr)
     files = main.cached_robot_tree(robot_file)
-    tmp = folder.with_name(f".{name}.{Path(robot_file).stem}.tmp")
+    tmp = folder.with_name(f".{name}.{os.getpid()}.tmp")  # one per process: no clash
     derive_module("export").write_tree(tmp, files)
-    tmp.replace(folder)  # whole folders appear at once: a reader never sees half a robot
+    try:
+        tmp.replace(folder)  # whole folders appear at once: a reader never sees half a robot
+    except OSError:  # another process put the same robot there first: keep its folder
+        if not (folder / "manifest.json").is_file():
+            raise
+        shutil.rmtree(tmp, ignore_errors=True)
     return str(folder)
 
 
