@@ -289,7 +289,8 @@ def _nmpc_line(n: dict) -> str:
     ms = n["solve_ms"]
     return (
         f"  nmpc: {n['solves']} solves, {n['failures']} failed; solve time median "
-        f"{ms['median']:.2f} ms, p95 {ms['p95']:.2f} ms, max {ms['max']:.2f} ms; IPOPT "
+        f"{ms['median']:.2f} ms, p95 {ms['p95']:.2f} ms, max {ms['max']:.2f} ms, "
+        f"{n['missed']} over the {n['period_ms']:g} ms period; IPOPT "
         f"iterations median {n['iterations']['median']:g}, max {n['iterations']['max']}"
     )
 

@@ -13,7 +13,8 @@ called on SX symbols:
   ``composite_control_at`` for ``composite``) on the *controller's robot*
   with the controller's parameters, tracking the point a = 0 (``com``, C_c) or a = d
   (``axle``, C_0; d is the controller robot's parameter of that name) ahead of C_c; the
-  torque is saturated per wheel with ``fmin``/``fmax``.
+  torque is saturated per wheel with ``fmin``/``fmax``, and the plant's motors have the
+  torque-speed envelope of ``sim.wheel_speed_max`` (:func:`plant_dynamics`).
 
 Every scenario number enters through the parameter vector ``P`` (layout :func:`p_layout`,
 block sizes read from each robot's manifest), so one built loop (and
@@ -86,9 +87,58 @@ def p_layout(n_ref: int, robot: str = PAPER_ROBOT, plant: str = "") -> tuple[tup
         ("k", _input_size(law, "k", robot)),
         ("K", _input_size(law, "K", robot)),
         ("tau_max", 1),  # inf: no saturation
+        ("wheel_speed_inv", 1),  # 1 / sim.wheel_speed_max; 0: no wheel speed limit
         ("bound", 1),  # divergence bound on |x|, |y|, |phi|, |v|, |omega|
         ("rp", n_ref),  # the reference's numbers
     )
+
+
+#: the motors' torque-speed envelope acts above this fraction of sim.wheel_speed_max
+ENVELOPE_START = 0.9
+
+
+def inverse_limit(limit: Any) -> float:
+    """1 / limit as the loop takes a limit (``sim.wheel_speed_max``): 0 for 0 (none)."""
+    limit = float(limit)
+    return 1.0 / limit if limit > 0 else 0.0
+
+
+def _wheel_terms(plant: str) -> ca.Function:
+    """(q, V, tau, p) -> (Vdot (10), W = T V (``wheel_speeds``), T = dW/dV, G = dVdot/dtau)
+    of the plant robot (Vdot is affine in tau, W linear in V)."""
+    q, V, tau = ca.SX.sym("q", 3), ca.SX.sym("V", 2), ca.SX.sym("tau", 2)
+    p = ca.SX.sym("p", _input_size("forward_dynamics", "p", plant))
+    Vdot = generated("forward_dynamics", plant)(q=q, V=V, tau=tau, p=p)["Vdot"]
+    W = generated("wheel_speeds", plant)(V=V, p=p)["W"]
+    return ca.Function(
+        "wheel_terms", [q, V, tau, p], [Vdot, W, ca.jacobian(W, V), ca.jacobian(Vdot, tau)]
+    )
+
+
+def plant_dynamics(
+    plant: str, q: ca.SX, V: ca.SX, tau: ca.SX, p: ca.SX, wheel_speed_inv: ca.SX
+) -> tuple[ca.SX, ca.SX]:
+    """(Vdot, tau applied) of the plant robot under the torque ``tau`` (already saturated
+    to +-tau_max) and the wheel speed limit 1 / ``wheel_speed_inv`` (0: none).
+
+    The limit is the motors' torque-speed envelope. With W = [omega_R, omega_L] = T V
+    (``wheel_speeds``) and the forward dynamics (10) Vdot = F(q, V) + G(q) tau, the wheel
+    accelerations tau would give are u = T Vdot. Each wheel's acceleration in its direction
+    of motion (sign(W_j) u_j > 0) is scaled by
+    g_j = clip((1 - |W_j| / W_max) / (1 - ENVELOPE_START), 0, 1): 1 up to 0.9 W_max, 0 at and
+    above W_max; braking (sign(W_j) u_j <= 0) is left as it is. The applied torque is the
+    one giving the scaled accelerations, tau + (T G)^-1 du, so Vdot = F + G tau + T^-1 du.
+    Hence |W_j| <= W_max from any start within it, whatever the law commands: a wheel at
+    its limit does not accelerate further, also when the other wheel's torque would drive
+    it on through the coupling in Mbar (the braking that takes is not bounded by tau_max).
+    The scaling is continuous in the state (Lipschitz), as the integrators need.
+    """
+    Vdot_free, W, T, G = _wheel_terms(plant)(q, V, tau, p)
+    A = ca.mtimes(T, G)  # wheel accelerations per unit torque
+    u = ca.mtimes(T, Vdot_free)
+    g = ca.fmin(1, ca.fmax(0, (1 - ca.fabs(W) * wheel_speed_inv) / (1 - ENVELOPE_START)))
+    du = -(1 - g) * ca.sign(W) * ca.fmax(0, ca.sign(W) * u)
+    return Vdot_free + ca.solve(T, du), tau + ca.solve(A, du)
 
 
 def rk4_step(f: Callable, t, x, h, *args):
@@ -183,6 +233,7 @@ class ClosedLoop:
             "k": g[: len(GAIN_BLOCKS["k"])],
             "K": g[len(GAIN_BLOCKS["k"]) :],
             "tau_max": [tmax or math.inf],
+            "wheel_speed_inv": [inverse_limit(sc.sim["wheel_speed_max"])],
             "bound": [float(sc.sim["bound"])],
             "rp": ref.values,
         }
@@ -288,9 +339,9 @@ def _build(variant: str, point: str, ref: Any, robot: str, plant: str) -> Closed
     tau_cmd = ctrl.torque(
         robot, q=q, V=V, q_r=q_r, V_r=V_r, Vdot_r=Vdot_r, k=k_eff, K=K, p=p_c, a=a
     )
-    tau = ca.fmin(ca.fmax(tau_cmd, -tau_max), tau_max)
+    tau_sat = ca.fmin(ca.fmax(tau_cmd, -tau_max), tau_max)
+    Vdot, tau = plant_dynamics(plant, q, V, tau_sat, p_pl, blocks["wheel_speed_inv"])
     qdot = generated("kinematics", plant)(q=q, V=V, p=p_pl)["qdot"]
-    Vdot = generated("forward_dynamics", plant)(q=q, V=V, tau=tau, p=p_pl)["Vdot"]
     qrdot = ca.vertcat(V_r[0] * ca.cos(q_r[2]), V_r[0] * ca.sin(q_r[2]), V_r[1])
     flow = ca.vertcat(qdot, Vdot, qrdot)
     # Beyond the divergence bound the state freezes: the run is reported as diverged at

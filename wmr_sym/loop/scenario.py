@@ -155,6 +155,16 @@ SCHEMA: dict[str, dict[str, Rule]] = {
             ">=0",
             "the torque limit (0 = none)",
         ),
+        "wheel_speed_max": _num(
+            "rad/s",
+            "wheel speed limit |omega_R|, |omega_L| <= wheel_speed_max of the motors' "
+            "torque-speed envelope on the plant: above 0.9 wheel_speed_max a wheel's "
+            "acceleration in its direction of motion falls linearly to 0 at the limit, braking "
+            "is always available; 0 means none (nmpc: also a hard bound on its predicted wheel "
+            "speeds). The initial state must lie within it",
+            ">=0",
+            "the wheel speed limit (0 = none)",
+        ),
         "bound": _num(
             "",
             "a run stops as diverged when |x|, |y|, |phi|, |v| or |omega| exceeds it "
@@ -296,6 +306,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "variant": "kanayama",
         "point": "com",
         "tau_max": 0.0,
+        "wheel_speed_max": 0.0,
         "bound": 1.0e4,
         "integrator": "auto",
         "abstol": 1e-10,
@@ -459,6 +470,7 @@ class Scenario:
         check_grid(sim["t_final"], sim["dt"], src)
         self._validate_nmpc()
         self._validate_initial_bound()
+        self._validate_initial_wheel_speed()
         if self.reference.get("kind") == "csv":
             data = load_csv(self.reference_file(), self.reference["file"], src)
             t_end = float(data[0][-1])
@@ -497,6 +509,26 @@ class Scenario:
             why = (
                 f"the initial state ({shown}) lies outside sim.bound = {bound:g}, the "
                 "divergence bound on |x|, |y|, |phi| (rad), |v|, |omega|; raise sim.bound"
+            )
+            raise _fail("initial", name, self.initial[name], why, self.source)
+
+    def _validate_initial_wheel_speed(self) -> None:
+        """Under a wheel speed limit the start must lie within it: the motors' envelope only
+        keeps a wheel from accelerating past the limit (:func:`initial_wheel_speeds`)."""
+        w_max = float(self.sim["wheel_speed_max"])
+        if not w_max:
+            return
+        plant = dict(zip(self.plant_names, self.p_plant, strict=True))
+        speeds = initial_wheel_speeds(self.V0, plant["r"], plant["L"])
+        if max(abs(w) for w in speeds) > w_max:
+            name = (
+                "v0"
+                if abs(self.V0[0]) / plant["r"] >= abs(self.V0[1]) * plant["L"] / plant["r"]
+                else "omega0"
+            )
+            why = (
+                f"the initial wheel speeds [omega_R, omega_L] = [{speeds[0]:g}, {speeds[1]:g}] "
+                f"rad/s exceed sim.wheel_speed_max = {w_max:g}"
             )
             raise _fail("initial", name, self.initial[name], why, self.source)
 
@@ -588,6 +620,14 @@ def outside_bound(X0: Any, bound: float) -> tuple[int, int] | None:
         return None
     i = int(np.argmax(bad.any(axis=1)))
     return i, int(np.argmax(bad[i]))
+
+
+def initial_wheel_speeds(V: Any, r: float, L: float) -> tuple[float, float]:
+    """[omega_R, omega_L] = [(v + L omega) / r, (v - L omega) / r] (rad/s) of a body velocity
+    V = [v, omega]: the generated ``wheel_speeds`` (the two wheels at +-L from C_0, radius
+    r), for checking a start without loading a generated function."""
+    v, omega = float(V[0]), float(V[1])
+    return (v + L * omega) / r, (v - L * omega) / r
 
 
 def check_grid(t_final: Any, dt: Any, source: str = "", strict: bool = True) -> None:

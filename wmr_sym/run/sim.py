@@ -305,7 +305,8 @@ def _sampled(
 
     def fill() -> dict[str, np.ndarray]:
         out = _series(loop, _outputs_vm(loop, grid, run.X, P), grid)
-        out["tau"], out["tau_cmd"] = run.U.copy(), run.U.copy()
+        out["tau"] = run.U.copy()
+        out["tau_cmd"] = (run.U if run.U_cmd is None else run.U_cmd).copy()
         return out
 
     timing = {
@@ -457,6 +458,7 @@ def _settings(sc, loop, grid, plugin, backend, info) -> dict[str, Any]:
         "dt": float(grid[1] - grid[0]),
         "n_points": int(grid.size),
         "tau_max": float(sim["tau_max"]),
+        "wheel_speed_max": float(sim["wheel_speed_max"]),
         "bound": float(sim["bound"]),
         "integrator": {
             "plugin": plugin,

@@ -38,7 +38,9 @@ class SampledRun:
     applied torque ``U`` (grid points x 2) on the output grid, the integrator's ``info``
     (``settings["integrator"]``) and its name ``plugin``, settings that replace or extend
     simulate's (``law``, ``gains_used``, its own section), extra timing phases, and the
-    wall-clock instants the set-up and the integration ended."""
+    wall-clock instants the set-up and the integration ended; ``U_cmd``: the commanded
+    torque where the plant applied another (its motors' envelope, ``sim.wheel_speed_max``),
+    None when it applied ``U``."""
 
     X: np.ndarray
     U: np.ndarray
@@ -48,6 +50,7 @@ class SampledRun:
     timing: dict[str, float]
     t_setup: float
     t_done: float
+    U_cmd: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,8 @@ period h (``nmpc.sampling``) it solves, with IPOPT through CasADi's ``nlpsol``,
          + e_N' Q_f e_N
     s.t. X_0 = measured state, X_{j+1} = RK4(X_j, tau_j) (``nmpc.rk4_steps`` steps of h),
          |tau_j| <= tau_max per wheel (``sim.tau_max``; 0 = unbounded),
+         |W(X_j)| <= W_max for j = 1..N, W = [omega_R, omega_L] the wheel speeds
+         (``wheel_speeds``; ``sim.wheel_speed_max``; 0 = no such constraint),
 
 over N = horizon / h intervals (multiple shooting: the states X_j are decision variables
 tied by the equality constraints). e_j is the error of the tracked point against the
@@ -53,7 +55,7 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
-from wmr_sym.loop.closed_loop import ClosedLoop, rk4_step
+from wmr_sym.loop.closed_loop import ClosedLoop, inverse_limit, plant_dynamics, rk4_step
 from wmr_sym.loop.controllers.base import Controller, SampledRun
 from wmr_sym.loop.errors import DivergenceError, fmt_values
 from wmr_sym.model.loader import load, parameters
@@ -84,8 +86,10 @@ class NmpcSolver:
 
     ``n``: intervals of the horizon; ``h``: sampling period (s); ``rk4_steps``: RK4 steps
     per interval in the prediction. The parameter vector is
-    ``[x0 (5), q_r (3 x (n+1)), V_r (2 x (n+1)), p (robot), a, Q (3), Q_f (3), r_tau, R_V (2)]``
-    (column-major blocks, SI units: m, rad, m/s, rad/s; weights as in the module docstring).
+    ``[x0 (5), q_r (3 x (n+1)), V_r (2 x (n+1)), p (robot), a, Q (3), Q_f (3), r_tau, R_V (2),
+    w_inv]`` (column-major blocks, SI units: m, rad, m/s, rad/s; weights as in the module
+    docstring; w_inv = 1 / sim.wheel_speed_max). ``wheel_limit``: the NLP has the
+    constraints -1 <= w_inv W(X_j) <= 1 (j = 1..n), after the n + 1 state equalities.
     """
 
     robot: str
@@ -94,6 +98,7 @@ class NmpcSolver:
     rk4_steps: int
     max_iter: int
     tol: float
+    wheel_limit: bool = False
     n_p: int = 0
     solver: ca.Function | None = field(default=None, repr=False)
     step: ca.Function | None = field(default=None, repr=False)  # (x, tau, p) -> x after h
@@ -117,7 +122,7 @@ class NmpcSolver:
         self.step = ca.Function("rk4_interval", [x, u, p], [xs], ["x", "tau", "p"], ["xf"])
 
         sizes = {"x0": N_STATE, "q_r": 3 * (n + 1), "V_r": 2 * (n + 1), "p": self.n_p}
-        sizes.update({"a": 1, "Q": 3, "Qf": 3, "r_tau": 1, "R_V": 2})
+        sizes.update({"a": 1, "Q": 3, "Qf": 3, "r_tau": 1, "R_V": 2, "w_inv": 1})
         par = {k: ca.SX.sym(k, s) for k, s in sizes.items()}
         P = ca.vertcat(*par.values())
         q_r, V_r = ca.reshape(par["q_r"], 3, n + 1), ca.reshape(par["V_r"], 2, n + 1)
@@ -138,6 +143,9 @@ class NmpcSolver:
             g.append(X[:, j + 1] - self.step(X[:, j], U[:, j], par["p"]))
         e = err(n)
         cost += ca.dot(par["Qf"] * e, e)
+        if self.wheel_limit:  # |W(X_j)| <= W_max on the predicted states
+            wheels = load("wheel_speeds", robot=self.robot)
+            g += [par["w_inv"] * wheels(V=X[3:5, j], p=par["p"])["W"] for j in range(1, n + 1)]
         # w interleaves [X_0, U_0, X_1, U_1, ..., X_N]: a banded KKT system
         w = ca.vertcat(*(ca.vertcat(X[:, j], U[:, j]) for j in range(n)), X[:, n])
         nlp = {"x": w, "p": P, "f": cost, "g": ca.vertcat(*g)}
@@ -159,6 +167,12 @@ class NmpcSolver:
         self._cold: ca.Function | None = None
         self._nlp = nlp
         self.build_s = time.perf_counter() - t0
+
+    def g_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lbg, ubg): 0 for the state equalities, [-1, 1] for the wheel speed rows."""
+        n_eq, n_wheel = (self.n + 1) * N_STATE, 2 * self.n if self.wheel_limit else 0
+        lo = np.concatenate([np.zeros(n_eq), -np.ones(n_wheel)])
+        return lo, np.concatenate([np.zeros(n_eq), np.ones(n_wheel)])
 
     @property
     def n_w(self) -> int:
@@ -189,10 +203,16 @@ _SOLVERS_LOCK = threading.Lock()
 
 
 def nmpc_solver(
-    robot: str, n: int, h: float, rk4_steps: int, max_iter: int, tol: float
+    robot: str,
+    n: int,
+    h: float,
+    rk4_steps: int,
+    max_iter: int,
+    tol: float,
+    wheel_limit: bool = False,
 ) -> NmpcSolver:
     """The cached :class:`NmpcSolver` of this structure (built on first use, ~0.1-1 s)."""
-    key = (robot, int(n), float(h), int(rk4_steps), int(max_iter), float(tol))
+    key = (robot, int(n), float(h), int(rk4_steps), int(max_iter), float(tol), bool(wheel_limit))
     with _SOLVERS_LOCK:
         s = _SOLVERS.get(key)
         if s is None:
@@ -215,24 +235,40 @@ def _shift_multipliers(
     """The multipliers of a plan moved one interval on (the last one repeated)."""
     X, U = s.unpack(lam_x)
     lx = s.pack_w(np.hstack([X[:, 1:], X[:, -1:]]), np.hstack([U[:, 1:], U[:, -1:]]))
-    G = np.asarray(lam_g, dtype=float).reshape(s.n + 1, N_STATE)
-    return lx, np.vstack([G[1:], G[-1:]]).ravel()
+    lam_g = np.asarray(lam_g, dtype=float)
+    n_eq = (s.n + 1) * N_STATE
+    G = lam_g[:n_eq].reshape(s.n + 1, N_STATE)
+    parts = [G[1:], G[-1:]]
+    if s.wheel_limit:  # the wheel speed rows of X_1..X_N
+        Wg = lam_g[n_eq:].reshape(s.n, 2)
+        parts += [Wg[1:], Wg[-1:]]
+    return lx, np.concatenate([a.ravel() for a in parts])
 
 
-def solve_statistics(times_ms: Sequence[float], iterations: Sequence[int], failures: int) -> dict:
-    """Median, 95th percentile and max of the solve times (ms) and iteration counts."""
+def solve_statistics(
+    times_ms: Sequence[float], iterations: Sequence[int], failures: int, period: float = math.nan
+) -> dict:
+    """Median, 95th percentile and max of the solve times (ms) and iteration counts; with
+    the sampling ``period`` (s), ``period_ms`` and ``missed``: how many solves took longer
+    than the period (a real-time controller would have missed its deadline there)."""
     t = np.asarray(times_ms, dtype=float)
     it = np.asarray(iterations, dtype=float)
+    period_ms = 1e3 * float(period)
+    missed = int(np.count_nonzero(t > period_ms)) if math.isfinite(period_ms) else -1
     if t.size == 0:
         nan = math.nan
         return {
             "solves": 0,
             "failures": int(failures),
             "solve_ms": {"median": nan, "p95": nan, "max": nan},
+            "period_ms": period_ms,
+            "missed": 0,
         }
     return {
         "solves": int(t.size),
         "failures": int(failures),
+        "period_ms": period_ms,
+        "missed": missed,
         "solve_ms": {
             "median": float(np.median(t)),
             "p95": float(np.percentile(t, 95)),
@@ -262,19 +298,21 @@ def _plant_step(loop: Any, ref: Any, m: int) -> ca.Function:
     """The plant over one segment of zero-order-hold torque: ``m`` classical RK4 steps
     (``m`` even) of ``X`` (8: plant and reference pose, as the simulator's state), and the
     same segment in ``m / 2`` steps of twice the length (the local error estimate).
-    Inputs ``(x, t0, dur, tau, p)``, ``p`` = [p_plant, rp, bound]; outputs (fine, coarse)."""
+    Inputs ``(x, t0, dur, tau, p)``, ``p`` = [p_plant, rp, bound, 1 / wheel_speed_max]
+    (the plant's torque-speed envelope, :func:`~wmr_sym.loop.closed_loop.plant_dynamics`);
+    outputs (fine, coarse)."""
     key = ("nmpc_plant_rk4", int(m))
     fn = loop.cache.get(key)
     if fn is not None:
         return fn
     n_pl = _p_size(loop)
     X, t = ca.SX.sym("x", 8), ca.SX.sym("t")
-    tau, p = ca.SX.sym("tau", 2), ca.SX.sym("p", n_pl + ref.n + 1)
+    tau, p = ca.SX.sym("tau", 2), ca.SX.sym("p", n_pl + ref.n + 2)
     p_pl, rp, bound = p[:n_pl], p[n_pl : n_pl + ref.n], p[n_pl + ref.n]
     q, V, q_r = X[0:3], X[3:5], X[5:8]
     V_r, _ = ref.build(t, rp)
     qdot = load("kinematics", robot=loop.plant)(q=q, V=V, p=p_pl)["qdot"]
-    Vdot = load("forward_dynamics", robot=loop.plant)(q=q, V=V, tau=tau, p=p_pl)["Vdot"]
+    Vdot = plant_dynamics(loop.plant, q, V, tau, p_pl, p[n_pl + ref.n + 1])[0]
     qrdot = ca.vertcat(V_r[0] * ca.cos(q_r[2]), V_r[0] * ca.sin(q_r[2]), V_r[1])
     ode = ca.vertcat(qdot, Vdot, qrdot)
     ode = ca.if_else(ca.mmax(ca.fabs(X[0:5])) > bound, ca.SX.zeros(8), ode)  # as the loop
@@ -286,7 +324,7 @@ def _plant_step(loop: Any, ref: Any, m: int) -> ca.Function:
         [ca.vertcat(rk4_step(f, t, X, hh, tau, p), t + hh)],
     )
     x0, t0, dur = ca.MX.sym("x0", 8), ca.MX.sym("t0"), ca.MX.sym("dur")
-    tau_m, p_m = ca.MX.sym("tau", 2), ca.MX.sym("p", n_pl + ref.n + 1)
+    tau_m, p_m = ca.MX.sym("tau", 2), ca.MX.sym("p", n_pl + ref.n + 2)
 
     def steps(count: int) -> ca.MX:
         args = ca.repmat(ca.vertcat(dur / count, tau_m, p_m), 1, count)
@@ -357,7 +395,8 @@ class _Run:
         if self.w is not None:  # the previous plan moved on: the warm start and the fallback
             shifted = (shift(s, self.w, p), *_shift_multipliers(s, self.lam_x, self.lam_g))
         warm = self.warm and shifted is not None
-        args = {"p": par, "lbx": lbx, "ubx": ubx, "lbg": 0.0, "ubg": 0.0}
+        lbg, ubg = s.g_bounds()
+        args = {"p": par, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
         if warm:
             args.update(x0=shifted[0], lam_x0=shifted[1], lam_g0=shifted[2])
             fn = s.solver
@@ -405,7 +444,10 @@ def run_nmpc(
     sim, nm = sc.sim, sc.nmpc
     h, t_final = float(nm["sampling"]), float(sim["t_final"])
     n = int(round(float(nm["horizon"]) / h))
-    solver = nmpc_solver(sc.robot, n, h, int(nm["rk4_steps"]), int(nm["max_iter"]), nm["tol"])
+    w_inv = inverse_limit(sim["wheel_speed_max"])
+    solver = nmpc_solver(
+        sc.robot, n, h, int(nm["rk4_steps"]), int(nm["max_iter"]), nm["tol"], w_inv > 0
+    )
     n_samples = max(1, int(math.ceil(t_final / h - 1e-9)))
     q_r, V_r = _reference_table(ref, sc, h, n_samples + n)
     p_c = np.asarray(sc.p, dtype=float)
@@ -420,7 +462,7 @@ def run_nmpc(
     for j in range(n):
         i = j * (N_STATE + N_U) + N_STATE
         lbx[i : i + N_U], ubx[i : i + N_U] = -tau_max, tau_max
-    p_plant = np.concatenate([sc.p_plant, ref.values, [float(sim["bound"])]])
+    p_plant = np.concatenate([sc.p_plant, ref.values, [float(sim["bound"]), w_inv]])
     bound = float(sim["bound"])
     run = _Run(solver, warm)
     t_setup = time.perf_counter()
@@ -435,7 +477,7 @@ def run_nmpc(
         t_k, t_next = k * h, min((k + 1) * h, t_final)
         par = np.concatenate(
             [x[:5], q_r[:, k : k + n + 1].T.ravel(), V_r[:, k : k + n + 1].T.ravel()]
-            + [p_c, [a], weights]
+            + [p_c, [a], weights, [w_inv]]
         )
         u = np.clip(run.control(par, x[:5], p_c, (lbx, ubx)), -tau_max, tau_max)
         # integrate through the output times in (t_k, t_next], then to t_next
@@ -466,8 +508,14 @@ def run_nmpc(
         U_grid[(grid >= t_k - 1e-12) & (grid < t_next - 1e-12)] = u
     U_grid[-1] = u
     t_done = time.perf_counter()
+    U_cmd = None
+    if w_inv > 0:  # the torque the motors applied: the NMPC's, through their envelope
+        U_cmd, U_grid = (
+            U_grid,
+            _applied_torque(loop, X_grid, U_grid, p_plant[: _p_size(loop)], w_inv),
+        )
 
-    stats = solve_statistics(run.times_ms, run.iterations, run.failures)
+    stats = solve_statistics(run.times_ms, run.iterations, run.failures, h)
     stats["statuses"] = dict(sorted(run.statuses.items()))
     info = {
         "step": PLANT_STEP,
@@ -483,6 +531,7 @@ def run_nmpc(
             **{k: (int(v) if k in ("max_iter", "rk4_steps") else float(v)) for k, v in nm.items()},
             "intervals": n,
             "tau_max": float(sim["tau_max"]),
+            "wheel_speed_max": float(sim["wheel_speed_max"]),
             "warm_start": bool(warm),
             "solver": "ipopt",
             "build_s": solver.build_s,
@@ -499,7 +548,20 @@ def run_nmpc(
         {"solve_s": solve_s},
         t_setup,
         t_done,
+        U_cmd,
     )
+
+
+def _applied_torque(
+    loop: Any, X: np.ndarray, U: np.ndarray, p_plant: np.ndarray, w_inv: float
+) -> np.ndarray:
+    """The torque the plant's motors apply (rows: grid times) for the commanded ``U`` at the
+    states ``X``, through their torque-speed envelope (:func:`plant_dynamics`)."""
+    x, u = ca.SX.sym("x", 8), ca.SX.sym("tau", 2)
+    p, wi = ca.SX.sym("p", p_plant.size), ca.SX.sym("w_inv")
+    tau = plant_dynamics(loop.plant, x[0:3], x[3:5], u, p, wi)[1]
+    f = ca.Function("applied_torque", [x, u, p, wi], [tau]).map(X.shape[0])
+    return np.array(f(X.T, U.T, p_plant, w_inv)).T
 
 
 #: the registry's entry point (:mod:`wmr_sym.loop.controllers`): the NMPC runs its own

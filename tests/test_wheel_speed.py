@@ -1,0 +1,91 @@
+"""sim.wheel_speed_max: the motors' torque-speed envelope keeps |omega_R|, |omega_L| within
+the limit on every path (CVODES, compiled RODAS4, the batch, the NMPC's plant), whatever
+the law commands; the NMPC also takes it (and tau_max) as constraints of its NLP."""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from wmr_sym import ScenarioError, simulate
+from wmr_sym.app import cli
+from wmr_sym.loop.closed_loop import plant_dynamics
+from wmr_sym.model.loader import load, parameters
+from wmr_sym.run.batch import Batch
+
+FAST = {"v_r": 2.0, "t_final": 3.0}  # the reference needs 50 rad/s at the wheels
+LIMIT = 30.0  # rad/s
+
+
+@pytest.mark.parametrize("backend", ["vm", "compiled"])
+def test_the_limit_holds_where_the_law_commands_more(backend):
+    free = simulate("paper", backend=backend, **FAST)
+    assert np.abs(free.wheel_speeds).max() > 2 * LIMIT  # the law asks for more
+    res = simulate("paper", backend=backend, wheel_speed_max=LIMIT, **FAST)
+    peak = np.abs(res.wheel_speeds).max()
+    assert LIMIT * 0.999 < peak <= LIMIT * (1 + 1e-6)  # reached, never passed
+    assert res.settings["wheel_speed_max"] == LIMIT
+
+
+def test_the_limit_holds_on_the_batch():
+    over = {**FAST, "wheel_speed_max": LIMIT}
+    xf = Batch("paper", overrides=over).run(n=1)["final_state"][0]
+    p = parameters()
+    w = np.abs(np.array(load("wheel_speeds")(xf[3:5], list(p.values())))).ravel()
+    assert LIMIT * 0.99 < w.max() <= LIMIT * (1 + 1e-6)  # the robot lags at full speed
+
+
+def test_without_a_limit_the_plant_is_the_forward_dynamics():
+    p = list(parameters().values())
+    q, V, tau = [0.1, -0.2, 0.3], [1.3, -4.0], [12.0, -7.0]
+    Vdot, applied = plant_dynamics("fareh", ca.DM(q), ca.DM(V), ca.DM(tau), ca.DM(p), 0.0)
+    assert np.array_equal(np.array(applied).ravel(), tau)
+    expected = np.array(load("forward_dynamics")(q, V, tau, p)).ravel()
+    assert np.array_equal(np.array(Vdot).ravel(), expected)
+    # at the limit (omega_R = 25 v + 2.5 omega = 30), the right wheel cannot speed up, and
+    # braking is left alone
+    at = [1.3, -1.0]
+    w = 1 / 22.0  # limit 22 rad/s: omega_R = 30 is beyond it, omega_L = 35 too
+    T = np.array([[25.0, 2.5], [25.0, -2.5]])
+    for push, accelerates in (([20.0, 20.0], False), ([-20.0, -20.0], True)):
+        Vd, _ = plant_dynamics("fareh", ca.DM(q), ca.DM(at), ca.DM(push), ca.DM(p), w)
+        Wdot = T @ np.array(Vd).ravel()
+        free = T @ np.array(load("forward_dynamics")(q, at, push, p)).ravel()
+        if accelerates:  # braking (negative torque on a forward-turning wheel): untouched
+            assert np.allclose(Wdot, free, rtol=1e-12) and np.all(Wdot < 0)
+        else:
+            assert np.all(free > 0) and np.allclose(Wdot, 0.0, atol=1e-9)
+
+
+def test_the_nmpc_respects_both_limits():
+    kw = {"variant": "nmpc", "point": "axle", "t_final": 0.4, "tau_max": 20.0}
+    free = simulate("paper", **kw)
+    assert np.abs(free.wheel_speeds).max() > 10 * 40.0  # it spins the wheels up
+    res = simulate("paper", wheel_speed_max=40.0, **kw)
+    assert np.abs(res.tau_cmd).max() <= 20.0 + 1e-9
+    assert np.abs(res.wheel_speeds).max() <= 40.0 * (1 + 1e-9)
+    n = res.settings["nmpc"]
+    assert n["wheel_speed_max"] == 40.0 and n["failures"] == 0
+    assert n["period_ms"] == 20.0 and 0 <= n["missed"] <= n["solves"] == 20
+
+
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [(-1.0, "must be >= 0"), (math.nan, "finite"), ("fast", "must be a number")],
+)
+def test_bad_values_are_one_line(value, message):
+    with pytest.raises(ScenarioError) as err:
+        simulate("paper", wheel_speed_max=value)
+    text = str(err.value)
+    assert "wheel_speed_max" in text and message in text and "\n" not in text
+
+
+def test_a_start_beyond_the_limit_is_refused(capsys):
+    with pytest.raises(ScenarioError, match=r"initial\.v0 = 2.*exceed sim\.wheel_speed_max = 30"):
+        simulate("paper", v0=2.0, wheel_speed_max=30.0)
+    assert cli.main(["simulate", "paper", "--set", "wheel_speed_max=-5"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "sim.wheel_speed_max = -5" in err
