@@ -275,29 +275,47 @@ def test_studies_ship_with_the_package():
 def test_nmpc_rows_in_the_laws_table(monkeypatch, tmp_path):
     """The laws table and the mismatch table get NMPC rows through simulate (faked here
     for speed: a Kanayama run under the NMPC's name, with a solve-time median)."""
-    from wmr_sym.studies import study
+    from wmr_sym.studies import figures, study
 
     st = load_study("torque", small=True)
-    assert [c["point"] for c in study._nmpc_cases(st, ["paper"], 20.0)] == ["com", "axle"]
+    assert [c["point"] for c in study._nmpc_cases(st, ["paper"])] == ["com", "axle"]
     real = study.simulate_case
 
     def fake(case):
         if case["variant"] != "nmpc":
             return real(case)
         row = real({**case, "variant": "kanayama"})
-        return {**row, "variant": "nmpc", "step_compute_s": 0.01}
+        timing = {"solve_ms_median": 10.0, "solve_ms_p95": 12.0, "solve_ms_max": 30.0}
+        timing |= {"period_ms": 20.0, "solves": 1000.0, "missed": 3.0}
+        return {**row, "variant": "nmpc", "step_compute_s": 0.01, **timing}
 
     monkeypatch.setattr(study, "simulate_case", fake)
     monkeypatch.setattr(
-        study, "simulate_cases", lambda cases, processes=False: [fake(c) for c in cases]
+        study, "simulate_cases", lambda cases, processes=False, workers=2: [fake(c) for c in cases]
     )
-    laws = read_table(study.write_laws_table(st, tmp_path))
+    path, timing = study.write_laws_table(st, tmp_path)
+    laws = read_table(path)
     nm = laws["variant"] == "nmpc"
+    # every law, the NMPC included, under the same limits; the laws also without them
     assert nm.sum() == 2 and set(laws["tau_max"][nm]) == {20.0}
+    assert set(laws["wheel_speed_max"][nm]) == {50.0}
+    limited = (laws["tau_max"] == 20.0) & (laws["wheel_speed_max"] == 50.0)
+    assert limited.sum() == 2 + 2 * len(st.get("variants"))
+    assert np.all(laws["peak_wheel_speed"][limited] <= 50.0 * (1 + 1e-6))
+    assert np.any(laws["peak_wheel_speed"][~limited] > 50.0)  # without: the laws go faster
     assert np.allclose(laws["step_compute_s"][nm], 0.01)
-    extra = study._extra_rows(load_study("mismatch", small=True))
-    assert sorted(set(extra["case"])) == ["loaded", "nominal"] and set(extra["variant"]) == {"nmpc"}
-    assert set(extra["outcome"]) <= set(OUTCOMES)
+    assert timing["missed"] == 6 and timing["solves"] == 2000 and timing["period_ms"] == 20.0
+    md = "\n".join(figures.laws_markdown(path, st, {"nmpc": timing}))
+    assert "wheel speed |ω_R|, |ω_L| ≤ 50 rad/s" in md and "6 of 2000 solves" in md
+    extra, _ = study._extra_rows(load_study("mismatch", small=True))
+    assert sorted(set(extra["case"])) == ["loaded", "nominal", "random"]
+    assert set(extra["variant"]) == {"nmpc"} and set(extra["outcome"]) <= set(OUTCOMES)
+    # the drawn NMPC row runs on the plant its run drew (run 0 of the case random)
+    drawn = extra["case"] == "random"
+    assert drawn.sum() == 2 and set(extra["run"][drawn]) == {0}
+    assert np.all(extra["mismatch_m_c"][drawn] != 1.0) and np.all(
+        np.isfinite(extra["mismatch_m_c"][drawn])
+    )
 
 
 def test_solve_median_reads_the_nmpc_settings():

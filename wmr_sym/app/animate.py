@@ -2,8 +2,10 @@
 
 ``wmr-sym animate SCENARIO --out robot.gif`` (or ``.mp4``) and :func:`animate`. GIFs are
 written by matplotlib's Pillow writer (Pillow ships with matplotlib); MP4 needs ``ffmpeg``
-on PATH. The robot is drawn to scale, enlarged by the factor the title states when it
-would be too small to see next to the path.
+on PATH. The robot is drawn to scale when that is readable; otherwise it is enlarged so
+that its footprint spans :data:`ROBOT_FRACTION` of the view (the paper's 0.22 m robot on a
+7 m circle would be a few pixels wide), and the title and the legend state the factor
+("not to scale").
 """
 
 from __future__ import annotations
@@ -29,6 +31,9 @@ from wmr_sym.run.results import SimResult
 
 FORMATS = (".gif", ".mp4")
 MAX_FRAMES = 2000
+#: the robot's footprint (its largest extent) as a fraction of the view's span, by default
+ROBOT_FRACTION = 0.12
+DPI = 100  # 640 x 600 pixels
 
 
 def _rot(phi: float) -> np.ndarray:
@@ -70,6 +75,13 @@ def robot_outline(q: np.ndarray, p: dict[str, float], scale: float = 1.0) -> dic
     }
 
 
+def footprint(p: dict[str, float]) -> float:
+    """The robot's largest extent (m) as :func:`robot_outline` draws it at true size."""
+    shape = robot_outline(np.zeros(3), p)
+    pts = np.vstack([shape["body"], shape["left"], shape["right"]])
+    return float(np.max(pts.max(axis=0) - pts.min(axis=0)))
+
+
 def _frames(n: int, frames: int) -> np.ndarray:
     return np.unique(np.linspace(0, n - 1, max(2, min(frames, n))).round().astype(int))
 
@@ -91,8 +103,9 @@ def animate(
     """Write the animation of ``res`` to ``out`` (``.gif`` or ``.mp4``); returns the path.
 
     ``frames`` samples of the output grid are shown (evenly spaced in time) at ``fps``
-    frames per second. ``scale`` enlarges the robot (default: so that it spans about 8 %
-    of the view, never less than true size).
+    frames per second. ``scale`` enlarges the robot (default: so that its footprint spans
+    :data:`ROBOT_FRACTION` of the view, never less than true size; the title and the legend
+    say "not to scale" and give the factor when it is enlarged).
     """
     out = Path(out)
     ext = out.suffix.lower()
@@ -112,10 +125,10 @@ def animate(
     pts = np.vstack([res.q[:, :2], res.q_r[:, :2]])
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     span = float(max(hi - lo)) or 1.0
-    size = 2.4 * p["L"] + p["d"]
+    size = footprint(p)
     if scale is None:
-        scale = max(1.0, 0.08 * span / size)
-    pad = 0.08 * span + size * scale
+        scale = max(1.0, ROBOT_FRACTION * span / size)
+    pad = 0.05 * span + 0.6 * size * scale
 
     fig = Figure(figsize=(6.4, 6.0), layout="constrained")
     ax = fig.add_subplot(1, 1, 1)
@@ -125,7 +138,8 @@ def animate(
     ax.grid(True, alpha=0.3)
     ax.set_xlabel("X (m)")
     ax.set_ylabel("Y (m)")
-    enlarged = f", robot drawn ×{scale:.3g}" if scale > 1.0 else ""
+    enlarged = f", robot drawn ×{scale:.3g} (not to scale)" if scale > 1.0 else ""
+    robot = f"robot, ×{scale:.3g} (not to scale)" if scale > 1.0 else "robot (to scale)"
     ax.set_title(
         f"{s.get('scenario', '')}: tracking the {POINT_LABEL.get(s.get('point'), '')}{enlarged}\n"
         f"{law_label(res)}",
@@ -134,10 +148,12 @@ def animate(
     ax.plot(res.q_r[:, 0], res.q_r[:, 1], **{**REF_STYLE, "linewidth": 0.9})
     (trail,) = ax.plot([], [], color="C0", linewidth=1.4, label="trail of the tracked point")
     (ref_dot,) = ax.plot([], [], "s", color="k", mfc="none", label="reference now")
-    body = ax.add_patch(Polygon(np.zeros((4, 2)), closed=True, fc="C0", ec="k", alpha=0.35))
+    body = ax.add_patch(
+        Polygon(np.zeros((4, 2)), closed=True, fc="C0", ec="k", alpha=0.5, label=robot)
+    )
     wheels = [ax.add_patch(Polygon(np.zeros((4, 2)), closed=True, fc="k")) for _ in range(2)]
-    (cc,) = ax.plot([], [], "o", color="C3", ms=4, label="C_c (centre of mass)")
-    (c0,) = ax.plot([], [], "x", color="C2", ms=6, label="C_0 (axle midpoint)")
+    (cc,) = ax.plot([], [], "o", color="C3", ms=3, label="C_c (centre of mass)")
+    (c0,) = ax.plot([], [], "x", color="C2", ms=4, label="C_0 (axle midpoint)")
     clock = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=9)
     ax.legend(loc="lower right", fontsize=7)
     idx = _frames(len(res.t), frames)
@@ -161,5 +177,5 @@ def animate(
     anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
     writer = PillowWriter(fps=fps) if ext == ".gif" else FFMpegWriter(fps=fps)
     with atomic_output(out, "out") as tmp:  # its folder must exist (checked before drawing)
-        anim.save(str(tmp), writer=writer, dpi=80)
+        anim.save(str(tmp), writer=writer, dpi=DPI)
     return out

@@ -458,59 +458,99 @@ def torque_report(
     ]
     laws = out / "laws.csv"
     if laws.is_file():
-        body += laws_markdown(laws, study)
+        body += laws_markdown(laws, study, info)
     return "\n".join(body), figures
 
 
-def laws_markdown(path: Path, study: Study) -> list[str]:
+def limits_label(tau: float, wheel: float) -> str:
+    """The limits a row ran under: ``20 N·m, 50 rad/s``, or ``none``."""
+    parts = [f"{tau:g} N·m"] if tau else []
+    parts += [f"{wheel:g} rad/s"] if wheel else []
+    return ", ".join(parts) or "none"
+
+
+def nmpc_timing_line(t: dict[str, Any], where: str) -> str:
+    """One sentence of the NMPC's solve times against its sampling period (run.json)."""
+    if not t:
+        return ""
+    return (
+        f"NMPC solve times ({where}; {t['runs']} runs, {t['wall_s']:.1f} s of wall time): the "
+        f"largest median over the runs {t['solve_ms_median']:.1f} ms, p95 "
+        f"{t['solve_ms_p95']:.1f} ms, max {t['solve_ms_max']:.1f} ms, against the sampling "
+        f"period {t['period_ms']:g} ms: {t['missed']} of {t['solves']} solves took longer "
+        "(missed periods; the simulation waits for each solve, a real controller would not). "
+        f"Load average {t.get('load_1min', math.nan):.2f} on {t.get('cores', '?')} cores "
+        "when they ended: above 1, the runs shared a core with other work."
+    )
+
+
+def laws_markdown(path: Path, study: Study, info: dict[str, Any] | None = None) -> list[str]:
     """The laws x criteria table (``laws.csv``) as Markdown lines."""
     d = read_table(path)
     rows = [
         [
             _law(str(v)),
             p,
-            tau_label(float(t)),
+            limits_label(float(t), float(w)),
             "yes" if o == "converged" else "no",
             float(ef),
             float(ep),
             float(pk),
+            float(pw),
             float(ts),
             float(cs) * 1e6,
         ]
-        for v, p, t, o, ef, ep, pk, ts, cs in zip(
+        for v, p, t, w, o, ef, ep, pk, pw, ts, cs in zip(
             d["variant"],
             d["point"],
             d["tau_max"],
+            d["wheel_speed_max"],
             d["outcome"],
             d["error_final"],
             d["e_phi"],
             d["peak_tau"],
+            d["peak_wheel_speed"],
             d["settling_s"],
             d["step_compute_s"],
             strict=True,
         )
     ]
     band = float(study.get("settle_band", 0.01))
+    tau, wheel = float(study.get("limit", 20.0)), float(study.get("wheel_limit", 0.0))
+    limited = (d["tau_max"] == tau) & (d["wheel_speed_max"] == wheel)
+    worst = float(np.nanmax(d["peak_wheel_speed"][limited])) if limited.any() else math.nan
+    within = (
+        f"Under the limits the largest peak wheel speed is {worst:.4g} rad/s "
+        f"({'within' if worst <= wheel * (1 + 1e-6) else 'ABOVE'} {wheel:g} rad/s). "
+        if wheel and math.isfinite(worst)
+        else ""
+    )
+    timing = nmpc_timing_line((info or {}).get("nmpc", {}), "the NMPC rows, one at a time")
     return [
-        "## Laws × criteria (paper scenario, Section V start, t_final 20 s)",
+        "## Laws × criteria (paper scenario, Section V start, t_final 20 s; every law, the "
+        f"NMPC included, under the same limits |τ| ≤ {limits_label(tau, 0.0)} and wheel "
+        f"speed |ω_R|, |ω_L| ≤ {limits_label(0.0, wheel)}; the laws also without limits, as "
+        "in the paper)",
         "",
         md_table(
             [
                 "law",
                 "point",
-                "τ_max",
+                "limits",
                 f"converges (tol {study.tol:g})",
                 "steady offset |e_xy| (m)",
                 "final φ̃ (rad)",
                 "peak τ (N·m)",
+                "peak wheel speed (rad/s)",
                 f"settling time to {band:g} m (s)",
                 "compute per step (µs)",
             ],
             rows,
         ),
         "",
-        "Compute per step: one call of the generated control law on CasADi's VM (median); "
-        "for the NMPC, its median solve time. Also in `laws.csv`.",
+        "Peak wheel speed: max |ω_R|, |ω_L| on the output grid. " + within + "Compute per "
+        "step: one call of the generated control law on CasADi's VM (median); for the NMPC, "
+        "its median solve time. Also in `laws.csv` (with the NMPC's solve-time columns). " + timing,
         "",
     ]
 
@@ -605,8 +645,14 @@ def mismatch_report(
         + "; ".join(
             f"`{c}` {study.doc['case'][c].get('label', c)}" for c in cases if c in study.doc["case"]
         )
-        + ". The NMPC rows (when present) run with its torque limit "
-        f"{study.get('limit', 20.0):g} N·m.",
+        + ". The NMPC rows (when present) run under the limits "
+        + limits_label(float(study.get("limit", 20.0)), float(study.get("wheel_limit", 0.0)))
+        + "".join(
+            f"; in `{c}` on the plants of its first {n} run(s)"
+            for c, n in dict(study.get("nmpc_draws", {})).items()
+        )
+        + ". "
+        + nmpc_timing_line(info.get("nmpc", {}), "two runs at a time"),
         "",
         md_table(head, rows),
         "",

@@ -32,14 +32,19 @@ STUDY_KEYS = {
     "tau_max": "per-wheel torque limits, N m (0 = none)",
     "title": "the study's title",
     "diverged_error": "m: a final position error above it is diverged",
-    "limit": "N m: the torque limit of the laws x criteria table",
+    "limit": "N m: the torque limit of the laws x criteria table and of the NMPC rows",
+    "wheel_limit": "rad/s: the wheel speed limit (sim.wheel_speed_max) of the laws x criteria "
+    "table and of the NMPC rows (0 = none)",
     "settle_band": "m: settled once the position error stays below it",
     "only": "the cases to run (default: all)",
     "map_y": "roa: the column of a case's maps' vertical axis (e0_along, e0_lateral)",
     "paper_on_map": "roa: true when Section V's start lies on the case's maps (marked)",
     "laws_table": "true: write the laws x criteria table (laws.csv) on the paper scenario",
     "nmpc_cases": "table case = scenario: NMPC runs added to those cases (when the schema has "
-    "the variant), at tau_max = limit",
+    "the variant), at tau_max = limit and wheel_speed_max = wheel_limit",
+    "nmpc_draws": "table case = count: NMPC runs on the first count runs of that case, each "
+    "with the run's drawn plant (the same mismatch as the laws' rows of that run), at "
+    "tau_max = limit and wheel_speed_max = wheel_limit",
 }
 DEFAULT_DIVERGED_ERROR = 10.0  # m
 

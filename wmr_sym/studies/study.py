@@ -71,6 +71,7 @@ def study_columns(
         "point": np.full(n, st.point, dtype=object),
         "plant": np.full(n, sc.plant_robot or sc.robot, dtype=object),
         "tau_max": np.full(n, st.tau_max),
+        "wheel_speed_max": np.full(n, float(sc.sim.get("wheel_speed_max", 0.0))),
     }
     out["run"] = np.asarray(cols["run"], dtype=np.int64)
     for k in _INPUT_COLUMNS[1:]:
@@ -213,7 +214,7 @@ def run_study(
 
         try:
             run_plans(plans, scheduler, sink, progress=progress, desc=f"study {name}")
-            extra = _extra_rows(study)  # runs the batch does not do (NMPC), one process each
+            extra, nmpc_info = _extra_rows(study)  # runs the batch cannot do (NMPC)
             if extra is not None:
                 t = _arrow(extra)
                 if writer is None:
@@ -228,7 +229,7 @@ def run_study(
         laws_s = 0.0
         if study.get("laws_table", False):
             t1 = time.perf_counter()
-            write_laws_table(study, out_dir)
+            _, nmpc_info = write_laws_table(study, out_dir)
             laws_s = time.perf_counter() - t1
         info = {
             "study": name,
@@ -241,6 +242,8 @@ def run_study(
             "laws_s": laws_s,
             "tol": study.tol,
             "diverged_error": study.diverged_error,
+            "limits": limits(study),
+            "nmpc": nmpc_info,
         }
         checks.write_text(out_dir / "run.json", json.dumps(info, indent=2) + "\n")
         summary, figures = write_report(out_dir, t_start=t0)
@@ -299,11 +302,17 @@ def _solve_median_s(settings: dict[str, Any]) -> float:
 
 def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
     """One :func:`wmr_sym.simulate` run (``scenario``, ``variant``, ``point``, ``tau_max``,
-    ``band``): its metrics under the batch's column names, its settling time (s) and its
-    compute per control step (s). Runs in a worker process for the NMPC."""
+    ``wheel_speed_max`` (default 0: none), ``band``, ``overrides``): its metrics under the
+    batch's column names, its settling time (s), its peak wheel speed max |omega_R|,
+    |omega_L| on the output grid (rad/s) and its compute per control step (s); for the NMPC
+    also its solve times against its sampling period (``solve_ms_*``, ``period_ms``,
+    ``missed``, ``solves``). Runs in a worker process for the NMPC."""
     from wmr_sym.run.sim import simulate
 
-    kw = {"tau_max": float(case["tau_max"])}
+    kw = {
+        "tau_max": float(case["tau_max"]),
+        "wheel_speed_max": float(case.get("wheel_speed_max", 0.0)),
+    }
     kw.update(case.get("overrides", {}))
     t0 = time.perf_counter()
     scenario = case_scenario(case)
@@ -312,12 +321,14 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
         e = res.e.copy()
         e[:, 2] = np.angle(np.exp(1j * e[:, 2]))
         fe, rms, peak = e[-1], np.sqrt(np.mean(e**2, axis=0)), np.max(np.abs(res.tau), axis=0)
+        peak_wheel = float(np.max(np.abs(res.wheel_speeds)))
         diverged = False
         settle = settling_time(res.t, np.hypot(e[:, 0], e[:, 1]), float(case.get("band", 0.01)))
         settings = res.settings
     except Exception as exc:  # a diverged run (DivergenceError) or a failed solve
         fe = rms = np.full(3, np.nan)
         peak = np.full(2, np.nan)
+        peak_wheel = math.nan
         diverged, settle, settings = True, math.nan, {"error": str(exc)}
     wall = time.perf_counter() - t0
     if case["variant"] == "nmpc":
@@ -331,7 +342,8 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
     return {
         "variant": case["variant"],
         "point": case["point"],
-        "tau_max": float(case["tau_max"]),
+        "tau_max": kw["tau_max"],
+        "wheel_speed_max": kw["wheel_speed_max"],
         "scenario": str(case["scenario"]),
         "e_x": fe[0],
         "e_y": fe[1],
@@ -343,8 +355,25 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
         "peak_tau_l": peak[1],
         "diverged": diverged,
         "settling_s": settle,
+        "peak_wheel_speed": peak_wheel,
         "step_compute_s": per_step,
         "wall_s": wall,
+        **_solve_times(settings),
+    }
+
+
+def _solve_times(settings: dict[str, Any]) -> dict[str, float]:
+    """An NMPC run's solve times against its sampling period: median, p95, max (ms), the
+    period (ms), the solves and how many took longer than the period (NaN: not an NMPC)."""
+    n = settings.get("nmpc", {}) if isinstance(settings, dict) else {}
+    ms = n.get("solve_ms", {})
+    return {
+        "solve_ms_median": float(ms.get("median", math.nan)),
+        "solve_ms_p95": float(ms.get("p95", math.nan)),
+        "solve_ms_max": float(ms.get("max", math.nan)),
+        "period_ms": float(n.get("period_ms", math.nan)),
+        "solves": float(n.get("solves", math.nan)),
+        "missed": float(n.get("missed", math.nan)),
     }
 
 
@@ -358,90 +387,183 @@ def case_scenario(case: dict[str, Any]):
     return prepare(case["scenario"]).with_robots(robot, plant)
 
 
-def simulate_cases(cases: list[dict[str, Any]], processes: bool = False) -> list[dict[str, Any]]:
-    """:func:`simulate_case` of every case: here, or one process per run (two at a time)."""
-    if not processes or len(cases) <= 1:
+def simulate_cases(
+    cases: list[dict[str, Any]], processes: bool = False, workers: int = 2
+) -> list[dict[str, Any]]:
+    """:func:`simulate_case` of every case: here, or in worker processes (``workers`` at a
+    time, at most the cores; 1: one after the other in one fresh process)."""
+    if not cases:
+        return []
+    if not processes or (len(cases) <= 1 and workers > 1):
         return [simulate_case(c) for c in cases]
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
     with ProcessPoolExecutor(
-        max_workers=min(2, _cores()), mp_context=mp.get_context("spawn")
+        max_workers=max(1, min(int(workers), _cores())), mp_context=mp.get_context("spawn")
     ) as ex:
         return list(ex.map(simulate_case, cases))
 
 
-def _nmpc_cases(study: Study, scenarios: list[str], tau_max: float) -> list[dict[str, Any]]:
-    """The NMPC runs of a study (one per scenario and tracked point)."""
+def limits(study: Study) -> dict[str, float]:
+    """The limits every law of the laws table, and every NMPC row, runs under: ``tau_max``
+    (the study's ``limit``, N m) and ``wheel_speed_max`` (its ``wheel_limit``, rad/s)."""
+    return {
+        "tau_max": float(study.get("limit", 20.0)),
+        "wheel_speed_max": float(study.get("wheel_limit", 0.0)),
+    }
+
+
+def _nmpc_cases(
+    study: Study, scenarios: list[str], overrides: list[dict[str, float]] | None = None
+) -> list[dict[str, Any]]:
+    """The NMPC runs of a study (one per scenario and tracked point) under its
+    :func:`limits`; ``overrides``: per scenario, more fields (a drawn plant)."""
+    extra = overrides or [{} for _ in scenarios]
     return [
-        {"scenario": s, "variant": "nmpc", "point": p, "tau_max": tau_max}
+        {"scenario": s, "variant": "nmpc", "point": p, **limits(study)}
+        | ({"overrides": o} if o else {})
         | ({} if study.robot is None else {"robot": study.robot})
         | ({} if study.plant_robot is None else {"plant_robot": study.plant_robot})
-        for s in scenarios
+        for s, o in zip(scenarios, extra, strict=True)
         for p in study.get("points", ["com", "axle"])
     ]
 
 
-def _extra_rows(study: Study) -> dict[str, np.ndarray] | None:
-    """Rows the batch cannot compute (the NMPC), as study columns; None when there are none."""
+def _drawn_nmpc_cases(study: Study) -> tuple[list[dict[str, Any]], list[tuple[str, dict]]]:
+    """NMPC runs on the first runs of the cases ``nmpc_draws`` names (case = count): each
+    with the plant that run drew, so its rows sit beside the laws' rows of the same run.
+    Returns the cases and, per case, (study case, the run's input columns)."""
+    draws = dict(study.get("nmpc_draws", {}))
+    scenarios, overrides, origin = [], [], []
+    for name, count in draws.items():
+        st = next((s for s in study.structures if s.case == name), None)
+        if st is None or int(count) < 1:
+            continue
+        pl = plan(st.spec)
+        cols = pl.chunk(0, min(int(count), pl.n)).columns
+        for i in range(len(cols["run"])):
+            row = {k: float(v[i]) for k, v in cols.items()}
+            over = dict(st.spec.overrides)
+            over.pop("tau_max", None)  # the NMPC's own limits
+            over.update({f"plant.{k}": row[f"plant_{k}"] for k in pl.scenario.plant_names})
+            over.update({f"initial.{k}": row[k] for k in SECTION_FIELDS["initial"]})
+            scenarios.append(st.spec.base)
+            overrides.append(over)
+            origin.append((name, row))
+    cases = _nmpc_cases(study, scenarios, overrides)
+    n_points = len(study.get("points", ["com", "axle"]))
+    return cases, [o for o in origin for _ in range(n_points)]
+
+
+def _extra_rows(study: Study) -> tuple[dict[str, np.ndarray] | None, dict[str, Any]]:
+    """Rows the batch cannot compute (the NMPC), as study columns (None when there are
+    none), and their :func:`nmpc_timing`: the ``nmpc_cases`` (case = scenario, its nominal
+    plant) and the ``nmpc_draws`` (the first runs of a case, each on the plant it drew),
+    all under the study's :func:`limits`."""
     named = dict(study.get("nmpc_cases", {}))  # case -> scenario
-    cases = _nmpc_cases(study, list(named.values()), float(study.get("limit", 20.0)))
+    cases = _nmpc_cases(study, list(named.values()))
+    origin: list[tuple[str, dict]] = [
+        (name, {}) for name in named for _ in study.get("points", ["com", "axle"])
+    ]
+    drawn, drawn_origin = _drawn_nmpc_cases(study)
+    cases, origin = cases + drawn, origin + drawn_origin
     if not cases:
-        return None
+        return None, {}
     from wmr_sym.run.sim import prepare
 
-    case_of = {scenario: case for case, scenario in named.items()}
+    t0 = time.perf_counter()
     rows = simulate_cases(cases, processes=True)
+    timing = nmpc_timing(rows, time.perf_counter() - t0)
     parts = []
-    for c, r in zip(cases, rows, strict=True):
+    for c, r, (name, inputs) in zip(cases, rows, origin, strict=True):
         sc = prepare(case_scenario(c))
         st = Structure(
-            case_of[c["scenario"]],
-            c["scenario"],
-            "nmpc",
-            c["point"],
-            c["tau_max"],
-            study.structures[0].spec,
+            name, c["scenario"], "nmpc", c["point"], c["tau_max"], study.structures[0].spec
         )
         cols = {k: np.atleast_1d(v) for k, v in r.items() if k in METRIC_COLUMNS}
-        cols.update(run=np.array([0]), diverged=np.array([r["diverged"]]))
-        cols.update({k: np.array([sc.initial[k]]) for k in SECTION_FIELDS["initial"]})
+        cols.update(run=np.array([int(inputs.get("run", 0))]), diverged=np.array([r["diverged"]]))
+        for k in SECTION_FIELDS["initial"]:
+            cols[k] = np.array([inputs.get(k, sc.initial[k])])
         cols.update({k: np.array([sc.gains[k]]) for k in SECTION_FIELDS["gains"]})
-        parts.append(study_columns(cols, st, sc, study))
-    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+        cols.update({k: np.array([v]) for k, v in inputs.items() if k.startswith("mismatch_")})
+        out = study_columns(cols, st, sc, study)
+        out["wheel_speed_max"] = np.array([c["wheel_speed_max"]])
+        parts.append(out)
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}, timing
+
+
+def nmpc_timing(rows: list[dict[str, Any]], wall_s: float) -> dict[str, Any]:
+    """The NMPC runs' figures for run.json and summary.md: how many, their wall time (s),
+    the largest median / p95 / max solve time over the runs (ms), the sampling period (ms),
+    the solves and the solves longer than the period (missed periods), summed."""
+    nm = [r for r in rows if r.get("variant") == "nmpc"]
+    if not nm:
+        return {}
+
+    def worst(k: str) -> float:
+        return float(np.nanmax([r[k] for r in nm]))
+
+    return {
+        "runs": len(nm),
+        "wall_s": float(wall_s),
+        "solve_ms_median": worst("solve_ms_median"),
+        "solve_ms_p95": worst("solve_ms_p95"),
+        "solve_ms_max": worst("solve_ms_max"),
+        "period_ms": worst("period_ms"),
+        "solves": int(np.nansum([r["solves"] for r in nm])),
+        "missed": int(np.nansum([r["missed"] for r in nm])),
+        # how idle the cores were: the 1-minute load average when the runs ended
+        "load_1min": float(os.getloadavg()[0]) if hasattr(os, "getloadavg") else math.nan,
+        "cores": _cores(),
+    }
 
 
 LAWS_COLUMNS = (
     "variant",
     "point",
     "tau_max",
+    "wheel_speed_max",
     "outcome",
     "error_final",
     "e_phi",
     "peak_tau",
+    "peak_wheel_speed",
     "settling_s",
     "step_compute_s",
+    "solve_ms_median",
+    "solve_ms_p95",
+    "solve_ms_max",
+    "period_ms",
+    "solves",
+    "missed",
 )
 
 
-def write_laws_table(study: Study, out_dir: Path) -> Path:
-    """The laws x criteria table on the paper scenario (``laws.csv``): each variant at
-    each point, without and with the study's ``limit``; the NMPC too when it exists."""
+def write_laws_table(study: Study, out_dir: Path) -> tuple[Path, dict[str, Any]]:
+    """The laws x criteria table on the paper scenario (``laws.csv``) and the NMPC's
+    :func:`nmpc_timing`: each variant at each point without limits (the paper) and under
+    the study's :func:`limits` (torque and wheel speed); the NMPC under the limits only.
+    The NMPC runs one at a time in one worker process (nothing else of the study runs
+    then), so its solve times are measured on one otherwise idle core of this process."""
     import pyarrow as pa
     import pyarrow.csv as pacsv
 
-    limit = float(study.get("limit", 20.0))
+    lim = limits(study)
     band = float(study.get("settle_band", 0.01))
     cases = [
-        {"scenario": "paper", "variant": v, "point": p, "tau_max": tau, "band": band}
+        {"scenario": "paper", "variant": v, "point": p, "band": band, **bounds}
         | {"robot": study.robot, "plant_robot": study.plant_robot}
         for v in study.get("variants")
         for p in study.get("points")
-        for tau in (0.0, limit)
+        for bounds in ({"tau_max": 0.0, "wheel_speed_max": 0.0}, lim)
     ]
     rows = simulate_cases(cases)
-    nmpc = [dict(c, band=band) for c in _nmpc_cases(study, ["paper"], limit)]
-    rows += simulate_cases(nmpc, processes=True)
+    nmpc = [dict(c, band=band) for c in _nmpc_cases(study, ["paper"])]
+    t0 = time.perf_counter()
+    nmpc_rows = simulate_cases(nmpc, processes=True, workers=1)
+    timing = nmpc_timing(nmpc_rows, time.perf_counter() - t0)
+    rows += nmpc_rows
     cols: dict[str, Any] = {k: np.array([r[k] for r in rows]) for k in rows[0]}
     cols["outcome"] = classify(
         cols["e_x"], cols["e_y"], cols["e_phi"], cols["diverged"], study.tol, study.diverged_error
@@ -451,13 +573,15 @@ def write_laws_table(study: Study, out_dir: Path) -> Path:
     path = out_dir / "laws.csv"
     table = pa.table({k: list(cols[k]) for k in (*LAWS_COLUMNS, "wall_s")})
     pacsv.write_csv(table, str(path))
-    return path
+    return path, timing
 
 
 __all__ = [
     "LAWS_COLUMNS",
     "StudyRun",
     "confirm_runs",
+    "limits",
+    "nmpc_timing",
     "run_study",
     "simulate_case",
     "simulate_cases",
