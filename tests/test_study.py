@@ -307,15 +307,22 @@ def test_nmpc_rows_in_the_laws_table(monkeypatch, tmp_path):
     assert timing["missed"] == 6 and timing["solves"] == 2000 and timing["period_ms"] == 20.0
     md = "\n".join(figures.laws_markdown(path, st, {"nmpc": timing}))
     assert "wheel speed |ω_R|, |ω_L| ≤ 50 rad/s" in md and "6 of 2000 solves" in md
-    extra, _ = study._extra_rows(load_study("mismatch", small=True))
+    small, _ = study._extra_rows(load_study("mismatch", small=True))
+    assert sorted(set(small["case"])) == ["loaded", "nominal"]
+    extra, _ = study._extra_rows(load_study("mismatch"))
     assert sorted(set(extra["case"])) == ["loaded", "nominal", "random"]
     assert set(extra["variant"]) == {"nmpc"} and set(extra["outcome"]) <= set(OUTCOMES)
-    # the drawn NMPC row runs on the plant its run drew (run 0 of the case random)
+    # the drawn NMPC rows run on the plants their runs drew (runs 0 and 1 of case random)
     drawn = extra["case"] == "random"
-    assert drawn.sum() == 2 and set(extra["run"][drawn]) == {0}
-    assert np.all(extra["mismatch_m_c"][drawn] != 1.0) and np.all(
-        np.isfinite(extra["mismatch_m_c"][drawn])
-    )
+    assert drawn.sum() == 4 and set(extra["run"][drawn]) == {0, 1}
+    from wmr_sym.run.sweep import plan
+
+    random = next(x for x in load_study("mismatch").structures if x.case == "random")
+    drew = plan(random.spec).chunk(0, 2).columns  # what the laws' runs 0 and 1 drew
+    for run in (0, 1):
+        for k in ("mismatch_m_c", "mismatch_L", "mismatch_I_m"):
+            assert np.all(extra[k][drawn & (extra["run"] == run)] == drew[k][run]), (run, k)
+    assert np.all(extra["mismatch_m_c"][drawn] != 1.0)
 
 
 def test_solve_median_reads_the_nmpc_settings():

@@ -360,6 +360,24 @@ def _paper_parser(sub) -> None:
 
 
 PRINTED_DIR = "printed_law"  # paper --out subfolder: Figs. 3-9 with (14) as printed
+#: the NMPC's output step in ``paper`` (s): without limits it crosses about 1 m per 10 ms
+#: output step at the start, and a path drawn through 10 ms samples is a jagged polyline
+NMPC_PATH_DT = 1e-3
+
+
+def _output_overrides(base, variant: str) -> dict[str, float]:
+    """The NMPC's finer output grid (:data:`NMPC_PATH_DT`, when it is finer than the
+    scenario's ``dt`` and divides ``t_final``); nothing for the laws."""
+    from wmr_sym.loop.scenario import ScenarioError, check_grid
+
+    dt, t_final = float(base.sim["dt"]), float(base.sim["t_final"])
+    if variant != "nmpc" or NMPC_PATH_DT >= dt:
+        return {}
+    try:
+        check_grid(t_final, NMPC_PATH_DT)
+    except ScenarioError:
+        return {}
+    return {"dt": NMPC_PATH_DT}
 
 
 def run_paper(args: argparse.Namespace) -> int:
@@ -375,7 +393,7 @@ def run_paper(args: argparse.Namespace) -> int:
     for variant in variants:
         for point in POINTS:
             t0 = time.perf_counter()
-            res = simulate(base, variant=variant, point=point)
+            res = simulate(base, variant=variant, point=point, **_output_overrides(base, variant))
             elapsed = time.perf_counter() - t0
             results[(variant, point)] = res
             row = {"variant": variant, "point": point, **res.summary(CONVERGED_TOL)}

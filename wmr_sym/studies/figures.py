@@ -469,12 +469,13 @@ def limits_label(tau: float, wheel: float) -> str:
     return ", ".join(parts) or "none"
 
 
-def nmpc_timing_line(t: dict[str, Any], where: str) -> str:
+def nmpc_timing_line(t: dict[str, Any]) -> str:
     """One sentence of the NMPC's solve times against its sampling period (run.json)."""
     if not t:
         return ""
+    at_once = "one at a time" if t.get("at_once") == 1 else f"{t.get('at_once', 2)} at a time"
     return (
-        f"NMPC solve times ({where}; {t['runs']} runs, {t['wall_s']:.1f} s of wall time): the "
+        f"NMPC solve times ({t['runs']} runs, {at_once}, {t['wall_s']:.1f} s of wall time): the "
         f"largest median over the runs {t['solve_ms_median']:.1f} ms, p95 "
         f"{t['solve_ms_p95']:.1f} ms, max {t['solve_ms_max']:.1f} ms, against the sampling "
         f"period {t['period_ms']:g} ms: {t['missed']} of {t['solves']} solves took longer "
@@ -525,7 +526,7 @@ def laws_markdown(path: Path, study: Study, info: dict[str, Any] | None = None) 
         if wheel and math.isfinite(worst)
         else ""
     )
-    timing = nmpc_timing_line((info or {}).get("nmpc", {}), "the NMPC rows, one at a time")
+    timing = nmpc_timing_line((info or {}).get("nmpc", {}))
     return [
         "## Laws × criteria (paper scenario, Section V start, t_final 20 s; every law, the "
         f"NMPC included, under the same limits |τ| ≤ {limits_label(tau, 0.0)} and wheel "
@@ -652,7 +653,7 @@ def mismatch_report(
             for c, n in dict(study.get("nmpc_draws", {})).items()
         )
         + ". "
-        + nmpc_timing_line(info.get("nmpc", {}), "two runs at a time"),
+        + nmpc_timing_line(info.get("nmpc", {})),
         "",
         md_table(head, rows),
         "",

@@ -474,7 +474,7 @@ def _extra_rows(study: Study) -> tuple[dict[str, np.ndarray] | None, dict[str, A
 
     t0 = time.perf_counter()
     rows = simulate_cases(cases, processes=True)
-    timing = nmpc_timing(rows, time.perf_counter() - t0)
+    timing = nmpc_timing(rows, time.perf_counter() - t0, min(2, _cores()))
     parts = []
     for c, r, (name, inputs) in zip(cases, rows, origin, strict=True):
         sc = prepare(case_scenario(c))
@@ -493,10 +493,11 @@ def _extra_rows(study: Study) -> tuple[dict[str, np.ndarray] | None, dict[str, A
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}, timing
 
 
-def nmpc_timing(rows: list[dict[str, Any]], wall_s: float) -> dict[str, Any]:
-    """The NMPC runs' figures for run.json and summary.md: how many, their wall time (s),
-    the largest median / p95 / max solve time over the runs (ms), the sampling period (ms),
-    the solves and the solves longer than the period (missed periods), summed."""
+def nmpc_timing(rows: list[dict[str, Any]], wall_s: float, at_once: int = 2) -> dict[str, Any]:
+    """The NMPC runs' figures for run.json and summary.md: how many, how many ran at once
+    (``at_once``), their wall time (s), the largest median / p95 / max solve time over the
+    runs (ms), the sampling period (ms), the solves and the solves longer than the period
+    (missed periods), summed."""
     nm = [r for r in rows if r.get("variant") == "nmpc"]
     if not nm:
         return {}
@@ -506,6 +507,7 @@ def nmpc_timing(rows: list[dict[str, Any]], wall_s: float) -> dict[str, Any]:
 
     return {
         "runs": len(nm),
+        "at_once": int(at_once),
         "wall_s": float(wall_s),
         "solve_ms_median": worst("solve_ms_median"),
         "solve_ms_p95": worst("solve_ms_p95"),
@@ -545,7 +547,8 @@ def write_laws_table(study: Study, out_dir: Path) -> tuple[Path, dict[str, Any]]
     :func:`nmpc_timing`: each variant at each point without limits (the paper) and under
     the study's :func:`limits` (torque and wheel speed); the NMPC under the limits only.
     The NMPC runs one at a time in one worker process (nothing else of the study runs
-    then), so its solve times are measured on one otherwise idle core of this process."""
+    then), so its solve times are measured on one core the study leaves idle otherwise
+    (``--small``: two at a time, to keep it short)."""
     import pyarrow as pa
     import pyarrow.csv as pacsv
 
@@ -561,8 +564,9 @@ def write_laws_table(study: Study, out_dir: Path) -> tuple[Path, dict[str, Any]]
     rows = simulate_cases(cases)
     nmpc = [dict(c, band=band) for c in _nmpc_cases(study, ["paper"])]
     t0 = time.perf_counter()
-    nmpc_rows = simulate_cases(nmpc, processes=True, workers=1)
-    timing = nmpc_timing(nmpc_rows, time.perf_counter() - t0)
+    workers = 2 if study.small else 1
+    nmpc_rows = simulate_cases(nmpc, processes=True, workers=workers)
+    timing = nmpc_timing(nmpc_rows, time.perf_counter() - t0, min(workers, _cores()))
     rows += nmpc_rows
     cols: dict[str, Any] = {k: np.array([r[k] for r in rows]) for k in rows[0]}
     cols["outcome"] = classify(
