@@ -89,3 +89,14 @@ def test_a_start_beyond_the_limit_is_refused(capsys):
     assert cli.main(["simulate", "paper", "--set", "wheel_speed_max=-5"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "sim.wheel_speed_max = -5" in err
+
+
+def test_sweeps_take_the_limit_and_refuse_starts_beyond_it():
+    from wmr_sym.run.sweep import SweepSpecError, parse_spec, plan
+
+    over = {"wheel_speed_max": 30.0, "t_final": 1.0}
+    ok = plan(parse_spec({"runs": 4, "overrides": over}, "inline"))
+    assert ok.scenario.sim["wheel_speed_max"] == 30.0
+    fast = {"runs": 4, "overrides": over, "initial": {"v0": {"values": [0.5, 1.5]}}}
+    with pytest.raises(SweepSpecError, match=r"run 4 starts at v0 = 1\.5.*wheel_speed_max = 30"):
+        plan(parse_spec(fast, "inline")).chunk(0, 8)

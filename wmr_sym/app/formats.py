@@ -61,14 +61,16 @@ SECTION_DOCS = {
     "nmpc": 'settings of the nonlinear MPC, used when `sim.variant = "nmpc"` (wmr_sym.loop.controllers.nmpc): '
     "one IPOPT solve per sampling period of a multiple-shooting problem on the controller's "
     "model, warm-started from the previous solution; its per-wheel torque bound is "
-    "`sim.tau_max` (0 = none). Stage cost h (e' Q e + r_tau |tau|^2 + r_v (v - v_r)^2 + "
+    "`sim.tau_max` (0 = none), and `sim.wheel_speed_max` bounds the wheel speeds of its "
+    "predicted states (0 = none). Stage cost h (e' Q e + r_tau |tau|^2 + r_v (v - v_r)^2 + "
     "r_omega (omega - omega_r)^2) summed over the horizon, plus e' Q_f e at its end, e = "
     "[x~, y~, phi~] of the tracked point",
 }
 
 SWEEP_SECTION_DOCS = {
     "initial": "the robot's initial state (as the scenario's [initial]; phi0_deg in degrees); "
-    "a grid value or a drawn start outside the base's `sim.bound` is refused, naming the run",
+    "a grid value or a drawn start outside the base's `sim.bound`, or whose wheel speeds exceed "
+    "its `sim.wheel_speed_max` (on the run's plant), is refused, naming the run",
     "mismatch": "plant = base plant x factor, per Table I symbol; the controller keeps its model "
     "(a factor of 1 is no mismatch)",
     "gains": "gains (as the scenario's [gains])",

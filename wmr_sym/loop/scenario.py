@@ -157,8 +157,8 @@ SCHEMA: dict[str, dict[str, Rule]] = {
         ),
         "wheel_speed_max": _num(
             "rad/s",
-            "wheel speed limit |omega_R|, |omega_L| <= wheel_speed_max of the motors' "
-            "torque-speed envelope on the plant: above 0.9 wheel_speed_max a wheel's "
+            "per-wheel speed limit of the plant's motors (both wheel speeds stay within "
+            "+-wheel_speed_max), their torque-speed envelope: above 0.9 wheel_speed_max a wheel's "
             "acceleration in its direction of motion falls linearly to 0 at the limit, braking "
             "is always available; 0 means none (nmpc: also a hard bound on its predicted wheel "
             "speeds). The initial state must lie within it",
@@ -622,11 +622,11 @@ def outside_bound(X0: Any, bound: float) -> tuple[int, int] | None:
     return i, int(np.argmax(bad[i]))
 
 
-def initial_wheel_speeds(V: Any, r: float, L: float) -> tuple[float, float]:
+def initial_wheel_speeds(V: Any, r: Any, L: Any) -> tuple[Any, Any]:
     """[omega_R, omega_L] = [(v + L omega) / r, (v - L omega) / r] (rad/s) of a body velocity
-    V = [v, omega]: the generated ``wheel_speeds`` (the two wheels at +-L from C_0, radius
-    r), for checking a start without loading a generated function."""
-    v, omega = float(V[0]), float(V[1])
+    V = [v, omega] (numbers, or arrays of runs): the generated ``wheel_speeds`` (the two
+    wheels at +-L from C_0, radius r), for checking starts without a generated function."""
+    v, omega = V[0], V[1]
     return (v + L * omega) / r, (v - L * omega) / r
 
 

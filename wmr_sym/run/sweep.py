@@ -54,6 +54,7 @@ from wmr_sym.loop.scenario import (
     INITIAL_NAMES,
     MAX_TOLERANCE,
     ScenarioError,
+    initial_wheel_speeds,
     outside_bound,
     read_toml,
 )
@@ -480,6 +481,7 @@ def _inputs(pl: Plan, lo: int, hi: int) -> Inputs:
         [init["x0"], init["y0"], np.radians(init["phi0_deg"]), init["v0"], init["omega0"]]
     )
     _check_bound(spec, initial, init, float(sc.sim["bound"]), lo)
+    _check_wheel_speed(spec, init, plant, float(sc.sim["wheel_speed_max"]), lo)
     return Inputs(
         initial=initial,
         plant=np.column_stack([plant[k] for k in sc.plant_names]),
@@ -502,6 +504,24 @@ def _check_bound(spec: SweepSpec, initial: np.ndarray, init, bound: float, lo: i
         "distribution or the grid, or raise sim.bound in [overrides]",
         spec.source,
     )
+
+
+def _check_wheel_speed(spec: SweepSpec, init, plant, limit: float, lo: int) -> None:
+    """Simulate's rule under a wheel speed limit, per run: a start whose wheel speeds exceed
+    sim.wheel_speed_max (on the run's plant) is refused in one line naming the run."""
+    if not limit:
+        return
+    speeds = initial_wheel_speeds((init["v0"], init["omega0"]), plant["r"], plant["L"])
+    bad = ~(np.maximum(np.abs(speeds[0]), np.abs(speeds[1])) <= limit)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise SweepSpecError(
+            f"initial.v0: run {lo + i} starts at v0 = {init['v0'][i]:.6g}, omega0 = "
+            f"{init['omega0'][i]:.6g}, wheel speeds [{speeds[0][i]:.6g}, {speeds[1][i]:.6g}] "
+            f"rad/s beyond sim.wheel_speed_max = {limit:g}; narrow the distribution or the "
+            "grid, or raise sim.wheel_speed_max in [overrides]",
+            spec.source,
+        )
 
 
 def _check_range(spec: SweepSpec, section: str, vals, nonneg, lo: int = 0) -> None:
