@@ -58,6 +58,10 @@ def test_small_bench_has_every_figure_and_checks_the_answers(small):
     json.dumps(small)
     text = format_table(small)
     assert "LSODA" in text and "runs/s" in text and "targets" in text
+    nm = small["nmpc"]  # 1 s at a 20 ms period: 50 solves, each timed against the period
+    assert nm["solves"] == 50 and nm["period_ms"] == 20.0 and 0 <= nm["missed"] <= 50
+    assert nm["solve_ms"]["median"] <= nm["solve_ms"]["p95"] <= nm["solve_ms"]["max"]
+    assert f"{nm['missed']} missed" in text
 
 
 def test_runtime_never_imports_sympy_or_scipy_to_simulate(python):

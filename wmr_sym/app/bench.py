@@ -16,6 +16,10 @@ point com, 20 s, 2001 output points), every answer checked against one reference
   ``summary()`` (all derived series computed) are reported beside it.
 * **VM**: ``simulate('paper')`` (CVODES on the CasADi VM, tol 1e-10), the whole call.
 * first call in a fresh process with a warm compile cache, and ``import wmr_sym``.
+* **NMPC**: its solve times against its sampling period in this one process (nothing
+  else of the bench runs then): ``simulate('paper', variant='nmpc', point='axle')``
+  under |tau| <= 20 N m and wheel speeds <= 50 rad/s (:data:`NMPC`), median, p95, max of
+  the solve time and the solves longer than the period (missed periods).
 * **batch**: Monte-Carlo runs per second of :mod:`wmr_sym.run.batch` (RODAS4 with its per-run
   error estimate) at 1 and 2 threads on the 20 s paper run, and the final-state error of
   a sample of its rows against CVODES at 1e-12.
@@ -38,6 +42,8 @@ import numpy as np
 ACCURACY = 1e-6  # max |x_f - x_ref| over [x, y, phi, v, omega] at t_final
 TOL_A = 1e-9  # rtol = atol of the user's solve_ivp loop, fixed in advance
 HEADLINE = {"variant": "kanayama", "point": "com", "backend": "compiled"}
+#: the NMPC run whose solve times the bench measures (t_final: 4 s, --small 1 s)
+NMPC = {"variant": "nmpc", "point": "axle", "tau_max": 20.0, "wheel_speed_max": 50.0}
 TARGETS = {
     "headline_ms": ("<=", 1.0),
     "ratio_lsoda": (">=", 60.0),
@@ -280,6 +286,10 @@ def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
     say("fresh processes ...")
     first = first_call_time(2 if small else 3)
     imp = import_time(2 if small else 3)
+    say("NMPC ...")
+    nm = simulate("paper", t_final=1.0 if small else 4.0, **NMPC).settings["nmpc"]
+    nmpc = {k: nm[k] for k in ("solves", "failures", "solve_ms", "period_ms", "missed")}
+    nmpc["t_final"] = 1.0 if small else 4.0
     say("batch ...")
     batch = batch_figures(512 if small else 2000, 1 if small else 2, 2 if small else 4)
     head = headline()
@@ -318,6 +328,7 @@ def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
             "vm": err(t["vm"]["result"]),
         },
         "batch": batch,
+        "nmpc": nmpc,
         "settings": {
             "A": f"scalar numpy RHS, scipy solve_ivp, rtol = atol = {TOL_A:g}, t_eval = grid",
             "headline": f"simulate('paper', {', '.join(f'{k}={v!r}' for k, v in HEADLINE.items())})",
@@ -381,6 +392,11 @@ def format_table(res: dict[str, Any]) -> str:
         f"sample errors vs CVODES 1e-12: max {max(b['sample_errors']):.1e} "
         f"(estimates max {max(b['sample_estimates']):.1e}); {b['redone']} runs redone with a "
         f"smaller step, {b['over_tolerance']} over the tolerance, {b['diverged']} diverged",
+        f"NMPC (axle, |tau| <= 20 N m, wheel speed <= 50 rad/s, {res['nmpc']['t_final']:g} s, "
+        f"this process): {res['nmpc']['solves']} solves, median "
+        f"{res['nmpc']['solve_ms']['median']:.1f} ms, p95 {res['nmpc']['solve_ms']['p95']:.1f} "
+        f"ms, max {res['nmpc']['solve_ms']['max']:.1f} ms against its {res['nmpc']['period_ms']:g} "
+        f"ms period: {res['nmpc']['missed']} missed",
         "batch against t_final (2 threads): "
         + ", ".join(f"{v:.0f} runs/s at {T} s" for T, v in b["runs_per_s_by_t_final"].items())
         + f"; (runs/s x t_final) at 40 s / at 10 s = {b['t_final_scaling']:.2f}",
