@@ -39,8 +39,11 @@ output grid; its ``settings["nmpc"]`` holds the NMPC settings and solve statisti
 :func:`run_nmpc`). The controller plugs in through the registry
 (:mod:`wmr_sym.loop.controllers`) as :data:`CONTROLLERS`.
 The series the Lyapunov laws define (``V_c``, ``z``, ``W``, ``Vz``, ``Wc``) are evaluated
-with the scenario's gains as diagnostics, as for the other variants; ``tau`` and ``tau_cmd``
-are both the applied NMPC torque.
+with the scenario's gains as diagnostics, as for the other variants; ``tau_cmd`` is the
+NMPC's torque and ``tau`` the one the plant's motors applied: the same, except under
+``sim.wheel_speed_max`` where their envelope cuts it near the limit.
+The statistics count the solves longer than the sampling period (``missed``): a real-time
+controller would have missed its deadline there, while the simulation waits for each solve.
 """
 
 from __future__ import annotations
