@@ -610,9 +610,10 @@ STUDY_HELP = {  # measured on 2 cores, empty compiled-library cache (README, "St
     "lateral offset, per law x point, with and without a 20 N m limit (full ~100 s, --small "
     "~25 s)",
     "torque": "error and peak torque against the torque limit and the gains, and the laws x "
-    "criteria table (full ~65 s, --small ~25 s)",
+    "criteria table, every law under 20 N m and 50 rad/s (full ~55 s, --small ~50 s)",
     "mismatch": "the controller on the paper robot, fareh_loaded and +-10/20 % parameter "
-    "error: final and RMS error per law (full ~45 s, --small ~45 s)",
+    "error: final and RMS error per law, NMPC rows on drawn plants (full ~3 min, --small "
+    "~80 s)",
 }
 
 
