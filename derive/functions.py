@@ -124,7 +124,27 @@ def control_functions(model, ctrl) -> list[FunctionSpec]:
             ],
         )
     )
+    specs.append(lyapunov_rate_spec(model, ctrl))
     return specs
+
+
+def lyapunov_rate_spec(model, ctrl) -> FunctionSpec:
+    """d/dt W (15) and d/dt (W + Vz) (15) + (20) along the real loop: e driven by
+    V = V_c + z, z by the reduced dynamics (10) under the applied torque tau (saturated or
+    not: the caller's), Mbar zdot = Bbar tau - Cbar V - Mbar Vdot_c."""
+    from derive.control import along, lyapunov_derivative_combined
+
+    Wcdot = lyapunov_derivative_combined(ctrl, model.Bbar * s.tau, model)
+    Wdot = sp.expand(along(ctrl.W, ctrl.edot_at.subs(dict(zip(s.V, ctrl.V_c + s.z, strict=True)))))
+    ins = [("e", s.e), ("z", s.z), ("tau", s.tau), ("q", s.q), ("V_r", s.V_r)]
+    ins += [("Vdot_r", s.Vdot_r), ("k", s.k), ("p", model.p), ("a", sp.Matrix([s.a]))]
+    return FunctionSpec(
+        "lyapunov_rate",
+        "dW/dt of (15) and d(W + Vz)/dt of (15) + (20) along the loop V = V_c + z under the "
+        "applied torque tau, tracking the point a ahead of C_c",
+        ins,
+        [("Wdot", sp.Matrix([Wdot])), ("Wcdot", sp.Matrix([Wcdot]))],
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -158,7 +178,12 @@ OUTPUT_ELEMENTS: dict[str, tuple[tuple[str, str], ...]] = {
     "tau": (("tau_r", "N m"), ("tau_l", "N m")),
 }
 #: Lyapunov values (15), (20): W is in m^2 (k_y in 1/m^2), Vz an energy.
-_SCALAR_UNITS = {"Vz": "J", "Wc": "m^2 + J (a sum of the two, as printed)"}
+_SCALAR_UNITS = {
+    "Vz": "J",
+    "Wc": "m^2 + J (a sum of the two, as printed)",
+    "Wdot": "m^2/s",
+    "Wcdot": "m^2/s + W (J/s)",
+}
 
 
 def _power(base: str, n: int) -> str:

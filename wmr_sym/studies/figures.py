@@ -18,13 +18,20 @@ from matplotlib.figure import Figure
 
 from wmr_sym.model.checks import atomic_output
 from wmr_sym.run.plots import DPI, POINT_LABEL, VARIANT_STYLE
+from wmr_sym.studies.boundary import EDGE_COLUMNS, describe, edge_rows, find_boundaries
 from wmr_sym.studies.spec import OUTCOMES, Study, groups, md_table, read_table, tau_label
 
 Data = dict[str, np.ndarray]  # a study table's columns (wmr_sym.studies.spec.read_table)
 
 LAW_COLOR = {v: s["color"] for v, s in VARIANT_STYLE.items()} | {"nmpc": "C3"}
 LAW_MARKER = {"printed": "o", "kanayama": "s", "composite": "^", "nmpc": "D"}
-OUTCOME_COLOR = {"converged": "#4daf4a", "offset": "#ffbf00", "diverged": "#e41a1c"}
+OUTCOME_COLOR = {
+    "converged": "#4daf4a",
+    "offset": "#ffbf00",
+    "limit_cycle": "#984ea3",
+    "slow": "#a6d854",
+    "diverged": "#e41a1c",
+}
 PAPER_STYLE = {"marker": "*", "s": 220, "color": "k", "zorder": 5}
 
 
@@ -82,23 +89,34 @@ def paper_start() -> tuple[float, float, float]:
 # --------------------------------------------------------------------------------------
 # roa
 # --------------------------------------------------------------------------------------
-def roa_fractions(data: dict[str, np.ndarray]) -> list[list[Any]]:
-    """Per (case, variant, point, tau_max): runs and the fraction of each outcome."""
+def roa_fractions(data: dict[str, np.ndarray], classes: list[str]) -> list[list[Any]]:
+    """Per (case, variant, point, tau_max): runs and the fraction of each outcome class."""
     rows = []
     for (c, v, p, tau), m in groups(data, ("case", "variant", "point", "tau_max")):
         n = int(m.sum())
-        fr = [float(np.mean(data["outcome"][m] == o)) for o in OUTCOMES]
+        fr = [float(np.mean(data["outcome"][m] == o)) for o in classes]
         rows.append([c, v, p, tau, n, *fr])
     return rows
 
 
-def _panel(data, m, values, y: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(phi~0 values, ``y`` column values, grid of ``values``) of the runs ``m`` of a map."""
-    xs, ys = np.unique(data["phi_err0_deg"][m]), np.unique(data[y][m])
-    grid = np.full((ys.size, xs.size), np.nan)
-    ix = np.searchsorted(xs, data["phi_err0_deg"][m])
+#: map axes: study table column -> axis label (units) and period (None: not periodic)
+MAP_AXES = {
+    "phi_err0_deg": ("initial heading error φ̃₀ (deg)", 360.0),
+    "e0_along": ("initial along-track offset (m)", None),
+    "e0_lateral": ("initial lateral offset (m)", None),
+    "v0": ("initial speed v₀ (m/s)", None),
+    "omega0": ("initial turning rate ω₀ (rad/s)", None),
+}
+
+
+def _panel(data, m, values, x: str, y: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(``x`` column values, ``y`` column values, grid of ``values``) of the runs ``m`` of a
+    map; cells without a run hold None."""
+    xs, ys = np.unique(data[x][m]), np.unique(data[y][m])
+    grid = np.full((ys.size, xs.size), None, dtype=object)
+    ix = np.searchsorted(xs, data[x][m])
     iy = np.searchsorted(ys, data[y][m])
-    grid[iy, ix] = values
+    grid[iy, ix] = list(values)
     return xs, ys, grid
 
 
@@ -108,158 +126,412 @@ def _subset(data: Data, m: np.ndarray) -> Data:
 
 @dataclass
 class _MapCase:
-    """One ROA case: its rows and the map's vertical axis (a study table column)."""
+    """One ROA case: its rows and the map's axes (study table columns)."""
 
     name: str
     label: str
     data: Data
-    y: str  # e0_along or e0_lateral
-    y_label: str
-    paper: tuple[float, float] | None  # (phi~0 deg, y) of Section V's start, if on this map
+    x: str  # phi_err0_deg, v0, ...
+    y: str  # e0_along, e0_lateral, omega0, ...
+    paper: tuple[float, float] | None  # (x, y) of Section V's start, if on this map
+
+    @property
+    def x_label(self) -> str:
+        return MAP_AXES.get(self.x, (self.x, None))[0]
+
+    @property
+    def y_label(self) -> str:
+        return MAP_AXES.get(self.y, (self.y, None))[0]
 
 
 def _map_cases(data: Data, study: Study) -> list[_MapCase]:
     along0, lateral0, phi0 = paper_start()
+    start = {"phi_err0_deg": phi0, "e0_along": along0, "e0_lateral": lateral0, "v0": 0.0,
+             "omega0": 0.0}  # fmt: skip
     out = []
     for (name,), m in groups(data, ("case",)):
         case = study.doc["case"].get(name, {})
-        y = str(case.get("map_y", "e0_along"))
-        paper = (
-            (phi0, along0 if y == "e0_along" else lateral0) if case.get("paper_on_map") else None
-        )
-        label = str(case.get("label", name))
-        y_label = {"e0_along": "initial along-track offset (m)"}.get(
-            y, "initial lateral offset (m)"
-        )
-        out.append(_MapCase(name, label, _subset(data, m), y, y_label, paper))
+        x, y = str(case.get("map_x", "phi_err0_deg")), str(case.get("map_y", "e0_along"))
+        paper = (start[x], start[y]) if case.get("paper_on_map") else None
+        out.append(_MapCase(name, str(case.get("label", name)), _subset(data, m), x, y, paper))
     return out
 
 
 def _grid_of_panels(c: _MapCase, title: str, width: float):
     """(figure, axes, [(ax, variant, point, tau_max, rows)]): one panel per law (rows) x
-    point and torque limit (columns), axes labelled."""
+    point and torque limit (columns), axes labelled and limited to the grid's range."""
     variants = list(dict.fromkeys(c.data["variant"].tolist()))
     cols = list(
         dict.fromkeys(zip(c.data["point"].tolist(), c.data["tau_max"].tolist(), strict=True))
     )
-    size = (width * len(cols), 2.9 * len(variants) + 0.6)
-    fig, axes = figure(len(variants), len(cols), f"{title}: {c.label}", size)
+    size = (width * len(cols) + 1.2, 2.6 * len(variants) + 1.4)
+    # a fixed layout (constrained layout took most of the report's time on 18 panels)
+    fig = Figure(figsize=size)
+    axes = np.atleast_2d(fig.subplots(len(variants), len(cols), squeeze=False, sharex=True,
+                                      sharey=True))  # fmt: skip
+    fig.subplots_adjust(left=0.6 / size[0], right=1 - 1.3 / size[0], bottom=1.1 / size[1],
+                        top=1 - 0.75 / size[1], wspace=0.12, hspace=0.32)  # fmt: skip
+    fig.suptitle(f"{title}: {c.label}", fontsize=11)
     panels = []
     for i, v in enumerate(variants):
         for j, (p, tau) in enumerate(cols):
             m = (c.data["variant"] == v) & (c.data["point"] == p) & (c.data["tau_max"] == tau)
             ax = axes[i, j]
-            ax.set_xlabel("initial heading error φ̃₀ (deg)")
-            ax.set_ylabel(c.y_label)
+            if i == len(variants) - 1:
+                ax.set_xlabel(c.x_label, fontsize=8)
+            if j == 0:
+                ax.set_ylabel(c.y_label, fontsize=8)
+            ax.tick_params(labelsize=7)
             panels.append((ax, v, p, tau, m))
+    _limit_axis(axes[0, 0], c.x, c.data[c.x], "x")  # shared by every panel
+    _limit_axis(axes[0, 0], c.y, c.data[c.y], "y")
     return fig, axes, panels
 
 
-def roa_error_map(c: _MapCase, out: Path) -> Path:
-    """The final position error (m, log colour) over one case's maps."""
+def _wrapped(xs: np.ndarray, ys: np.ndarray, grid: np.ndarray, period: float | None):
+    """For drawing: a periodic x axis whose grid ends at +period/2 gets that column again at
+    -period/2 (the same heading), so the map fills -180 .. 180 deg."""
+    if period and xs.size > 1 and np.isclose(xs[-1], period / 2) and xs[0] > -period / 2 + 1e-9:
+        return np.r_[-period / 2, xs], ys, np.column_stack([grid[:, -1], grid])
+    return xs, ys, grid
+
+
+def _limit_axis(ax: Any, col: str, values: np.ndarray, which: str) -> None:
+    """A periodic axis (the heading, deg) spans its period, -180 .. 180; others the grid."""
+    period = MAP_AXES.get(col, (col, None))[1]
+    lo, hi = float(np.min(values)), float(np.max(values))
+    lim = (-period / 2, period / 2) if period else (lo, hi)
+    getattr(ax, f"set_{which}lim")(*lim)
+    if period:
+        getattr(ax, f"set_{which}ticks")(np.linspace(-period / 2, period / 2, 5))
+
+
+def roa_error_map(c: _MapCase, study: Study, out: Path) -> Path:
+    """The final position error (m, log colour) over one case's maps, clipped to the errors
+    that mean something: from tol/10 (below: integration noise, one colour) to the study's
+    diverged_error (above: diverged, one colour)."""
     from matplotlib.colors import LogNorm
 
-    norm, mesh = LogNorm(1e-12, 10.0), None
+    lo, hi = study.tol / 10, study.diverged_error
+    norm, mesh = LogNorm(lo, hi), None
     title = "Final position error |e_xy|(t_f) over the initial error"
     fig, axes, panels = _grid_of_panels(c, title, 3.4)
     for ax, v, p, tau, m in panels:
-        err = np.clip(c.data["error_final"][m], 1e-12, 10.0)
-        xs, ys, grid = _panel(c.data, m, err, c.y)
-        mesh = ax.pcolormesh(xs, ys, grid, norm=norm, cmap="viridis", shading="nearest")
+        err = np.clip(c.data["error_final"][m], lo, hi)
+        err = np.where(np.isfinite(err), err, hi)  # a run that left sim.bound: diverged
+        xs, ys, grid = _panel(c.data, m, err, c.x, c.y)
+        period = MAP_AXES.get(c.x, (c.x, None))[1]
+        mesh = ax.pcolormesh(*_wrapped(xs, ys, grid.astype(float), period), norm=norm,
+                             cmap="viridis", shading="nearest")  # fmt: skip
         if c.paper is not None:
             mark_paper(ax, *c.paper, "Section V start")
         ax.set_title(f"{_law(v)}, {p}, τ_max {tau_label(tau)}", fontsize=9)
-    fig.colorbar(mesh, ax=axes, label="final position error |e_xy|(t_f) (m)", shrink=0.6)
+    right = axes[0, -1].get_position().x1
+    cax = fig.add_axes((right + 0.25 / fig.get_figwidth(), 0.2, 0.12 / fig.get_figwidth(), 0.6))
+    fig.colorbar(
+        mesh,
+        cax=cax,
+        extend="both",
+        label=f"final position error |e_xy|(t_f) (m); < {lo:g} (converged, tol/10) and "
+        f"> {hi:g} (diverged) clipped",
+    )
     if c.paper is not None:
         axes[0, 0].legend(fontsize=7, loc="upper right")
     return save(fig, out / f"roa_error_{c.name}.png")
 
 
-def roa_outcome_map(c: _MapCase, study: Study, out: Path) -> Path:
-    """Converged / offset / diverged over one case's maps, with the boundaries drawn."""
+def outcome_classes(labels: np.ndarray) -> list[str]:
+    """The classes present, in :data:`OUTCOMES` order first, then any others seen."""
+    seen = set(np.asarray(labels).tolist())
+    return [o for o in OUTCOMES if o in seen] + sorted(seen - set(OUTCOMES))
+
+
+def _outcome_color(o: str, i: int) -> str:
+    return OUTCOME_COLOR.get(o, f"C{(i + 4) % 10}")
+
+
+def _draw_edges(ax: Any, edges: list, xs: np.ndarray, ys: np.ndarray) -> bool:
+    """Each boundary edge as the segment between its two cells (a cell side); True if any."""
+    from matplotlib.collections import LineCollection
+
+    hx = float(np.min(np.diff(xs))) / 2 if xs.size > 1 else 0.5
+    hy = float(np.min(np.diff(ys))) / 2 if ys.size > 1 else 0.5
+    segs = []
+    for e in edges:
+        if e.axis == "x":
+            xm = (e.x_lo + e.x_hi) / 2 if abs(e.x_hi - e.x_lo) <= 3 * hx else e.x_lo + hx
+            segs.append([(xm, e.y_lo - hy), (xm, e.y_lo + hy)])
+        else:
+            ym = (e.y_lo + e.y_hi) / 2
+            segs.append([(e.x_lo - hx, ym), (e.x_lo + hx, ym)])
+    if segs:
+        ax.add_collection(LineCollection(segs, colors="k", linewidths=1.4, zorder=3))
+    return bool(segs)
+
+
+@dataclass
+class _Panel:
+    """What one ROA panel holds beyond its pixels: boundary and Lyapunov estimate."""
+
+    case: str
+    variant: str
+    point: str
+    tau_max: float
+    classes: list[str]
+    edges: list
+    lyap: dict[str, Any]  # "W"/"Wc" -> (Level, cells inside (bool), fine grid)
+
+
+def roa_outcome_map(
+    c: _MapCase, study: Study, out: Path, lyap: dict[tuple, dict[str, Any]]
+) -> tuple[Path, list[_Panel]]:
+    """The outcome classes over one case's maps, the boundary between classes (cell sides)
+    and the Lyapunov estimates (level-set edges on the map's slice) drawn over them."""
     from matplotlib.colors import ListedColormap
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    cmap = ListedColormap([OUTCOME_COLOR[o] for o in OUTCOMES])
-    code = {o: i for i, o in enumerate(OUTCOMES)}
+    classes = outcome_classes(c.data["outcome"])
+    cmap = ListedColormap([_outcome_color(o, i) for i, o in enumerate(classes)])
+    code = {o: i for i, o in enumerate(classes)}
     t_f = study.doc["sweep"]["overrides"]["t_final"]
     title = f"Region of attraction (t_final = {t_f:g} s, tol {study.tol:g})"
     fig, axes, panels = _grid_of_panels(c, title, 3.3)
+    period = MAP_AXES.get(c.x, (c.x, None))[1]
+    drawn: dict[str, Any] = {}
+    info = []
     for ax, v, p, tau, m in panels:
-        xs, ys, grid = _panel(c.data, m, [code[o] for o in c.data["outcome"][m]], c.y)
-        ax.pcolormesh(xs, ys, grid, cmap=cmap, vmin=-0.5, vmax=2.5, shading="nearest")
-        for inside, style in ((grid == 0, "-"), (grid < 2, "--")):  # converged; bounded
-            if xs.size > 1 and ys.size > 1 and inside.any() and (~inside).any():
-                ax.contour(xs, ys, inside.astype(float), levels=[0.5], colors="k",
-                           linewidths=1.2, linestyles=style)  # fmt: skip
+        labels = c.data["outcome"][m]
+        xs, ys, grid = _panel(c.data, m, labels, c.x, c.y)
+        codes = np.array([[np.nan if g is None else code[g] for g in row] for row in grid])
+        ax.pcolormesh(*_wrapped(xs, ys, codes, period), cmap=cmap, vmin=-0.5,
+                      vmax=len(classes) - 0.5, shading="nearest")  # fmt: skip
+        edges = find_boundaries(xs, ys, grid, period)
+        if _draw_edges(ax, edges, xs, ys):
+            drawn["edge"] = Line2D([], [], color="k", linewidth=1.4, label="class boundary")
+        est = lyap.get((c.name, v, p, tau), {})
+        for fname, style in LYAP_STYLE.items():
+            if fname not in est or est[fname]["fine"] is None:
+                continue
+            fx, fy, fz = est[fname]["fine"]
+            level = est[fname]["level"].c
+            if level > 0 and np.nanmin(fz) < level < np.nanmax(fz):
+                ax.contour(fx, fy, fz, levels=[level], colors=style["color"],
+                           linestyles=style["linestyle"], linewidths=1.6, zorder=4)  # fmt: skip
+                drawn[fname] = Line2D([], [], **style, linewidth=1.6, label=LYAP_LABEL[fname])
         if c.paper is not None:
             mark_paper(ax, *c.paper, "Section V start")
-        frac = float(np.mean(c.data["outcome"][m] == "converged"))
+            drawn["paper"] = ax.collections[-1]
+        frac = float(np.mean(labels == "converged"))
         ax.set_title(f"{_law(v)}, {p}, τ_max {tau_label(tau)}: {frac:.0%} conv.", fontsize=9)
-    handles = [Patch(color=OUTCOME_COLOR[o], label=o) for o in OUTCOMES]
-    if c.paper is not None:
-        handles.append(axes[0, 0].collections[-1])
-    handles.append(Line2D([], [], color="k", label="converged boundary"))
-    handles.append(Line2D([], [], color="k", linestyle="--", label="diverged boundary"))
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8,
-               bbox_to_anchor=(0.5, -0.01))  # fmt: skip
-    fig.get_layout_engine().set(rect=(0, 0.04, 1, 0.96))
-    return save(fig, out / f"roa_map_{c.name}.png")
+        info.append(_Panel(c.name, v, p, tau, classes, edges, est))
+    handles = [Patch(color=_outcome_color(o, i), label=o) for i, o in enumerate(classes)]
+    handles += [drawn[k] for k in ("paper", "edge", *LYAP_STYLE) if k in drawn]
+    fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 5), fontsize=8,
+               bbox_to_anchor=(0.5, 0.0))  # fmt: skip
+    return save(fig, out / f"roa_map_{c.name}.png"), info
+
+
+#: the Lyapunov estimates drawn over the maps
+LYAP_STYLE = {
+    "Wc": {"color": "#1f3fff", "linestyle": "-"},
+    "W": {"color": "#ff00ff", "linestyle": ":"},
+}
+LYAP_LABEL = {
+    "Wc": "Lyapunov estimate: W + ½zᵀM̄z < c (real loop, τ limit)",
+    "W": "W < c (kinematic loop, z = 0)",
+}
+
+
+def _affine_fit(c: _MapCase, m: np.ndarray) -> np.ndarray | None:
+    """The initial fields (x0, y0, phi0_deg, v0, omega0) as an affine function of the map's
+    axes, fitted on the runs ``m`` (3 x 5 coefficients); None when they are not affine in
+    them (the map is then not a slice the estimate can be drawn on)."""
+    a = np.column_stack([c.data[c.x][m], c.data[c.y][m], np.ones(int(m.sum()))])
+    b = np.column_stack([c.data[k][m] for k in INITIAL_FIELDS])
+    coef, *_ = np.linalg.lstsq(a, b, rcond=None)
+    if np.max(np.abs(a @ coef - b)) > 1e-6 * max(1.0, float(np.max(np.abs(b)))):
+        return None
+    return coef
+
+
+INITIAL_FIELDS = ("x0", "y0", "phi0_deg", "v0", "omega0")
+FINE = 121  # points per axis of the grid the level-set edges are drawn from
+
+
+def lyapunov_estimates(
+    cases: list[_MapCase], study: Study, n: int, seed: int
+) -> tuple[dict[tuple, dict[str, Any]], list[list[Any]]]:
+    """Per (case, variant, point, tau_max) with a law that has W: each estimate's level
+    (:class:`~wmr_sym.studies.lyapunov.ClosedLoopLyapunov`, the box covering every map's
+    initial state), which of the map's cells it holds and its function on a fine grid of
+    the map; and the CSV rows (the ratio of estimated to simulated converged area)."""
+    from wmr_sym.run.sweep import plan
+    from wmr_sym.studies.lyapunov import LYAPUNOV_LAWS, Box, ClosedLoopLyapunov, initial_state
+
+    scen: dict[tuple, Any] = {}
+    for st in study.structures:
+        if st.variant in LYAPUNOV_LAWS and (st.case, st.variant, st.point, st.tau_max) not in scen:
+            scen[(st.case, st.variant, st.point, st.tau_max)] = plan(st.spec).scenario
+    states: dict[tuple, np.ndarray] = {}
+    for c in cases:
+        for (v, p, tau), m in groups(c.data, ("variant", "point", "tau_max")):
+            if (c.name, v, p, tau) in scen:
+                sc = scen[(c.name, v, p, tau)]
+                init = {k: c.data[k][m] for k in INITIAL_FIELDS}
+                states[(c.name, v, p, tau)] = initial_state(sc, v, _a(sc, p), init)
+    if not states:
+        return {}, []
+    allx = np.abs(np.vstack(list(states.values())))
+    box = Box(1.05 * float(np.max(allx[:, :2])), 1.05 * float(np.max(allx[:, 3])),
+              1.05 * float(np.max(allx[:, 4])))  # fmt: skip
+    levels: dict[tuple, tuple] = {}
+    out: dict[tuple, dict[str, Any]] = {}
+    rows = []
+    for c in cases:
+        for (v, p, tau), m in groups(c.data, ("variant", "point", "tau_max")):
+            key = (c.name, v, p, tau)
+            if key not in states:
+                continue
+            sc = scen[key]
+            same = (v, p, tau, tuple(sc.k), tuple(sc.K), tuple(sc.p), sc.robot,
+                    sc.reference["v_r"], sc.reference.get("omega_r"))  # fmt: skip
+            if same not in levels:  # one search per law and loop, shared by the cases
+                L = ClosedLoopLyapunov(v, sc, _a(sc, p), tau)
+                levels[same] = (L, L.levels(box, n, seed))
+            L, found = levels[same]
+            coef = _affine_fit(c, m)
+            val0 = L(states[key])
+            conv = c.data["outcome"][m] == "converged"
+            out[key] = {}
+            for fname, lv in found.items():
+                inside = val0[fname] < lv.c
+                fine = None
+                if coef is not None and lv.c > 0:
+                    fx = np.linspace(c.data[c.x][m].min(), c.data[c.x][m].max(), FINE)
+                    fy = np.linspace(c.data[c.y][m].min(), c.data[c.y][m].max(), FINE)
+                    gx, gy = np.meshgrid(fx, fy)
+                    pts = np.column_stack([gx.ravel(), gy.ravel(), np.ones(gx.size)]) @ coef
+                    init = {k: pts[:, i] for i, k in enumerate(INITIAL_FIELDS)}
+                    fz = L(initial_state(sc, v, _a(sc, p), init))[fname].reshape(gx.shape)
+                    fine = (fx, fy, fz)
+                out[key][fname] = {"level": lv, "inside": inside, "fine": fine}
+                est, sim = float(np.mean(inside)), float(np.mean(conv))
+                rows.append([c.name, v, p, tau, fname, lv.c, lv.limited_by, lv.n, lv.violations,
+                             est, sim, est / sim if sim > 0 else math.nan,
+                             int(np.sum(inside & ~conv))])  # fmt: skip
+    return out, rows
+
+
+LYAP_COLUMNS = ["case", "variant", "point", "tau_max", "function", "level", "limited_by",
+                "samples", "violations", "estimate_fraction", "converged_fraction",
+                "ratio", "inside_not_converged"]  # fmt: skip
+
+
+def _a(sc: Any, point: str) -> float:
+    """The tracked point's offset ahead of C_c (m): 0 at C_c, the robot's d at the axle."""
+    from wmr_sym.model.loader import parameters
+
+    return 0.0 if point == "com" else float(sc.p[list(parameters(sc.robot)).index("d")])
+
+
+BOUNDARY_COLUMNS = ["case", "variant", "point", "tau_max", "x_axis", "y_axis", *EDGE_COLUMNS]
+
+
+def _level_words(lv: Any) -> str:
+    if lv.limited_by == "origin":
+        return "none (the rate rises arbitrarily near e = 0)"
+    if lv.limited_by == "box":
+        return f"≥ {lv.c:.3g} (fills the sampled box)"
+    return f"{lv.c:.3g}"
 
 
 def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tuple[str, list[Path]]:
-    """Per case: outcome and final-error maps, the fraction converged per law x point x
-    limit (all in roa_fractions.csv) and the steady offset."""
-    rows = roa_fractions(data)
+    """Per case: outcome maps with their boundaries and Lyapunov estimates, final-error
+    maps, the fraction of each class per law x point x limit (roa_fractions.csv), the
+    boundaries (roa_boundaries.csv) and the estimates (roa_lyapunov.csv)."""
+    classes = outcome_classes(data["outcome"])
+    rows = roa_fractions(data, classes)
     _write_csv(
-        out / "roa_fractions.csv", ["case", "variant", "point", "tau_max", "runs", *OUTCOMES], rows
+        out / "roa_fractions.csv", ["case", "variant", "point", "tau_max", "runs", *classes], rows
     )
     along0, _, phi0 = paper_start()
-    body, figures = [], []
-    for c in _map_cases(data, study):
-        figures += [roa_outcome_map(c, study, out), roa_error_map(c, out)]
-        taus = sorted(set(c.data["tau_max"].tolist()))
+    cases = _map_cases(data, study)
+    n_samples = int(study.get("lyapunov_samples", 20000))
+    lyap, lyap_rows = lyapunov_estimates(
+        cases, study, n_samples, int(study.doc["sweep"].get("seed", 0))
+    )
+    _write_csv(out / "roa_lyapunov.csv", LYAP_COLUMNS, lyap_rows)
+    body, figures, edge_csv = [], [], []
+    for c in cases:
+        png, panels = roa_outcome_map(c, study, out, lyap)
+        figures += [png, roa_error_map(c, study, out)]
+        for pn in panels:
+            edge_csv += [[c.name, pn.variant, pn.point, pn.tau_max, c.x, c.y, *r]
+                         for r in edge_rows(pn.edges)]  # fmt: skip
         lookup = {(r[1], r[2], r[3]): r for r in rows if r[0] == c.name}
-        head = ["law", "point", *(f"converged, τ_max {tau_label(t)}" for t in taus)]
-        head += [f"offset / diverged, τ_max {tau_label(t)}" for t in taus]
-        table = []
-        for v in dict.fromkeys(c.data["variant"].tolist()):
-            for p in dict.fromkeys(c.data["point"].tolist()):
-                r = [lookup[(v, p, t)] for t in taus]
-                table.append(
-                    [_law(v), p, *(f"{x[5]:.1%}" for x in r)]
-                    + [f"{x[6]:.1%} / {x[7]:.1%}" for x in r]
-                )
-        offsets = [
-            [_law(v), p, tau_label(tau), float(np.median(c.data["error_final"][m])),
-             float(np.max(c.data["error_final"][m]))]
-            for (v, p, tau), m in groups(c.data, ("variant", "point", "tau_max"))
-        ]  # fmt: skip
+        head = ["law", "point", "τ_max", "runs", *classes]
+        table = [[_law(r[1]), r[2], tau_label(r[3]), r[4], *(f"{x:.1%}" for x in r[5:])]
+                 for r in rows if r[0] == c.name]  # fmt: skip
+        bnd = [[_law(pn.variant), pn.point, tau_label(pn.tau_max),
+                describe(pn.edges, [*c.data["outcome"][(c.data["variant"] == pn.variant)
+                         & (c.data["point"] == pn.point) & (c.data["tau_max"] == pn.tau_max)]],
+                         _short(c.x), _short(c.y))]
+               for pn in panels]  # fmt: skip
+        est = [[_law(r[1]), r[2], tau_label(r[3]), r[4], _level_words(lyap[tuple(r[:4])][r[4]]["level"]),
+                f"{r[9]:.1%}", f"{r[10]:.1%}", r[11], r[12]]
+               for r in lyap_rows if r[0] == c.name]  # fmt: skip
         n_grid = next(iter(lookup.values()))[4]
         body += [
-            f"## Fraction of the initial-error grid that converges: {c.label}",
+            f"## Outcome over the initial-error grid: {c.label}",
             "",
-            f"{n_grid} initial errors per panel: φ̃₀ ∈ (−180°, 180°] × {c.y_label[8:-4]} of "
-            "C_c from the reference's start (the reference starting at the origin along +x).",
+            f"{n_grid} initial states per panel: {c.x_label} × {c.y_label} "
+            "(the reference starting at the origin along +x; the pose is C_c's).",
             "",
             md_table(head, table),
             "",
             f"![ROA maps](roa_map_{c.name}.png)",
             "",
-            f"Final position error over the grid (the steady offset), {c.label}:",
+            "Boundaries (where the class changes between neighbouring cells; ± half the grid "
+            "spacing, i.e. the change lies between the two cells; every edge in "
+            "`roa_boundaries.csv`):",
             "",
-            md_table(
-                ["law", "point", "τ_max", "median |e_xy|(t_f) (m)", "max |e_xy|(t_f) (m)"],
-                offsets,
-            ),
-            "",
-            f"![final error maps](roa_error_{c.name}.png)",
+            md_table(["law", "point", "τ_max", "boundary"], bnd),
             "",
         ]
+        if est:
+            body += [
+                "Lyapunov estimates (largest level c of the function inside which its rate "
+                "along the loop is < 0, by seeded sampling of the state (e, z); drawn on the "
+                "map's slice), their share of the map against the simulated converged share "
+                "(`roa_lyapunov.csv`):",
+                "",
+                md_table(
+                    [
+                        "law",
+                        "point",
+                        "τ_max",
+                        "function",
+                        "level c",
+                        "estimate (map share)",
+                        "converged (map share)",
+                        "ratio estimate / converged",
+                        "cells inside, not converged",
+                    ],
+                    est,
+                ),  # fmt: skip
+                "",
+            ]
+        body += [f"![final error maps](roa_error_{c.name}.png)", ""]
+    _write_csv(out / "roa_boundaries.csv", BOUNDARY_COLUMNS, edge_csv)
     body.insert(0, f"Section V's start is φ̃₀ = {phi0:g}°, C_c {abs(along0):.2f} m behind the "
                 "reference (★ on the along-track maps).\n")  # fmt: skip
     return "\n".join(body), figures
+
+
+def _short(col: str) -> str:
+    return {"phi_err0_deg": "φ̃₀ (deg)", "e0_along": "along (m)", "e0_lateral": "lateral (m)",
+            "v0": "v₀ (m/s)", "omega0": "ω₀ (rad/s)"}.get(col, col)  # fmt: skip
 
 
 # --------------------------------------------------------------------------------------

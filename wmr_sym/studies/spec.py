@@ -35,7 +35,10 @@ STUDY_KEYS = {
     "limit": "N m: the torque limit of the laws x criteria table",
     "settle_band": "m: settled once the position error stays below it",
     "only": "the cases to run (default: all)",
-    "map_y": "roa: the column of a case's maps' vertical axis (e0_along, e0_lateral)",
+    "map_x": "roa: the column of a case's maps' horizontal axis (default phi_err0_deg; "
+    "e0_along, e0_lateral, v0, omega0)",
+    "map_y": "roa: the column of a case's maps' vertical axis (default e0_along)",
+    "lyapunov_samples": "roa: seeded samples of the state per Lyapunov level-set search",
     "paper_on_map": "roa: true when Section V's start lies on the case's maps (marked)",
     "laws_table": "true: write the laws x criteria table (laws.csv) on the paper scenario",
     "nmpc_cases": "table case = scenario: NMPC runs added to those cases (when the schema has "

@@ -1,0 +1,127 @@
+"""Boundaries on a study's maps: where the outcome class changes between neighbouring grid
+cells (issue 20, item 2).
+
+Generic over the outcome labels (any strings: converged, offset, limit_cycle, slow,
+diverged, ...): a boundary edge joins two neighbouring cells of a 2-D grid (a 1-D sweep
+is a grid with one row) whose labels differ; the class changes somewhere between the two
+cell centres, so the edge's uncertainty is the grid spacing along it. An axis may be
+periodic (the heading error on (-180, 180]: its first and last values are neighbours).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: what a panel with one class and no boundary is, in words
+NO_BOUNDARY = {
+    "converged": "globally attractive on the grid",
+    "diverged": "diverges everywhere on the grid",
+}
+
+
+@dataclass(frozen=True)
+class Edge:
+    """One boundary edge: the cells (x_lo, y_lo) and (x_hi, y_hi) are neighbours along
+    ``axis`` ("x" or "y") with classes ``a`` (at lo) and ``b`` (at hi); the class changes
+    between them, at ``mid`` +- ``spacing``/2 along that axis."""
+
+    a: str
+    b: str
+    axis: str
+    x_lo: float
+    x_hi: float
+    y_lo: float
+    y_hi: float
+    spacing: float
+
+    @property
+    def pair(self) -> tuple[str, str]:
+        """The two classes, sorted (the boundary between them has no direction)."""
+        return (min(self.a, self.b), max(self.a, self.b))
+
+    @property
+    def mid(self) -> tuple[float, float]:
+        return ((self.x_lo + self.x_hi) / 2, (self.y_lo + self.y_hi) / 2)
+
+
+def _spacing(v: np.ndarray) -> np.ndarray:
+    """Spacing between neighbours of the sorted axis values (len - 1)."""
+    return np.diff(v)
+
+
+def find_boundaries(
+    xs: np.ndarray, ys: np.ndarray, labels: np.ndarray, periodic_x: float | None = None
+) -> list[Edge]:
+    """Every boundary edge of the grid ``labels`` (shape (len(ys), len(xs)), object or str;
+    None or "" = no run there, never part of a boundary) with sorted axis values ``xs``,
+    ``ys``. ``periodic_x``: the period of x (e.g. 360 for a heading in degrees) when its
+    first and last values are neighbours (their gap, period - range, is then a spacing)."""
+    xs, ys = np.asarray(xs, float), np.asarray(ys, float)
+    g = np.asarray(labels, dtype=object)
+    if g.shape != (ys.size, xs.size):
+        raise ValueError(f"labels have shape {g.shape}, expected {(ys.size, xs.size)}")
+    edges: list[Edge] = []
+
+    def add(i0: int, j0: int, i1: int, j1: int, axis: str, spacing: float) -> None:
+        a, b = g[i0, j0], g[i1, j1]
+        if a in (None, "") or b in (None, "") or a == b:
+            return
+        edges.append(Edge(str(a), str(b), axis, xs[j0], xs[j1], ys[i0], ys[i1], float(spacing)))
+
+    dx, dy = _spacing(xs), _spacing(ys)
+    for i in range(ys.size):
+        for j in range(xs.size - 1):
+            add(i, j, i, j + 1, "x", dx[j])
+        if periodic_x is not None and xs.size > 1:
+            wrap = periodic_x - (xs[-1] - xs[0])
+            if 0 < wrap <= 1.5 * float(np.max(dx)):  # the axis closes on itself
+                add(i, xs.size - 1, i, 0, "x", wrap)
+    for i in range(ys.size - 1):
+        for j in range(xs.size):
+            add(i, j, i + 1, j, "y", dy[i])
+    return edges
+
+
+def describe(edges: list[Edge], classes: list[str], x_name: str, y_name: str | None = None) -> str:
+    """The boundary of one panel in words: per pair of classes, the number of cell edges and
+    the range of the boundary's midpoints on each axis, +- half the largest spacing across
+    it; or, with no boundary, what the one class means (:data:`NO_BOUNDARY`)."""
+    present = [c for c in dict.fromkeys(classes) if c not in (None, "")]
+    if not edges:
+        if len(present) == 1:
+            one = str(present[0])
+            return NO_BOUNDARY.get(one, f"{one} everywhere on the grid") + " (no boundary)"
+        return "no boundary"
+    parts = []
+    pairs = sorted({e.pair for e in edges})
+    for pair in pairs:
+        mine = [e for e in edges if e.pair == pair]
+        mx = np.array([e.mid[0] for e in mine])
+        my = np.array([e.mid[1] for e in mine])
+        sx = max([e.spacing for e in mine if e.axis == "x"], default=0.0)
+        sy = max([e.spacing for e in mine if e.axis == "y"], default=0.0)
+        where = f"{x_name} {_span(mx, sx)}"
+        if y_name is not None:
+            where += f", {y_name} {_span(my, sy)}"
+        parts.append(f"{pair[0]} | {pair[1]}: {len(mine)} cell edges at {where}")
+    return "; ".join(parts)
+
+
+def _span(v: np.ndarray, spacing: float) -> str:
+    lo, hi = float(np.min(v)), float(np.max(v))
+    rng = f"{lo:.3g}" if np.isclose(lo, hi) else f"{lo:.3g} … {hi:.3g}"
+    return rng + (f" (± {spacing / 2:.3g})" if spacing > 0 else "")
+
+
+def edge_rows(edges: list[Edge]) -> list[list[float | str]]:
+    """CSV rows of edges: class at lo, class at hi, axis, the two cells' coordinates, the
+    midpoint and the uncertainty (the spacing along the axis)."""
+    return [[e.a, e.b, e.axis, e.x_lo, e.x_hi, e.y_lo, e.y_hi, *e.mid, e.spacing] for e in edges]
+
+
+EDGE_COLUMNS = ["class_lo", "class_hi", "axis", "x_lo", "x_hi", "y_lo", "y_hi",
+                "x_mid", "y_mid", "spacing"]  # fmt: skip
+
+__all__ = ["EDGE_COLUMNS", "NO_BOUNDARY", "Edge", "describe", "edge_rows", "find_boundaries"]

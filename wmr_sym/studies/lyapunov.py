@@ -1,0 +1,250 @@
+"""A Lyapunov estimate of the region of attraction, beside the simulated one (issue 20, item 3).
+
+For a law with the paper's Lyapunov function W of (15) (``printed``, ``kanayama``,
+``composite``) two estimates, each the largest sub-level set {f < c} inside which
+df/dt < 0, found by seeded sampling (:func:`largest_level`):
+
+* ``W``: W(e) of (15) along the kinematic loop (V = V_c, z = 0): the paper's argument for
+  (14);
+* ``Wc``: W + 1/2 z^T Mbar z of (15) + (20) along the real loop V = V_c + z under the
+  applied torque, saturated at the panel's ``tau_max`` (the state is (e, z), 5-D).
+
+Every expression is derive's, read from ``generated/`` (``lyapunov``, ``lyapunov_rate``,
+``kinematic_control``, the law, ``tracking_error``, ``tracked_point``); nothing here is
+typed from the paper. Units: m, rad, m/s, rad/s; W in m^2 (k_y in 1/m^2), Wc in m^2 + J.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from wmr_sym.loop.controllers import controller
+from wmr_sym.loop.controllers.base import generated
+
+#: the laws that have the paper's W (the NMPC has none)
+LYAPUNOV_LAWS = ("printed", "kanayama", "composite")
+#: a sample whose function value is below this is the origin itself (no test of its rate)
+ORIGIN_LEVEL = 1e-12
+
+
+@dataclass(frozen=True)
+class Level:
+    """The largest level c of a function f with df/dt < 0 on {0 < f < c} among the samples.
+
+    ``limited_by``: ``"origin"`` (df/dt >= 0 arbitrarily near the origin: its gradient there
+    is not zero, or its Hessian has a positive eigenvalue; c = 0, no level set),
+    ``"rate"`` (a sample with df/dt >= 0 at f = c: the estimate's edge) or
+    ``"box"`` (no such sample below the smallest f on the sampled box's faces: the level set
+    fills the box, the estimate is the box's). ``n``: samples; ``violations``: samples
+    with df/dt >= 0 (origin excluded); ``witness``: the state where f = c with df/dt >= 0
+    (None when box-limited)."""
+
+    c: float
+    limited_by: str
+    n: int
+    violations: int
+    box_level: float
+    witness: tuple[float, ...] | None = None
+
+
+def rises_near_origin(grad: np.ndarray, hess: np.ndarray, rtol: float = 1e-9) -> bool:
+    """True when a rate df/dt with value 0 at the origin is positive at points arbitrarily
+    near it: its gradient there is not zero, or its Hessian has a positive eigenvalue
+    (relative to the Hessian's largest |eigenvalue|). A semidefinite Hessian (e.g.
+    -k_x e_x^2, zero along e_x = 0) is not a rise: LaSalle's case."""
+    grad, hess = np.asarray(grad, float).ravel(), np.asarray(hess, float)
+    eig = np.linalg.eigvalsh((hess + hess.T) / 2)
+    scale = max(float(np.max(np.abs(eig))), 1.0)
+    if not (np.all(np.isfinite(grad)) and np.all(np.isfinite(eig))):
+        return True
+    return bool(np.max(np.abs(grad)) > rtol * scale or eig[-1] > rtol * scale)
+
+
+def largest_level(
+    f: np.ndarray,
+    fdot: np.ndarray,
+    box_level: float,
+    states: np.ndarray | None = None,
+    origin_rises: bool = False,
+) -> Level:
+    """The largest c with fdot < 0 at every sample where 0 < f < c, at most ``box_level``
+    (the smallest f on the faces of the sampled box, beyond which the samples say nothing);
+    0 when ``origin_rises`` (:func:`rises_near_origin`: no level set at all).
+
+    ``f``, ``fdot``: the function and its rate along the loop at N samples; ``states`` (N, n)
+    only to report the witness. Non-finite rates count as violations (unknown is not < 0).
+    """
+    f, fdot = np.asarray(f, float), np.asarray(fdot, float)
+    bad = ~(fdot < 0) & (f > ORIGIN_LEVEL)
+    n_bad = int(bad.sum())
+    if origin_rises:
+        return Level(0.0, "origin", f.size, n_bad, float(box_level))
+    if n_bad and float(np.min(f[bad])) < box_level:
+        i = int(np.flatnonzero(bad)[np.argmin(f[bad])])
+        w = None if states is None else tuple(float(x) for x in states[i])
+        return Level(float(f[i]), "rate", f.size, n_bad, float(box_level), w)
+    return Level(float(box_level), "box", f.size, n_bad, float(box_level))
+
+
+@dataclass(frozen=True)
+class Box:
+    """The sampled box: |e_x|, |e_y| <= e_max (m), e_phi in (-pi, pi] (a circle: no face),
+    |z_v| <= zv_max (m/s), |z_omega| <= zw_max (rad/s)."""
+
+    e_max: float
+    zv_max: float
+    zw_max: float
+
+    @property
+    def half_widths(self) -> np.ndarray:
+        return np.array([self.e_max, self.e_max, math.pi, self.zv_max, self.zw_max])
+
+
+def sample_states(box: Box, n: int, seed: int, with_z: bool = True) -> np.ndarray:
+    """(n, 5) seeded states (e, z): half uniform in the box, half on rays from the origin at
+    radii spread log-uniformly over 1e-5 .. 1 of the box (small levels are resolved too).
+    ``with_z = False``: z = 0 (the kinematic loop)."""
+    rng = np.random.default_rng(seed)
+    h = box.half_widths
+    n_box = n // 2
+    uni = rng.uniform(-1.0, 1.0, (n_box, 5))
+    d = rng.normal(size=(n - n_box, 5))
+    d /= np.max(np.abs(d), axis=1, keepdims=True)  # on the unit box's surface
+    rays = d * 10.0 ** rng.uniform(-5.0, 0.0, (n - n_box, 1))
+    x = np.vstack([uni, rays]) * h
+    if not with_z:
+        x[:, 3:] = 0.0
+    return x
+
+
+def face_states(states: np.ndarray, box: Box, with_z: bool = True) -> np.ndarray:
+    """The samples pushed onto each face of the box in turn (e_x, e_y, and z_v, z_omega when
+    ``with_z``), both signs: where the box's smallest level is read."""
+    h = box.half_widths
+    out = []
+    for i in (0, 1, 3, 4) if with_z else (0, 1):
+        for sign in (-1.0, 1.0):
+            s = states.copy()
+            s[:, i] = sign * h[i]
+            out.append(s)
+    return np.vstack(out)
+
+
+class ClosedLoopLyapunov:
+    """W, Wc and their rates for one law, tracked point and torque limit, as a function of
+    the state (e, z) at the reference's constant V_r (the unicycle of the scenario).
+
+    ``sc``: the prepared scenario (its params, gains, reference); ``a``: the tracked point,
+    m ahead of C_c (0: C_c, d: the axle); ``tau_max``: N m per wheel, 0 = none.
+    """
+
+    def __init__(self, variant: str, sc: Any, a: float, tau_max: float) -> None:
+        if variant not in LYAPUNOV_LAWS:
+            raise ValueError(
+                f"variant = {variant!r}: no Lyapunov function (one of {LYAPUNOV_LAWS})"
+            )
+        law = controller(variant)
+        robot = sc.robot
+        k = law.gains_used(sc.k)
+        p = list(sc.p)
+        V_r = [float(sc.reference["v_r"]), float(sc.reference.get("omega_r", 0.0))]
+        e, z = ca.SX.sym("e", 3), ca.SX.sym("z", 2)
+        q = pose_from_error(e, a)
+        V = generated("kinematic_control", robot)(e=e, V_r=V_r, k=k)["V_c"] + z
+        tau = generated(law.law, robot)(
+            q=q, V=V, q_r=ca.DM.zeros(3), V_r=V_r, Vdot_r=ca.DM.zeros(2), k=k, K=list(sc.K), p=p,
+            a=a,
+        )["tau"]  # fmt: skip
+        if tau_max > 0:
+            tau = ca.fmin(ca.fmax(tau, -tau_max), tau_max)
+        lyap = generated("lyapunov", robot)(e=e, z=z, q=q, k=k, p=p)
+        rate = generated("lyapunov_rate", robot)(
+            e=e, z=z, tau=tau, q=q, V_r=V_r, Vdot_r=ca.DM.zeros(2), k=k, p=p, a=a
+        )
+        x = ca.vertcat(e, z)
+        outs = [lyap["W"], lyap["Wc"], rate["Wdot"], rate["Wcdot"]]
+        self._f = ca.Function("lyapunov_state", [x], outs)
+        Wdot0 = ca.substitute(rate["Wdot"], z, ca.DM.zeros(2))  # the kinematic loop
+        hW, gW = ca.hessian(Wdot0, e)
+        hc, gc = ca.hessian(rate["Wcdot"], x)
+        at0 = ca.Function("origin", [x], [gW, hW, gc, hc])(ca.DM.zeros(5))
+        g_w, h_w, g_c, h_c = (np.asarray(v) for v in at0)
+        self.origin_rises = {
+            "W": rises_near_origin(g_w, h_w),
+            "Wc": rises_near_origin(g_c, h_c),
+        }
+        self.variant, self.a, self.tau_max = variant, a, tau_max
+
+    def __call__(self, states: np.ndarray) -> dict[str, np.ndarray]:
+        """W, Wc, Wdot, Wcdot at states (N, 5) = (e_x, e_y, e_phi, z_v, z_omega)."""
+        x = np.asarray(states, float).reshape(-1, 5)
+        out = self._f.map(x.shape[0])(x.T)
+        return {
+            k: np.asarray(v).ravel() for k, v in zip(("W", "Wc", "Wdot", "Wcdot"), out, strict=True)
+        }
+
+    def levels(self, box: Box, n: int = 20000, seed: int = 0) -> dict[str, Level]:
+        """The two estimates: ``W`` on the kinematic loop (z = 0), ``Wc`` on the real loop."""
+        out = {}
+        for name, with_z in (("W", False), ("Wc", True)):
+            x = sample_states(box, n, seed, with_z)
+            val = self(x)
+            faces = self(face_states(x[: max(1, n // 8)], box, with_z))
+            f, fdot = (val["W"], val["Wdot"]) if name == "W" else (val["Wc"], val["Wcdot"])
+            box_level = float(np.min(faces[name]))
+            out[name] = largest_level(f, fdot, box_level, x, self.origin_rises[name])
+        return out
+
+
+def pose_from_error(e: Any, a: float) -> Any:
+    """The robot's pose q = [x, y, phi] (C_c) whose tracked point a ahead of C_c has the
+    error e (12) against the reference pose q_r = 0: phi = -e_phi, the point at
+    -R(phi)^T [e_x, e_y], C_c a behind it (SX or numpy, one state)."""
+    phi = -e[2]
+    c, s = ca.cos(phi), ca.sin(phi)
+    x_p = -(c * e[0] - s * e[1])
+    y_p = -(s * e[0] + c * e[1])
+    return ca.vertcat(x_p - a * c, y_p - a * s, phi)
+
+
+def initial_state(sc: Any, variant: str, a: float, init: dict[str, np.ndarray]) -> np.ndarray:
+    """The states (N, 5) = (e, z) at t = 0 of runs with the initial fields ``init`` (x0, y0,
+    phi0_deg, v0, omega0 arrays) against the scenario's reference start: e by (12) at the
+    tracked point a, z = V0 - V_c(e)."""
+    law = controller(variant)
+    robot = sc.robot
+    ref = sc.reference
+    q_r = [float(ref["x0"]), float(ref["y0"]), math.radians(float(ref["phi0_deg"]))]
+    V_r = [float(ref["v_r"]), float(ref.get("omega_r", 0.0))]
+    q = ca.SX.sym("q", 3)
+    V0 = ca.SX.sym("V", 2)
+    e = generated("tracking_error", robot)(
+        q=generated("tracked_point", robot)(q=q, a=a)["q_P"], q_r=q_r
+    )["e"]
+    z = V0 - generated("kinematic_control", robot)(e=e, V_r=V_r, k=law.gains_used(sc.k))["V_c"]
+    f = ca.Function("state0", [q, V0], [ca.vertcat(e, z)])
+    n = len(init["x0"])
+    qs = np.vstack([init["x0"], init["y0"], np.radians(init["phi0_deg"])])
+    Vs = np.vstack([init["v0"], init["omega0"]])
+    x = np.asarray(f.map(n)(qs, Vs)).T
+    x[:, 2] = np.angle(np.exp(1j * x[:, 2]))  # e_phi on (-pi, pi]: W is 2 pi periodic
+    return x
+
+
+__all__ = [
+    "LYAPUNOV_LAWS",
+    "Box",
+    "ClosedLoopLyapunov",
+    "Level",
+    "face_states",
+    "initial_state",
+    "largest_level",
+    "pose_from_error",
+    "rises_near_origin",
+    "sample_states",
+]
