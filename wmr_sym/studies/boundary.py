@@ -84,15 +84,23 @@ def find_boundaries(
     return edges
 
 
-def describe(edges: list[Edge], classes: list[str], x_name: str, y_name: str | None = None) -> str:
+def describe(
+    edges: list[Edge],
+    classes: list[str],
+    x_name: str,
+    y_name: str | None = None,
+    none_words: dict[str, str] | None = None,
+) -> str:
     """The boundary of one panel in words: per pair of classes, the number of cell edges and
     the range of the boundary's midpoints on each axis, +- half the largest spacing across
-    it; or, with no boundary, what the one class means (:data:`NO_BOUNDARY`)."""
+    it; or, with no boundary, what the one class means (``none_words``, default
+    :data:`NO_BOUNDARY`)."""
     present = [c for c in dict.fromkeys(classes) if c not in (None, "")]
     if not edges:
         if len(present) == 1:
             one = str(present[0])
-            return NO_BOUNDARY.get(one, f"{one} everywhere on the grid") + " (no boundary)"
+            words = NO_BOUNDARY if none_words is None else none_words
+            return words.get(one, f"{one} everywhere on the grid") + " (no boundary)"
         return "no boundary"
     parts = []
     pairs = sorted({e.pair for e in edges})

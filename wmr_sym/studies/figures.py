@@ -33,6 +33,22 @@ OUTCOME_COLOR = {
     "diverged": "#e41a1c",
 }
 PAPER_STYLE = {"marker": "*", "s": 220, "color": "k", "zorder": 5}
+#: one law per line style, marker and z-order, so a law under another still shows (wide
+#: solid under hollow dashed squares under small dotted triangles)
+LAW_LINE = {
+    "printed": {"color": LAW_COLOR["printed"], "linestyle": "-", "linewidth": 3.0,
+                "marker": "o", "markersize": 8, "alpha": 0.6, "zorder": 2},
+    "kanayama": {"color": LAW_COLOR["kanayama"], "linestyle": "--", "linewidth": 2.0,
+                 "marker": "s", "markersize": 10, "markerfacecolor": "none",
+                 "markeredgewidth": 1.6, "zorder": 3},
+    "composite": {"color": LAW_COLOR["composite"], "linestyle": ":", "linewidth": 1.6,
+                  "marker": "^", "markersize": 5, "zorder": 4},
+    "nmpc": {"color": LAW_COLOR["nmpc"], "linestyle": "-.", "linewidth": 1.2, "marker": "D",
+             "markersize": 5, "zorder": 5},
+}  # fmt: skip
+#: the no-limit stars: the bigger under the smaller, so coinciding ones both show
+STAR_SIZE = {"printed": {"s": 420, "zorder": 5}, "kanayama": {"s": 260, "zorder": 6},
+             "composite": {"s": 110, "zorder": 7}, "nmpc": {"s": 60, "zorder": 8}}  # fmt: skip
 
 
 def figure(
@@ -529,6 +545,31 @@ def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tup
     return "\n".join(body), figures
 
 
+def line_boundaries(
+    data: Data, m: np.ndarray, axis: str, axis_name: str, extra: np.ndarray | None = None
+) -> tuple[list[list[Any]], list[list[Any]]]:
+    """Boundaries along one axis (a 1-D grid: the column ``axis`` of the runs ``m``), per law
+    x tracked point: Markdown rows (law, point, words) and CSV rows (law, point, axis,
+    edges). ``extra``: more runs (a mask) on the same axis, e.g. the nominal plant at 1."""
+    md, csv_rows = [], []
+    for (v, p), lp in groups(data, ("variant", "point")):
+        sel = (m | (np.zeros_like(m) if extra is None else extra)) & lp
+        if not (m & lp).any():
+            continue
+        xs, idx = np.unique(data[axis][sel], return_index=True)
+        labels = data["outcome"][sel][idx][None, :]
+        edges = find_boundaries(xs, np.zeros(1), labels)
+        words = describe(edges, list(labels.ravel()), axis_name, none_words=LINE_WORDS)
+        md.append([_law(v), p, words])
+        csv_rows += [[v, p, axis, *r] for r in edge_rows(edges)]
+    return md, csv_rows
+
+
+#: a one-start sweep with one class: what that class means there
+LINE_WORDS = {"converged": "converges at every value on the grid"}
+LINE_BOUNDARY_COLUMNS = ["variant", "point", "axis", *EDGE_COLUMNS]
+
+
 def _short(col: str) -> str:
     return {"phi_err0_deg": "φ̃₀ (deg)", "e0_along": "along (m)", "e0_lateral": "lateral (m)",
             "v0": "v₀ (m/s)", "omega0": "ω₀ (rad/s)"}.get(col, col)  # fmt: skip
@@ -578,24 +619,11 @@ def torque_report(
             for i, (col, ylabel) in enumerate(what):
                 y = data[col][m][order]
                 ax = axes[i, j]
-                ax.plot(
-                    tau[order][limited],
-                    y[limited],
-                    marker=LAW_MARKER[v],
-                    color=LAW_COLOR[v],
-                    label=_law(v),
-                )
-                if none.any():  # no limit: drawn at its own peak torque (the paper's point)
+                ax.plot(tau[order][limited], y[limited], label=_law(v), **LAW_LINE[v])
+                if none.any():  # no limit: drawn at its own peak torque
                     x0 = data["peak_tau"][m][order][none][0]
-                    ax.scatter(
-                        [x0],
-                        [y[none][0]],
-                        marker="*",
-                        s=160,
-                        color=LAW_COLOR[v],
-                        edgecolor="k",
-                        zorder=5,
-                    )
+                    ax.scatter([x0], [y[none][0]], marker="*", color=LAW_COLOR[v],
+                               edgecolor="k", **STAR_SIZE[v])  # fmt: skip
                 ax.set_xscale("log")
                 ax.set_yscale("log" if col != "peak_tau" else "linear")
                 ax.set_ylabel(ylabel)
@@ -610,17 +638,18 @@ def torque_report(
                 strict=True,
             ):
                 curve_rows.append([v, p, t_, ef, er, pk, oc])
-    for ax in axes.flat:
-        ax.scatter([], [], marker="*", s=120, color="w", edgecolor="k",
-                   label="no limit (Kanayama at C_c: Section V)")  # fmt: skip
-        ax.legend(fontsize=7)
+    for j in range(len(points)):
+        for ax in axes[:, j]:
+            ax.scatter([], [], marker="*", s=120, color="w", edgecolor="k",
+                       label="no limit, at its own peak torque (law's colour)")  # fmt: skip
+            ax.legend(fontsize=7)
     p0 = [r for r in curve_rows if r[2] == 0 and r[0] == "kanayama" and r[1] == "com"]
-    if p0:
-        axes[2, 0].annotate(
-            f"paper: {p0[0][5]:.1f} N·m at t = 0",
+    if p0 and "com" in points:
+        axes[2, points.index("com")].annotate(
+            f"Section V (Kanayama at C_c, no limit): {p0[0][5]:.1f} N·m at t = 0",
             (p0[0][5], p0[0][5]),
             textcoords="offset points",
-            xytext=(-120, -10),
+            xytext=(-260, -30),
             fontsize=8,
             arrowprops={"arrowstyle": "->"},
         )
@@ -630,6 +659,8 @@ def torque_report(
         ["variant", "point", "tau_max", "error_final", "error_rms", "peak_tau", "outcome"],
         curve_rows,
     )
+    tau_bnd, tau_csv = line_boundaries(data, lim & (data["tau_max"] > 0), "tau_max", "τ_max (N·m)")
+    _write_csv(out / "torque_boundaries.csv", LINE_BOUNDARY_COLUMNS, tau_csv)
     # gains trade-off
     gm = data["case"] == "gains"
     fig, axes = figure(
@@ -646,17 +677,21 @@ def torque_report(
         if not m.any():
             continue
         x, y = data["peak_tau"][m], data["error_rms"][m]
-        ax.scatter(
-            x, y, s=8, alpha=0.35, color=LAW_COLOR[v], label=f"{_law(v)} ({int(m.sum())} gain sets)"
-        )
+        st = LAW_LINE[v]
+        hollow = st.get("markerfacecolor") == "none"
+        ax.scatter(x, y, s=st["markersize"] ** 2 * 0.5, marker=st["marker"], alpha=0.5,
+                   facecolors="none" if hollow else st["color"], edgecolors=st["color"],
+                   zorder=st["zorder"], label=f"{_law(v)} ({int(m.sum())} gain sets)")  # fmt: skip
         order = np.argsort(x)
         front = np.minimum.accumulate(y[order])
         keep = np.r_[True, front[1:] < front[:-1]]
-        ax.step(x[order][keep], front[keep], where="post", color=LAW_COLOR[v], linewidth=1.5)
+        ax.step(x[order][keep], front[keep], where="post", color=st["color"],
+                linestyle=st["linestyle"], linewidth=st["linewidth"], zorder=st["zorder"],
+                label=f"{_law(v)}: best RMS at each peak torque")  # fmt: skip
         pg = _is_paper_gains(data, m)
         if pg.any():
             px, py = float(data["peak_tau"][pg][0]), float(data["error_rms"][pg][0])
-            ax.scatter([px], [py], marker="*", s=260, color=LAW_COLOR[v], edgecolor="k", zorder=6)
+            ax.scatter([px], [py], marker="*", color=LAW_COLOR[v], edgecolor="k", **STAR_SIZE[v])
             better = int(np.sum((x < px) & (y < py)))
             within = y[x <= float(study.get("limit", 20.0))]
             gain_rows.append(
@@ -710,6 +745,13 @@ def torque_report(
         md_table(head, rows),
         "",
         "![error against the torque limit](torque_limit.png)",
+        "",
+        "## Where the outcome changes along the torque limit",
+        "",
+        "Between neighbouring limits of the grid (± half their spacing; no limit left out; "
+        "every edge in `torque_boundaries.csv`):",
+        "",
+        md_table(["law", "point", "boundary"], tau_bnd),
         "",
         "## Gains trade-off",
         "",
@@ -885,7 +927,41 @@ def mismatch_report(
         "![mismatch](mismatch.png)",
         "",
     ]
+    body += mismatch_boundaries(data, study, out)
     return "\n".join(body), [png]
+
+
+def mismatch_boundaries(data: Data, study: Study, out: Path) -> list[str]:
+    """Where the outcome changes along each one-parameter case's factor (the nominal plant
+    at factor 1 included): Markdown lines; the edges in ``mismatch_boundaries.csv``."""
+    nominal = data["case"] == "nominal"
+    lines, csv_rows = [], []
+    for name, case in study.doc["case"].items():
+        grid = case.get("mismatch", {})
+        if len(grid) != 1 or "values" not in next(iter(grid.values())):
+            continue  # only cases that sweep one parameter over a list of factors
+        param = next(iter(grid))
+        col = f"mismatch_{param}"
+        m = (data["case"] == name) & (data["variant"] != "nmpc")
+        if not m.any() or col not in data:
+            continue
+        md, rows = line_boundaries(
+            data, m, col, f"{param} factor", nominal & np.isfinite(data[col])
+        )
+        lines += [
+            f"### {case.get('label', name)}",
+            "",
+            md_table(["law", "point", "boundary"], md),
+            "",
+        ]
+        csv_rows += [[name, *r] for r in rows]
+    _write_csv(out / "mismatch_boundaries.csv", ["case", *LINE_BOUNDARY_COLUMNS], csv_rows)
+    if not lines:
+        return []
+    head = ["## Where the outcome changes along each parameter's factor", "",
+            "Between neighbouring factors (the nominal plant at 1; ± half their spacing; every "
+            "edge in `mismatch_boundaries.csv`):", ""]  # fmt: skip
+    return head + lines
 
 
 REPORTS = {"roa": roa_report, "torque": torque_report, "mismatch": mismatch_report}
