@@ -156,23 +156,55 @@ def test_roa_summary_matches_table(small_runs):
     data = read_table(d / "roa.parquet")
     md = (d / "summary.md").read_text()
     study = load_study("roa", small=True)
-    assert set(data["case"]) == {"along", "lateral"}
-    for case in ("along", "lateral"):
+    assert set(data["case"]) == {"along", "lateral", "velocity"}
+    classes = [o for o in OUTCOMES if o in set(data["outcome"])]
+    for case in ("along", "lateral", "velocity"):
         label = study.doc["case"][case]["label"]
-        rows = {
-            (r[0], r[1]): r
-            for r in _rows(md, f"## Fraction of the initial-error grid that converges: {label}")
-        }
-        assert len(rows) == 6
-        taus = sorted(set(data["tau_max"].tolist()))
-        for v in ("printed", "kanayama", "composite"):
-            for p in ("com", "axle"):
-                for j, tau in enumerate(taus):
-                    m = (data["case"] == case) & (data["variant"] == v) & (data["point"] == p)
-                    m &= data["tau_max"] == tau
-                    frac = np.mean(data["outcome"][m] == "converged")
-                    assert rows[(_law(v), p)][2 + j] == f"{frac:.1%}"
-    assert (d / "roa_map_along.png").is_file() and (d / "roa_error_lateral.png").is_file()
+        rows = _rows(md, f"## Outcome over the initial-error grid: {label}")
+        assert len(rows) == 3 * 2 * 3  # law x point x torque limit
+        for r in rows:
+            v = {_law(x): x for x in ("printed", "kanayama", "composite")}[r[0]]
+            m = (data["case"] == case) & (data["variant"] == v) & (data["point"] == r[1])
+            m &= np.array([tau_label(t) == r[2] for t in data["tau_max"]])
+            assert r[3] == str(int(m.sum()))
+            for o, cell in zip(classes, r[4:], strict=True):
+                assert cell == f"{np.mean(data['outcome'][m] == o):.1%}"
+    assert (d / "roa_map_velocity.png").is_file() and (d / "roa_error_lateral.png").is_file()
+
+
+@needs_cc
+def test_roa_boundaries_and_lyapunov_tables(small_runs):
+    """Every boundary edge in roa_boundaries.csv joins two runs of the table with those
+    classes; each Lyapunov row's shares are the map's, and a level set never holds a cell
+    the simulation did not see converge unless the summary counts it."""
+    d = small_runs("roa")
+    data = read_table(d / "roa.parquet")
+    edges = read_table(d / "roa_boundaries.csv")
+    for i in range(len(edges["case"])):
+        m = (data["case"] == edges["case"][i]) & (data["variant"] == edges["variant"][i])
+        m &= (data["point"] == edges["point"][i]) & (data["tau_max"] == edges["tau_max"][i])
+        x, y = data[str(edges["x_axis"][i])], data[str(edges["y_axis"][i])]
+        for side in ("lo", "hi"):
+            at = m & np.isclose(x, edges[f"x_{side}"][i]) & np.isclose(y, edges[f"y_{side}"][i])
+            assert data["outcome"][at].tolist() == [edges[f"class_{side}"][i]]
+    lyap = read_table(d / "roa_lyapunov.csv")
+    assert set(lyap["function"]) == {"W", "Wc"} and set(lyap["variant"]) == {
+        "printed", "kanayama", "composite"}  # fmt: skip
+    for i in range(len(lyap["case"])):
+        m = (data["case"] == lyap["case"][i]) & (data["variant"] == lyap["variant"][i])
+        m &= (data["point"] == lyap["point"][i]) & (data["tau_max"] == lyap["tau_max"][i])
+        conv = float(np.mean(data["outcome"][m] == "converged"))
+        assert np.isclose(lyap["converged_fraction"][i], conv)
+        if lyap["limited_by"][i] == "origin":  # no level set: nothing inside
+            assert lyap["level"][i] == 0 and lyap["estimate_fraction"][i] == 0
+    # C_c: e = 0 is no equilibrium, so no level set of W or W + Vz (the rate rises near 0)
+    com = lyap["point"] == "com"
+    assert set(lyap["limited_by"][com]) == {"origin"}
+    # composite at the axle without a limit: d(W + Vz)/dt <= 0 on the whole box
+    comp = (lyap["variant"] == "composite") & (lyap["point"] == "axle") & (lyap["tau_max"] == 0)
+    assert set(lyap["limited_by"][comp & (lyap["function"] == "Wc")]) == {"box"}
+    md = (d / "summary.md").read_text()
+    assert "globally attractive on the grid" in md or "cell edges at" in md
 
 
 @needs_cc
@@ -216,24 +248,32 @@ def test_mismatch_summary_matches_table(small_runs):
 
 @needs_cc
 def test_summary_reads_the_table(small_runs, tmp_path):
-    """Mutation check: alter the table and the summary's number follows."""
+    """Mutation check: alter the table and the summary's numbers follow, boundary included."""
     d = tmp_path / "roa"
     shutil.copytree(small_runs("roa"), d)
     path = d / "roa.parquet"
     t = pq.read_table(path)
-    outcome = t.column("outcome").to_numpy(zero_copy_only=False).copy()
-    m = (t.column("variant").to_numpy(zero_copy_only=False) == "kanayama") & (
-        t.column("point").to_numpy(zero_copy_only=False) == "axle"
-    )
-    before = _rows((d / "summary.md").read_text(), "## Fraction")
-    outcome[m] = "diverged"
+    col = {k: t.column(k).to_numpy(zero_copy_only=False) for k in t.column_names}
+    outcome = col["outcome"].copy()
+    m = (col["variant"] == "kanayama") & (col["point"] == "axle") & (col["case"] == "along")
+    m &= col["tau_max"] == 0
+    heading = "## Outcome over the initial-error grid"
+    before = _rows((d / "summary.md").read_text(), heading)
+    upper = m & (col["e0_along"] > 0)  # the upper half of the map diverges
+    outcome[upper] = "diverged"
     t = t.set_column(t.column_names.index("outcome"), "outcome", pa.array(list(outcome)))
     pq.write_table(t, path)
     write_report(d)
-    after = _rows((d / "summary.md").read_text(), "## Fraction")
-    changed = [(b, a) for b, a in zip(before, after, strict=True) if b != a]
-    assert len(changed) == 1 and changed[0][1][0] == _law("kanayama") and changed[0][1][1] == "axle"
-    assert changed[0][1][2] == "0.0%" and changed[0][0][2] != "0.0%"
+    md = (d / "summary.md").read_text()
+    after = _rows(md, heading)
+    changed = [(b, a) for b, a in zip(before, after, strict=True) if b[:5] != a[:5]]
+    assert len(changed) == 1 and changed[0][1][:3] == [_law("kanayama"), "axle", "none"]
+    share = f"{np.mean(outcome[m] == 'converged'):.1%}"
+    assert changed[0][1][4] == share and changed[0][0][4] != share
+    bnd = {(r[0], r[1], r[2]): r[3] for r in _rows(md, "Boundaries (where the class changes")}
+    words = bnd[(_law("kanayama"), "axle", "none")]
+    n_x = len(np.unique(col["phi_err0_deg"][m]))  # one edge per heading, between two offsets
+    assert words.startswith(f"converged | diverged: {n_x} cell edges")
 
 
 # --------------------------------------------------------------------------------------

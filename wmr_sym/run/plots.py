@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -29,11 +29,15 @@ POINT_LABEL = {"com": "centre of mass C_c", "axle": "axle midpoint C_0"}
 #: variants drawn on one axis: distinguishable even where they coincide (wide solid under
 #: narrower dashed under thin dotted)
 VARIANT_STYLE = {
-    "printed": {"color": "C0", "linestyle": "-", "linewidth": 3.2, "alpha": 0.55},
-    "kanayama": {"color": "C1", "linestyle": "--", "linewidth": 2.0},
-    "composite": {"color": "C2", "linestyle": ":", "linewidth": 1.6},
-    "nmpc": {"color": "C3", "linestyle": "-", "linewidth": 1.0},
-}
+    "printed": {"color": "C0", "linestyle": "-", "linewidth": 3.2, "alpha": 0.55, "zorder": 2},
+    # sparse markers, staggered (start, spacing as fractions of the axes' diagonal), so a
+    # law drawn under another still shows where they coincide
+    "kanayama": {"color": "C1", "linestyle": "--", "linewidth": 2.0, "zorder": 3, "marker": "s",
+                 "markersize": 7, "markerfacecolor": "none", "markevery": (0.0, 0.08)},
+    "composite": {"color": "C2", "linestyle": ":", "linewidth": 1.6, "zorder": 4, "marker": "^",
+                  "markersize": 5, "markevery": (0.04, 0.08)},
+    "nmpc": {"color": "C3", "linestyle": "-", "linewidth": 1.0, "zorder": 5},
+}  # fmt: skip
 VARIANT_ORDER = NAMES  # the registered controllers, in the registry's order
 LOG_FLOOR = 1e-16  # log panels: values below are drawn at the floor (said in the legend)
 _PAPER_SOURCE = "built-in scenario paper"
@@ -418,5 +422,11 @@ def _per_point_panels(results, points, variants, draw, title: str, ylabel: str) 
         ax.set_xlabel("t (s)")
         ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize=7)
+    # one legend below the panels: inside, it covered the transient
+    seen: dict[str, Any] = {}
+    for ax in fig.axes:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            seen.setdefault(lab, h)
+    fig.legend(list(seen.values()), list(seen), loc="outside lower center",
+               ncol=min(len(seen), 6), fontsize=7)  # fmt: skip
     return fig

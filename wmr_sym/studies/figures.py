@@ -19,7 +19,15 @@ from matplotlib.figure import Figure
 from wmr_sym.model.checks import atomic_output
 from wmr_sym.run.plots import DPI, POINT_LABEL, VARIANT_STYLE
 from wmr_sym.studies.boundary import EDGE_COLUMNS, describe, edge_rows, find_boundaries
-from wmr_sym.studies.spec import OUTCOMES, Study, groups, md_table, read_table, tau_label
+from wmr_sym.studies.spec import (
+    OUTCOMES,
+    Study,
+    StudyError,
+    groups,
+    md_table,
+    read_table,
+    tau_label,
+)
 
 Data = dict[str, np.ndarray]  # a study table's columns (wmr_sym.studies.spec.read_table)
 
@@ -168,6 +176,10 @@ def _map_cases(data: Data, study: Study) -> list[_MapCase]:
     for (name,), m in groups(data, ("case",)):
         case = study.doc["case"].get(name, {})
         x, y = str(case.get("map_x", "phi_err0_deg")), str(case.get("map_y", "e0_along"))
+        for key, col in (("map_x", x), ("map_y", y)):
+            if col not in MAP_AXES:
+                raise StudyError(f"{study.source}: case.{name}.{key} = {col!r}: expected one of "
+                                 f"{', '.join(MAP_AXES)}", study.source)  # fmt: skip
         paper = (start[x], start[y]) if case.get("paper_on_map") else None
         out.append(_MapCase(name, str(case.get("label", name)), _subset(data, m), x, y, paper))
     return out
@@ -248,8 +260,8 @@ def roa_error_map(c: _MapCase, study: Study, out: Path) -> Path:
         mesh,
         cax=cax,
         extend="both",
-        label=f"final position error |e_xy|(t_f) (m); < {lo:g} (converged, tol/10) and "
-        f"> {hi:g} (diverged) clipped",
+        label=f"final position error |e_xy|(t_f) (m), clipped: below {lo:g} (tol/10) and "
+        f"above {hi:g} (diverged_error) one colour",
     )
     if c.paper is not None:
         axes[0, 0].legend(fontsize=7, loc="upper right")
@@ -687,7 +699,7 @@ def torque_report(
         keep = np.r_[True, front[1:] < front[:-1]]
         ax.step(x[order][keep], front[keep], where="post", color=st["color"],
                 linestyle=st["linestyle"], linewidth=st["linewidth"], zorder=st["zorder"],
-                label=f"{_law(v)}: best RMS at each peak torque")  # fmt: skip
+                label=f"{_law(v)}: lowest RMS at or below each peak torque")  # fmt: skip
         pg = _is_paper_gains(data, m)
         if pg.any():
             px, py = float(data["peak_tau"][pg][0]), float(data["error_rms"][pg][0])
