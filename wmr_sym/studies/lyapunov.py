@@ -30,6 +30,11 @@ from wmr_sym.loop.controllers.base import generated
 LYAPUNOV_LAWS = ("printed", "kanayama", "composite")
 #: a sample whose function value is below this is the origin itself (no test of its rate)
 ORIGIN_LEVEL = 1e-12
+#: rounds of local search around the lowest samples where the rate is >= 0
+REFINE_ROUNDS = 3
+#: local optimisations (IPOPT) from the lowest of those samples, and the rate they demand
+POLISH_STARTS = 6
+POLISH_MARGIN = 1e-9
 
 
 @dataclass(frozen=True)
@@ -189,16 +194,74 @@ class ClosedLoopLyapunov:
         }
 
     def levels(self, box: Box, n: int = 20000, seed: int = 0) -> dict[str, Level]:
-        """The two estimates: ``W`` on the kinematic loop (z = 0), ``Wc`` on the real loop."""
+        """The two estimates: ``W`` on the kinematic loop (z = 0), ``Wc`` on the real loop.
+        After the first pass, :data:`REFINE_ROUNDS` rounds of seeded clouds around the
+        lowest samples where the rate is >= 0 (each a third the size of the last) look for
+        a lower one: the level only goes down (the estimate only gets safer)."""
         out = {}
+        rng = np.random.default_rng([seed, 1])
         for name, with_z in (("W", False), ("Wc", True)):
+            rate = "Wdot" if name == "W" else "Wcdot"
             x = sample_states(box, n, seed, with_z)
             val = self(x)
+            f, fdot = val[name], val[rate]
             faces = self(face_states(x[: max(1, n // 8)], box, with_z))
-            f, fdot = (val["W"], val["Wdot"]) if name == "W" else (val["Wc"], val["Wcdot"])
             box_level = float(np.min(faces[name]))
-            out[name] = largest_level(f, fdot, box_level, x, self.origin_rises[name])
+            lv = largest_level(f, fdot, box_level, x, self.origin_rises[name])
+            scale = 0.05
+            for _ in range(REFINE_ROUNDS):
+                if lv.limited_by != "rate":
+                    break
+                bad = np.flatnonzero(~(fdot < 0) & (f > ORIGIN_LEVEL))
+                seeds = x[bad[np.argsort(f[bad])[:32]]]
+                cloud = seeds[None] + rng.normal(size=(n // 64 + 1, *seeds.shape)) * (
+                    scale * box.half_widths
+                )
+                cloud = np.clip(cloud.reshape(-1, 5), -box.half_widths, box.half_widths)
+                if not with_z:
+                    cloud[:, 3:] = 0.0
+                more = self(cloud)
+                x = np.vstack([x, cloud])
+                f, fdot = np.r_[f, more[name]], np.r_[fdot, more[rate]]
+                lv = largest_level(f, fdot, box_level, x, self.origin_rises[name])
+                scale /= 3
+            if lv.limited_by == "rate":
+                lv = self._polish(name, rate, x, f, fdot, lv, box)
+            out[name] = lv
         return out
+
+    def _polish(self, name: str, rate: str, x, f, fdot, lv: Level, box: Box) -> Level:
+        """Lower the level by local optimisation (IPOPT): min f subject to rate >= a small
+        margin, from the lowest samples where the rate is >= 0. A solution is taken only if
+        the rate, evaluated again at it, is >= 0: the level stays a sampled point's."""
+        solver = self._nlp(name, rate)
+        bad = np.flatnonzero(~(fdot < 0) & (f > ORIGIN_LEVEL))
+        best_c, best_x = lv.c, lv.witness
+        lim = box.half_widths.copy()
+        if name == "W":
+            lim[3:] = 0.0
+        for i in bad[np.argsort(f[bad])[:POLISH_STARTS]]:
+            try:
+                sol = solver(x0=x[i], lbx=-lim, ubx=lim, lbg=POLISH_MARGIN, ubg=np.inf)
+            except RuntimeError:  # a failed solve: keep the sampled level
+                continue
+            xs = np.asarray(sol["x"]).ravel()
+            val = self(xs[None])
+            if val[rate][0] >= 0 and ORIGIN_LEVEL < val[name][0] < best_c:
+                best_c, best_x = float(val[name][0]), tuple(float(v) for v in xs)
+        return Level(best_c, "rate", lv.n, lv.violations, lv.box_level, best_x)
+
+    def _nlp(self, name: str, rate: str):
+        """min f(x) s.t. rate(x) >= margin: an IPOPT solver (built once per function)."""
+        key = f"_nlp_{name}"
+        if not hasattr(self, key):
+            xs = ca.SX.sym("x", 5)
+            outs = dict(zip(("W", "Wc", "Wdot", "Wcdot"), self._f(xs), strict=True))
+            opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                    "ipopt.max_iter": 200, "error_on_fail": False}  # fmt: skip
+            nlp = {"x": xs, "f": outs[name], "g": outs[rate]}
+            setattr(self, key, ca.nlpsol(f"level_{name}", "ipopt", nlp, opts))
+        return getattr(self, key)
 
 
 def pose_from_error(e: Any, a: float) -> Any:
