@@ -14,6 +14,7 @@ from wmr_sym.studies.boundary import NO_BOUNDARY, describe, find_boundaries
 from wmr_sym.studies.lyapunov import (
     Box,
     ClosedLoopLyapunov,
+    flat_near_origin,
     largest_level,
     pose_from_error,
     rises_near_origin,
@@ -93,6 +94,7 @@ def test_rises_near_origin():
     assert rises_near_origin([0.0, 0.1], np.diag([-1.0, -1.0]))  # a linear term
     assert not rises_near_origin([0.0, 0.0], np.diag([-8.0, 0.0]))  # -k_x x^2: LaSalle
     assert rises_near_origin([0.0, 0.0], np.array([[0.0, -0.05], [-0.05, -25.0]]))
+    assert flat_near_origin(np.diag([-8.0, 0.0])) and not flat_near_origin(np.diag([-8.0, -1.0]))
 
 
 # --------------------------------------------------------------------------------------
@@ -136,6 +138,8 @@ def test_exported_W_and_rates_match_the_paper_at_the_axle(paper):
     )
     lv = L.levels(Box(2.0, 3.0, 5.0), n=2000, seed=1)
     assert lv["Wc"].limited_by == "box" and lv["Wc"].violations == 0  # dWc/dt <= 0 everywhere
+    # neither rate has an e_y term at e = 0: only <= 0 there (LaSalle gives e_y -> 0)
+    assert lv["W"].flat and lv["Wc"].flat
     assert P.levels(Box(2.0, 3.0, 5.0), n=2000, seed=1)["Wc"].limited_by == "origin"
 
 

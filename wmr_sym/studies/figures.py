@@ -445,13 +445,14 @@ def lyapunov_estimates(
                     fine = (fx, fy, fz)
                 out[key][fname] = {"level": lv, "inside": inside, "fine": fine}
                 est, sim = float(np.mean(inside)), float(np.mean(conv))
-                rows.append([c.name, v, p, tau, fname, lv.c, lv.limited_by, lv.n, lv.violations,
+                rows.append([c.name, v, p, tau, fname, lv.c, lv.limited_by, lv.flat, lv.n,
+                             lv.violations,
                              est, sim, est / sim if sim > 0 else math.nan,
                              int(np.sum(inside & ~conv))])  # fmt: skip
     return out, rows
 
 
-LYAP_COLUMNS = ["case", "variant", "point", "tau_max", "function", "level", "limited_by",
+LYAP_COLUMNS = ["case", "variant", "point", "tau_max", "function", "level", "limited_by", "flat",
                 "samples", "violations", "estimate_fraction", "converged_fraction",
                 "ratio", "inside_not_converged"]  # fmt: skip
 
@@ -469,9 +470,10 @@ BOUNDARY_COLUMNS = ["case", "variant", "point", "tau_max", "x_axis", "y_axis", *
 def _level_words(lv: Any) -> str:
     if lv.limited_by == "origin":
         return "none (the rate rises arbitrarily near e = 0)"
+    flat = "; the rate is only ≤ 0 near 0 (zero along a direction: LaSalle)" if lv.flat else ""
     if lv.limited_by == "box":
-        return f"≥ {lv.c:.3g} (fills the sampled box)"
-    return f"{lv.c:.3g}"
+        return f"≥ {lv.c:.3g} (fills the sampled box{flat})"
+    return f"{lv.c:.3g}" + (f" ({flat[2:]})" if flat else "")
 
 
 def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tuple[str, list[Path]]:
@@ -506,9 +508,14 @@ def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tup
                          & (c.data["point"] == pn.point) & (c.data["tau_max"] == pn.tau_max)]],
                          _short(c.x), _short(c.y))]
                for pn in panels]  # fmt: skip
-        est = [[_law(r[1]), r[2], tau_label(r[3]), r[4], _level_words(lyap[tuple(r[:4])][r[4]]["level"]),
-                f"{r[9]:.1%}", f"{r[10]:.1%}", r[11], r[12]]
-               for r in lyap_rows if r[0] == c.name]  # fmt: skip
+        est = []
+        for r in (dict(zip(LYAP_COLUMNS, row, strict=True)) for row in lyap_rows):
+            if r["case"] == c.name:
+                lv = lyap[(r["case"], r["variant"], r["point"], r["tau_max"])][r["function"]]
+                est.append([_law(r["variant"]), r["point"], tau_label(r["tau_max"]),
+                            r["function"], _level_words(lv["level"]),
+                            f"{r['estimate_fraction']:.1%}", f"{r['converged_fraction']:.1%}",
+                            r["ratio"], r["inside_not_converged"]])  # fmt: skip
         n_grid = next(iter(lookup.values()))[4]
         body += [
             f"## Outcome over the initial-error grid: {c.label}",
@@ -532,7 +539,9 @@ def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tup
                 "Lyapunov estimates (largest level c of the function inside which its rate "
                 "along the loop is < 0, by seeded sampling of the state (e, z); drawn on the "
                 "map's slice), their share of the map against the simulated converged share "
-                "(`roa_lyapunov.csv`):",
+                "(`roa_lyapunov.csv`). W < c is the kinematic loop's estimate (z = 0): the "
+                "runs start with z = V₀ − V_c(e₀) ≠ 0, so a cell inside it need not converge; "
+                "W + ½zᵀM̄z < c is the real loop's, under the panel's torque limit:",
                 "",
                 md_table(
                     [

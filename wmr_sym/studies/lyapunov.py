@@ -17,7 +17,7 @@ typed from the paper. Units: m, rad, m/s, rad/s; W in m^2 (k_y in 1/m^2), Wc in 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import casadi as ca
@@ -55,6 +55,7 @@ class Level:
     violations: int
     box_level: float
     witness: tuple[float, ...] | None = None
+    flat: bool = False  # the rate's Hessian at 0 is singular: df/dt = 0 on a set (LaSalle)
 
 
 def rises_near_origin(grad: np.ndarray, hess: np.ndarray, rtol: float = 1e-9) -> bool:
@@ -68,6 +69,14 @@ def rises_near_origin(grad: np.ndarray, hess: np.ndarray, rtol: float = 1e-9) ->
     if not (np.all(np.isfinite(grad)) and np.all(np.isfinite(eig))):
         return True
     return bool(np.max(np.abs(grad)) > rtol * scale or eig[-1] > rtol * scale)
+
+
+def flat_near_origin(hess: np.ndarray, rtol: float = 1e-9) -> bool:
+    """True when the Hessian of a rate at the origin has a zero eigenvalue (relative to its
+    largest |eigenvalue|): the rate is only <= 0 there, zero along a direction (e.g.
+    -k_x e_x^2 along e_x = 0), so its decrease needs LaSalle's argument."""
+    eig = np.linalg.eigvalsh((np.asarray(hess, float) + np.asarray(hess, float).T) / 2)
+    return bool(np.min(np.abs(eig)) <= rtol * max(float(np.max(np.abs(eig))), 1.0))
 
 
 def largest_level(
@@ -183,6 +192,8 @@ class ClosedLoopLyapunov:
             "W": rises_near_origin(g_w, h_w),
             "Wc": rises_near_origin(g_c, h_c),
         }
+        # W's rate on the kinematic loop does not depend on z: its Hessian there is e's
+        self.origin_flat = {"W": flat_near_origin(h_w), "Wc": flat_near_origin(h_c)}
         self.variant, self.a, self.tau_max = variant, a, tau_max
 
     def __call__(self, states: np.ndarray) -> dict[str, np.ndarray]:
@@ -227,7 +238,7 @@ class ClosedLoopLyapunov:
                 scale /= 3
             if lv.limited_by == "rate":
                 lv = self._polish(name, rate, x, f, fdot, lv, box)
-            out[name] = lv
+            out[name] = replace(lv, flat=self.origin_flat[name])
         return out
 
     def _polish(self, name: str, rate: str, x, f, fdot, lv: Level, box: Box) -> Level:
@@ -305,6 +316,7 @@ __all__ = [
     "ClosedLoopLyapunov",
     "Level",
     "face_states",
+    "flat_near_origin",
     "initial_state",
     "largest_level",
     "pose_from_error",
