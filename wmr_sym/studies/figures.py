@@ -588,7 +588,7 @@ def line_boundaries(
 
 #: a one-start sweep with one class: what that class means there
 LINE_WORDS = {"converged": "converges at every value on the grid"}
-LINE_BOUNDARY_COLUMNS = ["variant", "point", "axis", *EDGE_COLUMNS]
+LINE_BOUNDARY_COLUMNS = ["variant", "point", "swept", *EDGE_COLUMNS]
 
 
 def _short(col: str) -> str:
