@@ -48,7 +48,7 @@ def test_boundary_of_a_disc_brackets_the_circle():
     n_pairs = int(np.sum(inside[:, 1:] != inside[:, :-1]) + np.sum(inside[1:] != inside[:-1]))
     assert len(edges) == n_pairs
     text = describe(edges, list(labels.ravel()), "x", "y")
-    assert text.startswith("converged | limit_cycle: ") and f"{n_pairs} cell edges" in text
+    assert text.startswith("converged ↔ limit_cycle: ") and f"{n_pairs} cell edges" in text
 
 
 def test_no_boundary_is_said_in_words():

@@ -273,7 +273,7 @@ def test_summary_reads_the_table(small_runs, tmp_path):
     bnd = {(r[0], r[1], r[2]): r[3] for r in _rows(md, "Boundaries (where the class changes")}
     words = bnd[(_law("kanayama"), "axle", "none")]
     n_x = len(np.unique(col["phi_err0_deg"][m]))  # one edge per heading, between two offsets
-    assert words.startswith(f"converged | diverged: {n_x} cell edges")
+    assert words.startswith(f"converged ↔ diverged: {n_x} cell edges")
 
 
 # --------------------------------------------------------------------------------------

@@ -92,8 +92,8 @@ def describe(
     none_words: dict[str, str] | None = None,
 ) -> str:
     """The boundary of one panel in words: per pair of classes, the number of cell edges and
-    the range of the boundary's midpoints on each axis, +- half the largest spacing across
-    it; or, with no boundary, what the one class means (``none_words``, default
+    (a map) the range of their midpoints on each axis, +- half the largest spacing across
+    it, or (a line, ``y_name`` None) each midpoint +- half its spacing; or, with no boundary, what the one class means (``none_words``, default
     :data:`NO_BOUNDARY`)."""
     present = [c for c in dict.fromkeys(classes) if c not in (None, "")]
     if not edges:
@@ -110,10 +110,13 @@ def describe(
         my = np.array([e.mid[1] for e in mine])
         sx = max([e.spacing for e in mine if e.axis == "x"], default=0.0)
         sy = max([e.spacing for e in mine if e.axis == "y"], default=0.0)
-        where = f"{x_name} {_span(mx, sx)}"
-        if y_name is not None:
-            where += f", {y_name} {_span(my, sy)}"
-        parts.append(f"{pair[0]} | {pair[1]}: {len(mine)} cell edges at {where}")
+        if y_name is None:  # a line: each change where it is
+            where = f"{x_name} " + ", ".join(
+                f"{e.mid[0]:.3g} (± {e.spacing / 2:.3g})" for e in sorted(mine, key=lambda e: e.mid)
+            )
+        else:  # a map: the span of the boundary on each axis
+            where = f"{x_name} {_span(mx, sx)}, {y_name} {_span(my, sy)}"
+        parts.append(f"{pair[0]} ↔ {pair[1]}: {len(mine)} cell edges at {where}")
     return "; ".join(parts)
 
 

@@ -902,6 +902,9 @@ def mismatch_report(
         ):
             ax = axes[i, j]
             ax.set_yscale("log" if i == 0 else "linear")  # RMS: the transient, a narrow range
+            if i == 0:  # where the class changes: converged needs every |error| below tol
+                ax.axhline(study.tol, color="gray", linestyle="--", linewidth=0.8,
+                           label=f"tol {study.tol:g} m (converged below, φ̃ too)")  # fmt: skip
             ax.set_xticks(range(len(cases)), cases, rotation=45, ha="right", fontsize=8)
             ax.set_xlabel("plant (case)")
             ax.set_ylabel(ylabel)
