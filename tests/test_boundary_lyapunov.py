@@ -68,6 +68,7 @@ def test_periodic_axis_closes_on_itself_and_missing_cells_are_no_class():
     wrapped = find_boundaries(xs, np.array([0.0]), labels, periodic_x=360.0)
     assert len(plain) == 1 and len(wrapped) == 2
     assert {e.spacing for e in wrapped} == {10.0}
+    assert sorted(e.mid[0] for e in wrapped) == [-175.0, -165.0]  # the wrap's on the axis
     labels[0, 1] = None  # no run there: never a boundary
     assert len(find_boundaries(xs, np.array([0.0]), labels)) == 0
 

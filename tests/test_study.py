@@ -299,8 +299,18 @@ def test_study_files_parse():
             st = load_study(name, small)
             assert st.structures and all(s.spec.n_runs >= 1 for s in st.structures)
     roa = load_study("roa")
-    assert {s.tau_max for s in roa.structures} == {0.0, 20.0}
+    assert {s.tau_max for s in roa.structures} == {0.0, 20.0, 5.0}
     assert len({(s.variant, s.point) for s in roa.structures}) == 6
+    # --small keeps every panel (case x law x point x limit), at a lower resolution
+    for name in ("roa", "torque"):
+        full, small = load_study(name), load_study(name, small=True)
+        panels = [{(s.case, s.variant, s.point, s.tau_max) for s in st.structures}
+                  for st in (full, small)]  # fmt: skip
+        assert panels[0] == panels[1] or name == "torque"  # torque: fewer limits, same cases
+        assert {s.case for s in full.structures} == {s.case for s in small.structures}
+        assert sum(s.spec.n_runs for s in small.structures) < sum(
+            s.spec.n_runs for s in full.structures
+        )
 
 
 def test_studies_ship_with_the_package():

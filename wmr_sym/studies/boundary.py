@@ -35,6 +35,7 @@ class Edge:
     y_lo: float
     y_hi: float
     spacing: float
+    period: float | None = None  # set on an edge across a periodic x axis' wrap
 
     @property
     def pair(self) -> tuple[str, str]:
@@ -43,7 +44,12 @@ class Edge:
 
     @property
     def mid(self) -> tuple[float, float]:
-        return ((self.x_lo + self.x_hi) / 2, (self.y_lo + self.y_hi) / 2)
+        """The midpoint between the two cells (across a wrap: on (-period/2, period/2])."""
+        y = (self.y_lo + self.y_hi) / 2
+        if self.period is None:
+            return ((self.x_lo + self.x_hi) / 2, y)
+        x = self.x_lo + self.spacing / 2
+        return (x - self.period if x > self.period / 2 else x, y)
 
 
 def _spacing(v: np.ndarray) -> np.ndarray:
@@ -64,11 +70,12 @@ def find_boundaries(
         raise ValueError(f"labels have shape {g.shape}, expected {(ys.size, xs.size)}")
     edges: list[Edge] = []
 
-    def add(i0: int, j0: int, i1: int, j1: int, axis: str, spacing: float) -> None:
+    def add(i0: int, j0: int, i1: int, j1: int, axis: str, spacing: float, period=None) -> None:
         a, b = g[i0, j0], g[i1, j1]
         if a in (None, "") or b in (None, "") or a == b:
             return
-        edges.append(Edge(str(a), str(b), axis, xs[j0], xs[j1], ys[i0], ys[i1], float(spacing)))
+        e = Edge(str(a), str(b), axis, xs[j0], xs[j1], ys[i0], ys[i1], float(spacing), period)
+        edges.append(e)
 
     dx, dy = _spacing(xs), _spacing(ys)
     for i in range(ys.size):
@@ -77,7 +84,7 @@ def find_boundaries(
         if periodic_x is not None and xs.size > 1:
             wrap = periodic_x - (xs[-1] - xs[0])
             if 0 < wrap <= 1.5 * float(np.max(dx)):  # the axis closes on itself
-                add(i, xs.size - 1, i, 0, "x", wrap)
+                add(i, xs.size - 1, i, 0, "x", wrap, periodic_x)
     for i in range(ys.size - 1):
         for j in range(xs.size):
             add(i, j, i + 1, j, "y", dy[i])

@@ -278,20 +278,31 @@ def _outcome_color(o: str, i: int) -> str:
     return OUTCOME_COLOR.get(o, f"C{(i + 4) % 10}")
 
 
-def _draw_edges(ax: Any, edges: list, xs: np.ndarray, ys: np.ndarray) -> bool:
-    """Each boundary edge as the segment between its two cells (a cell side); True if any."""
+def _draw_edges(
+    ax: Any, edges: list, xs: np.ndarray, ys: np.ndarray, period: float | None = None
+) -> bool:
+    """Each boundary edge as the segment between its two cells (a cell side); True if any.
+    On a periodic axis the cells at +period/2 are drawn at -period/2 too (:func:`_wrapped`),
+    and so are their edges."""
     from matplotlib.collections import LineCollection
 
     hx = float(np.min(np.diff(xs))) / 2 if xs.size > 1 else 0.5
     hy = float(np.min(np.diff(ys))) / 2 if ys.size > 1 else 0.5
     segs = []
     for e in edges:
-        if e.axis == "x":
-            xm = (e.x_lo + e.x_hi) / 2 if abs(e.x_hi - e.x_lo) <= 3 * hx else e.x_lo + hx
+        if e.axis == "x" and e.x_hi < e.x_lo:  # across a periodic axis' wrap: both ends
+            segs += [[(x, e.y_lo - hy), (x, e.y_lo + hy)] for x in (e.x_lo + hx, e.x_hi - hx)]
+        elif e.axis == "x":
+            xm = (e.x_lo + e.x_hi) / 2
             segs.append([(xm, e.y_lo - hy), (xm, e.y_lo + hy)])
         else:
             ym = (e.y_lo + e.y_hi) / 2
-            segs.append([(e.x_lo - hx, ym), (e.x_lo + hx, ym)])
+            for x in (
+                (e.x_lo, e.x_lo - period)
+                if period and np.isclose(e.x_lo, period / 2)
+                else (e.x_lo,)
+            ):
+                segs.append([(x - hx, ym), (x + hx, ym)])
     if segs:
         ax.add_collection(LineCollection(segs, colors="k", linewidths=1.4, zorder=3))
     return bool(segs)
@@ -335,7 +346,7 @@ def roa_outcome_map(
         ax.pcolormesh(*_wrapped(xs, ys, codes, period), cmap=cmap, vmin=-0.5,
                       vmax=len(classes) - 0.5, shading="nearest")  # fmt: skip
         edges = find_boundaries(xs, ys, grid, period)
-        if _draw_edges(ax, edges, xs, ys):
+        if _draw_edges(ax, edges, xs, ys, period):
             drawn["edge"] = Line2D([], [], color="k", linewidth=1.4, label="class boundary")
         est = lyap.get((c.name, v, p, tau), {})
         for fname, style in LYAP_STYLE.items():
@@ -470,7 +481,7 @@ BOUNDARY_COLUMNS = ["case", "variant", "point", "tau_max", "x_axis", "y_axis", *
 def _level_words(lv: Any) -> str:
     if lv.limited_by == "origin":
         return "none (the rate rises arbitrarily near e = 0)"
-    flat = "; the rate is only ≤ 0 near 0 (zero along a direction: LaSalle)" if lv.flat else ""
+    flat = "; rate only ≤ 0 near e = 0, zero along a direction: LaSalle" if lv.flat else ""
     if lv.limited_by == "box":
         return f"≥ {lv.c:.3g} (fills the sampled box{flat})"
     return f"{lv.c:.3g}" + (f" ({flat[2:]})" if flat else "")
