@@ -197,6 +197,11 @@ def test_roa_boundaries_and_lyapunov_tables(small_runs):
         assert np.isclose(lyap["converged_fraction"][i], conv)
         if lyap["limited_by"][i] == "origin":  # no level set: nothing inside
             assert lyap["level"][i] == 0 and lyap["estimate_fraction"][i] == 0
+    # the real loop's estimate is sound: every cell inside W + Vz < c converged, and it
+    # holds some cells where it exists (composite at the axle, no limit: the whole box)
+    wc = lyap["function"] == "Wc"
+    assert set(lyap["inside_not_converged"][wc].tolist()) == {0}
+    assert np.all(lyap["estimate_fraction"][wc & (lyap["limited_by"] == "box")] > 0)
     # C_c: e = 0 is no equilibrium, so no level set of W or W + Vz (the rate rises near 0)
     com = lyap["point"] == "com"
     assert set(lyap["limited_by"][com]) == {"origin"}
