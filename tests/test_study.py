@@ -231,6 +231,12 @@ def test_torque_summary_matches_table(small_runs):
     paper = [r for r in rows if r[0] == _law("kanayama") and r[1] == "com" and r[2] == "none"]
     assert abs(float(paper[0][5]) - 152.6) < 0.1  # Section V's peak torque at t = 0
     assert "## Laws × criteria" in md and (d / "laws.csv").is_file()
+    lyap = read_table(d / "torque_lyapunov.csv")
+    assert set(lyap["limited_by"][lyap["point"] == "com"]) == {"origin"}  # e* != 0 at C_c
+    for v in ("kanayama", "composite"):  # a lower limit certifies less
+        m = (lyap["variant"] == v) & (lyap["point"] == "axle") & (lyap["tau_max"] > 0)
+        c = lyap["level"][m][np.argsort(lyap["tau_max"][m])]
+        assert len(c) >= 2 and np.all(np.diff(c) > 0)
 
 
 @needs_cc

@@ -693,6 +693,7 @@ def torque_report(
     )
     tau_bnd, tau_csv = line_boundaries(data, lim & (data["tau_max"] > 0), "tau_max", "τ_max (N·m)")
     _write_csv(out / "torque_boundaries.csv", LINE_BOUNDARY_COLUMNS, tau_csv)
+    lyap_md = torque_lyapunov(study, out)
     # gains trade-off
     gm = data["case"] == "gains"
     fig, axes = figure(
@@ -785,6 +786,7 @@ def torque_report(
         "",
         md_table(["law", "point", "boundary"], tau_bnd),
         "",
+        *lyap_md,
         "## Gains trade-off",
         "",
         md_table(
@@ -806,6 +808,62 @@ def torque_report(
     if laws.is_file():
         body += laws_markdown(laws, study)
     return "\n".join(body), figures
+
+
+def torque_lyapunov(study: Study, out: Path) -> list[str]:
+    """The level c of W + ½zᵀM̄z (the real loop's Lyapunov estimate) against the torque
+    limit, per law with W and tracked point of the ``limit`` case, the box around Section
+    V's start state; whether that start lies inside ({Wc < c}). Markdown lines; the
+    numbers in ``torque_lyapunov.csv``."""
+    from wmr_sym.run.sweep import plan
+    from wmr_sym.studies.lyapunov import LYAPUNOV_LAWS, Box, ClosedLoopLyapunov, initial_state
+
+    firsts = {}
+    for st in study.structures:
+        if st.case == "limit" and st.variant in LYAPUNOV_LAWS:
+            firsts.setdefault((st.variant, st.point), st)
+    if not firsts:
+        return []
+    taus = sorted({st.tau_max for st in study.structures if st.case == "limit"},
+                  key=lambda t: (t == 0, t))  # fmt: skip
+    n, seed = int(study.get("lyapunov_samples", 4000)), int(study.doc["sweep"].get("seed", 0))
+    md, rows = [], []
+    for (v, p), st in firsts.items():
+        sc = plan(st.spec).scenario
+        a = _a(sc, p)
+        init = {k: np.array([float(sc.initial[k])]) for k in INITIAL_FIELDS}
+        x0 = initial_state(sc, v, a, init)
+        h = np.maximum(1.05 * np.abs(x0[0]), 1.0)
+        box = Box(float(max(h[0], h[1])), float(h[3]), float(h[4]))
+        cells = []
+        for tau in taus:
+            L = ClosedLoopLyapunov(v, sc, a, tau)
+            lv = L.levels(box, n, seed, which=("Wc",))["Wc"]
+            wc0 = float(L(x0)["Wc"][0])
+            rows.append([v, p, tau, lv.c, lv.limited_by, wc0, wc0 < lv.c])
+            cells.append("none" if lv.limited_by == "origin" else
+                         f"≥ {lv.c:.3g}" if lv.limited_by == "box" else f"{lv.c:.3g}")  # fmt: skip
+        md.append([_law(v), p, *cells, f"{rows[-1][5]:.4g}"])
+    _write_csv(out / "torque_lyapunov.csv",
+               ["variant", "point", "tau_max", "level", "limited_by", "Wc_start", "start_inside"],
+               rows)  # fmt: skip
+    inside = sum(r[6] for r in rows)
+    return [
+        "## Lyapunov estimate against the torque limit",
+        "",
+        "The level c of W + ½zᵀM̄z inside which its rate along the real loop (torque saturated "
+        "at τ_max) is < 0, by the same seeded search as the `roa` study in a box around "
+        "Section V's start ('none': the rate rises arbitrarily near e = 0; '≥': the level "
+        "set fills the box). Section V's start (robot at rest, so z₀ = −V_c(e₀)) lies inside "
+        f"in {inside} of {len(rows)} cases: the simulation's convergence from it is not "
+        "certified by this function.",
+        "",
+        md_table(
+            ["law", "point", *(f"c, τ_max {tau_label(t)}" for t in taus), "W + ½zᵀM̄z at the start"],
+            md,
+        ),  # fmt: skip
+        "",
+    ]
 
 
 def laws_markdown(path: Path, study: Study) -> list[str]:

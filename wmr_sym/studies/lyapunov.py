@@ -204,7 +204,9 @@ class ClosedLoopLyapunov:
             k: np.asarray(v).ravel() for k, v in zip(("W", "Wc", "Wdot", "Wcdot"), out, strict=True)
         }
 
-    def levels(self, box: Box, n: int = 20000, seed: int = 0) -> dict[str, Level]:
+    def levels(
+        self, box: Box, n: int = 20000, seed: int = 0, which: tuple[str, ...] = ("W", "Wc")
+    ) -> dict[str, Level]:
         """The two estimates: ``W`` on the kinematic loop (z = 0), ``Wc`` on the real loop.
         After the first pass, :data:`REFINE_ROUNDS` rounds of seeded clouds around the
         lowest samples where the rate is >= 0 (each a third the size of the last) look for
@@ -213,6 +215,11 @@ class ClosedLoopLyapunov:
         rng = np.random.default_rng([seed, 1])
         for name, with_z in (("W", False), ("Wc", True)):
             rate = "Wdot" if name == "W" else "Wcdot"
+            if name not in which:
+                continue
+            if self.origin_rises[name]:  # no level set: nothing to sample
+                out[name] = Level(0.0, "origin", 0, 0, math.nan, flat=self.origin_flat[name])
+                continue
             x = sample_states(box, n, seed, with_z)
             val = self(x)
             f, fdot = val[name], val[rate]
