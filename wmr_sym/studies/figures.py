@@ -670,11 +670,15 @@ def torque_report(
                 strict=True,
             ):
                 curve_rows.append([v, p, t_, ef, er, pk, oc])
-    for j in range(len(points)):
-        for ax in axes[:, j]:
-            ax.scatter([], [], marker="*", s=120, color="w", edgecolor="k",
+    # one legend below the panels (inside, it covered the printed law's curve)
+    axes[0, 0].scatter([], [], marker="*", s=120, color="w", edgecolor="k",
                        label="no limit, at its own peak torque (law's colour)")  # fmt: skip
-            ax.legend(fontsize=7)
+    seen: dict[str, Any] = {}
+    for ax in axes.flat:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            seen.setdefault(lab, h)
+    fig.legend(list(seen.values()), list(seen), loc="outside lower center", ncol=len(seen),
+               fontsize=8)  # fmt: skip
     p0 = [r for r in curve_rows if r[2] == 0 and r[0] == "kanayama" and r[1] == "com"]
     if p0 and "com" in points:
         axes[2, points.index("com")].annotate(
