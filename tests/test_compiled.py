@@ -222,16 +222,19 @@ def test_batch_agrees_with_cvodes(batch):
         s = simulate("paper", x0=x, y0=y, phi0_deg=ph, abstol=1e-12, reltol=1e-12, **over)
         err = np.max(np.abs(res["final_state"][i] - s.final_state()))
         assert err < 1e-6 and err <= res["error_estimate"][i]  # the estimate bounds it
-        # over the tolerance only after every refinement, and then flagged
-        assert res["accurate"][i] == (res["error_estimate"][i] <= 1e-6)
+        assert res["final_error_estimate"][i] <= res["error_estimate"][i]  # t_final is one
+        # over a tolerance only after every refinement, and then flagged (trajectory: tol)
+        within = res["final_error_estimate"][i] <= 1e-6 and res["error_estimate"][i] <= 1e-3
+        assert res["accurate"][i] == within
         assert res["accurate"][i] or res["step"][i] < 0.08 / 2**MAX_REFINE * 1.01
         assert np.max(np.abs(res["final_error"][i] - s.final_error())) < 1e-6
         assert np.max(np.abs(res["rms_error"][i] - s.rms_error())) < 1e-4
         np.testing.assert_allclose(res["peak_torque"][i], s.peak_torque(), rtol=1e-6)
-        assert bool(res["converged"][i]) == s.converged(1e-3)
+        assert res["outcome"][i] == s.outcome(1e-3)["outcome"]
         for tol in (1e-2, 1e-1):
             one = batch.run(initial=initial[i], plant=plant[i], gains=gains[i], tol=tol)
-            assert bool(one["converged"][0]) == s.converged(tol)
+            assert one["outcome"][0] == s.outcome(tol)["outcome"]
+            assert bool(one["converged"][0]) == (one["outcome"][0] == "converged")
     assert not res["diverged"].any()
 
 
@@ -321,14 +324,18 @@ def test_batch_without_a_compiler_runs_the_same_steps_on_the_vm(monkeypatch):
         return
     res_c = bm.Batch("paper", overrides=over).run(**inputs)
     for k in res_c:
-        np.testing.assert_allclose(res_vm[k], res_c[k], rtol=1e-12, atol=1e-14, err_msg=k)
+        if res_c[k].dtype == object:
+            np.testing.assert_array_equal(res_vm[k], res_c[k], err_msg=k)
+        else:
+            np.testing.assert_allclose(res_vm[k], res_c[k], rtol=1e-12, atol=1e-14, err_msg=k)
 
 
 @needs_cc
 def test_runs_over_the_tolerance_are_redone_with_a_smaller_step():
     from wmr_sym.run.batch import Batch
 
-    loose = Batch("paper", tol_error=1e-3, overrides={"t_final": 3.0}).run(n=2)
+    loose = Batch("paper", tol_error=1e-3, tol_trajectory=1e-2, overrides={"t_final": 3.0})
+    loose = loose.run(n=2)
     strict = Batch("paper", tol_error=1e-12, overrides={"t_final": 3.0}).run(n=2)
     assert np.all(loose["step"] == pytest.approx(0.08, rel=1e-5))
     assert np.all(loose["accurate"]) and not np.any(strict["accurate"])  # 1e-12: unreachable

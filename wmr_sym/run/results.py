@@ -14,6 +14,7 @@ import numpy as np
 
 from wmr_sym.loop.closed_loop import STATE_NAMES
 from wmr_sym.model.checks import atomic_output, positive_number, write_text
+from wmr_sym.run.outcome import classify_trajectory
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
@@ -120,8 +121,18 @@ class SimResult:
         """Whether every component of the final tracking error is below ``tol`` (> 0)."""
         return bool(np.all(np.abs(self.final_error()) < positive_number(tol, "tol")))
 
+    def outcome(self, tol: float = 1e-3) -> dict[str, Any]:
+        """The run's outcome class from its trajectory (:func:`wmr_sym.run.outcome.classify`
+        on the output grid: converged, offset, limit_cycle, slow, diverged) and the
+        quantities it reports (offset_m/_rad, amplitude_m/_rad, decay_rate, time_constant;
+        NaN where the class reports none)."""
+        e = self.e.copy()
+        e[:, 2] = _wrap(e[:, 2])
+        return classify_trajectory(self.t, e, positive_number(tol, "tol"))
+
     def summary(self, tol: float = 1e-3) -> dict[str, Any]:
-        """The figures `wmr-sym simulate --json` writes."""
+        """The figures `wmr-sym simulate --json` writes (NaN quantities as null)."""
+        cls = self.outcome(tol)
         return {
             "final_state": self.final_state().tolist(),
             "final_error": self.final_error().tolist(),
@@ -129,6 +140,9 @@ class SimResult:
             "peak_torque": self.peak_torque().tolist(),
             "converged": self.converged(tol),
             "converged_tol": tol,
+            "outcome": {
+                k: (None if isinstance(v, float) and v != v else v) for k, v in cls.items()
+            },
             "settings": self.settings,
         }
 

@@ -1,0 +1,210 @@
+"""A run's outcome from its trajectory, and the statistics of fractions (issue 20).
+
+One classifier for every path: the batch (:mod:`wmr_sym.run.batch` accumulates the window
+statistics below at every output time, in its compiled driver) and single runs
+(:meth:`wmr_sym.run.results.SimResult.outcome`, from the sampled e). The classes, their
+thresholds and the reported quantities are defined here only.
+
+The final window is the last ``WINDOW_FRACTION`` of the run (t >= (1 - f) t_final), cut
+into ``N_SUBWINDOWS`` equal sub-windows. Per sub-window k and error component i
+(x~, y~, phi~ wrapped) the statistics are the largest and smallest value, ``wmax[k, i]``
+and ``wmin[k, i]``; from them
+
+- the envelope ``env_k = max_i max(|wmax|, |wmin|)`` (sup-norm of e over the sub-window),
+- the oscillation ``amp_k,i = (wmax - wmin) / 2`` (half the peak-to-peak) and the level
+  ``(wmax + wmin) / 2`` (the mid value),
+- the decay rate ``lambda`` (1/s): minus the least-squares slope of ``log env_k`` over the
+  sub-windows' centre times.
+
+Classes, in this order:
+
+=============== ===========================================================================
+``diverged``    the batch's flag (sim.bound left), a non-finite error, or a final
+                position error above ``diverged_error`` (m)
+``converged``   the envelope of the last sub-window below ``tol``: e = 0 to the tolerance
+``slow``        still decaying: the envelope falls by at least ``DECAY_DROP`` (1 %) over
+                the final window (``lambda * T_window >= -log(1 - DECAY_DROP)``);
+                reported: ``decay_rate`` = lambda (1/s), ``time_constant`` = 1 / lambda (s)
+``limit_cycle`` not decaying, and oscillating by at least ``tol`` (the largest half
+                peak-to-peak of the last sub-window); reported: ``amplitude_m`` (largest of
+                x~, y~, m) and ``amplitude_rad`` (phi~)
+``offset``      not decaying, nearly constant (oscillation below ``tol``) at e* != 0;
+                reported: ``offset_m`` = |(x~*, y~*)| and ``offset_rad`` = |phi~*| (the
+                levels of the last sub-window)
+=============== ===========================================================================
+
+A quantity not reported for a class is NaN (``decay_rate`` is reported for every bounded
+run that is not converged, ``time_constant`` only for ``slow``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+OUTCOMES = ("converged", "offset", "limit_cycle", "slow", "diverged")
+WINDOW_FRACTION = 0.25  # the final window: the last quarter of the run
+N_SUBWINDOWS = 5  # sub-windows of the final window (envelope samples of the decay fit)
+DECAY_DROP = 0.01  # slow: the envelope falls by >= 1 % over the final window
+DEFAULT_DIVERGED_ERROR = 10.0  # m
+#: the reported quantities (NaN where the class does not report them)
+OUTCOME_COLUMNS = (
+    "offset_m",
+    "offset_rad",
+    "amplitude_m",
+    "amplitude_rad",
+    "decay_rate",
+    "time_constant",
+)
+Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile (two-sided 95 %)
+
+
+def subwindow(t: np.ndarray, t_final: float) -> np.ndarray:
+    """Sub-window index of each time in ``t`` (-1: before the final window)."""
+    t = np.asarray(t, dtype=float)
+    start, width = _window(t_final)
+    k = np.floor((t - start) / width + 1e-9).astype(np.int64)
+    return np.where(t >= start - 1e-9 * max(1.0, t_final), np.clip(k, 0, N_SUBWINDOWS - 1), -1)
+
+
+def _window(t_final: float) -> tuple[float, float]:
+    """(start of the final window, width of one sub-window), s."""
+    length = WINDOW_FRACTION * float(t_final)
+    return float(t_final) - length, length / N_SUBWINDOWS
+
+
+def centres(t_final: float) -> np.ndarray:
+    """Centre times (s) of the sub-windows."""
+    start, width = _window(t_final)
+    return start + width * (np.arange(N_SUBWINDOWS) + 0.5)
+
+
+def window_stats(t: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(wmax, wmin), each (N_SUBWINDOWS, 3), of a sampled error ``e`` (N x 3, phi~ wrapped)
+    at times ``t`` (the run's output grid, t[-1] = t_final): the statistics the batch
+    accumulates in its driver."""
+    t, e = np.asarray(t, float), np.asarray(e, float)
+    k = subwindow(t, float(t[-1]))
+    wmax = np.full((N_SUBWINDOWS, 3), -np.inf)
+    wmin = np.full((N_SUBWINDOWS, 3), np.inf)
+    for s in range(N_SUBWINDOWS):
+        rows = e[k == s]
+        if rows.size:
+            wmax[s], wmin[s] = rows.max(axis=0), rows.min(axis=0)
+    return wmax, wmin
+
+
+def classify(
+    wmax: np.ndarray,
+    wmin: np.ndarray,
+    t_final: float,
+    e_final: np.ndarray,
+    diverged: np.ndarray,
+    tol: float,
+    diverged_error: float = DEFAULT_DIVERGED_ERROR,
+) -> dict[str, np.ndarray]:
+    """Outcome of n runs (module docstring) from their window statistics ``wmax``/``wmin``
+    (n x N_SUBWINDOWS x 3; one run: N_SUBWINDOWS x 3), final errors ``e_final`` (n x 3: m,
+    m, rad wrapped) and divergence flags. Returns ``outcome`` (str array) and the
+    :data:`OUTCOME_COLUMNS` (float arrays, NaN where not reported)."""
+    wmax = np.asarray(wmax, float).reshape(-1, N_SUBWINDOWS, 3)
+    wmin = np.asarray(wmin, float).reshape(-1, N_SUBWINDOWS, 3)
+    e_final = np.asarray(e_final, float).reshape(-1, 3)
+    n = e_final.shape[0]
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        bad = np.asarray(diverged, bool).reshape(n) | ~np.all(np.isfinite(e_final), axis=1)
+        bad |= ~np.all(np.isfinite(wmax) & np.isfinite(wmin), axis=(1, 2))
+        bad |= np.hypot(e_final[:, 0], e_final[:, 1]) > diverged_error
+        env = np.max(np.maximum(np.abs(wmax), np.abs(wmin)), axis=2)  # n x K
+        amp = (wmax - wmin) / 2.0  # n x K x 3
+        level = (wmax + wmin) / 2.0
+        x = centres(t_final) - centres(t_final).mean()
+        logs = np.log(np.maximum(env, 1e-300))
+        rate = -np.sum(x * (logs - logs.mean(axis=1, keepdims=True)), axis=1) / np.sum(x * x)
+        length = WINDOW_FRACTION * float(t_final)
+        converged = ~bad & (env[:, -1] < tol)
+        slow = ~bad & ~converged & (rate * length >= -math.log1p(-DECAY_DROP))
+        last_amp = amp[:, -1, :]
+        cycle = ~bad & ~converged & ~slow & (np.max(last_amp, axis=1) >= tol)
+        offset = ~bad & ~converged & ~slow & ~cycle
+    outcome = np.full(n, "offset", dtype=object)
+    for name, mask in (("converged", converged), ("slow", slow), ("limit_cycle", cycle)):
+        outcome[mask] = name
+    outcome[bad] = "diverged"
+    nan = np.full(n, np.nan)
+    return {
+        "outcome": outcome,
+        "offset_m": np.where(offset, np.hypot(level[:, -1, 0], level[:, -1, 1]), nan),
+        "offset_rad": np.where(offset, np.abs(level[:, -1, 2]), nan),
+        "amplitude_m": np.where(cycle, np.max(last_amp[:, :2], axis=1), nan),
+        "amplitude_rad": np.where(cycle, last_amp[:, 2], nan),
+        "decay_rate": np.where(~bad & ~converged, rate, nan),
+        "time_constant": np.where(slow, 1.0 / rate, nan),
+    }
+
+
+def classify_trajectory(
+    t: np.ndarray,
+    e: np.ndarray,
+    tol: float,
+    diverged: bool = False,
+    diverged_error: float = DEFAULT_DIVERGED_ERROR,
+) -> dict[str, object]:
+    """:func:`classify` of one sampled run (``e``: N x 3, phi~ wrapped, at times ``t``):
+    ``outcome`` (str) and the reported quantities (float, NaN where not reported)."""
+    wmax, wmin = window_stats(t, e)
+    got = classify(wmax, wmin, float(t[-1]), np.asarray(e)[-1], np.array([diverged]), tol,
+                   diverged_error)  # fmt: skip
+    return {k: (v[0] if k == "outcome" else float(v[0])) for k, v in got.items()}
+
+
+# --------------------------------------------------------------------------------------
+# Statistics of fractions and Monte-Carlo means (issue 20, item 7)
+# --------------------------------------------------------------------------------------
+def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval (default 95 %) of a fraction k / n; (nan, nan) for n = 0.
+
+    centre (k + z^2/2) / (n + z^2), half-width z sqrt(k (n - k) / n + z^2/4) / (n + z^2)
+    (Wilson 1927; e.g. 0/10 -> [0, 0.2775], 5/10 -> [0.2366, 0.7634])."""
+    if n <= 0:
+        return (math.nan, math.nan)
+    if not 0 <= k <= n:
+        raise ValueError(f"wilson: k = {k} is not within 0..n = {n}")
+    z2 = z * z
+    centre = (k + z2 / 2) / (n + z2)
+    half = z * math.sqrt(k * (n - k) / n + z2 / 4) / (n + z2)
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def mean_ci(values: np.ndarray, z: float | None = None) -> tuple[float, float]:
+    """(mean, half-width of its 95 % confidence interval) of Monte-Carlo samples: Student's
+    t with n - 1 degrees of freedom times s / sqrt(n) (``z`` given: the normal's instead);
+    NaNs are left out; half-width NaN below two samples."""
+    x = np.asarray(values, float)
+    x = x[~np.isnan(x)]
+    if x.size == 0:
+        return (math.nan, math.nan)
+    if x.size < 2:
+        return (float(x[0]), math.nan)
+    if z is None:
+        from scipy.stats import t as student
+
+        z = float(student.ppf(0.975, x.size - 1))
+    return (float(x.mean()), float(z * x.std(ddof=1) / math.sqrt(x.size)))
+
+
+__all__ = [
+    "DECAY_DROP",
+    "N_SUBWINDOWS",
+    "OUTCOMES",
+    "OUTCOME_COLUMNS",
+    "WINDOW_FRACTION",
+    "centres",
+    "classify",
+    "classify_trajectory",
+    "mean_ci",
+    "subwindow",
+    "wilson",
+    "window_stats",
+]
