@@ -79,7 +79,7 @@ def test_local_and_dask_cluster_agree(local_run, tmp_path):
     run_sweep(spec, out, scheduler="local", progress=False)
     remote = _read(out)
     assert remote.num_rows == 40
-    assert remote.equals(local)  # every input and metric, bit for bit
+    assert remote.column_names == local.column_names  # and, below, the same bytes (NaN too)
     assert remote.schema.metadata == local.schema.metadata
     assert _sha(out) == _sha(local_run[1])
 
@@ -212,11 +212,18 @@ def test_streamed_file_is_the_whole_table_in_chunks(local_run):
     spec, out, table = local_run
     assert pq.ParquetFile(out).num_row_groups == 5  # chunk = 9: one row group per chunk
     whole = run_sweep(spec, None, progress=False)  # in memory, the same runs
-    assert whole.equals(table)
+    assert whole.column_names == table.column_names
+    for c in table.column_names:  # NaN (a quantity the outcome does not report) equals NaN
+        np.testing.assert_array_equal(
+            whole.column(c).to_numpy(zero_copy_only=False),
+            table.column(c).to_numpy(zero_copy_only=False),
+            err_msg=c,
+        )
     assert not out.with_name(out.name + ".parts").exists()
     assert table.column("run").to_pylist() == list(range(40))
     assert all(table.column("accurate").to_pylist())
-    assert max(table.column("error_estimate").to_pylist()) <= 1e-6
+    assert max(table.column("final_error_estimate").to_pylist()) <= 1e-6
+    assert max(table.column("error_estimate").to_pylist()) <= 1e-2  # the trajectory: tol
 
 
 def _interrupt_after(n_chunks: int, calls: list, spec, out, monkeypatch) -> None:

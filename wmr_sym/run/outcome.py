@@ -159,6 +159,33 @@ def classify_trajectory(
     return {k: (v[0] if k == "outcome" else float(v[0])) for k, v in got.items()}
 
 
+def settling_time(t: np.ndarray, position_error: np.ndarray, band: float) -> float:
+    """First time (s) after which the position error (m) stays within ``band`` (m), linearly
+    interpolated between the samples around the last crossing (the batch's driver does the
+    same at its samples); 0 when always within; NaN when outside at the end."""
+    t, err = np.asarray(t, float), np.asarray(position_error, float)
+    above = ~(err <= band)
+    if above[-1]:
+        return math.nan
+    idx = np.flatnonzero(above)
+    if idx.size == 0:
+        return float(t[0])
+    j = idx[-1]
+    return float(t[j] + (t[j + 1] - t[j]) * (err[j] - band) / (err[j] - err[j + 1]))
+
+
+def mark_diverged(cls: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:
+    """``cls`` (:func:`classify`'s result) with the runs of ``mask`` made ``diverged`` and
+    their reported quantities NaN (a study's own ``diverged_error``)."""
+    mask = np.asarray(mask, bool)
+    out = {k: np.array(v, copy=True) for k, v in cls.items()}
+    out["outcome"] = np.asarray(out["outcome"], dtype=object)
+    out["outcome"][mask] = "diverged"
+    for k in OUTCOME_COLUMNS:
+        out[k] = np.where(mask, np.nan, np.asarray(out[k], float))
+    return out
+
+
 # --------------------------------------------------------------------------------------
 # Statistics of fractions and Monte-Carlo means (issue 20, item 7)
 # --------------------------------------------------------------------------------------
@@ -203,7 +230,9 @@ __all__ = [
     "centres",
     "classify",
     "classify_trajectory",
+    "mark_diverged",
     "mean_ci",
+    "settling_time",
     "subwindow",
     "wilson",
     "window_stats",

@@ -68,6 +68,7 @@ from wmr_sym.model.checks import (
     write_text,
 )
 from wmr_sym.model.loader import PARAM_NAMES
+from wmr_sym.run.outcome import OUTCOME_COLUMNS
 
 SECTION_FIELDS: dict[str, tuple[str, ...]] = {
     "initial": ("x0", "y0", "phi0_deg", "v0", "omega0"),
@@ -531,9 +532,14 @@ def _metrics_columns(res: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         [res["final_state"], res["final_error"], res["rms_error"], res["peak_torque"]]
     )
     cols = {name: stacked[:, i] for i, name in enumerate(METRIC_COLUMNS)}
+    cols["settling_s"] = res["settling_time"].astype(float)
     cols["converged"] = res["converged"].astype(bool)
     cols["diverged"] = res["diverged"].astype(bool)
+    cols["outcome"] = np.asarray(res["outcome"], dtype=object)
+    for k in OUTCOME_COLUMNS:
+        cols[k] = res[k].astype(float)
     cols["error_estimate"] = res["error_estimate"].astype(float)
+    cols["final_error_estimate"] = res["final_error_estimate"].astype(float)
     cols["accurate"] = res["accurate"].astype(bool)
     cols["step"] = res["step"].astype(float)
     return cols
@@ -584,8 +590,10 @@ def _meta(pl: Plan) -> dict[str, Any]:
             "step": b.max_step,
             "tol_error": b.tol_error,
             "max_refine": MAX_REFINE,
-            "error_estimate": "max |x_f(h) - x_f(2h)| over [x, y, phi, v, omega]; "
+            "error_estimate": "max over the output times of |x(h) - x(2h)| / max(1, |x|) "
+            "over [x, y, phi, v, omega] (final_error_estimate: at t_final, absolute); "
             "inf for a diverged run (accurate: the divergence confirmed at two steps)",
+            "tol_trajectory": "the sweep's tol (outcome tolerance)",
         },
         "chunk": pl.spec.chunk,
         "wmr_sym": VERSION,

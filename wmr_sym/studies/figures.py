@@ -24,7 +24,8 @@ Data = dict[str, np.ndarray]  # a study table's columns (wmr_sym.studies.spec.re
 
 LAW_COLOR = {v: s["color"] for v, s in VARIANT_STYLE.items()} | {"nmpc": "C3"}
 LAW_MARKER = {"printed": "o", "kanayama": "s", "composite": "^", "nmpc": "D"}
-OUTCOME_COLOR = {"converged": "#4daf4a", "offset": "#ffbf00", "diverged": "#e41a1c"}
+OUTCOME_COLOR = {"converged": "#4daf4a", "offset": "#ffbf00", "limit_cycle": "#984ea3",
+                 "slow": "#377eb8", "diverged": "#e41a1c"}  # fmt: skip
 PAPER_STYLE = {"marker": "*", "s": 220, "color": "k", "zorder": 5}
 
 
@@ -222,14 +223,14 @@ def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tup
         taus = sorted(set(c.data["tau_max"].tolist()))
         lookup = {(r[1], r[2], r[3]): r for r in rows if r[0] == c.name}
         head = ["law", "point", *(f"converged, τ_max {tau_label(t)}" for t in taus)]
-        head += [f"offset / diverged, τ_max {tau_label(t)}" for t in taus]
+        head += [f"{' / '.join(OUTCOMES[1:])}, τ_max {tau_label(t)}" for t in taus]
         table = []
         for v in dict.fromkeys(c.data["variant"].tolist()):
             for p in dict.fromkeys(c.data["point"].tolist()):
                 r = [lookup[(v, p, t)] for t in taus]
                 table.append(
                     [_law(v), p, *(f"{x[5]:.1%}" for x in r)]
-                    + [f"{x[6]:.1%} / {x[7]:.1%}" for x in r]
+                    + [" / ".join(f"{f:.1%}" for f in x[6 : 5 + len(OUTCOMES)]) for x in r]
                 )
         offsets = [
             [_law(v), p, tau_label(tau), float(np.median(c.data["error_final"][m])),

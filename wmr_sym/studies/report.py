@@ -11,8 +11,16 @@ from pathlib import Path
 import numpy as np
 
 from wmr_sym.model.checks import write_text
+from wmr_sym.run.outcome import (
+    DECAY_DROP,
+    N_SUBWINDOWS,
+    OUTCOMES,
+    WINDOW_FRACTION,
+    mean_ci,
+    wilson,
+)
 from wmr_sym.studies.figures import REPORTS
-from wmr_sym.studies.spec import load_study, read_table
+from wmr_sym.studies.spec import groups, load_study, read_table
 
 
 def _checked_line(data: dict[str, np.ndarray]) -> str:
@@ -26,6 +34,97 @@ def _checked_line(data: dict[str, np.ndarray]) -> str:
         f"diverged or over its error tolerance; {int(was.sum())} batch divergences, of which "
         f"{int(kept.sum())} confirmed and {int(was.sum() - kept.sum())} overturned."
     )
+
+
+_CVODES_METRICS = (  # (label, batch columns, cvodes columns): largest relative difference
+    ("final position error", ("e_x", "e_y"), ("cvodes_e_x", "cvodes_e_y")),
+    ("RMS error", ("rms_e_x", "rms_e_y", "rms_e_phi"),
+     ("cvodes_rms_e_x", "cvodes_rms_e_y", "cvodes_rms_e_phi")),
+    ("peak torque", ("peak_tau_r", "peak_tau_l"), ("cvodes_peak_tau_r", "cvodes_peak_tau_l")),
+    ("settling time", ("settling_s",), ("cvodes_settling_s",)),
+)  # fmt: skip
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """|a - b| / max(|b|, 1e-3) per row (the largest over columns), NaN-free rows only."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = np.abs(a - b) / np.maximum(np.abs(b), 1e-3)
+    return d
+
+
+def _cvodes_lines(data: dict[str, np.ndarray]) -> list[str]:
+    """The random share of rows re-run by CVODES at 1e-10: the largest disagreement of each
+    metric (relative to CVODES's value, floored at 1e-3), overall and in saturated rows
+    (tau_max > 0 and the peak torque at the limit), and the outcome agreement."""
+    if "cvodes_outcome" not in data:
+        return []
+    picked = data["cvodes_outcome"] != ""
+    n = int(picked.sum())
+    if n == 0:
+        return []
+    sat = picked & (data["tau_max"] > 0) & (data["peak_tau"] >= data["tau_max"] * (1 - 1e-9))
+    rows = []
+    for label, ours, theirs in _CVODES_METRICS:
+        d = np.column_stack([_rel(data[a], data[b]) for a, b in zip(ours, theirs, strict=True)])
+        both = np.isfinite(d) | (np.isnan(np.column_stack([data[a] for a in ours]))
+                                 & np.isnan(np.column_stack([data[b] for b in theirs])))  # fmt: skip
+        worst = np.where(both, np.nan_to_num(d, nan=0.0), np.inf).max(axis=1)
+        rows.append([label, _max(worst[picked]), _max(worst[sat])])
+    agree = int(np.sum(data["cvodes_outcome"][picked] == data["outcome"][picked]))
+    from wmr_sym.studies.spec import md_table
+
+    return [
+        f"Re-run by CVODES at abstol = reltol = 1e-10: {n} rows drawn at random "
+        f"({int(sat.sum())} saturated: tau_max > 0 and the limit reached). Largest "
+        "disagreement with the batch, |batch - CVODES| / max(|CVODES|, 1e-3) (inf: one "
+        "of them NaN):",
+        "",
+        md_table(["metric", "all re-run rows", "saturated rows"], rows),
+        "",
+        f"Outcome: the same class in {agree} of {n} rows "
+        f"(95 % Wilson interval {_interval(agree, n)}).",
+        "",
+    ]
+
+
+def _max(v: np.ndarray) -> float:
+    return float(np.max(v)) if v.size else float("nan")
+
+
+def _interval(k: int, n: int) -> str:
+    lo, hi = wilson(k, n)
+    return f"[{lo:.3f}, {hi:.3f}]"
+
+
+def _fraction_lines(data: dict[str, np.ndarray], study) -> list[str]:
+    """The outcome fractions of every sweep with more than one run, each with its 95 %
+    Wilson interval (``outcomes.csv`` has them all), and the Monte-Carlo sweeps' (runs > 1
+    draws per grid point) final and RMS errors and peak torque as mean ± 95 % CI."""
+    from wmr_sym.studies.spec import md_table
+
+    keys = ("case", "variant", "point", "tau_max")
+    rows, mc = [], []
+    draws = {st.case: st.spec.runs for st in study.structures}
+    for combo, m in groups(data, keys):
+        n = int(m.sum())
+        cells = []
+        for o in OUTCOMES:
+            k = int(np.sum(data["outcome"][m] == o))
+            cells.append(f"{k / n:.3f} {_interval(k, n)}" if k else "0")
+        rows.append([*combo, n, *cells])
+        if draws.get(combo[0], 1) > 1 and n > 1:
+            mc.append([*combo, n] + [
+                "{:.4g} ± {:.2g}".format(*mean_ci(data[c][m]))
+                for c in ("error_final", "error_rms", "peak_tau")
+            ])  # fmt: skip
+    out = ["Outcome fractions (95 % Wilson score intervals) of the sweeps with more than one run:",
+           "", md_table([*keys, "runs", *OUTCOMES], [r for r in rows if r[4] > 1]), ""]  # fmt: skip
+    if mc:
+        out += ["Monte-Carlo sweeps: mean ± half-width of the 95 % confidence interval "
+                "(Student's t):", "",
+                md_table([*keys, "runs", "final position error (m)", "RMS position error (m)",
+                          "peak torque (N m)"], mc), ""]  # fmt: skip
+    return out
 
 
 def write_report(out_dir: str | Path, t_start: float | None = None) -> tuple[Path, list[Path]]:
@@ -44,12 +143,20 @@ def write_report(out_dir: str | Path, t_start: float | None = None) -> tuple[Pat
         f"# Study `{name}`{' (--small)' if info['small'] else ''}: {study.title}",
         "",
         f"{info['n_runs']} runs in {info['n_sweeps']} sweeps on {info['scheduler']} "
-        f"({info['cores']} cores); converged = every |final error| < {info['tol']:g} "
-        f"(m, m, rad), diverged = sim.bound hit or final position error > "
-        f"{info['diverged_error']:g} m, else offset.",
+        f"({info['cores']} cores). Outcomes from the trajectory's final window (the last "
+        f"{WINDOW_FRACTION:.0%} of the run, {N_SUBWINDOWS} sub-windows; "
+        "`wmr_sym.run.outcome`): converged = every |e| < "
+        f"{info['tol']:g} (m, m, rad) over the last sub-window; slow = the envelope of e "
+        f"still falls by {DECAY_DROP:.0%} or more over the window (decay_rate, "
+        "time_constant); limit_cycle = not decaying and oscillating by tol or more "
+        "(amplitude_m, amplitude_rad); offset = not decaying, nearly constant at e* != 0 "
+        f"(offset_m, offset_rad); diverged = sim.bound hit or final position error > "
+        f"{info['diverged_error']:g} m.",
         "",
         _checked_line(data),
         "",
+        *_cvodes_lines(data),
+        *_fraction_lines(data, study),
         f"Wall time: {total:.1f} s (runs {info['runs_s']:.1f} s"
         + (f", single simulations {info['laws_s']:.1f} s" if info.get("laws_s") else "")
         + f", report {report_s:.1f} s).",

@@ -5,13 +5,12 @@ A study is a TOML file in this folder (``roa``, ``torque``, ``mismatch``): a swe
 (``variants`` x ``points`` x ``tau_max``) and named cases (``[case.NAME]``, each a partial
 sweep spec merged onto ``[sweep]``, which may narrow the structures); ``[small]`` is
 merged onto the whole file by ``--small`` (a coarse grid). :func:`load_study` reads and
-checks one; :func:`classify` is the one place that says converged / offset / diverged;
+checks one (the outcome classes are :mod:`wmr_sym.run.outcome`'s);
 :func:`read_table` and its helpers read a study's table back (the report and figures).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -20,10 +19,10 @@ from typing import Any
 import numpy as np
 
 from wmr_sym.model import checks
+from wmr_sym.run.outcome import DEFAULT_DIVERGED_ERROR, OUTCOMES  # noqa: F401 (figures)
 from wmr_sym.run.sweep import SweepSpec, parse_spec
 
 STUDY_NAMES = ("roa", "torque", "mismatch")
-OUTCOMES = ("converged", "offset", "diverged")
 #: what the study-level keys mean (a case may set the first four for itself)
 STUDY_KEYS = {
     "label": "the case's name in figures and tables",
@@ -41,47 +40,10 @@ STUDY_KEYS = {
     "nmpc_cases": "table case = scenario: NMPC runs added to those cases (when the schema has "
     "the variant), at tau_max = limit",
 }
-DEFAULT_DIVERGED_ERROR = 10.0  # m
 
 
 class StudyError(checks.InputError):
     """A study name, file or output the study cannot use; one line naming it (exit 2)."""
-
-
-# --------------------------------------------------------------------------------------
-# Classification: the one place that says converged / offset / diverged
-# --------------------------------------------------------------------------------------
-def classify(
-    e_x: np.ndarray,
-    e_y: np.ndarray,
-    e_phi: np.ndarray,
-    diverged: np.ndarray,
-    tol: float,
-    diverged_error: float = DEFAULT_DIVERGED_ERROR,
-) -> np.ndarray:
-    """Outcome of runs from their final tracking errors (m, m, rad wrapped) and the batch's
-    divergence flag: ``diverged`` (flag set, non-finite error, or position error above
-    ``diverged_error`` m), ``converged`` (every ``|e| < tol``), else ``offset`` (bounded,
-    but a final error at or above tol)."""
-    e = np.column_stack([np.asarray(e_x, float), np.asarray(e_y, float), np.asarray(e_phi, float)])
-    with np.errstate(invalid="ignore"):
-        bad = np.asarray(diverged, bool) | ~np.all(np.isfinite(e), axis=1)
-        bad |= np.hypot(e[:, 0], e[:, 1]) > diverged_error
-        conv = np.all(np.abs(e) < tol, axis=1) & ~bad
-    out = np.full(e.shape[0], "offset", dtype=object)
-    out[conv] = "converged"
-    out[bad] = "diverged"
-    return out
-
-
-def settling_time(t: np.ndarray, position_error: np.ndarray, band: float) -> float:
-    """First time (s) after which the position error (m) stays within ``band`` (m); NaN
-    when it is outside at the end."""
-    above = ~(np.asarray(position_error) <= band)
-    if above[-1]:
-        return math.nan
-    idx = np.flatnonzero(above)
-    return float(t[0] if idx.size == 0 else t[idx[-1] + 1])
 
 
 # --------------------------------------------------------------------------------------

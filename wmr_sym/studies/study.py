@@ -29,15 +29,11 @@ import numpy as np
 from wmr_sym.integrate.compiled import cache_dir
 from wmr_sym.model import checks
 from wmr_sym.model.loader import PARAM_NAMES
+from wmr_sym.run import outcome
+from wmr_sym.run.outcome import OUTCOME_COLUMNS
 from wmr_sym.run.sweep import METRIC_COLUMNS, SECTION_FIELDS, estimate, guard, plan, run_plans
 from wmr_sym.studies.report import write_report
-from wmr_sym.studies.spec import (
-    Structure,
-    Study,
-    classify,
-    load_study,
-    settling_time,
-)
+from wmr_sym.studies.spec import Structure, Study, load_study
 
 #: the sweep's columns every study table keeps (others differ between plant robots)
 _INPUT_COLUMNS = (
@@ -91,50 +87,115 @@ def study_columns(
     out["error_final"] = np.hypot(out["e_x"], out["e_y"])
     out["error_rms"] = np.hypot(out["rms_e_x"], out["rms_e_y"])
     out["peak_tau"] = np.fmax(out["peak_tau_r"], out["peak_tau_l"])
-    out["outcome"] = classify(
-        out["e_x"], out["e_y"], out["e_phi"], out["diverged"], study.tol, study.diverged_error
-    )
+    cls = {"outcome": np.asarray(cols["outcome"], dtype=object)}
+    cls.update({k: _f64(cols.get(k), n) for k in OUTCOME_COLUMNS})
+    far = out["diverged"] | ~(out["error_final"] <= study.diverged_error)
+    out.update(outcome.mark_diverged(cls, far))  # the study's diverged_error
+    out["settling_s"] = _f64(cols.get("settling_s"), n)
     out["checked"] = np.asarray(cols.get("checked", np.zeros(n, bool)), dtype=bool)
     out["batch_outcome"] = np.asarray(cols.get("batch_outcome", out["outcome"]), dtype=object)
+    out["rerun"] = np.asarray(cols.get("rerun", np.full(n, "")), dtype=object)
+    for k in _CVODES_KEYS:
+        v = cols.get(f"cvodes_{k}")
+        if k == "outcome":
+            out[f"cvodes_{k}"] = np.asarray(np.full(n, "") if v is None else v, dtype=object)
+        else:
+            out[f"cvodes_{k}"] = _f64(v, n)
     return out
 
 
-def confirm_runs(
-    cols: dict[str, np.ndarray], st: Structure, sc: Any, study: Study
-) -> dict[str, np.ndarray]:
-    """The batch's runs, with every run it flags diverged or over its error tolerance run
-    again by :func:`wmr_sym.simulate` (CVODES, adaptive step) and its metrics replaced
-    (``checked`` = True; ``batch_outcome`` keeps what the batch's numbers said): a second
-    opinion from an adaptive integrator on the runs where the batch's fixed steps had to
-    be refined most (the batch already redoes a run that leaves sim.bound until two small step
-    sizes agree on when it left, and one over its tolerance until it is within it)."""
-    n = len(cols["run"])
-    out = dict(cols)
-    out["batch_outcome"] = classify(
-        cols["e_x"], cols["e_y"], cols["e_phi"], cols["diverged"], study.tol, study.diverged_error
-    )
-    out["checked"] = np.zeros(n, bool)
-    redo = np.flatnonzero(np.asarray(cols["diverged"], bool) | ~np.asarray(cols["accurate"], bool))
-    if redo.size == 0:
-        return out
-    out = {k: (np.array(v, copy=True) if isinstance(v, np.ndarray) else v) for k, v in out.items()}
+def rerun_kwargs(cols: dict[str, np.ndarray], i: int, st: Structure) -> dict[str, Any]:
+    """The keyword arguments of :func:`wmr_sym.simulate` that reproduce row ``i`` of a
+    sweep chunk (``scenario``, ``variant``, ``point``, ``tau_max`` and every override: the
+    spec's, the initial state, the gains and the plant's parameters that the row draws;
+    ``robot``/``plant_robot`` when the study runs on other robots: see :func:`rerun`)."""
+    kw: dict[str, Any] = {"scenario": str(st.spec.base), "variant": st.variant,
+                          "point": st.point, "tau_max": float(st.tau_max)}  # fmt: skip
+    kw.update({k: v for k, v in dict(st.spec.overrides).items() if k != "tau_max"})
+    kw.update({f"initial.{k}": float(cols[k][i]) for k in SECTION_FIELDS["initial"]})
+    kw.update({f"gains.{k}": float(cols[k][i]) for k in SECTION_FIELDS["gains"]})
     mismatch = {f.name for f in st.spec.fields if f.section == "mismatch"}
+    kw.update({f"plant.{k}": float(cols[f"plant_{k}"][i]) for k in sorted(mismatch)})
+    for k in ("robot", "plant_robot"):
+        if getattr(st.spec, k, None) is not None:
+            kw[k] = str(getattr(st.spec, k))
+    return kw
+
+
+def rerun(row_json: str, **extra: Any):
+    """:func:`wmr_sym.simulate` of a study row's ``rerun`` column (JSON); ``extra``
+    overrides (e.g. ``abstol=1e-10``). Returns the SimResult."""
+    from wmr_sym.run.sim import simulate
+
+    kw = dict(json.loads(row_json)) | extra
+    case = {"scenario": kw.pop("scenario"), "robot": kw.pop("robot", None),
+            "plant_robot": kw.pop("plant_robot", None)}  # fmt: skip
+    return simulate(case_scenario(case), kw.pop("variant"), kw.pop("point"), **kw)
+
+
+def _case_of(kw: dict[str, Any], band: float, tol: float, **extra: Any) -> dict[str, Any]:
+    """A :func:`simulate_case` case from rerun keyword arguments."""
+    over = {k: v for k, v in kw.items() if k not in _CASE_KEYS} | extra
+    return {"scenario": kw["scenario"], "variant": kw["variant"], "point": kw["point"],
+            "tau_max": kw["tau_max"], "overrides": over, "time_law": False,
+            "robot": kw.get("robot"), "plant_robot": kw.get("plant_robot"),
+            "band": band, "tol": tol}  # fmt: skip
+
+
+_CASE_KEYS = ("scenario", "variant", "point", "tau_max", "robot", "plant_robot")
+_ROW_KEYS = (*METRIC_COLUMNS, "settling_s", "outcome", *OUTCOME_COLUMNS)
+DENSE = 10  # simulate_case samples its run this many times finer than the output grid
+CVODES_SHARE = 0.02  # the share of rows re-run by CVODES at CVODES_TOL (at least one)
+CVODES_TOL = 1e-10
+
+
+def confirm_runs(
+    cols: dict[str, np.ndarray], st: Structure, sc: Any, study: Study, seed: int = 0
+) -> dict[str, np.ndarray]:
+    """The batch's runs, each with its ``rerun`` JSON, and two second opinions from
+    :func:`wmr_sym.simulate` (CVODES, adaptive step):
+
+    - every run the batch flags diverged or over its error tolerance is run again and its
+      metrics replaced (``checked`` = True; ``batch_outcome`` keeps what the batch said):
+      the runs where the batch's fixed steps had to be refined most;
+    - a random share ``CVODES_SHARE`` of the others (at least one per chunk, seeded by
+      ``seed``) is run again at abstol = reltol = ``CVODES_TOL`` and its metrics kept
+      beside the batch's, as ``cvodes_*`` columns (NaN elsewhere), for the summary's
+      largest disagreements.
+    """
+    n = len(cols["run"])
+    out = {k: (np.array(v, copy=True) if isinstance(v, np.ndarray) else v) for k, v in cols.items()}
+    out["batch_outcome"] = np.asarray(cols["outcome"], dtype=object).copy()
+    out["checked"] = np.zeros(n, bool)
+    band = float(study.get("settle_band", 0.01))
+    kws = [rerun_kwargs(cols, i, st) for i in range(n)]
+    out["rerun"] = np.array([json.dumps(k, sort_keys=True) for k in kws], dtype=object)
+    redo = np.flatnonzero(np.asarray(cols["diverged"], bool) | ~np.asarray(cols["accurate"], bool))
     for i in redo:
-        over = dict(st.spec.overrides)
-        over.update({f"initial.{k}": float(cols[k][i]) for k in SECTION_FIELDS["initial"]})
-        over.update({f"gains.{k}": float(cols[k][i]) for k in SECTION_FIELDS["gains"]})
-        over.update({f"plant.{k}": float(cols[f"plant_{k}"][i]) for k in mismatch})
-        case = {"scenario": st.spec.base, "variant": st.variant, "point": st.point,
-                "tau_max": st.tau_max, "overrides": over, "time_law": False,
-                "robot": st.spec.robot, "plant_robot": st.spec.plant_robot}  # fmt: skip
-        row = simulate_case(case)
-        for k in METRIC_COLUMNS:
+        row = simulate_case(_case_of(kws[i], band, study.tol))
+        for k in _ROW_KEYS:
             if k in row:
                 out[k][i] = row[k]
         out["diverged"][i] = row["diverged"]
         out["accurate"][i] = not row["diverged"]
         out["checked"][i] = True
+    for k in _CVODES_KEYS:
+        out[f"cvodes_{k}"] = np.full(n, np.nan) if k != "outcome" else np.full(n, "", object)
+    rest = np.setdiff1d(np.arange(n), redo)
+    if rest.size:
+        rng = np.random.default_rng([seed, int(np.asarray(cols["run"])[0])])
+        pick = rng.choice(rest, size=max(1, round(CVODES_SHARE * rest.size)), replace=False)
+        tight = {"abstol": CVODES_TOL, "reltol": CVODES_TOL, "integrator": "cvodes"}
+        for i in np.sort(pick):
+            row = simulate_case(_case_of(kws[i], band, study.tol, **tight))
+            for k in _CVODES_KEYS:
+                out[f"cvodes_{k}"][i] = row[k] if not row["diverged"] or k == "outcome" else np.nan
     return out
+
+
+#: the metrics a CVODES re-run records beside the batch's (cvodes_*)
+_CVODES_KEYS = ("e_x", "e_y", "rms_e_x", "rms_e_y", "rms_e_phi", "peak_tau_r", "peak_tau_l",
+                "settling_s", "outcome")  # fmt: skip
 
 
 def _arrow(cols: dict[str, np.ndarray]):
@@ -204,7 +265,7 @@ def run_study(
         def sink(i: int, lo: int, table) -> None:
             nonlocal writer, n_runs
             cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}
-            cols = confirm_runs(cols, study.structures[i], plans[i].scenario, study)
+            cols = confirm_runs(cols, study.structures[i], plans[i].scenario, study, seed=i)
             t = _arrow(study_columns(cols, study.structures[i], plans[i].scenario, study))
             if writer is None:
                 writer = pq.ParquetWriter(str(tmp), t.schema, compression="zstd")
@@ -299,26 +360,40 @@ def _solve_median_s(settings: dict[str, Any]) -> float:
 
 def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
     """One :func:`wmr_sym.simulate` run (``scenario``, ``variant``, ``point``, ``tau_max``,
-    ``band``): its metrics under the batch's column names, its settling time (s) and its
-    compute per control step (s). Runs in a worker process for the NMPC."""
-    from wmr_sym.run.sim import simulate
+    ``band``, ``tol``): its metrics under the batch's column names, its outcome
+    (:func:`wmr_sym.run.outcome.classify_trajectory` at ``tol`` on the output grid), its
+    settling time (s) and its compute per control step (s). The run is sampled ``DENSE``
+    times finer than its output grid (not the NMPC's): the peak torque and the settling
+    time are the continuous solution's, the RMS error is the output grid's as in the
+    batch. Runs in a worker process for the NMPC."""
+    from wmr_sym.run.sim import prepare, simulate
 
     kw = {"tau_max": float(case["tau_max"])}
     kw.update(case.get("overrides", {}))
     t0 = time.perf_counter()
     scenario = case_scenario(case)
+    tol = float(case.get("tol", 1e-3))
+    fine = 1 if case["variant"] == "nmpc" else DENSE
     try:
+        if fine > 1:  # the continuous solution between output times: DENSE x finer
+            sim = prepare(scenario, case["variant"], case["point"], dict(kw)).sim
+            kw["dt"] = float(sim["dt"]) / fine
         res = simulate(scenario, variant=case["variant"], point=case["point"], **kw)
         e = res.e.copy()
         e[:, 2] = np.angle(np.exp(1j * e[:, 2]))
-        fe, rms, peak = e[-1], np.sqrt(np.mean(e**2, axis=0)), np.max(np.abs(res.tau), axis=0)
+        grid = slice(None, None, fine)  # the output grid: RMS error and outcome
+        fe, rms = e[-1], np.sqrt(np.mean(e[grid] ** 2, axis=0))
+        peak = np.max(np.abs(res.tau), axis=0)
         diverged = False
-        settle = settling_time(res.t, np.hypot(e[:, 0], e[:, 1]), float(case.get("band", 0.01)))
+        band = float(case.get("band", 0.01))
+        settle = outcome.settling_time(res.t, np.hypot(e[:, 0], e[:, 1]), band)
+        cls = outcome.classify_trajectory(res.t[grid], e[grid], tol)
         settings = res.settings
     except Exception as exc:  # a diverged run (DivergenceError) or a failed solve
         fe = rms = np.full(3, np.nan)
         peak = np.full(2, np.nan)
         diverged, settle, settings = True, math.nan, {"error": str(exc)}
+        cls = {"outcome": "diverged"} | {k: math.nan for k in OUTCOME_COLUMNS}
     wall = time.perf_counter() - t0
     if case["variant"] == "nmpc":
         per_step = _solve_median_s(settings)
@@ -342,6 +417,7 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
         "peak_tau_r": peak[0],
         "peak_tau_l": peak[1],
         "diverged": diverged,
+        **cls,
         "settling_s": settle,
         "step_compute_s": per_step,
         "wall_s": wall,
@@ -374,7 +450,7 @@ def simulate_cases(cases: list[dict[str, Any]], processes: bool = False) -> list
 def _nmpc_cases(study: Study, scenarios: list[str], tau_max: float) -> list[dict[str, Any]]:
     """The NMPC runs of a study (one per scenario and tracked point)."""
     return [
-        {"scenario": s, "variant": "nmpc", "point": p, "tau_max": tau_max}
+        {"scenario": s, "variant": "nmpc", "point": p, "tau_max": tau_max, "tol": study.tol}
         | ({} if study.robot is None else {"robot": study.robot})
         | ({} if study.plant_robot is None else {"plant_robot": study.plant_robot})
         for s in scenarios
@@ -403,7 +479,14 @@ def _extra_rows(study: Study) -> dict[str, np.ndarray] | None:
             c["tau_max"],
             study.structures[0].spec,
         )
-        cols = {k: np.atleast_1d(v) for k, v in r.items() if k in METRIC_COLUMNS}
+        cols = {k: np.atleast_1d(v) for k, v in r.items() if k in _ROW_KEYS}
+        kw = {
+            "scenario": c["scenario"],
+            "variant": "nmpc",
+            "point": c["point"],
+            "tau_max": c["tau_max"],
+        } | {k: c[k] for k in ("robot", "plant_robot") if k in c}
+        cols["rerun"] = np.array([json.dumps(kw, sort_keys=True)], dtype=object)  # fmt: skip
         cols.update(run=np.array([0]), diverged=np.array([r["diverged"]]))
         cols.update({k: np.array([sc.initial[k]]) for k in SECTION_FIELDS["initial"]})
         cols.update({k: np.array([sc.gains[k]]) for k in SECTION_FIELDS["gains"]})
@@ -416,6 +499,7 @@ LAWS_COLUMNS = (
     "point",
     "tau_max",
     "outcome",
+    *OUTCOME_COLUMNS,
     "error_final",
     "e_phi",
     "peak_tau",
@@ -433,7 +517,14 @@ def write_laws_table(study: Study, out_dir: Path) -> Path:
     limit = float(study.get("limit", 20.0))
     band = float(study.get("settle_band", 0.01))
     cases = [
-        {"scenario": "paper", "variant": v, "point": p, "tau_max": tau, "band": band}
+        {
+            "scenario": "paper",
+            "variant": v,
+            "point": p,
+            "tau_max": tau,
+            "band": band,
+            "tol": study.tol,
+        }
         | {"robot": study.robot, "plant_robot": study.plant_robot}
         for v in study.get("variants")
         for p in study.get("points")
@@ -443,10 +534,9 @@ def write_laws_table(study: Study, out_dir: Path) -> Path:
     nmpc = [dict(c, band=band) for c in _nmpc_cases(study, ["paper"], limit)]
     rows += simulate_cases(nmpc, processes=True)
     cols: dict[str, Any] = {k: np.array([r[k] for r in rows]) for k in rows[0]}
-    cols["outcome"] = classify(
-        cols["e_x"], cols["e_y"], cols["e_phi"], cols["diverged"], study.tol, study.diverged_error
-    )
     cols["error_final"] = np.hypot(cols["e_x"], cols["e_y"])
+    far = cols["diverged"] | ~(cols["error_final"] <= study.diverged_error)
+    cols.update(outcome.mark_diverged({k: cols[k] for k in ("outcome", *OUTCOME_COLUMNS)}, far))
     cols["peak_tau"] = np.fmax(cols["peak_tau_r"], cols["peak_tau_l"])
     path = out_dir / "laws.csv"
     table = pa.table({k: list(cols[k]) for k in (*LAWS_COLUMNS, "wall_s")})
