@@ -11,8 +11,8 @@ into ``N_SUBWINDOWS`` equal sub-windows. Per sub-window k and error component i
 and ``wmin[k, i]``; from them
 
 - the envelope ``env_k = max_i max(|wmax|, |wmin|)`` (sup-norm of e over the sub-window),
-- the oscillation ``amp_k,i = (wmax - wmin) / 2`` (half the peak-to-peak) and the level
-  ``(wmax + wmin) / 2`` (the mid value),
+- the oscillation ``amp_i = (max_k wmax - min_k wmin) / 2`` (half the peak-to-peak over
+  the final window) and the level ``(wmax + wmin) / 2`` of the last sub-window,
 - the decay rate ``lambda`` (1/s): minus the least-squares slope of ``log env_k`` over the
   sub-windows' centre times.
 
@@ -26,12 +26,19 @@ Classes, in this order:
                 the final window (``lambda * T_window >= -log(1 - DECAY_DROP)``);
                 reported: ``decay_rate`` = lambda (1/s), ``time_constant`` = 1 / lambda (s)
 ``limit_cycle`` not decaying, and oscillating by at least ``tol`` (the largest half
-                peak-to-peak of the last sub-window); reported: ``amplitude_m`` (largest of
-                x~, y~, m) and ``amplitude_rad`` (phi~)
+                peak-to-peak within a sub-window: a drift across the window is not an
+                oscillation); reported: ``amplitude_m`` (largest of x~, y~, m) and
+                ``amplitude_rad`` (phi~), ``amp_i`` over the whole final window
 ``offset``      not decaying, nearly constant (oscillation below ``tol``) at e* != 0;
                 reported: ``offset_m`` = |(x~*, y~*)| and ``offset_rad`` = |phi~*| (the
                 levels of the last sub-window)
 =============== ===========================================================================
+
+The envelope of a sub-window is an oscillation's amplitude when the sub-window holds at
+least half its period (|e| peaks twice a period): at t_final = 20 s the sub-windows are
+1.5 s long, so periods up to 3 s (4.5 s at 30 s) are resolved; a slower oscillation can
+read as ``slow`` or ``limit_cycle`` by the phase at which the window cuts it. (The loops
+here oscillate with a 2 s period.)
 
 A quantity not reported for a class is NaN (``decay_rate`` is reported for every bounded
 run that is not converged, ``time_constant`` only for ``slow``).
@@ -44,8 +51,8 @@ import math
 import numpy as np
 
 OUTCOMES = ("converged", "offset", "limit_cycle", "slow", "diverged")
-WINDOW_FRACTION = 0.25  # the final window: the last quarter of the run
-N_SUBWINDOWS = 5  # sub-windows of the final window (envelope samples of the decay fit)
+WINDOW_FRACTION = 0.3  # the final window: the last 30 % of the run
+N_SUBWINDOWS = 4  # sub-windows of the final window (envelope samples of the decay fit)
 DECAY_DROP = 0.01  # slow: the envelope falls by >= 1 % over the final window
 DEFAULT_DIVERGED_ERROR = 10.0  # m
 #: the reported quantities (NaN where the class does not report them)
@@ -117,7 +124,6 @@ def classify(
         bad |= ~np.all(np.isfinite(wmax) & np.isfinite(wmin), axis=(1, 2))
         bad |= np.hypot(e_final[:, 0], e_final[:, 1]) > diverged_error
         env = np.max(np.maximum(np.abs(wmax), np.abs(wmin)), axis=2)  # n x K
-        amp = (wmax - wmin) / 2.0  # n x K x 3
         level = (wmax + wmin) / 2.0
         x = centres(t_final) - centres(t_final).mean()
         logs = np.log(np.maximum(env, 1e-300))
@@ -125,8 +131,9 @@ def classify(
         length = WINDOW_FRACTION * float(t_final)
         converged = ~bad & (env[:, -1] < tol)
         slow = ~bad & ~converged & (rate * length >= -math.log1p(-DECAY_DROP))
-        last_amp = amp[:, -1, :]
-        cycle = ~bad & ~converged & ~slow & (np.max(last_amp, axis=1) >= tol)
+        last_amp = (np.max(wmax, axis=1) - np.min(wmin, axis=1)) / 2.0  # the whole window
+        swing = np.max((wmax - wmin) / 2.0, axis=(1, 2))  # within a sub-window: not a drift
+        cycle = ~bad & ~converged & ~slow & (swing >= tol)
         offset = ~bad & ~converged & ~slow & ~cycle
     outcome = np.full(n, "offset", dtype=object)
     for name, mask in (("converged", converged), ("slow", slow), ("limit_cycle", cycle)):
