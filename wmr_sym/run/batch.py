@@ -460,7 +460,8 @@ class Batch:
             names = [f"batch_step_{tag}", f"batch_metrics_{tag}"]
             driver = f"batch_run_{tag}"
             this = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()  # this module's code
-            recipe = ros._recipe(loop.flow, loop.outputs, extra=f"batch {this}")
+            # the driver's C depends on this module and on the window layout (run.outcome)
+            recipe = ros._recipe(loop.flow, loop.outputs, extra=f"batch {this} nwin {_NWIN}")
 
             def steps() -> list[ca.Function]:
                 return [run_step(loop, names[0]), output_metrics(loop, names[1])]
