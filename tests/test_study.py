@@ -14,15 +14,8 @@ import pytest
 
 from wmr_sym.app.cli import main
 from wmr_sym.studies.report import write_report
-from wmr_sym.studies.spec import (
-    OUTCOMES,
-    STUDY_NAMES,
-    classify,
-    load_study,
-    read_table,
-    settling_time,
-    tau_label,
-)
+from wmr_sym.run.outcome import OUTCOME_COLUMNS, OUTCOMES
+from wmr_sym.studies.spec import STUDY_NAMES, load_study, read_table, tau_label
 
 needs_cc = pytest.mark.skipif(
     shutil.which("cc") is None and shutil.which("gcc") is None, reason="needs a C compiler"
@@ -61,29 +54,6 @@ def _law(v: str) -> str:
 # --------------------------------------------------------------------------------------
 # classification on constructed cases
 # --------------------------------------------------------------------------------------
-def test_classify_constructed_final_errors():
-    e_x = np.array([1e-5, 0.02, 0.0, np.nan, 30.0, 1e-4])
-    e_y = np.array([-2e-4, 0.0, 0.0, 0.0, 0.0, 1e-4])
-    e_phi = np.array([1e-4, 0.0, 0.0, 0.0, 0.0, 5e-3])
-    flag = np.array([False, False, True, False, False, False])
-    got = classify(e_x, e_y, e_phi, flag, tol=1e-3, diverged_error=10.0)
-    assert got.tolist() == [
-        "converged",  # every |e| < tol
-        "offset",  # bounded, x~ = 2 cm
-        "diverged",  # the batch hit sim.bound
-        "diverged",  # non-finite
-        "diverged",  # 30 m away
-        "offset",  # position fine, heading 5 mrad off
-    ]
-
-
-def test_settling_time():
-    t = np.linspace(0, 10, 11)
-    err = np.array([5, 4, 3, 0.5, 0.005, 0.02, 0.004, 0.003, 0.002, 0.001, 0.0])
-    assert settling_time(t, err, 0.01) == 6.0
-    assert np.isnan(settling_time(t, err + 1, 0.01))
-
-
 def _one_run(study, variant, point, tau, overrides):
     """One run through the sweep machinery and the study's columns (with the CVODES check)."""
     from dataclasses import replace
@@ -128,7 +98,7 @@ def test_a_fixed_step_blow_up_is_not_a_divergence():
     over = {"t_final": 30.0, "reference.x0": 0.0, "reference.y0": 0.0, "reference.phi0_deg": 0.0}
     case = {**over, "x0": -4.5, "phi0_deg": 180.0}
     row = _one_run(study, "printed", "com", 20.0, case)
-    assert row["batch_outcome"] == row["outcome"] == "offset" and row["checked"]
+    assert row["batch_outcome"] == row["outcome"] == "limit_cycle" and row["checked"]
     ref = simulate("paper", variant="printed", point="com", tau_max=20.0, **case)
     assert abs(row["e_y"] - ref.final_error()[1]) < 1e-9  # the checked row is CVODES's
 
@@ -148,6 +118,35 @@ def test_small_study_writes_table_figures_summary(small_runs, name):
     assert set(data["outcome"]) <= set(OUTCOMES) and len(data["outcome"]) > 0
     md = (d / "summary.md").read_text()
     assert re.search(r"Wall time: \d+\.\d s", md)
+
+
+@needs_cc
+def test_rows_rerun_from_their_json(small_runs):
+    """Three seeded rows of the roa table re-run from their ``rerun`` column alone give the
+    row's metrics and outcome; every row carries the outcome's quantities (NaN where its
+    class reports none) and at least one row its CVODES re-run."""
+    from wmr_sym.studies.study import rerun
+
+    data = read_table(small_runs("roa") / "roa.parquet")
+    n = len(data["run"])
+    for i in np.random.default_rng(3).choice(n, size=3, replace=False):
+        res = rerun(data["rerun"][i])
+        e = res.final_error()
+        assert np.hypot(e[0], e[1]) == pytest.approx(data["error_final"][i], rel=1e-4, abs=1e-7)
+        rms = res.rms_error()
+        assert np.hypot(rms[0], rms[1]) == pytest.approx(data["error_rms"][i], rel=1e-4)
+        assert res.peak_torque().max() == pytest.approx(data["peak_tau"][i], rel=5e-3)
+        assert res.outcome(1e-3)["outcome"] == data["outcome"][i]
+    for k in OUTCOME_COLUMNS:
+        assert k in data
+    cycle = data["outcome"] == "limit_cycle"
+    assert cycle.any() and np.all(data["amplitude_m"][cycle] > 0)
+    assert np.all(np.isnan(data["amplitude_m"][~cycle]))
+    assert np.all(np.isnan(data["offset_m"][cycle]))
+    picked = data["cvodes_outcome"] != ""
+    assert picked.sum() >= 1 and np.all(np.isfinite(data["cvodes_rms_e_x"][picked]))
+    md = (small_runs("roa") / "summary.md").read_text()
+    assert "Re-run by CVODES at abstol = reltol = 1e-10" in md and "Wilson" in md
 
 
 @needs_cc
