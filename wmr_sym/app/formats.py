@@ -28,7 +28,9 @@ SWEEP_KEY_DOCS = {
     "runs": "random draws; with grid fields, draws per grid point (total = runs x grid size). "
     "Required unless there is a grid field",
     "seed": "integer >= 0 for numpy.random.default_rng: same seed, same runs, same file bytes",
-    "tol": "a run converged when every final tracking error is below tol in absolute value (phi~ wrapped)",
+    "tol": "the outcome tolerance (wmr_sym.run.outcome): converged when every tracking error "
+    "is below tol in absolute value over the final sub-window (phi~ wrapped); also the "
+    "largest accepted error estimate along the trajectory",
     "variant": "control law of every run (printed, kanayama, composite); default: the base's",
     "point": "tracked point of every run (com, axle); default: the base's",
     "chunk": "runs drawn, integrated and written together (one Parquet row group; one "

@@ -5,7 +5,7 @@ A sweep spec names a base scenario and says how the runs differ from it::
     base = "paper"        # built-in scenario or TOML path (relative to this file)
     runs = 1000           # random draws (per grid point, when there are grid fields)
     seed = 1              # same seed, same runs, byte-identical output file
-    tol = 1e-3            # converged: every |final error| < tol (phi~ wrapped)
+    tol = 1e-3            # outcome tolerance (wmr_sym.run.outcome; phi~ wrapped)
     # optional: variant = "kanayama", point = "com", chunk = 250 (runs per Dask task),
     #           max_step = 0.08 (largest RODAS4 step, s), accuracy = 1e-4 (largest accepted
     #           final-state error estimate; default 1e-6), description = "..."
