@@ -1,5 +1,5 @@
 """The built-in studies (issue 12): `wmr-sym study NAME --small` end to end, the one
-classification of converged / offset / diverged, and that the summary reads its table."""
+classification of outcomes (wmr_sym.run.outcome), rerun, and that the summary reads its table."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from wmr_sym.app.cli import main
-from wmr_sym.studies.report import write_report
 from wmr_sym.run.outcome import OUTCOME_COLUMNS, OUTCOMES
+from wmr_sym.studies.report import write_report
 from wmr_sym.studies.spec import STUDY_NAMES, load_study, read_table, tau_label
 
 needs_cc = pytest.mark.skipif(
