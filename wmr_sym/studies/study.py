@@ -43,7 +43,7 @@ _INPUT_COLUMNS = (
     *(f"mismatch_{k}" for k in PARAM_NAMES),
 )
 _FLAG_COLUMNS = ("converged", "diverged", "accurate")
-_FLOAT_TAIL = ("error_estimate", "step")
+_FLOAT_TAIL = ("error_estimate", "final_error_estimate", "step")
 
 
 # --------------------------------------------------------------------------------------
@@ -145,6 +145,7 @@ def _case_of(kw: dict[str, Any], band: float, tol: float, **extra: Any) -> dict[
 _CASE_KEYS = ("scenario", "variant", "point", "tau_max", "robot", "plant_robot")
 _ROW_KEYS = (*METRIC_COLUMNS, "settling_s", "outcome", *OUTCOME_COLUMNS)
 DENSE = 10  # simulate_case samples its run this many times finer than the output grid
+HEAD_S = 0.1  # s: and its first HEAD_S at 1e4 points (the start-up transient's peaks)
 CVODES_SHARE = 0.02  # the share of rows re-run by CVODES at CVODES_TOL (at least one)
 CVODES_TOL = 1e-10
 
@@ -363,9 +364,10 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
     ``band``, ``tol``): its metrics under the batch's column names, its outcome
     (:func:`wmr_sym.run.outcome.classify_trajectory` at ``tol`` on the output grid), its
     settling time (s) and its compute per control step (s). The run is sampled ``DENSE``
-    times finer than its output grid (not the NMPC's): the peak torque and the settling
-    time are the continuous solution's, the RMS error is the output grid's as in the
-    batch. Runs in a worker process for the NMPC."""
+    times finer than its output grid, its first ``HEAD_S`` again at 1e4 points (not the
+    NMPC's): the peak torque and the settling time are the continuous solution's (a peak
+    of the start-up, within a millisecond, is missed by a 1 ms grid: 241.0 against
+    243.96 N m on one gains row), the RMS error is the output grid's as in the batch. Runs in a worker process for the NMPC."""
     from wmr_sym.run.sim import prepare, simulate
 
     kw = {"tau_max": float(case["tau_max"])}
@@ -384,6 +386,11 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
         grid = slice(None, None, fine)  # the output grid: RMS error and outcome
         fe, rms = e[-1], np.sqrt(np.mean(e[grid] ** 2, axis=0))
         peak = np.max(np.abs(res.tau), axis=0)
+        if fine > 1:  # the start-up transient (peaks within a millisecond): 1e4 samples
+            head = dict(kw, t_final=min(HEAD_S, float(res.t[-1])))
+            head["dt"] = head["t_final"] / 1e4
+            early = simulate(scenario, variant=case["variant"], point=case["point"], **head)
+            peak = np.fmax(peak, np.max(np.abs(early.tau), axis=0))
         diverged = False
         band = float(case.get("band", 0.01))
         settle = outcome.settling_time(res.t, np.hypot(e[:, 0], e[:, 1]), band)
