@@ -409,3 +409,22 @@ def test_a_blow_up_of_the_fixed_step_is_redone_not_called_a_divergence():
     fast = simulate("paper", x0=x0, y0=y0, phi0_deg=-130.0, backend="compiled", **over)
     assert fast.settings["integrator"]["refinements"] >= 1
     assert np.abs(fast.final_state() - ref.final_state()).max() < 1e-6
+
+
+@needs_cc
+def test_peak_torque_includes_the_maxima_between_output_times():
+    """A high-gain row peaks 0.5 ms after the start, between the first output times: the
+    batch samples inside its start-up steps and finds the peak of the continuous solution
+    (CVODES at 1 us: 243.96 and 187.96 N m); the 10 ms output grid reads 239.8 and 172.5."""
+    from wmr_sym import simulate
+    from wmr_sym.run.batch import Batch
+
+    gains = {"k_x": 32.0, "k_y": 40.0, "k_phi": 3.0, "K_1": 25.0, "K_2": 12.5}
+    over = {f"gains.{k}": v for k, v in gains.items()}
+    fine = simulate("paper", "composite", "com", t_final=0.01, dt=1e-6, **over)
+    peak = np.abs(fine.tau).max(axis=0)
+    b = Batch("paper", variant="composite", point="com", overrides={"t_final": 0.5})
+    got = b.run(gains=np.array([list(gains.values())]))["peak_torque"][0]
+    np.testing.assert_allclose(got, peak, rtol=1e-5)  # 4 samples a step: within 3.3e-6
+    grid = simulate("paper", "composite", "com", t_final=0.5, **over).peak_torque()
+    assert grid[0] < 0.99 * peak[0]

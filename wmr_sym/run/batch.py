@@ -6,8 +6,11 @@ method of :mod:`wmr_sym.integrate.rosenbrock` on the fixed step schedule of
 :func:`wmr_sym.integrate.rosenbrock.schedule` (geometric start-up, then equal steps of at most
 ``step``, default 80 ms).
 Each step evaluates its dense output at the output times it contains, where the
-tracking error (phi~ wrapped) and the applied torque update a running sum of squares and
-a running peak. A small C driver (``_DRIVER``), compiled with the two SX steps into one
+tracking error (phi~ wrapped) updates a running sum of squares and the final window's
+statistics of :mod:`wmr_sym.run.outcome` (largest and smallest e per sub-window), and at
+those times and at ``IN_STEP`` of every step, where the applied torque updates a running
+peak and the position error the settling time: the metrics of the continuous solution.
+A small C driver (``_DRIVER``), compiled with the two SX steps into one
 library per structure (:func:`wmr_sym.integrate.compiled.build_library`, ``-fopenmp``) and called
 through ctypes, loops over the runs with ``#pragma omp parallel for`` and, in each run,
 over the steps, each step reading and writing two local buffers in turn: no copies and no
@@ -19,15 +22,19 @@ cores against 1.95x.) Without OpenMP in the compiler the same driver runs in one
 without a compiler the same steps run on CasADi's VM.
 
 Error estimate (step doubling). Every run is integrated a second time with every step
-doubled; ``error_estimate = max |x_f - x_f(2 h)|`` over [x, y, phi, v, omega]. A run whose
-estimate exceeds ``tol_error`` (default 1e-6) is redone with every step halved (the
-start-up too; up to ``MAX_REFINE`` times); ``step`` records its largest step. A run
-that leaves ``sim.bound`` is redone the same way until two step sizes of at most 10 ms
-(``rosenbrock.CONFIRM_STEP``) agree on when it
+doubled, and the two dense outputs are compared at every output time:
+``error_estimate = max_t max_i |x_i(t) - x_i(t; 2 h)| / max(1, |x_i(t)|)`` over [x, y,
+phi, v, omega] (the whole trajectory: the metrics come from it, not from the final state
+alone), ``final_error_estimate = max |x_f - x_f(2 h)|``. A run whose final estimate
+exceeds ``tol_error`` (default 1e-6) or whose trajectory estimate exceeds
+``tol_trajectory`` (default: the outcome tolerance ``tol``) is redone with every step
+halved (the start-up too; up to ``MAX_REFINE`` times); ``step`` records its largest step.
+A run that leaves ``sim.bound`` is redone the same way until two step sizes of at most
+10 ms (``rosenbrock.CONFIRM_STEP``) agree on when it
 left (then it is ``diverged`` and ``accurate``; its estimate is inf): a blow-up of the
 fixed step is not a divergence of the loop. The metrics follow
-:class:`wmr_sym.run.sim.SimResult`: sampled on the output grid, phi~ wrapped into
-(-pi, pi], converged = every |final error| < tol.
+:class:`wmr_sym.run.sim.SimResult`: RMS on the output grid, phi~ wrapped into
+(-pi, pi]; outcome by :func:`wmr_sym.run.outcome.classify` (converged = its class).
 """
 
 from __future__ import annotations
