@@ -586,14 +586,14 @@ def bench_command(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------------------
 # study (issue 12; the studies themselves: wmr_sym.studies.study, wmr_sym/studies/*.toml)
 # --------------------------------------------------------------------------------------
-STUDY_HELP = {  # measured on 2 cores, empty compiled-library cache (README, "Studies")
+STUDY_HELP = {  # measured on 2 shared cores, load ~8, warm cache (README, "Studies")
     "roa": "region of attraction: outcome over the initial heading error x along-track and x "
-    "lateral offset, per law x point, with and without a 20 N m limit (full ~100 s, --small "
-    "~25 s)",
+    "lateral offset, per law x point, with and without a 20 N m limit (full ~450 s, --small "
+    "~30 s)",
     "torque": "error and peak torque against the torque limit and the gains, and the laws x "
-    "criteria table (full ~65 s, --small ~25 s)",
+    "criteria table (full ~115 s, --small ~25 s)",
     "mismatch": "the controller on the paper robot, fareh_loaded and +-10/20 % parameter "
-    "error: final and RMS error per law (full ~45 s, --small ~45 s)",
+    "error: final and RMS error per law (full ~90 s, --small ~50 s)",
 }
 
 
