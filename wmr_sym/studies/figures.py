@@ -177,7 +177,7 @@ def roa_error_map(c: _MapCase, out: Path) -> Path:
 
 
 def roa_outcome_map(c: _MapCase, study: Study, out: Path) -> Path:
-    """Converged / offset / diverged over one case's maps, with the boundaries drawn."""
+    """The outcome classes over one case's maps, with the boundaries drawn."""
     from matplotlib.colors import ListedColormap
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
@@ -189,8 +189,10 @@ def roa_outcome_map(c: _MapCase, study: Study, out: Path) -> Path:
     fig, axes, panels = _grid_of_panels(c, title, 3.3)
     for ax, v, p, tau, m in panels:
         xs, ys, grid = _panel(c.data, m, [code[o] for o in c.data["outcome"][m]], c.y)
-        ax.pcolormesh(xs, ys, grid, cmap=cmap, vmin=-0.5, vmax=2.5, shading="nearest")
-        for inside, style in ((grid == 0, "-"), (grid < 2, "--")):  # converged; bounded
+        ax.pcolormesh(xs, ys, grid, cmap=cmap, vmin=-0.5, vmax=len(OUTCOMES) - 0.5,
+                      shading="nearest")  # fmt: skip
+        bounded = grid < code["diverged"]
+        for inside, style in ((grid == code["converged"], "-"), (bounded, "--")):
             if xs.size > 1 and ys.size > 1 and inside.any() and (~inside).any():
                 ax.contour(xs, ys, inside.astype(float), levels=[0.5], colors="k",
                            linewidths=1.2, linestyles=style)  # fmt: skip
