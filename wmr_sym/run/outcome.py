@@ -147,7 +147,7 @@ def classify(
         "amplitude_m": np.where(cycle, np.max(last_amp[:, :2], axis=1), nan),
         "amplitude_rad": np.where(cycle, last_amp[:, 2], nan),
         "decay_rate": np.where(~bad & ~converged, rate, nan),
-        "time_constant": np.where(slow, 1.0 / rate, nan),
+        "time_constant": np.where(slow, 1.0 / np.where(slow, rate, 1.0), nan),
     }
 
 
