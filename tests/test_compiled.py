@@ -428,3 +428,28 @@ def test_peak_torque_includes_the_maxima_between_output_times():
     np.testing.assert_allclose(got, peak, rtol=1e-5)  # 4 samples a step: within 3.3e-6
     grid = simulate("paper", "composite", "com", t_final=0.5, **over).peak_torque()
     assert grid[0] < 0.99 * peak[0]
+
+
+@needs_cc
+def test_the_trajectory_estimate_sees_what_the_final_state_hides():
+    """Under a 20 N m limit a run's final state is right to 1e-10 at 20 ms steps while its
+    transient is not (the estimate along the trajectory: 0.54); the final-state rule alone
+    accepted it, with RMS errors 0.1-0.2 % off CVODES. The trajectory rule refines it to
+    5 ms, and the RMS error agrees with CVODES at 1e-10 to 1e-4."""
+    from wmr_sym import simulate
+    from wmr_sym.run.batch import Batch
+
+    phi = math.radians(-130.0)
+    x0, y0 = math.cos(phi + 1), math.sin(phi + 1)
+    start = np.array([[x0, y0, phi, 0.0, 0.0]])
+    over = {"variant": "kanayama", "point": "axle"}
+    ref = simulate("paper", x0=x0, y0=y0, phi0_deg=-130.0, tau_max=20.0, abstol=1e-10,
+                   reltol=1e-10, **over).rms_error()  # fmt: skip
+    final_only = Batch("paper", **over, overrides={"tau_max": 20.0}, tol_trajectory=1e9)
+    old = final_only.run(initial=start)
+    assert old["final_error_estimate"][0] < 1e-6 and old["error_estimate"][0] > 0.1
+    assert np.max(np.abs(old["rms_error"][0] - ref) / ref) > 1e-3
+    new = Batch("paper", **over, overrides={"tau_max": 20.0}).run(initial=start)
+    assert new["accurate"][0] and new["error_estimate"][0] <= 1e-3
+    assert new["step"][0] < old["step"][0]
+    np.testing.assert_allclose(new["rms_error"][0], ref, rtol=1e-4)
