@@ -222,16 +222,19 @@ def test_batch_agrees_with_cvodes(batch):
         s = simulate("paper", x0=x, y0=y, phi0_deg=ph, abstol=1e-12, reltol=1e-12, **over)
         err = np.max(np.abs(res["final_state"][i] - s.final_state()))
         assert err < 1e-6 and err <= res["error_estimate"][i]  # the estimate bounds it
-        # over the tolerance only after every refinement, and then flagged
-        assert res["accurate"][i] == (res["error_estimate"][i] <= 1e-6)
+        assert res["final_error_estimate"][i] <= res["error_estimate"][i]  # t_final is one
+        # over a tolerance only after every refinement, and then flagged (trajectory: tol)
+        within = res["final_error_estimate"][i] <= 1e-6 and res["error_estimate"][i] <= 1e-3
+        assert res["accurate"][i] == within
         assert res["accurate"][i] or res["step"][i] < 0.08 / 2**MAX_REFINE * 1.01
         assert np.max(np.abs(res["final_error"][i] - s.final_error())) < 1e-6
         assert np.max(np.abs(res["rms_error"][i] - s.rms_error())) < 1e-4
         np.testing.assert_allclose(res["peak_torque"][i], s.peak_torque(), rtol=1e-6)
-        assert bool(res["converged"][i]) == s.converged(1e-3)
+        assert res["outcome"][i] == s.outcome(1e-3)["outcome"]
         for tol in (1e-2, 1e-1):
             one = batch.run(initial=initial[i], plant=plant[i], gains=gains[i], tol=tol)
-            assert bool(one["converged"][0]) == s.converged(tol)
+            assert one["outcome"][0] == s.outcome(tol)["outcome"]
+            assert bool(one["converged"][0]) == (one["outcome"][0] == "converged")
     assert not res["diverged"].any()
 
 
@@ -321,14 +324,18 @@ def test_batch_without_a_compiler_runs_the_same_steps_on_the_vm(monkeypatch):
         return
     res_c = bm.Batch("paper", overrides=over).run(**inputs)
     for k in res_c:
-        np.testing.assert_allclose(res_vm[k], res_c[k], rtol=1e-12, atol=1e-14, err_msg=k)
+        if res_c[k].dtype == object:
+            np.testing.assert_array_equal(res_vm[k], res_c[k], err_msg=k)
+        else:
+            np.testing.assert_allclose(res_vm[k], res_c[k], rtol=1e-12, atol=1e-14, err_msg=k)
 
 
 @needs_cc
 def test_runs_over_the_tolerance_are_redone_with_a_smaller_step():
     from wmr_sym.run.batch import Batch
 
-    loose = Batch("paper", tol_error=1e-3, overrides={"t_final": 3.0}).run(n=2)
+    loose = Batch("paper", tol_error=1e-3, tol_trajectory=1e-2, overrides={"t_final": 3.0})
+    loose = loose.run(n=2)
     strict = Batch("paper", tol_error=1e-12, overrides={"t_final": 3.0}).run(n=2)
     assert np.all(loose["step"] == pytest.approx(0.08, rel=1e-5))
     assert np.all(loose["accurate"]) and not np.any(strict["accurate"])  # 1e-12: unreachable
@@ -402,3 +409,47 @@ def test_a_blow_up_of_the_fixed_step_is_redone_not_called_a_divergence():
     fast = simulate("paper", x0=x0, y0=y0, phi0_deg=-130.0, backend="compiled", **over)
     assert fast.settings["integrator"]["refinements"] >= 1
     assert np.abs(fast.final_state() - ref.final_state()).max() < 1e-6
+
+
+@needs_cc
+def test_peak_torque_includes_the_maxima_between_output_times():
+    """A high-gain row peaks 0.5 ms after the start, between the first output times: the
+    batch samples inside its start-up steps and finds the peak of the continuous solution
+    (CVODES at 1 us: 243.96 and 187.96 N m); the 10 ms output grid reads 239.8 and 172.5."""
+    from wmr_sym import simulate
+    from wmr_sym.run.batch import Batch
+
+    gains = {"k_x": 32.0, "k_y": 40.0, "k_phi": 3.0, "K_1": 25.0, "K_2": 12.5}
+    over = {f"gains.{k}": v for k, v in gains.items()}
+    fine = simulate("paper", "composite", "com", t_final=0.01, dt=1e-6, **over)
+    peak = np.abs(fine.tau).max(axis=0)
+    b = Batch("paper", variant="composite", point="com", overrides={"t_final": 0.5})
+    got = b.run(gains=np.array([list(gains.values())]))["peak_torque"][0]
+    np.testing.assert_allclose(got, peak, rtol=1e-5)  # 4 samples a step: within 3.3e-6
+    grid = simulate("paper", "composite", "com", t_final=0.5, **over).peak_torque()
+    assert grid[0] < 0.99 * peak[0]
+
+
+@needs_cc
+def test_the_trajectory_estimate_sees_what_the_final_state_hides():
+    """Under a 20 N m limit a run's final state is right to 1e-10 at 20 ms steps while its
+    transient is not (the estimate along the trajectory: 0.54); the final-state rule alone
+    accepted it, with RMS errors 0.1-0.2 % off CVODES. The trajectory rule refines it to
+    5 ms, and the RMS error agrees with CVODES at 1e-10 to 1e-4."""
+    from wmr_sym import simulate
+    from wmr_sym.run.batch import Batch
+
+    phi = math.radians(-130.0)
+    x0, y0 = math.cos(phi + 1), math.sin(phi + 1)
+    start = np.array([[x0, y0, phi, 0.0, 0.0]])
+    over = {"variant": "kanayama", "point": "axle"}
+    ref = simulate("paper", x0=x0, y0=y0, phi0_deg=-130.0, tau_max=20.0, abstol=1e-10,
+                   reltol=1e-10, **over).rms_error()  # fmt: skip
+    final_only = Batch("paper", **over, overrides={"tau_max": 20.0}, tol_trajectory=1e9)
+    old = final_only.run(initial=start)
+    assert old["final_error_estimate"][0] < 1e-6 and old["error_estimate"][0] > 0.1
+    assert np.max(np.abs(old["rms_error"][0] - ref) / ref) > 1e-3
+    new = Batch("paper", **over, overrides={"tau_max": 20.0}).run(initial=start)
+    assert new["accurate"][0] and new["error_estimate"][0] <= 1e-3
+    assert new["step"][0] < old["step"][0]
+    np.testing.assert_allclose(new["rms_error"][0], ref, rtol=1e-4)

@@ -6,8 +6,11 @@ method of :mod:`wmr_sym.integrate.rosenbrock` on the fixed step schedule of
 :func:`wmr_sym.integrate.rosenbrock.schedule` (geometric start-up, then equal steps of at most
 ``step``, default 80 ms).
 Each step evaluates its dense output at the output times it contains, where the
-tracking error (phi~ wrapped) and the applied torque update a running sum of squares and
-a running peak. A small C driver (``_DRIVER``), compiled with the two SX steps into one
+tracking error (phi~ wrapped) updates a running sum of squares and the final window's
+statistics of :mod:`wmr_sym.run.outcome` (largest and smallest e per sub-window), and at
+those times and at ``IN_STEP`` of every step, where the applied torque updates a running
+peak and the position error the settling time: the metrics of the continuous solution.
+A small C driver (``_DRIVER``), compiled with the two SX steps into one
 library per structure (:func:`wmr_sym.integrate.compiled.build_library`, ``-fopenmp``) and called
 through ctypes, loops over the runs with ``#pragma omp parallel for`` and, in each run,
 over the steps, each step reading and writing two local buffers in turn: no copies and no
@@ -19,20 +22,25 @@ cores against 1.95x.) Without OpenMP in the compiler the same driver runs in one
 without a compiler the same steps run on CasADi's VM.
 
 Error estimate (step doubling). Every run is integrated a second time with every step
-doubled; ``error_estimate = max |x_f - x_f(2 h)|`` over [x, y, phi, v, omega]. A run whose
-estimate exceeds ``tol_error`` (default 1e-6) is redone with every step halved (the
-start-up too; up to ``MAX_REFINE`` times); ``step`` records its largest step. A run
-that leaves ``sim.bound`` is redone the same way until two step sizes of at most 10 ms
-(``rosenbrock.CONFIRM_STEP``) agree on when it
+doubled, and the two dense outputs are compared at every output time:
+``error_estimate = max_t max_i |x_i(t) - x_i(t; 2 h)| / max(1, |x_i(t)|)`` over [x, y,
+phi, v, omega] (the whole trajectory: the metrics come from it, not from the final state
+alone), ``final_error_estimate = max |x_f - x_f(2 h)|``. A run whose final estimate
+exceeds ``tol_error`` (default 1e-6) or whose trajectory estimate exceeds
+``tol_trajectory`` (default: the outcome tolerance ``tol``) is redone with every step
+halved (the start-up too; up to ``MAX_REFINE`` times); ``step`` records its largest step.
+A run that leaves ``sim.bound`` is redone the same way until two step sizes of at most
+10 ms (``rosenbrock.CONFIRM_STEP``) agree on when it
 left (then it is ``diverged`` and ``accurate``; its estimate is inf): a blow-up of the
 fixed step is not a divergence of the loop. The metrics follow
-:class:`wmr_sym.run.sim.SimResult`: sampled on the output grid, phi~ wrapped into
-(-pi, pi], converged = every |final error| < tol.
+:class:`wmr_sym.run.sim.SimResult`: RMS on the output grid, phi~ wrapped into
+(-pi, pi]; outcome by :func:`wmr_sym.run.outcome.classify` (converged = its class).
 """
 
 from __future__ import annotations
 
 import ctypes
+import math
 import os
 import threading
 import warnings
@@ -49,24 +57,39 @@ from wmr_sym.loop.closed_loop import INITIAL_NAMES, N_X
 from wmr_sym.loop.scenario import GAIN_NAMES
 from wmr_sym.model.loader import PARAM_NAMES
 from wmr_sym.model.trig import share_angle_differences
+from wmr_sym.run import outcome
 
 METRICS = (
     "final_state",
     "final_error",
     "rms_error",
     "peak_torque",
+    "settling_time",
     "converged",
     "diverged",
+    "outcome",
+    *outcome.OUTCOME_COLUMNS,
     "error_estimate",
+    "final_error_estimate",
     "accurate",
     "step",
 )
 DEFAULT_TOL_ERROR = 1e-6  # largest accepted final-state error estimate per run
 DEFAULT_CHUNK = 1024  # runs per call of the compiled driver (bounds its working memory)
 MAX_REFINE = 4  # halvings of the step for runs over the tolerance
-_NACC = N_X + 6  # x (8), sum of e^2 (3), peak |tau| (2), time the bound was left (1)
-_NOUT = N_X + 3 + 3 + 2 + 1 + 1  # x_f, e_f, sum e^2, peak |tau|, that time, error estimate
-_TC = N_X + 8  # column of the time the bound was left (inf: never) in the raw output
+_NWIN = 3 * outcome.N_SUBWINDOWS  # window max (and min) of e: sub-window x component
+#: accumulator of a run: x (8), sum of e^2 (3), peak |tau| (2), time the bound was left (1),
+#: settling time (1; inf: not settled), the previous sample's position error (1), the
+#: window max and min of e (2 x _NWIN)
+_NACC = N_X + 8 + 2 * _NWIN
+#: raw output of a run: x_f, e_f, the accumulator after x, the final-state estimate and the
+#: trajectory estimate (largest difference at the output times)
+_NOUT = N_X + 3 + (_NACC - N_X) + 2
+_SQ = N_X + 3  # raw columns: sum of e^2 (3), peak |tau| (2), then
+_TC = N_X + 8  # the time the bound was left (inf: never),
+_SETTLE = N_X + 9  # the settling time (inf: not settled),
+_WIN = N_X + 11  # the window max (_NWIN), then min (_NWIN)
+DEFAULT_BAND = 0.01  # m: settled once the position error stays below it
 
 
 def n_cores() -> int:
@@ -105,16 +128,15 @@ def run_step(loop, name: str) -> ca.Function:
 
 
 def output_metrics(loop, name: str) -> ca.Function:
-    """``(coef, w, t, p) -> (e2, abs_tau)`` at one output time inside a step: the dense
-    output (weights ``w``, :func:`wmr_sym.integrate.rosenbrock.dense_weights`), then the squared
-    tracking error (phi~ wrapped) and |tau| there."""
+    """``(coef, w, t, p) -> (e, abs_tau, x)`` at one sample time inside a step: the dense
+    output ``x`` (weights ``w``, :func:`wmr_sym.integrate.rosenbrock.dense_weights`; its
+    [x, y, phi, v, omega]), the tracking error e there (phi~ wrapped) and |tau|."""
     coef, w = ca.SX.sym("coef", 4 * N_X), ca.SX.sym("w", 4)
     t, p = ca.SX.sym("t"), ca.SX.sym("p", loop.n_p)
-    e, tau = _e_tau(loop, t, ros.dense_state(w, coef, N_X), p, _wrap_floor)
-    e2, abs_tau = ca.vertsplit(ca.cse(ca.vertcat(e**2, ca.fabs(tau))), [0, 3, 5])
-    f = ca.Function(
-        name, [coef, w, t, p], [e2, abs_tau], ["coef", "w", "t", "p"], ["e2", "abs_tau"]
-    )
+    x = ros.dense_state(w, coef, N_X)
+    e, tau = _e_tau(loop, t, x, p, _wrap_floor)
+    outs = ca.vertsplit(ca.cse(ca.vertcat(e, ca.fabs(tau), x[:5])), [0, 3, 5, 10])
+    f = ca.Function(name, [coef, w, t, p], outs, ["coef", "w", "t", "p"], ["e", "abs_tau", "x"])
     return share_angle_differences(f)
 
 
@@ -122,18 +144,25 @@ OMP_SCHEDULE = "schedule(dynamic, 1)"  # runs handed out one by one: a core that
 # process slows down takes fewer runs instead of holding up the others
 
 _DRIVER = """
+#include <stdlib.h>
 /* generated by wmr_sym.run.batch: n_runs runs (OpenMP threads over runs). Run r starts from
-   row r of acc0 ([x, sum e^2, peak |tau|, time the bound was left]) with parameters row r
-   of p; its fine run takes n_fine steps of {step} (start t[k], size h[k]) and, after step
-   k, evaluates {metric} at the output times first[k] <= j < first[k + 1] (dense weights
-   row j of w, time tg[j]); its coarse run takes n_coarse steps (tc, hc), every step
-   doubled, for the error estimate. Results: row r of acc and of x2 (the coarse x_f).
-   The state ping-pongs between two local buffers: no copies per step. */
+   row r of acc0 (the accumulator layout of Batch: x, sum e^2, peak |tau|, time the bound
+   was left, settling time, previous position error, window max and min of e) with
+   parameters row r of p; its fine run takes n_fine steps of {step} (start t[k], size h[k])
+   and, after step k, evaluates {metric} at its sample times first[k] <= j < first[k + 1]
+   (dense weights row j of w, time tg[j]; output slot slot[j] >= 0 for an output time, -1
+   for a sample between them: peak |tau| and settling only; final-window sub-window win[j]
+   or -1). Its coarse run takes n_coarse steps (tc, hc), every step doubled, and compares
+   its dense output at the output times (firstc, wc, slotc) with the fine run's: row r of
+   x2 is the coarse x_f and the largest difference over the trajectory, relative where
+   the state is above 1 in size (|dx| / max(1, |x|)). */
 CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int n_coarse,
-    const casadi_real* acc0, const casadi_real* p, const casadi_real* t,
-    const casadi_real* h, const casadi_int* first, const casadi_real* w,
-    const casadi_real* tg, const casadi_real* tc, const casadi_real* hc,
-    casadi_real* acc, casadi_real* x2) {{
+    casadi_int n_slots, const casadi_real* acc0, const casadi_real* p,
+    const casadi_real* t, const casadi_real* h, const casadi_int* first,
+    const casadi_real* w, const casadi_real* tg, const casadi_int* slot,
+    const casadi_int* win, const casadi_real* tc, const casadi_real* hc,
+    const casadi_int* firstc, const casadi_real* wc, const casadi_int* slotc,
+    const casadi_real* band, casadi_real* acc, casadi_real* x2) {{
   casadi_int r, failed = 0;
 #pragma omp parallel for {schedule} reduction(|:failed)
   for (r = 0; r < n_runs; ++r) {{
@@ -141,14 +170,24 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
     casadi_real* res[{sz_res}];
     casadi_int iw[{sz_iw}];
     casadi_real work[{sz_w}], buf[2 * {nx}], *a = buf, *b = buf + {nx}, *swap;
-    casadi_real coef[{ncoef}], beyond, e2[3], abs_tau[2], sq[3], peak[2], left;
+    casadi_real coef[{ncoef}], beyond, e[3], abs_tau[2], xd[5], sq[3], peak[2], left;
+    casadi_real settle, prev_err, prev_t, err, wmax[{nwin}], wmin[{nwin}], diff, d;
+    casadi_real* xs = (casadi_real*) malloc(sizeof(casadi_real) * 5 * (n_slots + 1));
     const casadi_real* pr = p + r * {np};
     const casadi_real* start = acc0 + r * {nacc};
-    casadi_int i, j, k;
+    casadi_int i, j, k, m;
+    if (!xs) {{ failed |= 2; continue; }}
     for (i = 0; i < {nx}; ++i) a[i] = start[i];
     for (i = 0; i < 3; ++i) sq[i] = start[{nx} + i];
     for (i = 0; i < 2; ++i) peak[i] = start[{nx} + 3 + i];
     left = start[{nx} + 5];
+    settle = start[{nx} + 6];
+    prev_err = start[{nx} + 7];
+    prev_t = 0.0;
+    for (i = 0; i < {nwin}; ++i) {{
+      wmax[i] = start[{nx} + 8 + i];
+      wmin[i] = start[{nx} + 8 + {nwin} + i];
+    }}
     for (k = 0; k < n_fine; ++k) {{
       arg[0] = a; arg[1] = t + k; arg[2] = h + k; arg[3] = pr;
       res[0] = b; res[1] = coef; res[2] = &beyond;
@@ -156,10 +195,22 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
       if (beyond != 0 && t[k] < left) left = t[k];
       for (j = first[k]; j < first[k + 1]; ++j) {{
         arg[0] = coef; arg[1] = w + 4 * j; arg[2] = tg + j; arg[3] = pr;
-        res[0] = e2; res[1] = abs_tau;
+        res[0] = e; res[1] = abs_tau; res[2] = xd;
         if ({metric}(arg, res, iw, work, 0)) failed |= 1;
-        for (i = 0; i < 3; ++i) sq[i] += e2[i];
         for (i = 0; i < 2; ++i) peak[i] = fmax(peak[i], abs_tau[i]);
+        err = sqrt(e[0] * e[0] + e[1] * e[1]);
+        if (!(err <= band[0])) settle = INFINITY;
+        else if (!(prev_err <= band[0]))
+          settle = prev_t + (tg[j] - prev_t) * (prev_err - band[0]) / (prev_err - err);
+        prev_err = err; prev_t = tg[j];
+        if (slot[j] < 0) continue;
+        for (i = 0; i < 3; ++i) sq[i] += e[i] * e[i];
+        for (i = 0; i < 5; ++i) xs[5 * slot[j] + i] = xd[i];
+        if (win[j] >= 0) for (i = 0; i < 3; ++i) {{
+          m = 3 * win[j] + i;
+          wmax[m] = fmax(wmax[m], e[i]);
+          wmin[m] = fmin(wmin[m], e[i]);
+        }}
       }}
       swap = a; a = b; b = swap;
     }}
@@ -167,14 +218,30 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
     for (i = 0; i < 3; ++i) acc[r * {nacc} + {nx} + i] = sq[i];
     for (i = 0; i < 2; ++i) acc[r * {nacc} + {nx} + 3 + i] = peak[i];
     acc[r * {nacc} + {nx} + 5] = left;
+    acc[r * {nacc} + {nx} + 6] = settle;
+    acc[r * {nacc} + {nx} + 7] = prev_err;
+    for (i = 0; i < {nwin}; ++i) {{
+      acc[r * {nacc} + {nx} + 8 + i] = wmax[i];
+      acc[r * {nacc} + {nx} + 8 + {nwin} + i] = wmin[i];
+    }}
     for (i = 0; i < {nx}; ++i) a[i] = start[i];
+    diff = 0.0;
     for (k = 0; k < n_coarse; ++k) {{
       arg[0] = a; arg[1] = tc + k; arg[2] = hc + k; arg[3] = pr;
       res[0] = b; res[1] = coef; res[2] = &beyond;
       if ({step}(arg, res, iw, work, 0)) failed |= 1;
+      for (j = firstc[k]; j < firstc[k + 1]; ++j)
+        for (i = 0; i < 5; ++i) {{
+          d = wc[4 * j] * coef[i] + wc[4 * j + 1] * coef[{nx} + i]
+              + wc[4 * j + 2] * coef[2 * {nx} + i] + wc[4 * j + 3] * coef[3 * {nx} + i];
+          d = fabs(d - xs[5 * slotc[j] + i]) / fmax(1.0, fabs(xs[5 * slotc[j] + i]));
+          diff = (d > diff || d != d) ? d : diff;  /* a NaN stays */
+        }}
       swap = a; a = b; b = swap;
     }}
-    for (i = 0; i < {nx}; ++i) x2[r * {nx} + i] = a[i];
+    for (i = 0; i < {nx}; ++i) x2[r * ({nx} + 1) + i] = a[i];
+    x2[r * ({nx} + 1) + {nx}] = diff;
+    free(xs);
   }}
   return (int) failed;
 }}
@@ -191,6 +258,7 @@ def driver_source(step: ca.Function, metric: ca.Function, name: str) -> str:
         nacc=_NACC,
         nx=N_X,
         ncoef=4 * N_X,
+        nwin=_NWIN,
         np=step.size1_in(3),
         **work_sizes(step, metric),
     )
@@ -215,16 +283,18 @@ class _Driver:
 
     def __init__(self, lib, name: str):
         ll, ptr = ctypes.c_longlong, ctypes.c_void_p
-        self._lib, self._fn = c_function(lib, name, [ll, ll, ll] + [ptr] * 11)  # library kept
+        self._lib, self._fn = c_function(lib, name, [ll] * 4 + [ptr] * 17)  # library kept
 
     def __call__(
-        self, acc0: np.ndarray, p: np.ndarray, fine, coarse
+        self, acc0: np.ndarray, p: np.ndarray, fine, coarse, band: float
     ) -> tuple[np.ndarray, np.ndarray]:
         n = acc0.shape[0]
-        acc, x2 = np.empty((n, _NACC)), np.empty((n, N_X))
-        arrays = (acc0, p, *fine, *coarse, acc, x2)
-        assert all(a.flags.c_contiguous for a in arrays) and fine[2].dtype == np.int64
-        rc = self._fn(n, fine[0].size, coarse[0].size, *(a.ctypes.data for a in arrays))
+        acc, x2 = np.empty((n, _NACC)), np.empty((n, N_X + 1))
+        arrays = (acc0, p, *fine, *coarse, np.array([band], float), acc, x2)
+        assert all(a.flags.c_contiguous for a in arrays)
+        assert fine[2].dtype == fine[5].dtype == fine[6].dtype == coarse[2].dtype == np.int64
+        n_slots = int(fine[5].max(initial=-1)) + 1
+        rc = self._fn(n, fine[0].size, coarse[0].size, n_slots, *(a.ctypes.data for a in arrays))
         if rc:
             raise RuntimeError(f"batch: the compiled step failed (code {rc})")
         return acc, x2
@@ -236,45 +306,98 @@ class _VMDriver:
     def __init__(self, step: ca.Function, metric: ca.Function):
         self.step, self.metric = step, metric
 
-    def _fine(self, a: np.ndarray, p: np.ndarray, fine) -> np.ndarray:
-        t, h, first, w, tg = fine
+    def _fine(self, a: np.ndarray, p: np.ndarray, fine, band: float):
+        t, h, first, w, tg, slot, win = fine
         x, sq, peak, left = a[:N_X], a[N_X : N_X + 3], a[N_X + 3 : N_X + 5], a[N_X + 5]
+        settle, prev_err, prev_t = a[N_X + 6], a[N_X + 7], 0.0
+        wmax, wmin = a[N_X + 8 : N_X + 8 + _NWIN].copy(), a[N_X + 8 + _NWIN :].copy()
+        xs = np.zeros((int(slot.max(initial=-1)) + 1, 5))
         for k in range(t.size):
             x1, coef, beyond = self.step(x, t[k], h[k], p)
             if float(beyond) != 0 and t[k] < left:
                 left = t[k]
             for j in range(first[k], first[k + 1]):
-                e2, abs_tau = self.metric(coef, w[j], tg[j], p)
-                sq = sq + np.array(e2).ravel()
-                peak = np.fmax(peak, np.array(abs_tau).ravel())
+                e, abs_tau, xd = (np.array(v).ravel() for v in self.metric(coef, w[j], tg[j], p))
+                peak = np.fmax(peak, abs_tau)
+                err = math.sqrt(e[0] * e[0] + e[1] * e[1])
+                if not err <= band:
+                    settle = math.inf
+                elif not prev_err <= band:
+                    settle = prev_t + (tg[j] - prev_t) * (prev_err - band) / (prev_err - err)
+                prev_err, prev_t = err, tg[j]
+                if slot[j] < 0:
+                    continue
+                sq = sq + e**2
+                xs[slot[j]] = xd
+                if win[j] >= 0:
+                    m = slice(3 * win[j], 3 * win[j] + 3)
+                    wmax[m], wmin[m] = np.fmax(wmax[m], e), np.fmin(wmin[m], e)
             x = np.array(x1).ravel()
-        return np.concatenate([x, sq, peak, [left]])
+        return np.concatenate([x, sq, peak, [left, settle, prev_err], wmax, wmin]), xs
 
     def __call__(
-        self, acc0: np.ndarray, p: np.ndarray, fine, coarse
+        self, acc0: np.ndarray, p: np.ndarray, fine, coarse, band: float
     ) -> tuple[np.ndarray, np.ndarray]:
-        acc, x2 = np.empty((acc0.shape[0], _NACC)), np.empty((acc0.shape[0], N_X))
+        acc, x2 = np.empty((acc0.shape[0], _NACC)), np.empty((acc0.shape[0], N_X + 1))
+        tc, hc, firstc, wc, slotc = coarse
         for r in range(acc0.shape[0]):
-            acc[r] = self._fine(acc0[r], p[r], fine)
-            x = acc0[r, :N_X]
-            for tk, hk in zip(*coarse, strict=True):
-                x = np.array(self.step(x, tk, hk, p[r])[0]).ravel()
-            x2[r] = x
+            acc[r], xs = self._fine(acc0[r], p[r], fine, band)
+            x, diff = acc0[r, :N_X], 0.0
+            for k in range(tc.size):
+                x1, coef, _ = self.step(x, tc[k], hc[k], p[r])
+                c = np.array(coef).ravel().reshape(4, N_X)[:, :5]
+                for j in range(firstc[k], firstc[k + 1]):
+                    d = np.max(
+                        np.abs(wc[j] @ c - xs[slotc[j]]) / np.fmax(1.0, np.abs(xs[slotc[j]]))
+                    )
+                    diff = d if (d > diff or d != d) else diff
+                x = np.array(x1).ravel()
+            x2[r] = np.concatenate([x, [diff]])
         return acc, x2
 
 
-def _outputs(grid: np.ndarray, steps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Which output times each step holds: ``first`` (N + 1 offsets: step k holds output
-    times first[k] <= j < first[k + 1], in order), the dense weights (rows) and the times
-    of grid[1:] (grid[0] is the initial state, the accumulator's start)."""
+#: fractions of each fine step where the peak torque and the settling time are sampled
+#: besides the output times (dense output): maxima within steps, at any step size
+IN_STEP = (0.25, 0.5, 0.75, 1.0)
+
+
+def _outputs(grid: np.ndarray, steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each output time grid[1:] (grid[0] is the initial state, the accumulator's
+    start): the step it lies in and its fraction s of that step."""
     starts = ros.step_times(steps)
     ends = starts + steps
     n = steps.size
     out = grid[1:]
     k = np.clip(np.searchsorted(ends, out - 1e-12 * max(1.0, grid[-1]), side="left"), 0, n - 1)
-    s = np.clip((out - starts[k]) / steps[k], 0.0, 1.0)
-    first = np.searchsorted(k, np.arange(n + 1), side="left").astype(np.int64)
-    return first, np.ascontiguousarray(ros.dense_weights(s)), np.ascontiguousarray(out)
+    return k, np.clip((out - starts[k]) / steps[k], 0.0, 1.0)
+
+
+def _samples(
+    grid: np.ndarray, steps: np.ndarray, in_step: tuple[float, ...] = ()
+) -> tuple[np.ndarray, ...]:
+    """The sample times of a run on ``steps``, in time order: the output times grid[1:]
+    (their slot 0, 1, ...) and, per step, the fractions ``in_step`` (slot -1). Returns
+    ``first`` (N + 1 offsets: step k holds samples first[k] <= j < first[k + 1]), the dense
+    weights (rows), the times, the slots and the final-window sub-window of each output
+    time (-1: none, or not an output time)."""
+    starts = ros.step_times(steps)
+    k_out, s_out = _outputs(grid, steps)
+    slots = np.arange(k_out.size, dtype=np.int64)
+    if in_step:
+        k_in = np.repeat(np.arange(steps.size), len(in_step))
+        s_in = np.tile(np.asarray(in_step, float), steps.size)
+        k_all = np.concatenate([k_out, k_in])
+        s_all = np.concatenate([s_out, s_in])
+        slot = np.concatenate([slots, np.full(k_in.size, -1, dtype=np.int64)])
+        order = np.lexsort((s_all, k_all))
+        k_all, s_all, slot = k_all[order], s_all[order], slot[order]
+    else:
+        k_all, s_all, slot = k_out, s_out, slots
+    tg = np.where(slot >= 0, grid[1:][np.maximum(slot, 0)], starts[k_all] + s_all * steps[k_all])
+    win = np.where(slot >= 0, outcome.subwindow(tg, float(grid[-1])), -1).astype(np.int64)
+    first = np.searchsorted(k_all, np.arange(steps.size + 1), side="left").astype(np.int64)
+    c = np.ascontiguousarray
+    return first, c(ros.dense_weights(s_all)), c(tg), c(slot), c(win)
 
 
 @dataclass
@@ -287,7 +410,12 @@ class Batch:
     ``n_threads``: OpenMP threads (default: the cores this process may use); ``chunk``:
     runs per call of the compiled driver (any size; nothing is compiled per size);
     ``step``: the largest RODAS4 step (s); ``tol_error``: the largest accepted error
-    estimate per run; ``flags``: the C compiler's flags.
+    estimate per run at t_final; ``tol_trajectory``: the largest accepted estimate over
+    the whole trajectory (``|dx| / max(1, |x|)`` at every output time; None: the outcome
+    tolerance ``tol`` of :meth:`run`: no outcome judged at ``tol`` rests on the
+    integration error);
+    ``band``: the settling band (m);
+    ``flags``: the C compiler's flags.
     """
 
     scenario: Any = "paper"
@@ -295,6 +423,8 @@ class Batch:
     point: str | None = None
     step: float = ros.DEFAULT_STEP
     tol_error: float = DEFAULT_TOL_ERROR
+    band: float = DEFAULT_BAND
+    tol_trajectory: float | None = None
     n_threads: int | None = None
     chunk: int = DEFAULT_CHUNK
     flags: tuple[str, ...] = DEFAULT_FLAGS
@@ -337,7 +467,8 @@ class Batch:
             names = [f"batch_step_{tag}", f"batch_metrics_{tag}"]
             driver = f"batch_run_{tag}"
             this = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()  # this module's code
-            recipe = ros._recipe(loop.flow, loop.outputs, extra=f"batch {this}")
+            # the driver's C depends on this module and on the window layout (run.outcome)
+            recipe = ros._recipe(loop.flow, loop.outputs, extra=f"batch {this} nwin {_NWIN}")
 
             def steps() -> list[ca.Function]:
                 return [run_step(loop, names[0]), output_metrics(loop, names[1])]
@@ -370,26 +501,24 @@ class Batch:
         return self._fns
 
     def _schedule(self, level: int) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
-        """The driver's inputs at refinement ``level``: (t, h, first, w, tg) of the fine
-        (metrics) run (:func:`_outputs`) and (t, h) of the coarse one (every step doubled)."""
+        """The driver's inputs at refinement ``level``: (t, h, first, w, tg, slot, win) of
+        the fine (metrics) run (:func:`_samples`, output times and ``IN_STEP``) and (t, h,
+        first, w, slot) of the coarse one (every step doubled; its output times only)."""
         key = ("schedule", level)
         entry = self._runs.get(key)
         if entry is None:
             t_final, H = float(self.grid[-1]), self.max_step
             fine = ros.cached_schedule(t_final, H, level)
             coarse = ros.cached_schedule(t_final, H, level - 1)
-            first, w, tg = _outputs(self.grid, fine)
+            c = np.ascontiguousarray
+            first_c, w_c, _, slot_c, _ = _samples(self.grid, coarse)
             entry = self._runs[key] = (
                 (
-                    np.ascontiguousarray(ros.step_times(fine)),
-                    np.ascontiguousarray(fine, dtype=float),
-                    first,
-                    w,
-                    tg,
+                    c(ros.step_times(fine)),
+                    c(fine, dtype=float),
+                    *_samples(self.grid, fine, IN_STEP),
                 ),
-                tuple(
-                    np.ascontiguousarray(a, dtype=float) for a in (ros.step_times(coarse), coarse)
-                ),
+                (c(ros.step_times(coarse)), c(coarse, dtype=float), first_c, w_c, slot_c),
             )
         return entry
 
@@ -404,15 +533,25 @@ class Batch:
             for lo in range(0, X0.shape[0], chunk):
                 rows = slice(lo, min(lo + chunk, X0.shape[0]))
                 x0, p = X0[rows], np.ascontiguousarray(P[rows], dtype=float)
+                n = x0.shape[0]
                 with np.errstate(all="ignore"):
                     e0, tau0 = self._e_tau0(np.ascontiguousarray(x0.T), np.ascontiguousarray(p.T))
-                    never = np.full((x0.shape[0], 1), np.inf)  # the time the bound was left
-                    acc0 = np.hstack([x0, (e0**2).T, np.abs(tau0).T, never])
-                    acc, x2 = driver(np.ascontiguousarray(acc0), p, fine, coarse)
+                    err0 = np.hypot(e0[0], e0[1])[:, None]
+                    settle0 = np.where(err0 <= self.band, 0.0, np.inf)
+                    never = np.full((n, 1), np.inf)  # the time the bound was left
+                    acc0 = np.hstack(
+                        [x0, (e0**2).T, np.abs(tau0).T, never, settle0, err0,
+                         np.full((n, _NWIN), -np.inf), np.full((n, _NWIN), np.inf)]
+                    )  # fmt: skip
+                    acc, x2 = driver(np.ascontiguousarray(acc0), p, fine, coarse, self.band)
                     xf = np.ascontiguousarray(acc[:, :N_X].T)
                     ef, _ = self._e_tau0(xf, np.ascontiguousarray(p.T), t_final)
                     est = np.max(np.abs(acc[:, :5] - x2[:, :5]), axis=1)
-                out[rows] = np.hstack([acc[:, :N_X], ef.T, acc[:, N_X:], est[:, None]])
+                    traj = np.fmax(x2[:, N_X], est)  # NaN only when both are
+                    traj = np.where(np.isnan(x2[:, N_X]), np.nan, traj)
+                out[rows] = np.hstack(
+                    [acc[:, :N_X], ef.T, acc[:, N_X:], est[:, None], traj[:, None]]
+                )
         return out
 
     def _e_tau0(self, x: np.ndarray, p: np.ndarray, t: float = 0.0):
@@ -439,9 +578,7 @@ class Batch:
         left_before = np.full(X0.shape[0], np.nan)  # the bound left one level coarser
         for lv in range(1, MAX_REFINE + 1):  # every step halved, the start-up included
             diverged, confirmed = self._divergence(out, level, left_before)
-            redo = np.flatnonzero(
-                (diverged & ~confirmed) | (~diverged & ~(out[:, -1] <= self.tol_error))
-            )
+            redo = np.flatnonzero((diverged & ~confirmed) | (~diverged & ~self._within(out, tol)))
             if redo.size == 0:
                 break
             left_before[redo] = np.where(diverged[redo], out[redo, _TC], np.nan)
@@ -450,8 +587,15 @@ class Batch:
         else:  # the finest level's verdicts
             diverged, confirmed = self._divergence(out, level, left_before)
         res = self._metrics(out, tol, confirmed)
+        res["accurate"] &= res["diverged"] | self._within(out, tol)
         res["step"] = self.max_step / 2.0**level
         return res
+
+    def _within(self, out: np.ndarray, tol: float) -> np.ndarray:
+        """Both error estimates within their tolerances (final state: tol_error; every
+        output time: tol_trajectory, default tol)."""
+        traj_tol = tol if self.tol_trajectory is None else float(self.tol_trajectory)
+        return (out[:, -2] <= self.tol_error) & (out[:, -1] <= traj_tol)
 
     def _divergence(
         self, out: np.ndarray, level: np.ndarray, left_before: np.ndarray
@@ -472,19 +616,27 @@ class Batch:
     def _metrics(self, out: np.ndarray, tol: float, confirmed: np.ndarray) -> dict[str, np.ndarray]:
         xf, ef = out[:, :5], out[:, N_X : N_X + 3]
         diverged = ~self._finite(out)
-        estimate = np.where(diverged, np.inf, out[:, -1])  # no final state to estimate
-        with np.errstate(invalid="ignore"):
-            converged = np.all(np.abs(ef) < tol, axis=1) & ~diverged
+        estimate = np.where(diverged, np.inf, out[:, -1])  # no trajectory to estimate
+        final_estimate = np.where(diverged, np.inf, out[:, -2])
+        n = out.shape[0]
+        wmax = out[:, _WIN : _WIN + _NWIN].reshape(n, outcome.N_SUBWINDOWS, 3)
+        wmin = out[:, _WIN + _NWIN : _WIN + 2 * _NWIN].reshape(n, outcome.N_SUBWINDOWS, 3)
+        cls = outcome.classify(wmax, wmin, float(self.grid[-1]), ef, diverged, tol)
+        settle = out[:, _SETTLE]
         return {
             "final_state": xf,
             "final_error": ef,
-            "rms_error": np.sqrt(out[:, N_X + 3 : N_X + 6] / self.grid.size),
-            "peak_torque": out[:, N_X + 6 : N_X + 8],
-            "converged": converged,
+            "rms_error": np.sqrt(out[:, _SQ : _SQ + 3] / self.grid.size),
+            "peak_torque": out[:, _SQ + 3 : _SQ + 5],
+            "settling_time": np.where(np.isfinite(settle) & ~diverged, settle, np.nan),
+            "converged": cls["outcome"] == "converged",
             "diverged": diverged,
+            "outcome": cls["outcome"],
+            **{k: cls[k] for k in outcome.OUTCOME_COLUMNS},
             "error_estimate": estimate,
-            # False: over the tolerance at the finest step, or a divergence not confirmed
-            "accurate": np.where(diverged, confirmed, estimate <= self.tol_error),
+            "final_error_estimate": final_estimate,
+            # False: over a tolerance at the finest step, or a divergence not confirmed
+            "accurate": np.where(diverged, confirmed, True),
         }
 
     def run(
@@ -503,9 +655,15 @@ class Batch:
         :data:`wmr_sym.PARAM_NAMES` for the paper's robot); ``gains``: n x 5
         ``[k_x, k_y, k_phi, K_1, K_2]``; ``params``: the controller's model (``sc.param_names``).
         Returns arrays with n rows: final_state (5), final_error (3, phi~ wrapped),
-        rms_error (3), peak_torque (2, N m), converged and diverged (bool),
-        error_estimate (final state; inf for a diverged run), accurate (estimate <=
-        tol_error; for a diverged run: confirmed at two step sizes) and step (s).
+        rms_error (3, on the output grid), peak_torque (2, N m; at the output times and
+        at ``IN_STEP`` of every step), settling_time (s: the position error within
+        ``band`` from then on, interpolated between samples; NaN: never), outcome and its
+        reported quantities (:func:`wmr_sym.run.outcome.classify` at ``tol``), converged
+        (outcome converged) and diverged (bool), error_estimate (the largest difference
+        of the fine and coarse runs over [x, y, phi, v, omega] at every output time; inf
+        for a diverged run), final_error_estimate (at t_final only), accurate (final
+        estimate <= tol_error and error_estimate <= tol_trajectory; for a diverged run:
+        confirmed at two step sizes) and step (s).
         """
         X0, P = self.inputs(initial, plant, gains, params, n)
         return self.run_raw(X0, P, tol)
