@@ -27,6 +27,7 @@ import sympy as sp
 
 from derive import symbols as s
 from derive.definite import checked_condition, quadratic_condition, quadratic_nonnegative
+from derive.trigpoly import is_rational_function, provably_zero, zero_by_trig_polynomials
 
 STATUSES = ("holds", "corrected", "conditional", "fails", "undecided")
 NUMERIC_POINTS = 24
@@ -190,7 +191,12 @@ def _point(points: Mapping[sp.Symbol, np.ndarray], i: int) -> dict[str, float]:
 # Zero tests
 # --------------------------------------------------------------------------------------
 def symbolic_zero(expr: sp.Expr) -> bool | None:
-    """True if SymPy reduces ``expr`` to 0, False if it proves it nonzero, else None."""
+    """True if ``expr`` is proven 0, False if SymPy proves it nonzero, else None.
+
+    The cheap proof first (polynomial arithmetic with sin, cos as variables and
+    sin^2 + cos^2 = 1, :mod:`derive.trigpoly`), then SymPy's expand, trigsimp and simplify."""
+    if zero_by_trig_polynomials(expr):
+        return True
     for step in (sp.expand, lambda t: sp.trigsimp(sp.expand(t)), sp.simplify):
         reduced = step(expr)
         if reduced == 0:
@@ -211,13 +217,17 @@ def _at_point(expr: sp.Expr, point: Mapping[str, float]) -> sp.Expr:
     return expr.subs({t: by_name[t.name] for t in expr.free_symbols if t.name in by_name})
 
 
-def exact_nonzero(residual: sp.Matrix, point: Mapping[str, float] | None) -> bool:
+def exact_nonzero(
+    residual: sp.Matrix, point: Mapping[str, float] | None, order: Sequence[int] | None = None
+) -> bool:
     """Symbolic confirmation of a numeric counterexample: some entry, evaluated exactly at the
-    (rational) point to 30 digits, is clearly nonzero."""
+    (rational) point to 30 digits, is clearly nonzero. ``order``: the entries to try first
+    (e.g. by their numeric residual there; the answer does not depend on it)."""
     if point is None:
         return False
-    for ri in residual:
-        val = _at_point(ri, point).evalf(30)
+    entries = list(residual)
+    for i in order if order is not None else range(len(entries)):
+        val = _at_point(entries[i], point).evalf(30)
         if val.is_number and val.is_finite and abs(val) > 1e-20:
             return True
     return False
@@ -235,9 +245,11 @@ def zero_opinion(residual: sp.Matrix, scale: sp.Matrix, seed: int, tag: str) -> 
     numeric_zero = not bad.any()
     cex = None
     if not numeric_zero:
-        cex = _point(pts, int(np.argwhere(bad)[0][1]))
-    if not numeric_zero:
-        symbolic: bool | None = False if exact_nonzero(residual, cex) else None
+        col = int(np.argwhere(bad)[0][1])
+        cex = _point(pts, col)
+        # the entry furthest from zero there first (undefined ones last)
+        order = [int(i) for i in np.argsort(-np.nan_to_num(res[:, col], nan=-1.0), kind="stable")]
+        symbolic: bool | None = False if exact_nonzero(residual, cex, order) else None
     else:
         verdicts = [symbolic_zero(r) for r in residual]
         symbolic = True if all(v is True for v in verdicts) else None
@@ -742,6 +754,12 @@ def _sign_conditions(expr: sp.Expr, conditions: Sequence[sp.Symbol | tuple[sp.Sy
                 yield [c1, c2]
 
 
+def _factored(expr: sp.Expr) -> sp.Expr:
+    """factor(simplify(expr)), without simplify where it cannot change the factored form (a
+    rational function of symbols: factor's form is canonical)."""
+    return sp.factor(expr if is_rational_function(expr) else sp.simplify(expr))
+
+
 def check_positive_definite(
     claim_id: str, statement: str, matrices: Mapping[str, sp.Matrix], *, seed: int = 0
 ) -> Claim:
@@ -752,9 +770,9 @@ def check_positive_definite(
     """
     parts = []
     for name, mat in matrices.items():
-        if not (mat - mat.T).applyfunc(sp.simplify).is_zero_matrix:
+        if not all(provably_zero(ei) for ei in mat - mat.T):
             return Claim(claim_id, statement, name, "fails", note=f"{name} is not symmetric")
-        minors = [sp.factor(sp.simplify(mat[:i, :i].det())) for i in range(1, mat.rows + 1)]
+        minors = [_factored(mat[:i, :i].det()) for i in range(1, mat.rows + 1)]
         symbolic = [mi.is_positive for mi in minors]
         n = NUMERIC_POINTS
         pts = sample_points(list(mat), seed, claim_id + name, n)

@@ -221,11 +221,16 @@ class Model:
 
 def reduced(S: sp.Matrix, M: sp.Matrix, C: sp.Matrix, B: sp.Matrix, kin: dict):
     """Mbar = S^T M S, Cbar = S^T M Sdot + S^T C S, Bbar = S^T B (eq. 10), along qdot = S V."""
-    Sdot = sp.Matrix(s.time_derivative(S, {s.phi: s.phidot})).subs(kin)
+    Sdot = rate_along(S, kin)
     Mbar = (S.T * M * S).applyfunc(sp.simplify)
     Cbar = (S.T * M * Sdot + S.T * C.subs(kin) * S).applyfunc(sp.simplify)
     Bbar = (S.T * B).applyfunc(sp.simplify)
     return Sdot.applyfunc(sp.simplify), Mbar, Cbar, Bbar
+
+
+def rate_along(S: sp.Matrix, kin: dict) -> sp.Matrix:
+    """dS/dt along qdot = S V (S depends on q through phi only), not simplified."""
+    return sp.Matrix(s.time_derivative(S, {s.phi: s.phidot})).subs(kin)
 
 
 def full_model(T: sp.Expr, S: sp.Matrix, H: sp.Matrix, spin: sp.Symbol) -> FullModel:
@@ -250,7 +255,7 @@ def full_model(T: sp.Expr, S: sp.Matrix, H: sp.Matrix, spin: sp.Symbol) -> FullM
     Bf = sp.Matrix([[0, 0], [0, 0], [0, 0], [1, 0], [0, 1]])
     Sf = sp.Matrix.vstack(S, H)
     kin = dict(zip(s.qdot, S * s.V, strict=True))
-    Sfdot = sp.Matrix(s.time_derivative(Sf, {s.phi: s.phidot})).subs(kin)
+    Sfdot = rate_along(Sf, kin)
     return FullModel(qf, qfdot, Tf, Mf, Cf, Af, Bf, Sf, Sfdot.applyfunc(sp.simplify))
 
 
@@ -293,9 +298,11 @@ def model_of(rb: Robot) -> Model:
     S = body_velocity_basis()
     H = wheel_speed_matrix()
     kin = dict(zip(s.qdot, S * s.V, strict=True))
-    Sdot, Mbar, Cbar, Bbar = reduced(S, M, C, input_matrix(), kin)
     full = None
-    if rb.spin is not None:
+    if rb.spin is None:
+        Sdot, Mbar, Cbar, Bbar = reduced(S, M, C, input_matrix(), kin)
+    else:  # projected from the full model; the 3-coordinate projection would be discarded
+        Sdot = rate_along(S, kin).applyfunc(sp.simplify)
         full = full_model(T, S, H, rb.spin)
         Mbar, Cbar, Bbar = reduced_full(full)
     Vdot = reduced_acceleration(Mbar, Bbar * s.tau - Cbar * s.V, bool(rb.payloads))

@@ -22,6 +22,7 @@ import sympy as sp
 from derive import symbols as s
 from derive.compare import Claim, Printed, check_equal, check_positive_definite
 from derive.model import Model, bodies
+from derive.trigpoly import provably_zero, zero_by_trig_polynomials
 
 #: A term of a sum of squares: (name, Jacobian K, diagonal weights D) for K^T diag(D) K.
 Term = tuple[str, sp.Matrix, list]
@@ -69,7 +70,7 @@ def sum_of_bodies(name: str, X: sp.Matrix, terms: list[Term]) -> tuple[bool, str
     total = sp.zeros(X.rows, X.cols)
     for _, K, D in terms:
         total += K.T * sp.diag(*D) * K
-    if not (X - total).applyfunc(lambda e: sp.simplify(sp.expand(e))).is_zero_matrix:
+    if not all(zero_by_trig_polynomials(e) or provably_zero(sp.expand(e)) for e in X - total):
         return False, f"{name} is not the sum of its bodies' J^T M_i J"
     for term, _, D in terms:
         for w in D:
