@@ -160,6 +160,8 @@ class Checker:
     claim_timeout: float | None = None
     #: called with each claim's id when its check is done (a progress bar), or None
     progress: Callable[[str], None] | None = None
+    #: processes that check claims at once (1: in this process); the verdicts are the same
+    jobs: int = 1
     objects: dict[str, Obj] = field(init=False)
     _loops: dict = field(init=False, default_factory=dict)
 
@@ -549,13 +551,68 @@ class Checker:
         """Every claim of a file, in order; ``prior`` are claims already checked (citable)."""
         done: dict[str, Claim] = dict(prior or {})
         # claims that cite others are checked after them, and reported in the file's order
-        for citing in (False, True):
-            for entry in cf.claims:
-                if (entry.kind in CITING) == citing:
-                    done[entry.id] = self.check(entry, cf, done)
-                    if self.progress is not None:
-                        self.progress(entry.id)
+        firsts = [entry for entry in cf.claims if entry.kind not in CITING]
+        done.update(self._check_many(firsts, cf, done))
+        # a stability claim reads of the earlier claims only the gain maps, which no citing
+        # claim makes: with several processes they are checked at once, after the others
+        ahead = [e for e in cf.claims if e.kind == "stability"] if self.jobs > 1 else []
+        checked = dict(self._check_many(ahead, cf, dict(done)))
+        for entry in cf.claims:
+            if entry.kind in CITING:
+                if entry.id in checked:
+                    done[entry.id] = checked[entry.id]
+                    continue
+                done[entry.id] = self.check(entry, cf, done)
+                if self.progress is not None:
+                    self.progress(entry.id)
         return [done[entry.id] for entry in cf.claims]
+
+    def _check_many(
+        self, entries: Sequence[ClaimEntry], cf: ClaimFile, done: Mapping[str, Claim]
+    ) -> Iterator[tuple[str, Claim]]:
+        """(id, claim) of each of ``entries`` (none of which cites another of them), in their
+        order; in :attr:`jobs` processes when there are several, claims about one closed
+        loop in the same process (it derives the loop once)."""
+        if self.jobs <= 1 or len(entries) < 2:
+            for entry in entries:
+                claim = self.check(entry, cf, done)
+                if self.progress is not None:
+                    self.progress(entry.id)
+                yield entry.id, claim
+            return
+        import concurrent.futures as cfut
+        import multiprocessing as mp
+
+        groups: dict[tuple, list[int]] = {}
+        for i, entry in enumerate(entries):
+            fields = tuple(repr(entry.get(k)) for k in ("point", "law", "lyapunov", "dynamic_law"))
+            groups.setdefault(fields if fields != ("None",) * 4 else (i,), []).append(i)
+        tasks = sorted(groups.values(), key=len, reverse=True)
+        global _SHARED
+        _SHARED = (self, cf, done, list(entries))
+        out: dict[int, Claim] = {}
+        try:
+            ctx = mp.get_context("fork")
+            with cfut.ProcessPoolExecutor(min(self.jobs, len(tasks)), mp_context=ctx) as pool:
+                for part in cfut.as_completed([pool.submit(_check_group, g) for g in tasks]):
+                    for i, claim in part.result():
+                        out[i] = claim
+                        if self.progress is not None:
+                            self.progress(entries[i].id)
+        finally:
+            _SHARED = None
+        for i, entry in enumerate(entries):
+            yield entry.id, out[i]
+
+
+#: What a forked worker of :meth:`Checker._check_many` checks: (checker, file, done, entries).
+_SHARED: tuple | None = None
+
+
+def _check_group(indices: list[int]) -> list[tuple[int, Claim]]:
+    checker, cf, done, entries = _SHARED
+    checker.progress = None  # the parent counts the claims
+    return [(i, checker.check(entries[i], cf, done)) for i in indices]
 
 
 _CONDITION_ORDER = [s.d, s.v_r, s.k_phi]
@@ -714,11 +771,12 @@ def check_files(
     seed: int,
     claim_timeout: float | None = None,
     progress: Callable[[str], None] | None = None,
+    jobs: int = 1,
 ) -> list[Claim]:
     """Check several files in order; later files may cite earlier files' claims
-    (``claim_timeout``: seconds per claim; ``progress``: called per claim; see
-    :class:`Checker`)."""
-    checker = Checker(model, ctrl, seed, claim_timeout, progress)
+    (``claim_timeout``: seconds per claim; ``progress``: called per claim; ``jobs``:
+    processes; see :class:`Checker`)."""
+    checker = Checker(model, ctrl, seed, claim_timeout, progress, jobs)
     out: list[Claim] = []
     for cf in files:
         ids = {c.id for c in out}

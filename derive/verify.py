@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from derive import SEED, STATUSES  # noqa: F401 (STATUSES: the CLI's --fail-on reads it here)
+from derive.main import default_jobs  # noqa: F401 (the CLI's --jobs default reads it here)
 
 if TYPE_CHECKING:
     from derive.claimfile import ClaimFile
@@ -38,17 +39,19 @@ def report(
     seed: int = SEED,
     claim_timeout: float | None = None,
     progress: bool = False,
+    jobs: int = 1,
 ) -> list[Claim]:
     """Check the claims of ``paths`` (and/or the paper's) against the derivation
     (``claim_timeout``: seconds one claim may take; past it the claim reads undecided;
-    ``progress``: a bar on stderr, one step per claim)."""
+    ``progress``: a bar on stderr, one step per claim; ``jobs``: processes checking claims
+    at once, the same report whatever their number)."""
     from derive.checker import check_files
     from derive.control import derive_control
     from derive.model import derive_model
 
     files = claim_files(paths, with_paper)
     if not progress:
-        return check_files(derive_model(), derive_control(), files, seed, claim_timeout)
+        return check_files(derive_model(), derive_control(), files, seed, claim_timeout, None, jobs)
     from tqdm import tqdm
 
     total = sum(len(cf.claims) for cf in files)
@@ -60,7 +63,7 @@ def report(
             bar.set_postfix_str(claim_id)
             bar.update()
 
-        return check_files(model, ctrl, files, seed, claim_timeout, step)
+        return check_files(model, ctrl, files, seed, claim_timeout, step, jobs)
 
 
 def report_rows(
@@ -70,13 +73,16 @@ def report_rows(
     use_cache: bool = True,
     claim_timeout: float | None = None,
     progress: bool = False,
+    jobs: int = 1,
 ) -> list[dict[str, Any]]:
     """:func:`report` as rows (``Claim.as_dict``), from the derive cache (:mod:`derive.cache`)
-    when the derive sources, the claims files' bytes and the seed are those of an earlier run."""
+    when the derive sources, the claims files' bytes and the seed are those of an earlier run
+    (``jobs`` is not part of the key: the report does not depend on it)."""
     from derive.cache import cached, key
 
     def compute() -> list[dict[str, Any]]:
-        return [c.as_dict() for c in report(paths, with_paper, seed, claim_timeout, progress)]
+        claims = report(paths, with_paper, seed, claim_timeout, progress, jobs)
+        return [c.as_dict() for c in claims]
 
     try:
         contents = [part for p in paths for part in (str(p), Path(p).read_bytes())]

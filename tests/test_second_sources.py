@@ -188,3 +188,15 @@ def test_fierro_lewis_gain_condition_is_the_sign_of_the_rate():
         agree += (worst <= 1e-12) == ok
         n += 1
     assert agree / n >= 0.99
+
+
+def test_claims_checked_in_two_processes_give_the_same_report(model, reports):
+    """verify --jobs 2: the claims of a file (samson's: every kind of the parallel steps,
+    stability claims included) in two forked processes, the report as with one."""
+    checker = Checker(model, derive_control(), SEED, jobs=2)
+    seen: list[str] = []
+    checker.progress = seen.append
+    parallel = checker.check_file(read_claims_file(CLAIMS / "samson.toml"))
+    sequential = list(reports["samson.toml"].values())
+    assert [c.as_dict() for c in parallel] == [c.as_dict() for c in sequential]
+    assert sorted(seen) == sorted(c.id for c in sequential)  # each claim counted once

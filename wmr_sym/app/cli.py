@@ -755,6 +755,14 @@ def _verify_parser(sub) -> None:
         "--quiet", action="store_true", help="no progress bar (shown on a terminal otherwise)"
     )
     p.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        metavar="N",
+        help="processes checking claims at once (default: the number of cores; the report is "
+        "the same)",
+    )
+    p.add_argument(
         "--fail-on",
         default="",
         metavar="STATUSES",
@@ -812,9 +820,12 @@ def run_verify(args: argparse.Namespace) -> int:
         timeout = args.claim_timeout
         if not timeout >= 0:  # NaN too
             raise UsageError(f"--claim-timeout {timeout}: must be a number of seconds >= 0")
+        jobs = verify.default_jobs() if args.jobs is None else args.jobs
+        if jobs < 1:
+            raise UsageError(f"--jobs {args.jobs}: must be at least 1")
         show = not args.quiet and sys.stderr.isatty()
         rows = verify.report_rows(
-            args.claims, args.with_paper, seed, use_cache, timeout or None, progress=show
+            args.claims, args.with_paper, seed, use_cache, timeout or None, show, jobs
         )
     except Exception as exc:
         if isinstance(exc, verify.user_errors()):
