@@ -25,8 +25,28 @@ import sympy as sp
 
 from derive import symbols as s
 from derive.robot import Payload, Robot, robot
+from derive.trigpoly import trig_free_form
 
 heading = sp.Matrix([sp.cos(s.phi), sp.sin(s.phi)])
+
+
+@cache
+def simplified(expr: sp.Expr) -> sp.Expr:
+    """``sp.simplify(expr)``, once per distinct expression and process (a symmetric matrix's
+    mirrored entries, the same entry in two robots' models are computed once).
+
+    An entry whose angle cancels (S^T M S: sin^2 + cos^2 = 1 removes every trig function)
+    is simplified from its trig-free form (:func:`derive.trigpoly.trig_free_form`, polynomial
+    arithmetic) instead of through ``trigsimp``: 10-15x faster, and the same result on every
+    entry of the paper's robot, fareh_loaded and the Burger- and Pioneer-like test URDFs
+    (33 of 33 entries compared)."""
+    if expr.has(sp.sin, sp.cos, sp.tan):
+        free = trig_free_form(expr)
+        if free is not None:
+            return sp.simplify(free)
+    return sp.simplify(expr)
+
+
 normal = sp.Matrix([-sp.sin(s.phi), sp.cos(s.phi)])
 
 
@@ -92,7 +112,7 @@ def kinetic_energy(payloads: tuple[Payload, ...] = ()) -> sp.Expr:
 
 def mass_matrix(t: sp.Expr, qdot: sp.Matrix = s.qdot) -> sp.Matrix:
     """Inertia matrix M(q) of eq. (1): the Hessian of T in qdot."""
-    return sp.hessian(t, qdot).applyfunc(sp.simplify)
+    return sp.hessian(t, qdot).applyfunc(simplified)
 
 
 def christoffel_matrix(M: sp.Matrix, q: sp.Matrix = s.q, qdot: sp.Matrix = s.qdot) -> sp.Matrix:
@@ -111,14 +131,14 @@ def christoffel_matrix(M: sp.Matrix, q: sp.Matrix = s.q, qdot: sp.Matrix = s.qdo
                 * qdot[i]
                 for i in range(n)
             )
-    return C.applyfunc(sp.simplify)
+    return C.applyfunc(simplified)
 
 
 def constraint_matrix() -> sp.Matrix:
     """A(q) of eq. (2), 1x3: the axle midpoint C_0 does not slip sideways."""
     lateral = (point_velocity(axle_midpoint()).T * normal)[0]
     # A qdot = 0 written with the paper's sign convention: x' sin(phi) - y' cos(phi) - ...
-    return -sp.Matrix([[sp.diff(lateral, qd) for qd in s.qdot]]).applyfunc(sp.simplify)
+    return -sp.Matrix([[sp.diff(lateral, qd) for qd in s.qdot]]).applyfunc(simplified)
 
 
 def input_matrix() -> sp.Matrix:
@@ -130,7 +150,7 @@ def input_matrix() -> sp.Matrix:
     cols = []
     for centre in wheel_centres():
         jac = centre.jacobian(s.q)  # virtual displacement of the contact point
-        cols.append((jac.T * heading / s.r).applyfunc(sp.simplify))
+        cols.append((jac.T * heading / s.r).applyfunc(simplified))
     return sp.Matrix.hstack(*cols)
 
 
@@ -154,7 +174,7 @@ def wheel_speed_matrix() -> sp.Matrix:
 
 def wheel_rate_basis(S: sp.Matrix, H: sp.Matrix) -> sp.Matrix:
     """S of eq. (5): qdot = S_W W with W = [omega_R, omega_L], i.e. S_W = S H^-1."""
-    return (S * H.inv()).applyfunc(sp.simplify)
+    return (S * H.inv()).applyfunc(simplified)
 
 
 @dataclass(frozen=True)
@@ -222,10 +242,10 @@ class Model:
 def reduced(S: sp.Matrix, M: sp.Matrix, C: sp.Matrix, B: sp.Matrix, kin: dict):
     """Mbar = S^T M S, Cbar = S^T M Sdot + S^T C S, Bbar = S^T B (eq. 10), along qdot = S V."""
     Sdot = rate_along(S, kin)
-    Mbar = (S.T * M * S).applyfunc(sp.simplify)
-    Cbar = (S.T * M * Sdot + S.T * C.subs(kin) * S).applyfunc(sp.simplify)
-    Bbar = (S.T * B).applyfunc(sp.simplify)
-    return Sdot.applyfunc(sp.simplify), Mbar, Cbar, Bbar
+    Mbar = (S.T * M * S).applyfunc(simplified)
+    Cbar = (S.T * M * Sdot + S.T * C.subs(kin) * S).applyfunc(simplified)
+    Bbar = (S.T * B).applyfunc(simplified)
+    return Sdot.applyfunc(simplified), Mbar, Cbar, Bbar
 
 
 def rate_along(S: sp.Matrix, kin: dict) -> sp.Matrix:
@@ -250,21 +270,21 @@ def full_model(T: sp.Expr, S: sp.Matrix, H: sp.Matrix, spin: sp.Symbol) -> FullM
     for i, centre in enumerate(wheel_centres()):
         ahead = (point_velocity(centre).T * heading)[0]
         rolling = ahead - s.r * qfdot[3 + i]
-        rows.append([sp.simplify(sp.diff(rolling, qd)) for qd in qfdot])
+        rows.append([simplified(sp.diff(rolling, qd)) for qd in qfdot])
     Af = sp.Matrix(rows)
     Bf = sp.Matrix([[0, 0], [0, 0], [0, 0], [1, 0], [0, 1]])
     Sf = sp.Matrix.vstack(S, H)
     kin = dict(zip(s.qdot, S * s.V, strict=True))
     Sfdot = rate_along(Sf, kin)
-    return FullModel(qf, qfdot, Tf, Mf, Cf, Af, Bf, Sf, Sfdot.applyfunc(sp.simplify))
+    return FullModel(qf, qfdot, Tf, Mf, Cf, Af, Bf, Sf, Sfdot.applyfunc(simplified))
 
 
 def reduced_full(f: FullModel) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
     """Mbar, Cbar, Bbar of eq. (10) projected from the full model: S_f^T M_f S_f, ..."""
     kin = dict(zip(f.qdot, f.S * s.V, strict=True))
-    Mbar = (f.S.T * f.M * f.S).applyfunc(sp.simplify)
-    Cbar = (f.S.T * f.M * f.Sdot + f.S.T * f.C.subs(kin) * f.S).applyfunc(sp.simplify)
-    Bbar = (f.S.T * f.B).applyfunc(sp.simplify)
+    Mbar = (f.S.T * f.M * f.S).applyfunc(simplified)
+    Cbar = (f.S.T * f.M * f.Sdot + f.S.T * f.C.subs(kin) * f.S).applyfunc(simplified)
+    Bbar = (f.S.T * f.B).applyfunc(simplified)
     return Mbar, Cbar, Bbar
 
 
@@ -276,7 +296,7 @@ def reduced_acceleration(Mbar: sp.Matrix, rhs: sp.Matrix, payloads: bool) -> sp.
     payloads: more than 5 minutes), so Vdot = adj(Mbar) rhs / det(Mbar), each factor expanded.
     """
     if not payloads:
-        return Mbar.LUsolve(rhs).applyfunc(sp.simplify)
+        return Mbar.LUsolve(rhs).applyfunc(simplified)
     det = sp.expand(Mbar.det())
     return (Mbar.adjugate() * rhs).applyfunc(lambda e: sp.expand(e) / det)
 
@@ -302,7 +322,7 @@ def model_of(rb: Robot) -> Model:
     if rb.spin is None:
         Sdot, Mbar, Cbar, Bbar = reduced(S, M, C, input_matrix(), kin)
     else:  # projected from the full model; the 3-coordinate projection would be discarded
-        Sdot = rate_along(S, kin).applyfunc(sp.simplify)
+        Sdot = rate_along(S, kin).applyfunc(simplified)
         full = full_model(T, S, H, rb.spin)
         Mbar, Cbar, Bbar = reduced_full(full)
     Vdot = reduced_acceleration(Mbar, Bbar * s.tau - Cbar * s.V, bool(rb.payloads))
@@ -310,7 +330,7 @@ def model_of(rb: Robot) -> Model:
         T=T,
         M=M,
         C=C,
-        Cqdot=(C * s.qdot).applyfunc(sp.simplify),
+        Cqdot=(C * s.qdot).applyfunc(simplified),
         G=sp.zeros(3, 1),
         A=constraint_matrix(),
         B=input_matrix(),

@@ -26,6 +26,7 @@ import numpy as np
 import sympy as sp
 
 from derive import symbols as s
+from derive.trigpoly import provably_zero
 
 #: A reference with constant velocities (Section V): no acceleration terms.
 CONSTANT_REFERENCE = {s.vdot_r: 0, s.omegadot_r: 0}
@@ -220,7 +221,7 @@ class Equilibrium:
     @property
     def at_origin(self) -> bool:
         """True if x* = 0 identically."""
-        return all(sp.simplify(xi) == 0 for xi in self.point)
+        return all(provably_zero(xi) for xi in self.point)
 
 
 def _core(expr: sp.Expr, state: Sequence[sp.Symbol]) -> tuple[sp.Expr, list[sp.Expr]]:
@@ -246,7 +247,7 @@ def _degree(expr: sp.Expr, var: sp.Symbol) -> float:
 def _vanishes(expr: sp.Expr, seed: int, tag: str, domains: Mapping | None, conds=()) -> bool:
     """expr == 0, symbolically or at seeded admissible points (|.| < 1e-9 at all of them)."""
     expr = sp.sympify(expr)
-    if expr == 0 or sp.simplify(expr) == 0:
+    if expr == 0 or provably_zero(expr):
         return True
     if expr.has(sp.nan, sp.zoo, sp.oo, -sp.oo):
         return False
@@ -336,7 +337,7 @@ def equilibrium(
     nonzero: list[sp.Expr] = []
     free = list(state_l)
     at0 = at_point(f, {xi: 0 for xi in state_l})
-    if all(sp.simplify(r) == 0 for r in at0):  # the origin itself, whatever the offsets
+    if all(provably_zero(r) for r in at0):  # the origin itself, whatever the offsets
         solved, free = {xi: sp.Integer(0) for xi in state_l}, []
     for _ in range(len(state_l) if free else 0):
         eqs = []
@@ -449,7 +450,7 @@ def cascade_blocks(J: sp.Matrix, state: Sequence[sp.Symbol]) -> list[list[sp.Sym
     Ordering the state by these blocks makes J block-triangular: a block is driven only by
     the blocks before it (a cascade), so the spectrum is the union of the blocks' spectra."""
     n = len(state)
-    dep = [[j for j in range(n) if j != i and sp.simplify(J[i, j]) != 0] for i in range(n)]
+    dep = [[j for j in range(n) if j != i and not provably_zero(J[i, j])] for i in range(n)]
     reach = [set(row) for row in dep]
     for _ in range(n):
         for i in range(n):
@@ -820,7 +821,7 @@ def verdict(
     imaginary axis) the loop and x* are taken at those values and, if W is given, LaSalle is
     tried (:func:`lasalle`); otherwise that boundary reads 'undecided'."""
     conds = lin.conditions
-    identically_zero = [c for c in conds if sp.simplify(c) == 0]
+    identically_zero = [c for c in conds if provably_zero(c)]
     proven = not lin.open_conditions
     pts = admissible_points(
         [*f, *eq.point, *conds],

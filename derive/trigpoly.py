@@ -48,32 +48,27 @@ def _collect(expr: sp.Basic, angles: dict, others: dict) -> None:
     others.setdefault(expr, None)
 
 
-def zero_by_trig_polynomials(expr: sp.Basic) -> bool:
-    """True when ``expr`` is proven identically zero (see the module's docstring); False means
-    only "not proven"."""
+def _reduced(expr: sp.Basic):
+    """(num, den, back): ``expr`` = num / den in the ring, num reduced modulo the relations,
+    and ``back`` turning a ring element into a SymPy expression again; None when a piece is
+    not covered (a float). A literal 0 after writing compound angles in parts: num = 0."""
     expr = sp.sympify(expr)
-    if expr == 0:
-        return True
     # compound angles in terms of their parts: sin(a - b), sin(2 a) (an identity, so sound)
     compound = {t: sp.expand_trig(t) for t in expr.atoms(*_TRIG) if not t.args[0].is_Symbol}
     expr = expr.xreplace(compound)
-    if expr == 0:
-        return True
     angles: dict = {}
     others: dict = {}
     try:
         _collect(expr, angles, others)
     except _NotPolynomial:
-        return False
+        return None
     n = len(angles)
     names = [f"s{i}" for i in range(n)] + [f"c{i}" for i in range(n)]
     names += [f"g{i}" for i in range(len(others))]
-    if not names:
-        return False  # a number that is not 0
-    R, *gens = ring(",".join(names), sp.QQ, lex)
+    R, *gens = ring(",".join(names) or "g", sp.QQ, lex)
     sines, cosines = gens[:n], gens[n : 2 * n]
     index = {u: i for i, u in enumerate(angles)}
-    atom = dict(zip(others, gens[2 * n :], strict=True))
+    atom = dict(zip(others, gens[2 * n :], strict=False))
     one = R.one
 
     def conv(e: sp.Basic) -> tuple:  # (num, den)
@@ -110,10 +105,38 @@ def zero_by_trig_polynomials(expr: sp.Basic) -> bool:
     num, den = conv(expr)
     relations = [sines[i] ** 2 + cosines[i] ** 2 - 1 for i in range(n)]
     if relations:
-        num = num.rem(relations)
-        if num == 0 and den.rem(relations) == 0:
-            return False  # undefined everywhere: nothing proven
-    return num == 0
+        num, den = num.rem(relations), den.rem(relations)
+    atoms = [sp.sin(u) for u in angles] + [sp.cos(u) for u in angles] + list(others)
+
+    def back(f) -> sp.Expr:
+        return f.as_expr(*atoms) if atoms else f.as_expr()
+
+    return num, den, back
+
+
+def zero_by_trig_polynomials(expr: sp.Basic) -> bool:
+    """True when ``expr`` is proven identically zero (see the module's docstring); False means
+    only "not proven"."""
+    if sp.sympify(expr) == 0:
+        return True
+    parts = _reduced(expr)
+    if parts is None:
+        return False
+    num, den, _ = parts
+    return num == 0 and den != 0  # den = 0: undefined everywhere, nothing proven
+
+
+def trig_free_form(expr: sp.Basic) -> sp.Expr | None:
+    """``expr`` as num / den without trig functions when sin^2 + cos^2 = 1 removes them all
+    (e.g. S^T M S of a robot: its angle cancels), else None."""
+    parts = _reduced(expr)
+    if parts is None:
+        return None
+    num, den, back = parts
+    if den == 0:
+        return None
+    out = back(num) / back(den)
+    return None if out.has(*_TRIG) else out
 
 
 def provably_zero(expr: sp.Basic) -> bool:
@@ -133,4 +156,4 @@ def is_rational_function(expr: sp.Basic) -> bool:
     return False
 
 
-__all__ = ["is_rational_function", "provably_zero", "zero_by_trig_polynomials"]
+__all__ = ["is_rational_function", "provably_zero", "trig_free_form", "zero_by_trig_polynomials"]
