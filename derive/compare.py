@@ -27,7 +27,12 @@ import sympy as sp
 
 from derive import symbols as s
 from derive.definite import checked_condition, quadratic_condition, quadratic_nonnegative
-from derive.trigpoly import is_rational_function, provably_zero, zero_by_trig_polynomials
+from derive.trigpoly import (
+    is_rational_function,
+    provably_zero,
+    trig_free_form,
+    zero_by_trig_polynomials,
+)
 
 STATUSES = ("holds", "corrected", "conditional", "fails", "undecided")
 NUMERIC_POINTS = 24
@@ -755,9 +760,13 @@ def _sign_conditions(expr: sp.Expr, conditions: Sequence[sp.Symbol | tuple[sp.Sy
 
 
 def _factored(expr: sp.Expr) -> sp.Expr:
-    """factor(simplify(expr)), without simplify where it cannot change the factored form (a
-    rational function of symbols: factor's form is canonical)."""
-    return sp.factor(expr if is_rational_function(expr) else sp.simplify(expr))
+    """factor(simplify(expr)), without simplify where it cannot change the factored form: a
+    rational function of symbols, or one once sin^2 + cos^2 = 1 removes its trig functions
+    (a minor of M(q): its angle cancels); factor's form of a rational function is canonical."""
+    if is_rational_function(expr):
+        return sp.factor(expr)
+    free = trig_free_form(expr)
+    return sp.factor(free if free is not None else sp.simplify(expr))
 
 
 def check_positive_definite(

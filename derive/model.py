@@ -25,7 +25,7 @@ import sympy as sp
 
 from derive import symbols as s
 from derive.robot import Payload, Robot, robot
-from derive.trigpoly import trig_free_form
+from derive.trigpoly import linear_trig_form, trig_free_form
 
 heading = sp.Matrix([sp.cos(s.phi), sp.sin(s.phi)])
 
@@ -107,7 +107,10 @@ def kinetic_energy(payloads: tuple[Payload, ...] = ()) -> sp.Expr:
         vb = point_velocity(body.centre)
         t += sp.Rational(1, 2) * body.mass * (vb.T * vb)[0]
         t += sp.Rational(1, 2) * body.inertia * s.phidot**2
-    return sp.expand(sp.trigsimp(sp.expand(t)))
+    # linear in sin(phi), cos(phi) once sin^2 + cos^2 = 1 is applied (polynomial arithmetic):
+    # the form trigsimp reaches too (it is unique), without trigsimp's search
+    linear = linear_trig_form(t)
+    return sp.expand(linear if linear is not None else sp.trigsimp(sp.expand(t)))
 
 
 def mass_matrix(t: sp.Expr, qdot: sp.Matrix = s.qdot) -> sp.Matrix:

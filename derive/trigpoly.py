@@ -49,9 +49,10 @@ def _collect(expr: sp.Basic, angles: dict, others: dict) -> None:
 
 
 def _reduced(expr: sp.Basic):
-    """(num, den, back): ``expr`` = num / den in the ring, num reduced modulo the relations,
-    and ``back`` turning a ring element into a SymPy expression again; None when a piece is
-    not covered (a float). A literal 0 after writing compound angles in parts: num = 0."""
+    """(num, den, back, n): ``expr`` = num / den in the ring (variables s_0..s_n-1, then
+    c_0..c_n-1, then the other atoms), num and den reduced modulo the relations, ``back``
+    turning a ring element into a SymPy expression again, n the number of angles; None when a
+    piece is not covered (a float)."""
     expr = sp.sympify(expr)
     # compound angles in terms of their parts: sin(a - b), sin(2 a) (an identity, so sound)
     compound = {t: sp.expand_trig(t) for t in expr.atoms(*_TRIG) if not t.args[0].is_Symbol}
@@ -111,7 +112,7 @@ def _reduced(expr: sp.Basic):
     def back(f) -> sp.Expr:
         return f.as_expr(*atoms) if atoms else f.as_expr()
 
-    return num, den, back
+    return num, den, back, n
 
 
 def zero_by_trig_polynomials(expr: sp.Basic) -> bool:
@@ -122,8 +123,24 @@ def zero_by_trig_polynomials(expr: sp.Basic) -> bool:
     parts = _reduced(expr)
     if parts is None:
         return False
-    num, den, _ = parts
+    num, den, _, _ = parts
     return num == 0 and den != 0  # den = 0: undefined everywhere, nothing proven
+
+
+def linear_trig_form(expr: sp.Basic) -> sp.Expr | None:
+    """``expr`` with its numerator in the form linear in each angle's sine and cosine
+    (a + b sin u + c cos u, a, b, c free of u) when sin^2 + cos^2 = 1 brings it there, and a
+    denominator free of trig functions, else None. That form is unique (sin u and cos u are
+    independent modulo the relation), so any other simplification that reaches it agrees."""
+    parts = _reduced(expr)
+    if parts is None:
+        return None
+    num, den, back, n = parts
+    if den == 0 or any(any(m[: 2 * n]) for m in den.monoms()):
+        return None
+    if any(m[i] + m[n + i] > 1 for m in num.monoms() for i in range(n)):
+        return None
+    return back(num) / back(den)
 
 
 def trig_free_form(expr: sp.Basic) -> sp.Expr | None:
@@ -132,7 +149,7 @@ def trig_free_form(expr: sp.Basic) -> sp.Expr | None:
     parts = _reduced(expr)
     if parts is None:
         return None
-    num, den, back = parts
+    num, den, back, _ = parts
     if den == 0:
         return None
     out = back(num) / back(den)
@@ -156,4 +173,10 @@ def is_rational_function(expr: sp.Basic) -> bool:
     return False
 
 
-__all__ = ["is_rational_function", "provably_zero", "trig_free_form", "zero_by_trig_polynomials"]
+__all__ = [
+    "is_rational_function",
+    "linear_trig_form",
+    "provably_zero",
+    "trig_free_form",
+    "zero_by_trig_polynomials",
+]

@@ -103,7 +103,9 @@ def _series(loop: ClosedLoop, cols: np.ndarray, grid: np.ndarray) -> dict[str, n
     out = {name: cols[:, 8 + sl.start : 8 + sl.stop] for name, sl in loop.slices.items()}
     for name in ("W", "Vz", "Wc", "constraint"):
         out[name] = out[name].ravel()
-    bad = [k for k, v in out.items() if not np.all(np.isfinite(v))]
+    # one pass over every output (the common case); which series only when one is not finite
+    finite = bool(np.isfinite(cols[:, 8:]).all())
+    bad = [] if finite else [k for k, v in out.items() if not np.all(np.isfinite(v))]
     if bad:  # the states were checked: only a derived series can be non-finite here
         j = int(np.argmax(~np.all(np.isfinite(out[bad[0]].reshape(grid.size, -1)), axis=1)))
         raise DivergenceError(
