@@ -25,7 +25,7 @@ import sympy as sp
 
 from derive import symbols as s
 from derive.robot import Payload, Robot, robot
-from derive.trigpoly import linear_trig_form, trig_free_form
+from derive.trigpoly import linear_trig_form, simplify_once, trig_free_form
 
 heading = sp.Matrix([sp.cos(s.phi), sp.sin(s.phi)])
 
@@ -43,8 +43,8 @@ def simplified(expr: sp.Expr) -> sp.Expr:
     if expr.has(sp.sin, sp.cos, sp.tan):
         free = trig_free_form(expr)
         if free is not None:
-            return sp.simplify(free)
-    return sp.simplify(expr)
+            return simplify_once(free)
+    return simplify_once(expr)
 
 
 normal = sp.Matrix([-sp.sin(s.phi), sp.cos(s.phi)])

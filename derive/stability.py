@@ -26,7 +26,7 @@ import numpy as np
 import sympy as sp
 
 from derive import symbols as s
-from derive.trigpoly import provably_zero
+from derive.trigpoly import provably_zero, simplify_once
 
 #: A reference with constant velocities (Section V): no acceleration terms.
 CONSTANT_REFERENCE = {s.vdot_r: 0, s.omegadot_r: 0}
@@ -137,7 +137,7 @@ def _ratio(c: sp.Expr, u: sp.Expr) -> sp.Expr | None:
     """c / u if it is a nonzero number, else None."""
     if not c.free_symbols or not u.free_symbols:
         return None
-    r = sp.simplify(c / u)
+    r = simplify_once(c / u)
     return r if r.is_number and r != 0 else None
 
 
@@ -230,7 +230,7 @@ def _core(expr: sp.Expr, state: Sequence[sp.Symbol]) -> tuple[sp.Expr, list[sp.E
     try:
         coeff, factors = sp.factor_list(num)
     except sp.PolificationFailed:
-        return (sp.Integer(0), []) if sp.simplify(num) == 0 else (num, [])
+        return (sp.Integer(0), []) if simplify_once(num) == 0 else (num, [])
     keep, dropped = [], [] if coeff in (1, -1) else [coeff]
     for base, mult in factors:
         (keep if base.has(*state) else dropped).append(base**mult if base.has(*state) else base)
@@ -258,13 +258,13 @@ def _vanishes(expr: sp.Expr, seed: int, tag: str, domains: Mapping | None, conds
 
 def _value_at(expr: sp.Expr, at: Mapping) -> sp.Expr:
     """expr at ``at``; a limit in each symbol in turn where plain substitution is undefined."""
-    val = sp.simplify(expr.subs(at))
+    val = simplify_once(expr.subs(at))
     if not val.has(sp.nan, sp.zoo):
         return val
     val = expr
     for t, v in at.items():
         val = sp.limit(val, t, v)
-    return sp.simplify(val)
+    return simplify_once(val)
 
 
 def solve_on_branch(
@@ -361,8 +361,8 @@ def equilibrium(
         else:
             raise ValueError(f"no equation of {[g for g, _ in eqs]} solved on the branch")
         nonzero += [t for t in eqs[i][1] if t not in nonzero]
-        solved = {k: sp.simplify(e.subs(v, sol)) for k, e in solved.items()}
-        solved[v] = sp.simplify(sol)
+        solved = {k: simplify_once(e.subs(v, sol)) for k, e in solved.items()}
+        solved[v] = simplify_once(sol)
         order.append((v, solved[v]))
         free.remove(v)
     point = sp.Matrix([solved.get(xi, xi) for xi in state_l])
@@ -394,7 +394,7 @@ def equilibrium_at(
             raise ValueError(f"the equilibrium does not exist: {c} fails")
         if cv is not sp.true:
             exist.append(cv)
-    point = eq.point.subs(values).applyfunc(sp.simplify)
+    point = eq.point.subs(values).applyfunc(simplify_once)
     residual, n = equilibrium_residual(fv, eq.state, point, exist, seed, tag, domains)
     nonzero = [t.subs(values) for t in eq.nonzero]
     order = tuple((v, h.subs(values)) for v, h in eq.order)
@@ -415,7 +415,7 @@ def equilibrium_residual(
 
 def origin_residual(closed_loop: sp.Matrix, state: sp.Matrix) -> sp.Matrix:
     """f(0): nonzero entries mean the origin of the error is not an equilibrium."""
-    return closed_loop.subs({xi: 0 for xi in state}).applyfunc(sp.simplify)
+    return closed_loop.subs({xi: 0 for xi in state}).applyfunc(simplify_once)
 
 
 # --------------------------------------------------------------------------------------
@@ -545,7 +545,7 @@ def compact_form(f: sp.Matrix, state: sp.Matrix, eq: Equilibrium, blocks) -> dic
     for v, h in reversed(eq.order[:-1]):
         back[v] = h.subs(back)
     J = f.jacobian(state).subs(back)
-    J = J.subs({sp.sin(last): S, sp.cos(last): C}).applyfunc(sp.simplify)
+    J = J.subs({sp.sin(last): S, sp.cos(last): C}).applyfunc(simplify_once)
     if J.has(last):
         return {}
     index = {xi: i for i, xi in enumerate(state)}
@@ -554,7 +554,7 @@ def compact_form(f: sp.Matrix, state: sp.Matrix, eq: Equilibrium, blocks) -> dic
         ids = [index[xi] for xi in b]
         p = sp.Poly(sp.expand(J.extract(ids, ids).charpoly(lam).as_expr()), lam)
         conds += [c for c in hurwitz_conditions(p) if c != 1]
-    values = {S: sp.simplify(sp.sin(value)), C: sp.simplify(sp.cos(value))}
+    values = {S: simplify_once(sp.sin(value)), C: simplify_once(sp.cos(value))}
     return {"S": S, "C": C, "values": values, "jacobian": J, "conditions": conds}
 
 
@@ -676,12 +676,12 @@ def lasalle(
     for _ in range(4 * len(xs) + 4):
         pending = [
             c
-            for c in (sp.simplify(p.subs(fixed)) for p in pending)
+            for c in (simplify_once(p.subs(fixed)) for p in pending)
             if not _vanishes(c, seed, tag + ".c", domains, eq.existence)
         ]
         if not pending:
             pending = [
-                sp.simplify(
+                simplify_once(
                     f[xs.index(v)].subs(fixed)
                     - sum(sp.diff(h, xj) * f[xs.index(xj)].subs(fixed) for xj in free)
                 )
@@ -699,7 +699,7 @@ def lasalle(
             out.update(free=free, reason=f"cannot solve {pending} on the branch through x*")
             return out
         v, h = step
-        fixed = {k: sp.simplify(e.subs(v, h)) for k, e in fixed.items()}
+        fixed = {k: simplify_once(e.subs(v, h)) for k, e in fixed.items()}
         fixed[v] = h
         free.remove(v)
         out["steps"].append((v, h))
@@ -727,7 +727,7 @@ def _restrict(pending, free, at, seed, tag, domains, xs):
         through = {xi: at[xi] for xi in free if xi != v}
         h = solve_on_branch(g, v, through, at[v], seed=seed, tag=tag, domains=domains)
         if h is not None:
-            return v, sp.simplify(h)
+            return v, simplify_once(h)
     return None
 
 
@@ -949,7 +949,7 @@ def linearize(closed_loop: sp.Matrix, state: sp.Matrix, seed: int, tag: str) -> 
     """Jacobian at the origin, its characteristic polynomial, and the Hurwitz conditions.
 
     Meaningful only where the origin is an equilibrium; see :func:`linearize_at`."""
-    J = closed_loop.jacobian(state).subs({xi: 0 for xi in state}).applyfunc(sp.simplify)
+    J = closed_loop.jacobian(state).subs({xi: 0 for xi in state}).applyfunc(simplify_once)
     poly = sp.Poly(J.charpoly(lam).as_expr(), lam)
     conds = hurwitz_conditions(poly)
     open_ = [c for c in conds if c.is_positive is not True]
@@ -985,14 +985,14 @@ def equilibria_on_axis(closed_loop: sp.Matrix, seed: int, tag: str) -> list[sp.E
     f = closed_loop.subs({s.ex: 0, s.ey: 0})
     candidates = set()
     for fi in f:
-        fi = sp.simplify(fi)
+        fi = simplify_once(fi)
         if fi.has(s.ephi):
             sol = sp.solveset(fi, s.ephi, sp.Interval.Lopen(-sp.pi, sp.pi))
             if isinstance(sol, sp.FiniteSet):
                 candidates |= set(sol)
     out = []
     for c in sorted(candidates, key=lambda t: float(t)):
-        res = f.subs(s.ephi, c).applyfunc(sp.simplify)
+        res = f.subs(s.ephi, c).applyfunc(simplify_once)
         pts = sample_points(list(res), seed, tag + str(c))
         numeric_zero = np.abs(c_evaluate(res, pts, 24)).max() < 1e-9 if res.free_symbols else True
         if res.is_zero_matrix and numeric_zero:

@@ -18,6 +18,8 @@ fall back on SymPy's ``simplify`` when this says "not proven".
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import sympy as sp
 from sympy.polys.orderings import lex
 from sympy.polys.rings import ring
@@ -156,9 +158,16 @@ def trig_free_form(expr: sp.Basic) -> sp.Expr | None:
     return None if out.has(*_TRIG) else out
 
 
+@lru_cache(maxsize=4096)
+def simplify_once(expr: sp.Basic) -> sp.Basic:
+    """``sp.simplify(expr)``, remembered per process: claims about one loop simplify the same
+    pieces (its Jacobian, its equilibrium) again and again."""
+    return sp.simplify(expr)
+
+
 def provably_zero(expr: sp.Basic) -> bool:
     """Is ``expr`` identically zero? The cheap proof, else ``simplify(expr) == 0``."""
-    return zero_by_trig_polynomials(expr) or sp.simplify(expr) == 0
+    return zero_by_trig_polynomials(expr) or simplify_once(expr) == 0
 
 
 def is_rational_function(expr: sp.Basic) -> bool:
@@ -177,6 +186,7 @@ __all__ = [
     "is_rational_function",
     "linear_trig_form",
     "provably_zero",
+    "simplify_once",
     "trig_free_form",
     "zero_by_trig_polynomials",
 ]
