@@ -46,6 +46,7 @@ from derive.objects import LOOP_OBJECTS, Loop, Obj, model_objects
 from derive.reader import ExpressionError, parse_matrix
 from derive.stability_claims import stability_claim
 from derive.timelimit import time_limit
+from derive.trigpoly import factor_once
 from derive.vocabulary import MAY_BE_NONNEGATIVE, MAY_VANISH, VOCABULARY, is_state
 
 ORDER = STATUSES  # verdicts from best to worst (derive.STATUSES)
@@ -375,7 +376,7 @@ class Checker:
             )
 
         claim = self.assumed(entry, defs, loop, q.free_symbols, run)
-        claim.derived_expr = sp.factor(q[0, 0])
+        claim.derived_expr = factor_once(q[0, 0])
         return claim
 
     def assumed(self, entry, defs, loop, prefer, run) -> Claim:

@@ -28,6 +28,7 @@ import sympy as sp
 from derive import symbols as s
 from derive.definite import checked_condition, quadratic_condition, quadratic_nonnegative
 from derive.trigpoly import (
+    factor_once,
     is_rational_function,
     provably_zero,
     trig_free_form,
@@ -217,9 +218,13 @@ def exact_point(point: Mapping[str, float]) -> dict[sp.Symbol, sp.Rational]:
 
 
 def _at_point(expr: sp.Expr, point: Mapping[str, float]) -> sp.Expr:
+    """``expr`` at the (rational) point to 30 digits: SymPy's evalf with the point's exact
+    values substituted as it evaluates (adaptive precision; faster than exact rational
+    arithmetic over the whole expression, then evalf)."""
     # match by name: the point's keys name symbols whatever their assumptions
     by_name = {str(k): v for k, v in exact_point(point).items()}
-    return expr.subs({t: by_name[t.name] for t in expr.free_symbols if t.name in by_name})
+    at = {t: by_name[t.name] for t in expr.free_symbols if t.name in by_name}
+    return expr.evalf(30, subs=at)
 
 
 def exact_nonzero(
@@ -232,7 +237,7 @@ def exact_nonzero(
         return False
     entries = list(residual)
     for i in order if order is not None else range(len(entries)):
-        val = _at_point(entries[i], point).evalf(30)
+        val = _at_point(entries[i], point)
         if val.is_number and val.is_finite and abs(val) > 1e-20:
             return True
     return False
@@ -575,7 +580,7 @@ def nonnegative_opinion(expr: sp.Expr, seed: int, tag: str) -> SignOpinion:
     cex = _point(pts, int(np.argmax(bad))) if bad.any() else None
     symbolic = None
     if cex is not None:  # confirm the counterexample exactly (the point is rational)
-        val = _at_point(expr, cex).evalf(30)
+        val = _at_point(expr, cex)
         symbolic = False if (val.is_number and val < -1e-20) else None
     if not bad.any():
         half_angle = sp.expand(expr.replace(sp.cos, lambda u: 1 - 2 * sp.sin(u / 2) ** 2))
@@ -612,7 +617,7 @@ def check_sign(
     ``(symbol, "zero")`` or ``(symbol, "nonneg")`` allows only that restriction.
     """
     expr = full_angles(-quantity if sign < 0 else quantity)
-    text = fmt(sp.factor(quantity))
+    text = fmt(factor_once(quantity))
     op = nonnegative_opinion(expr, seed, claim_id)
     if op.holds is True:
         return Claim(
@@ -837,7 +842,7 @@ def _vanishing_point(
                         point = {t.name: float(v) for t, v in zip(variables, x, strict=True)}
                         point.update({k.name: float(params[k][i]) for k in params})
                         point = {k: round(v, 6) for k, v in sorted(point.items())}
-                        exact = _at_point(W, point).evalf(30)
+                        exact = _at_point(W, point)
                         if (
                             any(point[t.name] != 0 for t in variables)
                             and exact.is_number

@@ -165,6 +165,13 @@ def simplify_once(expr: sp.Basic) -> sp.Basic:
     return sp.simplify(expr)
 
 
+@lru_cache(maxsize=1024)
+def factor_once(expr: sp.Basic) -> sp.Basic:
+    """``sp.factor(expr)``, remembered per process (a sign claim's text and its derived
+    object factor the same expression)."""
+    return sp.factor(expr)
+
+
 def provably_zero(expr: sp.Basic) -> bool:
     """Is ``expr`` identically zero? The cheap proof, else ``simplify(expr) == 0``."""
     return zero_by_trig_polynomials(expr) or simplify_once(expr) == 0
@@ -183,6 +190,7 @@ def is_rational_function(expr: sp.Basic) -> bool:
 
 
 __all__ = [
+    "factor_once",
     "is_rational_function",
     "linear_trig_form",
     "provably_zero",
