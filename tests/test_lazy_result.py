@@ -29,3 +29,15 @@ def test_summary_after_the_states_reads_every_series():
     summary = res.summary()
     again = wmr_sym.simulate("paper", **KW).summary()
     assert summary == again
+
+
+def test_summary_figures_bit_for_bit_the_plain_formulas():
+    """summary()'s reductions (peak |tau| by rows of the transposed torques) equal numpy's
+    plain column reductions exactly."""
+    res = wmr_sym.simulate("paper", **KW)
+    summary = res.summary()
+    assert summary["peak_torque"] == np.max(np.abs(res.tau), axis=0).tolist()
+    e = res.e.copy()
+    e[:, 2] = (e[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    assert summary["rms_error"] == np.sqrt(np.mean(e**2, axis=0)).tolist()
+    assert summary["final_error"] == e[-1].tolist()

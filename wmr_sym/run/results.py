@@ -114,7 +114,9 @@ class SimResult:
 
     def peak_torque(self) -> np.ndarray:
         """max |tau| per wheel [right, left] of the applied torque, N m."""
-        return np.max(np.abs(self.tau), axis=0)
+        # each wheel's column contiguous: numpy's max along a long row is ~7x faster than
+        # down the columns of an (N, 2) array (the same maxima: max is exact)
+        return np.abs(np.ascontiguousarray(self.tau.T)).max(axis=1)
 
     def converged(self, tol: float = 1e-3) -> bool:
         """Whether every component of the final tracking error is below ``tol`` (> 0)."""
