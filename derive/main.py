@@ -52,17 +52,18 @@ def robot_manifest(model) -> dict:
 
 
 def robot_tree(
-    robot_file: str | None = None, seed: int = SEED, package: bool = False
+    robot_file: str | None = None, seed: int = SEED, package: bool = False, jobs: int = 1
 ) -> dict[str, str]:
     """Every file derive writes for one robot (relative path -> text), computed in memory.
 
-    ``package``: add the ``__init__.py`` that makes generated/ the package wmr_sym.generated.
+    ``package``: add the ``__init__.py`` that makes generated/ the package wmr_sym.generated;
+    ``jobs``: processes checking the paper's claims (the files do not depend on it).
     """
     from derive.export import build_functions, header, manifest_text
     from derive.functions import io_entries
     from derive.pipeline import derive_all
 
-    result = derive_all(seed, robot_file)
+    result = derive_all(seed, robot_file, jobs)
     units = {q.name: q.unit for q in result.model.robot.params}
     files, entries = build_functions(result.specs, lambda spec: io_entries(spec, units))
     if package:
@@ -96,19 +97,23 @@ def robot_key(robot_file: str | None, seed: int, package: bool) -> str:
 
 
 def cached_robot_tree(
-    robot_file: str | None = None, seed: int = SEED, package: bool = False, use_cache: bool = True
+    robot_file: str | None = None,
+    seed: int = SEED,
+    package: bool = False,
+    use_cache: bool = True,
+    jobs: int = 1,
 ) -> dict[str, str]:
     """:func:`robot_tree`, from the content-addressed cache (:mod:`derive.cache`) when
-    ``use_cache`` and an entry exists."""
+    ``use_cache`` and an entry exists (``jobs`` is not part of the key)."""
     from derive.cache import cached
 
     if not use_cache:
-        return robot_tree(robot_file, seed, package)
+        return robot_tree(robot_file, seed, package, jobs)
     name = robot_key(robot_file, seed, package)
-    return cached(name, lambda: robot_tree(robot_file, seed, package))
+    return cached(name, lambda: robot_tree(robot_file, seed, package, jobs))
 
 
-def _robot_tree_job(job: tuple[str | None, int, bool, bool]) -> dict[str, str]:
+def _robot_tree_job(job: tuple[str | None, int, bool, bool, int]) -> dict[str, str]:
     return cached_robot_tree(*job)
 
 
@@ -122,7 +127,10 @@ def build_tree(
     from derive.robot import builtin_robots
 
     others = builtin_robots()[1:]
-    jobs_list = [(None, seed, True, use_cache)] + [(n, seed, False, use_cache) for n in others]
+    # the paper's robot, the longest, checks its claims in ``jobs`` processes too (the cores
+    # the other robots leave idle once they are done)
+    jobs_list = [(None, seed, True, use_cache, jobs)]
+    jobs_list += [(n, seed, False, use_cache, 1) for n in others]
     if jobs > 1 and len(jobs_list) > 1:
         import concurrent.futures as cfut
         import multiprocessing as mp
