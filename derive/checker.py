@@ -553,11 +553,19 @@ class Checker:
         done: dict[str, Claim] = dict(prior or {})
         # claims that cite others are checked after them, and reported in the file's order
         firsts = [entry for entry in cf.claims if entry.kind not in CITING]
-        done.update(self._check_many(firsts, cf, done))
-        # a stability claim reads of the earlier claims only the gain maps, which no citing
-        # claim makes: with several processes they are checked at once, after the others
-        ahead = [e for e in cf.claims if e.kind == "stability"] if self.jobs > 1 else []
-        checked = dict(self._check_many(ahead, cf, dict(done)))
+        if self.jobs <= 1:
+            done.update(self._check_many(firsts, cf, done))
+            checked: dict[str, Claim] = {}
+        else:
+            # A stability claim reads of the earlier claims only the gain maps (results
+            # "map", made by gain_map claims alone): those first, here, then the other
+            # claims citing none and the stability claims together in the processes, so a
+            # loop is derived once for all the claims about it.
+            maps = dict(self._check_many([e for e in firsts if e.kind == "gain_map"], cf, done))
+            rest = [e for e in cf.claims if e.kind not in CITING + ("gain_map",)]
+            rest += [e for e in cf.claims if e.kind == "stability"]
+            checked = {**maps, **dict(self._check_many(rest, cf, {**done, **maps}))}
+            done.update((e.id, checked[e.id]) for e in firsts)
         for entry in cf.claims:
             if entry.kind in CITING:
                 if entry.id in checked:
@@ -571,9 +579,9 @@ class Checker:
     def _check_many(
         self, entries: Sequence[ClaimEntry], cf: ClaimFile, done: Mapping[str, Claim]
     ) -> Iterator[tuple[str, Claim]]:
-        """(id, claim) of each of ``entries`` (none of which cites another of them), in their
-        order; in :attr:`jobs` processes when there are several, claims about one closed
-        loop in the same process (it derives the loop once)."""
+        """(id, claim) of each of ``entries`` (none of which reads another's verdict), in
+        their order; in :attr:`jobs` processes when there are several, claims about one
+        closed loop in the same process (it derives the loop once)."""
         if self.jobs <= 1 or len(entries) < 2:
             for entry in entries:
                 claim = self.check(entry, cf, done)
