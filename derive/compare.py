@@ -27,6 +27,13 @@ import sympy as sp
 
 from derive import symbols as s
 from derive.definite import checked_condition, quadratic_condition, quadratic_nonnegative
+from derive.trigpoly import (
+    factor_once,
+    is_rational_function,
+    provably_zero,
+    trig_free_form,
+    zero_by_trig_polynomials,
+)
 
 STATUSES = ("holds", "corrected", "conditional", "fails", "undecided")
 NUMERIC_POINTS = 24
@@ -190,7 +197,12 @@ def _point(points: Mapping[sp.Symbol, np.ndarray], i: int) -> dict[str, float]:
 # Zero tests
 # --------------------------------------------------------------------------------------
 def symbolic_zero(expr: sp.Expr) -> bool | None:
-    """True if SymPy reduces ``expr`` to 0, False if it proves it nonzero, else None."""
+    """True if ``expr`` is proven 0, False if SymPy proves it nonzero, else None.
+
+    The cheap proof first (polynomial arithmetic with sin, cos as variables and
+    sin^2 + cos^2 = 1, :mod:`derive.trigpoly`), then SymPy's expand, trigsimp and simplify."""
+    if zero_by_trig_polynomials(expr):
+        return True
     for step in (sp.expand, lambda t: sp.trigsimp(sp.expand(t)), sp.simplify):
         reduced = step(expr)
         if reduced == 0:
@@ -206,18 +218,26 @@ def exact_point(point: Mapping[str, float]) -> dict[sp.Symbol, sp.Rational]:
 
 
 def _at_point(expr: sp.Expr, point: Mapping[str, float]) -> sp.Expr:
+    """``expr`` at the (rational) point to 30 digits: SymPy's evalf with the point's exact
+    values substituted as it evaluates (adaptive precision; faster than exact rational
+    arithmetic over the whole expression, then evalf)."""
     # match by name: the point's keys name symbols whatever their assumptions
     by_name = {str(k): v for k, v in exact_point(point).items()}
-    return expr.subs({t: by_name[t.name] for t in expr.free_symbols if t.name in by_name})
+    at = {t: by_name[t.name] for t in expr.free_symbols if t.name in by_name}
+    return expr.evalf(30, subs=at)
 
 
-def exact_nonzero(residual: sp.Matrix, point: Mapping[str, float] | None) -> bool:
+def exact_nonzero(
+    residual: sp.Matrix, point: Mapping[str, float] | None, order: Sequence[int] | None = None
+) -> bool:
     """Symbolic confirmation of a numeric counterexample: some entry, evaluated exactly at the
-    (rational) point to 30 digits, is clearly nonzero."""
+    (rational) point to 30 digits, is clearly nonzero. ``order``: the entries to try first
+    (e.g. by their numeric residual there; the answer does not depend on it)."""
     if point is None:
         return False
-    for ri in residual:
-        val = _at_point(ri, point).evalf(30)
+    entries = list(residual)
+    for i in order if order is not None else range(len(entries)):
+        val = _at_point(entries[i], point)
         if val.is_number and val.is_finite and abs(val) > 1e-20:
             return True
     return False
@@ -235,9 +255,11 @@ def zero_opinion(residual: sp.Matrix, scale: sp.Matrix, seed: int, tag: str) -> 
     numeric_zero = not bad.any()
     cex = None
     if not numeric_zero:
-        cex = _point(pts, int(np.argwhere(bad)[0][1]))
-    if not numeric_zero:
-        symbolic: bool | None = False if exact_nonzero(residual, cex) else None
+        col = int(np.argwhere(bad)[0][1])
+        cex = _point(pts, col)
+        # the entry furthest from zero there first (undefined ones last)
+        order = [int(i) for i in np.argsort(-np.nan_to_num(res[:, col], nan=-1.0), kind="stable")]
+        symbolic: bool | None = False if exact_nonzero(residual, cex, order) else None
     else:
         verdicts = [symbolic_zero(r) for r in residual]
         symbolic = True if all(v is True for v in verdicts) else None
@@ -558,7 +580,7 @@ def nonnegative_opinion(expr: sp.Expr, seed: int, tag: str) -> SignOpinion:
     cex = _point(pts, int(np.argmax(bad))) if bad.any() else None
     symbolic = None
     if cex is not None:  # confirm the counterexample exactly (the point is rational)
-        val = _at_point(expr, cex).evalf(30)
+        val = _at_point(expr, cex)
         symbolic = False if (val.is_number and val < -1e-20) else None
     if not bad.any():
         half_angle = sp.expand(expr.replace(sp.cos, lambda u: 1 - 2 * sp.sin(u / 2) ** 2))
@@ -595,7 +617,7 @@ def check_sign(
     ``(symbol, "zero")`` or ``(symbol, "nonneg")`` allows only that restriction.
     """
     expr = full_angles(-quantity if sign < 0 else quantity)
-    text = fmt(sp.factor(quantity))
+    text = fmt(factor_once(quantity))
     op = nonnegative_opinion(expr, seed, claim_id)
     if op.holds is True:
         return Claim(
@@ -742,6 +764,16 @@ def _sign_conditions(expr: sp.Expr, conditions: Sequence[sp.Symbol | tuple[sp.Sy
                 yield [c1, c2]
 
 
+def _factored(expr: sp.Expr) -> sp.Expr:
+    """factor(simplify(expr)), without simplify where it cannot change the factored form: a
+    rational function of symbols, or one once sin^2 + cos^2 = 1 removes its trig functions
+    (a minor of M(q): its angle cancels); factor's form of a rational function is canonical."""
+    if is_rational_function(expr):
+        return sp.factor(expr)
+    free = trig_free_form(expr)
+    return sp.factor(free if free is not None else sp.simplify(expr))
+
+
 def check_positive_definite(
     claim_id: str, statement: str, matrices: Mapping[str, sp.Matrix], *, seed: int = 0
 ) -> Claim:
@@ -752,9 +784,9 @@ def check_positive_definite(
     """
     parts = []
     for name, mat in matrices.items():
-        if not (mat - mat.T).applyfunc(sp.simplify).is_zero_matrix:
+        if not all(provably_zero(ei) for ei in mat - mat.T):
             return Claim(claim_id, statement, name, "fails", note=f"{name} is not symmetric")
-        minors = [sp.factor(sp.simplify(mat[:i, :i].det())) for i in range(1, mat.rows + 1)]
+        minors = [_factored(mat[:i, :i].det()) for i in range(1, mat.rows + 1)]
         symbolic = [mi.is_positive for mi in minors]
         n = NUMERIC_POINTS
         pts = sample_points(list(mat), seed, claim_id + name, n)
@@ -810,7 +842,7 @@ def _vanishing_point(
                         point = {t.name: float(v) for t, v in zip(variables, x, strict=True)}
                         point.update({k.name: float(params[k][i]) for k in params})
                         point = {k: round(v, 6) for k, v in sorted(point.items())}
-                        exact = _at_point(W, point).evalf(30)
+                        exact = _at_point(W, point)
                         if (
                             any(point[t.name] != 0 for t in variables)
                             and exact.is_number
