@@ -29,6 +29,8 @@ from derive.claimfile import (
     ClaimFileError,
 )
 from derive.compare import (
+    CONDITION_AGREEMENT,
+    CONDITION_POINTS,
     Claim,
     Printed,
     at_text,
@@ -38,9 +40,11 @@ from derive.compare import (
     check_positive_function,
     check_sign,
     fmt,
+    sample_points,
     zero_opinion,
 )
 from derive.control import Control
+from derive.definite import checked_condition
 from derive.model import Model
 from derive.objects import LOOP_OBJECTS, Loop, Obj, model_objects
 from derive.reader import ExpressionError, parse_matrix
@@ -362,15 +366,14 @@ class Checker:
         conds += [(sym, "nonneg") for sym in MAY_BE_NONNEGATIVE]
         conds.sort(key=lambda c: _CONDITION_ORDER.index(c[0]))
 
+        sign = -1 if entry.kind == "nonpositive" else +1
+
         def run(subs: Mapping) -> Claim:
-            return check_sign(
-                entry.id,
-                entry.text,
-                q[0, 0].subs(subs),
-                sign=-1 if entry.kind == "nonpositive" else +1,
-                conditions=conds,
-                seed=self.seed,
+            quantity = q[0, 0].subs(subs)
+            claim = check_sign(
+                entry.id, entry.text, quantity, sign=sign, conditions=conds, seed=self.seed
             )
+            return sign_condition_checked(claim, sign * quantity, self.seed)
 
         claim = self.assumed(entry, defs, loop, q.free_symbols, run)
         claim.derived_expr = sp.factor(q[0, 0])
@@ -589,6 +592,41 @@ def _kind_of(cf: ClaimFile, cid: str) -> str | None:
 
 #: Kinds whose verdict is computed from other claims' verdicts.
 CITING = ("all_of", "gains", "stability")
+
+
+def special_relations(condition: str, expr: sp.Expr) -> list[sp.Basic] | None:
+    """The relations of a special sign condition ("d = 0 and v_r >= 0", the symbols of expr),
+    or None if it is not one (a derived condition is checked where it is derived)."""
+    names = {t.name: t for t in expr.free_symbols}
+    out: list[sp.Basic] = []
+    for part in condition.split(" and "):
+        name, op, zero = (part.split(" ") + ["", "", ""])[:3]
+        if name not in names or zero != "0" or op not in ("=", ">="):
+            return None
+        out.append(sp.Eq(names[name], 0, evaluate=False) if op == "=" else sp.Ge(names[name], 0))
+    return out
+
+
+def sign_condition_checked(claim: Claim, expr: sp.Expr, seed: int) -> Claim:
+    """A sign claim's special condition (d = 0, k_phi = 0, v_r >= 0) checked like a derived
+    one: at seeded admissible points on both sides (:func:`derive.definite.checked_condition`:
+    expr >= 0 over the states where it holds, < 0 somewhere where it fails). A condition that
+    agrees at fewer than 99 % is not claimed: the claim reads undecided, with the agreement."""
+    if claim.status != "conditional":
+        return claim
+    rels = special_relations(claim.condition, expr)
+    if rels is None:
+        return claim
+    agreement = checked_condition(expr, rels, sample_points, seed, claim.id, CONDITION_POINTS)
+    parts = claim.note.split("; ")
+    if agreement.ok(CONDITION_AGREEMENT):
+        claim.note = "; ".join([parts[0], agreement.text(), *parts[1:]])
+        return claim
+    claim.note = "; ".join(
+        [f"{claim.condition} does not match the sign: {agreement.text()}", *parts]
+    )
+    claim.status, claim.condition = "undecided", ""
+    return claim
 
 
 def admissible_zero(read: set[sp.Symbol]) -> list[sp.Symbol]:

@@ -696,9 +696,9 @@ def _derived_condition(claim_id, statement, text, expr, op, seed) -> Claim | Non
     if not conds:
         return None
     cond = condition_text(conds)
-    n, agreement = checked_condition(expr, conds, sample_points, seed, claim_id, CONDITION_POINTS)
-    checked = f"checked at {n} points ({100 * agreement:.1f} % agree)"
-    if agreement < CONDITION_AGREEMENT:
+    agreement = checked_condition(expr, conds, sample_points, seed, claim_id, CONDITION_POINTS)
+    checked = agreement.text()
+    if not agreement.ok(CONDITION_AGREEMENT):
         return Claim(
             claim_id,
             statement,

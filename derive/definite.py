@@ -12,6 +12,7 @@ components of its nonzero pattern) so only the minors of each block are formed.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from itertools import combinations
 
 import numpy as np
@@ -154,8 +155,8 @@ def quadratic_condition(expr: sp.Expr) -> list[sp.Basic] | None:
                 m = sp.factor(Q.extract(list(ids), list(ids)).det(method="berkowitz"))
                 if _nonnegative(m):
                     continue
-                if m.is_negative or sp.factor(-m).is_positive:
-                    return None
+                if m.is_negative or sp.factor(-m).is_positive or _nonnegative(-m):
+                    return None  # m >= 0 cannot hold, or only where m = 0: a degenerate value
                 if m.free_symbols and not any(sp.simplify(m / o).is_number for o in open_):
                     open_.append(m)
     return _pruned([inequality(m) for m in open_]) or None
@@ -181,9 +182,11 @@ def _pruned(conditions: list[sp.Basic]) -> list[sp.Basic]:
 
 
 class Truth:
-    """expr >= 0 at given parameter values? The minimum over seeded states (a box) and over
-    the directions of the form's smallest eigenvalue mapped back to states (sin x = y), all
-    evaluated on expr itself (compiled once, evaluated per parameter point)."""
+    """expr >= 0 at given parameter values? The minimum over seeded states: a box, sparse
+    points (one or two states nonzero, at 0.02, 0.2 and 1 of either sign: where a term
+    linear in a state (d*omega_r*e_y) beats the squares) and the directions of the form's
+    smallest eigenvalue mapped back to states (sin x = y), all evaluated on expr itself
+    (compiled once, evaluated per parameter point)."""
 
     def __init__(self, expr: sp.Expr, params: Sequence[sp.Symbol], seed: int, n: int = 256):
         expr = sp.expand(expr)
@@ -191,7 +194,9 @@ class Truth:
         self.states = sorted((t for t in expr.free_symbols if _is_state(t)), key=str)
         self.f = sp.lambdify([*self.params, *self.states], expr, modules="numpy")
         rng = np.random.default_rng(seed)
-        self.box = rng.uniform(-1.5, 1.5, (len(self.states), n))
+        self.box = np.concatenate(
+            [rng.uniform(-1.5, 1.5, (len(self.states), n)), _sparse(len(self.states))], axis=1
+        )
         self.Q = self.vars = None
         terms = state_terms(expr)
         if terms is not None and (Q := quadratic_form(*terms)) is not None:
@@ -226,6 +231,151 @@ class Truth:
         return bool(np.nanmin(vals) >= -1e-12 * (1 + np.nanmax(np.abs(vals))))
 
 
+def _sparse(n: int) -> np.ndarray:
+    """States with one or two entries nonzero (0.02, 0.2, 1 of either sign), as columns."""
+    mags = [m * sg for m in (0.02, 0.2, 1.0) for sg in (1, -1)]
+    cols = []
+    for i in range(n):
+        for a in mags:
+            col = np.zeros(n)
+            col[i] = a
+            cols.append(col)
+        for j in range(i + 1, n):
+            for a in mags:
+                for b in mags:
+                    col = np.zeros(n)
+                    col[i], col[j] = a, b
+                    cols.append(col)
+    return np.array(cols).T if cols else np.zeros((n, 0))
+
+
+#: A point is on one side of a condition only with this margin: |lhs - rhs| >= MARGIN *
+#: (1 + |lhs| + |rhs|) for an inequality, |x| >= MARGIN for x = 0 (off it); closer points are
+#: numerically ambiguous (the truth there changes with the tolerance) and not sampled.
+MARGIN = 0.02
+#: At most this many batches of 40 * per_side admissible points are drawn to fill each side;
+#: a condition with fewer points on a side holds (or fails) only on a thin set: degenerate.
+BATCHES = 3
+
+
+@dataclass(frozen=True)
+class Agreement:
+    """How a condition agrees with the claim's truth at sampled points on both sides."""
+
+    on: int  # points where the condition holds (with the margin) and the truth was clear
+    off: int  # points where it fails
+    agree: int  # points where the truth is what the condition says
+    per_side: int  # the points sought per side
+
+    @property
+    def points(self) -> int:
+        return self.on + self.off
+
+    @property
+    def fraction(self) -> float:
+        return self.agree / self.points if self.points else 0.0
+
+    @property
+    def degenerate(self) -> bool:
+        """Too few admissible points on a side: the condition holds, or fails, only on a set
+        of (nearly) measure zero (omega_r**2 > 0; k_phi <= 0 for a gain)."""
+        return self.on < self.per_side or self.off < self.per_side
+
+    def ok(self, need: float) -> bool:
+        return not self.degenerate and self.fraction >= need
+
+    def text(self) -> str:
+        if self.degenerate:
+            return (
+                f"degenerate: {self.on} admissible points where it holds, {self.off} where it fails"
+            )
+        return f"checked at {self.points} points ({100 * self.fraction:.1f} % agree)"
+
+
+def _parts(condition: sp.Basic) -> tuple[sp.Expr, sp.Expr, bool]:
+    """(lhs, rhs, is_equality) of a relation; an expression c reads c > 0."""
+    if isinstance(condition, sp.Equality):
+        return condition.lhs, condition.rhs, True
+    if isinstance(condition, sp.core.relational.Relational):
+        if condition.rel_op in ("<", "<="):
+            return condition.rhs, condition.lhs, False
+        return condition.lhs, condition.rhs, False
+    return sp.sympify(condition), sp.Integer(0), False
+
+
+def condition_sides(
+    conditions: Sequence[sp.Basic], pts: dict[sp.Symbol, np.ndarray], n: int
+) -> tuple[np.ndarray, dict[sp.Symbol, np.ndarray], np.ndarray]:
+    """(on, points on the condition, off) for a draw of n points: equalities x = 0 are met
+    by setting x to 0 (the points on the condition), inequalities by the draw; ``on`` marks
+    the points that meet all with the margin, ``off`` those that clearly miss one."""
+    on_pts = dict(pts)
+    off = np.zeros(n, bool)
+    ineqs = []
+    for c in conditions:
+        lhs, rhs, eq = _parts(c)
+        if eq:
+            x = lhs - rhs
+            if not isinstance(x, sp.Symbol):
+                raise ValueError(f"an equality condition must set one symbol to 0: {c}")
+            on_pts[x] = np.zeros(n)
+            off |= np.abs(pts[x]) >= MARGIN
+        else:
+            ineqs.append((lhs, rhs))
+    on = np.ones(n, bool)
+    for lhs, rhs in ineqs:
+        for where, mask_of in ((on_pts, "on"), (pts, "off")):
+            syms = sorted(where, key=str)
+            fn = sp.lambdify(syms, [lhs, rhs], modules="numpy")
+            with np.errstate(all="ignore"):
+                a, b = (
+                    np.broadcast_to(np.asarray(v, float), (n,))
+                    for v in fn(*[where[t] for t in syms])
+                )
+            room = MARGIN * (1 + np.abs(a) + np.abs(b))
+            if mask_of == "on":
+                on &= a - b >= room
+            else:
+                off |= a - b <= -room
+    return on, on_pts, off
+
+
+def two_sided(
+    conditions: Sequence[sp.Basic],
+    draw,
+    truth,
+    per_side: int = 200,
+) -> Agreement:
+    """Agreement of 'the conditions hold' with ``truth`` at up to ``per_side`` admissible
+    points on each side of them. ``draw(batch, n)`` gives n seeded admissible points (symbol
+    -> values, every symbol of the conditions and the claim); ``truth(point)`` is True,
+    False or None (numerically ambiguous there: the point is skipped)."""
+    counts = {True: 0, False: 0}
+    agree = 0
+    for batch in range(BATCHES):
+        n = 40 * per_side
+        pts = draw(batch, n)
+        on, on_pts, off = condition_sides(conditions, pts, n)
+        for side, mask, where in ((True, on, on_pts), (False, off, pts)):
+            for i in np.flatnonzero(mask):
+                if counts[side] >= per_side:
+                    break
+                t = truth({k: float(v[i]) for k, v in where.items()})
+                if t is None:
+                    continue
+                counts[side] += 1
+                agree += bool(t) == side
+        if min(counts.values()) >= per_side:
+            break
+    return Agreement(counts[True], counts[False], agree, per_side)
+
+
+def sign_truth(expr: sp.Expr, params: Sequence[sp.Symbol], seed: int):
+    """``truth(point)`` for :func:`two_sided`: expr >= 0 over the states (:class:`Truth`)."""
+    truth = Truth(expr, params, seed)
+    return lambda point: truth([point[t] for t in params])
+
+
 def checked_condition(
     expr: sp.Expr,
     conditions: Sequence[sp.Basic],
@@ -233,18 +383,14 @@ def checked_condition(
     seed: int,
     tag: str,
     per_side: int = 200,
-) -> tuple[int, float]:
+) -> Agreement:
     """Agreement of 'conditions hold' with 'expr >= 0' (:class:`Truth`) at seeded admissible
-    parameter points, up to ``per_side`` where the conditions hold and as many where they
-    fail. ``sampler(exprs, seed, tag, n)`` draws parameter points. Returns (N, agreement)."""
+    parameter points on both sides (:func:`two_sided`). ``sampler(exprs, seed, tag, n)``
+    draws parameter points."""
     params = sorted(set().union(*[c.free_symbols for c in conditions], expr.free_symbols), key=str)
     params = [t for t in params if not _is_state(t)]
-    draw = 40 * per_side
-    pts = sampler([sp.Mul(*params)], seed, tag + ".condition", draw)
-    cond_fn = sp.lambdify(params, sp.And(*conditions), modules="numpy")
-    with np.errstate(all="ignore"):
-        mask = np.broadcast_to(np.asarray(cond_fn(*[pts[t] for t in params]), bool), (draw,))
-    chosen = [*np.flatnonzero(mask)[:per_side], *np.flatnonzero(~mask)[:per_side]]
-    truth = Truth(expr, params, seed)
-    agree = sum(truth([float(pts[t][i]) for t in params]) == bool(mask[i]) for i in chosen)
-    return len(chosen), agree / len(chosen) if chosen else 0.0
+
+    def draw(batch: int, n: int):
+        return sampler([sp.Mul(*params)], seed, f"{tag}.condition{batch or ''}", n)
+
+    return two_sided(conditions, draw, sign_truth(expr, params, seed), per_side)

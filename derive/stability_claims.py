@@ -25,8 +25,10 @@ import numpy as np
 import sympy as sp
 
 from derive import symbols as s
+from derive.centre import CentreVerdict, centre_manifold
 from derive.claimfile import ClaimEntry
 from derive.compare import CONDITION_AGREEMENT, CONDITION_POINTS, Claim, fmt, short_note
+from derive.definite import Agreement, two_sided
 from derive.objects import Loop
 from derive.stability import (
     CONSTANT_REFERENCE,
@@ -37,7 +39,6 @@ from derive.stability import (
     domain,
     equilibria_on_axis,
     equilibrium,
-    evaluate,
     hurwitz_conditions,
     lasalle,
     origin_residual,
@@ -254,10 +255,26 @@ def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Clai
                 f"{_brief(res['Wdot'])} leaves only e = 0: asymptotically, not exponentially, stable"
             )
             return _claim(entry, f, state, "holds", "", parts + lyap, data=data)
-        parts.append(f"{where} eigenvalues on the imaginary axis; LaSalle: {res['reason']}")
+        tried = f"LaSalle: {res['reason']}"
     else:
-        parts.append(f"{where} eigenvalues on the imaginary axis; no W for LaSalle")
+        tried = "no W for LaSalle"
+    cm = _centre(fv, state, zero)
+    if cm.status == "asymptotic":
+        parts.append(f"{where} asymptotically, not exponentially, stable: {cm.reason}")
+        return _claim(entry, f, state, "holds", "", parts + lyap, data=data)
+    if cm.status in ("unstable", "not asymptotic"):
+        parts.append(f"{where} {cm.status}: {cm.reason}")
+        return _claim(entry, f, state, "fails", "", parts + lyap, cex=_named(at), data=data)
+    parts.append(f"{where} eigenvalues on the imaginary axis; {tried}; {cm.reason}")
     return _claim(entry, f, state, "undecided", "", parts + lyap, data=data)
+
+
+def _centre(f: sp.Matrix, state: sp.Matrix, x: Sequence[float]) -> CentreVerdict:
+    """The centre-manifold step (:func:`derive.centre.centre_manifold`), never raising."""
+    try:
+        return centre_manifold(f, list(state), x)
+    except (ValueError, np.linalg.LinAlgError, TypeError) as exc:
+        return CentreVerdict("undecided", f"centre manifold: {exc}")
 
 
 # ---------------------------------------------------------------- for all admissible values
@@ -311,39 +328,143 @@ def _branch(f, state, W, z, coupled, loop, seed, tag):
         return "unstable", [], text, u["point"]
     if ver.status == "conditional":
         conds = _asymptotic_conditions(lin, ver)
-        if not conds:  # exponential, except where LaSalle shows it asymptotic
+        forced = [c for c in conds if _nonnegative(-c)]
+        if forced:  # c > 0 holds for no admissible value (a gain forced to 0): no condition
+            text.append(
+                f"{pre}exponentially stable only if {_conds(forced)}, which no admissible value "
+                "meets"
+            )
+            return "unstable", [], text, (ver.unstable or {}).get("point")
+        conds, where, bad = _degenerate_reduced(fz, state, conds, seed, tag)
+        if bad is not None:
+            return bad[0], [], [*text, *(f"{pre}{w}" for w in where)], bad[1]
+        if not conds:  # exponential, except where LaSalle or the centre manifold says asymptotic
             text.append(f"{pre}exponentially stable" + _boundary_brief(ver))
-            return "stable", [], text, None
-        n, agreement = hurwitz_checked(lin.jacobian, conds, seed, tag)
-        checked = f"checked at {n} points ({100 * agreement:.1f} % agree)"
+            return "stable", [], [*text, *where], None
+        text += where
+        agreement = hurwitz_checked(fz, state, conds, seed, tag)
         text.append(
             f"{pre}exponentially stable iff {_brief(_conds(conds), 160)}"
             + _boundary_brief(ver)
-            + f", {checked}"
+            + f", {agreement.text()}"
         )
-        if agreement < CONDITION_AGREEMENT:
+        if not agreement.ok(CONDITION_AGREEMENT):
             return "undecided", [], text, None
         return "conditional", conds, text, (ver.unstable or {}).get("point")
     text.append(f"{pre}undecided" + _boundary_brief(ver))
     return "undecided", [], text, None
 
 
+def _nonnegative(c: sp.Expr) -> bool:
+    """c >= 0 for every admissible value, by SymPy's sign assumptions (factored or not)."""
+    return any(form.is_nonnegative for form in (c, sp.factor(c)))
+
+
+#: Sampled points at which the centre-manifold step decides a degenerate zero set.
+CENTRE_POINTS = 8
+
+
+def _degenerate_reduced(f, state, conds, seed: int, tag: str):
+    """Issue 8's rule for derived conditions: ``c > 0`` with c >= 0 for all admissible values
+    (k_x*omega_r**2 > 0) only excludes the zero set of c (omega_r = 0), a value no condition
+    may exclude. The zero set is decided by the centre-manifold step at seeded points there:
+    asymptotic at all: the condition goes; unstable or not asymptotic at one: the claim fails
+    there; else undecided. Returns (kept conditions, sentences, (status, point) or None)."""
+    kept, text = [], []
+    for c in conds:
+        zero = _zero_set(c) if _nonnegative(c) else None
+        if zero is None:
+            kept.append(c)
+            continue
+        at = " and ".join(f"{k} = 0" for k in zero)
+        fz = f.subs(zero)
+        pts = admissible_points(
+            list(fz), seed, f"{tag}.centre{at}", CENTRE_POINTS, exclude=list(state)
+        )
+        verdicts = []
+        for i in range(len(next(iter(pts.values()))) if pts else 1):
+            p = {t: float(v[i]) for t, v in pts.items()}
+            verdicts.append((p, _centre(fz.subs(p), state, [0.0] * len(state))))
+        statuses = {v.status for _, v in verdicts}
+        label = f"{fmt(c)} > 0 excludes only {at}"
+        if statuses == {"asymptotic"}:
+            text.append(
+                f"{label}, where the centre manifold gives asymptotic stability at "
+                f"{len(verdicts)} sampled points ({verdicts[0][1].reason})"
+            )
+            continue
+        bad = next(
+            ((p, v) for p, v in verdicts if v.status in ("unstable", "not asymptotic")), None
+        )
+        if bad is not None:
+            p, v = bad
+            text.append(
+                f"{label}: {v.status} there ({v.reason}) at {_point_text({k.name: x for k, x in p.items()})}"
+            )
+            return (
+                kept,
+                text,
+                ("unstable", {**{k.name: x for k, x in p.items()}, **{k.name: 0.0 for k in zero}}),
+            )
+        text.append(f"{label}, undecided there ({verdicts[0][1].reason})")
+        return kept, text, ("undecided", None)
+    return kept, text, None
+
+
+def _zero_set(c: sp.Expr) -> dict | None:
+    """The symbol whose zero makes c = 0 (a factor omega_r**2 of k_x*omega_r**2), or None."""
+    _, factors = sp.factor_list(sp.factor(c))
+    for b, _e in factors:
+        if isinstance(b, sp.Symbol) and not provably_positive(b):
+            return {b: sp.Integer(0)}
+    return None
+
+
+def stability_truth(f: sp.Matrix, state: sp.Matrix):
+    """``truth(point)`` for :func:`derive.definite.two_sided`: at numeric parameters, e = 0
+    is an equilibrium of the loop (else False: e settles elsewhere or nowhere) and every
+    eigenvalue of J(0) has Re < 0; None where |f(0)| or max Re(lambda) is too near 0 to say."""
+    params = sorted(set().union(*[e.free_symbols for e in f]) - set(state), key=str)
+    origin = dict.fromkeys(state, 0)
+    f0 = sp.lambdify(params, list(at_point(f, origin)), modules="numpy")
+    J0 = sp.lambdify(params, at_point(f.jacobian(state), origin), modules="numpy")
+
+    def truth(point: Mapping[sp.Symbol, float]) -> bool | None:
+        p = [point[t] for t in params]
+        with np.errstate(all="ignore"):
+            r0 = float(np.abs(np.asarray(f0(*p), dtype=float)).max())
+            J = np.asarray(J0(*p), dtype=float)
+        if not np.isfinite(r0) or not np.all(np.isfinite(J)):
+            return None
+        if r0 > 1e-6:
+            return False
+        if r0 > 1e-12:
+            return None
+        ev = np.linalg.eigvals(J)
+        tol = 1e-6 * (1 + float(np.abs(ev).max()))
+        top = float(ev.real.max())
+        return True if top < -tol else False if top > tol else None
+
+    return truth
+
+
 def hurwitz_checked(
-    J: sp.Matrix, conds: Sequence[sp.Expr], seed: int, tag: str, per_side: int = CONDITION_POINTS
-) -> tuple[int, float]:
-    """Agreement of 'every condition > 0' with 'every eigenvalue of J has Re < 0' at seeded
-    admissible points, up to ``per_side`` on each side of the conditions: (N, agreement)."""
-    draw = 40 * per_side
-    pts = admissible_points([*J, *conds], seed, tag + ".hurwitz", draw)
-    cvals = evaluate(list(conds), pts)
-    mask = np.all(cvals > 0, axis=0)
-    chosen = [*np.flatnonzero(mask)[:per_side], *np.flatnonzero(~mask)[:per_side]]
-    Js = evaluate(list(J), pts)
-    agree = 0
-    for i in chosen:
-        ev = np.linalg.eigvals(Js[:, i].reshape(J.shape))
-        agree += bool(np.all(ev.real < 0)) == bool(mask[i])
-    return len(chosen), agree / len(chosen) if chosen else 0.0
+    f: sp.Matrix,
+    state: sp.Matrix,
+    conds: Sequence[sp.Basic],
+    seed: int,
+    tag: str,
+    per_side: int = CONDITION_POINTS,
+) -> Agreement:
+    """Agreement of the conditions (expressions c meaning c > 0, or relations such as d = 0)
+    with the loop's truth (:func:`stability_truth`) at seeded admissible points, up to
+    ``per_side`` on each side of them (:func:`derive.definite.two_sided`)."""
+    exprs = [*f, *(c if isinstance(c, sp.Expr) else c.lhs - c.rhs for c in conds)]
+
+    def draw(batch: int, n: int):
+        return admissible_points(exprs, seed, f"{tag}.hurwitz{batch or ''}", n, exclude=list(state))
+
+    return two_sided(conds, draw, stability_truth(f, state), per_side)
 
 
 def _traces(lin) -> str:
@@ -412,24 +533,33 @@ def _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed) -> Claim:
     parts += tail
     if not r:
         status, conds, _, cex = results[0][1]
-        return _verdict(entry, f, state, status, [], conds, cex, parts + lyap)
+        return _verdict(entry, f, state, status, {}, conds, cex, parts + lyap, seed)
     if not admissible:
         parts.append("no admissible condition makes e = 0 an equilibrium")
         return _claim(entry, f, state, "fails", "", parts + lyap)
     z, (status, conds, _, cex) = results[0]
-    return _verdict(entry, f, state, status, [f"{k} = 0" for k in z], conds, cex, parts + lyap)
+    return _verdict(entry, f, state, status, z, conds, cex, parts + lyap, seed)
 
 
-def _verdict(entry, f, state, status, eqs, conds, cex, parts) -> Claim:
+def _verdict(entry, f, state, status, zero, conds, cex, parts, seed) -> Claim:
+    """The claim's verdict from its branch; a condition is stated only if it agrees with the
+    loop's truth on both sides (:func:`hurwitz_checked`), else the claim is undecided."""
     if status == "unstable":
         return _claim(entry, f, state, "fails", "", parts, cex=cex)
     if status == "undecided":
         return _claim(entry, f, state, "undecided", "", parts)
-    cond = [*eqs, *(f"{fmt(c)} > 0" for c in conds)]
+    cond = [*(f"{k} = 0" for k in zero), *(f"{fmt(c)} > 0" for c in conds)]
     if not cond:
         return _claim(entry, f, state, "holds", "", [f"local{_assumed()}", *parts])
-    condition = " and ".join(cond) + f" (local{_assumed()})"
-    return _claim(entry, f, state, "conditional", condition, parts, cex=cex)
+    text = " and ".join(cond)
+    rels = [*(sp.Eq(k, 0, evaluate=False) for k in zero), *conds]
+    agreement = hurwitz_checked(f, state, rels, seed, entry.id + ".condition")
+    if not agreement.ok(CONDITION_AGREEMENT):
+        head = f"{text} does not match the loop's eigenvalues: {agreement.text()}"
+        return _claim(entry, f, state, "undecided", "", [head, *parts])
+    condition = f"{text} (local{_assumed()})"
+    head = f"condition {text} {agreement.text()}"
+    return _claim(entry, f, state, "conditional", condition, [head, *parts], cex=cex)
 
 
 def _claim(entry, f, state, status, condition, parts, cex=None, data=None) -> Claim:

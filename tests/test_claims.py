@@ -34,6 +34,8 @@ _SIGN = ("holds", "", "sign proven by SymPy's assumptions")
 _SWAP = ("corrected", "", "correction: left/right wheel labels swapped")
 _D0 = ("conditional", "d = 0", "holds only if d = 0")
 _PROP = "d = 0 (local, v_r > 0)"
+#: every reported condition is checked on both sides (200 points each)
+_CHECKED = "checked at 400 points (100.0 % agree)"
 
 #: The report at SEED: id -> (status, condition, a substring of the note).
 EXPECTED: dict[str, tuple[str, str, str]] = {
@@ -74,14 +76,14 @@ EXPECTED: dict[str, tuple[str, str, str]] = {
     "eq16.line2": ("conditional", "d = 0", "after correction: theta printed for phi~"),
     "eq16.line3": ("conditional", "d = 0", "after correction: theta printed for phi~"),
     "eq16": _D0,
-    "eq16.sign": ("conditional", "d = 0", "sign-definite only if d = 0; without it, violated"),
-    "eq16.kanayama": ("conditional", "d = 0 and v_r >= 0", "sign-definite only if"),
-    "prop2": ("conditional", _PROP, "e = 0 is an equilibrium only if d*omega_r = 0"),
+    "eq16.sign": ("conditional", "d = 0", "sign-definite only if d = 0; " + _CHECKED),
+    "eq16.kanayama": ("conditional", "d = 0 and v_r >= 0", "v_r >= 0; " + _CHECKED),
+    "prop2": ("conditional", _PROP, "condition d = 0 " + _CHECKED),
     # Section V's numbers decide: e* != 0 (d*omega_r = 0.006), unstable there (the simulation)
     "prop2.section_v": ("fails", "", "unstable there (lambda = 0.0952 ± 3.16i)"),
     # on a straight line e = 0 is an equilibrium, but trace v_r*d*k_1 > 0 of (e_y, e_phi)
     "prop2.line": ("fails", "", "unstable: lambda = 0.1 ± 3.16i"),
-    "kanayama.stability": ("conditional", _PROP, "e = 0 is an equilibrium only if d*omega_r = 0"),
+    "kanayama.stability": ("conditional", _PROP, "condition d = 0 " + _CHECKED),
     "kanayama.section_v": ("fails", "", "exponentially stable there"),
     "sec5.gains": ("conditional", "k_phi = 0 and k_1 = k_y", "k_phi = 12 contradicts eq14"),
     "eq19": _HOLDS,
@@ -91,9 +93,9 @@ EXPECTED: dict[str, tuple[str, str, str]] = {
     "eq23.sign": _SIGN,
     "prop3.composite_fn.com": ("fails", "", "sign violated even with v_r >= 0"),
     "prop3.composite_fn.axle": ("fails", "", "sign violated"),
-    "composite.com": ("conditional", "d = 0 and v_r >= 0", "sign-definite only if"),
-    "composite.axle": ("conditional", "v_r >= 0", "sign-definite only if v_r >= 0"),
-    "prop3": ("conditional", _PROP, "by the cascade argument"),
+    "composite.com": ("conditional", "d = 0 and v_r >= 0", "v_r >= 0; " + _CHECKED),
+    "composite.axle": ("conditional", "v_r >= 0", "only if v_r >= 0; " + _CHECKED),
+    "prop3": ("conditional", _PROP, "condition d = 0 " + _CHECKED),
     "prop3.section_v": ("fails", "", "unstable there (lambda = 0.0952 ± 3.16i)"),
 }
 

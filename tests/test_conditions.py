@@ -1,0 +1,134 @@
+"""Derived conditions checked on both sides, issue 8's rules on them, and the centre manifold.
+
+* every reported condition agrees with the claim's truth (the minimum over states of a sign
+  claim; e = 0 an equilibrium with Hurwitz J(0) for a stability claim) at 200 seeded points
+  on each side, and a wrong condition does not;
+* a condition that only excludes a null set (k_x*omega_r**2 > 0) is degenerate, never stated;
+* the centre-manifold step on systems whose answer is known analytically, and on Kanayama's
+  law at v_r = 0 (phi~ constant: not asymptotic).
+"""
+
+from __future__ import annotations
+
+import pytest
+import sympy as sp
+
+from derive import symbols as s
+from derive.centre import centre_manifold
+from derive.checker import Checker, special_relations
+from derive.claimfile import paper_claims, parse_claims_text
+from derive.compare import CONDITION_POINTS, sample_points
+from derive.control import derive_control
+from derive.definite import checked_condition, two_sided
+from derive.main import SEED
+from derive.stability_claims import _field, hurwitz_checked
+
+x, y, w = sp.symbols("x y w", real=True)
+
+
+@pytest.mark.parametrize(
+    ("f", "status"),
+    [
+        ([-(x**3), -y], "asymptotic"),  # x' = -x^3 on the centre direction
+        ([x**3, -y], "unstable"),
+        ([0 * x, -y], "not asymptotic"),  # x' = 0: a line of equilibria
+        ([x**2, -y], "unstable"),  # even order: one side grows
+        ([x * y, -y - x**2], "asymptotic"),  # h(x) = -x^2: reduced x' = -x^3
+        ([x * y, -y + x**2], "unstable"),  # h(x) = x^2: reduced x' = +x^3
+        ([-y - x * (x**2 + y**2), x - y * (x**2 + y**2), -w], "asymptotic"),  # r' = -r^3
+        ([-y + x * (x**2 + y**2), x + y * (x**2 + y**2), -w], "unstable"),  # r' = +r^3
+        ([-y, x, -w], "not asymptotic"),  # a linear centre
+    ],
+)
+def test_centre_manifold_known_answers(f, status):
+    state = [x, y] if len(f) == 2 else [x, y, w]
+    assert centre_manifold(sp.Matrix(f), state).status == status
+
+
+@pytest.fixture(scope="module")
+def checker(model):
+    return Checker(model, derive_control(), SEED)
+
+
+def _loop(checker, text: str):
+    cf = parse_claims_text(text, "test.toml")
+    entry = cf.claims[0]
+    return entry, cf, checker.loop(entry, checker._defs(cf))
+
+
+KANAYAMA_AXLE = '[[claim]]\nid = "k"\nkind = "stability"\nlaw = "kanayama"\npoint = "axle"\n'
+
+
+def test_centre_manifold_on_kanayama_at_rest(checker):
+    """At v_r = 0 Kanayama's law leaves phi~ alone (phi~' = 0): not asymptotic."""
+    _, _, loop = _loop(checker, KANAYAMA_AXLE)
+    f, state, _, _ = _field(loop)
+    at = {s.v_r: 0, s.omega_r: sp.Rational(1, 2), s.k_x: 1, s.k_y: 2, s.k_phi: 1}
+    assert centre_manifold(f.subs(at), list(state)).status == "not asymptotic"
+    at[s.v_r] = 1  # moving: exponentially stable, the step has nothing to reduce
+    assert centre_manifold(f.subs(at), list(state)).status == "asymptotic"
+
+
+def test_degenerate_condition_is_reduced(checker):
+    """Law (14) without a W: Routh-Hurwitz gives k_x*omega_r**2 > 0, which only excludes
+    omega_r = 0; the centre manifold decides there (asymptotic), and no condition is stated."""
+    text = (
+        '[[claim]]\nid = "p"\nkind = "stability"\npoint = "axle"\n'
+        'law = ["k_x*e_x + v_r*cos(e_phi)", "omega_r + k_1*v_r*e_y"]\n'
+    )
+    entry, cf, _ = _loop(checker, text)
+    claim = checker.check(entry, cf, {})
+    assert (claim.status, claim.condition) == ("holds", ""), claim.note
+    assert "excludes only omega_r = 0" in claim.note
+    assert "first Lyapunov coefficient" in claim.note
+    # the condition itself is degenerate: no admissible point where it fails
+    f, state, _, _ = _field(_loop(checker, text)[2])
+    agreement = hurwitz_checked(f, state, [s.k_x * s.omega_r**2], SEED, "t", per_side=20)
+    assert agreement.degenerate and not agreement.ok(0.99)
+
+
+@pytest.fixture(scope="module")
+def composite(checker):
+    """-(d/dt)(W + 1/2 z^T Mbar z) under the composite law tracking C_c (>= 0 is the claim)."""
+    cf = paper_claims()
+    entry = next(c for c in cf.claims if c.id == "composite.com")
+    q = checker.derived(entry, checker.loop(entry, checker._defs(cf)), None)[0, 0]
+    return -q
+
+
+def test_sign_condition_two_sided(composite):
+    """d = 0 and v_r >= 0 is the condition (100 %, 200 points a side); v_r >= 0 alone, or
+    d = 0 alone, is not (the other half of its off side, or its on side, disagrees)."""
+    expr = composite
+    syms = {t.name: t for t in expr.free_symbols}
+    right = special_relations("d = 0 and v_r >= 0", expr)
+    got = checked_condition(expr, right, sample_points, SEED, "t", CONDITION_POINTS)
+    assert (got.on, got.off, got.fraction) == (200, 200, 1.0)
+    for wrong in ([sp.Ge(syms["v_r"], 0)], [sp.Eq(syms["d"], 0, evaluate=False)]):
+        got = checked_condition(expr, wrong, sample_points, SEED, "t", CONDITION_POINTS)
+        assert got.points == 400 and got.fraction < 0.9, wrong
+
+
+def test_stability_condition_two_sided(checker):
+    """Kanayama's law tracking C_c: d = 0 agrees with the eigenvalues; a wrong condition
+    (k_phi > 1, which has nothing to do with it) agrees at about half the points."""
+    _, _, loop = _loop(checker, KANAYAMA_AXLE.replace('"axle"', '"com"'))
+    f, state, _, _ = _field(loop)
+    right = hurwitz_checked(f, state, [sp.Eq(s.d, 0, evaluate=False)], SEED, "t")
+    assert (right.on, right.off, right.fraction) == (200, 200, 1.0)
+    wrong = hurwitz_checked(f, state, [s.k_phi - 1], SEED, "t")
+    assert wrong.points == 400 and wrong.fraction < 0.8
+
+
+def test_two_sided_skips_ambiguous_points():
+    """Points where the truth is numerically ambiguous (None) are not counted; a condition
+    with too few points on a side is degenerate."""
+    a = sp.Symbol("a", positive=True)
+
+    def draw(batch, n):
+        return sample_points([a], SEED, f"t{batch}", n)
+
+    got = two_sided([a - 1], draw, lambda p: None if abs(p[a] - 1) < 0.1 else p[a] > 1, 50)
+    assert (got.on, got.off, got.fraction) == (50, 50, 1.0)
+    thin = two_sided([a - 1.99], draw, lambda p: p[a] > 1.99, 50)
+    assert thin.degenerate  # a > 1.99 holds on < 1 % of [0.2, 2]
