@@ -45,7 +45,7 @@ from derive.stability import (
     provably_positive,
     removable,
 )
-from derive.vocabulary import VOCABULARY
+from derive.vocabulary import VOCABULARY, is_state
 
 
 def _conds(exprs) -> str:
@@ -328,6 +328,11 @@ def _branch(f, state, W, z, coupled, loop, seed, tag):
         return "unstable", [], text, u["point"]
     if ver.status == "conditional":
         conds = _asymptotic_conditions(lin, ver)
+        if any(is_state(t) for c in conds for t in c.free_symbols):  # issue 8: never stated
+            text.append(
+                f"{pre}Hurwitz iff {_brief(_conds(conds), 160)}, which depends on the state"
+            )
+            return "undecided", [], text, None
         forced = [c for c in conds if _nonnegative(-c)]
         if forced:  # c > 0 holds for no admissible value (a gain forced to 0): no condition
             text.append(

@@ -132,3 +132,30 @@ def test_two_sided_skips_ambiguous_points():
     assert (got.on, got.off, got.fraction) == (50, 50, 1.0)
     thin = two_sided([a - 1.99], draw, lambda p: p[a] > 1.99, 50)
     assert thin.degenerate  # a > 1.99 holds on < 1 % of [0.2, 2]
+
+
+def test_no_degenerate_condition_under_a_mutant(checker):
+    """A wrong W (a term of (15) flipped) leaves LaSalle nothing at omega_r = 0; before, prop2
+    then read 'd = 0 and k_x*omega_r**2 > 0'. Now the degenerate part is decided by the
+    centre manifold at omega_r = 0 and only d = 0 is stated."""
+    from derive.mutation import apply, mutants_of, owners
+
+    cf = paper_claims()
+    eq15 = next(c for c in cf.claims if c.id == "eq15")
+    flip = next(m for m in mutants_of(eq15, cf, owners(cf)) if m.operator == "flip")
+    mcf, _ = apply(cf, flip)
+    prop2 = next(c for c in mcf.claims if c.id == "prop2")
+    claim = checker.check(prop2, mcf, {})
+    assert claim.condition == "d = 0 (local, v_r > 0)", claim.note
+    assert "omega_r**2" not in claim.condition
+    assert "excludes only omega_r = 0, where the centre manifold" in claim.detail
+
+
+def test_quadratic_condition_refuses_degenerate_minors():
+    """A minor that is >= 0 only where it vanishes (-k_x*omega_r**2 >= 0 forces omega_r = 0)
+    is no condition: the claim fails with its counterexample; a real gain condition stays."""
+    from derive.definite import quadratic_condition
+
+    assert quadratic_condition(-s.k_x * s.omega_r**2 * s.ex**2) is None
+    cond = quadratic_condition(s.k_x * s.ex**2 - s.ex * s.z_v + s.K_1 * s.z_v**2)
+    assert [str(c) for c in cond] == ["4*K_1*k_x >= 1"]

@@ -772,6 +772,13 @@ def _verify_parser(sub) -> None:
         action="store_true",
         help="mutate the paper's printed forms and print the checker's score (a few minutes)",
     )
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with --mutations: processes to judge the mutants in (default: the cores)",
+    )
     p.set_defaults(func=run_verify)
 
 
@@ -799,8 +806,11 @@ def run_verify(args: argparse.Namespace) -> int:
         )
         print(json.dumps(rows, indent=2) if args.json else verify.table(rows, cols))
         return 0
+    jobs = (os.cpu_count() or 1) if args.jobs is None else args.jobs
+    if jobs < 1:
+        raise UsageError(f"--jobs {args.jobs}: must be at least 1")
     if args.mutations:
-        result = verify.mutation_report(seed, workers=min(2, os.cpu_count() or 1))
+        result = verify.mutation_report(seed, workers=jobs)
         if args.json:
             keys = ("mutants", "wrong", "equivalent", "caught", "caught_fraction")
             keys += ("category_scored", "category_right", "category_fraction")
