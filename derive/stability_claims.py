@@ -356,8 +356,15 @@ def _branch(f, state, W, z, coupled, loop, seed, tag):
         if not agreement.ok(CONDITION_AGREEMENT):
             return "undecided", [], text, None
         return "conditional", conds, text, (ver.unstable or {}).get("point")
-    text.append(f"{pre}undecided" + _boundary_brief(ver))
-    return "undecided", [], text, None
+    if not at_point(fz, dict.fromkeys(state, 0)).is_zero_matrix:
+        text.append(f"{pre}undecided" + _boundary_brief(ver))
+        return "undecided", [], text, None
+    status, reason, point = _centre_sampled(fz, state, seed, tag, critical_only=True)
+    if status == "asymptotic":
+        text.append(f"{pre}asymptotically stable: the centre manifold {reason}")
+        return "stable", [], text, None
+    text.append(f"{pre}{status}: the centre manifold {reason}" + _boundary_brief(ver))
+    return ("unstable" if point is not None else "undecided"), [], text, point
 
 
 def _nonnegative(c: sp.Expr) -> bool:
@@ -367,6 +374,29 @@ def _nonnegative(c: sp.Expr) -> bool:
 
 #: Sampled points at which the centre-manifold step decides a degenerate zero set.
 CENTRE_POINTS = 8
+
+
+def _centre_sampled(f, state, seed: int, tag: str, critical_only: bool = False):
+    """The centre-manifold step at :data:`CENTRE_POINTS` seeded admissible points of a loop
+    with e = 0 an equilibrium: ('asymptotic' at all, a reason, None), ('unstable' or 'not
+    asymptotic' at one, a reason, that point by name), or ('undecided', a reason, None);
+    ``critical_only``: undecided unless J(0) is critical at every point."""
+    pts = admissible_points(list(f), seed, f"{tag}.centre", CENTRE_POINTS, exclude=list(state))
+    verdicts = []
+    for i in range(len(next(iter(pts.values()))) if pts else 1):
+        p = {t: float(v[i]) for t, v in pts.items()}
+        verdicts.append(
+            ({k.name: x for k, x in p.items()}, _centre(f.subs(p), state, [0.0] * len(state)))
+        )
+    if critical_only and any(v.reason.startswith("no critical") for _, v in verdicts):
+        return "undecided", "J(0) is not critical at every sampled point", None
+    if {v.status for _, v in verdicts} == {"asymptotic"}:
+        return "asymptotic", f"at {len(verdicts)} sampled points ({verdicts[0][1].reason})", None
+    for p, v in verdicts:
+        if v.status in ("unstable", "not asymptotic"):
+            return v.status, f"{v.reason}, at {_point_text(p)}", p
+    reason = next((v.reason for _, v in verdicts if v.status == "undecided"), "")
+    return "undecided", reason, None
 
 
 def _degenerate_reduced(f, state, conds, seed: int, tag: str):
@@ -382,36 +412,14 @@ def _degenerate_reduced(f, state, conds, seed: int, tag: str):
             kept.append(c)
             continue
         at = " and ".join(f"{k} = 0" for k in zero)
-        fz = f.subs(zero)
-        pts = admissible_points(
-            list(fz), seed, f"{tag}.centre{at}", CENTRE_POINTS, exclude=list(state)
-        )
-        verdicts = []
-        for i in range(len(next(iter(pts.values()))) if pts else 1):
-            p = {t: float(v[i]) for t, v in pts.items()}
-            verdicts.append((p, _centre(fz.subs(p), state, [0.0] * len(state))))
-        statuses = {v.status for _, v in verdicts}
+        status, reason, point = _centre_sampled(f.subs(zero), state, seed, f"{tag}.{at}")
         label = f"{fmt(c)} > 0 excludes only {at}"
-        if statuses == {"asymptotic"}:
-            text.append(
-                f"{label}, where the centre manifold gives asymptotic stability at "
-                f"{len(verdicts)} sampled points ({verdicts[0][1].reason})"
-            )
+        if status == "asymptotic":
+            text.append(f"{label}, where the centre manifold gives asymptotic stability {reason}")
             continue
-        bad = next(
-            ((p, v) for p, v in verdicts if v.status in ("unstable", "not asymptotic")), None
-        )
-        if bad is not None:
-            p, v = bad
-            text.append(
-                f"{label}: {v.status} there ({v.reason}) at {_point_text({k.name: x for k, x in p.items()})}"
-            )
-            return (
-                kept,
-                text,
-                ("unstable", {**{k.name: x for k, x in p.items()}, **{k.name: 0.0 for k in zero}}),
-            )
-        text.append(f"{label}, undecided there ({verdicts[0][1].reason})")
+        text.append(f"{label}: {status} there ({reason})")
+        if point is not None:
+            return kept, text, ("unstable", {**point, **{k.name: 0.0 for k in zero}})
         return kept, text, ("undecided", None)
     return kept, text, None
 
