@@ -322,21 +322,22 @@ def condition_sides(
             off |= np.abs(pts[x]) >= MARGIN
         else:
             ineqs.append((lhs, rhs))
+
+    def gap(lhs, rhs, where):  # (lhs - rhs, the margin) at the points
+        syms = sorted(where, key=str)
+        fn = sp.lambdify(syms, [lhs, rhs], modules="numpy")
+        with np.errstate(all="ignore"):
+            a, b = (
+                np.broadcast_to(np.asarray(v, float), (n,)) for v in fn(*[where[t] for t in syms])
+            )
+        return a - b, MARGIN * (1 + np.abs(a) + np.abs(b))
+
     on = np.ones(n, bool)
     for lhs, rhs in ineqs:
-        for where, mask_of in ((on_pts, "on"), (pts, "off")):
-            syms = sorted(where, key=str)
-            fn = sp.lambdify(syms, [lhs, rhs], modules="numpy")
-            with np.errstate(all="ignore"):
-                a, b = (
-                    np.broadcast_to(np.asarray(v, float), (n,))
-                    for v in fn(*[where[t] for t in syms])
-                )
-            room = MARGIN * (1 + np.abs(a) + np.abs(b))
-            if mask_of == "on":
-                on &= a - b >= room
-            else:
-                off |= a - b <= -room
+        g, room = gap(lhs, rhs, on_pts)
+        on &= g >= room
+        g, room = gap(lhs, rhs, pts)
+        off |= g <= -room
     return on, on_pts, off
 
 
