@@ -159,3 +159,18 @@ def test_quadratic_condition_refuses_degenerate_minors():
     assert quadratic_condition(-s.k_x * s.omega_r**2 * s.ex**2) is None
     cond = quadratic_condition(s.k_x * s.ex**2 - s.ex * s.z_v + s.K_1 * s.z_v**2)
     assert [str(c) for c in cond] == ["4*K_1*k_x >= 1"]
+
+
+def test_named_values_on_the_imaginary_axis_use_the_centre_manifold(checker):
+    """Law (14) on a straight line (omega_r = 0) without a W: J(0) has +-i*sqrt(2) and no
+    curve of equilibria; the first Lyapunov coefficient (< 0) says asymptotic: holds."""
+    text = (
+        '[[claim]]\nid = "p"\nkind = "stability"\npoint = "axle"\n'
+        'law = ["k_x*e_x + v_r*cos(e_phi)", "omega_r + k_1*v_r*e_y"]\n'
+        "values = {v_r = 1, omega_r = 0, k_x = 1, k_1 = 2}\n"
+    )
+    entry, cf, _ = _loop(checker, text)
+    claim = checker.check(entry, cf, {})
+    assert claim.status == "holds", claim.note
+    assert "asymptotically, not exponentially, stable" in claim.note
+    assert "first Lyapunov coefficient l_1 = -0.995" in claim.note
