@@ -82,8 +82,8 @@ def _values(entry: ClaimEntry, values: Mapping[str, float], free: set, done: Map
             mapping = (c.results or {}).get("map", {})
             if sym in mapping:
                 value = mapping[sym].subs(at)
-                if value.is_number:
-                    at[sym] = float(value)
+                if value.is_number and value.is_extended_real and value.is_finite:
+                    at[sym] = float(value)  # (k_1 = k_y*v_r/omega_r at omega_r = 0: none)
                     notes.append(f"{sym} = {fmt(mapping[sym])} = {float(value):g} by {c.id}")
     missing = sorted(t.name for t in free - set(at))
     return (at if not missing else None), notes, missing
@@ -321,6 +321,8 @@ def _branch(f, state, W, z, coupled, loop, seed, tag):
     if ver.status == "unstable":
         u = ver.unstable
         text.append(f"{pre}unstable" + (f" ({traces})" if traces else ""))
+        if u is None:  # unstable where no point was sampled with Re(lambda) > 0 shown
+            return "unstable", [], text, None
         text.append(
             f"e.g. lambda = {u['eigenvalue'][0]:.3g} ± {abs(u['eigenvalue'][1]):.3g}i at "
             + _point_text(u["point"])

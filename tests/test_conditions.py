@@ -174,3 +174,20 @@ def test_named_values_on_the_imaginary_axis_use_the_centre_manifold(checker):
     assert claim.status == "holds", claim.note
     assert "asymptotically, not exponentially, stable" in claim.note
     assert "first Lyapunov coefficient l_1 = -0.995" in claim.note
+
+
+@pytest.mark.parametrize("change", ["swap 'e_x' -> 'e_y'", "swap 'v_r' -> 'omega_r'"])
+def test_prop2_line_under_eq14_mutants_never_stops(checker, change):
+    """Found by the full mutation run: an unstable branch with no sampled unstable point, and
+    a gain map k_1 = k_y*v_r/omega_r at omega_r = 0, stopped prop2.line on an exception."""
+    from derive.mutation import apply, mutants_of, owners
+
+    cf = paper_claims()
+    eq14 = next(c for c in cf.claims if c.id == "eq14")
+    m = next(m for m in mutants_of(eq14, cf, owners(cf)) if m.change == change)
+    mcf, me = apply(cf, m)
+    done = {"eq14": checker.check(me, mcf, {})}
+    line = next(c for c in mcf.claims if c.id == "prop2.line")
+    claim = checker.check(line, mcf, done)
+    assert not claim.note.startswith("the check stopped"), claim.note
+    assert claim.status in ("fails", "undecided")
