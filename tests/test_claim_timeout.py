@@ -40,5 +40,6 @@ def test_a_bad_time_limit_is_one_line():
 
 
 def test_a_bad_jobs_count_is_one_line():
-    proc = run("verify", "--jobs", "0")
-    assert proc.returncode == 2 and "--jobs 0" in _one_error_line(proc)
+    for args in (("verify", "--jobs", "0"), ("verify", "--mutations", "--jobs", "0")):
+        proc = run(*args)
+        assert proc.returncode == 2 and "--jobs 0: must be at least 1" in _one_error_line(proc)

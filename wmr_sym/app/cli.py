@@ -779,8 +779,8 @@ def _verify_parser(sub) -> None:
         type=int,
         default=None,
         metavar="N",
-        help="processes checking claims at once (default: the number of cores; the report is "
-        "the same)",
+        help="processes checking claims (or, with --mutations, judging mutants) at once "
+        "(default: the number of cores; the report is the same)",
     )
     p.add_argument(
         "--fail-on",
@@ -827,8 +827,11 @@ def run_verify(args: argparse.Namespace) -> int:
         )
         print(json.dumps(rows, indent=2) if args.json else verify.table(rows, cols))
         return 0
+    jobs = verify.default_jobs() if args.jobs is None else args.jobs
+    if jobs < 1:
+        raise UsageError(f"--jobs {args.jobs}: must be at least 1")
     if args.mutations:
-        result = verify.mutation_report(seed, workers=min(2, os.cpu_count() or 1))
+        result = verify.mutation_report(seed, workers=jobs)
         if args.json:
             keys = ("mutants", "wrong", "equivalent", "caught", "caught_fraction")
             keys += ("category_scored", "category_right", "category_fraction")
@@ -840,9 +843,6 @@ def run_verify(args: argparse.Namespace) -> int:
         timeout = args.claim_timeout
         if not timeout >= 0:  # NaN too
             raise UsageError(f"--claim-timeout {timeout}: must be a number of seconds >= 0")
-        jobs = verify.default_jobs() if args.jobs is None else args.jobs
-        if jobs < 1:
-            raise UsageError(f"--jobs {args.jobs}: must be at least 1")
         show = not args.quiet and sys.stderr.isatty()
         rows = verify.report_rows(
             args.claims, args.with_paper, seed, use_cache, timeout or None, show, jobs
