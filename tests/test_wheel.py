@@ -42,6 +42,18 @@ def _pip_install(src: Path, target: Path) -> subprocess.CompletedProcess:
     return run
 
 
+def run_installed(code: str, target, cwd) -> subprocess.CompletedProcess:
+    """Run ``code`` in a fresh interpreter that sees only the installed wheel (``target``)."""
+    return subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=cwd,
+        env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
 @pytest.mark.slow
 def test_generated_files_ship_in_a_plain_install(tmp_path):
     # Build from a copy of the checkout: pip builds in-tree, and the checkout is shared.
@@ -60,14 +72,7 @@ def test_generated_files_ship_in_a_plain_install(tmp_path):
         " 'vdot': [float(v) for v in vdot.full().ravel()],"
         " 'names': wmr_sym.names(), 'sympy': 'sympy' in sys.modules}))\n"
     )
-    out = subprocess.run(
-        [sys.executable, "-c", code],
-        cwd=tmp_path,
-        env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"},
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    out = run_installed(code, target, tmp_path)
     assert out.returncode == 0, out.stderr
     first, info = out.stdout.splitlines()[0], json.loads(out.stdout.splitlines()[-1])
     assert first.startswith("forward_dynamics:(q[3],V[2],tau[2],p[7])->(Vdot[2])")
@@ -110,14 +115,7 @@ def test_generated_files_ship_in_a_plain_install(tmp_path):
         "print([load_scenario(n).name for n in builtin_names()], "
         "[load_study(n).name for n in STUDY_NAMES])\n"
     )
-    out = subprocess.run(
-        [sys.executable, "-c", code],
-        cwd=tmp_path,
-        env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"},
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    out = run_installed(code, target, tmp_path)
     assert out.returncode == 0, out.stderr
     assert "csv_path" in out.stdout and "mismatch" in out.stdout, out.stdout
 
