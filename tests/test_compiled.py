@@ -15,6 +15,7 @@ from wmr_sym.integrate.compiled import (
     compile_function,
     compiled_closed_loop,
 )
+from wmr_sym.integrate.rosenbrock import DEFAULT_STEP
 
 needs_cc = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler")
 
@@ -226,7 +227,7 @@ def test_batch_agrees_with_cvodes(batch):
         # over a tolerance only after every refinement, and then flagged (trajectory: tol)
         within = res["final_error_estimate"][i] <= 1e-6 and res["error_estimate"][i] <= 1e-3
         assert res["accurate"][i] == within
-        assert res["accurate"][i] or res["step"][i] < 0.08 / 2**MAX_REFINE * 1.01
+        assert res["accurate"][i] or res["step"][i] < DEFAULT_STEP / 2**MAX_REFINE * 1.01
         assert np.max(np.abs(res["final_error"][i] - s.final_error())) < 1e-6
         assert np.max(np.abs(res["rms_error"][i] - s.rms_error())) < 1e-4
         np.testing.assert_allclose(res["peak_torque"][i], s.peak_torque(), rtol=1e-6)
@@ -337,7 +338,7 @@ def test_runs_over_the_tolerance_are_redone_with_a_smaller_step():
     loose = Batch("paper", tol_error=1e-3, tol_trajectory=1e-2, overrides={"t_final": 3.0})
     loose = loose.run(n=2)
     strict = Batch("paper", tol_error=1e-12, overrides={"t_final": 3.0}).run(n=2)
-    assert np.all(loose["step"] == pytest.approx(0.08, rel=1e-5))
+    assert np.all(loose["step"] == pytest.approx(DEFAULT_STEP, rel=1e-5))
     assert np.all(loose["accurate"]) and not np.any(strict["accurate"])  # 1e-12: unreachable
     assert np.all(strict["step"] < loose["step"])
     assert np.all(strict["error_estimate"] < loose["error_estimate"])
@@ -381,7 +382,7 @@ def test_runs_past_the_bound_freeze_there_and_are_flagged():
     for key in ("final_state", "rms_error", "peak_torque"):
         assert np.all(np.isfinite(res[key])), key
     assert np.all(res["error_estimate"] == np.inf)  # no final state to estimate
-    assert res["accurate"].all() and np.all(res["step"] < 0.08)  # confirmed one level down
+    assert res["accurate"].all() and np.all(res["step"] < DEFAULT_STEP)  # confirmed one level down
     times = []
     for backend in ("compiled", "vm"):
         with pytest.raises(DivergenceError, match=r"diverged at t = 9\d\.\d+ s") as info:
@@ -404,7 +405,7 @@ def test_a_blow_up_of_the_fixed_step_is_redone_not_called_a_divergence():
     ref = simulate("paper", x0=x0, y0=y0, phi0_deg=-130.0, abstol=1e-12, reltol=1e-12, **over)
     b = Batch("paper", variant="kanayama", point="axle", overrides={"tau_max": 20.0})
     one = b.run(initial=np.array([[x0, y0, phi, 0.0, 0.0]]))
-    assert not one["diverged"][0] and one["accurate"][0] and one["step"][0] < 0.08
+    assert not one["diverged"][0] and one["accurate"][0] and one["step"][0] < DEFAULT_STEP
     assert np.abs(one["final_state"][0] - ref.final_state()).max() < 1e-6
     fast = simulate("paper", x0=x0, y0=y0, phi0_deg=-130.0, backend="compiled", **over)
     assert fast.settings["integrator"]["refinements"] >= 1

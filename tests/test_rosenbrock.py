@@ -71,10 +71,15 @@ def test_l_stable_and_stiffly_accurate():
 
 
 def test_schedule_start_up_equal_steps_and_landing():
-    s = ros.schedule(20.0, 0.08, 2e-6, 1.2, landing=1e-4)
+    s = ros.schedule(20.0, 0.08, 2e-6, 1.2, landing=1e-4, h_slow=1e-3, growth_slow=1.08)
     assert s.sum() == pytest.approx(20.0, abs=1e-12)
     start = s[: np.argmax(s >= 0.079)]
-    np.testing.assert_allclose(start[1:] / start[:-1], 1.2)
+    ratio, slow = start[1:] / start[:-1], start[:-1] >= 1e-3
+    np.testing.assert_allclose(ratio[~slow], 1.2)  # fast growth below h_slow,
+    np.testing.assert_allclose(ratio[slow], 1.08)  # slow from there to H
+    assert slow.sum() > 30 and (~slow).sum() > 30
+    one = ros.schedule(20.0, 0.08, 2e-6, 1.2, landing=1e-4, h_slow=math.inf)
+    np.testing.assert_allclose((r := one[: np.argmax(one >= 0.079)])[1:] / r[:-1], 1.2)
     assert start[0] == 2e-6 and s.max() <= 0.08
     tail = s[-12:]
     assert tail[-1] <= 2e-4 and tail[-1] == pytest.approx(tail[-2])  # halves, then the rest
@@ -105,8 +110,9 @@ def test_landing_removes_the_stiff_offset_that_step_doubling_cannot_see():
     exact = _loop_reference(loop, X0, P, 20.0)
     out = {}
     for landing in (0.0, ros.DEFAULT_LANDING):
-        fine = ros.schedule(20.0, 0.08, ros.DEFAULT_H0, ros.DEFAULT_GROWTH, landing)
-        coarse = ros.schedule(20.0, 0.16, 2 * ros.DEFAULT_H0, ros.DEFAULT_GROWTH, 2 * landing)
+        h0, h_slow = ros.DEFAULT_H0, ros.DEFAULT_H_SLOW
+        fine = ros.schedule(20.0, 0.08, h0, ros.DEFAULT_GROWTH, landing, h_slow)
+        coarse = ros.schedule(20.0, 0.16, 2 * h0, ros.DEFAULT_GROWTH, 2 * landing, 2 * h_slow)
         xf = ros.integrate(loop, X0, P, fine, block).final[:5]
         x2 = ros.integrate(loop, X0, P, coarse, block).final[:5]
         out[landing] = (np.abs(xf - exact).max(), np.abs(xf - x2).max())

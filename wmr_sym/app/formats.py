@@ -38,6 +38,8 @@ SWEEP_KEY_DOCS = {
     "max_step": "largest RODAS4 step in s (> 0); default: the batch's",
     "accuracy": "largest accepted estimate of a run's final-state error (> 0 and at most "
     "1e-3; a run over it is redone with every step halved, up to 4 times); default 1e-6",
+    "settle_band": "m (> 0): a run has settled once its position error |(x~, y~)| stays "
+    "within it (the settling_s column); default 0.01",
     "description": "free text",
     "name": "name recorded in the output; default: the file's stem",
 }

@@ -212,9 +212,11 @@ def dense_state(w: ca.SX, coef: ca.SX, nx: int) -> ca.SX:
 # --------------------------------------------------------------------------------------
 # Step sizes
 # --------------------------------------------------------------------------------------
-DEFAULT_STEP = 0.08  # s, the largest step H
+DEFAULT_STEP = 0.16  # s, the largest step H
 DEFAULT_H0 = 2e-6  # s, the first step of the geometric start-up (scaled with H)
-DEFAULT_GROWTH = 1.2  # ratio of consecutive start-up steps
+DEFAULT_GROWTH = 1.2  # ratio of consecutive start-up steps below DEFAULT_H_SLOW
+DEFAULT_H_SLOW = 1e-3  # s, where the start-up slows to DEFAULT_GROWTH_SLOW (scaled with H)
+DEFAULT_GROWTH_SLOW = 1.08  # ratio of consecutive start-up steps from DEFAULT_H_SLOW to H
 DEFAULT_LANDING = 1e-4  # s, the last run of the landing (scaled with H)
 
 
@@ -224,9 +226,20 @@ def schedule(
     h0: float = DEFAULT_H0,
     growth: float = DEFAULT_GROWTH,
     landing: float = DEFAULT_LANDING,
+    h_slow: float = DEFAULT_H_SLOW,
+    growth_slow: float = DEFAULT_GROWTH_SLOW,
 ) -> np.ndarray:
-    """Step sizes from 0 to ``t_final``: h0, h0 g, h0 g^2, ... below H, then equal steps <= H,
-    the last of them replaced by a landing: halves of it down to ``landing`` (0: none).
+    """Step sizes from 0 to ``t_final``: h0, h0 g, h0 g^2, ... below H (ratio ``growth``
+    below ``h_slow``, ``growth_slow`` from there), then equal steps <= H, the last of them
+    replaced by a landing: halves of it down to ``landing`` (0: none).
+
+    The slower growth is for the trajectory in the transient. At one ratio 1.2 the
+    start-up steps are about t / 6, and from 0.05 to 1 s of the paper run (the tracking
+    error's transient, after the fast velocity mode has settled) the solution on the
+    output grid is off by up to 1.1e-3 (omega, relative) at H = 80 ms; growing by 1.08
+    from 1 ms (steps about t / 13, reaching 160 ms at 2 s) it is off by 1.1e-4, on 222
+    steps where one ratio and 80 ms took 313 (the larger H costs the final state 1.8e-9
+    instead of 6.5e-10; six Monte-Carlo runs of the bench against CVODES at 1e-12).
 
     The landing is for the final state. On this stiff loop the fast velocity mode sits on
     its slow manifold with an offset that grows with the step (order ~1 in h, not 4: the
@@ -236,16 +249,20 @@ def schedule(
     on the paper run the final-state error falls from 6.6e-9 to 3.9e-10, and the
     doubling estimate (2.9e-9) bounds it again. The steps sum to ``t_final``.
     """
-    if not (t_final > 0 and H > 0 and h0 > 0 and growth >= 1 and landing >= 0):
+    if not (
+        t_final > 0 and H > 0 and h0 > 0 and growth >= 1 and landing >= 0 and h_slow > 0
+        and growth_slow > 1
+    ):  # fmt: skip
         raise ValueError(
             f"schedule: t_final={t_final}, H={H}, h0={h0}, growth={growth}, landing={landing}"
+            f", h_slow={h_slow}, growth_slow={growth_slow}"
         )
     start: list[float] = []
     h, total = min(h0, H), 0.0
     while h < H and total + h < t_final and growth > 1:
         start.append(h)
         total += h
-        h *= growth
+        h *= growth if h < h_slow else growth_slow
     rest = t_final - total
     n = max(1, int(math.ceil(rest / H - 1e-9)))
     last, land = rest / n, []
@@ -291,7 +308,10 @@ def cached_schedule(t_final: float, H: float = DEFAULT_STEP, level: int = 0) -> 
         if len(_SCHEDULES) > 128:
             _SCHEDULES.clear()
         scale = H / DEFAULT_STEP
-        base = schedule(t_final, H, DEFAULT_H0 * scale, landing=DEFAULT_LANDING * scale)
+        base = schedule(
+            t_final, H, DEFAULT_H0 * scale, landing=DEFAULT_LANDING * scale,
+            h_slow=DEFAULT_H_SLOW * scale,
+        )  # fmt: skip
         if level > 0:
             steps = np.repeat(base / 2**level, 2**level)
         elif level < 0:

@@ -4,11 +4,12 @@ One run is the simulator's closed loop (:class:`wmr_sym.loop.closed_loop.ClosedL
 parameter layout as :func:`wmr_sym.simulate`) integrated by the L-stable Rosenbrock
 method of :mod:`wmr_sym.integrate.rosenbrock` on the fixed step schedule of
 :func:`wmr_sym.integrate.rosenbrock.schedule` (geometric start-up, then equal steps of at most
-``step``, default 80 ms).
+``step``, default 160 ms; the start-up grows by 1.2 to 1 ms, then by 1.08).
 Each step evaluates its dense output at the output times it contains, where the
 tracking error (phi~ wrapped) updates a running sum of squares and the final window's
 statistics of :mod:`wmr_sym.run.outcome` (largest and smallest e per sub-window), and at
-those times and at ``IN_STEP`` of every step, where the applied torque updates a running
+those times and at ``IN_STEP`` of every step shorter than four output intervals (longer
+ones have the output times closer together), where the applied torque updates a running
 peak and the position error the settling time: the metrics of the continuous solution.
 A small C driver (``_DRIVER``), compiled with the two SX steps into one
 library per structure (:func:`wmr_sym.integrate.compiled.build_library`, ``-fopenmp``) and called
@@ -89,7 +90,7 @@ _SQ = N_X + 3  # raw columns: sum of e^2 (3), peak |tau| (2), then
 _TC = N_X + 8  # the time the bound was left (inf: never),
 _SETTLE = N_X + 9  # the settling time (inf: not settled),
 _WIN = N_X + 11  # the window max (_NWIN), then min (_NWIN)
-DEFAULT_BAND = 0.01  # m: settled once the position error stays below it
+DEFAULT_BAND = outcome.SETTLE_BAND  # m: settled once the position error stays below it
 
 
 def n_cores() -> int:
@@ -357,7 +358,9 @@ class _VMDriver:
 
 
 #: fractions of each fine step where the peak torque and the settling time are sampled
-#: besides the output times (dense output): maxima within steps, at any step size
+#: besides the output times (dense output): maxima within steps, at any step size. Only in
+#: steps shorter than len(IN_STEP) output intervals: in a longer step the output times are
+#: the denser samples, so the samples are never further apart than min(dt, h / 4) either way
 IN_STEP = (0.25, 0.5, 0.75, 1.0)
 
 
@@ -376,16 +379,18 @@ def _samples(
     grid: np.ndarray, steps: np.ndarray, in_step: tuple[float, ...] = ()
 ) -> tuple[np.ndarray, ...]:
     """The sample times of a run on ``steps``, in time order: the output times grid[1:]
-    (their slot 0, 1, ...) and, per step, the fractions ``in_step`` (slot -1). Returns
+    (their slot 0, 1, ...) and, per step shorter than ``len(in_step)`` output intervals, the
+    fractions ``in_step`` (slot -1). Returns
     ``first`` (N + 1 offsets: step k holds samples first[k] <= j < first[k + 1]), the dense
     weights (rows), the times, the slots and the final-window sub-window of each output
     time (-1: none, or not an output time)."""
     starts = ros.step_times(steps)
     k_out, s_out = _outputs(grid, steps)
     slots = np.arange(k_out.size, dtype=np.int64)
-    if in_step:
-        k_in = np.repeat(np.arange(steps.size), len(in_step))
-        s_in = np.tile(np.asarray(in_step, float), steps.size)
+    if in_step:  # in the steps where they are denser than the output times
+        short = np.flatnonzero(steps < len(in_step) * float(np.min(np.diff(grid))))
+        k_in = np.repeat(short, len(in_step))
+        s_in = np.tile(np.asarray(in_step, float), short.size)
         k_all = np.concatenate([k_out, k_in])
         s_all = np.concatenate([s_out, s_in])
         slot = np.concatenate([slots, np.full(k_in.size, -1, dtype=np.int64)])
@@ -414,7 +419,8 @@ class Batch:
     the whole trajectory (``|dx| / max(1, |x|)`` at every output time; None: the outcome
     tolerance ``tol`` of :meth:`run`: no outcome judged at ``tol`` rests on the
     integration error);
-    ``band``: the settling band (m);
+    ``band``: the settling band in m (default :data:`wmr_sym.run.outcome.SETTLE_BAND`,
+    1 cm): ``settling_time`` is when the position error |(x~, y~)| enters it for good;
     ``flags``: the C compiler's flags.
     """
 
@@ -656,7 +662,8 @@ class Batch:
         ``[k_x, k_y, k_phi, K_1, K_2]``; ``params``: the controller's model (``sc.param_names``).
         Returns arrays with n rows: final_state (5), final_error (3, phi~ wrapped),
         rms_error (3, on the output grid), peak_torque (2, N m; at the output times and
-        at ``IN_STEP`` of every step), settling_time (s: the position error within
+        at ``IN_STEP`` of the steps shorter than four output intervals), settling_time (s:
+        the position error within
         ``band`` from then on, interpolated between samples; NaN: never), outcome and its
         reported quantities (:func:`wmr_sym.run.outcome.classify` at ``tol``), converged
         (outcome converged) and diverged (bool), error_estimate (the largest difference

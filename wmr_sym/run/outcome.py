@@ -55,6 +55,9 @@ WINDOW_FRACTION = 0.3  # the final window: the last 30 % of the run
 N_SUBWINDOWS = 4  # sub-windows of the final window (envelope samples of the decay fit)
 DECAY_DROP = 0.01  # slow: the envelope falls by >= 1 % over the final window
 DEFAULT_DIVERGED_ERROR = 10.0  # m
+#: m: a run has settled once its position error |(x~, y~)| stays within this band; the one
+#: default of the batch (Batch.band), sweeps (settle_band) and studies (settle_band)
+SETTLE_BAND = 0.01
 #: the reported quantities (NaN where the class does not report them)
 OUTCOME_COLUMNS = (
     "offset_m",
@@ -233,6 +236,7 @@ __all__ = [
     "N_SUBWINDOWS",
     "OUTCOMES",
     "OUTCOME_COLUMNS",
+    "SETTLE_BAND",
     "WINDOW_FRACTION",
     "centres",
     "classify",

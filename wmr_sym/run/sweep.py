@@ -7,7 +7,7 @@ A sweep spec names a base scenario and says how the runs differ from it::
     seed = 1              # same seed, same runs, byte-identical output file
     tol = 1e-3            # outcome tolerance (wmr_sym.run.outcome; phi~ wrapped)
     # optional: variant = "kanayama", point = "com", chunk = 250 (runs per Dask task),
-    #           max_step = 0.08 (largest RODAS4 step, s), accuracy = 1e-4 (largest accepted
+    #           max_step = 0.16 (largest RODAS4 step, s), accuracy = 1e-4 (largest accepted
     #           final-state error estimate; default 1e-6), description = "..."
 
     [overrides]           # scenario fields, as for `wmr-sym simulate --set`
@@ -86,6 +86,7 @@ TOP_LEVEL = {
     "chunk": int,
     "max_step": float,
     "accuracy": float,
+    "settle_band": float,
     "description": str,
     "name": str,
 }
@@ -150,6 +151,7 @@ class SweepSpec:
     chunk: int = DEFAULT_CHUNK
     max_step: float | None = None
     accuracy: float | None = None  # the batch's tol_error (None: its default)
+    settle_band: float | None = None  # m, the batch's band (None: outcome.SETTLE_BAND)
     name: str = ""
     description: str = ""
     source: str = ""
@@ -178,6 +180,7 @@ class SweepSpec:
             "point": self.point,
             "max_step": self.max_step,
             **({} if self.accuracy is None else {"accuracy": self.accuracy}),
+            **({} if self.settle_band is None else {"settle_band": self.settle_band}),
             **({} if self.robot is None else {"robot": self.robot}),
             **({} if self.plant_robot is None else {"plant_robot": self.plant_robot}),
             "overrides": self.overrides,
@@ -304,7 +307,7 @@ def parse_spec(doc: dict[str, Any], source: str = "", name: str = "") -> SweepSp
     for key in ("chunk",):
         if key in top and top[key] < 1:
             raise _fail(source, key, f"{top[key]} must be >= 1")
-    for key in ("tol", "max_step", "accuracy"):
+    for key in ("tol", "max_step", "accuracy", "settle_band"):
         if key in top and not top[key] > 0:
             raise _fail(source, key, f"{top[key]} must be > 0")
     if top.get("accuracy", 0) > MAX_TOLERANCE:
@@ -321,6 +324,7 @@ def parse_spec(doc: dict[str, Any], source: str = "", name: str = "") -> SweepSp
         chunk=int(top.get("chunk", DEFAULT_CHUNK)),
         max_step=top.get("max_step"),
         accuracy=top.get("accuracy"),
+        settle_band=top.get("settle_band"),
         name=top.get("name", name),
         description=top.get("description", ""),
         source=source,
@@ -544,6 +548,8 @@ def _batch_kwargs(spec: SweepSpec) -> dict[str, Any]:
     kw = {} if spec.max_step is None else {"step": float(spec.max_step)}
     if spec.accuracy is not None:
         kw["tol_error"] = float(spec.accuracy)
+    if spec.settle_band is not None:
+        kw["band"] = float(spec.settle_band)
     return kw
 
 

@@ -154,7 +154,10 @@ def load_study(name: str, small: bool = False) -> Study:
             for point in case.get("points", doc.get("points", ["com"])):
                 for tau in case.get("tau_max", doc.get("tau_max", [0.0])):
                     overrides = {**spec.overrides, "tau_max": float(tau)}
-                    s = replace(spec, variant=variant, point=point, overrides=overrides)
+                    s = replace(
+                        spec, variant=variant, point=point, overrides=overrides,
+                        settle_band=doc.get("settle_band", spec.settle_band),  # batch rows too
+                    )  # fmt: skip
                     label = str(case.get("label", cname))
                     structures.append(Structure(cname, label, variant, point, float(tau), s))
     return Study(name, small, doc, tuple(structures), source)

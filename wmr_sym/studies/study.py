@@ -169,7 +169,7 @@ def confirm_runs(
     out = {k: (np.array(v, copy=True) if isinstance(v, np.ndarray) else v) for k, v in cols.items()}
     out["batch_outcome"] = np.asarray(cols["outcome"], dtype=object).copy()
     out["checked"] = np.zeros(n, bool)
-    band = float(study.get("settle_band", 0.01))
+    band = float(study.get("settle_band", outcome.SETTLE_BAND))
     kws = [rerun_kwargs(cols, i, st) for i in range(n)]
     out["rerun"] = np.array([json.dumps(k, sort_keys=True) for k in kws], dtype=object)
     redo = np.flatnonzero(np.asarray(cols["diverged"], bool) | ~np.asarray(cols["accurate"], bool))
@@ -402,7 +402,7 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
             early = simulate(scenario, variant=case["variant"], point=case["point"], **head)
             peak = np.fmax(peak, np.max(np.abs(early.tau), axis=0))
         diverged = False
-        band = float(case.get("band", 0.01))
+        band = float(case.get("band", outcome.SETTLE_BAND))
         settle = outcome.settling_time(res.t, np.hypot(e[:, 0], e[:, 1]), band)
         cls = outcome.classify_trajectory(res.t[grid], e[grid], tol)
         settings = res.settings
@@ -649,7 +649,7 @@ def write_laws_table(study: Study, out_dir: Path) -> tuple[Path, dict[str, Any]]
     import pyarrow.csv as pacsv
 
     lim = limits(study)
-    band = float(study.get("settle_band", 0.01))
+    band = float(study.get("settle_band", outcome.SETTLE_BAND))
     cases = [
         {"scenario": "paper", "variant": v, "point": p, "band": band, "tol": study.tol, **bounds}
         | {"robot": study.robot, "plant_robot": study.plant_robot}
