@@ -423,6 +423,21 @@ CASADI_SYMBOL_EXPORT int {step}_run(const casadi_real* x0, const casadi_real* t,
   }}
   return 0;
 }}
+
+/* the dense output at n times: row j of x is weights row j of w (dense_weights) times the
+   coefficients row idx[j] of coef, summed in grid_states' order (the same doubles). */
+CASADI_SYMBOL_EXPORT int {step}_dense(const casadi_real* coef, const casadi_int* idx,
+    const casadi_real* w, casadi_int n, casadi_real* x) {{
+  casadi_int i, j;
+  for (j = 0; j < n; ++j) {{
+    const casadi_real* c = coef + idx[j] * {ncoef};
+    const casadi_real* wj = w + 4 * j;
+    casadi_real* xj = x + j * {nx};
+    for (i = 0; i < {nx}; ++i)
+      xj[i] = ((wj[0] * c[i] + wj[1] * c[{nx} + i]) + wj[2] * c[{nx2} + i]) + wj[3] * c[{nx3} + i];
+  }}
+  return 0;
+}}
 """
 
 
@@ -431,7 +446,9 @@ def _driver_source(step: ca.Function) -> str:
     from wmr_sym.integrate.compiled import work_sizes
 
     nx = step.size1_in(0)
-    return _DRIVER.format(step=step.name(), nx=nx, ncoef=4 * nx, **work_sizes(step))
+    return _DRIVER.format(
+        step=step.name(), nx=nx, ncoef=4 * nx, nx2=2 * nx, nx3=3 * nx, **work_sizes(step)
+    )
 
 
 class Trajectory:
@@ -500,6 +517,9 @@ class CompiledRunner:
         ptr = ctypes.c_void_p
         argtypes = [ptr, ptr, ptr, ptr, ctypes.c_longlong, ptr, ptr, ptr]
         self._keep, self._fn = c_function(lib, f"{step_name}_run", argtypes)  # library kept
+        self._dense = c_function(
+            lib, f"{step_name}_dense", [ptr, ptr, ptr, ctypes.c_longlong, ptr]
+        )[1]
         # id -> (steps, starts, their addresses): cached_schedule's arrays are read-only
         self._schedules: dict[int, tuple[np.ndarray, np.ndarray, int, int]] = {}
 
@@ -533,6 +553,18 @@ class CompiledRunner:
         coef = out[n * nx : 5 * n * nx].reshape(n, 4 * nx)
         err = out[5 * n * nx :].reshape(n, nx)
         return Trajectory(steps, x1, coef, err, starts=starts)
+
+    def dense(self, traj: Trajectory, idx: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """The dense output of ``traj`` at step indices ``idx`` with weights ``w`` (rows), in C:
+        :func:`grid_states`' sums, a tenth of their time in numpy on the paper grid."""
+        coef = np.ascontiguousarray(traj.coef, dtype=float)
+        idx = np.ascontiguousarray(idx, dtype=np.int64)
+        w = np.ascontiguousarray(w, dtype=float)
+        if idx.size and not (0 <= idx.min() and idx.max() < coef.shape[0]):
+            raise ValueError("rodas4: a dense-output index outside the trajectory")
+        x = np.empty((idx.size, self.nx))
+        self._dense(coef.ctypes.data, idx.ctypes.data, w.ctypes.data, idx.size, x.ctypes.data)
+        return x
 
 
 class VMRunner:
@@ -576,20 +608,37 @@ def integrate(loop, X0: np.ndarray, P: np.ndarray, steps: np.ndarray, run=None) 
 
 def _located(loop, traj: Trajectory, grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Each grid time's step index and dense-output weights (cached per schedule and grid)."""
+    steps = traj.steps
+    if not (steps.flags.writeable or grid.flags.writeable):  # cached_schedule's and a cached
+        # grid: found by identity (the entry holds both, so their ids cannot be reused),
+        # without hashing their bytes (a tenth of reading .state on the paper grid)
+        entry = loop.cache.get(("grid_weights_of", id(steps), id(grid)))
+        if entry is not None and entry[0] is steps and entry[1] is grid:
+            return entry[2]
+        located = _located_by_value(loop, traj, grid)
+        loop.cache[("grid_weights_of", id(steps), id(grid))] = (steps, grid, located)
+        return located
+    return _located_by_value(loop, traj, grid)
+
+
+def _located_by_value(loop, traj: Trajectory, grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     key = ("grid_weights", traj.steps.tobytes(), grid.tobytes())
     located = loop.cache.get(key)
     if located is None:
         idx, s = locate(grid, traj.starts, traj.steps)
         located = loop.cache[key] = (idx, np.ascontiguousarray(dense_weights(s)))
         if len(loop.cache) > 256:  # schedules are few; never let this grow without bound
-            loop.cache.pop(next(k for k in loop.cache if k[0] == "grid_weights"))
+            loop.cache.pop(next(k for k in loop.cache if k[0].startswith("grid_weights")))
     return located
 
 
-def grid_states(loop, traj: Trajectory, grid: np.ndarray) -> np.ndarray:
-    """The states alone on the grid (rows), from the dense output in numpy: the sum of
-    :func:`dense_state` in its order, so equal to the states :func:`grid_outputs` gives."""
+def grid_states(loop, traj: Trajectory, grid: np.ndarray, run=None) -> np.ndarray:
+    """The states alone on the grid (rows), from the dense output: the sum of
+    :func:`dense_state` in its order, so equal to the states :func:`grid_outputs` gives; in
+    C when ``run`` is a :class:`CompiledRunner`, else in numpy."""
     idx, w = _located(loop, traj, grid)
+    if isinstance(run, CompiledRunner):
+        return run.dense(traj, idx, w)
     nx = traj.x1.shape[1]
     coef = np.take(traj.coef, idx, axis=0)
     x = w[:, 0:1] * coef[:, 0:nx]

@@ -409,8 +409,8 @@ def _run_rodas4(loop, sc, grid, X0, P, backend, accuracy):
     def fill():
         return _series(loop, ros.grid_outputs(loop, traj, grid, P, fn), grid)
 
-    def fill_states():  # the states alone: the dense output in numpy, no compiled call
-        return state_series(ros.grid_states(loop, traj, grid))
+    def fill_states():  # the states alone: the dense output (C when compiled), no outputs
+        return state_series(ros.grid_states(loop, traj, grid, run))
 
     return (fill, fill_states), info, t_done, traj.final
 
