@@ -53,6 +53,9 @@ def test_small_bench_has_every_figure_and_checks_the_answers(small):
     assert small["errors"]["A_lsoda"] < 1e-5  # the user's loop at rtol 1e-9 is right too
     assert small["headline_error_estimate"] <= 1e-6
     assert all(e <= 1e-6 for e in small["batch"]["sample_errors"])
+    b = small["batch"]  # every estimate bounds the error it estimates, on the sample
+    assert all(e <= f for e, f in zip(b["sample_errors"], b["sample_final_estimates"], strict=True))
+    assert small["errors"]["headline"] <= small["headline_error_estimate"]
     assert small["batch"]["diverged"] == 0
     assert all(math.isfinite(v) and v > 0 for v in small["times_ms"].values())
     json.dumps(small)

@@ -157,3 +157,25 @@ def test_compiled_runner_chains_the_same_steps_as_the_vm_and_single_steps():
         x = x1
     with pytest.raises(ValueError, match="x0 has 3 entries"):
         compiled(X0[:3], P, steps)
+
+
+def test_default_schedule_trajectory_error_is_small_and_bounded_by_step_doubling():
+    """The paper run on the default schedule against CVODES at 1e-12 on the output grid:
+    within 2e-4 (relative above 1) everywhere, the transient included (one growth ratio 1.2
+    to 80 ms gave 1.1e-3), and the doubled run's difference, the batch's trajectory
+    estimate, is at least the largest true error (and within the batch's 1e-3)."""
+    from wmr_sym.loop.closed_loop import scenario_loop
+    from wmr_sym.run.sim import prepare, simulate
+
+    ref = simulate("paper", integrator="cvodes", abstol=1e-12, reltol=1e-12)
+    sc = prepare("paper", "kanayama", "com", {})
+    loop, r = scenario_loop(sc)
+    X0, P = loop.pack(sc, r)
+    run = ros.loop_functions(loop)[0]
+    x = {
+        lv: ros.grid_states(loop, ros.integrate(loop, X0, P, ros.cached_schedule(20.0, ros.DEFAULT_STEP, lv), run), ref.t, run)[:, :5]
+        for lv in (0, -1)
+    }  # fmt: skip
+    true = np.max(np.abs(x[0] - ref.state) / np.fmax(1.0, np.abs(ref.state)))
+    estimate = np.max(np.abs(x[0] - x[-1]) / np.fmax(1.0, np.abs(x[0])))
+    assert true < 2e-4 and true <= estimate < 1e-3, (true, estimate)

@@ -246,6 +246,9 @@ def batch_figures(n: int, rounds: int, sample: int) -> dict[str, Any]:
         "sample_estimates": [
             float(res["error_estimate"][i]) for i in np.linspace(0, n - 1, sample).astype(int)
         ],
+        "sample_final_estimates": [  # the estimates of the errors measured above
+            float(res["final_error_estimate"][i]) for i in np.linspace(0, n - 1, sample).astype(int)
+        ],
         "max_error_estimate": float(np.max(res["error_estimate"])),
         "over_tolerance": int(np.sum(~res["accurate"])),
         "redone": int(np.sum(res["step"] < b2.max_step * 0.99)),
@@ -389,8 +392,11 @@ def format_table(res: dict[str, Any]) -> str:
         f"import wmr_sym ({res['import_ms']:.0f} ms; bytecode cached, as Python does by default)",
         f"batch (RODAS4 + error estimate, {b['runs']} Monte-Carlo runs of 20 s): "
         f"{b['runs_per_s_1thread']:.0f} runs/s on 1 thread, {b['runs_per_s_2threads']:.0f} on 2; "
-        f"sample errors vs CVODES 1e-12: max {max(b['sample_errors']):.1e} "
-        f"(estimates max {max(b['sample_estimates']):.1e}); {b['redone']} runs redone with a "
+        f"sample errors vs CVODES 1e-12: max {max(b['sample_errors']):.1e}, their final-state "
+        f"estimates max {max(b['sample_final_estimates']):.1e} (bounding "
+        f"{sum(e <= f for e, f in zip(b['sample_errors'], b['sample_final_estimates'], strict=True))}"
+        f" of {len(b['sample_errors'])}; trajectory estimates max "
+        f"{max(b['sample_estimates']):.1e}); {b['redone']} runs redone with a "
         f"smaller step, {b['over_tolerance']} over the tolerance, {b['diverged']} diverged",
         f"NMPC (axle, |tau| <= 20 N m, wheel speed <= 50 rad/s, {res['nmpc']['t_final']:g} s, "
         f"this process): {res['nmpc']['solves']} solves, median "
