@@ -369,13 +369,17 @@ def loop_functions(loop, flags: Sequence[str] | None = None) -> tuple[Runner, ca
         names = [f"rodas4_step_{tag}", f"outputs_{tag}"]
         (step, outputs), lib = build_library(
             f"wmr_{tag}",
-            _recipe(loop.flow, loop.stacked, extra="driver"),
+            _recipe(loop.flow, loop.stacked, extra="driver dense grid"),
             lambda: _loop_builders(loop, names),
             flags,
             names=names,
-            patch=lambda source, built: source + _driver_source(built[0]),
+            patch=lambda source, built: source + _driver_source(*built),
         )
-        run = VMRunner(loop, step) if lib is None else CompiledRunner(lib, names[0], step)
+        run = (
+            VMRunner(loop, step)
+            if lib is None
+            else CompiledRunner(lib, names[0], step, outputs.name(), outputs.size1_out(0))
+        )
         fns = loop.cache[key] = (run, outputs)
     return fns
 
@@ -438,17 +442,41 @@ CASADI_SYMBOL_EXPORT int {step}_dense(const casadi_real* coef, const casadi_int*
   }}
   return 0;
 }}
+
+/* {outputs} at n times: row j of out from weights row j of w, the coefficients row idx[j]
+   of coef, time t[j] and parameters p (grid_outputs' map, without CasADi's loop). */
+CASADI_SYMBOL_EXPORT int {outputs}_grid(const casadi_real* coef, const casadi_int* idx,
+    const casadi_real* w, const casadi_real* t, const casadi_real* p, casadi_int n,
+    casadi_real* out) {{
+  const casadi_real* arg[{o_arg}];
+  casadi_real* res[{o_res}];
+  casadi_int iw[{o_iw}];
+  casadi_real work[{o_w}];
+  casadi_int j;
+  for (j = 0; j < n; ++j) {{
+    arg[0] = w + 4 * j;
+    arg[1] = coef + idx[j] * {ncoef};
+    arg[2] = t + j;
+    arg[3] = p;
+    res[0] = out + j * {nout};
+    if ({outputs}(arg, res, iw, work, 0)) return 1;
+  }}
+  return 0;
+}}
 """
 
 
-def _driver_source(step: ca.Function) -> str:
-    """The C of ``<step>_run`` (see ``_DRIVER``), appended to the library of the step."""
+def _driver_source(step: ca.Function, outputs: ca.Function) -> str:
+    """The C of ``<step>_run``, ``<step>_dense`` and ``<outputs>_grid`` (see ``_DRIVER``),
+    appended to the library of the step and the outputs."""
     from wmr_sym.integrate.compiled import work_sizes
 
     nx = step.size1_in(0)
+    o = {f"o_{k[3:]}": v for k, v in work_sizes(outputs).items()}
     return _DRIVER.format(
-        step=step.name(), nx=nx, ncoef=4 * nx, nx2=2 * nx, nx3=3 * nx, **work_sizes(step)
-    )
+        step=step.name(), nx=nx, ncoef=4 * nx, nx2=2 * nx, nx3=3 * nx, outputs=outputs.name(),
+        nout=outputs.size1_out(0), **work_sizes(step), **o,
+    )  # fmt: skip
 
 
 class Trajectory:
@@ -508,13 +536,21 @@ class CompiledRunner:
     loop chaining the same compiled step with CasADi's ``mapaccum`` cost about a third
     more, in the VM's per-step calls and the copies of its work vectors."""
 
-    def __init__(self, lib, step_name: str, step: ca.Function):
+    def __init__(
+        self, lib, step_name: str, step: ca.Function, outputs_name: str = "", n_out: int = 0
+    ):
         import ctypes
 
         from wmr_sym.integrate.compiled import c_function
 
-        self.nx, self.n_p = step.size1_in(0), step.size1_in(3)
+        self.nx, self.n_p, self.n_out = step.size1_in(0), step.size1_in(3), n_out
         ptr = ctypes.c_void_p
+        ll = ctypes.c_longlong
+        self._outputs = (
+            c_function(lib, f"{outputs_name}_grid", [ptr, ptr, ptr, ptr, ptr, ll, ptr])[1]
+            if outputs_name
+            else None
+        )
         argtypes = [ptr, ptr, ptr, ptr, ctypes.c_longlong, ptr, ptr, ptr]
         self._keep, self._fn = c_function(lib, f"{step_name}_run", argtypes)  # library kept
         self._dense = c_function(
@@ -553,6 +589,30 @@ class CompiledRunner:
         coef = out[n * nx : 5 * n * nx].reshape(n, 4 * nx)
         err = out[5 * n * nx :].reshape(n, nx)
         return Trajectory(steps, x1, coef, err, starts=starts)
+
+    def outputs(
+        self, traj: Trajectory, idx: np.ndarray, w: np.ndarray, t: np.ndarray, P: np.ndarray
+    ) -> np.ndarray | None:
+        """The stacked outputs at step indices ``idx``, weights ``w`` (rows) and times ``t``
+        (rows of the result), in C (None when the library has no outputs)."""
+        if self._outputs is None:
+            return None
+        coef = np.ascontiguousarray(traj.coef, dtype=float)
+        idx = np.ascontiguousarray(idx, dtype=np.int64)
+        if idx.size and not (0 <= idx.min() and idx.max() < coef.shape[0]):
+            raise ValueError("rodas4: an output index outside the trajectory")
+        w, t = np.ascontiguousarray(w, dtype=float), np.ascontiguousarray(t, dtype=float)
+        P = np.ascontiguousarray(P, dtype=float)
+        if w.shape != (idx.size, 4) or t.size != idx.size or P.size != self.n_p:
+            raise ValueError(f"rodas4 outputs: w {w.shape}, t {t.size}, p {P.size}")
+        out = np.empty((idx.size, self.n_out))
+        rc = self._outputs(
+            coef.ctypes.data, idx.ctypes.data, w.ctypes.data, t.ctypes.data, P.ctypes.data,
+            idx.size, out.ctypes.data,
+        )  # fmt: skip
+        if rc:
+            raise RuntimeError(f"rodas4: the compiled outputs failed (code {rc})")
+        return out
 
     def dense(self, traj: Trajectory, idx: np.ndarray, w: np.ndarray) -> np.ndarray:
         """The dense output of ``traj`` at step indices ``idx`` with weights ``w`` (rows), in C:
@@ -647,12 +707,20 @@ def grid_states(loop, traj: Trajectory, grid: np.ndarray, run=None) -> np.ndarra
     return x
 
 
-def grid_outputs(loop, traj: Trajectory, grid: np.ndarray, P: np.ndarray, fn=None) -> np.ndarray:
-    """``[x; outputs]`` (rows: grid times) from the dense output, in one compiled call."""
+def grid_outputs(
+    loop, traj: Trajectory, grid: np.ndarray, P: np.ndarray, fn=None, run=None
+) -> np.ndarray:
+    """``[x; outputs]`` (rows: grid times) from the dense output, in one compiled call: the
+    library's C loop when ``run`` is a :class:`CompiledRunner` (a third of the time of
+    CasADi's ``map`` of the same function on the paper grid), else that map."""
     if fn is None:
         fn = loop_functions(loop)[1]
     n = grid.size
     idx, w = _located(loop, traj, grid)
+    if isinstance(run, CompiledRunner):
+        out = run.outputs(traj, idx, w, grid, P)
+        if out is not None:
+            return out
 
     def make() -> ca.Function:
         W, G = ca.MX.sym("w", 4, n), ca.MX.sym("coef", fn.size1_in(1), n)

@@ -98,8 +98,11 @@ def window_stats(t: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     k = subwindow(t, float(t[-1]))
     wmax = np.full((N_SUBWINDOWS, 3), -np.inf)
     wmin = np.full((N_SUBWINDOWS, 3), np.inf)
+    ends = None
+    if k.size < 2 or bool(np.all(k[1:] >= k[:-1])):  # times in order: blocks of rows
+        ends = np.searchsorted(k, np.arange(N_SUBWINDOWS + 1), side="left")
     for s in range(N_SUBWINDOWS):
-        rows = e[k == s]
+        rows = e[k == s] if ends is None else e[ends[s] : ends[s + 1]]
         if rows.size:
             wmax[s], wmin[s] = rows.max(axis=0), rows.min(axis=0)
     return wmax, wmin

@@ -93,7 +93,7 @@ class SimResult:
     def __getstate__(self) -> dict[str, Any]:
         for name in _SERIES_FIELDS:
             getattr(self, name)
-        return {k: v for k, v in self.__dict__.items() if k not in ("_fill", "_final")}
+        return {k: v for k, v in self.__dict__.items() if k not in ("_fill", "_final", "_wrapped")}
 
     def final_state(self) -> np.ndarray:
         """[x, y, phi, v, omega] at t_final."""
@@ -101,17 +101,25 @@ class SimResult:
             return self.__dict__["_final"][:5].copy()  # known without the series
         return self.state[-1].copy()
 
+    def _e_wrapped(self) -> np.ndarray:
+        """e with phi~ wrapped into (-pi, pi] (computed once per e array; read-only)."""
+        e = self.e
+        cached = self.__dict__.get("_wrapped")
+        if cached is not None and cached[0] is e:
+            return cached[1]
+        w = np.array(e, dtype=float, copy=True)
+        w[:, 2] = _wrap(w[:, 2])
+        w.flags.writeable = False
+        self.__dict__["_wrapped"] = (e, w)
+        return w
+
     def final_error(self) -> np.ndarray:
         """[x~, y~, phi~] at t_final (phi~ wrapped into (-pi, pi])."""
-        e = self.e[-1].copy()
-        e[2] = _wrap(e[2])
-        return e
+        return self._e_wrapped()[-1].copy()
 
     def rms_error(self) -> np.ndarray:
         """Root mean square of [x~, y~, phi~] over the output grid (phi~ wrapped)."""
-        e = self.e.copy()
-        e[:, 2] = _wrap(e[:, 2])
-        return np.sqrt(np.mean(e**2, axis=0))
+        return np.sqrt(np.mean(self._e_wrapped() ** 2, axis=0))
 
     def peak_torque(self) -> np.ndarray:
         """max |tau| per wheel [right, left] of the applied torque, N m."""
@@ -128,9 +136,7 @@ class SimResult:
         on the output grid: converged, offset, limit_cycle, slow, diverged) and the
         quantities it reports (offset_m/_rad, amplitude_m/_rad, decay_rate, time_constant;
         NaN where the class reports none)."""
-        e = self.e.copy()
-        e[:, 2] = _wrap(e[:, 2])
-        return classify_trajectory(self.t, e, positive_number(tol, "tol"))
+        return classify_trajectory(self.t, self._e_wrapped(), positive_number(tol, "tol"))
 
     def summary(self, tol: float = 1e-3) -> dict[str, Any]:
         """The figures `wmr-sym simulate --json` writes (NaN quantities as null)."""

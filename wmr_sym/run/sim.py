@@ -341,11 +341,11 @@ def _run_sundials(loop, sim, plugin, grid, X0, P, backend, sc=None):
     if backend == "compiled":
         from wmr_sym.integrate import rosenbrock as ros
 
-        fn = ros.loop_functions(loop)[1]
+        run, fn = ros.loop_functions(loop)
         traj = ros.Trajectory.of_states(grid, X)
 
         def fill():
-            return _series(loop, ros.grid_outputs(loop, traj, grid, P, fn), grid)
+            return _series(loop, ros.grid_outputs(loop, traj, grid, P, fn, run), grid)
     else:
 
         def fill():
@@ -407,7 +407,7 @@ def _run_rodas4(loop, sc, grid, X0, P, backend, accuracy):
     }
 
     def fill():
-        return _series(loop, ros.grid_outputs(loop, traj, grid, P, fn), grid)
+        return _series(loop, ros.grid_outputs(loop, traj, grid, P, fn, run), grid)
 
     def fill_states():  # the states alone: the dense output (C when compiled), no outputs
         return state_series(ros.grid_states(loop, traj, grid, run))
