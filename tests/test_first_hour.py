@@ -336,7 +336,7 @@ def test_the_estimate_is_printed_and_yes_lifts_the_guard(capsys, tmp_path):
     assert code == 0
     assert "sweep: 2 runs x " in err and "steps =" in err and "about" in err
     big = estimate(plan(parse_spec({"base": "paper", "runs": MAX_RUNS + 1})))
-    assert big.runs == MAX_RUNS + 1 and big.run_steps > 300 * big.runs  # 20 s at <= 80 ms
+    assert big.runs == MAX_RUNS + 1 and big.run_steps > 125 * big.runs  # 20 s at <= 160 ms
     with pytest.raises(wmr_sym.SweepSpecError, match="pass --yes"):
         guard(big, yes=False)
     guard(big, yes=True)  # let through

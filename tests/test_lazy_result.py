@@ -41,3 +41,24 @@ def test_summary_figures_bit_for_bit_the_plain_formulas():
     e[:, 2] = (e[:, 2] + np.pi) % (2 * np.pi) - np.pi
     assert summary["rms_error"] == np.sqrt(np.mean(e**2, axis=0)).tolist()
     assert summary["final_error"] == e[-1].tolist()
+
+
+def test_summary_before_the_series_is_computed_without_them_and_equals_it_after():
+    """summary() of a compiled RODAS4 result reduces e and tau in one compiled pass that
+    keeps no series; its figures are the same doubles as from the series (the headline; a
+    refined, saturated run whose grid ends within rounding of the run's end; a limit cycle)."""
+    import json
+
+    cases = [
+        ("paper", KW),
+        ("figure8", {"backend": "compiled"}),
+        ("paper", {**KW, "variant": "printed"}),
+    ]
+    for scenario, kw in cases:
+        res = wmr_sym.simulate(scenario, **kw)
+        before = res.summary()
+        assert "e" not in res.__dict__ and "tau" not in res.__dict__, (scenario, kw)
+        _ = res.e  # every series
+        after = res.summary()
+        assert json.dumps(before) == json.dumps(after), (scenario, kw)
+        assert before["final_state"] == res.state[-1].tolist()

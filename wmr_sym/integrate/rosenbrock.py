@@ -369,7 +369,7 @@ def loop_functions(loop, flags: Sequence[str] | None = None) -> tuple[Runner, ca
         names = [f"rodas4_step_{tag}", f"outputs_{tag}"]
         (step, outputs), lib = build_library(
             f"wmr_{tag}",
-            _recipe(loop.flow, loop.stacked, extra="driver dense grid"),
+            _recipe(loop.flow, loop.stacked, extra="driver dense grid reduce3"),
             lambda: _loop_builders(loop, names),
             flags,
             names=names,
@@ -463,6 +463,53 @@ CASADI_SYMBOL_EXPORT int {outputs}_grid(const casadi_real* coef, const casadi_in
   }}
   return 0;
 }}
+
+/* the reductions of SimResult.summary() over n times, without storing the series: each
+   row of {outputs} (as in {outputs}_grid) into a local buffer; e = row[ce..ce+3] with phi~
+   wrapped as numpy's (a + pi) % (2 pi) - pi, tau = row[ct..ct+2]. acc: the sums of the
+   wrapped e squared (3, in time order), max |tau| (2), the last wrapped e (3), per
+   sub-window sub[j] >= 0 the largest (3 x nsub) then smallest (3 x nsub) wrapped e, and
+   1.0 when every row was finite (else 0.0: the caller computes the series instead). */
+CASADI_SYMBOL_EXPORT int {outputs}_reduce(const casadi_real* coef, const casadi_int* idx,
+    const casadi_real* w, const casadi_real* t, const casadi_real* p, casadi_int n,
+    const casadi_int* sub, casadi_int nsub, casadi_int ce, casadi_int ct, casadi_real* acc) {{
+  const casadi_real* arg[{o_arg}];
+  casadi_real* res[{o_res}];
+  casadi_int iw[{o_iw}];
+  casadi_real work[{o_w}], row[{nout}], e[3], m, a, chk = 0.0;
+  const casadi_real pi = 3.14159265358979311600, two_pi = 6.28318530717958623200;
+  casadi_real *sq = acc, *peak = acc + 3, *last = acc + 5, *wmax = acc + 8;
+  casadi_real *wmin = acc + 8 + 3 * nsub, *finite = acc + 8 + 6 * nsub;
+  casadi_int i, j, k;
+  for (i = 0; i < 3; ++i) sq[i] = 0.0;
+  for (i = 0; i < 2; ++i) peak[i] = 0.0;
+  for (i = 0; i < 3 * nsub; ++i) {{ wmax[i] = -INFINITY; wmin[i] = INFINITY; }}
+  for (j = 0; j < n; ++j) {{
+    arg[0] = w + 4 * j;
+    arg[1] = coef + idx[j] * {ncoef};
+    arg[2] = t + j;
+    arg[3] = p;
+    res[0] = row;
+    if ({outputs}(arg, res, iw, work, 0)) return 1;
+    for (i = 0; i < {nout}; ++i) chk += row[i] - row[i];  /* NaN from an inf or a NaN */
+    e[0] = row[ce];
+    e[1] = row[ce + 1];
+    a = row[ce + 2] + pi;
+    m = (a >= 0.0 && a < two_pi) ? a : fmod(a, two_pi);  /* fmod is a there, exactly */
+    if (m != 0.0) {{ if (m < 0.0) m += two_pi; }} else m = 0.0;
+    e[2] = m - pi;
+    for (i = 0; i < 3; ++i) sq[i] += e[i] * e[i];
+    for (i = 0; i < 2; ++i) {{ a = fabs(row[ct + i]); if (a > peak[i]) peak[i] = a; }}
+    for (i = 0; i < 3; ++i) last[i] = e[i];
+    k = sub[j];
+    if (k >= 0) for (i = 0; i < 3; ++i) {{
+      if (e[i] > wmax[3 * k + i]) wmax[3 * k + i] = e[i];
+      if (e[i] < wmin[3 * k + i]) wmin[3 * k + i] = e[i];
+    }}
+  }}
+  *finite = chk == 0.0 ? 1.0 : 0.0;
+  return 0;
+}}
 """
 
 
@@ -546,11 +593,12 @@ class CompiledRunner:
         self.nx, self.n_p, self.n_out = step.size1_in(0), step.size1_in(3), n_out
         ptr = ctypes.c_void_p
         ll = ctypes.c_longlong
-        self._outputs = (
-            c_function(lib, f"{outputs_name}_grid", [ptr, ptr, ptr, ptr, ptr, ll, ptr])[1]
-            if outputs_name
-            else None
-        )
+        self._outputs = self._reduce = None
+        if outputs_name:
+            grid_args = [ptr, ptr, ptr, ptr, ptr, ll, ptr]
+            self._outputs = c_function(lib, f"{outputs_name}_grid", grid_args)[1]
+            reduce_args = [ptr, ptr, ptr, ptr, ptr, ll, ptr, ll, ll, ll, ptr]
+            self._reduce = c_function(lib, f"{outputs_name}_reduce", reduce_args)[1]
         argtypes = [ptr, ptr, ptr, ptr, ctypes.c_longlong, ptr, ptr, ptr]
         self._keep, self._fn = c_function(lib, f"{step_name}_run", argtypes)  # library kept
         self._dense = c_function(
@@ -613,6 +661,36 @@ class CompiledRunner:
         if rc:
             raise RuntimeError(f"rodas4: the compiled outputs failed (code {rc})")
         return out
+
+    def reduce(
+        self, traj: Trajectory, idx: np.ndarray, w: np.ndarray, t: np.ndarray, P: np.ndarray,
+        sub: np.ndarray, nsub: int, ce: int, ct: int,
+    ) -> np.ndarray | None:  # fmt: skip
+        """``<outputs>_reduce`` (see ``_DRIVER``): the summary's sums, maxima and window
+        statistics over the times ``t``, without the series (None: no outputs in the library)."""
+        if self._reduce is None:
+            return None
+        coef = np.ascontiguousarray(traj.coef, dtype=float)
+        idx = np.ascontiguousarray(idx, dtype=np.int64)
+        sub = np.ascontiguousarray(sub, dtype=np.int64)
+        if idx.size and not (0 <= idx.min() and idx.max() < coef.shape[0]):
+            raise ValueError("rodas4: an output index outside the trajectory")
+        w, t = np.ascontiguousarray(w, dtype=float), np.ascontiguousarray(t, dtype=float)
+        P = np.ascontiguousarray(P, dtype=float)
+        if w.shape != (idx.size, 4) or t.size != idx.size or sub.size != idx.size:
+            raise ValueError(f"rodas4 reduce: w {w.shape}, t {t.size}, sub {sub.size}")
+        if P.size != self.n_p or not (0 <= ce <= self.n_out - 3 and 0 <= ct <= self.n_out - 2):
+            raise ValueError(f"rodas4 reduce: p {P.size}, columns {ce}, {ct}")
+        if sub.size and sub.max() >= nsub:
+            raise ValueError("rodas4 reduce: a sub-window index out of range")
+        acc = np.empty(9 + 6 * nsub)
+        rc = self._reduce(
+            coef.ctypes.data, idx.ctypes.data, w.ctypes.data, t.ctypes.data, P.ctypes.data,
+            idx.size, sub.ctypes.data, nsub, ce, ct, acc.ctypes.data,
+        )  # fmt: skip
+        if rc:
+            raise RuntimeError(f"rodas4: the compiled outputs failed (code {rc})")
+        return acc
 
     def dense(self, traj: Trajectory, idx: np.ndarray, w: np.ndarray) -> np.ndarray:
         """The dense output of ``traj`` at step indices ``idx`` with weights ``w`` (rows), in C:
@@ -686,6 +764,11 @@ def _located_by_value(loop, traj: Trajectory, grid: np.ndarray) -> tuple[np.ndar
     located = loop.cache.get(key)
     if located is None:
         idx, s = locate(grid, traj.starts, traj.steps)
+        # the run's end (the steps sum to t_final up to rounding): its state exactly, the
+        # final state the result reports before its series are computed
+        end = float(traj.starts[-1] + traj.steps[-1])
+        at_end = (idx == traj.steps.size - 1) & (np.abs(grid - end) <= 1e-9 * max(1.0, end))
+        s = np.where(at_end, 1.0, s)
         located = loop.cache[key] = (idx, np.ascontiguousarray(dense_weights(s)))
         if len(loop.cache) > 256:  # schedules are few; never let this grow without bound
             loop.cache.pop(next(k for k in loop.cache if k[0].startswith("grid_weights")))
@@ -734,3 +817,29 @@ def grid_outputs(
         _, buf, run = _cached_buffer(loop, ("grid_outputs", fn.name(), n), make)
         _run(buf, run, args, (out,))
     return out
+
+
+def grid_reductions(
+    loop, traj: Trajectory, grid: np.ndarray, P: np.ndarray, run, sub: np.ndarray, nsub: int
+) -> dict[str, np.ndarray] | None:
+    """The reductions of :meth:`wmr_sym.run.results.SimResult.summary` over the grid in one
+    compiled pass that keeps no series (``<outputs>_reduce``): ``sq`` (sums of the squared
+    e, phi~ wrapped, 3), ``peak`` (max |tau|, 2), ``e_final`` (3), ``wmax``/``wmin``
+    (``nsub`` x 3, per sub-window ``sub`` of each grid time, -1: none). None when ``run``
+    is not a :class:`CompiledRunner` or an output is not finite (compute the series)."""
+    if not isinstance(run, CompiledRunner):
+        return None
+    idx, w = _located(loop, traj, grid)
+    nx = traj.x1.shape[1]  # the grid rows are [x; outputs]: the stacked outputs after x
+    ce, ct = (nx + loop.slices[name].start for name in ("e", "tau"))
+    acc = run.reduce(traj, idx, w, grid, P, sub, nsub, ce, ct)
+    if acc is None or acc[-1] != 1.0:
+        return None
+    k = 3 * nsub
+    return {
+        "sq": acc[0:3],
+        "peak": acc[3:5],
+        "e_final": acc[5:8],
+        "wmax": acc[8 : 8 + k].reshape(nsub, 3),
+        "wmin": acc[8 + k : 8 + 2 * k].reshape(nsub, 3),
+    }

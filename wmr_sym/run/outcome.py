@@ -95,17 +95,42 @@ def window_stats(t: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     at times ``t`` (the run's output grid, t[-1] = t_final): the statistics the batch
     accumulates in its driver."""
     t, e = np.asarray(t, float), np.asarray(e, float)
-    k = subwindow(t, float(t[-1]))
+    k, ends = _blocks(t)
     wmax = np.full((N_SUBWINDOWS, 3), -np.inf)
     wmin = np.full((N_SUBWINDOWS, 3), np.inf)
-    ends = None
-    if k.size < 2 or bool(np.all(k[1:] >= k[:-1])):  # times in order: blocks of rows
-        ends = np.searchsorted(k, np.arange(N_SUBWINDOWS + 1), side="left")
-    for s in range(N_SUBWINDOWS):
-        rows = e[k == s] if ends is None else e[ends[s] : ends[s + 1]]
-        if rows.size:
-            wmax[s], wmin[s] = rows.max(axis=0), rows.min(axis=0)
+    if ends is None:  # times out of order
+        for s in range(N_SUBWINDOWS):
+            rows = e[k == s]
+            if rows.size:
+                wmax[s], wmin[s] = rows.max(axis=0), rows.min(axis=0)
+        return wmax, wmin
+    full = np.flatnonzero(ends[1:] > ends[:-1])  # the sub-windows holding samples
+    if full.size:  # consecutive blocks of rows up to the last one: one reduceat each
+        rows, at = e[ends[0] :], ends[full] - ends[0]
+        wmax[full], wmin[full] = np.maximum.reduceat(rows, at), np.minimum.reduceat(rows, at)
     return wmax, wmin
+
+
+_BLOCKS: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray | None]] = {}
+
+
+def _blocks(t: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """Sub-window of each time, and where each sub-window's rows start (N_SUBWINDOWS + 1
+    offsets; None when the times are out of order). Remembered for read-only time arrays
+    (the simulator's cached grids) by identity: the entry keeps the array alive."""
+    if not t.flags.writeable:
+        hit = _BLOCKS.get(id(t))
+        if hit is not None and hit[0] is t:
+            return hit[1], hit[2]
+    k = subwindow(t, float(t[-1]))
+    ends = None
+    if k.size < 2 or bool(np.all(k[1:] >= k[:-1])):
+        ends = np.searchsorted(k, np.arange(N_SUBWINDOWS + 1), side="left")
+    if not t.flags.writeable:
+        if len(_BLOCKS) > 64:
+            _BLOCKS.clear()
+        _BLOCKS[id(t)] = (t, k, ends)
+    return k, ends
 
 
 def classify(
@@ -167,9 +192,30 @@ def classify_trajectory(
     """:func:`classify` of one sampled run (``e``: N x 3, phi~ wrapped, at times ``t``):
     ``outcome`` (str) and the reported quantities (float, NaN where not reported)."""
     wmax, wmin = window_stats(t, e)
-    got = classify(wmax, wmin, float(t[-1]), np.asarray(e)[-1], np.array([diverged]), tol,
+    return classify_windows(wmax, wmin, float(t[-1]), np.asarray(e)[-1], tol, diverged,
+                            diverged_error)  # fmt: skip
+
+
+def classify_windows(
+    wmax: np.ndarray,
+    wmin: np.ndarray,
+    t_final: float,
+    e_final: np.ndarray,
+    tol: float,
+    diverged: bool = False,
+    diverged_error: float = DEFAULT_DIVERGED_ERROR,
+) -> dict[str, object]:
+    """:func:`classify_trajectory` of one run from its window statistics (:func:`window_stats`)
+    and final error, as its compiled reductions give them (SimResult.summary)."""
+    got = classify(wmax, wmin, float(t_final), e_final, np.array([diverged]), tol,
                    diverged_error)  # fmt: skip
     return {k: (v[0] if k == "outcome" else float(v[0])) for k, v in got.items()}
+
+
+def grid_subwindows(t: np.ndarray) -> np.ndarray:
+    """:func:`subwindow` of each time of ``t`` (an output grid, t[-1] = t_final; remembered
+    for read-only arrays)."""
+    return _blocks(np.asarray(t, float))[0]
 
 
 def settling_time(t: np.ndarray, position_error: np.ndarray, band: float) -> float:
@@ -244,6 +290,8 @@ __all__ = [
     "centres",
     "classify",
     "classify_trajectory",
+    "classify_windows",
+    "grid_subwindows",
     "mark_diverged",
     "mean_ci",
     "settling_time",

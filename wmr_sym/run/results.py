@@ -14,7 +14,7 @@ import numpy as np
 
 from wmr_sym.loop.closed_loop import STATE_NAMES
 from wmr_sym.model.checks import atomic_output, positive_number, write_text
-from wmr_sym.run.outcome import classify_trajectory
+from wmr_sym.run.outcome import classify_trajectory, classify_windows
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
@@ -65,14 +65,20 @@ class SimResult:
         timing: dict,
         final: np.ndarray | None = None,
         fill_states=None,
+        reductions=None,
     ) -> SimResult:
         """A result whose series are computed together by ``fill()`` on first access
         (``final``: the state at t_final, when known without them; ``fill_states``: the
-        state series alone, cheaper, for a first access to one of them)."""
+        state series alone, cheaper, for a first access to one of them; ``reductions()``:
+        what :meth:`summary` needs of e and tau, computed without the series, or None, see
+        :func:`wmr_sym.integrate.rosenbrock.grid_reductions`: the same doubles as from the
+        series)."""
         res = object.__new__(cls)
         res.__dict__.update(t=t, settings=settings, timing=timing, _fill=fill)
         if fill_states is not None:
             res.__dict__["_fill_states"] = fill_states
+        if reductions is not None:
+            res.__dict__["_reductions"] = reductions
         if final is not None:
             res.__dict__["_final"] = np.asarray(final, dtype=float)
         return res
@@ -93,13 +99,23 @@ class SimResult:
     def __getstate__(self) -> dict[str, Any]:
         for name in _SERIES_FIELDS:
             getattr(self, name)
-        return {k: v for k, v in self.__dict__.items() if k not in ("_fill", "_final", "_wrapped")}
+        private = ("_fill", "_final", "_wrapped", "_reductions")
+        return {k: v for k, v in self.__dict__.items() if k not in private}
 
     def final_state(self) -> np.ndarray:
         """[x, y, phi, v, omega] at t_final."""
         if self.__dict__.get("_fill") is not None and "_final" in self.__dict__:
             return self.__dict__["_final"][:5].copy()  # known without the series
         return self.state[-1].copy()
+
+    def _reduced(self) -> dict[str, np.ndarray] | None:
+        """The summary's reductions while the series are not computed (None: use them)."""
+        if self.__dict__.get("_fill") is None:
+            return None
+        red = self.__dict__.get("_reductions")
+        if callable(red):
+            red = self.__dict__["_reductions"] = red()  # None: not finite, the series decide
+        return red
 
     def _e_wrapped(self) -> np.ndarray:
         """e with phi~ wrapped into (-pi, pi] (computed once per e array; read-only)."""
@@ -115,16 +131,23 @@ class SimResult:
 
     def final_error(self) -> np.ndarray:
         """[x~, y~, phi~] at t_final (phi~ wrapped into (-pi, pi])."""
-        return self._e_wrapped()[-1].copy()
+        red = self._reduced()
+        return red["e_final"].copy() if red is not None else self._e_wrapped()[-1].copy()
 
     def rms_error(self) -> np.ndarray:
         """Root mean square of [x~, y~, phi~] over the output grid (phi~ wrapped)."""
+        red = self._reduced()
+        if red is not None:  # np.mean's sum in time order, divided by the count
+            return np.sqrt(red["sq"] / len(self.t))
         return np.sqrt(np.mean(self._e_wrapped() ** 2, axis=0))
 
     def peak_torque(self) -> np.ndarray:
         """max |tau| per wheel [right, left] of the applied torque, N m."""
         # each wheel's column contiguous: numpy's max along a long row is ~7x faster than
         # down the columns of an (N, 2) array (the same maxima: max is exact)
+        red = self._reduced()
+        if red is not None:
+            return red["peak"].copy()
         return np.abs(np.ascontiguousarray(self.tau.T)).max(axis=1)
 
     def converged(self, tol: float = 1e-3) -> bool:
@@ -136,7 +159,11 @@ class SimResult:
         on the output grid: converged, offset, limit_cycle, slow, diverged) and the
         quantities it reports (offset_m/_rad, amplitude_m/_rad, decay_rate, time_constant;
         NaN where the class reports none)."""
-        return classify_trajectory(self.t, self._e_wrapped(), positive_number(tol, "tol"))
+        tol = positive_number(tol, "tol")
+        red = self._reduced()
+        if red is not None:
+            return classify_windows(red["wmax"], red["wmin"], self.t[-1], red["e_final"], tol)
+        return classify_trajectory(self.t, self._e_wrapped(), tol)
 
     def summary(self, tol: float = 1e-3) -> dict[str, Any]:
         """The figures `wmr-sym simulate --json` writes (NaN quantities as null)."""

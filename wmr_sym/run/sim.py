@@ -293,8 +293,8 @@ def simulate(
         "integrate_s": t_done - t_setup,
         "result_s": time.perf_counter() - t_done,
     }
-    fill, fill_states = fill if isinstance(fill, tuple) else (fill, None)
-    return SimResult.lazy(grid, fill, settings, timing, final, fill_states)
+    fill, fill_states, reductions = fill if isinstance(fill, tuple) else (fill, None, None)
+    return SimResult.lazy(grid, fill, settings, timing, final, fill_states, reductions)
 
 
 def _sampled(
@@ -412,7 +412,13 @@ def _run_rodas4(loop, sc, grid, X0, P, backend, accuracy):
     def fill_states():  # the states alone: the dense output (C when compiled), no outputs
         return state_series(ros.grid_states(loop, traj, grid, run))
 
-    return (fill, fill_states), info, t_done, traj.final
+    def reductions():  # summary()'s sums and maxima of e and tau, without the series
+        from wmr_sym.run.outcome import N_SUBWINDOWS, grid_subwindows
+
+        sub = grid_subwindows(grid)
+        return ros.grid_reductions(loop, traj, grid, P, run, sub, N_SUBWINDOWS)
+
+    return (fill, fill_states, reductions), info, t_done, traj.final
 
 
 def _same_crossing(a: DivergenceError, b: DivergenceError, H: float, level: int, grid) -> bool:
