@@ -156,7 +156,8 @@ def classify(
         bad |= np.hypot(e_final[:, 0], e_final[:, 1]) > diverged_error
         env = np.max(np.maximum(np.abs(wmax), np.abs(wmin)), axis=2)  # n x K
         level = (wmax + wmin) / 2.0
-        x = centres(t_final) - centres(t_final).mean()
+        c = centres(t_final)
+        x = c - c.mean()
         logs = np.log(np.maximum(env, 1e-300))
         rate = -np.sum(x * (logs - logs.mean(axis=1, keepdims=True)), axis=1) / np.sum(x * x)
         length = WINDOW_FRACTION * float(t_final)

@@ -5,7 +5,7 @@ The closed loop itself (state, right-hand side, outputs, the parameter vector P)
 
 * ``rodas4`` (the default with ``backend="compiled"``): the L-stable Rosenbrock method of
   :mod:`wmr_sym.integrate.rosenbrock` compiled to C with the loop, fixed steps (a geometric
-  start-up, then equal steps of at most 80 ms), its accuracy checked on every call by the
+  start-up, then equal steps of at most 160 ms), its accuracy checked on every call by the
   same run with every step doubled: the final-state difference is the run's error
   estimate, and a run whose estimate exceeds ``accuracy`` (default 1e-6) is redone with
   every step halved;
