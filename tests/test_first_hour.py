@@ -340,9 +340,9 @@ def test_the_estimate_is_printed_and_yes_lifts_the_guard(capsys, tmp_path):
     with pytest.raises(wmr_sym.SweepSpecError, match="pass --yes"):
         guard(big, yes=False)
     guard(big, yes=True)  # let through
-    long = {"t_final": 1e7, "dt": 100.0}  # 1.25e8 steps per run
-    hour = estimate(plan(parse_spec({"base": "paper", "runs": 20, "overrides": long})))
-    with pytest.raises(wmr_sym.SweepSpecError, match="h\\) on"):  # 20 runs, hours of steps
+    long = {"t_final": 1e7, "dt": 100.0}  # 6.25e7 steps per run at 160 ms
+    hour = estimate(plan(parse_spec({"base": "paper", "runs": 100, "overrides": long})))
+    with pytest.raises(wmr_sym.SweepSpecError, match="h\\) on"):  # 100 runs, hours of steps
         guard(hour, yes=False)
 
 

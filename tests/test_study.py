@@ -132,7 +132,10 @@ def test_rows_rerun_from_their_json(small_runs):
     for i in np.random.default_rng(3).choice(n, size=3, replace=False):
         res = rerun(data["rerun"][i])
         e = res.final_error()
-        assert np.hypot(e[0], e[1]) == pytest.approx(data["error_final"][i], rel=1e-4, abs=1e-7)
+        # within the row's own final-state estimate (the study's accuracy is 1e-4): the
+        # position error moves by at most sqrt(2) of it, plus |e| times its heading's share
+        bound = 1e-7 + 2 * data["final_error_estimate"][i]
+        assert np.hypot(e[0], e[1]) == pytest.approx(data["error_final"][i], rel=1e-4, abs=bound)
         rms = res.rms_error()
         assert np.hypot(rms[0], rms[1]) == pytest.approx(data["error_rms"][i], rel=1e-4)
         assert res.peak_torque().max() == pytest.approx(data["peak_tau"][i], rel=5e-3)
