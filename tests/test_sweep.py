@@ -336,3 +336,22 @@ def test_a_billion_point_grid_is_never_materialised():
     assert tail["k_x"][-1] == 9.0 and tail["k_x"][-3] == tail["k_x"][-4] < 9.0
     small = parse_spec({"runs": 1, "gains": {"k_x": {"linspace": [1.0, 3.3, 7]}}}, "inline")
     np.testing.assert_array_equal(plan(small).columns["k_x"], np.linspace(1.0, 3.3, 7))
+
+
+def test_settle_band_is_one_named_setting_from_spec_and_study_to_the_batch():
+    """The settle band (m) of a sweep spec reaches the batch's settling time; its default is
+    outcome.SETTLE_BAND everywhere; a study's settle_band reaches its sweeps' batch rows."""
+    from wmr_sym.run.batch import Batch
+    from wmr_sym.run.outcome import SETTLE_BAND
+    from wmr_sym.run.sweep import _batch_kwargs, parse_spec
+    from wmr_sym.studies.spec import load_study
+
+    assert Batch.band == SETTLE_BAND == 0.01
+    assert _batch_kwargs(parse_spec({"base": "paper", "runs": 1, "settle_band": 0.02})) == {
+        "band": 0.02
+    }
+    assert "band" not in _batch_kwargs(parse_spec({"base": "paper", "runs": 1}))
+    with pytest.raises(SweepSpecError, match="settle_band.*-0.5"):
+        parse_spec({"base": "paper", "runs": 1, "settle_band": -0.5})
+    study = load_study("torque")
+    assert {s.spec.settle_band for s in study.structures} == {study.get("settle_band")}

@@ -8,7 +8,8 @@ A sweep spec names a base scenario and says how the runs differ from it::
     tol = 1e-3            # outcome tolerance (wmr_sym.run.outcome; phi~ wrapped)
     # optional: variant = "kanayama", point = "com", chunk = 250 (runs per Dask task),
     #           max_step = 0.16 (largest RODAS4 step, s), accuracy = 1e-4 (largest accepted
-    #           final-state error estimate; default 1e-6), description = "..."
+    #           final-state error estimate; default 1e-6), settle_band = 0.02 (m: settled
+    #           once the position error stays within it; default 0.01), description = "..."
 
     [overrides]           # scenario fields, as for `wmr-sym simulate --set`
     t_final = 20.0
