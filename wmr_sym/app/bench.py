@@ -13,7 +13,7 @@ point com, 20 s, 2001 output points), every answer checked against one reference
   backend='compiled').state``, the whole public call (scenario, compiled RODAS4, its error
   estimate) plus the trajectory on the output grid, which the result computes on first
   access and which path A produces too; the call alone (lazy) and the call followed by
-  ``summary()`` (all derived series computed) are reported beside it.
+  ``summary()`` (its figures, reduced from e and tau on the grid) are reported beside it.
 * **VM**: ``simulate('paper')`` (CVODES on the CasADi VM, tol 1e-10), the whole call.
 * first call in a fresh process with a warm compile cache, and ``import wmr_sym``.
 * **NMPC**: its solve times against its sampling period in this one process (nothing
@@ -382,7 +382,7 @@ def format_table(res: dict[str, Any]) -> str:
         f"{'A2 scalar numpy + solve_ivp RK45 (rtol=atol=1e-9)':<58} {tm['A_rk45']:>7.1f} ms {er['A_rk45']:>9.2e}",
         f"{'simulate(..., backend=compiled).state  [rodas4]':<58} {tm['headline']:>7.3f} ms {er['headline']:>9.2e}",
         f"{'  the call alone (the trajectory not yet computed)':<58} {res['headline_lazy_ms']:>7.3f} ms",
-        f"{'  the call + summary() (every derived series)':<58} {res['headline_summary_ms']:>7.3f} ms",
+        f"{'  the call + summary() (RMS, peaks, outcome on the grid)':<58} {res['headline_summary_ms']:>7.3f} ms",
         f"{'simulate(paper)  [VM, cvodes tol 1e-10]':<58} {tm['vm']:>7.2f} ms {er['vm']:>9.2e}",
         "",
         f"headline: {res['ratio_lsoda']:.0f}x the LSODA loop ({res['ratio_rk45']:.0f}x RK45); "
