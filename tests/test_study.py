@@ -147,6 +147,20 @@ def test_rows_rerun_from_their_json(small_runs):
     assert picked.sum() >= 1 and np.all(np.isfinite(data["cvodes_rms_e_x"][picked]))
     md = (small_runs("roa") / "summary.md").read_text()
     assert "Re-run by CVODES at abstol = reltol = 1e-10" in md and "Wilson" in md
+    # NMPC rows (mismatch: paper robot and fareh_loaded, under 20 N m and 50 rad/s): their
+    # JSON is case_kwargs's too; a full run is 15-30 s, so it is re-run over its first
+    # 0.3 s: the NMPC's limits and plant are the row's, and the start-up peak torque is
+    # the row's peak (saturated at the limit from t = 0)
+    data = read_table(small_runs("mismatch") / "mismatch.parquet")
+    nm = np.flatnonzero(data["variant"] == "nmpc")
+    assert nm.size >= 2
+    for i in nm[[0, -1]]:
+        res = rerun(data["rerun"][i], t_final=0.3)
+        n = res.settings["nmpc"]
+        assert (n["tau_max"], n["wheel_speed_max"]) == (
+            data["tau_max"][i], data["wheel_speed_max"][i]) == (20.0, 50.0)  # fmt: skip
+        assert res.settings["plant_robot"] == data["plant"][i]
+        assert res.peak_torque().max() == pytest.approx(data["peak_tau"][i], rel=1e-6)
 
 
 @needs_cc
@@ -155,16 +169,19 @@ def test_roa_summary_matches_table(small_runs):
     data = read_table(d / "roa.parquet")
     md = (d / "summary.md").read_text()
     study = load_study("roa", small=True)
-    assert set(data["case"]) == {"along", "lateral", "velocity"}
+    from wmr_sym.studies.figures import limit_words
+
+    assert set(data["case"]) == {"along", "wheel", "lateral", "velocity"}
     classes = [o for o in OUTCOMES if o in set(data["outcome"])]
-    for case in ("along", "lateral", "velocity"):
+    for case, n_limits in (("along", 3), ("wheel", 2), ("lateral", 3), ("velocity", 3)):
         label = study.doc["case"][case]["label"]
         rows = _rows(md, f"## Outcome over the initial-error grid: {label}")
-        assert len(rows) == 3 * 2 * 3  # law x point x torque limit
+        assert len(rows) == 3 * 2 * n_limits  # law x point x (torque, wheel speed) limits
         for r in rows:
             v = {_law(x): x for x in ("printed", "kanayama", "composite")}[r[0]]
             m = (data["case"] == case) & (data["variant"] == v) & (data["point"] == r[1])
-            m &= np.array([tau_label(t) == r[2] for t in data["tau_max"]])
+            lim = zip(data["tau_max"], data["wheel_speed_max"], strict=True)
+            m &= np.array([limit_words(t, w) == r[2] for t, w in lim])
             assert r[3] == str(int(m.sum()))
             for o, cell in zip(classes, r[4:], strict=True):
                 assert cell == f"{np.mean(data['outcome'][m] == o):.1%}"
@@ -182,6 +199,7 @@ def test_roa_boundaries_and_lyapunov_tables(small_runs):
     for i in range(len(edges["case"])):
         m = (data["case"] == edges["case"][i]) & (data["variant"] == edges["variant"][i])
         m &= (data["point"] == edges["point"][i]) & (data["tau_max"] == edges["tau_max"][i])
+        m &= data["wheel_speed_max"] == edges["wheel_speed_max"][i]
         x, y = data[str(edges["x_axis"][i])], data[str(edges["y_axis"][i])]
         for side in ("lo", "hi"):
             at = m & np.isclose(x, edges[f"x_{side}"][i]) & np.isclose(y, edges[f"y_{side}"][i])
@@ -192,6 +210,7 @@ def test_roa_boundaries_and_lyapunov_tables(small_runs):
     for i in range(len(lyap["case"])):
         m = (data["case"] == lyap["case"][i]) & (data["variant"] == lyap["variant"][i])
         m &= (data["point"] == lyap["point"][i]) & (data["tau_max"] == lyap["tau_max"][i])
+        m &= data["wheel_speed_max"] == lyap["wheel_speed_max"][i]
         conv = float(np.mean(data["outcome"][m] == "converged"))
         assert np.isclose(lyap["converged_fraction"][i], conv)
         if lyap["limited_by"][i] == "origin":  # no level set: nothing inside
@@ -206,6 +225,7 @@ def test_roa_boundaries_and_lyapunov_tables(small_runs):
     assert set(lyap["limited_by"][com]) == {"origin"}
     # composite at the axle without a limit: d(W + Vz)/dt <= 0 on the whole box
     comp = (lyap["variant"] == "composite") & (lyap["point"] == "axle") & (lyap["tau_max"] == 0)
+    comp &= lyap["wheel_speed_max"] == 0
     assert set(lyap["limited_by"][comp & (lyap["function"] == "Wc")]) == {"box"}
     md = (d / "summary.md").read_text()
     assert "globally attractive on the grid" in md or "cell edges at" in md
@@ -234,6 +254,7 @@ def test_torque_summary_matches_table(small_runs):
     assert set(lyap["limited_by"][lyap["point"] == "com"]) == {"origin"}  # e* != 0 at C_c
     for v in ("kanayama", "composite"):  # a lower limit certifies less
         m = (lyap["variant"] == v) & (lyap["point"] == "axle") & (lyap["tau_max"] > 0)
+        m &= lyap["case"] == "limit"
         c = lyap["level"][m][np.argsort(lyap["tau_max"][m])]
         assert len(c) >= 2 and np.all(np.diff(c) > 0)
 
@@ -277,11 +298,11 @@ def test_summary_reads_the_table(small_runs, tmp_path):
     md = (d / "summary.md").read_text()
     after = _rows(md, heading)
     changed = [(b, a) for b, a in zip(before, after, strict=True) if b[:5] != a[:5]]
-    assert len(changed) == 1 and changed[0][1][:3] == [_law("kanayama"), "axle", "none"]
+    assert len(changed) == 1 and changed[0][1][:3] == [_law("kanayama"), "axle", "τ_max none"]
     share = f"{np.mean(outcome[m] == 'converged'):.1%}"
     assert changed[0][1][4] == share and changed[0][0][4] != share
     bnd = {(r[0], r[1], r[2]): r[3] for r in _rows(md, "Boundaries (where the class changes")}
-    words = bnd[(_law("kanayama"), "axle", "none")]
+    words = bnd[(_law("kanayama"), "axle", "τ_max none")]
     n_x = len(np.unique(col["phi_err0_deg"][m]))  # one edge per heading, between two offsets
     assert words.startswith(f"converged ↔ diverged: {n_x} cell edges")
 
@@ -310,11 +331,15 @@ def test_study_files_parse():
             assert st.structures and all(s.spec.n_runs >= 1 for s in st.structures)
     roa = load_study("roa")
     assert {s.tau_max for s in roa.structures} == {0.0, 20.0, 5.0}
+    wheel = {(s.tau_max, s.wheel_speed_max, s.spec.overrides.get("wheel_speed_max"))
+             for s in roa.structures if s.case == "wheel"}  # fmt: skip
+    assert wheel == {(20.0, 27.0, 27.0), (20.0, 50.0, 50.0)}  # the limit reaches the plant
     assert len({(s.variant, s.point) for s in roa.structures}) == 6
     # --small keeps every panel (case x law x point x limit), at a lower resolution
     for name in ("roa", "torque"):
         full, small = load_study(name), load_study(name, small=True)
-        panels = [{(s.case, s.variant, s.point, s.tau_max) for s in st.structures}
+        panels = [{(s.case, s.variant, s.point, s.tau_max, s.wheel_speed_max)
+                   for s in st.structures}
                   for st in (full, small)]  # fmt: skip
         assert panels[0] == panels[1] or name == "torque"  # torque: fewer limits, same cases
         assert {s.case for s in full.structures} == {s.case for s in small.structures}

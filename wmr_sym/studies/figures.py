@@ -108,13 +108,24 @@ def paper_start() -> tuple[float, float, float]:
 # --------------------------------------------------------------------------------------
 # roa
 # --------------------------------------------------------------------------------------
+#: a roa panel's limits: the torque and wheel speed limits it runs under
+LIMIT_KEYS = ("tau_max", "wheel_speed_max")
+
+
+def limit_words(tau: float, wheel: float) -> str:
+    """A panel's limits as text: ``τ_max 20 N·m`` and, under a wheel speed limit,
+    ``, ω_max 27 rad/s``."""
+    return f"τ_max {tau_label(tau)}" + (f", ω_max {wheel:g} rad/s" if wheel else "")
+
+
 def roa_fractions(data: dict[str, np.ndarray], classes: list[str]) -> list[list[Any]]:
-    """Per (case, variant, point, tau_max): runs and the fraction of each outcome class."""
+    """Per (case, variant, point, tau_max, wheel_speed_max): runs and the fraction of each
+    outcome class."""
     rows = []
-    for (c, v, p, tau), m in groups(data, ("case", "variant", "point", "tau_max")):
+    for (c, v, p, tau, w), m in groups(data, ("case", "variant", "point", *LIMIT_KEYS)):
         n = int(m.sum())
         fr = [float(np.mean(data["outcome"][m] == o)) for o in classes]
-        rows.append([c, v, p, tau, n, *fr])
+        rows.append([c, v, p, tau, w, n, *fr])
     return rows
 
 
@@ -181,31 +192,32 @@ def _map_cases(data: Data, study: Study) -> list[_MapCase]:
 
 
 def _grid_of_panels(c: _MapCase, title: str, width: float):
-    """(figure, axes, [(ax, variant, point, tau_max, rows)]): one panel per law (rows) x
-    point and torque limit (columns), axes labelled and limited to the grid's range."""
+    """(figure, axes, [(ax, variant, point, (tau_max, wheel_speed_max), rows)]): one panel
+    per law (rows) x point and limits (columns), axes labelled and limited to the grid's
+    range."""
     variants = list(dict.fromkeys(c.data["variant"].tolist()))
-    cols = list(
-        dict.fromkeys(zip(c.data["point"].tolist(), c.data["tau_max"].tolist(), strict=True))
-    )
-    size = (width * len(cols) + 1.2, 2.6 * len(variants) + 1.4)
+    keys = ("point", *LIMIT_KEYS)
+    cols = list(dict.fromkeys(zip(*(c.data[k].tolist() for k in keys), strict=True)))
+    size = (width * len(cols) + 1.2, 2.8 * len(variants) + 1.4)
     # a fixed layout (constrained layout took most of the report's time on 18 panels)
     fig = Figure(figsize=size)
     axes = np.atleast_2d(fig.subplots(len(variants), len(cols), squeeze=False, sharex=True,
                                       sharey=True))  # fmt: skip
     fig.subplots_adjust(left=0.6 / size[0], right=1 - 1.3 / size[0], bottom=1.1 / size[1],
-                        top=1 - 0.75 / size[1], wspace=0.12, hspace=0.32)  # fmt: skip
+                        top=1 - 0.95 / size[1], wspace=0.12, hspace=0.42)  # fmt: skip
     fig.suptitle(f"{title}: {c.label}", fontsize=11)
     panels = []
     for i, v in enumerate(variants):
-        for j, (p, tau) in enumerate(cols):
+        for j, (p, tau, wheel) in enumerate(cols):
             m = (c.data["variant"] == v) & (c.data["point"] == p) & (c.data["tau_max"] == tau)
+            m &= c.data["wheel_speed_max"] == wheel
             ax = axes[i, j]
             if i == len(variants) - 1:
                 ax.set_xlabel(c.x_label, fontsize=8)
             if j == 0:
                 ax.set_ylabel(c.y_label, fontsize=8)
             ax.tick_params(labelsize=7)
-            panels.append((ax, v, p, tau, m))
+            panels.append((ax, v, p, (tau, wheel), m))
     _limit_axis(axes[0, 0], c.x, c.data[c.x], "x")  # shared by every panel
     _limit_axis(axes[0, 0], c.y, c.data[c.y], "y")
     return fig, axes, panels
@@ -237,7 +249,8 @@ def roa_error_map(c: _MapCase, study: Study, out: Path) -> Path:
 
     lo, hi = study.tol / 10, study.diverged_error
     norm, mesh = LogNorm(lo, hi), None
-    title = "Final position error |e_xy|(t_f) over the initial error"
+    t_f = study.doc["sweep"]["overrides"]["t_final"]
+    title = f"Final position error |e_xy|(t_f), t_final = {t_f:g} s, over the initial state"
     fig, axes, panels = _grid_of_panels(c, title, 3.4)
     for ax, v, p, tau, m in panels:
         err = np.clip(c.data["error_final"][m], lo, hi)
@@ -248,7 +261,7 @@ def roa_error_map(c: _MapCase, study: Study, out: Path) -> Path:
                              cmap="viridis", shading="nearest")  # fmt: skip
         if c.paper is not None:
             mark_paper(ax, *c.paper, "Section V start")
-        ax.set_title(f"{_law(v)}, {p}, τ_max {tau_label(tau)}", fontsize=9)
+        ax.set_title(f"{_law(v)}, {p}\n{limit_words(*tau)}", fontsize=8.5)
     right = axes[0, -1].get_position().x1
     cax = fig.add_axes((right + 0.25 / fig.get_figwidth(), 0.2, 0.12 / fig.get_figwidth(), 0.6))
     fig.colorbar(
@@ -258,8 +271,9 @@ def roa_error_map(c: _MapCase, study: Study, out: Path) -> Path:
         label=f"final position error |e_xy|(t_f) (m), clipped: below {lo:g} (tol/10) and "
         f"above {hi:g} (diverged_error) one colour",
     )
-    if c.paper is not None:
-        axes[0, 0].legend(fontsize=7, loc="upper right")
+    if c.paper is not None:  # below the panels (inside one, it hid cells)
+        fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="lower center", fontsize=8,
+                   bbox_to_anchor=(0.5, 0.0))  # fmt: skip
     return save(fig, out / f"roa_error_{c.name}.png")
 
 
@@ -310,8 +324,8 @@ class _Panel:
     case: str
     variant: str
     point: str
-    tau_max: float
-    classes: list[str]
+    limits: tuple[float, float]  # (tau_max N m, wheel_speed_max rad/s)
+    classes: list[str]  # the classes on this panel
     edges: list
     lyap: dict[str, Any]  # "W"/"Wc" -> (Level, cells inside (bool), fine grid)
 
@@ -343,22 +357,28 @@ def roa_outcome_map(
         edges = find_boundaries(xs, ys, grid, period)
         if _draw_edges(ax, edges, xs, ys, period):
             drawn["edge"] = Line2D([], [], color="k", linewidth=1.4, label="class boundary")
-        est = lyap.get((c.name, v, p, tau), {})
+        est = lyap.get((c.name, v, p, *tau), {})
+        notes = []
         for fname, style in LYAP_STYLE.items():
-            if fname not in est or est[fname]["fine"] is None:
+            if fname not in est:
+                continue
+            note = _lyap_note(est[fname])
+            if note is not None:  # nothing to draw on this slice: said on the panel
+                notes.append(f"{LYAP_SHORT[fname]}: {note}")
                 continue
             fx, fy, fz = est[fname]["fine"]
-            level = est[fname]["level"].c
-            if level > 0 and np.nanmin(fz) < level < np.nanmax(fz):
-                ax.contour(fx, fy, fz, levels=[level], colors=style["color"],
-                           linestyles=style["linestyle"], linewidths=1.6, zorder=4)  # fmt: skip
-                drawn[fname] = Line2D([], [], **style, linewidth=1.6, label=LYAP_LABEL[fname])
+            ax.contour(fx, fy, fz, levels=[est[fname]["level"].c], colors=style["color"],
+                       linestyles=style["linestyle"], linewidths=1.6, zorder=4)  # fmt: skip
+            drawn[fname] = Line2D([], [], **style, linewidth=1.6, label=LYAP_LABEL[fname])
+        if notes:
+            ax.text(0.02, 0.03, "\n".join(notes), transform=ax.transAxes, fontsize=6.5,
+                    va="bottom", zorder=6, bbox={"facecolor": "w", "alpha": 0.75, "lw": 0})  # fmt: skip
         if c.paper is not None:
             mark_paper(ax, *c.paper, "Section V start")
             drawn["paper"] = ax.collections[-1]
         frac = float(np.mean(labels == "converged"))
-        ax.set_title(f"{_law(v)}, {p}, τ_max {tau_label(tau)}: {frac:.0%} conv.", fontsize=9)
-        info.append(_Panel(c.name, v, p, tau, classes, edges, est))
+        ax.set_title(f"{_law(v)}, {p}: {frac:.0%} converged\n{limit_words(*tau)}", fontsize=8.5)
+        info.append(_Panel(c.name, v, p, tau, outcome_classes(labels), edges, est))
     handles = [Patch(color=_outcome_color(o, i), label=o) for i, o in enumerate(classes)]
     handles += [drawn[k] for k in ("paper", "edge", *LYAP_STYLE) if k in drawn]
     fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 5), fontsize=8,
@@ -372,9 +392,26 @@ LYAP_STYLE = {
     "W": {"color": "#ff00ff", "linestyle": ":"},
 }
 LYAP_LABEL = {
-    "Wc": "Lyapunov estimate: W + ½zᵀM̄z < c (real loop, τ limit)",
-    "W": "W < c (kinematic loop, z = 0)",
+    "Wc": "Lyapunov estimate: edge of W + ½zᵀM̄z < c (real loop, the panel's limits)",
+    "W": "edge of W < c (kinematic loop, z = 0)",
 }
+LYAP_SHORT = {"Wc": "W + ½zᵀM̄z", "W": "W"}
+
+
+def _lyap_note(est: dict[str, Any]) -> str | None:
+    """Why a Lyapunov estimate has no edge on a map's slice (None: it has one)."""
+    lv, fine = est["level"], est["fine"]
+    if lv.limited_by == "origin":
+        return "no level set (rate ≥ 0 arbitrarily near e = 0)"
+    if fine is None:
+        return "not drawn (the map is no affine slice of the state)"
+    lo, hi = float(np.nanmin(fine[2])), float(np.nanmax(fine[2]))
+    c = f"c {'≥' if lv.limited_by == 'box' else '='} {lv.c:.3g}"  # ≥: fills the sampled box
+    if lv.c <= lo:
+        return f"{c} < its least value on the map, {lo:.3g}: no cell inside"
+    if lv.c >= hi:
+        return f"{c}: the whole map inside"
+    return None
 
 
 def _affine_fit(c: _MapCase, m: np.ndarray) -> np.ndarray | None:
@@ -396,7 +433,7 @@ FINE = 121  # points per axis of the grid the level-set edges are drawn from
 def lyapunov_estimates(
     cases: list[_MapCase], study: Study, n: int, seed: int
 ) -> tuple[dict[tuple, dict[str, Any]], list[list[Any]]]:
-    """Per (case, variant, point, tau_max) with a law that has W: each estimate's level
+    """Per (case, variant, point, tau_max, wheel_speed_max) with a law that has W: each estimate's level
     (:class:`~wmr_sym.studies.lyapunov.ClosedLoopLyapunov`, the box covering every map's
     initial state), which of the map's cells it holds and its function on a fine grid of
     the map; and the CSV rows (the ratio of estimated to simulated converged area)."""
@@ -405,15 +442,16 @@ def lyapunov_estimates(
 
     scen: dict[tuple, Any] = {}
     for st in study.structures:
-        if st.variant in LYAPUNOV_LAWS and (st.case, st.variant, st.point, st.tau_max) not in scen:
-            scen[(st.case, st.variant, st.point, st.tau_max)] = plan(st.spec).scenario
+        key = (st.case, st.variant, st.point, st.tau_max, st.wheel_speed_max)
+        if st.variant in LYAPUNOV_LAWS and key not in scen:
+            scen[key] = plan(st.spec).scenario
     states: dict[tuple, np.ndarray] = {}
     for c in cases:
-        for (v, p, tau), m in groups(c.data, ("variant", "point", "tau_max")):
-            if (c.name, v, p, tau) in scen:
-                sc = scen[(c.name, v, p, tau)]
+        for (v, p, tau, w), m in groups(c.data, ("variant", "point", *LIMIT_KEYS)):
+            if (c.name, v, p, tau, w) in scen:
+                sc = scen[(c.name, v, p, tau, w)]
                 init = {k: c.data[k][m] for k in INITIAL_FIELDS}
-                states[(c.name, v, p, tau)] = initial_state(sc, v, _a(sc, p), init)
+                states[(c.name, v, p, tau, w)] = initial_state(sc, v, _a(sc, p), init)
     if not states:
         return {}, []
     allx = np.abs(np.vstack(list(states.values())))
@@ -423,15 +461,15 @@ def lyapunov_estimates(
     out: dict[tuple, dict[str, Any]] = {}
     rows = []
     for c in cases:
-        for (v, p, tau), m in groups(c.data, ("variant", "point", "tau_max")):
-            key = (c.name, v, p, tau)
+        for (v, p, tau, w), m in groups(c.data, ("variant", "point", *LIMIT_KEYS)):
+            key = (c.name, v, p, tau, w)
             if key not in states:
                 continue
             sc = scen[key]
-            same = (v, p, tau, tuple(sc.k), tuple(sc.K), tuple(sc.p), sc.robot,
+            same = (v, p, tau, w, tuple(sc.k), tuple(sc.K), tuple(sc.p), sc.robot,
                     sc.reference["v_r"], sc.reference.get("omega_r"))  # fmt: skip
             if same not in levels:  # one search per law and loop, shared by the cases
-                L = ClosedLoopLyapunov(v, sc, _a(sc, p), tau)
+                L = ClosedLoopLyapunov(v, sc, _a(sc, p), tau, w)
                 levels[same] = (L, L.levels(box, n, seed))
             L, found = levels[same]
             coef = _affine_fit(c, m)
@@ -451,14 +489,14 @@ def lyapunov_estimates(
                     fine = (fx, fy, fz)
                 out[key][fname] = {"level": lv, "inside": inside, "fine": fine}
                 est, sim = float(np.mean(inside)), float(np.mean(conv))
-                rows.append([c.name, v, p, tau, fname, lv.c, lv.limited_by, lv.flat, lv.n,
+                rows.append([c.name, v, p, tau, w, fname, lv.c, lv.limited_by, lv.flat, lv.n,
                              lv.violations,
                              est, sim, est / sim if sim > 0 else math.nan,
                              int(np.sum(inside & ~conv))])  # fmt: skip
     return out, rows
 
 
-LYAP_COLUMNS = ["case", "variant", "point", "tau_max", "function", "level", "limited_by", "flat",
+LYAP_COLUMNS = ["case", "variant", "point", *LIMIT_KEYS, "function", "level", "limited_by", "flat",
                 "samples", "violations", "estimate_fraction", "converged_fraction",
                 "ratio", "inside_not_converged"]  # fmt: skip
 
@@ -470,7 +508,7 @@ def _a(sc: Any, point: str) -> float:
     return 0.0 if point == "com" else float(sc.p[list(parameters(sc.robot)).index("d")])
 
 
-BOUNDARY_COLUMNS = ["case", "variant", "point", "tau_max", "x_axis", "y_axis", *EDGE_COLUMNS]
+BOUNDARY_COLUMNS = ["case", "variant", "point", *LIMIT_KEYS, "x_axis", "y_axis", *EDGE_COLUMNS]
 
 
 def _level_words(lv: Any) -> str:
@@ -489,7 +527,7 @@ def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tup
     classes = outcome_classes(data["outcome"])
     rows = roa_fractions(data, classes)
     _write_csv(
-        out / "roa_fractions.csv", ["case", "variant", "point", "tau_max", "runs", *classes], rows
+        out / "roa_fractions.csv", ["case", "variant", "point", *LIMIT_KEYS, "runs", *classes], rows
     )
     along0, _, phi0 = paper_start()
     cases = _map_cases(data, study)
@@ -503,26 +541,26 @@ def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tup
         png, panels = roa_outcome_map(c, study, out, lyap)
         figures += [png, roa_error_map(c, study, out)]
         for pn in panels:
-            edge_csv += [[c.name, pn.variant, pn.point, pn.tau_max, c.x, c.y, *r]
+            edge_csv += [[c.name, pn.variant, pn.point, *pn.limits, c.x, c.y, *r]
                          for r in edge_rows(pn.edges)]  # fmt: skip
         lookup = {(r[1], r[2], r[3]): r for r in rows if r[0] == c.name}
-        head = ["law", "point", "τ_max", "runs", *classes]
-        table = [[_law(r[1]), r[2], tau_label(r[3]), r[4], *(f"{x:.1%}" for x in r[5:])]
+        head = ["law", "point", "limits", "runs", *classes]
+        table = [[_law(r[1]), r[2], limit_words(r[3], r[4]), r[5], *(f"{x:.1%}" for x in r[6:])]
                  for r in rows if r[0] == c.name]  # fmt: skip
-        bnd = [[_law(pn.variant), pn.point, tau_label(pn.tau_max),
-                describe(pn.edges, [*c.data["outcome"][(c.data["variant"] == pn.variant)
-                         & (c.data["point"] == pn.point) & (c.data["tau_max"] == pn.tau_max)]],
-                         _short(c.x), _short(c.y))]
+        bnd = [[_law(pn.variant), pn.point, limit_words(*pn.limits),
+                describe(pn.edges, pn.classes, _short(c.x), _short(c.y))]
                for pn in panels]  # fmt: skip
         est = []
         for r in (dict(zip(LYAP_COLUMNS, row, strict=True)) for row in lyap_rows):
             if r["case"] == c.name:
-                lv = lyap[(r["case"], r["variant"], r["point"], r["tau_max"])][r["function"]]
-                est.append([_law(r["variant"]), r["point"], tau_label(r["tau_max"]),
+                key = (r["case"], r["variant"], r["point"], r["tau_max"], r["wheel_speed_max"])
+                lv = lyap[key][r["function"]]
+                est.append([_law(r["variant"]), r["point"],
+                            limit_words(r["tau_max"], r["wheel_speed_max"]),
                             r["function"], _level_words(lv["level"]),
                             f"{r['estimate_fraction']:.1%}", f"{r['converged_fraction']:.1%}",
                             r["ratio"], r["inside_not_converged"]])  # fmt: skip
-        n_grid = next(iter(lookup.values()))[4]
+        n_grid = next(iter(lookup.values()))[5]
         body += [
             f"## Outcome over the initial-error grid: {c.label}",
             "",
@@ -537,7 +575,7 @@ def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tup
             "spacing, i.e. the change lies between the two cells; every edge in "
             "`roa_boundaries.csv`):",
             "",
-            md_table(["law", "point", "τ_max", "boundary"], bnd),
+            md_table(["law", "point", "limits", "boundary"], bnd),
             "",
         ]
         if est:
@@ -547,13 +585,15 @@ def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tup
                 "map's slice), their share of the map against the simulated converged share "
                 "(`roa_lyapunov.csv`). W < c is the kinematic loop's estimate (z = 0): the "
                 "runs start with z = V₀ − V_c(e₀) ≠ 0, so a cell inside it need not converge; "
-                "W + ½zᵀM̄z < c is the real loop's, under the panel's torque limit:",
+                "W + ½zᵀM̄z < c is the real loop's, under the panel's torque limit and, "
+                "under a wheel speed limit ω_max, the torque the motors' envelope applies "
+                "(its rate along the loop under both limits):",
                 "",
                 md_table(
                     [
                         "law",
                         "point",
-                        "τ_max",
+                        "limits",
                         "function",
                         "level c",
                         "estimate (map share)",
@@ -605,6 +645,20 @@ def _short(col: str) -> str:
 # --------------------------------------------------------------------------------------
 # torque
 # --------------------------------------------------------------------------------------
+def gain_factors(data: Data, m: np.ndarray) -> str:
+    """The range of the runs ``m``'s gains as factors of the paper's: ``1/4 … 4``."""
+    from wmr_sym.run.sim import prepare
+
+    f = np.concatenate([data[k][m] / v for k, v in prepare("paper").gains.items()])
+    if not f.size:
+        return "1"
+
+    def word(x: float) -> str:
+        return f"{x:.3g}" if x >= 1 else f"1/{1 / x:.3g}"
+
+    return f"{word(float(np.min(f)))} … {word(float(np.max(f)))}"
+
+
 def _is_paper_gains(data, m) -> np.ndarray:
     from wmr_sym.run.sim import prepare
 
@@ -626,7 +680,8 @@ def torque_report(
     fig, axes = figure(
         3,
         len(points),
-        "Tracking error and peak torque against the torque limit (paper gains)",
+        "Tracking error and peak torque against the torque limit (paper gains, Section V "
+        f"start, t_final {study.doc['sweep']['overrides']['t_final']:g} s)",
         (5.2 * len(points), 9.0),
     )
     what = (
@@ -693,13 +748,15 @@ def torque_report(
     tau_bnd, tau_csv = line_boundaries(data, lim & (data["tau_max"] > 0), "tau_max", "τ_max (N·m)")
     _write_csv(out / "torque_boundaries.csv", LINE_BOUNDARY_COLUMNS, tau_csv)
     lyap_md = torque_lyapunov(study, out)
+    wheel_md, wheel_png = torque_wheel(data, study, out)
+    figures += wheel_png
     # gains trade-off
     gm = data["case"] == "gains"
     fig, axes = figure(
         1,
         1,
         "Gains trade-off: peak torque against RMS position error "
-        "(paper gains × {1/4 … 4}, no limit)",
+        f"(paper gains × {{{gain_factors(data, gm)}}}, no limit, Section V start)",
         (7.5, 5.2),
     )
     ax = axes[0, 0]
@@ -735,7 +792,7 @@ def torque_report(
         color="gray",
         linestyle="-.",
         linewidth=0.8,
-        label=f"{study.get('limit', 20.0):g} N·m",
+        label=f"the laws table's torque limit, {study.get('limit', 20.0):g} N·m",
     )
     ax.set_xscale("log")
     ax.set_yscale("log")
@@ -785,6 +842,7 @@ def torque_report(
         "",
         md_table(["law", "point", "boundary"], tau_bnd),
         "",
+        *wheel_md,
         *lyap_md,
         "## Gains trade-off",
         "",
@@ -807,6 +865,85 @@ def torque_report(
     if laws.is_file():
         body += laws_markdown(laws, study, info)
     return "\n".join(body), figures
+
+
+def torque_wheel(data: Data, study: Study, out: Path) -> tuple[list[str], list[Path]]:
+    """Case ``wheel``: final and RMS position error against the wheel speed limit (paper
+    gains, Section V's start, under the case's torque limit), the no-limit value of each
+    law as a horizontal line, the reference's own largest wheel speed marked; where the
+    class changes along the limit (``torque_wheel_boundaries.csv``). Markdown lines and
+    the figure (none when the study has no such case)."""
+    wm = data["case"] == "wheel"
+    if not wm.any():
+        return [], []
+    points = list(dict.fromkeys(data["point"][wm].tolist()))
+    variants = list(dict.fromkeys(data["variant"][wm].tolist()))
+    taus = sorted(set(data["tau_max"][wm].tolist()))
+    need = reference_wheel_speed(study)
+    fig, axes = figure(2, len(points), "Tracking error against the wheel speed limit ω_max "
+                       f"(paper gains, Section V start, τ_max {', '.join(map(tau_label, taus))})",
+                       (5.2 * len(points), 6.8))  # fmt: skip
+    what = (("error_final", "final position error |e_xy|(t_f) (m)"),
+            ("error_rms", "RMS position error (m)"))  # fmt: skip
+    for j, p in enumerate(points):
+        for v in variants:
+            m = wm & (data["point"] == p) & (data["variant"] == v)
+            w = data["wheel_speed_max"][m]
+            order = np.argsort(w)
+            lim = w[order] > 0
+            for i, (col, ylabel) in enumerate(what):
+                ax, y = axes[i, j], data[col][m][order]
+                ax.plot(w[order][lim], y[lim], label=_law(v), **LAW_LINE[v])
+                if (~lim).any():
+                    ax.axhline(y[~lim][0], color=LAW_COLOR[v], linestyle=LAW_LINE[v]["linestyle"],
+                               linewidth=0.9, alpha=0.7)  # fmt: skip
+                ax.set_yscale("log")
+                ax.set_ylabel(ylabel)
+                ax.set_title(f"tracking {POINT_LABEL.get(p, p)}", fontsize=9)
+                ax.set_xlabel("wheel speed limit ω_max (rad/s)")
+    for ax in axes.flat:
+        ax.axvline(need, color="gray", linestyle="--", linewidth=0.9)
+        ax.set_xscale("log")
+    for ax in axes[0]:  # converged needs every |error| below tol
+        ax.axhline(study.tol, color="gray", linestyle=":", linewidth=0.8)
+    axes[0, 0].plot([], [], color="gray", linestyle="--",
+                    label=f"the reference's largest wheel speed, {need:.4g} rad/s")
+    axes[0, 0].plot([], [], color="k", linewidth=0.9, label="no wheel limit (law's colour)")
+    axes[0, 0].plot([], [], color="gray", linestyle=":", label=f"tol {study.tol:g} m")
+    seen: dict[str, Any] = {}
+    for ax in axes.flat:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            seen.setdefault(lab, h)
+    fig.legend(list(seen.values()), list(seen), loc="outside lower center", ncol=3, fontsize=8)
+    png = save(fig, out / "torque_wheel.png")  # fmt: skip
+    md, rows = line_boundaries(data, wm & (data["wheel_speed_max"] > 0), "wheel_speed_max",
+                               "ω_max (rad/s)")  # fmt: skip
+    _write_csv(out / "torque_wheel_boundaries.csv", LINE_BOUNDARY_COLUMNS, rows)
+    return [
+        f"## Where the outcome changes along the wheel speed limit (τ_max "
+        f"{', '.join(map(tau_label, taus))}; the reference's outer wheel turns at "
+        f"{need:.4g} rad/s)",
+        "",
+        "Between neighbouring limits of the grid (± half their spacing; no limit left out; "
+        "every edge in `torque_wheel_boundaries.csv`):",
+        "",
+        md_table(["law", "point", "boundary"], md),
+        "",
+        "![error against the wheel speed limit](torque_wheel.png)",
+        "",
+    ], [png]
+
+
+def reference_wheel_speed(study: Study) -> float:
+    """The largest wheel speed (rad/s) the paper scenario's reference needs: its (v_r,
+    omega_r) through derive's ``wheel_speeds`` of the study's robot."""
+    from wmr_sym.loop.controllers.base import generated
+    from wmr_sym.run.sim import prepare
+
+    sc = prepare("paper").with_robots(study.robot, study.plant_robot)
+    V_r = [float(sc.reference["v_r"]), float(sc.reference.get("omega_r", 0.0))]
+    W = generated("wheel_speeds", sc.robot)(V=V_r, p=list(sc.p))["W"]
+    return float(np.max(np.abs(np.asarray(W))))
 
 
 def limits_label(tau: float, wheel: float) -> str:
@@ -834,21 +971,51 @@ def nmpc_timing_line(t: dict[str, Any]) -> str:
 
 def torque_lyapunov(study: Study, out: Path) -> list[str]:
     """The level c of W + ½zᵀM̄z (the real loop's Lyapunov estimate) against the torque
-    limit, per law with W and tracked point of the ``limit`` case, the box around Section
-    V's start state; whether that start lies inside ({Wc < c}). Markdown lines; the
-    numbers in ``torque_lyapunov.csv``."""
+    limit (case ``limit``) and against the wheel speed limit (case ``wheel``), per law with
+    W and tracked point, the box around Section V's start state; whether that start lies
+    inside ({Wc < c}). Markdown lines; the numbers in ``torque_lyapunov.csv``."""
+    n, seed = int(study.get("lyapunov_samples", 4000)), int(study.doc["sweep"].get("seed", 0))
+    md, rows = [], []
+    for case, what in (("limit", "the torque limit"), ("wheel", "the wheel speed limit")):
+        head, cells, mine = _lyapunov_line(study, case, n, seed)
+        if not cells:
+            continue
+        rows += mine
+        inside = sum(r[-1] for r in mine)
+        verdict = ("so the simulation's convergence from it is not certified by this function"
+                   if inside == 0 else "where it does, this function certifies the convergence "
+                   "from it")  # fmt: skip
+        md += [
+            f"## Lyapunov estimate against {what}",
+            "",
+            "The level c of W + ½zᵀM̄z inside which its rate along the real loop (torque "
+            "saturated at τ_max; under a wheel speed limit ω_max, the torque the motors' "
+            "envelope applies) is < 0, by the same seeded search as the `roa` study in a box "
+            "around Section V's start ('none': the rate rises arbitrarily near e = 0; '≥': "
+            "the level set fills the box). Section V's start (robot at rest, so "
+            f"z₀ = −V_c(e₀)) lies inside in {inside} of {len(mine)} cases: {verdict}.",
+            "",
+            md_table(["law", "point", *head, "W + ½zᵀM̄z at the start"], cells),
+            "",
+        ]
+    _write_csv(out / "torque_lyapunov.csv",
+               ["case", "variant", "point", "tau_max", "wheel_speed_max", "level", "limited_by",
+                "Wc_start", "start_inside"], rows)  # fmt: skip
+    return md
+
+
+def _lyapunov_line(study: Study, case: str, n: int, seed: int):
+    """(column heads, Markdown rows, CSV rows) of :func:`torque_lyapunov` for one case: the
+    level of W + ½zᵀM̄z per law x point (rows) at each of the case's limits (columns)."""
     from wmr_sym.run.sweep import plan
     from wmr_sym.studies.lyapunov import LYAPUNOV_LAWS, Box, ClosedLoopLyapunov, initial_state
 
     firsts = {}
     for st in study.structures:
-        if st.case == "limit" and st.variant in LYAPUNOV_LAWS:
+        if st.case == case and st.variant in LYAPUNOV_LAWS:
             firsts.setdefault((st.variant, st.point), st)
-    if not firsts:
-        return []
-    taus = sorted({st.tau_max for st in study.structures if st.case == "limit"},
-                  key=lambda t: (t == 0, t))  # fmt: skip
-    n, seed = int(study.get("lyapunov_samples", 4000)), int(study.doc["sweep"].get("seed", 0))
+    limits = sorted({(st.tau_max, st.wheel_speed_max) for st in study.structures
+                     if st.case == case}, key=lambda t: (t[1] == 0, t[1], t[0] == 0, t[0]))  # fmt: skip
     md, rows = [], []
     for (v, p), st in firsts.items():
         sc = plan(st.spec).scenario
@@ -858,34 +1025,17 @@ def torque_lyapunov(study: Study, out: Path) -> list[str]:
         h = np.maximum(1.05 * np.abs(x0[0]), 1.0)
         box = Box(float(max(h[0], h[1])), float(h[3]), float(h[4]))
         cells = []
-        for tau in taus:
-            L = ClosedLoopLyapunov(v, sc, a, tau)
+        for tau, wheel in limits:
+            L = ClosedLoopLyapunov(v, sc, a, tau, wheel)
             lv = L.levels(box, n, seed, which=("Wc",))["Wc"]
             wc0 = float(L(x0)["Wc"][0])
-            rows.append([v, p, tau, lv.c, lv.limited_by, wc0, wc0 < lv.c])
+            rows.append([case, v, p, tau, wheel, lv.c, lv.limited_by, wc0, wc0 < lv.c])
             cells.append("none" if lv.limited_by == "origin" else
                          f"≥ {lv.c:.3g}" if lv.limited_by == "box" else f"{lv.c:.3g}")  # fmt: skip
-        md.append([_law(v), p, *cells, f"{rows[-1][5]:.4g}"])
-    _write_csv(out / "torque_lyapunov.csv",
-               ["variant", "point", "tau_max", "level", "limited_by", "Wc_start", "start_inside"],
-               rows)  # fmt: skip
-    inside = sum(r[6] for r in rows)
-    return [
-        "## Lyapunov estimate against the torque limit",
-        "",
-        "The level c of W + ½zᵀM̄z inside which its rate along the real loop (torque saturated "
-        "at τ_max) is < 0, by the same seeded search as the `roa` study in a box around "
-        "Section V's start ('none': the rate rises arbitrarily near e = 0; '≥': the level "
-        "set fills the box). Section V's start (robot at rest, so z₀ = −V_c(e₀)) lies inside "
-        f"in {inside} of {len(rows)} cases: the simulation's convergence from it is not "
-        "certified by this function.",
-        "",
-        md_table(
-            ["law", "point", *(f"c, τ_max {tau_label(t)}" for t in taus), "W + ½zᵀM̄z at the start"],
-            md,
-        ),  # fmt: skip
-        "",
-    ]
+        md.append([_law(v), p, *cells, f"{rows[-1][7]:.4g}"])
+    none = ", no wheel limit" if case == "wheel" else ""
+    head = [f"c, {limit_words(t, w)}" + ("" if w else none) for t, w in limits]
+    return head, md, rows
 
 
 def laws_markdown(path: Path, study: Study, info: dict[str, Any] | None = None) -> list[str]:

@@ -7,7 +7,11 @@ df/dt < 0, found by seeded sampling (:func:`largest_level`):
 * ``W``: W(e) of (15) along the kinematic loop (V = V_c, z = 0): the paper's argument for
   (14);
 * ``Wc``: W + 1/2 z^T Mbar z of (15) + (20) along the real loop V = V_c + z under the
-  applied torque, saturated at the panel's ``tau_max`` (the state is (e, z), 5-D).
+  applied torque, saturated at the panel's ``tau_max`` (the state is (e, z), 5-D), and
+  under a wheel speed limit ``wheel_speed_max`` the torque the plant's motors apply
+  instead (their torque-speed envelope, :func:`wmr_sym.loop.closed_loop.plant_dynamics`):
+  the rate is the real loop's under both limits, so a level set on which it is < 0 is
+  invariant and attracted under them.
 
 Every expression is derive's, read from ``generated/`` (``lyapunov``, ``lyapunov_rate``,
 ``kinematic_control``, the law, ``tracking_error``, ``tracked_point``); nothing here is
@@ -23,6 +27,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from wmr_sym.loop.closed_loop import inverse_limit, plant_dynamics
 from wmr_sym.loop.controllers import controller
 from wmr_sym.loop.controllers.base import generated
 
@@ -154,10 +159,13 @@ class ClosedLoopLyapunov:
     the state (e, z) at the reference's constant V_r (the unicycle of the scenario).
 
     ``sc``: the prepared scenario (its params, gains, reference); ``a``: the tracked point,
-    m ahead of C_c (0: C_c, d: the axle); ``tau_max``: N m per wheel, 0 = none.
+    m ahead of C_c (0: C_c, d: the axle); ``tau_max``: N m per wheel, 0 = none;
+    ``wheel_speed_max``: rad/s per wheel, 0 = none (the plant is the controller's model).
     """
 
-    def __init__(self, variant: str, sc: Any, a: float, tau_max: float) -> None:
+    def __init__(
+        self, variant: str, sc: Any, a: float, tau_max: float, wheel_speed_max: float = 0.0
+    ) -> None:
         if variant not in LYAPUNOV_LAWS:
             raise ValueError(
                 f"variant = {variant!r}: no Lyapunov function (one of {LYAPUNOV_LAWS})"
@@ -176,6 +184,8 @@ class ClosedLoopLyapunov:
         )["tau"]  # fmt: skip
         if tau_max > 0:
             tau = ca.fmin(ca.fmax(tau, -tau_max), tau_max)
+        if wheel_speed_max > 0:  # the torque the motors' envelope applies (C_c's velocity V)
+            tau = plant_dynamics(robot, q, V, tau, ca.DM(p), inverse_limit(wheel_speed_max))[1]
         lyap = generated("lyapunov", robot)(e=e, z=z, q=q, k=k, p=p)
         rate = generated("lyapunov_rate", robot)(
             e=e, z=z, tau=tau, q=q, V_r=V_r, Vdot_r=ca.DM.zeros(2), k=k, p=p, a=a
@@ -195,6 +205,7 @@ class ClosedLoopLyapunov:
         # W's rate on the kinematic loop does not depend on z: its Hessian there is e's
         self.origin_flat = {"W": flat_near_origin(h_w), "Wc": flat_near_origin(h_c)}
         self.variant, self.a, self.tau_max = variant, a, tau_max
+        self.wheel_speed_max = wheel_speed_max
 
     def __call__(self, states: np.ndarray) -> dict[str, np.ndarray]:
         """W, Wc, Wdot, Wcdot at states (N, 5) = (e_x, e_y, e_phi, z_v, z_omega)."""

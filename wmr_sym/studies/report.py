@@ -102,7 +102,7 @@ def _fraction_lines(data: dict[str, np.ndarray], study) -> list[str]:
     draws per grid point) final and RMS errors and peak torque as mean ± 95 % CI."""
     from wmr_sym.studies.spec import md_table
 
-    keys = ("case", "variant", "point", "tau_max")
+    keys = ("case", "variant", "point", "tau_max", "wheel_speed_max")
     rows, mc = [], []
     draws = {st.case: st.spec.runs for st in study.structures}
     for combo, m in groups(data, keys):
@@ -118,7 +118,7 @@ def _fraction_lines(data: dict[str, np.ndarray], study) -> list[str]:
                 for c in ("error_final", "error_rms", "peak_tau")
             ])  # fmt: skip
     out = ["Outcome fractions (95 % Wilson score intervals) of the sweeps with more than one run:",
-           "", md_table([*keys, "runs", *OUTCOMES], [r for r in rows if r[4] > 1]), ""]  # fmt: skip
+           "", md_table([*keys, "runs", *OUTCOMES], [r for r in rows if r[len(keys)] > 1]), ""]  # fmt: skip
     if mc:
         out += ["Monte-Carlo sweeps: mean ± half-width of the 95 % confidence interval "
                 "(Student's t):", "",

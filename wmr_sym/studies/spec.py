@@ -2,7 +2,7 @@
 
 A study is a TOML file in this folder (``roa``, ``torque``, ``mismatch``): a sweep spec
 (``[sweep]``, the format of docs/sweep-format.md), the structures it runs over
-(``variants`` x ``points`` x ``tau_max``) and named cases (``[case.NAME]``, each a partial
+(``variants`` x ``points`` x ``tau_max`` x ``wheel_speed_max``) and named cases (``[case.NAME]``, each a partial
 sweep spec merged onto ``[sweep]``, which may narrow the structures); ``[small]`` is
 merged onto the whole file by ``--small`` (a coarse grid). :func:`load_study` reads and
 checks one (the outcome classes are :mod:`wmr_sym.run.outcome`'s);
@@ -23,12 +23,13 @@ from wmr_sym.run.outcome import DEFAULT_DIVERGED_ERROR, OUTCOMES  # noqa: F401 (
 from wmr_sym.run.sweep import SweepSpec, parse_spec
 
 STUDY_NAMES = ("roa", "torque", "mismatch")
-#: what the study-level keys mean (a case may set the first four for itself)
+#: what the study-level keys mean (a case may set the first five for itself)
 STUDY_KEYS = {
     "label": "the case's name in figures and tables",
     "variants": "control laws",
     "points": "tracked points",
     "tau_max": "per-wheel torque limits, N m (0 = none)",
+    "wheel_speed_max": "per-wheel speed limits, rad/s (sim.wheel_speed_max; 0 = none)",
     "title": "the study's title",
     "diverged_error": "m: a final position error above it is diverged",
     "limit": "N m: the torque limit of the laws x criteria table and of the NMPC rows",
@@ -64,7 +65,8 @@ def study_dir() -> Path:
 
 @dataclass(frozen=True)
 class Structure:
-    """One sweep of a study: a case at one variant, tracked point and torque limit."""
+    """One sweep of a study: a case at one variant, tracked point, torque limit and wheel
+    speed limit."""
 
     case: str
     label: str
@@ -72,6 +74,7 @@ class Structure:
     point: str
     tau_max: float  # N m, 0 = none
     spec: SweepSpec
+    wheel_speed_max: float = 0.0  # rad/s, 0 = none
 
 
 @dataclass(frozen=True)
@@ -128,6 +131,14 @@ def check_name(name: str) -> str:
     return name
 
 
+def _limits(case: dict[str, Any], doc: dict[str, Any]) -> list[tuple[float, float]]:
+    """The (tau_max, wheel_speed_max) pairs a case runs at: every torque limit x every wheel
+    speed limit of the case (else of the study; default [0]: none)."""
+    taus = case.get("tau_max", doc.get("tau_max", [0.0]))
+    wheels = case.get("wheel_speed_max", doc.get("wheel_speed_max", [0.0]))
+    return [(float(t), float(w)) for t in taus for w in wheels]
+
+
 def load_study(name: str, small: bool = False) -> Study:
     """The built-in study ``name`` (``roa``, ``torque``, ``mismatch``), ``--small`` applied."""
     from wmr_sym.loop.scenario import read_toml
@@ -152,11 +163,13 @@ def load_study(name: str, small: bool = False) -> Study:
         spec = parse_spec(sweep_doc, f"{source}: case.{cname}", name=f"{name}-{cname}")
         for variant in case.get("variants", doc.get("variants", ["kanayama"])):
             for point in case.get("points", doc.get("points", ["com"])):
-                for tau in case.get("tau_max", doc.get("tau_max", [0.0])):
-                    overrides = {**spec.overrides, "tau_max": float(tau)}
+                for tau, wheel in _limits(case, doc):
+                    overrides = {**spec.overrides, "tau_max": tau}
+                    if wheel:
+                        overrides["wheel_speed_max"] = wheel
                     s = replace(spec, variant=variant, point=point, overrides=overrides)
                     label = str(case.get("label", cname))
-                    structures.append(Structure(cname, label, variant, point, float(tau), s))
+                    structures.append(Structure(cname, label, variant, point, tau, s, wheel))
     return Study(name, small, doc, tuple(structures), source)
 
 

@@ -107,19 +107,31 @@ def study_columns(
 
 def rerun_kwargs(cols: dict[str, np.ndarray], i: int, st: Structure) -> dict[str, Any]:
     """The keyword arguments of :func:`wmr_sym.simulate` that reproduce row ``i`` of a
-    sweep chunk (``scenario``, ``variant``, ``point``, ``tau_max`` and every override: the
-    spec's, the initial state, the gains and the plant's parameters that the row draws;
-    ``robot``/``plant_robot`` when the study runs on other robots: see :func:`rerun`)."""
-    kw: dict[str, Any] = {"scenario": str(st.spec.base), "variant": st.variant,
-                          "point": st.point, "tau_max": float(st.tau_max)}  # fmt: skip
-    kw.update({k: v for k, v in dict(st.spec.overrides).items() if k != "tau_max"})
-    kw.update({f"initial.{k}": float(cols[k][i]) for k in SECTION_FIELDS["initial"]})
-    kw.update({f"gains.{k}": float(cols[k][i]) for k in SECTION_FIELDS["gains"]})
+    sweep chunk (:func:`case_kwargs` of its case: the spec's overrides, the initial state,
+    the gains and the plant's parameters that the row draws)."""
+    over = dict(st.spec.overrides)
+    over.update({f"initial.{k}": float(cols[k][i]) for k in SECTION_FIELDS["initial"]})
+    over.update({f"gains.{k}": float(cols[k][i]) for k in SECTION_FIELDS["gains"]})
     mismatch = {f.name for f in st.spec.fields if f.section == "mismatch"}
-    kw.update({f"plant.{k}": float(cols[f"plant_{k}"][i]) for k in sorted(mismatch)})
-    for k in ("robot", "plant_robot"):
-        if getattr(st.spec, k, None) is not None:
-            kw[k] = str(getattr(st.spec, k))
+    over.update({f"plant.{k}": float(cols[f"plant_{k}"][i]) for k in sorted(mismatch)})
+    case = {"scenario": st.spec.base, "variant": st.variant, "point": st.point,
+            "tau_max": st.tau_max, "overrides": over,
+            "robot": getattr(st.spec, "robot", None),
+            "plant_robot": getattr(st.spec, "plant_robot", None)}  # fmt: skip
+    return case_kwargs(case)
+
+
+def case_kwargs(case: dict[str, Any]) -> dict[str, Any]:
+    """The keyword arguments of :func:`wmr_sym.simulate` (a row's ``rerun``, as JSON) of a
+    :func:`simulate_case` case: ``scenario``, ``variant``, ``point``, ``tau_max``,
+    ``wheel_speed_max`` when the case sets it, every override, and ``robot`` /
+    ``plant_robot`` when set (:func:`rerun` runs it; :func:`_case_of` is its inverse)."""
+    kw: dict[str, Any] = {"scenario": str(case["scenario"]), "variant": case["variant"],
+                          "point": case["point"], "tau_max": float(case["tau_max"])}  # fmt: skip
+    if "wheel_speed_max" in case:
+        kw["wheel_speed_max"] = float(case["wheel_speed_max"])
+    kw.update({k: v for k, v in dict(case.get("overrides", {})).items() if k != "tau_max"})
+    kw.update({k: str(case[k]) for k in ("robot", "plant_robot") if case.get(k) is not None})
     return kw
 
 
@@ -159,7 +171,9 @@ def confirm_runs(
 
     - every run the batch flags diverged or over its error tolerance is run again and its
       metrics replaced (``checked`` = True; ``batch_outcome`` keeps what the batch said):
-      the runs where the batch's fixed steps had to be refined most;
+      the runs where the batch's fixed steps had to be refined most; sampled finer than
+      the output grid only when a wheel's peak torque is not pinned at the limit
+      (:func:`simulate_case`'s ``dense = "auto"``);
     - a random share ``CVODES_SHARE`` of the others (at least one per chunk, seeded by
       ``seed``) is run again at abstol = reltol = ``CVODES_TOL`` and its metrics kept
       beside the batch's, as ``cvodes_*`` columns (NaN elsewhere), for the summary's
@@ -174,7 +188,7 @@ def confirm_runs(
     out["rerun"] = np.array([json.dumps(k, sort_keys=True) for k in kws], dtype=object)
     redo = np.flatnonzero(np.asarray(cols["diverged"], bool) | ~np.asarray(cols["accurate"], bool))
     for i in redo:
-        row = simulate_case(_case_of(kws[i], band, study.tol))
+        row = simulate_case(_case_of(kws[i], band, study.tol) | {"dense": "auto"})
         for k in _ROW_KEYS:
             if k in row:
                 out[k][i] = row[k]
@@ -368,14 +382,19 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
     under the batch's column names, its outcome (:func:`wmr_sym.run.outcome.classify_trajectory`
     at ``tol`` on the output grid), its settling time (s), its peak wheel speed max |omega_R|,
     |omega_L| (rad/s), its compute per control step (s), and for the NMPC its solve times
-    against its sampling period (``solve_ms_*``, ``period_ms``, ``missed``, ``solves``). The
-    run is sampled ``DENSE`` times finer than its output grid, its first ``HEAD_S`` again at
-    1e4 points (not the NMPC's): the peak torque and the settling time are the continuous
+    against its sampling period (``solve_ms_*``, ``period_ms``, ``missed``, ``solves``).
+
+    The run is sampled ``DENSE`` times finer than its output grid, its first ``HEAD_S`` again
+    at 1e4 points (not the NMPC's): the peak torque and the settling time are the continuous
     solution's (a peak of the start-up, within a millisecond, is missed by a 1 ms grid:
     241.0 against 243.96 N m on one gains row), the RMS error is the output grid's as in the
-    batch. Runs in a worker process for the NMPC."""
-    from wmr_sym.run.sim import prepare, simulate
-
+    batch. ``dense = "auto"``: first on the output grid alone, and finer only when a wheel's
+    peak torque there is below ``tau_max`` (pinned at the limit on both wheels, the peak
+    is the continuous solution's: the applied torque never exceeds it; the settling time
+    then comes from the output grid, interpolated (no wheel speed limit: its envelope's
+    braking may apply more than tau_max): on the 665 rows `roa --small` redid
+    this way it differed from the dense run's by at most 1.5e-4, relative). Runs in a
+    worker process for the NMPC."""
     kw = {
         "tau_max": float(case["tau_max"]),
         "wheel_speed_max": float(case.get("wheel_speed_max", 0.0)),
@@ -384,23 +403,16 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
     t0 = time.perf_counter()
     scenario = case_scenario(case)
     tol = float(case.get("tol", 1e-3))
-    fine = 1 if case["variant"] == "nmpc" else DENSE
+    dense = case.get("dense", True)
+    fine = 1 if case["variant"] == "nmpc" or dense == "auto" else DENSE
     try:
-        if fine > 1:  # the continuous solution between output times: DENSE x finer
-            sim = prepare(scenario, case["variant"], case["point"], dict(kw)).sim
-            kw["dt"] = float(sim["dt"]) / fine
-        res = simulate(scenario, variant=case["variant"], point=case["point"], **kw)
-        e = res.e.copy()
-        e[:, 2] = np.angle(np.exp(1j * e[:, 2]))
+        res, e, peak = _sampled(scenario, case, kw, fine)
+        if dense == "auto" and not _pinned(peak, kw["tau_max"], kw["wheel_speed_max"]):
+            fine = DENSE
+            res, e, peak = _sampled(scenario, case, kw, fine)
         grid = slice(None, None, fine)  # the output grid: RMS error and outcome
         fe, rms = e[-1], np.sqrt(np.mean(e[grid] ** 2, axis=0))
-        peak = np.max(np.abs(res.tau), axis=0)
         peak_wheel = float(np.max(np.abs(res.wheel_speeds)))
-        if fine > 1:  # the start-up transient (peaks within a millisecond): 1e4 samples
-            head = dict(kw, t_final=min(HEAD_S, float(res.t[-1])))
-            head["dt"] = head["t_final"] / 1e4
-            early = simulate(scenario, variant=case["variant"], point=case["point"], **head)
-            peak = np.fmax(peak, np.max(np.abs(early.tau), axis=0))
         diverged = False
         band = float(case.get("band", 0.01))
         settle = outcome.settling_time(res.t, np.hypot(e[:, 0], e[:, 1]), band)
@@ -443,6 +455,35 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
         "wall_s": wall,
         **_solve_times(settings),
     }
+
+
+def _pinned(peak: np.ndarray, tau_max: float, wheel_speed_max: float) -> bool:
+    """True when both wheels' peak torque is at the torque limit and nothing but the
+    saturation shapes the applied torque (no wheel speed limit): the peak is then exact."""
+    return bool(tau_max > 0 and not wheel_speed_max and np.all(peak >= tau_max))
+
+
+def _sampled(scenario: Any, case: dict[str, Any], kw: dict[str, Any], fine: int):
+    """(SimResult, e with phi~ wrapped, peak |tau| per wheel) of a case's run sampled
+    ``fine`` times finer than its output grid; fine > 1: its first ``HEAD_S`` at 1e4
+    samples too, for the peak torque of the start-up."""
+    from wmr_sym.run.sim import prepare, simulate
+
+    run = dict(kw)
+    if fine > 1:
+        run["dt"] = (
+            float(prepare(scenario, case["variant"], case["point"], dict(kw)).sim["dt"]) / fine
+        )
+    res = simulate(scenario, variant=case["variant"], point=case["point"], **run)
+    e = res.e.copy()
+    e[:, 2] = np.angle(np.exp(1j * e[:, 2]))
+    peak = np.max(np.abs(res.tau), axis=0)
+    if fine > 1:  # the start-up transient (peaks within a millisecond): 1e4 samples
+        head = dict(kw, t_final=min(HEAD_S, float(res.t[-1])))
+        head["dt"] = head["t_final"] / 1e4
+        early = simulate(scenario, variant=case["variant"], point=case["point"], **head)
+        peak = np.fmax(peak, np.max(np.abs(early.tau), axis=0))
+    return res, e, peak
 
 
 def _solve_times(settings: dict[str, Any]) -> dict[str, float]:
@@ -565,18 +606,7 @@ def _extra_rows(study: Study) -> tuple[dict[str, np.ndarray] | None, dict[str, A
             name, c["scenario"], "nmpc", c["point"], c["tau_max"], study.structures[0].spec
         )
         cols = {k: np.atleast_1d(v) for k, v in r.items() if k in _ROW_KEYS}
-        kw = (
-            {
-                "scenario": c["scenario"],
-                "variant": "nmpc",
-                "point": c["point"],
-                "tau_max": c["tau_max"],
-                "wheel_speed_max": c["wheel_speed_max"],
-            }
-            | {k: c[k] for k in ("robot", "plant_robot") if k in c}
-            | c.get("overrides", {})
-        )
-        cols["rerun"] = np.array([json.dumps(kw, sort_keys=True)], dtype=object)  # fmt: skip
+        cols["rerun"] = np.array([json.dumps(case_kwargs(c), sort_keys=True)], dtype=object)
         cols.update(run=np.array([int(inputs.get("run", 0))]), diverged=np.array([r["diverged"]]))
         for k in SECTION_FIELDS["initial"]:
             cols[k] = np.array([inputs.get(k, sc.initial[k])])
