@@ -906,8 +906,13 @@ def torque_wheel(data: Data, study: Study, out: Path) -> tuple[list[str], list[P
         ax.set_xscale("log")
     for ax in axes[0]:  # converged needs every |error| below tol
         ax.axhline(study.tol, color="gray", linestyle=":", linewidth=0.8)
-    axes[0, 0].plot([], [], color="gray", linestyle="--",
-                    label=f"the reference's largest wheel speed, {need:.4g} rad/s")
+    axes[0, 0].plot(
+        [],
+        [],
+        color="gray",
+        linestyle="--",
+        label=f"the reference's largest wheel speed, {need:.4g} rad/s",
+    )
     axes[0, 0].plot([], [], color="k", linewidth=0.9, label="no wheel limit (law's colour)")
     axes[0, 0].plot([], [], color="gray", linestyle=":", label=f"tol {study.tol:g} m")
     seen: dict[str, Any] = {}
