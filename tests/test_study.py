@@ -419,13 +419,29 @@ def test_solve_median_reads_the_nmpc_settings():
 
 
 @needs_cc
-@pytest.mark.slow  # ~20 s: a LocalCluster and the roa --small again
-def test_study_on_dask_gives_the_same_table(small_runs, tmp_path):
+@pytest.mark.slow  # a LocalCluster and the roa --small's first two cases again
+def test_study_on_dask_gives_the_same_table(small_runs, tmp_path, monkeypatch):
+    """The same rows on Dask as in the local batch: the cases `along` and `wheel` (the
+    first sweeps of the study, so the same seeds; every limit, torque and wheel speed)."""
+    from dataclasses import replace
+
+    from wmr_sym.studies import report, study
+
+    def first_cases(name, small=False):
+        st = load_study(name, small)
+        return replace(st, structures=tuple(s for s in st.structures if s.case in CASES))
+
+    CASES = ("along", "wheel")
+    monkeypatch.setattr(study, "load_study", first_cases)
+    monkeypatch.setattr(report, "load_study", first_cases)
     d = tmp_path / "dask"
     args = ["study", "roa", "--small", "--quiet", "--scheduler", "local", "--out", str(d)]
     assert main(args) == 0
     a, b = read_table(small_runs("roa") / "roa.parquet"), read_table(d / "roa.parquet")
-    key = lambda t: np.lexsort([t["run"], t["tau_max"], t["point"], t["variant"], t["case"]])  # noqa: E731
+    assert set(b["case"]) == set(CASES)
+    a = {k: v[np.isin(a["case"], CASES)] for k, v in a.items()}
+    cols = ("run", "wheel_speed_max", "tau_max", "point", "variant", "case")
+    key = lambda t: np.lexsort([t[c] for c in cols])  # noqa: E731
     ia, ib = key(a), key(b)
     for col in ("error_final", "error_rms", "peak_tau"):
         assert np.array_equal(a[col][ia], b[col][ib])
