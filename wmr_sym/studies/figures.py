@@ -755,7 +755,7 @@ def torque_report(
     fig, axes = figure(
         1,
         1,
-        "Gains trade-off: peak torque against RMS position error "
+        "Gains trade-off: peak torque against RMS position error\n"
         f"(paper gains × {{{gain_factors(data, gm)}}}, no limit, Section V start)",
         (7.5, 5.2),
     )
@@ -901,9 +901,12 @@ def torque_wheel(data: Data, study: Study, out: Path) -> tuple[list[str], list[P
                 ax.set_ylabel(ylabel)
                 ax.set_title(f"tracking {POINT_LABEL.get(p, p)}", fontsize=9)
                 ax.set_xlabel("wheel speed limit ω_max (rad/s)")
+    ticks = sorted(w for w in set(data["wheel_speed_max"][wm].tolist()) if w > 0)
     for ax in axes.flat:
         ax.axvline(need, color="gray", linestyle="--", linewidth=0.9)
         ax.set_xscale("log")
+        ax.set_xticks(ticks, [f"{w:g}" for w in ticks], minor=False, fontsize=7)
+        ax.set_xticks([], minor=True)
     for ax in axes[0]:  # converged needs every |error| below tol
         ax.axhline(study.tol, color="gray", linestyle=":", linewidth=0.8)
     axes[0, 0].plot(
@@ -1127,8 +1130,10 @@ def mismatch_report(
     fig, axes = figure(
         2,
         len(points),
-        "Model mismatch: the controller (Table I model) on other plants",
-        (6.5 * len(points), 7.5),
+        "Model mismatch: the controllers (Table I model) on other plants; the laws "
+        f"{_laws_limits(data)}, the NMPC under "
+        f"{limits_label(float(study.get('limit', 20.0)), float(study.get('wheel_limit', 0.0)))}",
+        (6.5 * len(points), 7.9),
     )
     csv_rows = []
     for j, p in enumerate(points):
@@ -1173,7 +1178,12 @@ def mismatch_report(
             ax.set_xlabel("plant (case)")
             ax.set_ylabel(ylabel)
             ax.set_title(f"tracking {POINT_LABEL.get(p, p)}", fontsize=9)
-            ax.legend(fontsize=8)
+    seen: dict[str, Any] = {}  # one legend below the panels (inside, it hid runs)
+    for ax in axes.flat:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            seen.setdefault(lab, h)
+    fig.legend(list(seen.values()), list(seen), loc="outside lower center", ncol=len(seen),
+               fontsize=8)  # fmt: skip
     png = save(fig, out / "mismatch.png")
     _write_csv(
         out / "mismatch_cases.csv",
@@ -1223,6 +1233,15 @@ def mismatch_report(
     ]
     body += mismatch_boundaries(data, study, out)
     return "\n".join(body), [png]
+
+
+def _laws_limits(data: Data) -> str:
+    """The limits the laws' rows (not the NMPC's) ran under, in words."""
+    laws = data["variant"] != "nmpc"
+    pairs = sorted(set(zip(data["tau_max"][laws].tolist(), data["wheel_speed_max"][laws].tolist(),
+                           strict=True)))  # fmt: skip
+    words = [limits_label(t, w) for t, w in pairs]
+    return "without limits" if words == ["none"] else "under " + " / ".join(words)
 
 
 def mismatch_boundaries(data: Data, study: Study, out: Path) -> list[str]:
