@@ -257,6 +257,20 @@ def test_torque_summary_matches_table(small_runs):
         m &= lyap["case"] == "limit"
         c = lyap["level"][m][np.argsort(lyap["tau_max"][m])]
         assert len(c) >= 2 and np.all(np.diff(c) > 0)
+    # the wheel speed limit: converged above 27 rad/s, slow below 26 at the axle (the
+    # reference's outer wheel turns at 25.75 rad/s), the boundary between the two grid values
+    edges = read_table(d / "torque_wheel_boundaries.csv")
+    for v in ("kanayama", "composite"):
+        e = (edges["variant"] == v) & (edges["point"] == "axle")
+        assert sorted(zip(edges["x_lo"][e], edges["x_hi"][e], strict=True)) == [(26.0, 27.0)]
+        assert {edges["class_lo"][e][0], edges["class_hi"][e][0]} == {"slow", "converged"}
+        # W + Vz's level grows with the wheel limit, none where the envelope acts at e = 0
+        m = (lyap["case"] == "wheel") & (lyap["variant"] == v) & (lyap["point"] == "axle")
+        w, c = lyap["wheel_speed_max"][m], lyap["level"][m]
+        assert np.all(c[(w > 0) & (w <= 27.0)] == 0)
+        lim = w >= 30.0
+        assert np.all(np.diff(c[lim][np.argsort(w[lim])]) > 0) and c[w == 0][0] > c[lim].max()
+    assert "## Where the outcome changes along the wheel speed limit" in md
 
 
 @needs_cc
