@@ -433,10 +433,11 @@ def test_solve_median_reads_the_nmpc_settings():
 
 
 @needs_cc
-@pytest.mark.slow  # a LocalCluster and the roa --small's first two cases again
+@pytest.mark.slow  # a LocalCluster and the roa --small's first case again
 def test_study_on_dask_gives_the_same_table(small_runs, tmp_path, monkeypatch):
-    """The same rows on Dask as in the local batch: the cases `along` and `wheel` (the
-    first sweeps of the study, so the same seeds; every limit, torque and wheel speed)."""
+    """The same rows on Dask as in the local batch: the case `along` (the first sweeps of
+    the study, so the same seeds; every torque limit). Not the whole study again: CI time
+    (the `wheel` case's 576 rows alone cost about 60 s of CPU in its CVODES re-runs)."""
     from dataclasses import replace
 
     from wmr_sym.studies import report, study
@@ -445,7 +446,7 @@ def test_study_on_dask_gives_the_same_table(small_runs, tmp_path, monkeypatch):
         st = load_study(name, small)
         return replace(st, structures=tuple(s for s in st.structures if s.case in CASES))
 
-    CASES = ("along", "wheel")
+    CASES = ("along",)
     monkeypatch.setattr(study, "load_study", first_cases)
     monkeypatch.setattr(report, "load_study", first_cases)
     d = tmp_path / "dask"
