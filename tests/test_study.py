@@ -150,6 +150,20 @@ def test_rows_rerun_from_their_json(small_runs):
     assert picked.sum() >= 1 and np.all(np.isfinite(data["cvodes_rms_e_x"][picked]))
     md = (small_runs("roa") / "summary.md").read_text()
     assert "Re-run by CVODES at abstol = reltol = 1e-10" in md and "Wilson" in md
+    # NMPC rows (mismatch: paper robot and fareh_loaded, under 20 N m and 50 rad/s): their
+    # JSON is case_kwargs's too; a full run is 15-30 s, so it is re-run over its first
+    # 0.3 s: the NMPC's limits and plant are the row's, and the start-up peak torque is
+    # the row's peak (saturated at the limit from t = 0)
+    data = read_table(small_runs("mismatch") / "mismatch.parquet")
+    nm = np.flatnonzero(data["variant"] == "nmpc")
+    assert nm.size >= 2
+    for i in nm[[0, -1]]:
+        res = rerun(data["rerun"][i], t_final=0.3)
+        n = res.settings["nmpc"]
+        assert (n["tau_max"], n["wheel_speed_max"]) == (
+            data["tau_max"][i], data["wheel_speed_max"][i]) == (20.0, 50.0)  # fmt: skip
+        assert res.settings["plant_robot"] == data["plant"][i]
+        assert res.peak_torque().max() == pytest.approx(data["peak_tau"][i], rel=1e-6)
 
 
 @needs_cc
@@ -158,16 +172,19 @@ def test_roa_summary_matches_table(small_runs):
     data = read_table(d / "roa.parquet")
     md = (d / "summary.md").read_text()
     study = load_study("roa", small=True)
-    assert set(data["case"]) == {"along", "lateral", "velocity"}
+    from wmr_sym.studies.figures import limit_words
+
+    assert set(data["case"]) == {"along", "wheel", "lateral", "velocity"}
     classes = [o for o in OUTCOMES if o in set(data["outcome"])]
-    for case in ("along", "lateral", "velocity"):
+    for case, n_limits in (("along", 3), ("wheel", 2), ("lateral", 3), ("velocity", 3)):
         label = study.doc["case"][case]["label"]
         rows = _rows(md, f"## Outcome over the initial-error grid: {label}")
-        assert len(rows) == 3 * 2 * 3  # law x point x torque limit
+        assert len(rows) == 3 * 2 * n_limits  # law x point x (torque, wheel speed) limits
         for r in rows:
             v = {_law(x): x for x in ("printed", "kanayama", "composite")}[r[0]]
             m = (data["case"] == case) & (data["variant"] == v) & (data["point"] == r[1])
-            m &= np.array([tau_label(t) == r[2] for t in data["tau_max"]])
+            lim = zip(data["tau_max"], data["wheel_speed_max"], strict=True)
+            m &= np.array([limit_words(t, w) == r[2] for t, w in lim])
             assert r[3] == str(int(m.sum()))
             for o, cell in zip(classes, r[4:], strict=True):
                 assert cell == f"{np.mean(data['outcome'][m] == o):.1%}"
@@ -185,6 +202,7 @@ def test_roa_boundaries_and_lyapunov_tables(small_runs):
     for i in range(len(edges["case"])):
         m = (data["case"] == edges["case"][i]) & (data["variant"] == edges["variant"][i])
         m &= (data["point"] == edges["point"][i]) & (data["tau_max"] == edges["tau_max"][i])
+        m &= data["wheel_speed_max"] == edges["wheel_speed_max"][i]
         x, y = data[str(edges["x_axis"][i])], data[str(edges["y_axis"][i])]
         for side in ("lo", "hi"):
             at = m & np.isclose(x, edges[f"x_{side}"][i]) & np.isclose(y, edges[f"y_{side}"][i])
@@ -195,6 +213,7 @@ def test_roa_boundaries_and_lyapunov_tables(small_runs):
     for i in range(len(lyap["case"])):
         m = (data["case"] == lyap["case"][i]) & (data["variant"] == lyap["variant"][i])
         m &= (data["point"] == lyap["point"][i]) & (data["tau_max"] == lyap["tau_max"][i])
+        m &= data["wheel_speed_max"] == lyap["wheel_speed_max"][i]
         conv = float(np.mean(data["outcome"][m] == "converged"))
         assert np.isclose(lyap["converged_fraction"][i], conv)
         if lyap["limited_by"][i] == "origin":  # no level set: nothing inside
@@ -209,6 +228,7 @@ def test_roa_boundaries_and_lyapunov_tables(small_runs):
     assert set(lyap["limited_by"][com]) == {"origin"}
     # composite at the axle without a limit: d(W + Vz)/dt <= 0 on the whole box
     comp = (lyap["variant"] == "composite") & (lyap["point"] == "axle") & (lyap["tau_max"] == 0)
+    comp &= lyap["wheel_speed_max"] == 0
     assert set(lyap["limited_by"][comp & (lyap["function"] == "Wc")]) == {"box"}
     md = (d / "summary.md").read_text()
     assert "globally attractive on the grid" in md or "cell edges at" in md
@@ -237,8 +257,23 @@ def test_torque_summary_matches_table(small_runs):
     assert set(lyap["limited_by"][lyap["point"] == "com"]) == {"origin"}  # e* != 0 at C_c
     for v in ("kanayama", "composite"):  # a lower limit certifies less
         m = (lyap["variant"] == v) & (lyap["point"] == "axle") & (lyap["tau_max"] > 0)
+        m &= lyap["case"] == "limit"
         c = lyap["level"][m][np.argsort(lyap["tau_max"][m])]
         assert len(c) >= 2 and np.all(np.diff(c) > 0)
+    # the wheel speed limit: converged above 27 rad/s, slow below 26 at the axle (the
+    # reference's outer wheel turns at 25.75 rad/s), the boundary between the two grid values
+    edges = read_table(d / "torque_wheel_boundaries.csv")
+    for v in ("kanayama", "composite"):
+        e = (edges["variant"] == v) & (edges["point"] == "axle")
+        assert sorted(zip(edges["x_lo"][e], edges["x_hi"][e], strict=True)) == [(26.0, 27.0)]
+        assert {edges["class_lo"][e][0], edges["class_hi"][e][0]} == {"slow", "converged"}
+        # W + Vz's level grows with the wheel limit, none where the envelope acts at e = 0
+        m = (lyap["case"] == "wheel") & (lyap["variant"] == v) & (lyap["point"] == "axle")
+        w, c = lyap["wheel_speed_max"][m], lyap["level"][m]
+        assert np.all(c[(w > 0) & (w <= 27.0)] == 0)
+        lim = w >= 30.0
+        assert np.all(np.diff(c[lim][np.argsort(w[lim])]) > 0) and c[w == 0][0] > c[lim].max()
+    assert "## Where the outcome changes along the wheel speed limit" in md
 
 
 @needs_cc
@@ -280,11 +315,11 @@ def test_summary_reads_the_table(small_runs, tmp_path):
     md = (d / "summary.md").read_text()
     after = _rows(md, heading)
     changed = [(b, a) for b, a in zip(before, after, strict=True) if b[:5] != a[:5]]
-    assert len(changed) == 1 and changed[0][1][:3] == [_law("kanayama"), "axle", "none"]
+    assert len(changed) == 1 and changed[0][1][:3] == [_law("kanayama"), "axle", "τ_max none"]
     share = f"{np.mean(outcome[m] == 'converged'):.1%}"
     assert changed[0][1][4] == share and changed[0][0][4] != share
     bnd = {(r[0], r[1], r[2]): r[3] for r in _rows(md, "Boundaries (where the class changes")}
-    words = bnd[(_law("kanayama"), "axle", "none")]
+    words = bnd[(_law("kanayama"), "axle", "τ_max none")]
     n_x = len(np.unique(col["phi_err0_deg"][m]))  # one edge per heading, between two offsets
     assert words.startswith(f"converged ↔ diverged: {n_x} cell edges")
 
@@ -313,11 +348,15 @@ def test_study_files_parse():
             assert st.structures and all(s.spec.n_runs >= 1 for s in st.structures)
     roa = load_study("roa")
     assert {s.tau_max for s in roa.structures} == {0.0, 20.0, 5.0}
+    wheel = {(s.tau_max, s.wheel_speed_max, s.spec.overrides.get("wheel_speed_max"))
+             for s in roa.structures if s.case == "wheel"}  # fmt: skip
+    assert wheel == {(20.0, 27.0, 27.0), (20.0, 50.0, 50.0)}  # the limit reaches the plant
     assert len({(s.variant, s.point) for s in roa.structures}) == 6
     # --small keeps every panel (case x law x point x limit), at a lower resolution
     for name in ("roa", "torque"):
         full, small = load_study(name), load_study(name, small=True)
-        panels = [{(s.case, s.variant, s.point, s.tau_max) for s in st.structures}
+        panels = [{(s.case, s.variant, s.point, s.tau_max, s.wheel_speed_max)
+                   for s in st.structures}
                   for st in (full, small)]  # fmt: skip
         assert panels[0] == panels[1] or name == "torque"  # torque: fewer limits, same cases
         assert {s.case for s in full.structures} == {s.case for s in small.structures}
@@ -397,13 +436,30 @@ def test_solve_median_reads_the_nmpc_settings():
 
 
 @needs_cc
-@pytest.mark.slow  # ~20 s: a LocalCluster and the roa --small again
-def test_study_on_dask_gives_the_same_table(small_runs, tmp_path):
+@pytest.mark.slow  # a LocalCluster and the roa --small's first case again
+def test_study_on_dask_gives_the_same_table(small_runs, tmp_path, monkeypatch):
+    """The same rows on Dask as in the local batch: the case `along` (the first sweeps of
+    the study, so the same seeds; every torque limit). Not the whole study again: CI time
+    (the `wheel` case's 576 rows alone cost about 60 s of CPU in its CVODES re-runs)."""
+    from dataclasses import replace
+
+    from wmr_sym.studies import report, study
+
+    def first_cases(name, small=False):
+        st = load_study(name, small)
+        return replace(st, structures=tuple(s for s in st.structures if s.case in CASES))
+
+    CASES = ("along",)
+    monkeypatch.setattr(study, "load_study", first_cases)
+    monkeypatch.setattr(report, "load_study", first_cases)
     d = tmp_path / "dask"
     args = ["study", "roa", "--small", "--quiet", "--scheduler", "local", "--out", str(d)]
     assert main(args) == 0
     a, b = read_table(small_runs("roa") / "roa.parquet"), read_table(d / "roa.parquet")
-    key = lambda t: np.lexsort([t["run"], t["tau_max"], t["point"], t["variant"], t["case"]])  # noqa: E731
+    assert set(b["case"]) == set(CASES)
+    a = {k: v[np.isin(a["case"], CASES)] for k, v in a.items()}
+    cols = ("run", "wheel_speed_max", "tau_max", "point", "variant", "case")
+    key = lambda t: np.lexsort([t[c] for c in cols])  # noqa: E731
     ia, ib = key(a), key(b)
     for col in ("error_final", "error_rms", "peak_tau"):
         assert np.array_equal(a[col][ia], b[col][ib])
