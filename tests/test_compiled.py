@@ -90,18 +90,19 @@ def _picky_compiler(tmp_path, monkeypatch, refused: str):
 
 
 @needs_cc
-def test_a_compiler_without_march_native_builds_without_it(cache, tmp_path, monkeypatch):
-    """A compiler that rejects -march=native (some cross or old compilers) gets the same
-    build without it, and the result equals the VM's."""
-    log = _picky_compiler(tmp_path, monkeypatch, "-march=native")
+@pytest.mark.parametrize("refused", ["-march=native", "-fno-semantic-interposition"])
+def test_a_compiler_without_march_native_builds_without_it(cache, tmp_path, monkeypatch, refused):
+    """A compiler that rejects -march=native or -fno-semantic-interposition (some cross or
+    old compilers) gets the same build without them, and the result equals the VM's."""
+    log = _picky_compiler(tmp_path, monkeypatch, refused)
     f = _toy()
     g = compile_function(f)
     assert "External" in str(g)
     x, p = [0.3, -1.2, 0.7], [2.0, 0.5]
     np.testing.assert_array_equal(np.array(g(x, p)), np.array(f(x, p)))
     builds = [line for line in log.read_text().splitlines() if "-shared" in line]
-    assert len(builds) == 2 and "-march=native" in builds[0]
-    assert "-march=native" not in builds[1] and "-ffp-contract=off" in builds[1]
+    assert len(builds) == 2 and refused in builds[0].split()
+    assert refused not in builds[1].split() and "-ffp-contract=off" in builds[1]
 
 
 @needs_cc

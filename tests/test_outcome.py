@@ -16,6 +16,7 @@ from wmr_sym.run.outcome import (
     WINDOW_FRACTION,
     classify,
     classify_trajectory,
+    classify_windows,
     mean_ci,
     settling_time,
     wilson,
@@ -152,3 +153,30 @@ def test_mean_ci_student_t():
     assert m == 3.0 and h == pytest.approx(2.7764 * 1.5811 / math.sqrt(5), rel=1e-4)
     assert mean_ci(x, z=1.96)[1] == pytest.approx(1.96 * 1.5811 / math.sqrt(5), rel=1e-4)
     assert mean_ci(np.array([2.0, np.nan]))[0] == 2.0 and math.isnan(mean_ci([2.0])[1])
+
+
+def test_one_run_classifier_equals_the_vectorised_one_to_the_double():
+    """classify_windows (one run, Python floats: SimResult.summary) and classify (n runs,
+    numpy: the batch) on window statistics of every class, ties, NaNs and infinities."""
+    rng = np.random.default_rng(18)
+    n = 4000
+    scale = 10.0 ** rng.uniform(-6, 1, (n, 1, 1))
+    centre = rng.normal(0.0, 1.0, (n, 1, 3)) * scale * rng.integers(0, 2, (n, 1, 1))
+    decay = np.exp(-rng.uniform(-0.05, 0.5, (n, 1, 1)) * np.arange(4)[None, :, None])
+    half = np.abs(rng.normal(0.0, 1.0, (n, 4, 3))) * scale * decay * rng.integers(0, 2, (n, 1, 1))
+    wmax, wmin = centre * decay + half, centre * decay - half
+    wmin[:50] = wmax[:50]  # ties: a sub-window of one value
+    wmax[50:60, 2, 1], wmin[60:70, 0, 0], wmax[70:80, 3, 2] = np.nan, -np.inf, np.inf
+    e_final = (wmax[:, -1] + wmin[:, -1]) / 2.0 * rng.uniform(0.5, 1.5, (n, 3))
+    e_final[80:90] *= 1e4  # beyond diverged_error
+    e_final[90:95, 1] = np.nan
+    diverged = rng.random(n) < 0.02
+    t_final, tol = 20.0, 1e-3
+    many = classify(wmax, wmin, t_final, e_final, diverged, tol)
+    assert set(many["outcome"]) == set(OUTCOMES)
+    for j in range(n):
+        one = classify_windows(wmax[j], wmin[j], t_final, e_final[j], tol, bool(diverged[j]))
+        assert one["outcome"] == many["outcome"][j], j
+        for k in OUTCOME_COLUMNS:
+            a, b = one[k], float(many[k][j])
+            assert a == b or (math.isnan(a) and math.isnan(b)), (j, k, a, b)

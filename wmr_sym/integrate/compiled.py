@@ -181,14 +181,29 @@ def c_source(fns: ca.Function | Sequence[ca.Function], derivatives: bool = False
     return cg.dump()
 
 
-DEFAULT_FLAGS = ("-O2", "-march=native", "-ffp-contract=off")
+DEFAULT_FLAGS = (
+    "-O2",
+    "-march=native",
+    "-ffp-contract=off",
+    "-fno-tree-slp-vectorize",
+    "-fno-semantic-interposition",
+)
+_OPTIONAL_FLAGS = ("-march=native", "-fno-semantic-interposition")  # dropped if refused
 """The compiler flags of every compiled function unless a caller gives its own. The
 libraries are built on the machine that runs them, so they target its CPU
 (``-march=native``: 7-15 % less time per RODAS4 step and per batch run, interleaved in one
 process on this project's 2-core test machine); ``-ffp-contract=off`` keeps IEEE
 arithmetic without fused multiply-adds, so compiled results stay bit-identical to CasADi's
-VM and to ``-O2``. A compiler that refuses ``-march=native`` gets the same build without
-it. The cache key holds the CPU (:func:`_host_cpu`): a cache shared by different machines
+VM and to ``-O2``; ``-fno-tree-slp-vectorize`` because GCC 12's SLP vectorizer fuses
+an add/sub pair into ``vfmsubadd`` even under ``-ffp-contract=off`` (found in the paper
+loop's ``[e; tau]`` and in batch libraries: the final e of the figure8 run 1e-22 off the
+VM's; no measurable cost). ``-fno-semantic-interposition`` lets the compiler inline CasADi's
+helpers (``casadi_sq``, ``casadi_fmax``, ...) and a library's functions into its own C
+loops instead of calling them through the PLT, twenty calls per evaluation of the paper
+loop's outputs (the same IEEE operations, so the same doubles; measured interleaved on
+the loaded 2-core machine: a batch run 0.44 -> 0.38-0.40 ms of CPU, summary()'s pass
+~12 % less). A compiler that refuses ``-march=native`` or ``-fno-semantic-interposition``
+gets the same build without them. The cache key holds the CPU (:func:`_host_cpu`): a cache shared by different machines
 never hands one the other's instructions."""
 
 
@@ -409,8 +424,8 @@ def _build(source: str, lib: Path, cc: str, flags: Sequence[str], verbose: bool)
         if verbose:
             print(" ".join(cmd))
         res = subprocess.run(cmd, capture_output=True, text=True)
-        if res.returncode != 0 and "-march=native" in cmd:  # a compiler without it
-            cmd = [c for c in cmd if c != "-march=native"]
+        if res.returncode != 0 and any(c in _OPTIONAL_FLAGS for c in cmd):  # a compiler
+            cmd = [c for c in cmd if c not in _OPTIONAL_FLAGS]  # without them: the same build
             res = subprocess.run(cmd, capture_output=True, text=True)
         if res.returncode != 0:
             raise CompileError(

@@ -366,10 +366,10 @@ def loop_functions(loop, flags: Sequence[str] | None = None) -> tuple[Runner, ca
     fns = loop.cache.get(key)
     if fns is None:
         tag = f"{loop.variant}_{loop.point}_{loop.ref_key[0]}"
-        names = [f"rodas4_step_{tag}", f"outputs_{tag}"]
-        (step, outputs), lib = build_library(
+        names = [f"rodas4_step_{tag}", f"outputs_{tag}", f"etau_{tag}"]
+        (step, outputs, _), lib = build_library(
             f"wmr_{tag}",
-            _recipe(loop.flow, loop.stacked, extra="driver dense grid reduce3"),
+            _recipe(loop.flow, loop.stacked, extra="driver dense grid reduce4 etau"),
             lambda: _loop_builders(loop, names),
             flags,
             names=names,
@@ -378,7 +378,9 @@ def loop_functions(loop, flags: Sequence[str] | None = None) -> tuple[Runner, ca
         run = (
             VMRunner(loop, step)
             if lib is None
-            else CompiledRunner(lib, names[0], step, outputs.name(), outputs.size1_out(0))
+            else CompiledRunner(
+                lib, names[0], step, outputs.name(), outputs.size1_out(0), etau_name=names[2]
+            )
         )
         fns = loop.cache[key] = (run, outputs)
     return fns
@@ -394,14 +396,23 @@ def vm_functions(loop) -> tuple[Runner, ca.Function]:
 
 
 def _loop_builders(loop, names: list[str]) -> list[ca.Function]:
+    """The step, the grid outputs ``[x; outputs]`` of (w, coef, t, p) and, with a third
+    name, ``[e; tau]`` of the same arguments: the only outputs ``<outputs>_reduce`` reads,
+    the same expressions (so the same doubles) without the rest (two of the six sin/cos
+    and a fifth of the operations per grid time on the paper loop)."""
     step = step_function(loop.flow, names[0], loop.beyond)
     nx, n_p = loop.rhs.size1_in(1), loop.rhs.size1_in(2)
     w, coef = ca.SX.sym("w", 4), ca.SX.sym("coef", 4 * nx)
     t, p = ca.SX.sym("t"), ca.SX.sym("p", n_p)
     x = dense_state(w, coef, nx)
-    col = ca.cse(ca.vertcat(x, loop.stacked(t, x, p)))
-    grid_out = ca.Function(names[1], [w, coef, t, p], [col], ["w", "coef", "t", "p"], ["out"])
-    return [step, grid_out]
+    stacked = loop.stacked(t, x, p)
+    col = ca.cse(ca.vertcat(x, stacked))
+    args = ([w, coef, t, p], ["w", "coef", "t", "p"])
+    fns = [step, ca.Function(names[1], args[0], [col], args[1], ["out"])]
+    if len(names) > 2:
+        etau = ca.cse(ca.vertcat(*(stacked[loop.slices[k]] for k in ("e", "tau"))))
+        fns.append(ca.Function(names[2], args[0], [etau], args[1], ["etau"]))
+    return fns
 
 
 _DRIVER = """
@@ -465,7 +476,7 @@ CASADI_SYMBOL_EXPORT int {outputs}_grid(const casadi_real* coef, const casadi_in
 }}
 
 /* the reductions of SimResult.summary() over n times, without storing the series: each
-   row of {outputs} (as in {outputs}_grid) into a local buffer; e = row[ce..ce+3] with phi~
+   row of {etau} ([e; tau], the expressions of {outputs}) into a local buffer; e = row[ce..ce+3] with phi~
    wrapped as numpy's (a + pi) % (2 pi) - pi, tau = row[ct..ct+2]. acc: the sums of the
    wrapped e squared (3, in time order), max |tau| (2), the last wrapped e (3), per
    sub-window sub[j] >= 0 the largest (3 x nsub) then smallest (3 x nsub) wrapped e, and
@@ -473,10 +484,10 @@ CASADI_SYMBOL_EXPORT int {outputs}_grid(const casadi_real* coef, const casadi_in
 CASADI_SYMBOL_EXPORT int {outputs}_reduce(const casadi_real* coef, const casadi_int* idx,
     const casadi_real* w, const casadi_real* t, const casadi_real* p, casadi_int n,
     const casadi_int* sub, casadi_int nsub, casadi_int ce, casadi_int ct, casadi_real* acc) {{
-  const casadi_real* arg[{o_arg}];
-  casadi_real* res[{o_res}];
-  casadi_int iw[{o_iw}];
-  casadi_real work[{o_w}], row[{nout}], e[3], m, a, chk = 0.0;
+  const casadi_real* arg[{r_arg}];
+  casadi_real* res[{r_res}];
+  casadi_int iw[{r_iw}];
+  casadi_real work[{r_w}], row[{nred}], e[3], m, a, chk = 0.0;
   const casadi_real pi = 3.14159265358979311600, two_pi = 6.28318530717958623200;
   casadi_real *sq = acc, *peak = acc + 3, *last = acc + 5, *wmax = acc + 8;
   casadi_real *wmin = acc + 8 + 3 * nsub, *finite = acc + 8 + 6 * nsub;
@@ -490,8 +501,8 @@ CASADI_SYMBOL_EXPORT int {outputs}_reduce(const casadi_real* coef, const casadi_
     arg[2] = t + j;
     arg[3] = p;
     res[0] = row;
-    if ({outputs}(arg, res, iw, work, 0)) return 1;
-    for (i = 0; i < {nout}; ++i) chk += row[i] - row[i];  /* NaN from an inf or a NaN */
+    if ({etau}(arg, res, iw, work, 0)) return 1;
+    for (i = 0; i < {nred}; ++i) chk += row[i] - row[i];  /* NaN from an inf or a NaN */
     e[0] = row[ce];
     e[1] = row[ce + 1];
     a = row[ce + 2] + pi;
@@ -513,16 +524,21 @@ CASADI_SYMBOL_EXPORT int {outputs}_reduce(const casadi_real* coef, const casadi_
 """
 
 
-def _driver_source(step: ca.Function, outputs: ca.Function) -> str:
-    """The C of ``<step>_run``, ``<step>_dense`` and ``<outputs>_grid`` (see ``_DRIVER``),
-    appended to the library of the step and the outputs."""
+N_ETAU = 5  # the rows <outputs>_reduce evaluates: [e (3); tau (2)]
+
+
+def _driver_source(step: ca.Function, outputs: ca.Function, etau: ca.Function) -> str:
+    """The C of ``<step>_run``, ``<step>_dense``, ``<outputs>_grid`` and ``<outputs>_reduce``
+    (see ``_DRIVER``), appended to the library of the step, the outputs and ``[e; tau]``."""
     from wmr_sym.integrate.compiled import work_sizes
 
     nx = step.size1_in(0)
     o = {f"o_{k[3:]}": v for k, v in work_sizes(outputs).items()}
+    r = {f"r_{k[3:]}": v for k, v in work_sizes(etau).items()}
     return _DRIVER.format(
         step=step.name(), nx=nx, ncoef=4 * nx, nx2=2 * nx, nx3=3 * nx, outputs=outputs.name(),
-        nout=outputs.size1_out(0), **work_sizes(step), **o,
+        nout=outputs.size1_out(0), etau=etau.name(), nred=etau.size1_out(0),
+        **work_sizes(step), **o, **r,
     )  # fmt: skip
 
 
@@ -584,8 +600,9 @@ class CompiledRunner:
     more, in the VM's per-step calls and the copies of its work vectors."""
 
     def __init__(
-        self, lib, step_name: str, step: ca.Function, outputs_name: str = "", n_out: int = 0
-    ):
+        self, lib, step_name: str, step: ca.Function, outputs_name: str = "", n_out: int = 0,
+        etau_name: str = "",
+    ):  # fmt: skip
         import ctypes
 
         from wmr_sym.integrate.compiled import c_function
@@ -597,6 +614,7 @@ class CompiledRunner:
         if outputs_name:
             grid_args = [ptr, ptr, ptr, ptr, ptr, ll, ptr]
             self._outputs = c_function(lib, f"{outputs_name}_grid", grid_args)[1]
+        if outputs_name and etau_name:  # <outputs>_reduce evaluates [e; tau] alone
             reduce_args = [ptr, ptr, ptr, ptr, ptr, ll, ptr, ll, ll, ll, ptr]
             self._reduce = c_function(lib, f"{outputs_name}_reduce", reduce_args)[1]
         argtypes = [ptr, ptr, ptr, ptr, ctypes.c_longlong, ptr, ptr, ptr]
@@ -679,7 +697,7 @@ class CompiledRunner:
         P = np.ascontiguousarray(P, dtype=float)
         if w.shape != (idx.size, 4) or t.size != idx.size or sub.size != idx.size:
             raise ValueError(f"rodas4 reduce: w {w.shape}, t {t.size}, sub {sub.size}")
-        if P.size != self.n_p or not (0 <= ce <= self.n_out - 3 and 0 <= ct <= self.n_out - 2):
+        if P.size != self.n_p or not (0 <= ce <= N_ETAU - 3 and 0 <= ct <= N_ETAU - 2):
             raise ValueError(f"rodas4 reduce: p {P.size}, columns {ce}, {ct}")
         if sub.size and sub.max() >= nsub:
             raise ValueError("rodas4 reduce: a sub-window index out of range")
@@ -830,9 +848,7 @@ def grid_reductions(
     if not isinstance(run, CompiledRunner):
         return None
     idx, w = _located(loop, traj, grid)
-    nx = traj.x1.shape[1]  # the grid rows are [x; outputs]: the stacked outputs after x
-    ce, ct = (nx + loop.slices[name].start for name in ("e", "tau"))
-    acc = run.reduce(traj, idx, w, grid, P, sub, nsub, ce, ct)
+    acc = run.reduce(traj, idx, w, grid, P, sub, nsub, 0, 3)  # the rows are [e; tau]
     if acc is None or acc[-1] != 1.0:
         return None
     k = 3 * nsub

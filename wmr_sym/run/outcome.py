@@ -207,10 +207,54 @@ def classify_windows(
     diverged_error: float = DEFAULT_DIVERGED_ERROR,
 ) -> dict[str, object]:
     """:func:`classify_trajectory` of one run from its window statistics (:func:`window_stats`)
-    and final error, as its compiled reductions give them (SimResult.summary)."""
-    got = classify(wmax, wmin, float(t_final), e_final, np.array([diverged]), tol,
-                   diverged_error)  # fmt: skip
-    return {k: (v[0] if k == "outcome" else float(v[0])) for k, v in got.items()}
+    and final error, as its compiled reductions give them (SimResult.summary).
+
+    :func:`classify`'s arithmetic on one run in Python floats, the same doubles (its sums
+    of four terms in the same order; log and hypot are numpy's): a fifth of its time on
+    one run (~65 us, forty numpy calls on arrays of 4 x 3). tests/test_outcome.py holds
+    the two equal on every class, NaNs and ties included."""
+    wmax = np.asarray(wmax, float).reshape(N_SUBWINDOWS, 3)
+    wmin = np.asarray(wmin, float).reshape(N_SUBWINDOWS, 3)
+    ef = np.asarray(e_final, float).reshape(3)
+    got = dict.fromkeys(OUTCOME_COLUMNS, math.nan)
+    hi, lo = wmax.tolist(), wmin.tolist()
+    cells = [v for row in hi + lo for v in row] + ef.tolist()
+    radii = np.hypot([ef[0], (hi[-1][0] + lo[-1][0]) / 2.0], [ef[1], (hi[-1][1] + lo[-1][1]) / 2.0])
+    if diverged or not all(math.isfinite(v) for v in cells) or radii[0] > diverged_error:
+        return {"outcome": "diverged", **got}
+    env = [
+        max(max(abs(a), abs(b)) for a, b in zip(h, m, strict=True))
+        for h, m in zip(hi, lo, strict=True)
+    ]
+    if env[-1] < tol:
+        return {"outcome": "converged", **got}
+    c = centres(t_final).tolist()
+    mean = _sum(c) / N_SUBWINDOWS
+    x = [ck - mean for ck in c]
+    logs = np.log([max(v, 1e-300) for v in env]).tolist()
+    mlog = _sum(logs) / N_SUBWINDOWS
+    rate = -_sum([a * (b - mlog) for a, b in zip(x, logs, strict=True)]) / _sum([a * a for a in x])
+    got["decay_rate"] = rate
+    if rate * (WINDOW_FRACTION * float(t_final)) >= -math.log1p(-DECAY_DROP):
+        got["time_constant"] = 1.0 / rate
+        return {"outcome": "slow", **got}
+    swing = max(
+        (a - b) / 2.0 for h, m in zip(hi, lo, strict=True) for a, b in zip(h, m, strict=True)
+    )
+    if swing >= tol:
+        amp = [(max(h[i] for h in hi) - min(m[i] for m in lo)) / 2.0 for i in range(3)]
+        got["amplitude_m"], got["amplitude_rad"] = max(amp[0], amp[1]), amp[2]
+        return {"outcome": "limit_cycle", **got}
+    got["offset_m"], got["offset_rad"] = float(radii[1]), abs((hi[-1][2] + lo[-1][2]) / 2.0)
+    return {"outcome": "offset", **got}
+
+
+def _sum(values: list[float]) -> float:
+    """numpy's sum of a few doubles (below eight: in order, from the first)."""
+    total = values[0]
+    for v in values[1:]:
+        total += v
+    return total
 
 
 def grid_subwindows(t: np.ndarray) -> np.ndarray:
