@@ -57,6 +57,7 @@ def test_small_bench_has_every_figure_and_checks_the_answers(small):
     assert all(e <= f for e, f in zip(b["sample_errors"], b["sample_final_estimates"], strict=True))
     assert small["errors"]["headline"] <= small["headline_error_estimate"]
     assert small["batch"]["diverged"] == 0
+    assert 0.0 < b["cpu_ms_per_run_2threads"] < 1e3 and 0.0 < b["cores_used_2threads"] <= 2.2
     assert all(math.isfinite(v) and v > 0 for v in small["times_ms"].values())
     json.dumps(small)
     text = format_table(small)

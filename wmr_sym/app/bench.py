@@ -219,6 +219,9 @@ def batch_figures(n: int, rounds: int, sample: int) -> dict[str, Any]:
         {"1": (lambda: b1.run(**inputs), 1), "2": (lambda: b2.run(**inputs), 1)}, rounds
     )
     res = t["2"]["result"]
+    cpu0, wall0 = time.process_time(), time.perf_counter()  # every thread of the process
+    b2.run(**inputs)
+    cpu_s, wall_s = time.process_time() - cpu0, time.perf_counter() - wall0
     horizon = {  # throughput against t_final: (runs/s) x t_final should not fall
         T: Batch("paper", n_threads=2, overrides={"t_final": T}) for T in (10.0, 40.0)
     }
@@ -240,6 +243,11 @@ def batch_figures(n: int, rounds: int, sample: int) -> dict[str, Any]:
         "runs": n,
         "runs_per_s_1thread": n / t["1"]["time_s"],
         "runs_per_s_2threads": n / t["2"]["time_s"],
+        # one more 2-thread run: its CPU (user + sys) per run, and the cores it had on
+        # average (CPU / wall): below 2 on a loaded machine the 2-thread figure is bounded
+        # by the CPU the machine gave, not by the code
+        "cpu_ms_per_run_2threads": 1e3 * cpu_s / n,
+        "cores_used_2threads": cpu_s / wall_s,
         "runs_per_s_by_t_final": {f"{T:g}": v for T, v in per_horizon.items()},
         "t_final_scaling": per_horizon[40.0] * 40.0 / (per_horizon[10.0] * 10.0),
         "sample_errors": errors,
@@ -391,7 +399,9 @@ def format_table(res: dict[str, Any]) -> str:
         f"first call in a fresh process (warm cache): {res['first_call_ms']:.1f} ms after "
         f"import wmr_sym ({res['import_ms']:.0f} ms; bytecode cached, as Python does by default)",
         f"batch (RODAS4 + error estimate, {b['runs']} Monte-Carlo runs of 20 s): "
-        f"{b['runs_per_s_1thread']:.0f} runs/s on 1 thread, {b['runs_per_s_2threads']:.0f} on 2; "
+        f"{b['runs_per_s_1thread']:.0f} runs/s on 1 thread, {b['runs_per_s_2threads']:.0f} on 2 "
+        f"({b['cpu_ms_per_run_2threads']:.3f} ms CPU per run, {b['cores_used_2threads']:.2f} "
+        "cores busy on average); "
         f"sample errors vs CVODES 1e-12: max {max(b['sample_errors']):.1e}, their final-state "
         f"estimates max {max(b['sample_final_estimates']):.1e} (bounding "
         f"{sum(e <= f for e, f in zip(b['sample_errors'], b['sample_final_estimates'], strict=True))}"

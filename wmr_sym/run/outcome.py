@@ -46,6 +46,7 @@ run that is not converged, ``time_constant`` only for ``slow``).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -213,22 +214,19 @@ def classify_windows(
     of four terms in the same order; log and hypot are numpy's): a fifth of its time on
     one run (~65 us, forty numpy calls on arrays of 4 x 3). tests/test_outcome.py holds
     the two equal on every class, NaNs and ties included."""
-    wmax = np.asarray(wmax, float).reshape(N_SUBWINDOWS, 3)
-    wmin = np.asarray(wmin, float).reshape(N_SUBWINDOWS, 3)
-    ef = np.asarray(e_final, float).reshape(3)
+    hi = np.asarray(wmax, float).reshape(N_SUBWINDOWS, 3).tolist()
+    lo = np.asarray(wmin, float).reshape(N_SUBWINDOWS, 3).tolist()
+    ef = np.asarray(e_final, float).reshape(3).tolist()
     got = dict.fromkeys(OUTCOME_COLUMNS, math.nan)
-    hi, lo = wmax.tolist(), wmin.tolist()
-    cells = [v for row in hi + lo for v in row] + ef.tolist()
-    radii = np.hypot([ef[0], (hi[-1][0] + lo[-1][0]) / 2.0], [ef[1], (hi[-1][1] + lo[-1][1]) / 2.0])
-    if diverged or not all(math.isfinite(v) for v in cells) or radii[0] > diverged_error:
+    level = [(a + b) / 2.0 for a, b in zip(hi[-1], lo[-1], strict=True)]
+    radii = np.hypot([ef[0], level[0]], [ef[1], level[1]]).tolist()
+    cells = [*ef, *(v for row in hi for v in row), *(v for row in lo for v in row)]
+    if diverged or not all(map(math.isfinite, cells)) or radii[0] > diverged_error:
         return {"outcome": "diverged", **got}
-    env = [
-        max(max(abs(a), abs(b)) for a, b in zip(h, m, strict=True))
-        for h, m in zip(hi, lo, strict=True)
-    ]
+    env = [max(map(abs, h + m)) for h, m in zip(hi, lo, strict=True)]
     if env[-1] < tol:
         return {"outcome": "converged", **got}
-    c = centres(t_final).tolist()
+    c = _centres_list(float(t_final))
     mean = _sum(c) / N_SUBWINDOWS
     x = [ck - mean for ck in c]
     logs = np.log([max(v, 1e-300) for v in env]).tolist()
@@ -239,17 +237,23 @@ def classify_windows(
         got["time_constant"] = 1.0 / rate
         return {"outcome": "slow", **got}
     swing = max(
-        (a - b) / 2.0 for h, m in zip(hi, lo, strict=True) for a, b in zip(h, m, strict=True)
+        [(a - b) / 2.0 for h, m in zip(hi, lo, strict=True) for a, b in zip(h, m, strict=True)]
     )
     if swing >= tol:
-        amp = [(max(h[i] for h in hi) - min(m[i] for m in lo)) / 2.0 for i in range(3)]
+        amp = [(max([h[i] for h in hi]) - min([m[i] for m in lo])) / 2.0 for i in range(3)]
         got["amplitude_m"], got["amplitude_rad"] = max(amp[0], amp[1]), amp[2]
         return {"outcome": "limit_cycle", **got}
-    got["offset_m"], got["offset_rad"] = float(radii[1]), abs((hi[-1][2] + lo[-1][2]) / 2.0)
+    got["offset_m"], got["offset_rad"] = radii[1], abs(level[2])
     return {"outcome": "offset", **got}
 
 
-def _sum(values: list[float]) -> float:
+@functools.lru_cache(maxsize=64)
+def _centres_list(t_final: float) -> tuple[float, ...]:
+    """:func:`centres` as floats, remembered per ``t_final`` (3 us of 20 per run)."""
+    return tuple(centres(t_final).tolist())
+
+
+def _sum(values: list[float] | tuple[float, ...]) -> float:
     """numpy's sum of a few doubles (below eight: in order, from the first)."""
     total = values[0]
     for v in values[1:]:

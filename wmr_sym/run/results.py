@@ -152,7 +152,8 @@ class SimResult:
 
     def converged(self, tol: float = 1e-3) -> bool:
         """Whether every component of the final tracking error is below ``tol`` (> 0)."""
-        return bool(np.all(np.abs(self.final_error()) < positive_number(tol, "tol")))
+        tol = positive_number(tol, "tol")  # NaN is not below it, as in numpy
+        return all(abs(v) < tol for v in self.final_error().tolist())
 
     def outcome(self, tol: float = 1e-3) -> dict[str, Any]:
         """The run's outcome class from its trajectory (:func:`wmr_sym.run.outcome.classify`

@@ -727,10 +727,10 @@ MAX_RUNS = 10_000_000  # more runs than this need ``--yes`` (API: ``yes=True``)
 MAX_SECONDS = 3600.0  # so does an estimate above an hour
 #: core-seconds per run and RODAS4 step of the compiled batch (its doubled-step twin, the
 #: metrics and the bookkeeping included), measured on this project's 2-core machine at a
-#: load of about 3: 512 paper runs of 222 steps took 459 us of CPU per run on one thread
-#: (2.1e-6 per run-step). A constant, not a calibration: the estimate is an order of
-#: magnitude.
-RUN_STEP_CORE_S = 2.1e-6
+#: load of about 4: 2000 paper runs of 222 steps took 365-378 us of CPU per run on one or
+#: two threads (1.7e-6 per run-step). A constant, not a calibration: the estimate is an
+#: order of magnitude.
+RUN_STEP_CORE_S = 1.7e-6
 _SCHEDULE_SPAN = 100.0  # s: longer runs are counted by extrapolating the steps at H
 
 
