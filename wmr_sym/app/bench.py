@@ -46,6 +46,7 @@ HEADLINE = {"variant": "kanayama", "point": "com", "backend": "compiled"}
 NMPC = {"variant": "nmpc", "point": "axle", "tau_max": 20.0, "wheel_speed_max": 50.0}
 TARGETS = {
     "headline_ms": ("<=", 1.0),
+    "summary_added_ms": ("<=", 0.2),  # the call + summary() over the call alone (issue 18)
     "ratio_lsoda": (">=", 60.0),
     "headline_error": ("<=", ACCURACY),
     "first_call_ms": ("<=", 50.0),
@@ -315,6 +316,7 @@ def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
         "headline_ms": tH * 1e3,
         "headline_lazy_ms": t["headline_lazy"]["time_s"] * 1e3,
         "headline_summary_ms": t["headline_summary"]["time_s"] * 1e3,
+        "summary_added_ms": (t["headline_summary"]["time_s"] - t["headline_lazy"]["time_s"]) * 1e3,
         "ratio_lsoda": tA / tH,
         "ratio_rk45": rk45["time_s"] / tH,
         "headline_error": err(head.final_state()),
