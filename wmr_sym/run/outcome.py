@@ -46,6 +46,7 @@ run that is not converged, ``time_constant`` only for ``slow``).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -207,10 +208,57 @@ def classify_windows(
     diverged_error: float = DEFAULT_DIVERGED_ERROR,
 ) -> dict[str, object]:
     """:func:`classify_trajectory` of one run from its window statistics (:func:`window_stats`)
-    and final error, as its compiled reductions give them (SimResult.summary)."""
-    got = classify(wmax, wmin, float(t_final), e_final, np.array([diverged]), tol,
-                   diverged_error)  # fmt: skip
-    return {k: (v[0] if k == "outcome" else float(v[0])) for k, v in got.items()}
+    and final error, as its compiled reductions give them (SimResult.summary).
+
+    :func:`classify`'s arithmetic on one run in Python floats, the same doubles (its sums
+    of four terms in the same order; log and hypot are numpy's): a fifth of its time on
+    one run (~65 us, forty numpy calls on arrays of 4 x 3). tests/test_outcome.py holds
+    the two equal on every class, NaNs and ties included."""
+    hi = np.asarray(wmax, float).reshape(N_SUBWINDOWS, 3).tolist()
+    lo = np.asarray(wmin, float).reshape(N_SUBWINDOWS, 3).tolist()
+    ef = np.asarray(e_final, float).reshape(3).tolist()
+    got = dict.fromkeys(OUTCOME_COLUMNS, math.nan)
+    level = [(a + b) / 2.0 for a, b in zip(hi[-1], lo[-1], strict=True)]
+    radii = np.hypot([ef[0], level[0]], [ef[1], level[1]]).tolist()
+    cells = [*ef, *(v for row in hi for v in row), *(v for row in lo for v in row)]
+    if diverged or not all(map(math.isfinite, cells)) or radii[0] > diverged_error:
+        return {"outcome": "diverged", **got}
+    env = [max(map(abs, h + m)) for h, m in zip(hi, lo, strict=True)]
+    if env[-1] < tol:
+        return {"outcome": "converged", **got}
+    c = _centres_list(float(t_final))
+    mean = _sum(c) / N_SUBWINDOWS
+    x = [ck - mean for ck in c]
+    logs = np.log([max(v, 1e-300) for v in env]).tolist()
+    mlog = _sum(logs) / N_SUBWINDOWS
+    rate = -_sum([a * (b - mlog) for a, b in zip(x, logs, strict=True)]) / _sum([a * a for a in x])
+    got["decay_rate"] = rate
+    if rate * (WINDOW_FRACTION * float(t_final)) >= -math.log1p(-DECAY_DROP):
+        got["time_constant"] = 1.0 / rate
+        return {"outcome": "slow", **got}
+    swing = max(
+        [(a - b) / 2.0 for h, m in zip(hi, lo, strict=True) for a, b in zip(h, m, strict=True)]
+    )
+    if swing >= tol:
+        amp = [(max([h[i] for h in hi]) - min([m[i] for m in lo])) / 2.0 for i in range(3)]
+        got["amplitude_m"], got["amplitude_rad"] = max(amp[0], amp[1]), amp[2]
+        return {"outcome": "limit_cycle", **got}
+    got["offset_m"], got["offset_rad"] = radii[1], abs(level[2])
+    return {"outcome": "offset", **got}
+
+
+@functools.lru_cache(maxsize=64)
+def _centres_list(t_final: float) -> tuple[float, ...]:
+    """:func:`centres` as floats, remembered per ``t_final`` (3 us of 20 per run)."""
+    return tuple(centres(t_final).tolist())
+
+
+def _sum(values: list[float] | tuple[float, ...]) -> float:
+    """numpy's sum of a few doubles (below eight: in order, from the first)."""
+    total = values[0]
+    for v in values[1:]:
+        total += v
+    return total
 
 
 def grid_subwindows(t: np.ndarray) -> np.ndarray:
