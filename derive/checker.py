@@ -49,7 +49,7 @@ from derive.model import Model
 from derive.objects import LOOP_OBJECTS, Loop, Obj, model_objects
 from derive.reader import ExpressionError, parse_matrix
 from derive.stability_claims import stability_claim
-from derive.timelimit import time_limit
+from derive.timelimit import TimeLimit, time_limit
 from derive.trigpoly import factor_once
 from derive.vocabulary import MAY_BE_NONNEGATIVE, MAY_VANISH, VOCABULARY, is_state
 
@@ -161,12 +161,15 @@ class Checker:
     ctrl: Control
     seed: int
     #: seconds one claim's check may take (None: no limit); past it the claim reads
-    #: ``undecided`` with "time limit" in its note (derive.timelimit)
+    #: ``undecided``, "timed out after N s" in its note (derive.timelimit)
     claim_timeout: float | None = None
     #: called with each claim's id when its check is done (a progress bar), or None
     progress: Callable[[str], None] | None = None
     #: processes that check claims at once (1: in this process); the verdicts are the same
     jobs: int = 1
+    #: ``claim_timeout`` counts this process's CPU time, not wall time (the mutation run:
+    #: the same check times out or not however loaded the machine is)
+    timeout_cpu: bool = False
     objects: dict[str, Obj] = field(init=False)
     _loops: dict = field(init=False, default_factory=dict)
 
@@ -307,10 +310,12 @@ class Checker:
             "gains": self.check_gains,
         }[entry.kind]
         try:
-            with time_limit(self.claim_timeout):
+            with time_limit(self.claim_timeout, self.timeout_cpu):
                 return capped(handler(entry, cf, defs, done))
         except USER_ERRORS:
             raise  # a malformed claim: refused, one line naming the field
+        except TimeLimit as exc:
+            return timed_out_claim(entry, exc)
         except Exception as exc:  # noqa: BLE001 - one claim's failure never loses the report
             return stopped_claim(entry, exc)
 
@@ -649,6 +654,15 @@ def stopped_claim(entry: ClaimEntry, exc: BaseException) -> Claim:
         note=f"the check stopped ({reason})",
         detail=full if full != reason else "",
     )
+
+
+#: How the note of a check that reached its time limit begins (derive.mutation reads it).
+TIMED_OUT = "the check timed out"
+
+
+def timed_out_claim(entry: ClaimEntry, exc: TimeLimit) -> Claim:
+    """A claim whose check reached its time limit: ``undecided``, "timed out after N s"."""
+    return Claim(entry.id, entry.text, "", "undecided", note=f"the check {exc} (its time limit)")
 
 
 def _kind_of(cf: ClaimFile, cid: str) -> str | None:

@@ -417,7 +417,7 @@ def check_equal(
         return Claim(printed.id, printed.statement, text, "holds", note=_agree_note(first))
     if first.zero is None:
         return _undecided(printed, text, first)
-    corrected = _search_corrections(printed, env, derived, facts, seed)
+    corrected = _search_corrections(printed, env, derived, facts, seed, raw)
     if corrected is not None:
         corr, op = corrected
         if op.zero is True:
@@ -435,7 +435,7 @@ def check_equal(
     ]
     for corr, form in forms:
         found = _search_conditions(form, derived, facts, conditions, seed, printed.id)
-        if found is not None:
+        if found is not None and not (corr and merges_terms(corr, raw, form)):
             cond, op = found
             after = f", after correction: {corr.description}" if corr else ""
             if op.zero is True:
@@ -465,13 +465,26 @@ def _judge(form, derived, facts, seed, tag) -> Opinion:
     return zero_opinion(residual, scale, seed, tag)
 
 
-def _search_corrections(printed, env, derived, facts, seed):
+def merges_terms(corr: Correction, raw: sp.Matrix, form: sp.Matrix) -> bool:
+    """Does a glyph correction (a renamed symbol) merge or cancel printed terms, e.g. turn
+    x' cos(phi) - y' cos(phi) into x' cos(phi) - x' cos(phi) = 0? No author prints t - t or
+    t + t, so such a rename is no typesetting confusion and is not offered as a correction
+    (the form is judged as printed). Object renames (``env_map``) are not glyph renames."""
+    if not corr.symbol_map:
+        return False
+    return any(
+        len(sp.Add.make_args(sp.expand(b))) < len(sp.Add.make_args(sp.expand(a)))
+        for a, b in zip(raw, form, strict=True)
+    )
+
+
+def _search_corrections(printed, env, derived, facts, seed, raw):
     for corr in candidate_corrections(printed, env):
         form = corr.apply(printed, env)
         if form.shape != derived.shape:
             continue
         op = _judge(form, derived, facts, seed, printed.id + corr.description)
-        if op.numeric:
+        if op.numeric and not merges_terms(corr, raw, form):
             return corr, op
     return None
 

@@ -26,14 +26,15 @@ import copy
 import fnmatch
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import sympy as sp
 
-from derive.checker import CITING, Checker, written_names
+from derive.checker import CITING, TIMED_OUT, Checker, written_names
 from derive.claimfile import DERIVED_DYNAMIC_LAWS, DERIVED_LAWS, ClaimEntry, ClaimFile
 from derive.compare import Claim, Printed, _judge, _substitute, evaluate, sample_points
+from derive.timelimit import TimeLimit, time_limit
 from derive.vocabulary import VOCABULARY, is_state, same_kind
 
 #: Fields whose strings are printed forms a claim owns.
@@ -72,8 +73,24 @@ class Outcome:
     category_right: bool | None
     #: the claims that read or cite the mutated form, checked again: id -> (status, condition)
     dependents: dict[str, tuple[str, str]] = field(default_factory=dict)
-    #: checks that stopped on an exception (the mutant's own or a dependent's): id -> note
+    #: checks that stopped on an exception or timed out (the mutant's own, a dependent's,
+    #: or "oracle"): id -> note
     stopped: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def judged(self) -> bool:
+        """The checker's own verdict on the mutant was reached (no exception, no time-out)."""
+        return self.mutant.claim_id not in self.stopped
+
+
+class Read(NamedTuple):
+    """Does claim ``claim_id`` read [define] entry ``name``? (see :func:`reads`)"""
+
+    claim_id: str
+    name: str
+    changed: bool  # flipping the entry's first term changed the claim's result
+    invariant: bool  # unchanged, and the oracle shows the claim true whatever that term
+    stopped: str = ""  # the check stopped or timed out: its note (neither of the above)
 
 
 # --------------------------------------------------------------------------------------
@@ -589,7 +606,17 @@ def dependents(cf: ClaimFile, mutant: Mutant) -> list[ClaimEntry]:
 
 
 def _stopped(claim: Claim) -> bool:
-    return claim.status == "undecided" and claim.note.startswith("the check stopped")
+    """The check raised or reached its time limit (no verdict of the checker's own)."""
+    return claim.status == "undecided" and claim.note.startswith(("the check stopped", TIMED_OUT))
+
+
+def _oracle(checker: Checker, mutant, original, seed: int) -> tuple[bool | None, str]:
+    """:func:`oracle_wrong` within the checker's time limit: (None, the reason) past it."""
+    try:
+        with time_limit(checker.claim_timeout, checker.timeout_cpu):
+            return oracle_wrong(checker, mutant, original, seed), ""
+    except TimeLimit as exc:
+        return None, f"the oracle {exc}"
 
 
 def run_mutants(
@@ -629,10 +656,14 @@ def run_mutants(
                     deps[dep.id] = (done[dep.id].status, done[dep.id].condition)
                     if _stopped(done[dep.id]):
                         stopped[dep.id] = done[dep.id].note
-            wrong = (
-                True if refused else oracle_wrong(checker, (mentry, mcf), (entry, cf, base), seed)
+            wrong, why = (
+                (True, "") if refused else _oracle(checker, (mentry, mcf), (entry, cf, base), seed)
             )
-            if wrong is None:  # no oracle: caught when the checker's answer moved
+            if why:
+                stopped["oracle"] = why
+            if _stopped(claim):  # no verdict: neither caught nor in any category
+                caught = False
+            elif wrong is None:  # no oracle: caught when the checker's answer moved
                 caught = (claim.status, claim.condition, claim.derived) != (
                     base.status,
                     base.condition,
@@ -654,7 +685,7 @@ def run_mutants(
                     claim.condition,
                     claim.note,
                     caught,
-                    _category_right(m, claim, wrong, base),
+                    False if _stopped(claim) and wrong else _category_right(m, claim, wrong, base),
                     deps,
                     stopped,
                 )
@@ -662,13 +693,11 @@ def run_mutants(
     return out
 
 
-def reads(
-    checker: Checker, cf: ClaimFile, baseline: Mapping[str, Claim]
-) -> list[tuple[str, str, bool, bool]]:
+def reads(checker: Checker, cf: ClaimFile, baseline: Mapping[str, Claim]) -> list[Read]:
     """For each claim and each [define] entry it reads but does not own: does flipping that
     entry's first term change the claim's result, and if not, is the claim invariant under it
-    (still true by the oracle, e.g. (19) holds for any kinematic law)?
-    Returns (claim id, define name, changed, invariant)."""
+    (still true by the oracle, e.g. (19) holds for any kinematic law)? A check that stops or
+    times out is neither (its note in ``stopped``)."""
     owner = owners(cf)
     out = []
     for entry in cf.claims:
@@ -685,22 +714,27 @@ def reads(
             m = Mutant(entry.id, site, "flip", flips[0], f"flip first term of {name}")
             mcf, mentry = apply(cf, m)
             claim = checker.check(mentry, mcf, baseline)
+            if _stopped(claim):
+                out.append(Read(entry.id, name, False, False, claim.note))
+                continue
             base = baseline[entry.id]
             changed = (claim.status, claim.condition, claim.derived) != (
                 base.status,
                 base.condition,
                 base.derived,
             )
-            invariant = False
+            invariant, why = False, ""
             if not changed:
-                wrong = oracle_wrong(checker, (mentry, mcf), (entry, cf, base), checker.seed)
+                wrong, why = _oracle(checker, (mentry, mcf), (entry, cf, base), checker.seed)
                 invariant = wrong is False and claim.status == base.status
-            out.append((entry.id, name, changed, invariant))
+            out.append(Read(entry.id, name, changed, invariant, why))
     return out
 
 
 def score(outcomes: Sequence[Outcome]) -> dict[str, Any]:
-    """Caught and category-right fractions over the wrong mutants (oracle), and the exceptions."""
+    """Caught and category-right fractions over the wrong mutants (oracle), and the exceptions.
+    A mutant whose own check stopped or timed out is counted wrong, not caught and in no
+    category (``judged`` leaves it out; ``not_judged`` names it)."""
     wrong = [o for o in outcomes if o.wrong is not False]
     equivalent = [o for o in outcomes if o.wrong is False]
     caught = [o for o in wrong if o.caught]
@@ -708,6 +742,8 @@ def score(outcomes: Sequence[Outcome]) -> dict[str, Any]:
     right = [o for o in scored if o.category_right]
     return {
         "mutants": len(outcomes),
+        "judged": sum(o.judged for o in outcomes),
+        "not_judged": [o for o in outcomes if not o.judged],
         "wrong": len(wrong),
         "equivalent": len(equivalent),
         "caught": len(caught),

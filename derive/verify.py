@@ -154,11 +154,22 @@ def table(rows: list[dict[str, str]], columns: Sequence[str]) -> str:
     return "\n".join(lines)
 
 
+#: CPU seconds one check of the mutation run may take (the mutant's own, a dependent's, the
+#: oracle): past it the check reads "timed out after N s" and the mutant is not judged.
+#: Counted in CPU time, so the score does not depend on the machine's load.
+MUTANT_TIMEOUT = 60.0
+
+
 def _mutation_subset(
-    ids: Sequence[str] | None, seed: int, every: int = 1, with_dependents: bool = True
+    ids: Sequence[str] | None,
+    seed: int,
+    every: int = 1,
+    with_dependents: bool = True,
+    timeout: float | None = MUTANT_TIMEOUT,
 ) -> tuple[list, list]:
     """Outcomes of the mutants of the claims ``ids`` (all when None) and, for all, the reads;
-    ``with_dependents``: the claims reading or citing each mutated form are checked again."""
+    ``with_dependents``: the claims reading or citing each mutated form are checked again;
+    ``timeout``: CPU seconds per check (None: no limit)."""
     from derive.checker import Checker, check_files
     from derive.claimfile import paper_claims
     from derive.control import derive_control
@@ -168,7 +179,7 @@ def _mutation_subset(
     model, ctrl = derive_model(), derive_control()
     cf = paper_claims()
     baseline = {c.id: c for c in check_files(model, ctrl, [cf], seed)}
-    checker = Checker(model, ctrl, seed)
+    checker = Checker(model, ctrl, seed, claim_timeout=timeout, timeout_cpu=True)
     outcomes = run_mutants(
         checker, cf, baseline, seed, only=ids, every=every, with_dependents=with_dependents
     )
@@ -177,7 +188,11 @@ def _mutation_subset(
 
 
 def mutation_report(
-    seed: int = SEED, workers: int = 1, every: int = 1, with_dependents: bool = True
+    seed: int = SEED,
+    workers: int = 1,
+    every: int = 1,
+    with_dependents: bool = True,
+    timeout: float | None = MUTANT_TIMEOUT,
 ) -> dict[str, Any]:
     """Mutants of the paper's claims file: the score, the exceptions, and what reads what.
 
@@ -185,12 +200,13 @@ def mutation_report(
     ``every`` = k > 1 judges a deterministic sample (every k-th mutant per string and
     operator, at least one each; see :func:`derive.mutation.mutants_of`); with
     ``with_dependents`` the claims that read or cite a mutated form are checked again too, and
-    any check that stopped on an exception is listed."""
+    any check that stopped on an exception is listed; ``timeout``: CPU seconds one check
+    may take (None: no limit), past which it is named and its mutant not judged."""
     from derive.claimfile import paper_claims
     from derive.mutation import mutants_of, owners, score
 
     if workers <= 1:
-        outcomes, pairs = _mutation_subset(None, seed, every, with_dependents)
+        outcomes, pairs = _mutation_subset(None, seed, every, with_dependents, timeout)
     else:
         import concurrent.futures as cfut
         import multiprocessing as mp
@@ -216,6 +232,7 @@ def mutation_report(
                     [seed] * workers,
                     [every] * workers,
                     [with_dependents] * workers,
+                    [timeout] * workers,
                 )
             )
         order = {c.id: i for i, c in enumerate(cf.claims)}
@@ -234,6 +251,8 @@ def mutation_text(result: dict[str, Any]) -> str:
     lines = [
         f"mutants: {result['mutants']} ({result['wrong']} wrong by the oracle, "
         f"{result['equivalent']} equivalent: still true)",
+        f"judged: {result['judged']}/{result['mutants']} (the others' own check stopped or "
+        "timed out: counted wrong, not caught, in no category)",
         f"caught: {result['caught']}/{result['wrong']} = {100 * result['caught_fraction']:.1f} %",
         f"category right: {result['category_right']}/{result['category_scored']} = "
         f"{100 * result['category_fraction']:.1f} %",
@@ -241,7 +260,7 @@ def mutation_text(result: dict[str, Any]) -> str:
     deps = sum(len(o.dependents) for o in result["outcomes"])
     if deps:
         lines.append(f"dependents checked again: {deps} (claims reading or citing a mutated form)")
-    lines.append(f"checks stopped on an exception: {len(result['stopped'])}")
+    lines.append(f"checks stopped on an exception or timed out: {len(result['stopped'])}")
     for o in result["stopped"]:
         for cid, note in o.stopped.items():
             lines.append(f"  stopped {cid} under {o.mutant.claim_id}: {o.mutant.change}: {note}")
@@ -254,13 +273,17 @@ def mutation_text(result: dict[str, Any]) -> str:
             + (f" ({o.condition})" if o.condition else "")
         )
     if result["reads"]:
-        n = sum(1 for _, _, changed, _ in result["reads"] if changed)
+        n = sum(1 for r in result["reads"] if r.changed)
         lines.append(
             f"reads: {n}/{len(result['reads'])} (claim, definition) pairs change when the "
             "definition's first term is flipped"
         )
-        for cid, name, changed, invariant in result["reads"]:
-            if not changed:
-                why = "still true: the claim holds whatever that term" if invariant else "NOT READ"
-                lines.append(f"  unchanged {cid} when {name} is flipped ({why})")
+        for r in result["reads"]:
+            if r.stopped:
+                lines.append(f"  undecided {r.claim_id} when {r.name} is flipped: {r.stopped}")
+            elif not r.changed:
+                why = (
+                    "still true: the claim holds whatever that term" if r.invariant else "NOT READ"
+                )
+                lines.append(f"  unchanged {r.claim_id} when {r.name} is flipped ({why})")
     return "\n".join(lines)

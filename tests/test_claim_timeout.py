@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import time
 
+import pytest
+
 from tests.test_cli import _one_error_line, run
 
 ENDLESS = """
@@ -43,3 +45,24 @@ def test_a_bad_jobs_count_is_one_line():
     for args in (("verify", "--jobs", "0"), ("verify", "--mutations", "--jobs", "0")):
         proc = run(*args)
         assert proc.returncode == 2 and "--jobs 0: must be at least 1" in _one_error_line(proc)
+
+
+def test_a_cpu_time_limit_counts_cpu_and_fires_again_if_swallowed():
+    """time_limit(cpu=True) interrupts busy work after its CPU seconds; a handler that
+    swallows the first TimeLimit does not lift the limit (the timer fires again)."""
+    from derive.timelimit import TimeLimit, time_limit
+
+    t0 = time.process_time()
+    with pytest.raises(TimeLimit, match="timed out after 0.2 s of CPU time"):
+        with time_limit(0.2, cpu=True):
+            try:
+                while True:
+                    pass
+            except TimeLimit:  # swallowed, as library code might
+                pass
+            while True:
+                pass
+    assert 0.2 <= time.process_time() - t0 < 5
+    with time_limit(5, cpu=True):  # left in time: nothing raised, the timer cancelled
+        sum(range(1000))
+    time.sleep(0.05)

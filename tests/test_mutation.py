@@ -7,25 +7,28 @@ next of its kind) in a string a claim owns; an oracle independent of the checker
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 
 from derive.checker import Checker, check_files
 from derive.claimfile import paper_claims
 from derive.control import derive_control
 from derive.main import SEED
-from derive.mutation import CITING, mutants_of, owners, run_mutants, score, term_mutants
+from derive.mutation import (
+    CITING,
+    apply,
+    mutants_of,
+    owners,
+    run_mutants,
+    score,
+    term_mutants,
+)
 
 #: Wrong mutants whose verdict is not the operator's category, each for a stated reason.
 #: eq19: with Cbar skew, -Cbar z is exactly Cbar^T z, which the correction table names
 #: ("transpose dropped"), so the flipped term reads `corrected`, not `fails`.
-#: A.24 with sin <-> cos in its first term: x' cos(phi) - y' cos(phi) reads `corrected`
-#: ("x-dot printed for y-dot"), a correction that makes the form vanish identically, which the
-#: correction table accepts (a degenerate correction, not a verdict of the sign of anything).
-KNOWN_CATEGORY_EXCEPTIONS = {
-    ("eq19", "flip term 'Cbar * z'"),
-    ("A.24", "sin -> cos in 'sin(phi)'"),
-    ("A.24", "cos -> sin in 'cos(phi)'"),
-}
+KNOWN_CATEGORY_EXCEPTIONS = {("eq19", "flip term 'Cbar * z'")}
 
 
 def test_term_operators():
@@ -102,8 +105,11 @@ def test_mutants_of_every_claim_are_caught():
     # every claim reads the definitions it names: flipping one changes its result, or the
     # oracle shows the claim true whatever that term (e.g. (19) holds for any law V_d)
     assert result["reads"]
-    assert all(changed or invariant for _, _, changed, invariant in result["reads"])
-    assert sum(changed for _, _, changed, _ in result["reads"]) > 0.8 * len(result["reads"])
+    assert all(r.changed or r.invariant for r in result["reads"])
+    assert sum(r.changed for r in result["reads"]) > 0.8 * len(result["reads"])
+    # the sample holds mutants of the claims the full run once could not finish
+    assert {"eq19", "eq22"} <= {o.mutant.claim_id for o in result["outcomes"]}
+    assert result["judged"] == result["mutants"]
 
 
 @pytest.mark.slow
@@ -124,3 +130,42 @@ def test_claims_citing_a_mutated_form_never_stop(setup):
             st in ("holds", "corrected", "conditional", "undecided", "fails")
             for st, _ in o.dependents.values()
         )
+
+
+def test_a_glyph_correction_that_cancels_printed_terms_is_not_offered(setup):
+    """sin <-> cos in A.24 (x' sin(phi) - y' sin(phi)) and A.29.step2 (x' sin(phi) -
+    y' sin(phi) ...): renaming y-dot to x-dot would cancel the two terms, leaving a form that
+    holds (at d = 0). No author prints t - t, so that is no typesetting confusion: the mutants
+    read `fails`, as the operator calls for (they read `corrected` and `conditional` before)."""
+    checker, cf, base = setup
+    owner = owners(cf)
+    for cid in ("A.24", "A.29.step2"):
+        entry = next(c for c in cf.claims if c.id == cid)
+        trig = [m for m in mutants_of(entry, cf, owner) if m.operator == "trig"]
+        assert len(trig) >= 2
+        for m in trig:
+            mcf, mentry = apply(cf, m)
+            claim = checker.check(mentry, mcf, base)
+            assert claim.status == "fails", (cid, m.change, claim.status, claim.note)
+    # a real misprint with a condition keeps its correction: eq13's tilde, eq16's theta
+    assert base["eq13"].status == "conditional" and "tilde dropped" in base["eq13"].note
+    assert "theta printed for phi~" in base["eq16.line2"].note
+
+
+def test_a_check_past_its_time_limit_is_named_and_not_judged(setup):
+    """With a CPU-time limit no check can meet, every mutant of eq3 times out: none is
+    caught or in a category, each is named with "timed out after", and judged is 0."""
+    from derive.verify import mutation_text
+
+    checker, cf, base = setup
+    slow = copy.copy(checker)
+    slow.claim_timeout, slow.timeout_cpu = 1e-3, True
+    outcomes = run_mutants(slow, cf, base, SEED, only=["eq3"], every=3)
+    assert outcomes
+    result = score(outcomes)
+    assert result["judged"] == 0 and len(result["not_judged"]) == len(outcomes)
+    assert result["caught"] == 0 and result["category_right"] == 0
+    for o in outcomes:
+        assert not o.caught and "timed out after 0.001 s of CPU time" in o.stopped["eq3"]
+    text = mutation_text({**result, "reads": [], "outcomes": outcomes})
+    assert f"judged: 0/{len(outcomes)}" in text and "timed out after" in text

@@ -768,7 +768,8 @@ def _verify_parser(sub) -> None:
         default=60.0,
         metavar="SECONDS",
         help="time limit of one claim's check (default 60; 0: none); a claim that reaches it "
-        "reads undecided",
+        "reads undecided; with --mutations, CPU seconds per check, past which the mutant is "
+        "named and not judged",
     )
     p.add_argument(
         "--quiet", action="store_true", help="no progress bar (shown on a terminal otherwise)"
@@ -829,19 +830,19 @@ def run_verify(args: argparse.Namespace) -> int:
     jobs = verify.default_jobs() if args.jobs is None else args.jobs
     if jobs < 1:
         raise UsageError(f"--jobs {args.jobs}: must be at least 1")
+    timeout = args.claim_timeout
+    if not timeout >= 0:  # NaN too
+        raise UsageError(f"--claim-timeout {timeout}: must be a number of seconds >= 0")
     if args.mutations:
-        result = verify.mutation_report(seed, workers=jobs)
+        result = verify.mutation_report(seed, workers=jobs, timeout=timeout or None)
         if args.json:
-            keys = ("mutants", "wrong", "equivalent", "caught", "caught_fraction")
+            keys = ("mutants", "judged", "wrong", "equivalent", "caught", "caught_fraction")
             keys += ("category_scored", "category_right", "category_fraction")
             print(json.dumps({k: result[k] for k in keys}, indent=2))
         else:
             print(verify.mutation_text(result))
         return 0
     try:
-        timeout = args.claim_timeout
-        if not timeout >= 0:  # NaN too
-            raise UsageError(f"--claim-timeout {timeout}: must be a number of seconds >= 0")
         show = not args.quiet and sys.stderr.isatty()
         rows = verify.report_rows(
             args.claims, args.with_paper, seed, use_cache, timeout or None, show, jobs
