@@ -37,8 +37,9 @@ def test_a_claim_past_its_time_limit_reads_undecided(tmp_path):
 
 
 def test_a_bad_time_limit_is_one_line():
-    proc = run("verify", "--claim-timeout", "-1")
-    assert proc.returncode == 2 and "--claim-timeout -1" in _one_error_line(proc)
+    for args in (("verify",), ("verify", "--mutations")):  # the mutation run reads it too
+        proc = run(*args, "--claim-timeout", "-1")
+        assert proc.returncode == 2 and "--claim-timeout -1" in _one_error_line(proc)
 
 
 def test_a_bad_jobs_count_is_one_line():

@@ -838,7 +838,12 @@ def run_verify(args: argparse.Namespace) -> int:
         if args.json:
             keys = ("mutants", "judged", "wrong", "equivalent", "caught", "caught_fraction")
             keys += ("category_scored", "category_right", "category_fraction")
-            print(json.dumps({k: result[k] for k in keys}, indent=2))
+            doc = {k: result[k] for k in keys}
+            # the checks that stopped or timed out, named: (claim, change, {check: note})
+            doc["stopped"] = [
+                [o.mutant.claim_id, o.mutant.change, o.stopped] for o in result["stopped"]
+            ]
+            print(json.dumps(doc, indent=2))
         else:
             print(verify.mutation_text(result))
         return 0
