@@ -7,7 +7,8 @@ parses arguments and calls these functions, which return data or text.
 from __future__ import annotations
 
 import sys
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -160,31 +161,38 @@ def table(rows: list[dict[str, str]], columns: Sequence[str]) -> str:
 MUTANT_TIMEOUT = 60.0
 
 
-def _mutation_subset(
-    ids: Sequence[str] | None,
-    seed: int,
-    every: int = 1,
-    with_dependents: bool = True,
-    timeout: float | None = MUTANT_TIMEOUT,
-) -> tuple[list, list]:
-    """Outcomes of the mutants of the claims ``ids`` (all when None) and, for all, the reads;
-    ``with_dependents``: the claims reading or citing each mutated form are checked again;
-    ``timeout``: CPU seconds per check (None: no limit)."""
+#: What the mutation run's processes share, made once before they fork: the claims file,
+#: the paper's baseline report and the checker (with the derivation).
+_RUN: dict[str, Any] = {}
+
+
+def _prepare(seed: int, timeout: float | None) -> None:
     from derive.checker import Checker, check_files
     from derive.claimfile import paper_claims
     from derive.control import derive_control
     from derive.model import derive_model
-    from derive.mutation import reads, run_mutants
 
     model, ctrl = derive_model(), derive_control()
     cf = paper_claims()
     baseline = {c.id: c for c in check_files(model, ctrl, [cf], seed)}
     checker = Checker(model, ctrl, seed, claim_timeout=timeout, timeout_cpu=True)
+    _RUN.update(cf=cf, baseline=baseline, checker=checker, seed=seed)
+
+
+def _judge_task(task: tuple[str, int, bool]) -> tuple[str, list, list, float]:
+    """One claim's mutants (``every``, ``with_dependents`` as in :func:`mutation_report`), or
+    the reads when the id is "reads": (id, outcomes, reads, CPU seconds)."""
+    from derive.mutation import reads, run_mutants
+
+    cid, every, with_dependents = task
+    t0 = time.process_time()
+    checker, cf, baseline, seed = (_RUN[k] for k in ("checker", "cf", "baseline", "seed"))
+    if cid == "reads":
+        return cid, [], reads(checker, cf, baseline), time.process_time() - t0
     outcomes = run_mutants(
-        checker, cf, baseline, seed, only=ids, every=every, with_dependents=with_dependents
+        checker, cf, baseline, seed, only=[cid], every=every, with_dependents=with_dependents
     )
-    pairs = reads(checker, cf, baseline) if ids is None or "reads" in ids else []
-    return outcomes, pairs
+    return cid, outcomes, [], time.process_time() - t0
 
 
 def mutation_report(
@@ -193,57 +201,74 @@ def mutation_report(
     every: int = 1,
     with_dependents: bool = True,
     timeout: float | None = MUTANT_TIMEOUT,
+    progress: Callable[[str, list, float], None] | None = None,
 ) -> dict[str, Any]:
     """Mutants of the paper's claims file: the score, the exceptions, and what reads what.
 
-    ``workers`` > 1 splits the claims over that many processes (the result is the same);
-    ``every`` = k > 1 judges a deterministic sample (every k-th mutant per string and
-    operator, at least one each; see :func:`derive.mutation.mutants_of`); with
-    ``with_dependents`` the claims that read or cite a mutated form are checked again too, and
-    any check that stopped on an exception is listed; ``timeout``: CPU seconds one check
-    may take (None: no limit), past which it is named and its mutant not judged."""
-    from derive.claimfile import paper_claims
-    from derive.mutation import mutants_of, owners, score
+    One task per claim (and one for the reads), the costliest first (mutants times the
+    claims checked again with each), handed to ``workers`` forked processes as each frees up
+    (the result is the same for any number); ``every`` = k > 1 judges a deterministic sample
+    (every k-th mutant per string and operator, at least one each; see
+    :func:`derive.mutation.mutants_of`); with ``with_dependents`` the claims that read or cite
+    a mutated form are checked again too, and any check that stopped on an exception is
+    listed; ``timeout``: CPU seconds one check may take (None: no limit), past which it is
+    named and its mutant not judged; ``progress(id, outcomes, CPU seconds)`` is called as
+    each task ends."""
+    from derive.checker import CITING
+    from derive.mutation import apply, dependents, mutants_of, owners, score
 
+    _prepare(seed, timeout)
+    cf = _RUN["cf"]
+    owner = owners(cf)
+
+    def cost(entry) -> int:
+        ms = mutants_of(entry, cf, owner, every)
+        if not with_dependents:
+            return len(ms)
+        return sum(1 + len(dependents(apply(cf, m)[0], m)) for m in ms)
+
+    claims = [c for c in cf.claims if c.kind not in CITING]
+    tasks = [(c.id, every, with_dependents) for c in sorted(claims, key=cost, reverse=True)]
+    tasks.append(("reads", every, with_dependents))
     if workers <= 1:
-        outcomes, pairs = _mutation_subset(None, seed, every, with_dependents, timeout)
+        parts = map(_judge_task, tasks)
+        pool = None
     else:
-        import concurrent.futures as cfut
         import multiprocessing as mp
 
-        cf = paper_claims()
-        owner = owners(cf)
-        cost = sorted(
-            ((len(mutants_of(c, cf, owner, every)), c.id) for c in cf.claims), reverse=True
-        )
-        shares: list[list[str]] = [[] for _ in range(workers)]
-        loads = [0] * workers
-        for n, cid in cost:  # greedy: the largest claim to the least loaded worker
-            i = loads.index(min(loads))
-            shares[i].append(cid)
-            loads[i] += n
-        shares[0].append("reads")
-        ctx = mp.get_context("fork")
-        with cfut.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            parts = list(
-                pool.map(
-                    _mutation_subset,
-                    shares,
-                    [seed] * workers,
-                    [every] * workers,
-                    [with_dependents] * workers,
-                    [timeout] * workers,
-                )
-            )
-        order = {c.id: i for i, c in enumerate(cf.claims)}
-        outcomes = sorted(
-            (o for part, _ in parts for o in part), key=lambda o: order[o.mutant.claim_id]
-        )
-        pairs = [p for _, part in parts for p in part]
+        pool = mp.get_context("fork").Pool(workers)
+        parts = pool.imap_unordered(_judge_task, tasks)
+    outcomes, pairs = [], []
+    try:
+        for cid, outs, part, cpu in parts:
+            outcomes += outs
+            pairs += part
+            if progress is not None:
+                progress(cid, outs, cpu)
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+    order = {c.id: i for i, c in enumerate(cf.claims)}
+    outcomes.sort(key=lambda o: order[o.mutant.claim_id])  # stable: each claim's in order
     result = score(outcomes)
     result["reads"] = pairs
     result["outcomes"] = outcomes
     return result
+
+
+def mutation_progress(cid: str, outcomes: list, cpu: float) -> str:
+    """One line per finished task of the mutation run (a partial score, for a long run)."""
+    if cid == "reads":
+        return f"reads done ({cpu:.0f} s CPU)"
+    wrong = [o for o in outcomes if o.wrong is not False]
+    stopped = sum(len(o.stopped) for o in outcomes)
+    right = sum(bool(o.category_right) for o in outcomes)
+    scored = sum(o.category_right is not None for o in outcomes)
+    return (
+        f"{cid}: {len(outcomes)} mutants, caught {sum(o.caught for o in wrong)}/{len(wrong)}, "
+        f"category {right}/{scored}, {stopped} checks stopped or timed out ({cpu:.0f} s CPU)"
+    )
 
 
 def mutation_text(result: dict[str, Any]) -> str:

@@ -798,7 +798,8 @@ def _verify_parser(sub) -> None:
     what.add_argument(
         "--mutations",
         action="store_true",
-        help="mutate the paper's printed forms and print the checker's score (a few minutes)",
+        help="mutate the paper's printed forms and print the checker's score (about an hour on "
+        "2 cores; a line per claim on stderr as it is judged, unless --quiet)",
     )
     p.set_defaults(func=run_verify)
 
@@ -834,7 +835,13 @@ def run_verify(args: argparse.Namespace) -> int:
     if not timeout >= 0:  # NaN too
         raise UsageError(f"--claim-timeout {timeout}: must be a number of seconds >= 0")
     if args.mutations:
-        result = verify.mutation_report(seed, workers=jobs, timeout=timeout or None)
+
+        def progress(cid: str, outcomes: list, cpu: float) -> None:
+            print(verify.mutation_progress(cid, outcomes, cpu), file=sys.stderr, flush=True)
+
+        result = verify.mutation_report(
+            seed, workers=jobs, timeout=timeout or None, progress=None if args.quiet else progress
+        )
         if args.json:
             keys = ("mutants", "judged", "wrong", "equivalent", "caught", "caught_fraction")
             keys += ("category_scored", "category_right", "category_fraction")
