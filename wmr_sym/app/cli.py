@@ -798,8 +798,8 @@ def _verify_parser(sub) -> None:
     what.add_argument(
         "--mutations",
         action="store_true",
-        help="mutate the paper's printed forms and print the checker's score (about an hour on "
-        "2 cores; a line per claim on stderr as it is judged, unless --quiet)",
+        help="mutate the paper's printed forms and print the checker's score (30 min on 2 "
+        "loaded cores; a line per claim on stderr as it is judged, unless --quiet)",
     )
     p.set_defaults(func=run_verify)
 
