@@ -67,3 +67,28 @@ def test_a_cpu_time_limit_counts_cpu_and_fires_again_if_swallowed():
     with time_limit(5, cpu=True):  # left in time: nothing raised, the timer cancelled
         sum(range(1000))
     time.sleep(0.05)
+
+
+def test_the_mutation_runs_json_names_a_timed_out_check(monkeypatch, capsys):
+    """verify --mutations --json: a mutant whose own check timed out is not judged, not
+    caught, and named with its note; the progress line per claim goes to stderr."""
+    import derive.verify as verify
+    from derive.mutation import Mutant, Outcome, Site, score
+    from wmr_sym.app.cli import main
+
+    note = "the check timed out after 60 s of CPU time (its time limit)"
+    m = Mutant("eq3", Site("claim", "printed", (), "x"), "flip", "-x", "flip term 'x'")
+    outs = [Outcome(m, True, "undecided", "", note, False, False, {}, {"eq3": note})]
+
+    def fake(seed, workers, timeout, progress):
+        assert timeout == 60.0  # --claim-timeout's default, read as CPU seconds per check
+        progress("eq3", outs, 1.0)
+        return {**score(outs), "reads": [], "outcomes": outs}
+
+    monkeypatch.setattr(verify, "mutation_report", fake)
+    assert main(["verify", "--mutations", "--json", "--jobs", "1"]) == 0
+    out, err = capsys.readouterr()
+    doc = json.loads(out)
+    assert (doc["mutants"], doc["judged"], doc["caught"]) == (1, 0, 0)
+    assert doc["stopped"] == [["eq3", "flip term 'x'", {"eq3": note}]]
+    assert "eq3: 1 mutants, caught 0/1" in err
