@@ -7,7 +7,8 @@ parses arguments and calls these functions, which return data or text.
 from __future__ import annotations
 
 import sys
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -154,79 +155,120 @@ def table(rows: list[dict[str, str]], columns: Sequence[str]) -> str:
     return "\n".join(lines)
 
 
-def _mutation_subset(
-    ids: Sequence[str] | None, seed: int, every: int = 1, with_dependents: bool = True
-) -> tuple[list, list]:
-    """Outcomes of the mutants of the claims ``ids`` (all when None) and, for all, the reads;
-    ``with_dependents``: the claims reading or citing each mutated form are checked again."""
+#: CPU seconds one check of the mutation run may take (the mutant's own, a dependent's, the
+#: oracle): past it the check reads "timed out after N s" and the mutant is not judged.
+#: Counted in CPU time, so the score does not depend on the machine's load.
+MUTANT_TIMEOUT = 60.0
+
+
+#: What the mutation run's processes share, made once before they fork: the claims file,
+#: the paper's baseline report and the checker (with the derivation).
+_RUN: dict[str, Any] = {}
+
+
+def _prepare(seed: int, timeout: float | None) -> None:
     from derive.checker import Checker, check_files
     from derive.claimfile import paper_claims
     from derive.control import derive_control
     from derive.model import derive_model
-    from derive.mutation import reads, run_mutants
 
     model, ctrl = derive_model(), derive_control()
     cf = paper_claims()
     baseline = {c.id: c for c in check_files(model, ctrl, [cf], seed)}
-    checker = Checker(model, ctrl, seed)
+    checker = Checker(model, ctrl, seed, claim_timeout=timeout, timeout_cpu=True)
+    _RUN.update(cf=cf, baseline=baseline, checker=checker, seed=seed)
+
+
+def _judge_task(task: tuple[str, int, bool]) -> tuple[str, list, list, float]:
+    """One claim's mutants (``every``, ``with_dependents`` as in :func:`mutation_report`), or
+    the reads when the id is "reads": (id, outcomes, reads, CPU seconds)."""
+    from derive.mutation import reads, run_mutants
+
+    cid, every, with_dependents = task
+    t0 = time.process_time()
+    checker, cf, baseline, seed = (_RUN[k] for k in ("checker", "cf", "baseline", "seed"))
+    if cid == "reads":
+        return cid, [], reads(checker, cf, baseline), time.process_time() - t0
     outcomes = run_mutants(
-        checker, cf, baseline, seed, only=ids, every=every, with_dependents=with_dependents
+        checker, cf, baseline, seed, only=[cid], every=every, with_dependents=with_dependents
     )
-    pairs = reads(checker, cf, baseline) if ids is None or "reads" in ids else []
-    return outcomes, pairs
+    return cid, outcomes, [], time.process_time() - t0
 
 
 def mutation_report(
-    seed: int = SEED, workers: int = 1, every: int = 1, with_dependents: bool = True
+    seed: int = SEED,
+    workers: int = 1,
+    every: int = 1,
+    with_dependents: bool = True,
+    timeout: float | None = MUTANT_TIMEOUT,
+    progress: Callable[[str, list, float], None] | None = None,
 ) -> dict[str, Any]:
     """Mutants of the paper's claims file: the score, the exceptions, and what reads what.
 
-    ``workers`` > 1 splits the claims over that many processes (the result is the same);
-    ``every`` = k > 1 judges a deterministic sample (every k-th mutant per string and
-    operator, at least one each; see :func:`derive.mutation.mutants_of`); with
-    ``with_dependents`` the claims that read or cite a mutated form are checked again too, and
-    any check that stopped on an exception is listed."""
-    from derive.claimfile import paper_claims
-    from derive.mutation import mutants_of, owners, score
+    One task per claim (and one for the reads), the costliest first (mutants times the
+    claims checked again with each), handed to ``workers`` forked processes as each frees up
+    (the result is the same for any number); ``every`` = k > 1 judges a deterministic sample
+    (every k-th mutant per string and operator, at least one each; see
+    :func:`derive.mutation.mutants_of`); with ``with_dependents`` the claims that read or cite
+    a mutated form are checked again too, and any check that stopped on an exception is
+    listed; ``timeout``: CPU seconds one check may take (None: no limit), past which it is
+    named and its mutant not judged; ``progress(id, outcomes, CPU seconds)`` is called as
+    each task ends."""
+    from derive.checker import CITING
+    from derive.mutation import apply, dependents, mutants_of, owners, score
 
+    _prepare(seed, timeout)
+    cf = _RUN["cf"]
+    owner = owners(cf)
+
+    def cost(entry) -> int:
+        ms = mutants_of(entry, cf, owner, every)
+        if not with_dependents:
+            return len(ms)
+        return sum(1 + len(dependents(apply(cf, m)[0], m)) for m in ms)
+
+    claims = [c for c in cf.claims if c.kind not in CITING]
+    tasks = [(c.id, every, with_dependents) for c in sorted(claims, key=cost, reverse=True)]
+    tasks.append(("reads", every, with_dependents))
     if workers <= 1:
-        outcomes, pairs = _mutation_subset(None, seed, every, with_dependents)
+        parts = map(_judge_task, tasks)
+        pool = None
     else:
-        import concurrent.futures as cfut
         import multiprocessing as mp
 
-        cf = paper_claims()
-        owner = owners(cf)
-        cost = sorted(
-            ((len(mutants_of(c, cf, owner, every)), c.id) for c in cf.claims), reverse=True
-        )
-        shares: list[list[str]] = [[] for _ in range(workers)]
-        loads = [0] * workers
-        for n, cid in cost:  # greedy: the largest claim to the least loaded worker
-            i = loads.index(min(loads))
-            shares[i].append(cid)
-            loads[i] += n
-        shares[0].append("reads")
-        ctx = mp.get_context("fork")
-        with cfut.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            parts = list(
-                pool.map(
-                    _mutation_subset,
-                    shares,
-                    [seed] * workers,
-                    [every] * workers,
-                    [with_dependents] * workers,
-                )
-            )
-        order = {c.id: i for i, c in enumerate(cf.claims)}
-        outcomes = sorted(
-            (o for part, _ in parts for o in part), key=lambda o: order[o.mutant.claim_id]
-        )
-        pairs = [p for _, part in parts for p in part]
+        pool = mp.get_context("fork").Pool(workers)
+        parts = pool.imap_unordered(_judge_task, tasks)
+    outcomes, pairs = [], []
+    try:
+        for cid, outs, part, cpu in parts:
+            outcomes += outs
+            pairs += part
+            if progress is not None:
+                progress(cid, outs, cpu)
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+    order = {c.id: i for i, c in enumerate(cf.claims)}
+    outcomes.sort(key=lambda o: order[o.mutant.claim_id])  # stable: each claim's in order
     result = score(outcomes)
     result["reads"] = pairs
     result["outcomes"] = outcomes
     return result
+
+
+def mutation_progress(cid: str, outcomes: list, cpu: float) -> str:
+    """One line per finished task of the mutation run (a partial score, for a long run)."""
+    if cid == "reads":
+        return f"reads done ({cpu:.0f} s CPU)"
+    wrong = [o for o in outcomes if o.wrong is not False]
+    stopped = sum(len(o.stopped) for o in outcomes)
+    right = sum(bool(o.category_right) for o in outcomes)
+    scored = sum(o.category_right is not None for o in outcomes)
+    return (
+        f"{cid}: {len(outcomes)} mutants, caught {sum(o.caught for o in wrong)}/{len(wrong)}, "
+        f"category {right}/{scored}, {stopped} checks stopped or timed out ({cpu:.0f} s CPU)"
+    )
 
 
 def mutation_text(result: dict[str, Any]) -> str:
@@ -234,6 +276,8 @@ def mutation_text(result: dict[str, Any]) -> str:
     lines = [
         f"mutants: {result['mutants']} ({result['wrong']} wrong by the oracle, "
         f"{result['equivalent']} equivalent: still true)",
+        f"judged: {result['judged']}/{result['mutants']} (the others' own check stopped or "
+        "timed out: counted wrong, not caught, in no category)",
         f"caught: {result['caught']}/{result['wrong']} = {100 * result['caught_fraction']:.1f} %",
         f"category right: {result['category_right']}/{result['category_scored']} = "
         f"{100 * result['category_fraction']:.1f} %",
@@ -241,7 +285,7 @@ def mutation_text(result: dict[str, Any]) -> str:
     deps = sum(len(o.dependents) for o in result["outcomes"])
     if deps:
         lines.append(f"dependents checked again: {deps} (claims reading or citing a mutated form)")
-    lines.append(f"checks stopped on an exception: {len(result['stopped'])}")
+    lines.append(f"checks stopped on an exception or timed out: {len(result['stopped'])}")
     for o in result["stopped"]:
         for cid, note in o.stopped.items():
             lines.append(f"  stopped {cid} under {o.mutant.claim_id}: {o.mutant.change}: {note}")
@@ -254,13 +298,17 @@ def mutation_text(result: dict[str, Any]) -> str:
             + (f" ({o.condition})" if o.condition else "")
         )
     if result["reads"]:
-        n = sum(1 for _, _, changed, _ in result["reads"] if changed)
+        n = sum(1 for r in result["reads"] if r.changed)
         lines.append(
             f"reads: {n}/{len(result['reads'])} (claim, definition) pairs change when the "
             "definition's first term is flipped"
         )
-        for cid, name, changed, invariant in result["reads"]:
-            if not changed:
-                why = "still true: the claim holds whatever that term" if invariant else "NOT READ"
-                lines.append(f"  unchanged {cid} when {name} is flipped ({why})")
+        for r in result["reads"]:
+            if r.stopped:
+                lines.append(f"  undecided {r.claim_id} when {r.name} is flipped: {r.stopped}")
+            elif not r.changed:
+                why = (
+                    "still true: the claim holds whatever that term" if r.invariant else "NOT READ"
+                )
+                lines.append(f"  unchanged {r.claim_id} when {r.name} is flipped ({why})")
     return "\n".join(lines)

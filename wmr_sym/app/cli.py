@@ -770,7 +770,8 @@ def _verify_parser(sub) -> None:
         default=60.0,
         metavar="SECONDS",
         help="time limit of one claim's check (default 60; 0: none); a claim that reaches it "
-        "reads undecided",
+        "reads undecided; with --mutations, CPU seconds per check, past which the mutant is "
+        "named and not judged",
     )
     p.add_argument(
         "--quiet", action="store_true", help="no progress bar (shown on a terminal otherwise)"
@@ -799,7 +800,8 @@ def _verify_parser(sub) -> None:
     what.add_argument(
         "--mutations",
         action="store_true",
-        help="mutate the paper's printed forms and print the checker's score (a few minutes)",
+        help="mutate the paper's printed forms and print the checker's score (30 min on 2 "
+        "loaded cores; a line per claim on stderr as it is judged, unless --quiet)",
     )
     p.set_defaults(func=run_verify)
 
@@ -831,19 +833,30 @@ def run_verify(args: argparse.Namespace) -> int:
     jobs = verify.default_jobs() if args.jobs is None else args.jobs
     if jobs < 1:
         raise UsageError(f"--jobs {args.jobs}: must be at least 1")
+    timeout = args.claim_timeout
+    if not timeout >= 0:  # NaN too
+        raise UsageError(f"--claim-timeout {timeout}: must be a number of seconds >= 0")
     if args.mutations:
-        result = verify.mutation_report(seed, workers=jobs)
+
+        def progress(cid: str, outcomes: list, cpu: float) -> None:
+            print(verify.mutation_progress(cid, outcomes, cpu), file=sys.stderr, flush=True)
+
+        result = verify.mutation_report(
+            seed, workers=jobs, timeout=timeout or None, progress=None if args.quiet else progress
+        )
         if args.json:
-            keys = ("mutants", "wrong", "equivalent", "caught", "caught_fraction")
+            keys = ("mutants", "judged", "wrong", "equivalent", "caught", "caught_fraction")
             keys += ("category_scored", "category_right", "category_fraction")
-            print(json.dumps({k: result[k] for k in keys}, indent=2))
+            doc = {k: result[k] for k in keys}
+            # the checks that stopped or timed out, named: (claim, change, {check: note})
+            doc["stopped"] = [
+                [o.mutant.claim_id, o.mutant.change, o.stopped] for o in result["stopped"]
+            ]
+            print(json.dumps(doc, indent=2))
         else:
             print(verify.mutation_text(result))
         return 0
     try:
-        timeout = args.claim_timeout
-        if not timeout >= 0:  # NaN too
-            raise UsageError(f"--claim-timeout {timeout}: must be a number of seconds >= 0")
         show = not args.quiet and sys.stderr.isatty()
         rows = verify.report_rows(
             args.claims, args.with_paper, seed, use_cache, timeout or None, show, jobs
