@@ -32,6 +32,8 @@ from itertools import product
 import numpy as np
 import sympy as sp
 
+from derive.numeric import lambdified
+
 #: Highest order of the reduced flow examined in the one-dimensional case.
 ORDER = 7
 #: Radius and points of the circle for the Taylor coefficients along the manifold.
@@ -51,7 +53,7 @@ def _field(f: sp.Matrix, state: Sequence[sp.Symbol]):
     free = set().union(*[e.free_symbols for e in f]) - set(state)
     if free:
         raise ValueError(f"the centre-manifold step needs numbers: {sorted(map(str, free))} free")
-    fn = sp.lambdify([list(state)], list(f), modules="numpy")
+    fn = lambdified([list(state)], list(f))
 
     def F(x: np.ndarray) -> np.ndarray:
         out = fn(x)

@@ -27,6 +27,7 @@ import sympy as sp
 
 from derive import symbols as s
 from derive.definite import checked_condition, quadratic_condition, quadratic_nonnegative
+from derive.numeric import lambdified
 from derive.trigpoly import (
     factor_once,
     is_rational_function,
@@ -174,7 +175,7 @@ def evaluate(exprs: sp.Matrix, points: Mapping[sp.Symbol, np.ndarray], n: int) -
         # e.g. a condition that zeroes a denominator: undefined, so never "zero"
         return np.full((len(exprs), n), np.nan)
     syms = sorted(points, key=lambda t: t.name)
-    f = sp.lambdify(syms, list(exprs), modules="numpy")
+    f = lambdified(syms, list(exprs))
     with np.errstate(all="ignore"):
         vals = f(*[points[t] for t in syms])
     return np.array([np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in vals])
@@ -819,8 +820,8 @@ def _vanishing_point(
     parameter values), at radii 1e-3 ... 1, then seeded random points near 0."""
     params = sample_points([W], seed, tag + ":pd", 8)
     params = {k: v for k, v in params.items() if k not in set(variables)}
-    f = sp.lambdify([list(variables), *params], W, modules="numpy")
-    hf = sp.lambdify(list(params), hess, modules="numpy")
+    f = lambdified([list(variables), *params], W)
+    hf = lambdified(list(params), hess)
     rng = _rng(seed, tag + ":pdpts")
     n = len(variables)
     for i in range(8):

@@ -18,6 +18,7 @@ from itertools import combinations
 import numpy as np
 import sympy as sp
 
+from derive.numeric import lambdified
 from derive.vocabulary import is_state
 
 
@@ -192,7 +193,7 @@ class Truth:
         expr = sp.expand(expr)
         self.params = list(params)
         self.states = sorted((t for t in expr.free_symbols if _is_state(t)), key=str)
-        self.f = sp.lambdify([*self.params, *self.states], expr, modules="numpy")
+        self.f = lambdified([*self.params, *self.states], expr)
         rng = np.random.default_rng(seed)
         self.box = np.concatenate(
             [rng.uniform(-1.5, 1.5, (len(self.states), n)), _sparse(len(self.states))], axis=1
@@ -200,7 +201,7 @@ class Truth:
         self.Q = self.vars = None
         terms = state_terms(expr)
         if terms is not None and (Q := quadratic_form(*terms)) is not None:
-            self.Q = sp.lambdify(self.params, Q, modules="numpy")
+            self.Q = lambdified(self.params, Q)
             self.vars = terms[1]
 
     def _directions(self, at: Sequence[float]) -> np.ndarray:
@@ -325,7 +326,7 @@ def condition_sides(
 
     def gap(lhs, rhs, where):  # (lhs - rhs, the margin) at the points
         syms = sorted(where, key=str)
-        fn = sp.lambdify(syms, [lhs, rhs], modules="numpy")
+        fn = lambdified(syms, [lhs, rhs])
         with np.errstate(all="ignore"):
             a, b = (
                 np.broadcast_to(np.asarray(v, float), (n,)) for v in fn(*[where[t] for t in syms])

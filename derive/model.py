@@ -25,7 +25,7 @@ import sympy as sp
 
 from derive import symbols as s
 from derive.robot import Payload, Robot, robot
-from derive.trigpoly import linear_trig_form, simplify_once, trig_free_form
+from derive.trigpoly import linear_trig_form, simplify_once
 
 heading = sp.Matrix([sp.cos(s.phi), sp.sin(s.phi)])
 
@@ -35,15 +35,16 @@ def simplified(expr: sp.Expr) -> sp.Expr:
     """``sp.simplify(expr)``, once per distinct expression and process (a symmetric matrix's
     mirrored entries, the same entry in two robots' models are computed once).
 
-    An entry whose angle cancels (S^T M S: sin^2 + cos^2 = 1 removes every trig function)
-    is simplified from its trig-free form (:func:`derive.trigpoly.trig_free_form`, polynomial
-    arithmetic) instead of through ``trigsimp``: 10-15x faster, and the same result on every
-    entry of the paper's robot, fareh_loaded and the Burger- and Pioneer-like test URDFs
-    (33 of 33 entries compared)."""
+    An entry that sin^2 + cos^2 = 1 brings to the form linear in each angle's sine and cosine
+    (:func:`derive.trigpoly.linear_trig_form`, polynomial arithmetic; an angle that cancels,
+    as in S^T M S, leaves no trig function at all) is simplified from that form instead of
+    through ``trigsimp``'s search on the raw entry: the same result on every entry of the
+    paper's robot, fareh_loaded, their error dynamics (13) and the Burger- and Pioneer-like
+    test URDFs, 10-15x faster where the angle cancels."""
     if expr.has(sp.sin, sp.cos, sp.tan):
-        free = trig_free_form(expr)
-        if free is not None:
-            return simplify_once(free)
+        linear = linear_trig_form(expr)
+        if linear is not None:
+            return simplify_once(linear)
     return simplify_once(expr)
 
 

@@ -34,6 +34,7 @@ import sympy as sp
 from derive.checker import CITING, Checker, written_names
 from derive.claimfile import DERIVED_DYNAMIC_LAWS, DERIVED_LAWS, ClaimEntry, ClaimFile
 from derive.compare import Claim, Printed, _judge, _substitute, evaluate, sample_points
+from derive.numeric import lambdified
 from derive.vocabulary import VOCABULARY, is_state, same_kind
 
 #: Fields whose strings are printed forms a claim owns.
@@ -503,8 +504,8 @@ def _numerically_pd(W: sp.Expr, variables: Sequence[sp.Symbol], seed: int) -> bo
     hess = sp.hessian(W, list(variables)).subs({v: 0 for v in variables})
     pts = sample_points([W], seed, "oracle-pd", 16)
     params = {k: v for k, v in pts.items() if k not in set(variables)}
-    f = sp.lambdify([list(variables), *params], W, modules="numpy")
-    h = sp.lambdify(list(params), hess, modules="numpy")
+    f = lambdified([list(variables), *params], W)
+    h = lambdified(list(params), hess)
     for i in range(16):
         pv = [params[k][i] for k in params]
         if abs(float(f([0.0] * len(variables), *pv))) > 1e-12:

@@ -181,10 +181,13 @@ class Loop:
     @cached_property
     def Vzdot(self) -> sp.Expr:
         m = self.model
-        zdot = self.zdot_loop if self.dynamic is not None else s.zdot
         Mbardot = m.Mbardot.subs(self.V_of) if self.V_of else m.Mbardot
-        # together, not simplify: the same expanded form here (Mbar's inverse cancels), 3x faster
-        return sp.expand(sp.together((s.z.T * m.Mbar * zdot)[0] + (s.z.T * Mbardot * s.z)[0] / 2))
+        if self.dynamic is None:
+            Mbar_zdot = m.Mbar * s.zdot
+        else:  # Mbar z' = taubar - Cbar V - Mbar Vdot_d by (10): z' without Mbar's inverse
+            V = self.law + s.z
+            Mbar_zdot = self.taubar - m.Cbar.subs(self.V_of) * V - m.Mbar * self.Vdot_d
+        return sp.expand((s.z.T * Mbar_zdot)[0] + (s.z.T * Mbardot * s.z)[0] / 2)
 
     @cached_property
     def Wcdot(self) -> sp.Expr:

@@ -21,7 +21,7 @@ import sympy as sp
 
 from derive import symbols as s
 from derive.compare import Claim, Printed, check_equal, check_positive_definite
-from derive.model import Model, bodies
+from derive.model import Model, bodies, simplified
 from derive.trigpoly import provably_zero, zero_by_trig_polynomials
 
 #: A term of a sum of squares: (name, Jacobian K, diagonal weights D) for K^T diag(D) K.
@@ -84,7 +84,7 @@ def sum_of_bodies(name: str, X: sp.Matrix, terms: list[Term]) -> tuple[bool, str
             used.append(term)
     if rows:
         P = sp.Matrix.vstack(*rows)
-        gram = sp.simplify((P.T * P).det())
+        gram = simplified((P.T * P).det())
         if gram.is_positive:
             return True, f"{name} = sum J_i^T M_i J_i (M_i >= 0), definite by {', '.join(used)}"
     return False, f"{name}: the bodies with positive weights do not provably span"

@@ -26,6 +26,7 @@ import numpy as np
 import sympy as sp
 
 from derive import symbols as s
+from derive.numeric import lambdified
 from derive.trigpoly import provably_zero, simplify_once
 
 #: A reference with constant velocities (Section V): no acceleration terms.
@@ -85,7 +86,7 @@ def admissible_points(
     pts = {t: rng.uniform(*domain(t, domains), draw) for t in syms}
     keep = np.ones(draw, bool)
     for c in conds:
-        fn = sp.lambdify(syms, c, modules="numpy")
+        fn = lambdified(syms, c)
         with np.errstate(all="ignore"):
             keep &= np.broadcast_to(np.asarray(fn(*[pts[t] for t in syms]), bool), (draw,))
     idx = np.flatnonzero(keep)[:n]
@@ -100,7 +101,7 @@ def evaluate(exprs: Sequence[sp.Basic], points: Mapping[sp.Symbol, np.ndarray]) 
     """Every expression at every point: an (expressions, points) float array (nan if undefined)."""
     n = _n_points(points)
     syms = sorted(points, key=lambda t: t.name)
-    f = sp.lambdify(syms, list(exprs), modules="numpy")
+    f = lambdified(syms, list(exprs))
     with np.errstate(all="ignore"):
         vals = f(*[points[t] for t in syms])
     out = [np.broadcast_to(np.asarray(v, dtype=complex), (n,)) for v in vals]
@@ -592,7 +593,7 @@ def numeric_opinion(
     )
     m = _n_points(pts)
     syms = sorted(pts, key=lambda t: t.name)
-    fn = sp.lambdify([list(state), *syms], list(f), modules="numpy")
+    fn = lambdified([list(state), *syms], list(f))
     xs = evaluate(list(eq.point), pts)
     Js = evaluate(list(lin.jacobian), pts)
     margins = evaluate(lin.conditions, pts).min(axis=0) if lin.conditions else np.ones(m)
@@ -965,7 +966,7 @@ def _numeric_hurwitz(f: sp.Matrix, state: sp.Matrix, conds, seed: int, tag: str)
     n = 16
     params = sample_points([*f, *conds], seed, tag, n)
     params = {k: v for k, v in params.items() if k not in set(state)}
-    fn = sp.lambdify([list(state), *params], list(f), modules="numpy")
+    fn = lambdified([list(state), *params], list(f))
     cond_vals = c_evaluate(sp.Matrix(conds), params, n) if conds else np.ones((1, n))
     for i in range(n):
         pv = [params[k][i] for k in params]

@@ -29,6 +29,7 @@ from derive.centre import CentreVerdict, centre_manifold
 from derive.claimfile import ClaimEntry
 from derive.compare import CONDITION_AGREEMENT, CONDITION_POINTS, Claim, fmt, short_note
 from derive.definite import Agreement, two_sided
+from derive.numeric import lambdified
 from derive.objects import Loop
 from derive.stability import (
     CONSTANT_REFERENCE,
@@ -168,7 +169,7 @@ def _continuum(f: sp.Matrix, state: sp.Matrix, J: np.ndarray) -> list[float] | N
 
     u, sv, vt = np.linalg.svd(J)
     kernel = vt[sv < 1e-9 * max(1.0, sv.max())] if len(sv) else vt
-    fn = sp.lambdify([list(state)], list(f), modules="numpy")
+    fn = lambdified([list(state)], list(f))
     for n in kernel:
         basis = np.linalg.svd(n.reshape(1, -1))[2][1:]  # the complement of n
         ok = True
@@ -441,8 +442,8 @@ def stability_truth(f: sp.Matrix, state: sp.Matrix):
     eigenvalue of J(0) has Re < 0; None where |f(0)| or max Re(lambda) is too near 0 to say."""
     params = sorted(set().union(*[e.free_symbols for e in f]) - set(state), key=str)
     origin = dict.fromkeys(state, 0)
-    f0 = sp.lambdify(params, list(at_point(f, origin)), modules="numpy")
-    J0 = sp.lambdify(params, at_point(f.jacobian(state), origin), modules="numpy")
+    f0 = lambdified(params, list(at_point(f, origin)))
+    J0 = lambdified(params, at_point(f.jacobian(state), origin))
 
     def truth(point: Mapping[sp.Symbol, float]) -> bool | None:
         p = [point[t] for t in params]
@@ -616,7 +617,7 @@ def numeric_equilibrium(
     None when it does not converge to a residual below 1e-9."""
     from scipy.optimize import root
 
-    fn = sp.lambdify([list(state)], list(f.subs(at)), modules="numpy")
+    fn = lambdified([list(state)], list(f.subs(at)))
     with np.errstate(all="ignore"):
         sol = root(lambda x: np.asarray(fn(x), float), np.zeros(len(state)), method="hybr")
         res = np.abs(np.asarray(fn(sol.x), float)).max()
