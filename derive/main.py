@@ -57,15 +57,13 @@ def robot_tree(
     """Every file derive writes for one robot (relative path -> text), computed in memory.
 
     ``package``: add the ``__init__.py`` that makes generated/ the package wmr_sym.generated;
-    ``jobs``: processes checking the paper's claims (the files do not depend on it).
+    ``jobs``: processes (:func:`derive.pipeline.derive_all`; the files do not depend on it).
     """
-    from derive.export import build_functions, header, manifest_text
-    from derive.functions import io_entries
+    from derive.export import header, manifest_text
     from derive.pipeline import derive_all
 
     result = derive_all(seed, robot_file, jobs)
-    units = {q.name: q.unit for q in result.model.robot.params}
-    files, entries = build_functions(result.specs, lambda spec: io_entries(spec, units))
+    files = dict(result.files)
     if package:
         files["__init__.py"] = header(
             "#", ["Package marker so the generated files ship in the wheel."]
@@ -73,7 +71,7 @@ def robot_tree(
     files["claims.json"] = claims_text(result.claims)
     files.update(result.extra_files)
     hashed = {k: v for k, v in files.items() if not k.endswith(".casadi")}
-    files["manifest.json"] = manifest_text(entries, hashed, robot_manifest(result.model))
+    files["manifest.json"] = manifest_text(result.entries, hashed, robot_manifest(result.model))
     return files
 
 
@@ -271,7 +269,7 @@ def run(args: argparse.Namespace) -> int:
             show = not args.quiet and sys.stderr.isatty()
             files = build_tree(jobs=jobs, use_cache=use_cache, progress=show)
         else:
-            files = cached_robot_tree(args.robot, use_cache=use_cache)
+            files = cached_robot_tree(args.robot, use_cache=use_cache, jobs=jobs)
     except RobotFileError as exc:
         print(f"{args.prog}: {exc}", file=sys.stderr)
         return 2

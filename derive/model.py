@@ -19,7 +19,7 @@ substituting the rolling constraints into the Lagrangian would be wrong).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, cached_property
 
 import sympy as sp
 
@@ -202,15 +202,12 @@ class Model:
 
     T: sp.Expr
     M: sp.Matrix
-    C: sp.Matrix
-    Cqdot: sp.Matrix
     G: sp.Matrix
     A: sp.Matrix
     B: sp.Matrix
     S: sp.Matrix
     Sdot: sp.Matrix
     H: sp.Matrix
-    S_W: sp.Matrix
     Mbar: sp.Matrix
     Cbar: sp.Matrix
     Bbar: sp.Matrix
@@ -221,6 +218,23 @@ class Model:
     # [x, y, phi, theta_R, theta_L] (set by derive_model).
     robot = None
     full = None
+
+    # C, C qdot and S_W are derived on first use: a robot with wheel spin takes Cbar from the
+    # full model, and only the paper's claims and derivation.md read these three.
+    @cached_property
+    def C(self) -> sp.Matrix:
+        """Coriolis matrix C(q, qdot) of (1) on q = [x, y, phi] (Christoffel symbols)."""
+        return christoffel_matrix(self.M)
+
+    @cached_property
+    def Cqdot(self) -> sp.Matrix:
+        """C(q, qdot) qdot of (1)."""
+        return (self.C * s.qdot).applyfunc(simplified)
+
+    @cached_property
+    def S_W(self) -> sp.Matrix:
+        """S of (5): qdot = S_W [omega_R, omega_L]."""
+        return wheel_rate_basis(self.S, self.H)
 
     @property
     def p(self) -> sp.Matrix:
@@ -318,12 +332,12 @@ def model_of(rb: Robot) -> Model:
     """The model derivation for a validated robot description (:func:`derive_model` reads it)."""
     T = kinetic_energy(rb.payloads)
     M = mass_matrix(T)
-    C = christoffel_matrix(M)
     S = body_velocity_basis()
     H = wheel_speed_matrix()
     kin = dict(zip(s.qdot, S * s.V, strict=True))
-    full = None
+    full = C = None
     if rb.spin is None:
+        C = christoffel_matrix(M)
         Sdot, Mbar, Cbar, Bbar = reduced(S, M, C, input_matrix(), kin)
     else:  # projected from the full model; the 3-coordinate projection would be discarded
         Sdot = rate_along(S, kin).applyfunc(simplified)
@@ -333,15 +347,12 @@ def model_of(rb: Robot) -> Model:
     model = Model(
         T=T,
         M=M,
-        C=C,
-        Cqdot=(C * s.qdot).applyfunc(simplified),
         G=sp.zeros(3, 1),
         A=constraint_matrix(),
         B=input_matrix(),
         S=S,
         Sdot=Sdot,
         H=H,
-        S_W=wheel_rate_basis(S, H),
         Mbar=Mbar,
         Cbar=Cbar,
         Bbar=Bbar,
@@ -349,4 +360,6 @@ def model_of(rb: Robot) -> Model:
     )
     object.__setattr__(model, "robot", rb)  # frozen: set once, here
     object.__setattr__(model, "full", full)
+    if C is not None:  # derived already, for Cbar
+        model.__dict__["C"] = C
     return model

@@ -2,18 +2,21 @@
 
 from __future__ import annotations
 
+import multiprocessing as mp
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TypeVar
 
-from derive.codegen_c import controller_c_files
 from derive.compare import Claim
-from derive.export import FunctionSpec
-from derive.functions import control_functions, model_functions
 from derive.model import Model, derive_model
+
+T = TypeVar("T")
 
 
 @dataclass
 class Derivation:
-    specs: list[FunctionSpec]
+    files: dict[str, str]  # the exported functions' .casadi files and the C controller
+    entries: dict  # the manifest's entry per exported function
     claims: list[Claim]
     extra_files: dict[str, str] = field(default_factory=dict)
     model: Model | None = None
@@ -25,32 +28,85 @@ def derive_all(seed: int, robot_file: str | None = None, jobs: int = 1) -> Deriv
     ``robot_file``: a built-in robot's name or a robot file (default: the paper's robot).
     A robot with the paper's parameters gets the paper's whole claims report and the
     derivation document; any other robot the model claims P1, P2 and the energy balance.
-    ``jobs``: processes checking the paper's claims (the same report whatever their number).
+    ``jobs``: processes; with more than one the exports are built in a process of their own
+    while the claims are checked (the paper's in ``jobs`` processes); the same files whatever
+    their number.
     """
+    from derive.control import control_for, derive_control
+
     model = derive_model(robot_file)
-    if model.robot is not None and model.robot.is_paper_form:
-        return _paper(model, seed, jobs)
-    from derive.control import control_for
-    from derive.robot_claims import robot_claims
+    paper = model.robot is not None and model.robot.is_paper_form
+    ctrl = derive_control() if paper else control_for(model)
+    exports = in_background(lambda: export_files(model, ctrl), jobs > 1)
+    if paper:
+        claims, extra = _paper(model, ctrl, seed, jobs)
+    else:
+        from derive.robot_claims import robot_claims
 
-    ctrl = control_for(model)
+        claims, extra = robot_claims(model, seed), {}
+    files, entries = exports()
+    return Derivation(files, entries, claims, extra, model)
+
+
+def export_files(model: Model, ctrl) -> tuple[dict[str, str], dict]:
+    """The exported functions (CasADi files and their manifest entries) and the C controller:
+    text only, so they come back cheaply from another process."""
+    from derive.codegen_c import controller_c_files
+    from derive.export import build_functions
+    from derive.functions import control_functions, io_entries, model_functions
+
     specs = model_functions(model) + control_functions(model, ctrl)
-    return Derivation(specs, robot_claims(model, seed), controller_c_files(specs), model)
+    units = {q.name: q.unit for q in model.robot.params}
+    files, entries = build_functions(specs, lambda spec: io_entries(spec, units))
+    files.update(controller_c_files(specs))
+    return files, entries
 
 
-def _paper(model: Model, seed: int, jobs: int = 1) -> Derivation:
+def _paper(model: Model, ctrl, seed: int, jobs: int) -> tuple[list[Claim], dict[str, str]]:
+    """The paper's claims report and the derivation document."""
     from derive.checker import check_files
     from derive.claimfile import paper_claims
-    from derive.control import combined_rates, derive_control
+    from derive.control import combined_rates
     from derive.docgen import derivation_markdown
 
-    ctrl = derive_control()
     rates = combined_rates(ctrl, model)  # shared by the claims and the document
     paper = paper_claims()
     claims = check_files(model, ctrl, [paper], seed, jobs=jobs)
-    specs = model_functions(model) + control_functions(model, ctrl)
-    extra_files = {
-        **controller_c_files(specs),
-        "derivation.md": derivation_markdown(model, ctrl, claims, rates, paper.title),
-    }
-    return Derivation(specs=specs, claims=claims, extra_files=extra_files, model=model)
+    return claims, {"derivation.md": derivation_markdown(model, ctrl, claims, rates, paper.title)}
+
+
+def in_background(compute: Callable[[], T], enabled: bool = True) -> Callable[[], T]:
+    """Start ``compute()`` in a forked process (it reads this process's memory, so nothing
+    is pickled on the way in) and return a function that waits for its result; without
+    ``enabled`` or where processes cannot be forked, compute it here, now."""
+    if not enabled or "fork" not in mp.get_all_start_methods():
+        value = compute()
+        return lambda: value
+    ctx = mp.get_context("fork")
+    receive, send = ctx.Pipe(duplex=False)
+
+    def child() -> None:
+        try:
+            outcome = (True, compute())
+        except BaseException as exc:  # noqa: BLE001 - re-raised in the parent
+            outcome = (False, exc)
+        send.send(outcome)
+
+    proc = ctx.Process(target=child)
+    proc.start()
+    send.close()  # the parent's copy: the child's exit then ends the pipe
+
+    def result() -> T:
+        try:
+            ok, value = receive.recv()
+        except EOFError:
+            raise RuntimeError(
+                f"the background process ended without a result (exit {proc.exitcode})"
+            ) from None
+        finally:
+            proc.join()
+        if not ok:
+            raise value
+        return value
+
+    return result
