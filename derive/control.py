@@ -12,7 +12,7 @@ from functools import cache
 import sympy as sp
 
 from derive import symbols as s
-from derive.model import Model, derive_model, simplified
+from derive.model import Model, derive_model, simplified_matrix
 
 
 def rotation(phi: sp.Expr) -> sp.Matrix:
@@ -64,7 +64,7 @@ def error_in_terms_of_e(a: sp.Expr) -> dict[sp.Symbol, sp.Expr]:
 def error_dynamics(model: Model, a: sp.Expr) -> sp.Matrix:
     """edot(e, V, V_r) of the tracked point, eq. (13) derived with d kept symbolic."""
     raw = raw_error_rate(model, a).subs(error_in_terms_of_e(a))
-    return raw.applyfunc(lambda t: simplified(sp.expand_trig(t)))
+    return simplified_matrix(raw.applyfunc(sp.expand_trig))
 
 
 def kanayama_law(e: sp.Matrix, V_r: sp.Matrix, k: sp.Matrix) -> sp.Matrix:

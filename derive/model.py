@@ -18,6 +18,9 @@ substituting the rolling constraints into the Lagrangian would be wrong).
 
 from __future__ import annotations
 
+import multiprocessing as mp
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cache, cached_property
 
@@ -30,7 +33,6 @@ from derive.trigpoly import linear_trig_form, simplify_once
 heading = sp.Matrix([sp.cos(s.phi), sp.sin(s.phi)])
 
 
-@cache
 def simplified(expr: sp.Expr) -> sp.Expr:
     """``sp.simplify(expr)``, once per distinct expression and process (a symmetric matrix's
     mirrored entries, the same entry in two robots' models are computed once).
@@ -41,11 +43,52 @@ def simplified(expr: sp.Expr) -> sp.Expr:
     through ``trigsimp``'s search on the raw entry: the same result on every entry of the
     paper's robot, fareh_loaded, their error dynamics (13) and the Burger- and Pioneer-like
     test URDFs, 10-15x faster where the angle cancels."""
+    out = _SIMPLIFIED.get(expr)
+    if out is None:
+        out = _SIMPLIFIED[expr] = _simplify(expr)
+    return out
+
+
+def _simplify(expr: sp.Expr) -> sp.Expr:
     if expr.has(sp.sin, sp.cos, sp.tan):
         linear = linear_trig_form(expr)
         if linear is not None:
             return simplify_once(linear)
     return simplify_once(expr)
+
+
+#: expression -> :func:`simplified` (filled here, or by the processes of parallel_simplify)
+_SIMPLIFIED: dict[sp.Expr, sp.Expr] = {}
+#: the processes that simplify a matrix's entries while :func:`parallel_simplify` is active
+_POOL: list = []
+
+
+@contextmanager
+def parallel_simplify(jobs: int) -> Iterator[None]:
+    """Within it, :func:`simplified_matrix` simplifies the entries it has not seen in ``jobs``
+    forked processes (one entry each, at a time: the results are the same, the wall time of a
+    derivation about halved on two cores). Nested or with ``jobs`` <= 1: one process."""
+    if jobs <= 1 or _POOL or "fork" not in mp.get_all_start_methods():
+        yield
+        return
+    import concurrent.futures as cfut
+
+    pool = cfut.ProcessPoolExecutor(jobs, mp_context=mp.get_context("fork"))
+    _POOL.append(pool)
+    try:
+        yield
+    finally:
+        _POOL.clear()
+        pool.shutdown()
+
+
+def simplified_matrix(m: sp.Matrix) -> sp.Matrix:
+    """Every entry :func:`simplified` (in parallel inside :func:`parallel_simplify`)."""
+    todo = [e for e in dict.fromkeys(m) if e not in _SIMPLIFIED]
+    if _POOL and len(todo) > 1:
+        for e, out in zip(todo, _POOL[0].map(_simplify, todo), strict=True):
+            _SIMPLIFIED[e] = out
+    return m.applyfunc(simplified)
 
 
 normal = sp.Matrix([-sp.sin(s.phi), sp.cos(s.phi)])
@@ -116,7 +159,7 @@ def kinetic_energy(payloads: tuple[Payload, ...] = ()) -> sp.Expr:
 
 def mass_matrix(t: sp.Expr, qdot: sp.Matrix = s.qdot) -> sp.Matrix:
     """Inertia matrix M(q) of eq. (1): the Hessian of T in qdot."""
-    return sp.hessian(t, qdot).applyfunc(simplified)
+    return simplified_matrix(sp.hessian(t, qdot))
 
 
 def christoffel_matrix(M: sp.Matrix, q: sp.Matrix = s.q, qdot: sp.Matrix = s.qdot) -> sp.Matrix:
@@ -135,14 +178,14 @@ def christoffel_matrix(M: sp.Matrix, q: sp.Matrix = s.q, qdot: sp.Matrix = s.qdo
                 * qdot[i]
                 for i in range(n)
             )
-    return C.applyfunc(simplified)
+    return simplified_matrix(C)
 
 
 def constraint_matrix() -> sp.Matrix:
     """A(q) of eq. (2), 1x3: the axle midpoint C_0 does not slip sideways."""
     lateral = (point_velocity(axle_midpoint()).T * normal)[0]
     # A qdot = 0 written with the paper's sign convention: x' sin(phi) - y' cos(phi) - ...
-    return -sp.Matrix([[sp.diff(lateral, qd) for qd in s.qdot]]).applyfunc(simplified)
+    return -simplified_matrix(sp.Matrix([[sp.diff(lateral, qd) for qd in s.qdot]]))
 
 
 def input_matrix() -> sp.Matrix:
@@ -154,7 +197,7 @@ def input_matrix() -> sp.Matrix:
     cols = []
     for centre in wheel_centres():
         jac = centre.jacobian(s.q)  # virtual displacement of the contact point
-        cols.append((jac.T * heading / s.r).applyfunc(simplified))
+        cols.append(simplified_matrix(jac.T * heading / s.r))
     return sp.Matrix.hstack(*cols)
 
 
@@ -178,7 +221,7 @@ def wheel_speed_matrix() -> sp.Matrix:
 
 def wheel_rate_basis(S: sp.Matrix, H: sp.Matrix) -> sp.Matrix:
     """S of eq. (5): qdot = S_W W with W = [omega_R, omega_L], i.e. S_W = S H^-1."""
-    return (S * H.inv()).applyfunc(simplified)
+    return simplified_matrix(S * H.inv())
 
 
 @dataclass(frozen=True)
@@ -229,7 +272,7 @@ class Model:
     @cached_property
     def Cqdot(self) -> sp.Matrix:
         """C(q, qdot) qdot of (1)."""
-        return (self.C * s.qdot).applyfunc(simplified)
+        return simplified_matrix(self.C * s.qdot)
 
     @cached_property
     def S_W(self) -> sp.Matrix:
@@ -260,10 +303,10 @@ class Model:
 def reduced(S: sp.Matrix, M: sp.Matrix, C: sp.Matrix, B: sp.Matrix, kin: dict):
     """Mbar = S^T M S, Cbar = S^T M Sdot + S^T C S, Bbar = S^T B (eq. 10), along qdot = S V."""
     Sdot = rate_along(S, kin)
-    Mbar = (S.T * M * S).applyfunc(simplified)
-    Cbar = (S.T * M * Sdot + S.T * C.subs(kin) * S).applyfunc(simplified)
-    Bbar = (S.T * B).applyfunc(simplified)
-    return Sdot.applyfunc(simplified), Mbar, Cbar, Bbar
+    Mbar = simplified_matrix(S.T * M * S)
+    Cbar = simplified_matrix(S.T * M * Sdot + S.T * C.subs(kin) * S)
+    Bbar = simplified_matrix(S.T * B)
+    return simplified_matrix(Sdot), Mbar, Cbar, Bbar
 
 
 def rate_along(S: sp.Matrix, kin: dict) -> sp.Matrix:
@@ -294,15 +337,15 @@ def full_model(T: sp.Expr, S: sp.Matrix, H: sp.Matrix, spin: sp.Symbol) -> FullM
     Sf = sp.Matrix.vstack(S, H)
     kin = dict(zip(s.qdot, S * s.V, strict=True))
     Sfdot = rate_along(Sf, kin)
-    return FullModel(qf, qfdot, Tf, Mf, Cf, Af, Bf, Sf, Sfdot.applyfunc(simplified))
+    return FullModel(qf, qfdot, Tf, Mf, Cf, Af, Bf, Sf, simplified_matrix(Sfdot))
 
 
 def reduced_full(f: FullModel) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
     """Mbar, Cbar, Bbar of eq. (10) projected from the full model: S_f^T M_f S_f, ..."""
     kin = dict(zip(f.qdot, f.S * s.V, strict=True))
-    Mbar = (f.S.T * f.M * f.S).applyfunc(simplified)
-    Cbar = (f.S.T * f.M * f.Sdot + f.S.T * f.C.subs(kin) * f.S).applyfunc(simplified)
-    Bbar = (f.S.T * f.B).applyfunc(simplified)
+    Mbar = simplified_matrix(f.S.T * f.M * f.S)
+    Cbar = simplified_matrix(f.S.T * f.M * f.Sdot + f.S.T * f.C.subs(kin) * f.S)
+    Bbar = simplified_matrix(f.S.T * f.B)
     return Mbar, Cbar, Bbar
 
 
@@ -314,7 +357,7 @@ def reduced_acceleration(Mbar: sp.Matrix, rhs: sp.Matrix, payloads: bool) -> sp.
     payloads: more than 5 minutes), so Vdot = adj(Mbar) rhs / det(Mbar), each factor expanded.
     """
     if not payloads:
-        return Mbar.LUsolve(rhs).applyfunc(simplified)
+        return simplified_matrix(Mbar.LUsolve(rhs))
     det = sp.expand(Mbar.det())
     return (Mbar.adjugate() * rhs).applyfunc(lambda e: sp.expand(e) / det)
 
@@ -340,7 +383,7 @@ def model_of(rb: Robot) -> Model:
         C = christoffel_matrix(M)
         Sdot, Mbar, Cbar, Bbar = reduced(S, M, C, input_matrix(), kin)
     else:  # projected from the full model; the 3-coordinate projection would be discarded
-        Sdot = rate_along(S, kin).applyfunc(simplified)
+        Sdot = simplified_matrix(rate_along(S, kin))
         full = full_model(T, S, H, rb.spin)
         Mbar, Cbar, Bbar = reduced_full(full)
     Vdot = reduced_acceleration(Mbar, Bbar * s.tau - Cbar * s.V, bool(rb.payloads))

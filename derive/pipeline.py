@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from typing import TypeVar
 
 from derive.compare import Claim
-from derive.model import Model, derive_model
+from derive.model import Model, derive_model, parallel_simplify
 
 T = TypeVar("T")
 
@@ -32,20 +32,33 @@ def derive_all(seed: int, robot_file: str | None = None, jobs: int = 1) -> Deriv
     while the claims are checked (the paper's in ``jobs`` processes); the same files whatever
     their number.
     """
-    from derive.control import control_for, derive_control
+    from derive.control import control_for
 
-    model = derive_model(robot_file)
-    paper = model.robot is not None and model.robot.is_paper_form
-    ctrl = derive_control() if paper else control_for(model)
-    exports = in_background(lambda: export_files(model, ctrl), jobs > 1)
+    with parallel_simplify(jobs):
+        model = derive_model(robot_file)
+        paper = model.robot is not None and model.robot.is_paper_form
+        if paper:
+            ctrl = paper_objects(model)
     if paper:
+        exports = in_background(lambda: export_files(model, ctrl), jobs > 1)
         claims, extra = _paper(model, ctrl, seed, jobs)
-    else:
+    else:  # the model claims do not read the control laws: those are derived with the exports
         from derive.robot_claims import robot_claims
 
+        exports = in_background(lambda: export_files(model, control_for(model)), jobs > 1)
         claims, extra = robot_claims(model, seed), {}
     files, entries = exports()
     return Derivation(files, entries, claims, extra, model)
+
+
+def paper_objects(model: Model):
+    """The control laws of the paper's robot, and the model's objects derived on first use
+    that every check of the paper's claims reads (:func:`derive.objects.model_objects`):
+    called inside :func:`parallel_simplify`, so that they are derived in its processes."""
+    from derive.control import derive_control
+
+    _ = (model.S_W, model.Cqdot)
+    return derive_control()
 
 
 def export_files(model: Model, ctrl) -> tuple[dict[str, str], dict]:

@@ -46,18 +46,23 @@ def report(
     ``progress``: a bar on stderr, one step per claim; ``jobs``: processes checking claims
     at once, the same report whatever their number)."""
     from derive.checker import check_files
-    from derive.control import derive_control
-    from derive.model import derive_model
+    from derive.model import derive_model, parallel_simplify
+    from derive.pipeline import paper_objects
+
+    def derived():
+        with parallel_simplify(jobs):
+            model = derive_model()
+            return model, paper_objects(model)
 
     files = claim_files(paths, with_paper)
     if not progress:
-        return check_files(derive_model(), derive_control(), files, seed, claim_timeout, None, jobs)
+        return check_files(*derived(), files, seed, claim_timeout, None, jobs)
     from tqdm import tqdm
 
     total = sum(len(cf.claims) for cf in files)
     with tqdm(total=total, unit="claim", desc="verify", file=sys.stderr, leave=False) as bar:
         bar.set_postfix_str("deriving the model")
-        model, ctrl = derive_model(), derive_control()
+        model, ctrl = derived()
 
         def step(claim_id: str) -> None:
             bar.set_postfix_str(claim_id)
