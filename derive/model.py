@@ -19,7 +19,7 @@ substituting the rolling constraints into the Lagrangian would be wrong).
 from __future__ import annotations
 
 import multiprocessing as mp
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cache, cached_property
@@ -64,22 +64,42 @@ _POOL: list = []
 
 
 @contextmanager
-def parallel_simplify(jobs: int) -> Iterator[None]:
+def parallel_simplify(jobs: int, preload: Sequence[str] = ()) -> Iterator[None]:
     """Within it, :func:`simplified_matrix` simplifies the entries it has not seen in ``jobs``
     forked processes (one entry each, at a time: the results are the same, the wall time of a
-    derivation about halved on two cores). Nested or with ``jobs`` <= 1: one process."""
+    derivation about halved on two cores). Nested or with ``jobs`` <= 1: one process.
+
+    ``preload``: modules this process imports meanwhile, in a thread, while it waits for
+    those processes (e.g. ``scipy.optimize``, 0.3-0.6 s, which every claims process would
+    otherwise import for itself). The thread starts once the processes are forked and is
+    joined on leaving, so no process is ever forked while it imports."""
     if jobs <= 1 or _POOL or "fork" not in mp.get_all_start_methods():
         yield
         return
     import concurrent.futures as cfut
+    import threading
 
     pool = cfut.ProcessPoolExecutor(jobs, mp_context=mp.get_context("fork"))
+    list(pool.map(abs, range(jobs)))  # fork every process now, before the thread starts
     _POOL.append(pool)
+    loader = threading.Thread(target=_import_all, args=(tuple(preload),), daemon=True)
+    loader.start()
     try:
         yield
     finally:
+        loader.join()
         _POOL.clear()
         pool.shutdown()
+
+
+def _import_all(modules: tuple[str, ...]) -> None:
+    import importlib
+
+    for name in modules:
+        try:
+            importlib.import_module(name)
+        except ImportError:  # whoever needs it later says so
+            pass
 
 
 def simplified_matrix(m: sp.Matrix) -> sp.Matrix:

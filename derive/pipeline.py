@@ -11,6 +11,10 @@ from derive.compare import Claim
 from derive.model import Model, derive_model, parallel_simplify
 
 T = TypeVar("T")
+#: What the checks of the paper's claims import on first use (scipy.optimize: the
+#: equilibria at Section V's values; numpy's lambdify namespace): imported once, while the
+#: model is derived (see :func:`derive.model.parallel_simplify`), not in every claims process.
+CLAIMS_IMPORTS = ("scipy.optimize", "numpy.testing", "numpy.f2py")
 
 
 @dataclass
@@ -33,10 +37,11 @@ def derive_all(seed: int, robot_file: str | None = None, jobs: int = 1) -> Deriv
     their number.
     """
     from derive.control import control_for
+    from derive.robot import robot
 
-    with parallel_simplify(jobs):
+    paper = (robot() if robot_file is None else robot(robot_file)).is_paper_form
+    with parallel_simplify(jobs, CLAIMS_IMPORTS if paper else ()):
         model = derive_model(robot_file)
-        paper = model.robot is not None and model.robot.is_paper_form
         if paper:
             ctrl = paper_objects(model)
     if paper:

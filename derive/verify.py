@@ -47,10 +47,10 @@ def report(
     at once, the same report whatever their number)."""
     from derive.checker import check_files
     from derive.model import derive_model, parallel_simplify
-    from derive.pipeline import paper_objects
+    from derive.pipeline import CLAIMS_IMPORTS, paper_objects
 
     def derived():
-        with parallel_simplify(jobs):
+        with parallel_simplify(jobs, CLAIMS_IMPORTS):
             model = derive_model()
             return model, paper_objects(model)
 
