@@ -113,16 +113,31 @@ def _claim_block(claim: Claim) -> list[str]:
     return out
 
 
+def object_sections(model: Model, ctrl: Control, rates: dict | None = None) -> list[str]:
+    """The document's two sections of derived objects in LaTeX (they do not depend on the
+    claims; ``rates``: see :func:`derive.control.combined_rates`, computed when not given)."""
+    objs = _objects(model, ctrl, combined_rates(ctrl, model) if rates is None else rates)
+    return _section(
+        "Model (Sections II-III, eqs. 1-10)", "Derived from the kinetic energy.", objs["model"]
+    ) + _section(
+        "Error dynamics and controllers (Section IV, eqs. 12-23)",
+        "Derived with d kept symbolic; a is the tracked point's distance ahead of C_c.",
+        objs["control"],
+    )
+
+
 def derivation_markdown(
     model: Model,
     ctrl: Control,
     claims: Sequence[Claim],
     rates: dict | None = None,
     title: str = "",
+    sections: list[str] | None = None,
 ) -> str:
-    """The derivation document written to generated/derivation.md (``rates``: see
-    :func:`derive.control.combined_rates`, computed here when not given)."""
-    objs = _objects(model, ctrl, combined_rates(ctrl, model) if rates is None else rates)
+    """The derivation document written to generated/derivation.md (``sections``: those of
+    :func:`object_sections`, computed here from ``rates`` when not given)."""
+    if sections is None:
+        sections = object_sections(model, ctrl, rates)
     counts = Counter(c.status for c in claims)
     lines = [
         f"<!-- {HEADER} -->\n",
@@ -135,14 +150,7 @@ def derivation_markdown(
         "velocities [v_r, omega_r] (the paper's v_d, omega_d).\n",
         "Claims: " + ", ".join(f"{n} {st}" for st, n in sorted(counts.items())) + ".\n",
     ]
-    lines += _section(
-        "Model (Sections II-III, eqs. 1-10)", "Derived from the kinetic energy.", objs["model"]
-    )
-    lines += _section(
-        "Error dynamics and controllers (Section IV, eqs. 12-23)",
-        "Derived with d kept symbolic; a is the tracked point's distance ahead of C_c.",
-        objs["control"],
-    )
+    lines += sections
     lines.append("## Claims that do not hold as printed\n")
     lines.append(
         "Every claim whose status is not `holds`, in the order of the report: the paper's "

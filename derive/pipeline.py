@@ -45,15 +45,14 @@ def derive_all(seed: int, robot_file: str | None = None, jobs: int = 1) -> Deriv
         if paper:
             ctrl = paper_objects(model)
     if paper:
-        exports = in_background(lambda: export_files(model, ctrl), jobs > 1)
-        claims, extra = _paper(model, ctrl, seed, jobs)
-    else:  # the model claims do not read the control laws: those are derived with the exports
-        from derive.robot_claims import robot_claims
+        return _paper(model, ctrl, seed, jobs)
+    from derive.robot_claims import robot_claims
 
-        exports = in_background(lambda: export_files(model, control_for(model)), jobs > 1)
-        claims, extra = robot_claims(model, seed), {}
+    # the model claims do not read the control laws: those are derived with the exports
+    exports = in_background(lambda: export_files(model, control_for(model)), jobs > 1)
+    claims = robot_claims(model, seed)
     files, entries = exports()
-    return Derivation(files, entries, claims, extra, model)
+    return Derivation(files, entries, claims, {}, model)
 
 
 def paper_objects(model: Model):
@@ -80,17 +79,25 @@ def export_files(model: Model, ctrl) -> tuple[dict[str, str], dict]:
     return files, entries
 
 
-def _paper(model: Model, ctrl, seed: int, jobs: int) -> tuple[list[Claim], dict[str, str]]:
-    """The paper's claims report and the derivation document."""
+def _paper(model: Model, ctrl, seed: int, jobs: int) -> Derivation:
+    """The paper's robot: the exports and derivation.md's object sections (in a process of
+    their own with ``jobs`` > 1), the claims report, then the document."""
     from derive.checker import check_files
     from derive.claimfile import paper_claims
     from derive.control import combined_rates
-    from derive.docgen import derivation_markdown
+    from derive.docgen import derivation_markdown, object_sections
 
     rates = combined_rates(ctrl, model)  # shared by the claims and the document
+
+    def exports() -> tuple[dict[str, str], dict, list[str]]:
+        return (*export_files(model, ctrl), object_sections(model, ctrl, rates))
+
+    pending = in_background(exports, jobs > 1)
     paper = paper_claims()
     claims = check_files(model, ctrl, [paper], seed, jobs=jobs)
-    return claims, {"derivation.md": derivation_markdown(model, ctrl, claims, rates, paper.title)}
+    files, entries, sections = pending()
+    doc = derivation_markdown(model, ctrl, claims, rates, paper.title, sections)
+    return Derivation(files, entries, claims, {"derivation.md": doc}, model)
 
 
 def in_background(compute: Callable[[], T], enabled: bool = True) -> Callable[[], T]:
