@@ -228,7 +228,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
         type=int,
         default=None,
         metavar="N",
-        help="processes for the built-in robots (default: the number of cores)",
+        help="processes (default: the number of cores): the built-in robots, the model's "
+        "entries, the exports beside the claims; the files do not depend on it",
     )
     ap.add_argument(
         "--quiet", action="store_true", help="print nothing but errors (no progress bar)"

@@ -22,7 +22,7 @@ import multiprocessing as mp
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from functools import cache, cached_property
+from functools import cache
 
 import sympy as sp
 
@@ -265,12 +265,15 @@ class Model:
 
     T: sp.Expr
     M: sp.Matrix
+    C: sp.Matrix
+    Cqdot: sp.Matrix
     G: sp.Matrix
     A: sp.Matrix
     B: sp.Matrix
     S: sp.Matrix
     Sdot: sp.Matrix
     H: sp.Matrix
+    S_W: sp.Matrix
     Mbar: sp.Matrix
     Cbar: sp.Matrix
     Bbar: sp.Matrix
@@ -281,23 +284,6 @@ class Model:
     # [x, y, phi, theta_R, theta_L] (set by derive_model).
     robot = None
     full = None
-
-    # C, C qdot and S_W are derived on first use: a robot with wheel spin takes Cbar from the
-    # full model, and only the paper's claims and derivation.md read these three.
-    @cached_property
-    def C(self) -> sp.Matrix:
-        """Coriolis matrix C(q, qdot) of (1) on q = [x, y, phi] (Christoffel symbols)."""
-        return christoffel_matrix(self.M)
-
-    @cached_property
-    def Cqdot(self) -> sp.Matrix:
-        """C(q, qdot) qdot of (1)."""
-        return simplified_matrix(self.C * s.qdot)
-
-    @cached_property
-    def S_W(self) -> sp.Matrix:
-        """S of (5): qdot = S_W [omega_R, omega_L]."""
-        return wheel_rate_basis(self.S, self.H)
 
     @property
     def p(self) -> sp.Matrix:
@@ -398,9 +384,9 @@ def model_of(rb: Robot) -> Model:
     S = body_velocity_basis()
     H = wheel_speed_matrix()
     kin = dict(zip(s.qdot, S * s.V, strict=True))
-    full = C = None
+    C = christoffel_matrix(M)
+    full = None
     if rb.spin is None:
-        C = christoffel_matrix(M)
         Sdot, Mbar, Cbar, Bbar = reduced(S, M, C, input_matrix(), kin)
     else:  # projected from the full model; the 3-coordinate projection would be discarded
         Sdot = simplified_matrix(rate_along(S, kin))
@@ -410,12 +396,15 @@ def model_of(rb: Robot) -> Model:
     model = Model(
         T=T,
         M=M,
+        C=C,
+        Cqdot=simplified_matrix(C * s.qdot),
         G=sp.zeros(3, 1),
         A=constraint_matrix(),
         B=input_matrix(),
         S=S,
         Sdot=Sdot,
         H=H,
+        S_W=wheel_rate_basis(S, H),
         Mbar=Mbar,
         Cbar=Cbar,
         Bbar=Bbar,
@@ -423,6 +412,4 @@ def model_of(rb: Robot) -> Model:
     )
     object.__setattr__(model, "robot", rb)  # frozen: set once, here
     object.__setattr__(model, "full", full)
-    if C is not None:  # derived already, for Cbar
-        model.__dict__["C"] = C
     return model

@@ -56,12 +56,10 @@ def derive_all(seed: int, robot_file: str | None = None, jobs: int = 1) -> Deriv
 
 
 def paper_objects(model: Model):
-    """The control laws of the paper's robot, and the model's objects derived on first use
-    that every check of the paper's claims reads (:func:`derive.objects.model_objects`):
-    called inside :func:`parallel_simplify`, so that they are derived in its processes."""
+    """The control laws of the paper's robot (called inside :func:`parallel_simplify`, so that
+    their entries are simplified in its processes)."""
     from derive.control import derive_control
 
-    _ = (model.S_W, model.Cqdot)
     return derive_control()
 
 

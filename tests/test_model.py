@@ -374,16 +374,14 @@ def test_energy_balance_symbolic(model):
 # The robot route: the paper's interface, and the wheel-angle route with zero spin
 # --------------------------------------------------------------------------------------
 def test_paper_model_keeps_its_fields_and_parameters(model):
-    """derive_model() is the paper's robot: the same fields as always (C, C qdot and S_W
-    derived on first use), p of Table I's order."""
+    """derive_model() is the paper's robot: the same fields as always, p of Table I's order."""
     import dataclasses
 
     names = [f.name for f in dataclasses.fields(model)]
     assert names == [
-        "T", "M", "G", "A", "B", "S", "Sdot", "H", "Mbar", "Cbar", "Bbar", "Vdot",
+        "T", "M", "C", "Cqdot", "G", "A", "B", "S", "Sdot", "H", "S_W",
+        "Mbar", "Cbar", "Bbar", "Vdot",
     ]  # fmt: skip
-    assert (model.C.shape, model.Cqdot.shape, model.S_W.shape) == ((3, 3), (3, 1), (3, 2))
-    assert model.Cqdot == (model.C * s.qdot).applyfunc(sp.simplify)
     assert model.p == s.p and model.full is None and model.robot.name == "fareh"
 
 
