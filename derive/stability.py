@@ -257,9 +257,19 @@ def _vanishes(expr: sp.Expr, seed: int, tag: str, domains: Mapping | None, conds
     return bool(np.all(np.isfinite(vals)) and np.abs(vals).max() < 1e-9)
 
 
+def substituted(expr: sp.Basic, at: Mapping) -> sp.Basic:
+    """``expr.subs(at)``; by ``xreplace`` (no search for subexpressions, several times
+    faster) when every key is a symbol and every value an exact rational, where the two give
+    the same expression. A float is left to ``subs``: its order of substitution is part of
+    the rounding the numbers carry."""
+    if all(k.is_Symbol and sp.sympify(v).is_Rational for k, v in at.items()):
+        return expr.xreplace({k: sp.sympify(v) for k, v in at.items()})
+    return expr.subs(at)
+
+
 def _value_at(expr: sp.Expr, at: Mapping) -> sp.Expr:
     """expr at ``at``; a limit in each symbol in turn where plain substitution is undefined."""
-    val = simplify_once(expr.subs(at))
+    val = simplify_once(substituted(expr, at))
     if not val.has(sp.nan, sp.zoo):
         return val
     val = expr

@@ -45,6 +45,7 @@ from derive.stability import (
     origin_residual,
     provably_positive,
     removable,
+    substituted,
 )
 from derive.vocabulary import VOCABULARY, is_state
 
@@ -105,11 +106,11 @@ def _field(loop: Loop) -> tuple[sp.Matrix, sp.Matrix, sp.Expr | None, bool]:
     state (e, or (e, z) with a dynamic law) and the Lyapunov function (W, or W + Vz)."""
     coupled = loop.dynamic is not None
     if coupled:
-        f = sp.Matrix([*loop.edot, *loop.zdot_loop]).subs(CONSTANT_REFERENCE)
+        f = substituted(sp.Matrix([*loop.edot, *loop.zdot_loop]), CONSTANT_REFERENCE)
         state = sp.Matrix([*s.e, *s.z])
         W = None if loop.W is None else sp.expand(loop.W + loop.Vz)
     else:
-        f = loop.edot.subs(CONSTANT_REFERENCE)
+        f = substituted(loop.edot, CONSTANT_REFERENCE)
         state = s.e
         W = loop.W
     return removable(f).applyfunc(sp.expand), state, None if W is None else removable(W), coupled
@@ -300,8 +301,8 @@ def _branch(f, state, W, z, coupled, loop, seed, tag):
 
     status: 'stable' (exponential or asymptotic for all admissible values), 'conditional'
     (exponential where ``conditions`` > 0), 'unstable', 'undecided'."""
-    fz = f.subs(z)
-    Wz = None if W is None else W.subs(z)
+    fz = substituted(f, z)
+    Wz = None if W is None else substituted(W, z)
     _, lin, ver = analyse(fz, state, W=Wz, seed=seed, tag=tag)
     text: list[str] = []
     pre = ""
