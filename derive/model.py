@@ -337,8 +337,8 @@ def full_model(T: sp.Expr, S: sp.Matrix, H: sp.Matrix, spin: sp.Symbol) -> FullM
     for i, centre in enumerate(wheel_centres()):
         ahead = (point_velocity(centre).T * heading)[0]
         rolling = ahead - s.r * qfdot[3 + i]
-        rows.append([simplified(sp.diff(rolling, qd)) for qd in qfdot])
-    Af = sp.Matrix(rows)
+        rows.append([sp.diff(rolling, qd) for qd in qfdot])
+    Af = sp.Matrix(rows[:1] + list(simplified_matrix(sp.Matrix(rows[1:])).tolist()))
     Bf = sp.Matrix([[0, 0], [0, 0], [0, 0], [1, 0], [0, 1]])
     Sf = sp.Matrix.vstack(S, H)
     kin = dict(zip(s.qdot, S * s.V, strict=True))
