@@ -33,14 +33,16 @@ def derive_all(seed: int, robot_file: str | None = None, jobs: int = 1) -> Deriv
     A robot with the paper's parameters gets the paper's whole claims report and the
     derivation document; any other robot the model claims P1, P2 and the energy balance.
     ``jobs``: processes; with more than one the exports are built in a process of their own
-    while the claims are checked (the paper's in ``jobs`` processes); the same files whatever
-    their number.
+    while the claims are checked (the paper's in ``jobs`` processes, after its model's
+    entries are simplified in ``jobs`` processes); the same files whatever their number.
     """
     from derive.control import control_for
     from derive.robot import robot
 
     paper = (robot() if robot_file is None else robot(robot_file)).is_paper_form
-    with parallel_simplify(jobs, CLAIMS_IMPORTS if paper else ()):
+    # another robot's model alone in the simplify processes cost 0.4-0.7 s more CPU (each
+    # process warms SymPy's caches afresh) than the wall time it saved on 2 busy cores
+    with parallel_simplify(jobs if paper else 1, CLAIMS_IMPORTS):
         model = derive_model(robot_file)
         if paper:
             ctrl = paper_objects(model)
