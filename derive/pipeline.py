@@ -2,18 +2,25 @@
 
 from __future__ import annotations
 
+import multiprocessing as mp
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TypeVar
 
-from derive.codegen_c import controller_c_files
 from derive.compare import Claim
-from derive.export import FunctionSpec
-from derive.functions import control_functions, model_functions
-from derive.model import Model, derive_model
+from derive.model import Model, derive_model, parallel_simplify
+
+T = TypeVar("T")
+#: What the checks of the paper's claims import on first use (scipy.optimize: the
+#: equilibria at Section V's values; numpy's lambdify namespace): imported once, while the
+#: model is derived (see :func:`derive.model.parallel_simplify`), not in every claims process.
+CLAIMS_IMPORTS = ("scipy.optimize", "numpy.testing", "numpy.f2py")
 
 
 @dataclass
 class Derivation:
-    specs: list[FunctionSpec]
+    files: dict[str, str]  # the exported functions' .casadi files and the C controller
+    entries: dict  # the manifest's entry per exported function
     claims: list[Claim]
     extra_files: dict[str, str] = field(default_factory=dict)
     model: Model | None = None
@@ -25,32 +32,106 @@ def derive_all(seed: int, robot_file: str | None = None, jobs: int = 1) -> Deriv
     ``robot_file``: a built-in robot's name or a robot file (default: the paper's robot).
     A robot with the paper's parameters gets the paper's whole claims report and the
     derivation document; any other robot the model claims P1, P2 and the energy balance.
-    ``jobs``: processes checking the paper's claims (the same report whatever their number).
+    ``jobs``: processes; with more than one the exports are built in a process of their own
+    while the claims are checked (the paper's in ``jobs`` processes, after its model's
+    entries are simplified in ``jobs`` processes); the same files whatever their number.
     """
-    model = derive_model(robot_file)
-    if model.robot is not None and model.robot.is_paper_form:
-        return _paper(model, seed, jobs)
     from derive.control import control_for
+    from derive.robot import robot
+
+    paper = (robot() if robot_file is None else robot(robot_file)).is_paper_form
+    # another robot's model alone in the simplify processes cost 0.4-0.7 s more CPU (each
+    # process warms SymPy's caches afresh) than the wall time it saved on 2 busy cores
+    with parallel_simplify(jobs if paper else 1, CLAIMS_IMPORTS):
+        model = derive_model(robot_file)
+        if paper:
+            ctrl = paper_objects(model)
+    if paper:
+        return _paper(model, ctrl, seed, jobs)
     from derive.robot_claims import robot_claims
 
-    ctrl = control_for(model)
+    # the model claims do not read the control laws: those are derived with the exports
+    exports = in_background(lambda: export_files(model, control_for(model)), jobs > 1)
+    claims = robot_claims(model, seed)
+    files, entries = exports()
+    return Derivation(files, entries, claims, {}, model)
+
+
+def paper_objects(model: Model):
+    """The control laws of the paper's robot (called inside :func:`parallel_simplify`, so that
+    their entries are simplified in its processes)."""
+    from derive.control import derive_control
+
+    return derive_control()
+
+
+def export_files(model: Model, ctrl) -> tuple[dict[str, str], dict]:
+    """The exported functions (CasADi files and their manifest entries) and the C controller:
+    text only, so they come back cheaply from another process."""
+    from derive.codegen_c import controller_c_files
+    from derive.export import build_functions
+    from derive.functions import control_functions, io_entries, model_functions
+
     specs = model_functions(model) + control_functions(model, ctrl)
-    return Derivation(specs, robot_claims(model, seed), controller_c_files(specs), model)
+    units = {q.name: q.unit for q in model.robot.params}
+    files, entries = build_functions(specs, lambda spec: io_entries(spec, units))
+    files.update(controller_c_files(specs))
+    return files, entries
 
 
-def _paper(model: Model, seed: int, jobs: int = 1) -> Derivation:
+def _paper(model: Model, ctrl, seed: int, jobs: int) -> Derivation:
+    """The paper's robot: the exports and derivation.md's object sections (in a process of
+    their own with ``jobs`` > 1), the claims report, then the document."""
     from derive.checker import check_files
     from derive.claimfile import paper_claims
-    from derive.control import combined_rates, derive_control
-    from derive.docgen import derivation_markdown
+    from derive.control import combined_rates
+    from derive.docgen import derivation_markdown, object_sections
 
-    ctrl = derive_control()
     rates = combined_rates(ctrl, model)  # shared by the claims and the document
+
+    def exports() -> tuple[dict[str, str], dict, list[str]]:
+        return (*export_files(model, ctrl), object_sections(model, ctrl, rates))
+
+    pending = in_background(exports, jobs > 1)
     paper = paper_claims()
     claims = check_files(model, ctrl, [paper], seed, jobs=jobs)
-    specs = model_functions(model) + control_functions(model, ctrl)
-    extra_files = {
-        **controller_c_files(specs),
-        "derivation.md": derivation_markdown(model, ctrl, claims, rates, paper.title),
-    }
-    return Derivation(specs=specs, claims=claims, extra_files=extra_files, model=model)
+    files, entries, sections = pending()
+    doc = derivation_markdown(model, ctrl, claims, rates, paper.title, sections)
+    return Derivation(files, entries, claims, {"derivation.md": doc}, model)
+
+
+def in_background(compute: Callable[[], T], enabled: bool = True) -> Callable[[], T]:
+    """Start ``compute()`` in a forked process (it reads this process's memory, so nothing
+    is pickled on the way in) and return a function that waits for its result; without
+    ``enabled`` or where processes cannot be forked, compute it here, now."""
+    if not enabled or "fork" not in mp.get_all_start_methods():
+        value = compute()
+        return lambda: value
+    ctx = mp.get_context("fork")
+    receive, send = ctx.Pipe(duplex=False)
+
+    def child() -> None:
+        try:
+            outcome = (True, compute())
+        except BaseException as exc:  # noqa: BLE001 - re-raised in the parent
+            outcome = (False, exc)
+        send.send(outcome)
+
+    proc = ctx.Process(target=child)
+    proc.start()
+    send.close()  # the parent's copy: the child's exit then ends the pipe
+
+    def result() -> T:
+        try:
+            ok, value = receive.recv()
+        except EOFError:
+            raise RuntimeError(
+                f"the background process ended without a result (exit {proc.exitcode})"
+            ) from None
+        finally:
+            proc.join()
+        if not ok:
+            raise value
+        return value
+
+    return result

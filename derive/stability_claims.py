@@ -29,6 +29,7 @@ from derive.centre import CentreVerdict, centre_manifold
 from derive.claimfile import ClaimEntry
 from derive.compare import CONDITION_AGREEMENT, CONDITION_POINTS, Claim, fmt, short_note
 from derive.definite import Agreement, two_sided
+from derive.numeric import lambdified
 from derive.objects import Loop
 from derive.stability import (
     CONSTANT_REFERENCE,
@@ -44,6 +45,7 @@ from derive.stability import (
     origin_residual,
     provably_positive,
     removable,
+    substituted,
 )
 from derive.vocabulary import VOCABULARY, is_state
 
@@ -104,11 +106,11 @@ def _field(loop: Loop) -> tuple[sp.Matrix, sp.Matrix, sp.Expr | None, bool]:
     state (e, or (e, z) with a dynamic law) and the Lyapunov function (W, or W + Vz)."""
     coupled = loop.dynamic is not None
     if coupled:
-        f = sp.Matrix([*loop.edot, *loop.zdot_loop]).subs(CONSTANT_REFERENCE)
+        f = substituted(sp.Matrix([*loop.edot, *loop.zdot_loop]), CONSTANT_REFERENCE)
         state = sp.Matrix([*s.e, *s.z])
         W = None if loop.W is None else sp.expand(loop.W + loop.Vz)
     else:
-        f = loop.edot.subs(CONSTANT_REFERENCE)
+        f = substituted(loop.edot, CONSTANT_REFERENCE)
         state = s.e
         W = loop.W
     return removable(f).applyfunc(sp.expand), state, None if W is None else removable(W), coupled
@@ -168,7 +170,7 @@ def _continuum(f: sp.Matrix, state: sp.Matrix, J: np.ndarray) -> list[float] | N
 
     u, sv, vt = np.linalg.svd(J)
     kernel = vt[sv < 1e-9 * max(1.0, sv.max())] if len(sv) else vt
-    fn = sp.lambdify([list(state)], list(f), modules="numpy")
+    fn = lambdified([list(state)], list(f))
     for n in kernel:
         basis = np.linalg.svd(n.reshape(1, -1))[2][1:]  # the complement of n
         ok = True
@@ -299,8 +301,8 @@ def _branch(f, state, W, z, coupled, loop, seed, tag):
 
     status: 'stable' (exponential or asymptotic for all admissible values), 'conditional'
     (exponential where ``conditions`` > 0), 'unstable', 'undecided'."""
-    fz = f.subs(z)
-    Wz = None if W is None else W.subs(z)
+    fz = substituted(f, z)
+    Wz = None if W is None else substituted(W, z)
     _, lin, ver = analyse(fz, state, W=Wz, seed=seed, tag=tag)
     text: list[str] = []
     pre = ""
@@ -441,8 +443,8 @@ def stability_truth(f: sp.Matrix, state: sp.Matrix):
     eigenvalue of J(0) has Re < 0; None where |f(0)| or max Re(lambda) is too near 0 to say."""
     params = sorted(set().union(*[e.free_symbols for e in f]) - set(state), key=str)
     origin = dict.fromkeys(state, 0)
-    f0 = sp.lambdify(params, list(at_point(f, origin)), modules="numpy")
-    J0 = sp.lambdify(params, at_point(f.jacobian(state), origin), modules="numpy")
+    f0 = lambdified(params, list(at_point(f, origin)))
+    J0 = lambdified(params, at_point(f.jacobian(state), origin))
 
     def truth(point: Mapping[sp.Symbol, float]) -> bool | None:
         p = [point[t] for t in params]
@@ -616,7 +618,7 @@ def numeric_equilibrium(
     None when it does not converge to a residual below 1e-9."""
     from scipy.optimize import root
 
-    fn = sp.lambdify([list(state)], list(f.subs(at)), modules="numpy")
+    fn = lambdified([list(state)], list(f.subs(at)))
     with np.errstate(all="ignore"):
         sol = root(lambda x: np.asarray(fn(x), float), np.zeros(len(state)), method="hybr")
         res = np.abs(np.asarray(fn(sol.x), float)).max()
