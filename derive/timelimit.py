@@ -4,8 +4,9 @@ SymPy's algorithms are pure Python, so a signal handler that raises interrupts t
 two bytecodes. The limit counts wall-clock time (``SIGALRM``) or, with ``cpu``, the
 process's CPU time (``SIGPROF``): the same work then reaches the same limit however loaded
 the machine is, so a verdict that depends on the limit is reproducible. The timer fires again
-every second until the block is left, so a handler in library code that swallows the first
-:class:`TimeLimit` does not lift the limit. It works in the main thread of a POSIX process
+every second (every ``seconds`` for a limit below one) until the block is left, so a handler
+that swallows the first :class:`TimeLimit` (library code, or a garbage-collector callback in
+which Python ignores what is raised) does not lift the limit. It works in the main thread of a POSIX process
 (where ``wmr-sym verify`` and ``python -m derive`` run their claims); elsewhere it is not
 applied.
 """
@@ -17,7 +18,7 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-#: Seconds between repeated firings once the limit is reached.
+#: Seconds between repeated firings once the limit is reached (at most the limit itself).
 REFIRE = 1.0
 
 
@@ -50,7 +51,7 @@ def time_limit(seconds: float | None, cpu: bool = False) -> Iterator[None]:
         raise TimeLimit(seconds, cpu)
 
     previous = signal.signal(signum, expire)
-    signal.setitimer(which, seconds, REFIRE)
+    signal.setitimer(which, seconds, min(REFIRE, seconds))
     try:
         yield
     finally:
