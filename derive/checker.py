@@ -785,7 +785,7 @@ def gain_map_claim(
             if any(is_state(t) for v in sol.values() for t in v.free_symbols):
                 rejected.append(", ".join(f"{k} = {fmt(v)}" for k, v in sol.items()))
                 continue
-            check = zero_opinion(residual.subs(sol), sp.Matrix([1]), seed, entry.id)
+            check = zero_opinion(residual.subs(sol), [sp.Matrix([1])], seed, entry.id)
             if check.zero is not True:
                 continue
             mapping = ", ".join(f"{k} = {fmt(v)}" for k, v in sol.items())
@@ -806,7 +806,7 @@ def gain_map_claim(
                 results={"map": sol, "conditions": {t.name: 0.0 for t in cond}},
             )
     residual = (printed - target).applyfunc(sp.expand)
-    op = zero_opinion(residual.subs({u: 1 for u in unknowns}), sp.Matrix([1]), seed, entry.id)
+    op = zero_opinion(residual.subs({u: 1 for u in unknowns}), [sp.Matrix([1])], seed, entry.id)
     why = (
         f"solving for {', '.join(u.name for u in unknowns)} gives only {'; '.join(rejected)}, "
         "which depends on the state"

@@ -244,13 +244,15 @@ def exact_nonzero(
     return False
 
 
-def zero_opinion(residual: sp.Matrix, scale: sp.Matrix, seed: int, tag: str) -> Opinion:
-    """Is ``residual`` identically zero? ``scale`` sets the numeric tolerance (|P| + |D|)."""
+def zero_opinion(residual: sp.Matrix, scale: Sequence[sp.Matrix], seed: int, tag: str) -> Opinion:
+    """Is ``residual`` identically zero? ``scale`` sets the numeric tolerance: matrices whose
+    absolute values, added up numerically at each point, give the magnitude (P and D: |P| + |D|;
+    never a symbolic ``Abs``, whose construction costs more than the whole numeric test)."""
     residual = sp.Matrix(residual)
     n = NUMERIC_POINTS
-    pts = sample_points([*residual, *scale], seed, tag, n)
+    pts = sample_points([*residual, *(e for m in scale for e in m)], seed, tag, n)
     res = np.abs(evaluate(residual, pts, n))
-    mag = np.abs(evaluate(sp.Matrix(scale), pts, n)) if len(scale) else np.zeros_like(res)
+    mag = sum((np.abs(evaluate(sp.Matrix(m), pts, n)) for m in scale if len(m)), np.zeros_like(res))
     tol = REL_TOL * (1.0 + mag.max(axis=0))
     bad = ~(res <= tol)  # NaN counts as bad
     numeric_zero = not bad.any()
@@ -462,8 +464,9 @@ def check_equal(
 
 def _judge(form, derived, facts, seed, tag) -> Opinion:
     residual = _substitute(form - derived, facts)
-    scale = _substitute(form, facts).applyfunc(abs) + _substitute(derived, facts).applyfunc(abs)
-    return zero_opinion(residual, scale, seed, tag)
+    return zero_opinion(
+        residual, [_substitute(form, facts), _substitute(derived, facts)], seed, tag
+    )
 
 
 def merges_terms(corr: Correction, raw: sp.Matrix, form: sp.Matrix) -> bool:
