@@ -20,6 +20,7 @@ import math
 import zlib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -367,8 +368,16 @@ def _uses(printed: Printed, env: Mapping[str, Any], name: str) -> bool:
 # The check of one printed equality
 # --------------------------------------------------------------------------------------
 def _substitute(mat: sp.Matrix, facts: Sequence[Mapping[sp.Symbol, sp.Expr]]) -> sp.Matrix:
+    """``mat`` with each of ``facts`` substituted in turn (remembered: a claim's derived side
+    is substituted once for all the corrections tried against it)."""
+    key = tuple(tuple(f.items()) for f in facts)
+    return sp.Matrix(_substituted(sp.ImmutableMatrix(mat), key))
+
+
+@lru_cache(maxsize=512)
+def _substituted(mat: sp.ImmutableMatrix, facts: tuple) -> sp.ImmutableMatrix:
     for f in facts:
-        mat = mat.subs(f)
+        mat = mat.subs(dict(f))
     return mat
 
 
@@ -463,10 +472,8 @@ def check_equal(
 
 
 def _judge(form, derived, facts, seed, tag) -> Opinion:
-    residual = _substitute(form - derived, facts)
-    return zero_opinion(
-        residual, [_substitute(form, facts), _substitute(derived, facts)], seed, tag
-    )
+    P, D = _substitute(form, facts), _substitute(derived, facts)
+    return zero_opinion(P - D, [P, D], seed, tag)
 
 
 def merges_terms(corr: Correction, raw: sp.Matrix, form: sp.Matrix) -> bool:
