@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import sympy as sp
+from sympy.core.sorting import _nodes, default_sort_key, ordered
 
 from derive import symbols as s
 from derive.numeric import lambdified
@@ -259,12 +260,19 @@ def _vanishes(expr: sp.Expr, seed: int, tag: str, domains: Mapping | None, conds
 
 def substituted(expr: sp.Basic, at: Mapping) -> sp.Basic:
     """``expr.subs(at)``; by ``xreplace`` (no search for subexpressions, several times
-    faster) when every key is a symbol and every value an exact rational, where the two give
-    the same expression. A float is left to ``subs``: its order of substitution is part of
-    the rounding the numbers carry."""
-    if all(k.is_Symbol and sp.sympify(v).is_Rational for k, v in at.items()):
-        return expr.xreplace({k: sp.sympify(v) for k, v in at.items()})
-    return expr.subs(at)
+    faster) when every key is a symbol and every value a number, where the two give the same
+    expression: exact rationals all at once; floats one at a time, in the order ``subs``
+    takes them (that order is part of the rounding the numbers carry)."""
+    pairs = [(k, sp.sympify(v)) for k, v in at.items()]
+    if not all(k.is_Symbol and v.is_Number for k, v in pairs):
+        return expr.subs(at)
+    if all(v.is_Rational for _, v in pairs):
+        return expr.xreplace(dict(pairs))
+    new = dict(pairs)
+    for k in ordered(new, default=False, keys=(lambda x: -_nodes(x), default_sort_key)):
+        if expr.has(k):
+            expr = expr.xreplace({k: new[k]})
+    return expr
 
 
 def _value_at(expr: sp.Expr, at: Mapping) -> sp.Expr:
@@ -341,7 +349,7 @@ def equilibrium(
     offsets = 0 (no branch through the origin) or if an equation cannot be solved."""
     state_l = list(state)
     zero0 = {**{xi: 0 for xi in state_l}, **{o: 0 for o in offsets}}
-    if not all(_vanishes(fi.subs(zero0), seed, tag + ".f0", domains) for fi in f):
+    if not all(_vanishes(substituted(fi, zero0), seed, tag + ".f0", domains) for fi in f):
         raise ValueError("the origin is not an equilibrium when the offsets vanish")
     solved: dict[sp.Symbol, sp.Expr] = {}
     order: list[tuple[sp.Symbol, sp.Expr]] = []
@@ -397,17 +405,17 @@ def equilibrium_at(
     boundary such as omega_r = 0): x* is substituted, not re-solved, so the branch is kept.
 
     Raises ValueError if an existence condition of x* fails at the values."""
-    fv = f.subs(values)
+    fv = substituted(f, values)
     exist = []
     for c in eq.existence:
-        cv = c.subs(values)
+        cv = substituted(c, values)
         if cv is sp.false:
             raise ValueError(f"the equilibrium does not exist: {c} fails")
         if cv is not sp.true:
             exist.append(cv)
     point = eq.point.subs(values).applyfunc(simplify_once)
     residual, n = equilibrium_residual(fv, eq.state, point, exist, seed, tag, domains)
-    nonzero = [t.subs(values) for t in eq.nonzero]
+    nonzero = [substituted(t, values) for t in eq.nonzero]
     order = tuple((v, h.subs(values)) for v, h in eq.order)
     return fv, Equilibrium(eq.state, point, exist, nonzero, residual, n, order)
 
@@ -426,7 +434,7 @@ def equilibrium_residual(
 
 def origin_residual(closed_loop: sp.Matrix, state: sp.Matrix) -> sp.Matrix:
     """f(0): nonzero entries mean the origin of the error is not an equilibrium."""
-    return closed_loop.subs({xi: 0 for xi in state}).applyfunc(simplify_once)
+    return substituted(closed_loop, {xi: 0 for xi in state}).applyfunc(simplify_once)
 
 
 # --------------------------------------------------------------------------------------
@@ -629,7 +637,7 @@ def numeric_opinion(
 
 def eigenvalues(J: sp.Matrix, values: Mapping) -> np.ndarray:
     """Eigenvalues of a Jacobian at numeric values of its symbols."""
-    return np.linalg.eigvals(np.array(J.subs(values).evalf(), dtype=complex))
+    return np.linalg.eigvals(np.array(substituted(J, values).evalf(), dtype=complex))
 
 
 def slowest_mode(J: sp.Matrix, values: Mapping) -> float:
@@ -939,7 +947,7 @@ def _boundary(f, state, eq, W, z, seed, tag, domains) -> dict:
     if W is None:
         out.update(status="undecided", tried=["LaSalle: no W given", "centre manifold: not tried"])
         return out
-    res = lasalle(fz, state, eqz, W.subs(z), seed=seed, tag=tagz, domains=domains)
+    res = lasalle(fz, state, eqz, substituted(W, z), seed=seed, tag=tagz, domains=domains)
     out.update(status=res["status"], lasalle=res, tried=["LaSalle"])
     return out
 

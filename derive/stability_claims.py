@@ -190,7 +190,7 @@ def _continuum(f: sp.Matrix, state: sp.Matrix, J: np.ndarray) -> list[float] | N
 def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Claim:
     """The verdict at numbers: e* there, the eigenvalues of J(e*), and on the imaginary axis
     a curve of equilibria (not asymptotic) or LaSalle with W."""
-    fv = f.subs(at).applyfunc(sp.expand)
+    fv = substituted(f, at).applyfunc(sp.expand)
     data: dict[str, float] = {}
     where = "at the values (" + "; ".join(notes or ["as given"]) + ")"
     zero = [0.0] * len(state)
@@ -210,7 +210,7 @@ def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Clai
     ev = np.linalg.eigvals(_jacobian_at(fv, state, star))
     data[f"{name}_slowest_mode"] = float(ev.real.max())
     if s.d in at and at[s.d] != 0:
-        f0 = f.subs({**at, s.d: 0})
+        f0 = substituted(f, {**at, s.d: 0})
         data[f"{name}_slowest_mode_d0"] = float(
             np.linalg.eigvals(_jacobian_at(f0, state, zero)).real.max()
         )
@@ -250,7 +250,7 @@ def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Clai
         return _claim(entry, f, state, "fails", "", parts + lyap, cex=_named(at), data=data)
     if W is not None:
         eq0 = equilibrium(fv, state, seed=seed, tag=entry.id + ".values")
-        res = lasalle(fv, state, eq0, W.subs(at), seed=seed, tag=entry.id + ".values")
+        res = lasalle(fv, state, eq0, substituted(W, at), seed=seed, tag=entry.id + ".values")
         if res["status"] == "asymptotic":
             parts.append(
                 f"{where} eigenvalues reach the imaginary axis; LaSalle with W' = "
@@ -416,7 +416,7 @@ def _degenerate_reduced(f, state, conds, seed: int, tag: str):
             kept.append(c)
             continue
         at = " and ".join(f"{k} = 0" for k in zero)
-        status, reason, point = _centre_sampled(f.subs(zero), state, seed, f"{tag}.{at}")
+        status, reason, point = _centre_sampled(substituted(f, zero), state, seed, f"{tag}.{at}")
         label = f"{fmt(c)} > 0 excludes only {at}"
         if status == "asymptotic":
             text.append(f"{label}, where the centre manifold gives asymptotic stability {reason}")
@@ -533,7 +533,7 @@ def _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed) -> Claim:
         parts.append((f"at {at}: " if at else "") + ", ".join(_head(res[2])))
         tail += _examples(res[2])
         if not coupled and res[0] != "unstable":
-            others = [c for c in equilibria_on_axis(f.subs(z), seed, tag) if c != 0]
+            others = [c for c in equilibria_on_axis(substituted(f, z), seed, tag) if c != 0]
             if others:
                 tail.append(
                     "other equilibria with e_x = e_y = 0: "
