@@ -33,6 +33,7 @@ from derive.trigpoly import (
     factor_once,
     is_rational_function,
     provably_zero,
+    simplify_once,
     trig_free_form,
     zero_by_trig_polynomials,
 )
@@ -608,7 +609,7 @@ def nonnegative_opinion(expr: sp.Expr, seed: int, tag: str) -> SignOpinion:
         symbolic = False if (val.is_number and val < -1e-20) else None
     if not bad.any():
         half_angle = sp.expand(expr.replace(sp.cos, lambda u: 1 - 2 * sp.sin(u / 2) ** 2))
-        for form in (expr, sp.factor(expr), half_angle, sp.factor(half_angle)):
+        for form in (expr, factor_once(expr), half_angle, factor_once(half_angle)):
             symbolic = form.is_nonnegative
             if symbolic is not None:
                 break
@@ -793,9 +794,9 @@ def _factored(expr: sp.Expr) -> sp.Expr:
     rational function of symbols, or one once sin^2 + cos^2 = 1 removes its trig functions
     (a minor of M(q): its angle cancels); factor's form of a rational function is canonical."""
     if is_rational_function(expr):
-        return sp.factor(expr)
+        return factor_once(expr)
     free = trig_free_form(expr)
-    return sp.factor(free if free is not None else sp.simplify(expr))
+    return factor_once(free if free is not None else simplify_once(expr))
 
 
 def check_positive_definite(
@@ -889,7 +890,7 @@ def even_order_bound(W: sp.Expr, variables: Sequence[sp.Symbol]) -> str | None:
     if frozenset() in grouped:  # a constant apart from the terms: not this argument
         return None
     if not all(
-        any(f.is_nonnegative for f in (g, sp.factor(g), sp.factor(full_angles(g))))
+        any(f.is_nonnegative for f in (g, factor_once(g), factor_once(full_angles(g))))
         for g in grouped.values()
     ):
         return None
@@ -904,7 +905,7 @@ def even_order_bound(W: sp.Expr, variables: Sequence[sp.Symbol]) -> str | None:
         k = min(m[0] for m in lead.monoms())
         if k % 2 or not lead.coeff_monomial(x**k).is_positive:
             return None
-        witnesses.append(fmt(sp.factor(g)))
+        witnesses.append(fmt(factor_once(g)))
     return ", ".join(witnesses)
 
 
@@ -922,7 +923,7 @@ def check_positive_function(
     by a point x != 0 with W(x) <= 0, confirmed exactly at a rational point."""
     origin = {v: 0 for v in variables}
     text = f"W = {fmt(W)}"
-    at0 = sp.simplify(W.subs(origin))
+    at0 = simplify_once(W.subs(origin))
     if at0 != 0:
         return Claim(claim_id, statement, text, "fails", note=f"W(0) = {fmt(at0)}, not 0")
     sign = nonnegative_opinion(W, seed, claim_id)

@@ -19,6 +19,7 @@ import numpy as np
 import sympy as sp
 
 from derive.numeric import lambdified
+from derive.trigpoly import factor_once, simplify_once
 from derive.vocabulary import is_state
 
 
@@ -93,7 +94,7 @@ def _blocks(Q: sp.Matrix) -> list[list[int]]:
 
 
 def _nonnegative(m: sp.Expr) -> bool:
-    return any(form.is_nonnegative for form in (m, sp.factor(m), sp.expand(m)))
+    return any(form.is_nonnegative for form in (m, factor_once(m), sp.expand(m)))
 
 
 def psd_proven(Q: sp.Matrix) -> bool:
@@ -123,7 +124,7 @@ def quadratic_nonnegative(expr: sp.Expr) -> bool | None:
 def inequality(minor: sp.Expr) -> sp.Basic:
     """``minor >= 0`` written as a polynomial inequality: the numerator when the denominator
     is provably positive, the constant moved to the right (4*k_x*K_1 >= 1)."""
-    num, den = sp.fraction(sp.factor(minor))
+    num, den = sp.fraction(factor_once(minor))
     if den.is_positive:  # positive factors of the numerator do not change its sign
         coeff, factors = sp.factor_list(num)
         kept = [b**e for b, e in factors if not (b**e).is_positive]
@@ -153,12 +154,12 @@ def quadratic_condition(expr: sp.Expr) -> list[sp.Basic] | None:
             return None
         for k in range(1, len(block) + 1):
             for ids in combinations(block, k):
-                m = sp.factor(Q.extract(list(ids), list(ids)).det(method="berkowitz"))
+                m = factor_once(Q.extract(list(ids), list(ids)).det(method="berkowitz"))
                 if _nonnegative(m):
                     continue
-                if m.is_negative or sp.factor(-m).is_positive or _nonnegative(-m):
+                if m.is_negative or factor_once(-m).is_positive or _nonnegative(-m):
                     return None  # m >= 0 cannot hold, or only where m = 0: a degenerate value
-                if m.free_symbols and not any(sp.simplify(m / o).is_number for o in open_):
+                if m.free_symbols and not any(simplify_once(m / o).is_number for o in open_):
                     open_.append(m)
     return _pruned([inequality(m) for m in open_]) or None
 

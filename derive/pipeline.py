@@ -12,9 +12,11 @@ from derive.model import Model, derive_model, parallel_simplify
 
 T = TypeVar("T")
 #: What the checks of the paper's claims import on first use (scipy.optimize: the
-#: equilibria at Section V's values; numpy's lambdify namespace): imported once, while the
-#: model is derived (see :func:`derive.model.parallel_simplify`), not in every claims process.
-CLAIMS_IMPORTS = ("scipy.optimize", "numpy.testing", "numpy.f2py")
+#: equilibria at Section V's values; numpy's lambdify namespace; sympy.physics.units, which
+#: ``sp.simplify`` imports on its first call, 0.1-0.15 s): imported once, while the model is
+#: derived (see :func:`derive.model.parallel_simplify`), not in every claims process nor
+#: later in this one.
+CLAIMS_IMPORTS = ("scipy.optimize", "numpy.testing", "numpy.f2py", "sympy.physics.units")
 
 
 @dataclass

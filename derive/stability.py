@@ -28,7 +28,7 @@ from sympy.core.sorting import _nodes, default_sort_key, ordered
 
 from derive import symbols as s
 from derive.numeric import lambdified
-from derive.trigpoly import provably_zero, simplify_once
+from derive.trigpoly import factor_once, provably_zero, simplify_once
 
 #: A reference with constant velocities (Section V): no acceleration terms.
 CONSTANT_REFERENCE = {s.vdot_r: 0, s.omegadot_r: 0}
@@ -449,18 +449,18 @@ def hurwitz_conditions(poly: sp.Poly) -> list[sp.Expr]:
     n = poly.degree()
     a = [sp.expand(poly.coeff_monomial(poly.gen ** (n - i))) for i in range(n + 1)]
     if n == 1:
-        return [sp.factor(a[1])]
+        return [factor_once(a[1])]
     if n == 2:
-        return [sp.factor(a[1]), sp.factor(a[2])]
+        return [factor_once(a[1]), factor_once(a[2])]
     if n == 3:
-        return [sp.factor(a[1]), sp.factor(a[3]), sp.factor(sp.expand(a[1] * a[2] - a[3]))]
+        return [factor_once(a[1]), factor_once(a[3]), factor_once(sp.expand(a[1] * a[2] - a[3]))]
 
     def coef(k: int) -> sp.Expr:
         return a[k] if 0 <= k <= n else sp.Integer(0)
 
     H = sp.Matrix(n, n, lambda i, j: coef(2 * (j + 1) - (i + 1)))
-    deltas = [sp.factor(sp.expand(H[:k, :k].det(method="berkowitz"))) for k in range(1, n)]
-    return [*deltas, sp.factor(a[n])]
+    deltas = [factor_once(sp.expand(H[:k, :k].det(method="berkowitz"))) for k in range(1, n)]
+    return [*deltas, factor_once(a[n])]
 
 
 def cascade_blocks(J: sp.Matrix, state: Sequence[sp.Symbol]) -> list[list[sp.Symbol]]:
@@ -509,7 +509,7 @@ def provably_positive(expr: sp.Expr, domains: Mapping | None = None) -> bool:
     """True if SymPy shows expr > 0, with every symbol whose domain is positive read as
     positive (e.g. v_r) and every sqrt(.) read as a positive quantity (the strict existence
     condition of the equilibrium, e.g. cos(phi~*) = sqrt(1 - sin^2) > 0)."""
-    expr = sp.factor(expr)
+    expr = factor_once(expr)
     if expr.is_positive:
         return True
     pos = {
@@ -517,7 +517,7 @@ def provably_positive(expr: sp.Expr, domains: Mapping | None = None) -> bool:
     }
     roots = {p for p in expr.atoms(sp.Pow) if p.exp == sp.Rational(1, 2)}
     dummies = {p: sp.Dummy(positive=True) for p in roots}
-    return bool(sp.factor(expr.xreplace(dummies).xreplace(pos)).is_positive)
+    return bool(factor_once(expr.xreplace(dummies).xreplace(pos)).is_positive)
 
 
 def linearize_at(
@@ -539,7 +539,7 @@ def linearize_at(
         ids = [index[xi] for xi in b]
         Jb = J.extract(ids, ids)
         p = sp.Poly(sp.expand(Jb.charpoly(lam).as_expr()), lam)
-        polys.append(sp.factor(p.as_expr()))
+        polys.append(factor_once(p.as_expr()))
         conds += [c for c in hurwitz_conditions(p) if c != 1]
     open_ = [c for c in conds if not provably_positive(c, domains)]
     lin = LinearizationAt(J, blocks, polys, sp.Mul(*polys), conds, open_)
@@ -973,7 +973,7 @@ def linearize(closed_loop: sp.Matrix, state: sp.Matrix, seed: int, tag: str) -> 
     conds = hurwitz_conditions(poly)
     open_ = [c for c in conds if c.is_positive is not True]
     agree = _numeric_hurwitz(closed_loop, state, conds, seed, tag)
-    return Linearization(J, sp.factor(poly.as_expr()), conds, open_, agree)
+    return Linearization(J, factor_once(poly.as_expr()), conds, open_, agree)
 
 
 def _numeric_hurwitz(f: sp.Matrix, state: sp.Matrix, conds, seed: int, tag: str) -> bool:

@@ -47,6 +47,7 @@ from derive.stability import (
     removable,
     substituted,
 )
+from derive.trigpoly import factor_once, simplify_once
 from derive.vocabulary import VOCABULARY, is_state
 
 
@@ -58,7 +59,7 @@ def _positive_text(c: sp.Expr) -> str:
     """``c > 0`` as a polynomial inequality: provably positive factors dropped (v_r, gains),
     terms of either sign on their own side (k_phi > d*k_y)."""
     try:
-        coeff, factors = sp.factor_list(sp.factor(c))
+        coeff, factors = sp.factor_list(factor_once(c))
     except sp.PolificationFailed:
         return f"{fmt(c)} > 0"
     kept = [b**e for b, e in factors if not provably_positive(b**e)]
@@ -96,7 +97,7 @@ def _asymptotic_conditions(lin, verdict) -> list[sp.Expr]:
     covered = [b["at"] for b in verdict.boundary if b.get("status") == "asymptotic"]
     out = []
     for c in lin.conditions:
-        if c in lin.open_conditions and not any(sp.simplify(c.subs(z)) == 0 for z in covered):
+        if c in lin.open_conditions and not any(simplify_once(c.subs(z)) == 0 for z in covered):
             out.append(c)
     return out
 
@@ -291,7 +292,7 @@ def _branches(f: sp.Matrix, state: sp.Matrix, zeroable, seed: int, tag: str):
     admissible, other = [], []
     for t in cands:
         lo, hi = domain(t)
-        if lo <= 0 <= hi and all(sp.simplify(e.subs(t, 0)) == 0 for e in r):
+        if lo <= 0 <= hi and all(simplify_once(e.subs(t, 0)) == 0 for e in r):
             (admissible if t in zeroable else other).append({t: sp.Integer(0)})
     return admissible, other, r
 
@@ -373,7 +374,7 @@ def _branch(f, state, W, z, coupled, loop, seed, tag):
 
 def _nonnegative(c: sp.Expr) -> bool:
     """c >= 0 for every admissible value, by SymPy's sign assumptions (factored or not)."""
-    return any(form.is_nonnegative for form in (c, sp.factor(c)))
+    return any(form.is_nonnegative for form in (c, factor_once(c)))
 
 
 #: Sampled points at which the centre-manifold step decides a degenerate zero set.
@@ -430,7 +431,7 @@ def _degenerate_reduced(f, state, conds, seed: int, tag: str):
 
 def _zero_set(c: sp.Expr) -> dict | None:
     """The symbol whose zero makes c = 0 (a factor omega_r**2 of k_x*omega_r**2), or None."""
-    _, factors = sp.factor_list(sp.factor(c))
+    _, factors = sp.factor_list(factor_once(c))
     for b, _e in factors:
         if isinstance(b, sp.Symbol) and not provably_positive(b):
             return {b: sp.Integer(0)}
@@ -492,7 +493,7 @@ def _traces(lin) -> str:
         if len(b) == 2:
             ids = [list(s.e).index(x) for x in b if x in s.e]
             if len(ids) == 2:
-                tr = sp.factor(lin.jacobian[ids[0], ids[0]] + lin.jacobian[ids[1], ids[1]])
+                tr = factor_once(lin.jacobian[ids[0], ids[0]] + lin.jacobian[ids[1], ids[1]])
                 if tr != 0 and not provably_positive(-tr):
                     out.append(f"trace of the ({b[0]}, {b[1]}) block {fmt(tr)}")
     return "; ".join(out)
@@ -521,7 +522,8 @@ def _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed) -> Claim:
     parts: list[str] = []
     if r:
         parts.append(
-            "e = 0 is an equilibrium only if " + " and ".join(f"{fmt(sp.factor(e))} = 0" for e in r)
+            "e = 0 is an equilibrium only if "
+            + " and ".join(f"{fmt(factor_once(e))} = 0" for e in r)
         )
     results = []
     tail: list[str] = []  # reported after the other zero sets
@@ -608,7 +610,7 @@ def origin_offset(f: sp.Matrix, state: sp.Matrix) -> list[sp.Expr]:
     """Entries of f(0) that do not vanish even with the offsets (d) at 0: then e = 0 is no
     equilibrium of the loop for any tracked point, and the law is wrong (empty: it is one)."""
     f0 = at_point(f, {**{x: 0 for x in state}, s.d: 0})
-    return [sp.factor(r) for r in f0 if sp.simplify(r) != 0]
+    return [factor_once(r) for r in f0 if simplify_once(r) != 0]
 
 
 def numeric_equilibrium(
@@ -684,18 +686,18 @@ def _lyapunov_parts(loop: Loop, coupled: bool) -> list[str]:
     out = []
     e_and_z = set(s.e) | set(s.z)
     if coupled:
-        Vzdot = sp.factor(loop.Vzdot)
+        Vzdot = factor_once(loop.Vzdot)
         if Vzdot.free_symbols & e_and_z <= set(s.z):
             out.append(f"Vz' = {fmt(Vzdot)}: Barbalat gives z -> 0, nothing of e")
-        cross = sp.factor(sp.expand(loop.Wdot - loop.Wdot.subs({s.z_v: 0, s.z_omega: 0})))
+        cross = factor_once(sp.expand(loop.Wdot - loop.Wdot.subs({s.z_v: 0, s.z_omega: 0})))
         if cross != 0:
             out.append(f"W' along the coupled loop has the cross terms {fmt(cross)}")
         return out
-    Wdot0 = sp.factor(loop.Wdot.subs(s.d, 0))
+    Wdot0 = factor_once(loop.Wdot.subs(s.d, 0))
     vars_ = sorted((Wdot0.free_symbols & e_and_z), key=str)
     at_d0 = f" (at d = 0: {fmt(Wdot0)})" if loop.Wdot.has(s.d) else ""
     out.append(
-        f"W' = {fmt(sp.factor(loop.Wdot))}{at_d0}: Barbalat gives only "
+        f"W' = {fmt(factor_once(loop.Wdot))}{at_d0}: Barbalat gives only "
         + ", ".join(f"{v} -> 0" for v in vars_)
     )
     return out
