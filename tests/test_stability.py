@@ -313,3 +313,18 @@ def test_printed_14_with_k_1_through_analyse(ctrl):
         pos = {getattr(s, k): val for k, val in x["positive_at"].items()}
         neg = {getattr(s, k): val for k, val in x["negative_at"].items()}
         assert float(x["condition"].subs(pos)) > 0 > float(x["condition"].subs(neg))
+
+
+def test_substituted_floats_round_as_subs_does():
+    """substituted() replaces floats one at a time in subs's own order: the same expression,
+    bit for bit, as ``subs`` (three floats multiplied in another order round differently)."""
+    rng = np.random.default_rng(18)
+    a, b, c, x = sp.symbols("a b c x")
+    expr = a * b * c * x + sp.sin(a * x) / (b + c) + (a + x) ** 2 * c + sp.sinc(b * x)
+    for _ in range(20):
+        at = {c: rng.uniform(-2, 2), a: rng.uniform(-2, 2), b: rng.uniform(-2, 2)}
+        assert sp.srepr(st.substituted(expr, at)) == sp.srepr(expr.subs(at))
+    exact = {a: sp.Rational(1, 3), b: 2}
+    assert st.substituted(expr, exact) == expr.subs(exact)
+    mixed = {a: sp.Float(0.5), b + c: 1}  # a non-symbol key: left to subs
+    assert st.substituted(expr, mixed) == expr.subs(mixed)
