@@ -20,6 +20,7 @@ import math
 import zlib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -32,6 +33,7 @@ from derive.trigpoly import (
     factor_once,
     is_rational_function,
     provably_zero,
+    simplify_once,
     trig_free_form,
     zero_by_trig_polynomials,
 )
@@ -244,13 +246,15 @@ def exact_nonzero(
     return False
 
 
-def zero_opinion(residual: sp.Matrix, scale: sp.Matrix, seed: int, tag: str) -> Opinion:
-    """Is ``residual`` identically zero? ``scale`` sets the numeric tolerance (|P| + |D|)."""
+def zero_opinion(residual: sp.Matrix, scale: Sequence[sp.Matrix], seed: int, tag: str) -> Opinion:
+    """Is ``residual`` identically zero? ``scale`` sets the numeric tolerance: matrices whose
+    absolute values, added up numerically at each point, give the magnitude (P and D: |P| + |D|;
+    never a symbolic ``Abs``, whose construction costs more than the whole numeric test)."""
     residual = sp.Matrix(residual)
     n = NUMERIC_POINTS
-    pts = sample_points([*residual, *scale], seed, tag, n)
+    pts = sample_points([*residual, *(e for m in scale for e in m)], seed, tag, n)
     res = np.abs(evaluate(residual, pts, n))
-    mag = np.abs(evaluate(sp.Matrix(scale), pts, n)) if len(scale) else np.zeros_like(res)
+    mag = sum((np.abs(evaluate(sp.Matrix(m), pts, n)) for m in scale if len(m)), np.zeros_like(res))
     tol = REL_TOL * (1.0 + mag.max(axis=0))
     bad = ~(res <= tol)  # NaN counts as bad
     numeric_zero = not bad.any()
@@ -365,8 +369,16 @@ def _uses(printed: Printed, env: Mapping[str, Any], name: str) -> bool:
 # The check of one printed equality
 # --------------------------------------------------------------------------------------
 def _substitute(mat: sp.Matrix, facts: Sequence[Mapping[sp.Symbol, sp.Expr]]) -> sp.Matrix:
+    """``mat`` with each of ``facts`` substituted in turn (remembered: a claim's derived side
+    is substituted once for all the corrections tried against it)."""
+    key = tuple(tuple(f.items()) for f in facts)
+    return sp.Matrix(_substituted(sp.ImmutableMatrix(mat), key))
+
+
+@lru_cache(maxsize=512)
+def _substituted(mat: sp.ImmutableMatrix, facts: tuple) -> sp.ImmutableMatrix:
     for f in facts:
-        mat = mat.subs(f)
+        mat = mat.subs(dict(f))
     return mat
 
 
@@ -461,9 +473,8 @@ def check_equal(
 
 
 def _judge(form, derived, facts, seed, tag) -> Opinion:
-    residual = _substitute(form - derived, facts)
-    scale = _substitute(form, facts).applyfunc(abs) + _substitute(derived, facts).applyfunc(abs)
-    return zero_opinion(residual, scale, seed, tag)
+    P, D = _substitute(form, facts), _substitute(derived, facts)
+    return zero_opinion(P - D, [P, D], seed, tag)
 
 
 def merges_terms(corr: Correction, raw: sp.Matrix, form: sp.Matrix) -> bool:
@@ -598,7 +609,7 @@ def nonnegative_opinion(expr: sp.Expr, seed: int, tag: str) -> SignOpinion:
         symbolic = False if (val.is_number and val < -1e-20) else None
     if not bad.any():
         half_angle = sp.expand(expr.replace(sp.cos, lambda u: 1 - 2 * sp.sin(u / 2) ** 2))
-        for form in (expr, sp.factor(expr), half_angle, sp.factor(half_angle)):
+        for form in (expr, factor_once(expr), half_angle, factor_once(half_angle)):
             symbolic = form.is_nonnegative
             if symbolic is not None:
                 break
@@ -783,9 +794,9 @@ def _factored(expr: sp.Expr) -> sp.Expr:
     rational function of symbols, or one once sin^2 + cos^2 = 1 removes its trig functions
     (a minor of M(q): its angle cancels); factor's form of a rational function is canonical."""
     if is_rational_function(expr):
-        return sp.factor(expr)
+        return factor_once(expr)
     free = trig_free_form(expr)
-    return sp.factor(free if free is not None else sp.simplify(expr))
+    return factor_once(free if free is not None else simplify_once(expr))
 
 
 def check_positive_definite(
@@ -879,7 +890,7 @@ def even_order_bound(W: sp.Expr, variables: Sequence[sp.Symbol]) -> str | None:
     if frozenset() in grouped:  # a constant apart from the terms: not this argument
         return None
     if not all(
-        any(f.is_nonnegative for f in (g, sp.factor(g), sp.factor(full_angles(g))))
+        any(f.is_nonnegative for f in (g, factor_once(g), factor_once(full_angles(g))))
         for g in grouped.values()
     ):
         return None
@@ -894,7 +905,7 @@ def even_order_bound(W: sp.Expr, variables: Sequence[sp.Symbol]) -> str | None:
         k = min(m[0] for m in lead.monoms())
         if k % 2 or not lead.coeff_monomial(x**k).is_positive:
             return None
-        witnesses.append(fmt(sp.factor(g)))
+        witnesses.append(fmt(factor_once(g)))
     return ", ".join(witnesses)
 
 
@@ -912,7 +923,7 @@ def check_positive_function(
     by a point x != 0 with W(x) <= 0, confirmed exactly at a rational point."""
     origin = {v: 0 for v in variables}
     text = f"W = {fmt(W)}"
-    at0 = sp.simplify(W.subs(origin))
+    at0 = simplify_once(W.subs(origin))
     if at0 != 0:
         return Claim(claim_id, statement, text, "fails", note=f"W(0) = {fmt(at0)}, not 0")
     sign = nonnegative_opinion(W, seed, claim_id)

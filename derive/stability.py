@@ -24,10 +24,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import sympy as sp
+from sympy.core.sorting import _nodes, default_sort_key, ordered
 
 from derive import symbols as s
 from derive.numeric import lambdified
-from derive.trigpoly import provably_zero, simplify_once
+from derive.trigpoly import factor_once, provably_zero, simplify_once
 
 #: A reference with constant velocities (Section V): no acceleration terms.
 CONSTANT_REFERENCE = {s.vdot_r: 0, s.omegadot_r: 0}
@@ -259,12 +260,19 @@ def _vanishes(expr: sp.Expr, seed: int, tag: str, domains: Mapping | None, conds
 
 def substituted(expr: sp.Basic, at: Mapping) -> sp.Basic:
     """``expr.subs(at)``; by ``xreplace`` (no search for subexpressions, several times
-    faster) when every key is a symbol and every value an exact rational, where the two give
-    the same expression. A float is left to ``subs``: its order of substitution is part of
-    the rounding the numbers carry."""
-    if all(k.is_Symbol and sp.sympify(v).is_Rational for k, v in at.items()):
-        return expr.xreplace({k: sp.sympify(v) for k, v in at.items()})
-    return expr.subs(at)
+    faster) when every key is a symbol and every value a number, where the two give the same
+    expression: exact rationals all at once; floats one at a time, in the order ``subs``
+    takes them (that order is part of the rounding the numbers carry)."""
+    pairs = [(k, sp.sympify(v)) for k, v in at.items()]
+    if not all(k.is_Symbol and v.is_Number for k, v in pairs):
+        return expr.subs(at)
+    if all(v.is_Rational for _, v in pairs):
+        return expr.xreplace(dict(pairs))
+    new = dict(pairs)
+    for k in ordered(new, default=False, keys=(lambda x: -_nodes(x), default_sort_key)):
+        if expr.has(k):
+            expr = expr.xreplace({k: new[k]})
+    return expr
 
 
 def _value_at(expr: sp.Expr, at: Mapping) -> sp.Expr:
@@ -341,7 +349,7 @@ def equilibrium(
     offsets = 0 (no branch through the origin) or if an equation cannot be solved."""
     state_l = list(state)
     zero0 = {**{xi: 0 for xi in state_l}, **{o: 0 for o in offsets}}
-    if not all(_vanishes(fi.subs(zero0), seed, tag + ".f0", domains) for fi in f):
+    if not all(_vanishes(substituted(fi, zero0), seed, tag + ".f0", domains) for fi in f):
         raise ValueError("the origin is not an equilibrium when the offsets vanish")
     solved: dict[sp.Symbol, sp.Expr] = {}
     order: list[tuple[sp.Symbol, sp.Expr]] = []
@@ -397,17 +405,17 @@ def equilibrium_at(
     boundary such as omega_r = 0): x* is substituted, not re-solved, so the branch is kept.
 
     Raises ValueError if an existence condition of x* fails at the values."""
-    fv = f.subs(values)
+    fv = substituted(f, values)
     exist = []
     for c in eq.existence:
-        cv = c.subs(values)
+        cv = substituted(c, values)
         if cv is sp.false:
             raise ValueError(f"the equilibrium does not exist: {c} fails")
         if cv is not sp.true:
             exist.append(cv)
     point = eq.point.subs(values).applyfunc(simplify_once)
     residual, n = equilibrium_residual(fv, eq.state, point, exist, seed, tag, domains)
-    nonzero = [t.subs(values) for t in eq.nonzero]
+    nonzero = [substituted(t, values) for t in eq.nonzero]
     order = tuple((v, h.subs(values)) for v, h in eq.order)
     return fv, Equilibrium(eq.state, point, exist, nonzero, residual, n, order)
 
@@ -426,7 +434,7 @@ def equilibrium_residual(
 
 def origin_residual(closed_loop: sp.Matrix, state: sp.Matrix) -> sp.Matrix:
     """f(0): nonzero entries mean the origin of the error is not an equilibrium."""
-    return closed_loop.subs({xi: 0 for xi in state}).applyfunc(simplify_once)
+    return substituted(closed_loop, {xi: 0 for xi in state}).applyfunc(simplify_once)
 
 
 # --------------------------------------------------------------------------------------
@@ -441,18 +449,18 @@ def hurwitz_conditions(poly: sp.Poly) -> list[sp.Expr]:
     n = poly.degree()
     a = [sp.expand(poly.coeff_monomial(poly.gen ** (n - i))) for i in range(n + 1)]
     if n == 1:
-        return [sp.factor(a[1])]
+        return [factor_once(a[1])]
     if n == 2:
-        return [sp.factor(a[1]), sp.factor(a[2])]
+        return [factor_once(a[1]), factor_once(a[2])]
     if n == 3:
-        return [sp.factor(a[1]), sp.factor(a[3]), sp.factor(sp.expand(a[1] * a[2] - a[3]))]
+        return [factor_once(a[1]), factor_once(a[3]), factor_once(sp.expand(a[1] * a[2] - a[3]))]
 
     def coef(k: int) -> sp.Expr:
         return a[k] if 0 <= k <= n else sp.Integer(0)
 
     H = sp.Matrix(n, n, lambda i, j: coef(2 * (j + 1) - (i + 1)))
-    deltas = [sp.factor(sp.expand(H[:k, :k].det(method="berkowitz"))) for k in range(1, n)]
-    return [*deltas, sp.factor(a[n])]
+    deltas = [factor_once(sp.expand(H[:k, :k].det(method="berkowitz"))) for k in range(1, n)]
+    return [*deltas, factor_once(a[n])]
 
 
 def cascade_blocks(J: sp.Matrix, state: Sequence[sp.Symbol]) -> list[list[sp.Symbol]]:
@@ -501,7 +509,7 @@ def provably_positive(expr: sp.Expr, domains: Mapping | None = None) -> bool:
     """True if SymPy shows expr > 0, with every symbol whose domain is positive read as
     positive (e.g. v_r) and every sqrt(.) read as a positive quantity (the strict existence
     condition of the equilibrium, e.g. cos(phi~*) = sqrt(1 - sin^2) > 0)."""
-    expr = sp.factor(expr)
+    expr = factor_once(expr)
     if expr.is_positive:
         return True
     pos = {
@@ -509,7 +517,7 @@ def provably_positive(expr: sp.Expr, domains: Mapping | None = None) -> bool:
     }
     roots = {p for p in expr.atoms(sp.Pow) if p.exp == sp.Rational(1, 2)}
     dummies = {p: sp.Dummy(positive=True) for p in roots}
-    return bool(sp.factor(expr.xreplace(dummies).xreplace(pos)).is_positive)
+    return bool(factor_once(expr.xreplace(dummies).xreplace(pos)).is_positive)
 
 
 def linearize_at(
@@ -531,7 +539,7 @@ def linearize_at(
         ids = [index[xi] for xi in b]
         Jb = J.extract(ids, ids)
         p = sp.Poly(sp.expand(Jb.charpoly(lam).as_expr()), lam)
-        polys.append(sp.factor(p.as_expr()))
+        polys.append(factor_once(p.as_expr()))
         conds += [c for c in hurwitz_conditions(p) if c != 1]
     open_ = [c for c in conds if not provably_positive(c, domains)]
     lin = LinearizationAt(J, blocks, polys, sp.Mul(*polys), conds, open_)
@@ -629,7 +637,7 @@ def numeric_opinion(
 
 def eigenvalues(J: sp.Matrix, values: Mapping) -> np.ndarray:
     """Eigenvalues of a Jacobian at numeric values of its symbols."""
-    return np.linalg.eigvals(np.array(J.subs(values).evalf(), dtype=complex))
+    return np.linalg.eigvals(np.array(substituted(J, values).evalf(), dtype=complex))
 
 
 def slowest_mode(J: sp.Matrix, values: Mapping) -> float:
@@ -939,7 +947,7 @@ def _boundary(f, state, eq, W, z, seed, tag, domains) -> dict:
     if W is None:
         out.update(status="undecided", tried=["LaSalle: no W given", "centre manifold: not tried"])
         return out
-    res = lasalle(fz, state, eqz, W.subs(z), seed=seed, tag=tagz, domains=domains)
+    res = lasalle(fz, state, eqz, substituted(W, z), seed=seed, tag=tagz, domains=domains)
     out.update(status=res["status"], lasalle=res, tried=["LaSalle"])
     return out
 
@@ -965,7 +973,7 @@ def linearize(closed_loop: sp.Matrix, state: sp.Matrix, seed: int, tag: str) -> 
     conds = hurwitz_conditions(poly)
     open_ = [c for c in conds if c.is_positive is not True]
     agree = _numeric_hurwitz(closed_loop, state, conds, seed, tag)
-    return Linearization(J, sp.factor(poly.as_expr()), conds, open_, agree)
+    return Linearization(J, factor_once(poly.as_expr()), conds, open_, agree)
 
 
 def _numeric_hurwitz(f: sp.Matrix, state: sp.Matrix, conds, seed: int, tag: str) -> bool:
