@@ -608,7 +608,7 @@ STUDY_HELP = {  # measured on 2 cores shared with other jobs (README, "Studies")
     "roa": "region of attraction: outcome, boundaries and Lyapunov estimates over the initial "
     "heading error x along-track and x lateral offset and over (v0, omega0), per law x point, "
     "without a limit and at 20 and 5 N m, and the along-track map under 20 N m and wheel "
-    "speed limits of 27 and 50 rad/s (full ~7.5 min before the wheel speed maps, --small ~80 s)",
+    "speed limits of 27 and 50 rad/s (full ~19 min, --small ~85 s)",
     "torque": "error and peak torque against the torque limit and the gains, error against the "
     "wheel speed limit, and the laws x criteria table, every law under 20 N m and 50 rad/s "
     "(full ~2 min, --small ~20 s)",
