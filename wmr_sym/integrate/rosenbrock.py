@@ -617,11 +617,9 @@ class CompiledRunner:
         if outputs_name and etau_name:  # <outputs>_reduce evaluates [e; tau] alone
             reduce_args = [ptr, ptr, ptr, ptr, ptr, ll, ptr, ll, ll, ll, ptr]
             self._reduce = c_function(lib, f"{outputs_name}_reduce", reduce_args)[1]
-        argtypes = [ptr, ptr, ptr, ptr, ctypes.c_longlong, ptr, ptr, ptr]
+        argtypes = [ptr, ptr, ptr, ptr, ll, ptr, ptr, ptr]
         self._keep, self._fn = c_function(lib, f"{step_name}_run", argtypes)  # library kept
-        self._dense = c_function(
-            lib, f"{step_name}_dense", [ptr, ptr, ptr, ctypes.c_longlong, ptr]
-        )[1]
+        self._dense = c_function(lib, f"{step_name}_dense", [ptr, ptr, ptr, ll, ptr])[1]
         # id -> (steps, starts, their addresses): cached_schedule's arrays are read-only
         self._schedules: dict[int, tuple[np.ndarray, np.ndarray, int, int]] = {}
 
@@ -663,12 +661,8 @@ class CompiledRunner:
         (rows of the result), in C (None when the library has no outputs)."""
         if self._outputs is None:
             return None
-        coef = np.ascontiguousarray(traj.coef, dtype=float)
-        idx = np.ascontiguousarray(idx, dtype=np.int64)
-        if idx.size and not (0 <= idx.min() and idx.max() < coef.shape[0]):
-            raise ValueError("rodas4: an output index outside the trajectory")
-        w, t = np.ascontiguousarray(w, dtype=float), np.ascontiguousarray(t, dtype=float)
-        P = np.ascontiguousarray(P, dtype=float)
+        coef, idx = _coefficients_at(traj, idx, "an output index")
+        w, t, P = (np.ascontiguousarray(a, dtype=float) for a in (w, t, P))
         if w.shape != (idx.size, 4) or t.size != idx.size or P.size != self.n_p:
             raise ValueError(f"rodas4 outputs: w {w.shape}, t {t.size}, p {P.size}")
         out = np.empty((idx.size, self.n_out))
@@ -688,13 +682,9 @@ class CompiledRunner:
         statistics over the times ``t``, without the series (None: no outputs in the library)."""
         if self._reduce is None:
             return None
-        coef = np.ascontiguousarray(traj.coef, dtype=float)
-        idx = np.ascontiguousarray(idx, dtype=np.int64)
+        coef, idx = _coefficients_at(traj, idx, "an output index")
+        w, t, P = (np.ascontiguousarray(a, dtype=float) for a in (w, t, P))
         sub = np.ascontiguousarray(sub, dtype=np.int64)
-        if idx.size and not (0 <= idx.min() and idx.max() < coef.shape[0]):
-            raise ValueError("rodas4: an output index outside the trajectory")
-        w, t = np.ascontiguousarray(w, dtype=float), np.ascontiguousarray(t, dtype=float)
-        P = np.ascontiguousarray(P, dtype=float)
         if w.shape != (idx.size, 4) or t.size != idx.size or sub.size != idx.size:
             raise ValueError(f"rodas4 reduce: w {w.shape}, t {t.size}, sub {sub.size}")
         if P.size != self.n_p or not (0 <= ce <= N_ETAU - 3 and 0 <= ct <= N_ETAU - 2):
@@ -713,14 +703,21 @@ class CompiledRunner:
     def dense(self, traj: Trajectory, idx: np.ndarray, w: np.ndarray) -> np.ndarray:
         """The dense output of ``traj`` at step indices ``idx`` with weights ``w`` (rows), in C:
         :func:`grid_states`' sums, a tenth of their time in numpy on the paper grid."""
-        coef = np.ascontiguousarray(traj.coef, dtype=float)
-        idx = np.ascontiguousarray(idx, dtype=np.int64)
+        coef, idx = _coefficients_at(traj, idx, "a dense-output index")
         w = np.ascontiguousarray(w, dtype=float)
-        if idx.size and not (0 <= idx.min() and idx.max() < coef.shape[0]):
-            raise ValueError("rodas4: a dense-output index outside the trajectory")
         x = np.empty((idx.size, self.nx))
         self._dense(coef.ctypes.data, idx.ctypes.data, w.ctypes.data, idx.size, x.ctypes.data)
         return x
+
+
+def _coefficients_at(traj: Trajectory, idx: np.ndarray, what: str):
+    """(``traj.coef``, ``idx``) as the compiled grid functions take them (contiguous doubles,
+    int64 step indices), every index checked to lie within the trajectory."""
+    coef = np.ascontiguousarray(traj.coef, dtype=float)
+    idx = np.ascontiguousarray(idx, dtype=np.int64)
+    if idx.size and not (0 <= idx.min() and idx.max() < coef.shape[0]):
+        raise ValueError(f"rodas4: {what} outside the trajectory")
+    return coef, idx
 
 
 class VMRunner:
