@@ -17,7 +17,6 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from wmr_sym.model.checks import atomic_output
-from wmr_sym.run.outcome import SETTLE_BAND
 from wmr_sym.run.plots import DPI, POINT_LABEL, VARIANT_STYLE
 from wmr_sym.studies.boundary import EDGE_COLUMNS, describe, edge_rows, find_boundaries
 from wmr_sym.studies.spec import (
@@ -1078,7 +1077,7 @@ def laws_markdown(path: Path, study: Study, info: dict[str, Any] | None = None) 
             strict=True,
         )
     ]
-    band = float(study.get("settle_band", SETTLE_BAND))
+    band = study.settle_band
     tau, wheel = float(study.get("limit", 20.0)), float(study.get("wheel_limit", 0.0))
     limited = (d["tau_max"] == tau) & (d["wheel_speed_max"] == wheel)
     worst = float(np.nanmax(d["peak_wheel_speed"][limited])) if limited.any() else math.nan

@@ -19,7 +19,11 @@ from typing import Any
 import numpy as np
 
 from wmr_sym.model import checks
-from wmr_sym.run.outcome import DEFAULT_DIVERGED_ERROR, OUTCOMES  # noqa: F401 (figures)
+from wmr_sym.run.outcome import (  # noqa: F401 (OUTCOMES: figures)
+    DEFAULT_DIVERGED_ERROR,
+    OUTCOMES,
+    SETTLE_BAND,
+)
 from wmr_sym.run.sweep import SweepSpec, parse_spec
 
 STUDY_NAMES = ("roa", "torque", "mismatch")
@@ -96,6 +100,11 @@ class Study:
     @property
     def tol(self) -> float:
         return float(self.doc["sweep"].get("tol", 1e-3))
+
+    @property
+    def settle_band(self) -> float:
+        """m: the study's settle band (``settle_band``; default outcome.SETTLE_BAND)."""
+        return float(self.doc.get("settle_band", SETTLE_BAND))
 
     @property
     def diverged_error(self) -> float:

@@ -183,7 +183,7 @@ def confirm_runs(
     out = {k: (np.array(v, copy=True) if isinstance(v, np.ndarray) else v) for k, v in cols.items()}
     out["batch_outcome"] = np.asarray(cols["outcome"], dtype=object).copy()
     out["checked"] = np.zeros(n, bool)
-    band = float(study.get("settle_band", outcome.SETTLE_BAND))
+    band = study.settle_band
     kws = [rerun_kwargs(cols, i, st) for i in range(n)]
     out["rerun"] = np.array([json.dumps(k, sort_keys=True) for k in kws], dtype=object)
     redo = np.flatnonzero(np.asarray(cols["diverged"], bool) | ~np.asarray(cols["accurate"], bool))
@@ -679,7 +679,7 @@ def write_laws_table(study: Study, out_dir: Path) -> tuple[Path, dict[str, Any]]
     import pyarrow.csv as pacsv
 
     lim = limits(study)
-    band = float(study.get("settle_band", outcome.SETTLE_BAND))
+    band = study.settle_band
     cases = [
         {"scenario": "paper", "variant": v, "point": p, "band": band, "tol": study.tol, **bounds}
         | {"robot": study.robot, "plant_robot": study.plant_robot}
