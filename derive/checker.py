@@ -45,6 +45,7 @@ from derive.compare import (
 )
 from derive.control import Control
 from derive.definite import checked_condition
+from derive.forking import fork_context
 from derive.model import Model
 from derive.objects import LOOP_OBJECTS, Loop, Obj, model_objects
 from derive.reader import ExpressionError, parse_matrix
@@ -590,7 +591,8 @@ class Checker:
         """(id, claim) of each of ``entries`` (none of which reads another's verdict), in
         their order; in :attr:`jobs` processes when there are several, claims about one
         closed loop in the same process (it derives the loop once)."""
-        if self.jobs <= 1 or len(entries) < 2:
+        ctx = fork_context() if self.jobs > 1 and len(entries) > 1 else None
+        if ctx is None:
             for entry in entries:
                 claim = self.check(entry, cf, done)
                 if self.progress is not None:
@@ -598,7 +600,6 @@ class Checker:
                 yield entry.id, claim
             return
         import concurrent.futures as cfut
-        import multiprocessing as mp
 
         groups: dict[tuple, list[int]] = {}
         for i, entry in enumerate(entries):
@@ -609,7 +610,6 @@ class Checker:
         _SHARED = (self, cf, done, list(entries))
         out: dict[int, Claim] = {}
         try:
-            ctx = mp.get_context("fork")
             with cfut.ProcessPoolExecutor(min(self.jobs, len(tasks)), mp_context=ctx) as pool:
                 for part in cfut.as_completed([pool.submit(_check_group, g) for g in tasks]):
                     for i, claim in part.result():

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 from derive import SEED
+from derive.forking import fork_context
 
 # derive.export and derive.robot import CasADi and SymPy: each function imports what it
 # needs, so that building the command line (``wmr-sym derive --help``) stays light.
@@ -129,12 +130,12 @@ def build_tree(
     # the other robots leave idle once they are done)
     jobs_list = [(None, seed, True, use_cache, jobs)]
     jobs_list += [(n, seed, False, use_cache, 1) for n in others]
-    if jobs > 1 and len(jobs_list) > 1:
+    ctx = fork_context() if jobs > 1 and len(jobs_list) > 1 else None
+    if ctx is not None:
         import concurrent.futures as cfut
-        import multiprocessing as mp
 
         workers = min(jobs, len(jobs_list))
-        with cfut.ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
+        with cfut.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
             trees = list(_bar(pool.map(_robot_tree_job, jobs_list), len(jobs_list), progress))
     else:
         trees = list(_bar(map(_robot_tree_job, jobs_list), len(jobs_list), progress))

@@ -18,7 +18,6 @@ substituting the rolling constraints into the Lagrangian would be wrong).
 
 from __future__ import annotations
 
-import multiprocessing as mp
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -27,6 +26,7 @@ from functools import cache
 import sympy as sp
 
 from derive import symbols as s
+from derive.forking import fork_context
 from derive.robot import Payload, Robot, robot
 from derive.trigpoly import linear_trig_form, simplify_once
 
@@ -73,13 +73,14 @@ def parallel_simplify(jobs: int, preload: Sequence[str] = ()) -> Iterator[None]:
     those processes (e.g. ``scipy.optimize``, 0.3-0.6 s, which every claims process would
     otherwise import for itself). The thread starts once the processes are forked and is
     joined on leaving, so no process is ever forked while it imports."""
-    if jobs <= 1 or _POOL or "fork" not in mp.get_all_start_methods():
+    ctx = fork_context() if jobs > 1 and not _POOL else None
+    if ctx is None:
         yield
         return
     import concurrent.futures as cfut
     import threading
 
-    pool = cfut.ProcessPoolExecutor(jobs, mp_context=mp.get_context("fork"))
+    pool = cfut.ProcessPoolExecutor(jobs, mp_context=ctx)
     list(pool.map(abs, range(jobs)))  # fork every process now, before the thread starts
     _POOL.append(pool)
     loader = threading.Thread(target=_import_all, args=(tuple(preload),), daemon=True)

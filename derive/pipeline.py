@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import multiprocessing as mp
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TypeVar
 
 from derive.compare import Claim
+from derive.forking import fork_context
 from derive.model import Model, derive_model, parallel_simplify
 
 T = TypeVar("T")
@@ -106,10 +106,10 @@ def in_background(compute: Callable[[], T], enabled: bool = True) -> Callable[[]
     """Start ``compute()`` in a forked process (it reads this process's memory, so nothing
     is pickled on the way in) and return a function that waits for its result; without
     ``enabled`` or where processes cannot be forked, compute it here, now."""
-    if not enabled or "fork" not in mp.get_all_start_methods():
+    ctx = fork_context() if enabled else None
+    if ctx is None:
         value = compute()
         return lambda: value
-    ctx = mp.get_context("fork")
     receive, send = ctx.Pipe(duplex=False)
 
     def child() -> None:

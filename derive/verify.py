@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from derive import SEED, STATUSES  # noqa: F401 (STATUSES: the CLI's --fail-on reads it here)
+from derive.forking import fork_context
 from derive.main import default_jobs  # noqa: F401 (the CLI's --jobs default reads it here)
 
 if TYPE_CHECKING:
@@ -235,13 +236,12 @@ def mutation_report(
     claims = [c for c in cf.claims if c.kind not in CITING]
     tasks = [(c.id, every, with_dependents) for c in sorted(claims, key=cost, reverse=True)]
     tasks.append(("reads", every, with_dependents))
-    if workers <= 1:
+    ctx = fork_context() if workers > 1 else None
+    if ctx is None:
         parts = map(_judge_task, tasks)
         pool = None
     else:
-        import multiprocessing as mp
-
-        pool = mp.get_context("fork").Pool(workers)
+        pool = ctx.Pool(workers)
         parts = pool.imap_unordered(_judge_task, tasks)
     outcomes, pairs = [], []
     try:
