@@ -6,9 +6,9 @@ process's CPU time (``SIGPROF``): the same work then reaches the same limit howe
 the machine is, so a verdict that depends on the limit is reproducible. The timer fires again
 every second (every ``seconds`` for a limit below one) until the block is left, so a handler
 that swallows the first :class:`TimeLimit` (library code, or a garbage-collector callback in
-which Python ignores what is raised) does not lift the limit. It works in the main thread of a POSIX process
-(where ``wmr-sym verify`` and ``python -m derive`` run their claims); elsewhere it is not
-applied.
+which Python ignores what is raised) does not lift the limit. It works in the main thread
+of a POSIX process (where ``wmr-sym verify`` and ``python -m derive`` run their claims);
+elsewhere it is not applied.
 """
 
 from __future__ import annotations
