@@ -28,7 +28,7 @@ import sympy as sp
 from derive import symbols as s
 from derive.forking import fork_context
 from derive.robot import Payload, Robot, robot
-from derive.trigpoly import linear_trig_form, simplify_once
+from derive.trigpoly import linear_trig_form, linear_trig_simplified, simplify_once
 
 heading = sp.Matrix([sp.cos(s.phi), sp.sin(s.phi)])
 
@@ -42,7 +42,9 @@ def simplified(expr: sp.Expr) -> sp.Expr:
     as in S^T M S, leaves no trig function at all) is simplified from that form instead of
     through ``trigsimp``'s search on the raw entry: the same result on every entry of the
     paper's robot, fareh_loaded, their error dynamics (13) and the Burger- and Pioneer-like
-    test URDFs, 10-15x faster where the angle cancels."""
+    test URDFs, 10-15x faster where the angle cancels; where the form keeps sines and cosines
+    of the class of :func:`derive.trigpoly.linear_trig_simplified`, ``simplify`` skips
+    ``trigsimp``'s search (the same result on those entries, 5-10x faster)."""
     out = _SIMPLIFIED.get(expr)
     if out is None:
         out = _SIMPLIFIED[expr] = _simplify(expr)
@@ -51,6 +53,9 @@ def simplified(expr: sp.Expr) -> sp.Expr:
 
 def _simplify(expr: sp.Expr) -> sp.Expr:
     if expr.has(sp.sin, sp.cos, sp.tan):
+        quick = linear_trig_simplified(expr)
+        if quick is not None:
+            return quick
         linear = linear_trig_form(expr)
         if linear is not None:
             return simplify_once(linear)

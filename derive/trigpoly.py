@@ -21,8 +21,12 @@ from __future__ import annotations
 from functools import lru_cache
 
 import sympy as sp
+from sympy.core.exprtools import factor_terms
+from sympy.core.traversal import bottom_up
 from sympy.polys.orderings import lex
 from sympy.polys.rings import ring
+from sympy.simplify.fu import L as _trig_count
+from sympy.simplify.trigsimp import _nodes
 
 _TRIG = (sp.sin, sp.cos, sp.tan)
 
@@ -134,6 +138,14 @@ def linear_trig_form(expr: sp.Basic) -> sp.Expr | None:
     (a + b sin u + c cos u, a, b, c free of u) when sin^2 + cos^2 = 1 brings it there, and a
     denominator free of trig functions, else None. That form is unique (sin u and cos u are
     independent modulo the relation), so any other simplification that reaches it agrees."""
+    linear = _linear(expr)
+    return None if linear is None else linear[0]
+
+
+def _linear(expr: sp.Basic):
+    """(:func:`linear_trig_form` of ``expr``, its numerator in the ring, the number n of
+    angles, the ring's generators as SymPy expressions: sin u_i, cos u_i, the other atoms),
+    or None."""
     parts = _reduced(expr)
     if parts is None:
         return None
@@ -142,7 +154,78 @@ def linear_trig_form(expr: sp.Basic) -> sp.Expr | None:
         return None
     if any(m[i] + m[n + i] > 1 for m in num.monoms() for i in range(n)):
         return None
-    return back(num) / back(den)
+    return back(num) / back(den), num, n, [back(g) for g in num.ring.gens]
+
+
+#: stand-ins for sin and cos that are no trig functions (so ``simplify`` skips ``trigsimp``)
+#: but sort, count and print as sin and cos do: SymPy orders functions and counts their
+#: operations by the class's name, so every choice ``simplify`` makes between forms is the same
+_SIN = sp.Function("sin", real=True, finite=True)
+_COS = sp.Function("cos", real=True, finite=True)
+
+
+def _lops(e: sp.Basic) -> tuple:
+    """The measure trigsimp's search minimises (``sympy.simplify.trigsimp._futrig``)."""
+    return (_trig_count(e), e.count_ops(), _nodes(e), len(e.args), e.is_Add)
+
+
+def _pulled_sign(e: sp.Basic) -> sp.Basic:
+    """What trigsimp's search makes of a sum with sines or cosines of the class below:
+    ``factor_terms`` with the sign pulled out where that measures less (-(a + b) against
+    -a - b: fewer nodes)."""
+    if e.is_Add and e.has(sp.sin, sp.cos):
+        alt = factor_terms(e)
+        if _lops(alt) < _lops(e):
+            return alt
+    return e
+
+
+def linear_trig_simplified(expr: sp.Basic) -> sp.Basic | None:
+    """``sp.simplify(linear_trig_form(expr))`` without ``trigsimp``'s search (5-10x faster),
+    for the class where that search finds nothing but a sign to pull out; None outside it
+    (and where sin^2 + cos^2 = 1 leaves no trig function: simplify skips trigsimp there).
+
+    The class: the linear form (:func:`linear_trig_form`) with Symbol angles, at most one
+    sine or cosine in each term of the numerator (no sin u cos w, which trigsimp could join
+    into sin(u + w)), and no sine and cosine of one angle with the same cofactor up to a number
+    (a cos u + a sin u, which trigsimp writes sqrt(2) a sin(u + pi/4)), and no atom but
+    symbols besides (no sqrt(3), whose ratio trigsimp joins too). There, trigsimp's
+    rules have nothing to rewrite (no powers, no products, no tangents, no compound angles);
+    its search only factors, and :func:`_pulled_sign` takes what that changes. The sines and
+    cosines are simplified as the stand-ins ``_SIN``, ``_COS`` (exact: sin u and cos u are
+    then independent symbols) and put back. The result is ``sp.simplify``'s, expression for
+    expression, on every entry of the paper's robot, fareh_loaded, their error dynamics (13)
+    and the Burger- and Pioneer-like test URDFs (``tests/test_trigpoly.py``); elsewhere it is
+    an equal expression, possibly in another of its forms."""
+    linear = _linear(expr)
+    if linear is None:
+        return None
+    form, num, n, atoms = linear
+    angles = [t.args[0] for t in atoms[:n]]
+    plain = all(a.is_Symbol for a in angles + atoms[2 * n :])
+    if not form.has(sp.sin, sp.cos) or not plain or not _one_trig_per_term(num, n):
+        return None  # without trig functions, simplify skips trigsimp anyway
+    stand_in = {}
+    for u in angles:
+        stand_in[sp.sin(u)] = _SIN(u)
+        stand_in[sp.cos(u)] = _COS(u)
+    back = {v: k for k, v in stand_in.items()}
+    out = bottom_up(sp.simplify(form.xreplace(stand_in)).xreplace(back), _pulled_sign)
+    return out.func(*out.args) if out.is_Mul else out  # a sign pulled out at the top: -a - b
+
+
+def _one_trig_per_term(num, n: int) -> bool:
+    """Every term of ``num`` has at most one sine or cosine, and no two terms b sin u and
+    c cos u have cofactors b, c that differ only by a number (the same exponents)."""
+    sines, cosines = set(), set()
+    for m in num.monoms():
+        trig = [i for i in range(2 * n) if m[i]]
+        if len(trig) > 1:
+            return False
+        if trig:
+            i = trig[0]
+            (sines if i < n else cosines).add((i % n, m[2 * n :]))
+    return not sines & cosines
 
 
 def trig_free_form(expr: sp.Basic) -> sp.Expr | None:
@@ -193,6 +276,7 @@ __all__ = [
     "factor_once",
     "is_rational_function",
     "linear_trig_form",
+    "linear_trig_simplified",
     "provably_zero",
     "simplify_once",
     "trig_free_form",

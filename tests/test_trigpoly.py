@@ -1,9 +1,24 @@
 """The cheap zero proof (derive/trigpoly.py): sound on identities, silent on non-identities."""
 
+from pathlib import Path
+
 import numpy as np
+import pytest
 import sympy as sp
 
-from derive.trigpoly import is_rational_function, provably_zero, zero_by_trig_polynomials
+import derive.model as dm
+from derive.control import control_for
+from derive.robot import robot
+from derive.trigpoly import (
+    is_rational_function,
+    linear_trig_form,
+    linear_trig_simplified,
+    provably_zero,
+    zero_by_trig_polynomials,
+)
+from derive.urdf import import_urdf
+
+URDF = Path(__file__).parent / "data" / "urdf"
 
 x, y, a = sp.symbols("x y a")
 pos = sp.Symbol("m", positive=True)
@@ -50,3 +65,52 @@ def test_rational_function():
     assert is_rational_function((x + 1) / (y**2 - a))
     assert not is_rational_function(x + sp.sin(y))
     assert not is_rational_function(sp.sqrt(x))
+
+
+def _entries(monkeypatch, robot_file) -> dict:
+    """Every expression the derivation of ``robot_file``'s model and control laws simplifies
+    (the memo of derive.model, emptied first), with what it made of each."""
+    monkeypatch.setattr(dm, "_SIMPLIFIED", {})
+    control_for(dm.model_of(robot() if robot_file is None else robot(robot_file)))
+    return dict(dm._SIMPLIFIED)
+
+
+def _urdf_robot(tmp_path: Path, name: str) -> str:
+    text, _ = import_urdf(URDF / f"{name}.urdf")
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return str(path)
+
+
+@pytest.mark.parametrize(
+    "which",
+    [None, "fareh_loaded", "burger", pytest.param("pioneer", marks=pytest.mark.slow)],
+)
+def test_linear_trig_shortcut_is_simplify_on_every_model_entry(monkeypatch, tmp_path, which):
+    """The shortcut past trigsimp (linear_trig_simplified) gives sp.simplify's very expression
+    (same tree) on every entry the derivation simplifies with it: M, C, A, B, S_W, Mbar, Cbar,
+    Vdot and the error dynamics (13) of the paper's robot, fareh_loaded and the test URDFs
+    (pioneer: four payloads, 4 s of simplify)."""
+    robot_file = _urdf_robot(tmp_path, which) if which in ("burger", "pioneer") else which
+    entries = _entries(monkeypatch, robot_file)
+    shortcut = {e: out for e, out in entries.items() if linear_trig_simplified(e) is not None}
+    assert len(shortcut) >= 8  # the test's premise: the class is met where it matters
+    for e, out in shortcut.items():
+        assert sp.srepr(out) == sp.srepr(sp.simplify(linear_trig_form(e))), e
+
+
+def test_linear_trig_shortcut_refuses_what_trigsimp_rewrites():
+    """Outside its class the shortcut says None (sp.simplify then runs): trigsimp joins
+    a cos + a sin into sqrt(2) a sin(x + pi/4) and sin x cos y + cos x sin y into sin(x + y)."""
+    b = sp.Symbol("b")
+    assert sp.simplify(a * sp.cos(x) + a * sp.sin(x)) != a * sp.cos(x) + a * sp.sin(x)
+    assert linear_trig_simplified(a * sp.cos(x) + a * sp.sin(x)) is None
+    assert linear_trig_simplified(3 * a * sp.cos(x) - a * sp.sin(x)) is None
+    assert linear_trig_simplified(sp.sin(x) * sp.cos(y) + sp.cos(x) * sp.sin(y)) is None
+    assert linear_trig_simplified(sp.sqrt(3) * a * sp.cos(x) + a * sp.sin(x)) is None
+    assert linear_trig_simplified(sp.sin(x) ** 2) is None  # not linear
+    assert linear_trig_simplified(a / sp.cos(x)) is None  # a trig denominator
+    assert linear_trig_simplified(sp.sin(2 * x) * b) is None  # sin 2x = 2 sin x cos x
+    # inside: the form simplify gives, the sign pulled out of an all-negative sum
+    e = -a * b * sp.sin(x) - a * y * sp.cos(x)
+    assert linear_trig_simplified(e) == sp.simplify(e) == -a * (b * sp.sin(x) + y * sp.cos(x))
