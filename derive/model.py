@@ -18,15 +18,12 @@ substituting the rolling constraints into the Lagrangian would be wrong).
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cache
 
 import sympy as sp
 
 from derive import symbols as s
-from derive.forking import fork_context
 from derive.robot import Payload, Robot, robot
 from derive.trigpoly import linear_trig_form, linear_trig_simplified, simplify_once
 
@@ -62,58 +59,12 @@ def _simplify(expr: sp.Expr) -> sp.Expr:
     return simplify_once(expr)
 
 
-#: expression -> :func:`simplified` (filled here, or by the processes of parallel_simplify)
+#: expression -> :func:`simplified`
 _SIMPLIFIED: dict[sp.Expr, sp.Expr] = {}
-#: the processes that simplify a matrix's entries while :func:`parallel_simplify` is active
-_POOL: list = []
-
-
-@contextmanager
-def parallel_simplify(jobs: int, preload: Sequence[str] = ()) -> Iterator[None]:
-    """Within it, :func:`simplified_matrix` simplifies the entries it has not seen in ``jobs``
-    forked processes (one entry each, at a time: the results are the same, the wall time of a
-    derivation about halved on two cores). Nested or with ``jobs`` <= 1: one process.
-
-    ``preload``: modules this process imports meanwhile, in a thread, while it waits for
-    those processes (e.g. ``scipy.optimize``, 0.3-0.6 s, which every claims process would
-    otherwise import for itself). The thread starts once the processes are forked and is
-    joined on leaving, so no process is ever forked while it imports."""
-    ctx = fork_context() if jobs > 1 and not _POOL else None
-    if ctx is None:
-        yield
-        return
-    import concurrent.futures as cfut
-    import threading
-
-    pool = cfut.ProcessPoolExecutor(jobs, mp_context=ctx)
-    list(pool.map(abs, range(jobs)))  # fork every process now, before the thread starts
-    _POOL.append(pool)
-    loader = threading.Thread(target=_import_all, args=(tuple(preload),), daemon=True)
-    loader.start()
-    try:
-        yield
-    finally:
-        loader.join()
-        _POOL.clear()
-        pool.shutdown()
-
-
-def _import_all(modules: tuple[str, ...]) -> None:
-    import importlib
-
-    for name in modules:
-        try:
-            importlib.import_module(name)
-        except ImportError:  # whoever needs it later says so
-            pass
 
 
 def simplified_matrix(m: sp.Matrix) -> sp.Matrix:
-    """Every entry :func:`simplified` (in parallel inside :func:`parallel_simplify`)."""
-    todo = [e for e in dict.fromkeys(m) if e not in _SIMPLIFIED]
-    if _POOL and len(todo) > 1:
-        for e, out in zip(todo, _POOL[0].map(_simplify, todo), strict=True):
-            _SIMPLIFIED[e] = out
+    """Every entry :func:`simplified`."""
     return m.applyfunc(simplified)
 
 

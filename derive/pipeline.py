@@ -8,15 +8,27 @@ from typing import TypeVar
 
 from derive.compare import Claim
 from derive.forking import fork_context
-from derive.model import Model, derive_model, parallel_simplify
+from derive.model import Model, derive_model
 
 T = TypeVar("T")
 #: What the checks of the paper's claims import on first use (scipy.optimize: the
 #: equilibria at Section V's values; numpy's lambdify namespace; sympy.physics.units, which
-#: ``sp.simplify`` imports on its first call, 0.1-0.15 s): imported once, while the model is
-#: derived (see :func:`derive.model.parallel_simplify`), not in every claims process nor
-#: later in this one.
+#: ``sp.simplify`` imports on its first call, 0.1-0.15 s): imported once, in the process
+#: that forks the claims processes (:func:`import_for_claims`), not in every one of them.
 CLAIMS_IMPORTS = ("scipy.optimize", "numpy.testing", "numpy.f2py", "sympy.physics.units")
+
+
+def import_for_claims() -> None:
+    """Import :data:`CLAIMS_IMPORTS` now, before this process forks the claims processes
+    (0.3 s once instead of in each). Not in a thread beside the model's derivation: that
+    keeps this process busy, and a thread would only share its interpreter lock."""
+    import importlib
+
+    for name in CLAIMS_IMPORTS:
+        try:
+            importlib.import_module(name)
+        except ImportError:  # whoever needs it later says so
+            pass
 
 
 @dataclass
@@ -35,21 +47,16 @@ def derive_all(seed: int, robot_file: str | None = None, jobs: int = 1) -> Deriv
     A robot with the paper's parameters gets the paper's whole claims report and the
     derivation document; any other robot the model claims P1, P2 and the energy balance.
     ``jobs``: processes; with more than one the exports are built in a process of their own
-    while the claims are checked (the paper's in ``jobs`` processes, after its model's
-    entries are simplified in ``jobs`` processes); the same files whatever their number.
+    while the claims are checked (the paper's in ``jobs`` processes); the same files
+    whatever their number.
     """
     from derive.control import control_for
     from derive.robot import robot
 
     paper = (robot() if robot_file is None else robot(robot_file)).is_paper_form
-    # another robot's model alone in the simplify processes cost 0.4-0.7 s more CPU (each
-    # process warms SymPy's caches afresh) than the wall time it saved on 2 busy cores
-    with parallel_simplify(jobs if paper else 1, CLAIMS_IMPORTS):
-        model = derive_model(robot_file)
-        if paper:
-            ctrl = paper_objects(model)
+    model = derive_model(robot_file)
     if paper:
-        return _paper(model, ctrl, seed, jobs)
+        return _paper(model, paper_objects(model), seed, jobs)
     from derive.robot_claims import robot_claims
 
     # the model claims do not read the control laws: those are derived with the exports
@@ -60,8 +67,7 @@ def derive_all(seed: int, robot_file: str | None = None, jobs: int = 1) -> Deriv
 
 
 def paper_objects(model: Model):
-    """The control laws of the paper's robot (called inside :func:`parallel_simplify`, so that
-    their entries are simplified in its processes)."""
+    """The control laws of the paper's robot (``model``: its model, derived first)."""
     from derive.control import derive_control
 
     return derive_control()
@@ -95,6 +101,7 @@ def _paper(model: Model, ctrl, seed: int, jobs: int) -> Derivation:
         return (*export_files(model, ctrl), object_sections(model, ctrl, rates))
 
     pending = in_background(exports, jobs > 1)
+    import_for_claims()  # after the fork: the exports' process needs none of them
     paper = paper_claims()
     claims = check_files(model, ctrl, [paper], seed, jobs=jobs)
     files, entries, sections = pending()
