@@ -13,6 +13,7 @@ import sympy as sp
 
 from derive import symbols as s
 from derive.model import Model, derive_model, simplified_matrix
+from derive.trigpoly import expanded
 
 
 def rotation(phi: sp.Expr) -> sp.Matrix:
@@ -124,8 +125,8 @@ def control_for(model: Model) -> Control:
     V_c = kanayama_law(s.e, s.V_r, s.k)
     W = lyapunov_W(s.e, s.k_y)
     G_at = input_gain(edot_at)
-    Vdot_c_at = law_rate(V_c, edot_at).applyfunc(sp.expand)
-    Wdot_at = sp.expand(along(W, edot_at.subs(dict(zip(s.V, V_c, strict=True)))))
+    Vdot_c_at = law_rate(V_c, edot_at).applyfunc(expanded)
+    Wdot_at = expanded(along(W, edot_at.subs(dict(zip(s.V, V_c, strict=True)))))
     Kmat = sp.diag(*s.K)
     zc = s.V - V_c
     tau_bar = model.Mbar * Vdot_c_at + model.Cbar * V_c - Kmat * zc
@@ -141,7 +142,7 @@ def control_for(model: Model) -> Control:
         G_at=G_at,
         tau_bar_at=tau_bar,
         tau_bar_comp_at=tau_bar_comp,
-        Vz=sp.expand((s.z.T * model.Mbar * s.z)[0] / 2),
+        Vz=expanded((s.z.T * model.Mbar * s.z)[0] / 2),
         z_of=dict(zip(s.z, zc, strict=True)),
     )
 
@@ -169,7 +170,7 @@ def lyapunov_derivative_combined(ctrl: Control, tau_bar: sp.Matrix, model: Model
     Mbar_zdot = (tau_bar - model.Cbar * s.V - model.Mbar * ctrl.Vdot_c_at).subs(V_of)
     Wdot = along(ctrl.W, edot)
     Vzdot = (s.z.T * Mbar_zdot)[0] + (s.z.T * model.Mbardot.subs(V_of) * s.z)[0] / 2
-    return sp.expand(Wdot + Vzdot)
+    return expanded(Wdot + Vzdot)
 
 
 def vz_rate(model: Model) -> sp.Expr:
@@ -187,7 +188,7 @@ def combined_rates(ctrl: Control, model: Model) -> dict[tuple[str, str], sp.Expr
     tracking C_c (a = 0) and C_0 (a = d)."""
     laws = dict(zip(COMPOSITE_LAWS, (ctrl.tau_bar_at, ctrl.tau_bar_comp_at), strict=True))
     return {
-        (law, point): sp.expand(
+        (law, point): expanded(
             lyapunov_derivative_combined(ctrl, laws[law].subs(s.a, a), model).subs(s.a, a)
         )
         for law in COMPOSITE_LAWS

@@ -7,6 +7,7 @@ import sympy as sp
 from derive import symbols as s
 from derive.export import FunctionSpec
 from derive.model import Model
+from derive.trigpoly import expanded
 
 
 def model_functions(model: Model) -> list[FunctionSpec]:
@@ -135,7 +136,7 @@ def lyapunov_rate_spec(model, ctrl) -> FunctionSpec:
     from derive.control import along, lyapunov_derivative_combined
 
     Wcdot = lyapunov_derivative_combined(ctrl, model.Bbar * s.tau, model)
-    Wdot = sp.expand(along(ctrl.W, ctrl.edot_at.subs(dict(zip(s.V, ctrl.V_c + s.z, strict=True)))))
+    Wdot = expanded(along(ctrl.W, ctrl.edot_at.subs(dict(zip(s.V, ctrl.V_c + s.z, strict=True)))))
     ins = [("e", s.e), ("z", s.z), ("tau", s.tau), ("q", s.q), ("V_r", s.V_r)]
     ins += [("Vdot_r", s.Vdot_r), ("k", s.k), ("p", model.p), ("a", sp.Matrix([s.a]))]
     return FunctionSpec(

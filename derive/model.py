@@ -25,7 +25,7 @@ import sympy as sp
 
 from derive import symbols as s
 from derive.robot import Payload, Robot, robot
-from derive.trigpoly import linear_trig_form, linear_trig_simplified, simplify_once
+from derive.trigpoly import expanded, linear_trig_form, linear_trig_simplified, simplify_once
 
 heading = sp.Matrix([sp.cos(s.phi), sp.sin(s.phi)])
 
@@ -131,7 +131,7 @@ def kinetic_energy(payloads: tuple[Payload, ...] = ()) -> sp.Expr:
     # linear in sin(phi), cos(phi) once sin^2 + cos^2 = 1 is applied (polynomial arithmetic):
     # the form trigsimp reaches too (it is unique), without trigsimp's search
     linear = linear_trig_form(t)
-    return sp.expand(linear if linear is not None else sp.trigsimp(sp.expand(t)))
+    return expanded(linear) if linear is not None else sp.expand(sp.trigsimp(sp.expand(t)))
 
 
 def mass_matrix(t: sp.Expr, qdot: sp.Matrix = s.qdot) -> sp.Matrix:
@@ -321,8 +321,8 @@ def reduced_acceleration(Mbar: sp.Matrix, rhs: sp.Matrix, payloads: bool) -> sp.
     """
     if not payloads:
         return simplified_matrix(Mbar.LUsolve(rhs))
-    det = sp.expand(Mbar.det())
-    return (Mbar.adjugate() * rhs).applyfunc(lambda e: sp.expand(e) / det)
+    det = expanded(Mbar.det())
+    return (Mbar.adjugate() * rhs).applyfunc(lambda e: expanded(e) / det)
 
 
 @cache

@@ -241,6 +241,83 @@ def trig_free_form(expr: sp.Basic) -> sp.Expr | None:
     return None if out.has(*_TRIG) else out
 
 
+def expanded(expr: sp.Basic) -> sp.Basic:
+    """``sp.expand(expr)``, by arithmetic in a sparse polynomial ring (3x faster on the
+    control laws and the Lyapunov rates, products of sums) where that gives the same
+    expression: ``expr`` built from rationals, symbols, sines and cosines of symbols by
+    + and * and integer powers, negative ones of symbols and those sines and cosines only.
+    Its expansion is then the sum of its Laurent monomials, each a canonical product, and
+    SymPy's sum of them is canonical: the same terms, the same expression. Elsewhere
+    (floats, a sum in a denominator, other functions) ``sp.expand`` runs."""
+    atoms: dict = {}
+    try:
+        _laurent_atoms(sp.sympify(expr), atoms)
+    except _NotPolynomial:
+        return sp.expand(expr)
+    if not atoms:
+        return sp.expand(expr)
+    gens_expr = list(atoms)
+    n = len(gens_expr)
+    R, *gens = ring(",".join(f"g{i}" for i in range(n)), sp.QQ, lex)
+    index = {a: i for i, a in enumerate(gens_expr)}
+    zero = (0,) * n
+
+    def conv(e: sp.Basic) -> tuple:  # (polynomial p, shift t): e = p / prod(gen_i ** t_i)
+        if e.is_Rational:
+            return R(e), zero
+        i = index.get(e)
+        if i is not None:
+            return gens[i], zero
+        if e.is_Add:
+            parts = [conv(a) for a in e.args]
+            top = tuple(max(t[i] for _, t in parts) for i in range(n))
+            acc = R.zero
+            for p, t in parts:
+                lift = tuple(a - b for a, b in zip(top, t, strict=True))
+                acc += p.mul_monom(lift) if any(lift) else p
+            return acc, top
+        if e.is_Mul:
+            acc, shift = R.one, zero
+            for a in e.args:
+                p, t = conv(a)
+                acc *= p
+                shift = tuple(a + b for a, b in zip(shift, t, strict=True))
+            return acc, shift
+        k = int(e.exp)  # a Pow, by _laurent_atoms
+        if k >= 0:
+            p, t = conv(e.base)
+            return p**k, tuple(k * a for a in t)
+        return R.one, tuple(-k if j == index[e.base] else 0 for j in range(n))
+
+    p, shift = conv(expr)
+    terms = []
+    for monom, coeff in p.terms():
+        factors = [g ** (m - t) for g, m, t in zip(gens_expr, monom, shift, strict=True) if m != t]
+        terms.append(sp.Mul(sp.Rational(int(coeff.numerator), int(coeff.denominator)), *factors))
+    return sp.Add(*terms)
+
+
+def _is_laurent_atom(e: sp.Basic) -> bool:
+    return e.is_Symbol or (isinstance(e, (sp.sin, sp.cos)) and e.args[0].is_Symbol)
+
+
+def _laurent_atoms(e: sp.Basic, atoms: dict) -> None:
+    """Collect the atoms of :func:`expanded`'s ring; raise _NotPolynomial outside its class."""
+    if e.is_Rational:
+        return
+    if _is_laurent_atom(e):
+        atoms.setdefault(e, None)
+        return
+    if e.is_Add or e.is_Mul:
+        for a in e.args:
+            _laurent_atoms(a, atoms)
+        return
+    if e.is_Pow and e.exp.is_Integer and (e.exp > 0 or _is_laurent_atom(e.base)):
+        _laurent_atoms(e.base, atoms)
+        return
+    raise _NotPolynomial
+
+
 @lru_cache(maxsize=4096)
 def simplify_once(expr: sp.Basic) -> sp.Basic:
     """``sp.simplify(expr)``, remembered per process: claims about one loop simplify the same
@@ -273,6 +350,7 @@ def is_rational_function(expr: sp.Basic) -> bool:
 
 
 __all__ = [
+    "expanded",
     "factor_once",
     "is_rational_function",
     "linear_trig_form",

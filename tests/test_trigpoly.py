@@ -6,10 +6,12 @@ import numpy as np
 import pytest
 import sympy as sp
 
+import derive.control as dc
 import derive.model as dm
 from derive.control import control_for
 from derive.robot import robot
 from derive.trigpoly import (
+    expanded,
     is_rational_function,
     linear_trig_form,
     linear_trig_simplified,
@@ -114,3 +116,33 @@ def test_linear_trig_shortcut_refuses_what_trigsimp_rewrites():
     # inside: the form simplify gives, the sign pulled out of an all-negative sum
     e = -a * b * sp.sin(x) - a * y * sp.cos(x)
     assert linear_trig_simplified(e) == sp.simplify(e) == -a * (b * sp.sin(x) + y * sp.cos(x))
+
+
+def test_expanded_is_sympy_expand_on_the_control_laws(monkeypatch, model):
+    """The ring expansion gives sp.expand's very expression on every expansion of the
+    paper's control laws and the Lyapunov rate along its loop (products of sums that
+    cancel to a few terms)."""
+    seen = []
+
+    def recording(e):
+        seen.append(e)
+        return expanded(e)
+
+    monkeypatch.setattr(dc, "expanded", recording)
+    ctrl = control_for(model)
+    dc.lyapunov_derivative_combined(ctrl, ctrl.tau_bar_at, model)
+    assert len(seen) >= 5 and max(sp.count_ops(e) for e in seen) > 100
+    for e in seen:
+        assert sp.srepr(expanded(e)) == sp.srepr(sp.expand(e))
+
+
+def test_expanded_outside_its_class_is_sympy_expand():
+    b = sp.Symbol("b")
+    for e in (
+        (x + 1) ** 2 / (x + y),  # a sum in a denominator: sp.expand expands it too
+        sp.sin(x + y) * (x + 1),  # a compound angle
+        sp.sqrt(x) * (x + 1) ** 2,
+        sp.Float(0.5) * (x + b) ** 2,
+        (x - 1 / x) ** 3 * sp.cos(y) ** -2 + b,
+    ):
+        assert sp.srepr(expanded(e)) == sp.srepr(sp.expand(e)), e
