@@ -53,12 +53,12 @@ def _signature(fn: ca.Function) -> str:
     return f"  {fn.name()}({ins}) -> ({outs})"
 
 
-def _functions(specs: Sequence[FunctionSpec]) -> list[ca.Function]:
+def _functions(specs: Sequence[FunctionSpec], built: dict[str, ca.Function]) -> list[ca.Function]:
     by_name = {s.name: s for s in specs}
     missing = [n for n in C_FUNCTIONS if n not in by_name]
     if missing:
         raise KeyError(f"controller_c_files: no spec for {', '.join(missing)}")
-    return [to_casadi(by_name[n]) for n in C_FUNCTIONS]
+    return [built[n] if n in built else to_casadi(by_name[n]) for n in C_FUNCTIONS]
 
 
 def _header_lines(
@@ -122,14 +122,17 @@ def _config_prototypes() -> str:
     )
 
 
-def controller_c_files(specs: Sequence[FunctionSpec]) -> dict[str, str]:
+def controller_c_files(
+    specs: Sequence[FunctionSpec], built: dict[str, ca.Function] | None = None
+) -> dict[str, str]:
     """``{"c/wmr_controller.c": text, "c/wmr_controller.h": text}``.
 
     ``specs``: derive's function specs (the C functions are picked by name and translated
     with :func:`derive.export.to_casadi`, exactly as they are exported; the header lists the
-    elements of p, k and K as the dynamic law takes them).
+    elements of p, k and K as the dynamic law takes them); ``built``: those already
+    translated, by name (:func:`derive.export.build_functions` fills it).
     """
-    fns = _functions(specs)
+    fns = _functions(specs, built or {})
     vectors = _vectors(specs)
     cg = ca.CodeGenerator(f"{BASENAME}.c", {"with_header": True})
     for fn in fns:

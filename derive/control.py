@@ -153,9 +153,12 @@ def torques(model: Model, tau_bar: sp.Matrix) -> sp.Matrix:
 
 
 def with_error(expr: sp.Matrix, a: sp.Expr) -> sp.Matrix:
-    """Replace e by its definition (12) at the tracked point, making expr a function of q, q_r."""
+    """Replace e by its definition (12) at the tracked point, making expr a function of q, q_r.
+
+    ``xreplace``: e's entries are symbols, so this is ``subs(..., simultaneous=True)``
+    (the same expression on every law derive exports) without its pattern matching, 6x faster."""
     e_def = tracking_error(tracked_point(s.q, a), s.q_r)
-    return expr.subs(dict(zip(s.e, e_def, strict=True)), simultaneous=True)
+    return expr.xreplace(dict(zip(s.e, e_def, strict=True)))
 
 
 def lyapunov_derivative_combined(ctrl: Control, tau_bar: sp.Matrix, model: Model) -> sp.Expr:

@@ -173,16 +173,22 @@ def write_tree(out: Path, files: dict[str, str]) -> None:
 
 
 def build_functions(
-    specs: Sequence[FunctionSpec], io: Callable[[FunctionSpec], tuple[list, list]] | None = None
+    specs: Sequence[FunctionSpec],
+    io: Callable[[FunctionSpec], tuple[list, list]] | None = None,
+    built: dict[str, ca.Function] | None = None,
 ) -> tuple[dict[str, str], dict]:
     """Files and manifest entries for the exported functions.
 
     ``io(spec)``: the manifest's ``inputs`` and ``outputs`` lists of a function, in calling
     order with element names and units; without it, only the shapes in calling order.
+    ``built``: the CasADi functions by name, filled here (so that the C controller does not
+    translate them again: :func:`derive.codegen_c.controller_c_files`).
     """
     files, entries = {}, {}
     for spec in specs:
         fn = to_casadi(spec)
+        if built is not None:
+            built[spec.name] = fn
         text = function_file(fn, spec)
         rel = f"{spec.name}.casadi"
         files[rel] = text

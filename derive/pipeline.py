@@ -82,8 +82,9 @@ def export_files(model: Model, ctrl) -> tuple[dict[str, str], dict]:
 
     specs = model_functions(model) + control_functions(model, ctrl)
     units = {q.name: q.unit for q in model.robot.params}
-    files, entries = build_functions(specs, lambda spec: io_entries(spec, units))
-    files.update(controller_c_files(specs))
+    built: dict = {}
+    files, entries = build_functions(specs, lambda spec: io_entries(spec, units), built)
+    files.update(controller_c_files(specs, built))
     return files, entries
 
 
