@@ -19,7 +19,7 @@ substituting the rolling constraints into the Lagrangian would be wrong).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, cached_property
 
 import sympy as sp
 
@@ -222,15 +222,10 @@ class Model:
 
     T: sp.Expr
     M: sp.Matrix
-    C: sp.Matrix
-    Cqdot: sp.Matrix
     G: sp.Matrix
     A: sp.Matrix
-    B: sp.Matrix
     S: sp.Matrix
-    Sdot: sp.Matrix
     H: sp.Matrix
-    S_W: sp.Matrix
     Mbar: sp.Matrix
     Cbar: sp.Matrix
     Bbar: sp.Matrix
@@ -241,6 +236,42 @@ class Model:
     # [x, y, phi, theta_R, theta_L] (set by derive_model).
     robot = None
     full = None
+
+    # Derived on first use (a copy by dataclasses.replace derives them from its own fields):
+    # a robot's exports and model claims read none of them, and with wheel spin inertia
+    # (M-bar from the full model) not even C, B or Sdot, 0.2 s of simplify for fareh_loaded.
+    # The paper's robot computes them all before its claims processes fork (every_object).
+    @cached_property
+    def C(self) -> sp.Matrix:
+        """C(q, qdot) of (1) by Christoffel symbols."""
+        return christoffel_matrix(self.M)
+
+    @cached_property
+    def Cqdot(self) -> sp.Matrix:
+        """C(q, qdot) qdot."""
+        return simplified_matrix(self.C * s.qdot)
+
+    @cached_property
+    def B(self) -> sp.Matrix:
+        """B(q) of (1)."""
+        return input_matrix()
+
+    @cached_property
+    def Sdot(self) -> sp.Matrix:
+        """dS/dt along qdot = S V."""
+        return simplified_matrix(rate_along(self.S, self.kinematics))
+
+    @cached_property
+    def S_W(self) -> sp.Matrix:
+        """S of (5): qdot = S_W W."""
+        return wheel_rate_basis(self.S, self.H)
+
+    def every_object(self) -> Model:
+        """This model, with every object derived on first use derived now (so that the
+        processes forked after it do not each derive them)."""
+        for name in LAZY_OBJECTS:
+            getattr(self, name)
+        return self
 
     @property
     def p(self) -> sp.Matrix:
@@ -341,27 +372,21 @@ def model_of(rb: Robot) -> Model:
     S = body_velocity_basis()
     H = wheel_speed_matrix()
     kin = dict(zip(s.qdot, S * s.V, strict=True))
-    C = christoffel_matrix(M)
-    full = None
+    full, known = None, {}
     if rb.spin is None:
-        Sdot, Mbar, Cbar, Bbar = reduced(S, M, C, input_matrix(), kin)
+        known["C"], known["B"] = christoffel_matrix(M), input_matrix()
+        known["Sdot"], Mbar, Cbar, Bbar = reduced(S, M, known["C"], known["B"], kin)
     else:  # projected from the full model; the 3-coordinate projection would be discarded
-        Sdot = simplified_matrix(rate_along(S, kin))
         full = full_model(T, S, H, rb.spin)
         Mbar, Cbar, Bbar = reduced_full(full)
     Vdot = reduced_acceleration(Mbar, Bbar * s.tau - Cbar * s.V, bool(rb.payloads))
     model = Model(
         T=T,
         M=M,
-        C=C,
-        Cqdot=simplified_matrix(C * s.qdot),
         G=sp.zeros(3, 1),
         A=constraint_matrix(),
-        B=input_matrix(),
         S=S,
-        Sdot=Sdot,
         H=H,
-        S_W=wheel_rate_basis(S, H),
         Mbar=Mbar,
         Cbar=Cbar,
         Bbar=Bbar,
@@ -369,4 +394,9 @@ def model_of(rb: Robot) -> Model:
     )
     object.__setattr__(model, "robot", rb)  # frozen: set once, here
     object.__setattr__(model, "full", full)
+    model.__dict__.update(known)  # the objects derived on first use that are known already
     return model
+
+
+#: The objects of :class:`Model` derived on first use.
+LAZY_OBJECTS = ("C", "Cqdot", "B", "Sdot", "S_W")

@@ -67,9 +67,11 @@ def derive_all(seed: int, robot_file: str | None = None, jobs: int = 1) -> Deriv
 
 
 def paper_objects(model: Model):
-    """The control laws of the paper's robot (``model``: its model, derived first)."""
+    """The control laws of the paper's robot (``model``: its model, derived first), and
+    every object of its model: its claims and its document read them all."""
     from derive.control import derive_control
 
+    model.every_object()
     return derive_control()
 
 

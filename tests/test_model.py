@@ -374,15 +374,31 @@ def test_energy_balance_symbolic(model):
 # The robot route: the paper's interface, and the wheel-angle route with zero spin
 # --------------------------------------------------------------------------------------
 def test_paper_model_keeps_its_fields_and_parameters(model):
-    """derive_model() is the paper's robot: the same fields as always, p of Table I's order."""
+    """derive_model() is the paper's robot: its fields, the objects derived on first use,
+    p of Table I's order."""
     import dataclasses
 
+    from derive.model import LAZY_OBJECTS
+
     names = [f.name for f in dataclasses.fields(model)]
-    assert names == [
-        "T", "M", "C", "Cqdot", "G", "A", "B", "S", "Sdot", "H", "S_W",
-        "Mbar", "Cbar", "Bbar", "Vdot",
-    ]  # fmt: skip
+    assert names == ["T", "M", "G", "A", "S", "H", "Mbar", "Cbar", "Bbar", "Vdot"]
+    assert LAZY_OBJECTS == ("C", "Cqdot", "B", "Sdot", "S_W")
     assert model.p == s.p and model.full is None and model.robot.name == "fareh"
+
+
+def test_objects_derived_on_first_use_wait_for_it():
+    """A spin robot's C, B, Sdot, Cqdot, S_W wait for their first use (its exports and model
+    claims read none of them); every_object derives them, C as M's Christoffel matrix."""
+    from derive.control import control_for
+    from derive.model import LAZY_OBJECTS, christoffel_matrix, model_of
+    from derive.pipeline import export_files
+    from derive.robot import robot
+
+    m = model_of(robot("fareh_loaded"))
+    export_files(m, control_for(m))
+    assert not set(m.__dict__) & set(LAZY_OBJECTS)
+    assert m.every_object() is m and set(LAZY_OBJECTS) <= set(m.__dict__)
+    assert m.C == christoffel_matrix(m.M) and m.Cqdot.shape == (3, 1)
 
 
 def test_wheel_angle_route_with_zero_spin_is_the_paper_model(model):
