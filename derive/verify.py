@@ -48,14 +48,10 @@ def report(
     ``progress``: a bar on stderr, one step per claim; ``jobs``: processes checking claims
     at once, the same report whatever their number)."""
     from derive.checker import check_files
-    from derive.model import derive_model
-    from derive.pipeline import import_for_claims, paper_objects
+    from derive.pipeline import paper_model
 
     def derived():
-        model = derive_model()
-        ctrl = paper_objects(model)
-        import_for_claims()
-        return model, ctrl
+        return paper_model(jobs=jobs)
 
     files = claim_files(paths, with_paper)
     if not progress:
