@@ -18,8 +18,8 @@ substituting the rolling constraints into the Lagrangian would be wrong).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from functools import cached_property
 
 import sympy as sp
 
@@ -216,16 +216,53 @@ class FullModel:
     Sdot: sp.Matrix
 
 
-@dataclass(frozen=True)
+class _Derived:
+    """A field of :class:`Model` derived from the others on first use, unless given (a
+    descriptor-typed dataclass field: ``Model(C=...)`` and ``dataclasses.replace`` set it,
+    and a copy by ``replace`` keeps the original's value, as for any field)."""
+
+    def __init__(self, derive: Callable[[Model], sp.Matrix]) -> None:
+        self.derive = derive
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.key = f"_{name}"
+
+    def __get__(self, model: Model | None, owner: type | None = None):
+        if model is None:
+            return _LATER  # the field's default: derived on first use
+        value = model.__dict__.get(self.key)
+        if value is None:
+            value = model.__dict__[self.key] = self.derive(model)
+        return value
+
+    def __set__(self, model: Model, value) -> None:
+        if value is not _LATER:
+            model.__dict__[self.key] = value
+
+
+_LATER = object()  # a derived field's value until its first use
+
+
+@dataclass(frozen=True, kw_only=True)
 class Model:
-    """Every object of Sections III-IV that the toolkit derives, keyed by the paper's names."""
+    """Every object of Sections III-IV that the toolkit derives, keyed by the paper's names.
+
+    C, Cqdot, B, Sdot and S_W are derived on first use when not given (:data:`LAZY_OBJECTS`):
+    a robot's exports and model claims read none of them, and with wheel spin inertia
+    (Mbar from the full model) not even C, B or Sdot, 0.2 s of simplify for fareh_loaded.
+    The paper's robot derives them all before its claims processes fork (every_object)."""
 
     T: sp.Expr
     M: sp.Matrix
+    C: sp.Matrix = _Derived(lambda m: christoffel_matrix(m.M))
+    Cqdot: sp.Matrix = _Derived(lambda m: simplified_matrix(m.C * s.qdot))
     G: sp.Matrix
     A: sp.Matrix
+    B: sp.Matrix = _Derived(lambda m: input_matrix())
     S: sp.Matrix
+    Sdot: sp.Matrix = _Derived(lambda m: simplified_matrix(rate_along(m.S, m.kinematics)))
     H: sp.Matrix
+    S_W: sp.Matrix = _Derived(lambda m: wheel_rate_basis(m.S, m.H))
     Mbar: sp.Matrix
     Cbar: sp.Matrix
     Bbar: sp.Matrix
@@ -236,35 +273,6 @@ class Model:
     # [x, y, phi, theta_R, theta_L] (set by derive_model).
     robot = None
     full = None
-
-    # Derived on first use (a copy by dataclasses.replace derives them from its own fields):
-    # a robot's exports and model claims read none of them, and with wheel spin inertia
-    # (M-bar from the full model) not even C, B or Sdot, 0.2 s of simplify for fareh_loaded.
-    # The paper's robot computes them all before its claims processes fork (every_object).
-    @cached_property
-    def C(self) -> sp.Matrix:
-        """C(q, qdot) of (1) by Christoffel symbols."""
-        return christoffel_matrix(self.M)
-
-    @cached_property
-    def Cqdot(self) -> sp.Matrix:
-        """C(q, qdot) qdot."""
-        return simplified_matrix(self.C * s.qdot)
-
-    @cached_property
-    def B(self) -> sp.Matrix:
-        """B(q) of (1)."""
-        return input_matrix()
-
-    @cached_property
-    def Sdot(self) -> sp.Matrix:
-        """dS/dt along qdot = S V."""
-        return simplified_matrix(rate_along(self.S, self.kinematics))
-
-    @cached_property
-    def S_W(self) -> sp.Matrix:
-        """S of (5): qdot = S_W W."""
-        return wheel_rate_basis(self.S, self.H)
 
     def every_object(self) -> Model:
         """This model, with every object derived on first use derived now (so that the
@@ -398,10 +406,10 @@ def model_of(rb: Robot) -> Model:
         Cbar=Cbar,
         Bbar=Bbar,
         Vdot=Vdot,
+        **known,  # the objects derived on first use that are known already
     )
     object.__setattr__(model, "robot", rb)  # frozen: set once, here
     object.__setattr__(model, "full", full)
-    model.__dict__.update(known)  # the objects derived on first use that are known already
     return model
 
 

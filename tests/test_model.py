@@ -381,14 +381,19 @@ def test_paper_model_keeps_its_fields_and_parameters(model):
     from derive.model import LAZY_OBJECTS
 
     names = [f.name for f in dataclasses.fields(model)]
-    assert names == ["T", "M", "G", "A", "S", "H", "Mbar", "Cbar", "Bbar", "Vdot"]
-    assert LAZY_OBJECTS == ("C", "Cqdot", "B", "Sdot", "S_W")
+    assert names == [
+        "T", "M", "C", "Cqdot", "G", "A", "B", "S", "Sdot", "H", "S_W",
+        "Mbar", "Cbar", "Bbar", "Vdot",
+    ]  # fmt: skip
+    assert LAZY_OBJECTS == ("C", "Cqdot", "B", "Sdot", "S_W")  # derived on first use
     assert model.p == s.p and model.full is None and model.robot.name == "fareh"
 
 
 def test_objects_derived_on_first_use_wait_for_it():
     """A spin robot's C, B, Sdot, Cqdot, S_W wait for their first use (its exports and model
     claims read none of them); every_object derives them, C as M's Christoffel matrix."""
+    import dataclasses
+
     from derive.control import control_for
     from derive.model import LAZY_OBJECTS, christoffel_matrix, model_of
     from derive.pipeline import export_files
@@ -396,9 +401,13 @@ def test_objects_derived_on_first_use_wait_for_it():
 
     m = model_of(robot("fareh_loaded"))
     export_files(m, control_for(m))
-    assert not set(m.__dict__) & set(LAZY_OBJECTS)
-    assert m.every_object() is m and set(LAZY_OBJECTS) <= set(m.__dict__)
+    derived = {f"_{name}" for name in LAZY_OBJECTS}  # where a derived field keeps its value
+    assert not set(vars(m)) & derived
+    assert m.every_object() is m and derived <= set(vars(m))
     assert m.C == christoffel_matrix(m.M) and m.Cqdot.shape == (3, 1)
+    # a copy keeps the original's objects, as for any field (the checker's tests change one)
+    wrong = dataclasses.replace(m, M=2 * m.M)
+    assert wrong.C == m.C and wrong.S_W == m.S_W
 
 
 def test_wheel_angle_route_with_zero_spin_is_the_paper_model(model):
