@@ -7,6 +7,7 @@ the paper; a = d: the axle midpoint C_0). Its offset from the axle is delta = d 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import sympy as sp
 
@@ -112,17 +113,10 @@ class Control:
     z_of: dict  # z = V - V_c, as a substitution for z
 
 
-#: the paper's control laws once derived (``derive_control``'s memo, key None; the laws
-#: derived in another process are put here, :func:`derive.pipeline.paper_model`)
-CONTROLS: dict[None, Control] = {}
-
-
+@cache
 def derive_control() -> Control:
     """Run the Section IV derivation once (cached), for the paper's robot."""
-    ctrl = CONTROLS.get(None)
-    if ctrl is None:
-        ctrl = CONTROLS[None] = control_for(derive_model())
-    return ctrl
+    return control_for(derive_model())
 
 
 def control_for(model: Model) -> Control:

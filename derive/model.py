@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cache
 
 import sympy as sp
 
@@ -364,20 +365,13 @@ def reduced_acceleration(Mbar: sp.Matrix, rhs: sp.Matrix, payloads: bool) -> sp.
     return (Mbar.adjugate() * rhs).applyfunc(lambda e: expanded(e) / det)
 
 
-#: robot file -> its model (``derive_model``'s memo; a model derived in another process is
-#: put here, :func:`derive.pipeline.paper_model`)
-MODELS: dict[str | None, Model] = {}
-
-
+@cache
 def derive_model(robot_file: str | None = None) -> Model:
     """Run the whole model derivation once per robot (cached); default: the paper's robot.
 
     ``robot_file``: a built-in robot's name or a robot file's path (see :mod:`derive.robot`).
     """
-    model = MODELS.get(robot_file)
-    if model is None:
-        model = MODELS[robot_file] = model_of(robot() if robot_file is None else robot(robot_file))
-    return model
+    return model_of(robot() if robot_file is None else robot(robot_file))
 
 
 def model_of(rb: Robot) -> Model:

@@ -4,14 +4,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, TypeVar
+from typing import TypeVar
 
 from derive.compare import Claim
 from derive.forking import fork_context
 from derive.model import Model, derive_model
-
-if TYPE_CHECKING:
-    from derive.control import Control
 
 T = TypeVar("T")
 #: What the checks of the paper's claims import on first use (scipy.optimize: the
@@ -57,9 +54,9 @@ def derive_all(seed: int, robot_file: str | None = None, jobs: int = 1) -> Deriv
     from derive.robot import robot
 
     paper = (robot() if robot_file is None else robot(robot_file)).is_paper_form
-    if paper:
-        return _paper(*paper_model(robot_file, jobs), seed, jobs)
     model = derive_model(robot_file)
+    if paper:
+        return _paper(model, paper_objects(model), seed, jobs)
     from derive.robot_claims import robot_claims
 
     # the model claims do not read the control laws: those are derived with the exports
@@ -67,28 +64,6 @@ def derive_all(seed: int, robot_file: str | None = None, jobs: int = 1) -> Deriv
     claims = robot_claims(model, seed)
     files, entries = exports()
     return Derivation(files, entries, claims, {}, model)
-
-
-def paper_model(robot_file: str | None = None, jobs: int = 1) -> tuple[Model, Control]:
-    """The paper's model (every object derived) and control laws, and the claims' imports
-    done (:func:`import_for_claims`), all that its claims need before they fork.
-
-    With ``jobs`` > 1 the model and the laws are derived in a forked process while this one
-    imports (0.5 s beside 0.3 s) and come back pickled (8 kB; SymPy rebuilds the same
-    expressions), into the memos of ``derive_model`` and ``derive_control``."""
-    from derive.control import CONTROLS
-    from derive.model import MODELS
-
-    def derived() -> tuple[Model, Control]:
-        model = derive_model(robot_file)
-        return model, paper_objects(model)
-
-    pending = in_background(derived, jobs > 1 and robot_file not in MODELS)
-    import_for_claims()
-    model, ctrl = pending()
-    MODELS.setdefault(robot_file, model)
-    CONTROLS.setdefault(None, ctrl)
-    return model, ctrl
 
 
 def paper_objects(model: Model):
@@ -129,6 +104,7 @@ def _paper(model: Model, ctrl, seed: int, jobs: int) -> Derivation:
         return (*export_files(model, ctrl), object_sections(model, ctrl, rates))
 
     pending = in_background(exports, jobs > 1)
+    import_for_claims()  # after the fork: the exports' process needs none of them
     paper = paper_claims()
     claims = check_files(model, ctrl, [paper], seed, jobs=jobs)
     files, entries, sections = pending()

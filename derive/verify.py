@@ -48,10 +48,14 @@ def report(
     ``progress``: a bar on stderr, one step per claim; ``jobs``: processes checking claims
     at once, the same report whatever their number)."""
     from derive.checker import check_files
-    from derive.pipeline import paper_model
+    from derive.model import derive_model
+    from derive.pipeline import import_for_claims, paper_objects
 
     def derived():
-        return paper_model(jobs=jobs)
+        model = derive_model()
+        ctrl = paper_objects(model)
+        import_for_claims()
+        return model, ctrl
 
     files = claim_files(paths, with_paper)
     if not progress:

@@ -30,19 +30,3 @@ def test_lambdified_compiles_once_and_evaluates_as_lambdify():
     assert lambdified([u, w], list(expr)) is f  # the same expression: compiled once
     assert f(0.5, 2.0) == sp.lambdify([u, w], expr, modules="numpy")(0.5, 2.0)
     assert lambdified([w, u], expr) is not f  # other arguments: another function
-
-
-def test_paper_model_derived_elsewhere_is_the_one_derived_here(monkeypatch, model):
-    """paper_model(jobs=2) derives the paper's model and laws in a forked process (while this
-    one imports what the claims need) and hands back the same objects, into the memos."""
-    import derive.control as dc
-    import derive.model as dm
-    from derive.pipeline import paper_model
-
-    ctrl = dc.derive_control()
-    monkeypatch.setattr(dm, "MODELS", {})
-    monkeypatch.setattr(dc, "CONTROLS", {})
-    got, got_ctrl = paper_model(jobs=2)
-    assert got is not model and got == model and got_ctrl == ctrl
-    assert got.S_W == model.S_W and got.robot == model.robot  # derived ones came too
-    assert dm.derive_model() is got and dc.derive_control() is got_ctrl
