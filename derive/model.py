@@ -18,17 +18,15 @@ substituting the rolling constraints into the Lagrangian would be wrong).
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
 
 import sympy as sp
 
 from derive import symbols as s
-from derive.forking import fork_context
 from derive.robot import Payload, Robot, robot
-from derive.trigpoly import linear_trig_form, simplify_once
+from derive.trigpoly import expanded, linear_trig_form, linear_trig_simplified, simplify_once
 
 heading = sp.Matrix([sp.cos(s.phi), sp.sin(s.phi)])
 
@@ -42,7 +40,9 @@ def simplified(expr: sp.Expr) -> sp.Expr:
     as in S^T M S, leaves no trig function at all) is simplified from that form instead of
     through ``trigsimp``'s search on the raw entry: the same result on every entry of the
     paper's robot, fareh_loaded, their error dynamics (13) and the Burger- and Pioneer-like
-    test URDFs, 10-15x faster where the angle cancels."""
+    test URDFs, 10-15x faster where the angle cancels; where the form keeps sines and cosines
+    of the class of :func:`derive.trigpoly.linear_trig_simplified`, ``simplify`` skips
+    ``trigsimp``'s search (the same result on those entries, 5-10x faster)."""
     out = _SIMPLIFIED.get(expr)
     if out is None:
         out = _SIMPLIFIED[expr] = _simplify(expr)
@@ -51,64 +51,21 @@ def simplified(expr: sp.Expr) -> sp.Expr:
 
 def _simplify(expr: sp.Expr) -> sp.Expr:
     if expr.has(sp.sin, sp.cos, sp.tan):
+        quick = linear_trig_simplified(expr)
+        if quick is not None:
+            return quick
         linear = linear_trig_form(expr)
         if linear is not None:
             return simplify_once(linear)
     return simplify_once(expr)
 
 
-#: expression -> :func:`simplified` (filled here, or by the processes of parallel_simplify)
+#: expression -> :func:`simplified`
 _SIMPLIFIED: dict[sp.Expr, sp.Expr] = {}
-#: the processes that simplify a matrix's entries while :func:`parallel_simplify` is active
-_POOL: list = []
-
-
-@contextmanager
-def parallel_simplify(jobs: int, preload: Sequence[str] = ()) -> Iterator[None]:
-    """Within it, :func:`simplified_matrix` simplifies the entries it has not seen in ``jobs``
-    forked processes (one entry each, at a time: the results are the same, the wall time of a
-    derivation about halved on two cores). Nested or with ``jobs`` <= 1: one process.
-
-    ``preload``: modules this process imports meanwhile, in a thread, while it waits for
-    those processes (e.g. ``scipy.optimize``, 0.3-0.6 s, which every claims process would
-    otherwise import for itself). The thread starts once the processes are forked and is
-    joined on leaving, so no process is ever forked while it imports."""
-    ctx = fork_context() if jobs > 1 and not _POOL else None
-    if ctx is None:
-        yield
-        return
-    import concurrent.futures as cfut
-    import threading
-
-    pool = cfut.ProcessPoolExecutor(jobs, mp_context=ctx)
-    list(pool.map(abs, range(jobs)))  # fork every process now, before the thread starts
-    _POOL.append(pool)
-    loader = threading.Thread(target=_import_all, args=(tuple(preload),), daemon=True)
-    loader.start()
-    try:
-        yield
-    finally:
-        loader.join()
-        _POOL.clear()
-        pool.shutdown()
-
-
-def _import_all(modules: tuple[str, ...]) -> None:
-    import importlib
-
-    for name in modules:
-        try:
-            importlib.import_module(name)
-        except ImportError:  # whoever needs it later says so
-            pass
 
 
 def simplified_matrix(m: sp.Matrix) -> sp.Matrix:
-    """Every entry :func:`simplified` (in parallel inside :func:`parallel_simplify`)."""
-    todo = [e for e in dict.fromkeys(m) if e not in _SIMPLIFIED]
-    if _POOL and len(todo) > 1:
-        for e, out in zip(todo, _POOL[0].map(_simplify, todo), strict=True):
-            _SIMPLIFIED[e] = out
+    """Every entry :func:`simplified`."""
     return m.applyfunc(simplified)
 
 
@@ -175,7 +132,7 @@ def kinetic_energy(payloads: tuple[Payload, ...] = ()) -> sp.Expr:
     # linear in sin(phi), cos(phi) once sin^2 + cos^2 = 1 is applied (polynomial arithmetic):
     # the form trigsimp reaches too (it is unique), without trigsimp's search
     linear = linear_trig_form(t)
-    return sp.expand(linear if linear is not None else sp.trigsimp(sp.expand(t)))
+    return expanded(linear) if linear is not None else sp.expand(sp.trigsimp(sp.expand(t)))
 
 
 def mass_matrix(t: sp.Expr, qdot: sp.Matrix = s.qdot) -> sp.Matrix:
@@ -260,21 +217,53 @@ class FullModel:
     Sdot: sp.Matrix
 
 
-@dataclass(frozen=True)
+class _Derived:
+    """A field of :class:`Model` derived from the others on first use, unless given (a
+    descriptor-typed dataclass field: ``Model(C=...)`` and ``dataclasses.replace`` set it,
+    and a copy by ``replace`` keeps the original's value, as for any field)."""
+
+    def __init__(self, derive: Callable[[Model], sp.Matrix]) -> None:
+        self.derive = derive
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.key = f"_{name}"
+
+    def __get__(self, model: Model | None, owner: type | None = None):
+        if model is None:
+            return _LATER  # the field's default: derived on first use
+        value = model.__dict__.get(self.key)
+        if value is None:
+            value = model.__dict__[self.key] = self.derive(model)
+        return value
+
+    def __set__(self, model: Model, value) -> None:
+        if value is not _LATER:
+            model.__dict__[self.key] = value
+
+
+_LATER = object()  # a derived field's value until its first use
+
+
+@dataclass(frozen=True, kw_only=True)
 class Model:
-    """Every object of Sections III-IV that the toolkit derives, keyed by the paper's names."""
+    """Every object of Sections III-IV that the toolkit derives, keyed by the paper's names.
+
+    C, Cqdot, B, Sdot and S_W are derived on first use when not given (:data:`LAZY_OBJECTS`):
+    a robot's exports and model claims read none of them, and with wheel spin inertia
+    (Mbar from the full model) not even C, B or Sdot, 0.2 s of simplify for fareh_loaded.
+    The paper's robot derives them all before its claims processes fork (every_object)."""
 
     T: sp.Expr
     M: sp.Matrix
-    C: sp.Matrix
-    Cqdot: sp.Matrix
+    C: sp.Matrix = _Derived(lambda m: christoffel_matrix(m.M))
+    Cqdot: sp.Matrix = _Derived(lambda m: simplified_matrix(m.C * s.qdot))
     G: sp.Matrix
     A: sp.Matrix
-    B: sp.Matrix
+    B: sp.Matrix = _Derived(lambda m: input_matrix())
     S: sp.Matrix
-    Sdot: sp.Matrix
+    Sdot: sp.Matrix = _Derived(lambda m: simplified_matrix(rate_along(m.S, m.kinematics)))
     H: sp.Matrix
-    S_W: sp.Matrix
+    S_W: sp.Matrix = _Derived(lambda m: wheel_rate_basis(m.S, m.H))
     Mbar: sp.Matrix
     Cbar: sp.Matrix
     Bbar: sp.Matrix
@@ -285,6 +274,13 @@ class Model:
     # [x, y, phi, theta_R, theta_L] (set by derive_model).
     robot = None
     full = None
+
+    def every_object(self) -> Model:
+        """This model, with every object derived on first use derived now (so that the
+        processes forked after it do not each derive them)."""
+        for name in LAZY_OBJECTS:
+            getattr(self, name)
+        return self
 
     @property
     def p(self) -> sp.Matrix:
@@ -365,8 +361,8 @@ def reduced_acceleration(Mbar: sp.Matrix, rhs: sp.Matrix, payloads: bool) -> sp.
     """
     if not payloads:
         return simplified_matrix(Mbar.LUsolve(rhs))
-    det = sp.expand(Mbar.det())
-    return (Mbar.adjugate() * rhs).applyfunc(lambda e: sp.expand(e) / det)
+    det = expanded(Mbar.det())
+    return (Mbar.adjugate() * rhs).applyfunc(lambda e: expanded(e) / det)
 
 
 @cache
@@ -385,32 +381,31 @@ def model_of(rb: Robot) -> Model:
     S = body_velocity_basis()
     H = wheel_speed_matrix()
     kin = dict(zip(s.qdot, S * s.V, strict=True))
-    C = christoffel_matrix(M)
-    full = None
+    full, known = None, {}
     if rb.spin is None:
-        Sdot, Mbar, Cbar, Bbar = reduced(S, M, C, input_matrix(), kin)
+        known["C"], known["B"] = christoffel_matrix(M), input_matrix()
+        known["Sdot"], Mbar, Cbar, Bbar = reduced(S, M, known["C"], known["B"], kin)
     else:  # projected from the full model; the 3-coordinate projection would be discarded
-        Sdot = simplified_matrix(rate_along(S, kin))
         full = full_model(T, S, H, rb.spin)
         Mbar, Cbar, Bbar = reduced_full(full)
     Vdot = reduced_acceleration(Mbar, Bbar * s.tau - Cbar * s.V, bool(rb.payloads))
     model = Model(
         T=T,
         M=M,
-        C=C,
-        Cqdot=simplified_matrix(C * s.qdot),
         G=sp.zeros(3, 1),
         A=constraint_matrix(),
-        B=input_matrix(),
         S=S,
-        Sdot=Sdot,
         H=H,
-        S_W=wheel_rate_basis(S, H),
         Mbar=Mbar,
         Cbar=Cbar,
         Bbar=Bbar,
         Vdot=Vdot,
+        **known,  # the objects derived on first use that are known already
     )
     object.__setattr__(model, "robot", rb)  # frozen: set once, here
     object.__setattr__(model, "full", full)
     return model
+
+
+#: The objects of :class:`Model` derived on first use.
+LAZY_OBJECTS = ("C", "Cqdot", "B", "Sdot", "S_W")

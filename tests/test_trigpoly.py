@@ -1,9 +1,26 @@
 """The cheap zero proof (derive/trigpoly.py): sound on identities, silent on non-identities."""
 
+from pathlib import Path
+
 import numpy as np
+import pytest
 import sympy as sp
 
-from derive.trigpoly import is_rational_function, provably_zero, zero_by_trig_polynomials
+import derive.control as dc
+import derive.model as dm
+from derive.control import control_for
+from derive.robot import robot
+from derive.trigpoly import (
+    expanded,
+    is_rational_function,
+    linear_trig_form,
+    linear_trig_simplified,
+    provably_zero,
+    zero_by_trig_polynomials,
+)
+from derive.urdf import import_urdf
+
+URDF = Path(__file__).parent / "data" / "urdf"
 
 x, y, a = sp.symbols("x y a")
 pos = sp.Symbol("m", positive=True)
@@ -50,3 +67,82 @@ def test_rational_function():
     assert is_rational_function((x + 1) / (y**2 - a))
     assert not is_rational_function(x + sp.sin(y))
     assert not is_rational_function(sp.sqrt(x))
+
+
+def _entries(monkeypatch, robot_file) -> dict:
+    """Every expression the derivation of ``robot_file``'s model and control laws simplifies
+    (the memo of derive.model, emptied first), with what it made of each."""
+    monkeypatch.setattr(dm, "_SIMPLIFIED", {})
+    control_for(dm.model_of(robot() if robot_file is None else robot(robot_file)))
+    return dict(dm._SIMPLIFIED)
+
+
+def _urdf_robot(tmp_path: Path, name: str) -> str:
+    text, _ = import_urdf(URDF / f"{name}.urdf")
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return str(path)
+
+
+@pytest.mark.parametrize(
+    "which",
+    [None, "fareh_loaded", "burger", pytest.param("pioneer", marks=pytest.mark.slow)],
+)
+def test_linear_trig_shortcut_is_simplify_on_every_model_entry(monkeypatch, tmp_path, which):
+    """The shortcut past trigsimp (linear_trig_simplified) gives sp.simplify's very expression
+    (same tree) on every entry the derivation simplifies with it: M, C, A, B, S_W, Mbar, Cbar,
+    Vdot and the error dynamics (13) of the paper's robot, fareh_loaded and the test URDFs
+    (pioneer: four payloads, 4 s of simplify)."""
+    robot_file = _urdf_robot(tmp_path, which) if which in ("burger", "pioneer") else which
+    entries = _entries(monkeypatch, robot_file)
+    shortcut = {e: out for e, out in entries.items() if linear_trig_simplified(e) is not None}
+    assert len(shortcut) >= 8  # the test's premise: the class is met where it matters
+    for e, out in shortcut.items():
+        assert sp.srepr(out) == sp.srepr(sp.simplify(linear_trig_form(e))), e
+
+
+def test_linear_trig_shortcut_refuses_what_trigsimp_rewrites():
+    """Outside its class the shortcut says None (sp.simplify then runs): trigsimp joins
+    a cos + a sin into sqrt(2) a sin(x + pi/4) and sin x cos y + cos x sin y into sin(x + y)."""
+    b = sp.Symbol("b")
+    assert sp.simplify(a * sp.cos(x) + a * sp.sin(x)) != a * sp.cos(x) + a * sp.sin(x)
+    assert linear_trig_simplified(a * sp.cos(x) + a * sp.sin(x)) is None
+    assert linear_trig_simplified(3 * a * sp.cos(x) - a * sp.sin(x)) is None
+    assert linear_trig_simplified(sp.sin(x) * sp.cos(y) + sp.cos(x) * sp.sin(y)) is None
+    assert linear_trig_simplified(sp.sqrt(3) * a * sp.cos(x) + a * sp.sin(x)) is None
+    assert linear_trig_simplified(sp.sin(x) ** 2) is None  # not linear
+    assert linear_trig_simplified(a / sp.cos(x)) is None  # a trig denominator
+    assert linear_trig_simplified(sp.sin(2 * x) * b) is None  # sin 2x = 2 sin x cos x
+    # inside: the form simplify gives, the sign pulled out of an all-negative sum
+    e = -a * b * sp.sin(x) - a * y * sp.cos(x)
+    assert linear_trig_simplified(e) == sp.simplify(e) == -a * (b * sp.sin(x) + y * sp.cos(x))
+
+
+def test_expanded_is_sympy_expand_on_the_control_laws(monkeypatch, model):
+    """The ring expansion gives sp.expand's very expression on every expansion of the
+    paper's control laws and the Lyapunov rate along its loop (products of sums that
+    cancel to a few terms)."""
+    seen = []
+
+    def recording(e):
+        seen.append(e)
+        return expanded(e)
+
+    monkeypatch.setattr(dc, "expanded", recording)
+    ctrl = control_for(model)
+    dc.lyapunov_derivative_combined(ctrl, ctrl.tau_bar_at, model)
+    assert len(seen) >= 5 and max(sp.count_ops(e) for e in seen) > 100
+    for e in seen:
+        assert sp.srepr(expanded(e)) == sp.srepr(sp.expand(e))
+
+
+def test_expanded_outside_its_class_is_sympy_expand():
+    b = sp.Symbol("b")
+    for e in (
+        (x + 1) ** 2 / (x + y),  # a sum in a denominator: sp.expand expands it too
+        sp.sin(x + y) * (x + 1),  # a compound angle
+        sp.sqrt(x) * (x + 1) ** 2,
+        sp.Float(0.5) * (x + b) ** 2,
+        (x - 1 / x) ** 3 * sp.cos(y) ** -2 + b,
+    ):
+        assert sp.srepr(expanded(e)) == sp.srepr(sp.expand(e)), e
