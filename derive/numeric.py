@@ -2,11 +2,16 @@
 
 Every numeric opinion of the checker (the seeded points of :mod:`derive.compare`, the
 eigenvalues and equilibria of :mod:`derive.stability`) evaluates an expression through
-``lambdify`` with NumPy. Two of its costs buy nothing here: the docstring it writes holds
-``str(expr)`` (a third of its time on the model's matrices; nobody reads it), and the same
-expression is compiled again when several claims test it. :func:`lambdified` skips the first
-(``docstring_limit=0``) and remembers the function per process, keyed by the arguments and
-the expression themselves, so the code it runs, and every number, is what ``lambdify`` gives.
+``lambdify`` with NumPy. Three of its costs buy nothing here: the docstring it writes holds
+``str(expr)`` (a third of its time on the model's matrices; nobody reads it), the same
+expression is compiled again when several claims test it, and every call prints its
+expression afresh, although the claims' residuals P - D, their sides P and D and the
+corrections tried against them share most of their terms. :func:`lambdified` skips the
+first (``docstring_limit=0``), remembers the function per process, keyed by the arguments
+and the expression themselves, and prints through one :class:`_RememberingPrinter`, which
+prints each distinct subexpression once per process: the code it writes is, character for
+character, the code ``lambdify``'s own printer writes, so every number is what ``lambdify``
+gives.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from collections.abc import Callable
 from typing import Any
 
 import sympy as sp
+from sympy.printing.numpy import NumPyPrinter
 
 
 def _frozen(obj: Any) -> Any:
@@ -26,16 +32,67 @@ def _frozen(obj: Any) -> Any:
     return obj
 
 
+class _RememberingPrinter(NumPyPrinter):
+    """``lambdify``'s NumPy printer (its settings for ``modules="numpy"``) that remembers what
+    it printed: each expression handed to :meth:`doprint`, and each compound subexpression.
+
+    A compound node's text depends on the node alone (SymPy's equality is structural and
+    tells Float(1.0) from 1 and floats of different precision apart; a float inside a
+    compound node is always printed below the top level, where the printer strips its
+    trailing zeros), so a remembered text is the text the printer would write again. Atoms
+    (symbols, numbers) are printed afresh (a float at the top level keeps its zeros), and
+    so is a node whose printing met a construct the printer does not support (its note,
+    a comment in the code, is written each time)."""
+
+    def __init__(self) -> None:
+        super().__init__(
+            {
+                "fully_qualified_modules": False,
+                "inline": True,
+                "allow_unknown_functions": True,
+                "user_functions": {},
+            }
+        )
+        self._texts: dict[sp.Basic, str] = {}
+        self._documents: dict[sp.Basic, str] = {}
+
+    def doprint(self, expr, assign_to=None):  # noqa: D102 - NumPyPrinter.doprint, remembered
+        if assign_to is not None or not isinstance(expr, sp.Basic):
+            return super().doprint(expr, assign_to)
+        text = self._documents.get(expr)
+        if text is None:
+            text = self._documents[expr] = super().doprint(expr)
+        return text
+
+    def _print(self, expr, **kwargs) -> str:
+        if kwargs or not isinstance(expr, sp.Basic) or not expr.args:
+            return super()._print(expr, **kwargs)
+        text = self._texts.get(expr)
+        if text is None:
+            unsupported = len(self._not_supported)
+            text = super()._print(expr)
+            if len(self._not_supported) == unsupported:
+                self._texts[expr] = text
+        return text
+
+
+#: The one printer of :func:`lambdified` in this process.
+_PRINTER: _RememberingPrinter | None = None
 #: (arguments, expression) -> the compiled function, for this process
 _MEMO: dict[tuple, Callable] = {}
 
 
 def lambdified(args: Any, expr: Any) -> Callable:
     """``sympy.lambdify(args, expr, modules="numpy")``, compiled once per process."""
+    global _PRINTER
     key = (_frozen(args), _frozen(expr))
     fn = _MEMO.get(key)
     if fn is None:
-        fn = _MEMO[key] = sp.lambdify(args, expr, modules="numpy", docstring_limit=0)
+        if _PRINTER is None:
+            _PRINTER = _RememberingPrinter()
+        fn = _MEMO[key] = sp.lambdify(
+            args, expr, modules="numpy", docstring_limit=0, printer=_PRINTER
+        )
     return fn
 
 
