@@ -28,7 +28,13 @@ from sympy.core.sorting import _nodes, default_sort_key, ordered
 
 from derive import symbols as s
 from derive.numeric import lambdified
-from derive.trigpoly import factor_once, provably_zero, simplify_once
+from derive.trigpoly import (
+    factor_once,
+    is_rational_function,
+    provably_zero,
+    simplify_once,
+    zero_by_trig_polynomials,
+)
 
 #: A reference with constant velocities (Section V): no acceleration terms.
 CONSTANT_REFERENCE = {s.vdot_r: 0, s.omegadot_r: 0}
@@ -200,6 +206,44 @@ def at_point(expr, at: Mapping):
     return _value_at(sp.sympify(expr), at)
 
 
+def jacobian_at(f: sp.Matrix, state: Sequence[sp.Symbol], at: Mapping) -> sp.Matrix:
+    """``at_point(f.jacobian(state), at)``, remembered per process (a loop's Jacobian at its
+    equilibrium serves the linearization, the truth of its Hurwitz conditions and its
+    boundaries).
+
+    At the origin of the state (every state variable exactly 0) of a loop without floats,
+    the entry df_i/dx_j is differentiated from f_i with the other state variables already
+    0: every term that holds one of them vanishes before the product rule runs, and what
+    is left is the same exact expression of the parameters (SymPy's sums and products are
+    canonical), which :func:`at_point` then takes as before. An entry undefined there (0/0)
+    is taken from the whole derivative, as before. Floats stay on the whole derivative: their
+    sums are rounded in the order they are added."""
+    key = (tuple(f), tuple(state), tuple(at.items()))
+    J = _JACOBIANS.get(key)
+    if J is None:
+        J = _JACOBIANS[key] = _jacobian_at(sp.Matrix(f), list(state), at)
+    return sp.Matrix(J)
+
+
+#: (f, state, point) -> :func:`jacobian_at`, for this process
+_JACOBIANS: dict[tuple, sp.Matrix] = {}
+
+
+def _jacobian_at(f: sp.Matrix, state: list[sp.Symbol], at: Mapping) -> sp.Matrix:
+    origin = set(at) == set(state) and all(sp.sympify(v) is sp.S.Zero for v in at.values())
+    if not origin or any(e.has(sp.Float) for e in f):
+        return at_point(f.jacobian(state), at)
+
+    def entry(fi: sp.Expr, xj: sp.Symbol) -> sp.Expr:
+        on_axis = fi.xreplace({xk: sp.S.Zero for xk in state if xk != xj})
+        val = simplified(substituted(sp.diff(on_axis, xj), at))
+        if val.has(sp.nan, sp.zoo):
+            return at_point(sp.diff(fi, xj), at)
+        return val
+
+    return sp.Matrix(len(f), len(state), lambda i, j: entry(f[i], state[j]))
+
+
 # --------------------------------------------------------------------------------------
 # Equilibria
 # --------------------------------------------------------------------------------------
@@ -275,9 +319,20 @@ def substituted(expr: sp.Basic, at: Mapping) -> sp.Basic:
     return expr
 
 
+def simplified(expr: sp.Expr) -> sp.Expr:
+    """``simplify(expr)`` (:func:`derive.trigpoly.simplify_once`), with an identically zero
+    rational function (symbols, rationals, + - * / and integer powers) answered 0 at once by
+    the polynomial arithmetic of :func:`derive.trigpoly.zero_by_trig_polynomials`: that is
+    simplify's own answer (its ``cancel`` step reaches 0, and no form is shorter), at a
+    fraction of its cost (the Jacobian of the (e, z) loop at 0 has many such entries)."""
+    if is_rational_function(expr) and zero_by_trig_polynomials(expr):
+        return sp.S.Zero
+    return simplify_once(expr)
+
+
 def _value_at(expr: sp.Expr, at: Mapping) -> sp.Expr:
     """expr at ``at``; a limit in each symbol in turn where plain substitution is undefined."""
-    val = simplify_once(substituted(expr, at))
+    val = simplified(substituted(expr, at))
     if not val.has(sp.nan, sp.zoo):
         return val
     val = expr
@@ -434,7 +489,7 @@ def equilibrium_residual(
 
 def origin_residual(closed_loop: sp.Matrix, state: sp.Matrix) -> sp.Matrix:
     """f(0): nonzero entries mean the origin of the error is not an equilibrium."""
-    return substituted(closed_loop, {xi: 0 for xi in state}).applyfunc(simplify_once)
+    return substituted(closed_loop, {xi: 0 for xi in state}).applyfunc(simplified)
 
 
 # --------------------------------------------------------------------------------------
@@ -531,7 +586,7 @@ def linearize_at(
 ) -> LinearizationAt:
     """Jacobian of f at x* (cos(asin u) = sqrt(1 - u^2) on the branch through 0), its cascade
     blocks, characteristic polynomials and Hurwitz conditions, with a numeric opinion."""
-    J = at_point(f.jacobian(state), eq.subs)
+    J = jacobian_at(f, state, eq.subs)
     blocks = cascade_blocks(J, list(state))
     index = {xi: i for i, xi in enumerate(state)}
     polys, conds = [], []
@@ -932,7 +987,7 @@ def _boundary(f, state, eq, W, z, seed, tag, domains) -> dict:
         fz, eqz = equilibrium_at(f, eq, z, seed=seed, tag=tagz, domains=domains)
     except ValueError as err:
         return {"at": z, "status": "undecided", "tried": [f"equilibrium: {err}"]}
-    J = at_point(fz.jacobian(state), eqz.subs)
+    J = jacobian_at(fz, state, eqz.subs)
     pts = admissible_points(
         [*J, *eqz.point], seed, tagz, 8, domains=domains, conditions=eqz.existence
     )

@@ -41,6 +41,7 @@ from derive.stability import (
     equilibria_on_axis,
     equilibrium,
     hurwitz_conditions,
+    jacobian_at,
     lasalle,
     origin_residual,
     provably_positive,
@@ -160,7 +161,7 @@ def _eigen_text(ev: np.ndarray) -> str:
 
 def _jacobian_at(f: sp.Matrix, state: sp.Matrix, x: Sequence[float]) -> np.ndarray:
     """The numeric Jacobian of a loop with numeric parameters at the state x."""
-    J = at_point(f.jacobian(state), dict(zip(state, [sp.Float(v) for v in x], strict=True)))
+    J = jacobian_at(f, state, dict(zip(state, [sp.Float(v) for v in x], strict=True)))
     return np.array(J.evalf(), dtype=complex).real
 
 
@@ -445,7 +446,7 @@ def stability_truth(f: sp.Matrix, state: sp.Matrix):
     params = sorted(set().union(*[e.free_symbols for e in f]) - set(state), key=str)
     origin = dict.fromkeys(state, 0)
     f0 = lambdified(params, list(at_point(f, origin)))
-    J0 = lambdified(params, at_point(f.jacobian(state), origin))
+    J0 = lambdified(params, jacobian_at(f, state, origin))
 
     def truth(point: Mapping[sp.Symbol, float]) -> bool | None:
         p = [point[t] for t in params]
