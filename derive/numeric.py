@@ -16,10 +16,12 @@ gives.
 
 from __future__ import annotations
 
+import keyword
 from collections.abc import Callable
 from typing import Any
 
 import sympy as sp
+from sympy.core.function import AppliedUndef
 from sympy.printing.numpy import NumPyPrinter
 
 
@@ -76,10 +78,15 @@ class _RememberingPrinter(NumPyPrinter):
         return text
 
 
-#: The one printer of :func:`lambdified` in this process.
+#: The one printer of :func:`lambdified` in this process, and the globals of the functions it
+#: compiles (lambdify's own for ``modules="numpy"``: NumPy and its translations).
 _PRINTER: _RememberingPrinter | None = None
+_NAMESPACE: dict[str, Any] = {}
 #: (arguments, expression) -> the compiled function, for this process
 _MEMO: dict[tuple, Callable] = {}
+#: Nodes whose code lambdify writes after rewriting the expression (derivatives' Subs,
+#: implemented or undefined functions, unevaluated real parts): left to lambdify itself.
+_REWRITTEN = (sp.Subs, sp.Derivative, sp.UnevaluatedExpr, AppliedUndef)
 
 
 def lambdified(args: Any, expr: Any) -> Callable:
@@ -90,10 +97,74 @@ def lambdified(args: Any, expr: Any) -> Callable:
     if fn is None:
         if _PRINTER is None:
             _PRINTER = _RememberingPrinter()
-        fn = _MEMO[key] = sp.lambdify(
+            _NAMESPACE.update(sp.lambdify([], 0, modules="numpy").__globals__)
+        fn = _MEMO[key] = _compiled(args, expr) or sp.lambdify(
             args, expr, modules="numpy", docstring_limit=0, printer=_PRINTER
         )
     return fn
+
+
+def _compiled(args: Any, expr: Any) -> Callable | None:
+    """The function ``lambdify`` writes for a list of symbols and lists of symbols (each a
+    safe Python name, no Dummy) and expressions built of plain SymPy nodes: the same
+    signature, the same unpacking of a vector argument, the same ``return`` line printed by
+    the same printer, compiled without lambdify's preprocessing, which changes nothing in
+    that case. None: anything else (lambdify then compiles it)."""
+    if not isinstance(args, (list, tuple)):
+        return None
+    params, body = [], []
+    for i, arg in enumerate(args):
+        if _plain(arg):
+            params.append(arg.name)
+        elif isinstance(arg, (list, tuple)) and all(_plain(a) for a in arg):
+            params.append(f"_arg{i}")
+            body.append(f"[{', '.join(a.name for a in arg)}] = _arg{i}")
+        else:
+            return None
+    text = _code(expr)
+    if text is None:
+        return None
+    if "\n" in text:
+        text = f"({text})"
+    body.append(f"return {text}")
+    source = f"def _lambdifygenerated({', '.join(params)}):\n" + "".join(
+        f"    {line}\n" for line in body
+    )
+    for module, names in _PRINTER.module_imports.items():
+        for name in names:
+            if name not in _NAMESPACE:
+                exec(f"from {module} import {name}", {}, _NAMESPACE)  # noqa: S102 - lambdify's own
+    local: dict[str, Any] = {}
+    exec(compile(source, "<lambdified>", "exec"), _NAMESPACE, local)  # noqa: S102
+    return local["_lambdifygenerated"]
+
+
+def _plain(arg: Any) -> bool:
+    return (
+        isinstance(arg, sp.Symbol)
+        and not isinstance(arg, sp.Dummy)
+        and arg.name.isidentifier()
+        and not keyword.iskeyword(arg.name)
+        and not arg.name.startswith("_")
+    )
+
+
+def _code(expr: Any) -> str | None:
+    """lambdify's text of ``expr`` (an expression, a matrix, or lists and tuples of them), or
+    None where lambdify would rewrite it first."""
+    if isinstance(expr, sp.MatrixBase):
+        expr = sp.ImmutableMatrix(expr)
+    if isinstance(expr, sp.Basic):
+        return None if expr.has(*_REWRITTEN) else _PRINTER.doprint(expr)
+    if isinstance(expr, (list, tuple)):
+        if isinstance(expr, tuple) and not expr:
+            return "()"
+        parts = [_code(e) for e in expr]
+        if any(p is None for p in parts):
+            return None
+        left, right = ("[", "]") if isinstance(expr, list) else ("(", ",)")
+        return left + ", ".join(parts) + right
+    return None
 
 
 __all__ = ["lambdified"]
