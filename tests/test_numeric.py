@@ -1,0 +1,64 @@
+"""derive.numeric: the functions lambdified compiles are lambdify's, printed once."""
+
+from __future__ import annotations
+
+import inspect
+import re
+
+import numpy as np
+import sympy as sp
+
+from derive import numeric
+from derive.numeric import lambdified
+
+# symbols of this file only, so nothing below is in the process's memo yet
+a, b, x1, x2 = sp.symbols("a_num b_num x1_num x2_num", real=True)
+k = sp.Symbol("k_num", positive=True)
+
+
+def _return_line(fn) -> str:
+    """The ``return`` line of a function lambdify wrote (its unpacking names differ)."""
+    src = inspect.getsource(fn)
+    return next(line.strip() for line in src.splitlines() if line.strip().startswith("return"))
+
+
+CASES = [
+    ([a, b], [sp.sin(a) * b + sp.Rational(1, 3) * a**2, b / (1 + a**2) - sp.cos(b) ** 3]),
+    ([[x1, x2], k], [k * x1 + 0.3 * x2**2 - 1.25, sp.sqrt(k) * sp.exp(-x1) + sp.pi]),
+    ([[x1, x2], a], sp.Matrix([[a * x1, x2 - a], [sp.sinc(x1), 2.5]])),
+    ([a], sp.Float(0.5)),  # a float at the top level keeps its zeros
+    ([a, b], (a + b, [a * b, (a - b) ** -2])),
+    ([a, b], sp.Abs(a) <= b),
+]
+
+
+def test_the_code_is_lambdifys_own_and_the_numbers_too():
+    rng = np.random.default_rng(7)
+    for args, expr in CASES:
+        fn = lambdified(args, expr)
+        ref = sp.lambdify(args, expr, modules="numpy")
+        # printed twice: the second text comes from the printer's memory
+        assert numeric._code(expr) == numeric._code(expr)
+        assert _return_line(ref) == "return " + numeric._code(expr)
+        vals = [
+            rng.uniform(0.2, 2.0, len(t)).tolist() if isinstance(t, list) else rng.uniform(0.2, 2.0)
+            for t in args
+        ]
+        assert repr(fn(*vals)) == repr(ref(*vals))  # the same doubles
+
+
+def test_other_arguments_go_through_lambdify():
+    lam = sp.Symbol("lambda")  # a Python keyword: lambdify renames it
+    d = sp.Dummy("d")
+    assert numeric._compiled([lam, a], lam * a) is None
+    assert numeric._compiled([d, a], d + a) is None
+    assert numeric._compiled([a], sp.Derivative(sp.Function("g")(a), a)) is None
+    assert lambdified([lam, a], lam * a)(2.0, 3.0) == 6.0
+    assert lambdified([d, a], d + a)(2.0, 3.0) == 5.0
+
+
+def test_a_subexpression_is_printed_once():
+    shared = sp.sin(a) * b**3 + sp.cos(b) / a
+    lambdified([a, b], [sp.exp(shared), a**5])
+    assert shared in numeric._PRINTER._texts
+    assert re.search(r"sin\(a_num\)", numeric._PRINTER._texts[shared])
