@@ -378,8 +378,29 @@ def _substitute(mat: sp.Matrix, facts: Sequence[Mapping[sp.Symbol, sp.Expr]]) ->
 @lru_cache(maxsize=512)
 def _substituted(mat: sp.ImmutableMatrix, facts: tuple) -> sp.ImmutableMatrix:
     for f in facts:
-        mat = mat.subs(dict(f))
+        mat = replaced(mat, dict(f))
     return mat
+
+
+#: Nodes whose ``subs`` does more than replace symbols (a derivative's variable, a piece's
+#: condition).
+_BOUND = (sp.Derivative, sp.Subs, sp.Integral, sp.Lambda, sp.Piecewise)
+
+
+def replaced(expr, at: Mapping):
+    """``expr.subs(at)``, by ``xreplace`` where the two are one: every key a symbol, no
+    value holding a key (``subs`` replaces the keys one after the other, so a key inside an
+    earlier value would be replaced too), no node that binds a symbol. Then both put each
+    value in place of its symbol and rebuild the same nodes, evaluated alike, and
+    ``xreplace`` skips ``subs``' search for subexpressions (several times faster on the
+    facts of an equality claim, qdot = S V and the like)."""
+    pairs = {k: sp.sympify(v) for k, v in at.items()}
+    keys = list(pairs)
+    if not all(isinstance(k, sp.Symbol) for k in keys) or any(v.has(*keys) for v in pairs.values()):
+        return expr.subs(at)
+    if expr.has(*_BOUND):
+        return expr.subs(at)
+    return expr.xreplace(pairs)
 
 
 def _condition_candidates(residual: sp.Matrix, preferred: Sequence[sp.Symbol]) -> list[sp.Symbol]:
@@ -506,9 +527,9 @@ def _search_conditions(form, derived, facts, conditions, seed, tag):
     for sym in _condition_candidates(residual, conditions):
         sub = {sym: 0}
         op = _judge(
-            form.subs(sub),
-            derived.subs(sub),
-            [{k: v.subs(sub) for k, v in f.items()} for f in facts],
+            replaced(form, sub),
+            replaced(derived, sub),
+            [{k: replaced(v, sub) for k, v in f.items()} for f in facts],
             seed,
             tag + sym.name,
         )
@@ -666,7 +687,7 @@ def check_sign(
         )
     unproven = None  # a condition under which no counterexample is found, but no proof
     for combo in _sign_conditions(expr, conditions):
-        sub = expr.subs({sym: make(sym) for sym, make, _, _ in combo})
+        sub = replaced(expr, {sym: make(sym) for sym, make, _, _ in combo})
         cond = " and ".join(label.format(sym.name) for sym, _, label, _ in combo)
         cop = nonnegative_opinion(sub, seed, claim_id + cond)
         if cop.holds is None and cop.numeric and unproven is None:
@@ -701,7 +722,7 @@ def check_sign(
     firsts = (next(_sign_conditions(expr, [c]), None) for c in conditions)
     combo = [single[0] for single in firsts if single]  # each condition's weakest restriction
     if combo:
-        sub = expr.subs({sym: make(sym) for sym, make, _, _ in combo})
+        sub = replaced(expr, {sym: make(sym) for sym, make, _, _ in combo})
         cond = " and ".join(label.format(sym.name) for sym, _, label, _ in combo)
         strict = nonnegative_opinion(sub, seed, claim_id + "all:" + cond)
         if strict.holds is False:
