@@ -293,7 +293,7 @@ class Correction:
         sub = dict(self.symbol_map)
 
         def fix(ei: sp.Expr) -> sp.Expr:
-            return ei.subs(sub, simultaneous=self.simultaneous)
+            return replaced(ei, sub, simultaneous=self.simultaneous)
 
         if self.entry is None:
             return mat.applyfunc(fix)
@@ -387,19 +387,19 @@ def _substituted(mat: sp.ImmutableMatrix, facts: tuple) -> sp.ImmutableMatrix:
 _BOUND = (sp.Derivative, sp.Subs, sp.Integral, sp.Lambda, sp.Piecewise)
 
 
-def replaced(expr, at: Mapping):
-    """``expr.subs(at)``, by ``xreplace`` where the two are one: every key a symbol, no
-    value holding a key (``subs`` replaces the keys one after the other, so a key inside an
-    earlier value would be replaced too), no node that binds a symbol. Then both put each
-    value in place of its symbol and rebuild the same nodes, evaluated alike, and
-    ``xreplace`` skips ``subs``' search for subexpressions (several times faster on the
-    facts of an equality claim, qdot = S V and the like)."""
+def replaced(expr, at: Mapping, simultaneous: bool = False):
+    """``expr.subs(at, simultaneous=simultaneous)``, by ``xreplace`` where the two are one:
+    every key a symbol, no value holding a key unless ``simultaneous`` (else ``subs``
+    replaces the keys one after the other, so a key inside an earlier value would be
+    replaced too), no node that binds a symbol. Then both put each value in place of its
+    symbol and rebuild the same nodes, evaluated alike, and ``xreplace`` skips ``subs``'
+    search for subexpressions (several times faster on the facts of an equality claim,
+    qdot = S V and the like)."""
     pairs = {k: sp.sympify(v) for k, v in at.items()}
     keys = list(pairs)
-    if not all(isinstance(k, sp.Symbol) for k in keys) or any(v.has(*keys) for v in pairs.values()):
-        return expr.subs(at)
-    if expr.has(*_BOUND):
-        return expr.subs(at)
+    chained = not simultaneous and any(v.has(*keys) for v in pairs.values())
+    if chained or not all(isinstance(k, sp.Symbol) for k in keys) or expr.has(*_BOUND):
+        return expr.subs(at, simultaneous=simultaneous)
     return expr.xreplace(pairs)
 
 

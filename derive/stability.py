@@ -479,7 +479,7 @@ def equilibrium_residual(
     f: sp.Matrix, state: sp.Matrix, point: sp.Matrix, conditions, seed: int, tag: str, domains
 ) -> tuple[float, int]:
     """max |f(x*)| at seeded admissible points where x* exists (numeric second opinion)."""
-    res = list(f.subs(dict(zip(state, point, strict=True))))
+    res = list(substituted(f, dict(zip(state, point, strict=True))))
     pts = admissible_points(
         [*res, *point], seed, tag + ".residual", domains=domains, conditions=conditions
     )
@@ -563,7 +563,20 @@ class LinearizationAt:
 def provably_positive(expr: sp.Expr, domains: Mapping | None = None) -> bool:
     """True if SymPy shows expr > 0, with every symbol whose domain is positive read as
     positive (e.g. v_r) and every sqrt(.) read as a positive quantity (the strict existence
-    condition of the equilibrium, e.g. cos(phi~*) = sqrt(1 - sin^2) > 0)."""
+    condition of the equilibrium, e.g. cos(phi~*) = sqrt(1 - sin^2) > 0). Remembered per
+    process (the claims about one loop ask it of the same Hurwitz conditions)."""
+    key = (expr, None if domains is None else tuple(sorted(domains.items(), key=str)))
+    out = _POSITIVE.get(key)
+    if out is None:
+        out = _POSITIVE[key] = _provably_positive(expr, domains)
+    return out
+
+
+#: (expression, domains) -> :func:`provably_positive`, for this process
+_POSITIVE: dict[tuple, bool] = {}
+
+
+def _provably_positive(expr: sp.Expr, domains: Mapping | None) -> bool:
     expr = factor_once(expr)
     if expr.is_positive:
         return True

@@ -173,8 +173,12 @@ def factor_once(expr: sp.Basic) -> sp.Basic:
 
 
 def provably_zero(expr: sp.Basic) -> bool:
-    """Is ``expr`` identically zero? The cheap proof, else ``simplify(expr) == 0``."""
-    return zero_by_trig_polynomials(expr) or simplify_once(expr) == 0
+    """Is ``expr`` identically zero? The cheap proof, else ``simplify(expr) == 0``. For a
+    rational function the cheap proof is complete (its numerator over QQ is 0 or not), so
+    simplify, which keeps the value, has nothing to add."""
+    if zero_by_trig_polynomials(expr):
+        return True
+    return not is_rational_function(expr) and simplify_once(expr) == 0
 
 
 def is_rational_function(expr: sp.Basic) -> bool:
