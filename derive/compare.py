@@ -246,10 +246,14 @@ def exact_nonzero(
     return False
 
 
-def zero_opinion(residual: sp.Matrix, scale: Sequence[sp.Matrix], seed: int, tag: str) -> Opinion:
+def zero_opinion(
+    residual: sp.Matrix, scale: Sequence[sp.Matrix], seed: int, tag: str, confirm: bool = True
+) -> Opinion:
     """Is ``residual`` identically zero? ``scale`` sets the numeric tolerance: matrices whose
     absolute values, added up numerically at each point, give the magnitude (P and D: |P| + |D|;
-    never a symbolic ``Abs``, whose construction costs more than the whole numeric test)."""
+    never a symbolic ``Abs``, whose construction costs more than the whole numeric test).
+    Without ``confirm`` a numeric counterexample is not confirmed exactly (symbolic None: for
+    a search that keeps only the numerically zero residuals)."""
     residual = sp.Matrix(residual)
     n = NUMERIC_POINTS
     pts = sample_points([*residual, *(e for m in scale for e in m)], seed, tag, n)
@@ -264,7 +268,7 @@ def zero_opinion(residual: sp.Matrix, scale: Sequence[sp.Matrix], seed: int, tag
         cex = _point(pts, col)
         # the entry furthest from zero there first (undefined ones last)
         order = [int(i) for i in np.argsort(-np.nan_to_num(res[:, col], nan=-1.0), kind="stable")]
-        symbolic: bool | None = False if exact_nonzero(residual, cex, order) else None
+        symbolic: bool | None = False if confirm and exact_nonzero(residual, cex, order) else None
     else:
         verdicts = [symbolic_zero(r) for r in residual]
         symbolic = True if all(v is True for v in verdicts) else None
@@ -493,9 +497,9 @@ def check_equal(
     )
 
 
-def _judge(form, derived, facts, seed, tag) -> Opinion:
+def _judge(form, derived, facts, seed, tag, confirm: bool = True) -> Opinion:
     P, D = _substitute(form, facts), _substitute(derived, facts)
-    return zero_opinion(P - D, [P, D], seed, tag)
+    return zero_opinion(P - D, [P, D], seed, tag, confirm)
 
 
 def merges_terms(corr: Correction, raw: sp.Matrix, form: sp.Matrix) -> bool:
@@ -516,7 +520,7 @@ def _search_corrections(printed, env, derived, facts, seed, raw):
         form = corr.apply(printed, env)
         if form.shape != derived.shape:
             continue
-        op = _judge(form, derived, facts, seed, printed.id + corr.description)
+        op = _judge(form, derived, facts, seed, printed.id + corr.description, confirm=False)
         if op.numeric and not merges_terms(corr, raw, form):
             return corr, op
     return None
@@ -532,6 +536,7 @@ def _search_conditions(form, derived, facts, conditions, seed, tag):
             [{k: replaced(v, sub) for k, v in f.items()} for f in facts],
             seed,
             tag + sym.name,
+            confirm=False,
         )
         if op.numeric:
             return f"{sym.name} = 0", op

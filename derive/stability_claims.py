@@ -105,17 +105,28 @@ def _asymptotic_conditions(lin, verdict) -> list[sp.Expr]:
 
 def _field(loop: Loop) -> tuple[sp.Matrix, sp.Matrix, sp.Expr | None, bool]:
     """The claim's closed loop f (constant reference, removable singularities smoothed), its
-    state (e, or (e, z) with a dynamic law) and the Lyapunov function (W, or W + Vz)."""
+    state (e, or (e, z) with a dynamic law) and the Lyapunov function (W, or W + Vz); once
+    per loop and process (a loop's claims in general and at Section V's values share it)."""
     coupled = loop.dynamic is not None
-    if coupled:
-        f = substituted(sp.Matrix([*loop.edot, *loop.zdot_loop]), CONSTANT_REFERENCE)
-        state = sp.Matrix([*s.e, *s.z])
-        W = None if loop.W is None else sp.expand(loop.W + loop.Vz)
-    else:
-        f = substituted(loop.edot, CONSTANT_REFERENCE)
-        state = s.e
-        W = loop.W
-    return removable(f).applyfunc(sp.expand), state, None if W is None else removable(W), coupled
+    rates = (*loop.edot, *loop.zdot_loop) if coupled else tuple(loop.edot)
+    W = loop.W if loop.W is None or not coupled else loop.W + loop.Vz
+    key = (rates, W, coupled)
+    if key not in _FIELDS:
+        _FIELDS[key] = _smoothed_field(rates, W, coupled)
+    f, W_smooth = _FIELDS[key]
+    state = sp.Matrix([*s.e, *s.z]) if coupled else s.e
+    return sp.Matrix(f), state, W_smooth, coupled
+
+
+#: (rates, W, coupled) -> the smoothed loop and W of :func:`_field`, for this process
+_FIELDS: dict[tuple, tuple[sp.Matrix, sp.Expr | None]] = {}
+
+
+def _smoothed_field(rates, W, coupled: bool) -> tuple[sp.Matrix, sp.Expr | None]:
+    f = removable(substituted(sp.Matrix(rates), CONSTANT_REFERENCE)).applyfunc(sp.expand)
+    if W is not None and coupled:
+        W = sp.expand(W)
+    return f, None if W is None else removable(W)
 
 
 def stability_claim(
