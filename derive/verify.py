@@ -47,24 +47,28 @@ def report(
     (``claim_timeout``: seconds one claim may take; past it the claim reads undecided;
     ``progress``: a bar on stderr, one step per claim; ``jobs``: processes checking claims
     at once, the same report whatever their number)."""
-    from derive.checker import check_files
     from derive.model import derive_model, parallel_simplify
     from derive.pipeline import CLAIMS_IMPORTS, paper_objects
 
     def derived():
-        with parallel_simplify(jobs, CLAIMS_IMPORTS):
+        # the checker's own modules are imported while the model's entries are simplified
+        with parallel_simplify(jobs, (*CLAIMS_IMPORTS, "derive.checker")):
             model = derive_model()
             return model, paper_objects(model)
 
     files = claim_files(paths, with_paper)
     if not progress:
-        return check_files(*derived(), files, seed, claim_timeout, None, jobs)
+        model, ctrl = derived()
+        from derive.checker import check_files
+
+        return check_files(model, ctrl, files, seed, claim_timeout, None, jobs)
     from tqdm import tqdm
 
     total = sum(len(cf.claims) for cf in files)
     with tqdm(total=total, unit="claim", desc="verify", file=sys.stderr, leave=False) as bar:
         bar.set_postfix_str("deriving the model")
         model, ctrl = derived()
+        from derive.checker import check_files
 
         def step(claim_id: str) -> None:
             bar.set_postfix_str(claim_id)
