@@ -21,6 +21,7 @@ import math
 import zlib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 import sympy as sp
@@ -354,9 +355,8 @@ def solve_on_branch(
     """The solution var = h(...) of eq = 0 with h(through) = target, or None.
 
     ``through`` fixes the other variables (and offsets) at the point the branch must pass."""
-    try:
-        sols = sp.solve(eq, var)
-    except (NotImplementedError, ValueError):
+    sols = _solutions(eq, var)
+    if sols is None:
         return None
     for sol in sols:
         if sol.has(sp.I):
@@ -364,6 +364,16 @@ def solve_on_branch(
         if _vanishes(_value_at(sol, through) - target, seed, tag, domains):
             return sol
     return None
+
+
+@lru_cache(maxsize=256)
+def _solutions(eq: sp.Expr, var: sp.Symbol) -> tuple[sp.Expr, ...] | None:
+    """``sp.solve(eq, var)``, remembered per process (LaSalle solves sin(phi~) = 0 on every
+    boundary of every loop), or None where SymPy cannot solve it."""
+    try:
+        return tuple(sp.solve(eq, var))
+    except (NotImplementedError, ValueError):
+        return None
 
 
 def existence_conditions(exprs: Iterable[sp.Expr]) -> list[sp.Basic]:
