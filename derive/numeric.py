@@ -63,6 +63,9 @@ class _RememberingPrinter(NumPyPrinter):
             return super().doprint(expr, assign_to)
         text = self._documents.get(expr)
         if text is None:
+            if len(self._documents) >= _MEMORY:  # a long run (the mutants): start afresh
+                self._documents.clear()
+                self._texts.clear()
             text = self._documents[expr] = super().doprint(expr)
         return text
 
@@ -78,6 +81,9 @@ class _RememberingPrinter(NumPyPrinter):
         return text
 
 
+#: Expressions the printer remembers at most (their subexpressions with them): a process
+#: checking many claims (the mutation run) forgets them all and starts afresh.
+_MEMORY = 20_000
 #: The one printer of :func:`lambdified` in this process, and the globals of the functions it
 #: compiles (lambdify's own for ``modules="numpy"``: NumPy and its translations).
 _PRINTER: _RememberingPrinter | None = None

@@ -222,12 +222,17 @@ def jacobian_at(f: sp.Matrix, state: Sequence[sp.Symbol], at: Mapping) -> sp.Mat
     key = (tuple(f), tuple(state), tuple(at.items()))
     J = _JACOBIANS.get(key)
     if J is None:
+        if len(_JACOBIANS) >= _REMEMBERED:
+            _JACOBIANS.clear()
         J = _JACOBIANS[key] = _jacobian_at(sp.Matrix(f), list(state), at)
     return sp.Matrix(J)
 
 
 #: (f, state, point) -> :func:`jacobian_at`, for this process
 _JACOBIANS: dict[tuple, sp.Matrix] = {}
+#: Entries a memo of this module holds at most before it starts afresh (the mutation run
+#: checks thousands of loops in one process).
+_REMEMBERED = 1024
 
 
 def _jacobian_at(f: sp.Matrix, state: list[sp.Symbol], at: Mapping) -> sp.Matrix:
@@ -578,6 +583,8 @@ def provably_positive(expr: sp.Expr, domains: Mapping | None = None) -> bool:
     key = (expr, None if domains is None else tuple(sorted(domains.items(), key=str)))
     out = _POSITIVE.get(key)
     if out is None:
+        if len(_POSITIVE) >= _REMEMBERED:
+            _POSITIVE.clear()
         out = _POSITIVE[key] = _provably_positive(expr, domains)
     return out
 

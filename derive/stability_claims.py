@@ -112,6 +112,8 @@ def _field(loop: Loop) -> tuple[sp.Matrix, sp.Matrix, sp.Expr | None, bool]:
     W = loop.W if loop.W is None or not coupled else loop.W + loop.Vz
     key = (rates, W, coupled)
     if key not in _FIELDS:
+        if len(_FIELDS) >= 256:  # the mutation run checks thousands of loops in one process
+            _FIELDS.clear()
         _FIELDS[key] = _smoothed_field(rates, W, coupled)
     f, W_smooth = _FIELDS[key]
     state = sp.Matrix([*s.e, *s.z]) if coupled else s.e
