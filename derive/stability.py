@@ -216,9 +216,10 @@ def jacobian_at(f: sp.Matrix, state: Sequence[sp.Symbol], at: Mapping) -> sp.Mat
     the entry df_i/dx_j is differentiated from f_i with the other state variables already
     0: every term that holds one of them vanishes before the product rule runs, and what
     is left is the same exact expression of the parameters (SymPy's sums and products are
-    canonical), which :func:`at_point` then takes as before. An entry undefined there (0/0)
-    is taken from the whole derivative, as before. Floats stay on the whole derivative: their
-    sums are rounded in the order they are added."""
+    canonical; checked equal to the whole Jacobian's on every loop of the paper's claims and
+    in ``tests/test_stability.py``), which :func:`at_point` then takes as before. An entry
+    undefined there (0/0) is taken from the whole derivative, as before. Floats stay on the
+    whole derivative: their sums are rounded in the order they are added."""
     key = (tuple(f), tuple(state), tuple(at.items()))
     J = _JACOBIANS.get(key)
     if J is None:

@@ -328,3 +328,29 @@ def test_substituted_floats_round_as_subs_does():
     assert st.substituted(expr, exact) == expr.subs(exact)
     mixed = {a: sp.Float(0.5), b + c: 1}  # a non-symbol key: left to subs
     assert st.substituted(expr, mixed) == expr.subs(mixed)
+
+
+def test_jacobian_at_the_origin_is_the_whole_derivative_there(kanayama):
+    """jacobian_at differentiates each entry with the other state variables already 0: the
+    same entries as the whole Jacobian taken at the origin, including a sinc whose derivative
+    is 0/0 there (a limit) and rational entries that cancel to 0; floats are left alone."""
+    x, y = sp.symbols("x_jac y_jac", real=True)
+    a, b = sp.symbols("a_jac b_jac", positive=True)
+    toy = sp.Matrix(
+        [
+            a * x / (a + b) + b * x / (a + b) - x + b * sp.sinc(x) + y * sp.sinc(x) + x * y**2,
+            sp.sin(x + a * y) * sp.cos(y) / (1 + b) + b**2 * x * y - a * sp.sinc(y) * x,
+        ]
+    )
+    loops = [
+        (st.removable(kanayama.subs(s.d, 0)).applyfunc(sp.expand), list(s.e)),
+        (toy, [x, y]),
+        (toy.subs(a, 0.3), [x, y]),  # floats: the whole derivative, as before
+    ]
+    for f, state in loops:
+        origin = dict.fromkeys(state, 0)
+        whole = st.at_point(f.jacobian(state), origin)
+        assert st.jacobian_at(f, state, origin) == whole
+        assert st.jacobian_at(f, state, origin) is not st.jacobian_at(f, state, origin)
+    assert st.jacobian_at(toy, [x, y], dict.fromkeys([x, y], 0))[0, 0] == 0  # a limit, 0
+    assert st.simplified(a * x / (a + b) + b * x / (a + b) - x) == 0
