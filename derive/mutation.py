@@ -472,7 +472,10 @@ def _equals_parts(checker: Checker, entry: ClaimEntry, cf: ClaimFile, correction
 
 
 def _same(a: sp.Matrix, b: sp.Matrix, facts, seed: int, tag: str) -> bool:
-    return a.shape == b.shape and _judge(a, b, facts, seed + 1, "oracle:" + tag).numeric
+    # the oracle reads only the numeric opinion: a nonzero residual needs no exact confirmation
+    return (
+        a.shape == b.shape and _judge(a, b, facts, seed + 1, "oracle:" + tag, confirm=False).numeric
+    )
 
 
 def oracle_wrong(
