@@ -246,10 +246,14 @@ def exact_nonzero(
     return False
 
 
-def zero_opinion(residual: sp.Matrix, scale: Sequence[sp.Matrix], seed: int, tag: str) -> Opinion:
+def zero_opinion(
+    residual: sp.Matrix, scale: Sequence[sp.Matrix], seed: int, tag: str, confirm: bool = True
+) -> Opinion:
     """Is ``residual`` identically zero? ``scale`` sets the numeric tolerance: matrices whose
     absolute values, added up numerically at each point, give the magnitude (P and D: |P| + |D|;
-    never a symbolic ``Abs``, whose construction costs more than the whole numeric test)."""
+    never a symbolic ``Abs``, whose construction costs more than the whole numeric test).
+    Without ``confirm`` a numeric counterexample is not confirmed exactly (symbolic None: for
+    a search that keeps only the numerically zero residuals)."""
     residual = sp.Matrix(residual)
     n = NUMERIC_POINTS
     pts = sample_points([*residual, *(e for m in scale for e in m)], seed, tag, n)
@@ -264,7 +268,7 @@ def zero_opinion(residual: sp.Matrix, scale: Sequence[sp.Matrix], seed: int, tag
         cex = _point(pts, col)
         # the entry furthest from zero there first (undefined ones last)
         order = [int(i) for i in np.argsort(-np.nan_to_num(res[:, col], nan=-1.0), kind="stable")]
-        symbolic: bool | None = False if exact_nonzero(residual, cex, order) else None
+        symbolic: bool | None = False if confirm and exact_nonzero(residual, cex, order) else None
     else:
         verdicts = [symbolic_zero(r) for r in residual]
         symbolic = True if all(v is True for v in verdicts) else None
@@ -293,7 +297,7 @@ class Correction:
         sub = dict(self.symbol_map)
 
         def fix(ei: sp.Expr) -> sp.Expr:
-            return ei.subs(sub, simultaneous=self.simultaneous)
+            return replaced(ei, sub, simultaneous=self.simultaneous)
 
         if self.entry is None:
             return mat.applyfunc(fix)
@@ -378,8 +382,29 @@ def _substitute(mat: sp.Matrix, facts: Sequence[Mapping[sp.Symbol, sp.Expr]]) ->
 @lru_cache(maxsize=512)
 def _substituted(mat: sp.ImmutableMatrix, facts: tuple) -> sp.ImmutableMatrix:
     for f in facts:
-        mat = mat.subs(dict(f))
+        mat = replaced(mat, dict(f))
     return mat
+
+
+#: Nodes whose ``subs`` does more than replace symbols (a derivative's variable, a piece's
+#: condition).
+_BOUND = (sp.Derivative, sp.Subs, sp.Integral, sp.Lambda, sp.Piecewise)
+
+
+def replaced(expr, at: Mapping, simultaneous: bool = False):
+    """``expr.subs(at, simultaneous=simultaneous)``, by ``xreplace`` where the two are one:
+    every key a symbol, no value holding a key unless ``simultaneous`` (else ``subs``
+    replaces the keys one after the other, so a key inside an earlier value would be
+    replaced too), no node that binds a symbol. Then both put each value in place of its
+    symbol and rebuild the same nodes, evaluated alike, and ``xreplace`` skips ``subs``'
+    search for subexpressions (several times faster on the facts of an equality claim,
+    qdot = S V and the like)."""
+    pairs = {k: sp.sympify(v) for k, v in at.items()}
+    keys = list(pairs)
+    chained = not simultaneous and any(v.has(*keys) for v in pairs.values())
+    if chained or not all(isinstance(k, sp.Symbol) for k in keys) or expr.has(*_BOUND):
+        return expr.subs(at, simultaneous=simultaneous)
+    return expr.xreplace(pairs)
 
 
 def _condition_candidates(residual: sp.Matrix, preferred: Sequence[sp.Symbol]) -> list[sp.Symbol]:
@@ -472,9 +497,9 @@ def check_equal(
     )
 
 
-def _judge(form, derived, facts, seed, tag) -> Opinion:
+def _judge(form, derived, facts, seed, tag, confirm: bool = True) -> Opinion:
     P, D = _substitute(form, facts), _substitute(derived, facts)
-    return zero_opinion(P - D, [P, D], seed, tag)
+    return zero_opinion(P - D, [P, D], seed, tag, confirm)
 
 
 def merges_terms(corr: Correction, raw: sp.Matrix, form: sp.Matrix) -> bool:
@@ -495,7 +520,7 @@ def _search_corrections(printed, env, derived, facts, seed, raw):
         form = corr.apply(printed, env)
         if form.shape != derived.shape:
             continue
-        op = _judge(form, derived, facts, seed, printed.id + corr.description)
+        op = _judge(form, derived, facts, seed, printed.id + corr.description, confirm=False)
         if op.numeric and not merges_terms(corr, raw, form):
             return corr, op
     return None
@@ -506,11 +531,12 @@ def _search_conditions(form, derived, facts, conditions, seed, tag):
     for sym in _condition_candidates(residual, conditions):
         sub = {sym: 0}
         op = _judge(
-            form.subs(sub),
-            derived.subs(sub),
-            [{k: v.subs(sub) for k, v in f.items()} for f in facts],
+            replaced(form, sub),
+            replaced(derived, sub),
+            [{k: replaced(v, sub) for k, v in f.items()} for f in facts],
             seed,
             tag + sym.name,
+            confirm=False,
         )
         if op.numeric:
             return f"{sym.name} = 0", op
@@ -666,7 +692,7 @@ def check_sign(
         )
     unproven = None  # a condition under which no counterexample is found, but no proof
     for combo in _sign_conditions(expr, conditions):
-        sub = expr.subs({sym: make(sym) for sym, make, _, _ in combo})
+        sub = replaced(expr, {sym: make(sym) for sym, make, _, _ in combo})
         cond = " and ".join(label.format(sym.name) for sym, _, label, _ in combo)
         cop = nonnegative_opinion(sub, seed, claim_id + cond)
         if cop.holds is None and cop.numeric and unproven is None:
@@ -701,7 +727,7 @@ def check_sign(
     firsts = (next(_sign_conditions(expr, [c]), None) for c in conditions)
     combo = [single[0] for single in firsts if single]  # each condition's weakest restriction
     if combo:
-        sub = expr.subs({sym: make(sym) for sym, make, _, _ in combo})
+        sub = replaced(expr, {sym: make(sym) for sym, make, _, _ in combo})
         cond = " and ".join(label.format(sym.name) for sym, _, label, _ in combo)
         strict = nonnegative_opinion(sub, seed, claim_id + "all:" + cond)
         if strict.holds is False:

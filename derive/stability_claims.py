@@ -41,6 +41,7 @@ from derive.stability import (
     equilibria_on_axis,
     equilibrium,
     hurwitz_conditions,
+    jacobian_at,
     lasalle,
     origin_residual,
     provably_positive,
@@ -104,17 +105,30 @@ def _asymptotic_conditions(lin, verdict) -> list[sp.Expr]:
 
 def _field(loop: Loop) -> tuple[sp.Matrix, sp.Matrix, sp.Expr | None, bool]:
     """The claim's closed loop f (constant reference, removable singularities smoothed), its
-    state (e, or (e, z) with a dynamic law) and the Lyapunov function (W, or W + Vz)."""
+    state (e, or (e, z) with a dynamic law) and the Lyapunov function (W, or W + Vz); once
+    per loop and process (a loop's claims in general and at Section V's values share it)."""
     coupled = loop.dynamic is not None
-    if coupled:
-        f = substituted(sp.Matrix([*loop.edot, *loop.zdot_loop]), CONSTANT_REFERENCE)
-        state = sp.Matrix([*s.e, *s.z])
-        W = None if loop.W is None else sp.expand(loop.W + loop.Vz)
-    else:
-        f = substituted(loop.edot, CONSTANT_REFERENCE)
-        state = s.e
-        W = loop.W
-    return removable(f).applyfunc(sp.expand), state, None if W is None else removable(W), coupled
+    rates = (*loop.edot, *loop.zdot_loop) if coupled else tuple(loop.edot)
+    W = loop.W if loop.W is None or not coupled else loop.W + loop.Vz
+    key = (rates, W, coupled)
+    if key not in _FIELDS:
+        if len(_FIELDS) >= 256:  # the mutation run checks thousands of loops in one process
+            _FIELDS.clear()
+        _FIELDS[key] = _smoothed_field(rates, W, coupled)
+    f, W_smooth = _FIELDS[key]
+    state = sp.Matrix([*s.e, *s.z]) if coupled else s.e
+    return sp.Matrix(f), state, W_smooth, coupled
+
+
+#: (rates, W, coupled) -> the smoothed loop and W of :func:`_field`, for this process
+_FIELDS: dict[tuple, tuple[sp.Matrix, sp.Expr | None]] = {}
+
+
+def _smoothed_field(rates, W, coupled: bool) -> tuple[sp.Matrix, sp.Expr | None]:
+    f = removable(substituted(sp.Matrix(rates), CONSTANT_REFERENCE)).applyfunc(sp.expand)
+    if W is not None and coupled:
+        W = sp.expand(W)
+    return f, None if W is None else removable(W)
 
 
 def stability_claim(
@@ -160,7 +174,7 @@ def _eigen_text(ev: np.ndarray) -> str:
 
 def _jacobian_at(f: sp.Matrix, state: sp.Matrix, x: Sequence[float]) -> np.ndarray:
     """The numeric Jacobian of a loop with numeric parameters at the state x."""
-    J = at_point(f.jacobian(state), dict(zip(state, [sp.Float(v) for v in x], strict=True)))
+    J = jacobian_at(f, state, dict(zip(state, [sp.Float(v) for v in x], strict=True)))
     return np.array(J.evalf(), dtype=complex).real
 
 
@@ -445,7 +459,7 @@ def stability_truth(f: sp.Matrix, state: sp.Matrix):
     params = sorted(set().union(*[e.free_symbols for e in f]) - set(state), key=str)
     origin = dict.fromkeys(state, 0)
     f0 = lambdified(params, list(at_point(f, origin)))
-    J0 = lambdified(params, at_point(f.jacobian(state), origin))
+    J0 = lambdified(params, jacobian_at(f, state, origin))
 
     def truth(point: Mapping[sp.Symbol, float]) -> bool | None:
         p = [point[t] for t in params]

@@ -59,7 +59,9 @@ def report(
 
     files = claim_files(paths, with_paper)
     if not progress:
-        return check_files(*derived(), files, seed, claim_timeout, None, jobs)
+        model, ctrl = derived()
+
+        return check_files(model, ctrl, files, seed, claim_timeout, None, jobs)
     from tqdm import tqdm
 
     total = sum(len(cf.claims) for cf in files)
