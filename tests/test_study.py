@@ -3,6 +3,7 @@ classification of outcomes (wmr_sym.run.outcome), rerun, and that the summary re
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 from pathlib import Path
@@ -327,6 +328,56 @@ def test_summary_reads_the_table(small_runs, tmp_path):
 # --------------------------------------------------------------------------------------
 # bad input
 # --------------------------------------------------------------------------------------
+_BAND_STUDY = """
+title = "a sweep's settle band"
+variants = ["kanayama"]
+points = ["axle"]
+[sweep]
+base = "paper"
+runs = 1
+tol = 1e-3
+settle_band = 0.05
+[sweep.overrides]
+t_final = 12.0
+[case.start]
+label = "Section V's start"
+"""
+
+
+@needs_cc
+def test_a_sweep_tables_settle_band_reaches_every_row(tmp_path, monkeypatch):
+    """A study that sets ``settle_band`` (5 cm) only in its [sweep] table gets it on its
+    batch rows, on the rows the CVODES check redoes and on the laws table (before, the
+    last two took the study-level default, 1 cm, and settled seconds later)."""
+    from wmr_sym.run.sweep import compute_chunk, plan
+    from wmr_sym.studies import spec, study
+
+    (tmp_path / "torque.toml").write_text(_BAND_STUDY)
+    monkeypatch.setattr(spec, "study_dir", lambda: tmp_path)
+    st = spec.load_study("torque")
+    (s,) = st.structures
+    assert s.settle_band == st.settle_band == 0.05
+    pl = plan(s.spec)
+    t = compute_chunk(pl, 0, 1)
+    cols = {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}
+    batch = float(cols["settling_s"][0])
+    cols["accurate"] = np.array([False])  # the check redoes the row with CVODES
+    out = study.confirm_runs(cols, s, pl.scenario, st)
+    assert out["checked"][0] and out["settling_s"][0] == pytest.approx(batch, rel=1e-3)
+    at_1cm = study.simulate_case(study._case_of(json.loads(out["rerun"][0]), 0.01, 1e-3))
+    assert at_1cm["settling_s"] > batch + 0.5  # the band decides the number
+    bands = []
+
+    def record(cases, processes=False, workers=2):
+        bands.extend(c["band"] for c in cases)
+        raise StopIteration
+
+    monkeypatch.setattr(study, "simulate_cases", record)
+    with pytest.raises(StopIteration):
+        study.write_laws_table(st, tmp_path)
+    assert bands and set(bands) == {0.05}
+
+
 def test_unknown_study_is_one_line_exit_2(tmp_path, capsys):
     assert main(["study", "nope", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()

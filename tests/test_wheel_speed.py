@@ -100,3 +100,36 @@ def test_sweeps_take_the_limit_and_refuse_starts_beyond_it():
     fast = {"runs": 4, "overrides": over, "initial": {"v0": {"values": [0.5, 1.5]}}}
     with pytest.raises(SweepSpecError, match=r"run 4 starts at v0 = 1\.5.*wheel_speed_max = 30"):
         plan(parse_spec(fast, "inline")).chunk(0, 8)
+
+
+SPIKE = {"tau_max": 20.0, "wheel_speed_max": 50.0}  # Section V's start, Kanayama at C_c
+
+
+def test_the_batch_finds_the_envelopes_torque_spike(monkeypatch):
+    """The envelope's braking applies up to 20.199 N m (under 20) for ~25 us at t = 3.74
+    ms, from where the left wheel enters the envelope to where the right one does (its
+    kink). Independent reference: CVODES at 1e-12 sampled every 0.1 us. The batch's
+    samples (a quarter step apart) read 20.00 and CVODES sampled every 10 us 20.17; both
+    find the kink by bisection (the batch on its dense output, the study's re-run by
+    CVODES from the sample before: ``kink_peak``), the VM driver as the compiled one."""
+    from wmr_sym.integrate import compiled
+    from wmr_sym.run import batch as bm
+    from wmr_sym.studies.study import kink_peak
+
+    fine = simulate("paper", "kanayama", "com", dt=1e-7, t_final=0.0038, integrator="cvodes",
+                    abstol=1e-12, reltol=1e-12, **SPIKE)  # fmt: skip
+    true = np.abs(fine.tau[:, 0]).max()
+    assert 20.19 < true < 20.21
+    over = {**SPIKE, "t_final": 0.01}
+    peak = Batch("paper", "kanayama", "com", overrides=over).run(n=1)["peak_torque"][0]
+    assert abs(peak[0] - true) < 1e-3 * true and peak[1] == 20.0
+    run = {**over, "dt": 1e-3, "integrator": "cvodes", "abstol": 1e-10, "reltol": 1e-10}
+    coarse = simulate("paper", "kanayama", "com", **run)
+    assert np.abs(coarse.tau).max() < 20.05  # the samples miss it
+    cv = kink_peak("paper", "kanayama", "com", run, coarse)
+    assert abs(cv[0] - true) < 1e-4 * true
+    monkeypatch.setenv("CC", "none")
+    monkeypatch.setattr(compiled, "_warned", False)
+    with pytest.warns(compiled.CompilerNotFoundWarning):
+        vm = bm.Batch("paper", "kanayama", "com", overrides=over)
+        np.testing.assert_allclose(vm.run(n=1)["peak_torque"][0], peak, rtol=1e-12)

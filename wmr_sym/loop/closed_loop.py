@@ -133,12 +133,42 @@ def plant_dynamics(
     it on through the coupling in Mbar (the braking that takes is not bounded by tau_max).
     The scaling is continuous in the state (Lipschitz), as the integrators need.
     """
+    Vdot_free, _, T, A, _, du = _envelope(plant, q, V, tau, p, wheel_speed_inv)
+    return Vdot_free + ca.solve(T, du), tau + ca.solve(A, du)
+
+
+def _envelope(plant: str, q: ca.SX, V: ca.SX, tau: ca.SX, p: ca.SX, wheel_speed_inv: ca.SX):
+    """The terms of :func:`plant_dynamics`: (Vdot free, W, T, A = T G, u = T Vdot free, du)."""
     Vdot_free, W, T, G = _wheel_terms(plant)(q, V, tau, p)
     A = ca.mtimes(T, G)  # wheel accelerations per unit torque
     u = ca.mtimes(T, Vdot_free)
     g = ca.fmin(1, ca.fmax(0, (1 - ca.fabs(W) * wheel_speed_inv) / (1 - ENVELOPE_START)))
     du = -(1 - g) * ca.sign(W) * ca.fmax(0, ca.sign(W) * u)
-    return Vdot_free + ca.solve(T, du), tau + ca.solve(A, du)
+    return Vdot_free, W, T, A, u, du
+
+
+#: the kinks of the applied torque under a wheel speed limit (:func:`envelope_kinks`)
+N_KINKS = 8
+
+
+def envelope_kinks(
+    plant: str, q: ca.SX, V: ca.SX, tau_cmd: ca.SX, tau_max: ca.SX, p: ca.SX, wheel_speed_inv: ca.SX
+) -> ca.SX:
+    """``N_KINKS`` functions of the state whose zeros are the kinks of the torque
+    :func:`plant_dynamics` applies under a wheel speed limit, per wheel j: where the
+    envelope starts (|W_j| / W_max = ENVELOPE_START) and ends (= 1), where the wheel turns
+    from driving to braking (sign(W_j) u_j = 0) and where its command saturates
+    (|tau_cmd_j| = tau_max). Between them the applied torque is smooth; at one it may peak
+    (a wheel entering the envelope while the other one brakes: the braking then stops
+    adding to its torque, a spike of ~25 us above tau_max from Section V's start under
+    20 N m and 50 rad/s). All 1 (no zero) without a wheel speed limit."""
+    tau_sat = ca.fmin(ca.fmax(tau_cmd, -tau_max), tau_max)
+    _, W, _, _, u, _ = _envelope(plant, q, V, tau_sat, p, wheel_speed_inv)
+    ratio = ca.fabs(W) * wheel_speed_inv
+    kinks = ca.vertcat(
+        ratio - ENVELOPE_START, ratio - 1, ca.sign(W) * u, ca.fabs(tau_cmd) - tau_max
+    )
+    return ca.if_else(wheel_speed_inv > 0, kinks, ca.SX.ones(N_KINKS))
 
 
 def rk4_step(f: Callable, t, x, h, *args):
@@ -284,6 +314,21 @@ class ClosedLoop:
             P[:, off["k"]] = arrays["gains"][:, :n_k]
             P[:, off["K"]] = arrays["gains"][:, n_k:]
         return X0, P
+
+    def kinks(self, t: Any, x: Any, p: Any) -> Any:
+        """:func:`envelope_kinks` of state ``x`` (the zeros of N_KINKS functions: the
+        applied torque's kinks under a wheel speed limit; all 1 without one); SX or numbers."""
+        f = self.cache.get("kinks")
+        if f is None:
+            tt, xx, pp = ca.SX.sym("t"), ca.SX.sym("x", N_X), ca.SX.sym("p", self.n_p)
+            off = self.offsets()
+            tau_cmd = self.outputs(t=tt, x=xx, p=pp)["tau_cmd"]
+            kink = envelope_kinks(
+                self.plant, xx[0:3], xx[3:5], tau_cmd, pp[off["tau_max"]], pp[off["p_plant"]],
+                pp[off["wheel_speed_inv"]],
+            )  # fmt: skip
+            f = self.cache["kinks"] = ca.Function("kinks", [tt, xx, pp], [kink])
+        return f(t, x, p)
 
     def offsets(self) -> dict[str, slice]:
         """Rows of P holding each block of :attr:`layout`."""

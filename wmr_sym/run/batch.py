@@ -54,7 +54,7 @@ import numpy as np
 
 from wmr_sym.integrate import rosenbrock as ros
 from wmr_sym.integrate.compiled import DEFAULT_FLAGS, CompileError, c_function, work_sizes
-from wmr_sym.loop.closed_loop import INITIAL_NAMES, N_X
+from wmr_sym.loop.closed_loop import INITIAL_NAMES, N_KINKS, N_X
 from wmr_sym.loop.scenario import GAIN_NAMES
 from wmr_sym.model.loader import PARAM_NAMES
 from wmr_sym.model.trig import share_angle_differences
@@ -129,15 +129,19 @@ def run_step(loop, name: str) -> ca.Function:
 
 
 def output_metrics(loop, name: str) -> ca.Function:
-    """``(coef, w, t, p) -> (e, abs_tau, x)`` at one sample time inside a step: the dense
-    output ``x`` (weights ``w``, :func:`wmr_sym.integrate.rosenbrock.dense_weights`; its
-    [x, y, phi, v, omega]), the tracking error e there (phi~ wrapped) and |tau|."""
+    """``(coef, w, t, p) -> (e, abs_tau, x, kink)`` at one sample time inside a step: the
+    dense output ``x`` (weights ``w``, :func:`wmr_sym.integrate.rosenbrock.dense_weights`;
+    its [x, y, phi, v, omega]), the tracking error e there (phi~ wrapped), |tau| and the
+    functions whose zeros are the applied torque's kinks under a wheel speed limit
+    (:meth:`wmr_sym.loop.closed_loop.ClosedLoop.kinks`; all 1 without one)."""
     coef, w = ca.SX.sym("coef", 4 * N_X), ca.SX.sym("w", 4)
     t, p = ca.SX.sym("t"), ca.SX.sym("p", loop.n_p)
     x = ros.dense_state(w, coef, N_X)
     e, tau = _e_tau(loop, t, x, p, _wrap_floor)
-    outs = ca.vertsplit(ca.cse(ca.vertcat(e, ca.fabs(tau), x[:5])), [0, 3, 5, 10])
-    f = ca.Function(name, [coef, w, t, p], outs, ["coef", "w", "t", "p"], ["e", "abs_tau", "x"])
+    outs = ca.vertcat(e, ca.fabs(tau), x[:5], loop.kinks(t, x, p))
+    outs = ca.vertsplit(ca.cse(outs), [0, 3, 5, 10, 10 + N_KINKS])
+    names = ["e", "abs_tau", "x", "kink"]
+    f = ca.Function(name, [coef, w, t, p], outs, ["coef", "w", "t", "p"], names)
     return share_angle_differences(f)
 
 
@@ -157,6 +161,37 @@ _DRIVER = """
    its dense output at the output times (firstc, wc, slotc) with the fine run's: row r of
    x2 is the coarse x_f and the largest difference over the trajectory, relative where
    the state is above 1 in size (|dx| / max(1, |x|)). */
+/* The applied torque's peak at a kink under a wheel speed limit (envelope_kinks): kink
+   function m changes sign between fractions sa and sb of step k (values ga, gb); its zero
+   is solved for as batch.illinois does, on the step's dense output, |tau| taken at every
+   point tried (peak only: none of these is an output time). */
+static int {name}_kink(const casadi_real* coef, casadi_real tk, casadi_real hk,
+    const casadi_real* pr, casadi_int m, casadi_real sa, casadi_real sb, casadi_real ga,
+    casadi_real gb, casadi_real* peak, casadi_int* iw, casadi_real* work) {{
+  const casadi_real* arg[{sz_arg}];
+  casadi_real* res[{sz_res}];
+  casadi_real ws[4], tt, e[3], abs_tau[2], xd[5], kink[{nk}], s, c, gc;
+  casadi_real a = 0, b = 1, last = -1;
+  casadi_int it, i, side = 0, failed = 0;
+  for (it = 0; it < {kink_iter}; ++it) {{
+    c = gb != ga ? b - gb * (b - a) / (gb - ga) : 0.5 * (a + b);
+    if (!(a < c && c < b)) c = 0.5 * (a + b);
+    s = sa + c * (sb - sa);
+    ws[0] = 1 - s; ws[1] = s; ws[2] = s * (1 - s); ws[3] = s * s * (1 - s);
+    tt = tk + s * hk;
+    arg[0] = coef; arg[1] = ws; arg[2] = &tt; arg[3] = pr;
+    res[0] = e; res[1] = abs_tau; res[2] = xd; res[3] = kink;
+    if ({metric}(arg, res, iw, work, 0)) failed = 1;
+    for (i = 0; i < 2; ++i) peak[i] = fmax(peak[i], abs_tau[i]);
+    gc = kink[m];
+    if (gc == 0 || b - a < {kink_tol} || fabs(c - last) < {kink_tol}) break;
+    last = c;
+    if ((gc < 0) == (gb < 0)) {{ b = c; gb = gc; if (side == -1) ga /= 2; side = -1; }}
+    else {{ a = c; ga = gc; if (side == 1) gb /= 2; side = 1; }}
+  }}
+  return failed;
+}}
+
 CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int n_coarse,
     casadi_int n_slots, const casadi_real* acc0, const casadi_real* p,
     const casadi_real* t, const casadi_real* h, const casadi_int* first,
@@ -173,6 +208,10 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
     casadi_real work[{sz_w}], buf[2 * {nx}], *a = buf, *b = buf + {nx}, *swap;
     casadi_real coef[{ncoef}], beyond, e[3], abs_tau[2], xd[5], sq[3], peak[2], left;
     casadi_real settle, prev_err, prev_t, err, wmax[{nwin}], wmin[{nwin}], diff, d;
+    casadi_real kink[{nk}], kprev[{nk}], tprev[2], s, sprev, s0[4] = {{1, 0, 0, 0}};
+    const int envelope = p[r * {np} + {inv}] > 0;  /* a wheel speed limit: find its kinks */
+    int carried = 0;  /* kprev holds this step's start (the last step ended on a sample) */
+    int near;  /* kinks_worth: near the envelope and the peak at either sample */
     casadi_real* xs = (casadi_real*) malloc(sizeof(casadi_real) * 5 * (n_slots + 1));
     const casadi_real* pr = p + r * {np};
     const casadi_real* start = acc0 + r * {nacc};
@@ -194,11 +233,33 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
       res[0] = b; res[1] = coef; res[2] = &beyond;
       if ({step}(arg, res, iw, work, 0)) failed |= 1;
       if (beyond != 0 && t[k] < left) left = t[k];
+      sprev = 0.0;
+      if (envelope && !carried) {{  /* the kink functions at the step's start */
+        arg[0] = coef; arg[1] = s0; arg[2] = t + k; arg[3] = pr;
+        res[0] = e; res[1] = abs_tau; res[2] = xd; res[3] = kprev;
+        if ({metric}(arg, res, iw, work, 0)) failed |= 1;
+        tprev[0] = abs_tau[0]; tprev[1] = abs_tau[1];
+      }}
+      carried = 0;
       for (j = first[k]; j < first[k + 1]; ++j) {{
         arg[0] = coef; arg[1] = w + 4 * j; arg[2] = tg + j; arg[3] = pr;
-        res[0] = e; res[1] = abs_tau; res[2] = xd;
+        res[0] = e; res[1] = abs_tau; res[2] = xd; res[3] = kink;
         if ({metric}(arg, res, iw, work, 0)) failed |= 1;
         for (i = 0; i < 2; ++i) peak[i] = fmax(peak[i], abs_tau[i]);
+        if (envelope) {{
+          s = w[4 * j + 1];  /* the sample's fraction of the step (weight of x1) */
+          near = fmax(fmax(kprev[0], kprev[1]), fmax(kink[0], kink[1])) > -{margin}
+                 && (fmax(tprev[0], abs_tau[0]) >= (1 - {band}) * peak[0]
+                     || fmax(tprev[1], abs_tau[1]) >= (1 - {band}) * peak[1]);
+          for (m = 0; near && m < {nk}; ++m)
+            if (kprev[m] * kink[m] < 0 && {name}_kink(coef, t[k], h[k], pr, m, sprev, s,
+                                                      kprev[m], kink[m], peak, iw, work))
+              failed |= 1;
+          for (m = 0; m < {nk}; ++m) kprev[m] = kink[m];
+          tprev[0] = abs_tau[0]; tprev[1] = abs_tau[1];
+          sprev = s;
+          carried = s == 1.0;
+        }}
         err = sqrt(e[0] * e[0] + e[1] * e[1]);
         if (!(err <= band[0])) settle = INFINITY;
         else if (!(prev_err <= band[0]))
@@ -249,8 +310,9 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
 """
 
 
-def driver_source(step: ca.Function, metric: ca.Function, name: str) -> str:
-    """The C of the batch driver ``name`` (``_DRIVER``) calling the two compiled functions."""
+def driver_source(step: ca.Function, metric: ca.Function, name: str, inv: int) -> str:
+    """The C of the batch driver ``name`` (``_DRIVER``) calling the two compiled functions;
+    ``inv``: the row of P holding 1 / wheel_speed_max."""
     return _DRIVER.format(
         name=name,
         step=step.name(),
@@ -261,6 +323,12 @@ def driver_source(step: ca.Function, metric: ca.Function, name: str) -> str:
         ncoef=4 * N_X,
         nwin=_NWIN,
         np=step.size1_in(3),
+        nk=N_KINKS,
+        inv=inv,
+        margin=repr(KINK_MARGIN),
+        band=repr(KINK_BAND),
+        kink_iter=KINK_ITER,
+        kink_tol=repr(KINK_TOL),
         **work_sizes(step, metric),
     )
 
@@ -304,8 +372,21 @@ class _Driver:
 class _VMDriver:
     """The driver's work on CasADi's VM (no compiler; same answers, slower), step by step."""
 
-    def __init__(self, step: ca.Function, metric: ca.Function):
-        self.step, self.metric = step, metric
+    def __init__(self, step: ca.Function, metric: ca.Function, inv: int):
+        self.step, self.metric, self.inv = step, metric, inv
+
+    def _at(self, coef, w, t, p) -> list[np.ndarray]:
+        return [np.array(v).ravel() for v in self.metric(coef, w, t, p)]
+
+    def _kink(self, coef, tk, hk, p, m, sa, sb, ga, gb):
+        """``_kink`` of the C driver: the peak at kink m between fractions sa and sb."""
+
+        def at(c):
+            s = sa + c * (sb - sa)
+            _, abs_tau, _, kink = self._at(coef, ros.dense_weights([s])[0], tk + s * hk, p)
+            return abs_tau, kink
+
+        return illinois(at, m, ga, gb)
 
     def _fine(self, a: np.ndarray, p: np.ndarray, fine, band: float):
         t, h, first, w, tg, slot, win = fine
@@ -313,13 +394,25 @@ class _VMDriver:
         settle, prev_err, prev_t = a[N_X + 6], a[N_X + 7], 0.0
         wmax, wmin = a[N_X + 8 : N_X + 8 + _NWIN].copy(), a[N_X + 8 + _NWIN :].copy()
         xs = np.zeros((int(slot.max(initial=-1)) + 1, 5))
+        envelope, carried, kprev, tprev = p[self.inv] > 0, False, None, None
         for k in range(t.size):
             x1, coef, beyond = self.step(x, t[k], h[k], p)
             if float(beyond) != 0 and t[k] < left:
                 left = t[k]
+            sprev = 0.0
+            if envelope and not carried:
+                _, tprev, _, kprev = self._at(coef, [1.0, 0.0, 0.0, 0.0], t[k], p)
+            carried = False
             for j in range(first[k], first[k + 1]):
-                e, abs_tau, xd = (np.array(v).ravel() for v in self.metric(coef, w[j], tg[j], p))
+                e, abs_tau, xd, kink = self._at(coef, w[j], tg[j], p)
                 peak = np.fmax(peak, abs_tau)
+                if envelope:
+                    s = w[j][1]
+                    if kinks_worth(kprev, kink, tprev, abs_tau, peak):
+                        for m in np.flatnonzero(kprev * kink < 0):
+                            kp = self._kink(coef, t[k], h[k], p, m, sprev, s, kprev[m], kink[m])
+                            peak = np.fmax(peak, kp)
+                    kprev, tprev, sprev, carried = kink, abs_tau, s, s == 1.0
                 err = math.sqrt(e[0] * e[0] + e[1] * e[1])
                 if not err <= band:
                     settle = math.inf
@@ -362,6 +455,53 @@ class _VMDriver:
 #: steps shorter than len(IN_STEP) output intervals: in a longer step the output times are
 #: the denser samples, so the samples are never further apart than min(dt, h / 4) either way
 IN_STEP = (0.25, 0.5, 0.75, 1.0)
+#: the kinks of the applied torque under a wheel speed limit
+#: (:func:`wmr_sym.loop.closed_loop.envelope_kinks`) between two samples are solved for
+#: (:func:`illinois`, and its copy in ``_DRIVER``) where a wheel is within KINK_MARGIN x
+#: W_max of the envelope, with at most KINK_ITER points each: the peak at the kink itself
+#: (a spike of the envelope's braking, ~25 us wide, falls between samples)
+KINK_MARGIN = 0.05
+KINK_ITER = 30
+KINK_TOL = 1e-7  # of the interval between the samples (1 ns in 10 ms: 1e-4 N m on the spike)
+#: and where |tau| at either sample is within KINK_BAND of the wheel's peak so far (a spike
+#: of the envelope's braking rises from the torque around it; the chattering of a wheel
+#: held at the envelope in steady state, hundreds of kinks, is far below its peak)
+KINK_BAND = 0.1
+
+
+def kinks_worth(k_a: np.ndarray, k_b: np.ndarray, tau_a, tau_b, peak) -> bool:
+    """Whether the kinks between two samples are solved for: a wheel's speed within
+    KINK_MARGIN x W_max of the envelope at either sample (kink functions ``k_a``, ``k_b``;
+    rows 0, 1: |W_j| / W_max - ENVELOPE_START; elsewhere the applied torque is the
+    saturated command, whose kinks do not raise its peak), and a wheel's |tau| at either
+    (``tau_a``, ``tau_b``) within KINK_BAND of its ``peak`` so far."""
+    near = max(k_a[0], k_a[1], k_b[0], k_b[1]) > -KINK_MARGIN
+    high = np.any(np.fmax(tau_a, tau_b) >= (1 - KINK_BAND) * np.asarray(peak))
+    return bool(near and high)
+
+
+def illinois(f, m: int, ga: float, gb: float) -> np.ndarray:
+    """The peak |tau| at the zero of kink function ``m`` between fractions 0 and 1 of a
+    sample interval (values ``ga``, ``gb``; ``f(c) -> (|tau|, kinks)`` at fraction c) and at
+    every point tried: the Illinois variant of regula falsi, to KINK_TOL of the interval or
+    ``KINK_ITER`` points (the kink functions are smooth: it converges superlinearly)."""
+    a, b, side, peak, last = 0.0, 1.0, 0, np.zeros(2), -1.0
+    for _ in range(KINK_ITER):
+        c = b - gb * (b - a) / (gb - ga) if gb != ga else 0.5 * (a + b)
+        c = c if a < c < b else 0.5 * (a + b)
+        tau, kink = f(c)
+        peak = np.fmax(peak, tau)
+        gc = float(kink[m])
+        if gc == 0 or b - a < KINK_TOL or abs(c - last) < KINK_TOL:
+            break
+        last = c
+        if (gc < 0) == (gb < 0):
+            b, gb = c, gc
+            ga, side = (ga / 2 if side == -1 else ga), -1
+        else:
+            a, ga = c, gc
+            gb, side = (gb / 2 if side == 1 else gb), 1
+    return peak
 
 
 def _outputs(grid: np.ndarray, steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -476,6 +616,8 @@ class Batch:
             # the driver's C depends on this module and on the window layout (run.outcome)
             recipe = ros._recipe(loop.flow, loop.outputs, extra=f"batch {this} nwin {_NWIN}")
 
+            inv = loop.offsets()["wheel_speed_inv"].start
+
             def steps() -> list[ca.Function]:
                 return [run_step(loop, names[0]), output_metrics(loop, names[1])]
 
@@ -486,9 +628,9 @@ class Batch:
                     steps,
                     flags,
                     names=names,
-                    patch=lambda source, built: source + driver_source(*built, driver),
+                    patch=lambda source, built: source + driver_source(*built, driver, inv),
                 )
-                return _VMDriver(*fns) if lib is None else _Driver(lib, driver)
+                return _VMDriver(*fns, inv) if lib is None else _Driver(lib, driver)
 
             # idle OpenMP threads sleep instead of spinning: between two calls the main
             # thread runs Python, and on a loaded machine a spinning worker takes its core

@@ -408,7 +408,7 @@ def _lyap_note(est: dict[str, Any]) -> str | None:
     lo, hi = float(np.nanmin(fine[2])), float(np.nanmax(fine[2]))
     c = f"c {'≥' if lv.limited_by == 'box' else '='} {lv.c:.3g}"  # ≥: fills the sampled box
     if lv.c <= lo:
-        return f"{c} < its least value on the map, {lo:.3g}: no cell inside"
+        return f"{c} < min on the map ({lo:.3g}): no cell inside"
     if lv.c >= hi:
         return f"{c}: the whole map inside"
     return None
@@ -798,7 +798,8 @@ def torque_report(
     ax.set_yscale("log")
     ax.set_xlabel("peak wheel torque (N·m)")
     ax.set_ylabel("RMS position error over the run (m)")
-    ax.legend(fontsize=8)
+    # below the axes: inside, it hid the runs and fronts of the lower left
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=2, fontsize=8)
     figures.append(save(fig, out / "torque_gains.png"))
     # summary
     lim_v = float(study.get("limit", 20.0))
@@ -867,6 +868,16 @@ def torque_report(
     return "\n".join(body), figures
 
 
+def spaced_ticks(ticks: list[float], ratio: float = 1.1) -> list[float]:
+    """The ticks (ascending, > 0) to label on a log axis: each at least ``ratio`` times the
+    one labelled before it (the full torque study's 25, 26, 26.5, 27, 28 rad/s overlapped)."""
+    named: list[float] = []
+    for w in ticks:
+        if not named or w >= ratio * named[-1]:
+            named.append(w)
+    return named
+
+
 def torque_wheel(data: Data, study: Study, out: Path) -> tuple[list[str], list[Path]]:
     """Case ``wheel``: final and RMS position error against the wheel speed limit (paper
     gains, Section V's start, under the case's torque limit), the no-limit value of each
@@ -902,11 +913,12 @@ def torque_wheel(data: Data, study: Study, out: Path) -> tuple[list[str], list[P
                 ax.set_title(f"tracking {POINT_LABEL.get(p, p)}", fontsize=9)
                 ax.set_xlabel("wheel speed limit ω_max (rad/s)")
     ticks = sorted(w for w in set(data["wheel_speed_max"][wm].tolist()) if w > 0)
+    named = spaced_ticks(ticks)  # the limits run, labelled where the labels do not overlap
     for ax in axes.flat:
         ax.axvline(need, color="gray", linestyle="--", linewidth=0.9)
         ax.set_xscale("log")
-        ax.set_xticks(ticks, [f"{w:g}" for w in ticks], minor=False, fontsize=7)
-        ax.set_xticks([], minor=True)
+        ax.set_xticks(named, [f"{w:g}" for w in named], minor=False, fontsize=7)
+        ax.set_xticks([w for w in ticks if w not in named], minor=True)
     for ax in axes[0]:  # converged needs every |error| below tol
         ax.axhline(study.tol, color="gray", linestyle=":", linewidth=0.8)
     axes[0, 0].plot(
@@ -1125,6 +1137,7 @@ def mismatch_report(
 ) -> tuple[str, list[Path]]:
     """Final and RMS position error (m) per law, tracked point and plant case."""
     cases = list(dict.fromkeys(data["case"].tolist()))
+    labels = {st.case: st.label for st in study.structures}  # "m_c x {0.25 .. 4}", ...
     points = list(dict.fromkeys(data["point"].tolist()))
     variants = list(dict.fromkeys(data["variant"].tolist()))
     fig, axes = figure(
@@ -1174,8 +1187,9 @@ def mismatch_report(
             if i == 0:  # where the class changes: converged needs every |error| below tol
                 ax.axhline(study.tol, color="gray", linestyle="--", linewidth=0.8,
                            label=f"tol {study.tol:g} m (converged below, φ̃ too)")  # fmt: skip
-            ax.set_xticks(range(len(cases)), cases, rotation=45, ha="right", fontsize=8)
-            ax.set_xlabel("plant (case)")
+            ax.set_xticks(range(len(cases)), [labels.get(c, c) for c in cases], rotation=30,
+                          ha="right", fontsize=7)  # fmt: skip
+            ax.set_xlabel("plant (case: the parameter of Table I scaled in the plant)")
             ax.set_ylabel(ylabel)
             ax.set_title(f"tracking {POINT_LABEL.get(p, p)}", fontsize=9)
     seen: dict[str, Any] = {}  # one legend below the panels (inside, it hid runs)

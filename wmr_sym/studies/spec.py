@@ -80,6 +80,14 @@ class Structure:
     spec: SweepSpec
     wheel_speed_max: float = 0.0  # rad/s, 0 = none
 
+    @property
+    def settle_band(self) -> float:
+        """m: the settle band of this sweep's rows, the batch's and the redone ones alike
+        (its spec's ``settle_band``: the study's, else its ``[sweep]`` table's, else
+        outcome.SETTLE_BAND)."""
+        band = self.spec.settle_band
+        return SETTLE_BAND if band is None else float(band)
+
 
 @dataclass(frozen=True)
 class Study:
@@ -103,8 +111,9 @@ class Study:
 
     @property
     def settle_band(self) -> float:
-        """m: the study's settle band (``settle_band``; default outcome.SETTLE_BAND)."""
-        return float(self.doc.get("settle_band", SETTLE_BAND))
+        """m: the study's settle band (``settle_band``, else its ``[sweep]`` table's, as its
+        structures take it; default outcome.SETTLE_BAND): the laws table's."""
+        return float(self.doc.get("settle_band", self.doc["sweep"].get("settle_band", SETTLE_BAND)))
 
     @property
     def diverged_error(self) -> float:

@@ -164,7 +164,12 @@ CVODES_TOL = 1e-10
 
 
 def confirm_runs(
-    cols: dict[str, np.ndarray], st: Structure, sc: Any, study: Study, seed: int = 0
+    cols: dict[str, np.ndarray],
+    st: Structure,
+    sc: Any,
+    study: Study,
+    seed: int = 0,
+    pool: CasePool | None = None,
 ) -> dict[str, np.ndarray]:
     """The batch's runs, each with its ``rerun`` JSON, and two second opinions from
     :func:`wmr_sym.simulate` (CVODES, adaptive step):
@@ -178,17 +183,30 @@ def confirm_runs(
       ``seed``) is run again at abstol = reltol = ``CVODES_TOL`` and its metrics kept
       beside the batch's, as ``cvodes_*`` columns (NaN elsewhere), for the summary's
       largest disagreements.
+
+    Both kinds run through ``pool`` (a :class:`CasePool`: the study's worker processes,
+    as many as the batch's threads; None: here, one after the other); the rows are the
+    same either way.
     """
     n = len(cols["run"])
     out = {k: (np.array(v, copy=True) if isinstance(v, np.ndarray) else v) for k, v in cols.items()}
     out["batch_outcome"] = np.asarray(cols["outcome"], dtype=object).copy()
     out["checked"] = np.zeros(n, bool)
-    band = study.settle_band
+    band = st.settle_band  # the batch rows' own
     kws = [rerun_kwargs(cols, i, st) for i in range(n)]
     out["rerun"] = np.array([json.dumps(k, sort_keys=True) for k in kws], dtype=object)
     redo = np.flatnonzero(np.asarray(cols["diverged"], bool) | ~np.asarray(cols["accurate"], bool))
-    for i in redo:
-        row = simulate_case(_case_of(kws[i], band, study.tol) | {"dense": "auto"})
+    rest = np.setdiff1d(np.arange(n), redo)
+    pick = np.zeros(0, dtype=int)
+    if rest.size:
+        rng = np.random.default_rng([seed, int(np.asarray(cols["run"])[0])])
+        size = max(1, round(CVODES_SHARE * rest.size))
+        pick = np.sort(rng.choice(rest, size=size, replace=False))
+    tight = {"abstol": CVODES_TOL, "reltol": CVODES_TOL, "integrator": "cvodes"}
+    cases = [_case_of(kws[i], band, study.tol) | {"dense": "auto"} for i in redo]
+    cases += [_case_of(kws[i], band, study.tol, **tight) for i in pick]
+    rows = (pool or CasePool(1)).map(cases)  # one call: the workers share both kinds
+    for i, row in zip(redo, rows[: redo.size], strict=True):
         for k in _ROW_KEYS:
             if k in row:
                 out[k][i] = row[k]
@@ -197,16 +215,43 @@ def confirm_runs(
         out["checked"][i] = True
     for k in _CVODES_KEYS:
         out[f"cvodes_{k}"] = np.full(n, np.nan) if k != "outcome" else np.full(n, "", object)
-    rest = np.setdiff1d(np.arange(n), redo)
-    if rest.size:
-        rng = np.random.default_rng([seed, int(np.asarray(cols["run"])[0])])
-        pick = rng.choice(rest, size=max(1, round(CVODES_SHARE * rest.size)), replace=False)
-        tight = {"abstol": CVODES_TOL, "reltol": CVODES_TOL, "integrator": "cvodes"}
-        for i in np.sort(pick):
-            row = simulate_case(_case_of(kws[i], band, study.tol, **tight))
-            for k in _CVODES_KEYS:
-                out[f"cvodes_{k}"][i] = row[k] if not row["diverged"] or k == "outcome" else np.nan
+    for i, row in zip(pick, rows[redo.size :], strict=True):
+        for k in _CVODES_KEYS:
+            out[f"cvodes_{k}"][i] = row[k] if not row["diverged"] or k == "outcome" else np.nan
     return out
+
+
+class CasePool:
+    """:func:`simulate_case` of many cases in ``workers`` processes (spawned on first use,
+    kept until :meth:`close`, so each builds a structure's loop once per study); with
+    ``workers`` <= 1, or one case, here. Results in the order of the cases."""
+
+    def __init__(self, workers: int):
+        self.workers = max(1, int(workers))
+        self._ex: Any = None
+
+    def map(self, cases: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        if self.workers <= 1 or len(cases) <= 1:
+            return [simulate_case(c) for c in cases]
+        if self._ex is None:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            # spawn: a fork of a process whose OpenMP threads ran (the batch) may hang
+            self._ex = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"))
+        chunk = max(1, len(cases) // (4 * self.workers))  # few round trips, even shares
+        return list(self._ex.map(simulate_case, cases, chunksize=chunk))
+
+    def close(self) -> None:
+        if self._ex is not None:
+            self._ex.shutdown()
+            self._ex = None
+
+    def __enter__(self) -> CasePool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 #: the metrics a CVODES re-run records beside the batch's (cvodes_*)
@@ -275,13 +320,15 @@ def run_study(
         if not quiet:
             print(work.line(f"study {name}"), file=sys.stderr)
         tmp = table_path.with_name(table_path.name + ".tmp")
+        pool = CasePool(_cores())  # the CVODES re-runs: as many processes as batch threads
         writer = None
         n_runs = 0
 
         def sink(i: int, lo: int, table) -> None:
             nonlocal writer, n_runs
             cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}
-            cols = confirm_runs(cols, study.structures[i], plans[i].scenario, study, seed=i)
+            st, sc = study.structures[i], plans[i].scenario
+            cols = confirm_runs(cols, st, sc, study, seed=i, pool=pool)
             t = _arrow(study_columns(cols, study.structures[i], plans[i].scenario, study))
             if writer is None:
                 writer = pq.ParquetWriter(str(tmp), t.schema, compression="zstd")
@@ -289,7 +336,8 @@ def run_study(
             n_runs += t.num_rows
 
         try:
-            run_plans(plans, scheduler, sink, progress=progress, desc=f"study {name}")
+            with pool:  # closed before the NMPC rows, whose solve times want idle cores
+                run_plans(plans, scheduler, sink, progress=progress, desc=f"study {name}")
             extra, nmpc_info = _extra_rows(study)  # runs the batch cannot do (NMPC)
             if extra is not None:
                 t = _arrow(extra)
@@ -298,6 +346,7 @@ def run_study(
                 writer.write_table(t.select(writer.schema.names).cast(writer.schema))
                 n_runs += t.num_rows
         finally:
+            pool.close()  # after a failure too: no worker outlives the study
             if writer is not None:
                 writer.close()
         os.replace(tmp, table_path)
@@ -388,13 +437,14 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
     at 1e4 points (not the NMPC's): the peak torque and the settling time are the continuous
     solution's (a peak of the start-up, within a millisecond, is missed by a 1 ms grid:
     241.0 against 243.96 N m on one gains row), the RMS error is the output grid's as in the
-    batch. ``dense = "auto"``: first on the output grid alone, and finer only when a wheel's
-    peak torque there is below ``tau_max`` (pinned at the limit on both wheels, the peak
-    is the continuous solution's: the applied torque never exceeds it; the settling time
-    then comes from the output grid, interpolated (no wheel speed limit: its envelope's
-    braking may apply more than tau_max): on the 665 rows `roa --small` redid
-    this way it differed from the dense run's by at most 1.5e-4, relative). Runs in a
-    worker process for the NMPC."""
+    batch. Under a wheel speed limit the peak at the envelope's kinks is solved for
+    (:func:`kink_peak`). ``dense = "auto"``: first on the output grid alone, and finer only
+    when a wheel's peak torque there is below ``tau_max`` (pinned at the limit on both
+    wheels, the peak is the continuous solution's: the applied torque exceeds the limit
+    only by the envelope's braking, whose peaks are at its kinks; the settling time then
+    comes from the output grid, interpolated: on the 665 rows `roa --small` redid this
+    way without a wheel limit it differed from the dense run's by at most 1.5e-4,
+    relative). Runs in a worker process for the NMPC."""
     kw = {
         "tau_max": float(case["tau_max"]),
         "wheel_speed_max": float(case.get("wheel_speed_max", 0.0)),
@@ -407,7 +457,7 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
     fine = 1 if case["variant"] == "nmpc" or dense == "auto" else DENSE
     try:
         res, e, peak = _sampled(scenario, case, kw, fine)
-        if dense == "auto" and not _pinned(peak, kw["tau_max"], kw["wheel_speed_max"]):
+        if dense == "auto" and not _pinned(peak, kw["tau_max"]):
             fine = DENSE
             res, e, peak = _sampled(scenario, case, kw, fine)
         grid = slice(None, None, fine)  # the output grid: RMS error and outcome
@@ -457,10 +507,12 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _pinned(peak: np.ndarray, tau_max: float, wheel_speed_max: float) -> bool:
-    """True when both wheels' peak torque is at the torque limit and nothing but the
-    saturation shapes the applied torque (no wheel speed limit): the peak is then exact."""
-    return bool(tau_max > 0 and not wheel_speed_max and np.all(peak >= tau_max))
+def _pinned(peak: np.ndarray, tau_max: float) -> bool:
+    """True when both wheels' peak torque is at (or, by the envelope's braking, above) the
+    torque limit: the peak is then exact on the output grid. The applied torque exceeds
+    the limit only where a wheel speed limit's envelope brakes, and there its peaks lie at
+    the kinks, which :func:`kink_peak` solves for."""
+    return bool(tau_max > 0 and np.all(peak >= tau_max))
 
 
 def _sampled(scenario: Any, case: dict[str, Any], kw: dict[str, Any], fine: int):
@@ -483,7 +535,59 @@ def _sampled(scenario: Any, case: dict[str, Any], kw: dict[str, Any], fine: int)
         head["dt"] = head["t_final"] / 1e4
         early = simulate(scenario, variant=case["variant"], point=case["point"], **head)
         peak = np.fmax(peak, np.max(np.abs(early.tau), axis=0))
+    if kw.get("wheel_speed_max") and case["variant"] != "nmpc":
+        peak = np.fmax(peak, kink_peak(scenario, case["variant"], case["point"], run, res))
     return res, e, peak
+
+
+def kink_peak(scenario: Any, variant: str, point: str, kw: dict[str, Any], res: Any) -> np.ndarray:
+    """The applied torque's peak |tau| per wheel at the kinks of the motors' envelope
+    (:meth:`~wmr_sym.loop.closed_loop.ClosedLoop.kinks`) between the samples of ``res``,
+    a CVODES run of ``simulate(scenario, variant, point, **kw)``: each sign change of a
+    kink function between two samples that may raise the peak (:func:`wmr_sym.run.batch.kinks_worth`) is
+    solved for by :func:`wmr_sym.run.batch.illinois`, every point integrated by CVODES (the run's tolerances) from
+    the sample before it, and |tau| taken at each.
+    A spike of the envelope's braking lasts ~25 us (Section V's start, Kanayama at C_c,
+    20 N m, 50 rad/s: 20.199 N m at t = 3.7437 ms, where 1e4 samples over 0.1 s read
+    20.173); sampled alone, it falls between samples. Zeros when there is no kink."""
+    import casadi as ca
+
+    from wmr_sym.loop.closed_loop import cvodes_options, scenario_loop
+    from wmr_sym.run.batch import illinois, kinks_worth
+    from wmr_sym.run.sim import prepare
+
+    sc = prepare(scenario, variant, point, dict(kw))
+    loop, ref = scenario_loop(sc)
+    _, P = loop.pack(sc, ref)
+    X = np.column_stack([res.q, res.V, res.q_r])
+    loop.kinks(0.0, X[0], P)  # built once per loop; then mapped over the samples
+    K = np.array(loop.cache["kinks"].map(X.shape[0])(res.t[None, :], X.T, P))
+    i_change, m_change = np.nonzero((K[:, :-1] * K[:, 1:] < 0).T)
+    peak = np.zeros(2)
+    if i_change.size == 0:
+        return peak
+    key = ("kink_flow", float(sc.sim["abstol"]), float(sc.sim["reltol"]))
+    flow = loop.cache.get(key)
+    if flow is None:  # x(t_a + s h), s in [0, 1], from x(t_a): t_a and h are parameters
+        x, s = ca.SX.sym("x", X.shape[1]), ca.SX.sym("s")
+        p, ta, h = ca.SX.sym("p", loop.n_p), ca.SX.sym("ta"), ca.SX.sym("h")
+        ode = h * loop.rhs(ta + s * h, x, p)
+        dae = {"x": x, "p": ca.vertcat(p, ta, h), "t": s, "ode": ode}
+        opts = cvodes_options(sc.sim["abstol"], sc.sim["reltol"])
+        flow = loop.cache[key] = ca.integrator("kink_flow", "cvodes", dae, 0.0, 1.0, opts)
+
+    def at(i: int, c: float) -> tuple[np.ndarray, np.ndarray]:  # (|tau|, kinks) at t_i + c h
+        ta, h = float(res.t[i]), float(res.t[i + 1] - res.t[i])
+        xm = flow(x0=X[i], p=np.concatenate([P, [ta, c * h]]))["xf"]
+        tau = loop.outputs(t=ta + c * h, x=xm, p=P)["tau"]
+        return np.abs(np.array(tau).ravel()), np.array(loop.kinks(ta + c * h, xm, P)).ravel()
+
+    tau = np.abs(res.tau)
+    sampled = np.max(tau, axis=0)  # the peak the kinks may raise
+    for i, m in zip(i_change, m_change, strict=True):
+        if kinks_worth(K[:, i], K[:, i + 1], tau[i], tau[i + 1], np.fmax(sampled, peak)):
+            peak = np.fmax(peak, illinois(lambda c, i=i: at(i, c), m, K[m, i], K[m, i + 1]))
+    return peak
 
 
 def _solve_times(settings: dict[str, Any]) -> dict[str, float]:
@@ -707,6 +811,7 @@ def write_laws_table(study: Study, out_dir: Path) -> tuple[Path, dict[str, Any]]
 
 __all__ = [
     "LAWS_COLUMNS",
+    "CasePool",
     "StudyRun",
     "confirm_runs",
     "limits",
