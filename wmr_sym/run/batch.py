@@ -211,7 +211,7 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
     casadi_real kink[{nk}], kprev[{nk}], tprev[2], s, sprev, s0[4] = {{1, 0, 0, 0}};
     const int envelope = p[r * {np} + {inv}] > 0;  /* a wheel speed limit: find its kinks */
     int carried = 0;  /* kprev holds this step's start (the last step ended on a sample) */
-    int near;  /* kinks_worth: near the envelope and the peak at either sample */
+    int near;  /* kinks_to_solve: near the envelope and the peak at either sample */
     casadi_real* xs = (casadi_real*) malloc(sizeof(casadi_real) * 5 * (n_slots + 1));
     const casadi_real* pr = p + r * {np};
     const casadi_real* start = acc0 + r * {nacc};
@@ -251,9 +251,10 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
           near = fmax(fmax(kprev[0], kprev[1]), fmax(kink[0], kink[1])) > -{margin}
                  && (fmax(tprev[0], abs_tau[0]) >= (1 - {band}) * peak[0]
                      || fmax(tprev[1], abs_tau[1]) >= (1 - {band}) * peak[1]);
-          for (m = 0; near && m < {nk}; ++m)
-            if (kprev[m] * kink[m] < 0 && {name}_kink(coef, t[k], h[k], pr, m, sprev, s,
-                                                      kprev[m], kink[m], peak, iw, work))
+          for (m = 0; m < {nk}; ++m)  /* kinks_to_solve */
+            if (kprev[m] * kink[m] < 0 && (m < 2 || near)
+                && {name}_kink(coef, t[k], h[k], pr, m, sprev, s, kprev[m], kink[m], peak, iw,
+                               work))
               failed |= 1;
           for (m = 0; m < {nk}; ++m) kprev[m] = kink[m];
           tprev[0] = abs_tau[0]; tprev[1] = abs_tau[1];
@@ -408,10 +409,9 @@ class _VMDriver:
                 peak = np.fmax(peak, abs_tau)
                 if envelope:
                     s = w[j][1]
-                    if kinks_worth(kprev, kink, tprev, abs_tau, peak):
-                        for m in np.flatnonzero(kprev * kink < 0):
-                            kp = self._kink(coef, t[k], h[k], p, m, sprev, s, kprev[m], kink[m])
-                            peak = np.fmax(peak, kp)
+                    for m in kinks_to_solve(kprev, kink, tprev, abs_tau, peak):
+                        kp = self._kink(coef, t[k], h[k], p, m, sprev, s, kprev[m], kink[m])
+                        peak = np.fmax(peak, kp)
                     kprev, tprev, sprev, carried = kink, abs_tau, s, s == 1.0
                 err = math.sqrt(e[0] * e[0] + e[1] * e[1])
                 if not err <= band:
@@ -456,28 +456,32 @@ class _VMDriver:
 #: the denser samples, so the samples are never further apart than min(dt, h / 4) either way
 IN_STEP = (0.25, 0.5, 0.75, 1.0)
 #: the kinks of the applied torque under a wheel speed limit
-#: (:func:`wmr_sym.loop.closed_loop.envelope_kinks`) between two samples are solved for
-#: (:func:`illinois`, and its copy in ``_DRIVER``) where a wheel is within KINK_MARGIN x
-#: W_max of the envelope, with at most KINK_ITER points each: the peak at the kink itself
-#: (a spike of the envelope's braking, ~25 us wide, falls between samples)
-KINK_MARGIN = 0.05
+#: (:func:`wmr_sym.loop.closed_loop.envelope_kinks`) between two samples that
+#: :func:`kinks_to_solve` picks are solved for (:func:`illinois`, and its copy in
+#: ``_DRIVER``), with at most KINK_ITER points each, to KINK_TOL of the samples' interval
+#: (1 ns in 10 ms: 1e-4 N m on a spike): the peak at the kink itself (a spike of the
+#: envelope's braking, ~25 us wide, falls between samples)
 KINK_ITER = 30
-KINK_TOL = 1e-7  # of the interval between the samples (1 ns in 10 ms: 1e-4 N m on the spike)
-#: and where |tau| at either sample is within KINK_BAND of the wheel's peak so far (a spike
-#: of the envelope's braking rises from the torque around it; the chattering of a wheel
-#: held at the envelope in steady state, hundreds of kinks, is far below its peak)
-KINK_BAND = 0.1
+KINK_TOL = 1e-7
+KINK_MARGIN = 0.05  # of W_max (kinks_to_solve)
+KINK_BAND = 0.1  # of the peak so far (kinks_to_solve)
 
 
-def kinks_worth(k_a: np.ndarray, k_b: np.ndarray, tau_a, tau_b, peak) -> bool:
-    """Whether the kinks between two samples are solved for: a wheel's speed within
-    KINK_MARGIN x W_max of the envelope at either sample (kink functions ``k_a``, ``k_b``;
-    rows 0, 1: |W_j| / W_max - ENVELOPE_START; elsewhere the applied torque is the
-    saturated command, whose kinks do not raise its peak), and a wheel's |tau| at either
-    (``tau_a``, ``tau_b``) within KINK_BAND of its ``peak`` so far."""
+def kinks_to_solve(k_a: np.ndarray, k_b: np.ndarray, tau_a, tau_b, peak) -> np.ndarray:
+    """The kink functions to solve for between two samples (values ``k_a``, ``k_b``; |tau|
+    ``tau_a``, ``tau_b``; ``peak``: the peak |tau| so far): those that change sign there,
+    where a wheel enters the envelope (rows 0, 1: |W_j| / W_max - ENVELOPE_START) always:
+    the spikes (20.2 and 23.2 N m under 20 on `roa`'s wheel maps, rising from 3 N m on the
+    second) come at such a kink, when the other wheel is braking in the envelope; the
+    others (the envelope's end, a wheel turning from driving to braking, the command's
+    saturation) only where a wheel's speed is within KINK_MARGIN x W_max of the envelope
+    and a wheel's |tau| within KINK_BAND of its peak at either sample (a wheel held at the
+    envelope in steady state turns from driving to braking hundreds of times, far below
+    its peak)."""
+    change = np.flatnonzero(k_a * k_b < 0)
     near = max(k_a[0], k_a[1], k_b[0], k_b[1]) > -KINK_MARGIN
     high = np.any(np.fmax(tau_a, tau_b) >= (1 - KINK_BAND) * np.asarray(peak))
-    return bool(near and high)
+    return change if near and high else change[change < 2]
 
 
 def illinois(f, m: int, ga: float, gb: float) -> np.ndarray:

@@ -544,7 +544,7 @@ def kink_peak(scenario: Any, variant: str, point: str, kw: dict[str, Any], res: 
     """The applied torque's peak |tau| per wheel at the kinks of the motors' envelope
     (:meth:`~wmr_sym.loop.closed_loop.ClosedLoop.kinks`) between the samples of ``res``,
     a CVODES run of ``simulate(scenario, variant, point, **kw)``: each sign change of a
-    kink function between two samples that may raise the peak (:func:`wmr_sym.run.batch.kinks_worth`) is
+    kink function between two samples that may raise the peak (:func:`wmr_sym.run.batch.kinks_to_solve`) is
     solved for by :func:`wmr_sym.run.batch.illinois`, every point integrated by CVODES (the run's tolerances) from
     the sample before it, and |tau| taken at each.
     A spike of the envelope's braking lasts ~25 us (Section V's start, Kanayama at C_c,
@@ -553,7 +553,7 @@ def kink_peak(scenario: Any, variant: str, point: str, kw: dict[str, Any], res: 
     import casadi as ca
 
     from wmr_sym.loop.closed_loop import cvodes_options, scenario_loop
-    from wmr_sym.run.batch import illinois, kinks_worth
+    from wmr_sym.run.batch import illinois, kinks_to_solve
     from wmr_sym.run.sim import prepare
 
     sc = prepare(scenario, variant, point, dict(kw))
@@ -562,7 +562,7 @@ def kink_peak(scenario: Any, variant: str, point: str, kw: dict[str, Any], res: 
     X = np.column_stack([res.q, res.V, res.q_r])
     loop.kinks(0.0, X[0], P)  # built once per loop; then mapped over the samples
     K = np.array(loop.cache["kinks"].map(X.shape[0])(res.t[None, :], X.T, P))
-    i_change, m_change = np.nonzero((K[:, :-1] * K[:, 1:] < 0).T)
+    i_change = np.flatnonzero(np.any(K[:, :-1] * K[:, 1:] < 0, axis=0))
     peak = np.zeros(2)
     if i_change.size == 0:
         return peak
@@ -584,8 +584,8 @@ def kink_peak(scenario: Any, variant: str, point: str, kw: dict[str, Any], res: 
 
     tau = np.abs(res.tau)
     sampled = np.max(tau, axis=0)  # the peak the kinks may raise
-    for i, m in zip(i_change, m_change, strict=True):
-        if kinks_worth(K[:, i], K[:, i + 1], tau[i], tau[i + 1], np.fmax(sampled, peak)):
+    for i in np.unique(i_change):
+        for m in kinks_to_solve(K[:, i], K[:, i + 1], tau[i], tau[i + 1], np.fmax(sampled, peak)):
             peak = np.fmax(peak, illinois(lambda c, i=i: at(i, c), m, K[m, i], K[m, i + 1]))
     return peak
 
