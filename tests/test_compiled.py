@@ -302,7 +302,8 @@ def test_batch_driver_source_loops_over_runs_with_the_openmp_schedule():
 
     loop, _ = scenario_loop(prepare("paper"))
     inv = loop.offsets()["wheel_speed_inv"].start
-    src = driver_source(run_step(loop, "s_step"), output_metrics(loop, "m_out"), "drv", inv)
+    plain = output_metrics(loop, "m_out", kinks=False)
+    src = driver_source(run_step(loop, "s_step"), plain, output_metrics(loop, "m_k"), "drv", inv)
     assert src.count(f"#pragma omp parallel for {OMP_SCHEDULE}") == 1
     assert "int drv(" in src and "s_step(arg, res, iw, work, 0)" in src
     assert "m_out(arg, res, iw, work, 0)" in src

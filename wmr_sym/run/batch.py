@@ -128,17 +128,20 @@ def run_step(loop, name: str) -> ca.Function:
     return ca.Function(name, [x, t, h, p], outs, ["x", "t", "h", "p"], ["x1", "coef", "beyond"])
 
 
-def output_metrics(loop, name: str) -> ca.Function:
+def output_metrics(loop, name: str, kinks: bool = True) -> ca.Function:
     """``(coef, w, t, p) -> (e, abs_tau, x, kink)`` at one sample time inside a step: the
     dense output ``x`` (weights ``w``, :func:`wmr_sym.integrate.rosenbrock.dense_weights`;
     its [x, y, phi, v, omega]), the tracking error e there (phi~ wrapped), |tau| and the
     functions whose zeros are the applied torque's kinks under a wheel speed limit
-    (:meth:`wmr_sym.loop.closed_loop.ClosedLoop.kinks`; all 1 without one)."""
+    (:meth:`wmr_sym.loop.closed_loop.ClosedLoop.kinks`; all 1 without one, and always
+    with ``kinks=False``: the driver's function for runs without a wheel speed limit,
+    which then costs no more than before the kinks were searched)."""
     coef, w = ca.SX.sym("coef", 4 * N_X), ca.SX.sym("w", 4)
     t, p = ca.SX.sym("t"), ca.SX.sym("p", loop.n_p)
     x = ros.dense_state(w, coef, N_X)
     e, tau = _e_tau(loop, t, x, p, _wrap_floor)
-    outs = ca.vertcat(e, ca.fabs(tau), x[:5], loop.kinks(t, x, p))
+    kink = loop.kinks(t, x, p) if kinks else ca.SX.ones(N_KINKS)
+    outs = ca.vertcat(e, ca.fabs(tau), x[:5], kink)
     outs = ca.vertsplit(ca.cse(outs), [0, 3, 5, 10, 10 + N_KINKS])
     names = ["e", "abs_tau", "x", "kink"]
     f = ca.Function(name, [coef, w, t, p], outs, ["coef", "w", "t", "p"], names)
@@ -181,7 +184,7 @@ static int {name}_kink(const casadi_real* coef, casadi_real tk, casadi_real hk,
     tt = tk + s * hk;
     arg[0] = coef; arg[1] = ws; arg[2] = &tt; arg[3] = pr;
     res[0] = e; res[1] = abs_tau; res[2] = xd; res[3] = kink;
-    if ({metric}(arg, res, iw, work, 0)) failed = 1;
+    if ({metric_k}(arg, res, iw, work, 0)) failed = 1;
     for (i = 0; i < 2; ++i) peak[i] = fmax(peak[i], abs_tau[i]);
     gc = kink[m];
     if (gc == 0 || b - a < {kink_tol} || fabs(c - last) < {kink_tol}) break;
@@ -237,14 +240,15 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
       if (envelope && !carried) {{  /* the kink functions at the step's start */
         arg[0] = coef; arg[1] = s0; arg[2] = t + k; arg[3] = pr;
         res[0] = e; res[1] = abs_tau; res[2] = xd; res[3] = kprev;
-        if ({metric}(arg, res, iw, work, 0)) failed |= 1;
+        if ({metric_k}(arg, res, iw, work, 0)) failed |= 1;
         tprev[0] = abs_tau[0]; tprev[1] = abs_tau[1];
       }}
       carried = 0;
       for (j = first[k]; j < first[k + 1]; ++j) {{
         arg[0] = coef; arg[1] = w + 4 * j; arg[2] = tg + j; arg[3] = pr;
         res[0] = e; res[1] = abs_tau; res[2] = xd; res[3] = kink;
-        if ({metric}(arg, res, iw, work, 0)) failed |= 1;
+        if ((envelope ? {metric_k}(arg, res, iw, work, 0) : {metric}(arg, res, iw, work, 0)))
+          failed |= 1;
         for (i = 0; i < 2; ++i) peak[i] = fmax(peak[i], abs_tau[i]);
         if (envelope) {{
           s = w[4 * j + 1];  /* the sample's fraction of the step (weight of x1) */
@@ -311,13 +315,17 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
 """
 
 
-def driver_source(step: ca.Function, metric: ca.Function, name: str, inv: int) -> str:
-    """The C of the batch driver ``name`` (``_DRIVER``) calling the two compiled functions;
-    ``inv``: the row of P holding 1 / wheel_speed_max."""
+def driver_source(
+    step: ca.Function, metric: ca.Function, metric_k: ca.Function, name: str, inv: int
+) -> str:
+    """The C of the batch driver ``name`` (``_DRIVER``) calling the compiled step and
+    :func:`output_metrics` without the kinks (``metric``, for runs without a wheel speed
+    limit) and with them (``metric_k``); ``inv``: the row of P holding 1 / wheel_speed_max."""
     return _DRIVER.format(
         name=name,
         step=step.name(),
         metric=metric.name(),
+        metric_k=metric_k.name(),
         schedule=OMP_SCHEDULE,
         nacc=_NACC,
         nx=N_X,
@@ -330,7 +338,7 @@ def driver_source(step: ca.Function, metric: ca.Function, name: str, inv: int) -
         band=repr(KINK_BAND),
         kink_iter=KINK_ITER,
         kink_tol=repr(KINK_TOL),
-        **work_sizes(step, metric),
+        **work_sizes(step, metric, metric_k),
     )
 
 
@@ -373,11 +381,12 @@ class _Driver:
 class _VMDriver:
     """The driver's work on CasADi's VM (no compiler; same answers, slower), step by step."""
 
-    def __init__(self, step: ca.Function, metric: ca.Function, inv: int):
-        self.step, self.metric, self.inv = step, metric, inv
+    def __init__(self, step: ca.Function, metric: ca.Function, metric_k: ca.Function, inv: int):
+        self.step, self.metric, self.metric_k, self.inv = step, metric, metric_k, inv
 
-    def _at(self, coef, w, t, p) -> list[np.ndarray]:
-        return [np.array(v).ravel() for v in self.metric(coef, w, t, p)]
+    def _at(self, coef, w, t, p, kinks: bool = True) -> list[np.ndarray]:
+        f = self.metric_k if kinks else self.metric
+        return [np.array(v).ravel() for v in f(coef, w, t, p)]
 
     def _kink(self, coef, tk, hk, p, m, sa, sb, ga, gb):
         """``_kink`` of the C driver: the peak at kink m between fractions sa and sb."""
@@ -405,7 +414,7 @@ class _VMDriver:
                 _, tprev, _, kprev = self._at(coef, [1.0, 0.0, 0.0, 0.0], t[k], p)
             carried = False
             for j in range(first[k], first[k + 1]):
-                e, abs_tau, xd, kink = self._at(coef, w[j], tg[j], p)
+                e, abs_tau, xd, kink = self._at(coef, w[j], tg[j], p, envelope)
                 peak = np.fmax(peak, abs_tau)
                 if envelope:
                     s = w[j][1]
@@ -614,7 +623,7 @@ class Batch:
 
             loop = self.loop
             tag = f"{loop.variant}_{loop.point}_{loop.ref_key[0]}"
-            names = [f"batch_step_{tag}", f"batch_metrics_{tag}"]
+            names = [f"batch_step_{tag}", f"batch_metrics_{tag}", f"batch_metrics_k_{tag}"]
             driver = f"batch_run_{tag}"
             this = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()  # this module's code
             # the driver's C depends on this module and on the window layout (run.outcome)
@@ -623,7 +632,8 @@ class Batch:
             inv = loop.offsets()["wheel_speed_inv"].start
 
             def steps() -> list[ca.Function]:
-                return [run_step(loop, names[0]), output_metrics(loop, names[1])]
+                return [run_step(loop, names[0]), output_metrics(loop, names[1], kinks=False),
+                        output_metrics(loop, names[2])]  # fmt: skip
 
             def build(flags):
                 fns, lib = build_library(
