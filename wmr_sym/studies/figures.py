@@ -918,7 +918,8 @@ def torque_wheel(data: Data, study: Study, out: Path) -> tuple[list[str], list[P
         ax.axvline(need, color="gray", linestyle="--", linewidth=0.9)
         ax.set_xscale("log")
         ax.set_xticks(named, [f"{w:g}" for w in named], minor=False, fontsize=7)
-        ax.set_xticks([w for w in ticks if w not in named], minor=True)
+        rest = [w for w in ticks if w not in named]
+        ax.set_xticks(rest, [""] * len(rest), minor=True)  # marks without labels
     for ax in axes[0]:  # converged needs every |error| below tol
         ax.axhline(study.tol, color="gray", linestyle=":", linewidth=0.8)
     axes[0, 0].plot(

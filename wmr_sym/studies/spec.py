@@ -39,7 +39,8 @@ STUDY_KEYS = {
     "limit": "N m: the torque limit of the laws x criteria table and of the NMPC rows",
     "wheel_limit": "rad/s: the wheel speed limit (sim.wheel_speed_max) of the laws x criteria "
     "table and of the NMPC rows (0 = none)",
-    "settle_band": "m: settled once the position error stays below it",
+    "settle_band": "m: settled once the position error stays below it (every row: the batch's, "
+    "the CVODES-redone ones, the laws table; default: the [sweep] table's, else 0.01)",
     "only": "the cases to run (default: all)",
     "map_x": "roa: the column of a case's maps' horizontal axis (default phi_err0_deg; "
     "e0_along, e0_lateral, v0, omega0)",
