@@ -9,6 +9,7 @@ every number it prints from the table ``data``. Matplotlib's Agg canvas, no disp
 from __future__ import annotations
 
 import math
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -364,7 +365,8 @@ def roa_outcome_map(
                 continue
             note = _lyap_note(est[fname])
             if note is not None:  # nothing to draw on this slice: said on the panel
-                notes.append(f"{LYAP_SHORT[fname]}: {note}")
+                line = f"{LYAP_SHORT[fname]}: {note}"  # wrapped to the panel's width
+                notes.append("\n  ".join(textwrap.wrap(line, 58, break_on_hyphens=False)))
                 continue
             fx, fy, fz = est[fname]["fine"]
             ax.contour(fx, fy, fz, levels=[est[fname]["level"].c], colors=style["color"],
