@@ -39,7 +39,8 @@ STUDY_KEYS = {
     "limit": "N m: the torque limit of the laws x criteria table and of the NMPC rows",
     "wheel_limit": "rad/s: the wheel speed limit (sim.wheel_speed_max) of the laws x criteria "
     "table and of the NMPC rows (0 = none)",
-    "settle_band": "m: settled once the position error stays below it",
+    "settle_band": "m: settled once the position error stays below it (every row: the batch's, "
+    "the CVODES-redone ones, the laws table; default: the [sweep] table's, else 0.01)",
     "only": "the cases to run (default: all)",
     "map_x": "roa: the column of a case's maps' horizontal axis (default phi_err0_deg; "
     "e0_along, e0_lateral, v0, omega0)",
@@ -80,6 +81,14 @@ class Structure:
     spec: SweepSpec
     wheel_speed_max: float = 0.0  # rad/s, 0 = none
 
+    @property
+    def settle_band(self) -> float:
+        """m: the settle band of this sweep's rows, the batch's and the redone ones alike
+        (its spec's ``settle_band``: the study's, else its ``[sweep]`` table's, else
+        outcome.SETTLE_BAND)."""
+        band = self.spec.settle_band
+        return SETTLE_BAND if band is None else float(band)
+
 
 @dataclass(frozen=True)
 class Study:
@@ -103,8 +112,9 @@ class Study:
 
     @property
     def settle_band(self) -> float:
-        """m: the study's settle band (``settle_band``; default outcome.SETTLE_BAND)."""
-        return float(self.doc.get("settle_band", SETTLE_BAND))
+        """m: the study's settle band (``settle_band``, else its ``[sweep]`` table's, as its
+        structures take it; default outcome.SETTLE_BAND): the laws table's."""
+        return float(self.doc.get("settle_band", self.doc["sweep"].get("settle_band", SETTLE_BAND)))
 
     @property
     def diverged_error(self) -> float:
