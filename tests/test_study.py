@@ -515,3 +515,26 @@ def test_study_on_dask_gives_the_same_table(small_runs, tmp_path, monkeypatch):
     for col in ("error_final", "error_rms", "peak_tau"):
         assert np.array_equal(a[col][ia], b[col][ib])
     assert (a["outcome"][ia] == b["outcome"][ib]).all()
+
+
+_UNGUARDED = """
+from wmr_sym.studies.study import CasePool, _case_of
+
+kw = {"scenario": "paper", "variant": "kanayama", "point": "axle", "tau_max": 0.0,
+      "sim.t_final": 0.2}
+cases = [_case_of(kw, 0.01, 1e-3), _case_of(kw | {"sim.t_final": 0.3}, 0.01, 1e-3)]
+with CasePool(2) as pool:
+    rows = pool.map(cases)
+print("rows", len(rows), rows[0]["diverged"], rows[1]["diverged"])
+"""
+
+
+def test_worker_processes_do_not_rerun_an_unguarded_script(tmp_path, python):
+    """A user's script that runs studies at its top level (no ``if __name__ ==
+    "__main__":``) gets its rows: the spawned workers do not import it again (they would
+    start the pool again and break it)."""
+    script = tmp_path / "my_study.py"
+    script.write_text(_UNGUARDED)
+    proc = python(str(script), timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip() == "rows 2 False False"

@@ -20,6 +20,8 @@ import math
 import os
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -221,6 +223,40 @@ def confirm_runs(
     return out
 
 
+def _spawn_executor(workers: int):
+    """A process pool of ``workers`` spawned processes (a fork of a process whose OpenMP
+    threads ran, as the batch's did, may hang). Start its processes inside
+    :func:`_script_hidden`."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
+
+
+@contextmanager
+def _script_hidden() -> Iterator[None]:
+    """Processes spawned within do not import the caller's ``__main__``.
+
+    A spawned process imports the script that started its parent before it runs anything:
+    a user's script calling :func:`run_study` at its top level, without an
+    ``if __name__ == "__main__":`` guard, would start the study again in every worker, and
+    the pool would break (BrokenProcessPool). The workers run only this module's functions
+    on plain data, so they need nothing from that script: while they start, ``__main__``
+    names neither its file nor its module spec."""
+    main = sys.modules.get("__main__")
+    if main is None:
+        yield
+        return
+    hidden = {k: main.__dict__[k] for k in ("__file__", "__spec__") if k in main.__dict__}
+    main.__dict__.pop("__file__", None)
+    main.__spec__ = None
+    try:
+        yield
+    finally:
+        main.__dict__.pop("__spec__", None)
+        main.__dict__.update(hidden)
+
+
 class CasePool:
     """:func:`simulate_case` of many cases in ``workers`` processes (spawned on first use,
     kept until :meth:`close`, so each builds a structure's loop once per study); with
@@ -234,13 +270,11 @@ class CasePool:
         if self.workers <= 1 or len(cases) <= 1:
             return [simulate_case(c) for c in cases]
         if self._ex is None:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
-
-            # spawn: a fork of a process whose OpenMP threads ran (the batch) may hang
-            self._ex = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"))
+            self._ex = _spawn_executor(self.workers)
         chunk = max(1, len(cases) // (4 * self.workers))  # few round trips, even shares
-        return list(self._ex.map(simulate_case, cases, chunksize=chunk))
+        with _script_hidden():  # the workers start in map's submissions
+            results = self._ex.map(simulate_case, cases, chunksize=chunk)
+        return list(results)
 
     def close(self) -> None:
         if self._ex is not None:
@@ -624,13 +658,10 @@ def simulate_cases(
         return []
     if not processes or (len(cases) <= 1 and workers > 1):
         return [simulate_case(c) for c in cases]
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    with ProcessPoolExecutor(
-        max_workers=max(1, min(int(workers), _cores())), mp_context=mp.get_context("spawn")
-    ) as ex:
-        return list(ex.map(simulate_case, cases))
+    with _spawn_executor(max(1, min(int(workers), _cores()))) as ex:
+        with _script_hidden():
+            results = ex.map(simulate_case, cases)
+        return list(results)
 
 
 def limits(study: Study) -> dict[str, float]:
