@@ -220,20 +220,14 @@ def jacobian_at(f: sp.Matrix, state: Sequence[sp.Symbol], at: Mapping) -> sp.Mat
     in ``tests/test_stability.py``), which :func:`at_point` then takes as before. An entry
     undefined there (0/0) is taken from the whole derivative, as before. Floats stay on the
     whole derivative: their sums are rounded in the order they are added."""
-    key = (tuple(f), tuple(state), tuple(at.items()))
-    J = _JACOBIANS.get(key)
-    if J is None:
-        if len(_JACOBIANS) >= _REMEMBERED:
-            _JACOBIANS.clear()
-        J = _JACOBIANS[key] = _jacobian_at(sp.Matrix(f), list(state), at)
-    return sp.Matrix(J)
+    f = sp.Matrix(f)
+    return sp.Matrix(_jacobian_remembered(f.shape, tuple(f), tuple(state), tuple(at.items())))
 
 
-#: (f, state, point) -> :func:`jacobian_at`, for this process
-_JACOBIANS: dict[tuple, sp.Matrix] = {}
-#: Entries a memo of this module holds at most before it starts afresh (the mutation run
-#: checks thousands of loops in one process).
-_REMEMBERED = 1024
+@lru_cache(maxsize=1024)  # the mutation run checks thousands of loops in one process
+def _jacobian_remembered(shape, entries, state, at) -> sp.ImmutableMatrix:
+    f = sp.Matrix(*shape, entries)
+    return sp.ImmutableMatrix(_jacobian_at(f, list(state), dict(at)))
 
 
 def _jacobian_at(f: sp.Matrix, state: list[sp.Symbol], at: Mapping) -> sp.Matrix:
@@ -243,7 +237,7 @@ def _jacobian_at(f: sp.Matrix, state: list[sp.Symbol], at: Mapping) -> sp.Matrix
 
     def entry(fi: sp.Expr, xj: sp.Symbol) -> sp.Expr:
         on_axis = fi.xreplace({xk: sp.S.Zero for xk in state if xk != xj})
-        val = simplified(substituted(sp.diff(on_axis, xj), at))
+        val = simplified_value(substituted(sp.diff(on_axis, xj), at))
         if val.has(sp.nan, sp.zoo):
             return at_point(sp.diff(fi, xj), at)
         return val
@@ -326,7 +320,7 @@ def substituted(expr: sp.Basic, at: Mapping) -> sp.Basic:
     return expr
 
 
-def simplified(expr: sp.Expr) -> sp.Expr:
+def simplified_value(expr: sp.Expr) -> sp.Expr:
     """``simplify(expr)`` (:func:`derive.trigpoly.simplify_once`), with an identically zero
     rational function (symbols, rationals, + - * / and integer powers) answered 0 at once by
     the polynomial arithmetic of :func:`derive.trigpoly.zero_by_trig_polynomials`: that is
@@ -339,7 +333,7 @@ def simplified(expr: sp.Expr) -> sp.Expr:
 
 def _value_at(expr: sp.Expr, at: Mapping) -> sp.Expr:
     """expr at ``at``; a limit in each symbol in turn where plain substitution is undefined."""
-    val = simplified(substituted(expr, at))
+    val = simplified_value(substituted(expr, at))
     if not val.has(sp.nan, sp.zoo):
         return val
     val = expr
@@ -505,7 +499,7 @@ def equilibrium_residual(
 
 def origin_residual(closed_loop: sp.Matrix, state: sp.Matrix) -> sp.Matrix:
     """f(0): nonzero entries mean the origin of the error is not an equilibrium."""
-    return substituted(closed_loop, {xi: 0 for xi in state}).applyfunc(simplified)
+    return substituted(closed_loop, {xi: 0 for xi in state}).applyfunc(simplified_value)
 
 
 # --------------------------------------------------------------------------------------
@@ -581,20 +575,14 @@ def provably_positive(expr: sp.Expr, domains: Mapping | None = None) -> bool:
     positive (e.g. v_r) and every sqrt(.) read as a positive quantity (the strict existence
     condition of the equilibrium, e.g. cos(phi~*) = sqrt(1 - sin^2) > 0). Remembered per
     process (the claims about one loop ask it of the same Hurwitz conditions)."""
-    key = (expr, None if domains is None else tuple(sorted(domains.items(), key=str)))
-    out = _POSITIVE.get(key)
-    if out is None:
-        if len(_POSITIVE) >= _REMEMBERED:
-            _POSITIVE.clear()
-        out = _POSITIVE[key] = _provably_positive(expr, domains)
-    return out
+    return _provably_positive(
+        expr, None if domains is None else tuple(sorted(domains.items(), key=str))
+    )
 
 
-#: (expression, domains) -> :func:`provably_positive`, for this process
-_POSITIVE: dict[tuple, bool] = {}
-
-
-def _provably_positive(expr: sp.Expr, domains: Mapping | None) -> bool:
+@lru_cache(maxsize=1024)
+def _provably_positive(expr: sp.Expr, domain_items: tuple | None) -> bool:
+    domains = None if domain_items is None else dict(domain_items)
     expr = factor_once(expr)
     if expr.is_positive:
         return True

@@ -20,6 +20,7 @@ is the claim's ``detail``.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from functools import lru_cache
 
 import numpy as np
 import sympy as sp
@@ -110,25 +111,17 @@ def _field(loop: Loop) -> tuple[sp.Matrix, sp.Matrix, sp.Expr | None, bool]:
     coupled = loop.dynamic is not None
     rates = (*loop.edot, *loop.zdot_loop) if coupled else tuple(loop.edot)
     W = loop.W if loop.W is None or not coupled else loop.W + loop.Vz
-    key = (rates, W, coupled)
-    if key not in _FIELDS:
-        if len(_FIELDS) >= 256:  # the mutation run checks thousands of loops in one process
-            _FIELDS.clear()
-        _FIELDS[key] = _smoothed_field(rates, W, coupled)
-    f, W_smooth = _FIELDS[key]
+    f, W_smooth = _smoothed_field(rates, W, coupled)
     state = sp.Matrix([*s.e, *s.z]) if coupled else s.e
     return sp.Matrix(f), state, W_smooth, coupled
 
 
-#: (rates, W, coupled) -> the smoothed loop and W of :func:`_field`, for this process
-_FIELDS: dict[tuple, tuple[sp.Matrix, sp.Expr | None]] = {}
-
-
-def _smoothed_field(rates, W, coupled: bool) -> tuple[sp.Matrix, sp.Expr | None]:
+@lru_cache(maxsize=256)  # the mutation run checks thousands of loops in one process
+def _smoothed_field(rates, W, coupled: bool) -> tuple[sp.ImmutableMatrix, sp.Expr | None]:
     f = removable(substituted(sp.Matrix(rates), CONSTANT_REFERENCE)).applyfunc(sp.expand)
     if W is not None and coupled:
         W = sp.expand(W)
-    return f, None if W is None else removable(W)
+    return sp.ImmutableMatrix(f), None if W is None else removable(W)
 
 
 def stability_claim(

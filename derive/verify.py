@@ -59,9 +59,7 @@ def report(
 
     files = claim_files(paths, with_paper)
     if not progress:
-        model, ctrl = derived()
-
-        return check_files(model, ctrl, files, seed, claim_timeout, None, jobs)
+        return check_files(*derived(), files, seed, claim_timeout, None, jobs)
     from tqdm import tqdm
 
     total = sum(len(cf.claims) for cf in files)

@@ -353,4 +353,4 @@ def test_jacobian_at_the_origin_is_the_whole_derivative_there(kanayama):
         assert st.jacobian_at(f, state, origin) == whole
         assert st.jacobian_at(f, state, origin) is not st.jacobian_at(f, state, origin)
     assert st.jacobian_at(toy, [x, y], dict.fromkeys([x, y], 0))[0, 0] == 0  # a limit, 0
-    assert st.simplified(a * x / (a + b) + b * x / (a + b) - x) == 0
+    assert st.simplified_value(a * x / (a + b) + b * x / (a + b) - x) == 0
