@@ -363,7 +363,7 @@ def run_study(
             cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}
             st, sc = study.structures[i], plans[i].scenario
             cols = confirm_runs(cols, st, sc, study, seed=i, pool=pool)
-            t = _arrow(study_columns(cols, study.structures[i], plans[i].scenario, study))
+            t = _arrow(study_columns(cols, st, sc, study))
             if writer is None:
                 writer = pq.ParquetWriter(str(tmp), t.schema, compression="zstd")
             writer.write_table(t.cast(writer.schema))
@@ -380,7 +380,6 @@ def run_study(
                 writer.write_table(t.select(writer.schema.names).cast(writer.schema))
                 n_runs += t.num_rows
         finally:
-            pool.close()  # after a failure too: no worker outlives the study
             if writer is not None:
                 writer.close()
         os.replace(tmp, table_path)
