@@ -41,6 +41,8 @@ from derive.trigpoly import (
 STATUSES = ("holds", "corrected", "conditional", "fails", "undecided")
 NUMERIC_POINTS = 24
 REL_TOL = 1e-9
+#: the numeric zero test's bound as notes state it (:func:`zero_opinion`)
+_TOL_TEXT = f"{REL_TOL:.0e}".replace("e-0", "e-") + " (1 + |P| + |D|)"
 
 
 # --------------------------------------------------------------------------------------
@@ -552,7 +554,20 @@ def _shape_claim(printed, raw, derived, text) -> Claim:
 
 
 def _agree_note(op: Opinion) -> str:
-    return f"symbolic residual 0; numeric max residual {op.max_residual:.1e} at {NUMERIC_POINTS} seeded points"
+    # the residual's size at the points is rounding noise of this machine's arithmetic (its
+    # digits change with the CPU's SIMD level): the note states the bound it was held to
+    return (
+        f"symbolic residual 0; numeric residual within {_TOL_TEXT} at {NUMERIC_POINTS} "
+        "seeded points"
+    )
+
+
+def _residual_text(op: Opinion) -> str:
+    """The numeric residual as a note states it: the bound when it is numerically zero
+    (its digits are this machine's rounding noise), else its size to two digits."""
+    if op.numeric:
+        return f"numeric residual within {_TOL_TEXT} at {NUMERIC_POINTS} points"
+    return f"max residual {op.max_residual:.1e}"
 
 
 def _undecided(printed, text, op: Opinion, prefix: str = "") -> Claim:
@@ -566,7 +581,7 @@ def _undecided(printed, text, op: Opinion, prefix: str = "") -> Claim:
         printed.statement,
         text,
         "undecided",
-        note=f"{prefix}{why} (max residual {op.max_residual:.1e})",
+        note=f"{prefix}{why} ({_residual_text(op)})",
     )
 
 

@@ -25,8 +25,16 @@ ROBOTS = "robots"  # built-in robots other than the paper's: generated/robots/NA
 def claims_text(claims: list) -> str:
     """generated/claims.json: the report, as `wmr-sym verify --json` prints it."""
     from derive.export import HEADER
+    from derive.precise import DATA_DIGITS
 
-    doc = {"header": HEADER, "seed": SEED, "claims": [c.as_dict() for c in claims]}
+    # data_digits: each number of a claim's ``data`` is computed at derive.precise's working
+    # precision and written to this many significant digits, the same on every machine
+    doc = {
+        "header": HEADER,
+        "seed": SEED,
+        "data_digits": DATA_DIGITS,
+        "claims": [c.as_dict() for c in claims],
+    }
     return json.dumps(doc, indent=2) + "\n"
 
 

@@ -25,6 +25,7 @@ from functools import lru_cache
 import numpy as np
 import sympy as sp
 
+from derive import precise
 from derive import symbols as s
 from derive.centre import CentreVerdict, centre_manifold
 from derive.claimfile import ClaimEntry
@@ -159,27 +160,27 @@ def stability_claim(
 
 
 # ---------------------------------------------------------------- at named values
-def _eigen_text(ev: np.ndarray) -> str:
-    k = int(np.argmax(ev.real))
-    re, im = float(ev[k].real), abs(float(ev[k].imag))
+def _eigen_text(ev: Sequence) -> str:
+    """The slowest eigenvalue (of :func:`derive.precise.eigenvalues`), as 're ± im i'."""
+    top = precise.slowest(ev)
+    re, im = float(top.real), abs(float(top.imag))
     return f"{re:.3g} ± {im:.3g}i" if im > 1e-9 else f"{re:.3g}"
 
 
-def _jacobian_at(f: sp.Matrix, state: sp.Matrix, x: Sequence[float]) -> np.ndarray:
-    """The numeric Jacobian of a loop with numeric parameters at the state x."""
-    J = jacobian_at(f, state, dict(zip(state, [sp.Float(v) for v in x], strict=True)))
-    return np.array(J.evalf(), dtype=complex).real
+def _jacobian_at(f: sp.Matrix, state: sp.Matrix, x: Sequence) -> sp.Matrix:
+    """The Jacobian of a loop with numeric parameters at the state x (numbers of
+    :mod:`derive.precise`, or exact), as a numeric SymPy matrix at the working precision."""
+    at = {xi: sp.Float(str(v), precise.WORKING_DIGITS) for xi, v in zip(state, x, strict=True)}
+    return jacobian_at(f, state, at).evalf(precise.WORKING_DIGITS)
 
 
-def _continuum(f: sp.Matrix, state: sp.Matrix, J: np.ndarray) -> list[float] | None:
+def _continuum(f: sp.Matrix, state: sp.Matrix, J: sp.Matrix) -> list[float] | None:
     """A direction n of the kernel of J(0) along which f = 0 has solutions x with n.x = t for
     t = 0.05 and 0.2 (a curve of equilibria through 0: no asymptotic stability), or None."""
     from scipy.optimize import least_squares
 
-    u, sv, vt = np.linalg.svd(J)
-    kernel = vt[sv < 1e-9 * max(1.0, sv.max())] if len(sv) else vt
     fn = lambdified([list(state)], list(f))
-    for n in kernel:
+    for n in map(np.array, precise.kernel(J)):
         basis = np.linalg.svd(n.reshape(1, -1))[2][1:]  # the complement of n
         ok = True
         for t in (0.05, 0.2):
@@ -195,15 +196,26 @@ def _continuum(f: sp.Matrix, state: sp.Matrix, J: np.ndarray) -> list[float] | N
     return None
 
 
+def _precise_equilibrium(fv: sp.Matrix, state: sp.Matrix) -> list | None:
+    """The loop's equilibrium nearest e = 0 at numeric parameters: exactly 0 when f(0)
+    vanishes there, else scipy's root from 0 polished at :mod:`derive.precise`'s working
+    precision (the same digits on every machine); None when neither finds one."""
+    origin = dict(zip(state, [0] * len(state), strict=True))
+    r0 = [sp.N(r, precise.WORKING_DIGITS) for r in at_point(fv, origin)]
+    if all(r == 0 or abs(r) < 1e-25 for r in r0):
+        return [0] * len(state)
+    guess = numeric_equilibrium(fv, state, at={})
+    return None if guess is None else precise.root(fv, list(state), guess)
+
+
 def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Claim:
     """The verdict at numbers: e* there, the eigenvalues of J(e*), and on the imaginary axis
     a curve of equilibria (not asymptotic) or LaSalle with W."""
     fv = substituted(f, at).applyfunc(sp.expand)
     data: dict[str, float] = {}
     where = "at the values (" + "; ".join(notes or ["as given"]) + ")"
-    zero = [0.0] * len(state)
-    r0 = np.array(at_point(fv, dict(zip(state, zero, strict=True))).evalf(), dtype=float)
-    star = np.array(zero) if np.abs(r0).max() < 1e-12 else numeric_equilibrium(fv, state, at={})
+    zero = [0] * len(state)
+    star = _precise_equilibrium(fv, state)
     parts: list[str] = []
     if star is None:
         return _claim(
@@ -215,36 +227,36 @@ def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Clai
             [*parts, f"{where} e = 0 is no equilibrium and none was found near it"],
             cex=_named(at),
         )
-    ev = np.linalg.eigvals(_jacobian_at(fv, state, star))
-    data[f"{name}_slowest_mode"] = float(ev.real.max())
+    ev = precise.eigenvalues(_jacobian_at(fv, state, star))
+    top = float(precise.slowest(ev).real)
+    data[f"{name}_slowest_mode"] = precise.rounded(precise.slowest(ev).real)
     if s.d in at and at[s.d] != 0:
         f0 = substituted(f, {**at, s.d: 0})
-        data[f"{name}_slowest_mode_d0"] = float(
-            np.linalg.eigvals(_jacobian_at(f0, state, zero)).real.max()
-        )
-    if np.abs(star).max() > 1e-9:
+        ev0 = precise.eigenvalues(_jacobian_at(f0, state, zero))
+        data[f"{name}_slowest_mode_d0"] = precise.rounded(precise.slowest(ev0).real)
+    if max(abs(v) for v in star) > 1e-9:
         for x, v in zip(state, star, strict=True):
             if abs(v) > 1e-12:
-                data[f"{name}_{x.name}_star"] = float(v)
+                data[f"{name}_{x.name}_star"] = precise.rounded(v)
         how = (
-            f"exponentially stable there, {_mode(float(ev.real.max()))}"
-            if ev.real.max() < -1e-9
+            f"exponentially stable there, {_mode(top)}"
+            if top < -1e-9
             else f"unstable there (lambda = {_eigen_text(ev)})"
-            if ev.real.max() > 1e-9
+            if top > 1e-9
             else "eigenvalues on the imaginary axis there"
         )
         parts.append(
             f"{where} e = 0 is not an equilibrium: the loop's equilibrium is {fmt(state)} = "
             + "["
-            + ", ".join(f"{v:.4g}" if abs(v) > 1e-12 else "0" for v in star)
+            + ", ".join(f"{float(v):.4g}" if abs(v) > 1e-12 else "0" for v in star)
             + "]^T, "
             + how
         )
         return _claim(entry, f, state, "fails", "", parts + lyap, cex=_named(at), data=data)
-    if ev.real.max() < -1e-9:
-        parts.append(f"{where} exponentially stable: {_mode(float(ev.real.max()))}")
+    if top < -1e-9:
+        parts.append(f"{where} exponentially stable: {_mode(top)}")
         return _claim(entry, f, state, "holds", "", parts + lyap, data=data)
-    if ev.real.max() > 1e-9:
+    if top > 1e-9:
         parts.append(f"{where} unstable: lambda = {_eigen_text(ev)}")
         return _claim(entry, f, state, "fails", "", parts + lyap, cex=_named(at), data=data)
     J0 = _jacobian_at(fv, state, zero)
@@ -268,7 +280,7 @@ def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Clai
         tried = f"LaSalle: {res['reason']}"
     else:
         tried = "no W for LaSalle"
-    cm = _centre(fv, state, zero)
+    cm = _centre(fv, state, [0.0] * len(state))
     if cm.status == "asymptotic":
         parts.append(f"{where} asymptotically, not exponentially, stable: {cm.reason}")
         return _claim(entry, f, state, "holds", "", parts + lyap, data=data)
@@ -644,11 +656,12 @@ def _no_equilibrium_claim(entry, f, state, off, values, done, seed) -> Claim:
         pts = admissible_points(list(f), seed, entry.id + ".e_star", 1, exclude=list(state))
         at = {t: float(v[0]) for t, v in pts.items()}
         where = f"at {_point_text({k.name: v for k, v in at.items()})}"
-    star = numeric_equilibrium(f, state, at)
+    guess = numeric_equilibrium(f, state, at)
+    star = None if guess is None else precise.root(f.subs(at), list(state), guess)
     found = (
         f"the loop's equilibrium near 0 is {fmt(state)} = "
         + "["
-        + ", ".join(f"{x:.4g}" for x in star)
+        + ", ".join(f"{float(x):.4g}" for x in star)
         + "]^T"
         if star is not None
         else "no equilibrium found near 0"
