@@ -163,3 +163,36 @@ def test_notebook_outputs_are_the_same_on_the_most_different_machine():
         timeout=900,
     )
     assert run.returncode == 0, run.stdout[-1000:] + run.stderr[-2000:]
+
+
+_AT_60 = """
+import json
+from derive import precise
+precise.WORKING_DIGITS = 60
+from derive.pipeline import derive_all
+d = derive_all(20240513, jobs=1)
+print(json.dumps({c.id: c.data for c in d.claims if getattr(c, "data", None)}))
+"""
+
+
+@pytest.mark.slow
+def test_written_data_digits_are_guaranteed_by_twice_the_precision(tmp_path):
+    """Every `data` number of claims.json equals, to its DATA_DIGITS digits, the same
+    computation at 60 digits instead of WORKING_DIGITS (run afresh: an empty derive cache)."""
+    import json
+
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path)}
+    run = subprocess.run(
+        [sys.executable, "-c", _AT_60],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    at60 = json.loads(run.stdout.strip().splitlines()[-1])
+    doc = json.loads((GENERATED / "claims.json").read_text())
+    assert doc["data_digits"] == DATA_DIGITS
+    written = {c["id"]: c["data"] for c in doc["claims"] if c.get("data")}
+    assert written and written == at60
