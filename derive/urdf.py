@@ -45,7 +45,8 @@ LENGTH_TOL = 1e-9
 SAME_TOL = 1e-9
 MOVABLE = ("continuous", "revolute")
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
-_XACRO = re.compile(r"\$\{|\$\(|<\s*/?\s*xacro:|xmlns:xacro")
+_XACRO = re.compile(r"\$\{|\$\(")
+XACRO_NS = "{http://www.ros.org/wiki/xacro}"
 
 
 class UrdfError(ValueError):
@@ -219,14 +220,13 @@ def _read(path: Path):
         raise UrdfError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise UrdfError(f"{path}: cannot read ({exc})") from None
-    found = _XACRO.search(text)
-    if found:
-        line = text.count("\n", 0, found.start()) + 1
-        raise UrdfError(f"{path}: xacro left in (line {line}: {found.group(0)!r}): run xacro first")
     try:
-        root = ET.fromstring(text)
+        root = ET.fromstring(text)  # comments are dropped: xacro leaves its text in them
     except ET.ParseError as exc:
+        if "unbound prefix" in str(exc) and "xacro:" in text:
+            raise UrdfError(f"{path}: xacro left in ({exc}): run xacro first") from None
         raise UrdfError(f"{path}: not XML ({exc})") from None
+    _check_no_xacro(path, root)
     if root.tag != "robot":
         raise UrdfError(f"{path}: not a URDF: root element <{root.tag}>, expected <robot>")
     from urdf_parser_py.urdf import URDF
@@ -238,6 +238,29 @@ def _read(path: Path):
     except Exception as exc:  # the parser raises bare Exception/AssertionError on bad values
         raise UrdfError(f"{path}: malformed URDF: {exc}") from None
     return robot, warnings
+
+
+def _check_no_xacro(path: Path, root: ET.Element) -> None:
+    """Refuse what xacro would have expanded, judged on the parsed XML (not the raw text):
+    an element in xacro's namespace, or ``${...}`` / ``$(...)`` in an attribute value or in
+    text. xacro's output keeps ``xmlns:xacro`` on <robot> and its own text in comments
+    (``<!-- <xacro:include .../> -->``); neither is refused."""
+    for element in root.iter():
+        tag = element.tag if isinstance(element.tag, str) else ""
+        if tag.startswith(XACRO_NS) or tag.startswith("xacro:"):
+            name = tag.split("}")[-1]
+            raise UrdfError(f"{path}: xacro left in (element <xacro:{name}>): run xacro first")
+        for key, value in element.attrib.items():
+            if _XACRO.search(value):
+                raise UrdfError(
+                    f"{path}: xacro left in (<{tag.split('}')[-1]} {key}={value!r}>): "
+                    "run xacro first"
+                )
+        if element.text and _XACRO.search(element.text):
+            raise UrdfError(
+                f"{path}: xacro left in (text {element.text.strip()[:40]!r} in "
+                f"<{tag.split('}')[-1]}>): run xacro first"
+            )
 
 
 def _check_tree(path: Path, robot) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import math
+import re
 import textwrap
 from pathlib import Path
 
@@ -355,3 +356,29 @@ def test_settle_band_is_one_named_setting_from_spec_and_study_to_the_batch():
         parse_spec({"base": "paper", "runs": 1, "settle_band": -0.5})
     study = load_study("torque")
     assert {s.spec.settle_band for s in study.structures} == {study.get("settle_band")}
+
+
+def test_payload_positions_are_signed_masses_positive(tmp_path, monkeypatch):
+    """The plant's sign rules are the robot file's: a payload behind C_c (x < 0) on the
+    heading axis (y = 0), as every imported robot's lidar or caster, runs; a mass still must
+    be > 0 (issue 31: every imported robot was refused for x_p1 < 0)."""
+    import dataclasses
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    robot = tmp_path / "behind.toml"
+    robot.write_text(
+        'base = "fareh_loaded"\n[[payload]]\nmass = 0.6\ninertia = 0.0015\n'
+        "ahead = -0.081\nleft = 0.0\n"
+    )
+    from wmr_sym.app.tools import robot_folder
+
+    folder = robot_folder(str(robot))  # what --robot behind.toml runs on
+    spec = load_spec(_spec(tmp_path, "runs = 3\nseed = 1\n[mismatch]\nm_c = 0.9\n"))
+    pl = plan(dataclasses.replace(spec, robot=folder))
+    assert np.all(pl.columns["plant_x_p1"] == -0.081) and np.all(pl.columns["plant_y_p1"] == 0)
+    assert np.all(pl.columns["plant_m_c"] == pytest.approx(0.9 * 2.3))
+    bad = load_spec(_spec(tmp_path, "runs = 3\nseed = 1\n[mismatch]\nm_c = -1.0\n", "b.toml"))
+    with pytest.raises(
+        SweepSpecError, match=re.escape("plant parameter m_c = -2.3, which must be > 0")
+    ):
+        plan(dataclasses.replace(bad, robot=folder))

@@ -184,7 +184,53 @@ def test_refuses_not_urdf(tmp_path):
 
 def test_refuses_xacro():
     msg = _refused(DATA / "burger_xacro.urdf.xacro")
-    assert "run xacro first" in msg and "line" in msg
+    assert "run xacro first" in msg and "<xacro:property>" in msg
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "shown"),
+    [
+        ('radius="0.033"/></geometry>', 'radius="${r}"/></geometry>', "${r}"),
+        ('<link name="imu_link"/>', '<link name="imu_link"><xacro:foo/></link>', "<xacro:foo>"),
+        ('<link name="imu_link"/>', '<link name="$(arg prefix)imu_link"/>', "$(arg prefix)"),
+    ],
+)
+def test_refuses_xacro_in_the_parsed_xml(tmp_path, old, new, shown):
+    """What xacro expands, in an element or an attribute (not in a comment), is refused."""
+    source = DATA / "burger_expanded.urdf"
+    text = source.read_text()
+    variant = tmp_path / "v.urdf"
+    assert old in text, old
+    variant.write_text(text.replace(old, new, 1))
+    msg = _refused(variant)
+    assert "run xacro first" in msg and shown in msg
+
+
+def test_xacro_expanded_file_with_comments_imports(burger):
+    """xacro's output: its banner, xmlns:xacro on <robot> and the source's commented
+    <xacro:include .../>, ${...} and $(find ...) lines inside comments. The raw text holds
+    all of them (the old text search refused it); the parsed XML holds none."""
+    text = (DATA / "burger_expanded.urdf").read_text()
+    assert "<!-- <xacro:include" in text and "${" in text and "xmlns:xacro" in text
+    got, rep = import_urdf(DATA / "burger_expanded.urdf")
+    assert rep.values == burger[1].values
+
+    def body(toml: str) -> list[str]:  # the numbers, not the header naming the source
+        return [x for x in toml.splitlines() if not x.startswith(("#", "description"))]
+
+    assert body(got) == body(burger[0])
+
+
+def test_pypi_xacro_output_imports(tmp_path, burger):
+    """PyPI's standalone xacro expands a macro file written like the TurtleBot3 sources (a
+    commented include survives the expansion); the result imports as burger.urdf does."""
+    xacro = pytest.importorskip("xacro", reason="xacro (pip install xacro, the test extra)")
+    out = tmp_path / "burger.urdf"
+    out.write_text(xacro.process_file(str(DATA / "burger_macro.urdf.xacro")).toprettyxml())
+    assert "<!-- <xacro:include" in out.read_text()
+    _, rep = import_urdf(out)
+    assert rep.values == burger[1].values
+    assert (rep.left, rep.right) == ("wheel_left_joint", "wheel_right_joint")
 
 
 def test_refuses_four_wheels_naming_them():

@@ -476,8 +476,9 @@ def _inputs(pl: Plan, lo: int, hi: int) -> Inputs:
     base_plant = dict(zip(sc.plant_names, sc.p_plant, strict=True))
     plant = {k: base_plant[k] * factor[k] for k in sc.plant_names}
     gains = {k: col("gains", k, sc.gains[k]) for k in SECTION_FIELDS["gains"]}
-    _check_range(spec, "mismatch", plant, lambda k: k == "d", lo)
-    _check_range(spec, "gains", gains, lambda k: k in _NONNEG, lo)
+    rules = {name: rule.check for name, rule in sc._param_rules("plant").items()}
+    _check_range(spec, "mismatch", plant, rules.get, lo)
+    _check_range(spec, "gains", gains, lambda k: ">=0" if k in _NONNEG else ">0", lo)
     columns: dict[str, np.ndarray] = {"run": np.arange(lo, hi, dtype=np.int64)}
     columns.update(init)
     columns.update(gains)
@@ -530,14 +531,21 @@ def _check_wheel_speed(spec: SweepSpec, init, plant, limit: float, lo: int) -> N
         )
 
 
-def _check_range(spec: SweepSpec, section: str, vals, nonneg, lo: int = 0) -> None:
+def _check_range(spec: SweepSpec, section: str, vals, rule, lo: int = 0) -> None:
+    """Every run's value of each parameter obeys its sign rule: ``rule(name)`` is ">0",
+    ">=0" or "" (any finite number: a payload's position, the axle offset of a robot other
+    than the paper's), the robot file's rule for a plant parameter."""
     for k, v in vals.items():
-        bad = ~(v >= 0) if nonneg(k) else ~(v > 0)
-        bad |= ~np.isfinite(v)
+        check = rule(k) or ""
+        bad = ~np.isfinite(v)
+        if check == ">0":
+            bad |= ~(v > 0)
+        elif check == ">=0":
+            bad |= ~(v >= 0)
         if np.any(bad):
             i = int(np.argmax(bad))
             what = "plant parameter" if section == "mismatch" else "gain"
-            rel = ">= 0" if nonneg(k) else "> 0"
+            rel = {">0": "> 0", ">=0": ">= 0"}.get(check, "finite")
             raise SweepSpecError(
                 f"{section}.{k}: run {lo + i} gives {what} {k} = {v[i]:.6g}, which must be {rel} "
                 f"(narrow the distribution)",
