@@ -46,6 +46,19 @@ def robot_manifest(model) -> dict:
         "description": rb.description,
         "wheel_spin": rb.spin is not None,
         "payloads": len(rb.payloads),
+        **(
+            {}
+            if rb.combined is None
+            else {
+                "combined_payload": {
+                    "mass": rb.combined.mass,
+                    "ahead": rb.combined.ahead,
+                    "left": rb.combined.left,
+                    "inertia": rb.combined.inertia,
+                    "of": rb.combined_count,
+                }
+            }
+        ),
         "parameters": [
             {
                 "name": q.name,

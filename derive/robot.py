@@ -4,8 +4,11 @@ A file names the platform (the body whose pose q = [x, y, phi] is tracked, centr
 C_c), the two driven wheels, and optional rigid payloads fixed to the platform. Every number
 becomes a named symbolic parameter of the model (the file gives its default), in this order:
 the paper's p = [m_c, m_w, L, r, d, I_c, I_m], then the wheels' spin inertia I_w about the
-axle when the file gives it, then per payload i (from 1) m_p{i}, I_p{i}, x_p{i} (ahead of
-C_c), y_p{i} (left of C_c). The paper's robot is ``derive/robots/fareh.toml``: Table I lives
+axle when the file gives it, then the payload's m_p1, I_p1, x_p1 (ahead of C_c), y_p1 (left
+of C_c): two or more [[payload]] tables, all fixed to the platform, are one rigid body and are
+combined into it before anything symbolic (:mod:`derive.rigid`). The axle offset d is signed
+(the axle may lie behind C_c), except on the paper's robot, whose Section V stability claims
+are decided on d >= 0; payload positions are signed, masses > 0, inertias >= 0. The paper's robot is ``derive/robots/fareh.toml``: Table I lives
 there and nowhere else on the derive side (``fareh_loaded.toml`` starts from it with
 ``base = "fareh"``).
 """
@@ -21,6 +24,7 @@ from typing import Any
 import sympy as sp
 
 from derive import symbols as s
+from derive.rigid import PlanarBody, combine
 
 ROBOTS_DIR = Path(__file__).resolve().parent / "robots"
 PAPER_ROBOT = "fareh"
@@ -69,6 +73,9 @@ class Robot:
     spin: sp.Symbol | None  # I_w, or None when the file leaves the wheel spin out
     payloads: tuple[Payload, ...]
     source: str = ""
+    #: the file's payloads combined into one rigid body (None unless it gives two or more)
+    combined: PlanarBody | None = None
+    combined_count: int = 0  # how many [[payload]] tables ``combined`` is
 
     @property
     def p(self) -> sp.Matrix:
@@ -93,7 +100,8 @@ class Robot:
 _PLATFORM = {
     "mass": ("m_c", "kg", "platform mass without the driving wheels", ">0"),
     "inertia": ("I_c", "kg m^2", "platform inertia about C_c", ">0"),
-    "axle_ahead": ("d", "m", "axle midpoint C_0 ahead of C_c along the heading", ">=0"),
+    # signed (< 0: the axle behind C_c); the paper's robot keeps d >= 0 (see from_dict)
+    "axle_ahead": ("d", "m", "axle midpoint C_0 ahead of C_c along the heading", ""),
 }
 _WHEELS = {
     "radius": ("r", "m", "wheel radius", ">0"),
@@ -178,13 +186,32 @@ def from_dict(doc: dict, name: str, source: str = "") -> Robot:
     order = ["platform.mass", "wheels.mass", "wheels.half_track", "wheels.radius"]
     order += ["platform.axle_ahead", "platform.inertia", "wheels.inertia_diameter"]
     params = [_param_at(plat, wheels, f, pre) for f in order]
+    if robot_name == PAPER_ROBOT:  # Section V's stability claims are decided on d >= 0
+        d = params[4]
+        params[4] = Param(
+            d.symbol,
+            _number(f"{pre}platform.axle_ahead", d.default, ">=0"),
+            d.unit,
+            d.field,
+            d.doc,
+            ">=0",
+        )
     spin = None
     if "inertia_spin" in wheels:
         spec = _WHEELS["inertia_spin"]
         params.append(_param(wheels, "inertia_spin", "wheels", spec, pre + "wheels"))
         spin = s.I_w
-    payloads = _payloads(doc.get("payload", []), pre, params)
-    return Robot(robot_name, doc.get("description", ""), tuple(params), spin, payloads, source)
+    payloads, combined = _payloads(doc.get("payload", []), pre, params)
+    return Robot(
+        robot_name,
+        doc.get("description", ""),
+        tuple(params),
+        spin,
+        payloads,
+        source,
+        combined,
+        len(doc.get("payload", [])) if combined else 0,
+    )
 
 
 def _param_at(plat: dict, wheels: dict, where: str, pre: str) -> Param:
@@ -193,10 +220,16 @@ def _param_at(plat: dict, wheels: dict, where: str, pre: str) -> Param:
     return _param(table, key, section, fields[key], pre + section)
 
 
-def _payloads(items: Any, pre: str, params: list[Param]) -> tuple[Payload, ...]:
+def _payloads(
+    items: Any, pre: str, params: list[Param]
+) -> tuple[tuple[Payload, ...], PlanarBody | None]:
+    """The file's [[payload]] tables, validated; two or more are combined into one rigid body
+    (:func:`derive.rigid.combine`: they are all fixed to the platform) before anything
+    symbolic, whose parameters m_p1, I_p1, x_p1, y_p1 default to the combined values.
+    Returns the payloads of the model and the combined body (None for 0 or 1 payload)."""
     if not isinstance(items, list):
         raise RobotFileError(f"{pre}payload = {items!r}: must be an array of [[payload]] tables")
-    out = []
+    read = []
     for i, item in enumerate(items, start=1):
         where = f"{pre}payload[{i}]"
         if not isinstance(item, dict):
@@ -209,15 +242,31 @@ def _payloads(items: Any, pre: str, params: list[Param]) -> tuple[Payload, ...]:
         for key in _PAYLOAD:
             if key not in item:
                 raise RobotFileError(f"{where}.{key}: missing")
-        made = {}
-        for key, spec in _PAYLOAD.items():
-            sym_name, unit, doc, rule = spec
-            value = _number(f"{where}.{key}", item[key], rule)
-            sym = _symbol(f"{sym_name}{i}", rule)
-            params.append(Param(sym, value, unit, f"payload[{i}].{key}", doc, rule))
-            made[key] = sym
-        out.append(Payload(made["mass"], made["inertia"], made["ahead"], made["left"]))
-    return tuple(out)
+        read.append(
+            {key: _number(f"{where}.{key}", item[key], spec[3]) for key, spec in _PAYLOAD.items()}
+        )
+    if not read:
+        return (), None
+    combined = None
+    if len(read) > 1:
+        combined = combine(PlanarBody(v["mass"], v["ahead"], v["left"], v["inertia"]) for v in read)
+        read = [
+            {
+                "mass": combined.mass,
+                "inertia": combined.inertia,
+                "ahead": combined.ahead,
+                "left": combined.left,
+            }
+        ]
+    made = {}
+    for key, spec in _PAYLOAD.items():
+        sym_name, unit, doc, rule = spec
+        where = f"payload[1..{len(items)}] combined.{key}" if combined else f"payload[1].{key}"
+        what = f"{doc} (the {len(items)} payloads combined)" if combined else doc
+        sym = _symbol(f"{sym_name}1", rule)
+        params.append(Param(sym, read[0][key], unit, where, what, rule))
+        made[key] = sym
+    return (Payload(made["mass"], made["inertia"], made["ahead"], made["left"]),), combined
 
 
 def _parse(path: Path) -> dict:

@@ -596,12 +596,9 @@ def import_urdf(
         )
     for what, key in (("mass", "mass"), ("radius", "radius"), ("I_m", "I_m"), ("I_w", "I_w")):
         _same(path, what, getattr(left, key), getattr(right, key), left, right)
-    d = (xl + xr) / 2
-    if d < -LENGTH_TOL:
-        raise UrdfError(
-            f"{path}: the axle midpoint lies {-d:.6g} m behind C_c: the schema needs "
-            "axle_ahead >= 0"
-        )
+    d = (xl + xr) / 2  # signed: < 0 when the axle lies behind C_c (Kobuki, d = -0.01 m)
+    if abs(d) < LENGTH_TOL:
+        d = 0.0
     I_c = float(I_plat[2, 2])
     if not I_c > 0:
         raise UrdfError(
@@ -610,7 +607,7 @@ def import_urdf(
     values = {
         "platform.mass": m_c,
         "platform.inertia": I_c,
-        "platform.axle_ahead": max(d, 0.0),
+        "platform.axle_ahead": d,
         "wheels.radius": left.radius,
         "wheels.half_track": (yl - yr) / 2,
         "wheels.mass": left.mass,

@@ -25,7 +25,7 @@ def test_import_writes_a_loadable_robot_file(tmp_path, capsys):
     assert code == 0 and err == ""
     assert "tilted 0.046 deg" in stdout and f"wrote {out}" in stdout
     rb = read_robot(out)
-    assert rb.name == "turtlebot3_burger_like" and len(rb.payloads) == 2
+    assert rb.name == "turtlebot3_burger_like" and rb.combined_count == 2
     assert out.read_text().startswith("# Imported from burger.urdf")
 
 

@@ -21,7 +21,7 @@ import sympy as sp
 import sympy.physics.mechanics as me
 
 import wmr_sym
-from derive.robot import ROBOTS_DIR, RobotFileError, builtin_robots, read_robot
+from derive.robot import ROBOTS_DIR, RobotFileError, builtin_robots, read_robot, robot_document
 
 ROOT = Path(__file__).resolve().parent.parent
 GENERATED = ROOT / "generated"
@@ -110,15 +110,9 @@ def _robot_values(path: Path) -> tuple[dict, float, list[dict], list[float]]:
     rb = read_robot(path)
     vals = rb.defaults
     spin = vals.get("I_w", 0.0)
-    payloads = [
-        {
-            "mass": vals[f"m_p{i}"],
-            "inertia": vals[f"I_p{i}"],
-            "ahead": vals[f"x_p{i}"],
-            "left": vals[f"y_p{i}"],
-        }
-        for i in range(1, len(rb.payloads) + 1)
-    ]
+    # Kane's route takes every payload as the file gives it, each its own rigid body: the
+    # toolkit combines two or more into one (derive.rigid), so the comparison tests that too
+    payloads = [dict(pl) for pl in robot_document(path).get("payload", [])]
     return vals, spin, payloads, [vals[n] for n in rb.names]
 
 

@@ -15,6 +15,7 @@ from derive.urdf import UrdfError, import_urdf, wheel_left_out
 DATA = Path(__file__).parent / "data" / "urdf"
 BURGER = DATA / "burger.urdf"
 PIONEER = DATA / "pioneer.urdf"
+KOBUKI = DATA / "kobuki.urdf"
 
 
 @pytest.fixture(scope="module")
@@ -121,10 +122,12 @@ def test_imported_file_loads_as_a_robot(tmp_path, burger):
     path.write_text(text)
     rb = read_robot(path)
     assert rb.name == "turtlebot3_burger_like"
-    assert rb.spin is not None and len(rb.payloads) == 2
+    assert rb.spin is not None and len(rb.payloads) == 1  # the caster and lidar combined
+    assert rb.combined_count == 2
     d = rb.defaults
     assert d["L"] == 0.08 and d["r"] == 0.033 and d["d"] == pytest.approx(0.032)
-    assert d["m_p1"] == 0.005 and d["x_p1"] == pytest.approx(-0.049)
+    # caster 0.005 kg at x = -0.049, lidar 0.114 kg at x = 0: one body of 0.119 kg
+    assert d["m_p1"] == pytest.approx(0.119) and d["x_p1"] == pytest.approx(-0.049 * 0.005 / 0.119)
     for field_name, value in rep.values.items():
         param = next(p for p in rb.params if p.field == field_name)
         assert param.default == pytest.approx(value, rel=1e-11)
@@ -155,7 +158,23 @@ def test_pioneer_offset_centre_of_mass_and_payloads(tmp_path):
     assert set(rep.casters) == {"caster_swivel", "caster_wheel"}
     path = tmp_path / "p.toml"
     path.write_text(text)
-    assert len(read_robot(path).payloads) == 4
+    assert len(read_robot(path).payloads) == 1 and read_robot(path).combined_count == 4
+
+
+def test_kobuki_centre_of_mass_ahead_of_the_axle(tmp_path):
+    """Kobuki: C_c 0.01 m ahead of the axle, so the axle midpoint lies behind it, d < 0 (issue
+    31, item 3: it was refused); the robot file keeps the sign and reads back."""
+    text, rep = import_urdf(KOBUKI)
+    v = rep.values
+    assert v["platform.axle_ahead"] == pytest.approx(-0.01, abs=1e-15)
+    assert v["wheels.half_track"] == pytest.approx(0.115) and v["wheels.radius"] == 0.0352
+    assert rep.tilt_deg == {"wheel_left_joint": 0.0, "wheel_right_joint": 0.0}
+    assert set(rep.payloads) == {"caster_front_link", "caster_back_link", "gyro_link"}
+    path = tmp_path / "kobuki.toml"
+    path.write_text(text)
+    rb = read_robot(path)
+    assert rb.defaults["d"] == pytest.approx(-0.01)
+    assert next(q for q in rb.params if q.name == "d").check == ""
 
 
 def test_platform_inertia_is_rotated_into_the_platform_frame(tmp_path):
