@@ -59,6 +59,7 @@ def robot_manifest(model) -> dict:
                 }
             }
         ),
+        **({} if not rb.limits else {"limits": dict(rb.limits)}),
         "parameters": [
             {
                 "name": q.name,

@@ -76,6 +76,7 @@ class Robot:
     #: the file's payloads combined into one rigid body (None unless it gives two or more)
     combined: PlanarBody | None = None
     combined_count: int = 0  # how many [[payload]] tables ``combined`` is
+    limits: tuple[tuple[str, float], ...] = ()  # [limits], (name, value) in _LIMITS order
 
     @property
     def p(self) -> sp.Matrix:
@@ -118,7 +119,13 @@ _PAYLOAD = {
 }
 #: The paper's symbols, by name (their order is the paper's p).
 _PAPER_SYMBOLS = dict(zip(s.PARAM_NAMES, s.p, strict=True))
-TOP_LEVEL = ("name", "description", "base", "platform", "wheels", "payload")
+TOP_LEVEL = ("name", "description", "base", "platform", "wheels", "payload", "limits")
+#: [limits]: what the robot's motors can do (not model parameters: a run that asks more of
+#: them says so); the URDF importer reads them from the wheel joints' <limit effort velocity>
+_LIMITS = {
+    "torque": ("N m", "largest motor torque per wheel (URDF <limit effort>)"),
+    "wheel_speed": ("rad/s", "largest wheel speed (URDF <limit velocity>)"),
+}
 
 
 def _number(where: str, value: Any, rule: str) -> float:
@@ -211,7 +218,22 @@ def from_dict(doc: dict, name: str, source: str = "") -> Robot:
         source,
         combined,
         len(doc.get("payload", [])) if combined else 0,
+        _limits(doc.get("limits"), pre),
     )
+
+
+def _limits(table: Any, pre: str) -> tuple[tuple[str, float], ...]:
+    if table is None:
+        return ()
+    if not isinstance(table, dict):
+        raise RobotFileError(f"{pre}limits = {table!r}: must be a [limits] table")
+    for key in table:
+        if key not in _LIMITS:
+            raise RobotFileError(
+                f"{pre}limits.{key} = {table[key]!r}: unknown field; expected one of "
+                f"{', '.join(_LIMITS)}"
+            )
+    return tuple((k, _number(f"{pre}limits.{k}", table[k], ">0")) for k in _LIMITS if k in table)
 
 
 def _param_at(plat: dict, wheels: dict, where: str, pre: str) -> Param:

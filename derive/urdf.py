@@ -37,6 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
+from derive.rigid import PlanarBody, combine
+
 #: A wheel axis tilted more than this from the lateral is refused unless allow_tilt.
 MAX_TILT_DEG = 1.0
 #: Lengths (m) that must agree for the wheels to be symmetric and on one axle.
@@ -80,7 +82,11 @@ class Report:
         return cbar_v_bound(self.wheel_terms, v["wheels.radius"], v["wheels.half_track"], V)
 
     payloads: list[str] = field(default_factory=list)
-    casters: list[str] = field(default_factory=list)
+    casters: list[str] = field(default_factory=list)  # payload links named caster (fixed)
+    passive_casters: list[_Caster] = field(default_factory=list)  # swivel casters
+    merged: dict[str, list[str]] = field(default_factory=dict)  # wheel joint -> links merged
+    limits: dict[str, float] = field(default_factory=dict)  # [limits] of the robot file
+    combined: PlanarBody | None = None  # the payloads as one body (two or more)
     skipped: list[str] = field(default_factory=list)  # links without inertia, with why
     options: list[str] = field(default_factory=list)  # the options given, as on the CLI
     warnings: list[str] = field(default_factory=list)  # the parser's (e.g. unknown tags)
@@ -237,7 +243,7 @@ def _read(path: Path):
             robot = URDF.from_xml_string(text)
     except Exception as exc:  # the parser raises bare Exception/AssertionError on bad values
         raise UrdfError(f"{path}: malformed URDF: {exc}") from None
-    return robot, warnings
+    return robot, warnings, root
 
 
 def _check_no_xacro(path: Path, root: ET.Element) -> None:
@@ -383,8 +389,74 @@ def _radius(robot, link: str, given: float | None) -> tuple[float, str]:
 # ------------------------------------------------------------------------------------------
 # The import
 # ------------------------------------------------------------------------------------------
-def _choose_wheels(path: Path, robot, wheels) -> list:
-    candidates = [j for j in robot.joints if _is_wheel_like(j)]
+def _actuated(root: ET.Element) -> set[str]:
+    """The joints a <transmission> or <ros2_control> block drives (by name)."""
+    names = set()
+    for block in (*root.iter("transmission"), *root.iter("ros2_control")):
+        names |= {j.get("name") for j in block.iter("joint") if j.get("name")}
+    return names
+
+
+@dataclass
+class _Caster:
+    """A passive swivel caster: a continuous joint about the vertical with one unactuated
+    wheel joint below it (the links below the swivel, at joint angles 0)."""
+
+    swivel: str
+    wheel: str
+    links: list[str]
+    trail: float = 0.0  # horizontal distance from the swivel axis to the caster wheel's axle
+    mass: float = 0.0
+    at: tuple[float, float] = (0.0, 0.0)  # the swivel axis, ahead/left of C_c
+
+
+def _find_casters(robot, actuated: set[str]) -> list[_Caster]:
+    """Every passive swivel caster: a continuous joint whose axis is nearer the vertical than
+    the horizontal, not actuated, with exactly one movable joint below it, wheel-like and not
+    actuated either (a driven or steered wheel has a transmission, or is a car's)."""
+    out = []
+    for j in robot.joints:
+        if j.type != "continuous" or _is_wheel_like(j) or j.name in actuated:
+            continue
+        below = _subtree(robot, j)
+        moving = [k for k in robot.joints if k.parent in below and k.type != "fixed"]
+        if len(moving) == 1 and _is_wheel_like(moving[0]) and moving[0].name not in actuated:
+            out.append(_Caster(j.name, moving[0].name, below))
+    return out
+
+
+def _skid_steer(robot, candidates) -> str | None:
+    """Four or more wheel joints hanging from one rigid body, at least two on each side with
+    parallel axes at different places along the heading: a skid-steer robot (Husky, Jackal,
+    Pioneer 3-AT). Returns the joints' names when it is one."""
+    if len(candidates) < 4:
+        return None
+    group_of = {}
+    for j in candidates:
+        group_of.setdefault(j.parent, []).append(j)
+    platform = max(group_of, key=lambda k: len(group_of[k]))
+    group = _rigid_group(robot, platform)
+    wheels = [j for j in candidates if j.parent in group]
+    spots = [(group[j.parent] @ transform(j.origin))[:3, 3] for j in wheels]
+    left = [p for p in spots if p[1] > LENGTH_TOL]
+    right = [p for p in spots if p[1] < -LENGTH_TOL]
+    spread = lambda side: max(p[0] for p in side) - min(p[0] for p in side)  # noqa: E731
+    if len(left) >= 2 and len(right) >= 2 and spread(left) > 1e-3 and spread(right) > 1e-3:
+        return ", ".join(j.name for j in wheels)
+    return None
+
+
+def _choose_wheels(path: Path, robot, wheels, casters: list[_Caster] = ()) -> list:
+    passive = {c.wheel for c in casters}
+    candidates = [j for j in robot.joints if _is_wheel_like(j) and j.name not in passive]
+    skid = _skid_steer(robot, candidates)
+    if skid is not None:
+        raise UrdfError(
+            f"{path}: a skid-steer robot ({len(skid.split(', '))} wheel joints, two or more "
+            f"per side: {skid}): its wheels slip sideways whenever it turns, so this model's "
+            "rolling constraint (no side slip at any wheel) does not hold; not supported (a "
+            "differential-drive model of it, written by hand, would leave the slip out)"
+        )
     for j in candidates:
         steer = _steering(robot, j)
         if steer is not None:
@@ -423,6 +495,11 @@ def _platform(path: Path, robot, joints, platform: str | None) -> str:
             raise UrdfError(f"--platform {platform}: no such link in {path}")
         return platform
     parents = sorted({j.parent for j in joints})
+    group = _rigid_group(robot, parents[0])
+    if len(parents) > 1 and all(p in group for p in parents):  # p3dx: hubs fixed to the body
+        heaviest = max(group, key=lambda n: (_mass(robot, n), n == parents[0]))
+        if _mass(robot, heaviest) > 0:
+            return heaviest
     if len(parents) != 1:
         raise UrdfError(
             f"{path}: the wheel joints hang from different links ({', '.join(parents)}): "
@@ -431,11 +508,12 @@ def _platform(path: Path, robot, joints, platform: str | None) -> str:
     return parents[0]
 
 
-def _check_moving(path: Path, robot, group: dict, wheels) -> list[str]:
-    """Refuse a link with mass that moves relative to the platform other than the two wheels;
-    return the massless ones (listed as skipped)."""
+def _check_moving(path: Path, robot, group: dict, wheels, casters=()) -> list[str]:
+    """Refuse a link with mass that moves relative to the platform other than the two wheels
+    (with the links fixed to them) and the passive casters; return the massless ones (listed
+    as skipped)."""
     skipped = []
-    wheel_names = {j.name for j in wheels}
+    wheel_names = {j.name for j in wheels} | {c.swivel for c in casters}
     for j in robot.joints:
         if j.type == "fixed" or (j.parent not in group and j.child not in group):
             continue
@@ -455,11 +533,13 @@ def _check_moving(path: Path, robot, group: dict, wheels) -> list[str]:
             )
         skipped += [f"{n} (no mass, moves with joint {j.name})" for n in moving]
     for j in wheels:
-        riders = [n for n in _subtree(robot, j)[1:] if _mass(robot, n) > 0]
+        fixed = _rigid_group(robot, j.child)  # a hubcap: part of the wheel (merged)
+        riders = [n for n in _subtree(robot, j) if n not in fixed and _mass(robot, n) > 0]
         if riders:
             raise UrdfError(
-                f"{path}: link {riders[0]!r} rides on wheel joint {j.name!r}: merge its "
-                "inertia into the wheel link"
+                f"{path}: link {riders[0]!r} moves relative to wheel link {j.child!r} (a "
+                f"joint below wheel joint {j.name!r} that is not fixed): only links fixed "
+                "to a wheel are part of it"
             )
     return skipped
 
@@ -481,6 +561,8 @@ class _Wheel:
     radius_from: str
     tilt_deg: float
     left_out: LeftOut
+    centre: np.ndarray = field(default_factory=lambda: np.zeros(3))  # of mass, platform frame
+    merged: list[str] = field(default_factory=list)  # links fixed to the wheel, merged in
 
 
 def _wheel(path, robot, joint, group, wheel_radius, allow_tilt) -> _Wheel:
@@ -497,12 +579,17 @@ def _wheel(path, robot, joint, group, wheel_radius, allow_tilt) -> _Wheel:
         )
     if robot.link_map[joint.child].inertial is None:
         raise UrdfError(f"{path}: wheel link {joint.child!r} has no <inertial>")
-    mass, centre, I0 = _inertial(path, robot, joint.child, at_joint)
-    off = float(np.linalg.norm(centre - at_joint[:3, 3]))
+    fixed = _rigid_group(robot, joint.child)  # the wheel and the links fixed to it (a hubcap)
+    parts = [n for n in fixed if _mass(robot, n) > 0]
+    mass, centre, I0 = composite(
+        [_inertial(path, robot, n, at_joint @ fixed[n]) for n in sorted(parts)]
+    )
+    rel = centre - at_joint[:3, 3]
+    off = float(np.linalg.norm(rel - (rel @ axis) * axis))  # from the axle, not along it
     if off > 1e-6:
         raise UrdfError(
-            f"{path}: wheel link {joint.child!r}: centre of mass {off * 1e3:.3g} mm from its "
-            "joint origin: the schema puts the wheel's mass on the axle at the joint origin"
+            f"{path}: wheel link {joint.child!r}: centre of mass {off * 1e3:.3g} mm off its "
+            "axle: the schema's wheel is balanced (its mass on the spin axis)"
         )
     try:
         radius, source = _radius(robot, joint.child, wheel_radius)
@@ -522,7 +609,61 @@ def _wheel(path, robot, joint, group, wheel_radius, allow_tilt) -> _Wheel:
         source,
         tilt,
         wheel_left_out(I0, axis),
+        centre,
+        sorted(n for n in parts if n != joint.child),
     )
+
+
+def composite(parts) -> tuple[float, np.ndarray, np.ndarray]:
+    """Rigid bodies fixed together as one, as Pinocchio merges a fixed joint's child into its
+    parent: (mass, centre, tensor about the centre), from (mass, centre, tensor about its own
+    centre) per part, all in one frame (the parallel-axis theorem, in 3D)."""
+    m = sum(p[0] for p in parts)
+    c = sum(p[0] * p[1] for p in parts) / m
+    total = np.zeros((3, 3))
+    for mi, ci, Ii in parts:
+        r = ci - c
+        total += Ii + mi * (float(r @ r) * np.eye(3) - np.outer(r, r))
+    return m, c, total
+
+
+def _merged_offsets(path: Path, left: _Wheel, right: _Wheel) -> None:
+    """A wheel with links fixed to it (a hubcap outboard) has its centre of mass on its axle
+    but off the joint origin, at (a, +-b) from C_0 instead of (0, +-L). The schema puts the
+    wheel's mass at the joint origin: with the two wheels mirror images, the cross terms
+    v omega b cancel between them and the wheel's kinetic energy is the schema's with
+    I_m = its yaw inertia about its centre + m (a^2 + b^2 - L^2), exactly. So I_m becomes
+    that (an effective inertia about a diameter); the wheels must be mirror images."""
+    if not (left.merged or right.merged):
+        return
+    c0 = (left.origin + right.origin) / 2
+    L = (left.origin[1] - right.origin[1]) / 2
+    (al, bl), (ar, br) = ((w.centre - c0)[:2] for w in (left, right))
+    if abs(al - ar) > LENGTH_TOL or abs(bl + br) > LENGTH_TOL:
+        raise UrdfError(
+            f"{path}: wheels with the links fixed to them are not mirror images: centres of "
+            f"mass at (ahead {al:.6g}, left {bl:.6g}) and (ahead {ar:.6g}, left {br:.6g}) m "
+            "from the axle midpoint"
+        )
+    for w in (left, right):
+        a, b = (w.centre - c0)[:2]
+        w.I_m = w.I_m + w.mass * (a * a + b * b - L * L)
+
+
+def _limits(path: Path, robot, left: _Wheel, right: _Wheel) -> dict[str, float]:
+    """The wheel joints' ``<limit effort velocity>`` (the smaller of the two wheels'), as the
+    robot file's [limits] torque (N m per wheel) and wheel_speed (rad/s); 0 or absent: none."""
+    out = {}
+    for key, attr in (("torque", "effort"), ("wheel_speed", "velocity")):
+        values = []
+        for w in (left, right):
+            limit = robot.joint_map[w.joint].limit
+            value = getattr(limit, attr, None) if limit is not None else None
+            if value is not None and float(value) > 0 and math.isfinite(float(value)):
+                values.append(float(value))
+        if len(values) == 2:
+            out[key] = min(values)
+    return out
 
 
 def _same(path: Path, what: str, a: float, b: float, left: _Wheel, right: _Wheel) -> None:
@@ -561,9 +702,11 @@ def import_urdf(
     a one-line :class:`UrdfError`.
     """
     path = Path(path)
-    robot, warnings = _read(path)
+    robot, warnings, root = _read(path)
     _check_tree(path, robot)
-    joints = _choose_wheels(path, robot, wheels)
+    actuated = _actuated(root)
+    casters_found = _find_casters(robot, actuated)
+    joints = _choose_wheels(path, robot, wheels, casters_found)
     plat = _platform(path, robot, joints, platform)
     group = _rigid_group(robot, plat)
     for j in joints:
@@ -572,7 +715,7 @@ def import_urdf(
                 f"{path}: wheel joint {j.name!r} hangs from {j.parent!r}, which is not rigidly "
                 f"attached to the platform {plat!r}"
             )
-    skipped = _check_moving(path, robot, group, joints)
+    skipped = _check_moving(path, robot, group, joints, casters_found)
     if robot.link_map[plat].inertial is None:
         raise UrdfError(
             f"{path}: platform link {plat!r} has no <inertial>: --platform LINK names the link "
@@ -594,6 +737,7 @@ def import_urdf(
             f"{left.joint} at (ahead {xl:.6g}, left {yl:.6g}) m, {right.joint} at "
             f"(ahead {xr:.6g}, left {yr:.6g}) m"
         )
+    _merged_offsets(path, left, right)
     for what, key in (("mass", "mass"), ("radius", "radius"), ("I_m", "I_m"), ("I_w", "I_w")):
         _same(path, what, getattr(left, key), getattr(right, key), left, right)
     d = (xl + xr) / 2  # signed: < 0 when the axle lies behind C_c (Kobuki, d = -0.01 m)
@@ -615,6 +759,7 @@ def import_urdf(
         "wheels.inertia_spin": left.I_w,
     }
     payloads, casters, rows = [], [], []
+    passive = casters_found
     for link in (ln.name for ln in robot.links):
         if link == plat or link not in group:
             continue
@@ -630,6 +775,25 @@ def import_urdf(
         if "caster" in link.lower():
             casters.append(link)
         rows.append((link, m, float(I[2, 2]), centre[0] - c_c[0], centre[1] - c_c[1]))
+    for caster in passive:
+        swivel = robot.joint_map[caster.swivel]
+        at_swivel = group[swivel.parent] @ transform(swivel.origin)
+        caster.at = (float(at_swivel[0, 3] - c_c[0]), float(at_swivel[1, 3] - c_c[1]))
+        pose = {caster.links[0]: at_swivel}  # every joint below the swivel at angle 0
+        for link in caster.links[1:]:
+            name, parent = robot.parent_map[link]
+            pose[link] = pose[parent] @ transform(robot.joint_map[name].origin)
+        hub = robot.joint_map[caster.wheel]
+        axle = (pose[hub.parent] @ transform(hub.origin))[:3, 3]
+        caster.trail = float(np.hypot(*(axle[:2] - at_swivel[:2, 3])))
+        for link in caster.links:
+            if _mass(robot, link) == 0:
+                skipped.append(f"{link} (no mass, on caster {caster.swivel})")
+                continue
+            m, centre, I = _inertial(path, robot, link, pose[link])
+            caster.mass += m
+            payloads.append(link)
+            rows.append((link, m, float(I[2, 2]), centre[0] - c_c[0], centre[1] - c_c[1]))
     r, L = left.radius, values["wheels.half_track"]
     terms = (left.left_out, right.left_out)
     bound = mbar_bound(terms, r, L)
@@ -654,6 +818,12 @@ def import_urdf(
         payloads=payloads,
         casters=casters,
         skipped=skipped,
+        passive_casters=passive,
+        merged={w.joint: w.merged for w in (left, right) if w.merged},
+        limits=_limits(path, robot, left, right),
+        combined=combine(PlanarBody(m, x, y, i) for _, m, i, x, y in rows)
+        if len(rows) > 1
+        else None,
     )
     report.options = [
         opt
@@ -694,10 +864,39 @@ def _header(rep: Report, left: _Wheel, right: _Wheel, rows) -> list[str]:
         )
     else:
         lines.append("left out: nothing (lateral wheel axes, wheel tensors symmetric about them).")
+    for joint, links in rep.merged.items():
+        lines.append(
+            f"merged into the wheel of {joint}: {', '.join(links)} (fixed to it): mass, centre "
+            "and tensor combined as one body, as Pinocchio merges a fixed joint; "
+            "inertia_diameter is the effective one, its yaw inertia about its centre + "
+            "m (a^2 + b^2 - L^2) for its centre at (a, +-b) from C_0."
+        )
+    in_casters = {n for c in rep.passive_casters for n in c.links}
     for link, *_ in rows:
-        lines.append(f"payload: {link} (rigidly attached through fixed joints).")
+        if link not in in_casters:
+            lines.append(f"payload: {link} (rigidly attached through fixed joints).")
     for link in rep.casters:
         lines.append(f"caster: {link} is a payload; its rolling resistance is left out.")
+    for c in rep.passive_casters:
+        lines.append(
+            f"passive caster: swivel {c.swivel} at (ahead {c.at[0]:.6g}, left {c.at[1]:.6g}) m "
+            f"from C_c with wheel {c.wheel} (no transmission), {c.mass:.6g} kg: a passive "
+            f"support, not a driven wheel. Its links are payloads at joint angles 0 (trail "
+            f"{c.trail:.6g} m behind the swivel); left out: its rolling resistance, its spin "
+            "and swivel dynamics, and the move of its mass as it swivels (its centre of mass "
+            f"stays within {c.trail:.6g} m of the swivel axis: the payloads' first moment "
+            f"changes by at most {2 * c.mass * c.trail:.3g} kg m)."
+        )
+    if rep.combined is not None:
+        b = rep.combined
+        lines.append(
+            f"payloads combined: the {len(rows)} payloads are fixed to the platform, so derive "
+            f"combines them into one rigid body: {b.mass:.6g} kg at (ahead {b.ahead:.6g}, "
+            f"left {b.left:.6g}) m, inertia {b.inertia:.6g} kg m^2 about its centre."
+        )
+    if rep.limits:
+        shown = ", ".join(f"{k} {v:g}" for k, v in rep.limits.items())
+        lines.append(f"limits: from the wheel joints' <limit effort velocity>: {shown}.")
     if rep.skipped:
         lines.append(f"skipped (no inertia): {', '.join(rep.skipped)}.")
     lines.append(f"options: {' '.join(rep.options) if rep.options else 'none'}.")
@@ -727,6 +926,10 @@ def _toml(rep: Report, rows) -> str:
         f"inertia_diameter = {_fmt(v['wheels.inertia_diameter'])}",
         f"inertia_spin = {_fmt(v['wheels.inertia_spin'])}",
     ]
+    if rep.limits:
+        out += ["", "[limits]  # from the wheel joints' <limit effort velocity>"]
+        units = {"torque": "N m per wheel", "wheel_speed": "rad/s"}
+        out += [f"{k} = {_fmt(v)}  # {units[k]}" for k, v in rep.limits.items()]
     for link, m, inertia, ahead, left in rows:
         out += [
             "",

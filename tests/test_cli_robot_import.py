@@ -37,7 +37,7 @@ def test_import_to_stdout(capsys):
 @pytest.mark.parametrize(
     ("urdf", "extra", "needle"),
     [
-        ("four_wheels.urdf", [], "found 4 drivable wheel joints"),
+        ("four_wheels.urdf", [], "a skid-steer robot"),
         ("carlike.urdf", [], "not supported yet"),
         ("burger_xacro.urdf.xacro", [], "run xacro first"),
         (

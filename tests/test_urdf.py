@@ -252,18 +252,23 @@ def test_pypi_xacro_output_imports(tmp_path, burger):
     assert (rep.left, rep.right) == ("wheel_left_joint", "wheel_right_joint")
 
 
-def test_refuses_four_wheels_naming_them():
-    msg = _refused(DATA / "four_wheels.urdf")
-    assert "found 4 drivable wheel joints" in msg and "--wheels" in msg
+@pytest.mark.parametrize("wheels", [None, "front_left_wheel_joint,front_right_wheel_joint"])
+def test_refuses_a_skid_steer_in_one_line(wheels):
+    """Husky-like (four wheels, two per side): one line that says what it is and why the
+    model does not hold, even when --wheels picks two (issue 31, item 4)."""
+    msg = _refused(DATA / "four_wheels.urdf", wheels=wheels)
+    assert "a skid-steer robot (4 wheel joints" in msg and "slip sideways" in msg
+    assert "rolling constraint" in msg and "not supported" in msg
     for name in ("front_left", "front_right", "rear_left", "rear_right"):
         assert f"{name}_wheel_joint" in msg
 
 
-def test_wheels_picks_two_but_the_others_still_move():
-    msg = _refused(
-        DATA / "four_wheels.urdf", wheels="front_left_wheel_joint,front_right_wheel_joint"
-    )
-    assert "rear_left_wheel_joint" in msg and "only the two wheel joints may move" in msg
+def test_three_wheels_on_a_line_are_not_a_skid_steer(tmp_path):
+    """Two wheels on one side at the same place along the heading are not a skid-steer: the
+    count is refused as before, naming the joints and --wheels."""
+    src = _variant(tmp_path, DATA / "four_wheels.urdf", 'xyz="-0.256 0.285', 'xyz="0.256 0.285')
+    msg = _refused(src)
+    assert "skid-steer" not in msg and "found 4 drivable wheel joints" in msg
 
 
 def test_refuses_wheels_given_right_first():
@@ -364,3 +369,77 @@ def test_header_lists_options_and_parser_warnings(tmp_path, capsys):
     assert any("sensor_x" in w for w in rep.warnings) and "parser warnings" in text
     assert capsys.readouterr().err == ""  # collected, not written to stderr
     assert rep.values["wheels.radius"] == 0.033  # the cylinder wins over --wheel-radius
+
+
+P3DX = DATA / "p3dx_caster.urdf"
+
+
+def test_p3dx_swivel_caster_is_a_passive_support(tmp_path):
+    """The swivel caster (a continuous joint about the vertical, a wheel below it, no
+    transmission) is no steered wheel: the robot is differential drive, the caster's links
+    are payloads at joint angles 0, and the header states what that leaves out (issue 31,
+    item 2)."""
+    text, rep = import_urdf(P3DX)
+    assert (rep.left, rep.right) == ("left_wheel_joint", "right_wheel_joint")
+    assert rep.platform == "base_link"  # the wheels hang from hubs fixed to it
+    (caster,) = rep.passive_casters
+    assert (caster.swivel, caster.wheel) == ("base_swivel_joint", "swivel_hubcap_joint")
+    assert caster.mass == pytest.approx(0.3) and caster.trail == pytest.approx(0.026)
+    assert caster.at == pytest.approx((-0.085, 0.0))  # swivel at x = -0.185, C_c at -0.1
+    doc = tomllib.loads(text)
+    by_link = dict(zip(rep.payloads, doc["payload"], strict=True))
+    assert by_link["center_hubcap"]["ahead"] == pytest.approx(-0.111)  # 0.026 behind it
+    assert by_link["center_hubcap"]["inertia"] == pytest.approx(0.000063)
+    assert "passive caster: swivel base_swivel_joint" in text
+    assert "at most 0.0156 kg m" in text  # 2 m trail, the first moment's change bound
+    # the same caster driven (its swivel in a ros2_control block) is a steered wheel: refused
+    driven = _variant(
+        tmp_path,
+        P3DX,
+        '<transmission name="left_wheel_trans">',
+        '<ros2_control name="s" type="system"><joint name="base_swivel_joint">'
+        '<command_interface name="velocity"/></joint></ros2_control>\n'
+        '  <transmission name="left_wheel_trans">',
+    )
+    assert "steered by joint 'base_swivel_joint'" in _refused(driven)
+
+
+def test_p3dx_links_fixed_to_a_wheel_are_merged_into_it():
+    """A hubcap fixed to each wheel 0.02 m outboard is part of the wheel: 0.55 kg, spin
+    inertia about the axle summed, inertia_diameter the effective one that keeps the wheel's
+    kinetic energy with its mass at the joint origin."""
+    _, rep = import_urdf(P3DX)
+    assert rep.merged == {
+        "left_wheel_joint": ["p3dx_left_hubcap"],
+        "right_wheel_joint": ["p3dx_right_hubcap"],
+    }
+    v = rep.values
+    assert v["wheels.mass"] == pytest.approx(0.55)
+    assert v["wheels.inertia_spin"] == pytest.approx(0.0023766 + 0.00004)
+    L, delta = 0.165, 0.05 * 0.02 / 0.55  # the composite centre, outboard of the joint
+    about_centre = 0.0012823 + 0.5 * delta**2 + 0.00002 + 0.05 * (0.02 - delta) ** 2
+    expected = about_centre + 0.55 * ((L + delta) ** 2 - L**2)
+    assert v["wheels.inertia_diameter"] == pytest.approx(expected, rel=1e-12)
+    # the yaw inertia of both wheels about C_0 is the URDF's: 2 (I_m + m L^2)
+    urdf_yaw = 2 * (0.0012823 + 0.5 * L**2 + 0.00002 + 0.05 * (L + 0.02) ** 2)
+    assert 2 * (v["wheels.inertia_diameter"] + 0.55 * L**2) == pytest.approx(urdf_yaw, rel=1e-12)
+
+
+def test_limits_are_read_from_the_wheel_joints(tmp_path):
+    text, rep = import_urdf(P3DX)
+    assert rep.limits == {"torque": 1.2, "wheel_speed": 12.0}
+    path = tmp_path / "p3dx.toml"
+    path.write_text(text)
+    assert dict(read_robot(path).limits) == {"torque": 1.2, "wheel_speed": 12.0}
+    _, burger = import_urdf(BURGER)
+    assert burger.limits == {}  # no <limit> on its wheel joints
+
+
+def test_a_caster_wheel_off_its_axle_is_still_refused(tmp_path):
+    src = _variant(
+        tmp_path,
+        P3DX,
+        '<origin xyz="0 0.02 0" rpy="0 0 0"/>\n  </joint>\n  <link name="p3dx_left_hubcap">',
+        '<origin xyz="0 0.02 0.01" rpy="0 0 0"/>\n  </joint>\n  <link name="p3dx_left_hubcap">',
+    )
+    assert "off its axle" in _refused(src)

@@ -276,6 +276,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     ]
     if "nmpc" in s:  # variant nmpc: its solver's figures
         lines.append(_nmpc_line(s["nmpc"]))
+    lines += [f"  {w}" for w in summary.get("warnings", [])]
     print("\n".join(lines), file=info)
     if args.json:
         _write(args.json, json.dumps(summary, indent=2) + "\n", "--json")

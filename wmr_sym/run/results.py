@@ -166,10 +166,23 @@ class SimResult:
             return classify_windows(red["wmax"], red["wmin"], self.t[-1], red["e_final"], tol)
         return classify_trajectory(self.t, self._e_wrapped(), tol)
 
+    def limit_warnings(self) -> list[str]:
+        """One line per limit of the plant robot the run exceeded (its [limits], or the
+        traction its weight gives; none for the paper's robot): :mod:`wmr_sym.run.limits`."""
+        from wmr_sym.run.limits import limit_warnings
+
+        def peak_wheel_speed() -> float:  # the series, only when the robot has the limit
+            speeds = np.asarray(self.wheel_speeds, dtype=float)
+            return float(np.nanmax(np.abs(speeds))) if speeds.size else 0.0
+
+        return limit_warnings(self.settings, self.peak_torque, peak_wheel_speed)
+
     def summary(self, tol: float = 1e-3) -> dict[str, Any]:
-        """The figures `wmr-sym simulate --json` writes (NaN quantities as null)."""
+        """The figures `wmr-sym simulate --json` writes (NaN quantities as null); a run that
+        exceeds its robot's limits adds ``warnings`` (:meth:`limit_warnings`)."""
         cls = self.outcome(tol)
-        return {
+        warnings = self.limit_warnings()
+        out = {
             "final_state": self.final_state().tolist(),
             "final_error": self.final_error().tolist(),
             "rms_error": self.rms_error().tolist(),
@@ -181,6 +194,9 @@ class SimResult:
             },
             "settings": self.settings,
         }
+        if warnings:
+            out["warnings"] = warnings
+        return out
 
     _SERIES = (
         ("state", STATE_NAMES),

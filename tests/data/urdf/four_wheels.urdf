@@ -1,6 +1,7 @@
 <?xml version="1.0"?>
 <!-- A four-wheeled skid-steer base (Husky-like proportions): four continuous wheel joints,
-     which the importer refuses (it needs exactly two drivable wheels). -->
+     two per side, which the importer refuses in one line as a skid-steer (its wheels slip
+     sideways when it turns: the rolling model does not hold). -->
 <robot name="skid4">
   <link name="base_link">
     <inertial><origin xyz="0 0 0.1"/><mass value="30"/>

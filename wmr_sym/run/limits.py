@@ -1,0 +1,80 @@
+"""Whether a run asked more of a robot than it can give (one line each, for the summary).
+
+A robot other than the paper's runs the paper's scenario with the paper's gains, which can
+ask for torques no motor of that robot gives (155 N m of a 1 kg robot). After a run:
+
+- **motor limits**: the robot file's ``[limits] torque`` (N m per wheel) and ``wheel_speed``
+  (rad/s), which ``robot import`` reads from the URDF's ``<limit effort velocity>``; a run
+  whose peak exceeds one says so;
+- **traction**, when the file gives no torque limit: a wheel cannot push on the ground with
+  more than the friction force, at most the weight it carries with a friction coefficient of
+  1, so a torque above m g r / 2 per wheel (m the whole robot, its weight on the two driven
+  wheels) would spin the wheels, which the rolling model (no slip) leaves out.
+
+The paper's robot runs the paper's scenario as printed: no line (its 152 N m at t = 0 is
+Section V's figure).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from wmr_sym.model.loader import PAPER_ROBOT, manifest
+
+G = 9.81  # m/s^2
+
+
+def robot_limits(robot: str | None) -> dict[str, float]:
+    """The ``[limits]`` of a derived robot's file (empty for none or the paper's robot)."""
+    if robot is None or str(robot) == PAPER_ROBOT:
+        return {}
+    return dict(manifest(robot)["robot"].get("limits", {}))
+
+
+def limit_warnings(
+    settings: dict[str, Any],
+    peak_torque: Callable[[], np.ndarray],
+    peak_wheel_speed: Callable[[], float],
+) -> list[str]:
+    """One line per limit the run exceeded on its plant robot (none for the paper's robot).
+    The peaks are callables: nothing is computed for the paper's robot, and the wheel speeds
+    only for a robot with a wheel speed limit."""
+    robot = settings.get("plant_robot")
+    if robot is None or str(robot) == PAPER_ROBOT:
+        return []
+    limits = robot_limits(robot)
+    plant = settings.get("plant", {})
+    peak = peak_torque()
+    tau = float(np.max(peak)) if np.size(peak) else 0.0
+    out = []
+    if "torque" in limits:
+        if tau > limits["torque"] * (1 + 1e-9):
+            out.append(
+                f"warning: peak torque {tau:.4g} N m exceeds this robot's motor limit "
+                f"{limits['torque']:g} N m ([limits] torque): set sim.tau_max = "
+                f"{limits['torque']:g} to saturate at it, or lower the gains"
+            )
+    elif {"m_c", "m_w", "r"} <= set(plant):
+        mass = (
+            plant["m_c"]
+            + 2 * plant["m_w"]
+            + sum(v for k, v in plant.items() if k.startswith("m_p"))
+        )
+        grip = mass * G * plant["r"] / 2
+        if tau > grip:
+            out.append(
+                f"warning: peak torque {tau:.4g} N m is {tau / grip:.3g} x what the ground can "
+                f"take ({grip:.3g} N m per wheel: the robot's weight, {mass:.3g} kg, on its two "
+                "wheels, friction coefficient 1): its wheels would slip, which the model leaves "
+                "out; give the robot file [limits] torque and set sim.tau_max, or lower the gains"
+            )
+    speed = peak_wheel_speed() if "wheel_speed" in limits else 0.0
+    if "wheel_speed" in limits and speed > limits["wheel_speed"] * (1 + 1e-9):
+        out.append(
+            f"warning: peak wheel speed {speed:.4g} rad/s exceeds this robot's limit "
+            f"{limits['wheel_speed']:g} rad/s ([limits] wheel_speed): set sim.wheel_speed_max"
+        )
+    return out
