@@ -27,7 +27,11 @@ pin = pytest.importorskip("pinocchio", reason="Pinocchio (pip install pin, the t
 
 pytestmark = pytest.mark.slow  # each robot's derivation takes 30-60 s
 
-from test_urdf import BURGER, PIONEER  # noqa: E402
+from test_urdf import BURGER, DATA, KOBUKI, P3DX, PIONEER  # noqa: E402
+
+#: issue 31's robots: xacro's output with its comments, a swivel caster and hubcaps, the axle
+#: behind C_c; with pioneer.urdf and burger.urdf, every test URDF the importer accepts
+ROS = {"burger_expanded": DATA / "burger_expanded.urdf", "p3dx_caster": P3DX, "kobuki": KOBUKI}
 
 STATES = 40
 
@@ -49,7 +53,12 @@ class Pair:
         self.p = [model.robot.defaults[t.name] for t in p]
         self.Mbar = sp.lambdify([s.phi, p], model.Mbar, "numpy")
         self.CbarV = sp.lambdify([s.phi, s.V, p], model.Cbar * s.V, "numpy")
-        self.pm = pin.buildModelFromUrdf(str(urdf), pin.JointModelPlanar())
+        full = pin.buildModelFromUrdf(str(urdf), pin.JointModelPlanar())
+        # a passive caster: locked at joint angles 0, the importer's stated approximation
+        locked = [
+            full.getJointId(name) for c in self.rep.passive_casters for name in (c.swivel, c.wheel)
+        ]
+        self.pm = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
         self.pm.gravity = pin.Motion.Zero()
         self.data = self.pm.createData()
         frame = self.pm.frames[self.pm.getFrameId(self.rep.platform)]
@@ -117,7 +126,7 @@ class Pair:
 @pytest.fixture(scope="module")
 def pairs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("urdf")
-    return {urdf.stem: Pair(urdf, tmp) for urdf in (PIONEER, BURGER)}
+    return {urdf.stem: Pair(urdf, tmp) for urdf in (PIONEER, BURGER, *ROS.values())}
 
 
 def test_S_is_rolling_without_slip(pairs):
@@ -190,3 +199,47 @@ def test_report_figures(pairs, capsys):
                 f"Mbar {np.array2string(res[0][3], precision=4)}"
             )
         assert np.isfinite(dM) and np.isfinite(dC)
+
+
+def _composite_about_axle(pair) -> tuple[float, float, float]:
+    """Pinocchio's composite rigid body of the whole robot (wheels at angle 0, casters
+    locked): its mass and its yaw inertia about the vertical through the axle midpoint C_0,
+    and the derived model's Mbar[1, 1] minus the wheels' spin term (the same quantity)."""
+    q = pin.neutral(pair.pm)
+    pin.ccrba(pair.pm, pair.data, q, np.zeros(pair.pm.nv))
+    mass = float(pin.computeTotalMass(pair.pm))
+    com = pin.centerOfMass(pair.pm, pair.data, q)
+    c0 = pair.c_c + pair.d * pair.heading
+    r = (com - c0)[:2]
+    yaw = float(pair.data.Ig.inertia[2, 2]) + mass * float(r @ r)
+    return mass, yaw, c0
+
+
+@pytest.mark.parametrize("name", sorted(ROS))
+def test_issue_31_robots_agree_with_pinocchio(pairs, name):
+    """Each of issue 31's robots: Mbar and Cbar V against Pinocchio within the importer's
+    stated tilt bound + 1e-9, and the composite mass and yaw inertia about the axle midpoint
+    (from Pinocchio's composite rigid body) equal the derived model's to 1e-9 beyond it."""
+    pair = pairs[name]
+    bound = np.array(pair.rep.mbar_bound)
+    for V, dM, dC, _ in pair.residuals(5):
+        assert np.all(dM <= bound + 1e-9), (name, dM, bound)
+        assert np.all(dC <= pair.rep.cbar_v_bound(V) + 1e-9), (name, V, dC)
+    mass, yaw, _ = _composite_about_axle(pair)
+    v = pair.rep.values
+    Md = np.asarray(pair.Mbar(0.0, pair.p), dtype=float)
+    spin = 2 * v["wheels.inertia_spin"] / v["wheels.radius"] ** 2
+    assert abs(Md[0, 0] - spin - mass) < 1e-9, (name, Md[0, 0] - spin, mass)
+    spin_yaw = spin * v["wheels.half_track"] ** 2
+    assert abs(Md[1, 1] - spin_yaw - yaw) <= bound[1, 1] + 1e-9, (name, Md[1, 1], yaw)
+
+
+def test_issue_31_robots_are_what_they_claim(pairs):
+    """The figures the checks rest on: the Kobuki's axle behind C_c, the Pioneer's caster
+    locked (its model has no caster joint) and its hubcaps in the wheels, the xacro output
+    the same robot as burger.urdf."""
+    assert pairs["kobuki"].d == pytest.approx(-0.01)
+    p3dx = pairs["p3dx_caster"]
+    assert p3dx.pm.nv == 5  # planar base + two wheels: the caster's two joints locked
+    assert p3dx.rep.merged and p3dx.rep.values["wheels.mass"] == pytest.approx(0.55)
+    assert pairs["burger_expanded"].rep.values == pairs["burger"].rep.values
