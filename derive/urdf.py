@@ -81,6 +81,51 @@ class Report:
         v = self.values
         return cbar_v_bound(self.wheel_terms, v["wheels.radius"], v["wheels.half_track"], V)
 
+    def recognised(self) -> list[str]:
+        """What the import recognised, one line each (``wmr-sym robot import`` prints it)."""
+        v = self.values
+        d = v["platform.axle_ahead"]
+        where = f"{abs(d):.6g} m {'ahead of' if d >= 0 else 'behind'} C_c"
+        lines = [
+            f"driven wheels: {self.left} (left), {self.right} (right) on platform "
+            f"{self.platform}: radius {v['wheels.radius']:.6g} m (from {self.radius_from}), "
+            f"half track {v['wheels.half_track']:.6g} m, axle midpoint {where}",
+        ]
+        for c in self.passive_casters:
+            lines.append(
+                f"passive caster: {c.swivel} (swivel) + {c.wheel} (wheel), no transmission: "
+                f"at (ahead {c.at[0]:.6g}, left {c.at[1]:.6g}) m from C_c, {c.mass:.6g} kg, "
+                f"trail {c.trail:.6g} m; its links are payloads at joint angles 0"
+            )
+        if not self.passive_casters:
+            lines.append("passive casters: none (a caster on fixed joints is a payload)")
+        merged = [f"{', '.join(links)} -> {joint}" for joint, links in self.merged.items()]
+        lines.append(f"merged into a wheel: {'; '.join(merged) if merged else 'none'}")
+        if self.combined is not None:
+            b = self.combined
+            lines.append(
+                f"payloads: {len(self.payloads)} links ({', '.join(self.payloads)}), combined "
+                f"into one rigid body: {b.mass:.6g} kg at (ahead {b.ahead:.6g}, left "
+                f"{b.left:.6g}) m, {b.inertia:.6g} kg m^2 about its centre"
+            )
+        else:
+            lines.append(f"payloads: {', '.join(self.payloads) or 'none'}")
+        if self.limits:
+            shown = ", ".join(
+                f"{k} {val:g} {'N m' if k == 'torque' else 'rad/s'}"
+                for k, val in self.limits.items()
+            )
+            lines.append(f"limits read (wheel joints' <limit effort velocity>): {shown}")
+        else:
+            lines.append("limits read: none (no <limit effort velocity> on both wheel joints)")
+        tilt = max(self.tilt_deg.values())
+        lines.append(
+            f"tilt bound: wheel axes tilted {tilt:.3f} deg from the lateral at most; the terms "
+            f"left out change Mbar by at most {self.mbar_bound[0][1]:.3g} kg m (v-omega) and "
+            f"{self.mbar_bound[1][1]:.3g} kg m^2 (omega-omega)"
+        )
+        return lines
+
     payloads: list[str] = field(default_factory=list)
     casters: list[str] = field(default_factory=list)  # payload links named caster (fixed)
     passive_casters: list[_Caster] = field(default_factory=list)  # swivel casters

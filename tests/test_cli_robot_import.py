@@ -73,3 +73,20 @@ def test_import_into_a_missing_folder_is_refused_first(tmp_path, capsys):
     code, _, err = _run(capsys, DATA / "burger.urdf", "--out", out)
     assert code == 2 and len(err.strip().splitlines()) == 1 and "missing" in err
     assert not (tmp_path / "missing").exists()
+
+
+def test_import_prints_what_it_recognised(tmp_path, capsys):
+    """Driven wheels, the passive caster, the links merged into the wheels, the payloads
+    combined, the limits read and the tilt bound, one line each (issue 31)."""
+    code, stdout, _ = _run(capsys, DATA / "p3dx_caster.urdf", "--out", tmp_path / "p.toml")
+    assert code == 0
+    lines = stdout.splitlines()
+    assert lines[0] == "recognised:"
+    assert "driven wheels: left_wheel_joint (left), right_wheel_joint (right)" in lines[1]
+    assert "passive caster: base_swivel_joint (swivel)" in lines[2] and "0.3 kg" in lines[2]
+    assert "p3dx_left_hubcap -> left_wheel_joint" in lines[3]
+    assert "3 links" in lines[4] and "combined into one rigid body: 0.3 kg" in lines[4]
+    assert "torque 1.2 N m, wheel_speed 12 rad/s" in lines[5]
+    assert lines[6].startswith("  tilt bound: wheel axes tilted 0.000 deg")
+    code, stdout, _ = _run(capsys, DATA / "kobuki.urdf", "--out", tmp_path / "k.toml")
+    assert "axle midpoint 0.01 m behind C_c" in stdout and "limits read: none" in stdout

@@ -732,7 +732,7 @@ def run_robot_import(args: argparse.Namespace) -> int:
         return 0
     with checks.atomic_output(out, "--out") as tmp:
         tmp.write_text(text, encoding="utf-8")
-    print("\n".join(report.header))
+    print("\n".join(["recognised:", *(f"  {line}" for line in report.recognised())]))
     ms = (time.perf_counter() - t0) * 1e3
     print(f"wrote {out} (robot {report.robot}, {len(report.payloads)} payloads) in {ms:.0f} ms")
     return 0
