@@ -114,3 +114,13 @@ def test_sweep_runs_on_each_robot(folders, tmp_path):
         table = pq.read_table(out)
         assert table.num_rows == 4, name
         assert np.all(np.isfinite(table.column("x_f").to_numpy())), name
+
+
+def test_study_times_the_law_of_the_robot_it_runs_on(folders):
+    """`study torque --robot` timed the paper robot's control law with the other robot's
+    longer p (a CasADi shape error after the sweeps): the law is the controller robot's."""
+    from wmr_sym.studies.study import _law_call_s
+
+    for folder in folders.values():
+        sc = prepare("paper").with_robots(folder, None)
+        assert 0 < _law_call_s("kanayama", sc) < 1.0

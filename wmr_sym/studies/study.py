@@ -425,7 +425,7 @@ def _law_call_s(variant: str, sc: Any) -> float:
     from wmr_sym.model.loader import load
 
     law = controller(variant)
-    f = load(law.law)
+    f = load(law.law, robot=sc.robot)  # the controller's robot: sc.p is its parameters
     args = {
         "q": [0.0, 0.0, 0.0],
         "V": [0.0, 0.0],
