@@ -16,10 +16,49 @@ from derive.forking import fork_context
 # derive.export and derive.robot import CasADi and SymPy: each function imports what it
 # needs, so that building the command line (``wmr-sym derive --help``) stays light.
 
-#: Where derive writes: ``generated/`` beside ``derive/`` in a checkout; installed from the
-#: wheel (package ``wmr_sym._derive``), the ``wmr_sym/generated`` folder the runtime reads.
+#: The files this copy of derive ships beside it: ``generated/`` beside ``derive/`` in a
+#: checkout; installed from the wheel (package ``wmr_sym._derive``), the
+#: ``wmr_sym/generated`` folder the runtime reads. Where derive writes by default is
+#: :func:`default_out`'s answer (the checkout the command runs in).
 GENERATED = Path(__file__).resolve().parent.parent / "generated"
 ROBOTS = "robots"  # built-in robots other than the paper's: generated/robots/NAME/
+
+
+def checkout_root(start: Path) -> Path | None:
+    """The wmr-sym checkout holding ``start`` (``start`` or a parent with wmr-sym's
+    pyproject.toml, derive/ and generated/), or None: where ``wmr-sym derive`` writes by
+    default, whichever copy of derive (the checkout's, or an installed one) runs."""
+    import tomllib
+
+    for folder in (start, *start.parents):
+        project = folder / "pyproject.toml"
+        if not (project.is_file() and (folder / "derive").is_dir()):
+            continue
+        if not (folder / "generated").is_dir():
+            continue
+        try:
+            name = tomllib.loads(project.read_text()).get("project", {}).get("name")
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+            continue
+        if name == "wmr-sym":
+            return folder
+    return None
+
+
+def default_out(check: bool) -> tuple[Path | None, str | None]:
+    """``--out``'s default, or why there is none: the generated/ of the checkout the command
+    runs in (the current folder or a parent); outside a checkout ``--check`` checks the
+    files this derive package ships beside it (the ones ``wmr_sym.load`` reads), and
+    writing needs ``--out`` (an install's files are rewritten only when named)."""
+    root = checkout_root(Path.cwd().resolve())
+    if root is not None:
+        return root / "generated", None
+    if check:
+        return GENERATED, None
+    return None, (
+        "not in a wmr-sym checkout (no pyproject.toml of wmr-sym with derive/ and generated/ "
+        f"here or above): give --out DIR (the files wmr_sym.load reads: --out {GENERATED})"
+    )
 
 
 def claims_text(claims: list) -> str:
@@ -216,7 +255,13 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="derive this robot file (TOML) or built-in robot only; needs --out",
     )
-    ap.add_argument("--out", type=Path, default=None, help="output folder (default: generated/)")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder (default: generated/ of the checkout the command runs in; "
+        "outside a checkout --out is needed, but --check checks the installed files)",
+    )
     ap.add_argument("--report", action="store_true", help="print the claims report table")
     ap.add_argument(
         "--no-cache",
@@ -254,8 +299,9 @@ def run(args: argparse.Namespace) -> int:
     if jobs < 1:
         print(f"{args.prog}: --jobs {args.jobs}: must be at least 1", file=sys.stderr)
         return 2
-    out = GENERATED if args.out is None else args.out
-    problem = None if args.check else _check_out(out)
+    out, problem = (args.out, None) if args.out is not None else default_out(args.check)
+    if problem is None:
+        problem = None if args.check else _check_out(out)
     if problem is None and args.check and not out.is_dir():
         problem = f"--out {out}: no such folder to check"
     if problem:
