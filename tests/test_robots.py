@@ -437,7 +437,7 @@ def test_readme_robot_example_is_a_valid_robot_file(tmp_path):
     import re
 
     section = (ROOT / "README.md").read_text().split("## Robots", 1)[1].split("\n## ", 1)[0]
-    block = re.search(r"```toml\n(.*?)```", section, re.S).group(1)
+    block = re.search(r"cat > myrobot.toml <<'EOF'\n(.*?\n)EOF\n", section, re.S).group(1)
     path = tmp_path / "myrobot.toml"
     path.write_text(block)
     rb = read_robot(path)
