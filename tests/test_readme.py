@@ -208,9 +208,10 @@ def test_block_runs_when_pasted(block: Block, workspace, request):
             f"{block.where}: installs (python3 -m venv / pip install): the suite runs in one"
         )
     if block.lang == "bash":
-        # the trace names each command's line in the block; the test maps it to the README
-        cmd = ["bash", "-e", "-o", "pipefail", "-x", "-c", block.text]
-        run_env = {**env, "PS4": "+BLOCK:${LINENO}: "}
+        # the trace names each command's line in the block (PS4 is set on the block's first
+        # line, so the lines keep their numbers; bash run as root ignores PS4 in the environment)
+        trace = "PS4='+BLOCK:${LINENO}: '; set -x; "
+        cmd, run_env = ["bash", "-e", "-o", "pipefail", "-c", trace + block.text], env
     else:
         cmd, run_env = [sys.executable, "-c", block.text], env
     timeout = 7200 if kind == "long" else 600
