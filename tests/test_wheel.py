@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -173,3 +174,50 @@ def test_wheel_ships_derive_inside_wmr_sym_and_regenerates_in_place(tmp_path):
     refused = py("-c", "import wmr_sym; wmr_sym.load('kinematics')")
     assert refused.returncode != 0
     assert "regenerate with: wmr-sym derive" in refused.stderr.splitlines()[-1]
+
+
+@pytest.mark.slow
+def test_installed_derive_writes_the_checkout_it_runs_in(tmp_path):
+    """After a non-editable install, `wmr-sym derive` run in a checkout (or a folder of it)
+    writes that checkout's generated/, never the installed package's; outside a checkout it
+    writes nothing and asks for --out in one line (exit 2)."""
+    src, target = tmp_path / "src", tmp_path / "target"
+    shutil.copytree(ROOT, src, ignore=IGNORE)
+    run = _pip_install(src, target)
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    installed = target / "wmr_sym" / "generated"
+    before = {p: p.read_bytes() for p in installed.rglob("*") if p.is_file()}
+    entry = target / "bin" / "wmr-sym"
+    command = [str(entry)] if entry.is_file() else [sys.executable, "-m", "wmr_sym.app.cli"]
+    env = {"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"}
+    env.update({k: os.environ[k] for k in ("HOME", "XDG_CACHE_HOME") if k in os.environ})
+
+    def derive(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [*command, "derive", "--quiet", *args],
+            cwd=cwd,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+
+    gone = src / "generated" / "kinematics.casadi"
+    gone.unlink()
+    wrote = derive(cwd=src / "tests")  # a folder inside the checkout
+    assert wrote.returncode == 0, wrote.stderr
+    assert gone.is_file()  # the checkout's generated/ was rewritten
+    check = subprocess.run(
+        [*command, "derive", "--check"], cwd=src, env=env, capture_output=True, text=True
+    )
+    assert check.returncode == 0 and str(src / "generated") in check.stdout, check.stderr
+    # outside a checkout: nothing derived, nothing written, one line naming --out
+    outside = tmp_path / "elsewhere"
+    outside.mkdir()
+    refused = derive(cwd=outside)
+    assert refused.returncode == 2
+    assert len(refused.stderr.splitlines()) == 1 and "--out" in refused.stderr, refused.stderr
+    assert "not in a wmr-sym checkout" in refused.stderr
+    assert list(outside.iterdir()) == []
+    after = {p: p.read_bytes() for p in installed.rglob("*") if p.is_file()}
+    assert after == before  # the install was never written
