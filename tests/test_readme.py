@@ -56,6 +56,7 @@ class Block:
     lang: str
     text: str
     note: str  # the readme-test annotation, "" if none
+    note_line: int = 0  # its line, 0 if none
 
     @property
     def where(self) -> str:
@@ -77,10 +78,11 @@ def fenced_blocks(path: Path) -> list[Block]:
             i += 1
         if i == len(lines):
             raise AssertionError(f"{path.name}:{start + 1}: fence never closed")
-        before = next((ln for ln in reversed(lines[:start]) if ln.strip()), "")
-        note = ANNOTATION.match(before.strip())
+        at = next((k for k in range(start - 1, -1, -1) if lines[k].strip()), None)
+        note = None if at is None else ANNOTATION.match(lines[at].strip())
         text = "\n".join(lines[start + 1 : i]) + "\n"
-        out.append(Block(path, start + 1, m.group(1), text, note.group(1) if note else ""))
+        kind = note.group(1) if note else ""
+        out.append(Block(path, start + 1, m.group(1), text, kind, at + 1 if note else 0))
         i += 1
     return out
 
@@ -107,13 +109,13 @@ def _selected_blocks() -> list:
 def test_annotations_are_known_and_precede_a_block():
     """A misspelt annotation or one before no block would leave a block running (or not)
     other than the README says: each is one of the three forms, on the line before a fence."""
-    annotated = {(b.doc, b.line - 1 - k) for b in all_blocks() if b.note for k in range(3)}
+    annotated = {(b.doc, b.note_line) for b in all_blocks() if b.note}
     seen = 0
     for doc in DOCS:
         for n, ln in enumerate(doc.read_text().splitlines(), 1):
             m = ANNOTATION.match(ln.strip())
-            if "readme-test" not in ln:
-                continue
+            if not (ln.lstrip().startswith("<!--") and "readme-test" in ln):
+                continue  # prose may name the annotation in `code`
             assert m, f"{doc.name}:{n}: malformed readme-test comment: {ln}"
             kind, _, arg = m.group(1).partition(" ")
             assert kind in ("long", "skip", "file"), f"{doc.name}:{n}: unknown {kind!r}"
