@@ -216,7 +216,9 @@ def manifest_text(entries: dict, hashed: dict[str, str], robot: dict | None = No
     doc = {
         "header": HEADER,
         **({"robot": robot} if robot is not None else {}),
-        "sympy": sp.__version__,
+        # the CasADi that serialized the functions and wrote the C (its bytes are CasADi's);
+        # no SymPy version: every supported SymPy writes this same tree (README, "The same
+        # tree on every machine")
         "casadi": ca.__version__,
         "functions": entries,
         "files": {rel: sha256(text) for rel, text in sorted(hashed.items())},
