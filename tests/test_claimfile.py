@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import re
+from pathlib import Path
 
 import pytest
 from test_cli import _one_error_line, cli, run
@@ -26,6 +28,14 @@ kind = "positive_definite"
 expression = "e_x**2/2 + e_y**2/2 + (1 - cos(e_phi))/k_y"
 variables = ["e_x", "e_y", "e_phi"]
 """
+
+
+def test_readme_example_is_this_file():
+    """The README's mine.toml (the heredoc its commands paste) is EXAMPLE, whose verdicts
+    (both hold, as the README says) test_example_verdicts asserts."""
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    block = re.search(r"cat > mine.toml <<'EOF'\n(.*?\n)EOF\n", readme, re.S)
+    assert block is not None and block.group(1) == EXAMPLE
 
 
 def check(model, text: str):
