@@ -679,12 +679,13 @@ def _robot_parser(sub) -> None:
         "import",
         help="write a robot file (TOML) from a URDF",
         description=(
-            "Read a URDF (platform, two wheel joints, payloads on fixed joints) and write a "
-            "robot file of today's schema; its header names every choice (README, 'Your "
-            "robot from a URDF')."
+            "Read a URDF, as xacro writes it (platform, two driven wheel joints with the "
+            "links fixed to them, payloads on fixed joints, passive swivel casters, the wheel "
+            "joints' limits), print what it recognised and write a robot file of today's "
+            "schema; its header names every choice (README, 'Your robot from a URDF')."
         ),
     )
-    imp.add_argument("urdf", metavar="FILE.urdf", help="the URDF (run xacro first)")
+    imp.add_argument("urdf", metavar="FILE.urdf", help="the URDF (xacro's output, not a .xacro)")
     imp.add_argument(
         "--out", required=True, metavar="FILE.toml", help="the robot file to write ('-': stdout)"
     )
@@ -734,7 +735,9 @@ def run_robot_import(args: argparse.Namespace) -> int:
         tmp.write_text(text, encoding="utf-8")
     print("\n".join(["recognised:", *(f"  {line}" for line in report.recognised())]))
     ms = (time.perf_counter() - t0) * 1e3
-    print(f"wrote {out} (robot {report.robot}, {len(report.payloads)} payloads) in {ms:.0f} ms")
+    n = len(report.payloads)
+    kind = f"{n} payload links, combined into one body" if n > 1 else f"{n} payload"
+    print(f"wrote {out} (robot {report.robot}, {kind}) in {ms:.0f} ms")
     return 0
 
 
