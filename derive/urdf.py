@@ -46,6 +46,8 @@ LENGTH_TOL = 1e-9
 #: Relative agreement of the two wheels' mass, radius and inertias (the schema has one wheel).
 SAME_TOL = 1e-9
 MOVABLE = ("continuous", "revolute")
+#: A swivel whose wheel trails less than this (m) is a steered wheel, not a caster.
+CASTER_TRAIL_MIN = 1e-3
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 _XACRO = re.compile(r"\$\{|\$\(")
 XACRO_NS = "{http://www.ros.org/wiki/xacro}"
@@ -466,8 +468,26 @@ def _find_casters(robot, actuated: set[str]) -> list[_Caster]:
         below = _subtree(robot, j)
         moving = [k for k in robot.joints if k.parent in below and k.type != "fixed"]
         if len(moving) == 1 and _is_wheel_like(moving[0]) and moving[0].name not in actuated:
-            out.append(_Caster(j.name, moving[0].name, below))
+            if _trail(robot, j, moving[0]) > CASTER_TRAIL_MIN:
+                out.append(_Caster(j.name, moving[0].name, below))
     return out
+
+
+def _trail(robot, swivel, wheel) -> float:
+    """The horizontal distance from the swivel's axis to the wheel's axle (m), at joint angles
+    0, in the swivel's frame: a caster trails its wheel so that it aligns itself; a steered
+    wheel sits under its steering axis."""
+    pose, link = np.eye(4), wheel.parent
+    chain = []
+    while link != swivel.child:
+        name, link = robot.parent_map[link]
+        chain.append(transform(robot.joint_map[name].origin))
+    for t in reversed(chain):
+        pose = pose @ t
+    at = (pose @ transform(wheel.origin))[:3, 3]
+    a = np.array([float(v) for v in (swivel.axis or (1, 0, 0))])
+    a = a / np.linalg.norm(a)
+    return float(np.linalg.norm(at - (at @ a) * a))
 
 
 def _skid_steer(robot, candidates) -> str | None:

@@ -443,3 +443,15 @@ def test_a_caster_wheel_off_its_axle_is_still_refused(tmp_path):
         '<origin xyz="0 0.02 0.01" rpy="0 0 0"/>\n  </joint>\n  <link name="p3dx_left_hubcap">',
     )
     assert "off its axle" in _refused(src)
+
+
+def test_a_swivel_without_trail_is_a_steered_wheel(tmp_path):
+    """A continuous vertical joint with its wheel right under it (no trail: it cannot align
+    itself) is steering, not a caster: refused as a steered wheel."""
+    src = _variant(
+        tmp_path,
+        P3DX,
+        '<origin xyz="-0.026 0 -0.03" rpy="0 0 0"/>',
+        '<origin xyz="0 0 -0.03" rpy="0 0 0"/>',
+    )
+    assert "steered by joint 'base_swivel_joint'" in _refused(src)
