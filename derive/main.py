@@ -117,6 +117,10 @@ def robot_tree(
             "#", ["Package marker so the generated files ship in the wheel."]
         )
     files["claims.json"] = claims_text(result.claims)
+    if robot_file is None:  # the paper's tree: what verify --objects / --symbols read
+        from derive.verify import VOCABULARY_FILE, vocabulary_text
+
+        files[VOCABULARY_FILE] = vocabulary_text()
     files.update(result.extra_files)
     hashed = {k: v for k, v in files.items() if not k.endswith(".casadi")}
     files["manifest.json"] = manifest_text(result.entries, hashed, robot_manifest(result.model))

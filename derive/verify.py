@@ -109,12 +109,41 @@ def user_errors() -> tuple[type[Exception], ...]:
     return (ClaimFileError, ExpressionError, ClaimCheckError)
 
 
-def objects(use_cache: bool = False) -> list[dict[str, str]]:
-    """The derived objects a claim's ``object`` may name, with shapes and meaning (from the
-    derive cache with ``use_cache``: they depend on the derive sources only)."""
-    from derive.cache import cached, key
+#: What derive writes of the vocabulary (the rows ``verify --objects`` and ``--symbols``
+#: print), beside the claims report: reading it derives nothing and imports no SymPy.
+VOCABULARY_FILE = "vocabulary.json"
 
-    return cached(key("objects"), _objects, enabled=use_cache)
+
+def objects(use_cache: bool = False) -> list[dict[str, str]]:
+    """The derived objects a claim's ``object`` may name, with shapes and meaning: as derive
+    wrote them to ``generated/vocabulary.json`` (``use_cache``, the default of the CLI), else
+    derived afresh."""
+    return _written("objects") if use_cache else _objects()
+
+
+def _written(kind: str) -> list[dict[str, str]]:
+    """``kind`` ('objects' or 'symbols') from the vocabulary derive wrote; derived (and kept
+    in the derive cache) when that file is missing or unreadable."""
+    import json
+
+    from derive.main import GENERATED
+
+    try:
+        return json.loads((GENERATED / VOCABULARY_FILE).read_text(encoding="utf-8"))[kind]
+    except (OSError, ValueError, KeyError, TypeError):
+        from derive.cache import cached, key
+
+        return cached(key(kind), _objects if kind == "objects" else _symbols, enabled=True)
+
+
+def vocabulary_text() -> str:
+    """generated/vocabulary.json: the objects and symbols a claim may name."""
+    import json
+
+    from derive.export import HEADER
+
+    doc = {"header": HEADER, "objects": _objects(), "symbols": _symbols()}
+    return json.dumps(doc, indent=2) + "\n"
 
 
 def _objects() -> list[dict[str, str]]:
@@ -135,11 +164,9 @@ def _objects() -> list[dict[str, str]]:
 
 
 def symbols(use_cache: bool = False) -> list[dict[str, str]]:
-    """The symbol and vector names a claim's strings may use (from the derive cache with
-    ``use_cache``)."""
-    from derive.cache import cached, key
-
-    return cached(key("symbols"), _symbols, enabled=use_cache)
+    """The symbol and vector names a claim's strings may use (as derive wrote them with
+    ``use_cache``, else from the vocabulary module)."""
+    return _written("symbols") if use_cache else _symbols()
 
 
 def _symbols() -> list[dict[str, str]]:

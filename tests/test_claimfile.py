@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -14,6 +17,7 @@ from derive.claimfile import ClaimFileError, paper_claims, parse_claims_text
 from derive.control import derive_control
 from derive.reader import ExpressionError
 
+ROOT = Path(__file__).resolve().parent.parent
 #: The README's worked example (kept in step with it by test_readme_example_is_this_file).
 EXAMPLE = """\
 [[claim]]
@@ -199,3 +203,24 @@ def test_verify_missing_file_and_bad_seed(tmp_path):
     assert proc.returncode == 2 and "no such claims file" in _one_error_line(proc)
     proc = run("verify", "--seed", "-1")
     assert proc.returncode == 2 and "--seed" in _one_error_line(proc)
+
+
+def test_listings_read_what_derive_wrote_without_sympy(tmp_path):
+    """verify --objects / --symbols print generated/vocabulary.json, which equals the rows
+    derived afresh, and a cold run (empty derive cache) imports no SymPy to print them."""
+    from derive import verify
+
+    written = json.loads((ROOT / "generated" / verify.VOCABULARY_FILE).read_text())
+    assert written["objects"] == verify.objects(use_cache=False)
+    assert written["symbols"] == verify.symbols(use_cache=False)
+    code = (
+        "import sys; from wmr_sym.app import cli; cli.main(['verify', '--objects']); "
+        "cli.main(['verify', '--symbols']); print('sympy' in sys.modules)"
+    )
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path)}
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines()[-1] == "False"
+    assert "\nMbar " in proc.stdout and "\nk_phi " in proc.stdout
