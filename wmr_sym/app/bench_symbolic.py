@@ -3,7 +3,7 @@
 ``wmr-sym bench --symbolic`` times whole commands in fresh processes (what a user waits for
 after an edit): ``wmr-sym derive --check``, ``wmr-sym verify --json`` with an empty derive
 cache (cold) and again with the cache the cold run filled (warm), ``verify --objects`` and
-``verify --symbols``, and ``wmr-sym derive --robot fareh_loaded`` (wheel spin inertia and a
+``verify --symbols`` (cold), and ``wmr-sym derive --robot fareh_loaded`` (wheel spin inertia and a
 payload) into a scratch folder, cold. Each round runs the **baseline** first, the textbook
 derivation a user would write without the toolkit (:mod:`derive.textbook`: Lagrange,
 Christoffel symbols, projection on S, for the paper's robot), then every task, so each task's
@@ -38,8 +38,8 @@ LABELS = {
     "derive_check": "wmr-sym derive --check (cold cache)",
     "verify_cold": "wmr-sym verify --json, the paper's claims (cold cache)",
     "verify_warm": "wmr-sym verify --json again (warm: nothing changed)",
-    "verify_objects": "wmr-sym verify --objects (warm)",
-    "verify_symbols": "wmr-sym verify --symbols (warm)",
+    "verify_objects": "wmr-sym verify --objects (cold cache)",
+    "verify_symbols": "wmr-sym verify --symbols (cold cache)",
     "robot_cold": "wmr-sym derive --robot fareh_loaded --out DIR (cold cache)",
 }
 
@@ -71,10 +71,9 @@ def _round(scratch: Path, i: int) -> dict[str, float]:
     t["derive_check"] = _run([*cli, "derive", "--check", "--quiet"], fresh[0])
     t["verify_cold"] = _run([*cli, "verify", "--json"], fresh[1])
     t["verify_warm"] = _run([*cli, "verify", "--json"], fresh[1])
-    _run([*cli, "verify", "--objects"], fresh[1])  # fills the objects entry (untimed)
-    t["verify_objects"] = _run([*cli, "verify", "--objects"], fresh[1])
-    _run([*cli, "verify", "--symbols"], fresh[1])  # fills the symbols entry (untimed)
-    t["verify_symbols"] = _run([*cli, "verify", "--symbols"], fresh[1])
+    # cold: each with an empty derive cache of its own (they read generated/vocabulary.json)
+    t["verify_objects"] = _run([*cli, "verify", "--objects"], scratch / f"r{i}-objects")
+    t["verify_symbols"] = _run([*cli, "verify", "--symbols"], scratch / f"r{i}-symbols")
     out = scratch / f"r{i}-robot-out"
     t["robot_cold"] = _run(
         [*cli, "derive", "--robot", "fareh_loaded", "--out", str(out), "--quiet"], fresh[2]
