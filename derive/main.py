@@ -85,6 +85,20 @@ def robot_manifest(model) -> dict:
         "description": rb.description,
         "wheel_spin": rb.spin is not None,
         "payloads": len(rb.payloads),
+        **(
+            {}
+            if rb.combined is None
+            else {
+                "combined_payload": {
+                    "mass": rb.combined.mass,
+                    "ahead": rb.combined.ahead,
+                    "left": rb.combined.left,
+                    "inertia": rb.combined.inertia,
+                    "of": rb.combined_count,
+                }
+            }
+        ),
+        **({} if not rb.limits else {"limits": dict(rb.limits)}),
         "parameters": [
             {
                 "name": q.name,

@@ -168,6 +168,9 @@ def workspace(tmp_path_factory) -> tuple[Path, dict[str, str]]:
         if entry.is_file()
         else f'exec "{sys.executable}" -m wmr_sym.app.cli "$@"',
     }
+    xacro = Path(sys.executable).parent / "xacro"  # the test extra's: "From a ROS ..."
+    if xacro.is_file():
+        commands["xacro"] = f'exec "{xacro}" "$@"'
     for name, line in commands.items():
         script = bin_dir / name
         script.write_text(f"#!/bin/sh\n{line}\n")
