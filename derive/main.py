@@ -180,14 +180,25 @@ def _is_generated(path: Path) -> bool:
 
 
 def _check_out(out: Path) -> str | None:
-    """Why ``out`` cannot receive the files (checked before any derivation), or None."""
+    """Why ``out`` cannot receive the files (checked before any derivation), or None.
+
+    Refuses a file, a path under a file, a folder whose parent does not exist, and any
+    place where a file cannot actually be created: the test is a probe folder made and
+    removed there (``os.access`` says yes to root in a read-only folder and in ``/proc``)."""
     if out.exists() and not out.is_dir():
         return f"--out {out}: exists and is not a folder"
     parent = out if out.is_dir() else out.parent
+    anc = parent
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if anc.exists() and not anc.is_dir():
+        return f"--out {out}: {anc} is a file, not a folder"
     if not parent.is_dir():
         return f"--out {out}: the folder {parent} does not exist"
-    if not os.access(parent, os.W_OK | os.X_OK):
-        return f"--out {out}: {parent} is not writable"
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".derive-probe-", dir=parent))
+    except OSError as exc:
+        return f"--out {out}: cannot write in {parent} ({exc.strerror or exc})"
     return None
 
 
@@ -241,7 +252,14 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(parser().parse_args(argv))
+    """``python -m derive``: :func:`run`; Ctrl-C is one line and exit 130, no traceback
+    (the forked workers end quietly, :mod:`derive.forking`)."""
+    args = parser().parse_args(argv)
+    try:
+        return run(args)
+    except KeyboardInterrupt:
+        print(f"{args.prog}: interrupted", file=sys.stderr)
+        return 130
 
 
 def run(args: argparse.Namespace) -> int:
@@ -290,11 +308,17 @@ def run(args: argparse.Namespace) -> int:
             return 1
         say(f"{out} is up to date ({len(files)} files, {time.perf_counter() - t0:.1f} s)")
         return 0
-    if out.is_dir():
-        for rel in diff_tree(files, out):
-            if rel.startswith("extra:") and _is_generated(out / rel.split(None, 1)[1]):
-                (out / rel.split(None, 1)[1]).unlink()
-    write_tree(out, files)
+    try:
+        if out.is_dir():
+            for rel in diff_tree(files, out):
+                if rel.startswith("extra:") and _is_generated(out / rel.split(None, 1)[1]):
+                    (out / rel.split(None, 1)[1]).unlink()
+        write_tree(out, files)
+    except OSError as exc:  # a disk that filled up on the way, a folder made read-only
+        where = exc.filename or out
+        why = exc.strerror or exc
+        print(f"{args.prog}: --out {out}: cannot write {where} ({why})", file=sys.stderr)
+        return 2
     say(f"wrote {len(files)} files to {out} in {time.perf_counter() - t0:.1f} s")
     if args.report:
         from derive.report import table

@@ -54,7 +54,8 @@ def robot_folder(robot_file: str) -> str:
     """The folder of a robot file's generated functions, derived on first use into the
     derive cache (``$XDG_CACHE_HOME/wmr-sym/robots/KEY``, keyed by the robot's content and
     the derive sources, as :mod:`derive.cache`): what ``--robot FILE.toml`` runs on.
-    A bad robot file raises ``derive.robot.RobotFileError`` (one line)."""
+    A bad robot file raises ``derive.robot.RobotFileError`` (one line), before the
+    "deriving ..." line is printed."""
     import os
     import shutil
 
@@ -63,6 +64,7 @@ def robot_folder(robot_file: str) -> str:
     folder = cache.cache_dir().parent / "robots" / name
     if (folder / "manifest.json").is_file():
         return str(folder)
+    derive_module("robot").robot(robot_file)  # a bad file is refused before the line below
     print(f"wmr-sym: deriving {robot_file} (cached for later runs) ...", file=sys.stderr)
     files = main.cached_robot_tree(robot_file)
     tmp = folder.with_name(f".{name}.{os.getpid()}.tmp")  # one per process: no clash
