@@ -963,6 +963,19 @@ def _warning_line(message, category, filename, lineno, line=None) -> str:
     return f"{PROG}: warning: {' '.join(str(message).split())}\n"
 
 
+def _interrupted(exc: BaseException) -> bool:
+    """Whether ``exc`` was caused by Ctrl-C: a KeyboardInterrupt in its chain of causes
+    (numpy reports one raised inside CasADi's ``DM.__array__`` as a SystemError from it)."""
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
+            return True
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return False
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``wmr-sym``; returns the exit code. Warnings (a corrupt cache entry
     rebuilt, no compiler, ...) print as one line each while it runs."""
@@ -985,6 +998,9 @@ def _main(argv: list[str] | None) -> int:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
     except Exception as exc:
+        if _interrupted(exc):  # Ctrl-C inside a library call, which wrapped it (SystemError)
+            print(f"{PROG}: interrupted", file=sys.stderr)
+            return 130
         for cls, code in EXIT_CODES:
             if isinstance(exc, cls):
                 source = getattr(exc, "source", "")

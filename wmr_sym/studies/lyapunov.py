@@ -30,6 +30,7 @@ import numpy as np
 from wmr_sym.loop.closed_loop import inverse_limit, plant_dynamics
 from wmr_sym.loop.controllers import controller
 from wmr_sym.loop.controllers.base import generated
+from wmr_sym.model.interrupt import deferred_interrupt
 
 #: the laws that have the paper's W (the NMPC has none)
 LYAPUNOV_LAWS = ("printed", "kanayama", "composite")
@@ -271,7 +272,8 @@ class ClosedLoopLyapunov:
             lim[3:] = 0.0
         for i in bad[np.argsort(f[bad])[:POLISH_STARTS]]:
             try:
-                sol = solver(x0=x[i], lbx=-lim, ubx=lim, lbg=POLISH_MARGIN, ubg=np.inf)
+                with deferred_interrupt():  # IPOPT would swallow Ctrl-C as a failed solve
+                    sol = solver(x0=x[i], lbx=-lim, ubx=lim, lbg=POLISH_MARGIN, ubg=np.inf)
             except RuntimeError:  # a failed solve: keep the sampled level
                 continue
             xs = np.asarray(sol["x"]).ravel()

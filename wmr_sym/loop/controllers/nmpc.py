@@ -61,6 +61,7 @@ import numpy as np
 from wmr_sym.loop.closed_loop import ClosedLoop, inverse_limit, plant_dynamics, rk4_step
 from wmr_sym.loop.controllers.base import Controller, SampledRun
 from wmr_sym.loop.errors import DivergenceError, fmt_values
+from wmr_sym.model.interrupt import deferred_interrupt
 from wmr_sym.model.loader import load, parameters
 
 if TYPE_CHECKING:
@@ -407,19 +408,20 @@ class _Run:
             X = np.tile(np.asarray(x0, dtype=float)[:, None], (1, s.n + 1))
             args["x0"] = s.pack_w(X, np.zeros((N_U, s.n)))
             fn = s.cold_solver()
-        with s.lock:  # one solve at a time per solver (its stats are per call)
+        # one solve at a time per solver (its stats are per call); Ctrl-C waits for the
+        # solve and the copies out of CasADi, then stops the run (IPOPT would swallow it)
+        with s.lock, deferred_interrupt():
             t0 = time.perf_counter()
             sol = fn(**args)
             self.times_ms.append(1e3 * (time.perf_counter() - t0))
             st = fn.stats()
+            sol = {k: np.array(sol[k], dtype=float).ravel() for k in ("x", "lam_x", "lam_g")}
         status = str(st.get("return_status", "unknown"))
         self.statuses[status] = self.statuses.get(status, 0) + 1
         self.iterations.append(int(st.get("iter_count", -1)))
-        w = np.array(sol["x"]).ravel()
+        w = sol["x"]
         if status in SUCCESS and np.all(np.isfinite(w)):
-            self.w = w
-            self.lam_x = np.array(sol["lam_x"]).ravel()
-            self.lam_g = np.array(sol["lam_g"]).ravel()
+            self.w, self.lam_x, self.lam_g = w, sol["lam_x"], sol["lam_g"]
         else:  # keep the previous plan, moved on (zero torque when there is none)
             self.failures += 1
             if shifted is None:
@@ -477,38 +479,41 @@ def run_nmpc(
     steps: dict[int, ca.Function] = {}
     estimate, largest = 0.0, 0  # sum over segments of |fine - coarse|; most RK4 steps
     for k in range(n_samples):
-        t_k, t_next = k * h, min((k + 1) * h, t_final)
-        par = np.concatenate(
-            [x[:5], q_r[:, k : k + n + 1].T.ravel(), V_r[:, k : k + n + 1].T.ravel()]
-            + [p_c, [a], weights, [w_inv]]
-        )
-        u = np.clip(run.control(par, x[:5], p_c, (lbx, ubx)), -tau_max, tau_max)
-        # integrate through the output times in (t_k, t_next], then to t_next
-        t_cur = t_k
-        stops = grid[gi : int(np.searchsorted(grid, t_next + 1e-12, side="right"))].tolist()
-        targets = stops if stops and abs(stops[-1] - t_next) <= 1e-12 else [*stops, t_next]
-        for t_stop in targets:
-            if t_stop - t_cur > 1e-15:
-                m = 2 * max(1, math.ceil((t_stop - t_cur) / (2 * PLANT_STEP) - 1e-9))
-                for _ in range(MAX_HALVINGS + 1):
-                    step = steps.get(m) or steps.setdefault(m, _plant_step(loop, ref, m))
-                    fine, coarse = step(x, t_cur, t_stop - t_cur, u, p_plant)
-                    fine = np.array(fine).ravel()
-                    local = float(np.max(np.abs(fine[:5] - np.array(coarse).ravel()[:5])))
-                    if local <= PLANT_TOL * (1.0 + float(np.max(np.abs(fine[:5])))):
-                        break
-                    m *= 2
-                x, largest = fine, max(largest, m)
-                estimate += local if math.isfinite(local) else math.inf
-            t_cur = t_stop
-            if gi < grid.size and abs(grid[gi] - t_stop) <= 1e-12:
-                X_grid[gi] = x
-                gi += 1
-        if not (np.all(np.isfinite(x)) and np.all(np.abs(x[:5]) <= bound)):
-            raise DivergenceError(
-                f"diverged at t = {t_next:.4g} s: state = {fmt_values(x[:5])}", t_next
+        # Ctrl-C is held to the end of the sample: CasADi's calls swallow a KeyboardInterrupt
+        # raised inside them (IPOPT as a failed solve, a numpy argument as nothing at all)
+        with deferred_interrupt():
+            t_k, t_next = k * h, min((k + 1) * h, t_final)
+            par = np.concatenate(
+                [x[:5], q_r[:, k : k + n + 1].T.ravel(), V_r[:, k : k + n + 1].T.ravel()]
+                + [p_c, [a], weights, [w_inv]]
             )
-        U_grid[(grid >= t_k - 1e-12) & (grid < t_next - 1e-12)] = u
+            u = np.clip(run.control(par, x[:5], p_c, (lbx, ubx)), -tau_max, tau_max)
+            # integrate through the output times in (t_k, t_next], then to t_next
+            t_cur = t_k
+            stops = grid[gi : int(np.searchsorted(grid, t_next + 1e-12, side="right"))].tolist()
+            targets = stops if stops and abs(stops[-1] - t_next) <= 1e-12 else [*stops, t_next]
+            for t_stop in targets:
+                if t_stop - t_cur > 1e-15:
+                    m = 2 * max(1, math.ceil((t_stop - t_cur) / (2 * PLANT_STEP) - 1e-9))
+                    for _ in range(MAX_HALVINGS + 1):
+                        step = steps.get(m) or steps.setdefault(m, _plant_step(loop, ref, m))
+                        fine, coarse = step(x, t_cur, t_stop - t_cur, u, p_plant)
+                        fine = np.array(fine).ravel()
+                        local = float(np.max(np.abs(fine[:5] - np.array(coarse).ravel()[:5])))
+                        if local <= PLANT_TOL * (1.0 + float(np.max(np.abs(fine[:5])))):
+                            break
+                        m *= 2
+                    x, largest = fine, max(largest, m)
+                    estimate += local if math.isfinite(local) else math.inf
+                t_cur = t_stop
+                if gi < grid.size and abs(grid[gi] - t_stop) <= 1e-12:
+                    X_grid[gi] = x
+                    gi += 1
+            if not (np.all(np.isfinite(x)) and np.all(np.abs(x[:5]) <= bound)):
+                raise DivergenceError(
+                    f"diverged at t = {t_next:.4g} s: state = {fmt_values(x[:5])}", t_next
+                )
+            U_grid[(grid >= t_k - 1e-12) & (grid < t_next - 1e-12)] = u
     U_grid[-1] = u
     t_done = time.perf_counter()
     U_cmd = None
