@@ -13,6 +13,7 @@ elsewhere it is not applied.
 
 from __future__ import annotations
 
+import math
 import signal
 import threading
 from collections.abc import Iterator
@@ -37,10 +38,10 @@ def _applicable() -> bool:
 
 @contextmanager
 def time_limit(seconds: float | None, cpu: bool = False) -> Iterator[None]:
-    """Raise :class:`TimeLimit` in the block once ``seconds`` have passed (None or <= 0:
+    """Raise :class:`TimeLimit` in the block once ``seconds`` have passed (None, <= 0 or inf:
     no limit; ``cpu``: seconds of this process's CPU time, else of wall-clock time).
     Nested limits are not supported: an outer timer is cancelled afterwards."""
-    if not seconds or seconds <= 0 or not _applicable():
+    if not seconds or not 0 < seconds < math.inf or not _applicable():
         yield
         return
     which, signum = (

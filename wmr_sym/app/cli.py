@@ -209,6 +209,25 @@ def scenario_from_args(args: argparse.Namespace, scenario: str | None = None):
     return prepare(base, args.variant, args.point, overrides, origin="--set")
 
 
+def input_files(sc=None, args: argparse.Namespace | None = None) -> list[tuple[str, Any]]:
+    """The files a command reads, as (name, path) for :func:`checks.not_an_input`: the
+    scenario file and its CSV path (of ``sc``), the robot files of ``--robot`` and
+    ``--plant-robot``, a sweep's SPEC."""
+    files: list[tuple[str, Any]] = []
+    if sc is not None:
+        files.append(("the scenario file", sc.source or None))
+        if sc.reference.get("kind") == "csv":
+            files.append(("the reference's CSV file", sc.reference_file()))
+    for flag in ("robot", "plant_robot"):
+        value = getattr(args, flag, None)
+        if value is not None and str(value).endswith(".toml"):
+            files.append((f"the --{flag.replace('_', '-')} file", value))
+    spec = getattr(args, "spec", None)
+    if isinstance(spec, str | Path):
+        files.append(("the sweep spec", spec))
+    return files
+
+
 def _fmt(values, digits: int = 4) -> str:
     return "[" + ", ".join(f"{v: .{digits}g}" for v in values) + "]"
 
@@ -258,6 +277,8 @@ def run_simulate(args: argparse.Namespace) -> int:
     for flag, path in outputs:  # before the run, not after it
         checks.writable_file(path, flag)
     sc = scenario_from_args(args)
+    for flag, path in outputs:  # --json my_scenario.toml: the user's file, not an output
+        checks.not_an_input(path, input_files(sc, args), flag)
     t0 = time.perf_counter()
     res = simulate(sc, backend=args.backend)
     elapsed = time.perf_counter() - t0
@@ -322,6 +343,7 @@ def run_animate(args: argparse.Namespace) -> int:
         raise UsageError(f"--out {args.out}: unknown extension; use .gif or .mp4")
     checks.writable_file(args.out, "--out")
     sc = scenario_from_args(args)
+    checks.not_an_input(args.out, input_files(sc, args))
     t0 = time.perf_counter()
     res = simulate(sc)
     path = animate(res, args.out, fps=args.fps, frames=args.frames)
@@ -516,6 +538,7 @@ def sweep_command(args: argparse.Namespace) -> int:
         raise SweepSpecError(f"--out {out}: unknown extension; use .parquet, .pq or .csv")
     checks.scheduler_address(args.scheduler)  # before the run: a malformed address,
     checks.writable_file(out, "--out")  # an unwritable output
+    checks.not_an_input(out, input_files(None, args))  # the spec or a robot file
     resume = bool(getattr(args, "resume", False))
     spec = args.spec
     if args.robot is not None or args.plant_robot is not None:
@@ -714,6 +737,7 @@ def run_robot_import(args: argparse.Namespace) -> int:
     from wmr_sym.app import tools
 
     out = checks.writable_file(args.out, "--out")  # before any work; None: standard output
+    checks.not_an_input(out, [("the URDF", args.urdf)])  # --out X.urdf: the user's URDF
     radius = _wheel_radius(args.wheel_radius)
     t0 = time.perf_counter()
     try:
@@ -769,7 +793,8 @@ def _verify_parser(sub) -> None:
         type=float,
         default=60.0,
         metavar="SECONDS",
-        help="time limit of one claim's check (default 60; 0: none); a claim that reaches it "
+        help="time limit of one claim's check (default 60; 0 or inf: none; at most "
+        f"{MAX_CLAIM_TIMEOUT:.0e} s otherwise); a claim that reaches it "
         "reads undecided; with --mutations, CPU seconds per check, past which the mutant is "
         "named and not judged",
     )
@@ -833,9 +858,7 @@ def run_verify(args: argparse.Namespace) -> int:
     jobs = verify.default_jobs() if args.jobs is None else args.jobs
     if jobs < 1:
         raise UsageError(f"--jobs {args.jobs}: must be at least 1")
-    timeout = args.claim_timeout
-    if not timeout >= 0:  # NaN too
-        raise UsageError(f"--claim-timeout {timeout}: must be a number of seconds >= 0")
+    timeout = claim_timeout(args.claim_timeout)
     if args.mutations:
 
         def progress(cid: str, outcomes: list, cpu: float) -> None:
@@ -873,6 +896,24 @@ def run_verify(args: argparse.Namespace) -> int:
         table = derive_module("report").table
         print(_fit_rule(table(rows, width=report_width())))
     return 1 if any(r["status"] in fail_on for r in rows) else 0
+
+
+#: the longest finite --claim-timeout (s, 11.6 days): the timers take no more than this
+#: safely on every platform (1e12 overflows time_t in setitimer); 0 or inf mean no limit
+MAX_CLAIM_TIMEOUT = 1e6
+
+
+def claim_timeout(value: float) -> float:
+    """``--claim-timeout``'s seconds: 0 for no limit (0 or inf given); UsageError for a
+    negative value, NaN, or a finite value above :data:`MAX_CLAIM_TIMEOUT`."""
+    if value == float("inf"):
+        return 0.0
+    if not 0 <= value <= MAX_CLAIM_TIMEOUT:  # NaN too
+        raise UsageError(
+            f"--claim-timeout {value:g}: must be a number of seconds >= 0 and at most "
+            f"{MAX_CLAIM_TIMEOUT:.0e} (0 or inf: no limit)"
+        )
+    return float(value)
 
 
 def _statuses(text: str, known: tuple[str, ...]) -> set[str]:

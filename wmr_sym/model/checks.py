@@ -12,7 +12,7 @@ import numbers
 import os
 import re
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -70,6 +70,32 @@ def writable_file(path: str | Path, what: str = "--out") -> Path | None:
     if not os.access(anc, os.W_OK | os.X_OK):
         raise OutputError(f"{what} {path}: cannot create files in {anc} (permission denied)")
     return p
+
+
+def same_file(a: str | Path, b: str | Path) -> bool:
+    """Whether ``a`` and ``b`` name one existing file: :func:`os.path.samefile` (the same
+    device and inode, so a symlink or hard link to it counts), else their resolved paths."""
+    try:
+        return os.path.samefile(Path(a).expanduser(), Path(b).expanduser())
+    except OSError:  # one of them does not exist (yet)
+        return Path(a).expanduser().resolve() == Path(b).expanduser().resolve()
+
+
+def not_an_input(
+    path: str | Path | None, inputs: Iterable[tuple[str, str | Path | None]], what: str = "--out"
+) -> None:
+    """Refuse, in one OutputError line, an output ``path`` that is one of the ``inputs``
+    (``(name, path)`` pairs, e.g. ``("the URDF", "x.urdf")``; None entries are skipped):
+    writing it would replace the user's own file. Symlinks and hard links count."""
+    if path is None or str(path) == STDOUT:
+        return
+    for name, src in inputs:
+        if src is not None and str(src) and Path(src).expanduser().is_file():
+            if same_file(path, src):
+                raise OutputError(
+                    f"{what} {path}: is {name} {src}, an input of this command; writing it "
+                    "would overwrite your file; choose another output"
+                )
 
 
 @contextmanager
