@@ -34,7 +34,9 @@ Every run is recorded (inputs, metrics, the run's error estimate and step) in a 
 (``.parquet``/``.pq``) or CSV file; the runs are computed by :mod:`wmr_sym.run.batch`
 (compiled RODAS4, all cores), or on a Dask cluster, in chunks of ``chunk`` runs that are
 drawn, computed and written one at a time (memory does not grow with ``runs``); an
-interrupted sweep continues with ``--resume``. The results are the same either way.
+interrupted sweep continues with ``--resume``. The results are the same either way; a
+chunk file found damaged when the resume starts is named in one warning line, deleted and
+computed again.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ import math
 import os
 import shutil
 import sys
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -104,6 +107,11 @@ _NONNEG = {"k_phi"}  # may be 0 (the printed law)
 
 class SweepSpecError(ScenarioError):
     """A sweep spec is malformed; the one-line message names the field."""
+
+
+class DamagedChunkWarning(RuntimeWarning):
+    """``--resume`` found a finished chunk's file unreadable or short (a disk that filled
+    up, a file cut by a copy); it is deleted and its runs are computed again."""
 
 
 # --------------------------------------------------------------------------------------
@@ -687,6 +695,36 @@ class _Parts:
             w.write_table(table)
         os.replace(tmp, self.path(lo))
 
+    def drop_damaged(self, bounds) -> int:
+        """Delete every chunk file of ``bounds`` that cannot be read whole or does not hold
+        its chunk's number of runs, with one :class:`DamagedChunkWarning` line naming it
+        (its runs are then computed again); the number of such files."""
+        import pyarrow as pa
+
+        damaged = 0
+        for lo, hi in bounds:
+            path = self.path(lo)
+            if not path.is_file():
+                continue
+            try:
+                with pa.memory_map(str(path)) as src:
+                    table = pa.ipc.open_file(src).read_all()
+                    table.validate(full=True)
+                    rows = table.num_rows
+                why = None if rows == hi - lo else f"{rows} runs instead of {hi - lo}"
+            except (pa.ArrowException, OSError, ValueError) as exc:
+                why = " ".join(str(exc).split()) or type(exc).__name__
+            if why is not None:
+                warnings.warn(
+                    f"--resume: {path} is damaged ({why}); deleted, its runs {lo}..{hi - 1} "
+                    "are computed again",
+                    DamagedChunkWarning,
+                    stacklevel=2,
+                )
+                path.unlink()
+                damaged += 1
+        return damaged
+
     def read(self, lo: int):
         import pyarrow as pa
 
@@ -832,6 +870,8 @@ def run_sweep(
         pl = _guarded_plan(spec, yes, True)
         chunk = max(1, spec.chunk)
         parts = _Parts(out, fmt, _meta(pl), resume)
+        if resume:  # a damaged chunk is found now, not at the join after every other one
+            parts.drop_damaged(_bounds(pl.n, chunk))
         done = sum(hi - lo for lo, hi in _bounds(pl.n, chunk) if parts.done(lo))
         todo = ((lo, hi) for lo, hi in _bounds(pl.n, chunk) if not parts.done(lo))
         _compute(pl, todo, scheduler, progress, parts.write, done=done)
