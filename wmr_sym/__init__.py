@@ -1,7 +1,9 @@
 """wmr-sym runtime: the generated CasADi functions of the Fareh et al. robot, and a simulator.
 
 ``load(name)`` gives a generated ``casadi.Function`` (outputs are ``casadi.DM``);
-``load_numpy(name)`` the same with numpy in and out; ``simulate(...)`` runs a closed loop
+``load_numpy(name)`` the same with numpy in and out; both check a numeric call's inputs
+(names, shapes) and its physical parameters ``p`` by the simulator's rules (a negative
+mass or ``r = 0``: :class:`ParameterError`); ``simulate(...)`` runs a closed loop
 and returns a :class:`~wmr_sym.run.results.SimResult` (``.plot()``, ``.to_dataframe()``, ...);
 :mod:`wmr_sym.run.plots` draws the paper's figures. ``robot=`` selects a robot: :func:`robots`
 lists the built-ins, :func:`parameters` gives a robot's p with defaults, :func:`signature`
@@ -26,6 +28,7 @@ from wmr_sym.model.loader import (
     PARAM_NAMES,
     VERSION,
     GeneratedFileError,
+    ParameterError,
     RobotError,
     load,
     load_numpy,
@@ -45,6 +48,7 @@ __all__ = [
     "SweepSpecError",
     "InputError",
     "OutputError",
+    "ParameterError",
     "load",
     "load_numpy",
     "manifest",

@@ -20,7 +20,7 @@ from typing import Any
 from wmr_sym.loop.controllers import LAWS, NAMES, REGISTRY
 from wmr_sym.loop.errors import ScenarioError
 from wmr_sym.loop.sampled_path import load_csv
-from wmr_sym.model.checks import is_number, plain
+from wmr_sym.model.checks import is_number, plain, sign_problem
 from wmr_sym.model.loader import (
     PAPER_ROBOT,
     PARAM_NAMES,
@@ -77,10 +77,8 @@ class Rule:
         if not math.isfinite(value):
             return "must be a finite number"
         what = self.what or "it"
-        if self.check == ">0" and not value > 0:
-            return f"{what} must be > 0"
-        if self.check == ">=0" and not value >= 0:
-            return f"{what} must be >= 0"
+        if self.check in (">0", ">=0"):  # the parameters' rule, shared with load()
+            return sign_problem(value, self.check, what)
         if self.check == "tolerance" and not 0 < value <= MAX_TOLERANCE:
             return (
                 f"{what} must be > 0 and at most {MAX_TOLERANCE:g} (looser tolerances give "

@@ -161,6 +161,20 @@ def write_text(path: str | Path, text: str, what: str = "path") -> Path:
     return Path(path).expanduser()
 
 
+def sign_problem(value: float, rule: str, what: str = "it") -> str | None:
+    """Why ``value`` breaks a sign rule (``">0"``, ``">=0"``; ``""``: any finite number),
+    or None: the one test of a physical parameter, for a scenario's ``[params]`` and
+    ``[plant]`` (the simulator) and for the generated functions a user calls
+    (``load``, ``load_numpy``), with the rule each robot's manifest records."""
+    if not math.isfinite(value):
+        return f"{what} must be a finite number"
+    if rule == ">0" and not value > 0:
+        return f"{what} must be > 0"
+    if rule == ">=0" and not value >= 0:
+        return f"{what} must be >= 0"
+    return None
+
+
 def positive_number(value: object, where: str) -> float:
     """A finite number > 0 as float; ArgumentError ``where = value: ...`` otherwise."""
     if not is_number(value) or not math.isfinite(value) or not value > 0:  # type: ignore[operator,arg-type]
@@ -199,16 +213,30 @@ def cache_folder(path: Path, variable: str = "WMR_SYM_CACHE") -> Path:
     return path
 
 
+def _scalar_array(value: object, kinds: str) -> bool:
+    """A 0-d numpy array (``np.array(0.5)``) whose dtype kind is one of ``kinds``; read
+    without importing numpy (``import wmr_sym`` stays light)."""
+    if type(value).__name__ != "ndarray" or getattr(value, "ndim", None) != 0:
+        return False
+    return getattr(getattr(value, "dtype", None), "kind", "") in kinds
+
+
 def is_number(value: object) -> bool:
     """The one test of "is this a number" for every field, override and argument: any
-    ``numbers.Real`` (int, float, ``np.int64(4)``, ``np.float32(4)``, ...), never a bool
-    (``True`` is an int to Python, not a gain to a user)."""
-    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+    ``numbers.Real`` (int, float, ``np.int64(4)``, ``np.float32(4)``, ...) or a 0-d numpy
+    array of one (``np.array(0.5)``), never a bool (``True`` is an int to Python, not a gain
+    to a user; ``np.array(True)`` neither) nor a string."""
+    if isinstance(value, numbers.Real):
+        return not isinstance(value, bool) and type(value).__name__ != "bool_"
+    return _scalar_array(value, "iuf")
 
 
 def is_integer(value: object) -> bool:
-    """:func:`is_number` for whole-number settings: ``numbers.Integral`` (np.int64 too), no bool."""
-    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+    """:func:`is_number` for whole-number settings: ``numbers.Integral`` (np.int64 too) or
+    a 0-d integer array, no bool."""
+    if isinstance(value, numbers.Integral):
+        return not isinstance(value, bool)
+    return _scalar_array(value, "iu")
 
 
 def plain(value: Any) -> Any:

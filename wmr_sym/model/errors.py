@@ -9,6 +9,7 @@ area                      class (where)                                       CL
 ========================  ==================================================  ==========
 settings, paths, output   ``InputError``, ``OutputError`` (model.checks)      2
 robots, function names    ``RobotError``, ``UnknownFunctionError`` (loader)   2
+a function's p            ``ParameterError`` (loader; an ArgumentError)       2
 generated files           ``GeneratedFileError`` (model.loader)               1
 scenarios, arguments      ``ScenarioError`` (loop.errors)                     2
 sweeps                    ``SweepSpecError`` (run.sweep)                      2

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from wmr_sym.model.checks import ArgumentError
+from wmr_sym.model.checks import ArgumentError, sign_problem
 from wmr_sym.model.errors import Error
 
 PAPER_ROBOT = "fareh"
@@ -40,6 +40,12 @@ class UnknownFunctionError(Error, KeyError):
 
 class RobotError(Error, ValueError):
     """An unknown robot name or a folder without generated functions (one-line message)."""
+
+
+class ParameterError(ArgumentError):
+    """A physical parameter given to a generated function breaks its sign rule (a mass
+    <= 0, a radius of 0, ...): the rule the simulator applies to a scenario, from the
+    robot's manifest (:func:`wmr_sym.model.checks.sign_problem`)."""
 
 
 def package_dir(name: str) -> Path | None:
@@ -166,7 +172,10 @@ def _version_ok(made_with: str) -> bool:
 
 @cache
 def load(name: str, robot: str | Path | None = None) -> ca.Function:
-    """The generated ``casadi.Function`` called ``name`` (e.g. ``'forward_dynamics'``).
+    """The generated ``casadi.Function`` called ``name`` (e.g. ``'forward_dynamics'``), as a
+    :class:`GeneratedFunction`: a numeric call is checked first (input names and shapes,
+    the physical parameters in ``p`` by the simulator's sign rules), each problem one
+    :class:`~wmr_sym.model.checks.ArgumentError` line (:class:`ParameterError` for ``p``).
 
     ``robot``: a built-in robot's name (:func:`robots`; default the paper's, ``fareh``) or a
     folder written by ``wmr-sym derive --robot FILE --out DIR``. Raises
@@ -185,7 +194,7 @@ def load(name: str, robot: str | Path | None = None) -> ca.Function:
             f"install casadi {man['casadi']} or {remedy}"
         )
     try:
-        return ca.Function.deserialize(payload)
+        return GeneratedFunction(ca.Function.deserialize(payload), robot)
     except Exception as exc:  # CasADi raises RuntimeError with a C++ trace
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise GeneratedFileError(
@@ -193,10 +202,11 @@ def load(name: str, robot: str | Path | None = None) -> ca.Function:
         ) from None
 
 
-def _input(f: ca.Function, name: str, key: str, value: object):
+def _input(f: ca.Function, name: str, key: str, value: object, finite: bool = True):
     """Input ``key`` of ``f`` as a float array of its shape: a vector of n entries may come
     as (n,), (n, 1) or (1, n), a 1 x 1 input as a number; ArgumentError naming the input,
-    its shape and the expected one otherwise (CasADi's own message is a page)."""
+    its shape and the expected one otherwise (CasADi's own message is a page); with
+    ``finite``, NaN and inf refused too."""
     import numpy as np
 
     rows, cols = f.size_in(key)
@@ -212,9 +222,87 @@ def _input(f: ca.Function, name: str, key: str, value: object):
     if not ok:
         want = f"({rows * cols},)" if vector else f"({rows}, {cols})"
         raise ArgumentError(f"{name}: input {key} has shape {a.shape}; expected {want}")
-    if not np.all(np.isfinite(a)):
+    if finite and not np.all(np.isfinite(a)):
         raise ArgumentError(f"{name}: input {key} = {a.ravel().tolist()}: must be finite")
     return a.reshape(rows, cols) if vector else a
+
+
+def check_parameters(name: str, p: object, robot: str | Path | None = None) -> None:
+    """Refuse a parameter vector ``p`` (in calling order, :func:`parameters`) that the
+    simulator would refuse: each parameter's sign rule from the robot's manifest
+    (masses, lengths, the radius and inertias > 0, the axle offset d >= 0), checked by
+    :func:`wmr_sym.model.checks.sign_problem`, the test a scenario's ``[params]`` and
+    ``[plant]`` get. One :class:`ParameterError` line naming the parameter and its value."""
+    import numpy as np
+
+    info = parameter_info(robot)
+    values = np.asarray(p, dtype=float).ravel()
+    if values.size != len(info):
+        return  # not this robot's p (its shape was checked against the function's)
+    for i, (q, v) in enumerate(zip(info, values.tolist(), strict=True)):
+        why = sign_problem(v, q["check"], f"{q['name']} ({q['doc']})")
+        if why:
+            raise ParameterError(f"{name}: input p[{i}] = {q['name']} = {v:g}: {why}")
+
+
+def _named(f: ca.Function, name: str, args: tuple, kwargs: dict) -> dict[str, object]:
+    """The inputs of a call by name; ArgumentError for too many, an unknown name, or one
+    given twice."""
+    if len(args) > f.n_in():
+        raise ArgumentError(f"{name} takes {f.n_in()} inputs ({', '.join(f.name_in())})")
+    named = dict(zip(f.name_in(), args, strict=False))
+    for key in kwargs:
+        if key not in f.name_in():
+            raise ArgumentError(f"{name} has no input {key!r}; inputs: {', '.join(f.name_in())}")
+        if key in named:
+            raise ArgumentError(f"{name}: input {key!r} given twice")
+    return {**named, **kwargs}
+
+
+def _rebuild(serialized: str, robot: str | Path | None) -> GeneratedFunction:
+    return GeneratedFunction(ca.Function.deserialize(serialized), robot)
+
+
+class GeneratedFunction(ca.Function):
+    """A generated ``casadi.Function`` (what :func:`load` returns; everything a
+    ``casadi.Function`` does, symbolic calls included) whose numeric calls are checked
+    before CasADi sees them: input names, count and shapes (one
+    :class:`~wmr_sym.model.checks.ArgumentError` line naming the input, its shape and the
+    expected one, instead of CasADi's page-long RuntimeError), and the physical parameters
+    in ``p`` (:func:`check_parameters`: the simulator's rules; a negative mass or
+    ``r = 0`` is a :class:`ParameterError`). A call with a symbolic input (``casadi.SX``,
+    ``casadi.MX``) builds an expression and is not checked."""
+
+    def __init__(self, fn: ca.Function, robot: str | Path | None = None):
+        super().__init__(fn)
+        self.robot = robot
+
+    def __reduce__(self):
+        return _rebuild, (self.serialize(), self.robot)
+
+    def __call__(self, *args, **kwargs):
+        name = self.name()
+        named = _named(self, name, args, kwargs)
+        if not any(isinstance(v, ca.SX | ca.MX) for v in named.values()):
+            for key, value in named.items():
+                _input(self, name, key, value, finite=False)
+            if "p" in named:
+                check_parameters(name, named["p"], self.robot)
+        try:
+            return super().__call__(*args, **kwargs)
+        except RuntimeError as exc:  # a symbolic call of the wrong shape: CasADi's page
+            for key, value in named.items():
+                rows, cols = self.size_in(key)
+                shape = tuple(getattr(value, "shape", ()))
+                fits = shape == (rows, cols) or (
+                    1 in shape and 1 in (rows, cols) and shape[0] * shape[1] == rows * cols
+                )
+                if len(shape) == 2 and not fits:
+                    raise ArgumentError(
+                        f"{name}: input {key} has shape {shape}; expected {(rows, cols)}"
+                    ) from None
+            lines = [ln.strip(" -") for ln in str(exc).splitlines() if ln.strip(" -")]
+            raise ArgumentError(f"{name}: {lines[-1] if lines else exc}") from None
 
 
 def load_numpy(name: str, robot: str | Path | None = None):
@@ -225,7 +313,9 @@ def load_numpy(name: str, robot: str | Path | None = None):
     (positional in the order of the table in the README, or by name) as anything
     ``numpy.asarray`` accepts, and returns a numpy array: a vector output as 1-D
     (``Vdot.shape == (2,)``), a matrix as 2-D, a 1 x 1 output as a float; several
-    outputs as a tuple.
+    outputs as a tuple. Every input is checked first (names, shapes, finite values) and
+    the physical parameters in ``p`` by the simulator's rules (:func:`check_parameters`):
+    a negative mass or ``r = 0`` is a one-line :class:`ParameterError`, not numbers.
     """
     import numpy as np
 
@@ -233,21 +323,14 @@ def load_numpy(name: str, robot: str | Path | None = None):
     outputs = f.name_out()
 
     def call(*args, **kwargs):
-        if len(args) > f.n_in():
-            raise ArgumentError(f"{name} takes {f.n_in()} inputs ({', '.join(f.name_in())})")
-        named = dict(zip(f.name_in(), args, strict=False))
-        for key in kwargs:
-            if key not in f.name_in():
-                raise ArgumentError(
-                    f"{name} has no input {key!r}; inputs: {', '.join(f.name_in())}"
-                )
-            if key in named:
-                raise ArgumentError(f"{name}: input {key!r} given twice")
-        named.update(kwargs)
+        named = _named(f, name, args, kwargs)
         missing = [n for n in f.name_in() if n not in named]
         if missing:
             raise ArgumentError(f"{name}: missing input(s) {', '.join(missing)}")
-        res = f(**{k: _input(f, name, k, v) for k, v in named.items()})
+        given = {k: _input(f, name, k, v) for k, v in named.items()}
+        if "p" in given:
+            check_parameters(name, given["p"], robot)
+        res = ca.Function.__call__(f, **given)
         arrays = []
         for out in outputs:
             a = np.array(res[out], dtype=float)

@@ -13,7 +13,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from wmr_sym.loop.closed_loop import STATE_NAMES
-from wmr_sym.model.checks import atomic_output, positive_number, write_text
+from wmr_sym.model.checks import (
+    OutputError,
+    atomic_output,
+    positive_number,
+    writable_file,
+    write_text,
+)
 from wmr_sym.run.outcome import classify_trajectory, classify_windows
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -245,7 +251,8 @@ class SimResult:
 
     def plot(self, path: str | Path | None = None):
         """The standard panels (path, errors linear and log, V, torques, Lyapunov) as a
-        matplotlib Figure; saved as PNG to ``path`` when given."""
+        matplotlib Figure; saved to ``path`` when given, in its extension's format (PNG,
+        PDF, SVG, ...; PNG without one; an unknown one is a one-line OutputError)."""
         return plot(self, path)
 
 
@@ -296,12 +303,32 @@ def to_dataframe(res: SimResult):
     return df
 
 
+def figure_format(path: str | Path, what: str = "path") -> str:
+    """The image format of ``path`` by its extension (none: PNG), one matplotlib writes;
+    an OutputError line listing the supported extensions otherwise, before any drawing."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    ext = Path(path).suffix.lower().lstrip(".")
+    known = FigureCanvasBase.get_supported_filetypes()
+    if ext and ext not in known:
+        raise OutputError(
+            f"{what} {path}: unknown image format .{ext}; supported: "
+            + ", ".join(f".{k}" for k in sorted(known))
+        )
+    return ext or "png"
+
+
 def plot(res: SimResult, path: str | Path | None = None) -> Figure:
-    """The standard panels of one run in one figure; saved as PNG when ``path`` is given."""
+    """The standard panels of one run in one figure; saved to ``path`` when given, in the
+    format of its extension (PNG without one; an unknown extension is a one-line
+    OutputError naming the supported ones, raised before the drawing)."""
     from wmr_sym.run.plots import overview
 
+    if path is not None:
+        fmt = figure_format(path)
+        writable_file(path, "path")
     fig = overview(res)
     if path is not None:
         with atomic_output(path) as tmp:
-            fig.savefig(tmp, dpi=110)
+            fig.savefig(tmp, dpi=110, format=fmt)
     return fig
