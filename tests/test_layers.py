@@ -261,6 +261,7 @@ PUBLIC = [
     "SweepSpecError",
     "InputError",
     "OutputError",
+    "ParameterError",
     "load",
     "load_numpy",
     "manifest",

@@ -214,6 +214,9 @@ def input_files(sc=None, args: argparse.Namespace | None = None) -> list[tuple[s
     scenario file and its CSV path (of ``sc``), the robot files of ``--robot`` and
     ``--plant-robot``, a sweep's SPEC."""
     files: list[tuple[str, Any]] = []
+    given = getattr(args, "scenario", None)
+    if isinstance(given, str) and given.endswith(".toml"):
+        files.append(("the scenario file", given))
     if sc is not None:
         files.append(("the scenario file", sc.source or None))
         if sc.reference.get("kind") == "csv":
@@ -274,10 +277,11 @@ def run_simulate(args: argparse.Namespace) -> int:
     outputs = [(flag, path) for flag, path in (("--json", args.json), ("--csv", args.csv)) if path]
     if sum(str(path) == checks.STDOUT for _, path in outputs) > 1:
         raise UsageError("--json - and --csv -: only one output can go to standard output")
-    for flag, path in outputs:  # before the run, not after it
-        checks.writable_file(path, flag)
+    for flag, path in outputs:  # before the run, not after it; --json my_scenario.toml:
+        checks.writable_file(path, flag)  # the user's file, not an output
+        checks.not_an_input(path, input_files(None, args), flag)
     sc = scenario_from_args(args)
-    for flag, path in outputs:  # --json my_scenario.toml: the user's file, not an output
+    for flag, path in outputs:  # the scenario's CSV path, known once it is read
         checks.not_an_input(path, input_files(sc, args), flag)
     t0 = time.perf_counter()
     res = simulate(sc, backend=args.backend)
@@ -342,6 +346,7 @@ def run_animate(args: argparse.Namespace) -> int:
     if args.out.suffix.lower() not in FORMATS:
         raise UsageError(f"--out {args.out}: unknown extension; use .gif or .mp4")
     checks.writable_file(args.out, "--out")
+    checks.not_an_input(args.out, input_files(None, args))
     sc = scenario_from_args(args)
     checks.not_an_input(args.out, input_files(sc, args))
     t0 = time.perf_counter()
@@ -737,7 +742,7 @@ def run_robot_import(args: argparse.Namespace) -> int:
     from wmr_sym.app import tools
 
     out = checks.writable_file(args.out, "--out")  # before any work; None: standard output
-    checks.not_an_input(out, [("the URDF", args.urdf)])  # --out X.urdf: the user's URDF
+    checks.not_an_input(args.out, [("the URDF", args.urdf)])  # --out X.urdf: the user's URDF
     radius = _wheel_radius(args.wheel_radius)
     t0 = time.perf_counter()
     try:
