@@ -196,19 +196,20 @@ def test_ctrl_c_with_forked_workers_is_one_line(tmp_path, argv):
     "argv, cpu",
     [
         (["simulate", "paper", "--variant", "nmpc", "--set", "t_final=200"], 3.0),
-        (["simulate", "paper", "--set", "t_final=20000", "--set", "dt=1"], 2.0),
+        (["simulate", "figure8", "--set", "t_final=100000", "--set", "dt=10"], 2.0),
         (["paper", "--out", "{out}"], 2.5),
     ],
     ids=["nmpc", "cvodes", "paper"],
 )
 def test_ctrl_c_during_casadi_calls_exits_130(tmp_path, argv, cpu):
     """IPOPT swallowed Ctrl-C (one 'failed' solve, exit 0); CVODES made of it an integrator
-    failure (exit 3). Now: exit 130, one line, no CasADi message, within a few seconds."""
+    failure (exit 3, 'rhs failed: KeyboardInterrupt'). Now: exit 130, one line, no CasADi
+    message, within seconds."""
     cmd = [*WMR, *(a.format(out=tmp_path / "paper") for a in argv)]
     code, err, waited = _interrupt(cmd, lambda pid: _cpu_s(pid) >= cpu)
     assert code == 130, err
     assert err.splitlines() == ["wmr-sym: interrupted"], err  # no KeyboardInterruptException
-    assert waited < 30  # stopped, not run to its end (the NMPC run is ~30 s of CPU)
+    assert waited < 10  # stopped, not run to its end (each run is ~30 s of CPU)
 
 
 def test_deferred_interrupt_keeps_ipopt_from_swallowing_it():
@@ -250,6 +251,29 @@ def test_deferred_interrupt_keeps_ipopt_from_swallowing_it():
     status, raised = solve_interrupted(held=False)
     if not raised:  # the signal landed inside IPOPT: swallowed, as the old code was
         assert status != "Solve_Succeeded"
+
+
+def test_a_broken_pipe_is_quiet():
+    """``wmr-sym simulate paper | head -1``: a BrokenPipeError traceback before."""
+    cmd = " ".join([*WMR, "simulate", "paper", "--set", "t_final=1"]) + " | head -c 10"
+    out = subprocess.run(
+        ["bash", "-o", "pipefail", "-c", cmd], capture_output=True, text=True, cwd=ROOT
+    )
+    assert out.stdout == "scenario p" and out.stderr == "", out.stderr
+    assert out.returncode in (0, 141)  # the reader may leave before or after the write
+
+
+def test_interruptible_hides_what_casadi_says_of_the_interrupt_only(capsys):
+    from wmr_sym.model.interrupt import interruptible
+
+    with pytest.raises(KeyboardInterrupt):
+        with interruptible():
+            sys.stderr.write("rhs failed: KeyboardInterrupt\n")
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1)  # raised at once, not after the second
+    with interruptible():
+        sys.stderr.write("a real warning\n")
+    assert capsys.readouterr().err == "a real warning\n"
 
 
 def test_deferred_interrupt_turns_a_library_error_into_the_interrupt():

@@ -1043,6 +1043,11 @@ def _main(argv: list[str] | None) -> int:
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # wmr-sym ... | head: the reader left; as Unix tools, quietly
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no flush error
+        return 141  # 128 + SIGPIPE, as a shell reports it
     except Exception as exc:
         if _interrupted(exc):  # Ctrl-C inside a library call, which wrapped it (SystemError)
             print(f"{PROG}: interrupted", file=sys.stderr)

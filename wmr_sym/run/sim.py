@@ -34,7 +34,7 @@ from wmr_sym.loop.errors import DivergenceError, ScenarioError, check_divergence
 from wmr_sym.loop.reference import make_reference
 from wmr_sym.loop.scenario import MAX_TOLERANCE, POINTS, VARIANTS, Scenario, load_scenario
 from wmr_sym.model.checks import is_number
-from wmr_sym.model.interrupt import deferred_interrupt
+from wmr_sym.model.interrupt import interruptible
 from wmr_sym.run.results import SimResult, state_series
 
 BACKENDS = ("vm", "compiled")
@@ -324,7 +324,7 @@ def _run_sundials(loop, sim, plugin, grid, X0, P, backend, sc=None):
     opts = cvodes_options(sim["abstol"], sim["reltol"])
     integ = _integrator(loop, plugin, grid, opts, backend)
     try:
-        with deferred_interrupt():  # CVODES would make of Ctrl-C an "rhs failed"
+        with interruptible():  # CVODES would make of Ctrl-C an "rhs failed" and go on
             xf = np.array(integ(x0=X0, p=P)["xf"])
     except RuntimeError as exc:
         _raise_failure(integ, exc, loop, plugin, grid, opts, backend, X0, P, sc)
