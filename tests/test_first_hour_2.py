@@ -177,11 +177,13 @@ pytestmark_linux = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reas
     [
         ["derive", "--no-cache", "--jobs", "2", "--out", "{out}"],
         ["verify", "--no-cache", "--jobs", "2"],
+        ["study", "torque", "--small", "--out", "{out}/study"],
     ],
-    ids=["derive", "verify"],
+    ids=["derive", "verify", "study"],
 )
 def test_ctrl_c_with_forked_workers_is_one_line(tmp_path, argv):
-    """The old code: exit 130 plus a traceback from each ForkProcess waiting for a task."""
+    """The old code: exit 130 plus a traceback from each ForkProcess waiting for a task (a
+    study's spawned workers: one from each that was importing)."""
     out = tmp_path / "gen"
     out.mkdir()
     cmd = [*WMR, *(a.format(out=out) for a in argv)]

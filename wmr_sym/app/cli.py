@@ -18,10 +18,13 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import signal
 import sys
+import threading
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -1033,7 +1036,41 @@ def main(argv: list[str] | None = None) -> int:
         warnings.formatwarning = shown
 
 
+@contextmanager
+def _sigint_seen() -> Iterator[list[bool]]:
+    """While the command runs, remember every SIGINT (and raise KeyboardInterrupt as
+    Python's own handler does): a Ctrl-C that a library swallowed (CasADi inside a call it
+    makes of it an error or nothing) still ends the command with exit 130. Python's handler
+    only is replaced, in the main thread."""
+    seen = [False]
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
+        yield seen
+        return
+
+    def on_sigint(signum, frame) -> None:
+        seen[0] = True
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_sigint)
+    try:
+        yield seen
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def _main(argv: list[str] | None) -> int:
+    with _sigint_seen() as seen:
+        code = _run(argv)
+    if seen[0] and code != 130:  # the command went on after a Ctrl-C a library swallowed
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+    return code
+
+
+def _run(argv: list[str] | None) -> int:
     try:
         parser = build_parser()
         args = parser.parse_args(argv)

@@ -30,6 +30,7 @@ import numpy as np
 
 from wmr_sym.integrate.compiled import cache_dir
 from wmr_sym.model import checks
+from wmr_sym.model.interrupt import interruptible
 from wmr_sym.model.loader import PARAM_NAMES
 from wmr_sym.run import outcome
 from wmr_sym.run.outcome import OUTCOME_COLUMNS
@@ -230,7 +231,36 @@ def _spawn_executor(workers: int):
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
-    return ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
+    return ProcessPoolExecutor(
+        workers, mp_context=mp.get_context("spawn"), initializer=_quiet_on_ctrl_c
+    )
+
+
+@contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored while workers are spawned: they inherit it ignored, so a Ctrl-C while
+    one imports (before :func:`_quiet_on_ctrl_c` runs in it) prints no traceback. The
+    submissions take milliseconds; the parent's Ctrl-C counts again after them."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _quiet_on_ctrl_c() -> None:
+    """A worker's Ctrl-C (SIGINT reaches the whole process group) ends it at once and
+    silently, exit 130: the parent prints the one line, no traceback per worker."""
+    import os
+    import signal
+
+    signal.signal(signal.SIGINT, lambda signum, frame: os._exit(128 + signal.SIGINT))
 
 
 @contextmanager
@@ -272,7 +302,7 @@ class CasePool:
         if self._ex is None:
             self._ex = _spawn_executor(self.workers)
         chunk = max(1, len(cases) // (4 * self.workers))  # few round trips, even shares
-        with _script_hidden():  # the workers start in map's submissions
+        with _script_hidden(), _sigint_ignored():  # the workers start in map's submissions
             results = self._ex.map(simulate_case, cases, chunksize=chunk)
         return list(results)
 
@@ -611,7 +641,8 @@ def kink_peak(scenario: Any, variant: str, point: str, kw: dict[str, Any], res: 
 
     def at(i: int, c: float) -> tuple[np.ndarray, np.ndarray]:  # (|tau|, kinks) at t_i + c h
         ta, h = float(res.t[i]), float(res.t[i + 1] - res.t[i])
-        xm = flow(x0=X[i], p=np.concatenate([P, [ta, c * h]]))["xf"]
+        with interruptible():  # CVODES would make of Ctrl-C an "rhs failed"
+            xm = flow(x0=X[i], p=np.concatenate([P, [ta, c * h]]))["xf"]
         tau = loop.outputs(t=ta + c * h, x=xm, p=P)["tau"]
         return np.abs(np.array(tau).ravel()), np.array(loop.kinks(ta + c * h, xm, P)).ravel()
 
@@ -658,7 +689,7 @@ def simulate_cases(
     if not processes or (len(cases) <= 1 and workers > 1):
         return [simulate_case(c) for c in cases]
     with _spawn_executor(max(1, min(int(workers), _cores()))) as ex:
-        with _script_hidden():
+        with _script_hidden(), _sigint_ignored():  # the workers start in map's submissions
             results = ex.map(simulate_case, cases)
         return list(results)
 
