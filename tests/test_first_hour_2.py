@@ -55,6 +55,8 @@ def _unwritable(tmp_path: Path, kind: str) -> tuple[Path, str]:
     taken.write_text("mine\n")
     if kind == "proc":
         return Path("/proc/nope"), "cannot write in /proc"
+    if kind == "sysfs":  # read-only even to root
+        return Path("/sys/nope"), "cannot write in /sys"
     if kind == "file":
         return taken, "exists and is not a folder"
     if kind == "under-a-file":
@@ -67,15 +69,16 @@ def _unwritable(tmp_path: Path, kind: str) -> tuple[Path, str]:
     return ro / "out", f"cannot write in {ro}"
 
 
-KINDS = ["proc", "file", "under-a-file", "missing-parent", "read-only"]
+KINDS = ["proc", "sysfs", "file", "under-a-file", "missing-parent", "read-only"]
 
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_derive_out_is_checked_before_any_work(capsys, tmp_path, monkeypatch, kind):
     if kind == "read-only" and os.geteuid() == 0:
         pytest.skip("root writes into a read-only folder")
-    if kind == "proc" and not Path("/proc").is_dir():
-        pytest.skip("no /proc")
+    system = {"proc": Path("/proc"), "sysfs": Path("/sys")}.get(kind)
+    if system is not None and not system.is_dir():
+        pytest.skip(f"no {system}")
     from wmr_sym.app.tools import derive_module
 
     main = derive_module("main")
@@ -139,7 +142,8 @@ def _cpu_s(pid: int) -> float:
 
 def _interrupt(argv: list[str], ready, env=None, timeout: float = 240) -> tuple[int, str, float]:
     """Run ``argv`` in its own process group, wait until ``ready(pid)``, send SIGINT to the
-    whole group (what Ctrl-C does); (exit code, stderr, seconds from SIGINT to exit)."""
+    whole group (what Ctrl-C does); (exit code, stderr, seconds from SIGINT to exit). Its
+    standard output must hold no word of the interrupt (CasADi's console messages)."""
     proc = subprocess.Popen(
         argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
         env={**os.environ, **(env or {})}, start_new_session=True,
@@ -153,8 +157,9 @@ def _interrupt(argv: list[str], ready, env=None, timeout: float = 240) -> tuple[
         workers = _children(proc.pid)
         t0 = time.monotonic()
         os.killpg(proc.pid, signal.SIGINT)
-        _, err = proc.communicate(timeout=120)
+        out, err = proc.communicate(timeout=120)
         waited = time.monotonic() - t0
+        assert "Interrupt" not in out and "CasADi" not in out, out
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
