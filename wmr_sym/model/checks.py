@@ -12,7 +12,7 @@ import numbers
 import os
 import re
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -70,6 +70,32 @@ def writable_file(path: str | Path, what: str = "--out") -> Path | None:
     if not os.access(anc, os.W_OK | os.X_OK):
         raise OutputError(f"{what} {path}: cannot create files in {anc} (permission denied)")
     return p
+
+
+def same_file(a: str | Path, b: str | Path) -> bool:
+    """Whether ``a`` and ``b`` name one existing file: :func:`os.path.samefile` (the same
+    device and inode, so a symlink or hard link to it counts), else their resolved paths."""
+    try:
+        return os.path.samefile(Path(a).expanduser(), Path(b).expanduser())
+    except OSError:  # one of them does not exist (yet)
+        return Path(a).expanduser().resolve() == Path(b).expanduser().resolve()
+
+
+def not_an_input(
+    path: str | Path | None, inputs: Iterable[tuple[str, str | Path | None]], what: str = "--out"
+) -> None:
+    """Refuse, in one OutputError line, an output ``path`` that is one of the ``inputs``
+    (``(name, path)`` pairs, e.g. ``("the URDF", "x.urdf")``; None entries are skipped):
+    writing it would replace the user's own file. Symlinks and hard links count."""
+    if path is None or str(path) == STDOUT:
+        return
+    for name, src in inputs:
+        if src is not None and str(src) and Path(src).expanduser().is_file():
+            if same_file(path, src):
+                raise OutputError(
+                    f"{what} {path}: is {name} {src}, an input of this command; writing it "
+                    "would overwrite your file; choose another output"
+                )
 
 
 @contextmanager
@@ -135,6 +161,20 @@ def write_text(path: str | Path, text: str, what: str = "path") -> Path:
     return Path(path).expanduser()
 
 
+def sign_problem(value: float, rule: str, what: str = "it") -> str | None:
+    """Why ``value`` breaks a sign rule (``">0"``, ``">=0"``; ``""``: any finite number),
+    or None: the one test of a physical parameter, for a scenario's ``[params]`` and
+    ``[plant]`` (the simulator) and for the generated functions a user calls
+    (``load``, ``load_numpy``), with the rule each robot's manifest records."""
+    if not math.isfinite(value):
+        return f"{what} must be a finite number"
+    if rule == ">0" and not value > 0:
+        return f"{what} must be > 0"
+    if rule == ">=0" and not value >= 0:
+        return f"{what} must be >= 0"
+    return None
+
+
 def positive_number(value: object, where: str) -> float:
     """A finite number > 0 as float; ArgumentError ``where = value: ...`` otherwise."""
     if not is_number(value) or not math.isfinite(value) or not value > 0:  # type: ignore[operator,arg-type]
@@ -173,16 +213,30 @@ def cache_folder(path: Path, variable: str = "WMR_SYM_CACHE") -> Path:
     return path
 
 
+def _scalar_array(value: object, kinds: str) -> bool:
+    """A 0-d numpy array (``np.array(0.5)``) whose dtype kind is one of ``kinds``; read
+    without importing numpy (``import wmr_sym`` stays light)."""
+    if type(value).__name__ != "ndarray" or getattr(value, "ndim", None) != 0:
+        return False
+    return getattr(getattr(value, "dtype", None), "kind", "") in kinds
+
+
 def is_number(value: object) -> bool:
     """The one test of "is this a number" for every field, override and argument: any
-    ``numbers.Real`` (int, float, ``np.int64(4)``, ``np.float32(4)``, ...), never a bool
-    (``True`` is an int to Python, not a gain to a user)."""
-    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+    ``numbers.Real`` (int, float, ``np.int64(4)``, ``np.float32(4)``, ...) or a 0-d numpy
+    array of one (``np.array(0.5)``), never a bool (``True`` is an int to Python, not a gain
+    to a user; ``np.array(True)`` neither) nor a string."""
+    if isinstance(value, numbers.Real):
+        return not isinstance(value, bool) and type(value).__name__ != "bool_"
+    return _scalar_array(value, "iuf")
 
 
 def is_integer(value: object) -> bool:
-    """:func:`is_number` for whole-number settings: ``numbers.Integral`` (np.int64 too), no bool."""
-    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+    """:func:`is_number` for whole-number settings: ``numbers.Integral`` (np.int64 too) or
+    a 0-d integer array, no bool."""
+    if isinstance(value, numbers.Integral):
+        return not isinstance(value, bool)
+    return _scalar_array(value, "iu")
 
 
 def plain(value: Any) -> Any:
