@@ -58,7 +58,7 @@ def test_help_shows_the_real_signature_and_docstring():
     assert list(sig.parameters)[:4] == ["scenario", "variant", "point", "backend"]
     assert "validate" in sig.parameters
     assert "Integrate the closed loop" in (wmr_sym.simulate.__doc__ or "")
-    from wmr_sym.run.sim import simulate
+    from wmr_sym.app.api import simulate
 
     assert wmr_sym.simulate is simulate
 

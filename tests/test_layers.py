@@ -269,6 +269,8 @@ PUBLIC = [
     "robots",
     "signature",
     "simulate",
+    "study",
+    "sweep",
     "PARAM_NAMES",
     "SimResult",
 ]
@@ -295,7 +297,8 @@ def test_the_public_api_is_pinned():
     names, resolved, sim_module, result = json.loads(out.stdout)
     assert names == PUBLIC
     assert all(resolved)
-    assert sim_module.startswith("wmr_sym.run.") and result == "SimResult"
+    # the API of the CLI (a keyword per option; robot files need the tool layer)
+    assert sim_module == "wmr_sym.app.api" and result == "SimResult"
 
 
 def test_the_cli_subcommands_are_pinned():

@@ -2,7 +2,8 @@
 
 ``load(name)`` gives a generated ``casadi.Function`` (outputs are ``casadi.DM``);
 ``load_numpy(name)`` the same with numpy in and out; ``simulate(...)`` runs a closed loop
-and returns a :class:`~wmr_sym.run.results.SimResult` (``.plot()``, ``.to_dataframe()``, ...);
+and returns a :class:`~wmr_sym.run.results.SimResult` (``.plot()``, ``.to_dataframe()``, ...),
+``sweep(...)`` and ``study(...)`` run sweeps and studies (every CLI option is a keyword);
 :mod:`wmr_sym.run.plots` draws the paper's figures. ``robot=`` selects a robot: :func:`robots`
 lists the built-ins, :func:`parameters` gives a robot's p with defaults, :func:`signature`
 a function's ordered inputs and outputs with names and units. ``import wmr_sym``,
@@ -53,6 +54,8 @@ __all__ = [
     "robots",
     "signature",
     "simulate",
+    "study",
+    "sweep",
     "PARAM_NAMES",
     "SimResult",
 ]
@@ -60,7 +63,9 @@ __version__ = VERSION
 
 #: the names :func:`__getattr__` imports on first use: name -> module
 _LAZY = {
-    "simulate": "wmr_sym.run.sim",
+    "simulate": "wmr_sym.app.api",
+    "sweep": "wmr_sym.app.api",
+    "study": "wmr_sym.app.api",
     "SimResult": "wmr_sym.run.results",
     "DivergenceError": "wmr_sym.loop.errors",
     "ScenarioError": "wmr_sym.loop.errors",
@@ -70,8 +75,9 @@ _LAZY = {
 
 def __getattr__(name: str) -> Any:
     """The simulator, its result and its error types, imported on first use (keeps
-    ``import wmr_sym`` light); ``wmr_sym.simulate`` is :func:`wmr_sym.run.sim.simulate`
-    itself, so ``help()`` shows its real signature and docstring."""
+    ``import wmr_sym`` light); ``wmr_sym.simulate``, ``sweep`` and ``study`` are the
+    functions of :mod:`wmr_sym.app.api` themselves (a keyword per CLI option: ``robot=``,
+    ``plant=``, ...), so ``help()`` shows their real signatures and docstrings."""
     module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module 'wmr_sym' has no attribute {name!r}")

@@ -107,8 +107,8 @@ def add_robot_arguments(p: argparse.ArgumentParser) -> None:
         "--robot",
         metavar="NAME|DIR|FILE",
         help="run on this robot, as the controller's model and the plant: a built-in "
-        "(wmr_sym.robots()), a folder written by wmr-sym derive --robot, or a robot file "
-        "(.toml, derived on first use and cached)",
+        "(wmr_sym.robots()), a folder written by wmr-sym derive --robot, a robot file "
+        "(.toml, derived on first use and cached) or a URDF (.urdf, imported, then derived)",
     )
     p.add_argument(
         "--plant-robot",
@@ -118,20 +118,15 @@ def add_robot_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def robot_spec(value: str, flag: str) -> str:
-    """A robot name or folder for ``flag``'s value: a robot file (.toml) is derived (once,
-    into the derive cache) through the tool layer; names and folders pass through."""
-    if not value.endswith(".toml"):
-        return value
-    from wmr_sym.app import tools
+    """A robot name or folder for ``flag``'s value: a robot file (.toml) or a URDF (.urdf)
+    is derived (once, into the derive cache) through the tool layer; names and folders pass
+    through. The same code as the Python API's ``robot=`` (:func:`wmr_sym.app.api.robot_spec`)."""
+    from wmr_sym.app import api
 
     try:
-        return tools.robot_folder(value)
-    except ImportError as exc:
-        raise UsageError(f"{flag} {value}: deriving a robot file needs SymPy ({exc})") from None
-    except Exception as exc:
-        if isinstance(exc, tools.robot_file_error()):
-            raise UsageError(f"{flag} {value}: {exc}") from None
-        raise
+        return api.robot_spec(value, flag)
+    except api.RobotSpecError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def robot_args(args: argparse.Namespace) -> dict[str, str | None]:

@@ -79,3 +79,30 @@ def robot_folder(robot_file: str) -> str:
 def robot_file_error() -> type[ValueError]:
     """derive's one-line robot-file error class, ``derive.robot.RobotFileError``."""
     return derive_module("robot").RobotFileError
+
+
+def urdf_robot_file(urdf: str) -> tuple[str, object]:
+    """(robot file, import report) of a URDF: imported by :func:`import_urdf` (defaults:
+    the platform both wheels hang from, no options) and written once into the cache
+    (``$XDG_CACHE_HOME/wmr-sym/urdf/NAME-KEY.toml``, keyed by the URDF's bytes and the
+    importer's source), so ``--robot FILE.urdf`` derives and runs it like a robot file.
+    A bad URDF raises ``derive.urdf.UrdfError`` (one line)."""
+    import hashlib
+    import os
+    from pathlib import Path
+
+    path = Path(urdf).expanduser()
+    if not path.is_file():
+        raise urdf_error()(f"{urdf}: no such URDF file")
+    module = derive_module("urdf")
+    text, report = module.import_urdf(path)
+    digest = hashlib.sha256(path.read_bytes())
+    digest.update(Path(module.__file__).read_bytes())
+    folder = derive_module("cache").cache_dir().parent / "urdf"
+    out = folder / f"{path.stem}-{digest.hexdigest()[:16]}.toml"
+    if not out.is_file() or out.read_text(encoding="utf-8") != text:
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+        tmp.write_text(text, encoding="utf-8")
+        tmp.replace(out)
+    return str(out), report

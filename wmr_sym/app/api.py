@@ -1,0 +1,209 @@
+"""The Python API of the command line: ``simulate``, ``sweep`` and ``study`` with a keyword
+for every option of ``wmr-sym simulate``, ``sweep`` and ``study`` (``tests/test_api_parity.py``
+walks the parser).
+
+A robot is named as on the command line (``--robot``): a built-in (``wmr_sym.robots()``), a
+folder written by ``wmr-sym derive --robot``, a robot file (``.toml``, derived on first use
+and cached) or a URDF (``.urdf``, imported by ``derive/urdf.py`` with its defaults, then
+derived and cached). :func:`robot_spec` turns the name into what
+:meth:`~wmr_sym.loop.scenario.Scenario.with_robots` takes, for the CLI and the API alike:
+one code path. Files need the derive package (SymPy), reached through
+:mod:`wmr_sym.app.tools` only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from wmr_sym.loop.errors import ScenarioError
+from wmr_sym.loop.scenario import Scenario
+from wmr_sym.run.results import SimResult
+from wmr_sym.run.sim import DEFAULT_ACCURACY, prepare
+from wmr_sym.run.sim import simulate as _simulate_ideal
+
+#: the plants ``simulate(plant=...)`` / ``--plant`` can integrate
+PLANTS = ("ideal", "mujoco")
+ROBOT_FILES = (".toml", ".urdf")
+
+__all__ = ["PLANTS", "robot_spec", "simulate", "study", "sweep", "with_robots"]
+
+
+class RobotSpecError(ScenarioError):
+    """A robot file or URDF that cannot be read or derived (one line naming it)."""
+
+
+def robot_spec(value: str | Path | None, flag: str = "robot =") -> str | None:
+    """A robot name or folder for ``value``: a robot file (``.toml``) or a URDF (``.urdf``)
+    is derived (once, into the derive cache) through the tool layer; built-in names and
+    folders pass through (checked by ``Scenario.with_robots``). ``flag`` names the argument
+    in the one-line error (``--robot`` on the command line)."""
+    if value is None:
+        return None
+    text = str(value)
+    if not text.lower().endswith(ROBOT_FILES):
+        return text
+    from wmr_sym.app import tools
+
+    try:
+        if text.lower().endswith(".urdf"):
+            text = tools.urdf_robot_file(text)[0]
+        return tools.robot_folder(text)
+    except ImportError as exc:
+        raise RobotSpecError(f"{flag} {value}: deriving a robot file needs SymPy ({exc})") from None
+    except Exception as exc:
+        if isinstance(exc, (tools.robot_file_error(), tools.urdf_error())):
+            raise RobotSpecError(f"{flag} {value}: {exc}") from None
+        raise
+
+
+def with_robots(
+    sc: Scenario, robot: str | Path | None = None, plant_robot: str | Path | None = None
+) -> Scenario:
+    """``sc`` on ``robot`` (the controller's model and the plant) and/or ``plant_robot``
+    (the plant only), each a name, folder, robot file or URDF (:func:`robot_spec`)."""
+    if robot is None and plant_robot is None:
+        return sc
+    return sc.with_robots(robot_spec(robot, "robot ="), robot_spec(plant_robot, "plant_robot ="))
+
+
+def simulate(
+    scenario: str | Path | Scenario = "paper",
+    variant: str | None = None,
+    point: str | None = None,
+    backend: str = "vm",
+    *,
+    robot: str | Path | None = None,
+    plant_robot: str | Path | None = None,
+    plant: str = "ideal",
+    traction: bool = False,
+    validate: bool = True,
+    accuracy: float = DEFAULT_ACCURACY,
+    **overrides: Any,
+) -> SimResult:
+    """Integrate the closed loop of a scenario; returns a :class:`SimResult` (what
+    ``wmr-sym simulate`` runs).
+
+    ``scenario`` is a built-in name (``'paper'``, ``'line'``, ``'figure8'``, ``'csv_path'``),
+    a TOML path or a :class:`~wmr_sym.loop.scenario.Scenario`; ``variant``, ``point`` and
+    ``backend`` are those of :func:`wmr_sym.run.sim.simulate`, and any other keyword
+    overrides a scenario field by name (``k_x=4``, ``tau_max=1``, ``**{'plant.m_c': 2.6}``;
+    a robot's own parameters by bare name, e.g. ``m_p1=0.7``), after the robot is set.
+
+    ``robot``: run on this robot (``--robot``): a built-in name (``'fareh_loaded'``), a
+    derived folder, a robot file (``.toml``) or a URDF (``.urdf``); its parameters replace
+    the scenario's ``[params]``. ``plant_robot``: simulate this robot instead while the
+    controller keeps its own (``--plant-robot``).
+
+    ``plant``: ``'ideal'`` (the default: the derived no-slip model (10)) or ``'mujoco'``
+    (MuJoCo's contact dynamics of the robot's URDF, ``robot=PATH.urdf``; needs
+    ``pip install "wmr-sym[mujoco]"``; :mod:`wmr_sym.run.mujoco_plant`).
+
+    ``traction=True`` (``--traction``) clips the torques to the friction limit
+    mu N r of the driven wheels (:mod:`wmr_sym.run.traction`), so the no-slip assumption
+    of the model holds.
+
+    Every run's ``summary()['traction']`` holds the largest ratio of commanded wheel force
+    to mu N; :func:`wmr_sym.run.sim.simulate` documents the rest.
+    """
+    sc = scenario
+    if robot is not None or plant_robot is not None:
+        sc = with_robots(prepare(scenario, validate=validate), robot, plant_robot)
+    if plant not in PLANTS:
+        raise ScenarioError(
+            f"plant = {plant!r}: unknown plant; expected one of {', '.join(PLANTS)}"
+        )
+    if not isinstance(traction, bool):
+        raise ScenarioError(f"traction = {traction!r}: must be True or False")
+    if traction:
+        from wmr_sym.run.traction import traction_overrides
+
+        sc = prepare(sc, variant, point, overrides, validate)
+        variant = point = None
+        overrides = traction_overrides(sc)
+    if plant == "mujoco":
+        from wmr_sym.run.mujoco_plant import simulate_mujoco
+
+        urdf = robot if robot is not None and str(robot).lower().endswith(".urdf") else None
+        ideal = _simulate_ideal(sc, variant, point, backend, validate=validate, **overrides)
+        return simulate_mujoco(ideal, _urdf_model(urdf, plant_robot))
+    return _simulate_ideal(
+        sc, variant, point, backend, validate=validate, accuracy=accuracy, **overrides
+    )
+
+
+def _urdf_model(urdf: str | Path | None, plant_robot: Any):
+    """The URDF and its import report the MuJoCo plant is built from."""
+    if plant_robot is not None:
+        raise ScenarioError(
+            f"plant_robot = {plant_robot!r}: with plant='mujoco' the plant is the URDF of "
+            "robot=; give no plant_robot"
+        )
+    if urdf is None:
+        raise ScenarioError(
+            "plant = 'mujoco': needs a robot imported from a URDF (robot=PATH.urdf, "
+            "--robot PATH.urdf); MJCF is built from that file"
+        )
+    from wmr_sym.app import tools
+
+    _, report = tools.urdf_robot_file(str(urdf))
+    return Path(urdf).expanduser(), report
+
+
+def sweep(
+    spec: str | Path | Any,
+    out: str | Path | None = None,
+    scheduler: str | None = None,
+    *,
+    progress: bool = True,
+    resume: bool = False,
+    yes: bool = False,
+    robot: str | Path | None = None,
+    plant_robot: str | Path | None = None,
+):
+    """Run a sweep spec (``wmr-sym sweep``); :func:`wmr_sym.run.sweep.run_sweep` without
+    ``out`` returns the table, with it writes the file and returns its path. ``robot`` /
+    ``plant_robot`` replace the spec's robots (names, folders, robot files or URDFs)."""
+    from dataclasses import replace
+
+    from wmr_sym.run.sweep import SweepSpec, load_spec, run_sweep
+
+    if robot is not None or plant_robot is not None:
+        spec = spec if isinstance(spec, SweepSpec) else load_spec(spec)
+        changes: Mapping[str, Any] = {
+            k: robot_spec(v, f"{k} =")
+            for k, v in (("robot", robot), ("plant_robot", plant_robot))
+            if v is not None
+        }
+        spec = replace(spec, **changes)
+    return run_sweep(spec, out, scheduler, progress=progress, resume=resume, yes=yes)
+
+
+def study(
+    name: str,
+    out: str | Path,
+    small: bool = False,
+    scheduler: str | None = None,
+    *,
+    progress: bool = False,
+    quiet: bool = True,
+    yes: bool = False,
+    robot: str | Path | None = None,
+    plant_robot: str | Path | None = None,
+):
+    """Run a built-in study into folder ``out`` (``wmr-sym study``;
+    :func:`wmr_sym.studies.study.run_study`)."""
+    from wmr_sym.studies.study import run_study
+
+    return run_study(
+        name,
+        out,
+        small,
+        scheduler,
+        progress=progress,
+        yes=yes,
+        quiet=quiet,
+        robot=robot_spec(robot, "robot ="),
+        plant_robot=robot_spec(plant_robot, "plant_robot ="),
+    )
