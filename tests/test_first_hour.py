@@ -74,7 +74,8 @@ def test_a_corrupt_cache_entry_is_rebuilt_with_one_warning(tmp_path):
     cli = [sys.executable, "-m", "wmr_sym.app.cli", *argv]
     out = subprocess.run(cli, capture_output=True, text=True, env=env, timeout=600)
     assert out.returncode == 0 and "final error" in out.stdout, out.stderr
-    assert out.stderr.splitlines() == [
+    lines = [ln for ln in out.stderr.splitlines() if "warning: traction:" not in ln]
+    assert lines == [
         f"wmr-sym: warning: corrupt cache entry {loop_lib}: its sha256 does not match the one "
         "recorded when it was built (0 bytes); deleted and rebuilt"
     ]

@@ -110,27 +110,73 @@ def simulate(
     sc = scenario
     if robot is not None or plant_robot is not None:
         sc = with_robots(prepare(scenario, validate=validate), robot, plant_robot)
+    sc = prepare(sc, variant, point, overrides, validate)
+    urdf = robot if robot is not None and str(robot).lower().endswith(".urdf") else None
+    return run_scenario(
+        sc, backend, plant=plant, traction=traction, urdf=urdf, plant_robot=plant_robot,
+        validate=validate, accuracy=accuracy,
+    )  # fmt: skip
+
+
+def run_scenario(
+    sc: Scenario,
+    backend: str = "vm",
+    *,
+    plant: str = "ideal",
+    traction: bool = False,
+    urdf: str | Path | None = None,
+    plant_robot: Any = None,
+    validate: bool = True,
+    accuracy: float = DEFAULT_ACCURACY,
+) -> SimResult:
+    """Run a prepared scenario (robots and overrides applied) on ``plant``, with the
+    traction clip when ``traction``: what :func:`simulate` and ``wmr-sym simulate`` share.
+    ``urdf``: the URDF the robot was imported from (its caster's position becomes
+    ``sim.caster_behind`` when the scenario leaves it 0; the MuJoCo plant is built from it).
+    Warns in one line when a wheel's force exceeds mu N."""
     if plant not in PLANTS:
         raise ScenarioError(
             f"plant = {plant!r}: unknown plant; expected one of {', '.join(PLANTS)}"
         )
     if not isinstance(traction, bool):
         raise ScenarioError(f"traction = {traction!r}: must be True or False")
+    if urdf is not None and float(sc.sim["caster_behind"]) == 0:
+        behind = _urdf_caster_behind(urdf, sc)
+        if behind > 0:
+            sc = sc.with_overrides({"sim.caster_behind": behind})
     if traction:
         from wmr_sym.run.traction import traction_overrides
 
-        sc = prepare(sc, variant, point, overrides, validate)
-        variant = point = None
-        overrides = traction_overrides(sc)
+        sc = sc.with_overrides(traction_overrides(sc), "traction")
     if plant == "mujoco":
         from wmr_sym.run.mujoco_plant import simulate_mujoco
 
-        urdf = robot if robot is not None and str(robot).lower().endswith(".urdf") else None
-        ideal = _simulate_ideal(sc, variant, point, backend, validate=validate, **overrides)
-        return simulate_mujoco(ideal, _urdf_model(urdf, plant_robot))
-    return _simulate_ideal(
-        sc, variant, point, backend, validate=validate, accuracy=accuracy, **overrides
-    )
+        model = _urdf_model(urdf, plant_robot)
+        ideal = _simulate_ideal(sc, backend=backend, validate=validate, accuracy=accuracy)
+        res = simulate_mujoco(sc, ideal, *model)
+    else:
+        res = _simulate_ideal(sc, backend=backend, validate=validate, accuracy=accuracy)
+    from wmr_sym.run.traction import traction_warning
+
+    tr = res.traction()
+    message = traction_warning(tr) if tr is not None else None
+    if message:
+        import warnings
+
+        warnings.warn(message, RuntimeWarning, stacklevel=3)
+    return res
+
+
+def _urdf_caster_behind(urdf: str | Path, sc: Scenario) -> float:
+    """How far the rearmost caster link of the URDF's import lies behind C_c (0: none)."""
+    from wmr_sym.app import tools
+
+    _, report = tools.urdf_robot_file(str(urdf))
+    xs = []
+    for k, link in enumerate(report.payloads, start=1):
+        if link in report.casters and f"x_p{k}" in sc.params:
+            xs.append(float(sc.params[f"x_p{k}"]))
+    return max(0.0, -min(xs)) if xs else 0.0
 
 
 def _urdf_model(urdf: str | Path | None, plant_robot: Any):

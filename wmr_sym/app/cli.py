@@ -241,20 +241,42 @@ def _simulate_parser(sub) -> None:
         default="vm",
         help="vm: CasADi's virtual machine; compiled: generated C, compiled once and cached",
     )
+    add_plant_arguments(p)
     p.set_defaults(func=run_simulate)
 
 
-def run_simulate(args: argparse.Namespace) -> int:
-    from wmr_sym.run.sim import simulate
+def add_plant_arguments(p: argparse.ArgumentParser) -> None:
+    """--plant ideal|mujoco and --traction (issue 35; wmr_sym.app.api.run_scenario)."""
+    from wmr_sym.app.api import PLANTS
 
+    p.add_argument(
+        "--plant",
+        choices=PLANTS,
+        default="ideal",
+        help="ideal: the derived no-slip model (default); mujoco: MuJoCo's contact dynamics "
+        "of the robot's URDF (--robot FILE.urdf; pip install 'wmr-sym[mujoco]')",
+    )
+    p.add_argument(
+        "--traction",
+        action="store_true",
+        help="clip the torques to the wheels' friction limit mu N r (sim.mu, sim.caster_behind)",
+    )
+
+
+def run_simulate(args: argparse.Namespace) -> int:
     outputs = [(flag, path) for flag, path in (("--json", args.json), ("--csv", args.csv)) if path]
     if sum(str(path) == checks.STDOUT for _, path in outputs) > 1:
         raise UsageError("--json - and --csv -: only one output can go to standard output")
     for flag, path in outputs:  # before the run, not after it
         checks.writable_file(path, flag)
+    from wmr_sym.app.api import run_scenario
+
     sc = scenario_from_args(args)
     t0 = time.perf_counter()
-    res = simulate(sc, backend=args.backend)
+    robot = getattr(args, "robot", None)
+    urdf = robot if robot is not None and robot.lower().endswith(".urdf") else None
+    plant, traction = getattr(args, "plant", "ideal"), getattr(args, "traction", False)
+    res = run_scenario(sc, args.backend, plant=plant, traction=traction, urdf=urdf)
     elapsed = time.perf_counter() - t0
     summary = res.summary(CONVERGED_TOL)
     s = res.settings
@@ -271,12 +293,31 @@ def run_simulate(args: argparse.Namespace) -> int:
     ]
     if "nmpc" in s:  # variant nmpc: its solver's figures
         lines.append(_nmpc_line(s["nmpc"]))
+    lines += _plant_lines(summary)
     print("\n".join(lines), file=info)
     if args.json:
         _write(args.json, json.dumps(summary, indent=2) + "\n", "--json")
     if args.csv:
         _write(args.csv, res.to_csv(), "--csv")
     return 0
+
+
+def _plant_lines(summary: dict) -> list[str]:
+    """The traction ratio of every run and, on the MuJoCo plant, its slip and its gap to
+    the ideal model (issue 35)."""
+    out = []
+    tr = summary.get("traction")
+    if tr:
+        out.append(
+            f"  traction max |tau|/(r mu N)       = {tr['max_ratio']:.3g} ({tr['wheel']} wheel; "
+            f"mu {tr['mu']:g}, N = {_fmt(tr['normal_load'], 3)} N)"
+        )
+    mj = summary.get("settings", {}).get("mujoco")
+    if mj:
+        from wmr_sym.run.mujoco_plant import report_lines
+
+        out += report_lines(mj)
+    return out
 
 
 def _nmpc_line(n: dict) -> str:

@@ -165,6 +165,24 @@ SCHEMA: dict[str, dict[str, Rule]] = {
             ">=0",
             "the wheel speed limit (0 = none)",
         ),
+        "mu": _num(
+            "",
+            "wheel-ground friction coefficient: each run reports its largest ratio of wheel "
+            "force tau / r to mu N (N: the wheel's static normal load), --traction clips the "
+            "torques to mu N r, and the MuJoCo plant's wheels have this friction (1: rubber on "
+            "a dry hard floor)",
+            ">0",
+            "the friction coefficient",
+        ),
+        "caster_behind": _num(
+            "m",
+            "the caster's ground contact this far behind C_c on the heading axis (the static "
+            "load splits between the axle and the caster); 0 means no caster share: the "
+            "wheels carry the whole weight (a robot imported from a URDF: its caster link's "
+            "position)",
+            ">=0",
+            "the caster's distance behind C_c",
+        ),
         "bound": _num(
             "",
             "a run stops as diverged when |x|, |y|, |phi|, |v| or |omega| exceeds it "
@@ -307,6 +325,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "point": "com",
         "tau_max": 0.0,
         "wheel_speed_max": 0.0,
+        "mu": 1.0,
+        "caster_behind": 0.0,
         "bound": 1.0e4,
         "integrator": "auto",
         "abstol": 1e-10,

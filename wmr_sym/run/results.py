@@ -179,8 +179,18 @@ class SimResult:
             "outcome": {
                 k: (None if isinstance(v, float) and v != v else v) for k, v in cls.items()
             },
+            "traction": self.traction(),
             "settings": self.settings,
         }
+
+    def traction(self) -> dict[str, Any] | None:
+        """The largest ratio of wheel force |tau| / r to mu N over the run and the loads
+        it used (:func:`wmr_sym.run.traction.traction_summary`; None without ``mu``)."""
+        if "mu" not in self.settings:
+            return None
+        from wmr_sym.run.traction import traction_summary
+
+        return traction_summary(self.settings, self.peak_torque())
 
     _SERIES = (
         ("state", STATE_NAMES),

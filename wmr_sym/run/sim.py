@@ -467,6 +467,8 @@ def _settings(sc, loop, grid, plugin, backend, info) -> dict[str, Any]:
         "n_points": int(grid.size),
         "tau_max": float(sim["tau_max"]),
         "wheel_speed_max": float(sim["wheel_speed_max"]),
+        "mu": float(sim["mu"]),  # traction (wmr_sym.run.traction)
+        "caster_behind": float(sim["caster_behind"]),
         "bound": float(sim["bound"]),
         "integrator": {
             "plugin": plugin,

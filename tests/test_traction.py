@@ -1,0 +1,103 @@
+"""Traction limits of the ideal model (issue 35): the static normal loads, the ratio of
+wheel force to mu N in every run's summary, its one-line warning, and --traction."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import pytest
+
+import wmr_sym
+from wmr_sym.run.sim import prepare
+from wmr_sym.run.traction import G, normal_loads, traction_overrides
+
+LOADED = wmr_sym.parameters("fareh_loaded")
+
+
+@pytest.mark.parametrize("behind", [0.0, 0.05, 0.3])
+def test_normal_loads_balance_the_weight_and_its_moments(behind):
+    n = normal_loads(LOADED, behind)
+    m = LOADED["m_c"] + 2 * LOADED["m_w"] + LOADED["m_p1"]
+    assert n["mass"] == pytest.approx(m, rel=1e-15)
+    W = m * G
+    L, d = LOADED["L"], LOADED["d"]
+    assert n["right"] + n["left"] + n["caster"] == pytest.approx(W, rel=1e-12)
+    # moments about C_c: pitch (x) and roll (y) of the three supports against the weight
+    x_G = (2 * LOADED["m_w"] * d + LOADED["m_p1"] * LOADED["x_p1"]) / m
+    y_G = LOADED["m_p1"] * LOADED["y_p1"] / m
+    assert (n["left"] - n["right"]) * L == pytest.approx(W * y_G, rel=1e-12)
+    if behind > 0:
+        pitch = (n["right"] + n["left"]) * d - n["caster"] * behind
+        assert pitch == pytest.approx(W * x_G, rel=1e-12)
+        assert n["caster"] > 0
+    else:
+        assert n["caster"] == 0
+    assert n["left"] > n["right"]  # the battery sits left of the heading axis
+
+
+def test_every_summary_reports_the_ratio_and_the_paper_warns():
+    with pytest.warns(RuntimeWarning, match=r"traction: the right wheel's torque reaches"):
+        res = wmr_sym.simulate("paper", t_final=1)
+    tr = res.summary()["traction"]
+    p = res.settings["plant"]
+    N = (p["m_c"] + 2 * p["m_w"]) * G / 2  # no caster share: half the weight per wheel
+    assert tr["normal_load"] == pytest.approx([N, N], rel=1e-12)
+    expected = res.peak_torque() / p["r"] / (1.0 * N)
+    assert tr["ratio"] == pytest.approx(expected.tolist(), rel=1e-12)
+    assert tr["max_ratio"] == pytest.approx(expected.max(), rel=1e-12) and tr["max_ratio"] > 100
+
+
+def test_a_run_within_traction_does_not_warn():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        res = wmr_sym.simulate("paper", t_final=1, tau_max=0.3, mu=0.8)
+    tr = res.traction()
+    assert 0 < tr["max_ratio"] < 1 and tr["mu"] == 0.8
+
+
+def test_traction_clips_to_the_friction_limit():
+    sc = prepare("paper", overrides={"mu": 0.5, "caster_behind": 0.1})
+    limit = traction_overrides(sc)["tau_max"]
+    n = normal_loads(dict(zip(sc.plant_names, sc.p_plant, strict=True)), 0.1)
+    assert limit == pytest.approx(0.5 * min(n["right"], n["left"]) * sc.params["r"], rel=1e-12)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        res = wmr_sym.simulate("paper", t_final=2, mu=0.5, caster_behind=0.1, traction=True)
+    assert res.settings["tau_max"] == pytest.approx(limit, rel=1e-12)
+    assert np.abs(res.tau).max() <= limit * (1 + 1e-9)
+    assert res.traction()["max_ratio"] <= 1 + 1e-9
+    # a tighter torque limit of the scenario is kept
+    tight = wmr_sym.simulate("paper", t_final=0.5, mu=0.5, tau_max=0.1, traction=True)
+    assert tight.settings["tau_max"] == 0.1
+
+
+def test_bad_mu_is_one_line():
+    with pytest.raises(wmr_sym.ScenarioError, match="mu") as info:
+        wmr_sym.simulate("paper", mu=0)
+    assert "\n" not in str(info.value)
+
+
+def test_cli_traction_line_and_option():
+    cmd = [sys.executable, "-m", "wmr_sym.app.cli", "simulate", "paper", "--set", "t_final=1"]
+    plain = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert plain.returncode == 0, plain.stderr
+    assert "traction max |tau|/(r mu N)" in plain.stdout
+    warned = [ln for ln in plain.stderr.splitlines() if "traction:" in ln]
+    assert len(warned) == 1 and warned[0].startswith("wmr-sym: warning: traction:")
+    clipped = subprocess.run([*cmd, "--traction"], capture_output=True, text=True, timeout=300)
+    assert clipped.returncode == 0, clipped.stderr
+    assert "traction:" not in clipped.stderr
+    line = next(ln for ln in clipped.stdout.splitlines() if "traction max" in ln)
+    assert float(line.split("=")[1].split()[0]) <= 1.0
+
+
+@pytest.mark.slow
+def test_a_urdf_robot_takes_its_casters_position():
+    res = wmr_sym.simulate("paper", robot="tests/data/urdf/pioneer.urdf", t_final=0.5, tau_max=1.0)
+    # caster_wheel's centre is 0.125 m behind the platform's centre of mass (the URDF)
+    assert res.settings["caster_behind"] == pytest.approx(0.125, abs=1e-12)
+    tr = res.traction()
+    assert tr["caster_load"] > 0 and 0 < tr["max_ratio"] < 1
