@@ -269,6 +269,7 @@ PUBLIC = [
     "robots",
     "signature",
     "simulate",
+    "closed_loop_function",
     "study",
     "sweep",
     "PARAM_NAMES",

@@ -27,7 +27,16 @@ from wmr_sym.run.sim import simulate as _simulate_ideal
 PLANTS = ("ideal", "mujoco")
 ROBOT_FILES = (".toml", ".urdf")
 
-__all__ = ["PLANTS", "robot_spec", "simulate", "study", "sweep", "with_robots"]
+__all__ = [
+    "PLANTS",
+    "closed_loop_function",
+    "robot_spec",
+    "run_scenario",
+    "simulate",
+    "study",
+    "sweep",
+    "with_robots",
+]
 
 
 class RobotSpecError(ScenarioError):
@@ -253,3 +262,40 @@ def study(
         robot=robot_spec(robot, "robot ="),
         plant_robot=robot_spec(plant_robot, "plant_robot ="),
     )
+
+
+def closed_loop_function(
+    scenario: str | Path | Scenario = "paper",
+    variant: str | None = None,
+    point: str | None = None,
+    *,
+    robot: str | Path | None = None,
+    plant_robot: str | Path | None = None,
+    traction: bool = False,
+    **overrides: Any,
+):
+    """The scenario's closed loop for CasADi's own integrators, in one call:
+    ``(f, x0, p)`` with ``f(t, x, p) -> xdot`` a ``casadi.Function`` (SX, no freeze at the
+    divergence bound), ``x0`` the initial state X = [x, y, phi, v, omega, x_r, y_r, phi_r]
+    and ``p`` the packed parameter vector (the controller's and the plant's parameters,
+    gains, limits and the reference's numbers: ``ClosedLoop.pack``). The same law, limits and
+    plant (10) as :func:`simulate`; arguments as there. ::
+
+        f, x0, p = wmr_sym.closed_loop_function("paper", tau_max=20)
+        t, x, P = ca.SX.sym("t"), ca.SX.sym("x", 8), ca.SX.sym("p", p.size)
+        F = ca.integrator("F", "cvodes", {"t": t, "x": x, "p": P, "ode": f(t, x, P)}, 0, 20.0)
+        xf = F(x0=x0, p=p)["xf"]
+    """
+    from wmr_sym.loop.closed_loop import scenario_loop
+
+    sc = scenario
+    if robot is not None or plant_robot is not None:
+        sc = with_robots(prepare(scenario), robot, plant_robot)
+    sc = prepare(sc, variant, point, overrides)
+    if traction:
+        from wmr_sym.run.traction import traction_overrides
+
+        sc = sc.with_overrides(traction_overrides(sc), "traction")
+    loop, ref = scenario_loop(sc)
+    x0, p = loop.pack(sc, ref)
+    return loop.flow, x0, p
