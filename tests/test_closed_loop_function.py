@@ -3,8 +3,6 @@ one call, the same run as simulate()."""
 
 from __future__ import annotations
 
-import warnings
-
 import casadi as ca
 import numpy as np
 import pytest
@@ -24,9 +22,7 @@ def test_cvodes_on_the_function_matches_simulate(kwargs):
     opts = {"abstol": 1e-10, "reltol": 1e-10}
     F = ca.integrator("F", "cvodes", {"t": t, "x": x, "p": P, "ode": f(t, x, P)}, 0, 3.0, opts)
     xf = np.array(F(x0=x0, p=p)["xf"]).ravel()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        res = wmr_sym.simulate("paper", t_final=3.0, **kwargs)
+    res = wmr_sym.simulate("paper", t_final=3.0, **kwargs)
     np.testing.assert_allclose(xf[:5], res.final_state(), rtol=0, atol=1e-6)
     moved = np.abs(xf[:5] - x0[:5]).max()
     assert moved > 0.1  # the loop ran (a constant state would match nothing above)

@@ -9,7 +9,6 @@ import math
 import subprocess
 import sys
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -27,9 +26,7 @@ RMS_RATIO_TOL = 0.25  # the RMS position errors over 10-20 s within 25 % of each
 
 
 def _quiet(**kw):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return wmr_sym.simulate("paper", robot=URDF, **kw)
+    return wmr_sym.simulate("paper", robot=URDF, **kw)
 
 
 def test_without_mujoco_one_line_says_how_to_install(monkeypatch):
@@ -109,11 +106,10 @@ def test_at_one_newton_metre_it_agrees_with_the_ideal_model():
 
 @pytest.mark.slow
 def test_the_unbounded_paper_torque_is_flagged_and_does_not_crash():
-    with pytest.warns(RuntimeWarning, match="traction"):
-        mj = wmr_sym.simulate("paper", robot=URDF, plant="mujoco")
+    mj = wmr_sym.simulate("paper", robot=URDF, plant="mujoco")
     info = mj.settings["mujoco"]
     assert info["flagged"] and info["slip"]["max"] > 1.0  # m/s: the wheels spin and slide
-    assert mj.traction()["max_ratio"] > 1
+    assert mj.traction()["max_ratio"] > 1 and "traction" in mj.traction()["warning"]
     assert math.isfinite(mj.final_state()[0])
     json.dumps(mj.summary())
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import warnings
 
 import numpy as np
 import pytest
@@ -39,9 +38,10 @@ def test_normal_loads_balance_the_weight_and_its_moments(behind):
 
 
 def test_every_summary_reports_the_ratio_and_the_paper_warns():
-    with pytest.warns(RuntimeWarning, match=r"traction: the right wheel's torque reaches"):
-        res = wmr_sym.simulate("paper", t_final=1)
+    res = wmr_sym.simulate("paper", t_final=1)
     tr = res.summary()["traction"]
+    assert tr["warning"].startswith("traction: the right wheel's torque reaches")
+    assert "\n" not in tr["warning"] and "wheels slip: traction" in repr(res)
     p = res.settings["plant"]
     N = (p["m_c"] + 2 * p["m_w"]) * G / 2  # no caster share: half the weight per wheel
     assert tr["normal_load"] == pytest.approx([N, N], rel=1e-12)
@@ -51,11 +51,10 @@ def test_every_summary_reports_the_ratio_and_the_paper_warns():
 
 
 def test_a_run_within_traction_does_not_warn():
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", RuntimeWarning)
-        res = wmr_sym.simulate("paper", t_final=1, tau_max=0.3, mu=0.8)
+    res = wmr_sym.simulate("paper", t_final=1, tau_max=0.3, mu=0.8)
     tr = res.traction()
     assert 0 < tr["max_ratio"] < 1 and tr["mu"] == 0.8
+    assert tr["warning"] is None and "slip" not in repr(res)
 
 
 def test_traction_clips_to_the_friction_limit():
@@ -63,12 +62,10 @@ def test_traction_clips_to_the_friction_limit():
     limit = traction_overrides(sc)["tau_max"]
     n = normal_loads(dict(zip(sc.plant_names, sc.p_plant, strict=True)), 0.1)
     assert limit == pytest.approx(0.5 * min(n["right"], n["left"]) * sc.params["r"], rel=1e-12)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", RuntimeWarning)
-        res = wmr_sym.simulate("paper", t_final=2, mu=0.5, caster_behind=0.1, traction=True)
+    res = wmr_sym.simulate("paper", t_final=2, mu=0.5, caster_behind=0.1, traction=True)
     assert res.settings["tau_max"] == pytest.approx(limit, rel=1e-12)
     assert np.abs(res.tau).max() <= limit * (1 + 1e-9)
-    assert res.traction()["max_ratio"] <= 1 + 1e-9
+    assert res.traction()["max_ratio"] <= 1 + 1e-9 and res.traction()["warning"] is None
     # a tighter torque limit of the scenario is kept
     tight = wmr_sym.simulate("paper", t_final=0.5, mu=0.5, tau_max=0.1, traction=True)
     assert tight.settings["tau_max"] == 0.1

@@ -114,7 +114,8 @@ def simulate(
     of the model holds.
 
     Every run's ``summary()['traction']`` holds the largest ratio of commanded wheel force
-    to mu N; :func:`wmr_sym.run.sim.simulate` documents the rest.
+    to mu N, and above 1 a one-line ``warning`` (also in the result's repr; ``wmr-sym
+    simulate`` prints it on stderr); :func:`wmr_sym.run.sim.simulate` documents the rest.
     """
     sc = scenario
     if robot is not None or plant_robot is not None:
@@ -142,7 +143,8 @@ def run_scenario(
     traction clip when ``traction``: what :func:`simulate` and ``wmr-sym simulate`` share.
     ``urdf``: the URDF the robot was imported from (its caster's position becomes
     ``sim.caster_behind`` when the scenario leaves it 0; the MuJoCo plant is built from it).
-    Warns in one line when a wheel's force exceeds mu N."""
+    A run whose wheel force exceeds mu N says so in ``summary()['traction']['warning']``
+    and in its repr (the CLI prints it as a warning line)."""
     if plant not in PLANTS:
         raise ScenarioError(
             f"plant = {plant!r}: unknown plant; expected one of {', '.join(PLANTS)}"
@@ -165,14 +167,6 @@ def run_scenario(
         res = simulate_mujoco(sc, ideal, *model)
     else:
         res = _simulate_ideal(sc, backend=backend, validate=validate, accuracy=accuracy)
-    from wmr_sym.run.traction import traction_warning
-
-    tr = res.traction()
-    message = traction_warning(tr) if tr is not None else None
-    if message:
-        import warnings
-
-        warnings.warn(message, RuntimeWarning, stacklevel=3)
     return res
 
 

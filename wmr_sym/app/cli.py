@@ -295,6 +295,9 @@ def run_simulate(args: argparse.Namespace) -> int:
         lines.append(_nmpc_line(s["nmpc"]))
     lines += _plant_lines(summary)
     print("\n".join(lines), file=info)
+    warning = (summary.get("traction") or {}).get("warning")
+    if warning:  # the model's no-slip assumption fails: one line
+        print(f"{PROG}: warning: {warning}", file=sys.stderr)
     if args.json:
         _write(args.json, json.dumps(summary, indent=2) + "\n", "--json")
     if args.csv:

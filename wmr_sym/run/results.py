@@ -286,8 +286,17 @@ def summary_repr(res: SimResult) -> str:
     return (
         f"SimResult({s.get('scenario', '?')}: {s.get('variant', '?')} law at "
         f"{s.get('point', '?')}, {span}; final e [x~, y~, phi~] = {_vec(res.final_error())}, "
-        f"peak |tau| = {_vec(res.peak_torque())} N m, converged(1e-3) = {res.converged()})"
+        f"peak |tau| = {_vec(res.peak_torque())} N m, converged(1e-3) = {res.converged()}"
+        f"{_traction_note(res)})"
     )
+
+
+def _traction_note(res: SimResult) -> str:
+    """``; wheels slip: traction 272 x mu N`` when a wheel's force exceeds mu N."""
+    tr = res.traction()
+    if not tr or not tr["max_ratio"] > 1:
+        return ""
+    return f"; wheels slip: traction {tr['max_ratio']:.3g} x mu N"
 
 
 def to_dataframe(res: SimResult):

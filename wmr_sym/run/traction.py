@@ -16,8 +16,8 @@ transfer under acceleration and the lateral force a turn needs are left out (so 
 is a lower bound of the tyre's utilisation), and so is the wheels' own spin inertia.
 
 The ratio of a wheel is |tau_j| / r / (mu N_j), its largest value over a run is in every
-result's ``summary()['traction']``; above 1 the model's no-slip assumption fails (a
-warning). ``simulate(..., traction=True)`` / ``--traction`` clips the torque to the smaller
+result's ``summary()['traction']``; above 1 the model's no-slip assumption fails (its
+``warning``, one line, also in the result's repr and printed by ``wmr-sym simulate``). ``simulate(..., traction=True)`` / ``--traction`` clips the torque to the smaller
 wheel's friction limit mu N_j r (through ``sim.tau_max``, one limit for both wheels).
 """
 
@@ -93,7 +93,7 @@ def traction_summary(settings: Mapping[str, Any], peak_torque: np.ndarray) -> di
     with np.errstate(divide="ignore", invalid="ignore"):
         ratios = np.where(limit > 0, peak / limit, math.inf)
     j = int(np.argmax(ratios))
-    return {
+    out = {
         "max_ratio": float(ratios[j]),
         "wheel": ("right", "left")[j],
         "ratio": ratios.tolist(),
@@ -105,6 +105,8 @@ def traction_summary(settings: Mapping[str, Any], peak_torque: np.ndarray) -> di
         "model": "static loads on the axle and the caster from the centre of mass; "
         "ratio = |tau| / r / (mu N)",
     }
+    out["warning"] = traction_warning(out)
+    return out
 
 
 def traction_warning(tr: Mapping[str, Any]) -> str | None:
