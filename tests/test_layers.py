@@ -270,6 +270,7 @@ PUBLIC = [
     "signature",
     "simulate",
     "closed_loop_function",
+    "to_dompc",
     "study",
     "sweep",
     "PARAM_NAMES",
