@@ -13,6 +13,7 @@ import pytest
 
 import wmr_sym
 from wmr_sym.app.cli import build_parser
+from wmr_sym.run import mujoco_plant
 from wmr_sym.run.results import SimResult
 
 #: CLI destinations whose Python counterpart has another name or form
@@ -20,8 +21,12 @@ RENAMED = {
     "overrides": "**",  # --set NAME=VALUE: any keyword overrides a field by name
     "no_progress": "progress",  # --no-progress: progress=False
 }
-#: CLI outputs whose Python counterpart is a method of the result
-OUTPUTS = {"json": (SimResult, "summary"), "csv": (SimResult, "to_csv")}
+#: CLI outputs whose Python counterpart is a method of the result or a function on it
+OUTPUTS = {
+    "json": (SimResult, "summary"),
+    "csv": (SimResult, "to_csv"),
+    "gap_plot": (mujoco_plant, "plot_gap"),  # plot_gap(simulate(..., plant="mujoco"), path)
+}
 
 
 def _subparsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:

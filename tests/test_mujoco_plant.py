@@ -126,3 +126,22 @@ def test_cli_mujoco_run_is_quick_and_reports_the_gap():
     assert proc.returncode == 0, proc.stderr
     assert "gap to the ideal model" in proc.stdout and "slip lateral rms" in proc.stdout
     assert elapsed < 10.0
+
+
+def test_gap_plot_draws_both_runs(tmp_path):
+    from wmr_sym.run.mujoco_plant import plot_gap
+
+    mj = _quiet(tau_max=1.0, t_final=1.0, plant="mujoco")
+    fig = plot_gap(mj, tmp_path / "gap.png")
+    assert [a.get_title() for a in fig.axes][:2] == ["path of C_c", "position error"]
+    assert len(fig.axes[0].lines) == 3  # the reference, the ideal run, the MuJoCo run
+    assert (tmp_path / "gap.png").stat().st_size > 20_000
+    with pytest.raises(wmr_sym.ScenarioError, match="plant='mujoco'"):
+        plot_gap(_quiet(t_final=0.1))
+
+
+def test_cli_gap_plot_needs_the_mujoco_plant(tmp_path):
+    from wmr_sym.app.cli import main
+
+    code = main(["simulate", "paper", "--gap-plot", str(tmp_path / "g.png")])
+    assert code == 2 and not (tmp_path / "g.png").exists()

@@ -98,3 +98,20 @@ def test_a_urdf_robot_takes_its_casters_position():
     assert res.settings["caster_behind"] == pytest.approx(0.125, abs=1e-12)
     tr = res.traction()
     assert tr["caster_load"] > 0 and 0 < tr["max_ratio"] < 1
+
+
+def test_every_sweep_row_has_its_traction_ratio():
+    from wmr_sym.run.sweep import load_spec, run_sweep
+
+    spec = load_spec("sweep_paper_mc")
+    from dataclasses import replace
+
+    spec = replace(spec, runs=4, overrides={**spec.overrides, "t_final": 0.5})
+    table = run_sweep(spec, progress=False)
+    cols = {c: table.column(c).to_numpy() for c in ("traction_ratio", "peak_tau_r", "peak_tau_l")}
+    plant = {c[len("plant_") :]: table.column(c).to_numpy() for c in table.column_names
+             if c.startswith("plant_")}  # fmt: skip
+    N = (plant["m_c"] + 2 * plant["m_w"]) * G / 2  # paper robot, no caster share, mu = 1
+    expected = np.fmax(cols["peak_tau_r"], cols["peak_tau_l"]) / plant["r"] / N
+    np.testing.assert_allclose(cols["traction_ratio"], expected, rtol=1e-12)
+    assert len(set(np.round(cols["traction_ratio"], 9))) > 1  # per run, not one number

@@ -261,6 +261,13 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="clip the torques to the wheels' friction limit mu N r (sim.mu, sim.caster_behind)",
     )
+    p.add_argument(
+        "--gap-plot",
+        type=Path,
+        metavar="FILE.png",
+        help="with --plant mujoco: the MuJoCo run beside the ideal one (paths, errors, "
+        "torques, slip)",
+    )
 
 
 def run_simulate(args: argparse.Namespace) -> int:
@@ -269,6 +276,10 @@ def run_simulate(args: argparse.Namespace) -> int:
         raise UsageError("--json - and --csv -: only one output can go to standard output")
     for flag, path in outputs:  # before the run, not after it
         checks.writable_file(path, flag)
+    if getattr(args, "gap_plot", None):
+        if getattr(args, "plant", "ideal") != "mujoco":
+            raise UsageError("--gap-plot: needs --plant mujoco (the ideal run is drawn beside it)")
+        checks.writable_file(args.gap_plot, "--gap-plot")
     from wmr_sym.app.api import run_scenario
 
     sc = scenario_from_args(args)
@@ -302,6 +313,10 @@ def run_simulate(args: argparse.Namespace) -> int:
         _write(args.json, json.dumps(summary, indent=2) + "\n", "--json")
     if args.csv:
         _write(args.csv, res.to_csv(), "--csv")
+    if getattr(args, "gap_plot", None):
+        from wmr_sym.run.mujoco_plant import plot_gap
+
+        plot_gap(res, args.gap_plot)
     return 0
 
 

@@ -53,7 +53,15 @@ TYRE_HALF_WIDTH = 0.002
 SLIP_FLAG = 0.05
 INSTALL = 'plant="mujoco" needs MuJoCo: pip install "wmr-sym[mujoco]" (or pip install mujoco)'
 
-__all__ = ["INSTALL", "SLIP_FLAG", "TIMESTEP", "build_model", "report_lines", "simulate_mujoco"]
+__all__ = [
+    "INSTALL",
+    "SLIP_FLAG",
+    "TIMESTEP",
+    "build_model",
+    "plot_gap",
+    "report_lines",
+    "simulate_mujoco",
+]
 
 
 def _mujoco():
@@ -306,7 +314,51 @@ def simulate_mujoco(sc: Any, ideal: SimResult, urdf: str | Path, report: Any) ->
         return series
 
     timing = {"prepare_s": t_setup - t_begin, "integrate_s": t_done - t_setup, "result_s": 0.0}
-    return SimResult.lazy(grid_m, fill, settings, timing, X_m[-1])
+    res = SimResult.lazy(grid_m, fill, settings, timing, X_m[-1])
+    # what plot_gap draws: the ideal run beside it, and the slip series
+    res.__dict__["ideal"] = ideal
+    res.__dict__["slip_series"] = {"lateral": lat[:m].copy(), "longitudinal": lon[:m].copy()}
+    return res
+
+
+def plot_gap(res: SimResult, path: str | Path | None = None):
+    """The MuJoCo run beside the ideal one (a matplotlib ``Figure``, written as PNG to
+    ``path`` if given): the paths and the reference, the position error |(x~, y~)|, the
+    torques, and the slip velocities (the axle's sideways velocity and each wheel's
+    longitudinal slip)."""
+    from matplotlib.figure import Figure
+
+    from wmr_sym.model.checks import atomic_output
+
+    ideal, slip = res.__dict__.get("ideal"), res.__dict__.get("slip_series")
+    if ideal is None or slip is None:
+        raise ScenarioError("plot_gap: needs the result of simulate(..., plant='mujoco')")
+    fig = Figure(figsize=(11, 8), layout="constrained")
+    ax = fig.subplots(2, 2)
+    q_r = np.asarray(ideal.q_r)
+    ax[0, 0].plot(q_r[:, 0], q_r[:, 1], "k:", label="reference")
+    ax[0, 0].plot(ideal.state[:, 0], ideal.state[:, 1], label="ideal (no slip)")
+    ax[0, 0].plot(res.state[:, 0], res.state[:, 1], "--", label="MuJoCo")
+    ax[0, 0].set(xlabel="x (m)", ylabel="y (m)", title="path of C_c", aspect="equal")
+    ax[0, 0].legend()
+    for r, name in ((ideal, "ideal"), (res, "MuJoCo")):
+        ax[0, 1].semilogy(r.t, np.maximum(np.hypot(r.e[:, 0], r.e[:, 1]), 1e-9), label=name)
+    ax[0, 1].set(xlabel="t (s)", ylabel="|(x~, y~)| (m)", title="position error")
+    ax[0, 1].legend()
+    for r, name, style in ((ideal, "ideal", "-"), (res, "MuJoCo", "--")):
+        ax[1, 0].plot(r.t, r.tau[:, 0], style, label=f"tau_R {name}")
+        ax[1, 0].plot(r.t, r.tau[:, 1], style, label=f"tau_L {name}")
+    ax[1, 0].set(xlabel="t (s)", ylabel="N m", title="wheel torques")
+    ax[1, 0].legend(fontsize="small")
+    ax[1, 1].plot(res.t, slip["lateral"], label="sideways, A(q) qdot")
+    ax[1, 1].plot(res.t, slip["longitudinal"][:, 0], label="longitudinal, right")
+    ax[1, 1].plot(res.t, slip["longitudinal"][:, 1], label="longitudinal, left")
+    ax[1, 1].set(xlabel="t (s)", ylabel="m/s", title="slip (MuJoCo; the ideal model: 0)")
+    ax[1, 1].legend(fontsize="small")
+    if path is not None:
+        with atomic_output(path, "path") as tmp:
+            fig.savefig(tmp, dpi=100)
+    return fig
 
 
 def _steps(mujoco, model, data, grid, law, X, U, Ucmd, lat, lon, ctx):

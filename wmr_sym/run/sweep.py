@@ -585,7 +585,20 @@ def compute_chunk(pl: Plan, lo: int, hi: int, n_threads: int | None = None):
     inp = pl.chunk(lo, hi)
     X0, P = b.inputs(inp.initial, inp.plant, inp.gains)
     res = b.run_raw(X0, P, pl.spec.tol)
-    return pa.table({**inp.columns, **_metrics_columns(res)})
+    return pa.table({**inp.columns, **_metrics_columns(res), **_traction_column(pl, inp, res)})
+
+
+def _traction_column(pl: Plan, inp: Inputs, res: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """``traction_ratio``: each run's largest |tau| / r / (mu N) on its plant
+    (:mod:`wmr_sym.run.traction`; sim.mu and sim.caster_behind of the base scenario)."""
+    from wmr_sym.run.traction import traction_ratios
+
+    sc = pl.scenario
+    plant = {k: inp.plant[:, i] for i, k in enumerate(sc.plant_names)}
+    ratio = traction_ratios(
+        plant, res["peak_torque"], float(sc.sim["mu"]), float(sc.sim["caster_behind"])
+    )
+    return {"traction_ratio": np.asarray(ratio, dtype=float)}
 
 
 def _chunk_task(pl: Plan, lo: int, hi: int):

@@ -34,37 +34,39 @@ from wmr_sym.loop.errors import ScenarioError
 
 G = 9.81  # m/s^2
 
-__all__ = ["G", "normal_loads", "traction_overrides", "traction_summary", "traction_warning"]
+__all__ = [
+    "G",
+    "normal_loads",
+    "traction_overrides",
+    "traction_ratios",
+    "traction_summary",
+    "traction_warning",
+]
 
 
-def normal_loads(params: Mapping[str, float], caster_behind: float = 0.0) -> dict[str, float]:
+def normal_loads(params: Mapping[str, Any], caster_behind: Any = 0.0) -> dict[str, Any]:
     """The static normal loads (N) of the right and left wheel and the caster, and the
     centre of mass, from a robot's parameters (``m_c, m_w, L, d`` and the payloads
-    ``m_pK, x_pK, y_pK``; see the module docstring for the model)."""
-    m_c, m_w, L, d = (float(params[n]) for n in ("m_c", "m_w", "L", "d"))
+    ``m_pK, x_pK, y_pK``; see the module docstring for the model). Numbers give floats;
+    arrays (one entry per run, as a sweep's plant columns) give arrays."""
+    scalar = all(np.ndim(v) == 0 for v in params.values()) and np.ndim(caster_behind) == 0
+    par = {k: np.asarray(v, dtype=float) for k, v in params.items()}
+    m_c, m_w, L, d = (par[n] for n in ("m_c", "m_w", "L", "d"))
     bodies = [(m_c, 0.0, 0.0), (m_w, d, L), (m_w, d, -L)]
-    for key in params:
+    for key in par:
         k = re.fullmatch(r"m_p(\d+)", key)
         if k:
             i = k.group(1)
-            bodies.append(
-                (
-                    float(params[key]),
-                    float(params.get(f"x_p{i}", 0)),
-                    float(params.get(f"y_p{i}", 0)),
-                )
-            )
+            bodies.append((par[key], par.get(f"x_p{i}", 0.0), par.get(f"y_p{i}", 0.0)))
     m = sum(b[0] for b in bodies)
     x_G = sum(b[0] * b[1] for b in bodies) / m
     y_G = sum(b[0] * b[2] for b in bodies) / m
     W = m * G
-    c = float(caster_behind)
-    if c > 0:
-        axle = W * (x_G + c) / (d + c)
-    else:
-        axle = W
+    c = np.asarray(caster_behind, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        axle = np.where(c > 0, W * (x_G + c) / (d + c), W)
     side = W * y_G / L
-    return {
+    out = {
         "right": (axle - side) / 2,
         "left": (axle + side) / 2,
         "caster": W - axle,
@@ -72,6 +74,24 @@ def normal_loads(params: Mapping[str, float], caster_behind: float = 0.0) -> dic
         "x_G": x_G,
         "y_G": y_G,
     }
+    return {k: float(v) for k, v in out.items()} if scalar else out
+
+
+def traction_ratios(
+    params: Mapping[str, Any], peak_torque: np.ndarray, mu: float, caster_behind: float = 0.0
+) -> np.ndarray:
+    """max_j |tau_j| / r / (mu N_j) per run: ``peak_torque`` (n, 2) [right, left], the
+    plant parameters as arrays of n (a sweep's ``plant_*`` columns); inf where a wheel
+    carries no load."""
+    loads = normal_loads(params, caster_behind)
+    r = np.asarray(params["r"], dtype=float)
+    peak = np.asarray(peak_torque, dtype=float)
+    out = []
+    for j, w in enumerate(("right", "left")):
+        limit = np.maximum(loads[w], 0.0) * mu * r
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out.append(np.where(limit > 0, peak[:, j] / limit, math.inf))
+    return np.fmax(out[0], out[1])
 
 
 def _limits(params: Mapping[str, float], mu: float, caster_behind: float) -> np.ndarray:
