@@ -34,11 +34,12 @@ import casadi as ca
 import numpy as np
 
 from wmr_sym.app.api import with_robots
-from wmr_sym.loop.closed_loop import rk4_step
+from wmr_sym.loop.closed_loop import cvodes_options, rk4_step
 from wmr_sym.loop.errors import ScenarioError
+from wmr_sym.loop.reference import make_reference
 from wmr_sym.loop.scenario import Scenario
 from wmr_sym.model.loader import load
-from wmr_sym.run.sim import prepare, simulate
+from wmr_sym.run.sim import prepare
 
 INSTALL = "to_dompc needs do-mpc: pip install do-mpc"
 
@@ -161,11 +162,9 @@ def to_dompc(
     p = np.asarray(sc.p, dtype=float)
     a = 0.0 if sc.sim["point"] == "com" else float(sc.params["d"])
 
-    # the reference every h over the run and one horizon after it: the reference pose of
-    # the closed loop's state (integrated with the run), on a grid of spacing h
-    t_ref = math.ceil(float(sc.sim["t_final"]) / h - 1e-9) * h + n * h
-    ref_run = simulate(sc, variant="kanayama", t_final=t_ref, dt=h)
-    q_r, V_r = np.asarray(ref_run.q_r).T.copy(), np.asarray(ref_run.V_r).T.copy()
+    # the reference every h over the run and one horizon after it
+    count = int(math.ceil(float(sc.sim["t_final"]) / h - 1e-9)) + n + 1
+    q_r, V_r = _reference_samples(sc, h, count)
 
     model = do_mpc.model.Model("discrete", "SX")
     q = model.set_variable("_x", "q", (3, 1))
@@ -190,3 +189,20 @@ def to_dompc(
     model.setup()
     x0 = np.array([*sc.q0, *sc.V0], dtype=float)
     return DompcSetup(model, sc, h, n, x0, q_r, V_r)
+
+
+def _reference_samples(sc: Scenario, h: float, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """The reference pose (3, count) and velocities (2, count) at t = 0, h, 2h, ...: its
+    unicycle kinematics integrated by CVODES at the scenario's tolerances."""
+    ref = make_reference(sc)
+    t, qr, rp = ca.SX.sym("t"), ca.SX.sym("q_r", 3), ca.SX.sym("rp", ref.n)
+    V = ref.build(t, rp)[0]
+    ode = ca.vertcat(V[0] * ca.cos(qr[2]), V[0] * ca.sin(qr[2]), V[1])
+    times = h * np.arange(count)
+    opts = cvodes_options(sc.sim["abstol"], sc.sim["reltol"])
+    dae = {"t": t, "x": qr, "p": rp, "ode": ode}
+    F = ca.integrator("reference", "cvodes", dae, 0.0, times[1:].tolist(), opts)
+    traj = np.array(F(x0=ref.pose0, p=ref.values)["xf"])
+    pose = np.hstack([np.asarray(ref.pose0, dtype=float)[:, None], traj])
+    vel = ca.Function("V_r", [t, rp], [V]).map(count)
+    return pose, np.array(vel(times.reshape(1, -1), ref.values))
