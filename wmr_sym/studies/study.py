@@ -90,6 +90,7 @@ def study_columns(
     out["error_final"] = np.hypot(out["e_x"], out["e_y"])
     out["error_rms"] = np.hypot(out["rms_e_x"], out["rms_e_y"])
     out["peak_tau"] = np.fmax(out["peak_tau_r"], out["peak_tau_l"])
+    out["traction_ratio"] = _traction_ratio(cols, out, sc, n)
     cls = {"outcome": np.asarray(cols["outcome"], dtype=object)}
     cls.update({k: _f64(cols.get(k), n) for k in OUTCOME_COLUMNS})
     far = out["diverged"] | ~(out["error_final"] <= study.diverged_error)
@@ -105,6 +106,17 @@ def study_columns(
         else:
             out[f"cvodes_{k}"] = _f64(v, n)
     return out
+
+
+def _traction_ratio(cols: dict, out: dict, sc: Any, n: int) -> np.ndarray:
+    """Each row's largest |tau| / r / (mu N) on its plant, from its (re-run) peak torques
+    (:func:`wmr_sym.run.traction.traction_ratios`)."""
+    from wmr_sym.run.traction import traction_ratios
+
+    base = dict(zip(sc.plant_names, sc.p_plant, strict=True))
+    plant = {k: _f64(cols.get(f"plant_{k}", np.full(n, v)), n) for k, v in base.items()}
+    peak = np.column_stack([out["peak_tau_r"], out["peak_tau_l"]])
+    return traction_ratios(plant, peak, float(sc.sim["mu"]), float(sc.sim["caster_behind"]))
 
 
 def rerun_kwargs(cols: dict[str, np.ndarray], i: int, st: Structure) -> dict[str, Any]:
