@@ -13,7 +13,8 @@ fixed joints fused, as MuJoCo does for URDF), then edited programmatically:
 * the lowest caster link (of the importer's list) becomes a frictionless support: a sphere
   of the height of the link's centre above the floor, ``condim = 1`` with priority over
   the floor;
-* every other geometry collides with nothing;
+* the wheels' and casters' own URDF shapes collide with nothing; the body's collision
+  shapes stay (a robot that tips touches the floor with them);
 * one torque motor per wheel joint (gear +-1 by the joint axis's sign, so a positive
   command drives forward, as the model's tau = [tau_R, tau_L]).
 
@@ -101,10 +102,12 @@ def build_model(urdf: str | Path, report: Any, mu: float, radius: float):
         raise ScenarioError(f"{urdf}: expected one root link, MuJoCo found {len(roots)}")
     root = roots[0]
     root.add_freejoint(name="wmr_free")
-    for b in spec.bodies:
-        for g in b.geoms:
-            g.contype, g.conaffinity = 0, 0
     joints = {j.name: j for j in spec.joints}
+    own = {joints[report.left].parent.name, joints[report.right].parent.name, *report.casters}
+    for b in spec.bodies:  # the wheels' and casters' own shapes: replaced below
+        if b.name in own:
+            for g in b.geoms:
+                g.contype, g.conaffinity = 0, 0
     wheel_bodies = []
     for side, jname in (("right", report.right), ("left", report.left)):
         j = joints[jname]
