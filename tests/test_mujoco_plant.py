@@ -64,6 +64,9 @@ def test_the_model_rests_on_its_static_loads(report):
     model, names = build_model(URDF, report, 1.0, p["r"])
     geoms = {model.geom(i).name: i for i in range(model.ngeom)}
     assert {"wmr_left_tyre", "wmr_right_tyre"} <= set(geoms)
+    assert names["notes"] == [
+        "right_wheel has no <collision> shape: given a cylinder of the wheel radius 0.0975 m"
+    ]
     support = geoms[f"wmr_{names['casters'][0]}_support"]
     assert model.geom_condim[support] == 1 and model.geom_priority[support] == 1
     data = mujoco.MjData(model)

@@ -108,11 +108,16 @@ def build_model(urdf: str | Path, report: Any, mu: float, radius: float):
         if b.name in own:
             for g in b.geoms:
                 g.contype, g.conaffinity = 0, 0
-    wheel_bodies = []
+    wheel_bodies, notes = [], []
     for side, jname in (("right", report.right), ("left", report.left)):
         j = joints[jname]
         body = j.parent
         wheel_bodies.append(body.name)
+        if not list(body.geoms):  # MuJoCo reads <collision> only: a <visual> is not there
+            notes.append(
+                f"{body.name} has no <collision> shape: given a cylinder of the wheel radius "
+                f"{radius:g} m"
+            )
         width = TYRE_HALF_WIDTH
         body.add_geom(
             name=f"wmr_{side}_tyre",
@@ -165,6 +170,7 @@ def build_model(urdf: str | Path, report: Any, mu: float, radius: float):
             f"{urdf}: MuJoCo cannot compile it: {str(exc).splitlines()[0]}"
         ) from None
     names = {"root": root.name, "wheels": wheel_bodies, "casters": casters, "lift": lift}
+    names["notes"] = notes
     return model, names
 
 
@@ -293,6 +299,7 @@ def simulate_mujoco(sc: Any, ideal: SimResult, urdf: str | Path, report: Any) ->
         "timestep": TIMESTEP,
         "mu": mu,
         "casters": names["casters"],
+        "notes": names["notes"],
         "slip": slip,
         "slip_flag_m_s": SLIP_FLAG,
         "flagged": bool(diverged_at is not None or slip["max"] > SLIP_FLAG),
@@ -465,6 +472,7 @@ def report_lines(mj: dict[str, Any]) -> list[str]:
         f"rms error over the second half {g['error_rms_second_half_m']['mujoco'] * 1e3:.3g} mm "
         f"(ideal {g['error_rms_second_half_m']['ideal'] * 1e3:.3g} mm)",
     ]
+    lines += [f"  mujoco: {note}" for note in mj.get("notes", [])]
     if mj["diverged_at"] is not None:
         lines.append(
             f"  mujoco stopped at t = {mj['diverged_at']:.4g} s (unstable: the wheels slip)"
