@@ -171,14 +171,23 @@ def run_scenario(
 
 
 def _urdf_caster_behind(urdf: str | Path, sc: Scenario) -> float:
-    """How far the rearmost caster link of the URDF's import lies behind C_c (0: none)."""
+    """How far the rearmost caster link of the URDF's import lies behind C_c (0: none),
+    read off the imported robot file's payloads (data: ``tomllib``), which name the links
+    in the importer's order (derive may combine them into one body afterwards)."""
+    import tomllib
+
     from wmr_sym.app import tools
 
-    _, report = tools.urdf_robot_file(str(urdf))
-    xs = []
-    for k, link in enumerate(report.payloads, start=1):
-        if link in report.casters and f"x_p{k}" in sc.params:
-            xs.append(float(sc.params[f"x_p{k}"]))
+    path, report = tools.urdf_robot_file(str(urdf))
+    with open(path, "rb") as fh:
+        payloads = tomllib.load(fh).get("payload", [])
+    if len(payloads) != len(report.payloads):
+        return 0.0
+    xs = [
+        float(row.get("ahead", 0.0))
+        for link, row in zip(report.payloads, payloads, strict=True)
+        if link in report.casters
+    ]
     return max(0.0, -min(xs)) if xs else 0.0
 
 
