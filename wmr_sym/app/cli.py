@@ -308,7 +308,8 @@ def run_simulate(args: argparse.Namespace) -> int:
     lines += [f"  {w}" for w in summary.get("warnings", [])]
     print("\n".join(lines), file=info)
     warning = (summary.get("traction") or {}).get("warning")
-    if warning:  # the model's no-slip assumption fails: one line
+    said = any("would slip" in w for w in summary.get("warnings", []))
+    if warning and not said:  # the model's no-slip assumption fails: one line
         print(f"{PROG}: warning: {warning}", file=sys.stderr)
     if args.json:
         _write(args.json, json.dumps(summary, indent=2) + "\n", "--json")

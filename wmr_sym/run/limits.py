@@ -7,9 +7,10 @@ ask for torques no motor of that robot gives (155 N m of a 1 kg robot). After a 
   (rad/s), which ``robot import`` reads from the URDF's ``<limit effort velocity>``; a run
   whose peak exceeds one says so;
 - **traction**, when the file gives no torque limit: a wheel cannot push on the ground with
-  more than the friction force, at most the weight it carries with a friction coefficient of
-  1, so a torque above m g r / 2 per wheel (m the whole robot, its weight on the two driven
-  wheels) would spin the wheels, which the rolling model (no slip) leaves out.
+  more than the friction force mu N, N the static load it carries (the caster's share
+  included, ``sim.mu``, ``sim.caster_behind``: :mod:`wmr_sym.run.traction`), so a torque
+  above mu N r would spin the wheels, which the rolling model (no slip) leaves out (settings
+  without ``mu``: m g r / 2 per wheel, the whole weight on the two wheels, mu = 1).
 
 The paper's robot runs the paper's scenario as printed: no line (its 152 N m at t = 0 is
 Section V's figure).
@@ -56,6 +57,19 @@ def limit_warnings(
                 f"warning: peak torque {tau:.4g} N m exceeds this robot's motor limit "
                 f"{limits['torque']:g} N m ([limits] torque): set sim.tau_max = "
                 f"{limits['torque']:g} to saturate at it, or lower the gains"
+            )
+    elif "mu" in settings and {"m_c", "m_w", "L", "d", "r"} <= set(plant):
+        from wmr_sym.run.traction import traction_summary  # the loads of every run's summary
+
+        tr = traction_summary(settings, peak)
+        if tr["max_ratio"] > 1:
+            j = ("right", "left").index(tr["wheel"])
+            out.append(
+                f"warning: peak torque {float(peak[j]):.4g} N m is {tr['max_ratio']:.3g} x what "
+                f"the ground can take ({tr['limit_torque'][j]:.3g} N m at the {tr['wheel']} "
+                f"wheel: mu = {tr['mu']:g} times its static load {tr['normal_load'][j]:.3g} N, "
+                "the caster's share included): its wheels would slip, which the model leaves "
+                "out; give the robot file [limits] torque and set sim.tau_max, or lower the gains"
             )
     elif {"m_c", "m_w", "r"} <= set(plant):
         mass = (
