@@ -276,7 +276,9 @@ def test_a_broken_pipe_is_quiet():
     out = subprocess.run(
         ["bash", "-o", "pipefail", "-c", cmd], capture_output=True, text=True, cwd=ROOT
     )
-    assert out.stdout == "scenario p" and out.stderr == "", out.stderr
+    # nothing on stderr but the run's own one-line warnings (the paper's traction ratio)
+    others = [ln for ln in out.stderr.splitlines() if not ln.startswith("wmr-sym: warning: ")]
+    assert out.stdout == "scenario p" and others == [], out.stderr
     assert out.returncode in (0, 141)  # the reader may leave before or after the write
 
 
