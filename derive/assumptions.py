@@ -4,7 +4,8 @@ Each entry is one comparison between expressions of parameters and gains, read b
 reader (:func:`derive.reader.parse_relation`). A claim is decided *on* the set an assumption
 describes by parametrizing that set exactly: ``a >= b`` becomes ``a - b = s`` with a slack
 ``s >= 0`` (``s > 0`` for ``>``, ``s = 0`` for ``==``), solved for one symbol that enters
-linearly. The claim's expressions are rewritten in the slack, so SymPy's sign assumptions
+linearly; an upper bound 0 < t <= h (h > 0) of a positive symbol is written t = h/(1 + s),
+which covers exactly that interval. The claim's expressions are rewritten in the slack, so SymPy's sign assumptions
 and the seeded sampling see exactly the assumed set (or, when the solved symbol's own sign
 is not implied, a superset: a proof there still holds on the set).
 """
@@ -18,6 +19,7 @@ import sympy as sp
 
 from derive.compare import fmt
 from derive.reader import parse_relation
+from derive.trigpoly import factor_once
 from derive.vocabulary import is_state
 
 
@@ -73,6 +75,11 @@ def parametrize(
         coeff = poly.coeff_monomial(t)
         if coeff.free_symbols and coeff.is_nonzero is not True and not coeff.is_positive:
             continue
+        h = sp.expand(-(g - coeff * t) / coeff)  # the bound: t >= h (coeff > 0) or t <= h
+        if t.is_positive and s != 0 and coeff.is_negative and h.is_positive:
+            # 0 < t <= h: t = h/(1 + s) covers exactly that interval (t = h - s would
+            # reach t <= 0, outside the admissible set, and sampling would see it)
+            return {t: h / (1 + s)}
         return {t: sp.expand((s - (g - coeff * t)) / coeff)}
     raise AssumptionError(f"no symbol enters {fmt(rel)} linearly")
 
@@ -118,6 +125,29 @@ def substitution(assumptions: Sequence[Assumption], prefer: Sequence[sp.Symbol] 
         out = {t: sp.expand(e.subs(sub)) for t, e in out.items()}
         out.update(sub)
     return out
+
+
+def slack_inverse(subs: Mapping) -> dict:
+    """slack -> its value in the claim's own symbols (s = a - b for ``a >= b``), from a
+    :func:`substitution`: the solved symbols t = e(s, ...) solved back for the slacks, so a
+    condition derived on the assumed set is stated in the user's symbols."""
+    slacks = sorted(
+        {u for e in subs.values() for u in sp.sympify(e).free_symbols if isinstance(u, sp.Dummy)},
+        key=str,
+    )
+    if not slacks:
+        return {}
+    sol = sp.solve([sp.Eq(t, e) for t, e in subs.items()], slacks, dict=True)
+    if not sol:
+        return {}
+    return {u: sp.expand(v) for u, v in sol[0].items() if not v.free_symbols & set(slacks)}
+
+
+def in_user_symbols(expr: sp.Expr, inverse: Mapping) -> sp.Expr:
+    """``expr`` (in slack coordinates) written in the claim's own symbols."""
+    if not inverse:
+        return expr
+    return factor_once(sp.expand(sp.sympify(expr).xreplace(dict(inverse))))
 
 
 def back(point: Mapping[str, float] | None, subs: Mapping) -> Mapping[str, float] | None:

@@ -20,7 +20,14 @@ import sympy as sp
 
 from derive import STATUSES
 from derive import symbols as s
-from derive.assumptions import AssumptionError, back, read_assumptions, substitution
+from derive.assumptions import (
+    AssumptionError,
+    back,
+    in_user_symbols,
+    read_assumptions,
+    slack_inverse,
+    substitution,
+)
 from derive.claimfile import (
     DERIVED_DYNAMIC_LAWS,
     DERIVED_LAWS,
@@ -39,6 +46,7 @@ from derive.compare import (
     check_positive_definite,
     check_positive_function,
     check_sign,
+    condition_text,
     fmt,
     sample_points,
     zero_opinion,
@@ -402,6 +410,7 @@ class Checker:
             raise ClaimCheckError(str(exc)) from None
         subs = substitution(asm, prefer)
         claim = run(subs)
+        claim.note = _in_user_symbols(claim, slack_inverse(subs))
         names = ", ".join(a.text for a in asm)
         if claim.status == "holds":
             unneeded = [
@@ -707,6 +716,30 @@ def sign_condition_checked(claim: Claim, expr: sp.Expr, seed: int) -> Claim:
     )
     claim.status, claim.condition = "undecided", ""
     return claim
+
+
+def _in_user_symbols(claim: Claim, inverse: Mapping) -> str:
+    """The claim's derived condition (``results['conditions']``, in slack coordinates)
+    restated in the claim's own symbols, in its condition and note; returns the note."""
+    conds = (claim.results or {}).get("conditions")
+    if not inverse or not conds or not claim.condition:
+        return claim.note
+    user = []
+    for c in conds:
+        lhs = in_user_symbols(c.lhs - c.rhs, inverse)
+        user.append(c.func(*_sides(lhs), evaluate=False))
+    text = condition_text(user)
+    note = claim.note.replace(claim.condition, text)
+    claim.condition = text
+    return note
+
+
+def _sides(expr: sp.Expr) -> tuple[sp.Expr, sp.Expr]:
+    """expr >= 0 as lhs >= rhs, terms of either sign on their own side."""
+    terms = sp.Add.make_args(sp.expand(expr))
+    pos = [a for a in terms if not a.could_extract_minus_sign()]
+    neg = [-a for a in terms if a.could_extract_minus_sign()]
+    return sp.Add(*pos), sp.Add(*neg)
 
 
 def admissible_zero(read: set[sp.Symbol]) -> list[sp.Symbol]:

@@ -789,6 +789,7 @@ def _derived_condition(claim_id, statement, text, expr, op, seed) -> Claim | Non
         note=f"principal minors of the quadratic form in the state terms: {cond}; {checked}; "
         f"without it, violated at {at_text(op.counterexample)}",
         counterexample=op.counterexample,
+        results={"conditions": conds},
     )
 
 

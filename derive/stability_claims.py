@@ -26,6 +26,7 @@ import numpy as np
 import sympy as sp
 
 from derive import symbols as s
+from derive.assumptions import in_user_symbols, slack_inverse
 from derive.centre import CentreVerdict, centre_manifold
 from derive.claimfile import ClaimEntry
 from derive.compare import CONDITION_AGREEMENT, CONDITION_POINTS, Claim, fmt, short_note
@@ -53,8 +54,8 @@ from derive.trigpoly import factor_once, simplify_once
 from derive.vocabulary import VOCABULARY, is_state
 
 
-def _conds(exprs) -> str:
-    return " and ".join(_positive_text(c) for c in exprs)
+def _conds(exprs, back=None) -> str:
+    return " and ".join(_positive_text(in_user_symbols(c, back or {})) for c in exprs)
 
 
 def _positive_text(c: sp.Expr) -> str:
@@ -141,6 +142,7 @@ def stability_claim(
     condition may set to 0 (those of d, k_phi the printed forms do not contain); ``assumed``:
     the parametrization of the claim's stated assumptions (:mod:`derive.assumptions`)."""
     f, state, W, coupled = _field(loop)
+    back = slack_inverse(assumed) if assumed and not values else {}
     if assumed and not values:
         f = f.subs(assumed).applyfunc(sp.expand)
         W = None if W is None else W.subs(assumed)
@@ -155,7 +157,7 @@ def stability_claim(
             name = entry.get("values") if isinstance(entry.get("values"), str) else "values"
             return _at_values(entry, f, state, W, at, notes, lyap, seed, name)
         lyap.insert(0, f"no verdict at [values]: no value for {', '.join(missing)}")
-    return _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed)
+    return _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed, back)
 
 
 # ---------------------------------------------------------------- at named values
@@ -304,11 +306,13 @@ def _branches(f: sp.Matrix, state: sp.Matrix, zeroable, seed: int, tag: str):
     return admissible, other, r
 
 
-def _branch(f, state, W, z, coupled, loop, seed, tag):
+def _branch(f, state, W, z, coupled, loop, seed, tag, back=None):
     """The loop at a zero set z (e* = 0 there): (status, conditions, text, unstable point).
 
     status: 'stable' (exponential or asymptotic for all admissible values), 'conditional'
-    (exponential where ``conditions`` > 0), 'unstable', 'undecided'."""
+    (exponential where ``conditions`` > 0), 'unstable', 'undecided'. ``back``: the slacks
+    of stated assumptions in the claim's own symbols (:func:`derive.assumptions.slack_inverse`):
+    conditions are stated in those symbols, and one that their signs imply is met."""
     fz = substituted(f, z)
     Wz = None if W is None else substituted(W, z)
     _, lin, ver = analyse(fz, state, W=Wz, seed=seed, tag=tag)
@@ -340,9 +344,14 @@ def _branch(f, state, W, z, coupled, loop, seed, tag):
         return "unstable", [], text, u["point"]
     if ver.status == "conditional":
         conds = _asymptotic_conditions(lin, ver)
+        if back:  # met by the signs of the user's symbols (k_y > 0 beside k_y < 1): no condition
+            conds = [c for c in conds if not provably_positive(in_user_symbols(c, back))]
+            if not conds:
+                text.append(f"{pre}exponentially stable" + _boundary_brief(ver))
+                return "stable", [], text, None
         if any(is_state(t) for c in conds for t in c.free_symbols):  # issue 8: never stated
             text.append(
-                f"{pre}Hurwitz iff {_brief(_conds(conds), 160)}, which depends on the state"
+                f"{pre}Hurwitz iff {_brief(_conds(conds, back), 160)}, which depends on the state"
             )
             return "undecided", [], text, None
         forced = [c for c in conds if _nonnegative(-c)]
@@ -361,7 +370,7 @@ def _branch(f, state, W, z, coupled, loop, seed, tag):
         text += where
         agreement = hurwitz_checked(fz, state, conds, seed, tag)
         text.append(
-            f"{pre}exponentially stable iff {_brief(_conds(conds), 160)}"
+            f"{pre}exponentially stable iff {_brief(_conds(conds, back), 160)}"
             + _boundary_brief(ver)
             + f", {agreement.text()}"
         )
@@ -523,7 +532,7 @@ def _examples(text: list[str]) -> list[str]:
     return [x for x in text if x.startswith("e.g. ")]
 
 
-def _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed) -> Claim:
+def _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed, back=None) -> Claim:
     """The condition under which e = 0 is an equilibrium and (locally) stable."""
     admissible, other, r = _branches(f, state, zeroable, seed, entry.id)
     parts: list[str] = []
@@ -536,7 +545,7 @@ def _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed) -> Claim:
     tail: list[str] = []  # reported after the other zero sets
     for z in admissible:
         tag = entry.id + ("" if not z else "." + "".join(k.name for k in z) + "0")
-        res = _branch(f, state, W, z, coupled, loop, seed, tag)
+        res = _branch(f, state, W, z, coupled, loop, seed, tag, back)
         results.append((z, res))
         at = " and ".join(f"{k} = {v}" for k, v in z.items())
         parts.append((f"at {at}: " if at else "") + ", ".join(_head(res[2])))
@@ -552,29 +561,32 @@ def _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed) -> Claim:
     for z in other:
         k = next(iter(z))
         rest = [t for t in sorted(set().union(*[e.free_symbols for e in r]), key=str) if t != k]
-        res = _branch(f, state, W, z, coupled, loop, seed, entry.id + f".{k}0")
+        res = _branch(f, state, W, z, coupled, loop, seed, entry.id + f".{k}0", back)
         gt = ", ".join(f"{t} {'> 0' if domain(t)[0] >= 0 else '!= 0'}" for t in rest)
         parts.append(f"at {k} = 0 ({gt}): " + ", ".join(_head(res[2])))
         tail += [f"at {k} = 0, {x}" for x in _examples(res[2])]
     parts += tail
     if not r:
         status, conds, _, cex = results[0][1]
-        return _verdict(entry, f, state, status, {}, conds, cex, parts + lyap, seed)
+        return _verdict(entry, f, state, status, {}, conds, cex, parts + lyap, seed, back)
     if not admissible:
         parts.append("no admissible condition makes e = 0 an equilibrium")
         return _claim(entry, f, state, "fails", "", parts + lyap)
     z, (status, conds, _, cex) = results[0]
-    return _verdict(entry, f, state, status, z, conds, cex, parts + lyap, seed)
+    return _verdict(entry, f, state, status, z, conds, cex, parts + lyap, seed, back)
 
 
-def _verdict(entry, f, state, status, zero, conds, cex, parts, seed) -> Claim:
+def _verdict(entry, f, state, status, zero, conds, cex, parts, seed, back=None) -> Claim:
     """The claim's verdict from its branch; a condition is stated only if it agrees with the
     loop's truth on both sides (:func:`hurwitz_checked`), else the claim is undecided."""
     if status == "unstable":
         return _claim(entry, f, state, "fails", "", parts, cex=cex)
     if status == "undecided":
         return _claim(entry, f, state, "undecided", "", parts)
-    cond = [*(f"{k} = 0" for k in zero), *(f"{fmt(c)} > 0" for c in conds)]
+    cond = [
+        *(f"{k} = 0" for k in zero),
+        *(f"{fmt(in_user_symbols(c, back or {}))} > 0" for c in conds),
+    ]
     if not cond:
         return _claim(entry, f, state, "holds", "", [f"local{_assumed()}", *parts])
     text = " and ".join(cond)

@@ -138,9 +138,12 @@ STATE_KINDS = frozenset(
 
 
 def is_state(sym: sp.Symbol) -> bool:
-    """Is ``sym`` a state (pose, velocity, error, ...) rather than a parameter or gain?"""
+    """Is ``sym`` a state (pose, velocity, error, ...) rather than a parameter or gain?
+
+    Only the vocabulary's state kinds are states: a symbol outside it (the slack s >= 0 of
+    an assumption, :mod:`derive.assumptions`) is a parameter of the claim, never a state."""
     entry = BY_SYMBOL.get(sym)
-    return entry is None or entry.kind in STATE_KINDS
+    return entry is not None and entry.kind in STATE_KINDS
 
 
 def same_kind(name: str) -> list[str]:
