@@ -237,6 +237,8 @@ def _jacobian_at(f: sp.Matrix, state: list[sp.Symbol], at: Mapping) -> sp.Matrix
 
     def entry(fi: sp.Expr, xj: sp.Symbol) -> sp.Expr:
         on_axis = fi.xreplace({xk: sp.S.Zero for xk in state if xk != xj})
+        if on_axis.has(sp.nan, sp.zoo):  # 0/0 off the axis (d nan/dx is 0: not a value)
+            return at_point(sp.diff(fi, xj), at)
         val = simplified_value(substituted(sp.diff(on_axis, xj), at))
         if val.has(sp.nan, sp.zoo):
             return at_point(sp.diff(fi, xj), at)
@@ -332,14 +334,80 @@ def simplified_value(expr: sp.Expr) -> sp.Expr:
 
 
 def _value_at(expr: sp.Expr, at: Mapping) -> sp.Expr:
-    """expr at ``at``; a limit in each symbol in turn where plain substitution is undefined."""
+    """expr at ``at``; where plain substitution is undefined (0/0 at a removable singularity),
+    at numbers the value in 60 digits (:func:`_numeric_value`), else symbol by symbol
+    (:func:`_value_by_steps`: the series' constant term, a limit only where that fails).
+    No value depends on ``sp.limit`` succeeding (it has no leading term of ``sinc``, the
+    smooth form of sin x/x that :func:`removable` writes, and leaves some limits unevaluated)."""
     val = simplified_value(substituted(expr, at))
     if not val.has(sp.nan, sp.zoo):
         return val
-    val = expr
-    for t, v in at.items():
-        val = sp.limit(val, t, v)
-    return simplify_once(val)
+    numeric = _numeric_value(expr, at)  # at numbers: no limit (slow on long float forms)
+    if numeric is not None:
+        return numeric
+    return _value_by_steps(expr, at)
+
+
+def _value_by_steps(expr: sp.Expr, at: Mapping) -> sp.Expr:
+    """expr at ``at`` without ``sinc`` (sin u/u): first every symbol whose substitution is
+    defined, then each remaining one by the constant term of the series there (a limit only
+    if the series stops or keeps the symbol). Raises ValueError if that gives no value."""
+    val = expr.replace(sp.sinc, lambda u: sp.sin(u) / u)
+    pending = dict(at)
+    try:
+        while pending:
+            for t, v in list(pending.items()):
+                step = substituted(val, {t: v})
+                if not step.has(sp.nan, sp.zoo):
+                    val = step
+                    del pending[t]
+            if not pending:
+                break
+            t, v = next(iter(pending.items()))
+            try:
+                step = sp.series(val, t, v, 1).removeO()
+            except (NotImplementedError, ValueError, TypeError, AttributeError):
+                step = None
+            if step is None or step.has(t, sp.Order, sp.nan, sp.zoo):
+                step = sp.limit(val, t, v)
+            val = step
+            del pending[t]
+        val = simplify_once(val)
+        if not val.has(sp.Limit, sp.nan, sp.zoo):
+            return val
+    except (NotImplementedError, ValueError, TypeError, AttributeError, RecursionError):
+        pass
+    raise ValueError(f"no value of {str(expr)[:60]} at {dict(at)}")
+
+
+def _numeric_value(expr: sp.Expr, at: Mapping) -> sp.Expr | None:
+    """At numbers (every free symbol in ``at``): the mean of expr at ``at`` +- h (h = 1e-20,
+    60 digits), the value of a removable singularity to far below the tolerances that read
+    it, if both sides are finite and agree; else None."""
+    free = expr.free_symbols
+    if not free <= set(at) or not all(sp.sympify(v).is_number for v in at.values()):
+        return None
+    import mpmath
+
+    keys = sorted(free, key=str)
+    fn = sp.lambdify(keys, expr.replace(sp.sinc, lambda u: sp.sin(u) / u), "mpmath")
+    sides = []
+    with mpmath.workdps(60):
+        h = mpmath.mpf("1e-20")
+        for sign in (1, -1):
+            try:
+                x = fn(*[mpmath.mpf(str(at[t])) + sign * h / (k + 1) for k, t in enumerate(keys)])
+            except (ZeroDivisionError, ValueError, TypeError, OverflowError):
+                return None
+            if not mpmath.isfinite(x):
+                return None
+            sides.append(mpmath.mpmathify(x))
+        mean = (sides[0] + sides[1]) / 2
+        if abs(sides[0] - sides[1]) >= mpmath.mpf("1e-15") * (1 + abs(mean)):
+            return None
+        if abs(mpmath.im(mean)) > mpmath.mpf("1e-30") * (1 + abs(mean)):
+            return sp.Float(str(mpmath.re(mean)), 30) + sp.I * sp.Float(str(mpmath.im(mean)), 30)
+        return sp.Float(str(mpmath.re(mean)), 30)
 
 
 def solve_on_branch(
@@ -361,7 +429,11 @@ def solve_on_branch(
     for sol in sols:
         if sol.has(sp.I):
             continue
-        if _vanishes(_value_at(sol, through) - target, seed, tag, domains):
+        try:
+            value = _value_at(sol, through)
+        except ValueError:  # no value on the branch point: not this branch
+            continue
+        if _vanishes(value - target, seed, tag, domains):
             return sol
     return None
 
@@ -414,7 +486,7 @@ def equilibrium(
     offsets = 0 (no branch through the origin) or if an equation cannot be solved."""
     state_l = list(state)
     zero0 = {**{xi: 0 for xi in state_l}, **{o: 0 for o in offsets}}
-    if not all(_vanishes(substituted(fi, zero0), seed, tag + ".f0", domains) for fi in f):
+    if not all(_vanishes(_value_at(fi, zero0), seed, tag + ".f0", domains) for fi in f):
         raise ValueError("the origin is not an equilibrium when the offsets vanish")
     solved: dict[sp.Symbol, sp.Expr] = {}
     order: list[tuple[sp.Symbol, sp.Expr]] = []
@@ -499,7 +571,8 @@ def equilibrium_residual(
 
 def origin_residual(closed_loop: sp.Matrix, state: sp.Matrix) -> sp.Matrix:
     """f(0): nonzero entries mean the origin of the error is not an equilibrium."""
-    return substituted(closed_loop, {xi: 0 for xi in state}).applyfunc(simplified_value)
+    zero = {xi: sp.S.Zero for xi in state}
+    return sp.Matrix(closed_loop).applyfunc(lambda e: _value_at(e, zero))
 
 
 # --------------------------------------------------------------------------------------
@@ -651,6 +724,22 @@ def compact_form(f: sp.Matrix, state: sp.Matrix, eq: Equilibrium, blocks) -> dic
     return {"S": S, "C": C, "values": values, "jacobian": J, "conditions": conds}
 
 
+def across_zeros(fn, eta: float = 1e-7):
+    """fn(x), or where that is not finite (0/0 at a removable singularity such as
+    (cos u - sin u/u)/u at u = 0), the mean of fn at x +- eta in x's zero coordinates."""
+
+    def g(x, *args):
+        with np.errstate(all="ignore"):
+            y = np.asarray(fn(x, *args), float)
+            if np.all(np.isfinite(y)):
+                return y
+            x = np.asarray(x, float)
+            dx = np.where(x == 0, eta, 0.0)
+            return (np.asarray(fn(x + dx, *args), float) + np.asarray(fn(x - dx, *args), float)) / 2
+
+    return g
+
+
 def fd_jacobian(fn, x: np.ndarray, h: float = 1e-6) -> np.ndarray:
     """Central finite-difference Jacobian of a numeric map fn(x) at x."""
     cols = []
@@ -685,7 +774,7 @@ def numeric_opinion(
     )
     m = _n_points(pts)
     syms = sorted(pts, key=lambda t: t.name)
-    fn = lambdified([list(state), *syms], list(f))
+    fn = across_zeros(lambdified([list(state), *syms], list(f)))
     xs = evaluate(list(eq.point), pts)
     Js = evaluate(list(lin.jacobian), pts)
     margins = evaluate(lin.conditions, pts).min(axis=0) if lin.conditions else np.ones(m)

@@ -50,7 +50,7 @@ from derive.stability import (
     removable,
     substituted,
 )
-from derive.trigpoly import factor_once, simplify_once
+from derive.trigpoly import factor_once, provably_zero, simplify_once
 from derive.vocabulary import VOCABULARY, is_state
 
 
@@ -260,10 +260,10 @@ def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Clai
         return _claim(entry, f, state, "fails", "", parts + lyap, cex=_named(at), data=data)
     if W is not None:
         eq0 = equilibrium(fv, state, seed=seed, tag=entry.id + ".values")
-        res = lasalle(fv, state, eq0, substituted(W, at), seed=seed, tag=entry.id + ".values")
+        res = _lasalle_at_values(f, fv, state, eq0, W, at, seed, entry.id + ".values")
         if res["status"] == "asymptotic":
             parts.append(
-                f"{where} eigenvalues reach the imaginary axis; LaSalle with W' = "
+                f"{where} eigenvalues reach the imaginary axis; {res.get('via', '')}LaSalle with W' = "
                 f"{_brief(res['Wdot'])} leaves only e = 0: asymptotically, not exponentially, stable"
             )
             return _claim(entry, f, state, "holds", "", parts + lyap, data=data)
@@ -279,6 +279,43 @@ def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Clai
         return _claim(entry, f, state, "fails", "", parts + lyap, cex=_named(at), data=data)
     parts.append(f"{where} eigenvalues on the imaginary axis; {tried}; {cm.reason}")
     return _claim(entry, f, state, "undecided", "", parts + lyap, data=data)
+
+
+def _lasalle_at_values(f, fv, state, eq0, W, at, seed: int, tag: str) -> dict:
+    """LaSalle at numbers (:func:`derive.stability.lasalle`); an (e, z) loop whose z' does not
+    depend on e (at the values as exact rationals) and decays exponentially is a cascade:
+    locally as stable as its e-loop at z = 0 (Vidyasagar 1980), where LaSalle runs with W at
+    z = 0 (three variables, not five). A SymPy failure in the step is a reason, never an
+    exception."""
+    rows = list(state)
+    Wv = substituted(W, at)
+    exact = {k: sp.Rational(str(v)) for k, v in at.items()}
+    if len(rows) == 5 and _free_of(f[3:, :], exact, s.e):
+        Jz = _jacobian_at(fv[3:, :].subs(dict.fromkeys(s.e, 0)), sp.Matrix(rows[3:]), [0.0, 0.0])
+        if np.linalg.eigvals(Jz).real.max() < -1e-9:
+            kin = fv[:3, :].subs({s.z_v: 0, s.z_omega: 0})
+            Wk = Wv.subs({s.z_v: 0, s.z_omega: 0})
+            try:
+                eqk = equilibrium(kin, s.e, seed=seed, tag=tag + ".kinematic")
+                res = lasalle(kin, s.e, eqk, Wk, seed=seed, tag=tag + ".kinematic")
+            except (NotImplementedError, ValueError) as exc:
+                res = {"status": "undecided", "reason": f"{type(exc).__name__}: {exc}"}
+            if res["status"] == "asymptotic":
+                res["via"] = "z' = g(z) decays exponentially (a cascade); at z = 0 "
+                return res
+    try:
+        return lasalle(fv, state, eq0, Wv, seed=seed, tag=tag)
+    except (NotImplementedError, ValueError) as exc:
+        return {"status": "undecided", "reason": f"{type(exc).__name__}: {str(exc)[:80]}"}
+
+
+def _free_of(rows: sp.Matrix, at: Mapping, xs) -> bool:
+    """Do the rows at ``at`` (exact) not depend on the variables ``xs``?"""
+    for g in rows:
+        g = sp.expand(substituted(g, at))
+        if any(not provably_zero(sp.diff(g, x)) for x in xs if g.has(x)):
+            return False
+    return True
 
 
 def _centre(f: sp.Matrix, state: sp.Matrix, x: Sequence[float]) -> CentreVerdict:

@@ -135,3 +135,68 @@ def test_a_sign_condition_under_an_assumption_is_the_quadratic_forms(report):
             continue
         low = np.linalg.eigvalsh(np.array([[0.5, -k_x / 2], [-k_x / 2, 0.5]])).min()
         assert (low >= 0) == condition_holds(cond, {"k_x": k_x, "k_y": k_y})
+
+
+# ---------------------------------------------------------------- (2) no check on sp.limit
+def samson(e, v_r, omega_r, k_x, k_y, k_phi):
+    return v_r * np.cos(e[2]) + k_x * e[0], omega_r + k_y * v_r * e[1] * np.sinc(
+        e[2] / np.pi
+    ) + k_phi * e[2]
+
+
+def test_removable_singularities_with_a_dynamic_law_are_decided(report):
+    """Samson's law (either spelling) under computed torque: z decays, and the kinematic loop
+    is exponentially stable at random admissible points (hand-written, numpy eigenvalues)."""
+    for cid in ("sinc.dynamic", "sinc.product_dynamic"):
+        c = report[cid]
+        assert c.status == "holds", c.note
+        assert "stopped" not in c.note and "Error" not in c.note
+    rng = np.random.default_rng(33)
+    f = axle_rate(samson)
+    for _ in range(200):
+        p = dict(
+            v_r=rng.uniform(0.2, 2),
+            omega_r=rng.uniform(-1.5, 1.5),
+            k_x=rng.uniform(0.2, 2),
+            k_y=rng.uniform(0.2, 2),
+            k_phi=rng.uniform(0.2, 2),
+        )
+        assert jacobian_eigenvalues(f, **p).real.max() < 0
+
+
+def test_lasalle_at_d0_on_a_line_is_decided_and_simulated(report):
+    """(14) with (18) at d = 0, omega_r = 0: 'holds' (asymptotic), confirmed by a simulation
+    of the hand-written (e, z) loop (z' = -Mbar^-1 K z at d = 0, V = V_d + z): the composite
+    W + z^T Mbar z/2 decreases and falls by two orders of magnitude in 3000 s."""
+    from scipy.integrate import solve_ivp
+
+    c = report["lasalle.prop3_line0"]
+    assert c.status == "holds", c.note
+    assert "asymptotically" in c.note
+    m_c, m_w, L, I_c, I_m = 2.3, 0.28, 0.1, 0.01, 0.0021
+    mass, inertia = m_c + 2 * m_w, I_c + 2 * m_w * L**2 + 2 * I_m
+    v_r, k_x, k_1, K_1, K_2 = 1.0, 8.0, 10.0, 25.0, 25.0
+
+    def rate(_t, x):
+        e, z = x[:3], x[3:]
+        v, omega = law_14(e, v_r, 0.0, k_x, k_1)
+        v, omega = v + z[0], omega + z[1]
+        return [
+            omega * e[1] - v + v_r * np.cos(e[2]),
+            -omega * e[0] + v_r * np.sin(e[2]),
+            -omega,
+            -K_1 / mass * z[0],
+            -K_2 / inertia * z[1],
+        ]
+
+    def Wc(x):
+        e, z = x[:3], x[3:]
+        W = e[0] ** 2 / 2 + e[1] ** 2 / 2 + (1 - np.cos(e[2])) / k_1
+        return W + (mass * z[0] ** 2 + inertia * z[1] ** 2) / 2
+
+    x0 = np.array([0.1, -0.1, 0.2, 0.05, -0.05])
+    t = [0, 10, 100, 1000, 3000]
+    sol = solve_ivp(rate, (0, 3000), x0, t_eval=t, rtol=1e-10, atol=1e-13, method="LSODA")
+    values = [Wc(sol.y[:, i]) for i in range(len(t))]
+    assert all(b < a for a, b in zip(values, values[1:], strict=False))
+    assert values[-1] < values[0] / 100
