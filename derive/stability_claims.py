@@ -92,7 +92,7 @@ def _values(entry: ClaimEntry, values: Mapping[str, float], free: set, done: Map
                     at[sym] = float(value)  # (k_1 = k_y*v_r/omega_r at omega_r = 0: none)
                     notes.append(f"{sym} = {fmt(mapping[sym])} = {float(value):g} by {c.id}")
     missing = sorted(t.name for t in free - set(at))
-    return (at if not missing else None), notes, missing
+    return at, notes, missing
 
 
 def _asymptotic_conditions(lin, verdict) -> list[sp.Expr]:
@@ -153,11 +153,30 @@ def stability_claim(
     if values:
         free = set(f.free_symbols) - set(state)
         at, notes, missing = _values(entry, values, free, done)
-        if at is not None:
+        if not missing:
             name = entry.get("values") if isinstance(entry.get("values"), str) else "values"
             return _at_values(entry, f, state, W, at, notes, lyap, seed, name)
-        lyap.insert(0, f"no verdict at [values]: no value for {', '.join(missing)}")
+        return _partial_values(entry, loop, f, state, W, coupled, zeroable, at, missing, lyap, seed)
     return _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed, back)
+
+
+def _partial_values(entry, loop, f, state, W, coupled, zeroable, at, missing, lyap, seed):
+    """Values first: a claim whose values leave symbols without a number (a gain no map
+    gives) is decided with the values it names substituted (exactly, as rationals), for
+    every value of the others: a condition that the named values already violate (d = 0 at
+    d = 0.02) is a ``fails``, whatever else is unknown."""
+    exact = {k: sp.Rational(str(v)) for k, v in at.items()}
+    fk = substituted(f, exact).applyfunc(sp.expand)
+    Wk = None if W is None else substituted(W, exact)
+    zeroable = tuple(t for t in zeroable if t not in exact)
+    head = f"at [values] with {', '.join(missing)} free (no value for it)"
+    claim = _general(entry, loop, fk, state, Wk, coupled, zeroable, lyap, seed)
+    claim.note = f"{head}: {claim.note}"
+    if claim.detail:
+        claim.detail = f"{head}: {claim.detail}"
+    if claim.counterexample is not None or claim.status == "fails":
+        claim.counterexample = {**_named(at), **(claim.counterexample or {})}
+    return claim
 
 
 # ---------------------------------------------------------------- at named values
@@ -573,7 +592,12 @@ def _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed, back=None)
     """The condition under which e = 0 is an equilibrium and (locally) stable."""
     admissible, other, r = _branches(f, state, zeroable, seed, entry.id)
     parts: list[str] = []
-    if r:
+    if r and all(e.is_number for e in r):  # at values: f(0) is a nonzero number
+        parts.append(
+            "e = 0 is no equilibrium: f(0) has "
+            + ", ".join(f"{fmt(e)} = {float(e):.3g} != 0" for e in r)
+        )
+    elif r:
         parts.append(
             "e = 0 is an equilibrium only if "
             + " and ".join(f"{fmt(factor_once(e))} = 0" for e in r)
@@ -689,7 +713,7 @@ def _no_equilibrium_claim(entry, f, state, off, values, done, seed) -> Claim:
     free = set(f.free_symbols) - set(state)
     at, _notes, missing = _values(entry, values, free, done)
     where = "at the values of [values]"
-    if at is None:
+    if missing:
         pts = admissible_points(list(f), seed, entry.id + ".e_star", 1, exclude=list(state))
         at = {t: float(v[0]) for t, v in pts.items()}
         where = f"at {_point_text({k.name: v for k, v in at.items()})}"

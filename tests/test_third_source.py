@@ -200,3 +200,38 @@ def test_lasalle_at_d0_on_a_line_is_decided_and_simulated(report):
     values = [Wc(sol.y[:, i]) for i in range(len(t))]
     assert all(b < a for a, b in zip(values, values[1:], strict=False))
     assert values[-1] < values[0] / 100
+
+
+# ---------------------------------------------------------------- (3) values first
+def com_rate(law, d):
+    """e' of the centre of mass C_c (a distance d behind the axle: lateral speed -d omega)."""
+
+    def f(e, v_r, omega_r, **gains):
+        v, omega = law(e, v_r, omega_r, **gains)
+        return np.array(
+            [
+                omega * e[1] - v + v_r * np.cos(e[2]),
+                -omega * e[0] + v_r * np.sin(e[2]) + d * omega,
+                omega_r - omega,
+            ]
+        )
+
+    return f
+
+
+@pytest.mark.parametrize("cid", ["values.circle", "values.line", "values.circle_dynamic"])
+def test_named_values_decide_before_a_missing_gain(report, cid):
+    """k_1 has no value, but d = 0.02 decides: on the circle f(0) = d omega_r != 0 for every
+    k_1; on the line the loop is unstable for every k_1 (hand-written, numpy eigenvalues)."""
+    c = report[cid]
+    assert c.status == "fails", c.note
+    assert c.condition == ""
+    assert c.counterexample and c.counterexample["d"] == 0.02
+    f = com_rate(law_14, 0.02)
+    for k_1 in (0.5, 2.0, 10.0, 50.0):
+        if cid == "values.line":
+            ev = jacobian_eigenvalues(f, v_r=1.0, omega_r=0.0, k_x=8.0, k_1=k_1)
+            assert ev.real.max() > 1e-3
+        else:
+            f0 = f(np.zeros(3), v_r=1.0, omega_r=0.3, k_x=8.0, k_1=k_1)
+            assert abs(f0[1] - 0.006) < 1e-12
