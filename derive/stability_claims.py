@@ -26,6 +26,7 @@ import numpy as np
 import sympy as sp
 
 from derive import symbols as s
+from derive.assumptions import back as back_point
 from derive.assumptions import in_user_symbols, slack_inverse
 from derive.centre import CentreVerdict, centre_manifold
 from derive.claimfile import ClaimEntry
@@ -157,7 +158,7 @@ def stability_claim(
             name = entry.get("values") if isinstance(entry.get("values"), str) else "values"
             return _at_values(entry, f, state, W, at, notes, lyap, seed, name)
         return _partial_values(entry, loop, f, state, W, coupled, zeroable, at, missing, lyap, seed)
-    return _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed, back)
+    return _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed, back, assumed)
 
 
 def _partial_values(entry, loop, f, state, W, coupled, zeroable, at, missing, lyap, seed):
@@ -588,7 +589,9 @@ def _examples(text: list[str]) -> list[str]:
     return [x for x in text if x.startswith("e.g. ")]
 
 
-def _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed, back=None) -> Claim:
+def _general(
+    entry, loop, f, state, W, coupled, zeroable, lyap, seed, back=None, forward=None
+) -> Claim:
     """The condition under which e = 0 is an equilibrium and (locally) stable."""
     admissible, other, r = _branches(f, state, zeroable, seed, entry.id)
     parts: list[str] = []
@@ -629,15 +632,17 @@ def _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed, back=None)
     parts += tail
     if not r:
         status, conds, _, cex = results[0][1]
-        return _verdict(entry, f, state, status, {}, conds, cex, parts + lyap, seed, back)
+        return _verdict(entry, f, state, status, {}, conds, cex, parts + lyap, seed, back, forward)
     if not admissible:
         parts.append("no admissible condition makes e = 0 an equilibrium")
         return _claim(entry, f, state, "fails", "", parts + lyap)
     z, (status, conds, _, cex) = results[0]
-    return _verdict(entry, f, state, status, z, conds, cex, parts + lyap, seed, back)
+    return _verdict(entry, f, state, status, z, conds, cex, parts + lyap, seed, back, forward)
 
 
-def _verdict(entry, f, state, status, zero, conds, cex, parts, seed, back=None) -> Claim:
+def _verdict(
+    entry, f, state, status, zero, conds, cex, parts, seed, back=None, forward=None
+) -> Claim:
     """The claim's verdict from its branch; a condition is stated only if it agrees with the
     loop's truth on both sides (:func:`hurwitz_checked`), else the claim is undecided."""
     if status == "unstable":
@@ -648,8 +653,9 @@ def _verdict(entry, f, state, status, zero, conds, cex, parts, seed, back=None) 
         *(f"{k} = 0" for k in zero),
         *(f"{fmt(in_user_symbols(c, back or {}))} > 0" for c in conds),
     ]
+    reverse = _reverse_driving(f, state, zero, conds, seed, entry.id, forward)
     if not cond:
-        return _claim(entry, f, state, "holds", "", [f"local{_assumed()}", *parts])
+        return _claim(entry, f, state, "holds", "", [f"local{_assumed()}", *_with(parts, reverse)])
     text = " and ".join(cond)
     rels = [*(sp.Eq(k, 0, evaluate=False) for k in zero), *conds]
     agreement = hurwitz_checked(f, state, rels, seed, entry.id + ".condition")
@@ -658,7 +664,68 @@ def _verdict(entry, f, state, status, zero, conds, cex, parts, seed, back=None) 
         return _claim(entry, f, state, "undecided", "", [head, *parts])
     condition = f"{text} (local{_assumed()})"
     head = f"condition {text} {agreement.text()}"
-    return _claim(entry, f, state, "conditional", condition, [head, *parts], cex=cex)
+    return _claim(
+        entry, f, state, "conditional", condition, [head, *_with(parts, reverse)], cex=cex
+    )
+
+
+def _with(parts: list[str], reverse: list[str]) -> list[str]:
+    """The reverse-driving sentences after the verdict's own (before examples, other
+    equilibria and what W' says)."""
+    tail = ("other equilibria", "W'", "Vz'", "e.g. ")
+    i = next((k for k, p in enumerate(parts) if p.startswith(tail) or ", e.g. " in p), len(parts))
+    return [*parts[:i], *reverse, *parts[i:]]
+
+
+#: Seeded points of the reverse-driving check (v_r < 0) of a claim decided on v_r > 0.
+REVERSE_POINTS = 48
+
+
+def _reverse_driving(f, state, zero, conds, seed: int, tag: str, forward=None) -> list[str]:
+    """The verdict is stated on v_r > 0 (:data:`derive.stability.DEFAULT_DOMAINS`); where
+    the loop is unstable at v_r < 0 (reverse driving) under the same conditions, a sentence
+    that says so with the largest eigenvalue found (numpy eigenvalues of J(0) at seeded
+    points, v_r in [-2, -0.2]); nothing where it is stable there or v_r does not enter."""
+    fz = substituted(f, zero)
+    if s.v_r not in fz.free_symbols:
+        return []
+    origin = dict.fromkeys(state, 0)
+    params = sorted(set().union(*[e.free_symbols for e in fz]) - set(state), key=str)
+    f0 = lambdified(params, list(at_point(fz, origin)))
+    J0 = lambdified(params, jacobian_at(fz, state, origin))
+    pts = admissible_points(
+        [*fz, *conds],
+        seed,
+        tag + ".reverse",
+        REVERSE_POINTS,
+        domains={s.v_r: (-2.0, -0.2)},
+        conditions=[sp.Gt(c, 0) for c in conds],
+        exclude=list(state),
+    )
+    n = len(next(iter(pts.values()))) if pts else 0
+    worst, unstable = None, 0
+    for i in range(n):
+        p = [float(pts[t][i]) for t in params]
+        with np.errstate(all="ignore"):
+            r0 = np.abs(np.asarray(f0(*p), dtype=float)).max()
+            J = np.asarray(J0(*p), dtype=float)
+        if not (np.isfinite(r0) and np.all(np.isfinite(J))) or r0 > 1e-12:
+            continue
+        ev = np.linalg.eigvals(J)
+        if ev.real.max() > 1e-6 * (1 + np.abs(ev).max()):
+            unstable += 1
+            if worst is None or ev.real.max() > worst[0].real.max():
+                worst = (ev, {t.name: float(pts[t][i]) for t in params})
+    if worst is None:
+        return []
+    k = int(np.argmax(worst[0].real))
+    lam = worst[0][k]
+    lam_text = f"{lam.real:.3g}" + (f" ± {abs(lam.imag):.3g}i" if abs(lam.imag) > 1e-9 else "")
+    point = back_point(worst[1], forward or {})  # in the user's symbols
+    return [
+        f"unstable for v_r < 0 ({unstable}/{n} points)",
+        f"e.g. reverse driving: lambda = {lam_text} at {_point_text(point)}",
+    ]
 
 
 def _claim(entry, f, state, status, condition, parts, cex=None, data=None) -> Claim:

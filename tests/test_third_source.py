@@ -235,3 +235,38 @@ def test_named_values_decide_before_a_missing_gain(report, cid):
         else:
             f0 = f(np.zeros(3), v_r=1.0, omega_r=0.3, k_x=8.0, k_1=k_1)
             assert abs(f0[1] - 0.006) < 1e-12
+
+
+# ---------------------------------------------------------------- (7) reverse driving
+def _point(text: str) -> dict[str, float]:
+    """The first {name: value, ...} of a note."""
+    body = re.search(r"\{([^}]*)\}", text).group(1)
+    return {k.strip(): float(v) for k, v in (item.split(":") for item in body.split(","))}
+
+
+def test_a_verdict_on_v_r_positive_names_reverse_driving_where_it_fails(report):
+    """Kanayama's law holds for v_r > 0 and the note says it is unstable for v_r < 0: at
+    v_r = -1 with Section V's gains the hand-written loop has lambda = 11.1, and at the
+    note's own example point an eigenvalue with Re > 0. Samson's law is stable reversing
+    (random points, hand-written), and its note says nothing of v_r < 0."""
+    c = report["reverse.kanayama"]
+    assert c.status == "holds" and "v_r > 0" in c.note
+    assert "unstable for v_r < 0" in c.note
+    f = axle_rate(kanayama)
+    ev = jacobian_eigenvalues(f, v_r=-1.0, omega_r=0.3, k_x=8.0, k_y=10.0, k_phi=12.0)
+    assert abs(ev.real.max() - 11.1) < 0.05
+    example = _point(c.detail.split("reverse driving: ")[1])
+    assert example["v_r"] < 0
+    assert jacobian_eigenvalues(f, **example).real.max() > 0
+    s = report["reverse.samson"]
+    assert s.status == "holds" and "v_r < 0" not in s.note + s.detail
+    rng = np.random.default_rng(34)
+    for _ in range(200):
+        p = dict(
+            v_r=-rng.uniform(0.2, 2),
+            omega_r=rng.uniform(-1.5, 1.5),
+            k_x=rng.uniform(0.2, 2),
+            k_y=rng.uniform(0.2, 2),
+            k_phi=rng.uniform(0.2, 2),
+        )
+        assert jacobian_eigenvalues(axle_rate(samson), **p).real.max() < 0
