@@ -46,8 +46,8 @@ from derive.compare import (
     check_positive_definite,
     check_positive_function,
     check_sign,
-    condition_text,
     fmt,
+    relation_text,
     sample_points,
     zero_opinion,
 )
@@ -728,7 +728,7 @@ def _in_user_symbols(claim: Claim, inverse: Mapping) -> str:
     for c in conds:
         lhs = in_user_symbols(c.lhs - c.rhs, inverse)
         user.append(c.func(*_sides(lhs), evaluate=False))
-    text = condition_text(user)
+    text = relation_text(user)
     note = claim.note.replace(claim.condition, text)
     claim.condition = text
     return note

@@ -793,6 +793,52 @@ def _derived_condition(claim_id, statement, text, expr, op, seed) -> Claim | Non
     )
 
 
+def relation_text(relations: Sequence[sp.Basic]) -> str:
+    """Relations as text, each with its own operator (a >= b, a > b, a < b)."""
+    ops = {
+        sp.GreaterThan: ">=",
+        sp.StrictGreaterThan: ">",
+        sp.StrictLessThan: "<",
+        sp.LessThan: "<=",
+    }
+    return " and ".join(f"{fmt(c.lhs)} {ops[type(c)]} {fmt(c.rhs)}" for c in relations)
+
+
+def _strict(c: sp.Basic) -> sp.Basic:
+    """``a >= b`` as the strict ``a > b``, written with positive terms where it can be
+    (-k_x > -1 as k_x < 1)."""
+    lhs, rhs = c.lhs, c.rhs
+    if lhs.could_extract_minus_sign() and (rhs == 0 or rhs.could_extract_minus_sign()):
+        return sp.StrictLessThan(-lhs, -rhs, evaluate=False)
+    return sp.StrictGreaterThan(lhs, rhs, evaluate=False)
+
+
+def _definite_condition(claim_id, statement, text, W, sign, seed) -> Claim | None:
+    """A function refuted as positive definite that is a quadratic form in state terms (x,
+    sin x, sin(x/2) of 1 - cos x): the condition on the gains under which its matrix is
+    positive definite (Sylvester, the same minors as a sign claim's, strict), checked
+    numerically on both sides like a sign claim's. None if that does not apply."""
+    conds = quadratic_condition(W)
+    if not conds:
+        return None
+    agreement = checked_condition(W, conds, sample_points, seed, claim_id, CONDITION_POINTS)
+    if not agreement.ok(CONDITION_AGREEMENT):
+        return None
+    strict = [_strict(c) for c in conds]
+    cond = relation_text(strict)
+    return Claim(
+        claim_id,
+        statement,
+        text,
+        "conditional",
+        condition=cond,
+        note=f"positive definite where its quadratic form in the state terms is (Sylvester): "
+        f"{cond}; {agreement.text()}; without it, W < 0 at {at_text(sign.counterexample)}",
+        counterexample=sign.counterexample,
+        results={"conditions": strict},
+    )
+
+
 def _sign_conditions(expr: sp.Expr, conditions: Sequence[sp.Symbol | tuple[sp.Symbol, str]]):
     """Single conditions, then pairs: a symbol set to zero, or restricted to be non-negative."""
     weaker = (as_nonnegative, "{} >= 0", False)  # tried first: a weaker assumption is better
@@ -955,6 +1001,9 @@ def check_positive_function(
         return Claim(claim_id, statement, text, "fails", note=f"W(0) = {fmt(at0)}, not 0")
     sign = nonnegative_opinion(W, seed, claim_id)
     if sign.holds is False:
+        derived = _definite_condition(claim_id, statement, text, W, sign, seed)
+        if derived is not None:
+            return derived
         return Claim(
             claim_id,
             statement,

@@ -270,3 +270,45 @@ def test_a_verdict_on_v_r_positive_names_reverse_driving_where_it_fails(report):
             k_phi=rng.uniform(0.2, 2),
         )
         assert jacobian_eigenvalues(axle_rate(samson), **p).real.max() < 0
+
+
+# ---------------------------------------------------------------- (6) a cross term in W
+def W_cross(e, k_x, k_y):
+    return e[0] ** 2 / 2 + e[1] ** 2 / 2 - k_x * e[0] * e[1] + (1 - np.cos(e[2])) / k_y
+
+
+def test_a_cross_term_gets_sylvesters_condition(report):
+    """pd.cross reads conditional: k_x < 1 (as a sign claim's minors would), and so does the
+    claim under k_x >= k_y. Confirmed at random gains: the finite-difference Hessian of W at
+    0 is positive definite and W > 0 at random e != 0 near 0 iff the condition holds, and
+    for k_x > 1 W < 0 at e = (t, t, 0)."""
+    for cid in ("pd.cross", "pd.cross_assumed"):
+        c = report[cid]
+        assert (c.status, c.condition) == ("conditional", "k_x < 1"), c.note
+    rng = np.random.default_rng(36)
+    h = 1e-4
+    for _ in range(200):
+        k_x, k_y = rng.uniform(0.2, 2), rng.uniform(0.2, 2)
+        if abs(k_x - 1) < 1e-2:
+            continue
+        H = np.array(
+            [
+                [
+                    (
+                        W_cross(h * (a + b), k_x, k_y)
+                        - W_cross(h * (a - b), k_x, k_y)
+                        - W_cross(h * (b - a), k_x, k_y)
+                        + W_cross(-h * (a + b), k_x, k_y)
+                    )
+                    / (4 * h * h)
+                    for b in np.eye(3)
+                ]
+                for a in np.eye(3)
+            ]
+        )
+        holds = condition_holds(report["pd.cross"].condition, {"k_x": k_x, "k_y": k_y})
+        assert (np.linalg.eigvalsh(H).min() > 0) == holds
+        es = rng.normal(size=(50, 3)) * 0.1
+        assert all(W_cross(e, k_x, k_y) > 0 for e in es) or not holds
+        if not holds:
+            assert W_cross(np.array([0.1, 0.1, 0.0]), k_x, k_y) < 0
