@@ -28,6 +28,7 @@ import sympy as sp
 from sympy.core.sorting import _nodes, default_sort_key, ordered
 
 from derive import symbols as s
+from derive.compare import full_angles
 from derive.numeric import lambdified
 from derive.trigpoly import (
     factor_once,
@@ -840,7 +841,8 @@ def lasalle(
     'undecided'), 'Wdot', 'steps' [(variable, h)], 'free' variables left, 'reason'."""
     xs = list(state)
     at = eq.subs
-    Wdot = sp.expand(sum(sp.diff(W, xi) * fi for xi, fi in zip(xs, f, strict=True)))
+    # expanded, even products of half angles in full angles (2 sin(x/2) cos(x/2) - sin x: 0)
+    Wdot = full_angles(sum(sp.diff(W, xi) * fi for xi, fi in zip(xs, f, strict=True)))
     out: dict = {"status": "undecided", "Wdot": Wdot, "steps": [], "free": xs, "reason": ""}
     hess = at_point(sp.hessian(W, xs), at)
     checks = [at_point(W, at), *at_point(sp.Matrix([W]).jacobian(xs), at)]

@@ -30,7 +30,14 @@ from derive.assumptions import back as back_point
 from derive.assumptions import in_user_symbols, slack_inverse
 from derive.centre import CentreVerdict, centre_manifold
 from derive.claimfile import ClaimEntry
-from derive.compare import CONDITION_AGREEMENT, CONDITION_POINTS, Claim, fmt, short_note
+from derive.compare import (
+    CONDITION_AGREEMENT,
+    CONDITION_POINTS,
+    Claim,
+    fmt,
+    full_angles,
+    short_note,
+)
 from derive.definite import Agreement, two_sided
 from derive.numeric import lambdified
 from derive.objects import Loop
@@ -840,14 +847,29 @@ def _lyapunov_parts(loop: Loop, coupled: bool) -> list[str]:
         if cross != 0:
             out.append(f"W' along the coupled loop has the cross terms {fmt(cross)}")
         return out
-    Wdot0 = factor_once(loop.Wdot.subs(s.d, 0))
-    vars_ = sorted((Wdot0.free_symbols & e_and_z), key=str)
+    Wdot = factor_once(full_angles(loop.Wdot))  # 2 sin(x/2) cos(x/2) - sin x cancels
+    Wdot0 = factor_once(full_angles(loop.Wdot.subs(s.d, 0)))
+    vars_ = _forced(Wdot0, e_and_z)
     at_d0 = f" (at d = 0: {fmt(Wdot0)})" if loop.Wdot.has(s.d) else ""
-    out.append(
-        f"W' = {fmt(factor_once(loop.Wdot))}{at_d0}: Barbalat gives only "
-        + ", ".join(f"{v} -> 0" for v in vars_)
-    )
+    gives = ", ".join(f"{v} -> 0" for v in vars_) if vars_ else "no single variable -> 0"
+    out.append(f"W' = {fmt(Wdot)}{at_d0}: Barbalat gives only {gives}")
     return out
+
+
+def _forced(Wdot: sp.Expr, state: set) -> list[sp.Symbol]:
+    """The state variables that W' = 0 forces to 0 near 0: W' (simplified) a sum of terms
+    each <= 0 (v_r > 0), and a term in one variable alone (-k_x*e_x**2, sin(e_phi)**2);
+    a term in several (-(e_x - e_y)**2) forces none of them on its own."""
+    pos = {t: sp.Symbol(t.name, positive=True) for t in Wdot.free_symbols if t == s.v_r}
+    terms = sp.Add.make_args(sp.expand(Wdot))
+    if not all((-sp.factor(u.xreplace(pos))).is_nonnegative for u in terms):
+        terms = (Wdot,)
+    out = set()
+    for u in terms:
+        vs = u.free_symbols & state
+        if len(vs) == 1:
+            out |= vs
+    return sorted(out, key=str)
 
 
 def _assumed() -> str:

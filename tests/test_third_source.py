@@ -312,3 +312,53 @@ def test_a_cross_term_gets_sylvesters_condition(report):
         assert all(W_cross(e, k_x, k_y) > 0 for e in es) or not holds
         if not holds:
             assert W_cross(np.array([0.1, 0.1, 0.0]), k_x, k_y) < 0
+
+
+# ---------------------------------------------------------------- (4) what W' = 0 forces
+def samson_product(e, v_r, omega_r, k_x, k_y, k_phi):
+    spelled = 2 * np.sin(e[2] / 2) * np.cos(e[2] / 2) / e[2] if e[2] != 0 else 1.0
+    return v_r * np.cos(e[2]) + k_x * e[0], omega_r + k_y * v_r * e[1] * spelled + k_phi * e[2]
+
+
+def W_S(e, k_y, **_):
+    return (e[0] ** 2 + e[1] ** 2) / 2 + e[2] ** 2 / (2 * k_y)
+
+
+def W_K(e, k_y, **_):
+    return (e[0] ** 2 + e[1] ** 2) / 2 + (1 - np.cos(e[2])) / k_y
+
+
+def W_rate(W, law, e, p):
+    """W' = grad W . e' (central differences of W, hand-written error dynamics)."""
+    h = 1e-6
+    grad = np.array([(W(e + h * u, **p) - W(e - h * u, **p)) / (2 * h) for u in np.eye(3)])
+    return float(grad @ axle_rate(law)(e, **p))
+
+
+NAMES = ("e_x", "e_y", "e_phi")
+
+
+@pytest.mark.parametrize(
+    "cid, W, law",
+    [("barbalat.product", W_S, samson_product), ("reverse.kanayama", W_K, kanayama)],
+)
+def test_barbalat_lists_only_what_w_dot_zero_forces(report, cid, W, law):
+    """Each variable the note says W' = 0 forces is forced (W' < 0 at random points where it
+    is not 0), each other one is not (W' = 0 at points where only it is nonzero); the note's
+    W' has the half angles cancelled."""
+    text = report[cid].detail or report[cid].note
+    gives = re.search(r"Barbalat gives only ([^;(]*)", text).group(1)
+    listed = set(re.findall(r"(e_\w+) -> 0", gives))
+    assert "sin(e_phi/2)" not in text
+    rng = np.random.default_rng(35)
+    for _ in range(100):
+        p = dict(v_r=rng.uniform(0.2, 2), omega_r=rng.uniform(-1.5, 1.5), k_x=rng.uniform(0.2, 2))
+        p |= dict(k_y=rng.uniform(0.2, 2), k_phi=rng.uniform(0.2, 2))
+        for i, name in enumerate(NAMES):
+            e = np.zeros(3)
+            e[i] = rng.choice([-1, 1]) * rng.uniform(0.05, 1.0)
+            rate = W_rate(W, law, e, p)
+            if name in listed:
+                assert rate < -1e-8, (name, rate)
+            else:
+                assert abs(rate) < 1e-8, (name, rate)
