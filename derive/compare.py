@@ -628,11 +628,13 @@ def nonnegative_opinion(expr: sp.Expr, seed: int, tag: str) -> SignOpinion:
     pts = sample_points([expr], seed, tag, n)
     vals = evaluate(sp.Matrix([expr]), pts, n)[0]
     bad = ~(vals >= -REL_TOL * (1 + np.abs(vals)))
-    cex = _point(pts, int(np.argmax(bad))) if bad.any() else None
+    real_bad = bad & np.isfinite(vals)  # a point where expr is real: a counterexample to read
+    cex = _point(pts, int(np.argmax(real_bad if real_bad.any() else bad))) if bad.any() else None
     symbolic = None
     if cex is not None:  # confirm the counterexample exactly (the point is rational)
         val = _at_point(expr, cex)
-        symbolic = False if (val.is_number and val < -1e-20) else None
+        real = val.is_number and val.is_extended_real
+        symbolic = False if (real and val < -1e-20) else None
     if not bad.any():
         half_angle = sp.expand(expr.replace(sp.cos, lambda u: 1 - 2 * sp.sin(u / 2) ** 2))
         for form in (expr, factor_once(expr), half_angle, factor_once(half_angle)):
@@ -944,6 +946,7 @@ def _vanishing_point(
                         if (
                             any(point[t.name] != 0 for t in variables)
                             and exact.is_number
+                            and exact.is_extended_real
                             and exact <= 1e-20
                         ):
                             return point
@@ -982,6 +985,36 @@ def even_order_bound(W: sp.Expr, variables: Sequence[sp.Symbol]) -> str | None:
     return ", ".join(witnesses)
 
 
+def _rationalized(W: sp.Expr, variables: Sequence[sp.Symbol]) -> sp.Expr:
+    """Each sqrt(A) of a state written sqrt(A0) + (A - A0)/(sqrt(A) + sqrt(A0)), A0 = A at
+    x = 0 (when provably positive): sqrt(1 + q) - 1 becomes q/(sqrt(1 + q) + 1), whose sign
+    SymPy reads from that of q."""
+    origin = {v: 0 for v in variables}
+    subs = {}
+    for node in W.atoms(sp.Pow):
+        if node.exp != sp.Rational(1, 2) or not node.base.has(*variables):
+            continue
+        A0 = simplify_once(node.base.subs(origin))
+        if A0.is_positive:
+            subs[node] = sp.sqrt(A0) + (node.base - A0) / (node + sp.sqrt(A0))
+    return W.xreplace(subs) if subs else W
+
+
+def _spellings(W: sp.Expr, variables: Sequence[sp.Symbol]) -> list[sp.Expr]:
+    """Other spellings of W whose sign SymPy's assumptions may read where W's they do not:
+    monotone transforms of squares rationalized (:func:`_rationalized`), and the terms in
+    the same state variables taken over one denominator (1 - 1/(1 + q) as q/(1 + q))."""
+    out = []
+    for form in (W, _rationalized(W, variables)):
+        groups: dict[frozenset, sp.Expr] = {}
+        for term in sp.Add.make_args(form):
+            key = frozenset(term.free_symbols & set(variables))
+            groups[key] = groups.get(key, 0) + term
+        together = sp.Add(*(sp.factor(sp.together(g)) for g in groups.values()))
+        out += [f for f in (form, together) if f != W and f not in out]
+    return out
+
+
 def check_positive_function(
     claim_id: str,
     statement: str,
@@ -1000,6 +1033,11 @@ def check_positive_function(
     if at0 != 0:
         return Claim(claim_id, statement, text, "fails", note=f"W(0) = {fmt(at0)}, not 0")
     sign = nonnegative_opinion(W, seed, claim_id)
+    for form in _spellings(W, variables) if sign.holds is None else ():
+        other = nonnegative_opinion(form, seed, claim_id)
+        if other.holds is True:  # the same function, a spelling SymPy's assumptions read
+            sign = other
+            break
     if sign.holds is False:
         derived = _definite_condition(claim_id, statement, text, W, sign, seed)
         if derived is not None:

@@ -362,3 +362,28 @@ def test_barbalat_lists_only_what_w_dot_zero_forces(report, cid, W, law):
                 assert rate < -1e-8, (name, rate)
             else:
                 assert abs(rate) < 1e-8, (name, rate)
+
+
+# ---------------------------------------------------------------- (5) beyond polynomial forms
+def test_monotone_transforms_of_squares_are_definite_whatever_the_spelling(report):
+    """sqrt(1 + q) - 1 and q/(1 + sqrt(1 + q)) (q = e_x^2 + e_y^2) are one function (equal at
+    random points) and both claims hold; so do sqrt(k_x + q) - sqrt(k_x) and 1 - 1/(1 + q):
+    W > 0 at random points x != 0 and W(0) = 0. The sign error sqrt(1 + e_x^2 - e_y^2) - 1
+    fails, at a counterexample where W < 0 numerically."""
+    for cid in ("pd.sqrt", "pd.sqrt_rationalized", "pd.sqrt_gain", "pd.rational"):
+        assert report[cid].status == "holds", (cid, report[cid].note)
+    rng = np.random.default_rng(37)
+    for _ in range(300):
+        e = rng.normal(size=3) * rng.choice([0.01, 0.3, 2.0])
+        k_x, k_y = rng.uniform(0.2, 2, 2)
+        q = e[0] ** 2 + e[1] ** 2
+        a = np.sqrt(1 + q) - 1 + (1 - np.cos(e[2])) / k_y
+        b = q / (1 + np.sqrt(1 + q)) + (1 - np.cos(e[2])) / k_y
+        assert abs(a - b) <= 1e-12 * (1 + abs(a))
+        assert b > 0 or abs(np.cos(e[2]) - 1) < 1e-15 and q == 0
+        assert np.sqrt(k_x + q) - np.sqrt(k_x) + e[2] ** 2 / 2 > 0
+        assert 1 - 1 / (1 + q) + (1 - np.cos(e[2])) / k_y > 0
+    c = report["pd.sqrt_wrong"]
+    assert c.status == "fails", c.note
+    p = c.counterexample
+    assert np.sqrt(1 + p["e_x"] ** 2 - p["e_y"] ** 2) - 1 + p["e_phi"] ** 2 < 0
