@@ -37,6 +37,7 @@ from derive.trigpoly import (
     trig_free_form,
     zero_by_trig_polynomials,
 )
+from derive.vocabulary import is_state
 
 STATUSES = ("holds", "corrected", "conditional", "fails", "undecided")
 NUMERIC_POINTS = 24
@@ -680,6 +681,18 @@ def check_sign(
             "holds",
             note=f"sign proven by {op.how}; no counterexample at seeded points",
         )
+    if op.holds is None and op.numeric:  # before undecided: states farther from 0
+        far = _far_counterexample(expr, seed, claim_id)
+        if far is not None:
+            return Claim(
+                claim_id,
+                statement,
+                text,
+                "fails",
+                note=f"sign violated at {at_text(far)} (no counterexample with states within "
+                f"1.5 of 0; found with states up to {FAR_STATES:g})",
+                counterexample=far,
+            )
     if op.holds is None:  # no counterexample, no proof: never rescued by a condition
         return Claim(
             claim_id,
@@ -752,6 +765,31 @@ def check_sign(
         note=f"sign violated at {at_text(op.counterexample)}",
         counterexample=op.counterexample,
     )
+
+
+#: How far from 0 the states of the second counterexample search reach (angles stay in
+#: (-pi, pi]), and its points.
+FAR_STATES = 6.0
+FAR_POINTS = 512
+
+
+def _far_counterexample(expr: sp.Expr, seed: int, tag: str) -> dict[str, float] | None:
+    """A point where expr < 0, confirmed exactly, with the non-angle states drawn in
+    [-FAR_STATES, FAR_STATES] (a cubic term such as v_r e_y (sin e_phi - e_phi) beats the
+    squares only far from 0), or None. Only a claim the first search leaves undecided."""
+    pts = sample_points([expr], seed, tag + ":far", FAR_POINTS)
+    rng = _rng(seed, tag + ":far-states")
+    for t in pts:
+        if is_state(t) and "phi" not in t.name and "theta" not in t.name:
+            pts[t] = np.round(rng.uniform(-FAR_STATES, FAR_STATES, FAR_POINTS), 4)
+    vals = evaluate(sp.Matrix([expr]), pts, FAR_POINTS)[0]
+    bad = np.isfinite(vals) & (vals < -REL_TOL * (1 + np.abs(vals)))
+    for i in np.argsort(vals)[: min(8, int(bad.sum()))]:
+        cex = _point(pts, int(i))
+        val = _at_point(expr, cex)
+        if val.is_number and val.is_extended_real and val < -1e-20:
+            return cex
+    return None
 
 
 #: Agreement a derived condition needs with the sampled truth, and points per side.

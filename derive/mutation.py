@@ -251,7 +251,7 @@ def swap_mutants(
 #: A symbol for one of another kind (a velocity for its reference, ...): d*omega -> d*omega_r.
 OTHER_KIND = {"omega": "omega_r", "omega_r": "omega", "v": "v_r", "v_r": "v"}
 #: The operators beyond flip/double/drop/swap (issue 17), each with its expected category.
-FORM_OPERATORS = ("trig", "scale", "exponent", "kind", "cross")
+FORM_OPERATORS = ("trig", "scale", "exponent", "kind", "cross", "spelled", "reverse")
 MATRIX_OPERATORS = ("transpose", "entries")
 
 
@@ -280,6 +280,35 @@ def form_mutants(text: str) -> list[tuple[str, str, str, frozenset[str]]]:
                         _names(node),
                     )
                 )
+                if fn == "sin":  # the same function spelled as a product (issue 30's trap)
+
+                    def spelled(t, n):
+                        arg = n.args[0]
+                        half = ast.BinOp(arg, ast.Div(), ast.Constant(2))
+                        prod = ast.BinOp(
+                            ast.BinOp(
+                                ast.Constant(2),
+                                ast.Mult(),
+                                ast.Call(ast.Name("sin", ast.Load()), [half], []),
+                            ),
+                            ast.Mult(),
+                            ast.Call(ast.Name("cos", ast.Load()), [copy.deepcopy(half)], []),
+                        )
+                        for node in ast.walk(t):
+                            for fld, child in ast.iter_fields(node):
+                                if child is n:
+                                    setattr(node, fld, prod)
+                                    return
+                        t.body = prod
+
+                    out.append(
+                        (
+                            "spelled",
+                            _mutate(tree, idx, spelled),
+                            f"'{shown}' spelled 2*sin(x/2)*cos(x/2)",
+                            _names(node),
+                        )
+                    )
                 for how, scale in (("x/2", (ast.Div(), 2)), ("2x", (ast.Mult(), 2))):
 
                     def act(t, n, scale=scale):
@@ -315,6 +344,19 @@ def form_mutants(text: str) -> list[tuple[str, str, str, frozenset[str]]]:
                     _mutate(tree, idx, power),
                     f"exponent of '{ast.unparse(node)}' + 1",
                     _names(node),
+                )
+            )
+        if isinstance(node, ast.Name) and node.id == "v_r":  # a reversed reference
+
+            def reverse(t, n):
+                n.id = "(-v_r)"
+
+            out.append(
+                (
+                    "reverse",
+                    _mutate(tree, idx, reverse),
+                    "v_r -> -v_r (reference reversed)",
+                    frozenset({"v_r"}),
                 )
             )
         if isinstance(node, ast.Name) and node.id in OTHER_KIND:
@@ -560,7 +602,7 @@ def _category_right(m: Mutant, claim: Claim, wrong: bool | None, base: Claim) ->
         return claim.status in ("holds", base.status)
     if m.operator in ("flip", "double"):
         return claim.status == "fails"
-    if m.operator in ("drop", "cross"):  # a term dropped or added may read conditional
+    if m.operator in ("drop", "cross", "reverse"):  # may read conditional (d = 0, v_r >= 0)
         return claim.status in ("fails", "conditional")
     if m.operator in ("trig", "scale", "exponent", "transpose", "entries"):
         return claim.status == "fails"
@@ -631,10 +673,12 @@ def run_mutants(
     only: Sequence[str] | None = None,
     every: int = 1,
     with_dependents: bool = False,
+    operators: Sequence[str] | None = None,
 ) -> list[Outcome]:
     """Every mutant (``every`` > 1: the sample of :func:`mutants_of`) of every (non-citing)
     claim of ``cf``, judged by the oracle and the checker; ``with_dependents``: the claims
-    that read or cite the mutated form (:func:`dependents`) are checked again too."""
+    that read or cite the mutated form (:func:`dependents`) are checked again too;
+    ``operators``: only the mutants of these operators."""
     owner = owners(cf)
     out = []
     for entry in cf.claims:
@@ -642,6 +686,8 @@ def run_mutants(
             continue
         base = baseline[entry.id]
         for m in mutants_of(entry, cf, owner, every):
+            if operators is not None and m.operator not in operators:
+                continue
             mcf, mentry = apply(cf, m)
             try:
                 claim = checker.check(mentry, mcf, baseline)

@@ -849,27 +849,50 @@ def _lyapunov_parts(loop: Loop, coupled: bool) -> list[str]:
         return out
     Wdot = factor_once(full_angles(loop.Wdot))  # 2 sin(x/2) cos(x/2) - sin x cancels
     Wdot0 = factor_once(full_angles(loop.Wdot.subs(s.d, 0)))
-    vars_ = _forced(Wdot0, e_and_z)
+    vars_, nonpositive = _forced(Wdot0, e_and_z)
     at_d0 = f" (at d = 0: {fmt(Wdot0)})" if loop.Wdot.has(s.d) else ""
-    gives = ", ".join(f"{v} -> 0" for v in vars_) if vars_ else "no single variable -> 0"
-    out.append(f"W' = {fmt(Wdot)}{at_d0}: Barbalat gives only {gives}")
+    if not nonpositive:
+        out.append(f"W' = {fmt(Wdot)}{at_d0}: not shown <= 0, so no Barbalat step")
+    elif vars_:
+        gives = ", ".join(f"{v} -> 0" for v in vars_)
+        out.append(f"W' = {fmt(Wdot)}{at_d0}: Barbalat gives only {gives}")
+    else:
+        out.append(f"W' = {fmt(Wdot)}{at_d0}: Barbalat forces no single variable to 0")
     return out
 
 
-def _forced(Wdot: sp.Expr, state: set) -> list[sp.Symbol]:
-    """The state variables that W' = 0 forces to 0 near 0: W' (simplified) a sum of terms
-    each <= 0 (v_r > 0), and a term in one variable alone (-k_x*e_x**2, sin(e_phi)**2);
-    a term in several (-(e_x - e_y)**2) forces none of them on its own."""
+def _forced(Wdot: sp.Expr, state: set) -> tuple[list[sp.Symbol], bool]:
+    """The state variables that W' = 0 forces to 0 near 0: W' (simplified; the numerator over
+    a positive denominator) a sum of terms each <= 0 (v_r > 0), and a term in one variable
+    alone (-k_x*e_x**2, sin(e_phi)**2); a term in several (-(e_x - e_y)**2, e_x**2 sin(e_phi)**2)
+    forces none of them on its own."""
     pos = {t: sp.Symbol(t.name, positive=True) for t in Wdot.free_symbols if t == s.v_r}
-    terms = sp.Add.make_args(sp.expand(Wdot))
+    num, den = sp.fraction(sp.together(Wdot))
+    if not den.xreplace(pos).is_positive:  # a denominator of no known sign: W' as it is
+        num = Wdot
+    terms = sp.Add.make_args(sp.expand(num))
+    nonpositive = True
     if not all((-sp.factor(u.xreplace(pos))).is_nonnegative for u in terms):
         terms = (Wdot,)
+        w = Wdot.xreplace(pos)
+        nonpositive = any(bool(g.is_nonnegative) for g in (-w, -sp.factor(w), -full_angles(w)))
+        if not nonpositive:  # SymPy's assumptions cannot say: the numbers at seeded states
+            nonpositive = _numerically_nonpositive(Wdot)
     out = set()
     for u in terms:
         vs = u.free_symbols & state
         if len(vs) == 1:
             out |= vs
-    return sorted(out, key=str)
+    return sorted(out, key=str), nonpositive
+
+
+def _numerically_nonpositive(Wdot: sp.Expr) -> bool:
+    """W' <= 0 at 256 seeded admissible points (v_r > 0), for the note's Barbalat wording."""
+    pts = admissible_points([Wdot], 0, "barbalat", 256)
+    vals = np.asarray(
+        lambdified(sorted(pts, key=str), Wdot)(*[pts[t] for t in sorted(pts, key=str)])
+    )
+    return bool(np.all(np.asarray(vals, float) <= 1e-12))
 
 
 def _assumed() -> str:

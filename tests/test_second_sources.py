@@ -48,6 +48,22 @@ EXPECTED = {
         "samson.reverse": ("holds", "", "exponentially stable"),
         "samson.stop": ("fails", "", "not asymptotic"),
     },
+    "lee2001.toml": {
+        "lee.V": ("holds", "", "W(0) = 0"),
+        "lee.Vdot": ("holds", "", "symbolic residual 0"),
+        "lee.Vdot.sign": ("holds", "", "sign proven"),
+        "lee.stability": ("holds", "", "exponentially stable"),
+        "lee.circle": ("holds", "", "Re(lambda) = -0.915 1/s"),
+        "lee.reverse": ("holds", "", "exponentially stable"),
+        "lee.stop": ("fails", "", "not asymptotic"),
+    },
+    "canudas1993.toml": {
+        "canudas.Vdot": ("holds", "", "symbolic residual 0"),
+        "canudas.Vdot.sign": ("fails", "", "sign violated at"),
+        "canudas.stability": ("holds", "", "exponentially stable"),
+        "canudas.circle": ("holds", "", "Re(lambda) = -0.915 1/s"),
+        "canudas.line": ("holds", "", "exponentially stable"),
+    },
 }
 
 
@@ -146,6 +162,58 @@ def test_kanayamas_vdot_needs_v_r_nonnegative_samsons_does_not():
             f = error_rate(law, params)(0, e)
             worst[law] = max(worst[law], e[0] * f[0] + e[1] * f[1] + dV * f[2])
     assert worst[kanayama] > 1e-3 and worst[samson] <= 1e-12
+
+
+def lee(e, v_r, omega_r, k_x, k_y, k_phi):
+    root = np.sqrt(1 + e[0] ** 2 + e[1] ** 2)
+    return (
+        v_r * np.cos(e[2]) + k_x * e[0] / root,
+        omega_r + k_y * v_r * e[1] / root + k_phi * np.sin(e[2]),
+    )
+
+
+def canudas(e, v_r, omega_r, k_x, k_y, k_phi):
+    return v_r * np.cos(e[2]) + k_x * e[0], omega_r + k_y * v_r * e[1] + k_phi * e[2]
+
+
+LINE = (1.0, 0.0, 8.0, 10.0, 12.0)
+
+
+@pytest.mark.parametrize(
+    "law, params", [(lee, CIRCLE), (lee, REVERSE), (canudas, CIRCLE), (canudas, LINE)]
+)
+def test_lee_and_canudas_hold_by_eigenvalues_and_simulation(law, params):
+    """Lee et al.'s saturated law and Canudas de Wit et al.'s linear law, hand-written: the
+    Jacobian at 0 is Hurwitz (the slowest mode the reports quote) and the error of a
+    simulation from E0 decays; Lee's stops at a standing reference (e_y frozen)."""
+    ev = eigenvalues(law, params)
+    assert ev.real.max() < -0.5
+    assert np.abs(final_error(law, params)).max() < 1e-6
+    if params in (CIRCLE, REVERSE):
+        assert abs(ev.real.max() + 0.915) < 1e-3
+    stop = eigenvalues(lee, STOP)
+    assert abs(stop.real.max()) < 1e-6 and abs(final_error(lee, STOP)[1]) > 0.05
+
+
+def test_lee_vdot_is_nonpositive_either_way_canudas_quadratic_v_is_not(reports):
+    """V' by hand (grad V . e') at random states: Lee's never positive, also for v_r < 0;
+    for Canudas' law with the quadratic V, positive at the report's own counterexample."""
+    rng = np.random.default_rng(SEED)
+    worst = -np.inf
+    for _ in range(400):
+        e = rng.uniform(-3, 3, 3)
+        params = (rng.choice([-1, 1]) * rng.uniform(0.2, 2), rng.uniform(-1, 1))
+        params += tuple(rng.uniform(0.2, 2, 3))
+        k_y = params[3]
+        root = np.sqrt(1 + e[0] ** 2 + e[1] ** 2)
+        f = error_rate(lee, params)(0, e)
+        worst = max(worst, (e[0] * f[0] + e[1] * f[1]) / root + np.sin(e[2]) / k_y * f[2])
+    assert worst <= 1e-12
+    p = reports["canudas1993.toml"]["canudas.Vdot.sign"].counterexample
+    e = np.array([p["e_x"], p["e_y"], p["e_phi"]])
+    params = (p["v_r"], 0.0, p["k_x"], p["k_y"], p["k_phi"])
+    f = error_rate(canudas, params)(0, e)
+    assert e[0] * f[0] + e[1] * f[1] + e[2] / p["k_y"] * f[2] > 0
 
 
 def fierro_rate(e, z, v_r, k_x, k_y, k_phi, K_1, K_2):
