@@ -7,6 +7,8 @@ finite-difference Jacobian at the reference, and scipy simulations of the closed
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -268,3 +270,73 @@ def test_claims_checked_in_two_processes_give_the_same_report(model, reports):
     sequential = list(reports["samson.toml"].values())
     assert [c.as_dict() for c in parallel] == [c.as_dict() for c in sequential]
     assert sorted(seen) == sorted(c.id for c in sequential)  # each claim counted once
+
+
+# ---------------------------------------------------------------- notes are evidence
+#: The hand-written law and W of each axle source, by file.
+HAND = {
+    "kanayama1990.toml": (
+        kanayama,
+        lambda e, k_y: (e[0] ** 2 + e[1] ** 2) / 2 + (1 - np.cos(e[2])) / k_y,
+    ),
+    "samson.toml": (samson, lambda e, k_y: (e[0] ** 2 + e[1] ** 2) / 2 + e[2] ** 2 / (2 * k_y)),
+    "lee2001.toml": (
+        lee,
+        lambda e, k_y: np.sqrt(1 + e[0] ** 2 + e[1] ** 2) - 1 + (1 - np.cos(e[2])) / k_y,
+    ),
+    "canudas1993.toml": (
+        canudas,
+        lambda e, k_y: (e[0] ** 2 + e[1] ** 2) / 2 + e[2] ** 2 / (2 * k_y),
+    ),
+}
+GAINS = ("v_r", "omega_r", "k_x", "k_y", "k_phi")
+
+
+def _statements(reports):
+    for name, (law, W) in HAND.items():
+        cf = read_claims_file(CLAIMS / name)
+        for entry in cf.claims:
+            c = reports[name][entry.id]
+            if entry.kind == "stability":
+                yield name, entry, c, law, W, cf
+
+
+def test_every_number_and_barbalat_statement_of_a_note_is_computed(reports):
+    """Sampled over the second sources' stability notes: each 'Re(lambda) = x' is the largest
+    real part of the hand-written loop's eigenvalues at the claim's values; each 'Barbalat
+    gives only v -> 0' lists exactly the variables whose being nonzero alone makes the
+    hand-written W' negative (random gains, v_r > 0); each 'unstable for v_r < 0' has its
+    example point unstable by hand."""
+    seen = {"mode": 0, "barbalat": 0, "reverse": 0}
+    rng = np.random.default_rng(SEED)
+    for _name, entry, c, law, W, cf in _statements(reports):
+        text = c.detail or c.note
+        mode = re.search(r"Re\(lambda\) = (-?[\d.e+-]+) 1/s", text)
+        if mode and isinstance(entry.get("values"), str):
+            vals = cf.values[entry.get("values")]
+            ev = eigenvalues(law, tuple(vals[g] for g in GAINS))
+            assert abs(ev.real.max() - float(mode.group(1))) < 5e-3 * (1 + abs(ev.real.max()))
+            seen["mode"] += 1
+        gives = re.search(r"Barbalat gives only ([^;(]*)", text)
+        if gives:
+            listed = set(re.findall(r"(e_\w+) -> 0", gives.group(1)))
+            for _ in range(30):
+                params = (rng.uniform(0.2, 2), rng.uniform(-1, 1), *rng.uniform(0.2, 2, 3))
+                for i, var in enumerate(("e_x", "e_y", "e_phi")):
+                    e = np.zeros(3)
+                    e[i] = rng.choice([-1, 1]) * rng.uniform(0.05, 1)
+                    h = 1e-6
+                    grad = [
+                        (W(e + h * u, params[3]) - W(e - h * u, params[3])) / (2 * h)
+                        for u in np.eye(3)
+                    ]
+                    rate = float(np.dot(grad, error_rate(law, params)(0, e)))
+                    assert (rate < -1e-8) == (var in listed), (entry.id, var, rate)
+            seen["barbalat"] += 1
+        if "reverse driving: " in text:
+            body = re.search(r"reverse driving: [^{]*\{([^}]*)\}", text).group(1)
+            point = {k.strip(): float(v) for k, v in (kv.split(":") for kv in body.split(","))}
+            ev = eigenvalues(law, tuple(point[g] for g in GAINS))
+            assert point["v_r"] < 0 and ev.real.max() > 0
+            seen["reverse"] += 1
+    assert seen["mode"] >= 6 and seen["barbalat"] >= 6 and seen["reverse"] >= 1, seen
