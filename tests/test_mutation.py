@@ -89,9 +89,10 @@ def test_mutants_of_a_few_claims(setup):
 def test_mutants_of_every_claim_are_caught():
     """Every sixth mutant per claim and operator of the whole file (flip, double, drop, swap,
     sin <-> cos, argument scaled, exponent, other kind, cross term; every transposed matrix
-    and entry swap), so at least one of each operator on every claim: 388 of the 1,409 that
-    ``wmr-sym verify --mutations`` judges (some five minutes on two processes; 402 mutants
-    before the new operators), keeping the suite in its CI budget."""
+    and entry swap, sin u spelled as a product, the reference reversed), so at least one of
+    each operator on every claim: 420 of the 1,469 that ``wmr-sym verify --mutations``
+    judges (388 of 1,409 before the last two operators: some five minutes on two
+    processes), keeping the suite in its CI budget."""
     from derive.verify import mutation_report
 
     result = mutation_report(SEED, workers=2, every=6, with_dependents=False)
@@ -169,3 +170,22 @@ def test_a_check_past_its_time_limit_is_named_and_not_judged(setup):
         assert not o.caught and "timed out after 0.001 s of CPU time" in o.stopped["eq3"]
     text = mutation_text({**result, "reads": [], "outcomes": outcomes})
     assert f"judged: 0/{len(outcomes)}" in text and "timed out after" in text
+
+
+def test_issue_30_traps_spelled_products_and_reversed_references(setup):
+    """The two operators of issue 30 on claims that own sin and v_r (eq13's error dynamics,
+    eq16's rate): sin u spelled 2 sin(u/2) cos(u/2) is an equivalent form, so the oracle
+    calls it right and the verdict stays; v_r -> -v_r is wrong and caught, in category
+    (fails or conditional); no check stops."""
+    checker, cf, base = setup
+    outcomes = run_mutants(
+        checker, cf, base, SEED, only=["eq13", "eq16.line1"], operators=("spelled", "reverse")
+    )
+    ops = {o.mutant.operator for o in outcomes}
+    assert ops == {"spelled", "reverse"}
+    for o in outcomes:
+        assert not o.stopped, (o.mutant.change, o.stopped)
+        if o.mutant.operator == "spelled":
+            assert o.wrong is False and o.status == base[o.mutant.claim_id].status
+        else:
+            assert o.wrong and o.caught and o.category_right, (o.mutant.change, o.status)
