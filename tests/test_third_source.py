@@ -151,6 +151,13 @@ def test_removable_singularities_with_a_dynamic_law_are_decided(report):
         c = report[cid]
         assert c.status == "holds", c.note
         assert "stopped" not in c.note and "Error" not in c.note
+    c = report["sinc.dynamic_circle"]
+    assert c.status == "holds", c.note
+    mode = float(re.search(r"Re\(lambda\) = (-?[\d.]+)", c.note).group(1))
+    kinematic = jacobian_eigenvalues(
+        axle_rate(samson_product), v_r=1.0, omega_r=0.3, k_x=8.0, k_y=10.0, k_phi=12.0
+    )
+    assert abs(mode - kinematic.real.max()) < 1e-3  # z decays faster than the e-loop
     rng = np.random.default_rng(33)
     f = axle_rate(samson)
     for _ in range(200):
