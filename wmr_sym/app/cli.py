@@ -18,10 +18,13 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import signal
 import sys
+import threading
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -209,6 +212,28 @@ def scenario_from_args(args: argparse.Namespace, scenario: str | None = None):
     return prepare(base, args.variant, args.point, overrides, origin="--set")
 
 
+def input_files(sc=None, args: argparse.Namespace | None = None) -> list[tuple[str, Any]]:
+    """The files a command reads, as (name, path) for :func:`checks.not_an_input`: the
+    scenario file and its CSV path (of ``sc``), the robot files of ``--robot`` and
+    ``--plant-robot``, a sweep's SPEC."""
+    files: list[tuple[str, Any]] = []
+    given = getattr(args, "scenario", None)
+    if isinstance(given, str) and given.endswith(".toml"):
+        files.append(("the scenario file", given))
+    if sc is not None:
+        files.append(("the scenario file", sc.source or None))
+        if sc.reference.get("kind") == "csv":
+            files.append(("the reference's CSV file", sc.reference_file()))
+    for flag in ("robot", "plant_robot"):
+        value = getattr(args, flag, None)
+        if value is not None and str(value).endswith(".toml"):
+            files.append((f"the --{flag.replace('_', '-')} file", value))
+    spec = getattr(args, "spec", None)
+    if isinstance(spec, str | Path):
+        files.append(("the sweep spec", spec))
+    return files
+
+
 def _fmt(values, digits: int = 4) -> str:
     return "[" + ", ".join(f"{v: .{digits}g}" for v in values) + "]"
 
@@ -255,9 +280,12 @@ def run_simulate(args: argparse.Namespace) -> int:
     outputs = [(flag, path) for flag, path in (("--json", args.json), ("--csv", args.csv)) if path]
     if sum(str(path) == checks.STDOUT for _, path in outputs) > 1:
         raise UsageError("--json - and --csv -: only one output can go to standard output")
-    for flag, path in outputs:  # before the run, not after it
-        checks.writable_file(path, flag)
+    for flag, path in outputs:  # before the run, not after it; --json my_scenario.toml:
+        checks.writable_file(path, flag)  # the user's file, not an output
+        checks.not_an_input(path, input_files(None, args), flag)
     sc = scenario_from_args(args)
+    for flag, path in outputs:  # the scenario's CSV path, known once it is read
+        checks.not_an_input(path, input_files(sc, args), flag)
     t0 = time.perf_counter()
     res = simulate(sc, backend=args.backend)
     elapsed = time.perf_counter() - t0
@@ -322,7 +350,9 @@ def run_animate(args: argparse.Namespace) -> int:
     if args.out.suffix.lower() not in FORMATS:
         raise UsageError(f"--out {args.out}: unknown extension; use .gif or .mp4")
     checks.writable_file(args.out, "--out")
+    checks.not_an_input(args.out, input_files(None, args))
     sc = scenario_from_args(args)
+    checks.not_an_input(args.out, input_files(sc, args))
     t0 = time.perf_counter()
     res = simulate(sc)
     path = animate(res, args.out, fps=args.fps, frames=args.frames)
@@ -517,6 +547,7 @@ def sweep_command(args: argparse.Namespace) -> int:
         raise SweepSpecError(f"--out {out}: unknown extension; use .parquet, .pq or .csv")
     checks.scheduler_address(args.scheduler)  # before the run: a malformed address,
     checks.writable_file(out, "--out")  # an unwritable output
+    checks.not_an_input(out, input_files(None, args))  # the spec or a robot file
     resume = bool(getattr(args, "resume", False))
     spec = args.spec
     if args.robot is not None or args.plant_robot is not None:
@@ -716,6 +747,7 @@ def run_robot_import(args: argparse.Namespace) -> int:
     from wmr_sym.app import tools
 
     out = checks.writable_file(args.out, "--out")  # before any work; None: standard output
+    checks.not_an_input(args.out, [("the URDF", args.urdf)])  # --out X.urdf: the user's URDF
     radius = _wheel_radius(args.wheel_radius)
     t0 = time.perf_counter()
     try:
@@ -773,7 +805,8 @@ def _verify_parser(sub) -> None:
         type=float,
         default=60.0,
         metavar="SECONDS",
-        help="time limit of one claim's check (default 60; 0: none); a claim that reaches it "
+        help="time limit of one claim's check (default 60; 0 or inf: none; at most "
+        f"{MAX_CLAIM_TIMEOUT:.0e} s otherwise); a claim that reaches it "
         "reads undecided; with --mutations, CPU seconds per check, past which the mutant is "
         "named and not judged",
     )
@@ -837,9 +870,7 @@ def run_verify(args: argparse.Namespace) -> int:
     jobs = verify.default_jobs() if args.jobs is None else args.jobs
     if jobs < 1:
         raise UsageError(f"--jobs {args.jobs}: must be at least 1")
-    timeout = args.claim_timeout
-    if not timeout >= 0:  # NaN too
-        raise UsageError(f"--claim-timeout {timeout}: must be a number of seconds >= 0")
+    timeout = claim_timeout(args.claim_timeout)
     if args.mutations:
 
         def progress(cid: str, outcomes: list, cpu: float) -> None:
@@ -877,6 +908,24 @@ def run_verify(args: argparse.Namespace) -> int:
         table = derive_module("report").table
         print(_fit_rule(table(rows, width=report_width())))
     return 1 if any(r["status"] in fail_on for r in rows) else 0
+
+
+#: the longest finite --claim-timeout (s, 11.6 days): the timers take no more than this
+#: safely on every platform (1e12 overflows time_t in setitimer); 0 or inf mean no limit
+MAX_CLAIM_TIMEOUT = 1e6
+
+
+def claim_timeout(value: float) -> float:
+    """``--claim-timeout``'s seconds: 0 for no limit (0 or inf given); UsageError for a
+    negative value, NaN, or a finite value above :data:`MAX_CLAIM_TIMEOUT`."""
+    if value == float("inf"):
+        return 0.0
+    if not 0 <= value <= MAX_CLAIM_TIMEOUT:  # NaN too
+        raise UsageError(
+            f"--claim-timeout {value:g}: must be a number of seconds >= 0 and at most "
+            f"{MAX_CLAIM_TIMEOUT:.0e} (0 or inf: no limit)"
+        )
+    return float(value)
 
 
 def _statuses(text: str, known: tuple[str, ...]) -> set[str]:
@@ -967,6 +1016,19 @@ def _warning_line(message, category, filename, lineno, line=None) -> str:
     return f"{PROG}: warning: {' '.join(str(message).split())}\n"
 
 
+def _interrupted(exc: BaseException) -> bool:
+    """Whether ``exc`` was caused by Ctrl-C: a KeyboardInterrupt in its chain of causes
+    (numpy reports one raised inside CasADi's ``DM.__array__`` as a SystemError from it)."""
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
+            return True
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return False
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``wmr-sym``; returns the exit code. Warnings (a corrupt cache entry
     rebuilt, no compiler, ...) print as one line each while it runs."""
@@ -978,7 +1040,41 @@ def main(argv: list[str] | None = None) -> int:
         warnings.formatwarning = shown
 
 
+@contextmanager
+def _sigint_seen() -> Iterator[list[bool]]:
+    """While the command runs, remember every SIGINT (and raise KeyboardInterrupt as
+    Python's own handler does): a Ctrl-C that a library swallowed (CasADi inside a call it
+    makes of it an error or nothing) still ends the command with exit 130. Python's handler
+    only is replaced, in the main thread."""
+    seen = [False]
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
+        yield seen
+        return
+
+    def on_sigint(signum, frame) -> None:
+        seen[0] = True
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_sigint)
+    try:
+        yield seen
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def _main(argv: list[str] | None) -> int:
+    with _sigint_seen() as seen:
+        code = _run(argv)
+    if seen[0] and code != 130:  # the command went on after a Ctrl-C a library swallowed
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+    return code
+
+
+def _run(argv: list[str] | None) -> int:
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -988,7 +1084,15 @@ def _main(argv: list[str] | None) -> int:
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # wmr-sym ... | head: the reader left; as Unix tools, quietly
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no flush error
+        return 141  # 128 + SIGPIPE, as a shell reports it
     except Exception as exc:
+        if _interrupted(exc):  # Ctrl-C inside a library call, which wrapped it (SystemError)
+            print(f"{PROG}: interrupted", file=sys.stderr)
+            return 130
         for cls, code in EXIT_CODES:
             if isinstance(exc, cls):
                 source = getattr(exc, "source", "")
