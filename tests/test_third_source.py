@@ -394,3 +394,26 @@ def test_monotone_transforms_of_squares_are_definite_whatever_the_spelling(repor
     assert c.status == "fails", c.note
     p = c.counterexample
     assert np.sqrt(1 + p["e_x"] ** 2 - p["e_y"] ** 2) - 1 + p["e_phi"] ** 2 < 0
+
+
+# ---------------------------------------------------------------- spellings
+def test_three_spellings_of_a_rate_and_of_a_function_read_alike(report):
+    """The rate and W spelled three ways are the same functions (equal at random points) and
+    read alike: the rates hold, the Ws are positive definite, the stability claim with the
+    second W has the first one's verdict."""
+    for cid in ("spelling.rate1", "spelling.rate2", "spelling.rate3"):
+        assert report[cid].status == "holds", report[cid].note
+    for cid in ("spelling.W2", "spelling.W3"):
+        assert report[cid].status == "holds", report[cid].note
+    assert report["spelling.stability"].status == report["reverse.kanayama"].status == "holds"
+    rng = np.random.default_rng(38)
+    for _ in range(200):
+        x, k_y = rng.uniform(-np.pi, np.pi), rng.uniform(0.2, 2)
+        rates = (
+            np.sin(x) ** 2,
+            (1 - np.cos(2 * x)) / 2,
+            4 * np.sin(x / 2) ** 2 * np.cos(x / 2) ** 2,
+        )
+        assert np.ptp(rates) < 1e-12
+        Ws = (1 - np.cos(x), 2 * np.sin(x / 2) ** 2, 1 - np.cos(x / 2) ** 2 + np.sin(x / 2) ** 2)
+        assert np.ptp(np.array(Ws) / k_y) < 1e-12
