@@ -110,8 +110,8 @@ def add_robot_arguments(p: argparse.ArgumentParser) -> None:
         "--robot",
         metavar="NAME|DIR|FILE",
         help="run on this robot, as the controller's model and the plant: a built-in "
-        "(wmr_sym.robots()), a folder written by wmr-sym derive --robot, or a robot file "
-        "(.toml, derived on first use and cached)",
+        "(wmr_sym.robots()), a folder written by wmr-sym derive --robot, a robot file "
+        "(.toml, derived on first use and cached) or a URDF (.urdf, imported, then derived)",
     )
     p.add_argument(
         "--plant-robot",
@@ -121,20 +121,15 @@ def add_robot_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def robot_spec(value: str, flag: str) -> str:
-    """A robot name or folder for ``flag``'s value: a robot file (.toml) is derived (once,
-    into the derive cache) through the tool layer; names and folders pass through."""
-    if not value.endswith(".toml"):
-        return value
-    from wmr_sym.app import tools
+    """A robot name or folder for ``flag``'s value: a robot file (.toml) or a URDF (.urdf)
+    is derived (once, into the derive cache) through the tool layer; names and folders pass
+    through. The same code as the Python API's ``robot=`` (:func:`wmr_sym.app.api.robot_spec`)."""
+    from wmr_sym.app import api
 
     try:
-        return tools.robot_folder(value)
-    except ImportError as exc:
-        raise UsageError(f"{flag} {value}: deriving a robot file needs SymPy ({exc})") from None
-    except Exception as exc:
-        if isinstance(exc, tools.robot_file_error()):
-            raise UsageError(f"{flag} {value}: {exc}") from None
-        raise
+        return api.robot_spec(value, flag)
+    except api.RobotSpecError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def robot_args(args: argparse.Namespace) -> dict[str, str | None]:
@@ -271,23 +266,57 @@ def _simulate_parser(sub) -> None:
         default="vm",
         help="vm: CasADi's virtual machine; compiled: generated C, compiled once and cached",
     )
+    add_plant_arguments(p)
     p.set_defaults(func=run_simulate)
 
 
-def run_simulate(args: argparse.Namespace) -> int:
-    from wmr_sym.run.sim import simulate
+def add_plant_arguments(p: argparse.ArgumentParser) -> None:
+    """--plant ideal|mujoco and --traction (issue 35; wmr_sym.app.api.run_scenario)."""
+    from wmr_sym.app.api import PLANTS
 
+    p.add_argument(
+        "--plant",
+        choices=PLANTS,
+        default="ideal",
+        help="ideal: the derived no-slip model (default); mujoco: MuJoCo's contact dynamics "
+        "of the robot's URDF (--robot FILE.urdf; pip install 'wmr-sym[mujoco]')",
+    )
+    p.add_argument(
+        "--traction",
+        action="store_true",
+        help="clip the torques to the wheels' friction limit mu N r (sim.mu, sim.caster_behind)",
+    )
+    p.add_argument(
+        "--gap-plot",
+        type=Path,
+        metavar="FILE.png",
+        help="with --plant mujoco: the MuJoCo run beside the ideal one (paths, errors, "
+        "torques, slip)",
+    )
+
+
+def run_simulate(args: argparse.Namespace) -> int:
     outputs = [(flag, path) for flag, path in (("--json", args.json), ("--csv", args.csv)) if path]
     if sum(str(path) == checks.STDOUT for _, path in outputs) > 1:
         raise UsageError("--json - and --csv -: only one output can go to standard output")
     for flag, path in outputs:  # before the run, not after it; --json my_scenario.toml:
         checks.writable_file(path, flag)  # the user's file, not an output
         checks.not_an_input(path, input_files(None, args), flag)
+    if getattr(args, "gap_plot", None):
+        if getattr(args, "plant", "ideal") != "mujoco":
+            raise UsageError("--gap-plot: needs --plant mujoco (the ideal run is drawn beside it)")
+        checks.writable_file(args.gap_plot, "--gap-plot")
+        checks.not_an_input(args.gap_plot, input_files(None, args), "--gap-plot")
+    from wmr_sym.app.api import run_scenario
+
     sc = scenario_from_args(args)
     for flag, path in outputs:  # the scenario's CSV path, known once it is read
         checks.not_an_input(path, input_files(sc, args), flag)
     t0 = time.perf_counter()
-    res = simulate(sc, backend=args.backend)
+    robot = getattr(args, "robot", None)
+    urdf = robot if robot is not None and robot.lower().endswith(".urdf") else None
+    plant, traction = getattr(args, "plant", "ideal"), getattr(args, "traction", False)
+    res = run_scenario(sc, args.backend, plant=plant, traction=traction, urdf=urdf)
     elapsed = time.perf_counter() - t0
     summary = res.summary(CONVERGED_TOL)
     s = res.settings
@@ -304,13 +333,40 @@ def run_simulate(args: argparse.Namespace) -> int:
     ]
     if "nmpc" in s:  # variant nmpc: its solver's figures
         lines.append(_nmpc_line(s["nmpc"]))
+    lines += _plant_lines(summary)
     lines += [f"  {w}" for w in summary.get("warnings", [])]
     print("\n".join(lines), file=info)
+    warning = (summary.get("traction") or {}).get("warning")
+    said = any("would slip" in w for w in summary.get("warnings", []))
+    if warning and not said:  # the model's no-slip assumption fails: one line
+        print(f"{PROG}: warning: {warning}", file=sys.stderr)
     if args.json:
         _write(args.json, json.dumps(summary, indent=2) + "\n", "--json")
     if args.csv:
         _write(args.csv, res.to_csv(), "--csv")
+    if getattr(args, "gap_plot", None):
+        from wmr_sym.run.mujoco_plant import plot_gap
+
+        plot_gap(res, args.gap_plot)
     return 0
+
+
+def _plant_lines(summary: dict) -> list[str]:
+    """The traction ratio of every run and, on the MuJoCo plant, its slip and its gap to
+    the ideal model (issue 35)."""
+    out = []
+    tr = summary.get("traction")
+    if tr:
+        out.append(
+            f"  traction max |tau|/(r mu N)       = {tr['max_ratio']:.3g} ({tr['wheel']} wheel; "
+            f"mu {tr['mu']:g}, N = {_fmt(tr['normal_load'], 3)} N)"
+        )
+    mj = summary.get("settings", {}).get("mujoco")
+    if mj:
+        from wmr_sym.run.mujoco_plant import report_lines
+
+        out += report_lines(mj)
+    return out
 
 
 def _nmpc_line(n: dict) -> str:

@@ -198,11 +198,21 @@ class SimResult:
             "outcome": {
                 k: (None if isinstance(v, float) and v != v else v) for k, v in cls.items()
             },
+            "traction": self.traction(),
             "settings": self.settings,
         }
         if warnings:
             out["warnings"] = warnings
         return out
+
+    def traction(self) -> dict[str, Any] | None:
+        """The largest ratio of wheel force |tau| / r to mu N over the run and the loads
+        it used (:func:`wmr_sym.run.traction.traction_summary`; None without ``mu``)."""
+        if "mu" not in self.settings:
+            return None
+        from wmr_sym.run.traction import traction_summary
+
+        return traction_summary(self.settings, self.peak_torque())
 
     _SERIES = (
         ("state", STATE_NAMES),
@@ -299,8 +309,17 @@ def summary_repr(res: SimResult) -> str:
     return (
         f"SimResult({s.get('scenario', '?')}: {s.get('variant', '?')} law at "
         f"{s.get('point', '?')}, {span}; final e [x~, y~, phi~] = {_vec(res.final_error())}, "
-        f"peak |tau| = {_vec(res.peak_torque())} N m, converged(1e-3) = {res.converged()})"
+        f"peak |tau| = {_vec(res.peak_torque())} N m, converged(1e-3) = {res.converged()}"
+        f"{_traction_note(res)})"
     )
+
+
+def _traction_note(res: SimResult) -> str:
+    """``; wheels slip: traction 272 x mu N`` when a wheel's force exceeds mu N."""
+    tr = res.traction()
+    if not tr or not tr["max_ratio"] > 1:
+        return ""
+    return f"; wheels slip: traction {tr['max_ratio']:.3g} x mu N"
 
 
 def to_dataframe(res: SimResult):

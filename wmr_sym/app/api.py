@@ -1,0 +1,304 @@
+"""The Python API of the command line: ``simulate``, ``sweep`` and ``study`` with a keyword
+for every option of ``wmr-sym simulate``, ``sweep`` and ``study`` (``tests/test_api_parity.py``
+walks the parser).
+
+A robot is named as on the command line (``--robot``): a built-in (``wmr_sym.robots()``), a
+folder written by ``wmr-sym derive --robot``, a robot file (``.toml``, derived on first use
+and cached) or a URDF (``.urdf``, imported by ``derive/urdf.py`` with its defaults, then
+derived and cached). :func:`robot_spec` turns the name into what
+:meth:`~wmr_sym.loop.scenario.Scenario.with_robots` takes, for the CLI and the API alike:
+one code path. Files need the derive package (SymPy), reached through
+:mod:`wmr_sym.app.tools` only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from wmr_sym.loop.errors import ScenarioError
+from wmr_sym.loop.scenario import Scenario
+from wmr_sym.run.results import SimResult
+from wmr_sym.run.sim import DEFAULT_ACCURACY, prepare
+from wmr_sym.run.sim import simulate as _simulate_ideal
+
+#: the plants ``simulate(plant=...)`` / ``--plant`` can integrate
+PLANTS = ("ideal", "mujoco")
+ROBOT_FILES = (".toml", ".urdf")
+
+__all__ = [
+    "PLANTS",
+    "closed_loop_function",
+    "robot_spec",
+    "run_scenario",
+    "simulate",
+    "study",
+    "sweep",
+    "with_robots",
+]
+
+
+class RobotSpecError(ScenarioError):
+    """A robot file or URDF that cannot be read or derived (one line naming it)."""
+
+
+def robot_spec(value: str | Path | None, flag: str = "robot =") -> str | None:
+    """A robot name or folder for ``value``: a robot file (``.toml``) or a URDF (``.urdf``)
+    is derived (once, into the derive cache) through the tool layer; built-in names and
+    folders pass through (checked by ``Scenario.with_robots``). ``flag`` names the argument
+    in the one-line error (``--robot`` on the command line)."""
+    if value is None:
+        return None
+    text = str(value)
+    if not text.lower().endswith(ROBOT_FILES):
+        return text
+    from wmr_sym.app import tools
+
+    try:
+        if text.lower().endswith(".urdf"):
+            text = tools.urdf_robot_file(text)[0]
+        return tools.robot_folder(text)
+    except ImportError as exc:
+        raise RobotSpecError(f"{flag} {value}: deriving a robot file needs SymPy ({exc})") from None
+    except Exception as exc:
+        if isinstance(exc, (tools.robot_file_error(), tools.urdf_error())):
+            raise RobotSpecError(f"{flag} {value}: {exc}") from None
+        raise
+
+
+def with_robots(
+    sc: Scenario, robot: str | Path | None = None, plant_robot: str | Path | None = None
+) -> Scenario:
+    """``sc`` on ``robot`` (the controller's model and the plant) and/or ``plant_robot``
+    (the plant only), each a name, folder, robot file or URDF (:func:`robot_spec`)."""
+    if robot is None and plant_robot is None:
+        return sc
+    return sc.with_robots(robot_spec(robot, "robot ="), robot_spec(plant_robot, "plant_robot ="))
+
+
+def simulate(
+    scenario: str | Path | Scenario = "paper",
+    variant: str | None = None,
+    point: str | None = None,
+    backend: str = "vm",
+    *,
+    robot: str | Path | None = None,
+    plant_robot: str | Path | None = None,
+    plant: str = "ideal",
+    traction: bool = False,
+    validate: bool = True,
+    accuracy: float = DEFAULT_ACCURACY,
+    **overrides: Any,
+) -> SimResult:
+    """Integrate the closed loop of a scenario; returns a :class:`SimResult` (what
+    ``wmr-sym simulate`` runs).
+
+    ``scenario`` is a built-in name (``'paper'``, ``'line'``, ``'figure8'``, ``'csv_path'``),
+    a TOML path or a :class:`~wmr_sym.loop.scenario.Scenario`; ``variant``, ``point`` and
+    ``backend`` are those of :func:`wmr_sym.run.sim.simulate`, and any other keyword
+    overrides a scenario field by name (``k_x=4``, ``tau_max=1``, ``**{'plant.m_c': 2.6}``;
+    a robot's own parameters by bare name, e.g. ``m_p1=0.7``), after the robot is set.
+
+    ``robot``: run on this robot (``--robot``): a built-in name (``'fareh_loaded'``), a
+    derived folder, a robot file (``.toml``) or a URDF (``.urdf``); its parameters replace
+    the scenario's ``[params]``. ``plant_robot``: simulate this robot instead while the
+    controller keeps its own (``--plant-robot``).
+
+    ``plant``: ``'ideal'`` (the default: the derived no-slip model (10)) or ``'mujoco'``
+    (MuJoCo's contact dynamics of the robot's URDF, ``robot=PATH.urdf``; needs
+    ``pip install "wmr-sym[mujoco]"``; :mod:`wmr_sym.run.mujoco_plant`).
+
+    ``traction=True`` (``--traction``) clips the torques to the friction limit
+    mu N r of the driven wheels (:mod:`wmr_sym.run.traction`), so the no-slip assumption
+    of the model holds.
+
+    Every run's ``summary()['traction']`` holds the largest ratio of commanded wheel force
+    to mu N, and above 1 a one-line ``warning`` (also in the result's repr; ``wmr-sym
+    simulate`` prints it on stderr); :func:`wmr_sym.run.sim.simulate` documents the rest.
+    """
+    sc = scenario
+    if robot is not None or plant_robot is not None:
+        sc = with_robots(prepare(scenario, validate=validate), robot, plant_robot)
+    sc = prepare(sc, variant, point, overrides, validate)
+    urdf = robot if robot is not None and str(robot).lower().endswith(".urdf") else None
+    return run_scenario(
+        sc, backend, plant=plant, traction=traction, urdf=urdf, plant_robot=plant_robot,
+        validate=validate, accuracy=accuracy,
+    )  # fmt: skip
+
+
+def run_scenario(
+    sc: Scenario,
+    backend: str = "vm",
+    *,
+    plant: str = "ideal",
+    traction: bool = False,
+    urdf: str | Path | None = None,
+    plant_robot: Any = None,
+    validate: bool = True,
+    accuracy: float = DEFAULT_ACCURACY,
+) -> SimResult:
+    """Run a prepared scenario (robots and overrides applied) on ``plant``, with the
+    traction clip when ``traction``: what :func:`simulate` and ``wmr-sym simulate`` share.
+    ``urdf``: the URDF the robot was imported from (its caster's position becomes
+    ``sim.caster_behind`` when the scenario leaves it 0; the MuJoCo plant is built from it).
+    A run whose wheel force exceeds mu N says so in ``summary()['traction']['warning']``
+    and in its repr (the CLI prints it as a warning line)."""
+    if plant not in PLANTS:
+        raise ScenarioError(
+            f"plant = {plant!r}: unknown plant; expected one of {', '.join(PLANTS)}"
+        )
+    if not isinstance(traction, bool):
+        raise ScenarioError(f"traction = {traction!r}: must be True or False")
+    if urdf is not None and float(sc.sim["caster_behind"]) == 0:
+        behind = _urdf_caster_behind(urdf, sc)
+        if behind > 0:
+            sc = sc.with_overrides({"sim.caster_behind": behind})
+    if traction:
+        from wmr_sym.run.traction import traction_overrides
+
+        sc = sc.with_overrides(traction_overrides(sc), "traction")
+    if plant == "mujoco":
+        from wmr_sym.run.mujoco_plant import simulate_mujoco
+
+        model = _urdf_model(urdf, plant_robot)
+        ideal = _simulate_ideal(sc, backend=backend, validate=validate, accuracy=accuracy)
+        res = simulate_mujoco(sc, ideal, *model)
+    else:
+        res = _simulate_ideal(sc, backend=backend, validate=validate, accuracy=accuracy)
+    return res
+
+
+def _urdf_caster_behind(urdf: str | Path, sc: Scenario) -> float:
+    """How far the rearmost caster link of the URDF's import lies behind C_c (0: none),
+    read off the imported robot file's payloads (data: ``tomllib``), which name the links
+    in the importer's order (derive may combine them into one body afterwards)."""
+    import tomllib
+
+    from wmr_sym.app import tools
+
+    path, report = tools.urdf_robot_file(str(urdf))
+    with open(path, "rb") as fh:
+        payloads = tomllib.load(fh).get("payload", [])
+    if len(payloads) != len(report.payloads):
+        return 0.0
+    xs = [
+        float(row.get("ahead", 0.0))
+        for link, row in zip(report.payloads, payloads, strict=True)
+        if link in report.casters
+    ]
+    return max(0.0, -min(xs)) if xs else 0.0
+
+
+def _urdf_model(urdf: str | Path | None, plant_robot: Any):
+    """The URDF and its import report the MuJoCo plant is built from."""
+    if plant_robot is not None:
+        raise ScenarioError(
+            f"plant_robot = {plant_robot!r}: with plant='mujoco' the plant is the URDF of "
+            "robot=; give no plant_robot"
+        )
+    if urdf is None:
+        raise ScenarioError(
+            "plant = 'mujoco': needs a robot imported from a URDF (robot=PATH.urdf, "
+            "--robot PATH.urdf); MJCF is built from that file"
+        )
+    from wmr_sym.app import tools
+
+    _, report = tools.urdf_robot_file(str(urdf))
+    return Path(urdf).expanduser(), report
+
+
+def sweep(
+    spec: str | Path | Any,
+    out: str | Path | None = None,
+    scheduler: str | None = None,
+    *,
+    progress: bool = True,
+    resume: bool = False,
+    yes: bool = False,
+    robot: str | Path | None = None,
+    plant_robot: str | Path | None = None,
+):
+    """Run a sweep spec (``wmr-sym sweep``); :func:`wmr_sym.run.sweep.run_sweep` without
+    ``out`` returns the table, with it writes the file and returns its path. ``robot`` /
+    ``plant_robot`` replace the spec's robots (names, folders, robot files or URDFs)."""
+    from dataclasses import replace
+
+    from wmr_sym.run.sweep import SweepSpec, load_spec, run_sweep
+
+    if robot is not None or plant_robot is not None:
+        spec = spec if isinstance(spec, SweepSpec) else load_spec(spec)
+        changes: Mapping[str, Any] = {
+            k: robot_spec(v, f"{k} =")
+            for k, v in (("robot", robot), ("plant_robot", plant_robot))
+            if v is not None
+        }
+        spec = replace(spec, **changes)
+    return run_sweep(spec, out, scheduler, progress=progress, resume=resume, yes=yes)
+
+
+def study(
+    name: str,
+    out: str | Path,
+    small: bool = False,
+    scheduler: str | None = None,
+    *,
+    progress: bool = False,
+    quiet: bool = True,
+    yes: bool = False,
+    robot: str | Path | None = None,
+    plant_robot: str | Path | None = None,
+):
+    """Run a built-in study into folder ``out`` (``wmr-sym study``;
+    :func:`wmr_sym.studies.study.run_study`)."""
+    from wmr_sym.studies.study import run_study
+
+    return run_study(
+        name,
+        out,
+        small,
+        scheduler,
+        progress=progress,
+        yes=yes,
+        quiet=quiet,
+        robot=robot_spec(robot, "robot ="),
+        plant_robot=robot_spec(plant_robot, "plant_robot ="),
+    )
+
+
+def closed_loop_function(
+    scenario: str | Path | Scenario = "paper",
+    variant: str | None = None,
+    point: str | None = None,
+    *,
+    robot: str | Path | None = None,
+    plant_robot: str | Path | None = None,
+    traction: bool = False,
+    **overrides: Any,
+):
+    """The scenario's closed loop for CasADi's own integrators, in one call:
+    ``(f, x0, p)`` with ``f(t, x, p) -> xdot`` a ``casadi.Function`` (SX, no freeze at the
+    divergence bound), ``x0`` the initial state X = [x, y, phi, v, omega, x_r, y_r, phi_r]
+    and ``p`` the packed parameter vector (the controller's and the plant's parameters,
+    gains, limits and the reference's numbers: ``ClosedLoop.pack``). The same law, limits and
+    plant (10) as :func:`simulate`; arguments as there. ::
+
+        f, x0, p = wmr_sym.closed_loop_function("paper", tau_max=20)
+        t, x, P = ca.SX.sym("t"), ca.SX.sym("x", 8), ca.SX.sym("p", p.size)
+        F = ca.integrator("F", "cvodes", {"t": t, "x": x, "p": P, "ode": f(t, x, P)}, 0, 20.0)
+        xf = F(x0=x0, p=p)["xf"]
+    """
+    from wmr_sym.loop.closed_loop import scenario_loop
+
+    sc = scenario
+    if robot is not None or plant_robot is not None:
+        sc = with_robots(prepare(scenario), robot, plant_robot)
+    sc = prepare(sc, variant, point, overrides)
+    if traction:
+        from wmr_sym.run.traction import traction_overrides
+
+        sc = sc.with_overrides(traction_overrides(sc), "traction")
+    loop, ref = scenario_loop(sc)
+    x0, p = loop.pack(sc, ref)
+    return loop.flow, x0, p
