@@ -37,6 +37,7 @@ from derive.trigpoly import (
     trig_free_form,
     zero_by_trig_polynomials,
 )
+from derive.vocabulary import is_state
 
 STATUSES = ("holds", "corrected", "conditional", "fails", "undecided")
 NUMERIC_POINTS = 24
@@ -643,11 +644,13 @@ def nonnegative_opinion(expr: sp.Expr, seed: int, tag: str) -> SignOpinion:
     pts = sample_points([expr], seed, tag, n)
     vals = evaluate(sp.Matrix([expr]), pts, n)[0]
     bad = ~(vals >= -REL_TOL * (1 + np.abs(vals)))
-    cex = _point(pts, int(np.argmax(bad))) if bad.any() else None
+    real_bad = bad & np.isfinite(vals)  # a point where expr is real: a counterexample to read
+    cex = _point(pts, int(np.argmax(real_bad if real_bad.any() else bad))) if bad.any() else None
     symbolic = None
     if cex is not None:  # confirm the counterexample exactly (the point is rational)
         val = _at_point(expr, cex)
-        symbolic = False if (val.is_number and val < -1e-20) else None
+        real = val.is_number and val.is_extended_real
+        symbolic = False if (real and val < -1e-20) else None
     if not bad.any():
         half_angle = sp.expand(expr.replace(sp.cos, lambda u: 1 - 2 * sp.sin(u / 2) ** 2))
         for form in (expr, factor_once(expr), half_angle, factor_once(half_angle)):
@@ -693,6 +696,18 @@ def check_sign(
             "holds",
             note=f"sign proven by {op.how}; no counterexample at seeded points",
         )
+    if op.holds is None and op.numeric:  # before undecided: states farther from 0
+        far = _far_counterexample(expr, seed, claim_id)
+        if far is not None:
+            return Claim(
+                claim_id,
+                statement,
+                text,
+                "fails",
+                note=f"sign violated at {at_text(far)} (no counterexample with states within "
+                f"1.5 of 0; found with states up to {FAR_STATES:g})",
+                counterexample=far,
+            )
     if op.holds is None:  # no counterexample, no proof: never rescued by a condition
         return Claim(
             claim_id,
@@ -767,6 +782,31 @@ def check_sign(
     )
 
 
+#: How far from 0 the states of the second counterexample search reach (angles stay in
+#: (-pi, pi]), and its points.
+FAR_STATES = 6.0
+FAR_POINTS = 512
+
+
+def _far_counterexample(expr: sp.Expr, seed: int, tag: str) -> dict[str, float] | None:
+    """A point where expr < 0, confirmed exactly, with the non-angle states drawn in
+    [-FAR_STATES, FAR_STATES] (a cubic term such as v_r e_y (sin e_phi - e_phi) beats the
+    squares only far from 0), or None. Only a claim the first search leaves undecided."""
+    pts = sample_points([expr], seed, tag + ":far", FAR_POINTS)
+    rng = _rng(seed, tag + ":far-states")
+    for t in pts:
+        if is_state(t) and "phi" not in t.name and "theta" not in t.name:
+            pts[t] = np.round(rng.uniform(-FAR_STATES, FAR_STATES, FAR_POINTS), 4)
+    vals = evaluate(sp.Matrix([expr]), pts, FAR_POINTS)[0]
+    bad = np.isfinite(vals) & (vals < -REL_TOL * (1 + np.abs(vals)))
+    for i in np.argsort(vals)[: min(8, int(bad.sum()))]:
+        cex = _point(pts, int(i))
+        val = _at_point(expr, cex)
+        if val.is_number and val.is_extended_real and val < -1e-20:
+            return cex
+    return None
+
+
 #: Agreement a derived condition needs with the sampled truth, and points per side.
 CONDITION_AGREEMENT = 0.99
 CONDITION_POINTS = 200
@@ -804,6 +844,53 @@ def _derived_condition(claim_id, statement, text, expr, op, seed) -> Claim | Non
         note=f"principal minors of the quadratic form in the state terms: {cond}; {checked}; "
         f"without it, violated at {at_text(op.counterexample)}",
         counterexample=op.counterexample,
+        results={"conditions": conds},
+    )
+
+
+def relation_text(relations: Sequence[sp.Basic]) -> str:
+    """Relations as text, each with its own operator (a >= b, a > b, a < b)."""
+    ops = {
+        sp.GreaterThan: ">=",
+        sp.StrictGreaterThan: ">",
+        sp.StrictLessThan: "<",
+        sp.LessThan: "<=",
+    }
+    return " and ".join(f"{fmt(c.lhs)} {ops[type(c)]} {fmt(c.rhs)}" for c in relations)
+
+
+def _strict(c: sp.Basic) -> sp.Basic:
+    """``a >= b`` as the strict ``a > b``, written with positive terms where it can be
+    (-k_x > -1 as k_x < 1)."""
+    lhs, rhs = c.lhs, c.rhs
+    if lhs.could_extract_minus_sign() and (rhs == 0 or rhs.could_extract_minus_sign()):
+        return sp.StrictLessThan(-lhs, -rhs, evaluate=False)
+    return sp.StrictGreaterThan(lhs, rhs, evaluate=False)
+
+
+def _definite_condition(claim_id, statement, text, W, sign, seed) -> Claim | None:
+    """A function refuted as positive definite that is a quadratic form in state terms (x,
+    sin x, sin(x/2) of 1 - cos x): the condition on the gains under which its matrix is
+    positive definite (Sylvester, the same minors as a sign claim's, strict), checked
+    numerically on both sides like a sign claim's. None if that does not apply."""
+    conds = quadratic_condition(W)
+    if not conds:
+        return None
+    agreement = checked_condition(W, conds, sample_points, seed, claim_id, CONDITION_POINTS)
+    if not agreement.ok(CONDITION_AGREEMENT):
+        return None
+    strict = [_strict(c) for c in conds]
+    cond = relation_text(strict)
+    return Claim(
+        claim_id,
+        statement,
+        text,
+        "conditional",
+        condition=cond,
+        note=f"positive definite where its quadratic form in the state terms is (Sylvester): "
+        f"{cond}; {agreement.text()}; without it, W < 0 at {at_text(sign.counterexample)}",
+        counterexample=sign.counterexample,
+        results={"conditions": strict},
     )
 
 
@@ -912,6 +999,7 @@ def _vanishing_point(
                         if (
                             any(point[t.name] != 0 for t in variables)
                             and exact.is_number
+                            and exact.is_extended_real
                             and exact <= 1e-20
                         ):
                             return point
@@ -950,6 +1038,36 @@ def even_order_bound(W: sp.Expr, variables: Sequence[sp.Symbol]) -> str | None:
     return ", ".join(witnesses)
 
 
+def _rationalized(W: sp.Expr, variables: Sequence[sp.Symbol]) -> sp.Expr:
+    """Each sqrt(A) of a state written sqrt(A0) + (A - A0)/(sqrt(A) + sqrt(A0)), A0 = A at
+    x = 0 (when provably positive): sqrt(1 + q) - 1 becomes q/(sqrt(1 + q) + 1), whose sign
+    SymPy reads from that of q."""
+    origin = {v: 0 for v in variables}
+    subs = {}
+    for node in W.atoms(sp.Pow):
+        if node.exp != sp.Rational(1, 2) or not node.base.has(*variables):
+            continue
+        A0 = simplify_once(node.base.subs(origin))
+        if A0.is_positive:
+            subs[node] = sp.sqrt(A0) + (node.base - A0) / (node + sp.sqrt(A0))
+    return W.xreplace(subs) if subs else W
+
+
+def _spellings(W: sp.Expr, variables: Sequence[sp.Symbol]) -> list[sp.Expr]:
+    """Other spellings of W whose sign SymPy's assumptions may read where W's they do not:
+    monotone transforms of squares rationalized (:func:`_rationalized`), and the terms in
+    the same state variables taken over one denominator (1 - 1/(1 + q) as q/(1 + q))."""
+    out = []
+    for form in (W, _rationalized(W, variables)):
+        groups: dict[frozenset, sp.Expr] = {}
+        for term in sp.Add.make_args(form):
+            key = frozenset(term.free_symbols & set(variables))
+            groups[key] = groups.get(key, 0) + term
+        together = sp.Add(*(sp.factor(sp.together(g)) for g in groups.values()))
+        out += [f for f in (form, together) if f != W and f not in out]
+    return out
+
+
 def check_positive_function(
     claim_id: str,
     statement: str,
@@ -968,7 +1086,15 @@ def check_positive_function(
     if at0 != 0:
         return Claim(claim_id, statement, text, "fails", note=f"W(0) = {fmt(at0)}, not 0")
     sign = nonnegative_opinion(W, seed, claim_id)
+    for form in _spellings(W, variables) if sign.holds is None else ():
+        other = nonnegative_opinion(form, seed, claim_id)
+        if other.holds is True:  # the same function, a spelling SymPy's assumptions read
+            sign = other
+            break
     if sign.holds is False:
+        derived = _definite_condition(claim_id, statement, text, W, sign, seed)
+        if derived is not None:
+            return derived
         return Claim(
             claim_id,
             statement,

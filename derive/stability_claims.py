@@ -27,9 +27,18 @@ import sympy as sp
 
 from derive import precise
 from derive import symbols as s
+from derive.assumptions import back as back_point
+from derive.assumptions import in_user_symbols, slack_inverse
 from derive.centre import CentreVerdict, centre_manifold
 from derive.claimfile import ClaimEntry
-from derive.compare import CONDITION_AGREEMENT, CONDITION_POINTS, Claim, fmt, short_note
+from derive.compare import (
+    CONDITION_AGREEMENT,
+    CONDITION_POINTS,
+    Claim,
+    fmt,
+    full_angles,
+    short_note,
+)
 from derive.definite import Agreement, two_sided
 from derive.numeric import lambdified
 from derive.objects import Loop
@@ -50,12 +59,12 @@ from derive.stability import (
     removable,
     substituted,
 )
-from derive.trigpoly import factor_once, simplify_once
+from derive.trigpoly import factor_once, provably_zero, simplify_once
 from derive.vocabulary import VOCABULARY, is_state
 
 
-def _conds(exprs) -> str:
-    return " and ".join(_positive_text(c) for c in exprs)
+def _conds(exprs, back=None) -> str:
+    return " and ".join(_positive_text(in_user_symbols(c, back or {})) for c in exprs)
 
 
 def _positive_text(c: sp.Expr) -> str:
@@ -92,7 +101,7 @@ def _values(entry: ClaimEntry, values: Mapping[str, float], free: set, done: Map
                     at[sym] = float(value)  # (k_1 = k_y*v_r/omega_r at omega_r = 0: none)
                     notes.append(f"{sym} = {fmt(mapping[sym])} = {float(value):g} by {c.id}")
     missing = sorted(t.name for t in free - set(at))
-    return (at if not missing else None), notes, missing
+    return at, notes, missing
 
 
 def _asymptotic_conditions(lin, verdict) -> list[sp.Expr]:
@@ -142,6 +151,7 @@ def stability_claim(
     condition may set to 0 (those of d, k_phi the printed forms do not contain); ``assumed``:
     the parametrization of the claim's stated assumptions (:mod:`derive.assumptions`)."""
     f, state, W, coupled = _field(loop)
+    back = slack_inverse(assumed) if assumed and not values else {}
     if assumed and not values:
         f = f.subs(assumed).applyfunc(sp.expand)
         W = None if W is None else W.subs(assumed)
@@ -152,11 +162,30 @@ def stability_claim(
     if values:
         free = set(f.free_symbols) - set(state)
         at, notes, missing = _values(entry, values, free, done)
-        if at is not None:
+        if not missing:
             name = entry.get("values") if isinstance(entry.get("values"), str) else "values"
             return _at_values(entry, f, state, W, at, notes, lyap, seed, name)
-        lyap.insert(0, f"no verdict at [values]: no value for {', '.join(missing)}")
-    return _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed)
+        return _partial_values(entry, loop, f, state, W, coupled, zeroable, at, missing, lyap, seed)
+    return _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed, back, assumed)
+
+
+def _partial_values(entry, loop, f, state, W, coupled, zeroable, at, missing, lyap, seed):
+    """Values first: a claim whose values leave symbols without a number (a gain no map
+    gives) is decided with the values it names substituted (exactly, as rationals), for
+    every value of the others: a condition that the named values already violate (d = 0 at
+    d = 0.02) is a ``fails``, whatever else is unknown."""
+    exact = {k: sp.Rational(str(v)) for k, v in at.items()}
+    fk = substituted(f, exact).applyfunc(sp.expand)
+    Wk = None if W is None else substituted(W, exact)
+    zeroable = tuple(t for t in zeroable if t not in exact)
+    head = f"at [values] with {', '.join(missing)} free (no value for it)"
+    claim = _general(entry, loop, fk, state, Wk, coupled, zeroable, lyap, seed)
+    claim.note = f"{head}: {claim.note}"
+    if claim.detail:
+        claim.detail = f"{head}: {claim.detail}"
+    if claim.counterexample is not None or claim.status == "fails":
+        claim.counterexample = {**_named(at), **(claim.counterexample or {})}
+    return claim
 
 
 # ---------------------------------------------------------------- at named values
@@ -270,10 +299,10 @@ def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Clai
         return _claim(entry, f, state, "fails", "", parts + lyap, cex=_named(at), data=data)
     if W is not None:
         eq0 = equilibrium(fv, state, seed=seed, tag=entry.id + ".values")
-        res = lasalle(fv, state, eq0, substituted(W, at), seed=seed, tag=entry.id + ".values")
+        res = _lasalle_at_values(f, fv, state, eq0, W, at, seed, entry.id + ".values")
         if res["status"] == "asymptotic":
             parts.append(
-                f"{where} eigenvalues reach the imaginary axis; LaSalle with W' = "
+                f"{where} eigenvalues reach the imaginary axis; {res.get('via', '')}LaSalle with W' = "
                 f"{_brief(res['Wdot'])} leaves only e = 0: asymptotically, not exponentially, stable"
             )
             return _claim(entry, f, state, "holds", "", parts + lyap, data=data)
@@ -289,6 +318,43 @@ def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Clai
         return _claim(entry, f, state, "fails", "", parts + lyap, cex=_named(at), data=data)
     parts.append(f"{where} eigenvalues on the imaginary axis; {tried}; {cm.reason}")
     return _claim(entry, f, state, "undecided", "", parts + lyap, data=data)
+
+
+def _lasalle_at_values(f, fv, state, eq0, W, at, seed: int, tag: str) -> dict:
+    """LaSalle at numbers (:func:`derive.stability.lasalle`); an (e, z) loop whose z' does not
+    depend on e (at the values as exact rationals) and decays exponentially is a cascade:
+    locally as stable as its e-loop at z = 0 (Vidyasagar 1980), where LaSalle runs with W at
+    z = 0 (three variables, not five). A SymPy failure in the step is a reason, never an
+    exception."""
+    rows = list(state)
+    Wv = substituted(W, at)
+    exact = {k: sp.Rational(str(v)) for k, v in at.items()}
+    if len(rows) == 5 and _free_of(f[3:, :], exact, s.e):
+        Jz = _jacobian_at(fv[3:, :].subs(dict.fromkeys(s.e, 0)), sp.Matrix(rows[3:]), [0, 0])
+        if float(precise.slowest(precise.eigenvalues(Jz)).real) < -1e-9:
+            kin = fv[:3, :].subs({s.z_v: 0, s.z_omega: 0})
+            Wk = Wv.subs({s.z_v: 0, s.z_omega: 0})
+            try:
+                eqk = equilibrium(kin, s.e, seed=seed, tag=tag + ".kinematic")
+                res = lasalle(kin, s.e, eqk, Wk, seed=seed, tag=tag + ".kinematic")
+            except (NotImplementedError, ValueError) as exc:
+                res = {"status": "undecided", "reason": f"{type(exc).__name__}: {exc}"}
+            if res["status"] == "asymptotic":
+                res["via"] = "z' = g(z) decays exponentially (a cascade); at z = 0 "
+                return res
+    try:
+        return lasalle(fv, state, eq0, Wv, seed=seed, tag=tag)
+    except (NotImplementedError, ValueError) as exc:
+        return {"status": "undecided", "reason": f"{type(exc).__name__}: {str(exc)[:80]}"}
+
+
+def _free_of(rows: sp.Matrix, at: Mapping, xs) -> bool:
+    """Do the rows at ``at`` (exact) not depend on the variables ``xs``?"""
+    for g in rows:
+        g = sp.expand(substituted(g, at))
+        if any(not provably_zero(sp.diff(g, x)) for x in xs if g.has(x)):
+            return False
+    return True
 
 
 def _centre(f: sp.Matrix, state: sp.Matrix, x: Sequence[float]) -> CentreVerdict:
@@ -316,11 +382,13 @@ def _branches(f: sp.Matrix, state: sp.Matrix, zeroable, seed: int, tag: str):
     return admissible, other, r
 
 
-def _branch(f, state, W, z, coupled, loop, seed, tag):
+def _branch(f, state, W, z, coupled, loop, seed, tag, back=None):
     """The loop at a zero set z (e* = 0 there): (status, conditions, text, unstable point).
 
     status: 'stable' (exponential or asymptotic for all admissible values), 'conditional'
-    (exponential where ``conditions`` > 0), 'unstable', 'undecided'."""
+    (exponential where ``conditions`` > 0), 'unstable', 'undecided'. ``back``: the slacks
+    of stated assumptions in the claim's own symbols (:func:`derive.assumptions.slack_inverse`):
+    conditions are stated in those symbols, and one that their signs imply is met."""
     fz = substituted(f, z)
     Wz = None if W is None else substituted(W, z)
     _, lin, ver = analyse(fz, state, W=Wz, seed=seed, tag=tag)
@@ -352,9 +420,14 @@ def _branch(f, state, W, z, coupled, loop, seed, tag):
         return "unstable", [], text, u["point"]
     if ver.status == "conditional":
         conds = _asymptotic_conditions(lin, ver)
+        if back:  # met by the signs of the user's symbols (k_y > 0 beside k_y < 1): no condition
+            conds = [c for c in conds if not provably_positive(in_user_symbols(c, back))]
+            if not conds:
+                text.append(f"{pre}exponentially stable" + _boundary_brief(ver))
+                return "stable", [], text, None
         if any(is_state(t) for c in conds for t in c.free_symbols):  # issue 8: never stated
             text.append(
-                f"{pre}Hurwitz iff {_brief(_conds(conds), 160)}, which depends on the state"
+                f"{pre}Hurwitz iff {_brief(_conds(conds, back), 160)}, which depends on the state"
             )
             return "undecided", [], text, None
         forced = [c for c in conds if _nonnegative(-c)]
@@ -373,7 +446,7 @@ def _branch(f, state, W, z, coupled, loop, seed, tag):
         text += where
         agreement = hurwitz_checked(fz, state, conds, seed, tag)
         text.append(
-            f"{pre}exponentially stable iff {_brief(_conds(conds), 160)}"
+            f"{pre}exponentially stable iff {_brief(_conds(conds, back), 160)}"
             + _boundary_brief(ver)
             + f", {agreement.text()}"
         )
@@ -535,11 +608,18 @@ def _examples(text: list[str]) -> list[str]:
     return [x for x in text if x.startswith("e.g. ")]
 
 
-def _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed) -> Claim:
+def _general(
+    entry, loop, f, state, W, coupled, zeroable, lyap, seed, back=None, forward=None
+) -> Claim:
     """The condition under which e = 0 is an equilibrium and (locally) stable."""
     admissible, other, r = _branches(f, state, zeroable, seed, entry.id)
     parts: list[str] = []
-    if r:
+    if r and all(e.is_number for e in r):  # at values: f(0) is a nonzero number
+        parts.append(
+            "e = 0 is no equilibrium: f(0) has "
+            + ", ".join(f"{fmt(e)} = {float(e):.3g} != 0" for e in r)
+        )
+    elif r:
         parts.append(
             "e = 0 is an equilibrium only if "
             + " and ".join(f"{fmt(factor_once(e))} = 0" for e in r)
@@ -548,7 +628,7 @@ def _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed) -> Claim:
     tail: list[str] = []  # reported after the other zero sets
     for z in admissible:
         tag = entry.id + ("" if not z else "." + "".join(k.name for k in z) + "0")
-        res = _branch(f, state, W, z, coupled, loop, seed, tag)
+        res = _branch(f, state, W, z, coupled, loop, seed, tag, back)
         results.append((z, res))
         at = " and ".join(f"{k} = {v}" for k, v in z.items())
         parts.append((f"at {at}: " if at else "") + ", ".join(_head(res[2])))
@@ -564,31 +644,37 @@ def _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed) -> Claim:
     for z in other:
         k = next(iter(z))
         rest = [t for t in sorted(set().union(*[e.free_symbols for e in r]), key=str) if t != k]
-        res = _branch(f, state, W, z, coupled, loop, seed, entry.id + f".{k}0")
+        res = _branch(f, state, W, z, coupled, loop, seed, entry.id + f".{k}0", back)
         gt = ", ".join(f"{t} {'> 0' if domain(t)[0] >= 0 else '!= 0'}" for t in rest)
         parts.append(f"at {k} = 0 ({gt}): " + ", ".join(_head(res[2])))
         tail += [f"at {k} = 0, {x}" for x in _examples(res[2])]
     parts += tail
     if not r:
         status, conds, _, cex = results[0][1]
-        return _verdict(entry, f, state, status, {}, conds, cex, parts + lyap, seed)
+        return _verdict(entry, f, state, status, {}, conds, cex, parts + lyap, seed, back, forward)
     if not admissible:
         parts.append("no admissible condition makes e = 0 an equilibrium")
         return _claim(entry, f, state, "fails", "", parts + lyap)
     z, (status, conds, _, cex) = results[0]
-    return _verdict(entry, f, state, status, z, conds, cex, parts + lyap, seed)
+    return _verdict(entry, f, state, status, z, conds, cex, parts + lyap, seed, back, forward)
 
 
-def _verdict(entry, f, state, status, zero, conds, cex, parts, seed) -> Claim:
+def _verdict(
+    entry, f, state, status, zero, conds, cex, parts, seed, back=None, forward=None
+) -> Claim:
     """The claim's verdict from its branch; a condition is stated only if it agrees with the
     loop's truth on both sides (:func:`hurwitz_checked`), else the claim is undecided."""
     if status == "unstable":
         return _claim(entry, f, state, "fails", "", parts, cex=cex)
     if status == "undecided":
         return _claim(entry, f, state, "undecided", "", parts)
-    cond = [*(f"{k} = 0" for k in zero), *(f"{fmt(c)} > 0" for c in conds)]
+    cond = [
+        *(f"{k} = 0" for k in zero),
+        *(f"{fmt(in_user_symbols(c, back or {}))} > 0" for c in conds),
+    ]
+    reverse = _reverse_driving(f, state, zero, conds, seed, entry.id, forward)
     if not cond:
-        return _claim(entry, f, state, "holds", "", [f"local{_assumed()}", *parts])
+        return _claim(entry, f, state, "holds", "", [f"local{_assumed()}", *_with(parts, reverse)])
     text = " and ".join(cond)
     rels = [*(sp.Eq(k, 0, evaluate=False) for k in zero), *conds]
     agreement = hurwitz_checked(f, state, rels, seed, entry.id + ".condition")
@@ -597,7 +683,68 @@ def _verdict(entry, f, state, status, zero, conds, cex, parts, seed) -> Claim:
         return _claim(entry, f, state, "undecided", "", [head, *parts])
     condition = f"{text} (local{_assumed()})"
     head = f"condition {text} {agreement.text()}"
-    return _claim(entry, f, state, "conditional", condition, [head, *parts], cex=cex)
+    return _claim(
+        entry, f, state, "conditional", condition, [head, *_with(parts, reverse)], cex=cex
+    )
+
+
+def _with(parts: list[str], reverse: list[str]) -> list[str]:
+    """The reverse-driving sentences after the verdict's own (before examples, other
+    equilibria and what W' says)."""
+    tail = ("other equilibria", "W'", "Vz'", "e.g. ")
+    i = next((k for k, p in enumerate(parts) if p.startswith(tail) or ", e.g. " in p), len(parts))
+    return [*parts[:i], *reverse, *parts[i:]]
+
+
+#: Seeded points of the reverse-driving check (v_r < 0) of a claim decided on v_r > 0.
+REVERSE_POINTS = 48
+
+
+def _reverse_driving(f, state, zero, conds, seed: int, tag: str, forward=None) -> list[str]:
+    """The verdict is stated on v_r > 0 (:data:`derive.stability.DEFAULT_DOMAINS`); where
+    the loop is unstable at v_r < 0 (reverse driving) under the same conditions, a sentence
+    that says so with the largest eigenvalue found (numpy eigenvalues of J(0) at seeded
+    points, v_r in [-2, -0.2]); nothing where it is stable there or v_r does not enter."""
+    fz = substituted(f, zero)
+    if s.v_r not in fz.free_symbols:
+        return []
+    origin = dict.fromkeys(state, 0)
+    params = sorted(set().union(*[e.free_symbols for e in fz]) - set(state), key=str)
+    f0 = lambdified(params, list(at_point(fz, origin)))
+    J0 = lambdified(params, jacobian_at(fz, state, origin))
+    pts = admissible_points(
+        [*fz, *conds],
+        seed,
+        tag + ".reverse",
+        REVERSE_POINTS,
+        domains={s.v_r: (-2.0, -0.2)},
+        conditions=[sp.Gt(c, 0) for c in conds],
+        exclude=list(state),
+    )
+    n = len(next(iter(pts.values()))) if pts else 0
+    worst, unstable = None, 0
+    for i in range(n):
+        p = [float(pts[t][i]) for t in params]
+        with np.errstate(all="ignore"):
+            r0 = np.abs(np.asarray(f0(*p), dtype=float)).max()
+            J = np.asarray(J0(*p), dtype=float)
+        if not (np.isfinite(r0) and np.all(np.isfinite(J))) or r0 > 1e-12:
+            continue
+        ev = np.linalg.eigvals(J)
+        if ev.real.max() > 1e-6 * (1 + np.abs(ev).max()):
+            unstable += 1
+            if worst is None or ev.real.max() > worst[0].real.max():
+                worst = (ev, {t.name: float(pts[t][i]) for t in params})
+    if worst is None:
+        return []
+    k = int(np.argmax(worst[0].real))
+    lam = worst[0][k]
+    lam_text = f"{lam.real:.3g}" + (f" ± {abs(lam.imag):.3g}i" if abs(lam.imag) > 1e-9 else "")
+    point = back_point(worst[1], forward or {})  # in the user's symbols
+    return [
+        f"unstable for v_r < 0 ({unstable}/{n} points)",
+        f"e.g. reverse driving: lambda = {lam_text} at {_point_text(point)}",
+    ]
 
 
 def _claim(entry, f, state, status, condition, parts, cex=None, data=None) -> Claim:
@@ -652,7 +799,7 @@ def _no_equilibrium_claim(entry, f, state, off, values, done, seed) -> Claim:
     free = set(f.free_symbols) - set(state)
     at, _notes, missing = _values(entry, values, free, done)
     where = "at the values of [values]"
-    if at is None:
+    if missing:
         pts = admissible_points(list(f), seed, entry.id + ".e_star", 1, exclude=list(state))
         at = {t: float(v[0]) for t, v in pts.items()}
         where = f"at {_point_text({k.name: v for k, v in at.items()})}"
@@ -713,14 +860,52 @@ def _lyapunov_parts(loop: Loop, coupled: bool) -> list[str]:
         if cross != 0:
             out.append(f"W' along the coupled loop has the cross terms {fmt(cross)}")
         return out
-    Wdot0 = factor_once(loop.Wdot.subs(s.d, 0))
-    vars_ = sorted((Wdot0.free_symbols & e_and_z), key=str)
+    Wdot = factor_once(full_angles(loop.Wdot))  # 2 sin(x/2) cos(x/2) - sin x cancels
+    Wdot0 = factor_once(full_angles(loop.Wdot.subs(s.d, 0)))
+    vars_, nonpositive = _forced(Wdot0, e_and_z)
     at_d0 = f" (at d = 0: {fmt(Wdot0)})" if loop.Wdot.has(s.d) else ""
-    out.append(
-        f"W' = {fmt(factor_once(loop.Wdot))}{at_d0}: Barbalat gives only "
-        + ", ".join(f"{v} -> 0" for v in vars_)
-    )
+    if not nonpositive:
+        out.append(f"W' = {fmt(Wdot)}{at_d0}: not shown <= 0, so no Barbalat step")
+    elif vars_:
+        gives = ", ".join(f"{v} -> 0" for v in vars_)
+        out.append(f"W' = {fmt(Wdot)}{at_d0}: Barbalat gives only {gives}")
+    else:
+        out.append(f"W' = {fmt(Wdot)}{at_d0}: Barbalat forces no single variable to 0")
     return out
+
+
+def _forced(Wdot: sp.Expr, state: set) -> tuple[list[sp.Symbol], bool]:
+    """The state variables that W' = 0 forces to 0 near 0: W' (simplified; the numerator over
+    a positive denominator) a sum of terms each <= 0 (v_r > 0), and a term in one variable
+    alone (-k_x*e_x**2, sin(e_phi)**2); a term in several (-(e_x - e_y)**2, e_x**2 sin(e_phi)**2)
+    forces none of them on its own."""
+    pos = {t: sp.Symbol(t.name, positive=True) for t in Wdot.free_symbols if t == s.v_r}
+    num, den = sp.fraction(sp.together(Wdot))
+    if not den.xreplace(pos).is_positive:  # a denominator of no known sign: W' as it is
+        num = Wdot
+    terms = sp.Add.make_args(sp.expand(num))
+    nonpositive = True
+    if not all((-sp.factor(u.xreplace(pos))).is_nonnegative for u in terms):
+        terms = (Wdot,)
+        w = Wdot.xreplace(pos)
+        nonpositive = any(bool(g.is_nonnegative) for g in (-w, -sp.factor(w), -full_angles(w)))
+        if not nonpositive:  # SymPy's assumptions cannot say: the numbers at seeded states
+            nonpositive = _numerically_nonpositive(Wdot)
+    out = set()
+    for u in terms:
+        vs = u.free_symbols & state
+        if len(vs) == 1:
+            out |= vs
+    return sorted(out, key=str), nonpositive
+
+
+def _numerically_nonpositive(Wdot: sp.Expr) -> bool:
+    """W' <= 0 at 256 seeded admissible points (v_r > 0), for the note's Barbalat wording."""
+    pts = admissible_points([Wdot], 0, "barbalat", 256)
+    vals = np.asarray(
+        lambdified(sorted(pts, key=str), Wdot)(*[pts[t] for t in sorted(pts, key=str)])
+    )
+    return bool(np.all(np.asarray(vals, float) <= 1e-12))
 
 
 def _assumed() -> str:

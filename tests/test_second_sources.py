@@ -7,6 +7,8 @@ finite-difference Jacobian at the reference, and scipy simulations of the closed
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -47,6 +49,22 @@ EXPECTED = {
         "samson.circle": ("holds", "", "exponentially stable"),
         "samson.reverse": ("holds", "", "exponentially stable"),
         "samson.stop": ("fails", "", "not asymptotic"),
+    },
+    "lee2001.toml": {
+        "lee.V": ("holds", "", "W(0) = 0"),
+        "lee.Vdot": ("holds", "", "symbolic residual 0"),
+        "lee.Vdot.sign": ("holds", "", "sign proven"),
+        "lee.stability": ("holds", "", "exponentially stable"),
+        "lee.circle": ("holds", "", "Re(lambda) = -0.915 1/s"),
+        "lee.reverse": ("holds", "", "exponentially stable"),
+        "lee.stop": ("fails", "", "not asymptotic"),
+    },
+    "canudas1993.toml": {
+        "canudas.Vdot": ("holds", "", "symbolic residual 0"),
+        "canudas.Vdot.sign": ("fails", "", "sign violated at"),
+        "canudas.stability": ("holds", "", "exponentially stable"),
+        "canudas.circle": ("holds", "", "Re(lambda) = -0.915 1/s"),
+        "canudas.line": ("holds", "", "exponentially stable"),
     },
 }
 
@@ -148,6 +166,58 @@ def test_kanayamas_vdot_needs_v_r_nonnegative_samsons_does_not():
     assert worst[kanayama] > 1e-3 and worst[samson] <= 1e-12
 
 
+def lee(e, v_r, omega_r, k_x, k_y, k_phi):
+    root = np.sqrt(1 + e[0] ** 2 + e[1] ** 2)
+    return (
+        v_r * np.cos(e[2]) + k_x * e[0] / root,
+        omega_r + k_y * v_r * e[1] / root + k_phi * np.sin(e[2]),
+    )
+
+
+def canudas(e, v_r, omega_r, k_x, k_y, k_phi):
+    return v_r * np.cos(e[2]) + k_x * e[0], omega_r + k_y * v_r * e[1] + k_phi * e[2]
+
+
+LINE = (1.0, 0.0, 8.0, 10.0, 12.0)
+
+
+@pytest.mark.parametrize(
+    "law, params", [(lee, CIRCLE), (lee, REVERSE), (canudas, CIRCLE), (canudas, LINE)]
+)
+def test_lee_and_canudas_hold_by_eigenvalues_and_simulation(law, params):
+    """Lee et al.'s saturated law and Canudas de Wit et al.'s linear law, hand-written: the
+    Jacobian at 0 is Hurwitz (the slowest mode the reports quote) and the error of a
+    simulation from E0 decays; Lee's stops at a standing reference (e_y frozen)."""
+    ev = eigenvalues(law, params)
+    assert ev.real.max() < -0.5
+    assert np.abs(final_error(law, params)).max() < 1e-6
+    if params in (CIRCLE, REVERSE):
+        assert abs(ev.real.max() + 0.915) < 1e-3
+    stop = eigenvalues(lee, STOP)
+    assert abs(stop.real.max()) < 1e-6 and abs(final_error(lee, STOP)[1]) > 0.05
+
+
+def test_lee_vdot_is_nonpositive_either_way_canudas_quadratic_v_is_not(reports):
+    """V' by hand (grad V . e') at random states: Lee's never positive, also for v_r < 0;
+    for Canudas' law with the quadratic V, positive at the report's own counterexample."""
+    rng = np.random.default_rng(SEED)
+    worst = -np.inf
+    for _ in range(400):
+        e = rng.uniform(-3, 3, 3)
+        params = (rng.choice([-1, 1]) * rng.uniform(0.2, 2), rng.uniform(-1, 1))
+        params += tuple(rng.uniform(0.2, 2, 3))
+        k_y = params[3]
+        root = np.sqrt(1 + e[0] ** 2 + e[1] ** 2)
+        f = error_rate(lee, params)(0, e)
+        worst = max(worst, (e[0] * f[0] + e[1] * f[1]) / root + np.sin(e[2]) / k_y * f[2])
+    assert worst <= 1e-12
+    p = reports["canudas1993.toml"]["canudas.Vdot.sign"].counterexample
+    e = np.array([p["e_x"], p["e_y"], p["e_phi"]])
+    params = (p["v_r"], 0.0, p["k_x"], p["k_y"], p["k_phi"])
+    f = error_rate(canudas, params)(0, e)
+    assert e[0] * f[0] + e[1] * f[1] + e[2] / p["k_y"] * f[2] > 0
+
+
 def fierro_rate(e, z, v_r, k_x, k_y, k_phi, K_1, K_2):
     """d/dt (W + 1/2 z^T Mbar z) along Fierro & Lewis' loop at the axle, worked out by hand
     (W' under V = V_d + z, plus -z^T K z by the skew-symmetry of Mbar' - 2 Cbar)."""
@@ -200,3 +270,73 @@ def test_claims_checked_in_two_processes_give_the_same_report(model, reports):
     sequential = list(reports["samson.toml"].values())
     assert [c.as_dict() for c in parallel] == [c.as_dict() for c in sequential]
     assert sorted(seen) == sorted(c.id for c in sequential)  # each claim counted once
+
+
+# ---------------------------------------------------------------- notes are evidence
+#: The hand-written law and W of each axle source, by file.
+HAND = {
+    "kanayama1990.toml": (
+        kanayama,
+        lambda e, k_y: (e[0] ** 2 + e[1] ** 2) / 2 + (1 - np.cos(e[2])) / k_y,
+    ),
+    "samson.toml": (samson, lambda e, k_y: (e[0] ** 2 + e[1] ** 2) / 2 + e[2] ** 2 / (2 * k_y)),
+    "lee2001.toml": (
+        lee,
+        lambda e, k_y: np.sqrt(1 + e[0] ** 2 + e[1] ** 2) - 1 + (1 - np.cos(e[2])) / k_y,
+    ),
+    "canudas1993.toml": (
+        canudas,
+        lambda e, k_y: (e[0] ** 2 + e[1] ** 2) / 2 + e[2] ** 2 / (2 * k_y),
+    ),
+}
+GAINS = ("v_r", "omega_r", "k_x", "k_y", "k_phi")
+
+
+def _statements(reports):
+    for name, (law, W) in HAND.items():
+        cf = read_claims_file(CLAIMS / name)
+        for entry in cf.claims:
+            c = reports[name][entry.id]
+            if entry.kind == "stability":
+                yield name, entry, c, law, W, cf
+
+
+def test_every_number_and_barbalat_statement_of_a_note_is_computed(reports):
+    """Sampled over the second sources' stability notes: each 'Re(lambda) = x' is the largest
+    real part of the hand-written loop's eigenvalues at the claim's values; each 'Barbalat
+    gives only v -> 0' lists exactly the variables whose being nonzero alone makes the
+    hand-written W' negative (random gains, v_r > 0); each 'unstable for v_r < 0' has its
+    example point unstable by hand."""
+    seen = {"mode": 0, "barbalat": 0, "reverse": 0}
+    rng = np.random.default_rng(SEED)
+    for _name, entry, c, law, W, cf in _statements(reports):
+        text = c.detail or c.note
+        mode = re.search(r"Re\(lambda\) = (-?[\d.e+-]+) 1/s", text)
+        if mode and isinstance(entry.get("values"), str):
+            vals = cf.values[entry.get("values")]
+            ev = eigenvalues(law, tuple(vals[g] for g in GAINS))
+            assert abs(ev.real.max() - float(mode.group(1))) < 5e-3 * (1 + abs(ev.real.max()))
+            seen["mode"] += 1
+        gives = re.search(r"Barbalat gives only ([^;(]*)", text)
+        if gives:
+            listed = set(re.findall(r"(e_\w+) -> 0", gives.group(1)))
+            for _ in range(30):
+                params = (rng.uniform(0.2, 2), rng.uniform(-1, 1), *rng.uniform(0.2, 2, 3))
+                for i, var in enumerate(("e_x", "e_y", "e_phi")):
+                    e = np.zeros(3)
+                    e[i] = rng.choice([-1, 1]) * rng.uniform(0.05, 1)
+                    h = 1e-6
+                    grad = [
+                        (W(e + h * u, params[3]) - W(e - h * u, params[3])) / (2 * h)
+                        for u in np.eye(3)
+                    ]
+                    rate = float(np.dot(grad, error_rate(law, params)(0, e)))
+                    assert (rate < -1e-8) == (var in listed), (entry.id, var, rate)
+            seen["barbalat"] += 1
+        if "reverse driving: " in text:
+            body = re.search(r"reverse driving: [^{]*\{([^}]*)\}", text).group(1)
+            point = {k.strip(): float(v) for k, v in (kv.split(":") for kv in body.split(","))}
+            ev = eigenvalues(law, tuple(point[g] for g in GAINS))
+            assert point["v_r"] < 0 and ev.real.max() > 0
+            seen["reverse"] += 1
+    assert seen["mode"] >= 6 and seen["barbalat"] >= 6 and seen["reverse"] >= 1, seen
