@@ -13,8 +13,8 @@ called on SX symbols:
   ``composite_control_at`` for ``composite``) on the *controller's robot*
   with the controller's parameters, tracking the point a = 0 (``com``, C_c) or a = d
   (``axle``, C_0; d is the controller robot's parameter of that name) ahead of C_c; the
-  torque is saturated per wheel with ``fmin``/``fmax``, and the plant's motors have the
-  torque-speed envelope of ``sim.wheel_speed_max`` (:func:`plant_dynamics`).
+  torque applied is the command clipped to what the plant's motors can give: +-tau_max,
+  and under ``sim.wheel_speed_max`` their torque-speed line (:func:`plant_dynamics`).
 
 Every scenario number enters through the parameter vector ``P`` (layout :func:`p_layout`,
 block sizes read from each robot's manifest), so one built loop (and
@@ -93,8 +93,10 @@ def p_layout(n_ref: int, robot: str = PAPER_ROBOT, plant: str = "") -> tuple[tup
     )
 
 
-#: the motors' torque-speed envelope acts above this fraction of sim.wheel_speed_max
+#: the motors' torque-speed line (:func:`motor_envelope`): full torque up to this fraction
+#: of sim.wheel_speed_max, no torque at NO_LOAD (the no-load speed), full braking at the limit
 ENVELOPE_START = 0.9
+NO_LOAD = 0.95
 
 
 def inverse_limit(limit: Any) -> float:
@@ -103,48 +105,55 @@ def inverse_limit(limit: Any) -> float:
     return 1.0 / limit if limit > 0 else 0.0
 
 
-def _wheel_terms(plant: str) -> ca.Function:
-    """(q, V, tau, p) -> (Vdot (10), W = T V (``wheel_speeds``), T = dW/dV, G = dVdot/dtau)
-    of the plant robot (Vdot is affine in tau, W linear in V)."""
-    q, V, tau = ca.SX.sym("q", 3), ca.SX.sym("V", 2), ca.SX.sym("tau", 2)
+def motor_envelope(W: Any, tau_max: Any, wheel_speed_inv: Any) -> tuple[Any, Any]:
+    """(lowest, highest) torque each wheel's motor can apply at wheel speeds ``W``
+    (rad/s; SX, DM or numbers): its torque-speed line clipped at the current limit tau_max.
+
+    A DC motor at full voltage gives tau_stall (1 - omega / omega_0) (omega_0: its no-load
+    speed), at full reverse voltage -tau_stall (1 + omega / omega_0), and its driver
+    limits the current to |tau| <= tau_max. Here omega_0 = NO_LOAD x wheel_speed_max and
+    tau_stall = 19 tau_max, so per wheel: |tau| <= tau_max everywhere, the full tau_max
+    up to ENVELOPE_START x wheel_speed_max, 0 at the no-load speed and -tau_max (full
+    braking: the back-EMF beats the supply) at wheel_speed_max:
+    highest = tau_max clip((NO_LOAD - W / W_max) / (1 - NO_LOAD), -1, 1), lowest the same
+    line for -W. Without a wheel speed limit (``wheel_speed_inv`` = 0) the box
+    [-tau_max, tau_max]. Continuous (Lipschitz) in W, as the integrators need."""
+    span = 1 - NO_LOAD
+    hi = tau_max * ca.fmin(1, ca.fmax(-1, (NO_LOAD - W * wheel_speed_inv) / span))
+    lo = -tau_max * ca.fmin(1, ca.fmax(-1, (NO_LOAD + W * wheel_speed_inv) / span))
+    return lo, hi
+
+
+def _wheel_speeds(plant: str) -> ca.Function:
+    """(V, p) -> W = [omega_R, omega_L] of the plant robot (``wheel_speeds``)."""
+    V = ca.SX.sym("V", 2)
     p = ca.SX.sym("p", _input_size("forward_dynamics", "p", plant))
-    Vdot = generated("forward_dynamics", plant)(q=q, V=V, tau=tau, p=p)["Vdot"]
     W = generated("wheel_speeds", plant)(V=V, p=p)["W"]
-    return ca.Function(
-        "wheel_terms", [q, V, tau, p], [Vdot, W, ca.jacobian(W, V), ca.jacobian(Vdot, tau)]
-    )
+    return ca.Function("wheel_speeds", [V, p], [W])
 
 
 def plant_dynamics(
-    plant: str, q: ca.SX, V: ca.SX, tau: ca.SX, p: ca.SX, wheel_speed_inv: ca.SX
+    plant: str, q: ca.SX, V: ca.SX, tau: ca.SX, p: ca.SX, wheel_speed_inv: ca.SX, tau_max: ca.SX
 ) -> tuple[ca.SX, ca.SX]:
-    """(Vdot, tau applied) of the plant robot under the torque ``tau`` (already saturated
-    to +-tau_max) and the wheel speed limit 1 / ``wheel_speed_inv`` (0: none).
+    """(Vdot (10), tau applied) of the plant robot under the commanded torque ``tau``,
+    the torque limit ``tau_max`` (inf: none) and the wheel speed limit
+    1 / ``wheel_speed_inv`` (0: none).
 
-    The limit is the motors' torque-speed envelope. With W = [omega_R, omega_L] = T V
-    (``wheel_speeds``) and the forward dynamics (10) Vdot = F(q, V) + G(q) tau, the wheel
-    accelerations tau would give are u = T Vdot. Each wheel's acceleration in its direction
-    of motion (sign(W_j) u_j > 0) is scaled by
-    g_j = clip((1 - |W_j| / W_max) / (1 - ENVELOPE_START), 0, 1): 1 up to 0.9 W_max, 0 at and
-    above W_max; braking (sign(W_j) u_j <= 0) is left as it is. The applied torque is the
-    one giving the scaled accelerations, tau + (T G)^-1 du, so Vdot = F + G tau + T^-1 du.
-    Hence |W_j| <= W_max from any start within it, whatever the law commands: a wheel at
-    its limit does not accelerate further, also when the other wheel's torque would drive
-    it on through the coupling in Mbar (the braking that takes is not bounded by tau_max).
-    The scaling is continuous in the state (Lipschitz), as the integrators need.
-    """
-    Vdot_free, _, T, A, _, du = _envelope(plant, q, V, tau, p, wheel_speed_inv)
-    return Vdot_free + ca.solve(T, du), tau + ca.solve(A, du)
-
-
-def _envelope(plant: str, q: ca.SX, V: ca.SX, tau: ca.SX, p: ca.SX, wheel_speed_inv: ca.SX):
-    """The terms of :func:`plant_dynamics`: (Vdot free, W, T, A = T G, u = T Vdot free, du)."""
-    Vdot_free, W, T, G = _wheel_terms(plant)(q, V, tau, p)
-    A = ca.mtimes(T, G)  # wheel accelerations per unit torque
-    u = ca.mtimes(T, Vdot_free)
-    g = ca.fmin(1, ca.fmax(0, (1 - ca.fabs(W) * wheel_speed_inv) / (1 - ENVELOPE_START)))
-    du = -(1 - g) * ca.sign(W) * ca.fmax(0, ca.sign(W) * u)
-    return Vdot_free, W, T, A, u, du
+    The applied torque is the command clipped to what the motors can give at the wheel
+    speeds W = T V (``wheel_speeds``): :func:`motor_envelope`, their torque-speed line
+    clipped at tau_max. So |tau_applied| <= tau_max at every instant, braking included.
+    At |W_j| = W_max the motor brakes with -tau_max sign(W_j), which keeps the wheel
+    within the limit while that braking outweighs what the other wheel and the motion
+    add to its acceleration (T (F + G tau)): with T G = [[520, -83], [-83, 520]] on the
+    paper robot, while |T F|_j < 437 tau_max (rad/s^2, tau_max in N m)."""
+    saturated = ca.fmin(ca.fmax(tau, -tau_max), tau_max)
+    if isinstance(wheel_speed_inv, (int, float)) and wheel_speed_inv == 0:
+        applied = saturated  # no speed-dependent term
+    else:  # (if_else drops the line's inf * 0 where tau_max is inf and there is no limit)
+        lo, hi = motor_envelope(_wheel_speeds(plant)(V, p), tau_max, wheel_speed_inv)
+        applied = ca.if_else(wheel_speed_inv > 0, ca.fmin(ca.fmax(saturated, lo), hi), saturated)
+    Vdot = generated("forward_dynamics", plant)(q=q, V=V, tau=applied, p=p)["Vdot"]
+    return Vdot, applied
 
 
 #: the kinks of the applied torque under a wheel speed limit (:func:`envelope_kinks`)
@@ -156,17 +165,16 @@ def envelope_kinks(
 ) -> ca.SX:
     """``N_KINKS`` functions of the state whose zeros are the kinks of the torque
     :func:`plant_dynamics` applies under a wheel speed limit, per wheel j: where the
-    envelope starts (|W_j| / W_max = ENVELOPE_START) and ends (= 1), where the wheel turns
-    from driving to braking (sign(W_j) u_j = 0) and where its command saturates
-    (|tau_cmd_j| = tau_max). Between them the applied torque is smooth; at one it may peak
-    (a wheel entering the envelope while the other one brakes: the braking then stops
-    adding to its torque, a spike of ~25 us above tau_max from Section V's start under
-    20 N m and 50 rad/s). All 1 (no zero) without a wheel speed limit."""
-    tau_sat = ca.fmin(ca.fmax(tau_cmd, -tau_max), tau_max)
-    _, W, _, _, u, _ = _envelope(plant, q, V, tau_sat, p, wheel_speed_inv)
+    torque-speed line starts to cut (|W_j| / W_max = ENVELOPE_START), where the command
+    crosses the line from above and below (tau_cmd_j = highest_j, = lowest_j) and where
+    it saturates (|tau_cmd_j| = tau_max). Between them the applied torque is smooth; its
+    peak may lie at a crossing (the command rising while the line falls). All 1 (no
+    zero) without a wheel speed limit."""
+    W = _wheel_speeds(plant)(V, p)
+    lo, hi = motor_envelope(W, tau_max, wheel_speed_inv)
     ratio = ca.fabs(W) * wheel_speed_inv
     kinks = ca.vertcat(
-        ratio - ENVELOPE_START, ratio - 1, ca.sign(W) * u, ca.fabs(tau_cmd) - tau_max
+        ratio - ENVELOPE_START, tau_cmd - hi, tau_cmd - lo, ca.fabs(tau_cmd) - tau_max
     )
     return ca.if_else(wheel_speed_inv > 0, kinks, ca.SX.ones(N_KINKS))
 
@@ -384,8 +392,7 @@ def _build(variant: str, point: str, ref: Any, robot: str, plant: str) -> Closed
     tau_cmd = ctrl.torque(
         robot, q=q, V=V, q_r=q_r, V_r=V_r, Vdot_r=Vdot_r, k=k_eff, K=K, p=p_c, a=a
     )
-    tau_sat = ca.fmin(ca.fmax(tau_cmd, -tau_max), tau_max)
-    Vdot, tau = plant_dynamics(plant, q, V, tau_sat, p_pl, blocks["wheel_speed_inv"])
+    Vdot, tau = plant_dynamics(plant, q, V, tau_cmd, p_pl, blocks["wheel_speed_inv"], tau_max)
     qdot = generated("kinematics", plant)(q=q, V=V, p=p_pl)["qdot"]
     qrdot = ca.vertcat(V_r[0] * ca.cos(q_r[2]), V_r[0] * ca.sin(q_r[2]), V_r[1])
     flow = ca.vertcat(qdot, Vdot, qrdot)

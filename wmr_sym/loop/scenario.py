@@ -157,11 +157,12 @@ SCHEMA: dict[str, dict[str, Rule]] = {
         ),
         "wheel_speed_max": _num(
             "rad/s",
-            "per-wheel speed limit of the plant's motors (both wheel speeds stay within "
-            "+-wheel_speed_max), their torque-speed envelope: above 0.9 wheel_speed_max a wheel's "
-            "acceleration in its direction of motion falls linearly to 0 at the limit, braking "
-            "is always available; 0 means none (nmpc: also a hard bound on its predicted wheel "
-            "speeds). The initial state must lie within it",
+            "per-wheel speed limit of the plant's motors, their torque-speed line clipped at "
+            "tau_max (needs tau_max > 0): a wheel's torque in its direction of motion is at most "
+            "tau_max up to 0.9 wheel_speed_max, falls linearly to 0 at 0.95 (the no-load speed) "
+            "and to -tau_max (full braking) at the limit; |torque| <= tau_max always; 0 means "
+            "none (nmpc: also a hard bound on its predicted wheel speeds). The initial state "
+            "must lie within it",
             ">=0",
             "the wheel speed limit (0 = none)",
         ),
@@ -518,6 +519,12 @@ class Scenario:
         w_max = float(self.sim["wheel_speed_max"])
         if not w_max:
             return
+        if not float(self.sim["tau_max"]):
+            why = (
+                "needs sim.tau_max > 0: the motors' torque-speed line is drawn from their "
+                "torque limit (full tau_max up to 0.9 wheel_speed_max, -tau_max at it)"
+            )
+            raise _fail("sim", "wheel_speed_max", self.sim["wheel_speed_max"], why, self.source)
         plant = dict(zip(self.plant_names, self.p_plant, strict=True))
         speeds = initial_wheel_speeds(self.V0, plant["r"], plant["L"])
         if max(abs(w) for w in speeds) > w_max:

@@ -65,6 +65,7 @@ METRICS = (
     "final_error",
     "rms_error",
     "peak_torque",
+    "peak_wheel_speed",
     "settling_time",
     "converged",
     "diverged",
@@ -81,8 +82,8 @@ MAX_REFINE = 4  # halvings of the step for runs over the tolerance
 _NWIN = 3 * outcome.N_SUBWINDOWS  # window max (and min) of e: sub-window x component
 #: accumulator of a run: x (8), sum of e^2 (3), peak |tau| (2), time the bound was left (1),
 #: settling time (1; inf: not settled), the previous sample's position error (1), the
-#: window max and min of e (2 x _NWIN)
-_NACC = N_X + 8 + 2 * _NWIN
+#: window max and min of e (2 x _NWIN), peak |wheel speed| (2)
+_NACC = N_X + 10 + 2 * _NWIN
 #: raw output of a run: x_f, e_f, the accumulator after x, the final-state estimate and the
 #: trajectory estimate (largest difference at the output times)
 _NOUT = N_X + 3 + (_NACC - N_X) + 2
@@ -90,6 +91,7 @@ _SQ = N_X + 3  # raw columns: sum of e^2 (3), peak |tau| (2), then
 _TC = N_X + 8  # the time the bound was left (inf: never),
 _SETTLE = N_X + 9  # the settling time (inf: not settled),
 _WIN = N_X + 11  # the window max (_NWIN), then min (_NWIN)
+_PW = _WIN + 2 * _NWIN  # the peak |omega_R|, |omega_L|
 DEFAULT_BAND = outcome.SETTLE_BAND  # m: settled once the position error stays below it
 
 
@@ -129,21 +131,22 @@ def run_step(loop, name: str) -> ca.Function:
 
 
 def output_metrics(loop, name: str, kinks: bool = True) -> ca.Function:
-    """``(coef, w, t, p) -> (e, abs_tau, x, kink)`` at one sample time inside a step: the
+    """``(coef, w, t, p) -> (e, abs_tau, x, kink, abs_w)`` at one sample time inside a step: the
     dense output ``x`` (weights ``w``, :func:`wmr_sym.integrate.rosenbrock.dense_weights`;
     its [x, y, phi, v, omega]), the tracking error e there (phi~ wrapped), |tau| and the
     functions whose zeros are the applied torque's kinks under a wheel speed limit
     (:meth:`wmr_sym.loop.closed_loop.ClosedLoop.kinks`; all 1 without one, and always
     with ``kinks=False``: the driver's function for runs without a wheel speed limit,
-    which then costs no more than before the kinks were searched)."""
+    which then costs no more than before the kinks were searched) and |wheel speeds|."""
     coef, w = ca.SX.sym("coef", 4 * N_X), ca.SX.sym("w", 4)
     t, p = ca.SX.sym("t"), ca.SX.sym("p", loop.n_p)
     x = ros.dense_state(w, coef, N_X)
     e, tau = _e_tau(loop, t, x, p, _wrap_floor)
     kink = loop.kinks(t, x, p) if kinks else ca.SX.ones(N_KINKS)
-    outs = ca.vertcat(e, ca.fabs(tau), x[:5], kink)
-    outs = ca.vertsplit(ca.cse(outs), [0, 3, 5, 10, 10 + N_KINKS])
-    names = ["e", "abs_tau", "x", "kink"]
+    wheels = loop.outputs(t=t, x=x, p=p)["wheel_speeds"]
+    outs = ca.vertcat(e, ca.fabs(tau), x[:5], kink, ca.fabs(wheels))
+    outs = ca.vertsplit(ca.cse(outs), [0, 3, 5, 10, 10 + N_KINKS, 12 + N_KINKS])
+    names = ["e", "abs_tau", "x", "kink", "abs_w"]
     f = ca.Function(name, [coef, w, t, p], outs, ["coef", "w", "t", "p"], names)
     return share_angle_differences(f)
 
@@ -173,7 +176,7 @@ static int {name}_kink(const casadi_real* coef, casadi_real tk, casadi_real hk,
     casadi_real gb, casadi_real* peak, casadi_int* iw, casadi_real* work) {{
   const casadi_real* arg[{sz_arg}];
   casadi_real* res[{sz_res}];
-  casadi_real ws[4], tt, e[3], abs_tau[2], xd[5], kink[{nk}], s, c, gc;
+  casadi_real ws[4], tt, e[3], abs_tau[2], xd[5], kink[{nk}], abs_w[2], s, c, gc;
   casadi_real a = 0, b = 1, last = -1;
   casadi_int it, i, side = 0, failed = 0;
   for (it = 0; it < {kink_iter}; ++it) {{
@@ -183,7 +186,7 @@ static int {name}_kink(const casadi_real* coef, casadi_real tk, casadi_real hk,
     ws[0] = 1 - s; ws[1] = s; ws[2] = s * (1 - s); ws[3] = s * s * (1 - s);
     tt = tk + s * hk;
     arg[0] = coef; arg[1] = ws; arg[2] = &tt; arg[3] = pr;
-    res[0] = e; res[1] = abs_tau; res[2] = xd; res[3] = kink;
+    res[0] = e; res[1] = abs_tau; res[2] = xd; res[3] = kink; res[4] = abs_w;
     if ({metric_k}(arg, res, iw, work, 0)) failed = 1;
     for (i = 0; i < 2; ++i) peak[i] = fmax(peak[i], abs_tau[i]);
     gc = kink[m];
@@ -212,6 +215,7 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
     casadi_real coef[{ncoef}], beyond, e[3], abs_tau[2], xd[5], sq[3], peak[2], left;
     casadi_real settle, prev_err, prev_t, err, wmax[{nwin}], wmin[{nwin}], diff, d;
     casadi_real kink[{nk}], kprev[{nk}], tprev[2], s, sprev, s0[4] = {{1, 0, 0, 0}};
+    casadi_real abs_w[2], peakw[2];
     const int envelope = p[r * {np} + {inv}] > 0;  /* a wheel speed limit: find its kinks */
     int carried = 0;  /* kprev holds this step's start (the last step ended on a sample) */
     int near;  /* kinks_to_solve: near the envelope and the peak at either sample */
@@ -231,6 +235,7 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
       wmax[i] = start[{nx} + 8 + i];
       wmin[i] = start[{nx} + 8 + {nwin} + i];
     }}
+    for (i = 0; i < 2; ++i) peakw[i] = start[{nx} + 8 + 2 * {nwin} + i];
     for (k = 0; k < n_fine; ++k) {{
       arg[0] = a; arg[1] = t + k; arg[2] = h + k; arg[3] = pr;
       res[0] = b; res[1] = coef; res[2] = &beyond;
@@ -239,17 +244,18 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
       sprev = 0.0;
       if (envelope && !carried) {{  /* the kink functions at the step's start */
         arg[0] = coef; arg[1] = s0; arg[2] = t + k; arg[3] = pr;
-        res[0] = e; res[1] = abs_tau; res[2] = xd; res[3] = kprev;
+        res[0] = e; res[1] = abs_tau; res[2] = xd; res[3] = kprev; res[4] = abs_w;
         if ({metric_k}(arg, res, iw, work, 0)) failed |= 1;
         tprev[0] = abs_tau[0]; tprev[1] = abs_tau[1];
       }}
       carried = 0;
       for (j = first[k]; j < first[k + 1]; ++j) {{
         arg[0] = coef; arg[1] = w + 4 * j; arg[2] = tg + j; arg[3] = pr;
-        res[0] = e; res[1] = abs_tau; res[2] = xd; res[3] = kink;
+        res[0] = e; res[1] = abs_tau; res[2] = xd; res[3] = kink; res[4] = abs_w;
         if ((envelope ? {metric_k}(arg, res, iw, work, 0) : {metric}(arg, res, iw, work, 0)))
           failed |= 1;
         for (i = 0; i < 2; ++i) peak[i] = fmax(peak[i], abs_tau[i]);
+        for (i = 0; i < 2; ++i) peakw[i] = fmax(peakw[i], abs_w[i]);
         if (envelope) {{
           s = w[4 * j + 1];  /* the sample's fraction of the step (weight of x1) */
           near = fmax(fmax(kprev[0], kprev[1]), fmax(kink[0], kink[1])) > -{margin}
@@ -291,6 +297,7 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
       acc[r * {nacc} + {nx} + 8 + i] = wmax[i];
       acc[r * {nacc} + {nx} + 8 + {nwin} + i] = wmin[i];
     }}
+    for (i = 0; i < 2; ++i) acc[r * {nacc} + {nx} + 8 + 2 * {nwin} + i] = peakw[i];
     for (i = 0; i < {nx}; ++i) a[i] = start[i];
     diff = 0.0;
     for (k = 0; k < n_coarse; ++k) {{
@@ -393,7 +400,7 @@ class _VMDriver:
 
         def at(c):
             s = sa + c * (sb - sa)
-            _, abs_tau, _, kink = self._at(coef, ros.dense_weights([s])[0], tk + s * hk, p)
+            _, abs_tau, _, kink, _ = self._at(coef, ros.dense_weights([s])[0], tk + s * hk, p)
             return abs_tau, kink
 
         return illinois(at, m, ga, gb)
@@ -402,7 +409,11 @@ class _VMDriver:
         t, h, first, w, tg, slot, win = fine
         x, sq, peak, left = a[:N_X], a[N_X : N_X + 3], a[N_X + 3 : N_X + 5], a[N_X + 5]
         settle, prev_err, prev_t = a[N_X + 6], a[N_X + 7], 0.0
-        wmax, wmin = a[N_X + 8 : N_X + 8 + _NWIN].copy(), a[N_X + 8 + _NWIN :].copy()
+        wmax, wmin = (
+            a[N_X + 8 : N_X + 8 + _NWIN].copy(),
+            a[N_X + 8 + _NWIN : N_X + 8 + 2 * _NWIN].copy(),
+        )
+        peakw = a[N_X + 8 + 2 * _NWIN :].copy()
         xs = np.zeros((int(slot.max(initial=-1)) + 1, 5))
         envelope, carried, kprev, tprev = p[self.inv] > 0, False, None, None
         for k in range(t.size):
@@ -411,11 +422,12 @@ class _VMDriver:
                 left = t[k]
             sprev = 0.0
             if envelope and not carried:
-                _, tprev, _, kprev = self._at(coef, [1.0, 0.0, 0.0, 0.0], t[k], p)
+                _, tprev, _, kprev, _ = self._at(coef, [1.0, 0.0, 0.0, 0.0], t[k], p)
             carried = False
             for j in range(first[k], first[k + 1]):
-                e, abs_tau, xd, kink = self._at(coef, w[j], tg[j], p, envelope)
+                e, abs_tau, xd, kink, abs_w = self._at(coef, w[j], tg[j], p, envelope)
                 peak = np.fmax(peak, abs_tau)
+                peakw = np.fmax(peakw, abs_w)
                 if envelope:
                     s = w[j][1]
                     for m in kinks_to_solve(kprev, kink, tprev, abs_tau, peak):
@@ -436,7 +448,8 @@ class _VMDriver:
                     m = slice(3 * win[j], 3 * win[j] + 3)
                     wmax[m], wmin[m] = np.fmax(wmax[m], e), np.fmin(wmin[m], e)
             x = np.array(x1).ravel()
-        return np.concatenate([x, sq, peak, [left, settle, prev_err], wmax, wmin]), xs
+        acc = np.concatenate([x, sq, peak, [left, settle, prev_err], wmax, wmin, peakw])
+        return acc, xs
 
     def __call__(
         self, acc0: np.ndarray, p: np.ndarray, fine, coarse, band: float
@@ -697,17 +710,20 @@ class Batch:
                 x0, p = X0[rows], np.ascontiguousarray(P[rows], dtype=float)
                 n = x0.shape[0]
                 with np.errstate(all="ignore"):
-                    e0, tau0 = self._e_tau0(np.ascontiguousarray(x0.T), np.ascontiguousarray(p.T))
+                    e0, tau0, w0 = self._e_tau0(
+                        np.ascontiguousarray(x0.T), np.ascontiguousarray(p.T)
+                    )
                     err0 = np.hypot(e0[0], e0[1])[:, None]
                     settle0 = np.where(err0 <= self.band, 0.0, np.inf)
                     never = np.full((n, 1), np.inf)  # the time the bound was left
                     acc0 = np.hstack(
                         [x0, (e0**2).T, np.abs(tau0).T, never, settle0, err0,
-                         np.full((n, _NWIN), -np.inf), np.full((n, _NWIN), np.inf)]
+                         np.full((n, _NWIN), -np.inf), np.full((n, _NWIN), np.inf),
+                         np.abs(w0).T]
                     )  # fmt: skip
                     acc, x2 = driver(np.ascontiguousarray(acc0), p, fine, coarse, self.band)
                     xf = np.ascontiguousarray(acc[:, :N_X].T)
-                    ef, _ = self._e_tau0(xf, np.ascontiguousarray(p.T), t_final)
+                    ef, _, _ = self._e_tau0(xf, np.ascontiguousarray(p.T), t_final)
                     est = np.max(np.abs(acc[:, :5] - x2[:, :5]), axis=1)
                     traj = np.fmax(x2[:, N_X], est)  # NaN only when both are
                     traj = np.where(np.isnan(x2[:, N_X]), np.nan, traj)
@@ -717,15 +733,18 @@ class Batch:
         return out
 
     def _e_tau0(self, x: np.ndarray, p: np.ndarray, t: float = 0.0):
-        """e (phi~ wrapped) and tau of many states (columns), on the VM (two calls per chunk)."""
+        """e (phi~ wrapped), tau and the wheel speeds of many states (columns), on the VM
+        (two calls per chunk)."""
         n = x.shape[1]
         f = self._runs.get(("e_tau", n))
         if f is None:
             tt, xx, pp = ca.SX.sym("t"), ca.SX.sym("x", N_X), ca.SX.sym("p", self.n_p)
             e, tau = _e_tau(self.loop, tt, xx, pp)
-            f = self._runs[("e_tau", n)] = ca.Function("e_tau", [tt, xx, pp], [e, tau]).map(n)
-        e, tau = f(t, x, p)
-        return np.array(e), np.array(tau)
+            w = self.loop.outputs(t=tt, x=xx, p=pp)["wheel_speeds"]
+            f = ca.Function("e_tau", [tt, xx, pp], [e, tau, w]).map(n)
+            self._runs[("e_tau", n)] = f
+        e, tau, w = f(t, x, p)
+        return np.array(e), np.array(tau), np.array(w)
 
     def run_raw(self, X0: np.ndarray, P: np.ndarray, tol: float = 1e-3) -> dict[str, np.ndarray]:
         """Metrics of runs given as rows of X0 (n x 8) and P (n x np); see :meth:`run`."""
@@ -790,6 +809,7 @@ class Batch:
             "final_error": ef,
             "rms_error": np.sqrt(out[:, _SQ : _SQ + 3] / self.grid.size),
             "peak_torque": out[:, _SQ + 3 : _SQ + 5],
+            "peak_wheel_speed": np.max(out[:, _PW : _PW + 2], axis=1),
             "settling_time": np.where(np.isfinite(settle) & ~diverged, settle, np.nan),
             "converged": cls["outcome"] == "converged",
             "diverged": diverged,

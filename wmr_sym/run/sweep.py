@@ -560,6 +560,7 @@ def _metrics_columns(res: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     )
     cols = {name: stacked[:, i] for i, name in enumerate(METRIC_COLUMNS)}
     cols["settling_s"] = res["settling_time"].astype(float)
+    cols["peak_wheel_speed"] = res["peak_wheel_speed"].astype(float)
     cols["converged"] = res["converged"].astype(bool)
     cols["diverged"] = res["diverged"].astype(bool)
     cols["outcome"] = np.asarray(res["outcome"], dtype=object)

@@ -185,7 +185,9 @@ class ClosedLoopLyapunov:
         if tau_max > 0:
             tau = ca.fmin(ca.fmax(tau, -tau_max), tau_max)
         if wheel_speed_max > 0:  # the torque the motors' envelope applies (C_c's velocity V)
-            tau = plant_dynamics(robot, q, V, tau, ca.DM(p), inverse_limit(wheel_speed_max))[1]
+            tau = plant_dynamics(
+                robot, q, V, tau, ca.DM(p), inverse_limit(wheel_speed_max), tau_max
+            )[1]
         lyap = generated("lyapunov", robot)(e=e, z=z, q=q, k=k, p=p)
         rate = generated("lyapunov_rate", robot)(
             e=e, z=z, tau=tau, q=q, V_r=V_r, Vdot_r=ca.DM.zeros(2), k=k, p=p, a=a

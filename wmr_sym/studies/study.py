@@ -95,6 +95,7 @@ def study_columns(
     far = out["diverged"] | ~(out["error_final"] <= study.diverged_error)
     out.update(outcome.mark_diverged(cls, far))  # the study's diverged_error
     out["settling_s"] = _f64(cols.get("settling_s"), n)
+    out["peak_wheel_speed"] = _f64(cols.get("peak_wheel_speed"), n)
     out["checked"] = np.asarray(cols.get("checked", np.zeros(n, bool)), dtype=bool)
     out["batch_outcome"] = np.asarray(cols.get("batch_outcome", out["outcome"]), dtype=object)
     out["rerun"] = np.asarray(cols.get("rerun", np.full(n, "")), dtype=object)
@@ -158,7 +159,7 @@ def _case_of(kw: dict[str, Any], band: float, tol: float, **extra: Any) -> dict[
 
 
 _CASE_KEYS = ("scenario", "variant", "point", "tau_max", "robot", "plant_robot")
-_ROW_KEYS = (*METRIC_COLUMNS, "settling_s", "outcome", *OUTCOME_COLUMNS)
+_ROW_KEYS = (*METRIC_COLUMNS, "settling_s", "peak_wheel_speed", "outcome", *OUTCOME_COLUMNS)
 DENSE = 10  # simulate_case samples its run this many times finer than the output grid
 HEAD_S = 0.1  # s: and its first HEAD_S at 1e4 points (the start-up transient's peaks)
 CVODES_SHARE = 0.02  # the share of rows re-run by CVODES at CVODES_TOL (at least one)
@@ -290,7 +291,7 @@ class CasePool:
 
 #: the metrics a CVODES re-run records beside the batch's (cvodes_*)
 _CVODES_KEYS = ("e_x", "e_y", "rms_e_x", "rms_e_y", "rms_e_phi", "peak_tau_r", "peak_tau_l",
-                "settling_s", "outcome")  # fmt: skip
+                "settling_s", "peak_wheel_speed", "outcome")  # fmt: skip
 
 
 def _arrow(cols: dict[str, np.ndarray]):

@@ -301,8 +301,8 @@ def _plant_step(loop: Any, ref: Any, m: int) -> ca.Function:
     """The plant over one segment of zero-order-hold torque: ``m`` classical RK4 steps
     (``m`` even) of ``X`` (8: plant and reference pose, as the simulator's state), and the
     same segment in ``m / 2`` steps of twice the length (the local error estimate).
-    Inputs ``(x, t0, dur, tau, p)``, ``p`` = [p_plant, rp, bound, 1 / wheel_speed_max]
-    (the plant's torque-speed envelope, :func:`~wmr_sym.loop.closed_loop.plant_dynamics`);
+    Inputs ``(x, t0, dur, tau, p)``, ``p`` = [p_plant, rp, bound, 1 / wheel_speed_max,
+    tau_max] (the plant's motors: their torque-speed line clipped at tau_max, :func:`~wmr_sym.loop.closed_loop.plant_dynamics`);
     outputs (fine, coarse)."""
     key = ("nmpc_plant_rk4", int(m))
     fn = loop.cache.get(key)
@@ -310,12 +310,12 @@ def _plant_step(loop: Any, ref: Any, m: int) -> ca.Function:
         return fn
     n_pl = _p_size(loop)
     X, t = ca.SX.sym("x", 8), ca.SX.sym("t")
-    tau, p = ca.SX.sym("tau", 2), ca.SX.sym("p", n_pl + ref.n + 2)
+    tau, p = ca.SX.sym("tau", 2), ca.SX.sym("p", n_pl + ref.n + 3)
     p_pl, rp, bound = p[:n_pl], p[n_pl : n_pl + ref.n], p[n_pl + ref.n]
     q, V, q_r = X[0:3], X[3:5], X[5:8]
     V_r, _ = ref.build(t, rp)
     qdot = load("kinematics", robot=loop.plant)(q=q, V=V, p=p_pl)["qdot"]
-    Vdot = plant_dynamics(loop.plant, q, V, tau, p_pl, p[n_pl + ref.n + 1])[0]
+    Vdot = plant_dynamics(loop.plant, q, V, tau, p_pl, p[n_pl + ref.n + 1], p[n_pl + ref.n + 2])[0]
     qrdot = ca.vertcat(V_r[0] * ca.cos(q_r[2]), V_r[0] * ca.sin(q_r[2]), V_r[1])
     ode = ca.vertcat(qdot, Vdot, qrdot)
     ode = ca.if_else(ca.mmax(ca.fabs(X[0:5])) > bound, ca.SX.zeros(8), ode)  # as the loop
@@ -327,7 +327,7 @@ def _plant_step(loop: Any, ref: Any, m: int) -> ca.Function:
         [ca.vertcat(rk4_step(f, t, X, hh, tau, p), t + hh)],
     )
     x0, t0, dur = ca.MX.sym("x0", 8), ca.MX.sym("t0"), ca.MX.sym("dur")
-    tau_m, p_m = ca.MX.sym("tau", 2), ca.MX.sym("p", n_pl + ref.n + 2)
+    tau_m, p_m = ca.MX.sym("tau", 2), ca.MX.sym("p", n_pl + ref.n + 3)
 
     def steps(count: int) -> ca.MX:
         args = ca.repmat(ca.vertcat(dur / count, tau_m, p_m), 1, count)
@@ -465,7 +465,7 @@ def run_nmpc(
     for j in range(n):
         i = j * (N_STATE + N_U) + N_STATE
         lbx[i : i + N_U], ubx[i : i + N_U] = -tau_max, tau_max
-    p_plant = np.concatenate([sc.p_plant, ref.values, [float(sim["bound"]), w_inv]])
+    p_plant = np.concatenate([sc.p_plant, ref.values, [float(sim["bound"]), w_inv, tau_max]])
     bound = float(sim["bound"])
     run = _Run(solver, warm)
     t_setup = time.perf_counter()
@@ -515,7 +515,7 @@ def run_nmpc(
     if w_inv > 0:  # the torque the motors applied: the NMPC's, through their envelope
         U_cmd, U_grid = (
             U_grid,
-            _applied_torque(loop, X_grid, U_grid, p_plant[: _p_size(loop)], w_inv),
+            _applied_torque(loop, X_grid, U_grid, p_plant[: _p_size(loop)], w_inv, tau_max),
         )
 
     stats = solve_statistics(run.times_ms, run.iterations, run.failures, h)
@@ -556,15 +556,15 @@ def run_nmpc(
 
 
 def _applied_torque(
-    loop: Any, X: np.ndarray, U: np.ndarray, p_plant: np.ndarray, w_inv: float
+    loop: Any, X: np.ndarray, U: np.ndarray, p_plant: np.ndarray, w_inv: float, tau_max: float
 ) -> np.ndarray:
     """The torque the plant's motors apply (rows: grid times) for the commanded ``U`` at the
-    states ``X``, through their torque-speed envelope (:func:`plant_dynamics`)."""
+    states ``X``, through their torque-speed line clipped at ``tau_max`` (:func:`plant_dynamics`)."""
     x, u = ca.SX.sym("x", 8), ca.SX.sym("tau", 2)
-    p, wi = ca.SX.sym("p", p_plant.size), ca.SX.sym("w_inv")
-    tau = plant_dynamics(loop.plant, x[0:3], x[3:5], u, p, wi)[1]
-    f = ca.Function("applied_torque", [x, u, p, wi], [tau]).map(X.shape[0])
-    return np.array(f(X.T, U.T, p_plant, w_inv)).T
+    p, wi, tm = ca.SX.sym("p", p_plant.size), ca.SX.sym("w_inv"), ca.SX.sym("tau_max")
+    tau = plant_dynamics(loop.plant, x[0:3], x[3:5], u, p, wi, tm)[1]
+    f = ca.Function("applied_torque", [x, u, p, wi, tm], [tau]).map(X.shape[0])
+    return np.array(f(X.T, U.T, p_plant, w_inv, tau_max)).T
 
 
 #: the registry's entry point (:mod:`wmr_sym.loop.controllers`): the NMPC runs its own
