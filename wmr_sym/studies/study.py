@@ -214,7 +214,10 @@ def confirm_runs(
             if k in row:
                 out[k][i] = row[k]
         out["diverged"][i] = row["diverged"]
-        out["accurate"][i] = not row["diverged"]
+        # the re-run's own estimate, not the discarded batch run's
+        out["error_estimate"][i] = row["error_estimate"]
+        out["final_error_estimate"][i] = row["final_error_estimate"]
+        out["accurate"][i] = not row["diverged"] and bool(row["error_estimate"] <= study.tol)
         out["checked"][i] = True
     for k in _CVODES_KEYS:
         out[f"cvodes_{k}"] = np.full(n, np.nan) if k != "outcome" else np.full(n, "", object)
@@ -496,17 +499,25 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
             res, e, peak = _sampled(scenario, case, kw, fine)
         grid = slice(None, None, fine)  # the output grid: RMS error and outcome
         fe, rms = e[-1], np.sqrt(np.mean(e[grid] ** 2, axis=0))
+        xf = np.asarray(res.state[-1], dtype=float)
         peak_wheel = float(np.max(np.abs(res.wheel_speeds)))
         diverged = False
         band = float(case.get("band", outcome.SETTLE_BAND))
         settle = outcome.settling_time(res.t, np.hypot(e[:, 0], e[:, 1]), band)
         cls = outcome.classify_trajectory(res.t[grid], e[grid], tol)
         settings = res.settings
+        est, final_est = (
+            _own_estimate(scenario, case, kw, fine, res)
+            if case["variant"] != "nmpc"
+            else (math.nan, math.nan)
+        )
     except Exception as exc:  # a diverged run (DivergenceError) or a failed solve
         fe = rms = np.full(3, np.nan)
+        xf = np.full(5, np.nan)
         peak = np.full(2, np.nan)
         peak_wheel = math.nan
         diverged, settle, settings = True, math.nan, {"error": str(exc)}
+        est = final_est = math.inf
         cls = {"outcome": "diverged"} | {k: math.nan for k in OUTCOME_COLUMNS}
     wall = time.perf_counter() - t0
     if case["variant"] == "nmpc":
@@ -523,6 +534,7 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
         "tau_max": kw["tau_max"],
         "wheel_speed_max": kw["wheel_speed_max"],
         "scenario": str(case["scenario"]),
+        **{f"{k}_f": xf[i] for i, k in enumerate(("x", "y", "phi", "v", "omega"))},
         "e_x": fe[0],
         "e_y": fe[1],
         "e_phi": fe[2],
@@ -535,10 +547,45 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
         **cls,
         "settling_s": settle,
         "peak_wheel_speed": peak_wheel,
+        "error_estimate": est,
+        "final_error_estimate": final_est,
         "step_compute_s": per_step,
         "wall_s": wall,
         **_solve_times(settings),
     }
+
+
+#: a CVODES run's own error estimate (:func:`_own_estimate`) compares it with the same run
+#: at tolerances this many times looser
+LOOSE = 100.0
+
+
+def _own_estimate(
+    scenario: Any, case: dict[str, Any], kw: dict[str, Any], fine: int, res: Any
+) -> tuple[float, float]:
+    """(trajectory, final) error estimate of a CVODES run ``res``, its own (not the batch
+    run it replaces): the largest |x - x_loose| / max(1, |x|) over [x, y, phi, v, omega] at
+    every sample, x_loose the same run at ``LOOSE`` times looser abstol and reltol
+    (CVODES's error grows with its tolerances, so the difference is about the looser
+    run's error, ``LOOSE`` times the kept run's: an upper estimate, as the batch's step
+    doubling is for its finer run); final: max |x_f - x_f,loose|."""
+    from wmr_sym.run.sim import prepare, simulate
+
+    sc = prepare(scenario, case["variant"], case["point"], dict(kw))
+    loose = dict(kw, integrator="cvodes")
+    loose["abstol"] = min(1e-3, float(sc.sim["abstol"]) * LOOSE)
+    loose["reltol"] = min(1e-3, float(sc.sim["reltol"]) * LOOSE)
+    if fine > 1:
+        loose["dt"] = float(res.t[1] - res.t[0])
+    try:
+        other = simulate(scenario, variant=case["variant"], point=case["point"], **loose)
+    except Exception:  # the looser run failed: no estimate to trust
+        return math.inf, math.inf
+    a, b = np.asarray(res.state), np.asarray(other.state)
+    if a.shape != b.shape:
+        return math.inf, math.inf
+    traj = float(np.max(np.abs(a - b) / np.fmax(1.0, np.abs(a))))
+    return traj, float(np.max(np.abs(a[-1] - b[-1])))
 
 
 def _pinned(peak: np.ndarray, tau_max: float) -> bool:
