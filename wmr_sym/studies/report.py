@@ -96,29 +96,46 @@ def _interval(k: int, n: int) -> str:
     return f"[{lo:.3f}, {hi:.3f}]"
 
 
+def fraction_cell(k: int, n: int, sampled: bool) -> str:
+    """One outcome's cell of the fractions table: ``k/n (fraction)``; for a Monte-Carlo
+    sweep (``sampled``: random draws) also its 95 % Wilson score interval, zero and full
+    counts included (0/48 -> [0.000, 0.074]). A fixed grid measures no sampling
+    uncertainty, so it gets no interval."""
+    cell = f"{k}/{n} ({k / n:.3f})"
+    return f"{cell} {_interval(k, n)}" if sampled else cell
+
+
 def _fraction_lines(data: dict[str, np.ndarray], study) -> list[str]:
-    """The outcome fractions of every sweep with more than one run, each with its 95 %
-    Wilson interval (``outcomes.csv`` has them all), and the Monte-Carlo sweeps' (runs > 1
-    draws per grid point) final and RMS errors and peak torque as mean ± 95 % CI."""
+    """The outcome counts and fractions of every sweep with more than one run, with a 95 %
+    Wilson interval only where the runs are random draws (Monte-Carlo sweeps: runs > 1
+    draws per grid point), and those sweeps' final and RMS errors and peak torque as mean
+    ± 95 % CI."""
     from wmr_sym.studies.spec import md_table
 
     keys = ("case", "variant", "point", "tau_max", "wheel_speed_max")
-    rows, mc = [], []
+    grid, sampled, mc = [], [], []
     draws = {st.case: st.spec.runs for st in study.structures}
     for combo, m in groups(data, keys):
         n = int(m.sum())
-        cells = []
-        for o in OUTCOMES:
-            k = int(np.sum(data["outcome"][m] == o))
-            cells.append(f"{k / n:.3f} {_interval(k, n)}" if k else "0")
-        rows.append([*combo, n, *cells])
-        if draws.get(combo[0], 1) > 1 and n > 1:
+        if n <= 1:
+            continue
+        random = draws.get(combo[0], 1) > 1
+        cells = [fraction_cell(int(np.sum(data["outcome"][m] == o)), n, random) for o in OUTCOMES]
+        (sampled if random else grid).append([*combo, n, *cells])
+        if random:
             mc.append([*combo, n] + [
                 "{:.4g} ± {:.2g}".format(*mean_ci(data[c][m]))
                 for c in ("error_final", "error_rms", "peak_tau")
             ])  # fmt: skip
-    out = ["Outcome fractions (95 % Wilson score intervals) of the sweeps with more than one run:",
-           "", md_table([*keys, "runs", *OUTCOMES], [r for r in rows if r[len(keys)] > 1]), ""]  # fmt: skip
+    out = []
+    if grid:
+        out += ["Outcome counts and fractions of the sweeps on fixed grids (every grid point "
+                "run once: no sampling, so no interval):", "",
+                md_table([*keys, "runs", *OUTCOMES], grid), ""]  # fmt: skip
+    if sampled:
+        out += ["Outcome fractions of the Monte-Carlo sweeps (random draws), with 95 % Wilson "
+                "score intervals (zero and full counts too):", "",
+                md_table([*keys, "runs", *OUTCOMES], sampled), ""]  # fmt: skip
     if mc:
         out += ["Monte-Carlo sweeps: mean ± half-width of the 95 % confidence interval "
                 "(Student's t):", "",
