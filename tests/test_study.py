@@ -453,7 +453,12 @@ def test_nmpc_rows_in_the_laws_table(monkeypatch, tmp_path):
     assert nm.sum() == 2 and set(laws["tau_max"][nm]) == {20.0}
     assert set(laws["wheel_speed_max"][nm]) == {50.0}
     limited = (laws["tau_max"] == 20.0) & (laws["wheel_speed_max"] == 50.0)
-    assert limited.sum() == 2 + 2 * len(st.get("variants"))
+    # the laws continuous and digital (the NMPC's 20 ms and one-period delay) under them
+    assert limited.sum() == 2 + 2 * 2 * len(st.get("variants"))
+    digital = (laws["sampling_s"] > 0) & ~nm
+    assert digital.sum() == 2 * len(st.get("variants")) and np.all(limited[digital])
+    assert set(laws["sampling_s"][digital]) == {0.02} and set(laws["delay_periods"][digital]) == {1}
+    assert "digital, h = 20 ms, delay 1" in "\n".join(figures.laws_markdown(path, st, {}))
     assert np.all(laws["peak_wheel_speed"][limited] <= 50.0 * (1 + 1e-6))
     assert np.any(laws["peak_wheel_speed"][~limited] > 50.0)  # without: the laws go faster
     assert np.allclose(laws["step_compute_s"][nm], 0.01)

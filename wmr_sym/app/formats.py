@@ -119,6 +119,7 @@ def _rule_text(rule: S.Rule) -> str:
         ">0": "number > 0",
         ">=0": "number >= 0",
         "int>=1": "integer >= 1",
+        "0|1": "0 or 1",
         "tolerance": f"0 < number <= {S.MAX_TOLERANCE:g}",
     }[rule.check]
 

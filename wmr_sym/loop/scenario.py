@@ -88,6 +88,8 @@ class Rule:
             )
         if self.check == "int>=1" and not (value == int(value) and value >= 1):
             return f"{what} must be a whole number >= 1"
+        if self.check == "0|1" and value not in (0, 1):
+            return f"{what} must be 0 or 1"
         return None
 
 
@@ -186,6 +188,22 @@ SCHEMA: dict[str, dict[str, Rule]] = {
         "reltol": _num(
             "", "relative tolerance of the integrator, <= 1e-3", "tolerance", "a tolerance"
         ),
+        "sampling": _num(
+            "s",
+            "the laws as digital controllers: their torque computed from the state sampled "
+            "every period and held (zero-order hold), integrated as the NMPC's plant; 0 means "
+            "continuous (the paper; the batch and sweeps run only continuous laws)",
+            ">=0",
+            "the sampling period (0 = continuous)",
+        ),
+        "delay": _num(
+            "periods",
+            "with sim.sampling > 0: 1 = the torque computed from the state sampled at period "
+            "k is applied from period k + 1 (zero torque over the first), as the NMPC's "
+            "nmpc.delay; 0 = at once",
+            "0|1",
+            "the delay",
+        ),
     },
     # variant = "nmpc" only (wmr_sym.loop.controllers.nmpc); the torque bound is sim.tau_max
     "nmpc": {
@@ -217,6 +235,15 @@ SCHEMA: dict[str, dict[str, Rule]] = {
         ),
         "max_iter": _num("", "IPOPT iterations per solve at most", "int>=1", "the iteration limit"),
         "tol": _num("", "IPOPT convergence tolerance", ">0", "a tolerance"),
+        "delay": _num(
+            "periods",
+            "computational delay: 1 = the torque computed from the state sampled at period k "
+            "is applied from period k + 1 (the first period applies zero torque; the NLP "
+            "starts from the state its model predicts for k + 1 under the torque in force), "
+            "0 = at the sampling instant itself (no time for the solve)",
+            "0|1",
+            "the delay",
+        ),
     },
 }
 #: The gains as the laws take them: the kinematic block k and the dynamic block K (the
@@ -312,6 +339,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "integrator": "auto",
         "abstol": 1e-10,
         "reltol": 1e-10,
+        "sampling": 0.0,
+        "delay": 1.0,
     },
     "nmpc": {
         "horizon": 1.0,
@@ -328,6 +357,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "rk4_steps": 1.0,
         "max_iter": 100.0,
         "tol": 1e-8,
+        "delay": 1.0,
     },
 }
 SECTIONS = ("params", "plant", "gains", "reference", "initial", "sim", "nmpc")

@@ -608,6 +608,13 @@ class Batch:
 
         self.sc = prepare(self.scenario, self.variant, self.point, dict(self.overrides))
         sim = self.sc.sim
+        if float(sim.get("sampling", 0.0)) > 0:
+            from wmr_sym.loop.errors import ScenarioError
+
+            raise ScenarioError(
+                f"sim.sampling = {sim['sampling']!r}: the batch and sweeps run continuous laws; "
+                "run a digital law with simulate(..., sampling=...)"
+            )
         self.loop, self.ref = scenario_loop(self.sc)
         self.n_p = int(self.loop.n_p)
         self.grid = output_grid(float(sim["t_final"]), float(sim["dt"]))

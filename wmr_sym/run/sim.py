@@ -29,7 +29,7 @@ import casadi as ca
 import numpy as np
 
 from wmr_sym.loop.closed_loop import ClosedLoop, closed_loop, cvodes_options
-from wmr_sym.loop.controllers import Controller, SampledRun, controller
+from wmr_sym.loop.controllers import Controller, SampledRun, controller, digital_runner
 from wmr_sym.loop.errors import DivergenceError, ScenarioError, check_divergence, fmt_values
 from wmr_sym.loop.reference import make_reference
 from wmr_sym.loop.scenario import MAX_TOLERANCE, POINTS, VARIANTS, Scenario, load_scenario
@@ -274,6 +274,9 @@ def simulate(
     X0, P = loop.pack(sc, ref)
     if ctrl.run is not None:  # a controller that runs its own loop (a solver in it)
         return _sampled(ctrl.run(sc, loop, ref, grid, X0), sc, loop, grid, P, t_begin)
+    if float(sim["sampling"]) > 0:  # the law as a digital controller (zero-order hold)
+        run = digital_runner()(sc, loop, ref, grid, X0)
+        return _sampled(run, sc, loop, grid, P, t_begin)
     plugin = _plugin(sim, backend)
     t_setup = time.perf_counter()
     try:

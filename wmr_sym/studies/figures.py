@@ -1061,13 +1061,24 @@ def _lyapunov_line(study: Study, case: str, n: int, seed: int):
     return head, md, rows
 
 
+def _control_label(sampling: float, delay: float) -> str:
+    """'continuous', or 'digital, h = 20 ms, delay 1' (a sampled controller)."""
+    if not sampling > 0:
+        return "continuous"
+    return f"digital, h = {sampling * 1e3:g} ms, delay {delay:g}"
+
+
 def laws_markdown(path: Path, study: Study, info: dict[str, Any] | None = None) -> list[str]:
     """The laws x criteria table (``laws.csv``) as Markdown lines."""
     d = read_table(path)
+    n = len(d["variant"])
+    sampling = d.get("sampling_s", np.zeros(n))
+    delay = d.get("delay_periods", np.zeros(n))
     rows = [
         [
             _law(str(v)),
             p,
+            _control_label(float(h), float(dl)),
             limits_label(float(t), float(w)),
             "yes" if o == "converged" else "no",
             float(ef),
@@ -1077,9 +1088,11 @@ def laws_markdown(path: Path, study: Study, info: dict[str, Any] | None = None) 
             float(ts),
             float(cs) * 1e6,
         ]
-        for v, p, t, w, o, ef, ep, pk, pw, ts, cs in zip(
+        for v, p, h, dl, t, w, o, ef, ep, pk, pw, ts, cs in zip(
             d["variant"],
             d["point"],
+            sampling,
+            delay,
             d["tau_max"],
             d["wheel_speed_max"],
             d["outcome"],
@@ -1113,6 +1126,7 @@ def laws_markdown(path: Path, study: Study, info: dict[str, Any] | None = None) 
             [
                 "law",
                 "point",
+                "control",
                 "limits",
                 f"converges (tol {study.tol:g})",
                 "steady offset |e_xy| (m)",
@@ -1125,7 +1139,13 @@ def laws_markdown(path: Path, study: Study, info: dict[str, Any] | None = None) 
             rows,
         ),
         "",
-        "Peak wheel speed: max |ω_R|, |ω_L| on the output grid. " + within + "Compute per "
+        "Control: continuous (the law evaluated at every instant, as in the paper), or "
+        "digital: the torque computed from the state sampled every period h and applied "
+        "from the next period on (the one-period computational delay), held in between; the "
+        "NMPC is digital, and the laws are run digital too with its h and delay, so they "
+        "compare on equal terms. Peak wheel speed: max |ω_R|, |ω_L| on the output grid. "
+        + within
+        + "Compute per "
         "step: one call of the generated control law on CasADi's VM (median); for the NMPC, "
         "its median solve time. Also in `laws.csv` (with the NMPC's solve-time columns). " + timing,
         "",

@@ -192,7 +192,26 @@ def load_study(name: str, small: bool = False) -> Study:
                     )  # fmt: skip
                     label = str(case.get("label", cname))
                     structures.append(Structure(cname, label, variant, point, tau, s, wheel))
+    _check_equal_limits(doc, structures, source)
     return Study(name, small, doc, tuple(structures), source)
+
+
+def _check_equal_limits(doc: dict[str, Any], structures: list[Structure], source: str) -> None:
+    """A study that puts NMPC rows beside the laws' rows of its cases (``nmpc_cases``,
+    ``nmpc_draws``) compares them: every case must then run under the NMPC's limits
+    (``limit``, ``wheel_limit``), or the comparison is not on equal terms."""
+    if not (doc.get("nmpc_cases") or doc.get("nmpc_draws")):
+        return
+    want = (float(doc.get("limit", 20.0)), float(doc.get("wheel_limit", 0.0)))
+    for st in structures:
+        got = (float(st.tau_max), float(st.wheel_speed_max))
+        if got != want:
+            raise StudyError(
+                f"{source}: case.{st.case}: tau_max, wheel_speed_max = {got[0]:g}, {got[1]:g}: "
+                f"its laws must run under the NMPC's limit, wheel_limit = {want[0]:g}, "
+                f"{want[1]:g} (equal comparisons)",
+                source,
+            )
 
 
 # --------------------------------------------------------------------------------------

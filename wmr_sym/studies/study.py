@@ -491,7 +491,8 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
     scenario = case_scenario(case)
     tol = float(case.get("tol", 1e-3))
     dense = case.get("dense", True)
-    fine = 1 if case["variant"] == "nmpc" or dense == "auto" else DENSE
+    sampled = case["variant"] == "nmpc" or float(kw.get("sampling", 0.0)) > 0  # zero-order hold
+    fine = 1 if sampled or dense == "auto" else DENSE
     try:
         res, e, peak = _sampled(scenario, case, kw, fine)
         if dense == "auto" and not _pinned(peak, kw["tau_max"]):
@@ -506,11 +507,11 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
         settle = outcome.settling_time(res.t, np.hypot(e[:, 0], e[:, 1]), band)
         cls = outcome.classify_trajectory(res.t[grid], e[grid], tol)
         settings = res.settings
-        est, final_est = (
-            _own_estimate(scenario, case, kw, fine, res)
-            if case["variant"] != "nmpc"
-            else (math.nan, math.nan)
-        )
+        if case["variant"] == "nmpc" or float(kw.get("sampling", 0.0)) > 0:
+            # a sampled loop (zero-order hold): its plant integrator's own estimate
+            est = final_est = float(settings["integrator"].get("error_estimate", math.nan))
+        else:
+            est, final_est = _own_estimate(scenario, case, kw, fine, res)
     except Exception as exc:  # a diverged run (DivergenceError) or a failed solve
         fe = rms = np.full(3, np.nan)
         xf = np.full(5, np.nan)
@@ -550,6 +551,7 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
         "error_estimate": est,
         "final_error_estimate": final_est,
         "step_compute_s": per_step,
+        **_sampling(settings),
         "wall_s": wall,
         **_solve_times(settings),
     }
@@ -616,7 +618,7 @@ def _sampled(scenario: Any, case: dict[str, Any], kw: dict[str, Any], fine: int)
         head["dt"] = head["t_final"] / 1e4
         early = simulate(scenario, variant=case["variant"], point=case["point"], **head)
         peak = np.fmax(peak, np.max(np.abs(early.tau), axis=0))
-    if kw.get("wheel_speed_max") and case["variant"] != "nmpc":
+    if kw.get("wheel_speed_max") and case["variant"] != "nmpc" and not kw.get("sampling"):
         peak = np.fmax(peak, kink_peak(scenario, case["variant"], case["point"], run, res))
     return res, e, peak
 
@@ -669,6 +671,18 @@ def kink_peak(scenario: Any, variant: str, point: str, kw: dict[str, Any], res: 
         for m in kinks_to_solve(K[:, i], K[:, i + 1], tau[i], tau[i + 1], np.fmax(sampled, peak)):
             peak = np.fmax(peak, illinois(lambda c, i=i: at(i, c), m, K[m, i], K[m, i + 1]))
     return peak
+
+
+def _sampling(settings: dict[str, Any]) -> dict[str, float]:
+    """A run's sampling period (s; 0: a continuous law) and computational delay (periods):
+    the NMPC's ``nmpc`` settings or a digital law's ``digital`` ones (NaN: a failed run)."""
+    if not isinstance(settings, dict) or "error" in settings:
+        return {"sampling_s": math.nan, "delay_periods": math.nan}
+    sec = settings.get("nmpc") or settings.get("digital") or {}
+    return {
+        "sampling_s": float(sec.get("sampling", 0.0)),
+        "delay_periods": float(sec.get("delay", 0.0)) if sec else 0.0,
+    }
 
 
 def _solve_times(settings: dict[str, Any]) -> dict[str, float]:
@@ -841,6 +855,8 @@ LAWS_COLUMNS = (
     "peak_wheel_speed",
     "settling_s",
     "step_compute_s",
+    "sampling_s",
+    "delay_periods",
     "solve_ms_median",
     "solve_ms_p95",
     "solve_ms_max",
@@ -853,7 +869,9 @@ LAWS_COLUMNS = (
 def write_laws_table(study: Study, out_dir: Path) -> tuple[Path, dict[str, Any]]:
     """The laws x criteria table on the paper scenario (``laws.csv``) and the NMPC's
     :func:`nmpc_timing`: each variant at each point without limits (the paper) and under
-    the study's :func:`limits` (torque and wheel speed); the NMPC under the limits only.
+    the study's :func:`limits` (torque and wheel speed), as continuous laws and as digital
+    controllers with the NMPC's sampling period and one-period delay (``sim.sampling``,
+    ``sim.delay``: the NMPC's terms); the NMPC under the limits only.
     The NMPC runs one at a time in one worker process (nothing else of the study runs
     then), so its solve times are measured on one core the study leaves idle otherwise
     (``--small``: two at a time, to keep it short)."""
@@ -870,6 +888,17 @@ def write_laws_table(study: Study, out_dir: Path) -> tuple[Path, dict[str, Any]]
         for bounds in ({"tau_max": 0.0, "wheel_speed_max": 0.0}, lim)
     ]
     rows = simulate_cases(cases)
+    from wmr_sym.run.sim import prepare
+
+    nm = prepare("paper").nmpc  # the NMPC's sampling and delay: the digital laws' too
+    digital = [
+        {"scenario": "paper", "variant": v, "point": p, "band": band, "tol": study.tol, **lim}
+        | {"robot": study.robot, "plant_robot": study.plant_robot}
+        | {"overrides": {"sampling": float(nm["sampling"]), "delay": float(nm["delay"])}}
+        for v in study.get("variants")
+        for p in study.get("points")
+    ]
+    rows += simulate_cases(digital, processes=True, workers=2)
     nmpc = [dict(c, band=band) for c in _nmpc_cases(study, ["paper"])]
     t0 = time.perf_counter()
     workers = 2 if study.small else 1

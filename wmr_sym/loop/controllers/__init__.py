@@ -15,7 +15,16 @@ from dataclasses import dataclass
 from wmr_sym.loop.controllers.base import Controller, SampledRun
 from wmr_sym.loop.errors import ScenarioError
 
-__all__ = ["LAWS", "NAMES", "REGISTRY", "Controller", "Entry", "SampledRun", "controller"]
+__all__ = [
+    "LAWS",
+    "NAMES",
+    "REGISTRY",
+    "Controller",
+    "Entry",
+    "SampledRun",
+    "controller",
+    "digital_runner",
+]
 
 
 @dataclass(frozen=True)
@@ -50,3 +59,9 @@ def controller(name: str) -> Controller:
     if entry is None:
         raise ScenarioError(f"sim.variant = {name!r}: unknown variant")
     return importlib.import_module(entry.module).CONTROLLERS[name]
+
+
+def digital_runner():
+    """The runner of a law as a digital controller (``sim.sampling`` > 0):
+    :func:`wmr_sym.loop.controllers.sampled.run_digital`, imported on first use."""
+    return importlib.import_module("wmr_sym.loop.controllers.sampled").run_digital

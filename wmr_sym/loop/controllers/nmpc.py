@@ -42,8 +42,14 @@ The series the Lyapunov laws define (``V_c``, ``z``, ``W``, ``Vz``, ``Wc``) are 
 with the scenario's gains as diagnostics, as for the other variants; ``tau_cmd`` is the
 NMPC's torque and ``tau`` the one the plant's motors applied: the same, except under
 ``sim.wheel_speed_max`` where their envelope cuts it near the limit.
+The computational delay is modelled, deterministically (``nmpc.delay``, default 1 period):
+the torque computed from the state sampled at t_k acts from t_k + h to t_k + 2 h (zero
+torque over the first period), the NLP solved from the state the controller's model
+predicts for t_k + h under the torque in force, against the reference from t_k + h: the
+standard one-period delay of a digital controller, which gives each solve a full period.
 The statistics count the solves longer than the sampling period (``missed``): a real-time
-controller would have missed its deadline there, while the simulation waits for each solve.
+controller would have missed its deadline there; the simulation waits for each solve, so
+the measured solve times are reported beside the result and never enter it.
 """
 
 from __future__ import annotations
@@ -58,9 +64,9 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
-from wmr_sym.loop.closed_loop import ClosedLoop, inverse_limit, plant_dynamics, rk4_step
+from wmr_sym.loop.closed_loop import ClosedLoop, inverse_limit, rk4_step
 from wmr_sym.loop.controllers.base import Controller, SampledRun
-from wmr_sym.loop.errors import DivergenceError, fmt_values
+from wmr_sym.loop.controllers.sampled import PLANT_STEP, zoh_loop
 from wmr_sym.model.loader import load, parameters
 
 if TYPE_CHECKING:
@@ -289,66 +295,6 @@ def solve_statistics(
 # --------------------------------------------------------------------------------------
 # The closed loop: plant between samples, the controller at each sample
 # --------------------------------------------------------------------------------------
-#: largest step (s) of the plant's RK4 between two output or sampling times
-PLANT_STEP = 1e-3
-#: largest accepted |fine - coarse| of a segment, relative to 1 + |state| (SI units);
-#: beyond, the steps are halved (down to PLANT_STEP / 2**MAX_HALVINGS)
-PLANT_TOL = 1e-12
-MAX_HALVINGS = 8
-
-
-def _plant_step(loop: Any, ref: Any, m: int) -> ca.Function:
-    """The plant over one segment of zero-order-hold torque: ``m`` classical RK4 steps
-    (``m`` even) of ``X`` (8: plant and reference pose, as the simulator's state), and the
-    same segment in ``m / 2`` steps of twice the length (the local error estimate).
-    Inputs ``(x, t0, dur, tau, p)``, ``p`` = [p_plant, rp, bound, 1 / wheel_speed_max,
-    tau_max] (the plant's motors: their torque-speed line clipped at tau_max, :func:`~wmr_sym.loop.closed_loop.plant_dynamics`);
-    outputs (fine, coarse)."""
-    key = ("nmpc_plant_rk4", int(m))
-    fn = loop.cache.get(key)
-    if fn is not None:
-        return fn
-    n_pl = _p_size(loop)
-    X, t = ca.SX.sym("x", 8), ca.SX.sym("t")
-    tau, p = ca.SX.sym("tau", 2), ca.SX.sym("p", n_pl + ref.n + 3)
-    p_pl, rp, bound = p[:n_pl], p[n_pl : n_pl + ref.n], p[n_pl + ref.n]
-    q, V, q_r = X[0:3], X[3:5], X[5:8]
-    V_r, _ = ref.build(t, rp)
-    qdot = load("kinematics", robot=loop.plant)(q=q, V=V, p=p_pl)["qdot"]
-    Vdot = plant_dynamics(loop.plant, q, V, tau, p_pl, p[n_pl + ref.n + 1], p[n_pl + ref.n + 2])[0]
-    qrdot = ca.vertcat(V_r[0] * ca.cos(q_r[2]), V_r[0] * ca.sin(q_r[2]), V_r[1])
-    ode = ca.vertcat(qdot, Vdot, qrdot)
-    ode = ca.if_else(ca.mmax(ca.fabs(X[0:5])) > bound, ca.SX.zeros(8), ode)  # as the loop
-    f = ca.Function("plant_ode", [t, X, tau, p], [ode])
-    hh = ca.SX.sym("h")
-    one = ca.Function(  # one RK4 step of z = [X; t] by hh (not unrolled: folded m times)
-        "plant_rk4",
-        [ca.vertcat(X, t), ca.vertcat(hh, tau, p)],
-        [ca.vertcat(rk4_step(f, t, X, hh, tau, p), t + hh)],
-    )
-    x0, t0, dur = ca.MX.sym("x0", 8), ca.MX.sym("t0"), ca.MX.sym("dur")
-    tau_m, p_m = ca.MX.sym("tau", 2), ca.MX.sym("p", n_pl + ref.n + 3)
-
-    def steps(count: int) -> ca.MX:
-        args = ca.repmat(ca.vertcat(dur / count, tau_m, p_m), 1, count)
-        return one.fold(count)(ca.vertcat(x0, t0), args)[:8]
-
-    fn = ca.Function(
-        "nmpc_plant",
-        [x0, t0, dur, tau_m, p_m],
-        [steps(m), steps(m // 2)],
-        ["x", "t0", "dur", "tau", "p"],
-        ["xf", "xf_coarse"],
-    )
-    loop.cache[key] = fn
-    return fn
-
-
-def _p_size(loop: Any) -> int:
-    off = loop.offsets()["p_plant"]
-    return off.stop - off.start
-
-
 def _reference_table(ref: Any, sc: Any, h: float, count: int) -> tuple[np.ndarray, np.ndarray]:
     """Reference pose (3, count) and velocities (2, count) at the times 0, h, 2h, ...: the
     reference kinematics integrated by the plant's RK4 (steps of at most
@@ -452,7 +398,8 @@ def run_nmpc(
         sc.robot, n, h, int(nm["rk4_steps"]), int(nm["max_iter"]), nm["tol"], w_inv > 0
     )
     n_samples = max(1, int(math.ceil(t_final / h - 1e-9)))
-    q_r, V_r = _reference_table(ref, sc, h, n_samples + n)
+    delay = int(nm.get("delay", 1))
+    q_r, V_r = _reference_table(ref, sc, h, n_samples + n + delay)
     p_c = np.asarray(sc.p, dtype=float)
     a = 0.0 if sim["point"] == "com" else float(sc.params["d"])
     weights = np.array(
@@ -465,73 +412,32 @@ def run_nmpc(
     for j in range(n):
         i = j * (N_STATE + N_U) + N_STATE
         lbx[i : i + N_U], ubx[i : i + N_U] = -tau_max, tau_max
-    p_plant = np.concatenate([sc.p_plant, ref.values, [float(sim["bound"]), w_inv, tau_max]])
-    bound = float(sim["bound"])
     run = _Run(solver, warm)
     t_setup = time.perf_counter()
 
-    X_grid = np.empty((grid.size, 8))
-    U_grid = np.empty((grid.size, 2))
-    X_grid[0] = X0
-    x, gi = np.asarray(X0, dtype=float), 1
-    steps: dict[int, ca.Function] = {}
-    estimate, largest = 0.0, 0  # sum over segments of |fine - coarse|; most RK4 steps
-    for k in range(n_samples):
-        t_k, t_next = k * h, min((k + 1) * h, t_final)
+    def command(k: int, x: np.ndarray, held: np.ndarray) -> np.ndarray:
+        # the plan starts where its first torque will act: at t_k, or with the one-period
+        # delay at t_k + h, from the state the controller's model predicts for then
+        start = x[:5] if not delay else np.array(solver.step(x[:5], held, p_c)).ravel()
+        j = k + delay
         par = np.concatenate(
-            [x[:5], q_r[:, k : k + n + 1].T.ravel(), V_r[:, k : k + n + 1].T.ravel()]
+            [start, q_r[:, j : j + n + 1].T.ravel(), V_r[:, j : j + n + 1].T.ravel()]
             + [p_c, [a], weights, [w_inv]]
         )
-        u = np.clip(run.control(par, x[:5], p_c, (lbx, ubx)), -tau_max, tau_max)
-        # integrate through the output times in (t_k, t_next], then to t_next
-        t_cur = t_k
-        stops = grid[gi : int(np.searchsorted(grid, t_next + 1e-12, side="right"))].tolist()
-        targets = stops if stops and abs(stops[-1] - t_next) <= 1e-12 else [*stops, t_next]
-        for t_stop in targets:
-            if t_stop - t_cur > 1e-15:
-                m = 2 * max(1, math.ceil((t_stop - t_cur) / (2 * PLANT_STEP) - 1e-9))
-                for _ in range(MAX_HALVINGS + 1):
-                    step = steps.get(m) or steps.setdefault(m, _plant_step(loop, ref, m))
-                    fine, coarse = step(x, t_cur, t_stop - t_cur, u, p_plant)
-                    fine = np.array(fine).ravel()
-                    local = float(np.max(np.abs(fine[:5] - np.array(coarse).ravel()[:5])))
-                    if local <= PLANT_TOL * (1.0 + float(np.max(np.abs(fine[:5])))):
-                        break
-                    m *= 2
-                x, largest = fine, max(largest, m)
-                estimate += local if math.isfinite(local) else math.inf
-            t_cur = t_stop
-            if gi < grid.size and abs(grid[gi] - t_stop) <= 1e-12:
-                X_grid[gi] = x
-                gi += 1
-        if not (np.all(np.isfinite(x)) and np.all(np.abs(x[:5]) <= bound)):
-            raise DivergenceError(
-                f"diverged at t = {t_next:.4g} s: state = {fmt_values(x[:5])}", t_next
-            )
-        U_grid[(grid >= t_k - 1e-12) & (grid < t_next - 1e-12)] = u
-    U_grid[-1] = u
-    t_done = time.perf_counter()
-    U_cmd = None
-    if w_inv > 0:  # the torque the motors applied: the NMPC's, through their envelope
-        U_cmd, U_grid = (
-            U_grid,
-            _applied_torque(loop, X_grid, U_grid, p_plant[: _p_size(loop)], w_inv, tau_max),
-        )
+        return run.control(par, start, p_c, (lbx, ubx))
 
+    X_grid, U_grid, U_cmd, info = zoh_loop(sc, loop, ref, grid, X0, h, delay, command)
+    t_done = time.perf_counter()
     stats = solve_statistics(run.times_ms, run.iterations, run.failures, h)
     stats["statuses"] = dict(sorted(run.statuses.items()))
-    info = {
-        "step": PLANT_STEP,
-        "segment_tol": PLANT_TOL,
-        "max_steps_per_segment": largest,
-        "error_estimate": estimate,
-        "zero_order_hold": h,
-    }
     settings = {
         "law": "nmpc",
         "gains_used": {"k": [*sc.k], "K": sc.K, "note": "diagnostic series only"},
         "nmpc": {
-            **{k: (int(v) if k in ("max_iter", "rk4_steps") else float(v)) for k, v in nm.items()},
+            **{
+                k: (int(v) if k in ("max_iter", "rk4_steps", "delay") else float(v))
+                for k, v in nm.items()
+            },
             "intervals": n,
             "tau_max": float(sim["tau_max"]),
             "wheel_speed_max": float(sim["wheel_speed_max"]),
@@ -553,18 +459,6 @@ def run_nmpc(
         t_done,
         U_cmd,
     )
-
-
-def _applied_torque(
-    loop: Any, X: np.ndarray, U: np.ndarray, p_plant: np.ndarray, w_inv: float, tau_max: float
-) -> np.ndarray:
-    """The torque the plant's motors apply (rows: grid times) for the commanded ``U`` at the
-    states ``X``, through their torque-speed line clipped at ``tau_max`` (:func:`plant_dynamics`)."""
-    x, u = ca.SX.sym("x", 8), ca.SX.sym("tau", 2)
-    p, wi, tm = ca.SX.sym("p", p_plant.size), ca.SX.sym("w_inv"), ca.SX.sym("tau_max")
-    tau = plant_dynamics(loop.plant, x[0:3], x[3:5], u, p, wi, tm)[1]
-    f = ca.Function("applied_torque", [x, u, p, wi, tm], [tau]).map(X.shape[0])
-    return np.array(f(X.T, U.T, p_plant, w_inv, tau_max)).T
 
 
 #: the registry's entry point (:mod:`wmr_sym.loop.controllers`): the NMPC runs its own
