@@ -17,9 +17,9 @@ H = 0.02  # s: the NMPC's default sampling period
 
 def test_the_nmpc_applies_each_command_one_period_late():
     kw = {"variant": "nmpc", "point": "axle", "t_final": 0.2, "tau_max": 20.0}
-    late = simulate("paper", **kw)
-    again = simulate("paper", **kw)
-    now = simulate("paper", **kw, **{"nmpc.delay": 0})
+    late = simulate("paper", **kw, **{"nmpc.delay": 1})
+    again = simulate("paper", **kw, **{"nmpc.delay": 1})
+    now = simulate("paper", **kw)  # the default: no delay
     assert late.settings["nmpc"]["delay"] == 1 and now.settings["nmpc"]["delay"] == 0
     first = late.t < H - 1e-12
     assert np.all(late.tau[first] == 0.0) and np.any(now.tau[first] != 0.0)  # nothing yet
@@ -31,7 +31,7 @@ def test_the_nmpc_applies_each_command_one_period_late():
 def test_a_digital_law_holds_its_torque_one_period_late():
     kw = {"variant": "kanayama", "point": "axle", "t_final": 0.2, "tau_max": 20.0}
     cont = simulate("paper", **kw)
-    dig = simulate("paper", sampling=H, **kw)  # sim.delay = 1 by default
+    dig = simulate("paper", sampling=H, delay=1, **kw)
     assert dig.settings["digital"]["sampling"] == H and dig.settings["digital"]["delay"] == 1
     assert np.all(dig.tau[dig.t < H - 1e-12] == 0.0)  # the first period: no command yet
     for k in range(1, 9):  # held over each period: the command of the period before

@@ -156,11 +156,10 @@ def test_a_failed_solve_applies_the_previous_plan_shifted(monkeypatch):
     monkeypatch.setattr(nmpc, "nmpc_solver", flaky_solver)
     res = simulate("paper", variant="nmpc", point="axle", t_final=0.4, tau_max=20.0)
     flaky, n = made["flaky"], res.settings["nmpc"]
-    # call c of the warm solver is sample c (sample 0 is the cold start), at t = 0.02 c;
-    # its torque acts from the next sample (nmpc.delay = 1: t = 0.02 (c + 1))
+    # call c of the warm solver is sample c (sample 0 is the cold start), at t = 0.02 c
     assert n["failures"] == len(flaky.expected) == 6 and n["solves"] == 20
     for c, tau in flaky.expected.items():
-        assert np.array_equal(res.tau[2 * (c + 1)], np.clip(tau, -20.0, 20.0)), (
+        assert np.array_equal(res.tau[2 * c], np.clip(tau, -20.0, 20.0)), (
             c
         )  # IPOPT relaxes bounds by ~1e-8
     assert np.all(np.isfinite(res.tau)) and np.all(np.isfinite(res.state))

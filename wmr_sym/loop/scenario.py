@@ -198,9 +198,9 @@ SCHEMA: dict[str, dict[str, Rule]] = {
         ),
         "delay": _num(
             "periods",
-            "with sim.sampling > 0: 1 = the torque computed from the state sampled at period "
-            "k is applied from period k + 1 (zero torque over the first), as the NMPC's "
-            "nmpc.delay; 0 = at once",
+            "with sim.sampling > 0: 0 = the torque acts at once; 1 = the torque computed from "
+            "the state sampled at period k is applied from period k + 1 (zero torque over the "
+            "first), as the NMPC's nmpc.delay",
             "0|1",
             "the delay",
         ),
@@ -237,10 +237,11 @@ SCHEMA: dict[str, dict[str, Rule]] = {
         "tol": _num("", "IPOPT convergence tolerance", ">0", "a tolerance"),
         "delay": _num(
             "periods",
-            "computational delay: 1 = the torque computed from the state sampled at period k "
-            "is applied from period k + 1 (the first period applies zero torque; the NLP "
-            "starts from the state its model predicts for k + 1 under the torque in force), "
-            "0 = at the sampling instant itself (no time for the solve)",
+            "computational delay: 0 = the torque acts at the instant its state was sampled "
+            "(no time for the solve); 1 = the torque computed from the state sampled at "
+            "period k is applied from period k + 1 (the first period applies zero torque; the "
+            "NLP starts from the state its model predicts for k + 1 under the torque in "
+            "force): the studies' NMPC rows",
             "0|1",
             "the delay",
         ),
@@ -340,7 +341,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "abstol": 1e-10,
         "reltol": 1e-10,
         "sampling": 0.0,
-        "delay": 1.0,
+        "delay": 0.0,
     },
     "nmpc": {
         "horizon": 1.0,
@@ -357,7 +358,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "rk4_steps": 1.0,
         "max_iter": 100.0,
         "tol": 1e-8,
-        "delay": 1.0,
+        "delay": 0.0,
     },
 }
 SECTIONS = ("params", "plant", "gains", "reference", "initial", "sim", "nmpc")

@@ -481,8 +481,8 @@ IN_STEP = (0.25, 0.5, 0.75, 1.0)
 #: (:func:`wmr_sym.loop.closed_loop.envelope_kinks`) between two samples that
 #: :func:`kinks_to_solve` picks are solved for (:func:`illinois`, and its copy in
 #: ``_DRIVER``), with at most KINK_ITER points each, to KINK_TOL of the samples' interval
-#: (1 ns in 10 ms: 1e-4 N m on a spike): the peak at the kink itself (a spike of the
-#: envelope's braking, ~25 us wide, falls between samples)
+#: (1 ns in 10 ms): the peak at the kink itself (where the command crosses the motors'
+#: falling line, the applied torque peaks between samples)
 KINK_ITER = 30
 KINK_TOL = 1e-7
 KINK_MARGIN = 0.05  # of W_max (kinks_to_solve)
@@ -492,14 +492,11 @@ KINK_BAND = 0.1  # of the peak so far (kinks_to_solve)
 def kinks_to_solve(k_a: np.ndarray, k_b: np.ndarray, tau_a, tau_b, peak) -> np.ndarray:
     """The kink functions to solve for between two samples (values ``k_a``, ``k_b``; |tau|
     ``tau_a``, ``tau_b``; ``peak``: the peak |tau| so far): those that change sign there,
-    where a wheel enters the envelope (rows 0, 1: |W_j| / W_max - ENVELOPE_START) always:
-    the spikes (20.2 and 23.2 N m under 20 on `roa`'s wheel maps, rising from 3 N m on the
-    second) come at such a kink, when the other wheel is braking in the envelope; the
-    others (the envelope's end, a wheel turning from driving to braking, the command's
-    saturation) only where a wheel's speed is within KINK_MARGIN x W_max of the envelope
-    and a wheel's |tau| within KINK_BAND of its peak at either sample (a wheel held at the
-    envelope in steady state turns from driving to braking hundreds of times, far below
-    its peak)."""
+    where a wheel enters the motors' line (rows 0, 1: |W_j| / W_max - ENVELOPE_START)
+    always; the others (the command crossing the line from above or below, its
+    saturation) only where a wheel's speed is within KINK_MARGIN x W_max of the line and
+    a wheel's |tau| within KINK_BAND of its peak at either sample (a wheel held on the
+    line in steady state crosses it hundreds of times, far below its peak)."""
     change = np.flatnonzero(k_a * k_b < 0)
     near = max(k_a[0], k_a[1], k_b[0], k_b[1]) > -KINK_MARGIN
     high = np.any(np.fmax(tau_a, tau_b) >= (1 - KINK_BAND) * np.asarray(peak))

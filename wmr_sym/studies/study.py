@@ -474,14 +474,15 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
     at 1e4 points (not the NMPC's): the peak torque and the settling time are the continuous
     solution's (a peak of the start-up, within a millisecond, is missed by a 1 ms grid:
     241.0 against 243.96 N m on one gains row), the RMS error is the output grid's as in the
-    batch. Under a wheel speed limit the peak at the envelope's kinks is solved for
-    (:func:`kink_peak`). ``dense = "auto"``: first on the output grid alone, and finer only
-    when a wheel's peak torque there is below ``tau_max`` (pinned at the limit on both
-    wheels, the peak is the continuous solution's: the applied torque exceeds the limit
-    only by the envelope's braking, whose peaks are at its kinks; the settling time then
-    comes from the output grid, interpolated: on the 665 rows `roa --small` redid this
-    way without a wheel limit it differed from the dense run's by at most 1.5e-4,
-    relative). Runs in a worker process for the NMPC."""
+    batch. Under a wheel speed limit the peak at the kinks of the motors' line is solved
+    for (:func:`kink_peak`). ``dense = "auto"``: first on the output grid alone, and finer
+    only when a wheel's peak torque there is below ``tau_max`` (pinned at the limit on
+    both wheels, the peak is exact: the applied torque never exceeds the limit; the
+    settling time then comes from the output grid, interpolated: on the 665 rows `roa
+    --small` redid this way without a wheel limit it differed from the dense run's by at
+    most 1.5e-4, relative). A CVODES run carries its own error estimate
+    (:func:`_own_estimate`), a sampled one (the NMPC, a digital law) its plant
+    integrator's. Runs in a worker process for the NMPC."""
     kw = {
         "tau_max": float(case["tau_max"]),
         "wheel_speed_max": float(case.get("wheel_speed_max", 0.0)),
@@ -586,15 +587,16 @@ def _own_estimate(
     a, b = np.asarray(res.state), np.asarray(other.state)
     if a.shape != b.shape:
         return math.inf, math.inf
-    traj = float(np.max(np.abs(a - b) / np.fmax(1.0, np.abs(a))))
-    return traj, float(np.max(np.abs(a[-1] - b[-1])))
+    d = np.abs(a - b)
+    d[:, 2] = np.abs(np.angle(np.exp(1j * (a[:, 2] - b[:, 2]))))  # the same heading mod 2 pi
+    traj = float(np.max(d / np.fmax(1.0, np.abs(a))))
+    return traj, float(np.max(d[-1]))
 
 
 def _pinned(peak: np.ndarray, tau_max: float) -> bool:
-    """True when both wheels' peak torque is at (or, by the envelope's braking, above) the
-    torque limit: the peak is then exact on the output grid. The applied torque exceeds
-    the limit only where a wheel speed limit's envelope brakes, and there its peaks lie at
-    the kinks, which :func:`kink_peak` solves for."""
+    """True when both wheels' peak torque is at the torque limit: the peak is then exact
+    on the output grid (the applied torque, the command clipped to the motors' line and
+    to +-tau_max, never exceeds it)."""
     return bool(tau_max > 0 and np.all(peak >= tau_max))
 
 
@@ -630,9 +632,8 @@ def kink_peak(scenario: Any, variant: str, point: str, kw: dict[str, Any], res: 
     kink function between two samples that may raise the peak (:func:`wmr_sym.run.batch.kinks_to_solve`) is
     solved for by :func:`wmr_sym.run.batch.illinois`, every point integrated by CVODES (the run's tolerances) from
     the sample before it, and |tau| taken at each.
-    A spike of the envelope's braking lasts ~25 us (Section V's start, Kanayama at C_c,
-    20 N m, 50 rad/s: 20.199 N m at t = 3.7437 ms, where 1e4 samples over 0.1 s read
-    20.173); sampled alone, it falls between samples. Zeros when there is no kink."""
+    Where the command crosses the falling line, the applied torque peaks at the crossing,
+    between samples. Zeros when there is no kink."""
     import casadi as ca
 
     from wmr_sym.loop.closed_loop import cvodes_options, scenario_loop
@@ -734,6 +735,11 @@ def limits(study: Study) -> dict[str, float]:
     }
 
 
+#: the studies' NMPC rows (and the laws run as digital controllers beside them) apply each
+#: command one period after the state it was computed from (``nmpc.delay``, ``sim.delay``)
+NMPC_DELAY = 1
+
+
 def _nmpc_cases(
     study: Study, scenarios: list[str], overrides: list[dict[str, float]] | None = None
 ) -> list[dict[str, Any]]:
@@ -742,7 +748,7 @@ def _nmpc_cases(
     extra = overrides or [{} for _ in scenarios]
     return [
         {"scenario": s, "variant": "nmpc", "point": p, "tol": study.tol, **limits(study)}
-        | ({"overrides": o} if o else {})
+        | {"overrides": {**o, "nmpc.delay": float(NMPC_DELAY)}}
         | ({} if study.robot is None else {"robot": study.robot})
         | ({} if study.plant_robot is None else {"plant_robot": study.plant_robot})
         for s, o in zip(scenarios, extra, strict=True)
@@ -894,7 +900,7 @@ def write_laws_table(study: Study, out_dir: Path) -> tuple[Path, dict[str, Any]]
     digital = [
         {"scenario": "paper", "variant": v, "point": p, "band": band, "tol": study.tol, **lim}
         | {"robot": study.robot, "plant_robot": study.plant_robot}
-        | {"overrides": {"sampling": float(nm["sampling"]), "delay": float(nm["delay"])}}
+        | {"overrides": {"sampling": float(nm["sampling"]), "delay": float(NMPC_DELAY)}}
         for v in study.get("variants")
         for p in study.get("points")
     ]

@@ -42,11 +42,13 @@ The series the Lyapunov laws define (``V_c``, ``z``, ``W``, ``Vz``, ``Wc``) are 
 with the scenario's gains as diagnostics, as for the other variants; ``tau_cmd`` is the
 NMPC's torque and ``tau`` the one the plant's motors applied: the same, except under
 ``sim.wheel_speed_max`` where their envelope cuts it near the limit.
-The computational delay is modelled, deterministically (``nmpc.delay``, default 1 period):
-the torque computed from the state sampled at t_k acts from t_k + h to t_k + 2 h (zero
-torque over the first period), the NLP solved from the state the controller's model
-predicts for t_k + h under the torque in force, against the reference from t_k + h: the
-standard one-period delay of a digital controller, which gives each solve a full period.
+The computational delay can be modelled, deterministically (``nmpc.delay`` = 1; the
+studies' NMPC rows): the torque computed from the state sampled at t_k acts from t_k + h
+to t_k + 2 h (zero torque over the first period), the NLP solved from the state the
+controller's model predicts for t_k + h under the torque in force, against the reference
+from t_k + h: the standard one-period delay of a digital controller, which gives each
+solve a full period. The default, 0, applies each torque at the instant its state was
+sampled (no time for the solve).
 The statistics count the solves longer than the sampling period (``missed``): a real-time
 controller would have missed its deadline there; the simulation waits for each solve, so
 the measured solve times are reported beside the result and never enter it.
@@ -398,7 +400,7 @@ def run_nmpc(
         sc.robot, n, h, int(nm["rk4_steps"]), int(nm["max_iter"]), nm["tol"], w_inv > 0
     )
     n_samples = max(1, int(math.ceil(t_final / h - 1e-9)))
-    delay = int(nm.get("delay", 1))
+    delay = int(nm.get("delay", 0))
     q_r, V_r = _reference_table(ref, sc, h, n_samples + n + delay)
     p_c = np.asarray(sc.p, dtype=float)
     a = 0.0 if sim["point"] == "com" else float(sc.params["d"])
