@@ -151,16 +151,17 @@ def test_rows_rerun_from_their_json(small_runs):
     assert picked.sum() >= 1 and np.all(np.isfinite(data["cvodes_rms_e_x"][picked]))
     md = (small_runs("roa") / "summary.md").read_text()
     assert "Re-run by CVODES at abstol = reltol = 1e-10" in md and "Wilson" in md
-    # NMPC rows (mismatch: paper robot and fareh_loaded, under 20 N m and 50 rad/s): their
-    # JSON is case_kwargs's too; a full run is 15-30 s, so it is re-run over its first
-    # 0.3 s: the NMPC's limits and plant are the row's, and the start-up peak torque is
-    # the row's peak (saturated at the limit from t = 0)
+    # NMPC rows (mismatch: paper robot and fareh_loaded, under 20 N m and 50 rad/s, with
+    # the one-period delay): their JSON is case_kwargs's too; a full run is 15-30 s, so it
+    # is re-run over its first 5 s: the NMPC's limits, delay and plant are the row's, and
+    # its peak torque is the row's (at 0.06 s on the paper robot, 4.2 s on fareh_loaded)
     data = read_table(small_runs("mismatch") / "mismatch.parquet")
     nm = np.flatnonzero(data["variant"] == "nmpc")
     assert nm.size >= 2
     for i in nm[[0, -1]]:
-        res = rerun(data["rerun"][i], t_final=0.3)
+        res = rerun(data["rerun"][i], t_final=5.0)
         n = res.settings["nmpc"]
+        assert n["delay"] == 1
         assert (n["tau_max"], n["wheel_speed_max"]) == (
             data["tau_max"][i], data["wheel_speed_max"][i]) == (20.0, 50.0)  # fmt: skip
         assert res.settings["plant_robot"] == data["plant"][i]
@@ -261,13 +262,21 @@ def test_torque_summary_matches_table(small_runs):
         m &= lyap["case"] == "limit"
         c = lyap["level"][m][np.argsort(lyap["tau_max"][m])]
         assert len(c) >= 2 and np.all(np.diff(c) > 0)
-    # the wheel speed limit: converged above 27 rad/s, slow below 26 at the axle (the
-    # reference's outer wheel turns at 25.75 rad/s), the boundary between the two grid values
+    # the wheel speed limit at the axle: converged from 30 rad/s (the motors' no-load speed,
+    # 0.95 x the limit, above the 25.75 rad/s the reference's outer wheel turns at), slow
+    # at 26 and 27, a limit cycle at 24: boundaries between the neighbouring grid values
     edges = read_table(d / "torque_wheel_boundaries.csv")
     for v in ("kanayama", "composite"):
         e = (edges["variant"] == v) & (edges["point"] == "axle")
-        assert sorted(zip(edges["x_lo"][e], edges["x_hi"][e], strict=True)) == [(26.0, 27.0)]
-        assert {edges["class_lo"][e][0], edges["class_hi"][e][0]} == {"slow", "converged"}
+        pairs = sorted(zip(edges["x_lo"][e], edges["x_hi"][e], strict=True))
+        assert pairs == [(24.0, 26.0), (27.0, 30.0)]
+        classes = {(lo, hi): {a, b} for lo, hi, a, b in zip(
+            edges["x_lo"][e], edges["x_hi"][e], edges["class_lo"][e], edges["class_hi"][e],
+            strict=True)}  # fmt: skip
+        assert classes == {
+            (24.0, 26.0): {"limit_cycle", "slow"},
+            (27.0, 30.0): {"slow", "converged"},
+        }
         # W + Vz's level grows with the wheel limit, none where the envelope acts at e = 0
         m = (lyap["case"] == "wheel") & (lyap["variant"] == v) & (lyap["point"] == "axle")
         w, c = lyap["wheel_speed_max"][m], lyap["level"][m]
