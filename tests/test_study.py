@@ -476,6 +476,9 @@ def test_nmpc_rows_in_the_laws_table(monkeypatch, tmp_path):
     assert "wheel speed |ω_R|, |ω_L| ≤ 50 rad/s" in md and "6 of 2000 solves" in md
     small, _ = study._extra_rows(load_study("mismatch", small=True))
     assert sorted(set(small["case"])) == ["loaded", "nominal"]
+    # each extra row carries its own run's error estimate, and accurate says estimate <= tol
+    assert np.all(np.isfinite(small["error_estimate"]))
+    assert np.array_equal(small["accurate"], small["error_estimate"] <= 1e-3)
     extra, _ = study._extra_rows(load_study("mismatch"))
     assert sorted(set(extra["case"])) == ["loaded", "nominal", "random"]
     assert set(extra["variant"]) == {"nmpc"} and set(extra["outcome"]) <= set(OUTCOMES)

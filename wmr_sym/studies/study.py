@@ -810,6 +810,10 @@ def _extra_rows(study: Study) -> tuple[dict[str, np.ndarray] | None, dict[str, A
         cols = {k: np.atleast_1d(v) for k, v in r.items() if k in _ROW_KEYS}
         cols["rerun"] = np.array([json.dumps(case_kwargs(c), sort_keys=True)], dtype=object)
         cols.update(run=np.array([int(inputs.get("run", 0))]), diverged=np.array([r["diverged"]]))
+        est = float(r.get("error_estimate", math.nan))  # its plant integrator's own
+        cols["error_estimate"] = np.array([est])
+        cols["final_error_estimate"] = np.array([float(r.get("final_error_estimate", est))])
+        cols["accurate"] = np.array([not r["diverged"] and est <= study.tol])
         for k in SECTION_FIELDS["initial"]:
             cols[k] = np.array([inputs.get(k, sc.initial[k])])
         cols.update({k: np.array([sc.gains[k]]) for k in SECTION_FIELDS["gains"]})
