@@ -620,7 +620,8 @@ def _sampled(scenario: Any, case: dict[str, Any], kw: dict[str, Any], fine: int)
         head["dt"] = head["t_final"] / 1e4
         early = simulate(scenario, variant=case["variant"], point=case["point"], **head)
         peak = np.fmax(peak, np.max(np.abs(early.tau), axis=0))
-    if kw.get("wheel_speed_max") and case["variant"] != "nmpc" and not kw.get("sampling"):
+    limited = kw.get("wheel_speed_max") and case["variant"] != "nmpc" and not kw.get("sampling")
+    if limited and not _pinned(peak, float(kw["tau_max"])):  # (no kink raises a peak at tau_max)
         peak = np.fmax(peak, kink_peak(scenario, case["variant"], case["point"], run, res))
     return res, e, peak
 
