@@ -1254,8 +1254,11 @@ def mismatch_report(
         + "; ".join(
             f"`{c}` {study.doc['case'][c].get('label', c)}" for c in cases if c in study.doc["case"]
         )
-        + ". The NMPC rows (when present) run under the limits "
+        + ". Every law and the NMPC run under the same limits "
         + limits_label(float(study.get("limit", 20.0)), float(study.get("wheel_limit", 0.0)))
+        + "; the NMPC rows (when present) are digital, sampled every period with the "
+        "one-period computational delay, the laws continuous (the `torque` study's laws "
+        "table runs them digital too, with the NMPC's period and delay)"
         + "".join(
             f"; in `{c}` on the plants of its first {n} run(s)"
             for c, n in dict(study.get("nmpc_draws", {})).items()
