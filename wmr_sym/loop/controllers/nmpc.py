@@ -27,12 +27,14 @@ there is none yet). The applied torque is clipped to +-tau_max (IPOPT may relax 
 
 Between samples the *plant* (the scenario's plant robot with ``[plant]``'s parameters, the
 one the simulator integrates, with the reference pose in the state as there) runs open loop
-under the zero-order-hold torque, integrated from sample to sample and output time to output
-time by classical RK4 in steps of at most :data:`PLANT_STEP` (1 ms; the plant is not stiff),
-each segment also run in steps twice as long and redone with the steps halved while the two
-differ by more than :data:`PLANT_TOL` (restarting CVODES at every segment accumulated
-~1e-6 m of error over 10 s). The sum of the accepted differences, an upper estimate of the
-error (each is ~31x the error of the finer run), is
+under the zero-order-hold torque (:func:`wmr_sym.loop.controllers.sampled.zoh_loop`, the
+digital laws' loop too), integrated from sample to sample and output time to output time
+by classical RK4 in steps of at most :data:`PLANT_STEP` (1 ms; without a wheel speed limit
+the plant is not stiff), each segment also run in steps twice as long and redone with the
+steps halved while the two differ by more than ``PLANT_TOL`` (restarting CVODES at every
+segment accumulated ~1e-6 m of error over 10 s); under a wheel speed limit, whose motor
+line is stiff, by CVODES, each segment again at looser tolerances. The sum of the
+accepted differences, an upper estimate of the error, is
 ``settings["integrator"]["error_estimate"]``.
 ``simulate`` makes of it a normal :class:`~wmr_sym.run.results.SimResult` on the scenario's
 output grid; its ``settings["nmpc"]`` holds the NMPC settings and solve statistics (see
