@@ -86,6 +86,8 @@ class Rule:
             )
         if self.check == "int>=1" and not (value == int(value) and value >= 1):
             return f"{what} must be a whole number >= 1"
+        if self.check == "0|1" and value not in (0, 1):
+            return f"{what} must be 0 or 1"
         return None
 
 
@@ -155,11 +157,12 @@ SCHEMA: dict[str, dict[str, Rule]] = {
         ),
         "wheel_speed_max": _num(
             "rad/s",
-            "per-wheel speed limit of the plant's motors (both wheel speeds stay within "
-            "+-wheel_speed_max), their torque-speed envelope: above 0.9 wheel_speed_max a wheel's "
-            "acceleration in its direction of motion falls linearly to 0 at the limit, braking "
-            "is always available; 0 means none (nmpc: also a hard bound on its predicted wheel "
-            "speeds). The initial state must lie within it",
+            "per-wheel speed limit of the plant's motors, their torque-speed line clipped at "
+            "tau_max (needs tau_max > 0): a wheel's torque in its direction of motion is at most "
+            "tau_max up to 0.9 wheel_speed_max, falls linearly to 0 at 0.95 (the no-load speed) "
+            "and to -tau_max (full braking) at the limit; |torque| <= tau_max always; 0 means "
+            "none (nmpc: also a hard bound on its predicted wheel speeds). The initial state "
+            "must lie within it",
             ">=0",
             "the wheel speed limit (0 = none)",
         ),
@@ -201,6 +204,22 @@ SCHEMA: dict[str, dict[str, Rule]] = {
         "reltol": _num(
             "", "relative tolerance of the integrator, <= 1e-3", "tolerance", "a tolerance"
         ),
+        "sampling": _num(
+            "s",
+            "the laws as digital controllers: their torque computed from the state sampled "
+            "every period and held (zero-order hold), integrated as the NMPC's plant; 0 means "
+            "continuous (the paper; the batch and sweeps run only continuous laws)",
+            ">=0",
+            "the sampling period (0 = continuous)",
+        ),
+        "delay": _num(
+            "periods",
+            "with sim.sampling > 0: 0 = the torque acts at once; 1 = the torque computed from "
+            "the state sampled at period k is applied from period k + 1 (zero torque over the "
+            "first), as the NMPC's nmpc.delay",
+            "0|1",
+            "the delay",
+        ),
     },
     # variant = "nmpc" only (wmr_sym.loop.controllers.nmpc); the torque bound is sim.tau_max
     "nmpc": {
@@ -232,6 +251,16 @@ SCHEMA: dict[str, dict[str, Rule]] = {
         ),
         "max_iter": _num("", "IPOPT iterations per solve at most", "int>=1", "the iteration limit"),
         "tol": _num("", "IPOPT convergence tolerance", ">0", "a tolerance"),
+        "delay": _num(
+            "periods",
+            "computational delay: 0 = the torque acts at the instant its state was sampled "
+            "(no time for the solve); 1 = the torque computed from the state sampled at "
+            "period k is applied from period k + 1 (the first period applies zero torque; the "
+            "NLP starts from the state its model predicts for k + 1 under the torque in "
+            "force): the studies' NMPC rows",
+            "0|1",
+            "the delay",
+        ),
     },
 }
 #: The gains as the laws take them: the kinematic block k and the dynamic block K (the
@@ -329,6 +358,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "integrator": "auto",
         "abstol": 1e-10,
         "reltol": 1e-10,
+        "sampling": 0.0,
+        "delay": 0.0,
     },
     "nmpc": {
         "horizon": 1.0,
@@ -345,6 +376,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "rk4_steps": 1.0,
         "max_iter": 100.0,
         "tol": 1e-8,
+        "delay": 0.0,
     },
 }
 SECTIONS = ("params", "plant", "gains", "reference", "initial", "sim", "nmpc")
@@ -536,6 +568,12 @@ class Scenario:
         w_max = float(self.sim["wheel_speed_max"])
         if not w_max:
             return
+        if not float(self.sim["tau_max"]):
+            why = (
+                "needs sim.tau_max > 0: the motors' torque-speed line is drawn from their "
+                "torque limit (full tau_max up to 0.9 wheel_speed_max, -tau_max at it)"
+            )
+            raise _fail("sim", "wheel_speed_max", self.sim["wheel_speed_max"], why, self.source)
         plant = dict(zip(self.plant_names, self.p_plant, strict=True))
         speeds = initial_wheel_speeds(self.V0, plant["r"], plant["L"])
         if max(abs(w) for w in speeds) > w_max:

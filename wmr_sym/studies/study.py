@@ -97,6 +97,7 @@ def study_columns(
     far = out["diverged"] | ~(out["error_final"] <= study.diverged_error)
     out.update(outcome.mark_diverged(cls, far))  # the study's diverged_error
     out["settling_s"] = _f64(cols.get("settling_s"), n)
+    out["peak_wheel_speed"] = _f64(cols.get("peak_wheel_speed"), n)
     out["checked"] = np.asarray(cols.get("checked", np.zeros(n, bool)), dtype=bool)
     out["batch_outcome"] = np.asarray(cols.get("batch_outcome", out["outcome"]), dtype=object)
     out["rerun"] = np.asarray(cols.get("rerun", np.full(n, "")), dtype=object)
@@ -171,7 +172,7 @@ def _case_of(kw: dict[str, Any], band: float, tol: float, **extra: Any) -> dict[
 
 
 _CASE_KEYS = ("scenario", "variant", "point", "tau_max", "robot", "plant_robot")
-_ROW_KEYS = (*METRIC_COLUMNS, "settling_s", "outcome", *OUTCOME_COLUMNS)
+_ROW_KEYS = (*METRIC_COLUMNS, "settling_s", "peak_wheel_speed", "outcome", *OUTCOME_COLUMNS)
 DENSE = 10  # simulate_case samples its run this many times finer than the output grid
 HEAD_S = 0.1  # s: and its first HEAD_S at 1e4 points (the start-up transient's peaks)
 CVODES_SHARE = 0.02  # the share of rows re-run by CVODES at CVODES_TOL (at least one)
@@ -226,7 +227,10 @@ def confirm_runs(
             if k in row:
                 out[k][i] = row[k]
         out["diverged"][i] = row["diverged"]
-        out["accurate"][i] = not row["diverged"]
+        # the re-run's own estimate, not the discarded batch run's
+        out["error_estimate"][i] = row["error_estimate"]
+        out["final_error_estimate"][i] = row["final_error_estimate"]
+        out["accurate"][i] = not row["diverged"] and bool(row["error_estimate"] <= study.tol)
         out["checked"][i] = True
     for k in _CVODES_KEYS:
         out[f"cvodes_{k}"] = np.full(n, np.nan) if k != "outcome" else np.full(n, "", object)
@@ -332,7 +336,7 @@ class CasePool:
 
 #: the metrics a CVODES re-run records beside the batch's (cvodes_*)
 _CVODES_KEYS = ("e_x", "e_y", "rms_e_x", "rms_e_y", "rms_e_phi", "peak_tau_r", "peak_tau_l",
-                "settling_s", "outcome")  # fmt: skip
+                "settling_s", "peak_wheel_speed", "outcome")  # fmt: skip
 
 
 def _arrow(cols: dict[str, np.ndarray]):
@@ -512,14 +516,15 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
     at 1e4 points (not the NMPC's): the peak torque and the settling time are the continuous
     solution's (a peak of the start-up, within a millisecond, is missed by a 1 ms grid:
     241.0 against 243.96 N m on one gains row), the RMS error is the output grid's as in the
-    batch. Under a wheel speed limit the peak at the envelope's kinks is solved for
-    (:func:`kink_peak`). ``dense = "auto"``: first on the output grid alone, and finer only
-    when a wheel's peak torque there is below ``tau_max`` (pinned at the limit on both
-    wheels, the peak is the continuous solution's: the applied torque exceeds the limit
-    only by the envelope's braking, whose peaks are at its kinks; the settling time then
-    comes from the output grid, interpolated: on the 665 rows `roa --small` redid this
-    way without a wheel limit it differed from the dense run's by at most 1.5e-4,
-    relative). Runs in a worker process for the NMPC."""
+    batch. Under a wheel speed limit the peak at the kinks of the motors' line is solved
+    for (:func:`kink_peak`). ``dense = "auto"``: first on the output grid alone, and finer
+    only when a wheel's peak torque there is below ``tau_max`` (pinned at the limit on
+    both wheels, the peak is exact: the applied torque never exceeds the limit; the
+    settling time then comes from the output grid, interpolated: on the 665 rows `roa
+    --small` redid this way without a wheel limit it differed from the dense run's by at
+    most 1.5e-4, relative). A CVODES run carries its own error estimate
+    (:func:`_own_estimate`), a sampled one (the NMPC, a digital law) its plant
+    integrator's. Runs in a worker process for the NMPC."""
     kw = {
         "tau_max": float(case["tau_max"]),
         "wheel_speed_max": float(case.get("wheel_speed_max", 0.0)),
@@ -529,7 +534,8 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
     scenario = case_scenario(case)
     tol = float(case.get("tol", 1e-3))
     dense = case.get("dense", True)
-    fine = 1 if case["variant"] == "nmpc" or dense == "auto" else DENSE
+    sampled = case["variant"] == "nmpc" or float(kw.get("sampling", 0.0)) > 0  # zero-order hold
+    fine = 1 if sampled or dense == "auto" else DENSE
     try:
         res, e, peak = _sampled(scenario, case, kw, fine)
         if dense == "auto" and not _pinned(peak, kw["tau_max"]):
@@ -537,17 +543,25 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
             res, e, peak = _sampled(scenario, case, kw, fine)
         grid = slice(None, None, fine)  # the output grid: RMS error and outcome
         fe, rms = e[-1], np.sqrt(np.mean(e[grid] ** 2, axis=0))
+        xf = np.asarray(res.state[-1], dtype=float)
         peak_wheel = float(np.max(np.abs(res.wheel_speeds)))
         diverged = False
         band = float(case.get("band", outcome.SETTLE_BAND))
         settle = outcome.settling_time(res.t, np.hypot(e[:, 0], e[:, 1]), band)
         cls = outcome.classify_trajectory(res.t[grid], e[grid], tol)
         settings = res.settings
+        if case["variant"] == "nmpc" or float(kw.get("sampling", 0.0)) > 0:
+            # a sampled loop (zero-order hold): its plant integrator's own estimate
+            est = final_est = float(settings["integrator"].get("error_estimate", math.nan))
+        else:
+            est, final_est = _own_estimate(scenario, case, kw, fine, res)
     except Exception as exc:  # a diverged run (DivergenceError) or a failed solve
         fe = rms = np.full(3, np.nan)
+        xf = np.full(5, np.nan)
         peak = np.full(2, np.nan)
         peak_wheel = math.nan
         diverged, settle, settings = True, math.nan, {"error": str(exc)}
+        est = final_est = math.inf
         cls = {"outcome": "diverged"} | {k: math.nan for k in OUTCOME_COLUMNS}
     wall = time.perf_counter() - t0
     if case["variant"] == "nmpc":
@@ -564,6 +578,7 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
         "tau_max": kw["tau_max"],
         "wheel_speed_max": kw["wheel_speed_max"],
         "scenario": str(case["scenario"]),
+        **{f"{k}_f": xf[i] for i, k in enumerate(("x", "y", "phi", "v", "omega"))},
         "e_x": fe[0],
         "e_y": fe[1],
         "e_phi": fe[2],
@@ -576,17 +591,54 @@ def simulate_case(case: dict[str, Any]) -> dict[str, Any]:
         **cls,
         "settling_s": settle,
         "peak_wheel_speed": peak_wheel,
+        "error_estimate": est,
+        "final_error_estimate": final_est,
         "step_compute_s": per_step,
+        **_sampling(settings),
         "wall_s": wall,
         **_solve_times(settings),
     }
 
 
+#: a CVODES run's own error estimate (:func:`_own_estimate`) compares it with the same run
+#: at tolerances this many times looser
+LOOSE = 100.0
+
+
+def _own_estimate(
+    scenario: Any, case: dict[str, Any], kw: dict[str, Any], fine: int, res: Any
+) -> tuple[float, float]:
+    """(trajectory, final) error estimate of a CVODES run ``res``, its own (not the batch
+    run it replaces): the largest |x - x_loose| / max(1, |x|) over [x, y, phi, v, omega] at
+    every sample, x_loose the same run at ``LOOSE`` times looser abstol and reltol
+    (CVODES's error grows with its tolerances, so the difference is about the looser
+    run's error, ``LOOSE`` times the kept run's: an upper estimate, as the batch's step
+    doubling is for its finer run); final: max |x_f - x_f,loose|."""
+    from wmr_sym.run.sim import prepare, simulate
+
+    sc = prepare(scenario, case["variant"], case["point"], dict(kw))
+    loose = dict(kw, integrator="cvodes")
+    loose["abstol"] = min(1e-3, float(sc.sim["abstol"]) * LOOSE)
+    loose["reltol"] = min(1e-3, float(sc.sim["reltol"]) * LOOSE)
+    if fine > 1:
+        loose["dt"] = float(res.t[1] - res.t[0])
+    try:
+        other = simulate(scenario, variant=case["variant"], point=case["point"], **loose)
+    except Exception:  # the looser run failed: no estimate to trust
+        return math.inf, math.inf
+    a, b = np.asarray(res.state), np.asarray(other.state)
+    if a.shape != b.shape:
+        return math.inf, math.inf
+    d = np.abs(a - b)
+    d[:, 2] = np.abs(np.angle(np.exp(1j * (a[:, 2] - b[:, 2]))))  # the same heading mod 2 pi
+    traj = float(np.max(d / np.fmax(1.0, np.abs(a))))
+    return traj, float(np.max(d[-1]))
+
+
 def _pinned(peak: np.ndarray, tau_max: float) -> bool:
-    """True when both wheels' peak torque is at (or, by the envelope's braking, above) the
-    torque limit: the peak is then exact on the output grid. The applied torque exceeds
-    the limit only where a wheel speed limit's envelope brakes, and there its peaks lie at
-    the kinks, which :func:`kink_peak` solves for."""
+    """True when both wheels' peak torque is at the torque limit: the peak is then exact
+    on the output grid (the applied torque, the command clipped to the motors' line and
+    to +-tau_max, never exceeds it)."""
     return bool(tau_max > 0 and np.all(peak >= tau_max))
 
 
@@ -610,7 +662,8 @@ def _sampled(scenario: Any, case: dict[str, Any], kw: dict[str, Any], fine: int)
         head["dt"] = head["t_final"] / 1e4
         early = simulate(scenario, variant=case["variant"], point=case["point"], **head)
         peak = np.fmax(peak, np.max(np.abs(early.tau), axis=0))
-    if kw.get("wheel_speed_max") and case["variant"] != "nmpc":
+    limited = kw.get("wheel_speed_max") and case["variant"] != "nmpc" and not kw.get("sampling")
+    if limited and not _pinned(peak, float(kw["tau_max"])):  # (no kink raises a peak at tau_max)
         peak = np.fmax(peak, kink_peak(scenario, case["variant"], case["point"], run, res))
     return res, e, peak
 
@@ -622,9 +675,8 @@ def kink_peak(scenario: Any, variant: str, point: str, kw: dict[str, Any], res: 
     kink function between two samples that may raise the peak (:func:`wmr_sym.run.batch.kinks_to_solve`) is
     solved for by :func:`wmr_sym.run.batch.illinois`, every point integrated by CVODES (the run's tolerances) from
     the sample before it, and |tau| taken at each.
-    A spike of the envelope's braking lasts ~25 us (Section V's start, Kanayama at C_c,
-    20 N m, 50 rad/s: 20.199 N m at t = 3.7437 ms, where 1e4 samples over 0.1 s read
-    20.173); sampled alone, it falls between samples. Zeros when there is no kink."""
+    Where the command crosses the falling line, the applied torque peaks at the crossing,
+    between samples. Zeros when there is no kink."""
     import casadi as ca
 
     from wmr_sym.loop.closed_loop import cvodes_options, scenario_loop
@@ -664,6 +716,18 @@ def kink_peak(scenario: Any, variant: str, point: str, kw: dict[str, Any], res: 
         for m in kinks_to_solve(K[:, i], K[:, i + 1], tau[i], tau[i + 1], np.fmax(sampled, peak)):
             peak = np.fmax(peak, illinois(lambda c, i=i: at(i, c), m, K[m, i], K[m, i + 1]))
     return peak
+
+
+def _sampling(settings: dict[str, Any]) -> dict[str, float]:
+    """A run's sampling period (s; 0: a continuous law) and computational delay (periods):
+    the NMPC's ``nmpc`` settings or a digital law's ``digital`` ones (NaN: a failed run)."""
+    if not isinstance(settings, dict) or "error" in settings:
+        return {"sampling_s": math.nan, "delay_periods": math.nan}
+    sec = settings.get("nmpc") or settings.get("digital") or {}
+    return {
+        "sampling_s": float(sec.get("sampling", 0.0)),
+        "delay_periods": float(sec.get("delay", 0.0)) if sec else 0.0,
+    }
 
 
 def _solve_times(settings: dict[str, Any]) -> dict[str, float]:
@@ -715,6 +779,11 @@ def limits(study: Study) -> dict[str, float]:
     }
 
 
+#: the studies' NMPC rows (and the laws run as digital controllers beside them) apply each
+#: command one period after the state it was computed from (``nmpc.delay``, ``sim.delay``)
+NMPC_DELAY = 1
+
+
 def _nmpc_cases(
     study: Study, scenarios: list[str], overrides: list[dict[str, float]] | None = None
 ) -> list[dict[str, Any]]:
@@ -723,7 +792,7 @@ def _nmpc_cases(
     extra = overrides or [{} for _ in scenarios]
     return [
         {"scenario": s, "variant": "nmpc", "point": p, "tol": study.tol, **limits(study)}
-        | ({"overrides": o} if o else {})
+        | {"overrides": {**o, "nmpc.delay": float(NMPC_DELAY)}}
         | ({} if study.robot is None else {"robot": study.robot})
         | ({} if study.plant_robot is None else {"plant_robot": study.plant_robot})
         for s, o in zip(scenarios, extra, strict=True)
@@ -785,6 +854,10 @@ def _extra_rows(study: Study) -> tuple[dict[str, np.ndarray] | None, dict[str, A
         cols = {k: np.atleast_1d(v) for k, v in r.items() if k in _ROW_KEYS}
         cols["rerun"] = np.array([json.dumps(case_kwargs(c), sort_keys=True)], dtype=object)
         cols.update(run=np.array([int(inputs.get("run", 0))]), diverged=np.array([r["diverged"]]))
+        est = float(r.get("error_estimate", math.nan))  # its plant integrator's own
+        cols["error_estimate"] = np.array([est])
+        cols["final_error_estimate"] = np.array([float(r.get("final_error_estimate", est))])
+        cols["accurate"] = np.array([not r["diverged"] and est <= study.tol])
         for k in SECTION_FIELDS["initial"]:
             cols[k] = np.array([inputs.get(k, sc.initial[k])])
         cols.update({k: np.array([sc.gains[k]]) for k in SECTION_FIELDS["gains"]})
@@ -836,6 +909,8 @@ LAWS_COLUMNS = (
     "peak_wheel_speed",
     "settling_s",
     "step_compute_s",
+    "sampling_s",
+    "delay_periods",
     "solve_ms_median",
     "solve_ms_p95",
     "solve_ms_max",
@@ -848,7 +923,9 @@ LAWS_COLUMNS = (
 def write_laws_table(study: Study, out_dir: Path) -> tuple[Path, dict[str, Any]]:
     """The laws x criteria table on the paper scenario (``laws.csv``) and the NMPC's
     :func:`nmpc_timing`: each variant at each point without limits (the paper) and under
-    the study's :func:`limits` (torque and wheel speed); the NMPC under the limits only.
+    the study's :func:`limits` (torque and wheel speed), as continuous laws and as digital
+    controllers with the NMPC's sampling period and one-period delay (``sim.sampling``,
+    ``sim.delay``: the NMPC's terms); the NMPC under the limits only.
     The NMPC runs one at a time in one worker process (nothing else of the study runs
     then), so its solve times are measured on one core the study leaves idle otherwise
     (``--small``: two at a time, to keep it short)."""
@@ -865,6 +942,17 @@ def write_laws_table(study: Study, out_dir: Path) -> tuple[Path, dict[str, Any]]
         for bounds in ({"tau_max": 0.0, "wheel_speed_max": 0.0}, lim)
     ]
     rows = simulate_cases(cases)
+    from wmr_sym.run.sim import prepare
+
+    nm = prepare("paper").nmpc  # the NMPC's sampling and delay: the digital laws' too
+    digital = [
+        {"scenario": "paper", "variant": v, "point": p, "band": band, "tol": study.tol, **lim}
+        | {"robot": study.robot, "plant_robot": study.plant_robot}
+        | {"overrides": {"sampling": float(nm["sampling"]), "delay": float(NMPC_DELAY)}}
+        for v in study.get("variants")
+        for p in study.get("points")
+    ]
+    rows += simulate_cases(digital, processes=True, workers=2)
     nmpc = [dict(c, band=band) for c in _nmpc_cases(study, ["paper"])]
     t0 = time.perf_counter()
     workers = 2 if study.small else 1
