@@ -215,22 +215,18 @@ def test_roa_boundaries_and_lyapunov_tables(small_runs):
         m = (data["case"] == lyap["case"][i]) & (data["variant"] == lyap["variant"][i])
         m &= (data["point"] == lyap["point"][i]) & (data["tau_max"] == lyap["tau_max"][i])
         m &= data["wheel_speed_max"] == lyap["wheel_speed_max"][i]
-        conv = float(np.mean(data["outcome"][m] == "converged"))
-        assert np.isclose(lyap["converged_fraction"][i], conv)
-        if lyap["limited_by"][i] == "origin":  # no level set: nothing inside
-            assert lyap["level"][i] == 0 and lyap["estimate_fraction"][i] == 0
-    # the real loop's estimate is sound: every cell inside W + Vz < c converged, and it
-    # holds some cells where it exists (composite at the axle, no limit: the whole box)
-    wc = lyap["function"] == "Wc"
-    assert set(lyap["inside_not_converged"][wc].tolist()) == {0}
-    assert np.all(lyap["estimate_fraction"][wc & (lyap["limited_by"] == "box")] > 0)
-    # C_c: e = 0 is no equilibrium, so no level set of W or W + Vz (the rate rises near 0)
-    com = lyap["point"] == "com"
-    assert set(lyap["limited_by"][com]) == {"origin"}
-    # composite at the axle without a limit: d(W + Vz)/dt <= 0 on the whole box
-    comp = (lyap["variant"] == "composite") & (lyap["point"] == "axle") & (lyap["tau_max"] == 0)
-    comp &= lyap["wheel_speed_max"] == 0
-    assert set(lyap["limited_by"][comp & (lyap["function"] == "Wc")]) == {"box"}
+        assert 0 <= lyap["attracted_fraction"][i] <= 1
+        assert np.mean(data["outcome"][m] == "converged") <= lyap["attracted_fraction"][i]
+        if lyap["status"][i] != "certified":  # no proof: nothing printed, nothing inside
+            assert lyap["certified_level"][i] == 0 and lyap["estimate_fraction"][i] == 0
+        else:  # a proof: re-checked in mpmath.iv, below every other equilibrium
+            assert lyap["recheck_failed"][i] == 0 and lyap["rechecked_leaves"][i] > 0
+            assert lyap["certified_level"][i] < lyap["cap"][i]
+    # a certified set is sound: every cell inside reaches the attractor
+    assert set(lyap["inside_not_attracted"].tolist()) == {0}
+    # the second equilibrium e = (0, 0, pi) is found and caps W's level at 2 / k_y
+    w = lyap["function"] == "W"
+    assert np.all(lyap["cap"][w & (lyap["status"] == "certified")] <= 0.2 + 1e-3)
     md = (d / "summary.md").read_text()
     assert "globally attractive on the grid" in md or "cell edges at" in md
 
@@ -255,12 +251,10 @@ def test_torque_summary_matches_table(small_runs):
     assert abs(float(paper[0][5]) - 152.6) < 0.1  # Section V's peak torque at t = 0
     assert "## Laws × criteria" in md and (d / "laws.csv").is_file()
     lyap = read_table(d / "torque_lyapunov.csv")
-    assert set(lyap["limited_by"][lyap["point"] == "com"]) == {"origin"}  # e* != 0 at C_c
-    for v in ("kanayama", "composite"):  # a lower limit certifies less
-        m = (lyap["variant"] == v) & (lyap["point"] == "axle") & (lyap["tau_max"] > 0)
-        m &= lyap["case"] == "limit"
-        c = lyap["level"][m][np.argsort(lyap["tau_max"][m])]
-        assert len(c) >= 2 and np.all(np.diff(c) > 0)
+    ok = lyap["status"] == "certified"
+    assert np.all((lyap["certified_level"] > 0) == ok)
+    assert np.all(lyap["certified_level"][ok] < lyap["cap"][ok])
+    assert not np.any(lyap["start_inside"] & ~ok)
     # the wheel speed limit: converged above 27 rad/s, slow below 26 at the axle (the
     # reference's outer wheel turns at 25.75 rad/s), the boundary between the two grid values
     edges = read_table(d / "torque_wheel_boundaries.csv")
@@ -268,12 +262,6 @@ def test_torque_summary_matches_table(small_runs):
         e = (edges["variant"] == v) & (edges["point"] == "axle")
         assert sorted(zip(edges["x_lo"][e], edges["x_hi"][e], strict=True)) == [(26.0, 27.0)]
         assert {edges["class_lo"][e][0], edges["class_hi"][e][0]} == {"slow", "converged"}
-        # W + Vz's level grows with the wheel limit, none where the envelope acts at e = 0
-        m = (lyap["case"] == "wheel") & (lyap["variant"] == v) & (lyap["point"] == "axle")
-        w, c = lyap["wheel_speed_max"][m], lyap["level"][m]
-        assert np.all(c[(w > 0) & (w <= 27.0)] == 0)
-        lim = w >= 30.0
-        assert np.all(np.diff(c[lim][np.argsort(w[lim])]) > 0) and c[w == 0][0] > c[lim].max()
     assert "## Where the outcome changes along the wheel speed limit" in md
 
 

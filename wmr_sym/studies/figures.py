@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import textwrap
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -394,8 +394,8 @@ LYAP_STYLE = {
     "W": {"color": "#ff00ff", "linestyle": ":"},
 }
 LYAP_LABEL = {
-    "Wc": "Lyapunov estimate: edge of W + ½zᵀM̄z < c (real loop, the panel's limits)",
-    "W": "edge of W < c (kinematic loop, z = 0)",
+    "Wc": "certified level set: edge of W + ½zᵀM̄z < c (real loop, the panel's limits)",
+    "W": "certified level set: edge of W < c (kinematic loop, z = 0)",
 }
 LYAP_SHORT = {"Wc": "W + ½zᵀM̄z", "W": "W"}
 
@@ -403,12 +403,12 @@ LYAP_SHORT = {"Wc": "W + ½zᵀM̄z", "W": "W"}
 def _lyap_note(est: dict[str, Any]) -> str | None:
     """Why a Lyapunov estimate has no edge on a map's slice (None: it has one)."""
     lv, fine = est["level"], est["fine"]
-    if lv.limited_by == "origin":
-        return "no level set (rate ≥ 0 arbitrarily near e = 0)"
+    if lv.c <= 0:
+        return f"nothing certified ({est['cert'].status})"
     if fine is None:
         return "not drawn (the map is no affine slice of the state)"
     lo, hi = float(np.nanmin(fine[2])), float(np.nanmax(fine[2]))
-    c = f"c {'≥' if lv.limited_by == 'box' else '='} {lv.c:.3g}"  # ≥: fills the sampled box
+    c = f"certified c = {lv.c:.3g}"
     if lv.c <= lo:
         return f"{c} < min on the map ({lo:.3g}): no cell inside"
     if lv.c >= hi:
@@ -440,6 +440,7 @@ def lyapunov_estimates(
     initial state), which of the map's cells it holds and its function on a fine grid of
     the map; and the CSV rows (the ratio of estimated to simulated converged area)."""
     from wmr_sym.run.sweep import plan
+    from wmr_sym.studies.certify import certified_levels, equilibria_words, recheck
     from wmr_sym.studies.lyapunov import LYAPUNOV_LAWS, Box, ClosedLoopLyapunov, initial_state
 
     scen: dict[tuple, Any] = {}
@@ -460,6 +461,7 @@ def lyapunov_estimates(
     box = Box(1.05 * float(np.max(allx[:, :2])), 1.05 * float(np.max(allx[:, 3])),
               1.05 * float(np.max(allx[:, 4])))  # fmt: skip
     levels: dict[tuple, tuple] = {}
+    kinematic: dict[tuple, dict[str, Any]] = {}
     out: dict[tuple, dict[str, Any]] = {}
     rows = []
     for c in cases:
@@ -472,13 +474,24 @@ def lyapunov_estimates(
                     sc.reference["v_r"], sc.reference.get("omega_r"))  # fmt: skip
             if same not in levels:  # one search per law and loop, shared by the cases
                 L = ClosedLoopLyapunov(v, sc, _a(sc, p), tau, w)
-                levels[same] = (L, L.levels(box, n, seed))
-            L, found = levels[same]
+                sampled = L.levels(box, n, seed)
+                # W's loop is kinematic (z = 0): no torque, the same proof at every limit
+                kin = same[:2] + same[4:]
+                if kin not in kinematic:
+                    kinematic[kin] = certified_levels(L, box.half_widths, {"W": sampled["W"].c})
+                certs = {**kinematic[kin],
+                         **certified_levels(L, box.half_widths, {"Wc": sampled["Wc"].c})}  # fmt: skip
+                checks = {k: recheck(L, ct, 60, seed) for k, ct in certs.items() if ct.c > 0}
+                levels[same] = (L, sampled, certs, checks)
+            L, found, certs, checks = levels[same]
             coef = _affine_fit(c, m)
             val0 = L(states[key])
-            conv = c.data["outcome"][m] == "converged"
+            conv = _attracted(c.data, m)
             out[key] = {}
-            for fname, lv in found.items():
+            for fname, lv0 in found.items():
+                cert = certs[fname]
+                # only the certified level is printed: the sampled one is not a proof
+                lv = replace(lv0, c=cert.c, limited_by="certified" if cert.c > 0 else "none")
                 inside = val0[fname] < lv.c
                 fine = None
                 if coef is not None and lv.c > 0:
@@ -489,18 +502,32 @@ def lyapunov_estimates(
                     init = {k: pts[:, i] for i, k in enumerate(INITIAL_FIELDS)}
                     fz = L(initial_state(sc, v, _a(sc, p), init))[fname].reshape(gx.shape)
                     fine = (fx, fy, fz)
-                out[key][fname] = {"level": lv, "inside": inside, "fine": fine}
+                out[key][fname] = {"level": lv, "inside": inside, "fine": fine, "cert": cert,
+                                   "check": checks.get(fname)}  # fmt: skip
                 est, sim = float(np.mean(inside)), float(np.mean(conv))
-                rows.append([c.name, v, p, tau, w, fname, lv.c, lv.limited_by, lv.flat, lv.n,
-                             lv.violations,
+                chk = checks.get(fname) or {}
+                rows.append([c.name, v, p, tau, w, fname, cert.c, cert.status, cert.cap,
+                             " ".join(f"{x:.4g}" for x in cert.attractor or ()),
+                             equilibria_words(cert), cert.boxes,
+                             chk.get("checked", 0), chk.get("failed", 0), chk.get("tiles", ""),
                              est, sim, est / sim if sim > 0 else math.nan,
                              int(np.sum(inside & ~conv))])  # fmt: skip
     return out, rows
 
 
-LYAP_COLUMNS = ["case", "variant", "point", *LIMIT_KEYS, "function", "level", "limited_by", "flat",
-                "samples", "violations", "estimate_fraction", "converged_fraction",
-                "ratio", "inside_not_converged"]  # fmt: skip
+def _attracted(data: Data, m: np.ndarray) -> np.ndarray:
+    """The runs of ``m`` that reach the loop's attractor near e = 0: ``converged``, or an
+    ``offset`` within 0.01 (m and rad) of e = 0 (C_c's own e* when omega_r d != 0)."""
+    o = data["outcome"][m]
+    near = (o == "offset") & (np.nan_to_num(data["offset_m"][m], nan=1.0) < 0.01)
+    near &= np.nan_to_num(data["offset_rad"][m], nan=1.0) < 0.01
+    return (o == "converged") | near
+
+
+LYAP_COLUMNS = ["case", "variant", "point", *LIMIT_KEYS, "function", "certified_level",
+                "status", "cap", "attractor", "equilibria", "boxes", "rechecked_leaves",
+                "recheck_failed", "recheck_tiles", "estimate_fraction", "attracted_fraction",
+                "ratio", "inside_not_attracted"]  # fmt: skip
 
 
 def _a(sc: Any, point: str) -> float:
@@ -513,13 +540,14 @@ def _a(sc: Any, point: str) -> float:
 BOUNDARY_COLUMNS = ["case", "variant", "point", *LIMIT_KEYS, "x_axis", "y_axis", *EDGE_COLUMNS]
 
 
-def _level_words(lv: Any) -> str:
-    if lv.limited_by == "origin":
-        return "none (the rate rises arbitrarily near e = 0)"
-    flat = "; rate only ≤ 0 near e = 0, zero along a direction: LaSalle" if lv.flat else ""
-    if lv.limited_by == "box":
-        return f"≥ {lv.c:.3g} (fills the sampled box{flat})"
-    return f"{lv.c:.3g}" + (f" ({flat[2:]})" if flat else "")
+def _level_words(est: dict[str, Any]) -> str:
+    cert, chk = est["cert"], est.get("check")
+    if cert.c <= 0:
+        return f"none certified: {cert.status}"
+    cap = f", cap {cert.cap:.3g}" if math.isfinite(cert.cap) else ""
+    again = (f"; {chk['checked']} leaves re-proven in mpmath.iv, {chk['failed']} failed"
+             if chk else "")  # fmt: skip
+    return f"{cert.c:.3g} ({cert.boxes} boxes{cap}{again})"
 
 
 def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tuple[str, list[Path]]:
@@ -559,9 +587,9 @@ def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tup
                 lv = lyap[key][r["function"]]
                 est.append([_law(r["variant"]), r["point"],
                             limit_words(r["tau_max"], r["wheel_speed_max"]),
-                            r["function"], _level_words(lv["level"]),
-                            f"{r['estimate_fraction']:.1%}", f"{r['converged_fraction']:.1%}",
-                            r["ratio"], r["inside_not_converged"]])  # fmt: skip
+                            r["function"], _level_words(lv),
+                            f"{r['estimate_fraction']:.1%}", f"{r['attracted_fraction']:.1%}",
+                            r["ratio"], r["inside_not_attracted"]])  # fmt: skip
         n_grid = next(iter(lookup.values()))[5]
         body += [
             f"## Outcome over the initial-error grid: {c.label}",
@@ -582,14 +610,22 @@ def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tup
         ]
         if est:
             body += [
-                "Lyapunov estimates (largest level c of the function inside which its rate "
-                "along the loop is < 0, by seeded sampling of the state (e, z); drawn on the "
-                "map's slice), their share of the map against the simulated converged share "
-                "(`roa_lyapunov.csv`). W < c is the kinematic loop's estimate (z = 0): the "
-                "runs start with z = V₀ − V_c(e₀) ≠ 0, so a cell inside it need not converge; "
-                "W + ½zᵀM̄z < c is the real loop's, under the panel's torque limit and, "
-                "under a wheel speed limit ω_max, the torque the motors' envelope applies "
-                "(its rate along the loop under both limits):",
+                "Certified level sets (`wmr_sym.studies.certify`; `roa_lyapunov.csv`): the "
+                "largest level c tried of the function whose sub-level set is proven, by "
+                "interval branch and bound over the CasADi graph of the loop, to lie in the "
+                "basin of the stable equilibrium x* nearest e = 0 (e = 0 at the axle; C_c's "
+                "own e* when d ω_r ≠ 0): every box of the set either has the rate < 0 or lies "
+                "in the linearization's Lyapunov ellipsoid, itself proven invariant. c is "
+                "capped below the function's value at every other equilibrium found (grid + "
+                "Newton; listed in the CSV, e.g. e = (0, 0, π), where W = 2/k_y). A sample of "
+                "each proof's boxes is re-proven in a second interval library (mpmath.iv). "
+                "W's rate is zero along e_x = φ̃ = 0 (LaSalle's case), so only the part of its "
+                "level sets that the ellipsoid covers there is certified: the sets are small. "
+                "Where nothing is certified, the table says why; no sampled estimate is "
+                "printed. W < c is the kinematic loop's (z = 0: the runs start with "
+                "z₀ ≠ 0, so a cell inside it need not converge); W + ½zᵀM̄z < c the real "
+                "loop's under the panel's limits. Beside it, the share of the map's runs that "
+                "reach x* (converged, or an offset within 0.01 of e = 0):",
                 "",
                 md_table(
                     [
@@ -597,11 +633,11 @@ def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tup
                         "point",
                         "limits",
                         "function",
-                        "level c",
-                        "estimate (map share)",
-                        "converged (map share)",
-                        "ratio estimate / converged",
-                        "cells inside, not converged",
+                        "certified c",
+                        "certified (map share)",
+                        "reach x* (map share, simulated)",
+                        "ratio certified / simulated",
+                        "cells inside, not reaching x*",
                     ],
                     est,
                 ),  # fmt: skip
@@ -1009,21 +1045,23 @@ def torque_lyapunov(study: Study, out: Path) -> list[str]:
                    if inside == 0 else "where it does, this function certifies the convergence "
                    "from it")  # fmt: skip
         md += [
-            f"## Lyapunov estimate against {what}",
+            f"## Certified level set against {what}",
             "",
-            "The level c of W + ½zᵀM̄z inside which its rate along the real loop (torque "
-            "saturated at τ_max; under a wheel speed limit ω_max, the torque the motors' "
-            "envelope applies) is < 0, by the same seeded search as the `roa` study in a box "
-            "around Section V's start ('none': the rate rises arbitrarily near e = 0; '≥': "
-            "the level set fills the box). Section V's start (robot at rest, so "
-            f"z₀ = −V_c(e₀)) lies inside in {inside} of {len(mine)} cases: {verdict}.",
+            "The certified level c of W + ½zᵀM̄z on the real loop (torque saturated at "
+            "τ_max; under a wheel speed limit ω_max, the torque the motors' envelope "
+            "applies): its sub-level set proven, by interval branch and bound, to lie in the "
+            "basin of the stable equilibrium nearest e = 0, capped below every other "
+            "equilibrium found (`wmr_sym.studies.certify`; the equilibria and why a level is "
+            "'none' in `torque_lyapunov.csv`). 'none': no level was proven within the "
+            "proof's budget; no sampled estimate is printed. Section V's start (robot at "
+            f"rest, so z₀ = −V_c(e₀)) lies inside in {inside} of {len(mine)} cases: {verdict}.",
             "",
             md_table(["law", "point", *head, "W + ½zᵀM̄z at the start"], cells),
             "",
         ]
     _write_csv(out / "torque_lyapunov.csv",
-               ["case", "variant", "point", "tau_max", "wheel_speed_max", "level", "limited_by",
-                "Wc_start", "start_inside"], rows)  # fmt: skip
+               ["case", "variant", "point", "tau_max", "wheel_speed_max", "certified_level",
+                "status", "cap", "equilibria", "Wc_start", "start_inside"], rows)  # fmt: skip
     return md
 
 
@@ -1031,6 +1069,7 @@ def _lyapunov_line(study: Study, case: str, n: int, seed: int):
     """(column heads, Markdown rows, CSV rows) of :func:`torque_lyapunov` for one case: the
     level of W + ½zᵀM̄z per law x point (rows) at each of the case's limits (columns)."""
     from wmr_sym.run.sweep import plan
+    from wmr_sym.studies.certify import certified_levels, equilibria_words
     from wmr_sym.studies.lyapunov import LYAPUNOV_LAWS, Box, ClosedLoopLyapunov, initial_state
 
     firsts = {}
@@ -1051,11 +1090,12 @@ def _lyapunov_line(study: Study, case: str, n: int, seed: int):
         for tau, wheel in limits:
             L = ClosedLoopLyapunov(v, sc, a, tau, wheel)
             lv = L.levels(box, n, seed, which=("Wc",))["Wc"]
+            cert = certified_levels(L, box.half_widths, {"Wc": lv.c})["Wc"]
             wc0 = float(L(x0)["Wc"][0])
-            rows.append([case, v, p, tau, wheel, lv.c, lv.limited_by, wc0, wc0 < lv.c])
-            cells.append("none" if lv.limited_by == "origin" else
-                         f"≥ {lv.c:.3g}" if lv.limited_by == "box" else f"{lv.c:.3g}")  # fmt: skip
-        md.append([_law(v), p, *cells, f"{rows[-1][7]:.4g}"])
+            rows.append([case, v, p, tau, wheel, cert.c, cert.status, cert.cap,
+                         equilibria_words(cert), wc0, wc0 < cert.c])  # fmt: skip
+            cells.append(f"{cert.c:.3g}" if cert.c > 0 else "none")
+        md.append([_law(v), p, *cells, f"{rows[-1][9]:.4g}"])
     none = ", no wheel limit" if case == "wheel" else ""
     head = [f"c, {limit_words(t, w)}" + ("" if w else none) for t, w in limits]
     return head, md, rows

@@ -185,13 +185,37 @@ class ClosedLoopLyapunov:
         if tau_max > 0:
             tau = ca.fmin(ca.fmax(tau, -tau_max), tau_max)
         if wheel_speed_max > 0:  # the torque the motors' envelope applies (C_c's velocity V)
-            tau = plant_dynamics(robot, q, V, tau, ca.DM(p), inverse_limit(wheel_speed_max))[1]
+            Vdot, tau = plant_dynamics(robot, q, V, tau, ca.DM(p), inverse_limit(wheel_speed_max))
+        else:
+            Vdot = generated("forward_dynamics", robot)(q=q, V=V, tau=tau, p=p)["Vdot"]
         lyap = generated("lyapunov", robot)(e=e, z=z, q=q, k=k, p=p)
         rate = generated("lyapunov_rate", robot)(
             e=e, z=z, tau=tau, q=q, V_r=V_r, Vdot_r=ca.DM.zeros(2), k=k, p=p, a=a
         )
         x = ca.vertcat(e, z)
         outs = [lyap["W"], lyap["Wc"], rate["Wdot"], rate["Wcdot"]]
+        # the closed loop's vector field in (e, z): e by the chain rule through (12) at the
+        # reference pose q_r = 0 (phi_r = 0: q_r moves at (v_r, 0, omega_r)), z = V - V_c
+        qs, qrs = ca.SX.sym("q", 3), ca.SX.sym("q_r", 3)
+        err = generated("tracking_error", robot)(
+            q=generated("tracked_point", robot)(q=qs, a=a)["q_P"], q_r=qrs
+        )["e"]
+        jac = ca.Function(
+            "error_jacobians", [qs, qrs], [ca.jacobian(err, qs), ca.jacobian(err, qrs)]
+        )
+        J_q, J_r = jac(q, ca.DM.zeros(3))
+        qdot = generated("kinematics", robot)(q=q, V=V, p=p)["qdot"]
+        edot = ca.mtimes(J_q, qdot) + ca.mtimes(J_r, ca.DM([V_r[0], 0.0, V_r[1]]))
+        Vdot_c = generated("kinematic_control_rate_at", robot)(
+            e=e, V=V, V_r=V_r, Vdot_r=ca.DM.zeros(2), k=k, p=p, a=a
+        )["Vdot_c"]
+        #: symbolic (SX) state, field, functions and rates: what the certificate works on
+        self.sym = {
+            "x": x, "e": e, "z": z, "F": ca.vertcat(edot, Vdot - Vdot_c),
+            "F_kin": ca.substitute(edot, z, ca.DM.zeros(2)),
+            "W": lyap["W"], "Wc": lyap["Wc"], "Wdot": rate["Wdot"], "Wcdot": rate["Wcdot"],
+        }  # fmt: skip
+        self.k_y = float(k[1])
         self._f = ca.Function("lyapunov_state", [x], outs)
         Wdot0 = ca.substitute(rate["Wdot"], z, ca.DM.zeros(2))  # the kinematic loop
         hW, gW = ca.hessian(Wdot0, e)
