@@ -51,7 +51,11 @@ import math
 
 import numpy as np
 
-OUTCOMES = ("converged", "offset", "limit_cycle", "slow", "diverged")
+#: the window classes below, and ``undetermined``: a study's horizon-independent class of a
+#: run in no proven neighbourhood and on no located cycle by its cap
+#: (:mod:`wmr_sym.studies.basins`, which replaces ``slow`` and the window's reading of
+#: ``offset`` / ``limit_cycle`` with where the run goes)
+OUTCOMES = ("converged", "offset", "limit_cycle", "slow", "diverged", "undetermined")
 WINDOW_FRACTION = 0.3  # the final window: the last 30 % of the run
 N_SUBWINDOWS = 4  # sub-windows of the final window (envelope samples of the decay fit)
 DECAY_DROP = 0.01  # slow: the envelope falls by >= 1 % over the final window

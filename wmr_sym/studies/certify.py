@@ -271,7 +271,7 @@ def _ellipsoid_box(Pm: np.ndarray, xs: np.ndarray, c: float) -> tuple[np.ndarray
     return xs - h, xs + h
 
 
-def _core(P: LoopProblem, Pm: np.ndarray, xs: np.ndarray) -> tuple[float, float]:
+def core_level(P: LoopProblem, Pm: np.ndarray, xs: np.ndarray) -> tuple[float, float]:
     """(r_0, floor): the largest tried r_0 on which the interval Hessian of dV_P/dt over
     the bounding box of {V_P <= r_0} is negative definite (Rohn) with no kink inside, and
     the radius of the ball about x* outside which dV_P/dt < 0 on the core; (0, nan): none."""
@@ -345,7 +345,7 @@ def certify(
 
     Pm = solve_continuous_lyapunov(J.T, -np.eye(P.n))
     Pm = (Pm + Pm.T) / 2
-    r0, floor = _core(P, Pm, xs)
+    r0, floor = core_level(P, Pm, xs)
     if r0 <= 0:
         return Certificate(c=0.0, status="no core: dV_P/dt not provably < 0 near x*", **base)
     Ip = IntervalFunction(_triple(P, Pm, xs, "P"))
@@ -466,7 +466,7 @@ def recheck(L: Any, cert: Certificate, n_leaves: int | None = 400, seed: int = 0
 
 
 __all__ = ["Certificate", "Equilibrium", "LoopProblem", "branch_and_bound", "certify",
-           "equilibria", "recheck"]  # fmt: skip
+           "core_level", "equilibria", "recheck"]  # fmt: skip
 
 
 #: the proof's budget on the real loop's 5-D state (boxes per try, tries)

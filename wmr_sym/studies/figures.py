@@ -35,7 +35,8 @@ Data = dict[str, np.ndarray]  # a study table's columns (wmr_sym.studies.spec.re
 LAW_COLOR = {v: s["color"] for v, s in VARIANT_STYLE.items()} | {"nmpc": "C3"}
 LAW_MARKER = {"printed": "o", "kanayama": "s", "composite": "^", "nmpc": "D"}
 OUTCOME_COLOR = {"converged": "#4daf4a", "offset": "#ffbf00", "limit_cycle": "#984ea3",
-                 "slow": "#377eb8", "diverged": "#e41a1c"}  # fmt: skip
+                 "slow": "#377eb8", "diverged": "#e41a1c",
+                 "undetermined": "#bdbdbd"}  # fmt: skip
 PAPER_STYLE = {"marker": "*", "s": 220, "color": "k", "zorder": 5}
 #: one law per line style, marker and z-order, so a law under another still shows (wide
 #: solid under hollow dashed squares under small dotted triangles)

@@ -177,7 +177,8 @@ class ClosedLoopLyapunov:
         V_r = [float(sc.reference["v_r"]), float(sc.reference.get("omega_r", 0.0))]
         e, z = ca.SX.sym("e", 3), ca.SX.sym("z", 2)
         q = pose_from_error(e, a)
-        V = generated("kinematic_control", robot)(e=e, V_r=V_r, k=k)["V_c"] + z
+        V_c = generated("kinematic_control", robot)(e=e, V_r=V_r, k=k)["V_c"]
+        V = V_c + z
         tau = generated(law.law, robot)(
             q=q, V=V, q_r=ca.DM.zeros(3), V_r=V_r, Vdot_r=ca.DM.zeros(2), k=k, K=list(sc.K), p=p,
             a=a,
@@ -214,6 +215,7 @@ class ClosedLoopLyapunov:
             "x": x, "e": e, "z": z, "F": ca.vertcat(edot, Vdot - Vdot_c),
             "F_kin": ca.substitute(edot, z, ca.DM.zeros(2)),
             "W": lyap["W"], "Wc": lyap["Wc"], "Wdot": rate["Wdot"], "Wcdot": rate["Wcdot"],
+            "V_c": V_c,
         }  # fmt: skip
         self.k_y = float(k[1])
         self._f = ca.Function("lyapunov_state", [x], outs)
@@ -328,6 +330,13 @@ def pose_from_error(e: Any, a: float) -> Any:
     return ca.vertcat(x_p - a * c, y_p - a * s, phi)
 
 
+def tracked_offset(sc: Any, point: str) -> float:
+    """The tracked point's offset ahead of C_c (m): 0 at C_c (``com``), d at the axle."""
+    from wmr_sym.model.loader import parameters
+
+    return 0.0 if point == "com" else float(sc.p[list(parameters(sc.robot)).index("d")])
+
+
 def initial_state(sc: Any, variant: str, a: float, init: dict[str, np.ndarray]) -> np.ndarray:
     """The states (N, 5) = (e, z) at t = 0 of runs with the initial fields ``init`` (x0, y0,
     phi0_deg, v0, omega0 arrays) against the scenario's reference start: e by (12) at the
@@ -364,4 +373,5 @@ __all__ = [
     "pose_from_error",
     "rises_near_origin",
     "sample_states",
+    "tracked_offset",
 ]

@@ -34,6 +34,7 @@ from wmr_sym.model.loader import PARAM_NAMES
 from wmr_sym.run import outcome
 from wmr_sym.run.outcome import OUTCOME_COLUMNS
 from wmr_sym.run.sweep import METRIC_COLUMNS, SECTION_FIELDS, estimate, guard, plan, run_plans
+from wmr_sym.studies.basins import settle_structure
 from wmr_sym.studies.report import write_report
 from wmr_sym.studies.spec import Structure, Study, load_study
 
@@ -97,6 +98,11 @@ def study_columns(
     out["settling_s"] = _f64(cols.get("settling_s"), n)
     out["checked"] = np.asarray(cols.get("checked", np.zeros(n, bool)), dtype=bool)
     out["batch_outcome"] = np.asarray(cols.get("batch_outcome", out["outcome"]), dtype=object)
+    # the window class at t_final, and the attractor's (wmr_sym.studies.basins)
+    out["horizon_outcome"] = np.asarray(cols.get("horizon_outcome", out["outcome"]), dtype=object)
+    out["determined_s"] = _f64(cols.get("determined_s"), n)
+    out["period_s"] = _f64(cols.get("period_s"), n)
+    out["attractor"] = np.asarray(cols.get("attractor", np.full(n, "")), dtype=object)
     out["rerun"] = np.asarray(cols.get("rerun", np.full(n, "")), dtype=object)
     for k in _CVODES_KEYS:
         v = cols.get(f"cvodes_{k}")
@@ -363,6 +369,8 @@ def run_study(
             cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}
             st, sc = study.structures[i], plans[i].scenario
             cols = confirm_runs(cols, st, sc, study, seed=i, pool=pool)
+            if study.get("basins", False):  # by attractor, not by the final window
+                cols = settle_structure(cols, st, sc, study.tol, study.diverged_error)
             t = _arrow(study_columns(cols, st, sc, study))
             if writer is None:
                 writer = pq.ParquetWriter(str(tmp), t.schema, compression="zstd")
