@@ -10,7 +10,13 @@ import pytest
 
 import wmr_sym
 from wmr_sym.run.sim import prepare
-from wmr_sym.studies.boundary import NO_BOUNDARY, describe, find_boundaries
+from wmr_sym.studies.boundary import (
+    NO_BOUNDARY,
+    attractor_label,
+    bisect_edges,
+    describe,
+    find_boundaries,
+)
 from wmr_sym.studies.lyapunov import (
     Box,
     ClosedLoopLyapunov,
@@ -57,7 +63,9 @@ def test_no_boundary_is_said_in_words():
     assert edges == []
     words = describe(edges, list(labels.ravel()), "x", "y")
     assert words.startswith(NO_BOUNDARY["converged"]) and "globally attractive on the grid" in words
-    assert describe([], ["offset"] * 4, "x").startswith("offset everywhere on the grid")
+    assert describe([], ["offset"] * 4, "x").startswith(
+        "one attractor takes the whole grid: offset"
+    )
 
 
 def test_periodic_axis_closes_on_itself_and_missing_cells_are_no_class():
@@ -151,3 +159,38 @@ def test_pose_from_error_inverts_the_tracking_error(paper):
         for e in _states(5, 10)[:, :3]:
             q = np.asarray(pose_from_error(e, a)).ravel()
             np.testing.assert_allclose(err(track(q, a), np.zeros(3)), e, atol=1e-12)
+
+
+def test_bisection_narrows_a_boundary_to_its_precision():
+    """A disc's boundary on a coarse grid, each edge bisected by a labeller that knows the
+    disc: the bracket halves per step and still holds the circle; a third label at a
+    midpoint stops that edge."""
+    xs, ys, labels = _disc_grid(1.0, n=9)
+    edges = find_boundaries(xs, ys, labels)
+
+    def disc(pts):
+        return ["converged" if np.hypot(*p) < 1.0 else "limit_cycle" for p in pts]
+
+    got = bisect_edges(edges, disc, steps=4)
+    assert len(got) == len(edges)
+    for e0, e in zip(edges, got, strict=True):
+        assert e.spacing == pytest.approx(e0.spacing / 16)
+        lo, hi = e.bracket
+        ends = [(lo, e.y_lo), (hi, e.y_lo)] if e.axis == "x" else [(e.x_lo, lo), (e.x_lo, hi)]
+        assert (np.hypot(*ends[0]) < 1.0) != (np.hypot(*ends[1]) < 1.0)  # the circle inside
+        assert abs(np.hypot(*e.mid) - 1.0) <= e.spacing
+    stopped = bisect_edges(edges, lambda pts: ["diverged"] * len(pts), steps=4)
+    assert [e.spacing for e in stopped] == [e.spacing for e in edges]
+
+
+def test_attractor_labels_separate_attractors_not_windows():
+    assert attractor_label("undetermined") is None and attractor_label("slow") is None
+    assert (
+        attractor_label("offset", "e* = (0, 0.0071, -0.00592)")
+        == "offset to e* = (0, 0.0071, -0.00592)"
+    )
+    assert attractor_label("limit_cycle", "cycle: period 2.004 s") == "limit_cycle (period 2.0 s)"
+    assert attractor_label("converged", "e* = (0, 0, 0)") == "converged"
+    # undetermined cells are never a boundary: a converged/undetermined map has none
+    labels = np.array([["converged", None, "converged"]], dtype=object)
+    assert find_boundaries(np.arange(3.0), np.zeros(1), labels) == []

@@ -15,6 +15,7 @@ import pytest
 
 from wmr_sym.app.cli import main
 from wmr_sym.run.outcome import OUTCOME_COLUMNS, OUTCOMES
+from wmr_sym.studies.boundary import attractor_label
 from wmr_sym.studies.report import write_report
 from wmr_sym.studies.spec import STUDY_NAMES, load_study, read_table, tau_label
 
@@ -205,9 +206,14 @@ def test_roa_boundaries_and_lyapunov_tables(small_runs):
         m &= (data["point"] == edges["point"][i]) & (data["tau_max"] == edges["tau_max"][i])
         m &= data["wheel_speed_max"] == edges["wheel_speed_max"][i]
         x, y = data[str(edges["x_axis"][i])], data[str(edges["y_axis"][i])]
-        for side in ("lo", "hi"):
+        for side in ("lo", "hi"):  # the two cells' attractors (issue 29: not the window's)
             at = m & np.isclose(x, edges[f"x_{side}"][i]) & np.isclose(y, edges[f"y_{side}"][i])
-            assert data["outcome"][at].tolist() == [edges[f"class_{side}"][i]]
+            got = [
+                attractor_label(o, a)
+                for o, a in zip(data["outcome"][at], data["attractor"][at], strict=True)
+            ]
+            assert got == [edges[f"class_{side}"][i]]
+        assert edges["spacing"][i] > 0  # the bisected bracket's width
     lyap = read_table(d / "roa_lyapunov.csv")
     assert set(lyap["function"]) == {"W", "Wc"} and set(lyap["variant"]) == {
         "printed", "kanayama", "composite"}  # fmt: skip

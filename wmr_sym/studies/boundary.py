@@ -10,7 +10,8 @@ periodic (the heading error on (-180, 180]: its first and last values are neighb
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -19,6 +20,58 @@ NO_BOUNDARY = {
     "converged": "globally attractive on the grid",
     "diverged": "diverges everywhere on the grid",
 }
+#: the bisection of a boundary edge: halvings of the bracket (precision spacing / 2^k)
+BISECT_STEPS = 5
+
+
+def attractor_label(outcome: str, attractor: str = "") -> str | None:
+    """The attractor a run goes to, as a boundary label (issue 29): e = 0 (converged), a
+    named e* (offset), a named cycle (limit_cycle: its period to 0.1 s), divergence; None
+    for a run whose attractor is not determined (``undetermined``, ``slow``: never part
+    of a boundary, a boundary is drawn only between different attractors)."""
+    if outcome in ("undetermined", "slow", "", None):
+        return None
+    if outcome == "offset" and attractor:
+        return f"offset to {attractor}"
+    if outcome == "limit_cycle" and attractor.startswith("cycle: period "):
+        period = float(attractor.split()[2])
+        return f"limit_cycle (period {period:.1f} s)"
+    return str(outcome)
+
+
+def bisect_edges(
+    edges: list[Edge], label_at: Callable[[np.ndarray], list], steps: int = BISECT_STEPS
+) -> list[Edge]:
+    """Each edge's bracket narrowed by ``steps`` bisections along its axis: ``label_at``
+    (M, 2) map points -> their labels (one call per step for every edge at once); a
+    midpoint labelled as the lo side moves lo there, as the hi side moves hi, anything
+    else (a third attractor, or undetermined) stops that edge's bisection. The result's
+    ``spacing`` is the final bracket's width: the boundary lies within it. Edges across a
+    periodic wrap are left as they are."""
+    work = [e for e in edges if e.period is None]
+    keep = [e for e in edges if e.period is not None]
+    br = [(e.x_lo, e.x_hi) if e.axis == "x" else (e.y_lo, e.y_hi) for e in work]
+    live = list(range(len(work)))
+    for _ in range(steps):
+        if not live:
+            break
+        pts = []
+        for i in live:
+            e, mid = work[i], (br[i][0] + br[i][1]) / 2
+            pts.append((mid, e.y_lo) if e.axis == "x" else (e.x_lo, mid))
+        got = label_at(np.array(pts, float))
+        nxt = []
+        for i, lab in zip(live, got, strict=True):
+            mid = (br[i][0] + br[i][1]) / 2
+            if lab == work[i].a:
+                br[i] = (mid, br[i][1])
+                nxt.append(i)
+            elif lab == work[i].b:
+                br[i] = (br[i][0], mid)
+                nxt.append(i)
+        live = nxt
+    work = [replace(e, bracket=b, spacing=abs(b[1] - b[0])) for e, b in zip(work, br, strict=True)]
+    return work + keep
 
 
 @dataclass(frozen=True)
@@ -36,6 +89,9 @@ class Edge:
     y_hi: float
     spacing: float
     period: float | None = None  # set on an edge across a periodic x axis' wrap
+    #: the bisected bracket (lo, hi) along ``axis`` (None: the two cells); ``spacing`` is
+    #: then its width
+    bracket: tuple[float, float] | None = None
 
     @property
     def pair(self) -> tuple[str, str]:
@@ -46,6 +102,9 @@ class Edge:
     def mid(self) -> tuple[float, float]:
         """The midpoint between the two cells (across a wrap: on (-period/2, period/2])."""
         y = (self.y_lo + self.y_hi) / 2
+        if self.bracket is not None:
+            b = (self.bracket[0] + self.bracket[1]) / 2
+            return (b, y) if self.axis == "x" else (self.x_lo, b)
         if self.period is None:
             return ((self.x_lo + self.x_hi) / 2, y)
         x = self.x_lo + self.spacing / 2
@@ -107,7 +166,8 @@ def describe(
         if len(present) == 1:
             one = str(present[0])
             words = NO_BOUNDARY if none_words is None else none_words
-            return words.get(one, f"{one} everywhere on the grid") + " (no boundary)"
+            return (words.get(one, f"one attractor takes the whole grid: {one}")
+                    + " (no boundary)")  # fmt: skip
         return "no boundary"
     parts = []
     pairs = sorted({e.pair for e in edges})
@@ -135,11 +195,13 @@ def _span(v: np.ndarray, spacing: float) -> str:
 
 def edge_rows(edges: list[Edge]) -> list[list[float | str]]:
     """CSV rows of edges: class at lo, class at hi, axis, the two cells' coordinates, the
-    midpoint and the uncertainty (the spacing along the axis)."""
+    midpoint and the uncertainty (the spacing along the axis, or the bisected bracket's
+    width)."""
     return [[e.a, e.b, e.axis, e.x_lo, e.x_hi, e.y_lo, e.y_hi, *e.mid, e.spacing] for e in edges]
 
 
 EDGE_COLUMNS = ["class_lo", "class_hi", "axis", "x_lo", "x_hi", "y_lo", "y_hi",
                 "x_mid", "y_mid", "spacing"]  # fmt: skip
 
-__all__ = ["EDGE_COLUMNS", "NO_BOUNDARY", "Edge", "describe", "edge_rows", "find_boundaries"]
+__all__ = ["BISECT_STEPS", "EDGE_COLUMNS", "NO_BOUNDARY", "Edge", "attractor_label",
+           "bisect_edges", "describe", "edge_rows", "find_boundaries"]  # fmt: skip

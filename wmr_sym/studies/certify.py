@@ -39,7 +39,7 @@ import numpy as np
 from wmr_sym.studies.interval import IntervalFunction
 
 #: branch and bound: boxes evaluated at most per proof, and per batch
-MAX_BOXES = 25000
+MAX_BOXES = 12000
 BATCH = 8192
 #: a box narrower than this (relative to the start box, every side) is not split again
 MIN_REL_WIDTH = 2.0**-24
@@ -470,8 +470,8 @@ __all__ = ["Certificate", "Equilibrium", "LoopProblem", "branch_and_bound", "cer
 
 
 #: the proof's budget on the real loop's 5-D state (boxes per try, tries)
-MAX_BOXES_5 = 6000
-TRIES_5 = 2
+MAX_BOXES_5 = 4000
+TRIES_5 = 1
 
 
 def certified_levels(L: Any, half: np.ndarray, hints: dict[str, float]) -> dict[str, Certificate]:

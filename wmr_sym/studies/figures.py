@@ -19,7 +19,15 @@ from matplotlib.figure import Figure
 
 from wmr_sym.model.checks import atomic_output
 from wmr_sym.run.plots import DPI, POINT_LABEL, VARIANT_STYLE
-from wmr_sym.studies.boundary import EDGE_COLUMNS, describe, edge_rows, find_boundaries
+from wmr_sym.studies.boundary import (
+    BISECT_STEPS,
+    EDGE_COLUMNS,
+    attractor_label,
+    bisect_edges,
+    describe,
+    edge_rows,
+    find_boundaries,
+)
 from wmr_sym.studies.spec import (
     OUTCOMES,
     Study,
@@ -304,10 +312,10 @@ def _draw_edges(
         if e.axis == "x" and e.x_hi < e.x_lo:  # across a periodic axis' wrap: both ends
             segs += [[(x, e.y_lo - hy), (x, e.y_lo + hy)] for x in (e.x_lo + hx, e.x_hi - hx)]
         elif e.axis == "x":
-            xm = (e.x_lo + e.x_hi) / 2
+            xm = e.mid[0]  # the cells' midpoint, or the bisected bracket's
             segs.append([(xm, e.y_lo - hy), (xm, e.y_lo + hy)])
         else:
-            ym = (e.y_lo + e.y_hi) / 2
+            ym = e.mid[1]
             for x in (
                 (e.x_lo, e.x_lo - period)
                 if period and np.isclose(e.x_lo, period / 2)
@@ -330,6 +338,7 @@ class _Panel:
     classes: list[str]  # the classes on this panel
     edges: list
     lyap: dict[str, Any]  # "W"/"Wc" -> (Level, cells inside (bool), fine grid)
+    undetermined: int = 0  # cells whose attractor was not determined by the cap
 
 
 def roa_outcome_map(
@@ -356,7 +365,14 @@ def roa_outcome_map(
         codes = np.array([[np.nan if g is None else code[g] for g in row] for row in grid])
         ax.pcolormesh(*_wrapped(xs, ys, codes, period), cmap=cmap, vmin=-0.5,
                       vmax=len(classes) - 0.5, shading="nearest")  # fmt: skip
-        edges = find_boundaries(xs, ys, grid, period)
+        # a boundary only between different attractors, bisected to BISECT_STEPS halvings
+        att = _attractor_labels(c.data, m)
+        _, _, agrid = _panel(c.data, m, att, c.x, c.y)
+        edges = find_boundaries(xs, ys, agrid, period)
+        if edges:
+            label_at = _label_at(c, m, study, v, p, tau)
+            if label_at is not None:
+                edges = bisect_edges(edges, label_at)
         if _draw_edges(ax, edges, xs, ys, period):
             drawn["edge"] = Line2D([], [], color="k", linewidth=1.4, label="class boundary")
         est = lyap.get((c.name, v, p, *tau), {})
@@ -381,12 +397,56 @@ def roa_outcome_map(
             drawn["paper"] = ax.collections[-1]
         frac = float(np.mean(labels == "converged"))
         ax.set_title(f"{_law(v)}, {p}: {frac:.0%} converged\n{limit_words(*tau)}", fontsize=8.5)
-        info.append(_Panel(c.name, v, p, tau, outcome_classes(labels), edges, est))
+        info.append(_Panel(c.name, v, p, tau, [a for a in att if a], edges, est,
+                           int(np.sum(labels == "undetermined"))))  # fmt: skip
     handles = [Patch(color=_outcome_color(o, i), label=o) for i, o in enumerate(classes)]
     handles += [drawn[k] for k in ("paper", "edge", *LYAP_STYLE) if k in drawn]
     fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 5), fontsize=8,
                bbox_to_anchor=(0.5, 0.0))  # fmt: skip
     return save(fig, out / f"roa_map_{c.name}.png"), info
+
+
+def _attractor_labels(data: Data, m: np.ndarray) -> list[str | None]:
+    """The attractor of each run of ``m`` (:func:`~wmr_sym.studies.boundary.attractor_label`;
+    the window class where the table has no ``attractor`` column)."""
+    att = data.get("attractor")
+    return [attractor_label(o, "" if att is None else str(a))
+            for o, a in zip(data["outcome"][m], (att[m] if att is not None else [""] * int(m.sum())),
+                            strict=True)]  # fmt: skip
+
+
+def _label_at(c: _MapCase, m: np.ndarray, study: Study, v: str, p: str, tau: tuple):
+    """A function of map points (M, 2) -> the attractor label of a run started there (the
+    panel's structure: the batch, then :func:`wmr_sym.studies.basins.settle`); None where
+    the map is no affine slice of the initial state or the study does not class by
+    attractor."""
+    from wmr_sym.run.batch import batch_for
+    from wmr_sym.run.sweep import plan
+    from wmr_sym.studies.basins import settle
+
+    coef = _affine_fit(c, m)
+    if coef is None or not study.get("basins", False):
+        return None
+    st = next((s for s in study.structures if (s.case, s.variant, s.point, s.tau_max,
+               s.wheel_speed_max) == (c.name, v, p, *tau)), None)  # fmt: skip
+    if st is None:
+        return None
+    sc = plan(st.spec).scenario
+
+    def label_at(pts: np.ndarray) -> list[str | None]:
+        init = np.column_stack([pts, np.ones(len(pts))]) @ coef  # x0, y0, phi0_deg, v0, omega0
+        init[:, 2] = np.radians(init[:, 2])
+        res = batch_for(sc).run(initial=init, tol=study.tol)
+        ef, xf = res["final_error"], res["final_state"]
+        cols = {"run": np.arange(len(pts)), "e_x": ef[:, 0], "e_y": ef[:, 1], "e_phi": ef[:, 2],
+                "x_f": xf[:, 0], "y_f": xf[:, 1], "phi_f": xf[:, 2], "v_f": xf[:, 3],
+                "omega_f": xf[:, 4], "diverged": res["diverged"], "outcome": res["outcome"]}  # fmt: skip
+        got = settle(cols, v, p, tau[0], sc, study.tol, study.diverged_error)
+        return [
+            attractor_label(o, a) for o, a in zip(got["outcome"], got["attractor"], strict=True)
+        ]
+
+    return label_at
 
 
 #: the Lyapunov estimates drawn over the maps
@@ -579,7 +639,9 @@ def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tup
         table = [[_law(r[1]), r[2], limit_words(r[3], r[4]), r[5], *(f"{x:.1%}" for x in r[6:])]
                  for r in rows if r[0] == c.name]  # fmt: skip
         bnd = [[_law(pn.variant), pn.point, limit_words(*pn.limits),
-                describe(pn.edges, pn.classes, _short(c.x), _short(c.y))]
+                describe(pn.edges, pn.classes, _short(c.x), _short(c.y))
+                + (f"; {pn.undetermined} cells undetermined by the cap (4 × t_final)"
+                   if pn.undetermined else "")]
                for pn in panels]  # fmt: skip
         est = []
         for r in (dict(zip(LYAP_COLUMNS, row, strict=True)) for row in lyap_rows):
@@ -602,9 +664,14 @@ def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tup
             "",
             f"![ROA maps](roa_map_{c.name}.png)",
             "",
-            "Boundaries (where the class changes between neighbouring cells; ± half the grid "
-            "spacing, i.e. the change lies between the two cells; every edge in "
-            "`roa_boundaries.csv`):",
+            "Boundaries between attractors (e = 0, a named e*, a named cycle, divergence; "
+            "an undetermined cell is never part of one), each bracket bisected "
+            f"{BISECT_STEPS} times by runs at its midpoint: ± half the final bracket, "
+            "every edge in `roa_boundaries.csv`. Each row is classed by where it goes, not "
+            "by its last 30 % (`wmr_sym.studies.basins`): converged / offset inside the "
+            "proven core of a stable equilibrium's Lyapunov ellipsoid, limit_cycle on a "
+            "located periodic orbit, diverged, or undetermined after extending the run up "
+            "to 4 × t_final:",
             "",
             md_table(["law", "point", "limits", "boundary"], bnd),
             "",
