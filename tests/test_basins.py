@@ -82,3 +82,19 @@ def test_reference_moves_on_its_circle():
     assert (x, y, p) == pytest.approx((2.0, 2.0, 90.0))
     line = {**ref, "omega_r": 0.0, "phi0_deg": 90.0}
     assert reference_at(line, 3.0) == pytest.approx((0.0, 3.0, 90.0), abs=1e-12)
+
+
+def test_the_roa_study_loops_are_autonomous():
+    """Every roa structure with a law that has W is classed by attractor (the study's
+    scenarios: a unicycle reference, the controller's robot as plant, no drawn plant)."""
+    from wmr_sym.run.sweep import plan
+    from wmr_sym.studies.basins import applies
+    from wmr_sym.studies.spec import load_study
+
+    study = load_study("roa", small=True)
+    assert study.get("basins", False)
+    got = {st.variant: applies(st, plan(st.spec).scenario) for st in study.structures}
+    assert got == {"printed": True, "kanayama": True, "composite": True}
+    mism = load_study("mismatch", small=True)
+    drawn = [st for st in mism.structures if any(f.section == "mismatch" for f in st.spec.fields)]
+    assert drawn and not any(applies(st, plan(st.spec).scenario) for st in drawn[:4])

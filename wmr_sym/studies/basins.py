@@ -158,7 +158,7 @@ def applies(st: Any, sc: Any) -> bool:
     return (
         st.variant in LYAPUNOV_LAWS
         and sc.reference.get("kind") == "unicycle"
-        and (sc.plant_robot in (None, sc.robot))
+        and (sc.plant_robot in (None, "", sc.robot))
         and not mismatch
     )
 
