@@ -350,11 +350,16 @@ def roa_outcome_map(
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
+    from wmr_sym.studies.basins import CAP
+
     classes = outcome_classes(c.data["outcome"])
     cmap = ListedColormap([_outcome_color(o, i) for i, o in enumerate(classes)])
     code = {o: i for i, o in enumerate(classes)}
     t_f = study.doc["sweep"]["overrides"]["t_final"]
     title = f"Region of attraction (t_final = {t_f:g} s, tol {study.tol:g})"
+    if study.get("basins", False):
+        title = (f"Region of attraction: each run classed by its attractor (t_final = {t_f:g} s, "
+                 f"extended up to {CAP * t_f:g} s)")  # fmt: skip
     fig, axes, panels = _grid_of_panels(c, title, 3.3)
     period = MAP_AXES.get(c.x, (c.x, None))[1]
     drawn: dict[str, Any] = {}
