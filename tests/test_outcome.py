@@ -13,6 +13,7 @@ from wmr_sym.run.outcome import (
     DECAY_DROP,
     OUTCOME_COLUMNS,
     OUTCOMES,
+    WINDOW_OUTCOMES,
     WINDOW_FRACTION,
     classify,
     classify_trajectory,
@@ -173,7 +174,7 @@ def test_one_run_classifier_equals_the_vectorised_one_to_the_double():
     diverged = rng.random(n) < 0.02
     t_final, tol = 20.0, 1e-3
     many = classify(wmax, wmin, t_final, e_final, diverged, tol)
-    assert set(many["outcome"]) == set(OUTCOMES)
+    assert set(many["outcome"]) == set(WINDOW_OUTCOMES)
     for j in range(n):
         one = classify_windows(wmax[j], wmin[j], t_final, e_final[j], tol, bool(diverged[j]))
         assert one["outcome"] == many["outcome"][j], j

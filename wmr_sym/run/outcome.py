@@ -56,6 +56,8 @@ import numpy as np
 #: (:mod:`wmr_sym.studies.basins`, which replaces ``slow`` and the window's reading of
 #: ``offset`` / ``limit_cycle`` with where the run goes)
 OUTCOMES = ("converged", "offset", "limit_cycle", "slow", "diverged", "undetermined")
+#: the classes :func:`classify` gives (every one but ``undetermined``)
+WINDOW_OUTCOMES = OUTCOMES[:5]
 WINDOW_FRACTION = 0.3  # the final window: the last 30 % of the run
 N_SUBWINDOWS = 4  # sub-windows of the final window (envelope samples of the decay fit)
 DECAY_DROP = 0.01  # slow: the envelope falls by >= 1 % over the final window
@@ -338,6 +340,7 @@ __all__ = [
     "N_SUBWINDOWS",
     "OUTCOMES",
     "OUTCOME_COLUMNS",
+    "WINDOW_OUTCOMES",
     "SETTLE_BAND",
     "WINDOW_FRACTION",
     "centres",
