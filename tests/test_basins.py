@@ -70,7 +70,7 @@ def test_doubling_t_final_changes_no_determined_row():
                 assert a["period_s"][i] == pytest.approx(b["period_s"][i], rel=1e-3)
                 assert a["amplitude_rad"][i] == pytest.approx(b["amplitude_rad"][i], rel=1e-2)
     assert {"converged", "offset", "limit_cycle"} <= seen
-    # the slow printed law at the axle is in no proven neighbourhood by 4 x 30 s
+    # the slow printed law at the axle is in no proven neighbourhood by 2 x 30 s
     assert _rows("printed", "axle", 0.0, 0.0, [-2.0], 45.0, 30.0)["outcome"][0] == "undetermined"
 
 

@@ -40,11 +40,11 @@ import casadi as ca
 import numpy as np
 
 #: the run is extended up to this many times t_final
-CAP = 4
+CAP = 2
 #: a located cycle: successive returns agree to this fraction of its amplitude
 CYCLE_TOL = 2e-3
 #: the cycle search: periods sampled after the cap, and samples per second
-CYCLE_SPAN_S = 24.0
+CYCLE_SPAN_S = 12.0
 CYCLE_RATE = 50
 #: a neighbourhood's margin: V_P <= (1 - MARGIN) r_0
 MARGIN = 1e-3

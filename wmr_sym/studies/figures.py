@@ -19,6 +19,7 @@ from matplotlib.figure import Figure
 
 from wmr_sym.model.checks import atomic_output
 from wmr_sym.run.plots import DPI, POINT_LABEL, VARIANT_STYLE
+from wmr_sym.studies.basins import CAP
 from wmr_sym.studies.boundary import (
     BISECT_STEPS,
     EDGE_COLUMNS,
@@ -350,8 +351,6 @@ def roa_outcome_map(
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    from wmr_sym.studies.basins import CAP
-
     classes = outcome_classes(c.data["outcome"])
     cmap = ListedColormap([_outcome_color(o, i) for i, o in enumerate(classes)])
     code = {o: i for i, o in enumerate(classes)}
@@ -645,7 +644,7 @@ def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tup
                  for r in rows if r[0] == c.name]  # fmt: skip
         bnd = [[_law(pn.variant), pn.point, limit_words(*pn.limits),
                 describe(pn.edges, pn.classes, _short(c.x), _short(c.y))
-                + (f"; {pn.undetermined} cells undetermined by the cap (4 × t_final)"
+                + (f"; {pn.undetermined} cells undetermined by the cap ({CAP} × t_final)"
                    if pn.undetermined else "")]
                for pn in panels]  # fmt: skip
         est = []
@@ -676,7 +675,7 @@ def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tup
             "by its last 30 % (`wmr_sym.studies.basins`): converged / offset inside the "
             "proven core of a stable equilibrium's Lyapunov ellipsoid, limit_cycle on a "
             "located periodic orbit, diverged, or undetermined after extending the run up "
-            "to 4 × t_final:",
+            f"to {CAP} × t_final:",
             "",
             md_table(["law", "point", "limits", "boundary"], bnd),
             "",

@@ -49,7 +49,7 @@ STUDY_KEYS = {
     "paper_on_map": "roa: true when Section V's start lies on the case's maps (marked)",
     "basins": "true: class each row by its attractor, not by its final window "
     "(wmr_sym.studies.basins: converged, offset, limit_cycle, diverged or undetermined "
-    "after extending the run up to 4 x t_final)",
+    "after extending the run up to 2 x t_final)",
     "laws_table": "true: write the laws x criteria table (laws.csv) on the paper scenario",
     "nmpc_cases": "table case = scenario: NMPC runs added to those cases (when the schema has "
     "the variant), at tau_max = limit and wheel_speed_max = wheel_limit",
