@@ -226,11 +226,12 @@ def settle(
             i = idx[k]
             if np.max(np.abs(xs[:3])) <= ZERO_E:
                 outcome[i] = "converged"
+                attractor[i] = "e = 0"
             else:
                 outcome[i] = "offset"
                 out["offset_m"][i] = math.hypot(xs[0], xs[1])
                 out["offset_rad"][i] = abs(xs[2])
-            attractor[i] = "e* = (" + ", ".join(f"{v:.4g}" for v in xs[:3]) + ")"
+                attractor[i] = "e* = (" + ", ".join(f"{v:.4g}" for v in xs[:3]) + ")"
             determined[i] = t_now
 
     def cycles(idx: np.ndarray, t_now: float) -> None:
