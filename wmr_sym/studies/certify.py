@@ -491,7 +491,7 @@ def equilibria_words(cert: Certificate) -> str:
     """The equilibria in words: each state (e_x m, e_y m, e_phi rad[, z]) and its stability."""
     parts = []
     for q in cert.equilibria:
-        x = ", ".join(f"{v:.3g}" for v in q.x)
+        x = ", ".join(f"{v:.3g}" if abs(v) > 1e-12 else "0" for v in q.x)  # 0 to 1e-12
         parts.append(
             f"({x}) {'stable' if q.stable else 'unstable'}, {cert.function} = {q.value:.3g}"
         )

@@ -615,6 +615,22 @@ def _level_words(est: dict[str, Any]) -> str:
     return f"{cert.c:.3g} ({cert.boxes} boxes{cap}{again})"
 
 
+def _equilibria_lines(lyap: dict[tuple, dict[str, Any]], case: str) -> list[str]:
+    """One Markdown bullet per distinct list of equilibria of a case's certificates."""
+    from wmr_sym.studies.certify import equilibria_words
+
+    seen: dict[str, list[str]] = {}
+    for key, est in lyap.items():
+        if key[0] != case:
+            continue
+        for fname, e in est.items():
+            words = equilibria_words(e["cert"])
+            seen.setdefault(words, []).append(
+                f"{_law(key[1])} {key[2]} {limit_words(key[3], key[4])} {fname}"
+            )
+    return [f"- {w} — {'; '.join(where)}" for w, where in seen.items()]
+
+
 def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tuple[str, list[Path]]:
     """Per case: outcome maps with their boundaries and Lyapunov estimates, final-error
     maps, the fraction of each class per law x point x limit (roa_fractions.csv), the
@@ -713,6 +729,13 @@ def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tup
                     ],
                     est,
                 ),  # fmt: skip
+                "",
+                "Equilibria found in the box (grid + Newton; state (e_x m, e_y m, φ̃ rad) "
+                "of the kinematic loop for W, (e, z_v m/s, z_ω rad/s) of the real loop for "
+                "W + ½zᵀM̄z; stable: every eigenvalue of the Jacobian in the left half "
+                "plane), each list with the panels it holds for:",
+                "",
+                *_equilibria_lines(lyap, c.name),
                 "",
             ]
         body += [f"![final error maps](roa_error_{c.name}.png)", ""]
