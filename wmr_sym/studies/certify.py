@@ -57,7 +57,7 @@ EQ_TOL = 1e-10
 #: pieces per axis of the core's box (3-D and 5-D states)
 CORE_SPLIT, CORE_SPLIT_5 = 8, 3
 #: tries of the core's level r_0 (each a quarter of the last)
-CORE_TRIES = 12
+CORE_TRIES = 6
 
 REASONS = ("outside", "inner", "decreasing")
 
