@@ -23,7 +23,9 @@ V_r, the controller's own robot as plant) is classed by its attractor:
 ``undetermined``    none of these by the cap: the run is extended (from its final state,
                     the reference moved on) by t_final at a time up to ``CAP`` x t_final,
                     and if it is still in no proven neighbourhood and on no located cycle,
-                    the row says so (``determined_s`` NaN)
+                    the row says so (``determined_s`` NaN); a loop with no proven core at
+                    all (no smooth one: the printed law at the axle, loops under a wheel
+                    speed limit) is not extended, its cap is t_final
 =================== ======================================================================
 
 ``horizon_outcome`` keeps the window class at t_final, ``determined_s`` the time (s) at
@@ -253,7 +255,9 @@ def settle(
     cycles(np.flatnonzero(cols["horizon_outcome"] == "limit_cycle"), T)
     t_now = T
     state = q.astype(float).copy()
-    for _ in range(CAP - 1):
+    # a loop with no proven core cannot reach converged or offset: its runs are not
+    # extended (their cap is t_final), only tested for a cycle
+    for _ in range(CAP - 1 if nb.cores else 0):
         todo = np.flatnonzero((outcome == "undetermined") & np.isfinite(state).all(axis=1))
         if todo.size == 0:
             break
