@@ -141,7 +141,8 @@ def test_rows_rerun_from_their_json(small_runs):
         rms = res.rms_error()
         assert np.hypot(rms[0], rms[1]) == pytest.approx(data["error_rms"][i], rel=1e-4)
         assert res.peak_torque().max() == pytest.approx(data["peak_tau"][i], rel=5e-3)
-        assert res.outcome(1e-3)["outcome"] == data["outcome"][i]
+        # the window class at t_final is the re-run's; the row's own class is where it goes
+        assert res.outcome(1e-3)["outcome"] == data["horizon_outcome"][i]
     for k in OUTCOME_COLUMNS:
         assert k in data
     cycle = data["outcome"] == "limit_cycle"
@@ -322,7 +323,7 @@ def test_summary_reads_the_table(small_runs, tmp_path):
     assert len(changed) == 1 and changed[0][1][:3] == [_law("kanayama"), "axle", "τ_max none"]
     share = f"{np.mean(outcome[m] == 'converged'):.1%}"
     assert changed[0][1][4] == share and changed[0][0][4] != share
-    bnd = {(r[0], r[1], r[2]): r[3] for r in _rows(md, "Boundaries (where the class changes")}
+    bnd = {(r[0], r[1], r[2]): r[3] for r in _rows(md, "Boundaries between attractors")}
     words = bnd[(_law("kanayama"), "axle", "τ_max none")]
     n_x = len(np.unique(col["phi_err0_deg"][m]))  # one edge per heading, between two offsets
     assert words.startswith(f"converged ↔ diverged: {n_x} cell edges")
