@@ -835,15 +835,24 @@ def _derived_condition(claim_id, statement, text, expr, op, seed) -> Claim | Non
             note=f"sufficient by principal minors: {cond}, but not necessary: {checked}",
             counterexample=op.counterexample,
         )
+    note = (
+        f"principal minors of the quadratic form in the state terms: {cond}; {checked}; "
+        f"without it, violated at {at_text(op.counterexample)}"
+    )
+    return _conditional(claim_id, statement, text, conds, cond, note, op.counterexample)
+
+
+def _conditional(claim_id, statement, text, conds, cond: str, note: str, cex) -> Claim:
+    """A claim that holds under the derived conditions ``conds`` (``cond``: their text),
+    refuted without them at ``cex``."""
     return Claim(
         claim_id,
         statement,
         text,
         "conditional",
         condition=cond,
-        note=f"principal minors of the quadratic form in the state terms: {cond}; {checked}; "
-        f"without it, violated at {at_text(op.counterexample)}",
-        counterexample=op.counterexample,
+        note=note,
+        counterexample=cex,
         results={"conditions": conds},
     )
 
@@ -881,17 +890,11 @@ def _definite_condition(claim_id, statement, text, W, sign, seed) -> Claim | Non
         return None
     strict = [_strict(c) for c in conds]
     cond = relation_text(strict)
-    return Claim(
-        claim_id,
-        statement,
-        text,
-        "conditional",
-        condition=cond,
-        note=f"positive definite where its quadratic form in the state terms is (Sylvester): "
-        f"{cond}; {agreement.text()}; without it, W < 0 at {at_text(sign.counterexample)}",
-        counterexample=sign.counterexample,
-        results={"conditions": strict},
+    note = (
+        f"positive definite where its quadratic form in the state terms is (Sylvester): "
+        f"{cond}; {agreement.text()}; without it, W < 0 at {at_text(sign.counterexample)}"
     )
+    return _conditional(claim_id, statement, text, strict, cond, note, sign.counterexample)
 
 
 def _sign_conditions(expr: sp.Expr, conditions: Sequence[sp.Symbol | tuple[sp.Symbol, str]]):

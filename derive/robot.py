@@ -218,21 +218,15 @@ def from_dict(doc: dict, name: str, source: str = "") -> Robot:
         source,
         combined,
         len(doc.get("payload", [])) if combined else 0,
-        _limits(doc.get("limits"), pre),
+        _limits(doc, pre),
     )
 
 
-def _limits(table: Any, pre: str) -> tuple[tuple[str, float], ...]:
-    if table is None:
+def _limits(doc: dict, pre: str) -> tuple[tuple[str, float], ...]:
+    """The optional [limits] section, each field checked like any other section's."""
+    if doc.get("limits") is None:
         return ()
-    if not isinstance(table, dict):
-        raise RobotFileError(f"{pre}limits = {table!r}: must be a [limits] table")
-    for key in table:
-        if key not in _LIMITS:
-            raise RobotFileError(
-                f"{pre}limits.{key} = {table[key]!r}: unknown field; expected one of "
-                f"{', '.join(_LIMITS)}"
-            )
+    table = _table(doc, "limits", _LIMITS, tuple(_LIMITS), pre)
     return tuple((k, _number(f"{pre}limits.{k}", table[k], ">0")) for k in _LIMITS if k in table)
 
 

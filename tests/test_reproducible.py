@@ -78,6 +78,17 @@ def _machines() -> list:
     return cases
 
 
+def _python(args: list[str], env: dict[str, str]) -> str:
+    """Run this interpreter with ``args`` in the checkout under ``env``; its stdout (the
+    test fails with its stderr's tail when it exits non-zero)."""
+    run = subprocess.run(
+        [sys.executable, *args], cwd=ROOT, env={**os.environ, **env}, capture_output=True,
+        text=True, timeout=900,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stdout[-1000:] + run.stderr[-2000:]
+    return run.stdout
+
+
 def _tree(folder: Path) -> dict[str, bytes]:
     return {
         str(p.relative_to(folder)): p.read_bytes()
@@ -91,16 +102,7 @@ def _tree(folder: Path) -> dict[str, bytes]:
 def test_generated_is_the_same_tree_under_every_kernel(machine, tmp_path):
     """`python -m derive --no-cache --out DIR` under this 'machine' writes generated/."""
     out = tmp_path / "generated"
-    env = {**os.environ, **machine}
-    run = subprocess.run(
-        [sys.executable, "-m", "derive", "--no-cache", "--quiet", "--out", str(out)],
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
-    assert run.returncode == 0, run.stderr[-2000:]
+    _python(["-m", "derive", "--no-cache", "--quiet", "--out", str(out)], machine)
     want, got = _tree(GENERATED), _tree(out)
     assert sorted(got) == sorted(want)
     differ = [name for name in want if got[name] != want[name]]
@@ -150,19 +152,11 @@ def test_notebook_outputs_are_the_same_on_the_most_different_machine():
     oldest OpenBLAS kernel this CPU runs and numpy on its baseline SIMD only: what
     tests/test_notebooks.py compares byte for byte must not depend on the machine."""
     flags = _cpu_flags()
-    env = {**os.environ, "NPY_DISABLE_CPU_FEATURES": " ".join(_numpy_dispatched())}
+    env = {"NPY_DISABLE_CPU_FEATURES": " ".join(_numpy_dispatched())}
     kernel = next((k for k in KERNELS if KERNELS[k] <= flags), None)
     if kernel is not None:
         env["OPENBLAS_CORETYPE"] = kernel
-    run = subprocess.run(
-        [sys.executable, str(ROOT / "notebooks" / "execute.py"), "--check"],
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
-    assert run.returncode == 0, run.stdout[-1000:] + run.stderr[-2000:]
+    _python([str(ROOT / "notebooks" / "execute.py"), "--check"], env)
 
 
 _AT_60 = """
@@ -181,17 +175,8 @@ def test_written_data_digits_are_guaranteed_by_twice_the_precision(tmp_path):
     computation at 60 digits instead of WORKING_DIGITS (run afresh: an empty derive cache)."""
     import json
 
-    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path)}
-    run = subprocess.run(
-        [sys.executable, "-c", _AT_60],
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
-    assert run.returncode == 0, run.stderr[-2000:]
-    at60 = json.loads(run.stdout.strip().splitlines()[-1])
+    out = _python(["-c", _AT_60], {"XDG_CACHE_HOME": str(tmp_path)})
+    at60 = json.loads(out.strip().splitlines()[-1])
     doc = json.loads((GENERATED / "claims.json").read_text())
     assert doc["data_digits"] == DATA_DIGITS
     written = {c["id"]: c["data"] for c in doc["claims"] if c.get("data")}
