@@ -466,6 +466,10 @@ def test_nmpc_rows_in_the_laws_table(monkeypatch, tmp_path):
     assert np.all(laws["peak_wheel_speed"][limited] <= 50.0 * (1 + 1e-6))
     assert np.any(laws["peak_wheel_speed"][~limited] > 50.0)  # without: the laws go faster
     assert np.allclose(laws["step_compute_s"][nm], 0.01)
+    # traction (issue 35): the paper robot's wheels each carry half its weight, so every
+    # row's ratio is its peak torque over mu N r = 1 x (2.3 + 2 x 0.28) kg x g / 2 x 0.04 m
+    grip = (2.3 + 2 * 0.28) * 9.81 / 2 * 0.04
+    np.testing.assert_allclose(laws["traction_ratio"], laws["peak_tau"] / grip, rtol=1e-3)
     assert timing["missed"] == 6 and timing["solves"] == 2000 and timing["period_ms"] == 20.0
     md = "\n".join(figures.laws_markdown(path, st, {"nmpc": timing}))
     assert "wheel speed |ω_R|, |ω_L| ≤ 50 rad/s" in md and "6 of 2000 solves" in md

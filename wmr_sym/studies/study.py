@@ -915,6 +915,7 @@ LAWS_COLUMNS = (
     "e_phi",
     "peak_tau",
     "peak_wheel_speed",
+    "traction_ratio",
     "settling_s",
     "step_compute_s",
     "sampling_s",
@@ -972,6 +973,9 @@ def write_laws_table(study: Study, out_dir: Path) -> tuple[Path, dict[str, Any]]
     far = cols["diverged"] | ~(cols["error_final"] <= study.diverged_error)
     cols.update(outcome.mark_diverged({k: cols[k] for k in ("outcome", *OUTCOME_COLUMNS)}, far))
     cols["peak_tau"] = np.fmax(cols["peak_tau_r"], cols["peak_tau_l"])
+    # every row runs the paper scenario on the study's plant: one scenario gives the loads
+    plant = prepare("paper").with_robots(study.robot, study.plant_robot)
+    cols["traction_ratio"] = _traction_ratio({}, cols, plant, len(rows))
     path = out_dir / "laws.csv"
     table = pa.table({k: list(cols[k]) for k in (*LAWS_COLUMNS, "wall_s")})
     pacsv.write_csv(table, str(path))
