@@ -7,8 +7,8 @@ mpmath (pure Python arbitrary precision: the same digits on every CPU, kernel an
 count) at :data:`WORKING_DIGITS` digits, from inputs that are exact or are themselves
 such numbers, and written with :data:`DATA_DIGITS` significant digits, far fewer than the
 working precision guarantees. A float from the machine's arithmetic only ever serves as a
-starting guess (rounded first to :data:`GUESS_DIGITS` digits, so the start is the same
-too) or as a decision with a wide margin, never as a written value.
+starting guess (rounded first to :data:`GUESS_DECIMALS` decimal places, so the start is
+the same too) or as a decision with a wide margin, never as a written value.
 """
 
 from __future__ import annotations
@@ -22,8 +22,9 @@ import sympy as sp
 WORKING_DIGITS = 30
 #: significant digits written for each number of a claim's ``data`` (claims.json says so)
 DATA_DIGITS = 15
-#: digits a floating-point starting guess keeps before it is polished
-GUESS_DIGITS = 8
+#: decimal places a floating-point starting guess keeps before it is polished (a root
+#: found to a residual of 1e-9: its noise, some 1e-15, is far below them)
+GUESS_DECIMALS = 10
 
 
 def rounded(x: float | mp.mpf, digits: int = DATA_DIGITS) -> float:
@@ -80,21 +81,27 @@ def root(
     f: sp.Matrix, state: Sequence[sp.Symbol], guess: Sequence[float], tol_digits: int = 25
 ) -> list[mp.mpf] | None:
     """A root of the numeric system f(state) = 0 polished by Newton's method at
-    :data:`WORKING_DIGITS` digits from ``guess`` (rounded to :data:`GUESS_DIGITS` digits), or
-    None if Newton does not converge to a residual below 10**-tol_digits."""
+    :data:`WORKING_DIGITS` digits from ``guess`` (rounded to :data:`GUESS_DECIMALS` decimal
+    places), or
+    None if Newton does not converge to a residual below 10**-tol_digits. Where the Jacobian
+    is singular (a root that is not isolated, e.g. on a curve of equilibria) Newton cannot
+    go on: the iterate reached is returned when its residual is below 1e-8 (then only its
+    first :data:`GUESS_DECIMALS` decimal places are sure, the same on every machine), else
+    None."""
     xs = list(state)
     J = sp.Matrix(f).jacobian(xs)
     fn = sp.lambdify([xs], list(f), modules="mpmath")
     jn = sp.lambdify([xs], J.tolist(), modules="mpmath")
     with mp.workdps(WORKING_DIGITS):
-        x = mp.matrix([mp.mpf(f"{float(g):.{GUESS_DIGITS}g}") for g in guess])
+        x = mp.matrix([mp.mpf(f"{float(g):.{GUESS_DECIMALS}f}") for g in guess])
         for _ in range(60):
             fx = mp.matrix(fn(list(x)))
             if mp.norm(fx, mp.inf) < mp.mpf(10) ** -tol_digits:
                 return [x[i] for i in range(len(xs))]
             try:
                 step = mp.lu_solve(mp.matrix(jn(list(x))), fx)
-            except ZeroDivisionError:
-                return None
+            except (ZeroDivisionError, TypeError, ValueError):  # singular: mpmath's LU fails
+                ok = mp.norm(fx, mp.inf) < mp.mpf("1e-8")
+                return [x[i] for i in range(len(xs))] if ok else None
             x = x - step
         return None

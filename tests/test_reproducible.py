@@ -142,6 +142,12 @@ def test_precise_eigenvalues_and_root_match_closed_forms():
     with mp.workdps(WORKING_DIGITS):
         assert abs(r[0] - mp.cbrt(2)) < mp.mpf(10) ** -25
     assert precise.root(sp.Matrix([x**2 + 1]), [x], [0.5]) is None  # no real root
+    # a root that is not isolated (singular Jacobian, where mpmath's LU raised TypeError in a
+    # mutant of the paper's eq14): the guess's noise (two machines' last bits) rounds away
+    y = sp.Symbol("y")
+    line = sp.Matrix([x * y, x * y])  # every (0, y) is a root
+    a, b = (precise.root(line, [x, y], [g, 0.5]) for g in (1e-13, -3e-14))
+    assert a is not None and a == b and a[0] == 0
     (n,) = precise.kernel(sp.Matrix([[1, 1], [2, 2]]))
     assert n[0] == pytest.approx(2**-0.5) and n[1] == pytest.approx(-(2**-0.5))
 
