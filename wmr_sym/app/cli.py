@@ -692,17 +692,17 @@ def bench_command(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------------------
 # study (issue 12; the studies themselves: wmr_sym.studies.study, wmr_sym/studies/*.toml)
 # --------------------------------------------------------------------------------------
-STUDY_HELP = {  # full: measured on 2 quiet cores; --small: on 2 shared cores (README, "Studies")
+STUDY_HELP = {  # --small: measured on 2 quiet cores, the merged code (README, "Studies")
     "roa": "region of attraction: outcome, boundaries and Lyapunov estimates over the initial "
     "heading error x along-track and x lateral offset and over (v0, omega0), per law x point, "
     "without a limit and at 20 and 5 N m, and the along-track map under 20 N m and wheel "
-    "speed limits of 27 and 50 rad/s (full ~9 min, --small ~1-2.5 min)",
+    "speed limits of 27 and 50 rad/s (--small ~70 s; full: minutes, not re-timed)",
     "torque": "error and peak torque against the torque limit and the gains, error against the "
     "wheel speed limit, and the laws x criteria table, every law under 20 N m and 50 rad/s, "
-    "continuous and digital (full ~1 min, --small ~35-80 s)",
+    "continuous and digital (--small ~40 s; full: not re-timed)",
     "mismatch": "the controller on the paper robot, fareh_loaded and each parameter x 0.25..4: "
     "final and RMS error per law, where the outcome changes, NMPC rows on drawn plants (full "
-    "~45 s, --small ~75-100 s)",
+    "not re-timed, --small ~20 s)",
 }
 
 
