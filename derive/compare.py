@@ -555,19 +555,15 @@ def _shape_claim(printed, raw, derived, text) -> Claim:
 
 
 def _agree_note(op: Opinion) -> str:
-    # the residual's size at the points is rounding noise of this machine's arithmetic (its
-    # digits change with the CPU's SIMD level): the note states the bound it was held to
-    return (
-        f"symbolic residual 0; numeric residual within {_TOL_TEXT} at {NUMERIC_POINTS} "
-        "seeded points"
-    )
+    return f"symbolic residual 0; {_residual_text(op)}"
 
 
 def _residual_text(op: Opinion) -> str:
     """The numeric residual as a note states it: the bound when it is numerically zero
-    (its digits are this machine's rounding noise), else its size to two digits."""
+    (its size at the points is rounding noise of this machine's arithmetic, whose digits
+    change with the CPU's SIMD level), else its size to two digits."""
     if op.numeric:
-        return f"numeric residual within {_TOL_TEXT} at {NUMERIC_POINTS} points"
+        return f"numeric residual within {_TOL_TEXT} at {NUMERIC_POINTS} seeded points"
     return f"max residual {op.max_residual:.1e}"
 
 

@@ -82,8 +82,8 @@ def root(
 ) -> list[mp.mpf] | None:
     """A root of the numeric system f(state) = 0 polished by Newton's method at
     :data:`WORKING_DIGITS` digits from ``guess`` (rounded to :data:`GUESS_DECIMALS` decimal
-    places), or
-    None if Newton does not converge to a residual below 10**-tol_digits. Where the Jacobian
+    places), or None if Newton does not converge to a residual below 10**-tol_digits. Where
+    the Jacobian
     is singular (a root that is not isolated, e.g. on a curve of equilibria) Newton cannot
     go on: the iterate reached is returned when its residual is below 1e-8 (then only its
     first :data:`GUESS_DECIMALS` decimal places are sure, the same on every machine), else

@@ -189,10 +189,9 @@ def _partial_values(entry, loop, f, state, W, coupled, zeroable, at, missing, ly
 
 
 # ---------------------------------------------------------------- at named values
-def _eigen_text(ev: Sequence) -> str:
-    """The slowest eigenvalue (of :func:`derive.precise.eigenvalues`), as 're ± im i'."""
-    top = precise.slowest(ev)
-    re, im = float(top.real), abs(float(top.imag))
+def _eigen_text(lead) -> str:
+    """An eigenvalue (:func:`derive.precise.slowest`), as 're ± im i'."""
+    re, im = float(lead.real), abs(float(lead.imag))
     return f"{re:.3g} ± {im:.3g}i" if im > 1e-9 else f"{re:.3g}"
 
 
@@ -256,9 +255,10 @@ def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Clai
             [*parts, f"{where} e = 0 is no equilibrium and none was found near it"],
             cex=_named(at),
         )
-    ev = precise.eigenvalues(_jacobian_at(fv, state, star))
-    top = float(precise.slowest(ev).real)
-    data[f"{name}_slowest_mode"] = precise.rounded(precise.slowest(ev).real)
+    J = _jacobian_at(fv, state, star)
+    lead = precise.slowest(precise.eigenvalues(J))
+    top = float(lead.real)
+    data[f"{name}_slowest_mode"] = precise.rounded(lead.real)
     if s.d in at and at[s.d] != 0:
         f0 = substituted(f, {**at, s.d: 0})
         ev0 = precise.eigenvalues(_jacobian_at(f0, state, zero))
@@ -270,7 +270,7 @@ def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Clai
         how = (
             f"exponentially stable there, {_mode(top)}"
             if top < -1e-9
-            else f"unstable there (lambda = {_eigen_text(ev)})"
+            else f"unstable there (lambda = {_eigen_text(lead)})"
             if top > 1e-9
             else "eigenvalues on the imaginary axis there"
         )
@@ -286,9 +286,9 @@ def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Clai
         parts.append(f"{where} exponentially stable: {_mode(top)}")
         return _claim(entry, f, state, "holds", "", parts + lyap, data=data)
     if top > 1e-9:
-        parts.append(f"{where} unstable: lambda = {_eigen_text(ev)}")
+        parts.append(f"{where} unstable: lambda = {_eigen_text(lead)}")
         return _claim(entry, f, state, "fails", "", parts + lyap, cex=_named(at), data=data)
-    J0 = _jacobian_at(fv, state, zero)
+    J0 = J if all(v == 0 for v in star) else _jacobian_at(fv, state, zero)
     line = _continuum(fv, state, J0)
     if line is not None:
         direction = ", ".join(f"{v:.3g}" for v in line)

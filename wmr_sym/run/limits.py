@@ -9,8 +9,8 @@ ask for torques no motor of that robot gives (155 N m of a 1 kg robot). After a 
 - **traction**, when the file gives no torque limit: a wheel cannot push on the ground with
   more than the friction force mu N, N the static load it carries (the caster's share
   included, ``sim.mu``, ``sim.caster_behind``: :mod:`wmr_sym.run.traction`), so a torque
-  above mu N r would spin the wheels, which the rolling model (no slip) leaves out (settings
-  without ``mu``: m g r / 2 per wheel, the whole weight on the two wheels, mu = 1).
+  above mu N r would spin the wheels, which the rolling model (no slip) leaves out (every
+  run's settings carry ``mu``: one traction model, :mod:`wmr_sym.run.traction`'s).
 
 The paper's robot runs the paper's scenario as printed: no line (its 152 N m at t = 0 is
 Section V's figure).
@@ -24,8 +24,6 @@ from typing import Any
 import numpy as np
 
 from wmr_sym.model.loader import PAPER_ROBOT, manifest
-
-G = 9.81  # m/s^2
 
 
 def robot_limits(robot: str | None) -> dict[str, float]:
@@ -69,20 +67,6 @@ def limit_warnings(
                 f"the ground can take ({tr['limit_torque'][j]:.3g} N m at the {tr['wheel']} "
                 f"wheel: mu = {tr['mu']:g} times its static load {tr['normal_load'][j]:.3g} N, "
                 "the caster's share included): its wheels would slip, which the model leaves "
-                "out; give the robot file [limits] torque and set sim.tau_max, or lower the gains"
-            )
-    elif {"m_c", "m_w", "r"} <= set(plant):
-        mass = (
-            plant["m_c"]
-            + 2 * plant["m_w"]
-            + sum(v for k, v in plant.items() if k.startswith("m_p"))
-        )
-        grip = mass * G * plant["r"] / 2
-        if tau > grip:
-            out.append(
-                f"warning: peak torque {tau:.4g} N m is {tau / grip:.3g} x what the ground can "
-                f"take ({grip:.3g} N m per wheel: the robot's weight, {mass:.3g} kg, on its two "
-                "wheels, friction coefficient 1): its wheels would slip, which the model leaves "
                 "out; give the robot file [limits] torque and set sim.tau_max, or lower the gains"
             )
     speed = peak_wheel_speed() if "wheel_speed" in limits else 0.0
