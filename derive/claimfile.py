@@ -38,6 +38,20 @@ KINDS: dict[str, dict[str, tuple[str, ...]]] = {
     "gains": {"required": ("law", "map", "values"), "optional": ()},
 }
 COMMON = ("id", "kind", "text")
+#: What a claim of each kind asserts, one line per kind (the docs' table of claim kinds is
+#: generated from KINDS and this; a kind without a line here fails the docs build).
+VERDICTS: dict[str, str] = {
+    "equals": "printed = derived",
+    "nonnegative": "the sign, for every admissible value",
+    "nonpositive": "the sign, for every admissible value",
+    "positive_definite": "definiteness: an expression with variables is a function with "
+    "W(0) = 0 and W > 0 near 0; matrices are symmetric positive definite",
+    "gain_map": "the printed law is the derived one for constant gains",
+    "stability": "e -> 0: e = 0 an equilibrium and stable there (exponential, asymptotic, "
+    "unstable, not asymptotic)",
+    "all_of": "the weakest of the cited verdicts (claim ids, A.* patterns)",
+    "gains": "listed gains against the law and its map",
+}
 POINTS = ("com", "axle")
 FACTS = ("kinematics", "wheel_rates", "error", "reference", "loop", "error_rates")
 #: Reserved law names: the toolkit's own laws, derived in code rather than printed.

@@ -183,9 +183,7 @@ def test_files_have_the_header_and_match_the_build():
 def test_source_includes_its_own_header(robot):
     text = (c_dir(robot) / "wmr_controller.c").read_text()
     assert '#include "wmr_controller.h"' in text
-    assert (
-        "-Wno" not in (ROOT / "README.md").read_text().split("## Calling the controller from C")[1]
-    )
+    assert "-Wno" not in C_PAGE.read_text()
 
 
 def test_the_strict_flags_can_fail(tmp_path):
@@ -199,9 +197,13 @@ def test_the_strict_flags_can_fail(tmp_path):
     assert "unused parameter" in out.stderr and "no previous prototype" in out.stderr
 
 
+#: the C tutorial of the docs site (the README's C section moved there)
+C_PAGE = ROOT / "docs" / "tutorials" / "08-c.md"
+
+
 def _readme_c_example() -> tuple[str, str, str]:
-    """The README's C example, its build command and the output its comment promises."""
-    section = (ROOT / "README.md").read_text().split("## Calling the controller from C")[1]
+    """The C tutorial's example, its build command and the output its comment promises."""
+    section = C_PAGE.read_text()
     c_code = re.search(r"```c\n(.*?)```", section, re.S).group(1)
     bash = re.search(r"```bash\n(.*?)```", section, re.S).group(1)
     build = bash.split("./example")[0].replace("\\\n", " ")

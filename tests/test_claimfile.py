@@ -35,9 +35,10 @@ variables = ["e_x", "e_y", "e_phi"]
 
 
 def test_readme_example_is_this_file():
-    """The README's mine.toml (the heredoc its commands paste) is EXAMPLE, whose verdicts
-    (both hold, as the README says) test_example_verdicts asserts."""
-    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    """The claims tutorial's mine.toml (the heredoc its commands paste) is EXAMPLE, whose
+    verdicts (both hold, as the page says) test_example_verdicts asserts."""
+    root = Path(__file__).resolve().parent.parent
+    readme = (root / "docs" / "tutorials" / "02-claims.md").read_text()
     block = re.search(r"cat > mine.toml <<'EOF'\n(.*?\n)EOF\n", readme, re.S)
     assert block is not None and block.group(1) == EXAMPLE
 

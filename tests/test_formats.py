@@ -108,3 +108,6 @@ def test_each_value_form_is_accepted(toml, meaning):
 def test_readme_links_both_pages():
     readme = (DOCS.parent / "README.md").read_text()
     assert "docs/scenario-format.md" in readme and "docs/sweep-format.md" in readme
+    # and the site's reference lists both in its table of contents
+    index = (DOCS / "reference" / "index.md").read_text()
+    assert "/scenario-format" in index and "/sweep-format" in index

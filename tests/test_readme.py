@@ -1,11 +1,14 @@
-"""The README's commands work when pasted: every fenced ``bash`` and ``python`` block of
-README.md and docs/*.md, run in order in one scratch copy of the checkout.
+"""The README's commands work when pasted: every fenced ``bash``, ``console`` and ``python``
+block of README.md and of the site's pages, docs/**/*.md (docs/incoming/ included), run in
+order in one scratch copy of the checkout.
 
 Each block is one test (its id: ``README.md:LINE``, the line of its opening fence), run in
 the order of the files, so a block sees the files the blocks before it wrote (``my/``,
 ``myrobot.toml``, ...). A ``bash`` block runs in ``bash -e -o pipefail`` (its first failing
 command fails it, the README line of that command named); a ``python`` block in a fresh
-interpreter (so each snippet must be complete, its imports included). ``wmr-sym`` is this
+interpreter (so each snippet must be complete, its imports included); a ``console`` block
+runs its ``$ `` lines (a line ending in ``\\`` continues on the next), the other lines
+being the output a reader sees. ``wmr-sym`` is this
 interpreter's entry point, ``python``/``python3`` this interpreter; the caches are the
 user's (``$XDG_CACHE_HOME``, ``$WMR_SYM_CACHE``), as in a pasting user's shell.
 
@@ -35,8 +38,17 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-DOCS = (ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")))
-RUN = ("bash", "python")
+#: the site's build output and a docs venv are no pages
+NOT_PAGES = ("_build", ".venv")
+DOCS = (
+    ROOT / "README.md",
+    *sorted(
+        p
+        for p in (ROOT / "docs").rglob("*.md")
+        if not set(p.relative_to(ROOT / "docs").parts) & set(NOT_PAGES)
+    ),
+)
+RUN = ("bash", "console", "python")
 ANNOTATION = re.compile(r"^<!--\s*readme-test:\s*(.*?)\s*-->\s*$")
 FENCE = re.compile(r"^```(\S*)\s*$")
 INSTALLS = re.compile(r"python3? -m venv|pip install")
@@ -60,7 +72,7 @@ class Block:
 
     @property
     def where(self) -> str:
-        return f"{self.doc.name}:{self.line}"
+        return f"{self.doc.relative_to(ROOT)}:{self.line}"
 
 
 def fenced_blocks(path: Path) -> list[Block]:
@@ -85,6 +97,21 @@ def fenced_blocks(path: Path) -> list[Block]:
         out.append(Block(path, start + 1, m.group(1), text, kind, at + 1 if note else 0))
         i += 1
     return out
+
+
+def console_commands(text: str) -> str:
+    """The commands of a ``console`` block: its ``$ `` lines and their ``\\`` continuations
+    (the rest is output), one per line, as a bash script."""
+    out, more = [], False
+    for ln in text.splitlines():
+        if more:
+            out.append(ln)
+        elif ln.startswith("$ "):
+            out.append(ln[2:])
+        else:
+            continue
+        more = ln.rstrip().endswith("\\")
+    return "\n".join(out) + "\n"
 
 
 def all_blocks() -> list[Block]:
@@ -133,11 +160,32 @@ def test_the_blocks_are_found():
     """The extraction sees the README's blocks (an extraction that found none would pass)."""
     blocks = fenced_blocks(ROOT / "README.md")
     runs = [b for b in blocks if b.lang in RUN]
-    assert {b.lang for b in runs} == set(RUN)
+    assert {b.lang for b in runs} == {"bash", "python"}
     urdf = next(b for b in runs if "robot import tests/data/urdf/burger.urdf" in b.text)
     assert urdf.lang == "bash" and not urdf.note
     assert any(_note_kind(b.note) == "long" and "study roa" in b.text for b in blocks)
-    assert [b.text.splitlines()[0] for b in blocks if b.lang == "c"] == ["#include <stdio.h>"]
+    # the C example moved to the site's C tutorial; the extraction sees the pages too
+    pages = all_blocks()
+    assert [b.text.splitlines()[0] for b in pages if b.lang == "c"] == ["#include <stdio.h>"]
+    c_page = next(b.doc for b in pages if b.lang == "c")
+    assert c_page.relative_to(ROOT).parts[0] == "docs"
+
+
+def test_the_pages_are_found():
+    """docs/**/*.md, the tutorials and docs/incoming/ included, in the order of their paths
+    after the README; the build output is no page."""
+    rel = [str(d.relative_to(ROOT)) for d in DOCS]
+    assert rel[0] == "README.md" and rel[1:] == sorted(rel[1:])
+    assert "docs/tutorials/02-claims.md" in rel and "docs/incoming/about.md" in rel
+    assert not any("_build" in r for r in rel)
+    by_page = {b.doc for b in all_blocks() if b.lang in RUN}
+    assert ROOT / "docs/tutorials/04-urdf.md" in by_page
+
+
+def test_console_blocks_run_their_prompts_only():
+    text = "$ wmr-sym verify --json \\\n    --quiet\nholds\n$ echo done\ndone\n"
+    assert console_commands(text) == "wmr-sym verify --json \\\n    --quiet\necho done\n"
+    assert console_commands("output only\n") == "\n"
 
 
 @pytest.fixture(scope="module")
@@ -207,16 +255,17 @@ def test_block_runs_when_pasted(block: Block, workspace, request):
         pytest.skip(f"{block.where}: {arg.strip()}")
     if kind == "long" and "readme_long" not in (request.config.option.markexpr or ""):
         pytest.skip(f"{block.where}: long (<!-- readme-test: long -->): run with -m readme_long")
-    code = "\n".join(ln.split("#", 1)[0] for ln in block.text.splitlines())
+    text = console_commands(block.text) if block.lang == "console" else block.text
+    code = "\n".join(ln.split("#", 1)[0] for ln in text.splitlines())
     if INSTALLS.search(code):
         pytest.skip(
             f"{block.where}: installs (python3 -m venv / pip install): the suite runs in one"
         )
-    if block.lang == "bash":
+    if block.lang in ("bash", "console"):
         # the trace names each command's line in the block (PS4 is set on the block's first
         # line, so the lines keep their numbers; bash run as root ignores PS4 in the environment)
         trace = "PS4='+BLOCK:${LINENO}: '; set -x; "
-        cmd, run_env = ["bash", "-e", "-o", "pipefail", "-c", trace + block.text], env
+        cmd, run_env = ["bash", "-e", "-o", "pipefail", "-c", trace + text], env
     else:
         cmd, run_env = [sys.executable, "-c", block.text], env
     timeout = 7200 if kind == "long" else 600

@@ -430,7 +430,7 @@ def test_user_robot_one_command_then_load(tmp_path):
 def test_readme_robot_example_is_a_valid_robot_file(tmp_path):
     import re
 
-    section = (ROOT / "README.md").read_text().split("## Robots", 1)[1].split("\n## ", 1)[0]
+    section = (ROOT / "docs" / "tutorials" / "03-robots.md").read_text()
     block = re.search(r"cat > myrobot.toml <<'EOF'\n(.*?\n)EOF\n", section, re.S).group(1)
     path = tmp_path / "myrobot.toml"
     path.write_text(block)

@@ -94,28 +94,49 @@ def simulate(
     """Integrate the closed loop of a scenario; returns a :class:`SimResult` (what
     ``wmr-sym simulate`` runs).
 
-    ``scenario`` is a built-in name (``'paper'``, ``'line'``, ``'figure8'``, ``'csv_path'``),
-    a TOML path or a :class:`~wmr_sym.loop.scenario.Scenario`; ``variant``, ``point`` and
-    ``backend`` are those of :func:`wmr_sym.run.sim.simulate`, and any other keyword
-    overrides a scenario field by name (``k_x=4``, ``tau_max=1``, ``**{'plant.m_c': 2.6}``;
-    a robot's own parameters by bare name, e.g. ``m_p1=0.7``), after the robot is set.
-
-    ``robot``: run on this robot (``--robot``): a built-in name (``'fareh_loaded'``), a
-    derived folder, a robot file (``.toml``) or a URDF (``.urdf``); its parameters replace
-    the scenario's ``[params]``. ``plant_robot``: simulate this robot instead while the
-    controller keeps its own (``--plant-robot``).
-
-    ``plant``: ``'ideal'`` (the default: the derived no-slip model (10)) or ``'mujoco'``
-    (MuJoCo's contact dynamics of the robot's URDF, ``robot=PATH.urdf``; needs
-    ``pip install "wmr-sym[mujoco]"``; :mod:`wmr_sym.run.mujoco_plant`).
-
-    ``traction=True`` (``--traction``) clips the torques to the friction limit
-    mu N r of the driven wheels (:mod:`wmr_sym.run.traction`), so the no-slip assumption
-    of the model holds.
-
     Every run's ``summary()['traction']`` holds the largest ratio of commanded wheel force
     to mu N, and above 1 a one-line ``warning`` (also in the result's repr; ``wmr-sym
     simulate`` prints it on stderr); :func:`wmr_sym.run.sim.simulate` documents the rest.
+
+    Parameters
+    ----------
+    scenario : str, Path or Scenario
+        A built-in name (``'paper'``, ``'line'``, ``'figure8'``, ``'csv_path'``), a TOML
+        path or a :class:`~wmr_sym.loop.scenario.Scenario`.
+    variant : str, optional
+        The control law (``'printed'``, ``'kanayama'``, ``'composite'``, ``'nmpc'``);
+        default: the scenario's (``--variant``).
+    point : str, optional
+        The tracked point, ``'com'`` (C_c, as the paper) or ``'axle'`` (C_0); default: the
+        scenario's (``--point``).
+    backend : str
+        ``'vm'`` (CasADi's virtual machine, the default) or ``'compiled'`` (the closed
+        loop compiled to C, integrated by RODAS4; ``--backend``).
+    robot : str or Path, optional
+        Run on this robot (``--robot``): a built-in name (``'fareh_loaded'``), a derived
+        folder, a robot file (``.toml``) or a URDF (``.urdf``); its parameters replace the
+        scenario's ``[params]``.
+    plant_robot : str or Path, optional
+        Simulate this robot instead while the controller keeps its own
+        (``--plant-robot``): model mismatch.
+    plant : str
+        ``'ideal'`` (the default: the derived no-slip model (10)) or ``'mujoco'``
+        (MuJoCo's contact dynamics of the robot's URDF, ``robot=PATH.urdf``; needs
+        ``pip install "wmr-sym[mujoco]"``; :mod:`wmr_sym.run.mujoco_plant`).
+    traction : bool
+        ``True`` (``--traction``) clips the torques to the friction limit mu N r of the
+        driven wheels (:mod:`wmr_sym.run.traction`), so the no-slip assumption of the
+        model holds.
+    validate : bool
+        ``False`` lets settings through that the scenario rules refuse (tolerances above
+        1e-3, ...).
+    accuracy : float
+        The largest accepted estimate of the final state's error of the compiled RODAS4
+        run (steps are halved while the estimate is larger); default 1e-6.
+    **overrides
+        Any other keyword overrides a scenario field by name (``k_x=4``, ``tau_max=1``,
+        ``**{'plant.m_c': 2.6}``; a robot's own parameters by bare name, e.g.
+        ``m_p1=0.7``), after the robot is set (``--set NAME=VALUE``).
     """
     sc = scenario
     if robot is not None or plant_robot is not None:
@@ -220,9 +241,29 @@ def sweep(
     robot: str | Path | None = None,
     plant_robot: str | Path | None = None,
 ):
-    """Run a sweep spec (``wmr-sym sweep``); :func:`wmr_sym.run.sweep.run_sweep` without
-    ``out`` returns the table, with it writes the file and returns its path. ``robot`` /
-    ``plant_robot`` replace the spec's robots (names, folders, robot files or URDFs)."""
+    """Run a sweep spec (``wmr-sym sweep``; :func:`wmr_sym.run.sweep.run_sweep`).
+
+    Parameters
+    ----------
+    spec : str, Path or SweepSpec
+        A built-in spec name (``'sweep_paper_mc'``), a TOML path or a loaded spec.
+    out : str or Path, optional
+        The output file (``.parquet`` or ``.csv``): written, and its path returned;
+        without it the whole ``pyarrow.Table`` is returned (small sweeps).
+    scheduler : str, optional
+        None runs here on all cores; ``'local'`` starts a two-worker Dask LocalCluster;
+        any other string is a Dask scheduler address (``tcp://host:8786``).
+    progress : bool
+        A progress bar on stderr.
+    resume : bool
+        Keep the chunks an interrupted run of the same spec finished (``--resume``).
+    yes : bool
+        Run a sweep above 1e7 runs or an estimated hour, refused otherwise (``--yes``).
+    robot : str or Path, optional
+        Replace the spec's robot (a name, a derived folder, a robot file or a URDF).
+    plant_robot : str or Path, optional
+        Replace the spec's plant robot, as ``robot``.
+    """
     from dataclasses import replace
 
     from wmr_sym.run.sweep import SweepSpec, load_spec, run_sweep
@@ -251,7 +292,31 @@ def study(
     plant_robot: str | Path | None = None,
 ):
     """Run a built-in study into folder ``out`` (``wmr-sym study``;
-    :func:`wmr_sym.studies.study.run_study`)."""
+    :func:`wmr_sym.studies.study.run_study`): its table, figures, CSV tables and
+    ``summary.md``.
+
+    Parameters
+    ----------
+    name : str
+        The study: ``'roa'``, ``'torque'`` or ``'mismatch'``.
+    out : str or Path
+        The output folder (created).
+    small : bool
+        The study's small grids (``--small``; a minute or two instead of many).
+    scheduler : str, optional
+        None runs on this machine's cores (compiled batch), ``'local'`` a two-worker Dask
+        LocalCluster, else a Dask scheduler address.
+    progress : bool
+        A tqdm bar on stderr.
+    quiet : bool
+        Leave out the line with the estimated work on stderr (the default here).
+    yes : bool
+        Run a study above 1e7 runs or an estimated hour, refused otherwise (``--yes``).
+    robot : str or Path, optional
+        Run every case on this robot (as ``simulate(robot=...)``).
+    plant_robot : str or Path, optional
+        Run every case on this plant, the controller keeping its robot.
+    """
     from wmr_sym.studies.study import run_study
 
     return run_study(
