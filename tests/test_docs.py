@@ -236,6 +236,13 @@ def test_import_linter_layers_contracts_are_read(tmp_path):
     assert [(c.name, c.container) for c in found] == [("runtime", "wmr_sym"), ("derive", "")]
     assert found[0].layers == (("app",), ("studies", "run"), ("loop", "integrate"), ("model",))
     assert found[1].layers == (("derive.pipeline",), ("derive.model",))
+    # both packages covered: no flat column added for derive
+    (tmp_path / "wmr_sym").mkdir()
+    (tmp_path / "derive" / "model").mkdir(parents=True)
+    (tmp_path / "derive" / "model" / "robot.py").write_text("")
+    assert [c.name for c in wmr_docs.contracts(tmp_path)] == ["runtime", "derive"]
+    svg = wmr_docs.svg_diagram(wmr_docs.contracts(tmp_path), tmp_path)
+    assert ">model/<" in svg and ">robot</text>" in svg and ">studies/<" in svg
 
 
 def test_without_contracts_the_tests_layers_are_drawn(tmp_path):

@@ -198,7 +198,10 @@ def contracts(root: Path = ROOT) -> list[Layers]:
     found = contracts_from_pyproject(root / "pyproject.toml")
     if not found:
         found = contracts_from_test(root / "tests" / "test_layers.py")
-    covered = {c.container for c in found}
+    covered = {c.container.split(".")[0] for c in found if c.container}
+    covered |= {
+        name.split(".")[0] for c in found if not c.container for s in c.layers for name in s
+    }
     for pkg in ("wmr_sym", "derive"):
         if pkg not in covered and (root / pkg).is_dir():
             found.append(Layers(pkg, pkg, ((pkg,),), "flat: no layers contract yet"))
