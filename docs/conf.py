@@ -43,3 +43,5 @@ autodoc_default_options = {"members": False}
 nitpicky = False
 napoleon_numpy_docstring = True
 napoleon_google_docstring = False
+# "--robot" in a help text is a flag, not an en dash; quotes stay as typed
+smartquotes = False

@@ -100,6 +100,8 @@ def test_the_cli_reference_is_generated_from_the_parser(site):
                     assert opt in page, (name, opt)
                     options += 1
     assert options > 50
+    # a flag inside a help text stays a flag (no smart-quote en dash)
+    assert "wmr-sym derive --robot" in page and "derive \u2013robot" not in page
     source = (DOCS / "reference" / "cli.md").read_text()
     assert "--claim-timeout" not in source and ":func: build_parser" in source
 
