@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import ast
 import html
+import importlib.util
 import inspect
 import re
 import subprocess
@@ -181,8 +182,9 @@ def test_the_layer_diagram_shows_the_enforced_layers(site):
 @pytest.mark.slow
 def test_the_figures_shown_are_committed(site):
     """Every figure the figures page shows is one docs/figures.py copies, and it is built."""
-    sys.path.insert(0, str(DOCS))
-    import figures
+    spec = importlib.util.spec_from_file_location("docs_figures", DOCS / "figures.py")
+    figures = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(figures)
 
     out, _, _ = site
     shown = re.findall(r"_static/figures/([\w.]+\.png)", (DOCS / "figures.md").read_text())
