@@ -267,6 +267,17 @@ def test_without_contracts_the_tests_layers_are_drawn(tmp_path):
     assert svg.index(">app/<") < svg.index(">loop/<") < svg.index(">model/<")
     assert ">loader</text>" in svg
     assert wmr_docs.svg_diagram(found, tmp_path) == svg  # deterministic
+    (tmp_path / "wmr_sym" / "model" / "trig.py").write_text(
+        '"""Trig rewrite: see :func:`wmr_sym.x`, ``y`` ... and more. Not this."""\n'
+    )
+    rows = wmr_docs.layer_module_rows(wmr_docs.contracts(tmp_path), tmp_path)
+    assert [
+        "wmr_sym",
+        "`model`",
+        "`trig`",
+        "Trig rewrite: see ``wmr_sym.x``, ``y`` ... and more",
+    ] in rows
+    assert ["wmr_sym", "`model`", "`loader`", ""] in rows
 
 
 # --------------------------------------------------------------------------------------

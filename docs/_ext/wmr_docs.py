@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import ast
 import html
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -238,6 +239,10 @@ def _wrap(words: list[str], width: int) -> list[str]:
     return lines
 
 
+def _origin(c: Layers) -> str:
+    return f"from {c.source}" if c.source.endswith((".py", ".toml")) else c.source
+
+
 def svg_diagram(found: list[Layers], root: Path = ROOT) -> str:
     """Both packages side by side, each a column of layer boxes, top layer first, an arrow
     down between boxes (a layer may import the ones below it). Deterministic text."""
@@ -251,7 +256,7 @@ def svg_diagram(found: list[Layers], root: Path = ROOT) -> str:
             f'<text x="{x + col_w / 2}" y="28" text-anchor="middle" font-weight="bold">'
             f"{html.escape(c.container or c.name)}</text>",
             f'<text x="{x + col_w / 2}" y="42" text-anchor="middle" font-size="10" '
-            f'fill="#666">from {html.escape(c.source)}</text>',
+            f'fill="#666">{html.escape(_origin(c))}</text>',
         ]
         for k, layer in enumerate(c.layers):
             sibs = []
@@ -298,6 +303,32 @@ def svg_diagram(found: list[Layers], root: Path = ROOT) -> str:
     return head + "\n".join(columns) + "</svg>"
 
 
+def module_summary(path: Path) -> str:
+    """The first sentence of a module's docstring, read with ``ast`` (nothing imported)."""
+    doc = ast.get_docstring(ast.parse(path.read_text(encoding="utf-8"))) or ""
+    first = " ".join(doc.split("\n\n", 1)[0].split())
+    first = re.sub(r":\w+:`~?([^`]+)`", r"``\1``", first)  # RST roles as code
+    sentence = re.split(r"(?<!\.)\. ", first, maxsplit=1)[0]  # not at an ellipsis
+    return sentence.rstrip(":").removesuffix(".") if first else ""
+
+
+def layer_module_rows(found: list[Layers], root: Path = ROOT) -> list[list[str]]:
+    """Package, layer, module, what it is (its docstring's first sentence), top first."""
+    rows = []
+    for c in found:
+        for layer in c.layers:
+            for name in layer:
+                dotted = f"{c.container}.{name}" if c.container and name != c.container else name
+                folder = root / Path(*dotted.split("."))
+                for mod in modules_of(root, c.container, name):
+                    path = folder / Path(*mod.split("."))
+                    path = path.with_suffix(".py") if folder.is_dir() else folder.with_suffix(".py")
+                    label = name if name == c.container else name.rpartition(".")[2]
+                    summary = module_summary(path) if path.is_file() else ""
+                    rows.append([c.container or c.name, f"`{label}`", f"`{mod}`", summary])
+    return rows
+
+
 class LayersDiagram(SphinxDirective):
     """The diagram, and under it each contract as a list (for text builders and search)."""
 
@@ -312,9 +343,13 @@ class LayersDiagram(SphinxDirective):
         for c in found:
             names = [" | ".join(layer) for layer in c.layers]
             lines.append(
-                f"- `{c.container or c.name}` ({c.source}), top to bottom: "
+                f"- `{c.container or c.name}` ({_origin(c)}), top to bottom: "
                 + " → ".join(f"`{n}`" for n in names)
             )
+        lines += [
+            "",
+            *markdown_table(["package", "layer", "module", "what it is"], layer_module_rows(found)),
+        ]
         node = nodes.container()
         self.state.nested_parse(StringList(lines), 0, node)
         return out + node.children
