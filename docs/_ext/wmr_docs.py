@@ -246,7 +246,7 @@ def _origin(c: Layers) -> str:
 def svg_diagram(found: list[Layers], root: Path = ROOT) -> str:
     """Both packages side by side, each a column of layer boxes, top layer first, an arrow
     down between boxes (a layer may import the ones below it). Deterministic text."""
-    col_w, gap, char_w, line_h, pad = 330, 40, 6.6, 15, 8
+    col_w, gap, char_w, line_h, pad = 330, 40, 7.0, 15, 8
     width = col_w * len(found) + gap * (len(found) + 1)
     columns, height = [], 0
     for i, c in enumerate(found):
