@@ -124,6 +124,12 @@ def robot_tree(
     from derive.export import header, manifest_text
     from derive.pipeline import derive_all
 
+    if robot_file is not None:  # a [[wheel]] list: derive.wheels (class, S^T M S, export)
+        from derive.wheels.export import tree
+        from derive.wheels.spec import document, is_wheel_list, read_wheeled
+
+        if is_wheel_list(document(robot_file)):
+            return tree(read_wheeled(robot_file))
     result = derive_all(seed, robot_file, jobs)
     files = dict(result.files)
     if package:

@@ -345,8 +345,10 @@ def read_robot(path: str | Path) -> Robot:
 
 
 def builtin_robots() -> list[str]:
-    """Names of the built-in robot files in ``derive/robots/`` (the paper's first)."""
-    names = sorted(p.stem for p in ROBOTS_DIR.glob("*.toml"))
+    """Names of the built-in two-wheel robot files in ``derive/robots/`` (the paper's first);
+    the wheel-list files there are :func:`derive.wheels.spec.wheel_list_robots`."""
+    # files that list their wheels ([[wheel]], derive.wheels) are derived on request only
+    names = sorted(p.stem for p in ROBOTS_DIR.glob("*.toml") if "wheel" not in _parse(p))
     return [PAPER_ROBOT] + [n for n in names if n != PAPER_ROBOT]
 
 

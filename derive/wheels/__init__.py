@@ -1,0 +1,16 @@
+"""Wheeled mobile robots from their list of wheels (Campion, Bastin, d'Andrea-Novel 1996).
+
+Campion G., Bastin G., d'Andrea-Novel B., "Structural properties and classification of
+kinematic and dynamic models of wheeled mobile robots", IEEE Trans. Robotics and
+Automation 12(1), 1996 (also the Springer Handbook of Robotics, "Wheeled robots"). Every
+wheel is fixed, centred steerable, off-centred steerable (caster) or Swedish; a robot file
+lists them (``[[wheel]]``, :mod:`derive.wheels.spec`); :mod:`derive.wheels.theory` derives
+the constraint matrices J1, C1, J2, C2, the degrees of mobility and steerability, the
+class and the posture kinematic model; :mod:`derive.wheels.dynamics` the configuration
+dynamic model projected on the admissible motions (S^T M S, as the paper's eq. (10));
+:mod:`derive.wheels.export` the files ``generated/robots/NAME/`` the runtime reads.
+"""
+
+from derive.wheels.spec import WheelListError, is_wheel_list, read_wheeled, wheeled
+
+__all__ = ["WheelListError", "is_wheel_list", "read_wheeled", "wheeled"]

@@ -1,0 +1,149 @@
+"""The configuration dynamic model of a wheel list, by the paper's Lagrange projection.
+
+Configuration q = [x, y, theta, beta_s, beta_c, phi_1..phi_N] (posture, independent steering
+angles, caster angles, wheel spins; Campion et al. 1996, Section V). The kinetic energy is
+the platform's, the payloads' and each wheel's: m |v_centre|^2 / 2 + I_diameter (yaw rate)^2
+/ 2 + I_spin phi'^2 / 2 (the yaw and spin axes are principal axes of a disc), M(q) its
+Hessian in q'. The constraints of :mod:`derive.wheels.theory` leave q' = S(q) nu,
+nu = [eta; zeta]: xi' = R^T Sigma eta, beta_s' = zeta, beta_c' and phi' from the casters'
+no-slip and the rolling rows. As for the paper's eq. (10) (d'Alembert: the constraint
+forces do no work on S nu), projecting M q'' + C q' = E tau on S::
+
+    Mbar nu' + Cbar nu = Bbar tau,  Mbar = S^T M S,  Cbar = S^T (M S' + C S),  Bbar = S^T E
+
+with C(q, q') the Christoffel matrix of M and E the driven wheels' spin and the steering
+motors' columns. Every matrix is invariant under the world's rotation (the robot's
+symmetry): they are evaluated at theta = 0, which shortens them without simplification.
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+
+import sympy as sp
+
+from derive.wheels.spec import WheeledRobot
+from derive.wheels.theory import Kinematics, rot, theta, xi
+
+
+class Dynamics:
+    """The reduced dynamics of one wheel list."""
+
+    def __init__(self, rb: WheeledRobot, kin: Kinematics | None = None):
+        self.robot = rb
+        self.kin = kin or Kinematics(rb)
+        self.kin.check()
+        n = len(rb.wheels)
+        self.phi = sp.Matrix(sp.symbols(f"phi_1:{n + 1}", real=True))
+        self.q = sp.Matrix.vstack(xi, self.kin.steering, self.kin.caster_angles, self.phi)
+        self.qd = sp.Matrix(sp.symbols(f"qd_1:{len(self.q) + 1}", real=True))
+
+    # -- T and M ---------------------------------------------------------------------
+    def _rate(self, expr: sp.Expr) -> sp.Expr:
+        return (sp.Matrix([expr]).jacobian(self.q) * self.qd)[0]
+
+    def _point(self, ahead: sp.Expr, left: sp.Expr) -> sp.Matrix:
+        """World position of a platform-frame point."""
+        return xi[:2, 0] + rot(theta).T[:2, :2] * sp.Matrix([ahead, left])
+
+    @cached_property
+    def kinetic_energy(self) -> sp.Expr:
+        rb, kin, qd = self.robot, self.kin, self.qd
+        half = sp.Rational(1, 2)
+
+        def trans(m: sp.Expr, p: sp.Matrix) -> sp.Expr:
+            v = p.jacobian(self.q) * qd
+            return half * m * (v.T * v)[0]
+
+        t = trans(rb.mass, self._point(0, 0)) + half * rb.inertia * qd[2] ** 2
+        for b in rb.payloads:
+            t += trans(b.mass, self._point(b.ahead, b.left)) + half * b.inertia * qd[2] ** 2
+        for i, w in enumerate(rb.wheels):
+            sigma = kin.sigma(w)
+            ax, ay = w.px, w.py
+            if w.kind == "caster":  # B = A - d u, u = (-sin sigma, cos sigma)
+                ax, ay = ax + w.d * sp.sin(sigma), ay - w.d * sp.cos(sigma)
+            yaw = qd[2] + self._rate(sigma)
+            spin = qd[3 + len(kin.leaders) + len(kin.casters) + i]
+            t += trans(w.mass, self._point(ax, ay))
+            t += half * w.diameter * yaw**2 + half * w.spin * spin**2
+        return t
+
+    @cached_property
+    def M(self) -> sp.Matrix:
+        """M(q): the Hessian of T in q'."""
+        return sp.hessian(self.kinetic_energy, self.qd)
+
+    # -- the admissible motions -------------------------------------------------------
+    @cached_property
+    def S(self) -> sp.Matrix:
+        """q' = S(q) nu."""
+        kin = self.kin
+        nu = kin.u
+        top = rot(theta).T * kin.body_velocity()
+        parts = [top, kin.zeta, kin.caster_rates(), kin.wheel_rates()]
+        qdot = sp.Matrix.vstack(*[p for p in parts if p.rows])
+        return qdot.jacobian(nu)
+
+    @property
+    def nu(self) -> sp.Matrix:
+        return self.kin.u
+
+    @property
+    def angles(self) -> sp.Matrix:
+        """The angles the reduced matrices depend on: [beta_s; beta_c]."""
+        return sp.Matrix.vstack(self.kin.steering, self.kin.caster_angles)
+
+    @cached_property
+    def E(self) -> sp.Matrix:
+        """Generalized forces of the motors: the driven wheels' spins, then the steering
+        motors (each between the platform and its wheel: no work on the platform's yaw)."""
+        rb, kin = self.robot, self.kin
+        cols = []
+        base = 3 + len(kin.leaders) + len(kin.casters)
+        for i, w in enumerate(rb.wheels):
+            if w.driven:
+                cols.append(sp.eye(len(self.q))[:, base + i])
+        angle_rows = [*kin.leaders, *kin.casters]
+        for j, w in enumerate(angle_rows):
+            if w.steer_driven:
+                cols.append(sp.eye(len(self.q))[:, 3 + j])
+        return sp.Matrix.hstack(*cols) if cols else sp.zeros(len(self.q), 0)
+
+    @property
+    def actuators(self) -> list[str]:
+        """The names of tau's entries, in order."""
+        out = [f"spin of wheel[{w.index}]" for w in self.robot.wheels if w.driven]
+        out += [
+            f"steering of wheel[{w.index}]"
+            for w in (*self.kin.leaders, *self.kin.casters)
+            if w.steer_driven
+        ]
+        return out
+
+    # -- the projection ---------------------------------------------------------------
+    @cached_property
+    def reduced(self) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
+        """(Mbar, Cbar, Bbar) at theta = 0 (they do not depend on the posture)."""
+        at0 = {theta: 0}
+        q = self.q
+        S0 = self.S.xreplace(at0)
+        M0 = self.M.xreplace(at0)
+        qdot = S0 * self.nu
+        n = len(q)
+        dM = [self.M.diff(q[k]).xreplace(at0) for k in range(n)]
+        C = sp.zeros(n, n)
+        for k in range(n):
+            for j in range(n):
+                C[k, j] = (
+                    sum((dM[i][k, j] + dM[j][k, i] - dM[k][i, j]) * qdot[i] for i in range(n)) / 2
+                )
+        Sdot = sp.zeros(*S0.shape)
+        for k in range(n):
+            dS = self.S.diff(q[k]).xreplace(at0)
+            if dS != sp.zeros(*S0.shape):
+                Sdot += dS * qdot[k]
+        Mbar = S0.T * M0 * S0
+        Cbar = S0.T * (M0 * Sdot + C * S0)
+        Bbar = S0.T * self.E
+        return Mbar, Cbar, Bbar

@@ -1,0 +1,180 @@
+"""The files derive writes for a wheel-list robot: ``generated/robots/NAME/``.
+
+CasADi functions (the runtime reads them with ``wmr_sym.load(name, robot=FOLDER)``, no
+SymPy at run time), a manifest with the parameters and the class, and ``wheels.md``: the
+class explained and the matrices.
+
+* ``kinematics(z, u, p) -> zdot``: the posture kinematic model z' = B(z) u (eq. (18)-(19)),
+  z = [x, y, theta, beta_s], u = [eta, zeta];
+* ``wheel_rates(b, nu, p) -> rates``: [beta_c'; phi'] from the casters' no-slip and the
+  rolling rows, b = [beta_s, beta_c];
+* ``reduced_dynamics(b, nu, p) -> (Mbar, Cbar, Bbar)``;
+* ``forward_dynamics(b, nu, tau, p) -> nudot = Mbar^-1 (Bbar tau - Cbar nu)``;
+* ``state_rate(s, tau, p) -> sdot``, s = [x, y, theta, beta_s, beta_c, nu]: the whole
+  configuration dynamic model as one ODE.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import sympy as sp
+
+from derive.export import FunctionSpec, function_file, header, manifest_text, sha256, to_casadi
+from derive.wheels.dynamics import Dynamics
+from derive.wheels.spec import WheeledRobot
+from derive.wheels.theory import explain
+
+
+def _col(m: sp.Matrix) -> sp.Matrix:
+    return m if m.rows else sp.zeros(0, 1)
+
+
+def functions(dyn: Dynamics) -> dict[str, tuple[ca.Function, FunctionSpec]]:
+    """Every exported function of a wheel list, by name, with the spec its header names."""
+    kin, rb = dyn.kin, dyn.robot
+    p = rb.p
+    b, nu = _col(dyn.angles), dyn.nu
+    z, u = kin.z, kin.u
+    Mbar, Cbar, Bbar = dyn.reduced
+    zdot = kin.posture_model * u
+    rates = sp.Matrix.vstack(_col(kin.caster_rates()), kin.wheel_rates())
+    out: dict[str, tuple[ca.Function, FunctionSpec]] = {}
+
+    def add(spec: FunctionSpec) -> ca.Function:
+        fn = to_casadi(spec)
+        out[spec.name] = (fn, spec)
+        return fn
+
+    add(
+        FunctionSpec(
+            "kinematics",
+            "posture kinematic model z' = B(z) u (Campion 1996 eq. 18-19)",
+            [("z", z), ("u", u), ("p", p)],
+            [("zdot", zdot)],
+        )
+    )
+    add(
+        FunctionSpec(
+            "wheel_rates",
+            "[beta_c'; phi'] = caster and wheel rates of nu",
+            [("b", b), ("nu", nu), ("p", p)],
+            [("rates", rates)],
+        )
+    )
+    red = add(
+        FunctionSpec(
+            "reduced_dynamics",
+            "Mbar nu' + Cbar nu = Bbar tau (S^T M S, S^T (M S' + C S), S^T E)",
+            [("b", b), ("nu", nu), ("p", p)],
+            [("Mbar", Mbar), ("Cbar", Cbar), ("Bbar", Bbar)],
+        )
+    )
+    tau = (
+        sp.Matrix(sp.symbols(f"tau_1:{Bbar.cols + 1}", real=True)) if Bbar.cols else sp.zeros(0, 1)
+    )
+    sb, snu = ca.SX.sym("b", b.rows), ca.SX.sym("nu", nu.rows)
+    stau, sp_ = ca.SX.sym("tau", tau.rows), ca.SX.sym("p", p.rows)
+    m, c, bb = red(sb, snu, sp_)
+    nudot = ca.solve(m, ca.mtimes(bb, stau) - ca.mtimes(c, snu))
+    fd = ca.Function(
+        "forward_dynamics", [sb, snu, stau, sp_], [nudot], ["b", "nu", "tau", "p"], ["nudot"]
+    )
+    nudot_sym = sp.Matrix(sp.symbols(f"nudot_1:{nu.rows + 1}"))
+    out["forward_dynamics"] = (
+        fd,
+        FunctionSpec(
+            "forward_dynamics",
+            "nu' = Mbar^-1 (Bbar tau - Cbar nu)",
+            [("b", b), ("nu", nu), ("tau", tau), ("p", p)],
+            [("nudot", nudot_sym)],
+        ),
+    )
+    # the state s = [x, y, theta, beta_s, beta_c, nu]
+    ns, nc = len(kin.leaders), len(kin.casters)
+    s = ca.SX.sym("s", 3 + ns + nc + nu.rows)
+    pose, bs, bc, v = s[:3], s[3 : 3 + ns], s[3 + ns : 3 + ns + nc], s[3 + ns + nc :]
+    kfn, wfn = out["kinematics"][0], out["wheel_rates"][0]
+    zd = kfn(ca.vertcat(pose, bs), v, sp_)
+    wr = wfn(ca.vertcat(bs, bc), v, sp_)
+    sdot = ca.vertcat(zd, wr[:nc], fd(ca.vertcat(bs, bc), v, stau, sp_))
+    sfn = ca.Function("state_rate", [s, stau, sp_], [sdot], ["s", "tau", "p"], ["sdot"])
+    ssym = sp.Matrix(sp.symbols(f"s_1:{s.numel() + 1}"))
+    out["state_rate"] = (
+        sfn,
+        FunctionSpec(
+            "state_rate",
+            "s' for s = [x, y, theta, beta_s, beta_c, nu]",
+            [("s", ssym), ("tau", tau), ("p", p)],
+            [("sdot", ssym)],
+        ),
+    )
+    return out
+
+
+def manifest_robot(dyn: Dynamics) -> dict:
+    """The manifest's ``robot`` entry: the parameters (as every robot's) and the class."""
+    rb, kin = dyn.robot, dyn.kin
+    c = kin.cls
+    return {
+        "name": rb.name,
+        "description": rb.description,
+        "wheel_list": {
+            "class": [c.delta_m, c.delta_s],
+            "explanation": explain(c),
+            "wheels": [
+                {"index": w.index, "kind": w.kind, "driven": w.driven, "tie": w.tie}
+                for w in rb.wheels
+            ],
+            "tau": dyn.actuators,
+            "b": [str(v) for v in dyn.angles],
+            "nu": [str(v) for v in dyn.nu],
+        },
+        "parameters": [
+            {
+                "name": q.name,
+                "default": q.default,
+                "unit": q.unit,
+                "field": q.field,
+                "doc": q.doc,
+                "check": q.check,
+            }
+            for q in rb.params
+        ],
+    }
+
+
+def report(dyn: Dynamics) -> str:
+    """wheels.md: the class in words and the matrices."""
+    kin = dyn.kin
+    c = kin.cls
+    lines = [f"# {dyn.robot.name}: class {c.name}", "", explain(c) + ".", ""]
+    for name, m in (("C1*", kin.C1_star), ("Sigma", kin.Sigma), ("J1", kin.J1), ("J2", kin.J2)):
+        lines += [f"{name} = {sp.sstr(m)}", ""]
+    return "\n".join(lines)
+
+
+def tree(rb: WheeledRobot) -> dict[str, str]:
+    """Every file of ``--robot NAME --out DIR`` for a wheel-list robot."""
+    dyn = Dynamics(rb)
+    files, entries = {}, {}
+    for name, (fn, spec) in functions(dyn).items():
+        text = function_file(fn, spec)
+        rel = f"{name}.casadi"
+        files[rel] = text
+        entries[name] = {
+            "file": rel,
+            "sha256": sha256(text),
+            "doc": spec.doc,
+            "inputs": [{"name": n, "shape": [m.rows, m.cols]} for n, m in spec.inputs],
+            "outputs": [{"name": n, "shape": [m.rows, m.cols]} for n, m in spec.outputs],
+            "n_instructions": int(fn.n_instructions()),
+        }
+    files["wheels.md"] = (
+        header("<!--", []).replace("<!-- ", "<!-- ").rstrip() + " -->\n" + report(dyn)
+        if False
+        else report(dyn)
+    )
+    files["manifest.json"] = manifest_text(
+        entries, {"wheels.md": files["wheels.md"]}, manifest_robot(dyn)
+    )
+    return files
