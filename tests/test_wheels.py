@@ -1,0 +1,326 @@
+"""Robots as lists of wheels (derive.wheels): the five classes of Campion et al. (1996).
+
+The independent route is ``sympy.physics.mechanics``: each robot file is read here with
+``tomllib`` (not derive's reader), every wheel a rigid body in 3-D (yaw frame, then spin
+about its axle), the constraints written by hand on the contact point K = centre - r z:
+a conventional (fixed, steered, caster) wheel's contact point does not move, a Swedish
+wheel's does not move along its rollers' axis; the motors' torques act between the wheel
+and the platform; the Ackermann follower's angle by the textbook relation (the follower's
+axle through the point where the lead wheel's axle crosses the rear axle). Kane's method
+gives q''; derive's reduced model gives nu', and q'' = S nu' + S' nu: they must agree to
+1e-12 at seeded random states.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+
+import numpy as np
+import pytest
+import sympy as sp
+import sympy.physics.mechanics as me
+
+from derive.robot import ROBOTS_DIR, builtin_robots
+from derive.wheels.dynamics import Dynamics
+from derive.wheels.export import functions
+from derive.wheels.spec import WheelListError, from_dict, wheel_list_robots, wheeled
+from derive.wheels.theory import Kinematics, explain
+
+TOL = 1e-12  # relative to the size of q'', fixed in advance
+CLASSES = {
+    "omni3": (3, 0),
+    "mecanum4": (3, 0),
+    "fareh_caster": (2, 0),
+    "tricycle21": (2, 1),
+    "bicycle": (1, 1),
+    "ackermann": (1, 1),
+    "twosteer12": (1, 2),
+}
+
+
+# --------------------------------------------------------------------------------------
+# The second route: Kane's method with the constraints written by hand
+# --------------------------------------------------------------------------------------
+def _geometry(item: dict) -> tuple[float, float, float]:
+    """(ahead, left, heading of the wheel plane at steering 0) of a [[wheel]] table."""
+    if "l" in item:
+        a = math.radians(item["alpha"])
+        heading = a + math.radians(item.get("beta", 0)) - math.pi / 2
+        return item["l"] * math.cos(a), item["l"] * math.sin(a), heading
+    return item["ahead"], item["left"], math.radians(item.get("heading", 0))
+
+
+def kane_accelerations(doc: dict):
+    """q''(q, q', tau) by Kane's method; q = [x, y, theta, lead steering, casters, spins]."""
+    wheels = doc["wheel"]
+    n = len(wheels)
+    x, y, th = me.dynamicsymbols("x y theta")
+    lead = [i for i, w in enumerate(wheels) if w["kind"] == "steered" and "tie" not in w]
+    casters = [i for i, w in enumerate(wheels) if w["kind"] == "caster"]
+    steer = {i: me.dynamicsymbols(f"delta_{i}") for i in lead + casters}
+    spins = [me.dynamicsymbols(f"phi_{i}") for i in range(n)]
+    q = [x, y, th] + [steer[i] for i in lead + casters] + spins
+    u = [me.dynamicsymbols(f"u_{k}") for k in range(len(q))]
+    N = me.ReferenceFrame("N")
+    B = N.orientnew("B", "Axis", (th, N.z))
+    O = me.Point("O")
+    O.set_vel(N, 0)
+    P = O.locatenew("P", x * N.x + y * N.y)
+    P.set_vel(N, x.diff() * N.x + y.diff() * N.y)
+    pl = doc["platform"]
+    bodies = [me.RigidBody("platform", P, B, pl["mass"], (me.inertia(B, 0, 0, pl["inertia"]), P))]
+    # the Ackermann relation, by hand: the rear axle's line x = x_r, the lead wheel at
+    # (x_l, y_l) steered by delta; the follower at (x_f, y_f) turns by
+    # atan((x_f - x_r) sin delta / ((y_l - y_f) sin delta + (x_l - x_r) cos delta))
+    fixed = [_geometry(w) for w in wheels if w["kind"] == "fixed"]
+    constraints, loads = [], []
+    taus = []
+    for i, w in enumerate(wheels):
+        ax, ay, h0 = _geometry(w)
+        if i in steer:
+            delta = steer[i]
+        elif w.get("tie") == "ackermann":
+            xl, yl, _ = _geometry(wheels[lead[0]])
+            xr = fixed[0][0]
+            d1 = steer[lead[0]]
+            delta = sp.atan(
+                (ax - xr) * sp.sin(d1) / ((yl - ay) * sp.sin(d1) + (xl - xr) * sp.cos(d1))
+            )
+        else:
+            delta = 0
+        Y = B.orientnew(f"Y{i}", "Axis", (h0 + delta, B.z))  # Y.x along the wheel plane
+        A = P.locatenew(f"A{i}", ax * B.x + ay * B.y)
+        A.v2pt_theory(P, N, B)
+        C = A.locatenew(f"C{i}", w.get("d", 0) * Y.x) if w["kind"] == "caster" else A
+        if C is not A:
+            C.v2pt_theory(A, N, Y)
+        W = Y.orientnew(f"W{i}", "Axis", (spins[i], Y.y))
+        r = w["r"]
+        vk = C.vel(N) + W.ang_vel_in(N).cross(-r * N.z)
+        if w["kind"] == "swedish":
+            g = math.radians(w["gamma"])
+            constraints.append(vk.dot(math.cos(g) * Y.x + math.sin(g) * Y.y))
+        else:
+            constraints += [vk.dot(Y.x), vk.dot(Y.y)]
+        I = me.inertia(W, w["inertia_diameter"], w["inertia_spin"], w["inertia_diameter"])
+        bodies.append(me.RigidBody(f"wheel{i}", C, W, w["mass"], (I, C)))
+        if w.get("driven", False):
+            t = sp.Symbol(f"tau_spin_{i}")
+            taus.append(t)
+            loads += [(W, t * Y.y), (Y, -t * Y.y)]
+    for i in lead + casters:
+        w = wheels[i]
+        if w.get("steer_driven", w["kind"] == "steered"):
+            t = sp.Symbol(f"tau_steer_{i}")
+            taus.append(t)
+            Wi = bodies[1 + i].frame
+            loads += [(Wi, t * N.z), (B, -t * N.z)]
+    qd_to_u = dict(zip([qi.diff() for qi in q], u, strict=True))
+    cons = [sp.expand(c.subs(qd_to_u)) for c in constraints]
+    # an independent subset of the constraints, and dependent speeds they can be solved for
+    rng = np.random.default_rng(7)
+    at = {qi: rng.uniform(-1, 1) for qi in q}
+    A_num = np.array(sp.Matrix(cons).jacobian(u).subs(at).evalf(), dtype=float)
+    keep, rows = [], np.zeros((0, len(u)))
+    for k in range(len(cons)):
+        trial = np.vstack([rows, A_num[k]])
+        if np.linalg.matrix_rank(trial, tol=1e-9) > rows.shape[0]:
+            keep.append(k)
+            rows = trial
+    order = list(range(len(u)))[::-1]  # spins, casters first as dependent, then the posture
+    dep, cols = [], np.zeros((len(keep), 0))
+    for k in order:
+        trial = np.hstack([cols, rows[:, [k]]])
+        if np.linalg.matrix_rank(trial, tol=1e-9) > cols.shape[1]:
+            dep.append(k)
+            cols = trial
+        if len(dep) == len(keep):
+            break
+    ind = [k for k in range(len(u)) if k not in dep]
+    kane = me.KanesMethod(
+        N,
+        q_ind=q,
+        u_ind=[u[k] for k in ind],
+        u_dependent=[u[k] for k in dep],
+        kd_eqs=[ui - qi.diff() for ui, qi in zip(u, q, strict=True)],
+        velocity_constraints=[cons[k] for k in keep],
+    )
+    kane.kanes_equations(bodies, loads)
+    plain_q = sp.symbols(f"q0:{len(q)}")
+    plain_u = sp.symbols(f"v0:{len(u)}")
+    sub = dict(zip(q + u, plain_q + plain_u, strict=True))
+    f = sp.lambdify(
+        (plain_q, plain_u, taus),
+        [kane.mass_matrix.xreplace(sub), kane.forcing.xreplace(sub)],
+        "numpy",
+    )
+    residual = sp.lambdify((plain_q, plain_u), sp.Matrix(cons).xreplace(sub), "numpy")
+    perm = ind + dep
+
+    def qdd(qv, uv, tau):
+        Mn, fn = f(qv, uv, tau)
+        sol = np.linalg.solve(np.array(Mn, float), np.array(fn, float).ravel())
+        out = np.zeros(len(u))
+        out[perm] = sol
+        return out
+
+    return qdd, residual, len(q)
+
+
+# --------------------------------------------------------------------------------------
+# derive's route, numerically
+# --------------------------------------------------------------------------------------
+def derive_accelerations(name: str):
+    """q''(q, nu, tau) and q'(q, nu) of derive.wheels' model."""
+    rb = wheeled(name)
+    dyn = Dynamics(rb)
+    fd = functions(dyn)["forward_dynamics"][0]
+    p = [q.default for q in rb.params]
+    vals = rb.defaults
+    q, nu = dyn.q, dyn.nu
+    S = dyn.S.xreplace(vals)
+    Sdot = sp.zeros(*S.shape)
+    for k in range(len(q)):
+        Sdot += S.diff(q[k]) * (S * nu)[k]
+    s_num = sp.lambdify((list(q), list(nu)), S, "numpy")
+    sd_num = sp.lambdify((list(q), list(nu)), Sdot * nu, "numpy")
+    nb = dyn.angles.rows
+
+    def qd(qv, nuv):
+        return np.array(s_num(qv, nuv), float) @ np.asarray(nuv, float)
+
+    def qdd(qv, nuv, tau):
+        nud = np.array(fd(qv[3 : 3 + nb], nuv, tau, p)).ravel()
+        return np.array(s_num(qv, nuv), float) @ nud + np.array(sd_num(qv, nuv), float).ravel()
+
+    return qdd, qd, dyn
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(CLASSES))
+def test_reduced_dynamics_matches_kane(name):
+    """Every class's derived dynamics equals Kane's method's on hand-written constraints."""
+    doc = tomllib.loads((ROBOTS_DIR / f"{name}.toml").read_text())
+    kane, residual, n = kane_accelerations(doc)
+    mine, qdot, dyn = derive_accelerations(name)
+    assert len(dyn.q) == n
+    rng = np.random.default_rng(20260101)
+    worst = 0.0
+    for _ in range(6):
+        qv = rng.uniform(-1.2, 1.2, n)
+        nuv = rng.uniform(-1, 1, dyn.nu.rows)
+        tau = rng.uniform(-0.5, 0.5, dyn.E.cols)
+        uv = qdot(qv, nuv)
+        # derive's admissible velocities satisfy the hand-written constraints
+        assert np.max(np.abs(np.array(residual(qv, uv), float))) < 1e-12
+        ref = kane(qv, uv, tau)
+        got = mine(qv, nuv, tau)
+        worst = max(worst, float(np.max(np.abs(got - ref)) / (1 + np.max(np.abs(ref)))))
+    assert worst < TOL, f"{name}: derive vs Kane differ by {worst:.2e}"
+
+
+# --------------------------------------------------------------------------------------
+# The classes, and the wheel lists refused
+# --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", sorted(CLASSES))
+def test_class_as_the_theory_gives_it(name):
+    kin = Kinematics(wheeled(name))
+    c = kin.check()
+    assert (c.delta_m, c.delta_s) == CLASSES[name]
+    assert 1 <= c.delta_m + c.delta_s <= 3
+    # Sigma spans the null space of C1*: its columns are independent and C1* Sigma = 0
+    rng = np.random.default_rng(3)
+    at = {**wheeled(name).defaults, **{s: rng.uniform(-1, 1) for s in kin.steering}}
+    star = np.array(kin.C1_star.xreplace(at).evalf(), float).reshape(-1, 3)
+    sig = np.array(kin.Sigma.xreplace(at).evalf(), float)
+    assert np.max(np.abs(star @ sig), initial=0.0) < 1e-12
+    assert np.linalg.matrix_rank(sig) == c.delta_m
+
+
+def test_every_class_has_a_robot_file():
+    assert set(CLASSES) <= set(wheel_list_robots())
+    assert {CLASSES[n] for n in CLASSES} == {(3, 0), (2, 0), (2, 1), (1, 1), (1, 2)}
+    # the wheel-list files stay out of the default generated/ tree
+    assert not set(wheel_list_robots()) & set(builtin_robots())
+
+
+def test_car_explained():
+    text = explain(Kinematics(wheeled("bicycle")).check())
+    assert "delta_m = 3 - 2 = 1" in text and "delta_s = 2 - 1 = 1" in text
+    assert "share one axle" in text
+
+
+def test_paper_robot_as_a_wheel_list_matches_generated():
+    """fareh.toml, unchanged, read as a (2,0) list reproduces generated/forward_dynamics."""
+    import wmr_sym
+
+    rb = wheeled("fareh")
+    dyn = Dynamics(rb)
+    assert (dyn.kin.cls.delta_m, dyn.kin.cls.delta_s) == (2, 0)
+    fd = functions(dyn)["forward_dynamics"][0]
+    ref = wmr_sym.load("forward_dynamics")
+    p = [q.default for q in rb.params]
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        q = rng.uniform(-3, 3, 3)
+        V, tau = rng.uniform(-2, 2, 2), rng.uniform(-1, 1, 2)
+        # nu = [v, omega] (Sigma = [[1, 0], [0, -d], [0, 1]]); tau in file order [L, R]
+        a = np.array(ref(q, V, tau, p)).ravel()
+        b = np.array(fd([], V, tau[::-1], p)).ravel()
+        assert np.max(np.abs(a - b)) <= 1e-12 * (1 + np.max(np.abs(a)))
+
+
+def _doc(*wheels: dict) -> dict:
+    base = {"r": 0.05, "mass": 0.3, "inertia_spin": 1e-4, "inertia_diameter": 5e-5}
+    return {
+        "name": "t",
+        "platform": {"mass": 3.0, "inertia": 0.05},
+        "wheel": [{**base, **w} for w in wheels],
+    }
+
+
+def test_fixed_wheels_on_two_axles_refused():
+    doc = _doc(
+        {"kind": "fixed", "ahead": 0.0, "left": 0.1, "heading": 0},
+        {"kind": "fixed", "ahead": 0.2, "left": -0.1, "heading": 90},
+    )
+    with pytest.raises(WheelListError) as exc:
+        Kinematics(from_dict(doc, "t"))
+    msg = str(exc.value)
+    assert "\n" not in msg and "wheel[1] (fixed) and wheel[2] (fixed)" in msg
+    assert "rank C1f = 2" in msg and "delta_m = 3 - rank C1* = 1" in msg
+
+
+def test_no_motion_left_refused():
+    doc = _doc(
+        {"kind": "fixed", "ahead": -0.1, "left": 0.0, "heading": 0},
+        {"kind": "steered", "ahead": 0.2, "left": 0.1},
+        {"kind": "steered", "ahead": 0.2, "left": -0.1},
+    )
+    with pytest.raises(WheelListError, match=r"delta_m = 0"):
+        Kinematics(from_dict(doc, "t")).check()
+
+
+def test_declared_class_checked():
+    doc = {**_doc({"kind": "fixed", "ahead": -0.1, "left": 0.0}), "class": [3, 0]}
+    doc["wheel"].append({**doc["wheel"][0], "kind": "steered", "ahead": 0.2})
+    with pytest.raises(WheelListError, match=r"class = \[3, 0\], but the wheels give .* \(1,1\)"):
+        Kinematics(from_dict(doc, "t")).check()
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"kind": "tank"}, "wheel[1].kind = 'tank'"),
+        ({"gamma": 30}, "only a swedish wheel has gamma"),
+        ({"r": -1}, "wheel[1].r = -1: must be > 0"),
+        ({"l": 0.1, "alpha": 0}, "one of the two"),
+        ({"wobble": 1}, "wheel[1].wobble = 1: unknown field"),
+    ],
+)
+def test_bad_wheel_one_line(change, message):
+    doc = _doc({"kind": "fixed", "ahead": 0.0, "left": 0.1, **change})
+    with pytest.raises(WheelListError) as exc:
+        Kinematics(from_dict(doc, "t"))
+    assert message in str(exc.value) and "\n" not in str(exc.value)
