@@ -324,3 +324,77 @@ def test_bad_wheel_one_line(change, message):
     with pytest.raises(WheelListError) as exc:
         Kinematics(from_dict(doc, "t"))
     assert message in str(exc.value) and "\n" not in str(exc.value)
+
+
+# --------------------------------------------------------------------------------------
+# The export: derive --robot NAME --out DIR, read by the runtime without SymPy
+# --------------------------------------------------------------------------------------
+def test_export_read_by_runtime_without_sympy(tmp_path):
+    """derive writes the bicycle's folder; the runtime's state_rate there obeys the
+    bicycle's kinematics written by hand (theta' = v tan(beta) / wheelbase, the lateral
+    velocity of P = its distance to the rear axle times theta'), with no SymPy imported."""
+    import json
+    import subprocess
+    import sys
+
+    out = tmp_path / "bicycle"
+    run = subprocess.run(
+        [sys.executable, "-m", "derive", "--robot", "bicycle", "--out", str(out)],
+        capture_output=True,
+        text=True,
+    )
+    assert run.returncode == 0, run.stderr
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["robot"]["wheel_list"]["class"] == [1, 1]
+    code = f"""
+import sys, json, math
+import numpy as np
+import wmr_sym
+f = wmr_sym.load("state_rate", robot={str(out)!r})
+man = json.load(open({str(out / "manifest.json")!r}))
+p = [q["default"] for q in man["robot"]["parameters"]]
+rng = np.random.default_rng(5)
+rows = []
+for _ in range(4):
+    s = rng.uniform(-1, 1, 6)
+    tau = rng.uniform(-0.3, 0.3, 2)
+    rows.append([list(s), list(np.array(f(s, tau, p)).ravel())])
+print(json.dumps({{"rows": rows, "sympy": "sympy" in sys.modules}}))
+"""
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(res.stdout)
+    assert doc["sympy"] is False
+    wheelbase, behind = 0.3, 0.15  # bicycle.toml: rear at -0.15, front at +0.15
+    for s, sdot in doc["rows"]:
+        th, beta = s[2], s[3]
+        xd, yd, thd = sdot[:3]
+        vx = math.cos(th) * xd + math.sin(th) * yd  # the platform-frame velocity of P
+        vy = -math.sin(th) * xd + math.cos(th) * yd
+        assert abs(thd - vx * math.tan(beta) / wheelbase) < 1e-12
+        assert abs(vy - behind * thd) < 1e-12
+        assert sdot[3] == pytest.approx(s[5], abs=1e-15)  # beta_s' = zeta
+
+
+def test_cli_refuses_a_contradiction_in_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    doc = _doc(
+        {"kind": "fixed", "ahead": 0.0, "left": 0.1, "heading": 0},
+        {"kind": "fixed", "ahead": 0.2, "left": -0.1, "heading": 90},
+    )
+    text = 'name = "t"\n[platform]\nmass = 3.0\ninertia = 0.05\n'
+    for w in doc["wheel"]:
+        text += "[[wheel]]\n" + "".join(f"{k} = {v!r}\n".replace("'", '"') for k, v in w.items())
+    path = tmp_path / "two_axles.toml"
+    path.write_text(text)
+    run = subprocess.run(
+        [sys.executable, "-m", "derive", "--robot", str(path), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+    )
+    assert run.returncode == 2
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in run.stderr
+    assert "wheel[1] (fixed) and wheel[2] (fixed) are not on one axle" in lines[0]
