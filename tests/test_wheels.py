@@ -398,3 +398,15 @@ def test_cli_refuses_a_contradiction_in_one_line(tmp_path):
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in run.stderr
     assert "wheel[1] (fixed) and wheel[2] (fixed) are not on one axle" in lines[0]
+
+
+def test_issue_21_example_is_a_tricycle():
+    """One steered wheel with two fixed idle wheels on one axle (the issue's '(2,1)') is a
+    tricycle: the fixed axle makes rank C1f = 1, so the class is (1,1), as for a car."""
+    doc = _doc(
+        {"kind": "steered", "ahead": 0.2, "left": 0.0, "driven": True},
+        {"kind": "fixed", "ahead": -0.1, "left": 0.12},
+        {"kind": "fixed", "ahead": -0.1, "left": -0.12},
+    )
+    c = Kinematics(from_dict(doc, "t")).check()
+    assert (c.rank_fixed, c.delta_m, c.delta_s) == (1, 1, 1)

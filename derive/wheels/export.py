@@ -19,7 +19,7 @@ from __future__ import annotations
 import casadi as ca
 import sympy as sp
 
-from derive.export import FunctionSpec, function_file, header, manifest_text, sha256, to_casadi
+from derive.export import HEADER, FunctionSpec, function_file, manifest_text, sha256, to_casadi
 from derive.wheels.dynamics import Dynamics
 from derive.wheels.spec import WheeledRobot
 from derive.wheels.theory import explain
@@ -169,11 +169,7 @@ def tree(rb: WheeledRobot) -> dict[str, str]:
             "outputs": [{"name": n, "shape": [m.rows, m.cols]} for n, m in spec.outputs],
             "n_instructions": int(fn.n_instructions()),
         }
-    files["wheels.md"] = (
-        header("<!--", []).replace("<!-- ", "<!-- ").rstrip() + " -->\n" + report(dyn)
-        if False
-        else report(dyn)
-    )
+    files["wheels.md"] = f"<!-- {HEADER} -->\n\n" + report(dyn)
     files["manifest.json"] = manifest_text(
         entries, {"wheels.md": files["wheels.md"]}, manifest_robot(dyn)
     )
