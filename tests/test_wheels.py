@@ -168,6 +168,29 @@ def kane_accelerations(doc: dict):
     return qdd, residual, len(q)
 
 
+def _expanded(name: str) -> dict:
+    """The robot file as a full wheel list, ``base = "fareh"`` expanded by hand: the
+    two-wheel file's platform and its driving wheels at (d, +L) and (d, -L), left first."""
+    doc = tomllib.loads((ROBOTS_DIR / f"{name}.toml").read_text())
+    if "base" not in doc:
+        return doc
+    two = tomllib.loads((ROBOTS_DIR / f"{doc['base']}.toml").read_text())
+    pl, wh = two["platform"], two["wheels"]
+    drive = {
+        "kind": "fixed",
+        "ahead": pl["axle_ahead"],
+        "heading": 0,
+        "r": wh["radius"],
+        "mass": wh["mass"],
+        "inertia_spin": wh.get("inertia_spin", 0.0),
+        "inertia_diameter": wh["inertia_diameter"],
+        "driven": True,
+    }
+    left = [{**drive, "left": side * wh["half_track"]} for side in (1, -1)]
+    platform = {"mass": pl["mass"], "inertia": pl["inertia"]}
+    return {**doc, "platform": platform, "wheel": left + doc["wheel"]}
+
+
 # --------------------------------------------------------------------------------------
 # derive's route, numerically
 # --------------------------------------------------------------------------------------
@@ -201,8 +224,7 @@ def derive_accelerations(name: str):
 @pytest.mark.parametrize("name", sorted(CLASSES))
 def test_reduced_dynamics_matches_kane(name):
     """Every class's derived dynamics equals Kane's method's on hand-written constraints."""
-    doc = tomllib.loads((ROBOTS_DIR / f"{name}.toml").read_text())
-    kane, residual, n = kane_accelerations(doc)
+    kane, residual, n = kane_accelerations(_expanded(name))
     mine, qdot, dyn = derive_accelerations(name)
     assert len(dyn.q) == n
     rng = np.random.default_rng(20260101)

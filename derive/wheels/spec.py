@@ -45,7 +45,7 @@ import sympy as sp
 from derive.robot import ROBOTS_DIR, Param, Robot, RobotFileError, robot
 
 KINDS = ("fixed", "steered", "caster", "swedish")
-TOP_LEVEL = ("name", "description", "class", "platform", "wheel")
+TOP_LEVEL = ("name", "description", "class", "base", "platform", "wheel")
 
 
 class WheelListError(RobotFileError):
@@ -289,6 +289,9 @@ def from_dict(doc: dict, name: str, source: str = "") -> WheeledRobot:
                 f"expected one of {', '.join(TOP_LEVEL)}"
             )
     robot_name = doc.get("name", name)
+    for key in ("description", "base"):
+        if key in doc and not isinstance(doc[key], str):
+            raise WheelListError(f"{pre}{key} = {doc[key]!r}: must be a string")
     if not isinstance(robot_name, str) or not all(c.isalnum() or c in "_-" for c in robot_name):
         raise WheelListError(f"{pre}name = {robot_name!r}: use letters, digits, _ and - only")
     declared = doc.get("class")
@@ -300,6 +303,9 @@ def from_dict(doc: dict, name: str, source: str = "") -> WheeledRobot:
                 f"{pre}class = {declared!r}: must be [delta_m, delta_s], two integers"
             )
         declared = (declared[0], declared[1])
+    params = _Params()
+    if "base" in doc:  # a two-wheel robot file's platform and wheels, then this file's
+        return _on_base(doc, robot_name, declared, pre, source, params)
     plat = doc.get("platform")
     if not isinstance(plat, dict):
         raise WheelListError(f"{pre}[platform]: missing section (mass, inertia)")
@@ -308,17 +314,13 @@ def from_dict(doc: dict, name: str, source: str = "") -> WheeledRobot:
             raise WheelListError(
                 f"{pre}platform.{key} = {plat[key]!r}: unknown field; expected mass, inertia"
             )
-    params = _Params()
     made = []
     for key, (sym, unit, what, rule) in _PLATFORM.items():
         if key not in plat:
             raise WheelListError(f"{pre}platform.{key}: missing ({what})")
         value = _number(f"{pre}platform.{key}", plat[key], rule)
         made.append(params.add(sym, value, unit, f"platform.{key}", what, rule))
-    items = doc.get("wheel")
-    if not isinstance(items, list) or not items:
-        raise WheelListError(f"{pre}wheel = {items!r}: must be a list of [[wheel]] tables")
-    wheels = tuple(_wheel(i, item, pre, params) for i, item in enumerate(items, start=1))
+    wheels = _wheels(doc, pre, params, 1)
     return WheeledRobot(
         robot_name,
         str(doc.get("description", "")),
@@ -327,6 +329,45 @@ def from_dict(doc: dict, name: str, source: str = "") -> WheeledRobot:
         made[1],
         wheels,
         (),
+        declared,
+        source,
+    )
+
+
+def _wheels(doc: dict, pre: str, params: _Params, first: int) -> tuple[Wheel, ...]:
+    items = doc.get("wheel")
+    if not isinstance(items, list) or not items:
+        raise WheelListError(f"{pre}wheel = {items!r}: must be a list of [[wheel]] tables")
+    return tuple(_wheel(i, item, pre, params) for i, item in enumerate(items, start=first))
+
+
+def _on_base(
+    doc: dict, name: str, declared: tuple[int, int] | None, pre: str, source: str, params: _Params
+) -> WheeledRobot:
+    """``base = "fareh"``: the two-wheel robot's platform, payloads and two driving wheels
+    (:func:`from_robot`, its parameters unchanged: Table I stays in fareh.toml), then this
+    file's wheels, numbered after them."""
+    base = doc["base"]
+    if not isinstance(base, str):
+        raise WheelListError(f"{pre}base = {base!r}: must be a string")
+    if "platform" in doc:
+        raise WheelListError(f"{pre}[platform]: with base = {base!r} the platform is the base's")
+    target = base
+    if source and not (ROBOTS_DIR / f"{base}.toml").is_file():
+        target = str(Path(source).parent / base)
+    if is_wheel_list(document(target)):
+        raise WheelListError(f"{pre}base = {base!r}: must be a two-wheel robot file")
+    start = from_robot(robot(target))
+    params.items = list(start.params)
+    wheels = start.wheels + _wheels(doc, pre, params, len(start.wheels) + 1)
+    return WheeledRobot(
+        name,
+        str(doc.get("description", "")),
+        tuple(params.items),
+        start.mass,
+        start.inertia,
+        wheels,
+        start.payloads,
         declared,
         source,
     )
