@@ -50,6 +50,10 @@ _UNARY: dict[type, Callable[[ca.SX], ca.SX]] = {
     sp.tanh: ca.tanh,
     sp.sinh: ca.sinh,
     sp.cosh: ca.cosh,
+    # sin(x)/x, 1 at 0 (derive.wheels.control's car law): no 0/0 in either branch
+    sp.sinc: lambda a: ca.if_else(
+        ca.fabs(a) < 1e-6, 1 - a * a / 6, ca.sin(a) / ca.if_else(ca.fabs(a) < 1e-6, 1, a)
+    ),
 }
 
 

@@ -432,3 +432,109 @@ def test_issue_21_example_is_a_tricycle():
     )
     c = Kinematics(from_dict(doc, "t")).check()
     assert (c.rank_fixed, c.delta_m, c.delta_s) == (1, 1, 1)
+
+
+# --------------------------------------------------------------------------------------
+# The car-like robot's tracking law (derive.wheels.control)
+# --------------------------------------------------------------------------------------
+def test_car_law_claims_hold_and_can_fail(monkeypatch):
+    from derive.wheels import control
+
+    for name in ("bicycle", "ackermann"):
+        got = {c["id"]: c["status"] for c in control.claims(Kinematics(wheeled(name)))}
+        assert got == {"car.rolls": "holds", "car.yaw": "holds", "car.lyapunov": "holds"}
+    # the law with its heading term's sign flipped: V' is no longer -2 k_theta |v| theta_e^2
+    wrong = lambda sinc=sp.sinc: (  # noqa: E731
+        control.kappa * sp.cos(control.th_e) / (1 - control.kappa * control.e)
+        - control.k_e * control.e * sinc(control.th_e)
+        + control.k_th * sp.sign(control.v) * control.th_e
+    )
+    monkeypatch.setattr(control, "law_per_speed", wrong)
+    got = {c["id"]: c["status"] for c in control.claims(Kinematics(wheeled("bicycle")))}
+    assert got["car.lyapunov"] == "fails"
+    with pytest.raises(WheelListError, match=r"needs a \(1,1\) robot"):
+        control.geometry(Kinematics(wheeled("omni3")))
+
+
+def _paths():
+    """(name, nearest(point, t_guess) -> (x_r, y_r, theta_r, kappa_r, t)), the paper's
+    shapes: a line, a circle, a figure-eight (Gerono's lemniscate), the nearest point by
+    Newton's method on the curve parameter."""
+
+    def line(pt, t):
+        return pt[0], 0.0, 0.0, 0.0, t
+
+    def circle(pt, t, R=1.5):
+        a = math.atan2(pt[1], pt[0])
+        return R * math.cos(a), R * math.sin(a), a + math.pi / 2, 1 / R, t
+
+    def eight(pt, t, A=2.0):
+        for _ in range(20):
+            p = np.array([A * math.sin(t), A * math.sin(t) * math.cos(t)])
+            d1 = np.array([A * math.cos(t), A * math.cos(2 * t)])
+            d2 = np.array([-A * math.sin(t), -2 * A * math.sin(2 * t)])
+            g = (p - pt) @ d1
+            t -= g / (d1 @ d1 + (p - pt) @ d2)
+        p = np.array([A * math.sin(t), A * math.sin(t) * math.cos(t)])
+        d1 = np.array([A * math.cos(t), A * math.cos(2 * t)])
+        d2 = np.array([-A * math.sin(t), -2 * A * math.sin(2 * t)])
+        k = (d1[0] * d2[1] - d1[1] * d2[0]) / np.linalg.norm(d1) ** 3
+        return p[0], p[1], math.atan2(d1[1], d1[0]), k, t
+
+    return {
+        "line": (line, [0.0, 0.4, 0.3]),
+        "circle": (circle, [1.9, 0.0, 1.3]),
+        "eight": (eight, [0.2, -0.3, 0.9]),
+    }
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", ["line", "circle", "eight"])
+def test_bicycle_tracks_the_paper_paths(path):
+    """The exported car_control on the exported kinematics (RK4, 2 ms) brings the bicycle's
+    rear point onto a line, a circle and a figure-eight from an offset start; V = e^2 +
+    theta_e^2 / k_e, computed here by hand from the geometry, ends 1e-4 of its start
+    (1e-3 on the figure-eight)."""
+    rb = wheeled("bicycle")
+    kin = Kinematics(rb)
+    from derive.export import to_casadi
+    from derive.wheels.control import control_spec
+
+    ctrl = to_casadi(control_spec(kin))
+    fns = functions(Dynamics(rb, kin))
+    kine = fns["kinematics"][0]
+    p = [q.default for q in rb.params]
+    gains = [4.0, 2.0, 20.0]
+    nearest, start = _paths()[path]
+    z = np.array([*start, 0.0])
+    t_par = 0.0
+
+    def rear(z):
+        return np.array([z[0] - 0.15 * math.cos(z[2]), z[1] - 0.15 * math.sin(z[2])])
+
+    def errors(z, t_par):
+        xr, yr, thr, k, t_par = nearest(rear(z), t_par)
+        e = -(rear(z)[0] - xr) * math.sin(thr) + (rear(z)[1] - yr) * math.cos(thr)
+        th = math.atan2(math.sin(z[2] - thr), math.cos(z[2] - thr))
+        return (xr, yr, thr, k), e, th, t_par
+
+    def f(z, t_par):
+        ref, _, _, t_par = errors(z, t_par)
+        u = np.array(ctrl(z, ref, 0.5, gains, p)).ravel()
+        return np.array(kine(z, u, p)).ravel(), t_par
+
+    _, e0, th0, t_par = errors(z, t_par)
+    V0 = e0**2 + th0**2 / gains[0]
+    dt = 0.002
+    for _ in range(int(20 / dt)):
+        k1, t_par = f(z, t_par)
+        k2, _ = f(z + dt / 2 * k1, t_par)
+        k3, _ = f(z + dt / 2 * k2, t_par)
+        k4, _ = f(z + dt * k3, t_par)
+        z = z + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    _, e, th, _ = errors(z, t_par)
+    V = e**2 + th**2 / gains[0]
+    # on the figure-eight the curvature keeps changing and the steering servo lags delta_d
+    # (V' <= 0 is exact at delta = delta_d only): a residual of about 9 mm remains
+    ratio = 1e-3 if path == "eight" else 1e-4
+    assert V0 > 0.05 and V < ratio * V0, f"{path}: V from {V0:.3g} to {V:.3g}"

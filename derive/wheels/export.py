@@ -16,12 +16,15 @@ class explained and the matrices.
 
 from __future__ import annotations
 
+import json
+
 import casadi as ca
 import sympy as sp
 
 from derive.export import HEADER, FunctionSpec, function_file, manifest_text, sha256, to_casadi
+from derive.wheels.control import claims, control_spec
 from derive.wheels.dynamics import Dynamics
-from derive.wheels.spec import WheeledRobot
+from derive.wheels.spec import WheeledRobot, WheelListError
 from derive.wheels.theory import explain
 
 
@@ -169,8 +172,25 @@ def tree(rb: WheeledRobot) -> dict[str, str]:
             "outputs": [{"name": n, "shape": [m.rows, m.cols]} for n, m in spec.outputs],
             "n_instructions": int(fn.n_instructions()),
         }
+    try:  # a car-like (1,1) robot: the tracking law and its claims
+        spec = control_spec(dyn.kin)
+    except WheelListError:
+        spec = None
+    if spec is not None:
+        fn = to_casadi(spec)
+        text = function_file(fn, spec)
+        files["car_control.casadi"] = text
+        entries[spec.name] = {
+            "file": "car_control.casadi",
+            "sha256": sha256(text),
+            "doc": spec.doc,
+            "inputs": [{"name": n, "shape": [m.rows, m.cols]} for n, m in spec.inputs],
+            "outputs": [{"name": n, "shape": [m.rows, m.cols]} for n, m in spec.outputs],
+            "n_instructions": int(fn.n_instructions()),
+        }
+        doc = {"header": HEADER, "claims": claims(dyn.kin)}
+        files["claims.json"] = json.dumps(doc, indent=2) + "\n"
     files["wheels.md"] = f"<!-- {HEADER} -->\n\n" + report(dyn)
-    files["manifest.json"] = manifest_text(
-        entries, {"wheels.md": files["wheels.md"]}, manifest_robot(dyn)
-    )
+    hashed = {k: v for k, v in files.items() if not k.endswith(".casadi")}
+    files["manifest.json"] = manifest_text(entries, hashed, manifest_robot(dyn))
     return files

@@ -1,0 +1,155 @@
+"""A published tracking law for a car-like (1,1) robot, on the path-frame error, with its
+Lyapunov claim checked on the model derived from the wheel list.
+
+The rear-wheel position feedback of De Luca, Oriolo and Samson ("Feedback control of a
+nonholonomic car-like robot", in Robot Motion Planning and Control, LNCIS 229, 1998, Sec.
+4; also Paden et al., IEEE T-IV 1(1), 2016, Sec. V-B): R is the point of the fixed axle's
+line next to the steered wheel, l the wheelbase from R to that wheel, delta the steering
+angle from the heading. Along a path of curvature kappa, with e the lateral error of R (to
+the left) and theta_e the heading error::
+
+    s' = v cos(theta_e) / (1 - kappa e),  e' = v sin(theta_e),  theta_e' = theta' - kappa s'
+
+and the law on the yaw rate theta' = v tan(delta) / l::
+
+    omega = v kappa cos(theta_e) / (1 - kappa e) - k_e v e sin(theta_e) / theta_e
+            - k_theta |v| theta_e
+
+makes V = e^2 + theta_e^2 / k_e decrease: V' = -2 k_theta |v| theta_e^2 / k_e <= 0.
+
+What is checked here rather than assumed: that R's velocity, from the derived posture
+model xi' = R^T Sigma(beta) eta, has no component across the heading (R rolls like a
+unicycle), that theta' = v_R tan(delta) / l on it, and, with these, V' of the law
+(:func:`claims`). The steering angle follows delta_d = atan(l omega / v) by the steering
+rate zeta = k_s (delta_d - delta) (a servo; at delta = delta_d the claim above holds).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy as sp
+
+from derive.wheels.spec import WheelListError
+from derive.wheels.theory import Kinematics
+
+e, th_e, kappa, v = sp.symbols("e theta_e kappa v", real=True)
+k_e, k_th, k_s = sp.symbols("k_e k_theta k_s", positive=True)
+
+
+@dataclass(frozen=True)
+class CarGeometry:
+    """R's position on the platform, the wheelbase l and the steering angle delta(beta)."""
+
+    ahead: sp.Expr
+    left: sp.Expr
+    wheelbase: sp.Expr
+    delta: sp.Expr  # the lead steered wheel's angle from the heading
+
+
+def geometry(kin: Kinematics) -> CarGeometry:
+    """The rear point R and wheelbase of a (1,1) robot whose fixed axle is across the
+    heading (its wheels roll along the heading); one-line error otherwise."""
+    rb = kin.robot
+    c = kin.cls
+    fixed = rb.of("fixed")
+    if (c.delta_m, c.delta_s) != (1, 1) or not fixed:
+        raise WheelListError(
+            f"{rb.name}: the car-like law needs a (1,1) robot with a fixed axle; this is {c.name}"
+        )
+    if any(sp.simplify(sp.cos(f.sigma)) != 0 for f in fixed):
+        raise WheelListError(f"{rb.name}: the car-like law needs the fixed axle across the heading")
+    lead = kin.leaders[0]
+    return CarGeometry(fixed[0].px, lead.py, lead.px - fixed[0].px, kin.sigma(lead) - sp.pi / 2)
+
+
+def rear_velocity(kin: Kinematics, geo: CarGeometry) -> tuple[sp.Expr, sp.Expr, sp.Expr]:
+    """R's platform-frame velocity and the yaw rate, per unit eta, from Sigma(beta)."""
+    vx, vy, w = kin.Sigma[:, 0]
+    return vx - w * geo.left, vy + w * geo.ahead, w
+
+
+def law_per_speed(sinc=sp.sinc) -> sp.Expr:
+    """omega / v of the rear-wheel feedback law (|v| / v = sign(v)); ``sinc``: how
+    sin(theta_e) / theta_e is written (sp.sinc for the export, the quotient for the proof)."""
+    return kappa * sp.cos(th_e) / (1 - kappa * e) - k_e * e * sinc(th_e) - k_th * sp.sign(v) * th_e
+
+
+def steering_demand(geo: CarGeometry, sinc=sp.sinc) -> sp.Expr:
+    """delta_d = atan(l omega / v): the steering angle at which theta' is the law's omega."""
+    return sp.atan(geo.wheelbase * law_per_speed(sinc))
+
+
+def claims(kin: Kinematics) -> list[dict]:
+    """The law's claims on this robot's derived model, each checked by SymPy: R rolls
+    along the heading, theta' = v tan(delta) / l, V' = -2 k_theta |v| theta_e^2 / k_e."""
+    geo = geometry(kin)
+    vx, vy, w = rear_velocity(kin, geo)
+    out = []
+    lateral = sp.simplify(vy)
+    out.append(
+        {
+            "id": "car.rolls",
+            "statement": "R's velocity across the heading is 0",
+            "derived": str(lateral),
+            "status": "holds" if lateral == 0 else "fails",
+        }
+    )
+    yaw = sp.simplify(w - vx * sp.tan(geo.delta) / geo.wheelbase)
+    out.append(
+        {
+            "id": "car.yaw",
+            "statement": "theta' = v_R tan(delta) / l",
+            "derived": f"theta' - v_R tan(delta)/l = {yaw}",
+            "status": "holds" if yaw == 0 else "fails",
+        }
+    )
+    # V' along the error dynamics with theta' = v tan(delta) / l, delta = atan(l omega / v)
+    s_dot = v * sp.cos(th_e) / (1 - kappa * e)
+    delta_d = steering_demand(geo, lambda a: sp.sin(a) / a)  # theta_e != 0 (at 0, V' = 0)
+    theta_dot = v * sp.tan(delta_d) / geo.wheelbase
+    V = e**2 + th_e**2 / k_e
+    Vdot = sp.diff(V, e) * v * sp.sin(th_e) + sp.diff(V, th_e) * (theta_dot - kappa * s_dot)
+    rest = sp.simplify(
+        (Vdot + 2 * k_th * sp.Abs(v) * th_e**2 / k_e).subs(sp.Abs(v), sp.sign(v) * v)
+    )
+    out.append(
+        {
+            "id": "car.lyapunov",
+            "statement": "V = e^2 + theta_e^2/k_e, V' = -2 k_theta |v| theta_e^2 / k_e <= 0",
+            "derived": f"V' + 2 k_theta |v| theta_e^2 / k_e = {rest}",
+            "status": "holds" if rest == 0 else "fails",
+        }
+    )
+    return out
+
+
+def control_spec(kin: Kinematics):
+    """car_control(z, ref, v_r, k, p) -> u = [eta, zeta]: the law on the derived posture
+    model. ref = [x_r, y_r, theta_r, kappa_r], the path point nearest R; v_r R's speed;
+    k = [k_e, k_theta, k_s]; eta makes R's speed v_r, zeta = k_s (delta_d - delta)."""
+    from derive.export import FunctionSpec
+    from derive.wheels.theory import theta, x, y
+
+    geo = geometry(kin)
+    vx_unit = rear_velocity(kin, geo)[0]
+    ref = sp.Matrix(sp.symbols("x_r y_r theta_r kappa_r", real=True))
+    v_r = sp.Symbol("v_r", real=True)
+    gains = sp.Matrix([k_e, k_th, k_s])
+    xr = x + sp.cos(theta) * geo.ahead - sp.sin(theta) * geo.left
+    yr = y + sp.sin(theta) * geo.ahead + sp.cos(theta) * geo.left
+    err = {
+        e: -(xr - ref[0]) * sp.sin(ref[2]) + (yr - ref[1]) * sp.cos(ref[2]),
+        th_e: sp.atan2(sp.sin(theta - ref[2]), sp.cos(theta - ref[2])),
+        kappa: ref[3],
+        v: v_r,
+    }
+    delta_d = steering_demand(geo).xreplace(err)
+    u = sp.Matrix([v_r / vx_unit, k_s * (delta_d - geo.delta)])
+    return FunctionSpec(
+        "car_control",
+        "rear-wheel feedback (De Luca, Oriolo, Samson 1998): u = [eta, zeta] on the "
+        "path-frame error of R; V = e^2 + theta_e^2/k_e, V' = -2 k_theta |v| theta_e^2/k_e",
+        [("z", kin.z), ("ref", ref), ("v_r", sp.Matrix([v_r])), ("k", gains), ("p", kin.robot.p)],
+        [("u", u)],
+    )
