@@ -1005,3 +1005,8 @@ def _toml(rep: Report, rows) -> str:
             f"left = {_fmt(left)}",
         ]
     return "\n".join(out) + "\n"
+
+
+#: public names for derive.wheels.urdf (the wheel-list importer reads URDFs the same way)
+read_urdf = _read
+actuated_joints = _actuated

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -538,3 +539,76 @@ def test_bicycle_tracks_the_paper_paths(path):
     # (V' <= 0 is exact at delta = delta_d only): a residual of about 9 mm remains
     ratio = 1e-3 if path == "eight" else 1e-4
     assert V0 > 0.05 and V < ratio * V0, f"{path}: V from {V0:.3g} to {V:.3g}"
+
+
+# --------------------------------------------------------------------------------------
+# URDF: steered joints become steered or caster wheels (derive.wheels.urdf)
+# --------------------------------------------------------------------------------------
+URDF = Path(__file__).resolve().parent / "data" / "urdf"
+
+
+def _imported(tmp_path, urdf: str, *args: str) -> tuple[Path, dict]:
+    from derive.wheels.urdf import main
+
+    out = tmp_path / "robot.toml"
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main([str(URDF / urdf), *args]) == 0
+    out.write_text(buf.getvalue())
+    return out, tomllib.loads(buf.getvalue())
+
+
+def test_urdf_car_becomes_ackermann(tmp_path):
+    path, doc = _imported(tmp_path, "carlike.urdf")
+    kinds = [w["kind"] for w in doc["wheel"]]
+    assert sorted(kinds) == ["fixed", "fixed", "steered", "steered"]
+    assert [w.get("tie") for w in doc["wheel"] if w["kind"] == "steered"] == [None, "ackermann"]
+    c = Kinematics(wheeled(path)).check()
+    assert (c.delta_m, c.delta_s) == (1, 1)
+
+
+@pytest.mark.slow
+def test_urdf_caster_imported_and_matches_kane(tmp_path):
+    """p3dx_caster.urdf's swivel (26 mm of trail, no transmission) is a passive caster; the
+    imported robot's dynamics agree with Kane's on the same file."""
+    path, doc = _imported(tmp_path, "p3dx_caster.urdf")
+    caster = [w for w in doc["wheel"] if w["kind"] == "caster"]
+    assert len(caster) == 1 and caster[0]["d"] == pytest.approx(0.026, abs=1e-12)
+    assert caster[0]["driven"] is False and caster[0]["steer_driven"] is False
+    assert (Kinematics(wheeled(path)).check().name) == "(2,0)"
+    kane, residual, n = kane_accelerations(doc)
+    mine, qdot, dyn = derive_accelerations(str(path))
+    rng = np.random.default_rng(4)
+    for _ in range(4):
+        qv = rng.uniform(-1.2, 1.2, n)
+        nuv = rng.uniform(-1, 1, dyn.nu.rows)
+        tau = rng.uniform(-0.5, 0.5, dyn.E.cols)
+        uv = qdot(qv, nuv)
+        ref = kane(qv, uv, tau)
+        assert np.max(np.abs(mine(qv, nuv, tau) - ref)) <= TOL * (1 + np.max(np.abs(ref)))
+
+
+def test_urdf_mecanum_by_swedish_angle(tmp_path):
+    path, doc = _imported(tmp_path, "four_wheels.urdf", "--swedish-angle", "45")
+    gammas = {(w["ahead"] > 0, w["left"] > 0): w["gamma"] for w in doc["wheel"]}
+    assert gammas == {(True, True): 45, (False, False): 45, (True, False): -45, (False, True): -45}
+    kin = Kinematics(wheeled(path))
+    assert kin.check().name == "(3,0)" and kin.generic_rank(kin.J1) == 3
+
+
+@pytest.mark.parametrize(
+    "urdf, args, message",
+    [
+        ("carlike.urdf", ["--swedish-angle", "45"], "cannot be Swedish"),
+        ("four_wheels.urdf", ["--swedish-angle", "90"], "strictly between -90 and 90"),
+    ],
+)
+def test_urdf_refusals_one_line(urdf, args, message, capsys):
+    from derive.wheels.urdf import main
+
+    assert main([str(URDF / urdf), *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
