@@ -612,3 +612,49 @@ def test_urdf_refusals_one_line(urdf, args, message, capsys):
     assert main([str(URDF / urdf), *args]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_bicycle_dynamic_extension_tracks_the_circle():
+    """The dynamic extension (torques through the derived Mbar, Cbar, Bbar) on the whole
+    configuration dynamic model (state_rate): the bicycle's rear point reaches the circle,
+    and its velocities nu follow the kinematic law's u_d."""
+    from derive.export import to_casadi
+    from derive.wheels.control import control_spec
+    from derive.wheels.export import dynamic_extension
+
+    rb = wheeled("bicycle")
+    kin = Kinematics(rb)
+    fns = functions(Dynamics(rb, kin))
+    ctrl, dyn_ctrl = to_casadi(control_spec(kin)), dynamic_extension(fns)
+    rate = fns["state_rate"][0]
+    p = [q.default for q in rb.params]
+    gains, K = [4.0, 2.0, 20.0], [30.0, 30.0]
+    nearest = _paths()["circle"][0]
+
+    def rear(s):
+        return np.array([s[0] - 0.15 * math.cos(s[2]), s[1] - 0.15 * math.sin(s[2])])
+
+    def lyap(s):
+        xr, yr, thr, _, _ = nearest(rear(s), 0.0)
+        e = -(rear(s)[0] - xr) * math.sin(thr) + (rear(s)[1] - yr) * math.cos(thr)
+        th = math.atan2(math.sin(s[2] - thr), math.cos(s[2] - thr))
+        return e**2 + th**2 / gains[0]
+
+    def f(s):
+        ref = nearest(rear(s), 0.0)[:4]
+        u_d = np.array(ctrl(s[:4], ref, 0.5, gains, p)).ravel()
+        tau = np.array(dyn_ctrl(s[3:4], s[4:], u_d, K, p)).ravel()
+        return np.array(rate(s, tau, p)).ravel(), u_d
+
+    s = np.array([1.9, 0.0, 1.3, 0.0, 0.0, 0.0])
+    V0 = lyap(s)
+    dt = 0.002
+    for _ in range(int(15 / dt)):
+        k1, u_d = f(s)
+        k2, _ = f(s + dt / 2 * k1)
+        k3, _ = f(s + dt / 2 * k2)
+        k4, _ = f(s + dt * k3)
+        s = s + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    assert V0 > 0.05 and lyap(s) < 1e-4 * V0
+    assert np.max(np.abs(s[4:] - f(s)[1])) < 1e-3

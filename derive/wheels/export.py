@@ -160,7 +160,8 @@ def tree(rb: WheeledRobot) -> dict[str, str]:
     """Every file of ``--robot NAME --out DIR`` for a wheel-list robot."""
     dyn = Dynamics(rb)
     files, entries = {}, {}
-    for name, (fn, spec) in functions(dyn).items():
+    functions_cache = functions(dyn)
+    for name, (fn, spec) in functions_cache.items():
         text = function_file(fn, spec)
         rel = f"{name}.casadi"
         files[rel] = text
@@ -188,9 +189,59 @@ def tree(rb: WheeledRobot) -> dict[str, str]:
             "outputs": [{"name": n, "shape": [m.rows, m.cols]} for n, m in spec.outputs],
             "n_instructions": int(fn.n_instructions()),
         }
+        # the dynamic extension: the torques that servo nu to the law's u through the
+        # derived Mbar, Cbar (least squares through Bbar when it has more columns than rows)
+        fd = dynamic_extension(functions_cache or functions(dyn))
+        text = function_file(fd, _shape_spec(fd, "car_dynamic_control", DYNAMIC_DOC))
+        files["car_dynamic_control.casadi"] = text
+        entries["car_dynamic_control"] = _entry(fd, "car_dynamic_control", DYNAMIC_DOC, text)
         doc = {"header": HEADER, "claims": claims(dyn.kin)}
         files["claims.json"] = json.dumps(doc, indent=2) + "\n"
     files["wheels.md"] = f"<!-- {HEADER} -->\n\n" + report(dyn)
     hashed = {k: v for k, v in files.items() if not k.endswith(".casadi")}
     files["manifest.json"] = manifest_text(entries, hashed, manifest_robot(dyn))
     return files
+
+
+DYNAMIC_DOC = (
+    "tau = Bbar^+ (Mbar K (u_d - nu) + Cbar nu): nu' = K (u_d - nu) (the law's u_d reached "
+    "through the derived reduced dynamics, Bbar^+ the pseudo-inverse)"
+)
+
+
+def dynamic_extension(fns: dict) -> ca.Function:
+    """car_dynamic_control(b, nu, u_d, K, p) -> tau on the exported reduced_dynamics."""
+    red = fns["reduced_dynamics"][0]
+    b, nu = ca.SX.sym("b", red.size1_in(0)), ca.SX.sym("nu", red.size1_in(1))
+    p = ca.SX.sym("p", red.size1_in(2))
+    u_d, gain = ca.SX.sym("u_d", nu.numel()), ca.SX.sym("K", nu.numel())
+    m, c, bb = red(b, nu, p)
+    want = ca.mtimes(m, gain * (u_d - nu)) + ca.mtimes(c, nu)
+    tau = ca.mtimes(ca.pinv(bb), want)
+    return ca.Function(
+        "car_dynamic_control", [b, nu, u_d, gain, p], [tau], ["b", "nu", "u_d", "K", "p"], ["tau"]
+    )
+
+
+def _shape_spec(fn: ca.Function, name: str, doc: str) -> FunctionSpec:
+    """A spec naming a CasADi-built function's inputs and outputs (for its file header)."""
+
+    def mat(i, n):
+        return sp.zeros(*fn.size_in(i)) if n == "in" else sp.zeros(*fn.size_out(i))
+
+    ins = [(fn.name_in(i), mat(i, "in")) for i in range(fn.n_in())]
+    outs = [(fn.name_out(i), mat(i, "out")) for i in range(fn.n_out())]
+    return FunctionSpec(name, doc, ins, outs)
+
+
+def _entry(fn: ca.Function, name: str, doc: str, text: str) -> dict:
+    return {
+        "file": f"{name}.casadi",
+        "sha256": sha256(text),
+        "doc": doc,
+        "inputs": [{"name": fn.name_in(i), "shape": list(fn.size_in(i))} for i in range(fn.n_in())],
+        "outputs": [
+            {"name": fn.name_out(i), "shape": list(fn.size_out(i))} for i in range(fn.n_out())
+        ],
+        "n_instructions": int(fn.n_instructions()),
+    }
