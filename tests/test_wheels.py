@@ -658,3 +658,73 @@ def test_bicycle_dynamic_extension_tracks_the_circle():
         s = s + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     assert V0 > 0.05 and lyap(s) < 1e-4 * V0
     assert np.max(np.abs(s[4:] - f(s)[1])) < 1e-3
+
+
+CC = __import__("shutil").which("gcc") or __import__("shutil").which("cc")
+
+
+def _c_function(lib, name: str, fn):
+    """A ctypes caller of a CasADi-generated C function: numpy in, numpy out."""
+    import ctypes
+
+    real_p = ctypes.POINTER(ctypes.c_double)
+    f = getattr(lib, name)
+    f.restype = ctypes.c_int
+    sz = [ctypes.c_longlong() for _ in range(4)]
+    getattr(lib, f"{name}_work")(*[ctypes.byref(v) for v in sz])
+    iw = (ctypes.c_longlong * max(1, sz[2].value))()
+    w = (ctypes.c_double * max(1, sz[3].value))()
+
+    def call(*args):
+        ins = [np.ascontiguousarray(np.asarray(a, float).ravel()) for a in args]
+        outs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        arg = (real_p * max(1, sz[0].value))(*[a.ctypes.data_as(real_p) for a in ins])
+        res = (real_p * max(1, sz[1].value))(*[o.ctypes.data_as(real_p) for o in outs])
+        assert f(arg, res, iw, w, 0) == 0
+        return outs[0]
+
+    return call
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(CC is None, reason="no C compiler")
+def test_car_c_controller_matches_casadi_closed_loop(tmp_path):
+    """derive --robot bicycle's c/car_controller.c, compiled, runs the closed loop (law,
+    dynamic extension, plant) to the same state as the CasADi functions, to 1e-9."""
+    import ctypes
+    import subprocess
+    import sys
+
+    import wmr_sym
+
+    out = tmp_path / "bicycle"
+    run = subprocess.run(
+        [sys.executable, "-m", "derive", "--robot", "bicycle", "--out", str(out)],
+        capture_output=True,
+        text=True,
+    )
+    assert run.returncode == 0, run.stderr
+    lib_path = tmp_path / "car.so"
+    cc = [CC, "-std=c99", "-O1", "-shared", "-fPIC", "-o", str(lib_path)]
+    subprocess.run([*cc, str(out / "c" / "car_controller.c"), "-lm"], check=True)
+    lib = ctypes.CDLL(str(lib_path))
+    names = ("car_control", "car_dynamic_control", "state_rate")
+    py = {n: wmr_sym.load(n, robot=out) for n in names}
+    c = {n: _c_function(lib, n, f) for n, f in py.items()}
+    p = [q.default for q in wheeled("bicycle").params]
+    nearest = _paths()["circle"][0]
+    start = np.array([1.9, 0.0, 1.3, 0.0, 0.0, 0.0])
+
+    def loop(fns):
+        s = start.copy()
+        for _ in range(2000):
+            rear = s[:2] - 0.15 * np.array([math.cos(s[2]), math.sin(s[2])])
+            ref = nearest(rear, 0.0)[:4]
+            u_d = np.asarray(fns["car_control"](s[:4], ref, 0.5, [4.0, 2.0, 20.0], p)).ravel()
+            tau = np.asarray(fns["car_dynamic_control"](s[3:4], s[4:], u_d, [30, 30], p))
+            s = s + 0.002 * np.asarray(fns["state_rate"](s, tau.ravel(), p)).ravel()
+        return s
+
+    a, b = loop(py), loop(c)
+    assert np.max(np.abs(a - b)) <= 1e-9 * (1 + np.max(np.abs(a)))
+    assert np.max(np.abs(a - start)) > 0.5  # the loop moved

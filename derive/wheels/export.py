@@ -195,6 +195,12 @@ def tree(rb: WheeledRobot) -> dict[str, str]:
         text = function_file(fd, _shape_spec(fd, "car_dynamic_control", DYNAMIC_DOC))
         files["car_dynamic_control.casadi"] = text
         entries["car_dynamic_control"] = _entry(fd, "car_dynamic_control", DYNAMIC_DOC, text)
+        car = {
+            "car_control": fn,
+            "car_dynamic_control": fd,
+            "state_rate": functions_cache["state_rate"][0],
+        }
+        files.update(c_files(car))
         doc = {"header": HEADER, "claims": claims(dyn.kin)}
         files["claims.json"] = json.dumps(doc, indent=2) + "\n"
     files["wheels.md"] = f"<!-- {HEADER} -->\n\n" + report(dyn)
@@ -245,3 +251,30 @@ def _entry(fn: ca.Function, name: str, doc: str, text: str) -> dict:
         ],
         "n_instructions": int(fn.n_instructions()),
     }
+
+
+C_BASENAME = "car_controller"
+
+
+def c_files(fns: dict[str, ca.Function]) -> dict[str, str]:
+    """``c/car_controller.c`` and ``.h``: the car's law, its dynamic extension and the
+    plant's state_rate as C99 (CasADi's code generation; ``int NAME(const casadi_real**
+    arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem)``, 0 on success)."""
+    import tempfile
+    from pathlib import Path
+
+    cg = ca.CodeGenerator(f"{C_BASENAME}.c", {"with_header": True})
+    for fn in fns.values():
+        cg.add(fn)
+    with tempfile.TemporaryDirectory() as tmp:
+        cg.generate(tmp + "/")
+        c_text = (Path(tmp) / f"{C_BASENAME}.c").read_text()
+        h_text = (Path(tmp) / f"{C_BASENAME}.h").read_text()
+    sig = [
+        f"  {f.name()}({', '.join(f.name_in())}) -> ({', '.join(f.name_out())})"
+        for f in fns.values()
+    ]
+    top = (
+        f"/* {HEADER}\n * CasADi {ca.__version__} code generation:\n *" + "\n *".join(sig) + " */\n"
+    )
+    return {f"c/{C_BASENAME}.c": top + c_text, f"c/{C_BASENAME}.h": top + h_text}
