@@ -728,3 +728,31 @@ def test_car_c_controller_matches_casadi_closed_loop(tmp_path):
     a, b = loop(py), loop(c)
     assert np.max(np.abs(a - b)) <= 1e-9 * (1 + np.max(np.abs(a)))
     assert np.max(np.abs(a - start)) > 0.5  # the loop moved
+
+
+@pytest.mark.parametrize("name", sorted(CLASSES))
+def test_reduced_model_is_a_mechanical_system(name):
+    """Mbar is symmetric positive definite and Mbar' - 2 Cbar is skew along every motion
+    (nu^T (Mbar' - 2 Cbar) nu = 0: the kinetic energy changes by the motors' power only),
+    Mbar' taken by CasADi's Jacobian along b' from wheel_rates and zeta."""
+    import casadi as ca
+
+    rb = wheeled(name)
+    dyn = Dynamics(rb)
+    fns = functions(dyn)
+    red, rates = fns["reduced_dynamics"][0], fns["wheel_rates"][0]
+    nb, nn = red.size1_in(0), red.size1_in(1)
+    ns, nc = len(dyn.kin.leaders), len(dyn.kin.casters)
+    b, nu, p = ca.SX.sym("b", nb), ca.SX.sym("nu", nn), ca.SX.sym("p", red.size1_in(2))
+    M = red(b, nu, p)[0]
+    bdot = ca.vertcat(nu[nn - ns :], rates(b, nu, p)[:nc])
+    Mdot = ca.reshape(ca.mtimes(ca.jacobian(ca.vec(M), b), bdot), nn, nn) if nb else 0 * M
+    check = ca.Function("c", [b, nu, p], [M, Mdot - 2 * red(b, nu, p)[1]])
+    rng = np.random.default_rng(17)
+    pv = [q.default for q in rb.params]
+    for _ in range(5):
+        v = rng.uniform(-1, 1, nn)
+        Mn, Sk = (np.array(x) for x in check(rng.uniform(-1.2, 1.2, nb), v, pv))
+        assert np.max(np.abs(Mn - Mn.T)) < 1e-12 * np.max(np.abs(Mn))
+        assert np.linalg.eigvalsh(Mn).min() > 0
+        assert abs(v @ Sk @ v) < 1e-12 * (1 + np.max(np.abs(Sk)) * (v @ v))

@@ -8,7 +8,9 @@ lists them (``[[wheel]]``, :mod:`derive.wheels.spec`); :mod:`derive.wheels.theor
 the constraint matrices J1, C1, J2, C2, the degrees of mobility and steerability, the
 class and the posture kinematic model; :mod:`derive.wheels.dynamics` the configuration
 dynamic model projected on the admissible motions (S^T M S, as the paper's eq. (10));
-:mod:`derive.wheels.export` the files ``generated/robots/NAME/`` the runtime reads.
+:mod:`derive.wheels.export` the files ``--robot NAME --out DIR`` writes and the runtime reads;
+:mod:`derive.wheels.control` a car-like (1,1) robot's tracking law and its Lyapunov claims;
+:mod:`derive.wheels.urdf` a URDF as a wheel list (steered joints -> steered or caster wheels).
 """
 
 from derive.wheels.spec import WheelListError, is_wheel_list, read_wheeled, wheeled
