@@ -527,8 +527,9 @@ def _choose_wheels(path: Path, robot, wheels, casters: list[_Caster] = ()) -> li
         if steer is not None:
             raise UrdfError(
                 f"{path}: wheel joint {j.name!r} is steered by joint {steer!r} (a car-like robot "
-                "or a swivel caster): steered wheels are not supported yet (a caster on fixed "
-                "joints is imported as a payload)"
+                "or a swivel caster): the two-wheel schema has no steered wheels (a caster on "
+                f"fixed joints is imported as a payload); as a wheel list: python -m "
+                f"derive.wheels.urdf {path}"
             )
     if wheels is None:
         if len(candidates) != 2:

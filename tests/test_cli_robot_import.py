@@ -38,7 +38,7 @@ def test_import_to_stdout(capsys):
     ("urdf", "extra", "needle"),
     [
         ("four_wheels.urdf", [], "a skid-steer robot"),
-        ("carlike.urdf", [], "not supported yet"),
+        ("carlike.urdf", [], "the two-wheel schema has no steered wheels"),
         ("burger_xacro.urdf.xacro", [], "run xacro first"),
         (
             "burger.urdf",

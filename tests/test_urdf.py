@@ -311,7 +311,9 @@ def test_refuses_no_radius_and_takes_wheel_radius(tmp_path):
 
 def test_refuses_steered_wheels():
     msg = _refused(DATA / "carlike.urdf")
-    assert "steered by joint 'front_left_steer_joint'" in msg and "not supported yet" in msg
+    assert (
+        "steered by joint 'front_left_steer_joint'" in msg and "python -m derive.wheels.urdf" in msg
+    )
 
 
 def test_refuses_a_tilted_axis_unless_allowed(tmp_path):

@@ -1,6 +1,7 @@
 <?xml version="1.0"?>
 <!-- A car-like base: the front wheels hang from steering joints about the vertical, which
-     the importer refuses (steered wheels are not supported yet). -->
+     the two-wheel importer refuses (its schema has no steered wheels); derive.wheels.urdf
+     imports it as a wheel list. -->
 <robot name="carlike">
   <link name="base_link">
     <inertial><origin xyz="0 0 0.05"/><mass value="3"/>
