@@ -30,6 +30,12 @@ alone), ``final_error_estimate = max |x_f - x_f(2 h)|``. A run whose final estim
 exceeds ``tol_error`` (default 1e-6) or whose trajectory estimate exceeds
 ``tol_trajectory`` (default: the outcome tolerance ``tol``) is redone with every step
 halved (the start-up too; up to ``MAX_REFINE`` times); ``step`` records its largest step.
+On a run whose applied torque has kinks (it reaches tau_max, or a wheel nears its speed
+limit: :meth:`Batch.kinked`) one doubling is not a bound (a step across a kink has an
+error set by where the kink falls in it), so there both estimates are ``KINKED_FACTOR``
+times the larger of the last two doublings, d(h) and d(2 h) (:meth:`Batch._bounded`; such
+a run is refined at least once). ``accurate`` is true only when the estimates the row
+reports are within the tolerances.
 A run that leaves ``sim.bound`` is redone the same way until two step sizes of at most
 10 ms (``rosenbrock.CONFIRM_STEP``) agree on when it
 left (then it is ``diverged`` and ``accurate``; its estimate is inf): a blow-up of the
@@ -79,6 +85,12 @@ METRICS = (
 DEFAULT_TOL_ERROR = 1e-6  # largest accepted final-state error estimate per run
 DEFAULT_CHUNK = 1024  # runs per call of the compiled driver (bounds its working memory)
 MAX_REFINE = 4  # halvings of the step for runs over the tolerance
+#: a kinked run (:meth:`Batch.kinked`): its applied torque reached tau_max within this
+#: (relative), or a wheel came within KINKED_WHEEL x its speed limit
+KINKED_TAU = 1e-6
+KINKED_WHEEL = 0.85
+#: a kinked run's error estimate: this times the larger of its last two step doublings
+KINKED_FACTOR = 2.0
 _NWIN = 3 * outcome.N_SUBWINDOWS  # window max (and min) of e: sub-window x component
 #: accumulator of a run: x (8), sum of e^2 (3), peak |tau| (2), time the bound was left (1),
 #: settling time (1; inf: not settled), the previous sample's position error (1), the
@@ -758,16 +770,20 @@ class Batch:
             raise ValueError(
                 f"X0 is {X0.shape}, P is {P.shape}; expected (n, {N_X}), (n, {self.n_p})"
             )
-        out = self._raw(X0, P, 0)
+        raw = self._raw(X0, P, 0)
         level = np.zeros(X0.shape[0], dtype=int)
         left_before = np.full(X0.shape[0], np.nan)  # the bound left one level coarser
+        before = np.full((X0.shape[0], 2), np.nan)  # the doubling differences one level coarser
+        out = self._bounded(raw, before, P)
         for lv in range(1, MAX_REFINE + 1):  # every step halved, the start-up included
             diverged, confirmed = self._divergence(out, level, left_before)
             redo = np.flatnonzero((diverged & ~confirmed) | (~diverged & ~self._within(out, tol)))
             if redo.size == 0:
                 break
             left_before[redo] = np.where(diverged[redo], out[redo, _TC], np.nan)
-            out[redo] = self._raw(X0[redo], P[redo], lv)
+            before[redo] = raw[redo, -2:]
+            raw[redo] = self._raw(X0[redo], P[redo], lv)
+            out[redo] = self._bounded(raw[redo], before[redo], P[redo])
             level[redo] = lv
         else:  # the finest level's verdicts
             diverged, confirmed = self._divergence(out, level, left_before)
@@ -775,6 +791,46 @@ class Batch:
         res["accurate"] &= res["diverged"] | self._within(out, tol)
         res["step"] = self.max_step / 2.0**level
         return res
+
+    def kinked(self, out: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """Rows whose applied torque has kinks: it reached ``tau_max`` (within KINKED_TAU,
+        relative) or a wheel came within KINKED_WHEEL x its limit (the motors' line starts at
+        ENVELOPE_START = 0.9 of it, and the peak is sampled). Their step doubling is not a
+        bound on its own (:meth:`_bounded`)."""
+        offsets = self.loop.offsets()
+        tau_max = P[:, offsets["tau_max"].start]
+        inv = P[:, offsets["wheel_speed_inv"].start]
+        with np.errstate(invalid="ignore"):
+            peak_tau = np.max(out[:, _SQ + 3 : _SQ + 5], axis=1)
+            peak_w = np.max(out[:, _PW : _PW + 2], axis=1)
+            saturated = np.isfinite(tau_max) & (peak_tau >= (1 - KINKED_TAU) * tau_max)
+            near_line = (inv > 0) & (peak_w * inv >= KINKED_WHEEL)
+        return saturated | near_line
+
+    def _bounded(self, raw: np.ndarray, before: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """``raw`` (rows of :meth:`_raw`) with its two error estimates (final, trajectory)
+        made bounds on the kinked rows (:meth:`kinked`).
+
+        Step doubling estimates the error of the fine run h by its difference d(h) to the
+        run at 2 h; that is an upper bound where the error shrinks at least like h (RODAS4
+        is of order 4 where the loop is smooth: e(h) = d(h) / (2^p - 1) <= d(h)). Where the
+        applied torque has kinks (saturation, the motors' line) a step across one has a
+        local error set by where in it the kink falls, so e(h) need not shrink from one
+        level to the next, and a short event both runs step over is seen by neither: on
+        139 seeded rows of the ROA maps under 20 N m, 5 N m and wheel limits, d(h) was below
+        the true error (CVODES at 1e-11) on 9 rows, by up to 8x. There the estimate is
+        ``KINKED_FACTOR x max(d(h), d(2 h))``: two consecutive levels must agree that the
+        error is small (a kinked row refines at least once to have d(2 h)), which bounded
+        the true error on every one of those rows (tests/test_batch_bound.py checks it)."""
+        out = raw.copy()
+        kinked = self.kinked(raw, P)
+        if np.any(kinked):
+            with np.errstate(invalid="ignore"):
+                both = KINKED_FACTOR * np.fmax(raw[kinked, -2:], before[kinked])
+            both[np.isnan(before[kinked])] = np.inf  # no coarser level yet: refine
+            both[np.isnan(raw[kinked, -2:])] = np.nan  # a NaN difference stays NaN
+            out[kinked, -2:] = both
+        return out
 
     def _within(self, out: np.ndarray, tol: float) -> np.ndarray:
         """Both error estimates within their tolerances (final state: tol_error; every
