@@ -13,19 +13,24 @@ def test_ratios_are_per_round_and_judged(monkeypatch):
     base = {"baseline": 2.0, "check": 6.0, "verify": 4.0, "robot": 5.0}
     calls: list[tuple[str, Path]] = []
 
+    def cpu(text: str) -> float:
+        if text.endswith(".textbook"):
+            return base["baseline"]
+        if " derive --check" in text:
+            return base["check"]
+        if "--robot" in text:
+            return base["robot"]
+        if "--objects" in text or "--symbols" in text:
+            return 0.5
+        return base["verify"]
+
     def fake_run(cmd, cache):
         text = " ".join(cmd)
         calls.append((text, cache))
         slow = 3.0 if "r1-" in str(cache) else 1.0
-        if text.endswith(".textbook"):
-            return base["baseline"] * slow
-        if " derive --check" in text:
-            return base["check"] * slow
-        if "--robot" in text:
-            return base["robot"] * slow
-        if "--objects" in text or "--symbols" in text:
-            return 0.5 * slow
-        return base["verify"] * slow
+        # (CPU, wall): the wall time also waits in a queue that only the baseline misses
+        wait = 0.0 if text.endswith(".textbook") else 7.0 * slow
+        return cpu(text) * slow, cpu(text) * slow + wait
 
     monkeypatch.setattr(bench_symbolic, "_run", fake_run)
     res = bench_symbolic.run_symbolic(small=False)
@@ -41,6 +46,8 @@ def test_ratios_are_per_round_and_judged(monkeypatch):
         "verify_symbols": True,
         "robot_cold": False,  # 2.5 > 2
     }
+    # the wall ratios are shown, and moved by the queue; the verdicts are the CPU ratios'
+    assert res["wall_ratios"]["derive_check"] == 6.5 and res["seconds"]["baseline"] == 2.0
     text = bench_symbolic.format_symbolic(res)
     assert text.count("MISSED") == 2 and text.count(" met") == 4
     # the warm verify reuses the cold run's cache folder; the cold tasks each get a new one
@@ -48,3 +55,20 @@ def test_ratios_are_per_round_and_judged(monkeypatch):
     assert len(caches) == 3  # one per round, shared by cold and warm
     cold = [c for t, c in calls if " derive --check" in t or "--robot" in t]
     assert len(set(cold)) == len(cold)
+
+
+def test_run_measures_the_commands_cpu_not_its_wait(tmp_path):
+    """A command that computes for ~0.2 s of CPU and sleeps 0.4 s: ``_run`` gives its CPU
+    (the sleep, like a wait for a core on a loaded machine, is not counted) and its wall
+    time beside it."""
+    import sys
+
+    code = (
+        "import time\n"
+        "t = time.process_time()\n"
+        "while time.process_time() - t < 0.2: pass\n"
+        "time.sleep(0.4)\n"
+    )
+    cpu, wall = bench_symbolic._run([sys.executable, "-c", code], tmp_path)
+    assert 0.2 <= cpu < 0.2 + 0.35  # its loop, plus the interpreter's start
+    assert wall >= 0.6 and wall - cpu >= 0.35

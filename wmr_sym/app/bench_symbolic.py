@@ -11,6 +11,15 @@ time is divided by the baseline of its own round; the median ratio over the roun
 compared with the target. An empty cache is a new ``XDG_CACHE_HOME`` folder (the compiled
 libraries keep ``WMR_SYM_CACHE``, untouched). Nothing here imports SymPy: every figure is a
 subprocess, as the user runs it.
+
+The ratios are of **CPU time** (user + system of the command's process and of every process
+it waited for, e.g. derive's workers: ``getrusage(RUSAGE_CHILDREN)`` around it), not of wall
+time. On a shared machine a process waits for a core as long as the load says, and the
+wait is no work of the command: measured on this project's 2-core machine at load 12, the
+baseline took 11.5 s of wall time for 1.1 s of CPU, ``import sympy`` alone 4.4 s for 0.4
+s. A wall-time ratio there measures the queue (and how many cores a task uses against
+one for the baseline), so its verdict flips with the load; the CPU ratio is the work, the
+same quiet and loaded. The wall times are reported beside it.
 """
 
 from __future__ import annotations
@@ -49,19 +58,28 @@ def _cli() -> list[str]:
     return [sys.executable, "-m", "wmr_sym.app.cli"]
 
 
-def _run(cmd: list[str], cache: Path) -> float:
-    """Wall seconds of ``cmd`` in a fresh process with ``XDG_CACHE_HOME=cache``."""
+def _children_cpu() -> float:
+    """CPU seconds (user + system) of this process's terminated, waited-for children."""
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def _run(cmd: list[str], cache: Path) -> tuple[float, float]:
+    """(CPU seconds, wall seconds) of ``cmd`` in a fresh process with ``XDG_CACHE_HOME=cache``
+    (CPU: the process and every process it waited for; nothing else runs meanwhile)."""
     env = {**os.environ, "XDG_CACHE_HOME": str(cache)}
-    t0 = time.perf_counter()
+    cpu0, t0 = _children_cpu(), time.perf_counter()
     out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1800)
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, _children_cpu() - cpu0
     if out.returncode != 0:
         tail = " ".join(out.stderr.split()[-30:])
         raise RuntimeError(f"{' '.join(cmd[-4:])} failed (exit {out.returncode}): {tail}")
-    return dt
+    return cpu, dt
 
 
-def _round(scratch: Path, i: int) -> dict[str, float]:
+def _round(scratch: Path, i: int) -> dict[str, tuple[float, float]]:
     """One round: the baseline, then every task, each cold task with a new empty cache."""
     from wmr_sym.app.tools import derive_package
 
@@ -91,11 +109,14 @@ def run_symbolic(small: bool = False, progress: bool = False) -> dict[str, Any]:
             if progress:
                 print(f"symbolic round {i + 1}/{rounds} ...", file=sys.stderr, flush=True)
             times.append(_round(Path(tmp), i))
-    ratios = {k: statistics.median(t[k] / t["baseline"] for t in times) for k in TARGETS}
+    ratios = {k: statistics.median(t[k][0] / t["baseline"][0] for t in times) for k in TARGETS}
+    wall = {k: statistics.median(t[k][1] / t["baseline"][1] for t in times) for k in TARGETS}
     return {
         "rounds": rounds,
-        "seconds": {k: statistics.median(t[k] for t in times) for k in LABELS},
-        "ratios": ratios,
+        "seconds": {k: statistics.median(t[k][0] for t in times) for k in LABELS},  # CPU
+        "wall_seconds": {k: statistics.median(t[k][1] for t in times) for k in LABELS},
+        "ratios": ratios,  # of CPU time: judged
+        "wall_ratios": wall,  # of wall time: shown, not judged (it moves with the load)
         "targets": {
             k: {"target": f"<= {v:g}x", "value": ratios[k], "met": ratios[k] <= v}
             for k, v in TARGETS.items()
@@ -109,15 +130,20 @@ def run_symbolic(small: bool = False, progress: bool = False) -> dict[str, Any]:
 def format_symbolic(res: dict[str, Any]) -> str:
     """The figures as plain text: each task's median time, its ratio and its target."""
     s, r = res["seconds"], res["ratios"]
+    ws, wr = res["wall_seconds"], res["wall_ratios"]
     lines = [
         f"symbolic side: median of {res['rounds']} round(s), each task in a fresh process, "
-        "divided by the baseline of its round",
-        f"{'task':<64} {'time':>8} {'x base':>7}  target",
-        f"{LABELS['baseline']:<64} {s['baseline']:>6.2f} s {1:>7.2f}",
+        "its CPU time divided by the baseline's of its round (wall time beside it, not judged)",
+        f"{'task':<64} {'CPU':>8} {'x base':>7}  {'wall':>8} {'x base':>7}  target",
+        f"{LABELS['baseline']:<64} {s['baseline']:>6.2f} s {1:>7.2f}  {ws['baseline']:>6.2f} s"
+        f" {1:>7.2f}",
     ]
     for k, t in res["targets"].items():
         verdict = "met" if t["met"] else "MISSED"
-        lines.append(f"{LABELS[k]:<64} {s[k]:>6.2f} s {r[k]:>7.2f}  {t['target']} {verdict}")
+        lines.append(
+            f"{LABELS[k]:<64} {s[k]:>6.2f} s {r[k]:>7.2f}  {ws[k]:>6.2f} s {wr[k]:>7.2f}  "
+            f"{t['target']} {verdict}"
+        )
     lines.append(
         f"load average at start/end: {res['loadavg_start'][0]:.2f} / "
         f"{res['loadavg_end'][0]:.2f} on {res['cores']} cores"
