@@ -23,6 +23,10 @@ point com, 20 s, 2001 output points), every answer checked against one reference
 * **batch**: Monte-Carlo runs per second of :mod:`wmr_sym.run.batch` (RODAS4 with its per-run
   error estimate) at 1 and 2 threads on the 20 s paper run, and the final-state error of
   a sample of its rows against CVODES at 1e-12.
+* **batch against its floor**: ``Batch.run``'s CPU per run on one thread at t_final 20 s and
+  80 s against the same compiled RODAS4 steps run alone in their C loop (fine run; fine and
+  step-doubled run), interleaved, CPU time of this process (:func:`floor_figures`); the
+  floor's final states must equal the batch's.
 
 The speed targets are printed with the figures; nothing here asserts them.
 """
@@ -53,6 +57,8 @@ TARGETS = {
     "batch_runs_per_s_2threads": (">=", 2500.0),
     "batch_max_error": ("<=", ACCURACY),
     "batch_tfinal_scaling": (">=", 1.0),  # runs/s x t_final at 40 s over that at 10 s
+    "batch_cpu_us_20s": ("<=", 180.0),  # Batch.run's CPU per run, 1 thread (issue 34)
+    "batch_cpu_us_80s": ("<=", 560.0),
 }
 
 
@@ -265,6 +271,73 @@ def batch_figures(n: int, rounds: int, sample: int) -> dict[str, Any]:
     }
 
 
+FLOOR_HORIZONS = (20.0, 80.0)  # s: the batch's per-run CPU against its floor at these t_final
+FLOOR_AGREE = 1e-12  # the floor's final states equal the batch's (same steps) to this
+
+
+def _fine_floor(b, X0: np.ndarray, P: np.ndarray, level: int = 0) -> np.ndarray:
+    """The floor of a batch run: the compiled RODAS4 steps of the batch's loop alone, in
+    their C loop (:class:`wmr_sym.integrate.rosenbrock.CompiledRunner`, one ctypes call
+    per run), on the schedule of ``level`` (0: the fine run; -1: the coarse, every step
+    doubled); no metrics, no estimate, no refinement. Returns the final states."""
+    from wmr_sym.integrate import rosenbrock as ros
+
+    run, _ = ros.loop_functions(b.loop)
+    steps = ros.cached_schedule(float(b.grid[-1]), b.max_step, level)
+    return np.array([run(X0[i], P[i], steps).final for i in range(X0.shape[0])])
+
+
+def floor_figures(n: int, rounds: int) -> dict[str, Any]:
+    """The batch's CPU per run on one thread against its floor, at each of
+    ``FLOOR_HORIZONS``, the paths interleaved in every round (CPU time of this process:
+    ``time.process_time``; the best round of each path).
+
+    Paths at each horizon: ``batch`` (``Batch.run``, 1 thread: steps, metrics on the
+    output grid, the step-doubled run, refinement), ``fine`` (the same compiled fine steps
+    alone, :func:`_fine_floor`) and ``fine+coarse`` (the fine and the doubled run alone:
+    the floor of a step-doubled estimate). Every path runs the same ``n`` Monte-Carlo
+    inputs; the floor's final states must equal the batch's to ``FLOOR_AGREE`` (on the
+    runs the batch did not refine) and the batch's final estimates stay within its
+    tolerance: checked and reported, not assumed."""
+    from wmr_sym.run.batch import Batch
+
+    inputs = monte_carlo_inputs(n, seed=7)
+    out: dict[str, Any] = {"runs": n, "rounds": rounds}
+    batches = {T: Batch("paper", n_threads=1, overrides={"t_final": T}) for T in FLOOR_HORIZONS}
+    paths: dict[str, Callable[[], Any]] = {}
+    for T, b in batches.items():
+        X0, P = b.inputs(**inputs)
+        paths[f"batch {T:g}"] = lambda b=b: b.run(**inputs)
+        paths[f"fine {T:g}"] = lambda b=b, X0=X0, P=P: _fine_floor(b, X0, P)
+        paths[f"fine+coarse {T:g}"] = lambda b=b, X0=X0, P=P: (
+            _fine_floor(b, X0, P),
+            _fine_floor(b, X0, P, -1),
+        )
+    best = {k: math.inf for k in paths}
+    last = {k: fn() for k, fn in paths.items()}  # warm-up: compiles, loads, caches
+    for _ in range(rounds):
+        for k, fn in paths.items():
+            c0 = time.process_time()
+            last[k] = fn()
+            best[k] = min(best[k], time.process_time() - c0)
+    for T, b in batches.items():
+        res, fine = last[f"batch {T:g}"], last[f"fine {T:g}"]
+        kept = res["step"] >= b.max_step * 0.99  # not refined: the floor's very steps
+        agree = float(np.max(np.abs(res["final_state"][kept] - fine[kept, :5]), initial=0.0))
+        us = {k.split()[0]: 1e6 * best[k] / n for k in paths if k.endswith(f" {T:g}")}
+        out[f"{T:g}"] = {
+            "cpu_us_per_run": us,
+            "ratio_to_fine": us["batch"] / us["fine"],
+            "ratio_to_fine_coarse": us["batch"] / us["fine+coarse"],
+            "floor_agreement": agree,
+            "floor_agrees": agree <= FLOOR_AGREE,
+            "refined": int(np.sum(~kept)),
+            "max_final_estimate": float(np.max(res["final_error_estimate"])),
+            "accurate": int(np.sum(res["accurate"])),
+        }
+    return out
+
+
 def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
     """Every figure in one run; returns a JSON-serialisable dict (see the module docstring).
 
@@ -304,6 +377,8 @@ def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
     nmpc["t_final"] = 1.0 if small else 4.0
     say("batch ...")
     batch = batch_figures(512 if small else 2000, 1 if small else 2, 2 if small else 4)
+    say("batch against its floor (1 thread, CPU time, interleaved) ...")
+    floor = floor_figures(128 if small else 512, 2 if small else 3)
     head = headline()
     runs = [headline().timing for _ in range(20)]
     phases = {k: min(r[k] for r in runs) * 1e3 for k in runs[0]}  # best of 20, per phase
@@ -328,6 +403,9 @@ def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
         "batch_runs_per_s_2threads": batch["runs_per_s_2threads"],
         "batch_max_error": max(batch["sample_errors"]),
         "batch_tfinal_scaling": batch["t_final_scaling"],
+        "batch_cpu_us_20s": floor["20"]["cpu_us_per_run"]["batch"],
+        "batch_cpu_us_80s": floor["80"]["cpu_us_per_run"]["batch"],
+        "floor": floor,
         "times_ms": {
             "A_lsoda": tA * 1e3,
             "A_rk45": rk45["time_s"] * 1e3,
@@ -418,6 +496,7 @@ def format_table(res: dict[str, Any]) -> str:
         "batch against t_final (2 threads): "
         + ", ".join(f"{v:.0f} runs/s at {T} s" for T, v in b["runs_per_s_by_t_final"].items())
         + f"; (runs/s x t_final) at 40 s / at 10 s = {b['t_final_scaling']:.2f}",
+        *_floor_lines(res["floor"]),
         "",
         "targets: "
         + "; ".join(
@@ -428,6 +507,26 @@ def format_table(res: dict[str, Any]) -> str:
         f"{res['machine']['loadavg_end'][0]:.2f} on {res['machine']['cores']} cores",
     ]
     return "\n".join(lines)
+
+
+def _floor_lines(f: dict[str, Any]) -> list[str]:
+    """The batch against its floor, one line per horizon."""
+    lines = [
+        f"batch against its floor (1 thread, CPU per run, best of {f['rounds']} interleaved "
+        f"rounds, {f['runs']} Monte-Carlo runs; floor: the same compiled RODAS4 steps alone):"
+    ]
+    for T in FLOOR_HORIZONS:
+        g = f[f"{T:g}"]
+        us = g["cpu_us_per_run"]
+        lines.append(
+            f"  t_final {T:g} s: Batch.run {us['batch']:.0f} us, fine steps alone "
+            f"{us['fine']:.0f} us ({g['ratio_to_fine']:.2f}x), fine + doubled run "
+            f"{us['fine+coarse']:.0f} us ({g['ratio_to_fine_coarse']:.2f}x); same final "
+            f"states {'yes' if g['floor_agrees'] else 'NO'} ({g['floor_agreement']:.1e}), "
+            f"{g['accurate']} of {f['runs']} accurate, final estimates max "
+            f"{g['max_final_estimate']:.1e}"
+        )
+    return lines
 
 
 if __name__ == "__main__":  # python -m wmr_sym.app.bench [--small] [--json]
