@@ -297,16 +297,28 @@ def test_batch_with_a_compiler_that_refuses_openmp(cache, tmp_path, monkeypatch)
 
 def test_batch_driver_source_loops_over_runs_with_the_openmp_schedule():
     from wmr_sym.loop.closed_loop import scenario_loop
-    from wmr_sym.run.batch import OMP_SCHEDULE, driver_source, output_metrics, run_step
+    from wmr_sym.run.batch import (
+        OMP_SCHEDULE,
+        driver_source,
+        output_error,
+        output_metrics,
+        run_step,
+    )
     from wmr_sym.run.sim import prepare
 
     loop, _ = scenario_loop(prepare("paper"))
     inv = loop.offsets()["wheel_speed_inv"].start
     plain = output_metrics(loop, "m_out", kinks=False)
-    src = driver_source(run_step(loop, "s_step"), plain, output_metrics(loop, "m_k"), "drv", inv)
+    err = output_error(loop, "m_err")
+    src = driver_source(
+        run_step(loop, "s_step"), plain, output_metrics(loop, "m_k"), err, "drv", inv
+    )
     assert src.count(f"#pragma omp parallel for {OMP_SCHEDULE}") == 1
     assert "int drv(" in src and "s_step(arg, res, iw, work, 0)" in src
     assert "m_out(arg, res, iw, work, 0)" in src
+    assert "m_err(arg, res, iw, work, 0)" in src  # e alone at a long step's output times
+    # and it is the cheaper function: the law's torque is not in it
+    assert err.n_instructions() < plain.n_instructions() / 2
 
 
 def test_batch_without_a_compiler_runs_the_same_steps_on_the_vm(monkeypatch):
@@ -408,7 +420,11 @@ def test_a_blow_up_of_the_fixed_step_is_redone_not_called_a_divergence():
     ref = simulate("paper", x0=x0, y0=y0, phi0_deg=-130.0, abstol=1e-12, reltol=1e-12, **over)
     b = Batch("paper", variant="kanayama", point="axle", overrides={"tau_max": 20.0})
     one = b.run(initial=np.array([[x0, y0, phi, 0.0, 0.0]]))
-    assert not one["diverged"][0] and one["accurate"][0] and one["step"][0] < DEFAULT_STEP
+    assert not one["diverged"][0] and one["step"][0] < DEFAULT_STEP
+    # a saturated (kinked) row: accurate only if its estimate, 4 x the larger of its last
+    # two doublings (Batch._bounded), is within the tolerance; else flagged for a re-run
+    within = one["error_estimate"][0] <= 1e-3 and one["final_error_estimate"][0] <= 1e-6
+    assert one["accurate"][0] == within
     assert np.abs(one["final_state"][0] - ref.final_state()).max() < 1e-6
     fast = simulate("paper", x0=x0, y0=y0, phi0_deg=-130.0, backend="compiled", **over)
     assert fast.settings["integrator"]["refinements"] >= 1
@@ -435,7 +451,7 @@ def test_peak_torque_includes_the_maxima_between_output_times():
 
 
 @needs_cc
-def test_the_trajectory_estimate_sees_what_the_final_state_hides():
+def test_the_trajectory_estimate_sees_what_the_final_state_hides(monkeypatch):
     """Under a 20 N m limit a run's final state is right to 1e-10 at 20 ms steps while its
     transient is not (the estimate along the trajectory: 0.54); the final-state rule alone
     accepted it, with RMS errors 0.1-0.2 % off CVODES. The trajectory rule refines it to
@@ -449,6 +465,8 @@ def test_the_trajectory_estimate_sees_what_the_final_state_hides():
     over = {"variant": "kanayama", "point": "axle"}
     ref = simulate("paper", x0=x0, y0=y0, phi0_deg=-130.0, tau_max=20.0, abstol=1e-10,
                    reltol=1e-10, **over).rms_error()  # fmt: skip
+    # one doubling per row (the kinked rows' rule off): the trajectory rule on its own
+    monkeypatch.setattr(Batch, "kinked", lambda self, out, P: np.zeros(out.shape[0], bool))
     final_only = Batch("paper", **over, overrides={"tau_max": 20.0}, tol_trajectory=1e9)
     old = final_only.run(initial=start)
     assert old["final_error_estimate"][0] < 1e-6 and old["error_estimate"][0] > 0.1

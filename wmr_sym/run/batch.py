@@ -163,6 +163,21 @@ def output_metrics(loop, name: str, kinks: bool = True) -> ca.Function:
     return share_angle_differences(f)
 
 
+def output_error(loop, name: str) -> ca.Function:
+    """``(coef, w, t, p) -> (e, x)``: the tracking error e (phi~ wrapped) and the dense output
+    ``x`` ([x, y, phi, v, omega]) at one sample time, the same expressions as
+    :func:`output_metrics` without the torque, the kinks and the wheel speeds: the driver's
+    function at the output times where only e is needed (the RMS sums, the final window's
+    statistics, the settling time), a fraction of the law's operations and sines."""
+    coef, w = ca.SX.sym("coef", 4 * N_X), ca.SX.sym("w", 4)
+    t, p = ca.SX.sym("t"), ca.SX.sym("p", loop.n_p)
+    x = ros.dense_state(w, coef, N_X)
+    e, _ = _e_tau(loop, t, x, p, _wrap_floor)
+    outs = ca.vertsplit(ca.cse(ca.vertcat(e, x[:5])), [0, 3, 8])
+    f = ca.Function(name, [coef, w, t, p], outs, ["coef", "w", "t", "p"], ["e", "x"])
+    return share_angle_differences(f)
+
+
 OMP_SCHEDULE = "schedule(dynamic, 1)"  # runs handed out one by one: a core that another
 # process slows down takes fewer runs instead of holding up the others
 
@@ -214,7 +229,7 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
     casadi_int n_slots, const casadi_real* acc0, const casadi_real* p,
     const casadi_real* t, const casadi_real* h, const casadi_int* first,
     const casadi_real* w, const casadi_real* tg, const casadi_int* slot,
-    const casadi_int* win, const casadi_real* tc, const casadi_real* hc,
+    const casadi_int* win, const casadi_int* full, const casadi_real* tc, const casadi_real* hc,
     const casadi_int* firstc, const casadi_real* wc, const casadi_int* slotc,
     const casadi_real* band, casadi_real* acc, casadi_real* x2) {{
   casadi_int r, failed = 0;
@@ -264,10 +279,15 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
       for (j = first[k]; j < first[k + 1]; ++j) {{
         arg[0] = coef; arg[1] = w + 4 * j; arg[2] = tg + j; arg[3] = pr;
         res[0] = e; res[1] = abs_tau; res[2] = xd; res[3] = kink; res[4] = abs_w;
-        if ((envelope ? {metric_k}(arg, res, iw, work, 0) : {metric}(arg, res, iw, work, 0)))
-          failed |= 1;
-        for (i = 0; i < 2; ++i) peak[i] = fmax(peak[i], abs_tau[i]);
-        for (i = 0; i < 2; ++i) peakw[i] = fmax(peakw[i], abs_w[i]);
+        if (!envelope && !full[j]) {{  /* e alone: an output time of a long step */
+          res[1] = xd;
+          if ({metric_e}(arg, res, iw, work, 0)) failed |= 1;
+        }} else {{
+          if ((envelope ? {metric_k}(arg, res, iw, work, 0) : {metric}(arg, res, iw, work, 0)))
+            failed |= 1;
+          for (i = 0; i < 2; ++i) peak[i] = fmax(peak[i], abs_tau[i]);
+          for (i = 0; i < 2; ++i) peakw[i] = fmax(peakw[i], abs_w[i]);
+        }}
         if (envelope) {{
           s = w[4 * j + 1];  /* the sample's fraction of the step (weight of x1) */
           near = fmax(fmax(kprev[0], kprev[1]), fmax(kink[0], kink[1])) > -{margin}
@@ -335,8 +355,9 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
 
 
 def driver_source(
-    step: ca.Function, metric: ca.Function, metric_k: ca.Function, name: str, inv: int
-) -> str:
+    step: ca.Function, metric: ca.Function, metric_k: ca.Function, metric_e: ca.Function,
+    name: str, inv: int,
+) -> str:  # fmt: skip
     """The C of the batch driver ``name`` (``_DRIVER``) calling the compiled step and
     :func:`output_metrics` without the kinks (``metric``, for runs without a wheel speed
     limit) and with them (``metric_k``); ``inv``: the row of P holding 1 / wheel_speed_max."""
@@ -345,6 +366,7 @@ def driver_source(
         step=step.name(),
         metric=metric.name(),
         metric_k=metric_k.name(),
+        metric_e=metric_e.name(),
         schedule=OMP_SCHEDULE,
         nacc=_NACC,
         nx=N_X,
@@ -357,7 +379,7 @@ def driver_source(
         band=repr(KINK_BAND),
         kink_iter=KINK_ITER,
         kink_tol=repr(KINK_TOL),
-        **work_sizes(step, metric, metric_k),
+        **work_sizes(step, metric, metric_k, metric_e),
     )
 
 
@@ -380,7 +402,7 @@ class _Driver:
 
     def __init__(self, lib, name: str):
         ll, ptr = ctypes.c_longlong, ctypes.c_void_p
-        self._lib, self._fn = c_function(lib, name, [ll] * 4 + [ptr] * 17)  # library kept
+        self._lib, self._fn = c_function(lib, name, [ll] * 4 + [ptr] * 18)  # library kept
 
     def __call__(
         self, acc0: np.ndarray, p: np.ndarray, fine, coarse, band: float
@@ -389,7 +411,7 @@ class _Driver:
         acc, x2 = np.empty((n, _NACC)), np.empty((n, N_X + 1))
         arrays = (acc0, p, *fine, *coarse, np.array([band], float), acc, x2)
         assert all(a.flags.c_contiguous for a in arrays)
-        assert fine[2].dtype == fine[5].dtype == fine[6].dtype == coarse[2].dtype == np.int64
+        assert all(fine[i].dtype == np.int64 for i in (2, 5, 6, 7)) and coarse[2].dtype == np.int64
         n_slots = int(fine[5].max(initial=-1)) + 1
         rc = self._fn(n, fine[0].size, coarse[0].size, n_slots, *(a.ctypes.data for a in arrays))
         if rc:
@@ -400,8 +422,12 @@ class _Driver:
 class _VMDriver:
     """The driver's work on CasADi's VM (no compiler; same answers, slower), step by step."""
 
-    def __init__(self, step: ca.Function, metric: ca.Function, metric_k: ca.Function, inv: int):
+    def __init__(
+        self, step: ca.Function, metric: ca.Function, metric_k: ca.Function,
+        metric_e: ca.Function, inv: int,
+    ):  # fmt: skip
         self.step, self.metric, self.metric_k, self.inv = step, metric, metric_k, inv
+        self.metric_e = metric_e
 
     def _at(self, coef, w, t, p, kinks: bool = True) -> list[np.ndarray]:
         f = self.metric_k if kinks else self.metric
@@ -418,7 +444,7 @@ class _VMDriver:
         return illinois(at, m, ga, gb)
 
     def _fine(self, a: np.ndarray, p: np.ndarray, fine, band: float):
-        t, h, first, w, tg, slot, win = fine
+        t, h, first, w, tg, slot, win, full = fine
         x, sq, peak, left = a[:N_X], a[N_X : N_X + 3], a[N_X + 3 : N_X + 5], a[N_X + 5]
         settle, prev_err, prev_t = a[N_X + 6], a[N_X + 7], 0.0
         wmax, wmin = (
@@ -437,9 +463,12 @@ class _VMDriver:
                 _, tprev, _, kprev, _ = self._at(coef, [1.0, 0.0, 0.0, 0.0], t[k], p)
             carried = False
             for j in range(first[k], first[k + 1]):
-                e, abs_tau, xd, kink, abs_w = self._at(coef, w[j], tg[j], p, envelope)
-                peak = np.fmax(peak, abs_tau)
-                peakw = np.fmax(peakw, abs_w)
+                if not envelope and not full[j]:  # e alone: an output time of a long step
+                    e, xd = (np.array(v).ravel() for v in self.metric_e(coef, w[j], tg[j], p))
+                else:
+                    e, abs_tau, xd, kink, abs_w = self._at(coef, w[j], tg[j], p, envelope)
+                    peak = np.fmax(peak, abs_tau)
+                    peakw = np.fmax(peakw, abs_w)
                 if envelope:
                     s = w[j][1]
                     for m in kinks_to_solve(kprev, kink, tprev, abs_tau, peak):
@@ -489,6 +518,11 @@ class _VMDriver:
 #: steps shorter than len(IN_STEP) output intervals: in a longer step the output times are
 #: the denser samples, so the samples are never further apart than min(dt, h / 4) either way
 IN_STEP = (0.25, 0.5, 0.75, 1.0)
+#: fractions of each longer step (len(IN_STEP) output intervals or more) where the applied
+#: torque and the wheel speeds are evaluated for their peaks: there the output times only
+#: evaluate the tracking error e (:func:`output_error`, for the RMS, the final window and
+#: the settling time), so the law's cost grows with the steps, not with the output samples
+IN_LONG_STEP = IN_STEP
 #: the kinks of the applied torque under a wheel speed limit
 #: (:func:`wmr_sym.loop.closed_loop.envelope_kinks`) between two samples that
 #: :func:`kinks_to_solve` picks are solved for (:func:`illinois`, and its copy in
@@ -551,24 +585,32 @@ def _outputs(grid: np.ndarray, steps: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 def _samples(
-    grid: np.ndarray, steps: np.ndarray, in_step: tuple[float, ...] = ()
+    grid: np.ndarray,
+    steps: np.ndarray,
+    in_step: tuple[float, ...] = (),
+    in_long: tuple[float, ...] = (),
 ) -> tuple[np.ndarray, ...]:
     """The sample times of a run on ``steps``, in time order: the output times grid[1:]
-    (their slot 0, 1, ...) and, per step shorter than ``len(in_step)`` output intervals, the
-    fractions ``in_step`` (slot -1). Returns
+    (their slot 0, 1, ...), per step shorter than ``len(in_step)`` output intervals the
+    fractions ``in_step`` and per longer step the fractions ``in_long`` (slot -1). Returns
     ``first`` (N + 1 offsets: step k holds samples first[k] <= j < first[k + 1]), the dense
-    weights (rows), the times, the slots and the final-window sub-window of each output
-    time (-1: none, or not an output time)."""
+    weights (rows), the times, the slots, the final-window sub-window of each output
+    time (-1: none, or not an output time) and ``full`` (1: evaluate the torque and the
+    wheel speeds there too; 0: e alone, the output times of a long step when ``in_long``
+    samples it)."""
     starts = ros.step_times(steps)
     k_out, s_out = _outputs(grid, steps)
     slots = np.arange(k_out.size, dtype=np.int64)
+    short = steps < len(in_step) * float(np.min(np.diff(grid))) if in_step else None
     if in_step:  # in the steps where they are denser than the output times
-        short = np.flatnonzero(steps < len(in_step) * float(np.min(np.diff(grid))))
-        k_in = np.repeat(short, len(in_step))
-        s_in = np.tile(np.asarray(in_step, float), short.size)
-        k_all = np.concatenate([k_out, k_in])
-        s_all = np.concatenate([s_out, s_in])
-        slot = np.concatenate([slots, np.full(k_in.size, -1, dtype=np.int64)])
+        k_parts, s_parts = [k_out], [s_out]
+        for mask, fracs in ((short, in_step), (~short, in_long)):
+            ks = np.flatnonzero(mask)
+            if fracs and ks.size:
+                k_parts.append(np.repeat(ks, len(fracs)))
+                s_parts.append(np.tile(np.asarray(fracs, float), ks.size))
+        k_all, s_all = np.concatenate(k_parts), np.concatenate(s_parts)
+        slot = np.concatenate([slots, np.full(k_all.size - slots.size, -1, dtype=np.int64)])
         order = np.lexsort((s_all, k_all))
         k_all, s_all, slot = k_all[order], s_all[order], slot[order]
     else:
@@ -576,8 +618,11 @@ def _samples(
     tg = np.where(slot >= 0, grid[1:][np.maximum(slot, 0)], starts[k_all] + s_all * steps[k_all])
     win = np.where(slot >= 0, outcome.subwindow(tg, float(grid[-1])), -1).astype(np.int64)
     first = np.searchsorted(k_all, np.arange(steps.size + 1), side="left").astype(np.int64)
+    full = np.ones(k_all.size, dtype=np.int64)
+    if in_step and in_long:
+        full[(slot >= 0) & ~short[k_all]] = 0
     c = np.ascontiguousarray
-    return first, c(ros.dense_weights(s_all)), c(tg), c(slot), c(win)
+    return first, c(ros.dense_weights(s_all)), c(tg), c(slot), c(win), c(full)
 
 
 @dataclass
@@ -652,7 +697,8 @@ class Batch:
 
             loop = self.loop
             tag = f"{loop.variant}_{loop.point}_{loop.ref_key[0]}"
-            names = [f"batch_step_{tag}", f"batch_metrics_{tag}", f"batch_metrics_k_{tag}"]
+            names = [f"batch_step_{tag}", f"batch_metrics_{tag}", f"batch_metrics_k_{tag}",
+                     f"batch_error_{tag}"]  # fmt: skip
             driver = f"batch_run_{tag}"
             this = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()  # this module's code
             # the driver's C depends on this module and on the window layout (run.outcome)
@@ -662,7 +708,7 @@ class Batch:
 
             def steps() -> list[ca.Function]:
                 return [run_step(loop, names[0]), output_metrics(loop, names[1], kinks=False),
-                        output_metrics(loop, names[2])]  # fmt: skip
+                        output_metrics(loop, names[2]), output_error(loop, names[3])]  # fmt: skip
 
             def build(flags):
                 fns, lib = build_library(
@@ -692,8 +738,8 @@ class Batch:
         return self._fns
 
     def _schedule(self, level: int) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
-        """The driver's inputs at refinement ``level``: (t, h, first, w, tg, slot, win) of
-        the fine (metrics) run (:func:`_samples`, output times and ``IN_STEP``) and (t, h,
+        """The driver's inputs at refinement ``level``: (t, h, first, w, tg, slot, win, full) of
+        the fine (metrics) run (:func:`_samples`, output times, ``IN_STEP``, ``IN_LONG_STEP``) and (t, h,
         first, w, slot) of the coarse one (every step doubled; its output times only)."""
         key = ("schedule", level)
         entry = self._runs.get(key)
@@ -702,12 +748,12 @@ class Batch:
             fine = ros.cached_schedule(t_final, H, level)
             coarse = ros.cached_schedule(t_final, H, level - 1)
             c = np.ascontiguousarray
-            first_c, w_c, _, slot_c, _ = _samples(self.grid, coarse)
+            first_c, w_c, _, slot_c, _, _ = _samples(self.grid, coarse)
             entry = self._runs[key] = (
                 (
                     c(ros.step_times(fine)),
                     c(fine, dtype=float),
-                    *_samples(self.grid, fine, IN_STEP),
+                    *_samples(self.grid, fine, IN_STEP, IN_LONG_STEP),
                 ),
                 (c(ros.step_times(coarse)), c(coarse, dtype=float), first_c, w_c, slot_c),
             )
