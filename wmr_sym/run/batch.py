@@ -8,9 +8,11 @@ method of :mod:`wmr_sym.integrate.rosenbrock` on the fixed step schedule of
 Each step evaluates its dense output at the output times it contains, where the
 tracking error (phi~ wrapped) updates a running sum of squares and the final window's
 statistics of :mod:`wmr_sym.run.outcome` (largest and smallest e per sub-window), and at
-those times and at ``IN_STEP`` of every step shorter than four output intervals (longer
-ones have the output times closer together), where the applied torque updates a running
-peak and the position error the settling time: the metrics of the continuous solution.
+``IN_STEP`` of every step and at the output times of the steps shorter than four output
+intervals, where the applied torque and the wheel speeds update their running peaks (the
+output times of a longer step evaluate e alone, :func:`output_error`: the law's cost
+grows with the steps, not with the output samples); the position error updates the
+settling time at every sample: the metrics of the continuous solution.
 A small C driver (``_DRIVER``), compiled with the two SX steps into one
 library per structure (:func:`wmr_sym.integrate.compiled.build_library`, ``-fopenmp``) and called
 through ctypes, loops over the runs with ``#pragma omp parallel for`` and, in each run,
@@ -946,8 +948,9 @@ class Batch:
         :data:`wmr_sym.PARAM_NAMES` for the paper's robot); ``gains``: n x 5
         ``[k_x, k_y, k_phi, K_1, K_2]``; ``params``: the controller's model (``sc.param_names``).
         Returns arrays with n rows: final_state (5), final_error (3, phi~ wrapped),
-        rms_error (3, on the output grid), peak_torque (2, N m; at the output times and
-        at ``IN_STEP`` of the steps shorter than four output intervals), settling_time (s:
+        rms_error (3, on the output grid), peak_torque (2, N m; at ``IN_STEP`` of every
+        step and at the output times of the steps shorter than four output intervals;
+        under a wheel speed limit at every output time too, and at its kinks), settling_time (s:
         the position error within
         ``band`` from then on, interpolated between samples; NaN: never), outcome and its
         reported quantities (:func:`wmr_sym.run.outcome.classify` at ``tol``), converged
