@@ -648,8 +648,10 @@ def _meta(pl: Plan) -> dict[str, Any]:
             "tol_error": b.tol_error,
             "max_refine": MAX_REFINE,
             "error_estimate": "max over the output times of |x(h) - x(2h)| / max(1, |x|) "
-            "over [x, y, phi, v, omega] (final_error_estimate: at t_final, absolute); "
-            "inf for a diverged run (accurate: the divergence confirmed at two steps)",
+            "over [x, y, phi, v, omega] (final_error_estimate: at t_final, absolute); on a "
+            "kinked run (peak torque at tau_max, or a wheel near its speed limit) 4 x the "
+            "larger of its last two doublings; inf for a diverged run (accurate: the "
+            "divergence confirmed at two steps)",
             "tol_trajectory": "the sweep's tol (outcome tolerance)",
         },
         "chunk": pl.spec.chunk,
