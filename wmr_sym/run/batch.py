@@ -8,9 +8,11 @@ method of :mod:`wmr_sym.integrate.rosenbrock` on the fixed step schedule of
 Each step evaluates its dense output at the output times it contains, where the
 tracking error (phi~ wrapped) updates a running sum of squares and the final window's
 statistics of :mod:`wmr_sym.run.outcome` (largest and smallest e per sub-window), and at
-those times and at ``IN_STEP`` of every step shorter than four output intervals (longer
-ones have the output times closer together), where the applied torque updates a running
-peak and the position error the settling time: the metrics of the continuous solution.
+``IN_STEP`` of every step and at the output times of the steps shorter than four output
+intervals, where the applied torque and the wheel speeds update their running peaks (the
+output times of a longer step evaluate e alone, :func:`output_error`: the law's cost
+grows with the steps, not with the output samples); the position error updates the
+settling time at every sample: the metrics of the continuous solution.
 A small C driver (``_DRIVER``), compiled with the two SX steps into one
 library per structure (:func:`wmr_sym.integrate.compiled.build_library`, ``-fopenmp``) and called
 through ctypes, loops over the runs with ``#pragma omp parallel for`` and, in each run,
@@ -30,6 +32,12 @@ alone), ``final_error_estimate = max |x_f - x_f(2 h)|``. A run whose final estim
 exceeds ``tol_error`` (default 1e-6) or whose trajectory estimate exceeds
 ``tol_trajectory`` (default: the outcome tolerance ``tol``) is redone with every step
 halved (the start-up too; up to ``MAX_REFINE`` times); ``step`` records its largest step.
+On a run whose applied torque has kinks (it reaches tau_max, or a wheel nears its speed
+limit: :meth:`Batch.kinked`) one doubling is not a bound (a step across a kink has an
+error set by where the kink falls in it), so there both estimates are ``KINKED_FACTOR``
+times the larger of the last two doublings, d(h) and d(2 h) (:meth:`Batch._bounded`; such
+a run is refined at least once). ``accurate`` is true only when the estimates the row
+reports are within the tolerances.
 A run that leaves ``sim.bound`` is redone the same way until two step sizes of at most
 10 ms (``rosenbrock.CONFIRM_STEP``) agree on when it
 left (then it is ``diverged`` and ``accurate``; its estimate is inf): a blow-up of the
@@ -79,6 +87,12 @@ METRICS = (
 DEFAULT_TOL_ERROR = 1e-6  # largest accepted final-state error estimate per run
 DEFAULT_CHUNK = 1024  # runs per call of the compiled driver (bounds its working memory)
 MAX_REFINE = 4  # halvings of the step for runs over the tolerance
+#: a kinked run (:meth:`Batch.kinked`): its applied torque reached tau_max within this
+#: (relative), or a wheel came within KINKED_WHEEL x its speed limit
+KINKED_TAU = 1e-6
+KINKED_WHEEL = 0.85
+#: a kinked run's error estimate: this times the larger of its last two step doublings
+KINKED_FACTOR = 4.0
 _NWIN = 3 * outcome.N_SUBWINDOWS  # window max (and min) of e: sub-window x component
 #: accumulator of a run: x (8), sum of e^2 (3), peak |tau| (2), time the bound was left (1),
 #: settling time (1; inf: not settled), the previous sample's position error (1), the
@@ -151,6 +165,21 @@ def output_metrics(loop, name: str, kinks: bool = True) -> ca.Function:
     return share_angle_differences(f)
 
 
+def output_error(loop, name: str) -> ca.Function:
+    """``(coef, w, t, p) -> (e, x)``: the tracking error e (phi~ wrapped) and the dense output
+    ``x`` ([x, y, phi, v, omega]) at one sample time, the same expressions as
+    :func:`output_metrics` without the torque, the kinks and the wheel speeds: the driver's
+    function at the output times where only e is needed (the RMS sums, the final window's
+    statistics, the settling time), a fraction of the law's operations and sines."""
+    coef, w = ca.SX.sym("coef", 4 * N_X), ca.SX.sym("w", 4)
+    t, p = ca.SX.sym("t"), ca.SX.sym("p", loop.n_p)
+    x = ros.dense_state(w, coef, N_X)
+    e, _ = _e_tau(loop, t, x, p, _wrap_floor)
+    outs = ca.vertsplit(ca.cse(ca.vertcat(e, x[:5])), [0, 3, 8])
+    f = ca.Function(name, [coef, w, t, p], outs, ["coef", "w", "t", "p"], ["e", "x"])
+    return share_angle_differences(f)
+
+
 OMP_SCHEDULE = "schedule(dynamic, 1)"  # runs handed out one by one: a core that another
 # process slows down takes fewer runs instead of holding up the others
 
@@ -202,7 +231,7 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
     casadi_int n_slots, const casadi_real* acc0, const casadi_real* p,
     const casadi_real* t, const casadi_real* h, const casadi_int* first,
     const casadi_real* w, const casadi_real* tg, const casadi_int* slot,
-    const casadi_int* win, const casadi_real* tc, const casadi_real* hc,
+    const casadi_int* win, const casadi_int* full, const casadi_real* tc, const casadi_real* hc,
     const casadi_int* firstc, const casadi_real* wc, const casadi_int* slotc,
     const casadi_real* band, casadi_real* acc, casadi_real* x2) {{
   casadi_int r, failed = 0;
@@ -252,10 +281,15 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
       for (j = first[k]; j < first[k + 1]; ++j) {{
         arg[0] = coef; arg[1] = w + 4 * j; arg[2] = tg + j; arg[3] = pr;
         res[0] = e; res[1] = abs_tau; res[2] = xd; res[3] = kink; res[4] = abs_w;
-        if ((envelope ? {metric_k}(arg, res, iw, work, 0) : {metric}(arg, res, iw, work, 0)))
-          failed |= 1;
-        for (i = 0; i < 2; ++i) peak[i] = fmax(peak[i], abs_tau[i]);
-        for (i = 0; i < 2; ++i) peakw[i] = fmax(peakw[i], abs_w[i]);
+        if (!envelope && !full[j]) {{  /* e alone: an output time of a long step */
+          res[1] = xd;
+          if ({metric_e}(arg, res, iw, work, 0)) failed |= 1;
+        }} else {{
+          if ((envelope ? {metric_k}(arg, res, iw, work, 0) : {metric}(arg, res, iw, work, 0)))
+            failed |= 1;
+          for (i = 0; i < 2; ++i) peak[i] = fmax(peak[i], abs_tau[i]);
+          for (i = 0; i < 2; ++i) peakw[i] = fmax(peakw[i], abs_w[i]);
+        }}
         if (envelope) {{
           s = w[4 * j + 1];  /* the sample's fraction of the step (weight of x1) */
           near = fmax(fmax(kprev[0], kprev[1]), fmax(kink[0], kink[1])) > -{margin}
@@ -323,8 +357,9 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
 
 
 def driver_source(
-    step: ca.Function, metric: ca.Function, metric_k: ca.Function, name: str, inv: int
-) -> str:
+    step: ca.Function, metric: ca.Function, metric_k: ca.Function, metric_e: ca.Function,
+    name: str, inv: int,
+) -> str:  # fmt: skip
     """The C of the batch driver ``name`` (``_DRIVER``) calling the compiled step and
     :func:`output_metrics` without the kinks (``metric``, for runs without a wheel speed
     limit) and with them (``metric_k``); ``inv``: the row of P holding 1 / wheel_speed_max."""
@@ -333,6 +368,7 @@ def driver_source(
         step=step.name(),
         metric=metric.name(),
         metric_k=metric_k.name(),
+        metric_e=metric_e.name(),
         schedule=OMP_SCHEDULE,
         nacc=_NACC,
         nx=N_X,
@@ -345,7 +381,7 @@ def driver_source(
         band=repr(KINK_BAND),
         kink_iter=KINK_ITER,
         kink_tol=repr(KINK_TOL),
-        **work_sizes(step, metric, metric_k),
+        **work_sizes(step, metric, metric_k, metric_e),
     )
 
 
@@ -368,7 +404,7 @@ class _Driver:
 
     def __init__(self, lib, name: str):
         ll, ptr = ctypes.c_longlong, ctypes.c_void_p
-        self._lib, self._fn = c_function(lib, name, [ll] * 4 + [ptr] * 17)  # library kept
+        self._lib, self._fn = c_function(lib, name, [ll] * 4 + [ptr] * 18)  # library kept
 
     def __call__(
         self, acc0: np.ndarray, p: np.ndarray, fine, coarse, band: float
@@ -377,7 +413,7 @@ class _Driver:
         acc, x2 = np.empty((n, _NACC)), np.empty((n, N_X + 1))
         arrays = (acc0, p, *fine, *coarse, np.array([band], float), acc, x2)
         assert all(a.flags.c_contiguous for a in arrays)
-        assert fine[2].dtype == fine[5].dtype == fine[6].dtype == coarse[2].dtype == np.int64
+        assert all(fine[i].dtype == np.int64 for i in (2, 5, 6, 7)) and coarse[2].dtype == np.int64
         n_slots = int(fine[5].max(initial=-1)) + 1
         rc = self._fn(n, fine[0].size, coarse[0].size, n_slots, *(a.ctypes.data for a in arrays))
         if rc:
@@ -388,8 +424,12 @@ class _Driver:
 class _VMDriver:
     """The driver's work on CasADi's VM (no compiler; same answers, slower), step by step."""
 
-    def __init__(self, step: ca.Function, metric: ca.Function, metric_k: ca.Function, inv: int):
+    def __init__(
+        self, step: ca.Function, metric: ca.Function, metric_k: ca.Function,
+        metric_e: ca.Function, inv: int,
+    ):  # fmt: skip
         self.step, self.metric, self.metric_k, self.inv = step, metric, metric_k, inv
+        self.metric_e = metric_e
 
     def _at(self, coef, w, t, p, kinks: bool = True) -> list[np.ndarray]:
         f = self.metric_k if kinks else self.metric
@@ -406,7 +446,7 @@ class _VMDriver:
         return illinois(at, m, ga, gb)
 
     def _fine(self, a: np.ndarray, p: np.ndarray, fine, band: float):
-        t, h, first, w, tg, slot, win = fine
+        t, h, first, w, tg, slot, win, full = fine
         x, sq, peak, left = a[:N_X], a[N_X : N_X + 3], a[N_X + 3 : N_X + 5], a[N_X + 5]
         settle, prev_err, prev_t = a[N_X + 6], a[N_X + 7], 0.0
         wmax, wmin = (
@@ -425,9 +465,12 @@ class _VMDriver:
                 _, tprev, _, kprev, _ = self._at(coef, [1.0, 0.0, 0.0, 0.0], t[k], p)
             carried = False
             for j in range(first[k], first[k + 1]):
-                e, abs_tau, xd, kink, abs_w = self._at(coef, w[j], tg[j], p, envelope)
-                peak = np.fmax(peak, abs_tau)
-                peakw = np.fmax(peakw, abs_w)
+                if not envelope and not full[j]:  # e alone: an output time of a long step
+                    e, xd = (np.array(v).ravel() for v in self.metric_e(coef, w[j], tg[j], p))
+                else:
+                    e, abs_tau, xd, kink, abs_w = self._at(coef, w[j], tg[j], p, envelope)
+                    peak = np.fmax(peak, abs_tau)
+                    peakw = np.fmax(peakw, abs_w)
                 if envelope:
                     s = w[j][1]
                     for m in kinks_to_solve(kprev, kink, tprev, abs_tau, peak):
@@ -477,6 +520,11 @@ class _VMDriver:
 #: steps shorter than len(IN_STEP) output intervals: in a longer step the output times are
 #: the denser samples, so the samples are never further apart than min(dt, h / 4) either way
 IN_STEP = (0.25, 0.5, 0.75, 1.0)
+#: fractions of each longer step (len(IN_STEP) output intervals or more) where the applied
+#: torque and the wheel speeds are evaluated for their peaks: there the output times only
+#: evaluate the tracking error e (:func:`output_error`, for the RMS, the final window and
+#: the settling time), so the law's cost grows with the steps, not with the output samples
+IN_LONG_STEP = IN_STEP
 #: the kinks of the applied torque under a wheel speed limit
 #: (:func:`wmr_sym.loop.closed_loop.envelope_kinks`) between two samples that
 #: :func:`kinks_to_solve` picks are solved for (:func:`illinois`, and its copy in
@@ -539,24 +587,32 @@ def _outputs(grid: np.ndarray, steps: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 def _samples(
-    grid: np.ndarray, steps: np.ndarray, in_step: tuple[float, ...] = ()
+    grid: np.ndarray,
+    steps: np.ndarray,
+    in_step: tuple[float, ...] = (),
+    in_long: tuple[float, ...] = (),
 ) -> tuple[np.ndarray, ...]:
     """The sample times of a run on ``steps``, in time order: the output times grid[1:]
-    (their slot 0, 1, ...) and, per step shorter than ``len(in_step)`` output intervals, the
-    fractions ``in_step`` (slot -1). Returns
+    (their slot 0, 1, ...), per step shorter than ``len(in_step)`` output intervals the
+    fractions ``in_step`` and per longer step the fractions ``in_long`` (slot -1). Returns
     ``first`` (N + 1 offsets: step k holds samples first[k] <= j < first[k + 1]), the dense
-    weights (rows), the times, the slots and the final-window sub-window of each output
-    time (-1: none, or not an output time)."""
+    weights (rows), the times, the slots, the final-window sub-window of each output
+    time (-1: none, or not an output time) and ``full`` (1: evaluate the torque and the
+    wheel speeds there too; 0: e alone, the output times of a long step when ``in_long``
+    samples it)."""
     starts = ros.step_times(steps)
     k_out, s_out = _outputs(grid, steps)
     slots = np.arange(k_out.size, dtype=np.int64)
+    short = steps < len(in_step) * float(np.min(np.diff(grid))) if in_step else None
     if in_step:  # in the steps where they are denser than the output times
-        short = np.flatnonzero(steps < len(in_step) * float(np.min(np.diff(grid))))
-        k_in = np.repeat(short, len(in_step))
-        s_in = np.tile(np.asarray(in_step, float), short.size)
-        k_all = np.concatenate([k_out, k_in])
-        s_all = np.concatenate([s_out, s_in])
-        slot = np.concatenate([slots, np.full(k_in.size, -1, dtype=np.int64)])
+        k_parts, s_parts = [k_out], [s_out]
+        for mask, fracs in ((short, in_step), (~short, in_long)):
+            ks = np.flatnonzero(mask)
+            if fracs and ks.size:
+                k_parts.append(np.repeat(ks, len(fracs)))
+                s_parts.append(np.tile(np.asarray(fracs, float), ks.size))
+        k_all, s_all = np.concatenate(k_parts), np.concatenate(s_parts)
+        slot = np.concatenate([slots, np.full(k_all.size - slots.size, -1, dtype=np.int64)])
         order = np.lexsort((s_all, k_all))
         k_all, s_all, slot = k_all[order], s_all[order], slot[order]
     else:
@@ -564,8 +620,11 @@ def _samples(
     tg = np.where(slot >= 0, grid[1:][np.maximum(slot, 0)], starts[k_all] + s_all * steps[k_all])
     win = np.where(slot >= 0, outcome.subwindow(tg, float(grid[-1])), -1).astype(np.int64)
     first = np.searchsorted(k_all, np.arange(steps.size + 1), side="left").astype(np.int64)
+    full = np.ones(k_all.size, dtype=np.int64)
+    if in_step and in_long:
+        full[(slot >= 0) & ~short[k_all]] = 0
     c = np.ascontiguousarray
-    return first, c(ros.dense_weights(s_all)), c(tg), c(slot), c(win)
+    return first, c(ros.dense_weights(s_all)), c(tg), c(slot), c(win), c(full)
 
 
 @dataclass
@@ -640,7 +699,8 @@ class Batch:
 
             loop = self.loop
             tag = f"{loop.variant}_{loop.point}_{loop.ref_key[0]}"
-            names = [f"batch_step_{tag}", f"batch_metrics_{tag}", f"batch_metrics_k_{tag}"]
+            names = [f"batch_step_{tag}", f"batch_metrics_{tag}", f"batch_metrics_k_{tag}",
+                     f"batch_error_{tag}"]  # fmt: skip
             driver = f"batch_run_{tag}"
             this = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()  # this module's code
             # the driver's C depends on this module and on the window layout (run.outcome)
@@ -650,7 +710,7 @@ class Batch:
 
             def steps() -> list[ca.Function]:
                 return [run_step(loop, names[0]), output_metrics(loop, names[1], kinks=False),
-                        output_metrics(loop, names[2])]  # fmt: skip
+                        output_metrics(loop, names[2]), output_error(loop, names[3])]  # fmt: skip
 
             def build(flags):
                 fns, lib = build_library(
@@ -680,8 +740,8 @@ class Batch:
         return self._fns
 
     def _schedule(self, level: int) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
-        """The driver's inputs at refinement ``level``: (t, h, first, w, tg, slot, win) of
-        the fine (metrics) run (:func:`_samples`, output times and ``IN_STEP``) and (t, h,
+        """The driver's inputs at refinement ``level``: (t, h, first, w, tg, slot, win, full) of
+        the fine (metrics) run (:func:`_samples`, output times, ``IN_STEP``, ``IN_LONG_STEP``) and (t, h,
         first, w, slot) of the coarse one (every step doubled; its output times only)."""
         key = ("schedule", level)
         entry = self._runs.get(key)
@@ -690,12 +750,12 @@ class Batch:
             fine = ros.cached_schedule(t_final, H, level)
             coarse = ros.cached_schedule(t_final, H, level - 1)
             c = np.ascontiguousarray
-            first_c, w_c, _, slot_c, _ = _samples(self.grid, coarse)
+            first_c, w_c, _, slot_c, _, _ = _samples(self.grid, coarse)
             entry = self._runs[key] = (
                 (
                     c(ros.step_times(fine)),
                     c(fine, dtype=float),
-                    *_samples(self.grid, fine, IN_STEP),
+                    *_samples(self.grid, fine, IN_STEP, IN_LONG_STEP),
                 ),
                 (c(ros.step_times(coarse)), c(coarse, dtype=float), first_c, w_c, slot_c),
             )
@@ -758,16 +818,20 @@ class Batch:
             raise ValueError(
                 f"X0 is {X0.shape}, P is {P.shape}; expected (n, {N_X}), (n, {self.n_p})"
             )
-        out = self._raw(X0, P, 0)
+        raw = self._raw(X0, P, 0)
         level = np.zeros(X0.shape[0], dtype=int)
         left_before = np.full(X0.shape[0], np.nan)  # the bound left one level coarser
+        before = np.full((X0.shape[0], 2), np.nan)  # the doubling differences one level coarser
+        out = self._bounded(raw, before, P)
         for lv in range(1, MAX_REFINE + 1):  # every step halved, the start-up included
             diverged, confirmed = self._divergence(out, level, left_before)
             redo = np.flatnonzero((diverged & ~confirmed) | (~diverged & ~self._within(out, tol)))
             if redo.size == 0:
                 break
             left_before[redo] = np.where(diverged[redo], out[redo, _TC], np.nan)
-            out[redo] = self._raw(X0[redo], P[redo], lv)
+            before[redo] = raw[redo, -2:]
+            raw[redo] = self._raw(X0[redo], P[redo], lv)
+            out[redo] = self._bounded(raw[redo], before[redo], P[redo])
             level[redo] = lv
         else:  # the finest level's verdicts
             diverged, confirmed = self._divergence(out, level, left_before)
@@ -775,6 +839,49 @@ class Batch:
         res["accurate"] &= res["diverged"] | self._within(out, tol)
         res["step"] = self.max_step / 2.0**level
         return res
+
+    def kinked(self, out: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """Rows whose applied torque has kinks: it reached ``tau_max`` (within KINKED_TAU,
+        relative) or a wheel came within KINKED_WHEEL x its limit (the motors' line starts at
+        ENVELOPE_START = 0.9 of it, and the peak is sampled). Their step doubling is not a
+        bound on its own (:meth:`_bounded`)."""
+        offsets = self.loop.offsets()
+        tau_max = P[:, offsets["tau_max"].start]
+        inv = P[:, offsets["wheel_speed_inv"].start]
+        with np.errstate(invalid="ignore"):
+            peak_tau = np.max(out[:, _SQ + 3 : _SQ + 5], axis=1)
+            peak_w = np.max(out[:, _PW : _PW + 2], axis=1)
+            saturated = np.isfinite(tau_max) & (peak_tau >= (1 - KINKED_TAU) * tau_max)
+            near_line = (inv > 0) & (peak_w * inv >= KINKED_WHEEL)
+        return saturated | near_line
+
+    def _bounded(self, raw: np.ndarray, before: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """``raw`` (rows of :meth:`_raw`) with its two error estimates (final, trajectory)
+        made bounds on the kinked rows (:meth:`kinked`).
+
+        Step doubling estimates the error of the fine run h by its difference d(h) to the
+        run at 2 h; that is an upper bound where the error shrinks at least like h (RODAS4
+        is of order 4 where the loop is smooth: e(h) = d(h) / (2^p - 1) <= d(h)). Where the
+        applied torque has kinks (saturation, the motors' line) a step across one has a
+        local error set by where in it the kink falls, so e(h) need not shrink from one
+        level to the next, and a short event both runs step over is seen by neither (the
+        error stalls over three levels, then drops). On 297 seeded kinked rows of the ROA
+        maps (20 N m, 5 N m, wheel limits 27 and 50 rad/s) that ended accurate, d(h) was
+        below the true error (CVODES at 1e-11) on 16; ``max(d(h), d(2 h))`` on one (1.2x),
+        and on another row elsewhere twice that was 0.87x of it. So the estimate of a kinked
+        row is ``KINKED_FACTOR x max(d(h), d(2 h))``: two consecutive levels must agree that
+        the error is small (a kinked row refines at least once to have d(2 h)), and the
+        factor 4 left every true error below 0.16 of it on those rows
+        (tests/test_batch_bound.py checks rows of each kind)."""
+        out = raw.copy()
+        kinked = self.kinked(raw, P)
+        if np.any(kinked):
+            with np.errstate(invalid="ignore"):
+                both = KINKED_FACTOR * np.fmax(raw[kinked, -2:], before[kinked])
+            both[np.isnan(before[kinked])] = np.inf  # no coarser level yet: refine
+            both[np.isnan(raw[kinked, -2:])] = np.nan  # a NaN difference stays NaN
+            out[kinked, -2:] = both
+        return out
 
     def _within(self, out: np.ndarray, tol: float) -> np.ndarray:
         """Both error estimates within their tolerances (final state: tol_error; every
@@ -841,8 +948,9 @@ class Batch:
         :data:`wmr_sym.PARAM_NAMES` for the paper's robot); ``gains``: n x 5
         ``[k_x, k_y, k_phi, K_1, K_2]``; ``params``: the controller's model (``sc.param_names``).
         Returns arrays with n rows: final_state (5), final_error (3, phi~ wrapped),
-        rms_error (3, on the output grid), peak_torque (2, N m; at the output times and
-        at ``IN_STEP`` of the steps shorter than four output intervals), settling_time (s:
+        rms_error (3, on the output grid), peak_torque (2, N m; at ``IN_STEP`` of every
+        step and at the output times of the steps shorter than four output intervals;
+        under a wheel speed limit at every output time too, and at its kinks), settling_time (s:
         the position error within
         ``band`` from then on, interpolated between samples; NaN: never), outcome and its
         reported quantities (:func:`wmr_sym.run.outcome.classify` at ``tol``), converged
