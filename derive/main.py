@@ -99,6 +99,7 @@ def robot_manifest(model) -> dict:
             }
         ),
         **({} if not rb.limits else {"limits": dict(rb.limits)}),
+        **({} if not rb.gains else {"gains": dict(rb.gains)}),
         "parameters": [
             {
                 "name": q.name,

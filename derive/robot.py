@@ -77,6 +77,7 @@ class Robot:
     combined: PlanarBody | None = None
     combined_count: int = 0  # how many [[payload]] tables ``combined`` is
     limits: tuple[tuple[str, float], ...] = ()  # [limits], (name, value) in _LIMITS order
+    gains: tuple[tuple[str, float], ...] = ()  # [gains], (name, value) in GAINS order
 
     @property
     def p(self) -> sp.Matrix:
@@ -119,13 +120,23 @@ _PAYLOAD = {
 }
 #: The paper's symbols, by name (their order is the paper's p).
 _PAPER_SYMBOLS = dict(zip(s.PARAM_NAMES, s.p, strict=True))
-TOP_LEVEL = ("name", "description", "base", "platform", "wheels", "payload", "limits")
+TOP_LEVEL = (
+    "name", "description", "base", "platform", "wheels", "payload", "limits", "gains",
+)  # fmt: skip
 #: [limits]: what the robot's motors can do (not model parameters: a run that asks more of
 #: them says so); the URDF importer reads them from the wheel joints' <limit effort velocity>
 _LIMITS = {
     "torque": ("N m", "largest motor torque per wheel (URDF <limit effort>)"),
     "wheel_speed": ("rad/s", "largest wheel speed (URDF <limit velocity>)"),
 }
+
+
+#: [gains]: the robot's own tuning of the laws, by the names of the generated functions'
+#: gain inputs k = [k_x, k_y, k_phi] and K = [K_1, K_2] (derive.symbols, which the manifest's
+#: input elements are; the runtime's scenario rules, wmr_sym.loop.scenario.SCHEMA["gains"],
+#: agree: tests/test_robot_gains.py). A gain the file leaves out is scaled from the paper's
+#: (wmr_sym.loop.tuning). k_phi may be 0 (the printed law (14)), the others are > 0.
+GAINS = {str(g): (">=0" if g == s.k_phi else ">0") for g in (*s.k, *s.K)}
 
 
 def _number(where: str, value: Any, rule: str) -> float:
@@ -219,6 +230,7 @@ def from_dict(doc: dict, name: str, source: str = "") -> Robot:
         combined,
         len(doc.get("payload", [])) if combined else 0,
         _limits(doc, pre),
+        _gains(doc, pre),
     )
 
 
@@ -228,6 +240,14 @@ def _limits(doc: dict, pre: str) -> tuple[tuple[str, float], ...]:
         return ()
     table = _table(doc, "limits", _LIMITS, tuple(_LIMITS), pre)
     return tuple((k, _number(f"{pre}limits.{k}", table[k], ">0")) for k in _LIMITS if k in table)
+
+
+def _gains(doc: dict, pre: str) -> tuple[tuple[str, float], ...]:
+    """The optional [gains] section: any of the laws' gains (:data:`GAINS`), by name."""
+    if doc.get("gains") is None:
+        return ()
+    table = _table(doc, "gains", GAINS, tuple(GAINS), pre)
+    return tuple((k, _number(f"{pre}gains.{k}", table[k], GAINS[k])) for k in GAINS if k in table)
 
 
 def _param_at(plat: dict, wheels: dict, where: str, pre: str) -> Param:

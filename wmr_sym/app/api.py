@@ -106,7 +106,8 @@ def simulate(
     controller keeps its own (``--plant-robot``).
 
     ``plant``: ``'ideal'`` (the default: the derived no-slip model (10)) or ``'mujoco'``
-    (MuJoCo's contact dynamics of the robot's URDF, ``robot=PATH.urdf``; needs
+    (MuJoCo's contact dynamics of the robot's URDF, ``robot=PATH.urdf``, or, for any other
+    robot, of primitive shapes built from its parameters; needs
     ``pip install "wmr-sym[mujoco]"``; :mod:`wmr_sym.run.mujoco_plant`).
 
     ``traction=True`` (``--traction``) clips the torques to the friction limit
@@ -162,7 +163,10 @@ def run_scenario(
     if plant == "mujoco":
         from wmr_sym.run.mujoco_plant import simulate_mujoco
 
-        model = _urdf_model(urdf, plant_robot)
+        model = _mujoco_model(urdf, plant_robot, sc)
+        if urdf is None and model[1].caster_ahead < 0 and not float(sc.sim["caster_behind"]):
+            # the ideal run's traction loads on the support the MuJoCo model stands on
+            sc = sc.with_overrides({"sim.caster_behind": -model[1].caster_ahead}, "mujoco")
         ideal = _simulate_ideal(sc, backend=backend, validate=validate, accuracy=accuracy)
         res = simulate_mujoco(sc, ideal, *model)
     else:
@@ -191,22 +195,27 @@ def _urdf_caster_behind(urdf: str | Path, sc: Scenario) -> float:
     return max(0.0, -min(xs)) if xs else 0.0
 
 
-def _urdf_model(urdf: str | Path | None, plant_robot: Any):
-    """The URDF and its import report the MuJoCo plant is built from."""
-    if plant_robot is not None:
-        raise ScenarioError(
-            f"plant_robot = {plant_robot!r}: with plant='mujoco' the plant is the URDF of "
-            "robot=; give no plant_robot"
-        )
-    if urdf is None:
-        raise ScenarioError(
-            "plant = 'mujoco': needs a robot imported from a URDF (robot=PATH.urdf, "
-            "--robot PATH.urdf); MJCF is built from that file"
-        )
-    from wmr_sym.app import tools
+def _mujoco_model(urdf: str | Path | None, plant_robot: Any, sc: Scenario):
+    """(source, report) the MuJoCo plant is built from: the URDF the robot was imported
+    from and its import report, or else (a robot file, a built-in, a derived folder) the
+    plant robot's parameters as primitive shapes
+    (:func:`wmr_sym.run.mujoco_plant.robot_mjcf`, which is both)."""
+    if urdf is not None:
+        if plant_robot is not None:
+            raise ScenarioError(
+                f"plant_robot = {plant_robot!r}: with plant='mujoco' the plant is the URDF of "
+                "robot=; give no plant_robot"
+            )
+        from wmr_sym.app import tools
 
-    _, report = tools.urdf_robot_file(str(urdf))
-    return Path(urdf).expanduser(), report
+        _, report = tools.urdf_robot_file(str(urdf))
+        return Path(urdf).expanduser(), report
+    from wmr_sym.run.mujoco_plant import robot_mjcf
+
+    name = Path(str(sc.plant_robot or sc.robot)).name
+    params = dict(zip(sc.plant_names, sc.p_plant, strict=True))
+    built = robot_mjcf(name, params, float(sc.sim["caster_behind"]))
+    return built, built
 
 
 def sweep(

@@ -279,7 +279,8 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
         choices=PLANTS,
         default="ideal",
         help="ideal: the derived no-slip model (default); mujoco: MuJoCo's contact dynamics "
-        "of the robot's URDF (--robot FILE.urdf; pip install 'wmr-sym[mujoco]')",
+        "of the robot's URDF (--robot FILE.urdf), or of primitive shapes from the robot's "
+        "parameters for any other robot (pip install 'wmr-sym[mujoco]')",
     )
     p.add_argument(
         "--traction",

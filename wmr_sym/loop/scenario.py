@@ -20,6 +20,7 @@ from typing import Any
 from wmr_sym.loop.controllers import LAWS, NAMES, REGISTRY
 from wmr_sym.loop.errors import ScenarioError
 from wmr_sym.loop.sampled_path import load_csv
+from wmr_sym.loop.tuning import tuned
 from wmr_sym.model.checks import is_number, plain, sign_problem
 from wmr_sym.model.loader import (
     PAPER_ROBOT,
@@ -420,6 +421,9 @@ class Scenario:
     plant_robot: str = ""  # the simulated robot ([plant] robot = ...); "" = the same
     #: the NMPC settings (variant "nmpc"; wmr_sym.loop.controllers.nmpc), defaults filled in
     nmpc: dict[str, Any] = field(default_factory=lambda: dict(DEFAULTS["nmpc"]))
+    #: how :meth:`with_robots` fitted the gains and limits to the robots (empty: it did not;
+    #: :mod:`wmr_sym.loop.tuning`), recorded in the run's settings
+    tuning: dict[str, Any] = field(default_factory=dict)
 
     # -- numbers the simulator needs ---------------------------------------------------
     @property
@@ -447,6 +451,12 @@ class Scenario:
             changes["plant_robot"] = ""
         if plant_robot is not None:
             changes.update(plant_robot=new_plant, plant={})
+        # the gains and limits that fit the new robots (wmr_sym.loop.tuning: issue 31)
+        plant = changes.get("plant_robot", self.plant_robot) or changes.get("robot", self.robot)
+        gains, sim, record = tuned(
+            self.gains, self.sim, self.robot, new_robot if robot is not None else None, plant
+        )
+        changes.update(gains=gains, sim=sim, tuning={**self.tuning, **record})
         return replace(self, **changes).validate()
 
     @property
@@ -657,6 +667,7 @@ class Scenario:
             **{s: dict(getattr(self, s)) for s in SECTIONS},
             "robot": self.robot,
             "plant_robot": self.plant_robot or self.robot,
+            **({"tuning": dict(self.tuning)} if self.tuning else {}),
         }
 
 

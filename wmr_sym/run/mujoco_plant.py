@@ -22,7 +22,12 @@ The step is 1 ms (``implicitfast``, elliptic friction cones). The controller is 
 scenario's generated law (``ClosedLoop.outputs``'s ``tau_cmd`` at the state read off
 MuJoCo: C_c's pose and body velocity [v, omega]), saturated at ``sim.tau_max`` and held
 (zero-order hold) over each output interval ``sim.dt`` (the scenario's rate); the
-reference is the ideal run's. ``sim.wheel_speed_max`` is not modelled here.
+reference is the ideal run's. Under ``sim.wheel_speed_max`` the motors follow the ideal
+plant's envelope (:func:`wmr_sym.loop.closed_loop.motor_envelope`, their torque-speed line
+clipped at tau_max) at the wheel speeds MuJoCo reads, re-evaluated at every 1 ms step.
+
+A robot without a URDF (a robot file, a built-in, a derived folder) is built of primitive
+shapes from its parameters (:func:`robot_mjcf`); the rest is the same.
 
 The result is a :class:`~wmr_sym.run.results.SimResult` on the same grid whose
 ``settings['mujoco']`` holds the slip (RMS and max of the lateral velocity of the axle
@@ -36,12 +41,14 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from wmr_sym.loop.closed_loop import inverse_limit, motor_envelope
 from wmr_sym.loop.errors import ScenarioError
 from wmr_sym.run.results import SimResult, state_series
 
@@ -63,6 +70,97 @@ __all__ = [
     "report_lines",
     "simulate_mujoco",
 ]
+
+
+@dataclass(frozen=True)
+class RobotMJCF:
+    """A robot built from its parameters alone (no URDF): the MJCF text and what
+    :func:`build_model` needs of an import report (wheel joints, platform, caster)."""
+
+    name: str
+    xml: str
+    left: str = "left_wheel"
+    right: str = "right_wheel"
+    platform: str = "platform"
+    casters: tuple[str, ...] = ("caster",)
+    axis_sign: dict[str, float] = field(
+        default_factory=lambda: {"left_wheel": 1.0, "right_wheel": 1.0}
+    )
+    c_c: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    caster_ahead: float = 0.0  # the caster's contact ahead of C_c (m; < 0: behind)
+
+    def __str__(self) -> str:
+        return f"robot {self.name} (MJCF of primitive shapes)"
+
+
+def support_ahead(params: dict[str, float], caster_behind: float = 0.0) -> float:
+    """Where a robot file's MuJoCo model gets its frictionless support (a caster), ahead of
+    C_c (m): ``sim.caster_behind`` behind C_c when the scenario gives it; else half a track
+    L beyond the axle on the side of the centre of mass (behind the axle when the centre of
+    mass x_G lies behind it or on it, ahead otherwise), at least twice |x_G - d| beyond it,
+    so the robot stands on the wheels and the support (loads:
+    :func:`wmr_sym.run.traction.normal_loads`)."""
+    if caster_behind > 0:
+        return -float(caster_behind)
+    from wmr_sym.run.traction import normal_loads
+
+    d, L = float(params["d"]), float(params["L"])
+    x_G = float(normal_loads(params)["x_G"])
+    reach = max(L, 2 * abs(x_G - d))
+    return d - reach if x_G <= d else d + reach
+
+
+def robot_mjcf(name: str, params: dict[str, float], caster_behind: float = 0.0) -> RobotMJCF:
+    """The MJCF of a robot given by its parameters (a robot file: the model's p), of
+    primitive shapes. A robot file gives no heights, and the model (1)-(10) is planar (no
+    load transfer): the platform's mass m_c is at C_c on the floor (the body's origin, at
+    height 0, so the ground's forces give it no pitching or rolling moment: a centre of mass
+    at any height would tip a one-caster robot forward when it brakes at more than
+    g (d - x_G) / h), with yaw inertia I_c (a flat plate: roll and pitch I_c / 2 each); each
+    wheel a body of mass m_w at (d, +-L, r) on a hinge about the lateral axis, inertia I_m
+    about its diameters and I_w about the axle (1e-3 I_m when the model leaves the spin out:
+    MuJoCo needs a positive one); the combined payload m_p1 (inertia I_p1) at
+    (x_p1, y_p1, 0); a massless caster at :func:`support_ahead`, which :func:`build_model`
+    makes a frictionless sphere of radius r / 2. The tyres, floor and motors are
+    :func:`build_model`'s, as for a URDF."""
+    p = {k: float(v) for k, v in params.items()}
+    m_c, m_w, L, r, d, I_c, I_m = (p[k] for k in ("m_c", "m_w", "L", "r", "d", "I_c", "I_m"))
+    I_w = p.get("I_w", 0.0) or 1e-3 * I_m
+    x_k = support_ahead(p, caster_behind)
+
+    def num(*values: float) -> str:
+        return " ".join(f"{v:.17g}" for v in values)
+
+    wheels = "".join(
+        f"""
+      <body name="{side}_wheel" pos="{num(d, sign * L, r)}">
+        <joint name="{side}_wheel" type="hinge" axis="0 1 0"/>
+        <inertial pos="0 0 0" mass="{num(m_w)}" diaginertia="{num(I_m, I_w, I_m)}"/>
+        <geom type="cylinder" size="{num(r, 0.2 * r)}" quat="0.70710678118654757 -0.70710678118654757 0 0" contype="0" conaffinity="0" rgba="0.2 0.2 0.2 1"/>
+      </body>"""
+        for side, sign in (("right", -1.0), ("left", 1.0))
+    )
+    payload = ""
+    if "m_p1" in p:
+        I_p = max(p.get("I_p1", 0.0), 1e-9)
+        payload = f"""
+      <body name="payload" pos="{num(p.get("x_p1", 0.0), p.get("y_p1", 0.0), 0.0)}">
+        <inertial pos="0 0 0" mass="{num(p["m_p1"])}" diaginertia="{num(I_p / 2, I_p / 2, I_p)}"/>
+      </body>"""
+    xml = f"""<mujoco model="{name}">
+  <compiler angle="radian"/>
+  <worldbody>
+    <body name="platform">
+      <inertial pos="0 0 0" mass="{num(m_c)}" diaginertia="{num(I_c / 2, I_c / 2, I_c)}"/>
+      <geom type="box" pos="{num(0, 0, r)}" size="{num(L * 0.8, L * 0.8, r * 0.25)}" contype="0" conaffinity="0" rgba="0.5 0.6 0.8 1"/>{wheels}{payload}
+      <body name="caster" pos="{num(x_k, 0, r / 2)}">
+        <inertial pos="0 0 0" mass="1e-9" diaginertia="1e-12 1e-12 1e-12"/>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+    return RobotMJCF(name, xml, caster_ahead=x_k)
 
 
 def _mujoco():
@@ -89,10 +187,7 @@ def build_model(urdf: str | Path, report: Any, mu: float, radius: float):
     """(MjModel, names) of the URDF prepared as the module docstring says; ``report`` is
     the importer's (:func:`derive.urdf.import_urdf`): wheel joints, platform, casters."""
     mujoco = _mujoco()
-    try:
-        spec = mujoco.MjSpec.from_file(str(urdf))
-    except Exception as exc:  # MuJoCo's compiler: one line
-        raise ScenarioError(f"{urdf}: MuJoCo cannot read it: {str(exc).splitlines()[0]}") from None
+    spec = _load_spec(urdf)
     spec.option.timestep = TIMESTEP
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
@@ -174,6 +269,18 @@ def build_model(urdf: str | Path, report: Any, mu: float, radius: float):
     return model, names
 
 
+def _load_spec(source: str | Path | RobotMJCF):
+    """MuJoCo's spec of a URDF file (its own compiler) or of a :class:`RobotMJCF`."""
+    mujoco = _mujoco()
+    try:
+        if isinstance(source, RobotMJCF):
+            return mujoco.MjSpec.from_string(source.xml)
+        return mujoco.MjSpec.from_file(str(source))
+    except Exception as exc:  # MuJoCo's compiler: one line
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ScenarioError(f"{source}: MuJoCo cannot read it: {first}") from None
+
+
 def _spec_height(spec, name: str) -> float:
     """Height of body ``name``'s origin in its root's frame, composed along the spec tree."""
     chain = []
@@ -210,8 +317,7 @@ def _frame(pos, quat) -> np.ndarray:
 def _platform_offset(urdf: str | Path, report: Any) -> tuple[np.ndarray, np.ndarray]:
     """(C_c in the root link's frame, the platform frame's rotation in it): the URDF chain
     from the root to the platform, and C_c in the platform frame (``report.c_c``)."""
-    mujoco = _mujoco()
-    spec = mujoco.MjSpec.from_file(str(urdf))
+    spec = _load_spec(urdf)
     body = next(b for b in spec.bodies if b.name == report.platform)
     chain = []
     while body is not None and body.name != "world":
@@ -276,6 +382,7 @@ def simulate_mujoco(sc: Any, ideal: SimResult, urdf: str | Path, report: Any) ->
     ctx = {
         "c_root": c_root, "R_plat": R_plat, "q_r": q_r, "dofs": dofs, "signs": signs,
         "r": r, "L": L, "d": d, "tau_max": tau_max, "bound": bound, "phi0": phi0,
+        "wheel_speed_inv": inverse_limit(sc.sim["wheel_speed_max"]),
     }  # fmt: skip
     t_setup = time.perf_counter()
     said: list[str] = []  # MuJoCo's own warnings, kept out of the terminal
@@ -295,7 +402,8 @@ def simulate_mujoco(sc: Any, ideal: SimResult, urdf: str | Path, report: Any) ->
     settings["plant_model"] = "mujoco"
     settings["mujoco"] = {
         "version": mujoco.__version__,
-        "urdf": str(urdf),
+        "urdf": None if isinstance(urdf, RobotMJCF) else str(urdf),
+        "model": "primitive shapes" if isinstance(urdf, RobotMJCF) else "urdf",
         "timestep": TIMESTEP,
         "mu": mu,
         "casters": names["casters"],
@@ -406,13 +514,30 @@ def _steps(mujoco, model, data, grid, law, X, U, Ucmd, lat, lon, ctx):
             return float(grid[k]), k - 1
         cmd = np.asarray(law(grid[k], X[k])).ravel()
         Ucmd[k] = cmd
-        U[k] = np.clip(cmd, -tau_max, tau_max)
+        U[k] = _applied(cmd, data, ctx)
         if k == n - 1:
             break
-        data.ctrl[:] = U[k]
         steps = max(1, round((grid[k + 1] - grid[k]) / TIMESTEP))
-        mujoco.mj_step(model, data, nstep=steps)
+        if not ctx["wheel_speed_inv"]:
+            data.ctrl[:] = U[k]
+            mujoco.mj_step(model, data, nstep=steps)
+            continue
+        for _ in range(steps):  # the motors' envelope follows the wheel speeds every step
+            data.ctrl[:] = _applied(cmd, data, ctx)
+            mujoco.mj_step(model, data)
     return None, n - 1
+
+
+def _applied(cmd: np.ndarray, data, ctx: dict[str, Any]) -> np.ndarray:
+    """The torque the motors apply for the command ``cmd`` at MuJoCo's current wheel speeds:
+    the ideal plant's rule, :func:`wmr_sym.loop.closed_loop.motor_envelope` (the command
+    clipped at tau_max, and under sim.wheel_speed_max to the motors' torque-speed line)."""
+    if not ctx["wheel_speed_inv"]:
+        return np.clip(cmd, -ctx["tau_max"], ctx["tau_max"])
+    W = np.array([s * data.qvel[dof] for dof, s in zip(ctx["dofs"], ctx["signs"], strict=True)])
+    lo, hi = motor_envelope(W, ctx["tau_max"], ctx["wheel_speed_inv"])
+    lo, hi = np.asarray(lo, dtype=float).ravel(), np.asarray(hi, dtype=float).ravel()
+    return np.minimum(np.maximum(cmd, lo), hi)
 
 
 def _root_R(mujoco, data) -> np.ndarray:
