@@ -334,6 +334,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     ]
     if "nmpc" in s:  # variant nmpc: its solver's figures
         lines.append(_nmpc_line(s["nmpc"]))
+    lines += _tuning_lines(s)
     lines += _plant_lines(summary)
     lines += [f"  {w}" for w in summary.get("warnings", [])]
     print("\n".join(lines), file=info)
@@ -350,6 +351,23 @@ def run_simulate(args: argparse.Namespace) -> int:
 
         plot_gap(res, args.gap_plot)
     return 0
+
+
+def _tuning_lines(s: dict) -> list[str]:
+    """How --robot fitted the gains and limits to the robot (:mod:`wmr_sym.loop.tuning`)."""
+    tuning = s.get("tuning") or {}
+    out = []
+    gains = {k: v for k, v in tuning.get("gains", {}).items() if v != "kept"}
+    if gains:
+        parts = [f"{k} = {s['gains'][k]:.4g} ({how})" for k, how in gains.items()]
+        from wmr_sym.model.loader import manifest
+
+        name = manifest(s["robot"])["robot"]["name"]
+        out.append(f"  gains for robot {name}: " + ", ".join(parts))
+    limits = tuning.get("limits", {})
+    if limits:
+        out.append("  limits: " + ", ".join(f"{k} = {v}" for k, v in limits.items()))
+    return out
 
 
 def _plant_lines(summary: dict) -> list[str]:

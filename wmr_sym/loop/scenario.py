@@ -652,8 +652,16 @@ class Scenario:
                 sections["reference"] = _reference_with_defaults({**kept, "kind": value})
             else:
                 sections[section][name] = value
+        # what the override replaced is no longer the robot's tuning (wmr_sym.loop.tuning)
+        tuning = {}
+        for kind, made in self.tuning.items():
+            where = "gains" if kind == "gains" else "sim"  # "limits": sim.tau_max, ...
+            before = getattr(self, where)
+            still = {n: how for n, how in made.items() if sections[where][n] == before[n]}
+            if still:
+                tuning[kind] = still
         try:
-            return replace(self, **sections).validate()
+            return replace(self, **sections, tuning=tuning).validate()
         except ScenarioError as exc:
             exc.source = ""  # the culprit is the override, not the file
             raise

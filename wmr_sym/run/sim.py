@@ -482,6 +482,8 @@ def _settings(sc, loop, grid, plugin, backend, info) -> dict[str, Any]:
             "casadi": ca.__version__,
         },
         "law": ctrl.law,
+        # how --robot fitted the gains and limits to the robots (wmr_sym.loop.tuning)
+        **({"tuning": dict(sc.tuning)} if sc.tuning else {}),
     }
 
 
