@@ -489,7 +489,7 @@ def _steps(mujoco, model, data, grid, law, X, U, Ucmd, lat, lon, ctx):
         ctx["dofs"],
         ctx["signs"],
     )
-    r, L, d, tau_max, bound = ctx["r"], ctx["L"], ctx["d"], ctx["tau_max"], ctx["bound"]
+    r, L, d, bound = ctx["r"], ctx["L"], ctx["d"], ctx["bound"]
     phi_prev = ctx["phi0"]
     bad = mujoco.mjtWarning.mjWARN_BADQACC
     n = grid.size
