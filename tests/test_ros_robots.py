@@ -53,14 +53,21 @@ def test_each_robot_derives_with_its_claims_holding(folders):
 
 
 def test_simulate_and_the_limit_lines(folders):
-    """The paper's scenario on each: it runs; the Pioneer's 1.2 N m and 12 rad/s motors are
-    exceeded and the run says so; the Kobuki (no limits in its file) is told that its wheels
-    would slip; the paper's robot gets no line."""
+    """The paper's scenario on each: it runs; the Pioneer's 1.2 N m and 12 rad/s motors
+    (its [limits]) are the run's tau_max and wheel_speed_max, so it stays within them;
+    unsaturated (tau_max = wheel_speed_max = 0 set explicitly) they are exceeded and the
+    run says so; the burger and Kobuki (no limits in their files) are told that their
+    wheels would slip; the paper's robot gets no line."""
     for name, folder in folders.items():
-        res = simulate(prepare("paper").with_robots(folder, None))
+        sc = prepare("paper").with_robots(folder, None)
+        res = simulate(sc)
         assert np.all(np.isfinite(res.final_state())), name
         warnings = res.summary().get("warnings", [])
         if name == "p3dx":
+            assert (sc.sim["tau_max"], sc.sim["wheel_speed_max"]) == (1.2, 12.0)
+            assert warnings == [] and float(np.max(res.peak_torque())) <= 1.2 + 1e-9
+            free = simulate(sc.with_overrides({"tau_max": 0, "wheel_speed_max": 0}))
+            warnings = free.summary().get("warnings", [])
             assert len(warnings) == 2
             assert "exceeds this robot's motor limit 1.2 N m" in warnings[0]
             assert "exceeds this robot's limit 12 rad/s" in warnings[1]
@@ -69,21 +76,73 @@ def test_simulate_and_the_limit_lines(folders):
     assert "warnings" not in simulate(prepare("paper")).summary()
 
 
-def test_within_the_limits_no_line(folders):
-    """Saturated at the motor limit (sim.tau_max = 1.2, as the line says), the Pioneer's run
-    asks no more torque than its motors give: no torque line."""
+def test_an_explicit_limit_overrides_the_robots(folders):
+    """--set tau_max replaces the [limits] torque (above it: the run says so in one line);
+    a wheel speed limit without a torque limit is refused in one line naming the field."""
+    from wmr_sym.loop.errors import ScenarioError
+
     sc = prepare("paper").with_robots(folders["p3dx"], None)
-    sc = sc.with_overrides({"tau_max": 1.2}, "test")
-    res = simulate(sc)
-    assert float(np.max(res.peak_torque())) <= 1.2 + 1e-9
-    assert not any("torque" in w for w in res.summary().get("warnings", []))
+    over = sc.with_overrides({"tau_max": 3.0}, "test")
+    assert over.sim["tau_max"] == 3.0 and "tau_max" not in over.tuning["limits"]
+    res = simulate(over)
+    assert float(np.max(res.peak_torque())) > 1.2
+    assert any("motor limit 1.2 N m" in w for w in res.summary()["warnings"])
+    with pytest.raises(ScenarioError, match=r"^sim.wheel_speed_max = 12.0: needs sim.tau_max"):
+        sc.with_overrides({"tau_max": 0}, "test")
 
 
-def test_cli_simulate_prints_the_line(folders, capsys):
+def test_cli_simulate_prints_the_tuning_and_the_lines(folders, capsys):
     code = main(["simulate", "paper", "--robot", folders["p3dx"]])
+    out = capsys.readouterr().out
+    assert code == 0 and "warning:" not in out
+    assert "limits: tau_max = 1.2 from the robot file's [limits]" in out
+    from wmr_sym.loop.tuning import mbar_diagonal
+
+    factor = mbar_diagonal(folders["p3dx"])[0] / mbar_diagonal("fareh")[0]  # Pioneer heavier
+    assert factor > 2
+    line = f"gains for robot pioneer3dx_caster: K_1 = {25 * factor:.4g} (scaled x {factor:.4g})"
+    assert line in out
+    code = main(["simulate", "paper", "--robot", folders["p3dx"], "--set", "tau_max=0"])
+    assert code == 2  # one line on stderr, no traceback
+    err = capsys.readouterr().err
+    assert "wheel_speed_max" in err and "Traceback" not in err
+    args = ["--set", "tau_max=0", "--set", "wheel_speed_max=0"]
+    code = main(["simulate", "paper", "--robot", folders["p3dx"], *args])
     out = capsys.readouterr().out
     assert code == 0
     assert out.count("warning:") == 2 and "set sim.tau_max = 1.2" in out
+
+
+def test_monte_carlo_runs_settle_where_the_law_puts_them(folders, tmp_path):
+    """The Monte-Carlo spec's draws (initial pose, +-10 % plant mismatch) at its 20 s on
+    each robot, with the robot's tuning: every run settles, at the loop's equilibrium e*(d)
+    worked out by hand (tests/test_robot_gains.py; the masses do not enter it), so the
+    spec's 1 cm tolerance counts as converged the Kobuki (d = -1 cm: e* = 3.6 mm) and as
+    offset the burger (d = 3.2 cm: 11.5 mm) and the Pioneer at its motors' limits
+    (d = 10 cm: 35 mm). Tracking the axle point instead (point = axle), every run converges."""
+    import pyarrow.parquet as pq
+    from test_robot_gains import equilibrium
+
+    spec = load_spec("sweep_paper_mc")
+    expected = {"burger": "offset", "p3dx": "offset", "kobuki": "converged"}
+    for name, folder in folders.items():
+        s = dataclasses.replace(spec, runs=12, robot=folder)
+        table = pq.read_table(run_sweep(s, tmp_path / f"{name}.parquet", progress=False))
+        df = table.to_pandas()
+        sc = prepare("paper").with_robots(folder, None)
+        ref = sc.reference
+        e_star = equilibrium(sc.params["d"], sc.gains, ref["v_r"], ref["omega_r"])
+        final = df[["e_x", "e_y", "e_phi"]].to_numpy()
+        tol = 2e-3 if name == "p3dx" else 1e-4  # the Pioneer: still rippling at its limits
+        np.testing.assert_allclose(final, np.tile(e_star, (12, 1)), atol=tol, err_msg=name)
+        assert not df["diverged"].any(), name
+        if expected[name] == "converged":
+            assert df["converged"].all(), name
+        else:
+            assert not df["converged"].any() and np.max(np.abs(e_star)) > spec.tol, name
+        axle = dataclasses.replace(s, point="axle")
+        table = pq.read_table(run_sweep(axle, tmp_path / f"{name}_axle.parquet", progress=False))
+        assert all(table.column("converged").to_pylist()), name
 
 
 def test_sweep_runs_on_each_robot(folders, tmp_path):
