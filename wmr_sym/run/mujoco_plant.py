@@ -21,8 +21,9 @@ fixed joints fused, as MuJoCo does for URDF), then edited programmatically:
 The step is 1 ms (``implicitfast``, elliptic friction cones). The controller is the
 scenario's generated law (``ClosedLoop.outputs``'s ``tau_cmd`` at the state read off
 MuJoCo: C_c's pose and body velocity [v, omega]), saturated at ``sim.tau_max`` and held
-(zero-order hold) over each output interval ``sim.dt`` (the scenario's rate); the
-reference is the ideal run's. Under ``sim.wheel_speed_max`` the motors follow the ideal
+(zero-order hold) over its period (:func:`control_period`: ``sim.sampling`` for a digital
+law, else the output step ``sim.dt``, the scenario's rate); the reference is the ideal run's; the series
+are recorded on the output grid ``sim.dt``. Under ``sim.wheel_speed_max`` the motors follow the ideal
 plant's envelope (:func:`wmr_sym.loop.closed_loop.motor_envelope`, their torque-speed line
 clipped at tau_max) at the wheel speeds MuJoCo reads, re-evaluated at every 1 ms step.
 
@@ -154,13 +155,23 @@ def robot_mjcf(name: str, params: dict[str, float], caster_behind: float = 0.0) 
       <inertial pos="0 0 0" mass="{num(m_c)}" diaginertia="{num(I_c / 2, I_c / 2, I_c)}"/>
       <geom type="box" pos="{num(0, 0, r)}" size="{num(L * 0.8, L * 0.8, r * 0.25)}" contype="0" conaffinity="0" rgba="0.5 0.6 0.8 1"/>{wheels}{payload}
       <body name="caster" pos="{num(x_k, 0, r / 2)}">
-        <inertial pos="0 0 0" mass="1e-9" diaginertia="1e-12 1e-12 1e-12"/>
+        <inertial pos="0 0 0" mass="1e-12" diaginertia="1e-15 1e-15 1e-15"/>
       </body>
     </body>
   </worldbody>
 </mujoco>
 """
     return RobotMJCF(name, xml, caster_ahead=x_k)
+
+
+def control_period(sc: Any) -> int:
+    """The controller's period in MuJoCo steps: a digital law's ``sim.sampling``, else the
+    scenario's output step ``sim.dt`` (10 ms in ``paper``). A fast loop needs a short one:
+    the paper's K_2 / Mbar_22 = 1200 1/s (which --robot keeps on every robot) held over
+    h = 10 ms chatters between the torque limits (K_2 h / Mbar_22 = 12 > 2); ``--set
+    dt=0.001`` (or ``sampling=0.001``, the ideal run digital too) samples it at 1 kHz."""
+    h = float(sc.sim.get("sampling", 0.0)) or float(sc.sim["dt"])
+    return max(1, round(h / TIMESTEP))
 
 
 def _mujoco():
@@ -383,6 +394,7 @@ def simulate_mujoco(sc: Any, ideal: SimResult, urdf: str | Path, report: Any) ->
         "c_root": c_root, "R_plat": R_plat, "q_r": q_r, "dofs": dofs, "signs": signs,
         "r": r, "L": L, "d": d, "tau_max": tau_max, "bound": bound, "phi0": phi0,
         "wheel_speed_inv": inverse_limit(sc.sim["wheel_speed_max"]),
+        "period": control_period(sc),
     }  # fmt: skip
     t_setup = time.perf_counter()
     said: list[str] = []  # MuJoCo's own warnings, kept out of the terminal
@@ -479,52 +491,67 @@ def plot_gap(res: SimResult, path: str | Path | None = None):
     return fig
 
 
+def _read(mujoco, data, ctx: dict[str, Any], phi_prev: float):
+    """(state [x, y, phi, v, omega] of C_c, the axle's sideways velocity, each wheel's
+    longitudinal slip velocity) read off MuJoCo; phi continued from ``phi_prev``."""
+    R = _root_R(mujoco, data)
+    Rp = R @ ctx["R_plat"]
+    pos = data.qpos[0:3] + R @ ctx["c_root"]
+    yaw = math.atan2(Rp[1, 0], Rp[0, 0])
+    phi = phi_prev + (yaw - phi_prev + math.pi) % (2 * math.pi) - math.pi
+    w_world = R @ data.qvel[3:6]
+    v_pt = data.qvel[0:3] + np.cross(w_world, R @ ctx["c_root"])
+    h = np.array([math.cos(phi), math.sin(phi), 0.0])
+    nvec = np.array([-math.sin(phi), math.cos(phi), 0.0])
+    v, w = float(v_pt @ h), float(w_world[2])
+    r, L, d = ctx["r"], ctx["L"], ctx["d"]
+    lat = float(v_pt @ nvec) + d * w  # the axle midpoint's sideways velocity
+    lon = [
+        (v + (L if j == 0 else -L) * w) - r * s * data.qvel[dof]
+        for j, (dof, s) in enumerate(zip(ctx["dofs"], ctx["signs"], strict=True))
+    ]
+    return np.array([pos[0], pos[1], phi, v, w]), lat, lon
+
+
 def _steps(mujoco, model, data, grid, law, X, U, Ucmd, lat, lon, ctx):
-    """Step MuJoCo over the grid, the law sampled at each output time and held; fills the
-    arrays in place; (diverged_at or None, index of the last good sample)."""
-    c_root, R_plat, q_r, dofs, signs = (
-        ctx["c_root"],
-        ctx["R_plat"],
-        ctx["q_r"],
-        ctx["dofs"],
-        ctx["signs"],
-    )
-    r, L, d, bound = ctx["r"], ctx["L"], ctx["d"], ctx["bound"]
+    """Step MuJoCo over the grid, the law sampled every control period ``ctx['period']``
+    steps of :data:`TIMESTEP` and held (the reference between output times: linear in the
+    ideal run's samples, off a circle by v_r^2 dt^2 / (8 R), 4e-6 m on the paper's); fills
+    the arrays at the output times in place; (diverged_at or None, index of the last good
+    sample)."""
+    q_r, bound, per = ctx["q_r"], ctx["bound"], ctx["period"]
     phi_prev = ctx["phi0"]
     bad = mujoco.mjtWarning.mjWARN_BADQACC
-    n = grid.size
+    n, j = grid.size, 0  # j: MuJoCo steps taken
+    cmd = np.zeros(2)
     for k in range(n):
-        R = _root_R(mujoco, data)
-        Rp = R @ R_plat
-        pos = data.qpos[0:3] + R @ c_root
-        yaw = math.atan2(Rp[1, 0], Rp[0, 0])
-        phi = phi_prev + (yaw - phi_prev + math.pi) % (2 * math.pi) - math.pi
-        phi_prev = phi
-        w_world = R @ data.qvel[3:6]
-        v_pt = data.qvel[0:3] + np.cross(w_world, R @ c_root)
-        h = np.array([math.cos(phi), math.sin(phi), 0.0])
-        nvec = np.array([-math.sin(phi), math.cos(phi), 0.0])
-        v, w = float(v_pt @ h), float(w_world[2])
-        X[k] = [pos[0], pos[1], phi, v, w, *q_r[k]]
-        lat[k] = float(v_pt @ nvec) + d * w  # the axle midpoint's sideways velocity
-        for j, (dof, s) in enumerate(zip(dofs, signs, strict=True)):
-            lon[k, j] = (v + (L if j == 0 else -L) * w) - r * s * data.qvel[dof]
+        state, lat[k], lon[k] = _read(mujoco, data, ctx, phi_prev)
+        phi_prev = float(state[2])
+        X[k] = [*state, *q_r[k]]
         state_ok = np.isfinite(X[k, :5]).all() and np.abs(X[k, :5]).max() <= bound
         if not state_ok or data.warning[bad].number > 0:
             return float(grid[k]), k - 1
-        cmd = np.asarray(law(grid[k], X[k])).ravel()
+        if j % per == 0:
+            cmd = np.asarray(law(grid[k], X[k])).ravel()
         Ucmd[k] = cmd
         U[k] = _applied(cmd, data, ctx)
         if k == n - 1:
             break
         steps = max(1, round((grid[k + 1] - grid[k]) / TIMESTEP))
-        if not ctx["wheel_speed_inv"]:
+        if not ctx["wheel_speed_inv"] and per % steps == 0:  # one held torque: one call
             data.ctrl[:] = U[k]
             mujoco.mj_step(model, data, nstep=steps)
+            j += steps
             continue
-        for _ in range(steps):  # the motors' envelope follows the wheel speeds every step
+        for i in range(steps):
+            if i and (j + i) % per == 0:  # a control instant between output times
+                state, _, _ = _read(mujoco, data, ctx, phi_prev)
+                f = i / steps
+                ref = (1 - f) * q_r[k] + f * q_r[k + 1]
+                cmd = np.asarray(law(grid[k] + i * TIMESTEP, [*state, *ref])).ravel()
             data.ctrl[:] = _applied(cmd, data, ctx)
             mujoco.mj_step(model, data)
+        j += steps
     return None, n - 1
 
 
