@@ -85,7 +85,9 @@ def test_a_robot_files_mujoco_model_has_the_models_mass_matrix(robot):
     M = np.zeros((model.nv, model.nv))
     mujoco.mj_fullM(model, data, M)  # MuJoCo 4: (model, data, dst)
     S = _rolling_basis(model, names, p["d"], p["L"], p["r"])
-    Mbar = np.asarray(load("reduced_dynamics", robot)(q=[0, 0, 0], V=[0, 0], p=list(p.values()))["Mbar"])
+    Mbar = np.asarray(
+        load("reduced_dynamics", robot)(q=[0, 0, 0], V=[0, 0], p=list(p.values()))["Mbar"]
+    )
     spin = p.get("I_w", 0.0) == 0  # MuJoCo's wheels need a spin inertia: 1e-3 I_m
     extra = 2 * 1e-3 * p["I_m"] * np.diag([1, p["L"] ** 2]) / p["r"] ** 2 if spin else 0.0
     np.testing.assert_allclose(S.T @ M @ S, Mbar + extra, rtol=0, atol=1e-9)
