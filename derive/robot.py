@@ -8,7 +8,12 @@ axle when the file gives it, then the payload's m_p1, I_p1, x_p1 (ahead of C_c),
 of C_c): two or more [[payload]] tables, all fixed to the platform, are one rigid body and are
 combined into it before anything symbolic (:mod:`derive.rigid`). The axle offset d is signed
 (the axle may lie behind C_c), except on the paper's robot, whose Section V stability claims
-are decided on d >= 0; payload positions are signed, masses > 0, inertias >= 0. The paper's robot is ``derive/robots/fareh.toml``: Table I lives
+are decided on d >= 0; payload positions are signed, masses > 0, inertias >= 0. Two optional sections are not
+model parameters but what a run on the robot uses: ``[limits]`` (``torque``, N m per
+wheel, and ``wheel_speed``, rad/s: the run's ``sim.tau_max`` / ``sim.wheel_speed_max``) and
+``[gains]`` (any of the laws' gains k_x, k_y, k_phi, K_1, K_2: :data:`GAINS`); the manifest
+records both, and ``--robot`` applies them (``wmr_sym.loop.tuning``, which scales the
+gains a file leaves out). The paper's robot is ``derive/robots/fareh.toml``: Table I lives
 there and nowhere else on the derive side (``fareh_loaded.toml`` starts from it with
 ``base = "fareh"``).
 """

@@ -103,7 +103,11 @@ def simulate(
     ``robot``: run on this robot (``--robot``): a built-in name (``'fareh_loaded'``), a
     derived folder, a robot file (``.toml``) or a URDF (``.urdf``); its parameters replace
     the scenario's ``[params]``. ``plant_robot``: simulate this robot instead while the
-    controller keeps its own (``--plant-robot``).
+    controller keeps its own (``--plant-robot``). On another robot than the scenario's the
+    gains are the robot file's ``[gains]`` or the scenario's with K scaled by the reduced
+    mass matrix (the dynamic loop's rates kept), and the robot's ``[limits]`` become
+    ``tau_max`` / ``wheel_speed_max``; keywords override both (:mod:`wmr_sym.loop.tuning`;
+    ``settings['tuning']`` says what was done).
 
     ``plant``: ``'ideal'`` (the default: the derived no-slip model (10)) or ``'mujoco'``
     (MuJoCo's contact dynamics of the robot's URDF, ``robot=PATH.urdf``, or, for any other

@@ -111,7 +111,9 @@ def add_robot_arguments(p: argparse.ArgumentParser) -> None:
         metavar="NAME|DIR|FILE",
         help="run on this robot, as the controller's model and the plant: a built-in "
         "(wmr_sym.robots()), a folder written by wmr-sym derive --robot, a robot file "
-        "(.toml, derived on first use and cached) or a URDF (.urdf, imported, then derived)",
+        "(.toml, derived on first use and cached) or a URDF (.urdf, imported, then derived); "
+        "the gains become the robot's [gains] or the scenario's with K scaled by its mass "
+        "matrix, its [limits] the run's tau_max and wheel_speed_max (--set overrides)",
     )
     p.add_argument(
         "--plant-robot",
