@@ -78,7 +78,8 @@ def test_simulate_and_the_limit_lines(folders):
 
 def test_an_explicit_limit_overrides_the_robots(folders):
     """--set tau_max replaces the [limits] torque (above it: the run says so in one line);
-    a wheel speed limit without a torque limit is refused in one line naming the field."""
+    tau_max = 0 (none) removes the robot's wheel speed limit with it (the envelope needs a
+    torque limit), but not one the user sets: that is refused in one line naming the field."""
     from wmr_sym.loop.errors import ScenarioError
 
     sc = prepare("paper").with_robots(folders["p3dx"], None)
@@ -87,8 +88,10 @@ def test_an_explicit_limit_overrides_the_robots(folders):
     res = simulate(over)
     assert float(np.max(res.peak_torque())) > 1.2
     assert any("motor limit 1.2 N m" in w for w in res.summary()["warnings"])
+    free = sc.with_overrides({"tau_max": 0}, "test")
+    assert free.sim["wheel_speed_max"] == 0.0 and "limits" not in free.tuning
     with pytest.raises(ScenarioError, match=r"^sim.wheel_speed_max = 12.0: needs sim.tau_max"):
-        sc.with_overrides({"tau_max": 0}, "test")
+        sc.with_overrides({"tau_max": 0, "wheel_speed_max": 12.0}, "test")
 
 
 def test_cli_simulate_prints_the_tuning_and_the_lines(folders, capsys):
@@ -103,11 +106,6 @@ def test_cli_simulate_prints_the_tuning_and_the_lines(folders, capsys):
     line = f"gains for robot pioneer3dx_caster: K_1 = {25 * factor:.4g} (scaled x {factor:.4g})"
     assert line in out
     code = main(["simulate", "paper", "--robot", folders["p3dx"], "--set", "tau_max=0"])
-    assert code == 2  # one line on stderr, no traceback
-    err = capsys.readouterr().err
-    assert "wheel_speed_max" in err and "Traceback" not in err
-    args = ["--set", "tau_max=0", "--set", "wheel_speed_max=0"]
-    code = main(["simulate", "paper", "--robot", folders["p3dx"], *args])
     out = capsys.readouterr().out
     assert code == 0
     assert out.count("warning:") == 2 and "set sim.tau_max = 1.2" in out

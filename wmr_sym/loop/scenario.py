@@ -641,8 +641,10 @@ class Scenario:
         String values (from ``--set``) are converted to the field's type.
         """
         sections = {s: dict(getattr(self, s)) for s in SECTIONS}
+        touched: set[str] = set()  # the [gains] and [sim] fields given here
         for raw_name, raw_value in overrides.items():
             section, name = resolve_name(raw_name, origin, self.source, self.robot_params)
+            touched.add(name if section in ("gains", "sim") else "")
             rule = _rule_for(section, name, sections["reference"].get("kind"))
             value = _coerce(raw_value, rule, f"{origin} {raw_name}={_show(raw_value)}", self.source)
             if section == "reference" and name == "kind":
@@ -652,12 +654,17 @@ class Scenario:
                 sections["reference"] = _reference_with_defaults({**kept, "kind": value})
             else:
                 sections[section][name] = value
+        # a wheel speed limit taken from the robot's [limits] needs its torque limit: an
+        # override that removes the torque limit (tau_max = 0) removes it too
+        own = self.tuning.get("limits", {})
+        if "wheel_speed_max" in own and "wheel_speed_max" not in touched:
+            if not float(sections["sim"]["tau_max"]):
+                sections["sim"]["wheel_speed_max"] = 0.0
+                touched.add("wheel_speed_max")
         # what the override replaced is no longer the robot's tuning (wmr_sym.loop.tuning)
         tuning = {}
-        for kind, made in self.tuning.items():
-            where = "gains" if kind == "gains" else "sim"  # "limits": sim.tau_max, ...
-            before = getattr(self, where)
-            still = {n: how for n, how in made.items() if sections[where][n] == before[n]}
+        for kind, made in self.tuning.items():  # gains, limits: sim.tau_max, wheel_speed_max
+            still = {n: how for n, how in made.items() if n not in touched}
             if still:
                 tuning[kind] = still
         try:

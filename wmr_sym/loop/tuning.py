@@ -27,8 +27,9 @@ on another robot (``--robot``, ``Scenario.with_robots``), the controller gets:
   ``sim.wheel_speed_max`` where the scenario gives none (0); a limit the scenario sets
   itself is kept, and ``--set`` / keyword overrides, applied after the robot, replace
   either. A wheel speed limit needs a torque limit (the motors' envelope is drawn from
-  it): without one it is not applied, and the run's limit line
-  (:mod:`wmr_sym.run.limits`) still says when it is exceeded.
+  it): without one it is not applied (an override ``tau_max = 0`` removes the robot's
+  wheel speed limit with it), and the run's limit line (:mod:`wmr_sym.run.limits`) still
+  says when it is exceeded.
 
 What was done is recorded in the run's settings (``settings['tuning']``).
 """
