@@ -214,9 +214,10 @@ def _mujoco_model(urdf: str | Path | None, plant_robot: Any, sc: Scenario):
 
         _, report = tools.urdf_robot_file(str(urdf))
         return Path(urdf).expanduser(), report
+    from wmr_sym.model.loader import manifest
     from wmr_sym.run.mujoco_plant import robot_mjcf
 
-    name = Path(str(sc.plant_robot or sc.robot)).name
+    name = manifest(sc.plant_robot or sc.robot)["robot"]["name"]
     params = dict(zip(sc.plant_names, sc.p_plant, strict=True))
     built = robot_mjcf(name, params, float(sc.sim["caster_behind"]))
     return built, built
