@@ -440,7 +440,10 @@ class Scenario:
         """A validated copy run on another robot: ``robot`` as the controller's model and
         the plant (its parameters' defaults replace [params], and [plant] is emptied),
         ``plant_robot`` as another plant ([plant] emptied). A built-in name, or a folder
-        written by ``wmr-sym derive --robot FILE --out DIR``; None keeps the scenario's."""
+        written by ``wmr-sym derive --robot FILE --out DIR``; None keeps the scenario's.
+        The gains and limits are fitted to the new robots (:mod:`wmr_sym.loop.tuning`: the
+        controller robot's [gains] or K scaled by Mbar, the plant robot's [limits] as
+        tau_max / wheel_speed_max where the scenario has none), recorded in ``tuning``."""
         doc = {"params": {"robot": robot or self.robot}, "plant": {"robot": plant_robot or ""}}
         if robot is None and plant_robot is None:
             return self
