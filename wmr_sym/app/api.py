@@ -115,13 +115,18 @@ def simulate(
     robot : str or Path, optional
         Run on this robot (``--robot``): a built-in name (``'fareh_loaded'``), a derived
         folder, a robot file (``.toml``) or a URDF (``.urdf``); its parameters replace the
-        scenario's ``[params]``.
+        scenario's ``[params]``. On another robot than the scenario's the gains are the
+        robot file's ``[gains]`` or the scenario's with K scaled by the reduced mass matrix
+        (the dynamic loop's rates kept), and the robot's ``[limits]`` become ``tau_max`` /
+        ``wheel_speed_max``; keywords override both (:mod:`wmr_sym.loop.tuning`;
+        ``settings['tuning']`` says what was done).
     plant_robot : str or Path, optional
         Simulate this robot instead while the controller keeps its own
         (``--plant-robot``): model mismatch.
     plant : str
         ``'ideal'`` (the default: the derived no-slip model (10)) or ``'mujoco'``
-        (MuJoCo's contact dynamics of the robot's URDF, ``robot=PATH.urdf``; needs
+        (MuJoCo's contact dynamics of the robot's URDF, ``robot=PATH.urdf``, or, for any
+        other robot, of primitive shapes built from its parameters; needs
         ``pip install "wmr-sym[mujoco]"``; :mod:`wmr_sym.run.mujoco_plant`).
     traction : bool
         ``True`` (``--traction``) clips the torques to the friction limit mu N r of the
@@ -183,7 +188,10 @@ def run_scenario(
     if plant == "mujoco":
         from wmr_sym.run.mujoco_plant import simulate_mujoco
 
-        model = _urdf_model(urdf, plant_robot)
+        model = _mujoco_model(urdf, plant_robot, sc)
+        if urdf is None and model[1].caster_ahead < 0 and not float(sc.sim["caster_behind"]):
+            # the ideal run's traction loads on the support the MuJoCo model stands on
+            sc = sc.with_overrides({"sim.caster_behind": -model[1].caster_ahead}, "mujoco")
         ideal = _simulate_ideal(sc, backend=backend, validate=validate, accuracy=accuracy)
         res = simulate_mujoco(sc, ideal, *model)
     else:
@@ -212,22 +220,28 @@ def _urdf_caster_behind(urdf: str | Path, sc: Scenario) -> float:
     return max(0.0, -min(xs)) if xs else 0.0
 
 
-def _urdf_model(urdf: str | Path | None, plant_robot: Any):
-    """The URDF and its import report the MuJoCo plant is built from."""
-    if plant_robot is not None:
-        raise ScenarioError(
-            f"plant_robot = {plant_robot!r}: with plant='mujoco' the plant is the URDF of "
-            "robot=; give no plant_robot"
-        )
-    if urdf is None:
-        raise ScenarioError(
-            "plant = 'mujoco': needs a robot imported from a URDF (robot=PATH.urdf, "
-            "--robot PATH.urdf); MJCF is built from that file"
-        )
-    from wmr_sym.app import tools
+def _mujoco_model(urdf: str | Path | None, plant_robot: Any, sc: Scenario):
+    """(source, report) the MuJoCo plant is built from: the URDF the robot was imported
+    from and its import report, or else (a robot file, a built-in, a derived folder) the
+    plant robot's parameters as primitive shapes
+    (:func:`wmr_sym.run.mujoco_plant.robot_mjcf`, which is both)."""
+    if urdf is not None:
+        if plant_robot is not None:
+            raise ScenarioError(
+                f"plant_robot = {plant_robot!r}: with plant='mujoco' the plant is the URDF of "
+                "robot=; give no plant_robot"
+            )
+        from wmr_sym.app import tools
 
-    _, report = tools.urdf_robot_file(str(urdf))
-    return Path(urdf).expanduser(), report
+        _, report = tools.urdf_robot_file(str(urdf))
+        return Path(urdf).expanduser(), report
+    from wmr_sym.model.loader import manifest
+    from wmr_sym.run.mujoco_plant import robot_mjcf
+
+    name = manifest(sc.plant_robot or sc.robot)["robot"]["name"]
+    params = dict(zip(sc.plant_names, sc.p_plant, strict=True))
+    built = robot_mjcf(name, params, float(sc.sim["caster_behind"]))
+    return built, built
 
 
 def sweep(

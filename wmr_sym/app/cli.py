@@ -111,7 +111,9 @@ def add_robot_arguments(p: argparse.ArgumentParser) -> None:
         metavar="NAME|DIR|FILE",
         help="run on this robot, as the controller's model and the plant: a built-in "
         "(wmr_sym.robots()), a folder written by wmr-sym derive --robot, a robot file "
-        "(.toml, derived on first use and cached) or a URDF (.urdf, imported, then derived)",
+        "(.toml, derived on first use and cached) or a URDF (.urdf, imported, then derived); "
+        "the gains become the robot's [gains] or the scenario's with K scaled by its mass "
+        "matrix, its [limits] the run's tau_max and wheel_speed_max (--set overrides)",
     )
     p.add_argument(
         "--plant-robot",
@@ -279,7 +281,8 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
         choices=PLANTS,
         default="ideal",
         help="ideal: the derived no-slip model (default); mujoco: MuJoCo's contact dynamics "
-        "of the robot's URDF (--robot FILE.urdf; pip install 'wmr-sym[mujoco]')",
+        "of the robot's URDF (--robot FILE.urdf), or of primitive shapes from the robot's "
+        "parameters for any other robot (pip install 'wmr-sym[mujoco]')",
     )
     p.add_argument(
         "--traction",
@@ -333,6 +336,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     ]
     if "nmpc" in s:  # variant nmpc: its solver's figures
         lines.append(_nmpc_line(s["nmpc"]))
+    lines += _tuning_lines(s)
     lines += _plant_lines(summary)
     lines += [f"  {w}" for w in summary.get("warnings", [])]
     print("\n".join(lines), file=info)
@@ -349,6 +353,23 @@ def run_simulate(args: argparse.Namespace) -> int:
 
         plot_gap(res, args.gap_plot)
     return 0
+
+
+def _tuning_lines(s: dict) -> list[str]:
+    """How --robot fitted the gains and limits to the robot (:mod:`wmr_sym.loop.tuning`)."""
+    tuning = s.get("tuning") or {}
+    out = []
+    gains = {k: v for k, v in tuning.get("gains", {}).items() if v != "kept"}
+    if gains:
+        parts = [f"{k} = {s['gains'][k]:.4g} ({how})" for k, how in gains.items()]
+        from wmr_sym.model.loader import manifest
+
+        name = manifest(s["robot"])["robot"]["name"]
+        out.append(f"  gains for robot {name}: " + ", ".join(parts))
+    limits = tuning.get("limits", {})
+    if limits:
+        out.append("  limits: " + ", ".join(f"{k} = {v}" for k, v in limits.items()))
+    return out
 
 
 def _plant_lines(summary: dict) -> list[str]:

@@ -20,6 +20,7 @@ from typing import Any
 from wmr_sym.loop.controllers import LAWS, NAMES, REGISTRY
 from wmr_sym.loop.errors import ScenarioError
 from wmr_sym.loop.sampled_path import load_csv
+from wmr_sym.loop.tuning import tuned
 from wmr_sym.model.checks import is_number, plain, sign_problem
 from wmr_sym.model.loader import (
     PAPER_ROBOT,
@@ -420,6 +421,9 @@ class Scenario:
     plant_robot: str = ""  # the simulated robot ([plant] robot = ...); "" = the same
     #: the NMPC settings (variant "nmpc"; wmr_sym.loop.controllers.nmpc), defaults filled in
     nmpc: dict[str, Any] = field(default_factory=lambda: dict(DEFAULTS["nmpc"]))
+    #: how :meth:`with_robots` fitted the gains and limits to the robots (empty: it did not;
+    #: :mod:`wmr_sym.loop.tuning`), recorded in the run's settings
+    tuning: dict[str, Any] = field(default_factory=dict)
 
     # -- numbers the simulator needs ---------------------------------------------------
     @property
@@ -436,7 +440,10 @@ class Scenario:
         """A validated copy run on another robot: ``robot`` as the controller's model and
         the plant (its parameters' defaults replace [params], and [plant] is emptied),
         ``plant_robot`` as another plant ([plant] emptied). A built-in name, or a folder
-        written by ``wmr-sym derive --robot FILE --out DIR``; None keeps the scenario's."""
+        written by ``wmr-sym derive --robot FILE --out DIR``; None keeps the scenario's.
+        The gains and limits are fitted to the new robots (:mod:`wmr_sym.loop.tuning`: the
+        controller robot's [gains] or K scaled by Mbar, the plant robot's [limits] as
+        tau_max / wheel_speed_max where the scenario has none), recorded in ``tuning``."""
         doc = {"params": {"robot": robot or self.robot}, "plant": {"robot": plant_robot or ""}}
         if robot is None and plant_robot is None:
             return self
@@ -447,6 +454,12 @@ class Scenario:
             changes["plant_robot"] = ""
         if plant_robot is not None:
             changes.update(plant_robot=new_plant, plant={})
+        # the gains and limits that fit the new robots (wmr_sym.loop.tuning: issue 31)
+        plant = changes.get("plant_robot", self.plant_robot) or changes.get("robot", self.robot)
+        gains, sim, record = tuned(
+            self.gains, self.sim, self.robot, new_robot if robot is not None else None, plant
+        )
+        changes.update(gains=gains, sim=sim, tuning={**self.tuning, **record})
         return replace(self, **changes).validate()
 
     @property
@@ -631,8 +644,10 @@ class Scenario:
         String values (from ``--set``) are converted to the field's type.
         """
         sections = {s: dict(getattr(self, s)) for s in SECTIONS}
+        touched: set[str] = set()  # the [gains] and [sim] fields given here
         for raw_name, raw_value in overrides.items():
             section, name = resolve_name(raw_name, origin, self.source, self.robot_params)
+            touched.add(name if section in ("gains", "sim") else "")
             rule = _rule_for(section, name, sections["reference"].get("kind"))
             value = _coerce(raw_value, rule, f"{origin} {raw_name}={_show(raw_value)}", self.source)
             if section == "reference" and name == "kind":
@@ -642,8 +657,21 @@ class Scenario:
                 sections["reference"] = _reference_with_defaults({**kept, "kind": value})
             else:
                 sections[section][name] = value
+        # a wheel speed limit taken from the robot's [limits] needs its torque limit: an
+        # override that removes the torque limit (tau_max = 0) removes it too
+        own = self.tuning.get("limits", {})
+        if "wheel_speed_max" in own and "wheel_speed_max" not in touched:
+            if not float(sections["sim"]["tau_max"]):
+                sections["sim"]["wheel_speed_max"] = 0.0
+                touched.add("wheel_speed_max")
+        # what the override replaced is no longer the robot's tuning (wmr_sym.loop.tuning)
+        tuning = {}
+        for kind, made in self.tuning.items():  # gains, limits: sim.tau_max, wheel_speed_max
+            still = {n: how for n, how in made.items() if n not in touched}
+            if still:
+                tuning[kind] = still
         try:
-            return replace(self, **sections).validate()
+            return replace(self, **sections, tuning=tuning).validate()
         except ScenarioError as exc:
             exc.source = ""  # the culprit is the override, not the file
             raise
@@ -657,6 +685,7 @@ class Scenario:
             **{s: dict(getattr(self, s)) for s in SECTIONS},
             "robot": self.robot,
             "plant_robot": self.plant_robot or self.robot,
+            **({"tuning": dict(self.tuning)} if self.tuning else {}),
         }
 
 
