@@ -36,7 +36,7 @@ def _rows(variant, point, tau, wheel, along, phi_deg, T):
     cols = {"run": np.arange(n), "e_x": ef[:, 0], "e_y": ef[:, 1], "e_phi": ef[:, 2],
             "x_f": xf[:, 0], "y_f": xf[:, 1], "phi_f": xf[:, 2], "v_f": xf[:, 3],
             "omega_f": xf[:, 4], "diverged": res["diverged"], "outcome": res["outcome"]}  # fmt: skip
-    return settle(cols, variant, point, tau, sc, 1e-3, 10.0)
+    return settle(cols, variant, point, tau, sc, 1e-3)
 
 
 CASES = [
@@ -98,3 +98,46 @@ def test_the_roa_study_loops_are_autonomous():
     mism = load_study("mismatch", small=True)
     drawn = [st for st in mism.structures if any(f.section == "mismatch" for f in st.spec.fields)]
     assert drawn and not any(applies(st, plan(st.spec).scenario) for st in drawn[:4])
+
+
+def _spinning(tau, T, omega0, v0=-15.0):
+    """Kanayama at the axle under ``tau`` N m, the robot at the reference's start pose
+    moving at v0 m/s, omega0 rad/s (the velocity plane, past its +-10 m/s), run T s and
+    :func:`settle`d; and its final position error (m)."""
+    over = {"sim.t_final": T, "sim.tau_max": tau, "reference.x0": 0.0, "reference.y0": 0.0,
+            "reference.phi0_deg": 0.0}  # fmt: skip
+    sc = prepare("paper", "kanayama", "axle", over)
+    res = batch_for(sc).run(initial=np.array([[0.0, 0.0, 0.0, v0, omega0]]))
+    ef, xf = res["final_error"], res["final_state"]
+    cols = {"run": np.arange(1), "e_x": ef[:, 0], "e_y": ef[:, 1], "e_phi": ef[:, 2],
+            "x_f": xf[:, 0], "y_f": xf[:, 1], "phi_f": xf[:, 2], "v_f": xf[:, 3],
+            "omega_f": xf[:, 4], "diverged": res["diverged"], "outcome": res["outcome"]}  # fmt: skip
+    return settle(cols, "kanayama", "axle", tau, sc, 1e-3), float(np.hypot(*ef[0, :2]))
+
+
+@needs_cc
+@pytest.mark.slow
+@pytest.mark.parametrize("omega0", [-480.0 / 7.0, 480.0 / 7.0])
+def test_far_at_the_horizon_is_no_divergence(omega0):
+    """A run far from the reference at t_final (error above the study's diverged_error,
+    10 m) but inside sim.bound is no attractor: under 0.3 N m the robot launched at
+    15 m/s backwards, spinning at +-68.6 rad/s, is 20-80 m away at 30 s and converges
+    (an independent CVODES run at rtol 1e-10 over 120 s, 2 x the 60-s horizon, agrees).
+    Classed by attractor it is never diverged (the window class at 30 s is): undetermined
+    or converged at the 30-s horizon (cap 60 s), converged at the 60-s one. A
+    converged <-> diverged boundary drawn on it would be the horizon's."""
+    from wmr_sym.run.sim import simulate
+
+    short, far = _spinning(0.3, 30.0, omega0)
+    assert far > 10.0 and short["horizon_outcome"][0] == "diverged"
+    assert short["outcome"][0] in ("undetermined", "converged")
+    if short["outcome"][0] == "undetermined":
+        assert np.isnan(short["determined_s"][0])
+    long, _ = _spinning(0.3, 60.0, omega0)
+    assert long["outcome"][0] == "converged" and long["determined_s"][0] >= 60.0
+    ref = simulate("paper", "kanayama", "axle", integrator="cvodes", abstol=1e-10,
+                   reltol=1e-10, t_final=120.0, tau_max=0.3,
+                   **{"reference.x0": 0.0, "reference.y0": 0.0, "reference.phi0_deg": 0.0,
+                      "initial.x0": 0.0, "initial.y0": 0.0, "initial.phi0_deg": 0.0,
+                      "initial.v0": -15.0, "initial.omega0": omega0})  # fmt: skip
+    assert ref.outcome()["outcome"] == "converged"

@@ -289,14 +289,21 @@ def test_mismatch_summary_matches_table(small_runs):
     header = [ln for ln in md.splitlines() if ln.startswith("| law | point")][0]
     cases = [c.split(":")[0] for c in header.strip("|").split("|")[2:]]
     assert {"nominal", "loaded"} <= {c.strip() for c in cases}
+    names = {_law(x): (x, "continuous") for x in ("printed", "kanayama", "composite")}
+    names |= {_law(f"{x}, digital"): (x, "digital") for x in ("printed", "kanayama", "composite")}
+    names[_law("nmpc")] = ("nmpc", "digital")
+    seen = set()
     for r in _rows(md, "## Final and RMS"):
-        v = {_law(x): x for x in ("printed", "kanayama", "composite", "nmpc")}[r[0]]
+        v, control = names[r[0]]
+        seen.add(control)
         for c, cell in zip(cases, r[2:], strict=True):
             m = (data["case"] == c.strip()) & (data["variant"] == v) & (data["point"] == r[1])
+            m &= data["control"] == control
             if cell == "—":  # the NMPC runs only some cases
                 assert not m.any()
                 continue
             assert cell == f"{data['error_final'][m].max():.3g} / {data['error_rms'][m].max():.3g}"
+    assert seen == {"continuous", "digital"}  # the laws both ways: equal comparisons
 
 
 @needs_cc
@@ -439,6 +446,9 @@ def test_nmpc_rows_in_the_laws_table(monkeypatch, tmp_path):
     real = study.simulate_case
 
     def fake(case):
+        if case["variant"] != "nmpc" and "sampling" in case.get("overrides", {}):
+            # a digital law: 2 s of it (the sampling, delay and limits are what is checked)
+            return real({**case, "overrides": {**case["overrides"], "t_final": 2.0}})
         if case["variant"] != "nmpc":
             return real(case)
         row = real({**case, "variant": "kanayama"})
@@ -473,17 +483,37 @@ def test_nmpc_rows_in_the_laws_table(monkeypatch, tmp_path):
     assert timing["missed"] == 6 and timing["solves"] == 2000 and timing["period_ms"] == 20.0
     md = "\n".join(figures.laws_markdown(path, st, {"nmpc": timing}))
     assert "wheel speed |ω_R|, |ω_L| ≤ 50 rad/s" in md and "6 of 2000 solves" in md
-    small, _ = study._extra_rows(load_study("mismatch", small=True))
+    mism = load_study("mismatch", small=True)
+    small, _ = study._extra_rows(mism)
     assert sorted(set(small["case"])) == ["loaded", "nominal"]
+    # beside each NMPC run, every law as a digital controller: the same case, point, start
+    # and limits, the NMPC's period and one-period delay (equal comparisons, issue 29)
+    laws = list(mism.get("variants"))
+    nm_s = small["variant"] == "nmpc"
+    dig = small["control"] == "digital"
+    assert np.all(dig) and nm_s.sum() == 4 and (~nm_s).sum() == 4 * len(laws)
+    law = ~nm_s  # (the NMPC rows are faked here: Kanayama's runs)
+    assert set(small["sampling_s"][law]) == {0.02} and set(small["delay_periods"][law]) == {1.0}
+    assert set(small["tau_max"]) == {20.0} and set(small["wheel_speed_max"]) == {50.0}
+    for case in ("nominal", "loaded"):
+        for p in ("com", "axle"):
+            m = (small["case"] == case) & (small["point"] == p)
+            assert sorted(small["variant"][m]) == sorted([*laws, "nmpc"])
+            assert len(set(small["plant"][m])) == 1 and len(set(small["phi0_deg"][m])) == 1
+    for i in np.flatnonzero(~nm_s)[:2]:  # a row's JSON re-runs it as the digital law it was
+        kw = json.loads(small["rerun"][i])
+        assert (kw["sampling"], kw["delay"], kw["variant"]) == (0.02, 1.0, small["variant"][i])
     # each extra row carries its own run's error estimate, and accurate says estimate <= tol
     assert np.all(np.isfinite(small["error_estimate"]))
     assert np.array_equal(small["accurate"], small["error_estimate"] <= 1e-3)
     extra, _ = study._extra_rows(load_study("mismatch"))
     assert sorted(set(extra["case"])) == ["loaded", "nominal", "random"]
-    assert set(extra["variant"]) == {"nmpc"} and set(extra["outcome"]) <= set(OUTCOMES)
-    # the drawn NMPC rows run on the plants their runs drew (runs 0 and 1 of case random)
+    assert set(extra["variant"]) == {"nmpc", *laws} and set(extra["outcome"]) <= set(OUTCOMES)
+    # the drawn NMPC rows, and the digital laws beside them, run on the plants their runs
+    # drew (runs 0 and 1 of case random)
     drawn = extra["case"] == "random"
-    assert drawn.sum() == 4 and set(extra["run"][drawn]) == {0, 1}
+    assert drawn.sum() == 4 * (1 + len(laws)) and set(extra["run"][drawn]) == {0, 1}
+    assert (drawn & (extra["variant"] == "nmpc")).sum() == 4
     from wmr_sym.run.sweep import plan
 
     random = next(x for x in load_study("mismatch").structures if x.case == "random")

@@ -19,7 +19,11 @@ V_r, the controller's own robot as plant) is classed by its attractor:
                     (the component with the largest swing, upwards) agree to
                     ``CYCLE_TOL`` x the amplitude over the last two periods; ``period_s``,
                     ``amplitude_m`` / ``amplitude_rad`` reported
-``diverged``        the batch's flag or the final error above the study's diverged_error
+``diverged``        the run left sim.bound or went non-finite (the batch's flag, CVODES's on a
+                    re-run row): it cannot come back. A final error above the study's
+                    diverged_error alone is not an attractor (a run 15 m/s off at 0.3 N m
+                    is 38 m away at 60 s and converged by 120 s): such a run is extended
+                    like an undetermined one, and is ``undetermined`` if still far at the cap
 ``undetermined``    none of these by the cap: the run is extended (from its final state,
                     the reference moved on) by t_final at a time up to ``CAP`` x t_final,
                     and if it is still in no proven neighbourhood and on no located cycle,
@@ -166,7 +170,7 @@ def applies(st: Any, sc: Any) -> bool:
 
 
 def settle_structure(
-    cols: dict[str, np.ndarray], st: Any, sc: Any, tol: float, diverged_error: float
+    cols: dict[str, np.ndarray], st: Any, sc: Any, tol: float
 ) -> dict[str, np.ndarray]:
     """:func:`settle` of a study structure's chunk (unchanged, with empty columns, where
     the loop is not autonomous: :func:`applies`)."""
@@ -178,7 +182,7 @@ def settle_structure(
         cols["period_s"] = np.full(n, np.nan)
         cols["attractor"] = np.full(n, "", dtype=object)
         return cols
-    return settle(cols, st.variant, st.point, st.tau_max, sc, tol, diverged_error)
+    return settle(cols, st.variant, st.point, st.tau_max, sc, tol)
 
 
 def settle(
@@ -188,7 +192,6 @@ def settle(
     tau_max: float,
     sc: Any,
     tol: float,
-    diverged_error: float,
 ) -> dict[str, np.ndarray]:
     """``cols`` (a batch's or sweep chunk's columns: run, e_x, e_y, e_phi, x_f .. omega_f,
     diverged, outcome) of runs of ``variant`` tracking ``point`` under ``tau_max`` in the
@@ -217,7 +220,8 @@ def settle(
     attractor = np.full(n, "", dtype=object)
     determined = np.full(n, np.nan)
     period = np.full(n, np.nan)
-    diverged = np.asarray(cols["diverged"], bool) | ~(np.hypot(e[:, 0], e[:, 1]) <= diverged_error)
+    # diverged: left sim.bound or non-finite; far (error > diverged_error) is not a class
+    diverged = np.asarray(cols["diverged"], bool) | ~np.isfinite(e).all(axis=1)
     outcome[diverged] = "diverged"
     determined[diverged] = T
 
@@ -268,7 +272,7 @@ def settle(
         t_now += T
         state[todo] = res["final_state"]
         ef = res["final_error"]
-        bad = res["diverged"] | ~(np.hypot(ef[:, 0], ef[:, 1]) <= diverged_error)
+        bad = res["diverged"] | ~np.isfinite(ef).all(axis=1)
         outcome[todo[bad]] = "diverged"
         determined[todo[bad]] = t_now
         ok = todo[~bad]
@@ -283,6 +287,7 @@ def settle(
     cols["period_s"] = period
     cols["attractor"] = attractor
     cols["converged"] = outcome == "converged"
+    cols["by_attractor"] = np.ones(n, bool)  # study_columns: diverged_error marks no row
     return cols
 
 

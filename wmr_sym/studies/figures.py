@@ -89,8 +89,24 @@ def mark_paper(ax: Any, x: float, y: float, label: str = "paper (Section V)") ->
 
 
 def _law(v: str) -> str:
+    """A law's name in figures and tables; ``"kanayama, digital"`` (:func:`_law_keys`):
+    the law run as a digital controller."""
+    base, _, tail = str(v).partition(", ")
     names = {"printed": "printed (14)", "kanayama": "Kanayama", "composite": "composite"}
-    return {**names, "nmpc": "NMPC"}.get(v, v)
+    name = {**names, "nmpc": "NMPC"}.get(base, base)
+    return f"{name}, {tail}" if tail else name
+
+
+def _law_keys(data: Data) -> np.ndarray:
+    """Per row, its law as the mismatch report groups them: the variant, with
+    ``", digital"`` for a law run as a digital controller (column ``control``; the NMPC
+    is always digital and keeps its name)."""
+    v = np.asarray(data["variant"], dtype=object)
+    ctl = data.get("control")
+    if ctl is None:
+        return v
+    digital = (np.asarray(ctl, dtype=object) == "digital") & (v != "nmpc")
+    return np.where(digital, v + ", digital", v).astype(object)
 
 
 def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> Path:
@@ -445,7 +461,7 @@ def _label_at(c: _MapCase, m: np.ndarray, study: Study, v: str, p: str, tau: tup
         cols = {"run": np.arange(len(pts)), "e_x": ef[:, 0], "e_y": ef[:, 1], "e_phi": ef[:, 2],
                 "x_f": xf[:, 0], "y_f": xf[:, 1], "phi_f": xf[:, 2], "v_f": xf[:, 3],
                 "omega_f": xf[:, 4], "diverged": res["diverged"], "outcome": res["outcome"]}  # fmt: skip
-        got = settle(cols, v, p, tau[0], sc, study.tol, study.diverged_error)
+        got = settle(cols, v, p, tau[0], sc, study.tol)
         return [
             attractor_label(o, a) for o, a in zip(got["outcome"], got["attractor"], strict=True)
         ]
@@ -1297,7 +1313,8 @@ def mismatch_report(
     cases = list(dict.fromkeys(data["case"].tolist()))
     labels = {st.case: st.label for st in study.structures}  # "m_c x {0.25 .. 4}", ...
     points = list(dict.fromkeys(data["point"].tolist()))
-    variants = list(dict.fromkeys(data["variant"].tolist()))
+    laws = _law_keys(data)
+    variants = list(dict.fromkeys(laws.tolist()))
     fig, axes = figure(
         2,
         len(points),
@@ -1307,26 +1324,33 @@ def mismatch_report(
         (6.5 * len(points), 7.9),
     )
     csv_rows = []
+    seen_laws: set[str] = set()  # each law labelled once (digital rows: only some cases)
     for j, p in enumerate(points):
         for k, v in enumerate(variants):
             for c_i, c in enumerate(cases):
-                m = (data["case"] == c) & (data["point"] == p) & (data["variant"] == v)
+                m = (data["case"] == c) & (data["point"] == p) & (laws == v)
                 if not m.any():
                     continue
-                x = c_i + (k - (len(variants) - 1) / 2) * 0.18
+                x = c_i + (k - (len(variants) - 1) / 2) * (0.9 / max(len(variants), 1))
+                base = v.partition(", ")[0]
+                colour = LAW_COLOR.get(base, "C4")
+                digital = base != v  # a law as a digital controller: hollow
                 for i, col in enumerate(("error_final", "error_rms")):
                     axes[i, j].scatter(
                         np.full(int(m.sum()), x),
                         data[col][m],
                         s=14,
-                        marker=LAW_MARKER.get(v, "o"),
-                        color=LAW_COLOR.get(v, "C4"),
-                        label=_law(v) if c_i == 0 else None,
+                        marker=LAW_MARKER.get(base, "o"),
+                        facecolors="none" if digital else colour,
+                        edgecolors=colour,
+                        label=_law(v) if c_i == 0 or v not in seen_laws else None,
                         alpha=0.7,
                     )
+                seen_laws.add(v)
                 csv_rows.append(
                     [
-                        v,
+                        base,
+                        "digital" if digital or base == "nmpc" else "continuous",
                         p,
                         c,
                         int(m.sum()),
@@ -1361,6 +1385,7 @@ def mismatch_report(
         out / "mismatch_cases.csv",
         [
             "variant",
+            "control",
             "point",
             "case",
             "runs",
@@ -1373,14 +1398,15 @@ def mismatch_report(
         csv_rows,
     )
     head = ["law", "point", *(f"{c}: final / RMS (m)" for c in cases)]
-    look = {(r[0], r[1], r[2]): r for r in csv_rows}
+    look = {(r[0] + (", digital" if r[1] == "digital" and r[0] != "nmpc" else ""), r[2], r[3]): r
+            for r in csv_rows}  # fmt: skip
     rows = []
     for v in variants:
         for p in points:
             cells = []
             for c in cases:
                 r = look.get((v, p, c))
-                cells.append("—" if r is None else f"{r[4]:.3g} / {r[6]:.3g}")
+                cells.append("—" if r is None else f"{r[5]:.3g} / {r[7]:.3g}")
             rows.append([_law(v), p, *cells])
     body = [
         "## Final and RMS position error per law and plant (worst run of each case)",
@@ -1392,8 +1418,10 @@ def mismatch_report(
         + ". Every law and the NMPC run under the same limits "
         + limits_label(float(study.get("limit", 20.0)), float(study.get("wheel_limit", 0.0)))
         + "; the NMPC rows (when present) are digital, sampled every period with the "
-        "one-period computational delay, the laws continuous (the `torque` study's laws "
-        "table runs them digital too, with the NMPC's period and delay)"
+        "one-period computational delay, and beside each NMPC run every law is run digital "
+        "too (rows `law, digital`: the same plant, start and limits, the NMPC's period "
+        "and delay, a zero-order hold), so that the comparison is on equal terms; the "
+        "laws' other rows are continuous"
         + "".join(
             f"; in `{c}` on the plants of its first {n} run(s)"
             for c, n in dict(study.get("nmpc_draws", {})).items()

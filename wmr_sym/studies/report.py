@@ -112,7 +112,9 @@ def _fraction_lines(data: dict[str, np.ndarray], study) -> list[str]:
     ± 95 % CI."""
     from wmr_sym.studies.spec import md_table
 
-    keys = ("case", "variant", "point", "tau_max", "wheel_speed_max")
+    keys: tuple[str, ...] = ("case", "variant", "point", "tau_max", "wheel_speed_max")
+    if "control" in data:  # a law run continuous and digital: two sweeps, not one
+        keys = ("case", "variant", "control", "point", "tau_max", "wheel_speed_max")
     grid, sampled, mc = [], [], []
     draws = {st.case: st.spec.runs for st in study.structures}
     for combo, m in groups(data, keys):

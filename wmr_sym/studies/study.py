@@ -96,17 +96,27 @@ def study_columns(
     cls = {"outcome": np.asarray(cols["outcome"], dtype=object)}
     cls.update({k: _f64(cols.get(k), n) for k in OUTCOME_COLUMNS})
     far = out["diverged"] | ~(out["error_final"] <= study.diverged_error)
-    out.update(outcome.mark_diverged(cls, far))  # the study's diverged_error
+    # the study's diverged_error marks the window's class; a row classed by its attractor
+    # (wmr_sym.studies.basins.settle) is diverged only when it left sim.bound
+    by_attractor = np.asarray(cols.get("by_attractor", np.zeros(n, bool)), dtype=bool)
+    out.update(outcome.mark_diverged(cls, far & ~by_attractor))
     out["settling_s"] = _f64(cols.get("settling_s"), n)
     out["peak_wheel_speed"] = _f64(cols.get("peak_wheel_speed"), n)
     out["checked"] = np.asarray(cols.get("checked", np.zeros(n, bool)), dtype=bool)
     out["batch_outcome"] = np.asarray(cols.get("batch_outcome", out["outcome"]), dtype=object)
     # the window class at t_final, and the attractor's (wmr_sym.studies.basins)
-    out["horizon_outcome"] = np.asarray(cols.get("horizon_outcome", out["outcome"]), dtype=object)
+    horizon = np.asarray(cols.get("horizon_outcome", out["outcome"]), dtype=object).copy()
+    horizon[far] = "diverged"
+    out["horizon_outcome"] = horizon
     out["determined_s"] = _f64(cols.get("determined_s"), n)
     out["period_s"] = _f64(cols.get("period_s"), n)
     out["attractor"] = np.asarray(cols.get("attractor", np.full(n, "")), dtype=object)
     out["rerun"] = np.asarray(cols.get("rerun", np.full(n, "")), dtype=object)
+    # digital control (the NMPC, a law sampled with its period and delay): h s, delay periods
+    for k in ("sampling_s", "delay_periods"):
+        out[k] = np.nan_to_num(_f64(cols.get(k, np.zeros(n)), n))
+    digital = (out["sampling_s"] > 0) | (out["variant"] == "nmpc")  # the NMPC: always sampled
+    out["control"] = np.where(digital, "digital", "continuous").astype(object)
     for k in _CVODES_KEYS:
         v = cols.get(f"cvodes_{k}")
         if k == "outcome":
@@ -416,7 +426,7 @@ def run_study(
             st, sc = study.structures[i], plans[i].scenario
             cols = confirm_runs(cols, st, sc, study, seed=i, pool=pool)
             if study.get("basins", False):  # by attractor, not by the final window
-                cols = settle_structure(cols, st, sc, study.tol, study.diverged_error)
+                cols = settle_structure(cols, st, sc, study.tol)
             t = _arrow(study_columns(cols, st, sc, study))
             if writer is None:
                 writer = pq.ParquetWriter(str(tmp), t.schema, compression="zstd")
@@ -808,6 +818,22 @@ def _nmpc_cases(
     ]
 
 
+def digital_cases(cases: list[dict[str, Any]], variants: list[str]) -> list[dict[str, Any]]:
+    """Each of ``cases`` (NMPC or law runs) again per law of ``variants`` as a digital
+    controller: the NMPC's sampling period (the paper scenario's ``nmpc.sampling``) and
+    one-period delay (``sim.sampling``, ``sim.delay``), the same limits, plant and start,
+    so the laws and the NMPC compare on equal terms."""
+    from wmr_sym.run.sim import prepare
+
+    h = float(prepare("paper").nmpc["sampling"])
+    out = []
+    for c in cases:
+        over = {k: v for k, v in dict(c.get("overrides", {})).items() if not k.startswith("nmpc.")}
+        over.update({"sampling": h, "delay": float(NMPC_DELAY)})
+        out += [dict(c, variant=v, overrides=over) for v in variants]
+    return out
+
+
 def _drawn_nmpc_cases(study: Study) -> tuple[list[dict[str, Any]], list[tuple[str, dict]]]:
     """NMPC runs on the first runs of the cases ``nmpc_draws`` names (case = count): each
     with the plant that run drew, so its rows sit beside the laws' rows of the same run.
@@ -835,10 +861,13 @@ def _drawn_nmpc_cases(study: Study) -> tuple[list[dict[str, Any]], list[tuple[st
 
 
 def _extra_rows(study: Study) -> tuple[dict[str, np.ndarray] | None, dict[str, Any]]:
-    """Rows the batch cannot compute (the NMPC), as study columns (None when there are
-    none), and their :func:`nmpc_timing`: the ``nmpc_cases`` (case = scenario, its nominal
-    plant) and the ``nmpc_draws`` (the first runs of a case, each on the plant it drew),
-    all under the study's :func:`limits`."""
+    """Rows the batch cannot compute (the NMPC, the laws as digital controllers), as study
+    columns (None when there are none), and the NMPC's :func:`nmpc_timing`: the
+    ``nmpc_cases`` (case = scenario, its nominal plant) and the ``nmpc_draws`` (the first
+    runs of a case, each on the plant it drew), all under the study's :func:`limits`; and
+    beside every NMPC run each law on the same plant, start and limits, sampled with the
+    NMPC's period and one-period delay (:func:`digital_cases`), run before the NMPC so
+    that its solve times are measured alone."""
     named = dict(study.get("nmpc_cases", {}))  # case -> scenario
     cases = _nmpc_cases(study, list(named.values()))
     origin: list[tuple[str, dict]] = [
@@ -850,16 +879,22 @@ def _extra_rows(study: Study) -> tuple[dict[str, np.ndarray] | None, dict[str, A
         return None, {}
     from wmr_sym.run.sim import prepare
 
+    variants = [v for v in study.get("variants", []) if v != "nmpc"]
+    digital = digital_cases(cases, variants)
+    law_rows = simulate_cases(digital, processes=True, workers=2)
     t0 = time.perf_counter()
     rows = simulate_cases(cases, processes=True)
     timing = nmpc_timing(rows, time.perf_counter() - t0, min(2, _cores()))
+    cases, rows = cases + digital, rows + law_rows
+    origin = origin + [o for o in origin for _ in variants]
     parts = []
     for c, r, (name, inputs) in zip(cases, rows, origin, strict=True):
         sc = prepare(case_scenario(c))
         st = Structure(
-            name, c["scenario"], "nmpc", c["point"], c["tau_max"], study.structures[0].spec
+            name, c["scenario"], c["variant"], c["point"], c["tau_max"], study.structures[0].spec
         )
-        cols = {k: np.atleast_1d(v) for k, v in r.items() if k in _ROW_KEYS}
+        keep = (*_ROW_KEYS, "sampling_s", "delay_periods")
+        cols = {k: np.atleast_1d(v) for k, v in r.items() if k in keep}
         cols["rerun"] = np.array([json.dumps(case_kwargs(c), sort_keys=True)], dtype=object)
         cols.update(run=np.array([int(inputs.get("run", 0))]), diverged=np.array([r["diverged"]]))
         est = float(r.get("error_estimate", math.nan))  # its plant integrator's own
@@ -953,14 +988,13 @@ def write_laws_table(study: Study, out_dir: Path) -> tuple[Path, dict[str, Any]]
     rows = simulate_cases(cases)
     from wmr_sym.run.sim import prepare
 
-    nm = prepare("paper").nmpc  # the NMPC's sampling and delay: the digital laws' too
-    digital = [
-        {"scenario": "paper", "variant": v, "point": p, "band": band, "tol": study.tol, **lim}
+    # the NMPC's sampling and delay: the digital laws' too
+    base = [
+        {"scenario": "paper", "variant": "", "point": p, "band": band, "tol": study.tol, **lim}
         | {"robot": study.robot, "plant_robot": study.plant_robot}
-        | {"overrides": {"sampling": float(nm["sampling"]), "delay": float(NMPC_DELAY)}}
-        for v in study.get("variants")
         for p in study.get("points")
     ]
+    digital = digital_cases(base, list(study.get("variants")))
     rows += simulate_cases(digital, processes=True, workers=2)
     nmpc = [dict(c, band=band) for c in _nmpc_cases(study, ["paper"])]
     t0 = time.perf_counter()
