@@ -104,3 +104,52 @@ def test_a_certificate_rechecks_independently(axle):
         sol = solve_ivp(lambda t, y: np.asarray(field(y)).ravel(), (0, 30), x0, rtol=1e-9,
                         atol=1e-12)  # fmt: skip
         assert np.max(np.abs(sol.y[:, -1])) < 1e-3
+
+
+@pytest.fixture(scope="module")
+def saturated(paper):
+    """Kanayama's law at the axle under 20 N m: the real loop's W + 1/2 z'Mbar z proof
+    (a small budget) and the fitted function V_P's certificate from it."""
+    from wmr_sym.studies.certify import fitted_certificate
+
+    L = ClosedLoopLyapunov("kanayama", paper, paper.p[4], 20.0)
+    cert = certify(L, "Wc", 1.0, Box(12.0, 3.0, 8.0).half_widths, 500, 1)
+    return L, cert, fitted_certificate(cert)
+
+
+@pytest.mark.slow
+def test_the_fitted_function_is_certified_under_a_torque_limit(saturated):
+    """Under 20 N m, where W + 1/2 z'Mbar z is proven nowhere, V_P (the linearization's
+    Lyapunov function under the limit) is certified at c_P: below V_P at the second
+    equilibrium (driving backwards), re-verified in mpmath.iv (every piece of its core's
+    Rohn test), and a core claimed 16 x larger fails that re-check. Independently:
+    seeded samples of {V_P <= c_P} have dV_P/dt < 0 (numpy on the field), and runs from
+    its edge (scipy LSODA) stay inside it and reach x*."""
+    from wmr_sym.studies.certify import fitted_values, recheck_ellipsoid
+
+    L, cert, fit = saturated
+    assert cert.c == 0 and fit is not None and fit.function == "VP"
+    assert fit.c > 0 and fit.c == pytest.approx(cert.core) and fit.c < fit.cap
+    others = [q for q in fit.equilibria if q.x != fit.attractor]
+    assert others and all(q.value > fit.c for q in others)
+    got = recheck_ellipsoid(L, fit, None)
+    assert got["failed"] == 0 and got["checked"] == 3**5
+    wider = recheck_ellipsoid(L, dataclasses.replace(fit, core=16 * fit.core), None)
+    assert wider["failed"] > 0
+    Pm, cP, xs = fit.ellipsoid
+    P = LoopProblem(L, "Wc")
+    rng = np.random.default_rng(2)
+    u = rng.normal(size=(4000, 5))
+    u /= np.sqrt(np.einsum("ni,ij,nj->n", u, Pm, u))[:, None]  # on V_P = 1
+    x = xs + u * np.sqrt(cP * rng.uniform(0.01, 1.0, (4000, 1)))
+    assert np.all(fitted_values(fit, x) <= cP * (1 + 1e-9))
+    field = ca.Function("F", [P.x], [P.F])
+    F = np.asarray(field.map(x.shape[0])(x.T)).T
+    rate = 2 * np.einsum("ni,ij,nj->n", x - xs, Pm, F)
+    assert np.all(rate < 0)
+    for x0 in x[:3]:
+        edge = xs + (x0 - xs) * np.sqrt(cP / fitted_values(fit, x0[None])[0])
+        sol = solve_ivp(lambda t, y: np.asarray(field(y)).ravel(), (0, 20), edge,
+                        method="LSODA", rtol=1e-10, atol=1e-14)  # fmt: skip
+        assert np.all(fitted_values(fit, sol.y.T) <= cP * (1 + 1e-6))
+        assert fitted_values(fit, sol.y[:, -1:].T)[0] < 1e-6 * cP

@@ -30,7 +30,7 @@ Units: m, rad, m/s, rad/s; W in m^2, Wc in m^2 + J.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import casadi as ca
@@ -99,6 +99,23 @@ class Certificate:
     boxes: int = 0
     start: tuple[np.ndarray, np.ndarray] | None = None
     leaves: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+    #: the ellipsoid's own proof beyond its core (start box, leaves; None: E is the core)
+    ellipsoid_start: tuple[np.ndarray, np.ndarray] | None = None
+    ellipsoid_leaves: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(
+        default=None, repr=False
+    )
+
+    @property
+    def fitted(self) -> tuple[float, str]:
+        """The fitted function V_P = (x - x*)^T P (x - x*) (P from the Jacobian at x* under
+        the loop's limits, A^T P + P A = -I): its proven level c_P and how it was proven
+        (0 and why when there is no ellipsoid). E = {V_P <= c_P} is invariant and in x*'s
+        basin: the loop's own region of attraction, whatever W does."""
+        if self.ellipsoid is None:
+            return 0.0, self.status
+        cP = float(self.ellipsoid[1])
+        how = "branch and bound" if self.ellipsoid_leaves is not None else "core, Rohn's test"
+        return cP, how
 
 
 class LoopProblem:
@@ -357,8 +374,12 @@ def certify(
         ok, n, res = branch_and_bound(Ip, lo, hi, c, r0, max_boxes)
         return ok, n, (lo, hi, res)
 
-    cP, n_boxes, _ = _largest(max(cP_hint, r0), r0, prove_p, tries)
+    cP, n_boxes, proof_p = _largest(max(cP_hint, r0), r0, prove_p, tries)
+    e_start = e_leaves = None
+    if proof_p is not None and cP > r0:
+        e_start, e_leaves = proof_p[:2], proof_p[2]
     cP = max(cP, r0)
+    ell = {"ellipsoid_start": e_start, "ellipsoid_leaves": e_leaves}
     If = IntervalFunction(_triple(P, Pm, xs, "f"))
 
     def prove_f(c: float):
@@ -372,10 +393,10 @@ def certify(
     if c > 0:
         return Certificate(c=c, status="certified", ellipsoid=(Pm, cP, xs), core=r0,
                            core_floor=floor, boxes=n_boxes, start=proof[:2], leaves=proof[2],
-                           **base)  # fmt: skip
+                           **base, **ell)  # fmt: skip
     return Certificate(c=0.0, status=f"not proven down to c = {c0 * DOWN ** (tries - 1):.3g}",
                        ellipsoid=(Pm, cP, xs), core=r0, core_floor=floor, boxes=n_boxes,
-                       **base)  # fmt: skip
+                       **base, **ell)  # fmt: skip
 
 
 def _vp(Pm: np.ndarray, xs: np.ndarray, x: np.ndarray) -> float:
@@ -430,6 +451,31 @@ def _largest(c0: float, floor: float, prove, tries: int = TRIES) -> tuple[float,
     return good[0], n_boxes, good[1]
 
 
+def fitted_certificate(cert: Certificate) -> Certificate | None:
+    """The fitted function's certificate (``function = "VP"``) from a real-loop one
+    (``"Wc"``): V_P = (x - x*)^T P (x - x*), P from A^T P + P A = -I with A the Jacobian
+    at x* under the loop's limits (a quadratic fitted to the saturated loop, not the
+    paper's W), certified at c_P (:attr:`Certificate.fitted`: its core by Rohn's test, or
+    branch and bound beyond it), capped below V_P at every other equilibrium; the
+    equilibria's values are V_P's. None when there is no ellipsoid (no core)."""
+    if cert.ellipsoid is None:
+        return None
+    Pm, cP, xs = cert.ellipsoid
+    cP, how = cert.fitted
+    eqs = [Equilibrium(q.x, q.re_max, _vp(Pm, xs, np.array(q.x))) for q in cert.equilibria]
+    others = [q.value for q in eqs if q.x != cert.attractor]
+    return replace(cert, function="VP", c=cP, status=f"certified ({how})", equilibria=eqs,
+                   cap=min(others, default=math.inf), start=cert.ellipsoid_start,
+                   leaves=cert.ellipsoid_leaves)  # fmt: skip
+
+
+def fitted_values(cert: Certificate, x: np.ndarray) -> np.ndarray:
+    """V_P of a certificate's ellipsoid at states x (N, n) (the heading difference wrapped)."""
+    Pm, _, xs = cert.ellipsoid
+    d = _wrap(np.asarray(x, float)[:, : xs.size] - xs)
+    return np.einsum("ni,ij,nj->n", d, Pm, d)
+
+
 def recheck(L: Any, cert: Certificate, n_leaves: int | None = 400, seed: int = 0) -> dict[str, Any]:
     """Re-verify a certificate independently: the start box holds {f <= c} (``covers``),
     the leaves tile it (their volumes sum to its volume and each lies inside it), and ``n_leaves`` of them (seeded; None:
@@ -437,8 +483,78 @@ def recheck(L: Any, cert: Certificate, n_leaves: int | None = 400, seed: int = 0
     P = LoopProblem(L, cert.function)
     Pm, cP, xs = cert.ellipsoid
     I = IntervalFunction(_triple(P, Pm, xs, "f"))
-    lo, hi, why = cert.leaves
-    slo, shi = cert.start
+    return _recheck_leaves(I, cert.leaves, cert.start, cert.c, cP, P.level_box(cert.c),
+                           n_leaves, seed)  # fmt: skip
+
+
+def recheck_ellipsoid(
+    L: Any, cert: Certificate, n_leaves: int | None = 400, seed: int = 0
+) -> dict[str, Any]:
+    """Re-verify the fitted function's level (:attr:`Certificate.fitted`) independently:
+    its core's Rohn test with the Hessian of dV_P/dt re-enclosed in ``mpmath.iv`` on
+    ``n_leaves`` of its pieces (seeded; None: all), and, when E was proven beyond the core,
+    its branch and bound leaves as :func:`recheck` does (the start box holds E, the leaves
+    tile it, each proves its reason again). Returns counts (``failed``: leaves and pieces
+    that did not prove again)."""
+    P = LoopProblem(L, "Wc" if cert.function == "VP" else cert.function)
+    Pm, cP, xs = cert.ellipsoid
+    core = _recheck_core(P, Pm, xs, cert.core, n_leaves, seed)
+    if cert.ellipsoid_leaves is None:
+        return {"tiles": True, "covers": True, "volume": 1.0, **core}
+    I = IntervalFunction(_triple(P, Pm, xs, "P"))
+    out = _recheck_leaves(I, cert.ellipsoid_leaves, cert.ellipsoid_start, cP, cert.core,
+                          _ellipsoid_box(Pm, xs, cP), n_leaves, seed)  # fmt: skip
+    return out | {"checked": out["checked"] + core["checked"],
+                  "failed": out["failed"] + core["failed"]}  # fmt: skip
+
+
+def _recheck_core(
+    P: LoopProblem, Pm: np.ndarray, xs: np.ndarray, r0: float, n: int | None, seed: int
+) -> dict[str, int]:
+    """:func:`core_level`'s Rohn test at r_0 again, the interval Hessian of dV_P/dt on the
+    core box's pieces enclosed in ``mpmath.iv`` (``n`` seeded pieces; None: all)."""
+    d = P.x - ca.DM(xs)
+    vrate = 2 * ca.mtimes([d.T, ca.DM(Pm), P.F])
+    fn = ca.Function("hess_rate", [P.x], [ca.hessian(vrate, P.x)[0]])
+    IH = IntervalFunction(fn)
+    sp = fn.sparsity_out(0)
+    rows, cols = np.array(sp.get_triplet()[0]), np.array(sp.get_triplet()[1])
+    m = CORE_SPLIT if P.n <= 3 else CORE_SPLIT_5
+    lo, hi = _ellipsoid_box(Pm, xs, r0)
+    edges = [np.linspace(lo[i], hi[i], m + 1) for i in range(P.n)]
+    idx = np.stack(np.meshgrid(*[np.arange(m)] * P.n, indexing="ij"), -1).reshape(-1, P.n)
+    if n is not None and n < idx.shape[0]:
+        idx = idx[np.random.default_rng(seed).choice(idx.shape[0], n, replace=False)]
+    failed = 0
+    for k in idx:
+        plo = np.array([edges[i][k[i]] for i in range(P.n)])
+        phi = np.array([hi[i] if k[i] == m - 1 else edges[i][k[i] + 1] for i in range(P.n)])
+        ((*nz,),) = IH.mpmath(plo, phi)
+        hlo, hhi = np.zeros((P.n, P.n)), np.zeros((P.n, P.n))
+        for (a, b), r, c in zip(nz, rows, cols, strict=True):
+            hlo[r, c], hhi[r, c] = a, b
+        Hc, Hr = (hlo + hhi) / 2, (hhi - hlo) / 2
+        lam = float(np.max(np.linalg.eigvalsh((Hc + Hc.T) / 2)))
+        bound = lam + float(np.linalg.norm(Hr, 2)) * (1 + 1e-9) + 1e-12 * abs(lam)
+        failed += not (bound < 0 and np.all(np.isfinite(hlo)) and np.all(np.isfinite(hhi)))
+    return {"checked": int(idx.shape[0]), "failed": int(failed)}
+
+
+def _recheck_leaves(
+    I: IntervalFunction,
+    leaves: tuple[np.ndarray, np.ndarray, np.ndarray],
+    start: tuple[np.ndarray, np.ndarray],
+    c: float,
+    inner: float,
+    need: tuple[np.ndarray, np.ndarray],
+    n_leaves: int | None,
+    seed: int,
+) -> dict[str, Any]:
+    """The leaves of a branch and bound proof (of ``c`` with inner level ``inner``) over
+    ``start`` re-verified: they tile it, ``n_leaves`` of them prove their reasons again in
+    ``mpmath.iv``, and ``start`` holds the box ``need`` of the proven set."""
+    lo, hi, why = leaves
+    slo, shi = start
     inside = bool(np.all(lo >= slo) and np.all(hi <= shi))
     vol = float(np.sum(np.prod((hi - lo) / (shi - slo), axis=1)))
     idx = np.arange(lo.shape[0])
@@ -457,16 +573,17 @@ def recheck(L: Any, cert: Certificate, n_leaves: int | None = 400, seed: int = 0
         for j, (ga, gb) in enumerate(g):
             cen += iv.mpf([ga, gb]) * (iv.mpf([float(lo[i][j]), float(hi[i][j])]) - float(m[j]))
         r_hi = min(r[0][1], float(cen.b))
-        ok = {0: f[0][0] > cert.c, 1: p[0][1] <= cP, 2: r_hi < 0}[int(why[i])]
+        ok = {0: f[0][0] > c, 1: p[0][1] <= inner, 2: r_hi < 0}[int(why[i])]
         bad += not ok
-    blo, bhi = P.level_box(cert.c)  # the start box must hold the whole set {f <= c}
+    blo, bhi = need  # the start box must hold the whole proven set
     covers = bool(np.all(slo <= blo) and np.all(bhi <= shi))
     return {"tiles": inside and abs(vol - 1.0) < 1e-9, "covers": covers, "volume": vol,
             "checked": int(idx.size), "failed": bad}  # fmt: skip
 
 
 __all__ = ["Certificate", "Equilibrium", "LoopProblem", "branch_and_bound", "certify",
-           "core_level", "equilibria", "recheck"]  # fmt: skip
+           "core_level", "equilibria", "fitted_certificate", "fitted_values", "recheck",
+           "recheck_ellipsoid"]  # fmt: skip
 
 
 #: the proof's budget on the real loop's 5-D state (boxes per try, tries)

@@ -473,12 +473,15 @@ def _label_at(c: _MapCase, m: np.ndarray, study: Study, v: str, p: str, tau: tup
 LYAP_STYLE = {
     "Wc": {"color": "#1f3fff", "linestyle": "-"},
     "W": {"color": "#ff00ff", "linestyle": ":"},
+    "VP": {"color": "#00a0a0", "linestyle": "--"},
 }
 LYAP_LABEL = {
     "Wc": "certified level set: edge of W + ½zᵀM̄z < c (real loop, the panel's limits)",
     "W": "certified level set: edge of W < c (kinematic loop, z = 0)",
+    "VP": "certified ellipsoid: edge of V_P ≤ c_P (fitted to the real loop under the "
+    "panel's limits)",
 }
-LYAP_SHORT = {"Wc": "W + ½zᵀM̄z", "W": "W"}
+LYAP_SHORT = {"Wc": "W + ½zᵀM̄z", "W": "W", "VP": "V_P (fitted)"}
 
 
 def _lyap_note(est: dict[str, Any]) -> str | None:
@@ -521,7 +524,14 @@ def lyapunov_estimates(
     initial state), which of the map's cells it holds and its function on a fine grid of
     the map; and the CSV rows (the ratio of estimated to simulated converged area)."""
     from wmr_sym.run.sweep import plan
-    from wmr_sym.studies.certify import certified_levels, equilibria_words, recheck
+    from wmr_sym.studies.certify import (
+        certified_levels,
+        equilibria_words,
+        fitted_certificate,
+        fitted_values,
+        recheck,
+        recheck_ellipsoid,
+    )
     from wmr_sym.studies.lyapunov import LYAPUNOV_LAWS, Box, ClosedLoopLyapunov, initial_state
 
     scen: dict[tuple, Any] = {}
@@ -563,17 +573,25 @@ def lyapunov_estimates(
                 certs = {**kinematic[kin],
                          **certified_levels(L, box.half_widths, {"Wc": sampled["Wc"].c})}  # fmt: skip
                 checks = {k: recheck(L, ct, 60, seed) for k, ct in certs.items() if ct.c > 0}
+                # the fitted function V_P (the real loop's linearization under the limits)
+                fit = fitted_certificate(certs["Wc"])
+                if fit is not None and fit.c > 0:
+                    certs["VP"] = fit
+                    checks["VP"] = recheck_ellipsoid(L, fit, 60, seed)
                 levels[same] = (L, sampled, certs, checks)
             L, found, certs, checks = levels[same]
             coef = _affine_fit(c, m)
             val0 = L(states[key])
             conv = _attracted(c.data, m)
+            if "VP" in certs:  # V_P's level is its certificate's (no sampled search)
+                found = {**found, "VP": found["Wc"]}
+                val0 = {**val0, "VP": fitted_values(certs["VP"], states[key])}
             out[key] = {}
             for fname, lv0 in found.items():
                 cert = certs[fname]
                 # only the certified level is printed: the sampled one is not a proof
                 lv = replace(lv0, c=cert.c, limited_by="certified" if cert.c > 0 else "none")
-                inside = val0[fname] < lv.c
+                inside = val0[fname] <= lv.c
                 fine = None
                 if coef is not None and lv.c > 0:
                     fx = np.linspace(c.data[c.x][m].min(), c.data[c.x][m].max(), FINE)
@@ -581,7 +599,9 @@ def lyapunov_estimates(
                     gx, gy = np.meshgrid(fx, fy)
                     pts = np.column_stack([gx.ravel(), gy.ravel(), np.ones(gx.size)]) @ coef
                     init = {k: pts[:, i] for i, k in enumerate(INITIAL_FIELDS)}
-                    fz = L(initial_state(sc, v, _a(sc, p), init))[fname].reshape(gx.shape)
+                    xf = initial_state(sc, v, _a(sc, p), init)
+                    fz = fitted_values(cert, xf) if fname == "VP" else L(xf)[fname]
+                    fz = fz.reshape(gx.shape)
                     fine = (fx, fy, fz)
                 out[key][fname] = {"level": lv, "inside": inside, "fine": fine, "cert": cert,
                                    "check": checks.get(fname)}  # fmt: skip
@@ -728,8 +748,15 @@ def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tup
                 "Where nothing is certified, the table says why; no sampled estimate is "
                 "printed. W < c is the kinematic loop's (z = 0: the runs start with "
                 "z₀ ≠ 0, so a cell inside it need not converge); W + ½zᵀM̄z < c the real "
-                "loop's under the panel's limits. Beside it, the share of the map's runs that "
-                "reach x* (converged, or an offset within 0.01 of e = 0):",
+                "loop's under the panel's limits. VP: a function fitted to the real loop "
+                "under the panel's limits, where a global quadratic W certifies nothing: "
+                "V_P = (x − x*)ᵀP(x − x*), P from AᵀP + PA = −I with A the loop's Jacobian at "
+                "x* (saturation inactive there), its level c_P proven on the core by Rohn's "
+                "test or beyond it by branch and bound, capped below V_P at every other "
+                "equilibrium, and re-proven in mpmath.iv; the runs start at rest, z₀ = −V_c(e₀) "
+                "≠ 0, so a map cell lies inside only if c_P reaches that far. Beside each, the "
+                "share of the map's runs that reach x* (converged, or an offset within 0.01 of "
+                "e = 0):",
                 "",
                 md_table(
                     [
