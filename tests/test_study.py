@@ -217,15 +217,18 @@ def test_roa_boundaries_and_lyapunov_tables(small_runs):
             assert got == [edges[f"class_{side}"][i]]
         assert edges["spacing"][i] > 0  # the bisected bracket's width
     lyap = read_table(d / "roa_lyapunov.csv")
-    assert set(lyap["function"]) == {"W", "Wc"} and set(lyap["variant"]) == {
+    # W, W + 1/2 z'Mbar z and the fitted V_P (where the real loop has a proven core)
+    assert set(lyap["function"]) == {"W", "Wc", "VP"} and set(lyap["variant"]) == {
         "printed", "kanayama", "composite"}  # fmt: skip
+    vp = lyap["function"] == "VP"
+    assert set(lyap["tau_max"][vp]) >= {20.0, 5.0}  # under the torque limits too
     for i in range(len(lyap["case"])):
         m = (data["case"] == lyap["case"][i]) & (data["variant"] == lyap["variant"][i])
         m &= (data["point"] == lyap["point"][i]) & (data["tau_max"] == lyap["tau_max"][i])
         m &= data["wheel_speed_max"] == lyap["wheel_speed_max"][i]
         assert 0 <= lyap["attracted_fraction"][i] <= 1
         assert np.mean(data["outcome"][m] == "converged") <= lyap["attracted_fraction"][i]
-        if lyap["status"][i] != "certified":  # no proof: nothing printed, nothing inside
+        if not str(lyap["status"][i]).startswith("certified"):  # no proof: nothing printed
             assert lyap["certified_level"][i] == 0 and lyap["estimate_fraction"][i] == 0
         else:  # a proof: re-checked in mpmath.iv, below every other equilibrium
             assert lyap["recheck_failed"][i] == 0 and lyap["rechecked_leaves"][i] > 0

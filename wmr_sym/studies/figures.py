@@ -513,6 +513,9 @@ def _affine_fit(c: _MapCase, m: np.ndarray) -> np.ndarray | None:
 
 
 INITIAL_FIELDS = ("x0", "y0", "phi0_deg", "v0", "omega0")
+#: the fitted V_P's independent re-check: pieces of its core (and leaves) re-proven in
+#: mpmath.iv per loop (tests/test_certify.py re-proves all of them)
+RECHECK_PIECES = 24
 FINE = 121  # points per axis of the grid the level-set edges are drawn from
 
 
@@ -577,7 +580,7 @@ def lyapunov_estimates(
                 fit = fitted_certificate(certs["Wc"])
                 if fit is not None and fit.c > 0:
                     certs["VP"] = fit
-                    checks["VP"] = recheck_ellipsoid(L, fit, 60, seed)
+                    checks["VP"] = recheck_ellipsoid(L, fit, RECHECK_PIECES, seed)
                 levels[same] = (L, sampled, certs, checks)
             L, found, certs, checks = levels[same]
             coef = _affine_fit(c, m)
@@ -646,6 +649,10 @@ def _level_words(est: dict[str, Any]) -> str:
     if cert.c <= 0:
         return f"none certified: {cert.status}"
     cap = f", cap {cert.cap:.3g}" if math.isfinite(cert.cap) else ""
+    if cert.function == "VP" and cert.leaves is None:  # the core alone: Rohn's test
+        again = (f"; {chk['checked']} of its pieces re-proven in mpmath.iv, {chk['failed']} "
+                 "failed" if chk else "")  # fmt: skip
+        return f"{cert.c:.3g} (the ellipsoid's core, Rohn's test{cap}{again})"
     again = (f"; {chk['checked']} leaves re-proven in mpmath.iv, {chk['failed']} failed"
              if chk else "")  # fmt: skip
     return f"{cert.c:.3g} ({cert.boxes} boxes{cap}{again})"
