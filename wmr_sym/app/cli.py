@@ -701,8 +701,9 @@ STUDY_HELP = {  # --small: measured on 2 quiet cores, the merged code (README, "
     "wheel speed limit, and the laws x criteria table, every law under 20 N m and 50 rad/s, "
     "continuous and digital (--small ~40 s; full: not re-timed)",
     "mismatch": "the controller on the paper robot, fareh_loaded and each parameter x 0.25..4: "
-    "final and RMS error per law, where the outcome changes, NMPC rows on drawn plants (full "
-    "not re-timed, --small ~20 s)",
+    "final and RMS error per law, where the outcome changes, NMPC rows on drawn plants and "
+    "beside each the laws as digital controllers with its period and delay (full not "
+    "re-timed; --small 88 s of CPU, 270 s wall at load 9-11, not re-timed quiet)",
 }
 
 
