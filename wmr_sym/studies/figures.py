@@ -594,7 +594,7 @@ def lyapunov_estimates(
                 cert = certs[fname]
                 # only the certified level is printed: the sampled one is not a proof
                 lv = replace(lv0, c=cert.c, limited_by="certified" if cert.c > 0 else "none")
-                inside = val0[fname] <= lv.c
+                inside = val0[fname] < lv.c  # (c = 0: nothing, not the cells where f = 0)
                 fine = None
                 if coef is not None and lv.c > 0:
                     fx = np.linspace(c.data[c.x][m].min(), c.data[c.x][m].max(), FINE)
