@@ -89,8 +89,24 @@ def mark_paper(ax: Any, x: float, y: float, label: str = "paper (Section V)") ->
 
 
 def _law(v: str) -> str:
+    """A law's name in figures and tables; ``"kanayama, digital"`` (:func:`_law_keys`):
+    the law run as a digital controller."""
+    base, _, tail = str(v).partition(", ")
     names = {"printed": "printed (14)", "kanayama": "Kanayama", "composite": "composite"}
-    return {**names, "nmpc": "NMPC"}.get(v, v)
+    name = {**names, "nmpc": "NMPC"}.get(base, base)
+    return f"{name}, {tail}" if tail else name
+
+
+def _law_keys(data: Data) -> np.ndarray:
+    """Per row, its law as the mismatch report groups them: the variant, with
+    ``", digital"`` for a law run as a digital controller (column ``control``; the NMPC
+    is always digital and keeps its name)."""
+    v = np.asarray(data["variant"], dtype=object)
+    ctl = data.get("control")
+    if ctl is None:
+        return v
+    digital = (np.asarray(ctl, dtype=object) == "digital") & (v != "nmpc")
+    return np.where(digital, v + ", digital", v).astype(object)
 
 
 def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> Path:
@@ -445,7 +461,7 @@ def _label_at(c: _MapCase, m: np.ndarray, study: Study, v: str, p: str, tau: tup
         cols = {"run": np.arange(len(pts)), "e_x": ef[:, 0], "e_y": ef[:, 1], "e_phi": ef[:, 2],
                 "x_f": xf[:, 0], "y_f": xf[:, 1], "phi_f": xf[:, 2], "v_f": xf[:, 3],
                 "omega_f": xf[:, 4], "diverged": res["diverged"], "outcome": res["outcome"]}  # fmt: skip
-        got = settle(cols, v, p, tau[0], sc, study.tol, study.diverged_error)
+        got = settle(cols, v, p, tau[0], sc, study.tol)
         return [
             attractor_label(o, a) for o, a in zip(got["outcome"], got["attractor"], strict=True)
         ]
@@ -457,12 +473,15 @@ def _label_at(c: _MapCase, m: np.ndarray, study: Study, v: str, p: str, tau: tup
 LYAP_STYLE = {
     "Wc": {"color": "#1f3fff", "linestyle": "-"},
     "W": {"color": "#ff00ff", "linestyle": ":"},
+    "VP": {"color": "#00a0a0", "linestyle": "--"},
 }
 LYAP_LABEL = {
     "Wc": "certified level set: edge of W + ½zᵀM̄z < c (real loop, the panel's limits)",
     "W": "certified level set: edge of W < c (kinematic loop, z = 0)",
+    "VP": "certified ellipsoid: edge of V_P ≤ c_P (fitted to the real loop under the "
+    "panel's limits)",
 }
-LYAP_SHORT = {"Wc": "W + ½zᵀM̄z", "W": "W"}
+LYAP_SHORT = {"Wc": "W + ½zᵀM̄z", "W": "W", "VP": "V_P (fitted)"}
 
 
 def _lyap_note(est: dict[str, Any]) -> str | None:
@@ -494,6 +513,9 @@ def _affine_fit(c: _MapCase, m: np.ndarray) -> np.ndarray | None:
 
 
 INITIAL_FIELDS = ("x0", "y0", "phi0_deg", "v0", "omega0")
+#: the fitted V_P's independent re-check: pieces of its core (and leaves) re-proven in
+#: mpmath.iv per loop (tests/test_certify.py re-proves all of them)
+RECHECK_PIECES = 24
 FINE = 121  # points per axis of the grid the level-set edges are drawn from
 
 
@@ -505,7 +527,14 @@ def lyapunov_estimates(
     initial state), which of the map's cells it holds and its function on a fine grid of
     the map; and the CSV rows (the ratio of estimated to simulated converged area)."""
     from wmr_sym.run.sweep import plan
-    from wmr_sym.studies.certify import certified_levels, equilibria_words, recheck
+    from wmr_sym.studies.certify import (
+        certified_levels,
+        equilibria_words,
+        fitted_certificate,
+        fitted_values,
+        recheck,
+        recheck_ellipsoid,
+    )
     from wmr_sym.studies.lyapunov import LYAPUNOV_LAWS, Box, ClosedLoopLyapunov, initial_state
 
     scen: dict[tuple, Any] = {}
@@ -547,17 +576,25 @@ def lyapunov_estimates(
                 certs = {**kinematic[kin],
                          **certified_levels(L, box.half_widths, {"Wc": sampled["Wc"].c})}  # fmt: skip
                 checks = {k: recheck(L, ct, 60, seed) for k, ct in certs.items() if ct.c > 0}
+                # the fitted function V_P (the real loop's linearization under the limits)
+                fit = fitted_certificate(certs["Wc"])
+                if fit is not None and fit.c > 0:
+                    certs["VP"] = fit
+                    checks["VP"] = recheck_ellipsoid(L, fit, RECHECK_PIECES, seed)
                 levels[same] = (L, sampled, certs, checks)
             L, found, certs, checks = levels[same]
             coef = _affine_fit(c, m)
             val0 = L(states[key])
             conv = _attracted(c.data, m)
+            if "VP" in certs:  # V_P's level is its certificate's (no sampled search)
+                found = {**found, "VP": found["Wc"]}
+                val0 = {**val0, "VP": fitted_values(certs["VP"], states[key])}
             out[key] = {}
             for fname, lv0 in found.items():
                 cert = certs[fname]
                 # only the certified level is printed: the sampled one is not a proof
                 lv = replace(lv0, c=cert.c, limited_by="certified" if cert.c > 0 else "none")
-                inside = val0[fname] < lv.c
+                inside = val0[fname] < lv.c  # (c = 0: nothing, not the cells where f = 0)
                 fine = None
                 if coef is not None and lv.c > 0:
                     fx = np.linspace(c.data[c.x][m].min(), c.data[c.x][m].max(), FINE)
@@ -565,7 +602,9 @@ def lyapunov_estimates(
                     gx, gy = np.meshgrid(fx, fy)
                     pts = np.column_stack([gx.ravel(), gy.ravel(), np.ones(gx.size)]) @ coef
                     init = {k: pts[:, i] for i, k in enumerate(INITIAL_FIELDS)}
-                    fz = L(initial_state(sc, v, _a(sc, p), init))[fname].reshape(gx.shape)
+                    xf = initial_state(sc, v, _a(sc, p), init)
+                    fz = fitted_values(cert, xf) if fname == "VP" else L(xf)[fname]
+                    fz = fz.reshape(gx.shape)
                     fine = (fx, fy, fz)
                 out[key][fname] = {"level": lv, "inside": inside, "fine": fine, "cert": cert,
                                    "check": checks.get(fname)}  # fmt: skip
@@ -610,6 +649,10 @@ def _level_words(est: dict[str, Any]) -> str:
     if cert.c <= 0:
         return f"none certified: {cert.status}"
     cap = f", cap {cert.cap:.3g}" if math.isfinite(cert.cap) else ""
+    if cert.function == "VP" and cert.leaves is None:  # the core alone: Rohn's test
+        again = (f"; {chk['checked']} of its pieces re-proven in mpmath.iv, {chk['failed']} "
+                 "failed" if chk else "")  # fmt: skip
+        return f"{cert.c:.3g} (the ellipsoid's core, Rohn's test{cap}{again})"
     again = (f"; {chk['checked']} leaves re-proven in mpmath.iv, {chk['failed']} failed"
              if chk else "")  # fmt: skip
     return f"{cert.c:.3g} ({cert.boxes} boxes{cap}{again})"
@@ -712,8 +755,15 @@ def roa_report(data: Data, study: Study, out: Path, info: dict[str, Any]) -> tup
                 "Where nothing is certified, the table says why; no sampled estimate is "
                 "printed. W < c is the kinematic loop's (z = 0: the runs start with "
                 "z₀ ≠ 0, so a cell inside it need not converge); W + ½zᵀM̄z < c the real "
-                "loop's under the panel's limits. Beside it, the share of the map's runs that "
-                "reach x* (converged, or an offset within 0.01 of e = 0):",
+                "loop's under the panel's limits. VP: a function fitted to the real loop "
+                "under the panel's limits, where a global quadratic W certifies nothing: "
+                "V_P = (x − x*)ᵀP(x − x*), P from AᵀP + PA = −I with A the loop's Jacobian at "
+                "x* (saturation inactive there), its level c_P proven on the core by Rohn's "
+                "test or beyond it by branch and bound, capped below V_P at every other "
+                "equilibrium, and re-proven in mpmath.iv; the runs start at rest, z₀ = −V_c(e₀) "
+                "≠ 0, so a map cell lies inside only if c_P reaches that far. Beside each, the "
+                "share of the map's runs that reach x* (converged, or an offset within 0.01 of "
+                "e = 0):",
                 "",
                 md_table(
                     [
@@ -1297,7 +1347,8 @@ def mismatch_report(
     cases = list(dict.fromkeys(data["case"].tolist()))
     labels = {st.case: st.label for st in study.structures}  # "m_c x {0.25 .. 4}", ...
     points = list(dict.fromkeys(data["point"].tolist()))
-    variants = list(dict.fromkeys(data["variant"].tolist()))
+    laws = _law_keys(data)
+    variants = list(dict.fromkeys(laws.tolist()))
     fig, axes = figure(
         2,
         len(points),
@@ -1307,26 +1358,33 @@ def mismatch_report(
         (6.5 * len(points), 7.9),
     )
     csv_rows = []
+    seen_laws: set[str] = set()  # each law labelled once (digital rows: only some cases)
     for j, p in enumerate(points):
         for k, v in enumerate(variants):
             for c_i, c in enumerate(cases):
-                m = (data["case"] == c) & (data["point"] == p) & (data["variant"] == v)
+                m = (data["case"] == c) & (data["point"] == p) & (laws == v)
                 if not m.any():
                     continue
-                x = c_i + (k - (len(variants) - 1) / 2) * 0.18
+                x = c_i + (k - (len(variants) - 1) / 2) * (0.9 / max(len(variants), 1))
+                base = v.partition(", ")[0]
+                colour = LAW_COLOR.get(base, "C4")
+                digital = base != v  # a law as a digital controller: hollow
                 for i, col in enumerate(("error_final", "error_rms")):
                     axes[i, j].scatter(
                         np.full(int(m.sum()), x),
                         data[col][m],
                         s=14,
-                        marker=LAW_MARKER.get(v, "o"),
-                        color=LAW_COLOR.get(v, "C4"),
-                        label=_law(v) if c_i == 0 else None,
+                        marker=LAW_MARKER.get(base, "o"),
+                        facecolors="none" if digital else colour,
+                        edgecolors=colour,
+                        label=_law(v) if c_i == 0 or v not in seen_laws else None,
                         alpha=0.7,
                     )
+                seen_laws.add(v)
                 csv_rows.append(
                     [
-                        v,
+                        base,
+                        "digital" if digital or base == "nmpc" else "continuous",
                         p,
                         c,
                         int(m.sum()),
@@ -1361,6 +1419,7 @@ def mismatch_report(
         out / "mismatch_cases.csv",
         [
             "variant",
+            "control",
             "point",
             "case",
             "runs",
@@ -1373,14 +1432,15 @@ def mismatch_report(
         csv_rows,
     )
     head = ["law", "point", *(f"{c}: final / RMS (m)" for c in cases)]
-    look = {(r[0], r[1], r[2]): r for r in csv_rows}
+    look = {(r[0] + (", digital" if r[1] == "digital" and r[0] != "nmpc" else ""), r[2], r[3]): r
+            for r in csv_rows}  # fmt: skip
     rows = []
     for v in variants:
         for p in points:
             cells = []
             for c in cases:
                 r = look.get((v, p, c))
-                cells.append("—" if r is None else f"{r[4]:.3g} / {r[6]:.3g}")
+                cells.append("—" if r is None else f"{r[5]:.3g} / {r[7]:.3g}")
             rows.append([_law(v), p, *cells])
     body = [
         "## Final and RMS position error per law and plant (worst run of each case)",
@@ -1392,8 +1452,10 @@ def mismatch_report(
         + ". Every law and the NMPC run under the same limits "
         + limits_label(float(study.get("limit", 20.0)), float(study.get("wheel_limit", 0.0)))
         + "; the NMPC rows (when present) are digital, sampled every period with the "
-        "one-period computational delay, the laws continuous (the `torque` study's laws "
-        "table runs them digital too, with the NMPC's period and delay)"
+        "one-period computational delay, and beside each NMPC run every law is run digital "
+        "too (rows `law, digital`: the same plant, start and limits, the NMPC's period "
+        "and delay, a zero-order hold), so that the comparison is on equal terms; the "
+        "laws' other rows are continuous"
         + "".join(
             f"; in `{c}` on the plants of its first {n} run(s)"
             for c, n in dict(study.get("nmpc_draws", {})).items()
