@@ -15,8 +15,8 @@ if __name__ != "derive":  # shipped as wmr_sym._derive
 #: The command that runs this package (for messages): in a checkout or installed.
 COMMAND = "python -m derive" if __name__ == "derive" else f"python -m {__name__}"
 
-#: Seeds every numeric second opinion of the claims report (one definition: derive.main,
-#: derive.verify and the CLI read it here).
+#: Seeds every numeric second opinion of the claims report (one definition: derive.pipeline.main,
+#: derive.pipeline.verify and the CLI read it here).
 SEED = 20240513
 
 #: Verdicts from best to worst (an ``all_of`` claim takes the worst of what it cites); the

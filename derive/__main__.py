@@ -14,6 +14,6 @@ if __name__ == "__main__":
     if os.environ.get("PYTHONHASHSEED") != "0":
         os.environ["PYTHONHASHSEED"] = "0"
         os.execv(sys.executable, [sys.executable, "-m", __package__, *sys.argv[1:]])
-    from derive.main import main
+    from derive.pipeline.main import main
 
     sys.exit(main())

@@ -22,7 +22,7 @@ TABLE_I = np.array([2.3, 0.28, 0.1, 0.04, 0.02, 0.01, 0.0021])
 @pytest.fixture(scope="session")
 def model():
     """The SymPy model, derived once for the whole session."""
-    from derive.model import derive_model
+    from derive.model.model import derive_model
 
     return derive_model()
 

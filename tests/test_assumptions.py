@@ -5,12 +5,12 @@ from __future__ import annotations
 import pytest
 import sympy as sp
 
-from derive.assumptions import AssumptionError, read_assumptions, substitution
-from derive.checker import VOCAB_VALUES, Checker, ClaimCheckError
-from derive.claimfile import ClaimFileError, parse_claims_text
-from derive.control import derive_control
-from derive.main import SEED
-from derive.reader import ExpressionError
+from derive.checker.checker import VOCAB_VALUES, Checker, ClaimCheckError
+from derive.model.control import derive_control
+from derive.pipeline.main import SEED
+from derive.proof.assumptions import AssumptionError, read_assumptions, substitution
+from derive.proof.claimfile import ClaimFileError, parse_claims_text
+from derive.proof.reader import ExpressionError
 
 SIGN = """\
 [define]

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import wmr_sym
-from derive.codegen_c import C_FUNCTIONS
+from derive.export.codegen_c import C_FUNCTIONS
 from tests.conftest import GENERATED, ROOT
 
 CC = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
@@ -162,10 +162,10 @@ def test_c_matches_python(driver, name):
 @pytest.mark.slow
 def test_files_have_the_header_and_match_the_build():
     """The C files on disk are what derive builds from its specs now (no runtime involved)."""
-    from derive.codegen_c import controller_c_files
-    from derive.control import derive_control
-    from derive.functions import control_functions, model_functions
-    from derive.model import derive_model
+    from derive.export.codegen_c import controller_c_files
+    from derive.export.functions import control_functions, model_functions
+    from derive.model.control import derive_control
+    from derive.model.model import derive_model
 
     model = derive_model()
     files = controller_c_files(model_functions(model) + control_functions(model, derive_control()))

@@ -51,7 +51,7 @@ def test_a_bad_jobs_count_is_one_line():
 def test_a_cpu_time_limit_counts_cpu_and_fires_again_if_swallowed():
     """time_limit(cpu=True) interrupts busy work after its CPU seconds; a handler that
     swallows the first TimeLimit does not lift the limit (the timer fires again)."""
-    from derive.timelimit import TimeLimit, time_limit
+    from derive.process.timelimit import TimeLimit, time_limit
 
     t0 = time.process_time()
     with pytest.raises(TimeLimit, match="timed out after 0.2 s of CPU time"):
@@ -72,8 +72,8 @@ def test_a_cpu_time_limit_counts_cpu_and_fires_again_if_swallowed():
 def test_the_mutation_runs_json_names_a_timed_out_check(monkeypatch, capsys):
     """verify --mutations --json: a mutant whose own check timed out is not judged, not
     caught, and named with its note; the progress line per claim goes to stderr."""
-    import derive.verify as verify
-    from derive.mutation import Mutant, Outcome, Site, score
+    import derive.pipeline.verify as verify
+    from derive.checker.mutation import Mutant, Outcome, Site, score
     from wmr_sym.app.cli import main
 
     note = "the check timed out after 60 s of CPU time (its time limit)"

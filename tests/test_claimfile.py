@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 from test_cli import _one_error_line, cli, run
 
-from derive.checker import Checker, ClaimCheckError
-from derive.claimfile import ClaimFileError, paper_claims, parse_claims_text
-from derive.control import derive_control
-from derive.reader import ExpressionError
+from derive.checker.checker import Checker, ClaimCheckError
+from derive.model.control import derive_control
+from derive.proof.claimfile import ClaimFileError, paper_claims, parse_claims_text
+from derive.proof.reader import ExpressionError
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The README's worked example (kept in step with it by test_readme_example_is_this_file).
@@ -208,7 +208,7 @@ def test_verify_missing_file_and_bad_seed(tmp_path):
 def test_listings_read_what_derive_wrote_without_sympy(tmp_path):
     """verify --objects / --symbols print generated/vocabulary.json, which equals the rows
     derived afresh, and a cold run (empty derive cache) imports no SymPy to print them."""
-    from derive import verify
+    from derive.pipeline import verify
 
     written = json.loads((ROOT / "generated" / verify.VOCABULARY_FILE).read_text())
     assert written["objects"] == verify.objects(use_cache=False)

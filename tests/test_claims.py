@@ -20,11 +20,11 @@ import pytest
 from test_control import loop_rate
 
 import wmr_sym
-from derive import control
-from derive import symbols as s
-from derive.checker import Checker, check_files
-from derive.claimfile import paper_claims
-from derive.main import SEED
+from derive.algebra import symbols as s
+from derive.checker.checker import Checker, check_files
+from derive.model import control
+from derive.pipeline.main import SEED
+from derive.proof.claimfile import paper_claims
 
 GENERATED = Path(__file__).resolve().parent.parent / "generated"
 TABLE_I = dict(zip(wmr_sym.PARAM_NAMES, (2.3, 0.28, 0.1, 0.04, 0.02, 0.01, 0.0021), strict=True))
@@ -338,11 +338,11 @@ def test_a_model_without_d_makes_the_d_claims_hold(model, ctrl):
 
 
 # --------------------------------------------------------------------------------------
-# The derivation document (derive/docgen.py) shows this report
+# The derivation document (derive/export/docgen.py) shows this report
 # --------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def document(model, ctrl, report):
-    from derive.docgen import derivation_markdown
+    from derive.export.docgen import derivation_markdown
 
     return derivation_markdown(model, ctrl, report, title=paper_claims().title)
 

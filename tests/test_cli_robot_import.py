@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from derive.robot import read_robot
+from derive.model.robot import read_robot
 from wmr_sym.app.cli import main
 
 DATA = Path(__file__).parent / "data" / "urdf"

@@ -8,11 +8,11 @@ import dataclasses
 import pytest
 import sympy as sp
 
-from derive import symbols as s
-from derive.checker import Checker
-from derive.claimfile import paper_claims
-from derive.compare import Printed, check_equal, check_positive_definite, check_sign
-from derive.control import derive_control
+from derive.algebra import symbols as s
+from derive.checker.checker import Checker
+from derive.model.control import derive_control
+from derive.proof.claimfile import paper_claims
+from derive.proof.compare import Printed, check_equal, check_positive_definite, check_sign
 
 #: What the claims report says about the current derivation (id -> status, condition, note).
 EXPECTED = {

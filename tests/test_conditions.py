@@ -13,15 +13,15 @@ from __future__ import annotations
 import pytest
 import sympy as sp
 
-from derive import symbols as s
-from derive.centre import centre_manifold
-from derive.checker import Checker, special_relations
-from derive.claimfile import paper_claims, parse_claims_text
-from derive.compare import CONDITION_POINTS, sample_points
-from derive.control import derive_control
-from derive.definite import checked_condition, two_sided
-from derive.main import SEED
-from derive.stability_claims import _field, hurwitz_checked
+from derive.algebra import symbols as s
+from derive.checker.checker import Checker, special_relations
+from derive.checker.stability_claims import _field, hurwitz_checked
+from derive.model.control import derive_control
+from derive.pipeline.main import SEED
+from derive.proof.centre import centre_manifold
+from derive.proof.claimfile import paper_claims, parse_claims_text
+from derive.proof.compare import CONDITION_POINTS, sample_points
+from derive.proof.definite import checked_condition, two_sided
 
 x, y, w = sp.symbols("x y w", real=True)
 
@@ -138,7 +138,7 @@ def test_no_degenerate_condition_under_a_mutant(checker):
     """A wrong W (a term of (15) flipped) leaves LaSalle nothing at omega_r = 0; before, prop2
     then read 'd = 0 and k_x*omega_r**2 > 0'. Now the degenerate part is decided by the
     centre manifold at omega_r = 0 and only d = 0 is stated."""
-    from derive.mutation import apply, mutants_of, owners
+    from derive.checker.mutation import apply, mutants_of, owners
 
     cf = paper_claims()
     eq15 = next(c for c in cf.claims if c.id == "eq15")
@@ -154,7 +154,7 @@ def test_no_degenerate_condition_under_a_mutant(checker):
 def test_quadratic_condition_refuses_degenerate_minors():
     """A minor that is >= 0 only where it vanishes (-k_x*omega_r**2 >= 0 forces omega_r = 0)
     is no condition: the claim fails with its counterexample; a real gain condition stays."""
-    from derive.definite import quadratic_condition
+    from derive.proof.definite import quadratic_condition
 
     assert quadratic_condition(-s.k_x * s.omega_r**2 * s.ex**2) is None
     cond = quadratic_condition(s.k_x * s.ex**2 - s.ex * s.z_v + s.K_1 * s.z_v**2)
@@ -180,7 +180,7 @@ def test_named_values_on_the_imaginary_axis_use_the_centre_manifold(checker):
 def test_prop2_line_under_eq14_mutants_never_stops(checker, change):
     """Found by the full mutation run: an unstable branch with no sampled unstable point, and
     a gain map k_1 = k_y*v_r/omega_r at omega_r = 0, stopped prop2.line on an exception."""
-    from derive.mutation import apply, mutants_of, owners
+    from derive.checker.mutation import apply, mutants_of, owners
 
     cf = paper_claims()
     eq14 = next(c for c in cf.claims if c.id == "eq14")

@@ -16,8 +16,8 @@ import pytest
 import sympy as sp
 
 import wmr_sym
-from derive import symbols as s
-from derive.codegen_c import CONTROLLER_FUNCTIONS
+from derive.algebra import symbols as s
+from derive.export.codegen_c import CONTROLLER_FUNCTIONS
 from tests.conftest import rk4_step
 
 N_POINTS = 30
@@ -40,7 +40,7 @@ INPUT_SYMBOLS = {
 
 @pytest.fixture(scope="module")
 def ctrl():
-    from derive.control import derive_control
+    from derive.model.control import derive_control
 
     return derive_control()
 
@@ -86,8 +86,8 @@ def draw_inputs(rng: np.random.Generator, sampler, names) -> dict[str, np.ndarra
 # Generated functions vs the SymPy expressions, composed numerically
 # --------------------------------------------------------------------------------------
 def _references(model, ctrl):
-    """name -> function(inputs) -> {output: value}, from the SymPy objects of derive.control."""
-    from derive.control import tracked_point, tracking_error
+    """name -> function(inputs) -> {output: value}, from the SymPy objects of derive.model.control."""
+    from derive.model.control import tracked_point, tracking_error
 
     track = _lam(("q", "a"), tracked_point(s.q, s.a))
     err = _lam(("q", "q_r"), tracking_error(s.q, s.q_r))

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from derive import cache
+from derive.pipeline import cache
 
 ROOT = Path(__file__).resolve().parent.parent
 MINE = """
@@ -86,7 +86,7 @@ def test_key_depends_on_request_and_sources(tmp_path, monkeypatch):
 
 
 def test_warm_report_is_the_cold_report_without_deriving(xdg, tmp_path, monkeypatch, model):
-    from derive import verify
+    from derive.pipeline import verify
 
     mine = tmp_path / "mine.toml"
     mine.write_text(MINE)
@@ -119,7 +119,7 @@ def test_derive_out_is_checked_before_deriving(python, tmp_path, where):
 
 
 def test_verify_progress_bar_counts_the_claims(tmp_path, capsys, model):
-    from derive import verify
+    from derive.pipeline import verify
 
     mine = tmp_path / "mine.toml"
     mine.write_text(MINE + MINE.replace("mine.13", "mine.13b"))

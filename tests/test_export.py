@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from derive.export import FunctionSpec, Translator, UnsupportedNode, to_casadi
+from derive.export.export import FunctionSpec, Translator, UnsupportedNode, to_casadi
 
 x, y, z = sp.symbols("x y z", real=True)
 XYZ = sp.Matrix([x, y, z])

@@ -81,7 +81,7 @@ def test_derive_out_is_checked_before_any_work(capsys, tmp_path, monkeypatch, ki
         pytest.skip(f"no {system}")
     from wmr_sym.app.tools import derive_module
 
-    main = derive_module("main")
+    main = derive_module("pipeline.main")
 
     def no_work(*a, **k):
         raise AssertionError("derived before checking --out")
@@ -406,7 +406,7 @@ def report_rows(monkeypatch):
     """verify's report, replaced by a recorder of the time limit it is given."""
     from wmr_sym.app.tools import derive_module
 
-    verify = derive_module("verify")
+    verify = derive_module("pipeline.verify")
     seen: list = []
     monkeypatch.setattr(verify, "report_rows", lambda *a, **k: (seen.append(a[4]), [])[1])
     return seen
@@ -436,7 +436,7 @@ def test_the_help_says_what_the_timeout_accepts(capsys):
 
 
 def test_time_limit_of_inf_is_no_limit():
-    from derive.timelimit import time_limit
+    from derive.process.timelimit import time_limit
 
     with time_limit(math.inf):  # OverflowError in setitimer before
         time.sleep(0.01)

@@ -13,7 +13,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from derive.export import HEADER
+from derive.export.export import HEADER
 
 ROOT = Path(__file__).resolve().parent.parent
 GENERATED = ROOT / "generated"
@@ -35,7 +35,7 @@ def _digest(files: dict[str, str]) -> str:
 # Determinism
 # --------------------------------------------------------------------------------------
 DIGEST_CODE = (
-    "import hashlib, json; from derive.main import build_tree; "
+    "import hashlib, json; from derive.pipeline.main import build_tree; "
     "print(hashlib.sha256(json.dumps(build_tree(), sort_keys=True).encode()).hexdigest())"
 )
 EDITED, STRAY, REMOVED = "mass_matrix.casadi", "stray.casadi", "wheel_speeds.casadi"
@@ -54,7 +54,7 @@ def builds(tmp_path_factory) -> SimpleNamespace:
     """Three builds at once, as one build takes seconds: build_tree() in this process;
     build_tree() in another process with another str-hash seed; and
     `python -m derive --check --out COPY` on an edited copy of generated/."""
-    from derive.main import build_tree
+    from derive.pipeline.main import build_tree
 
     edited = tmp_path_factory.mktemp("edited") / "generated"
     shutil.copytree(GENERATED, edited, ignore=shutil.ignore_patterns("__pycache__"))
@@ -174,21 +174,21 @@ def test_check_fails_on_edited_copy(builds):
 @pytest.mark.slow
 def test_check_passes_on_unedited_copy(builds, generated_copy, monkeypatch, capsys):
     """main --check on an unedited copy exits 0 (the build reused from the fixture)."""
-    import derive.main
+    import derive.pipeline.main
 
-    monkeypatch.setattr(derive.main, "build_tree", lambda **kwargs: builds.tree)
+    monkeypatch.setattr(derive.pipeline.main, "build_tree", lambda **kwargs: builds.tree)
     before = {p: p.read_bytes() for p in generated_copy.rglob("*") if p.is_file()}
-    assert derive.main.main(["--check", "--out", str(generated_copy)]) == 0
+    assert derive.pipeline.main.main(["--check", "--out", str(generated_copy)]) == 0
     assert "up to date" in capsys.readouterr().out
     _edit_copy(generated_copy)
-    assert derive.main.main(["--check", "--out", str(generated_copy)]) == 1
+    assert derive.pipeline.main.main(["--check", "--out", str(generated_copy)]) == 1
     assert f"stale:   {EDITED}" in capsys.readouterr().err
     assert {p: p.read_bytes() for p in before if p.exists()} != before
 
 
 def test_diff_tree_detects_one_byte(tmp_path):
-    from derive.export import write_tree
-    from derive.main import diff_tree
+    from derive.export.export import write_tree
+    from derive.pipeline.main import diff_tree
 
     files = {str(p.relative_to(GENERATED)): p.read_text() for p in _generated_files()}
     write_tree(tmp_path, files)
@@ -268,12 +268,25 @@ def test_the_installed_command_writes_where_load_reads():
     runtime reads (the package-dir mapping puts derive/ and generated/ side by side)."""
     import tomllib
 
-    import derive.main
+    import derive.pipeline.main
 
     cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     assert cfg["package-dir"] == {"wmr_sym.generated": "generated", "wmr_sym._derive": "derive"}
     assert "derive" not in cfg["packages"] and "wmr_sym._derive" in cfg["packages"]
-    assert derive.main.GENERATED == Path(derive.main.__file__).resolve().parent.parent / "generated"
+    assert (
+        derive.pipeline.main.GENERATED
+        == Path(derive.__file__).resolve().parent.parent / "generated"
+    )
+    # every layer folder of derive/ ships (a subpackage missing here would be left out of the
+    # wheel, and an installed wmr-sym verify would fail on its first import of it)
+    folders = sorted(
+        "wmr_sym._derive." + ".".join(p.parent.relative_to(ROOT / "derive").parts)
+        for p in (ROOT / "derive").rglob("__init__.py")
+        if p.parent != ROOT / "derive" and "__pycache__" not in p.parts
+    )
+    assert folders, "derive/ has no layer folders"
+    missing = [f for f in folders if f not in cfg["packages"]]
+    assert missing == [], f"not in [tool.setuptools] packages: {missing}"
 
 
 def test_load_accepts_other_patch_version(loader, generated_copy):

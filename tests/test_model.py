@@ -13,7 +13,7 @@ import pytest
 import sympy as sp
 
 import wmr_sym
-from derive import symbols as s
+from derive.algebra import symbols as s
 from tests.conftest import rk4_step
 
 N_POINTS = 50
@@ -378,7 +378,7 @@ def test_paper_model_keeps_its_fields_and_parameters(model):
     p of Table I's order."""
     import dataclasses
 
-    from derive.model import LAZY_OBJECTS
+    from derive.model.model import LAZY_OBJECTS
 
     names = [f.name for f in dataclasses.fields(model)]
     assert names == [
@@ -394,10 +394,10 @@ def test_objects_derived_on_first_use_wait_for_it():
     claims read none of them); every_object derives them, C as M's Christoffel matrix."""
     import dataclasses
 
-    from derive.control import control_for
-    from derive.model import LAZY_OBJECTS, christoffel_matrix, model_of
-    from derive.pipeline import export_files
-    from derive.robot import robot
+    from derive.model.control import control_for
+    from derive.model.model import LAZY_OBJECTS, christoffel_matrix, model_of
+    from derive.model.robot import robot
+    from derive.pipeline.pipeline import export_files
 
     m = model_of(robot("fareh_loaded"))
     export_files(m, control_for(m))
@@ -413,7 +413,7 @@ def test_objects_derived_on_first_use_wait_for_it():
 def test_wheel_angle_route_with_zero_spin_is_the_paper_model(model):
     """The full model (wheel angles as coordinates, torques on the wheel angles) projected
     on S_f = [S; H] gives the paper's Mbar, Cbar, Bbar when I_w = 0: the two routes agree."""
-    from derive.model import full_model, reduced_full
+    from derive.model.model import full_model, reduced_full
 
     full = full_model(model.T, model.S, model.H, s.I_w)
     Mbar, Cbar, Bbar = reduced_full(full)

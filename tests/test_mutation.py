@@ -11,11 +11,8 @@ import copy
 
 import pytest
 
-from derive.checker import Checker, check_files
-from derive.claimfile import paper_claims
-from derive.control import derive_control
-from derive.main import SEED
-from derive.mutation import (
+from derive.checker.checker import Checker, check_files
+from derive.checker.mutation import (
     CITING,
     apply,
     mutants_of,
@@ -24,6 +21,9 @@ from derive.mutation import (
     score,
     term_mutants,
 )
+from derive.model.control import derive_control
+from derive.pipeline.main import SEED
+from derive.proof.claimfile import paper_claims
 
 #: Wrong mutants whose verdict is not the operator's category, each for a stated reason.
 #: eq19: with Cbar skew, -Cbar z is exactly Cbar^T z, which the correction table names
@@ -93,7 +93,7 @@ def test_mutants_of_every_claim_are_caught():
     each operator on every claim: 420 of the 1,469 that ``wmr-sym verify --mutations``
     judges (388 of 1,409 before the last two operators: some five minutes on two
     processes), keeping the suite in its CI budget."""
-    from derive.verify import mutation_report
+    from derive.pipeline.verify import mutation_report
 
     result = mutation_report(SEED, workers=2, every=6, with_dependents=False)
     cf, owner = paper_claims(), owners(paper_claims())
@@ -156,7 +156,7 @@ def test_a_glyph_correction_that_cancels_printed_terms_is_not_offered(setup):
 def test_a_check_past_its_time_limit_is_named_and_not_judged(setup):
     """With a CPU-time limit no check can meet, every mutant of eq3 times out: none is
     caught or in a category, each is named with "timed out after", and judged is 0."""
-    from derive.verify import mutation_text
+    from derive.pipeline.verify import mutation_text
 
     checker, cf, base = setup
     slow = copy.copy(checker)

@@ -107,7 +107,7 @@ def test_01_derivation():
     # the derived objects are shown as LaTeX
     for obj in (r"M(q) =", r"\bar M", r"\bar C", r"\bar B", r"S_W = S H^{-1}", r"\dot e\,(a)"):
         assert obj in text, obj
-    # the claims report is rendered, by derive.report.table and as a Markdown table
+    # the claims report is rendered, by derive.pipeline.report.table and as a Markdown table
     assert "claims checked (seed" in text
     for claim in ("eq13", "eq14", "eq16", "prop2", "prop3"):
         assert claim in text, claim

@@ -1,4 +1,4 @@
-"""derive.numeric: the functions lambdified compiles are lambdify's, printed once."""
+"""derive.algebra.numeric: the functions lambdified compiles are lambdify's, printed once."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import re
 import numpy as np
 import sympy as sp
 
-from derive import numeric
-from derive.numeric import lambdified
+from derive.algebra import numeric
+from derive.algebra.numeric import lambdified
 
 # symbols of this file only, so nothing below is in the process's memo yet
 a, b, x1, x2 = sp.symbols("a_num b_num x1_num x2_num", real=True)

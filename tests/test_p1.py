@@ -1,5 +1,5 @@
 """P1 (M and Mbar positive definite) for robots with payloads: the structural proof of
-derive/robot_claims.py holds where it should and does not where the mass matrix is wrong."""
+derive/checker/robot_claims.py holds where it should and does not where the mass matrix is wrong."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ import dataclasses
 import pytest
 import sympy as sp
 
-from derive.model import model_of
-from derive.robot import Param, from_dict
-from derive.robot_claims import body_terms, p1_claim, sum_of_bodies
+from derive.checker.robot_claims import body_terms, p1_claim, sum_of_bodies
+from derive.model.model import model_of
+from derive.model.robot import Param, from_dict
 
 SEED = 20240513
 PAPER = {

@@ -7,8 +7,8 @@ import os
 import pytest
 import sympy as sp
 
-from derive.numeric import lambdified
-from derive.pipeline import in_background
+from derive.algebra.numeric import lambdified
+from derive.pipeline.pipeline import in_background
 
 u, w = sp.symbols("u_par w_par", real=True)
 

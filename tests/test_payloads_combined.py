@@ -1,4 +1,4 @@
-"""Payloads fixed to the platform are one rigid body (derive/rigid.py): a robot file's two or
+"""Payloads fixed to the platform are one rigid body (derive/model/rigid.py): a robot file's two or
 more [[payload]] tables are combined before anything symbolic (issue 31, item 7). The
 combined model is the uncombined one (its kinetic energy, hence M, C, Mbar, Cbar, Vdot), and
 30 payloads derive in the time of one."""
@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from derive import symbols as s
-from derive.model import kinetic_energy
-from derive.rigid import PlanarBody, combine
-from derive.robot import Payload, from_dict
+from derive.algebra import symbols as s
+from derive.model.model import kinetic_energy
+from derive.model.rigid import PlanarBody, combine
+from derive.model.robot import Payload, from_dict
 
 BASE = {
     "platform": {"mass": 2.3, "inertia": 0.01, "axle_ahead": -0.02},

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import sympy as sp
 
-from derive import symbols as s
-from derive.reader import ExpressionError, parse, parse_matrix
+from derive.algebra import symbols as s
+from derive.proof.reader import ExpressionError, parse, parse_matrix
 
 NAMES = {"e_x": s.ex, "e_phi": s.ephi, "k_1": s.k_1, "z": s.z, "M": sp.eye(2)}
 WHERE = "claim 'c1'"

@@ -5,7 +5,7 @@ its core count (OpenBLAS's threads) and in the SIMD level numpy dispatches to. O
 can play all of them: OPENBLAS_CORETYPE forces a kernel, OPENBLAS_NUM_THREADS the threads,
 NPY_DISABLE_CPU_FEATURES turns numpy's dispatched SIMD levels off. The derivation is run
 afresh (no cache) under each, and every file must equal the committed generated/ byte for
-byte. Before derive.precise, the Haswell and SkylakeX kernels wrote different digits of
+byte. Before derive.proof.precise, the Haswell and SkylakeX kernels wrote different digits of
 prop3.section_v's slowest mode (0.0952340286152297 and ...2953; the value to 15 digits is
 0.0952340286152299).
 """
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from derive.precise import DATA_DIGITS, WORKING_DIGITS, rounded
+from derive.proof.precise import DATA_DIGITS, WORKING_DIGITS, rounded
 
 ROOT = Path(__file__).resolve().parent.parent
 GENERATED = ROOT / "generated"
@@ -125,12 +125,12 @@ def test_rounded_keeps_the_digits_it_promises():
 
 
 def test_precise_eigenvalues_and_root_match_closed_forms():
-    """derive.precise against answers known in closed form: the eigenvalues of a rotation
+    """derive.proof.precise against answers known in closed form: the eigenvalues of a rotation
     generator scaled and shifted (-a ± b i), and the root of x^3 = 2 (its cube root)."""
     import mpmath as mp
     import sympy as sp
 
-    from derive import precise
+    from derive.proof import precise
 
     a, b = sp.Rational(3, 7), sp.sqrt(2)
     ev = precise.eigenvalues(sp.Matrix([[-a, b], [-b, -a]]))
@@ -167,9 +167,9 @@ def test_notebook_outputs_are_the_same_on_the_most_different_machine():
 
 _AT_60 = """
 import json
-from derive import precise
+from derive.proof import precise
 precise.WORKING_DIGITS = 60
-from derive.pipeline import derive_all
+from derive.pipeline.pipeline import derive_all
 d = derive_all(20240513, jobs=1)
 print(json.dumps({c.id: c.data for c in d.claims if getattr(c, "data", None)}))
 """

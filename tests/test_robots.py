@@ -3,7 +3,7 @@
 The second route is ``sympy.physics.mechanics``: the platform, each payload and each wheel
 as rigid bodies (the wheels spinning about their axles), the wheel angles as coordinates,
 no side slip and rolling as velocity constraints, the motor torques acting between
-platform and wheel, Kane's method. It shares nothing with ``derive.model`` but the robot
+platform and wheel, Kane's method. It shares nothing with ``derive.model.model`` but the robot
 file, and its forward dynamics must agree with the toolkit's at seeded random states.
 """
 
@@ -21,7 +21,13 @@ import sympy as sp
 import sympy.physics.mechanics as me
 
 import wmr_sym
-from derive.robot import ROBOTS_DIR, RobotFileError, builtin_robots, read_robot, robot_document
+from derive.model.robot import (
+    ROBOTS_DIR,
+    RobotFileError,
+    builtin_robots,
+    read_robot,
+    robot_document,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 GENERATED = ROOT / "generated"
@@ -111,7 +117,7 @@ def _robot_values(path: Path) -> tuple[dict, float, list[dict], list[float]]:
     vals = rb.defaults
     spin = vals.get("I_w", 0.0)
     # Kane's route takes every payload as the file gives it, each its own rigid body: the
-    # toolkit combines two or more into one (derive.rigid), so the comparison tests that too
+    # toolkit combines two or more into one (derive.model.rigid), so the comparison tests that too
     payloads = [dict(pl) for pl in robot_document(path).get("payload", [])]
     return vals, spin, payloads, [vals[n] for n in rb.names]
 
@@ -181,8 +187,8 @@ def random_robot_text(rng: np.random.Generator, i: int) -> str:
 
 def _toolkit_function(model, name: str):
     """A toolkit function of a robot derived in this process, as export translates it."""
-    from derive.export import to_casadi
-    from derive.functions import model_functions
+    from derive.export.export import to_casadi
+    from derive.export.functions import model_functions
 
     return to_casadi(next(sp_ for sp_ in model_functions(model) if sp_.name == name))
 
@@ -190,7 +196,7 @@ def _toolkit_function(model, name: str):
 @pytest.fixture(scope="module")
 def random_robots(tmp_path_factory):
     """Three random robot files (spin or not, 0-2 payloads) and their derived models."""
-    from derive.model import derive_model
+    from derive.model.model import derive_model
 
     rng = np.random.default_rng(7)
     folder = tmp_path_factory.mktemp("robots")
@@ -224,7 +230,7 @@ def _property_checks(model) -> None:
     skew = (model.Mbardot - model.Cbar - model.Cbar.T).applyfunc(sp.simplify)
     assert skew == zero(2, 2)  # dMbar/dt - 2 Cbar skew  <=>  dMbar/dt = Cbar + Cbar^T
     assert (model.Mbar - model.Mbar.T).applyfunc(sp.simplify) == zero(2, 2)
-    from derive.robot_claims import energy_rate
+    from derive.checker.robot_claims import energy_rate
 
     V = sp.Matrix(sp.symbols("v omega", real=True))
     tau = sp.Matrix(sp.symbols("tau_r tau_l", real=True))

@@ -12,13 +12,13 @@ import json
 import pytest
 from test_cli import _one_error_line, run
 
-import derive.checker as checker_module
-from derive.checker import Checker
-from derive.claimfile import ClaimFileError, parse_claims_text
-from derive.compare import NOTE_CHARS, short_note
-from derive.control import derive_control
-from derive.main import SEED
-from derive.report import table
+import derive.checker.checker as checker_module
+from derive.checker.checker import Checker
+from derive.model.control import derive_control
+from derive.pipeline.main import SEED
+from derive.pipeline.report import table
+from derive.proof.claimfile import ClaimFileError, parse_claims_text
+from derive.proof.compare import NOTE_CHARS, short_note
 
 SAMSON = """\
 [[claim]]
@@ -200,8 +200,8 @@ def test_a_condition_without_a_proof_reads_undecided_not_fails():
     SymPy cannot bound): the verdict is undecided, never fails."""
     import sympy as sp
 
-    from derive import symbols as s
-    from derive.compare import check_sign
+    from derive.algebra import symbols as s
+    from derive.proof.compare import check_sign
 
     q = -s.v_r * sp.sin(s.ephi) ** 2 * (2 + sp.cos(s.ex * s.ey)) - s.k_x * s.ex**2
     c = check_sign("x", "", q, sign=-1, conditions=[(s.v_r, "nonneg")], seed=SEED)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from test_urdf import DATA, KOBUKI, P3DX  # noqa: E402
 
-from derive.urdf import import_urdf
+from derive.model.urdf import import_urdf
 from wmr_sym.app.cli import main
 from wmr_sym.app.tools import robot_folder
 from wmr_sym.run.sim import prepare, simulate

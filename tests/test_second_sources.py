@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from derive.checker import Checker
-from derive.claimfile import PAPER_CLAIMS, read_claims_file
-from derive.control import derive_control
-from derive.main import SEED
+from derive.checker.checker import Checker
+from derive.model.control import derive_control
+from derive.pipeline.main import SEED
+from derive.proof.claimfile import PAPER_CLAIMS, read_claims_file
 
 CLAIMS = PAPER_CLAIMS.parent
 

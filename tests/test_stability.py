@@ -1,4 +1,4 @@
-"""derive.stability: equilibria off the origin, Hurwitz conditions there, LaSalle on the
+"""derive.proof.stability: equilibria off the origin, Hurwitz conditions there, LaSalle on the
 boundary, each cross-checked by a simulation of the closed loop (scipy solve_ivp)."""
 
 from __future__ import annotations
@@ -8,11 +8,11 @@ import pytest
 import sympy as sp
 from scipy.integrate import solve_ivp
 
-from derive import stability as st
-from derive import symbols as s
-from derive.claimfile import paper_claims
-from derive.control import derive_control, lyapunov_W
-from derive.vocabulary import VOCABULARY
+from derive.algebra import symbols as s
+from derive.model.control import derive_control, lyapunov_W
+from derive.proof import stability as st
+from derive.proof.claimfile import paper_claims
+from derive.proof.vocabulary import VOCABULARY
 
 SEED = 20261214
 #: Section V's values for (14) tracking C_c: k_1 = k_y = 10, k_phi = 0 (claim eq14).
@@ -223,7 +223,7 @@ def test_d_destabilising_law_reads_unstable_with_counterexample(loop14):
 
 # --------------------------------------------------------------------------------------
 def test_e_prop3_loop_equilibrium_and_cascade(ctrl):
-    from derive.model import derive_model
+    from derive.model.model import derive_model
 
     model = derive_model()
     V_of = dict(zip(s.V, ctrl.V_c + s.z, strict=True))
@@ -295,8 +295,8 @@ def test_boundary_of_14_at_com_is_the_axle_without_turning(loop14, analysed14, k
 
 def test_printed_14_with_k_1_through_analyse(ctrl):
     """The printed law (14) with its own gain k_1 and W of (15) with k_1, as the claims use it."""
-    from derive.reader import parse_matrix
-    from derive.vocabulary import VOCABULARY
+    from derive.proof.reader import parse_matrix
+    from derive.proof.vocabulary import VOCABULARY
 
     names = {k: v.value for k, v in VOCABULARY.items()}
     cf = paper_claims()

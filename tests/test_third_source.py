@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from derive.checker import Checker
-from derive.claimfile import read_claims_file
-from derive.control import derive_control
-from derive.main import SEED
-from derive.vocabulary import VOCABULARY
+from derive.checker.checker import Checker
+from derive.model.control import derive_control
+from derive.pipeline.main import SEED
+from derive.proof.claimfile import read_claims_file
+from derive.proof.vocabulary import VOCABULARY
 
 THIRD = Path(__file__).parent / "data" / "third_source.toml"
 

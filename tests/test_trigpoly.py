@@ -1,4 +1,4 @@
-"""The cheap zero proof (derive/trigpoly.py): sound on identities, silent on non-identities."""
+"""The cheap zero proof (derive/algebra/trigpoly.py): sound on identities, silent on non-identities."""
 
 from pathlib import Path
 
@@ -6,11 +6,9 @@ import numpy as np
 import pytest
 import sympy as sp
 
-import derive.control as dc
-import derive.model as dm
-from derive.control import control_for
-from derive.robot import robot
-from derive.trigpoly import (
+import derive.model.control as dc
+import derive.model.model as dm
+from derive.algebra.trigpoly import (
     expanded,
     is_rational_function,
     linear_trig_form,
@@ -18,7 +16,9 @@ from derive.trigpoly import (
     provably_zero,
     zero_by_trig_polynomials,
 )
-from derive.urdf import import_urdf
+from derive.model.control import control_for
+from derive.model.robot import robot
+from derive.model.urdf import import_urdf
 
 URDF = Path(__file__).parent / "data" / "urdf"
 
@@ -71,7 +71,7 @@ def test_rational_function():
 
 def _entries(monkeypatch, robot_file) -> dict:
     """Every expression the derivation of ``robot_file``'s model and control laws simplifies
-    (the memo of derive.model, emptied first), with what it made of each."""
+    (the memo of derive.model.model, emptied first), with what it made of each."""
     monkeypatch.setattr(dm, "_SIMPLIFIED", {})
     control_for(dm.model_of(robot() if robot_file is None else robot(robot_file)))
     return dict(dm._SIMPLIFIED)

@@ -1,4 +1,4 @@
-"""The URDF importer (derive/urdf.py): the numbers it reads, and one line for each refusal."""
+"""The URDF importer (derive/model/urdf.py): the numbers it reads, and one line for each refusal."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from derive.robot import read_robot
-from derive.urdf import UrdfError, import_urdf, wheel_left_out
+from derive.model.robot import read_robot
+from derive.model.urdf import UrdfError, import_urdf, wheel_left_out
 
 DATA = Path(__file__).parent / "data" / "urdf"
 BURGER = DATA / "burger.urdf"

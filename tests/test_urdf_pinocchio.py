@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from derive import symbols as s
-from derive.model import derive_model
-from derive.robot_claims import p1_claim
-from derive.urdf import import_urdf
+from derive.algebra import symbols as s
+from derive.checker.robot_claims import p1_claim
+from derive.model.model import derive_model
+from derive.model.urdf import import_urdf
 
 pin = pytest.importorskip("pinocchio", reason="Pinocchio (pip install pin, the test extra)")
 

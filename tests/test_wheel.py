@@ -156,7 +156,7 @@ def test_wheel_ships_derive_inside_wmr_sym_and_regenerates_in_place(tmp_path):
     nb = py(
         "-c",
         "from wmr_sym.app.tools import derive_package; derive_package(); "
-        "import derive.control, derive.checker; print(derive.__name__)",
+        "import derive.model.control, derive.checker.checker; print(derive.__name__)",
     )
     assert nb.returncode == 0 and nb.stdout.strip() == "wmr_sym._derive", nb.stderr
     # `wmr-sym derive --check` from the install (an empty derive cache: a cold derivation),

@@ -4,7 +4,7 @@ walks the parser).
 
 A robot is named as on the command line (``--robot``): a built-in (``wmr_sym.robots()``), a
 folder written by ``wmr-sym derive --robot``, a robot file (``.toml``, derived on first use
-and cached) or a URDF (``.urdf``, imported by ``derive/urdf.py`` with its defaults, then
+and cached) or a URDF (``.urdf``, imported by ``derive/model/urdf.py`` with its defaults, then
 derived and cached). :func:`robot_spec` turns the name into what
 :meth:`~wmr_sym.loop.scenario.Scenario.with_robots` takes, for the CLI and the API alike:
 one code path. Files need the derive package (SymPy), reached through

@@ -5,7 +5,7 @@ after an edit): ``wmr-sym derive --check``, ``wmr-sym verify --json`` with an em
 cache (cold) and again with the cache the cold run filled (warm), ``verify --objects`` and
 ``verify --symbols`` (cold), and ``wmr-sym derive --robot fareh_loaded`` (wheel spin inertia and a
 payload) into a scratch folder, cold. Each round runs the **baseline** first, the textbook
-derivation a user would write without the toolkit (:mod:`derive.textbook`: Lagrange,
+derivation a user would write without the toolkit (:mod:`derive.baseline.textbook`: Lagrange,
 Christoffel symbols, projection on S, for the paper's robot), then every task, so each task's
 time is divided by the baseline of its own round; the median ratio over the rounds is
 compared with the target. An empty cache is a new ``XDG_CACHE_HOME`` folder (the compiled
@@ -67,7 +67,9 @@ def _round(scratch: Path, i: int) -> dict[str, float]:
 
     cli = _cli()
     fresh = [scratch / f"r{i}-{n}" for n in ("check", "verify", "robot")]
-    t = {"baseline": _run([sys.executable, "-m", f"{derive_package()}.textbook"], fresh[0])}
+    t = {
+        "baseline": _run([sys.executable, "-m", f"{derive_package()}.baseline.textbook"], fresh[0])
+    }
     t["derive_check"] = _run([*cli, "derive", "--check", "--quiet"], fresh[0])
     t["verify_cold"] = _run([*cli, "verify", "--json"], fresh[1])
     t["verify_warm"] = _run([*cli, "verify", "--json"], fresh[1])

@@ -904,7 +904,7 @@ def _derive_tools():
     from wmr_sym.app.tools import derive_module
 
     try:
-        return derive_module("verify")
+        return derive_module("pipeline.verify")
     except ImportError as exc:
         raise UsageError(f"verify needs the derive package and SymPy ({exc})") from None
 
@@ -961,7 +961,7 @@ def run_verify(args: argparse.Namespace) -> int:
     else:
         from wmr_sym.app.tools import derive_module
 
-        table = derive_module("report").table
+        table = derive_module("pipeline.report").table
         print(_fit_rule(table(rows, width=report_width())))
     return 1 if any(r["status"] in fail_on for r in rows) else 0
 
@@ -1011,7 +1011,7 @@ def _derive_parser(sub) -> None:
     from wmr_sym.app.tools import derive_module
 
     try:
-        derive_module("main").add_arguments(p)
+        derive_module("pipeline.main").add_arguments(p)
     except ImportError:  # no derive package: the command says so when run
         pass
     p.set_defaults(func=run_derive)
@@ -1021,7 +1021,7 @@ def run_derive(args: argparse.Namespace) -> int:
     from wmr_sym.app.tools import derive_module
 
     try:
-        main_module = derive_module("main")
+        main_module = derive_module("pipeline.main")
     except ImportError as exc:
         raise UsageError(f"derive needs the derive package and SymPy ({exc})") from None
     return main_module.run(args)

@@ -29,7 +29,7 @@ def derive_package() -> str:
 
 
 def derive_module(name: str) -> ModuleType:
-    """A module of the derive package, e.g. ``derive_module("pipeline")``."""
+    """A module of the derive package, e.g. ``derive_module("pipeline.main")``."""
     derive_package()
     return importlib.import_module(f"derive.{name}")
 
@@ -40,35 +40,35 @@ def derive_command() -> list[str]:
 
 
 def import_urdf(path, **options):
-    """derive's URDF importer (:func:`derive.urdf.import_urdf`; numpy only, no SymPy):
-    (robot file TOML text, report). A bad URDF raises ``derive.urdf.UrdfError``."""
-    return derive_module("urdf").import_urdf(path, **options)
+    """derive's URDF importer (:func:`derive.model.urdf.import_urdf`; numpy only, no SymPy):
+    (robot file TOML text, report). A bad URDF raises ``derive.model.urdf.UrdfError``."""
+    return derive_module("model.urdf").import_urdf(path, **options)
 
 
 def urdf_error() -> type[ValueError]:
-    """The importer's one-line error class, ``derive.urdf.UrdfError``."""
-    return derive_module("urdf").UrdfError
+    """The importer's one-line error class, ``derive.model.urdf.UrdfError``."""
+    return derive_module("model.urdf").UrdfError
 
 
 def robot_folder(robot_file: str) -> str:
     """The folder of a robot file's generated functions, derived on first use into the
     derive cache (``$XDG_CACHE_HOME/wmr-sym/robots/KEY``, keyed by the robot's content and
-    the derive sources, as :mod:`derive.cache`): what ``--robot FILE.toml`` runs on.
-    A bad robot file raises ``derive.robot.RobotFileError`` (one line), before the
+    the derive sources, as :mod:`derive.pipeline.cache`): what ``--robot FILE.toml`` runs on.
+    A bad robot file raises ``derive.model.robot.RobotFileError`` (one line), before the
     "deriving ..." line is printed."""
     import os
     import shutil
 
-    cache, main = derive_module("cache"), derive_module("main")
+    cache, main = derive_module("pipeline.cache"), derive_module("pipeline.main")
     name = main.robot_key(robot_file, main.SEED, False)
     folder = cache.cache_dir().parent / "robots" / name
     if (folder / "manifest.json").is_file():
         return str(folder)
-    derive_module("robot").robot(robot_file)  # a bad file is refused before the line below
+    derive_module("model.robot").robot(robot_file)  # a bad file is refused before the line below
     print(f"wmr-sym: deriving {robot_file} (cached for later runs) ...", file=sys.stderr)
     files = main.cached_robot_tree(robot_file)
     tmp = folder.with_name(f".{name}.{os.getpid()}.tmp")  # one per process: no clash
-    derive_module("export").write_tree(tmp, files)
+    derive_module("export.export").write_tree(tmp, files)
     try:
         tmp.replace(folder)  # whole folders appear at once: a reader never sees half a robot
     except OSError:  # another process put the same robot there first: keep its folder
@@ -79,8 +79,8 @@ def robot_folder(robot_file: str) -> str:
 
 
 def robot_file_error() -> type[ValueError]:
-    """derive's one-line robot-file error class, ``derive.robot.RobotFileError``."""
-    return derive_module("robot").RobotFileError
+    """derive's one-line robot-file error class, ``derive.model.robot.RobotFileError``."""
+    return derive_module("model.robot").RobotFileError
 
 
 def urdf_robot_file(urdf: str) -> tuple[str, object]:
@@ -88,7 +88,7 @@ def urdf_robot_file(urdf: str) -> tuple[str, object]:
     the platform both wheels hang from, no options) and written once into the cache
     (``$XDG_CACHE_HOME/wmr-sym/urdf/NAME-KEY.toml``, keyed by the URDF's bytes and the
     importer's source), so ``--robot FILE.urdf`` derives and runs it like a robot file.
-    A bad URDF raises ``derive.urdf.UrdfError`` (one line)."""
+    A bad URDF raises ``derive.model.urdf.UrdfError`` (one line)."""
     import hashlib
     import os
     from pathlib import Path
@@ -96,11 +96,11 @@ def urdf_robot_file(urdf: str) -> tuple[str, object]:
     path = Path(urdf).expanduser()
     if not path.is_file():
         raise urdf_error()(f"{urdf}: no such URDF file")
-    module = derive_module("urdf")
+    module = derive_module("model.urdf")
     text, report = module.import_urdf(path)
     digest = hashlib.sha256(path.read_bytes())
     digest.update(Path(module.__file__).read_bytes())
-    folder = derive_module("cache").cache_dir().parent / "urdf"
+    folder = derive_module("pipeline.cache").cache_dir().parent / "urdf"
     out = folder / f"{path.stem}-{digest.hexdigest()[:16]}.toml"
     if not out.is_file() or out.read_text(encoding="utf-8") != text:
         folder.mkdir(parents=True, exist_ok=True)

@@ -87,7 +87,7 @@ def _quat_z_to(axis: np.ndarray) -> list[float]:
 
 def build_model(urdf: str | Path, report: Any, mu: float, radius: float):
     """(MjModel, names) of the URDF prepared as the module docstring says; ``report`` is
-    the importer's (:func:`derive.urdf.import_urdf`): wheel joints, platform, casters."""
+    the importer's (:func:`derive.model.urdf.import_urdf`): wheel joints, platform, casters."""
     mujoco = _mujoco()
     try:
         spec = mujoco.MjSpec.from_file(str(urdf))

@@ -1,0 +1,176 @@
+"""Numeric functions of SymPy expressions: ``sympy.lambdify`` once per expression and process.
+
+Every numeric opinion of the checker (the seeded points of :mod:`derive.proof.compare`, the
+eigenvalues and equilibria of :mod:`derive.proof.stability`) evaluates an expression through
+``lambdify`` with NumPy. Three of its costs buy nothing here: the docstring it writes holds
+``str(expr)`` (a third of its time on the model's matrices; nobody reads it), the same
+expression is compiled again when several claims test it, and every call prints its
+expression afresh, although the claims' residuals P - D, their sides P and D and the
+corrections tried against them share most of their terms. :func:`lambdified` skips the
+first (``docstring_limit=0``), remembers the function per process, keyed by the arguments
+and the expression themselves, and prints through one :class:`_RememberingPrinter`, which
+prints each distinct subexpression once per process: the code it writes is, character for
+character, the code ``lambdify``'s own printer writes, so every number is what ``lambdify``
+gives.
+"""
+
+from __future__ import annotations
+
+import keyword
+from collections.abc import Callable
+from typing import Any
+
+import sympy as sp
+from sympy.core.function import AppliedUndef
+from sympy.printing.numpy import NumPyPrinter
+
+
+def _frozen(obj: Any) -> Any:
+    """A hashable stand-in for lambdify's arguments: nested lists, matrices, expressions."""
+    if isinstance(obj, (list, tuple)):
+        return (type(obj).__name__, tuple(_frozen(o) for o in obj))
+    if isinstance(obj, sp.MatrixBase):
+        return ("Matrix", obj.shape, tuple(obj))
+    return obj
+
+
+class _RememberingPrinter(NumPyPrinter):
+    """``lambdify``'s NumPy printer (its settings for ``modules="numpy"``) that remembers what
+    it printed: each expression handed to :meth:`doprint`, and each compound subexpression.
+
+    A compound node's text depends on the node alone (SymPy's equality is structural and
+    tells Float(1.0) from 1 and floats of different precision apart; a float inside a
+    compound node is always printed below the top level, where the printer strips its
+    trailing zeros), so a remembered text is the text the printer would write again. Atoms
+    (symbols, numbers) are printed afresh (a float at the top level keeps its zeros), and
+    so is a node whose printing met a construct the printer does not support (its note,
+    a comment in the code, is written each time)."""
+
+    def __init__(self) -> None:
+        super().__init__(
+            {
+                "fully_qualified_modules": False,
+                "inline": True,
+                "allow_unknown_functions": True,
+                "user_functions": {},
+            }
+        )
+        self._texts: dict[sp.Basic, str] = {}
+        self._documents: dict[sp.Basic, str] = {}
+
+    def doprint(self, expr, assign_to=None):  # noqa: D102 - NumPyPrinter.doprint, remembered
+        if assign_to is not None or not isinstance(expr, sp.Basic):
+            return super().doprint(expr, assign_to)
+        text = self._documents.get(expr)
+        if text is None:
+            if len(self._documents) >= _MEMORY:  # a long run (the mutants): start afresh
+                self._documents.clear()
+                self._texts.clear()
+            text = self._documents[expr] = super().doprint(expr)
+        return text
+
+    def _print(self, expr, **kwargs) -> str:
+        if kwargs or not isinstance(expr, sp.Basic) or not expr.args:
+            return super()._print(expr, **kwargs)
+        text = self._texts.get(expr)
+        if text is None:
+            unsupported = len(self._not_supported)
+            text = super()._print(expr)
+            if len(self._not_supported) == unsupported:
+                self._texts[expr] = text
+        return text
+
+
+#: Expressions the printer remembers at most (their subexpressions with them): a process
+#: checking many claims (the mutation run) forgets them all and starts afresh.
+_MEMORY = 20_000
+#: The one printer of :func:`lambdified` in this process, and the globals of the functions it
+#: compiles (lambdify's own for ``modules="numpy"``: NumPy and its translations).
+_PRINTER: _RememberingPrinter | None = None
+_NAMESPACE: dict[str, Any] = {}
+#: (arguments, expression) -> the compiled function, for this process
+_MEMO: dict[tuple, Callable] = {}
+#: Nodes whose code lambdify writes after rewriting the expression (derivatives' Subs,
+#: implemented or undefined functions, unevaluated real parts): left to lambdify itself.
+_REWRITTEN = (sp.Subs, sp.Derivative, sp.UnevaluatedExpr, AppliedUndef)
+
+
+def lambdified(args: Any, expr: Any) -> Callable:
+    """``sympy.lambdify(args, expr, modules="numpy")``, compiled once per process."""
+    global _PRINTER
+    key = (_frozen(args), _frozen(expr))
+    fn = _MEMO.get(key)
+    if fn is None:
+        if _PRINTER is None:
+            _PRINTER = _RememberingPrinter()
+            _NAMESPACE.update(sp.lambdify([], 0, modules="numpy").__globals__)
+        fn = _MEMO[key] = _compiled(args, expr) or sp.lambdify(
+            args, expr, modules="numpy", docstring_limit=0, printer=_PRINTER
+        )
+    return fn
+
+
+def _compiled(args: Any, expr: Any) -> Callable | None:
+    """The function ``lambdify`` writes for a list of symbols and lists of symbols (each a
+    safe Python name, no Dummy) and expressions built of plain SymPy nodes: the same
+    signature, the same unpacking of a vector argument, the same ``return`` line printed by
+    the same printer, compiled without lambdify's preprocessing, which changes nothing in
+    that case. None: anything else (lambdify then compiles it)."""
+    if not isinstance(args, (list, tuple)):
+        return None
+    params, body = [], []
+    for i, arg in enumerate(args):
+        if _plain(arg):
+            params.append(arg.name)
+        elif isinstance(arg, (list, tuple)) and all(_plain(a) for a in arg):
+            params.append(f"_arg{i}")
+            body.append(f"[{', '.join(a.name for a in arg)}] = _arg{i}")
+        else:
+            return None
+    text = _code(expr)
+    if text is None:
+        return None
+    if "\n" in text:
+        text = f"({text})"
+    body.append(f"return {text}")
+    source = f"def _lambdifygenerated({', '.join(params)}):\n" + "".join(
+        f"    {line}\n" for line in body
+    )
+    for module, names in _PRINTER.module_imports.items():
+        for name in names:
+            if name not in _NAMESPACE:
+                exec(f"from {module} import {name}", {}, _NAMESPACE)  # noqa: S102 - lambdify's own
+    local: dict[str, Any] = {}
+    exec(compile(source, "<lambdified>", "exec"), _NAMESPACE, local)  # noqa: S102
+    return local["_lambdifygenerated"]
+
+
+def _plain(arg: Any) -> bool:
+    return (
+        isinstance(arg, sp.Symbol)
+        and not isinstance(arg, sp.Dummy)
+        and arg.name.isidentifier()
+        and not keyword.iskeyword(arg.name)
+        and not arg.name.startswith("_")
+    )
+
+
+def _code(expr: Any) -> str | None:
+    """lambdify's text of ``expr`` (an expression, a matrix, or lists and tuples of them), or
+    None where lambdify would rewrite it first."""
+    if isinstance(expr, sp.MatrixBase):
+        expr = sp.ImmutableMatrix(expr)
+    if isinstance(expr, sp.Basic):
+        return None if expr.has(*_REWRITTEN) else _PRINTER.doprint(expr)
+    if isinstance(expr, (list, tuple)):
+        if isinstance(expr, tuple) and not expr:
+            return "()"
+        parts = [_code(e) for e in expr]
+        if any(p is None for p in parts):
+            return None
+        left, right = ("[", "]") if isinstance(expr, list) else ("(", ",)")
+        return left + ", ".join(parts) + right
+    return None
+
+
+__all__ = ["lambdified"]

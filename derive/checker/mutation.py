@@ -1,0 +1,807 @@
+"""Mutation testing of the checker: wrong printed forms, made mechanically, must be caught.
+
+For every claim, the strings it owns (its own fields, and the ``[define]`` entries it is the
+first to read) are mutated one change at a time: each term's sign flipped, each term doubled,
+each term dropped, each symbol swapped for the next of its kind (:func:`derive.proof.vocabulary.same_kind`)
+or for one of another kind (:data:`OTHER_KIND`), sin <-> cos, a trig argument scaled, an
+exponent raised, a small cross term added (:func:`form_mutants`); printed matrices are
+transposed and have two entries swapped (:func:`matrix_mutants`).
+Each mutant is judged twice:
+
+* by an *oracle* independent of the checker's search (plain numeric evaluation at seeded
+  points: is the mutated claim still true?), which separates wrong mutants from equivalent ones;
+* by the checker, whose verdict must not be ``holds`` for a wrong mutant (caught), and must
+  be the category the operator calls for (flip, double, trig, scale, exponent, transpose,
+  entries: ``fails``; drop and cross: ``fails`` or ``conditional``; swap and other kind:
+  ``fails``, or a correction naming one of the swapped glyphs).
+
+Claims that only *read* forms others own (through ``law``, ``lyapunov`` or a definition) are
+shown to read them: flipping the first term of each such form must change their result.
+"""
+
+from __future__ import annotations
+
+import ast
+import copy
+import fnmatch
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any, NamedTuple
+
+import numpy as np
+import sympy as sp
+
+from derive.algebra.numeric import lambdified
+from derive.checker.checker import CITING, TIMED_OUT, Checker, written_names
+from derive.process.timelimit import TimeLimit, time_limit
+from derive.proof.claimfile import DERIVED_DYNAMIC_LAWS, DERIVED_LAWS, ClaimEntry, ClaimFile
+from derive.proof.compare import Claim, Printed, _judge, _substitute, evaluate, sample_points
+from derive.proof.vocabulary import VOCABULARY, is_state, same_kind
+
+#: Fields whose strings are printed forms a claim owns.
+OWN_FIELDS = ("printed", "lhs", "rhs", "expression", "matrices", "law", "lyapunov", "dynamic_law")
+
+
+@dataclass(frozen=True)
+class Site:
+    """One string of a claims file: a claim field or a [define] entry, and its index path."""
+
+    kind: str  # "claim" or "define"
+    name: str  # the field or define name
+    path: tuple[int, ...]  # index into nested lists ((): the value is a string)
+    text: str
+
+
+@dataclass(frozen=True)
+class Mutant:
+    claim_id: str
+    site: Site
+    operator: str  # flip | double | drop | swap
+    text: str  # the mutated string
+    change: str  # what was changed, for the report
+    swapped: tuple[str, str] | None = None
+    dropped_names: frozenset[str] = frozenset()
+
+
+@dataclass
+class Outcome:
+    mutant: Mutant
+    wrong: bool | None  # oracle: the mutated claim is false (None: no oracle for this kind)
+    status: str
+    condition: str
+    note: str
+    caught: bool
+    category_right: bool | None
+    #: the claims that read or cite the mutated form, checked again: id -> (status, condition)
+    dependents: dict[str, tuple[str, str]] = field(default_factory=dict)
+    #: checks that stopped on an exception or timed out (the mutant's own, a dependent's,
+    #: or "oracle"): id -> note
+    stopped: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def judged(self) -> bool:
+        """The checker's own verdict on the mutant was reached (no exception, no time-out)."""
+        return self.mutant.claim_id not in self.stopped
+
+
+class Read(NamedTuple):
+    """Does claim ``claim_id`` read [define] entry ``name``? (see :func:`reads`)"""
+
+    claim_id: str
+    name: str
+    changed: bool  # flipping the entry's first term changed the claim's result
+    invariant: bool  # unchanged, and the oracle shows the claim true whatever that term
+    stopped: str = ""  # the check stopped or timed out: its note (neither of the above)
+
+
+# --------------------------------------------------------------------------------------
+# Sites
+# --------------------------------------------------------------------------------------
+def _strings(value: Any, path: tuple[int, ...] = ()) -> Iterator[tuple[tuple[int, ...], str]]:
+    if isinstance(value, str):
+        yield path, value
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            yield from _strings(v, (*path, i))
+
+
+def owners(cf: ClaimFile) -> dict[str, str]:
+    """Each [define] entry's owner: the first claim (in file order) that reads it."""
+    out: dict[str, str] = {}
+    for entry in cf.claims:
+        for name in sorted(
+            written_names([entry.get(k) for k in OWN_FIELDS if entry.get(k)], cf.define)
+        ):
+            if name in cf.define and name not in out:
+                out[name] = entry.id
+    return out
+
+
+def own_sites(entry: ClaimEntry, cf: ClaimFile, owner: Mapping[str, str]) -> list[Site]:
+    """The strings a claim owns: its inline fields that are not bare [define] names or derived
+    law names, and the [define] entries it owns."""
+    sites = []
+    for key in OWN_FIELDS:
+        value = entry.get(key)
+        if value is None or value in DERIVED_LAWS or value in DERIVED_DYNAMIC_LAWS:
+            continue
+        if isinstance(value, str) and value.strip() in cf.define:
+            continue
+        sites += [Site("claim", key, p, t) for p, t in _strings(value)]
+    for name in cf.define:
+        if owner.get(name) == entry.id:
+            sites += [Site("define", name, p, t) for p, t in _strings(cf.define[name])]
+    return sites
+
+
+def read_defines(entry: ClaimEntry, cf: ClaimFile) -> list[str]:
+    """[define] entries a claim reads, in file order."""
+    names = written_names([entry.get(k) for k in OWN_FIELDS if entry.get(k)], cf.define)
+    return [n for n in cf.define if n in names]
+
+
+# --------------------------------------------------------------------------------------
+# Operators on one string
+# --------------------------------------------------------------------------------------
+def _is_addsub(node: ast.AST) -> bool:
+    return isinstance(node, ast.BinOp) and isinstance(node.op, (ast.Add, ast.Sub))
+
+
+def _is_zero(node: ast.AST) -> bool:
+    return isinstance(node, ast.Constant) and node.value == 0
+
+
+def _names(node: ast.AST) -> frozenset[str]:
+    return frozenset(n.id for n in ast.walk(node) if isinstance(n, ast.Name))
+
+
+def _mutate(tree: ast.Expression, index: int, action) -> str:
+    """Apply ``action(node, parent_info)`` to the index-th node of a fresh copy of ``tree``."""
+    t = copy.deepcopy(tree)
+    nodes = list(ast.walk(t))
+    action(t, nodes[index])
+    return ast.unparse(ast.fix_missing_locations(t))
+
+
+def term_mutants(text: str) -> list[tuple[str, str, str, frozenset[str]]]:
+    """(operator, mutated text, change, names of the changed term) for every term of ``text``."""
+    tree = ast.parse(text, mode="eval")
+    nodes = list(ast.walk(tree))
+    parent: dict[int, tuple[ast.AST, str]] = {}
+    for node in nodes:
+        for fld, child in ast.iter_fields(node):
+            if isinstance(child, ast.AST):
+                parent[id(child)] = (node, fld)
+    out: list[tuple[str, str, str, frozenset[str]]] = []
+
+    def replace_node(t: ast.Expression, old: ast.AST, new: ast.AST) -> None:
+        for node in ast.walk(t):
+            for fld, child in ast.iter_fields(node):
+                if child is old:
+                    setattr(node, fld, new)
+                    return
+
+    terms: list[tuple[int, str]] = []  # (index of the term node, "left" | "right" | "root")
+    for node in nodes:
+        if _is_addsub(node):
+            terms.append((nodes.index(node.right), "right"))
+            if not _is_addsub(node.left):
+                terms.append((nodes.index(node.left), "left"))
+    if not _is_addsub(tree.body):
+        terms.append((nodes.index(tree.body), "root"))
+    for idx, side in terms:
+        term = nodes[idx]
+        if _is_zero(term):
+            continue
+        shown = ast.unparse(term)
+        names = _names(term)
+
+        def flip(t, n, side=side):
+            if side == "right":
+                par = next(p for p in ast.walk(t) if _is_addsub(p) and p.right is n)
+                par.op = ast.Sub() if isinstance(par.op, ast.Add) else ast.Add()
+            else:
+                replace_node(t, n, ast.UnaryOp(ast.USub(), n))
+
+        def double(t, n):
+            replace_node(t, n, ast.BinOp(ast.Constant(2), ast.Mult(), n))
+
+        def drop(t, n, side=side):
+            if side == "root":
+                replace_node(t, n, ast.Constant(0))
+                return
+            par = next(p for p in ast.walk(t) if _is_addsub(p) and (p.right is n or p.left is n))
+            if side == "right":
+                keep: ast.AST = par.left
+            else:
+                keep = (
+                    par.right if isinstance(par.op, ast.Add) else ast.UnaryOp(ast.USub(), par.right)
+                )
+            if t.body is par:
+                t.body = keep
+            else:
+                replace_node(t, par, keep)
+
+        for op, act in (("flip", flip), ("double", double), ("drop", drop)):
+            out.append((op, _mutate(tree, idx, act), f"{op} term '{shown}'", names))
+    return [m for m in out if m[1] != ast.unparse(tree)]
+
+
+def swap_mutants(
+    text: str, vocabulary: Mapping[str, Any]
+) -> list[tuple[str, str, tuple[str, str]]]:
+    """(mutated text, change, (old, new)) for every occurrence of a vocabulary name."""
+    tree = ast.parse(text, mode="eval")
+    nodes = list(ast.walk(tree))
+    out = []
+    for idx, node in enumerate(nodes):
+        if isinstance(node, ast.Name) and node.id in vocabulary:
+            peers = same_kind(node.id)
+            if not peers:
+                continue
+            new = peers[0]
+
+            def act(t, n, new=new):
+                n.id = new
+
+            out.append((_mutate(tree, idx, act), f"swap '{node.id}' -> '{new}'", (node.id, new)))
+    return out
+
+
+#: A symbol for one of another kind (a velocity for its reference, ...): d*omega -> d*omega_r.
+OTHER_KIND = {"omega": "omega_r", "omega_r": "omega", "v": "v_r", "v_r": "v"}
+#: The operators beyond flip/double/drop/swap (issue 17), each with its expected category.
+FORM_OPERATORS = ("trig", "scale", "exponent", "kind", "cross", "spelled", "reverse")
+MATRIX_OPERATORS = ("transpose", "entries")
+
+
+def form_mutants(text: str) -> list[tuple[str, str, str, frozenset[str]]]:
+    """(operator, mutated text, change, names) of the form operators: sin <-> cos, a trig
+    argument scaled (x -> x/2, 2 x), a constant exponent n -> n + 1, a symbol for one of
+    another kind (:data:`OTHER_KIND`), a small cross term of the first two names added."""
+    tree = ast.parse(text, mode="eval")
+    nodes = list(ast.walk(tree))
+    out = []
+    for idx, node in enumerate(nodes):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
+            fn = node.func.id
+            if fn in ("sin", "cos"):
+                other = "cos" if fn == "sin" else "sin"
+
+                def trig(t, n, other=other):
+                    n.func.id = other
+
+                shown = ast.unparse(node)
+                out.append(
+                    (
+                        "trig",
+                        _mutate(tree, idx, trig),
+                        f"{fn} -> {other} in '{shown}'",
+                        _names(node),
+                    )
+                )
+                if fn == "sin":  # the same function spelled as a product (issue 30's trap)
+
+                    def spelled(t, n):
+                        arg = n.args[0]
+                        half = ast.BinOp(arg, ast.Div(), ast.Constant(2))
+                        prod = ast.BinOp(
+                            ast.BinOp(
+                                ast.Constant(2),
+                                ast.Mult(),
+                                ast.Call(ast.Name("sin", ast.Load()), [half], []),
+                            ),
+                            ast.Mult(),
+                            ast.Call(ast.Name("cos", ast.Load()), [copy.deepcopy(half)], []),
+                        )
+                        for node in ast.walk(t):
+                            for fld, child in ast.iter_fields(node):
+                                if child is n:
+                                    setattr(node, fld, prod)
+                                    return
+                        t.body = prod
+
+                    out.append(
+                        (
+                            "spelled",
+                            _mutate(tree, idx, spelled),
+                            f"'{shown}' spelled 2*sin(x/2)*cos(x/2)",
+                            _names(node),
+                        )
+                    )
+                for how, scale in (("x/2", (ast.Div(), 2)), ("2x", (ast.Mult(), 2))):
+
+                    def act(t, n, scale=scale):
+                        op, k = scale
+                        arg = n.args[0]
+                        n.args[0] = (
+                            ast.BinOp(arg, op, ast.Constant(k))
+                            if isinstance(op, ast.Div)
+                            else ast.BinOp(ast.Constant(k), op, arg)
+                        )
+
+                    out.append(
+                        (
+                            "scale",
+                            _mutate(tree, idx, act),
+                            f"argument {how} in '{shown}'",
+                            _names(node),
+                        )
+                    )
+        if (
+            isinstance(node, ast.BinOp)
+            and isinstance(node.op, ast.Pow)
+            and isinstance(node.right, ast.Constant)
+            and isinstance(node.right.value, int)
+        ):
+
+            def power(t, n):
+                n.right = ast.Constant(n.right.value + 1)
+
+            out.append(
+                (
+                    "exponent",
+                    _mutate(tree, idx, power),
+                    f"exponent of '{ast.unparse(node)}' + 1",
+                    _names(node),
+                )
+            )
+        if isinstance(node, ast.Name) and node.id == "v_r":  # a reversed reference
+
+            def reverse(t, n):
+                n.id = "(-v_r)"
+
+            out.append(
+                (
+                    "reverse",
+                    _mutate(tree, idx, reverse),
+                    "v_r -> -v_r (reference reversed)",
+                    frozenset({"v_r"}),
+                )
+            )
+        if isinstance(node, ast.Name) and node.id in OTHER_KIND:
+            new = OTHER_KIND[node.id]
+
+            def kind(t, n, new=new):
+                n.id = new
+
+            out.append(
+                (
+                    "kind",
+                    _mutate(tree, idx, kind),
+                    f"'{node.id}' -> '{new}' (other kind)",
+                    frozenset({node.id, new}),
+                )
+            )
+    found = sorted(
+        (n.col_offset, n.id)
+        for n in nodes
+        if isinstance(n, ast.Name)
+        and n.id in VOCABULARY
+        and isinstance(VOCABULARY[n.id].value, sp.Symbol)
+    )
+    names = list(dict.fromkeys(name for _, name in found))
+    states = [n for n in names if is_state(VOCABULARY[n].value)]
+    pair = (states if len(states) >= 2 else names)[:2]
+    if len(pair) == 2:
+        cross = f"({text}) + {pair[0]}*{pair[1]}/10"
+        out.append(
+            (
+                "cross",
+                ast.unparse(ast.parse(cross, mode="eval")),
+                f"cross term {pair[0]}*{pair[1]}/10 added",
+                frozenset(pair),
+            )
+        )
+    return [m for m in out if m[1] != ast.unparse(tree)]
+
+
+def matrix_mutants(site_value: Any) -> list[tuple[str, Any, str]]:
+    """(operator, mutated value, change) of a printed matrix (a list of lists of strings):
+    transposed (if not symmetric as written), and two different entries of a row or column
+    swapped (the first such pair of each row)."""
+    if not (isinstance(site_value, list) and site_value and isinstance(site_value[0], list)):
+        return []
+    rows = [list(r) for r in site_value]
+    out = []
+    if len(rows) == len(rows[0]):
+        tr = [list(c) for c in zip(*rows, strict=True)]
+        if tr != rows:
+            out.append(("transpose", tr, "matrix transposed"))
+    for i, row in enumerate(rows):
+        for j in range(len(row) - 1):
+            if row[j] != row[j + 1]:
+                sw = [list(r) for r in rows]
+                sw[i][j], sw[i][j + 1] = sw[i][j + 1], sw[i][j]
+                out.append(
+                    ("entries", sw, f"entries ({i + 1}, {j + 1}) and ({i + 1}, {j + 2}) swapped")
+                )
+                break
+    return out
+
+
+def mutants_of(
+    entry: ClaimEntry, cf: ClaimFile, owner: Mapping[str, str], every: int = 1
+) -> list[Mutant]:
+    """The mutants of the strings ``entry`` owns; ``every`` = k keeps, per operator over the
+    claim's strings, the 1st, (k+1)th, (2k+1)th ... (a deterministic sample in which every
+    claim keeps at least one mutant of each operator it has); printed matrices are also
+    transposed and have two entries swapped (all kept)."""
+    out = []
+    seen: dict[str, int] = {}  # per operator, across the claim's strings
+    for site in own_sites(entry, cf, owner):
+        per_site = (
+            [
+                Mutant(entry.id, site, op, text, change, dropped_names=names)
+                for op, text, change, names in term_mutants(site.text)
+            ]
+            + [
+                Mutant(entry.id, site, "swap", text, change, swapped=pair)
+                for text, change, pair in swap_mutants(site.text, VOCABULARY)
+            ]
+            + [
+                Mutant(entry.id, site, op, text, change, dropped_names=names)
+                for op, text, change, names in form_mutants(site.text)
+            ]
+        )
+        for m in per_site:
+            k = seen[m.operator] = seen.get(m.operator, -1) + 1
+            if k % every == 0:
+                out.append(m)
+    for site in matrix_sites(entry, cf, owner):
+        for op, value, change in matrix_mutants(site_value(cf, entry, site)):
+            out.append(Mutant(entry.id, site, op, value, change))
+    return out
+
+
+def matrix_sites(entry: ClaimEntry, cf: ClaimFile, owner: Mapping[str, str]) -> list[Site]:
+    """The printed matrices (lists of lists) a claim owns, as whole values (path ())."""
+    sites = []
+    for key in OWN_FIELDS:
+        value = entry.get(key)
+        if isinstance(value, list) and value and isinstance(value[0], list):
+            sites.append(Site("claim", key, (), ""))
+    for name in cf.define:
+        value = cf.define[name]
+        if owner.get(name) == entry.id and isinstance(value, list) and isinstance(value[0], list):
+            sites.append(Site("define", name, (), ""))
+    return sites
+
+
+def site_value(cf: ClaimFile, entry: ClaimEntry, site: Site) -> Any:
+    return cf.define[site.name] if site.kind == "define" else entry.get(site.name)
+
+
+# --------------------------------------------------------------------------------------
+# Applying a mutant
+# --------------------------------------------------------------------------------------
+def _set(value: Any, path: tuple[int, ...], text: str) -> Any:
+    if not path:
+        return text
+    out = list(value)
+    out[path[0]] = _set(value[path[0]], path[1:], text)
+    return out
+
+
+def apply(cf: ClaimFile, mutant: Mutant) -> tuple[ClaimFile, ClaimEntry]:
+    """The claims file with one string changed, and the mutated claim."""
+    site = mutant.site
+    define = dict(cf.define)
+    claims = list(cf.claims)
+    idx = next(i for i, c in enumerate(claims) if c.id == mutant.claim_id)
+    if site.kind == "define":
+        define[site.name] = _set(define[site.name], site.path, mutant.text)
+    else:
+        entry = claims[idx]
+        fields = {**entry.fields, site.name: _set(entry.fields[site.name], site.path, mutant.text)}
+        claims[idx] = replace(entry, fields=fields)
+    new = replace(cf, define=define, claims=tuple(claims))
+    return new, claims[idx]
+
+
+# --------------------------------------------------------------------------------------
+# The oracle: is the mutant wrong? (numeric only, no search)
+# --------------------------------------------------------------------------------------
+def _equals_parts(checker: Checker, entry: ClaimEntry, cf: ClaimFile, correction=None):
+    """(printed, derived, facts) of an equals claim, the printed form after ``correction``."""
+    defs = checker._defs(cf)
+    loop = checker.loop(entry, defs)
+    env = checker.env(loop)
+    build = checker.equals_builder(entry, defs)
+    raw = correction.apply(Printed(entry.id, "", build), env) if correction else build(env)
+    derived = checker.derived(entry, loop, raw.shape)
+    return raw, derived, [loop.fact(f) for f in entry.get("facts", [])]
+
+
+def _same(a: sp.Matrix, b: sp.Matrix, facts, seed: int, tag: str) -> bool:
+    # the oracle reads only the numeric opinion: a nonzero residual needs no exact confirmation
+    return (
+        a.shape == b.shape and _judge(a, b, facts, seed + 1, "oracle:" + tag, confirm=False).numeric
+    )
+
+
+def oracle_wrong(
+    checker: Checker,
+    mutant: tuple[ClaimEntry, ClaimFile],
+    original: tuple[ClaimEntry, ClaimFile, Claim],
+    seed: int,
+) -> bool | None:
+    """True when the mutant is a wrong form: it equals neither the derived object nor, after
+    the original's own correction, the original printed form (equivalent mutants: False).
+    None where only the checker can say (a sign under a changed law)."""
+    entry, cf = mutant
+    o_entry, o_cf, o_claim = original
+    if entry.kind == "equals":
+        corr = (o_claim.results or {}).get("correction")
+        raw, derived, facts = _equals_parts(checker, entry, cf, corr)
+        o_raw, o_derived, o_facts = _equals_parts(checker, o_entry, o_cf, corr)
+        if raw.shape != derived.shape:
+            return True
+        error = _substitute(raw - derived, facts)
+        if _same(error, sp.zeros(*error.shape), [], seed, entry.id):
+            return False  # a correct form: a repair, or an equivalent change
+        # the same error as the original's (after its correction): the same truth
+        o_error = _substitute(o_raw - o_derived, o_facts)
+        return not _same(error, o_error, [], seed, entry.id)
+    defs = checker._defs(cf)
+    loop = checker.loop(entry, defs)
+    env = checker.env(loop)
+    if entry.kind == "positive_definite" and entry.get("expression") is not None:
+        W = checker._printed_parts(entry, "expression", defs, env)[0][0, 0]
+        variables = [VOCABULARY[v].value for v in entry.get("variables")]
+        return not _numerically_pd(W, variables, seed)
+    if entry.kind == "positive_definite" and entry.get("matrices") is not None:
+        mats = checker._printed_parts(entry, "matrices", defs, env)
+        return not all(_numerically_spd(m, seed) for m in mats)
+    if entry.kind in ("nonnegative", "nonpositive") and entry.get("object") is not None:
+        q = checker.derived(entry, loop, None)
+        q0 = checker.derived(o_entry, checker.loop(o_entry, checker._defs(o_cf)), None)
+        return False if _same(q, q0, [], seed, entry.id) else None
+    return None
+
+
+def _numerically_pd(W: sp.Expr, variables: Sequence[sp.Symbol], seed: int) -> bool:
+    """W(0) = 0, W >= 0 at seeded points, and the Hessian at 0 has a positive smallest
+    eigenvalue at seeded parameter values (all evaluated numerically)."""
+    hess = sp.hessian(W, list(variables)).subs({v: 0 for v in variables})
+    pts = sample_points([W], seed, "oracle-pd", 16)
+    params = {k: v for k, v in pts.items() if k not in set(variables)}
+    f = lambdified([list(variables), *params], W)
+    h = lambdified(list(params), hess)
+    for i in range(16):
+        pv = [params[k][i] for k in params]
+        if abs(float(f([0.0] * len(variables), *pv))) > 1e-12:
+            return False
+        x = [float(pts[v][i]) if v in pts else 0.0 for v in variables]
+        if float(f(x, *pv)) < -1e-12:
+            return False
+        H = np.array(h(*pv), dtype=float)
+        if np.linalg.eigvalsh((H + H.T) / 2).min() <= 1e-9:
+            return False
+    return True
+
+
+def _numerically_spd(M: sp.Matrix, seed: int) -> bool:
+    pts = sample_points(list(M), seed, "oracle-spd", 32)
+    vals = evaluate(M, pts, 32)
+    for i in range(32):
+        A = vals[:, i].reshape(M.rows, M.cols)
+        if not np.allclose(A, A.T, atol=1e-12) or np.linalg.eigvalsh((A + A.T) / 2).min() <= 0:
+            return False
+    return True
+
+
+# --------------------------------------------------------------------------------------
+# Scoring
+# --------------------------------------------------------------------------------------
+def _category_right(m: Mutant, claim: Claim, wrong: bool | None, base: Claim) -> bool | None:
+    """Is the verdict the category the operator calls for? (None: not scored)"""
+    if wrong is None:
+        return None
+    if not wrong:  # still true: holds, or the original's own verdict (e.g. the same correction)
+        return claim.status in ("holds", base.status)
+    if m.operator in ("flip", "double"):
+        return claim.status == "fails"
+    if m.operator in ("drop", "cross", "reverse"):  # may read conditional (d = 0, v_r >= 0)
+        return claim.status in ("fails", "conditional")
+    if m.operator in ("trig", "scale", "exponent", "transpose", "entries"):
+        return claim.status == "fails"
+    if m.operator == "kind":
+        m = replace(m, swapped=tuple(sorted(m.dropped_names)))
+    if m.operator in ("swap", "kind"):
+        if claim.status == "fails":
+            return True
+        if claim.status in ("corrected", "conditional") and m.swapped:
+            return any(_glyph(n) in claim.note for n in m.swapped)
+        return False
+    return None
+
+
+def _glyph(name: str) -> str:
+    """How a correction note names a symbol ('phi~' for e_phi, 'theta-dot' for thetadot ...)."""
+    return {
+        "e_phi": "phi~",
+        "thetadot": "theta-dot",
+        "phidot": "phi-dot",
+        "xdot": "x-dot",
+        "ydot": "y-dot",
+        "omega_L": "left/right",
+        "omega_R": "left/right",
+    }.get(name, name)
+
+
+def dependents(cf: ClaimFile, mutant: Mutant) -> list[ClaimEntry]:
+    """The claims besides the mutated one whose result may change, in file order: those that
+    read a mutated [define] entry, and, transitively, the claims citing any affected claim
+    (all_of by pattern, gains by map; stability claims use every gain map)."""
+    hit = {mutant.claim_id}
+    if mutant.site.kind == "define":
+        hit |= {c.id for c in cf.claims if mutant.site.name in read_defines(c, cf)}
+    for _ in range(len(cf.claims)):
+        before = len(hit)
+        maps = any(c.kind == "gain_map" and c.id in hit for c in cf.claims)
+        for c in cf.claims:
+            cites = [c.get("map")] if c.kind == "gains" else c.get("of") or []
+            if any(fnmatch.fnmatchcase(h, p) for h in hit for p in cites) or (
+                maps and c.kind == "stability" and c.get("values") is not None
+            ):
+                hit.add(c.id)
+        if len(hit) == before:
+            break
+    return [c for c in cf.claims if c.id in hit and c.id != mutant.claim_id]
+
+
+def _stopped(claim: Claim) -> bool:
+    """The check raised or reached its time limit (no verdict of the checker's own)."""
+    return claim.status == "undecided" and claim.note.startswith(("the check stopped", TIMED_OUT))
+
+
+def _oracle(checker: Checker, mutant, original, seed: int) -> tuple[bool | None, str]:
+    """:func:`oracle_wrong` within the checker's time limit: (None, the reason) past it."""
+    try:
+        with time_limit(checker.claim_timeout, checker.timeout_cpu):
+            return oracle_wrong(checker, mutant, original, seed), ""
+    except TimeLimit as exc:
+        return None, f"the oracle {exc}"
+
+
+def run_mutants(
+    checker: Checker,
+    cf: ClaimFile,
+    baseline: Mapping[str, Claim],
+    seed: int,
+    only: Sequence[str] | None = None,
+    every: int = 1,
+    with_dependents: bool = False,
+    operators: Sequence[str] | None = None,
+) -> list[Outcome]:
+    """Every mutant (``every`` > 1: the sample of :func:`mutants_of`) of every (non-citing)
+    claim of ``cf``, judged by the oracle and the checker; ``with_dependents``: the claims
+    that read or cite the mutated form (:func:`dependents`) are checked again too;
+    ``operators``: only the mutants of these operators."""
+    owner = owners(cf)
+    out = []
+    for entry in cf.claims:
+        if entry.kind in CITING or (only is not None and entry.id not in only):
+            continue
+        base = baseline[entry.id]
+        for m in mutants_of(entry, cf, owner, every):
+            if operators is not None and m.operator not in operators:
+                continue
+            mcf, mentry = apply(cf, m)
+            try:
+                claim = checker.check(mentry, mcf, baseline)
+            except ValueError as exc:  # a mutant the reader refuses (e.g. a shape error)
+                claim = Claim(entry.id, entry.text, "", "fails", note=f"refused: {exc}")
+            refused = claim.note.startswith("refused:")
+            stopped = {entry.id: claim.note} if _stopped(claim) else {}
+            deps: dict[str, tuple[str, str]] = {}
+            if with_dependents:
+                done = {**baseline, entry.id: claim}
+                for dep in dependents(mcf, m):
+                    try:
+                        done[dep.id] = checker.check(dep, mcf, done)
+                    except ValueError as exc:  # the reader refuses the mutated form
+                        done[dep.id] = Claim(dep.id, dep.text, "", "fails", note=f"refused: {exc}")
+                    deps[dep.id] = (done[dep.id].status, done[dep.id].condition)
+                    if _stopped(done[dep.id]):
+                        stopped[dep.id] = done[dep.id].note
+            wrong, why = (
+                (True, "") if refused else _oracle(checker, (mentry, mcf), (entry, cf, base), seed)
+            )
+            if why:
+                stopped["oracle"] = why
+            if _stopped(claim):  # no verdict: neither caught nor in any category
+                caught = False
+            elif wrong is None:  # no oracle: caught when the checker's answer moved
+                caught = (claim.status, claim.condition, claim.derived) != (
+                    base.status,
+                    base.condition,
+                    base.derived,
+                )
+            else:
+                moved = (claim.status, claim.condition, claim.note, claim.detail) != (
+                    base.status,
+                    base.condition,
+                    base.note,
+                    base.detail,
+                )
+                caught = claim.status == "fails" or (claim.status != "holds" and moved)
+            out.append(
+                Outcome(
+                    m,
+                    wrong,
+                    claim.status,
+                    claim.condition,
+                    claim.note,
+                    caught,
+                    False if _stopped(claim) and wrong else _category_right(m, claim, wrong, base),
+                    deps,
+                    stopped,
+                )
+            )
+    return out
+
+
+def reads(checker: Checker, cf: ClaimFile, baseline: Mapping[str, Claim]) -> list[Read]:
+    """For each claim and each [define] entry it reads but does not own: does flipping that
+    entry's first term change the claim's result, and if not, is the claim invariant under it
+    (still true by the oracle, e.g. (19) holds for any kinematic law)? A check that stops or
+    times out is neither (its note in ``stopped``)."""
+    owner = owners(cf)
+    out = []
+    for entry in cf.claims:
+        if entry.kind in CITING:
+            continue
+        for name in read_defines(entry, cf):
+            if owner.get(name) == entry.id:
+                continue
+            path, text = next(_strings(cf.define[name]))
+            flips = [t for op, t, _, _ in term_mutants(text) if op == "flip"]
+            if not flips:
+                continue
+            site = Site("define", name, path, text)
+            m = Mutant(entry.id, site, "flip", flips[0], f"flip first term of {name}")
+            mcf, mentry = apply(cf, m)
+            claim = checker.check(mentry, mcf, baseline)
+            if _stopped(claim):
+                out.append(Read(entry.id, name, False, False, claim.note))
+                continue
+            base = baseline[entry.id]
+            changed = (claim.status, claim.condition, claim.derived) != (
+                base.status,
+                base.condition,
+                base.derived,
+            )
+            invariant, why = False, ""
+            if not changed:
+                wrong, why = _oracle(checker, (mentry, mcf), (entry, cf, base), checker.seed)
+                invariant = wrong is False and claim.status == base.status
+            out.append(Read(entry.id, name, changed, invariant, why))
+    return out
+
+
+def score(outcomes: Sequence[Outcome]) -> dict[str, Any]:
+    """Caught and category-right fractions over the wrong mutants (oracle), and the exceptions.
+    A mutant whose own check stopped or timed out is counted wrong, not caught and in no
+    category (``judged`` leaves it out; ``not_judged`` names it)."""
+    wrong = [o for o in outcomes if o.wrong is not False]
+    equivalent = [o for o in outcomes if o.wrong is False]
+    caught = [o for o in wrong if o.caught]
+    scored = [o for o in outcomes if o.category_right is not None]
+    right = [o for o in scored if o.category_right]
+    return {
+        "mutants": len(outcomes),
+        "judged": sum(o.judged for o in outcomes),
+        "not_judged": [o for o in outcomes if not o.judged],
+        "wrong": len(wrong),
+        "equivalent": len(equivalent),
+        "caught": len(caught),
+        "caught_fraction": len(caught) / len(wrong) if wrong else 1.0,
+        "category_scored": len(scored),
+        "category_right": len(right),
+        "category_fraction": len(right) / len(scored) if scored else 1.0,
+        "missed": [o for o in wrong if not o.caught],
+        "stopped": [o for o in outcomes if o.stopped],
+        "wrong_category": [o for o in scored if not o.category_right],
+    }

@@ -1,0 +1,399 @@
+"""The derive pipeline: derivation -> claims report -> export -> ``generated/``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from derive import SEED
+from derive.process.forking import fork_context
+
+# derive.export.export and derive.model.robot import CasADi and SymPy: each function imports what it
+# needs, so that building the command line (``wmr-sym derive --help``) stays light.
+
+#: The files this copy of derive ships beside it: ``generated/`` beside ``derive/`` in a
+#: checkout; installed from the wheel (package ``wmr_sym._derive``), the
+#: ``wmr_sym/generated`` folder the runtime reads. Where derive writes by default is
+#: :func:`default_out`'s answer (the checkout the command runs in).
+GENERATED = Path(__file__).resolve().parents[2] / "generated"
+ROBOTS = "robots"  # built-in robots other than the paper's: generated/robots/NAME/
+
+
+def checkout_root(start: Path) -> Path | None:
+    """The wmr-sym checkout holding ``start`` (``start`` or a parent with wmr-sym's
+    pyproject.toml, derive/ and generated/), or None: where ``wmr-sym derive`` writes by
+    default, whichever copy of derive (the checkout's, or an installed one) runs."""
+    import tomllib
+
+    for folder in (start, *start.parents):
+        project = folder / "pyproject.toml"
+        if not (project.is_file() and (folder / "derive").is_dir()):
+            continue
+        if not (folder / "generated").is_dir():
+            continue
+        try:
+            name = tomllib.loads(project.read_text()).get("project", {}).get("name")
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+            continue
+        if name == "wmr-sym":
+            return folder
+    return None
+
+
+def default_out(check: bool) -> tuple[Path | None, str | None]:
+    """``--out``'s default, or why there is none: the generated/ of the checkout the command
+    runs in (the current folder or a parent); outside a checkout ``--check`` checks the
+    files this derive package ships beside it (the ones ``wmr_sym.load`` reads), and
+    writing needs ``--out`` (an install's files are rewritten only when named)."""
+    root = checkout_root(Path.cwd().resolve())
+    if root is not None:
+        return root / "generated", None
+    if check:
+        return GENERATED, None
+    return None, (
+        "not in a wmr-sym checkout (no pyproject.toml of wmr-sym with derive/ and generated/ "
+        f"here or above): give --out DIR (the files wmr_sym.load reads: --out {GENERATED})"
+    )
+
+
+def claims_text(claims: list) -> str:
+    """generated/claims.json: the report, as `wmr-sym verify --json` prints it."""
+    from derive.export.export import HEADER
+    from derive.proof.precise import DATA_DIGITS
+
+    # data_digits: each number of a claim's ``data`` is computed at derive.proof.precise's working
+    # precision and written to this many significant digits, the same on every machine
+    doc = {
+        "header": HEADER,
+        "seed": SEED,
+        "data_digits": DATA_DIGITS,
+        "claims": [c.as_dict() for c in claims],
+    }
+    return json.dumps(doc, indent=2) + "\n"
+
+
+def robot_manifest(model) -> dict:
+    """The manifest's ``robot`` entry: name, description, and the parameters in calling order."""
+    rb = model.robot
+    return {
+        "name": rb.name,
+        "description": rb.description,
+        "wheel_spin": rb.spin is not None,
+        "payloads": len(rb.payloads),
+        **(
+            {}
+            if rb.combined is None
+            else {
+                "combined_payload": {
+                    "mass": rb.combined.mass,
+                    "ahead": rb.combined.ahead,
+                    "left": rb.combined.left,
+                    "inertia": rb.combined.inertia,
+                    "of": rb.combined_count,
+                }
+            }
+        ),
+        **({} if not rb.limits else {"limits": dict(rb.limits)}),
+        "parameters": [
+            {
+                "name": q.name,
+                "default": q.default,
+                "unit": q.unit,
+                "field": q.field,
+                "doc": q.doc,
+                "check": q.check,
+            }
+            for q in rb.params
+        ],
+    }
+
+
+def robot_tree(
+    robot_file: str | None = None, seed: int = SEED, package: bool = False, jobs: int = 1
+) -> dict[str, str]:
+    """Every file derive writes for one robot (relative path -> text), computed in memory.
+
+    ``package``: add the ``__init__.py`` that makes generated/ the package wmr_sym.generated;
+    ``jobs``: processes (:func:`derive.pipeline.pipeline.derive_all`; the files do not depend on it).
+    """
+    from derive.export.export import header, manifest_text
+    from derive.pipeline.pipeline import derive_all
+
+    result = derive_all(seed, robot_file, jobs)
+    files = dict(result.files)
+    if package:
+        files["__init__.py"] = header(
+            "#", ["Package marker so the generated files ship in the wheel."]
+        )
+    files["claims.json"] = claims_text(result.claims)
+    if robot_file is None:  # the paper's tree: what verify --objects / --symbols read
+        from derive.pipeline.verify import VOCABULARY_FILE, vocabulary_text
+
+        files[VOCABULARY_FILE] = vocabulary_text()
+    files.update(result.extra_files)
+    hashed = {k: v for k, v in files.items() if not k.endswith(".casadi")}
+    files["manifest.json"] = manifest_text(result.entries, hashed, robot_manifest(result.model))
+    return files
+
+
+def _bar(items, total: int, show: bool):
+    """``items``, with a progress bar on stderr when ``show`` (one step per robot)."""
+    if not show:
+        return items
+    from tqdm import tqdm
+
+    return tqdm(items, total=total, desc="derive", unit="robot", file=sys.stderr, leave=False)
+
+
+def robot_key(robot_file: str | None, seed: int, package: bool) -> str:
+    """The cache entry of one robot's tree: the robot's document after ``base`` (a built-in
+    robot's file is part of the source digest already), its path, the seed, ``package``."""
+    from derive.model.robot import robot_document
+    from derive.pipeline.cache import key
+
+    doc = "" if robot_file is None else json.dumps(robot_document(robot_file), sort_keys=True)
+    return key("robot", str(robot_file), doc, str(seed), str(package))
+
+
+def cached_robot_tree(
+    robot_file: str | None = None,
+    seed: int = SEED,
+    package: bool = False,
+    use_cache: bool = True,
+    jobs: int = 1,
+) -> dict[str, str]:
+    """:func:`robot_tree`, from the content-addressed cache (:mod:`derive.pipeline.cache`) when
+    ``use_cache`` and an entry exists (``jobs`` is not part of the key)."""
+    from derive.pipeline.cache import cached
+
+    if not use_cache:
+        return robot_tree(robot_file, seed, package, jobs)
+    name = robot_key(robot_file, seed, package)
+    return cached(name, lambda: robot_tree(robot_file, seed, package, jobs))
+
+
+def _robot_tree_job(job: tuple[str | None, int, bool, bool, int]) -> dict[str, str]:
+    return cached_robot_tree(*job)
+
+
+def build_tree(
+    seed: int = SEED, jobs: int = 1, use_cache: bool = False, progress: bool = False
+) -> dict[str, str]:
+    """Every file of ``generated/``: the paper's robot at the top, each other built-in robot
+    in ``robots/NAME/``. ``jobs`` > 1 derives the robots in that many processes (each robot's
+    files do not depend on the others'); ``use_cache`` reads and fills the derive cache;
+    ``progress``: a bar on stderr, one step per robot."""
+    from derive.model.robot import builtin_robots
+
+    others = builtin_robots()[1:]
+    # the paper's robot, the longest, checks its claims in ``jobs`` processes too (the cores
+    # the other robots leave idle once they are done)
+    jobs_list = [(None, seed, True, use_cache, jobs)]
+    jobs_list += [(n, seed, False, use_cache, 1) for n in others]
+    ctx = fork_context() if jobs > 1 and len(jobs_list) > 1 else None
+    if ctx is not None:
+        import concurrent.futures as cfut
+
+        workers = min(jobs, len(jobs_list))
+        with cfut.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+            trees = list(_bar(pool.map(_robot_tree_job, jobs_list), len(jobs_list), progress))
+    else:
+        trees = list(_bar(map(_robot_tree_job, jobs_list), len(jobs_list), progress))
+    files = dict(trees[0])
+    for name, sub in zip(others, trees[1:], strict=True):
+        files.update({f"{ROBOTS}/{name}/{rel}": text for rel, text in sub.items()})
+    return files
+
+
+def diff_tree(expected: dict[str, str], root: Path) -> list[str]:
+    """Lines describing how ``root`` differs from the expected tree (empty when current)."""
+    on_disk = {
+        str(p.relative_to(root)): p
+        for p in root.rglob("*")
+        if p.is_file() and "__pycache__" not in p.parts
+    }
+    out = []
+    for rel in sorted(set(expected) | set(on_disk)):
+        if rel not in on_disk:
+            out.append(f"missing: {rel}")
+        elif rel not in expected:
+            out.append(f"extra:   {rel}")
+        elif on_disk[rel].read_bytes() != expected[rel].encode():
+            out.append(f"stale:   {rel}")
+    return out
+
+
+def _command() -> str:
+    from derive import COMMAND
+
+    return COMMAND
+
+
+def _is_generated(path: Path) -> bool:
+    """Only files derive wrote (its header near the top) are ever deleted."""
+    from derive.export.export import HEADER
+
+    try:
+        return HEADER in path.read_bytes()[:400].decode(errors="replace")
+    except OSError:
+        return False
+
+
+def _check_out(out: Path) -> str | None:
+    """Why ``out`` cannot receive the files (checked before any derivation), or None.
+
+    Refuses a file, a path under a file, a folder whose parent does not exist, and any
+    place where a file cannot actually be created: the test is a probe folder made and
+    removed there (``os.access`` says yes to root in a read-only folder and in ``/proc``)."""
+    if out.exists() and not out.is_dir():
+        return f"--out {out}: exists and is not a folder"
+    parent = out if out.is_dir() else out.parent
+    anc = parent
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if anc.exists() and not anc.is_dir():
+        return f"--out {out}: {anc} is a file, not a folder"
+    if not parent.is_dir():
+        return f"--out {out}: the folder {parent} does not exist"
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".derive-probe-", dir=parent))
+    except OSError as exc:
+        return f"--out {out}: cannot write in {parent} ({exc.strerror or exc})"
+    return None
+
+
+def default_jobs() -> int:
+    """Processes for the built-in robots: the cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def parser() -> argparse.ArgumentParser:
+    """The arguments of ``wmr-sym derive`` and ``python -m derive`` (one definition)."""
+    ap = argparse.ArgumentParser(prog=_command(), description=__doc__)
+    add_arguments(ap)
+    return ap
+
+
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    """Add derive's flags to ``ap``."""
+    ap.add_argument(
+        "--check", action="store_true", help="fail if the output folder is stale; write nothing"
+    )
+    ap.add_argument(
+        "--robot",
+        metavar="FILE",
+        help="derive this robot file (TOML) or built-in robot only; needs --out",
+    )
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder (default: generated/ of the checkout the command runs in; "
+        "outside a checkout --out is needed, but --check checks the installed files)",
+    )
+    ap.add_argument("--report", action="store_true", help="print the claims report table")
+    ap.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="derive everything afresh: neither read nor fill the derive cache "
+        "($XDG_CACHE_HOME/wmr-sym/derive)",
+    )
+    ap.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        metavar="N",
+        help="processes (default: the number of cores): the built-in robots, the model's "
+        "entries, the exports beside the claims; the files do not depend on it",
+    )
+    ap.add_argument(
+        "--quiet", action="store_true", help="print nothing but errors (no progress bar)"
+    )
+    ap.set_defaults(
+        prog=ap.prog
+    )  # names the command in messages: python -m derive or wmr-sym derive
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m derive``: :func:`run`; Ctrl-C is one line and exit 130, no traceback
+    (the forked workers end quietly, :mod:`derive.process.forking`)."""
+    args = parser().parse_args(argv)
+    try:
+        return run(args)
+    except KeyboardInterrupt:
+        print(f"{args.prog}: interrupted", file=sys.stderr)
+        return 130
+
+
+def run(args: argparse.Namespace) -> int:
+    """Derive, then write or check (``args`` as :func:`add_arguments` defines them)."""
+    say = (lambda *a: None) if args.quiet else print
+    if args.robot is not None and args.out is None:
+        print(f"{args.prog}: --robot {args.robot} needs --out DIR", file=sys.stderr)
+        return 2
+    jobs = default_jobs() if args.jobs is None else args.jobs
+    if jobs < 1:
+        print(f"{args.prog}: --jobs {args.jobs}: must be at least 1", file=sys.stderr)
+        return 2
+    out, problem = (args.out, None) if args.out is not None else default_out(args.check)
+    if problem is None:
+        problem = None if args.check else _check_out(out)
+    if problem is None and args.check and not out.is_dir():
+        problem = f"--out {out}: no such folder to check"
+    if problem:
+        print(f"{args.prog}: {problem}", file=sys.stderr)
+        return 2
+    from derive.export.export import write_tree
+    from derive.model.robot import RobotFileError
+
+    use_cache = not args.no_cache
+    t0 = time.perf_counter()
+    try:
+        if args.robot is None:
+            show = not args.quiet and sys.stderr.isatty()
+            files = build_tree(jobs=jobs, use_cache=use_cache, progress=show)
+        else:
+            files = cached_robot_tree(args.robot, use_cache=use_cache, jobs=jobs)
+    except RobotFileError as exc:
+        print(f"{args.prog}: {exc}", file=sys.stderr)
+        return 2
+    if args.check:
+        with tempfile.TemporaryDirectory() as tmp:
+            write_tree(Path(tmp), files)  # regenerate into a temporary folder, then compare
+            regenerated = {
+                str(p.relative_to(tmp)): p.read_text() for p in Path(tmp).rglob("*") if p.is_file()
+            }
+        problems = diff_tree(regenerated, out)
+        if problems:
+            again = args.prog + ("" if args.out is None else f" --out {args.out}")
+            again += "" if args.robot is None else f" --robot {args.robot}"
+            print(f"{out} is stale ({len(problems)} files); run: {again}", file=sys.stderr)
+            print("\n".join("  " + p for p in problems), file=sys.stderr)
+            return 1
+        say(f"{out} is up to date ({len(files)} files, {time.perf_counter() - t0:.1f} s)")
+        return 0
+    try:
+        if out.is_dir():
+            for rel in diff_tree(files, out):
+                if rel.startswith("extra:") and _is_generated(out / rel.split(None, 1)[1]):
+                    (out / rel.split(None, 1)[1]).unlink()
+        write_tree(out, files)
+    except OSError as exc:  # a disk that filled up on the way, a folder made read-only
+        where = exc.filename or out
+        why = exc.strerror or exc
+        print(f"{args.prog}: --out {out}: cannot write {where} ({why})", file=sys.stderr)
+        return 2
+    say(f"wrote {len(files)} files to {out} in {time.perf_counter() - t0:.1f} s")
+    if args.report:
+        from derive.pipeline.report import table
+
+        print(table(json.loads(files["claims.json"])["claims"]))
+    return 0

@@ -1,0 +1,281 @@
+"""Claims files: what a paper (or a user) prints, as data, read and validated.
+
+A claims file is TOML: an optional ``title``, a ``[define]`` table of printed objects that
+several claims read (a name -> a string, a list of strings or a list of lists of strings),
+optional ``[values.NAME]`` tables of numbers, and ``[[claim]]`` entries. Reading a file runs
+no code: strings are parsed later by :mod:`derive.proof.reader`, which admits only arithmetic on
+the fixed vocabulary. Every problem is one line naming the file, the claim and the field.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+#: Claim kinds and the fields each admits beyond the common ones (id, kind, text).
+CONTEXT = ("point", "law", "lyapunov", "dynamic_law", "facts")
+KINDS: dict[str, dict[str, tuple[str, ...]]] = {
+    "equals": {
+        "required": ("object",),
+        "optional": ("printed", "lhs", "rhs", "entry", *CONTEXT),
+    },
+    "nonnegative": {"required": (), "optional": ("expression", "object", "assume", *CONTEXT)},
+    "nonpositive": {"required": (), "optional": ("expression", "object", "assume", *CONTEXT)},
+    "positive_definite": {
+        "required": (),
+        "optional": ("expression", "variables", "matrices", "object", "assume"),
+    },
+    "gain_map": {"required": ("printed", "object", "unknowns"), "optional": ()},
+    "stability": {
+        "required": ("law",),
+        "optional": ("point", "lyapunov", "dynamic_law", "values", "assume"),
+    },
+    "all_of": {"required": ("of",), "optional": ()},
+    "gains": {"required": ("law", "map", "values"), "optional": ()},
+}
+COMMON = ("id", "kind", "text")
+POINTS = ("com", "axle")
+FACTS = ("kinematics", "wheel_rates", "error", "reference", "loop", "error_rates")
+#: Reserved law names: the toolkit's own laws, derived in code rather than printed.
+DERIVED_LAWS = ("kanayama",)
+DERIVED_DYNAMIC_LAWS = ("composite",)
+_ID = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
+_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,31}$")
+
+
+class ClaimFileError(ValueError):
+    """A claims file that cannot be read or does not follow the format (one line)."""
+
+
+@dataclass(frozen=True)
+class ClaimEntry:
+    """One ``[[claim]]`` of a file, validated but not yet parsed into SymPy."""
+
+    id: str
+    kind: str
+    text: str
+    fields: dict[str, Any]
+    source: str  # the file it came from, for messages
+
+    def get(self, key: str, default: Any = None) -> Any:
+        return self.fields.get(key, default)
+
+    @property
+    def where(self) -> str:
+        return f"{self.source}: claim '{self.id}'"
+
+
+@dataclass(frozen=True)
+class ClaimFile:
+    """A whole claims file: its title, printed definitions, value tables and claims."""
+
+    source: str
+    title: str
+    define: dict[str, Any]
+    values: dict[str, dict[str, float]]
+    claims: tuple[ClaimEntry, ...] = field(default_factory=tuple)
+
+
+def _fail(source: str, what: str) -> ClaimFileError:
+    return ClaimFileError(f"{source}: {what}")
+
+
+def _is_printed(value: Any) -> bool:
+    """A string, a non-empty list of strings, or a non-empty list of non-empty lists of strings."""
+    if isinstance(value, str):
+        return True
+    if not isinstance(value, list) or not value:
+        return False
+    if all(isinstance(v, str) for v in value):
+        return True
+    return all(
+        isinstance(row, list) and row and all(isinstance(v, str) for v in row) for row in value
+    )
+
+
+def _check_field(entry_where: str, key: str, value: Any, define: dict[str, Any]) -> None:
+    def bad(why: str) -> ClaimFileError:
+        return ClaimFileError(f"{entry_where}: field '{key}' {why}, got {value!r}")
+
+    if key in ("printed", "lhs", "rhs", "expression"):
+        if not _is_printed(value):
+            raise bad("must be a string, a list of strings or a list of lists of strings")
+    elif key in ("object",):
+        if not isinstance(value, str) or not value.strip():
+            raise bad("must be a non-empty string")
+    elif key == "point":
+        if value not in POINTS:
+            raise bad(f"must be one of {', '.join(POINTS)}")
+    elif key in ("law", "lyapunov", "dynamic_law"):
+        if not _is_printed(value):
+            raise bad("must name a [define] entry or be a printed form")
+    elif key == "facts":
+        if not isinstance(value, list) or any(f not in FACTS for f in value):
+            raise bad(f"must be a list drawn from {', '.join(FACTS)}")
+    elif key == "entry":
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise bad("must be a row number >= 1")
+    elif key in ("variables", "unknowns", "matrices", "of", "assume"):
+        if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
+            raise bad("must be a non-empty list of strings")
+    elif key == "values":
+        if not (isinstance(value, str) or isinstance(value, dict)):
+            raise bad("must name a [values] table or be a table of numbers")
+    elif key == "map":
+        if not isinstance(value, str):
+            raise bad("must be a claim id")
+
+
+def _numbers(source: str, where: str, table: Any) -> dict[str, float]:
+    if not isinstance(table, dict):
+        raise _fail(source, f"{where} must be a table of numbers, got {table!r}")
+    out = {}
+    for k, v in table.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise _fail(source, f"{where}: '{k}' must be a finite number, got {v!r}")
+        out[k] = float(v)
+    return out
+
+
+def _entry(source: str, raw: Any, define: dict[str, Any], index: int) -> ClaimEntry:
+    if not isinstance(raw, dict):
+        raise _fail(source, f"claim #{index + 1} must be a table, got {raw!r}")
+    cid = raw.get("id")
+    if not isinstance(cid, str) or not _ID.match(cid):
+        raise _fail(
+            source,
+            f"claim #{index + 1}: field 'id' must be 1-64 letters, digits, '.', '_' or '-', "
+            f"got {cid!r}",
+        )
+    where = f"{source}: claim '{cid}'"
+    kind = raw.get("kind")
+    if kind not in KINDS:
+        raise ClaimFileError(
+            f"{where}: field 'kind' must be one of {', '.join(KINDS)}, got {kind!r}"
+        )
+    spec = KINDS[kind]
+    allowed = set(COMMON) | set(spec["required"]) | set(spec["optional"])
+    for key in raw:
+        if key not in allowed:
+            raise ClaimFileError(
+                f"{where}: unknown field '{key}' for kind '{kind}' "
+                f"(allowed: {', '.join(sorted(allowed))})"
+            )
+    for key in spec["required"]:
+        if key not in raw:
+            raise ClaimFileError(f"{where}: kind '{kind}' needs field '{key}'")
+    text = raw.get("text", "")
+    if not isinstance(text, str):
+        raise ClaimFileError(f"{where}: field 'text' must be a string, got {text!r}")
+    for key, value in raw.items():
+        if key not in COMMON:
+            _check_field(where, key, value, define)
+    _check_shape_of_kind(where, kind, raw)
+    fields = {k: v for k, v in raw.items() if k not in COMMON}
+    return ClaimEntry(cid, kind, text, fields, source)
+
+
+def _check_shape_of_kind(where: str, kind: str, raw: dict[str, Any]) -> None:
+    if kind == "equals":
+        has_printed = "printed" in raw
+        has_sides = "lhs" in raw or "rhs" in raw
+        if has_printed == has_sides or (has_sides and not ("lhs" in raw and "rhs" in raw)):
+            raise ClaimFileError(
+                f"{where}: kind 'equals' needs either 'printed' or both 'lhs' and 'rhs'"
+            )
+    if kind in ("nonnegative", "nonpositive") and ("expression" in raw) == ("object" in raw):
+        raise ClaimFileError(f"{where}: kind '{kind}' needs exactly one of 'expression', 'object'")
+    if kind == "positive_definite":
+        forms = [k for k in ("expression", "matrices", "object") if k in raw]
+        if len(forms) != 1:
+            raise ClaimFileError(
+                f"{where}: kind 'positive_definite' needs exactly one of 'expression', "
+                "'matrices', 'object'"
+            )
+        if "expression" in raw and "variables" not in raw:
+            raise ClaimFileError(f"{where}: a positive_definite expression needs 'variables'")
+
+
+def parse_claims_text(text: str, source: str) -> ClaimFile:
+    """Validate the text of a claims file (TOML) into a :class:`ClaimFile`."""
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise _fail(source, f"not valid TOML ({exc})") from None
+    known = {"title", "define", "values", "claim"}
+    for key in doc:
+        if key not in known:
+            raise _fail(
+                source, f"unknown top-level key '{key}' (allowed: {', '.join(sorted(known))})"
+            )
+    title = doc.get("title", "")
+    if not isinstance(title, str):
+        raise _fail(source, f"'title' must be a string, got {title!r}")
+    define = doc.get("define", {})
+    if not isinstance(define, dict):
+        raise _fail(source, f"[define] must be a table, got {define!r}")
+    for name, value in define.items():
+        if not _NAME.match(name):
+            raise _fail(source, f"[define]: name {name!r} must be a letter then letters, digits, _")
+        if not _is_printed(value):
+            raise _fail(
+                source, f"[define] '{name}' must be a string or a list of strings, got {value!r}"
+            )
+    values_raw = doc.get("values", {})
+    if not isinstance(values_raw, dict):
+        raise _fail(source, f"[values] must be a table, got {values_raw!r}")
+    values = {k: _numbers(source, f"[values.{k}]", v) for k, v in values_raw.items()}
+    raw_claims = doc.get("claim", [])
+    if not isinstance(raw_claims, list) or not raw_claims:
+        raise _fail(source, "no [[claim]] entries")
+    claims = tuple(_entry(source, raw, define, i) for i, raw in enumerate(raw_claims))
+    seen: set[str] = set()
+    for c in claims:
+        if c.id in seen:
+            raise ClaimFileError(f"{source}: claim id '{c.id}' appears twice")
+        seen.add(c.id)
+    for c in claims:
+        vals = c.get("values")
+        if isinstance(vals, str) and vals not in values:
+            raise ClaimFileError(f"{c.where}: field 'values' names no [values] table: {vals!r}")
+        if isinstance(vals, dict):
+            _numbers(source, f"claim '{c.id}': values", vals)
+        cited = next((e for e in claims if e.id == c.get("map")), None)
+        if c.kind == "gains" and cited is not None and cited.kind != "gain_map":
+            raise ClaimFileError(
+                f"{c.where}: field 'map' must name a gain_map claim, got {c.get('map')!r} "
+                f"(kind '{cited.kind}')"
+            )
+    return ClaimFile(source, title, define, values, claims)
+
+
+def read_claims_file(path: str | Path) -> ClaimFile:
+    """Read and validate a claims file from disk (data only: nothing in it is executed)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ClaimFileError(f"{p}: no such claims file")
+    try:
+        text = p.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ClaimFileError(f"{p}: cannot read ({exc.__class__.__name__})") from None
+    return parse_claims_text(text, str(p))
+
+
+#: The paper's claims file, shipped with derive.
+PAPER_CLAIMS = Path(__file__).resolve().parents[1] / "claims" / "fareh.toml"
+
+
+def paper_claims() -> ClaimFile:
+    """The built-in claims file of Fareh et al."""
+    cf = read_claims_file(PAPER_CLAIMS)
+    return ClaimFile(
+        "fareh.toml",
+        cf.title,
+        cf.define,
+        cf.values,
+        tuple(ClaimEntry(c.id, c.kind, c.text, c.fields, "fareh.toml") for c in cf.claims),
+    )
