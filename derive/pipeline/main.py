@@ -132,7 +132,7 @@ def robot_tree(
         )
     files["claims.json"] = claims_text(result.claims)
     if robot_file is None:  # the paper's tree: what verify --objects / --symbols read
-        from derive.pipeline.verify import VOCABULARY_FILE, vocabulary_text
+        from derive.pipeline.listing import VOCABULARY_FILE, vocabulary_text
 
         files[VOCABULARY_FILE] = vocabulary_text()
     files.update(result.extra_files)

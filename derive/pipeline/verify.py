@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from derive import SEED, STATUSES  # noqa: F401 (STATUSES: the CLI's --fail-on reads it here)
+from derive.pipeline.listing import VOCABULARY_FILE, object_rows, symbol_rows
 from derive.pipeline.main import default_jobs  # noqa: F401 (the CLI's --jobs default reads it here)
 from derive.process.forking import fork_context
 
@@ -109,16 +110,11 @@ def user_errors() -> tuple[type[Exception], ...]:
     return (ClaimFileError, ExpressionError, ClaimCheckError)
 
 
-#: What derive writes of the vocabulary (the rows ``verify --objects`` and ``--symbols``
-#: print), beside the claims report: reading it derives nothing and imports no SymPy.
-VOCABULARY_FILE = "vocabulary.json"
-
-
 def objects(use_cache: bool = False) -> list[dict[str, str]]:
     """The derived objects a claim's ``object`` may name, with shapes and meaning: as derive
     wrote them to ``generated/vocabulary.json`` (``use_cache``, the default of the CLI), else
     derived afresh."""
-    return _written("objects") if use_cache else _objects()
+    return _written("objects") if use_cache else object_rows()
 
 
 def _written(kind: str) -> list[dict[str, str]]:
@@ -133,48 +129,13 @@ def _written(kind: str) -> list[dict[str, str]]:
     except (OSError, ValueError, KeyError, TypeError):
         from derive.pipeline.cache import cached, key
 
-        return cached(key(kind), _objects if kind == "objects" else _symbols, enabled=True)
-
-
-def vocabulary_text() -> str:
-    """generated/vocabulary.json: the objects and symbols a claim may name."""
-    import json
-
-    from derive.export.export import HEADER
-
-    doc = {"header": HEADER, "objects": _objects(), "symbols": _symbols()}
-    return json.dumps(doc, indent=2) + "\n"
-
-
-def _objects() -> list[dict[str, str]]:
-    from derive.checker.checker import LOOP_OBJECTS, Checker
-    from derive.model.control import derive_control
-    from derive.model.model import derive_model
-
-    model, ctrl = derive_model(), derive_control()
-    checker = Checker(model, ctrl, SEED)
-    rows = []
-    for name, obj in checker.objects.items():
-        v = obj.value
-        shape = "x".join(map(str, v.shape)) if hasattr(v, "shape") else "scalar"
-        rows.append({"name": name, "shape": shape, "meaning": obj.meaning, "needs": ""})
-    for name, (meaning, needs) in LOOP_OBJECTS.items():
-        rows.append({"name": name, "shape": "", "meaning": meaning, "needs": needs})
-    return rows
+        return cached(key(kind), object_rows if kind == "objects" else symbol_rows, enabled=True)
 
 
 def symbols(use_cache: bool = False) -> list[dict[str, str]]:
     """The symbol and vector names a claim's strings may use (as derive wrote them with
     ``use_cache``, else from the vocabulary module)."""
-    return _written("symbols") if use_cache else _symbols()
-
-
-def _symbols() -> list[dict[str, str]]:
-    from derive.proof.vocabulary import SYMBOLS, VECTORS
-
-    rows = [{"name": n.name, "kind": n.kind, "meaning": n.meaning, "unit": n.unit} for n in SYMBOLS]
-    rows += [{"name": n.name, "kind": n.kind, "meaning": n.meaning, "unit": ""} for n in VECTORS]
-    return rows
+    return _written("symbols") if use_cache else symbol_rows()
 
 
 def table(rows: list[dict[str, str]], columns: Sequence[str]) -> str:

@@ -18,8 +18,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from derive.algebra.trigpoly import factor_once
-from derive.proof.compare import fmt
-from derive.proof.reader import parse_relation
+from derive.proof.reader import fmt, parse_relation
 from derive.proof.vocabulary import is_state
 
 

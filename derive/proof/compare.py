@@ -37,6 +37,7 @@ from derive.algebra.trigpoly import (
     zero_by_trig_polynomials,
 )
 from derive.proof.definite import checked_condition, quadratic_condition, quadratic_nonnegative
+from derive.proof.reader import fmt
 from derive.proof.vocabulary import is_state
 
 STATUSES = ("holds", "corrected", "conditional", "fails", "undecided")
@@ -420,17 +421,6 @@ def at_text(point: Mapping[str, float] | None) -> str:
     if not point:
         return "(no point)"
     return "(" + ", ".join(f"{k} = {v:.4g}" for k, v in sorted(point.items())) + ")"
-
-
-def fmt(obj: Any) -> str:
-    """Compact one-line text of a SymPy object for the report."""
-    if isinstance(obj, sp.MatrixBase):
-        if obj.cols == 1:
-            return "[" + ", ".join(fmt(ei) for ei in obj) + "]^T"
-        return (
-            "[" + "; ".join(", ".join(fmt(ei) for ei in obj.row(i)) for i in range(obj.rows)) + "]"
-        )
-    return sp.sstr(obj)
 
 
 def check_equal(

@@ -20,6 +20,7 @@ import sympy as sp
 
 from derive.algebra.numeric import lambdified
 from derive.algebra.trigpoly import factor_once, simplify_once
+from derive.proof.assumptions import Assumption, AssumptionError, implied, substitution
 from derive.proof.vocabulary import is_state
 
 
@@ -167,9 +168,6 @@ def quadratic_condition(expr: sp.Expr) -> list[sp.Basic] | None:
 def _pruned(conditions: list[sp.Basic]) -> list[sp.Basic]:
     """The conditions less those the others imply (by their parametrization, see
     :mod:`derive.proof.assumptions`): v_r >= 0 goes when 4*K_2*k_phi*k_y*v_r >= 1 is there."""
-    # imported here: derive.proof.assumptions imports derive.proof.compare, which imports this module
-    from derive.proof.assumptions import Assumption, AssumptionError, implied, substitution
-
     out = list(conditions)
     for c in list(out):
         others = [Assumption(str(o), o, k + 1) for k, o in enumerate(out) if o is not c]

@@ -254,3 +254,15 @@ def _scalar(value: Any, where: str) -> sp.Expr:
             return value[0, 0]
         raise ExpressionError(f"{where}: a matrix entry must be a scalar, got shape {value.shape}")
     return value
+
+
+def fmt(obj: Any) -> str:
+    """Compact one-line text of a SymPy object for the report: the reader's other direction
+    (SymPy -> text), so the assumptions, the comparisons and the checker print alike."""
+    if isinstance(obj, sp.MatrixBase):
+        if obj.cols == 1:
+            return "[" + ", ".join(fmt(ei) for ei in obj) + "]^T"
+        return (
+            "[" + "; ".join(", ".join(fmt(ei) for ei in obj.row(i)) for i in range(obj.rows)) + "]"
+        )
+    return sp.sstr(obj)
