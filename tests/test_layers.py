@@ -1,51 +1,80 @@
-"""The runtime's architecture, read from its imports with ``ast`` (nothing is imported or run).
+"""The architecture of both packages: import-linter's contracts, and what they cannot say.
 
-``wmr_sym/`` is cut into layer folders, each importing only from the layers below it:
+The layers of ``wmr_sym`` (bottom to top: model, loop, integrate, run, studies, app) and of
+``derive`` (algebra | process, model, proof, checker | export, pipeline), the facade above
+them all, SymPy and derive reached through the runtime's one door (``wmr_sym.app.tools``),
+the controllers independent of each other and reached through their registry, derive's
+benchmark baseline importing nothing of it, and no import cycle between the children of a
+package are import contracts in ``pyproject.toml`` (``[tool.importlinter]``), checked here
+by running ``lint-imports``; each contract is shown to break on an import planted in a
+copy of the tree.
 
-    app        CLI, bench, format docs, animation
-    studies    study specs, runner, figures and tables
-    run        simulate, SimResult, plots of a result, batch, sweeps
-    integrate  RODAS4, compiled libraries, SUNDIALS failures, diagnosis
-    loop       scenarios, references, the closed loop, the controllers (registry)
-    model      the generated functions, manifest, robots, trig rewrite, input checks
-
-``wmr_sym/__init__.py`` is the public facade above them all; no module of a layer imports
-it. The checks: no import cycle between modules, no module importing another module's
-underscore names, SymPy and derive imported by the one tool module only, at most ten
-modules loose at the top of ``wmr_sym/``, no import upward between layers, no controller
-module imported from outside its folder (``simulate`` reaches them through the registry). Imports inside
-functions count (they run); imports under ``if TYPE_CHECKING:`` do not (they never run).
+This file keeps what import-linter cannot say: no module of wmr_sym takes another module's
+underscore names (it sees modules, not names); no import cycle between modules (its
+``acyclic_siblings`` contract sees the children of packages, and skips wmr_sym.loop's);
+no module over :data:`MAX_LINES` lines without a reason; the pinned public API and
+subcommands. Both read one graph: the imports :func:`imports` reads with ``ast`` are
+grimp's (import-linter's graph), edge for edge. Imports inside functions count (they run);
+imports under ``if TYPE_CHECKING:`` do not (they never run: ``exclude_type_checking_imports``
+in the config). Nothing here imports or runs the code it reads.
 """
 
 from __future__ import annotations
 
 import ast
 import json
+import os
 import re
+import shutil
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGE = "wmr_sym"
-#: bottom to top; a module may import its own layer and the ones before it
-LAYERS = ("model", "loop", "integrate", "run", "studies", "app")
-#: the only module that may import SymPy or derive (``wmr-sym verify`` needs them)
-TOOL_MODULE = "wmr_sym.app.tools"
-FORBIDDEN = ("sympy", "derive", "wmr_sym._derive")
-MAX_LOOSE = 10
-#: the controllers' folder: the registry (its ``__init__``) and the interface (``base``)
-#: are for everyone; a controller module is reached through the registry only
+PACKAGES = ("wmr_sym", "derive")
 CONTROLLERS = "wmr_sym.loop.controllers"
-SHARED = (CONTROLLERS, f"{CONTROLLERS}.base")
+#: no module is longer than this without a line below saying why
+MAX_LINES = 1000
+#: module file -> (its own limit, why it is one module)
+LONGER = {
+    "wmr_sym/studies/figures.py": (
+        1600,
+        "one function per figure of the studies, sharing one set of plotting helpers; "
+        "split by study, each part would import the helpers of the others",
+    ),
+    "wmr_sym/app/cli.py": (
+        1400,
+        "the argparse parser of every subcommand and each one's thin handler: the CLI "
+        "reference is read from this one parser",
+    ),
+    "derive/proof/stability.py": (
+        1400,
+        "Lyapunov, Hurwitz and Routh checks on one per-process memo of Jacobians and "
+        "substituted forms (derive.proof.stability.jacobian_at): split, the memo is shared "
+        "through a module of its own anyway",
+    ),
+    "derive/proof/compare.py": (
+        1400,
+        "every comparison of a printed form with a derived one shares the seeded sampling, "
+        "the tolerance and the correction search",
+    ),
+    "derive/model/urdf.py": (
+        1300,
+        "the URDF importer end to end (read, find platform and wheels, lump rigid bodies, "
+        "refuse with one line, report): numpy only, apart from the SymPy side on purpose",
+    ),
+}
 
 
-def modules(root: Path) -> dict[str, Path]:
-    """Dotted name -> file of every module under ``root/wmr_sym``."""
+def modules(root: Path, package: str) -> dict[str, Path]:
+    """Dotted name -> file of every module under ``root/package``."""
     out = {}
-    for path in sorted((root / PACKAGE).rglob("*.py")):
+    for path in sorted((root / package).rglob("*.py")):
+        if "__pycache__" in path.parts:
+            continue
         parts = list(path.relative_to(root).with_suffix("").parts)
         if parts[-1] == "__init__":
             parts.pop()
@@ -92,10 +121,21 @@ def imports(name: str, path: Path, known: set[str]) -> list[tuple[str, tuple[str
     return found
 
 
-def layer(name: str) -> str:
-    """The layer of a module: its folder under wmr_sym ('' for the facade and loose modules)."""
-    parts = name.split(".")
-    return parts[1] if len(parts) > 2 or (len(parts) == 2 and parts[1] in LAYERS) else ""
+def ast_graph(root: Path) -> dict[str, set[str]]:
+    """Module -> the modules it imports, read with ``ast``: a module of either package by
+    its full name, any other by its top-level package (as grimp names external ones)."""
+    mods = {m: p for package in PACKAGES for m, p in modules(root, package).items()}
+    known = set(mods)
+    graph: dict[str, set[str]] = {m: set() for m in mods}
+    for name, path in mods.items():
+        for target, _, _ in imports(name, path, known):
+            top = target.split(".")[0]
+            if target in known:
+                if target != name:
+                    graph[name].add(target)
+            elif top not in PACKAGES:
+                graph[name].add(top)
+    return graph
 
 
 def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -133,120 +173,221 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return found
 
 
-def problems(root: Path) -> list[str]:
-    """Every breach of the layering rules in the tree at ``root``, one line each."""
-    mods = modules(root)
+def private_names(root: Path) -> list[str]:
+    """Every import, in wmr_sym, of another module's underscore names, one line each."""
+    mods = modules(root, "wmr_sym")
     known = set(mods)
-    out: list[str] = []
-    graph: dict[str, set[str]] = {m: set() for m in mods}
-    loose = [m for m, p in mods.items() if p.parent == root / PACKAGE and p.name != "__init__.py"]
-    if len(loose) > MAX_LOOSE:
-        out.append(f"{len(loose)} modules loose at the top of {PACKAGE}/ (at most {MAX_LOOSE})")
+    out = []
     for name, path in mods.items():
         for target, taken, line in imports(name, path, known):
-            where = f"{path.relative_to(root)}:{line}"
-            top = target.split(".")[0]
-            if name != TOOL_MODULE and (
-                top in ("sympy", "derive") or target.startswith("wmr_sym._derive")
-            ):
-                out.append(f"{where}: {name} imports {target} (only {TOOL_MODULE} may)")
-            if target not in known or target == name:
-                continue
-            graph[name].add(target)
             private = [t for t in taken if t.startswith("_") and not t.startswith("__")]
-            if private:
+            if target in known and target != name and private:
+                where = f"{path.relative_to(root)}:{line}"
                 out.append(f"{where}: {name} takes private {', '.join(private)} from {target}")
-            if target == PACKAGE and name != PACKAGE:
-                out.append(f"{where}: {name} imports the facade {PACKAGE}; import from its layer")
-            if (
-                target.startswith(CONTROLLERS + ".")
-                and target not in SHARED
-                and not name.startswith(CONTROLLERS)
-            ):
-                out.append(f"{where}: {name} imports the controller {target}; use the registry")
-            lo, hi = layer(name), layer(target)
-            if name != PACKAGE and hi and (not lo or LAYERS.index(hi) > LAYERS.index(lo)):
-                out.append(f"{where}: {name} ({lo or 'top'}) imports {target} ({hi}): upward")
-    out += [f"import cycle: {' <-> '.join(c)}" for c in cycles(graph)]
     return out
 
 
 # --------------------------------------------------------------------------------------
-def test_the_runtime_keeps_its_layers():
-    found = problems(ROOT)
-    assert found == [], "\n".join(found)
+# The contracts (lint-imports)
+# --------------------------------------------------------------------------------------
+def contracts(root: Path = ROOT) -> dict[str, dict]:
+    """id -> contract, as pyproject.toml's [tool.importlinter] writes them."""
+    doc = tomllib.loads((root / "pyproject.toml").read_text(encoding="utf-8"))
+    return {c["id"]: c for c in doc["tool"]["importlinter"]["contracts"]}
 
 
-def test_every_module_sits_in_a_layer():
-    loose = [m for m in modules(ROOT) if m != PACKAGE and not layer(m)]
-    assert loose == [], f"modules outside the layer folders {LAYERS}: {loose}"
+def lint(root: Path) -> tuple[int, dict[str, str], str]:
+    """Run lint-imports on the tree at ``root`` (its packages, its pyproject.toml, no
+    cache): (exit status, contract id -> 'KEPT' or 'BROKEN', the output)."""
+    script = Path(sys.executable).with_name("lint-imports")
+    command = (
+        [str(script)] if script.is_file() else [shutil.which("lint-imports") or "lint-imports"]
+    )
+    env = {**os.environ, "PYTHONPATH": str(root), "COLUMNS": "400"}
+    run = subprocess.run(
+        [*command, "--no-cache"],  # reads root/pyproject.toml (the working folder's)
+        cwd=root,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    out = run.stdout + run.stderr
+    names = {c["name"]: cid for cid, c in contracts(root).items()}
+    verdicts = {}
+    for line in out.splitlines():
+        m = re.match(r"(.+?) (KEPT|BROKEN)\b", line)
+        if m and m.group(1) in names:
+            verdicts[names[m.group(1)]] = m.group(2)
+    return run.returncode, verdicts, out
 
 
-def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
-    for rel, text in {"wmr_sym/__init__.py": "", **files}.items():
-        p = tmp_path / rel
-        p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_text(text)
-    for folder in {p.parent for p in tmp_path.rglob("*.py")}:
-        (folder / "__init__.py").touch()
+def _copy(tmp_path: Path) -> Path:
+    """A copy of the two packages and pyproject.toml (nothing else is read)."""
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.toml", "*.md")
+    for package in PACKAGES:
+        shutil.copytree(ROOT / package, tmp_path / package, ignore=ignore)
+    shutil.copy(ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
     return tmp_path
 
 
-def test_the_check_sees_a_cycle(tmp_path):
-    root = _tree(
-        tmp_path,
-        {
-            "wmr_sym/loop/a.py": "def f():\n    from wmr_sym.loop.b import g\n",
-            "wmr_sym/loop/b.py": "from wmr_sym.loop import a\n",
-        },
-    )
-    assert problems(root) == ["import cycle: wmr_sym.loop.a <-> wmr_sym.loop.b"]
+def test_the_import_contracts_hold():
+    status, verdicts, out = lint(ROOT)
+    assert status == 0, out
+    assert verdicts == dict.fromkeys(contracts(), "KEPT"), out
 
 
-def test_the_check_sees_each_breach(tmp_path):
-    root = _tree(
-        tmp_path,
-        {
-            "wmr_sym/model/m.py": "from wmr_sym.run.r import simulate\nimport sympy\n",
-            "wmr_sym/run/r.py": "from wmr_sym.model.m import _helper\n"
-            "from wmr_sym import PARAM_NAMES\n"
-            "from wmr_sym.loop.controllers import nmpc, base\n",
-            "wmr_sym/loop/controllers/nmpc.py": "from wmr_sym.loop.controllers import base\n",
-            "wmr_sym/app/cli.py": "from derive import pipeline\n"
-            "from typing import TYPE_CHECKING\n"
-            "if TYPE_CHECKING:\n    from wmr_sym.model import _m\n",
-            "wmr_sym/app/tools.py": "import sympy\n",  # the tool module may
-            **{f"wmr_sym/loose{i}.py": "" for i in range(11)},
-        },
+#: (file, text appended to it, the contracts it breaks): an upward import between layers also
+#: closes a cycle (the upper layer imports the lower), so it breaks the cycle contract too
+PLANTS = [
+    ("wmr_sym/model/checks.py", "from wmr_sym.run import sim\n", {"wmr-sym-layers", "no-cycles"}),
+    ("wmr_sym/loose.py", "", {"wmr-sym-layers"}),  # a module outside the layers
+    ("wmr_sym/run/sim.py", "import wmr_sym\n", {"wmr-sym-facade"}),
+    ("wmr_sym/run/sim.py", "def f():\n    import sympy\n", {"wmr-sym-door"}),
+    ("wmr_sym/app/cli.py", "from derive.pipeline import main\n", {"wmr-sym-door"}),
+    (
+        "wmr_sym/loop/controllers/lyapunov.py",
+        "from wmr_sym.loop.controllers import nmpc\n",
+        {"controllers-independent"},
+    ),
+    (
+        "wmr_sym/run/sim.py",
+        "from wmr_sym.loop.controllers import lyapunov\n",
+        {"controllers-registry"},
+    ),
+    (
+        "derive/algebra/trigpoly.py",
+        "from derive.pipeline import main\n",
+        {"derive-layers", "no-cycles"},
+    ),
+    ("derive/checker/objects.py", "from derive.export import export\n", {"derive-layers"}),
+    ("derive/loose.py", "", {"derive-layers"}),
+    ("derive/baseline/textbook.py", "from derive.algebra import symbols\n", {"derive-baseline"}),
+    ("derive/model/urdf.py", "import sympy\n", {"derive-urdf-light"}),
+    ("derive/model/robot.py", "def f():\n    import wmr_sym.model\n", {"derive-no-runtime"}),
+    ("derive/proof/reader.py", "def f():\n    from derive.proof import compare\n", {"no-cycles"}),
+    # an annotation-only import is no edge: upward, under TYPE_CHECKING, it breaks nothing
+    (
+        "derive/algebra/trigpoly.py",
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from derive.pipeline import main\n",
+        set(),
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("file", "text", "breaks"),
+    PLANTS,
+    ids=[f"{p[0]}-{'+'.join(sorted(p[2])) or 'none'}" for p in PLANTS],
+)
+def test_a_planted_import_breaks_its_contract(tmp_path, file, text, breaks):
+    root = _copy(tmp_path)
+    target = root / file
+    target.write_text((target.read_text() if target.exists() else "") + "\n" + text)
+    status, verdicts, out = lint(root)
+    assert set(verdicts) == set(contracts()), out  # every contract was checked
+    broken = {cid for cid, v in verdicts.items() if v == "BROKEN"}
+    assert broken == breaks, out
+    assert (status != 0) == bool(breaks), out
+
+
+# --------------------------------------------------------------------------------------
+# What import-linter cannot say
+# --------------------------------------------------------------------------------------
+def test_the_two_read_the_same_graph():
+    """The edges read here with ``ast`` are grimp's (the graph lint-imports checks) in both
+    packages, with the same treatment of imports in functions and under TYPE_CHECKING."""
+    import grimp
+
+    graph = grimp.build_graph(
+        *PACKAGES,
+        include_external_packages=True,
+        exclude_type_checking_imports=True,
+        cache_dir=None,
     )
-    found = problems(root)
-    expected = [
-        "11 modules loose at the top of wmr_sym/",
-        "wmr_sym/model/m.py:1: wmr_sym.model.m (model) imports wmr_sym.run.r (run): upward",
-        "wmr_sym/model/m.py:2: wmr_sym.model.m imports sympy",
-        "wmr_sym/run/r.py:1: wmr_sym.run.r takes private _helper from wmr_sym.model.m",
-        "wmr_sym/run/r.py:2: wmr_sym.run.r imports the facade wmr_sym",
-        "wmr_sym/run/r.py:3: wmr_sym.run.r imports the controller wmr_sym.loop.controllers.nmpc",
-        "wmr_sym/app/cli.py:1: wmr_sym.app.cli imports derive",
-        "import cycle: wmr_sym.model.m <-> wmr_sym.run.r",
+    theirs = {
+        m: set(graph.find_modules_directly_imported_by(m))
+        for m in graph.modules
+        if m.split(".")[0] in PACKAGES
+    }
+    ours = ast_graph(ROOT)
+    assert set(ours) == set(theirs)
+    differ = {m: (ours[m] ^ theirs[m]) for m in ours if ours[m] != theirs[m]}
+    assert differ == {}, differ
+    # the graph is not trivial: the door, a layer's imports and derive's chain are in it
+    assert "derive.pipeline.main" in ours["derive.__main__"]
+    assert "sympy" in ours["derive.proof.compare"] and "sympy" not in ours["derive.model.urdf"]
+
+
+def test_no_module_level_import_cycle():
+    assert cycles(ast_graph(ROOT)) == []
+
+
+def test_the_cycle_check_sees_a_cycle(tmp_path):
+    for rel, text in {
+        "wmr_sym/__init__.py": "",
+        "wmr_sym/loop/__init__.py": "",
+        "wmr_sym/loop/a.py": "def f():\n    from wmr_sym.loop.b import g\n",
+        "wmr_sym/loop/b.py": "from wmr_sym.loop import a\n",
+        "derive/__init__.py": "",
+    }.items():
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(text)
+    assert cycles(ast_graph(tmp_path)) == [["wmr_sym.loop.a", "wmr_sym.loop.b"]]
+
+
+def test_no_module_takes_private_names():
+    found = private_names(ROOT)
+    assert found == [], "\n".join(found)
+
+
+def test_the_private_name_check_sees_one(tmp_path):
+    files = {
+        "wmr_sym/__init__.py": "",
+        "wmr_sym/model/__init__.py": "",
+        "wmr_sym/model/m.py": "_helper = 1\n",
+        "wmr_sym/run/__init__.py": "",
+        "wmr_sym/run/r.py": "from wmr_sym.model.m import _helper, __doc__\n",
+    }
+    for rel, text in files.items():
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(text)
+    assert private_names(tmp_path) == [
+        "wmr_sym/run/r.py:1: wmr_sym.run.r takes private _helper from wmr_sym.model.m"
     ]
-    for line in expected:
-        assert any(f.startswith(line) for f in found), (line, found)
-    assert len(found) == len(expected), found
 
 
-def test_the_registered_controllers_exist():
-    """The registry names its controllers by module path (imported on first use): each
-    path is a module of the loop layer's controllers folder."""
+def test_no_module_is_long_without_a_reason():
+    """A module over MAX_LINES lines has its reason (and its own limit) in LONGER; a module
+    that shrank below MAX_LINES leaves it."""
+    sizes = {
+        path.relative_to(ROOT).as_posix(): len(path.read_text(encoding="utf-8").splitlines())
+        for package in PACKAGES
+        for path in modules(ROOT, package).values()
+    }
+    long = {rel: n for rel, n in sizes.items() if n > MAX_LINES}
+    unexplained = {rel: n for rel, n in long.items() if rel not in LONGER}
+    assert unexplained == {}, f"over {MAX_LINES} lines with no reason in LONGER: {unexplained}"
+    over = {rel: (n, LONGER[rel][0]) for rel, n in long.items() if n > LONGER[rel][0]}
+    assert over == {}, over
+    stale = sorted(rel for rel in LONGER if sizes.get(rel, 0) <= MAX_LINES)
+    assert stale == [], f"in LONGER but not over {MAX_LINES} lines (or gone): {stale}"
+
+
+def test_the_registered_controllers_are_the_independent_ones():
+    """The registry names its controllers by module path (imported on first use): each path
+    is a module of the controllers folder, and the independence contract lists exactly them."""
     tree = ast.parse((ROOT / "wmr_sym/loop/controllers/__init__.py").read_text())
     paths = {
         n.value
         for n in ast.walk(tree)
         if isinstance(n, ast.Constant) and isinstance(n.value, str)
-        if re.fullmatch(r"wmr_sym\.loop\.controllers\.\w+", n.value)
+        if re.fullmatch(rf"{re.escape(CONTROLLERS)}\.\w+", n.value)
     }
+    paths -= {f"{CONTROLLERS}.sampled"}  # the digital loop (digital_runner), not a controller
     assert paths, "no controller module registered"
-    assert paths <= set(modules(ROOT)), paths - set(modules(ROOT))
+    assert paths <= set(modules(ROOT, "wmr_sym")), paths - set(modules(ROOT, "wmr_sym"))
+    assert set(contracts()["controllers-independent"]["modules"]) == paths
 
 
 # --------------------------------------------------------------------------------------
