@@ -171,6 +171,9 @@ def workspace(tmp_path_factory) -> tuple[Path, dict[str, str]]:
     xacro = Path(sys.executable).parent / "xacro"  # the test extra's: "From a ROS ..."
     if xacro.is_file():
         commands["xacro"] = f'exec "{xacro}" "$@"'
+    lint = Path(sys.executable).parent / "lint-imports"  # the test extra's: the architecture page
+    if lint.is_file():
+        commands["lint-imports"] = f'exec "{lint}" "$@"'
     for name, line in commands.items():
         script = bin_dir / name
         script.write_text(f"#!/bin/sh\n{line}\n")
