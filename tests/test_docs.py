@@ -11,7 +11,6 @@ layer list ``tests/test_layers.py`` enforces, the modules in each layer folder.
 
 from __future__ import annotations
 
-import ast
 import html
 import importlib.util
 import inspect
@@ -159,21 +158,28 @@ def test_the_robot_field_table_is_the_readers(site, tmp_path):
 @pytest.mark.docs
 @pytest.mark.slow
 def test_the_layer_diagram_shows_the_enforced_layers(site):
-    """The architecture page's diagram has every layer tests/test_layers.py enforces and
-    every module file of each layer folder."""
+    """The architecture page's diagram has every layer the import contracts enforce (the
+    layers contracts of pyproject's [tool.importlinter], both packages) and every module
+    file of each layer folder."""
+    import tomllib
+
     out, _, _ = site
     page = (out / "architecture.html").read_text(encoding="utf-8")
     svg = page[page.index('aria-label="the layers of wmr_sym and derive"') :]
     svg = svg[: svg.index("</svg>")]
-    tree = ast.parse((ROOT / "tests" / "test_layers.py").read_text())
-    layers = next(
-        ast.literal_eval(n.value)
-        for n in tree.body
-        if isinstance(n, ast.Assign) and getattr(n.targets[0], "id", "") == "LAYERS"
-    )
-    for layer in layers:
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
+    folders = [
+        (container, layer.strip())
+        for c in config["contracts"]
+        if c["type"] == "layers"
+        for container in c["containers"]
+        for entry in c["layers"]
+        for layer in entry.split("|")
+    ]
+    assert {c for c, _ in folders} == {"wmr_sym", "derive"}
+    for container, layer in folders:
         assert f">{layer}/<" in svg, layer
-        for mod in (ROOT / "wmr_sym" / layer).glob("*.py"):
+        for mod in (ROOT / container / layer).glob("*.py"):
             if mod.stem != "__init__":
                 assert re.search(rf"[>, ]{mod.stem}[,<]", svg), (layer, mod.stem)
 
