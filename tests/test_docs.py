@@ -11,7 +11,6 @@ layer list ``tests/test_layers.py`` enforces, the modules in each layer folder.
 
 from __future__ import annotations
 
-import ast
 import html
 import importlib.util
 import inspect
@@ -113,7 +112,7 @@ def test_the_claim_kinds_table_is_the_readers(site):
     """The kinds in the generated table are exactly the kinds the claims reader accepts:
     a claim of a listed kind is refused only for a missing field, one of any other kind
     for its kind (the reader's behaviour, not its table)."""
-    from derive.claimfile import ClaimFileError, parse_claims_text
+    from derive.proof.claimfile import ClaimFileError, parse_claims_text
 
     out, _, _ = site
     page = (out / "reference" / "claims-format.html").read_text(encoding="utf-8")
@@ -135,7 +134,7 @@ def test_the_claim_kinds_table_is_the_readers(site):
 def test_the_robot_field_table_is_the_readers(site, tmp_path):
     """Each [platform], [wheels] and [limits] field of the generated table is read by the
     robot reader (a file setting it alone reads), and a field not in it is refused."""
-    from derive.robot import RobotFileError, read_robot
+    from derive.model.robot import RobotFileError, read_robot
 
     out, _, _ = site
     page = _text(out / "reference" / "robot-format.html")
@@ -159,21 +158,28 @@ def test_the_robot_field_table_is_the_readers(site, tmp_path):
 @pytest.mark.docs
 @pytest.mark.slow
 def test_the_layer_diagram_shows_the_enforced_layers(site):
-    """The architecture page's diagram has every layer tests/test_layers.py enforces and
-    every module file of each layer folder."""
+    """The architecture page's diagram has every layer the import contracts enforce (the
+    layers contracts of pyproject's [tool.importlinter], both packages) and every module
+    file of each layer folder."""
+    import tomllib
+
     out, _, _ = site
     page = (out / "architecture.html").read_text(encoding="utf-8")
     svg = page[page.index('aria-label="the layers of wmr_sym and derive"') :]
     svg = svg[: svg.index("</svg>")]
-    tree = ast.parse((ROOT / "tests" / "test_layers.py").read_text())
-    layers = next(
-        ast.literal_eval(n.value)
-        for n in tree.body
-        if isinstance(n, ast.Assign) and getattr(n.targets[0], "id", "") == "LAYERS"
-    )
-    for layer in layers:
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
+    folders = [
+        (container, layer.strip())
+        for c in config["contracts"]
+        if c["type"] == "layers"
+        for container in c["containers"]
+        for entry in c["layers"]
+        for layer in entry.split("|")
+    ]
+    assert {c for c, _ in folders} == {"wmr_sym", "derive"}
+    for container, layer in folders:
         assert f">{layer}/<" in svg, layer
-        for mod in (ROOT / "wmr_sym" / layer).glob("*.py"):
+        for mod in (ROOT / container / layer).glob("*.py"):
             if mod.stem != "__init__":
                 assert re.search(rf"[>, ]{mod.stem}[,<]", svg), (layer, mod.stem)
 
@@ -198,7 +204,7 @@ def test_the_figures_shown_are_committed(site):
 # the generators (no build): adding a kind, a field or a layer changes the page
 # --------------------------------------------------------------------------------------
 def test_a_new_claim_kind_is_a_new_row(monkeypatch, caplog):
-    from derive import claimfile
+    from derive.proof import claimfile
 
     kinds = {**claimfile.KINDS, "monotone": {"required": ("expression",), "optional": ()}}
     monkeypatch.setattr(claimfile, "KINDS", kinds)
@@ -213,7 +219,7 @@ def test_a_new_claim_kind_is_a_new_row(monkeypatch, caplog):
 
 
 def test_a_new_robot_field_is_a_new_row(monkeypatch):
-    from derive import robot
+    from derive.model import robot
 
     before = wmr_docs.robot_field_rows()
     wheels = {**robot._WHEELS, "tyre_width": ("w_t", "m", "tyre width", ">0")}

@@ -22,7 +22,7 @@ import pytest
 import sympy as sp
 import sympy.physics.mechanics as me
 
-from derive.robot import ROBOTS_DIR, builtin_robots
+from derive.model.robot import ROBOTS_DIR, builtin_robots
 from derive.wheels.dynamics import Dynamics
 from derive.wheels.export import functions
 from derive.wheels.spec import WheelListError, from_dict, wheel_list_robots, wheeled
@@ -498,7 +498,7 @@ def test_bicycle_tracks_the_paper_paths(path):
     (1e-3 on the figure-eight)."""
     rb = wheeled("bicycle")
     kin = Kinematics(rb)
-    from derive.export import to_casadi
+    from derive.export.export import to_casadi
     from derive.wheels.control import control_spec
 
     ctrl = to_casadi(control_spec(kin))
@@ -619,7 +619,7 @@ def test_bicycle_dynamic_extension_tracks_the_circle():
     """The dynamic extension (torques through the derived Mbar, Cbar, Bbar) on the whole
     configuration dynamic model (state_rate): the bicycle's rear point reaches the circle,
     and its velocities nu follow the kinematic law's u_d."""
-    from derive.export import to_casadi
+    from derive.export.export import to_casadi
     from derive.wheels.control import control_spec
     from derive.wheels.export import dynamic_extension
 

@@ -128,7 +128,7 @@ def control_spec(kin: Kinematics):
     """car_control(z, ref, v_r, k, p) -> u = [eta, zeta]: the law on the derived posture
     model. ref = [x_r, y_r, theta_r, kappa_r], the path point nearest R; v_r R's speed;
     k = [k_e, k_theta, k_s]; eta makes R's speed v_r, zeta = k_s (delta_d - delta)."""
-    from derive.export import FunctionSpec
+    from derive.export.export import FunctionSpec
     from derive.wheels.theory import theta, x, y
 
     geo = geometry(kin)

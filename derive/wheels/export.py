@@ -21,7 +21,14 @@ import json
 import casadi as ca
 import sympy as sp
 
-from derive.export import HEADER, FunctionSpec, function_file, manifest_text, sha256, to_casadi
+from derive.export.export import (
+    HEADER,
+    FunctionSpec,
+    function_file,
+    manifest_text,
+    sha256,
+    to_casadi,
+)
 from derive.wheels.control import claims, control_spec
 from derive.wheels.dynamics import Dynamics
 from derive.wheels.spec import WheeledRobot, WheelListError

@@ -28,7 +28,7 @@ makes the angle beta with PA. The file gives, per wheel::
 Angles are in degrees and become exact multiples of pi (cos 90 deg is 0, not 6e-17); every
 length, mass and inertia becomes a named symbolic parameter whose default is the file's
 number, so the derivation is symbolic in them. Today's two-wheel files ([wheels] and
-``axle_ahead``) are read by :func:`derive.robot.read_robot` unchanged and become a (2,0)
+``axle_ahead``) are read by :func:`derive.model.robot.read_robot` unchanged and become a (2,0)
 list by :func:`from_robot`: two fixed wheels at C_0 -/+ L n.
 """
 
@@ -42,7 +42,7 @@ from typing import Any
 
 import sympy as sp
 
-from derive.robot import ROBOTS_DIR, Param, Robot, RobotFileError, robot
+from derive.model.robot import ROBOTS_DIR, Param, Robot, RobotFileError, robot
 
 KINDS = ("fixed", "steered", "caster", "swedish")
 TOP_LEVEL = ("name", "description", "class", "base", "platform", "wheel")

@@ -20,7 +20,7 @@ robot file (TOML; the URDF is data, nothing in it is run). At joint angles 0:
   wheel that is not steered Swedish, rollers at +G where ahead * left > 0 and -G elsewhere
   (the X arrangement of mecanum wheels).
 
-Every problem is one line (:class:`derive.urdf.UrdfError`) naming the file and the joint.
+Every problem is one line (:class:`derive.model.urdf.UrdfError`) naming the file and the joint.
 The steering knuckle's or caster fork's own mass is left out (reported in the file).
 """
 
@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from derive.urdf import UrdfError, actuated_joints, composite, read_urdf, tensor, transform
+from derive.model.urdf import UrdfError, actuated_joints, composite, read_urdf, tensor, transform
 
 MOVABLE = ("continuous", "revolute")
 CASTER_TRAIL_MIN = 1e-3

@@ -3,11 +3,11 @@
 Each directive reads one source of truth at build time, so adding a claim kind, a
 robot-file field or a layer changes the page without a hand edit:
 
-- ``claim-kinds``: every kind of :data:`derive.claimfile.KINDS`, its required and optional
-  fields and its verdict (:data:`derive.claimfile.VERDICTS`); a kind without a verdict
+- ``claim-kinds``: every kind of :data:`derive.proof.claimfile.KINDS`, its required and optional
+  fields and its verdict (:data:`derive.proof.claimfile.VERDICTS`); a kind without a verdict
   line is a build warning (``-W``: an error);
 - ``robot-fields``: every section and field of a robot file, from the tables
-  :mod:`derive.robot` validates files with (symbol, unit, rule, meaning);
+  :mod:`derive.model.robot` validates files with (symbol, unit, rule, meaning);
 - ``layers-diagram``: the layers of both packages, top to bottom, drawn as SVG from the
   import contracts: ``[tool.importlinter]`` ``layers`` contracts in ``pyproject.toml`` when
   there are any, else the layer list ``tests/test_layers.py`` enforces; each layer's
@@ -56,8 +56,8 @@ def _code(names: tuple[str, ...] | list[str]) -> str:
 
 
 def claim_kind_rows() -> list[list[str]]:
-    """Kind, required fields, optional fields, verdict: from derive.claimfile."""
-    from derive import claimfile
+    """Kind, required fields, optional fields, verdict: from derive.proof.claimfile."""
+    from derive.proof import claimfile
 
     verdicts: dict[str, str] = getattr(claimfile, "VERDICTS", {})
     rows = []
@@ -65,7 +65,7 @@ def claim_kind_rows() -> list[list[str]]:
         verdict = verdicts.get(kind)
         if verdict is None:
             LOG.warning(
-                "claim kind %r has no line in derive.claimfile.VERDICTS: add one",
+                "claim kind %r has no line in derive.proof.claimfile.VERDICTS: add one",
                 kind,
                 type="wmr_docs",
                 subtype="claim_kinds",
@@ -76,8 +76,8 @@ def claim_kind_rows() -> list[list[str]]:
 
 
 def robot_field_rows() -> list[list[str]]:
-    """Section, field, symbol, unit, rule, meaning: from the tables derive.robot checks."""
-    from derive import robot
+    """Section, field, symbol, unit, rule, meaning: from the tables derive.model.robot checks."""
+    from derive.model import robot
 
     rows: list[list[str]] = []
     for top in robot.TOP_LEVEL:
@@ -122,7 +122,7 @@ class _TableDirective(SphinxDirective):
 
 class ClaimKinds(_TableDirective):
     header = ["kind", "required fields", "optional fields", "verdict"]
-    depends = ("derive/claimfile.py",)
+    depends = ("derive/proof/claimfile.py",)
 
     def rows(self) -> list[list[str]]:
         return claim_kind_rows()
@@ -130,7 +130,7 @@ class ClaimKinds(_TableDirective):
 
 class RobotFields(_TableDirective):
     header = ["section", "field", "symbol", "unit", "accepted", "meaning"]
-    depends = ("derive/robot.py",)
+    depends = ("derive/model/robot.py",)
 
     def rows(self) -> list[list[str]]:
         return robot_field_rows()
