@@ -13,7 +13,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from derive.robot import GAINS, RobotFileError, read_robot
+from derive.model.robot import GAINS, RobotFileError, read_robot
 from wmr_sym.loop.scenario import DEFAULTS, GAIN_NAMES, SCHEMA
 from wmr_sym.loop.tuning import mbar_diagonal, robot_gains, robot_limit_overrides
 from wmr_sym.model.loader import parameters

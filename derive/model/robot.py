@@ -137,7 +137,7 @@ _LIMITS = {
 
 
 #: [gains]: the robot's own tuning of the laws, by the names of the generated functions'
-#: gain inputs k = [k_x, k_y, k_phi] and K = [K_1, K_2] (derive.symbols, which the manifest's
+#: gain inputs k = [k_x, k_y, k_phi] and K = [K_1, K_2] (derive.algebra.symbols, which the manifest's
 #: input elements are; the runtime's scenario rules, wmr_sym.loop.scenario.SCHEMA["gains"],
 #: agree: tests/test_robot_gains.py). A gain the file leaves out is scaled from the paper's
 #: (wmr_sym.loop.tuning). k_phi may be 0 (the printed law (14)), the others are > 0.
