@@ -20,8 +20,6 @@ import math
 import os
 import sys
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,6 +34,7 @@ from wmr_sym.run import outcome
 from wmr_sym.run.outcome import OUTCOME_COLUMNS
 from wmr_sym.run.sweep import METRIC_COLUMNS, SECTION_FIELDS, estimate, guard, plan, run_plans
 from wmr_sym.studies.basins import settle_structure
+from wmr_sym.studies.processes import script_hidden, sigint_ignored, spawn_executor
 from wmr_sym.studies.report import write_report
 from wmr_sym.studies.spec import Structure, Study, load_study
 
@@ -256,69 +255,6 @@ def confirm_runs(
     return out
 
 
-def _spawn_executor(workers: int):
-    """A process pool of ``workers`` spawned processes (a fork of a process whose OpenMP
-    threads ran, as the batch's did, may hang). Start its processes inside
-    :func:`_script_hidden`."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    return ProcessPoolExecutor(
-        workers, mp_context=mp.get_context("spawn"), initializer=_quiet_on_ctrl_c
-    )
-
-
-@contextmanager
-def _sigint_ignored() -> Iterator[None]:
-    """SIGINT ignored while workers are spawned: they inherit it ignored, so a Ctrl-C while
-    one imports (before :func:`_quiet_on_ctrl_c` runs in it) prints no traceback. The
-    submissions take milliseconds; the parent's Ctrl-C counts again after them."""
-    import signal
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
-def _quiet_on_ctrl_c() -> None:
-    """A worker's Ctrl-C (SIGINT reaches the whole process group) ends it at once and
-    silently, exit 130: the parent prints the one line, no traceback per worker."""
-    import os
-    import signal
-
-    signal.signal(signal.SIGINT, lambda signum, frame: os._exit(128 + signal.SIGINT))
-
-
-@contextmanager
-def _script_hidden() -> Iterator[None]:
-    """Processes spawned within do not import the caller's ``__main__``.
-
-    A spawned process imports the script that started its parent before it runs anything:
-    a user's script calling :func:`run_study` at its top level, without an
-    ``if __name__ == "__main__":`` guard, would start the study again in every worker, and
-    the pool would break (BrokenProcessPool). The workers run only this module's functions
-    on plain data, so they need nothing from that script: while they start, ``__main__``
-    names neither its file nor its module spec."""
-    main = sys.modules.get("__main__")
-    if main is None:
-        yield
-        return
-    hidden = {k: main.__dict__[k] for k in ("__file__", "__spec__") if k in main.__dict__}
-    main.__dict__.pop("__file__", None)
-    main.__spec__ = None
-    try:
-        yield
-    finally:
-        main.__dict__.pop("__spec__", None)
-        main.__dict__.update(hidden)
-
-
 class CasePool:
     """:func:`simulate_case` of many cases in ``workers`` processes (spawned on first use,
     kept until :meth:`close`, so each builds a structure's loop once per study); with
@@ -332,9 +268,9 @@ class CasePool:
         if self.workers <= 1 or len(cases) <= 1:
             return [simulate_case(c) for c in cases]
         if self._ex is None:
-            self._ex = _spawn_executor(self.workers)
+            self._ex = spawn_executor(self.workers)
         chunk = max(1, len(cases) // (4 * self.workers))  # few round trips, even shares
-        with _script_hidden(), _sigint_ignored():  # the workers start in map's submissions
+        with script_hidden(), sigint_ignored():  # the workers start in map's submissions
             results = self._ex.map(simulate_case, cases, chunksize=chunk)
         return list(results)
 
@@ -782,8 +718,8 @@ def simulate_cases(
         return []
     if not processes or (len(cases) <= 1 and workers > 1):
         return [simulate_case(c) for c in cases]
-    with _spawn_executor(max(1, min(int(workers), _cores()))) as ex:
-        with _script_hidden(), _sigint_ignored():  # the workers start in map's submissions
+    with spawn_executor(max(1, min(int(workers), _cores()))) as ex:
+        with script_hidden(), sigint_ignored():  # the workers start in map's submissions
             results = ex.map(simulate_case, cases)
         return list(results)
 
