@@ -124,15 +124,12 @@ def claims(kin: Kinematics) -> list[dict]:
     return out
 
 
-def control_spec(kin: Kinematics):
-    """car_control(z, ref, v_r, k, p) -> u = [eta, zeta]: the law on the derived posture
-    model. ref = [x_r, y_r, theta_r, kappa_r], the path point nearest R; v_r R's speed;
-    k = [k_e, k_theta, k_s]; eta makes R's speed v_r, zeta = k_s (delta_d - delta)."""
-    from derive.export import FunctionSpec
+def _path_frame(kin: Kinematics):
+    """The symbols of the law's inputs and the path-frame error of R they give: one source
+    for ``car_control`` and ``car_errors``."""
     from derive.wheels.theory import theta, x, y
 
     geo = geometry(kin)
-    vx_unit = rear_velocity(kin, geo)[0]
     ref = sp.Matrix(sp.symbols("x_r y_r theta_r kappa_r", real=True))
     v_r = sp.Symbol("v_r", real=True)
     gains = sp.Matrix([k_e, k_th, k_s])
@@ -144,12 +141,51 @@ def control_spec(kin: Kinematics):
         kappa: ref[3],
         v: v_r,
     }
+    inputs = [
+        ("z", kin.z),
+        ("ref", ref),
+        ("v_r", sp.Matrix([v_r])),
+        ("k", gains),
+        ("p", kin.robot.p),
+    ]
+    return geo, err, sp.Matrix([xr, yr]), inputs
+
+
+def control_spec(kin: Kinematics):
+    """car_control(z, ref, v_r, k, p) -> u = [eta, zeta]: the law on the derived posture
+    model. ref = [x_r, y_r, theta_r, kappa_r], the path point nearest R; v_r R's speed;
+    k = [k_e, k_theta, k_s]; eta makes R's speed v_r, zeta = k_s (delta_d - delta)."""
+    from derive.export import FunctionSpec
+
+    geo, err, _, inputs = _path_frame(kin)
+    vx_unit = rear_velocity(kin, geo)[0]
     delta_d = steering_demand(geo).xreplace(err)
-    u = sp.Matrix([v_r / vx_unit, k_s * (delta_d - geo.delta)])
+    u = sp.Matrix([err[v] / vx_unit, k_s * (delta_d - geo.delta)])
     return FunctionSpec(
         "car_control",
         "rear-wheel feedback (De Luca, Oriolo, Samson 1998): u = [eta, zeta] on the "
         "path-frame error of R; V = e^2 + theta_e^2/k_e, V' = -2 k_theta |v| theta_e^2/k_e",
-        [("z", kin.z), ("ref", ref), ("v_r", sp.Matrix([v_r])), ("k", gains), ("p", kin.robot.p)],
+        inputs,
         [("u", u)],
+    )
+
+
+def errors_spec(kin: Kinematics):
+    """car_errors(z, ref, v_r, k, p) -> (err, rear): what the runtime reports of a car run,
+    from the same expressions as ``car_control``: err = [e, theta_e, delta, delta_d, V]
+    (V = e^2 + theta_e^2 / k_e) and R's world position rear = [x_R, y_R]; plus the
+    wheelbase l and R's place on the platform, geo = [l, R_ahead, R_left] (for drawing)."""
+    from derive.export import FunctionSpec
+
+    geo, err, rear, inputs = _path_frame(kin)
+    delta_d = steering_demand(geo).xreplace(err)
+    out = sp.Matrix(
+        [err[e], err[th_e], geo.delta, delta_d, err[e] ** 2 + err[th_e] ** 2 / k_e]
+    )
+    return FunctionSpec(
+        "car_errors",
+        "[e, theta_e, delta, delta_d, V] of the car law's path-frame error of R, R's "
+        "position and [l, R_ahead, R_left]",
+        inputs,
+        [("err", out), ("rear", rear), ("geo", sp.Matrix([geo.wheelbase, geo.ahead, geo.left]))],
     )

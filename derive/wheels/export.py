@@ -22,7 +22,7 @@ import casadi as ca
 import sympy as sp
 
 from derive.export import HEADER, FunctionSpec, function_file, manifest_text, sha256, to_casadi
-from derive.wheels.control import claims, control_spec
+from derive.wheels.control import claims, control_spec, errors_spec
 from derive.wheels.dynamics import Dynamics
 from derive.wheels.spec import WheeledRobot, WheelListError
 from derive.wheels.theory import explain
@@ -178,17 +178,20 @@ def tree(rb: WheeledRobot) -> dict[str, str]:
     except WheelListError:
         spec = None
     if spec is not None:
-        fn = to_casadi(spec)
-        text = function_file(fn, spec)
-        files["car_control.casadi"] = text
-        entries[spec.name] = {
-            "file": "car_control.casadi",
-            "sha256": sha256(text),
-            "doc": spec.doc,
-            "inputs": [{"name": n, "shape": [m.rows, m.cols]} for n, m in spec.inputs],
-            "outputs": [{"name": n, "shape": [m.rows, m.cols]} for n, m in spec.outputs],
-            "n_instructions": int(fn.n_instructions()),
-        }
+        for one in (spec, errors_spec(dyn.kin)):  # the law, and the errors the runtime reports
+            f_one = to_casadi(one)
+            text = function_file(f_one, one)
+            files[f"{one.name}.casadi"] = text
+            entries[one.name] = {
+                "file": f"{one.name}.casadi",
+                "sha256": sha256(text),
+                "doc": one.doc,
+                "inputs": [{"name": n, "shape": [m.rows, m.cols]} for n, m in one.inputs],
+                "outputs": [{"name": n, "shape": [m.rows, m.cols]} for n, m in one.outputs],
+                "n_instructions": int(f_one.n_instructions()),
+            }
+            if one is spec:
+                fn = f_one
         # the dynamic extension: the torques that servo nu to the law's u through the
         # derived Mbar, Cbar (least squares through Bbar when it has more columns than rows)
         fd = dynamic_extension(functions_cache or functions(dyn))
