@@ -14,6 +14,7 @@ import pytest
 import wmr_sym
 from wmr_sym.app.cli import build_parser
 from wmr_sym.run import mujoco_plant
+from wmr_sym.run.car import CarResult
 from wmr_sym.run.results import SimResult
 
 #: CLI destinations whose Python counterpart has another name or form
@@ -26,6 +27,7 @@ OUTPUTS = {
     "json": (SimResult, "summary"),
     "csv": (SimResult, "to_csv"),
     "gap_plot": (mujoco_plant, "plot_gap"),  # plot_gap(simulate(..., plant="mujoco"), path)
+    "plot": (CarResult, "plot"),  # a car-like robot's run: simulate(..., robot=DIR).plot(path)
 }
 
 

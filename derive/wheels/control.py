@@ -179,9 +179,7 @@ def errors_spec(kin: Kinematics):
 
     geo, err, rear, inputs = _path_frame(kin)
     delta_d = steering_demand(geo).xreplace(err)
-    out = sp.Matrix(
-        [err[e], err[th_e], geo.delta, delta_d, err[e] ** 2 + err[th_e] ** 2 / k_e]
-    )
+    out = sp.Matrix([err[e], err[th_e], geo.delta, delta_d, err[e] ** 2 + err[th_e] ** 2 / k_e])
     return FunctionSpec(
         "car_errors",
         "[e, theta_e, delta, delta_d, V] of the car law's path-frame error of R, R's "

@@ -17,8 +17,10 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from wmr_sym.loop.car import CarLoopError
 from wmr_sym.loop.errors import ScenarioError
 from wmr_sym.loop.scenario import Scenario
+from wmr_sym.run.car import CarResult
 from wmr_sym.run.results import SimResult
 from wmr_sym.run.sim import DEFAULT_ACCURACY, prepare
 from wmr_sym.run.sim import simulate as _simulate_ideal
@@ -29,6 +31,7 @@ ROBOT_FILES = (".toml", ".urdf")
 
 __all__ = [
     "PLANTS",
+    "car_folder",
     "closed_loop_function",
     "robot_spec",
     "run_scenario",
@@ -67,6 +70,25 @@ def robot_spec(value: str | Path | None, flag: str = "robot =") -> str | None:
         raise
 
 
+def car_folder(robot: str | Path | None, flag: str = "robot =") -> str | None:
+    """The folder of ``robot`` when it runs the car-like loop (its manifest says so:
+    :func:`wmr_sym.loop.car.loop_kind`), else None (a two-wheel robot, or a name the
+    two-wheel path reports on). A wheel-list robot of another class is refused in one line."""
+    if robot is None:
+        return None
+    from wmr_sym.loop.car import loop_kind
+    from wmr_sym.model.errors import Error
+
+    folder = robot_spec(robot, flag)
+    try:
+        kind = loop_kind(folder)
+    except CarLoopError:
+        raise
+    except Error:  # not a robot folder: the two-wheel path says so as before
+        return None
+    return folder if kind == "car" else None
+
+
 def with_robots(
     sc: Scenario, robot: str | Path | None = None, plant_robot: str | Path | None = None
 ) -> Scenario:
@@ -90,9 +112,15 @@ def simulate(
     validate: bool = True,
     accuracy: float = DEFAULT_ACCURACY,
     **overrides: Any,
-) -> SimResult:
+) -> SimResult | CarResult:
     """Integrate the closed loop of a scenario; returns a :class:`SimResult` (what
     ``wmr-sym simulate`` runs).
+
+    On a car-like (1,1) wheel-list robot (``robot=`` a folder written by ``wmr-sym derive
+    --robot bicycle --out DIR``; its manifest's class picks the loop) the run is the car law
+    along the scenario's reference as a path, a :class:`~wmr_sym.run.car.CarResult`
+    (:mod:`wmr_sym.run.car`); its gains are ``car.k_e``, ``car.k_theta``, ``car.k_s``
+    (``**{"car.k_s": 40}``), and the two-wheel options are refused in one line.
 
     Every run's ``summary()['traction']`` holds the largest ratio of commanded wheel force
     to mu N, and above 1 a one-line ``warning`` (also in the result's repr; ``wmr-sym
@@ -143,6 +171,17 @@ def simulate(
         ``**{'plant.m_c': 2.6}``; a robot's own parameters by bare name, e.g.
         ``m_p1=0.7``), after the robot is set (``--set NAME=VALUE``).
     """
+    car = car_folder(robot, "robot =")
+    if car is not None:  # a car-like (1,1) wheel-list robot: its own loop (wmr_sym.run.car)
+        from wmr_sym.run.car import check_options, simulate_car, split_overrides
+
+        check_options(
+            variant=variant, point=point, backend=backend, plant=plant, traction=traction,
+            plant_robot=plant_robot,
+        )  # fmt: skip
+        fields, params, gains = split_overrides(overrides, car)
+        sc = prepare(prepare(scenario, validate=validate), None, None, fields, validate)
+        return simulate_car(sc, car, params, gains)
     sc = scenario
     if robot is not None or plant_robot is not None:
         sc = with_robots(prepare(scenario, validate=validate), robot, plant_robot)

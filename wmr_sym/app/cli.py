@@ -269,6 +269,13 @@ def _simulate_parser(sub) -> None:
         help="vm: CasADi's virtual machine; compiled: generated C, compiled once and cached",
     )
     add_plant_arguments(p)
+    p.add_argument(
+        "--plot",
+        type=Path,
+        metavar="FILE.png",
+        help="a car-like robot's run: the path with the car drawn at a few instants (its "
+        "front wheel at the steering angle), the lateral error and the steering angle",
+    )
     p.set_defaults(func=run_simulate)
 
 
@@ -300,6 +307,19 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_simulate(args: argparse.Namespace) -> int:
     outputs = [(flag, path) for flag, path in (("--json", args.json), ("--csv", args.csv)) if path]
+    from wmr_sym.app.api import RobotSpecError, car_folder
+
+    try:
+        car = car_folder(getattr(args, "robot", None), "--robot")
+    except RobotSpecError as exc:
+        raise UsageError(str(exc)) from None
+    if car is not None:
+        return run_car_simulate(args, car, outputs)
+    if getattr(args, "plot", None):
+        raise UsageError(
+            f"--plot {args.plot}: draws a car-like robot's run (--robot DIR of a (1,1) "
+            "wheel-list robot); for this robot use wmr-sym paper or wmr-sym animate"
+        )
     if sum(str(path) == checks.STDOUT for _, path in outputs) > 1:
         raise UsageError("--json - and --csv -: only one output can go to standard output")
     for flag, path in outputs:  # before the run, not after it; --json my_scenario.toml:
@@ -352,6 +372,63 @@ def run_simulate(args: argparse.Namespace) -> int:
         from wmr_sym.run.mujoco_plant import plot_gap
 
         plot_gap(res, args.gap_plot)
+    return 0
+
+
+def run_car_simulate(args: argparse.Namespace, car: str, outputs: list) -> int:
+    """``wmr-sym simulate SCENARIO --robot DIR`` on a car-like (1,1) robot: the car law
+    along the scenario's reference as a path (:mod:`wmr_sym.run.car`); the two-wheel
+    options are refused in one line naming the flag and its value."""
+    from wmr_sym.run.car import check_options, simulate_car, split_overrides
+    from wmr_sym.run.sim import prepare
+
+    check_options(
+        **{
+            "--variant": args.variant, "--point": args.point, "--backend": args.backend,
+            "--plant": args.plant, "--traction": args.traction,
+            "--plant-robot": args.plant_robot, "--gap-plot": args.gap_plot,
+        }
+    )  # fmt: skip
+    items = {}
+    for item in args.overrides or []:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip() or not value.strip():
+            raise UsageError(f"--set {item!r}: expected NAME=VALUE (e.g. --set car.k_s=40)")
+        items[name.strip()] = value.strip()
+    fields, params, gains = split_overrides(items, car)
+    written = [(flag, path) for flag, path in [*outputs, ("--plot", args.plot)] if path]
+    for flag, path in written:
+        checks.writable_file(path, flag)
+        checks.not_an_input(path, input_files(None, args), flag)
+    t0 = time.perf_counter()
+    sc = prepare(prepare(args.scenario), None, None, fields, origin="--set")
+    res = simulate_car(sc, car, params, gains)
+    elapsed = time.perf_counter() - t0
+    summary = res.summary(CONVERGED_TOL)
+    s = res.settings
+    info = sys.stderr if any(str(p) == checks.STDOUT for _, p in outputs) else sys.stdout
+    k = s["gains"]
+    lines = [
+        f"scenario {s['scenario']}: car-like robot {s['robot_name']}, {s['law']}, "
+        f"{s['path']} path at v_r {s['v_r']:.4g} m/s, t_final {s['t_final']:g} s "
+        f"({elapsed:.3f} s)",
+        f"  gains k_e {k['k_e']:g}, k_theta {k['k_theta']:g}, k_s {k['k_s']:g}",
+        f"  final state [x, y, theta, beta]    = {_fmt(summary['final_state'])}",
+        f"  final error [e, theta_e]           = {_fmt(summary['final_error'])}",
+        f"  rms error   [e, theta_e]           = {_fmt(summary['rms_error'])}",
+        f"  peak steering |delta| (rad)        = {summary['peak_steering']:.4g}",
+        f"  peak steering rate (rad/s)         = {summary['peak_steering_rate']:.4g}",
+        f"  V = e^2 + theta_e^2/k_e, start/end = {_fmt(summary['lyapunov'])}",
+        f"  converged (|e| < {CONVERGED_TOL:g})          : "
+        f"{'yes' if summary['converged'] else 'no'}",
+    ]
+    print("\n".join(lines), file=info)
+    if args.json:
+        _write(args.json, json.dumps(summary, indent=2) + "\n", "--json")
+    if args.csv:
+        _write(args.csv, res.to_csv(), "--csv")
+    if args.plot:
+        res.plot(args.plot)
     return 0
 
 

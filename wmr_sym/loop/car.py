@@ -121,7 +121,9 @@ def car_path(reference: dict, source: str = "") -> CarPath:
             f"{', '.join(PATH_KINDS)}"
         )
     if kind == "figure8":
-        a_x, a_y, period, x_c, y_c = (float(reference[k]) for k in ("a_x", "a_y", "period", "x_c", "y_c"))
+        a_x, a_y, period, x_c, y_c = (
+            float(reference[k]) for k in ("a_x", "a_y", "period", "x_c", "y_c")
+        )
 
         def eight(s: ca.SX) -> ca.SX:
             return ca.vertcat(x_c + a_x * ca.sin(s), y_c + a_y * ca.sin(s) * ca.cos(s))
@@ -129,7 +131,9 @@ def car_path(reference: dict, source: str = "") -> CarPath:
         s = ca.SX.sym("s")
         speed = ca.Function("speed", [s], [ca.norm_2(ca.jacobian(eight(s), s))])
         grid = np.linspace(0.0, 2 * math.pi, 4001)
-        length = float(np.trapezoid(np.array(speed.map(grid.size)(grid.reshape(1, -1))).ravel(), grid))
+        length = float(
+            np.trapezoid(np.array(speed.map(grid.size)(grid.reshape(1, -1))).ravel(), grid)
+        )
         return CarPath(kind, length / period, eight)
     v_r = float(reference["v_r"])
     x0, y0 = float(reference["x0"]), float(reference["y0"])

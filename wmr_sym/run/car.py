@@ -54,10 +54,10 @@ def split_overrides(
     for key, value in overrides.items():
         bare = key.removeprefix("car.")
         if bare in CAR_GAINS:
-            gains[bare] = float(value)
+            gains[bare] = _number(key, value)
             continue
         if key in names:
-            params[key] = float(value)
+            params[key] = _number(key, value)
             continue
         section, _, name = key.partition(".")
         allowed = CAR_FIELDS.get(section, ())
@@ -73,6 +73,16 @@ def split_overrides(
         if not value > 0:
             raise CarLoopError(f"car.{name} = {value:g}: must be > 0")
     return fields, params, gains
+
+
+def _number(key: str, value: Any) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise CarLoopError(f"{key} = {value!r}: expected a number") from None
+    if not math.isfinite(out):
+        raise CarLoopError(f"{key} = {value!r}: expected a finite number")
+    return out
 
 
 @dataclass
@@ -180,7 +190,10 @@ def simulate_car(
     z0[:3] = [float(ini["x0"]), float(ini["y0"]), math.radians(float(ini["phi0_deg"]))]
     l_, ahead, left = car_geometry(robot, p)
     th = z0[2]
-    rear0 = z0[:2] + [ahead * math.cos(th) - left * math.sin(th), ahead * math.sin(th) + left * math.cos(th)]
+    rear0 = z0[:2] + [
+        ahead * math.cos(th) - left * math.sin(th),
+        ahead * math.sin(th) + left * math.cos(th),
+    ]
     X0 = np.append(z0, path.start(rear0))
     t_final, dt = float(sc.sim["t_final"]), float(sc.sim["dt"])
     grid = np.linspace(0.0, t_final, int(round(t_final / dt)) + 1)
@@ -190,7 +203,9 @@ def simulate_car(
     try:
         xf = np.array(integ(x0=X0, p=p)["xf"])
     except RuntimeError as exc:
-        raise DivergenceError(f"car loop: the integrator stopped ({str(exc).splitlines()[0]})") from None
+        raise DivergenceError(
+            f"car loop: the integrator stopped ({str(exc).splitlines()[0]})"
+        ) from None
     traj = np.column_stack([X0, xf])
     if not np.all(np.isfinite(traj)):
         raise DivergenceError("car loop: non-finite state")
