@@ -32,7 +32,15 @@ def car_outline(
 
 
 def car_figure(res: CarResult, path: Path, instants: int = 6) -> Path:
-    """Write the run's figure to ``path`` (the suffix picks the format)."""
+    """Write the run's figure (:func:`car_axes`) to ``path`` (the suffix picks the format)."""
+    fig = car_axes(res, instants)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    return path
+
+
+def car_axes(res: CarResult, instants: int = 6):
+    """The run's matplotlib Figure: the path panel and the e(t), delta(t) panels."""
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(10.5, 4.6), layout="constrained")
@@ -69,6 +77,4 @@ def car_figure(res: CarResult, path: Path, instants: int = 6) -> Path:
     ad.set_ylabel("steering (deg)")
     ad.set_xlabel("t (s)")
     ad.legend(fontsize=7)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    return path
+    return fig
