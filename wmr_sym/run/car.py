@@ -10,6 +10,7 @@ Samson's rear-wheel feedback, not the paper's; the plant is the posture kinemati
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,7 +48,8 @@ def split_overrides(
 ) -> tuple[dict[str, Any], dict[str, float], dict[str, float]]:
     """(scenario fields, robot parameters, car gains) of ``--set``/keyword overrides: a
     robot parameter by bare name, a gain as ``car.k_e`` / ``k_e`` (``k_theta``, ``k_s``),
-    ``reference.*``, ``initial.x0|y0|phi0_deg``, ``sim.t_final|dt``; anything else is
+    ``reference.*``, ``initial.x0|y0|phi0_deg``, ``sim.t_final|dt`` (or bare ``t_final``,
+    ``dt``); anything else is
     refused in one line."""
     names = parameters(robot)
     fields, params, gains = {}, {}, {}
@@ -59,6 +61,8 @@ def split_overrides(
         if key in names:
             params[key] = _number(key, value)
             continue
+        if key in CAR_FIELDS["sim"]:  # t_final, dt: unique names, given bare as for a scenario
+            key = f"sim.{key}"
         section, _, name = key.partition(".")
         allowed = CAR_FIELDS.get(section, ())
         if name and (allowed is None or name in allowed):
@@ -239,3 +243,67 @@ def simulate_car(
 def manifest_name(robot: str) -> str:
     """The robot's name in its manifest."""
     return manifest(robot)["robot"]["name"]
+
+
+#: the sweep spec sections a car sweep draws (its starts); the others are the two-wheel loop's
+CAR_SWEEP_FIELDS = ("initial.x0", "initial.y0", "initial.phi0_deg")
+
+
+def sweep_car(spec: Any, robot: str, out_path: str | Path | None = None, progress: bool = True):
+    """A sweep over starts for a car-like robot: the spec's [initial] x0, y0, phi0_deg
+    (distributions or grids, drawn as for every sweep: :func:`wmr_sym.run.sweep.plan`),
+    each run :func:`simulate_car` with the spec's [overrides] (as ``--set`` for a car run).
+    One row per run: the start, [e, theta_e] at the end and RMS, peak steering and rate,
+    V at the start and end, converged (``spec.tol``). Written to ``out_path`` (Parquet or
+    CSV by extension) or returned as a ``pyarrow.Table``."""
+    from dataclasses import replace
+
+    import pyarrow as pa
+
+    from wmr_sym.run.sweep import SweepSpecError, plan, write_table
+
+    def refuse(where: str, why: str) -> SweepSpecError:
+        return SweepSpecError(f"{where}: {why} (car-like robot {robot})", spec.source)
+
+    for name in ("variant", "point", "plant_robot"):
+        if getattr(spec, name) is not None:
+            raise refuse(f"{name} = {getattr(spec, name)!r}", "does not apply to a car-like robot")
+    for f in spec.fields:
+        if f.label not in CAR_SWEEP_FIELDS:
+            raise refuse(f.label, "a car sweep draws only " + ", ".join(CAR_SWEEP_FIELDS))
+    try:
+        fields, params, gains = split_overrides(dict(spec.overrides), robot)
+    except CarLoopError as exc:
+        raise refuse("[overrides]", str(exc)) from None
+    starts = plan(replace(spec, overrides={}, robot=None)).columns
+    from wmr_sym.run.sim import prepare
+
+    base = prepare(prepare(spec.base), None, None, fields, origin="[overrides]")
+    names = ("final_e", "final_theta_e", "rms_e", "rms_theta_e", "peak_steering",
+             "peak_steering_rate", "V_start", "V_end")  # fmt: skip
+    rows: dict[str, list] = {n: [] for n in (*names, "converged")}
+    n = len(starts["run"])
+    for i in range(n):
+        start = {f"initial.{k}": float(starts[k][i]) for k in ("x0", "y0", "phi0_deg")}
+        res = simulate_car(base.with_overrides(start), robot, params, gains)
+        s = res.summary(spec.tol)
+        values = (*s["final_error"], *s["rms_error"], s["peak_steering"],
+                  s["peak_steering_rate"], *s["lyapunov"])  # fmt: skip
+        for name, v in zip(names, values, strict=True):
+            rows[name].append(v)
+        rows["converged"].append(s["converged"])
+        if progress and (i + 1) % max(1, n // 10) == 0:
+            print(f"car sweep: {i + 1}/{n} runs", file=sys.stderr)
+    table = pa.table(
+        {
+            "run": starts["run"],
+            **{k: starts[k] for k in ("x0", "y0", "phi0_deg")},
+            **{k: np.asarray(v, dtype=float) for k, v in rows.items() if k != "converged"},
+            "converged": np.asarray(rows["converged"], dtype=bool),
+            "diverged": np.zeros(n, dtype=bool),  # CVODES stops with an error instead
+            "accurate": np.ones(n, dtype=bool),  # CVODES at 1e-11
+        }
+    )
+    if out_path is None:
+        return table
+    return write_table(table, out_path)

@@ -879,6 +879,15 @@ def run_sweep(
     """
     scheduler_address(scheduler)  # a malformed address: one line, before anything else
     spec = load_spec(spec_path) if not isinstance(spec_path, SweepSpec) else spec_path
+    if _is_car(spec.robot):  # a car-like robot: its own loop, run by run (wmr_sym.run.car)
+        from wmr_sym.run.car import sweep_car
+
+        for name, value in (("scheduler", scheduler), ("resume", resume or None)):
+            if value is not None:
+                raise SweepSpecError(
+                    f"{name} = {value!r}: a car-like robot's sweep runs here, in one piece"
+                )
+        return sweep_car(spec, spec.robot, out_path, progress)
     if out_path is None:
         pl = _guarded_plan(spec, yes, progress)
         import pyarrow as pa
@@ -901,6 +910,22 @@ def run_sweep(
         _compute(pl, todo, scheduler, progress, parts.write, done=done)
         parts.join(_bounds(pl.n, chunk))
     return out
+
+
+def _is_car(robot: str | None) -> bool:
+    """Whether ``robot`` runs the car-like loop (its manifest says so:
+    :func:`wmr_sym.loop.car.loop_kind`); a name that is no robot is the plan's to report."""
+    if robot is None:
+        return False
+    from wmr_sym.loop.car import CarLoopError, loop_kind
+    from wmr_sym.model.errors import Error
+
+    try:
+        return loop_kind(robot) == "car"
+    except CarLoopError:
+        raise
+    except Error:
+        return False
 
 
 def _guarded_plan(spec: SweepSpec, yes: bool, show: bool) -> Plan:
