@@ -303,3 +303,66 @@ def test_cli_refuses_a_path_the_car_cannot_follow_and_plot_without_a_car(bicycle
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--plot /tmp/never.png" in err
     assert not Path("/tmp/never.png").exists()
+
+
+# --------------------------------------------------------------------------------------
+# A sweep over starts
+# --------------------------------------------------------------------------------------
+SPEC = """
+description = "car starts"
+base = "paper"
+runs = 3
+seed = 3
+tol = 1e-3
+[overrides]
+"car.k_s" = 40
+t_final = 15
+[initial]
+x0 = { dist = "uniform", low = -1.0, high = 1.0 }
+y0 = { values = [0.0, 1.0] }
+phi0_deg = { dist = "uniform", low = -90.0, high = 90.0 }
+"""
+
+
+def test_car_sweep_over_starts(bicycle, tmp_path):
+    """wmr-sym sweep --robot DIR on the car: the starts are the sweep's seeded draws (the
+    plan a two-wheel sweep of the same spec makes), each row is that start's car run (its
+    LSODA twin agrees to 1e-6), and every start converges on the circle."""
+    from dataclasses import replace
+
+    from wmr_sym.run.sweep import load_spec, plan
+
+    spec_path = tmp_path / "starts.toml"
+    spec_path.write_text(SPEC)
+    table = wmr_sym.sweep(spec_path, robot=bicycle, progress=False)
+    cols = table.to_pydict()
+    assert len(cols["run"]) == 6 and all(cols["converged"])
+    drawn = plan(replace(load_spec(spec_path), overrides={})).columns
+    for k in ("x0", "y0", "phi0_deg"):
+        np.testing.assert_array_equal(cols[k], drawn[k])
+    assert len(set(cols["x0"])) == 6  # the draws differ
+    i = 4
+    sc = prepare("paper").with_overrides(
+        {"sim.t_final": 15.0, **{f"initial.{k}": cols[k][i] for k in ("x0", "y0", "phi0_deg")}}
+    )
+    t, ref = _reference_run(sc, gains=(4.0, 2.0, 40.0))
+    ahead, _ = _geometry()
+    xr, yr = (ref[:, 0] + ahead * np.cos(ref[:, 2]), ref[:, 1] + ahead * np.sin(ref[:, 2]))
+    res = wmr_sym.simulate(sc, robot=bicycle, **{"car.k_s": 40})
+    assert np.max(np.abs(res.z - ref[:, :4])) < 1e-6
+    np.testing.assert_allclose(res.rear, np.column_stack([xr, yr]), atol=1e-6)
+    assert cols["peak_steering_rate"][i] == pytest.approx(np.max(np.abs(res.u[:, 1])))
+    out = tmp_path / "starts.csv"
+    assert cli.main(["sweep", str(spec_path), "--robot", bicycle, "--out", str(out),
+                     "--no-progress"]) == 0  # fmt: skip
+    assert out.read_text().splitlines()[0].startswith('"run","x0","y0","phi0_deg","final_e"')
+
+
+def test_car_sweep_refuses_two_wheel_fields(bicycle, tmp_path, capsys):
+    spec_path = tmp_path / "gains.toml"
+    spec_path.write_text(SPEC + "[gains]\nk_x = { values = [4.0, 8.0] }\n")
+    out = tmp_path / "g.csv"
+    assert cli.main(["sweep", str(spec_path), "--robot", bicycle, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "gains.k_x: a car sweep draws only" in err, err
+    assert not out.exists()
