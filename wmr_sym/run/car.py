@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -249,35 +250,32 @@ def manifest_name(robot: str) -> str:
 CAR_SWEEP_FIELDS = ("initial.x0", "initial.y0", "initial.phi0_deg")
 
 
-def sweep_car(spec: Any, robot: str, out_path: str | Path | None = None, progress: bool = True):
-    """A sweep over starts for a car-like robot: the spec's [initial] x0, y0, phi0_deg
-    (distributions or grids, drawn as for every sweep: :func:`wmr_sym.run.sweep.plan`),
-    each run :func:`simulate_car` with the spec's [overrides] (as ``--set`` for a car run).
-    One row per run: the start, [e, theta_e] at the end and RMS, peak steering and rate,
-    V at the start and end, converged (``spec.tol``). Written to ``out_path`` (Parquet or
-    CSV by extension) or returned as a ``pyarrow.Table``."""
+def car_sweep_rows(
+    spec: Any, robot: str, draw: Callable[[Any], dict[str, np.ndarray]], progress: bool = True
+) -> dict[str, np.ndarray]:
+    """The rows of a sweep over starts for a car-like robot (:func:`wmr_sym.run.sweep.run_sweep`
+    writes them): the spec's [initial] x0, y0, phi0_deg, drawn by ``draw(spec)`` (the sweep's
+    own seeded plan, given the spec without its overrides and robot), each run
+    :func:`simulate_car` with the spec's [overrides] (as ``--set`` for a car run). One row
+    per run: the start, [e, theta_e] at the end and their RMS, peak steering and rate, V at
+    the start and end, converged (``spec.tol``)."""
     from dataclasses import replace
 
-    import pyarrow as pa
-
-    from wmr_sym.run.sweep import SweepSpecError, plan, write_table
-
-    def refuse(where: str, why: str) -> SweepSpecError:
-        return SweepSpecError(f"{where}: {why} (car-like robot {robot})", spec.source)
+    from wmr_sym.run.sim import prepare
 
     for name in ("variant", "point", "plant_robot"):
         if getattr(spec, name) is not None:
-            raise refuse(f"{name} = {getattr(spec, name)!r}", "does not apply to a car-like robot")
+            raise CarLoopError(
+                f"{name} = {getattr(spec, name)!r}: does not apply to a car-like robot"
+            )
     for f in spec.fields:
         if f.label not in CAR_SWEEP_FIELDS:
-            raise refuse(f.label, "a car sweep draws only " + ", ".join(CAR_SWEEP_FIELDS))
+            raise CarLoopError(f"{f.label}: a car sweep draws only {', '.join(CAR_SWEEP_FIELDS)}")
     try:
         fields, params, gains = split_overrides(dict(spec.overrides), robot)
     except CarLoopError as exc:
-        raise refuse("[overrides]", str(exc)) from None
-    starts = plan(replace(spec, overrides={}, robot=None)).columns
-    from wmr_sym.run.sim import prepare
-
+        raise CarLoopError(f"[overrides]: {exc}") from None
+    starts = draw(replace(spec, overrides={}, robot=None))
     base = prepare(prepare(spec.base), None, None, fields, origin="[overrides]")
     names = ("final_e", "final_theta_e", "rms_e", "rms_theta_e", "peak_steering",
              "peak_steering_rate", "V_start", "V_end")  # fmt: skip
@@ -294,16 +292,11 @@ def sweep_car(spec: Any, robot: str, out_path: str | Path | None = None, progres
         rows["converged"].append(s["converged"])
         if progress and (i + 1) % max(1, n // 10) == 0:
             print(f"car sweep: {i + 1}/{n} runs", file=sys.stderr)
-    table = pa.table(
-        {
-            "run": starts["run"],
-            **{k: starts[k] for k in ("x0", "y0", "phi0_deg")},
-            **{k: np.asarray(v, dtype=float) for k, v in rows.items() if k != "converged"},
-            "converged": np.asarray(rows["converged"], dtype=bool),
-            "diverged": np.zeros(n, dtype=bool),  # CVODES stops with an error instead
-            "accurate": np.ones(n, dtype=bool),  # CVODES at 1e-11
-        }
-    )
-    if out_path is None:
-        return table
-    return write_table(table, out_path)
+    return {
+        "run": starts["run"],
+        **{k: starts[k] for k in ("x0", "y0", "phi0_deg")},
+        **{k: np.asarray(v, dtype=float) for k, v in rows.items() if k != "converged"},
+        "converged": np.asarray(rows["converged"], dtype=bool),
+        "diverged": np.zeros(n, dtype=bool),  # CVODES stops with an error instead
+        "accurate": np.ones(n, dtype=bool),  # CVODES at 1e-11
+    }

@@ -880,14 +880,21 @@ def run_sweep(
     scheduler_address(scheduler)  # a malformed address: one line, before anything else
     spec = load_spec(spec_path) if not isinstance(spec_path, SweepSpec) else spec_path
     if _is_car(spec.robot):  # a car-like robot: its own loop, run by run (wmr_sym.run.car)
-        from wmr_sym.run.car import sweep_car
+        import pyarrow as pa
+
+        from wmr_sym.run.car import car_sweep_rows
 
         for name, value in (("scheduler", scheduler), ("resume", resume or None)):
             if value is not None:
                 raise SweepSpecError(
                     f"{name} = {value!r}: a car-like robot's sweep runs here, in one piece"
                 )
-        return sweep_car(spec, spec.robot, out_path, progress)
+        try:
+            rows = car_sweep_rows(spec, spec.robot, lambda s: plan(s).columns, progress)
+        except ScenarioError as exc:
+            raise SweepSpecError(f"{exc} (car-like robot {spec.robot})", spec.source) from None
+        table = pa.table(rows)
+        return table if out_path is None else write_table(table, out_path)
     if out_path is None:
         pl = _guarded_plan(spec, yes, progress)
         import pyarrow as pa
