@@ -412,13 +412,19 @@ def run_car_simulate(args: argparse.Namespace, car: str, outputs: list) -> int:
         f"scenario {s['scenario']}: car-like robot {s['robot_name']}, {s['law']}, "
         f"{s['path']} path at v_r {s['v_r']:.4g} m/s, t_final {s['t_final']:g} s "
         f"({elapsed:.3f} s)",
-        f"  gains k_e {k['k_e']:g}, k_theta {k['k_theta']:g}, k_s {k['k_s']:g}",
+        f"  gains k_e {k['k_e']:g}, k_theta {k['k_theta']:g}, k_s {k['k_s']:g}; model "
+        + (f"dynamic (K {s['K']:g} 1/s)" if s["model"] == "dynamic" else "kinematic"),
         f"  final state [x, y, theta, beta]    = {_fmt(summary['final_state'])}",
         f"  final error [e, theta_e]           = {_fmt(summary['final_error'])}",
         f"  rms error   [e, theta_e]           = {_fmt(summary['rms_error'])}",
         f"  peak steering |delta| (rad)        = {summary['peak_steering']:.4g}",
         f"  peak steering rate (rad/s)         = {summary['peak_steering_rate']:.4g}",
         f"  V = e^2 + theta_e^2/k_e, start/end = {_fmt(summary['lyapunov'])}",
+        *(
+            [f"  peak torque {s['tau']} (N m) = {_fmt(summary['peak_torque'])}"]
+            if "peak_torque" in summary
+            else []
+        ),
         f"  converged (|e| < {CONVERGED_TOL:g})          : "
         f"{'yes' if summary['converged'] else 'no'}",
     ]

@@ -162,18 +162,37 @@ class CarLoop:
     """The closed loop's ODE and its outputs, for one robot folder, path and gains."""
 
     ode: ca.Function  # (X, p) -> X'
-    outputs: ca.Function  # (X, p) -> (err, u, ref, rear) along the run
-    n_z: int
+    outputs: ca.Function  # (X, p) -> (err, u, ref, rear, sigma, tau) along the run
+    n_z: int  # the posture z = X[:n_z]
+    n_state: int  # the plant's state X[:n_state] (z, or state_rate's s); X[n_state] = sigma
 
 
-def car_loop(robot: str, path: CarPath, gains: dict[str, float]) -> CarLoop:
-    """The closed loop X' = f(X, p) of the car law on the posture kinematic model, from the
-    folder's ``car_control``, ``car_errors`` and ``kinematics`` (z' = B(z) u, Campion et
-    al. eq. (18)-(19); u = [eta, zeta])."""
+#: the plant models a car run can integrate
+CAR_MODELS = ("kinematic", "dynamic")
+
+
+def car_loop(
+    robot: str, path: CarPath, gains: dict[str, float], model: str = "kinematic", K: float = 30.0
+) -> CarLoop:
+    """The closed loop X' = f(X, p) of the car law, from the folder's generated functions.
+
+    ``kinematic``: the law's u = [eta, zeta] on the posture kinematic model z' = B(z) u
+    (``kinematics``; Campion et al. eq. (18)-(19)), X = [z; sigma].
+    ``dynamic``: the configuration dynamic model s' = state_rate(s, tau) with
+    s = [x, y, theta, beta_s, beta_c, nu], driven by the dynamic extension
+    tau = car_dynamic_control(b, nu, u_d, K, p) = Bbar^+ (Mbar K (u_d - nu) + Cbar nu)
+    through the derived reduced dynamics, u_d the law's u; X = [s; sigma]."""
+    if model not in CAR_MODELS:
+        raise CarLoopError(f"car.model = {model!r}: expected one of {', '.join(CAR_MODELS)}")
     ctrl, errs, kine = (load(name, robot) for name in CAR_FUNCTIONS)
     n_z, n_p = kine.size1_in(0), kine.size1_in(2)
-    X, p = ca.SX.sym("X", n_z + 1), ca.SX.sym("p", n_p)
-    z, sigma = X[:n_z], X[n_z]
+    if model == "dynamic":
+        dyn, rate = load("car_dynamic_control", robot), load("state_rate", robot)
+        n_state, n_b, n_nu = rate.size1_in(0), dyn.size1_in(0), dyn.size1_in(1)
+    else:
+        n_state = n_z
+    X, p = ca.SX.sym("X", n_state + 1), ca.SX.sym("p", n_p)
+    z, sigma = X[:n_z], X[n_state]
     k = ca.DM([gains[n] for n in CAR_GAINS])
     v_r = path.v_r
     rear = errs(z, ca.DM.zeros(4), v_r, k, p)[1]
@@ -181,13 +200,20 @@ def car_loop(robot: str, path: CarPath, gains: dict[str, float]) -> CarLoop:
     u = ctrl(z, ref, v_r, k, p)
     err = errs(z, ref, v_r, k, p)[0]
     s_dot = v_r * ca.cos(err[1]) / (1 - ref[3] * err[0])
-    rhs = ca.vertcat(kine(z, u, p), s_dot * dsig_ds)
+    if model == "dynamic":
+        b, nu = X[3 : 3 + n_b], X[3 + n_b : n_state]
+        tau = dyn(b, nu, u, ca.DM.ones(n_nu) * K, p)
+        plant, shown = rate(X[:n_state], tau, p), nu
+    else:
+        tau = ca.SX.zeros(0, 1)
+        plant, shown = kine(z, u, p), u
+    rhs = ca.vertcat(plant, s_dot * dsig_ds)
     ode = ca.Function("car_loop", [X, p], [rhs], ["X", "p"], ["Xdot"])
     out = ca.Function(
-        "car_outputs", [X, p], [err, u, ref, rear, sigma_star], ["X", "p"],
-        ["err", "u", "ref", "rear", "sigma"],
+        "car_outputs", [X, p], [err, shown, ref, rear, sigma_star, tau, u], ["X", "p"],
+        ["err", "u", "ref", "rear", "sigma", "tau", "u_d"],
     )  # fmt: skip
-    return CarLoop(ode, out, n_z)
+    return CarLoop(ode, out, n_z, n_state)
 
 
 def car_geometry(robot: str, p: list[float]) -> tuple[float, float, float]:

@@ -19,13 +19,22 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from wmr_sym.loop.car import CAR_GAINS, CarLoopError, car_geometry, car_loop, car_path
+from wmr_sym.loop.car import (
+    CAR_GAINS,
+    CAR_MODELS,
+    CarLoopError,
+    car_geometry,
+    car_loop,
+    car_path,
+)
 from wmr_sym.loop.errors import DivergenceError, fmt_values
 from wmr_sym.loop.scenario import Scenario
 from wmr_sym.model.loader import manifest, parameters
 
 #: scenario sections whose fields a car run uses (others are the two-wheel loop's)
 CAR_FIELDS = {"reference": None, "initial": ("x0", "y0", "phi0_deg"), "sim": ("t_final", "dt")}
+#: the dynamic extension's rate K (1/s) on both velocities: nu' = K (u_d - nu)
+DEFAULT_K = 30.0
 #: integrator tolerances (CVODES)
 TOLERANCES = {"abstol": 1e-11, "reltol": 1e-11}
 
@@ -56,7 +65,12 @@ def split_overrides(
     fields, params, gains = {}, {}, {}
     for key, value in overrides.items():
         bare = key.removeprefix("car.")
-        if bare in CAR_GAINS:
+        if bare == "model":  # the plant: the posture kinematic model or the dynamic one
+            if value not in CAR_MODELS:
+                raise CarLoopError(f"{key} = {value!r}: expected one of {', '.join(CAR_MODELS)}")
+            gains["model"] = value
+            continue
+        if bare in CAR_GAINS or bare == "K":
             gains[bare] = _number(key, value)
             continue
         if key in names:
@@ -71,11 +85,12 @@ def split_overrides(
             continue
         raise CarLoopError(
             f"{key} = {value!r}: does not apply to a car-like robot (it takes "
-            f"car.k_e, car.k_theta, car.k_s, reference.*, initial.x0/y0/phi0_deg, "
+            f"car.k_e, car.k_theta, car.k_s, car.model, car.K, reference.*, "
+            "initial.x0/y0/phi0_deg, "
             f"sim.t_final, sim.dt and its own parameters: {', '.join(names)})"
         )
     for name, value in gains.items():
-        if not value > 0:
+        if name != "model" and not value > 0:
             raise CarLoopError(f"car.{name} = {value:g}: must be > 0")
     return fields, params, gains
 
@@ -102,6 +117,9 @@ class CarResult:
     rear: np.ndarray  # N x 2: R's position
     settings: dict = field(default_factory=dict)
     path_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
+    #: the dynamic model's torques (N x n_tau, N m; None on the kinematic model) and state s
+    tau: np.ndarray | None = None
+    s: np.ndarray | None = None
 
     def final_error(self) -> np.ndarray:
         """[e, theta_e] at the end (m, rad)."""
@@ -125,6 +143,11 @@ class CarResult:
             "peak_steering": float(np.max(np.abs(self.err[:, 2]))),
             "peak_steering_rate": float(np.max(np.abs(self.u[:, 1]))),
             "lyapunov": [float(self.err[0, 4]), float(self.err[-1, 4])],
+            **(
+                {"peak_torque": np.max(np.abs(self.tau), axis=0).tolist()}
+                if self.tau is not None
+                else {}
+            ),
             "converged": self.converged(tol),
             "converged_tol": tol,
             "settings": self.settings,
@@ -188,10 +211,11 @@ def simulate_car(
         raise CarLoopError(f"{sorted(unknown)[0]}: not a parameter of this robot")
     p = [float((params or {}).get(n, v)) for n, v in base.items()]
     k = {**CAR_GAINS, **(gains or {})}
+    model, K = str(k.pop("model", "kinematic")), float(k.pop("K", DEFAULT_K))
     path = car_path(sc.reference, sc.source)
-    loop = car_loop(robot, path, k)
+    loop = car_loop(robot, path, k, model, K)
     ini = sc.initial
-    z0 = np.zeros(loop.n_z)
+    z0 = np.zeros(loop.n_state)  # at rest: nu = 0 on the dynamic model
     z0[:3] = [float(ini["x0"]), float(ini["y0"]), math.radians(float(ini["phi0_deg"]))]
     l_, ahead, left = car_geometry(robot, p)
     th = z0[2]
@@ -216,6 +240,7 @@ def simulate_car(
         raise DivergenceError("car loop: non-finite state")
     out = loop.outputs.map(grid.size)(traj, p)
     err, u, ref, rear = (np.array(o).T for o in out[:4])
+    tau = np.array(out[5]).T if model == "dynamic" else None
     name = manifest_name(robot)
     settings = {
         "scenario": sc.name,
@@ -226,6 +251,12 @@ def simulate_car(
         "path": path.kind,
         "v_r": path.v_r,
         "gains": k,
+        "model": model,
+        **(
+            {"K": K, "tau": manifest(robot)["robot"]["wheel_list"]["tau"]}
+            if tau is not None
+            else {}
+        ),
         "p": dict(zip(base, p, strict=True)),
         "t_final": t_final,
         "dt": dt,
@@ -237,7 +268,7 @@ def simulate_car(
     span = path.sigma_range if path.kind != "line" else (s_all.min() - 1.0, s_all.max() + 1.0)
     return CarResult(
         grid, traj[: loop.n_z].T, err, u, ref, rear, settings,
-        path.sample(np.linspace(*span, 1500)),
+        path.sample(np.linspace(*span, 1500)), tau, traj[: loop.n_state].T,
     )  # fmt: skip
 
 
