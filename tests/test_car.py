@@ -366,3 +366,48 @@ def test_car_sweep_refuses_two_wheel_fields(bicycle, tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "gains.k_x: a car sweep draws only" in err, err
     assert not out.exists()
+
+
+# --------------------------------------------------------------------------------------
+# The dynamic model, and the generated C controller against simulate
+# --------------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_dynamic_run_converges_and_the_c_controller_matches_it(bicycle, tmp_path):
+    """car.model=dynamic: the law's u_d reached through the derived Mbar, Cbar by
+    car_dynamic_control on state_rate; the car converges onto the circle, and the compiled
+    c/car_controller.c, given the states and path points simulate recorded, gives the
+    torques simulate applied to 1e-9 (relative)."""
+    import ctypes
+    import shutil
+
+    from test_wheels import _c_function
+
+    res = wmr_sym.simulate("paper", robot=bicycle, **{"car.model": "dynamic", "car.K": 30})
+    s = res.summary()
+    assert s["converged"] and s["lyapunov"][1] < 1e-8 * s["lyapunov"][0]
+    assert res.tau is not None and res.s.shape[1] == 6 and len(s["peak_torque"]) == 2
+    # the velocities leave rest and follow the law: R's speed reaches v_r
+    assert res.s[0, 4] == 0 and abs(res.s[-1, 4]) > 0.5
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    lib_path = tmp_path / "car.so"
+    cmd = [cc, "-std=c99", "-O1", "-shared", "-fPIC", "-o", str(lib_path)]
+    subprocess.run([*cmd, str(Path(bicycle) / "c" / "car_controller.c"), "-lm"], check=True)
+    lib = ctypes.CDLL(str(lib_path))
+    c = {n: _c_function(lib, n, wmr_sym.load(n, robot=bicycle)) for n in
+         ("car_control", "car_dynamic_control")}  # fmt: skip
+    p = list(res.settings["p"].values())
+    k = [res.settings["gains"][n] for n in ("k_e", "k_theta", "k_s")]
+    v_r, K = res.settings["v_r"], res.settings["K"]
+    tau_c = np.array(
+        [
+            c["car_dynamic_control"](
+                si[3:4], si[4:6], c["car_control"](si[:4], ref, v_r, k, p), [K, K], p
+            )
+            for si, ref in zip(res.s, res.ref, strict=True)
+        ]
+    )
+    scale = np.max(np.abs(res.tau))
+    assert scale > 1.0
+    assert np.max(np.abs(tau_c - res.tau)) <= 1e-9 * scale
