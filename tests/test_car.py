@@ -411,3 +411,19 @@ def test_dynamic_run_converges_and_the_c_controller_matches_it(bicycle, tmp_path
     scale = np.max(np.abs(res.tau))
     assert scale > 1.0
     assert np.max(np.abs(tau_c - res.tau)) <= 1e-9 * scale
+
+
+def test_cli_runs_a_wheel_list_file_and_names_it_when_refused(bicycle, capsys):
+    """--robot FILE.toml with a [[wheel]] list is derived into the cache and runs by its
+    class: the bicycle's file runs the car loop (the same run as its derived folder's), a
+    (3,0) file is refused in one line naming the file."""
+    argv = ["simulate", "line", "--robot", str(BICYCLE), "--set", "sim.t_final=3", "--json", "-"]
+    assert cli.main(argv) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["loop"] == "car" and doc["settings"]["robot_name"] == "bicycle"
+    same = wmr_sym.simulate("line", robot=bicycle, **{"sim.t_final": 3.0}).summary()
+    np.testing.assert_allclose(doc["final_state"], same["final_state"], rtol=0, atol=1e-12)
+    omni = ROOT / "derive" / "robots" / "omni3.toml"
+    assert cli.main(["simulate", "line", "--robot", str(omni)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err[-1].startswith(f"wmr-sym: error: --robot {omni}: class (3, 0)"), err

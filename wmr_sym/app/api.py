@@ -82,8 +82,8 @@ def car_folder(robot: str | Path | None, flag: str = "robot =") -> str | None:
     folder = robot_spec(robot, flag)
     try:
         kind = loop_kind(folder)
-    except CarLoopError:
-        raise
+    except CarLoopError as exc:  # named as the user gave it, not as the derived folder
+        raise CarLoopError(f"{flag} {robot}: {str(exc).split(': ', 1)[-1]}") from None
     except Error:  # not a robot folder: the two-wheel path says so as before
         return None
     return folder if kind == "car" else None

@@ -60,13 +60,27 @@ def robot_folder(robot_file: str) -> str:
     import shutil
 
     cache, main = derive_module("cache"), derive_module("main")
-    name = main.robot_key(robot_file, main.SEED, False)
+    wheel_list = _wheel_list(robot_file)
+    if wheel_list is not None:  # a [[wheel]] list (derive.wheels): keyed by its document
+        import json
+
+        doc = json.dumps(wheel_list, sort_keys=True)
+        name = cache.key("wheels", str(robot_file), doc, str(main.SEED))
+    else:
+        name = main.robot_key(robot_file, main.SEED, False)
     folder = cache.cache_dir().parent / "robots" / name
     if (folder / "manifest.json").is_file():
         return str(folder)
-    derive_module("robot").robot(robot_file)  # a bad file is refused before the line below
+    if wheel_list is not None:  # a bad list is refused (one line) before the line below
+        derive_module("wheels.spec").read_wheeled(robot_file)
+    else:
+        derive_module("robot").robot(robot_file)  # a bad file is refused before the line below
     print(f"wmr-sym: deriving {robot_file} (cached for later runs) ...", file=sys.stderr)
-    files = main.cached_robot_tree(robot_file)
+    files = (
+        main.robot_tree(robot_file)
+        if wheel_list is not None
+        else main.cached_robot_tree(robot_file)
+    )
     tmp = folder.with_name(f".{name}.{os.getpid()}.tmp")  # one per process: no clash
     derive_module("export").write_tree(tmp, files)
     try:
@@ -76,6 +90,17 @@ def robot_folder(robot_file: str) -> str:
             raise
         shutil.rmtree(tmp, ignore_errors=True)
     return str(folder)
+
+
+def _wheel_list(robot_file: str) -> dict | None:
+    """The robot file's document when it lists its wheels (``[[wheel]]``), else None (a
+    two-wheel file, or one the two-wheel reader reports on)."""
+    spec = derive_module("wheels.spec")
+    try:
+        doc = spec.document(robot_file)
+    except Exception:  # unreadable: derive.robot says why, as before
+        return None
+    return doc if spec.is_wheel_list(doc) else None
 
 
 def robot_file_error() -> type[ValueError]:
