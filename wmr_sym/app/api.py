@@ -178,6 +178,7 @@ def simulate(
         check_options(
             variant=variant, point=point, backend=backend, plant=plant, traction=traction,
             plant_robot=plant_robot,
+            accuracy=None if accuracy == DEFAULT_ACCURACY else accuracy,
         )  # fmt: skip
         fields, params, gains = split_overrides(overrides, car)
         sc = prepare(prepare(scenario, validate=validate), None, None, fields, validate)

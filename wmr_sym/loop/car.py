@@ -110,7 +110,8 @@ class CarPath:
 
 
 def car_path(reference: dict, source: str = "") -> CarPath:
-    """The path of a scenario's ``[reference]``: ``line`` (through (x0, y0) along phi0),
+    """The path of a scenario's ``[reference]`` (``source``: its file, for the one-line
+    errors): ``line`` (through (x0, y0) along phi0),
     ``unicycle`` (the circle it drives, radius v_r / omega_r; a line when omega_r = 0),
     ``figure8`` (Gerono's lemniscate x_c + a_x sin s, y_c + a_y sin s cos s, one lap per
     period: R's speed is the lap's length over the period)."""
@@ -118,7 +119,8 @@ def car_path(reference: dict, source: str = "") -> CarPath:
     if kind not in PATH_KINDS:
         raise CarLoopError(
             f"reference.kind = {kind!r}: the car-like loop follows a path of kind "
-            f"{', '.join(PATH_KINDS)}"
+            f"{', '.join(PATH_KINDS)}",
+            source,
         )
     if kind == "figure8":
         a_x, a_y, period, x_c, y_c = (
@@ -140,7 +142,9 @@ def car_path(reference: dict, source: str = "") -> CarPath:
     phi0 = math.radians(float(reference["phi0_deg"]))
     omega = float(reference.get("omega_r", 0.0)) if kind == "unicycle" else 0.0
     if v_r <= 0:
-        raise CarLoopError(f"reference.v_r = {v_r:g}: the car-like loop drives forward (v_r > 0)")
+        raise CarLoopError(
+            f"reference.v_r = {v_r:g}: the car-like loop drives forward (v_r > 0)", source
+        )
     if omega == 0:
         c, s_ = math.cos(phi0), math.sin(phi0)
         return CarPath(

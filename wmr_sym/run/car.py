@@ -49,7 +49,7 @@ def check_options(**given: Any) -> None:
             continue
         raise CarLoopError(
             f"{name} = {value!r}: does not apply to a car-like robot (it runs the rear-wheel "
-            "feedback law car_control on its posture kinematic model)"
+            "feedback law car_control, wmr_sym.run.car)"
         )
 
 
