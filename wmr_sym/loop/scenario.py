@@ -26,6 +26,7 @@ from wmr_sym.model.loader import (
     PAPER_ROBOT,
     PARAM_NAMES,
     RobotError,
+    manifest,
     parameter_info,
     parameters,
     robots,
@@ -919,6 +920,14 @@ def _robots(doc: Mapping[str, Any], source: str, base_dir: str) -> tuple[str, st
                 why = (
                     f"unknown robot; expected one of {', '.join(robots())} or a folder "
                     "written by wmr-sym derive --robot FILE --out DIR"
+                )
+                raise _fail(section, "robot", value, why, source)
+            wheel_list = manifest(path)["robot"].get("wheel_list")
+            if wheel_list is not None:  # its own loop, chosen by simulate and sweep --robot
+                cls = tuple(wheel_list["class"])
+                why = (
+                    f"a class {cls} wheel-list robot: this is the two-wheel loop; a car-like "
+                    "(1, 1) robot runs in wmr-sym simulate and sweep --robot DIR only"
                 )
                 raise _fail(section, "robot", value, why, source)
             value = str(path)
