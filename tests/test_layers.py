@@ -276,6 +276,7 @@ PUBLIC = [
     "sweep",
     "PARAM_NAMES",
     "SimResult",
+    "CarResult",
 ]
 SUBCOMMANDS = [
     "simulate",

@@ -4,7 +4,8 @@
 ``load_numpy(name)`` the same with numpy in and out; both check a numeric call's inputs
 (names, shapes) and its physical parameters ``p`` by the simulator's rules (a negative
 mass or ``r = 0``: :class:`ParameterError`); ``simulate(...)`` runs a closed loop
-and returns a :class:`~wmr_sym.run.results.SimResult` (``.plot()``, ``.to_dataframe()``, ...),
+and returns a :class:`~wmr_sym.run.results.SimResult` (``.plot()``, ``.to_dataframe()``, ...;
+on a car-like wheel-list robot a :class:`~wmr_sym.run.car.CarResult`),
 ``sweep(...)`` and ``study(...)`` run sweeps and studies (every CLI option is a keyword);
 :mod:`wmr_sym.run.plots` draws the paper's figures. ``robot=`` selects a robot: :func:`robots`
 lists the built-ins, :func:`parameters` gives a robot's p with defaults, :func:`signature`
@@ -64,6 +65,7 @@ __all__ = [
     "sweep",
     "PARAM_NAMES",
     "SimResult",
+    "CarResult",
 ]
 __version__ = VERSION
 
@@ -75,6 +77,7 @@ _LAZY = {
     "closed_loop_function": "wmr_sym.app.api",
     "to_dompc": "wmr_sym.app.dompc",
     "SimResult": "wmr_sym.run.results",
+    "CarResult": "wmr_sym.run.car",  # simulate's result on a car-like (1,1) robot
     "DivergenceError": "wmr_sym.loop.errors",
     "ScenarioError": "wmr_sym.loop.errors",
     "SweepSpecError": "wmr_sym.run.sweep",
