@@ -67,7 +67,9 @@ def car_axes(res: CarResult, instants: int = 6):
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"{s.get('robot_name', '')}: {s.get('law', '')}", fontsize=9)
+    ax.set_title(
+        f"{s.get('robot_name', '')}: {s.get('law', '')}, {s.get('model')} model", fontsize=9
+    )
     ax.legend(fontsize=7, loc="best")
     ae.plot(res.t, res.err[:, 0], color="C0")
     ae.set_ylabel("lateral error e (m)")
