@@ -417,6 +417,7 @@ PUBLIC = [
     "sweep",
     "PARAM_NAMES",
     "SimResult",
+    "CarResult",
 ]
 SUBCOMMANDS = [
     "simulate",

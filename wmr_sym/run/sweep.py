@@ -44,15 +44,14 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import sys
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from wmr_sym.loop.car import runs_car_loop
 from wmr_sym.loop.scenario import (
     GAIN_NAMES,
     INITIAL_NAMES,
@@ -63,17 +62,15 @@ from wmr_sym.loop.scenario import (
     read_toml,
 )
 from wmr_sym.model.checks import (
-    OutputError,
-    atomic_output,
     exclusive,
     is_integer,
     is_number,
     scheduler_address,
-    writable_file,
-    write_text,
 )
 from wmr_sym.model.loader import PARAM_NAMES
 from wmr_sym.run.outcome import OUTCOME_COLUMNS
+from wmr_sym.run.sweep_files import DamagedChunkWarning as DamagedChunkWarning  # --resume's
+from wmr_sym.run.sweep_files import Parts, output_format, write_table
 
 SECTION_FIELDS: dict[str, tuple[str, ...]] = {
     "initial": ("x0", "y0", "phi0_deg", "v0", "omega0"),
@@ -107,11 +104,6 @@ _NONNEG = {"k_phi"}  # may be 0 (the printed law)
 
 class SweepSpecError(ScenarioError):
     """A sweep spec is malformed; the one-line message names the field."""
-
-
-class DamagedChunkWarning(RuntimeWarning):
-    """``--resume`` found a finished chunk's file unreadable or short (a disk that filled
-    up, a file cut by a copy); it is deleted and its runs are computed again."""
 
 
 # --------------------------------------------------------------------------------------
@@ -660,128 +652,6 @@ def _meta(pl: Plan) -> dict[str, Any]:
     }
 
 
-def _format(out_path: str | Path) -> tuple[Path, str]:
-    out = Path(out_path)
-    ext = out.suffix.lower()
-    if ext not in (".parquet", ".pq", ".csv"):
-        raise OutputError(
-            f"--out {out}: unknown extension {ext or '(none)'}; use .parquet, .pq or .csv"
-        )
-    writable_file(out, "--out")  # its folder exists; not a folder itself
-    return out, ("csv" if ext == ".csv" else "parquet")
-
-
-def write_table(table, out_path: str | Path) -> Path:
-    """Write Parquet (``.parquet``/``.pq``) or CSV (``.csv``), chosen by extension."""
-    out, fmt = _format(out_path)
-    with atomic_output(out, "--out") as tmp:
-        if fmt == "csv":
-            import pyarrow.csv as pacsv
-
-            pacsv.write_csv(table, str(tmp))
-        else:
-            import pyarrow.parquet as pq
-
-            pq.write_table(table, str(tmp), compression="zstd")
-    return out
-
-
-class _Parts:
-    """Finished chunks as files in ``<out>.parts/`` (written atomically), joined at the end."""
-
-    def __init__(self, out: Path, fmt: str, meta: dict[str, Any], resume: bool):
-        self.out, self.fmt = out, fmt
-        self.dir = out.with_name(out.name + ".parts")
-        self.meta = json.dumps(meta, sort_keys=True)
-        stamp = self.dir / "spec.json"
-        if self.dir.exists() and resume:
-            if not stamp.is_file() or stamp.read_text() != self.meta:
-                raise SweepSpecError(
-                    f"--resume: {self.dir} holds chunks of another spec or version; remove it"
-                )
-        else:
-            if self.dir.exists():
-                shutil.rmtree(self.dir)
-            self.dir.mkdir()
-            write_text(stamp, self.meta)
-
-    def path(self, lo: int) -> Path:
-        return self.dir / f"chunk-{lo:015d}.arrow"
-
-    def done(self, lo: int) -> bool:
-        return self.path(lo).is_file()
-
-    def write(self, lo: int, table) -> None:
-        import pyarrow as pa
-
-        tmp = self.path(lo).with_suffix(".tmp")
-        with pa.OSFile(str(tmp), "wb") as sink, pa.ipc.new_file(sink, table.schema) as w:
-            w.write_table(table)
-        os.replace(tmp, self.path(lo))
-
-    def drop_damaged(self, bounds) -> int:
-        """Delete every chunk file of ``bounds`` that cannot be read whole or does not hold
-        its chunk's number of runs, with one :class:`DamagedChunkWarning` line naming it
-        (its runs are then computed again); the number of such files."""
-        import pyarrow as pa
-
-        damaged = 0
-        for lo, hi in bounds:
-            path = self.path(lo)
-            if not path.is_file():
-                continue
-            try:
-                with pa.memory_map(str(path)) as src:
-                    table = pa.ipc.open_file(src).read_all()
-                    table.validate(full=True)
-                    rows = table.num_rows
-                why = None if rows == hi - lo else f"{rows} runs instead of {hi - lo}"
-            except (pa.ArrowException, OSError, ValueError) as exc:
-                why = " ".join(str(exc).split()) or type(exc).__name__
-            if why is not None:
-                warnings.warn(
-                    f"--resume: {path} is damaged ({why}); deleted, its runs {lo}..{hi - 1} "
-                    "are computed again",
-                    DamagedChunkWarning,
-                    stacklevel=2,
-                )
-                path.unlink()
-                damaged += 1
-        return damaged
-
-    def read(self, lo: int):
-        import pyarrow as pa
-
-        with pa.memory_map(str(self.path(lo))) as src:
-            return pa.ipc.open_file(src).read_all()
-
-    def join(self, bounds) -> None:
-        """Stream the chunks into the output file (one Parquet row group / CSV block each)."""
-        tmp = self.out.with_name(self.out.name + ".tmp")
-        writer = None
-        try:
-            for lo, _ in bounds:
-                table = self.read(lo)
-                table = table.replace_schema_metadata({"wmr_sym.run.sweep": self.meta})
-                if writer is None:
-                    writer = self._writer(tmp, table.schema)
-                writer.write_table(table)
-        finally:
-            if writer is not None:
-                writer.close()
-        os.replace(tmp, self.out)
-        shutil.rmtree(self.dir)
-
-    def _writer(self, path: Path, schema):
-        if self.fmt == "csv":
-            import pyarrow.csv as pacsv
-
-            return pacsv.CSVWriter(str(path), schema)
-        import pyarrow.parquet as pq
-
-        return pq.ParquetWriter(str(path), schema, compression="zstd")
-
-
 # --------------------------------------------------------------------------------------
 # Guarded work: the estimate printed before a sweep or study, and the refusal above it
 # --------------------------------------------------------------------------------------
@@ -879,6 +749,17 @@ def run_sweep(
     """
     scheduler_address(scheduler)  # a malformed address: one line, before anything else
     spec = load_spec(spec_path) if not isinstance(spec_path, SweepSpec) else spec_path
+    if runs_car_loop(spec.robot):  # a car-like robot: its own loop, run by run
+        from wmr_sym.run.car import car_sweep_rows
+
+        try:
+            rows = car_sweep_rows(spec, lambda s: plan(s).columns, progress, scheduler, resume)
+        except ScenarioError as exc:
+            raise SweepSpecError(f"{exc} (car-like robot {spec.robot})", spec.source) from None
+        import pyarrow as pa
+
+        table = pa.table(rows)
+        return table if out_path is None else write_table(table, out_path)
     if out_path is None:
         pl = _guarded_plan(spec, yes, progress)
         import pyarrow as pa
@@ -889,11 +770,11 @@ def run_sweep(
         table = pa.concat_tables([tables[lo] for lo, _ in bounds])
         meta = json.dumps(_meta(pl), sort_keys=True)
         return table.replace_schema_metadata({"wmr_sym.run.sweep": meta})
-    out, fmt = _format(out_path)  # the output is checked, then locked, before any work
+    out, fmt = output_format(out_path)  # the output is checked, then locked, before any work
     with exclusive(out, "--out", "another sweep"):  # the file, its .parts and .tmp
         pl = _guarded_plan(spec, yes, True)
         chunk = max(1, spec.chunk)
-        parts = _Parts(out, fmt, _meta(pl), resume)
+        parts = Parts(out, fmt, _meta(pl), resume)
         if resume:  # a damaged chunk is found now, not at the join after every other one
             parts.drop_damaged(_bounds(pl.n, chunk))
         done = sum(hi - lo for lo, hi in _bounds(pl.n, chunk) if parts.done(lo))

@@ -1,0 +1,141 @@
+"""A sweep's output files: the format chosen by extension, atomic writes, and the finished
+chunks kept in ``<out>.parts/`` for ``--resume`` (:func:`wmr_sym.run.sweep.run_sweep`)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import warnings
+from pathlib import Path
+from typing import Any
+
+from wmr_sym.model.checks import OutputError, atomic_output, writable_file, write_text
+
+
+class DamagedChunkWarning(RuntimeWarning):
+    """``--resume`` found a finished chunk's file unreadable or short (a disk that filled
+    up, a file cut by a copy); it is deleted and its runs are computed again."""
+
+
+def output_format(out_path: str | Path) -> tuple[Path, str]:
+    """``out_path`` checked (a known extension, a writable place) and its format."""
+    out = Path(out_path)
+    ext = out.suffix.lower()
+    if ext not in (".parquet", ".pq", ".csv"):
+        raise OutputError(
+            f"--out {out}: unknown extension {ext or '(none)'}; use .parquet, .pq or .csv"
+        )
+    writable_file(out, "--out")  # its folder exists; not a folder itself
+    return out, ("csv" if ext == ".csv" else "parquet")
+
+
+def write_table(table, out_path: str | Path) -> Path:
+    """Write Parquet (``.parquet``/``.pq``) or CSV (``.csv``), chosen by extension."""
+    out, fmt = output_format(out_path)
+    with atomic_output(out, "--out") as tmp:
+        if fmt == "csv":
+            import pyarrow.csv as pacsv
+
+            pacsv.write_csv(table, str(tmp))
+        else:
+            import pyarrow.parquet as pq
+
+            pq.write_table(table, str(tmp), compression="zstd")
+    return out
+
+
+class Parts:
+    """Finished chunks as files in ``<out>.parts/`` (written atomically), joined at the end."""
+
+    def __init__(self, out: Path, fmt: str, meta: dict[str, Any], resume: bool):
+        self.out, self.fmt = out, fmt
+        self.dir = out.with_name(out.name + ".parts")
+        self.meta = json.dumps(meta, sort_keys=True)
+        stamp = self.dir / "spec.json"
+        if self.dir.exists() and resume:
+            if not stamp.is_file() or stamp.read_text() != self.meta:
+                raise OutputError(
+                    f"--resume: {self.dir} holds chunks of another spec or version; remove it"
+                )
+        else:
+            if self.dir.exists():
+                shutil.rmtree(self.dir)
+            self.dir.mkdir()
+            write_text(stamp, self.meta)
+
+    def path(self, lo: int) -> Path:
+        return self.dir / f"chunk-{lo:015d}.arrow"
+
+    def done(self, lo: int) -> bool:
+        return self.path(lo).is_file()
+
+    def write(self, lo: int, table) -> None:
+        import pyarrow as pa
+
+        tmp = self.path(lo).with_suffix(".tmp")
+        with pa.OSFile(str(tmp), "wb") as sink, pa.ipc.new_file(sink, table.schema) as w:
+            w.write_table(table)
+        os.replace(tmp, self.path(lo))
+
+    def drop_damaged(self, bounds) -> int:
+        """Delete every chunk file of ``bounds`` that cannot be read whole or does not hold
+        its chunk's number of runs, with one :class:`DamagedChunkWarning` line naming it
+        (its runs are then computed again); the number of such files."""
+        import pyarrow as pa
+
+        damaged = 0
+        for lo, hi in bounds:
+            path = self.path(lo)
+            if not path.is_file():
+                continue
+            try:
+                with pa.memory_map(str(path)) as src:
+                    table = pa.ipc.open_file(src).read_all()
+                    table.validate(full=True)
+                    rows = table.num_rows
+                why = None if rows == hi - lo else f"{rows} runs instead of {hi - lo}"
+            except (pa.ArrowException, OSError, ValueError) as exc:
+                why = " ".join(str(exc).split()) or type(exc).__name__
+            if why is not None:
+                warnings.warn(
+                    f"--resume: {path} is damaged ({why}); deleted, its runs {lo}..{hi - 1} "
+                    "are computed again",
+                    DamagedChunkWarning,
+                    stacklevel=2,
+                )
+                path.unlink()
+                damaged += 1
+        return damaged
+
+    def read(self, lo: int):
+        import pyarrow as pa
+
+        with pa.memory_map(str(self.path(lo))) as src:
+            return pa.ipc.open_file(src).read_all()
+
+    def join(self, bounds) -> None:
+        """Stream the chunks into the output file (one Parquet row group / CSV block each)."""
+        tmp = self.out.with_name(self.out.name + ".tmp")
+        writer = None
+        try:
+            for lo, _ in bounds:
+                table = self.read(lo)
+                table = table.replace_schema_metadata({"wmr_sym.run.sweep": self.meta})
+                if writer is None:
+                    writer = self._writer(tmp, table.schema)
+                writer.write_table(table)
+        finally:
+            if writer is not None:
+                writer.close()
+        os.replace(tmp, self.out)
+        shutil.rmtree(self.dir)
+
+    def _writer(self, path: Path, schema):
+        if self.fmt == "csv":
+            import pyarrow.csv as pacsv
+
+            return pacsv.CSVWriter(str(path), schema)
+        import pyarrow.parquet as pq
+
+        return pq.ParquetWriter(str(path), schema, compression="zstd")
