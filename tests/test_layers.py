@@ -297,19 +297,19 @@ def test_a_planted_import_breaks_its_contract(tmp_path, file, text, breaks):
 def test_the_two_read_the_same_graph():
     """The edges read here with ``ast`` are grimp's (the graph lint-imports checks) in both
     packages, with the same treatment of imports in functions and under TYPE_CHECKING."""
-    import grimp
-
-    graph = grimp.build_graph(
-        *PACKAGES,
-        include_external_packages=True,
-        exclude_type_checking_imports=True,
-        cache_dir=None,
+    # grimp in a fresh interpreter: a worker of this suite may hold ``derive`` under the
+    # name ``wmr_sym._derive`` (app/tools.py's door), which grimp's package finder refuses
+    script = (
+        "import grimp, json, sys\n"
+        f"graph = grimp.build_graph(*{PACKAGES!r}, include_external_packages=True,\n"
+        "    exclude_type_checking_imports=True, cache_dir=None)\n"
+        "json.dump({m: sorted(graph.find_modules_directly_imported_by(m))\n"
+        f"    for m in graph.modules if m.split('.')[0] in {PACKAGES!r}}}, sys.stdout)\n"
     )
-    theirs = {
-        m: set(graph.find_modules_directly_imported_by(m))
-        for m in graph.modules
-        if m.split(".")[0] in PACKAGES
-    }
+    out = subprocess.run(
+        [sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, check=True
+    )
+    theirs = {m: set(v) for m, v in json.loads(out.stdout).items()}
     ours = ast_graph(ROOT)
     assert set(ours) == set(theirs)
     differ = {m: (ours[m] ^ theirs[m]) for m in ours if ours[m] != theirs[m]}
