@@ -136,6 +136,22 @@ class RobotFields(_TableDirective):
         return robot_field_rows()
 
 
+def contract_rows(pyproject: Path = ROOT / "pyproject.toml") -> list[list[str]]:
+    """One row per import-linter contract of ``[tool.importlinter]``: its id, its type and
+    its name (what it says), in the file's order."""
+    data = tomllib.loads(pyproject.read_text(encoding="utf-8"))
+    contracts = data.get("tool", {}).get("importlinter", {}).get("contracts", [])
+    return [[f"`{c.get('id', '')}`", c["type"], c["name"].replace("|", "\\|")] for c in contracts]
+
+
+class ImportContracts(_TableDirective):
+    header = ["id", "type", "says"]
+    depends = ("pyproject.toml",)
+
+    def rows(self) -> list[list[str]]:
+        return contract_rows()
+
+
 # --------------------------------------------------------------------------------------
 # the layer diagram
 # --------------------------------------------------------------------------------------
@@ -359,4 +375,5 @@ def setup(app: Sphinx) -> dict[str, Any]:
     app.add_directive("claim-kinds", ClaimKinds)
     app.add_directive("robot-fields", RobotFields)
     app.add_directive("layers-diagram", LayersDiagram)
+    app.add_directive("import-contracts", ImportContracts)
     return {"parallel_read_safe": True, "parallel_write_safe": True, "version": "1"}

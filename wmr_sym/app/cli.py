@@ -321,9 +321,11 @@ def run_simulate(args: argparse.Namespace) -> int:
     if car is not None:
         return run_car_simulate(args, car, outputs)
     if getattr(args, "plot", None):
+        robot = getattr(args, "robot", None)
+        which = f"--robot {robot} is not one" if robot else "no --robot names one"
         raise UsageError(
-            f"--plot {args.plot}: draws a car-like robot's run (--robot DIR of a (1,1) "
-            "wheel-list robot); for this robot use wmr-sym paper or wmr-sym animate"
+            f"--plot {args.plot}: draws a car-like robot's run (a derived (1,1) wheel-list "
+            f"robot) and {which}; for a two-wheel robot use wmr-sym paper or wmr-sym animate"
         )
     if getattr(args, "gap_plot", None):
         if getattr(args, "plant", "ideal") != "mujoco":
