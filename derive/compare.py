@@ -27,7 +27,13 @@ import numpy as np
 import sympy as sp
 
 from derive import symbols as s
-from derive.definite import checked_condition, quadratic_condition, quadratic_nonnegative
+from derive.definite import (
+    Truth,
+    checked_condition,
+    condition_sides,
+    quadratic_condition,
+    quadratic_nonnegative,
+)
 from derive.numeric import lambdified
 from derive.trigpoly import (
     factor_once,
@@ -704,6 +710,10 @@ def check_sign(
                 f"1.5 of 0; found with states up to {FAR_STATES:g})",
                 counterexample=far,
             )
+    if op.holds is None and op.numeric:  # then where a principal minor is negative
+        thin = _minor_counterexample(expr, seed, claim_id)
+        if thin is not None:
+            op = SignOpinion(False, False, thin)
     if op.holds is None:  # no counterexample, no proof: never rescued by a condition
         return Claim(
             claim_id,
@@ -776,6 +786,34 @@ def check_sign(
         note=f"sign violated at {at_text(op.counterexample)}",
         counterexample=op.counterexample,
     )
+
+
+def _minor_counterexample(expr: sp.Expr, seed: int, tag: str) -> dict[str, float] | None:
+    """A point where expr < 0, confirmed exactly, sought where a principal minor of expr's
+    quadratic form in state terms is negative: seeded parameter points on the far side of
+    :func:`derive.definite.quadratic_condition`, the states along the form's smallest
+    eigenvector there (:class:`derive.definite.Truth`). For a form whose minors fail only on
+    a thin slice of the sampled parameters (a stated condition off by a factor of 2, issue
+    30), which the first searches miss; None if expr is no such form or none is found."""
+    conds = quadratic_condition(expr)
+    if not conds:
+        return None
+    params = {t for t in expr.free_symbols if not is_state(t)}
+    params = sorted(params.union(*[c.free_symbols for c in conds]), key=lambda t: t.name)
+    pts = sample_points([sp.Mul(*params)], seed, tag + ":minors", FAR_POINTS)
+    _, _, off = condition_sides(conds, pts, FAR_POINTS)
+    truth = Truth(expr, params, seed)
+    for i in np.flatnonzero(off)[:16]:
+        at = {t.name: round(float(pts[t][i]), 6) for t in params}
+        for col in truth.directions([at[t.name] for t in params]).T:
+            point = {
+                **at,
+                **{t.name: round(float(x), 6) for t, x in zip(truth.states, col, strict=True)},
+            }
+            val = _at_point(expr, point)
+            if val.is_number and val.is_extended_real and val < -1e-20:
+                return dict(sorted(point.items()))
+    return None
 
 
 #: How far from 0 the states of the second counterexample search reach (angles stay in

@@ -205,7 +205,9 @@ class Truth:
             self.Q = lambdified(self.params, Q)
             self.vars = terms[1]
 
-    def _directions(self, at: Sequence[float]) -> np.ndarray:
+    def directions(self, at: Sequence[float]) -> np.ndarray:
+        """States (columns) along the form's smallest eigenvector at the parameters ``at``,
+        at three scales, sin x = y mapped back to x (none if expr is no quadratic form)."""
         if self.Q is None:
             return np.zeros((len(self.states), 0))
         with np.errstate(all="ignore"):
@@ -226,7 +228,7 @@ class Truth:
         return np.array(cols).T
 
     def __call__(self, at: Sequence[float]) -> bool:
-        states = np.concatenate([self.box, self._directions(at)], axis=1)
+        states = np.concatenate([self.box, self.directions(at)], axis=1)
         with np.errstate(all="ignore"):
             vals = np.asarray(self.f(*at, *states), dtype=float)
         vals = np.broadcast_to(vals, (states.shape[1],))
@@ -258,6 +260,10 @@ MARGIN = 0.02
 #: At most this many batches of 40 * per_side admissible points are drawn to fill each side;
 #: a condition with fewer points on a side holds (or fails) only on a thin set: degenerate.
 BATCHES = 3
+#: ... and up to this many while each side has points but one is not yet full: a side that
+#: is thin but not empty (a stated condition k_phi >= 4 k_y leaves few unstable gains) is
+#: filled rather than called degenerate.
+MORE_BATCHES = 8
 
 
 @dataclass(frozen=True)
@@ -355,7 +361,7 @@ def two_sided(
     False or None (numerically ambiguous there: the point is skipped)."""
     counts = {True: 0, False: 0}
     agree = 0
-    for batch in range(BATCHES):
+    for batch in range(MORE_BATCHES):
         n = 40 * per_side
         pts = draw(batch, n)
         on, on_pts, off = condition_sides(conditions, pts, n)
@@ -369,6 +375,8 @@ def two_sided(
                 counts[side] += 1
                 agree += bool(t) == side
         if min(counts.values()) >= per_side:
+            break
+        if batch + 1 >= BATCHES and (batch + 1 >= MORE_BATCHES or not min(counts.values())):
             break
     return Agreement(counts[True], counts[False], agree, per_side)
 

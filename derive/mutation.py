@@ -31,10 +31,11 @@ from typing import Any, NamedTuple
 import numpy as np
 import sympy as sp
 
-from derive.checker import CITING, TIMED_OUT, Checker, written_names
+from derive.checker import CITING, TIMED_OUT, Checker, printed_namespace, written_names
 from derive.claimfile import DERIVED_DYNAMIC_LAWS, DERIVED_LAWS, ClaimEntry, ClaimFile
 from derive.compare import Claim, Printed, _judge, _substitute, evaluate, sample_points
 from derive.numeric import lambdified
+from derive.reader import parse_relation
 from derive.timelimit import TimeLimit, time_limit
 from derive.vocabulary import VOCABULARY, is_state, same_kind
 
@@ -252,6 +253,8 @@ def swap_mutants(
 OTHER_KIND = {"omega": "omega_r", "omega_r": "omega", "v": "v_r", "v_r": "v"}
 #: The operators beyond flip/double/drop/swap (issue 17), each with its expected category.
 FORM_OPERATORS = ("trig", "scale", "exponent", "kind", "cross", "spelled", "reverse")
+#: The operator on a claim's stated conditions (its ``assume`` entries, issue 30).
+CONDITION_OPERATORS = ("factor",)
 MATRIX_OPERATORS = ("transpose", "entries")
 
 
@@ -396,6 +399,81 @@ def form_mutants(text: str) -> list[tuple[str, str, str, frozenset[str]]]:
     return [m for m in out if m[1] != ast.unparse(tree)]
 
 
+def _number(value: float) -> ast.AST:
+    """A numeric literal, an integer where the value is one (2.0 -> 2)."""
+    return ast.Constant(int(value) if float(value).is_integer() else value)
+
+
+def factor_mutants(text: str) -> list[tuple[str, str, str, frozenset[str]]]:
+    """("factor", mutated text, change, names) of a stated condition (an ``assume`` entry):
+    each nonzero number in it doubled and halved (k_y < 1 -> k_y < 2 and k_y < 0.5;
+    4*k_x*K_1 >= 1 -> 8*k_x*K_1 >= 1 ...), a factor of 1 left out (2*k_y -> k_y); a
+    comparison without a number has its right side doubled and halved (k_x >= k_y ->
+    k_x >= 2*k_y). One of each pair loosens the condition: the mutated claim states an
+    off-by-a-factor condition, which the oracle (:func:`condition_wrong`) judges."""
+    tree = ast.parse(text, mode="eval")
+    if not isinstance(tree.body, ast.Compare):
+        return []
+    nodes = list(ast.walk(tree))
+    exponents = {
+        id(n.right) for n in nodes if isinstance(n, ast.BinOp) and isinstance(n.op, ast.Pow)
+    }
+    numbers = [
+        i
+        for i, n in enumerate(nodes)
+        if isinstance(n, ast.Constant)
+        and isinstance(n.value, (int, float))
+        and not isinstance(n.value, bool)
+        and n.value != 0
+        and id(n) not in exponents
+    ]
+    out = []
+    for idx in numbers:
+        c = nodes[idx].value
+        for scale in (2.0, 0.5):
+
+            def act(t, n, scale=scale, c=c):
+                n.value = _number(c * scale).value
+                for par in ast.walk(t):  # 1*k -> k
+                    if isinstance(par, ast.BinOp) and isinstance(par.op, ast.Mult):
+                        for side, other in (("left", "right"), ("right", "left")):
+                            if getattr(par, side) is n and n.value == 1:
+                                _replace(t, par, getattr(par, other))
+                                return
+
+            new = _mutate(tree, idx, act)
+            out.append(("factor", new, f"condition '{text}' -> '{new}'", _names(tree)))
+    if not numbers and not _is_zero(tree.body.comparators[-1]):
+        for scale in (ast.Mult(), ast.Div()):
+
+            def side(t, n, scale=scale):
+                rhs = n.comparators[-1]
+                n.comparators[-1] = (
+                    ast.BinOp(ast.Constant(2), scale, rhs)
+                    if isinstance(scale, ast.Mult)
+                    else ast.BinOp(rhs, scale, ast.Constant(2))
+                )
+
+            new = _mutate(tree, 1, side)
+            out.append(("factor", new, f"condition '{text}' -> '{new}'", _names(tree)))
+    return [m for m in out if m[1] != ast.unparse(tree)]
+
+
+def _replace(t: ast.AST, old: ast.AST, new: ast.AST) -> None:
+    """Put ``new`` where ``old`` is in ``t`` (the body of an Expression included)."""
+    if isinstance(t, ast.Expression) and t.body is old:
+        t.body = new
+        return
+    for node in ast.walk(t):
+        for fld, child in ast.iter_fields(node):
+            if child is old:
+                setattr(node, fld, new)
+                return
+            if isinstance(child, list) and any(c is old for c in child):
+                child[[c is old for c in child].index(True)] = new
+                return
+
+
 def matrix_mutants(site_value: Any) -> list[tuple[str, Any, str]]:
     """(operator, mutated value, change) of a printed matrix (a list of lists of strings):
     transposed (if not symmetric as written), and two different entries of a row or column
@@ -448,10 +526,35 @@ def mutants_of(
             k = seen[m.operator] = seen.get(m.operator, -1) + 1
             if k % every == 0:
                 out.append(m)
+    for site in condition_sites(entry):
+        for op, text, change, names in factor_mutants(site.text):
+            m = Mutant(entry.id, site, op, text, change, dropped_names=names)
+            k = seen[m.operator] = seen.get(m.operator, -1) + 1
+            if k % every == 0:
+                out.append(m)
     for site in matrix_sites(entry, cf, owner):
         for op, value, change in matrix_mutants(site_value(cf, entry, site)):
             out.append(Mutant(entry.id, site, op, value, change))
     return out
+
+
+def judged_mutants(
+    entry: ClaimEntry, cf: ClaimFile, owner: Mapping[str, str], every: int = 1
+) -> list[Mutant]:
+    """The mutants of one claim that the mutation run judges: those of :func:`mutants_of`;
+    of a citing claim (all_of, gains, stability: its verdict reads others') only the
+    mutants of its stated conditions (:func:`condition_sites`)."""
+    if entry.kind not in CITING:
+        return mutants_of(entry, cf, owner, every)
+    if not condition_sites(entry):
+        return []
+    return [m for m in mutants_of(entry, cf, owner, every) if m.operator in CONDITION_OPERATORS]
+
+
+def condition_sites(entry: ClaimEntry) -> list[Site]:
+    """The conditions a claim states: its ``assume`` entries (the paper's claims have none;
+    second sources and third-source-like files do)."""
+    return [Site("claim", "assume", p, t) for p, t in _strings(entry.get("assume") or [])]
 
 
 def matrix_sites(entry: ClaimEntry, cf: ClaimFile, owner: Mapping[str, str]) -> list[Site]:
@@ -560,6 +663,136 @@ def oracle_wrong(
     return None
 
 
+#: Parameter points the condition oracle keeps inside a stated condition, and the draws
+#: it makes to find them (positive symbols log-uniform over [0.03, 30], so a threshold off
+#: by a factor of 2 has points on both sides).
+CONDITION_POINTS, CONDITION_DRAWS = 48, 20000
+
+
+def _assumed_points(
+    relations: Sequence[sp.Basic], syms: Sequence[sp.Symbol], seed: int, stability: bool
+) -> dict[sp.Symbol, np.ndarray] | None:
+    """Seeded parameter points satisfying every relation (None: too few found). Positive
+    symbols log-uniform over [0.03, 30]; the others as the checker samples them (for a
+    stability claim v_r > 0, the domain of its verdict)."""
+    from derive.stability import domain
+
+    rng = np.random.default_rng([seed, 30])
+    draws = {}
+    for t in syms:
+        if t.is_positive or t.is_nonnegative or (stability and t.name == "v_r"):
+            draws[t] = 10 ** rng.uniform(-1.5, 1.5, CONDITION_DRAWS)
+        else:
+            lo, hi = domain(t) if stability else (-1.5, 1.5)
+            draws[t] = rng.uniform(lo, hi, CONDITION_DRAWS)
+    keep = np.ones(CONDITION_DRAWS, dtype=bool)
+    for rel in relations:
+        args = sorted(rel.free_symbols, key=str)
+        if not set(args) <= set(draws):
+            return None
+        lhs, rhs = lambdified(args, rel.lhs - rel.rhs)(*[draws[t] for t in args]), 0.0
+        keep &= np.broadcast_to(
+            {">": lhs > rhs, ">=": lhs >= rhs, "<": lhs < rhs, "<=": lhs <= rhs}.get(
+                rel.rel_op, np.isclose(lhs, rhs)
+            ),
+            keep.shape,
+        )
+    idx = np.flatnonzero(keep)[:CONDITION_POINTS]
+    if len(idx) < 8:
+        return None
+    return {t: v[idx] for t, v in draws.items()}
+
+
+def _hessian_min(q: sp.Expr, state: Sequence[sp.Symbol], params: Sequence[sp.Symbol]):
+    """The smallest eigenvalue of q's Hessian at state 0, as a function of the parameters."""
+    hess = sp.hessian(q, list(state)).subs({v: 0 for v in state})
+    h = lambdified(list(params), hess)
+
+    def smallest(*pv: float) -> float:
+        H = np.array(h(*pv), dtype=float)
+        return float(np.linalg.eigvalsh((H + H.T) / 2).min())
+
+    return smallest
+
+
+def condition_wrong(checker: Checker, entry: ClaimEntry, cf: ClaimFile, seed: int) -> bool | None:
+    """The oracle of a claim with stated conditions (``assume``): is it false somewhere on the
+    set they describe? Numbers only, at seeded parameter points inside the set
+    (:func:`_assumed_points`): a sign claim is false where its quantity has the wrong sign at
+    a seeded state or its Hessian at 0 a negative eigenvalue; a positive-definite one where
+    W(0) != 0, W < 0 or the Hessian is not positive; a stability claim (without values)
+    where f(0) != 0 or the Jacobian at 0 has an eigenvalue with Re > 0 (True), and true when
+    every point's eigenvalues have Re < 0 (an eigenvalue on the axis: None, no oracle)."""
+    from derive.stability_claims import _field
+
+    defs = checker._defs(cf)
+    loop = checker.loop(entry, defs)
+    env = checker.env(loop)
+    ns = printed_namespace(env, defs)
+    try:
+        relations = [
+            parse_relation(t, ns, f"{entry.where}: field 'assume'") for t in entry.get("assume")
+        ]
+    except ValueError:
+        return True  # a condition the reader refuses: the checker refuses the claim too
+    if entry.kind == "stability":
+        if entry.get("values") is not None:
+            return None
+        f, state, _, _ = _field(loop)
+        state = list(state)
+        quantity = None
+    else:
+        if entry.kind == "positive_definite":
+            if entry.get("expression") is None:
+                return None
+            q = checker._printed_parts(entry, "expression", defs, env)[0][0, 0]
+            state = [VOCABULARY[v].value for v in entry.get("variables")]
+        else:
+            if entry.get("expression") is not None:
+                q = checker._printed_parts(entry, "expression", defs, env)[0][0, 0]
+            else:
+                q = checker.derived(entry, loop, None)[0, 0]
+            q = -q if entry.kind == "nonpositive" else q
+            state = sorted((t for t in q.free_symbols if is_state(t)), key=str)
+        quantity, f = q, None
+    exprs = [quantity] if f is None else list(f)
+    params = set().union(*[e.free_symbols for e in [*exprs, *relations]]) - set(state)
+    params = sorted(params, key=str)
+    pts = _assumed_points(relations, params, seed, entry.kind == "stability")
+    if pts is None:
+        return None
+    rng = np.random.default_rng([seed, 31])
+    n = CONDITION_POINTS if not params else len(next(iter(pts.values())))
+    if f is not None:
+        f0 = lambdified(params, f.subs({v: 0 for v in state}))
+        jac = lambdified(params, f.jacobian(state).subs({v: 0 for v in state}))
+        undecided = False
+        for i in range(n):
+            pv = [pts[t][i] for t in params]
+            if np.abs(np.array(f0(*pv), dtype=float)).max() > 1e-9:
+                return True
+            top = np.linalg.eigvals(np.array(jac(*pv), dtype=float)).real.max()
+            if top > 1e-7:
+                return True
+            undecided |= top > -1e-7
+        return None if undecided else False
+    g = lambdified([state, *params], quantity)
+    low = _hessian_min(quantity, state, params)
+    for i in range(n):
+        pv = [pts[t][i] for t in params]
+        if entry.kind == "positive_definite" and abs(float(g([0.0] * len(state), *pv))) > 1e-12:
+            return True
+        for scale in (0.05, 1.0):
+            for _ in range(40):
+                x = rng.uniform(-1.5, 1.5, len(state)) * scale
+                if float(g(list(x), *pv)) < -1e-12:
+                    return True
+        floor = 1e-9 if entry.kind == "positive_definite" else -1e-9
+        if low(*pv) <= floor:
+            return True
+    return False
+
+
 def _numerically_pd(W: sp.Expr, variables: Sequence[sp.Symbol], seed: int) -> bool:
     """W(0) = 0, W >= 0 at seeded points, and the Hessian at 0 has a positive smallest
     eigenvalue at seeded parameter values (all evaluated numerically)."""
@@ -602,7 +835,8 @@ def _category_right(m: Mutant, claim: Claim, wrong: bool | None, base: Claim) ->
         return claim.status in ("holds", base.status)
     if m.operator in ("flip", "double"):
         return claim.status == "fails"
-    if m.operator in ("drop", "cross", "reverse"):  # may read conditional (d = 0, v_r >= 0)
+    if m.operator in ("drop", "cross", "reverse", "factor"):  # may read conditional (d = 0,
+        # v_r >= 0; the condition the mutated one is off from)
         return claim.status in ("fails", "conditional")
     if m.operator in ("trig", "scale", "exponent", "transpose", "entries"):
         return claim.status == "fails"
@@ -656,10 +890,15 @@ def _stopped(claim: Claim) -> bool:
     return claim.status == "undecided" and claim.note.startswith(("the check stopped", TIMED_OUT))
 
 
-def _oracle(checker: Checker, mutant, original, seed: int) -> tuple[bool | None, str]:
-    """:func:`oracle_wrong` within the checker's time limit: (None, the reason) past it."""
+def _oracle(
+    checker: Checker, mutant, original, seed: int, site: Site | None = None
+) -> tuple[bool | None, str]:
+    """:func:`oracle_wrong` (for a mutated stated condition, ``site`` an ``assume`` entry:
+    :func:`condition_wrong`) within the checker's time limit: (None, the reason) past it."""
     try:
         with time_limit(checker.claim_timeout, checker.timeout_cpu):
+            if site is not None and site.name == "assume":
+                return condition_wrong(checker, *mutant, seed), ""
             return oracle_wrong(checker, mutant, original, seed), ""
     except TimeLimit as exc:
         return None, f"the oracle {exc}"
@@ -682,10 +921,10 @@ def run_mutants(
     owner = owners(cf)
     out = []
     for entry in cf.claims:
-        if entry.kind in CITING or (only is not None and entry.id not in only):
+        if only is not None and entry.id not in only:
             continue
         base = baseline[entry.id]
-        for m in mutants_of(entry, cf, owner, every):
+        for m in judged_mutants(entry, cf, owner, every):
             if operators is not None and m.operator not in operators:
                 continue
             mcf, mentry = apply(cf, m)
@@ -707,7 +946,9 @@ def run_mutants(
                     if _stopped(done[dep.id]):
                         stopped[dep.id] = done[dep.id].note
             wrong, why = (
-                (True, "") if refused else _oracle(checker, (mentry, mcf), (entry, cf, base), seed)
+                (True, "")
+                if refused
+                else _oracle(checker, (mentry, mcf), (entry, cf, base), seed, m.site)
             )
             if why:
                 stopped["oracle"] = why

@@ -668,6 +668,45 @@ def _provably_positive(expr: sp.Expr, domain_items: tuple | None) -> bool:
     return bool(factor_once(expr.xreplace(dummies).xreplace(pos)).is_positive)
 
 
+#: A block whose characteristic polynomial has degree >= 4 and more operations than this in
+#: its coefficients gets no symbolic Hurwitz determinants: those of a dense 5 x 5 (e, z)
+#: block (a dynamic law whose z is driven by e) run to tens of thousands of operations and
+#: take minutes, and no condition of that size could be stated. The loop is then decided
+#: from its eigenvalues at seeded points (:func:`sampled_spectrum`).
+HURWITZ_OPS = 600
+
+
+class HurwitzTooLarge(ValueError):
+    """The Hurwitz conditions of a block are too large to derive (see :data:`HURWITZ_OPS`)."""
+
+    def __init__(self, block: Sequence[sp.Symbol], degree: int, ops: int):
+        self.block, self.degree, self.ops = list(block), degree, ops
+        names = ", ".join(t.name for t in block)
+        super().__init__(
+            f"the Hurwitz conditions of the block ({names}) are not derived: its characteristic "
+            f"polynomial of degree {degree} has {ops} operations in its coefficients"
+        )
+
+
+def sampled_spectrum(
+    f: sp.Matrix, state: sp.Matrix, seed: int, tag: str, *, domains: Mapping | None = None
+) -> tuple[int, dict | None]:
+    """The Jacobian at x = 0 (f(0) = 0) at seeded admissible points: (points, the first point
+    with an eigenvalue Re > 0 as {"point", "eigenvalue": [re, im]}, or None)."""
+    J = jacobian_at(f, list(state), dict.fromkeys(state, 0))
+    pts = admissible_points([*J], seed, tag + ".spectrum", 64, domains=domains)
+    m = _n_points(pts)
+    Js = evaluate(list(J), pts)
+    n = len(state)
+    for i in range(m):
+        ev = np.linalg.eigvals(Js[:, i].reshape(n, n))
+        k = int(np.argmax(ev.real))
+        if ev[k].real > 1e-6 * (1 + np.abs(ev).max()):
+            point = named(point_at(pts, i))
+            return m, {"point": point, "eigenvalue": [float(ev[k].real), float(ev[k].imag)]}
+    return m, None
+
+
 def linearize_at(
     f: sp.Matrix,
     state: sp.Matrix,
@@ -687,6 +726,9 @@ def linearize_at(
         ids = [index[xi] for xi in b]
         Jb = J.extract(ids, ids)
         p = sp.Poly(sp.expand(Jb.charpoly(lam).as_expr()), lam)
+        ops = sum(sp.count_ops(c) for c in p.all_coeffs())
+        if p.degree() >= 4 and ops > HURWITZ_OPS:
+            raise HurwitzTooLarge(b, p.degree(), ops)
         polys.append(factor_once(p.as_expr()))
         conds += [c for c in hurwitz_conditions(p) if c != 1]
     open_ = [c for c in conds if not provably_positive(c, domains)]

@@ -45,6 +45,7 @@ from derive.objects import Loop
 from derive.stability import (
     CONSTANT_REFERENCE,
     DEFAULT_DOMAINS,
+    HurwitzTooLarge,
     admissible_points,
     analyse,
     at_point,
@@ -57,6 +58,7 @@ from derive.stability import (
     origin_residual,
     provably_positive,
     removable,
+    sampled_spectrum,
     substituted,
 )
 from derive.trigpoly import factor_once, provably_zero, simplify_once
@@ -391,7 +393,10 @@ def _branch(f, state, W, z, coupled, loop, seed, tag, back=None):
     conditions are stated in those symbols, and one that their signs imply is met."""
     fz = substituted(f, z)
     Wz = None if W is None else substituted(W, z)
-    _, lin, ver = analyse(fz, state, W=Wz, seed=seed, tag=tag)
+    try:
+        _, lin, ver = analyse(fz, state, W=Wz, seed=seed, tag=tag)
+    except HurwitzTooLarge as big:  # decided by its eigenvalues at seeded points
+        return _sampled_branch(fz, state, big, seed, tag)
     text: list[str] = []
     pre = ""
     if coupled and lin.block_triangular and _upstream_proven(lin, state):
@@ -462,6 +467,30 @@ def _branch(f, state, W, z, coupled, loop, seed, tag, back=None):
         return "stable", [], text, None
     text.append(f"{pre}{status}: the centre manifold {reason}" + _boundary_brief(ver))
     return ("unstable" if point is not None else "undecided"), [], text, point
+
+
+def _sampled_branch(fz, state, big, seed: int, tag: str):
+    """:func:`_branch` for a loop whose Hurwitz conditions are too large to derive
+    (:class:`derive.stability.HurwitzTooLarge`): unstable where a seeded point has an
+    eigenvalue with Re > 0 (named), else undecided, saying why (no condition is stated)."""
+    n, bad = sampled_spectrum(fz, state, seed, tag)
+    names = ", ".join(t.name for t in big.block)
+    why = (
+        f"Hurwitz conditions not derived (the block ({names}) has a characteristic polynomial "
+        f"of degree {big.degree} with {big.ops} operations)"
+    )
+    if bad is not None:
+        re, im = bad["eigenvalue"]
+        return (
+            "unstable",
+            [],
+            [
+                f"unstable ({why})",
+                f"e.g. lambda = {re:.3g} ± {abs(im):.3g}i at {_point_text(bad['point'])}",
+            ],
+            bad["point"],
+        )
+    return "undecided", [], [f"{why}; Re(lambda) < 0 at all {n} seeded points"], None
 
 
 def _nonnegative(c: sp.Expr) -> bool:

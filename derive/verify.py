@@ -200,33 +200,36 @@ MUTANT_TIMEOUT = 60.0
 _RUN: dict[str, Any] = {}
 
 
-def _prepare(seed: int, timeout: float | None) -> None:
+def _prepare(
+    seed: int, timeout: float | None, paths: Sequence[str | Path] = (), with_paper: bool = False
+) -> None:
     from derive.checker import Checker, check_files
-    from derive.claimfile import paper_claims
     from derive.control import derive_control
     from derive.model import derive_model
 
     model, ctrl = derive_model(), derive_control()
-    cf = paper_claims()
-    baseline = {c.id: c for c in check_files(model, ctrl, [cf], seed)}
+    files = claim_files(paths, with_paper)
+    baselines = [{c.id: c for c in check_files(model, ctrl, [cf], seed)} for cf in files]
     checker = Checker(model, ctrl, seed, claim_timeout=timeout, timeout_cpu=True)
-    _RUN.update(cf=cf, baseline=baseline, checker=checker, seed=seed)
+    _RUN.update(files=files, baselines=baselines, checker=checker, seed=seed)
 
 
-def _judge_task(task: tuple[str, int, bool]) -> tuple[str, list, list, float]:
-    """One claim's mutants (``every``, ``with_dependents`` as in :func:`mutation_report`), or
-    the reads when the id is "reads": (id, outcomes, reads, CPU seconds)."""
+def _judge_task(task: tuple[int, str, int, bool]) -> tuple[int, str, list, list, float]:
+    """One claim's mutants of file ``k`` (``every``, ``with_dependents`` as in
+    :func:`mutation_report`), or the file's reads when the id is "reads":
+    (k, id, outcomes, reads, CPU seconds)."""
     from derive.mutation import reads, run_mutants
 
-    cid, every, with_dependents = task
+    k, cid, every, with_dependents = task
     t0 = time.process_time()
-    checker, cf, baseline, seed = (_RUN[k] for k in ("checker", "cf", "baseline", "seed"))
+    checker, seed = _RUN["checker"], _RUN["seed"]
+    cf, baseline = _RUN["files"][k], _RUN["baselines"][k]
     if cid == "reads":
-        return cid, [], reads(checker, cf, baseline), time.process_time() - t0
+        return k, cid, [], reads(checker, cf, baseline), time.process_time() - t0
     outcomes = run_mutants(
         checker, cf, baseline, seed, only=[cid], every=every, with_dependents=with_dependents
     )
-    return cid, outcomes, [], time.process_time() - t0
+    return k, cid, outcomes, [], time.process_time() - t0
 
 
 def mutation_report(
@@ -236,34 +239,41 @@ def mutation_report(
     with_dependents: bool = True,
     timeout: float | None = MUTANT_TIMEOUT,
     progress: Callable[[str, list, float], None] | None = None,
+    paths: Sequence[str | Path] = (),
+    with_paper: bool = False,
 ) -> dict[str, Any]:
-    """Mutants of the paper's claims file: the score, the exceptions, and what reads what.
+    """Mutants of the paper's claims file (or of the files ``paths``, the paper's first with
+    ``with_paper``, as :func:`claim_files` picks them): the score, the exceptions, and what
+    reads what.
 
-    One task per claim (and one for the reads), the costliest first (mutants times the
-    claims checked again with each), handed to ``workers`` forked processes as each frees up
-    (the result is the same for any number); ``every`` = k > 1 judges a deterministic sample
-    (every k-th mutant per string and operator, at least one each; see
-    :func:`derive.mutation.mutants_of`); with ``with_dependents`` the claims that read or cite
-    a mutated form are checked again too, and any check that stopped on an exception is
-    listed; ``timeout``: CPU seconds one check may take (None: no limit), past which it is
-    named and its mutant not judged; ``progress(id, outcomes, CPU seconds)`` is called as
-    each task ends."""
-    from derive.checker import CITING
-    from derive.mutation import apply, dependents, mutants_of, owners, score
+    One task per claim with mutants (:func:`derive.mutation.judged_mutants`; and one per file
+    for the reads), the costliest first (mutants times the claims checked again with each),
+    handed to ``workers`` forked processes as each frees up (the result is the same for any
+    number); ``every`` = k > 1 judges a deterministic sample (every k-th mutant per string
+    and operator, at least one each; see :func:`derive.mutation.mutants_of`); with
+    ``with_dependents`` the claims that read or cite a mutated form are checked again too,
+    and any check that stopped on an exception is listed; ``timeout``: CPU seconds one check
+    may take (None: no limit), past which it is named and its mutant not judged;
+    ``progress(id, outcomes, CPU seconds)`` is called as each task ends."""
+    from derive.mutation import apply, dependents, judged_mutants, owners, score
 
-    _prepare(seed, timeout)
-    cf = _RUN["cf"]
-    owner = owners(cf)
+    _prepare(seed, timeout, paths, with_paper)
+    files = _RUN["files"]
+    tasks = []
+    for k, cf in enumerate(files):
+        owner = owners(cf)
 
-    def cost(entry) -> int:
-        ms = mutants_of(entry, cf, owner, every)
-        if not with_dependents:
-            return len(ms)
-        return sum(1 + len(dependents(apply(cf, m)[0], m)) for m in ms)
+        def cost(entry, cf=cf, owner=owner) -> int:
+            ms = judged_mutants(entry, cf, owner, every)
+            if not with_dependents:
+                return len(ms)
+            return sum(1 + len(dependents(apply(cf, m)[0], m)) for m in ms)
 
-    claims = [c for c in cf.claims if c.kind not in CITING]
-    tasks = [(c.id, every, with_dependents) for c in sorted(claims, key=cost, reverse=True)]
-    tasks.append(("reads", every, with_dependents))
+        costs = {c.id: cost(c) for c in cf.claims}
+        claims = [c for c in cf.claims if costs[c.id]]
+        tasks += [(k, c.id, every, with_dependents, costs[c.id]) for c in claims]
+        tasks.append((k, "reads", every, with_dependents, 0))
+    tasks = [t[:4] for t in sorted(tasks, key=lambda t: -t[4])]  # stable: reads last
     ctx = fork_context() if workers > 1 else None
     if ctx is None:
         parts = map(_judge_task, tasks)
@@ -273,8 +283,8 @@ def mutation_report(
         parts = pool.imap_unordered(_judge_task, tasks)
     outcomes, pairs = [], []
     try:
-        for cid, outs, part, cpu in parts:
-            outcomes += outs
+        for k, cid, outs, part, cpu in parts:
+            outcomes += [(k, o) for o in outs]
             pairs += part
             if progress is not None:
                 progress(cid, outs, cpu)
@@ -282,11 +292,12 @@ def mutation_report(
         if pool is not None:
             pool.terminate()
             pool.join()
-    order = {c.id: i for i, c in enumerate(cf.claims)}
-    outcomes.sort(key=lambda o: order[o.mutant.claim_id])  # stable: each claim's in order
-    result = score(outcomes)
+    order = {(k, c.id): i for k, cf in enumerate(files) for i, c in enumerate(cf.claims)}
+    # stable: each claim's in order, the files in order
+    outcomes.sort(key=lambda ko: (ko[0], order[ko[0], ko[1].mutant.claim_id]))
+    result = score([o for _, o in outcomes])
     result["reads"] = pairs
-    result["outcomes"] = outcomes
+    result["outcomes"] = [o for _, o in outcomes]
     return result
 
 

@@ -80,7 +80,8 @@ def test_the_mutation_runs_json_names_a_timed_out_check(monkeypatch, capsys):
     m = Mutant("eq3", Site("claim", "printed", (), "x"), "flip", "-x", "flip term 'x'")
     outs = [Outcome(m, True, "undecided", "", note, False, False, {}, {"eq3": note})]
 
-    def fake(seed, workers, timeout, progress):
+    def fake(seed, workers, timeout, progress, paths=(), with_paper=False):
+        assert (list(paths), with_paper) == ([], False)
         assert timeout == 60.0  # --claim-timeout's default, read as CPU seconds per check
         progress("eq3", outs, 1.0)
         return {**score(outs), "reads": [], "outcomes": outs}

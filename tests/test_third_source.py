@@ -417,3 +417,71 @@ def test_three_spellings_of_a_rate_and_of_a_function_read_alike(report):
         assert np.ptp(rates) < 1e-12
         Ws = (1 - np.cos(x), 2 * np.sin(x / 2) ** 2, 1 - np.cos(x / 2) ** 2 + np.sin(x / 2) ** 2)
         assert np.ptp(np.array(Ws) / k_y) < 1e-12
+
+
+# ---------------------------------------------------------------- a factor in a condition
+def law_heading(e, v_r, omega_r, k_x, k_y, k_phi):
+    return v_r * np.cos(e[2]) + k_x * e[0], omega_r + v_r * (
+        k_y * e[1] + (k_phi - 1) * np.sin(e[2])
+    )
+
+
+def _hand_truth(cid: str, condition: str, rng: np.random.Generator) -> bool:
+    """Is claim ``cid`` true on the set ``condition`` (one comparison in k_x or k_phi)?
+    By hand, at random gains inside the set: the cross-term W's and sign form's 2x2 matrix
+    [[1/2, -k_x/2], [-k_x/2, 1/2]] (a negative eigenvalue: false), the heading law's
+    Jacobian eigenvalues (one with Re > 0: false)."""
+    env = {"__builtins__": {}}
+    for _ in range(4000):
+        p = {g: 10 ** rng.uniform(-1.5, 1.5) for g in ("k_x", "k_y", "k_phi", "v_r")}
+        p["omega_r"] = rng.uniform(-1.5, 1.5)
+        if not eval(condition, env, dict(p)):  # noqa: S307 (a condition of the test file)
+            continue
+        if cid in ("cond.sylvester", "cond.sign"):
+            low = np.linalg.eigvalsh([[0.5, -p["k_x"] / 2], [-p["k_x"] / 2, 0.5]]).min()
+            if low < (1e-9 if cid == "cond.sylvester" else -1e-9):
+                return False
+        else:
+            top = jacobian_eigenvalues(axle_rate(law_heading), **p).real.max()
+            if top > 1e-7:
+                return False
+    return True
+
+
+@pytest.fixture(scope="module")
+def factor_outcomes(model, report):
+    from derive.mutation import run_mutants
+
+    checker = Checker(model, derive_control(), SEED)
+    return run_mutants(checker, read_claims_file(THIRD), report, SEED, operators=("factor",))
+
+
+def test_a_factor_in_a_stated_condition_is_caught(report, factor_outcomes):
+    """The mutation run's "factor" operator on the stated conditions of the file (each number
+    doubled and halved, k_x >= k_y -> k_x >= 2 k_y): the claims stating the exact condition
+    their check derives hold, and of each pair of mutants the loosened one (k_x < 2,
+    k_phi > 0.5) is wrong and does not read holds (fails, or conditional on the condition it
+    is off from), the tightened one is still true and holds. The oracle's 'wrong' agrees
+    with the hand-written matrices and eigenvalues; every wrong mutant is caught, all in
+    their category, no check stops."""
+    for cid in ("cond.sylvester", "cond.sign", "cond.heading"):
+        assert report[cid].status == "holds", report[cid].note
+    from derive.mutation import score
+
+    result = score(factor_outcomes)
+    assert result["stopped"] == [] and result["missed"] == []
+    assert result["category_right"] == result["category_scored"] == len(factor_outcomes)
+    rng = np.random.default_rng(39)
+    seen = {}
+    for o in factor_outcomes:
+        if o.mutant.claim_id not in ("cond.sylvester", "cond.sign", "cond.heading"):
+            continue
+        true = _hand_truth(o.mutant.claim_id, o.mutant.text, rng)
+        assert o.wrong is (not true), (o.mutant.change, o.wrong)
+        assert (o.status == "holds") is true, (o.mutant.change, o.status, o.note)
+        if not true:
+            assert o.status in ("fails", "conditional") and o.caught, (o.mutant.change, o.note)
+        seen[o.mutant.claim_id, true] = o.mutant.text
+    assert len(seen) == 6, seen  # a loosened and a tightened mutant of each
+    assert {op for o in factor_outcomes for op in [o.mutant.operator]} == {"factor"}
+    assert {o.mutant.claim_id for o in factor_outcomes} >= {"asm.gap", "asm.sign", "asm.k1"}

@@ -893,8 +893,10 @@ def _verify_parser(sub) -> None:
     what.add_argument(
         "--mutations",
         action="store_true",
-        help="mutate the paper's printed forms and print the checker's score (30 min on 2 "
-        "loaded cores; a line per claim on stderr as it is judged, unless --quiet)",
+        help="mutate the printed forms and stated conditions of the paper's claims (or of "
+        "the given files; the paper's too with --with-paper) and print the checker's score "
+        "(the paper's: 7 min on 2 loaded cores; a line per claim on stderr as it is judged, "
+        "unless --quiet)",
     )
     p.set_defaults(func=run_verify)
 
@@ -932,9 +934,19 @@ def run_verify(args: argparse.Namespace) -> int:
         def progress(cid: str, outcomes: list, cpu: float) -> None:
             print(verify.mutation_progress(cid, outcomes, cpu), file=sys.stderr, flush=True)
 
-        result = verify.mutation_report(
-            seed, workers=jobs, timeout=timeout or None, progress=None if args.quiet else progress
-        )
+        try:
+            result = verify.mutation_report(
+                seed,
+                workers=jobs,
+                timeout=timeout or None,
+                progress=None if args.quiet else progress,
+                paths=args.claims,
+                with_paper=args.with_paper,
+            )
+        except Exception as exc:
+            if isinstance(exc, verify.user_errors()):
+                raise UsageError(str(exc)) from None
+            raise
         if args.json:
             keys = ("mutants", "judged", "wrong", "equivalent", "caught", "caught_fraction")
             keys += ("category_scored", "category_right", "category_fraction")
