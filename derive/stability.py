@@ -673,7 +673,7 @@ def _provably_positive(expr: sp.Expr, domain_items: tuple | None) -> bool:
 #: block (a dynamic law whose z is driven by e) run to tens of thousands of operations and
 #: take minutes, and no condition of that size could be stated. The loop is then decided
 #: from its eigenvalues at seeded points (:func:`sampled_spectrum`).
-HURWITZ_OPS = 600
+HURWITZ_OPS = 150
 
 
 class HurwitzTooLarge(ValueError):

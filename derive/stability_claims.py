@@ -74,7 +74,10 @@ def _positive_text(c: sp.Expr) -> str:
     terms of either sign on their own side (k_phi > d*k_y)."""
     try:
         coeff, factors = sp.factor_list(factor_once(c))
-    except sp.PolificationFailed:
+    except sp.PolynomialError:  # a rational function SymPy does not factor (PolificationFailed too)
+        num, den = sp.fraction(sp.together(c))
+        if den != 1 and provably_positive(den):  # its sign is the numerator's
+            return _positive_text(num)
         return f"{fmt(c)} > 0"
     kept = [b**e for b, e in factors if not provably_positive(b**e)]
     g = sp.expand(sp.sign(coeff) * sp.Mul(*kept))

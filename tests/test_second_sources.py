@@ -340,3 +340,41 @@ def test_every_number_and_barbalat_statement_of_a_note_is_computed(reports):
             assert point["v_r"] < 0 and ev.real.max() > 0
             seen["reverse"] += 1
     assert seen["mode"] >= 6 and seen["barbalat"] >= 6 and seen["reverse"] >= 1, seen
+
+
+def test_fierro_lewis_conditions_off_by_a_factor_are_caught(model, reports):
+    """The "factor" mutants of Fierro and Lewis' stated gain conditions (4 k_x K_1 >= 1 ->
+    8 k_x K_1 >= 1, 2 k_x K_1 >= 1, ...): the oracle calls a mutant wrong exactly when the
+    hand-written 2x2 blocks of the rate ([[k_x, 1/2], [1/2, K_1]] and [[v_r k_phi/k_y,
+    1/(2 k_y)], [1/(2 k_y), K_2]]) have a negative eigenvalue at random gains meeting the
+    mutated conditions; every wrong one is caught in its category (fails, or conditional on
+    the condition it is off from), every still-true one holds."""
+    from derive.mutation import run_mutants, score
+
+    cf = read_claims_file(CLAIMS / "fierro_lewis1997.toml")
+    checker = Checker(model, derive_control(), SEED)
+    outcomes = run_mutants(
+        checker, cf, reports["fierro_lewis1997.toml"], SEED, operators=("factor",)
+    )
+    result = score(outcomes)
+    assert len(outcomes) >= 8 and result["stopped"] == [] and result["missed"] == []
+    assert result["category_right"] == result["category_scored"] == len(outcomes)
+    rng = np.random.default_rng(SEED)
+    env = {"__builtins__": {}}
+    for o in outcomes:
+        entry = next(c for c in cf.claims if c.id == o.mutant.claim_id)
+        stated = list(entry.get("assume"))
+        stated[o.mutant.site.path[0]] = o.mutant.text
+        true = True
+        for _ in range(4000):
+            p = {g: 10 ** rng.uniform(-1.5, 1.5) for g in ("k_x", "k_y", "k_phi", "K_1", "K_2")}
+            p["v_r"] = 10 ** rng.uniform(-1.5, 1.5)
+            if not all(eval(c, env, dict(p)) for c in stated):  # noqa: S307 (the file's text)
+                continue
+            a, b = p["v_r"] * p["k_phi"] / p["k_y"], 0.5 / p["k_y"]
+            blocks = ([[p["k_x"], 0.5], [0.5, p["K_1"]]], [[a, b], [b, p["K_2"]]])
+            if min(np.linalg.eigvalsh(B).min() for B in blocks) < -1e-9:
+                true = False
+                break
+        assert o.wrong is (not true), (o.mutant.change, o.wrong)
+        assert (o.status == "holds") is true, (o.mutant.change, o.status, o.note)
