@@ -485,3 +485,124 @@ def test_a_factor_in_a_stated_condition_is_caught(report, factor_outcomes):
     assert len(seen) == 6, seen  # a loosened and a tightened mutant of each
     assert {op for o in factor_outcomes for op in [o.mutant.operator]} == {"factor"}
     assert {o.mutant.claim_id for o in factor_outcomes} >= {"asm.gap", "asm.sign", "asm.k1"}
+
+
+# ---------------------------------------------------------------- notes are evidence
+def W_15(e, k_1, **_):
+    return (e[0] ** 2 + e[1] ** 2) / 2 + (1 - np.cos(e[2])) / k_1
+
+
+#: The hand-written law and W of each printed form the file's kinematic claims name.
+HAND_LAWS = {
+    "kanayama": kanayama,
+    "V_G": law_gap,
+    "V_14": law_14,
+    "V_S": samson,
+    "V_S2": samson_product,
+    "V_H": law_heading,
+}
+HAND_W = {"W_K": W_K, "W_K2": W_K, "W_S": W_S, "W_15": W_15}
+NUMBER = r"(-?\d[\d.]*(?:e[+-]?\d+)?)"
+
+
+def _gains(law, rng) -> dict[str, float]:
+    import inspect
+
+    names = [n for n in inspect.signature(law).parameters if n != "e"]
+    p = {n: float(rng.uniform(0.2, 2)) for n in names}
+    p["omega_r"] = float(rng.uniform(-1.5, 1.5))
+    return p
+
+
+def _only(law, p: dict[str, float]) -> dict[str, float]:
+    import inspect
+
+    return {k: v for k, v in p.items() if k in inspect.signature(law).parameters}
+
+
+def _tuple_point(text: str) -> dict[str, float]:
+    """(name = value, ...) of a counterexample in a note."""
+    return {k.strip(): float(v) for k, v in (kv.split("=") for kv in text.split(","))}
+
+
+def test_every_statement_of_a_note_is_computed(report):
+    """Each statement the file's notes make, confirmed by hand (numpy, the error dynamics
+    written out): every printed W' equals grad W . e' at random points; each "Barbalat gives
+    only v -> 0" lists exactly the variables alone making W' negative; each "lambda = x at
+    {...}" (an unstable or a reverse-driving example) is the largest real part of the
+    hand-written Jacobian's eigenvalues there; each "other equilibria ... e_phi = pi" is an
+    equilibrium; each stated stability condition agrees with the eigenvalues at random
+    gains of the assumed set; each counterexample "violated at (...)" / "W < 0 at (...)"
+    has the printed quantity of the wrong sign there."""
+    import sympy as sp
+
+    cf = read_claims_file(THIRD)
+    rng = np.random.default_rng(40)
+    env = {"__builtins__": {}, "cos": np.cos, "sin": np.sin, "sqrt": np.sqrt}
+    seen = dict.fromkeys(("rate", "barbalat", "lambda", "pi", "condition", "counterexample"), 0)
+    for entry in cf.claims:
+        c = report[entry.id]
+        text = c.detail or c.note
+        if entry.kind in ("nonnegative", "nonpositive", "positive_definite"):
+            m = re.search(r"(?:violated at|W < 0 at) \(([^()]*)\)", text)
+            if m and entry.get("expression"):
+                p = _tuple_point(m.group(1))
+                q = eval(entry.get("expression"), env, dict(p))  # noqa: S307 (the file's text)
+                assert (q > 0) if entry.kind == "nonpositive" else (q < 0), (entry.id, q)
+                seen["counterexample"] += 1
+            continue
+        if entry.kind != "stability" or entry.get("dynamic_law"):
+            continue
+        law = HAND_LAWS[entry.get("law")]
+        values = cf.values[entry.get("values")] if entry.get("values") else {}
+        f = axle_rate(law) if entry.get("point") == "axle" else com_rate(law, values.get("d", 0))
+        W = HAND_W.get(entry.get("lyapunov"))
+        rate = re.search(r"W' = (.+?)(?: \(at d = 0: [^)]*\))?: (?:Barbalat|not shown)", text)
+        if rate and entry.get("point") == "axle":
+            expr = sp.sympify(rate.group(1))
+            syms = sorted(expr.free_symbols, key=str)
+            fn = sp.lambdify(syms, expr, "numpy")
+            for _ in range(30):
+                p = _gains(law, rng)
+                e = rng.uniform(-1, 1, 3)
+                point = {**p, "e_x": e[0], "e_y": e[1], "e_phi": e[2]}
+                by_hand = W_rate(W, law, e, p)
+                printed = fn(*[point[t.name] for t in syms])
+                assert abs(printed - by_hand) < 1e-6 * (1 + abs(by_hand)), (entry.id, rate.group(1))
+            seen["rate"] += 1
+        gives = re.search(r"Barbalat gives only ([^;(]*)", text)
+        if gives and entry.get("point") == "axle":
+            listed = set(re.findall(r"(e_\w+) -> 0", gives.group(1)))
+            for _ in range(20):
+                p = _gains(law, rng)
+                for i, name in enumerate(NAMES):
+                    e = np.zeros(3)
+                    e[i] = rng.choice([-1, 1]) * rng.uniform(0.05, 1.0)
+                    assert (W_rate(W, law, e, p) < -1e-8) == (name in listed), (entry.id, name)
+            seen["barbalat"] += 1
+        for m in re.finditer(r"lambda = " + NUMBER + r"(?: ± [\d.e+-]+i)? at \{([^}]*)\}", text):
+            p = {**values, **_point("{" + m.group(2) + "}")}
+            top = jacobian_eigenvalues(f, **_only(law, p)).real.max()
+            shown = float(m.group(1))
+            assert top > 0 and abs(top - shown) < 6e-3 * (1 + abs(shown)), (entry.id, top, shown)
+            seen["lambda"] += 1
+        if "other equilibria with e_x = e_y = 0: e_phi = pi" in text:
+            for _ in range(20):
+                p = _gains(law, rng)
+                assert np.abs(f(np.array([0.0, 0.0, np.pi]), **p)).max() < 1e-9, entry.id
+            seen["pi"] += 1
+        if c.status == "conditional" and not values:
+            assumed = entry.get("assume") or []
+            agree = n = 0
+            while n < 200:
+                p = _gains(law, rng)
+                if not all(eval(a, {"__builtins__": {}}, dict(p)) for a in assumed):  # noqa: S307
+                    continue
+                top = jacobian_eigenvalues(f, **p).real.max()
+                if abs(top) < 1e-3:
+                    continue
+                n += 1
+                agree += (top < 0) == condition_holds(c.condition, p)
+            assert agree / n >= 0.99, (entry.id, agree, n)
+            seen["condition"] += 1
+    assert all(seen.values()), seen
