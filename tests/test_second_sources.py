@@ -378,3 +378,50 @@ def test_fierro_lewis_conditions_off_by_a_factor_are_caught(model, reports):
                 break
         assert o.wrong is (not true), (o.mutant.change, o.wrong)
         assert (o.status == "holds") is true, (o.mutant.change, o.status, o.note)
+
+
+def test_every_printed_rate_example_and_equilibrium_of_a_note_is_computed(reports):
+    """The second sources' stability notes, the statements the test above leaves: each
+    printed W' equals grad W . e' of the hand-written loop at random points; each
+    "lambda = x at {...}" (an unstable or a reverse-driving example) is the largest real part of the
+    hand-written eigenvalues there; each "other equilibria ... e_phi = pi" is an
+    equilibrium of the hand-written loop at random gains."""
+    import sympy as sp
+
+    rng = np.random.default_rng(SEED + 1)
+    seen = {"rate": 0, "lambda": 0, "pi": 0}
+    for _name, entry, c, law, W, _cf in _statements(reports):
+        text = c.detail or c.note
+        rate = re.search(r"W' = (.+?)(?: \(at d = 0: [^)]*\))?: (?:Barbalat|not shown)", text)
+        if rate:
+            expr = sp.sympify(rate.group(1))
+            syms = sorted(expr.free_symbols, key=str)
+            fn = sp.lambdify(syms, expr, "numpy")
+            for _ in range(30):
+                params = (rng.uniform(-2, 2), rng.uniform(-1, 1), *rng.uniform(0.2, 2, 3))
+                e = rng.uniform(-1, 1, 3)
+                point = dict(zip(GAINS, params, strict=True)) | dict(zip(NAMES, e, strict=True))
+                h = 1e-6
+                grad = [
+                    (W(e + h * u, params[3]) - W(e - h * u, params[3])) / (2 * h) for u in np.eye(3)
+                ]
+                by_hand = float(np.dot(grad, error_rate(law, params)(0, e)))
+                printed = float(fn(*[point[t.name] for t in syms]))
+                assert abs(printed - by_hand) < 1e-6 * (1 + abs(by_hand)), (entry.id, rate.group(1))
+            seen["rate"] += 1
+        for m in re.finditer(r"lambda = (-?[\d.e+-]+)(?: ± [\d.e+-]+i)? at \{([^}]*)\}", text):
+            body = m.group(2)
+            point = {k.strip(): float(v) for k, v in (kv.split(":") for kv in body.split(","))}
+            top = eigenvalues(law, tuple(point[g] for g in GAINS)).real.max()
+            shown = float(m.group(1))
+            assert top > 0 and abs(top - shown) < 6e-3 * (1 + abs(shown)), (entry.id, top, shown)
+            seen["lambda"] += 1
+        if "other equilibria with e_x = e_y = 0: e_phi = pi" in text:
+            for _ in range(20):
+                params = (rng.uniform(0.2, 2), rng.uniform(-1, 1), *rng.uniform(0.2, 2, 3))
+                assert np.abs(error_rate(law, params)(0, np.array([0, 0, np.pi]))).max() < 1e-9
+            seen["pi"] += 1
+    assert all(seen.values()), seen
+
+
+NAMES = ("e_x", "e_y", "e_phi")
