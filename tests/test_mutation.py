@@ -8,6 +8,7 @@ next of its kind) in a string a claim owns; an oracle independent of the checker
 from __future__ import annotations
 
 import copy
+import re
 
 import pytest
 
@@ -189,3 +190,65 @@ def test_issue_30_traps_spelled_products_and_reversed_references(setup):
             assert o.wrong is False and o.status == base[o.mutant.claim_id].status
         else:
             assert o.wrong and o.caught and o.category_right, (o.mutant.change, o.status)
+
+
+def test_factor_operator_doubles_and_halves_a_stated_condition():
+    from derive.mutation import factor_mutants
+
+    got = {text for _, text, _, _ in factor_mutants("k_y < 1")}
+    assert got == {"k_y < 2", "k_y < 0.5"}
+    got = {text for _, text, _, _ in factor_mutants("k_phi >= 2*k_y")}
+    assert got == {"k_phi >= 4 * k_y", "k_phi >= k_y"}  # 2*k -> k
+    got = {text for _, text, _, _ in factor_mutants("k_x >= k_y")}
+    assert got == {"k_x >= 2 * k_y", "k_x >= k_y / 2"}
+    assert factor_mutants("v_r >= 0") == []  # no number but 0: nothing to scale
+    assert {text for _, text, _, _ in factor_mutants("k_x**2 < 1")} == {
+        "k_x ** 2 < 2",
+        "k_x ** 2 < 0.5",
+    }  # an exponent is no factor
+
+
+def test_prop3_under_eq19s_mbar_vdot_mutants_is_decided_well_within_the_limit(setup):
+    """The three mutants of eq19's 'Mbar * Vdot_d' (flipped, doubled, dropped) couple z to e:
+    the (e, z) loop has a dense degree-5 block whose Hurwitz determinants ran past 60 s of
+    CPU (the last full run's 3 time-outs). Now each prop3 check ends within 20 s of CPU
+    with a verdict whose reason is true: where it reads fails, the named point has an
+    eigenvalue with Re > 0 by numpy on the loop's Jacobian there (central differences of f
+    evaluated at the point, no symbolic Jacobian)."""
+    import time
+
+    import numpy as np
+    import sympy as sp
+
+    from derive.stability_claims import _field
+
+    checker, cf, base = setup
+    eq19 = next(c for c in cf.claims if c.id == "eq19")
+    ms = [m for m in mutants_of(eq19, cf, owners(cf)) if "'Mbar * Vdot_d'" in m.change]
+    assert {m.operator for m in ms} == {"flip", "double", "drop"}
+    prop3 = next(c for c in cf.claims if c.id == "prop3")
+    statuses = []
+    for m in ms:
+        mcf, mentry = apply(cf, m)
+        done = {**base, "eq19": checker.check(mentry, mcf, base)}
+        t0 = time.process_time()
+        claim = checker.check(prop3, mcf, done)
+        assert time.process_time() - t0 < 20, m.change
+        assert not claim.note.startswith(("the check stopped", "the check timed out")), claim.note
+        statuses.append(claim.status)
+        if claim.status != "fails":
+            assert "Hurwitz conditions not derived" in claim.detail + claim.note
+            continue
+        body = re.search(r"lambda = (-?[\d.e+-]+)[^{]*\{([^}]*)\}", claim.detail or claim.note)
+        point = {k.strip(): float(v) for k, v in (kv.split(":") for kv in body.group(2).split(","))}
+        f, state, _, _ = _field(checker.loop(prop3, checker._defs(mcf)))
+        f = f.subs({s: point.get(s.name, 0.0) for s in f.free_symbols if s not in state})
+        fn = sp.lambdify(list(state), list(f), "numpy")
+        h = 1e-6
+        cols = [
+            (np.array(fn(*(h * u)), float) - np.array(fn(*(-h * u)), float)) / (2 * h)
+            for u in np.eye(len(state))
+        ]
+        top = np.linalg.eigvals(np.array(cols).T).real.max()
+        assert top > 0 and abs(top - float(body.group(1))) < 1e-2 * (1 + abs(top)), (m.change, top)
+    assert "fails" in statuses
