@@ -94,8 +94,11 @@ def _reduced(expr: sp.Basic):
                 an, ad = conv(a)
                 if ad == den:
                     num += an
-                else:
-                    num, den = num * ad + an * den, den * ad
+                elif ad == one:
+                    num += an * den
+                else:  # over the common multiple: repeated denominators (det M) do not pile up
+                    g = den.gcd(ad)
+                    num, den = num * (ad.exquo(g)) + an * (den.exquo(g)), den * (ad.exquo(g))
             return num, den
         if e.is_Mul:
             num, den = one, one
