@@ -252,3 +252,21 @@ def test_prop3_under_eq19s_mbar_vdot_mutants_is_decided_well_within_the_limit(se
         top = np.linalg.eigvals(np.array(cols).T).real.max()
         assert top > 0 and abs(top - float(body.group(1))) < 1e-2 * (1 + abs(top)), (m.change, top)
     assert "fails" in statuses
+
+
+def test_a_mutation_run_over_a_claims_file_with_stated_conditions():
+    """verify --mutations --claims FILE: the run mutates that file's claims (not the
+    paper's), its stated conditions included (the factor operator on fierro.gains and
+    fierro.one_gain); a sample (every 50th mutant per claim and operator) is judged with no
+    check stopping, every wrong mutant caught."""
+    from derive.claimfile import PAPER_CLAIMS
+    from derive.verify import mutation_report
+
+    path = PAPER_CLAIMS.parent / "fierro_lewis1997.toml"
+    result = mutation_report(SEED, every=50, with_dependents=False, paths=[path])
+    ids = {o.mutant.claim_id for o in result["outcomes"]}
+    assert ids and all(i.startswith("fierro.") for i in ids)
+    factor = [o for o in result["outcomes"] if o.mutant.operator == "factor"]
+    assert {o.mutant.claim_id for o in factor} == {"fierro.gains", "fierro.one_gain"}
+    assert result["stopped"] == [] and result["caught_fraction"] == 1.0
+    assert result["judged"] == result["mutants"]
