@@ -710,6 +710,8 @@ def _hessian_min(q: sp.Expr, state: Sequence[sp.Symbol], params: Sequence[sp.Sym
 
     def smallest(*pv: float) -> float:
         H = np.array(h(*pv), dtype=float)
+        if not np.all(np.isfinite(H)):
+            return -np.inf  # undefined at 0: no positive Hessian
         return float(np.linalg.eigvalsh((H + H.T) / 2).min())
 
     return smallest
@@ -809,8 +811,8 @@ def _numerically_pd(W: sp.Expr, variables: Sequence[sp.Symbol], seed: int) -> bo
         if float(f(x, *pv)) < -1e-12:
             return False
         H = np.array(h(*pv), dtype=float)
-        if np.linalg.eigvalsh((H + H.T) / 2).min() <= 1e-9:
-            return False
+        if not np.all(np.isfinite(H)) or np.linalg.eigvalsh((H + H.T) / 2).min() <= 1e-9:
+            return False  # (a Hessian undefined at 0: no positive one)
     return True
 
 
