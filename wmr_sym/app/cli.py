@@ -895,7 +895,7 @@ def _verify_parser(sub) -> None:
         action="store_true",
         help="mutate the printed forms and stated conditions of the paper's claims (or of "
         "the given files; the paper's too with --with-paper) and print the checker's score "
-        "(the paper's: 7 min on 2 loaded cores; a line per claim on stderr as it is judged, "
+        "(the paper's: 10 min on 2 shared cores; a line per claim on stderr as it is judged, "
         "unless --quiet)",
     )
     p.set_defaults(func=run_verify)
