@@ -706,6 +706,8 @@ def _assumed_points(
 def _hessian_min(q: sp.Expr, state: Sequence[sp.Symbol], params: Sequence[sp.Symbol]):
     """The smallest eigenvalue of q's Hessian at state 0, as a function of the parameters."""
     hess = sp.hessian(q, list(state)).subs({v: 0 for v in state})
+    if hess.has(sp.zoo, sp.nan, sp.oo, -sp.oo):
+        return lambda *pv: -np.inf  # undefined at 0: no positive Hessian
     h = lambdified(list(params), hess)
 
     def smallest(*pv: float) -> float:
@@ -799,6 +801,8 @@ def _numerically_pd(W: sp.Expr, variables: Sequence[sp.Symbol], seed: int) -> bo
     """W(0) = 0, W >= 0 at seeded points, and the Hessian at 0 has a positive smallest
     eigenvalue at seeded parameter values (all evaluated numerically)."""
     hess = sp.hessian(W, list(variables)).subs({v: 0 for v in variables})
+    if hess.has(sp.zoo, sp.nan, sp.oo, -sp.oo):
+        return False  # a Hessian undefined at 0 (a mutated sqrt form): no positive one
     pts = sample_points([W], seed, "oracle-pd", 16)
     params = {k: v for k, v in pts.items() if k not in set(variables)}
     f = lambdified([list(variables), *params], W)
