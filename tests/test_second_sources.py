@@ -340,3 +340,88 @@ def test_every_number_and_barbalat_statement_of_a_note_is_computed(reports):
             assert point["v_r"] < 0 and ev.real.max() > 0
             seen["reverse"] += 1
     assert seen["mode"] >= 6 and seen["barbalat"] >= 6 and seen["reverse"] >= 1, seen
+
+
+def test_fierro_lewis_conditions_off_by_a_factor_are_caught(model, reports):
+    """The "factor" mutants of Fierro and Lewis' stated gain conditions (4 k_x K_1 >= 1 ->
+    8 k_x K_1 >= 1, 2 k_x K_1 >= 1, ...): the oracle calls a mutant wrong exactly when the
+    hand-written 2x2 blocks of the rate ([[k_x, 1/2], [1/2, K_1]] and [[v_r k_phi/k_y,
+    1/(2 k_y)], [1/(2 k_y), K_2]]) have a negative eigenvalue at random gains meeting the
+    mutated conditions; every wrong one is caught in its category (fails, or conditional on
+    the condition it is off from), every still-true one holds."""
+    from derive.checker.mutation import run_mutants, score
+
+    cf = read_claims_file(CLAIMS / "fierro_lewis1997.toml")
+    checker = Checker(model, derive_control(), SEED)
+    outcomes = run_mutants(
+        checker, cf, reports["fierro_lewis1997.toml"], SEED, operators=("factor",)
+    )
+    result = score(outcomes)
+    assert len(outcomes) >= 8 and result["stopped"] == [] and result["missed"] == []
+    assert result["category_right"] == result["category_scored"] == len(outcomes)
+    rng = np.random.default_rng(SEED)
+    env = {"__builtins__": {}}
+    for o in outcomes:
+        entry = next(c for c in cf.claims if c.id == o.mutant.claim_id)
+        stated = list(entry.get("assume"))
+        stated[o.mutant.site.path[0]] = o.mutant.text
+        true = True
+        for _ in range(4000):
+            p = {g: 10 ** rng.uniform(-1.5, 1.5) for g in ("k_x", "k_y", "k_phi", "K_1", "K_2")}
+            p["v_r"] = 10 ** rng.uniform(-1.5, 1.5)
+            if not all(eval(c, env, dict(p)) for c in stated):  # noqa: S307 (the file's text)
+                continue
+            a, b = p["v_r"] * p["k_phi"] / p["k_y"], 0.5 / p["k_y"]
+            blocks = ([[p["k_x"], 0.5], [0.5, p["K_1"]]], [[a, b], [b, p["K_2"]]])
+            if min(np.linalg.eigvalsh(B).min() for B in blocks) < -1e-9:
+                true = False
+                break
+        assert o.wrong is (not true), (o.mutant.change, o.wrong)
+        assert (o.status == "holds") is true, (o.mutant.change, o.status, o.note)
+
+
+def test_every_printed_rate_example_and_equilibrium_of_a_note_is_computed(reports):
+    """The second sources' stability notes, the statements the test above leaves: each
+    printed W' equals grad W . e' of the hand-written loop at random points; each
+    "lambda = x at {...}" (an unstable or a reverse-driving example) is the largest real part of the
+    hand-written eigenvalues there; each "other equilibria ... e_phi = pi" is an
+    equilibrium of the hand-written loop at random gains."""
+    import sympy as sp
+
+    rng = np.random.default_rng(SEED + 1)
+    seen = {"rate": 0, "lambda": 0, "pi": 0}
+    for _name, entry, c, law, W, _cf in _statements(reports):
+        text = c.detail or c.note
+        rate = re.search(r"W' = (.+?)(?: \(at d = 0: [^)]*\))?: (?:Barbalat|not shown)", text)
+        if rate:
+            expr = sp.sympify(rate.group(1))
+            syms = sorted(expr.free_symbols, key=str)
+            fn = sp.lambdify(syms, expr, "numpy")
+            for _ in range(30):
+                params = (rng.uniform(-2, 2), rng.uniform(-1, 1), *rng.uniform(0.2, 2, 3))
+                e = rng.uniform(-1, 1, 3)
+                point = dict(zip(GAINS, params, strict=True)) | dict(zip(NAMES, e, strict=True))
+                h = 1e-6
+                grad = [
+                    (W(e + h * u, params[3]) - W(e - h * u, params[3])) / (2 * h) for u in np.eye(3)
+                ]
+                by_hand = float(np.dot(grad, error_rate(law, params)(0, e)))
+                printed = float(fn(*[point[t.name] for t in syms]))
+                assert abs(printed - by_hand) < 1e-6 * (1 + abs(by_hand)), (entry.id, rate.group(1))
+            seen["rate"] += 1
+        for m in re.finditer(r"lambda = (-?[\d.e+-]+)(?: ± [\d.e+-]+i)? at \{([^}]*)\}", text):
+            body = m.group(2)
+            point = {k.strip(): float(v) for k, v in (kv.split(":") for kv in body.split(","))}
+            top = eigenvalues(law, tuple(point[g] for g in GAINS)).real.max()
+            shown = float(m.group(1))
+            assert top > 0 and abs(top - shown) < 6e-3 * (1 + abs(shown)), (entry.id, top, shown)
+            seen["lambda"] += 1
+        if "other equilibria with e_x = e_y = 0: e_phi = pi" in text:
+            for _ in range(20):
+                params = (rng.uniform(0.2, 2), rng.uniform(-1, 1), *rng.uniform(0.2, 2, 3))
+                assert np.abs(error_rate(law, params)(0, np.array([0, 0, np.pi]))).max() < 1e-9
+            seen["pi"] += 1
+    assert all(seen.values()), seen
+
+
+NAMES = ("e_x", "e_y", "e_phi")

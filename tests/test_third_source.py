@@ -417,3 +417,192 @@ def test_three_spellings_of_a_rate_and_of_a_function_read_alike(report):
         assert np.ptp(rates) < 1e-12
         Ws = (1 - np.cos(x), 2 * np.sin(x / 2) ** 2, 1 - np.cos(x / 2) ** 2 + np.sin(x / 2) ** 2)
         assert np.ptp(np.array(Ws) / k_y) < 1e-12
+
+
+# ---------------------------------------------------------------- a factor in a condition
+def law_heading(e, v_r, omega_r, k_x, k_y, k_phi):
+    return v_r * np.cos(e[2]) + k_x * e[0], omega_r + v_r * (
+        k_y * e[1] + (k_phi - 1) * np.sin(e[2])
+    )
+
+
+def _hand_truth(cid: str, condition: str, rng: np.random.Generator) -> bool:
+    """Is claim ``cid`` true on the set ``condition`` (one comparison in k_x or k_phi)?
+    By hand, at random gains inside the set: the cross-term W's and sign form's 2x2 matrix
+    [[1/2, -k_x/2], [-k_x/2, 1/2]] (a negative eigenvalue: false), the heading law's
+    Jacobian eigenvalues (one with Re > 0: false)."""
+    env = {"__builtins__": {}}
+    for _ in range(4000):
+        p = {g: 10 ** rng.uniform(-1.5, 1.5) for g in ("k_x", "k_y", "k_phi", "v_r")}
+        p["omega_r"] = rng.uniform(-1.5, 1.5)
+        if not eval(condition, env, dict(p)):  # noqa: S307 (a condition of the test file)
+            continue
+        if cid in ("cond.sylvester", "cond.sign"):
+            low = np.linalg.eigvalsh([[0.5, -p["k_x"] / 2], [-p["k_x"] / 2, 0.5]]).min()
+            if low < (1e-9 if cid == "cond.sylvester" else -1e-9):
+                return False
+        else:
+            top = jacobian_eigenvalues(axle_rate(law_heading), **p).real.max()
+            if top > 1e-7:
+                return False
+    return True
+
+
+@pytest.fixture(scope="module")
+def factor_outcomes(model, report):
+    from derive.checker.mutation import run_mutants
+
+    checker = Checker(model, derive_control(), SEED)
+    return run_mutants(checker, read_claims_file(THIRD), report, SEED, operators=("factor",))
+
+
+def test_a_factor_in_a_stated_condition_is_caught(report, factor_outcomes):
+    """The mutation run's "factor" operator on the stated conditions of the file (each number
+    doubled and halved, k_x >= k_y -> k_x >= 2 k_y): the claims stating the exact condition
+    their check derives hold, and of each pair of mutants the loosened one (k_x < 2,
+    k_phi > 0.5) is wrong and does not read holds (fails, or conditional on the condition it
+    is off from), the tightened one is still true and holds. The oracle's 'wrong' agrees
+    with the hand-written matrices and eigenvalues; every wrong mutant is caught, all in
+    their category, no check stops."""
+    for cid in ("cond.sylvester", "cond.sign", "cond.heading"):
+        assert report[cid].status == "holds", report[cid].note
+    from derive.checker.mutation import score
+
+    result = score(factor_outcomes)
+    assert result["stopped"] == [] and result["missed"] == []
+    assert result["category_right"] == result["category_scored"] == len(factor_outcomes)
+    rng = np.random.default_rng(39)
+    seen = {}
+    for o in factor_outcomes:
+        if o.mutant.claim_id not in ("cond.sylvester", "cond.sign", "cond.heading"):
+            continue
+        true = _hand_truth(o.mutant.claim_id, o.mutant.text, rng)
+        assert o.wrong is (not true), (o.mutant.change, o.wrong)
+        assert (o.status == "holds") is true, (o.mutant.change, o.status, o.note)
+        if not true:
+            assert o.status in ("fails", "conditional") and o.caught, (o.mutant.change, o.note)
+        seen[o.mutant.claim_id, true] = o.mutant.text
+    assert len(seen) == 6, seen  # a loosened and a tightened mutant of each
+    assert {op for o in factor_outcomes for op in [o.mutant.operator]} == {"factor"}
+    assert {o.mutant.claim_id for o in factor_outcomes} >= {"asm.gap", "asm.sign", "asm.k1"}
+
+
+# ---------------------------------------------------------------- notes are evidence
+def W_15(e, k_1, **_):
+    return (e[0] ** 2 + e[1] ** 2) / 2 + (1 - np.cos(e[2])) / k_1
+
+
+#: The hand-written law and W of each printed form the file's kinematic claims name.
+HAND_LAWS = {
+    "kanayama": kanayama,
+    "V_G": law_gap,
+    "V_14": law_14,
+    "V_S": samson,
+    "V_S2": samson_product,
+    "V_H": law_heading,
+}
+HAND_W = {"W_K": W_K, "W_K2": W_K, "W_S": W_S, "W_15": W_15}
+NUMBER = r"(-?\d[\d.]*(?:e[+-]?\d+)?)"
+
+
+def _gains(law, rng) -> dict[str, float]:
+    import inspect
+
+    names = [n for n in inspect.signature(law).parameters if n != "e"]
+    p = {n: float(rng.uniform(0.2, 2)) for n in names}
+    p["omega_r"] = float(rng.uniform(-1.5, 1.5))
+    return p
+
+
+def _only(law, p: dict[str, float]) -> dict[str, float]:
+    import inspect
+
+    return {k: v for k, v in p.items() if k in inspect.signature(law).parameters}
+
+
+def _tuple_point(text: str) -> dict[str, float]:
+    """(name = value, ...) of a counterexample in a note."""
+    return {k.strip(): float(v) for k, v in (kv.split("=") for kv in text.split(","))}
+
+
+def test_every_statement_of_a_note_is_computed(report):
+    """Each statement the file's notes make, confirmed by hand (numpy, the error dynamics
+    written out): every printed W' equals grad W . e' at random points; each "Barbalat gives
+    only v -> 0" lists exactly the variables alone making W' negative; each "lambda = x at
+    {...}" (an unstable or a reverse-driving example) is the largest real part of the
+    hand-written Jacobian's eigenvalues there; each "other equilibria ... e_phi = pi" is an
+    equilibrium; each stated stability condition agrees with the eigenvalues at random
+    gains of the assumed set; each counterexample "violated at (...)" / "W < 0 at (...)"
+    has the printed quantity of the wrong sign there."""
+    import sympy as sp
+
+    cf = read_claims_file(THIRD)
+    rng = np.random.default_rng(40)
+    env = {"__builtins__": {}, "cos": np.cos, "sin": np.sin, "sqrt": np.sqrt}
+    seen = dict.fromkeys(("rate", "barbalat", "lambda", "pi", "condition", "counterexample"), 0)
+    for entry in cf.claims:
+        c = report[entry.id]
+        text = c.detail or c.note
+        if entry.kind in ("nonnegative", "nonpositive", "positive_definite"):
+            m = re.search(r"(?:violated at|W < 0 at) \(([^()]*)\)", text)
+            if m and entry.get("expression"):
+                p = _tuple_point(m.group(1))
+                q = eval(entry.get("expression"), env, dict(p))  # noqa: S307 (the file's text)
+                assert (q > 0) if entry.kind == "nonpositive" else (q < 0), (entry.id, q)
+                seen["counterexample"] += 1
+            continue
+        if entry.kind != "stability" or entry.get("dynamic_law"):
+            continue
+        law = HAND_LAWS[entry.get("law")]
+        values = cf.values[entry.get("values")] if entry.get("values") else {}
+        f = axle_rate(law) if entry.get("point") == "axle" else com_rate(law, values.get("d", 0))
+        W = HAND_W.get(entry.get("lyapunov"))
+        rate = re.search(r"W' = (.+?)(?: \(at d = 0: [^)]*\))?: (?:Barbalat|not shown)", text)
+        if rate and entry.get("point") == "axle":
+            expr = sp.sympify(rate.group(1))
+            syms = sorted(expr.free_symbols, key=str)
+            fn = sp.lambdify(syms, expr, "numpy")
+            for _ in range(30):
+                p = _gains(law, rng)
+                e = rng.uniform(-1, 1, 3)
+                point = {**p, "e_x": e[0], "e_y": e[1], "e_phi": e[2]}
+                by_hand = W_rate(W, law, e, p)
+                printed = fn(*[point[t.name] for t in syms])
+                assert abs(printed - by_hand) < 1e-6 * (1 + abs(by_hand)), (entry.id, rate.group(1))
+            seen["rate"] += 1
+        gives = re.search(r"Barbalat gives only ([^;(]*)", text)
+        if gives and entry.get("point") == "axle":
+            listed = set(re.findall(r"(e_\w+) -> 0", gives.group(1)))
+            for _ in range(20):
+                p = _gains(law, rng)
+                for i, name in enumerate(NAMES):
+                    e = np.zeros(3)
+                    e[i] = rng.choice([-1, 1]) * rng.uniform(0.05, 1.0)
+                    assert (W_rate(W, law, e, p) < -1e-8) == (name in listed), (entry.id, name)
+            seen["barbalat"] += 1
+        for m in re.finditer(r"lambda = " + NUMBER + r"(?: ± [\d.e+-]+i)? at \{([^}]*)\}", text):
+            p = {**values, **_point("{" + m.group(2) + "}")}
+            top = jacobian_eigenvalues(f, **_only(law, p)).real.max()
+            shown = float(m.group(1))
+            assert top > 0 and abs(top - shown) < 6e-3 * (1 + abs(shown)), (entry.id, top, shown)
+            seen["lambda"] += 1
+        if "other equilibria with e_x = e_y = 0: e_phi = pi" in text:
+            for _ in range(20):
+                p = _gains(law, rng)
+                assert np.abs(f(np.array([0.0, 0.0, np.pi]), **p)).max() < 1e-9, entry.id
+            seen["pi"] += 1
+        if c.status == "conditional" and not values:
+            assumed = entry.get("assume") or []
+            agree = n = 0
+            while n < 200:
+                p = _gains(law, rng)
+                if not all(eval(a, {"__builtins__": {}}, dict(p)) for a in assumed):  # noqa: S307
+                    continue
+                top = jacobian_eigenvalues(f, **p).real.max()
+                if abs(top) < 1e-3:
+                    continue
+                n += 1
+                agree += (top < 0) == condition_holds(c.condition, p)
+            assert agree / n >= 0.99, (entry.id, agree, n)
+            seen["condition"] += 1
+    assert all(seen.values()), seen

@@ -46,6 +46,7 @@ from derive.proof.definite import Agreement, two_sided
 from derive.proof.stability import (
     CONSTANT_REFERENCE,
     DEFAULT_DOMAINS,
+    HurwitzTooLarge,
     admissible_points,
     analyse,
     at_point,
@@ -58,6 +59,7 @@ from derive.proof.stability import (
     origin_residual,
     provably_positive,
     removable,
+    sampled_spectrum,
     substituted,
 )
 from derive.proof.vocabulary import VOCABULARY, is_state
@@ -72,7 +74,10 @@ def _positive_text(c: sp.Expr) -> str:
     terms of either sign on their own side (k_phi > d*k_y)."""
     try:
         coeff, factors = sp.factor_list(factor_once(c))
-    except sp.PolificationFailed:
+    except sp.PolynomialError:  # a rational function SymPy does not factor (PolificationFailed too)
+        num, den = sp.fraction(sp.together(c))
+        if den != 1 and provably_positive(den):  # its sign is the numerator's
+            return _positive_text(num)
         return f"{fmt(c)} > 0"
     kept = [b**e for b, e in factors if not provably_positive(b**e)]
     g = sp.expand(sp.sign(coeff) * sp.Mul(*kept))
@@ -391,7 +396,10 @@ def _branch(f, state, W, z, coupled, loop, seed, tag, back=None):
     conditions are stated in those symbols, and one that their signs imply is met."""
     fz = substituted(f, z)
     Wz = None if W is None else substituted(W, z)
-    _, lin, ver = analyse(fz, state, W=Wz, seed=seed, tag=tag)
+    try:
+        _, lin, ver = analyse(fz, state, W=Wz, seed=seed, tag=tag)
+    except HurwitzTooLarge as big:  # decided by its eigenvalues at seeded points
+        return _sampled_branch(fz, state, big, seed, tag)
     text: list[str] = []
     pre = ""
     if coupled and lin.block_triangular and _upstream_proven(lin, state):
@@ -462,6 +470,30 @@ def _branch(f, state, W, z, coupled, loop, seed, tag, back=None):
         return "stable", [], text, None
     text.append(f"{pre}{status}: the centre manifold {reason}" + _boundary_brief(ver))
     return ("unstable" if point is not None else "undecided"), [], text, point
+
+
+def _sampled_branch(fz, state, big, seed: int, tag: str):
+    """:func:`_branch` for a loop whose Hurwitz conditions are too large to derive
+    (:class:`derive.proof.stability.HurwitzTooLarge`): unstable where a seeded point has an
+    eigenvalue with Re > 0 (named), else undecided, saying why (no condition is stated)."""
+    n, bad = sampled_spectrum(fz, state, seed, tag)
+    names = ", ".join(t.name for t in big.block)
+    why = (
+        f"Hurwitz conditions not derived (the block ({names}) has a characteristic polynomial "
+        f"of degree {big.degree} with {big.ops} operations)"
+    )
+    if bad is not None:
+        re, im = bad["eigenvalue"]
+        return (
+            "unstable",
+            [],
+            [
+                f"unstable ({why})",
+                f"e.g. lambda = {re:.3g} ± {abs(im):.3g}i at {_point_text(bad['point'])}",
+            ],
+            bad["point"],
+        )
+    return "undecided", [], [f"{why}; Re(lambda) < 0 at all {n} seeded points"], None
 
 
 def _nonnegative(c: sp.Expr) -> bool:
