@@ -70,7 +70,7 @@ from wmr_sym.model.checks import (
 from wmr_sym.model.loader import PARAM_NAMES
 from wmr_sym.run.outcome import OUTCOME_COLUMNS
 from wmr_sym.run.sweep_files import DamagedChunkWarning as DamagedChunkWarning  # --resume's
-from wmr_sym.run.sweep_files import Parts, output_format, write_table
+from wmr_sym.run.sweep_files import ForeignChunksError, Parts, output_format, write_table
 
 SECTION_FIELDS: dict[str, tuple[str, ...]] = {
     "initial": ("x0", "y0", "phi0_deg", "v0", "omega0"),
@@ -774,7 +774,10 @@ def run_sweep(
     with exclusive(out, "--out", "another sweep"):  # the file, its .parts and .tmp
         pl = _guarded_plan(spec, yes, True)
         chunk = max(1, spec.chunk)
-        parts = Parts(out, fmt, _meta(pl), resume)
+        try:
+            parts = Parts(out, fmt, _meta(pl), resume)
+        except ForeignChunksError as exc:  # the chunks of another spec: the spec's error
+            raise SweepSpecError(str(exc)) from None
         if resume:  # a damaged chunk is found now, not at the join after every other one
             parts.drop_damaged(_bounds(pl.n, chunk))
         done = sum(hi - lo for lo, hi in _bounds(pl.n, chunk) if parts.done(lo))

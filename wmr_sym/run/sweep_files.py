@@ -45,6 +45,10 @@ def write_table(table, out_path: str | Path) -> Path:
     return out
 
 
+class ForeignChunksError(OutputError):
+    """``--resume`` found ``<out>.parts/`` holding the chunks of another spec or version."""
+
+
 class Parts:
     """Finished chunks as files in ``<out>.parts/`` (written atomically), joined at the end."""
 
@@ -55,7 +59,7 @@ class Parts:
         stamp = self.dir / "spec.json"
         if self.dir.exists() and resume:
             if not stamp.is_file() or stamp.read_text() != self.meta:
-                raise OutputError(
+                raise ForeignChunksError(
                     f"--resume: {self.dir} holds chunks of another spec or version; remove it"
                 )
         else:
