@@ -587,3 +587,22 @@ def test_worker_processes_do_not_rerun_an_unguarded_script(tmp_path, python):
     proc = python(str(script), timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.strip() == "rows 2 False False"
+
+
+def test_the_study_table_has_the_traction_ratio(small_runs):
+    """Every row's traction ratio (issue 35) is the paper robot's grip computed by hand:
+    max |tau| / (r mu N), N the static load of one wheel (no payload, no caster share)."""
+    import wmr_sym
+    from wmr_sym.run.traction import G
+
+    table = pq.read_table(small_runs("torque") / "torque.parquet")
+    assert table.num_rows > 0
+    cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}
+    ratio = cols["traction_ratio"]
+    ok = np.isfinite(ratio)
+    assert ok.mean() > 0.9
+    assert set(cols["plant"]) == {"fareh"}
+    p = wmr_sym.parameters("fareh")
+    N = (p["m_c"] + 2 * p["m_w"]) * G / 2
+    expected = np.fmax(cols["peak_tau_r"], cols["peak_tau_l"]) / p["r"] / N
+    np.testing.assert_allclose(ratio[ok], expected[ok], rtol=1e-9)

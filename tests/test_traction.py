@@ -115,21 +115,3 @@ def test_every_sweep_row_has_its_traction_ratio():
     expected = np.fmax(cols["peak_tau_r"], cols["peak_tau_l"]) / plant["r"] / N
     np.testing.assert_allclose(cols["traction_ratio"], expected, rtol=1e-12)
     assert len(set(np.round(cols["traction_ratio"], 9))) > 1  # per run, not one number
-
-
-@pytest.mark.slow
-def test_the_study_table_has_the_traction_ratio(tmp_path):
-    import pyarrow.parquet as pq
-
-    res = wmr_sym.study("torque", tmp_path, small=True)
-    table = pq.read_table(tmp_path / "torque.parquet")
-    assert res.n_runs == table.num_rows > 0
-    cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}
-    ratio = cols["traction_ratio"]
-    ok = np.isfinite(ratio)
-    assert ok.mean() > 0.9
-    assert set(cols["plant"]) == {"fareh"}  # the paper robot: no payload, no caster share
-    p = wmr_sym.parameters("fareh")
-    N = (p["m_c"] + 2 * p["m_w"]) * G / 2
-    expected = np.fmax(cols["peak_tau_r"], cols["peak_tau_l"]) / p["r"] / N
-    np.testing.assert_allclose(ratio[ok], expected[ok], rtol=1e-9)

@@ -519,6 +519,11 @@ RECHECK_PIECES = 24
 FINE = 121  # points per axis of the grid the level-set edges are drawn from
 
 
+#: the certified levels of each (law, loop, box, samples, seed) this process has proven: a
+#: report written again from a changed table (its outcomes, not its loops) reuses them
+_LEVELS: dict[tuple, tuple] = {}
+
+
 def lyapunov_estimates(
     cases: list[_MapCase], study: Study, n: int, seed: int
 ) -> tuple[dict[tuple, dict[str, Any]], list[list[Any]]]:
@@ -566,6 +571,9 @@ def lyapunov_estimates(
             sc = scen[key]
             same = (v, p, tau, w, tuple(sc.k), tuple(sc.K), tuple(sc.p), sc.robot,
                     sc.reference["v_r"], sc.reference.get("omega_r"))  # fmt: skip
+            memo = (same, tuple(box.half_widths), n, seed)  # the same proof: this process's
+            if same not in levels and memo in _LEVELS:  # report of the same loops again
+                levels[same] = _LEVELS[memo]
             if same not in levels:  # one search per law and loop, shared by the cases
                 L = ClosedLoopLyapunov(v, sc, _a(sc, p), tau, w)
                 sampled = L.levels(box, n, seed)
@@ -581,7 +589,7 @@ def lyapunov_estimates(
                 if fit is not None and fit.c > 0:
                     certs["VP"] = fit
                     checks["VP"] = recheck_ellipsoid(L, fit, RECHECK_PIECES, seed)
-                levels[same] = (L, sampled, certs, checks)
+                levels[same] = _LEVELS[memo] = (L, sampled, certs, checks)
             L, found, certs, checks = levels[same]
             coef = _affine_fit(c, m)
             val0 = L(states[key])
