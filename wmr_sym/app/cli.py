@@ -798,18 +798,18 @@ def bench_command(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------------------
 # study (issue 12; the studies themselves: wmr_sym.studies.study, wmr_sym/studies/*.toml)
 # --------------------------------------------------------------------------------------
-STUDY_HELP = {  # --small: measured on 2 quiet cores, the merged code (README, "Studies")
+STUDY_HELP = {  # --small: measured on 2 quiet cores (docs/how-it-works/studies.md)
     "roa": "region of attraction: outcome, boundaries and Lyapunov estimates over the initial "
     "heading error x along-track and x lateral offset and over (v0, omega0), per law x point, "
     "without a limit and at 20 and 5 N m, and the along-track map under 20 N m and wheel "
-    "speed limits of 27 and 50 rad/s (--small ~70 s; full: minutes, not re-timed)",
+    "speed limits of 27 and 50 rad/s (--small ~106 s; full: minutes, not re-timed)",
     "torque": "error and peak torque against the torque limit and the gains, error against the "
     "wheel speed limit, and the laws x criteria table, every law under 20 N m and 50 rad/s, "
-    "continuous and digital (--small ~40 s; full: not re-timed)",
+    "continuous and digital (--small ~60 s; full: not re-timed)",
     "mismatch": "the controller on the paper robot, fareh_loaded and each parameter x 0.25..4: "
     "final and RMS error per law, where the outcome changes, NMPC rows on drawn plants and "
     "beside each the laws as digital controllers with its period and delay (full not "
-    "re-timed; --small 88 s of CPU, 270 s wall at load 9-11, not re-timed quiet)",
+    "re-timed; --small ~44 s)",
 }
 
 
