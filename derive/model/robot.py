@@ -57,6 +57,17 @@ class Param:
     def name(self) -> str:
         return self.symbol.name
 
+    def row(self) -> dict[str, Any]:
+        """Its entry in a manifest's ``parameters`` list (the runtime's loader reads it)."""
+        return {
+            "name": self.name,
+            "default": self.default,
+            "unit": self.unit,
+            "field": self.field,
+            "doc": self.doc,
+            "check": self.check,
+        }
+
 
 @dataclass(frozen=True)
 class Payload:

@@ -100,17 +100,7 @@ def robot_manifest(model) -> dict:
         ),
         **({} if not rb.limits else {"limits": dict(rb.limits)}),
         **({} if not rb.gains else {"gains": dict(rb.gains)}),
-        "parameters": [
-            {
-                "name": q.name,
-                "default": q.default,
-                "unit": q.unit,
-                "field": q.field,
-                "doc": q.doc,
-                "check": q.check,
-            }
-            for q in rb.params
-        ],
+        "parameters": [q.row() for q in rb.params],
     }
 
 

@@ -139,17 +139,7 @@ def manifest_robot(dyn: Dynamics) -> dict:
             "b": [str(v) for v in dyn.angles],
             "nu": [str(v) for v in dyn.nu],
         },
-        "parameters": [
-            {
-                "name": q.name,
-                "default": q.default,
-                "unit": q.unit,
-                "field": q.field,
-                "doc": q.doc,
-                "check": q.check,
-            }
-            for q in rb.params
-        ],
+        "parameters": [q.row() for q in rb.params],
     }
 
 

@@ -76,17 +76,14 @@ def car_folder(robot: str | Path | None, flag: str = "robot =") -> str | None:
     two-wheel path reports on). A wheel-list robot of another class is refused in one line."""
     if robot is None:
         return None
-    from wmr_sym.loop.car import loop_kind
-    from wmr_sym.model.errors import Error
+    from wmr_sym.loop.car import runs_car_loop
 
     folder = robot_spec(robot, flag)
     try:
-        kind = loop_kind(folder)
+        car = runs_car_loop(folder)  # not a robot folder: False, the two-wheel path says so
     except CarLoopError as exc:  # named as the user gave it, not as the derived folder
         raise CarLoopError(f"{flag} {robot}: {str(exc).split(': ', 1)[-1]}") from None
-    except Error:  # not a robot folder: the two-wheel path says so as before
-        return None
-    return folder if kind == "car" else None
+    return folder if car else None
 
 
 def with_robots(
