@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -390,10 +391,14 @@ def test_resume_names_the_damaged_chunk_in_one_cli_line(tmp_path, monkeypatch):
     res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert res.returncode == 0, res.stderr
     lines = [ln for ln in res.stderr.splitlines() if not ln.startswith("sweep: 40 runs x")]
-    assert lines == [
-        f"wmr-sym: warning: --resume: {chunk} is damaged (Not an Arrow file); deleted, its "
-        "runs 0..7 are computed again"
-    ], res.stderr
+    # one line naming the chunk and pyarrow's cause (its first sentence only: the wording
+    # after it changed between pyarrow 26 and 27)
+    assert len(lines) == 1, res.stderr
+    assert re.fullmatch(
+        rf"wmr-sym: warning: --resume: {re.escape(str(chunk))} is damaged \(unreadable: "
+        r"[^.()]+\); deleted, its runs 0\.\.7 are computed again",
+        lines[0],
+    ), res.stderr
     assert "40 runs" in res.stdout and out.is_file()
     assert not (tmp_path / "o.csv.parts").exists()
 

@@ -100,7 +100,7 @@ class Parts:
                     rows = table.num_rows
                 why = None if rows == hi - lo else f"{rows} runs instead of {hi - lo}"
             except (pa.ArrowException, OSError, ValueError) as exc:
-                why = " ".join(str(exc).split()) or type(exc).__name__
+                why = f"unreadable: {_first_sentence(exc)}"
             if why is not None:
                 warnings.warn(
                     f"--resume: {path} is damaged ({why}); deleted, its runs {lo}..{hi - 1} "
@@ -143,3 +143,11 @@ class Parts:
         import pyarrow.parquet as pq
 
         return pq.ParquetWriter(str(path), schema, compression="zstd")
+
+
+def _first_sentence(exc: BaseException) -> str:
+    """The first sentence of ``exc``'s message on one line (pyarrow 27 appends advice to
+    its 'Not an Arrow file' that 26 did not: the warning keeps the cause, not the advice),
+    or the exception's type when it has no message."""
+    text = " ".join(str(exc).split())
+    return text.split(". ", 1)[0].rstrip(".") or type(exc).__name__
