@@ -13,7 +13,8 @@ Gerono) and writes the closed loop as one CasADi ODE in
     X = [z; sigma],  z = [x, y, theta, beta_s] (the posture of Campion et al.'s eq. (18)),
 
 where sigma is the path parameter of R's nearest point: sigma' = s' dsigma/ds with
-s' = v_r cos(theta_e) / (1 - kappa e), the arc-length rate of the law's error dynamics;
+s' = (R' . t) / (1 - kappa e), the arc-length rate of the law's error dynamics (R' from the
+plant's motion: v_r cos(theta_e) / (1 - kappa e) when R moves at v_r);
 each evaluation refines sigma to the nearest point by Newton's method, so the loop keeps
 the branch it is on where the figure-eight crosses itself.
 
@@ -191,7 +192,12 @@ CAR_MODELS = ("kinematic", "dynamic")
 
 
 def car_loop(
-    robot: str, path: CarPath, gains: dict[str, float], model: str = "kinematic", K: float = 30.0
+    robot: str,
+    path: CarPath,
+    gains: dict[str, float],
+    model: str = "kinematic",
+    K: float = 30.0,
+    p_plant: list[float] | None = None,
 ) -> CarLoop:
     """The closed loop X' = f(X, p) of the car law, from the folder's generated functions.
 
@@ -200,7 +206,9 @@ def car_loop(
     ``dynamic``: the configuration dynamic model s' = state_rate(s, tau) with
     s = [x, y, theta, beta_s, beta_c, nu], driven by the dynamic extension
     tau = car_dynamic_control(b, nu, u_d, K, p) = Bbar^+ (Mbar K (u_d - nu) + Cbar nu)
-    through the derived reduced dynamics, u_d the law's u; X = [s; sigma]."""
+    through the derived reduced dynamics, u_d the law's u; X = [s; sigma].
+    ``p_plant``: the plant's parameters when they differ from the law's ``p`` (a model
+    mismatch; default: the same); the errors are then those the law sees."""
     if model not in CAR_MODELS:
         raise CarLoopError(f"car.model = {model!r}: expected one of {', '.join(CAR_MODELS)}")
     ctrl, errs, kine = (load(name, robot) for name in CAR_FUNCTIONS)
@@ -212,20 +220,26 @@ def car_loop(
         n_state = n_z
     X, p = ca.SX.sym("X", n_state + 1), ca.SX.sym("p", n_p)
     z, sigma = X[:n_z], X[n_state]
+    q = p if p_plant is None else ca.DM(p_plant)  # the plant's parameters
     k = ca.DM([gains[n] for n in CAR_GAINS])
     v_r = path.v_r
     rear = errs(z, ca.DM.zeros(4), v_r, k, p)[1]
     ref, sigma_star, dsig_ds = path.nearest(rear, sigma)
     u = ctrl(z, ref, v_r, k, p)
     err = errs(z, ref, v_r, k, p)[0]
-    s_dot = v_r * ca.cos(err[1]) / (1 - ref[3] * err[0])
     if model == "dynamic":
         b, nu = X[3 : 3 + n_b], X[3 + n_b : n_state]
         tau = dyn(b, nu, u, ca.DM.ones(n_nu) * K, p)
-        plant, shown = rate(X[:n_state], tau, p), nu
+        plant, shown = rate(X[:n_state], tau, q), nu
     else:
         tau = ca.SX.zeros(0, 1)
-        plant, shown = kine(z, u, p), u
+        plant, shown = kine(z, u, q), u
+    # the arc-length rate of R's nearest point from R's own velocity (= v_r cos theta_e /
+    # (1 - kappa e) when R moves at v_r; under a model mismatch or the dynamic model's lag
+    # it does not, and sigma would drift from the nearest point)
+    rear_dot = ca.jtimes(rear, z, plant[:n_z])
+    tangent = ca.vertcat(ca.cos(ref[2]), ca.sin(ref[2]))
+    s_dot = ca.dot(rear_dot, tangent) / (1 - ref[3] * err[0])
     rhs = ca.vertcat(plant, s_dot * dsig_ds)
     ode = ca.Function("car_loop", [X, p], [rhs], ["X", "p"], ["Xdot"])
     out = ca.Function(
@@ -241,3 +255,78 @@ def car_geometry(robot: str, p: list[float]) -> tuple[float, float, float]:
     n_z = errs.size1_in(0)
     geo = errs(ca.DM.zeros(n_z), ca.DM.zeros(4), 1.0, ca.DM(list(CAR_GAINS.values())), p)[2]
     return tuple(float(v) for v in np.array(geo).ravel())
+
+
+@dataclass(frozen=True)
+class CarErrorField:
+    """The car loop in its path-frame error x = [e, beta, theta_e] on a path of constant
+    curvature (a line or a circle), where the error dynamics are autonomous. The error is
+    the law's own (:func:`car_loop`'s ``err``): of the rear point R placed with the law's
+    parameters, on the path's normal at sigma = 0 (so that point is R's nearest), e along
+    the normal (left > 0); the heading theta_r(0) + theta_e; the steering angle beta.
+    ``F`` is x' written from the folder's generated functions only (``car_control`` and
+    ``car_errors`` on the law's parameters, ``kinematics`` on the plant's), by the Frenet
+    relations
+
+        e' = R' . n,   theta_e' = theta' - kappa (R' . t) / (1 - kappa e),   beta' = zeta;
+
+    ``f`` is the law's own function V = e^2 + theta_e^2 / k_e. theta_e is x[2], the angle
+    :func:`wmr_sym.studies.certify.equilibria` wraps."""
+
+    x: ca.SX
+    F: ca.SX
+    f: ca.SX
+    kappa: float
+    n: int = 3
+
+    @property
+    def Ff(self) -> ca.Function:
+        return ca.Function("car_field", [self.x], [self.F, ca.jacobian(self.F, self.x)])
+
+
+def car_error_field(
+    robot: str,
+    path: CarPath,
+    gains: dict[str, float],
+    p: list[float],
+    p_plant: list[float] | None = None,
+) -> CarErrorField:
+    """:class:`CarErrorField` of ``robot``'s kinematic car loop on ``path`` (a line or a
+    circle), the law on parameters ``p``, the plant on ``p_plant`` (default ``p``)."""
+    if path.kind not in ("line", "circle"):
+        raise CarLoopError(
+            f"path {path.kind!r}: the error dynamics are autonomous only on a line or a circle"
+        )
+    ctrl, _, kine = (load(name, robot) for name in CAR_FUNCTIONS)
+    q = list(p if p_plant is None else p_plant)
+    k = ca.DM([gains[n] for n in CAR_GAINS])
+    s = ca.SX.sym("s")
+    pos = path.pos(s)
+    d1 = ca.jacobian(pos, s)
+    d2 = ca.jacobian(d1, s)
+    p0, v1, v2 = (np.array(ca.Function("at0", [s], [w])(0.0)).ravel() for w in (pos, d1, d2))
+    speed = float(np.hypot(*v1))
+    t0 = v1 / speed
+    kappa = float((v1[0] * v2[1] - v1[1] * v2[0]) / speed**3)
+    n0 = np.array([-t0[1], t0[0]])
+    theta_r = math.atan2(t0[1], t0[0])
+    x = ca.SX.sym("x", 3)
+    e, beta, th_e = x[0], x[1], x[2]
+    theta = theta_r + th_e
+    _, ahead, left = car_geometry(robot, p)  # R where the law puts it
+
+    def rot(a: ca.SX, v: list[float]) -> ca.SX:
+        return ca.vertcat(ca.cos(a) * v[0] - ca.sin(a) * v[1], ca.sin(a) * v[0] + ca.cos(a) * v[1])
+
+    rear = ca.DM(p0) + e * ca.DM(n0)
+    z = ca.vertcat(rear - rot(theta, [ahead, left]), theta, beta)
+    ref = ca.DM([p0[0], p0[1], theta_r, kappa])  # R's nearest point: sigma = 0
+    u = ctrl(z, ref, path.v_r, k, p)
+    zd = kine(z, u, q)
+    rear_dot = zd[:2] + zd[2] * rot(theta + math.pi / 2, [ahead, left])
+    F = ca.vertcat(
+        ca.dot(rear_dot, ca.DM(n0)),
+        zd[3],
+        zd[2] - kappa * ca.dot(rear_dot, ca.DM(t0)) / (1 - kappa * e),
+    )
+    return CarErrorField(x, F, e**2 + th_e**2 / float(gains["k_e"]), kappa)

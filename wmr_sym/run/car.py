@@ -200,20 +200,26 @@ def simulate_car(
     robot: str,
     params: dict[str, float] | None = None,
     gains: dict[str, float] | None = None,
+    plant_params: dict[str, float] | None = None,
 ) -> CarResult:
     """Run the car law along ``sc``'s reference as a path (:func:`wmr_sym.loop.car.car_path`)
     from ``sc``'s [initial] pose (of the platform's origin P, steering straight), for
     ``sim.t_final`` s sampled every ``sim.dt`` s, on ``robot``'s posture kinematic model
-    z' = B(z) u (Campion et al. eq. (18)-(19)); CVODES at 1e-11."""
+    z' = B(z) u (Campion et al. eq. (18)-(19)); CVODES at 1e-11. ``plant_params``: the
+    plant's parameters that differ from the law's (a model mismatch: the law keeps
+    ``params``); the start's R and the errors are then the law's view."""
     base = parameters(robot)
-    unknown = set(params or {}) - set(base)
+    unknown = set(params or {}).union(plant_params or {}) - set(base)
     if unknown:
         raise CarLoopError(f"{sorted(unknown)[0]}: not a parameter of this robot")
     p = [float((params or {}).get(n, v)) for n, v in base.items()]
+    q = None
+    if plant_params:
+        q = [float(plant_params.get(n, v)) for n, v in zip(base, p, strict=True)]
     k = {**CAR_GAINS, **(gains or {})}
     model, K = str(k.pop("model", "kinematic")), float(k.pop("K", DEFAULT_K))
     path = car_path(sc.reference, sc.source)
-    loop = car_loop(robot, path, k, model, K)
+    loop = car_loop(robot, path, k, model, K, q)
     ini = sc.initial
     z0 = np.zeros(loop.n_state)  # at rest: nu = 0 on the dynamic model
     z0[:3] = [float(ini["x0"]), float(ini["y0"]), math.radians(float(ini["phi0_deg"]))]
@@ -258,6 +264,7 @@ def simulate_car(
             else {}
         ),
         "p": dict(zip(base, p, strict=True)),
+        **({"p_plant": dict(zip(base, q, strict=True))} if q is not None else {}),
         "t_final": t_final,
         "dt": dt,
         "wheelbase": l_,

@@ -13,7 +13,9 @@ arithmetics share the walk:
   (directed rounding at :data:`MP_PREC` bits), a second interval library.
 
 Saturation (fmin, fmax, fabs, sign, if_else) has exact interval extensions here: the
-saturated loops are evaluated as they are simulated.
+saturated loops are evaluated as they are simulated. ``atan``, ``atan2`` (exact where the
+second argument is surely positive; else all of [-pi, pi], marked as a kink) and logical
+``not`` cover the car law's steering demand and its wrapped heading error.
 """
 
 from __future__ import annotations
@@ -141,6 +143,22 @@ class NumpyIntervals:
         bad = ~(np.isfinite(lo) & np.isfinite(hi))
         return np.where(bad, -1.0, out_lo), np.where(bad, 1.0, out_hi)
 
+    def atan(self, a):
+        lo, hi = self._out(np.arctan(a[0]), np.arctan(a[1]))
+        return np.maximum(lo, -math.pi / 2), np.minimum(hi, math.pi / 2)
+
+    def atan2(self, y, x):
+        # atan(y / x) where x > 0 surely; else the whole circle (and a kink: the branch cut)
+        right = np.broadcast_to(np.asarray(x[0]) > 0, (self.n,))
+        self.kinked |= ~right
+        lo, hi = self.atan(self.div(y, x))
+        whole = (-math.pi - 1e-15, math.pi + 1e-15)
+        return np.where(right, lo, whole[0]), np.where(right, hi, whole[1])
+
+    def not_(self, a):
+        # logical not of a comparison's [0, 1] enclosure (1 surely true, 0 surely false)
+        return 1.0 - np.asarray(a[1], float), 1.0 - np.asarray(a[0], float)
+
     def _overlap(self, a, b) -> None:
         self.kinked |= (a[0] <= b[1]) & (b[0] <= a[1])
 
@@ -240,6 +258,17 @@ class MpmathIntervals:
     def cos(self, a):
         return self.iv.cos(a)
 
+    def atan(self, a):
+        return self.iv.atan2(a, self.iv.mpf(1))
+
+    def atan2(self, y, x):
+        if x.a > 0:
+            return self.iv.atan2(y, x)
+        return self._mk(-self.iv.pi.b, self.iv.pi.b)
+
+    def not_(self, a):
+        return self._mk(1 - a.b, 1 - a.a)
+
     def _lohi(self, a):
         return a.a, a.b
 
@@ -290,10 +319,10 @@ class MpmathIntervals:
 
 _BINARY = {ca.OP_ADD: "add", ca.OP_SUB: "sub", ca.OP_MUL: "mul", ca.OP_DIV: "div",
            ca.OP_FMIN: "fmin", ca.OP_FMAX: "fmax", ca.OP_CONSTPOW: "constpow",
-           ca.OP_IF_ELSE_ZERO: "if_else_zero"}  # fmt: skip
+           ca.OP_IF_ELSE_ZERO: "if_else_zero", ca.OP_ATAN2: "atan2"}  # fmt: skip
 _UNARY = {ca.OP_NEG: "neg", ca.OP_SQ: "sq", ca.OP_INV: "inv", ca.OP_TWICE: "twice",
           ca.OP_SQRT: "sqrt", ca.OP_SIN: "sin", ca.OP_COS: "cos", ca.OP_FABS: "fabs",
-          ca.OP_SIGN: "sign"}  # fmt: skip
+          ca.OP_SIGN: "sign", ca.OP_ATAN: "atan", ca.OP_NOT: "not_"}  # fmt: skip
 _CMP = (ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE)
 
 
@@ -320,7 +349,8 @@ class IntervalFunction:
         self.offsets = np.cumsum([0] + [f.nnz_in(i) for i in range(f.n_in())])
         self.n_out = [f.nnz_out(i) for i in range(f.n_out())]
         self.n_work = f.sz_w()
-        kinks = {ca.OP_FMIN, ca.OP_FMAX, ca.OP_FABS, ca.OP_SIGN, ca.OP_IF_ELSE_ZERO, *_CMP}
+        kinks = {ca.OP_FMIN, ca.OP_FMAX, ca.OP_FABS, ca.OP_SIGN, ca.OP_IF_ELSE_ZERO, ca.OP_ATAN2,
+                 *_CMP}  # fmt: skip
         self.has_kinks = bool(ops & kinks)
 
     def _run(self, A: Any, inputs: list, out: list) -> None:

@@ -53,6 +53,9 @@ STUDY_KEYS = {
     "laws_table": "true: write the laws x criteria table (laws.csv) on the paper scenario",
     "nmpc_cases": "table case = scenario: NMPC runs added to those cases (when the schema has "
     "the variant), at tau_max = limit and wheel_speed_max = wheel_limit",
+    "car": "the study on a car-like (1,1) robot (--robot CAR; wmr_sym.studies.car_study): "
+    "its [car.sweep] spec (base scenario, overrides, [initial] grid), [car.mismatch] "
+    "parameter = factors, cap (x t_final), samples, gains",
     "nmpc_draws": "table case = count: NMPC runs on the first count runs of that case, each "
     "with the run's drawn plant (the same mismatch as the laws' rows of that run), at "
     "tau_max = limit and wheel_speed_max = wheel_limit",

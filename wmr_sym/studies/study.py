@@ -36,7 +36,7 @@ from wmr_sym.run.sweep import METRIC_COLUMNS, SECTION_FIELDS, estimate, guard, p
 from wmr_sym.studies.basins import settle_structure
 from wmr_sym.studies.processes import script_hidden, sigint_ignored, spawn_executor
 from wmr_sym.studies.report import write_report
-from wmr_sym.studies.spec import Structure, Study, load_study
+from wmr_sym.studies.spec import Structure, Study, check_name, load_study
 
 #: the sweep's columns every study table keeps (others differ between plant robots)
 _INPUT_COLUMNS = (
@@ -334,9 +334,18 @@ def run_study(
     ``quiet``) and refused above 1e7 runs or an hour unless ``yes``
     (:func:`wmr_sym.run.sweep.guard`). ``robot`` / ``plant_robot``: run every case on
     that robot / plant (as ``simulate --robot``; a built-in name or a derived folder).
+    A car-like (1,1) robot runs the car's version of the study
+    (:func:`wmr_sym.studies.car_study.run_car_study`; ``torque`` is refused in one line).
     """
     import pyarrow.parquet as pq
 
+    from wmr_sym.loop.car import runs_car_loop
+
+    if runs_car_loop(robot):  # a car-like robot: its own loop (wmr_sym.studies.car_study)
+        from wmr_sym.studies.car_study import run_car_study
+
+        check_name(name)
+        return run_car_study(name, out, small, robot, scheduler, plant_robot, quiet)
     t0 = time.perf_counter()
     study = load_study(name, small)
     if robot is not None or plant_robot is not None:
