@@ -430,15 +430,17 @@ def test_cli_runs_a_wheel_list_file_and_names_it_when_refused(bicycle, capsys):
 
 
 def test_the_two_wheel_loop_refuses_a_wheel_list_robot(bicycle, tmp_path, capsys):
-    """Commands that run the two-wheel loop (animate, study, a scenario's [params] robot)
-    refuse a wheel-list robot in one line instead of failing inside its functions."""
+    """The two-wheel loop (a scenario's [params] robot) refuses a wheel-list robot in one
+    line instead of failing inside its functions; animate on a car refuses the two-wheel
+    options as simulate does (the car's animation: tests/test_car_study.py)."""
     from wmr_sym.loop.errors import ScenarioError
 
     with pytest.raises(ScenarioError, match=r"class \(1, 1\) wheel-list robot") as exc:
         prepare("line").with_robots(bicycle)
     assert "\n" not in str(exc.value)
     gif = tmp_path / "car.gif"
-    assert cli.main(["animate", "line", "--robot", bicycle, "--out", str(gif)]) == 2
+    args = ["animate", "line", "--robot", bicycle, "--out", str(gif), "--point", "axle"]
+    assert cli.main(args) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and f"--robot {bicycle}: a class (1, 1)" in err, err
+    assert err.count("\n") == 1 and "--point = 'axle': does not apply to a car-like" in err, err
     assert not gif.exists()

@@ -1,4 +1,5 @@
-"""An animation of one run: the robot (body, wheels, C_c and C_0), the reference, the trail.
+"""An animation of one run: the robot (body, wheels, C_c and C_0; a car-like robot's body,
+rear wheel and steered front wheel at the steering angle delta), the reference, the trail.
 
 ``wmr-sym animate SCENARIO --out robot.gif`` (or ``.mp4``) and :func:`animate`. GIFs are
 written by matplotlib's Pillow writer (Pillow ships with matplotlib); MP4 needs ``ffmpeg``
@@ -11,7 +12,10 @@ that its footprint spans :data:`ROBOT_FRACTION` of the view (the paper's 0.22 m 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
@@ -26,6 +30,7 @@ from wmr_sym.model.checks import (
     writable_file,
 )
 from wmr_sym.model.loader import parameters
+from wmr_sym.run.car import CarResult
 from wmr_sym.run.plots import POINT_LABEL, REF_STYLE, law_label
 from wmr_sym.run.results import SimResult
 
@@ -86,15 +91,146 @@ def _frames(n: int, frames: int) -> np.ndarray:
     return np.unique(np.linspace(0, n - 1, max(2, min(frames, n))).round().astype(int))
 
 
-def length(res: SimResult, fps: int = 20, frames: int = 150) -> dict[str, float]:
+def length(res: SimResult | CarResult, fps: int = 20, frames: int = 150) -> dict[str, float]:
     """What an animation of ``res`` shows: ``frames`` (drawn), ``fps``, ``seconds`` (its
     playing length, frames / fps) and ``simulated_s`` (the span of the run it covers)."""
     n = int(len(_frames(len(res.t), frames)))
     return {"frames": n, "fps": fps, "seconds": n / fps, "simulated_s": float(res.t[-1] - res.t[0])}
 
 
+def _strip(seg: np.ndarray, width: float) -> np.ndarray:
+    """A wheel drawn as a rectangle: the segment ``seg`` (2 x 2 ends) ``width`` wide."""
+    a, b = seg
+    d = b - a
+    n = np.array([-d[1], d[0]]) / (np.hypot(*d) or 1.0) * width / 2
+    return np.array([a - n, b - n, b + n, a + n])
+
+
+def car_shapes(res: CarResult, k: int, scale: float = 1.0) -> dict[str, np.ndarray]:
+    """The car at sample ``k`` (:func:`wmr_sym.run.car_plot.car_outline`, lengths x
+    ``scale`` about R): the body (R to the steered wheel, a polygon), the rear wheel along
+    the heading theta and the front wheel along theta + delta (rectangles 0.35 wheelbase
+    long), and R."""
+    from wmr_sym.run.car_plot import car_outline
+
+    l_ = float(res.settings["wheelbase"]) * scale
+    seg = car_outline(res.rear[k], float(res.z[k, 2]), float(res.err[k, 2]), l_)
+    return {
+        "body": _strip(seg["body"], 0.3 * l_),
+        "rear_wheel": _strip(seg["rear_wheel"], 0.08 * l_),
+        "front_wheel": _strip(seg["front_wheel"], 0.08 * l_),
+        "R": np.asarray(res.rear[k], float),
+    }
+
+
+@dataclass
+class Scene:
+    """What an animation draws of one run, whatever its loop: the reference (a curve),
+    the tracked point's trail and the reference's point now (N x 2), and the robot at a
+    sample (``shapes(k, scale)``: polygons and points by name, styled by ``styles``)."""
+
+    reference: np.ndarray
+    trail: np.ndarray
+    now: np.ndarray
+    shapes: Callable[[int, float], dict[str, np.ndarray]]
+    styles: dict[str, dict[str, Any]]
+    title: str
+    robot: str  # the robot's legend label ("robot" or "car")
+    trail_label: str
+    size: float  # m: the robot's largest extent at true size (the default scale's)
+
+
+def scene(res: SimResult | CarResult) -> Scene:
+    """The :class:`Scene` of a two-wheel run (body, wheels, C_c, C_0) or of a car-like
+    robot's run (body, rear wheel, steered front wheel at delta, R)."""
+    s = res.settings
+    if isinstance(res, CarResult):
+        return Scene(
+            res.path_xy, res.rear, res.ref[:, :2], lambda k, sc: car_shapes(res, k, sc),
+            {"body": {"fc": "C0", "ec": "k", "alpha": 0.5, "legend": True},
+             "rear_wheel": {"fc": "k"},
+             "front_wheel": {"fc": "C3", "label": "steered wheel (at delta)"},
+             "R": {"marker": "o", "color": "C2", "ms": 3, "label": "R (rear point)"}},
+            f"{s.get('scenario', '')}: {s.get('robot_name', '')} on the {s.get('path')} path\n"
+            f"{s.get('law', '')}, {s.get('model')} model", "car", "trail of R",
+            1.35 * float(s["wheelbase"]),  # R to the front wheel, and half a wheel each end
+        )  # fmt: skip
+    p = s.get("plant") or parameters()  # Table I, from the paper robot's manifest
+    return Scene(
+        res.q_r[:, :2], res.q_p[:, :2], res.q_r[:, :2],
+        lambda k, sc: robot_outline(res.q[k], p, sc),
+        {"body": {"fc": "C0", "ec": "k", "alpha": 0.5, "legend": True},
+         "left": {"fc": "k"}, "right": {"fc": "k"},
+         "C_c": {"marker": "o", "color": "C3", "ms": 3, "label": "C_c (centre of mass)"},
+         "C_0": {"marker": "x", "color": "C2", "ms": 4, "label": "C_0 (axle midpoint)"}},
+        f"{s.get('scenario', '')}: tracking the {POINT_LABEL.get(s.get('point'), '')}",
+        "robot", "trail of the tracked point", footprint(p),
+    )  # fmt: skip
+
+
+def animation_frames(
+    res: SimResult | CarResult, frames: int = 150, scale: float | None = None
+) -> tuple[Figure, Callable[[int], tuple], int]:
+    """The animation's figure, its ``draw(j)`` (frame j: sets every artist to sample
+    ``draw.samples[j]``; ``draw.artists`` holds them by the :class:`Scene`'s names) and its
+    number of frames; :func:`animate` writes them."""
+    sc = scene(res)
+    pts = np.vstack([sc.trail, sc.reference])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    span = float(max(hi - lo)) or 1.0
+    size = sc.size
+    if scale is None:
+        scale = max(1.0, ROBOT_FRACTION * span / size)
+    pad = 0.05 * span + 0.6 * size * scale
+
+    fig = Figure(figsize=(6.4, 6.0), layout="constrained")
+    ax = fig.add_subplot(1, 1, 1)
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal", adjustable="box")
+    ax.grid(True, alpha=0.3)
+    ax.set_xlabel("X (m)")
+    ax.set_ylabel("Y (m)")
+    enlarged = f", {sc.robot} drawn ×{scale:.3g} (not to scale)" if scale > 1.0 else ""
+    robot = f"{sc.robot}, ×{scale:.3g} (not to scale)" if scale > 1.0 else f"{sc.robot} (to scale)"
+    head, _, tail = sc.title.partition("\n")
+    law = tail if isinstance(res, CarResult) else law_label(res)
+    ax.set_title(f"{head}{enlarged}\n{law}", fontsize=9)
+    ax.plot(sc.reference[:, 0], sc.reference[:, 1], **{**REF_STYLE, "linewidth": 0.9})
+    (trail,) = ax.plot([], [], color="C0", linewidth=1.4, label=sc.trail_label)
+    (ref_dot,) = ax.plot([], [], "s", color="k", mfc="none", label="reference now")
+    artists: dict[str, Any] = {}
+    for name, st in sc.styles.items():
+        st = dict(st)
+        label = robot if st.pop("legend", False) else st.pop("label", None)
+        if "marker" in st:
+            (artists[name],) = ax.plot([], [], st.pop("marker"), label=label, **st)
+        else:
+            poly = Polygon(np.zeros((4, 2)), closed=True, label=label, **st)
+            artists[name] = ax.add_patch(poly)
+    clock = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=9)
+    ax.legend(loc="lower right", fontsize=7)
+    idx = _frames(len(res.t), frames)
+
+    def draw(j: int):
+        k = int(idx[j])
+        shape = sc.shapes(k, scale)
+        for name, art in artists.items():
+            if isinstance(art, Polygon):
+                art.set_xy(shape[name])
+            else:
+                art.set_data([shape[name][0]], [shape[name][1]])
+        trail.set_data(sc.trail[: k + 1, 0], sc.trail[: k + 1, 1])
+        ref_dot.set_data([sc.now[k, 0]], [sc.now[k, 1]])
+        clock.set_text(f"t = {res.t[k]:.2f} s")
+        return *artists.values(), trail, ref_dot, clock
+
+    draw.artists, draw.samples = artists, idx  # what each frame draws (tests read them)
+    return fig, draw, len(idx)
+
+
 def animate(
-    res: SimResult,
+    res: SimResult | CarResult,
     out: str | Path,
     fps: int = 20,
     frames: int = 150,
@@ -120,61 +256,11 @@ def animate(
     if scale is not None:
         positive_number(scale, "scale")
     writable_file(out, "--out")  # its folder exists: checked before anything is drawn
-    s = res.settings
-    p = s.get("plant") or parameters()  # Table I, from the paper robot's manifest
-    pts = np.vstack([res.q[:, :2], res.q_r[:, :2]])
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    span = float(max(hi - lo)) or 1.0
-    size = footprint(p)
-    if scale is None:
-        scale = max(1.0, ROBOT_FRACTION * span / size)
-    pad = 0.05 * span + 0.6 * size * scale
-
-    fig = Figure(figsize=(6.4, 6.0), layout="constrained")
-    ax = fig.add_subplot(1, 1, 1)
-    ax.set_xlim(lo[0] - pad, hi[0] + pad)
-    ax.set_ylim(lo[1] - pad, hi[1] + pad)
-    ax.set_aspect("equal", adjustable="box")
-    ax.grid(True, alpha=0.3)
-    ax.set_xlabel("X (m)")
-    ax.set_ylabel("Y (m)")
-    enlarged = f", robot drawn ×{scale:.3g} (not to scale)" if scale > 1.0 else ""
-    robot = f"robot, ×{scale:.3g} (not to scale)" if scale > 1.0 else "robot (to scale)"
-    ax.set_title(
-        f"{s.get('scenario', '')}: tracking the {POINT_LABEL.get(s.get('point'), '')}{enlarged}\n"
-        f"{law_label(res)}",
-        fontsize=9,
-    )
-    ax.plot(res.q_r[:, 0], res.q_r[:, 1], **{**REF_STYLE, "linewidth": 0.9})
-    (trail,) = ax.plot([], [], color="C0", linewidth=1.4, label="trail of the tracked point")
-    (ref_dot,) = ax.plot([], [], "s", color="k", mfc="none", label="reference now")
-    body = ax.add_patch(
-        Polygon(np.zeros((4, 2)), closed=True, fc="C0", ec="k", alpha=0.5, label=robot)
-    )
-    wheels = [ax.add_patch(Polygon(np.zeros((4, 2)), closed=True, fc="k")) for _ in range(2)]
-    (cc,) = ax.plot([], [], "o", color="C3", ms=3, label="C_c (centre of mass)")
-    (c0,) = ax.plot([], [], "x", color="C2", ms=4, label="C_0 (axle midpoint)")
-    clock = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=9)
-    ax.legend(loc="lower right", fontsize=7)
-    idx = _frames(len(res.t), frames)
-
-    def draw(j: int):
-        k = int(idx[j])
-        shape = robot_outline(res.q[k], p, scale)
-        body.set_xy(shape["body"])
-        wheels[0].set_xy(shape["left"])
-        wheels[1].set_xy(shape["right"])
-        cc.set_data([shape["C_c"][0]], [shape["C_c"][1]])
-        c0.set_data([shape["C_0"][0]], [shape["C_0"][1]])
-        trail.set_data(res.q_p[: k + 1, 0], res.q_p[: k + 1, 1])
-        ref_dot.set_data([res.q_r[k, 0]], [res.q_r[k, 1]])
-        clock.set_text(f"t = {res.t[k]:.2f} s")
-        return body, *wheels, cc, c0, trail, ref_dot, clock
-
-    draw(len(idx) - 1)
+    fig, draw, n = animation_frames(res, frames, scale)
+    draw(n - 1)
     fig.canvas.draw()  # lay the figure out once, with the widest clock text ...
     fig.set_layout_engine("none")  # ... then keep it: a layout per frame triples the time
-    anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
+    anim = FuncAnimation(fig, draw, frames=n, blit=False)
     writer = PillowWriter(fps=fps) if ext == ".gif" else FFMpegWriter(fps=fps)
     with atomic_output(out, "out") as tmp:  # its folder must exist (checked before drawing)
         anim.save(str(tmp), writer=writer, dpi=DPI)

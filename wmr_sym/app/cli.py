@@ -377,20 +377,17 @@ def run_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_car_simulate(args: argparse.Namespace, car: str, outputs: list) -> int:
-    """``wmr-sym simulate SCENARIO --robot DIR`` on a car-like (1,1) robot: the car law
-    along the scenario's reference as a path (:mod:`wmr_sym.run.car`); the two-wheel
-    options are refused in one line naming the flag and its value."""
+def car_run(args: argparse.Namespace, car: str, written: list[tuple[str, Any]]):
+    """The car-like robot's run that ``args`` describe (``simulate`` and ``animate``): the
+    two-wheel options refused in one line naming the flag and its value, ``--set`` as a
+    car run takes it, the files in ``written`` checked before it runs."""
     from wmr_sym.run.car import check_options, simulate_car, split_overrides
     from wmr_sym.run.sim import prepare
 
-    check_options(
-        **{
-            "--variant": args.variant, "--point": args.point, "--backend": args.backend,
-            "--plant": args.plant, "--traction": args.traction,
-            "--plant-robot": args.plant_robot, "--gap-plot": args.gap_plot,
-        }
-    )  # fmt: skip
+    given = {"--variant": args.variant, "--point": args.point}
+    for flag in ("backend", "plant", "traction", "plant_robot", "gap_plot"):
+        given[f"--{flag.replace('_', '-')}"] = getattr(args, flag, None)
+    check_options(**given)
     items = {}
     for item in args.overrides or []:
         name, sep, value = item.partition("=")
@@ -398,13 +395,20 @@ def run_car_simulate(args: argparse.Namespace, car: str, outputs: list) -> int:
             raise UsageError(f"--set {item!r}: expected NAME=VALUE (e.g. --set car.k_s=40)")
         items[name.strip()] = value.strip()
     fields, params, gains = split_overrides(items, car)
-    written = [(flag, path) for flag, path in [*outputs, ("--plot", args.plot)] if path]
     for flag, path in written:
         checks.writable_file(path, flag)
         checks.not_an_input(path, input_files(None, args), flag)
-    t0 = time.perf_counter()
     sc = prepare(prepare(args.scenario), None, None, fields, origin="--set")
-    res = simulate_car(sc, car, params, gains)
+    return simulate_car(sc, car, params, gains)
+
+
+def run_car_simulate(args: argparse.Namespace, car: str, outputs: list) -> int:
+    """``wmr-sym simulate SCENARIO --robot DIR`` on a car-like (1,1) robot: the car law
+    along the scenario's reference as a path (:mod:`wmr_sym.run.car`); the two-wheel
+    options are refused in one line naming the flag and its value."""
+    written = [(flag, path) for flag, path in [*outputs, ("--plot", args.plot)] if path]
+    t0 = time.perf_counter()
+    res = car_run(args, car, written)
     elapsed = time.perf_counter() - t0
     summary = res.summary(CONVERGED_TOL)
     s = res.settings
@@ -493,7 +497,8 @@ def _animate_parser(sub) -> None:
     p = sub.add_parser(
         "animate",
         help="animate one scenario as a GIF or MP4",
-        description="Run one scenario and draw the robot (body, wheels, C_c, C_0), the "
+        description="Run one scenario and draw the robot (body, wheels, C_c, C_0; a car-like "
+        "robot's body, rear wheel and steered front wheel at the steering angle), the "
         "reference and the trail, frame by frame (GIF by Pillow; MP4 needs ffmpeg).",
     )
     add_scenario_arguments(p)
@@ -513,10 +518,20 @@ def run_animate(args: argparse.Namespace) -> int:
         raise UsageError(f"--out {args.out}: unknown extension; use .gif or .mp4")
     checks.writable_file(args.out, "--out")
     checks.not_an_input(args.out, input_files(None, args))
-    sc = scenario_from_args(args)
-    checks.not_an_input(args.out, input_files(sc, args))
+    from wmr_sym.app.api import RobotSpecError, car_folder
+
+    try:
+        car = car_folder(getattr(args, "robot", None), "--robot")
+    except RobotSpecError as exc:
+        raise UsageError(str(exc)) from None
     t0 = time.perf_counter()
-    res = simulate(sc)
+    if car is not None:  # a car-like robot: its own loop, drawn with its steered wheels
+        res = car_run(args, car, [("--out", args.out)])
+    else:
+        sc = scenario_from_args(args)
+        checks.not_an_input(args.out, input_files(sc, args))
+        t0 = time.perf_counter()
+        res = simulate(sc)
     path = animate(res, args.out, fps=args.fps, frames=args.frames)
     n = length(res, args.fps, args.frames)
     print(
@@ -844,6 +859,12 @@ def run_study_command(args: argparse.Namespace) -> int:
     check_name(args.name)  # bad input first: one line naming it, exit 2
     checks.scheduler_address(args.scheduler)
     checks.writable_folder(args.out, "--out")
+    from wmr_sym.app.api import RobotSpecError, car_folder
+
+    try:  # a wheel-list robot of a class with no loop: refused naming --robot as given
+        car_folder(args.robot, "--robot")
+    except RobotSpecError as exc:
+        raise UsageError(str(exc)) from None
     progress = not args.quiet and sys.stderr.isatty()
     try:
         res = run_study(

@@ -927,7 +927,7 @@ def _robots(doc: Mapping[str, Any], source: str, base_dir: str) -> tuple[str, st
                 cls = tuple(wheel_list["class"])
                 why = (
                     f"a class {cls} wheel-list robot: this is the two-wheel loop; a car-like "
-                    "(1, 1) robot runs in wmr-sym simulate and sweep --robot DIR only"
+                    "(1, 1) robot runs in wmr-sym simulate, sweep, study and animate --robot DIR"
                 )
                 raise _fail(section, "robot", value, why, source)
             value = str(path)
