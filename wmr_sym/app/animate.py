@@ -116,9 +116,9 @@ def car_shapes(res: CarResult, k: int, scale: float = 1.0) -> dict[str, np.ndarr
     l_ = float(res.settings["wheelbase"]) * scale
     seg = car_outline(res.rear[k], float(res.z[k, 2]), float(res.err[k, 2]), l_)
     return {
-        "body": _strip(seg["body"], 0.3 * l_),
-        "rear_wheel": _strip(seg["rear_wheel"], 0.08 * l_),
-        "front_wheel": _strip(seg["front_wheel"], 0.08 * l_),
+        "body": _strip(seg["body"], 0.25 * l_),
+        "rear_wheel": _strip(seg["rear_wheel"], 0.12 * l_),
+        "front_wheel": _strip(seg["front_wheel"], 0.12 * l_),
         "R": np.asarray(res.rear[k], float),
     }
 

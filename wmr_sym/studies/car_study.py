@@ -47,7 +47,7 @@ from wmr_sym.model import checks
 from wmr_sym.model.loader import parameters
 from wmr_sym.studies import certify
 from wmr_sym.studies.interval import IntervalFunction
-from wmr_sym.studies.spec import StudyError, load_study, md_table
+from wmr_sym.studies.spec import StudyError, StudyRun, load_study, md_table
 
 #: the studies a car runs; why the others do not
 CAR_STUDIES = ("roa", "mismatch")
@@ -264,12 +264,11 @@ def run_car_study(
     quiet: bool = False,
 ) -> Any:
     """Run study ``name`` on the car-like robot folder ``robot`` into ``out`` (module
-    docstring); returns a :class:`wmr_sym.studies.study.StudyRun`."""
+    docstring); returns a :class:`wmr_sym.studies.spec.StudyRun`."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     from wmr_sym.run.car import simulate_car
-    from wmr_sym.studies.study import StudyRun
 
     t0 = time.perf_counter()
     refuse(name, robot)

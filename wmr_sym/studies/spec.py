@@ -139,6 +139,19 @@ class Study:
         return replace(self, structures=moved, robot=robot, plant_robot=plant_robot)
 
 
+@dataclass
+class StudyRun:
+    """What :func:`wmr_sym.studies.study.run_study` wrote."""
+
+    out: Path
+    table: Path
+    summary: Path
+    figures: list[Path]
+    n_runs: int
+    runs_s: float  # wall time of the runs, s
+    total_s: float  # wall time of the whole study (runs, extra simulations, report), s
+
+
 def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
     """``a`` with ``b`` merged in, tables recursively (b wins)."""
     out = dict(a)

@@ -20,7 +20,6 @@ import math
 import os
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +35,7 @@ from wmr_sym.run.sweep import METRIC_COLUMNS, SECTION_FIELDS, estimate, guard, p
 from wmr_sym.studies.basins import settle_structure
 from wmr_sym.studies.processes import script_hidden, sigint_ignored, spawn_executor
 from wmr_sym.studies.report import write_report
-from wmr_sym.studies.spec import Structure, Study, check_name, load_study
+from wmr_sym.studies.spec import Structure, Study, StudyRun, check_name, load_study
 
 #: the sweep's columns every study table keeps (others differ between plant robots)
 _INPUT_COLUMNS = (
@@ -300,19 +299,6 @@ def _arrow(cols: dict[str, np.ndarray]):
             for k, v in cols.items()
         }
     )
-
-
-@dataclass
-class StudyRun:
-    """What :func:`run_study` wrote."""
-
-    out: Path
-    table: Path
-    summary: Path
-    figures: list[Path]
-    n_runs: int
-    runs_s: float  # wall time of the runs, s
-    total_s: float  # wall time of the whole study (runs, extra simulations, report), s
 
 
 def run_study(
