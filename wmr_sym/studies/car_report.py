@@ -40,13 +40,13 @@ def _map(cols: dict[str, np.ndarray], info: dict[str, Any], out: Path) -> Path:
     xs, ys = np.unique(-phi), np.unique(y0)  # heading error theta~0 = -phi0 on a +x line
     fig = Figure(figsize=(6.4, 4.6), layout="constrained")
     ax = fig.add_subplot(1, 1, 1)
+    dx = float(np.min(np.diff(xs))) if xs.size > 1 else 10.0
+    dy = float(np.min(np.diff(ys))) if ys.size > 1 else 1.0
     for k in range(cls.size):
         i, j = np.searchsorted(xs, -phi[k]), np.searchsorted(ys, y0[k])
-        dx = (xs[1] - xs[0]) if xs.size > 1 else 10.0
-        dy = (ys[1] - ys[0]) if ys.size > 1 else 1.0
         ax.add_patch(_rect(xs[i] - dx / 2, ys[j] - dy / 2, dx, dy, COLOURS[cls[k]]))
-    ax.set_xlim(xs[0] - 10, xs[-1] + 10)
-    ax.set_ylim(ys[0] - 1, ys[-1] + 1)
+    ax.set_xlim(xs[0] - dx, xs[-1] + dx)
+    ax.set_ylim(ys[0] - dy, ys[-1] + dy)
     ax.set_xlabel("initial heading error -phi0 (deg)")
     ax.set_ylabel("initial lateral offset y0 of P (m)")
     h = info["neighbourhoods"]["nominal car"]
@@ -128,7 +128,12 @@ def write_car_report(
         eig = ", ".join(f"{re:.3g}" + (f"±{abs(im):.3g}i" if im else "") for re, im in
                         h["eigenvalues"] if im >= 0)  # fmt: skip
         others = [q for q in h["equilibria"] if q["x"] != h["x_star"]]
-        rows.append([label, ", ".join(f"{v:.3g}" for v in h["x_star"]), eig, len(others),
+        stable = sum(q["re_max"] < 0 for q in others)
+        at = ", ".join(f"{q['x'][0]:.3g}" for q in others if q["re_max"] < 0)
+        words = f"{len(others)}" + (
+            f" ({stable} stable, at e = {at} m)" if stable else " (none stable)" if others else ""
+        )
+        rows.append([label, ", ".join(f"{v:.3g}" for v in h["x_star"]), eig, words,
                      certificate_line(h)])  # fmt: skip
     lines += [md_table(["loop", "x* = [e, beta, theta_e]", "eigenvalues (1/s)",
                         "other equilibria", "E"], rows), ""]  # fmt: skip
