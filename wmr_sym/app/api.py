@@ -364,11 +364,15 @@ def study(
     yes : bool
         Run a study above 1e7 runs or an estimated hour, refused otherwise (``--yes``).
     robot : str or Path, optional
-        Run every case on this robot (as ``simulate(robot=...)``).
+        Run every case on this robot (as ``simulate(robot=...)``). A car-like (1,1)
+        wheel-list robot runs the car's version of ``roa`` and ``mismatch``
+        (:mod:`wmr_sym.studies.car_study`); ``torque`` is refused for it in one line.
     plant_robot : str or Path, optional
         Run every case on this plant, the controller keeping its robot.
     """
     from wmr_sym.studies.study import run_study
+
+    car = car_folder(robot, "robot =")  # a wheel-list robot with no loop: named as given
 
     return run_study(
         name,
@@ -378,7 +382,7 @@ def study(
         progress=progress,
         yes=yes,
         quiet=quiet,
-        robot=robot_spec(robot, "robot ="),
+        robot=car or robot_spec(robot, "robot ="),
         plant_robot=robot_spec(plant_robot, "plant_robot ="),
     )
 
