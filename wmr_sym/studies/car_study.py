@@ -47,7 +47,7 @@ from wmr_sym.model import checks
 from wmr_sym.model.loader import parameters
 from wmr_sym.studies import certify
 from wmr_sym.studies.interval import IntervalFunction
-from wmr_sym.studies.spec import StudyError, StudyRun, load_study, md_table
+from wmr_sym.studies.spec import StudyError, StudyRun, load_study
 
 #: the studies a car runs; why the others do not
 CAR_STUDIES = ("roa", "mismatch")
@@ -358,4 +358,12 @@ def rerun(row_json: str, robot: str) -> Any:
     return simulate_car(sc, robot, None, kw["gains"], kw["plant_params"] or None)
 
 
-__all__ = ["CAR_OUTCOMES", "CAR_STUDIES", "md_table", "run_car_study"]
+__all__ = [
+    "CAR_OUTCOMES",
+    "CAR_STUDIES",
+    "Neighbourhood",
+    "classify",
+    "neighbourhood",
+    "rerun",
+    "run_car_study",
+]
