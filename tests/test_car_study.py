@@ -179,13 +179,18 @@ def test_a_mismatched_plant_has_its_own_offset_equilibrium(bicycle):
 
 def test_car_study_refusals_are_one_line(bicycle, tmp_path, capsys):
     """torque (no torque limit in a car file), --scheduler, --plant-robot and a wheel-list
-    robot with no loop: one line each, exit 2, nothing written."""
-    omni = ROOT / "derive" / "robots" / "omni3.toml"
+    robot with no loop (a bicycle folder without car_control): one line each, exit 2,
+    nothing written."""
+    doc = json.loads((Path(bicycle) / "manifest.json").read_text())
+    doc["functions"].pop("car_control")  # a (1,1) wheel list whose folder has no car loop
+    nocar = tmp_path / "nocar"
+    nocar.mkdir()
+    (nocar / "manifest.json").write_text(json.dumps(doc))
     cases = [
         (["torque", "--robot", bicycle], "study torque --robot"),
         (["roa", "--robot", bicycle, "--scheduler", "local"], "--scheduler local:"),
         (["roa", "--robot", bicycle, "--plant-robot", "fareh"], "--plant-robot fareh:"),
-        (["roa", "--robot", str(omni)], f"--robot {omni}: class (3, 0)"),
+        (["roa", "--robot", str(nocar)], f"--robot {nocar}: class (1, 1)"),
     ]
     for args, head in cases:
         out = tmp_path / args[0]
