@@ -58,6 +58,16 @@ def sampler(request) -> Sampler:
     return Sampler(zlib.crc32(request.node.nodeid.encode()))
 
 
+@pytest.fixture(scope="session")
+def bicycle(tmp_path_factory) -> str:
+    """The car-like (1,1) bicycle, derived once per session (python -m derive --robot
+    bicycle --out DIR): tests/test_car.py and tests/test_car_study.py."""
+    out = tmp_path_factory.mktemp("car") / "bicycle"
+    cmd = [sys.executable, "-m", "derive", "--robot", "bicycle", "--out", str(out)]
+    subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True)
+    return str(out)
+
+
 @pytest.fixture
 def generated_copy(tmp_path: Path) -> Path:
     """A scratch copy of generated/ (without caches)."""

@@ -41,11 +41,6 @@ def _derive(out: Path, robot: str) -> Path:
     return out
 
 
-@pytest.fixture(scope="module")
-def bicycle(tmp_path_factory) -> str:
-    return str(_derive(tmp_path_factory.mktemp("car") / "bicycle", "bicycle"))
-
-
 # --------------------------------------------------------------------------------------
 # The independent route
 # --------------------------------------------------------------------------------------

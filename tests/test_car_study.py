@@ -30,19 +30,9 @@ BICYCLE = ROOT / "derive" / "robots" / "bicycle.toml"
 
 
 @pytest.fixture(scope="module")
-def bicycle(tmp_path_factory) -> str:
-    import subprocess
-    import sys
-
-    out = tmp_path_factory.mktemp("carstudy") / "bicycle"
-    cmd = [sys.executable, "-m", "derive", "--robot", "bicycle", "--out", str(out)]
-    subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True)
-    return str(out)
-
-
-@pytest.fixture(scope="module")
 def roa(bicycle, tmp_path_factory) -> Path:
-    """``study roa --small --robot CAR`` (24 runs), through the CLI."""
+    """``study roa --small --robot CAR`` (24 runs), through the CLI (``bicycle``: the
+    session's, tests/conftest.py)."""
     out = tmp_path_factory.mktemp("roa-car")
     assert cli.main(["study", "roa", "--small", "--robot", bicycle, "--out", str(out)]) == 0
     return out
@@ -139,7 +129,7 @@ def test_doubling_the_horizon_changes_no_determined_row(bicycle):
     )
     p = list(parameters(bicycle).values())
     nb = car_study.neighbourhood(
-        car_error_field(bicycle, car_path(base.reference), CAR_GAINS, p), 2000, seed=1
+        car_error_field(bicycle, car_path(base.reference), CAR_GAINS, p), 2000, 1, proof_boxes=2000
     )
     for y0, phi in ((4.0, 135.0), (-4.0, -180.0), (10.0, 90.0)):
         start = {"initial.x0": 0.0, "initial.y0": y0, "initial.phi0_deg": phi}
@@ -164,7 +154,10 @@ def test_a_mismatched_plant_has_its_own_offset_equilibrium(bicycle):
     a2 = 1.2 * names["a_2"]
     q = [a2 if n == "a_2" else v for n, v in names.items()]
     nb = car_study.neighbourhood(
-        car_error_field(bicycle, car_path(base.reference), CAR_GAINS, p, q), 2000, seed=2
+        car_error_field(bicycle, car_path(base.reference), CAR_GAINS, p, q),
+        2000,
+        2,
+        proof_boxes=2000,
     )
     x = _lsoda(base, 60.0, a2_plant=a2)
     np.testing.assert_allclose(x, nb.x_star, atol=1e-6)

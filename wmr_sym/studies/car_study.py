@@ -99,8 +99,11 @@ def refuse(name: str, robot: str) -> None:
         raise StudyError(f"study {name} --robot {robot}: {REFUSED[name]}")
 
 
-def neighbourhood(field: Any, samples: int, seed: int) -> Neighbourhood:
-    """x*, E and the attempt to prove E (module docstring) for one loop's error field."""
+def neighbourhood(
+    field: Any, samples: int, seed: int, proof_boxes: int = PROOF_BOXES
+) -> Neighbourhood:
+    """x*, E and the attempt to prove E within ``proof_boxes`` boxes (module docstring)
+    for one loop's error field."""
     from scipy.linalg import solve_continuous_lyapunov
 
     eqs = certify.equilibria(field, np.array(EQ_HALF))
@@ -123,11 +126,13 @@ def neighbourhood(field: Any, samples: int, seed: int) -> Neighbourhood:
         if np.all(r < 0):
             break
         c /= 2
-    certified, why, boxes = _prove(field, P, x_star, c)
+    certified, why, boxes = _prove(field, P, x_star, c, proof_boxes)
     return Neighbourhood(x_star, P, c, np.linalg.eigvals(A), eqs, certified, why, boxes)
 
 
-def _prove(field: Any, P: np.ndarray, xs: np.ndarray, c: float) -> tuple[bool, str, int]:
+def _prove(
+    field: Any, P: np.ndarray, xs: np.ndarray, c: float, budget: int = PROOF_BOXES
+) -> tuple[bool, str, int]:
     """Branch and bound of dV_P/dt < 0 on {INNER c <= V_P <= c}, theta_e split at the
     law's sinc guard (each slab's law a single branch); (proved, why not, boxes)."""
     I = IntervalFunction(certify._triple(field, P, xs, "P"))
@@ -142,7 +147,7 @@ def _prove(field: Any, P: np.ndarray, xs: np.ndarray, c: float) -> tuple[bool, s
         slo, shi = lo.copy(), hi.copy()
         slo[2], shi[2] = a, b
         with np.errstate(all="ignore"):
-            ok, n, what = certify.branch_and_bound(I, slo, shi, c, INNER * c, PROOF_BOXES - total)
+            ok, n, what = certify.branch_and_bound(I, slo, shi, c, INNER * c, budget - total)
         total += n
         if not ok:
             box = ", ".join(f"[{u:.3g}, {v:.3g}]" for u, v in zip(what[1], what[2], strict=True))
@@ -150,7 +155,7 @@ def _prove(field: Any, P: np.ndarray, xs: np.ndarray, c: float) -> tuple[bool, s
                 False,
                 (
                     f"branch and bound of dV_P/dt < 0 on {{{INNER:g} c <= V_P <= c}} did not "
-                    f"close within {PROOF_BOXES} boxes ({what[0]} at e, beta, theta_e in {box})"
+                    f"close within {budget} boxes ({what[0]} at e, beta, theta_e in {box})"
                 ),
                 total,
             )
@@ -296,7 +301,8 @@ def run_car_study(
     for i, cc in enumerate(cases):
         q = [cc.plant.get(k, v) for k, v in parameters(robot).items()]
         field = car_error_field(robot, path, gains, p_law, q)
-        nb = neighbourhood(field, int(car.get("samples", 4000)), seed=i)
+        nb = neighbourhood(field, int(car.get("samples", 4000)), i,
+                           int(car.get("proof_boxes", PROOF_BOXES)))  # fmt: skip
         hoods[cc.label] = _hood_info(nb)
         for j in range(len(cc.starts["x0"])):
             start = {f"initial.{k}": float(cc.starts[k][j]) for k in ("x0", "y0", "phi0_deg")}

@@ -55,7 +55,7 @@ STUDY_KEYS = {
     "the variant), at tau_max = limit and wheel_speed_max = wheel_limit",
     "car": "the study on a car-like (1,1) robot (--robot CAR; wmr_sym.studies.car_study): "
     "its [car.sweep] spec (base scenario, overrides, [initial] grid), [car.mismatch] "
-    "parameter = factors, cap (x t_final), samples, gains",
+    "parameter = factors, cap (x t_final), samples, proof_boxes, gains",
     "nmpc_draws": "table case = count: NMPC runs on the first count runs of that case, each "
     "with the run's drawn plant (the same mismatch as the laws' rows of that run), at "
     "tau_max = limit and wheel_speed_max = wheel_limit",
