@@ -245,3 +245,22 @@ def test_interval_extensions_of_the_car_law_enclose_it():
     for b in range(5):
         mp = np.array(I.mpmath(lo[b], hi[b])[0])
         assert np.all(mp[:, 0] <= vals[b]) and np.all(vals[b] <= mp[:, 1])
+
+
+def test_the_sampled_level_excludes_another_equilibrium(bicycle, monkeypatch):
+    """A second equilibrium planted 0.05 m off e = 0 (its rate is 0, so sampling cannot see
+    it): E's level is capped below V_P there, and without the plant it is not."""
+    base = prepare("line").with_overrides({"reference.phi0_deg": 0.0})
+    field = car_error_field(bicycle, car_path(base.reference), CAR_GAINS,
+                            list(parameters(bicycle).values()))  # fmt: skip
+    free = car_study.neighbourhood(field, 500, 3, proof_boxes=10)
+    planted = np.array([0.05, 0.0, 0.0])
+    found = car_study.certify.equilibria
+
+    def with_plant(P, half):
+        return [*found(P, half), car_study.certify.Equilibrium(tuple(planted), -1.0, 0.0)]
+
+    monkeypatch.setattr(car_study.certify, "equilibria", with_plant)
+    capped = car_study.neighbourhood(field, 500, 3, proof_boxes=10)
+    v = float(capped.values(planted[None])[0])
+    assert capped.c < v <= free.c, (capped.c, v, free.c)

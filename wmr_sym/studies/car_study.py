@@ -15,6 +15,8 @@ rules of the paper robot's studies (issue 29, docs/how-it-works/studies.md):
   equilibrium) when it enters E and stays in it to its end, run on up to the cap
   (``cap`` x t_final) if it has not; ``diverged`` when the integrator stops or the state
   is no longer finite; else ``undetermined`` at the cap.
+* c is capped below V_P at every other equilibrium found (as
+  :mod:`wmr_sym.studies.certify` caps its levels), so E never holds a second equilibrium.
 * **Certified only where proven.** c is the largest level at which every one of
   ``samples`` seeded states of E has dV_P/dt < 0: a *sampled* level. The study then tries
   to prove it by interval branch and bound (:func:`wmr_sym.studies.certify.branch_and_bound`
@@ -119,7 +121,12 @@ def neighbourhood(
     dirs = rng.normal(size=(samples, 3))
     dirs /= np.sqrt(np.einsum("ni,ij,nj->n", dirs, P, dirs))[:, None]  # V_P(dir) = 1
     radii = rng.uniform(0.0, 1.0, samples) ** (1 / 3)  # uniform in the ellipsoid's volume
+    others = [np.array(q.x) for q in eqs if not np.allclose(q.x, x_star, rtol=0, atol=1e-9)]
     c = 1.0
+    if others:  # no E holds another equilibrium (its rate is 0 there: sampling cannot see it)
+        d_o = np.array([o - x_star for o in others])
+        d_o[:, 2] = np.angle(np.exp(1j * d_o[:, 2]))
+        c = min(c, float(np.min(np.einsum("ni,ij,nj->n", d_o, P, d_o))) * (1 - certify.CAP_MARGIN))
     for _ in range(40):  # the largest sampled level: every sample's rate < 0
         pts = x_star + math.sqrt(c) * radii[:, None] * dirs
         r = np.asarray(rate.map(samples)(pts.T)).ravel()
