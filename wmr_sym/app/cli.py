@@ -836,7 +836,10 @@ def _study_parser(sub) -> None:
         description="Run a built-in study (a sweep spec per structure in wmr_sym/studies/NAME.toml "
         "plus its figures) and write into DIR its table NAME.parquet, figures (PNG), CSV tables "
         "and summary.md with the headline numbers and the wall time. Studies: "
-        + "; ".join(f"{k}: {v}" for k, v in STUDY_HELP.items()),
+        + "; ".join(f"{k}: {v}" for k, v in STUDY_HELP.items())
+        + ". On a car-like (1,1) robot (--robot DIR) roa and mismatch run the car's version "
+        "(wmr_sym.studies.car_study: classes by attractor, the proof of E tried); torque is "
+        "refused in one line",
     )
     p.add_argument("name", metavar="NAME", help=f"the study: {', '.join(STUDY_HELP)}")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
