@@ -168,6 +168,8 @@ def test_a_mismatched_plant_has_its_own_offset_equilibrium(bicycle):
                             {"a_2": a2})  # fmt: skip
 
     assert car_study.classify(run, nb, 30.0, 60.0, 1e-3)["outcome"] == "offset"
+    # the plant's kinematics: the wheels' places only (no mass, inertia or radius)
+    assert car_study.plant_depends_on(bicycle) == {"a_1", "a_2", "b_2"}
 
 
 def test_car_study_refusals_are_one_line(bicycle, tmp_path, capsys):

@@ -160,6 +160,9 @@ def write_car_report(
         table = [[data["label"][i], data["outcome"][i], f"{data['final_e'][i]:.4g}",
                   f"{data['rms_e'][i]:.4g}"] for i in np.flatnonzero(m)]  # fmt: skip
         lines += [md_table(["plant", "class", "e at the end (m)", "RMS e (m)"], table), ""]
+        if info.get("not_varied"):
+            lines += [f"Not varied: {', '.join(info['not_varied'])} (the plant's kinematics of "
+                      f"`{info['robot_name']}` do not depend on it).", ""]  # fmt: skip
     total = time.perf_counter() - t_start
     lines += [f"Wall time: {total:.1f} s (runs {info['runs_s']:.1f} s, report "
               f"{time.perf_counter() - t0:.1f} s).", "",

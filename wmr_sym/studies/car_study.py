@@ -250,20 +250,39 @@ def _starts(car: dict[str, Any], name: str) -> tuple[Any, dict[str, np.ndarray]]
     return base, {k: np.asarray(starts[k], float) for k in ("x0", "y0", "phi0_deg")}
 
 
-def car_cases(name: str, car: dict[str, Any], robot: str) -> tuple[Any, list[CarCase]]:
-    """The base scenario and the loops of the study: roa one (the nominal car, over its
-    starts); mismatch the nominal car and each ``[car.mismatch]`` parameter x factor,
-    from the one start of its base scenario."""
+def plant_depends_on(robot: str) -> set[str]:
+    """The parameters the robot's posture kinematic model (the car study's plant) depends on."""
+    from wmr_sym.model.loader import load
+
+    kine = load("kinematics", robot)
+    z, u = ca.SX.sym("z", kine.size1_in(0)), ca.SX.sym("u", kine.size1_in(1))
+    p = ca.SX.sym("p", kine.size1_in(2))
+    out = kine(z, u, p)
+    names = list(parameters(robot))
+    return {names[i] for i in range(p.numel()) if ca.depends_on(out, p[i])}
+
+
+def car_cases(name: str, car: dict[str, Any], robot: str) -> tuple[Any, list[CarCase], list[str]]:
+    """The base scenario, the loops of the study and the ``[car.mismatch]`` parameters
+    left out: roa one loop (the nominal car, over its starts); mismatch the nominal car
+    and each ``[car.mismatch]`` parameter x factor, from the one start of its base
+    scenario, except the parameters the plant does not depend on (a factor on one is no
+    mismatch: the summary names them)."""
     base, starts = _starts(car, name)
     cases = [CarCase("nominal", "nominal car", {}, starts)]
     names = parameters(robot)
+    used = plant_depends_on(robot) if car.get("mismatch") else set()
+    left_out = []
     for par, factors in car.get("mismatch", {}).items():
         if par not in names:
             raise StudyError(f"study {name}: [car.mismatch] {par}: not a parameter of {robot}")
+        if par not in used:
+            left_out.append(par)
+            continue
         for f in factors:
             plant = {par: float(names[par]) * float(f)}
             cases.append(CarCase(par, f"{par} x {f:g}", plant, starts, float(f), par))
-    return base, cases
+    return base, cases, left_out
 
 
 def run_car_study(
@@ -292,7 +311,7 @@ def run_car_study(
             )
     out_dir = checks.writable_folder(out, "--out")
     car = car_doc(name, small)
-    base, cases = car_cases(name, car, robot)
+    base, cases, left_out = car_cases(name, car, robot)
     t_final = float(base.sim["t_final"])
     cap = float(car.get("cap", 2.0)) * t_final
     tol = float(car["sweep"].get("tol", 1e-3))
@@ -332,7 +351,7 @@ def run_car_study(
     pq.write_table(pa.table(cols), str(table_path))
     info = {"study": name, "small": small, "loop": "car", "robot": str(robot), "n_runs": n,
             "runs_s": runs_s, "t_final": t_final, "cap": cap, "tol": tol, "gains": gains,
-            "path": path.kind, "neighbourhoods": hoods}  # fmt: skip
+            "path": path.kind, "neighbourhoods": hoods, "not_varied": left_out}  # fmt: skip
     checks.write_text(out_dir / "run.json", json.dumps(info, indent=2) + "\n")
     from wmr_sym.studies.car_report import write_car_report
 
