@@ -314,11 +314,39 @@ def test_batch_driver_source_loops_over_runs_with_the_openmp_schedule():
         run_step(loop, "s_step"), plain, output_metrics(loop, "m_k"), err, "drv", inv
     )
     assert src.count(f"#pragma omp parallel for {OMP_SCHEDULE}") == 1
-    assert "int drv(" in src and "s_step(arg, res, iw, work, 0)" in src
+    # the steps of four runs at once (wmr_sym.integrate.lanes), not one run's step
+    assert "int drv(" in src and "drv_lanes(larg, lres)" in src
+    assert "s_step(arg, res, iw, work, 0)" not in src
     assert "m_out(arg, res, iw, work, 0)" in src
     assert "m_err(arg, res, iw, work, 0)" in src  # e alone at a long step's output times
     # and it is the cheaper function: the law's torque is not in it
     assert err.n_instructions() < plain.n_instructions() / 2
+
+
+def test_the_step_in_lanes_is_vector_code():
+    """The paper loop's RODAS4 step, CasADi's C, becomes AVX2 code on four lanes: every
+    statement of its body has a vector form (none left to the scalar loop)."""
+    import casadi as ca
+
+    from wmr_sym.integrate.lanes import lanes_source, vector_body
+    from wmr_sym.loop.closed_loop import scenario_loop
+    from wmr_sym.run.batch import run_step
+    from wmr_sym.run.sim import prepare
+
+    loop, _ = scenario_loop(prepare("paper"))
+    step = run_step(loop, "s_step")
+    cg = ca.CodeGenerator("s.c", {"with_header": False})
+    cg.add(step)
+    source = cg.dump()
+    body = vector_body(source, step)
+    assert body is not None and "wmr_sin(" in body and "arg[" in body
+    assert body.count("=") >= source.count("=") // 2  # every statement kept
+    lanes = lanes_source(source, step, "s_lanes")
+    assert "#if defined(__AVX2__)" in lanes and "s_step(a1, r1, iw, w, 0)" in lanes
+    # a statement the transform does not know: the scalar loop alone
+    odd = source.replace("=sin(", "=atan(", 1)  # one statement of the step's body
+    assert vector_body(odd, step) is None
+    assert "#if" not in lanes_source(odd, step, "s_lanes")
 
 
 def test_batch_without_a_compiler_runs_the_same_steps_on_the_vm(monkeypatch):

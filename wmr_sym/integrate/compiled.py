@@ -420,7 +420,9 @@ def _build(source: str, lib: Path, cc: str, flags: Sequence[str], verbose: bool)
         src = Path(tmp) / (lib.stem + ".c")
         src.write_text(source)
         out = Path(tmp) / lib.name
-        cmd = [cc, *flags, "-fPIC", "-shared", str(src), "-o", str(out), "-lm"]
+        libs = [f for f in flags if f.startswith("-l")]  # after the source: linked as needed
+        opts = [f for f in flags if not f.startswith("-l")]
+        cmd = [cc, *opts, "-fPIC", "-shared", str(src), "-o", str(out), *libs, "-lm"]
         if verbose:
             print(" ".join(cmd))
         res = subprocess.run(cmd, capture_output=True, text=True)

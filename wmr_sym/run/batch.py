@@ -68,6 +68,7 @@ import numpy as np
 
 from wmr_sym.integrate import rosenbrock as ros
 from wmr_sym.integrate.compiled import DEFAULT_FLAGS, CompileError, c_function, work_sizes
+from wmr_sym.integrate.lanes import LANES, lanes_source
 from wmr_sym.loop.closed_loop import INITIAL_NAMES, N_KINKS, N_X
 from wmr_sym.loop.scenario import GAIN_NAMES
 from wmr_sym.model.loader import PARAM_NAMES
@@ -211,6 +212,9 @@ def driver_source(
         nacc=_NACC,
         nx=N_X,
         ncoef=4 * N_X,
+        lanes=LANES,
+        lanes_fn=f"{name}_lanes",
+        lblock=LANES * (4 * N_X + 1),
         nwin=_NWIN,
         np=step.size1_in(3),
         nk=N_KINKS,
@@ -604,7 +608,11 @@ class Batch:
                     steps,
                     flags,
                     names=names,
-                    patch=lambda source, built: source + driver_source(*built, driver, inv),
+                    patch=lambda source, built: (
+                        source
+                        + lanes_source(source, built[0], f"{driver}_lanes")
+                        + driver_source(*built, driver, inv)
+                    ),
                 )
                 return _VMDriver(*fns, inv) if lib is None else _Driver(lib, driver)
 
@@ -613,6 +621,7 @@ class Batch:
             # (measured at load 2.4 on 2 cores: 2 threads 350-400 runs/s spinning, 800-1100
             # sleeping). Read by libgomp when the library below first loads it.
             os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
             try:
                 self._fns = build((*self.flags, "-fopenmp"))
             except CompileError as err:  # a compiler without OpenMP: the same code, serial

@@ -72,9 +72,40 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
     const casadi_real* tc, const casadi_real* hc,
     const casadi_int* firstc, const casadi_real* wc, const casadi_int* slotc,
     const casadi_real* band, casadi_real* acc, casadi_real* x2) {{
-  casadi_int r, failed = 0;
+  casadi_int g, failed = 0;
+  const casadi_int n_groups = (n_runs + {lanes} - 1) / {lanes};
 #pragma omp parallel for {schedule} reduction(|:failed)
-  for (r = 0; r < n_runs; ++r) {{
+  for (g = 0; g < n_groups; ++g) {{
+  /* the group's runs r0 .. r0 + nl - 1 take their steps together, {lanes} lanes of {lanes_fn}:
+     block k of lf (fine) and lc (coarse) holds step k's dense output of every lane
+     (coef, interleaved: entry i of lane l at {lanes} i + l) and its beyond flags */
+  const casadi_int r0 = {lanes} * g;
+  const casadi_int nl = n_runs - r0 < {lanes} ? n_runs - r0 : {lanes};
+  casadi_real* lf = (casadi_real*) malloc(sizeof(casadi_real) * {lblock} * (n_fine + 1));
+  casadi_real* lc = (casadi_real*) malloc(sizeof(casadi_real) * {lblock} * (n_coarse + 1));
+  casadi_real xl[{lanes} * {nx}], pl[{lanes} * {np}], tl[{lanes}], hl[{lanes}], x1l[{lanes} * {nx}];
+  const casadi_real* larg[4];
+  casadi_real* lres[3];
+  casadi_int r, l, q, kk, run;
+  if (!lf || !lc) {{ free(lf); free(lc); failed |= 2; continue; }}
+  for (l = 0; l < {lanes}; ++l) {{  /* lanes past the last run repeat it */
+    run = r0 + (l < nl ? l : nl - 1);
+    for (q = 0; q < {nx}; ++q) xl[{lanes} * q + l] = acc0[run * {nacc} + q];
+    for (q = 0; q < {np}; ++q) pl[{lanes} * q + l] = p[run * {np} + q];
+  }}
+  for (kk = 0; kk < n_fine + n_coarse; ++kk) {{
+    const int fine = kk < n_fine;
+    const casadi_int k = fine ? kk : kk - n_fine;
+    casadi_real* blk = (fine ? lf : lc) + {lblock} * k;
+    for (l = 0; l < {lanes}; ++l) {{ tl[l] = fine ? t[k] : tc[k]; hl[l] = fine ? h[k] : hc[k]; }}
+    /* x1 of the previous step, or the start */
+    larg[0] = k ? blk - {lblock} + {lanes} * {nx} : xl;
+    larg[1] = tl; larg[2] = hl; larg[3] = pl;
+    lres[0] = x1l; lres[1] = blk; lres[2] = blk + {lanes} * {ncoef};
+    if ({lanes_fn}(larg, lres)) failed |= 1;
+  }}
+  for (r = r0; r < r0 + nl; ++r) {{
+    const casadi_int lane = r - r0;
     const casadi_real* arg[{sz_arg}];
     casadi_real* res[{sz_res}];
     casadi_int iw[{sz_iw}];
@@ -112,9 +143,9 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
     }}
     for (i = 0; i < 2; ++i) peakw[i] = start[{nx} + 8 + 2 * {nwin} + i];
     for (k = 0; k < n_fine; ++k) {{
-      arg[0] = a; arg[1] = t + k; arg[2] = h + k; arg[3] = pr;
-      res[0] = b; res[1] = coef; res[2] = &beyond;
-      if ({step}(arg, res, iw, work, 0)) failed |= 1;
+      for (i = 0; i < {ncoef}; ++i) coef[i] = lf[{lblock} * k + {lanes} * i + lane];
+      beyond = lf[{lblock} * k + {lanes} * {ncoef} + lane];
+      for (i = 0; i < {nx}; ++i) b[i] = coef[{nx} + i];  /* x1 */
       if (beyond != 0 && t[k] < left) left = t[k];
       sprev = 0.0;
       if (envelope && !carried) {{  /* the kink functions at the step's start */
@@ -256,9 +287,8 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
     for (i = 0; i < {nx}; ++i) a[i] = start[i];
     diff = 0.0;
     for (k = 0; k < n_coarse; ++k) {{
-      arg[0] = a; arg[1] = tc + k; arg[2] = hc + k; arg[3] = pr;
-      res[0] = b; res[1] = coef; res[2] = &beyond;
-      if ({step}(arg, res, iw, work, 0)) failed |= 1;
+      for (i = 0; i < {ncoef}; ++i) coef[i] = lc[{lblock} * k + {lanes} * i + lane];
+      for (i = 0; i < {nx}; ++i) b[i] = coef[{nx} + i];
       for (j = firstc[k]; j < firstc[k + 1]; ++j)
         for (i = 0; i < 5; ++i) {{
           d = wc[4 * j] * coef[i] + wc[4 * j + 1] * coef[{nx} + i]
@@ -274,6 +304,9 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
     for (i = 0; i < {nx}; ++i) x2[r * ({nx} + 1) + i] = a[i];
     x2[r * ({nx} + 1) + {nx}] = diff;
     free(xs);
+  }}
+  free(lf);
+  free(lc);
   }}
   return (int) failed;
 }}
