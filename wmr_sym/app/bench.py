@@ -24,9 +24,11 @@ point com, 20 s, 2001 output points), every answer checked against one reference
   error estimate) at 1 and 2 threads on the 20 s paper run, and the final-state error of
   a sample of its rows against CVODES at 1e-12.
 * **batch against its floor**: ``Batch.run``'s CPU per run on one thread at t_final 20 s and
-  80 s against the same compiled RODAS4 steps run alone in their C loop (fine run; fine and
-  step-doubled run), interleaved, CPU time of this process (:func:`floor_figures`); the
-  floor's final states must equal the batch's.
+  80 s against the same compiled RODAS4 steps run alone in their C loop, one run at a time
+  (fine run; fine and step-doubled run), interleaved, CPU time of this process
+  (:func:`floor_figures`); the floor's final states must equal the batch's (the batch
+  takes the same steps four runs at once in AVX2 lanes, :mod:`wmr_sym.integrate.lanes`,
+  each lane bit for bit the scalar step, so it can run below this floor).
 
 The speed targets are printed with the figures; nothing here asserts them.
 """
@@ -513,7 +515,9 @@ def _floor_lines(f: dict[str, Any]) -> list[str]:
     """The batch against its floor, one line per horizon."""
     lines = [
         f"batch against its floor (1 thread, CPU per run, best of {f['rounds']} interleaved "
-        f"rounds, {f['runs']} Monte-Carlo runs; floor: the same compiled RODAS4 steps alone):"
+        f"rounds, {f['runs']} Monte-Carlo runs; floor: the same compiled RODAS4 steps alone, "
+        "one run at a time, scalar; the batch takes them four runs at once in AVX2 lanes, "
+        "bit for bit the same):"
     ]
     for T in FLOOR_HORIZONS:
         g = f[f"{T:g}"]

@@ -6,7 +6,7 @@ function (its ``casadi_fN`` body: one scalar assignment per line) into a functio
 same arithmetic on GCC vector types of four doubles: every +, -, *, /, comparison,
 select, fmax and fmin becomes one AVX2 instruction on four lanes, each correctly rounded
 as the scalar one (the library compiles with ``-ffp-contract=off``: no fused
-multiply-adds), and sin and cos are libm's, called once per lane. So every lane equals
+multiply-adds), and sin, cos and floor are libm's, called once per lane. So every lane equals
 the scalar function bit for bit. Inputs and outputs are interleaved: entry i of lane l at
 ``4 i + l``. Measured on the paper loop's step (one core of the 2-core development
 machine, load 8): 262-268 ns per run and step against 564-580 ns for the scalar step,
@@ -34,6 +34,8 @@ import casadi as ca
 LANES = 4
 
 _PRELUDE = r"""
+#ifndef WMR_LANES_PRELUDE  /* once per library: every lanes function shares it */
+#define WMR_LANES_PRELUDE
 typedef double wmr_v4 __attribute__((vector_size(32)));
 typedef long long wmr_v4i __attribute__((vector_size(32)));
 typedef double wmr_v4u __attribute__((vector_size(32), aligned(8)));
@@ -50,6 +52,9 @@ static inline wmr_v4 wmr_cos(wmr_v4 a) {
   return (wmr_v4){cos(a[0]), cos(a[1]), cos(a[2]), cos(a[3])};
 }
 #endif
+static inline wmr_v4 wmr_floor(wmr_v4 a) {
+  return (wmr_v4){floor(a[0]), floor(a[1]), floor(a[2]), floor(a[3])};
+}
 #define WMR_B(x) ((wmr_v4){(x), (x), (x), (x)})
 #define WMR_ONE ((wmr_v4i)WMR_B(1.0))
 static inline wmr_v4 wmr_sel(wmr_v4i m, wmr_v4 a, wmr_v4 b) {
@@ -62,6 +67,7 @@ static inline wmr_v4 wmr_abs(wmr_v4 a) {
   const long long m = 0x7fffffffffffffffLL;
   return (wmr_v4)((wmr_v4i)a & (wmr_v4i){m, m, m, m});
 }
+#endif
 """
 
 _A = r"(a\d+)"
@@ -88,6 +94,7 @@ _RULES = (
     (rf"^{_A}=\(-{_A}\);$", lambda m: f"{m[1]}=(-{m[2]});"),
     (rf"^{_A}=(sin|cos)\({_A}\);$", lambda m: f"{m[1]}=wmr_{m[2]}({m[3]});"),
     (rf"^{_A}=casadi_sq\({_A}\);$", lambda m: f"{m[1]}=({m[2]}*{m[2]});"),
+    (rf"^{_A}=floor\({_A}\);$", lambda m: f"{m[1]}=wmr_floor({m[2]});"),
     (rf"^{_A}=casadi_fabs\({_A}\);$", lambda m: f"{m[1]}=wmr_abs({m[2]});"),
     (rf"^{_A}=\({_N}([*/+-]){_A}\);$", lambda m: f"{m[1]}=(WMR_B({m[2]}){m[3]}{m[4]});"),
     (rf"^{_A}=\({_A}([*/+-]){_N}\);$", lambda m: f"{m[1]}=({m[2]}{m[3]}WMR_B({m[4]}));"),

@@ -13,17 +13,19 @@ intervals, where the applied torque and the wheel speeds update their running pe
 a longer step nothing is evaluated at the output times: e there is the polynomial
 (degree 4) through e at the step's start and at ``IN_LONG_STEP`` (its nodes,
 :func:`interpolation_nodes`; interpolation error about 1e-9 m on the paper's 160 ms
-steps, below the integration's own), the state the dense output's sum; the law is
-evaluated at the nodes ``IN_LONG_LAW`` (1/2, 1) of every long step and at 1/4 and 3/4
-only when it comes within ``PEAK_BAND`` of a running peak there (e and the wheel speeds
-alone otherwise, :func:`output_error`): the cost of the metrics grows with the steps, and
-per output sample is a few multiply-adds. The position error updates the settling time at
+steps, below the integration's own), the state the dense output's sum; the law (e, the
+torque, the wheel speeds) is evaluated at the nodes, for four runs at once (lanes, below):
+the cost of the metrics grows with the steps, and per output sample is a few
+multiply-adds. The position error updates the settling time at
 every sample: the metrics of the continuous solution.
 A small C driver (``_DRIVER``), compiled with the two SX steps into one
 library per structure (:func:`wmr_sym.integrate.compiled.build_library`, ``-fopenmp``) and called
 through ctypes, loops over the runs with ``#pragma omp parallel for`` and, in each run,
 over the steps, each step reading and writing two local buffers in turn: no copies and no
-calls back into CasADi per step. The step sizes, output times and weights are inputs
+calls back into CasADi per step. The runs go in groups of four (``LANES``): a group takes
+its fine run's steps and the law at its long steps' nodes together, in AVX2 lanes
+(:mod:`wmr_sym.integrate.lanes`; every lane the scalar step bit for bit), then each run's
+metrics over them, then its coarse run, compared with the fine one in lanes too. The step sizes, output times and weights are inputs
 shared by the runs: a new ``t_final`` or output grid never recompiles. (OpenMP, not
 CasADi's ``map(n, "thread")``: that one starts new threads on every call, and the page
 faults of their fresh stacks cost as much as the second core gains; measured 1.3x on 2
@@ -66,6 +68,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from wmr_sym.integrate import lanes
 from wmr_sym.integrate import rosenbrock as ros
 from wmr_sym.integrate.compiled import DEFAULT_FLAGS, CompileError, c_function, work_sizes
 from wmr_sym.integrate.lanes import LANES, lanes_source
@@ -215,6 +218,9 @@ def driver_source(
         lanes=LANES,
         lanes_fn=f"{name}_lanes",
         lblock=LANES * (4 * N_X + 1),
+        bsize=4 * N_X + 1,
+        mlanes_fn=f"{name}_mlanes",
+        nodesz=7 * (len(nodes) - 1),
         nwin=_NWIN,
         np=step.size1_in(3),
         nk=N_KINKS,
@@ -227,7 +233,6 @@ def driver_source(
         interp_on=int(interp),
         lagrange_nodes=", ".join(repr(float(v)) for v in nodes),
         lagrange_den=", ".join(repr(float(v)) for v in den),
-        peak_near=repr(1.0 - PEAK_BAND),
         pi=repr(math.pi),
         two_pi=repr(2 * math.pi),
         **work_sizes(step, metric, metric_k, metric_e),
@@ -374,13 +379,6 @@ IN_STEP = (0.25, 0.5, 0.75, 1.0)
 #: evaluate the tracking error e (:func:`output_error`, for the RMS, the final window and
 #: the settling time), so the law's cost grows with the steps, not with the output samples
 IN_LONG_STEP = IN_STEP
-#: of IN_LONG_STEP, the fractions where the law (torque, wheel speeds) is always evaluated;
-#: at the others (1/4, 3/4) only when the law at the step's start, its middle or its end
-#: comes within PEAK_BAND of a running peak (the peaks are sampled at h / 4 there, at h / 2
-#: where the law is below (1 - PEAK_BAND) x its peak at the three), e alone otherwise:
-#: the tracking error at every node, for its interpolation (:func:`interpolation_nodes`)
-IN_LONG_LAW = (0.5, 1.0)
-PEAK_BAND = 0.5
 
 
 def interpolation_nodes() -> tuple[tuple[float, ...], bool]:
@@ -465,7 +463,6 @@ def _samples(
     steps: np.ndarray,
     in_step: tuple[float, ...] = (),
     in_long: tuple[float, ...] = (),
-    in_law: tuple[float, ...] | None = None,
 ) -> tuple[np.ndarray, ...]:
     """The sample times of a run on ``steps``, in time order: the output times grid[1:]
     (their slot 0, 1, ...), per step shorter than ``len(in_step)`` output intervals the
@@ -475,7 +472,6 @@ def _samples(
     time (-1: none, or not an output time) and ``full`` (1: evaluate the torque and the
     wheel speeds there too; 0: e alone, the output times of a long step when ``in_long``
     samples it)."""
-    in_law = in_long if in_law is None else in_law
     starts = ros.step_times(steps)
     k_out, s_out = _outputs(grid, steps)
     slots = np.arange(k_out.size, dtype=np.int64)
@@ -499,9 +495,6 @@ def _samples(
     full = np.ones(k_all.size, dtype=np.int64)
     if in_step and in_long:
         full[(slot >= 0) & ~short[k_all]] = 0
-        # the fractions of a long step where the law is evaluated only near its peaks
-        maybe = (slot < 0) & ~short[k_all] & ~np.isin(s_all, np.asarray(in_law, float))
-        full[maybe] = 2
     c = np.ascontiguousarray
     nodes = np.asarray(interpolation_nodes()[0])
     lag = np.ones((s_all.size, nodes.size))  # the nodes' Lagrange weights at each sample
@@ -586,13 +579,14 @@ class Batch:
             names = [f"batch_step_{tag}", f"batch_metrics_{tag}", f"batch_metrics_k_{tag}",
                      f"batch_error_{tag}"]  # fmt: skip
             driver = f"batch_run_{tag}"
-            # this module's code and the driver's C (wmr_sym.run.batch_c)
-            this = hashlib.sha256(Path(__file__).read_bytes() + _DRIVER.encode()).hexdigest()
+            # this module's code, the driver's C (wmr_sym.run.batch_c) and the lanes' transform
+            code = Path(__file__).read_bytes() + _DRIVER.encode()
+            this = hashlib.sha256(code + Path(lanes.__file__).read_bytes()).hexdigest()
             # the driver's C depends on this module and on the window layout (run.outcome)
             recipe = ros._recipe(
                 loop.flow,
                 loop.outputs,
-                extra=f"batch {this} nwin {_NWIN} nodes {IN_LONG_STEP} {PEAK_BAND}",
+                extra=f"batch {this} nwin {_NWIN} nodes {IN_LONG_STEP}",
             )
 
             inv = loop.offsets()["wheel_speed_inv"].start
@@ -611,6 +605,7 @@ class Batch:
                     patch=lambda source, built: (
                         source
                         + lanes_source(source, built[0], f"{driver}_lanes")
+                        + lanes_source(source, built[1], f"{driver}_mlanes")
                         + driver_source(*built, driver, inv)
                     ),
                 )
@@ -649,7 +644,7 @@ class Batch:
                 (
                     c(ros.step_times(fine)),
                     c(fine, dtype=float),
-                    *_samples(self.grid, fine, IN_STEP, IN_LONG_STEP, IN_LONG_LAW),
+                    *_samples(self.grid, fine, IN_STEP, IN_LONG_STEP),
                 ),
                 (c(ros.step_times(coarse)), c(coarse, dtype=float), first_c, w_c, slot_c),
             )

@@ -76,33 +76,69 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
   const casadi_int n_groups = (n_runs + {lanes} - 1) / {lanes};
 #pragma omp parallel for {schedule} reduction(|:failed)
   for (g = 0; g < n_groups; ++g) {{
-  /* the group's runs r0 .. r0 + nl - 1 take their steps together, {lanes} lanes of {lanes_fn}:
-     block k of lf (fine) and lc (coarse) holds step k's dense output of every lane
-     (coef, interleaved: entry i of lane l at {lanes} i + l) and its beyond flags */
+  /* the group's runs r0 .. r0 + nl - 1 take their steps together, {lanes} lanes of {lanes_fn}
+     (inputs and outputs interleaved: entry i of lane l at {lanes} i + l); step k of lane l
+     is then copied to block k of lane l's rows in lf (fine) and lc (coarse): its dense
+     output (coef) and its beyond flag, read in order by that run's metrics below */
   const casadi_int r0 = {lanes} * g;
   const casadi_int nl = n_runs - r0 < {lanes} ? n_runs - r0 : {lanes};
-  casadi_real* lf = (casadi_real*) malloc(sizeof(casadi_real) * {lblock} * (n_fine + 1));
-  casadi_real* lc = (casadi_real*) malloc(sizeof(casadi_real) * {lblock} * (n_coarse + 1));
+  const casadi_int sf = {bsize} * (n_fine + 1), sx = 5 * (n_slots + 1);
+  casadi_real* lf = (casadi_real*) malloc(sizeof(casadi_real) * {lanes} * sf);
+  /* the fine run's state at the output times, lane after lane (compared with the coarse) */
+  casadi_real* xsg = (casadi_real*) calloc({lanes} * sx, sizeof(casadi_real));
+  casadi_real diffl[{lanes}], dd, s2, xf;
+  casadi_int jj, ii, nf, mm;
+  /* the law at the nodes of the long steps (interpolation_nodes), the lanes together:
+     block k of lane l's rows holds e (3), |tau| (2), |wheel speeds| (2) at each node */
+  const casadi_int snode = {nodesz} * (n_fine + 1);
+  casadi_real* lnode = (casadi_real*) malloc(sizeof(casadi_real) * {lanes} * snode);
+  casadi_real wl[4 * {lanes}], tgl[{lanes}], mo[{lanes} * (12 + {nk})];
   casadi_real xl[{lanes} * {nx}], pl[{lanes} * {np}], tl[{lanes}], hl[{lanes}], x1l[{lanes} * {nx}];
+  casadi_real blk[2][{lblock}];
   const casadi_real* larg[4];
   casadi_real* lres[3];
+  casadi_real* dst;
   casadi_int r, l, q, kk, run;
-  if (!lf || !lc) {{ free(lf); free(lc); failed |= 2; continue; }}
+  if (!lf || !xsg || !lnode) {{ free(lf); free(xsg); free(lnode); failed |= 2; continue; }}
   for (l = 0; l < {lanes}; ++l) {{  /* lanes past the last run repeat it */
     run = r0 + (l < nl ? l : nl - 1);
     for (q = 0; q < {nx}; ++q) xl[{lanes} * q + l] = acc0[run * {nacc} + q];
     for (q = 0; q < {np}; ++q) pl[{lanes} * q + l] = p[run * {np} + q];
   }}
-  for (kk = 0; kk < n_fine + n_coarse; ++kk) {{
-    const int fine = kk < n_fine;
-    const casadi_int k = fine ? kk : kk - n_fine;
-    casadi_real* blk = (fine ? lf : lc) + {lblock} * k;
-    for (l = 0; l < {lanes}; ++l) {{ tl[l] = fine ? t[k] : tc[k]; hl[l] = fine ? h[k] : hc[k]; }}
-    /* x1 of the previous step, or the start */
-    larg[0] = k ? blk - {lblock} + {lanes} * {nx} : xl;
+  for (kk = 0; kk < n_fine; ++kk) {{  /* the fine run */
+    casadi_real* out = blk[kk % 2];
+    for (l = 0; l < {lanes}; ++l) {{ tl[l] = t[kk]; hl[l] = h[kk]; }}
+    /* x1 of the previous step (the other block), or the start */
+    larg[0] = kk ? blk[(kk + 1) % 2] + {lanes} * {nx} : xl;
     larg[1] = tl; larg[2] = hl; larg[3] = pl;
-    lres[0] = x1l; lres[1] = blk; lres[2] = blk + {lanes} * {ncoef};
+    lres[0] = x1l; lres[1] = out; lres[2] = out + {lanes} * {ncoef};
     if ({lanes_fn}(larg, lres)) failed |= 1;
+    for (l = 0; l < {lanes}; ++l) {{
+      dst = lf + l * sf + {bsize} * kk;
+      for (q = 0; q < {bsize}; ++q) dst[q] = out[{lanes} * q + l];
+    }}
+    nf = 0;  /* a long step: its output times need e alone, the law at its nodes */
+    for (jj = first[kk]; jj < first[kk + 1]; ++jj) if (full[jj]) ++nf;
+    if ({interp_on} && nf == {nn} - 1 && nf < first[kk + 1] - first[kk]) {{
+      mm = 0;
+      for (jj = first[kk]; jj < first[kk + 1]; ++jj) {{
+        if (!full[jj]) continue;
+        for (l = 0; l < {lanes}; ++l) {{
+          for (q = 0; q < 4; ++q) wl[{lanes} * q + l] = w[4 * jj + q];
+          tgl[l] = tg[jj];
+        }}
+        larg[0] = out; larg[1] = wl; larg[2] = tgl; larg[3] = pl;
+        lres[0] = mo; lres[1] = mo + 3 * {lanes}; lres[2] = mo + 5 * {lanes};
+        lres[3] = mo + 10 * {lanes}; lres[4] = mo + (10 + {nk}) * {lanes};
+        if ({mlanes_fn}(larg, lres)) failed |= 1;
+        for (l = 0; l < {lanes}; ++l) {{
+          dst = lnode + l * snode + {nodesz} * kk + 7 * mm;
+          for (q = 0; q < 5; ++q) dst[q] = mo[{lanes} * q + l];  /* e, |tau| */
+          for (q = 0; q < 2; ++q) dst[5 + q] = mo[{lanes} * (10 + {nk} + q) + l];
+        }}
+        ++mm;
+      }}
+    }}
   }}
   for (r = r0; r < r0 + nl; ++r) {{
     const casadi_int lane = r - r0;
@@ -118,18 +154,16 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
        step's start: node 0 is the previous step's end), phi~ unwrapped along them */
     casadi_real en[{nn}][3], un[{nn}], eprev[3], lw[{nn}], u, q;
     int have_prev = 0, interp, wrapped, n_full;
-    casadi_int nd, node, pass;
-    casadi_real lawmax[2], tau_end[2] = {{0, 0}};
+    casadi_int nd, node;
     const int envelope = p[r * {np} + {inv}] > 0;  /* a wheel speed limit: find its kinks */
     int carried = 0;  /* kprev holds this step's start (the last step ended on a sample) */
     int near;  /* kinks_to_solve: near the envelope and the peak at either sample */
-    casadi_real* xs = (casadi_real*) malloc(sizeof(casadi_real) * 5 * (n_slots + 1));
+    casadi_real* xs = xsg + lane * sx;
     const casadi_real* pr = p + r * {np};
     const casadi_real* start = acc0 + r * {nacc};
     casadi_int i, j, k, m;
     const casadi_real band2 = band[0] * band[0];
     casadi_real sc;
-    if (!xs) {{ failed |= 2; continue; }}
     for (i = 0; i < {nx}; ++i) a[i] = start[i];
     for (i = 0; i < 3; ++i) sq[i] = start[{nx} + i];
     for (i = 0; i < 2; ++i) peak[i] = start[{nx} + 3 + i];
@@ -143,8 +177,8 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
     }}
     for (i = 0; i < 2; ++i) peakw[i] = start[{nx} + 8 + 2 * {nwin} + i];
     for (k = 0; k < n_fine; ++k) {{
-      for (i = 0; i < {ncoef}; ++i) coef[i] = lf[{lblock} * k + {lanes} * i + lane];
-      beyond = lf[{lblock} * k + {lanes} * {ncoef} + lane];
+      for (i = 0; i < {ncoef}; ++i) coef[i] = lf[lane * sf + {bsize} * k + i];
+      beyond = lf[lane * sf + {bsize} * k + {ncoef}];
       for (i = 0; i < {nx}; ++i) b[i] = coef[{nx} + i];  /* x1 */
       if (beyond != 0 && t[k] < left) left = t[k];
       sprev = 0.0;
@@ -165,37 +199,14 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
         interp = n_full == {nn} - 1 && n_full < first[k + 1] - first[k];
       }}
       if (interp) {{
-        for (i = 0; i < 2; ++i) lawmax[i] = tau_end[i];
         for (i = 0; i < 3; ++i) en[0][i] = eprev[i];
-        near = 0;  /* the law at this step's nodes (and its start) near its peaks so far */
-        for (pass = 1; pass <= 2; ++pass) {{
-          node = 1;
-          for (j = first[k]; j < first[k + 1]; ++j) {{
-            if (!full[j]) continue;
-            if (full[j] == pass) {{
-              arg[0] = coef; arg[1] = w + 4 * j; arg[2] = tg + j; arg[3] = pr;
-              res[0] = en[node]; res[1] = abs_tau; res[2] = xd; res[3] = kink; res[4] = abs_w;
-              if (pass == 2 && !near) {{  /* e and the wheel speeds: far below the peak */
-                res[1] = xd; res[2] = abs_w;
-                if ({metric_e}(arg, res, iw, work, 0)) failed |= 1;
-                for (i = 0; i < 2; ++i) peakw[i] = {name}_max(peakw[i], abs_w[i]);
-              }} else {{
-                if ({metric}(arg, res, iw, work, 0)) failed |= 1;
-                for (i = 0; i < 2; ++i) {{
-                  peak[i] = {name}_max(peak[i], abs_tau[i]);
-                  peakw[i] = {name}_max(peakw[i], abs_w[i]);
-                  if (pass == 1) lawmax[i] = {name}_max(lawmax[i], abs_tau[i]);
-                }}
-                if (w[4 * j + 1] == 1.0) {{
-                  for (i = 0; i < 2; ++i) tau_end[i] = abs_tau[i];
-                }}
-              }}
-            }}
-            ++node;
-          }}
-          if (pass == 1) {{
-            for (i = 0; i < 2; ++i)
-              near |= !(lawmax[i] < {peak_near} * peak[i]);
+        /* e, |tau| and |wheel speeds| at the nodes, evaluated in lanes above */
+        for (node = 1; node < {nn}; ++node) {{
+          const casadi_real* v = lnode + lane * snode + {nodesz} * k + 7 * (node - 1);
+          for (i = 0; i < 3; ++i) en[node][i] = v[i];
+          for (i = 0; i < 2; ++i) {{
+            peak[i] = {name}_max(peak[i], v[3 + i]);
+            peakw[i] = {name}_max(peakw[i], v[5 + i]);
           }}
         }}
         wrapped = 0;  /* phi~ is wrapped at each node: unwrap it along the nodes */
@@ -252,7 +263,6 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
         }}
         if (full[j] && w[4 * j + 1] == 1.0) {{  /* the step's end: the next one's node 0 */
           for (i = 0; i < 3; ++i) eprev[i] = e[i];
-          if (!interp) for (i = 0; i < 2; ++i) tau_end[i] = abs_tau[i];
           have_prev = 1;
         }}
         err = e[0] * e[0] + e[1] * e[1];  /* squared: the root only at a crossing */
@@ -284,29 +294,39 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
       acc[r * {nacc} + {nx} + 8 + {nwin} + i] = wmin[i];
     }}
     for (i = 0; i < 2; ++i) acc[r * {nacc} + {nx} + 8 + 2 * {nwin} + i] = peakw[i];
-    for (i = 0; i < {nx}; ++i) a[i] = start[i];
-    diff = 0.0;
-    for (k = 0; k < n_coarse; ++k) {{
-      for (i = 0; i < {ncoef}; ++i) coef[i] = lc[{lblock} * k + {lanes} * i + lane];
-      for (i = 0; i < {nx}; ++i) b[i] = coef[{nx} + i];
-      for (j = firstc[k]; j < firstc[k + 1]; ++j)
-        for (i = 0; i < 5; ++i) {{
-          d = wc[4 * j] * coef[i] + wc[4 * j + 1] * coef[{nx} + i]
-              + wc[4 * j + 2] * coef[2 * {nx} + i] + wc[4 * j + 3] * coef[3 * {nx} + i];
-          sc = fabs(xs[5 * slotc[j] + i]);
-          sc = sc > 1.0 ? sc : 1.0;
-          d = fabs(d - xs[5 * slotc[j] + i]);
-          /* the relative difference d / sc where it is the largest so far; a NaN stays */
-          if (diff == diff && !(d <= diff * sc)) diff = d / sc;
+  }}
+  /* the coarse run, every step doubled, the lanes together: its dense output against the
+     fine run's at the output times, |dx| / max(1, |x|) over [x, y, phi, v, omega] */
+  for (l = 0; l < {lanes}; ++l) diffl[l] = 0.0;
+  for (kk = 0; kk < n_coarse; ++kk) {{
+    casadi_real* out = blk[kk % 2];
+    for (l = 0; l < {lanes}; ++l) {{ tl[l] = tc[kk]; hl[l] = hc[kk]; }}
+    larg[0] = kk ? blk[(kk + 1) % 2] + {lanes} * {nx} : xl;
+    larg[1] = tl; larg[2] = hl; larg[3] = pl;
+    lres[0] = x1l; lres[1] = out; lres[2] = out + {lanes} * {ncoef};
+    if ({lanes_fn}(larg, lres)) failed |= 1;
+    for (jj = firstc[kk]; jj < firstc[kk + 1]; ++jj)
+      for (ii = 0; ii < 5; ++ii)
+        for (l = 0; l < {lanes}; ++l) {{
+          xf = xsg[l * sx + 5 * slotc[jj] + ii];
+          dd = wc[4 * jj] * out[{lanes} * ii + l] + wc[4 * jj + 1] * out[{lanes} * ({nx} + ii) + l]
+               + wc[4 * jj + 2] * out[{lanes} * (2 * {nx} + ii) + l]
+               + wc[4 * jj + 3] * out[{lanes} * (3 * {nx} + ii) + l];
+          s2 = fabs(xf);
+          s2 = s2 > 1.0 ? s2 : 1.0;
+          dd = fabs(dd - xf);
+          /* the relative difference dd / s2 where it is the largest so far; a NaN stays */
+          if (diffl[l] == diffl[l] && !(dd <= diffl[l] * s2)) diffl[l] = dd / s2;
         }}
-      swap = a; a = b; b = swap;
-    }}
-    for (i = 0; i < {nx}; ++i) x2[r * ({nx} + 1) + i] = a[i];
-    x2[r * ({nx} + 1) + {nx}] = diff;
-    free(xs);
+  }}
+  for (l = 0; l < nl; ++l) {{  /* the coarse x_f (x1 of the last step) and the difference */
+    for (q = 0; q < {nx}; ++q)
+      x2[(r0 + l) * ({nx} + 1) + q] = blk[(n_coarse + 1) % 2][{lanes} * ({nx} + q) + l];
+    x2[(r0 + l) * ({nx} + 1) + {nx}] = diffl[l];
   }}
   free(lf);
-  free(lc);
+  free(xsg);
+  free(lnode);
   }}
   return (int) failed;
 }}
