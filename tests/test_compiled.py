@@ -317,7 +317,9 @@ def test_batch_driver_source_loops_over_runs_with_the_openmp_schedule():
     # the steps of four runs at once (wmr_sym.integrate.lanes), not one run's step
     assert "int drv(" in src and "drv_lanes(larg, lres)" in src
     assert "s_step(arg, res, iw, work, 0)" not in src
-    assert "m_out(arg, res, iw, work, 0)" in src
+    # the law too, in lanes (the scalar one only through them)
+    assert "drv_mlanes(larg, lres)" in src and "m_out(arg, res, iw, work, 0)" not in src
+    assert "m_k(arg, res, iw, work, 0)" in src  # under a wheel speed limit: the kink search
     assert "m_err(arg, res, iw, work, 0)" in src  # e alone at a long step's output times
     # and it is the cheaper function: the law's torque is not in it
     assert err.n_instructions() < plain.n_instructions() / 2

@@ -87,11 +87,15 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
   /* the fine run's state at the output times, lane after lane (compared with the coarse) */
   casadi_real* xsg = (casadi_real*) calloc({lanes} * sx, sizeof(casadi_real));
   casadi_real diffl[{lanes}], dd, s2, xf;
-  casadi_int jj, ii, nf, mm;
-  /* the law at the nodes of the long steps (interpolation_nodes), the lanes together:
-     block k of lane l's rows holds e (3), |tau| (2), |wheel speeds| (2) at each node */
-  const casadi_int snode = {nodesz} * (n_fine + 1);
-  casadi_real* lnode = (casadi_real*) malloc(sizeof(casadi_real) * {lanes} * snode);
+  casadi_int jj, ii, fs;
+  /* the law at the fine run's samples where it is evaluated (full), the lanes together:
+     row f of lane l's rows holds e (3), |tau| (2), x (5), |wheel speeds| (2) at the f-th
+     such sample (the nodes of a long step, every sample of a short one) */
+  casadi_int n_law = 0, snode;
+  casadi_real* lnode;
+  for (jj = 0; jj < first[n_fine]; ++jj) if (full[jj]) ++n_law;
+  snode = 12 * (n_law + 1);
+  lnode = (casadi_real*) malloc(sizeof(casadi_real) * {lanes} * snode);
   casadi_real wl[4 * {lanes}], tgl[{lanes}], mo[{lanes} * (12 + {nk})];
   casadi_real xl[{lanes} * {nx}], pl[{lanes} * {np}], tl[{lanes}], hl[{lanes}], x1l[{lanes} * {nx}];
   casadi_real blk[2][{lblock}];
@@ -105,6 +109,7 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
     for (q = 0; q < {nx}; ++q) xl[{lanes} * q + l] = acc0[run * {nacc} + q];
     for (q = 0; q < {np}; ++q) pl[{lanes} * q + l] = p[run * {np} + q];
   }}
+  fs = 0;
   for (kk = 0; kk < n_fine; ++kk) {{  /* the fine run */
     casadi_real* out = blk[kk % 2];
     for (l = 0; l < {lanes}; ++l) {{ tl[l] = t[kk]; hl[l] = h[kk]; }}
@@ -117,27 +122,22 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
       dst = lf + l * sf + {bsize} * kk;
       for (q = 0; q < {bsize}; ++q) dst[q] = out[{lanes} * q + l];
     }}
-    nf = 0;  /* a long step: its output times need e alone, the law at its nodes */
-    for (jj = first[kk]; jj < first[kk + 1]; ++jj) if (full[jj]) ++nf;
-    if ({interp_on} && nf == {nn} - 1 && nf < first[kk + 1] - first[kk]) {{
-      mm = 0;
-      for (jj = first[kk]; jj < first[kk + 1]; ++jj) {{
-        if (!full[jj]) continue;
-        for (l = 0; l < {lanes}; ++l) {{
-          for (q = 0; q < 4; ++q) wl[{lanes} * q + l] = w[4 * jj + q];
-          tgl[l] = tg[jj];
-        }}
-        larg[0] = out; larg[1] = wl; larg[2] = tgl; larg[3] = pl;
-        lres[0] = mo; lres[1] = mo + 3 * {lanes}; lres[2] = mo + 5 * {lanes};
-        lres[3] = mo + 10 * {lanes}; lres[4] = mo + (10 + {nk}) * {lanes};
-        if ({mlanes_fn}(larg, lres)) failed |= 1;
-        for (l = 0; l < {lanes}; ++l) {{
-          dst = lnode + l * snode + {nodesz} * kk + 7 * mm;
-          for (q = 0; q < 5; ++q) dst[q] = mo[{lanes} * q + l];  /* e, |tau| */
-          for (q = 0; q < 2; ++q) dst[5 + q] = mo[{lanes} * (10 + {nk} + q) + l];
-        }}
-        ++mm;
+    for (jj = first[kk]; jj < first[kk + 1]; ++jj) {{
+      if (!full[jj]) continue;
+      for (l = 0; l < {lanes}; ++l) {{
+        for (q = 0; q < 4; ++q) wl[{lanes} * q + l] = w[4 * jj + q];
+        tgl[l] = tg[jj];
       }}
+      larg[0] = out; larg[1] = wl; larg[2] = tgl; larg[3] = pl;
+      lres[0] = mo; lres[1] = mo + 3 * {lanes}; lres[2] = mo + 5 * {lanes};
+      lres[3] = mo + 10 * {lanes}; lres[4] = mo + (10 + {nk}) * {lanes};
+      if ({mlanes_fn}(larg, lres)) failed |= 1;
+      for (l = 0; l < {lanes}; ++l) {{
+        dst = lnode + l * snode + 12 * fs;
+        for (q = 0; q < 10; ++q) dst[q] = mo[{lanes} * q + l];  /* e, |tau|, x */
+        for (q = 0; q < 2; ++q) dst[10 + q] = mo[{lanes} * (10 + {nk} + q) + l];
+      }}
+      ++fs;
     }}
   }}
   for (r = r0; r < r0 + nl; ++r) {{
@@ -154,7 +154,7 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
        step's start: node 0 is the previous step's end), phi~ unwrapped along them */
     casadi_real en[{nn}][3], un[{nn}], eprev[3], lw[{nn}], u, q;
     int have_prev = 0, interp, wrapped, n_full;
-    casadi_int nd, node;
+    casadi_int nd, node, fj = 0;  /* fj: this run's next row of lnode */
     const int envelope = p[r * {np} + {inv}] > 0;  /* a wheel speed limit: find its kinks */
     int carried = 0;  /* kprev holds this step's start (the last step ended on a sample) */
     int near;  /* kinks_to_solve: near the envelope and the peak at either sample */
@@ -202,11 +202,11 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
         for (i = 0; i < 3; ++i) en[0][i] = eprev[i];
         /* e, |tau| and |wheel speeds| at the nodes, evaluated in lanes above */
         for (node = 1; node < {nn}; ++node) {{
-          const casadi_real* v = lnode + lane * snode + {nodesz} * k + 7 * (node - 1);
+          const casadi_real* v = lnode + lane * snode + 12 * (fj + node - 1);
           for (i = 0; i < 3; ++i) en[node][i] = v[i];
           for (i = 0; i < 2; ++i) {{
             peak[i] = {name}_max(peak[i], v[3 + i]);
-            peakw[i] = {name}_max(peakw[i], v[5 + i]);
+            peakw[i] = {name}_max(peakw[i], v[10 + i]);
           }}
         }}
         wrapped = 0;  /* phi~ is wrapped at each node: unwrap it along the nodes */
@@ -224,6 +224,7 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
         if (interp && full[j]) {{  /* a node, evaluated above */
           for (i = 0; i < 3; ++i) e[i] = en[node][i];
           ++node;
+          ++fj;
         }} else if (interp) {{  /* an output time: interpolated, no call */
           e[0] = e[1] = e[2] = 0.0;  /* lag: the nodes' Lagrange weights at the sample */
           for (nd = 0; nd < {nn}; ++nd) {{
@@ -241,8 +242,15 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
           res[1] = xd; res[2] = abs_w;
           if ({metric_e}(arg, res, iw, work, 0)) failed |= 1;
         }} else {{
-          if ((envelope ? {metric_k}(arg, res, iw, work, 0) : {metric}(arg, res, iw, work, 0)))
-            failed |= 1;
+          if (envelope) {{  /* the kink functions too: the scalar law */
+            if ({metric_k}(arg, res, iw, work, 0)) failed |= 1;
+          }} else {{  /* the law, evaluated in lanes above */
+            const casadi_real* v = lnode + lane * snode + 12 * fj;
+            for (i = 0; i < 3; ++i) e[i] = v[i];
+            for (i = 0; i < 2; ++i) {{ abs_tau[i] = v[3 + i]; abs_w[i] = v[10 + i]; }}
+            for (i = 0; i < 5; ++i) xd[i] = v[5 + i];
+          }}
+          ++fj;
           for (i = 0; i < 2; ++i) peak[i] = {name}_max(peak[i], abs_tau[i]);
           for (i = 0; i < 2; ++i) peakw[i] = {name}_max(peakw[i], abs_w[i]);
         }}
