@@ -15,10 +15,13 @@ DRIVER_C = """
    row r of acc0 (the accumulator layout of Batch: x, sum e^2, peak |tau|, time the bound
    was left, settling time, previous position error, window max and min of e) with
    parameters row r of p; its fine run takes n_fine steps of {step} (start t[k], size h[k])
-   and, after step k, evaluates {metric} at its sample times first[k] <= j < first[k + 1]
+   and, after step k, has {metric} at the samples first[k] <= j < first[k + 1] where full[j]
    (dense weights row j of w, time tg[j]; output slot slot[j] >= 0 for an output time, -1
    for a sample between them: peak |tau| and settling only; final-window sub-window win[j]
-   or -1). Its coarse run takes n_coarse steps (tc, hc), every step doubled, and compares
+   or -1) and e at the others (interpolated in a long step, lag: the nodes' Lagrange
+   weights). Runs go in groups of {lanes}: the steps and {metric} in lanes ({lanes_fn},
+   {mlanes_fn}), then each run's metrics over them; {metric_k} (and the kink search) for
+   a run under a wheel speed limit. Its coarse run takes n_coarse steps (tc, hc), every step doubled, and compares
    its dense output at the output times (firstc, wc, slotc) with the fine run's: row r of
    x2 is the coarse x_f and the largest difference over the trajectory, relative where
    the state is above 1 in size (|dx| / max(1, |x|)). */
