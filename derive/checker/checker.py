@@ -41,6 +41,7 @@ from derive.proof.claimfile import (
     ClaimEntry,
     ClaimFile,
     ClaimFileError,
+    System,
 )
 from derive.proof.compare import (
     CONDITION_AGREEMENT,
@@ -60,7 +61,13 @@ from derive.proof.compare import (
 )
 from derive.proof.definite import checked_condition
 from derive.proof.reader import ExpressionError, parse_matrix
-from derive.proof.vocabulary import MAY_BE_NONNEGATIVE, MAY_VANISH, VOCABULARY, is_state
+from derive.proof.vocabulary import (
+    MAY_BE_NONNEGATIVE,
+    MAY_VANISH,
+    VOCABULARY,
+    declared,
+    is_state,
+)
 
 ORDER = STATUSES  # verdicts from best to worst (derive.STATUSES)
 
@@ -117,14 +124,22 @@ VOCAB_VALUES = {k: v.value for k, v in VOCABULARY.items()}
 class Definitions(Mapping):
     """A file's ``[define]`` entries, parsed on first use in a given namespace."""
 
-    def __init__(self, define: Mapping[str, Any], source: str):
+    def __init__(
+        self, define: Mapping[str, Any], source: str, system: System | None = None
+    ) -> None:
         self.define = define
         self.source = source
+        #: the file's [system] (its own error dynamics) and the symbols of its names
+        self.system = system
+        self.names: dict[str, sp.Symbol] = (
+            {} if system is None else declared(system.states, system.parameters, system.gains)
+        )
         self.outer: Mapping[str, Any] = {}
         self.active: set[str] = set()
 
     def bind(self, outer: Mapping[str, Any]) -> Definitions:
-        d = Definitions(self.define, self.source)
+        d = Definitions(self.define, self.source, self.system)
+        d.names = self.names
         d.outer = outer
         return d
 
@@ -153,9 +168,11 @@ class Definitions(Mapping):
 
 
 def printed_namespace(env: Mapping[str, Any], defs: Definitions) -> Namespace:
-    """Symbols, then derived and loop objects (``env``), then the file's definitions."""
-    ns = Namespace(VOCAB_VALUES, env, {})
-    ns.layers = (VOCAB_VALUES, env, defs.bind(ns))  # definitions read names through ns itself
+    """Symbols (the vocabulary's, then the names of the file's [system]), then derived and
+    loop objects (``env``), then the file's definitions."""
+    ns = Namespace(VOCAB_VALUES, defs.names, env, {})
+    # definitions read names through ns itself
+    ns.layers = (VOCAB_VALUES, defs.names, env, defs.bind(ns))
     return ns
 
 
@@ -187,13 +204,44 @@ class Checker:
 
     # ---------------------------------------------------------------- context
     def _defs(self, cf: ClaimFile) -> Definitions:
-        clash = sorted(set(cf.define) & (set(VOCABULARY) | set(self.objects) | set(LOOP_OBJECTS)))
+        fixed = set(VOCABULARY) | set(self.objects) | set(LOOP_OBJECTS)
+        clash = sorted(set(cf.define) & fixed)
         if clash:
             raise ClaimFileError(
                 f"{cf.source}: [define] '{clash[0]}' shadows a symbol or derived object; "
                 "pick another name"
             )
-        return Definitions(cf.define, cf.source)
+        names = set(cf.system.names) if cf.system is not None else set()
+        clash = sorted(names & (fixed | set(cf.define) | set(FUNCTIONS)))
+        if clash:
+            raise ClaimFileError(
+                f"{cf.source}: [system] name '{clash[0]}' shadows a symbol, derived object or "
+                "[define] entry; pick another name"
+            )
+        return Definitions(cf.define, cf.source, cf.system)
+
+    def system(self, defs: Definitions) -> tuple[sp.Matrix, sp.Matrix] | None:
+        """The file's [system] read: (state, rates), the rates over its names, the
+        vocabulary and the inputs V = [v, omega] ([define] entries are not read there: the
+        system is the file's fixed part), once per system and process."""
+        sysd = defs.system
+        if sysd is None:
+            return None
+        key = ("system", sysd)
+        if key not in self._loops:
+            ns = Namespace(VOCAB_VALUES, defs.names)
+            where = f"{defs.source}: [system] field 'rates'"
+            rates = parse_matrix(list(sysd.rates), ns, where, FUNCTIONS)
+            state = sp.Matrix([defs.names[n] for n in sysd.states])
+            self._loops[key] = (state, rates)
+        return self._loops[key]
+
+    def symbol(self, entry: ClaimEntry, key: str, name: str, defs: Definitions) -> sp.Symbol:
+        """A symbol a claim names in a list field (``variables``, ``unknowns``): the
+        vocabulary's or the file's [system]'s; one line naming the field otherwise."""
+        if name in defs.names:
+            return defs.names[name]
+        return _symbol(entry, key, name)
 
     def _form(self, entry: ClaimEntry, key: str, defs: Definitions, env: Mapping) -> Any:
         """A field that is a printed form: a [define] name or an inline form."""
@@ -208,17 +256,20 @@ class Checker:
             [entry.get(k) for k in ("law", "lyapunov", "dynamic_law") if entry.get(k)], defs.define
         )
         key = (fields, tuple(sorted((n, repr(defs.define[n])) for n in used if n in defs.define)))
+        key = (key, defs.system)
         if key not in self._loops:
             self._loops[key] = self._new_loop(entry, defs)
         return self._loops[key]
 
     def _new_loop(self, entry: ClaimEntry, defs: Definitions) -> Loop:
-        base_env = {k: o.value for k, o in self.objects.items()}
+        base_env = {**{k: o.value for k, o in self.objects.items()}, **defs.names}
         loop = Loop(
             self.model,
             self.ctrl,
             point=entry.get("point", "com"),
             with_z=entry.get("dynamic_law") is not None,
+            system=self.system(defs),
+            names=defs.names,
         )
         law = entry.get("law")
         if law is not None:
@@ -256,10 +307,11 @@ class Checker:
         return loop
 
     def env(self, loop: Loop) -> dict[str, Any]:
-        return {**{k: o.value for k, o in self.objects.items()}, **loop.objects()}
+        return {**{k: o.value for k, o in self.objects.items()}, **loop.objects(), **loop.names}
 
     def derived(self, entry: ClaimEntry, loop: Loop, shape: tuple[int, int] | None) -> Any:
-        """The claim's ``object``: an expression over derived objects and symbols."""
+        """The claim's ``object``: an expression over derived objects and symbols (and the
+        names of the file's [system])."""
         text = entry.get("object")
         if text.strip() == "0":
             if shape is None:
@@ -442,7 +494,7 @@ class Checker:
             W = self._printed_parts(entry, "expression", defs, env)[0]
             if W.shape != (1, 1):
                 raise ClaimCheckError(f"{entry.where}: field 'expression' must be a scalar")
-            variables = [_symbol(entry, "variables", v) for v in entry.get("variables")]
+            variables = [self.symbol(entry, "variables", v, defs) for v in entry.get("variables")]
 
             def run(subs: Mapping) -> Claim:
                 return check_positive_function(
@@ -466,7 +518,7 @@ class Checker:
         env = {k: o.value for k, o in self.objects.items()}
         printed = self._printed_parts(entry, "printed", defs, env)[0]
         target = self.derived(entry, Loop(self.model, self.ctrl), printed.shape)
-        unknowns = [_symbol(entry, "unknowns", u) for u in entry.get("unknowns")]
+        unknowns = [self.symbol(entry, "unknowns", u, defs) for u in entry.get("unknowns")]
         return gain_map_claim(entry, printed, target, unknowns, self.seed)
 
     def check_stability(self, entry, cf, defs, done) -> Claim:

@@ -8,7 +8,7 @@ claim's ``point``, ``law``, ``lyapunov`` and ``dynamic_law``, the closed-loop ob
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import sympy as sp
@@ -87,7 +87,11 @@ def model_objects(model: Model, ctrl: Control) -> dict[str, Obj]:
 
 #: Objects that exist only in a claim's closed-loop context (documented for --objects).
 LOOP_OBJECTS: dict[str, tuple[str, str]] = {
-    "edot": ("error dynamics e' of the claim's point (default C_c), d kept, 3x1", ""),
+    "edot": (
+        "error dynamics e' of the claim's point (default C_c), d kept, 3x1; in a file with "
+        "a [system], its rates",
+        "",
+    ),
     "V_d": ("the claim's kinematic law V_d(e), 2x1", "law"),
     "Vdot_d": ("exact rate of V_d along the loop, 2x1", "law"),
     "Wdot": ("rate of the claim's lyapunov W along the loop, scalar", "lyapunov"),
@@ -115,14 +119,26 @@ class Loop:
     W: sp.Expr | None = None
     dynamic: sp.Matrix | str | None = None  # a printed taubar, or "composite"
     with_z: bool = False  # V = V_d + z (a dynamic law is given), else V = V_d
+    #: a claims file's own error dynamics ([system]): its state and rates x' = f(x, V),
+    #: in place of e and the tracked point's (12)-(13); None: the toolkit's
+    system: tuple[sp.Matrix, sp.Matrix] | None = None
+    #: the symbols of the [system]'s names (states and parameters), by name
+    names: dict[str, sp.Symbol] = field(default_factory=dict)
 
     @cached_property
     def a(self) -> sp.Expr:
         return POINT_OFFSET[self.point]
 
     @cached_property
+    def state(self) -> sp.Matrix:
+        """The error the loop moves: the file's [system] states, else e = [e_x, e_y, e_phi]."""
+        return s.e if self.system is None else self.system[0]
+
+    @cached_property
     def edot_free(self) -> sp.Matrix:
-        """e'(e, V) of the tracked point, V free."""
+        """e'(e, V) of the tracked point (or the file's system), V free."""
+        if self.system is not None:
+            return self.system[1]
         if self.point == "com":
             return self.ctrl.edot
         return self.ctrl.edot_at.subs(s.a, self.a)
@@ -172,7 +188,7 @@ class Loop:
 
     @cached_property
     def Wdot(self) -> sp.Expr:
-        return sp.expand(along(self.W, self.edot))
+        return sp.expand(along(self.W, self.edot, self.state))
 
     @cached_property
     def Vz(self) -> sp.Expr:

@@ -14,7 +14,7 @@ from derive.checker.checker import Checker, printed_namespace
 from derive.proof.claimfile import ClaimEntry, ClaimFile
 from derive.proof.compare import Claim, Printed, _judge, _substitute, evaluate, sample_points
 from derive.proof.reader import parse_relation
-from derive.proof.vocabulary import VOCABULARY, is_state
+from derive.proof.vocabulary import is_state
 
 
 def _equals_parts(checker: Checker, entry: ClaimEntry, cf: ClaimFile, correction=None):
@@ -63,7 +63,7 @@ def oracle_wrong(
     env = checker.env(loop)
     if entry.kind == "positive_definite" and entry.get("expression") is not None:
         W = checker._printed_parts(entry, "expression", defs, env)[0][0, 0]
-        variables = [VOCABULARY[v].value for v in entry.get("variables")]
+        variables = [checker.symbol(entry, "variables", v, defs) for v in entry.get("variables")]
         return not _numerically_pd(W, variables, seed)
     if entry.kind == "positive_definite" and entry.get("matrices") is not None:
         mats = checker._printed_parts(entry, "matrices", defs, env)
@@ -162,7 +162,7 @@ def condition_wrong(checker: Checker, entry: ClaimEntry, cf: ClaimFile, seed: in
             if entry.get("expression") is None:
                 return None
             q = checker._printed_parts(entry, "expression", defs, env)[0][0, 0]
-            state = [VOCABULARY[v].value for v in entry.get("variables")]
+            state = [checker.symbol(entry, "variables", v, defs) for v in entry.get("variables")]
         else:
             if entry.get("expression") is not None:
                 q = checker._printed_parts(entry, "expression", defs, env)[0][0, 0]

@@ -92,10 +92,19 @@ def _point_text(point: Mapping) -> str:
     return "{" + ", ".join(f"{k}: {v:.4g}" for k, v in sorted(point.items(), key=str)) + "}"
 
 
-def _values(entry: ClaimEntry, values: Mapping[str, float], free: set, done: Mapping[str, Claim]):
-    """Numbers for the loop's symbols: the claim's values, plus unknowns of a gain map that an
-    earlier claim found (k_1 = k_y by eq14). Returns (symbol -> value, notes)."""
+def _values(
+    entry: ClaimEntry,
+    values: Mapping[str, float],
+    free: set,
+    done: Mapping[str, Claim],
+    names: Mapping[str, sp.Symbol] | None = None,
+):
+    """Numbers for the loop's symbols: the claim's values (of the vocabulary's names and the
+    file's [system]'s, ``names``), plus unknowns of a gain map that an earlier claim found
+    (k_1 = k_y by eq14). Returns (symbol -> value, notes)."""
+    names = names or {}
     at = {VOCABULARY[k].value: v for k, v in values.items() if k in VOCABULARY}
+    at.update({names[k]: v for k, v in values.items() if k in names})
     notes = []
     for sym in sorted(free - set(at), key=str):
         for c in done.values():
@@ -127,7 +136,7 @@ def _field(loop: Loop) -> tuple[sp.Matrix, sp.Matrix, sp.Expr | None, bool]:
     rates = (*loop.edot, *loop.zdot_loop) if coupled else tuple(loop.edot)
     W = loop.W if loop.W is None or not coupled else loop.W + loop.Vz
     f, W_smooth = _smoothed_field(rates, W, coupled)
-    state = sp.Matrix([*s.e, *s.z]) if coupled else s.e
+    state = sp.Matrix([*s.e, *s.z]) if coupled else loop.state
     return sp.Matrix(f), state, W_smooth, coupled
 
 
@@ -162,11 +171,11 @@ def stability_claim(
         W = None if W is None else W.subs(assumed)
     off = origin_offset(f, state)
     if off:
-        return _no_equilibrium_claim(entry, f, state, off, values, done, seed)
+        return _no_equilibrium_claim(entry, f, state, off, values, done, seed, loop.names)
     lyap = _lyapunov_parts(loop, coupled) if loop.W is not None else []
     if values:
         free = set(f.free_symbols) - set(state)
-        at, notes, missing = _values(entry, values, free, done)
+        at, notes, missing = _values(entry, values, free, done, loop.names)
         if not missing:
             name = entry.get("values") if isinstance(entry.get("values"), str) else "values"
             return _at_values(entry, f, state, W, at, notes, lyap, seed, name)
@@ -825,11 +834,11 @@ def numeric_equilibrium(
     return sol.x if np.isfinite(res) and res < 1e-9 else None
 
 
-def _no_equilibrium_claim(entry, f, state, off, values, done, seed) -> Claim:
+def _no_equilibrium_claim(entry, f, state, off, values, done, seed, names=None) -> Claim:
     """A law whose loop has no equilibrium at e = 0 (even at d = 0): the claim fails; the note
     gives f(0) and, at the claim's values (or seeded admissible ones), the equilibrium e*."""
     free = set(f.free_symbols) - set(state)
-    at, _notes, missing = _values(entry, values, free, done)
+    at, _notes, missing = _values(entry, values, free, done, names)
     where = "at the values of [values]"
     if missing:
         pts = admissible_points(list(f), seed, entry.id + ".e_star", 1, exclude=list(state))
@@ -883,7 +892,7 @@ def _mode(re_lambda: float) -> str:
 def _lyapunov_parts(loop: Loop, coupled: bool) -> list[str]:
     """What W' says along the loop: the variables it vanishes in (Barbalat's limit)."""
     out = []
-    e_and_z = set(s.e) | set(s.z)
+    e_and_z = set(loop.state) | set(s.z)
     if coupled:
         Vzdot = factor_once(loop.Vzdot)
         if Vzdot.free_symbols & e_and_z <= set(s.z):

@@ -80,9 +80,9 @@ def lyapunov_W(e: sp.Matrix, k_y: sp.Expr) -> sp.Expr:
     return e[0] ** 2 / 2 + e[1] ** 2 / 2 + (1 - sp.cos(e[2])) / k_y
 
 
-def along(expr: sp.Expr, edot: sp.Matrix) -> sp.Expr:
-    """Time derivative of a function of e (and constant gains) along edot."""
-    return s.time_derivative(expr, dict(zip(s.e, edot, strict=True)))
+def along(expr: sp.Expr, edot: sp.Matrix, state: sp.Matrix | None = None) -> sp.Expr:
+    """Time derivative of a function of e (or of ``state``, and constant gains) along edot."""
+    return s.time_derivative(expr, dict(zip(s.e if state is None else state, edot, strict=True)))
 
 
 def law_rate(law: sp.Matrix, edot: sp.Matrix) -> sp.Matrix:

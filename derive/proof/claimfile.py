@@ -2,7 +2,9 @@
 
 A claims file is TOML: an optional ``title``, a ``[define]`` table of printed objects that
 several claims read (a name -> a string, a list of strings or a list of lists of strings),
-optional ``[values.NAME]`` tables of numbers, and ``[[claim]]`` entries. Reading a file runs
+optional ``[values.NAME]`` tables of numbers, an optional ``[system]`` table (error dynamics
+the file states itself, in states and parameters it names: :data:`SYSTEM_KEYS`), and
+``[[claim]]`` entries. Reading a file runs
 no code: strings are parsed later by :mod:`derive.proof.reader`, which admits only arithmetic on
 the fixed vocabulary. Every problem is one line naming the file, the claim and the field.
 """
@@ -61,6 +63,15 @@ _ID = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,31}$")
 
 
+#: The fields of a ``[system]`` table: the file's own error dynamics x' = f(x, V) in place of
+#: the toolkit's (12)-(13), for a robot whose error is not the unicycle's (a car's path-frame
+#: error). ``states``, ``parameters`` (of either sign) and ``gains`` (> 0) are new names (they
+#: may not shadow the vocabulary), ``rates`` one printed rate per state, over those names, the
+#: vocabulary's symbols and the inputs V = [v, omega] that a claim's ``law`` sets; ``text``
+#: says what it is.
+SYSTEM_KEYS = {"states": True, "rates": True, "parameters": False, "gains": False, "text": False}
+
+
 class ClaimFileError(ValueError):
     """A claims file that cannot be read or does not follow the format (one line)."""
 
@@ -84,6 +95,22 @@ class ClaimEntry:
 
 
 @dataclass(frozen=True)
+class System:
+    """A file's ``[system]``: its state and parameter names and the printed rates (strings,
+    read later in the checker's namespace)."""
+
+    states: tuple[str, ...]
+    parameters: tuple[str, ...]
+    rates: tuple[str, ...]
+    text: str = ""
+    gains: tuple[str, ...] = ()
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return (*self.states, *self.parameters, *self.gains)
+
+
+@dataclass(frozen=True)
 class ClaimFile:
     """A whole claims file: its title, printed definitions, value tables and claims."""
 
@@ -92,6 +119,7 @@ class ClaimFile:
     define: dict[str, Any]
     values: dict[str, dict[str, float]]
     claims: tuple[ClaimEntry, ...] = field(default_factory=tuple)
+    system: System | None = None
 
 
 def _fail(source: str, what: str) -> ClaimFileError:
@@ -214,13 +242,52 @@ def _check_shape_of_kind(where: str, kind: str, raw: dict[str, Any]) -> None:
             raise ClaimFileError(f"{where}: a positive_definite expression needs 'variables'")
 
 
+def _system(source: str, raw: Any) -> System:
+    """Validate a ``[system]`` table (names and shapes; its strings are read by the checker)."""
+    if not isinstance(raw, dict):
+        raise _fail(source, f"[system] must be a table, got {raw!r}")
+    for key in raw:
+        if key not in SYSTEM_KEYS:
+            raise _fail(
+                source, f"[system]: unknown field '{key}' (allowed: {', '.join(SYSTEM_KEYS)})"
+            )
+    for key, required in SYSTEM_KEYS.items():
+        if required and key not in raw:
+            raise _fail(source, f"[system] needs field '{key}'")
+    text = raw.get("text", "")
+    if not isinstance(text, str):
+        raise _fail(source, f"[system]: field 'text' must be a string, got {text!r}")
+    lists = {}
+    for key in ("states", "parameters", "gains", "rates"):
+        value = raw.get(key, [])
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise _fail(source, f"[system]: field '{key}' must be a list of strings, got {value!r}")
+        lists[key] = tuple(value)
+    if not lists["states"]:
+        raise _fail(source, "[system]: field 'states' must name at least one state")
+    names = [*lists["states"], *lists["parameters"], *lists["gains"]]
+    for name in names:
+        if not _NAME.match(name):
+            raise _fail(source, f"[system]: name {name!r} must be a letter then letters, digits, _")
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise _fail(source, f"[system]: name '{twice[0]}' appears twice")
+    if len(lists["rates"]) != len(lists["states"]):
+        raise _fail(
+            source,
+            f"[system]: field 'rates' must give one rate per state ({len(lists['states'])}), "
+            f"got {len(lists['rates'])}",
+        )
+    return System(lists["states"], lists["parameters"], lists["rates"], text, lists["gains"])
+
+
 def parse_claims_text(text: str, source: str) -> ClaimFile:
     """Validate the text of a claims file (TOML) into a :class:`ClaimFile`."""
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise _fail(source, f"not valid TOML ({exc})") from None
-    known = {"title", "define", "values", "claim"}
+    known = {"title", "define", "values", "system", "claim"}
     for key in doc:
         if key not in known:
             raise _fail(
@@ -243,6 +310,7 @@ def parse_claims_text(text: str, source: str) -> ClaimFile:
     if not isinstance(values_raw, dict):
         raise _fail(source, f"[values] must be a table, got {values_raw!r}")
     values = {k: _numbers(source, f"[values.{k}]", v) for k, v in values_raw.items()}
+    system = _system(source, doc["system"]) if "system" in doc else None
     raw_claims = doc.get("claim", [])
     if not isinstance(raw_claims, list) or not raw_claims:
         raise _fail(source, "no [[claim]] entries")
@@ -264,7 +332,16 @@ def parse_claims_text(text: str, source: str) -> ClaimFile:
                 f"{c.where}: field 'map' must name a gain_map claim, got {c.get('map')!r} "
                 f"(kind '{cited.kind}')"
             )
-    return ClaimFile(source, title, define, values, claims)
+        if system is not None and c.get("point") is not None:
+            raise ClaimFileError(
+                f"{c.where}: field 'point' has no meaning in a file with a [system] (its own "
+                "error dynamics)"
+            )
+        if system is not None and c.get("dynamic_law") is not None:
+            raise ClaimFileError(
+                f"{c.where}: field 'dynamic_law' needs the toolkit's error dynamics, not a [system]"
+            )
+    return ClaimFile(source, title, define, values, claims, system)
 
 
 def read_claims_file(path: str | Path) -> ClaimFile:

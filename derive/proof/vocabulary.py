@@ -7,6 +7,7 @@ restrictions a verdict may rest on (:data:`MAY_VANISH`, :data:`MAY_BE_NONNEGATIV
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import sympy as sp
@@ -137,11 +138,31 @@ STATE_KINDS = frozenset(
 )
 
 
+class DeclaredState(sp.Symbol):
+    """A state a claims file names in its ``[system]`` table (a car's path-frame error e,
+    theta_e): a state wherever the checker asks (:func:`is_state`), with no entry in the
+    fixed vocabulary. Its class, not a registry, says so, so two files never share one."""
+
+
+def declared(
+    states: Sequence[str], parameters: Sequence[str], gains: Sequence[str] = ()
+) -> dict[str, sp.Symbol]:
+    """The symbols of a ``[system]``'s names: its states :class:`DeclaredState`, its
+    parameters real symbols of either sign (a path's curvature), its gains positive."""
+    out: dict[str, sp.Symbol] = {n: DeclaredState(n, real=True) for n in states}
+    out.update({n: sp.Symbol(n, real=True) for n in parameters})
+    out.update({n: sp.Symbol(n, positive=True) for n in gains})
+    return out
+
+
 def is_state(sym: sp.Symbol) -> bool:
     """Is ``sym`` a state (pose, velocity, error, ...) rather than a parameter or gain?
 
-    Only the vocabulary's state kinds are states: a symbol outside it (the slack s >= 0 of
-    an assumption, :mod:`derive.proof.assumptions`) is a parameter of the claim, never a state."""
+    Only the vocabulary's state kinds and a file's declared states are states: a symbol
+    outside them (the slack s >= 0 of an assumption, :mod:`derive.proof.assumptions`) is a
+    parameter of the claim, never a state."""
+    if isinstance(sym, DeclaredState):
+        return True
     entry = BY_SYMBOL.get(sym)
     return entry is not None and entry.kind in STATE_KINDS
 

@@ -80,6 +80,59 @@ def steering_demand(geo: CarGeometry, sinc=sp.sinc) -> sp.Expr:
     return sp.atan(geo.wheelbase * law_per_speed(sinc))
 
 
+#: The yaw rate, the second input of the path-frame error dynamics (v, R's speed, the first).
+omega = sp.Symbol("omega", real=True)
+
+
+def path_error_rates(kin: Kinematics) -> sp.Matrix:
+    """[e', theta_e'] of R's path-frame error, derived: the time derivative of the error
+    ``car_control`` computes (:func:`_path_frame`) along the derived posture model, with the
+    path point the nearest to R (its along-track error held at 0, which gives s'), written
+    in (e, theta_e, kappa) and the inputs v (R's speed along the heading) and omega (the
+    yaw rate). R's velocity across the heading is the model's (0 for a car: the ``car.rolls``
+    claim), so on a car the result is the unicycle path error of the module docstring,
+    e' = v sin(theta_e), theta_e' = omega - kappa v cos(theta_e) / (1 - kappa e)."""
+    from derive.wheels.theory import theta, x, y
+
+    geo, err, rear, inputs = _path_frame(kin)
+    ref = inputs[1][1]
+    x_r, y_r, th_r, k_r = ref
+    eta, s_dot = sp.symbols("eta s_dot", real=True)
+    across = sp.simplify(rear_velocity(kin, geo)[1]) * eta  # R's velocity across the heading
+    # the platform origin's velocity from R's: (v, across) at R, yaw rate omega
+    u, w = v + omega * geo.left, across - omega * geo.ahead
+    rates = {
+        x: sp.cos(theta) * u - sp.sin(theta) * w,
+        y: sp.sin(theta) * u + sp.cos(theta) * w,
+        theta: omega,
+        x_r: s_dot * sp.cos(th_r),
+        y_r: s_dot * sp.sin(th_r),
+        th_r: k_r * s_dot,
+    }
+
+    def ddt(f: sp.Expr) -> sp.Expr:
+        return sum(sp.diff(f, q) * dq for q, dq in rates.items())
+
+    along = (rear[0] - x_r) * sp.cos(th_r) + (rear[1] - y_r) * sp.sin(th_r)
+    # the posture where R is e to the left of the path point and heads theta_r + theta_e
+    X, Y = x_r - e * sp.sin(th_r), y_r + e * sp.cos(th_r)
+    th = th_r + th_e
+    at = {
+        theta: th,
+        x: X - sp.cos(th) * geo.ahead + sp.sin(th) * geo.left,
+        y: Y - sp.sin(th) * geo.ahead - sp.cos(th) * geo.left,
+    }
+
+    def here(f: sp.Expr) -> sp.Expr:
+        return sp.simplify(sp.expand_trig(f.subs(at)))
+
+    s_rate = sp.solve(here(ddt(along)), s_dot)
+    if len(s_rate) != 1:
+        raise WheelListError(f"{kin.robot.name}: the path point's rate s' is not unique")
+    out = sp.Matrix([ddt(err[e]), ddt(err[th_e])]).subs(s_dot, s_rate[0])
+    return out.applyfunc(here).subs(k_r, kappa)
+
+
 def claims(kin: Kinematics) -> list[dict]:
     """The law's claims on this robot's derived model, each checked by SymPy: R rolls
     along the heading, theta' = v tan(delta) / l, V' = -2 k_theta |v| theta_e^2 / k_e."""
@@ -104,12 +157,13 @@ def claims(kin: Kinematics) -> list[dict]:
             "status": "holds" if yaw == 0 else "fails",
         }
     )
-    # V' along the error dynamics with theta' = v tan(delta) / l, delta = atan(l omega / v)
-    s_dot = v * sp.cos(th_e) / (1 - kappa * e)
+    # V' along the derived error dynamics with theta' = v tan(delta) / l at the steering
+    # demand delta = atan(l omega / v)
     delta_d = steering_demand(geo, lambda a: sp.sin(a) / a)  # theta_e != 0 (at 0, V' = 0)
     theta_dot = v * sp.tan(delta_d) / geo.wheelbase
+    rates = path_error_rates(kin).subs(omega, theta_dot)
     V = e**2 + th_e**2 / k_e
-    Vdot = sp.diff(V, e) * v * sp.sin(th_e) + sp.diff(V, th_e) * (theta_dot - kappa * s_dot)
+    Vdot = sp.diff(V, e) * rates[0] + sp.diff(V, th_e) * rates[1]
     rest = sp.simplify(
         (Vdot + 2 * k_th * sp.Abs(v) * th_e**2 / k_e).subs(sp.Abs(v), sp.sign(v) * v)
     )

@@ -1,0 +1,256 @@
+"""The car law's claims file (derive/claims/deluca1998.toml), checked by the same checker.
+
+The file states its own error dynamics ([system]); they must be the ones derive/wheels
+derives for the bicycle and Ackermann robots (symbolically and at seeded points), its law
+the one the car's exported controller runs, and every verdict is confirmed independently of
+the checker: V' sampled at seeded points, finite-difference eigenvalues and scipy
+simulations of the error dynamics written out in numpy (the published form, not derived).
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+import sympy as sp
+from scipy.integrate import solve_ivp
+
+from derive.checker.checker import Checker
+from derive.model.control import derive_control
+from derive.pipeline.main import SEED
+from derive.proof.claimfile import PAPER_CLAIMS, ClaimFileError, parse_claims_text, read_claims_file
+from derive.proof.vocabulary import VOCABULARY
+
+CAR = PAPER_CLAIMS.parent / "deluca1998.toml"
+
+#: (status, text in the note) per claim, as De Luca, Oriolo and Samson state them (and the
+#: wrong variant, the lateral term's sign flipped, fails everywhere).
+EXPECTED = {
+    "car.V": ("holds", "W(0) = 0"),
+    "car.loop": ("holds", "symbolic residual 0"),
+    "car.Vdot": ("holds", "symbolic residual 0"),
+    "car.Vdot.sign": ("holds", "sign proven"),
+    "car.stability": ("holds", "exponentially stable"),
+    "car.circle": ("holds", "exponentially stable"),
+    "car.line": ("holds", "exponentially stable"),
+    "car.reverse": ("holds", "exponentially stable"),
+    "car.stop": ("fails", "not asymptotic"),
+    "car.wrong.Vdot": ("fails", "residual"),
+    "car.wrong.Vdot.sign": ("fails", "sign violated"),
+    "car.wrong.stability": ("fails", "unstable"),
+    "car.wrong.circle": ("fails", "unstable"),
+}
+
+
+@pytest.fixture(scope="module")
+def checker(model):
+    return Checker(model, derive_control(), SEED)
+
+
+@pytest.fixture(scope="module")
+def report(checker):
+    return {c.id: c for c in checker.check_file(read_claims_file(CAR))}
+
+
+def test_verdicts_read_as_the_literature_says(report):
+    assert set(report) == set(EXPECTED)
+    for cid, (status, note) in EXPECTED.items():
+        c = report[cid]
+        assert c.status == status, (cid, c.note)
+        assert note in c.note, (cid, c.note)
+    # the general claim is stable driving backward too: no "unstable for v_r < 0" sentence
+    assert "v_r < 0" not in report["car.stability"].note
+
+
+# ---------------------------------------------------------------- the derived dynamics
+@pytest.mark.parametrize("robot", ["bicycle", "ackermann"])
+def test_the_files_error_dynamics_are_the_derived_ones(checker, robot):
+    from derive.wheels import control
+    from derive.wheels.spec import wheeled
+    from derive.wheels.theory import Kinematics
+
+    cf = read_claims_file(CAR)
+    defs = checker._defs(cf)
+    state, rates = checker.system(defs)
+    n = defs.names
+    to_derived = {
+        n["e_lat"]: control.e,
+        n["theta_e"]: control.th_e,
+        n["kappa"]: control.kappa,
+        VOCABULARY["v"].value: control.v,
+        VOCABULARY["omega"].value: control.omega,
+    }
+    stated = rates.xreplace(to_derived)
+    derived = control.path_error_rates(Kinematics(wheeled(robot)))
+    assert list(state) == [n["e_lat"], n["theta_e"]]
+    assert (stated - derived).applyfunc(sp.simplify) == sp.zeros(2, 1)
+    # and at seeded points (|kappa e| < 1), to 1e-12
+    syms = [control.e, control.th_e, control.kappa, control.v, control.omega]
+    f_stated, f_derived = sp.lambdify(syms, stated), sp.lambdify(syms, derived)
+    rng = np.random.default_rng(SEED)
+    for _ in range(50):
+        pt = rng.uniform([-0.9, -3, -1, -2, -2], [0.9, 3, 1, 2, 2])
+        a, b = np.array(f_stated(*pt), float), np.array(f_derived(*pt), float)
+        assert np.abs(a - b).max() < 1e-12
+
+
+def test_the_files_law_is_the_one_the_car_controller_runs(checker):
+    """omega of the file's law V_C = v_r * control.law_per_speed() (|v| = v sign(v)), the
+    expression derive exports as car_control, at seeded points of either speed sign."""
+    from derive.wheels import control
+
+    cf = read_claims_file(CAR)
+    defs = checker._defs(cf)
+    loop = checker.loop(next(c for c in cf.claims if c.id == "car.Vdot"), defs)
+    n = defs.names
+    v_r = VOCABULARY["v_r"].value
+    file_law = sp.lambdify(
+        [n["e_lat"], n["theta_e"], n["kappa"], n["k_e"], n["k_theta"], v_r], loop.law
+    )
+    exported = control.v * control.law_per_speed(lambda a: sp.sin(a) / a)
+    toolkit = sp.lambdify(
+        [control.e, control.th_e, control.kappa, control.k_e, control.k_th, control.v], exported
+    )
+    rng = np.random.default_rng(SEED + 1)
+    for _ in range(50):
+        pt = rng.uniform([-0.9, -3, -1, 0.2, 0.2, -2], [0.9, 3, 1, 5, 5, 2])
+        law = np.array(file_law(*pt), float).ravel()
+        assert law[0] == pt[5]  # R drives at the reference speed
+        assert abs(law[1] - toolkit(*pt)) < 1e-12
+
+
+# ---------------------------------------------------------------- independent numerics
+def omega_law(e, th, kappa, k_e, k_th, v, sign=-1.0):
+    """De Luca et al.'s law, written out (sign=+1: the wrong variant's lateral term)."""
+    sinc = np.sinc(th / np.pi)
+    return v * kappa * np.cos(th) / (1 - kappa * e) + sign * k_e * v * e * sinc - k_th * abs(v) * th
+
+
+def rates(x, kappa, k_e, k_th, v, sign=-1.0):
+    """The path-frame error of R, as published: e' = v sin th, th' = omega - kappa s'."""
+    e, th = x
+    w = omega_law(e, th, kappa, k_e, k_th, v, sign)
+    return np.array([v * np.sin(th), w - kappa * v * np.cos(th) / (1 - kappa * e)])
+
+
+def vdot(x, kappa, k_e, k_th, v, sign=-1.0):
+    e, th = x
+    f = rates(x, kappa, k_e, k_th, v, sign)
+    return 2 * e * f[0] + 2 * th / k_e * f[1]
+
+
+VALUES = {  # (kappa, k_e, k_theta, v_r), the file's [values] tables
+    "circle": (0.5, 4.0, 2.0, 1.0),
+    "line": (0.0, 4.0, 2.0, 1.0),
+    "reverse": (0.5, 4.0, 2.0, -1.0),
+    "stop": (0.5, 4.0, 2.0, 0.0),
+}
+
+
+def jacobian(params, sign=-1.0):
+    h = 1e-6
+    cols = [
+        (rates(h * u, *params, sign) - rates(-h * u, *params, sign)) / (2 * h) for u in np.eye(2)
+    ]
+    return np.array(cols).T
+
+
+def test_vdot_sampled_confirms_the_sign_claims(report):
+    rng = np.random.default_rng(SEED + 2)
+    worst_right, worst_wrong = -np.inf, -np.inf
+    for _ in range(2000):
+        kappa, k_e, k_th, v = rng.uniform([-1, 0.2, 0.2, -2], [1, 5, 5, 2])
+        x = rng.uniform([-0.9, -3], [0.9, 3])
+        right = vdot(x, kappa, k_e, k_th, v)
+        assert abs(right - (-2 * k_th * abs(v) * x[1] ** 2 / k_e)) < 1e-9  # car.Vdot's form
+        worst_right = max(worst_right, right)
+        worst_wrong = max(worst_wrong, vdot(x, kappa, k_e, k_th, v, sign=+1.0))
+    assert worst_right <= 1e-12 and report["car.Vdot.sign"].status == "holds"
+    assert worst_wrong > 0.1 and report["car.wrong.Vdot.sign"].status == "fails"
+
+
+def test_eigenvalues_and_simulations_confirm_the_stability_claims(report):
+    x0 = np.array([0.3, 0.4])
+    for name, params in VALUES.items():
+        ev = np.linalg.eigvals(jacobian(params))
+        sol = solve_ivp(lambda _t, x, p=params: rates(x, *p), (0, 30), x0, rtol=1e-10, atol=1e-12)
+        final = np.abs(sol.y[:, -1]).max()
+        claim = report[f"car.{name}"]
+        if name == "stop":  # nothing moves: not asymptotic
+            assert np.abs(ev).max() < 1e-9 and np.allclose(sol.y[:, -1], x0)
+            assert claim.status == "fails"
+        else:
+            assert ev.real.max() < -0.5 and final < 1e-6
+            assert claim.status == "holds"
+            assert abs(claim.data[f"{name}_slowest_mode"] - ev.real.max()) < 1e-6
+    # the wrong variant on the circle: an eigenvalue with Re > 0, and the error leaves
+    ev = np.linalg.eigvals(jacobian(VALUES["circle"], sign=+1.0))
+    sol = solve_ivp(
+        lambda _t, x: rates(x, *VALUES["circle"], sign=+1.0), (0, 5), [0.01, 0.0], rtol=1e-10
+    )
+    assert ev.real.max() > 0.5 and np.abs(sol.y[:, -1]).max() > 0.1
+    assert report["car.wrong.circle"].status == "fails"
+
+
+def test_stable_for_every_reference_speed_but_zero(report):
+    """car.stability (holds, on v_r > 0, with no reverse-driving sentence): eigenvalues with
+    Re < 0 at seeded gains, curvatures and speeds of either sign; the wrong law has one > 0."""
+    rng = np.random.default_rng(SEED + 3)
+    for _ in range(200):
+        kappa, k_e, k_th, speed = rng.uniform([-1, 0.2, 0.2, 0.2], [1, 5, 5, 2])
+        for v in (speed, -speed):
+            assert np.linalg.eigvals(jacobian((kappa, k_e, k_th, v))).real.max() < 0
+            assert np.linalg.eigvals(jacobian((kappa, k_e, k_th, v), sign=+1.0)).real.max() > 0
+    assert report["car.stability"].status == "holds"
+    assert report["car.wrong.stability"].status == "fails"
+
+
+# ---------------------------------------------------------------- refusals
+SYSTEM = """
+[system]
+states = ["e_lat", "theta_e"]
+rates = ["v*sin(theta_e)", "omega"]
+"""
+CLAIM = """
+[[claim]]
+id = "x"
+kind = "positive_definite"
+expression = "e_lat**2 + theta_e**2"
+variables = ["e_lat", "theta_e"]
+"""
+
+
+STABILITY = """
+[[claim]]
+id = "s"
+kind = "stability"
+law = ["v_r", "-theta_e"]
+"""
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (SYSTEM.replace('"omega"]', '"omega", "v"]'), "one rate per state (2), got 3"),
+        (
+            SYSTEM.replace('"e_lat", "theta_e"]\n', '"e_lat", "e_lat"]\n'),
+            "name 'e_lat' appears twice",
+        ),
+        (SYSTEM + "gain = 1\n", "unknown field 'gain'"),
+        (SYSTEM.replace("states", "staets"), "unknown field 'staets'"),
+        (SYSTEM + STABILITY + 'point = "axle"\n', "field 'point' has no meaning"),
+    ],
+)
+def test_a_bad_system_is_refused_in_one_line(text, message):
+    with pytest.raises(ClaimFileError, match=re.escape(message)) as exc:
+        parse_claims_text(text + (CLAIM if "[[claim]]" not in text else ""), "f.toml")
+    assert "\n" not in str(exc.value)
+
+
+def test_a_system_name_may_not_shadow_the_vocabulary(checker):
+    cf = parse_claims_text(
+        SYSTEM.replace('"e_lat", "theta_e"]\n', '"e_x", "theta_e"]\n') + CLAIM, "f.toml"
+    )
+    with pytest.raises(ClaimFileError, match="name 'e_x' shadows a symbol"):
+        checker._defs(cf)
