@@ -172,6 +172,10 @@ def stability_claim(
     off = origin_offset(f, state)
     if off:
         return _no_equilibrium_claim(entry, f, state, off, values, done, seed, loop.names)
+    pole = _pole_at_origin(f, state)
+    if pole is not None:  # a singularity no smoothing removes (cos(x)/x): no linearization
+        note = f"the loop is not differentiable at e = 0: its Jacobian there has {pole}"
+        return _claim(entry, f, state, "fails", "", [note])
     lyap = _lyapunov_parts(loop, coupled) if loop.W is not None else []
     if values:
         free = set(f.free_symbols) - set(state)
@@ -181,6 +185,16 @@ def stability_claim(
             return _at_values(entry, f, state, W, at, notes, lyap, seed, name)
         return _partial_values(entry, loop, f, state, W, coupled, zeroable, at, missing, lyap, seed)
     return _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed, back, assumed)
+
+
+def _pole_at_origin(f: sp.Matrix, state: sp.Matrix) -> str | None:
+    """An entry of J(0) that is infinite or undefined (a pole of the loop at e = 0, such as
+    e_y cos(e_phi)/e_phi), as text, or None."""
+    J = jacobian_at(f, state, dict.fromkeys(state, 0))
+    for (i, j), value in np.ndenumerate(np.array(J.tolist(), dtype=object)):
+        if sp.sympify(value).has(sp.zoo, sp.oo, -sp.oo, sp.nan):
+            return f"d({state[i]}')/d{state[j]} = {fmt(value)}"
+    return None
 
 
 def _partial_values(entry, loop, f, state, W, coupled, zeroable, at, missing, lyap, seed):

@@ -182,12 +182,14 @@ def build_tree(
     seed: int = SEED, jobs: int = 1, use_cache: bool = False, progress: bool = False
 ) -> dict[str, str]:
     """Every file of ``generated/``: the paper's robot at the top, each other built-in robot
-    in ``robots/NAME/``. ``jobs`` > 1 derives the robots in that many processes (each robot's
+    (the wheel-list ones too) in ``robots/NAME/``. ``jobs`` > 1 derives the robots in that many processes (each robot's
     files do not depend on the others'); ``use_cache`` reads and fills the derive cache;
     ``progress``: a bar on stderr, one step per robot."""
     from derive.model.robot import builtin_robots
+    from derive.wheels.spec import wheel_list_robots
 
-    others = builtin_robots()[1:]
+    # the two-wheel robots, then those that list their wheels (derive.wheels: one per class)
+    others = builtin_robots()[1:] + wheel_list_robots()
     # the paper's robot, the longest, checks its claims in ``jobs`` processes too (the cores
     # the other robots leave idle once they are done)
     jobs_list = [(None, seed, True, use_cache, jobs)]

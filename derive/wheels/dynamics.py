@@ -131,7 +131,10 @@ class Dynamics:
         M0 = self.M.xreplace(at0)
         qdot = S0 * self.nu
         n = len(q)
-        dM = [self.M.diff(q[k]).xreplace(at0) for k in range(n)]
+        # M and S depend on theta and the angles only (not on x, y or the wheel spins):
+        # the other partial derivatives are zero, and SymPy's Matrix.diff is costly
+        in_M, in_S = self.M.free_symbols, self.S.free_symbols
+        dM = [self.M.diff(q[k]).xreplace(at0) if q[k] in in_M else sp.zeros(n, n) for k in range(n)]
         C = sp.zeros(n, n)
         for k in range(n):
             for j in range(n):
@@ -140,6 +143,8 @@ class Dynamics:
                 )
         Sdot = sp.zeros(*S0.shape)
         for k in range(n):
+            if q[k] not in in_S:
+                continue
             dS = self.S.diff(q[k]).xreplace(at0)
             if dS != sp.zeros(*S0.shape):
                 Sdot += dS * qdot[k]

@@ -80,15 +80,35 @@ def _remedy(folder: Path) -> str:
     return "regenerate with: wmr-sym derive (or reinstall wmr-sym)"
 
 
-def robots() -> list[str]:
-    """Names of the built-in robots, the paper's first."""
+def _built_in(wheel_list: bool) -> list[str]:
+    """The folders of generated/robots/ whose manifest lists wheels (or does not)."""
     sub = generated_dir() / ROBOTS
-    others = (
-        sorted(p.name for p in sub.iterdir() if (p / "manifest.json").is_file())
-        if sub.is_dir()
-        else []
-    )
-    return [PAPER_ROBOT, *others]
+    if not sub.is_dir():
+        return []
+    out = []
+    for p in sorted(sub.iterdir()):
+        m = p / "manifest.json"
+        if not m.is_file():
+            continue
+        try:
+            listed = "wheel_list" in json.loads(m.read_text(encoding="utf-8"))["robot"]
+        except (ValueError, KeyError, TypeError):  # a damaged manifest: load() says why
+            listed = False
+        if listed == wheel_list:
+            out.append(p.name)
+    return out
+
+
+def robots() -> list[str]:
+    """Names of the built-in two-wheel robots, the paper's first (what a scenario's
+    ``robot`` names; the wheel-list ones: :func:`wheel_list_robots`)."""
+    return [PAPER_ROBOT, *_built_in(wheel_list=False)]
+
+
+def wheel_list_robots() -> list[str]:
+    """Names of the built-in robots derive wrote from a wheel list (one per class, in
+    ``generated/robots/NAME/``): :func:`load` and :func:`manifest` take them by name."""
+    return _built_in(wheel_list=True)
 
 
 def robot_dir(robot: str | Path | None = None) -> Path:
