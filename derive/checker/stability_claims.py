@@ -172,19 +172,25 @@ def stability_claim(
     off = origin_offset(f, state)
     if off:
         return _no_equilibrium_claim(entry, f, state, off, values, done, seed, loop.names)
-    pole = _pole_at_origin(f, state)
-    if pole is not None:  # a singularity no smoothing removes (cos(x)/x): no linearization
+    lyap = _lyapunov_parts(loop, coupled) if loop.W is not None else []
+    try:
+        if values:
+            free = set(f.free_symbols) - set(state)
+            at, notes, missing = _values(entry, values, free, done, loop.names)
+            if not missing:
+                name = entry.get("values") if isinstance(entry.get("values"), str) else "values"
+                return _at_values(entry, f, state, W, at, notes, lyap, seed, name)
+            return _partial_values(
+                entry, loop, f, state, W, coupled, zeroable, at, missing, lyap, seed
+            )
+        return _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed, back, assumed)
+    except np.linalg.LinAlgError:  # an infinite Jacobian: is it a pole at e = 0?
+        pole = _pole_at_origin(f, state)
+        if pole is None:
+            raise
+        # a singularity no smoothing removes (cos(x)/x): the loop has no linearization
         note = f"the loop is not differentiable at e = 0: its Jacobian there has {pole}"
         return _claim(entry, f, state, "fails", "", [note])
-    lyap = _lyapunov_parts(loop, coupled) if loop.W is not None else []
-    if values:
-        free = set(f.free_symbols) - set(state)
-        at, notes, missing = _values(entry, values, free, done, loop.names)
-        if not missing:
-            name = entry.get("values") if isinstance(entry.get("values"), str) else "values"
-            return _at_values(entry, f, state, W, at, notes, lyap, seed, name)
-        return _partial_values(entry, loop, f, state, W, coupled, zeroable, at, missing, lyap, seed)
-    return _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed, back, assumed)
 
 
 def _pole_at_origin(f: sp.Matrix, state: sp.Matrix) -> str | None:
