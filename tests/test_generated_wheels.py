@@ -90,4 +90,4 @@ def test_a_car_runs_from_its_generated_folder(name):
     assert runs_car_loop(name) and runs_car_loop(folder)
     res = wmr_sym.simulate("line", robot=folder)
     err = np.asarray(res.summary()["final_error"], float)
-    assert res.converged and np.all(np.isfinite(err)) and np.abs(err).max() < 1e-3
+    assert res.converged() and np.all(np.isfinite(err)) and np.abs(err).max() < 1e-3
