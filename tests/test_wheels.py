@@ -492,7 +492,7 @@ def _paths():
 @pytest.mark.slow
 @pytest.mark.parametrize("path", ["line", "circle", "eight"])
 def test_bicycle_tracks_the_paper_paths(path):
-    """The exported car_control on the exported kinematics (RK4, 2 ms) brings the bicycle's
+    """The exported car_control on the exported kinematics (RK4, 5 ms) brings the bicycle's
     rear point onto a line, a circle and a figure-eight from an offset start; V = e^2 +
     theta_e^2 / k_e, computed here by hand from the geometry, ends 1e-4 of its start
     (1e-3 on the figure-eight)."""
@@ -526,7 +526,7 @@ def test_bicycle_tracks_the_paper_paths(path):
 
     _, e0, th0, t_par = errors(z, t_par)
     V0 = e0**2 + th0**2 / gains[0]
-    dt = 0.002
+    dt = 0.005  # RK4 at 5 ms: the fastest mode, the steering servo k_s = 20 1/s, is 0.1 per step
     for _ in range(int(20 / dt)):
         k1, t_par = f(z, t_par)
         k2, _ = f(z + dt / 2 * k1, t_par)
@@ -649,7 +649,7 @@ def test_bicycle_dynamic_extension_tracks_the_circle():
 
     s = np.array([1.9, 0.0, 1.3, 0.0, 0.0, 0.0])
     V0 = lyap(s)
-    dt = 0.002
+    dt = 0.005  # RK4 at 5 ms: K = 30 1/s and k_s = 20 1/s are at most 0.15 per step
     for _ in range(int(15 / dt)):
         k1, u_d = f(s)
         k2, _ = f(s + dt / 2 * k1)

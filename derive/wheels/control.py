@@ -94,16 +94,20 @@ def path_error_rates(kin: Kinematics) -> sp.Matrix:
     e' = v sin(theta_e), theta_e' = omega - kappa v cos(theta_e) / (1 - kappa e)."""
     from derive.wheels.theory import theta, x, y
 
-    geo, err, rear, inputs = _path_frame(kin)
+    geo, _, rear, inputs = _path_frame(kin)
     ref = inputs[1][1]
     x_r, y_r, th_r, k_r = ref
     eta, s_dot = sp.symbols("eta s_dot", real=True)
     across = sp.simplify(rear_velocity(kin, geo)[1]) * eta  # R's velocity across the heading
-    # the platform origin's velocity from R's: (v, across) at R, yaw rate omega
+    # the platform origin's velocity from R's: (v, across) at R, yaw rate omega; R's world
+    # velocity by the chain rule through R's place on the platform
     u, w = v + omega * geo.left, across - omega * geo.ahead
+    origin = {x: sp.cos(theta) * u - sp.sin(theta) * w, y: sp.sin(theta) * u + sp.cos(theta) * w}
+    origin[theta] = omega
+    X, Y = sp.symbols("X_R Y_R", real=True)  # R's world position
     rates = {
-        x: sp.cos(theta) * u - sp.sin(theta) * w,
-        y: sp.sin(theta) * u + sp.cos(theta) * w,
+        X: sp.simplify(sum(sp.diff(rear[0], q) * dq for q, dq in origin.items())),
+        Y: sp.simplify(sum(sp.diff(rear[1], q) * dq for q, dq in origin.items())),
         theta: omega,
         x_r: s_dot * sp.cos(th_r),
         y_r: s_dot * sp.sin(th_r),
@@ -113,15 +117,9 @@ def path_error_rates(kin: Kinematics) -> sp.Matrix:
     def ddt(f: sp.Expr) -> sp.Expr:
         return sum(sp.diff(f, q) * dq for q, dq in rates.items())
 
-    along = (rear[0] - x_r) * sp.cos(th_r) + (rear[1] - y_r) * sp.sin(th_r)
-    # the posture where R is e to the left of the path point and heads theta_r + theta_e
-    X, Y = x_r - e * sp.sin(th_r), y_r + e * sp.cos(th_r)
-    th = th_r + th_e
-    at = {
-        theta: th,
-        x: X - sp.cos(th) * geo.ahead + sp.sin(th) * geo.left,
-        y: Y - sp.sin(th) * geo.ahead - sp.cos(th) * geo.left,
-    }
+    err, along = _errors_of(X, Y, theta, ref)
+    # where R is e to the left of the path point and heads theta_r + theta_e
+    at = {X: x_r - e * sp.sin(th_r), Y: y_r + e * sp.cos(th_r), theta: th_r + th_e}
 
     def here(f: sp.Expr) -> sp.Expr:
         return sp.simplify(sp.expand_trig(f.subs(at)))
@@ -178,6 +176,17 @@ def claims(kin: Kinematics) -> list[dict]:
     return out
 
 
+def _errors_of(X: sp.Expr, Y: sp.Expr, heading: sp.Expr, ref: sp.Matrix):
+    """R's path-frame error at world position (X, Y) and heading from the path point ref =
+    [x_r, y_r, theta_r, ...]: ({e: lateral (to the left), theta_e: heading}, along-track)."""
+    dx, dy = X - ref[0], Y - ref[1]
+    err = {
+        e: -dx * sp.sin(ref[2]) + dy * sp.cos(ref[2]),
+        th_e: sp.atan2(sp.sin(heading - ref[2]), sp.cos(heading - ref[2])),
+    }
+    return err, dx * sp.cos(ref[2]) + dy * sp.sin(ref[2])
+
+
 def _path_frame(kin: Kinematics):
     """The symbols of the law's inputs and the path-frame error of R they give: one source
     for ``car_control`` and ``car_errors``."""
@@ -189,12 +198,7 @@ def _path_frame(kin: Kinematics):
     gains = sp.Matrix([k_e, k_th, k_s])
     xr = x + sp.cos(theta) * geo.ahead - sp.sin(theta) * geo.left
     yr = y + sp.sin(theta) * geo.ahead + sp.cos(theta) * geo.left
-    err = {
-        e: -(xr - ref[0]) * sp.sin(ref[2]) + (yr - ref[1]) * sp.cos(ref[2]),
-        th_e: sp.atan2(sp.sin(theta - ref[2]), sp.cos(theta - ref[2])),
-        kappa: ref[3],
-        v: v_r,
-    }
+    err = {**_errors_of(xr, yr, theta, ref)[0], kappa: ref[3], v: v_r}
     inputs = [
         ("z", kin.z),
         ("ref", ref),
