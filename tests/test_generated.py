@@ -27,6 +27,16 @@ FUNCTIONS = (
 )
 
 
+#: What derive.wheels.export writes for every wheel-list robot (a car adds car_control, ...).
+WHEEL_FUNCTIONS = (
+    "kinematics",
+    "wheel_rates",
+    "reduced_dynamics",
+    "forward_dynamics",
+    "state_rate",
+)
+
+
 def _digest(files: dict[str, str]) -> str:
     return hashlib.sha256(json.dumps(files, sort_keys=True).encode()).hexdigest()
 
@@ -326,7 +336,8 @@ def test_load_refuses_missing_manifest(loader, generated_copy):
 @pytest.mark.parametrize("folder", _robot_folders(), ids=lambda p: p.name)
 def test_manifest_hashes_match_files(folder):
     man = json.loads((folder / "manifest.json").read_text())
-    assert set(FUNCTIONS) <= set(man["functions"])
+    wheel_list = "wheel_list" in man["robot"]  # derive.wheels: its own functions
+    assert set(WHEEL_FUNCTIONS if wheel_list else FUNCTIONS) <= set(man["functions"])
     for entry in man["functions"].values():
         text = (folder / entry["file"]).read_text()
         assert hashlib.sha256(text.encode()).hexdigest() == entry["sha256"]
