@@ -47,32 +47,46 @@ class Dynamics:
         return xi[:2, 0] + rot(theta).T[:2, :2] * sp.Matrix([ahead, left])
 
     @cached_property
-    def kinetic_energy(self) -> sp.Expr:
-        rb, kin, qd = self.robot, self.kin, self.qd
-        half = sp.Rational(1, 2)
+    def _terms(self) -> list[tuple[sp.Expr, sp.Matrix]]:
+        """T = 1/2 sum_k m_k |J_k q'|^2: each body's (mass or inertia, J_k) with J_k q' its
+        point's world velocity (2 x n) or its yaw or spin rate (1 x n)."""
+        rb, kin = self.robot, self.kin
+        n = len(self.q)
 
-        def trans(m: sp.Expr, p: sp.Matrix) -> sp.Expr:
-            v = p.jacobian(self.q) * qd
-            return half * m * (v.T * v)[0]
+        def unit(k: int) -> sp.Matrix:
+            return sp.eye(n)[k, :]
 
-        t = trans(rb.mass, self._point(0, 0)) + half * rb.inertia * qd[2] ** 2
+        def point(ahead: sp.Expr, left: sp.Expr) -> sp.Matrix:
+            return self._point(ahead, left).jacobian(self.q)
+
+        out = [(rb.mass, point(0, 0)), (rb.inertia, unit(2))]
         for b in rb.payloads:
-            t += trans(b.mass, self._point(b.ahead, b.left)) + half * b.inertia * qd[2] ** 2
+            out += [(b.mass, point(b.ahead, b.left)), (b.inertia, unit(2))]
         for i, w in enumerate(rb.wheels):
             sigma = kin.sigma(w)
             ax, ay = w.px, w.py
             if w.kind == "caster":  # B = A - d u, u = (-sin sigma, cos sigma)
                 ax, ay = ax + w.d * sp.sin(sigma), ay - w.d * sp.cos(sigma)
-            yaw = qd[2] + self._rate(sigma)
-            spin = qd[3 + len(kin.leaders) + len(kin.casters) + i]
-            t += trans(w.mass, self._point(ax, ay))
-            t += half * w.diameter * yaw**2 + half * w.spin * spin**2
-        return t
+            yaw = unit(2) + sp.Matrix([sigma]).jacobian(self.q)
+            spin = unit(3 + len(kin.leaders) + len(kin.casters) + i)
+            out += [(w.mass, point(ax, ay)), (w.diameter, yaw), (w.spin, spin)]
+        return out
+
+    @cached_property
+    def kinetic_energy(self) -> sp.Expr:
+        half = sp.Rational(1, 2)
+        return sum(
+            (half * m * ((J * self.qd).T * (J * self.qd))[0] for m, J in self._terms), sp.S.Zero
+        )
 
     @cached_property
     def M(self) -> sp.Matrix:
-        """M(q): the Hessian of T in q'."""
-        return sp.hessian(self.kinetic_energy, self.qd)
+        """M(q): the Hessian of T in q', sum_k m_k J_k^T J_k (T is quadratic in q')."""
+        n = len(self.q)
+        out = sp.zeros(n, n)
+        for m, J in self._terms:
+            out += m * (J.T * J)
+        return out.applyfunc(sp.expand)
 
     # -- the admissible motions -------------------------------------------------------
     @cached_property
