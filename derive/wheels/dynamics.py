@@ -146,9 +146,18 @@ class Dynamics:
         qdot = S0 * self.nu
         n = len(q)
         # M and S depend on theta and the angles only (not on x, y or the wheel spins):
-        # the other partial derivatives are zero, and SymPy's Matrix.diff is costly
+        # the other partial derivatives are zero; the others entry by entry (SymPy's
+        # Matrix.diff goes through its array-derivative machinery, several times slower)
         in_M, in_S = self.M.free_symbols, self.S.free_symbols
-        dM = [self.M.diff(q[k]).xreplace(at0) if q[k] in in_M else sp.zeros(n, n) for k in range(n)]
+
+        def d(m: sp.Matrix, m0: sp.Matrix, x: sp.Symbol) -> sp.Matrix:
+            """dm/dx at theta = 0: for x other than theta, the derivative of m at theta = 0
+            (the substitution commutes with it, and m0 is the smaller expression)."""
+            if x == theta:
+                return m.applyfunc(lambda entry: sp.diff(entry, x)).xreplace(at0)
+            return m0.applyfunc(lambda entry: sp.diff(entry, x))
+
+        dM = [d(self.M, M0, q[k]) if q[k] in in_M else sp.zeros(n, n) for k in range(n)]
         C = sp.zeros(n, n)
         for k in range(n):
             for j in range(n):
@@ -159,7 +168,7 @@ class Dynamics:
         for k in range(n):
             if q[k] not in in_S:
                 continue
-            dS = self.S.diff(q[k]).xreplace(at0)
+            dS = d(self.S, S0, q[k])
             if dS != sp.zeros(*S0.shape):
                 Sdot += dS * qdot[k]
         Mbar = S0.T * M0 * S0
