@@ -254,3 +254,33 @@ def test_a_system_name_may_not_shadow_the_vocabulary(checker):
     )
     with pytest.raises(ClaimFileError, match="name 'e_x' shadows a symbol"):
         checker._defs(cf)
+
+
+def test_a_loop_with_a_pole_at_the_origin_fails_in_one_line(checker):
+    """The mutation run's sin -> cos of sin(theta_e)/theta_e: cos(theta_e)/theta_e has a pole
+    at e = 0 that no smoothing removes; the claim fails (it stopped on a LinAlgError), and
+    the finite-difference Jacobian near 0 grows as 1/theta_e."""
+    text = SYSTEM.replace('"omega"]', '"omega - kappa*v*cos(theta_e)/(1 - kappa*e_lat)"]')
+    text = text.replace(
+        'states = ["e_lat", "theta_e"]', 'states = ["e_lat", "theta_e"]\nparameters = ["kappa"]'
+    )
+    law = (
+        '"v_r*kappa*cos(theta_e)/(1 - kappa*e_lat) - 4*v_r*e_lat*cos(theta_e)/theta_e - 2*theta_e"'
+    )
+    cf = parse_claims_text(
+        text + STABILITY.replace('["v_r", "-theta_e"]', f'["v_r", {law}]'), "f.toml"
+    )
+    claim = checker.check_file(cf)[0]
+    assert claim.status == "fails" and "not differentiable at e = 0" in claim.note, claim.note
+
+    # independently, in numpy: d(theta_e')/d(e_lat) near e = 0 grows as 1/theta_e under
+    # cos, and stays bounded under the published sin
+    def slope(trig, th, h=1e-7):
+        def rate(e):
+            w = 0.5 * np.cos(th) / (1 - 0.5 * e) - 4 * e * trig(th) / th - 2 * th
+            return w - 0.5 * np.cos(th) / (1 - 0.5 * e)
+
+        return (rate(h) - rate(-h)) / (2 * h)
+
+    assert abs(slope(np.cos, 1e-4) / slope(np.cos, 1e-2)) > 50
+    assert abs(slope(np.sin, 1e-4) / slope(np.sin, 1e-2)) < 1.01
