@@ -746,9 +746,9 @@ def sweep_command(args: argparse.Namespace) -> int:
     n = conv = div = over = 0
     for batch in _read_batches(out, ("converged", "diverged", "accurate")):
         n += batch.num_rows
-        conv += int(np.sum(batch.column(0).to_numpy(zero_copy_only=False)))
-        div += int(np.sum(batch.column(1).to_numpy(zero_copy_only=False)))
-        over += int(np.sum(~batch.column(2).to_numpy(zero_copy_only=False)))
+        conv += batch.column(0).true_count  # not to_numpy: that imports pandas (0.5 s)
+        div += batch.column(1).true_count
+        over += batch.column(2).false_count
     dt = time.perf_counter() - t0
     print(
         f"{n} runs ({conv} converged, {div} diverged, {over} over the error tolerance) "

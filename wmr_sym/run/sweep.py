@@ -70,7 +70,13 @@ from wmr_sym.model.checks import (
 from wmr_sym.model.loader import PARAM_NAMES
 from wmr_sym.run.outcome import OUTCOME_COLUMNS
 from wmr_sym.run.sweep_files import DamagedChunkWarning as DamagedChunkWarning  # --resume's
-from wmr_sym.run.sweep_files import ForeignChunksError, Parts, output_format, write_table
+from wmr_sym.run.sweep_files import (
+    ForeignChunksError,
+    Parts,
+    arrow_table,
+    output_format,
+    write_table,
+)
 
 SECTION_FIELDS: dict[str, tuple[str, ...]] = {
     "initial": ("x0", "y0", "phi0_deg", "v0", "omega0"),
@@ -583,8 +589,6 @@ def _metrics_columns(res: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 def compute_chunk(pl: Plan, lo: int, hi: int, n_threads: int | None = None):
     """The table (``pyarrow.Table``) of runs lo..hi: inputs and metrics."""
-    import pyarrow as pa
-
     from wmr_sym.run.batch import batch_for
 
     kw = _batch_kwargs(pl.spec)
@@ -594,7 +598,7 @@ def compute_chunk(pl: Plan, lo: int, hi: int, n_threads: int | None = None):
     inp = pl.chunk(lo, hi)
     X0, P = b.inputs(inp.initial, inp.plant, inp.gains)
     res = b.run_raw(X0, P, pl.spec.tol)
-    return pa.table({**inp.columns, **_metrics_columns(res), **_traction_column(pl, inp, res)})
+    return arrow_table({**inp.columns, **_metrics_columns(res), **_traction_column(pl, inp, res)})
 
 
 def _traction_column(pl: Plan, inp: Inputs, res: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -615,7 +619,25 @@ def _chunk_task(pl: Plan, lo: int, hi: int):
     return compute_chunk(pl, lo, hi, n_threads=1)
 
 
+class _NoBar:
+    """The progress bar when it is off (tqdm is not imported: 0.1 s of a short sweep)."""
+
+    def __enter__(self) -> _NoBar:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def update(self, n: int = 1) -> None:
+        return None
+
+    def set_description(self, desc: str) -> None:
+        return None
+
+
 def _progress(total: int, enabled: bool, initial: int = 0):
+    if not enabled:
+        return _NoBar()
     from tqdm.auto import tqdm
 
     return tqdm(
@@ -825,11 +847,42 @@ def run_plans(
 def _compute_jobs(jobs, scheduler, sink, bar) -> None:
     """Compute the chunks ``jobs`` ((plan, lo, hi), ...): here, or on Dask; ``sink(pl, lo, table)``."""
     if scheduler is None:
-        for pl, lo, hi in jobs:
-            sink(pl, lo, compute_chunk(pl, lo, hi))
-            bar.update(hi - lo)
+        _compute_here(jobs, sink, bar)
         return
     _compute_dask(jobs, scheduler, sink, bar)
+
+
+def _compute_here(jobs, sink, bar) -> None:
+    """The chunks on this machine's cores, two in flight: while the compiled driver runs
+    one chunk (on every core, the GIL released), the next chunk's draws, metrics and table
+    and the last chunk's file are made in Python, instead of leaving the cores idle
+    between two calls of the driver (the batch's lock runs one driver call at a time).
+    Chunks reach ``sink`` in order; each chunk's runs are computed as when alone."""
+    from collections import deque
+    from concurrent.futures import ThreadPoolExecutor
+
+    from wmr_sym.run.batch import batch_for
+
+    pending: deque = deque()
+    with ThreadPoolExecutor(max_workers=2, thread_name_prefix="sweep") as pool:
+        try:
+            for pl, lo, hi in jobs:
+                batch_for(pl.scenario, **_batch_kwargs(pl.spec)).functions()  # compiled here
+                pending.append((pl, lo, hi, pool.submit(compute_chunk, pl, lo, hi)))
+                if len(pending) == 2:
+                    _sink_next(pending, sink, bar)
+            while pending:
+                _sink_next(pending, sink, bar)
+        except BaseException:
+            for *_, fut in pending:
+                fut.cancel()
+            raise
+
+
+def _sink_next(pending, sink, bar) -> None:
+    pl, lo, hi, fut = pending.popleft()
+    sink(pl, lo, fut.result())
+    bar.update(hi - lo)
 
 
 def _compute_dask(jobs, scheduler: str, sink, bar) -> None:

@@ -10,12 +10,53 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from wmr_sym.model.checks import OutputError, atomic_output, writable_file, write_text
 
 
 class DamagedChunkWarning(RuntimeWarning):
     """``--resume`` found a finished chunk's file unreadable or short (a disk that filled
     up, a file cut by a copy); it is deleted and its runs are computed again."""
+
+
+def arrow_table(columns: dict[str, np.ndarray]):
+    """A ``pyarrow.Table`` of numpy columns, equal (schema, values, IPC bytes) to
+    ``pyarrow.table(columns)`` but built from the arrays' buffers.
+
+    ``pyarrow.table`` and ``pyarrow.array`` look for pandas objects on every call, which
+    imports pandas when it is installed: 0.5-0.7 s of CPU in a sweep that imports nothing
+    else of it (measured on this project's machine; tests/test_sweep.py checks the bytes).
+    Float and integer columns are their numpy buffers, bool columns the packed bits,
+    string (object) columns their UTF-8 bytes and offsets; another dtype goes through
+    ``pyarrow.array``."""
+    import pyarrow as pa
+
+    arrays = []
+    for values in columns.values():
+        v = np.asarray(values)
+        n = len(v)
+        if v.dtype == bool:
+            bits = np.packbits(v, bitorder="little")
+            arrays.append(pa.Array.from_buffers(pa.bool_(), n, [None, pa.py_buffer(bits)]))
+        elif v.dtype.kind in "fiu" and v.ndim == 1:
+            data = pa.py_buffer(np.ascontiguousarray(v))
+            arrays.append(pa.Array.from_buffers(pa.from_numpy_dtype(v.dtype), n, [None, data]))
+        elif v.dtype == object and all(type(x) is str for x in v) and _fits(v):
+            encoded = [x.encode() for x in v]
+            offsets = np.zeros(n + 1, dtype=np.int32)
+            np.cumsum([len(b) for b in encoded], out=offsets[1:])
+            buffers = [None, pa.py_buffer(offsets), pa.py_buffer(b"".join(encoded))]
+            arrays.append(pa.Array.from_buffers(pa.string(), n, buffers))
+        else:
+            arrays.append(pa.array(v))
+    return pa.Table.from_arrays(arrays, names=list(columns))
+
+
+def _fits(strings: np.ndarray) -> bool:
+    """The strings' UTF-8 bytes fit 32-bit offsets (``pyarrow.string``): at most 4 bytes a
+    character."""
+    return 4 * sum(len(x) for x in strings) < 2**31
 
 
 def output_format(out_path: str | Path) -> tuple[Path, str]:
