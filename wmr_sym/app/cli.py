@@ -791,12 +791,23 @@ def add_bench_parser(subparsers) -> argparse.ArgumentParser:
         help="time derive, verify and a new robot against the textbook derivation instead "
         "(3 rounds, a few minutes; --small: 1 round)",
     )
+    p.add_argument(
+        "--sweep",
+        action="store_true",
+        help="time `wmr-sym sweep` of 100,000 paper Monte-Carlo runs as a whole process "
+        "instead: runs/s against the 8,000 target, CPU per run (--small: 10,000 runs)",
+    )
     p.set_defaults(func=bench_command)
     return p
 
 
 def bench_command(args: argparse.Namespace) -> int:
-    if args.symbolic:
+    if args.symbolic and args.sweep:
+        raise InputError("bench: --symbolic and --sweep are two benchmarks; give one")
+    if args.sweep:
+        from wmr_sym.app.bench_sweep import format_sweep as format_table
+        from wmr_sym.app.bench_sweep import run_sweep_bench as run_bench
+    elif args.symbolic:
         from wmr_sym.app.bench_symbolic import format_symbolic as format_table
         from wmr_sym.app.bench_symbolic import run_symbolic as run_bench
     else:

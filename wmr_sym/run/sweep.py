@@ -804,8 +804,12 @@ def run_sweep(
             parts.drop_damaged(_bounds(pl.n, chunk))
         done = sum(hi - lo for lo, hi in _bounds(pl.n, chunk) if parts.done(lo))
         todo = ((lo, hi) for lo, hi in _bounds(pl.n, chunk) if not parts.done(lo))
-        _compute(pl, todo, scheduler, progress, parts.write, done=done)
-        parts.join(_bounds(pl.n, chunk))
+        parts.stream(_bounds(pl.n, chunk))
+        try:
+            _compute(pl, todo, scheduler, progress, parts.write, done=done)
+            parts.join(_bounds(pl.n, chunk))
+        finally:
+            parts.abandon()
     return out
 
 
