@@ -28,8 +28,6 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NoReturn
 
-import numpy as np
-
 from wmr_sym.loop.scenario import (
     POINTS,
     SCHEMA,
