@@ -1,9 +1,9 @@
 """The sweep's whole-process cost cuts (issue 34): the same table and file, cheaper.
 
-The Arrow table is built from numpy buffers (no pandas import), chunks run two in flight,
-the output file is written while the runs are computed, and ``bench --sweep`` reports the
-whole process. Each check compares with the straightforward route it replaces: the table
-with ``pyarrow.table``'s, the pipelined sweep with its chunks computed one at a time.
+The Arrow table is built from numpy buffers (no pandas import), the output file is written
+chunk by chunk as the runs are computed, and ``bench --sweep`` reports the whole process.
+Each check compares with the straightforward route it replaces: the table with
+``pyarrow.table``'s, the streamed sweep with its chunks computed one at a time alone.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ base = "paper"
 runs = 23
 seed = 11
 tol = 1e-2
-chunk = 5           # five chunks, the last one short: two in flight, in order
+chunk = 5           # ten chunks, the last one short
 
 [overrides]
 t_final = 3.0
@@ -75,7 +75,7 @@ def test_arrow_table_is_pyarrow_table_byte_for_byte():
 
 
 @needs_cc
-def test_pipelined_sweep_is_its_chunks_computed_alone(tmp_path):
+def test_streamed_sweep_is_its_chunks_computed_alone(tmp_path):
     import pyarrow as pa
     import pyarrow.parquet as pq
 

@@ -850,43 +850,13 @@ def run_plans(
 
 def _compute_jobs(jobs, scheduler, sink, bar) -> None:
     """Compute the chunks ``jobs`` ((plan, lo, hi), ...): here, or on Dask; ``sink(pl, lo, table)``."""
-    if scheduler is None:
-        _compute_here(jobs, sink, bar)
+    if scheduler is None:  # one chunk at a time: two in flight (a thread making the next
+        # chunk's Python beside the driver) took 1-10 % more CPU at load 5-7, no less wall
+        for pl, lo, hi in jobs:
+            sink(pl, lo, compute_chunk(pl, lo, hi))
+            bar.update(hi - lo)
         return
     _compute_dask(jobs, scheduler, sink, bar)
-
-
-def _compute_here(jobs, sink, bar) -> None:
-    """The chunks on this machine's cores, two in flight: while the compiled driver runs
-    one chunk (on every core, the GIL released), the next chunk's draws, metrics and table
-    and the last chunk's file are made in Python, instead of leaving the cores idle
-    between two calls of the driver (the batch's lock runs one driver call at a time).
-    Chunks reach ``sink`` in order; each chunk's runs are computed as when alone."""
-    from collections import deque
-    from concurrent.futures import ThreadPoolExecutor
-
-    from wmr_sym.run.batch import batch_for
-
-    pending: deque = deque()
-    with ThreadPoolExecutor(max_workers=2, thread_name_prefix="sweep") as pool:
-        try:
-            for pl, lo, hi in jobs:
-                batch_for(pl.scenario, **_batch_kwargs(pl.spec)).functions()  # compiled here
-                pending.append((pl, lo, hi, pool.submit(compute_chunk, pl, lo, hi)))
-                if len(pending) == 2:
-                    _sink_next(pending, sink, bar)
-            while pending:
-                _sink_next(pending, sink, bar)
-        except BaseException:
-            for *_, fut in pending:
-                fut.cancel()
-            raise
-
-
-def _sink_next(pending, sink, bar) -> None:
-    pl, lo, hi, fut = pending.popleft()
-    sink(pl, lo, fut.result())
-    bar.update(hi - lo)
 
 
 def _compute_dask(jobs, scheduler: str, sink, bar) -> None:

@@ -130,9 +130,10 @@ class Parts:
 
     def stream(self, bounds) -> None:
         """Append every chunk of ``bounds`` (in order) to the output as soon as it and every
-        chunk before it are finished, while the others are computed (:meth:`join` then only
-        closes the file): the output's Parquet compression and writing overlap the runs
-        instead of following them (about 5 us per run on one core). The file is the same."""
+        chunk before it are finished (:meth:`join` then only closes the file): the chunk in
+        hand is written, not read back from its file after the last run (a local sweep's
+        chunks come in order; Dask's as they finish, a later one read when its turn comes),
+        and no output-sized join follows the runs. The file is the same."""
         self._order = iter(bounds)
         self._next = next(self._order, None)
 
