@@ -744,7 +744,7 @@ def sweep_command(args: argparse.Namespace) -> int:
     n = conv = div = over = 0
     for batch in _read_batches(out, ("converged", "diverged", "accurate")):
         n += batch.num_rows
-        conv += batch.column(0).true_count  # not to_numpy: that imports pandas (0.5 s)
+        conv += batch.column(0).true_count  # not to_numpy: it imports pandas
         div += batch.column(1).true_count
         over += batch.column(2).false_count
     dt = time.perf_counter() - t0

@@ -620,7 +620,7 @@ def _chunk_task(pl: Plan, lo: int, hi: int):
 
 
 class _NoBar:
-    """The progress bar when it is off (tqdm is not imported: 0.1 s of a short sweep)."""
+    """The progress bar when it is off (tqdm is not imported)."""
 
     def __enter__(self) -> _NoBar:
         return self

@@ -25,8 +25,9 @@ def arrow_table(columns: dict[str, np.ndarray]):
     ``pyarrow.table(columns)`` but built from the arrays' buffers.
 
     ``pyarrow.table`` and ``pyarrow.array`` look for pandas objects on every call, which
-    imports pandas when it is installed: 0.5-0.7 s of CPU in a sweep that imports nothing
-    else of it (measured on this project's machine; tests/test_sweep.py checks the bytes).
+    imports pandas when it is installed (``import pandas`` after numpy and pyarrow: 0.25 s
+    of CPU on this project's machine; a 200-run sweep process 0.06 s less CPU without it);
+    tests/test_sweep_speed.py checks the bytes.
     Float and integer columns are their numpy buffers, bool columns the packed bits,
     non-empty string (object) columns their UTF-8 bytes and offsets; anything else goes through
     ``pyarrow.array``."""
