@@ -158,3 +158,11 @@ def test_bench_sweep_reports_the_whole_process(monkeypatch):
     text = bench_sweep.format_sweep(res)
     assert "estimate, not a measurement" in text
     assert ("met" if t["met"] else "MISSED") in text.splitlines()[-1]
+
+
+def test_bench_takes_one_benchmark_at_a_time(capsys):
+    from wmr_sym.app.cli import main
+
+    assert main(["bench", "--sweep", "--symbolic"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--symbolic" in err[0] and "--sweep" in err[0]
