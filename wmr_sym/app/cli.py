@@ -28,8 +28,6 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NoReturn
 
-import numpy as np
-
 from wmr_sym.loop.scenario import (
     POINTS,
     SCHEMA,
@@ -746,9 +744,9 @@ def sweep_command(args: argparse.Namespace) -> int:
     n = conv = div = over = 0
     for batch in _read_batches(out, ("converged", "diverged", "accurate")):
         n += batch.num_rows
-        conv += int(np.sum(batch.column(0).to_numpy(zero_copy_only=False)))
-        div += int(np.sum(batch.column(1).to_numpy(zero_copy_only=False)))
-        over += int(np.sum(~batch.column(2).to_numpy(zero_copy_only=False)))
+        conv += batch.column(0).true_count  # not to_numpy: it imports pandas
+        div += batch.column(1).true_count
+        over += batch.column(2).false_count
     dt = time.perf_counter() - t0
     print(
         f"{n} runs ({conv} converged, {div} diverged, {over} over the error tolerance) "
@@ -791,12 +789,23 @@ def add_bench_parser(subparsers) -> argparse.ArgumentParser:
         help="time derive, verify and a new robot against the textbook derivation instead "
         "(3 rounds, a few minutes; --small: 1 round)",
     )
+    p.add_argument(
+        "--sweep",
+        action="store_true",
+        help="time `wmr-sym sweep` of 100,000 paper Monte-Carlo runs as a whole process "
+        "instead: runs/s against the 8,000 target, CPU per run (--small: 10,000 runs)",
+    )
     p.set_defaults(func=bench_command)
     return p
 
 
 def bench_command(args: argparse.Namespace) -> int:
-    if args.symbolic:
+    if args.symbolic and args.sweep:
+        raise InputError("bench: --symbolic and --sweep are two benchmarks; give one")
+    if args.sweep:
+        from wmr_sym.app.bench_sweep import format_sweep as format_table
+        from wmr_sym.app.bench_sweep import run_sweep_bench as run_bench
+    elif args.symbolic:
         from wmr_sym.app.bench_symbolic import format_symbolic as format_table
         from wmr_sym.app.bench_symbolic import run_symbolic as run_bench
     else:

@@ -70,7 +70,13 @@ from wmr_sym.model.checks import (
 from wmr_sym.model.loader import PARAM_NAMES
 from wmr_sym.run.outcome import OUTCOME_COLUMNS
 from wmr_sym.run.sweep_files import DamagedChunkWarning as DamagedChunkWarning  # --resume's
-from wmr_sym.run.sweep_files import ForeignChunksError, Parts, output_format, write_table
+from wmr_sym.run.sweep_files import (
+    ForeignChunksError,
+    Parts,
+    arrow_table,
+    output_format,
+    write_table,
+)
 
 SECTION_FIELDS: dict[str, tuple[str, ...]] = {
     "initial": ("x0", "y0", "phi0_deg", "v0", "omega0"),
@@ -583,8 +589,6 @@ def _metrics_columns(res: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 def compute_chunk(pl: Plan, lo: int, hi: int, n_threads: int | None = None):
     """The table (``pyarrow.Table``) of runs lo..hi: inputs and metrics."""
-    import pyarrow as pa
-
     from wmr_sym.run.batch import batch_for
 
     kw = _batch_kwargs(pl.spec)
@@ -594,7 +598,7 @@ def compute_chunk(pl: Plan, lo: int, hi: int, n_threads: int | None = None):
     inp = pl.chunk(lo, hi)
     X0, P = b.inputs(inp.initial, inp.plant, inp.gains)
     res = b.run_raw(X0, P, pl.spec.tol)
-    return pa.table({**inp.columns, **_metrics_columns(res), **_traction_column(pl, inp, res)})
+    return arrow_table({**inp.columns, **_metrics_columns(res), **_traction_column(pl, inp, res)})
 
 
 def _traction_column(pl: Plan, inp: Inputs, res: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -615,7 +619,25 @@ def _chunk_task(pl: Plan, lo: int, hi: int):
     return compute_chunk(pl, lo, hi, n_threads=1)
 
 
+class _NoBar:
+    """The progress bar when it is off (tqdm is not imported)."""
+
+    def __enter__(self) -> _NoBar:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def update(self, n: int = 1) -> None:
+        return None
+
+    def set_description(self, desc: str) -> None:
+        return None
+
+
 def _progress(total: int, enabled: bool, initial: int = 0):
+    if not enabled:
+        return _NoBar()
     from tqdm.auto import tqdm
 
     return tqdm(
@@ -782,8 +804,12 @@ def run_sweep(
             parts.drop_damaged(_bounds(pl.n, chunk))
         done = sum(hi - lo for lo, hi in _bounds(pl.n, chunk) if parts.done(lo))
         todo = ((lo, hi) for lo, hi in _bounds(pl.n, chunk) if not parts.done(lo))
-        _compute(pl, todo, scheduler, progress, parts.write, done=done)
-        parts.join(_bounds(pl.n, chunk))
+        parts.stream(_bounds(pl.n, chunk))
+        try:
+            _compute(pl, todo, scheduler, progress, parts.write, done=done)
+            parts.join(_bounds(pl.n, chunk))
+        finally:
+            parts.abandon()
     return out
 
 
@@ -824,7 +850,8 @@ def run_plans(
 
 def _compute_jobs(jobs, scheduler, sink, bar) -> None:
     """Compute the chunks ``jobs`` ((plan, lo, hi), ...): here, or on Dask; ``sink(pl, lo, table)``."""
-    if scheduler is None:
+    if scheduler is None:  # one chunk at a time: two in flight (a thread making the next
+        # chunk's Python beside the driver) took 1-10 % more CPU at load 5-7, no less wall
         for pl, lo, hi in jobs:
             sink(pl, lo, compute_chunk(pl, lo, hi))
             bar.update(hi - lo)
