@@ -20,6 +20,7 @@ import keyword
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 import sympy as sp
 from sympy.core.function import AppliedUndef
 from sympy.printing.numpy import NumPyPrinter
@@ -174,3 +175,13 @@ def _code(expr: Any) -> str | None:
 
 
 __all__ = ["lambdified"]
+
+
+def real_values(values: Any, n: int) -> np.ndarray:
+    """Values of lambdified expressions as an (expressions, n) float array: a complex value
+    (a sqrt of a negative number spelled with SymPy's I, say) is NaN there, never cast to
+    its real part and never compared (the callers read a NaN as "not real or undefined at
+    that point", which is evidence of its own)."""
+    arr = np.array([np.broadcast_to(np.asarray(v, dtype=complex), (n,)) for v in values])
+    arr = arr.reshape(len(values), n)
+    return np.where(np.abs(arr.imag) > 1e-12, np.nan, arr.real)

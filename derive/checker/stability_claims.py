@@ -29,6 +29,7 @@ from derive.algebra import symbols as s
 from derive.algebra.numeric import lambdified
 from derive.algebra.trigpoly import factor_once, provably_zero, simplify_once
 from derive.checker.objects import Loop
+from derive.process.timelimit import TimeLimit, inner_limit
 from derive.proof import precise
 from derive.proof.assumptions import back as back_point
 from derive.proof.assumptions import in_user_symbols, slack_inverse
@@ -305,6 +306,9 @@ def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Clai
     if W is not None:
         eq0 = equilibrium(fv, state, seed=seed, tag=entry.id + ".values")
         res = _lasalle_at_values(f, fv, state, eq0, W, at, seed, entry.id + ".values")
+        if res["status"] == "not asymptotic":
+            parts.append(f"{where} not asymptotic: {res['reason']}")
+            return _claim(entry, f, state, "fails", "", parts + lyap, cex=_named(at), data=data)
         if res["status"] == "asymptotic":
             parts.append(
                 f"{where} eigenvalues reach the imaginary axis; {res.get('via', '')}LaSalle with W' = "
@@ -325,6 +329,11 @@ def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Clai
     return _claim(entry, f, state, "undecided", "", parts + lyap, data=data)
 
 
+#: CPU seconds LaSalle's restriction at values may take inside a check (whose own limit, in
+#: the mutation run, is 60 s): past it the claim reads undecided with that reason.
+LASALLE_CPU = 20.0
+
+
 def _lasalle_at_values(f, fv, state, eq0, W, at, seed: int, tag: str) -> dict:
     """LaSalle at numbers (:func:`derive.proof.stability.lasalle`); an (e, z) loop whose z' does not
     depend on e (at the values as exact rationals) and decays exponentially is a cascade:
@@ -336,7 +345,21 @@ def _lasalle_at_values(f, fv, state, eq0, W, at, seed: int, tag: str) -> dict:
     exact = {k: sp.Rational(str(v)) for k, v in at.items()}
     if len(rows) == 5 and _free_of(f[3:, :], exact, s.e):
         Jz = _jacobian_at(fv[3:, :].subs(dict.fromkeys(s.e, 0)), sp.Matrix(rows[3:]), [0, 0])
-        if float(precise.slowest(precise.eigenvalues(Jz)).real) < -1e-9:
+        lead = precise.slowest(precise.eigenvalues(Jz))
+        zs = sp.Matrix(rows[3:])
+        if float(lead.real) >= -1e-9 and all(
+            provably_zero(sp.expand(g)) for g in fv[3:, :].subs(dict.fromkeys(s.e, 0)) - Jz * zs
+        ):  # z' = A z exactly, free of e, with a mode that does not decay: z does not tend to 0
+            # (a cheap, final answer where LaSalle's restriction of five variables ran past
+            # the time limit: eq. tau with its K z dropped)
+            return {
+                "status": "not asymptotic",
+                "reason": (
+                    "z' = A z does not depend on e and A has an eigenvalue with Re >= 0 "
+                    f"(lambda = {_eigen_text(lead)}): z does not tend to 0"
+                ),
+            }
+        if float(lead.real) < -1e-9:
             kin = fv[:3, :].subs({s.z_v: 0, s.z_omega: 0})
             Wk = Wv.subs({s.z_v: 0, s.z_omega: 0})
             try:
@@ -348,9 +371,15 @@ def _lasalle_at_values(f, fv, state, eq0, W, at, seed: int, tag: str) -> dict:
                 res["via"] = "z' = g(z) decays exponentially (a cascade); at z = 0 "
                 return res
     try:
-        return lasalle(fv, state, eq0, Wv, seed=seed, tag=tag)
+        with inner_limit(LASALLE_CPU):
+            return lasalle(fv, state, eq0, Wv, seed=seed, tag=tag)
     except (NotImplementedError, ValueError) as exc:
         return {"status": "undecided", "reason": f"{type(exc).__name__}: {str(exc)[:80]}"}
+    except TimeLimit:  # a reason, not a time-out of the whole check
+        return {
+            "status": "undecided",
+            "reason": f"the restriction of {{W' = 0}} not finished within {LASALLE_CPU:g} s of CPU",
+        }
 
 
 def _free_of(rows: sp.Matrix, at: Mapping, xs) -> bool:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import signal
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -40,21 +41,41 @@ def _applicable() -> bool:
 def time_limit(seconds: float | None, cpu: bool = False) -> Iterator[None]:
     """Raise :class:`TimeLimit` in the block once ``seconds`` have passed (None, <= 0 or inf:
     no limit; ``cpu``: seconds of this process's CPU time, else of wall-clock time).
-    Nested limits are not supported: an outer timer is cancelled afterwards."""
+    A limit inside another of the same clock (:func:`inner_limit`) is the sooner of the two;
+    the outer one's timer and handler are restored afterwards, less the time spent."""
     if not seconds or not 0 < seconds < math.inf or not _applicable():
         yield
         return
     which, signum = (
         (signal.ITIMER_PROF, signal.SIGPROF) if cpu else (signal.ITIMER_REAL, signal.SIGALRM)
     )
+    outer_left = signal.getitimer(which)[0]  # 0: no outer limit on this clock
 
     def expire(signum, frame):
         raise TimeLimit(seconds, cpu)
 
     previous = signal.signal(signum, expire)
-    signal.setitimer(which, seconds, min(REFIRE, seconds))
+    first = min(seconds, outer_left) if outer_left > 0 else seconds
+    signal.setitimer(which, first, min(REFIRE, seconds))
+    start = _clock(cpu)
     try:
         yield
     finally:
         signal.setitimer(which, 0)
         signal.signal(signum, previous)
+        if outer_left > 0:  # the outer limit goes on (at once, if it has passed)
+            left = max(outer_left - (_clock(cpu) - start), 1e-3)
+            signal.setitimer(which, left, min(REFIRE, left))
+
+
+def _clock(cpu: bool) -> float:
+    return time.process_time() if cpu else time.monotonic()
+
+
+@contextmanager
+def inner_limit(seconds: float) -> Iterator[None]:
+    """A limit of ``seconds`` of CPU time on a step inside a check (so the step's answer does
+    not depend on the machine's load), within the check's own limit if that counts CPU time
+    too (a mutation run's) and beside it if it counts wall-clock time."""
+    with time_limit(seconds, cpu=True):
+        yield

@@ -27,7 +27,7 @@ import numpy as np
 import sympy as sp
 
 from derive.algebra import symbols as s
-from derive.algebra.numeric import lambdified
+from derive.algebra.numeric import lambdified, real_values
 from derive.algebra.trigpoly import (
     factor_once,
     is_rational_function,
@@ -190,7 +190,7 @@ def evaluate(exprs: sp.Matrix, points: Mapping[sp.Symbol, np.ndarray], n: int) -
     f = lambdified(syms, list(exprs))
     with np.errstate(all="ignore"):
         vals = f(*[points[t] for t in syms])
-    return np.array([np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in vals])
+    return real_values(vals, n)
 
 
 def sample_points(exprs: Iterable[sp.Basic], seed: int, tag: str, n: int = NUMERIC_POINTS):
@@ -964,6 +964,8 @@ def check_positive_definite(
     """
     parts = []
     for name, mat in matrices.items():
+        if any(ei.has(sp.zoo, sp.nan, sp.oo, -sp.oo) for ei in mat):  # (0/0 at x = 0 ...)
+            return Claim(claim_id, statement, name, "undecided", note=f"{name} is undefined")
         if not all(provably_zero(ei) for ei in mat - mat.T):
             return Claim(claim_id, statement, name, "fails", note=f"{name} is not symmetric")
         minors = [_factored(mat[:i, :i].det()) for i in range(1, mat.rows + 1)]
@@ -971,6 +973,26 @@ def check_positive_definite(
         n = NUMERIC_POINTS
         pts = sample_points(list(mat), seed, claim_id + name, n)
         vals = evaluate(mat, pts, n)
+        bad = np.flatnonzero(~np.all(np.isfinite(vals), axis=0))
+        if bad.size:  # not real (a complex entry: evidence) or undefined at a seeded point
+            point = _point(pts, int(bad[0]))
+            unreal = [u for u in (_not_real_at(ei, point) for ei in mat) if u is not None]
+            if unreal:
+                return Claim(
+                    claim_id,
+                    statement,
+                    name,
+                    "fails",
+                    note=f"{name} is not real at {at_text(point)} (an entry {unreal[0]})",
+                    counterexample=point,
+                )
+            return Claim(
+                claim_id,
+                statement,
+                name,
+                "undecided",
+                note=f"{name} is undefined at {at_text(point)}",
+            )
         low = min(
             np.linalg.eigvalsh(vals[:, i].reshape(mat.rows, mat.cols)).min() for i in range(n)
         )
@@ -1033,6 +1055,14 @@ def _vanishing_point(
     return None
 
 
+def _numerically_zero(expr: sp.Expr) -> bool:
+    """|expr| < 1e-12 at 16 seeded points of its symbols (a hidden 0 such as
+    1 - cos(u)^2 - sin(u)^2)."""
+    pts = sample_points([expr], 0, "zero?", 16)
+    vals = evaluate(sp.Matrix([expr]), pts, 16)[0]
+    return bool(np.all(np.abs(vals) < 1e-12))
+
+
 def even_order_bound(W: sp.Expr, variables: Sequence[sp.Symbol]) -> str | None:
     """Definiteness beyond the Hessian: W = sum of terms, each proven >= 0, and for every
     variable x one term in x alone whose Taylor series at 0 starts with c x^(2k), c > 0
@@ -1055,7 +1085,13 @@ def even_order_bound(W: sp.Expr, variables: Sequence[sp.Symbol]) -> str | None:
         g = grouped.get(frozenset({x}))
         if g is None:
             return None
-        lead = sp.series(g, x, 0, 9).removeO().as_poly(x)
+        # in full angles first: a term that is 0 as spelled (1 - cos(x/2)^2 - sin(x/2)^2)
+        # is 0, and a term 0 at sampled points gets no series (SymPy's series of a hidden 0
+        # ran past any time limit): it vanishes away from 0, so it is no witness
+        h = full_angles(g)
+        if _numerically_zero(h):
+            return None
+        lead = sp.series(h, x, 0, 9).removeO().as_poly(x)
         if lead is None or lead.is_zero:
             return None
         k = min(m[0] for m in lead.monoms())
@@ -1095,6 +1131,20 @@ def _spellings(W: sp.Expr, variables: Sequence[sp.Symbol]) -> list[sp.Expr]:
     return out
 
 
+def _not_real_at(expr: sp.Expr, point: Mapping[str, float] | None) -> str | None:
+    """The value of ``expr`` at the (rational) point, as text, when it is not real there
+    (evaluated to 30 digits: an imaginary part that is clearly nonzero), else None."""
+    if point is None:
+        return None
+    val = _at_point(expr, point)
+    if not val.is_number:
+        return None
+    re, im = val.as_real_imag()
+    if not (im.is_number and abs(float(im)) > 1e-20):
+        return None
+    return f"{float(re):.4g} {'+' if float(im) >= 0 else '-'} {abs(float(im)):.4g} i"
+
+
 def check_positive_function(
     claim_id: str,
     statement: str,
@@ -1113,6 +1163,16 @@ def check_positive_function(
     if at0 != 0:
         return Claim(claim_id, statement, text, "fails", note=f"W(0) = {fmt(at0)}, not 0")
     sign = nonnegative_opinion(W, seed, claim_id)
+    unreal = _not_real_at(W, sign.counterexample)
+    if unreal is not None:  # no real candidate: a complex value is evidence of its own
+        return Claim(
+            claim_id,
+            statement,
+            text,
+            "fails",
+            note=f"W is not real at {at_text(sign.counterexample)} (W = {unreal})",
+            counterexample=sign.counterexample,
+        )
     for form in _spellings(W, variables) if sign.holds is None else ():
         other = nonnegative_opinion(form, seed, claim_id)
         if other.holds is True:  # the same function, a spelling SymPy's assumptions read

@@ -28,7 +28,7 @@ import sympy as sp
 from sympy.core.sorting import _nodes, default_sort_key, ordered
 
 from derive.algebra import symbols as s
-from derive.algebra.numeric import lambdified
+from derive.algebra.numeric import lambdified, real_values
 from derive.algebra.trigpoly import (
     factor_once,
     is_rational_function,
@@ -113,9 +113,7 @@ def evaluate(exprs: Sequence[sp.Basic], points: Mapping[sp.Symbol, np.ndarray]) 
     f = lambdified(syms, list(exprs))
     with np.errstate(all="ignore"):
         vals = f(*[points[t] for t in syms])
-    out = [np.broadcast_to(np.asarray(v, dtype=complex), (n,)) for v in vals]
-    arr = np.array(out).reshape(len(out), n)
-    return np.where(np.abs(arr.imag) > 1e-12, np.nan, arr.real)
+    return real_values(vals, n)
 
 
 def point_at(points: Mapping[sp.Symbol, np.ndarray], i: int) -> dict[sp.Symbol, float]:
