@@ -61,6 +61,10 @@ def oracle_wrong(
     defs = checker._defs(cf)
     loop = checker.loop(entry, defs)
     env = checker.env(loop)
+    relations = _stated_set(checker, entry, cf, o_claim)
+    if entry.kind in ("positive_definite", "nonnegative", "nonpositive") and relations:
+        if entry.get("expression") is not None:  # false somewhere inside the stated set?
+            return _wrong_on_set(checker, entry, cf, relations, seed)
     if entry.kind == "positive_definite" and entry.get("expression") is not None:
         W = checker._printed_parts(entry, "expression", defs, env)[0][0, 0]
         variables = [VOCABULARY[v].value for v in entry.get("variables")]
@@ -123,12 +127,34 @@ def _hessian_min(q: sp.Expr, state: Sequence[sp.Symbol], params: Sequence[sp.Sym
     h = lambdified(list(params), hess)
 
     def smallest(*pv: float) -> float:
-        H = np.array(h(*pv), dtype=float)
-        if not np.all(np.isfinite(H)):
-            return -np.inf  # undefined at 0: no positive Hessian
-        return float(np.linalg.eigvalsh((H + H.T) / 2).min())
+        H = np.array(h(*pv), dtype=complex)
+        if not np.all(np.isfinite(H)) or np.abs(H.imag).max() > 1e-12:
+            return -np.inf  # undefined or not real at 0: no positive Hessian
+        return float(np.linalg.eigvalsh((H.real + H.real.T) / 2).min())
 
     return smallest
+
+
+def _relations(checker: Checker, entry: ClaimEntry, cf: ClaimFile, texts) -> list | None:
+    """The relations of condition texts in the claim's symbols (None: the reader refuses one)."""
+    defs = checker._defs(cf)
+    ns = printed_namespace(checker.env(checker.loop(entry, defs)), defs)
+    try:
+        return [parse_relation(t, ns, f"{entry.where}: field 'assume'") for t in texts]
+    except ValueError:
+        return None
+
+
+def _stated_set(checker: Checker, entry: ClaimEntry, cf: ClaimFile, original: Claim) -> list:
+    """The parameter set a mutant of a sign or positive-definite claim is judged on: the
+    claim's stated conditions (``assume``), and, where the original reads ``conditional``,
+    the condition it holds under (a mutant true wherever the original is has the original's
+    truth: a cross term's sign flipped under Sylvester's k_x < 1). Empty: everywhere."""
+    relations = _relations(checker, entry, cf, entry.get("assume") or []) or []
+    if original.status == "conditional" and original.condition:
+        own = _relations(checker, entry, cf, original.condition.split(" and "))
+        relations += own or []
+    return relations
 
 
 def condition_wrong(checker: Checker, entry: ClaimEntry, cf: ClaimFile, seed: int) -> bool | None:
@@ -139,18 +165,21 @@ def condition_wrong(checker: Checker, entry: ClaimEntry, cf: ClaimFile, seed: in
     W(0) != 0, W < 0 or the Hessian is not positive; a stability claim (without values)
     where f(0) != 0 or the Jacobian at 0 has an eigenvalue with Re > 0 (True), and true when
     every point's eigenvalues have Re < 0 (an eigenvalue on the axis: None, no oracle)."""
+    relations = _relations(checker, entry, cf, entry.get("assume"))
+    if relations is None:
+        return True  # a condition the reader refuses: the checker refuses the claim too
+    return _wrong_on_set(checker, entry, cf, relations, seed)
+
+
+def _wrong_on_set(checker: Checker, entry: ClaimEntry, cf: ClaimFile, relations, seed: int):
+    """Is the claim false at a seeded parameter point satisfying ``relations`` (see
+    :func:`condition_wrong`)? A value that is not real (NaN: a sqrt of a negative number) at
+    a seeded state is a false point too: W is no real function there."""
     from derive.checker.stability_claims import _field
 
     defs = checker._defs(cf)
     loop = checker.loop(entry, defs)
     env = checker.env(loop)
-    ns = printed_namespace(env, defs)
-    try:
-        relations = [
-            parse_relation(t, ns, f"{entry.where}: field 'assume'") for t in entry.get("assume")
-        ]
-    except ValueError:
-        return True  # a condition the reader refuses: the checker refuses the claim too
     if entry.kind == "stability":
         if entry.get("values") is not None:
             return None
@@ -196,16 +225,32 @@ def condition_wrong(checker: Checker, entry: ClaimEntry, cf: ClaimFile, seed: in
     low = _hessian_min(quantity, state, params)
     for i in range(n):
         pv = [pts[t][i] for t in params]
-        if entry.kind == "positive_definite" and abs(float(g([0.0] * len(state), *pv))) > 1e-12:
+        if entry.kind == "positive_definite" and abs(complex(g([0.0] * len(state), *pv))) > 1e-12:
             return True
-        for scale in (0.05, 1.0):
-            for _ in range(40):
-                x = rng.uniform(-1.5, 1.5, len(state)) * scale
-                if float(g(list(x), *pv)) < -1e-12:
-                    return True
+        if _negative_somewhere(g, state, pv, rng):
+            return True
         floor = 1e-9 if entry.kind == "positive_definite" else -1e-9
         if low(*pv) <= floor:
             return True
+    return False
+
+
+#: The scales of the oracle's random states ([-1.5, 1.5] times each; states that are not
+#: angles also at 30: a cross term beats sqrt(1 + e^2) - 1 only far from 0).
+STATE_SCALES = (0.05, 1.0, 30.0)
+
+
+def _negative_somewhere(g, state: Sequence[sp.Symbol], pv, rng) -> bool:
+    """g(x) < 0 or not real (NaN) at one of 40 seeded states per scale (:data:`STATE_SCALES`;
+    angles kept in [-1.5, 1.5])."""
+    angle = np.array(["phi" in t.name or "theta" in t.name for t in state])
+    for scale in STATE_SCALES:
+        for _ in range(40):
+            x = rng.uniform(-1.5, 1.5, len(state)) * np.where(angle, min(scale, 1.0), scale)
+            with np.errstate(all="ignore"):
+                val = complex(g(list(x), *pv))
+            if not np.isfinite(val) or abs(val.imag) > 1e-12 or val.real < -1e-12:
+                return True
     return False
 
 
@@ -219,16 +264,23 @@ def _numerically_pd(W: sp.Expr, variables: Sequence[sp.Symbol], seed: int) -> bo
     params = {k: v for k, v in pts.items() if k not in set(variables)}
     f = lambdified([list(variables), *params], W)
     h = lambdified(list(params), hess)
+    rng = np.random.default_rng([seed, 32])
     for i in range(16):
         pv = [params[k][i] for k in params]
-        if abs(float(f([0.0] * len(variables), *pv))) > 1e-12:
+        if abs(complex(f([0.0] * len(variables), *pv))) > 1e-12:
             return False
         x = [float(pts[v][i]) if v in pts else 0.0 for v in variables]
-        if float(f(x, *pv)) < -1e-12:
+        with np.errstate(all="ignore"):
+            val = complex(f(x, *pv))
+        if not np.isfinite(val) or abs(val.imag) > 1e-12 or val.real < -1e-12:
+            return False  # negative, or not real (W is no real function there)
+        if _negative_somewhere(f, variables, pv, rng):
             return False
-        H = np.array(h(*pv), dtype=float)
-        if not np.all(np.isfinite(H)) or np.linalg.eigvalsh((H + H.T) / 2).min() <= 1e-9:
-            return False  # (a Hessian undefined at 0: no positive one)
+        H = np.array(h(*pv), dtype=complex)
+        if not np.all(np.isfinite(H)) or np.abs(H.imag).max() > 1e-12:
+            return False  # (a Hessian undefined or not real at 0: no positive one)
+        if np.linalg.eigvalsh((H.real + H.real.T) / 2).min() <= 1e-9:
+            return False
     return True
 
 

@@ -812,7 +812,9 @@ FAR_STATES = 6.0
 FAR_POINTS = 512
 
 
-def _far_counterexample(expr: sp.Expr, seed: int, tag: str) -> dict[str, float] | None:
+def _far_counterexample(
+    expr: sp.Expr, seed: int, tag: str, reach: float = FAR_STATES
+) -> dict[str, float] | None:
     """A point where expr < 0, confirmed exactly, with the non-angle states drawn in
     [-FAR_STATES, FAR_STATES] (a cubic term such as v_r e_y (sin e_phi - e_phi) beats the
     squares only far from 0), or None. Only a claim the first search leaves undecided."""
@@ -820,7 +822,7 @@ def _far_counterexample(expr: sp.Expr, seed: int, tag: str) -> dict[str, float] 
     rng = _rng(seed, tag + ":far-states")
     for t in pts:
         if is_state(t) and "phi" not in t.name and "theta" not in t.name:
-            pts[t] = np.round(rng.uniform(-FAR_STATES, FAR_STATES, FAR_POINTS), 4)
+            pts[t] = np.round(rng.uniform(-reach, reach, FAR_POINTS), 4)
     vals = evaluate(sp.Matrix([expr]), pts, FAR_POINTS)[0]
     bad = np.isfinite(vals) & (vals < -REL_TOL * (1 + np.abs(vals)))
     for i in np.argsort(vals)[: min(8, int(bad.sum()))]:
@@ -1131,6 +1133,11 @@ def _spellings(W: sp.Expr, variables: Sequence[sp.Symbol]) -> list[sp.Expr]:
     return out
 
 
+#: How far (each state that is not an angle in [-PD_REACH, PD_REACH]) a positive-definite
+#: claim without a proof of W >= 0 is searched for W < 0.
+PD_REACH = 30.0
+
+
 def _not_real_at(expr: sp.Expr, point: Mapping[str, float] | None) -> str | None:
     """The value of ``expr`` at the (rational) point, as text, when it is not real there
     (evaluated to 30 digits: an imaginary part that is clearly nonzero), else None."""
@@ -1178,6 +1185,16 @@ def check_positive_function(
         if other.holds is True:  # the same function, a spelling SymPy's assumptions read
             sign = other
             break
+    far = _far_counterexample(W, seed, claim_id, PD_REACH) if sign.holds is None else None
+    if far is not None:  # W >= 0 is claimed everywhere: a cross term beats sqrt(1 + q) - 1 far out
+        return Claim(
+            claim_id,
+            statement,
+            text,
+            "fails",
+            note=f"W < 0 at {at_text(far)} (far from 0; no W < 0 found near it)",
+            counterexample=far,
+        )
     if sign.holds is False:
         derived = _definite_condition(claim_id, statement, text, W, sign, seed)
         if derived is not None:
