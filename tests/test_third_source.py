@@ -606,3 +606,66 @@ def test_every_statement_of_a_note_is_computed(report):
             assert agree / n >= 0.99, (entry.id, agree, n)
             seen["condition"] += 1
     assert all(seen.values()), seen
+
+
+def _hand_pd(text: str, gains: list[dict[str, float]], rng) -> bool:
+    """A W written in Python (a mutant's text) positive definite at every gain point: W(0) = 0,
+    W >= 0 at random states (far ones too) and a finite-difference Hessian at 0 > 0."""
+    env = {"sqrt": np.sqrt, "cos": np.cos, "sin": np.sin, "__builtins__": {}}
+
+    def W(x, p):
+        return eval(text, env, {"e_x": x[0], "e_y": x[1], "e_phi": x[2], **p})  # noqa: S307
+
+    for p in gains:
+        if abs(W(np.zeros(3), p)) > 1e-12:
+            return False
+        xs = rng.uniform(-1, 1, (3, 300)) * np.array([[3.0], [3.0], [np.pi]])
+        if np.min(W(xs, p)) < -1e-12:
+            return False
+        h = 1e-4
+        H = np.array(
+            [
+                [
+                    (W(h * (u + v), p) - W(h * (u - v), p) - W(h * (v - u), p) + W(-h * (u + v), p))
+                    / (4 * h * h)
+                    for v in np.eye(3)
+                ]
+                for u in np.eye(3)
+            ]
+        )
+        if np.linalg.eigvalsh((H + H.T) / 2).min() <= 1e-6:
+            return False
+    return True
+
+
+def test_the_oracle_judges_a_definite_mutant_inside_the_stated_set(model, report):
+    """Mutants of a positive-definite claim that states k_x < 1 (cond.sylvester) or reads
+    conditional on it (pd.cross) are wrong only where they are false inside that set: the
+    oracle's answer agrees with a hand-written check at random gains with k_x < 1 (numpy W at
+    random states, a finite-difference Hessian), and every wrong one is caught."""
+    from derive.checker.mutation import run_mutants
+
+    checker = Checker(model, derive_control(), SEED)
+    outcomes = run_mutants(
+        checker,
+        read_claims_file(THIRD),
+        report,
+        SEED,
+        only=["cond.sylvester", "pd.cross"],
+        operators=("flip", "double", "swap", "cross"),
+    )
+    rng = np.random.default_rng(41)
+    gains = [
+        {"k_x": float(rng.uniform(0.01, 0.99)), "k_y": float(10 ** rng.uniform(-1, 1))}
+        for _ in range(30)
+    ]
+    truths = set()
+    known = {"e_x", "e_y", "e_phi", "k_x", "k_y", "sqrt", "cos", "sin"}
+    for o in outcomes:
+        if set(re.findall(r"[A-Za-z_]\w*", o.mutant.text)) - known:
+            continue  # a swap into a symbol the hand check does not sample
+        true = _hand_pd(o.mutant.text, gains, rng)
+        assert o.wrong is (not true), (o.mutant.claim_id, o.mutant.change, o.wrong)
+        assert o.caught or true, (o.mutant.change, o.status)
+        truths.add(true)
+    assert truths == {True, False}  # both kinds among them (a flipped cross term is true)

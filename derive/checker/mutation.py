@@ -31,7 +31,7 @@ from typing import Any, NamedTuple
 import sympy as sp
 
 from derive.checker.checker import CITING, TIMED_OUT, Checker, written_names
-from derive.checker.oracle import condition_wrong, oracle_wrong
+from derive.checker.oracle import oracle_judgement
 from derive.process.timelimit import TimeLimit, time_limit
 from derive.proof.claimfile import DERIVED_DYNAMIC_LAWS, DERIVED_LAWS, ClaimEntry, ClaimFile
 from derive.proof.compare import Claim
@@ -408,7 +408,7 @@ def factor_mutants(text: str) -> list[tuple[str, str, str, frozenset[str]]]:
     4*k_x*K_1 >= 1 -> 8*k_x*K_1 >= 1 ...), a factor of 1 left out (2*k_y -> k_y); a
     comparison without a number has its right side doubled and halved (k_x >= k_y ->
     k_x >= 2*k_y). One of each pair loosens the condition: the mutated claim states an
-    off-by-a-factor condition, which the oracle (:func:`condition_wrong`) judges."""
+    off-by-a-factor condition, which the oracle (:func:`derive.checker.oracle.condition_wrong`) judges."""
     tree = ast.parse(text, mode="eval")
     if not isinstance(tree.body, ast.Compare):
         return []
@@ -603,12 +603,19 @@ def apply(cf: ClaimFile, mutant: Mutant) -> tuple[ClaimFile, ClaimEntry]:
 # --------------------------------------------------------------------------------------
 # Scoring
 # --------------------------------------------------------------------------------------
-def _category_right(m: Mutant, claim: Claim, wrong: bool | None, base: Claim) -> bool | None:
-    """Is the verdict the category the operator calls for? (None: not scored)"""
+def _category_right(
+    m: Mutant, claim: Claim, wrong: bool | None, base: Claim, partly: bool = False
+) -> bool | None:
+    """Is the verdict the category the operator calls for? (None: not scored) A mutant the
+    oracle finds true at some parameter points of its set and false at others (``partly``)
+    is in its category when it reads ``conditional`` (doubling a cross term moves
+    Sylvester's k_x < 1 to 2 k_x < 1: neither holds nor fails)."""
     if wrong is None:
         return None
     if not wrong:  # still true: holds, or the original's own verdict (e.g. the same correction)
         return claim.status in ("holds", base.status)
+    if partly and claim.status == "conditional":
+        return True
     if m.operator in ("flip", "double"):
         return claim.status == "fails"
     if m.operator in ("drop", "cross", "reverse", "factor"):  # may read conditional (d = 0,
@@ -668,16 +675,17 @@ def _stopped(claim: Claim) -> bool:
 
 def _oracle(
     checker: Checker, mutant, original, seed: int, site: Site | None = None
-) -> tuple[bool | None, str]:
-    """:func:`oracle_wrong` (for a mutated stated condition, ``site`` an ``assume`` entry:
-    :func:`condition_wrong`) within the checker's time limit: (None, the reason) past it."""
+) -> tuple[bool | None, str, bool]:
+    """:func:`derive.checker.oracle.oracle_judgement` (for a mutated stated condition,
+    ``site`` an ``assume`` entry: its condition oracle) within the checker's time limit:
+    (wrong, "", partly), or (None, the reason, False) past it."""
     try:
         with time_limit(checker.claim_timeout, checker.timeout_cpu):
-            if site is not None and site.name == "assume":
-                return condition_wrong(checker, *mutant, seed), ""
-            return oracle_wrong(checker, mutant, original, seed), ""
+            condition = site is not None and site.name == "assume"
+            wrong, partly = oracle_judgement(checker, mutant, original, seed, condition)
+            return wrong, "", partly
     except TimeLimit as exc:
-        return None, f"the oracle {exc}"
+        return None, f"the oracle {exc}", False
 
 
 def run_mutants(
@@ -721,8 +729,8 @@ def run_mutants(
                     deps[dep.id] = (done[dep.id].status, done[dep.id].condition)
                     if _stopped(done[dep.id]):
                         stopped[dep.id] = done[dep.id].note
-            wrong, why = (
-                (True, "")
+            wrong, why, partly = (
+                (True, "", False)
                 if refused
                 else _oracle(checker, (mentry, mcf), (entry, cf, base), seed, m.site)
             )
@@ -752,7 +760,9 @@ def run_mutants(
                     claim.condition,
                     claim.note,
                     caught,
-                    False if _stopped(claim) and wrong else _category_right(m, claim, wrong, base),
+                    False
+                    if _stopped(claim) and wrong
+                    else _category_right(m, claim, wrong, base, partly),
                     deps,
                     stopped,
                 )
@@ -792,7 +802,7 @@ def reads(checker: Checker, cf: ClaimFile, baseline: Mapping[str, Claim]) -> lis
             )
             invariant, why = False, ""
             if not changed:
-                wrong, why = _oracle(checker, (mentry, mcf), (entry, cf, base), checker.seed)
+                wrong, why, _ = _oracle(checker, (mentry, mcf), (entry, cf, base), checker.seed)
                 invariant = wrong is False and claim.status == base.status
             out.append(Read(entry.id, name, changed, invariant, why))
     return out

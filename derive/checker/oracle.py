@@ -172,9 +172,19 @@ def condition_wrong(checker: Checker, entry: ClaimEntry, cf: ClaimFile, seed: in
 
 
 def _wrong_on_set(checker: Checker, entry: ClaimEntry, cf: ClaimFile, relations, seed: int):
-    """Is the claim false at a seeded parameter point satisfying ``relations`` (see
-    :func:`condition_wrong`)? A value that is not real (NaN: a sqrt of a negative number) at
-    a seeded state is a false point too: W is no real function there."""
+    """Is the claim false at a seeded parameter point satisfying ``relations``?
+    (:func:`truth_on_set`'s first answer)"""
+    return truth_on_set(checker, entry, cf, relations, seed)[0]
+
+
+def truth_on_set(
+    checker: Checker, entry: ClaimEntry, cf: ClaimFile, relations, seed: int
+) -> tuple[bool | None, bool]:
+    """(wrong, partly): is the claim false at a seeded parameter point satisfying
+    ``relations`` (see :func:`condition_wrong`), and, for a sign or positive-definite claim,
+    is it true at some of them (a ``conditional`` verdict is then its category)? A value
+    that is not real (NaN: a sqrt of a negative number) at a seeded state is a false point
+    too: W is no real function there."""
     from derive.checker.stability_claims import _field
 
     defs = checker._defs(cf)
@@ -182,14 +192,14 @@ def _wrong_on_set(checker: Checker, entry: ClaimEntry, cf: ClaimFile, relations,
     env = checker.env(loop)
     if entry.kind == "stability":
         if entry.get("values") is not None:
-            return None
+            return None, False
         f, state, _, _ = _field(loop)
         state = list(state)
         quantity = None
     else:
         if entry.kind == "positive_definite":
             if entry.get("expression") is None:
-                return None
+                return None, False
             q = checker._printed_parts(entry, "expression", defs, env)[0][0, 0]
             state = [VOCABULARY[v].value for v in entry.get("variables")]
         else:
@@ -205,7 +215,7 @@ def _wrong_on_set(checker: Checker, entry: ClaimEntry, cf: ClaimFile, relations,
     params = sorted(params, key=str)
     pts = _assumed_points(relations, params, seed, entry.kind == "stability")
     if pts is None:
-        return None
+        return None, False
     rng = np.random.default_rng([seed, 31])
     n = CONDITION_POINTS if not params else len(next(iter(pts.values())))
     if f is not None:
@@ -215,24 +225,30 @@ def _wrong_on_set(checker: Checker, entry: ClaimEntry, cf: ClaimFile, relations,
         for i in range(n):
             pv = [pts[t][i] for t in params]
             if np.abs(np.array(f0(*pv), dtype=float)).max() > 1e-9:
-                return True
+                return True, False
             top = np.linalg.eigvals(np.array(jac(*pv), dtype=float)).real.max()
             if top > 1e-7:
-                return True
+                return True, False
             undecided |= top > -1e-7
-        return None if undecided else False
+        return (None, False) if undecided else (False, False)
     g = lambdified([state, *params], quantity)
     low = _hessian_min(quantity, state, params)
+    floor = 1e-9 if entry.kind == "positive_definite" else -1e-9
+    hess = sp.hessian(quantity, list(state)).subs({v: 0 for v in state})
+    if entry.kind == "positive_definite" and hess.has(sp.zoo, sp.nan, sp.oo, -sp.oo):
+
+        def low(*pv):  # no Hessian at 0: W > 0 near 0 instead
+            return 1.0 if _positive_near_0(g, len(state), pv, rng) else -np.inf
+
+    false_at = 0
     for i in range(n):
         pv = [pts[t][i] for t in params]
-        if entry.kind == "positive_definite" and abs(complex(g([0.0] * len(state), *pv))) > 1e-12:
-            return True
-        if _negative_somewhere(g, state, pv, rng):
-            return True
-        floor = 1e-9 if entry.kind == "positive_definite" else -1e-9
-        if low(*pv) <= floor:
-            return True
-    return False
+        false_at += bool(
+            (entry.kind == "positive_definite" and abs(complex(g([0.0] * len(state), *pv))) > 1e-12)
+            or _negative_somewhere(g, state, pv, rng)
+            or low(*pv) <= floor
+        )
+    return (False, False) if not false_at else (True, false_at < n)
 
 
 #: The scales of the oracle's random states ([-1.5, 1.5] times each; states that are not
@@ -254,12 +270,28 @@ def _negative_somewhere(g, state: Sequence[sp.Symbol], pv, rng) -> bool:
     return False
 
 
+def _positive_near_0(g, n: int, pv, rng) -> bool:
+    """g(x) > 0 at 40 seeded directions at radii 1e-3, 1e-2 and 0.1 (W > 0 near 0, x != 0,
+    where W has no Hessian at 0: (e_x^2 + e_y^2)/(1 + sqrt(e_x^2 + e_y^2)) is not twice
+    differentiable there, yet positive definite)."""
+    for radius in (1e-3, 1e-2, 0.1):
+        for _ in range(40):
+            u = rng.normal(size=n)
+            with np.errstate(all="ignore"):
+                val = complex(g(list(radius * u / np.linalg.norm(u)), *pv))
+            if not np.isfinite(val) or abs(val.imag) > 1e-12 or val.real <= 0:
+                return False
+    return True
+
+
 def _numerically_pd(W: sp.Expr, variables: Sequence[sp.Symbol], seed: int) -> bool:
     """W(0) = 0, W >= 0 at seeded points, and the Hessian at 0 has a positive smallest
-    eigenvalue at seeded parameter values (all evaluated numerically)."""
+    eigenvalue at seeded parameter values (all evaluated numerically; where the Hessian at 0
+    is undefined, W > 0 at seeded points near 0 instead: :func:`_positive_near_0`)."""
     hess = sp.hessian(W, list(variables)).subs({v: 0 for v in variables})
-    if hess.has(sp.zoo, sp.nan, sp.oo, -sp.oo):
-        return False  # a Hessian undefined at 0 (a mutated sqrt form): no positive one
+    undefined = hess.has(sp.zoo, sp.nan, sp.oo, -sp.oo)
+    if undefined:
+        hess = sp.zeros(*hess.shape)
     pts = sample_points([W], seed, "oracle-pd", 16)
     params = {k: v for k, v in pts.items() if k not in set(variables)}
     f = lambdified([list(variables), *params], W)
@@ -276,6 +308,10 @@ def _numerically_pd(W: sp.Expr, variables: Sequence[sp.Symbol], seed: int) -> bo
             return False  # negative, or not real (W is no real function there)
         if _negative_somewhere(f, variables, pv, rng):
             return False
+        if undefined:
+            if not _positive_near_0(f, len(variables), pv, rng):
+                return False
+            continue
         H = np.array(h(*pv), dtype=complex)
         if not np.all(np.isfinite(H)) or np.abs(H.imag).max() > 1e-12:
             return False  # (a Hessian undefined or not real at 0: no positive one)
@@ -292,3 +328,29 @@ def _numerically_spd(M: sp.Matrix, seed: int) -> bool:
         if not np.allclose(A, A.T, atol=1e-12) or np.linalg.eigvalsh((A + A.T) / 2).min() <= 0:
             return False
     return True
+
+
+def oracle_judgement(
+    checker: Checker,
+    mutant: tuple[ClaimEntry, ClaimFile],
+    original: tuple[ClaimEntry, ClaimFile, Claim],
+    seed: int,
+    condition: bool,
+) -> tuple[bool | None, bool]:
+    """(wrong, partly) of a mutant: :func:`condition_wrong` for a mutated stated condition
+    (``condition``), else :func:`oracle_wrong`; ``partly``: a sign or positive-definite claim
+    false at some seeded parameter points of its set and true at others."""
+    entry, cf = mutant
+    if condition:
+        relations = _relations(checker, entry, cf, entry.get("assume"))
+        if relations is None:
+            return True, False
+        return truth_on_set(checker, entry, cf, relations, seed)
+    if (
+        entry.kind in ("positive_definite", "nonnegative", "nonpositive")
+        and entry.get("expression") is not None
+    ):
+        relations = _stated_set(checker, entry, cf, original[2])
+        if relations:
+            return truth_on_set(checker, entry, cf, relations, seed)
+    return oracle_wrong(checker, mutant, original, seed), False
