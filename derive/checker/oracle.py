@@ -244,11 +244,24 @@ def truth_on_set(
     for i in range(n):
         pv = [pts[t][i] for t in params]
         false_at += bool(
-            (entry.kind == "positive_definite" and abs(complex(g([0.0] * len(state), *pv))) > 1e-12)
+            (
+                entry.kind == "positive_definite"
+                and not abs(_value(g, np.zeros(len(state)), pv)) <= 1e-12
+            )
             or _negative_somewhere(g, state, pv, rng)
             or low(*pv) <= floor
         )
     return (False, False) if not false_at else (True, false_at < n)
+
+
+def _value(g, x, pv) -> complex:
+    """g at the state x (a float array: numpy's division, so 0/0 is NaN, not Python's
+    ZeroDivisionError) and parameters pv; NaN where it is undefined."""
+    with np.errstate(all="ignore"):
+        try:
+            return complex(g(np.asarray(x, dtype=float), *pv))
+        except (ZeroDivisionError, ValueError, OverflowError):
+            return complex(np.nan)
 
 
 #: The scales of the oracle's random states ([-1.5, 1.5] times each; states that are not
@@ -263,8 +276,7 @@ def _negative_somewhere(g, state: Sequence[sp.Symbol], pv, rng) -> bool:
     for scale in STATE_SCALES:
         for _ in range(40):
             x = rng.uniform(-1.5, 1.5, len(state)) * np.where(angle, min(scale, 1.0), scale)
-            with np.errstate(all="ignore"):
-                val = complex(g(list(x), *pv))
+            val = _value(g, x, pv)
             if not np.isfinite(val) or abs(val.imag) > 1e-12 or val.real < -1e-12:
                 return True
     return False
@@ -277,8 +289,7 @@ def _positive_near_0(g, n: int, pv, rng) -> bool:
     for radius in (1e-3, 1e-2, 0.1):
         for _ in range(40):
             u = rng.normal(size=n)
-            with np.errstate(all="ignore"):
-                val = complex(g(list(radius * u / np.linalg.norm(u)), *pv))
+            val = _value(g, radius * u / np.linalg.norm(u), pv)
             if not np.isfinite(val) or abs(val.imag) > 1e-12 or val.real <= 0:
                 return False
     return True
@@ -299,11 +310,10 @@ def _numerically_pd(W: sp.Expr, variables: Sequence[sp.Symbol], seed: int) -> bo
     rng = np.random.default_rng([seed, 32])
     for i in range(16):
         pv = [params[k][i] for k in params]
-        if abs(complex(f([0.0] * len(variables), *pv))) > 1e-12:
-            return False
+        if not abs(_value(f, np.zeros(len(variables)), pv)) <= 1e-12:
+            return False  # W(0) != 0, or undefined
         x = [float(pts[v][i]) if v in pts else 0.0 for v in variables]
-        with np.errstate(all="ignore"):
-            val = complex(f(x, *pv))
+        val = _value(f, x, pv)
         if not np.isfinite(val) or abs(val.imag) > 1e-12 or val.real < -1e-12:
             return False  # negative, or not real (W is no real function there)
         if _negative_somewhere(f, variables, pv, rng):

@@ -916,7 +916,14 @@ def _lyapunov_parts(loop: Loop, coupled: bool) -> list[str]:
     if coupled:
         Vzdot = factor_once(loop.Vzdot)
         if Vzdot.free_symbols & e_and_z <= set(s.z):
-            out.append(f"Vz' = {fmt(Vzdot)}: Barbalat gives z -> 0, nothing of e")
+            forced, nonpositive = _forced(Vzdot, set(s.z))
+            if nonpositive and set(forced) == set(s.z):
+                out.append(f"Vz' = {fmt(Vzdot)}: Barbalat gives z -> 0, nothing of e")
+            elif nonpositive and forced:
+                gives = ", ".join(f"{v} -> 0" for v in forced)
+                out.append(f"Vz' = {fmt(Vzdot)}: Barbalat gives only {gives}, nothing of e")
+            else:  # Vz' = 0 (tau without its K z): z is not forced to 0
+                out.append(f"Vz' = {fmt(Vzdot)}: Barbalat forces no z to 0")
         cross = factor_once(sp.expand(loop.Wdot - loop.Wdot.subs({s.z_v: 0, s.z_omega: 0})))
         if cross != 0:
             out.append(f"W' along the coupled loop has the cross terms {fmt(cross)}")
