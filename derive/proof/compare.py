@@ -1186,15 +1186,9 @@ def check_positive_function(
             sign = other
             break
     far = _far_counterexample(W, seed, claim_id, PD_REACH) if sign.holds is None else None
-    if far is not None:  # W >= 0 is claimed everywhere: a cross term beats sqrt(1 + q) - 1 far out
-        return Claim(
-            claim_id,
-            statement,
-            text,
-            "fails",
-            note=f"W < 0 at {at_text(far)} (far from 0; no W < 0 found near it)",
-            counterexample=far,
-        )
+    if far is not None:  # W >= 0 is claimed everywhere: a cross term beats sqrt(1 + q) - 1 far
+        # out; a counterexample as any other (a quadratic form's condition is still derived)
+        sign = SignOpinion(False, False, far)
     if sign.holds is False:
         derived = _definite_condition(claim_id, statement, text, W, sign, seed)
         if derived is not None:
