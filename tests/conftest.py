@@ -19,6 +19,29 @@ GENERATED = ROOT / "generated"
 TABLE_I = np.array([2.3, 0.28, 0.1, 0.04, 0.02, 0.01, 0.0021])
 
 
+#: The longest test files (CI, quiet machine: the --small studies, the mutation runs, the
+#: pasted docs blocks), queued first for the workers: with ``--dist loadfile`` a file runs
+#: on one worker, and a long file started last would leave the other worker idle until it
+#: ends (longest first, then the rest in their order fills both workers). pyproject's
+#: addopts pass --no-loadscope-reorder, so xdist keeps this order instead of sorting the
+#: files by their number of tests (which queued the 6-test roa file among the last).
+LONGEST_FIRST = (
+    "test_study.py",
+    "test_study_roa.py",
+    "test_mutation.py",
+    "test_readme.py",
+    "test_reproducible.py",
+    "test_wheels.py",
+    "test_cli.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Queue the files of LONGEST_FIRST first, each file's tests in their own order."""
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable
+
+
 @pytest.fixture(scope="session")
 def model():
     """The SymPy model, derived once for the whole session."""
@@ -66,6 +89,25 @@ def bicycle(tmp_path_factory) -> str:
     cmd = [sys.executable, "-m", "derive", "--robot", "bicycle", "--out", str(out)]
     subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True)
     return str(out)
+
+
+@pytest.fixture(scope="session")
+def small_runs(tmp_path_factory):
+    """``small_runs(name)``: the folder of study ``name`` run once per session with --small
+    through the CLI. Each study is read by one test file only (roa: tests/test_study_roa.py;
+    torque, mismatch: tests/test_study.py), so under ``--dist loadfile`` each runs once."""
+    from wmr_sym.app.cli import main
+
+    done: dict[str, Path] = {}
+
+    def get(name: str) -> Path:
+        if name not in done:
+            d = tmp_path_factory.mktemp(f"study_{name}")
+            assert main(["study", name, "--small", "--quiet", "--out", str(d)]) == 0
+            done[name] = d
+        return done[name]
+
+    return get
 
 
 @pytest.fixture
