@@ -170,30 +170,9 @@ def test_cli_simulate_does_not_import_sympy():
 # --------------------------------------------------------------------------------------
 # paper, verify
 # --------------------------------------------------------------------------------------
-@pytest.mark.slow
-def test_paper_writes_figures_and_summary(tmp_path):
-    out = tmp_path / "paper"
-    proc = run("paper", "--out", str(out))
-    assert proc.returncode == 0, proc.stderr
-    for n in (3, 4, 5, 6, 7, 8, 9):
-        assert list(out.glob(f"fig{n}_*.png")), n
-    for name in ("velocities", "torques", "lyapunov", "variants_errors", "variants_xy"):
-        assert (out / f"{name}.png").stat().st_size > 10_000
-    for n in (3, 4, 5, 6, 7, 8, 9):  # the same figures with (14) as printed
-        assert list((out / "printed_law").glob(f"fig{n}_*.png")), n
-    doc = json.loads((out / "summary.json").read_text())
-    assert doc["figures_of"]["law"].startswith("Kanayama's law, k_φ = 12")
-    assert doc["printed_law_figures_of"]["variant"] == "printed"
-    assert "Figs. 3-9" in proc.stdout and "(14) as printed" in proc.stdout
-    runs = {(r["variant"], r["point"]): r for r in doc["runs"]}
-    assert set(runs) == {
-        (v, p) for v in ("printed", "kanayama", "composite", "nmpc") for p in ("com", "axle")
-    }
-    assert (out / "variants_error_norm.png").stat().st_size > 10_000
-    assert "nmpc/axle: nmpc: 1000 solves, 0 failed" in proc.stdout
-    assert runs[("kanayama", "axle")]["converged"] and runs[("composite", "axle")]["converged"]
-    assert not runs[("kanayama", "com")]["converged"]
-    assert "kanayama" in proc.stdout and "converges" in proc.stdout
+# `wmr-sym paper --out DIR`'s figures, summary and output: tests/test_readme.py
+# (test_paper_writes_figures_and_summary), on the run of the paper tutorial's block, so that
+# the suite runs Section V once.
 
 
 @pytest.mark.slow

@@ -27,6 +27,7 @@ suite runs inside an install already.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -232,6 +233,12 @@ def workspace(tmp_path_factory) -> tuple[Path, dict[str, str]]:
     return work, env
 
 
+@pytest.fixture(scope="module")
+def ran() -> dict[str, subprocess.CompletedProcess]:
+    """Each block's finished run, by ``Block.where``, for the tests after the blocks."""
+    return {}
+
+
 def _failing_line(block: Block, stderr: str) -> int | None:
     """The README line of the command that failed: bash's trace (PS4) or Python's traceback."""
     marks = re.findall(r"^\+BLOCK:(\d+): ", stderr, re.M) if block.lang == "bash" else []
@@ -247,7 +254,7 @@ def _tail(text: str, n: int = 25) -> str:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("block", _selected_blocks())
-def test_block_runs_when_pasted(block: Block, workspace, request):
+def test_block_runs_when_pasted(block: Block, workspace, ran, request):
     work, env = workspace
     kind, _, arg = block.note.partition(" ")
     if kind == "file":
@@ -283,3 +290,44 @@ def test_block_runs_when_pasted(block: Block, workspace, request):
             f"--- stdout\n{_tail(run.stdout)}\n--- stderr\n{_tail(run.stderr)}",
             pytrace=False,
         )
+    ran[block.where] = run
+
+
+#: The paper tutorial's block: Section V, run once by the suite (the block above).
+PAPER = "wmr-sym paper --out out/paper"
+
+
+@pytest.mark.slow
+def test_paper_writes_figures_and_summary(workspace, ran, tmp_path):
+    """``wmr-sym paper --out DIR``: Figs. 3-9 twice (Kanayama's law and (14) as printed),
+    the other figures, summary.json and what it prints. Read from the paper tutorial's
+    block's run (test_block_runs_when_pasted, same module, before this test), else (that
+    block not selected) run here."""
+    work, env = workspace
+    block = next(b for b in all_blocks() if b.lang == "bash" and b.text.startswith(PAPER + " "))
+    assert block.doc == ROOT / "docs" / "tutorials" / "01-paper.md"
+    proc, out = ran.get(block.where), work / "out" / "paper"
+    if proc is None:
+        out = tmp_path / "paper"
+        cmd = ["bash", "-c", f"wmr-sym paper --out {out}"]
+        proc = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    for n in (3, 4, 5, 6, 7, 8, 9):
+        assert list(out.glob(f"fig{n}_*.png")), n
+    for name in ("velocities", "torques", "lyapunov", "variants_errors", "variants_xy"):
+        assert (out / f"{name}.png").stat().st_size > 10_000
+    for n in (3, 4, 5, 6, 7, 8, 9):  # the same figures with (14) as printed
+        assert list((out / "printed_law").glob(f"fig{n}_*.png")), n
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["figures_of"]["law"].startswith("Kanayama's law, k_φ = 12")
+    assert doc["printed_law_figures_of"]["variant"] == "printed"
+    assert "Figs. 3-9" in proc.stdout and "(14) as printed" in proc.stdout
+    runs = {(r["variant"], r["point"]): r for r in doc["runs"]}
+    assert set(runs) == {
+        (v, p) for v in ("printed", "kanayama", "composite", "nmpc") for p in ("com", "axle")
+    }
+    assert (out / "variants_error_norm.png").stat().st_size > 10_000
+    assert "nmpc/axle: nmpc: 1000 solves, 0 failed" in proc.stdout
+    assert runs[("kanayama", "axle")]["converged"] and runs[("composite", "axle")]["converged"]
+    assert not runs[("kanayama", "com")]["converged"]
+    assert "kanayama" in proc.stdout and "converges" in proc.stdout
