@@ -105,3 +105,51 @@ def test_an_inner_limit_ends_its_step_and_the_outer_limit_goes_on():
             _spin(5)  # the outer limit fires in here
     assert outer.value.seconds == 1.0
     assert time.process_time() - t0 < 2.5
+
+
+def _stability_of(model, path: str, old: str, new: str, claim_id: str):
+    """A second source's stability claim with its law edited (``old`` -> ``new`` in its
+    [define]), checked alone by the checker."""
+    from pathlib import Path
+
+    from derive.checker.checker import Checker
+    from derive.model.control import derive_control
+    from derive.pipeline.main import SEED
+    from derive.proof.claimfile import parse_claims_text
+
+    text = Path(path).read_text()
+    assert old in text
+    cf = parse_claims_text(text.replace(old, new, 1), path)
+    entry = next(c for c in cf.claims if c.id == claim_id)
+    return Checker(model, derive_control(), SEED).check(entry, cf, {})
+
+
+def test_a_law_not_real_near_0_fails_its_stability_claim_with_that_reason(model):
+    """Lee et al.'s law with sqrt(-1 + e_x^2 + e_y^2) (the mutation run's '1' flipped: the
+    check stopped on a LinAlgError): it fails, naming a Jacobian entry that is not real, and
+    cmath finds the law complex at every small error."""
+    old = "k_x*e_x/sqrt(1 + e_x**2 + e_y**2)"
+    new = "k_x*e_x/sqrt(-1 + e_x**2 + e_y**2)"
+    claim = _stability_of(model, "derive/claims/lee2001.toml", old, new, "lee.stability")
+    assert claim.status == "fails" and "not real near e = 0" in claim.note, claim.note
+    rng = np.random.default_rng(5)
+    for ex_, ey_ in rng.uniform(-0.5, 0.5, (20, 2)):
+        v = 1.0 * math.cos(0.1) + 2.0 * ex_ / cmath.sqrt(-1 + ex_**2 + ey_**2)
+        assert abs(v.imag) > 1e-3
+
+
+def test_a_law_with_an_unbounded_slope_at_0_fails_its_stability_claim_with_that_reason(model):
+    """Samson's law with sin(phi)/e_phi, phi the heading (a parameter here: the mutation
+    run's swap; the check stopped on a ValueError): d(e_phi')/d(e_y) has no value at e = 0,
+    and numpy's finite-difference slope of k_y v_r e_y sin(phi)/e_phi in e_y grows as
+    1/e_phi."""
+    old = "k_y*v_r*e_y*sin(e_phi)/e_phi"
+    new = "k_y*v_r*e_y*sin(phi)/e_phi"
+    claim = _stability_of(model, "derive/claims/samson.toml", old, new, "samson.stability")
+    assert claim.status == "fails" and "not differentiable at e = 0" in claim.note, claim.note
+
+    def slope(e_phi: float, h: float = 1e-6) -> float:
+        term = lambda e_y: 2.0 * 1.0 * e_y * math.sin(0.7) / e_phi  # noqa: E731
+        return (term(h) - term(-h)) / (2 * h)
+
+    assert abs(slope(1e-5) / slope(1e-2)) > 500

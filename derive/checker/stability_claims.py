@@ -29,7 +29,7 @@ from derive.algebra import symbols as s
 from derive.algebra.numeric import lambdified
 from derive.algebra.trigpoly import factor_once, provably_zero, simplify_once
 from derive.checker.objects import Loop
-from derive.process.timelimit import TimeLimit, inner_limit
+from derive.checker.origin import numeric_equilibrium, origin_offset, singular_at_origin
 from derive.proof import precise
 from derive.proof.assumptions import back as back_point
 from derive.proof.assumptions import in_user_symbols, slack_inverse
@@ -170,11 +170,11 @@ def stability_claim(
     if assumed and not values:
         f = f.subs(assumed).applyfunc(sp.expand)
         W = None if W is None else W.subs(assumed)
-    off = origin_offset(f, state)
-    if off:
-        return _no_equilibrium_claim(entry, f, state, off, values, done, seed, loop.names)
-    lyap = _lyapunov_parts(loop, coupled) if loop.W is not None else []
     try:
+        off = origin_offset(f, state)
+        if off:
+            return _no_equilibrium_claim(entry, f, state, off, values, done, seed, loop.names)
+        lyap = _lyapunov_parts(loop, coupled) if loop.W is not None else []
         if values:
             free = set(f.free_symbols) - set(state)
             at, notes, missing = _values(entry, values, free, done, loop.names)
@@ -185,23 +185,13 @@ def stability_claim(
                 entry, loop, f, state, W, coupled, zeroable, at, missing, lyap, seed
             )
         return _general(entry, loop, f, state, W, coupled, zeroable, lyap, seed, back, assumed)
-    except np.linalg.LinAlgError:  # an infinite Jacobian: is it a pole at e = 0?
-        pole = _pole_at_origin(f, state)
-        if pole is None:
+    except (np.linalg.LinAlgError, ValueError, TypeError):
+        # a matrix of infs or NaNs, a value that is not there, a complex number compared:
+        # is the loop singular or not real at e = 0? (anything else is the checker's fault)
+        singular = singular_at_origin(f, state)
+        if singular is None:
             raise
-        # a singularity no smoothing removes (cos(x)/x): the loop has no linearization
-        note = f"the loop is not differentiable at e = 0: its Jacobian there has {pole}"
-        return _claim(entry, f, state, "fails", "", [note])
-
-
-def _pole_at_origin(f: sp.Matrix, state: sp.Matrix) -> str | None:
-    """An entry of J(0) that is infinite or undefined (a pole of the loop at e = 0, such as
-    e_y cos(e_phi)/e_phi), as text, or None."""
-    J = jacobian_at(f, state, dict.fromkeys(state, 0))
-    for (i, j), value in np.ndenumerate(np.array(J.tolist(), dtype=object)):
-        if sp.sympify(value).has(sp.zoo, sp.oo, -sp.oo, sp.nan):
-            return f"d({state[i]}')/d{state[j]} = {fmt(value)}"
-    return None
+        return _claim(entry, f, state, "fails", "", [singular])
 
 
 def _partial_values(entry, loop, f, state, W, coupled, zeroable, at, missing, lyap, seed):
@@ -358,11 +348,6 @@ def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Clai
     return _claim(entry, f, state, "undecided", "", parts + lyap, data=data)
 
 
-#: CPU seconds LaSalle's restriction at values may take inside a check (whose own limit, in
-#: the mutation run, is 60 s): past it the claim reads undecided with that reason.
-LASALLE_CPU = 20.0
-
-
 def _lasalle_at_values(f, fv, state, eq0, W, at, seed: int, tag: str) -> dict:
     """LaSalle at numbers (:func:`derive.proof.stability.lasalle`); an (e, z) loop whose z' does not
     depend on e (at the values as exact rationals) and decays exponentially is a cascade:
@@ -399,16 +384,10 @@ def _lasalle_at_values(f, fv, state, eq0, W, at, seed: int, tag: str) -> dict:
             if res["status"] == "asymptotic":
                 res["via"] = "z' = g(z) decays exponentially (a cascade); at z = 0 "
                 return res
-    try:
-        with inner_limit(LASALLE_CPU):
-            return lasalle(fv, state, eq0, Wv, seed=seed, tag=tag)
+    try:  # the restriction has its own CPU limit (LASALLE_CPU): past it, a reason
+        return lasalle(fv, state, eq0, Wv, seed=seed, tag=tag)
     except (NotImplementedError, ValueError) as exc:
         return {"status": "undecided", "reason": f"{type(exc).__name__}: {str(exc)[:80]}"}
-    except TimeLimit:  # a reason, not a time-out of the whole check
-        return {
-            "status": "undecided",
-            "reason": f"the restriction of {{W' = 0}} not finished within {LASALLE_CPU:g} s of CPU",
-        }
 
 
 def _free_of(rows: sp.Matrix, at: Mapping, xs) -> bool:
@@ -860,27 +839,6 @@ def _brief(expr, limit: int = 80) -> str:
 
 def _named(at: Mapping) -> dict[str, float]:
     return {k.name: round(float(v), 6) for k, v in sorted(at.items(), key=lambda kv: kv[0].name)}
-
-
-def origin_offset(f: sp.Matrix, state: sp.Matrix) -> list[sp.Expr]:
-    """Entries of f(0) that do not vanish even with the offsets (d) at 0: then e = 0 is no
-    equilibrium of the loop for any tracked point, and the law is wrong (empty: it is one)."""
-    f0 = at_point(f, {**{x: 0 for x in state}, s.d: 0})
-    return [factor_once(r) for r in f0 if simplify_once(r) != 0]
-
-
-def numeric_equilibrium(
-    f: sp.Matrix, state: sp.Matrix, at: Mapping[sp.Symbol, float]
-) -> np.ndarray | None:
-    """A root of f near e = 0 at numeric parameter values (scipy's hybrid method from 0), or
-    None when it does not converge to a residual below 1e-9."""
-    from scipy.optimize import root
-
-    fn = lambdified([list(state)], list(f.subs(at)))
-    with np.errstate(all="ignore"):
-        sol = root(lambda x: np.asarray(fn(x), float), np.zeros(len(state)), method="hybr")
-        res = np.abs(np.asarray(fn(sol.x), float)).max()
-    return sol.x if np.isfinite(res) and res < 1e-9 else None
 
 
 def _no_equilibrium_claim(entry, f, state, off, values, done, seed, names=None) -> Claim:

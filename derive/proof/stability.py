@@ -36,7 +36,12 @@ from derive.algebra.trigpoly import (
     simplify_once,
     zero_by_trig_polynomials,
 )
+from derive.process.timelimit import TimeLimit, inner_limit
 from derive.proof.compare import full_angles
+
+#: CPU seconds LaSalle's restriction may take inside a check (whose own limit, in the
+#: mutation run, is 60 s): past it the claim reads undecided with that reason.
+LASALLE_CPU = 20.0
 
 #: A reference with constant velocities (Section V): no acceleration terms.
 CONSTANT_REFERENCE = {s.vdot_r: 0, s.omegadot_r: 0}
@@ -894,6 +899,19 @@ def lasalle(
         out["reason"] = bad["what"]
         out["counterexample"] = bad["point"]
         return out
+    try:
+        with inner_limit(LASALLE_CPU):
+            return _restrict_to_invariant_set(out, f, xs, at, eq, Wdot, seed, tag, domains)
+    except TimeLimit:  # a reason, not a time-out of the whole check
+        out["reason"] = (
+            f"the restriction of {{W' = 0}} not finished within {LASALLE_CPU:g} s of CPU"
+        )
+        return out
+
+
+def _restrict_to_invariant_set(out, f, xs, at, eq, Wdot, seed, tag, domains) -> dict:
+    """LaSalle's restriction: fix one variable at a time from W' = 0 and the flow until none
+    is free (the invariant point) or no step solves; ``out`` filled and returned."""
     fixed: dict[sp.Symbol, sp.Expr] = {}
     free = list(xs)
     pending = nonpositive_terms(Wdot)

@@ -1,0 +1,68 @@
+"""The loop at e = 0, before any stability question: is e = 0 an equilibrium (f(0), with the
+tracked point's offset at 0), where is the equilibrium near it at numbers, and has the loop
+a real linearization there at all (a law undefined, not real or not differentiable at
+e = 0 fails its stability claims with that reason, never with a numeric exception)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+import sympy as sp
+
+from derive.algebra import symbols as s
+from derive.algebra.numeric import lambdified
+from derive.algebra.trigpoly import factor_once, simplify_once
+from derive.proof.compare import fmt
+from derive.proof.stability import at_point, jacobian_at
+
+
+def origin_offset(f: sp.Matrix, state: sp.Matrix) -> list[sp.Expr]:
+    """Entries of f(0) that do not vanish even with the offsets (d) at 0: then e = 0 is no
+    equilibrium of the loop for any tracked point, and the law is wrong (empty: it is one)."""
+    f0 = at_point(f, {**{x: 0 for x in state}, s.d: 0})
+    return [factor_once(r) for r in f0 if simplify_once(r) != 0]
+
+
+def numeric_equilibrium(
+    f: sp.Matrix, state: sp.Matrix, at: Mapping[sp.Symbol, float]
+) -> np.ndarray | None:
+    """A root of f near e = 0 at numeric parameter values (scipy's hybrid method from 0), or
+    None when it does not converge to a residual below 1e-9."""
+    from scipy.optimize import root
+
+    fn = lambdified([list(state)], list(f.subs(at)))
+    with np.errstate(all="ignore"):
+        sol = root(lambda x: np.asarray(fn(x), float), np.zeros(len(state)), method="hybr")
+        res = np.abs(np.asarray(fn(sol.x), float)).max()
+    return sol.x if np.isfinite(res) and res < 1e-9 else None
+
+
+def singular_at_origin(f: sp.Matrix, state: sp.Matrix) -> str | None:
+    """Why the loop has no real linearization at e = 0, as a note, or None: f(0) has no value
+    (sin(phi)/e_phi with phi not a state: a singularity no smoothing removes), an entry of
+    f(0) or of J(0) is not real (a law with sqrt(-1 + e_x^2)), or an entry of J(0) is
+    infinite or undefined (a pole, such as e_y cos(e_phi)/e_phi). Each value is the checker's
+    own exact one at e = 0 (:func:`at_point`, :func:`jacobian_at`)."""
+    zero = dict.fromkeys(state, 0)
+    try:
+        f0 = at_point(f, {**zero, s.d: 0})
+    except ValueError as exc:
+        return f"the loop has no value at e = 0 ({exc}): e = 0 is no equilibrium"
+    for x, value in zip(state, f0, strict=True):
+        if sp.sympify(value).has(sp.I):
+            return f"the loop is not real at e = 0: {x}' = {fmt(value)} there"
+    try:
+        J = jacobian_at(f, state, zero)
+    except ValueError as exc:
+        return (
+            f"the loop is not differentiable at e = 0: a Jacobian entry has no value there ({exc})"
+        )
+    for (i, j), value in np.ndenumerate(np.array(J.tolist(), dtype=object)):
+        value = sp.sympify(value)
+        entry = f"d({state[i]}')/d{state[j]} = {fmt(value)}"
+        if value.has(sp.zoo, sp.oo, -sp.oo, sp.nan):
+            return f"the loop is not differentiable at e = 0: its Jacobian there has {entry}"
+        if value.has(sp.I):
+            return f"the loop is not real near e = 0: its Jacobian there has {entry}"
+    return None
