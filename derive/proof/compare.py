@@ -56,6 +56,16 @@ _TOL_TEXT = f"{REL_TOL:.0e}".replace("e-0", "e-") + " (1 + |P| + |D|)"
 # --------------------------------------------------------------------------------------
 # Records
 # --------------------------------------------------------------------------------------
+def agreed(symbolic: bool | None, numeric: bool) -> bool | None:
+    """The verdict of a symbolic and a numeric opinion: True or False when they agree, None
+    when they do not (or SymPy gave none)."""
+    if symbolic is True and numeric:
+        return True
+    if symbolic is False and not numeric:
+        return False
+    return None
+
+
 @dataclass(frozen=True)
 class Printed:
     """One claim as the paper prints it.
@@ -152,11 +162,7 @@ class Opinion:
     @property
     def zero(self) -> bool | None:
         """True/False when both opinions agree, None when they do not."""
-        if self.symbolic is True and self.numeric:
-            return True
-        if self.symbolic is False and not self.numeric:
-            return False
-        return None
+        return agreed(self.symbolic, self.numeric)
 
 
 # --------------------------------------------------------------------------------------
@@ -591,11 +597,7 @@ class SignOpinion:
     @property
     def holds(self) -> bool | None:
         """True/False when both opinions agree, None when they do not."""
-        if self.symbolic is True and self.numeric:
-            return True
-        if self.symbolic is False and not self.numeric:
-            return False
-        return None
+        return agreed(self.symbolic, self.numeric)
 
 
 def _is_half(h: sp.Expr) -> bool:

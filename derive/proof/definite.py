@@ -110,16 +110,21 @@ def psd_proven(Q: sp.Matrix) -> bool:
     return True
 
 
-def quadratic_nonnegative(expr: sp.Expr) -> bool | None:
-    """True if expr is a quadratic form in state terms with a proven positive semi-definite
-    matrix; None if that does not apply or cannot be proven (never False: no refutation)."""
+def state_form(expr: sp.Expr) -> tuple[sp.Matrix, list[sp.Symbol]] | None:
+    """(Q, m) with expr = m^T Q m over the state terms m (:func:`state_terms`, then
+    :func:`quadratic_form`), or None if expr is no quadratic form in them."""
     terms = state_terms(expr)
     if terms is None:
         return None
     Q = quadratic_form(*terms)
-    if Q is None:
-        return None
-    return True if psd_proven(Q) else None
+    return None if Q is None else (Q, terms[1])
+
+
+def quadratic_nonnegative(expr: sp.Expr) -> bool | None:
+    """True if expr is a quadratic form in state terms with a proven positive semi-definite
+    matrix; None if that does not apply or cannot be proven (never False: no refutation)."""
+    form = state_form(expr)
+    return True if form is not None and psd_proven(form[0]) else None
 
 
 def inequality(minor: sp.Expr) -> sp.Basic:
@@ -143,12 +148,10 @@ def quadratic_condition(expr: sp.Expr) -> list[sp.Basic] | None:
     the parameters and gains: with them (and the proven ones) the form is positive
     semi-definite, so expr >= 0. None if expr is no quadratic form in state terms, if no minor
     is open, or if an open minor is proven negative (no condition can help)."""
-    terms = state_terms(expr)
-    if terms is None:
+    form = state_form(expr)
+    if form is None:
         return None
-    Q = quadratic_form(*terms)
-    if Q is None:
-        return None
+    Q = form[0]
     open_: list[sp.Expr] = []
     for block in _blocks(Q):
         if len(block) > 6:
@@ -198,10 +201,10 @@ class Truth:
             [rng.uniform(-1.5, 1.5, (len(self.states), n)), _sparse(len(self.states))], axis=1
         )
         self.Q = self.vars = None
-        terms = state_terms(expr)
-        if terms is not None and (Q := quadratic_form(*terms)) is not None:
-            self.Q = lambdified(self.params, Q)
-            self.vars = terms[1]
+        form = state_form(expr)
+        if form is not None:
+            self.Q = lambdified(self.params, form[0])
+            self.vars = form[1]
 
     def directions(self, at: Sequence[float]) -> np.ndarray:
         """States (columns) along the form's smallest eigenvector at the parameters ``at``,
