@@ -313,8 +313,10 @@ def test_batch_driver_source_loops_over_runs_with_the_openmp_schedule():
     src = driver_source(
         run_step(loop, "s_step"), plain, output_metrics(loop, "m_k"), err, "drv", inv
     )
-    assert src.count(f"#pragma omp parallel for {OMP_SCHEDULE}") == 1
-    # the steps of four runs at once (wmr_sym.integrate.lanes), not one run's step
+    # one parallel region (each thread's buffers allocated once), the groups handed out
+    assert src.count("#pragma omp parallel ") == 1
+    assert src.count(f"#pragma omp for {OMP_SCHEDULE}") == 1
+    # the steps of a group of runs at once (wmr_sym.integrate.lanes), not one run's step
     assert "int drv(" in src and "drv_lanes(larg, lres)" in src
     assert "s_step(arg, res, iw, work, 0)" not in src
     # the law too, in lanes (the scalar one only through them)
@@ -326,8 +328,9 @@ def test_batch_driver_source_loops_over_runs_with_the_openmp_schedule():
 
 
 def test_the_step_in_lanes_is_vector_code():
-    """The paper loop's RODAS4 step, CasADi's C, becomes AVX2 code on four lanes: every
-    statement of its body has a vector form (none left to the scalar loop)."""
+    """The paper loop's RODAS4 step, CasADi's C, becomes vector code on WMR_LANES lanes
+    (AVX-512 or AVX2): every statement of its body has a vector form (none left to the
+    scalar loop), and each sin of an angle shares its evaluation with the cos of it."""
     import casadi as ca
 
     from wmr_sym.integrate.lanes import lanes_source, vector_body
@@ -341,14 +344,18 @@ def test_the_step_in_lanes_is_vector_code():
     cg.add(step)
     source = cg.dump()
     body = vector_body(source, step)
-    assert body is not None and "wmr_sin(" in body and "arg[" in body
+    assert body is not None and "wmr_sincos(" in body and "arg[" in body
     assert body.count("=") >= source.count("=") // 2  # every statement kept
+    # the paper step's 12 headings (the loop's and the reference's at six stages): each
+    # one sincos, no sin or cos left alone
+    assert body.count("wmr_sincos(") == source.count("=sin(") == source.count("=cos(") == 12
+    assert "=wmr_sin(" not in body and "=wmr_cos(" not in body
     lanes = lanes_source(source, step, "s_lanes")
-    assert "#if defined(__AVX2__)" in lanes and "s_step(a1, r1, iw, w, 0)" in lanes
+    assert "#if defined(WMR_VECTOR_LANES)" in lanes and "s_step(a1, r1, iw, w, 0)" in lanes
     # a statement the transform does not know: the scalar loop alone
     odd = source.replace("=sin(", "=atan(", 1)  # one statement of the step's body
     assert vector_body(odd, step) is None
-    assert "#if" not in lanes_source(odd, step, "s_lanes")
+    assert "WMR_VECTOR_LANES)" not in lanes_source(odd, step, "s_lanes")
 
 
 def test_batch_without_a_compiler_runs_the_same_steps_on_the_vm(monkeypatch):

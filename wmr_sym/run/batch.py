@@ -217,7 +217,7 @@ def driver_source(
         ncoef=4 * N_X,
         lanes=LANES,
         lanes_fn=f"{name}_lanes",
-        lblock=LANES * (4 * N_X + 1),
+        lblock=f"{LANES} * {4 * N_X + 1}",
         bsize=4 * N_X + 1,
         mlanes_fn=f"{name}_mlanes",
         nodesz=7 * (len(nodes) - 1),

@@ -77,7 +77,25 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
     const casadi_real* band, casadi_real* acc, casadi_real* x2) {{
   casadi_int g, failed = 0;
   const casadi_int n_groups = (n_runs + {lanes} - 1) / {lanes};
-#pragma omp parallel for {schedule} reduction(|:failed)
+  const casadi_int sf = {bsize} * (n_fine + 1), sx = 5 * (n_slots + 1);
+  casadi_int n_law = 0, snode, jl;
+  /* the law at the fine run's samples where it is evaluated (full), the lanes together:
+     row f of lane l's rows holds e (3), |tau| (2), x (5), |wheel speeds| (2) at the f-th
+     such sample (the nodes of a long step, every sample of a short one) */
+  for (jl = 0; jl < first[n_fine]; ++jl) if (full[jl]) ++n_law;
+  snode = 12 * (n_law + 1);
+#pragma omp parallel reduction(|:failed)
+  {{
+  /* a thread's buffers, allocated once and reused by each group it takes (fresh ones per
+     group cost page faults: the allocator hands blocks this size back to the system) */
+  casadi_real* lf = (casadi_real*) malloc(sizeof(casadi_real) * {lanes} * sf);
+  /* the fine run's state at the output times, the lanes interleaved (entry i of output
+     slot j of lane l at {lanes} (5 j + i) + l; compared with the coarse run's; every slot is
+     written by the fine run before the coarse run reads it) */
+  casadi_real* xsg = (casadi_real*) calloc({lanes} * sx, sizeof(casadi_real));
+  casadi_real* lnode = (casadi_real*) malloc(sizeof(casadi_real) * {lanes} * snode);
+  const int ok = lf && xsg && lnode;
+#pragma omp for {schedule}
   for (g = 0; g < n_groups; ++g) {{
   /* the group's runs r0 .. r0 + nl - 1 take their steps together, {lanes} lanes of {lanes_fn}
      (inputs and outputs interleaved: entry i of lane l at {lanes} i + l); step k of lane l
@@ -85,20 +103,8 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
      output (coef) and its beyond flag, read in order by that run's metrics below */
   const casadi_int r0 = {lanes} * g;
   const casadi_int nl = n_runs - r0 < {lanes} ? n_runs - r0 : {lanes};
-  const casadi_int sf = {bsize} * (n_fine + 1), sx = 5 * (n_slots + 1);
-  casadi_real* lf = (casadi_real*) malloc(sizeof(casadi_real) * {lanes} * sf);
-  /* the fine run's state at the output times, lane after lane (compared with the coarse) */
-  casadi_real* xsg = (casadi_real*) calloc({lanes} * sx, sizeof(casadi_real));
-  casadi_real diffl[{lanes}], dd, s2, xf;
+  casadi_real diffl[{lanes}];
   casadi_int jj, ii, fs;
-  /* the law at the fine run's samples where it is evaluated (full), the lanes together:
-     row f of lane l's rows holds e (3), |tau| (2), x (5), |wheel speeds| (2) at the f-th
-     such sample (the nodes of a long step, every sample of a short one) */
-  casadi_int n_law = 0, snode;
-  casadi_real* lnode;
-  for (jj = 0; jj < first[n_fine]; ++jj) if (full[jj]) ++n_law;
-  snode = 12 * (n_law + 1);
-  lnode = (casadi_real*) malloc(sizeof(casadi_real) * {lanes} * snode);
   casadi_real wl[4 * {lanes}], tgl[{lanes}], mo[{lanes} * (12 + {nk})];
   casadi_real xl[{lanes} * {nx}], pl[{lanes} * {np}], tl[{lanes}], hl[{lanes}], x1l[{lanes} * {nx}];
   casadi_real blk[2][{lblock}];
@@ -106,7 +112,7 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
   casadi_real* lres[3];
   casadi_real* dst;
   casadi_int r, l, q, kk, run;
-  if (!lf || !xsg || !lnode) {{ free(lf); free(xsg); free(lnode); failed |= 2; continue; }}
+  if (!ok) {{ failed |= 2; continue; }}
   for (l = 0; l < {lanes}; ++l) {{  /* lanes past the last run repeat it */
     run = r0 + (l < nl ? l : nl - 1);
     for (q = 0; q < {nx}; ++q) xl[{lanes} * q + l] = acc0[run * {nacc} + q];
@@ -142,6 +148,18 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
       }}
       ++fs;
     }}
+    for (jj = first[kk]; jj < first[kk + 1]; ++jj) {{  /* the dense output at the output times */
+      const casadi_real w0 = w[4 * jj], w1 = w[4 * jj + 1], w2 = w[4 * jj + 2], w3 = w[4 * jj + 3];
+      if (slot[jj] < 0) continue;
+      for (ii = 0; ii < 5; ++ii) {{
+        casadi_real* xq = xsg + {lanes} * (5 * slot[jj] + ii);
+        const casadi_real* o = out + {lanes} * ii;
+#pragma omp simd
+        for (l = 0; l < {lanes}; ++l)
+          xq[l] = w0 * o[l] + w1 * o[{lanes} * {nx} + l] + w2 * o[{lanes} * 2 * {nx} + l]
+                  + w3 * o[{lanes} * 3 * {nx} + l];
+      }}
+    }}
   }}
   for (r = r0; r < r0 + nl; ++r) {{
     const casadi_int lane = r - r0;
@@ -161,7 +179,6 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
     const int envelope = p[r * {np} + {inv}] > 0;  /* a wheel speed limit: find its kinks */
     int carried = 0;  /* kprev holds this step's start (the last step ended on a sample) */
     int near;  /* kinks_to_solve: near the envelope and the peak at either sample */
-    casadi_real* xs = xsg + lane * sx;
     const casadi_real* pr = p + r * {np};
     const casadi_real* start = acc0 + r * {nacc};
     casadi_int i, j, k, m;
@@ -238,9 +255,6 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
           }}
           if (wrapped || !(fabs(e[2]) < {pi}))
             e[2] -= {two_pi} * floor((e[2] + {pi}) / {two_pi});
-          for (i = 0; i < 5; ++i)
-            xd[i] = w[4 * j] * coef[i] + w[4 * j + 1] * coef[{nx} + i]
-                    + w[4 * j + 2] * coef[2 * {nx} + i] + w[4 * j + 3] * coef[3 * {nx} + i];
         }} else if (!envelope && !full[j]) {{  /* e alone: an output time of a long step */
           res[1] = xd; res[2] = abs_w;
           if ({metric_e}(arg, res, iw, work, 0)) failed |= 1;
@@ -285,7 +299,6 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
         prev_err = err; prev_t = tg[j];
         if (slot[j] < 0) continue;
         for (i = 0; i < 3; ++i) sq[i] += e[i] * e[i];
-        for (i = 0; i < 5; ++i) xs[5 * slot[j] + i] = xd[i];
         if (win[j] >= 0) for (i = 0; i < 3; ++i) {{
           m = 3 * win[j] + i;
           wmax[m] = {name}_max(wmax[m], e[i]);
@@ -316,24 +329,30 @@ CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int
     larg[1] = tl; larg[2] = hl; larg[3] = pl;
     lres[0] = x1l; lres[1] = out; lres[2] = out + {lanes} * {ncoef};
     if ({lanes_fn}(larg, lres)) failed |= 1;
-    for (jj = firstc[kk]; jj < firstc[kk + 1]; ++jj)
-      for (ii = 0; ii < 5; ++ii)
+    for (jj = firstc[kk]; jj < firstc[kk + 1]; ++jj) {{
+      const casadi_real w0 = wc[4 * jj], w1 = wc[4 * jj + 1], w2 = wc[4 * jj + 2];
+      const casadi_real w3 = wc[4 * jj + 3];
+      for (ii = 0; ii < 5; ++ii) {{
+        const casadi_real* xq = xsg + {lanes} * (5 * slotc[jj] + ii);
+        const casadi_real* o = out + {lanes} * ii;
+#pragma omp simd
         for (l = 0; l < {lanes}; ++l) {{
-          xf = xsg[l * sx + 5 * slotc[jj] + ii];
-          dd = wc[4 * jj] * out[{lanes} * ii + l] + wc[4 * jj + 1] * out[{lanes} * ({nx} + ii) + l]
-               + wc[4 * jj + 2] * out[{lanes} * (2 * {nx} + ii) + l]
-               + wc[4 * jj + 3] * out[{lanes} * (3 * {nx} + ii) + l];
-          s2 = fabs(xf);
-          s2 = s2 > 1.0 ? s2 : 1.0;
-          dd = fabs(dd - xf);
+          const casadi_real xf = xq[l];
+          const casadi_real dd = fabs(w0 * o[l] + w1 * o[{lanes} * {nx} + l]
+                                      + w2 * o[{lanes} * 2 * {nx} + l]
+                                      + w3 * o[{lanes} * 3 * {nx} + l] - xf);
+          const casadi_real s2 = fabs(xf) > 1.0 ? fabs(xf) : 1.0, ratio = dd / s2;
           /* the relative difference dd / s2 where it is the largest so far; a NaN stays */
-          if (diffl[l] == diffl[l] && !(dd <= diffl[l] * s2)) diffl[l] = dd / s2;
+          diffl[l] = diffl[l] == diffl[l] && !(dd <= diffl[l] * s2) ? ratio : diffl[l];
         }}
+      }}
+    }}
   }}
   for (l = 0; l < nl; ++l) {{  /* the coarse x_f (x1 of the last step) and the difference */
     for (q = 0; q < {nx}; ++q)
       x2[(r0 + l) * ({nx} + 1) + q] = blk[(n_coarse + 1) % 2][{lanes} * ({nx} + q) + l];
     x2[(r0 + l) * ({nx} + 1) + {nx}] = diffl[l];
+  }}
   }}
   free(lf);
   free(xsg);
