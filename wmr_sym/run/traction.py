@@ -50,11 +50,14 @@ def normal_loads(params: Mapping[str, Any], caster_behind: Any = 0.0) -> dict[st
     ``m_pK, x_pK, y_pK``; see the module docstring for the model). Numbers give floats;
     arrays (one entry per run, as a sweep's plant columns) give arrays."""
     scalar = all(np.ndim(v) == 0 for v in params.values()) and np.ndim(caster_behind) == 0
-    par = {k: np.asarray(v, dtype=float) for k, v in params.items()}
+    # one run's numbers as numpy float64 scalars: the same IEEE operations as on arrays (so
+    # the same doubles), without the 0-d arrays' overhead (a summary() reads them)
+    num = np.float64 if scalar else (lambda v: np.asarray(v, dtype=float))
+    par = {k: num(v) for k, v in params.items()}
     m_c, m_w, L, d = (par[n] for n in ("m_c", "m_w", "L", "d"))
     bodies = [(m_c, 0.0, 0.0), (m_w, d, L), (m_w, d, -L)]
     for key in par:
-        k = re.fullmatch(r"m_p(\d+)", key)
+        k = _PAYLOAD.fullmatch(key)
         if k:
             i = k.group(1)
             bodies.append((par[key], par.get(f"x_p{i}", 0.0), par.get(f"y_p{i}", 0.0)))
@@ -62,10 +65,13 @@ def normal_loads(params: Mapping[str, Any], caster_behind: Any = 0.0) -> dict[st
     x_G = sum(b[0] * b[1] for b in bodies) / m
     y_G = sum(b[0] * b[2] for b in bodies) / m
     W = m * G
-    c = np.asarray(caster_behind, dtype=float)
+    c = num(caster_behind)
     with np.errstate(divide="ignore", invalid="ignore"):
-        axle = np.where(c > 0, W * (x_G + c) / (d + c), W)
-    side = W * y_G / L
+        if scalar:  # np.where's choice, on the one number
+            axle = W * (x_G + c) / (d + c) if c > 0 else W
+        else:
+            axle = np.where(c > 0, W * (x_G + c) / (d + c), W)
+        side = W * y_G / L
     out = {
         "right": (axle - side) / 2,
         "left": (axle + side) / 2,
@@ -75,6 +81,9 @@ def normal_loads(params: Mapping[str, Any], caster_behind: Any = 0.0) -> dict[st
         "y_G": y_G,
     }
     return {k: float(v) for k, v in out.items()} if scalar else out
+
+
+_PAYLOAD = re.compile(r"m_p(\d+)")
 
 
 def traction_ratios(
@@ -94,10 +103,12 @@ def traction_ratios(
     return np.fmax(out[0], out[1])
 
 
-def _limits(params: Mapping[str, float], mu: float, caster_behind: float) -> np.ndarray:
+def _limits(
+    params: Mapping[str, float], mu: float, caster_behind: float, loads: Mapping | None = None
+) -> np.ndarray:
     """The friction-limited torque mu N_j r of each wheel [right, left] (N m; 0 for a wheel
-    the centre of mass has lifted off)."""
-    loads = normal_loads(params, caster_behind)
+    the centre of mass has lifted off); ``loads``: :func:`normal_loads` when known."""
+    loads = normal_loads(params, caster_behind) if loads is None else loads
     r = float(params["r"])
     return np.array([max(loads[w], 0.0) * mu * r for w in ("right", "left")])
 
@@ -108,7 +119,7 @@ def traction_summary(settings: Mapping[str, Any], peak_torque: np.ndarray) -> di
     params = settings["plant"]
     mu, behind = float(settings["mu"]), float(settings.get("caster_behind", 0.0))
     loads = normal_loads(params, behind)
-    limit = _limits(params, mu, behind)
+    limit = _limits(params, mu, behind, loads)
     peak = np.asarray(peak_torque, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratios = np.where(limit > 0, peak / limit, math.inf)
