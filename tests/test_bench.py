@@ -40,15 +40,21 @@ def small():
 
 @pytest.mark.slow
 def test_small_bench_has_every_figure_and_checks_the_answers(small):
-    from wmr_sym.app.bench import TARGETS, format_table
+    from wmr_sym.app.bench import ABSOLUTE, DERIVATIONS, TARGETS, format_table
 
-    assert set(TARGETS) <= set(small["targets"])
-    for key, t in small["targets"].items():
-        assert t["met"] == (
-            t["value"] <= float(t["target"].split()[1])
-            if t["target"].startswith("<=")
-            else t["value"] >= float(t["target"].split()[1])
-        ), key
+    assert set(TARGETS) == set(small["targets"]) and set(ABSOLUTE) == set(small["absolute_targets"])
+    for key, t in (*small["targets"].items(), *small["absolute_targets"].items()):
+        op, v = TARGETS.get(key) or ABSOLUTE[key]
+        assert t["met"] == (t["value"] <= v if op == "<=" else t["value"] >= v), key
+    # the batch's targets are ratios to the floor measured in the same rounds (issue 34's
+    # 180 us against its 146 us floor), the summary's to the call alone (issue 18's 0.2 ms
+    # against its 0.262 ms call); the absolute figures are the issues', printed beside
+    assert TARGETS["batch_floor_ratio_20s"] == ("<=", 180.0 / 146.0)
+    for T in ("20", "80"):
+        assert small[f"batch_floor_ratio_{T}s"] == small["floor"][T]["ratio_to_fine"]
+    assert small["summary_added_ratio"] == pytest.approx(
+        small["summary_added_ms"] / small["headline_lazy_ms"]
+    )
     assert small["errors"]["headline"] <= 1e-6 and small["errors"]["vm"] <= 1e-6
     assert small["errors"]["A_lsoda"] < 1e-5  # the user's loop at rtol 1e-9 is right too
     assert small["headline_error_estimate"] <= 1e-6
@@ -62,6 +68,8 @@ def test_small_bench_has_every_figure_and_checks_the_answers(small):
     json.dumps(small)
     text = format_table(small)
     assert "LSODA" in text and "runs/s" in text and "targets" in text
+    assert all(f"  {k}: {why}" in text for k, why in DERIVATIONS.items())
+    assert "the issues' absolute figures" in text and "batch_cpu_us_20s <= 180" in text
     # the batch against its floor: the same fine steps (same final states); the batch takes
     # them in lanes of four runs, so it may run below the one-run-at-a-time floor
     for T in ("20", "80"):

@@ -153,11 +153,18 @@ def test_bench_sweep_reports_the_whole_process(monkeypatch):
     assert res["sweep_runs_per_s"] == pytest.approx(40 / res["wall_s"])
     cores = res["machine"]["cores"]
     assert res["estimate_free_cores_runs_per_s"] == pytest.approx(cores * 40 / res["cpu_s"])
-    t = res["targets"]["sweep_runs_per_s"]
-    assert t["met"] == (res["sweep_runs_per_s"] >= 8000.0) and t["target"] == ">= 8000"
-    text = bench_sweep.format_sweep(res)
-    assert "estimate, not a measurement" in text
-    assert ("met" if t["met"] else "MISSED") in text.splitlines()[-1]
+    # the target: the whole process's CPU per run against its batch's, timed in process
+    b = res["batch_in_process"]
+    assert b["runs"] == 40 and 0 < b["cpu_s_per_run"] and 0 < b["runs_per_s"]
+    assert res["sweep_cpu_ratio"] == pytest.approx(res["cpu_s"] / 40 / b["cpu_s_per_run"])
+    t = res["targets"]["sweep_cpu_ratio"]
+    assert t["met"] == (res["sweep_cpu_ratio"] <= 250.0 / 180.0) and t["target"] == "<= 1.389"
+    a = res["absolute_targets"]["sweep_runs_per_s"]  # the figure, beside it
+    assert a["met"] == (res["sweep_runs_per_s"] >= 8000.0) and a["target"] == ">= 8000"
+    text = bench_sweep.format_sweep(res).splitlines()
+    assert any("estimate, not a measurement" in line for line in text)
+    verdict = next(line for line in text if line.startswith("targets: "))
+    assert "sweep_cpu_ratio" in verdict and ("met" if t["met"] else "MISSED") in verdict
 
 
 def test_bench_takes_one_benchmark_at_a_time(capsys):

@@ -27,10 +27,14 @@ point com, 20 s, 2001 output points), every answer checked against one reference
   80 s against the same compiled RODAS4 steps run alone in their C loop, one run at a time
   (fine run; fine and step-doubled run), interleaved, CPU time of this process
   (:func:`floor_figures`); the floor's final states must equal the batch's (the batch
-  takes the same steps four runs at once in AVX2 lanes, :mod:`wmr_sym.integrate.lanes`,
+  takes the same steps 8 (AVX-512) or 4 (AVX2) runs at once, :mod:`wmr_sym.integrate.lanes`,
   each lane bit for bit the scalar step, so it can run below this floor).
 
-The speed targets are printed with the figures; nothing here asserts them.
+The speed targets are printed with the figures; nothing here asserts them. The batch's
+and the summary's are ratios to a figure measured in the same rounds (:data:`DERIVATIONS`
+says how each follows from the issue's absolute one, :data:`ABSOLUTE` holds those, printed
+beside): an absolute time written on another machine is met or missed with that machine's
+speed, a ratio to this machine's own floor is not.
 """
 
 from __future__ import annotations
@@ -50,18 +54,49 @@ TOL_A = 1e-9  # rtol = atol of the user's solve_ivp loop, fixed in advance
 HEADLINE = {"variant": "kanayama", "point": "com", "backend": "compiled"}
 #: the NMPC run whose solve times the bench measures (t_final: 4 s, --small 1 s)
 NMPC = {"variant": "nmpc", "point": "axle", "tau_max": 20.0, "wheel_speed_max": 50.0}
+#: issue 34's batch targets were written on its machine, where hand-written C taking the
+#: batch's fine steps without metrics ran in 146 us (t_final 20 s): 180 us there is
+#: 180 / 146 = 1.23x that floor. At 80 s ("cost growing with steps") the same ratio. Here
+#: they are judged against the floor this bench measures in the same rounds (the same
+#: compiled fine steps alone, :func:`floor_figures`), so they mean the same on any machine.
+BATCH_FLOOR_RATIO = 180.0 / 146.0
+#: issue 18's 0.2 ms for what summary() adds was met (0.19 ms) when the call alone took
+#: 0.262 ms on that machine: 0.2 / 0.262 = 0.76x the call alone, timed in the same rounds.
+SUMMARY_CALL_RATIO = 0.2 / 0.262
 TARGETS = {
     "headline_ms": ("<=", 1.0),
-    "summary_added_ms": ("<=", 0.2),  # the call + summary() over the call alone (issue 18)
+    "summary_added_ratio": ("<=", SUMMARY_CALL_RATIO),  # summary()'s added time / the call
     "ratio_lsoda": (">=", 60.0),
     "headline_error": ("<=", ACCURACY),
     "first_call_ms": ("<=", 50.0),
     "batch_runs_per_s_2threads": (">=", 2500.0),
     "batch_max_error": ("<=", ACCURACY),
     "batch_tfinal_scaling": (">=", 1.0),  # runs/s x t_final at 40 s over that at 10 s
-    "batch_cpu_us_20s": ("<=", 180.0),  # Batch.run's CPU per run, 1 thread (issue 34)
+    "batch_floor_ratio_20s": ("<=", BATCH_FLOOR_RATIO),  # Batch.run / fine floor, 1 thread
+    "batch_floor_ratio_80s": ("<=", BATCH_FLOOR_RATIO),
+}
+#: how each ratio target is derived (printed with the verdicts)
+DERIVATIONS = {
+    "summary_added_ratio": (
+        "issue 18: summary() adds <= 0.2 ms, met at 0.19 ms beside a 0.262 ms call alone "
+        "on its machine: <= 0.2 / 0.262 = 0.76x the call alone timed in the same rounds"
+    ),
+    "batch_floor_ratio_20s": (
+        "issue 34: Batch.run <= 180 us per run where hand-written C took the same fine "
+        "steps in 146 us: <= 180 / 146 = 1.23x the fine-step floor measured in the same rounds"
+    ),
+    "batch_floor_ratio_80s": (
+        "issue 34: at 80 s cost grows with steps, not samples: the same 1.23x of the floor"
+    ),
+}
+#: the issues' absolute figures, written on their machines: printed beside the ratios,
+#: not this machine's verdict (this machine's floor is not theirs)
+ABSOLUTE = {
+    "summary_added_ms": ("<=", 0.2),  # issue 18
+    "batch_cpu_us_20s": ("<=", 180.0),  # issue 34 (its floor: 146 us)
     "batch_cpu_us_80s": ("<=", 560.0),
 }
+MOONSHOT_FLOOR_RATIO = 1.0  # issue 34's moonshot: the fine-step floor itself (146 us there)
 
 
 # --------------------------------------------------------------------------------------
@@ -289,6 +324,15 @@ def _fine_floor(b, X0: np.ndarray, P: np.ndarray, level: int = 0) -> np.ndarray:
     return np.array([run(X0[i], P[i], steps).final for i in range(X0.shape[0])])
 
 
+def lanes_width() -> str:
+    """How the batch groups its runs on this machine, e.g. ``8 (vector)``."""
+    from wmr_sym.run.batch import batch_for
+
+    width, vector = batch_for("paper").functions().lanes
+    how = "in vector lanes" if vector else "on the scalar step, one lane after another"
+    return f"{width} runs at once {how}"
+
+
 def floor_figures(n: int, rounds: int) -> dict[str, Any]:
     """The batch's CPU per run on one thread against its floor, at each of
     ``FLOOR_HORIZONS``, the paths interleaved in every round (CPU time of this process:
@@ -304,7 +348,7 @@ def floor_figures(n: int, rounds: int) -> dict[str, Any]:
     from wmr_sym.run.batch import Batch
 
     inputs = monte_carlo_inputs(n, seed=7)
-    out: dict[str, Any] = {"runs": n, "rounds": rounds}
+    out: dict[str, Any] = {"runs": n, "rounds": rounds, "lanes": lanes_width()}
     batches = {T: Batch("paper", n_threads=1, overrides={"t_final": T}) for T in FLOOR_HORIZONS}
     paths: dict[str, Callable[[], Any]] = {}
     for T, b in batches.items():
@@ -394,6 +438,8 @@ def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
         "headline_lazy_ms": t["headline_lazy"]["time_s"] * 1e3,
         "headline_summary_ms": t["headline_summary"]["time_s"] * 1e3,
         "summary_added_ms": (t["headline_summary"]["time_s"] - t["headline_lazy"]["time_s"]) * 1e3,
+        "summary_added_ratio": (t["headline_summary"]["time_s"] - t["headline_lazy"]["time_s"])
+        / t["headline_lazy"]["time_s"],
         "ratio_lsoda": tA / tH,
         "ratio_rk45": rk45["time_s"] / tH,
         "headline_error": err(head.final_state()),
@@ -407,6 +453,8 @@ def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
         "batch_tfinal_scaling": batch["t_final_scaling"],
         "batch_cpu_us_20s": floor["20"]["cpu_us_per_run"]["batch"],
         "batch_cpu_us_80s": floor["80"]["cpu_us_per_run"]["batch"],
+        "batch_floor_ratio_20s": floor["20"]["ratio_to_fine"],
+        "batch_floor_ratio_80s": floor["80"]["ratio_to_fine"],
         "floor": floor,
         "times_ms": {
             "A_lsoda": tA * 1e3,
@@ -438,11 +486,25 @@ def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
         },
         "versions": _versions(),
     }
-    res["targets"] = {
-        k: {"target": f"{op} {v:g}", "value": res[k], "met": _meets(res[k], op, v)}
-        for k, (op, v) in TARGETS.items()
-    }
+    res["targets"] = judged(res, TARGETS)
+    res["absolute_targets"] = judged(res, ABSOLUTE)
     return res
+
+
+def judged(res: dict[str, Any], targets: dict[str, tuple[str, float]]) -> dict[str, dict]:
+    """Each target's figure in ``res`` against it: ``{key: {target, value, met}}``."""
+    return {
+        k: {"target": f"{op} {v:.4g}", "value": res[k], "met": _meets(res[k], op, v)}
+        for k, (op, v) in targets.items()
+    }
+
+
+def verdict_line(head: str, targets: dict[str, dict]) -> str:
+    """``head: key <= v: value met; ...`` (MISSED where not met)."""
+    return f"{head}: " + "; ".join(
+        f"{k} {t['target']}: {t['value']:.3g} {'met' if t['met'] else 'MISSED'}"
+        for k, t in targets.items()
+    )
 
 
 def _meets(x: float, op: str, v: float) -> bool:
@@ -500,10 +562,11 @@ def format_table(res: dict[str, Any]) -> str:
         + f"; (runs/s x t_final) at 40 s / at 10 s = {b['t_final_scaling']:.2f}",
         *_floor_lines(res["floor"]),
         "",
-        "targets: "
-        + "; ".join(
-            f"{k} {t['target']}: {t['value']:.3g} {'met' if t['met'] else 'MISSED'}"
-            for k, t in res["targets"].items()
+        verdict_line("targets", res["targets"]),
+        *(f"  {k}: {why}" for k, why in DERIVATIONS.items()),
+        verdict_line(
+            "the issues' absolute figures (written on their machines; shown, not judged here)",
+            res["absolute_targets"],
         ),
         f"load average at start/end: {res['machine']['loadavg_start'][0]:.2f} / "
         f"{res['machine']['loadavg_end'][0]:.2f} on {res['machine']['cores']} cores",
@@ -516,15 +579,15 @@ def _floor_lines(f: dict[str, Any]) -> list[str]:
     lines = [
         f"batch against its floor (1 thread, CPU per run, best of {f['rounds']} interleaved "
         f"rounds, {f['runs']} Monte-Carlo runs; floor: the same compiled RODAS4 steps alone, "
-        "one run at a time, scalar; the batch takes them four runs at once in AVX2 lanes, "
-        "bit for bit the same):"
+        f"one run at a time, scalar; the batch takes them {f['lanes']}, bit for bit the same):"
     ]
     for T in FLOOR_HORIZONS:
         g = f[f"{T:g}"]
         us = g["cpu_us_per_run"]
         lines.append(
             f"  t_final {T:g} s: Batch.run {us['batch']:.0f} us, fine steps alone "
-            f"{us['fine']:.0f} us ({g['ratio_to_fine']:.2f}x), fine + doubled run "
+            f"{us['fine']:.0f} us ({g['ratio_to_fine']:.2f}x; target <= {BATCH_FLOOR_RATIO:.2f}x, "
+            f"moonshot <= {MOONSHOT_FLOOR_RATIO:.2f}x), fine + doubled run "
             f"{us['fine+coarse']:.0f} us ({g['ratio_to_fine_coarse']:.2f}x); same final "
             f"states {'yes' if g['floor_agrees'] else 'NO'} ({g['floor_agreement']:.1e}), "
             f"{g['accurate']} of {f['runs']} accurate, final estimates max "

@@ -8,11 +8,20 @@ compiled-library cache, so compiling is not timed), and reports the child's wall
 CPU time (user + system, the operating system's accounting of the finished child), runs
 per wall second and CPU microseconds per run.
 
-The target (issue 34: at least 8,000 runs/s for 100k runs on 2 threads) is judged on the
-measured wall-time runs/s; nothing asserts it. On a shared machine the wall time holds the
-queue for the cores, so the bench also prints, labelled as an estimate, the runs/s the same
-CPU time per run gives on the machine's cores when nothing else runs:
-``cores / (CPU per run)`` (an upper bound: it takes the sweep's serial parts as overlapped).
+In the same bench the batch that sweep runs is timed in this process too (``Batch.run_raw``
+on the spec's first :data:`IN_PROCESS_RUNS` runs, as the sweep plans them, all cores): its
+CPU per run is what the process would cost if imports, planning, chunks and the Parquet
+file were free.
+
+The target is a ratio (nothing asserts it): issue 34's 8,000 runs/s on 2 threads is
+2 / 8,000 s = 250 us of CPU per run, written where its batch target was 180 us per run, so
+the whole process may cost at most 250 / 180 = 1.39x the CPU per run of the batch it runs
+(:data:`SWEEP_BATCH_RATIO`), measured here on the same machine. The batch's own speed is
+judged by ``wmr-sym bench`` against its floor. The issue's absolute 8,000 runs/s is printed
+beside, on the measured wall time; on a shared machine the wall time holds the queue for the
+cores, so the bench also prints, labelled as an estimate, the runs/s the same CPU time per
+run gives on the machine's cores when nothing else runs: ``cores / (CPU per run)`` (an upper
+bound: it takes the sweep's serial parts as overlapped).
 """
 
 from __future__ import annotations
@@ -27,11 +36,23 @@ import time
 from pathlib import Path
 from typing import Any
 
+from wmr_sym.app.bench import judged, verdict_line
+
 SPEC = "sweep_paper_mc"
 RUNS = 100_000
 SMALL_RUNS = 10_000
 WARMUP_RUNS = 200
-TARGETS = {"sweep_runs_per_s": (">=", 8000.0)}  # issue 34, 100k runs, 2 threads
+IN_PROCESS_RUNS = 5_000  # the spec's first runs timed in this process (Batch.run_raw)
+#: issue 34: 8,000 runs/s on 2 threads = 250 us of CPU per run, beside its batch target of
+#: 180 us per run: the process may add 250 / 180 - 1 = 39 % to the batch it runs
+SWEEP_BATCH_RATIO = (2 / 8000.0) / 180e-6
+TARGETS = {"sweep_cpu_ratio": ("<=", SWEEP_BATCH_RATIO)}
+DERIVATION = (
+    "issue 34: 8,000 runs/s on 2 threads is 2 / 8,000 s = 250 us of CPU per run, beside its "
+    "batch target of 180 us: the whole process <= 250 / 180 = 1.39x the CPU per run of the "
+    "batch it runs, timed in the bench's own process on the same machine"
+)
+ABSOLUTE = {"sweep_runs_per_s": (">=", 8000.0)}  # issue 34, 100k runs, 2 threads, wall
 
 
 def _spec_text(runs: int) -> str:
@@ -80,6 +101,8 @@ def run_sweep_bench(
         say(f"sweep of {runs:,} runs, whole process ...")
         wall, cpu, line = _child(spec, folder / "bench.parquet")
         load1 = os.getloadavg()
+        say(f"the same spec's batch in this process ({min(runs, IN_PROCESS_RUNS):,} runs) ...")
+        batch = in_process(spec, min(runs, IN_PROCESS_RUNS))
     res: dict[str, Any] = {
         "spec": f"{SPEC} with runs = {runs}",
         "runs": runs,
@@ -89,22 +112,49 @@ def run_sweep_bench(
         "cpu_us_per_run": 1e6 * cpu / runs,
         "estimate_free_cores_runs_per_s": cores * runs / cpu,
         "summary": line,
+        "batch_in_process": batch,
+        "sweep_cpu_ratio": (cpu / runs) / batch["cpu_s_per_run"],
+        "sweep_wall_ratio": (runs / wall) / batch["runs_per_s"],
         "machine": {
             "cores": cores,
             "loadavg_start": list(load0),
             "loadavg_end": list(load1),
         },
     }
-    res["targets"] = {
-        k: {"target": f"{op} {v:g}", "value": res[k], "met": res[k] >= v}
-        for k, (op, v) in TARGETS.items()
-    }
+    res["targets"] = judged(res, TARGETS)
+    res["absolute_targets"] = judged(res, ABSOLUTE)
     return res
+
+
+def in_process(path: Path, runs: int) -> dict[str, Any]:
+    """CPU and wall time of the batch of the sweep spec at ``path`` in this process: its
+    first ``runs`` runs as the sweep plans them, through the sweep's batch
+    (``Batch.run_raw``, all cores, in the spec's chunks), after a warm-up of 64 runs (loads
+    the library)."""
+    from wmr_sym.run import sweep as sw
+    from wmr_sym.run.batch import batch_for
+
+    spec = sw.load_spec(path)
+    pl = sw.plan(spec)
+    b = batch_for(pl.scenario, **sw._batch_kwargs(spec))
+
+    def run(lo: int, hi: int) -> None:
+        inp = pl.chunk(lo, hi)
+        X0, P = b.inputs(inp.initial, inp.plant, inp.gains)
+        b.run_raw(X0, P, spec.tol)
+
+    run(0, min(64, runs))
+    c0, t0 = time.process_time(), time.perf_counter()
+    chunk = max(1, spec.chunk)
+    for lo in range(0, runs, chunk):
+        run(lo, min(lo + chunk, runs))
+    cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+    return {"runs": runs, "cpu_s_per_run": cpu / runs, "runs_per_s": runs / wall}
 
 
 def format_sweep(res: dict[str, Any]) -> str:
     """The figures as plain text, then the target."""
-    m = res["machine"]
+    m, b = res["machine"], res["batch_in_process"]
     return "\n".join(
         [
             f"wmr-sym sweep, whole process ({res['spec']}, {m['cores']} threads): "
@@ -113,12 +163,17 @@ def format_sweep(res: dict[str, Any]) -> str:
             f"estimate, not a measurement: {m['cores']} free cores at this CPU per run give at "
             f"most {res['estimate_free_cores_runs_per_s']:,.0f} runs/s",
             f"the sweep: {res['summary']}",
+            f"its batch in this process ({b['runs']:,} of its runs, {m['cores']} threads): "
+            f"{1e6 * b['cpu_s_per_run']:.0f} us of CPU per run, {b['runs_per_s']:,.0f} runs/s; "
+            f"the whole process {res['sweep_cpu_ratio']:.2f}x its CPU per run, "
+            f"{res['sweep_wall_ratio']:.2f}x its runs/s",
             f"load average at start/end: {m['loadavg_start'][0]:.2f} / "
             f"{m['loadavg_end'][0]:.2f} on {m['cores']} cores",
-            "targets: "
-            + "; ".join(
-                f"{k} {t['target']}: {t['value']:.4g} {'met' if t['met'] else 'MISSED'}"
-                for k, t in res["targets"].items()
+            verdict_line("targets", res["targets"]),
+            f"  sweep_cpu_ratio: {DERIVATION}",
+            verdict_line(
+                "the issue's absolute figure (written on its machine; shown, not judged here)",
+                res["absolute_targets"],
             ),
         ]
     )

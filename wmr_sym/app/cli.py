@@ -793,7 +793,8 @@ def add_bench_parser(subparsers) -> argparse.ArgumentParser:
         "--sweep",
         action="store_true",
         help="time `wmr-sym sweep` of 100,000 paper Monte-Carlo runs as a whole process "
-        "instead: runs/s against the 8,000 target, CPU per run (--small: 10,000 runs)",
+        "instead: its CPU per run against its batch's in this process (target <= 1.39x, "
+        "from issue 34's 8,000 runs/s), runs/s beside (--small: 10,000 runs)",
     )
     p.set_defaults(func=bench_command)
     return p

@@ -259,6 +259,9 @@ class _Driver:
     def __init__(self, lib, name: str):
         ll, ptr = ctypes.c_longlong, ctypes.c_void_p
         self._lib, self._fn = c_function(lib, name, [ll] * 4 + [ptr] * 19)  # library kept
+        width = int(c_function(lib, f"{name}_width", [])[1]())
+        #: (runs per group, whether in vector registers)
+        self.lanes: tuple[int, bool] = (abs(width), width > 0)
 
     def __call__(
         self, acc0: np.ndarray, p: np.ndarray, fine, coarse, band: float
@@ -277,6 +280,8 @@ class _Driver:
 
 class _VMDriver:
     """The driver's work on CasADi's VM (no compiler; same answers, slower), step by step."""
+
+    lanes = (1, False)  # one run at a time
 
     def __init__(
         self, step: ca.Function, metric: ca.Function, metric_k: ca.Function,

@@ -67,6 +67,16 @@ static int {name}_kink(const casadi_real* coef, casadi_real tk, casadi_real hk,
   return failed;
 }}
 
+/* the lanes this library takes its groups of runs in: WMR_LANES, negative when they are
+   the scalar functions one lane after another (no AVX2 / AVX-512, or forced) */
+CASADI_SYMBOL_EXPORT int {name}_width(void) {{
+#ifdef WMR_VECTOR_LANES
+  return WMR_LANES;
+#else
+  return -WMR_LANES;
+#endif
+}}
+
 CASADI_SYMBOL_EXPORT int {name}(casadi_int n_runs, casadi_int n_fine, casadi_int n_coarse,
     casadi_int n_slots, const casadi_real* acc0, const casadi_real* p,
     const casadi_real* t, const casadi_real* h, const casadi_int* first,
