@@ -1,0 +1,114 @@
+"""The batch's lanes (wmr_sym.integrate.lanes): 8 runs at once in AVX-512, 4 in AVX2, or the
+scalar step one lane after another give the same doubles, and the same as the scalar step
+run alone (the bench's floor); sin and cos of one angle are paired only where both read
+the same value of it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from wmr_sym.integrate.compiled import DEFAULT_FLAGS, compiler
+
+needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler")
+
+#: the widths a test can ask for: the machine's own (8 with AVX-512, else 4), AVX2's 4,
+#: and the scalar functions once per lane
+WIDTHS = {"machine": (), "avx2": ("-DWMR_LANES=4",), "scalar": ("-DWMR_SCALAR_LANES",)}
+OVER = {"t_final": 3.0}
+#: no limit (smooth), a torque limit the starts saturate, and a wheel speed limit (the
+#: kink search, each run's scalar law); 11 runs: a group not full (its lanes repeat a run)
+LIMITS = [{}, {"tau_max": 2.0}, {"tau_max": 20.0, "wheel_speed_max": 8.0}]
+N = 11
+
+
+def _initial(seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.column_stack(
+        [rng.normal(0, 1.0, N), rng.normal(0, 1.0, N), rng.uniform(-2.5, 2.5, N),
+         rng.normal(0, 0.3, N), np.zeros(N)]
+    )  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def runs():
+    """Every metric of each width on each limit set (one library per width)."""
+    from wmr_sym.run.batch import Batch
+
+    out = {}
+    for name, extra in WIDTHS.items():
+        for i, limits in enumerate(LIMITS):
+            b = Batch("paper", overrides=OVER | limits, flags=(*DEFAULT_FLAGS, *extra))
+            out[name, i] = (b.run(initial=_initial(40 + i)), b)
+    return out
+
+
+@needs_cc
+@pytest.mark.slow
+def test_every_width_gives_the_same_doubles(runs):
+    for i in range(len(LIMITS)):
+        ref, _ = runs["machine", i]
+        for name in ("avx2", "scalar"):
+            res, _ = runs[name, i]
+            for k, v in ref.items():
+                if v.dtype == object:
+                    np.testing.assert_array_equal(res[k], v, err_msg=f"{name} {i} {k}")
+                else:  # bit for bit, NaN where NaN
+                    assert np.array_equal(res[k], v, equal_nan=True), (name, i, k)
+    # the limits did what they are here for: saturated and wheel-limited rows, refined ones
+    sat = runs["machine", 1][0]["peak_torque"].max(axis=1)
+    assert np.sum(sat >= 2.0 * (1 - 1e-6)) >= N // 2
+    assert np.any(runs["machine", 2][0]["peak_wheel_speed"] >= 0.85 * 8.0)
+    assert any(np.any(runs["machine", i][0]["step"] < 0.16 * 0.99) for i in range(3))
+
+
+@needs_cc
+@pytest.mark.slow
+def test_lanes_equal_the_scalar_step_run_alone(runs):
+    """Every run's final state equals the compiled scalar step chained one run at a time
+    on the run's reported step (the bench's floor, CompiledRunner: no lanes), to the last
+    bit."""
+    import math
+
+    from wmr_sym.app.bench import _fine_floor
+
+    for i in range(len(LIMITS)):
+        res, b = runs["machine", i]
+        X0, P = b.inputs(initial=_initial(40 + i))
+        levels = np.array([round(math.log2(b.max_step / h)) for h in res["step"]])
+        for level in np.unique(levels):
+            rows = levels == level
+            alone = _fine_floor(b, X0[rows], P[rows], int(level))[:, :5]
+            assert np.array_equal(alone, res["final_state"][rows]), (i, level)
+
+
+@needs_cc
+@pytest.mark.slow
+def test_the_width_is_the_machines(runs):
+    """8 lanes in vector registers where the compiler targets AVX-512F, 4 with AVX2 only;
+    forced to 4 or to the scalar loop by the flags."""
+    from wmr_sym.integrate.compiled import _host_cpu
+
+    flags = _host_cpu().split("flags=")[-1].split()
+    avx512, avx2 = "avx512f" in flags, "avx2" in flags
+    assert runs["machine", 0][1].functions().lanes == ((8, True) if avx512 else (4, avx2))
+    assert runs["avx2", 0][1].functions().lanes == (4, avx2)
+    assert runs["scalar", 0][1].functions().lanes[1] is False
+
+
+def test_sin_and_cos_pair_only_on_the_same_value():
+    from wmr_sym.integrate.lanes import sincos_pairs
+
+    lines = [
+        "a1=cos(a0);",  # 0: pairs with 2
+        "a2=(a1*a3);",
+        "a4=sin(a0);",  # 2
+        "a5=sin(a3);",  # 3: a3 is overwritten before its cos
+        "a3=(a3+a2);",
+        "a6=cos(a3);",  # 5: another value of a3; pairs with 7
+        "a7=(a6-a5);",
+        "a3=sin(a3);",  # 7: overwrites a3 itself, after reading it
+        "a8=cos(a8);",  # 8: overwrites its own angle: the next sin reads another value
+        "a9=sin(a8);",
+    ]
+    assert sincos_pairs(lines) == {0: 2, 5: 7}
