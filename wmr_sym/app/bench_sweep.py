@@ -11,7 +11,9 @@ per wall second and CPU microseconds per run.
 In the same bench the batch that sweep runs is timed in this process too (``Batch.run_raw``
 on the spec's first :data:`IN_PROCESS_RUNS` runs, as the sweep plans them, all cores): its
 CPU per run is what the process would cost if imports, planning, chunks and the Parquet
-file were free.
+file were free. The sweep process and the batch in process take turns, :data:`ROUNDS`
+times; the figures are each one's round with the least CPU (on a shared machine one
+process's CPU per run moved by a quarter between two rounds at load 7).
 
 The target is a ratio (nothing asserts it): issue 34's 8,000 runs/s on 2 threads is
 2 / 8,000 s = 250 us of CPU per run, written where its batch target was 180 us per run, so
@@ -43,6 +45,7 @@ RUNS = 100_000
 SMALL_RUNS = 10_000
 WARMUP_RUNS = 200
 IN_PROCESS_RUNS = 5_000  # the spec's first runs timed in this process (Batch.run_raw)
+ROUNDS = 2  # the sweep process and the batch in process, alternated: the least CPU of each
 #: issue 34: 8,000 runs/s on 2 threads = 250 us of CPU per run, beside its batch target of
 #: 180 us per run: the process may add 250 / 180 - 1 = 39 % to the batch it runs
 SWEEP_BATCH_RATIO = (2 / 8000.0) / 180e-6
@@ -98,13 +101,18 @@ def run_sweep_bench(
         say(f"sweep warm-up ({WARMUP_RUNS} runs, compiles if the cache is cold) ...")
         _child(warm, folder / "warmup.parquet")
         load0 = os.getloadavg()
-        say(f"sweep of {runs:,} runs, whole process ...")
-        wall, cpu, line = _child(spec, folder / "bench.parquet")
+        children, batches = [], []
+        for k in range(ROUNDS):  # the process and its batch take turns; best of each
+            say(f"sweep of {runs:,} runs, whole process (round {k + 1} of {ROUNDS}) ...")
+            children.append(_child(spec, folder / "bench.parquet"))
+            say(f"the same spec's batch in this process ({min(runs, IN_PROCESS_RUNS):,} runs) ...")
+            batches.append(in_process(spec, min(runs, IN_PROCESS_RUNS)))
         load1 = os.getloadavg()
-        say(f"the same spec's batch in this process ({min(runs, IN_PROCESS_RUNS):,} runs) ...")
-        batch = in_process(spec, min(runs, IN_PROCESS_RUNS))
+    wall, cpu, line = min(children, key=lambda c: c[1])
+    batch = min(batches, key=lambda b: b["cpu_s_per_run"])
     res: dict[str, Any] = {
         "spec": f"{SPEC} with runs = {runs}",
+        "rounds": ROUNDS,
         "runs": runs,
         "wall_s": wall,
         "cpu_s": cpu,
@@ -157,7 +165,8 @@ def format_sweep(res: dict[str, Any]) -> str:
     m, b = res["machine"], res["batch_in_process"]
     return "\n".join(
         [
-            f"wmr-sym sweep, whole process ({res['spec']}, {m['cores']} threads): "
+            f"wmr-sym sweep, whole process ({res['spec']}, {m['cores']} threads; the round "
+            f"with the least CPU of {res['rounds']}): "
             f"{res['wall_s']:.2f} s wall, {res['cpu_s']:.2f} s CPU (user + system) -> "
             f"{res['sweep_runs_per_s']:,.0f} runs/s, {res['cpu_us_per_run']:.0f} us of CPU per run",
             f"estimate, not a measurement: {m['cores']} free cores at this CPU per run give at "
