@@ -115,3 +115,22 @@ def test_every_sweep_row_has_its_traction_ratio():
     expected = np.fmax(cols["peak_tau_r"], cols["peak_tau_l"]) / plant["r"] / N
     np.testing.assert_allclose(cols["traction_ratio"], expected, rtol=1e-12)
     assert len(set(np.round(cols["traction_ratio"], 9))) > 1  # per run, not one number
+
+
+def test_one_robots_loads_are_the_doubles_of_its_column():
+    """normal_loads of one robot's numbers (Python floats, the summary's fast route) equals
+    the same robot as a column of a sweep's arrays (numpy), bit for bit, payloads and a
+    caster included; a robot with L = 0 gives numpy's nan, not an exception."""
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        par = {
+            "m_c": rng.uniform(0.5, 30), "m_w": rng.uniform(0.05, 3), "L": rng.uniform(0.05, 0.5),
+            "d": rng.normal(0, 0.1), "r": 0.05, "m_p1": rng.uniform(0, 5),
+            "x_p1": rng.normal(0, 0.2), "y_p1": rng.normal(0, 0.1),
+        }  # fmt: skip
+        behind = float(rng.choice([0.0, rng.uniform(0.05, 0.5)]))
+        one = normal_loads(par, behind)
+        column = normal_loads({k: np.array([v, 2 * v]) for k, v in par.items()}, behind)
+        assert all(one[k] == float(column[k][0]) for k in one), (par, behind)
+    flat = normal_loads({"m_c": 1.0, "m_w": 0.1, "L": 0.0, "d": 0.0})
+    assert np.isnan(flat["right"]) and flat["caster"] == 0.0

@@ -49,11 +49,25 @@ def normal_loads(params: Mapping[str, Any], caster_behind: Any = 0.0) -> dict[st
     centre of mass, from a robot's parameters (``m_c, m_w, L, d`` and the payloads
     ``m_pK, x_pK, y_pK``; see the module docstring for the model). Numbers give floats;
     arrays (one entry per run, as a sweep's plant columns) give arrays."""
-    scalar = all(np.ndim(v) == 0 for v in params.values()) and np.ndim(caster_behind) == 0
-    # one run's numbers as numpy float64 scalars: the same IEEE operations as on arrays (so
-    # the same doubles), without the 0-d arrays' overhead (a summary() reads them)
-    num = np.float64 if scalar else (lambda v: np.asarray(v, dtype=float))
-    par = {k: num(v) for k, v in params.items()}
+    values = (*params.values(), caster_behind)
+    if all(isinstance(v, float | int) or np.ndim(v) == 0 for v in values):
+        # one run's numbers as Python floats: the same IEEE operations as numpy's (so the
+        # same doubles) at a tenth of the time (every summary() reads them); a division by
+        # zero (a degenerate robot) takes numpy's float64, whose inf and nan it gives
+        try:
+            return _loads({k: float(v) for k, v in params.items()}, float(caster_behind))
+        except ZeroDivisionError:
+            pass
+        with np.errstate(divide="ignore", invalid="ignore"):
+            par = {k: np.float64(v) for k, v in params.items()}
+            return {k: float(v) for k, v in _loads(par, np.float64(caster_behind)).items()}
+    with np.errstate(divide="ignore", invalid="ignore"):
+        par = {k: np.asarray(v, dtype=float) for k, v in params.items()}
+        return _loads(par, np.asarray(caster_behind, dtype=float))
+
+
+def _loads(par: Mapping[str, Any], c: Any) -> dict[str, Any]:
+    """:func:`normal_loads` of numbers or arrays (``par``, ``c``: the caster's offset)."""
     m_c, m_w, L, d = (par[n] for n in ("m_c", "m_w", "L", "d"))
     bodies = [(m_c, 0.0, 0.0), (m_w, d, L), (m_w, d, -L)]
     for key in par:
@@ -65,14 +79,12 @@ def normal_loads(params: Mapping[str, Any], caster_behind: Any = 0.0) -> dict[st
     x_G = sum(b[0] * b[1] for b in bodies) / m
     y_G = sum(b[0] * b[2] for b in bodies) / m
     W = m * G
-    c = num(caster_behind)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        if scalar:  # np.where's choice, on the one number
-            axle = W * (x_G + c) / (d + c) if c > 0 else W
-        else:
-            axle = np.where(c > 0, W * (x_G + c) / (d + c), W)
-        side = W * y_G / L
-    out = {
+    if np.ndim(c) == 0:  # np.where's choice, on the one number
+        axle = W * (x_G + c) / (d + c) if c > 0 else W
+    else:
+        axle = np.where(c > 0, W * (x_G + c) / (d + c), W)
+    side = W * y_G / L
+    return {
         "right": (axle - side) / 2,
         "left": (axle + side) / 2,
         "caster": W - axle,
@@ -80,7 +92,6 @@ def normal_loads(params: Mapping[str, Any], caster_behind: Any = 0.0) -> dict[st
         "x_G": x_G,
         "y_G": y_G,
     }
-    return {k: float(v) for k, v in out.items()} if scalar else out
 
 
 _PAYLOAD = re.compile(r"m_p(\d+)")
