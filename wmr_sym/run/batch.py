@@ -14,18 +14,20 @@ a longer step nothing is evaluated at the output times: e there is the polynomia
 (degree 4) through e at the step's start and at ``IN_LONG_STEP`` (its nodes,
 :func:`interpolation_nodes`; interpolation error about 1e-9 m on the paper's 160 ms
 steps, below the integration's own), the state the dense output's sum; the law (e, the
-torque, the wheel speeds) is evaluated at the nodes, for four runs at once (lanes, below):
+torque, the wheel speeds) is evaluated at the nodes, for a group of runs at once (lanes, below):
 the cost of the metrics grows with the steps, and per output sample is a few
 multiply-adds. The position error updates the settling time at
 every sample: the metrics of the continuous solution.
 A small C driver (``_DRIVER``), compiled with the two SX steps into one
 library per structure (:func:`wmr_sym.integrate.compiled.build_library`, ``-fopenmp``) and called
-through ctypes, loops over the runs with ``#pragma omp parallel for`` and, in each run,
-over the steps, each step reading and writing two local buffers in turn: no copies and no
-calls back into CasADi per step. The runs go in groups of four (``LANES``): a group takes
-its fine run's steps and the law at its long steps' nodes together, in AVX2 lanes
-(:mod:`wmr_sym.integrate.lanes`; every lane the scalar step bit for bit), then each run's
-metrics over them, then its coarse run, compared with the fine one in lanes too. The step sizes, output times and weights are inputs
+through ctypes, hands out groups of runs to OpenMP threads (``#pragma omp for``; each
+thread's buffers allocated once) and, in each group, loops over the steps, each step
+reading and writing two local buffers in turn: no calls back into CasADi per step. A
+group is as wide as the machine's vectors (``WMR_LANES``: 8 runs in AVX-512, else 4 in
+AVX2, else the scalar step once per lane; :mod:`wmr_sym.integrate.lanes`, every lane the
+scalar step bit for bit): it takes its fine run's steps, the law at its long steps' nodes
+and its states at the output times together, then each run's metrics over them, then its
+coarse run, compared with the fine one in lanes too. The step sizes, output times and weights are inputs
 shared by the runs: a new ``t_final`` or output grid never recompiles. (OpenMP, not
 CasADi's ``map(n, "thread")``: that one starts new threads on every call, and the page
 faults of their fresh stacks cost as much as the second core gains; measured 1.3x on 2
