@@ -34,10 +34,13 @@ _UNARY_OR_BINARY = {  # the operations rebuilt with SX.unary / SX.binary
 }
 
 
-def share_angle_differences(f: ca.Function) -> ca.Function:
+def share_angle_differences(f: ca.Function, either: bool = False) -> ca.Function:
     """``f`` (an SX function) with sin/cos of ``a - b`` computed from sin/cos of ``a`` and
-    ``b`` where ``f`` already takes them; ``f`` itself when there is nothing to share or it
-    holds an instruction this rewrite does not know (e.g. a call)."""
+    ``b`` where ``f`` already takes them (``either``: where it takes those of one of them:
+    for the batch's law at a sample, whose reference heading b is the same in every lane
+    of a group, so its sin and cos cost one call per group where the difference costs one
+    per lane); ``f`` itself when there is nothing to share or it holds an instruction this
+    rewrite does not know (e.g. a call)."""
     if not f.is_a("SXFunction"):
         return f
     n = f.n_instructions()
@@ -54,7 +57,7 @@ def share_angle_differences(f: ca.Function) -> ca.Function:
         for k in range(n)
         if ops[k] in trig
         and ops[producer[k][0]] == ca.OP_SUB
-        and all(j in angles for j in producer[producer[k][0]])
+        and (any if either else all)(j in angles for j in producer[producer[k][0]])
     }
     if not shared:
         return f

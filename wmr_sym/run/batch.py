@@ -175,7 +175,7 @@ def output_metrics(loop, name: str, kinks: bool = True) -> ca.Function:
     outs = ca.vertsplit(ca.cse(outs), [0, 3, 5, 10, 10 + N_KINKS, 12 + N_KINKS])
     names = ["e", "abs_tau", "x", "kink", "abs_w"]
     f = ca.Function(name, [coef, w, t, p], outs, ["coef", "w", "t", "p"], names)
-    return share_angle_differences(f)
+    return share_angle_differences(f, either=True)
 
 
 def output_error(loop, name: str) -> ca.Function:
@@ -191,7 +191,7 @@ def output_error(loop, name: str) -> ca.Function:
     wheels = loop.outputs(t=t, x=x, p=p)["wheel_speeds"]
     outs = ca.vertsplit(ca.cse(ca.vertcat(e, x[:5], ca.fabs(wheels))), [0, 3, 8, 10])
     f = ca.Function(name, [coef, w, t, p], outs, ["coef", "w", "t", "p"], ["e", "x", "abs_w"])
-    return share_angle_differences(f)
+    return share_angle_differences(f, either=True)
 
 
 OMP_SCHEDULE = "schedule(dynamic, 1)"  # runs handed out one by one: a core that another
