@@ -112,3 +112,47 @@ def test_sin_and_cos_pair_only_on_the_same_value():
         "a9=sin(a8);",
     ]
     assert sincos_pairs(lines) == {0: 2, 5: 7}
+
+
+def test_the_heading_errors_sines_come_from_the_headings():
+    """The batch's law at a sample takes sin and cos of the two headings (the reference's is
+    shared by a group's lanes), none of their difference, and gives the law written
+    directly (sin of the difference) to rounding at random samples."""
+    import casadi as ca
+
+    from wmr_sym.loop.closed_loop import scenario_loop
+    from wmr_sym.model import trig
+    from wmr_sym.run import batch as bm
+    from wmr_sym.run.sim import prepare
+
+    sc = prepare("paper")
+    loop, ref = scenario_loop(sc)
+    ours = bm.output_metrics(loop, "m")
+    saved = bm.share_angle_differences
+    try:  # the same function without the rewrite
+        bm.share_angle_differences = lambda f, either=False: f
+        direct = bm.output_metrics(loop, "m_direct")
+    finally:
+        bm.share_angle_differences = saved
+    assert saved is trig.share_angle_differences
+
+    def trig_of_differences(f: ca.Function) -> tuple[int, int]:
+        """(sin and cos instructions, those of them whose angle is a difference)"""
+        n = f.n_instructions()
+        ops = [f.instruction_id(k) for k in range(n)]
+        args = [f.instruction_input(k) for k in range(n)]
+        dest = [f.instruction_output(k) for k in range(n)]
+        producer = trig._producers(ops, args, dest)
+        calls = [k for k in range(n) if ops[k] in (ca.OP_SIN, ca.OP_COS)]
+        return len(calls), sum(ops[producer[k][0]] == ca.OP_SUB for k in calls)
+
+    assert trig_of_differences(ours) == (4, 0)  # the heading's and the reference heading's
+    assert trig_of_differences(direct) == (4, 2)  # the heading's and the difference's
+    _, P = loop.pack(sc, ref)
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        coef = rng.normal(size=4 * 8) * 3.0
+        w, t = rng.uniform(-0.2, 1.0, 4), rng.uniform(0, 20)
+        a = np.concatenate([v.full().ravel() for v in ours(coef, w, t, P)])
+        b = np.concatenate([v.full().ravel() for v in direct(coef, w, t, P)])
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
