@@ -156,3 +156,30 @@ def test_the_heading_errors_sines_come_from_the_headings():
         a = np.concatenate([v.full().ravel() for v in ours(coef, w, t, P)])
         b = np.concatenate([v.full().ravel() for v in direct(coef, w, t, P)])
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+
+
+@needs_cc
+@pytest.mark.slow
+def test_summarys_grid_pass_is_the_same_at_every_width():
+    """summary()'s compiled pass over the output grid (e and tau at up to WMR_LANES times of
+    one step at once, the step's coefficients shared by the lanes) gives the same doubles at
+    the machine's width, at AVX2's and on the scalar loop, on a saturated run."""
+    from wmr_sym.integrate import rosenbrock as ros
+    from wmr_sym.loop.closed_loop import scenario_loop
+    from wmr_sym.run.outcome import N_SUBWINDOWS, subwindow
+    from wmr_sym.run.sim import output_grid, prepare
+
+    sc = prepare("paper", overrides={"tau_max": 2.0, "t_final": 6.0})
+    loop, ref = scenario_loop(sc)
+    X0, P = loop.pack(sc, ref)
+    grid = output_grid(6.0, float(sc.sim["dt"]))
+    sub = subwindow(grid, 6.0)
+    got = []
+    for extra in WIDTHS.values():
+        run, _ = ros.loop_functions(loop, flags=(*DEFAULT_FLAGS, *extra))
+        traj = run(X0, P, ros.cached_schedule(6.0, ros.DEFAULT_STEP, 1))
+        red = ros.grid_reductions(loop, traj, grid, P, run, sub, N_SUBWINDOWS)
+        assert red is not None
+        got.append(np.concatenate([np.ravel(v) for v in red.values()]))
+    assert np.any(got[0][3:5] >= 2.0 * (1 - 1e-9))  # the torque saturated
+    assert all(np.array_equal(g, got[0]) for g in got[1:])

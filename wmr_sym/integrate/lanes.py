@@ -147,6 +147,7 @@ static inline wmr_v wmr_abs(wmr_v a) {
 _A = r"(a\d+)"
 _N = r"(-?[0-9.]+(?:e[-+]?[0-9]+)?)"
 _W = "WMR_LANES"
+_ARG = re.compile(rf"^{_A}=arg\[(\d+)\]\? arg\[\2\]\[(\d+)\] : 0;$")  # an input's entry
 #: CasADi's statement shapes (one per line of a casadi_fN body) and their vector forms
 _RULES = (
     (rf"^{_A}=\({_A}([*+/-]){_A}\);$", lambda m: f"{m[1]}=({m[2]}{m[3]}{m[4]});"),
@@ -157,10 +158,7 @@ _RULES = (
         rf"^if \(res\[(\d+)\]!=0\) res\[\1\]\[(\d+)\]={_A};$",
         lambda m: f"*(wmr_vu*)(res[{m[1]}]+{_W}*{m[2]})={m[3]};",
     ),
-    (
-        rf"^{_A}=arg\[(\d+)\]\? arg\[\2\]\[(\d+)\] : 0;$",
-        lambda m: f"{m[1]}=*(const wmr_vu*)(arg[{m[2]}]+{_W}*{m[3]});",
-    ),
+    (_ARG.pattern, lambda m: f"{m[1]}=*(const wmr_vu*)(arg[{m[2]}]+{_W}*{m[3]});"),
     (
         rf"^{_A}=\({_A}(<=|<|>=|>|==|!=){_A}\);$",
         lambda m: f"{m[1]}=(wmr_v)(({m[2]}{m[3]}{m[4]})&WMR_ONE);",
@@ -224,10 +222,11 @@ def sincos_pairs(lines: list[str]) -> dict[int, int]:
     return pairs
 
 
-def vector_body(source: str, fn: ca.Function) -> str | None:
+def vector_body(source: str, fn: ca.Function, shared: tuple[int, ...] = ()) -> str | None:
     """The lines of ``fn``'s body on ``WMR_LANES`` lanes (None: a statement not in
     ``_RULES``); the sin and cos of one angle (:func:`sincos_pairs`) in one
-    ``wmr_sincos``."""
+    ``wmr_sincos``; the inputs numbered in ``shared`` are one value for every lane (not
+    interleaved: entry i at i), read once and broadcast."""
     body = _body(source, fn)
     if body is None:
         return None
@@ -238,6 +237,10 @@ def vector_body(source: str, fn: ca.Function) -> str | None:
     for i, s in enumerate(lines):
         if s.startswith("casadi_real "):
             out.append("  " + s.replace("casadi_real ", "wmr_v ", 1))
+            continue
+        arg = _ARG.match(s)
+        if arg is not None and int(arg[2]) in shared:
+            out.append(f"  {arg[1]}=WMR_B(arg[{arg[2]}][{arg[3]}]);")
             continue
         if i in pairs:  # both of the angle's values now, into wmr_s<i> and wmr_c<i>
             m = _TRIG.match(s)
@@ -261,12 +264,13 @@ def vector_body(source: str, fn: ca.Function) -> str | None:
     return "\n".join(out)
 
 
-def lanes_source(source: str, fn: ca.Function, name: str) -> str:
+def lanes_source(source: str, fn: ca.Function, name: str, shared: tuple[int, ...] = ()) -> str:
     """C of ``int name(const casadi_real** arg, casadi_real** res)``: ``fn`` (its code in
     ``source``, CasADi's generated C) on ``WMR_LANES`` lanes, inputs and outputs
     interleaved (entry i of lane l at ``WMR_LANES * i + l``; every input and output
-    dense). Vector code where the compiler's target and the body allow it
-    (``WMR_VECTOR_LANES``, :data:`WIDTH_C`), otherwise the scalar ``fn`` once per lane."""
+    dense), but the inputs numbered in ``shared``: one value for all lanes (entry i at i).
+    Vector code where the compiler's target and the body allow it (``WMR_VECTOR_LANES``,
+    :data:`WIDTH_C`), otherwise the scalar ``fn`` once per lane."""
     n_in = [fn.nnz_in(i) for i in range(fn.n_in())]
     n_out = [fn.nnz_out(i) for i in range(fn.n_out())]
     scalar = [
@@ -281,8 +285,11 @@ def lanes_source(source: str, fn: ca.Function, name: str) -> str:
     ]
     off = 0
     for q, n in enumerate(n_in):
-        scalar.append(f"    for (i = 0; i < {n}; ++i) xa[{off} + i] = arg[{q}][{_W} * i + l];")
-        scalar.append(f"    a1[{q}] = xa + {off};")
+        if q in shared:
+            scalar.append(f"    a1[{q}] = arg[{q}];")
+        else:
+            scalar.append(f"    for (i = 0; i < {n}; ++i) xa[{off} + i] = arg[{q}][{_W} * i + l];")
+            scalar.append(f"    a1[{q}] = xa + {off};")
         off += n
     off = 0
     for q, _ in enumerate(n_out):
@@ -294,7 +301,7 @@ def lanes_source(source: str, fn: ca.Function, name: str) -> str:
         scalar.append(f"    for (i = 0; i < {n}; ++i) res[{q}][{_W} * i + l] = ra[{off} + i];")
         off += n
     scalar += ["  }", "  return flag;", "}"]
-    vector = vector_body(source, fn)
+    vector = vector_body(source, fn, shared)
     if vector is None:
         return WIDTH_C + "\n".join(scalar) + "\n"
     return (

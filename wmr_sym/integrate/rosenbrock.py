@@ -359,7 +359,12 @@ def loop_functions(loop, flags: Sequence[str] | None = None) -> tuple[Runner, ca
     outputs (and this module's source), so a warm cache loads without building the step.
     Without a compiler: the VM's (:func:`vm_functions`).
     """
+    import hashlib
+    from pathlib import Path
+
+    from wmr_sym.integrate import lanes
     from wmr_sym.integrate.compiled import DEFAULT_FLAGS, build_library
+    from wmr_sym.integrate.lanes import lanes_source
 
     flags = DEFAULT_FLAGS if flags is None else tuple(flags)
     key = ("rodas4", flags)
@@ -367,13 +372,18 @@ def loop_functions(loop, flags: Sequence[str] | None = None) -> tuple[Runner, ca
     if fns is None:
         tag = f"{loop.variant}_{loop.point}_{loop.ref_key[0]}"
         names = [f"rodas4_step_{tag}", f"outputs_{tag}", f"etau_{tag}"]
+        lanes_hash = hashlib.sha256(Path(lanes.__file__).read_bytes()).hexdigest()
         (step, outputs, _), lib = build_library(
             f"wmr_{tag}",
-            _recipe(loop.flow, loop.stacked, extra="driver dense grid reduce4 etau"),
+            _recipe(loop.flow, loop.stacked, extra=f"driver dense grid reduce4 etau {lanes_hash}"),
             lambda: _loop_builders(loop, names),
             flags,
             names=names,
-            patch=lambda source, built: source + _driver_source(*built),
+            patch=lambda source, built: (
+                source
+                + lanes_source(source, built[2], f"{names[2]}_lanes", shared=(1, 3))
+                + _driver_source(*built)
+            ),  # fmt: skip
         )
         run = (
             VMRunner(loop, step)
@@ -475,47 +485,58 @@ CASADI_SYMBOL_EXPORT int {outputs}_grid(const casadi_real* coef, const casadi_in
   return 0;
 }}
 
-/* the reductions of SimResult.summary() over n times, without storing the series: each
-   row of {etau} ([e; tau], the expressions of {outputs}) into a local buffer; e = row[ce..ce+3] with phi~
-   wrapped as numpy's (a + pi) % (2 pi) - pi, tau = row[ct..ct+2]. acc: the sums of the
-   wrapped e squared (3, in time order), max |tau| (2), the last wrapped e (3), per
-   sub-window sub[j] >= 0 the largest (3 x nsub) then smallest (3 x nsub) wrapped e, and
-   1.0 when every row was finite (else 0.0: the caller computes the series instead). */
+/* the reductions of SimResult.summary() over n times, without storing the series: {etau}
+   ([e; tau], the expressions of {outputs}) at up to WMR_LANES consecutive times of one
+   step at once ({etau}_lanes, wmr_sym.integrate.lanes: each lane the scalar function bit
+   for bit; the step's coefficients and p one value for all lanes), then each row in time
+   order: e = row[ce..ce+3] with phi~ wrapped as numpy's (a + pi) % (2 pi) - pi,
+   tau = row[ct..ct+2]. acc: the sums of the wrapped e squared (3, in time order), max |tau|
+   (2), the last wrapped e (3), per sub-window sub[j] >= 0 the largest (3 x nsub) then
+   smallest (3 x nsub) wrapped e, and 1.0 when every row was finite (else 0.0: the caller
+   computes the series instead). */
 CASADI_SYMBOL_EXPORT int {outputs}_reduce(const casadi_real* coef, const casadi_int* idx,
     const casadi_real* w, const casadi_real* t, const casadi_real* p, casadi_int n,
     const casadi_int* sub, casadi_int nsub, casadi_int ce, casadi_int ct, casadi_real* acc) {{
-  const casadi_real* arg[{r_arg}];
-  casadi_real* res[{r_res}];
-  casadi_int iw[{r_iw}];
-  casadi_real work[{r_w}], row[{nred}], e[3], m, a, chk = 0.0;
+  const casadi_real* larg[4];
+  casadi_real* lres[1];
+  casadi_real lw[4 * WMR_LANES], lt[WMR_LANES], lrow[{nred} * WMR_LANES];
+  casadi_real row[{nred}], e[3], m, a, chk = 0.0;
   const casadi_real pi = 3.14159265358979311600, two_pi = 6.28318530717958623200;
   casadi_real *sq = acc, *peak = acc + 3, *last = acc + 5, *wmax = acc + 8;
   casadi_real *wmin = acc + 8 + 3 * nsub, *finite = acc + 8 + 6 * nsub;
-  casadi_int i, j, k;
+  casadi_int i, j, k, j0, l, q, nl, jl;
   for (i = 0; i < 3; ++i) sq[i] = 0.0;
   for (i = 0; i < 2; ++i) peak[i] = 0.0;
   for (i = 0; i < 3 * nsub; ++i) {{ wmax[i] = -INFINITY; wmin[i] = INFINITY; }}
-  for (j = 0; j < n; ++j) {{
-    arg[0] = w + 4 * j;
-    arg[1] = coef + idx[j] * {ncoef};
-    arg[2] = t + j;
-    arg[3] = p;
-    res[0] = row;
-    if ({etau}(arg, res, iw, work, 0)) return 1;
-    for (i = 0; i < {nred}; ++i) chk += row[i] - row[i];  /* NaN from an inf or a NaN */
-    e[0] = row[ce];
-    e[1] = row[ce + 1];
-    a = row[ce + 2] + pi;
-    m = (a >= 0.0 && a < two_pi) ? a : fmod(a, two_pi);  /* fmod is a there, exactly */
-    if (m != 0.0) {{ if (m < 0.0) m += two_pi; }} else m = 0.0;
-    e[2] = m - pi;
-    for (i = 0; i < 3; ++i) sq[i] += e[i] * e[i];
-    for (i = 0; i < 2; ++i) {{ a = fabs(row[ct + i]); if (a > peak[i]) peak[i] = a; }}
-    for (i = 0; i < 3; ++i) last[i] = e[i];
-    k = sub[j];
-    if (k >= 0) for (i = 0; i < 3; ++i) {{
-      if (e[i] > wmax[3 * k + i]) wmax[3 * k + i] = e[i];
-      if (e[i] < wmin[3 * k + i]) wmin[3 * k + i] = e[i];
+  larg[0] = lw; larg[2] = lt; larg[3] = p; lres[0] = lrow;
+  for (j0 = 0; j0 < n; j0 += nl) {{
+    nl = 1;  /* the next times of the same step, up to WMR_LANES */
+    while (nl < WMR_LANES && j0 + nl < n && idx[j0 + nl] == idx[j0]) ++nl;
+    for (l = 0; l < WMR_LANES; ++l) {{  /* lanes past the last time repeat it */
+      jl = j0 + (l < nl ? l : nl - 1);
+      for (q = 0; q < 4; ++q) lw[WMR_LANES * q + l] = w[4 * jl + q];
+      lt[l] = t[jl];
+    }}
+    larg[1] = coef + idx[j0] * {ncoef};
+    if ({etau}_lanes(larg, lres)) return 1;
+    for (l = 0; l < nl; ++l) {{
+      j = j0 + l;
+      for (i = 0; i < {nred}; ++i) row[i] = lrow[WMR_LANES * i + l];
+      for (i = 0; i < {nred}; ++i) chk += row[i] - row[i];  /* NaN from an inf or a NaN */
+      e[0] = row[ce];
+      e[1] = row[ce + 1];
+      a = row[ce + 2] + pi;
+      m = (a >= 0.0 && a < two_pi) ? a : fmod(a, two_pi);  /* fmod is a there, exactly */
+      if (m != 0.0) {{ if (m < 0.0) m += two_pi; }} else m = 0.0;
+      e[2] = m - pi;
+      for (i = 0; i < 3; ++i) sq[i] += e[i] * e[i];
+      for (i = 0; i < 2; ++i) {{ a = fabs(row[ct + i]); if (a > peak[i]) peak[i] = a; }}
+      for (i = 0; i < 3; ++i) last[i] = e[i];
+      k = sub[j];
+      if (k >= 0) for (i = 0; i < 3; ++i) {{
+        if (e[i] > wmax[3 * k + i]) wmax[3 * k + i] = e[i];
+        if (e[i] < wmin[3 * k + i]) wmin[3 * k + i] = e[i];
+      }}
     }}
   }}
   *finite = chk == 0.0 ? 1.0 : 0.0;
@@ -529,16 +550,17 @@ N_ETAU = 5  # the rows <outputs>_reduce evaluates: [e (3); tau (2)]
 
 def _driver_source(step: ca.Function, outputs: ca.Function, etau: ca.Function) -> str:
     """The C of ``<step>_run``, ``<step>_dense``, ``<outputs>_grid`` and ``<outputs>_reduce``
-    (see ``_DRIVER``), appended to the library of the step, the outputs and ``[e; tau]``."""
+    (see ``_DRIVER``), appended to the library of the step, the outputs and ``[e; tau]``
+    (and of ``[e; tau]`` in lanes, :func:`wmr_sym.integrate.lanes.lanes_source`, its
+    coefficients and parameters shared by the lanes, before it)."""
     from wmr_sym.integrate.compiled import work_sizes
 
     nx = step.size1_in(0)
     o = {f"o_{k[3:]}": v for k, v in work_sizes(outputs).items()}
-    r = {f"r_{k[3:]}": v for k, v in work_sizes(etau).items()}
     return _DRIVER.format(
         step=step.name(), nx=nx, ncoef=4 * nx, nx2=2 * nx, nx3=3 * nx, outputs=outputs.name(),
         nout=outputs.size1_out(0), etau=etau.name(), nred=etau.size1_out(0),
-        **work_sizes(step), **o, **r,
+        **work_sizes(step), **o,
     )  # fmt: skip
 
 
