@@ -127,8 +127,17 @@ def _reduced(expr: sp.Basic):
 def zero_by_trig_polynomials(expr: sp.Basic) -> bool:
     """True when ``expr`` is proven identically zero (see the module's docstring); False means
     only "not proven"."""
-    if sp.sympify(expr) == 0:
+    expr = sp.sympify(expr)
+    if expr == 0:
         return True
+    return _proven_zero(expr)
+
+
+@lru_cache(maxsize=4096)
+def _proven_zero(expr: sp.Basic) -> bool:
+    """:func:`zero_by_trig_polynomials` of a nonzero expression, remembered per process (a
+    claim's residuals are tested entry by entry by its opinion, its conditions and its
+    corrections: the same entries again and again)."""
     parts = _reduced(expr)
     if parts is None:
         return False

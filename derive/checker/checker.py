@@ -383,9 +383,23 @@ class Checker:
     @staticmethod
     def equals_builder(entry: ClaimEntry, defs: Definitions):
         """The printed side of an ``equals`` claim as a function of the objects' environment
-        (so corrections can rebind objects): ``printed``, or ``lhs - rhs``."""
+        (so corrections can rebind objects): ``printed``, or ``lhs - rhs``.
+
+        The form built in one environment is remembered for it (the claim's own and every
+        correction that renames only glyphs, not objects, read the same environment: the
+        printed form is parsed once for all of them, not once per correction tried); each
+        call gets its own copy."""
+        built: list[tuple[Mapping[str, Any], sp.Matrix]] = []
 
         def build(e: Mapping[str, Any]) -> sp.Matrix:
+            for env, form in built:
+                if env is e:
+                    return sp.Matrix(form)
+            form = read(e)
+            built.append((e, form))
+            return sp.Matrix(form)
+
+        def read(e: Mapping[str, Any]) -> sp.Matrix:
             ns = printed_namespace(e, defs)
             where = entry.where
             if entry.get("printed") is not None:

@@ -14,6 +14,7 @@ from typing import Any
 import sympy as sp
 
 from derive.algebra import symbols as s
+from derive.algebra.trigpoly import factor_once
 from derive.export.export import HEADER
 from derive.model.control import Control, combined_rates
 from derive.model.model import Model
@@ -28,7 +29,24 @@ SYMBOL_NAMES = {s.ex: r"\tilde{x}", s.ey: r"\tilde{y}", s.ephi: r"\tilde{\phi}"}
 
 
 def tex(obj: Any) -> str:
-    return sp.latex(obj, symbol_names=SYMBOL_NAMES)
+    """``obj`` in LaTeX, remembered per process (a claim's printed and derived forms are often
+    the objects of the model sections, or each other): keyed by the object's class and, for
+    a matrix, its shape and entries (SymPy's equality is structural), so a remembered text is
+    the text ``latex`` writes."""
+    if isinstance(obj, sp.MatrixBase):
+        key: Any = (type(obj), obj.shape, tuple(obj))
+    elif isinstance(obj, sp.Basic):
+        key = (type(obj), obj)
+    else:
+        return sp.latex(obj, symbol_names=SYMBOL_NAMES)
+    text = _TEX.get(key)
+    if text is None:
+        text = _TEX[key] = sp.latex(obj, symbol_names=SYMBOL_NAMES)
+    return text
+
+
+#: (class, object) -> :func:`tex` (one document per derivation: a few hundred entries)
+_TEX: dict[Any, str] = {}
 
 
 def _eq(lhs: str, obj: Any) -> str:
@@ -57,7 +75,8 @@ def _objects(model: Model, ctrl: Control, rates: dict) -> dict[str, Any]:
         ("\\bar B", "S^T B (10)", model.Bbar),
         ("\\dot V", "Mbar^-1 (Bbar tau - Cbar V), the reduced dynamics (10)", model.Vdot),
     ]
-    comp = {key: sp.factor(rate) for key, rate in rates.items()}
+    # factor_once: the claims about these rates (check_sign) factor the same expressions
+    comp = {key: factor_once(rate) for key, rate in rates.items()}
     control_objs = [
         ("\\dot e", "error dynamics of C_c (a = 0), d kept symbolic (13)", ctrl.edot),
         ("\\dot e_a", "error dynamics of the point a ahead of C_c", ctrl.edot_at),

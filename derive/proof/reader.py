@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import ast
 from collections.abc import Callable, Mapping
+from functools import lru_cache
 from typing import Any
 
 import sympy as sp
@@ -265,4 +266,15 @@ def fmt(obj: Any) -> str:
         return (
             "[" + "; ".join(", ".join(fmt(ei) for ei in obj.row(i)) for i in range(obj.rows)) + "]"
         )
+    if isinstance(obj, sp.Basic):
+        return _text(obj)
+    return sp.sstr(obj)
+
+
+@lru_cache(maxsize=4096)
+def _text(obj: sp.Basic) -> str:
+    """``sp.sstr(obj)``, remembered per process: a claim's derived object, its residuals and
+    its notes print the same expressions again and again. The key is the expression itself
+    (SymPy's equality is structural: it tells 1.0 from 1 and floats of different precision
+    apart), so a remembered text is the text ``sstr`` writes."""
     return sp.sstr(obj)
