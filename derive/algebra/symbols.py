@@ -8,6 +8,8 @@ explicit table of rates. This keeps every expression free of ``Derivative`` and
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import sympy as sp
 
 # Physical parameters p = [m_c, m_w, L, r, d, I_c, I_m] (Table I's order), all positive.
@@ -70,8 +72,17 @@ def time_derivative(expr: sp.Expr | sp.Matrix, rates: dict[sp.Symbol, sp.Expr]) 
     Symbols absent from ``rates`` are constant in time.
     """
     if isinstance(expr, sp.MatrixBase):
-        return expr.applyfunc(lambda ei: time_derivative(ei, rates))
-    return sp.Add(*[sp.diff(expr, s) * rate for s, rate in rates.items() if expr.has(s)])
+        pairs = tuple(rates.items())
+        return expr.applyfunc(lambda ei: _time_derivative(sp.sympify(ei), pairs))
+    return _time_derivative(sp.sympify(expr), tuple(rates.items()))
+
+
+@lru_cache(maxsize=4096)
+def _time_derivative(expr: sp.Basic, rates: tuple[tuple[sp.Symbol, sp.Expr], ...]) -> sp.Expr:
+    """:func:`time_derivative` of one expression, remembered per process (the model's
+    dMbar/dt, the loop's accelerations along qdot = S V are asked for by several objects and
+    claims); ``rates`` in the caller's order, which is the order of the sum's terms."""
+    return sp.Add(*[sp.diff(expr, s) * rate for s, rate in rates if expr.has(s)])
 
 
 #: Rates of the generalized coordinates and body velocities.

@@ -58,8 +58,13 @@ def _reduced(expr: sp.Basic):
     """(num, den, back, n): ``expr`` = num / den in the ring (variables s_0..s_n-1, then
     c_0..c_n-1, then the other atoms), num and den reduced modulo the relations, ``back``
     turning a ring element into a SymPy expression again, n the number of angles; None when a
-    piece is not covered (a float)."""
-    expr = sp.sympify(expr)
+    piece is not covered (a float). Remembered per process (the zero proof, the linear and
+    the trig-free forms of one expression share it; no caller changes what it returns)."""
+    return _reduced_once(sp.sympify(expr))
+
+
+@lru_cache(maxsize=4096)
+def _reduced_once(expr: sp.Basic):
     # compound angles in terms of their parts: sin(a - b), sin(2 a) (an identity, so sound)
     compound = {t: sp.expand_trig(t) for t in expr.atoms(*_TRIG) if not t.args[0].is_Symbol}
     expr = expr.xreplace(compound)
