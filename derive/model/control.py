@@ -12,7 +12,7 @@ from functools import cache
 import sympy as sp
 
 from derive.algebra import symbols as s
-from derive.algebra.trigpoly import expanded
+from derive.algebra.trigpoly import expanded, simplify_once
 from derive.model.model import Model, derive_model, simplified_matrix
 
 
@@ -148,8 +148,9 @@ def control_for(model: Model) -> Control:
 
 
 def torques(model: Model, tau_bar: sp.Matrix) -> sp.Matrix:
-    """Wheel torques tau = Bbar^-1 taubar."""
-    return model.Bbar.inv().applyfunc(sp.simplify) * tau_bar
+    """Wheel torques tau = Bbar^-1 taubar (Bbar^-1's entries simplified once per process:
+    every exported law asks for the same inverse)."""
+    return model.Bbar.inv().applyfunc(simplify_once) * tau_bar
 
 
 def with_error(expr: sp.Matrix, a: sp.Expr) -> sp.Matrix:
