@@ -100,3 +100,17 @@ a = sp.Symbol("a", real=True)
 I_w = sp.Symbol("I_w", positive=True)
 theta_R, theta_L = sp.symbols("theta_R theta_L", real=True)
 thetadot_R, thetadot_L = sp.symbols("thetadot_R thetadot_L", real=True)
+
+
+def jacobian(f: sp.MatrixBase, state) -> sp.Matrix:
+    """``f.jacobian(state)``, remembered per process: a loop at numbers is differentiated
+    for Newton's polish of its equilibrium (:func:`derive.proof.precise.root`) and again for
+    its linearization there (:func:`derive.proof.stability.jacobian_at`)."""
+    f = sp.Matrix(f)
+    return sp.Matrix(_jacobian(f.shape, tuple(f), tuple(state)))
+
+
+@lru_cache(maxsize=1024)
+def _jacobian(shape: tuple[int, int], entries: tuple, state: tuple) -> sp.ImmutableMatrix:
+    return sp.ImmutableMatrix(sp.Matrix(*shape, entries).jacobian(list(state)))
+

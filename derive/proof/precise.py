@@ -18,6 +18,8 @@ from collections.abc import Sequence
 import mpmath as mp
 import sympy as sp
 
+from derive.algebra.symbols import jacobian
+
 #: decimal digits of the computations below
 WORKING_DIGITS = 30
 #: significant digits written for each number of a claim's ``data`` (claims.json says so)
@@ -89,7 +91,7 @@ def root(
     first :data:`GUESS_DECIMALS` decimal places are sure, the same on every machine), else
     None."""
     xs = list(state)
-    J = sp.Matrix(f).jacobian(xs)
+    J = jacobian(f, xs)
     fn = sp.lambdify([xs], list(f), modules="mpmath")
     jn = sp.lambdify([xs], J.tolist(), modules="mpmath")
     with mp.workdps(WORKING_DIGITS):

@@ -237,7 +237,7 @@ def _jacobian_remembered(shape, entries, state, at) -> sp.ImmutableMatrix:
 def _jacobian_at(f: sp.Matrix, state: list[sp.Symbol], at: Mapping) -> sp.Matrix:
     origin = set(at) == set(state) and all(sp.sympify(v) is sp.S.Zero for v in at.values())
     if not origin or any(e.has(sp.Float) for e in f):
-        return at_point(f.jacobian(state), at)
+        return at_point(s.jacobian(f, state), at)
 
     def entry(fi: sp.Expr, xj: sp.Symbol) -> sp.Expr:
         on_axis = fi.xreplace({xk: sp.S.Zero for xk in state if xk != xj})
