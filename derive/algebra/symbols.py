@@ -113,4 +113,3 @@ def jacobian(f: sp.MatrixBase, state) -> sp.Matrix:
 @lru_cache(maxsize=1024)
 def _jacobian(shape: tuple[int, int], entries: tuple, state: tuple) -> sp.ImmutableMatrix:
     return sp.ImmutableMatrix(sp.Matrix(*shape, entries).jacobian(list(state)))
-
