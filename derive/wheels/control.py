@@ -98,7 +98,7 @@ def path_error_rates(kin: Kinematics) -> sp.Matrix:
     ref = inputs[1][1]
     x_r, y_r, th_r, k_r = ref
     eta, s_dot = sp.symbols("eta s_dot", real=True)
-    across = sp.simplify(rear_velocity(kin, geo)[1]) * eta  # R's velocity across the heading
+    across = _exact(rear_velocity(kin, geo)[1]) * eta  # R's velocity across the heading
     # the platform origin's velocity from R's: (v, across) at R, yaw rate omega; R's world
     # velocity by the chain rule through R's place on the platform
     u, w = v + omega * geo.left, across - omega * geo.ahead
@@ -106,8 +106,8 @@ def path_error_rates(kin: Kinematics) -> sp.Matrix:
     origin[theta] = omega
     X, Y = sp.symbols("X_R Y_R", real=True)  # R's world position
     rates = {
-        X: sp.simplify(sum(sp.diff(rear[0], q) * dq for q, dq in origin.items())),
-        Y: sp.simplify(sum(sp.diff(rear[1], q) * dq for q, dq in origin.items())),
+        X: _exact(sum(sp.diff(rear[0], q) * dq for q, dq in origin.items())),
+        Y: _exact(sum(sp.diff(rear[1], q) * dq for q, dq in origin.items())),
         theta: omega,
         x_r: s_dot * sp.cos(th_r),
         y_r: s_dot * sp.sin(th_r),
@@ -122,13 +122,28 @@ def path_error_rates(kin: Kinematics) -> sp.Matrix:
     at = {X: x_r - e * sp.sin(th_r), Y: y_r + e * sp.cos(th_r), theta: th_r + th_e}
 
     def here(f: sp.Expr) -> sp.Expr:
-        return sp.simplify(sp.expand_trig(f.subs(at)))
+        return _exact(sp.expand_trig(f.subs(at)))
 
-    s_rate = sp.solve(here(ddt(along)), s_dot)
-    if len(s_rate) != 1:
+    # the along-track error's rate is affine in s' (the path point's speed): it is held at 0
+    held = here(ddt(along))
+    slope = here(sp.diff(held, s_dot))
+    if slope == 0 or sp.diff(held, s_dot, 2) != 0:
         raise WheelListError(f"{kin.robot.name}: the path point's rate s' is not unique")
-    out = sp.Matrix([ddt(err[e]), ddt(err[th_e])]).subs(s_dot, s_rate[0])
+    s_rate = here(-held.subs(s_dot, 0) / slope)
+    out = sp.Matrix([ddt(err[e]), ddt(err[th_e])]).subs(s_dot, s_rate)
     return out.applyfunc(here).subs(k_r, kappa)
+
+
+def _exact(expr: sp.Expr) -> sp.Expr:
+    """``expr`` in a short exact form: the trig-polynomial arithmetic's (sin^2 + cos^2 = 1,
+    one quotient: :func:`derive.algebra.trigpoly.linear_trig_form`, 0 when it proves the
+    expression zero), else ``sp.simplify``'s (several times slower)."""
+    from derive.algebra.trigpoly import linear_trig_form, zero_by_trig_polynomials
+
+    if zero_by_trig_polynomials(expr):
+        return sp.S.Zero
+    form = linear_trig_form(expr)
+    return sp.simplify(expr) if form is None else form
 
 
 def claims(kin: Kinematics) -> list[dict]:
@@ -137,7 +152,7 @@ def claims(kin: Kinematics) -> list[dict]:
     geo = geometry(kin)
     vx, vy, w = rear_velocity(kin, geo)
     out = []
-    lateral = sp.simplify(vy)
+    lateral = _exact(vy)
     out.append(
         {
             "id": "car.rolls",
@@ -146,7 +161,7 @@ def claims(kin: Kinematics) -> list[dict]:
             "status": "holds" if lateral == 0 else "fails",
         }
     )
-    yaw = sp.simplify(w - vx * sp.tan(geo.delta) / geo.wheelbase)
+    yaw = _exact(w - vx * sp.tan(geo.delta) / geo.wheelbase)
     out.append(
         {
             "id": "car.yaw",
@@ -162,9 +177,7 @@ def claims(kin: Kinematics) -> list[dict]:
     rates = path_error_rates(kin).subs(omega, theta_dot)
     V = e**2 + th_e**2 / k_e
     Vdot = sp.diff(V, e) * rates[0] + sp.diff(V, th_e) * rates[1]
-    rest = sp.simplify(
-        (Vdot + 2 * k_th * sp.Abs(v) * th_e**2 / k_e).subs(sp.Abs(v), sp.sign(v) * v)
-    )
+    rest = _exact((Vdot + 2 * k_th * sp.Abs(v) * th_e**2 / k_e).subs(sp.Abs(v), sp.sign(v) * v))
     out.append(
         {
             "id": "car.lyapunov",

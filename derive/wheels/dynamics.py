@@ -33,6 +33,12 @@ class Dynamics:
         self.robot = rb
         self.kin = kin or Kinematics(rb)
         self.kin.check()
+        # the derivation's own kinematics: an Ackermann-tied angle as one opaque function
+        # of the lead angle while M, S and their derivatives are formed, its expression put
+        # back in the results (expanding M with the tie written out is what costs)
+        self._kin = (
+            Kinematics(rb, self.kin.seed, opaque_ties=True) if self.kin.ties else self.kin
+        )
         n = len(rb.wheels)
         self.phi = sp.Matrix(sp.symbols(f"phi_1:{n + 1}", real=True))
         self.q = sp.Matrix.vstack(xi, self.kin.steering, self.kin.caster_angles, self.phi)
@@ -50,7 +56,7 @@ class Dynamics:
     def _terms(self) -> list[tuple[sp.Expr, sp.Matrix]]:
         """T = 1/2 sum_k m_k |J_k q'|^2: each body's (mass or inertia, J_k) with J_k q' its
         point's world velocity (2 x n) or its yaw or spin rate (1 x n)."""
-        rb, kin = self.robot, self.kin
+        rb, kin = self.robot, self._kin
         n = len(self.q)
 
         def unit(k: int) -> sp.Matrix:
@@ -75,24 +81,32 @@ class Dynamics:
     @cached_property
     def kinetic_energy(self) -> sp.Expr:
         half = sp.Rational(1, 2)
-        return sum(
-            (half * m * ((J * self.qd).T * (J * self.qd))[0] for m, J in self._terms), sp.S.Zero
+        return self._kin.untie(
+            sum((half * m * ((J * self.qd).T * (J * self.qd))[0] for m, J in self._terms), sp.S.Zero)
         )
 
     @cached_property
-    def M(self) -> sp.Matrix:
-        """M(q): the Hessian of T in q', sum_k m_k J_k^T J_k (T is quadratic in q')."""
+    def _M(self) -> sp.Matrix:
         n = len(self.q)
         out = sp.zeros(n, n)
         for m, J in self._terms:
             out += m * (J.T * J)
         return out.applyfunc(sp.expand)
 
+    @cached_property
+    def M(self) -> sp.Matrix:
+        """M(q): the Hessian of T in q', sum_k m_k J_k^T J_k (T is quadratic in q')."""
+        return self._kin.untie(self._M)
+
     # -- the admissible motions -------------------------------------------------------
     @cached_property
     def S(self) -> sp.Matrix:
         """q' = S(q) nu."""
-        kin = self.kin
+        return self._kin.untie(self._S)
+
+    @cached_property
+    def _S(self) -> sp.Matrix:
+        kin = self._kin
         nu = kin.u
         top = rot(theta).T * kin.body_velocity()
         parts = [top, kin.zeta, kin.caster_rates(), kin.wheel_rates()]
@@ -141,14 +155,15 @@ class Dynamics:
         """(Mbar, Cbar, Bbar) at theta = 0 (they do not depend on the posture)."""
         at0 = {theta: 0}
         q = self.q
-        S0 = self.S.xreplace(at0)
-        M0 = self.M.xreplace(at0)
+        S, M = self._S, self._M  # a tied angle opaque (untied at the end)
+        S0 = S.xreplace(at0)
+        M0 = M.xreplace(at0)
         qdot = S0 * self.nu
         n = len(q)
         # M and S depend on theta and the angles only (not on x, y or the wheel spins):
         # the other partial derivatives are zero; the others entry by entry (SymPy's
         # Matrix.diff goes through its array-derivative machinery, several times slower)
-        in_M, in_S = self.M.free_symbols, self.S.free_symbols
+        in_M, in_S = M.free_symbols, S.free_symbols
 
         def d(m: sp.Matrix, m0: sp.Matrix, x: sp.Symbol) -> sp.Matrix:
             """dm/dx at theta = 0: for x other than theta, the derivative of m at theta = 0
@@ -157,7 +172,7 @@ class Dynamics:
                 return m.applyfunc(lambda entry: sp.diff(entry, x)).xreplace(at0)
             return m0.applyfunc(lambda entry: sp.diff(entry, x))
 
-        dM = [d(self.M, M0, q[k]) if q[k] in in_M else sp.zeros(n, n) for k in range(n)]
+        dM = [d(M, M0, q[k]) if q[k] in in_M else sp.zeros(n, n) for k in range(n)]
         C = sp.zeros(n, n)
         for k in range(n):
             for j in range(n):
@@ -168,10 +183,11 @@ class Dynamics:
         for k in range(n):
             if q[k] not in in_S:
                 continue
-            dS = d(self.S, S0, q[k])
+            dS = d(S, S0, q[k])
             if dS != sp.zeros(*S0.shape):
                 Sdot += dS * qdot[k]
         Mbar = S0.T * M0 * S0
         Cbar = S0.T * (M0 * Sdot + C * S0)
         Bbar = S0.T * self.E
-        return Mbar, Cbar, Bbar
+        untie = self._kin.untie
+        return untie(Mbar), untie(Cbar), untie(Bbar)

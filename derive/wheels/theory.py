@@ -84,16 +84,40 @@ class Kinematics:
     """The kinematic derivation of one wheel list (everything symbolic, ranks at seeded
     random steering angles and the file's parameter values: the generic rank)."""
 
-    def __init__(self, rb: WheeledRobot, seed: int = SEED):
+    def __init__(self, rb: WheeledRobot, seed: int = SEED, opaque_ties: bool = False):
+        """``opaque_ties``: each tied angle is an undefined function of the lead angle
+        (``beta_4(beta_3)``) rather than its Ackermann expression, so that derivatives and
+        expansions carry it as one symbol; :meth:`untie` puts the expression back, with
+        its derivatives (:class:`derive.wheels.dynamics.Dynamics` derives so)."""
         self.robot = rb
         self.seed = seed
         self.leaders = tuple(w for w in rb.of("steered") if not w.tie)
         self.casters = rb.of("caster")
         followers = tuple(w for w in rb.of("steered") if w.tie)
         self.ties: dict[sp.Symbol, sp.Expr] = {}
+        #: the opaque tied angles, each with its Ackermann expression (empty unless opaque)
+        self.opaque: dict[sp.Expr, sp.Expr] = {}
         self._check_structure()
         for w in followers:
-            self.ties[w.state] = self._ackermann(w)
+            tie = self._ackermann(w)
+            if opaque_ties:
+                lead = self.leaders[0].state
+                angle = sp.Function(w.state.name, real=True)(lead)
+                self.opaque[angle] = tie
+                tie = angle
+            self.ties[w.state] = tie
+
+    def untie(self, m: sp.Matrix | sp.Expr) -> sp.Matrix | sp.Expr:
+        """``m`` with each opaque tied angle (:attr:`opaque`) and its derivatives replaced by
+        the Ackermann expression and its derivatives (exact: the chain rule written out)."""
+        if not self.opaque:
+            return m
+        lead = self.leaders[0].state
+        back: dict[sp.Expr, sp.Expr] = dict(self.opaque)
+        for d in m.atoms(sp.Derivative):
+            if d.expr in self.opaque and d.variables == (lead,) * len(d.variables):
+                back[d] = sp.diff(self.opaque[d.expr], lead, len(d.variables))
+        return m.xreplace(back)
 
     # -- the angles ------------------------------------------------------------------
     @property
@@ -167,6 +191,7 @@ class Kinematics:
             return 0
         rng = np.random.default_rng(self.seed)
         best = 0
+        m = self.untie(m)
         for _ in range(tries):
             a = np.array(m.xreplace(self._values(rng)).evalf(), dtype=float)
             best = max(best, int(np.linalg.matrix_rank(a, tol=1e-9)))
@@ -278,7 +303,7 @@ class Kinematics:
         first = next(r for r in rows if self.generic_rank(r) == 1)
         second = next(r for r in rows if self.generic_rank(sp.Matrix.vstack(first, r)) == 2)
         col = first.cross(second).T
-        at0 = col.xreplace({**self.robot.defaults, **{s: 0 for s in self.steering}})
+        at0 = self.untie(col).xreplace({**self.robot.defaults, **{s: 0 for s in self.steering}})
         lead = [float(v) for v in at0.evalf() if abs(float(v)) > 1e-12]
         return -col if lead and lead[0] < 0 else col
 
