@@ -36,9 +36,7 @@ class Dynamics:
         # the derivation's own kinematics: an Ackermann-tied angle as one opaque function
         # of the lead angle while M, S and their derivatives are formed, its expression put
         # back in the results (expanding M with the tie written out is what costs)
-        self._kin = (
-            Kinematics(rb, self.kin.seed, opaque_ties=True) if self.kin.ties else self.kin
-        )
+        self._kin = Kinematics(rb, self.kin.seed, opaque_ties=True) if self.kin.ties else self.kin
         n = len(rb.wheels)
         self.phi = sp.Matrix(sp.symbols(f"phi_1:{n + 1}", real=True))
         self.q = sp.Matrix.vstack(xi, self.kin.steering, self.kin.caster_angles, self.phi)
@@ -82,7 +80,9 @@ class Dynamics:
     def kinetic_energy(self) -> sp.Expr:
         half = sp.Rational(1, 2)
         return self._kin.untie(
-            sum((half * m * ((J * self.qd).T * (J * self.qd))[0] for m, J in self._terms), sp.S.Zero)
+            sum(
+                (half * m * ((J * self.qd).T * (J * self.qd))[0] for m, J in self._terms), sp.S.Zero
+            )
         )
 
     @cached_property
