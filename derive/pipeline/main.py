@@ -190,13 +190,19 @@ def build_tree(
 
     # the two-wheel robots, then those that list their wheels (derive.wheels: one per class)
     others = builtin_robots()[1:] + wheel_list_robots()
-    # the paper's robot, the longest, checks its claims in ``jobs`` processes too (the cores
-    # the other robots leave idle once they are done)
-    jobs_list = [(None, seed, True, use_cache, jobs)]
+    # the paper's robot, the longest, in one process and the other robots in the other(s):
+    # disjoint shares, none repeating another's setup (splitting the paper's claims over
+    # processes costs CPU: each re-derives what they share); with more than 2 processes the
+    # paper's claims take all but one (the other robots' share)
+    jobs_list = [(None, seed, True, use_cache, max(1, jobs - 1))]
     jobs_list += [(n, seed, False, use_cache, 1) for n in others]
     ctx = fork_context() if jobs > 1 and len(jobs_list) > 1 else None
     if ctx is not None:
         import concurrent.futures as cfut
+
+        from derive.pipeline.pipeline import import_for_robots
+
+        import_for_robots()  # once here: the forked workers inherit the modules
 
         workers = min(jobs, len(jobs_list))
         with cfut.ProcessPoolExecutor(workers, mp_context=ctx) as pool:

@@ -18,6 +18,33 @@ T = TypeVar("T")
 CLAIMS_IMPORTS = ("scipy.optimize", "numpy.testing", "numpy.f2py", "sympy.physics.units")
 
 
+#: What the robots' derivations import on first use, beyond :data:`CLAIMS_IMPORTS`: the
+#: model and its control laws, the wheel lists, the exports and the C code, the checkers,
+#: the document (1 s of CPU): imported once, before :func:`derive.pipeline.main.build_tree`
+#: forks its workers (:func:`import_for_robots`), not in each of them.
+ROBOT_IMPORTS = (
+    "derive.model.control",
+    "derive.checker.robot_claims",
+    "derive.checker.checker",
+    "derive.export.functions",
+    "derive.export.codegen_c",
+    "derive.export.docgen",
+    "derive.wheels.export",
+    "derive.pipeline.listing",
+    "derive.proof.claimfile",
+)
+
+
+def import_for_robots() -> None:
+    """Import :data:`ROBOT_IMPORTS` and :data:`CLAIMS_IMPORTS` now, before forking the
+    processes that derive the robots (they inherit the modules)."""
+    import importlib
+
+    for name in ROBOT_IMPORTS:
+        importlib.import_module(name)
+    import_for_claims()
+
+
 def import_for_claims() -> None:
     """Import :data:`CLAIMS_IMPORTS` now, before this process forks the claims processes
     (0.3 s once instead of in each). Not in a thread beside the model's derivation: that
