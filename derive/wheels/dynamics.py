@@ -22,37 +22,9 @@ from functools import cached_property
 
 import sympy as sp
 
+from derive.wheels.calculus import diff, jacobian
 from derive.wheels.spec import WheeledRobot
 from derive.wheels.theory import Kinematics, rot, theta, xi
-
-
-def diff(e: sp.Expr, x: sp.Symbol) -> sp.Expr:
-    """``sp.diff(e, x)``, the same expression (SymPy's own rules: the sum of the
-    derivatives of a sum's terms, the Leibniz sum of a product's, ``sp.diff`` itself on
-    every other node that holds ``x``), 3x faster on the matrices here: SymPy's
-    ``Derivative`` asks whether each partial result is zero (a walk of the assumptions
-    through it) and rebuilds it, at every node of a sum or product, which changes nothing
-    of the result."""
-    if e.is_Add:
-        return sp.Add(*[diff(a, x) for a in e.args])
-    if e.is_Mul:
-        args = e.args
-        terms = []
-        for i, a in enumerate(args):
-            d = diff(a, x)
-            if d is not sp.S.Zero:
-                terms.append(sp.Mul(*args[:i], d, *args[i + 1 :]))
-        return sp.Add(*terms)
-    if e.is_Symbol:
-        return sp.S.One if e == x else sp.S.Zero
-    if e.is_Number or x not in e.free_symbols:
-        return sp.S.Zero
-    return sp.diff(e, x)
-
-
-def jacobian(f: sp.Matrix, q: sp.Matrix) -> sp.Matrix:
-    """``f.jacobian(q)`` by :func:`diff` (the same matrix)."""
-    return sp.Matrix(len(f), len(q), lambda i, j: diff(f[i], q[j]))
 
 
 class Dynamics:
@@ -65,7 +37,7 @@ class Dynamics:
         # the derivation's own kinematics: an Ackermann-tied angle as one opaque function
         # of the lead angle while M, S and their derivatives are formed, its expression put
         # back in the results (expanding M with the tie written out is what costs)
-        self._kin = Kinematics(rb, self.kin.seed, opaque_ties=True) if self.kin.ties else self.kin
+        self._kin = self.kin.with_opaque_ties()
         n = len(rb.wheels)
         self.phi = sp.Matrix(sp.symbols(f"phi_1:{n + 1}", real=True))
         self.q = sp.Matrix.vstack(xi, self.kin.steering, self.kin.caster_angles, self.phi)

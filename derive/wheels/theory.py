@@ -34,6 +34,7 @@ from functools import cached_property
 import numpy as np
 import sympy as sp
 
+from derive.wheels.calculus import diff
 from derive.wheels.spec import Wheel, WheeledRobot, WheelListError
 
 #: the posture of P in the world
@@ -84,11 +85,7 @@ class Kinematics:
     """The kinematic derivation of one wheel list (everything symbolic, ranks at seeded
     random steering angles and the file's parameter values: the generic rank)."""
 
-    def __init__(self, rb: WheeledRobot, seed: int = SEED, opaque_ties: bool = False):
-        """``opaque_ties``: each tied angle is an undefined function of the lead angle
-        (``beta_4(beta_3)``) rather than its Ackermann expression, so that derivatives and
-        expansions carry it as one symbol; :meth:`untie` puts the expression back, with
-        its derivatives (:class:`derive.wheels.dynamics.Dynamics` derives so)."""
+    def __init__(self, rb: WheeledRobot, seed: int = SEED):
         self.robot = rb
         self.seed = seed
         self.leaders = tuple(w for w in rb.of("steered") if not w.tie)
@@ -97,15 +94,31 @@ class Kinematics:
         self.ties: dict[sp.Symbol, sp.Expr] = {}
         #: the opaque tied angles, each with its Ackermann expression (empty unless opaque)
         self.opaque: dict[sp.Expr, sp.Expr] = {}
+        self._derivatives: dict[tuple[sp.Expr, int], sp.Expr] = {}
         self._check_structure()
         for w in followers:
-            tie = self._ackermann(w)
-            if opaque_ties:
-                lead = self.leaders[0].state
-                angle = sp.Function(w.state.name, real=True)(lead)
-                self.opaque[angle] = tie
-                tie = angle
-            self.ties[w.state] = tie
+            self.ties[w.state] = self._ackermann(w)
+
+    def with_opaque_ties(self) -> Kinematics:
+        """This wheel list with each tied angle an undefined function of the lead angle
+        (``beta_4(beta_3)``) instead of its Ackermann expression, so that derivatives and
+        expansions carry it as one symbol; :meth:`untie` puts the expression back, with its
+        derivatives (:class:`derive.wheels.dynamics.Dynamics` derives so). The class and
+        every rank are this one's (:meth:`generic_rank` unties first); ``self`` when nothing
+        is tied."""
+        if not self.ties:
+            return self
+        other = object.__new__(Kinematics)
+        other.robot, other.seed = self.robot, self.seed
+        other.leaders, other.casters = self.leaders, self.casters
+        other.ties, other.opaque, other._derivatives = {}, {}, {}
+        lead = self.leaders[0].state
+        for state, tie in self.ties.items():
+            angle = sp.Function(state.name, real=True)(lead)
+            other.ties[state] = angle
+            other.opaque[angle] = tie
+        other.__dict__["cls"] = self.cls
+        return other
 
     def untie(self, m: sp.Matrix | sp.Expr) -> sp.Matrix | sp.Expr:
         """``m`` with each opaque tied angle (:attr:`opaque`) and its derivatives replaced by
@@ -116,8 +129,17 @@ class Kinematics:
         back: dict[sp.Expr, sp.Expr] = dict(self.opaque)
         for d in m.atoms(sp.Derivative):
             if d.expr in self.opaque and d.variables == (lead,) * len(d.variables):
-                back[d] = sp.diff(self.opaque[d.expr], lead, len(d.variables))
+                back[d] = self._derivative(d.expr, len(d.variables))
         return m.xreplace(back)
+
+    def _derivative(self, angle: sp.Expr, order: int) -> sp.Expr:
+        """The ``order``-th derivative of the tied ``angle``'s expression in the lead angle,
+        each order the previous one's first derivative (remembered)."""
+        key = (angle, order)
+        if key not in self._derivatives:
+            prev = self.opaque[angle] if order == 1 else self._derivative(angle, order - 1)
+            self._derivatives[key] = diff(prev, self.leaders[0].state)
+        return self._derivatives[key]
 
     # -- the angles ------------------------------------------------------------------
     @property
@@ -307,11 +329,11 @@ class Kinematics:
         lead = [float(v) for v in at0.evalf() if abs(float(v)) > 1e-12]
         return -col if lead and lead[0] < 0 else col
 
-    @property
+    @cached_property
     def eta(self) -> sp.Matrix:
         return sp.Matrix(sp.symbols(f"eta_1:{self.cls.delta_m + 1}", real=True))
 
-    @property
+    @cached_property
     def zeta(self) -> sp.Matrix:
         return column(sp.symbols(f"zeta_1:{len(self.leaders) + 1}", real=True))
 
@@ -320,7 +342,7 @@ class Kinematics:
         """The posture kinematic model's state z = [xi; beta_s]."""
         return sp.Matrix.vstack(xi, self.steering)
 
-    @property
+    @cached_property
     def u(self) -> sp.Matrix:
         return sp.Matrix.vstack(self.eta, self.zeta)
 
