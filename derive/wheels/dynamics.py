@@ -22,7 +22,7 @@ from functools import cached_property
 
 import sympy as sp
 
-from derive.wheels.calculus import diff, jacobian
+from derive.wheels.matrices import diff, jacobian, matmul
 from derive.wheels.spec import WheeledRobot
 from derive.wheels.theory import Kinematics, rot, theta, xi
 
@@ -88,7 +88,7 @@ class Dynamics:
         n = len(self.q)
         out = sp.zeros(n, n)
         for m, J in self._terms:
-            out += m * (J.T * J)
+            out += m * matmul(J.T, J)
         return out.applyfunc(sp.expand)
 
     @cached_property
@@ -106,7 +106,7 @@ class Dynamics:
     def _S(self) -> sp.Matrix:
         kin = self._kin
         nu = kin.u
-        top = rot(theta).T * kin.body_velocity()
+        top = matmul(rot(theta).T, kin.body_velocity())
         parts = [top, kin.zeta, kin.caster_rates(), kin.wheel_rates()]
         qdot = sp.Matrix.vstack(*[p for p in parts if p.rows])
         return jacobian(qdot, nu)
@@ -156,7 +156,7 @@ class Dynamics:
         S, M = self._S, self._M  # a tied angle opaque (untied at the end)
         S0 = S.xreplace(at0)
         M0 = M.xreplace(at0)
-        qdot = S0 * self.nu
+        qdot = matmul(S0, self.nu)
         n = len(q)
         # M and S depend on theta and the angles only (not on x, y or the wheel spins):
         # the other partial derivatives are zero; the others entry by entry (SymPy's
@@ -175,7 +175,8 @@ class Dynamics:
         for k in range(n):
             for j in range(n):
                 C[k, j] = (
-                    sum((dM[i][k, j] + dM[j][k, i] - dM[k][i, j]) * qdot[i] for i in range(n)) / 2
+                    sp.Add(*[(dM[i][k, j] + dM[j][k, i] - dM[k][i, j]) * qdot[i] for i in range(n)])
+                    / 2
                 )
         Sdot = sp.zeros(*S0.shape)
         for k in range(n):
@@ -184,8 +185,8 @@ class Dynamics:
             dS = d(S, S0, q[k])
             if dS != sp.zeros(*S0.shape):
                 Sdot += dS * qdot[k]
-        Mbar = S0.T * M0 * S0
-        Cbar = S0.T * (M0 * Sdot + C * S0)
-        Bbar = S0.T * self.E
+        Mbar = matmul(matmul(S0.T, M0), S0)
+        Cbar = matmul(S0.T, matmul(M0, Sdot) + matmul(C, S0))
+        Bbar = matmul(S0.T, self.E)
         untie = self._kin.untie
         return untie(Mbar), untie(Cbar), untie(Bbar)

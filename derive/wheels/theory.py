@@ -34,7 +34,7 @@ from functools import cached_property
 import numpy as np
 import sympy as sp
 
-from derive.wheels.calculus import diff
+from derive.wheels.matrices import diff
 from derive.wheels.spec import Wheel, WheeledRobot, WheelListError
 
 #: the posture of P in the world

@@ -1,8 +1,12 @@
-"""Derivatives of the wheel lists' matrices: SymPy's, the same expressions, faster.
+"""Derivatives and products of the wheel lists' matrices: SymPy's, the same expressions,
+faster.
 
 :mod:`derive.wheels.dynamics` differentiates M(q) and S(q) entry by entry (the Christoffel
-matrix, S'), :mod:`derive.wheels.theory` the Ackermann tie; SymPy's ``Derivative`` spends
-most of that time on checks that change nothing of the result (:func:`diff`).
+matrix, S') and multiplies them (S^T M S, ...), :mod:`derive.wheels.theory` differentiates
+the Ackermann tie. SymPy spends most of that time on checks that change nothing of the
+result: ``Derivative`` asks whether each partial derivative is zero (:func:`diff`), and
+the matrix product multiplies every entry by 0 to look for infinities, which asks whether
+each factor of it is finite (:func:`matmul`; the entries here are finite expressions).
 """
 
 from __future__ import annotations
@@ -37,3 +41,18 @@ def diff(e: sp.Expr, x: sp.Symbol) -> sp.Expr:
 def jacobian(f: sp.Matrix, q: sp.Matrix) -> sp.Matrix:
     """``f.jacobian(q)`` by :func:`diff` (the same matrix)."""
     return sp.Matrix(len(f), len(q), lambda i, j: diff(f[i], q[j]))
+
+
+def matmul(a: sp.Matrix, b: sp.Matrix) -> sp.Matrix:
+    """``a * b``, the same matrix for finite entries: each entry the ``sp.Add`` of the
+    products of the nonzero pairs, as SymPy's sparse product forms it, without its search
+    for infinities (``0 * entry`` for every entry, a walk of the assumptions through it)."""
+    if a.cols != b.rows:
+        raise ValueError(f"matmul: shapes {a.shape} and {b.shape} do not match")
+    rows = [[(k, v) for k, v in enumerate(a.row(i)) if v != 0] for i in range(a.rows)]
+    cols = [{k: v for k, v in enumerate(b.col(j)) if v != 0} for j in range(b.cols)]
+    return sp.Matrix(
+        a.rows,
+        b.cols,
+        lambda i, j: sp.Add(*[v * cols[j][k] for k, v in rows[i] if k in cols[j]]),
+    )
