@@ -182,33 +182,46 @@ def build_tree(
     seed: int = SEED, jobs: int = 1, use_cache: bool = False, progress: bool = False
 ) -> dict[str, str]:
     """Every file of ``generated/``: the paper's robot at the top, each other built-in robot
-    (the wheel-list ones too) in ``robots/NAME/``. ``jobs`` > 1 derives the robots in that many processes (each robot's
-    files do not depend on the others'); ``use_cache`` reads and fills the derive cache;
-    ``progress``: a bar on stderr, one step per robot."""
+    (the wheel-list ones too) in ``robots/NAME/``. ``jobs`` > 1 derives the robots in that
+    many processes (each robot's files do not depend on the others'), forked after the
+    modules they need are imported: the paper's in one (its claims in ``jobs`` - 1), the
+    others in the rest; ``use_cache`` reads the derive cache first (only the robots it
+    misses are derived) and fills it; ``progress``: a bar on stderr, one step per robot
+    derived."""
     from derive.model.robot import builtin_robots
     from derive.wheels.spec import wheel_list_robots
 
     # the two-wheel robots, then those that list their wheels (derive.wheels: one per class)
     others = builtin_robots()[1:] + wheel_list_robots()
+    names: list[str | None] = [None, *others]
+    trees: list[dict[str, str] | None] = [None] * len(names)
+    if use_cache:  # the cached trees first, here: a warm run forks and imports nothing
+        from derive.pipeline.cache import load
+
+        trees = [load(robot_key(n, seed, n is None)) for n in names]
+    todo = [i for i, tree in enumerate(trees) if tree is None]
     # the paper's robot, the longest, in one process and the other robots in the other(s):
     # disjoint shares, none repeating another's setup (splitting the paper's claims over
     # processes costs CPU: each re-derives what they share); with more than 2 processes the
-    # paper's claims take all but one (the other robots' share)
-    jobs_list = [(None, seed, True, use_cache, max(1, jobs - 1))]
-    jobs_list += [(n, seed, False, use_cache, 1) for n in others]
-    ctx = fork_context() if jobs > 1 and len(jobs_list) > 1 else None
+    # paper's claims take all but one (the other robots' share), alone all of them
+    paper_jobs = max(1, jobs - 1) if len(todo) > 1 else jobs
+    work = [
+        (names[i], seed, names[i] is None, use_cache, paper_jobs if names[i] is None else 1)
+        for i in todo
+    ]
+    ctx = fork_context() if jobs > 1 and len(work) > 1 else None
     if ctx is not None:
         import concurrent.futures as cfut
 
         from derive.pipeline.pipeline import import_for_robots
 
         import_for_robots()  # once here: the forked workers inherit the modules
-
-        workers = min(jobs, len(jobs_list))
-        with cfut.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            trees = list(_bar(pool.map(_robot_tree_job, jobs_list), len(jobs_list), progress))
+        with cfut.ProcessPoolExecutor(min(jobs, len(work)), mp_context=ctx) as pool:
+            done = list(_bar(pool.map(_robot_tree_job, work), len(work), progress))
     else:
-        trees = list(_bar(map(_robot_tree_job, jobs_list), len(jobs_list), progress))
+        done = list(_bar(map(_robot_tree_job, work), len(work), progress))
+    for i, tree in zip(todo, done, strict=True):
+        trees[i] = tree
     files = dict(trees[0])
     for name, sub in zip(others, trees[1:], strict=True):
         files.update({f"{ROBOTS}/{name}/{rel}": text for rel, text in sub.items()})
