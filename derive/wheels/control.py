@@ -146,13 +146,22 @@ def _exact(expr: sp.Expr) -> sp.Expr:
     return sp.simplify(expr) if form is None else form
 
 
+def _residual(expr: sp.Expr) -> sp.Expr:
+    """A claim's residual: 0 when the trig-polynomial arithmetic proves it zero, else what
+    ``sp.simplify`` makes of it (which decides, as before: that arithmetic holds the other
+    functions independent, so "not proven" is no "nonzero")."""
+    from derive.algebra.trigpoly import zero_by_trig_polynomials
+
+    return sp.S.Zero if zero_by_trig_polynomials(expr) else sp.simplify(expr)
+
+
 def claims(kin: Kinematics) -> list[dict]:
     """The law's claims on this robot's derived model, each checked by SymPy: R rolls
     along the heading, theta' = v tan(delta) / l, V' = -2 k_theta |v| theta_e^2 / k_e."""
     geo = geometry(kin)
     vx, vy, w = rear_velocity(kin, geo)
     out = []
-    lateral = _exact(vy)
+    lateral = _residual(vy)
     out.append(
         {
             "id": "car.rolls",
@@ -161,7 +170,7 @@ def claims(kin: Kinematics) -> list[dict]:
             "status": "holds" if lateral == 0 else "fails",
         }
     )
-    yaw = _exact(w - vx * sp.tan(geo.delta) / geo.wheelbase)
+    yaw = _residual(w - vx * sp.tan(geo.delta) / geo.wheelbase)
     out.append(
         {
             "id": "car.yaw",
@@ -177,7 +186,7 @@ def claims(kin: Kinematics) -> list[dict]:
     rates = path_error_rates(kin).subs(omega, theta_dot)
     V = e**2 + th_e**2 / k_e
     Vdot = sp.diff(V, e) * rates[0] + sp.diff(V, th_e) * rates[1]
-    rest = _exact((Vdot + 2 * k_th * sp.Abs(v) * th_e**2 / k_e).subs(sp.Abs(v), sp.sign(v) * v))
+    rest = _residual((Vdot + 2 * k_th * sp.Abs(v) * th_e**2 / k_e).subs(sp.Abs(v), sp.sign(v) * v))
     out.append(
         {
             "id": "car.lyapunov",
