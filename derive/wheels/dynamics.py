@@ -22,6 +22,7 @@ from functools import cached_property
 
 import sympy as sp
 
+from derive.wheels.matrices import diff, jacobian, matmul
 from derive.wheels.spec import WheeledRobot
 from derive.wheels.theory import Kinematics, rot, theta, xi
 
@@ -33,15 +34,16 @@ class Dynamics:
         self.robot = rb
         self.kin = kin or Kinematics(rb)
         self.kin.check()
+        # the derivation's own kinematics: an Ackermann-tied angle as one opaque function
+        # of the lead angle while M, S and their derivatives are formed, its expression put
+        # back in the results (expanding M with the tie written out is what costs)
+        self._kin = self.kin.with_opaque_ties()
         n = len(rb.wheels)
         self.phi = sp.Matrix(sp.symbols(f"phi_1:{n + 1}", real=True))
         self.q = sp.Matrix.vstack(xi, self.kin.steering, self.kin.caster_angles, self.phi)
         self.qd = sp.Matrix(sp.symbols(f"qd_1:{len(self.q) + 1}", real=True))
 
     # -- T and M ---------------------------------------------------------------------
-    def _rate(self, expr: sp.Expr) -> sp.Expr:
-        return (sp.Matrix([expr]).jacobian(self.q) * self.qd)[0]
-
     def _point(self, ahead: sp.Expr, left: sp.Expr) -> sp.Matrix:
         """World position of a platform-frame point."""
         return xi[:2, 0] + rot(theta).T[:2, :2] * sp.Matrix([ahead, left])
@@ -50,14 +52,14 @@ class Dynamics:
     def _terms(self) -> list[tuple[sp.Expr, sp.Matrix]]:
         """T = 1/2 sum_k m_k |J_k q'|^2: each body's (mass or inertia, J_k) with J_k q' its
         point's world velocity (2 x n) or its yaw or spin rate (1 x n)."""
-        rb, kin = self.robot, self.kin
+        rb, kin = self.robot, self._kin
         n = len(self.q)
 
         def unit(k: int) -> sp.Matrix:
             return sp.eye(n)[k, :]
 
         def point(ahead: sp.Expr, left: sp.Expr) -> sp.Matrix:
-            return self._point(ahead, left).jacobian(self.q)
+            return jacobian(self._point(ahead, left), self.q)
 
         out = [(rb.mass, point(0, 0)), (rb.inertia, unit(2))]
         for b in rb.payloads:
@@ -67,7 +69,7 @@ class Dynamics:
             ax, ay = w.px, w.py
             if w.kind == "caster":  # B = A - d u, u = (-sin sigma, cos sigma)
                 ax, ay = ax + w.d * sp.sin(sigma), ay - w.d * sp.cos(sigma)
-            yaw = unit(2) + sp.Matrix([sigma]).jacobian(self.q)
+            yaw = unit(2) + jacobian(sp.Matrix([sigma]), self.q)
             spin = unit(3 + len(kin.leaders) + len(kin.casters) + i)
             out += [(w.mass, point(ax, ay)), (w.diameter, yaw), (w.spin, spin)]
         return out
@@ -75,29 +77,39 @@ class Dynamics:
     @cached_property
     def kinetic_energy(self) -> sp.Expr:
         half = sp.Rational(1, 2)
-        return sum(
-            (half * m * ((J * self.qd).T * (J * self.qd))[0] for m, J in self._terms), sp.S.Zero
+        return self._kin.untie(
+            sum(
+                (half * m * ((J * self.qd).T * (J * self.qd))[0] for m, J in self._terms), sp.S.Zero
+            )
         )
+
+    @cached_property
+    def _M(self) -> sp.Matrix:
+        n = len(self.q)
+        out = sp.zeros(n, n)
+        for m, J in self._terms:
+            out += m * matmul(J.T, J)
+        return out.applyfunc(sp.expand)
 
     @cached_property
     def M(self) -> sp.Matrix:
         """M(q): the Hessian of T in q', sum_k m_k J_k^T J_k (T is quadratic in q')."""
-        n = len(self.q)
-        out = sp.zeros(n, n)
-        for m, J in self._terms:
-            out += m * (J.T * J)
-        return out.applyfunc(sp.expand)
+        return self._kin.untie(self._M)
 
     # -- the admissible motions -------------------------------------------------------
     @cached_property
     def S(self) -> sp.Matrix:
         """q' = S(q) nu."""
-        kin = self.kin
+        return self._kin.untie(self._S)
+
+    @cached_property
+    def _S(self) -> sp.Matrix:
+        kin = self._kin
         nu = kin.u
-        top = rot(theta).T * kin.body_velocity()
+        top = matmul(rot(theta).T, kin.body_velocity())
         parts = [top, kin.zeta, kin.caster_rates(), kin.wheel_rates()]
         qdot = sp.Matrix.vstack(*[p for p in parts if p.rows])
-        return qdot.jacobian(nu)
+        return jacobian(qdot, nu)
 
     @property
     def nu(self) -> sp.Matrix:
@@ -141,37 +153,40 @@ class Dynamics:
         """(Mbar, Cbar, Bbar) at theta = 0 (they do not depend on the posture)."""
         at0 = {theta: 0}
         q = self.q
-        S0 = self.S.xreplace(at0)
-        M0 = self.M.xreplace(at0)
-        qdot = S0 * self.nu
+        S, M = self._S, self._M  # a tied angle opaque (untied at the end)
+        S0 = S.xreplace(at0)
+        M0 = M.xreplace(at0)
+        qdot = matmul(S0, self.nu)
         n = len(q)
         # M and S depend on theta and the angles only (not on x, y or the wheel spins):
         # the other partial derivatives are zero; the others entry by entry (SymPy's
         # Matrix.diff goes through its array-derivative machinery, several times slower)
-        in_M, in_S = self.M.free_symbols, self.S.free_symbols
+        in_M, in_S = M.free_symbols, S.free_symbols
 
         def d(m: sp.Matrix, m0: sp.Matrix, x: sp.Symbol) -> sp.Matrix:
             """dm/dx at theta = 0: for x other than theta, the derivative of m at theta = 0
             (the substitution commutes with it, and m0 is the smaller expression)."""
             if x == theta:
-                return m.applyfunc(lambda entry: sp.diff(entry, x)).xreplace(at0)
-            return m0.applyfunc(lambda entry: sp.diff(entry, x))
+                return m.applyfunc(lambda entry: diff(entry, x)).xreplace(at0)
+            return m0.applyfunc(lambda entry: diff(entry, x))
 
-        dM = [d(self.M, M0, q[k]) if q[k] in in_M else sp.zeros(n, n) for k in range(n)]
+        dM = [d(M, M0, q[k]) if q[k] in in_M else sp.zeros(n, n) for k in range(n)]
         C = sp.zeros(n, n)
         for k in range(n):
             for j in range(n):
                 C[k, j] = (
-                    sum((dM[i][k, j] + dM[j][k, i] - dM[k][i, j]) * qdot[i] for i in range(n)) / 2
+                    sp.Add(*[(dM[i][k, j] + dM[j][k, i] - dM[k][i, j]) * qdot[i] for i in range(n)])
+                    / 2
                 )
         Sdot = sp.zeros(*S0.shape)
         for k in range(n):
             if q[k] not in in_S:
                 continue
-            dS = d(self.S, S0, q[k])
+            dS = d(S, S0, q[k])
             if dS != sp.zeros(*S0.shape):
                 Sdot += dS * qdot[k]
-        Mbar = S0.T * M0 * S0
-        Cbar = S0.T * (M0 * Sdot + C * S0)
-        Bbar = S0.T * self.E
-        return Mbar, Cbar, Bbar
+        Mbar = matmul(matmul(S0.T, M0), S0)
+        Cbar = matmul(S0.T, matmul(M0, Sdot) + matmul(C, S0))
+        Bbar = matmul(S0.T, self.E)
+        untie = self._kin.untie
+        return untie(Mbar), untie(Cbar), untie(Bbar)

@@ -1,0 +1,58 @@
+"""Derivatives and products of the wheel lists' matrices: SymPy's, the same expressions,
+faster.
+
+:mod:`derive.wheels.dynamics` differentiates M(q) and S(q) entry by entry (the Christoffel
+matrix, S') and multiplies them (S^T M S, ...), :mod:`derive.wheels.theory` differentiates
+the Ackermann tie. SymPy spends most of that time on checks that change nothing of the
+result: ``Derivative`` asks whether each partial derivative is zero (:func:`diff`), and
+the matrix product multiplies every entry by 0 to look for infinities, which asks whether
+each factor of it is finite (:func:`matmul`; the entries here are finite expressions).
+"""
+
+from __future__ import annotations
+
+import sympy as sp
+
+
+def diff(e: sp.Expr, x: sp.Symbol) -> sp.Expr:
+    """``sp.diff(e, x)``, the same expression (SymPy's own rules: the sum of the
+    derivatives of a sum's terms, the Leibniz sum of a product's, ``sp.diff`` itself on
+    every other node that holds ``x``), 3x faster on the matrices here: SymPy's
+    ``Derivative`` asks whether each partial result is zero (a walk of the assumptions
+    through it) and rebuilds it, at every node of a sum or product, which changes nothing
+    of the result."""
+    if e.is_Add:
+        return sp.Add(*[diff(a, x) for a in e.args])
+    if e.is_Mul:
+        args = e.args
+        terms = []
+        for i, a in enumerate(args):
+            d = diff(a, x)
+            if d is not sp.S.Zero:
+                terms.append(sp.Mul(*args[:i], d, *args[i + 1 :]))
+        return sp.Add(*terms)
+    if e.is_Symbol:
+        return sp.S.One if e == x else sp.S.Zero
+    if e.is_Number or x not in e.free_symbols:
+        return sp.S.Zero
+    return sp.diff(e, x)
+
+
+def jacobian(f: sp.Matrix, q: sp.Matrix) -> sp.Matrix:
+    """``f.jacobian(q)`` by :func:`diff` (the same matrix)."""
+    return sp.Matrix(len(f), len(q), lambda i, j: diff(f[i], q[j]))
+
+
+def matmul(a: sp.Matrix, b: sp.Matrix) -> sp.Matrix:
+    """``a * b``, the same matrix for finite entries: each entry the ``sp.Add`` of the
+    products of the nonzero pairs, as SymPy's sparse product forms it, without its search
+    for infinities (``0 * entry`` for every entry, a walk of the assumptions through it)."""
+    if a.cols != b.rows:
+        raise ValueError(f"matmul: shapes {a.shape} and {b.shape} do not match")
+    rows = [[(k, v) for k, v in enumerate(a.row(i)) if v != 0] for i in range(a.rows)]
+    cols = [{k: v for k, v in enumerate(b.col(j)) if v != 0} for j in range(b.cols)]
+    return sp.Matrix(
+        a.rows,
+        b.cols,
+        lambda i, j: sp.Add(*[v * cols[j][k] for k, v in rows[i] if k in cols[j]]),
+    )
