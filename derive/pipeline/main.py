@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 from derive import SEED
+from derive.process.collector import collector_paused
 from derive.process.forking import fork_context
 
 # derive.export.export and derive.model.robot import CasADi and SymPy: each function imports what it
@@ -387,11 +388,12 @@ def run(args: argparse.Namespace) -> int:
     use_cache = not args.no_cache
     t0 = time.perf_counter()
     try:
-        if args.robot is None:
-            show = not args.quiet and sys.stderr.isatty()
-            files = build_tree(jobs=jobs, use_cache=use_cache, progress=show)
-        else:
-            files = cached_robot_tree(args.robot, use_cache=use_cache, jobs=jobs)
+        with collector_paused():  # a bounded job of acyclic SymPy nodes: see its module
+            if args.robot is None:
+                show = not args.quiet and sys.stderr.isatty()
+                files = build_tree(jobs=jobs, use_cache=use_cache, progress=show)
+            else:
+                files = cached_robot_tree(args.robot, use_cache=use_cache, jobs=jobs)
     except RobotFileError as exc:
         print(f"{args.prog}: {exc}", file=sys.stderr)
         return 2

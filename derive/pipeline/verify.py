@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 from derive import SEED, STATUSES  # noqa: F401 (STATUSES: the CLI's --fail-on reads it here)
 from derive.pipeline.listing import VOCABULARY_FILE, object_rows, symbol_rows
 from derive.pipeline.main import default_jobs  # noqa: F401 (the CLI's --jobs default reads it here)
+from derive.process.collector import collector_paused
 from derive.process.forking import fork_context
 
 if TYPE_CHECKING:
@@ -60,11 +61,15 @@ def report(
 
     files = claim_files(paths, with_paper)
     if not progress:
-        return check_files(*derived(), files, seed, claim_timeout, None, jobs)
+        with collector_paused():  # a bounded job of acyclic SymPy nodes: see its module
+            return check_files(*derived(), files, seed, claim_timeout, None, jobs)
     from tqdm import tqdm
 
     total = sum(len(cf.claims) for cf in files)
-    with tqdm(total=total, unit="claim", desc="verify", file=sys.stderr, leave=False) as bar:
+    with (
+        collector_paused(),
+        tqdm(total=total, unit="claim", desc="verify", file=sys.stderr, leave=False) as bar,
+    ):
         bar.set_postfix_str("deriving the model")
         model, ctrl = derived()
 
