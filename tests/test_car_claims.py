@@ -27,6 +27,8 @@ CAR = PAPER_CLAIMS.parent / "deluca1998.toml"
 #: (status, text in the note) per claim, as De Luca, Oriolo and Samson state them (and the
 #: wrong variant, the lateral term's sign flipped, fails everywhere).
 EXPECTED = {
+    "car.rates.bicycle": ("holds", "symbolic residual 0"),
+    "car.rates.ackermann": ("holds", "symbolic residual 0"),
     "car.V": ("holds", "W(0) = 0"),
     "car.loop": ("holds", "symbolic residual 0"),
     "car.Vdot": ("holds", "symbolic residual 0"),
@@ -45,7 +47,9 @@ EXPECTED = {
 
 @pytest.fixture(scope="module")
 def checker(model):
-    return Checker(model, derive_control(), SEED)
+    from derive.wheels.control import error_system
+
+    return Checker(model, derive_control(), SEED, systems=error_system)
 
 
 @pytest.fixture(scope="module")
@@ -284,3 +288,130 @@ def test_a_loop_with_a_pole_at_the_origin_fails_in_one_line(checker):
 
     assert abs(slope(np.cos, 1e-4) / slope(np.cos, 1e-2)) > 50
     assert abs(slope(np.sin, 1e-4) / slope(np.sin, 1e-2)) < 1.01
+
+
+# ---------------------------------------------------------------- the rates tied, mutated
+def published_rates(x, kappa, v, omega):
+    """The path-frame error of R as De Luca et al. publish it (the file's [system] text)."""
+    e, th = x
+    return np.array([v * np.sin(th), omega - kappa * v * np.cos(th) / (1 - kappa * e)])
+
+
+def test_a_mutated_rate_fails_the_tie_and_the_oracle_agrees_with_numpy(checker, report):
+    """Every mutant of the [system]'s rates (the mutation run's operators) is judged by the
+    oracle and the checker; independently, each mutated rate is read by SymPy's own parser
+    and compared with the published rates in numpy at seeded points: wrong exactly where
+    they differ, and then car.rates.bicycle does not hold (it fails, the operators'
+    category)."""
+    from derive.checker.mutation import run_mutants, score
+
+    cf = read_claims_file(CAR)
+    outs = run_mutants(checker, cf, report, SEED, only=["car.rates.bicycle"])
+    rate_mutants = [o for o in outs if o.mutant.site.kind == "system"]
+    assert len(rate_mutants) == len(outs) >= 30
+    assert {o.mutant.operator for o in outs} >= {"flip", "drop", "swap", "trig", "cross", "kind"}
+    names = {n: sp.Symbol(n, real=True) for n in ("e_lat", "theta_e", "kappa", "v", "omega")}
+    names |= {"v_r": sp.Symbol("v_r"), "omega_r": sp.Symbol("omega_r")}
+    rng = np.random.default_rng(SEED + 4)
+    pts = rng.uniform([-0.9, -3, -1, -2, -2, -2, -2], [0.9, 3, 1, 2, 2, 2, 2], (40, 7))
+    for o in outs:
+        rates = list(cf.system.rates)
+        rates[o.mutant.site.path[0]] = o.mutant.text
+        exprs = [sp.sympify(r, locals=names) for r in rates]
+        f = sp.lambdify(list(names.values()), exprs)
+        gap = max(
+            np.abs(np.array(f(*p), float) - published_rates(p[:2], *p[2:5])).max() for p in pts
+        )
+        assert o.wrong == (gap > 1e-9), (o.mutant.change, gap)
+        assert o.caught == o.wrong and o.category_right, (o.mutant.change, o.status, o.note)
+        if o.wrong:
+            assert o.status == "fails"
+    sc = score(outs)
+    assert sc["equivalent"] >= 1 and not sc["stopped"]  # 2 sin(x/2) cos(x/2): still true
+
+
+def test_a_rate_the_loop_claims_miss_is_caught_by_the_tie(checker, report):
+    """e_lat' = v sin(2 theta_e) instead of v sin(theta_e): the loop on the circle is still
+    exponentially stable about that system (numpy's eigenvalues of the mutated loop agree),
+    so car.circle holds under it; only the tie to the derived rates fails."""
+    import dataclasses
+
+    cf = read_claims_file(CAR)
+    system = dataclasses.replace(cf.system, rates=("v*sin(2*theta_e)", cf.system.rates[1]))
+    mcf = dataclasses.replace(cf, system=system)
+    got = {c.id: c for c in checker.check_file(mcf)}
+    assert got["car.rates.bicycle"].status == "fails", got["car.rates.bicycle"].note
+    assert got["car.rates.ackermann"].status == "fails"
+    assert got["car.circle"].status == "holds"
+    kappa, k_e, k_th, v = VALUES["circle"]
+
+    def mutated(x):
+        w = omega_law(x[0], x[1], kappa, k_e, k_th, v)
+        return published_rates(x, kappa, v, w) + [v * np.sin(2 * x[1]) - v * np.sin(x[1]), 0]
+
+    h = 1e-6
+    jac = np.array([(mutated(h * u) - mutated(-h * u)) / (2 * h) for u in np.eye(2)]).T
+    assert np.linalg.eigvals(jac).real.max() < -0.1
+    assert (
+        abs(got["car.circle"].data["circle_slowest_mode"] - np.linalg.eigvals(jac).real.max())
+        < 1e-6
+    )
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (SYSTEM + '[[claim]]\nid = "r"\nkind = "system_rates"\n', "needs field 'robot'"),
+        (
+            '[[claim]]\nid = "r"\nkind = "system_rates"\nrobot = "bicycle"\n',
+            "kind 'system_rates' needs a [system] table",
+        ),
+    ],
+)
+def test_a_bad_tie_is_refused_in_one_line(text, message):
+    with pytest.raises(ClaimFileError, match=re.escape(message)) as exc:
+        parse_claims_text(text, "f.toml")
+    assert "\n" not in str(exc.value)
+
+
+TIE = '[[claim]]\nid = "r"\nkind = "system_rates"\nrobot = "ROBOT"\n'
+
+
+@pytest.mark.parametrize(
+    "robot, message", [("omni3", "car-like law needs a (1,1) robot"), ("nosuch", "nosuch")]
+)
+def test_a_tie_to_a_robot_without_a_path_error_is_refused_in_one_line(checker, robot, message):
+    text = SYSTEM.replace("[system]", '[system]\nparameters = ["kappa"]') + TIE.replace(
+        "ROBOT", robot
+    )
+    cf = parse_claims_text(text, "f.toml")
+    with pytest.raises(ClaimFileError, match=re.escape(message)) as exc:
+        checker.check_file(cf)
+    assert "\n" not in str(exc.value) and "field 'robot'" in str(exc.value)
+
+
+def test_a_tie_needs_the_robots_derivation(model):
+    cf = parse_claims_text(SYSTEM + TIE.replace("ROBOT", "bicycle"), "f.toml")
+    with pytest.raises(ClaimFileError, match="needs the robots' derivation"):
+        Checker(model, derive_control(), SEED).check_file(cf)
+
+
+def test_system_names_take_part_in_swaps_and_cross_terms():
+    """The operators treat a [system]'s names as they treat the vocabulary's: a state is
+    swapped for the next state, a gain for the next gain, and the cross term is of the two
+    declared states."""
+    from derive.checker.mutation import form_mutants, swap_mutants
+    from derive.proof.vocabulary import VOCABULARY as VOC
+
+    cf = read_claims_file(CAR)
+    swaps = {text for text, *_ in swap_mutants("e_lat**2 + theta_e**2/k_e", VOC, cf.system)}
+    assert swaps == {
+        "theta_e ** 2 + theta_e ** 2 / k_e",
+        "e_lat ** 2 + e_lat ** 2 / k_e",
+        "e_lat ** 2 + theta_e ** 2 / k_theta",
+    }
+    cross = [
+        t for op, t, *_ in form_mutants("e_lat**2 + theta_e**2/k_e", cf.system) if op == "cross"
+    ]
+    assert cross == ["e_lat ** 2 + theta_e ** 2 / k_e + e_lat * theta_e / 10"]
+    assert not [op for op, *_ in form_mutants("e_lat**2 + theta_e**2/k_e") if op == "cross"]

@@ -23,6 +23,7 @@ from derive.algebra import symbols as s
 from derive.algebra.trigpoly import factor_once
 from derive.checker.objects import LOOP_OBJECTS, Loop, Obj, model_objects
 from derive.checker.stability_claims import stability_claim
+from derive.checker.system_rates import SystemSource, system_rates_claim
 from derive.model.control import Control
 from derive.model.model import Model
 from derive.process.forking import fork_context
@@ -196,6 +197,9 @@ class Checker:
     #: ``claim_timeout`` counts this process's CPU time, not wall time (the mutation run:
     #: the same check times out or not however loaded the machine is)
     timeout_cpu: bool = False
+    #: the robots' error systems by name, for ``system_rates`` claims (the layer that derives
+    #: robots gives it: derive.wheels.control.error_system; None: such a claim is refused)
+    systems: SystemSource | None = None
     objects: dict[str, Obj] = field(init=False)
     _loops: dict = field(init=False, default_factory=dict)
 
@@ -369,6 +373,7 @@ class Checker:
             "stability": self.check_stability,
             "all_of": self.check_all_of,
             "gains": self.check_gains,
+            "system_rates": self.check_system_rates,
         }[entry.kind]
         try:
             with time_limit(self.claim_timeout, self.timeout_cpu):
@@ -541,6 +546,11 @@ class Checker:
             return stability_claim(entry, loop, values or {}, done, self.seed, zeroable, subs)
 
         return self.assumed(entry, defs, loop, prefer, run)
+
+    def check_system_rates(self, entry, cf, defs, done) -> Claim:
+        params = cf.system.parameters if cf.system is not None else ()
+        sysd = self.system(defs)
+        return system_rates_claim(entry, sysd, defs.names, params, self.systems, self.seed)
 
     def check_all_of(self, entry, cf, defs, done) -> Claim:
         cited = _cited(entry, done)
@@ -918,11 +928,12 @@ def check_files(
     claim_timeout: float | None = None,
     progress: Callable[[str], None] | None = None,
     jobs: int = 1,
+    systems: SystemSource | None = None,
 ) -> list[Claim]:
     """Check several files in order; later files may cite earlier files' claims
     (``claim_timeout``: seconds per claim; ``progress``: called per claim; ``jobs``:
-    processes; see :class:`Checker`)."""
-    checker = Checker(model, ctrl, seed, claim_timeout, progress, jobs)
+    processes; ``systems``: the robots' error systems; see :class:`Checker`)."""
+    checker = Checker(model, ctrl, seed, claim_timeout, progress, jobs, systems=systems)
     out: list[Claim] = []
     for cf in files:
         ids = {c.id for c in out}

@@ -1,7 +1,8 @@
 """Mutation testing of the checker: wrong printed forms, made mechanically, must be caught.
 
-For every claim, the strings it owns (its own fields, and the ``[define]`` entries it is the
-first to read) are mutated one change at a time: each term's sign flipped, each term doubled,
+For every claim, the strings it owns (its own fields, the ``[define]`` entries it is the
+first to read, and a ``[system]``'s rates for the claim that ties them to a derivation,
+kind ``system_rates``: :func:`owners`) are mutated one change at a time: each term's sign flipped, each term doubled,
 each term dropped, each symbol swapped for the next of its kind (:func:`derive.proof.vocabulary.same_kind`)
 or for one of another kind (:data:`OTHER_KIND`), sin <-> cos, a trig argument scaled, an
 exponent raised, a small cross term added (:func:`form_mutants`); printed matrices are
@@ -14,6 +15,10 @@ Each mutant is judged twice:
   be the category the operator calls for (flip, double, trig, scale, exponent, transpose,
   entries: ``fails``; drop and cross: ``fails`` or ``conditional``; swap and other kind:
   ``fails``, or a correction naming one of the swapped glyphs).
+
+A mutated ``[system]`` rate changes the system every loop claim of the file is about: its
+owner (the tie) must not read ``holds`` when the oracle finds the mutated rates differ from
+the derived ones, and the loop claims are its dependents, checked again.
 
 Claims that only *read* forms others own (through ``law``, ``lyapunov`` or a definition) are
 shown to read them: flipping the first term of each such form must change their result.
@@ -33,7 +38,13 @@ import sympy as sp
 from derive.checker.checker import CITING, TIMED_OUT, Checker, written_names
 from derive.checker.oracle import oracle_judgement
 from derive.process.timelimit import TimeLimit, time_limit
-from derive.proof.claimfile import DERIVED_DYNAMIC_LAWS, DERIVED_LAWS, ClaimEntry, ClaimFile
+from derive.proof.claimfile import (
+    DERIVED_DYNAMIC_LAWS,
+    DERIVED_LAWS,
+    ClaimEntry,
+    ClaimFile,
+    System,
+)
 from derive.proof.compare import Claim
 from derive.proof.vocabulary import VOCABULARY, is_state, same_kind
 
@@ -43,10 +54,11 @@ OWN_FIELDS = ("printed", "lhs", "rhs", "expression", "matrices", "law", "lyapuno
 
 @dataclass(frozen=True)
 class Site:
-    """One string of a claims file: a claim field or a [define] entry, and its index path."""
+    """One string of a claims file: a claim field, a [define] entry or a rate of the file's
+    [system], and its index path."""
 
-    kind: str  # "claim" or "define"
-    name: str  # the field or define name
+    kind: str  # "claim", "define" or "system"
+    name: str  # the field or define name ("rates" of a [system])
     path: tuple[int, ...]  # index into nested lists ((): the value is a string)
     text: str
 
@@ -104,8 +116,16 @@ def _strings(value: Any, path: tuple[int, ...] = ()) -> Iterator[tuple[tuple[int
             yield from _strings(v, (*path, i))
 
 
+#: The key of :func:`owners` under which a file's ``[system]`` rates are owned (no [define]
+#: name can be it).
+SYSTEM = "[system]"
+
+
 def owners(cf: ClaimFile) -> dict[str, str]:
-    """Each [define] entry's owner: the first claim (in file order) that reads it."""
+    """Each [define] entry's owner: the first claim (in file order) that reads it; and the
+    owner of a ``[system]``'s rates (key :data:`SYSTEM`): the first ``system_rates`` claim
+    (the claim that ties them to a derivation), else the first claim that is not citing and
+    reads the loop (has a ``law`` or a ``lyapunov``)."""
     out: dict[str, str] = {}
     for entry in cf.claims:
         for name in sorted(
@@ -113,7 +133,19 @@ def owners(cf: ClaimFile) -> dict[str, str]:
         ):
             if name in cf.define and name not in out:
                 out[name] = entry.id
+    if cf.system is not None:
+        tie = [c for c in cf.claims if c.kind == "system_rates"]
+        loop = [c for c in cf.claims if c.kind not in CITING and reads_system(c)]
+        if tie or loop:
+            out[SYSTEM] = (tie or loop)[0].id
     return out
+
+
+def reads_system(entry: ClaimEntry) -> bool:
+    """Does a claim's verdict read a file's ``[system]`` (its loop, or its rates' tie)?"""
+    return entry.kind == "system_rates" or any(
+        entry.get(k) is not None for k in ("law", "lyapunov")
+    )
 
 
 def own_sites(entry: ClaimEntry, cf: ClaimFile, owner: Mapping[str, str]) -> list[Site]:
@@ -130,6 +162,8 @@ def own_sites(entry: ClaimEntry, cf: ClaimFile, owner: Mapping[str, str]) -> lis
     for name in cf.define:
         if owner.get(name) == entry.id:
             sites += [Site("define", name, p, t) for p, t in _strings(cf.define[name])]
+    if cf.system is not None and owner.get(SYSTEM) == entry.id:
+        sites += [Site("system", "rates", (i,), t) for i, t in enumerate(cf.system.rates)]
     return sites
 
 
@@ -227,24 +261,37 @@ def term_mutants(text: str) -> list[tuple[str, str, str, frozenset[str]]]:
 
 
 def swap_mutants(
-    text: str, vocabulary: Mapping[str, Any]
+    text: str, vocabulary: Mapping[str, Any], system: System | None = None
 ) -> list[tuple[str, str, tuple[str, str]]]:
-    """(mutated text, change, (old, new)) for every occurrence of a vocabulary name."""
+    """(mutated text, change, (old, new)) for every occurrence of a vocabulary name, or of a
+    name of the file's ``[system]`` (swapped for the next of its group: :func:`peers`)."""
     tree = ast.parse(text, mode="eval")
     nodes = list(ast.walk(tree))
     out = []
     for idx, node in enumerate(nodes):
-        if isinstance(node, ast.Name) and node.id in vocabulary:
-            peers = same_kind(node.id)
-            if not peers:
+        if isinstance(node, ast.Name) and (
+            node.id in vocabulary or (system is not None and node.id in system.names)
+        ):
+            others = peers(node.id, system)
+            if not others:
                 continue
-            new = peers[0]
+            new = others[0]
 
             def act(t, n, new=new):
                 n.id = new
 
             out.append((_mutate(tree, idx, act), f"swap '{node.id}' -> '{new}'", (node.id, new)))
     return out
+
+
+def peers(name: str, system: System | None = None) -> list[str]:
+    """The names a symbol swap may put for ``name``: a ``[system]`` name's others of its group
+    (states, parameters or gains, in the table's order: e_lat -> theta_e), else the
+    vocabulary's of its kind (:func:`derive.proof.vocabulary.same_kind`)."""
+    if system is not None and name in system.names:
+        group = next(g for g in (system.states, system.parameters, system.gains) if name in g)
+        return [n for n in group if n != name]
+    return same_kind(name) if name in VOCABULARY else []
 
 
 #: A symbol for one of another kind (a velocity for its reference, ...): d*omega -> d*omega_r.
@@ -256,10 +303,13 @@ CONDITION_OPERATORS = ("factor",)
 MATRIX_OPERATORS = ("transpose", "entries")
 
 
-def form_mutants(text: str) -> list[tuple[str, str, str, frozenset[str]]]:
+def form_mutants(
+    text: str, system: System | None = None
+) -> list[tuple[str, str, str, frozenset[str]]]:
     """(operator, mutated text, change, names) of the form operators: sin <-> cos, a trig
     argument scaled (x -> x/2, 2 x), a constant exponent n -> n + 1, a symbol for one of
-    another kind (:data:`OTHER_KIND`), a small cross term of the first two names added."""
+    another kind (:data:`OTHER_KIND`), a small cross term of the first two names added (of
+    the first two states where there are two: the vocabulary's and the ``[system]``'s)."""
     tree = ast.parse(text, mode="eval")
     nodes = list(ast.walk(tree))
     out = []
@@ -374,15 +424,20 @@ def form_mutants(text: str) -> list[tuple[str, str, str, frozenset[str]]]:
                     frozenset({node.id, new}),
                 )
             )
+    own = system.names if system is not None else ()
     found = sorted(
         (n.col_offset, n.id)
         for n in nodes
         if isinstance(n, ast.Name)
-        and n.id in VOCABULARY
-        and isinstance(VOCABULARY[n.id].value, sp.Symbol)
+        and (n.id in own or (n.id in VOCABULARY and isinstance(VOCABULARY[n.id].value, sp.Symbol)))
     )
     names = list(dict.fromkeys(name for _, name in found))
-    states = [n for n in names if is_state(VOCABULARY[n].value)]
+    states = [
+        n
+        for n in names
+        if (system is not None and n in system.states)
+        or (n not in own and is_state(VOCABULARY[n].value))
+    ]
     pair = (states if len(states) >= 2 else names)[:2]
     if len(pair) == 2:
         cross = f"({text}) + {pair[0]}*{pair[1]}/10"
@@ -513,11 +568,11 @@ def mutants_of(
             ]
             + [
                 Mutant(entry.id, site, "swap", text, change, swapped=pair)
-                for text, change, pair in swap_mutants(site.text, VOCABULARY)
+                for text, change, pair in swap_mutants(site.text, VOCABULARY, cf.system)
             ]
             + [
                 Mutant(entry.id, site, op, text, change, dropped_names=names)
-                for op, text, change, names in form_mutants(site.text)
+                for op, text, change, names in form_mutants(site.text, cf.system)
             ]
         )
         for m in per_site:
@@ -590,13 +645,16 @@ def apply(cf: ClaimFile, mutant: Mutant) -> tuple[ClaimFile, ClaimEntry]:
     define = dict(cf.define)
     claims = list(cf.claims)
     idx = next(i for i, c in enumerate(claims) if c.id == mutant.claim_id)
-    if site.kind == "define":
+    system = cf.system
+    if site.kind == "system":
+        system = replace(system, rates=tuple(_set(list(system.rates), site.path, mutant.text)))
+    elif site.kind == "define":
         define[site.name] = _set(define[site.name], site.path, mutant.text)
     else:
         entry = claims[idx]
         fields = {**entry.fields, site.name: _set(entry.fields[site.name], site.path, mutant.text)}
         claims[idx] = replace(entry, fields=fields)
-    new = replace(cf, define=define, claims=tuple(claims))
+    new = replace(cf, define=define, claims=tuple(claims), system=system)
     return new, claims[idx]
 
 
@@ -654,6 +712,8 @@ def dependents(cf: ClaimFile, mutant: Mutant) -> list[ClaimEntry]:
     hit = {mutant.claim_id}
     if mutant.site.kind == "define":
         hit |= {c.id for c in cf.claims if mutant.site.name in read_defines(c, cf)}
+    if mutant.site.kind == "system":  # every claim about the loop, and the other ties
+        hit |= {c.id for c in cf.claims if reads_system(c)}
     for _ in range(len(cf.claims)):
         before = len(hit)
         maps = any(c.kind == "gain_map" and c.id in hit for c in cf.claims)
@@ -771,23 +831,27 @@ def run_mutants(
 
 
 def reads(checker: Checker, cf: ClaimFile, baseline: Mapping[str, Claim]) -> list[Read]:
-    """For each claim and each [define] entry it reads but does not own: does flipping that
-    entry's first term change the claim's result, and if not, is the claim invariant under it
-    (still true by the oracle, e.g. (19) holds for any kinematic law)? A check that stops or
-    times out is neither (its note in ``stopped``)."""
+    """For each claim and each [define] entry it reads but does not own (and a file's
+    ``[system]``, named :data:`SYSTEM`, for each claim about its loop but its owner): does
+    flipping that entry's (the first rate's) first term change the claim's result, and if
+    not, is the claim invariant under it (still true by the oracle, e.g. (19) holds for any
+    kinematic law)? A check that stops or times out is neither (its note in ``stopped``)."""
     owner = owners(cf)
     out = []
     for entry in cf.claims:
         if entry.kind in CITING:
             continue
-        for name in read_defines(entry, cf):
-            if owner.get(name) == entry.id:
-                continue
-            path, text = next(_strings(cf.define[name]))
-            flips = [t for op, t, _, _ in term_mutants(text) if op == "flip"]
+        sites = [
+            (name, Site("define", name, *next(_strings(cf.define[name]))))
+            for name in read_defines(entry, cf)
+            if owner.get(name) != entry.id
+        ]
+        if cf.system is not None and reads_system(entry) and owner.get(SYSTEM) != entry.id:
+            sites.append((SYSTEM, Site("system", "rates", (0,), cf.system.rates[0])))
+        for name, site in sites:
+            flips = [t for op, t, _, _ in term_mutants(site.text) if op == "flip"]
             if not flips:
                 continue
-            site = Site("define", name, path, text)
             m = Mutant(entry.id, site, "flip", flips[0], f"flip first term of {name}")
             mcf, mentry = apply(cf, m)
             claim = checker.check(mentry, mcf, baseline)

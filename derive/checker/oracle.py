@@ -11,6 +11,7 @@ import sympy as sp
 
 from derive.algebra.numeric import lambdified
 from derive.checker.checker import Checker, printed_namespace
+from derive.checker.system_rates import tied
 from derive.proof.claimfile import ClaimEntry, ClaimFile
 from derive.proof.compare import Claim, Printed, _judge, _substitute, evaluate, sample_points
 from derive.proof.reader import parse_relation
@@ -46,6 +47,11 @@ def oracle_wrong(
     None where only the checker can say (a sign under a changed law)."""
     entry, cf = mutant
     o_entry, o_cf, o_claim = original
+    if entry.kind == "system_rates":  # the file's rates against the derived ones, numerically
+        defs = checker._defs(cf)
+        params = cf.system.parameters
+        rates, derived, _ = tied(entry, checker.system(defs), defs.names, params, checker.systems)
+        return derived is None or not _same(rates, derived, [], seed, entry.id)
     if entry.kind == "equals":
         corr = (o_claim.results or {}).get("correction")
         raw, derived, facts = _equals_parts(checker, entry, cf, corr)

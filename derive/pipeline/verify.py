@@ -36,6 +36,14 @@ def claim_files(paths: Sequence[str | Path], with_paper: bool) -> list[ClaimFile
     return files
 
 
+def error_system(robot: str) -> Any:
+    """A robot's derived error system, for ``system_rates`` claims
+    (:func:`derive.wheels.control.error_system`, imported when a claim asks for one)."""
+    from derive.wheels.control import error_system as derive_it
+
+    return derive_it(robot)
+
+
 def report(
     paths: Sequence[str | Path] = (),
     with_paper: bool = False,
@@ -60,7 +68,7 @@ def report(
 
     files = claim_files(paths, with_paper)
     if not progress:
-        return check_files(*derived(), files, seed, claim_timeout, None, jobs)
+        return check_files(*derived(), files, seed, claim_timeout, None, jobs, error_system)
     from tqdm import tqdm
 
     total = sum(len(cf.claims) for cf in files)
@@ -72,7 +80,7 @@ def report(
             bar.set_postfix_str(claim_id)
             bar.update()
 
-        return check_files(model, ctrl, files, seed, claim_timeout, step, jobs)
+        return check_files(model, ctrl, files, seed, claim_timeout, step, jobs, error_system)
 
 
 def report_rows(
@@ -170,8 +178,13 @@ def _prepare(
 
     model, ctrl = derive_model(), derive_control()
     files = claim_files(paths, with_paper)
-    baselines = [{c.id: c for c in check_files(model, ctrl, [cf], seed)} for cf in files]
-    checker = Checker(model, ctrl, seed, claim_timeout=timeout, timeout_cpu=True)
+    baselines = [
+        {c.id: c for c in check_files(model, ctrl, [cf], seed, systems=error_system)}
+        for cf in files
+    ]
+    checker = Checker(
+        model, ctrl, seed, claim_timeout=timeout, timeout_cpu=True, systems=error_system
+    )
     _RUN.update(files=files, baselines=baselines, checker=checker, seed=seed)
 
 

@@ -38,6 +38,7 @@ KINDS: dict[str, dict[str, tuple[str, ...]]] = {
     },
     "all_of": {"required": ("of",), "optional": ()},
     "gains": {"required": ("law", "map", "values"), "optional": ()},
+    "system_rates": {"required": ("robot",), "optional": ()},
 }
 COMMON = ("id", "kind", "text")
 #: What a claim of each kind asserts, one line per kind (the docs' table of claim kinds is
@@ -53,6 +54,8 @@ VERDICTS: dict[str, str] = {
     "unstable, not asymptotic)",
     "all_of": "the weakest of the cited verdicts (claim ids, A.* patterns)",
     "gains": "listed gains against the law and its map",
+    "system_rates": "the file's [system] rates are the error rates derived for the named "
+    "robot (states and parameters matched in order, V = [v, omega])",
 }
 POINTS = ("com", "axle")
 FACTS = ("kinematics", "wheel_rates", "error", "reference", "loop", "error_rates")
@@ -170,6 +173,9 @@ def _check_field(entry_where: str, key: str, value: Any, define: dict[str, Any])
     elif key == "map":
         if not isinstance(value, str):
             raise bad("must be a claim id")
+    elif key == "robot":
+        if not isinstance(value, str) or not value.strip():
+            raise bad("must name a robot")
 
 
 def _numbers(source: str, where: str, table: Any) -> dict[str, float]:
@@ -337,6 +343,8 @@ def parse_claims_text(text: str, source: str) -> ClaimFile:
                 f"{c.where}: field 'point' has no meaning in a file with a [system] (its own "
                 "error dynamics)"
             )
+        if system is None and c.kind == "system_rates":
+            raise ClaimFileError(f"{c.where}: kind 'system_rates' needs a [system] table")
         if system is not None and c.get("dynamic_law") is not None:
             raise ClaimFileError(
                 f"{c.where}: field 'dynamic_law' needs the toolkit's error dynamics, not a [system]"

@@ -27,9 +27,11 @@ rate zeta = k_s (delta_d - delta) (a servo; at delta = delta_d the claim above h
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import sympy as sp
 
+from derive.checker.system_rates import DerivedSystem
 from derive.wheels.spec import WheelListError
 from derive.wheels.theory import Kinematics
 
@@ -129,6 +131,25 @@ def path_error_rates(kin: Kinematics) -> sp.Matrix:
         raise WheelListError(f"{kin.robot.name}: the path point's rate s' is not unique")
     out = sp.Matrix([ddt(err[e]), ddt(err[th_e])]).subs(s_dot, s_rate[0])
     return out.applyfunc(here).subs(k_r, kappa)
+
+
+@lru_cache(maxsize=16)
+def error_system(robot: str) -> DerivedSystem:
+    """The error system a claims file's ``[system]`` may be tied to (kind ``system_rates``):
+    R's path-frame error [e, theta_e] of the car-like robot ``robot`` (a built-in name or a
+    robot file), parameter kappa, inputs [v, omega], rates :func:`path_error_rates` of its
+    derived posture model. Raises :class:`WheelListError` (one line) for a robot that is
+    not a car-like (1,1) robot with a fixed axle across the heading."""
+    from derive.wheels.spec import wheeled
+
+    kin = Kinematics(wheeled(robot))
+    return DerivedSystem(
+        (e, th_e),
+        (kappa,),
+        (v, omega),
+        path_error_rates(kin),
+        f"path-frame error of R of {kin.robot.name}",
+    )
 
 
 def claims(kin: Kinematics) -> list[dict]:
