@@ -415,3 +415,73 @@ def test_system_names_take_part_in_swaps_and_cross_terms():
     ]
     assert cross == ["e_lat ** 2 + theta_e ** 2 / k_e + e_lat * theta_e / 10"]
     assert not [op for op, *_ in form_mutants("e_lat**2 + theta_e**2/k_e") if op == "cross"]
+
+
+# ---------------------------------------------------------------- gaps the new mutants found
+def _circle_with(checker, law):
+    """car.circle with the file's law V_C replaced by [v_r, law] (a mutant of the run)."""
+    import dataclasses
+
+    cf = read_claims_file(CAR)
+    mcf = dataclasses.replace(cf, define={**cf.define, "V_C": ["v_r", law]})
+    return checker.check(next(c for c in cf.claims if c.id == "car.circle"), mcf, {})
+
+
+PUBLISHED = (
+    "v_r*kappa*cos(theta_e)/(1 - kappa*e_lat) - k_e*v_r*e_lat*sin(theta_e)/theta_e"
+    " - k_theta*Abs(v_r)*theta_e"
+)
+
+
+def test_a_pole_on_a_line_through_the_origin_fails_in_one_line(checker):
+    """The mutant sin(theta_e) -> sin(e_lat) of the lateral term: theta_e' holds
+    k_e v_r e_lat sin(e_lat)/theta_e, finite at e = 0 (and so is its Jacobian there, taken
+    with the other state at 0) but infinite on the whole line theta_e = 0, e_lat != 0. It
+    stopped on SciPy's "residuals are not finite"; it fails, naming the line. numpy: the
+    rate at (t, 0) is not finite for every t, and finite at (t, 1e-3)."""
+    claim = _circle_with(checker, PUBLISHED.replace("e_lat*sin(theta_e)", "e_lat*sin(e_lat)"))
+    assert claim.status == "fails" and "no value near e = 0" in claim.note, claim.note
+    kappa, k_e, k_th, v = VALUES["circle"]
+
+    def theta_rate(e, th):
+        with np.errstate(all="ignore"):
+            w = v * kappa * np.cos(th) / (1 - kappa * e) - k_e * v * e * np.sin(e) / th
+            return w - k_th * abs(v) * th - kappa * v * np.cos(th) / (1 - kappa * e)
+
+    for t in (1e-1, 1e-2, 1e-3, 1e-6):
+        assert not np.isfinite(theta_rate(t, 0.0)) and np.isfinite(theta_rate(t, 1e-3))
+
+
+def test_a_centre_with_an_undefined_second_derivative_is_not_called_unstable(checker):
+    """The mutant theta_e -> e_lat in the heading term: e' = v sin(theta_e), theta_e' =
+    -(k_e v sin(theta_e)/theta_e + k_theta |v|) e. A centre (+-i sqrt(6) on the circle) with
+    a first integral, e^2/2 + F(theta_e), F' = sin/(k_e sinc + k_theta): its orbits neither
+    grow nor decay. sin(theta_e)/theta_e has no value at 0 by plain substitution, which made
+    the first Lyapunov coefficient NaN and the verdict "unstable"; the derivatives now take
+    their limits, l_1 = 0, and the claim is not called unstable. scipy: the orbit from
+    (0.1, 0) keeps its first integral and its amplitude over 60 s."""
+    law = PUBLISHED.replace("k_theta*Abs(v_r)*theta_e", "k_theta*Abs(v_r)*e_lat")
+    claim = _circle_with(checker, law)
+    assert claim.status != "holds" and "unstable" not in claim.note, claim.note
+    assert "imaginary axis" in claim.note and "l_1 = 0" in claim.note
+    kappa, k_e, k_th, v = VALUES["circle"]
+
+    def f(_t, x):
+        e, th = x
+        return [v * np.sin(th), -(k_e * v * np.sinc(th / np.pi) + k_th * abs(v)) * e]
+
+    sol = solve_ivp(f, (0, 60), [0.1, 0.0], rtol=1e-11, atol=1e-13, dense_output=True)
+    from scipy.integrate import quad
+
+    def first_integral(x):
+        F = quad(lambda a: np.sin(a) / (k_e * np.sinc(a / np.pi) + k_th), 0, x[1])[0]
+        return x[0] ** 2 / 2 + v * F
+
+    h0 = first_integral(sol.y[:, 0])
+    drift = max(abs(first_integral(sol.sol(t)) - h0) for t in np.linspace(0, 60, 25))
+    assert drift < 1e-8 * h0 and np.abs(sol.y[0, -200:]).max() > 0.05
+    jac = np.array([[0, v], [-(k_e * v + k_th * abs(v)), 0]])
+    assert (
+        np.allclose(np.linalg.eigvals(jac).real, 0)
+        and abs(np.linalg.eigvals(jac).imag.max() - np.sqrt(6)) < 1e-12
+    )

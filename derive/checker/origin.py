@@ -65,4 +65,41 @@ def singular_at_origin(f: sp.Matrix, state: sp.Matrix) -> str | None:
             return f"the loop is not differentiable at e = 0: its Jacobian there has {entry}"
         if value.has(sp.I):
             return f"the loop is not real near e = 0: its Jacobian there has {entry}"
+    return undefined_near_origin(f, state)
+
+
+#: How far along each state axis :func:`undefined_near_origin` looks: x = t, t -> 0.
+NEAR = (sp.Rational(1, 10), sp.Rational(1, 100), sp.Rational(1, 1000))
+
+
+def undefined_near_origin(f: sp.Matrix, state: sp.Matrix) -> str | None:
+    """Why the loop is defined in no neighbourhood of e = 0, as a note, or None: along a state
+    axis (that state t, the others 0) an entry of f has no finite value at every t of
+    :data:`NEAR` (a pole on a line through 0 that f(0) and J(0) do not show: sin(e_lat)/theta_e
+    on theta_e = 0). Each value is exact (:func:`at_point`: a removable 0/0, sin(theta_e)/
+    theta_e, takes its limit and is no pole)."""
+    zero = dict.fromkeys(state, 0)
+    for x in state:
+        bad = []
+        for t in NEAR:
+            try:
+                values = at_point(f, {**zero, x: t, s.d: 0})
+            except ValueError:
+                values = [sp.nan]
+            hit = [(y, v) for y, v in zip(state, values, strict=False) if _infinite(v)]
+            if not hit:
+                break
+            bad.append(hit[0])
+        else:
+            y, v = bad[-1]
+            return (
+                f"the loop has no value near e = 0: {y}' = {fmt(v)} at {x} = {NEAR[-1]} (and at "
+                f"{', '.join(str(t) for t in NEAR[:-1])}; the other states 0), so no "
+                "neighbourhood of e = 0 is in its domain"
+            )
     return None
+
+
+def _infinite(value: sp.Expr) -> bool:
+    value = sp.sympify(value)
+    return value.has(sp.zoo, sp.oo, -sp.oo, sp.nan)
