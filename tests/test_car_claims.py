@@ -485,3 +485,19 @@ def test_a_centre_with_an_undefined_second_derivative_is_not_called_unstable(che
         np.allclose(np.linalg.eigvals(jac).real, 0)
         and abs(np.linalg.eigvals(jac).imag.max() - np.sqrt(6)) < 1e-12
     )
+
+
+def test_every_loop_claim_reads_the_system_rates(checker, report):
+    """The reads of the mutation run: for each loop claim but the tie that owns the rates,
+    flipping the first rate's first term (e_lat' = -v sin(theta_e)) changes its result;
+    the tie on the Ackermann robot reads them too."""
+    from derive.checker.mutation import SYSTEM, owners, reads
+
+    cf = read_claims_file(CAR)
+    assert owners(cf)[SYSTEM] == "car.rates.bicycle"
+    pairs = {r.claim_id: r for r in reads(checker, cf, report) if r.name == SYSTEM}
+    assert set(pairs) == {"car.rates.ackermann", "car.loop", "car.Vdot", "car.Vdot.sign"} | {
+        "car.wrong.Vdot",
+        "car.wrong.Vdot.sign",
+    }
+    assert all(r.changed and not r.stopped for r in pairs.values()), pairs
