@@ -2,10 +2,11 @@
 
 For every claim, the strings it owns (its own fields, the ``[define]`` entries it is the
 first to read, and a ``[system]``'s rates for the claim that ties them to a derivation,
-kind ``system_rates``: :func:`owners`) are mutated one change at a time: each term's sign flipped, each term doubled,
-each term dropped, each symbol swapped for the next of its kind (:func:`derive.proof.vocabulary.same_kind`)
-or for one of another kind (:data:`OTHER_KIND`), sin <-> cos, a trig argument scaled, an
-exponent raised, a small cross term added (:func:`form_mutants`); printed matrices are
+kind ``system_rates``: :func:`owners`) are mutated one change at a time: each term's sign
+flipped, each term doubled, each term dropped, each symbol swapped for the next of its kind
+(:func:`derive.proof.vocabulary.same_kind`; a ``[system]`` name for the next of its group,
+:func:`peers`) or for one of another kind (:data:`OTHER_KIND`), sin <-> cos, a trig argument
+scaled, an exponent raised, a small cross term added (:func:`form_mutants`); printed matrices are
 transposed and have two entries swapped (:func:`matrix_mutants`).
 Each mutant is judged twice:
 
@@ -150,7 +151,7 @@ def reads_system(entry: ClaimEntry) -> bool:
 
 def own_sites(entry: ClaimEntry, cf: ClaimFile, owner: Mapping[str, str]) -> list[Site]:
     """The strings a claim owns: its inline fields that are not bare [define] names or derived
-    law names, and the [define] entries it owns."""
+    law names, the [define] entries it owns, and the [system]'s rates if it owns them."""
     sites = []
     for key in OWN_FIELDS:
         value = entry.get(key)
