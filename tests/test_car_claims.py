@@ -457,13 +457,13 @@ def test_a_centre_with_an_undefined_second_derivative_is_not_called_unstable(che
     -(k_e v sin(theta_e)/theta_e + k_theta |v|) e. A centre (+-i sqrt(6) on the circle) with
     a first integral, e^2/2 + F(theta_e), F' = sin/(k_e sinc + k_theta): its orbits neither
     grow nor decay. sin(theta_e)/theta_e has no value at 0 by plain substitution, which made
-    the first Lyapunov coefficient NaN and the verdict "unstable"; the derivatives now take
-    their limits, l_1 = 0, and the claim is not called unstable. scipy: the orbit from
-    (0.1, 0) keeps its first integral and its amplitude over 60 s."""
+    the first Lyapunov coefficient NaN and the verdict "unstable"; a NaN l_1 now reads no
+    sign, and the claim is not called unstable. scipy: the orbit from (0.1, 0) keeps its
+    first integral and its amplitude over 60 s."""
     law = PUBLISHED.replace("k_theta*Abs(v_r)*theta_e", "k_theta*Abs(v_r)*e_lat")
     claim = _circle_with(checker, law)
     assert claim.status != "holds" and "unstable" not in claim.note, claim.note
-    assert "imaginary axis" in claim.note and "l_1 = 0" in claim.note
+    assert "imaginary axis" in claim.note and "coefficient not finite" in claim.note
     kappa, k_e, k_th, v = VALUES["circle"]
 
     def f(_t, x):

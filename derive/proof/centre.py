@@ -141,30 +141,13 @@ def _tensors(f: sp.Matrix, state: Sequence[sp.Symbol], x0: np.ndarray):
                 B[i, j, k] = B[i, k, j]
                 continue
             d2 = sp.diff(f[i], state[j], state[k])
-            B[i, j, k] = _value(d2, at)
+            B[i, j, k] = float(d2.subs(at)) if d2 != 0 else 0.0
             for m in range(n):
                 d3 = sp.diff(d2, state[m])
-                C[i, j, k, m] = _value(d3, at)
+                C[i, j, k, m] = float(d3.subs(at)) if d3 != 0 else 0.0
     for i, j, k, m in product(range(n), repeat=4):  # symmetrize C
         C[i, j, k, m] = C[i, *sorted((j, k, m))]
     return B, C
-
-
-def _value(d: sp.Expr, at: dict) -> float:
-    """A derivative's value at x0: plain substitution, or where that is undefined (0/0 of a
-    removable singularity such as sin(theta)/theta at 0) :func:`derive.proof.stability.at_point`'s
-    value; NaN where it has none."""
-    if d == 0:
-        return 0.0
-    val = d.subs(at)
-    if val.has(sp.nan, sp.zoo, sp.oo, -sp.oo):
-        from derive.proof.stability import at_point
-
-        val = at_point(d, at)
-    try:
-        return float(val)
-    except (TypeError, ValueError):
-        return float("nan")
 
 
 def _hopf(f, state, x0, J, omega: float) -> CentreVerdict:
@@ -194,7 +177,9 @@ def _hopf(f, state, x0, J, omega: float) -> CentreVerdict:
     l1 = float(term.real) / (2 * omega)
     if not np.isfinite(l1):  # a derivative with no value at e*: no sign to read
         return CentreVerdict(
-            "undecided", f"centre manifold at +-{omega:.3g}i: first Lyapunov coefficient not finite"
+            "undecided",
+            f"centre manifold at +-{omega:.3g}i: first Lyapunov coefficient not finite (a "
+            "derivative of f is 0/0 at e* by substitution)",
         )
     scale = 1.0 + float(np.abs(B).max() + np.abs(C).max())
     if abs(l1) <= TOL * scale:
