@@ -175,6 +175,12 @@ def _hopf(f, state, x0, J, omega: float) -> CentreVerdict:
         + np.conj(p) @ b(qb, np.linalg.solve(2j * omega * np.eye(n) - J, b(q, q)))
     )
     l1 = float(term.real) / (2 * omega)
+    if not np.isfinite(l1):  # a derivative with no value at e*: no sign to read
+        return CentreVerdict(
+            "undecided",
+            f"centre manifold at +-{omega:.3g}i: first Lyapunov coefficient not finite (a "
+            "derivative of f is 0/0 at e* by substitution)",
+        )
     scale = 1.0 + float(np.abs(B).max() + np.abs(C).max())
     if abs(l1) <= TOL * scale:
         return CentreVerdict(
