@@ -26,20 +26,7 @@ from typing import Any
 
 from wmr_sym.model.checks import InputError, OutputError
 from wmr_sym.model.errors import Error
-from wmr_sym.model.loader import (
-    PARAM_NAMES,
-    VERSION,
-    GeneratedFileError,
-    ParameterError,
-    RobotError,
-    load,
-    load_numpy,
-    manifest,
-    names,
-    parameters,
-    robots,
-    signature,
-)
+from wmr_sym.model.identity import PARAM_NAMES, VERSION
 
 __all__ = [
     "Error",
@@ -71,6 +58,21 @@ __version__ = VERSION
 
 #: the names :func:`__getattr__` imports on first use: name -> module
 _LAZY = {
+    **dict.fromkeys(
+        (
+            "GeneratedFileError",
+            "ParameterError",
+            "RobotError",
+            "load",
+            "load_numpy",
+            "manifest",
+            "names",
+            "parameters",
+            "robots",
+            "signature",
+        ),
+        "wmr_sym.model.loader",
+    ),
     "simulate": "wmr_sym.app.api",
     "sweep": "wmr_sym.app.api",
     "study": "wmr_sym.app.api",
@@ -85,8 +87,8 @@ _LAZY = {
 
 
 def __getattr__(name: str) -> Any:
-    """The simulator, its result and its error types, imported on first use (keeps
-    ``import wmr_sym`` light); ``wmr_sym.simulate``, ``sweep`` and ``study`` are the
+    """The loader's functions, the simulator, its result and its error types, imported on
+    first use (``import wmr_sym`` imports neither CasADi nor numpy); ``wmr_sym.simulate``, ``sweep`` and ``study`` are the
     functions of :mod:`wmr_sym.app.api` themselves (a keyword per CLI option: ``robot=``,
     ``plant=``, ...), so ``help()`` shows their real signatures and docstrings."""
     module = _LAZY.get(name)

@@ -15,7 +15,16 @@ raised as exceptions listed in :data:`EXIT_CODES` and reported by :func:`main` a
 
 from __future__ import annotations
 
-import argparse
+import os
+
+# The command's own process: numpy's and scipy's OpenBLAS start one thread per core at
+# import, which spin for a while before they sleep (0.05-0.1 s of CPU per library on this
+# project's 2-core machine; less on a loaded one, so a CPU-time benchmark's verdict moved
+# with the load). Nothing the command does is a large BLAS product, so one thread, unless
+# the user set it; a library import (``import wmr_sym``) leaves the setting alone.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402 (after the BLAS setting, before anything imports numpy)
 import importlib
 import json
 import signal

@@ -20,13 +20,9 @@ import casadi as ca
 
 from wmr_sym.model.checks import ArgumentError, sign_problem
 from wmr_sym.model.errors import Error
+from wmr_sym.model.identity import PARAM_NAMES, VERSION  # noqa: F401 (re-exported)
 
 PAPER_ROBOT = "fareh"
-#: Order of the paper robot's parameter vector p (Table I): its fixed interface, which
-#: its manifest records too (a test checks the two agree; ``import wmr_sym`` reads no file).
-PARAM_NAMES = ("m_c", "m_w", "L", "r", "d", "I_c", "I_m")
-#: the package version (``wmr_sym.__version__``), recorded in the tables the sweeps write
-VERSION = "0.1.0"
 ROBOTS = "robots"  # generated/robots/NAME/: the built-in robots other than the paper's
 
 
