@@ -446,6 +446,18 @@ def test_the_public_api_is_pinned():
     assert sim_module == "wmr_sym.app.api" and result == "SimResult"
 
 
+def test_import_wmr_sym_imports_neither_casadi_nor_numpy():
+    """The facade is light (the loader's names are lazy): ``wmr-sym verify --objects``
+    reads the manifest without loading the numerics, and the CLI can set OpenBLAS's
+    threads before numpy starts them."""
+    code = (
+        "import sys, wmr_sym; print(sorted(m for m in ('casadi', 'numpy', 'sympy') "
+        "if m in sys.modules)); wmr_sym.load('kinematics'); print('casadi' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split("\n")[:2] == ["[]", "True"]
+
+
 def test_the_cli_subcommands_are_pinned():
     from wmr_sym.app.cli import build_parser
 

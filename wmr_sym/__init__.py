@@ -56,34 +56,28 @@ __all__ = [
 ]
 __version__ = VERSION
 
-#: the names :func:`__getattr__` imports on first use: name -> module
-_LAZY = {
-    **dict.fromkeys(
-        (
-            "GeneratedFileError",
-            "ParameterError",
-            "RobotError",
-            "load",
-            "load_numpy",
-            "manifest",
-            "names",
-            "parameters",
-            "robots",
-            "signature",
-        ),
-        "wmr_sym.model.loader",
+#: what :func:`__getattr__` imports on first use: module -> its names here
+_LAZY_BY_MODULE = {
+    "wmr_sym.model.loader": (
+        "GeneratedFileError",
+        "ParameterError",
+        "RobotError",
+        "load",
+        "load_numpy",
+        "manifest",
+        "names",
+        "parameters",
+        "robots",
+        "signature",
     ),
-    "simulate": "wmr_sym.app.api",
-    "sweep": "wmr_sym.app.api",
-    "study": "wmr_sym.app.api",
-    "closed_loop_function": "wmr_sym.app.api",
-    "to_dompc": "wmr_sym.app.dompc",
-    "SimResult": "wmr_sym.run.results",
-    "CarResult": "wmr_sym.run.car",  # simulate's result on a car-like (1,1) robot
-    "DivergenceError": "wmr_sym.loop.errors",
-    "ScenarioError": "wmr_sym.loop.errors",
-    "SweepSpecError": "wmr_sym.run.sweep",
+    "wmr_sym.app.api": ("simulate", "sweep", "study", "closed_loop_function"),
+    "wmr_sym.app.dompc": ("to_dompc",),
+    "wmr_sym.run.results": ("SimResult",),
+    "wmr_sym.run.car": ("CarResult",),  # simulate's result on a car-like (1,1) robot
+    "wmr_sym.loop.errors": ("DivergenceError", "ScenarioError"),
+    "wmr_sym.run.sweep": ("SweepSpecError",),
 }
+_LAZY = {name: module for module, names in _LAZY_BY_MODULE.items() for name in names}
 
 
 def __getattr__(name: str) -> Any:
