@@ -216,17 +216,29 @@ def _subprocess_time(code: str, reps: int) -> float:
     return best
 
 
-def import_time(reps: int = 3) -> float:
-    """``import wmr_sym`` in a fresh interpreter, seconds."""
-    code = "import time; t = time.perf_counter(); import wmr_sym; print(time.perf_counter() - t)"
+def import_time(reps: int = 3, numerics: bool = False) -> float:
+    """``import wmr_sym`` in a fresh interpreter, seconds (``numerics``: with
+    :data:`NUMERICS`, what a first call loads)."""
+    extra = "".join(f", {m}" for m in NUMERICS) if numerics else ""
+    code = (
+        f"import time; t = time.perf_counter(); import wmr_sym{extra}; "
+        "print(time.perf_counter() - t)"
+    )
     return _subprocess_time(code, reps)
 
 
+#: what ``import wmr_sym`` loaded before its loader's names were lazy: the first call's
+#: figure starts its clock after them, so it times the call's own work as it always did
+#: (``import wmr_sym`` itself now takes a few ms; :func:`import_time` shows both)
+NUMERICS = ("numpy", "casadi")
+
+
 def first_call_time(reps: int = 3) -> float:
-    """The first headline call in a fresh interpreter after ``import wmr_sym`` (warm cache), s."""
+    """The first headline call in a fresh interpreter after ``import wmr_sym`` and the
+    numerics it loads on first use (:data:`NUMERICS`; warm cache), s."""
     args = ", ".join(f"{k}={v!r}" for k, v in HEADLINE.items())
     code = (
-        "import time, wmr_sym; t = time.perf_counter(); "
+        f"import time, wmr_sym, {', '.join(NUMERICS)}; t = time.perf_counter(); "
         f"wmr_sym.simulate('paper', {args}); print(time.perf_counter() - t)"
     )
     return _subprocess_time(code, reps)
@@ -417,6 +429,7 @@ def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
     say("fresh processes ...")
     first = first_call_time(2 if small else 3)
     imp = import_time(2 if small else 3)
+    imp_numerics = import_time(2 if small else 3, numerics=True)
     say("NMPC ...")
     nm = simulate("paper", t_final=1.0 if small else 4.0, **NMPC).settings["nmpc"]
     nmpc = {k: nm[k] for k in ("solves", "failures", "solve_ms", "period_ms", "missed")}
@@ -447,6 +460,7 @@ def run_bench(small: bool = False, progress: bool = False) -> dict[str, Any]:
         "headline_timing_ms": phases,
         "first_call_ms": first * 1e3,
         "import_ms": imp * 1e3,
+        "import_numerics_ms": imp_numerics * 1e3,
         "batch_runs_per_s_1thread": batch["runs_per_s_1thread"],
         "batch_runs_per_s_2threads": batch["runs_per_s_2threads"],
         "batch_max_error": max(batch["sample_errors"]),
@@ -541,7 +555,9 @@ def format_table(res: dict[str, Any]) -> str:
         f"error estimate {res['headline_error_estimate']:.1e}; phases (ms, best of 20): "
         + ", ".join(f"{k} {v:.3f}" for k, v in res["headline_timing_ms"].items()),
         f"first call in a fresh process (warm cache): {res['first_call_ms']:.1f} ms after "
-        f"import wmr_sym ({res['import_ms']:.0f} ms; bytecode cached, as Python does by default)",
+        f"import wmr_sym ({res['import_ms']:.0f} ms; with {' and '.join(NUMERICS)}, which the "
+        f"first call loads, {res['import_numerics_ms']:.0f} ms; bytecode cached, as Python does "
+        "by default)",
         f"batch (RODAS4 + error estimate, {b['runs']} Monte-Carlo runs of 20 s): "
         f"{b['runs_per_s_1thread']:.0f} runs/s on 1 thread, {b['runs_per_s_2threads']:.0f} on 2 "
         f"({b['cpu_ms_per_run_2threads']:.3f} ms CPU per run, {b['cores_used_2threads']:.2f} "
