@@ -28,32 +28,6 @@ from wmr_sym.model.checks import InputError, OutputError
 from wmr_sym.model.errors import Error
 from wmr_sym.model.identity import PARAM_NAMES, VERSION
 
-__all__ = [
-    "Error",
-    "GeneratedFileError",
-    "RobotError",
-    "DivergenceError",
-    "ScenarioError",
-    "SweepSpecError",
-    "InputError",
-    "OutputError",
-    "ParameterError",
-    "load",
-    "load_numpy",
-    "manifest",
-    "names",
-    "parameters",
-    "robots",
-    "signature",
-    "simulate",
-    "closed_loop_function",
-    "to_dompc",
-    "study",
-    "sweep",
-    "PARAM_NAMES",
-    "SimResult",
-    "CarResult",
-]
 __version__ = VERSION
 
 #: what :func:`__getattr__` imports on first use: module -> its names here
@@ -78,13 +52,15 @@ _LAZY_BY_MODULE = {
     "wmr_sym.run.sweep": ("SweepSpecError",),
 }
 _LAZY = {name: module for module, names in _LAZY_BY_MODULE.items() for name in names}
+__all__ = ["Error", "InputError", "OutputError", "PARAM_NAMES", *_LAZY]
 
 
 def __getattr__(name: str) -> Any:
     """The loader's functions, the simulator, its result and its error types, imported on
-    first use (``import wmr_sym`` imports neither CasADi nor numpy); ``wmr_sym.simulate``, ``sweep`` and ``study`` are the
-    functions of :mod:`wmr_sym.app.api` themselves (a keyword per CLI option: ``robot=``,
-    ``plant=``, ...), so ``help()`` shows their real signatures and docstrings."""
+    first use (``import wmr_sym`` imports neither CasADi nor numpy); ``wmr_sym.simulate``,
+    ``sweep`` and ``study`` are the functions of :mod:`wmr_sym.app.api` themselves (a
+    keyword per CLI option: ``robot=``, ``plant=``, ...), so ``help()`` shows their real
+    signatures and docstrings."""
     module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module 'wmr_sym' has no attribute {name!r}")
