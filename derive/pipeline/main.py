@@ -176,15 +176,7 @@ def cached_robot_tree(
 
 
 def _robot_tree_job(job: tuple[str | None, int, bool, bool, int]) -> dict[str, str]:
-    """One robot's tree; what it leaves in memory (SymPy's caches, the tree) is then kept
-    out of the garbage collector's full scans (``gc.freeze``): the next robot's collections
-    would walk it again and again (0.1-0.2 s of a whole derive), and it stays until the
-    process ends or :func:`build_tree` unfreezes it."""
-    import gc
-
-    tree = cached_robot_tree(*job)
-    gc.freeze()
-    return tree
+    return cached_robot_tree(*job)
 
 
 def build_tree(
@@ -229,10 +221,6 @@ def build_tree(
             done = list(_bar(pool.map(_robot_tree_job, work), len(work), progress))
     else:
         done = list(_bar(map(_robot_tree_job, work), len(work), progress))
-    if ctx is None:
-        import gc
-
-        gc.unfreeze()  # this process goes on: its objects are the collector's again
     for i, tree in zip(todo, done, strict=True):
         trees[i] = tree
     files = dict(trees[0])

@@ -45,6 +45,7 @@ def error_system(robot: str) -> Any:
     return derive_it(robot)
 
 
+@collector_paused()  # a bounded job of acyclic SymPy nodes: see its module
 def report(
     paths: Sequence[str | Path] = (),
     with_paper: bool = False,
@@ -69,15 +70,11 @@ def report(
 
     files = claim_files(paths, with_paper)
     if not progress:
-        with collector_paused():  # a bounded job of acyclic SymPy nodes: see its module
-            return check_files(*derived(), files, seed, claim_timeout, None, jobs, error_system)
+        return check_files(*derived(), files, seed, claim_timeout, None, jobs, error_system)
     from tqdm import tqdm
 
     total = sum(len(cf.claims) for cf in files)
-    with (
-        collector_paused(),
-        tqdm(total=total, unit="claim", desc="verify", file=sys.stderr, leave=False) as bar,
-    ):
+    with tqdm(total=total, unit="claim", desc="verify", file=sys.stderr, leave=False) as bar:
         bar.set_postfix_str("deriving the model")
         model, ctrl = derived()
 

@@ -5,7 +5,9 @@ them), and each full collection walks every live object, SymPy's caches included
 collector running, a cold ``derive --check`` spent about 0.5 s of its 6.7 s CPU (2 jobs) in
 collections that freed next to nothing; its peak memory was the same within 2 % with the
 collector paused (132 MB both). A derivation is a bounded job, so the collector is paused
-for it and resumed (with one collection) when it ends; forked workers inherit the pause.
+for it and its previous state restored when it ends; forked workers inherit the pause.
+:func:`collector_paused` is a context manager and a decorator (``@collector_paused()``:
+:func:`derive.pipeline.verify.report`; ``wmr-sym derive`` runs its whole derivation in one).
 """
 
 from __future__ import annotations
