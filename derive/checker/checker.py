@@ -23,7 +23,7 @@ from derive.algebra import symbols as s
 from derive.algebra.trigpoly import factor_once
 from derive.checker.objects import LOOP_OBJECTS, Loop, Obj, model_objects
 from derive.checker.stability_claims import stability_claim
-from derive.checker.system_rates import SystemSource, system_rates_claim
+from derive.checker.system_rates import SystemSource, system_rates_claim, tied
 from derive.model.control import Control
 from derive.model.model import Model
 from derive.process.forking import fork_context
@@ -562,9 +562,14 @@ class Checker:
         return self.assumed(entry, defs, loop, prefer, run)
 
     def check_system_rates(self, entry, cf, defs, done) -> Claim:
-        params = cf.system.parameters if cf.system is not None else ()
-        sysd = self.system(defs)
-        return system_rates_claim(entry, sysd, defs.names, params, self.systems, self.seed)
+        return system_rates_claim(entry, self.system_tie(entry, cf), self.seed)
+
+    def system_tie(self, entry: ClaimEntry, cf: ClaimFile):
+        """A ``system_rates`` claim's two sides: :func:`derive.checker.system_rates.tied` of
+        the file's [system] and the derivation of the robot it names."""
+        defs = self._defs(cf)
+        params = defs.system.parameters if defs.system is not None else ()
+        return tied(entry, self.system(defs), defs.names, params, self.systems)
 
     def check_all_of(self, entry, cf, defs, done) -> Claim:
         cited = _cited(entry, done)

@@ -11,7 +11,6 @@ import sympy as sp
 
 from derive.algebra.numeric import lambdified
 from derive.checker.checker import Checker, printed_namespace
-from derive.checker.system_rates import tied
 from derive.proof.claimfile import ClaimEntry, ClaimFile
 from derive.proof.compare import Claim, Printed, _judge, _substitute, evaluate, sample_points
 from derive.proof.reader import parse_relation
@@ -48,9 +47,7 @@ def oracle_wrong(
     entry, cf = mutant
     o_entry, o_cf, o_claim = original
     if entry.kind == "system_rates":  # the file's rates against the derived ones, numerically
-        defs = checker._defs(cf)
-        params = cf.system.parameters
-        rates, derived, _ = tied(entry, checker.system(defs), defs.names, params, checker.systems)
+        rates, derived, _ = checker.system_tie(entry, cf)
         return derived is None or not _same(rates, derived, [], seed, entry.id)
     if entry.kind == "equals":
         corr = (o_claim.results or {}).get("correction")

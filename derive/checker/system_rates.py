@@ -82,16 +82,13 @@ def tied(
 
 def system_rates_claim(
     entry: ClaimEntry,
-    system: tuple[sp.Matrix, sp.Matrix] | None,
-    names: Mapping[str, sp.Symbol],
-    parameters: tuple[str, ...],
-    source: SystemSource | None,
+    tie: tuple[sp.Matrix, sp.Matrix | None, DerivedSystem | str],
     seed: int,
 ) -> Claim:
-    """The verdict of a ``system_rates`` claim: ``holds`` when the file's rates equal the
-    derived ones (symbolically, and at seeded points), ``fails`` with the residual or the
-    point otherwise."""
-    rates, derived, how = tied(entry, system, names, parameters, source)
+    """The verdict of a ``system_rates`` claim from its two sides (:func:`tied`): ``holds``
+    when the file's rates equal the derived ones (symbolically, and at seeded points),
+    ``fails`` with the residual or the point otherwise."""
+    rates, derived, how = tie
     robot = entry.get("robot")
     if derived is None:
         return Claim(entry.id, entry.text, "", "fails", note=str(how))
