@@ -13,6 +13,7 @@ from derive.algebra.trigpoly import (
     is_rational_function,
     linear_trig_form,
     linear_trig_simplified,
+    monomial_form,
     provably_zero,
     zero_by_trig_polynomials,
 )
@@ -116,6 +117,38 @@ def test_linear_trig_shortcut_refuses_what_trigsimp_rewrites():
     # inside: the form simplify gives, the sign pulled out of an all-negative sum
     e = -a * b * sp.sin(x) - a * y * sp.cos(x)
     assert linear_trig_simplified(e) == sp.simplify(e) == -a * (b * sp.sin(x) + y * sp.cos(x))
+
+
+@pytest.mark.parametrize("which", [None, "fareh_loaded", "burger"])
+def test_monomial_form_is_simplify_on_every_model_entry(monkeypatch, tmp_path, which):
+    """Where the model's entry comes down to one term (monomial_form), that term is
+    sp.simplify's very expression (same tree): M, C, A, B, S_W, Mbar, Cbar, Vdot and the
+    error dynamics (13) of the paper's robot, fareh_loaded and the Burger-like URDF."""
+    robot_file = _urdf_robot(tmp_path, which) if which == "burger" else which
+    entries = _entries(monkeypatch, robot_file)
+    terms = {e: monomial_form(e) for e in entries}
+    terms = {e: t for e, t in terms.items() if t is not None}
+    assert len(terms) >= 10  # the test's premise: most entries are one term
+    for e, term in terms.items():
+        assert sp.srepr(entries[e]) == sp.srepr(term) == sp.srepr(sp.simplify(e)), e
+
+
+def test_monomial_form_is_simplify_on_random_terms():
+    """Seeded random single terms (rational coefficient, integer powers of positive and of
+    plain symbols, at most one sine or cosine), also hidden in sums that cancel to them:
+    monomial_form is sp.simplify's expression; a sum, a product of two trig functions, a
+    trig denominator or another atom is not its class."""
+    rng = np.random.default_rng(11)
+    syms = [pos, a, y, sp.Symbol("L", positive=True), sp.Symbol("r", positive=True)]
+    for _ in range(12):
+        c = sp.Rational(int(rng.integers(-9, 10)) or 1, int(rng.integers(1, 7)))
+        term = c * sp.Mul(*(s ** int(rng.integers(-2, 3)) for s in syms))
+        trig = int(rng.integers(0, 3))
+        term *= (sp.Integer(1), sp.sin(x), sp.cos(x))[trig]
+        for e in (term, term + a * sp.sin(x) ** 2 + a * sp.cos(x) ** 2 - a):
+            assert sp.srepr(monomial_form(e)) == sp.srepr(sp.simplify(e)), e
+    for e in (a + y, a * sp.sin(x) * sp.cos(x), a / sp.cos(x), sp.sqrt(3) * a, sp.sin(x) ** 2, 0):
+        assert monomial_form(e) is None, e
 
 
 def test_expanded_is_sympy_expand_on_the_control_laws(monkeypatch, model):

@@ -245,6 +245,30 @@ def _one_trig_per_term(num, n: int) -> bool:
     return not sines & cosines
 
 
+def monomial_form(expr: sp.Basic) -> sp.Expr | None:
+    """``expr`` as one term c * x^a * y^b * ... when sin^2 + cos^2 = 1 brings it there: one
+    term over one term, of rationals, symbols and at most one sine or cosine of a symbol (to
+    the first power), else None. ``sp.simplify`` leaves such a term as it is (it has nothing
+    to cancel, factor, combine or rewrite: ``tests/test_trigpoly.py`` checks it on seeded
+    random terms and on every entry of the robots' models), so this is its ``simplify``."""
+    parts = _reduced(expr)
+    if parts is None:
+        return None
+    num, den, back, n = parts
+    if len(num) != 1 or len(den) != 1:  # 0 has no terms: simplify's own business
+        return None
+    (m,) = num.monoms()
+    (md,) = den.monoms()
+    if sum(m[: 2 * n]) > 1 or any(md[: 2 * n]):
+        return None
+    gens = num.ring.gens
+    if not all(back(gens[i]).is_Symbol for i in range(2 * n, len(gens))):
+        return None  # sqrt(3), exp(x), ... stand in as atoms: not this class
+    if n and not all(back(gens[i]).args[0].is_Symbol for i in range(n)):
+        return None
+    return back(num) / back(den)
+
+
 def trig_free_form(expr: sp.Basic) -> sp.Expr | None:
     """``expr`` as num / den without trig functions when sin^2 + cos^2 = 1 removes them all
     (e.g. S^T M S of a robot: its angle cancels), else None."""
@@ -376,6 +400,7 @@ __all__ = [
     "is_rational_function",
     "linear_trig_form",
     "linear_trig_simplified",
+    "monomial_form",
     "provably_zero",
     "simplify_once",
     "trig_free_form",

@@ -76,12 +76,17 @@ def sum_of_bodies(name: str, X: sp.Matrix, terms: list[Term]) -> tuple[bool, str
         for w in D:
             if w.is_nonnegative is not True:
                 return False, f"{name}: the weight {w} of {term} is not provably >= 0"
-    rows, used = [], []
+    rows, used, rank = [], [], 0  # rank: _rank(rows), known from the step that grew rows
     for term, K, D in terms:  # keep a term only where it adds a direction (a generic point)
+        if rank == X.cols:  # the rows span already: no term can add a direction
+            break
         picked = [K[j, :] for j, w in enumerate(D) if w.is_positive]
-        if picked and _rank(rows + picked) > _rank(rows):
-            rows += picked
-            used.append(term)
+        if picked:
+            grown = _rank(rows + picked)
+            if grown > rank:
+                rows += picked
+                used.append(term)
+                rank = grown
     if rows:
         P = sp.Matrix.vstack(*rows)
         gram = simplified((P.T * P).det())

@@ -29,6 +29,7 @@ from derive.algebra.trigpoly import (
     expanded,
     linear_trig_form,
     linear_trig_simplified,
+    monomial_form,
     simplify_once,
 )
 from derive.model.robot import Payload, Robot, robot
@@ -55,6 +56,9 @@ def simplified(expr: sp.Expr) -> sp.Expr:
 
 
 def _simplify(expr: sp.Expr) -> sp.Expr:
+    term = monomial_form(expr)
+    if term is not None:
+        return term
     if expr.has(sp.sin, sp.cos, sp.tan):
         quick = linear_trig_simplified(expr)
         if quick is not None:
