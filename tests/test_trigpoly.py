@@ -14,6 +14,7 @@ from derive.algebra.trigpoly import (
     linear_trig_form,
     linear_trig_simplified,
     monomial_form,
+    polynomial_hessian,
     provably_zero,
     zero_by_trig_polynomials,
 )
@@ -149,6 +150,28 @@ def test_monomial_form_is_simplify_on_random_terms():
             assert sp.srepr(monomial_form(e)) == sp.srepr(sp.simplify(e)), e
     for e in (a + y, a * sp.sin(x) * sp.cos(x), a / sp.cos(x), sp.sqrt(3) * a, sp.sin(x) ** 2, 0):
         assert monomial_form(e) is None, e
+
+
+@pytest.mark.parametrize("which", [None, "fareh_loaded"])
+def test_polynomial_hessian_is_sympy_hessian_on_the_kinetic_energies(which):
+    """The ring Hessian is sp.hessian's very matrix (same trees) on T(q, qdot) of the paper's
+    robot and of fareh_loaded (a payload), and on fareh_loaded's T_f with the wheel spins
+    (expanded, as full_model passes it, against sp.hessian of T_f as written); a T that is
+    not an expanded polynomial is refused."""
+    rb = robot() if which is None else robot(which)
+    T = dm.kinetic_energy(rb.payloads)
+    cases = [(T, list(dm.s.qdot))]
+    if rb.spin is not None:
+        Tf = T + rb.spin * (dm.s.thetadot_R**2 + dm.s.thetadot_L**2) / 2
+        qf = [*dm.s.qdot, dm.s.thetadot_R, dm.s.thetadot_L]
+        assert polynomial_hessian(Tf, qf) is None  # a product (I_w times a sum): refused
+        cases.append((Tf, qf))
+    for t, q in cases:
+        ring_hessian = polynomial_hessian(expanded(t), q)
+        assert ring_hessian is not None
+        assert [sp.srepr(e) for e in ring_hessian] == [sp.srepr(e) for e in sp.hessian(t, q)]
+    assert polynomial_hessian(x**2 / y, [x]) is None  # a negative power
+    assert polynomial_hessian(sp.exp(x) * y**2, [y]) is None  # another function
 
 
 def test_expanded_is_sympy_expand_on_the_control_laws(monkeypatch, model):

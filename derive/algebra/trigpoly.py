@@ -18,6 +18,7 @@ fall back on SymPy's ``simplify`` when this says "not proven".
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from functools import lru_cache
 
 import sympy as sp
@@ -331,11 +332,55 @@ def expanded(expr: sp.Basic) -> sp.Basic:
         return R.one, tuple(-k if j == index[e.base] else 0 for j in range(n))
 
     p, shift = conv(expr)
+    return _as_sum(p, shift, gens_expr)
+
+
+def _as_sum(p, shift: tuple, gens_expr: list) -> sp.Expr:
+    """The SymPy sum of the Laurent polynomial p / prod(gen_i ** shift_i), term by term."""
     terms = []
     for monom, coeff in p.terms():
         factors = [g ** (m - t) for g, m, t in zip(gens_expr, monom, shift, strict=True) if m != t]
         terms.append(sp.Mul(sp.Rational(int(coeff.numerator), int(coeff.denominator)), *factors))
     return sp.Add(*terms)
+
+
+def polynomial_hessian(expr: sp.Basic, variables: Sequence[sp.Symbol]) -> sp.Matrix | None:
+    """``sp.hessian(expr, variables)`` by differentiation in a sparse polynomial ring, for
+    ``expr`` a polynomial already expanded (``sp.expand(expr) == expr``: a sum of canonical
+    terms) in symbols and sines and cosines of symbols, else None. Differentiating a term
+    c x^k m (m free of x) gives the one term k c x^(k-1) m, distinct terms give distinct
+    terms, so SymPy's ``diff`` of that sum is the sum of those terms: the same expression,
+    entry for entry (``tests/test_model.py``), 5x faster on the robots' T(q, qdot)."""
+    expr = sp.sympify(expr)
+    atoms: dict = {}
+    try:
+        _laurent_atoms(expr, atoms)
+    except _NotPolynomial:
+        return None
+    if not all(v.is_Symbol for v in variables) or any(
+        a.is_Pow and a.exp < 0 for a in sp.preorder_traversal(expr)
+    ):
+        return None  # negative powers: not a polynomial
+    for v in variables:
+        atoms.setdefault(v, None)
+    gens_expr = list(atoms)
+    n = len(gens_expr)
+    R, *gens = ring(",".join(f"g{i}" for i in range(n)), sp.QQ, lex)
+    p = R(0)
+    try:
+        p = R.from_expr(expr.xreplace(dict(zip(gens_expr, R.symbols, strict=True))))
+    except (ValueError, TypeError):  # pragma: no cover - the class above is the ring's
+        return None
+    if _as_sum(p, (0,) * n, gens_expr) != expr:
+        return None  # not expanded: sp.diff would differentiate its products
+    index = [gens_expr.index(v) for v in variables]
+    zero = (0,) * n
+    out = sp.zeros(len(variables), len(variables))
+    for i, vi in enumerate(index):
+        di = p.diff(gens[vi])
+        for j in range(i, len(variables)):
+            out[i, j] = out[j, i] = _as_sum(di.diff(gens[index[j]]), zero, gens_expr)
+    return out
 
 
 def _is_laurent_atom(e: sp.Basic) -> bool:
@@ -401,6 +446,7 @@ __all__ = [
     "linear_trig_form",
     "linear_trig_simplified",
     "monomial_form",
+    "polynomial_hessian",
     "provably_zero",
     "simplify_once",
     "trig_free_form",

@@ -30,6 +30,7 @@ from derive.algebra.trigpoly import (
     linear_trig_form,
     linear_trig_simplified,
     monomial_form,
+    polynomial_hessian,
     simplify_once,
 )
 from derive.model.robot import Payload, Robot, robot
@@ -145,8 +146,10 @@ def kinetic_energy(payloads: tuple[Payload, ...] = ()) -> sp.Expr:
 
 
 def mass_matrix(t: sp.Expr, qdot: sp.Matrix = s.qdot) -> sp.Matrix:
-    """Inertia matrix M(q) of eq. (1): the Hessian of T in qdot."""
-    return simplified_matrix(sp.hessian(t, qdot))
+    """Inertia matrix M(q) of eq. (1): the Hessian of T in qdot (by polynomial arithmetic
+    where T is an expanded polynomial, :func:`derive.algebra.trigpoly.polynomial_hessian`)."""
+    hess = polynomial_hessian(t, list(qdot))
+    return simplified_matrix(sp.hessian(t, qdot) if hess is None else hess)
 
 
 def christoffel_matrix(M: sp.Matrix, q: sp.Matrix = s.q, qdot: sp.Matrix = s.qdot) -> sp.Matrix:
@@ -337,7 +340,7 @@ def full_model(T: sp.Expr, S: sp.Matrix, H: sp.Matrix, spin: sp.Symbol) -> FullM
     qf = sp.Matrix([*s.q, s.theta_R, s.theta_L])
     qfdot = sp.Matrix([*s.qdot, s.thetadot_R, s.thetadot_L])
     Tf = T + spin * (s.thetadot_R**2 + s.thetadot_L**2) / 2
-    Mf = mass_matrix(Tf, qfdot)
+    Mf = mass_matrix(expanded(Tf), qfdot)  # the Hessian of Tf (expanded: by polynomials)
     Cf = christoffel_matrix(Mf, qf, qfdot)
     rows = [list(constraint_matrix()) + [0, 0]]
     for i, centre in enumerate(wheel_centres()):
