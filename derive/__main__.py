@@ -12,6 +12,9 @@ if __name__ == "__main__":
     # numpy's and scipy's OpenBLAS would start a spinning thread per core at import (0.05-0.1
     # s of CPU each, for no work: derive's numerics are small); as in ``wmr-sym`` (its CLI)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    # SymPy's expression cache: 1000 entries by default, which the derivation overflows; as
+    # in ``wmr-sym`` (its CLI), before SymPy is imported
+    os.environ.setdefault("SYMPY_CACHE_SIZE", "100000")
     # Output was verified byte-identical under different hash seeds; fixing the seed guards
     # against set-order dependence creeping in with a future SymPy.
     if os.environ.get("PYTHONHASHSEED") != "0":

@@ -23,6 +23,10 @@ import os
 # with the load). Nothing the command does is a large BLAS product, so one thread, unless
 # the user set it; a library import (``import wmr_sym``) leaves the setting alone.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# SymPy's expression cache (``derive``, ``verify``): 1000 entries by default, which a
+# derivation of this size overflows and re-computes; 100,000 cut ``derive --check`` by about
+# 5 % of its CPU for some 10 MB more memory. Before anything imports SymPy; a user's setting wins.
+os.environ.setdefault("SYMPY_CACHE_SIZE", "100000")
 
 import argparse  # noqa: E402 (after the BLAS setting, before anything imports numpy)
 import importlib
