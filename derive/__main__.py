@@ -22,4 +22,12 @@ if __name__ == "__main__":
         os.execv(sys.executable, [sys.executable, "-m", __package__, *sys.argv[1:]])
     from derive.pipeline.main import main
 
-    sys.exit(main())
+    code = main()
+    # end at once, output flushed: the interpreter's teardown of the derivation's millions
+    # of SymPy nodes is 13 % of the CPU of ``derive --check`` (as in ``wmr-sym``'s entry)
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except OSError:
+        code = code or 120
+    os._exit(code)

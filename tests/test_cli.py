@@ -167,6 +167,22 @@ def test_cli_simulate_does_not_import_sympy():
     assert proc.stdout.strip().splitlines()[-1] == "False"
 
 
+def test_entry_ends_with_mains_code_and_every_line_flushed():
+    """The console script ends the process at once (no interpreter teardown): what the command
+    printed, to a pipe (fully buffered), still arrives, and the exit status is main's."""
+    run = [sys.executable, "-m", "wmr_sym.app.cli"]
+    ok = subprocess.run([*run, "--help"], capture_output=True, text=True, timeout=300)
+    assert ok.returncode == 0, ok.stderr
+    assert ok.stdout.rstrip().splitlines()[0].startswith("usage: wmr-sym")
+    assert ok.stdout.endswith("\n") and len(ok.stdout.splitlines()) > 10
+    bad = subprocess.run(
+        [*run, "simulate", "paper", "--set", "t_final=-1"], capture_output=True, text=True
+    )
+    assert bad.returncode == 2
+    assert bad.stderr.strip().splitlines()[-1].startswith("wmr-sym: ")
+    assert "t_final" in bad.stderr
+
+
 # --------------------------------------------------------------------------------------
 # paper, verify
 # --------------------------------------------------------------------------------------

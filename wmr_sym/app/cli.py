@@ -1324,5 +1324,21 @@ def _run(argv: list[str] | None) -> int:
         raise
 
 
+def entry() -> None:
+    """The ``wmr-sym`` command (its console script, ``python -m wmr_sym.app.cli``): :func:`main`,
+    then the process ends at once, its output flushed. A derivation leaves millions of SymPy
+    nodes and a full cache: the interpreter's own teardown (a last collection over every
+    object, then freeing each) cost ``derive --check`` 13 % of its CPU, for a process that
+    has written everything and is about to vanish. Every file the commands write is closed
+    by then (they write in ``with`` blocks), and their pools and workers have been joined."""
+    code = main()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except OSError:  # a closed pipe (``wmr-sym verify | head``): Python's own exit status then
+        code = code or 120
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()
