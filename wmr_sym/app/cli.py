@@ -23,6 +23,10 @@ import os
 # with the load). Nothing the command does is a large BLAS product, so one thread, unless
 # the user set it; a library import (``import wmr_sym``) leaves the setting alone.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# SymPy's expression cache (``derive``, ``verify``): 1000 entries by default, which a
+# derivation of this size overflows and re-computes; 100,000 cut ``derive --check`` by about
+# 5 % of its CPU for some 10 MB more memory. Before anything imports SymPy; a user's setting wins.
+os.environ.setdefault("SYMPY_CACHE_SIZE", "100000")
 
 import argparse  # noqa: E402 (after the BLAS setting, before anything imports numpy)
 import importlib
@@ -1320,5 +1324,21 @@ def _run(argv: list[str] | None) -> int:
         raise
 
 
+def entry() -> None:
+    """The ``wmr-sym`` command (its console script, ``python -m wmr_sym.app.cli``): :func:`main`,
+    then the process ends at once, its output flushed. A derivation leaves millions of SymPy
+    nodes and a full cache: the interpreter's own teardown (a last collection over every
+    object, then freeing each) cost ``derive --check`` 13 % of its CPU, for a process that
+    has written everything and is about to vanish. Every file the commands write is closed
+    by then (they write in ``with`` blocks), and their pools and workers have been joined."""
+    code = main()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except OSError:  # a closed pipe (``wmr-sym verify | head``): Python's own exit status then
+        code = code or 120
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()
