@@ -350,29 +350,37 @@ def polynomial_hessian(expr: sp.Basic, variables: Sequence[sp.Symbol]) -> sp.Mat
     terms) in symbols and sines and cosines of symbols, else None. Differentiating a term
     c x^k m (m free of x) gives the one term k c x^(k-1) m, distinct terms give distinct
     terms, so SymPy's ``diff`` of that sum is the sum of those terms: the same expression,
-    entry for entry (``tests/test_model.py``), 5x faster on the robots' T(q, qdot)."""
+    entry for entry (``tests/test_trigpoly.py``), 5-10x faster on the robots' T(q, qdot)."""
     expr = sp.sympify(expr)
     atoms: dict = {}
     try:
         _laurent_atoms(expr, atoms)
     except _NotPolynomial:
         return None
-    if not all(v.is_Symbol for v in variables) or any(
-        a.is_Pow and a.exp < 0 for a in sp.preorder_traversal(expr)
-    ):
-        return None  # negative powers: not a polynomial
+    if not all(v.is_Symbol for v in variables):
+        return None
     for v in variables:
         atoms.setdefault(v, None)
     gens_expr = list(atoms)
     n = len(gens_expr)
+    position = {g: i for i, g in enumerate(gens_expr)}
     R, *gens = ring(",".join(f"g{i}" for i in range(n)), sp.QQ, lex)
-    p = R(0)
-    try:
-        p = R.from_expr(expr.xreplace(dict(zip(gens_expr, R.symbols, strict=True))))
-    except (ValueError, TypeError):  # pragma: no cover - the class above is the ring's
-        return None
-    if _as_sum(p, (0,) * n, gens_expr) != expr:
-        return None  # not expanded: sp.diff would differentiate its products
+    coeffs: dict = {}
+    for term in sp.Add.make_args(expr):  # expanded: each term c * prod(atom ** k), k > 0
+        c, rest = term.as_coeff_Mul()
+        if not c.is_Rational:
+            return None
+        monom = [0] * n
+        for factor in () if rest is sp.S.One else sp.Mul.make_args(rest):
+            base, k = factor.as_base_exp()
+            i = position.get(base)
+            if i is None or not (k.is_Integer and k > 0) or monom[i]:
+                return None  # a sum, a negative power: not an expanded polynomial
+            monom[i] = int(k)
+        if tuple(monom) in coeffs:
+            return None
+        coeffs[tuple(monom)] = sp.QQ(int(c.p), int(c.q))
+    p = R.from_dict(coeffs)
     index = [gens_expr.index(v) for v in variables]
     zero = (0,) * n
     out = sp.zeros(len(variables), len(variables))

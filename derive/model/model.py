@@ -159,13 +159,19 @@ def christoffel_matrix(M: sp.Matrix, q: sp.Matrix = s.q, qdot: sp.Matrix = s.qdo
     Mdot - 2C skew-symmetric.
     """
     n = len(q)
+    derivatives: dict = {}  # dM_ab/dq_c, each computed once (the sums below ask for each thrice)
+
+    def dM(a: int, b: int, c: int) -> sp.Expr:
+        key = (M[a, b], c)
+        if key not in derivatives:
+            derivatives[key] = sp.diff(M[a, b], q[c])
+        return derivatives[key]
+
     C = sp.zeros(n, n)
     for kk in range(n):
         for j in range(n):
             C[kk, j] = sum(
-                sp.Rational(1, 2)
-                * (sp.diff(M[kk, j], q[i]) + sp.diff(M[kk, i], q[j]) - sp.diff(M[i, j], q[kk]))
-                * qdot[i]
+                sp.Rational(1, 2) * (dM(kk, j, i) + dM(kk, i, j) - dM(i, j, kk)) * qdot[i]
                 for i in range(n)
             )
     return simplified_matrix(C)
