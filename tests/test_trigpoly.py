@@ -148,8 +148,10 @@ def test_monomial_form_is_simplify_on_random_terms():
         term *= (sp.Integer(1), sp.sin(x), sp.cos(x))[trig]
         for e in (term, term + a * sp.sin(x) ** 2 + a * sp.cos(x) ** 2 - a):
             assert sp.srepr(monomial_form(e)) == sp.srepr(sp.simplify(e)), e
+    A, B = sp.symbols("A B", commutative=False)
     for e in (a + y, a * sp.sin(x) * sp.cos(x), a / sp.cos(x), sp.sqrt(3) * a, sp.sin(x) ** 2, 0):
         assert monomial_form(e) is None, e
+    assert monomial_form(A * B) is None
 
 
 @pytest.mark.parametrize("which", [None, "fareh_loaded"])

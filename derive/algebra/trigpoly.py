@@ -252,6 +252,8 @@ def monomial_form(expr: sp.Basic) -> sp.Expr | None:
     the first power), else None. ``sp.simplify`` leaves such a term as it is (it has nothing
     to cancel, factor, combine or rewrite: ``tests/test_trigpoly.py`` checks it on seeded
     random terms and on every entry of the robots' models), so this is its ``simplify``."""
+    if not sp.sympify(expr).is_commutative:
+        return None
     parts = _reduced(expr)
     if parts is None:
         return None
