@@ -13,6 +13,7 @@ import sympy as sp
 from derive.algebra import symbols as s
 from derive.algebra.numeric import lambdified
 from derive.algebra.trigpoly import factor_once, simplify_once
+from derive.proof import precise
 from derive.proof.compare import fmt
 from derive.proof.stability import at_point, jacobian_at
 
@@ -27,14 +28,31 @@ def origin_offset(f: sp.Matrix, state: sp.Matrix) -> list[sp.Expr]:
 def numeric_equilibrium(
     f: sp.Matrix, state: sp.Matrix, at: Mapping[sp.Symbol, float]
 ) -> np.ndarray | None:
-    """A root of f near e = 0 at numeric parameter values (scipy's hybrid method from 0), or
-    None when it does not converge to a residual below 1e-9."""
+    """A root of f near e = 0 at numeric parameter values, or None when none is found to a
+    residual below 1e-9: Newton's method from 0 at the working precision
+    (:func:`derive.proof.precise.root`), else scipy's hybrid method from 0. SciPy is imported
+    only for that fallback: ``scipy.optimize`` costs 0.2-0.3 s of CPU to import, and Newton
+    finds each equilibrium the paper's claims ask for (the same roots as the hybrid method,
+    to their last written digit)."""
+    fs = f.subs(at)
+    fn = lambdified([list(state)], list(fs))
+
+    def residual(x: np.ndarray) -> float:
+        with np.errstate(all="ignore"):
+            return float(np.abs(np.asarray(fn(x), float)).max())
+
+    try:  # a pole or a complex value on the way: the hybrid method's turn
+        newton = precise.root(fs, list(state), [0.0] * len(state))
+        x = None if newton is None else np.array([float(v) for v in newton])
+    except (ArithmeticError, ValueError, TypeError):
+        x = None
+    if x is not None and np.all(np.isfinite(x)) and residual(x) < 1e-9:
+        return x
     from scipy.optimize import root
 
-    fn = lambdified([list(state)], list(f.subs(at)))
     with np.errstate(all="ignore"):
         sol = root(lambda x: np.asarray(fn(x), float), np.zeros(len(state)), method="hybr")
-        res = np.abs(np.asarray(fn(sol.x), float)).max()
+    res = residual(sol.x)
     return sol.x if np.isfinite(res) and res < 1e-9 else None
 
 
