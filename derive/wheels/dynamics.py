@@ -147,21 +147,65 @@ class Dynamics:
         ]
         return out
 
+    @cached_property
+    def _at0(self) -> tuple[sp.Matrix, sp.Matrix]:
+        """(M, dM/dtheta) at theta = 0, each entry expanded: the same expressions as
+        ``self._M`` (expanded) and its theta-derivative, substituted at theta = 0, formed
+        from each body's J_k and dJ_k/dtheta at theta = 0 (sum_k m_k J_k^T J_k and
+        sum_k m_k (J_k'^T J_k + J_k^T J_k')), so that no sin(theta), cos(theta) is expanded
+        only to vanish. The same expressions: a polynomial's expanded form is unique (SymPy's
+        sums and products are canonical), and substituting theta = 0 in an expanded
+        polynomial leaves it expanded. M and M' are symmetric: each pair once."""
+        at0 = {theta: 0}
+        n = len(self.q)
+        acc0: dict[tuple[int, int], list] = {}
+        acc1: dict[tuple[int, int], list] = {}
+        for m, J in self._terms:
+            for r in range(J.rows):
+                row0, row1 = [], []
+                for c in range(J.cols):
+                    e = J[r, c]
+                    if e == 0:
+                        continue
+                    if theta in e.free_symbols:
+                        e1 = diff(e, theta).xreplace(at0)
+                        if e1 != 0:
+                            row1.append((c, e1))
+                        e = e.xreplace(at0)
+                    if e != 0:
+                        row0.append((c, e))
+                for i, a in row0:
+                    for j, b in row0:
+                        if i <= j:
+                            acc0.setdefault((i, j), []).append(m * a * b)
+                for i, a in row1:  # J'^T J + J^T J': (i, j) and (j, i), twice on the diagonal
+                    for j, b in row0:
+                        key = (i, j) if i <= j else (j, i)
+                        acc1.setdefault(key, []).extend([m * a * b] * (1 + (i == j)))
+        out = []
+        for acc in (acc0, acc1):
+            mat = sp.zeros(n, n)
+            for (i, j), items in acc.items():
+                mat[i, j] = mat[j, i] = sp.expand(sp.Add(*items))
+            out.append(mat)
+        return out[0], out[1]
+
     # -- the projection ---------------------------------------------------------------
     @cached_property
     def reduced(self) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
         """(Mbar, Cbar, Bbar) at theta = 0 (they do not depend on the posture)."""
         at0 = {theta: 0}
         q = self.q
-        S, M = self._S, self._M  # a tied angle opaque (untied at the end)
+        S = self._S  # a tied angle opaque (untied at the end)
         S0 = S.xreplace(at0)
-        M0 = M.xreplace(at0)
+        M0, M0_theta = self._at0
         qdot = matmul(S0, self.nu)
         n = len(q)
+        zero = sp.S.Zero
         # M and S depend on theta and the angles only (not on x, y or the wheel spins):
         # the other partial derivatives are zero; the others entry by entry (SymPy's
         # Matrix.diff goes through its array-derivative machinery, several times slower)
-        in_M, in_S = M.free_symbols, S.free_symbols
+        in_M, in_S = M0.free_symbols, S.free_symbols
 
         def d(m: sp.Matrix, m0: sp.Matrix, x: sp.Symbol) -> sp.Matrix:
             """dm/dx at theta = 0: for x other than theta, the derivative of m at theta = 0
@@ -170,14 +214,31 @@ class Dynamics:
                 return m.applyfunc(lambda entry: diff(entry, x)).xreplace(at0)
             return m0.applyfunc(lambda entry: diff(entry, x))
 
-        dM = [d(M, M0, q[k]) if q[k] in in_M else sp.zeros(n, n) for k in range(n)]
+        # dM/dq_k at theta = 0, by k (only the nonzero ones: a zero one adds nothing below)
+        dM: dict[int, sp.Matrix] = {}
+        for k in range(n):
+            if q[k] == theta:
+                dk = M0_theta
+            elif q[k] in in_M:
+                dk = M0.applyfunc(lambda entry, x=q[k]: diff(entry, x))
+            else:
+                continue
+            if any(v != 0 for v in dk):
+                dM[k] = dk
+        moving = [i for i in range(n) if qdot[i] != 0]
         C = sp.zeros(n, n)
         for k in range(n):
             for j in range(n):
-                C[k, j] = (
-                    sp.Add(*[(dM[i][k, j] + dM[j][k, i] - dM[k][i, j]) * qdot[i] for i in range(n)])
-                    / 2
-                )
+                terms = []
+                for i in moving:
+                    a = dM[i][k, j] if i in dM else zero
+                    b = dM[j][k, i] if j in dM else zero
+                    c = dM[k][i, j] if k in dM else zero
+                    if a is zero and b is zero and c is zero:
+                        continue  # (0 + 0 - 0) qdot_i: nothing to the sum
+                    terms.append((a + b - c) * qdot[i])
+                if terms:
+                    C[k, j] = sp.Add(*terms) / 2
         Sdot = sp.zeros(*S0.shape)
         for k in range(n):
             if q[k] not in in_S:

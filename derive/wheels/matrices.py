@@ -35,7 +35,30 @@ def diff(e: sp.Expr, x: sp.Symbol) -> sp.Expr:
         return sp.S.One if e == x else sp.S.Zero
     if e.is_Number or x not in e.free_symbols:
         return sp.S.Zero
+    f = type(e)
+    if f is sp.sin or f is sp.cos:
+        # Function._eval_derivative: fdiff(1) * (the argument's derivative), none when that
+        # is zero (sin's fdiff is cos, cos's is -sin)
+        (a,) = e.args
+        da = diff(a, x)
+        if da.is_zero:
+            return sp.S.Zero
+        return _as_derivative_returns((sp.cos(a) if f is sp.sin else -sp.sin(a)) * da)
+    if e.is_Pow and e.exp.is_Number:
+        # Pow._eval_derivative with dexp = 0: self * (0 * log(base) + dbase * exp / base),
+        # 0 * log(base) being 0 when log(base) is finite (a finite base not known to be 0)
+        b = e.base
+        if b.is_finite is True and b.is_zero is not True:
+            return _as_derivative_returns(e * (sp.S.Zero + diff(b, x) * e.exp / b))
     return sp.diff(e, x)
+
+
+def _as_derivative_returns(obj: sp.Expr) -> sp.Expr:
+    """What ``Derivative(expr, x)`` returns when ``expr._eval_derivative(x)`` is ``obj``:
+    ``obj`` itself when it is zero, else with each ``Derivative`` in it canonical."""
+    if not obj.has(sp.Derivative) or obj.is_zero:
+        return obj
+    return obj.replace(lambda u: isinstance(u, sp.Derivative), lambda u: u.canonical)
 
 
 def jacobian(f: sp.Matrix, q: sp.Matrix) -> sp.Matrix:
