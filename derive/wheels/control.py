@@ -32,6 +32,7 @@ from functools import lru_cache
 import sympy as sp
 
 from derive.checker.system_rates import DerivedSystem
+from derive.wheels.matrices import diff
 from derive.wheels.spec import WheelListError
 from derive.wheels.theory import Kinematics
 
@@ -108,8 +109,8 @@ def path_error_rates(kin: Kinematics) -> sp.Matrix:
     origin[theta] = omega
     X, Y = sp.symbols("X_R Y_R", real=True)  # R's world position
     rates = {
-        X: _exact(sum(sp.diff(rear[0], q) * dq for q, dq in origin.items())),
-        Y: _exact(sum(sp.diff(rear[1], q) * dq for q, dq in origin.items())),
+        X: _exact(sum(diff(rear[0], q) * dq for q, dq in origin.items())),
+        Y: _exact(sum(diff(rear[1], q) * dq for q, dq in origin.items())),
         theta: omega,
         x_r: s_dot * sp.cos(th_r),
         y_r: s_dot * sp.sin(th_r),
@@ -117,7 +118,7 @@ def path_error_rates(kin: Kinematics) -> sp.Matrix:
     }
 
     def ddt(f: sp.Expr) -> sp.Expr:
-        return sum(sp.diff(f, q) * dq for q, dq in rates.items())
+        return sum(diff(f, q) * dq for q, dq in rates.items())
 
     err, along = _errors_of(X, Y, theta, ref)
     # where R is e to the left of the path point and heads theta_r + theta_e
@@ -128,7 +129,7 @@ def path_error_rates(kin: Kinematics) -> sp.Matrix:
 
     # the along-track error's rate is affine in s' (the path point's speed): it is held at 0
     held = here(ddt(along))
-    slope = here(sp.diff(held, s_dot))
+    slope = here(diff(held, s_dot))
     if slope == 0 or sp.diff(held, s_dot, 2) != 0:
         raise WheelListError(f"{kin.robot.name}: the path point's rate s' is not unique")
     s_rate = here(-held.subs(s_dot, 0) / slope)
