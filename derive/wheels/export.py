@@ -31,6 +31,7 @@ from derive.export.export import (
 )
 from derive.wheels.control import claims, control_spec, errors_spec
 from derive.wheels.dynamics import Dynamics
+from derive.wheels.matrices import matmul
 from derive.wheels.spec import WheeledRobot, WheelListError
 from derive.wheels.theory import explain
 
@@ -46,7 +47,7 @@ def functions(dyn: Dynamics) -> dict[str, tuple[ca.Function, FunctionSpec]]:
     b, nu = _col(dyn.angles), dyn.nu
     z, u = kin.z, kin.u
     Mbar, Cbar, Bbar = dyn.reduced
-    zdot = kin.posture_model * u
+    zdot = matmul(kin.posture_model, u)
     rates = sp.Matrix.vstack(_col(kin.caster_rates()), kin.wheel_rates())
     out: dict[str, tuple[ca.Function, FunctionSpec]] = {}
 

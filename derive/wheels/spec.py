@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -160,8 +161,21 @@ def _number(where: str, value: Any, rule: str) -> float:
 
 def degrees(where: str, value: Any) -> sp.Expr:
     """An angle in degrees as an exact multiple of pi (``90`` -> pi/2, ``22.5`` -> pi/8)."""
-    deg = _number(where, value, "")
+    return _pi_times(_number(where, value, ""))
+
+
+@lru_cache(maxsize=None)
+def _pi_times(deg: float) -> sp.Expr:
+    """deg degrees as an exact multiple of pi (remembered by value: ``nsimplify`` parses its
+    number's text, the slowest step of reading a wheel list)."""
     return sp.nsimplify(deg, rational=True) * sp.pi / 180
+
+
+@lru_cache(maxsize=None, typed=True)
+def _angle_of(left: float, ahead: float) -> sp.Expr:
+    """atan2(left, ahead) of the exact numbers the file's ``left``, ``ahead`` are
+    (remembered by value and type)."""
+    return sp.atan2(sp.nsimplify(left), sp.nsimplify(ahead))
 
 
 def _symbol(name: str, rule: str) -> sp.Symbol:
@@ -234,7 +248,7 @@ def _wheel(i: int, item: Any, pre: str, params: _Params) -> Wheel:
         if item["ahead"] == 0 and item["left"] == 0:
             alpha = sp.Integer(0)
         else:
-            alpha = sp.atan2(sp.nsimplify(item["left"]), sp.nsimplify(item["ahead"]))
+            alpha = _angle_of(item["left"], item["ahead"])
     if polar and "heading" in item:
         raise WheelListError(f"{where}.heading: with l and alpha give beta (angle from PA)")
     if cartesian and "beta" in item:

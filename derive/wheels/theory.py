@@ -34,7 +34,7 @@ from functools import cached_property
 import numpy as np
 import sympy as sp
 
-from derive.wheels.matrices import diff
+from derive.wheels.matrices import diff, matmul
 from derive.wheels.spec import Wheel, WheeledRobot, WheelListError
 
 #: the posture of P in the world
@@ -356,18 +356,32 @@ class Kinematics:
 
     def body_velocity(self) -> sp.Matrix:
         """R xi' = Sigma eta: the platform-frame velocity [v_x, v_y, omega]."""
-        return self.Sigma * self.eta
+        return self._velocity.copy()
 
     def caster_rates(self) -> sp.Matrix:
         """beta_c' = -C2c^-1 C1c Sigma eta (the casters' no-slip rows)."""
-        v = self.body_velocity()
-        return column([-(slip_row(w, self.sigma(w)) * v)[0] / w.d for w in self.casters])
+        return self._caster_rates.copy()
 
     def wheel_rates(self) -> sp.Matrix:
         """phi' = -J2^-1 J1 Sigma eta (the rolling rows)."""
-        v = self.body_velocity()
+        return self._wheel_rates.copy()
+
+    # formed once (the dynamics and the export both ask), by the products of
+    # derive.wheels.matrices (SymPy's expressions)
+    @cached_property
+    def _velocity(self) -> sp.Matrix:
+        return matmul(self.Sigma, self.eta)
+
+    @cached_property
+    def _caster_rates(self) -> sp.Matrix:
+        v = self._velocity
+        return column([-matmul(slip_row(w, self.sigma(w)), v)[0] / w.d for w in self.casters])
+
+    @cached_property
+    def _wheel_rates(self) -> sp.Matrix:
+        v = self._velocity
         return sp.Matrix(
-            [-(self.J1[i, :] * v)[0] / self.J2[i, i] for i in range(len(self.robot.wheels))]
+            [-matmul(self.J1[i, :], v)[0] / self.J2[i, i] for i in range(len(self.robot.wheels))]
         )
 
 
