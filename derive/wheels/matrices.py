@@ -12,6 +12,7 @@ each factor of it is finite (:func:`matmul`; the entries here are finite express
 from __future__ import annotations
 
 import sympy as sp
+from sympy.core.function import ArgumentIndexError, DefinedFunction
 
 
 def diff(e: sp.Expr, x: sp.Symbol) -> sp.Expr:
@@ -36,14 +37,20 @@ def diff(e: sp.Expr, x: sp.Symbol) -> sp.Expr:
     if e.is_Number or x not in e.free_symbols:
         return sp.S.Zero
     f = type(e)
-    if f is sp.sin or f is sp.cos:
-        # Function._eval_derivative: fdiff(1) * (the argument's derivative), none when that
-        # is zero (sin's fdiff is cos, cos's is -sin)
-        (a,) = e.args
-        da = diff(a, x)
-        if da.is_zero:
-            return sp.S.Zero
-        return _as_derivative_returns((sp.cos(a) if f is sp.sin else -sp.sin(a)) * da)
+    if f in _GENERIC or _generic(f):
+        # Function._eval_derivative (sin, cos, atan2, ...): the sum over the arguments of
+        # fdiff(i) * (the argument's derivative), leaving out those whose derivative is zero
+        terms = []
+        for i, a in enumerate(e.args, 1):
+            da = diff(a, x)
+            if da.is_zero:
+                continue
+            try:
+                df = e.fdiff(i)
+            except ArgumentIndexError:
+                df = sp.Function.fdiff(e, i)
+            terms.append(df * da)
+        return _as_derivative_returns(sp.Add(*terms))
     if e.is_Pow and e.exp.is_Number:
         # Pow._eval_derivative with dexp = 0: self * (0 * log(base) + dbase * exp / base),
         # 0 * log(base) being 0 when log(base) is finite (a finite base not known to be 0)
@@ -51,6 +58,22 @@ def diff(e: sp.Expr, x: sp.Symbol) -> sp.Expr:
         if b.is_finite is True and b.is_zero is not True:
             return _as_derivative_returns(e * (sp.S.Zero + diff(b, x) * e.exp / b))
     return sp.diff(e, x)
+
+
+_GENERIC: set[type] = set()
+
+
+def _generic(f: type) -> bool:
+    """True for a defined function (not an undefined one) whose derivative SymPy forms by
+    ``Function._eval_derivative``, one order at a time (``Basic._eval_derivative_n_times``)."""
+    ok = (
+        issubclass(f, DefinedFunction)
+        and f._eval_derivative is sp.Function._eval_derivative
+        and f._eval_derivative_n_times is sp.Basic._eval_derivative_n_times
+    )
+    if ok:
+        _GENERIC.add(f)
+    return ok
 
 
 def _as_derivative_returns(obj: sp.Expr) -> sp.Expr:

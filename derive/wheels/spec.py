@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache, lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -164,7 +164,7 @@ def degrees(where: str, value: Any) -> sp.Expr:
     return _pi_times(_number(where, value, ""))
 
 
-@lru_cache(maxsize=None)
+@cache
 def _pi_times(deg: float) -> sp.Expr:
     """deg degrees as an exact multiple of pi (remembered by value: ``nsimplify`` parses its
     number's text, the slowest step of reading a wheel list)."""
