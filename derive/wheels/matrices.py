@@ -86,7 +86,10 @@ def _as_derivative_returns(obj: sp.Expr) -> sp.Expr:
 
 def jacobian(f: sp.Matrix, q: sp.Matrix) -> sp.Matrix:
     """``f.jacobian(q)`` by :func:`diff` (the same matrix)."""
-    return sp.Matrix(len(f), len(q), lambda i, j: diff(f[i], q[j]))
+    free = [e.free_symbols for e in f]  # once per entry: the other columns are 0
+    return sp.Matrix(
+        len(f), len(q), lambda i, j: diff(f[i], q[j]) if q[j] in free[i] else sp.S.Zero
+    )
 
 
 def matmul(a: sp.Matrix, b: sp.Matrix) -> sp.Matrix:
