@@ -211,13 +211,30 @@ class Kinematics:
         """rank of ``m`` at seeded random steering angles (the largest of ``tries``)."""
         if m.rows == 0:
             return 0
-        rng = np.random.default_rng(self.seed)
         best = 0
         m = self.untie(m)
-        for _ in range(tries):
-            a = np.array(m.xreplace(self._values(rng)).evalf(), dtype=float)
+        for t in range(tries):
+            a = np.array(
+                [[self._at_sample(m[i, j], t) for j in range(m.cols)] for i in range(m.rows)]
+            )
             best = max(best, int(np.linalg.matrix_rank(a, tol=1e-9)))
         return best
+
+    def _at_sample(self, entry: sp.Expr, t: int) -> float:
+        """``entry`` at the ``t``-th sample of a generator seeded with :attr:`seed`
+        (:meth:`_values`; the same samples at every call), as ``m.xreplace(sample).evalf()``
+        gives it entry by entry; remembered by entry and sample (the ranks ask for the same
+        no-slip rows several times)."""
+        memo = self.__dict__.setdefault("_sampled", {})
+        key = (entry, t)
+        if key not in memo:
+            if "_samples" not in self.__dict__:
+                self._samples: list[dict] = []
+                self._rng = np.random.default_rng(self.seed)
+            while len(self._samples) <= t:
+                self._samples.append(self._values(self._rng))
+            memo[key] = float(sp.sympify(entry.xreplace(self._samples[t])).evalf())
+        return memo[key]
 
     def _check_structure(self) -> None:
         rb = self.robot
