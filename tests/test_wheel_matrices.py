@@ -9,6 +9,8 @@ on the very matrices derive.wheels.dynamics differentiates and multiplies, compa
 
 from __future__ import annotations
 
+import functools
+import operator
 import random
 
 import numpy as np
@@ -71,3 +73,46 @@ def test_the_untied_derivatives_are_the_ties():
     assert kin.untie(angle) == tie
     for m in (*dyn.reduced, dyn.M, dyn.S):
         assert not m.atoms(sp.Derivative) and not m.has(angle)
+
+
+def test_M_at_theta_0_is_the_expanded_M_substituted(dyn):
+    """Dynamics._at0 forms M and dM/dtheta at theta = 0 from the bodies' J at theta = 0:
+    the very expressions of expanding M(q) (sin, cos theta in it), differentiating it
+    (SymPy's sp.diff) and substituting theta = 0."""
+    M0, M1 = dyn._at0
+    full = dyn._M
+    want0 = full.xreplace({theta: 0})
+    want1 = full.applyfunc(lambda e: sp.diff(e, theta)).xreplace({theta: 0})
+    assert [sp.srepr(u) for u in M0] == [sp.srepr(v) for v in want0]
+    assert [sp.srepr(u) for u in M1] == [sp.srepr(v) for v in want1]
+    assert any(v != 0 for v in M1)  # theta's derivative is not all zero
+
+
+def test_expanded_sum_is_sympys_expand():
+    """expanded_sum of products of sums of monomials (roots among the coefficients, powers
+    of sines, an undefined function and its derivative) is sp.expand's expression; factors
+    expand would rewrite (a power of a sum, log of a product of positives, exp of a sum)
+    go to sp.expand itself."""
+    from derive.wheels.matrices import expanded_sum
+
+    a, b, m = sp.symbols("a b m", real=True)
+    p, s = sp.symbols("p s", positive=True)
+    u = sp.Function("u", real=True)(b)
+    pool = [
+        a,
+        -b,
+        sp.sqrt(2) / 2 * a - b * sp.sin(b),
+        a * sp.cos(b) ** 2 + sp.sin(b + sp.pi / 6),
+        sp.Derivative(u, b) * m + 3,
+        sp.sqrt(3) * sp.cos(u) - sp.Rational(1, 2) * a / p,
+        sp.Integer(2),
+    ]
+    odd = [(a + b) ** 2, sp.log(p * s), sp.exp(a + b), sp.sin(2 * (a + b) * m)]
+    rng = random.Random(35)
+    for trial in range(40):
+        items = []
+        for _ in range(rng.randint(1, 4)):
+            pick = pool + (odd if trial % 4 == 3 else [])
+            items.append(tuple(rng.choice(pick) for _ in range(rng.randint(1, 3))))
+        want = sp.expand(sp.Add(*[functools.reduce(operator.mul, f) for f in items]))
+        assert sp.srepr(expanded_sum(items)) == sp.srepr(want), items

@@ -22,7 +22,7 @@ from functools import cached_property
 
 import sympy as sp
 
-from derive.wheels.matrices import diff, jacobian, matmul
+from derive.wheels.matrices import diff, expanded_sum, jacobian, matmul
 from derive.wheels.spec import WheeledRobot
 from derive.wheels.theory import Kinematics, rot, theta, xi
 
@@ -177,17 +177,15 @@ class Dynamics:
                 for i, a in row0:
                     for j, b in row0:
                         if i <= j:
-                            acc0.setdefault((i, j), []).append(m * a * b)
+                            acc0.setdefault((i, j), []).append((m, a, b))
                 for i, a in row1:  # J'^T J + J^T J': (i, j) and (j, i), twice on the diagonal
                     for j, b in row0:
                         key = (i, j) if i <= j else (j, i)
-                        acc1.setdefault(key, []).extend([m * a * b] * (1 + (i == j)))
+                        acc1.setdefault(key, []).extend([(m, a, b)] * (1 + (i == j)))
         out = []
         for acc in (acc0, acc1):
-            mat = sp.zeros(n, n)
-            for (i, j), items in acc.items():
-                mat[i, j] = mat[j, i] = sp.expand(sp.Add(*items))
-            out.append(mat)
+            entries = {key: expanded_sum(items) for key, items in acc.items()}
+            out.append(sp.Matrix(n, n, lambda i, j, e=entries: e.get((min(i, j), max(i, j)), 0)))
         return out[0], out[1]
 
     # -- the projection ---------------------------------------------------------------

@@ -11,8 +11,12 @@ each factor of it is finite (:func:`matmul`; the entries here are finite express
 
 from __future__ import annotations
 
+import functools
+import itertools
+import operator
+
 import sympy as sp
-from sympy.core.function import ArgumentIndexError, DefinedFunction
+from sympy.core.function import AppliedUndef, ArgumentIndexError, DefinedFunction
 
 
 def diff(e: sp.Expr, x: sp.Symbol) -> sp.Expr:
@@ -105,3 +109,54 @@ def matmul(a: sp.Matrix, b: sp.Matrix) -> sp.Matrix:
         b.cols,
         lambda i, j: sp.Add(*[v * cols[j][k] for k, v in rows[i] if k in cols[j]]),
     )
+
+
+def expanded_sum(products: list[tuple[sp.Expr, ...]]) -> sp.Expr:
+    """``sp.expand(sp.Add(*[a * b * ... for each product]))``, the same expression: when
+    every factor is a sum of monomials in atoms that ``expand`` leaves as they are
+    (:func:`_monomials`), the sum of the products of their terms (the expanded form of a
+    polynomial is unique: SymPy's sums and products are canonical, so it does not depend on
+    the order the monomials are formed in), else ``sp.expand`` itself."""
+    terms = []
+    for factors in products:
+        parts = [_monomials(f) for f in factors]
+        if any(p is None for p in parts):
+            return sp.expand(sp.Add(*[functools.reduce(operator.mul, f) for f in products]))
+        terms.extend(sp.Mul(*combo) for combo in itertools.product(*parts))
+    return sp.Add(*terms)
+
+
+def _monomials(e: sp.Expr) -> tuple[sp.Expr, ...] | None:
+    """The terms of ``e`` when each is a product of factors ``expand`` leaves as they are
+    and that are no sums, else None."""
+    terms = e.args if e.is_Add else (e,)
+    for t in terms:
+        for f in t.args if t.is_Mul else (t,):
+            if f.is_Add or not _expand_stable(f):
+                return None
+    return terms
+
+
+#: the functions whose expansion (with expand's default hints) only expands their arguments
+_PLAIN_FUNCTIONS = (sp.sin, sp.cos, sp.tan)
+
+
+def _expand_stable(e: sp.Expr) -> bool:
+    """True when ``sp.expand(e)`` is ``e`` by construction: numbers and symbols; sums of
+    such terms; products without a sum among their factors; powers of a stable base that
+    is no sum or product, to a number; sin, cos, tan, undefined functions and their
+    derivatives, of stable arguments."""
+    if e.is_Atom:
+        return True
+    if e.is_Add:
+        return all(_expand_stable(a) for a in e.args)
+    if e.is_Mul:
+        return all(not a.is_Add and _expand_stable(a) for a in e.args)
+    if e.is_Pow:
+        b = e.base
+        return e.exp.is_Number and not (b.is_Add or b.is_Mul) and _expand_stable(b)
+    if isinstance(e, (*_PLAIN_FUNCTIONS, AppliedUndef)):
+        return all(_expand_stable(a) for a in e.args)
+    if isinstance(e, sp.Derivative):
+        return all(v.is_Symbol for v in e.variables) and _expand_stable(e.expr)
+    return False
