@@ -222,21 +222,25 @@ class Dynamics:
             else:
                 continue
             if any(v != 0 for v in dk):
-                dM[k] = dk
-        moving = [i for i in range(n) if qdot[i] != 0]
-        C = sp.zeros(n, n)
+                dM[k] = dk.tolist()
+        qd = list(qdot)
+        moving = [i for i in range(n) if qd[i] != 0]
+        none = [[zero] * n for _ in range(n)]
+        C_entries = [[zero] * n for _ in range(n)]
         for k in range(n):
+            dk = dM.get(k, none)
             for j in range(n):
+                dj = dM.get(j, none)
                 terms = []
                 for i in moving:
-                    a = dM[i][k, j] if i in dM else zero
-                    b = dM[j][k, i] if j in dM else zero
-                    c = dM[k][i, j] if k in dM else zero
+                    a = dM[i][k][j] if i in dM else zero
+                    b, c = dj[k][i], dk[i][j]
                     if a is zero and b is zero and c is zero:
                         continue  # (0 + 0 - 0) qdot_i: nothing to the sum
-                    terms.append((a + b - c) * qdot[i])
+                    terms.append((a + b - c) * qd[i])
                 if terms:
-                    C[k, j] = sp.Add(*terms) / 2
+                    C_entries[k][j] = sp.Add(*terms) / 2
+        C = sp.Matrix(C_entries)
         Sdot = sp.zeros(*S0.shape)
         for k in range(n):
             if q[k] not in in_S:

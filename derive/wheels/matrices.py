@@ -102,13 +102,11 @@ def matmul(a: sp.Matrix, b: sp.Matrix) -> sp.Matrix:
     for infinities (``0 * entry`` for every entry, a walk of the assumptions through it)."""
     if a.cols != b.rows:
         raise ValueError(f"matmul: shapes {a.shape} and {b.shape} do not match")
-    rows = [[(k, v) for k, v in enumerate(a.row(i)) if v != 0] for i in range(a.rows)]
-    cols = [{k: v for k, v in enumerate(b.col(j)) if v != 0} for j in range(b.cols)]
-    return sp.Matrix(
-        a.rows,
-        b.cols,
-        lambda i, j: sp.Add(*[v * cols[j][k] for k, v in rows[i] if k in cols[j]]),
-    )
+    rows = [[(k, v) for k, v in enumerate(r) if v != 0] for r in a.tolist()]
+    bt = b.T.tolist()
+    cols = [{k: v for k, v in enumerate(c) if v != 0} for c in bt]
+    out = [[sp.Add(*[v * col[k] for k, v in row if k in col]) for col in cols] for row in rows]
+    return sp.Matrix(a.rows, b.cols, lambda i, j: out[i][j])
 
 
 def expanded_sum(products: list[tuple[sp.Expr, ...]]) -> sp.Expr:
