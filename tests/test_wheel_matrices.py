@@ -116,3 +116,13 @@ def test_expanded_sum_is_sympys_expand():
             items.append(tuple(rng.choice(pick) for _ in range(rng.randint(1, 3))))
         want = sp.expand(sp.Add(*[functools.reduce(operator.mul, f) for f in items]))
         assert sp.srepr(expanded_sum(items)) == sp.srepr(want), items
+
+
+@pytest.mark.parametrize("deg", [0, -0.0, 45, -90, 120, 240.0, 22.5, 7.5, -33.3, 1e7])
+def test_degrees_are_nsimplifys_multiples_of_pi(deg):
+    """A wheel file's angle (remembered by value, a whole number of degrees taken as that
+    integer) is what nsimplify makes of it, times pi/180."""
+    from derive.wheels.spec import degrees
+
+    want = sp.nsimplify(float(deg), rational=True) * sp.pi / 180
+    assert sp.srepr(degrees("wheel[1].alpha", deg)) == sp.srepr(want)

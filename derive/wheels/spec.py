@@ -167,8 +167,10 @@ def degrees(where: str, value: Any) -> sp.Expr:
 @cache
 def _pi_times(deg: float) -> sp.Expr:
     """deg degrees as an exact multiple of pi (remembered by value: ``nsimplify`` parses its
-    number's text, the slowest step of reading a wheel list)."""
-    return sp.nsimplify(deg, rational=True) * sp.pi / 180
+    number's text, the slowest step of reading a wheel list; a whole number of degrees is
+    the integer nsimplify gives it)."""
+    whole = deg.is_integer() and abs(deg) <= 1e6
+    return (sp.Integer(int(deg)) if whole else sp.nsimplify(deg, rational=True)) * sp.pi / 180
 
 
 @lru_cache(maxsize=None, typed=True)
