@@ -71,6 +71,11 @@ def test_the_untied_derivatives_are_the_ties():
             at = {**vals, lead: b}
             assert abs(float(got.xreplace(at)) - float(want.xreplace(at))) < 1e-12
     assert kin.untie(angle) == tie
+    # untie_all (the subexpressions the matrices share replaced once) is untie, matrix by matrix
+    both = kin.untie_all(dyn._M, dyn._S)
+    assert [sp.srepr(u) for m in both for u in m] == [
+        sp.srepr(u) for m in (kin.untie(dyn._M), kin.untie(dyn._S)) for u in m
+    ]
     for m in (*dyn.reduced, dyn.M, dyn.S):
         assert not m.atoms(sp.Derivative) and not m.has(angle)
 

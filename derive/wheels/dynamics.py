@@ -251,5 +251,5 @@ class Dynamics:
         Mbar = matmul(matmul(S0.T, M0), S0)
         Cbar = matmul(S0.T, matmul(M0, Sdot) + matmul(C, S0))
         Bbar = matmul(S0.T, self.E)
-        untie = self._kin.untie
-        return untie(Mbar), untie(Cbar), untie(Bbar)
+        Mbar, Cbar, Bbar = self._kin.untie_all(Mbar, Cbar, Bbar)
+        return Mbar, Cbar, Bbar

@@ -132,6 +132,33 @@ class Kinematics:
                 back[d] = self._derivative(d.expr, len(d.variables))
         return m.xreplace(back)
 
+    def untie_all(self, *ms: sp.Matrix) -> tuple[sp.Matrix, ...]:
+        """:meth:`untie` of each matrix, the subexpressions they share replaced once (the
+        same matrices: ``xreplace`` is a function of each subexpression; one rule for all,
+        a derivative a matrix does not hold changing nothing of it)."""
+        if not self.opaque:
+            return ms
+        lead = self.leaders[0].state
+        back: dict[sp.Expr, sp.Expr] = dict(self.opaque)
+        for m in ms:
+            for d in m.atoms(sp.Derivative):
+                if d.expr in self.opaque and d.variables == (lead,) * len(d.variables):
+                    back[d] = self._derivative(d.expr, len(d.variables))
+        memo: dict[sp.Basic, sp.Basic] = {}
+
+        def rep(e: sp.Basic) -> sp.Basic:  # Basic._xreplace, remembered
+            if e in memo:
+                return memo[e]
+            if e in back:
+                out = back[e]
+            else:
+                args = tuple(rep(a) if isinstance(a, sp.Basic) else a for a in e.args)
+                out = e.func(*args) if args != e.args else e
+            memo[e] = out
+            return out
+
+        return tuple(m.applyfunc(rep) for m in ms)
+
     def _derivative(self, angle: sp.Expr, order: int) -> sp.Expr:
         """The ``order``-th derivative of the tied ``angle``'s expression in the lead angle,
         each order the previous one's first derivative (remembered)."""
