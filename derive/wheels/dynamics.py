@@ -237,17 +237,23 @@ class Dynamics:
                     b, c = dj[k][i], dk[i][j]
                     if a is zero and b is zero and c is zero:
                         continue  # (0 + 0 - 0) qdot_i: nothing to the sum
-                    terms.append((a + b - c) * qd[i])
+                    terms.append(sp.Mul(sp.Add(a, b, -c), qd[i]))  # (a + b - c) * qdot_i
                 if terms:
                     C_entries[k][j] = sp.Add(*terms) / 2
         C = sp.Matrix(C_entries)
-        Sdot = sp.zeros(*S0.shape)
+        # S' = sum_k dS/dq_k qdot_k, entry by entry as SymPy's matrix sum and scalar product
+        # form it (a zero entry adds nothing)
+        Sdot_entries = [[zero] * S0.cols for _ in range(S0.rows)]
         for k in range(n):
             if q[k] not in in_S:
                 continue
-            dS = d(S, S0, q[k])
-            if dS != sp.zeros(*S0.shape):
-                Sdot += dS * qdot[k]
+            for r, row in enumerate(d(S, S0, q[k]).tolist()):
+                for c, entry in enumerate(row):
+                    if entry != 0:
+                        term = entry * qd[k]
+                        old = Sdot_entries[r][c]
+                        Sdot_entries[r][c] = term if old == 0 else old + term
+        Sdot = sp.Matrix(S0.rows, S0.cols, lambda r, c: Sdot_entries[r][c])
         Mbar = matmul(matmul(S0.T, M0), S0)
         Cbar = matmul(S0.T, matmul(M0, Sdot) + matmul(C, S0))
         Bbar = matmul(S0.T, self.E)
