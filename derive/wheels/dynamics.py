@@ -26,6 +26,9 @@ from derive.wheels.matrices import diff, expanded_sum, jacobian, matmul
 from derive.wheels.spec import WheeledRobot
 from derive.wheels.theory import Kinematics, rot, theta, xi
 
+#: R(theta)^T's upper 2 x 2 block: platform-frame -> world directions
+_ROT_T = rot(theta).T[:2, :2]
+
 
 class Dynamics:
     """The reduced dynamics of one wheel list."""
@@ -46,7 +49,7 @@ class Dynamics:
     # -- T and M ---------------------------------------------------------------------
     def _point(self, ahead: sp.Expr, left: sp.Expr) -> sp.Matrix:
         """World position of a platform-frame point."""
-        return xi[:2, 0] + rot(theta).T[:2, :2] * sp.Matrix([ahead, left])
+        return xi[:2, 0] + matmul(_ROT_T, sp.Matrix([ahead, left]))
 
     @cached_property
     def _terms(self) -> list[tuple[sp.Expr, sp.Matrix]]:
