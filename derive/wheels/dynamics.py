@@ -243,7 +243,7 @@ class Dynamics:
                     terms.append(sp.Mul(sp.Add(a, b, -c), qd[i]))  # (a + b - c) * qdot_i
                 if terms:
                     C_entries[k][j] = sp.Add(*terms) / 2
-        C = sp.Matrix(C_entries)
+        C = sp.Matrix._new(n, n, [e for row in C_entries for e in row], copy=False)
         # S' = sum_k dS/dq_k qdot_k, entry by entry as SymPy's matrix sum and scalar product
         # form it (a zero entry adds nothing)
         Sdot_entries = [[zero] * S0.cols for _ in range(S0.rows)]
@@ -256,7 +256,9 @@ class Dynamics:
                         term = entry * qd[k]
                         old = Sdot_entries[r][c]
                         Sdot_entries[r][c] = term if old == 0 else old + term
-        Sdot = sp.Matrix(S0.rows, S0.cols, lambda r, c: Sdot_entries[r][c])
+        Sdot = sp.Matrix._new(
+            S0.rows, S0.cols, [e for row in Sdot_entries for e in row], copy=False
+        )
         Mbar = matmul(matmul(S0.T, M0), S0)
         Cbar = matmul(S0.T, matmul(M0, Sdot) + matmul(C, S0))
         Bbar = matmul(S0.T, self.E)

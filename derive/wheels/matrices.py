@@ -106,7 +106,8 @@ def matmul(a: sp.Matrix, b: sp.Matrix) -> sp.Matrix:
     bt = b.T.tolist()
     cols = [{k: v for k, v in enumerate(c) if v != 0} for c in bt]
     out = [[sp.Add(*[v * col[k] for k, v in row if k in col]) for col in cols] for row in rows]
-    return sp.Matrix(a.rows, b.cols, lambda i, j: out[i][j])
+    # the entries are SymPy expressions already: Matrix's constructor without its sympify
+    return sp.Matrix._new(a.rows, b.cols, [e for row in out for e in row], copy=False)
 
 
 def expanded_sum(products: list[tuple[sp.Expr, ...]]) -> sp.Expr:
