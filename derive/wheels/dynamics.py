@@ -188,7 +188,10 @@ class Dynamics:
         out = []
         for acc in (acc0, acc1):
             entries = {key: expanded_sum(items) for key, items in acc.items()}
-            out.append(sp.Matrix(n, n, lambda i, j, e=entries: e.get((min(i, j), max(i, j)), 0)))
+            flat = [
+                entries.get((min(i, j), max(i, j)), sp.S.Zero) for i in range(n) for j in range(n)
+            ]
+            out.append(sp.Matrix._new(n, n, flat, copy=False))
         return out[0], out[1]
 
     # -- the projection ---------------------------------------------------------------

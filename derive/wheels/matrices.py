@@ -91,9 +91,8 @@ def _as_derivative_returns(obj: sp.Expr) -> sp.Expr:
 def jacobian(f: sp.Matrix, q: sp.Matrix) -> sp.Matrix:
     """``f.jacobian(q)`` by :func:`diff` (the same matrix)."""
     free = [e.free_symbols for e in f]  # once per entry: the other columns are 0
-    return sp.Matrix(
-        len(f), len(q), lambda i, j: diff(f[i], q[j]) if q[j] in free[i] else sp.S.Zero
-    )
+    flat = [diff(e, x) if x in s else sp.S.Zero for e, s in zip(f, free, strict=True) for x in q]
+    return sp.Matrix._new(len(f), len(q), flat, copy=False)
 
 
 def matmul(a: sp.Matrix, b: sp.Matrix) -> sp.Matrix:
