@@ -9,6 +9,8 @@ on the very matrices derive.wheels.dynamics differentiates and multiplies, compa
 
 from __future__ import annotations
 
+import functools
+import operator
 import random
 
 import numpy as np
@@ -69,5 +71,63 @@ def test_the_untied_derivatives_are_the_ties():
             at = {**vals, lead: b}
             assert abs(float(got.xreplace(at)) - float(want.xreplace(at))) < 1e-12
     assert kin.untie(angle) == tie
+    # untie_all (the subexpressions the matrices share replaced once) is untie, matrix by matrix
+    both = kin.untie_all(dyn._M, dyn._S)
+    assert [sp.srepr(u) for m in both for u in m] == [
+        sp.srepr(u) for m in (kin.untie(dyn._M), kin.untie(dyn._S)) for u in m
+    ]
     for m in (*dyn.reduced, dyn.M, dyn.S):
         assert not m.atoms(sp.Derivative) and not m.has(angle)
+
+
+def test_M_at_theta_0_is_the_expanded_M_substituted(dyn):
+    """Dynamics._at0 forms M and dM/dtheta at theta = 0 from the bodies' J at theta = 0:
+    the very expressions of expanding M(q) (sin, cos theta in it), differentiating it
+    (SymPy's sp.diff) and substituting theta = 0."""
+    M0, M1 = dyn._at0
+    full = dyn._M
+    want0 = full.xreplace({theta: 0})
+    want1 = full.applyfunc(lambda e: sp.diff(e, theta)).xreplace({theta: 0})
+    assert [sp.srepr(u) for u in M0] == [sp.srepr(v) for v in want0]
+    assert [sp.srepr(u) for u in M1] == [sp.srepr(v) for v in want1]
+    assert any(v != 0 for v in M1)  # theta's derivative is not all zero
+
+
+def test_expanded_sum_is_sympys_expand():
+    """expanded_sum of products of sums of monomials (roots among the coefficients, powers
+    of sines, an undefined function and its derivative) is sp.expand's expression; factors
+    expand would rewrite (a power of a sum, log of a product of positives, exp of a sum)
+    go to sp.expand itself."""
+    from derive.wheels.matrices import expanded_sum
+
+    a, b, m = sp.symbols("a b m", real=True)
+    p, s = sp.symbols("p s", positive=True)
+    u = sp.Function("u", real=True)(b)
+    pool = [
+        a,
+        -b,
+        sp.sqrt(2) / 2 * a - b * sp.sin(b),
+        a * sp.cos(b) ** 2 + sp.sin(b + sp.pi / 6),
+        sp.Derivative(u, b) * m + 3,
+        sp.sqrt(3) * sp.cos(u) - sp.Rational(1, 2) * a / p,
+        sp.Integer(2),
+    ]
+    odd = [(a + b) ** 2, sp.log(p * s), sp.exp(a + b), sp.sin(2 * (a + b) * m)]
+    rng = random.Random(35)
+    for trial in range(40):
+        items = []
+        for _ in range(rng.randint(1, 4)):
+            pick = pool + (odd if trial % 4 == 3 else [])
+            items.append(tuple(rng.choice(pick) for _ in range(rng.randint(1, 3))))
+        want = sp.expand(sp.Add(*[functools.reduce(operator.mul, f) for f in items]))
+        assert sp.srepr(expanded_sum(items)) == sp.srepr(want), items
+
+
+@pytest.mark.parametrize("deg", [0, -0.0, 45, -90, 120, 240.0, 22.5, 7.5, -33.3, 1e7])
+def test_degrees_are_nsimplifys_multiples_of_pi(deg):
+    """A wheel file's angle (remembered by value, a whole number of degrees taken as that
+    integer) is what nsimplify makes of it, times pi/180."""
+    from derive.wheels.spec import degrees
+
+    want = sp.nsimplify(float(deg), rational=True) * sp.pi / 180
+    assert sp.srepr(degrees("wheel[1].alpha", deg)) == sp.srepr(want)

@@ -34,7 +34,7 @@ from functools import cached_property
 import numpy as np
 import sympy as sp
 
-from derive.wheels.matrices import diff
+from derive.wheels.matrices import diff, matmul
 from derive.wheels.spec import Wheel, WheeledRobot, WheelListError
 
 #: the posture of P in the world
@@ -132,6 +132,33 @@ class Kinematics:
                 back[d] = self._derivative(d.expr, len(d.variables))
         return m.xreplace(back)
 
+    def untie_all(self, *ms: sp.Matrix) -> tuple[sp.Matrix, ...]:
+        """:meth:`untie` of each matrix, the subexpressions they share replaced once (the
+        same matrices: ``xreplace`` is a function of each subexpression; one rule for all,
+        a derivative a matrix does not hold changing nothing of it)."""
+        if not self.opaque:
+            return ms
+        lead = self.leaders[0].state
+        back: dict[sp.Expr, sp.Expr] = dict(self.opaque)
+        for m in ms:
+            for d in m.atoms(sp.Derivative):
+                if d.expr in self.opaque and d.variables == (lead,) * len(d.variables):
+                    back[d] = self._derivative(d.expr, len(d.variables))
+        memo: dict[sp.Basic, sp.Basic] = {}
+
+        def rep(e: sp.Basic) -> sp.Basic:  # Basic._xreplace, remembered
+            if e in memo:
+                return memo[e]
+            if e in back:
+                out = back[e]
+            else:
+                args = tuple(rep(a) if isinstance(a, sp.Basic) else a for a in e.args)
+                out = e.func(*args) if args != e.args else e
+            memo[e] = out
+            return out
+
+        return tuple(m.applyfunc(rep) for m in ms)
+
     def _derivative(self, angle: sp.Expr, order: int) -> sp.Expr:
         """The ``order``-th derivative of the tied ``angle``'s expression in the lead angle,
         each order the previous one's first derivative (remembered)."""
@@ -211,13 +238,30 @@ class Kinematics:
         """rank of ``m`` at seeded random steering angles (the largest of ``tries``)."""
         if m.rows == 0:
             return 0
-        rng = np.random.default_rng(self.seed)
         best = 0
         m = self.untie(m)
-        for _ in range(tries):
-            a = np.array(m.xreplace(self._values(rng)).evalf(), dtype=float)
+        for t in range(tries):
+            a = np.array(
+                [[self._at_sample(m[i, j], t) for j in range(m.cols)] for i in range(m.rows)]
+            )
             best = max(best, int(np.linalg.matrix_rank(a, tol=1e-9)))
         return best
+
+    def _at_sample(self, entry: sp.Expr, t: int) -> float:
+        """``entry`` at the ``t``-th sample of a generator seeded with :attr:`seed`
+        (:meth:`_values`; the same samples at every call), as ``m.xreplace(sample).evalf()``
+        gives it entry by entry; remembered by entry and sample (the ranks ask for the same
+        no-slip rows several times)."""
+        memo = self.__dict__.setdefault("_sampled", {})
+        key = (entry, t)
+        if key not in memo:
+            if "_samples" not in self.__dict__:
+                self._samples: list[dict] = []
+                self._rng = np.random.default_rng(self.seed)
+            while len(self._samples) <= t:
+                self._samples.append(self._values(self._rng))
+            memo[key] = float(sp.sympify(entry.xreplace(self._samples[t])).evalf())
+        return memo[key]
 
     def _check_structure(self) -> None:
         rb = self.robot
@@ -356,18 +400,32 @@ class Kinematics:
 
     def body_velocity(self) -> sp.Matrix:
         """R xi' = Sigma eta: the platform-frame velocity [v_x, v_y, omega]."""
-        return self.Sigma * self.eta
+        return self._velocity.copy()
 
     def caster_rates(self) -> sp.Matrix:
         """beta_c' = -C2c^-1 C1c Sigma eta (the casters' no-slip rows)."""
-        v = self.body_velocity()
-        return column([-(slip_row(w, self.sigma(w)) * v)[0] / w.d for w in self.casters])
+        return self._caster_rates.copy()
 
     def wheel_rates(self) -> sp.Matrix:
         """phi' = -J2^-1 J1 Sigma eta (the rolling rows)."""
-        v = self.body_velocity()
+        return self._wheel_rates.copy()
+
+    # formed once (the dynamics and the export both ask), by the products of
+    # derive.wheels.matrices (SymPy's expressions)
+    @cached_property
+    def _velocity(self) -> sp.Matrix:
+        return matmul(self.Sigma, self.eta)
+
+    @cached_property
+    def _caster_rates(self) -> sp.Matrix:
+        v = self._velocity
+        return column([-matmul(slip_row(w, self.sigma(w)), v)[0] / w.d for w in self.casters])
+
+    @cached_property
+    def _wheel_rates(self) -> sp.Matrix:
+        v = self._velocity
         return sp.Matrix(
-            [-(self.J1[i, :] * v)[0] / self.J2[i, i] for i in range(len(self.robot.wheels))]
+            [-matmul(self.J1[i, :], v)[0] / self.J2[i, i] for i in range(len(self.robot.wheels))]
         )
 
 
