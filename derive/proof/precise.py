@@ -92,8 +92,9 @@ def root(
     None."""
     xs = list(state)
     J = jacobian(f, xs)
-    fn = sp.lambdify([xs], list(f), modules="mpmath")
-    jn = sp.lambdify([xs], J.tolist(), modules="mpmath")
+    # no docstring: lambdify would print str() of the whole system into it, for nobody
+    fn = sp.lambdify([xs], list(f), modules="mpmath", docstring_limit=0)
+    jn = sp.lambdify([xs], J.tolist(), modules="mpmath", docstring_limit=0)
     with mp.workdps(WORKING_DIGITS):
         x = mp.matrix([mp.mpf(f"{float(g):.{GUESS_DECIMALS}f}") for g in guess])
         for _ in range(60):

@@ -395,7 +395,9 @@ def _numeric_value(expr: sp.Expr, at: Mapping) -> sp.Expr | None:
     import mpmath
 
     keys = sorted(free, key=str)
-    fn = sp.lambdify(keys, expr.replace(sp.sinc, lambda u: sp.sin(u) / u), "mpmath")
+    fn = sp.lambdify(
+        keys, expr.replace(sp.sinc, lambda u: sp.sin(u) / u), "mpmath", docstring_limit=0
+    )
     sides = []
     with mpmath.workdps(60):
         h = mpmath.mpf("1e-20")
