@@ -333,13 +333,20 @@ def test_substituted_floats_round_as_subs_does():
 def test_jacobian_at_the_origin_is_the_whole_derivative_there(kanayama):
     """jacobian_at differentiates each entry with the other state variables already 0: the
     same entries as the whole Jacobian taken at the origin, including a sinc whose derivative
-    is 0/0 there (a limit) and rational entries that cancel to 0; floats are left alone."""
+    is 0/0 there (a limit), rational entries that cancel to 0, terms left out as flat at 0
+    (x**2, sin(x)**2, x sin(x) cos(x) times the rest) beside one that is not (x**2/sin(x),
+    0/0: a limit); floats are left alone."""
     x, y = sp.symbols("x_jac y_jac", real=True)
     a, b = sp.symbols("a_jac b_jac", positive=True)
     toy = sp.Matrix(
         [
             a * x / (a + b) + b * x / (a + b) - x + b * sp.sinc(x) + y * sp.sinc(x) + x * y**2,
             sp.sin(x + a * y) * sp.cos(y) / (1 + b) + b**2 * x * y - a * sp.sinc(y) * x,
+            a * x**2 / (a + b)
+            + b * sp.sin(x) ** 2 * sp.cos(y)
+            + a * x * sp.sin(x) * sp.cos(x)
+            + x**2 / sp.sin(x)
+            + b * x,
         ]
     )
     loops = [
@@ -353,4 +360,6 @@ def test_jacobian_at_the_origin_is_the_whole_derivative_there(kanayama):
         assert st.jacobian_at(f, state, origin) == whole
         assert st.jacobian_at(f, state, origin) is not st.jacobian_at(f, state, origin)
     assert st.jacobian_at(toy, [x, y], dict.fromkeys([x, y], 0))[0, 0] == 0  # a limit, 0
+    assert st.jacobian_at(toy, [x, y], dict.fromkeys([x, y], 0))[2, 0] == 1 + b  # 1: a limit
+    assert not st._flat_at_zero(x**2 / sp.sin(x), x) and st._flat_at_zero(x * sp.sin(x), x)
     assert st.simplified_value(a * x / (a + b) + b * x / (a + b) - x) == 0

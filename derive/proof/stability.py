@@ -148,10 +148,14 @@ def _one_minus_cos(b: sp.Expr) -> sp.Expr | None:
 
 
 def _ratio(c: sp.Expr, u: sp.Expr) -> sp.Expr | None:
-    """c / u if it is a nonzero number, else None."""
+    """c / u if it is a nonzero number, else None. A rational function of symbols is
+    constant exactly when ``cancel`` writes it as a number, and that number (a Rational) is
+    what ``simplify`` gives too: there ``cancel`` decides, at a fraction of simplify's cost
+    (a sine's argument against each factor of a product, for every product of a loop)."""
     if not c.free_symbols or not u.free_symbols:
         return None
-    r = simplify_once(c / u)
+    q = c / u
+    r = sp.cancel(q) if is_rational_function(q) else simplify_once(q)
     return r if r.is_number and r != 0 else None
 
 
@@ -222,9 +226,11 @@ def jacobian_at(f: sp.Matrix, state: Sequence[sp.Symbol], at: Mapping) -> sp.Mat
     0: every term that holds one of them vanishes before the product rule runs, and what
     is left is the same exact expression of the parameters (SymPy's sums and products are
     canonical; checked equal to the whole Jacobian's on every loop of the paper's claims and
-    in ``tests/test_stability.py``), which :func:`at_point` then takes as before. An entry
-    undefined there (0/0) is taken from the whole derivative, as before. Floats stay on the
-    whole derivative: their sums are rounded in the order they are added."""
+    in ``tests/test_stability.py``), which :func:`at_point` then takes as before. Of f_i on
+    the axis, only the terms whose derivative can be nonzero there are differentiated
+    (:func:`_flat_at_zero`). An entry undefined there (0/0) is taken from the whole
+    derivative, as before. Floats stay on the whole derivative: their sums are rounded in
+    the order they are added."""
     f = sp.Matrix(f)
     return sp.Matrix(_jacobian_remembered(f.shape, tuple(f), tuple(state), tuple(at.items())))
 
@@ -244,12 +250,34 @@ def _jacobian_at(f: sp.Matrix, state: list[sp.Symbol], at: Mapping) -> sp.Matrix
         on_axis = fi.xreplace({xk: sp.S.Zero for xk in state if xk != xj})
         if on_axis.has(sp.nan, sp.zoo):  # 0/0 off the axis (d nan/dx is 0: not a value)
             return at_point(sp.diff(fi, xj), at)
-        val = simplified_value(substituted(sp.diff(on_axis, xj), at))
+        kept = [t for t in sp.Add.make_args(on_axis) if t.has(xj) and not _flat_at_zero(t, xj)]
+        val = simplified_value(substituted(sp.diff(sp.Add(*kept), xj), at))
         if val.has(sp.nan, sp.zoo):
             return at_point(sp.diff(fi, xj), at)
         return val
 
     return sp.Matrix(len(f), len(state), lambda i, j: entry(f[i], state[j]))
+
+
+def _flat_at_zero(term: sp.Expr, x: sp.Symbol) -> bool:
+    """Is d(term)/dx exactly 0 at x = 0 by its form: a product whose factors in x are all
+    x**k or sin(x)**k (k a positive integer), of total order at least 2, the other factors
+    free of x? Each product of the rule then keeps a factor x or sin(x), which is 0 at 0,
+    times factors finite there (cos x and the rest), so that term of the derivative is 0
+    at x = 0 as SymPy writes it, and so is any term of the whole derivative it merges
+    with (they share its factors in x): leaving it out leaves the value there as it was."""
+    order = 0
+    for factor in sp.Mul.make_args(term):
+        if not factor.has(x):
+            continue
+        base, k = factor.as_base_exp()
+        if not (k.is_Integer and k > 0):
+            return False
+        if base == x or (isinstance(base, sp.sin) and base.args[0] == x):
+            order += int(k)
+        else:
+            return False
+    return order >= 2
 
 
 # --------------------------------------------------------------------------------------
