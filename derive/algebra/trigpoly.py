@@ -29,6 +29,8 @@ from sympy.polys.rings import ring
 from sympy.simplify.fu import L as _trig_count
 from sympy.simplify.trigsimp import _nodes
 
+from derive.algebra.factoring import factored
+
 _TRIG = (sp.sin, sp.cos, sp.tan)
 
 
@@ -424,8 +426,9 @@ def simplify_once(expr: sp.Basic) -> sp.Basic:
 @lru_cache(maxsize=1024)
 def factor_once(expr: sp.Basic) -> sp.Basic:
     """``sp.factor(expr)``, remembered per process (a sign claim's text and its derived
-    object factor the same expression)."""
-    return sp.factor(expr)
+    object factor the same expression); by :func:`derive.algebra.factoring.factored`, its
+    result without Wang's algorithm where a polynomial is irreducible by degree 1."""
+    return factored(expr)
 
 
 def provably_zero(expr: sp.Basic) -> bool:

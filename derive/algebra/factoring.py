@@ -1,0 +1,122 @@
+"""``sympy.factor`` of an expression, without the multivariate factorization where a
+polynomial is irreducible by a one-line argument.
+
+``factor`` brings the expression over a common denominator (``together``) and factors each
+polynomial of the quotient over the integers (``Poly.factor_list``: Wang's algorithm, tens
+of milliseconds for a polynomial of eight terms in thirteen variables, most of the time a
+sign claim takes). Factorization over ZZ[x, y, ...] is unique up to signs, so where the
+polynomial is provably irreducible its factor list is known without that algorithm:
+
+    p = a*x + b, of degree 1 in some x, with a a single term and gcd(a, b) = 1
+
+(b has, for each variable of a, a term without it; over ZZ the content is taken out
+first) is irreducible: a factor of degree 0 in x would divide both a and b. Its list is
+then what ``Poly.factor_list`` returns for it: the content with the sign of the leading
+coefficient, and the primitive part with a positive one. Everything else (the quotient,
+the other polynomials, the product of the factors) is ``factor``'s own code
+(:func:`factored` follows ``sympy.polys.polytools._symbolic_factor``, SymPy 1.13 and 1.14,
+with ``fraction=True``); any polynomial the argument does not settle, any other kind of
+expression, and any exception go to ``sympy.factor`` itself. ``tests/test_factoring.py``
+holds it equal to ``sympy.factor``, node for node.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import sympy as sp
+from sympy.core.evalf import pure_complex
+from sympy.core.mul import _keep_coeff
+from sympy.polys import polyoptions
+from sympy.polys.domains import ZZ
+from sympy.polys.polyerrors import PolificationFailed
+from sympy.polys.polytools import _factors_product, _poly_from_expr
+
+
+def factored(expr: sp.Basic) -> sp.Basic:
+    """``sp.factor(expr)`` (see the module docstring)."""
+    expr = sp.sympify(expr)
+    if not isinstance(expr, sp.Expr) or hasattr(expr, "_eval_factor") or not expr.is_commutative:
+        return sp.factor(expr)
+    try:
+        opt = polyoptions.build_options((), {})
+        opt["fraction"] = True
+        coeff, factors = _factor_list(sp.together(expr, fraction=True), opt)
+        return _keep_coeff(coeff, _factors_product(factors))
+    except Exception:  # noqa: BLE001 - factor's own handling, message and result
+        return sp.factor(expr)
+
+
+def _factor_list(expr: sp.Expr, opt) -> tuple[sp.Expr, list]:
+    """``_symbolic_factor_list(expr, opt, "factor")``, each polynomial's list by
+    :func:`irreducible_list` where it settles it."""
+    coeff, factors = sp.S.One, []
+    args = [i._eval_factor() if hasattr(i, "_eval_factor") else i for i in sp.Mul.make_args(expr)]
+    for arg in args:
+        if arg.is_Number or (isinstance(arg, sp.Expr) and pure_complex(arg)):
+            coeff *= arg
+            continue
+        elif arg.is_Pow and arg.base != sp.S.Exp1:
+            base, exp = arg.args
+            if base.is_Number and exp.is_Number:
+                coeff *= arg
+                continue
+            if base.is_Number:
+                factors.append((base, exp))
+                continue
+        else:
+            base, exp = arg, sp.S.One
+        try:
+            poly, _ = _poly_from_expr(base, opt)
+        except PolificationFailed as exc:
+            factors.append((exc.expr, exp))
+        else:
+            _coeff, _factors = irreducible_list(poly) or poly.factor_list()
+            if _coeff is not sp.S.One:
+                if exp.is_Integer:
+                    coeff *= _coeff**exp
+                elif _coeff.is_positive:
+                    factors.append((_coeff, exp))
+                else:
+                    _factors.append((_coeff, sp.S.One))
+            if exp is sp.S.One:
+                factors.extend(_factors)
+            elif exp.is_integer:
+                factors.extend([(f, k * exp) for f, k in _factors])
+            else:
+                other = []
+                for f, k in _factors:
+                    if f.as_expr().is_positive:
+                        factors.append((f, k * exp))
+                    else:
+                        other.append((f, k))
+                factors.append((_factors_product(other), exp))
+    collected: dict = defaultdict(int)
+    for k, v in factors:
+        collected[k] += v
+    return coeff, list(collected.items())
+
+
+def irreducible_list(poly: sp.Poly) -> tuple[sp.Integer, list] | None:
+    """``poly.factor_list()`` for a polynomial over ZZ in two or more generators that the
+    degree-1 argument of the module docstring shows irreducible, else None."""
+    if poly.domain != ZZ or len(poly.gens) < 2:
+        return None
+    cont, prim = poly.primitive()
+    terms = prim.terms()
+    if len(terms) < 2:
+        return None
+    for i in range(len(prim.gens)):
+        ones = [m for m, _ in terms if m[i] == 1]
+        if len(ones) != 1 or any(m[i] > 1 for m, _ in terms):
+            continue
+        lead = ones[0]  # the one term of a = dp/dx (x = gens[i])
+        rest = [m for m, _ in terms if m[i] == 0]
+        if all(any(m[j] == 0 for m in rest) for j, e in enumerate(lead) if e and j != i):
+            if prim.LC() < 0:
+                return -cont, [(-prim, 1)]
+            return cont, [(prim, 1)]
+    return None
+
+
+__all__ = ["factored", "irreducible_list"]
