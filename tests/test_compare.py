@@ -164,3 +164,17 @@ def test_sign_check_condition():
     claim = check_sign("c", "", quantity, sign=-1, conditions=(s.d,))
     assert (claim.status, claim.condition) == ("conditional", "d = 0")
     assert check_sign("c", "", quantity, sign=-1).status == "fails"
+
+
+def test_a_clearly_wrong_correction_is_rejected_before_its_residual_is_compiled():
+    """_clearly_nonzero screens a correction whose P - D, from P's and D's values, is over
+    CLEAR_FACTOR times the tolerance at a sampled point; a right form, one off by rounding
+    and one undefined at the points go on to zero_opinion, which decides them as before."""
+    from derive.proof.compare import _clearly_nonzero
+
+    x, y = sp.symbols("x_cn y_cn", real=True)
+    D = sp.Matrix([sp.sin(x) * y, x**2])
+    assert _clearly_nonzero(sp.Matrix([sp.cos(x) * y, x**2]), D, (), 1, "t")
+    assert not _clearly_nonzero(sp.Matrix([y * sp.sin(x), x * x]), D, (), 1, "t")
+    assert not _clearly_nonzero(D + sp.Matrix([1e-14 * x, 0]), D, (), 1, "t")
+    assert not _clearly_nonzero(sp.Matrix([sp.zoo * x, x**2]), D, (), 1, "t")

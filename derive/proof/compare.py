@@ -520,12 +520,39 @@ def merges_terms(corr: Correction, raw: sp.Matrix, form: sp.Matrix) -> bool:
     )
 
 
+#: A correction whose P - D, computed from P's and D's values, exceeds the tolerance this
+#: many times over at a sampled point is not judged further (:func:`_clearly_nonzero`).
+CLEAR_FACTOR = 1e3
+
+
+def _clearly_nonzero(form, derived, facts, seed, tag) -> bool:
+    """Is the residual of ``form`` far from zero at one of the points :func:`_judge` samples?
+    P's and D's values there (the functions :func:`zero_opinion` compiles for its scale),
+    their difference over CLEAR_FACTOR times the tolerance at a point where both are finite:
+    rounding, some 1e-16 of |P| + |D|, cannot bring P - D within it, so zero_opinion's own
+    residual is not numerically zero either and the correction is rejected as before, without
+    compiling P - D. Anything else: False (zero_opinion decides)."""
+    P, D = _substitute(form, facts), _substitute(derived, facts)
+    if any(e.has(sp.zoo, sp.nan, sp.oo, -sp.oo) for e in (*P, *D)):
+        return False
+    n = NUMERIC_POINTS
+    pts = sample_points([*P, *D], seed, tag, n)  # the points of zero_opinion(P - D, [P, D])
+    p, d = evaluate(P, pts, n), evaluate(D, pts, n)
+    tol = REL_TOL * (1.0 + (np.abs(p) + np.abs(d)).max(axis=0))
+    with np.errstate(invalid="ignore"):
+        far = np.isfinite(p) & np.isfinite(d) & (np.abs(p - d) > CLEAR_FACTOR * tol)
+    return bool(far.any())
+
+
 def _search_corrections(printed, env, derived, facts, seed, raw):
     for corr in candidate_corrections(printed, env):
         form = corr.apply(printed, env)
         if form.shape != derived.shape:
             continue
-        op = _judge(form, derived, facts, seed, printed.id + corr.description, confirm=False)
+        tag = printed.id + corr.description
+        if _clearly_nonzero(form, derived, facts, seed, tag):
+            continue
+        op = _judge(form, derived, facts, seed, tag, confirm=False)
         if op.numeric and not merges_terms(corr, raw, form):
             return corr, op
     return None
