@@ -520,8 +520,9 @@ def merges_terms(corr: Correction, raw: sp.Matrix, form: sp.Matrix) -> bool:
     )
 
 
-#: A correction whose P - D, computed from P's and D's values, exceeds the tolerance this
-#: many times over at a sampled point is not judged further (:func:`_clearly_nonzero`).
+#: A correction (or a condition) whose P - D, computed from P's and D's values, exceeds the
+#: tolerance this many times over at a sampled point is not judged further
+#: (:func:`_clearly_nonzero`).
 CLEAR_FACTOR = 1e3
 
 
@@ -562,14 +563,14 @@ def _search_conditions(form, derived, facts, conditions, seed, tag):
     residual = _substitute(form - derived, facts)
     for sym in _condition_candidates(residual, conditions):
         sub = {sym: 0}
-        op = _judge(
+        at = (
             replaced(form, sub),
             replaced(derived, sub),
             [{k: replaced(v, sub) for k, v in f.items()} for f in facts],
-            seed,
-            tag + sym.name,
-            confirm=False,
         )
+        if _clearly_nonzero(*at, seed, tag + sym.name):
+            continue
+        op = _judge(*at, seed, tag + sym.name, confirm=False)
         if op.numeric:
             return f"{sym.name} = 0", op
     return None
