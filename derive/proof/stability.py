@@ -11,9 +11,8 @@ Pure SymPy (numpy for numeric second opinions), independent of the claims machin
   supplied Lyapunov function W is used for a mechanical LaSalle step (:func:`lasalle`).
 
 Every result has a numeric second opinion at seeded admissible points: residuals of the
-equilibrium, eigenvalues of a finite-difference Jacobian (the linearization's is computed
-when it is read: no verdict reads it). Results are data (SymPy expressions, floats, dicts),
-not prose.
+equilibrium, eigenvalues of a finite-difference Jacobian. Results are data (SymPy
+expressions, floats, dicts), not prose.
 """
 
 from __future__ import annotations
@@ -663,10 +662,9 @@ def cascade_blocks(J: sp.Matrix, state: Sequence[sp.Symbol]) -> list[list[sp.Sym
 class LinearizationAt:
     """Jacobian at the equilibrium x*, its cascade blocks and Routh-Hurwitz conditions.
 
-    What no verdict reads is derived when it is first read, from the same inputs: the
-    factored characteristic polynomials, the numeric second opinion and the compact form
-    (the claims' checks read none of them; a caller that does gets what
-    :func:`linearize_at` computed with them before)."""
+    The factored characteristic polynomials, which no verdict or note reads, are factored
+    when first read (the numeric opinion is not deferred: where the loop is not real or
+    finite near x*, its numbers raise, and the claim reads the loop singular)."""
 
     jacobian: sp.Matrix
     blocks: list[list[sp.Symbol]]  # cascade blocks, upstream first
@@ -674,8 +672,9 @@ class LinearizationAt:
     polys: list[sp.Poly]
     conditions: list[sp.Expr]  # each > 0 for a Hurwitz Jacobian
     open_conditions: list[sp.Expr]  # those not shown positive (under x*'s existence)
-    #: (f, state, eq, seed, tag, domains) of :func:`linearize_at`, for the parts read later
-    inputs: tuple = field(default=(), repr=False, compare=False)
+    numeric: dict = field(default_factory=dict)  # second opinion, see numeric_opinion
+    #: the same in sin/cos of the last-solved angle x* (see compact_form), or {}
+    compact: dict = field(default_factory=dict)
 
     @property
     def block_triangular(self) -> bool:
@@ -690,22 +689,6 @@ class LinearizationAt:
     def charpoly(self) -> sp.Expr:
         """The product of the blocks' polynomials."""
         return sp.Mul(*self.block_charpolys)
-
-    @cached_property
-    def numeric(self) -> dict:
-        """The second opinion of :func:`numeric_opinion` ({} without inputs)."""
-        if not self.inputs:
-            return {}
-        f, state, eq, seed, tag, domains = self.inputs
-        return numeric_opinion(f, state, eq, self, seed, tag, domains=domains)
-
-    @cached_property
-    def compact(self) -> dict:
-        """The same in sin/cos of the last-solved angle x* (see :func:`compact_form`), or {}."""
-        if not self.inputs:
-            return {}
-        f, state, eq, _seed, _tag, _domains = self.inputs
-        return compact_form(f, state, eq, self.blocks)
 
 
 def provably_positive(expr: sp.Expr, domains: Mapping | None = None) -> bool:
@@ -781,8 +764,8 @@ def linearize_at(
     domains: Mapping | None = None,
 ) -> LinearizationAt:
     """Jacobian of f at x* (cos(asin u) = sqrt(1 - u^2) on the branch through 0), its cascade
-    blocks, characteristic polynomials and Hurwitz conditions; its numeric opinion and compact
-    form are computed when read (:class:`LinearizationAt`)."""
+    blocks, characteristic polynomials (factored when read) and Hurwitz conditions, with a
+    numeric opinion."""
     J = jacobian_at(f, state, eq.subs)
     blocks = cascade_blocks(J, list(state))
     index = {xi: i for i, xi in enumerate(state)}
@@ -797,7 +780,10 @@ def linearize_at(
         polys.append(p)
         conds += [c for c in hurwitz_conditions(p) if c != 1]
     open_ = [c for c in conds if not provably_positive(c, domains)]
-    return LinearizationAt(J, blocks, polys, conds, open_, (f, state, eq, seed, tag, domains))
+    lin = LinearizationAt(J, blocks, polys, conds, open_)
+    opinion = numeric_opinion(f, state, eq, lin, seed, tag, domains=domains)
+    compact = compact_form(f, state, eq, blocks)
+    return LinearizationAt(J, blocks, polys, conds, open_, opinion, compact)
 
 
 def compact_form(f: sp.Matrix, state: sp.Matrix, eq: Equilibrium, blocks) -> dict:
@@ -1080,13 +1066,8 @@ class Verdict:
     exponential: dict  # conditions (> 0), proven, witness point where all hold (or None)
     unstable: dict | None  # point, eigenvalue [re, im] with re > 0, violated condition
     boundary: list[dict]  # per zero set: at, eigenvalues, status, lasalle result
-    linearization: LinearizationAt | None
+    numeric: dict
     surfaces: list[dict] = field(default_factory=list)  # condition, positive/negative point
-
-    @property
-    def numeric(self) -> dict:
-        """The linearization's numeric second opinion (:func:`numeric_opinion`), read here."""
-        return {} if self.linearization is None else self.linearization.numeric
 
 
 def _zero_sets(
@@ -1191,7 +1172,7 @@ def verdict(
         {"conditions": conds, "open": lin.open_conditions, "proven": proven, "witness": witness},
         unstable,
         boundary,
-        lin,
+        lin.numeric,
         surfaces,
     )
 
