@@ -466,7 +466,7 @@ def test_the_cli_subcommands_are_pinned():
     assert list(sub.choices) == SUBCOMMANDS
 
 
-@pytest.mark.parametrize("entry", ["wmr_sym.app.cli:main"])
+@pytest.mark.parametrize("entry", ["wmr_sym.app.cli:entry"])
 def test_the_console_script_points_at_the_cli(entry):
     text = (ROOT / "pyproject.toml").read_text()
     assert f'wmr-sym = "{entry}"' in text
