@@ -79,6 +79,23 @@ def kernel(M: sp.Matrix, rel_tol: float = 1e-9) -> list[list[float]]:
         return out
 
 
+#: (system, state) -> its residual and Jacobian as mpmath functions, for this process: the
+#: equilibrium near e = 0 is searched from 0, then polished from the root found
+_NEWTON: dict[tuple, tuple] = {}
+
+
+def _newton_functions(f: sp.ImmutableMatrix, xs: tuple) -> tuple:
+    """f and its Jacobian in ``xs``, compiled for mpmath once per process (keyed by both)."""
+    key = (f, xs)
+    if key not in _NEWTON:
+        J = jacobian(sp.Matrix(f), list(xs))
+        # no docstring: lambdify would print str() of the whole system into it, for nobody
+        fn = sp.lambdify([list(xs)], list(f), modules="mpmath", docstring_limit=0)
+        jn = sp.lambdify([list(xs)], J.tolist(), modules="mpmath", docstring_limit=0)
+        _NEWTON[key] = (fn, jn)
+    return _NEWTON[key]
+
+
 def root(
     f: sp.Matrix, state: Sequence[sp.Symbol], guess: Sequence[float], tol_digits: int = 25
 ) -> list[mp.mpf] | None:
@@ -91,10 +108,7 @@ def root(
     first :data:`GUESS_DECIMALS` decimal places are sure, the same on every machine), else
     None."""
     xs = list(state)
-    J = jacobian(f, xs)
-    # no docstring: lambdify would print str() of the whole system into it, for nobody
-    fn = sp.lambdify([xs], list(f), modules="mpmath", docstring_limit=0)
-    jn = sp.lambdify([xs], J.tolist(), modules="mpmath", docstring_limit=0)
+    fn, jn = _newton_functions(sp.ImmutableMatrix(f), tuple(xs))
     with mp.workdps(WORKING_DIGITS):
         x = mp.matrix([mp.mpf(f"{float(g):.{GUESS_DECIMALS}f}") for g in guess])
         for _ in range(60):
