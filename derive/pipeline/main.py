@@ -218,7 +218,12 @@ def build_tree(
 
         import_for_robots()  # once here: the forked workers inherit the modules
         with cfut.ProcessPoolExecutor(min(jobs, len(work)), mp_context=ctx) as pool:
-            done = list(_bar(pool.map(_robot_tree_job, work), len(work), progress))
+            # read in order, never cancelled: pool.map's iterator cancels the queued trees on
+            # Ctrl-C while the pool's manager thread, seeing its workers gone, marks them
+            # broken, and CPython before 3.12 then prints that thread's InvalidStateError
+            # traceback (gh-107219); the workers end on SIGINT, so the pool ends with them
+            futures = [pool.submit(_robot_tree_job, job) for job in work]
+            done = list(_bar((f.result() for f in futures), len(work), progress))
     else:
         done = list(_bar(map(_robot_tree_job, work), len(work), progress))
     for i, tree in zip(todo, done, strict=True):
