@@ -251,8 +251,9 @@ def _continuum(f: sp.Matrix, state: sp.Matrix, J: sp.Matrix) -> list[float] | No
 
 def _precise_equilibrium(fv: sp.Matrix, state: sp.Matrix) -> list | None:
     """The loop's equilibrium nearest e = 0 at numeric parameters: exactly 0 when f(0)
-    vanishes there, else scipy's root from 0 polished at :mod:`derive.proof.precise`'s working
-    precision (the same digits on every machine); None when neither finds one."""
+    vanishes there, else the root :func:`numeric_equilibrium` finds from 0 (Newton's, or
+    SciPy's hybrid method's where Newton misses) polished at :mod:`derive.proof.precise`'s
+    working precision (the same digits on every machine); None when neither finds one."""
     origin = dict(zip(state, [0] * len(state), strict=True))
     r0 = [sp.N(r, precise.WORKING_DIGITS) for r in at_point(fv, origin)]
     if all(r == 0 or abs(r) < 1e-25 for r in r0):
