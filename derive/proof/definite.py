@@ -205,6 +205,7 @@ class Truth:
         if form is not None:
             self.Q = lambdified(self.params, form[0])
             self.vars = form[1]
+            self._where = _direction_entries(self.states, self.vars)
 
     def directions(self, at: Sequence[float]) -> np.ndarray:
         """States (columns) along the form's smallest eigenvector at the parameters ``at``,
@@ -218,14 +219,17 @@ class Truth:
         v = np.linalg.eigh((Q + Q.T) / 2)[1][:, 0]
         cols = []
         for scale in (0.05, 0.3, 0.9):
-            x = dict(zip([u.name for u in self.vars], v * scale, strict=True))
-            col = []
-            for t in self.states:
-                if f"sin({t.name})" in x:
-                    col.append(float(np.arcsin(np.clip(x[f"sin({t.name})"], -1, 1))))
-                else:
-                    col.append(float(x.get(t.name, 0.0)))
-            cols.append(col)
+            x = v * scale
+            cols.append(
+                [
+                    0.0
+                    if k is None
+                    else float(np.arcsin(np.clip(x[k], -1, 1)))
+                    if arc
+                    else float(x[k])
+                    for k, arc in self._where
+                ]
+            )
         return np.array(cols).T
 
     def __call__(self, at: Sequence[float]) -> bool:
@@ -233,7 +237,23 @@ class Truth:
         with np.errstate(all="ignore"):
             vals = np.asarray(self.f(*at, *states), dtype=float)
         vals = np.broadcast_to(vals, (states.shape[1],))
-        return bool(np.nanmin(vals) >= -1e-12 * (1 + np.nanmax(np.abs(vals))))
+        if np.isnan(vals).any():  # NaN where expr is undefined: left out of both
+            return bool(np.nanmin(vals) >= -1e-12 * (1 + np.nanmax(np.abs(vals))))
+        return bool(vals.min() >= -1e-12 * (1 + np.abs(vals).max()))
+
+
+def _direction_entries(states, variables) -> list[tuple[int | None, bool]]:
+    """Where :meth:`Truth.directions` reads each state in the form's eigenvector: (index of
+    the variable sin(x), True) for a state x whose sine is a variable (x = asin of it), else
+    (index of x itself, False), or (None, False) for a state not among the variables (0)."""
+    index = {u.name: k for k, u in enumerate(variables)}  # (a repeated name: the last)
+    out = []
+    for t in states:
+        if f"sin({t.name})" in index:
+            out.append((index[f"sin({t.name})"], True))
+        else:
+            out.append((index.get(t.name), False))
+    return out
 
 
 def _sparse(n: int) -> np.ndarray:

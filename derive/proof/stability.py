@@ -348,8 +348,24 @@ def substituted(expr: sp.Basic, at: Mapping) -> sp.Basic:
     if all(v.is_Rational for _, v in pairs):
         return expr.xreplace(dict(pairs))
     new = dict(pairs)
-    for k in ordered(new, default=False, keys=(lambda x: -_nodes(x), default_sort_key)):
-        if expr.has(k):
+    order = list(ordered(new, default=False, keys=(lambda x: -_nodes(x), default_sort_key)))
+    if isinstance(expr, sp.MatrixBase):
+        entries = [_in_turn(e, new, order) for e in expr]
+        if all(a is b for a, b in zip(entries, expr, strict=True)):
+            return expr
+        return expr._new(expr.rows, expr.cols, entries)
+    return _in_turn(expr, new, order)
+
+
+def _in_turn(expr: sp.Basic, new: Mapping, order: Sequence[sp.Symbol]) -> sp.Basic:
+    """One expression with the symbols of ``order`` replaced one after the other (see
+    :func:`substituted`). A key the expression does not hold is skipped: replacing a symbol by
+    a number removes symbols and never brings one in, so a key absent at the start is absent
+    at its turn, where ``xreplace`` would return the expression unchanged. (Of a matrix, each
+    entry on its own: the matrix's ``xreplace`` is its entries'.)"""
+    held = expr.atoms(sp.Symbol)  # bound symbols too: xreplace replaces those as well
+    for k in order:
+        if k in held:
             expr = expr.xreplace({k: new[k]})
     return expr
 
@@ -360,9 +376,30 @@ def simplified_value(expr: sp.Expr) -> sp.Expr:
     the polynomial arithmetic of :func:`derive.algebra.trigpoly.zero_by_trig_polynomials`: that is
     simplify's own answer (its ``cancel`` step reaches 0, and no form is shorter), at a
     fraction of its cost (the Jacobian of the (e, z) loop at 0 has many such entries)."""
+    if is_monomial(expr):
+        return expr
     if is_rational_function(expr) and zero_by_trig_polynomials(expr):
         return sp.S.Zero
     return simplify_once(expr)
+
+
+def is_monomial(expr: sp.Basic) -> bool:
+    """Is ``expr`` a product of a rational number and symbols to integer powers (-k_x,
+    d*k_y*v_r, 1/k_1), none of which is declared 0? Then ``simplify`` gives ``expr``
+    itself: every rewriting it tries (normal, powsimp, cancel, together, factor_terms, the
+    sign of a fraction) writes such a product as a product of the same powers, whose
+    canonical form is unique, and nothing in it is a function, a sum or a float
+    (``tests/test_stability.py`` checks this against ``simplify`` on random products). A
+    Jacobian at 0 has many such entries."""
+    if not expr.is_Mul or not expr.is_commutative:
+        return False
+    for a in expr.args:
+        if a.is_Rational:
+            continue
+        base, exp = a.as_base_exp()
+        if not (base.is_Symbol and exp.is_Integer) or base.is_zero:
+            return False
+    return True
 
 
 def _value_at(expr: sp.Expr, at: Mapping) -> sp.Expr:
