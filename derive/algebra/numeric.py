@@ -23,7 +23,9 @@ from typing import Any
 import numpy as np
 import sympy as sp
 from sympy.core.function import AppliedUndef
+from sympy.core.traversal import iterargs
 from sympy.printing.numpy import NumPyPrinter
+from sympy.printing.printer import Printer
 
 
 def _frozen(obj: Any) -> Any:
@@ -70,6 +72,17 @@ class _RememberingPrinter(NumPyPrinter):
             text = self._documents[expr] = super().doprint(expr)
         return text
 
+    #: set by :func:`_code` for an expression without ``re``: lambdify's printer replaces
+    #: ``re(UnevaluatedExpr(x))`` of a real x by x (``_handle_UnevaluatedExpr``), a walk of
+    #: the whole expression that, with no ``re`` in it, returns the expression itself
+    plain = False
+
+    def _handle_UnevaluatedExpr(self, expr):  # noqa: D102, N802 - the CodePrinter's
+        return expr if self.plain else super()._handle_UnevaluatedExpr(expr)
+
+    def _as_ordered_terms(self, expr, order=None):  # noqa: D102 - the Printer's, remembered
+        return ordered_terms(self, expr, order)
+
     def _print(self, expr, **kwargs) -> str:
         if kwargs or not isinstance(expr, sp.Basic) or not expr.args:
             return super()._print(expr, **kwargs)
@@ -80,6 +93,28 @@ class _RememberingPrinter(NumPyPrinter):
             if len(self._not_supported) == unsupported:
                 self._texts[expr] = text
         return text
+
+
+#: (sum, order) -> its terms in the order a printer writes them, for this process
+_TERMS: dict[tuple, tuple] = {}
+
+
+def ordered_terms(printer, expr, order=None) -> list:
+    """``Printer._as_ordered_terms``: the terms of a sum in the order the printer writes them,
+    remembered per process for every printer that asks (this module's code printer and the
+    report's text, :func:`derive.proof.reader.fmt`, print many of the same sums). The order
+    ``as_ordered_terms`` gives depends on the sum and the order's name alone; the orders that
+    do not ask it ('old', 'none') are the Printer's own."""
+    order = order or printer.order
+    if order in ("old", "none"):
+        return Printer._as_ordered_terms(printer, expr, order)
+    key = (expr, order)
+    terms = _TERMS.get(key)
+    if terms is None:
+        if len(_TERMS) >= _MEMORY:
+            _TERMS.clear()
+        terms = _TERMS[key] = tuple(expr.as_ordered_terms(order=order))
+    return list(terms)
 
 
 #: Expressions the printer remembers at most (their subexpressions with them): a process
@@ -162,7 +197,16 @@ def _code(expr: Any) -> str | None:
     if isinstance(expr, sp.MatrixBase):
         expr = sp.ImmutableMatrix(expr)
     if isinstance(expr, sp.Basic):
-        return None if expr.has(*_REWRITTEN) else _PRINTER.doprint(expr)
+        has_re = False
+        for node in iterargs(expr):  # one walk for both questions (has() walks once per call)
+            if isinstance(node, _REWRITTEN):
+                return None
+            has_re = has_re or isinstance(node, sp.re)
+        _PRINTER.plain = not has_re
+        try:
+            return _PRINTER.doprint(expr)
+        finally:
+            _PRINTER.plain = False
     if isinstance(expr, (list, tuple)):
         if isinstance(expr, tuple) and not expr:
             return "()"

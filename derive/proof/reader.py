@@ -21,6 +21,9 @@ from functools import lru_cache
 from typing import Any
 
 import sympy as sp
+from sympy.printing.str import StrPrinter
+
+from derive.algebra.numeric import ordered_terms
 
 #: Scalar functions a claim may call.
 FUNCTIONS: dict[str, Callable[..., sp.Expr]] = {
@@ -271,10 +274,19 @@ def fmt(obj: Any) -> str:
     return sp.sstr(obj)
 
 
+class _TextPrinter(StrPrinter):
+    """``sstr``'s printer, with the order of a sum's terms remembered per process
+    (:func:`derive.algebra.numeric.ordered_terms`, shared with the numeric code printer)."""
+
+    def _as_ordered_terms(self, expr, order=None):  # noqa: D102 - the Printer's, remembered
+        return ordered_terms(self, expr, order)
+
+
 @lru_cache(maxsize=4096)
 def _text(obj: sp.Basic) -> str:
     """``sp.sstr(obj)``, remembered per process: a claim's derived object, its residuals and
     its notes print the same expressions again and again. The key is the expression itself
     (SymPy's equality is structural: it tells 1.0 from 1 and floats of different precision
-    apart), so a remembered text is the text ``sstr`` writes."""
-    return sp.sstr(obj)
+    apart), so a remembered text is the text ``sstr`` writes (by its own printer, which
+    :class:`_TextPrinter` is, with one cache more)."""
+    return _TextPrinter().doprint(obj)
