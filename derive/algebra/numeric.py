@@ -26,6 +26,7 @@ from sympy.core.function import AppliedUndef
 from sympy.core.traversal import iterargs
 from sympy.printing.numpy import NumPyPrinter
 from sympy.printing.printer import Printer
+from sympy.printing.pycode import MpmathPrinter
 
 
 def _frozen(obj: Any) -> Any:
@@ -93,6 +94,57 @@ class _RememberingPrinter(NumPyPrinter):
             if len(self._not_supported) == unsupported:
                 self._texts[expr] = text
         return text
+
+
+class _RememberingMpmathPrinter(MpmathPrinter):
+    """``lambdify``'s mpmath printer (its settings for ``modules="mpmath"``) that remembers
+    the text of each compound subexpression, as :class:`_RememberingPrinter` does (an mpmath
+    float prints alike at every level), for :mod:`derive.proof.precise`'s Newton functions: a
+    loop and its Jacobian share most of their terms."""
+
+    def __init__(self) -> None:
+        super().__init__(
+            {
+                "fully_qualified_modules": False,
+                "inline": True,
+                "allow_unknown_functions": True,
+                "user_functions": {},
+            }
+        )
+        self._texts: dict[sp.Basic, str] = {}
+
+    def _handle_UnevaluatedExpr(self, expr):  # noqa: D102, N802 - the CodePrinter's
+        if not any(isinstance(node, sp.re) for node in iterargs(expr)):
+            return expr  # (its walk rebuilds nothing then: the expression itself)
+        return super()._handle_UnevaluatedExpr(expr)
+
+    def _as_ordered_terms(self, expr, order=None):  # noqa: D102 - the Printer's, remembered
+        return ordered_terms(self, expr, order)
+
+    def _print(self, expr, **kwargs) -> str:
+        if kwargs or not isinstance(expr, sp.Basic) or not expr.args:
+            return super()._print(expr, **kwargs)
+        text = self._texts.get(expr)
+        if text is None:
+            if len(self._texts) >= _MEMORY:
+                self._texts.clear()
+            unsupported = len(self._not_supported)
+            text = super()._print(expr)
+            if len(self._not_supported) == unsupported:
+                self._texts[expr] = text
+        return text
+
+
+_MPMATH_PRINTER: _RememberingMpmathPrinter | None = None
+
+
+def mpmath_printer() -> _RememberingMpmathPrinter:
+    """The process's printer for ``sympy.lambdify(..., modules="mpmath", printer=...)``:
+    the code lambdify's own printer writes, character for character."""
+    global _MPMATH_PRINTER
+    if _MPMATH_PRINTER is None:
+        _MPMATH_PRINTER = _RememberingMpmathPrinter()
+    return _MPMATH_PRINTER
 
 
 #: (sum, order) -> its terms in the order a printer writes them, for this process

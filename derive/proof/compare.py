@@ -460,7 +460,10 @@ def check_equal(
         return Claim(printed.id, printed.statement, text, "holds", note=_agree_note(first))
     if first.zero is None:
         return _undecided(printed, text, first)
-    corrected = _search_corrections(printed, env, derived, facts, seed, raw)
+    # the corrections that touch the printed form, found once for both searches (each
+    # probe of an object's use reads the printed form again)
+    corrections = candidate_corrections(printed, env)
+    corrected = _search_corrections(printed, env, derived, facts, seed, raw, corrections)
     if corrected is not None:
         corr, op = corrected
         if op.zero is True:
@@ -473,10 +476,13 @@ def check_equal(
                 results={"correction": corr},
             )
         return _undecided(printed, text, op, f"after '{corr.description}': ")
-    forms = [(None, raw)] + [
-        (c, c.apply(printed, env)) for c in candidate_corrections(printed, env)
-    ]
-    for corr, form in forms:
+
+    def forms():  # each corrected form when its turn comes (the search stops at the first)
+        yield None, raw
+        for c in corrections:
+            yield c, c.apply(printed, env)
+
+    for corr, form in forms():
         found = _search_conditions(form, derived, facts, conditions, seed, printed.id)
         if found is not None and not (corr and merges_terms(corr, raw, form)):
             cond, op = found
@@ -545,8 +551,10 @@ def _clearly_nonzero(form, derived, facts, seed, tag) -> bool:
     return bool(far.any())
 
 
-def _search_corrections(printed, env, derived, facts, seed, raw):
-    for corr in candidate_corrections(printed, env):
+def _search_corrections(printed, env, derived, facts, seed, raw, corrections=None):
+    if corrections is None:
+        corrections = candidate_corrections(printed, env)
+    for corr in corrections:
         form = corr.apply(printed, env)
         if form.shape != derived.shape:
             continue

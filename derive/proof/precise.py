@@ -18,6 +18,7 @@ from collections.abc import Sequence
 import mpmath as mp
 import sympy as sp
 
+from derive.algebra.numeric import mpmath_printer
 from derive.algebra.symbols import jacobian
 
 #: decimal digits of the computations below
@@ -90,8 +91,12 @@ def _newton_functions(f: sp.ImmutableMatrix, xs: tuple) -> tuple:
     if key not in _NEWTON:
         J = jacobian(sp.Matrix(f), list(xs))
         # no docstring: lambdify would print str() of the whole system into it, for nobody
-        fn = sp.lambdify([list(xs)], list(f), modules="mpmath", docstring_limit=0)
-        jn = sp.lambdify([list(xs)], J.tolist(), modules="mpmath", docstring_limit=0)
+        # (the printer lambdify makes for mpmath, remembering the terms f and J share)
+        printer = mpmath_printer()
+        fn = sp.lambdify([list(xs)], list(f), modules="mpmath", docstring_limit=0, printer=printer)
+        jn = sp.lambdify(
+            [list(xs)], J.tolist(), modules="mpmath", docstring_limit=0, printer=printer
+        )
         _NEWTON[key] = (fn, jn)
     return _NEWTON[key]
 
