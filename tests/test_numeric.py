@@ -62,3 +62,49 @@ def test_a_subexpression_is_printed_once():
     lambdified([a, b], [sp.exp(shared), a**5])
     assert shared in numeric._PRINTER._texts
     assert re.search(r"sin\(a_num\)", numeric._PRINTER._texts[shared])
+
+
+def _source(fn) -> str:
+    """A lambdified function's code, its argument's dummy name aside."""
+    return re.sub(r"_Dummy_\d+", "_D", inspect.getsource(fn))
+
+
+def test_remembered_printers_write_lambdifys_and_sstrs_text():
+    """The remembered order of a sum's terms and the mpmath printer give lambdify's own code
+    (for numpy and for mpmath, a sum printed by one printer and then by the others) and
+    sstr's text, also for an expression with re() of an unevaluated real, and a wrong
+    remembered order would show."""
+    from derive.proof.reader import fmt
+
+    w = sp.Symbol("w_num")  # complex: re(w) stays
+    exprs = [
+        sp.Float("0.3") * a**2 - sp.Rational(5, 3) * b * a + sp.sin(a + b) - 2.5,
+        (a + b) ** 2 / (k + a) - sp.cos(sp.Float("1.25") * b),
+        sp.re(w) * b + a,
+        sp.re(sp.UnevaluatedExpr(a)) * b + a,
+    ]
+    for e in exprs:
+        args = [[a, b, k, w]]
+        ref = sp.lambdify(args, [e, [e.diff(b), e * b]], modules="mpmath")
+        printer = numeric.mpmath_printer()
+        got = sp.lambdify(args, [e, [e.diff(b), e * b]], modules="mpmath", printer=printer)
+        assert _source(got) == _source(ref)
+        assert fmt(e) == sp.sstr(e)
+        if e.has(sp.UnevaluatedExpr):  # left to lambdify itself
+            assert numeric._code(e) is None
+            continue
+        assert numeric._code(e) == numeric._code(e)
+        ref = sp.lambdify([a, b, k, w], e, modules="numpy")
+        assert _return_line(ref) == "return " + numeric._code(e)
+    s = exprs[0]
+    key = (s, numeric._PRINTER.order)
+    saved = numeric._TERMS[key]
+    try:  # the printers do read the memory
+        numeric._TERMS[key] = saved[::-1]
+        numeric._PRINTER._texts.pop(s, None)
+        numeric._PRINTER._documents.pop(s, None)
+        assert numeric._code(s) != _return_line(sp.lambdify([a, b], s))[len("return ") :]
+    finally:
+        numeric._TERMS[key] = saved
+        numeric._PRINTER._texts.pop(s, None)
+        numeric._PRINTER._documents.pop(s, None)

@@ -330,6 +330,46 @@ def test_substituted_floats_round_as_subs_does():
     assert st.substituted(expr, mixed) == expr.subs(mixed)
 
 
+def test_substituted_floats_in_a_matrix_entry_by_entry():
+    """Of a matrix, each entry gets only the floats of the symbols it holds (a symbol replaced
+    by a number brings no other in): the same matrix, bit for bit, as ``subs``, and the
+    matrix itself when it holds none of them."""
+    rng = np.random.default_rng(19)
+    a, b, c, x = sp.symbols("a b c x")
+    m = sp.Matrix([a * b * c * x + sp.cos(c * x), (a + x) ** 2 / b, 7 * x, sp.sin(b) * c])
+    for _ in range(10):
+        at = {c: rng.uniform(-2, 2), a: rng.uniform(-2, 2), b: rng.uniform(-2, 2)}
+        got = st.substituted(m, at)
+        assert type(got) is type(m)
+        assert [sp.srepr(e) for e in got] == [sp.srepr(e) for e in m.subs(at)]
+    assert st.substituted(m, {sp.Symbol("q"): 0.5}) is m
+    bound = sp.Matrix([sp.Subs(sp.sin(a * x), x, b)])  # a bound symbol is replaced too
+    assert st.substituted(bound, {x: 0.25, b: 0.5}) == bound.subs({x: 0.25, b: 0.5})
+
+
+def test_a_monomials_simplify_is_itself():
+    """simplified_value returns a product of a rational and symbols to integer powers as it
+    is: what simplify returns for it, checked on random products of symbols of every kind
+    of assumption (a symbol declared 0 and a noncommuting one are left to simplify)."""
+    rng = np.random.default_rng(20)
+    kinds = [{}, {"positive": True}, {"real": True}, {"nonnegative": True}]
+    kinds += [{"negative": True}, {"integer": True}, {"nonzero": True}]
+    syms = [sp.Symbol(f"m{i}_mono", **k) for i, k in enumerate(kinds)]
+    seen = 0
+    for _ in range(40):
+        e = sp.Rational(int(rng.choice([1, -1, 2, -3])), int(rng.choice([1, 2, 7])))
+        for _ in range(int(rng.integers(1, 4))):
+            e *= syms[int(rng.integers(len(syms)))] ** int(rng.choice([1, 2, -1, -2, 3]))
+        if st.is_monomial(e):
+            seen += 1
+            assert sp.srepr(st.simplified_value(e)) == sp.srepr(sp.simplify(e))
+    assert seen > 20
+    zero, nc = sp.Symbol("z_mono", zero=True), sp.Symbol("n_mono", commutative=False)
+    assert not st.is_monomial(2 * zero * syms[0]) and not st.is_monomial(nc * syms[0])
+    assert not st.is_monomial(syms[0] * sp.sin(syms[1])) and not st.is_monomial(0.5 * syms[0])
+    assert not st.is_monomial(syms[0] ** sp.Rational(1, 2) * syms[1])
+
+
 def test_jacobian_at_the_origin_is_the_whole_derivative_there(kanayama):
     """jacobian_at differentiates each entry with the other state variables already 0: the
     same entries as the whole Jacobian taken at the origin, including a sinc whose derivative
