@@ -55,6 +55,13 @@ def test_ratios_are_per_round_and_judged(monkeypatch):
     assert len(caches) == 3  # one per round, shared by cold and warm
     cold = [c for t, c in calls if " derive --check" in t or "--robot" in t]
     assert len(set(cold)) == len(cold)
+    # the judged commands run in one process, as the baseline; the default one is shown
+    judged_cmds = [t for t, _ in calls if "wmr_sym.app.cli" in t]
+    assert sum("--jobs 1" not in t for t in judged_cmds) == 3 * 3  # objects, symbols, all cores
+    assert sum(t.endswith("derive --check --quiet") for t in judged_cmds) == 3
+    assert res["ratios"]["derive_check_all_cores"] == 3.0
+    assert "derive_check_all_cores" not in res["targets"]
+    assert "shown, not judged" in text
 
 
 def test_run_measures_the_commands_cpu_not_its_wait(tmp_path):

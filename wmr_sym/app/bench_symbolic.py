@@ -20,6 +20,17 @@ baseline took 11.5 s of wall time for 1.1 s of CPU, ``import sympy`` alone 4.4 s
 s. A wall-time ratio there measures the queue (and how many cores a task uses against
 one for the baseline), so its verdict flips with the load; the CPU ratio is the work, the
 same quiet and loaded. The wall times are reported beside it.
+
+The judged commands run in **one process** (``--jobs 1``), as the baseline does. Their
+files and reports do not depend on ``--jobs``, but their CPU time does, on a machine whose
+cores share one physical core's resources: on this project's 2-core VM, ``derive --check``
+took 5.41 s of CPU with its default 2 processes, 4.53 s with ``--jobs 1``, and 4.48 s with
+its 2 processes pinned to one core (``taskset -c 0``; medians of 8 interleaved rounds). The
+2 processes do the same work; the 19 % is the cores slowing each other down, which a
+single-process baseline never pays. How much it is depends on the machine and on what else
+runs on it, so a ratio that counted it would flip with them. The default command, all
+cores, is timed once per round beside the judged one: its CPU and wall time are shown, not
+judged (the wall time is what a user waits for on a quiet machine).
 """
 
 from __future__ import annotations
@@ -42,6 +53,10 @@ TARGETS: dict[str, float] = {
     "verify_symbols": 0.3,
     "robot_cold": 2.0,
 }
+#: shown beside the judged tasks, not judged: the default command on every core
+SHOWN = ("derive_check_all_cores",)
+#: the judged commands' process count: one, as the baseline (see the module's docstring)
+ONE_PROCESS = ["--jobs", "1"]
 LABELS = {
     "baseline": "textbook derivation (M, C, S, Mbar, Cbar by Lagrange + Christoffel)",
     "derive_check": "wmr-sym derive --check (cold cache)",
@@ -50,6 +65,7 @@ LABELS = {
     "verify_objects": "wmr-sym verify --objects (cold cache)",
     "verify_symbols": "wmr-sym verify --symbols (cold cache)",
     "robot_cold": "wmr-sym derive --robot fareh_loaded --out DIR (cold cache)",
+    "derive_check_all_cores": "wmr-sym derive --check, default --jobs (cold; shown, not judged)",
 }
 
 
@@ -84,20 +100,22 @@ def _round(scratch: Path, i: int) -> dict[str, tuple[float, float]]:
     from wmr_sym.app.tools import derive_package
 
     cli = _cli()
-    fresh = [scratch / f"r{i}-{n}" for n in ("check", "verify", "robot")]
+    one = ONE_PROCESS
+    fresh = [scratch / f"r{i}-{n}" for n in ("check", "verify", "robot", "check-all")]
     t = {
         "baseline": _run([sys.executable, "-m", f"{derive_package()}.baseline.textbook"], fresh[0])
     }
-    t["derive_check"] = _run([*cli, "derive", "--check", "--quiet"], fresh[0])
-    t["verify_cold"] = _run([*cli, "verify", "--json"], fresh[1])
-    t["verify_warm"] = _run([*cli, "verify", "--json"], fresh[1])
+    t["derive_check"] = _run([*cli, "derive", "--check", "--quiet", *one], fresh[0])
+    t["verify_cold"] = _run([*cli, "verify", "--json", *one], fresh[1])
+    t["verify_warm"] = _run([*cli, "verify", "--json", *one], fresh[1])
     # cold: each with an empty derive cache of its own (they read generated/vocabulary.json)
     t["verify_objects"] = _run([*cli, "verify", "--objects"], scratch / f"r{i}-objects")
     t["verify_symbols"] = _run([*cli, "verify", "--symbols"], scratch / f"r{i}-symbols")
     out = scratch / f"r{i}-robot-out"
     t["robot_cold"] = _run(
-        [*cli, "derive", "--robot", "fareh_loaded", "--out", str(out), "--quiet"], fresh[2]
+        [*cli, "derive", "--robot", "fareh_loaded", "--out", str(out), "--quiet", *one], fresh[2]
     )
+    t["derive_check_all_cores"] = _run([*cli, "derive", "--check", "--quiet"], fresh[3])
     return t
 
 
@@ -111,13 +129,14 @@ def run_symbolic(small: bool = False, progress: bool = False) -> dict[str, Any]:
             if progress:
                 print(f"symbolic round {i + 1}/{rounds} ...", file=sys.stderr, flush=True)
             times.append(_round(Path(tmp), i))
-    ratios = {k: statistics.median(t[k][0] / t["baseline"][0] for t in times) for k in TARGETS}
-    wall = {k: statistics.median(t[k][1] / t["baseline"][1] for t in times) for k in TARGETS}
+    shown = [*TARGETS, *SHOWN]
+    ratios = {k: statistics.median(t[k][0] / t["baseline"][0] for t in times) for k in shown}
+    wall = {k: statistics.median(t[k][1] / t["baseline"][1] for t in times) for k in shown}
     return {
         "rounds": rounds,
         "seconds": {k: statistics.median(t[k][0] for t in times) for k in LABELS},  # CPU
         "wall_seconds": {k: statistics.median(t[k][1] for t in times) for k in LABELS},
-        "ratios": ratios,  # of CPU time: judged
+        "ratios": ratios,  # of CPU time: judged (SHOWN's only shown)
         "wall_ratios": wall,  # of wall time: shown, not judged (it moves with the load)
         "targets": {
             k: {"target": f"<= {v:g}x", "value": ratios[k], "met": ratios[k] <= v}
@@ -134,8 +153,9 @@ def format_symbolic(res: dict[str, Any]) -> str:
     s, r = res["seconds"], res["ratios"]
     ws, wr = res["wall_seconds"], res["wall_ratios"]
     lines = [
-        f"symbolic side: median of {res['rounds']} round(s), each task in a fresh process, "
-        "its CPU time divided by the baseline's of its round (wall time beside it, not judged)",
+        f"symbolic side: median of {res['rounds']} round(s), each task in a fresh process "
+        "(judged: one process, --jobs 1, as the baseline), its CPU time divided by the "
+        "baseline's of its round (wall time beside it, not judged)",
         f"{'task':<64} {'CPU':>8} {'x base':>7}  {'wall':>8} {'x base':>7}  target",
         f"{LABELS['baseline']:<64} {s['baseline']:>6.2f} s {1:>7.2f}  {ws['baseline']:>6.2f} s"
         f" {1:>7.2f}",
@@ -145,6 +165,11 @@ def format_symbolic(res: dict[str, Any]) -> str:
         lines.append(
             f"{LABELS[k]:<64} {s[k]:>6.2f} s {r[k]:>7.2f}  {ws[k]:>6.2f} s {wr[k]:>7.2f}  "
             f"{t['target']} {verdict}"
+        )
+    for k in SHOWN:
+        lines.append(
+            f"{LABELS[k]:<64} {s[k]:>6.2f} s {r[k]:>7.2f}  {ws[k]:>6.2f} s {wr[k]:>7.2f}  "
+            "shown, not judged"
         )
     lines.append(
         f"load average at start/end: {res['loadavg_start'][0]:.2f} / "
