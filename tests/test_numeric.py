@@ -62,3 +62,29 @@ def test_a_subexpression_is_printed_once():
     lambdified([a, b], [sp.exp(shared), a**5])
     assert shared in numeric._PRINTER._texts
     assert re.search(r"sin\(a_num\)", numeric._PRINTER._texts[shared])
+
+
+def test_the_namespace_is_lambdifys_but_the_lazy_submodules():
+    """Every name lambdify's numpy globals bind is bound here to the same object, except
+    the numpy submodules imported on first access (which no printed code names); and
+    building it imports none of them (run in a fresh interpreter, where none is loaded)."""
+    import subprocess
+    import sys
+    import types
+
+    ours = numeric.numpy_namespace()
+    theirs = sp.lambdify([], 0, modules="numpy").__globals__
+    assert set(ours) <= set(theirs)
+    assert all(ours[n] is theirs[n] for n in ours)
+    left_out = set(theirs) - set(ours) - {"__builtins__"}
+    assert all(isinstance(theirs[n], types.ModuleType) for n in left_out)  # none once loaded
+    assert {"sin", "cos", "sqrt", "arctan2", "Abs", "Heaviside", "inv", "I"} <= set(ours)
+    code = (
+        "import sys\n"
+        "from derive.algebra.numeric import numpy_namespace\n"
+        "ns = numpy_namespace()\n"
+        "print(sorted(m for m in ('numpy.testing', 'numpy.f2py', 'numpy.ma') "
+        "if m in sys.modules))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

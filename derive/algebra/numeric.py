@@ -17,6 +17,7 @@ gives.
 from __future__ import annotations
 
 import keyword
+import sys
 from collections.abc import Callable
 from typing import Any
 
@@ -104,11 +105,33 @@ def lambdified(args: Any, expr: Any) -> Callable:
     if fn is None:
         if _PRINTER is None:
             _PRINTER = _RememberingPrinter()
-            _NAMESPACE.update(sp.lambdify([], 0, modules="numpy").__globals__)
+            _NAMESPACE.update(numpy_namespace())
         fn = _MEMO[key] = _compiled(args, expr) or sp.lambdify(
             args, expr, modules="numpy", docstring_limit=0, printer=_PRINTER
         )
     return fn
+
+
+def numpy_namespace() -> dict[str, Any]:
+    """The globals ``lambdify`` gives a function for ``modules="numpy"``, built as its
+    ``_import("numpy")`` builds them (``I``; ``import numpy; from numpy import *; from
+    numpy.linalg import *``; its translations and ``Abs``; ``builtins`` and ``range``),
+    except the submodules numpy imports on first access (``numpy.testing``, ``numpy.f2py``,
+    ``ma``, ...: ``from numpy import *`` imports them, 0.045 s of CPU), which no printed
+    code names: every other name is bound to the same object."""
+    import builtins
+
+    lam = sys.modules["sympy.utilities.lambdify"]  # the module, not the function
+    _, default, translations, _ = lam.MODULES["numpy"]
+    namespace: dict[str, Any] = {**default, "numpy": np}
+    loaded = vars(np)  # a lazily imported submodule is not here until first accessed
+    namespace.update({name: loaded[name] for name in np.__all__ if name in loaded})
+    namespace.update({name: getattr(np.linalg, name) for name in np.linalg.__all__})
+    for sympy_name, numpy_name in translations.items():
+        namespace[sympy_name] = namespace[numpy_name]
+    namespace.setdefault("Abs", abs)
+    namespace.update({"builtins": builtins, "range": range})
+    return namespace
 
 
 def _compiled(args: Any, expr: Any) -> Callable | None:

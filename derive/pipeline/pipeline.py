@@ -11,12 +11,14 @@ from derive.process.forking import fork_context
 from derive.proof.compare import Claim
 
 T = TypeVar("T")
-#: What the checks of the paper's claims import on first use (numpy's lambdify namespace;
-#: sympy.physics.units, which ``sp.simplify`` imports on its first call, 0.1-0.15 s):
+#: What the checks of the paper's claims import on first use (sympy.physics.units, which
+#: ``sp.simplify`` imports on its first call, 0.1-0.15 s; not numpy.testing and numpy.f2py,
+#: which ``lambdify``'s namespace imports and :func:`derive.algebra.numeric.numpy_namespace`
+#: leaves out):
 #: imported once, in the process that forks the claims processes (:func:`import_for_claims`),
 #: not in every one of them. Not scipy.optimize (0.2-0.3 s): only a claim whose equilibrium
 #: Newton's method misses imports it (:func:`derive.checker.origin.numeric_equilibrium`).
-CLAIMS_IMPORTS = ("numpy.testing", "numpy.f2py", "sympy.physics.units")
+CLAIMS_IMPORTS = ("sympy.physics.units",)
 
 
 #: What the robots' derivations import on first use, beyond :data:`CLAIMS_IMPORTS`: the
