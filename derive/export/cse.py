@@ -1,0 +1,364 @@
+"""SymPy's ``cse(exprs, order="canonical")``, the same result with less repeated work.
+
+The export translates ``sympy.cse``'s replacements and reduced expressions into CasADi, so
+the files in ``generated/`` follow every detail of that result (which subexpressions are
+pulled out, in which order, how each is written). :func:`cse` is SymPy 1.14's algorithm
+(``opt_cse``, ``match_common_args``, ``tree_cse``) step for step, for lists of ordinary
+expressions (no matrices, no ``ignore``, no pre/postprocessing: what ``to_casadi`` passes);
+it returns the same replacements and reduced expressions, node for node
+(``tests/test_export_cse.py`` compares the two on every exported function).
+
+What it saves: the per-node results that depend on the node alone (whether it could
+extract a minus sign and its negation, the commutative part of a product, the canonical
+order of a sum's or product's arguments) are computed once per process, keyed by the
+expression itself, instead of once per spec that contains it (the controllers share most
+of their subexpressions); the ordered sets of ``match_common_args`` are plain dicts; and
+the sort of ``tree_cse``'s canonical order is one stable sort on (node count, sort key),
+which is what ``sympy.ordered`` computes with its default keys.
+
+Anything else (a node type outside :data:`_PLAIN`) goes to ``sympy.cse`` itself.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import sympy as sp
+from sympy.core.sorting import _nodes, default_sort_key
+from sympy.utilities.iterables import numbered_symbols
+
+Add, Mul, Pow, Basic = sp.Add, sp.Mul, sp.Pow, sp.Basic
+NEG_ONE = sp.S.NegativeOne
+
+#: the node types :func:`cse` handles itself (functions: sympy.Function applications; no
+#: Float, whose equal values need not have equal sort keys)
+_PLAIN = (sp.Add, sp.Mul, sp.Pow, sp.Symbol, sp.Number, sp.NumberSymbol, sp.Function)
+
+
+class Unevaluated:
+    """SymPy's ``cse_main.Unevaluated``: a node by its function and arguments, compared by
+    identity (two of them are the same subexpression only if they are the same object)."""
+
+    __slots__ = ("func", "args")
+
+    def __init__(self, func, args):
+        self.func = func
+        self.args = args
+
+
+# ---- per-process memos, keyed by the expression itself -------------------------------
+_NEG: dict = {}  # expr -> its negation (the non-atomic one) if it could extract -1, else None
+_POWNEG: dict = {}  # Pow -> Pow(base, -exp) if exp could extract -1, else None
+_CNC: dict = {}  # Mul -> (args_cnc(cset=False): c, nc)
+_CMUL: dict = {}  # Mul -> Mul(*c)
+_ORDER: dict = {}  # Add/Mul -> its arguments in tree_cse's canonical order (a list)
+_SORTKEY: dict = {}  # expr -> (_nodes(expr), default_sort_key(expr))
+
+
+def _negation(expr):
+    try:
+        return _NEG[expr]
+    except KeyError:
+        pass
+    neg = None
+    if expr.could_extract_minus_sign():
+        neg = Add(*(-i for i in expr.args)) if isinstance(expr, Add) else -expr
+        if neg.is_Atom:
+            neg = None
+    _NEG[expr] = neg
+    return neg
+
+
+def _pow_negation(expr):
+    try:
+        return _POWNEG[expr]
+    except KeyError:
+        pass
+    base, ex = expr.base, expr.exp
+    out = Pow(base, -ex) if ex.could_extract_minus_sign() else None
+    _POWNEG[expr] = out
+    return out
+
+
+def _cnc(m):
+    try:
+        return _CNC[m]
+    except KeyError:
+        out = _CNC[m] = m.args_cnc(cset=False)
+        return out
+
+
+def _c_mul(m, c):
+    try:
+        return _CMUL[m]
+    except KeyError:
+        out = _CMUL[m] = m.func(*c)
+        return out
+
+
+def _key(e):
+    try:
+        return _SORTKEY[e]
+    except KeyError:
+        out = _SORTKEY[e] = (_nodes(e), default_sort_key(e))
+        return out
+
+
+def _ordered(seq):
+    """``list(sympy.ordered(seq))``: a stable sort on node count, then sort key."""
+    if len(seq) < 2:
+        return list(seq)
+    return sorted(seq, key=_key)
+
+
+def _canonical_args(expr):
+    """The arguments of an Add or Mul in the order tree_cse rebuilds them."""
+    try:
+        return _ORDER[expr]
+    except KeyError:
+        pass
+    if isinstance(expr, Mul):
+        c, nc = expr.args_cnc()
+        args = nc if c == [1] else _ordered(c) + nc
+    else:
+        args = _ordered(expr.args)
+    _ORDER[expr] = args
+    return args
+
+
+# ---- opt_cse ---------------------------------------------------------------------------
+def _opt_cse(exprs):
+    opt_subs = {}
+    adds: dict = {}
+    muls: dict = {}
+    seen = set()
+    collapsible = set()
+
+    def find(expr):
+        if expr.is_Atom:
+            return
+        if expr in seen:
+            return
+        seen.add(expr)
+        for a in expr.args:
+            find(a)
+        neg = _negation(expr)
+        if neg is not None:
+            opt_subs[expr] = Unevaluated(Mul, (NEG_ONE, neg))
+            seen.add(neg)
+            expr = neg
+        if isinstance(expr, Mul):
+            if len(expr.args) == 1:
+                collapsible.add(expr)
+            else:
+                muls[expr] = None
+        elif isinstance(expr, Add):
+            if len(expr.args) == 1:
+                collapsible.add(expr)
+            else:
+                adds[expr] = None
+        elif isinstance(expr, Pow):
+            pn = _pow_negation(expr)
+            if pn is not None:
+                opt_subs[expr] = Unevaluated(Pow, (pn, -1))
+
+    for e in exprs:
+        find(e)
+
+    if collapsible:  # never for evaluated expressions; SymPy's topological order otherwise
+        from sympy.utilities.iterables import topological_sort
+
+        edges = [(s, s.args[0]) for s in collapsible if s.args[0] in collapsible]
+        for e in reversed(topological_sort((collapsible, edges))):
+            opt_subs[e] = opt_subs.get(e.args[0], e.args[0])
+
+    commutative_muls: dict = {}
+    for m in muls:
+        c, nc = _cnc(m)
+        if c:
+            c_mul = _c_mul(m, c)
+            if nc:
+                if c_mul == 1:
+                    new_obj = m.func(*nc)
+                else:
+                    new_obj = m.func(c_mul, m.func(*nc), evaluate=False)
+                opt_subs[m] = new_obj
+            if len(c) > 1:
+                commutative_muls[c_mul] = None
+
+    _match_common_args(Add, list(adds), opt_subs)
+    _match_common_args(Mul, list(commutative_muls), opt_subs)
+    return opt_subs
+
+
+def _match_common_args(func_class, funcs, opt_subs):
+    """SymPy's match_common_args with its FuncArgTracker inlined; ordered sets are dicts
+    (insertion-ordered, as SymPy's OrderedSet)."""
+    funcs = sorted(funcs, key=lambda f: len(f.args))
+    value_numbers: dict = {}
+    values: list = []
+    arg_to_funcset: list[dict] = []
+    func_to_argset: list[dict] = []
+
+    def number(value):
+        n = len(value_numbers)
+        k = value_numbers.setdefault(value, n)
+        if k == n:
+            values.append(value)
+            arg_to_funcset.append({})
+        return k
+
+    for fi, func in enumerate(funcs):
+        argset = {}
+        for a in func.args:
+            k = number(a)
+            argset[k] = None
+            arg_to_funcset[k][fi] = None
+        func_to_argset.append(argset)
+
+    def update(fi, new_args):
+        old = func_to_argset[fi]
+        for a in old:
+            if a not in new_args:
+                del arg_to_funcset[a][fi]
+        for a in new_args:
+            if a not in old:
+                arg_to_funcset[a][fi] = None
+        func_to_argset[fi] = new_args
+
+    def in_value_order(argset):
+        return [values[a] for a in sorted(argset)]
+
+    changed = set()
+    for i in range(len(funcs)):
+        # functions after i sharing at least two arguments with it, and how many
+        argset_i = func_to_argset[i]
+        counts: dict = {}
+        for a in argset_i:
+            for fj in arg_to_funcset[a]:
+                if fj > i:
+                    counts[fj] = counts.get(fj, 0) + 1
+        cands = {
+            k: None
+            for k in sorted((k for k, v in counts.items() if v >= 2), key=lambda k: (counts[k], k))
+        }
+
+        while cands:
+            j = next(iter(cands))
+            del cands[j]
+            set_i, set_j = func_to_argset[i], func_to_argset[j]
+            com = {a: None for a in set_i if a in set_j}
+            if len(com) <= 1:
+                continue
+            diff_i = {a: None for a in set_i if a not in com}
+            if diff_i:
+                com_func = Unevaluated(func_class, in_value_order(com))
+                com_num = number(com_func)
+                diff_i[com_num] = None
+                update(i, diff_i)
+                changed.add(i)
+            else:
+                com_num = number(funcs[i])
+            diff_j = {a: None for a in set_j if a not in com}
+            diff_j[com_num] = None
+            update(j, diff_j)
+            changed.add(j)
+            # every remaining candidate holding all of com
+            it = iter(com)
+            first = next(it)
+            rest = list(it)
+            subset = [
+                k
+                for k in arg_to_funcset[first]
+                if k in cands and all(k in arg_to_funcset[a] for a in rest)
+            ]
+            for k in subset:
+                diff_k = {a: None for a in func_to_argset[k] if a not in com}
+                diff_k[com_num] = None
+                update(k, diff_k)
+                changed.add(k)
+
+        if i in changed:
+            opt_subs[funcs[i]] = Unevaluated(func_class, in_value_order(func_to_argset[i]))
+        for a in func_to_argset[i]:
+            del arg_to_funcset[a][i]
+
+
+# ---- tree_cse --------------------------------------------------------------------------
+def _tree_cse(exprs, opt_subs):
+    to_eliminate = set()
+    seen = set()
+    excluded = set()
+
+    def find(expr):
+        if isinstance(expr, Basic):
+            if expr.is_Atom:
+                if expr.is_Symbol:
+                    excluded.add(expr.name)
+                return
+        elif not isinstance(expr, Unevaluated):
+            return
+        if expr in seen:
+            to_eliminate.add(expr)
+            return
+        seen.add(expr)
+        if expr in opt_subs:
+            expr = opt_subs[expr]
+        for a in expr.args:
+            find(a)
+
+    for e in exprs:
+        find(e)
+
+    symbols = (s for s in numbered_symbols(cls=sp.Symbol) if s.name not in excluded)
+    replacements = []
+    subs = {}
+
+    def rebuild(expr):
+        if not isinstance(expr, (Basic, Unevaluated)):
+            return expr
+        if not expr.args:
+            return expr
+        if expr in subs:
+            return subs[expr]
+        orig = expr
+        if expr in opt_subs:
+            expr = opt_subs[expr]
+        if isinstance(expr, (Mul, Add)):
+            args = _canonical_args(expr)
+        else:
+            args = expr.args
+        new_args = [rebuild(a) for a in args]
+        if isinstance(expr, Unevaluated) or new_args != args:
+            new_expr = expr.func(*new_args)
+        else:
+            new_expr = expr
+        if orig in to_eliminate:
+            sym = next(symbols)
+            subs[orig] = sym
+            replacements.append((sym, new_expr))
+            return sym
+        return new_expr
+
+    return replacements, [rebuild(e) for e in exprs]
+
+
+def _plain(exprs) -> bool:
+    """Every node an Add, Mul, Pow, function application, symbol or number."""
+    stack, seen = list(exprs), set()
+    while stack:
+        e = stack.pop()
+        if not isinstance(e, _PLAIN) or isinstance(e, sp.Float):
+            return False
+        if e.args and e not in seen:
+            seen.add(e)
+            stack.extend(e.args)
+    return True
+
+
+def cse(exprs: Sequence[sp.Expr]) -> tuple[list[tuple[sp.Symbol, sp.Expr]], list[sp.Expr]]:
+    """``sympy.cse(list(exprs), order="canonical")``: (replacements, reduced expressions)."""
+    exprs = list(exprs)
+    if not _plain(exprs):
+        return sp.cse(exprs, order="canonical")
+    return _tree_cse(exprs, _opt_cse(exprs))
