@@ -21,10 +21,11 @@ Anything else (a node type outside :data:`_PLAIN`) goes to ``sympy.cse`` itself.
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Sequence
 
 import sympy as sp
-from sympy.core.sorting import _nodes, default_sort_key
+from sympy.core.sorting import default_sort_key
 from sympy.utilities.iterables import numbered_symbols
 
 Add, Mul, Pow, Basic = sp.Add, sp.Mul, sp.Pow, sp.Basic
@@ -53,6 +54,7 @@ _CNC: dict = {}  # Mul -> (args_cnc(cset=False): c, nc)
 _CMUL: dict = {}  # Mul -> Mul(*c)
 _ORDER: dict = {}  # Add/Mul -> its arguments in tree_cse's canonical order (a list)
 _SORTKEY: dict = {}  # expr -> (_nodes(expr), default_sort_key(expr))
+_NODES: dict = {}  # expr -> _nodes(expr)
 
 
 def _negation(expr):
@@ -89,6 +91,8 @@ def _cnc(m):
 
 
 def _c_mul(m, c):
+    if c is not None and len(c) == len(m.args) and all(map(operator.is_, c, m.args)):
+        return m  # SymPy: m.func(*m.args) == m
     try:
         return _CMUL[m]
     except KeyError:
@@ -96,11 +100,23 @@ def _c_mul(m, c):
         return out
 
 
+def _count(e):
+    """``sympy.core.sorting._nodes(e)`` (no Floats or Derivatives here), memoized per node."""
+    try:
+        return _NODES[e]
+    except KeyError:
+        pass
+    args = e.args
+    out = 1 + sum(_count(a) for a in args) if args else 1
+    _NODES[e] = out
+    return out
+
+
 def _key(e):
     try:
         return _SORTKEY[e]
     except KeyError:
-        out = _SORTKEY[e] = (_nodes(e), default_sort_key(e))
+        out = _SORTKEY[e] = (_count(e), default_sort_key(e))
         return out
 
 
@@ -329,7 +345,11 @@ def _tree_cse(exprs, opt_subs):
         else:
             args = expr.args
         new_args = [rebuild(a) for a in args]
-        if isinstance(expr, Unevaluated) or new_args != args:
+        if isinstance(expr, Unevaluated):
+            new_expr = expr.func(*new_args)
+        elif args is expr.args and all(map(operator.is_, new_args, args)):
+            new_expr = expr  # SymPy: expr.func(*expr.args) == expr
+        elif new_args != args:
             new_expr = expr.func(*new_args)
         else:
             new_expr = expr
