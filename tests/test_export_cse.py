@@ -1,0 +1,100 @@
+"""derive.export.cse is sympy.cse(exprs, order="canonical"), node for node.
+
+The exported files follow every detail of the CSE result, so the faster copy must return
+SymPy's replacements and reduced expressions exactly: same symbols, same trees, same
+argument order. Compared on every function every built-in robot exports (the paper's
+robot, the other two-wheel robots, the wheel lists), and on seeded random expressions of
+the node types they use.
+"""
+
+from __future__ import annotations
+
+import random
+
+import pytest
+import sympy as sp
+
+from derive.export import cse as fast
+
+
+def _same(a, b) -> bool:
+    """Structurally identical: the same class at every node, the same arguments in order."""
+    if type(a) is not type(b):
+        return False
+    if not isinstance(a, sp.Basic) or not a.args:
+        return a == b and (not isinstance(a, sp.Basic) or sp.srepr(a) == sp.srepr(b))
+    return len(a.args) == len(b.args) and all(map(_same, a.args, b.args))
+
+
+def _check(exprs) -> None:
+    want_r, want_e = sp.cse(list(exprs), order="canonical")
+    got_r, got_e = fast.cse(exprs)
+    assert len(got_r) == len(want_r)
+    for (gs, gx), (ws, wx) in zip(got_r, want_r, strict=True):
+        assert _same(gs, ws) and _same(gx, wx), (gs, gx, ws, wx)
+    assert len(got_e) == len(want_e)
+    for g, w in zip(got_e, want_e, strict=True):
+        assert _same(g, w), (g, w)
+
+
+def test_every_exported_function_of_every_robot(monkeypatch):
+    """Every spec to_casadi translates while the nine robots' exports are built."""
+    import derive.export.export as export
+    from derive.model.control import control_for
+    from derive.model.model import derive_model
+    from derive.model.robot import builtin_robots
+    from derive.pipeline.pipeline import export_files, paper_objects
+    from derive.wheels.export import tree
+    from derive.wheels.spec import read_wheeled, wheel_list_robots
+
+    seen: list[int] = []
+
+    def checked(exprs):
+        _check(exprs)
+        seen.append(len(exprs))
+        return fast.cse(exprs)
+
+    monkeypatch.setattr(export, "cse", checked)
+    for name in [None, *builtin_robots()[1:]]:
+        model = derive_model(name)
+        ctrl = paper_objects(model) if name is None else control_for(model)
+        export_files(model, ctrl)
+    for name in wheel_list_robots():
+        tree(read_wheeled(name))
+    assert len(seen) >= 50  # every robot's functions went through the comparison
+
+
+X = sp.symbols("x0 x1 a b c d", real=True)  # x0, x1: names cse itself would pick
+
+
+def _random_expr(rng: random.Random, depth: int) -> sp.Expr:
+    if depth == 0 or rng.random() < 0.2:
+        return rng.choice([*X, sp.Integer(rng.randint(-3, 3)), sp.Rational(rng.randint(-5, 5), 3)])
+    kind = rng.choice(["add", "add", "mul", "mul", "pow", "sin", "cos", "neg"])
+    if kind in ("add", "mul"):
+        args = [_random_expr(rng, depth - 1) for _ in range(rng.randint(2, 4))]
+        return sp.Add(*args) if kind == "add" else sp.Mul(*args)
+    if kind == "pow":
+        return _random_expr(rng, depth - 1) ** rng.choice([2, 3, -1, -2, sp.Rational(1, 2)])
+    if kind == "neg":
+        return -_random_expr(rng, depth - 1)
+    return (sp.sin if kind == "sin" else sp.cos)(_random_expr(rng, depth - 1))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_expressions(seed):
+    """Shared subexpressions, minus signs, negative powers, repeated products and sums."""
+    rng = random.Random(seed)
+    base = [_random_expr(rng, 3) for _ in range(4)]
+    exprs = []
+    for _ in range(8):
+        a, b = rng.sample(base, 2)
+        exprs.append(sp.expand(rng.choice([a * b, a + b, a - b, a**2 * b, sp.sin(a) * b - a])))
+    _check(exprs)
+
+
+def test_other_nodes_go_to_sympy():
+    """A Float or a Piecewise: SymPy's own cse (the same result by construction)."""
+    x, y = X[2], X[3]
+    exprs = [sp.Float(1.5) * (x + y) ** 2 + x + y, sp.Piecewise((x + y, x > 0), (y, True))]
+    _check(exprs)
