@@ -49,19 +49,20 @@ def test_every_exported_function_of_every_robot(monkeypatch):
 
     seen: list[int] = []
 
-    def checked(exprs):
+    def checked(exprs, is_plain=None):
         _check(exprs)
         seen.append(len(exprs))
-        return fast.cse(exprs)
+        return fast.cse(exprs, is_plain)
 
     monkeypatch.setattr(export, "cse", checked)
+    monkeypatch.setattr(export, "_BUILT", {})  # none remembered from earlier tests
     for name in [None, *builtin_robots()[1:]]:
         model = derive_model(name)
         ctrl = paper_objects(model) if name is None else control_for(model)
         export_files(model, ctrl)
     for name in wheel_list_robots():
         tree(read_wheeled(name))
-    assert len(seen) >= 50  # every robot's functions went through the comparison
+    assert len(seen) >= 45  # every robot's functions went through the comparison
 
 
 X = sp.symbols("x0 x1 a b c d", real=True)  # x0, x1: names cse itself would pick

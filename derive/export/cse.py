@@ -16,7 +16,7 @@ of their subexpressions); the ordered sets of ``match_common_args`` are plain di
 the sort of ``tree_cse``'s canonical order is one stable sort on (node count, sort key),
 which is what ``sympy.ordered`` computes with its default keys.
 
-Anything else (a node type outside :data:`_PLAIN`) goes to ``sympy.cse`` itself.
+Anything else (a node type outside :data:`_PLAIN`, or a Float) goes to ``sympy.cse`` itself.
 """
 
 from __future__ import annotations
@@ -363,8 +363,9 @@ def _tree_cse(exprs, opt_subs):
     return replacements, [rebuild(e) for e in exprs]
 
 
-def _plain(exprs) -> bool:
-    """Every node an Add, Mul, Pow, function application, symbol or number."""
+def plain(exprs) -> bool:
+    """Every node an Add, Mul, Pow, function application, symbol or number (no Float):
+    what :func:`cse` handles itself."""
     stack, seen = list(exprs), set()
     while stack:
         e = stack.pop()
@@ -376,9 +377,13 @@ def _plain(exprs) -> bool:
     return True
 
 
-def cse(exprs: Sequence[sp.Expr]) -> tuple[list[tuple[sp.Symbol, sp.Expr]], list[sp.Expr]]:
-    """``sympy.cse(list(exprs), order="canonical")``: (replacements, reduced expressions)."""
+def cse(
+    exprs: Sequence[sp.Expr], is_plain: bool | None = None
+) -> tuple[list[tuple[sp.Symbol, sp.Expr]], list[sp.Expr]]:
+    """``sympy.cse(list(exprs), order="canonical")``: (replacements, reduced expressions).
+
+    ``is_plain``: :func:`plain` of ``exprs`` when the caller knows it."""
     exprs = list(exprs)
-    if not _plain(exprs):
+    if not (plain(exprs) if is_plain is None else is_plain):
         return sp.cse(exprs, order="canonical")
     return _tree_cse(exprs, _opt_cse(exprs))
