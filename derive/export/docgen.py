@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import sympy as sp
+from sympy.printing.latex import LatexPrinter
 
 from derive.algebra import symbols as s
 from derive.algebra.trigpoly import factor_once
@@ -28,20 +29,65 @@ POINT_TEX = {"com": "C_c", "axle": "C_0"}
 SYMBOL_NAMES = {s.ex: r"\tilde{x}", s.ey: r"\tilde{y}", s.ephi: r"\tilde{\phi}"}
 
 
+class _Latex(LatexPrinter):
+    """SymPy's LaTeX printer, each subexpression printed once per process.
+
+    The printer keeps no state while it prints (its settings are fixed when it is made), so
+    a node's text is a function of the node alone when no keyword (``exp=``) comes with it;
+    the derived objects and the claims share most of their subexpressions. Keyed by the
+    node's class and the node (SymPy's equality is structural); a node holding a Float is
+    printed afresh (a Float prints to its own precision)."""
+
+    def __init__(self, settings: dict):
+        super().__init__(settings)
+        self._memo: dict[Any, str] = {}
+        self._no_float: dict[Any, bool] = {}
+
+    def _float_free(self, expr: sp.Basic, key) -> bool:
+        free = self._no_float.get(key)
+        if free is None:
+            if expr.is_Float:
+                free = False
+            else:
+                free = all(
+                    self._float_free(a, (type(a), a)) for a in expr.args if isinstance(a, sp.Basic)
+                )
+            self._no_float[key] = free
+        return free
+
+    def _print(self, expr, **kwargs) -> str:
+        if kwargs or not isinstance(expr, sp.Basic):
+            return super()._print(expr, **kwargs)
+        key = (type(expr), expr)
+        text = self._memo.get(key)
+        if text is None:
+            text = super()._print(expr)
+            if self._float_free(expr, key):
+                self._memo[key] = text
+        return text
+
+
+#: ``sympy.latex(obj, symbol_names=SYMBOL_NAMES)`` is ``LatexPrinter(settings).doprint(obj)``
+_PRINTER: _Latex | None = None
+
+
 def tex(obj: Any) -> str:
-    """``obj`` in LaTeX, remembered per process (a claim's printed and derived forms are often
-    the objects of the model sections, or each other): keyed by the object's class and, for
-    a matrix, its shape and entries (SymPy's equality is structural), so a remembered text is
-    the text ``latex`` writes."""
+    """``sympy.latex(obj, symbol_names=SYMBOL_NAMES)``, remembered per process (a claim's
+    printed and derived forms are often the objects of the model sections, or each other):
+    keyed by the object's class and, for a matrix, its shape and entries (SymPy's equality
+    is structural), so a remembered text is the text ``latex`` writes."""
+    global _PRINTER
+    if _PRINTER is None:
+        _PRINTER = _Latex({"symbol_names": SYMBOL_NAMES})
     if isinstance(obj, sp.MatrixBase):
         key: Any = (type(obj), obj.shape, tuple(obj))
     elif isinstance(obj, sp.Basic):
         key = (type(obj), obj)
     else:
-        return sp.latex(obj, symbol_names=SYMBOL_NAMES)
+        return _PRINTER.doprint(obj)
     text = _TEX.get(key)
     if text is None:
-        text = _TEX[key] = sp.latex(obj, symbol_names=SYMBOL_NAMES)
+        text = _TEX[key] = _PRINTER.doprint(obj)
     return text
 
 
