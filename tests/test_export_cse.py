@@ -26,7 +26,26 @@ def _same(a, b) -> bool:
     return len(a.args) == len(b.args) and all(map(_same, a.args, b.args))
 
 
+def _check_adds(exprs) -> None:
+    """The pieces cse computes itself for every sum (and its negation) in ``exprs``:
+    could_extract_minus_sign, and where its terms tie on signs Expr.as_terms and
+    as_ordered_terms."""
+    adds, stack = set(), list(exprs)
+    while stack:
+        e = stack.pop()
+        if isinstance(e, sp.Add) and e not in adds:
+            adds.update(a for a in (e, -e) if isinstance(a, sp.Add))
+        stack.extend(a for a in e.args if a.args)
+    for e in adds:
+        assert fast._add_minus(e) is e.could_extract_minus_sign(), e
+        if 2 * sum(map(fast._arg_minus, e.args)) == len(e.args):
+            assert fast._as_terms(e) == e.as_terms()[0]
+            assert all(map(_same, fast._ordered_terms(e), e.as_ordered_terms()))
+
+
 def _check(exprs) -> None:
+    if fast.plain(exprs):
+        _check_adds(exprs)
     want_r, want_e = sp.cse(list(exprs), order="canonical")
     got_r, got_e = fast.cse(exprs)
     assert len(got_r) == len(want_r)

@@ -25,6 +25,7 @@ import operator
 from collections.abc import Sequence
 
 import sympy as sp
+from sympy.core.exprtools import decompose_power
 from sympy.core.sorting import default_sort_key
 from sympy.utilities.iterables import numbered_symbols
 
@@ -63,12 +64,135 @@ def _negation(expr):
     except KeyError:
         pass
     neg = None
-    if expr.could_extract_minus_sign():
+    if _add_minus(expr) if isinstance(expr, Add) else expr.could_extract_minus_sign():
         neg = Add(*(-i for i in expr.args)) if isinstance(expr, Add) else -expr
         if neg.is_Atom:
             neg = None
     _NEG[expr] = neg
     return neg
+
+
+# ---- Add.could_extract_minus_sign, its sort-key tie-break computed lazily -----------------
+def _arg_minus(a) -> bool:
+    """``a.could_extract_minus_sign()``; for a product with a nonzero rational coefficient
+    (then a != -a) or none at all (then False either way) without forming -a."""
+    if a.is_Mul:
+        c = a.args[0]
+        if c.is_Rational:
+            return bool(c.is_extended_negative)
+        if not c.is_Number:
+            return False
+    return a.could_extract_minus_sign()
+
+
+def _add_minus(expr) -> bool:
+    """``expr.could_extract_minus_sign()`` of an Add (SymPy's _could_extract_minus_sign):
+    more terms with a minus sign than without, or as many and
+    ``expr.sort_key() < (-expr).sort_key()``, compared term by term as the tuples are,
+    each term's key computed only when the earlier ones tie."""
+    negative = sum(1 for a in expr.args if _arg_minus(a))
+    positive = len(expr.args) - negative
+    if positive != negative:
+        return positive < negative
+    other = -expr
+    if not isinstance(other, Add):
+        return bool(expr.sort_key() < other.sort_key())
+    # Expr.sort_key of an Add: (class_key, (n, keys of as_ordered_terms), 1's key, 1), the
+    # first and last two alike for both
+    mine, theirs = _ordered_terms(expr), _ordered_terms(other)
+    if len(mine) != len(theirs):
+        return len(mine) < len(theirs)
+    for a, b in zip(mine, theirs, strict=True):
+        ka, kb = _dsk(a), _dsk(b)
+        if ka != kb:
+            return bool(ka < kb)
+    return False
+
+
+_DSK: dict = {}  # expr -> default_sort_key(expr)
+_COMPLEX: dict = {}  # number -> complex(number)
+_FACTOR: dict = {}  # factor -> its part in Expr.as_terms
+_TERM_KEY = Add._parse_order(None)[0]  # as_ordered_terms' key for order=None
+_NUMBERS = (sp.Number, sp.NumberSymbol)
+
+
+def _dsk(e):
+    try:
+        return _DSK[e]
+    except KeyError:
+        out = _DSK[e] = default_sort_key(e)
+        return out
+
+
+def _complex(n) -> complex:
+    try:
+        return _COMPLEX[n]
+    except KeyError:
+        out = _COMPLEX[n] = complex(n)
+        return out
+
+
+def _factor(f):
+    """("n", complex(f)) for a number, ("c", base, exp) of decompose_power for a
+    commutative factor, ("nc",) otherwise: the steps of as_terms for one factor."""
+    try:
+        return _FACTOR[f]
+    except KeyError:
+        pass
+    out = None
+    if f.is_number:
+        try:
+            out = ("n", complex(f))
+        except (TypeError, ValueError):
+            out = None
+    if out is None:
+        out = ("c", *decompose_power(f)) if f.is_commutative else ("nc",)
+    _FACTOR[f] = out
+    return out
+
+
+def _as_terms(expr):
+    """``Expr.as_terms()`` of an Add (the same steps, per-factor results remembered)."""
+    gens, terms = set(), []
+    for term in expr.args:
+        coeff, rest = term.as_coeff_Mul()
+        coeff = _complex(coeff)
+        cpart, ncpart = {}, []
+        if rest is not sp.S.One:
+            for factor in Mul.make_args(rest):
+                part = _factor(factor)
+                if part[0] == "n":
+                    coeff *= part[1]
+                elif part[0] == "c":
+                    cpart[part[1]] = part[2]
+                    gens.add(part[1])
+                else:
+                    ncpart.append(factor)
+        terms.append((term, ((coeff.real, coeff.imag), cpart, tuple(ncpart))))
+    gens = sorted(gens, key=_dsk)
+    indices = {g: i for i, g in enumerate(gens)}
+    result = []
+    for term, (coeff, cpart, ncpart) in terms:
+        monom = [0] * len(gens)
+        for base, ex in cpart.items():
+            monom[indices[base]] = ex
+        result.append((term, (coeff, tuple(monom), ncpart)))
+    return result
+
+
+def _ordered_terms(expr) -> list:
+    """``expr.as_ordered_terms()`` of an Add (order None; no Order terms here)."""
+    add_args = sorted(expr.args, key=lambda x: not isinstance(x, _NUMBERS))
+    if len(add_args) == 2 and isinstance(add_args[0], _NUMBERS) and isinstance(add_args[1], Mul):
+        mul_args = sorted(Mul.make_args(add_args[1]), key=lambda x: not isinstance(x, _NUMBERS))
+        if (
+            len(mul_args) == 2
+            and isinstance(mul_args[0], sp.Number)
+            and add_args[0].is_positive
+            and mul_args[0].is_negative
+        ):
+            return add_args
+    return [term for term, _ in sorted(_as_terms(expr), key=_TERM_KEY)]
 
 
 def _pow_negation(expr):
