@@ -240,7 +240,7 @@ def _key(e):
     try:
         return _SORTKEY[e]
     except KeyError:
-        out = _SORTKEY[e] = (_count(e), default_sort_key(e))
+        out = _SORTKEY[e] = (_count(e), _dsk(e))
         return out
 
 
