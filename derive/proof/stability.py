@@ -354,15 +354,18 @@ def substituted(expr: sp.Basic, at: Mapping) -> sp.Basic:
         if all(a is b for a, b in zip(entries, expr, strict=True)):
             return expr
         return expr._new(expr.rows, expr.cols, entries)
-    return _in_turn(expr, new, order)
+    for k in order:
+        if expr.has(k):
+            expr = expr.xreplace({k: new[k]})
+    return expr
 
 
 def _in_turn(expr: sp.Basic, new: Mapping, order: Sequence[sp.Symbol]) -> sp.Basic:
-    """One expression with the symbols of ``order`` replaced one after the other (see
-    :func:`substituted`). A key the expression does not hold is skipped: replacing a symbol by
-    a number removes symbols and never brings one in, so a key absent at the start is absent
-    at its turn, where ``xreplace`` would return the expression unchanged. (Of a matrix, each
-    entry on its own: the matrix's ``xreplace`` is its entries'.)"""
+    """One entry of a matrix with the symbols of ``order`` replaced one after the other (see
+    :func:`substituted`; the matrix's ``xreplace`` is its entries'). A key the entry does not
+    hold is skipped: replacing a symbol by a number removes symbols and never brings one in,
+    so a key absent at the start is absent at its turn, where ``xreplace`` would return the
+    entry unchanged after a walk of all of it (and ``has`` would have walked it twice)."""
     held = expr.atoms(sp.Symbol)  # bound symbols too: xreplace replaces those as well
     for k in order:
         if k in held:
