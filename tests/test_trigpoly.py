@@ -15,7 +15,9 @@ from derive.algebra.trigpoly import (
     linear_trig_simplified,
     monomial_form,
     polynomial_hessian,
+    polynomial_simplified,
     provably_zero,
+    simplify_once,
     zero_by_trig_polynomials,
 )
 from derive.model.control import control_for
@@ -152,6 +154,69 @@ def test_monomial_form_is_simplify_on_random_terms():
     for e in (a + y, a * sp.sin(x) * sp.cos(x), a / sp.cos(x), sp.sqrt(3) * a, sp.sin(x) ** 2, 0):
         assert monomial_form(e) is None, e
     assert monomial_form(A * B) is None
+
+
+def _stand_in(e: sp.Expr) -> sp.Expr:
+    """``e`` with sin u, cos u of symbols as linear_trig_simplified's stand-ins."""
+    from derive.algebra.trigpoly import _COS, _SIN
+
+    return e.xreplace(
+        {t: (_SIN if isinstance(t, sp.sin) else _COS)(*t.args) for t in e.atoms(sp.sin, sp.cos)}
+    )
+
+
+@pytest.mark.parametrize("which", [None, "fareh_loaded", "burger"])
+def test_polynomial_simplified_is_simplify_on_every_model_entry(monkeypatch, tmp_path, which):
+    """Where a model entry, its linear trig form or that form with the stand-ins for sin and
+    cos is a polynomial of polynomial_simplified's class, its result is sp.simplify's very
+    expression (same tree), and the memo's entry is what the derivation made of it."""
+    robot_file = _urdf_robot(tmp_path, which) if which == "burger" else which
+    entries = _entries(monkeypatch, robot_file)
+    seen = 0
+    for e in entries:
+        linear = linear_trig_form(e)
+        for c in {e, linear, _stand_in(linear)} if linear is not None else {e}:
+            quick = polynomial_simplified(c)
+            if quick is not None:
+                seen += 1
+                assert sp.srepr(quick) == sp.srepr(sp.simplify(c)), c
+    assert seen >= 6  # the test's premise: the class is met
+
+
+def test_polynomial_simplified_is_simplify_on_random_polynomials():
+    """Seeded random expanded polynomials (integer coefficients; real, positive, integer
+    and plain symbols, undefined functions, a common monomial factor or none):
+    polynomial_simplified is sp.simplify's expression wherever it answers, also where the
+    factored form counts more operations (simplify keeps the sum) and with the sign inside;
+    rational coefficients, a common divisor, negative powers, sums inside, sines: None."""
+    from derive.algebra.trigpoly import _SIN
+
+    rng = np.random.default_rng(7)
+    b, c = sp.symbols("b c", real=True)
+    n, q = sp.Symbol("n", integer=True), sp.Symbol("q")
+    atoms = [b, c, pos, q, n, _SIN(b), sp.Function("f")(c, q)]
+    answered = 0
+    for _ in range(40):
+        common = sp.Mul(*(atoms[i] for i in rng.integers(0, len(atoms), rng.integers(0, 3))))
+        terms = []
+        for _ in range(int(rng.integers(2, 5))):
+            k = int(rng.choice([1, 1, -1, 2, -2, 3]))
+            powers = [atoms[i] ** int(rng.integers(1, 4)) for i in rng.integers(0, 7, 2)]
+            terms.append(k * sp.Mul(*powers[: int(rng.integers(0, 3))]))
+        e = sp.expand(common * sp.Add(*terms))
+        quick = polynomial_simplified(e)
+        if quick is not None:
+            answered += 1
+            assert sp.srepr(quick) == sp.srepr(sp.simplify(e)), e
+    assert answered >= 20  # the test's premise
+    kept = 2 * c**4 * pos**2 * b**2 - c  # c (2 c^3 ...  - 1) counts one operation more
+    assert polynomial_simplified(kept) == kept == sp.simplify(kept)
+    inside = -b * c - b * q
+    assert sp.srepr(polynomial_simplified(inside)) == sp.srepr(sp.simplify(inside))
+    assert polynomial_simplified(inside) == b * (-c - q)
+    for e in (b / 2 + c, 2 * b + 4 * c, b + 1 / c, b * (c + 1) + q, sp.sin(b) + c, b, 0):
+        assert polynomial_simplified(sp.sympify(e)) is None, e
+    assert simplify_once(b * c + b * q) == sp.simplify(b * c + b * q)
 
 
 @pytest.mark.parametrize("which", [None, "fareh_loaded"])

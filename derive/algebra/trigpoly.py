@@ -18,11 +18,13 @@ fall back on SymPy's ``simplify`` when this says "not proven".
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from functools import lru_cache
 
 import sympy as sp
 from sympy.core.exprtools import factor_terms
+from sympy.core.function import AppliedUndef
 from sympy.core.traversal import bottom_up
 from sympy.polys.orderings import lex
 from sympy.polys.rings import ring
@@ -230,7 +232,7 @@ def linear_trig_simplified(expr: sp.Basic) -> sp.Basic | None:
         stand_in[sp.sin(u)] = _SIN(u)
         stand_in[sp.cos(u)] = _COS(u)
     back = {v: k for k, v in stand_in.items()}
-    out = bottom_up(sp.simplify(form.xreplace(stand_in)).xreplace(back), _pulled_sign)
+    out = bottom_up(simplify_once(form.xreplace(stand_in)).xreplace(back), _pulled_sign)
     return out.func(*out.args) if out.is_Mul else out  # a sign pulled out at the top: -a - b
 
 
@@ -419,8 +421,64 @@ def _laurent_atoms(e: sp.Basic, atoms: dict) -> None:
 @lru_cache(maxsize=4096)
 def simplify_once(expr: sp.Basic) -> sp.Basic:
     """``sp.simplify(expr)``, remembered per process: claims about one loop simplify the same
-    pieces (its Jacobian, its equilibrium) again and again."""
+    pieces (its Jacobian, its equilibrium) again and again. Where ``expr`` is one term
+    (:func:`monomial_form`) or a polynomial of :func:`polynomial_simplified`'s class, that
+    is its ``simplify`` without simplify's 10-20 ms of rewriting that changes nothing."""
+    if isinstance(expr, sp.Expr) and not expr.is_Atom:
+        quick = polynomial_simplified(expr)
+        if quick is None:
+            quick = monomial_form(expr)
+        if quick is not None:
+            return quick
     return sp.simplify(expr)
+
+
+def polynomial_simplified(expr: sp.Basic) -> sp.Basic | None:
+    """``sp.simplify(expr)`` for ``expr`` an expanded polynomial with integer coefficients
+    in plain atoms (symbols, undefined functions of symbols such as the stand-ins ``_SIN``,
+    ``_COS``): a sum of at least two terms c * x^a * y^b * ..., a, b, ... positive. Else None.
+
+    Its ``simplify``: with no atom common to all terms and coefficients without a common
+    divisor, ``expr`` itself; with a monomial m common to all terms (and g the coefficients'
+    positive gcd), g m (expr / (g m)), the sign left inside (-x y - x z: x (-y - z)). There,
+    each step of simplify either leaves the polynomial as it is (normal, cancel, expand,
+    powsimp of distinct atoms' integer powers, signsimp) or extracts that common factor
+    (together's and factor_terms' gcd_terms), and the factored form counts fewer
+    operations; no trig, log, special or piecewise function for its later steps to rewrite.
+    ``tests/test_trigpoly.py`` checks it against ``sp.simplify`` tree for tree on seeded
+    random polynomials and on every entry of the robots' models."""
+    if not expr.is_Add or not expr.is_commutative:
+        return None
+    common: dict | None = None
+    g = 0
+    for t in expr.args:
+        c, rest = t.as_coeff_Mul()
+        if not c.is_Integer:
+            return None
+        g = math.gcd(g, int(c))
+        powers: dict = {}
+        for f in () if rest is sp.S.One else sp.Mul.make_args(rest):
+            b, k = (f.base, f.exp) if f.is_Pow else (f, sp.S.One)
+            if not (k.is_Integer and k > 0 and _plain_atom(b)) or b in powers:
+                return None
+            powers[b] = int(k)
+        if common is None:
+            common = powers
+        else:
+            common = {b: min(k, powers[b]) for b, k in common.items() if b in powers}
+    if g != 1:
+        return None  # where a common divisor stays inside and where it goes out: counts decide
+    if not common:
+        return expr
+    m = sp.Mul(*[b**k for b, k in common.items()])
+    factored = sp.Mul(m, sp.Add(*[t / m for t in expr.args]))
+    # simplify's choice between the two, by its measure, the factored form on a tie
+    return factored if factored.count_ops() <= expr.count_ops() else expr
+
+
+def _plain_atom(e: sp.Basic) -> bool:
+    """A symbol, or an undefined function (no rules of its own) of symbols."""
+    return e.is_Symbol or (isinstance(e, AppliedUndef) and all(a.is_Symbol for a in e.args))
 
 
 @lru_cache(maxsize=1024)
@@ -460,6 +518,7 @@ __all__ = [
     "linear_trig_simplified",
     "monomial_form",
     "polynomial_hessian",
+    "polynomial_simplified",
     "provably_zero",
     "simplify_once",
     "trig_free_form",
