@@ -217,6 +217,19 @@ def test_polynomial_simplified_is_simplify_on_random_polynomials():
     for e in (b / 2 + c, 2 * b + 4 * c, b + 1 / c, b * (c + 1) + q, sp.sin(b) + c, b, 0):
         assert polynomial_simplified(sp.sympify(e)) is None, e
     assert simplify_once(b * c + b * q) == sp.simplify(b * c + b * q)
+    # k m / P: a monomial over a positive polynomial without a common atom
+    for _ in range(25):
+        k = int(rng.choice([1, -1, 2, -3]))
+        num = k * sp.Mul(*(atoms[i] ** int(rng.integers(1, 3)) for i in rng.integers(0, 7, 2)))
+        den = sp.Add(*(int(rng.integers(1, 4)) * atoms[i] for i in rng.integers(0, 7, 3)), 1)
+        e = num / den
+        quick = polynomial_simplified(e)
+        if quick is not None:
+            answered += 1
+            assert sp.srepr(quick) == sp.srepr(sp.simplify(e)), e
+    assert answered >= 40
+    for e in (b / (-c - q), b / (2 * c + 2 * q), b / (c * q + c), b / ((c + q) * (b + 1))):
+        assert polynomial_simplified(e) is None, e
 
 
 @pytest.mark.parametrize("which", [None, "fareh_loaded"])

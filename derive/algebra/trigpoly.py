@@ -434,28 +434,57 @@ def simplify_once(expr: sp.Basic) -> sp.Basic:
 
 
 def polynomial_simplified(expr: sp.Basic) -> sp.Basic | None:
-    """``sp.simplify(expr)`` for ``expr`` an expanded polynomial with integer coefficients
-    in plain atoms (symbols, undefined functions of symbols such as the stand-ins ``_SIN``,
-    ``_COS``): a sum of at least two terms c * x^a * y^b * ..., a, b, ... positive. Else None.
+    """``sp.simplify(expr)`` for two classes of rational functions in plain atoms (symbols,
+    undefined functions of symbols such as the stand-ins ``_SIN``, ``_COS``), else None:
 
-    Its ``simplify``: with no atom common to all terms and coefficients without a common
-    divisor, ``expr`` itself; with a monomial m common to all terms (and g the coefficients'
-    positive gcd), g m (expr / (g m)), the sign left inside (-x y - x z: x (-y - z)). There,
-    each step of simplify either leaves the polynomial as it is (normal, cancel, expand,
-    powsimp of distinct atoms' integer powers, signsimp) or extracts that common factor
-    (together's and factor_terms' gcd_terms), and the factored form counts fewer
-    operations; no trig, log, special or piecewise function for its later steps to rewrite.
-    ``tests/test_trigpoly.py`` checks it against ``sp.simplify`` tree for tree on seeded
-    random polynomials and on every entry of the robots' models."""
-    if not expr.is_Add or not expr.is_commutative:
+    * an expanded polynomial with integer coefficients without a common divisor, a sum of
+      at least two terms c * x^a * y^b * ... (a, b, ... positive): with no atom common to
+      all terms, ``expr`` itself; with a monomial m common to all terms, m (expr / m) (the
+      sign left inside: -x y - x z gives x (-y - z)) where that counts no more operations
+      than ``expr``, else ``expr`` (simplify's choice by its measure, ties to the factored
+      form). There each step of simplify either leaves the polynomial as it is (normal,
+      cancel, expand, powsimp of distinct atoms' integer powers, signsimp) or extracts that
+      common factor (together's and factor_terms' gcd_terms), and nothing is left for its
+      later steps (no trig, log, special or piecewise function);
+    * k * m / P, k an integer, m a monomial as above (or 1) and P such a polynomial with
+      positive coefficients and no atom common to its terms: ``expr`` itself (nothing to
+      cancel: no monomial divides P, and no sign to move).
+
+    ``tests/test_trigpoly.py`` checks both against ``sp.simplify`` tree for tree on seeded
+    random expressions and on every entry of the robots' models."""
+    if not expr.is_commutative:
         return None
+    if expr.is_Mul:
+        return expr if _monomial_over_polynomial(expr) else None
+    if not expr.is_Add:
+        return None
+    parts = _integer_terms(expr)
+    if parts is None:
+        return None
+    g, common, _ = parts
+    if g != 1:
+        return None  # where a common divisor stays inside and where it goes out: counts decide
+    if not common:
+        return expr
+    m = sp.Mul(*[b**k for b, k in common.items()])
+    factored = sp.Mul(m, sp.Add(*[t / m for t in expr.args]))
+    # simplify's choice between the two, by its measure, the factored form on a tie
+    return factored if factored.count_ops() <= expr.count_ops() else expr
+
+
+def _integer_terms(expr: sp.Expr):
+    """(the coefficients' gcd, the monomial common to the terms as {atom: power}, whether
+    every coefficient is positive) for an expanded sum of integer multiples of products of
+    positive powers of plain atoms, else None."""
     common: dict | None = None
     g = 0
+    positive = True
     for t in expr.args:
         c, rest = t.as_coeff_Mul()
         if not c.is_Integer:
             return None
         g = math.gcd(g, int(c))
+        positive = positive and c > 0
         powers: dict = {}
         for f in () if rest is sp.S.One else sp.Mul.make_args(rest):
             b, k = (f.base, f.exp) if f.is_Pow else (f, sp.S.One)
@@ -466,14 +495,28 @@ def polynomial_simplified(expr: sp.Basic) -> sp.Basic | None:
             common = powers
         else:
             common = {b: min(k, powers[b]) for b, k in common.items() if b in powers}
-    if g != 1:
-        return None  # where a common divisor stays inside and where it goes out: counts decide
-    if not common:
-        return expr
-    m = sp.Mul(*[b**k for b, k in common.items()])
-    factored = sp.Mul(m, sp.Add(*[t / m for t in expr.args]))
-    # simplify's choice between the two, by its measure, the factored form on a tie
-    return factored if factored.count_ops() <= expr.count_ops() else expr
+    return g, common, positive
+
+
+def _monomial_over_polynomial(expr: sp.Expr) -> bool:
+    """``expr`` is k * m / P of :func:`polynomial_simplified`'s second class."""
+    c, rest = expr.as_coeff_Mul()
+    if not c.is_Integer:
+        return False
+    denominator = None
+    for f in sp.Mul.make_args(rest):
+        if f.is_Pow and f.exp == -1 and f.base.is_Add:
+            if denominator is not None:
+                return False
+            denominator = f.base
+            continue
+        b, k = (f.base, f.exp) if f.is_Pow else (f, sp.S.One)
+        if not (k.is_Integer and k > 0 and _plain_atom(b)):
+            return False
+    if denominator is None:
+        return False
+    parts = _integer_terms(denominator)
+    return parts is not None and parts[0] == 1 and not parts[1] and parts[2]
 
 
 def _plain_atom(e: sp.Basic) -> bool:
