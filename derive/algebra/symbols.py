@@ -113,3 +113,17 @@ def jacobian(f: sp.MatrixBase, state) -> sp.Matrix:
 @lru_cache(maxsize=1024)
 def _jacobian(shape: tuple[int, int], entries: tuple, state: tuple) -> sp.ImmutableMatrix:
     return sp.ImmutableMatrix(sp.Matrix(*shape, entries).jacobian(list(state)))
+
+
+def matmul(a: sp.Matrix, b: sp.Matrix) -> sp.Matrix:
+    """``a * b``, the same matrix for finite entries: each entry the ``sp.Add`` of the
+    products of the nonzero pairs, as SymPy's sparse product forms it, without its search
+    for infinities (``0 * entry`` for every entry, a walk of the assumptions through it)."""
+    if a.cols != b.rows:
+        raise ValueError(f"matmul: shapes {a.shape} and {b.shape} do not match")
+    rows = [[(k, v) for k, v in enumerate(r) if v != 0] for r in a.tolist()]
+    bt = b.T.tolist()
+    cols = [{k: v for k, v in enumerate(c) if v != 0} for c in bt]
+    out = [[sp.Add(*[v * col[k] for k, v in row if k in col]) for col in cols] for row in rows]
+    # the entries are SymPy expressions already: Matrix's constructor without its sympify
+    return sp.Matrix._new(a.rows, b.cols, [e for row in out for e in row], copy=False)

@@ -12,6 +12,7 @@ from functools import cache
 import sympy as sp
 
 from derive.algebra import symbols as s
+from derive.algebra.symbols import matmul
 from derive.algebra.trigpoly import expanded, simplify_once
 from derive.model.model import Model, derive_model, simplified_matrix
 
@@ -29,7 +30,7 @@ def tracked_point(q: sp.Matrix, a: sp.Expr) -> sp.Matrix:
 
 def tracking_error(q: sp.Matrix, q_r: sp.Matrix) -> sp.Matrix:
     """e = R(phi) (q_r - q), eq. (12)."""
-    return rotation(q[2]) * (q_r - q)
+    return matmul(rotation(q[2]), q_r - q)
 
 
 def unicycle_rates() -> dict[sp.Symbol, sp.Expr]:
@@ -46,7 +47,7 @@ def unicycle_rates() -> dict[sp.Symbol, sp.Expr]:
 def raw_error_rate(model: Model, a: sp.Expr) -> sp.Matrix:
     """d/dt of (12) in the coordinates q, q_r, along qdot = S V and the unicycle reference."""
     e_raw = tracking_error(tracked_point(s.q, a), s.q_r)
-    qd = model.S * s.V
+    qd = matmul(model.S, s.V)
     rates = {s.x: qd[0], s.y: qd[1], s.phi: qd[2], **unicycle_rates()}
     return s.time_derivative(e_raw, rates)
 
@@ -129,9 +130,9 @@ def control_for(model: Model) -> Control:
     Wdot_at = expanded(along(W, edot_at.subs(dict(zip(s.V, V_c, strict=True)))))
     Kmat = sp.diag(*s.K)
     zc = s.V - V_c
-    tau_bar = model.Mbar * Vdot_c_at + model.Cbar * V_c - Kmat * zc
+    tau_bar = matmul(model.Mbar, Vdot_c_at) + matmul(model.Cbar, V_c) - matmul(Kmat, zc)
     grad_W = sp.Matrix([W]).jacobian(s.e)
-    tau_bar_comp = tau_bar - G_at.T * grad_W.T
+    tau_bar_comp = tau_bar - matmul(G_at.T, grad_W.T)
     return Control(
         edot=edot_at.subs(s.a, 0),
         edot_at=edot_at,
@@ -142,7 +143,7 @@ def control_for(model: Model) -> Control:
         G_at=G_at,
         tau_bar_at=tau_bar,
         tau_bar_comp_at=tau_bar_comp,
-        Vz=expanded((s.z.T * model.Mbar * s.z)[0] / 2),
+        Vz=expanded(matmul(matmul(s.z.T, model.Mbar), s.z)[0] / 2),
         z_of=dict(zip(s.z, zc, strict=True)),
     )
 
@@ -150,7 +151,7 @@ def control_for(model: Model) -> Control:
 def torques(model: Model, tau_bar: sp.Matrix) -> sp.Matrix:
     """Wheel torques tau = Bbar^-1 taubar (Bbar^-1's entries simplified once per process:
     every exported law asks for the same inverse)."""
-    return model.Bbar.inv().applyfunc(simplify_once) * tau_bar
+    return matmul(model.Bbar.inv().applyfunc(simplify_once), tau_bar)
 
 
 def with_error(expr: sp.Matrix, a: sp.Expr) -> sp.Matrix:
@@ -171,15 +172,20 @@ def lyapunov_derivative_combined(ctrl: Control, tau_bar: sp.Matrix, model: Model
     V_of = dict(zip(s.V, ctrl.V_c + s.z, strict=True))
     edot = ctrl.edot_at.subs(V_of)
     # Mbar zdot = Mbar (Vdot - Vdot_c) = taubar - Cbar V - Mbar Vdot_c, by (10): no inverse needed
-    Mbar_zdot = (tau_bar - model.Cbar * s.V - model.Mbar * ctrl.Vdot_c_at).subs(V_of)
+    Mbar_zdot = (tau_bar - matmul(model.Cbar, s.V) - matmul(model.Mbar, ctrl.Vdot_c_at)).subs(V_of)
     Wdot = along(ctrl.W, edot)
-    Vzdot = (s.z.T * Mbar_zdot)[0] + (s.z.T * model.Mbardot.subs(V_of) * s.z)[0] / 2
+    Vzdot = (
+        matmul(s.z.T, Mbar_zdot)[0] + matmul(matmul(s.z.T, model.Mbardot.subs(V_of)), s.z)[0] / 2
+    )
     return expanded(Wdot + Vzdot)
 
 
 def vz_rate(model: Model) -> sp.Expr:
     """d/dt of Vz = z^T Mbar z / 2 (20) for a velocity error z moving at zdot: eq. (21)."""
-    return (s.z.T * model.Mbar * s.zdot)[0] + (s.z.T * model.Mbardot * s.z)[0] / 2
+    return (
+        matmul(matmul(s.z.T, model.Mbar), s.zdot)[0]
+        + matmul(matmul(s.z.T, model.Mbardot), s.z)[0] / 2
+    )
 
 
 #: The laws whose composite function is studied, and the tracked points (offset a ahead of C_c).

@@ -25,6 +25,7 @@ from functools import cache
 import sympy as sp
 
 from derive.algebra import symbols as s
+from derive.algebra.symbols import matmul
 from derive.algebra.trigpoly import (
     expanded,
     linear_trig_form,
@@ -84,7 +85,7 @@ normal = sp.Matrix([-sp.sin(s.phi), sp.cos(s.phi)])
 
 def point_velocity(position: sp.Matrix) -> sp.Matrix:
     """Planar velocity of a body point given by its position as a function of q."""
-    return position.jacobian(s.q) * s.qdot
+    return matmul(position.jacobian(s.q), s.qdot)
 
 
 def axle_midpoint() -> sp.Matrix:
@@ -137,7 +138,7 @@ def kinetic_energy(payloads: tuple[Payload, ...] = ()) -> sp.Expr:
     t = sp.Integer(0)
     for body in bodies(payloads):
         vb = point_velocity(body.centre)
-        t += sp.Rational(1, 2) * body.mass * (vb.T * vb)[0]
+        t += sp.Rational(1, 2) * body.mass * matmul(vb.T, vb)[0]
         t += sp.Rational(1, 2) * body.inertia * s.phidot**2
     # linear in sin(phi), cos(phi) once sin^2 + cos^2 = 1 is applied (polynomial arithmetic):
     # the form trigsimp reaches too (it is unique), without trigsimp's search
@@ -179,7 +180,7 @@ def christoffel_matrix(M: sp.Matrix, q: sp.Matrix = s.q, qdot: sp.Matrix = s.qdo
 
 def constraint_matrix() -> sp.Matrix:
     """A(q) of eq. (2), 1x3: the axle midpoint C_0 does not slip sideways."""
-    lateral = (point_velocity(axle_midpoint()).T * normal)[0]
+    lateral = matmul(point_velocity(axle_midpoint()).T, normal)[0]
     # A qdot = 0 written with the paper's sign convention: x' sin(phi) - y' cos(phi) - ...
     return -simplified_matrix(sp.Matrix([[sp.diff(lateral, qd) for qd in s.qdot]]))
 
@@ -193,7 +194,7 @@ def input_matrix() -> sp.Matrix:
     cols = []
     for centre in wheel_centres():
         jac = centre.jacobian(s.q)  # virtual displacement of the contact point
-        cols.append(simplified_matrix(jac.T * heading / s.r))
+        cols.append(simplified_matrix(matmul(jac.T, heading) / s.r))
     return sp.Matrix.hstack(*cols)
 
 
@@ -217,7 +218,7 @@ def wheel_speed_matrix() -> sp.Matrix:
 
 def wheel_rate_basis(S: sp.Matrix, H: sp.Matrix) -> sp.Matrix:
     """S of eq. (5): qdot = S_W W with W = [omega_R, omega_L], i.e. S_W = S H^-1."""
-    return simplified_matrix(S * H.inv())
+    return simplified_matrix(matmul(S, H.inv()))
 
 
 @dataclass(frozen=True)
@@ -274,7 +275,7 @@ class Model:
     T: sp.Expr
     M: sp.Matrix
     C: sp.Matrix = _Derived(lambda m: christoffel_matrix(m.M))
-    Cqdot: sp.Matrix = _Derived(lambda m: simplified_matrix(m.C * s.qdot))
+    Cqdot: sp.Matrix = _Derived(lambda m: simplified_matrix(matmul(m.C, s.qdot)))
     G: sp.Matrix
     A: sp.Matrix
     B: sp.Matrix = _Derived(lambda m: input_matrix())
@@ -308,7 +309,7 @@ class Model:
     @property
     def kinematics(self) -> dict[sp.Symbol, sp.Expr]:
         """Substitution qdot -> S V (eq. 7), for evaluating expressions along the model."""
-        return dict(zip(s.qdot, self.S * s.V, strict=True))
+        return dict(zip(s.qdot, matmul(self.S, s.V), strict=True))
 
     @property
     def Mbardot(self) -> sp.Matrix:
@@ -324,9 +325,9 @@ class Model:
 def reduced(S: sp.Matrix, M: sp.Matrix, C: sp.Matrix, B: sp.Matrix, kin: dict):
     """Mbar = S^T M S, Cbar = S^T M Sdot + S^T C S, Bbar = S^T B (eq. 10), along qdot = S V."""
     Sdot = rate_along(S, kin)
-    Mbar = simplified_matrix(S.T * M * S)
-    Cbar = simplified_matrix(S.T * M * Sdot + S.T * C.subs(kin) * S)
-    Bbar = simplified_matrix(S.T * B)
+    Mbar = simplified_matrix(matmul(matmul(S.T, M), S))
+    Cbar = simplified_matrix(matmul(matmul(S.T, M), Sdot) + matmul(matmul(S.T, C.subs(kin)), S))
+    Bbar = simplified_matrix(matmul(S.T, B))
     return simplified_matrix(Sdot), Mbar, Cbar, Bbar
 
 
@@ -350,23 +351,26 @@ def full_model(T: sp.Expr, S: sp.Matrix, H: sp.Matrix, spin: sp.Symbol) -> FullM
     Cf = christoffel_matrix(Mf, qf, qfdot)
     rows = [list(constraint_matrix()) + [0, 0]]
     for i, centre in enumerate(wheel_centres()):
-        ahead = (point_velocity(centre).T * heading)[0]
+        ahead = matmul(point_velocity(centre).T, heading)[0]
         rolling = ahead - s.r * qfdot[3 + i]
         rows.append([sp.diff(rolling, qd) for qd in qfdot])
     Af = sp.Matrix(rows[:1] + list(simplified_matrix(sp.Matrix(rows[1:])).tolist()))
     Bf = sp.Matrix([[0, 0], [0, 0], [0, 0], [1, 0], [0, 1]])
     Sf = sp.Matrix.vstack(S, H)
-    kin = dict(zip(s.qdot, S * s.V, strict=True))
+    kin = dict(zip(s.qdot, matmul(S, s.V), strict=True))
     Sfdot = rate_along(Sf, kin)
     return FullModel(qf, qfdot, Tf, Mf, Cf, Af, Bf, Sf, simplified_matrix(Sfdot))
 
 
 def reduced_full(f: FullModel) -> tuple[sp.Matrix, sp.Matrix, sp.Matrix]:
     """Mbar, Cbar, Bbar of eq. (10) projected from the full model: S_f^T M_f S_f, ..."""
-    kin = dict(zip(f.qdot, f.S * s.V, strict=True))
-    Mbar = simplified_matrix(f.S.T * f.M * f.S)
-    Cbar = simplified_matrix(f.S.T * f.M * f.Sdot + f.S.T * f.C.subs(kin) * f.S)
-    Bbar = simplified_matrix(f.S.T * f.B)
+    kin = dict(zip(f.qdot, matmul(f.S, s.V), strict=True))
+    ST = f.S.T
+    Mbar = simplified_matrix(matmul(matmul(ST, f.M), f.S))
+    Cbar = simplified_matrix(
+        matmul(matmul(ST, f.M), f.Sdot) + matmul(matmul(ST, f.C.subs(kin)), f.S)
+    )
+    Bbar = simplified_matrix(matmul(ST, f.B))
     return Mbar, Cbar, Bbar
 
 
@@ -380,7 +384,7 @@ def reduced_acceleration(Mbar: sp.Matrix, rhs: sp.Matrix, payloads: bool) -> sp.
     if not payloads:
         return simplified_matrix(Mbar.LUsolve(rhs))
     det = expanded(Mbar.det())
-    return (Mbar.adjugate() * rhs).applyfunc(lambda e: expanded(e) / det)
+    return matmul(Mbar.adjugate(), rhs).applyfunc(lambda e: expanded(e) / det)
 
 
 @cache
@@ -398,7 +402,7 @@ def model_of(rb: Robot) -> Model:
     M = mass_matrix(T)
     S = body_velocity_basis()
     H = wheel_speed_matrix()
-    kin = dict(zip(s.qdot, S * s.V, strict=True))
+    kin = dict(zip(s.qdot, matmul(S, s.V), strict=True))
     full, known = None, {}
     if rb.spin is None:
         known["C"], known["B"] = christoffel_matrix(M), input_matrix()
@@ -406,7 +410,7 @@ def model_of(rb: Robot) -> Model:
     else:  # projected from the full model; the 3-coordinate projection would be discarded
         full = full_model(T, S, H, rb.spin)
         Mbar, Cbar, Bbar = reduced_full(full)
-    Vdot = reduced_acceleration(Mbar, Bbar * s.tau - Cbar * s.V, bool(rb.payloads))
+    Vdot = reduced_acceleration(Mbar, matmul(Bbar, s.tau) - matmul(Cbar, s.V), bool(rb.payloads))
     model = Model(
         T=T,
         M=M,

@@ -18,6 +18,8 @@ import operator
 import sympy as sp
 from sympy.core.function import AppliedUndef, ArgumentIndexError, DefinedFunction
 
+from derive.algebra.symbols import matmul
+
 
 def diff(e: sp.Expr, x: sp.Symbol) -> sp.Expr:
     """``sp.diff(e, x)``, the same expression (SymPy's own rules: the sum of the
@@ -64,6 +66,8 @@ def diff(e: sp.Expr, x: sp.Symbol) -> sp.Expr:
     return sp.diff(e, x)
 
 
+__all__ = ["diff", "expanded_sum", "jacobian", "matmul"]
+
 _GENERIC: set[type] = set()
 
 
@@ -93,20 +97,6 @@ def jacobian(f: sp.Matrix, q: sp.Matrix) -> sp.Matrix:
     free = [e.free_symbols for e in f]  # once per entry: the other columns are 0
     flat = [diff(e, x) if x in s else sp.S.Zero for e, s in zip(f, free, strict=True) for x in q]
     return sp.Matrix._new(len(f), len(q), flat, copy=False)
-
-
-def matmul(a: sp.Matrix, b: sp.Matrix) -> sp.Matrix:
-    """``a * b``, the same matrix for finite entries: each entry the ``sp.Add`` of the
-    products of the nonzero pairs, as SymPy's sparse product forms it, without its search
-    for infinities (``0 * entry`` for every entry, a walk of the assumptions through it)."""
-    if a.cols != b.rows:
-        raise ValueError(f"matmul: shapes {a.shape} and {b.shape} do not match")
-    rows = [[(k, v) for k, v in enumerate(r) if v != 0] for r in a.tolist()]
-    bt = b.T.tolist()
-    cols = [{k: v for k, v in enumerate(c) if v != 0} for c in bt]
-    out = [[sp.Add(*[v * col[k] for k, v in row if k in col]) for col in cols] for row in rows]
-    # the entries are SymPy expressions already: Matrix's constructor without its sympify
-    return sp.Matrix._new(a.rows, b.cols, [e for row in out for e in row], copy=False)
 
 
 def expanded_sum(products: list[tuple[sp.Expr, ...]]) -> sp.Expr:

@@ -393,7 +393,7 @@ class Kinematics:
     @cached_property
     def posture_model(self) -> sp.Matrix:
         """z' = B(z) u: xi' = R^T(theta) Sigma(beta_s) eta, beta_s' = zeta (eq. (18)-(19))."""
-        top = rot(theta).T * self.Sigma
+        top = matmul(rot(theta).T, self.Sigma)
         n = len(self.leaders)
         B = sp.diag(top, sp.eye(n)) if n else top
         return B
