@@ -10,6 +10,7 @@ import derive.model.control as dc
 import derive.model.model as dm
 from derive.algebra.trigpoly import (
     expanded,
+    is_laurent_polynomial,
     is_rational_function,
     linear_trig_form,
     linear_trig_simplified,
@@ -230,6 +231,23 @@ def test_polynomial_simplified_is_simplify_on_random_polynomials():
     assert answered >= 40
     for e in (b / (-c - q), b / (2 * c + 2 * q), b / (c * q + c), b / ((c + q) * (b + 1))):
         assert polynomial_simplified(e) is None, e
+
+
+@pytest.mark.parametrize("which", ["fareh_loaded", "burger"])
+def test_determinant_is_expanded_sympy_det_on_the_payload_models(tmp_path, which):
+    """Vdot's denominator: a d - b c, expanded, is expanded(Mbar.det()) tree for tree on
+    Mbar of fareh_loaded (payload and wheel spin) and the Burger-like URDF (payloads)."""
+    robot_file = _urdf_robot(tmp_path, which) if which == "burger" else which
+    Mbar = dm.model_of(robot(robot_file)).Mbar
+    assert all(is_laurent_polynomial(e) for e in Mbar)  # the test's premise
+    assert sp.srepr(expanded(dm._determinant(Mbar))) == sp.srepr(expanded(Mbar.det()))
+    m3 = sp.Matrix(3, 3, list(sp.symbols("a:i")))
+    assert dm._determinant(m3) == m3.det()  # not 2 x 2: SymPy's det
+    assert (
+        dm._determinant(sp.Matrix([[1 / (x + 1), a], [a, x]]))
+        == sp.Matrix([[1 / (x + 1), a], [a, x]]).det()
+    )  # a sum in a denominator: SymPy's det
+    assert not is_laurent_polynomial(1 / (x + 1)) and is_laurent_polynomial(x / a**2 + 1)
 
 
 @pytest.mark.parametrize("which", [None, "fareh_loaded"])

@@ -341,6 +341,16 @@ def expanded(expr: sp.Basic) -> sp.Basic:
     return _as_sum(p, shift, gens_expr)
 
 
+def is_laurent_polynomial(expr: sp.Basic) -> bool:
+    """In :func:`expanded`'s class (its expansion is then the canonical sum of its Laurent
+    monomials, which depends on its value alone)."""
+    try:
+        _laurent_atoms(sp.sympify(expr), {})
+    except _NotPolynomial:
+        return False
+    return True
+
+
 def _as_sum(p, shift: tuple, gens_expr: list) -> sp.Expr:
     """The SymPy sum of the Laurent polynomial p / prod(gen_i ** shift_i), term by term."""
     terms = []
@@ -556,6 +566,7 @@ def is_rational_function(expr: sp.Basic) -> bool:
 __all__ = [
     "expanded",
     "factor_once",
+    "is_laurent_polynomial",
     "is_rational_function",
     "linear_trig_form",
     "linear_trig_simplified",

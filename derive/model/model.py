@@ -28,6 +28,7 @@ from derive.algebra import symbols as s
 from derive.algebra.symbols import matmul
 from derive.algebra.trigpoly import (
     expanded,
+    is_laurent_polynomial,
     linear_trig_form,
     linear_trig_simplified,
     monomial_form,
@@ -383,8 +384,19 @@ def reduced_acceleration(Mbar: sp.Matrix, rhs: sp.Matrix, payloads: bool) -> sp.
     """
     if not payloads:
         return simplified_matrix(Mbar.LUsolve(rhs))
-    det = expanded(Mbar.det())
+    det = expanded(_determinant(Mbar))
     return matmul(Mbar.adjugate(), rhs).applyfunc(lambda e: expanded(e) / det)
+
+
+def _determinant(m: sp.Matrix) -> sp.Expr:
+    """det(m) as :func:`expanded` writes it: for a 2 x 2 matrix of Laurent polynomials
+    (:func:`derive.algebra.trigpoly.is_laurent_polynomial`) a d - b c, whose expansion is the
+    canonical sum of the determinant's terms, the one ``expanded(m.det())`` gives (Bareiss's
+    quotients, cancelled, are the same Laurent polynomial) without SymPy's cancellations
+    (15x faster on fareh_loaded's Mbar); else ``m.det()``."""
+    if m.shape == (2, 2) and all(is_laurent_polynomial(e) for e in m):
+        return m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
+    return m.det()
 
 
 @cache
