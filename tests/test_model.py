@@ -424,3 +424,13 @@ def test_wheel_angle_route_with_zero_spin_is_the_paper_model(model):
     extra = (Mbar - model.Mbar).applyfunc(sp.simplify)
     assert extra == sp.diag(2 * s.I_w / s.r**2, 2 * s.I_w * s.L**2 / s.r**2)
     assert (full.A * full.S).applyfunc(sp.simplify) == sp.zeros(3, 2)
+
+
+def test_the_paper_model_is_derived_once_however_it_is_asked_for():
+    """derive_model() and derive_model(None) are the same cached model (the paper's pipeline
+    asks for both: its own model and derive_control's)."""
+    from derive.model.control import derive_control
+    from derive.model.model import derive_model
+
+    assert derive_model() is derive_model(None)
+    assert derive_control().edot_at == derive_control().edot_at

@@ -399,12 +399,19 @@ def _determinant(m: sp.Matrix) -> sp.Expr:
     return m.det()
 
 
-@cache
 def derive_model(robot_file: str | None = None) -> Model:
     """Run the whole model derivation once per robot (cached); default: the paper's robot.
 
     ``robot_file``: a built-in robot's name or a robot file's path (see :mod:`derive.model.robot`).
+    ``derive_model()`` and ``derive_model(None)`` are one call (the cache's key is the
+    argument's value, not how it was passed): the paper's pipeline asks for both (its model,
+    and :func:`derive.model.control.derive_control`'s), which derived the model twice.
     """
+    return _derive_model(robot_file)
+
+
+@cache
+def _derive_model(robot_file: str | None) -> Model:
     return model_of(robot() if robot_file is None else robot(robot_file))
 
 
