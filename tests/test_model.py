@@ -433,4 +433,4 @@ def test_the_paper_model_is_derived_once_however_it_is_asked_for():
     from derive.model.model import derive_model
 
     assert derive_model() is derive_model(None)
-    assert derive_control().edot_at == derive_control().edot_at
+    assert derive_control() is derive_control()

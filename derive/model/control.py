@@ -168,14 +168,21 @@ def lyapunov_derivative_combined(ctrl: Control, tau_bar: sp.Matrix, model: Model
 
     z and e are independent coordinates; V = V_c + z, and zdot = Vdot - Vdot_c with Vdot from
     the reduced dynamics under the torque taubar.
+
+    V = V_c + z by ``xreplace`` (V_c holds neither v nor omega, so it is ``subs``' sequential
+    substitution, the same value): the result is expanded, a canonical sum that depends on
+    the value alone (:func:`derive.algebra.trigpoly.expanded`), without subs' 3x slower walk.
     """
     V_of = dict(zip(s.V, ctrl.V_c + s.z, strict=True))
-    edot = ctrl.edot_at.subs(V_of)
+    edot = ctrl.edot_at.xreplace(V_of)
     # Mbar zdot = Mbar (Vdot - Vdot_c) = taubar - Cbar V - Mbar Vdot_c, by (10): no inverse needed
-    Mbar_zdot = (tau_bar - matmul(model.Cbar, s.V) - matmul(model.Mbar, ctrl.Vdot_c_at)).subs(V_of)
+    Mbar_zdot = (tau_bar - matmul(model.Cbar, s.V) - matmul(model.Mbar, ctrl.Vdot_c_at)).xreplace(
+        V_of
+    )
     Wdot = along(ctrl.W, edot)
     Vzdot = (
-        matmul(s.z.T, Mbar_zdot)[0] + matmul(matmul(s.z.T, model.Mbardot.subs(V_of)), s.z)[0] / 2
+        matmul(s.z.T, Mbar_zdot)[0]
+        + matmul(matmul(s.z.T, model.Mbardot.xreplace(V_of)), s.z)[0] / 2
     )
     return expanded(Wdot + Vzdot)
 
@@ -195,11 +202,14 @@ POINTS = (("com", 0), ("axle", s.d))
 
 def combined_rates(ctrl: Control, model: Model) -> dict[tuple[str, str], sp.Expr]:
     """d/dt (W + Vz) along the real loop, per (law, point): (18) and the composite law, each
-    tracking C_c (a = 0) and C_0 (a = d)."""
+    tracking C_c (a = 0) and C_0 (a = d); a put in by ``xreplace`` (a symbol: the value
+    ``subs`` gives, and the result is expanded, canonical)."""
     laws = dict(zip(COMPOSITE_LAWS, (ctrl.tau_bar_at, ctrl.tau_bar_comp_at), strict=True))
     return {
         (law, point): expanded(
-            lyapunov_derivative_combined(ctrl, laws[law].subs(s.a, a), model).subs(s.a, a)
+            lyapunov_derivative_combined(ctrl, laws[law].xreplace({s.a: a}), model).xreplace(
+                {s.a: a}
+            )
         )
         for law in COMPOSITE_LAWS
         for point, a in POINTS
