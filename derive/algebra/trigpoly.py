@@ -90,7 +90,7 @@ def _reduced_once(expr: sp.Basic):
 
     def conv(e: sp.Basic) -> tuple:  # (num, den)
         if e.is_Rational:
-            return R(e), one
+            return R.ground_new(sp.QQ(int(e.p), int(e.q))), one
         if isinstance(e, _TRIG):
             i = index[e.args[0]]
             if isinstance(e, sp.sin):
@@ -110,11 +110,13 @@ def _reduced_once(expr: sp.Basic):
                     g = den.gcd(ad)
                     num, den = num * (ad.exquo(g)) + an * (den.exquo(g)), den * (ad.exquo(g))
             return num, den
-        if e.is_Mul:
+        if e.is_Mul:  # (products by 1 skipped: the same polynomials)
             num, den = one, one
             for a in e.args:
                 an, ad = conv(a)
-                num, den = num * an, den * ad
+                num = an if num == one else num if an == one else num * an
+                if ad != one:
+                    den = ad if den == one else den * ad
             return num, den
         if e.is_Pow and e.exp.is_Integer:
             bn, bd = conv(e.base)
