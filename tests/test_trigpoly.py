@@ -228,7 +228,21 @@ def test_polynomial_simplified_is_simplify_on_random_polynomials():
         if quick is not None:
             answered += 1
             assert sp.srepr(quick) == sp.srepr(sp.simplify(e)), e
-    assert answered >= 40
+    # P / m: a polynomial without a common atom over a monomial (expanded where shorter)
+    for _ in range(25):
+        top = sp.Add(
+            *(
+                int(rng.choice([1, -1, 2])) * atoms[i] * atoms[j]
+                for i, j in rng.integers(0, 7, (3, 2))
+            ),
+            1,
+        )
+        e = top / sp.Mul(*(atoms[i] ** int(rng.integers(1, 3)) for i in rng.integers(0, 7, 2)))
+        quick = polynomial_simplified(e)
+        if quick is not None:
+            answered += 1
+            assert sp.srepr(quick) == sp.srepr(sp.simplify(e)), e
+    assert answered >= 60
     for e in (b / (-c - q), b / (2 * c + 2 * q), b / (c * q + c), b / ((c + q) * (b + 1))):
         assert polynomial_simplified(e) is None, e
 

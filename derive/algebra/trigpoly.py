@@ -460,14 +460,20 @@ def polynomial_simplified(expr: sp.Basic) -> sp.Basic | None:
       later steps (no trig, log, special or piecewise function);
     * k * m / P, k an integer, m a monomial as above (or 1) and P such a polynomial with
       positive coefficients and no atom common to its terms: ``expr`` itself (nothing to
-      cancel: no monomial divides P, and no sign to move).
+      cancel: no monomial divides P, and no sign to move);
+    * P / m written as that product, P such a polynomial without a common atom, m a
+      monomial: its expansion, the sum of the terms t / m, where that counts fewer
+      operations, else ``expr`` (nothing to cancel; simplify's last choice is between the
+      product and its expansion, by its measure, the product on a tie).
 
     ``tests/test_trigpoly.py`` checks both against ``sp.simplify`` tree for tree on seeded
     random expressions and on every entry of the robots' models."""
     if not expr.is_commutative:
         return None
     if expr.is_Mul:
-        return expr if _monomial_over_polynomial(expr) else None
+        if _monomial_over_polynomial(expr):
+            return expr
+        return _polynomial_over_monomial(expr)
     if not expr.is_Add:
         return None
     parts = _integer_terms(expr)
@@ -508,6 +514,25 @@ def _integer_terms(expr: sp.Expr):
         else:
             common = {b: min(k, powers[b]) for b, k in common.items() if b in powers}
     return g, common, positive
+
+
+def _polynomial_over_monomial(expr: sp.Expr) -> sp.Expr | None:
+    """:func:`polynomial_simplified` of P / m, the third class, else None."""
+    sums = [f for f in expr.args if f.is_Add]
+    if len(sums) != 1:
+        return None
+    (top,) = sums
+    for f in expr.args:
+        if f is not top and not (
+            f.is_Pow and f.exp.is_Integer and f.exp < 0 and _plain_atom(f.base)
+        ):
+            return None
+    parts = _integer_terms(top)
+    if parts is None or parts[0] != 1 or parts[1]:
+        return None
+    over = sp.Mul(*[f for f in expr.args if f is not top])
+    spread = sp.Add(*[t * over for t in top.args])
+    return spread if spread.count_ops() < expr.count_ops() else expr
 
 
 def _monomial_over_polynomial(expr: sp.Expr) -> bool:
