@@ -434,3 +434,24 @@ def test_the_paper_model_is_derived_once_however_it_is_asked_for():
 
     assert derive_model() is derive_model(None)
     assert derive_control() is derive_control()
+
+
+def test_time_derivative_and_jacobian_by_diff_are_sympys_expressions(model):
+    """time_derivative and symbols.jacobian differentiate by derive.algebra.symbols.diff:
+    sp.diff's very expression (same tree) on the model's and the control laws' entries, for
+    every coordinate, rate and error variable; a non-symbol variable goes to SymPy."""
+    from derive.algebra.symbols import _jacobian, diff, jacobian
+    from derive.model.control import derive_control
+
+    ctrl = derive_control()
+    corpus = [*model.Mbar, *model.Cbar, *model.S, *ctrl.edot_at, *ctrl.V_c, ctrl.W]
+    corpus += [*ctrl.Vdot_c_at[:1], *ctrl.tau_bar_comp_at[:1]]
+    variables = [*s.q, *s.qdot, *s.V, *s.e, *s.q_r, s.v_r, s.omega_r, s.a]
+    for e in corpus:
+        for x in variables:
+            assert sp.srepr(diff(e, x)) == sp.srepr(sp.diff(e, x)), (e, x)
+    f = sp.Matrix(ctrl.edot_at)
+    assert jacobian(f, s.e) == f.jacobian(s.e) and jacobian(f, s.V) == f.jacobian(s.V)
+    g = sp.Function("g")(s.x)
+    _jacobian.cache_clear()
+    assert jacobian(sp.Matrix([g**2]), [g]) == sp.Matrix([[2 * g]])

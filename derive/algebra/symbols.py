@@ -11,6 +11,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import sympy as sp
+from sympy.core.function import ArgumentIndexError, DefinedFunction
 
 # Physical parameters p = [m_c, m_w, L, r, d, I_c, I_m] (Table I's order), all positive.
 m_c, m_w, L, r, d, I_c, I_m = sp.symbols("m_c m_w L r d I_c I_m", positive=True)
@@ -82,7 +83,8 @@ def _time_derivative(expr: sp.Basic, rates: tuple[tuple[sp.Symbol, sp.Expr], ...
     """:func:`time_derivative` of one expression, remembered per process (the model's
     dMbar/dt, the loop's accelerations along qdot = S V are asked for by several objects and
     claims); ``rates`` in the caller's order, which is the order of the sum's terms."""
-    return sp.Add(*[sp.diff(expr, s) * rate for s, rate in rates if expr.has(s)])
+    d = {True: diff, False: sp.diff}  # :func:`diff` (sp.diff's expression, faster) by symbols
+    return sp.Add(*[d[s.is_Symbol](expr, s) * rate for s, rate in rates if expr.has(s)])
 
 
 #: Rates of the generalized coordinates and body velocities.
@@ -112,7 +114,16 @@ def jacobian(f: sp.MatrixBase, state) -> sp.Matrix:
 
 @lru_cache(maxsize=1024)
 def _jacobian(shape: tuple[int, int], entries: tuple, state: tuple) -> sp.ImmutableMatrix:
-    return sp.ImmutableMatrix(sp.Matrix(*shape, entries).jacobian(list(state)))
+    if 1 not in shape or not all(getattr(x, "is_Symbol", False) for x in state):
+        return sp.ImmutableMatrix(sp.Matrix(*shape, entries).jacobian(list(state)))
+    # by diff, Matrix.jacobian's e.diff(x) entry by entry (the same expressions, faster)
+    free = [e.free_symbols for e in entries]
+    flat = [
+        diff(e, x) if x in fs else sp.S.Zero
+        for e, fs in zip(entries, free, strict=True)
+        for x in state
+    ]
+    return sp.ImmutableMatrix(len(entries), len(state), flat)
 
 
 def matmul(a: sp.Matrix, b: sp.Matrix) -> sp.Matrix:
@@ -127,3 +138,72 @@ def matmul(a: sp.Matrix, b: sp.Matrix) -> sp.Matrix:
     out = [[sp.Add(*[v * col[k] for k, v in row if k in col]) for col in cols] for row in rows]
     # the entries are SymPy expressions already: Matrix's constructor without its sympify
     return sp.Matrix._new(a.rows, b.cols, [e for row in out for e in row], copy=False)
+
+
+def diff(e: sp.Expr, x: sp.Symbol) -> sp.Expr:
+    """``sp.diff(e, x)``, the same expression (SymPy's own rules: the sum of the
+    derivatives of a sum's terms, the Leibniz sum of a product's, ``sp.diff`` itself on
+    every other node that holds ``x``), 3x faster on the matrices here: SymPy's
+    ``Derivative`` asks whether each partial result is zero (a walk of the assumptions
+    through it) and rebuilds it, at every node of a sum or product, which changes nothing
+    of the result."""
+    if e.is_Add:
+        return sp.Add(*[diff(a, x) for a in e.args])
+    if e.is_Mul:
+        args = e.args
+        terms = []
+        for i, a in enumerate(args):
+            d = diff(a, x)
+            if d is not sp.S.Zero:
+                terms.append(sp.Mul(*args[:i], d, *args[i + 1 :]))
+        return sp.Add(*terms)
+    if e.is_Symbol:
+        return sp.S.One if e == x else sp.S.Zero
+    if e.is_Number or x not in e.free_symbols:
+        return sp.S.Zero
+    f = type(e)
+    if f in _GENERIC or _generic(f):
+        # Function._eval_derivative (sin, cos, atan2, ...): the sum over the arguments of
+        # fdiff(i) * (the argument's derivative), leaving out those whose derivative is zero
+        terms = []
+        for i, a in enumerate(e.args, 1):
+            da = diff(a, x)
+            if da.is_zero:
+                continue
+            try:
+                df = e.fdiff(i)
+            except ArgumentIndexError:
+                df = sp.Function.fdiff(e, i)
+            terms.append(df * da)
+        return _as_derivative_returns(sp.Add(*terms))
+    if e.is_Pow and e.exp.is_Number:
+        # Pow._eval_derivative with dexp = 0: self * (0 * log(base) + dbase * exp / base),
+        # 0 * log(base) being 0 when log(base) is finite (a finite base not known to be 0)
+        b = e.base
+        if b.is_finite is True and b.is_zero is not True:
+            return _as_derivative_returns(e * (sp.S.Zero + diff(b, x) * e.exp / b))
+    return sp.diff(e, x)
+
+
+_GENERIC: set[type] = set()
+
+
+def _generic(f: type) -> bool:
+    """True for a defined function (not an undefined one) whose derivative SymPy forms by
+    ``Function._eval_derivative``, one order at a time (``Basic._eval_derivative_n_times``)."""
+    ok = (
+        issubclass(f, DefinedFunction)
+        and f._eval_derivative is sp.Function._eval_derivative
+        and f._eval_derivative_n_times is sp.Basic._eval_derivative_n_times
+    )
+    if ok:
+        _GENERIC.add(f)
+    return ok
+
+
+def _as_derivative_returns(obj: sp.Expr) -> sp.Expr:
+    """What ``Derivative(expr, x)`` returns when ``expr._eval_derivative(x)`` is ``obj``:
+    ``obj`` itself when it is zero, else with each ``Derivative`` in it canonical."""
+    if not obj.has(sp.Derivative) or obj.is_zero:
+        return obj
+    return obj.replace(lambda u: isinstance(u, sp.Derivative), lambda u: u.canonical)

@@ -16,80 +16,11 @@ import itertools
 import operator
 
 import sympy as sp
-from sympy.core.function import AppliedUndef, ArgumentIndexError, DefinedFunction
+from sympy.core.function import AppliedUndef
 
-from derive.algebra.symbols import matmul
-
-
-def diff(e: sp.Expr, x: sp.Symbol) -> sp.Expr:
-    """``sp.diff(e, x)``, the same expression (SymPy's own rules: the sum of the
-    derivatives of a sum's terms, the Leibniz sum of a product's, ``sp.diff`` itself on
-    every other node that holds ``x``), 3x faster on the matrices here: SymPy's
-    ``Derivative`` asks whether each partial result is zero (a walk of the assumptions
-    through it) and rebuilds it, at every node of a sum or product, which changes nothing
-    of the result."""
-    if e.is_Add:
-        return sp.Add(*[diff(a, x) for a in e.args])
-    if e.is_Mul:
-        args = e.args
-        terms = []
-        for i, a in enumerate(args):
-            d = diff(a, x)
-            if d is not sp.S.Zero:
-                terms.append(sp.Mul(*args[:i], d, *args[i + 1 :]))
-        return sp.Add(*terms)
-    if e.is_Symbol:
-        return sp.S.One if e == x else sp.S.Zero
-    if e.is_Number or x not in e.free_symbols:
-        return sp.S.Zero
-    f = type(e)
-    if f in _GENERIC or _generic(f):
-        # Function._eval_derivative (sin, cos, atan2, ...): the sum over the arguments of
-        # fdiff(i) * (the argument's derivative), leaving out those whose derivative is zero
-        terms = []
-        for i, a in enumerate(e.args, 1):
-            da = diff(a, x)
-            if da.is_zero:
-                continue
-            try:
-                df = e.fdiff(i)
-            except ArgumentIndexError:
-                df = sp.Function.fdiff(e, i)
-            terms.append(df * da)
-        return _as_derivative_returns(sp.Add(*terms))
-    if e.is_Pow and e.exp.is_Number:
-        # Pow._eval_derivative with dexp = 0: self * (0 * log(base) + dbase * exp / base),
-        # 0 * log(base) being 0 when log(base) is finite (a finite base not known to be 0)
-        b = e.base
-        if b.is_finite is True and b.is_zero is not True:
-            return _as_derivative_returns(e * (sp.S.Zero + diff(b, x) * e.exp / b))
-    return sp.diff(e, x)
-
+from derive.algebra.symbols import diff, matmul
 
 __all__ = ["diff", "expanded_sum", "jacobian", "matmul"]
-
-_GENERIC: set[type] = set()
-
-
-def _generic(f: type) -> bool:
-    """True for a defined function (not an undefined one) whose derivative SymPy forms by
-    ``Function._eval_derivative``, one order at a time (``Basic._eval_derivative_n_times``)."""
-    ok = (
-        issubclass(f, DefinedFunction)
-        and f._eval_derivative is sp.Function._eval_derivative
-        and f._eval_derivative_n_times is sp.Basic._eval_derivative_n_times
-    )
-    if ok:
-        _GENERIC.add(f)
-    return ok
-
-
-def _as_derivative_returns(obj: sp.Expr) -> sp.Expr:
-    """What ``Derivative(expr, x)`` returns when ``expr._eval_derivative(x)`` is ``obj``:
-    ``obj`` itself when it is zero, else with each ``Derivative`` in it canonical."""
-    if not obj.has(sp.Derivative) or obj.is_zero:
-        return obj
-    return obj.replace(lambda u: isinstance(u, sp.Derivative), lambda u: u.canonical)
 
 
 def jacobian(f: sp.Matrix, q: sp.Matrix) -> sp.Matrix:
