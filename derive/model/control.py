@@ -94,7 +94,7 @@ def law_rate(law: sp.Matrix, edot: sp.Matrix) -> sp.Matrix:
 
 def input_gain(edot: sp.Matrix) -> sp.Matrix:
     """G = d(edot)/dV: how the velocity error z enters the kinematic error dynamics."""
-    return edot.jacobian(s.V)
+    return s.jacobian(edot, s.V)
 
 
 @dataclass(frozen=True)
@@ -131,7 +131,7 @@ def control_for(model: Model) -> Control:
     Kmat = sp.diag(*s.K)
     zc = s.V - V_c
     tau_bar = matmul(model.Mbar, Vdot_c_at) + matmul(model.Cbar, V_c) - matmul(Kmat, zc)
-    grad_W = sp.Matrix([W]).jacobian(s.e)
+    grad_W = s.jacobian(sp.Matrix([W]), s.e)
     tau_bar_comp = tau_bar - matmul(G_at.T, grad_W.T)
     return Control(
         edot=edot_at.subs(s.a, 0),

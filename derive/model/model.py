@@ -86,7 +86,7 @@ normal = sp.Matrix([-sp.sin(s.phi), sp.cos(s.phi)])
 
 def point_velocity(position: sp.Matrix) -> sp.Matrix:
     """Planar velocity of a body point given by its position as a function of q."""
-    return matmul(position.jacobian(s.q), s.qdot)
+    return matmul(s.jacobian(position, s.q), s.qdot)
 
 
 def axle_midpoint() -> sp.Matrix:
@@ -116,7 +116,7 @@ class Body:
 
     def twist_jacobian(self) -> sp.Matrix:
         """J with [v_x, v_y, phidot] of the body = J qdot (the centre's velocity, the yaw rate)."""
-        return sp.Matrix.vstack(self.centre.jacobian(s.q), sp.Matrix([[0, 0, 1]]))
+        return sp.Matrix.vstack(s.jacobian(self.centre, s.q), sp.Matrix([[0, 0, 1]]))
 
 
 def bodies(payloads: tuple[Payload, ...] = ()) -> list[Body]:
@@ -166,7 +166,7 @@ def christoffel_matrix(M: sp.Matrix, q: sp.Matrix = s.q, qdot: sp.Matrix = s.qdo
     def dM(a: int, b: int, c: int) -> sp.Expr:
         key = (M[a, b], c)
         if key not in derivatives:
-            derivatives[key] = sp.diff(M[a, b], q[c])
+            derivatives[key] = s.diff(M[a, b], q[c])
         return derivatives[key]
 
     C = sp.zeros(n, n)
@@ -183,7 +183,7 @@ def constraint_matrix() -> sp.Matrix:
     """A(q) of eq. (2), 1x3: the axle midpoint C_0 does not slip sideways."""
     lateral = matmul(point_velocity(axle_midpoint()).T, normal)[0]
     # A qdot = 0 written with the paper's sign convention: x' sin(phi) - y' cos(phi) - ...
-    return -simplified_matrix(sp.Matrix([[sp.diff(lateral, qd) for qd in s.qdot]]))
+    return -simplified_matrix(sp.Matrix([[s.diff(lateral, qd) for qd in s.qdot]]))
 
 
 def input_matrix() -> sp.Matrix:
@@ -194,7 +194,7 @@ def input_matrix() -> sp.Matrix:
     """
     cols = []
     for centre in wheel_centres():
-        jac = centre.jacobian(s.q)  # virtual displacement of the contact point
+        jac = s.jacobian(centre, s.q)  # virtual displacement of the contact point
         cols.append(simplified_matrix(matmul(jac.T, heading) / s.r))
     return sp.Matrix.hstack(*cols)
 
@@ -204,7 +204,7 @@ def body_velocity_basis() -> sp.Matrix:
     vc0 = s.v * heading  # C_0 moves along the heading only
     vc = vc0 - s.d * s.omega * normal  # C_c = C_0 - d h, so v_Cc = v_C0 - d omega n
     qd = sp.Matrix([vc[0], vc[1], s.omega])
-    return qd.jacobian(s.V)
+    return s.jacobian(qd, s.V)
 
 
 def wheel_speed_matrix() -> sp.Matrix:
@@ -214,7 +214,7 @@ def wheel_speed_matrix() -> sp.Matrix:
     sits at -L along n, so its speed is v + L omega.
     """
     speeds = sp.Matrix([s.v + s.L * s.omega, s.v - s.L * s.omega]) / s.r
-    return speeds.jacobian(s.V)
+    return s.jacobian(speeds, s.V)
 
 
 def wheel_rate_basis(S: sp.Matrix, H: sp.Matrix) -> sp.Matrix:
@@ -354,7 +354,7 @@ def full_model(T: sp.Expr, S: sp.Matrix, H: sp.Matrix, spin: sp.Symbol) -> FullM
     for i, centre in enumerate(wheel_centres()):
         ahead = matmul(point_velocity(centre).T, heading)[0]
         rolling = ahead - s.r * qfdot[3 + i]
-        rows.append([sp.diff(rolling, qd) for qd in qfdot])
+        rows.append([s.diff(rolling, qd) for qd in qfdot])
     Af = sp.Matrix(rows[:1] + list(simplified_matrix(sp.Matrix(rows[1:])).tolist()))
     Bf = sp.Matrix([[0, 0], [0, 0], [0, 0], [1, 0], [0, 1]])
     Sf = sp.Matrix.vstack(S, H)
