@@ -7,6 +7,8 @@ the Ackermann tie. SymPy spends most of that time on checks that change nothing 
 result: ``Derivative`` asks whether each partial derivative is zero (:func:`diff`), and
 the matrix product multiplies every entry by 0 to look for infinities, which asks whether
 each factor of it is finite (:func:`matmul`; the entries here are finite expressions).
+:func:`diff` and :func:`matmul` live in :mod:`derive.algebra.symbols` (the model's
+derivation uses them too: derive.model imports derive.algebra only) and are re-exported.
 """
 
 from __future__ import annotations
