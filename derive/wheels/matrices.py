@@ -7,6 +7,8 @@ the Ackermann tie. SymPy spends most of that time on checks that change nothing 
 result: ``Derivative`` asks whether each partial derivative is zero (:func:`diff`), and
 the matrix product multiplies every entry by 0 to look for infinities, which asks whether
 each factor of it is finite (:func:`matmul`; the entries here are finite expressions).
+:func:`diff` and :func:`matmul` live in :mod:`derive.algebra.symbols` (the model's
+derivation uses them too: derive.model imports derive.algebra only) and are re-exported.
 """
 
 from __future__ import annotations
@@ -16,76 +18,11 @@ import itertools
 import operator
 
 import sympy as sp
-from sympy.core.function import AppliedUndef, ArgumentIndexError, DefinedFunction
+from sympy.core.function import AppliedUndef
 
+from derive.algebra.symbols import diff, matmul
 
-def diff(e: sp.Expr, x: sp.Symbol) -> sp.Expr:
-    """``sp.diff(e, x)``, the same expression (SymPy's own rules: the sum of the
-    derivatives of a sum's terms, the Leibniz sum of a product's, ``sp.diff`` itself on
-    every other node that holds ``x``), 3x faster on the matrices here: SymPy's
-    ``Derivative`` asks whether each partial result is zero (a walk of the assumptions
-    through it) and rebuilds it, at every node of a sum or product, which changes nothing
-    of the result."""
-    if e.is_Add:
-        return sp.Add(*[diff(a, x) for a in e.args])
-    if e.is_Mul:
-        args = e.args
-        terms = []
-        for i, a in enumerate(args):
-            d = diff(a, x)
-            if d is not sp.S.Zero:
-                terms.append(sp.Mul(*args[:i], d, *args[i + 1 :]))
-        return sp.Add(*terms)
-    if e.is_Symbol:
-        return sp.S.One if e == x else sp.S.Zero
-    if e.is_Number or x not in e.free_symbols:
-        return sp.S.Zero
-    f = type(e)
-    if f in _GENERIC or _generic(f):
-        # Function._eval_derivative (sin, cos, atan2, ...): the sum over the arguments of
-        # fdiff(i) * (the argument's derivative), leaving out those whose derivative is zero
-        terms = []
-        for i, a in enumerate(e.args, 1):
-            da = diff(a, x)
-            if da.is_zero:
-                continue
-            try:
-                df = e.fdiff(i)
-            except ArgumentIndexError:
-                df = sp.Function.fdiff(e, i)
-            terms.append(df * da)
-        return _as_derivative_returns(sp.Add(*terms))
-    if e.is_Pow and e.exp.is_Number:
-        # Pow._eval_derivative with dexp = 0: self * (0 * log(base) + dbase * exp / base),
-        # 0 * log(base) being 0 when log(base) is finite (a finite base not known to be 0)
-        b = e.base
-        if b.is_finite is True and b.is_zero is not True:
-            return _as_derivative_returns(e * (sp.S.Zero + diff(b, x) * e.exp / b))
-    return sp.diff(e, x)
-
-
-_GENERIC: set[type] = set()
-
-
-def _generic(f: type) -> bool:
-    """True for a defined function (not an undefined one) whose derivative SymPy forms by
-    ``Function._eval_derivative``, one order at a time (``Basic._eval_derivative_n_times``)."""
-    ok = (
-        issubclass(f, DefinedFunction)
-        and f._eval_derivative is sp.Function._eval_derivative
-        and f._eval_derivative_n_times is sp.Basic._eval_derivative_n_times
-    )
-    if ok:
-        _GENERIC.add(f)
-    return ok
-
-
-def _as_derivative_returns(obj: sp.Expr) -> sp.Expr:
-    """What ``Derivative(expr, x)`` returns when ``expr._eval_derivative(x)`` is ``obj``:
-    ``obj`` itself when it is zero, else with each ``Derivative`` in it canonical."""
-    if not obj.has(sp.Derivative) or obj.is_zero:
-        return obj
-    return obj.replace(lambda u: isinstance(u, sp.Derivative), lambda u: u.canonical)
+__all__ = ["diff", "expanded_sum", "jacobian", "matmul"]
 
 
 def jacobian(f: sp.Matrix, q: sp.Matrix) -> sp.Matrix:
@@ -93,20 +30,6 @@ def jacobian(f: sp.Matrix, q: sp.Matrix) -> sp.Matrix:
     free = [e.free_symbols for e in f]  # once per entry: the other columns are 0
     flat = [diff(e, x) if x in s else sp.S.Zero for e, s in zip(f, free, strict=True) for x in q]
     return sp.Matrix._new(len(f), len(q), flat, copy=False)
-
-
-def matmul(a: sp.Matrix, b: sp.Matrix) -> sp.Matrix:
-    """``a * b``, the same matrix for finite entries: each entry the ``sp.Add`` of the
-    products of the nonzero pairs, as SymPy's sparse product forms it, without its search
-    for infinities (``0 * entry`` for every entry, a walk of the assumptions through it)."""
-    if a.cols != b.rows:
-        raise ValueError(f"matmul: shapes {a.shape} and {b.shape} do not match")
-    rows = [[(k, v) for k, v in enumerate(r) if v != 0] for r in a.tolist()]
-    bt = b.T.tolist()
-    cols = [{k: v for k, v in enumerate(c) if v != 0} for c in bt]
-    out = [[sp.Add(*[v * col[k] for k, v in row if k in col]) for col in cols] for row in rows]
-    # the entries are SymPy expressions already: Matrix's constructor without its sympify
-    return sp.Matrix._new(a.rows, b.cols, [e for row in out for e in row], copy=False)
 
 
 def expanded_sum(products: list[tuple[sp.Expr, ...]]) -> sp.Expr:
