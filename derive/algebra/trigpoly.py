@@ -18,11 +18,13 @@ fall back on SymPy's ``simplify`` when this says "not proven".
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from functools import lru_cache
 
 import sympy as sp
 from sympy.core.exprtools import factor_terms
+from sympy.core.function import AppliedUndef
 from sympy.core.traversal import bottom_up
 from sympy.polys.orderings import lex
 from sympy.polys.rings import ring
@@ -88,7 +90,7 @@ def _reduced_once(expr: sp.Basic):
 
     def conv(e: sp.Basic) -> tuple:  # (num, den)
         if e.is_Rational:
-            return R(e), one
+            return R.ground_new(sp.QQ(int(e.p), int(e.q))), one
         if isinstance(e, _TRIG):
             i = index[e.args[0]]
             if isinstance(e, sp.sin):
@@ -108,11 +110,13 @@ def _reduced_once(expr: sp.Basic):
                     g = den.gcd(ad)
                     num, den = num * (ad.exquo(g)) + an * (den.exquo(g)), den * (ad.exquo(g))
             return num, den
-        if e.is_Mul:
+        if e.is_Mul:  # (products by 1 skipped: the same polynomials)
             num, den = one, one
             for a in e.args:
                 an, ad = conv(a)
-                num, den = num * an, den * ad
+                num = an if num == one else num if an == one else num * an
+                if ad != one:
+                    den = ad if den == one else den * ad
             return num, den
         if e.is_Pow and e.exp.is_Integer:
             bn, bd = conv(e.base)
@@ -230,7 +234,7 @@ def linear_trig_simplified(expr: sp.Basic) -> sp.Basic | None:
         stand_in[sp.sin(u)] = _SIN(u)
         stand_in[sp.cos(u)] = _COS(u)
     back = {v: k for k, v in stand_in.items()}
-    out = bottom_up(sp.simplify(form.xreplace(stand_in)).xreplace(back), _pulled_sign)
+    out = bottom_up(simplify_once(form.xreplace(stand_in)).xreplace(back), _pulled_sign)
     return out.func(*out.args) if out.is_Mul else out  # a sign pulled out at the top: -a - b
 
 
@@ -339,6 +343,16 @@ def expanded(expr: sp.Basic) -> sp.Basic:
     return _as_sum(p, shift, gens_expr)
 
 
+def is_laurent_polynomial(expr: sp.Basic) -> bool:
+    """In :func:`expanded`'s class (its expansion is then the canonical sum of its Laurent
+    monomials, which depends on its value alone)."""
+    try:
+        _laurent_atoms(sp.sympify(expr), {})
+    except _NotPolynomial:
+        return False
+    return True
+
+
 def _as_sum(p, shift: tuple, gens_expr: list) -> sp.Expr:
     """The SymPy sum of the Laurent polynomial p / prod(gen_i ** shift_i), term by term."""
     terms = []
@@ -419,8 +433,132 @@ def _laurent_atoms(e: sp.Basic, atoms: dict) -> None:
 @lru_cache(maxsize=4096)
 def simplify_once(expr: sp.Basic) -> sp.Basic:
     """``sp.simplify(expr)``, remembered per process: claims about one loop simplify the same
-    pieces (its Jacobian, its equilibrium) again and again."""
+    pieces (its Jacobian, its equilibrium) again and again. Where ``expr`` is one term
+    (:func:`monomial_form`) or a polynomial of :func:`polynomial_simplified`'s class, that
+    is its ``simplify`` without simplify's 10-20 ms of rewriting that changes nothing."""
+    if isinstance(expr, sp.Expr) and not expr.is_Atom:
+        quick = polynomial_simplified(expr)
+        if quick is None:
+            quick = monomial_form(expr)
+        if quick is not None:
+            return quick
     return sp.simplify(expr)
+
+
+def polynomial_simplified(expr: sp.Basic) -> sp.Basic | None:
+    """``sp.simplify(expr)`` for two classes of rational functions in plain atoms (symbols,
+    undefined functions of symbols such as the stand-ins ``_SIN``, ``_COS``), else None:
+
+    * an expanded polynomial with integer coefficients without a common divisor, a sum of
+      at least two terms c * x^a * y^b * ... (a, b, ... positive): with no atom common to
+      all terms, ``expr`` itself; with a monomial m common to all terms, m (expr / m) (the
+      sign left inside: -x y - x z gives x (-y - z)) where that counts no more operations
+      than ``expr``, else ``expr`` (simplify's choice by its measure, ties to the factored
+      form). There each step of simplify either leaves the polynomial as it is (normal,
+      cancel, expand, powsimp of distinct atoms' integer powers, signsimp) or extracts that
+      common factor (together's and factor_terms' gcd_terms), and nothing is left for its
+      later steps (no trig, log, special or piecewise function);
+    * k * m / P, k an integer, m a monomial as above (or 1) and P such a polynomial with
+      positive coefficients and no atom common to its terms: ``expr`` itself (nothing to
+      cancel: no monomial divides P, and no sign to move);
+    * P / m written as that product, P such a polynomial without a common atom, m a
+      monomial: its expansion, the sum of the terms t / m, where that counts fewer
+      operations, else ``expr`` (nothing to cancel; simplify's last choice is between the
+      product and its expansion, by its measure, the product on a tie).
+
+    ``tests/test_trigpoly.py`` checks both against ``sp.simplify`` tree for tree on seeded
+    random expressions and on every entry of the robots' models."""
+    if not expr.is_commutative:
+        return None
+    if expr.is_Mul:
+        if _monomial_over_polynomial(expr):
+            return expr
+        return _polynomial_over_monomial(expr)
+    if not expr.is_Add:
+        return None
+    parts = _integer_terms(expr)
+    if parts is None:
+        return None
+    g, common, _ = parts
+    if g != 1:
+        return None  # where a common divisor stays inside and where it goes out: counts decide
+    if not common:
+        return expr
+    m = sp.Mul(*[b**k for b, k in common.items()])
+    factored = sp.Mul(m, sp.Add(*[t / m for t in expr.args]))
+    # simplify's choice between the two, by its measure, the factored form on a tie
+    return factored if factored.count_ops() <= expr.count_ops() else expr
+
+
+def _integer_terms(expr: sp.Expr):
+    """(the coefficients' gcd, the monomial common to the terms as {atom: power}, whether
+    every coefficient is positive) for an expanded sum of integer multiples of products of
+    positive powers of plain atoms, else None."""
+    common: dict | None = None
+    g = 0
+    positive = True
+    for t in expr.args:
+        c, rest = t.as_coeff_Mul()
+        if not c.is_Integer:
+            return None
+        g = math.gcd(g, int(c))
+        positive = positive and c > 0
+        powers: dict = {}
+        for f in () if rest is sp.S.One else sp.Mul.make_args(rest):
+            b, k = (f.base, f.exp) if f.is_Pow else (f, sp.S.One)
+            if not (k.is_Integer and k > 0 and _plain_atom(b)) or b in powers:
+                return None
+            powers[b] = int(k)
+        if common is None:
+            common = powers
+        else:
+            common = {b: min(k, powers[b]) for b, k in common.items() if b in powers}
+    return g, common, positive
+
+
+def _polynomial_over_monomial(expr: sp.Expr) -> sp.Expr | None:
+    """:func:`polynomial_simplified` of P / m, the third class, else None."""
+    sums = [f for f in expr.args if f.is_Add]
+    if len(sums) != 1:
+        return None
+    (top,) = sums
+    for f in expr.args:
+        if f is not top and not (
+            f.is_Pow and f.exp.is_Integer and f.exp < 0 and _plain_atom(f.base)
+        ):
+            return None
+    parts = _integer_terms(top)
+    if parts is None or parts[0] != 1 or parts[1]:
+        return None
+    over = sp.Mul(*[f for f in expr.args if f is not top])
+    spread = sp.Add(*[t * over for t in top.args])
+    return spread if spread.count_ops() < expr.count_ops() else expr
+
+
+def _monomial_over_polynomial(expr: sp.Expr) -> bool:
+    """``expr`` is k * m / P of :func:`polynomial_simplified`'s second class."""
+    c, rest = expr.as_coeff_Mul()
+    if not c.is_Integer:
+        return False
+    denominator = None
+    for f in sp.Mul.make_args(rest):
+        if f.is_Pow and f.exp == -1 and f.base.is_Add:
+            if denominator is not None:
+                return False
+            denominator = f.base
+            continue
+        b, k = (f.base, f.exp) if f.is_Pow else (f, sp.S.One)
+        if not (k.is_Integer and k > 0 and _plain_atom(b)):
+            return False
+    if denominator is None:
+        return False
+    parts = _integer_terms(denominator)
+    return parts is not None and parts[0] == 1 and not parts[1] and parts[2]
+
+
+def _plain_atom(e: sp.Basic) -> bool:
+    """A symbol, or an undefined function (no rules of its own) of symbols."""
+    return e.is_Symbol or (isinstance(e, AppliedUndef) and all(a.is_Symbol for a in e.args))
 
 
 @lru_cache(maxsize=1024)
@@ -455,11 +593,13 @@ def is_rational_function(expr: sp.Basic) -> bool:
 __all__ = [
     "expanded",
     "factor_once",
+    "is_laurent_polynomial",
     "is_rational_function",
     "linear_trig_form",
     "linear_trig_simplified",
     "monomial_form",
     "polynomial_hessian",
+    "polynomial_simplified",
     "provably_zero",
     "simplify_once",
     "trig_free_form",
