@@ -45,7 +45,9 @@ def reduced_residual(model: Model) -> sp.Matrix:
     """S^T (M qddot + C qdot - B tau) along qdot = S V: the projected dynamics (9)."""
     kin = model.kinematics
     qddot = s.time_derivative(model.S * s.V, s.Q_RATES).subs(kin)
-    return model.S.T * (model.M * qddot + model.C.subs(kin) * model.S * s.V - model.B * s.tau)
+    mm = s.matmul
+    inner = mm(model.M, qddot) + mm(mm(model.C.subs(kin), model.S), s.V) - mm(model.B, s.tau)
+    return mm(model.S.T, inner)
 
 
 def model_objects(model: Model, ctrl: Control) -> dict[str, Obj]:
@@ -175,7 +177,8 @@ class Loop:
         if isinstance(self.dynamic, str) and self.dynamic == "composite":
             grad = sp.Matrix([self.W]).jacobian(s.e)
             G = self.G_e.subs(self.V_of)
-            return m.Mbar * Vdot_d + Cbar * V_d - Kmat * s.z - G.T * grad.T
+            mm = s.matmul
+            return mm(m.Mbar, Vdot_d) + mm(Cbar, V_d) - mm(Kmat, s.z) - mm(G.T, grad.T)
         return sp.Matrix(self.dynamic).subs(self.V_of)
 
     @cached_property
@@ -199,11 +202,14 @@ class Loop:
         m = self.model
         Mbardot = m.Mbardot.subs(self.V_of) if self.V_of else m.Mbardot
         if self.dynamic is None:
-            Mbar_zdot = m.Mbar * s.zdot
+            Mbar_zdot = s.matmul(m.Mbar, s.zdot)
         else:  # Mbar z' = taubar - Cbar V - Mbar Vdot_d by (10): z' without Mbar's inverse
             V = self.law + s.z
-            Mbar_zdot = self.taubar - m.Cbar.subs(self.V_of) * V - m.Mbar * self.Vdot_d
-        return sp.expand((s.z.T * Mbar_zdot)[0] + (s.z.T * Mbardot * s.z)[0] / 2)
+            Mbar_zdot = (
+                self.taubar - s.matmul(m.Cbar.subs(self.V_of), V) - s.matmul(m.Mbar, self.Vdot_d)
+            )
+        mm = s.matmul
+        return sp.expand(mm(s.z.T, Mbar_zdot)[0] + mm(mm(s.z.T, Mbardot), s.z)[0] / 2)
 
     @cached_property
     def Wcdot(self) -> sp.Expr:

@@ -35,7 +35,8 @@ X = sp.Matrix(sp.symbols("X_1 X_2", real=True))
 def energy_rate(model: Model) -> sp.Matrix:
     """d/dt (V^T Mbar V / 2) along the reduced dynamics (10), Vdot = Mbar^-1 (Bbar tau - Cbar V)."""
     V = s.V
-    rate = (V.T * model.Mbar * model.Vdot)[0] + (V.T * model.Mbardot * V)[0] / 2
+    mm = s.matmul
+    rate = mm(mm(V.T, model.Mbar), model.Vdot)[0] + mm(mm(V.T, model.Mbardot), V)[0] / 2
     return sp.Matrix([rate])
 
 
@@ -69,7 +70,7 @@ def sum_of_bodies(name: str, X: sp.Matrix, terms: list[Term]) -> tuple[bool, str
     sum D_j (K_j x)^2 > 0 for x != 0. Returns (proved, one line of why or why not)."""
     total = sp.zeros(X.rows, X.cols)
     for _, K, D in terms:
-        total += K.T * sp.diag(*D) * K
+        total += s.matmul(s.matmul(K.T, sp.diag(*D)), K)
     if not all(zero_by_trig_polynomials(e) or provably_zero(sp.expand(e)) for e in X - total):
         return False, f"{name} is not the sum of its bodies' J^T M_i J"
     for term, _, D in terms:
@@ -149,7 +150,7 @@ def robot_claims(model: Model, seed: int = 0) -> list[Claim]:
         check_equal(p2, sp.zeros(1, 1), env, seed=seed, derived_text="0"),
         check_equal(
             energy,
-            sp.Matrix([(s.V.T * model.Bbar * s.tau)[0]]),
+            sp.Matrix([s.matmul(s.matmul(s.V.T, model.Bbar), s.tau)[0]]),
             env,
             seed=seed,
             derived_text="V^T Bbar tau",

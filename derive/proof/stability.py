@@ -250,7 +250,7 @@ def _jacobian_at(f: sp.Matrix, state: list[sp.Symbol], at: Mapping) -> sp.Matrix
         if on_axis.has(sp.nan, sp.zoo):  # 0/0 off the axis (d nan/dx is 0: not a value)
             return at_point(sp.diff(fi, xj), at)
         kept = [t for t in sp.Add.make_args(on_axis) if t.has(xj) and not _flat_at_zero(t, xj)]
-        val = simplified_value(substituted(sp.diff(sp.Add(*kept), xj), at))
+        val = simplified_value(substituted(s.diff(sp.Add(*kept), xj), at))
         if val.has(sp.nan, sp.zoo):
             return at_point(sp.diff(fi, xj), at)
         return val
@@ -972,7 +972,7 @@ def lasalle(
     xs = list(state)
     at = eq.subs
     # expanded, even products of half angles in full angles (2 sin(x/2) cos(x/2) - sin x: 0)
-    Wdot = full_angles(sum(sp.diff(W, xi) * fi for xi, fi in zip(xs, f, strict=True)))
+    Wdot = full_angles(sum(s.diff(W, xi) * fi for xi, fi in zip(xs, f, strict=True)))
     out: dict = {"status": "undecided", "Wdot": Wdot, "steps": [], "free": xs, "reason": ""}
     hess = at_point(sp.hessian(W, xs), at)
     checks = [at_point(W, at), *at_point(sp.Matrix([W]).jacobian(xs), at)]
