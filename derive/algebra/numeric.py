@@ -39,7 +39,41 @@ def _frozen(obj: Any) -> Any:
     return obj
 
 
-class _RememberingPrinter(NumPyPrinter):
+#: lambdify's own printer settings, for ``modules="numpy"`` and ``modules="mpmath"`` alike
+_LAMBDIFY_SETTINGS = {
+    "fully_qualified_modules": False,
+    "inline": True,
+    "allow_unknown_functions": True,
+    "user_functions": {},
+}
+
+
+class _Remembering:
+    """What both printers below remember: the text of each compound subexpression (a
+    node's text depends on the node alone; see :class:`_RememberingPrinter`) and the order
+    of a sum's terms (:func:`ordered_terms`). A node whose printing met a construct the
+    printer does not support is printed afresh each time (its note is written each time)."""
+
+    _texts: dict[sp.Basic, str]
+
+    def _as_ordered_terms(self, expr, order=None):  # noqa: D102 - the Printer's, remembered
+        return ordered_terms(self, expr, order)
+
+    def _print(self, expr, **kwargs) -> str:
+        if kwargs or not isinstance(expr, sp.Basic) or not expr.args:
+            return super()._print(expr, **kwargs)
+        text = self._texts.get(expr)
+        if text is None:
+            if len(self._texts) >= _MEMORY:  # a long run (the mutants): start afresh
+                self._texts.clear()
+            unsupported = len(self._not_supported)
+            text = super()._print(expr)
+            if len(self._not_supported) == unsupported:
+                self._texts[expr] = text
+        return text
+
+
+class _RememberingPrinter(_Remembering, NumPyPrinter):
     """``lambdify``'s NumPy printer (its settings for ``modules="numpy"``) that remembers what
     it printed: each expression handed to :meth:`doprint`, and each compound subexpression.
 
@@ -52,15 +86,8 @@ class _RememberingPrinter(NumPyPrinter):
     a comment in the code, is written each time)."""
 
     def __init__(self) -> None:
-        super().__init__(
-            {
-                "fully_qualified_modules": False,
-                "inline": True,
-                "allow_unknown_functions": True,
-                "user_functions": {},
-            }
-        )
-        self._texts: dict[sp.Basic, str] = {}
+        super().__init__(dict(_LAMBDIFY_SETTINGS))
+        self._texts = {}
         self._documents: dict[sp.Basic, str] = {}
 
     def doprint(self, expr, assign_to=None):  # noqa: D102 - NumPyPrinter.doprint, remembered
@@ -82,58 +109,21 @@ class _RememberingPrinter(NumPyPrinter):
     def _handle_UnevaluatedExpr(self, expr):  # noqa: D102, N802 - the CodePrinter's
         return expr if self.plain else super()._handle_UnevaluatedExpr(expr)
 
-    def _as_ordered_terms(self, expr, order=None):  # noqa: D102 - the Printer's, remembered
-        return ordered_terms(self, expr, order)
 
-    def _print(self, expr, **kwargs) -> str:
-        if kwargs or not isinstance(expr, sp.Basic) or not expr.args:
-            return super()._print(expr, **kwargs)
-        text = self._texts.get(expr)
-        if text is None:
-            unsupported = len(self._not_supported)
-            text = super()._print(expr)
-            if len(self._not_supported) == unsupported:
-                self._texts[expr] = text
-        return text
-
-
-class _RememberingMpmathPrinter(MpmathPrinter):
+class _RememberingMpmathPrinter(_Remembering, MpmathPrinter):
     """``lambdify``'s mpmath printer (its settings for ``modules="mpmath"``) that remembers
     the text of each compound subexpression, as :class:`_RememberingPrinter` does (an mpmath
     float prints alike at every level), for :mod:`derive.proof.precise`'s Newton functions: a
     loop and its Jacobian share most of their terms."""
 
     def __init__(self) -> None:
-        super().__init__(
-            {
-                "fully_qualified_modules": False,
-                "inline": True,
-                "allow_unknown_functions": True,
-                "user_functions": {},
-            }
-        )
-        self._texts: dict[sp.Basic, str] = {}
+        super().__init__(dict(_LAMBDIFY_SETTINGS))
+        self._texts = {}
 
     def _handle_UnevaluatedExpr(self, expr):  # noqa: D102, N802 - the CodePrinter's
         if not any(isinstance(node, sp.re) for node in iterargs(expr)):
             return expr  # (its walk rebuilds nothing then: the expression itself)
         return super()._handle_UnevaluatedExpr(expr)
-
-    def _as_ordered_terms(self, expr, order=None):  # noqa: D102 - the Printer's, remembered
-        return ordered_terms(self, expr, order)
-
-    def _print(self, expr, **kwargs) -> str:
-        if kwargs or not isinstance(expr, sp.Basic) or not expr.args:
-            return super()._print(expr, **kwargs)
-        text = self._texts.get(expr)
-        if text is None:
-            if len(self._texts) >= _MEMORY:
-                self._texts.clear()
-            unsupported = len(self._not_supported)
-            text = super()._print(expr)
-            if len(self._not_supported) == unsupported:
-                self._texts[expr] = text
-        return text
 
 
 _MPMATH_PRINTER: _RememberingMpmathPrinter | None = None
