@@ -118,3 +118,16 @@ def test_other_nodes_go_to_sympy():
     x, y = X[2], X[3]
     exprs = [sp.Float(1.5) * (x + y) ** 2 + x + y, sp.Piecewise((x + y, x > 0), (y, True))]
     _check(exprs)
+
+
+def test_another_sympy_gets_sympys_own_cse(monkeypatch):
+    """The copy follows SymPy 1.14 only: under any other version cse is sympy.cse itself."""
+    x, y = sp.symbols("x_cse_v y_cse_v")
+    exprs = [sp.sin(x + y) * (x + y), sp.cos(x + y) + (x + y) ** 2]
+    calls = []
+    monkeypatch.setattr(fast, "_opt_cse", lambda e: calls.append(e) or {})
+    monkeypatch.setattr(fast, "SYMPY_1_14", False)
+    assert fast.cse(exprs) == sp.cse(exprs, order="canonical") and not calls
+    monkeypatch.setattr(fast, "SYMPY_1_14", True)
+    fast.cse(exprs)
+    assert calls  # and the copy itself under 1.14

@@ -487,6 +487,11 @@ def _tree_cse(exprs, opt_subs):
     return replacements, [rebuild(e) for e in exprs]
 
 
+#: the SymPy whose ``cse`` this module follows step for step (tests/test_export_cse.py); with
+#: any other (pyproject admits 1.13), :func:`cse` is ``sympy.cse`` itself
+SYMPY_1_14 = sp.__version__.split(".")[:2] == ["1", "14"]
+
+
 def plain(exprs) -> bool:
     """Every node an Add, Mul, Pow, function application, symbol or number (no Float):
     what :func:`cse` handles itself."""
@@ -508,6 +513,6 @@ def cse(
 
     ``is_plain``: :func:`plain` of ``exprs`` when the caller knows it."""
     exprs = list(exprs)
-    if not (plain(exprs) if is_plain is None else is_plain):
+    if not SYMPY_1_14 or not (plain(exprs) if is_plain is None else is_plain):
         return sp.cse(exprs, order="canonical")
     return _tree_cse(exprs, _opt_cse(exprs))
