@@ -83,8 +83,7 @@ def _time_derivative(expr: sp.Basic, rates: tuple[tuple[sp.Symbol, sp.Expr], ...
     """:func:`time_derivative` of one expression, remembered per process (the model's
     dMbar/dt, the loop's accelerations along qdot = S V are asked for by several objects and
     claims); ``rates`` in the caller's order, which is the order of the sum's terms."""
-    d = {True: diff, False: sp.diff}  # :func:`diff` (sp.diff's expression, faster) by symbols
-    return sp.Add(*[d[s.is_Symbol](expr, s) * rate for s, rate in rates if expr.has(s)])
+    return sp.Add(*[diff(expr, s) * rate for s, rate in rates if expr.has(s)])
 
 
 #: Rates of the generalized coordinates and body velocities.
@@ -146,7 +145,10 @@ def diff(e: sp.Expr, x: sp.Symbol) -> sp.Expr:
     every other node that holds ``x``), 3x faster on the matrices here: SymPy's
     ``Derivative`` asks whether each partial result is zero (a walk of the assumptions
     through it) and rebuilds it, at every node of a sum or product, which changes nothing
-    of the result."""
+    of the result. A variable that is not a symbol (a function of t, say) goes to
+    ``sp.diff`` itself."""
+    if not x.is_Symbol:
+        return sp.diff(e, x)
     if e.is_Add:
         return sp.Add(*[diff(a, x) for a in e.args])
     if e.is_Mul:
