@@ -9,6 +9,7 @@ import sympy as sp
 from scipy.integrate import solve_ivp
 
 from derive.algebra import symbols as s
+from derive.algebra.trigpoly import is_monomial
 from derive.model.control import derive_control, lyapunov_W
 from derive.proof import stability as st
 from derive.proof.claimfile import paper_claims
@@ -360,14 +361,14 @@ def test_a_monomials_simplify_is_itself():
         e = sp.Rational(int(rng.choice([1, -1, 2, -3])), int(rng.choice([1, 2, 7])))
         for _ in range(int(rng.integers(1, 4))):
             e *= syms[int(rng.integers(len(syms)))] ** int(rng.choice([1, 2, -1, -2, 3]))
-        if st.is_monomial(e):
+        if is_monomial(e):
             seen += 1
             assert sp.srepr(st.simplified_value(e)) == sp.srepr(sp.simplify(e))
     assert seen > 20
     zero, nc = sp.Symbol("z_mono", zero=True), sp.Symbol("n_mono", commutative=False)
-    assert not st.is_monomial(2 * zero * syms[0]) and not st.is_monomial(nc * syms[0])
-    assert not st.is_monomial(syms[0] * sp.sin(syms[1])) and not st.is_monomial(0.5 * syms[0])
-    assert not st.is_monomial(syms[0] ** sp.Rational(1, 2) * syms[1])
+    assert not is_monomial(2 * zero * syms[0]) and not is_monomial(nc * syms[0])
+    assert not is_monomial(syms[0] * sp.sin(syms[1])) and not is_monomial(0.5 * syms[0])
+    assert not is_monomial(syms[0] ** sp.Rational(1, 2) * syms[1])
 
 
 def test_jacobian_at_the_origin_is_the_whole_derivative_there(kanayama):

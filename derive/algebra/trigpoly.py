@@ -430,13 +430,36 @@ def _laurent_atoms(e: sp.Basic, atoms: dict) -> None:
     raise _NotPolynomial
 
 
+def is_monomial(expr: sp.Basic) -> bool:
+    """Is ``expr`` a product of a rational number and symbols to integer powers (-k_x,
+    d*k_y*v_r, 1/k_1), none of which is declared 0? Then ``simplify`` gives ``expr``
+    itself: every rewriting it tries (normal, powsimp, cancel, together, factor_terms, the
+    sign of a fraction) writes such a product as a product of the same powers, whose
+    canonical form is unique, and nothing in it is a function, a sum or a float
+    (``tests/test_stability.py`` checks this against ``simplify`` on random products). A
+    Jacobian at 0 has many such entries: :func:`simplify_once` answers them at once."""
+    if not expr.is_Mul or not expr.is_commutative:
+        return False
+    for a in expr.args:
+        if a.is_Rational:
+            continue
+        base, exp = a.as_base_exp()
+        if not (base.is_Symbol and exp.is_Integer) or base.is_zero:
+            return False
+    return True
+
+
 @lru_cache(maxsize=4096)
 def simplify_once(expr: sp.Basic) -> sp.Basic:
     """``sp.simplify(expr)``, remembered per process: claims about one loop simplify the same
     pieces (its Jacobian, its equilibrium) again and again. Where ``expr`` is one term
     (:func:`monomial_form`) or a polynomial of :func:`polynomial_simplified`'s class, that
-    is its ``simplify`` without simplify's 10-20 ms of rewriting that changes nothing."""
+    is its ``simplify`` without simplify's 10-20 ms of rewriting that changes nothing; a
+    plain product of powers of symbols (:func:`is_monomial`) is itself, without even the
+    polynomial arithmetic."""
     if isinstance(expr, sp.Expr) and not expr.is_Atom:
+        if is_monomial(expr):
+            return expr
         quick = polynomial_simplified(expr)
         if quick is None:
             quick = monomial_form(expr)

@@ -379,30 +379,9 @@ def simplified_value(expr: sp.Expr) -> sp.Expr:
     the polynomial arithmetic of :func:`derive.algebra.trigpoly.zero_by_trig_polynomials`: that is
     simplify's own answer (its ``cancel`` step reaches 0, and no form is shorter), at a
     fraction of its cost (the Jacobian of the (e, z) loop at 0 has many such entries)."""
-    if is_monomial(expr):
-        return expr
     if is_rational_function(expr) and zero_by_trig_polynomials(expr):
         return sp.S.Zero
     return simplify_once(expr)
-
-
-def is_monomial(expr: sp.Basic) -> bool:
-    """Is ``expr`` a product of a rational number and symbols to integer powers (-k_x,
-    d*k_y*v_r, 1/k_1), none of which is declared 0? Then ``simplify`` gives ``expr``
-    itself: every rewriting it tries (normal, powsimp, cancel, together, factor_terms, the
-    sign of a fraction) writes such a product as a product of the same powers, whose
-    canonical form is unique, and nothing in it is a function, a sum or a float
-    (``tests/test_stability.py`` checks this against ``simplify`` on random products). A
-    Jacobian at 0 has many such entries."""
-    if not expr.is_Mul or not expr.is_commutative:
-        return False
-    for a in expr.args:
-        if a.is_Rational:
-            continue
-        base, exp = a.as_base_exp()
-        if not (base.is_Symbol and exp.is_Integer) or base.is_zero:
-            return False
-    return True
 
 
 def _value_at(expr: sp.Expr, at: Mapping) -> sp.Expr:
