@@ -167,6 +167,47 @@ def test_cli_simulate_does_not_import_sympy():
     assert proc.stdout.strip().splitlines()[-1] == "False"
 
 
+def test_derive_and_verify_parse_without_the_simulator():
+    """``wmr-sym derive`` / ``verify`` build only their own parser: no scenario, simulator or
+    sweep module is imported before derive runs (they cost 0.04-0.07 s of every derive)."""
+    code = (
+        "import sys\nfrom wmr_sym.app.cli import main\n"
+        "codes = [main([c, '--help']) for c in ('derive', 'verify')]\n"
+        "loaded = sorted(m for m in sys.modules if m.startswith(('wmr_sym.loop', 'wmr_sym.run')))\n"
+        "print(codes, loaded)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "usage: wmr-sym derive" in proc.stdout and "usage: wmr-sym verify" in proc.stdout
+    assert proc.stdout.strip().splitlines()[-1] == "[0, 0] []"
+
+
+def test_one_commands_parser_is_the_whole_parsers():
+    """Each subcommand parses and documents its flags alike whether its parser is built alone
+    (what a command line builds) or among all of them (``--help``)."""
+    whole = cli.build_parser()
+    [subs] = [a for a in whole._actions if isinstance(a, cli.argparse._SubParsersAction)]
+    for name, full in subs.choices.items():
+        [alone] = [
+            a.choices[name]
+            for a in cli.build_parser(name)._actions
+            if isinstance(a, cli.argparse._SubParsersAction)
+        ]
+        assert alone.format_help() == full.format_help(), name
+
+
+def test_exit_codes_of_user_mistakes():
+    """A user's mistake maps to its exit code by class, looked up in the modules imported."""
+    from wmr_sym.loop.scenario import ScenarioError
+    from wmr_sym.run.sim import DivergenceError
+
+    assert cli.exit_code(cli.UsageError("x")) == 2
+    assert cli.exit_code(ScenarioError("x")) == 2
+    assert cli.exit_code(DivergenceError("x")) == 3
+    assert cli.exit_code(ValueError("x")) is None
+    assert cli.exit_code(KeyError("x")) is None
+
+
 def test_entry_ends_with_mains_code_and_every_line_flushed():
     """The console script ends the process at once (no interpreter teardown): what the command
     printed, to a pipe (fully buffered), still arrives, and the exit status is main's."""

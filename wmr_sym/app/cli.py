@@ -41,21 +41,11 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NoReturn
 
-from wmr_sym.loop.scenario import (
-    POINTS,
-    SCHEMA,
-    VARIANTS,
-    ScenarioError,
-    bare_names,
-    builtin_names,
-    parse_set,
-)
+# Only the light modules at import: each command imports the runtime it runs (scenarios,
+# the simulator, sweeps: numpy and CasADi, 0.04-0.07 s of CPU over them), so ``wmr-sym
+# derive`` and ``verify`` load derive's modules and not the simulator's
 from wmr_sym.model import checks
 from wmr_sym.model.checks import InputError
-from wmr_sym.model.errors import Error
-from wmr_sym.model.loader import GeneratedFileError
-from wmr_sym.run.sim import BACKENDS, DivergenceError
-from wmr_sym.run.sweep import SweepSpecError, load_spec, run_sweep
 
 PROG = "wmr-sym"
 CONVERGED_TOL = 1e-3  # a run "converges" when |e(t_final)| < this, componentwise
@@ -65,15 +55,27 @@ class UsageError(Exception):
     """Bad command line (argparse's complaints, bad --set syntax, unwritable output)."""
 
 
-#: exception class -> exit code; checked in order, the first match wins.
-EXIT_CODES: list[tuple[type[BaseException], int]] = [
-    (UsageError, 2),
-    (ScenarioError, 2),
-    (InputError, 2),
-    (DivergenceError, 3),
-    (GeneratedFileError, 1),
-    (Error, 2),  # the rest of the family (RobotError, ...): a user's mistake
+#: (module, exception class, exit code); checked in order, the first match wins. A class is
+#: looked up only in a module already imported: no exception of a class never imported was
+#: raised, and the error path imports nothing.
+EXIT_CODES: list[tuple[str, str, int]] = [
+    (__name__, "UsageError", 2),
+    ("wmr_sym.loop.errors", "ScenarioError", 2),
+    ("wmr_sym.model.checks", "InputError", 2),
+    ("wmr_sym.loop.errors", "DivergenceError", 3),
+    ("wmr_sym.model.loader", "GeneratedFileError", 1),
+    ("wmr_sym.model.errors", "Error", 2),  # the rest of the family (RobotError, ...)
 ]
+
+
+def exit_code(exc: BaseException) -> int | None:
+    """The exit code of a user's mistake ``exc`` (:data:`EXIT_CODES`), None for anything else."""
+    for module, name, code in EXIT_CODES:
+        mod = sys.modules.get(module)
+        if mod is not None and isinstance(exc, getattr(mod, name)):
+            return code
+    return None
+
 
 #: name -> builder(subparsers); filled by :func:`subcommand`.
 SUBCOMMANDS: dict[str, Callable[[Any], None]] = {}
@@ -103,6 +105,8 @@ class _Parser(argparse.ArgumentParser):
 # --------------------------------------------------------------------------------------
 def add_scenario_arguments(p: argparse.ArgumentParser, positional: bool = True) -> None:
     """SCENARIO (built-in name or TOML path), --variant, --point, --set NAME=VALUE."""
+    from wmr_sym.loop.scenario import POINTS, VARIANTS, builtin_names
+
     if positional:
         p.add_argument(
             "scenario",
@@ -155,6 +159,8 @@ def robot_args(args: argparse.Namespace) -> dict[str, str | None]:
 
 def with_robot_args(sc, args: argparse.Namespace):
     """The scenario ``sc`` on ``args.robot`` / ``args.plant_robot`` (when given)."""
+    from wmr_sym.loop.scenario import ScenarioError
+
     robot, plant = getattr(args, "robot", None), getattr(args, "plant_robot", None)
     if robot is None and plant is None:
         return sc
@@ -170,6 +176,8 @@ def with_robot_args(sc, args: argparse.Namespace):
 
 def _set_help() -> str:
     """The --set help, listing every bare name the scenario schema accepts."""
+    from wmr_sym.loop.scenario import SCHEMA, bare_names
+
     groups = {
         "params": "controller's model, Table I",
         "gains": "gains",
@@ -189,9 +197,6 @@ def _set_help() -> str:
     )
 
 
-SET_HELP = _set_help()
-
-
 def add_yes_argument(p: argparse.ArgumentParser, what: str) -> None:
     """--yes: run a sweep or study above the work guard (1e7 runs or an estimated hour)."""
     p.add_argument(
@@ -202,10 +207,16 @@ def add_yes_argument(p: argparse.ArgumentParser, what: str) -> None:
     )
 
 
-def add_set_argument(p: argparse.ArgumentParser, help: str = SET_HELP) -> None:
-    """--set NAME=VALUE, repeatable, collected in ``args.overrides``."""
+def add_set_argument(p: argparse.ArgumentParser, help: str | None = None) -> None:
+    """--set NAME=VALUE, repeatable, collected in ``args.overrides`` (``help``: the general
+    one, :func:`_set_help`, unless given)."""
     p.add_argument(
-        "--set", dest="overrides", metavar="NAME=VALUE", action="append", default=[], help=help
+        "--set",
+        dest="overrides",
+        metavar="NAME=VALUE",
+        action="append",
+        default=[],
+        help=_set_help() if help is None else help,
     )
 
 
@@ -213,6 +224,7 @@ def scenario_from_args(args: argparse.Namespace, scenario: str | None = None):
     """The validated Scenario that ``args`` (see :func:`add_scenario_arguments`) describe:
     the scenario on ``--robot``/``--plant-robot``, then ``--set`` (a robot's parameters
     may be named bare, e.g. ``m_p1``), ``--variant`` and ``--point``."""
+    from wmr_sym.loop.scenario import parse_set
     from wmr_sym.run.sim import prepare
 
     base = with_robot_args(prepare(scenario or args.scenario), args)
@@ -261,6 +273,8 @@ def _write(path: Path, text: str, what: str = "path") -> None:
 # --------------------------------------------------------------------------------------
 @subcommand("simulate")
 def _simulate_parser(sub) -> None:
+    from wmr_sym.run.sim import BACKENDS
+
     p = sub.add_parser(
         "simulate",
         help="run one scenario",
@@ -599,6 +613,7 @@ def _output_overrides(base, variant: str) -> dict[str, float]:
 
 
 def run_paper(args: argparse.Namespace) -> int:
+    from wmr_sym.loop.scenario import POINTS, VARIANTS, parse_set
     from wmr_sym.run import plots
     from wmr_sym.run.sim import prepare, simulate
 
@@ -729,6 +744,8 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def sweep_command(args: argparse.Namespace) -> int:
+    from wmr_sym.run.sweep import SweepSpecError, load_spec, run_sweep
+
     t0 = time.perf_counter()
     out = Path(args.out)
     if out.suffix.lower() not in (".parquet", ".pq", ".csv"):
@@ -1210,7 +1227,11 @@ def report_width() -> int:
 # --------------------------------------------------------------------------------------
 # main
 # --------------------------------------------------------------------------------------
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``wmr-sym`` parser with every subcommand, or only ``command``'s when it names one
+    (what :func:`_run` builds for a command line that starts with it: a builder imports the
+    runtime its choices list, e.g. ``simulate``'s back-ends, which ``derive`` never needs;
+    the command's own parsing and help are the same either way)."""
     for mod in PLUGIN_MODULES:
         try:
             importlib.import_module(mod)
@@ -1223,7 +1244,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-    for builder in SUBCOMMANDS.values():
+    builders = SUBCOMMANDS if command not in SUBCOMMANDS else {command: SUBCOMMANDS[command]}
+    for builder in builders.values():
         builder(sub)
     return parser
 
@@ -1298,8 +1320,9 @@ def _main(argv: list[str] | None) -> int:
 
 def _run(argv: list[str] | None) -> int:
     try:
-        parser = build_parser()
-        args = parser.parse_args(argv)
+        words = sys.argv[1:] if argv is None else argv
+        parser = build_parser(words[0] if words else None)
+        args = parser.parse_args(words)
         return int(args.func(args) or 0)
     except SystemExit as exc:  # --help, --version
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
@@ -1315,13 +1338,13 @@ def _run(argv: list[str] | None) -> int:
         if _interrupted(exc):  # Ctrl-C inside a library call, which wrapped it (SystemError)
             print(f"{PROG}: interrupted", file=sys.stderr)
             return 130
-        for cls, code in EXIT_CODES:
-            if isinstance(exc, cls):
-                source = getattr(exc, "source", "")
-                where = f"{source}: " if source and source not in str(exc) else ""
-                print(f"{PROG}: error: {where}{_one_line(exc)}", file=sys.stderr)
-                return code
-        raise
+        code = exit_code(exc)
+        if code is None:
+            raise
+        source = getattr(exc, "source", "")
+        where = f"{source}: " if source and source not in str(exc) else ""
+        print(f"{PROG}: error: {where}{_one_line(exc)}", file=sys.stderr)
+        return code
 
 
 def entry() -> None:
