@@ -375,21 +375,24 @@ def run(args: argparse.Namespace) -> int:
     if problem:
         print(f"{args.prog}: {problem}", file=sys.stderr)
         return 2
-    from derive.export.export import write_tree
-    from derive.model.robot import RobotFileError
-
     use_cache = not args.no_cache
     t0 = time.perf_counter()
-    try:
-        with collector_paused():  # a bounded job of acyclic SymPy nodes: see its module
+    # a bounded job of acyclic SymPy nodes (see the module): the imports too, SymPy's and
+    # CasADi's, whose objects live as long as the process (collections during them freed
+    # nothing and cost 11 % of their CPU: 12 interleaved pairs of ``import sympy, casadi``)
+    with collector_paused():
+        from derive.export.export import write_tree
+        from derive.model.robot import RobotFileError
+
+        try:
             if args.robot is None:
                 show = not args.quiet and sys.stderr.isatty()
                 files = build_tree(jobs=jobs, use_cache=use_cache, progress=show)
             else:
                 files = cached_robot_tree(args.robot, use_cache=use_cache, jobs=jobs)
-    except RobotFileError as exc:
-        print(f"{args.prog}: {exc}", file=sys.stderr)
-        return 2
+        except RobotFileError as exc:
+            print(f"{args.prog}: {exc}", file=sys.stderr)
+            return 2
     if args.check:
         with tempfile.TemporaryDirectory() as tmp:
             write_tree(Path(tmp), files)  # regenerate into a temporary folder, then compare

@@ -7,7 +7,8 @@ collections that freed next to nothing; its peak memory was the same within 2 % 
 collector paused (132 MB both). A derivation is a bounded job, so the collector is paused
 for it and its previous state restored when it ends; forked workers inherit the pause.
 :func:`collector_paused` is a context manager and a decorator (``@collector_paused()``:
-:func:`derive.pipeline.verify.report`; ``wmr-sym derive`` runs its whole derivation in one).
+:func:`derive.pipeline.verify.report`; ``wmr-sym derive`` runs its whole derivation in one,
+SymPy's and CasADi's imports included).
 """
 
 from __future__ import annotations
