@@ -404,3 +404,34 @@ def test_jacobian_at_the_origin_is_the_whole_derivative_there(kanayama):
     assert st.jacobian_at(toy, [x, y], dict.fromkeys([x, y], 0))[2, 0] == 1 + b  # 1: a limit
     assert not st._flat_at_zero(x**2 / sp.sin(x), x) and st._flat_at_zero(x * sp.sin(x), x)
     assert st.simplified_value(a * x / (a + b) + b * x / (a + b) - x) == 0
+
+
+def test_headings_of_a_product_are_solvesets_own():
+    """equilibria_on_axis solves c * g for phi~ as g when c is a product of symbols and
+    rationals (solveset's own first step on a product): the same set as ``sp.solveset`` of
+    the product, on seeded products; a coefficient with a function keeps the whole product."""
+    rng = np.random.default_rng(SEED)
+    x = s.ephi
+    cores = [sp.sin(x), sp.cos(x), sp.sin(x) - sp.cos(x), sp.sin(2 * x), x * sp.sin(x)]
+    coefficients = [s.v_r, -s.k_phi * s.v_r, sp.Rational(3, 2) * s.d, s.k_x * s.omega_r]
+    interval = sp.Interval.Lopen(-sp.pi, sp.pi)
+    for _ in range(6):
+        c = coefficients[rng.integers(len(coefficients))]
+        g = cores[rng.integers(len(cores))]
+        assert st._headings(c * g) == sp.solveset(c * g, x, interval)
+    odd = sp.exp(s.v_r) * sp.sin(x)  # not a plain product of symbols: solved as it is
+    assert st._headings(odd) == sp.solveset(odd, x, interval)
+
+
+def test_values_remembered_by_type_and_precision():
+    """_value_at remembers values keyed by each number's type and precision: a Float is not
+    the Integer it equals, and Float equality ignores the precision that the value keeps."""
+    x, y = sp.symbols("x y")
+    expr = x * y + x
+    one_int = st._value_at(expr, {x: sp.Integer(1)})
+    one_float = st._value_at(expr, {x: sp.Float(1.0)})
+    assert one_int == y + 1 and one_float.has(sp.Float)
+    lo = st._value_at(expr, {x: sp.Float("0.5", 15)})
+    hi = st._value_at(expr, {x: sp.Float("0.5", 30)})
+    assert {f._prec for f in lo.atoms(sp.Float)} != {f._prec for f in hi.atoms(sp.Float)}
+    assert st._value_at(expr, {x: sp.Float("0.5", 30)}) is hi

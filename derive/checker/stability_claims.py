@@ -898,11 +898,24 @@ def _mode(re_lambda: float) -> str:
 
 
 def _lyapunov_parts(loop: Loop, coupled: bool) -> list[str]:
-    """What W' says along the loop: the variables it vanishes in (Barbalat's limit)."""
-    out = []
-    e_and_z = set(loop.state) | set(s.z)
+    """What W' says along the loop: the variables it vanishes in (Barbalat's limit).
+    Remembered per process by what it reads (the state, W', and with a dynamic law Vz'):
+    a law's claims in general and at values say the same of one loop."""
     if coupled:
-        Vzdot = factor_once(loop.Vzdot)
+        return list(_lyapunov_said(tuple(loop.state), loop.Wdot, loop.Vzdot, True))
+    return list(_lyapunov_said(tuple(loop.state), loop.Wdot, None, False))
+
+
+@lru_cache(maxsize=256)
+def _lyapunov_said(state: tuple, Wdot: sp.Expr, Vzdot: sp.Expr | None, coupled: bool):
+    return tuple(_lyapunov_sentences(state, Wdot, Vzdot, coupled))
+
+
+def _lyapunov_sentences(state: tuple, Wdot_loop, Vzdot_loop, coupled: bool) -> list[str]:
+    out = []
+    e_and_z = set(state) | set(s.z)
+    if coupled:
+        Vzdot = factor_once(Vzdot_loop)
         if Vzdot.free_symbols & e_and_z <= set(s.z):
             forced, nonpositive = _forced(Vzdot, set(s.z))
             if nonpositive and set(forced) == set(s.z):
@@ -912,14 +925,14 @@ def _lyapunov_parts(loop: Loop, coupled: bool) -> list[str]:
                 out.append(f"Vz' = {fmt(Vzdot)}: Barbalat gives only {gives}, nothing of e")
             else:  # Vz' = 0 (tau without its K z): z is not forced to 0
                 out.append(f"Vz' = {fmt(Vzdot)}: Barbalat forces no z to 0")
-        cross = factor_once(sp.expand(loop.Wdot - loop.Wdot.subs({s.z_v: 0, s.z_omega: 0})))
+        cross = factor_once(sp.expand(Wdot_loop - Wdot_loop.subs({s.z_v: 0, s.z_omega: 0})))
         if cross != 0:
             out.append(f"W' along the coupled loop has the cross terms {fmt(cross)}")
         return out
-    Wdot = factor_once(full_angles(loop.Wdot))  # 2 sin(x/2) cos(x/2) - sin x cancels
-    Wdot0 = factor_once(full_angles(loop.Wdot.subs(s.d, 0)))
+    Wdot = factor_once(full_angles(Wdot_loop))  # 2 sin(x/2) cos(x/2) - sin x cancels
+    Wdot0 = factor_once(full_angles(Wdot_loop.subs(s.d, 0)))
     vars_, nonpositive = _forced(Wdot0, e_and_z)
-    at_d0 = f" (at d = 0: {fmt(Wdot0)})" if loop.Wdot.has(s.d) else ""
+    at_d0 = f" (at d = 0: {fmt(Wdot0)})" if Wdot_loop.has(s.d) else ""
     if not nonpositive:
         out.append(f"W' = {fmt(Wdot)}{at_d0}: not shown <= 0, so no Barbalat step")
     elif vars_:

@@ -153,6 +153,11 @@ def _ratio(c: sp.Expr, u: sp.Expr) -> sp.Expr | None:
     (a sine's argument against each factor of a product, for every product of a loop)."""
     if not c.free_symbols or not u.free_symbols:
         return None
+    return _ratio_once(c, u)
+
+
+@lru_cache(maxsize=1024)  # the loop at a zero set holds the products of the loop itself
+def _ratio_once(c: sp.Expr, u: sp.Expr) -> sp.Expr | None:
     q = c / u
     r = sp.cancel(q) if is_rational_function(q) else simplify_once(q)
     return r if r.is_number and r != 0 else None
@@ -306,7 +311,20 @@ class Equilibrium:
 
 
 def _core(expr: sp.Expr, state: Sequence[sp.Symbol]) -> tuple[sp.Expr, list[sp.Expr]]:
-    """Numerator of expr with the state-free factors divided out (returned separately)."""
+    """Numerator of expr with the state-free factors divided out (returned separately).
+    Remembered per process (LaSalle's restriction sorts its pending equations by the degree
+    of their cores, then takes the core of the one it solves, on every boundary)."""
+    core, dropped = _core_once(sp.sympify(expr), tuple(state))
+    return core, list(dropped)
+
+
+@lru_cache(maxsize=1024)  # keyed by the expression and the state themselves
+def _core_once(expr: sp.Expr, state: tuple) -> tuple[sp.Expr, tuple]:
+    core, dropped = _core_of(expr, state)
+    return core, tuple(dropped)
+
+
+def _core_of(expr: sp.Expr, state: Sequence[sp.Symbol]) -> tuple[sp.Expr, list[sp.Expr]]:
     num = sp.numer(sp.together(sp.expand(expr)))
     try:
         coeff, factors = sp.factor_list(num)
@@ -389,7 +407,31 @@ def _value_at(expr: sp.Expr, at: Mapping) -> sp.Expr:
     at numbers the value in 60 digits (:func:`_numeric_value`), else symbol by symbol
     (:func:`_value_by_steps`: the series' constant term, a limit only where that fails).
     No value depends on ``sp.limit`` succeeding (it has no leading term of ``sinc``, the
-    smooth form of sin x/x that :func:`removable` writes, and leaves some limits unevaluated)."""
+    smooth form of sin x/x that :func:`removable` writes, and leaves some limits unevaluated).
+
+    Remembered per process, keyed by the expression and by ``at`` in its order, each value
+    with its type and precision (Float equality ignores the precision, and a Float is not
+    an Integer): f(0) and J(0) of one loop are asked for by its origin check, its branches,
+    its equilibrium and its boundaries. A ValueError is raised again each time."""
+    try:
+        key = (expr, tuple((k, type(v), v, getattr(v, "_prec", None)) for k, v in at.items()))
+        hash(key)
+    except TypeError:  # an unhashable value: not remembered
+        return _value_of(expr, at)
+    val = _VALUES.get(key)
+    if val is None:
+        val = _VALUES[key] = _value_of(expr, at)
+        if len(_VALUES) > _VALUES_MAX:  # the mutation run checks thousands of loops
+            _VALUES.pop(next(iter(_VALUES)))
+    return val
+
+
+#: :func:`_value_at`'s values, oldest first (at most :data:`_VALUES_MAX`)
+_VALUES: dict = {}
+_VALUES_MAX = 8192
+
+
+def _value_of(expr: sp.Expr, at: Mapping) -> sp.Expr:
     val = simplified_value(substituted(expr, at))
     if not val.has(sp.nan, sp.zoo):
         return val
@@ -636,7 +678,17 @@ def hurwitz_conditions(poly: sp.Poly) -> list[sp.Expr]:
 
     Degree 1: [a_1]; 2: [a_1, a_2]; 3: [a_1, a_3, a_1 a_2 - a_3]; higher: the Hurwitz
     determinants Delta_1 .. Delta_(n-1) and a_n (Delta_n = a_n Delta_(n-1)), where
-    p = lambda^n + a_1 lambda^(n-1) + ... + a_n."""
+    p = lambda^n + a_1 lambda^(n-1) + ... + a_n. Remembered per process (a Poly is
+    immutable; the blocks of one loop on its branches and boundaries share polynomials)."""
+    return list(_hurwitz_once(poly))
+
+
+@lru_cache(maxsize=1024)
+def _hurwitz_once(poly: sp.Poly) -> tuple[sp.Expr, ...]:
+    return tuple(_hurwitz_of(poly))
+
+
+def _hurwitz_of(poly: sp.Poly) -> list[sp.Expr]:
     n = poly.degree()
     a = [sp.expand(poly.coeff_monomial(poly.gen ** (n - i))) for i in range(n + 1)]
     if n == 1:
@@ -929,6 +981,16 @@ def nonpositive_terms(Wdot: sp.Expr) -> list[sp.Expr]:
     return [Wdot]
 
 
+@lru_cache(maxsize=256)  # W of one loop on each of its boundaries and at values
+def _hessian_once(W: sp.Expr, xs: tuple) -> sp.ImmutableMatrix:
+    return sp.ImmutableMatrix(sp.hessian(W, list(xs)))
+
+
+def _hessian(W: sp.Expr, xs: tuple) -> sp.Matrix:
+    """``sp.hessian(W, xs)``, remembered per process (a new mutable copy each call)."""
+    return sp.Matrix(_hessian_once(W, xs))
+
+
 def lasalle(
     f: sp.Matrix,
     state: sp.Matrix,
@@ -953,7 +1015,7 @@ def lasalle(
     # expanded, even products of half angles in full angles (2 sin(x/2) cos(x/2) - sin x: 0)
     Wdot = full_angles(sum(s.diff(W, xi) * fi for xi, fi in zip(xs, f, strict=True)))
     out: dict = {"status": "undecided", "Wdot": Wdot, "steps": [], "free": xs, "reason": ""}
-    hess = at_point(sp.hessian(W, xs), at)
+    hess = at_point(_hessian(W, tuple(xs)), at)
     checks = [at_point(W, at), *at_point(sp.Matrix([W]).jacobian(xs), at)]
     if not all(_vanishes(c, seed, tag + ".W0", domains, eq.existence) for c in checks):
         out["reason"] = "W or grad W nonzero at the equilibrium"
@@ -1293,7 +1355,7 @@ def equilibria_on_axis(closed_loop: sp.Matrix, seed: int, tag: str) -> list[sp.E
     for fi in f:
         fi = simplify_once(fi)
         if fi.has(s.ephi):
-            sol = sp.solveset(fi, s.ephi, sp.Interval.Lopen(-sp.pi, sp.pi))
+            sol = _headings(fi)
             if isinstance(sol, sp.FiniteSet):
                 candidates |= set(sol)
     out = []
@@ -1304,6 +1366,28 @@ def equilibria_on_axis(closed_loop: sp.Matrix, seed: int, tag: str) -> list[sp.E
         if res.is_zero_matrix and numeric_zero:
             out.append(c)
     return out
+
+
+def _headings(fi: sp.Expr) -> sp.Set:
+    """``solveset(fi, phi~, (-pi, pi])``, remembered per process (a SymPy set: immutable).
+
+    A product c * g with c a product of symbols and nonzero rationals free of phi~ (v_r,
+    -k_phi*v_r) is solved as g: solveset's own first step on a product is
+    ``as_independent(phi~, as_Add=False)``, which leaves g, and its final check of the
+    solutions strips c from the equation the same way (SymPy 1.13-1.14, ``_solveset``);
+    c has nothing that its earlier rewriting (Abs, Piecewise) touches. So the loops of
+    several laws, v_r*sin(phi~) and -k_phi*v_r*sin(phi~), share one solveset of sin(phi~)."""
+    if fi.is_Mul:
+        coeff, rest = fi.as_independent(s.ephi, as_Add=False)
+        plain = all(a.is_Symbol or (a.is_Rational and a != 0) for a in sp.Mul.make_args(coeff))
+        if plain and rest.has(s.ephi):
+            fi = rest
+    return _headings_once(fi)
+
+
+@lru_cache(maxsize=256)
+def _headings_once(fi: sp.Expr) -> sp.Set:
+    return sp.solveset(fi, s.ephi, sp.Interval.Lopen(-sp.pi, sp.pi))
 
 
 def unstable_point(J: sp.Matrix, seed: int, tag: str) -> dict[str, float] | None:
