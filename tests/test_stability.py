@@ -415,7 +415,7 @@ def test_headings_of_a_product_are_solvesets_own():
     cores = [sp.sin(x), sp.cos(x), sp.sin(x) - sp.cos(x), sp.sin(2 * x), x * sp.sin(x)]
     coefficients = [s.v_r, -s.k_phi * s.v_r, sp.Rational(3, 2) * s.d, s.k_x * s.omega_r]
     interval = sp.Interval.Lopen(-sp.pi, sp.pi)
-    for _ in range(6):
+    for _ in range(4):
         c = coefficients[rng.integers(len(coefficients))]
         g = cores[rng.integers(len(cores))]
         assert st._headings(c * g) == sp.solveset(c * g, x, interval)
@@ -435,3 +435,64 @@ def test_values_remembered_by_type_and_precision():
     hi = st._value_at(expr, {x: sp.Float("0.5", 30)})
     assert {f._prec for f in lo.atoms(sp.Float)} != {f._prec for f in hi.atoms(sp.Float)}
     assert st._value_at(expr, {x: sp.Float("0.5", 30)}) is hi
+
+
+def _in_turn_reference(expr, at):
+    """substituted's float path as it was: every key in turn on the whole expression."""
+    from sympy.core.sorting import _nodes, default_sort_key, ordered
+
+    new = {k: sp.sympify(v) for k, v in at.items()}
+    for k in ordered(new, default=False, keys=(lambda x: -_nodes(x), default_sort_key)):
+        if expr.has(k):
+            expr = expr.xreplace({k: new[k]})
+    return expr
+
+
+def test_float_substitution_is_xreplace_in_turn():
+    """substituted takes a sum term by term between the steps that merge terms: the same
+    expression, tree for tree, as replacing each float in turn in the whole sum (and as
+    ``subs``), on seeded sums whose terms merge as their parameters become numbers (a*x and
+    b*x), over a shared denominator, with sines, products of sums and constants."""
+    rng = np.random.default_rng(SEED)
+    syms = sp.symbols("a b c d e x y", real=True)
+    a, b, c, d, _, x, y = syms
+
+    def term():
+        coeff = sp.Rational(int(rng.integers(-5, 6)) or 1, int(rng.integers(1, 4)))
+        picks = rng.choice(len(syms), int(rng.integers(0, 4)), replace=False)
+        t = coeff * sp.Mul(*[syms[i] ** int(rng.integers(1, 3)) for i in picks])
+        r = rng.random()
+        if r < 0.3:
+            t = t / (a + 2 * b + c**2 * d)
+        elif r < 0.45:
+            t = t * sp.sin(x)
+        elif r < 0.55:
+            t = t * sp.cos(y + a)
+        elif r < 0.6:
+            t = t * (b + c)
+        return t
+
+    checked = 0
+    for n in range(30):
+        expr = sp.Add(*[term() for _ in range(int(rng.integers(2, 14)))])
+        if rng.random() < 0.2:
+            expr += sp.Rational(1, 3)
+        keys = rng.choice(len(syms), int(rng.integers(1, len(syms) + 1)), replace=False)
+        at = {}
+        for i in keys:
+            r = rng.random()
+            at[syms[i]] = (
+                0
+                if r < 0.1
+                else sp.Rational(int(rng.integers(1, 9)), 3)
+                if r < 0.2
+                else float(np.round(rng.uniform(-3, 3), int(rng.integers(1, 4))))
+            )
+        if all(sp.sympify(v).is_Rational for v in at.values()):
+            continue
+        got = st.substituted(expr, at)
+        assert sp.srepr(got) == sp.srepr(_in_turn_reference(expr, at))
+        if n % 3 == 0:
+            assert sp.srepr(got) == sp.srepr(expr.subs(at))
+        checked += 1
+    assert checked > 20

@@ -372,10 +372,7 @@ def substituted(expr: sp.Basic, at: Mapping) -> sp.Basic:
         if all(a is b for a, b in zip(entries, expr, strict=True)):
             return expr
         return expr._new(expr.rows, expr.cols, entries)
-    for k in order:
-        if expr.has(k):
-            expr = expr.xreplace({k: new[k]})
-    return expr
+    return _in_turn(expr, new, order)
 
 
 def _in_turn(expr: sp.Basic, new: Mapping, order: Sequence[sp.Symbol]) -> sp.Basic:
@@ -383,12 +380,133 @@ def _in_turn(expr: sp.Basic, new: Mapping, order: Sequence[sp.Symbol]) -> sp.Bas
     :func:`substituted`; the matrix's ``xreplace`` is its entries'). A key the entry does not
     hold is skipped: replacing a symbol by a number removes symbols and never brings one in,
     so a key absent at the start is absent at its turn, where ``xreplace`` would return the
-    entry unchanged after a walk of all of it (and ``has`` would have walked it twice)."""
+    entry unchanged after a walk of all of it (and ``has`` would have walked it twice).
+
+    A sum is taken term by term (:func:`_sum_in_turn`) while that is provably the same."""
     held = expr.atoms(sp.Symbol)  # bound symbols too: xreplace replaces those as well
-    for k in order:
-        if k in held:
-            expr = expr.xreplace({k: new[k]})
+    steps = [(k, new[k]) for k in order if k in held]
+    if expr.is_Add:
+        out = _sum_in_turn(expr, steps)
+        if out is not None:
+            return out
+    return _steps(expr, steps)
+
+
+_BASIC_XREPLACE = sp.Basic._xreplace
+
+
+def _replaced(expr: sp.Basic, rule: Mapping) -> sp.Basic:
+    """``expr.xreplace(rule)``, node for node as SymPy's ``Basic._xreplace`` builds it (a
+    node that is a key is its value; else its arguments are replaced, and the node is
+    rebuilt by ``node.func(*args)`` exactly where one of them changed), with each distinct
+    subtree replaced once: a subtree that occurs again (the denominator of every term of a
+    loop's row) is the same expression, and so is what replacing in it gives."""
+    if expr.is_Atom:
+        return expr.xreplace(rule)
+    memo: dict = {}
+
+    def walk(node):
+        hit = memo.get(node)
+        if hit is not None:
+            return hit
+        if node in rule:
+            out = (rule[node], True)
+        else:
+            args, changed = [], False
+            for a in node.args:
+                if getattr(type(a), "_xreplace", None) is _BASIC_XREPLACE:
+                    a, hit = walk(a)
+                    changed |= hit
+                elif getattr(a, "_xreplace", None) is not None:  # a class of its own
+                    a, hit = a._xreplace(rule)
+                    changed |= hit
+                args.append(a)
+            out = (node.func(*args), True) if changed else (node, False)
+        memo[node] = out
+        return out
+
+    return walk(expr)[0]
+
+
+def _sum_in_turn(expr: sp.Add, steps: Sequence[tuple]) -> sp.Basic:
+    """The sum ``expr`` with the steps' symbols replaced one after the other: each step term
+    by term, the sum rebuilt only where that may change its terms.
+
+    ``Add(*terms)`` keeps its terms as they are (sorted; ``Add.flatten``) when there are at
+    least two, each commutative and none a number, a sum, an Order, a matrix or tensor
+    expression or a power of a number (those flatten merges, splits or evaluates), and no
+    two share their non-numeric part (those it merges into one term: their coefficients
+    summed in the order of its arguments, which the rounding of floats depends on). While
+    that holds, the sum rebuilt at a step has exactly the terms replaced so far, and the
+    next step replaces in each of them independently (``xreplace`` of a sum is the sum of
+    its arguments' ``xreplace``), so the sum need not be built. A step after which it does
+    not hold is taken as before on the sum of the terms it started from (the sum the
+    step-by-step replacement holds there), and the next steps go on from its result.
+    SymPy's constructor postprocessors (matrix expressions only) and unevaluated
+    construction keep the step-by-step way throughout."""
+    from sympy.core.parameters import global_parameters
+
+    if not global_parameters.evaluate or sp.Basic._constructor_postprocessor_mapping.keys() - {
+        sp.MatrixExpr
+    }:
+        return _steps(expr, steps)
+    current: sp.Basic = expr  # the sum as built, while terms is None
+    terms = None
+    for n, (k, v) in enumerate(steps):
+        if terms is None:
+            if not (current.is_Add and _plain_terms(current.args)):
+                return _steps(current, steps[n:])
+            terms = list(current.args)
+            holds = [t.atoms(sp.Symbol) for t in terms]
+        rule = {k: v}
+        replaced = [_replaced(t, rule) if k in h else t for t, h in zip(terms, holds, strict=True)]
+        if _plain_terms(replaced):
+            terms = replaced
+            continue
+        before = sp.Add(*terms)  # the sum the step-by-step way holds before this step
+        if not (before.is_Add and set(before.args) == set(terms)):
+            return None
+        current, terms = _replaced(before, rule), None
+    if terms is None:
+        return current
+    if all(a is b for a, b in zip(terms, expr.args, strict=True)):
+        return expr
+    out = sp.Add(*terms)
+    return out if out.is_Add and set(out.args) == set(terms) else None
+
+
+def _steps(expr: sp.Basic, steps: Sequence[tuple]) -> sp.Basic:
+    """``expr`` with each step's symbol replaced in turn, in the whole expression."""
+    for k, v in steps:
+        expr = _replaced(expr, {k: v})
     return expr
+
+
+def _plain_terms(terms: Sequence[sp.Basic]) -> bool:
+    """Do the terms satisfy :func:`_sum_in_turn`'s conditions (Add keeps them as they are)?"""
+    from sympy.tensor.tensor import TensExpr  # Add.flatten imports it too
+
+    if len(terms) < 2:
+        return False
+    seen = set()
+    for t in terms:
+        if (
+            t.is_Number
+            or t.is_Add
+            or t.is_Order
+            or not t.is_commutative
+            or isinstance(t, (sp.MatrixExpr, sp.AccumBounds, TensExpr))
+        ):
+            return False
+        if t.is_Pow:
+            b, e = t.as_base_exp()
+            if b.is_Number:
+                return False
+        rest = t.as_coeff_Mul()[1] if t.is_Mul else t
+        if rest in seen:
+            return False
+        seen.add(rest)
+    return True
 
 
 def simplified_value(expr: sp.Expr) -> sp.Expr:
