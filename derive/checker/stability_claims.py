@@ -57,11 +57,13 @@ from derive.proof.stability import (
     hurwitz_conditions,
     jacobian_at,
     lasalle,
+    linearize_at,
     origin_residual,
     provably_positive,
     removable,
     sampled_spectrum,
     substituted,
+    verdict,
 )
 from derive.proof.vocabulary import VOCABULARY, is_state
 
@@ -434,17 +436,21 @@ def _branch(f, state, W, z, coupled, loop, seed, tag, back=None):
     conditions are stated in those symbols, and one that their signs imply is met."""
     fz = substituted(f, z)
     Wz = None if W is None else substituted(W, z)
-    try:
-        _, lin, ver = analyse(fz, state, W=Wz, seed=seed, tag=tag)
+    try:  # analyse's first two steps; its verdict only where the loop is no cascade
+        eq = equilibrium(fz, state, seed=seed, tag=tag)
+        lin = linearize_at(fz, state, eq, seed, tag)
     except HurwitzTooLarge as big:  # decided by its eigenvalues at seeded points
         return _sampled_branch(fz, state, big, seed, tag)
     text: list[str] = []
     pre = ""
     if coupled and lin.block_triangular and _upstream_proven(lin, state):
+        # the (e, z) verdict would be replaced by the kinematic loop's: it is not formed
         kin = fz[:3, :].subs({s.z_v: 0, s.z_omega: 0})
         Wk = None if loop.W is None else removable(loop.W).subs(z)
         _, lin, ver = analyse(kin, s.e, W=Wk, seed=seed, tag=tag + ".kinematic")
         pre = "z decays whatever e does, so by the cascade argument as e at z = 0: "
+    else:
+        ver = verdict(fz, state, eq, lin, W=Wz, seed=seed, tag=tag)
     traces = _traces(lin)
     if ver.status in ("exponential", "asymptotic"):
         kind = (
