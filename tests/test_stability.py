@@ -496,3 +496,38 @@ def test_float_substitution_is_xreplace_in_turn():
             assert sp.srepr(got) == sp.srepr(expr.subs(at))
         checked += 1
     assert checked > 20
+
+
+def test_expanded_sum_is_expand():
+    """expanded_sum returns a sum that expand leaves as it is without expanding it: on
+    seeded sums of products of numbers, symbols, sines and one denominator sum, whatever the
+    class says is expand's own result, and the forms expand changes (a rational over a sum,
+    a squared denominator, a product with a sum) are not in it."""
+    rng = np.random.default_rng(SEED)
+    a, b, c, x = sp.symbols("a b c x", real=True)
+    P = a + 2 * b + c**2 * a
+    pieces = [a, b**2, 1 / c, sp.sin(x), sp.cos(x) ** 2, sp.Float(0.25), -3]
+    inside = 0
+    for _ in range(40):
+        terms = []
+        for _ in range(int(rng.integers(1, 6))):
+            picks = rng.choice(len(pieces), int(rng.integers(1, 4)), replace=False)
+            t = sp.Mul(*[pieces[i] for i in picks])
+            r = rng.random()
+            if r < 0.3:
+                t = t / P
+            elif r < 0.4:
+                t = sp.Rational(3, 2) * t / P  # 3/(2P): expand writes 2P out
+            elif r < 0.5:
+                t = t / P**2
+            elif r < 0.6:
+                t = t * (a + x)
+            terms.append(t)
+        expr = sp.Add(*terms)
+        assert sp.srepr(st.expanded_sum(expr)) == sp.srepr(sp.expand(expr))
+        if st._expands_to_itself(expr):
+            inside += 1
+            assert sp.expand(expr) == expr
+    assert 5 < inside < 40
+    assert not st._expands_to_itself(sp.Rational(3, 2) * a / P)
+    assert sp.expand(sp.Rational(3, 2) * a / P) != sp.Rational(3, 2) * a / P

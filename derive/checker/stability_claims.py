@@ -54,6 +54,7 @@ from derive.proof.stability import (
     domain,
     equilibria_on_axis,
     equilibrium,
+    expanded_sum,
     hurwitz_conditions,
     jacobian_at,
     lasalle,
@@ -145,7 +146,7 @@ def _field(loop: Loop) -> tuple[sp.Matrix, sp.Matrix, sp.Expr | None, bool]:
 
 @lru_cache(maxsize=256)  # the mutation run checks thousands of loops in one process
 def _smoothed_field(rates, W, coupled: bool) -> tuple[sp.ImmutableMatrix, sp.Expr | None]:
-    f = removable(substituted(sp.Matrix(rates), CONSTANT_REFERENCE)).applyfunc(sp.expand)
+    f = removable(substituted(sp.Matrix(rates), CONSTANT_REFERENCE)).applyfunc(expanded_sum)
     if W is not None and coupled:
         W = sp.expand(W)
     return sp.ImmutableMatrix(f), None if W is None else removable(W)
@@ -267,7 +268,7 @@ def _precise_equilibrium(fv: sp.Matrix, state: sp.Matrix) -> list | None:
 def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Claim:
     """The verdict at numbers: e* there, the eigenvalues of J(e*), and on the imaginary axis
     a curve of equilibria (not asymptotic) or LaSalle with W."""
-    fv = substituted(f, at).applyfunc(sp.expand)
+    fv = substituted(f, at).applyfunc(expanded_sum)
     data: dict[str, float] = {}
     where = "at the values (" + "; ".join(notes or ["as given"]) + ")"
     zero = [0] * len(state)

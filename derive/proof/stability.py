@@ -442,13 +442,12 @@ def _sum_in_turn(expr: sp.Add, steps: Sequence[tuple]) -> sp.Basic:
     its arguments' ``xreplace``), so the sum need not be built. A step after which it does
     not hold is taken as before on the sum of the terms it started from (the sum the
     step-by-step replacement holds there), and the next steps go on from its result.
-    SymPy's constructor postprocessors (matrix expressions only) and unevaluated
-    construction keep the step-by-step way throughout."""
+    A sum's constructor postprocessors are those of its arguments' classes (matrix and
+    tensor expressions), which no such term is; unevaluated construction keeps the
+    step-by-step way throughout."""
     from sympy.core.parameters import global_parameters
 
-    if not global_parameters.evaluate or sp.Basic._constructor_postprocessor_mapping.keys() - {
-        sp.MatrixExpr
-    }:
+    if not global_parameters.evaluate:
         return _steps(expr, steps)
     current: sp.Basic = expr  # the sum as built, while terms is None
     terms = None
@@ -488,6 +487,9 @@ def _plain_terms(terms: Sequence[sp.Basic]) -> bool:
 
     if len(terms) < 2:
         return False
+    # classes whose instances bring constructor postprocessors into a sum (MatrixExpr,
+    # TensExpr: each registers itself when imported)
+    hooked = tuple(sp.Basic._constructor_postprocessor_mapping)
     seen = set()
     for t in terms:
         if (
@@ -495,7 +497,7 @@ def _plain_terms(terms: Sequence[sp.Basic]) -> bool:
             or t.is_Add
             or t.is_Order
             or not t.is_commutative
-            or isinstance(t, (sp.MatrixExpr, sp.AccumBounds, TensExpr))
+            or isinstance(t, (sp.MatrixExpr, sp.AccumBounds, TensExpr, *hooked))
         ):
             return False
         if t.is_Pow:
@@ -506,6 +508,68 @@ def _plain_terms(terms: Sequence[sp.Basic]) -> bool:
         if rest in seen:
             return False
         seen.add(rest)
+    return True
+
+
+def expanded_sum(expr: sp.Basic) -> sp.Basic:
+    """``sp.expand(expr)``; ``expr`` itself, without expand's walk, where every hint that
+    ``expand`` applies by default leaves each node equal to itself (:func:`_expands_to_itself`),
+    so that ``Expr._expand_hint`` returns ``expr`` unchanged: the rows of a loop, already
+    expanded, and those rows at numbers."""
+    if _expands_to_itself(expr):
+        return expr
+    return sp.expand(expr)
+
+
+def _expands_to_itself(expr: sp.Basic) -> bool:
+    """Is ``expr`` an atom, or a sum of terms (or one term) that ``expand`` leaves as they
+    are? A term is a product of a number (a float, a rational; an integer where there is a
+    denominator sum), symbols and sin/cos of symbols to integer powers, and at most one
+    1/P, P a sum of integer multiples of products of symbols to positive powers; with 1/P
+    no other negative power. Then, node by node (SymPy 1.13-1.14): ``_eval_expand_mul``
+    splits the term by ``fraction`` into n/d with d = P or a product of powers of symbols
+    and sin/cos (n/d rebuilds the term; a rational's denominator would join P as 2*P and be
+    distributed: excluded), and finds no sum among the factors; ``_eval_expand_multinomial``
+    changes P**-1 only for exponents below -1; power_base and power_exp need a product base
+    or a sum exponent; log needs a log; P's own terms are such products. The atoms are
+    numbers, symbols, sin and cos of symbols, which define none of these hints."""
+    if expr.is_Atom:
+        return True
+    terms = expr.args if expr.is_Add else (expr,)
+    return all(_term_expands_to_itself(t) for t in terms)
+
+
+def _term_expands_to_itself(t: sp.Basic) -> bool:
+    factors = sp.Mul.make_args(t)
+    sums = [f for f in factors if f.is_Pow and f.base.is_Add]
+    if len(sums) > 1:
+        return False
+    if sums:
+        den = sums[0]
+        if den.exp != -1 or not all(_integer_monomial(m) for m in den.base.args):
+            return False
+    for f in factors:
+        if sums and f is sums[0]:
+            continue
+        if f.is_Number:
+            if not (f.is_Float or f.is_Rational) or (sums and not (f.is_Float or f.is_Integer)):
+                return False
+            continue
+        b, k = f.as_base_exp()
+        plain = b.is_Symbol or (isinstance(b, (sp.sin, sp.cos)) and b.args[0].is_Symbol)
+        if not (plain and k.is_Integer) or (sums and k < 0):
+            return False
+    return True
+
+
+def _integer_monomial(m: sp.Basic) -> bool:
+    """An integer times symbols to positive integer powers (a term of a denominator sum)."""
+    for f in sp.Mul.make_args(m):
+        if f.is_Integer:
+            continue
+        b, k = f.as_base_exp()
+        if not (b.is_Symbol and k.is_Integer and k > 0):
+            return False
     return True
 
 
