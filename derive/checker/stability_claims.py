@@ -54,14 +54,17 @@ from derive.proof.stability import (
     domain,
     equilibria_on_axis,
     equilibrium,
+    expanded_sum,
     hurwitz_conditions,
     jacobian_at,
     lasalle,
+    linearize_at,
     origin_residual,
     provably_positive,
     removable,
     sampled_spectrum,
     substituted,
+    verdict,
 )
 from derive.proof.vocabulary import VOCABULARY, is_state
 
@@ -143,7 +146,7 @@ def _field(loop: Loop) -> tuple[sp.Matrix, sp.Matrix, sp.Expr | None, bool]:
 
 @lru_cache(maxsize=256)  # the mutation run checks thousands of loops in one process
 def _smoothed_field(rates, W, coupled: bool) -> tuple[sp.ImmutableMatrix, sp.Expr | None]:
-    f = removable(substituted(sp.Matrix(rates), CONSTANT_REFERENCE)).applyfunc(sp.expand)
+    f = removable(substituted(sp.Matrix(rates), CONSTANT_REFERENCE)).applyfunc(expanded_sum)
     if W is not None and coupled:
         W = sp.expand(W)
     return sp.ImmutableMatrix(f), None if W is None else removable(W)
@@ -265,7 +268,7 @@ def _precise_equilibrium(fv: sp.Matrix, state: sp.Matrix) -> list | None:
 def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Claim:
     """The verdict at numbers: e* there, the eigenvalues of J(e*), and on the imaginary axis
     a curve of equilibria (not asymptotic) or LaSalle with W."""
-    fv = substituted(f, at).applyfunc(sp.expand)
+    fv = substituted(f, at).applyfunc(expanded_sum)
     data: dict[str, float] = {}
     where = "at the values (" + "; ".join(notes or ["as given"]) + ")"
     zero = [0] * len(state)
@@ -434,17 +437,21 @@ def _branch(f, state, W, z, coupled, loop, seed, tag, back=None):
     conditions are stated in those symbols, and one that their signs imply is met."""
     fz = substituted(f, z)
     Wz = None if W is None else substituted(W, z)
-    try:
-        _, lin, ver = analyse(fz, state, W=Wz, seed=seed, tag=tag)
+    try:  # analyse's first two steps; its verdict only where the loop is no cascade
+        eq = equilibrium(fz, state, seed=seed, tag=tag)
+        lin = linearize_at(fz, state, eq, seed, tag)
     except HurwitzTooLarge as big:  # decided by its eigenvalues at seeded points
         return _sampled_branch(fz, state, big, seed, tag)
     text: list[str] = []
     pre = ""
     if coupled and lin.block_triangular and _upstream_proven(lin, state):
+        # the (e, z) verdict would be replaced by the kinematic loop's: it is not formed
         kin = fz[:3, :].subs({s.z_v: 0, s.z_omega: 0})
         Wk = None if loop.W is None else removable(loop.W).subs(z)
         _, lin, ver = analyse(kin, s.e, W=Wk, seed=seed, tag=tag + ".kinematic")
         pre = "z decays whatever e does, so by the cascade argument as e at z = 0: "
+    else:
+        ver = verdict(fz, state, eq, lin, W=Wz, seed=seed, tag=tag)
     traces = _traces(lin)
     if ver.status in ("exponential", "asymptotic"):
         kind = (
@@ -898,11 +905,24 @@ def _mode(re_lambda: float) -> str:
 
 
 def _lyapunov_parts(loop: Loop, coupled: bool) -> list[str]:
-    """What W' says along the loop: the variables it vanishes in (Barbalat's limit)."""
-    out = []
-    e_and_z = set(loop.state) | set(s.z)
+    """What W' says along the loop: the variables it vanishes in (Barbalat's limit).
+    Remembered per process by what it reads (the state, W', and with a dynamic law Vz'):
+    a law's claims in general and at values say the same of one loop."""
     if coupled:
-        Vzdot = factor_once(loop.Vzdot)
+        return list(_lyapunov_said(tuple(loop.state), loop.Wdot, loop.Vzdot, True))
+    return list(_lyapunov_said(tuple(loop.state), loop.Wdot, None, False))
+
+
+@lru_cache(maxsize=256)
+def _lyapunov_said(state: tuple, Wdot: sp.Expr, Vzdot: sp.Expr | None, coupled: bool):
+    return tuple(_lyapunov_sentences(state, Wdot, Vzdot, coupled))
+
+
+def _lyapunov_sentences(state: tuple, Wdot_loop, Vzdot_loop, coupled: bool) -> list[str]:
+    out = []
+    e_and_z = set(state) | set(s.z)
+    if coupled:
+        Vzdot = factor_once(Vzdot_loop)
         if Vzdot.free_symbols & e_and_z <= set(s.z):
             forced, nonpositive = _forced(Vzdot, set(s.z))
             if nonpositive and set(forced) == set(s.z):
@@ -912,14 +932,14 @@ def _lyapunov_parts(loop: Loop, coupled: bool) -> list[str]:
                 out.append(f"Vz' = {fmt(Vzdot)}: Barbalat gives only {gives}, nothing of e")
             else:  # Vz' = 0 (tau without its K z): z is not forced to 0
                 out.append(f"Vz' = {fmt(Vzdot)}: Barbalat forces no z to 0")
-        cross = factor_once(sp.expand(loop.Wdot - loop.Wdot.subs({s.z_v: 0, s.z_omega: 0})))
+        cross = factor_once(sp.expand(Wdot_loop - Wdot_loop.subs({s.z_v: 0, s.z_omega: 0})))
         if cross != 0:
             out.append(f"W' along the coupled loop has the cross terms {fmt(cross)}")
         return out
-    Wdot = factor_once(full_angles(loop.Wdot))  # 2 sin(x/2) cos(x/2) - sin x cancels
-    Wdot0 = factor_once(full_angles(loop.Wdot.subs(s.d, 0)))
+    Wdot = factor_once(full_angles(Wdot_loop))  # 2 sin(x/2) cos(x/2) - sin x cancels
+    Wdot0 = factor_once(full_angles(Wdot_loop.subs(s.d, 0)))
     vars_, nonpositive = _forced(Wdot0, e_and_z)
-    at_d0 = f" (at d = 0: {fmt(Wdot0)})" if loop.Wdot.has(s.d) else ""
+    at_d0 = f" (at d = 0: {fmt(Wdot0)})" if Wdot_loop.has(s.d) else ""
     if not nonpositive:
         out.append(f"W' = {fmt(Wdot)}{at_d0}: not shown <= 0, so no Barbalat step")
     elif vars_:

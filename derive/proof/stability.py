@@ -153,6 +153,11 @@ def _ratio(c: sp.Expr, u: sp.Expr) -> sp.Expr | None:
     (a sine's argument against each factor of a product, for every product of a loop)."""
     if not c.free_symbols or not u.free_symbols:
         return None
+    return _ratio_once(c, u)
+
+
+@lru_cache(maxsize=1024)  # the loop at a zero set holds the products of the loop itself
+def _ratio_once(c: sp.Expr, u: sp.Expr) -> sp.Expr | None:
     q = c / u
     r = sp.cancel(q) if is_rational_function(q) else simplify_once(q)
     return r if r.is_number and r != 0 else None
@@ -306,7 +311,20 @@ class Equilibrium:
 
 
 def _core(expr: sp.Expr, state: Sequence[sp.Symbol]) -> tuple[sp.Expr, list[sp.Expr]]:
-    """Numerator of expr with the state-free factors divided out (returned separately)."""
+    """Numerator of expr with the state-free factors divided out (returned separately).
+    Remembered per process (LaSalle's restriction sorts its pending equations by the degree
+    of their cores, then takes the core of the one it solves, on every boundary)."""
+    core, dropped = _core_once(sp.sympify(expr), tuple(state))
+    return core, list(dropped)
+
+
+@lru_cache(maxsize=1024)  # keyed by the expression and the state themselves
+def _core_once(expr: sp.Expr, state: tuple) -> tuple[sp.Expr, tuple]:
+    core, dropped = _core_of(expr, state)
+    return core, tuple(dropped)
+
+
+def _core_of(expr: sp.Expr, state: Sequence[sp.Symbol]) -> tuple[sp.Expr, list[sp.Expr]]:
     num = sp.numer(sp.together(sp.expand(expr)))
     try:
         coeff, factors = sp.factor_list(num)
@@ -354,10 +372,7 @@ def substituted(expr: sp.Basic, at: Mapping) -> sp.Basic:
         if all(a is b for a, b in zip(entries, expr, strict=True)):
             return expr
         return expr._new(expr.rows, expr.cols, entries)
-    for k in order:
-        if expr.has(k):
-            expr = expr.xreplace({k: new[k]})
-    return expr
+    return _in_turn(expr, new, order)
 
 
 def _in_turn(expr: sp.Basic, new: Mapping, order: Sequence[sp.Symbol]) -> sp.Basic:
@@ -365,12 +380,197 @@ def _in_turn(expr: sp.Basic, new: Mapping, order: Sequence[sp.Symbol]) -> sp.Bas
     :func:`substituted`; the matrix's ``xreplace`` is its entries'). A key the entry does not
     hold is skipped: replacing a symbol by a number removes symbols and never brings one in,
     so a key absent at the start is absent at its turn, where ``xreplace`` would return the
-    entry unchanged after a walk of all of it (and ``has`` would have walked it twice)."""
+    entry unchanged after a walk of all of it (and ``has`` would have walked it twice).
+
+    A sum is taken term by term (:func:`_sum_in_turn`) while that is provably the same."""
     held = expr.atoms(sp.Symbol)  # bound symbols too: xreplace replaces those as well
-    for k in order:
-        if k in held:
-            expr = expr.xreplace({k: new[k]})
+    steps = [(k, new[k]) for k in order if k in held]
+    if expr.is_Add:
+        out = _sum_in_turn(expr, steps)
+        if out is not None:
+            return out
+    return _steps(expr, steps)
+
+
+_BASIC_XREPLACE = sp.Basic._xreplace
+
+
+def _replaced(expr: sp.Basic, rule: Mapping) -> sp.Basic:
+    """``expr.xreplace(rule)``, node for node as SymPy's ``Basic._xreplace`` builds it (a
+    node that is a key is its value; else its arguments are replaced, and the node is
+    rebuilt by ``node.func(*args)`` exactly where one of them changed), with each distinct
+    subtree replaced once: a subtree that occurs again (the denominator of every term of a
+    loop's row) is the same expression, and so is what replacing in it gives."""
+    if expr.is_Atom:
+        return expr.xreplace(rule)
+    memo: dict = {}
+
+    def walk(node):
+        hit = memo.get(node)
+        if hit is not None:
+            return hit
+        if node in rule:
+            out = (rule[node], True)
+        else:
+            args, changed = [], False
+            for a in node.args:
+                if getattr(type(a), "_xreplace", None) is _BASIC_XREPLACE:
+                    a, hit = walk(a)
+                    changed |= hit
+                elif getattr(a, "_xreplace", None) is not None:  # a class of its own
+                    a, hit = a._xreplace(rule)
+                    changed |= hit
+                args.append(a)
+            out = (node.func(*args), True) if changed else (node, False)
+        memo[node] = out
+        return out
+
+    return walk(expr)[0]
+
+
+def _sum_in_turn(expr: sp.Add, steps: Sequence[tuple]) -> sp.Basic:
+    """The sum ``expr`` with the steps' symbols replaced one after the other: each step term
+    by term, the sum rebuilt only where that may change its terms.
+
+    ``Add(*terms)`` keeps its terms as they are (sorted; ``Add.flatten``) when there are at
+    least two, each commutative and none a number, a sum, an Order, a matrix or tensor
+    expression or a power of a number (those flatten merges, splits or evaluates), and no
+    two share their non-numeric part (those it merges into one term: their coefficients
+    summed in the order of its arguments, which the rounding of floats depends on). While
+    that holds, the sum rebuilt at a step has exactly the terms replaced so far, and the
+    next step replaces in each of them independently (``xreplace`` of a sum is the sum of
+    its arguments' ``xreplace``), so the sum need not be built. A step after which it does
+    not hold is taken as before on the sum of the terms it started from (the sum the
+    step-by-step replacement holds there), and the next steps go on from its result.
+    A sum's constructor postprocessors are those of its arguments' classes (matrix and
+    tensor expressions), which no such term is; unevaluated construction keeps the
+    step-by-step way throughout."""
+    from sympy.core.parameters import global_parameters
+
+    if not global_parameters.evaluate:
+        return _steps(expr, steps)
+    current: sp.Basic = expr  # the sum as built, while terms is None
+    terms = None
+    for n, (k, v) in enumerate(steps):
+        if terms is None:
+            if not (current.is_Add and _plain_terms(current.args)):
+                return _steps(current, steps[n:])
+            terms = list(current.args)
+            holds = [t.atoms(sp.Symbol) for t in terms]
+        rule = {k: v}
+        replaced = [_replaced(t, rule) if k in h else t for t, h in zip(terms, holds, strict=True)]
+        if _plain_terms(replaced):
+            terms = replaced
+            continue
+        before = sp.Add(*terms)  # the sum the step-by-step way holds before this step
+        if not (before.is_Add and set(before.args) == set(terms)):
+            return None
+        current, terms = _replaced(before, rule), None
+    if terms is None:
+        return current
+    if all(a is b for a, b in zip(terms, expr.args, strict=True)):
+        return expr
+    out = sp.Add(*terms)
+    return out if out.is_Add and set(out.args) == set(terms) else None
+
+
+def _steps(expr: sp.Basic, steps: Sequence[tuple]) -> sp.Basic:
+    """``expr`` with each step's symbol replaced in turn, in the whole expression."""
+    for k, v in steps:
+        expr = _replaced(expr, {k: v})
     return expr
+
+
+def _plain_terms(terms: Sequence[sp.Basic]) -> bool:
+    """Do the terms satisfy :func:`_sum_in_turn`'s conditions (Add keeps them as they are)?"""
+    from sympy.tensor.tensor import TensExpr  # Add.flatten imports it too
+
+    if len(terms) < 2:
+        return False
+    # classes whose instances bring constructor postprocessors into a sum (MatrixExpr,
+    # TensExpr: each registers itself when imported)
+    hooked = tuple(sp.Basic._constructor_postprocessor_mapping)
+    seen = set()
+    for t in terms:
+        if (
+            t.is_Number
+            or t.is_Add
+            or t.is_Order
+            or not t.is_commutative
+            or isinstance(t, (sp.MatrixExpr, sp.AccumBounds, TensExpr, *hooked))
+        ):
+            return False
+        if t.is_Pow:
+            b, e = t.as_base_exp()
+            if b.is_Number:
+                return False
+        rest = t.as_coeff_Mul()[1] if t.is_Mul else t
+        if rest in seen:
+            return False
+        seen.add(rest)
+    return True
+
+
+def expanded_sum(expr: sp.Basic) -> sp.Basic:
+    """``sp.expand(expr)``; ``expr`` itself, without expand's walk, where every hint that
+    ``expand`` applies by default leaves each node equal to itself (:func:`_expands_to_itself`),
+    so that ``Expr._expand_hint`` returns ``expr`` unchanged: the rows of a loop, already
+    expanded, and those rows at numbers."""
+    if _expands_to_itself(expr):
+        return expr
+    return sp.expand(expr)
+
+
+def _expands_to_itself(expr: sp.Basic) -> bool:
+    """Is ``expr`` an atom, or a sum of terms (or one term) that ``expand`` leaves as they
+    are? A term is a product of a number (a float, a rational; an integer where there is a
+    denominator sum), symbols and sin/cos of symbols to integer powers, and at most one
+    1/P, P a sum of integer multiples of products of symbols to positive powers; with 1/P
+    no other negative power. Then, node by node (SymPy 1.13-1.14): ``_eval_expand_mul``
+    splits the term by ``fraction`` into n/d with d = P or a product of powers of symbols
+    and sin/cos (n/d rebuilds the term; a rational's denominator would join P as 2*P and be
+    distributed: excluded), and finds no sum among the factors; ``_eval_expand_multinomial``
+    changes P**-1 only for exponents below -1; power_base and power_exp need a product base
+    or a sum exponent; log needs a log; P's own terms are such products. The atoms are
+    numbers, symbols, sin and cos of symbols, which define none of these hints."""
+    if expr.is_Atom:
+        return True
+    terms = expr.args if expr.is_Add else (expr,)
+    return all(_term_expands_to_itself(t) for t in terms)
+
+
+def _term_expands_to_itself(t: sp.Basic) -> bool:
+    factors = sp.Mul.make_args(t)
+    sums = [f for f in factors if f.is_Pow and f.base.is_Add]
+    if len(sums) > 1:
+        return False
+    if sums:
+        den = sums[0]
+        if den.exp != -1 or not all(_integer_monomial(m) for m in den.base.args):
+            return False
+    for f in factors:
+        if sums and f is sums[0]:
+            continue
+        if f.is_Number:
+            if not (f.is_Float or f.is_Rational) or (sums and not (f.is_Float or f.is_Integer)):
+                return False
+            continue
+        b, k = f.as_base_exp()
+        plain = b.is_Symbol or (isinstance(b, (sp.sin, sp.cos)) and b.args[0].is_Symbol)
+        if not (plain and k.is_Integer) or (sums and k < 0):
+            return False
+    return True
+
+
+def _integer_monomial(m: sp.Basic) -> bool:
+    """An integer times symbols to positive integer powers (a term of a denominator sum)."""
+    for f in sp.Mul.make_args(m):
+        if f.is_Integer:
+            continue
+        b, k = f.as_base_exp()
+        if not (b.is_Symbol and k.is_Integer and k > 0):
+            return False
+    return True
 
 
 def simplified_value(expr: sp.Expr) -> sp.Expr:
@@ -389,7 +589,31 @@ def _value_at(expr: sp.Expr, at: Mapping) -> sp.Expr:
     at numbers the value in 60 digits (:func:`_numeric_value`), else symbol by symbol
     (:func:`_value_by_steps`: the series' constant term, a limit only where that fails).
     No value depends on ``sp.limit`` succeeding (it has no leading term of ``sinc``, the
-    smooth form of sin x/x that :func:`removable` writes, and leaves some limits unevaluated)."""
+    smooth form of sin x/x that :func:`removable` writes, and leaves some limits unevaluated).
+
+    Remembered per process, keyed by the expression and by ``at`` in its order, each value
+    with its type and precision (Float equality ignores the precision, and a Float is not
+    an Integer): f(0) and J(0) of one loop are asked for by its origin check, its branches,
+    its equilibrium and its boundaries. A ValueError is raised again each time."""
+    try:
+        key = (expr, tuple((k, type(v), v, getattr(v, "_prec", None)) for k, v in at.items()))
+        hash(key)
+    except TypeError:  # an unhashable value: not remembered
+        return _value_of(expr, at)
+    val = _VALUES.get(key)
+    if val is None:
+        val = _VALUES[key] = _value_of(expr, at)
+        if len(_VALUES) > _VALUES_MAX:  # the mutation run checks thousands of loops
+            _VALUES.pop(next(iter(_VALUES)))
+    return val
+
+
+#: :func:`_value_at`'s values, oldest first (at most :data:`_VALUES_MAX`)
+_VALUES: dict = {}
+_VALUES_MAX = 8192
+
+
+def _value_of(expr: sp.Expr, at: Mapping) -> sp.Expr:
     val = simplified_value(substituted(expr, at))
     if not val.has(sp.nan, sp.zoo):
         return val
@@ -636,7 +860,17 @@ def hurwitz_conditions(poly: sp.Poly) -> list[sp.Expr]:
 
     Degree 1: [a_1]; 2: [a_1, a_2]; 3: [a_1, a_3, a_1 a_2 - a_3]; higher: the Hurwitz
     determinants Delta_1 .. Delta_(n-1) and a_n (Delta_n = a_n Delta_(n-1)), where
-    p = lambda^n + a_1 lambda^(n-1) + ... + a_n."""
+    p = lambda^n + a_1 lambda^(n-1) + ... + a_n. Remembered per process (a Poly is
+    immutable; the blocks of one loop on its branches and boundaries share polynomials)."""
+    return list(_hurwitz_once(poly))
+
+
+@lru_cache(maxsize=1024)
+def _hurwitz_once(poly: sp.Poly) -> tuple[sp.Expr, ...]:
+    return tuple(_hurwitz_of(poly))
+
+
+def _hurwitz_of(poly: sp.Poly) -> list[sp.Expr]:
     n = poly.degree()
     a = [sp.expand(poly.coeff_monomial(poly.gen ** (n - i))) for i in range(n + 1)]
     if n == 1:
@@ -929,6 +1163,16 @@ def nonpositive_terms(Wdot: sp.Expr) -> list[sp.Expr]:
     return [Wdot]
 
 
+@lru_cache(maxsize=256)  # W of one loop on each of its boundaries and at values
+def _hessian_once(W: sp.Expr, xs: tuple) -> sp.ImmutableMatrix:
+    return sp.ImmutableMatrix(sp.hessian(W, list(xs)))
+
+
+def _hessian(W: sp.Expr, xs: tuple) -> sp.Matrix:
+    """``sp.hessian(W, xs)``, remembered per process (a new mutable copy each call)."""
+    return sp.Matrix(_hessian_once(W, xs))
+
+
 def lasalle(
     f: sp.Matrix,
     state: sp.Matrix,
@@ -953,7 +1197,7 @@ def lasalle(
     # expanded, even products of half angles in full angles (2 sin(x/2) cos(x/2) - sin x: 0)
     Wdot = full_angles(sum(s.diff(W, xi) * fi for xi, fi in zip(xs, f, strict=True)))
     out: dict = {"status": "undecided", "Wdot": Wdot, "steps": [], "free": xs, "reason": ""}
-    hess = at_point(sp.hessian(W, xs), at)
+    hess = at_point(_hessian(W, tuple(xs)), at)
     checks = [at_point(W, at), *at_point(sp.Matrix([W]).jacobian(xs), at)]
     if not all(_vanishes(c, seed, tag + ".W0", domains, eq.existence) for c in checks):
         out["reason"] = "W or grad W nonzero at the equilibrium"
@@ -1293,7 +1537,7 @@ def equilibria_on_axis(closed_loop: sp.Matrix, seed: int, tag: str) -> list[sp.E
     for fi in f:
         fi = simplify_once(fi)
         if fi.has(s.ephi):
-            sol = sp.solveset(fi, s.ephi, sp.Interval.Lopen(-sp.pi, sp.pi))
+            sol = _headings(fi)
             if isinstance(sol, sp.FiniteSet):
                 candidates |= set(sol)
     out = []
@@ -1304,6 +1548,28 @@ def equilibria_on_axis(closed_loop: sp.Matrix, seed: int, tag: str) -> list[sp.E
         if res.is_zero_matrix and numeric_zero:
             out.append(c)
     return out
+
+
+def _headings(fi: sp.Expr) -> sp.Set:
+    """``solveset(fi, phi~, (-pi, pi])``, remembered per process (a SymPy set: immutable).
+
+    A product c * g with c a product of symbols and nonzero rationals free of phi~ (v_r,
+    -k_phi*v_r) is solved as g: solveset's own first step on a product is
+    ``as_independent(phi~, as_Add=False)``, which leaves g, and its final check of the
+    solutions strips c from the equation the same way (SymPy 1.13-1.14, ``_solveset``);
+    c has nothing that its earlier rewriting (Abs, Piecewise) touches. So the loops of
+    several laws, v_r*sin(phi~) and -k_phi*v_r*sin(phi~), share one solveset of sin(phi~)."""
+    if fi.is_Mul:
+        coeff, rest = fi.as_independent(s.ephi, as_Add=False)
+        plain = all(a.is_Symbol or (a.is_Rational and a != 0) for a in sp.Mul.make_args(coeff))
+        if plain and rest.has(s.ephi):
+            fi = rest
+    return _headings_once(fi)
+
+
+@lru_cache(maxsize=256)
+def _headings_once(fi: sp.Expr) -> sp.Set:
+    return sp.solveset(fi, s.ephi, sp.Interval.Lopen(-sp.pi, sp.pi))
 
 
 def unstable_point(J: sp.Matrix, seed: int, tag: str) -> dict[str, float] | None:
