@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import zlib
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
@@ -189,7 +189,7 @@ def sample_value(sym: sp.Symbol, rng: np.random.Generator, n: int) -> np.ndarray
 
 def evaluate(exprs: sp.Matrix, points: Mapping[sp.Symbol, np.ndarray], n: int) -> np.ndarray:
     """Evaluate every entry of a matrix at n points; returns an (entries, n) array."""
-    if any(ei.has(sp.zoo, sp.nan, sp.oo, -sp.oo) for ei in exprs):
+    if any(_undefined(ei) for ei in exprs):
         # e.g. a condition that zeroes a denominator: undefined, so never "zero"
         return np.full((len(exprs), n), np.nan)
     syms = sorted(points, key=lambda t: t.name)
@@ -200,10 +200,53 @@ def evaluate(exprs: sp.Matrix, points: Mapping[sp.Symbol, np.ndarray], n: int) -
 
 
 def sample_points(exprs: Iterable[sp.Basic], seed: int, tag: str, n: int = NUMERIC_POINTS):
-    """Seeded random points covering the free symbols of ``exprs``."""
-    syms = sorted(set().union(*[e.free_symbols for e in exprs]), key=lambda t: t.name)
-    rng = _rng(seed, tag)
-    return {t: sample_value(t, rng, n) for t in syms}
+    """Seeded random points covering the free symbols of ``exprs``.
+
+    The points of one draw (its symbols, seed, tag and size) are remembered per process: a
+    claim's checks sample the same symbols under the same tag again and again (a residual's
+    check and its scale, a correction's quick rejection and its judgement); each call gets
+    its own arrays."""
+    syms = tuple(sorted(set().union(*[_free_symbols(e) for e in exprs]), key=lambda t: t.name))
+    key = (syms, seed, tag, n)
+    pts = _POINTS.get(key)
+    if pts is None:
+        rng = _rng(seed, tag)
+        pts = {t: sample_value(t, rng, n) for t in syms}
+        if len(_POINTS) >= _MEMORY:
+            _POINTS.clear()
+        _POINTS[key] = pts
+    return {t: v.copy() for t, v in pts.items()}
+
+
+#: Expressions (and draws) remembered at most: a long run (the mutants) starts afresh.
+_MEMORY = 20_000
+#: (symbols, seed, tag, n) -> the draw of :func:`sample_points`, for this process
+_POINTS: dict[tuple, dict[sp.Symbol, np.ndarray]] = {}
+#: expression -> its free symbols, the set ``free_symbols`` built (so a union of them
+#: iterates, and sorts symbols of one name, exactly as a union of fresh ones), for this process
+_FREE: dict[sp.Basic, set] = {}
+#: expression -> does it hold zoo, nan or an infinity (:func:`evaluate`), for this process
+_UNDEFINED: dict[sp.Basic, bool] = {}
+
+
+def _free_symbols(expr: sp.Basic) -> set:
+    """``expr.free_symbols``, remembered per process (a walk of the whole expression)."""
+    free = _FREE.get(expr)
+    if free is None:
+        if len(_FREE) >= _MEMORY:
+            _FREE.clear()
+        free = _FREE[expr] = expr.free_symbols
+    return free
+
+
+def _undefined(expr: sp.Basic) -> bool:
+    """``expr.has(zoo, nan, oo, -oo)``, remembered per process."""
+    hit = _UNDEFINED.get(expr)
+    if hit is None:
+        if len(_UNDEFINED) >= _MEMORY:
+            _UNDEFINED.clear()
+        hit = _UNDEFINED[expr] = bool(expr.has(sp.zoo, sp.nan, sp.oo, -sp.oo))
+    return hit
 
 
 def _point(points: Mapping[sp.Symbol, np.ndarray], i: int) -> dict[str, float]:
@@ -682,8 +725,7 @@ def nonnegative_opinion(expr: sp.Expr, seed: int, tag: str) -> SignOpinion:
         real = val.is_number and val.is_extended_real
         symbolic = False if (real and val < -1e-20) else None
     if not bad.any():
-        half_angle = sp.expand(expr.replace(sp.cos, lambda u: 1 - 2 * sp.sin(u / 2) ** 2))
-        for form in (expr, factor_once(expr), half_angle, factor_once(half_angle)):
+        for form in _sign_forms(expr):
             symbolic = form.is_nonnegative
             if symbolic is not None:
                 break
@@ -693,6 +735,18 @@ def nonnegative_opinion(expr: sp.Expr, seed: int, tag: str) -> SignOpinion:
                 how = "the principal minors of its quadratic form in the state terms"
                 return SignOpinion(symbolic, not bad.any(), cex, how)
     return SignOpinion(symbolic, not bad.any(), cex)
+
+
+def _sign_forms(expr: sp.Expr) -> Iterator[sp.Expr]:
+    """The spellings of ``expr`` whose sign SymPy's assumptions are asked in turn: the
+    expression, its factored form, its half-angle form (cos u = 1 - 2 sin(u/2)^2) and that
+    factored. Each is built when its turn comes: the first whose sign they read decides, and
+    most are decided by the expression itself, so factoring the rest would buy nothing."""
+    yield expr
+    yield factor_once(expr)
+    half_angle = sp.expand(expr.replace(sp.cos, lambda u: 1 - 2 * sp.sin(u / 2) ** 2))
+    yield half_angle
+    yield factor_once(half_angle)
 
 
 def as_nonnegative(sym: sp.Symbol) -> sp.Symbol:

@@ -95,7 +95,9 @@ def _blocks(Q: sp.Matrix) -> list[list[int]]:
 
 
 def _nonnegative(m: sp.Expr) -> bool:
-    return any(form.is_nonnegative for form in (m, factor_once(m), sp.expand(m)))
+    """A minor proven >= 0 by SymPy's assumptions: as it is, factored, or expanded (each
+    form built only when the ones before it are not proven)."""
+    return bool(m.is_nonnegative or factor_once(m).is_nonnegative or sp.expand(m).is_nonnegative)
 
 
 def psd_proven(Q: sp.Matrix) -> bool:

@@ -16,7 +16,7 @@ line naming the claim and the offending token. Nothing is ever passed to ``eval`
 from __future__ import annotations
 
 import ast
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from functools import lru_cache
 from typing import Any
 
@@ -170,12 +170,30 @@ def _describe(node: ast.AST) -> str:
 def _syntax_tree(text: Any, where: str, what: str) -> ast.Expression:
     """The syntax tree of one string of a claims file (checked to be a string of at most
     :data:`MAX_LENGTH` characters before Python parses it); nothing is evaluated."""
+    return _parsed(text, where, what)[0]
+
+
+@lru_cache(maxsize=4096)
+def _python_tree(text: str) -> tuple[ast.Expression, tuple[str, ...]]:
+    """``ast.parse(text, mode="eval")`` once per text and process (a tree depends on its text
+    alone; the reader only reads it), with the names the reader looks up in it: every
+    ``ast.Name`` but a called function's, in the order of first appearance."""
+    tree = ast.parse(text, mode="eval")
+    called = {id(node.func) for node in ast.walk(tree) if isinstance(node, ast.Call)}
+    names = (
+        node.id for node in ast.walk(tree) if isinstance(node, ast.Name) and id(node) not in called
+    )
+    return tree, tuple(dict.fromkeys(names))
+
+
+def _parsed(text: Any, where: str, what: str) -> tuple[ast.Expression, tuple[str, ...]]:
+    """:func:`_syntax_tree` and the names it reads (:func:`_python_tree`)."""
     if not isinstance(text, str):
         raise ExpressionError(f"{where}: expected {what} string, got {text!r}")
     if len(text) > MAX_LENGTH:
         raise ExpressionError(f"{where}: expression longer than {MAX_LENGTH} characters")
     try:
-        return ast.parse(text.strip(), mode="eval")
+        return _python_tree(text.strip())
     except SyntaxError as exc:
         raise ExpressionError(f"{where}: cannot parse {text!r} ({exc.msg})") from None
     except (RecursionError, MemoryError, ValueError):
@@ -193,11 +211,75 @@ def parse(
     ``names`` binds every admitted name; ``where`` (e.g. ``"claim 'mine.13'"``) starts every
     error message; ``functions`` adds operators the caller defines (such as ``ddt``).
     """
-    tree = _syntax_tree(text, where, "an expression")
+    tree, used = _parsed(text, where, "an expression")
     try:
-        return _Reader(names, functions or {}, where).read(tree)
+        key = _reading_key(("parse", text.strip()), used, names, functions)
+        if key is not None and key in _READ:
+            return _fresh(_READ[key])
+        out = _Reader(names, functions or {}, where).read(tree)
     except RecursionError:
         raise ExpressionError(f"{where}: expression nested too deeply") from None
+    _remember(key, out)
+    return out
+
+
+#: (what was read, the values of the names it reads, the caller's functions) -> what the
+#: reader made of it, for this process (:func:`_reading_key`)
+_READ: dict[tuple, Any] = {}
+#: Readings remembered at most: a long run (the mutants) forgets them all and starts afresh.
+_MEMORY = 20_000
+#: What a name's lazily computed value may raise before the reader would have met another
+#: error first: the reader then reads the text as it always did (and raises what it raises).
+_LOOKUP_ERRORS = (ValueError, TypeError, KeyError, AttributeError, ArithmeticError)
+
+
+def _reading_key(
+    what: tuple, used: Sequence[str], names: Mapping[str, Any], functions: Mapping | None
+) -> tuple | None:
+    """The whole input of one reading: the text (or the form of a matrix), the value of each
+    name it reads (a matrix by its class, shape and entries: SymPy's equality is structural,
+    so equal values read alike) and the caller's functions. What the reader makes of a text
+    depends on these alone, so a remembered reading is the reading itself. None (read it
+    afresh): a name the reader would refuse or not find, a value that cannot be compared."""
+    values = []
+    for name in used:
+        if name.startswith("__") or name not in names:
+            return None
+        try:
+            value = names[name]
+        except _LOOKUP_ERRORS:
+            return None
+        frozen = _frozen(value)
+        if frozen is None:
+            return None
+        values.append(frozen)
+    extra = () if not functions else tuple(sorted(functions.items(), key=lambda kv: kv[0]))
+    return (what, tuple(values), extra)
+
+
+def _frozen(value: Any) -> Any:
+    """A hashable stand-in for a name's value that compares equal exactly when the value
+    does (None: none)."""
+    if isinstance(value, sp.MatrixBase) and not isinstance(value, sp.ImmutableMatrix):
+        return ("matrix", type(value), value.shape, tuple(value))
+    if isinstance(value, sp.Basic):
+        return value
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return (type(value), value)
+    return None
+
+
+def _fresh(value: Any) -> Any:
+    """A remembered reading as the caller's own (a mutable matrix copied)."""
+    return value.copy() if isinstance(value, sp.MutableDenseMatrix) else value
+
+
+def _remember(key: tuple | None, value: Any) -> None:
+    if key is None:
+        return
+    if len(_READ) >= _MEMORY:
+        _READ.clear()
+    _READ[key] = _fresh(value)
 
 
 def parse_matrix(
@@ -206,7 +288,40 @@ def parse_matrix(
     where: str,
     functions: Mapping[str, Callable] | None = None,
 ) -> sp.Matrix:
-    """A printed form: one string, a list of strings (a column) or a list of lists (rows)."""
+    """A printed form: one string, a list of strings (a column) or a list of lists (rows).
+
+    Remembered per process, keyed by the form and the values of the names its strings read
+    (:func:`_reading_key`): the claims read the same [define] entries and printed forms in
+    the same environments again and again (a claim's printed side, its symbols, each
+    correction tried)."""
+    key = None
+    if isinstance(value, list) and value and len(value) <= MAX_LENGTH:
+        texts = [t for row in value for t in (row if isinstance(row, list) else [row])]
+        if all(isinstance(t, str) for t in texts):
+            form = tuple(tuple(row) if isinstance(row, list) else row for row in value)
+            try:
+                used = dict.fromkeys(n for t in texts for n in _parsed(t, where, "a")[1])
+            except ExpressionError:
+                used = None  # (read below, which says why)
+            if used is not None:
+                try:
+                    key = _reading_key(("matrix", form), tuple(used), names, functions)
+                except RecursionError:  # (read below, which says so)
+                    key = None
+                if key is not None and key in _READ:
+                    return _fresh(_READ[key])
+    out = _matrix(value, names, where, functions)
+    _remember(key, out)
+    return out
+
+
+def _matrix(
+    value: Any,
+    names: Mapping[str, Any],
+    where: str,
+    functions: Mapping[str, Callable] | None = None,
+) -> sp.Matrix:
+    """:func:`parse_matrix`'s reading."""
     if isinstance(value, str):
         out = parse(value, names, where, functions)
         return out if isinstance(out, sp.MatrixBase) else sp.Matrix([out])
