@@ -134,3 +134,46 @@ def test_the_namespace_is_lambdifys_but_the_lazy_submodules():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def _random_sum(rng: np.random.Generator, atoms: list) -> sp.Expr:
+    """A seeded random sum of products of powers, functions and numbers (floats, rationals,
+    negative and complex coefficients), the kinds of terms the claims' residuals hold."""
+    numbers = [sp.Integer(-3), sp.Rational(-1, 2), sp.Rational(5, 3), sp.Float("0.25"), sp.I, 2]
+    terms = []
+    for _ in range(int(rng.integers(1, 9))):
+        factors = [numbers[int(rng.integers(len(numbers)))]]
+        for _ in range(int(rng.integers(0, 4))):
+            f = atoms[int(rng.integers(len(atoms)))]
+            factors.append(f ** int(rng.integers(-2, 4)))
+        terms.append(sp.Mul(*factors))
+    if rng.random() < 0.3:
+        terms.append(numbers[int(rng.integers(len(numbers)))])
+    return sp.Add(*terms)
+
+
+def test_ordered_terms_and_sums_are_sympys_own_on_random_sums():
+    """The remembered order of a sum's terms (numeric.as_ordered_terms, its terms' parts
+    remembered) is SymPy's as_ordered_terms, and a sum printed through the remembered pieces
+    of its terms is NumPyPrinter's text, on seeded random sums whose terms recur across sums
+    (the remembered parts are used); a wrong part would show."""
+    from sympy.printing.numpy import NumPyPrinter
+
+    rng = np.random.default_rng(11)
+    atoms = [a, b, k, x1, sp.sin(a), sp.cos(b), sp.sqrt(k), sp.exp(x2), a + b]
+    sums = [_random_sum(rng, atoms) for _ in range(80)]
+    sums += [s1 - s2 for s1, s2 in zip(sums[::2], sums[1::2], strict=True)]
+    sums += [3 - 2 * a, sp.Rational(1, 2) - k * x1, 1 + 2 * a]  # the special case, and not
+    for e in sums:
+        for order in (None, "lex", "grlex", "rev-lex"):
+            assert numeric.as_ordered_terms(e, order) == e.as_ordered_terms(order=order)
+        fresh = NumPyPrinter(dict(numeric._LAMBDIFY_SETTINGS))
+        assert numeric._code(e) == fresh.doprint(e)
+    t = sp.Mul(-3, a, b**2)
+    data = numeric._term_data(t)
+    try:  # the order does read the remembered parts
+        numeric._TERM_DATA[t] = ((-3.0, 0.0), {a: 9, b: 2}, (a, b), ())
+        e = t + a**4 * b
+        assert numeric.as_ordered_terms(e) != e.as_ordered_terms()
+    finally:
+        numeric._TERM_DATA[t] = data

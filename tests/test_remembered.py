@@ -96,3 +96,59 @@ def test_a_printed_form_is_built_once_per_environment_and_handed_out_as_a_copy()
     assert build(env) == sp.Matrix([s.k_1 * s.ex])
     assert build({"a_1": s.k_x}) == sp.Matrix([s.k_x * s.ex])  # another environment
     assert build(env) == sp.Matrix([s.k_1 * s.ex])
+
+
+def test_a_remembered_reading_is_the_reading_of_the_same_text_and_values():
+    """parse and parse_matrix remember a reading by its text and the values of the names it
+    reads: the same text over other values (a matrix changed in place too) reads anew, a
+    caller's matrix is its own copy, and an error (an unknown name) is never remembered."""
+    import pytest
+
+    from derive.proof import reader
+    from derive.proof.reader import ExpressionError, parse, parse_matrix
+
+    M = sp.Matrix([[s.k_1, 0], [0, s.k_x]])
+    names = {"M_r": M, "a_r": s.ex}
+    first = parse("M_r*a_r + transpose(M_r)", names, "t")
+    assert first == M * s.ex + M.T
+    first[0, 0] = 0  # the caller's copy
+    assert parse("M_r*a_r + transpose(M_r)", names, "t") == M * s.ex + M.T
+    M[0, 1] = s.k_y  # the same name, another value
+    assert parse("M_r*a_r + transpose(M_r)", names, "t") == M * s.ex + M.T
+    assert parse("M_r*a_r", {**names, "a_r": s.ey}, "t") == M * s.ey
+    column = parse_matrix(["a_r", "2*a_r"], names, "t")
+    assert column == sp.Matrix([s.ex, 2 * s.ex])
+    column[0] = 0
+    assert parse_matrix(["a_r", "2*a_r"], names, "t") == sp.Matrix([s.ex, 2 * s.ex])
+    assert parse_matrix(["a_r", "2*a_r"], {"a_r": s.ey}, "t") == sp.Matrix([s.ey, 2 * s.ey])
+    with pytest.raises(ExpressionError):
+        parse("b_r*a_r", names, "t")
+    assert parse("b_r*a_r", {**names, "b_r": s.k_phi}, "t") == s.k_phi * s.ex
+    key = reader._reading_key(("parse", "a_r"), ("a_r",), names, None)
+    parse("a_r", names, "t")
+    try:  # the reader does answer from its memory
+        reader._READ[key] = s.k_y
+        assert parse("a_r", names, "t") == s.k_y
+    finally:
+        reader._READ.pop(key, None)
+
+
+def test_remembered_points_are_a_fresh_draw_each_time():
+    """sample_points remembers a draw by its symbols, seed, tag and size: the values are
+    those of a fresh draw, each call gets its own arrays, and another tag draws anew."""
+    import numpy as np
+
+    from derive.proof import compare
+
+    e = s.k_1 * s.ex**2 + sp.sin(s.ephi) * s.d
+    first = compare.sample_points([e, s.ey], 3, "remembered-points", 24)
+    rng = compare._rng(3, "remembered-points")
+    syms = sorted(e.free_symbols | {s.ey}, key=lambda t: t.name)
+    fresh = {t: compare.sample_value(t, rng, 24) for t in syms}
+    assert list(first) == syms
+    assert all(np.array_equal(first[t], fresh[t]) for t in syms)
+    first[s.ex][:] = 0.0  # the caller's own arrays
+    again = compare.sample_points([e, s.ey], 3, "remembered-points", 24)
+    assert np.array_equal(again[s.ex], fresh[s.ex])
+    other = compare.sample_points([e, s.ey], 3, "remembered-points-2", 24)
+    assert not np.array_equal(other[s.ex], fresh[s.ex])

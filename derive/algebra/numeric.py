@@ -23,9 +23,14 @@ from typing import Any
 
 import numpy as np
 import sympy as sp
+from sympy.core.expr import Expr
+from sympy.core.exprtools import decompose_power
 from sympy.core.function import AppliedUndef
+from sympy.core.numbers import Number, NumberSymbol
+from sympy.core.sorting import default_sort_key
 from sympy.core.traversal import iterargs
 from sympy.printing.numpy import NumPyPrinter
+from sympy.printing.precedence import precedence
 from sympy.printing.printer import Printer
 from sympy.printing.pycode import MpmathPrinter
 
@@ -56,8 +61,43 @@ class _Remembering:
 
     _texts: dict[sp.Basic, str]
 
+    _pieces: dict[tuple, tuple[str, str]]
+
     def _as_ordered_terms(self, expr, order=None):  # noqa: D102 - the Printer's, remembered
         return ordered_terms(self, expr, order)
+
+    def _print_Add(self, expr, order=None) -> str:  # noqa: N802 - StrPrinter's, remembered
+        """``StrPrinter._print_Add`` step for step, with each compound term's sign and text
+        in the sum (which depend on the term and the sum's precedence alone, its text being
+        remembered) remembered per printer: a sum shares most of its terms with other sums
+        printed (a residual P - D with P and D), whose precedence tests cost more than the
+        remembered texts."""
+        if order is not None:
+            return super()._print_Add(expr, order=order)
+        terms = self._as_ordered_terms(expr, order=order)
+        prec = precedence(expr)
+        out: list[str] = []
+        for term in terms:
+            key = (term, prec)
+            piece = self._pieces.get(key) if term.args else None
+            if piece is None:
+                t = self._print(term)
+                if t.startswith("-") and not term.is_Add:
+                    sign = "-"
+                    t = t[1:]
+                else:
+                    sign = "+"
+                if precedence(term) < prec or term.is_Add:
+                    piece = (sign, f"({t})")
+                else:
+                    piece = (sign, t)
+                if term.args and term in self._texts:  # (printed as every time: remembered)
+                    self._pieces[key] = piece
+            out.extend(piece)
+        sign = out.pop(0)
+        if sign == "+":
+            sign = ""
+        return sign + " ".join(out)
 
     def _print(self, expr, **kwargs) -> str:
         if kwargs or not isinstance(expr, sp.Basic) or not expr.args:
@@ -66,6 +106,7 @@ class _Remembering:
         if text is None:
             if len(self._texts) >= _MEMORY:  # a long run (the mutants): start afresh
                 self._texts.clear()
+                self._pieces.clear()
             unsupported = len(self._not_supported)
             text = super()._print(expr)
             if len(self._not_supported) == unsupported:
@@ -88,6 +129,7 @@ class _RememberingPrinter(_Remembering, NumPyPrinter):
     def __init__(self) -> None:
         super().__init__(dict(_LAMBDIFY_SETTINGS))
         self._texts = {}
+        self._pieces = {}
         self._documents: dict[sp.Basic, str] = {}
 
     def doprint(self, expr, assign_to=None):  # noqa: D102 - NumPyPrinter.doprint, remembered
@@ -98,6 +140,7 @@ class _RememberingPrinter(_Remembering, NumPyPrinter):
             if len(self._documents) >= _MEMORY:  # a long run (the mutants): start afresh
                 self._documents.clear()
                 self._texts.clear()
+                self._pieces.clear()
             text = self._documents[expr] = super().doprint(expr)
         return text
 
@@ -119,6 +162,7 @@ class _RememberingMpmathPrinter(_Remembering, MpmathPrinter):
     def __init__(self) -> None:
         super().__init__(dict(_LAMBDIFY_SETTINGS))
         self._texts = {}
+        self._pieces = {}
 
     def _handle_UnevaluatedExpr(self, expr):  # noqa: D102, N802 - the CodePrinter's
         if not any(isinstance(node, sp.re) for node in iterargs(expr)):
@@ -156,8 +200,94 @@ def ordered_terms(printer, expr, order=None) -> list:
     if terms is None:
         if len(_TERMS) >= _MEMORY:
             _TERMS.clear()
-        terms = _TERMS[key] = tuple(expr.as_ordered_terms(order=order))
+            _TERM_DATA.clear()
+        terms = _TERMS[key] = tuple(as_ordered_terms(expr, order))
     return list(terms)
+
+
+#: term -> what ``Expr.as_terms`` reads of it (its coefficient, the bases and exponents of
+#: its factors, its non-commutative part), for this process
+_TERM_DATA: dict[sp.Basic, tuple] = {}
+
+
+def _term_data(term: sp.Basic) -> tuple:
+    """One term's part of ``Expr.as_terms`` (SymPy 1.13-1.14), line for line: the complex
+    coefficient as (re, im), {base: exponent} of its commutative factors, their bases in the
+    order ``as_terms`` adds them to its set of generators, and its non-commutative factors.
+    It depends on the term alone, so it is remembered per term."""
+    data = _TERM_DATA.get(term)
+    if data is None:
+        coeff, rest = term.as_coeff_Mul()
+        coeff = complex(coeff)
+        cpart: dict[sp.Basic, Any] = {}
+        bases: list[sp.Basic] = []
+        ncpart: list[sp.Basic] = []
+        if rest is not sp.S.One:
+            for factor in sp.Mul.make_args(rest):
+                if factor.is_number:
+                    try:
+                        coeff *= complex(factor)
+                    except (TypeError, ValueError):
+                        pass
+                    else:
+                        continue
+                if factor.is_commutative:
+                    base, exp = decompose_power(factor)
+                    cpart[base] = exp
+                    bases.append(base)
+                else:
+                    ncpart.append(factor)
+        data = _TERM_DATA[term] = ((coeff.real, coeff.imag), cpart, tuple(bases), tuple(ncpart))
+    return data
+
+
+def as_ordered_terms(expr: sp.Basic, order: Any = None) -> list:
+    """``expr.as_ordered_terms(order)``: for a sum (of class Add), the same steps as SymPy's
+    (1.13-1.14: the special case of a positive number and a negative multiple, then the
+    terms sorted by ``Expr._parse_order``'s key over ``as_terms``' monomials), with each
+    term's part of ``as_terms`` remembered (:func:`_term_data`); its generators are sorted
+    from the same set, filled in the same order, so ties (if any) fall alike. Anything else
+    (another class, an Order term): SymPy's own."""
+    if type(expr) is not sp.Add:
+        return expr.as_ordered_terms(order=order)
+    args = sp.Add.make_args(expr)
+    if order is None:
+        # Spot the special case of Add(Number, Mul(Number, expr)) with the first number
+        # positive and the second number negative (as_ordered_terms' own test)
+        def key(x):
+            return not isinstance(x, (Number, NumberSymbol))
+
+        add_args = sorted(args, key=key)
+        if (
+            len(add_args) == 2
+            and isinstance(add_args[0], (Number, NumberSymbol))
+            and isinstance(add_args[1], sp.Mul)
+        ):
+            mul_args = sorted(sp.Mul.make_args(add_args[1]), key=key)
+            if (
+                len(mul_args) == 2
+                and isinstance(mul_args[0], Number)
+                and add_args[0].is_positive
+                and mul_args[0].is_negative
+            ):
+                return add_args
+    if any(term.is_Order for term in args):
+        return expr.as_ordered_terms(order=order)
+    sort_key, reverse = Expr._parse_order(order)
+    data = [_term_data(term) for term in args]
+    gens: set = set()
+    for d in data:
+        for base in d[2]:
+            gens.add(base)
+    indices = {g: i for i, g in enumerate(sorted(gens, key=default_sort_key))}
+    k = len(indices)
+    terms = []
+    for term, (coeff, cpart, _, ncpart) in zip(args, data, strict=True):
+        monom = [0] * k
+        for base, exp in cpart.items():
+            monom[indices[base]] = exp
+        terms.append((term, (coeff, tuple(monom), ncpart)))
+    return [term for term, _ in sorted(terms, key=sort_key, reverse=reverse)]
 
 
 #: Expressions the printer remembers at most (their subexpressions with them): a process
