@@ -14,6 +14,7 @@ from functools import cached_property
 import sympy as sp
 
 from derive.algebra import symbols as s
+from derive.algebra.trigpoly import expanded
 from derive.model.control import (
     Control,
     along,
@@ -191,11 +192,11 @@ class Loop:
 
     @cached_property
     def Wdot(self) -> sp.Expr:
-        return sp.expand(along(self.W, self.edot, self.state))
+        return expanded(along(self.W, self.edot, self.state))
 
     @cached_property
     def Vz(self) -> sp.Expr:
-        return sp.expand((s.z.T * self.model.Mbar * s.z)[0] / 2)
+        return expanded((s.z.T * self.model.Mbar * s.z)[0] / 2)
 
     @cached_property
     def Vzdot(self) -> sp.Expr:
@@ -209,11 +210,11 @@ class Loop:
                 self.taubar - s.matmul(m.Cbar.subs(self.V_of), V) - s.matmul(m.Mbar, self.Vdot_d)
             )
         mm = s.matmul
-        return sp.expand(mm(s.z.T, Mbar_zdot)[0] + mm(mm(s.z.T, Mbardot), s.z)[0] / 2)
+        return expanded(mm(s.z.T, Mbar_zdot)[0] + mm(mm(s.z.T, Mbardot), s.z)[0] / 2)
 
     @cached_property
     def Wcdot(self) -> sp.Expr:
-        return sp.expand(self.Wdot + self.Vzdot)
+        return expanded(self.Wdot + self.Vzdot)
 
     def objects(self) -> dict[str, sp.Basic]:
         """The loop's objects that this claim's fields make available (lazily evaluated)."""

@@ -29,6 +29,7 @@ import sympy as sp
 from derive.algebra import symbols as s
 from derive.algebra.numeric import lambdified, real_values
 from derive.algebra.trigpoly import (
+    expanded,
     factor_once,
     is_rational_function,
     provably_zero,
@@ -564,7 +565,7 @@ def merges_terms(corr: Correction, raw: sp.Matrix, form: sp.Matrix) -> bool:
     if not corr.symbol_map:
         return False
     return any(
-        len(sp.Add.make_args(sp.expand(b))) < len(sp.Add.make_args(sp.expand(a)))
+        len(sp.Add.make_args(expanded(b))) < len(sp.Add.make_args(expanded(a)))
         for a, b in zip(raw, form, strict=True)
     )
 
