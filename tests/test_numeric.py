@@ -159,6 +159,7 @@ def test_ordered_terms_and_sums_are_sympys_own_on_random_sums():
     (the remembered parts are used); a wrong part would show."""
     from sympy.printing.numpy import NumPyPrinter
 
+    lambdified([a, b], a - b)  # (the process's printer, when this test runs alone)
     rng = np.random.default_rng(11)
     atoms = [a, b, k, x1, sp.sin(a), sp.cos(b), sp.sqrt(k), sp.exp(x2), a + b]
     sums = [_random_sum(rng, atoms) for _ in range(80)]

@@ -273,7 +273,6 @@ def as_ordered_terms(expr: sp.Basic, order: Any = None) -> list:
                 return add_args
     if any(term.is_Order for term in args):
         return expr.as_ordered_terms(order=order)
-    sort_key, reverse = Expr._parse_order(order)
     data = [_term_data(term) for term in args]
     gens: set = set()
     for d in data:
@@ -281,6 +280,19 @@ def as_ordered_terms(expr: sp.Basic, order: Any = None) -> list:
             gens.add(base)
     indices = {g: i for i, g in enumerate(sorted(gens, key=default_sort_key))}
     k = len(indices)
+    if order is None or order == "lex":
+        # _parse_order's key for lex (monomial_key("lex") is the monomial itself): the
+        # negated monomial, the non-commutative factors' sort keys, the coefficient; its
+        # entries are integers (decompose_power's exponents), negated here as it negates them
+        keyed = []
+        for term, ((re, im), cpart, _, ncpart) in zip(args, data, strict=True):
+            monom = [0] * k
+            for base, exp in cpart.items():
+                monom[indices[base]] = -exp
+            nc = tuple([e.sort_key(order=order) for e in ncpart])
+            keyed.append(((tuple(monom), nc, ((bool(im), im), (re, im))), term))
+        return [term for _, term in sorted(keyed, key=_first)]
+    sort_key, reverse = Expr._parse_order(order)
     terms = []
     for term, (coeff, cpart, _, ncpart) in zip(args, data, strict=True):
         monom = [0] * k
@@ -288,6 +300,10 @@ def as_ordered_terms(expr: sp.Basic, order: Any = None) -> list:
             monom[indices[base]] = exp
         terms.append((term, (coeff, tuple(monom), ncpart)))
     return [term for term, _ in sorted(terms, key=sort_key, reverse=reverse)]
+
+
+def _first(pair: tuple) -> Any:
+    return pair[0]
 
 
 #: Expressions the printer remembers at most (their subexpressions with them): a process
