@@ -218,7 +218,7 @@ def _term_data(term: sp.Basic) -> tuple:
     data = _TERM_DATA.get(term)
     if data is None:
         coeff, rest = term.as_coeff_Mul()
-        coeff = complex(coeff)
+        coeff = _complex(coeff)
         cpart: dict[sp.Basic, Any] = {}
         bases: list[sp.Basic] = []
         ncpart: list[sp.Basic] = []
@@ -239,6 +239,23 @@ def _term_data(term: sp.Basic) -> tuple:
                     ncpart.append(factor)
         data = _TERM_DATA[term] = ((coeff.real, coeff.imag), cpart, tuple(bases), tuple(ncpart))
     return data
+
+
+#: rational coefficient -> complex(it) (SymPy's evalf to 15 digits, then floats), per process
+_COMPLEX: dict[sp.Rational, complex] = {}
+
+
+def _complex(coeff: sp.Basic) -> complex:
+    """``complex(coeff)``, remembered per process for a rational (the coefficients of a
+    sum's terms repeat: 1, -1, 2, 1/2, ...; SymPy converts each through evalf)."""
+    if not isinstance(coeff, sp.Rational):
+        return complex(coeff)
+    value = _COMPLEX.get(coeff)
+    if value is None:
+        if len(_COMPLEX) >= _MEMORY:
+            _COMPLEX.clear()
+        value = _COMPLEX[coeff] = complex(coeff)
+    return value
 
 
 def as_ordered_terms(expr: sp.Basic, order: Any = None) -> list:
