@@ -87,7 +87,7 @@ class _Remembering:
                     t = t[1:]
                 else:
                     sign = "+"
-                if precedence(term) < prec or term.is_Add:
+                if _precedence(term) < prec or term.is_Add:
                     piece = (sign, f"({t})")
                 else:
                     piece = (sign, t)
@@ -98,6 +98,13 @@ class _Remembering:
         if sign == "+":
             sign = ""
         return sign + " ".join(out)
+
+    def parenthesize(self, item, level, strict=False) -> str:  # noqa: D102 - StrPrinter's
+        # StrPrinter.parenthesize, with the item's precedence remembered (:func:`_precedence`)
+        prec = _precedence(item)
+        if (prec < level) or ((not strict) and prec <= level):
+            return f"({self._print(item)})"
+        return self._print(item)
 
     def _print(self, expr, **kwargs) -> str:
         if kwargs or not isinstance(expr, sp.Basic) or not expr.args:
@@ -239,6 +246,24 @@ def _term_data(term: sp.Basic) -> tuple:
                     ncpart.append(factor)
         data = _TERM_DATA[term] = ((coeff.real, coeff.imag), cpart, tuple(bases), tuple(ncpart))
     return data
+
+
+#: expression -> its printing precedence, for this process
+_PRECEDENCE: dict[sp.Basic, int] = {}
+
+
+def _precedence(item: Any) -> int:
+    """``sympy.printing.precedence.precedence(item)``, remembered per process for a compound
+    expression (a function of the expression alone: its class, and for a product whether
+    it can extract a minus sign, the costly part, asked for every factor printed)."""
+    if not isinstance(item, sp.Basic) or not item.args:
+        return precedence(item)
+    prec = _PRECEDENCE.get(item)
+    if prec is None:
+        if len(_PRECEDENCE) >= _MEMORY:
+            _PRECEDENCE.clear()
+        prec = _PRECEDENCE[item] = precedence(item)
+    return prec
 
 
 #: rational coefficient -> complex(it) (SymPy's evalf to 15 digits, then floats), per process
