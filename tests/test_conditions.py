@@ -191,33 +191,3 @@ def test_prop2_line_under_eq14_mutants_never_stops(checker, change):
     claim = checker.check(line, mcf, done)
     assert not claim.note.startswith("the check stopped"), claim.note
     assert claim.status in ("fails", "undecided")
-
-
-def test_truth_many_answers_as_point_by_point():
-    """Truth.many (the states evaluated for many parameter points at once) gives each
-    point's own verdict, on seeded points near each verdict's margin, with a parameter at 0
-    that is divided by (point by point) and one that is not (at once), and falls back to
-    point by point where a parameter enters a function; a wrong batch would show."""
-    import numpy as np
-
-    from derive.proof import definite
-
-    x, y = s.ex, s.ey
-    kx, ky, d = s.k_x, s.k_y, s.d
-    cases = [
-        (kx * x**2 + ky * y**2 - (1 + d) * x * y + d**2 * x / ky, [kx, ky, d]),
-        (kx * x**2 + sp.sin(ky) * y**2 - d * x * y, [kx, ky, d]),  # a function: one by one
-    ]
-    rng = np.random.default_rng(5)
-    for expr, params in cases:
-        truth = definite.Truth(expr, params, 3)
-        ats = rng.uniform(0.2, 2.0, (60, len(params))).tolist()
-        ats += [[a, b, 0.0] for a, b in rng.uniform(0.2, 2.0, (10, 2)).tolist()]
-        ats += [[a, 0.5 * a * b, b] for a, b in rng.uniform(0.2, 2.0, (10, 2)).tolist()]
-        got = truth.many(ats)
-        want = [truth(at) for at in ats]
-        assert got == want and 0 < sum(want) < len(want)
-    truth = definite.Truth(cases[0][0], cases[0][1], 3)
-    assert truth._batch and truth._divisors == [1]
-    truth.f = lambda *args: -1.0 if np.ndim(args[0]) else 1.0  # batched: every point fails
-    assert truth.many([[1.0, 1.0, 1.0]]) == [False] and truth([1.0, 1.0, 1.0]) is True

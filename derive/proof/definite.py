@@ -14,7 +14,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import combinations
-from typing import Any
 
 import numpy as np
 import sympy as sp
@@ -203,8 +202,6 @@ class Truth:
         self.box = np.concatenate(
             [rng.uniform(-1.5, 1.5, (len(self.states), n)), _sparse(len(self.states))], axis=1
         )
-        self._batch, divisors = _parameters_alike(expr, self.params)
-        self._divisors = [j for j, t in enumerate(self.params) if t in divisors]
         self.Q = self.vars = None
         form = state_form(expr)
         if form is not None:
@@ -241,81 +238,10 @@ class Truth:
         states = np.concatenate([self.box, self.directions(at)], axis=1)
         with np.errstate(all="ignore"):
             vals = np.asarray(self.f(*at, *states), dtype=float)
-        return _nonnegative_values(np.broadcast_to(vals, (states.shape[1],)))
-
-    def many(self, ats: Sequence[Sequence[float]]) -> list[bool]:
-        """``[self(at) for at in ats]``, the states evaluated for all the parameter points at
-        once (one call of the compiled function over a grid of points and states, not one
-        per point). The same values, but for the last bit of a parameter's integer power
-        (NumPy's power of an array against Python's of a float; the verdict's margin is
-        1e-12). Point by point: every point when a parameter enters otherwise (inside a
-        function, in an exponent, under a fractional power other than a square root, where
-        Python's float semantics differ from NumPy's), and a point where a parameter that
-        is divided by is 0 (Python's float division raises where NumPy's gives inf)."""
-        out: list[bool | None] = [None] * len(ats)
-        batch = [
-            i
-            for i, at in enumerate(ats)
-            if self._batch and not any(at[j] == 0.0 for j in self._divisors)
-        ]
-        for i in sorted(set(range(len(ats))) - set(batch)):
-            out[i] = self(ats[i])
-        if batch:
-            rows = len(batch)
-            params = [
-                np.array([ats[i][j] for i in batch], dtype=float)[:, None]
-                for j in range(len(self.params))
-            ]
-            with np.errstate(all="ignore"):
-                box = np.asarray(self.f(*params, *self.box), dtype=float)
-            box = np.broadcast_to(box, (rows, self.box.shape[1]))
-            dirs = [self.directions(ats[i]) for i in batch]
-            extra: list[np.ndarray | None] = [None] * rows
-            for width in sorted({d.shape[1] for d in dirs}):
-                group = [r for r, d in enumerate(dirs) if d.shape[1] == width]
-                stacked = [np.array([dirs[r][s] for r in group]) for s in range(len(self.states))]
-                at_group = [p[group] for p in params]
-                with np.errstate(all="ignore"):
-                    vals = np.asarray(self.f(*at_group, *stacked), dtype=float)
-                vals = np.broadcast_to(vals, (len(group), width))
-                for g, r in enumerate(group):
-                    extra[r] = vals[g]
-            for r, i in enumerate(batch):
-                out[i] = _nonnegative_values(np.concatenate([box[r], extra[r]]))
-        return out  # type: ignore[return-value]
-
-
-def _nonnegative_values(vals: np.ndarray) -> bool:
-    """:class:`Truth`'s verdict on the values at its states: min >= -1e-12 (1 + max |value|)
-    (NaN where expr is undefined: left out of both)."""
-    if np.isnan(vals).any():
-        return bool(np.nanmin(vals) >= -1e-12 * (1 + np.nanmax(np.abs(vals))))
-    return bool(vals.min() >= -1e-12 * (1 + np.abs(vals).max()))
-
-
-def _parameters_alike(expr: sp.Expr, params: Sequence[sp.Symbol]) -> tuple[bool, set]:
-    """(alike, divides). Alike: the parameters enter ``expr`` only through + - * / and
-    integer powers (and square roots) of expressions of theirs, so that its lambdified
-    code gives the same numbers with the parameters as NumPy arrays as with Python floats
-    (up to the last bit of a power: :meth:`Truth.many`); not alike: a parameter inside a
-    function or in an exponent, or under another fractional power. Divides: the parameters
-    of each negative power of an expression of the parameters alone (Python's float
-    division by 0 raises, NumPy's gives inf: a point where one of them is 0 is evaluated
-    on its own)."""
-    pset = set(params)
-    divides: set = set()
-    for node in sp.preorder_traversal(expr):
-        free = node.free_symbols if node.args else set()
-        if not (free & pset):
-            continue
-        if isinstance(node, sp.Function):
-            return False, divides
-        if node.is_Pow:
-            if node.exp.free_symbols or not (node.exp.is_Integer or abs(node.exp) == sp.S.Half):
-                return False, divides
-            if node.exp.is_negative and free <= pset:
-                divides |= free
-    return True, divides
+        vals = np.broadcast_to(vals, (states.shape[1],))
+        if np.isnan(vals).any():  # NaN where expr is undefined: left out of both
+            return bool(np.nanmin(vals) >= -1e-12 * (1 + np.nanmax(np.abs(vals))))
+        return bool(vals.min() >= -1e-12 * (1 + np.abs(vals).max()))
 
 
 def _direction_entries(states, variables) -> list[tuple[int | None, bool]]:
@@ -458,21 +384,15 @@ def two_sided(
     False or None (numerically ambiguous there: the point is skipped)."""
     counts = {True: 0, False: 0}
     agree = 0
-    many = getattr(truth, "many", None)
     for batch in range(MORE_BATCHES):
         n = 40 * per_side
         pts = draw(batch, n)
         on, on_pts, off = condition_sides(conditions, pts, n)
         for side, mask, where in ((True, on, on_pts), (False, off, pts)):
-            known: dict[int, Any] = {}
-            if many is not None:  # the points the loop below asks first, asked at once
-                first = np.flatnonzero(mask)[: max(per_side - counts[side], 0)]
-                points = [{k: float(v[i]) for k, v in where.items()} for i in first]
-                known = dict(zip(first.tolist(), many(points), strict=True))
             for i in np.flatnonzero(mask):
                 if counts[side] >= per_side:
                     break
-                t = known[i] if i in known else truth({k: float(v[i]) for k, v in where.items()})
+                t = truth({k: float(v[i]) for k, v in where.items()})
                 if t is None:
                     continue
                 counts[side] += 1
@@ -484,24 +404,10 @@ def two_sided(
     return Agreement(counts[True], counts[False], agree, per_side)
 
 
-class _SignTruth:
-    """``truth(point)`` for :func:`two_sided`: expr >= 0 over the states (:class:`Truth`),
-    and ``many(points)``, the same for a list of points at once (:meth:`Truth.many`)."""
-
-    def __init__(self, truth: Truth, params: Sequence[sp.Symbol]) -> None:
-        self.truth = truth
-        self.params = list(params)
-
-    def __call__(self, point: dict) -> bool:
-        return self.truth([point[t] for t in self.params])
-
-    def many(self, points: Sequence[dict]) -> list[bool]:
-        return self.truth.many([[p[t] for t in self.params] for p in points])
-
-
-def sign_truth(expr: sp.Expr, params: Sequence[sp.Symbol], seed: int) -> _SignTruth:
+def sign_truth(expr: sp.Expr, params: Sequence[sp.Symbol], seed: int):
     """``truth(point)`` for :func:`two_sided`: expr >= 0 over the states (:class:`Truth`)."""
-    return _SignTruth(Truth(expr, params, seed), params)
+    truth = Truth(expr, params, seed)
+    return lambda point: truth([point[t] for t in params])
 
 
 def checked_condition(
