@@ -7,7 +7,7 @@ import random
 
 import sympy as sp
 
-from derive.algebra.factoring import factored, irreducible_list
+from derive.algebra.factoring import degree_one_list, factored, irreducible_list
 
 A, B, C, D = sp.symbols("a_f b_f c_f d_f", positive=True)
 X, Y = sp.symbols("x_f y_f", real=True)
@@ -81,3 +81,58 @@ def test_irreducible_list_settles_only_what_degree_one_proves():
     assert irreducible_list(sp.Poly(X + 1)) is None  # one generator
     coeff, factors = irreducible_list(sp.Poly(-6 * A * X - 4 * B * Y**2))
     assert coeff == -2 and factors == [(sp.Poly(3 * A * X + 2 * B * Y**2), 1)]
+
+
+def _degree_one_products(seed: int, n: int) -> list[sp.Expr]:
+    """Seeded (a x + b) times powers of polynomials free of x, of monomials, of integers of
+    either sign, and of other polynomials (then reducible in other ways too), expanded."""
+    rng = random.Random(seed)
+    gens = [A, B, C, D, X, Y]
+    out = []
+    for _ in range(n):
+        x = rng.choice(gens)
+        rest = [v for v in gens if v != x]
+
+        def part(rng=rng, rest=rest):
+            return sp.Add(
+                *[
+                    rng.choice([1, -1, 2, 3, -5])
+                    * sp.Mul(*[v ** rng.randint(1, 2) for v in rng.sample(rest, rng.randint(0, 2))])
+                    for _ in range(rng.randint(1, 3))
+                ]
+            )
+
+        e = part() * x + part()
+        k = rng.random()
+        if k < 0.4:
+            e *= part() ** rng.randint(1, 3)
+        elif k < 0.6:
+            e *= _poly(rng)
+        elif k < 0.8:
+            e *= rng.choice(rest) ** rng.randint(1, 2) * rng.choice([1, 2, -3])
+        out.append(sp.expand(e))
+    return out
+
+
+def test_degree_one_list_is_factor_list():
+    hits = 0
+    for e in _degree_one_products(20261225, 60):
+        if len(e.free_symbols) < 2:
+            continue
+        poly = sp.Poly(e)
+        got = degree_one_list(poly)
+        if got is not None:
+            hits += 1
+            assert got == poly.factor_list(), e  # coefficient, factors and their order
+            assert sp.srepr(factored(e)) == sp.srepr(sp.factor(e)), e
+    assert hits > 40
+    # what the argument does not settle: no generator of degree 1 with b != 0
+    assert degree_one_list(sp.Poly(X**2 - Y**2)) is None
+    assert degree_one_list(sp.Poly(X * Y**2 + X**2 * Y)) is None
+    assert degree_one_list(sp.Poly(X + 1)) is None  # one generator
+    poly = sp.Poly(A * X + A * X * Y)  # degree 1 in y: a = a x divides b = a x
+    assert degree_one_list(poly) == poly.factor_list()
+    poly = sp.Poly(sp.expand(-2 * (A + B) ** 2 * ((A + B) * X + C)))
+    coeff, factors = degree_one_list(poly)
+    assert (coeff, factors) == poly.factor_list()
+    assert coeff == -2 and sorted(k for _, k in factors) == [1, 2]

@@ -29,8 +29,11 @@ from sympy.core.evalf import pure_complex
 from sympy.core.mul import _keep_coeff
 from sympy.polys import polyoptions
 from sympy.polys.domains import ZZ
+from sympy.polys.orderings import lex
 from sympy.polys.polyerrors import PolificationFailed
 from sympy.polys.polytools import _factors_product, _poly_from_expr
+from sympy.polys.polyutils import _sort_factors
+from sympy.polys.rings import PolyRing
 
 
 def factored(expr: sp.Basic) -> sp.Basic:
@@ -71,7 +74,7 @@ def _factor_list(expr: sp.Expr, opt) -> tuple[sp.Expr, list]:
         except PolificationFailed as exc:
             factors.append((exc.expr, exp))
         else:
-            _coeff, _factors = irreducible_list(poly) or poly.factor_list()
+            _coeff, _factors = factor_list_of(poly)
             if _coeff is not sp.S.One:
                 if exp.is_Integer:
                     coeff *= _coeff**exp
@@ -97,6 +100,12 @@ def _factor_list(expr: sp.Expr, opt) -> tuple[sp.Expr, list]:
     return coeff, list(collected.items())
 
 
+def factor_list_of(poly: sp.Poly) -> tuple[sp.Integer, list]:
+    """``poly.factor_list()``: by :func:`irreducible_list` or :func:`degree_one_list` where
+    they settle it, else SymPy's own."""
+    return irreducible_list(poly) or degree_one_list(poly) or poly.factor_list()
+
+
 def irreducible_list(poly: sp.Poly) -> tuple[sp.Integer, list] | None:
     """``poly.factor_list()`` for a polynomial over ZZ in two or more generators that the
     degree-1 argument of the module docstring shows irreducible, else None."""
@@ -119,4 +128,66 @@ def irreducible_list(poly: sp.Poly) -> tuple[sp.Integer, list] | None:
     return None
 
 
-__all__ = ["factored", "irreducible_list"]
+def degree_one_list(poly: sp.Poly) -> tuple[sp.Integer, list] | None:
+    """``poly.factor_list()`` for a polynomial over ZZ in two or more generators of degree 1
+    in some x, p = cont (a x + b) with a, b free of x and b != 0, else None.
+
+    The factors of a (a smaller polynomial: its list by :func:`factor_list_of`) are the only
+    candidates for a factor free of x: g = prod f^m over a's irreducible factors f, m the
+    largest power (at most f's multiplicity in a) dividing b as well, is gcd(a, b) (each f
+    divides a / g or b / g no more), so q = p / (cont g) = (a / g) x + b / g has coprime
+    coefficients and no integer content (p / cont has none), and is irreducible: a factor
+    of q of degree 0 in x divides both coefficients. With unique factorization in
+    ZZ[x, y, ...], p's list is then cont with the sign of q's leading coefficient, the
+    factors f^m (positive leading coefficients, as factor_list gives them) and q (made
+    positive), in factor_list's order (``_sort_factors`` on the dense forms). The
+    multivariate factorization SymPy would run on q (square-free part, Wang's algorithm,
+    trial division) is not needed; what remains is a's factorization and trial divisions
+    of b."""
+    if poly.domain != ZZ or len(poly.gens) < 2:
+        return None
+    cont, prim = poly.primitive()
+    terms = prim.terms()
+    best = None
+    for i in range(len(prim.gens)):
+        if any(m[i] > 1 for m, _ in terms):
+            continue
+        ones = [(m, c) for m, c in terms if m[i] == 1]
+        if not ones or len(ones) == len(terms):
+            continue  # not of degree 1 in this generator, or b = 0
+        if best is None or len(ones) < len(best[1]):
+            best = (i, ones)
+    if best is None:
+        return None
+    i, ones = best
+    gens, dom = prim.gens, prim.domain
+    # the divisions in the sparse ring (Poly.div goes through the dense field arithmetic):
+    # over ZZ, in lex order, the remainder is 0 exactly when f divides b
+    ring = PolyRing(gens, dom, lex)
+    a = sp.Poly.from_dict({m[:i] + (0,) + m[i + 1 :]: c for m, c in ones}, *gens, domain=dom)
+    b = ring.from_dict({m: c for m, c in prim.rep.to_dict().items() if m[i] == 0})
+    _, a_factors = factor_list_of(a)
+    factors, g = [], ring.one
+    for f, k in a_factors:
+        fr, m = ring.from_dict(f.rep.to_dict()), 0
+        while m < k:
+            quo, rem = b.div(fr)
+            if rem:
+                break
+            b, m = quo, m + 1
+        if m:
+            factors.append((f, m))
+            g = g * fr**m
+    quo, rem = ring.from_dict(prim.rep.to_dict()).div(g)
+    if rem:  # pragma: no cover - g divides a and b, so prim
+        return None
+    q = sp.Poly.from_dict(dict(quo), *gens, domain=dom)
+    if q.LC() < 0:
+        cont, q = -cont, -q
+    factors.append((q, 1))
+    order = _sort_factors([(f.rep.to_list(), k) for f, k in factors])
+    by_rep = {(repr(f.rep.to_list()), k): (f, k) for f, k in factors}
+    return cont, [by_rep[(repr(r), k)] for r, k in order]
+
+
+__all__ = ["degree_one_list", "factor_list_of", "factored", "irreducible_list"]
