@@ -43,11 +43,28 @@ def _check_adds(exprs) -> None:
             assert all(map(_same, fast._ordered_terms(e), e.as_ordered_terms()))
 
 
+def _check_sort_keys(exprs) -> None:
+    """cse's sort key of every node (its own Expr.sort_key steps, remembered) is SymPy's
+    default_sort_key."""
+    from sympy.core.sorting import default_sort_key
+
+    seen, stack = set(), list(exprs)
+    while stack:
+        e = stack.pop()
+        if e in seen:
+            continue
+        seen.add(e)
+        assert fast._dsk(e) == default_sort_key(e), e
+        stack.extend(e.args)
+
+
 def _check(exprs) -> None:
     if fast.plain(exprs):
         _check_adds(exprs)
     want_r, want_e = sp.cse(list(exprs), order="canonical")
     got_r, got_e = fast.cse(exprs)
+    if fast.plain(exprs):
+        _check_sort_keys([*exprs, *got_e, *(x for _, x in got_r)])
     assert len(got_r) == len(want_r)
     for (gs, gx), (ws, wx) in zip(got_r, want_r, strict=True):
         assert _same(gs, ws) and _same(gx, wx), (gs, gx, ws, wx)

@@ -117,11 +117,52 @@ _NUMBERS = (sp.Number, sp.NumberSymbol)
 
 
 def _dsk(e):
+    """``default_sort_key(e)``, remembered per node; for a sum, product, power or function
+    application by :func:`_expr_sort_key` (whose parts come from these memos too)."""
     try:
         return _DSK[e]
     except KeyError:
-        out = _DSK[e] = default_sort_key(e)
-        return out
+        pass
+    if type(e).sort_key is _EXPR_SORT_KEY and not e.is_Atom:
+        out = _expr_sort_key(e)
+    else:
+        out = default_sort_key(e)
+    _DSK[e] = out
+    return out
+
+
+_EXPR_SORT_KEY = sp.Expr.sort_key  # a class that does not override it: Expr.sort_key's steps
+
+
+def _expr_sort_key(e):
+    """``Expr.sort_key(e)`` of SymPy 1.14, step for step: (class key of the core, (number
+    of its parts, their keys), the exponent's key, the coefficient), the parts of a sum in
+    ``as_ordered_terms``' order (:func:`_ordered_terms`), of a product in
+    ``as_ordered_factors``' (commutative factors sorted by their keys, then the others),
+    each part's key by :func:`_dsk` (SymPy's ``default_sort_key`` of it, remembered)."""
+    coeff, expr = e.as_coeff_Mul()
+    if expr.is_Pow:
+        base, ex = expr.as_base_exp()
+        if base is sp.S.Exp1:  # SymPy sorts E**x as exp(x): its own code
+            return default_sort_key(e)
+        expr = base
+    else:
+        ex = sp.S.One
+    if expr.is_Dummy:
+        args = (expr.sort_key(),)
+    elif expr.is_Atom:
+        args = (str(expr),)
+    else:
+        if expr.is_Add:
+            parts = _ordered_terms(expr)
+        elif expr.is_Mul:
+            cpart, ncpart = expr.args_cnc()
+            cpart.sort(key=_dsk)
+            parts = cpart + ncpart
+        else:
+            parts = expr.args
+        args = tuple([_dsk(a) for a in parts])
+    return expr.class_key(), (len(args), args), _dsk(ex), coeff
 
 
 def _complex(n) -> complex:
