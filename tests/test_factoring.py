@@ -7,7 +7,7 @@ import random
 
 import sympy as sp
 
-from derive.algebra.factoring import degree_one_list, factored, irreducible_list
+from derive.algebra.factoring import _plain_polynomial, degree_one_list, factored, irreducible_list
 
 A, B, C, D = sp.symbols("a_f b_f c_f d_f", positive=True)
 X, Y = sp.symbols("x_f y_f", real=True)
@@ -60,9 +60,10 @@ def test_factored_is_sympy_factor_node_for_node():
         sp.Float(0.5) * X + Y,  # a float coefficient: not over ZZ
         sp.Matrix([[A * X + B]]),  # not an expression: sympy.factor itself
     ]
-    hits = 0
+    hits = polynomials = 0
     for e in cases:
         assert sp.srepr(factored(e)) == sp.srepr(sp.factor(e)), e
+        polynomials += isinstance(e, sp.Expr) and _plain_polynomial(e)  # without together
         num = sp.numer(sp.together(e)) if isinstance(e, sp.Expr) else None
         if num is not None and num.free_symbols:
             poly = sp.Poly(num)
@@ -71,6 +72,7 @@ def test_factored_is_sympy_factor_node_for_node():
                 hits += 1
                 assert got == poly.factor_list(), e
     assert hits > 50  # the shortcut is exercised, not only the fallback
+    assert polynomials > 50
 
 
 def test_irreducible_list_settles_only_what_degree_one_proves():

@@ -44,10 +44,32 @@ def factored(expr: sp.Basic) -> sp.Basic:
     try:
         opt = polyoptions.build_options((), {})
         opt["fraction"] = True
-        coeff, factors = _factor_list(sp.together(expr, fraction=True), opt)
+        # a polynomial needs no common denominator: together would only pull out a common
+        # factor c * m (a number, a monomial), and the factor list of c m P' is that of the
+        # polynomial itself (unique factorization, each factor primitive with a positive
+        # leading coefficient in the same order of the generators: the same coefficient
+        # and the same factors, whose product Mul writes one way)
+        whole = expr if _plain_polynomial(expr) else sp.together(expr, fraction=True)
+        coeff, factors = _factor_list(whole, opt)
         return _keep_coeff(coeff, _factors_product(factors))
     except Exception:  # noqa: BLE001 - factor's own handling, message and result
         return sp.factor(expr)
+
+
+def _plain_polynomial(expr: sp.Expr) -> bool:
+    """A sum of rational multiples of products of positive integer powers of symbols and of
+    sines and cosines of symbols (generators ``together`` leaves as they are)."""
+    for term in sp.Add.make_args(expr):
+        for f in sp.Mul.make_args(term):
+            if f.is_Rational:
+                continue
+            if f.is_Pow:
+                if not (f.exp.is_Integer and f.exp > 0):
+                    return False
+                f = f.base
+            if not (f.is_Symbol or (isinstance(f, (sp.sin, sp.cos)) and f.args[0].is_Symbol)):
+                return False
+    return True
 
 
 def _factor_list(expr: sp.Expr, opt) -> tuple[sp.Expr, list]:
