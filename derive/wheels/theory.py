@@ -240,11 +240,14 @@ class Kinematics:
             return 0
         best = 0
         m = self.untie(m)
+        full = min(m.rows, m.cols)  # no sample can give more: the later ones change nothing
         for t in range(tries):
             a = np.array(
                 [[self._at_sample(m[i, j], t) for j in range(m.cols)] for i in range(m.rows)]
             )
             best = max(best, int(np.linalg.matrix_rank(a, tol=1e-9)))
+            if best == full:
+                break
         return best
 
     def _at_sample(self, entry: sp.Expr, t: int) -> float:
