@@ -148,3 +148,24 @@ def test_another_sympy_gets_sympys_own_cse(monkeypatch):
     monkeypatch.setattr(fast, "SYMPY_1_14", True)
     fast.cse(exprs)
     assert calls  # and the copy itself under 1.14
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_rebuilt_sums_and_products_are_sympys(seed):
+    """The rebuild's sums and products (sorted where flatten only sorts, else SymPy's own
+    constructor) are Add(*args) and Mul(*args) node for node, on seeded argument lists
+    with numbers, nested products and sums, repeated bases and -1 times a sum."""
+    rng = random.Random(1000 + seed)
+    pool = [_random_expr(rng, 2) for _ in range(12)] + list(X)
+    pool += [sp.Integer(-1), sp.Integer(2), sp.Rational(-3, 2), sp.S.One, sp.S.Zero]
+    fast_paths = 0
+    for _ in range(300):
+        args = [rng.choice(pool) for _ in range(rng.randint(1, 4))]
+        if rng.random() < 0.2:
+            args = [sp.Integer(-1), sp.Add(*rng.sample(pool[:12], 2))]
+        for func in (sp.Add, sp.Mul):
+            want = func(*args)
+            got = fast._construct(func, list(args))
+            assert _same(got, want), (func, args, got, want)
+            fast_paths += (fast._sum if func is sp.Add else fast._product)(list(args)) is not None
+    assert fast_paths > 200
