@@ -38,6 +38,7 @@ def _check_adds(exprs) -> None:
         stack.extend(a for a in e.args if a.args)
     for e in adds:
         assert fast._add_minus(e) is e.could_extract_minus_sign(), e
+        assert _same(fast._negated_sum(e), -e), e
         if 2 * sum(map(fast._arg_minus, e.args)) == len(e.args):
             assert fast._as_terms(e) == e.as_terms()[0]
             assert all(map(_same, fast._ordered_terms(e), e.as_ordered_terms()))

@@ -69,11 +69,25 @@ def _negation(expr):
         pass
     neg = None
     if _add_minus(expr) if isinstance(expr, Add) else expr.could_extract_minus_sign():
-        neg = Add(*(-i for i in expr.args)) if isinstance(expr, Add) else -expr
+        neg = _negated_sum(expr) if isinstance(expr, Add) else -expr
         if neg.is_Atom:
             neg = None
     _NEG[expr] = neg
     return neg
+
+
+_NEGSUM: dict = {}  # Add -> Add(*[-t for t in its terms])
+
+
+def _negated_sum(expr):
+    """``Add(*[-t for t in expr.args])`` (by :func:`_construct`), remembered: also ``-expr``
+    when flatten distributes (Add.__neg__ is Mul(-1, expr), which flatten writes
+    Add(*[_keep_coeff(-1, t)]), and _keep_coeff(-1, t) is -t)."""
+    try:
+        return _NEGSUM[expr]
+    except KeyError:
+        out = _NEGSUM[expr] = _construct(Add, [-t for t in expr.args])
+        return out
 
 
 # ---- Add.could_extract_minus_sign, its sort-key tie-break computed lazily -----------------
@@ -98,7 +112,7 @@ def _add_minus(expr) -> bool:
     positive = len(expr.args) - negative
     if positive != negative:
         return positive < negative
-    other = -expr
+    other = _negated_sum(expr) if global_parameters.distribute else -expr
     if not isinstance(other, Add):
         return bool(expr.sort_key() < other.sort_key())
     # Expr.sort_key of an Add: (class_key, (n, keys of as_ordered_terms), 1's key, 1), the
