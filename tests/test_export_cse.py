@@ -14,6 +14,7 @@ import random
 import pytest
 import sympy as sp
 
+from derive.algebra.symbols import _product, _sum, construct
 from derive.export import cse as fast
 
 
@@ -166,7 +167,7 @@ def test_rebuilt_sums_and_products_are_sympys(seed):
             args = [sp.Integer(-1), sp.Add(*rng.sample(pool[:12], 2))]
         for func in (sp.Add, sp.Mul):
             want = func(*args)
-            got = fast._construct(func, list(args))
+            got = construct(func, list(args))
             assert _same(got, want), (func, args, got, want)
-            fast_paths += (fast._sum if func is sp.Add else fast._product)(list(args)) is not None
+            fast_paths += (_sum if func is sp.Add else _product)(list(args)) is not None
     assert fast_paths > 200

@@ -11,7 +11,9 @@ from __future__ import annotations
 from functools import lru_cache
 
 import sympy as sp
+from sympy.core.basic import _args_sortkey
 from sympy.core.function import ArgumentIndexError, DefinedFunction
+from sympy.core.parameters import global_parameters
 
 # Physical parameters p = [m_c, m_w, L, r, d, I_c, I_m] (Table I's order), all positive.
 m_c, m_w, L, r, d, I_c, I_m = sp.symbols("m_c m_w L r d I_c I_m", positive=True)
@@ -209,3 +211,117 @@ def _as_derivative_returns(obj: sp.Expr) -> sp.Expr:
     if not obj.has(sp.Derivative) or obj.is_zero:
         return obj
     return obj.replace(lambda u: isinstance(u, sp.Derivative), lambda u: u.canonical)
+
+
+# ---- sums and products whose flattening only sorts ---------------------------------------
+Add, Mul = sp.Add, sp.Mul
+NEG_ONE, ZERO, ONE = sp.S.NegativeOne, sp.S.Zero, sp.S.One
+#: the SymPy whose Add/Mul.flatten :func:`construct` follows
+_SYMPY_1_14 = sp.__version__.split(".")[:2] == ["1", "14"]
+
+
+def construct(func: type, args: list) -> sp.Expr:
+    """``func(*args)``, the same expression: for a sum or product whose flattening only
+    sorts (:func:`_sum`, :func:`_product`, SymPy 1.14's Add and Mul.flatten) the sorted
+    arguments themselves, without flatten's collecting passes; else (and under any other
+    SymPy) SymPy's constructor."""
+    if not _SYMPY_1_14:
+        return func(*args)
+    if func is Mul:
+        out = _product(args)
+    elif func is Add:
+        out = _sum(args)
+    else:
+        out = None
+    return func(*args) if out is None else out
+
+
+def _sum(args: list):
+    """``Add(*args)`` where Add.flatten only sorts (SymPy 1.14): commutative terms, none a
+    sum, an Order or a power of a number, at most one number (a rational, put first),
+    no two with the same part besides their rational coefficient (nothing to collect);
+    then the terms in ``Basic.compare``'s order (``_addsort``), each as it is (flatten
+    writes c * s back as the same product). Else None."""
+    if not global_parameters.evaluate:
+        return None
+    coeff, rest, parts = None, [], set()
+    for a in args:
+        if a is ZERO:
+            continue  # the identity, dropped before flatten
+        if a.is_Number:
+            if coeff is not None or not a.is_Rational:
+                return None
+            coeff = a
+            continue
+        if a.is_Add or a.is_Order or not a.is_commutative:
+            return None
+        if a.is_Mul:
+            c, part = a.as_coeff_Mul()
+            if not c.is_Rational or part.is_Add:
+                return None
+        elif a.is_Pow and a.base.is_Number:
+            return None
+        else:
+            part = a
+        if part in parts:
+            return None
+        parts.add(part)
+        rest.append(a)
+    rest.sort(key=_args_sortkey)
+    if coeff is not None:
+        rest.insert(0, coeff)
+    if len(rest) < 2:
+        return rest[0] if rest else ZERO
+    return Add._from_args(rest, True)
+
+
+def _product(args: list):
+    """``Mul(*args)`` where Mul.flatten only sorts (SymPy 1.14): commutative factors (a
+    product's own factors in its place, as flatten takes them), none an Order, rational
+    numbers (their product, neither 0 nor 1, put first), bases
+    (``as_base_exp``) pairwise distinct and none a number or a power (nothing to combine,
+    no number powers, each factor rebuilt as itself), and not a number times one sum
+    (which flatten distributes); then the factors in ``Basic.compare``'s order
+    (``_mulsort``). Else None."""
+    if not (global_parameters.evaluate and global_parameters.distribute):
+        return None
+    factors = [a for a in args if a is not ONE]  # the identity, dropped before flatten
+    if len(factors) == 1:
+        return factors[0]
+    if len(factors) == 2:  # flatten's two-argument rules: a number times a sum
+        a, b = factors
+        if b.is_Rational:
+            a, b = b, a
+        if a is NEG_ONE and b.is_Add and b.is_commutative:
+            # -(x + y): flatten distributes, Add(*[_keep_coeff(-1, t) for t in b.args]),
+            # _keep_coeff(-1, t) being -t
+            return construct(Add, [-t for t in b.args])
+        if a.is_Rational and b.as_coeff_Mul()[1].is_Add:
+            return None
+    coeff, rest, bases = None, [], set()
+    for a in factors:
+        if a.is_Mul and a.is_commutative:
+            factors.extend(a.args)  # flatten's own step: a product's factors join the rest
+            continue
+        if a.is_Number:
+            if not a.is_Rational or a is ZERO:
+                return None
+            coeff = a if coeff is None else coeff * a
+            continue
+        if a.is_Mul or a.is_Order or not a.is_commutative:
+            return None
+        b = a.as_base_exp()[0]
+        if b.is_number or b.is_Pow or b in bases:
+            return None
+        bases.add(b)
+        rest.append(a)
+    if coeff is not None and (coeff is ONE or coeff is ZERO):
+        return None  # numbers that cancel: flatten's own business
+    if coeff is not None and len(rest) == 1 and rest[0].is_Add:
+        return None
+    rest.sort(key=_args_sortkey)
+    if coeff is not None:
+        rest.insert(0, coeff)
+    if len(rest) < 2:
+        return rest[0] if rest else ONE
+    return Mul._from_args(rest, True)

@@ -32,6 +32,7 @@ from sympy.simplify.fu import L as _trig_count
 from sympy.simplify.trigsimp import _nodes
 
 from derive.algebra.factoring import factored
+from derive.algebra.symbols import construct
 
 _TRIG = (sp.sin, sp.cos, sp.tan)
 
@@ -358,8 +359,9 @@ def _as_sum(p, shift: tuple, gens_expr: list) -> sp.Expr:
     terms = []
     for monom, coeff in p.terms():
         factors = [g ** (m - t) for g, m, t in zip(gens_expr, monom, shift, strict=True) if m != t]
-        terms.append(sp.Mul(sp.Rational(int(coeff.numerator), int(coeff.denominator)), *factors))
-    return sp.Add(*terms)
+        c = sp.Rational(int(coeff.numerator), int(coeff.denominator))
+        terms.append(construct(sp.Mul, [c, *factors]))  # sp.Mul(c, *factors)
+    return construct(sp.Add, terms)  # sp.Add(*terms): distinct monomials, sorted
 
 
 def polynomial_hessian(expr: sp.Basic, variables: Sequence[sp.Symbol]) -> sp.Matrix | None:

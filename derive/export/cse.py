@@ -16,7 +16,8 @@ of their subexpressions); the ordered sets of ``match_common_args`` are plain di
 the sort of ``tree_cse``'s canonical order is one stable sort on (node count, sort key),
 which is what ``sympy.ordered`` computes with its default keys; the sums and products the
 rebuild forms, where SymPy's flatten would only sort their arguments (nothing to collect,
-combine or distribute: :func:`_sum`, :func:`_product`), are those sorted arguments.
+combine or distribute: :func:`derive.algebra.symbols.construct`), are those sorted
+arguments.
 
 Anything else (a node type outside :data:`_PLAIN`, or a Float) goes to ``sympy.cse`` itself.
 """
@@ -27,14 +28,15 @@ import operator
 from collections.abc import Sequence
 
 import sympy as sp
-from sympy.core.basic import _args_sortkey
 from sympy.core.exprtools import decompose_power
 from sympy.core.parameters import global_parameters
 from sympy.core.sorting import default_sort_key
 from sympy.utilities.iterables import numbered_symbols
 
+from derive.algebra.symbols import construct as _construct
+
 Add, Mul, Pow, Basic = sp.Add, sp.Mul, sp.Pow, sp.Basic
-NEG_ONE, ZERO, ONE = sp.S.NegativeOne, sp.S.Zero, sp.S.One
+NEG_ONE = sp.S.NegativeOne
 
 #: the node types :func:`cse` handles itself (functions: sympy.Function applications; no
 #: Float, whose equal values need not have equal sort keys)
@@ -80,7 +82,7 @@ _NEGSUM: dict = {}  # Add -> Add(*[-t for t in its terms])
 
 
 def _negated_sum(expr):
-    """``Add(*[-t for t in expr.args])`` (by :func:`_construct`), remembered: also ``-expr``
+    """``Add(*[-t for t in expr.args])`` (by :func:`derive.algebra.symbols.construct`), remembered: also ``-expr``
     when flatten distributes (Add.__neg__ is Mul(-1, expr), which flatten writes
     Add(*[_keep_coeff(-1, t)]), and _keep_coeff(-1, t) is -t)."""
     try:
@@ -544,110 +546,6 @@ def _tree_cse(exprs, opt_subs):
         return new_expr
 
     return replacements, [rebuild(e) for e in exprs]
-
-
-# ---- the rebuilt sums and products ------------------------------------------------------
-def _construct(func, args: list):
-    """``func(*args)``: for a sum or product whose flattening only sorts (:func:`_sum`,
-    :func:`_product`) the sorted arguments themselves, else SymPy's constructor."""
-    if func is Mul:
-        out = _product(args)
-    elif func is Add:
-        out = _sum(args)
-    else:
-        out = None
-    return func(*args) if out is None else out
-
-
-def _sum(args: list):
-    """``Add(*args)`` where Add.flatten only sorts (SymPy 1.14): commutative terms, none a
-    sum, an Order or a power of a number, at most one number (a rational, put first),
-    no two with the same part besides their rational coefficient (nothing to collect);
-    then the terms in ``Basic.compare``'s order (``_addsort``), each as it is (flatten
-    writes c * s back as the same product). Else None."""
-    if not global_parameters.evaluate:
-        return None
-    coeff, rest, parts = None, [], set()
-    for a in args:
-        if a is ZERO:
-            continue  # the identity, dropped before flatten
-        if a.is_Number:
-            if coeff is not None or not a.is_Rational:
-                return None
-            coeff = a
-            continue
-        if a.is_Add or a.is_Order or not a.is_commutative:
-            return None
-        if a.is_Mul:
-            c, part = a.as_coeff_Mul()
-            if not c.is_Rational or part.is_Add:
-                return None
-        elif a.is_Pow and a.base.is_Number:
-            return None
-        else:
-            part = a
-        if part in parts:
-            return None
-        parts.add(part)
-        rest.append(a)
-    rest.sort(key=_args_sortkey)
-    if coeff is not None:
-        rest.insert(0, coeff)
-    if len(rest) < 2:
-        return rest[0] if rest else ZERO
-    return Add._from_args(rest, True)
-
-
-def _product(args: list):
-    """``Mul(*args)`` where Mul.flatten only sorts (SymPy 1.14): commutative factors (a
-    product's own factors in its place, as flatten takes them), none an Order, rational
-    numbers (their product, neither 0 nor 1, put first), bases
-    (``as_base_exp``) pairwise distinct and none a number or a power (nothing to combine,
-    no number powers, each factor rebuilt as itself), and not a number times one sum
-    (which flatten distributes); then the factors in ``Basic.compare``'s order
-    (``_mulsort``). Else None."""
-    if not (global_parameters.evaluate and global_parameters.distribute):
-        return None
-    factors = [a for a in args if a is not ONE]  # the identity, dropped before flatten
-    if len(factors) == 1:
-        return factors[0]
-    if len(factors) == 2:  # flatten's two-argument rules: a number times a sum
-        a, b = factors
-        if b.is_Rational:
-            a, b = b, a
-        if a is NEG_ONE and b.is_Add and b.is_commutative:
-            # -(x + y): flatten distributes, Add(*[_keep_coeff(-1, t) for t in b.args]),
-            # _keep_coeff(-1, t) being -t
-            return _construct(Add, [-t for t in b.args])
-        if a.is_Rational and b.as_coeff_Mul()[1].is_Add:
-            return None
-    coeff, rest, bases = None, [], set()
-    for a in factors:
-        if a.is_Mul and a.is_commutative:
-            factors.extend(a.args)  # flatten's own step: a product's factors join the rest
-            continue
-        if a.is_Number:
-            if not a.is_Rational or a is ZERO:
-                return None
-            coeff = a if coeff is None else coeff * a
-            continue
-        if a.is_Mul or a.is_Order or not a.is_commutative:
-            return None
-        b = a.as_base_exp()[0]
-        if b.is_number or b.is_Pow or b in bases:
-            return None
-        bases.add(b)
-        rest.append(a)
-    if coeff is not None and (coeff is ONE or coeff is ZERO):
-        return None  # numbers that cancel: flatten's own business
-    if coeff is not None and len(rest) == 1 and rest[0].is_Add:
-        return None
-    rest.sort(key=_args_sortkey)
-    if coeff is not None:
-        rest.insert(0, coeff)
-    if len(rest) < 2:
-        return rest[0] if rest else ONE
-    return Mul._from_args(rest, True)
 
 
 #: the SymPy whose ``cse`` this module follows step for step (tests/test_export_cse.py); with
