@@ -89,6 +89,37 @@ def _reduced_once(expr: sp.Basic):
     atom = dict(zip(others, gens[2 * n :], strict=False))
     one = R.one
 
+    width = len(R.gens)
+    place = {other: 2 * n + j for j, other in enumerate(others)}
+
+    def position(f: sp.Basic) -> int | None:
+        """The generator ``f`` is (sin u_i, cos u_i, another atom), else None."""
+        if isinstance(f, sp.sin):
+            return index[f.args[0]]
+        if isinstance(f, sp.cos):
+            return n + index[f.args[0]]
+        return None if isinstance(f, sp.tan) else place.get(f)
+
+    def monomial(e: sp.Basic):
+        """A product of a rational and positive powers of generators as the one term of
+        the ring (the polynomial the products below form, without them), else None."""
+        exps, c = [0] * width, sp.QQ(1)
+        for f in e.args:
+            if f.is_Rational:
+                c *= sp.QQ(int(f.p), int(f.q))
+                continue
+            k = 1
+            if f.is_Pow and f.exp.is_Integer:
+                k = int(f.exp)
+                if k <= 0:
+                    return None
+                f = f.base
+            i = position(f)
+            if i is None:
+                return None
+            exps[i] += k
+        return R({tuple(exps): c})
+
     def conv(e: sp.Basic) -> tuple:  # (num, den)
         if e.is_Rational:
             return R.ground_new(sp.QQ(int(e.p), int(e.q))), one
@@ -112,6 +143,9 @@ def _reduced_once(expr: sp.Basic):
                     num, den = num * (ad.exquo(g)) + an * (den.exquo(g)), den * (ad.exquo(g))
             return num, den
         if e.is_Mul:  # (products by 1 skipped: the same polynomials)
+            term = monomial(e)
+            if term is not None:
+                return term, one
             num, den = one, one
             for a in e.args:
                 an, ad = conv(a)
