@@ -14,6 +14,7 @@ import random
 import pytest
 import sympy as sp
 
+from derive.algebra.symbols import _product, _sum, construct
 from derive.export import cse as fast
 
 
@@ -38,9 +39,25 @@ def _check_adds(exprs) -> None:
         stack.extend(a for a in e.args if a.args)
     for e in adds:
         assert fast._add_minus(e) is e.could_extract_minus_sign(), e
+        assert _same(fast._negated_sum(e), -e), e
         if 2 * sum(map(fast._arg_minus, e.args)) == len(e.args):
             assert fast._as_terms(e) == e.as_terms()[0]
             assert all(map(_same, fast._ordered_terms(e), e.as_ordered_terms()))
+
+
+def _check_sort_keys(exprs) -> None:
+    """cse's sort key of every node (its own Expr.sort_key steps, remembered) is SymPy's
+    default_sort_key."""
+    from sympy.core.sorting import default_sort_key
+
+    seen, stack = set(), list(exprs)
+    while stack:
+        e = stack.pop()
+        if e in seen:
+            continue
+        seen.add(e)
+        assert fast._dsk(e) == default_sort_key(e), e
+        stack.extend(e.args)
 
 
 def _check(exprs) -> None:
@@ -48,6 +65,8 @@ def _check(exprs) -> None:
         _check_adds(exprs)
     want_r, want_e = sp.cse(list(exprs), order="canonical")
     got_r, got_e = fast.cse(exprs)
+    if fast.plain(exprs):
+        _check_sort_keys([*exprs, *got_e, *(x for _, x in got_r)])
     assert len(got_r) == len(want_r)
     for (gs, gx), (ws, wx) in zip(got_r, want_r, strict=True):
         assert _same(gs, ws) and _same(gx, wx), (gs, gx, ws, wx)
@@ -131,3 +150,24 @@ def test_another_sympy_gets_sympys_own_cse(monkeypatch):
     monkeypatch.setattr(fast, "SYMPY_1_14", True)
     fast.cse(exprs)
     assert calls  # and the copy itself under 1.14
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_rebuilt_sums_and_products_are_sympys(seed):
+    """The rebuild's sums and products (sorted where flatten only sorts, else SymPy's own
+    constructor) are Add(*args) and Mul(*args) node for node, on seeded argument lists
+    with numbers, nested products and sums, repeated bases and -1 times a sum."""
+    rng = random.Random(1000 + seed)
+    pool = [_random_expr(rng, 2) for _ in range(12)] + list(X)
+    pool += [sp.Integer(-1), sp.Integer(2), sp.Rational(-3, 2), sp.S.One, sp.S.Zero]
+    fast_paths = 0
+    for _ in range(300):
+        args = [rng.choice(pool) for _ in range(rng.randint(1, 4))]
+        if rng.random() < 0.2:
+            args = [sp.Integer(-1), sp.Add(*rng.sample(pool[:12], 2))]
+        for func in (sp.Add, sp.Mul):
+            want = func(*args)
+            got = construct(func, list(args))
+            assert _same(got, want), (func, args, got, want)
+            fast_paths += (_sum if func is sp.Add else _product)(list(args)) is not None
+    assert fast_paths > 200

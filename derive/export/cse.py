@@ -14,7 +14,10 @@ order of a sum's or product's arguments) are computed once per process, keyed by
 expression itself, instead of once per spec that contains it (the controllers share most
 of their subexpressions); the ordered sets of ``match_common_args`` are plain dicts; and
 the sort of ``tree_cse``'s canonical order is one stable sort on (node count, sort key),
-which is what ``sympy.ordered`` computes with its default keys.
+which is what ``sympy.ordered`` computes with its default keys; the sums and products the
+rebuild forms, where SymPy's flatten would only sort their arguments (nothing to collect,
+combine or distribute: :func:`derive.algebra.symbols.construct`), are those sorted
+arguments.
 
 Anything else (a node type outside :data:`_PLAIN`, or a Float) goes to ``sympy.cse`` itself.
 """
@@ -26,8 +29,11 @@ from collections.abc import Sequence
 
 import sympy as sp
 from sympy.core.exprtools import decompose_power
+from sympy.core.parameters import global_parameters
 from sympy.core.sorting import default_sort_key
 from sympy.utilities.iterables import numbered_symbols
+
+from derive.algebra.symbols import construct as _construct
 
 Add, Mul, Pow, Basic = sp.Add, sp.Mul, sp.Pow, sp.Basic
 NEG_ONE = sp.S.NegativeOne
@@ -65,11 +71,25 @@ def _negation(expr):
         pass
     neg = None
     if _add_minus(expr) if isinstance(expr, Add) else expr.could_extract_minus_sign():
-        neg = Add(*(-i for i in expr.args)) if isinstance(expr, Add) else -expr
+        neg = _negated_sum(expr) if isinstance(expr, Add) else -expr
         if neg.is_Atom:
             neg = None
     _NEG[expr] = neg
     return neg
+
+
+_NEGSUM: dict = {}  # Add -> Add(*[-t for t in its terms])
+
+
+def _negated_sum(expr):
+    """``Add(*[-t for t in expr.args])`` (by :func:`derive.algebra.symbols.construct`), remembered: also ``-expr``
+    when flatten distributes (Add.__neg__ is Mul(-1, expr), which flatten writes
+    Add(*[_keep_coeff(-1, t)]), and _keep_coeff(-1, t) is -t)."""
+    try:
+        return _NEGSUM[expr]
+    except KeyError:
+        out = _NEGSUM[expr] = _construct(Add, [-t for t in expr.args])
+        return out
 
 
 # ---- Add.could_extract_minus_sign, its sort-key tie-break computed lazily -----------------
@@ -94,7 +114,7 @@ def _add_minus(expr) -> bool:
     positive = len(expr.args) - negative
     if positive != negative:
         return positive < negative
-    other = -expr
+    other = _negated_sum(expr) if global_parameters.distribute else -expr
     if not isinstance(other, Add):
         return bool(expr.sort_key() < other.sort_key())
     # Expr.sort_key of an Add: (class_key, (n, keys of as_ordered_terms), 1's key, 1), the
@@ -117,11 +137,52 @@ _NUMBERS = (sp.Number, sp.NumberSymbol)
 
 
 def _dsk(e):
+    """``default_sort_key(e)``, remembered per node; for a sum, product, power or function
+    application by :func:`_expr_sort_key` (whose parts come from these memos too)."""
     try:
         return _DSK[e]
     except KeyError:
-        out = _DSK[e] = default_sort_key(e)
-        return out
+        pass
+    if type(e).sort_key is _EXPR_SORT_KEY and not e.is_Atom:
+        out = _expr_sort_key(e)
+    else:
+        out = default_sort_key(e)
+    _DSK[e] = out
+    return out
+
+
+_EXPR_SORT_KEY = sp.Expr.sort_key  # a class that does not override it: Expr.sort_key's steps
+
+
+def _expr_sort_key(e):
+    """``Expr.sort_key(e)`` of SymPy 1.14, step for step: (class key of the core, (number
+    of its parts, their keys), the exponent's key, the coefficient), the parts of a sum in
+    ``as_ordered_terms``' order (:func:`_ordered_terms`), of a product in
+    ``as_ordered_factors``' (commutative factors sorted by their keys, then the others),
+    each part's key by :func:`_dsk` (SymPy's ``default_sort_key`` of it, remembered)."""
+    coeff, expr = e.as_coeff_Mul()
+    if expr.is_Pow:
+        base, ex = expr.as_base_exp()
+        if base is sp.S.Exp1:  # SymPy sorts E**x as exp(x): its own code
+            return default_sort_key(e)
+        expr = base
+    else:
+        ex = sp.S.One
+    if expr.is_Dummy:
+        args = (expr.sort_key(),)
+    elif expr.is_Atom:
+        args = (str(expr),)
+    else:
+        if expr.is_Add:
+            parts = _ordered_terms(expr)
+        elif expr.is_Mul:
+            cpart, ncpart = expr.args_cnc()
+            cpart.sort(key=_dsk)
+            parts = cpart + ncpart
+        else:
+            parts = expr.args
+        args = tuple([_dsk(a) for a in parts])
+    return expr.class_key(), (len(args), args), _dsk(ex), coeff
 
 
 def _complex(n) -> complex:
@@ -470,11 +531,11 @@ def _tree_cse(exprs, opt_subs):
             args = expr.args
         new_args = [rebuild(a) for a in args]
         if isinstance(expr, Unevaluated):
-            new_expr = expr.func(*new_args)
+            new_expr = _construct(expr.func, new_args)
         elif args is expr.args and all(map(operator.is_, new_args, args)):
             new_expr = expr  # SymPy: expr.func(*expr.args) == expr
         elif new_args != args:
-            new_expr = expr.func(*new_args)
+            new_expr = _construct(expr.func, new_args)
         else:
             new_expr = expr
         if orig in to_eliminate:
