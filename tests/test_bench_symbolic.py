@@ -39,7 +39,7 @@ def test_ratios_are_per_round_and_judged(monkeypatch):
     assert res["ratios"]["verify_objects"] == 0.25
     judged = {k: t["met"] for k, t in res["targets"].items()}
     assert judged == {
-        "derive_check": True,  # 3 <= 4
+        "derive_check": True,  # 3 <= 3 (the bound itself is met)
         "verify_cold": True,  # 2 <= 3
         "verify_warm": False,  # 2 > 0.5
         "verify_objects": True,  # 0.25 <= 0.3

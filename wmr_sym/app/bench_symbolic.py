@@ -45,8 +45,9 @@ from pathlib import Path
 from typing import Any
 
 #: task -> the target: at most this many times the baseline of the same round
+#: (``derive_check``: issue 34's 3x; issue 33's was 4x)
 TARGETS: dict[str, float] = {
-    "derive_check": 4.0,
+    "derive_check": 3.0,
     "verify_cold": 3.0,
     "verify_warm": 0.5,
     "verify_objects": 0.3,
