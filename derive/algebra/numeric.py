@@ -258,12 +258,7 @@ def _precedence(item: Any) -> int:
     it can extract a minus sign, the costly part, asked for every factor printed)."""
     if not isinstance(item, sp.Basic) or not item.args:
         return precedence(item)
-    prec = _PRECEDENCE.get(item)
-    if prec is None:
-        if len(_PRECEDENCE) >= _MEMORY:
-            _PRECEDENCE.clear()
-        prec = _PRECEDENCE[item] = precedence(item)
-    return prec
+    return _remembered(_PRECEDENCE, item, precedence)
 
 
 #: rational coefficient -> complex(it) (SymPy's evalf to 15 digits, then floats), per process
@@ -275,11 +270,17 @@ def _complex(coeff: sp.Basic) -> complex:
     sum's terms repeat: 1, -1, 2, 1/2, ...; SymPy converts each through evalf)."""
     if not isinstance(coeff, sp.Rational):
         return complex(coeff)
-    value = _COMPLEX.get(coeff)
+    return _remembered(_COMPLEX, coeff, complex)
+
+
+def _remembered(table: dict, key: Any, compute: Callable[[Any], Any]) -> Any:
+    """``compute(key)``, kept in ``table`` (started afresh at :data:`_MEMORY` entries: a
+    long run, the mutants, does not grow it without bound)."""
+    value = table.get(key)
     if value is None:
-        if len(_COMPLEX) >= _MEMORY:
-            _COMPLEX.clear()
-        value = _COMPLEX[coeff] = complex(coeff)
+        if len(table) >= _MEMORY:
+            table.clear()
+        value = table[key] = compute(key)
     return value
 
 

@@ -267,12 +267,7 @@ def _sum(args: list):
             return None
         parts.add(part)
         rest.append(a)
-    rest.sort(key=_args_sortkey)
-    if coeff is not None:
-        rest.insert(0, coeff)
-    if len(rest) < 2:
-        return rest[0] if rest else ZERO
-    return Add._from_args(rest, True)
+    return _node(Add, coeff, rest, ZERO)
 
 
 def _product(args: list):
@@ -319,9 +314,17 @@ def _product(args: list):
         return None  # numbers that cancel: flatten's own business
     if coeff is not None and len(rest) == 1 and rest[0].is_Add:
         return None
+    return _node(Mul, coeff, rest, ONE)
+
+
+def _node(func: type, coeff, rest: list, identity: sp.Expr) -> sp.Expr:
+    """The commutative sum or product (``func``) of ``coeff`` (a rational or None) and
+    ``rest``, as Add/Mul.flatten leaves it when it only sorts: ``rest`` in
+    ``Basic.compare``'s order (``_addsort``/``_mulsort``), the number first; one argument
+    is itself, none the identity."""
     rest.sort(key=_args_sortkey)
     if coeff is not None:
         rest.insert(0, coeff)
     if len(rest) < 2:
-        return rest[0] if rest else ONE
-    return Mul._from_args(rest, True)
+        return rest[0] if rest else identity
+    return func._from_args(rest, True)
