@@ -254,7 +254,7 @@ def test_set_help_lists_every_bare_name(capsys):
     names = bare_names()
     for name, section in names.items():
         assert resolve_name(name) == (section, name)
-        assert f" {name} " in " " + cli.SET_HELP.replace("(", " ").replace(";", " ") + " ", name
+        assert f" {name} " in " " + cli._set_help().replace("(", " ").replace(";", " ") + " ", name
     for name in ("variant", "point", "bound", "integrator", "abstol", "reltol"):
         assert name in names
 

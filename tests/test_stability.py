@@ -12,6 +12,7 @@ from derive.algebra import symbols as s
 from derive.algebra.trigpoly import is_monomial
 from derive.model.control import derive_control, lyapunov_W
 from derive.proof import stability as st
+from derive.proof import substitution as sub
 from derive.proof.claimfile import paper_claims
 from derive.proof.vocabulary import VOCABULARY
 
@@ -324,11 +325,11 @@ def test_substituted_floats_round_as_subs_does():
     expr = a * b * c * x + sp.sin(a * x) / (b + c) + (a + x) ** 2 * c + sp.sinc(b * x)
     for _ in range(20):
         at = {c: rng.uniform(-2, 2), a: rng.uniform(-2, 2), b: rng.uniform(-2, 2)}
-        assert sp.srepr(st.substituted(expr, at)) == sp.srepr(expr.subs(at))
+        assert sp.srepr(sub.substituted(expr, at)) == sp.srepr(expr.subs(at))
     exact = {a: sp.Rational(1, 3), b: 2}
-    assert st.substituted(expr, exact) == expr.subs(exact)
+    assert sub.substituted(expr, exact) == expr.subs(exact)
     mixed = {a: sp.Float(0.5), b + c: 1}  # a non-symbol key: left to subs
-    assert st.substituted(expr, mixed) == expr.subs(mixed)
+    assert sub.substituted(expr, mixed) == expr.subs(mixed)
 
 
 def test_substituted_floats_in_a_matrix_entry_by_entry():
@@ -340,12 +341,12 @@ def test_substituted_floats_in_a_matrix_entry_by_entry():
     m = sp.Matrix([a * b * c * x + sp.cos(c * x), (a + x) ** 2 / b, 7 * x, sp.sin(b) * c])
     for _ in range(10):
         at = {c: rng.uniform(-2, 2), a: rng.uniform(-2, 2), b: rng.uniform(-2, 2)}
-        got = st.substituted(m, at)
+        got = sub.substituted(m, at)
         assert type(got) is type(m)
         assert [sp.srepr(e) for e in got] == [sp.srepr(e) for e in m.subs(at)]
-    assert st.substituted(m, {sp.Symbol("q"): 0.5}) is m
+    assert sub.substituted(m, {sp.Symbol("q"): 0.5}) is m
     bound = sp.Matrix([sp.Subs(sp.sin(a * x), x, b)])  # a bound symbol is replaced too
-    assert st.substituted(bound, {x: 0.25, b: 0.5}) == bound.subs({x: 0.25, b: 0.5})
+    assert sub.substituted(bound, {x: 0.25, b: 0.5}) == bound.subs({x: 0.25, b: 0.5})
 
 
 def test_a_monomials_simplify_is_itself():
@@ -490,7 +491,7 @@ def test_float_substitution_is_xreplace_in_turn():
             )
         if all(sp.sympify(v).is_Rational for v in at.values()):
             continue
-        got = st.substituted(expr, at)
+        got = sub.substituted(expr, at)
         assert sp.srepr(got) == sp.srepr(_in_turn_reference(expr, at))
         if n % 3 == 0:
             assert sp.srepr(got) == sp.srepr(expr.subs(at))
@@ -498,8 +499,8 @@ def test_float_substitution_is_xreplace_in_turn():
     assert checked > 20
 
 
-def test_expanded_sum_is_expand():
-    """expanded_sum returns a sum that expand leaves as it is without expanding it: on
+def test_expanded_form_is_expand():
+    """expanded_form returns a sum that expand leaves as it is without expanding it: on
     seeded sums of products of numbers, symbols, sines and one denominator sum, whatever the
     class says is expand's own result, and the forms expand changes (a rational over a sum,
     a squared denominator, a product with a sum) are not in it."""
@@ -524,10 +525,10 @@ def test_expanded_sum_is_expand():
                 t = t * (a + x)
             terms.append(t)
         expr = sp.Add(*terms)
-        assert sp.srepr(st.expanded_sum(expr)) == sp.srepr(sp.expand(expr))
-        if st._expands_to_itself(expr):
+        assert sp.srepr(sub.expanded_form(expr)) == sp.srepr(sp.expand(expr))
+        if sub._expands_to_itself(expr):
             inside += 1
             assert sp.expand(expr) == expr
     assert 5 < inside < 40
-    assert not st._expands_to_itself(sp.Rational(3, 2) * a / P)
+    assert not sub._expands_to_itself(sp.Rational(3, 2) * a / P)
     assert sp.expand(sp.Rational(3, 2) * a / P) != sp.Rational(3, 2) * a / P

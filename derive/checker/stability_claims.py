@@ -54,7 +54,6 @@ from derive.proof.stability import (
     domain,
     equilibria_on_axis,
     equilibrium,
-    expanded_sum,
     hurwitz_conditions,
     jacobian_at,
     lasalle,
@@ -63,9 +62,9 @@ from derive.proof.stability import (
     provably_positive,
     removable,
     sampled_spectrum,
-    substituted,
     verdict,
 )
+from derive.proof.substitution import expanded_form, substituted
 from derive.proof.vocabulary import VOCABULARY, is_state
 
 
@@ -146,7 +145,7 @@ def _field(loop: Loop) -> tuple[sp.Matrix, sp.Matrix, sp.Expr | None, bool]:
 
 @lru_cache(maxsize=256)  # the mutation run checks thousands of loops in one process
 def _smoothed_field(rates, W, coupled: bool) -> tuple[sp.ImmutableMatrix, sp.Expr | None]:
-    f = removable(substituted(sp.Matrix(rates), CONSTANT_REFERENCE)).applyfunc(expanded_sum)
+    f = removable(substituted(sp.Matrix(rates), CONSTANT_REFERENCE)).applyfunc(expanded_form)
     if W is not None and coupled:
         W = sp.expand(W)
     return sp.ImmutableMatrix(f), None if W is None else removable(W)
@@ -268,7 +267,7 @@ def _precise_equilibrium(fv: sp.Matrix, state: sp.Matrix) -> list | None:
 def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Claim:
     """The verdict at numbers: e* there, the eigenvalues of J(e*), and on the imaginary axis
     a curve of equilibria (not asymptotic) or LaSalle with W."""
-    fv = substituted(f, at).applyfunc(expanded_sum)
+    fv = substituted(f, at).applyfunc(expanded_form)
     data: dict[str, float] = {}
     where = "at the values (" + "; ".join(notes or ["as given"]) + ")"
     zero = [0] * len(state)
