@@ -258,7 +258,7 @@ def _precedence(item: Any) -> int:
     it can extract a minus sign, the costly part, asked for every factor printed)."""
     if not isinstance(item, sp.Basic) or not item.args:
         return precedence(item)
-    return _remembered(_PRECEDENCE, item, precedence)
+    return remembered(_PRECEDENCE, item, precedence)
 
 
 #: rational coefficient -> complex(it) (SymPy's evalf to 15 digits, then floats), per process
@@ -270,12 +270,13 @@ def _complex(coeff: sp.Basic) -> complex:
     sum's terms repeat: 1, -1, 2, 1/2, ...; SymPy converts each through evalf)."""
     if not isinstance(coeff, sp.Rational):
         return complex(coeff)
-    return _remembered(_COMPLEX, coeff, complex)
+    return remembered(_COMPLEX, coeff, complex)
 
 
-def _remembered(table: dict, key: Any, compute: Callable[[Any], Any]) -> Any:
-    """``compute(key)``, kept in ``table`` (started afresh at :data:`_MEMORY` entries: a
-    long run, the mutants, does not grow it without bound)."""
+def remembered(table: dict, key: Any, compute: Callable[[Any], Any]) -> Any:
+    """``compute(key)``, kept in ``table`` for this process (a table of values never None,
+    started afresh at :data:`_MEMORY` entries: a long run, the mutants, does not grow it
+    without bound); the per-process memos of the printers and of the claims' sampling."""
     value = table.get(key)
     if value is None:
         if len(table) >= _MEMORY:

@@ -907,9 +907,8 @@ def _lyapunov_parts(loop: Loop, coupled: bool) -> list[str]:
     """What W' says along the loop: the variables it vanishes in (Barbalat's limit).
     Remembered per process by what it reads (the state, W', and with a dynamic law Vz'):
     a law's claims in general and at values say the same of one loop."""
-    if coupled:
-        return list(_lyapunov_said(tuple(loop.state), loop.Wdot, loop.Vzdot, True))
-    return list(_lyapunov_said(tuple(loop.state), loop.Wdot, None, False))
+    Vzdot = loop.Vzdot if coupled else None  # read with a dynamic law only, as before
+    return list(_lyapunov_said(tuple(loop.state), loop.Wdot, Vzdot, coupled))
 
 
 @lru_cache(maxsize=256)

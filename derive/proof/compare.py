@@ -27,7 +27,7 @@ import numpy as np
 import sympy as sp
 
 from derive.algebra import symbols as s
-from derive.algebra.numeric import lambdified, real_values
+from derive.algebra.numeric import lambdified, real_values, remembered
 from derive.algebra.trigpoly import (
     expanded,
     factor_once,
@@ -208,19 +208,16 @@ def sample_points(exprs: Iterable[sp.Basic], seed: int, tag: str, n: int = NUMER
     check and its scale, a correction's quick rejection and its judgement); each call gets
     its own arrays."""
     syms = tuple(sorted(set().union(*[_free_symbols(e) for e in exprs]), key=lambda t: t.name))
-    key = (syms, seed, tag, n)
-    pts = _POINTS.get(key)
-    if pts is None:
-        rng = _rng(seed, tag)
-        pts = {t: sample_value(t, rng, n) for t in syms}
-        if len(_POINTS) >= _MEMORY:
-            _POINTS.clear()
-        _POINTS[key] = pts
+    pts = remembered(_POINTS, (syms, seed, tag, n), _draw)
     return {t: v.copy() for t, v in pts.items()}
 
 
-#: Expressions (and draws) remembered at most: a long run (the mutants) starts afresh.
-_MEMORY = 20_000
+def _draw(key: tuple) -> dict[sp.Symbol, np.ndarray]:
+    syms, seed, tag, n = key
+    rng = _rng(seed, tag)
+    return {t: sample_value(t, rng, n) for t in syms}
+
+
 #: (symbols, seed, tag, n) -> the draw of :func:`sample_points`, for this process
 _POINTS: dict[tuple, dict[sp.Symbol, np.ndarray]] = {}
 #: expression -> its free symbols, the set ``free_symbols`` built (so a union of them
@@ -232,22 +229,12 @@ _UNDEFINED: dict[sp.Basic, bool] = {}
 
 def _free_symbols(expr: sp.Basic) -> set:
     """``expr.free_symbols``, remembered per process (a walk of the whole expression)."""
-    free = _FREE.get(expr)
-    if free is None:
-        if len(_FREE) >= _MEMORY:
-            _FREE.clear()
-        free = _FREE[expr] = expr.free_symbols
-    return free
+    return remembered(_FREE, expr, lambda e: e.free_symbols)
 
 
 def _undefined(expr: sp.Basic) -> bool:
     """``expr.has(zoo, nan, oo, -oo)``, remembered per process."""
-    hit = _UNDEFINED.get(expr)
-    if hit is None:
-        if len(_UNDEFINED) >= _MEMORY:
-            _UNDEFINED.clear()
-        hit = _UNDEFINED[expr] = bool(expr.has(sp.zoo, sp.nan, sp.oo, -sp.oo))
-    return hit
+    return remembered(_UNDEFINED, expr, lambda e: bool(e.has(sp.zoo, sp.nan, sp.oo, -sp.oo)))
 
 
 def _point(points: Mapping[sp.Symbol, np.ndarray], i: int) -> dict[str, float]:
