@@ -14,7 +14,7 @@ import random
 import pytest
 import sympy as sp
 
-from derive.algebra.symbols import _product, _sum, construct
+from derive.algebra.symbols import _product, _sum, construct, flattened_apart
 from derive.export import cse as fast
 
 
@@ -171,3 +171,14 @@ def test_rebuilt_sums_and_products_are_sympys(seed):
             assert _same(got, want), (func, args, got, want)
             fast_paths += (_sum if func is sp.Add else _product)(list(args)) is not None
     assert fast_paths > 200
+
+
+def test_construct_leaves_what_flatten_treats_apart_to_sympy():
+    """A sum with zoo is zoo (flatten absorbs the other terms), and accumulation bounds are
+    flatten's number part: construct declines them and SymPy's constructor builds the node."""
+    x, y = sp.symbols("x y", real=True)
+    for args in ([x, sp.zoo], [y, x, sp.zoo], [x, sp.AccumBounds(x, x + 1)]):
+        for func in (sp.Add, sp.Mul):
+            assert sp.srepr(construct(func, args)) == sp.srepr(func(*args)), (func, args)
+    assert flattened_apart(sp.zoo) and flattened_apart(sp.AccumBounds(x, x + 1))
+    assert not flattened_apart(x) and not flattened_apart(2 * x * y)

@@ -236,6 +236,30 @@ def construct(func: type, args: list) -> sp.Expr:
     return func(*args) if out is None else out
 
 
+def flattened_apart(a: sp.Basic) -> bool:
+    """Is ``a`` an argument that SymPy 1.14's Add/Mul.flatten treats apart from plain
+    sorting and collecting: ``zoo`` (it absorbs a sum), an Order, a noncommutative object, a
+    matrix or tensor expression, accumulation bounds (kept as the number part), or an
+    instance of a class whose constructor postprocessors ``_from_args`` would skip? The
+    shortcuts that build a sum or product from sorted arguments (:func:`construct`,
+    :func:`derive.proof.substitution.substituted`'s terms) decline such an argument."""
+    return a is sp.zoo or a.is_Order or not a.is_commutative or isinstance(a, _special_classes())
+
+
+#: (the size of SymPy's constructor postprocessor mapping, the classes of
+#: :func:`flattened_apart`) as last computed: a module imported since (tensor) registers more
+_SPECIAL: list = [-1, ()]
+
+
+def _special_classes() -> tuple[type, ...]:
+    mapping = sp.Basic._constructor_postprocessor_mapping
+    if _SPECIAL[0] != len(mapping):
+        from sympy.tensor.tensor import TensExpr  # Add.flatten imports it too
+
+        _SPECIAL[:] = [len(mapping), (sp.MatrixExpr, sp.AccumBounds, TensExpr, *mapping)]
+    return _SPECIAL[1]
+
+
 def _sum(args: list):
     """``Add(*args)`` where Add.flatten only sorts (SymPy 1.14): commutative terms, none a
     sum, an Order or a power of a number, at most one number (a rational, put first),
@@ -253,7 +277,7 @@ def _sum(args: list):
                 return None
             coeff = a
             continue
-        if a.is_Add or a.is_Order or not a.is_commutative:
+        if a.is_Add or flattened_apart(a):
             return None
         if a.is_Mul:
             c, part = a.as_coeff_Mul()
@@ -303,7 +327,7 @@ def _product(args: list):
                 return None
             coeff = a if coeff is None else coeff * a
             continue
-        if a.is_Mul or a.is_Order or not a.is_commutative:
+        if a.is_Mul or flattened_apart(a):
             return None
         b = a.as_base_exp()[0]
         if b.is_number or b.is_Pow or b in bases:

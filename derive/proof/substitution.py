@@ -16,6 +16,8 @@ from collections.abc import Mapping, Sequence
 import sympy as sp
 from sympy.core.sorting import _nodes, default_sort_key, ordered
 
+from derive.algebra.symbols import flattened_apart
+
 
 def substituted(expr: sp.Basic, at: Mapping) -> sp.Basic:
     """``expr.subs(at)``; by ``xreplace`` (no search for subexpressions, several times
@@ -145,22 +147,11 @@ def _steps(expr: sp.Basic, steps: Sequence[tuple]) -> sp.Basic:
 
 def _plain_terms(terms: Sequence[sp.Basic]) -> bool:
     """Do the terms satisfy :func:`_sum_in_turn`'s conditions (Add keeps them as they are)?"""
-    from sympy.tensor.tensor import TensExpr  # Add.flatten imports it too
-
     if len(terms) < 2:
         return False
-    # classes whose instances bring constructor postprocessors into a sum (MatrixExpr,
-    # TensExpr: each registers itself when imported)
-    hooked = tuple(sp.Basic._constructor_postprocessor_mapping)
     seen = set()
     for t in terms:
-        if (
-            t.is_Number
-            or t.is_Add
-            or t.is_Order
-            or not t.is_commutative
-            or isinstance(t, (sp.MatrixExpr, sp.AccumBounds, TensExpr, *hooked))
-        ):
+        if t.is_Number or t.is_Add or flattened_apart(t):
             return False
         if t.is_Pow:
             b, e = t.as_base_exp()
