@@ -11,6 +11,7 @@ import hashlib
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import casadi as ca
@@ -93,12 +94,8 @@ class Translator:
 
     def _node(self, e: sp.Basic) -> ca.SX:
         if e.is_Add or e.is_Mul:
-            op = _OP_ADD if e.is_Add else _OP_MUL
-            args = [self(a) for a in e.args]
-            acc = args[0]
-            for it in args[1:]:  # left to right, as a + b + c
-                acc = _BINARY(op, acc, it)
-            return acc
+            op = _OP_ADD if e.is_Add else _OP_MUL  # left to right, as a + b + c
+            return _reduce(partial(_BINARY, op), [self(a) for a in e.args])
         if e.is_Pow:
             base = self(e.base)
             if e.exp.is_Number:
