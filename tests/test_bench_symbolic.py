@@ -79,3 +79,25 @@ def test_run_measures_the_commands_cpu_not_its_wait(tmp_path):
     cpu, wall = bench_symbolic._run([sys.executable, "-c", code], tmp_path)
     assert 0.2 <= cpu < 0.2 + 0.35  # its loop, plus the interpreter's start
     assert wall >= 0.6 and wall - cpu >= 0.35
+
+
+def test_the_rounds_baseline_is_the_mean_of_a_run_before_and_one_after(monkeypatch):
+    """The baseline runs first and last in each round; a task is divided by the mean of the
+    two (here 1 s before and 3 s after: 2 s), not by either run alone."""
+    order: list[str] = []
+
+    def fake_run(cmd, cache):
+        text = " ".join(cmd)
+        if text.endswith(".textbook"):
+            order.append("baseline")
+            cpu = 3.0 if str(cache).endswith("-end") else 1.0
+        else:
+            order.append("task")
+            cpu = 6.0 if " derive --check" in text else 1.0
+        return cpu, cpu
+
+    monkeypatch.setattr(bench_symbolic, "_run", fake_run)
+    res = bench_symbolic.run_symbolic(small=True)
+    assert order[0] == order[-1] == "baseline" and order.count("baseline") == 2
+    assert res["seconds"]["baseline"] == 2.0
+    assert res["ratios"]["derive_check"] == 3.0 and res["wall_ratios"]["derive_check"] == 3.0

@@ -6,9 +6,9 @@ cache (cold) and again with the cache the cold run filled (warm), ``verify --obj
 ``verify --symbols`` (cold), and ``wmr-sym derive --robot fareh_loaded`` (wheel spin inertia and a
 payload) into a scratch folder, cold. Each round runs the **baseline** first, the textbook
 derivation a user would write without the toolkit (:mod:`derive.baseline.textbook`: Lagrange,
-Christoffel symbols, projection on S, for the paper's robot), then every task, so each task's
-time is divided by the baseline of its own round; the median ratio over the rounds is
-compared with the target. An empty cache is a new ``XDG_CACHE_HOME`` folder (the compiled
+Christoffel symbols, projection on S, for the paper's robot), then every task, then the
+baseline again, so each task's time is divided by the baseline of its own round (the mean of
+its two runs); the median ratio over the rounds is compared with the target. An empty cache is a new ``XDG_CACHE_HOME`` folder (the compiled
 libraries keep ``WMR_SYM_CACHE``, untouched). Nothing here imports SymPy: every figure is a
 subprocess, as the user runs it.
 
@@ -97,15 +97,16 @@ def _run(cmd: list[str], cache: Path) -> tuple[float, float]:
 
 
 def _round(scratch: Path, i: int) -> dict[str, tuple[float, float]]:
-    """One round: the baseline, then every task, each cold task with a new empty cache."""
+    """One round: the baseline, every task (each cold task with a new empty cache), the
+    baseline again; the round's baseline is the mean of its two runs (see :func:`_mean`)."""
     from wmr_sym.app.tools import derive_package
 
     cli = _cli()
     one = ONE_PROCESS
     fresh = [scratch / f"r{i}-{n}" for n in ("check", "verify", "robot", "check-all")]
-    t = {
-        "baseline": _run([sys.executable, "-m", f"{derive_package()}.baseline.textbook"], fresh[0])
-    }
+    baseline = [sys.executable, "-m", f"{derive_package()}.baseline.textbook"]
+    first = _run(baseline, scratch / f"r{i}-baseline")
+    t = {}
     t["derive_check"] = _run([*cli, "derive", "--check", "--quiet", *one], fresh[0])
     t["verify_cold"] = _run([*cli, "verify", "--json", *one], fresh[1])
     t["verify_warm"] = _run([*cli, "verify", "--json", *one], fresh[1])
@@ -117,7 +118,20 @@ def _round(scratch: Path, i: int) -> dict[str, tuple[float, float]]:
         [*cli, "derive", "--robot", "fareh_loaded", "--out", str(out), "--quiet", *one], fresh[2]
     )
     t["derive_check_all_cores"] = _run([*cli, "derive", "--check", "--quiet"], fresh[3])
+    t["baseline"] = _mean(first, _run(baseline, scratch / f"r{i}-baseline-end"))
     return t
+
+
+def _mean(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:
+    """The (CPU, wall) mean of the baseline's two runs of a round, one before its tasks and
+    one after. The baseline is the shortest command of the round (1-1.7 s of CPU), and the
+    CPU time of a run that short scattered most: 12 runs in a row on this project's 2-core
+    VM, quiet, read 0.95-1.67 s for the same 5.15-5.17 G instructions (cachegrind, hash
+    seeds 0 and 1), against 3.21-3.74 s for ``derive --check`` in the same rounds. One
+    baseline run per round divided every task of the round by that scatter; the mean of
+    two runs that bracket the tasks halves its variance and follows a machine whose speed
+    drifts during the round."""
+    return (a[0] + b[0]) / 2, (a[1] + b[1]) / 2
 
 
 def run_symbolic(small: bool = False, progress: bool = False) -> dict[str, Any]:
