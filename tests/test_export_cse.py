@@ -182,3 +182,33 @@ def test_construct_leaves_what_flatten_treats_apart_to_sympy():
             assert sp.srepr(construct(func, args)) == sp.srepr(func(*args)), (func, args)
     assert flattened_apart(sp.zoo) and flattened_apart(sp.AccumBounds(x, x + 1))
     assert not flattened_apart(x) and not flattened_apart(2 * x * y)
+
+
+def test_compare_key_orders_as_basic_compare():
+    """compare_key's order is Basic.compare's on seeded random nodes of the derivation's
+    kinds (numbers, symbols of several assumptions, a Dummy, pi, sums, products, powers,
+    sin, cos, an undefined function) and on their subexpressions; compare_sorted is
+    sorted(key=cmp_to_key(Basic.compare)), and declines (SymPy's sort) a Float."""
+    from functools import cmp_to_key
+
+    from derive.algebra.symbols import compare_key, compare_sorted
+
+    rng = random.Random(77)
+    extra = [sp.Symbol("x"), sp.Symbol("r", positive=True), sp.Dummy("x"), sp.pi]
+    extra += [sp.Function("f")(X[0]), sp.Function("g", real=True)(X[1], X[0])]
+    nodes = set(extra)
+    for _ in range(60):
+        nodes.update(sp.preorder_traversal(_random_expr(rng, 3) + rng.choice(extra)))
+    nodes = list(nodes)
+    rng.shuffle(nodes)
+    assert all(compare_key(n) is not None for n in nodes)
+    for _ in range(3000):
+        a, b = rng.choice(nodes), rng.choice(nodes)
+        ka, kb = compare_key(a), compare_key(b)
+        assert (ka > kb) - (ka < kb) == a.compare(b), (a, b)
+    for _ in range(200):
+        items = rng.sample(nodes, rng.randint(2, 6))
+        assert compare_sorted(items) == sorted(items, key=cmp_to_key(sp.Basic.compare))
+    floats = [sp.Float(1.5), X[0], sp.Integer(2)]
+    assert compare_key(floats[0]) is None
+    assert compare_sorted(floats) == sorted(floats, key=cmp_to_key(sp.Basic.compare))

@@ -136,7 +136,10 @@ def matmul(a: sp.Matrix, b: sp.Matrix) -> sp.Matrix:
     rows = [[(k, v) for k, v in enumerate(r) if v != 0] for r in a.tolist()]
     bt = b.T.tolist()
     cols = [{k: v for k, v in enumerate(c) if v != 0} for c in bt]
-    out = [[sp.Add(*[v * col[k] for k, v in row if k in col]) for col in cols] for row in rows]
+    out = [
+        [construct(Add, [construct(Mul, [v, col[k]]) for k, v in row if k in col]) for col in cols]
+        for row in rows
+    ]
     # the entries are SymPy expressions already: Matrix's constructor without its sympify
     return sp.Matrix._new(a.rows, b.cols, [e for row in out for e in row], copy=False)
 
@@ -152,15 +155,15 @@ def diff(e: sp.Expr, x: sp.Symbol) -> sp.Expr:
     if not x.is_Symbol:
         return sp.diff(e, x)
     if e.is_Add:
-        return sp.Add(*[diff(a, x) for a in e.args])
+        return construct(Add, [diff(a, x) for a in e.args])
     if e.is_Mul:
         args = e.args
         terms = []
         for i, a in enumerate(args):
             d = diff(a, x)
             if d is not sp.S.Zero:
-                terms.append(sp.Mul(*args[:i], d, *args[i + 1 :]))
-        return sp.Add(*terms)
+                terms.append(construct(Mul, [*args[:i], d, *args[i + 1 :]]))
+        return construct(Add, terms)
     if e.is_Symbol:
         return sp.S.One if e == x else sp.S.Zero
     if e.is_Number or x not in e.free_symbols:
@@ -243,12 +246,23 @@ def flattened_apart(a: sp.Basic) -> bool:
     instance of a class whose constructor postprocessors ``_from_args`` would skip? The
     shortcuts that build a sum or product from sorted arguments (:func:`construct`,
     :func:`derive.proof.substitution.substituted`'s terms) decline such an argument."""
-    return a is sp.zoo or a.is_Order or not a.is_commutative or isinstance(a, _special_classes())
+    if a is sp.zoo or a.is_Order or not a.is_commutative:
+        return True
+    classes = _special_classes()  # first: it forgets _APART when the classes change
+    kind = type(a)
+    try:
+        return _APART[kind]
+    except KeyError:
+        out = _APART[kind] = isinstance(a, classes)
+        return out
 
 
 #: (the size of SymPy's constructor postprocessor mapping, the classes of
 #: :func:`flattened_apart`) as last computed: a module imported since (tensor) registers more
 _SPECIAL: list = [-1, ()]
+#: type -> isinstance of it in :func:`_special_classes` (a question of the type alone,
+#: asked of every argument: the tuple holds abstract classes, whose check is slow)
+_APART: dict[type, bool] = {}
 
 
 def _special_classes() -> tuple[type, ...]:
@@ -257,6 +271,7 @@ def _special_classes() -> tuple[type, ...]:
         from sympy.tensor.tensor import TensExpr  # Add.flatten imports it too
 
         _SPECIAL[:] = [len(mapping), (sp.MatrixExpr, sp.AccumBounds, TensExpr, *mapping)]
+        _APART.clear()
     return _SPECIAL[1]
 
 
@@ -346,9 +361,90 @@ def _node(func: type, coeff, rest: list, identity: sp.Expr) -> sp.Expr:
     ``rest``, as Add/Mul.flatten leaves it when it only sorts: ``rest`` in
     ``Basic.compare``'s order (``_addsort``/``_mulsort``), the number first; one argument
     is itself, none the identity."""
-    rest.sort(key=_args_sortkey)
+    if len(rest) > 1:
+        rest = compare_sorted(rest)
     if coeff is not None:
         rest.insert(0, coeff)
     if len(rest) < 2:
         return rest[0] if rest else identity
     return func._from_args(rest, True)
+
+
+# ---- Basic.compare as a sort key -----------------------------------------------------------
+def compare_sorted(items: list) -> list:
+    """``sorted(items, key=cmp_to_key(Basic.compare))`` (SymPy's ``_addsort``/``_mulsort``
+    order), the same list: by :func:`compare_key` when every item has one (a key per node,
+    remembered, instead of a recursive ``Basic.compare`` per comparison), else by
+    ``Basic.compare`` itself."""
+    keys = [compare_key(a) for a in items]
+    if None not in keys:
+        try:
+            order = sorted(range(len(items)), key=keys.__getitem__)
+        except TypeError:  # keys of two shapes met: Basic.compare decides
+            pass
+        else:
+            return [items[i] for i in order]
+    return sorted(items, key=_args_sortkey)
+
+
+#: expression -> :func:`compare_key` (None: it has none)
+_CKEY: dict = {}
+#: class -> its part of the key (None: a class whose name another class has too)
+_CLASS_KEY: dict[type, tuple | None] = {}
+_CLASS_NAMES: dict[str, type] = {}
+
+
+def compare_key(e: sp.Basic) -> tuple | None:
+    """A key whose order is ``Basic.compare``'s (SymPy 1.14: the class by
+    ``ordering_of_classes``, known names by position before the others by name; then the
+    length of ``_hashable_content()``; then its items in turn, a node's by its key, a
+    number's or name's as Python orders them), for the nodes where every item of the
+    hashable content is a node (sums, products, powers, function applications) or every
+    one a plain value (symbols, rationals, named constants); None for any other node (a
+    Float, a frozenset in the content, two classes of one name), and for a node holding
+    one. Remembered per node."""
+    try:
+        return _CKEY[e]
+    except KeyError:
+        pass
+    kind = type(e)
+    try:
+        head = _CLASS_KEY[kind]
+    except KeyError:
+        head = _class_key(kind)
+    out = None
+    if head is not None and not e.is_Float:
+        content = e._hashable_content()
+        if all(isinstance(c, sp.Basic) for c in content):
+            parts = [compare_key(c) for c in content]
+            if None not in parts:
+                out = (head, len(content), tuple(parts))
+        elif all(isinstance(c, _PLAIN_VALUES) for c in content):
+            out = (head, len(content), content)
+    _CKEY[e] = out
+    return out
+
+
+#: the plain values of a symbol's, a number's hashable content (names, integers, and the
+#: (assumption, value) pairs of a symbol)
+_PLAIN_VALUES = (str, int, tuple)
+
+
+def _class_key(kind: type) -> tuple | None:
+    """A class's place in ``Basic.compare`` (``_cmp_name``): (its index in
+    ``ordering_of_classes``, "") or (past the end, its name); None, and None for the other
+    class too, when two classes have one name (``_cmp_name`` ties them)."""
+    from sympy.core.basic import ordering_of_classes
+
+    name = kind.__name__
+    other = _CLASS_NAMES.setdefault(name, kind)
+    if other is not kind:
+        _CLASS_KEY[kind] = _CLASS_KEY[other] = None
+        _CKEY.clear()  # keys formed with the other class's head
+        return None
+    try:
+        head = (ordering_of_classes.index(name), "")
+    except ValueError:
+        head = (len(ordering_of_classes) + 1, name)
+    _CLASS_KEY[kind] = head
+    return head
