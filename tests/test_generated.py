@@ -213,6 +213,27 @@ def test_diff_tree_detects_one_byte(tmp_path):
     ]  # caches are not files of the tree
 
 
+def test_regenerated_is_the_written_and_read_back_tree(tmp_path, monkeypatch):
+    """--check compares the tree as written and read back: in memory where that round trip
+    is the identity (generated/ itself, a plain text), through a folder otherwise (a
+    carriage return read back as a newline; a file where another one's folder goes)."""
+    from derive.export.export import write_tree
+    from derive.pipeline.main import regenerated
+
+    def through_folder(files):
+        out = tmp_path / f"t{len(list(tmp_path.iterdir()))}"
+        write_tree(out, files)
+        return {str(p.relative_to(out)): p.read_text() for p in out.rglob("*") if p.is_file()}
+
+    files = {str(p.relative_to(GENERATED)): p.read_text() for p in _generated_files()}
+    files["robots/x/a.txt"] = "é\n"
+    assert regenerated(files) == through_folder(files) == files
+    crlf = {"a/b.txt": "one\r\ntwo\rthree\n"}
+    assert regenerated(crlf) == through_folder(crlf) == {"a/b.txt": "one\ntwo\nthree\n"}
+    with pytest.raises(OSError):
+        regenerated({"a": "1", "a/b": "2"})
+
+
 # --------------------------------------------------------------------------------------
 # The loader refuses edited files
 # --------------------------------------------------------------------------------------

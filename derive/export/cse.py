@@ -555,16 +555,24 @@ SYMPY_1_14 = sp.__version__.split(".")[:2] == ["1", "14"]
 
 def plain(exprs) -> bool:
     """Every node an Add, Mul, Pow, function application, symbol or number (no Float):
-    what :func:`cse` handles itself."""
+    what :func:`cse` handles itself. The trees found plain are remembered per process (the
+    exported functions share most of their subexpressions: each is walked once)."""
     stack, seen = list(exprs), set()
     while stack:
         e = stack.pop()
+        if e in _PLAIN_TREES:
+            continue
         if not isinstance(e, _PLAIN) or isinstance(e, sp.Float):
             return False
         if e.args and e not in seen:
             seen.add(e)
             stack.extend(e.args)
+    _PLAIN_TREES.update(seen)
     return True
+
+
+#: the nodes with arguments whose whole tree :func:`plain` found plain
+_PLAIN_TREES: set = set()
 
 
 def cse(

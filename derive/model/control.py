@@ -150,8 +150,17 @@ def control_for(model: Model) -> Control:
 
 def torques(model: Model, tau_bar: sp.Matrix) -> sp.Matrix:
     """Wheel torques tau = Bbar^-1 taubar (Bbar^-1's entries simplified once per process:
-    every exported law asks for the same inverse)."""
-    return matmul(model.Bbar.inv().applyfunc(simplify_once), tau_bar)
+    every exported law asks for the same inverse: remembered by Bbar's entries)."""
+    Bbar = model.Bbar
+    key = (Bbar.shape, tuple(Bbar))
+    inverse = _INVERSES.get(key)
+    if inverse is None:
+        inverse = _INVERSES[key] = Bbar.inv().applyfunc(simplify_once)
+    return matmul(inverse, tau_bar)
+
+
+#: (shape, entries) of a Bbar -> its inverse, entries simplified (:func:`torques`)
+_INVERSES: dict[tuple, sp.Matrix] = {}
 
 
 def with_error(expr: sp.Matrix, a: sp.Expr) -> sp.Matrix:

@@ -252,6 +252,35 @@ def diff_tree(expected: dict[str, str], root: Path) -> list[str]:
     return out
 
 
+def regenerated(files: dict[str, str]) -> dict[str, str]:
+    """The tree as ``--check`` compares it: each file as written (UTF-8, :func:`write_tree`)
+    and read back as text (the locale's encoding, universal newlines). Where that round trip
+    is the identity (a UTF-8 locale, no carriage return in any text, every path a plain
+    relative one, none a folder of another, "/" the separator), ``files`` themselves; else
+    through a temporary folder, as written."""
+    import locale
+
+    utf8 = locale.getpreferredencoding(False).lower().replace("-", "") == "utf8"
+    if utf8 and os.sep == "/" and os.altsep is None:
+        folders = {rel.rsplit("/", 1)[0] for rel in files if "/" in rel}
+        folders |= {f.rsplit("/", i)[0] for f in list(folders) for i in range(f.count("/") + 1)}
+        if folders.isdisjoint(files) and all(
+            _plain_path(rel) and "\r" not in text for rel, text in files.items()
+        ):
+            return dict(files)
+    from derive.export.export import write_tree
+
+    with tempfile.TemporaryDirectory() as tmp:
+        write_tree(Path(tmp), files)  # regenerate into a temporary folder, then compare
+        return {str(p.relative_to(tmp)): p.read_text() for p in Path(tmp).rglob("*") if p.is_file()}
+
+
+def _plain_path(rel: str) -> bool:
+    """A relative path that names itself: no empty, ``.`` or ``..`` part, not absolute."""
+    parts = rel.split("/")
+    return bool(rel) and not rel.startswith("/") and all(p not in ("", ".", "..") for p in parts)
+
+
 def _command() -> str:
     from derive import COMMAND
 
@@ -394,12 +423,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"{args.prog}: {exc}", file=sys.stderr)
             return 2
     if args.check:
-        with tempfile.TemporaryDirectory() as tmp:
-            write_tree(Path(tmp), files)  # regenerate into a temporary folder, then compare
-            regenerated = {
-                str(p.relative_to(tmp)): p.read_text() for p in Path(tmp).rglob("*") if p.is_file()
-            }
-        problems = diff_tree(regenerated, out)
+        problems = diff_tree(regenerated(files), out)
         if problems:
             again = args.prog + ("" if args.out is None else f" --out {args.out}")
             again += "" if args.robot is None else f" --robot {args.robot}"
