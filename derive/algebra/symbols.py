@@ -248,7 +248,7 @@ def flattened_apart(a: sp.Basic) -> bool:
     :func:`derive.proof.substitution.substituted`'s terms) decline such an argument."""
     if a is sp.zoo or a.is_Order or not a.is_commutative:
         return True
-    classes = _special_classes()  # first: it forgets _APART when the classes change
+    classes = _SPECIAL[1] if _SPECIAL[0] == len(_MAPPING) else _special_classes()
     kind = type(a)
     try:
         return _APART[kind]
@@ -265,14 +265,47 @@ _SPECIAL: list = [-1, ()]
 _APART: dict[type, bool] = {}
 
 
+#: SymPy's constructor postprocessor mapping (one dict, which modules extend in place)
+_MAPPING = sp.Basic._constructor_postprocessor_mapping
+
+
 def _special_classes() -> tuple[type, ...]:
-    mapping = sp.Basic._constructor_postprocessor_mapping
-    if _SPECIAL[0] != len(mapping):
+    if _SPECIAL[0] != len(_MAPPING):
         from sympy.tensor.tensor import TensExpr  # Add.flatten imports it too
 
-        _SPECIAL[:] = [len(mapping), (sp.MatrixExpr, sp.AccumBounds, TensExpr, *mapping)]
-        _APART.clear()
+        _SPECIAL[:] = [len(_MAPPING), (sp.MatrixExpr, sp.AccumBounds, TensExpr, *_MAPPING)]
+        for memo in (_APART, _PART, _BASE):  # answers that read the classes
+            memo.clear()
     return _SPECIAL[1]
+
+
+#: term -> its part for :func:`_sum` (None: a term it declines), remembered
+_PART: dict = {}
+#: factor -> its base for :func:`_product` (None: a factor it declines), remembered
+_BASE: dict = {}
+_UNSEEN = object()
+
+
+def _term_part(a: sp.Basic):
+    """What :func:`_sum` reads of a term that is no number: the part besides its rational
+    coefficient, or None for a term it declines (a sum, one flatten treats apart, a
+    product with another coefficient or of a sum, a power of a number)."""
+    if a.is_Add or flattened_apart(a):
+        return None
+    if a.is_Mul:
+        c, part = a.as_coeff_Mul()
+        return None if not c.is_Rational or part.is_Add else part
+    return None if a.is_Pow and a.base.is_Number else a
+
+
+def _factor_base(a: sp.Basic):
+    """What :func:`_product` reads of a factor that is neither a number nor a commutative
+    product: its base, or None for a factor it declines (a product, one flatten treats
+    apart, a power whose base is a number or a power)."""
+    if a.is_Mul or flattened_apart(a):
+        return None
+    b = a.as_base_exp()[0]
+    return None if b.is_number or b.is_Pow else b
 
 
 def _sum(args: list):
@@ -283,6 +316,8 @@ def _sum(args: list):
     writes c * s back as the same product). Else None."""
     if not global_parameters.evaluate:
         return None
+    if _SPECIAL[0] != len(_MAPPING):
+        _special_classes()  # forgets the remembered parts when the classes change
     coeff, rest, parts = None, [], set()
     for a in args:
         if a is ZERO:
@@ -292,17 +327,10 @@ def _sum(args: list):
                 return None
             coeff = a
             continue
-        if a.is_Add or flattened_apart(a):
-            return None
-        if a.is_Mul:
-            c, part = a.as_coeff_Mul()
-            if not c.is_Rational or part.is_Add:
-                return None
-        elif a.is_Pow and a.base.is_Number:
-            return None
-        else:
-            part = a
-        if part in parts:
+        part = _PART.get(a, _UNSEEN)
+        if part is _UNSEEN:
+            part = _PART[a] = _term_part(a)
+        if part is None or part in parts:
             return None
         parts.add(part)
         rest.append(a)
@@ -319,6 +347,8 @@ def _product(args: list):
     (``_mulsort``). Else None."""
     if not (global_parameters.evaluate and global_parameters.distribute):
         return None
+    if _SPECIAL[0] != len(_MAPPING):
+        _special_classes()  # forgets the remembered bases when the classes change
     factors = [a for a in args if a is not ONE]  # the identity, dropped before flatten
     if len(factors) == 1:
         return factors[0]
@@ -342,10 +372,10 @@ def _product(args: list):
                 return None
             coeff = a if coeff is None else coeff * a
             continue
-        if a.is_Mul or flattened_apart(a):
-            return None
-        b = a.as_base_exp()[0]
-        if b.is_number or b.is_Pow or b in bases:
+        b = _BASE.get(a, _UNSEEN)
+        if b is _UNSEEN:
+            b = _BASE[a] = _factor_base(a)
+        if b is None or b in bases:
             return None
         bases.add(b)
         rest.append(a)

@@ -22,10 +22,12 @@ from functools import cached_property
 
 import sympy as sp
 
+from derive.algebra.symbols import construct
 from derive.wheels.matrices import diff, expanded_sum, jacobian, matmul
 from derive.wheels.spec import WheeledRobot
 from derive.wheels.theory import Kinematics, rot, theta, xi
 
+Add, Mul, HALF = sp.Add, sp.Mul, sp.S.Half
 #: R(theta)^T's upper 2 x 2 block: platform-frame -> world directions
 _ROT_T = rot(theta).T[:2, :2]
 
@@ -243,9 +245,10 @@ class Dynamics:
                     b, c = dj[k][i], dk[i][j]
                     if a is zero and b is zero and c is zero:
                         continue  # (0 + 0 - 0) qdot_i: nothing to the sum
-                    terms.append(sp.Mul(sp.Add(a, b, -c), qd[i]))  # (a + b - c) * qdot_i
+                    # (a + b - c) * qdot_i (construct: SymPy's sum and product)
+                    terms.append(construct(Mul, [construct(Add, [a, b, -c]), qd[i]]))
                 if terms:
-                    C_entries[k][j] = sp.Add(*terms) / 2
+                    C_entries[k][j] = construct(Mul, [construct(Add, terms), HALF])
         C = sp.Matrix._new(n, n, [e for row in C_entries for e in row], copy=False)
         # S' = sum_k dS/dq_k qdot_k, entry by entry as SymPy's matrix sum and scalar product
         # form it (a zero entry adds nothing)

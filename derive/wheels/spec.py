@@ -177,7 +177,14 @@ def _pi_times(deg: float) -> sp.Expr:
 def _angle_of(left: float, ahead: float) -> sp.Expr:
     """atan2(left, ahead) of the exact numbers the file's ``left``, ``ahead`` are
     (remembered by value and type)."""
-    return sp.atan2(sp.nsimplify(left), sp.nsimplify(ahead))
+    return sp.atan2(_exact_number(left), _exact_number(ahead))
+
+
+@lru_cache(maxsize=None, typed=True)
+def _exact_number(value: float) -> sp.Expr:
+    """``sp.nsimplify(value)``, remembered by value and type (it parses the number's text:
+    the wheels of a file share their coordinates, the robots some of theirs)."""
+    return sp.nsimplify(value)
 
 
 def _symbol(name: str, rule: str) -> sp.Symbol:
