@@ -67,6 +67,7 @@ _BINARY, _UNARY_OP = ca.SX.binary, ca.SX.unary
 _OP_ADD, _OP_MUL, _OP_DIV, _OP_CONSTPOW = ca.OP_ADD, ca.OP_MUL, ca.OP_DIV, ca.OP_CONSTPOW
 _FAST_UNARY = {sp.sin: ca.OP_SIN, sp.cos: ca.OP_COS}
 _SX_ONE = ca.SX(1.0)
+_ADD, _MUL = partial(_BINARY, _OP_ADD), partial(_BINARY, _OP_MUL)
 
 
 def _pow(base: ca.SX, ex: sp.Expr) -> ca.SX:
@@ -86,16 +87,16 @@ class Translator:
         self.memo: dict[sp.Basic, ca.SX] = dict(inputs)
 
     def __call__(self, expr: sp.Basic) -> ca.SX:
-        if expr in self.memo:
+        try:
             return self.memo[expr]
-        out = self._node(expr)
-        self.memo[expr] = out
-        return out
+        except KeyError:
+            out = self.memo[expr] = self._node(expr)
+            return out
 
     def _node(self, e: sp.Basic) -> ca.SX:
         if e.is_Add or e.is_Mul:
-            op = _OP_ADD if e.is_Add else _OP_MUL  # left to right, as a + b + c
-            return _reduce(partial(_BINARY, op), [self(a) for a in e.args])
+            fold = _ADD if e.is_Add else _MUL  # left to right, as a + b + c
+            return _reduce(fold, [self(a) for a in e.args])
         if e.is_Pow:
             base = self(e.base)
             if e.exp.is_Number:
