@@ -133,9 +133,11 @@ def matmul(a: sp.Matrix, b: sp.Matrix) -> sp.Matrix:
     for infinities (``0 * entry`` for every entry, a walk of the assumptions through it)."""
     if a.cols != b.rows:
         raise ValueError(f"matmul: shapes {a.shape} and {b.shape} do not match")
-    rows = [[(k, v) for k, v in enumerate(r) if v != 0] for r in a.tolist()]
+    # an entry is 0 (``v != 0`` is False) only as SymPy's one zero, S.Zero: the test by
+    # identity, without sympifying 0 for every entry
+    rows = [[(k, v) for k, v in enumerate(r) if v is not ZERO] for r in a.tolist()]
     bt = b.T.tolist()
-    cols = [{k: v for k, v in enumerate(c) if v != 0} for c in bt]
+    cols = [{k: v for k, v in enumerate(c) if v is not ZERO} for c in bt]
     out = [
         [construct(Add, [construct(Mul, [v, col[k]]) for k, v in row if k in col]) for col in cols]
         for row in rows

@@ -27,7 +27,7 @@ from derive.wheels.matrices import diff, expanded_sum, jacobian, matmul
 from derive.wheels.spec import WheeledRobot
 from derive.wheels.theory import Kinematics, rot, theta, xi
 
-Add, Mul, HALF = sp.Add, sp.Mul, sp.S.Half
+Add, Mul, HALF, ZERO = sp.Add, sp.Mul, sp.S.Half, sp.S.Zero
 #: R(theta)^T's upper 2 x 2 block: platform-frame -> world directions
 _ROT_T = rot(theta).T[:2, :2]
 
@@ -170,14 +170,14 @@ class Dynamics:
                 row0, row1 = [], []
                 for c in range(J.cols):
                     e = J[r, c]
-                    if e == 0:
+                    if e is ZERO:  # SymPy's one zero: ``e == 0`` by identity
                         continue
                     if theta in e.free_symbols:
                         e1 = diff(e, theta).xreplace(at0)
-                        if e1 != 0:
+                        if e1 is not ZERO:
                             row1.append((c, e1))
                         e = e.xreplace(at0)
-                    if e != 0:
+                    if e is not ZERO:
                         row0.append((c, e))
                 for i, a in row0:
                     for j, b in row0:
@@ -229,10 +229,10 @@ class Dynamics:
                 dk = M0.applyfunc(lambda entry, x=q[k]: diff(entry, x))
             else:
                 continue
-            if any(v != 0 for v in dk):
+            if any(v is not ZERO for v in dk):
                 dM[k] = dk.tolist()
         qd = list(qdot)
-        moving = [i for i in range(n) if qd[i] != 0]
+        moving = [i for i in range(n) if qd[i] is not ZERO]
         none = [[zero] * n for _ in range(n)]
         C_entries = [[zero] * n for _ in range(n)]
         for k in range(n):
@@ -258,10 +258,10 @@ class Dynamics:
                 continue
             for r, row in enumerate(d(S, S0, q[k]).tolist()):
                 for c, entry in enumerate(row):
-                    if entry != 0:
+                    if entry is not ZERO:
                         term = entry * qd[k]
                         old = Sdot_entries[r][c]
-                        Sdot_entries[r][c] = term if old == 0 else old + term
+                        Sdot_entries[r][c] = term if old is ZERO else old + term
         Sdot = sp.Matrix._new(
             S0.rows, S0.cols, [e for row in Sdot_entries for e in row], copy=False
         )
