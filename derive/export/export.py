@@ -135,7 +135,7 @@ def _spec_key(spec: FunctionSpec) -> tuple:
     """Everything of a spec its CasADi function depends on (the doc is only in the header)."""
 
     def mats(pairs):
-        return tuple((n, m.shape, tuple(m)) for n, m in pairs)
+        return tuple((n, m.shape, tuple(m.flat())) for n, m in pairs)
 
     return spec.name, mats(spec.inputs), mats(spec.outputs)
 
@@ -149,8 +149,8 @@ _BUILT: dict[tuple, ca.Function] = {}
 
 def to_casadi(spec: FunctionSpec) -> ca.Function:
     """Build the CasADi function of a spec, with SymPy's CSE shared across all outputs."""
-    flat = [ei for _, mat in spec.outputs for ei in mat.T]
-    is_plain = plain(flat) and plain([si for _, mat in spec.inputs for si in mat])
+    flat = [ei for _, mat in spec.outputs for ei in mat.T.flat()]  # column-major
+    is_plain = plain(flat) and plain([si for _, mat in spec.inputs for si in mat.flat()])
     key = _spec_key(spec) if is_plain else None
     if key is not None and key in _BUILT:
         return _BUILT[key]
@@ -165,8 +165,9 @@ def _translate(spec: FunctionSpec, flat: list, is_plain: bool) -> ca.Function:
     for name, mat in spec.inputs:
         sym = ca.SX.sym(name, mat.rows, mat.cols)
         sx_inputs.append(sym)
-        for i, si in enumerate(mat.T):  # column-major, as CasADi stores matrices
-            table[si] = sym[i % mat.rows, i // mat.rows]
+        # column-major, as CasADi stores matrices: sym[i % rows, i // rows] for each i, in
+        # two calls instead of one indexing per element
+        table.update(zip(mat.T.flat(), ca.vertsplit(ca.vec(sym)), strict=True))
     repl, reduced = cse(flat, is_plain)  # sympy.cse(flat, order="canonical"), node for node
     tr = Translator(table)
     for sym, sub in repl:

@@ -208,19 +208,27 @@ def _matrix_units(name: str, rows: int, cols: int) -> list[str]:
     return out
 
 
+def _text(e: sp.Basic) -> str:
+    """``str(e)``: a plain Symbol's is its name (StrPrinter's ``_print_Symbol``), without a
+    printer made for it."""
+    return e.name if type(e) is sp.Symbol else str(e)
+
+
 def io_entries(spec: FunctionSpec, param_units: dict[str, str]) -> tuple[list, list]:
     """The manifest's ``inputs`` and ``outputs`` of a function: in calling order, each with
     its shape, its element names (column-major) and their SI units."""
     units = {**UNITS, **param_units}
-    ins = [
-        {
-            "name": n,
-            "shape": [m.rows, m.cols],
-            "elements": [str(e) for e in m.T],
-            "units": [units[str(e)] for e in m.T],
-        }
-        for n, m in spec.inputs
-    ]
+    ins = []
+    for n, m in spec.inputs:
+        names = [_text(e) for e in m.T.flat()]
+        ins.append(
+            {
+                "name": n,
+                "shape": [m.rows, m.cols],
+                "elements": names,
+                "units": [units[name] for name in names],
+            }
+        )
     outs = []
     for n, m in spec.outputs:
         if n in OUTPUT_ELEMENTS:
