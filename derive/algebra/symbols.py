@@ -133,10 +133,15 @@ def matmul(a: sp.Matrix, b: sp.Matrix) -> sp.Matrix:
     for infinities (``0 * entry`` for every entry, a walk of the assumptions through it)."""
     if a.cols != b.rows:
         raise ValueError(f"matmul: shapes {a.shape} and {b.shape} do not match")
-    rows = [[(k, v) for k, v in enumerate(r) if v != 0] for r in a.tolist()]
+    # an entry is 0 (``v != 0`` is False) only as SymPy's one zero, S.Zero: the test by
+    # identity, without sympifying 0 for every entry
+    rows = [[(k, v) for k, v in enumerate(r) if v is not ZERO] for r in a.tolist()]
     bt = b.T.tolist()
-    cols = [{k: v for k, v in enumerate(c) if v != 0} for c in bt]
-    out = [[sp.Add(*[v * col[k] for k, v in row if k in col]) for col in cols] for row in rows]
+    cols = [{k: v for k, v in enumerate(c) if v is not ZERO} for c in bt]
+    out = [
+        [construct(Add, [construct(Mul, [v, col[k]]) for k, v in row if k in col]) for col in cols]
+        for row in rows
+    ]
     # the entries are SymPy expressions already: Matrix's constructor without its sympify
     return sp.Matrix._new(a.rows, b.cols, [e for row in out for e in row], copy=False)
 
@@ -152,15 +157,15 @@ def diff(e: sp.Expr, x: sp.Symbol) -> sp.Expr:
     if not x.is_Symbol:
         return sp.diff(e, x)
     if e.is_Add:
-        return sp.Add(*[diff(a, x) for a in e.args])
+        return construct(Add, [diff(a, x) for a in e.args])
     if e.is_Mul:
         args = e.args
         terms = []
         for i, a in enumerate(args):
             d = diff(a, x)
             if d is not sp.S.Zero:
-                terms.append(sp.Mul(*args[:i], d, *args[i + 1 :]))
-        return sp.Add(*terms)
+                terms.append(construct(Mul, [*args[:i], d, *args[i + 1 :]]))
+        return construct(Add, terms)
     if e.is_Symbol:
         return sp.S.One if e == x else sp.S.Zero
     if e.is_Number or x not in e.free_symbols:
@@ -243,21 +248,66 @@ def flattened_apart(a: sp.Basic) -> bool:
     instance of a class whose constructor postprocessors ``_from_args`` would skip? The
     shortcuts that build a sum or product from sorted arguments (:func:`construct`,
     :func:`derive.proof.substitution.substituted`'s terms) decline such an argument."""
-    return a is sp.zoo or a.is_Order or not a.is_commutative or isinstance(a, _special_classes())
+    if a is sp.zoo or a.is_Order or not a.is_commutative:
+        return True
+    classes = _SPECIAL[1] if _SPECIAL[0] == len(_MAPPING) else _special_classes()
+    kind = type(a)
+    try:
+        return _APART[kind]
+    except KeyError:
+        out = _APART[kind] = isinstance(a, classes)
+        return out
 
 
 #: (the size of SymPy's constructor postprocessor mapping, the classes of
 #: :func:`flattened_apart`) as last computed: a module imported since (tensor) registers more
 _SPECIAL: list = [-1, ()]
+#: type -> isinstance of it in :func:`_special_classes` (a question of the type alone,
+#: asked of every argument: the tuple holds abstract classes, whose check is slow)
+_APART: dict[type, bool] = {}
+
+
+#: SymPy's constructor postprocessor mapping (one dict, which modules extend in place)
+_MAPPING = sp.Basic._constructor_postprocessor_mapping
 
 
 def _special_classes() -> tuple[type, ...]:
-    mapping = sp.Basic._constructor_postprocessor_mapping
-    if _SPECIAL[0] != len(mapping):
+    if _SPECIAL[0] != len(_MAPPING):
         from sympy.tensor.tensor import TensExpr  # Add.flatten imports it too
 
-        _SPECIAL[:] = [len(mapping), (sp.MatrixExpr, sp.AccumBounds, TensExpr, *mapping)]
+        _SPECIAL[:] = [len(_MAPPING), (sp.MatrixExpr, sp.AccumBounds, TensExpr, *_MAPPING)]
+        for memo in (_APART, _PART, _BASE):  # answers that read the classes
+            memo.clear()
     return _SPECIAL[1]
+
+
+#: term -> its part for :func:`_sum` (None: a term it declines), remembered
+_PART: dict = {}
+#: factor -> its base for :func:`_product` (None: a factor it declines), remembered
+_BASE: dict = {}
+_UNSEEN = object()
+
+
+def _term_part(a: sp.Basic):
+    """What :func:`_sum` reads of a term that is no number: the part besides its rational
+    coefficient, or None for a term it declines (a sum, one flatten treats apart, a
+    product with another coefficient or of a sum, a power of a number)."""
+    if a.is_Add or flattened_apart(a):
+        return None
+    if a.is_Mul:
+        c, part = a.as_coeff_Mul()
+        return None if not c.is_Rational or part.is_Add else part
+    return None if a.is_Pow and a.base.is_Number else a
+
+
+def _factor_base(a: sp.Basic):
+    """What :func:`_product` reads of a factor that is neither a number nor a commutative
+    product: its base, or None for a factor it declines (a product, one flatten treats
+    apart, a power whose base is a number or a power)."""
+    if a.is_Mul or flattened_apart(a):
+        return None
+    b = a.as_base_exp()[0]
+    return None if b.is_number or b.is_Pow else b
 
 
 def _sum(args: list):
@@ -268,6 +318,8 @@ def _sum(args: list):
     writes c * s back as the same product). Else None."""
     if not global_parameters.evaluate:
         return None
+    if _SPECIAL[0] != len(_MAPPING):
+        _special_classes()  # forgets the remembered parts when the classes change
     coeff, rest, parts = None, [], set()
     for a in args:
         if a is ZERO:
@@ -277,17 +329,10 @@ def _sum(args: list):
                 return None
             coeff = a
             continue
-        if a.is_Add or flattened_apart(a):
-            return None
-        if a.is_Mul:
-            c, part = a.as_coeff_Mul()
-            if not c.is_Rational or part.is_Add:
-                return None
-        elif a.is_Pow and a.base.is_Number:
-            return None
-        else:
-            part = a
-        if part in parts:
+        part = _PART.get(a, _UNSEEN)
+        if part is _UNSEEN:
+            part = _PART[a] = _term_part(a)
+        if part is None or part in parts:
             return None
         parts.add(part)
         rest.append(a)
@@ -304,6 +349,8 @@ def _product(args: list):
     (``_mulsort``). Else None."""
     if not (global_parameters.evaluate and global_parameters.distribute):
         return None
+    if _SPECIAL[0] != len(_MAPPING):
+        _special_classes()  # forgets the remembered bases when the classes change
     factors = [a for a in args if a is not ONE]  # the identity, dropped before flatten
     if len(factors) == 1:
         return factors[0]
@@ -327,10 +374,10 @@ def _product(args: list):
                 return None
             coeff = a if coeff is None else coeff * a
             continue
-        if a.is_Mul or flattened_apart(a):
-            return None
-        b = a.as_base_exp()[0]
-        if b.is_number or b.is_Pow or b in bases:
+        b = _BASE.get(a, _UNSEEN)
+        if b is _UNSEEN:
+            b = _BASE[a] = _factor_base(a)
+        if b is None or b in bases:
             return None
         bases.add(b)
         rest.append(a)
@@ -346,9 +393,90 @@ def _node(func: type, coeff, rest: list, identity: sp.Expr) -> sp.Expr:
     ``rest``, as Add/Mul.flatten leaves it when it only sorts: ``rest`` in
     ``Basic.compare``'s order (``_addsort``/``_mulsort``), the number first; one argument
     is itself, none the identity."""
-    rest.sort(key=_args_sortkey)
+    if len(rest) > 1:
+        rest = compare_sorted(rest)
     if coeff is not None:
         rest.insert(0, coeff)
     if len(rest) < 2:
         return rest[0] if rest else identity
     return func._from_args(rest, True)
+
+
+# ---- Basic.compare as a sort key -----------------------------------------------------------
+def compare_sorted(items: list) -> list:
+    """``sorted(items, key=cmp_to_key(Basic.compare))`` (SymPy's ``_addsort``/``_mulsort``
+    order), the same list: by :func:`compare_key` when every item has one (a key per node,
+    remembered, instead of a recursive ``Basic.compare`` per comparison), else by
+    ``Basic.compare`` itself."""
+    keys = [compare_key(a) for a in items]
+    if None not in keys:
+        try:
+            order = sorted(range(len(items)), key=keys.__getitem__)
+        except TypeError:  # keys of two shapes met: Basic.compare decides
+            pass
+        else:
+            return [items[i] for i in order]
+    return sorted(items, key=_args_sortkey)
+
+
+#: expression -> :func:`compare_key` (None: it has none)
+_CKEY: dict = {}
+#: class -> its part of the key (None: a class whose name another class has too)
+_CLASS_KEY: dict[type, tuple | None] = {}
+_CLASS_NAMES: dict[str, type] = {}
+
+
+def compare_key(e: sp.Basic) -> tuple | None:
+    """A key whose order is ``Basic.compare``'s (SymPy 1.14: the class by
+    ``ordering_of_classes``, known names by position before the others by name; then the
+    length of ``_hashable_content()``; then its items in turn, a node's by its key, a
+    number's or name's as Python orders them), for the nodes where every item of the
+    hashable content is a node (sums, products, powers, function applications) or every
+    one a plain value (symbols, rationals, named constants); None for any other node (a
+    Float, a frozenset in the content, two classes of one name), and for a node holding
+    one. Remembered per node."""
+    try:
+        return _CKEY[e]
+    except KeyError:
+        pass
+    kind = type(e)
+    try:
+        head = _CLASS_KEY[kind]
+    except KeyError:
+        head = _class_key(kind)
+    out = None
+    if head is not None and not e.is_Float:
+        content = e._hashable_content()
+        if all(isinstance(c, sp.Basic) for c in content):
+            parts = [compare_key(c) for c in content]
+            if None not in parts:
+                out = (head, len(content), tuple(parts))
+        elif all(isinstance(c, _PLAIN_VALUES) for c in content):
+            out = (head, len(content), content)
+    _CKEY[e] = out
+    return out
+
+
+#: the plain values of a symbol's, a number's hashable content (names, integers, and the
+#: (assumption, value) pairs of a symbol)
+_PLAIN_VALUES = (str, int, tuple)
+
+
+def _class_key(kind: type) -> tuple | None:
+    """A class's place in ``Basic.compare`` (``_cmp_name``): (its index in
+    ``ordering_of_classes``, "") or (past the end, its name); None, and None for the other
+    class too, when two classes have one name (``_cmp_name`` ties them)."""
+    from sympy.core.basic import ordering_of_classes
+
+    name = kind.__name__
+    other = _CLASS_NAMES.setdefault(name, kind)
+    if other is not kind:
+        _CLASS_KEY[kind] = _CLASS_KEY[other] = None
+        _CKEY.clear()  # keys formed with the other class's head
+        return None
+    try:
+        head = (ordering_of_classes.index(name), "")
+    except ValueError:
+        head = (len(ordering_of_classes) + 1, name)
+    _CLASS_KEY[kind] = head
+    return head

@@ -67,6 +67,7 @@ _BINARY, _UNARY_OP = ca.SX.binary, ca.SX.unary
 _OP_ADD, _OP_MUL, _OP_DIV, _OP_CONSTPOW = ca.OP_ADD, ca.OP_MUL, ca.OP_DIV, ca.OP_CONSTPOW
 _FAST_UNARY = {sp.sin: ca.OP_SIN, sp.cos: ca.OP_COS}
 _SX_ONE = ca.SX(1.0)
+_ADD, _MUL = partial(_BINARY, _OP_ADD), partial(_BINARY, _OP_MUL)
 
 
 def _pow(base: ca.SX, ex: sp.Expr) -> ca.SX:
@@ -86,16 +87,16 @@ class Translator:
         self.memo: dict[sp.Basic, ca.SX] = dict(inputs)
 
     def __call__(self, expr: sp.Basic) -> ca.SX:
-        if expr in self.memo:
+        try:
             return self.memo[expr]
-        out = self._node(expr)
-        self.memo[expr] = out
-        return out
+        except KeyError:
+            out = self.memo[expr] = self._node(expr)
+            return out
 
     def _node(self, e: sp.Basic) -> ca.SX:
         if e.is_Add or e.is_Mul:
-            op = _OP_ADD if e.is_Add else _OP_MUL  # left to right, as a + b + c
-            return _reduce(partial(_BINARY, op), [self(a) for a in e.args])
+            fold = _ADD if e.is_Add else _MUL  # left to right, as a + b + c
+            return _reduce(fold, [self(a) for a in e.args])
         if e.is_Pow:
             base = self(e.base)
             if e.exp.is_Number:
@@ -134,7 +135,7 @@ def _spec_key(spec: FunctionSpec) -> tuple:
     """Everything of a spec its CasADi function depends on (the doc is only in the header)."""
 
     def mats(pairs):
-        return tuple((n, m.shape, tuple(m)) for n, m in pairs)
+        return tuple((n, m.shape, tuple(m.flat())) for n, m in pairs)
 
     return spec.name, mats(spec.inputs), mats(spec.outputs)
 
@@ -148,8 +149,8 @@ _BUILT: dict[tuple, ca.Function] = {}
 
 def to_casadi(spec: FunctionSpec) -> ca.Function:
     """Build the CasADi function of a spec, with SymPy's CSE shared across all outputs."""
-    flat = [ei for _, mat in spec.outputs for ei in mat.T]
-    is_plain = plain(flat) and plain([si for _, mat in spec.inputs for si in mat])
+    flat = [ei for _, mat in spec.outputs for ei in mat.T.flat()]  # column-major
+    is_plain = plain(flat) and plain([si for _, mat in spec.inputs for si in mat.flat()])
     key = _spec_key(spec) if is_plain else None
     if key is not None and key in _BUILT:
         return _BUILT[key]
@@ -164,8 +165,9 @@ def _translate(spec: FunctionSpec, flat: list, is_plain: bool) -> ca.Function:
     for name, mat in spec.inputs:
         sym = ca.SX.sym(name, mat.rows, mat.cols)
         sx_inputs.append(sym)
-        for i, si in enumerate(mat.T):  # column-major, as CasADi stores matrices
-            table[si] = sym[i % mat.rows, i // mat.rows]
+        # column-major, as CasADi stores matrices: sym[i % rows, i // rows] for each i, in
+        # two calls instead of one indexing per element
+        table.update(zip(mat.T.flat(), ca.vertsplit(ca.vec(sym)), strict=True))
     repl, reduced = cse(flat, is_plain)  # sympy.cse(flat, order="canonical"), node for node
     tr = Translator(table)
     for sym, sub in repl:

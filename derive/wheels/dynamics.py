@@ -22,10 +22,12 @@ from functools import cached_property
 
 import sympy as sp
 
+from derive.algebra.symbols import construct
 from derive.wheels.matrices import diff, expanded_sum, jacobian, matmul
 from derive.wheels.spec import WheeledRobot
 from derive.wheels.theory import Kinematics, rot, theta, xi
 
+Add, Mul, HALF, ZERO = sp.Add, sp.Mul, sp.S.Half, sp.S.Zero
 #: R(theta)^T's upper 2 x 2 block: platform-frame -> world directions
 _ROT_T = rot(theta).T[:2, :2]
 
@@ -168,14 +170,14 @@ class Dynamics:
                 row0, row1 = [], []
                 for c in range(J.cols):
                     e = J[r, c]
-                    if e == 0:
+                    if e is ZERO:  # SymPy's one zero: ``e == 0`` by identity
                         continue
                     if theta in e.free_symbols:
                         e1 = diff(e, theta).xreplace(at0)
-                        if e1 != 0:
+                        if e1 is not ZERO:
                             row1.append((c, e1))
                         e = e.xreplace(at0)
-                    if e != 0:
+                    if e is not ZERO:
                         row0.append((c, e))
                 for i, a in row0:
                     for j, b in row0:
@@ -227,10 +229,10 @@ class Dynamics:
                 dk = M0.applyfunc(lambda entry, x=q[k]: diff(entry, x))
             else:
                 continue
-            if any(v != 0 for v in dk):
+            if any(v is not ZERO for v in dk):
                 dM[k] = dk.tolist()
         qd = list(qdot)
-        moving = [i for i in range(n) if qd[i] != 0]
+        moving = [i for i in range(n) if qd[i] is not ZERO]
         none = [[zero] * n for _ in range(n)]
         C_entries = [[zero] * n for _ in range(n)]
         for k in range(n):
@@ -243,9 +245,10 @@ class Dynamics:
                     b, c = dj[k][i], dk[i][j]
                     if a is zero and b is zero and c is zero:
                         continue  # (0 + 0 - 0) qdot_i: nothing to the sum
-                    terms.append(sp.Mul(sp.Add(a, b, -c), qd[i]))  # (a + b - c) * qdot_i
+                    # (a + b - c) * qdot_i (construct: SymPy's sum and product)
+                    terms.append(construct(Mul, [construct(Add, [a, b, -c]), qd[i]]))
                 if terms:
-                    C_entries[k][j] = sp.Add(*terms) / 2
+                    C_entries[k][j] = construct(Mul, [construct(Add, terms), HALF])
         C = sp.Matrix._new(n, n, [e for row in C_entries for e in row], copy=False)
         # S' = sum_k dS/dq_k qdot_k, entry by entry as SymPy's matrix sum and scalar product
         # form it (a zero entry adds nothing)
@@ -255,10 +258,10 @@ class Dynamics:
                 continue
             for r, row in enumerate(d(S, S0, q[k]).tolist()):
                 for c, entry in enumerate(row):
-                    if entry != 0:
+                    if entry is not ZERO:
                         term = entry * qd[k]
                         old = Sdot_entries[r][c]
-                        Sdot_entries[r][c] = term if old == 0 else old + term
+                        Sdot_entries[r][c] = term if old is ZERO else old + term
         Sdot = sp.Matrix._new(
             S0.rows, S0.cols, [e for row in Sdot_entries for e in row], copy=False
         )
