@@ -101,3 +101,29 @@ def test_the_rounds_baseline_is_the_mean_of_a_run_before_and_one_after(monkeypat
     assert order[0] == order[-1] == "baseline" and order.count("baseline") == 2
     assert res["seconds"]["baseline"] == 2.0
     assert res["ratios"]["derive_check"] == 3.0 and res["wall_ratios"]["derive_check"] == 3.0
+
+
+def test_a_verdict_the_rounds_split_on_says_so(monkeypatch):
+    """Rounds whose ratios fall on both sides of a target (2.5x, 3.5x, 2.9x against 3x) give
+    the median's verdict, and say that the rounds split; rounds all on one side do not."""
+    check = iter([2.5, 3.5, 2.9])
+
+    def fake_run(cmd, cache):
+        text = " ".join(cmd)
+        if text.endswith(".textbook"):
+            cpu = 1.0
+        elif text.endswith("derive --check --quiet --jobs 1"):
+            cpu = next(check)
+        else:
+            cpu = 0.01
+        return cpu, cpu
+
+    monkeypatch.setattr(bench_symbolic, "_run", fake_run)
+    res = bench_symbolic.run_symbolic(small=False)
+    assert res["ratio_range"]["derive_check"] == [2.5, 3.5]
+    t = res["targets"]["derive_check"]
+    assert t["met"] and t["split"] and not res["targets"]["verify_cold"]["split"]
+    lines = bench_symbolic.format_symbolic(res).splitlines()
+    check_line = next(x for x in lines if x.startswith(bench_symbolic.LABELS["derive_check"]))
+    assert "2.50-3.50" in check_line and "met (the rounds fall on both sides" in check_line
+    assert sum("both sides" in x for x in lines) == 1

@@ -145,16 +145,25 @@ def run_symbolic(small: bool = False, progress: bool = False) -> dict[str, Any]:
                 print(f"symbolic round {i + 1}/{rounds} ...", file=sys.stderr, flush=True)
             times.append(_round(Path(tmp), i))
     shown = [*TARGETS, *SHOWN]
-    ratios = {k: statistics.median(t[k][0] / t["baseline"][0] for t in times) for k in shown}
+    per_round = {k: [t[k][0] / t["baseline"][0] for t in times] for k in shown}
+    ratios = {k: statistics.median(v) for k, v in per_round.items()}
     wall = {k: statistics.median(t[k][1] / t["baseline"][1] for t in times) for k in shown}
     return {
         "rounds": rounds,
         "seconds": {k: statistics.median(t[k][0] for t in times) for k in LABELS},  # CPU
         "wall_seconds": {k: statistics.median(t[k][1] for t in times) for k in LABELS},
         "ratios": ratios,  # of CPU time: judged (SHOWN's only shown)
+        # the rounds' own ratios, lowest and highest: how far the machine moved the median
+        "ratio_range": {k: [min(v), max(v)] for k, v in per_round.items()},
         "wall_ratios": wall,  # of wall time: shown, not judged (it moves with the load)
         "targets": {
-            k: {"target": f"<= {v:g}x", "value": ratios[k], "met": ratios[k] <= v}
+            k: {
+                "target": f"<= {v:g}x",
+                "value": ratios[k],
+                "met": ratios[k] <= v,
+                # some rounds met it and some did not: the verdict is the machine's noise
+                "split": min(per_round[k]) <= v < max(per_round[k]),
+            }
             for k, v in TARGETS.items()
         },
         "loadavg_start": list(load0),
@@ -165,27 +174,32 @@ def run_symbolic(small: bool = False, progress: bool = False) -> dict[str, Any]:
 
 def format_symbolic(res: dict[str, Any]) -> str:
     """The figures as plain text: each task's median time, its ratio and its target."""
-    s, r = res["seconds"], res["ratios"]
+    s, r, rr = res["seconds"], res["ratios"], res["ratio_range"]
     ws, wr = res["wall_seconds"], res["wall_ratios"]
     lines = [
         f"symbolic side: median of {res['rounds']} round(s), each task in a fresh process "
         "(judged: one process, --jobs 1, as the baseline), its CPU time divided by the "
-        "baseline's of its round (wall time beside it, not judged)",
-        f"{'task':<64} {'CPU':>8} {'x base':>7}  {'wall':>8} {'x base':>7}  target",
-        f"{LABELS['baseline']:<64} {s['baseline']:>6.2f} s {1:>7.2f}  {ws['baseline']:>6.2f} s"
-        f" {1:>7.2f}",
+        "baseline's of its round (the rounds' lowest and highest ratio beside it; wall time "
+        "beside that, not judged)",
+        f"{'task':<64} {'CPU':>8} {'x base':>7} {'rounds':>11}  {'wall':>8} {'x base':>7}  target",
+        f"{LABELS['baseline']:<64} {s['baseline']:>6.2f} s {1:>7.2f} {'':>11}  "
+        f"{ws['baseline']:>6.2f} s {1:>7.2f}",
     ]
+
+    def row(k: str) -> str:
+        span = f"{rr[k][0]:.2f}-{rr[k][1]:.2f}"
+        return (
+            f"{LABELS[k]:<64} {s[k]:>6.2f} s {r[k]:>7.2f} {span:>11}  {ws[k]:>6.2f} s "
+            f"{wr[k]:>7.2f}  "
+        )
+
     for k, t in res["targets"].items():
         verdict = "met" if t["met"] else "MISSED"
-        lines.append(
-            f"{LABELS[k]:<64} {s[k]:>6.2f} s {r[k]:>7.2f}  {ws[k]:>6.2f} s {wr[k]:>7.2f}  "
-            f"{t['target']} {verdict}"
-        )
+        if t["split"]:
+            verdict += " (the rounds fall on both sides: within the machine's noise)"
+        lines.append(row(k) + f"{t['target']} {verdict}")
     for k in SHOWN:
-        lines.append(
-            f"{LABELS[k]:<64} {s[k]:>6.2f} s {r[k]:>7.2f}  {ws[k]:>6.2f} s {wr[k]:>7.2f}  "
-            "shown, not judged"
-        )
+        lines.append(row(k) + "shown, not judged")
     lines.append(
         f"load average at start/end: {res['loadavg_start'][0]:.2f} / "
         f"{res['loadavg_end'][0]:.2f} on {res['cores']} cores"
