@@ -32,6 +32,7 @@ from sympy.simplify.fu import L as _trig_count
 from sympy.simplify.trigsimp import _nodes
 
 from derive.algebra.factoring import factored
+from derive.algebra.simplify import rational_simplify
 from derive.algebra.symbols import construct
 
 _TRIG = (sp.sin, sp.cos, sp.tan)
@@ -492,13 +493,18 @@ def simplify_once(expr: sp.Basic) -> sp.Basic:
     (:func:`monomial_form`) or a polynomial of :func:`polynomial_simplified`'s class, that
     is its ``simplify`` without simplify's 10-20 ms of rewriting that changes nothing; a
     plain product of powers of symbols (:func:`is_monomial`) is itself, without even the
-    polynomial arithmetic."""
+    polynomial arithmetic. Any other rational function of plain atoms goes through
+    :func:`derive.algebra.simplify.rational_simplify` (simplify's own steps without those
+    that cannot apply to it, nor the import of ``sympy.physics.units``)."""
     if isinstance(expr, sp.Expr) and not expr.is_Atom:
         if is_monomial(expr):
             return expr
         quick = polynomial_simplified(expr)
         if quick is None:
             quick = monomial_form(expr)
+        if quick is not None:
+            return quick
+        quick = rational_simplify(expr)
         if quick is not None:
             return quick
     return sp.simplify(expr)

@@ -11,13 +11,16 @@ from derive.process.forking import fork_context
 from derive.proof.compare import Claim
 
 T = TypeVar("T")
-#: What the checks of the paper's claims import on first use (sympy.physics.units, which
-#: ``sp.simplify`` imports on its first call, 0.1-0.15 s; not numpy.testing and numpy.f2py,
-#: which ``lambdify``'s namespace imports and :func:`derive.algebra.numeric.numpy_namespace`
-#: leaves out):
-#: imported once, in the process that forks the claims processes (:func:`import_for_claims`),
-#: not in every one of them. Not scipy.optimize (0.2-0.3 s): only a claim whose equilibrium
-#: Newton's method misses imports it (:func:`derive.checker.origin.numeric_equilibrium`).
+#: What the checks of the paper's claims import on first use: sympy.physics.units
+#: (0.1-0.15 s), which ``sp.simplify`` imports on its first call and ``sp.solve``'s
+#: ``checksol`` on every call (derive's own simplify calls take
+#: :func:`derive.algebra.simplify.rational_simplify`, without that import where their input
+#: allows; LaSalle's and the checkers' ``sp.solve`` still import it). Not numpy.testing and
+#: numpy.f2py, which ``lambdify``'s namespace imports and
+#: :func:`derive.algebra.numeric.numpy_namespace` leaves out. Imported once, in the process
+#: that forks the claims processes (:func:`import_for_claims`), not in every one of them.
+#: Not scipy.optimize (0.2-0.3 s): only a claim whose equilibrium Newton's method misses
+#: imports it (:func:`derive.checker.origin.numeric_equilibrium`).
 CLAIMS_IMPORTS = ("sympy.physics.units",)
 
 

@@ -1281,7 +1281,7 @@ def check_positive_function(
             note=f"W < 0 at {at_text(sign.counterexample)}",
             counterexample=sign.counterexample,
         )
-    hess = sp.hessian(W, list(variables)).subs(origin).applyfunc(sp.simplify)
+    hess = sp.hessian(W, list(variables)).subs(origin).applyfunc(simplify_once)
     pd = check_positive_definite(claim_id, statement, {"Hessian of W at 0": hess}, seed=seed)
     if pd.status == "holds" and sign.holds is True:
         return Claim(
