@@ -46,7 +46,9 @@ def in_class(expr: sp.Basic) -> bool:
     undefined functions of symbols and inverse trig functions of a symbol (no argument known
     to be 0), by + * and integer powers? (No float, no E, whose powers are exp, no other
     function.)"""
-    if expr.is_Rational or expr.is_Symbol or expr is sp.pi:
+    if expr.is_Symbol:
+        return expr.is_commutative is True
+    if expr.is_Rational or expr is sp.pi:
         return True
     if expr.is_Add or expr.is_Mul:
         return all(in_class(a) for a in expr.args)
@@ -55,7 +57,7 @@ def in_class(expr: sp.Basic) -> bool:
     if isinstance(expr, (AppliedUndef, *_OPAQUE)):
         # simplify's deep step simplifies each argument: a symbol is then itself
         # (Atom._eval_simplify) unless it is known to be zero
-        return all(a.is_Symbol and a.is_zero is not True for a in expr.args)
+        return all(a.is_Symbol and in_class(a) and a.is_zero is not True for a in expr.args)
     return False
 
 
