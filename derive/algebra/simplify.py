@@ -7,9 +7,12 @@ and integer powers, :func:`rational_simplify` runs the steps of SymPy 1.14's
 and its default options (ratio 1.7, ``count_ops``, no rationalising, no inverses, doit).
 It leaves out only the steps whose guard cannot hold on that class, each with the reason
 in a comment below; every step that can change the expression runs as simplify runs it.
-So the result is simplify's, expression for expression, by construction; what it saves is
-the guarded steps' work and, above all, the import of ``sympy.physics.units`` (0.08 s)
-that simplify does on its first call to test ``expr.has(Quantity)``.
+So the result is simplify's, expression for expression, by construction. What it saves:
+the guarded steps' work, the helpers' work on an input simplify already gave them
+(:class:`_Steps`; 9 % of simplify's instructions on the entries ``derive --check``
+simplifies), and the import of ``sympy.physics.units`` (0.08 s) that simplify does on its
+first call to test ``expr.has(Quantity)`` (``derive --check`` imports it all the same:
+``sp.solve``'s ``checksol`` does, on every call).
 
 The class is checked before the guards, on the expression the steps have made by then
 (cancel, together and factor_terms build rational functions of the same atoms, but the
