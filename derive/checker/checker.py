@@ -20,6 +20,7 @@ import sympy as sp
 
 from derive import STATUSES
 from derive.algebra import symbols as s
+from derive.algebra.solving import linear_solution
 from derive.algebra.trigpoly import factor_once
 from derive.checker.objects import LOOP_OBJECTS, Loop, Obj, model_objects
 from derive.checker.stability_claims import stability_claim
@@ -879,6 +880,14 @@ def _cited(entry: ClaimEntry, done: Mapping[str, Claim]) -> list[Claim]:
     return out
 
 
+def _solved(eqs: list[sp.Expr], unknowns: list[sp.Symbol]) -> list[dict]:
+    """The solutions of ``eqs`` = 0 for ``unknowns`` (``sp.solve``'s, as dicts): one equation
+    linear in one unknown by :func:`derive.algebra.solving.linear_solution` (its common
+    factors cancelled, no import of ``sympy.physics.units``), any other by ``sp.solve``."""
+    one = linear_solution(eqs, unknowns)
+    return sp.solve(eqs, unknowns, dict=True) if one is None else one
+
+
 def gain_map_claim(
     entry: ClaimEntry,
     printed: sp.Matrix,
@@ -895,7 +904,7 @@ def gain_map_claim(
     for cond in ([], *([z] for z in zeros)):
         sub = {t: 0 for t in cond}
         residual = (printed - target.subs(sub)).applyfunc(sp.expand)
-        for sol in sp.solve(list(residual), list(unknowns), dict=True):
+        for sol in _solved(list(residual), list(unknowns)):
             if any(is_state(t) for v in sol.values() for t in v.free_symbols):
                 rejected.append(", ".join(f"{k} = {fmt(v)}" for k, v in sol.items()))
                 continue

@@ -11,17 +11,18 @@ from derive.process.forking import fork_context
 from derive.proof.compare import Claim
 
 T = TypeVar("T")
-#: What the checks of the paper's claims import on first use: sympy.physics.units
-#: (0.1-0.15 s), which ``sp.simplify`` imports on its first call and ``sp.solve``'s
-#: ``checksol`` on every call (derive's own simplify calls take
-#: :func:`derive.algebra.simplify.rational_simplify`, without that import where their input
-#: allows; LaSalle's and the checkers' ``sp.solve`` still import it). Not numpy.testing and
-#: numpy.f2py, which ``lambdify``'s namespace imports and
-#: :func:`derive.algebra.numeric.numpy_namespace` leaves out. Imported once, in the process
-#: that forks the claims processes (:func:`import_for_claims`), not in every one of them.
-#: Not scipy.optimize (0.2-0.3 s): only a claim whose equilibrium Newton's method misses
-#: imports it (:func:`derive.checker.origin.numeric_equilibrium`).
-CLAIMS_IMPORTS = ("sympy.physics.units",)
+#: What the checks of the paper's claims import on first use, imported once in the process
+#: that forks the claims processes (:func:`import_for_claims`), not in every one of them:
+#: nothing now. ``sympy.physics.units`` (0.15 s of CPU), which ``sp.simplify`` imports on
+#: its first call and ``sp.solve``'s ``checksol`` on every call, is no longer imported by
+#: the paper's claims: their simplify calls take
+#: :func:`derive.algebra.simplify.rational_simplify` and their solves
+#: :mod:`derive.algebra.solving` (a claim outside those classes imports it on first use).
+#: Not numpy.testing and numpy.f2py, which ``lambdify``'s namespace imports and
+#: :func:`derive.algebra.numeric.numpy_namespace` leaves out. Not scipy.optimize (0.2-0.3
+#: s): only a claim whose equilibrium Newton's method misses imports it
+#: (:func:`derive.checker.origin.numeric_equilibrium`).
+CLAIMS_IMPORTS: tuple[str, ...] = ()
 
 
 #: What the robots' derivations import on first use, beyond :data:`CLAIMS_IMPORTS`: the

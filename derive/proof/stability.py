@@ -28,6 +28,7 @@ import sympy as sp
 
 from derive.algebra import symbols as s
 from derive.algebra.numeric import lambdified, real_values
+from derive.algebra.solving import principal_zeros
 from derive.algebra.trigpoly import (
     factor_once,
     is_rational_function,
@@ -500,7 +501,12 @@ def solve_on_branch(
 @lru_cache(maxsize=256)
 def _solutions(eq: sp.Expr, var: sp.Symbol) -> tuple[sp.Expr, ...] | None:
     """``sp.solve(eq, var)``, remembered per process (LaSalle solves sin(phi~) = 0 on every
-    boundary of every loop), or None where SymPy cannot solve it."""
+    boundary of every loop), or None where SymPy cannot solve it. The equations
+    :func:`derive.algebra.solving.principal_zeros` knows take its list, ``sp.solve``'s own,
+    without ``sp.solve`` (nor the import of ``sympy.physics.units`` it makes)."""
+    known = principal_zeros(eq, var)
+    if known is not None:
+        return tuple(known)
     try:
         return tuple(sp.solve(eq, var))
     except (NotImplementedError, ValueError):
