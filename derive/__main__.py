@@ -20,6 +20,12 @@ if __name__ == "__main__":
     if os.environ.get("PYTHONHASHSEED") != "0":
         os.environ["PYTHONHASHSEED"] = "0"
         os.execv(sys.executable, [sys.executable, "-m", __package__, *sys.argv[1:]])
+    # the collector off for the whole command, which ends by os._exit below: re-enabled
+    # after the derivation (derive.process.collector), its first collection walked every
+    # node made meanwhile, 0.17 s of CPU for a process about to end (as in ``wmr-sym``)
+    import gc
+
+    gc.disable()
     from derive.pipeline.main import main
 
     code = main()

@@ -78,3 +78,60 @@ def test_derive_imports_sympy_with_the_collector_paused(tmp_path):
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip().splitlines()[-1] == "[('casadi', False), ('sympy', False)] True"
+
+
+@pytest.mark.parametrize(
+    ("command", "off"), [("derive", True), ("verify", True), ("simulate", False)]
+)
+def test_the_symbolic_commands_leave_the_collector_off_to_the_end(monkeypatch, command, off):
+    """``wmr-sym derive`` and ``verify`` end by ``os._exit`` with the collector never
+    re-enabled (its first collection after the derivation walked every node made meanwhile:
+    0.17 s of CPU in ``derive --check``); the other commands keep it."""
+    import os
+
+    from wmr_sym.app import cli
+
+    seen = []
+
+    class Ended(Exception):
+        pass
+
+    def exit_(code):
+        seen.append(("exit", gc.isenabled()))
+        raise Ended
+
+    monkeypatch.setattr(cli, "main", lambda argv=None: seen.append(("main", gc.isenabled())) or 0)
+    monkeypatch.setattr(os, "_exit", exit_)
+    monkeypatch.setattr("sys.argv", ["wmr-sym", command, "--help"])
+    try:
+        with pytest.raises(Ended):
+            cli.entry()
+    finally:
+        gc.enable()
+    assert seen == [("main", not off), ("exit", not off)]
+
+
+def test_python_m_derive_leaves_the_collector_off_to_the_end():
+    """``python -m derive`` too: the collector is off when its main starts and when it ends."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import gc, os, runpy, sys\n"
+        "import derive.pipeline.main as M\n"
+        "seen = []\n"
+        "M.main = lambda: seen.append(gc.isenabled()) or 0\n"
+        "def exit_(code):\n"
+        "    print(seen, gc.isenabled(), flush=True)\n"
+        "    os._exit_orig(code)\n"
+        "os._exit_orig, os._exit = os._exit, exit_\n"
+        "sys.argv = ['derive', '--check']\n"
+        "runpy.run_module('derive', run_name='__main__')\n"
+    )
+    env = {**os.environ, "PYTHONHASHSEED": "0"}
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[False] False"

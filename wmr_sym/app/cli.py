@@ -1353,7 +1353,18 @@ def entry() -> None:
     nodes and a full cache: the interpreter's own teardown (a last collection over every
     object, then freeing each) cost ``derive --check`` 13 % of its CPU, for a process that
     has written everything and is about to vanish. Every file the commands write is closed
-    by then (they write in ``with`` blocks), and their pools and workers have been joined."""
+    by then (they write in ``with`` blocks), and their pools and workers have been joined.
+
+    ``derive`` and ``verify`` run with the cyclic collector off from the start: a bounded
+    symbolic job of acyclic SymPy nodes (:mod:`derive.process.collector`), which pauses it
+    anyway; re-enabled after the derivation, the collector's first collection walked every
+    node made meanwhile, just before the process ends: 0.17 s of CPU in ``derive --check``
+    (``gc.callbacks``), about 6 % of it, few instructions but a cache miss per node. The
+    other commands (simulations, sweeps, studies) keep it."""
+    if sys.argv[1:2] in (["derive"], ["verify"]):
+        import gc
+
+        gc.disable()
     code = main()
     try:
         sys.stdout.flush()
