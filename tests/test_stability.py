@@ -499,6 +499,48 @@ def test_float_substitution_is_xreplace_in_turn():
     assert checked > 20
 
 
+def test_float_substitution_shares_its_replacements():
+    """substituted replaces each subtree once per number across the entries of a matrix and,
+    with a ``memos`` dict kept by the caller, across calls (a loop at two sets of values
+    that share most numbers, the entries of a Jacobian at one point): each entry the same
+    tree, float for float, as replacing each key in turn in that entry alone, on seeded
+    matrices whose entries share a denominator and sines, at values that differ in one key
+    (a float, an integer 0, the same float at 30 digits)."""
+    rng = np.random.default_rng(SEED + 1)
+    a, b, c, d, x, y = sp.symbols("a b c d x y", real=True)
+    syms = (a, b, c, d, x, y)
+    P = a + 2 * b + c**2 * d
+
+    def term():
+        coeff = sp.Rational(int(rng.integers(-5, 6)) or 1, int(rng.integers(1, 4)))
+        picks = rng.choice(len(syms), int(rng.integers(1, 4)), replace=False)
+        t = coeff * sp.Mul(*[syms[i] ** int(rng.integers(1, 3)) for i in picks])
+        r = rng.random()
+        return t / P if r < 0.4 else t * sp.sin(x) if r < 0.6 else t * sp.cos(y) if r < 0.7 else t
+
+    for _ in range(12):
+        M = sp.Matrix(3, 2, lambda i, j: sp.Add(*[term() for _ in range(int(rng.integers(1, 8)))]))
+        at = {t: float(np.round(rng.uniform(-3, 3), 3)) for t in syms if rng.random() < 0.8}
+        at[d] = float(np.round(rng.uniform(0.1, 2), 3))
+        memos: dict = {}
+        for values in (at, {**at, d: 0}, {**at, d: sp.Float(str(at[d]), 30)}, at):
+            got = sub.substituted(M, values, memos)
+            for g, e in zip(got, M, strict=True):
+                assert sp.srepr(g) == sp.srepr(_in_turn_reference(e, values))
+        assert memos  # the record was kept
+
+
+def test_headings_of_sin_are_solvesets():
+    """The heading equation sin(phi~) = 0 is answered without solveset: the same set, tree for
+    tree, as solveset on (-pi, pi]; other equations still go to solveset."""
+    interval = sp.Interval.Lopen(-sp.pi, sp.pi)
+    st._headings_once.cache_clear()
+    for fi in (sp.sin(s.ephi), sp.sin(s.ephi) - sp.Rational(1, 2), sp.sin(2 * s.ephi)):
+        got = st._headings_once(fi)
+        assert sp.srepr(got) == sp.srepr(sp.solveset(fi, s.ephi, interval))
+    assert st._headings(-s.k_phi * s.v_r * sp.sin(s.ephi)) == {0, sp.pi}
+
+
 def test_expanded_form_is_expand():
     """expanded_form returns a sum that expand leaves as it is without expanding it: on
     seeded sums of products of numbers, symbols, sines and one denominator sum, whatever the

@@ -267,7 +267,8 @@ def _precise_equilibrium(fv: sp.Matrix, state: sp.Matrix) -> list | None:
 def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Claim:
     """The verdict at numbers: e* there, the eigenvalues of J(e*), and on the imaginary axis
     a curve of equilibria (not asymptotic) or LaSalle with W."""
-    fv = substituted(f, at).applyfunc(expanded_form)
+    memos: dict = {}  # fv's replacements, most of which f0's repeat
+    fv = substituted(f, at, memos).applyfunc(expanded_form)
     data: dict[str, float] = {}
     where = "at the values (" + "; ".join(notes or ["as given"]) + ")"
     zero = [0] * len(state)
@@ -288,7 +289,7 @@ def _at_values(entry, f, state, W, at, notes, lyap, seed, name="values") -> Clai
     top = float(lead.real)
     data[f"{name}_slowest_mode"] = precise.rounded(lead.real)
     if s.d in at and at[s.d] != 0:
-        f0 = substituted(f, {**at, s.d: 0})
+        f0 = substituted(f, {**at, s.d: 0}, memos)
         ev0 = precise.eigenvalues(_jacobian_at(f0, state, zero))
         data[f"{name}_slowest_mode_d0"] = precise.rounded(precise.slowest(ev0).real)
     if max(abs(v) for v in star) > 1e-9:

@@ -1357,6 +1357,10 @@ def _headings(fi: sp.Expr) -> sp.Set:
 
 @lru_cache(maxsize=256)
 def _headings_once(fi: sp.Expr) -> sp.Set:
+    """sin(phi~) itself (the heading row of every kinematic loop) is solveset's own {0, pi},
+    the zeros k*pi of sin in (-pi, pi] (phi~ real), without its trigonometric solver (0.04 s)."""
+    if fi == sp.sin(s.ephi) and s.ephi.is_real:
+        return sp.FiniteSet(sp.S.Zero, sp.pi)
     return sp.solveset(fi, s.ephi, sp.Interval.Lopen(-sp.pi, sp.pi))
 
 

@@ -19,11 +19,17 @@ from sympy.core.sorting import _nodes, default_sort_key, ordered
 from derive.algebra.symbols import flattened_apart
 
 
-def substituted(expr: sp.Basic, at: Mapping) -> sp.Basic:
+def substituted(expr: sp.Basic, at: Mapping, memos: dict | None = None) -> sp.Basic:
     """``expr.subs(at)``; by ``xreplace`` (no search for subexpressions, several times
     faster) when every key is a symbol and every value a number, where the two give the same
     expression: exact rationals all at once; floats one at a time, in the order ``subs``
-    takes them (that order is part of the rounding the numbers carry)."""
+    takes them (that order is part of the rounding the numbers carry).
+
+    Each subtree is replaced once per number (:func:`_replaced`), across the terms and the
+    entries of ``expr``; ``memos``, a dict the caller keeps, extends that record to several
+    calls (a loop at Section V's values and at the same values with d = 0): what replacing
+    a symbol by a number makes of a subtree depends on neither the other numbers nor the
+    call."""
     pairs = [(k, sp.sympify(v)) for k, v in at.items()]
     if not all(k.is_Symbol and v.is_Number for k, v in pairs):
         return expr.subs(at)
@@ -31,15 +37,17 @@ def substituted(expr: sp.Basic, at: Mapping) -> sp.Basic:
         return expr.xreplace(dict(pairs))
     new = dict(pairs)
     order = list(ordered(new, default=False, keys=(lambda x: -_nodes(x), default_sort_key)))
+    if memos is None:
+        memos = {}  # per symbol and number, what replacing it made of each subtree
     if isinstance(expr, sp.MatrixBase):
-        entries = [_in_turn(e, new, order) for e in expr]
+        entries = [_in_turn(e, new, order, memos) for e in expr]
         if all(a is b for a, b in zip(entries, expr, strict=True)):
             return expr
         return expr._new(expr.rows, expr.cols, entries)
-    return _in_turn(expr, new, order)
+    return _in_turn(expr, new, order, memos)
 
 
-def _in_turn(expr: sp.Basic, new: Mapping, order: Sequence[sp.Symbol]) -> sp.Basic:
+def _in_turn(expr: sp.Basic, new: Mapping, order: Sequence[sp.Symbol], memos: dict) -> sp.Basic:
     """One entry of a matrix with the symbols of ``order`` replaced one after the other (see
     :func:`substituted`; the matrix's ``xreplace`` is its entries'). A key the entry does not
     hold is skipped: replacing a symbol by a number removes symbols and never brings one in,
@@ -50,24 +58,30 @@ def _in_turn(expr: sp.Basic, new: Mapping, order: Sequence[sp.Symbol]) -> sp.Bas
     held = expr.atoms(sp.Symbol)  # bound symbols too: xreplace replaces those as well
     steps = [(k, new[k]) for k in order if k in held]
     if expr.is_Add:
-        out = _sum_in_turn(expr, steps)
+        out = _sum_in_turn(expr, steps, memos)
         if out is not None:
             return out
-    return _steps(expr, steps)
+    return _steps(expr, steps, memos)
 
 
 _BASIC_XREPLACE = sp.Basic._xreplace
 
 
-def _replaced(expr: sp.Basic, rule: Mapping) -> sp.Basic:
+def _replaced(expr: sp.Basic, rule: Mapping, memo: dict | None = None) -> sp.Basic:
     """``expr.xreplace(rule)``, node for node as SymPy's ``Basic._xreplace`` builds it (a
     node that is a key is its value; else its arguments are replaced, and the node is
     rebuilt by ``node.func(*args)`` exactly where one of them changed), with each distinct
     subtree replaced once: a subtree that occurs again (the denominator of every term of a
-    loop's row) is the same expression, and so is what replacing in it gives."""
+    loop's row) is the same expression, and so is what replacing in it gives.
+
+    ``memo`` (subtree -> (replaced, changed)) is that record, passed in to be shared by every
+    call with the same ``rule``: :func:`substituted` keeps one per symbol and number for all
+    the terms and entries it replaces that symbol in (the mass matrix's determinant in the denominators of
+    every row of an (e, z) loop is rebuilt once per number, not once per term)."""
     if expr.is_Atom:
         return expr.xreplace(rule)
-    memo: dict = {}
+    if memo is None:
+        memo = {}
 
     def walk(node):
         hit = memo.get(node)
@@ -92,7 +106,7 @@ def _replaced(expr: sp.Basic, rule: Mapping) -> sp.Basic:
     return walk(expr)[0]
 
 
-def _sum_in_turn(expr: sp.Add, steps: Sequence[tuple]) -> sp.Basic:
+def _sum_in_turn(expr: sp.Add, steps: Sequence[tuple], memos: dict) -> sp.Basic:
     """The sum ``expr`` with the steps' symbols replaced one after the other: each step term
     by term, the sum rebuilt only where that may change its terms.
 
@@ -112,24 +126,26 @@ def _sum_in_turn(expr: sp.Add, steps: Sequence[tuple]) -> sp.Basic:
     from sympy.core.parameters import global_parameters
 
     if not global_parameters.evaluate:
-        return _steps(expr, steps)
+        return _steps(expr, steps, memos)
     current: sp.Basic = expr  # the sum as built, while terms is None
     terms = None
     for n, (k, v) in enumerate(steps):
         if terms is None:
             if not (current.is_Add and _plain_terms(current.args)):
-                return _steps(current, steps[n:])
+                return _steps(current, steps[n:], memos)
             terms = list(current.args)
             holds = [t.atoms(sp.Symbol) for t in terms]
-        rule = {k: v}
-        replaced = [_replaced(t, rule) if k in h else t for t, h in zip(terms, holds, strict=True)]
+        rule, memo = {k: v}, _memo(memos, k, v)
+        replaced = [
+            _replaced(t, rule, memo) if k in h else t for t, h in zip(terms, holds, strict=True)
+        ]
         if _plain_terms(replaced):
             terms = replaced
             continue
         before = sp.Add(*terms)  # the sum the step-by-step way holds before this step
         if not (before.is_Add and set(before.args) == set(terms)):
             return None
-        current, terms = _replaced(before, rule), None
+        current, terms = _replaced(before, rule, memo), None
     if terms is None:
         return current
     if all(a is b for a, b in zip(terms, expr.args, strict=True)):
@@ -138,11 +154,18 @@ def _sum_in_turn(expr: sp.Add, steps: Sequence[tuple]) -> sp.Basic:
     return out if out.is_Add and set(out.args) == set(terms) else None
 
 
-def _steps(expr: sp.Basic, steps: Sequence[tuple]) -> sp.Basic:
+def _steps(expr: sp.Basic, steps: Sequence[tuple], memos: dict) -> sp.Basic:
     """``expr`` with each step's symbol replaced in turn, in the whole expression."""
     for k, v in steps:
-        expr = _replaced(expr, {k: v})
+        expr = _replaced(expr, {k: v}, _memo(memos, k, v))
     return expr
+
+
+def _memo(memos: dict, k: sp.Symbol, v: sp.Number) -> dict:
+    """The record of :func:`_replaced` for replacing k by v (a Float by its value and its
+    precision: SymPy's ``==`` tells Float('0.5', 15) from Float('0.5', 30), and a Float
+    from an Integer by its type)."""
+    return memos.setdefault((k, type(v), v), {})
 
 
 def _plain_terms(terms: Sequence[sp.Basic]) -> bool:
