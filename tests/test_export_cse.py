@@ -132,6 +132,56 @@ def test_random_expressions(seed):
     _check(exprs)
 
 
+def _tied_sum(rng: random.Random) -> sp.Expr:
+    """A sum with as many terms with a minus sign as without (could_extract_minus_sign's
+    tie), some terms sharing a monomial (x and sqrt(2) x, pi x), some numbers."""
+    factors = [*X, sp.sin(X[2]), sp.cos(X[3]) ** 2, X[4] ** -1]
+    numbers = [sp.Integer(1), sp.Integer(2), sp.Rational(3, 5), sp.sqrt(2), sp.pi, sp.I]
+    while True:
+        terms = []
+        for _ in range(rng.choice([2, 4, 6])):
+            monomial = sp.Mul(*rng.sample(factors, rng.randint(0, 3)))
+            terms.append(rng.choice(numbers) * monomial)
+        half = len(terms) // 2
+        signs = [-1] * half + [1] * (len(terms) - half)
+        rng.shuffle(signs)
+        e = sp.Add(*[c * t for c, t in zip(signs, terms, strict=True)])
+        if isinstance(e, sp.Add) and 2 * sum(map(fast._arg_minus, e.args)) == len(e.args):
+            return e
+
+
+def _add_minus_term_by_term(e: sp.Add) -> bool:
+    """_add_minus's comparison of every ordered term of e and of -e (no shortcut)."""
+    mine, theirs = fast._ordered_terms(e), fast._ordered_terms(fast._negated_sum(e))
+    if len(mine) != len(theirs):
+        return len(mine) < len(theirs)
+    for a, b in zip(mine, theirs, strict=True):
+        if fast._dsk(a) != fast._dsk(b):
+            return bool(fast._dsk(a) < fast._dsk(b))
+    return False
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_tied_sums_sign_from_its_first_term(seed):
+    """_add_minus on a tie decides by the first ordered term alone where that term's
+    monomial is no other's (_first_term_alone): SymPy's could_extract_minus_sign, and the
+    comparison of all of e's and -e's ordered terms, on seeded sums where it applies and
+    where it does not (a shared monomial, a number term)."""
+    rng = random.Random(500 + seed)
+    alone = declined = 0
+    for _ in range(60):
+        e = _tied_sum(rng)
+        first = fast._first_term_alone(e)
+        if first is None:
+            declined += 1
+        else:
+            alone += 1
+            assert _same(first, fast._ordered_terms(e)[0]), e
+            assert _same(fast._ordered_terms(fast._negated_sum(e))[0], -first), e
+        assert fast._add_minus(e) is e.could_extract_minus_sign() is _add_minus_term_by_term(e)
+    assert alone >= 10 and declined >= 10  # both routes taken
+
+
 def test_other_nodes_go_to_sympy():
     """A Float or a Piecewise: SymPy's own cse (the same result by construction)."""
     x, y = X[2], X[3]

@@ -8,6 +8,7 @@ import sympy as sp
 
 import derive.model.control as dc
 import derive.model.model as dm
+from derive.algebra import symbols as s
 from derive.algebra.trigpoly import (
     expanded,
     is_laurent_polynomial,
@@ -314,3 +315,40 @@ def test_expanded_outside_its_class_is_sympy_expand():
         (x - 1 / x) ** 3 * sp.cos(y) ** -2 + b,
     ):
         assert sp.srepr(expanded(e)) == sp.srepr(sp.expand(e)), e
+
+
+def _two_expansions(rate: sp.Expr, at: sp.Expr) -> sp.Expr:
+    """What combined_rates computed before expanded_at: expand, put s.a in, expand."""
+    return expanded(expanded(rate).xreplace({s.a: at}))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_expanded_at_is_the_two_expansions(seed):
+    """derive.model.control.expanded_at (s.a put in, then one expansion) is the expansion,
+    s.a put in and the expansion again, expression for expression: on seeded products of
+    sums in s.a, sin and cos of s.a and of phi, d and 1/d, for a = 0 and a = d; and where
+    s.a is in a denominator (the two expansions themselves)."""
+    rng = np.random.default_rng(900 + seed)
+    atoms = [s.a, s.d, s.phi, sp.sin(s.a), sp.cos(s.a), sp.sin(s.phi), sp.cos(s.phi), 1 / s.d]
+    atoms += [s.v, 1 / sp.cos(s.phi)]
+    for _ in range(6):
+        factors = []
+        for _ in range(int(rng.integers(2, 4))):
+            picks = rng.choice(len(atoms), size=int(rng.integers(2, 5)))
+            factors.append(sp.Add(*[int(rng.integers(-3, 4)) * atoms[i] ** 2 for i in picks]))
+        rate = sp.Mul(*factors) + sp.Mul(*factors[:2])
+        for at in (sp.S.Zero, s.d):
+            assert sp.srepr(dc.expanded_at(rate, at)) == sp.srepr(_two_expansions(rate, at))
+    over_a = rate + s.v / s.a  # s.a in a denominator: not put in before expanding
+    assert sp.srepr(dc.expanded_at(over_a, s.d)) == sp.srepr(_two_expansions(over_a, s.d))
+
+
+def test_combined_rates_are_the_two_expansions(model):
+    """The paper's four rates d/dt (W + Vz), by expanded_at, are the two expansions'."""
+    ctrl = control_for(model)
+    laws = dict(zip(dc.COMPOSITE_LAWS, (ctrl.tau_bar_at, ctrl.tau_bar_comp_at), strict=True))
+    rates = dc.combined_rates(ctrl, model)
+    for law in dc.COMPOSITE_LAWS:
+        for point, at in dc.POINTS:
+            rate = dc._combined_rate(ctrl, laws[law].xreplace({s.a: at}), model)
+            assert sp.srepr(rates[law, point]) == sp.srepr(_two_expansions(rate, at))

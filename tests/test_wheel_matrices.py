@@ -131,3 +131,17 @@ def test_degrees_are_nsimplifys_multiples_of_pi(deg):
 
     want = sp.nsimplify(float(deg), rational=True) * sp.pi / 180
     assert sp.srepr(degrees("wheel[1].alpha", deg)) == sp.srepr(want)
+
+
+def test_christoffel_terms_that_cancel_add_nothing():
+    """Dynamics.reduced leaves out a Christoffel term (a + b - c) qdot_i whose a + b - c
+    cancels: SymPy's product 0 * qdot_i is 0 for a finite qdot_i (flatten's test for an
+    infinite factor), on every wheel-list robot's qdot = S(theta = 0) nu."""
+    from derive.wheels.spec import wheel_list_robots
+
+    for name in wheel_list_robots():
+        d = Dynamics(wheeled(name))
+        qdot = matmul(d._S.xreplace({theta: 0}), d.nu)
+        for q in qdot:
+            assert sp.Mul(sp.S.Zero, q) is sp.S.Zero, (name, q)
+            assert sp.Add(sp.Mul(sp.S.Zero, q), q) == q

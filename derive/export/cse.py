@@ -70,7 +70,7 @@ def _negation(expr):
     except KeyError:
         pass
     neg = None
-    if _add_minus(expr) if isinstance(expr, Add) else expr.could_extract_minus_sign():
+    if _add_minus(expr) if isinstance(expr, Add) else _arg_minus(expr):
         neg = _negated_sum(expr) if isinstance(expr, Add) else -expr
         if neg.is_Atom:
             neg = None
@@ -114,6 +114,11 @@ def _add_minus(expr) -> bool:
     positive = len(expr.args) - negative
     if positive != negative:
         return positive < negative
+    if global_parameters.distribute:
+        first = _first_term_alone(expr)
+        if first is not None:
+            # -expr's first term is -first (below), and the two keys differ: decided there
+            return bool(_dsk(first) < _dsk(-first))
     other = _negated_sum(expr) if global_parameters.distribute else -expr
     if not isinstance(other, Add):
         return bool(expr.sort_key() < other.sort_key())
@@ -127,6 +132,30 @@ def _add_minus(expr) -> bool:
         if ka != kb:
             return bool(ka < kb)
     return False
+
+
+def _first_term_alone(expr):
+    """The first of ``expr.as_ordered_terms()`` (:func:`_ordered_terms`) when no term of
+    ``expr`` is a number and no other term has its monomial (Expr.as_terms: the powers of
+    the factors that are no numbers), else None.
+
+    Then the first of ``(-expr).as_ordered_terms()`` is ``-first``: -expr's terms are -t for
+    the terms t of expr (``_negated_sum``), each with t's monomial and the opposite complex
+    coefficient, over the same generators; as_ordered_terms sorts by (monomial, then the
+    coefficient), so only terms of one monomial can change places, and -first's monomial
+    is the least of all and no other term's. No term is a number, so neither sum is a
+    number and a product, the one pair as_ordered_terms does not sort. The sort keys of
+    ``first`` and ``-first`` (Expr.sort_key: the class, the parts, the exponent, the
+    coefficient) differ in the rational coefficient alone, so :func:`_add_minus`'s term by
+    term comparison ends at them; -expr's ordered terms are not needed, nor -expr itself."""
+    if any(isinstance(a, _NUMBERS) for a in expr.args):
+        return None
+    terms = _as_terms(expr)
+    least = min(terms, key=_TERM_KEY)
+    monom = least[1][1:]
+    if sum(1 for _, (_, m, nc) in terms if (m, nc) == monom) != 1:
+        return None
+    return least[0]
 
 
 _DSK: dict = {}  # expr -> default_sort_key(expr)

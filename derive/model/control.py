@@ -13,7 +13,7 @@ import sympy as sp
 
 from derive.algebra import symbols as s
 from derive.algebra.symbols import matmul
-from derive.algebra.trigpoly import expanded, simplify_once
+from derive.algebra.trigpoly import expanded, is_laurent_polynomial, simplify_once
 from derive.model.model import Model, derive_model, simplified_matrix
 
 
@@ -182,6 +182,11 @@ def lyapunov_derivative_combined(ctrl: Control, tau_bar: sp.Matrix, model: Model
     substitution, the same value): the result is expanded, a canonical sum that depends on
     the value alone (:func:`derive.algebra.trigpoly.expanded`), without subs' 3x slower walk.
     """
+    return expanded(_combined_rate(ctrl, tau_bar, model))
+
+
+def _combined_rate(ctrl: Control, tau_bar: sp.Matrix, model: Model) -> sp.Expr:
+    """:func:`lyapunov_derivative_combined` before its expansion: Wdot + Vzdot."""
     V_of = dict(zip(s.V, ctrl.V_c + s.z, strict=True))
     edot = ctrl.edot_at.xreplace(V_of)
     # Mbar zdot = Mbar (Vdot - Vdot_c) = taubar - Cbar V - Mbar Vdot_c, by (10): no inverse needed
@@ -193,7 +198,7 @@ def lyapunov_derivative_combined(ctrl: Control, tau_bar: sp.Matrix, model: Model
         matmul(s.z.T, Mbar_zdot)[0]
         + matmul(matmul(s.z.T, model.Mbardot.xreplace(V_of)), s.z)[0] / 2
     )
-    return expanded(Wdot + Vzdot)
+    return Wdot + Vzdot
 
 
 def vz_rate(model: Model) -> sp.Expr:
@@ -215,11 +220,25 @@ def combined_rates(ctrl: Control, model: Model) -> dict[tuple[str, str], sp.Expr
     ``subs`` gives, and the result is expanded, canonical)."""
     laws = dict(zip(COMPOSITE_LAWS, (ctrl.tau_bar_at, ctrl.tau_bar_comp_at), strict=True))
     return {
-        (law, point): expanded(
-            lyapunov_derivative_combined(ctrl, laws[law].xreplace({s.a: a}), model).xreplace(
-                {s.a: a}
-            )
-        )
+        (law, point): expanded_at(_combined_rate(ctrl, laws[law].xreplace({s.a: a}), model), a)
         for law in COMPOSITE_LAWS
         for point, a in POINTS
     }
+
+
+def expanded_at(rate: sp.Expr, a: sp.Expr) -> sp.Expr:
+    """``expanded(expanded(rate).xreplace({s.a: a}))``, the same expression, with one
+    expansion where ``rate`` and ``rate.xreplace({s.a: a})`` are Laurent polynomials
+    (:func:`derive.algebra.trigpoly.is_laurent_polynomial`) and s.a is in no denominator:
+    putting a number or a symbol in for s.a is then a homomorphism of the Laurent
+    polynomials (the atoms held independent), so both routes expand the same Laurent
+    polynomial, and :func:`derive.algebra.trigpoly.expanded` writes it as the canonical sum
+    of its monomials, which depends on its value alone."""
+    at = rate.xreplace({s.a: a})
+    if (
+        is_laurent_polynomial(rate)
+        and is_laurent_polynomial(at)
+        and not any(p.exp.is_negative and p.base.has(s.a) for p in rate.atoms(sp.Pow))
+    ):
+        return expanded(at)
+    return expanded(expanded(rate).xreplace({s.a: a}))

@@ -245,8 +245,12 @@ class Dynamics:
                     b, c = dj[k][i], dk[i][j]
                     if a is zero and b is zero and c is zero:
                         continue  # (0 + 0 - 0) qdot_i: nothing to the sum
-                    # (a + b - c) * qdot_i (construct: SymPy's sum and product)
-                    terms.append(construct(Mul, [construct(Add, [a, b, -c]), qd[i]]))
+                    # (a + b - c) * qdot_i (construct: SymPy's sum and product); where
+                    # a + b - c cancels, 0 * qdot_i is 0 (qdot_i is finite, as in matmul),
+                    # which adds nothing to the sum either
+                    christoffel = construct(Add, [a, b, -c])
+                    if christoffel is not ZERO:
+                        terms.append(construct(Mul, [christoffel, qd[i]]))
                 if terms:
                     C_entries[k][j] = construct(Mul, [construct(Add, terms), HALF])
         C = sp.Matrix._new(n, n, [e for row in C_entries for e in row], copy=False)
