@@ -83,6 +83,40 @@ def test_is_simplify_on_random_rational_functions():
     assert answered >= 18  # the test's premise: the class is met
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_cancel_is_canonical_where_the_replay_skips_it(seed):
+    """rational_simplify does not run two of simplify's cancels (without pi): cancel of a
+    rational function of independent atoms is a function of its value, so cancel of the
+    expanded first result, and of any form of the same value (together, factor_terms,
+    expand), is the first result. Checked on seeded random functions of the class, with
+    rational_simplify against sp.simplify on each."""
+    from sympy.simplify.simplify import _mexpand
+
+    rng = np.random.default_rng(40 + seed)
+    a, b = sp.symbols("a b", positive=True)
+    c, q = sp.Symbol("c", real=True), sp.Symbol("q")
+    atoms = [a, b, c, q, _SIN(c), _COS(c), sp.Function("f")(a, q), sp.atan(q)]
+    coefficients = [1, -1, 2, -3, sp.Rational(1, 2), sp.Rational(-2, 3), sp.Rational(5, 7)]
+
+    def product() -> sp.Expr:
+        picks = rng.integers(0, len(atoms), int(rng.integers(0, 4)))
+        powers = [atoms[i] ** int(rng.choice([1, 2, -1, 3])) for i in picks]
+        return coefficients[int(rng.integers(0, len(coefficients)))] * sp.Mul(*powers)
+
+    checked = 0
+    for _ in range(16):
+        terms = [product() / (product() + product()) for _ in range(int(rng.integers(1, 3)))]
+        e = sp.Add(*terms, product()) * (product() + 1)
+        if not in_class(e) or e.is_Atom:
+            continue
+        first = sp.srepr(sp.cancel(e))
+        for form in (_mexpand(sp.cancel(e)), sp.together(e), sp.factor_terms(e), sp.expand(e)):
+            assert sp.srepr(sp.cancel(form)) == first, (e, form)
+        _same_as_simplify(e)
+        checked += 1
+    assert checked >= 10
+
+
 @pytest.mark.parametrize(
     "e",
     [

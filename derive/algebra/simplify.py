@@ -101,7 +101,18 @@ class _Steps:
 
 def rational_simplify(expr: sp.Basic) -> sp.Basic | None:
     """``sp.simplify(expr)`` for ``expr`` of :func:`in_class`'s class, else None (see the
-    module's docstring). The statements follow simplify's, line for line."""
+    module's docstring). The statements follow simplify's, line for line.
+
+    Two of simplify's three calls of ``cancel`` are known without running it: cancel writes
+    a rational function of its generators (here the atoms, held independent) as c * P/Q,
+    P and Q coprime in ZZ[gens] (their content included) and Q's leading coefficient
+    positive (PolyElement.cancel over ZZ, or over QQ with the denominators cleared and
+    their gcd taken out), the one such form of its value; a generator that does not occur
+    changes neither P, Q nor their terms. Every step before it keeps the value (signsimp,
+    normal, powsimp, together, factor_terms on integer powers of independent atoms), so
+    ``cancel`` of the expanded first result, and of ``short``, is that first result. Not
+    with pi, a coefficient there: its domain (EX) has no gcd, and cancel is no canonical
+    form."""
     if not _SYMPY_1_14 or not isinstance(expr, sp.Expr) or not in_class(expr):
         return None
     if expr.is_zero:
@@ -125,7 +136,9 @@ def rational_simplify(expr: sp.Basic) -> sp.Basic | None:
     expr = _ss._bottom_up(expr, lambda w: getattr(w, "normal", lambda: w)())
     expr = sp.Mul(*step("powsimp", expr).as_content_primitive())
     _e = step("cancel", expr)
-    expr1 = step.shorter(_e, step("cancel", step("_mexpand", _e)))  # issue 6829
+    # cancel writes p/q canonically (below): cancel(_mexpand(_e)), of _e's value, is _e
+    canonical = not expr.has(sp.pi)
+    expr1 = _e if canonical else step.shorter(_e, step("cancel", step("_mexpand", _e)))
     expr2 = step.shorter(step("together", expr, deep=True), step("together", expr1, deep=True))
     expr = step.shorter(expr2, expr1, expr)  # ratio 1.7, not oo
     expr = step("factor_terms", expr, sign=False)
@@ -142,7 +155,7 @@ def rational_simplify(expr: sp.Basic) -> sp.Basic | None:
     short = step.shorter(
         step("powsimp", expr, combine="exp", deep=True), step("powsimp", expr), expr
     )
-    short = step.shorter(short, step("cancel", short))
+    short = step.shorter(short, _e if canonical else step("cancel", short))
     short = step.shorter(
         short, step("factor_terms", short), _ss.expand_power_exp(_ss.expand_mul(short))
     )
