@@ -81,12 +81,14 @@ def test_derive_imports_sympy_with_the_collector_paused(tmp_path):
 
 
 @pytest.mark.parametrize(
-    ("command", "off"), [("derive", True), ("verify", True), ("simulate", False)]
+    ("command", "off"),
+    [("derive", True), ("verify", True), ("verify --mutations", False), ("simulate", False)],
 )
 def test_the_symbolic_commands_leave_the_collector_off_to_the_end(monkeypatch, command, off):
     """``wmr-sym derive`` and ``verify`` end by ``os._exit`` with the collector never
     re-enabled (its first collection after the derivation walked every node made meanwhile:
-    0.17 s of CPU in ``derive --check``); the other commands keep it."""
+    0.17 s of CPU in ``derive --check``); ``verify --mutations`` (its checks leave cycles)
+    and the other commands keep it."""
     import os
 
     from wmr_sym.app import cli
@@ -102,7 +104,7 @@ def test_the_symbolic_commands_leave_the_collector_off_to_the_end(monkeypatch, c
 
     monkeypatch.setattr(cli, "main", lambda argv=None: seen.append(("main", gc.isenabled())) or 0)
     monkeypatch.setattr(os, "_exit", exit_)
-    monkeypatch.setattr("sys.argv", ["wmr-sym", command, "--help"])
+    monkeypatch.setattr("sys.argv", ["wmr-sym", *command.split(), "--help"])
     try:
         with pytest.raises(Ended):
             cli.entry()

@@ -9,9 +9,10 @@ for it and its previous state restored when it ends; forked workers inherit the 
 :func:`collector_paused` is a context manager and a decorator (``@collector_paused()``:
 :func:`derive.pipeline.verify.report`; ``wmr-sym derive`` runs its whole derivation in one,
 SymPy's and CasADi's imports included). The commands that end when the derivation does
-(``python -m derive``, ``wmr-sym derive`` and ``verify``) turn it off for the whole process
-instead: restored, its first collection walked every object the derivation left,
-0.17 s of CPU just before the process ends.
+(``python -m derive``, ``wmr-sym derive`` and ``verify``, not ``verify --mutations``, whose
+checks leave cycles) turn it off for the whole process instead: restored, its first
+collection walked every object the derivation left, 0.17 s of CPU just before the process
+ends.
 """
 
 from __future__ import annotations

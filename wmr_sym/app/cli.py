@@ -1347,6 +1347,18 @@ def _run(argv: list[str] | None) -> int:
         return code
 
 
+def _collector_off_for(words: list[str]) -> bool:
+    """Does this command line run with the cyclic collector off for the whole process?
+    ``derive`` and ``verify``: a bounded symbolic job of acyclic SymPy nodes, which pauses
+    it anyway (:mod:`derive.process.collector`); restored after the derivation, the
+    collector's first collection walked every object made meanwhile, just before the
+    process ends: 0.17 s of CPU in ``derive --check`` (``gc.callbacks``), few instructions
+    but a cache miss per object. Not ``verify --mutations``, whose thousands of checks
+    leave cycles (a sampled run of 626 mutants peaked at 209 MB without the collector, 124
+    MB with it), nor the other commands (simulations, sweeps, studies)."""
+    return words[:1] in (["derive"], ["verify"]) and "--mutations" not in words
+
+
 def entry() -> None:
     """The ``wmr-sym`` command (its console script, ``python -m wmr_sym.app.cli``): :func:`main`,
     then the process ends at once, its output flushed. A derivation leaves millions of SymPy
@@ -1355,13 +1367,9 @@ def entry() -> None:
     has written everything and is about to vanish. Every file the commands write is closed
     by then (they write in ``with`` blocks), and their pools and workers have been joined.
 
-    ``derive`` and ``verify`` run with the cyclic collector off from the start: a bounded
-    symbolic job of acyclic SymPy nodes (:mod:`derive.process.collector`), which pauses it
-    anyway; re-enabled after the derivation, the collector's first collection walked every
-    node made meanwhile, just before the process ends: 0.17 s of CPU in ``derive --check``
-    (``gc.callbacks``), about 6 % of it, few instructions but a cache miss per node. The
-    other commands (simulations, sweeps, studies) keep it."""
-    if sys.argv[1:2] in (["derive"], ["verify"]):
+    ``derive`` and ``verify`` run with the cyclic collector off from the start
+    (:func:`_collector_off_for`)."""
+    if _collector_off_for(sys.argv[1:]):
         import gc
 
         gc.disable()
