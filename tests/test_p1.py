@@ -70,3 +70,38 @@ def test_negative_payload_inertia_does_not_hold():
     assert not ok and "I_p1" in why and "not provably >= 0" in why
     values = {q.symbol: q.default for q in params}
     assert min(model.M.subs(values).evalf().eigenvals()) < 0
+
+
+def test_support_shortcut_agrees_with_the_rank():
+    """Where sum_of_bodies skips the elimination (the rows' rank equals the size of their
+    support, and the new rows' support lies in it), ``_rank`` of all the rows is the rank
+    it had: on seeded random rows of symbols, sines and integers with zero columns, and the
+    shortcut fires on both sides of its condition (it would be wrong without either part)."""
+    import random
+
+    from derive.checker.robot_claims import _rank, _support
+
+    rng = random.Random(SEED)
+    phi, d, L = sp.symbols("phi d L", real=True)
+    pool = [sp.S.One, sp.Integer(-2), d, L * sp.sin(phi), sp.cos(phi), d - L]
+    fired = missed = 0
+    for _ in range(60):
+        cols = rng.randint(2, 5)
+        rows, rank, support = [], 0, set()
+        for _ in range(4):
+            live = rng.sample(range(cols), rng.randint(1, cols))
+            picked = [
+                sp.Matrix([[rng.choice(pool) if j in live else 0 for j in range(cols)]])
+                for _ in range(rng.randint(1, 2))
+            ]
+            generic = _rank(rows + picked)
+            inside = _support(picked) <= support
+            if rank == len(support) and inside:
+                fired += 1
+                assert generic == rank
+            elif inside and generic > rank:
+                missed += 1  # in the support, yet a new direction: the rank condition matters
+            if generic > rank:
+                rows, rank = rows + picked, generic
+                support |= _support(picked)
+    assert fired > 10 and missed > 0

@@ -78,22 +78,37 @@ def sum_of_bodies(name: str, X: sp.Matrix, terms: list[Term]) -> tuple[bool, str
             if w.is_nonnegative is not True:
                 return False, f"{name}: the weight {w} of {term} is not provably >= 0"
     rows, used, rank = [], [], 0  # rank: _rank(rows), known from the step that grew rows
+    support: set[int] = set()  # _support(rows)
     for term, K, D in terms:  # keep a term only where it adds a direction (a generic point)
         if rank == X.cols:  # the rows span already: no term can add a direction
             break
         picked = [K[j, :] for j, w in enumerate(D) if w.is_positive]
         if picked:
+            if rank == len(support) and _support(picked) <= support:
+                continue  # adds no direction (see _support): _rank(rows + picked) is rank
             grown = _rank(rows + picked)
             if grown > rank:
                 rows += picked
                 used.append(term)
                 rank = grown
+                support |= _support(picked)
     if rows:
         P = sp.Matrix.vstack(*rows)
         gram = simplified((P.T * P).det())
         if gram.is_positive:
             return True, f"{name} = sum J_i^T M_i J_i (M_i >= 0), definite by {', '.join(used)}"
     return False, f"{name}: the bodies with positive weights do not provably span"
+
+
+def _support(rows: list[sp.Matrix]) -> set[int]:
+    """The columns where some row has an entry other than SymPy's zero (a superset of the
+    columns nonzero at :func:`_rank`'s point).
+
+    Rows of rank r with r columns in their support span that coordinate subspace (the
+    span lies in it and has its dimension), so rows whose support lies in it add no
+    direction: the rank with them is r, without the elimination (fareh_loaded's wheels and
+    payload on the platform's rows in M_f, 30 ms of symbolic pivots)."""
+    return {j for row in rows for j, e in enumerate(row) if e is not sp.S.Zero}
 
 
 def _rank(rows: list[sp.Matrix]) -> int:
