@@ -12,6 +12,7 @@ from functools import cache
 import sympy as sp
 
 from derive.algebra import symbols as s
+from derive.algebra.numeric import remembered
 from derive.algebra.symbols import matmul
 from derive.algebra.trigpoly import expanded, is_laurent_polynomial, simplify_once
 from derive.model.model import Model, derive_model, simplified_matrix
@@ -153,9 +154,7 @@ def torques(model: Model, tau_bar: sp.Matrix) -> sp.Matrix:
     every exported law asks for the same inverse: remembered by Bbar's entries)."""
     Bbar = model.Bbar
     key = (Bbar.shape, tuple(Bbar))
-    inverse = _INVERSES.get(key)
-    if inverse is None:
-        inverse = _INVERSES[key] = Bbar.inv().applyfunc(simplify_once)
+    inverse = remembered(_INVERSES, key, lambda _: Bbar.inv().applyfunc(simplify_once))
     return matmul(inverse, tau_bar)
 
 

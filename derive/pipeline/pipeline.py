@@ -11,21 +11,17 @@ from derive.process.forking import fork_context
 from derive.proof.compare import Claim
 
 T = TypeVar("T")
-#: What the checks of the paper's claims import on first use, imported once in the process
-#: that forks the claims processes (:func:`import_for_claims`), not in every one of them:
-#: nothing now. ``sympy.physics.units`` (0.15 s of CPU), which ``sp.simplify`` imports on
-#: its first call and ``sp.solve``'s ``checksol`` on every call, is no longer imported by
-#: the paper's claims: their simplify calls take
-#: :func:`derive.algebra.simplify.rational_simplify` and their solves
-#: :mod:`derive.algebra.solving` (a claim outside those classes imports it on first use).
-#: Not numpy.testing and numpy.f2py, which ``lambdify``'s namespace imports and
-#: :func:`derive.algebra.numeric.numpy_namespace` leaves out. Not scipy.optimize (0.2-0.3
-#: s): only a claim whose equilibrium Newton's method misses imports it
-#: (:func:`derive.checker.origin.numeric_equilibrium`).
-CLAIMS_IMPORTS: tuple[str, ...] = ()
+# Nothing is imported ahead for the paper's claims (once, before their processes fork):
+# ``sympy.physics.units`` (0.15 s of CPU), which ``sp.simplify`` imports on its first call
+# and ``sp.solve``'s ``checksol`` on every call, is no longer imported by them: their
+# simplify calls take :func:`derive.algebra.simplify.rational_simplify` and their solves
+# :mod:`derive.algebra.solving` (a claim outside those classes imports it on first use).
+# Not numpy.testing and numpy.f2py, which ``lambdify``'s namespace imports and
+# :func:`derive.algebra.numeric.numpy_namespace` leaves out. Not scipy.optimize (0.2-0.3 s):
+# only a claim whose equilibrium Newton's method misses imports it
+# (:func:`derive.checker.origin.numeric_equilibrium`).
 
-
-#: What the robots' derivations import on first use, beyond :data:`CLAIMS_IMPORTS`: the
+#: What the robots' derivations import on first use: the
 #: model and its control laws, the wheel lists, the exports and the C code, the checkers,
 #: the document (1 s of CPU): imported once, before :func:`derive.pipeline.main.build_tree`
 #: forks its workers (:func:`import_for_robots`), not in each of them.
@@ -43,26 +39,12 @@ ROBOT_IMPORTS = (
 
 
 def import_for_robots() -> None:
-    """Import :data:`ROBOT_IMPORTS` and :data:`CLAIMS_IMPORTS` now, before forking the
-    processes that derive the robots (they inherit the modules)."""
+    """Import :data:`ROBOT_IMPORTS` now, before forking the processes that derive the
+    robots (they inherit the modules)."""
     import importlib
 
     for name in ROBOT_IMPORTS:
         importlib.import_module(name)
-    import_for_claims()
-
-
-def import_for_claims() -> None:
-    """Import :data:`CLAIMS_IMPORTS` now, before this process forks the claims processes
-    (0.3 s once instead of in each). Not in a thread beside the model's derivation: that
-    keeps this process busy, and a thread would only share its interpreter lock."""
-    import importlib
-
-    for name in CLAIMS_IMPORTS:
-        try:
-            importlib.import_module(name)
-        except ImportError:  # whoever needs it later says so
-            pass
 
 
 @dataclass
@@ -138,7 +120,6 @@ def _paper(model: Model, ctrl, seed: int, jobs: int) -> Derivation:
         return (*export_files(model, ctrl), object_sections(model, ctrl, rates))
 
     pending = in_background(exports, jobs > 1)
-    import_for_claims()  # after the fork: the exports' process needs none of them
     paper = paper_claims()
     claims = check_files(model, ctrl, [paper], seed, jobs=jobs)
     files, entries, sections = pending()

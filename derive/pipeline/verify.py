@@ -60,13 +60,11 @@ def report(
     at once, the same report whatever their number)."""
     from derive.checker.checker import check_files
     from derive.model.model import derive_model
-    from derive.pipeline.pipeline import import_for_claims, paper_objects
+    from derive.pipeline.pipeline import paper_objects
 
     def derived():
         model = derive_model()
-        ctrl = paper_objects(model)
-        import_for_claims()
-        return model, ctrl
+        return model, paper_objects(model)
 
     files = claim_files(paths, with_paper)
     if not progress:

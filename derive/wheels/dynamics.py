@@ -207,7 +207,6 @@ class Dynamics:
         M0, M0_theta = self._at0
         qdot = matmul(S0, self.nu)
         n = len(q)
-        zero = sp.S.Zero
         # M and S depend on theta and the angles only (not on x, y or the wheel spins):
         # the other partial derivatives are zero; the others entry by entry (SymPy's
         # Matrix.diff goes through its array-derivative machinery, several times slower)
@@ -233,17 +232,17 @@ class Dynamics:
                 dM[k] = dk.tolist()
         qd = list(qdot)
         moving = [i for i in range(n) if qd[i] is not ZERO]
-        none = [[zero] * n for _ in range(n)]
-        C_entries = [[zero] * n for _ in range(n)]
+        none = [[ZERO] * n for _ in range(n)]
+        C_entries = [[ZERO] * n for _ in range(n)]
         for k in range(n):
             dk = dM.get(k, none)
             for j in range(n):
                 dj = dM.get(j, none)
                 terms = []
                 for i in moving:
-                    a = dM[i][k][j] if i in dM else zero
+                    a = dM[i][k][j] if i in dM else ZERO
                     b, c = dj[k][i], dk[i][j]
-                    if a is zero and b is zero and c is zero:
+                    if a is ZERO and b is ZERO and c is ZERO:
                         continue  # (0 + 0 - 0) qdot_i: nothing to the sum
                     # (a + b - c) * qdot_i (construct: SymPy's sum and product); where
                     # a + b - c cancels, 0 * qdot_i is 0 (qdot_i is finite, as in matmul),
@@ -256,7 +255,7 @@ class Dynamics:
         C = sp.Matrix._new(n, n, [e for row in C_entries for e in row], copy=False)
         # S' = sum_k dS/dq_k qdot_k, entry by entry as SymPy's matrix sum and scalar product
         # form it (a zero entry adds nothing)
-        Sdot_entries = [[zero] * S0.cols for _ in range(S0.rows)]
+        Sdot_entries = [[ZERO] * S0.cols for _ in range(S0.rows)]
         for k in range(n):
             if q[k] not in in_S:
                 continue
